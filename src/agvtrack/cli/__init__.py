@@ -1,0 +1,6 @@
+"""The ``agvtrack`` command line. Each command lives in its own module and registers on ``app``."""
+
+from agvtrack.cli import simulate  # noqa: F401  (registers the command)
+from agvtrack.cli.app import app
+
+__all__ = ["app"]

@@ -1,0 +1,153 @@
+"""Run configuration: TOML files and command-line options, validated at the boundary.
+
+A configuration has four tables, each optional::
+
+    [vehicle]      # any VehicleParams field, e.g. mass = 25.0
+    [reference]    # name = "circle" | "line" | ... plus that reference's options
+    [controller]   # name = "pid" | "fopid" | "kanayama" | "nn" plus its options
+    [sim]          # duration, dt, voltage_limit, pose_offset, measurement_noise, ...
+
+Every error names the offending field (``sim.dt: got -1.0; expected ...``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from agvtrack.errors import ConfigError
+from agvtrack.vehicle import VehicleParams
+
+
+class SimSettings(BaseModel):
+    """Simulation settings (the ``[sim]`` table)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    duration: float | None = Field(default=None, gt=0, description="simulated time [s]")
+    dt: float = Field(default=0.01, gt=0, description="RK4 step [s]")
+    batch_size: int | None = Field(default=None, ge=1)
+    voltage_limit: float | None = Field(default=None, gt=0, description="actuator limit [V]")
+    pose_offset: list[float] | None = Field(default=None, description="[dx, dy, dθ] [m, m, rad]")
+    measurement_noise: list[float] | None = Field(default=None, description="std per state")
+    load_torque: list[float] | None = Field(default=None, description="[T_R, T_L] [N·m]")
+    seed: int = 0
+    on_divergence: Literal["raise", "flag"] = "raise"
+
+    @field_validator("pose_offset")
+    @classmethod
+    def _three(cls, value: list[float] | None) -> list[float] | None:
+        if value is not None and len(value) != 3:
+            raise ValueError("expected 3 numbers [dx, dy, dtheta]")
+        return value
+
+    @field_validator("load_torque")
+    @classmethod
+    def _two(cls, value: list[float] | None) -> list[float] | None:
+        if value is not None and len(value) != 2:
+            raise ValueError("expected 2 numbers [T_R, T_L]")
+        return value
+
+    def simulate_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for :func:`agvtrack.sim.simulate`."""
+        kwargs = self.model_dump()
+        for key in ("pose_offset", "measurement_noise", "load_torque"):
+            if kwargs[key] is not None:
+                kwargs[key] = np.asarray(kwargs[key], dtype=float)
+        return kwargs
+
+
+class RunConfig(BaseModel):
+    """A whole run: vehicle, reference, controller and simulation settings."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    vehicle: dict[str, Any] = Field(default_factory=dict)
+    reference: dict[str, Any] = Field(default_factory=lambda: {"name": "circle"})
+    controller: dict[str, Any] = Field(default_factory=lambda: {"name": "pid"})
+    sim: SimSettings = Field(default_factory=SimSettings)
+
+    def vehicle_params(self) -> VehicleParams:
+        """Build and validate the vehicle parameters."""
+        return vehicle_params_from_dict(self.vehicle)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved configuration as plain data (for run records)."""
+        return self.model_dump()
+
+
+def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
+    """Build :class:`VehicleParams` from a mapping, rejecting unknown names.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown field or an invalid value.
+    """
+    known = [f.name for f in dataclasses.fields(VehicleParams)]
+    for key in values:
+        if key not in known:
+            raise ConfigError(f"vehicle.{key}", values[key], f"a field among {known}")
+    return VehicleParams(**values)
+
+
+def _format_validation_error(error: ValidationError, prefix: str = "") -> ConfigError:
+    first = error.errors()[0]
+    location = ".".join(str(part) for part in first["loc"])
+    field = f"{prefix}{location}" if location else prefix.rstrip(".") or "config"
+    return ConfigError(field, first.get("input"), first["msg"].lower())
+
+
+def load_config(
+    path: str | Path | None = None, overrides: dict[str, dict[str, Any]] | None = None
+) -> RunConfig:
+    """Read a TOML run configuration and apply command-line overrides.
+
+    Parameters
+    ----------
+    path : path-like, optional
+        TOML file; defaults only when omitted.
+    overrides : dict, optional
+        ``{"controller": {"name": "pid"}, "sim": {"dt": 0.005}, ...}``; merged table by table
+        over the file's values (``None`` values are ignored).
+
+    Raises
+    ------
+    ConfigError
+        If the file is missing, is not valid TOML, or any field is invalid.
+    """
+    data: dict[str, Any] = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError("--config", str(path), "an existing TOML file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError("--config", str(path), f"valid TOML ({exc})") from None
+    for table, values in (overrides or {}).items():
+        clean = {k: v for k, v in values.items() if v is not None}
+        if not clean:
+            continue
+        current = data.get(table, {})
+        if (
+            table in ("reference", "controller")
+            and "name" in clean
+            and clean["name"] != current.get("name")
+        ):
+            current = {}
+        data[table] = {**current, **clean}
+    for table, default_name in (("reference", "circle"), ("controller", "pid")):
+        if isinstance(data.get(table), dict):
+            data[table].setdefault("name", default_name)
+    try:
+        config = RunConfig.model_validate(data)
+    except ValidationError as exc:
+        raise _format_validation_error(exc) from None
+    config.vehicle_params()
+    return config

@@ -1,0 +1,110 @@
+"""Controllers: the interface, the loop structure, and a registry by name for configs and the CLI.
+
+``make_controller({"name": "pid", "topology": "mixer"}, vehicle_params)`` builds a controller
+from a configuration table; each name maps to a factory whose keyword arguments are the table's
+other fields.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+from agvtrack.control.base import Channel, Controller, Observation, TwoLoopController
+from agvtrack.errors import ConfigError
+from agvtrack.vehicle import VehicleParams
+
+
+def _pid(params: VehicleParams, topology: str = "paper", **options: Any) -> Controller:
+    from agvtrack.control.pid import PIDController
+
+    return PIDController.default(topology, **options)
+
+
+def _fopid(params: VehicleParams, topology: str = "paper", **options: Any) -> Controller:
+    from agvtrack.control.fopid import FOPIDController
+
+    return FOPIDController.default(topology, **options)
+
+
+def _kanayama(params: VehicleParams, **options: Any) -> Controller:
+    from agvtrack.control.kanayama import KanayamaController
+
+    return KanayamaController(params, **options)
+
+
+def _neural(params: VehicleParams, **options: Any) -> Controller:
+    from agvtrack.control.neural import NeuralController
+
+    return NeuralController.from_config(**options)
+
+
+def _open_loop(params: VehicleParams, voltages: list[float] | None = None, **options: Any):
+    from agvtrack.control.open_loop import OpenLoopController
+
+    if voltages is None:
+        raise ConfigError("controller.voltages", None, "[E_R, E_L] in volts")
+    return OpenLoopController(voltages, **options)
+
+
+_FACTORIES: dict[str, tuple[Callable[..., Controller], str]] = {
+    "pid": (_pid, "agvtrack.control.pid:PIDController"),
+    "fopid": (_fopid, "agvtrack.control.fopid:FOPIDController"),
+    "kanayama": (_kanayama, "agvtrack.control.kanayama:KanayamaController"),
+    "nn": (_neural, "agvtrack.control.neural:NeuralController.from_config"),
+    "open_loop": (_open_loop, "agvtrack.control.open_loop:OpenLoopController"),
+}
+CONTROLLER_NAMES: tuple[str, ...] = tuple(_FACTORIES)
+
+
+def _target_signature(target: str) -> inspect.Signature:
+    import importlib
+
+    module_name, attribute = target.split(":")
+    obj: Any = importlib.import_module(module_name)
+    for part in attribute.split("."):
+        obj = getattr(obj, part)
+    return inspect.signature(obj)
+
+
+def make_controller(spec: dict[str, Any], vehicle_params: VehicleParams) -> Controller:
+    """Build a controller from a configuration table.
+
+    Parameters
+    ----------
+    spec : dict
+        ``{"name": <one of CONTROLLER_NAMES>, ...options}``; the options are keyword arguments of
+        the controller (``topology``, ``sample_time``, ``voltage_limit``, gains ...).
+    vehicle_params : VehicleParams
+        The vehicle model, for model-based controllers.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name or an option the controller does not take.
+    """
+    options = dict(spec)
+    name = options.pop("name", None)
+    if name not in _FACTORIES:
+        raise ConfigError("controller.name", name, f"one of {list(CONTROLLER_NAMES)}")
+    factory, target = _FACTORIES[name]
+    allowed = set(inspect.signature(factory).parameters) - {"params", "options"}
+    target_parameters = _target_signature(target).parameters
+    allowed |= set(target_parameters) - {"self", "cls", "vehicle_params", "kwargs"}
+    for key in options:
+        if key not in allowed:
+            raise ConfigError(
+                f"controller.{key}", options[key], f"an option among {sorted(allowed)}"
+            )
+    return factory(vehicle_params, **options)
+
+
+__all__ = [
+    "CONTROLLER_NAMES",
+    "Channel",
+    "Controller",
+    "Observation",
+    "TwoLoopController",
+    "make_controller",
+]

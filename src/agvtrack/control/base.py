@@ -1,0 +1,220 @@
+"""The controller interface and the two-loop structure shared by PID, FOPID and neural control.
+
+A controller sees an :class:`Observation` (time, measured state, reference at that time) every
+``sample_time`` seconds and returns the two motor voltages, which the simulator holds until the
+next sample (zero-order hold). Everything is batch-first: ``state`` has shape ``(B, n)`` and the
+returned voltages ``(B, 2)``, so one controller object drives a whole batch of vehicles.
+
+The paper's controllers are two single-input loops: the heading error drives one loop, the speed
+error the other. :class:`TwoLoopController` holds that structure once, and a *channel*
+(:class:`Channel`) is the single-input law inside a loop: an integer PID, a fractional PID, or a
+neural network.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from agvtrack.errors import ConfigError
+from agvtrack.metrics import heading_error, speed_error
+from agvtrack.trajectory import ReferenceSample
+
+Topology = Literal["paper", "mixer"]
+TOPOLOGIES: tuple[str, ...] = ("paper", "mixer")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a controller sees at one sampling instant.
+
+    Attributes
+    ----------
+    t : float
+        Time [s].
+    state : ndarray, shape (B, n)
+        Measured state ``[x, y, θ, v, ω, ...]`` (measurement noise already added) [SI units].
+    reference : ReferenceSample
+        The reference at time ``t`` (scalar-shaped fields).
+    """
+
+    t: float
+    state: np.ndarray
+    reference: ReferenceSample
+
+
+class Controller(ABC):
+    """A sampled, batch-first controller with ``reset`` and ``step``.
+
+    Attributes
+    ----------
+    sample_time : float
+        Sampling period [s]; the simulator calls :meth:`step` every ``sample_time`` seconds.
+    """
+
+    sample_time: float = 0.01
+    name: str = "controller"
+
+    @abstractmethod
+    def reset(self, batch_size: int) -> None:
+        """Clear the internal state for a new run of ``batch_size`` vehicles."""
+
+    @abstractmethod
+    def step(self, obs: Observation) -> np.ndarray:
+        """Return the motor voltages ``[E_R, E_L]`` [V], shape ``(B, 2)``, for this sample."""
+
+    def config(self) -> dict:
+        """Return a JSON-able description of the controller (for run records)."""
+        return {"name": self.name, "sample_time": self.sample_time}
+
+
+class Channel(ABC):
+    """A single-input, single-output sampled control law acting on a batch of error signals."""
+
+    @abstractmethod
+    def reset(self, batch_size: int) -> None:
+        """Clear the channel's memory for ``batch_size`` independent signals."""
+
+    @abstractmethod
+    def step(self, error: np.ndarray, dt: float) -> np.ndarray:
+        """Return the control output for the error samples ``error`` (shape ``(B,)``).
+
+        Parameters
+        ----------
+        error : ndarray, shape (B,)
+            Error signal at this sample.
+        dt : float
+            Sampling period [s].
+        """
+
+    def feedback(self, applied: np.ndarray) -> None:  # noqa: B027 - optional hook
+        """Tell the channel which output was actually applied (after saturation).
+
+        Channels with integral action use this for anti-windup; the default ignores it.
+        """
+
+    def config(self) -> dict:
+        """Return a JSON-able description of the channel."""
+        return {"type": type(self).__name__}
+
+
+def check_topology(topology: str) -> Topology:
+    """Validate a loop topology name.
+
+    Raises
+    ------
+    ConfigError
+        If ``topology`` is not ``"paper"`` or ``"mixer"``.
+    """
+    if topology not in TOPOLOGIES:
+        raise ConfigError("controller.topology", topology, f"one of {list(TOPOLOGIES)}")
+    return topology  # type: ignore[return-value]
+
+
+def mix(u_heading: np.ndarray, u_speed: np.ndarray, topology: Topology) -> np.ndarray:
+    """Map the two loop outputs to motor voltages ``[E_R, E_L]``.
+
+    ``"paper"`` is the paper's pairing (Figure 6): the heading loop drives the right motor and the
+    speed loop the left motor. ``"mixer"`` is the sum/difference mixer
+    ``E_R = u_speed + u_heading``, ``E_L = u_speed − u_heading``, which decouples the loops
+    exactly for a symmetric vehicle.
+
+    Parameters
+    ----------
+    u_heading, u_speed : ndarray, shape (B,)
+        Loop outputs [V].
+    topology : {"paper", "mixer"}
+
+    Returns
+    -------
+    ndarray, shape (B, 2)
+    """
+    if topology == "paper":
+        return np.stack((u_heading, u_speed), axis=-1)
+    return np.stack((u_speed + u_heading, u_speed - u_heading), axis=-1)
+
+
+def unmix(voltages: np.ndarray, topology: Topology) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`mix`: the loop outputs that produce ``voltages`` (shape ``(B, 2)``)."""
+    if topology == "paper":
+        return voltages[..., 0], voltages[..., 1]
+    return 0.5 * (voltages[..., 0] - voltages[..., 1]), 0.5 * (voltages[..., 0] + voltages[..., 1])
+
+
+class TwoLoopController(Controller):
+    """The paper's control structure: heading error and speed error, one channel each.
+
+    Parameters
+    ----------
+    heading : Channel
+        Law acting on the wrapped heading error ``e_θ = wrap(θ_d − θ)`` [rad] (eq. 60).
+    speed : Channel
+        Law acting on the speed error ``e_v = v_d − v`` [m/s] (eq. 61).
+    topology : {"paper", "mixer"}
+        How the loop outputs map to the motors (see :func:`mix`).
+    sample_time : float
+        Sampling period [s].
+    voltage_limit : float, optional
+        Symmetric saturation of each motor voltage [V]; the applied (saturated) values are fed
+        back to the channels for anti-windup.
+    name : str
+        Label used in results and reports.
+    """
+
+    def __init__(
+        self,
+        heading: Channel,
+        speed: Channel,
+        topology: Topology = "paper",
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        name: str = "two-loop",
+    ) -> None:
+        self.heading = heading
+        self.speed = speed
+        self.topology = check_topology(topology)
+        if not (np.isfinite(sample_time) and sample_time > 0):
+            raise ConfigError("controller.sample_time", sample_time, "a finite number > 0 [s]")
+        if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
+            raise ConfigError("controller.voltage_limit", voltage_limit, "a number > 0 [V] or none")
+        self.sample_time = float(sample_time)
+        self.voltage_limit = voltage_limit
+        self.name = name
+
+    def reset(self, batch_size: int) -> None:
+        self.heading.reset(batch_size)
+        self.speed.reset(batch_size)
+
+    def errors(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """Return the heading and speed errors ``(e_θ, e_v)`` of an observation, each ``(B,)``."""
+        ref = obs.reference
+        return (
+            heading_error(ref.theta, obs.state[:, 2]),
+            speed_error(ref.v, obs.state[:, 3]),
+        )
+
+    def step(self, obs: Observation) -> np.ndarray:
+        e_heading, e_speed = self.errors(obs)
+        u_heading = self.heading.step(e_heading, self.sample_time)
+        u_speed = self.speed.step(e_speed, self.sample_time)
+        voltages = mix(u_heading, u_speed, self.topology)
+        if self.voltage_limit is not None:
+            voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
+            applied_heading, applied_speed = unmix(voltages, self.topology)
+            self.heading.feedback(applied_heading)
+            self.speed.feedback(applied_speed)
+        return voltages
+
+    def config(self) -> dict:
+        return {
+            "name": self.name,
+            "type": type(self).__name__,
+            "topology": self.topology,
+            "sample_time": self.sample_time,
+            "voltage_limit": self.voltage_limit,
+            "heading": self.heading.config(),
+            "speed": self.speed.config(),
+        }

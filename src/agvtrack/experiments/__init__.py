@@ -1,0 +1,1 @@
+"""agvtrack.experiments."""

@@ -1,0 +1,632 @@
+"""Levenberg–Marquardt for nonlinear least squares ``min ½‖r(x)‖²``.
+
+One solver serves both network training (MATLAB ``trainlm`` behaviour by default) and general
+curve fitting (Marquardt scaling with Nielsen's damping rule, optionally with Transtrum's geodesic
+acceleration). The work per iteration is one Jacobian ``J``, one product ``JᵀJ`` and, per trial
+step, one ``n × n`` Cholesky solve and one residual evaluation.
+
+See ``docs/optim.md`` for the user guide and the NIST StRD scores.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+
+from agvtrack.errors import ConfigError
+from agvtrack.optim.linalg import solve_damped
+
+__all__ = [
+    "DAMPING_RULES",
+    "SCALINGS",
+    "LMHistory",
+    "LMIteration",
+    "LMResult",
+    "LMStatus",
+    "finite_difference_jacobian",
+    "levenberg_marquardt",
+]
+
+DAMPING_RULES = ("matlab", "nielsen", "delayed")
+SCALINGS = ("identity", "marquardt")
+
+_EPS = np.finfo(float).eps
+#: Default relative finite-difference step: optimal order for central differences.
+DEFAULT_FD_STEP = _EPS ** (1.0 / 3.0)
+
+# Per-rule default (decrease, increase) factors for the multiplicative rules.
+_FACTORS = {"matlab": (0.1, 10.0), "delayed": (1.0 / 3.0, 2.0)}
+
+
+class LMStatus(IntEnum):
+    """Why the solver stopped. Positive values mean a convergence test was met."""
+
+    GTOL = 1
+    FTOL = 2
+    XTOL = 3
+    ZERO_RESIDUAL = 4
+    MAX_ITER = 0
+    MAX_NFEV = -1
+    MU_MAX = -2
+    NONFINITE_JACOBIAN = -3
+    CALLBACK = -4
+
+
+_MESSAGES = {
+    LMStatus.GTOL: "gradient test met: max_j |J_jᵀr| / (‖J_j‖ ‖r‖) <= gtol",
+    LMStatus.FTOL: "cost test met: actual and predicted relative reductions <= ftol",
+    LMStatus.XTOL: "step test met: ‖D^½ Δ‖ <= xtol (xtol + ‖D^½ x‖)",
+    LMStatus.ZERO_RESIDUAL: "residual is exactly zero",
+    LMStatus.MAX_ITER: "maximum number of iterations (max_iter) reached",
+    LMStatus.MAX_NFEV: "maximum number of function evaluations (max_nfev) reached",
+    LMStatus.MU_MAX: "damping factor mu exceeded mu_max without reducing the cost",
+    LMStatus.NONFINITE_JACOBIAN: "the Jacobian contains non-finite values at the current point",
+    LMStatus.CALLBACK: "stopped by the callback",
+}
+
+
+@dataclass(frozen=True)
+class LMHistory:
+    """Per-iteration record; entry 0 is the starting point, entry k the point after iteration k.
+
+    Attributes
+    ----------
+    cost : ndarray, shape (nit + 1,)
+        ½‖r‖² at the accepted point.
+    mu : ndarray, shape (nit + 1,)
+        Damping factor that the next iteration starts from.
+    gradient_norm : ndarray, shape (nit + 1,)
+        ‖Jᵀr‖₂, the Euclidean norm of the gradient of the cost.
+    nfev : ndarray, shape (nit + 1,)
+        Cumulative residual evaluations (finite-difference ones included).
+    """
+
+    cost: np.ndarray
+    mu: np.ndarray
+    gradient_norm: np.ndarray
+    nfev: np.ndarray
+
+
+@dataclass(frozen=True)
+class LMIteration:
+    """What the callback receives after each iteration (arrays are copies)."""
+
+    nit: int
+    x: np.ndarray
+    cost: float
+    mu: float
+    gradient_norm: float
+    nfev: int
+
+
+@dataclass(frozen=True)
+class LMResult:
+    """Outcome of :func:`levenberg_marquardt`.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        Final parameters.
+    cost : float
+        ½‖r(x)‖².
+    fun : ndarray, shape (m,)
+        Residuals r(x).
+    jac : ndarray, shape (m, n)
+        Jacobian at ``x`` (stale only after a ``MAX_NFEV`` or ``NONFINITE_JACOBIAN`` stop).
+    grad : ndarray, shape (n,)
+        Jᵀr, the gradient of ``cost``.
+    nit, nfev, njev : int
+        Iterations (each one Jacobian plus the trial steps until one is accepted), residual
+        evaluations (including those of the finite-difference Jacobian), Jacobian evaluations.
+    mu : float
+        Final damping factor.
+    success : bool
+        True when a convergence test was met (``status > 0``).
+    status : LMStatus
+        Stop reason (an ``int``).
+    message : str
+        Human-readable stop reason.
+    history : LMHistory
+        Per-iteration cost, μ and gradient norm.
+    """
+
+    x: np.ndarray
+    cost: float
+    fun: np.ndarray
+    jac: np.ndarray
+    grad: np.ndarray
+    nit: int
+    nfev: int
+    njev: int
+    mu: float
+    success: bool
+    status: LMStatus
+    message: str
+    history: LMHistory
+
+
+def _check_nonneg(name: str, value: float) -> float:
+    value = float(value)
+    if not (np.isfinite(value) and value >= 0.0):
+        raise ConfigError(name, value, "a finite number >= 0")
+    return value
+
+
+def _check_count(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ConfigError(name, value, f"an integer >= {minimum}")
+    return int(value)
+
+
+def finite_difference_jacobian(
+    fun: Callable[..., Any],
+    x: np.ndarray,
+    *,
+    step: float | np.ndarray | None = None,
+    typical: np.ndarray | None = None,
+    args: Sequence[Any] = (),
+    vectorized: bool = False,
+) -> np.ndarray:
+    """Central-difference Jacobian of ``fun`` at ``x``.
+
+    The step of parameter j is ``h_j = step_j · max(|x_j|, typical_j)``, rounded so that
+    ``x_j ± h_j`` are exactly representable; the truncation error is O(h²) and the round-off
+    error O(eps/h), balanced by the default relative step eps^(1/3) ≈ 6.1e-6 (about 10 correct
+    digits for smooth residuals). The step is relative to each parameter's own magnitude, so
+    parameters of very different scales (NIST Hahn1: 1 down to 1e-7) each get a sensible step.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(x, *args) -> (m,)``; with ``vectorized=True`` ``fun(X, *args) -> (k, m)`` for
+        ``X`` of shape ``(k, n)`` (all 2n perturbed points are evaluated in one call).
+    x : ndarray, shape (n,)
+        Point of evaluation.
+    step : float or ndarray of shape (n,), optional
+        Relative step(s); default eps^(1/3).
+    typical : ndarray, shape (n,), optional
+        Typical magnitudes, used when |x_j| is smaller. Default: 0 for non-zero x_j (the step
+        is purely relative) and 1 where x_j = 0.
+    args : sequence
+        Extra arguments of ``fun``.
+    vectorized : bool
+        Whether ``fun`` accepts a batch of points.
+
+    Returns
+    -------
+    ndarray, shape (m, n)
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    rel = DEFAULT_FD_STEP if step is None else np.asarray(step, dtype=float)
+    if typical is None:
+        typ = np.where(x != 0.0, 0.0, 1.0)
+    else:
+        typ = np.asarray(typical, dtype=float)
+    h = rel * np.maximum(np.abs(x), typ)
+    x_plus = x + h
+    x_minus = x - h
+    width = x_plus - x_minus
+    points = np.concatenate(
+        [np.where(np.eye(n, dtype=bool), x_plus, x), np.where(np.eye(n, dtype=bool), x_minus, x)]
+    )
+    if vectorized:
+        values = np.asarray(fun(points, *args), dtype=float)
+    else:
+        values = np.stack([np.asarray(fun(p, *args), dtype=float) for p in points])
+    return (values[:n] - values[n:]).T / width
+
+
+def levenberg_marquardt(
+    fun: Callable[..., Any],
+    x0: Any,
+    jac: Callable[..., Any] | None = None,
+    *,
+    damping: str = "matlab",
+    scaling: str = "identity",
+    geodesic: bool = False,
+    mu0: float | None = None,
+    mu_inc: float | None = None,
+    mu_dec: float | None = None,
+    mu_min: float = 1e-20,
+    mu_max: float = 1e10,
+    tau: float = 1e-3,
+    ftol: float = 1e-15,
+    xtol: float = 1e-12,
+    gtol: float = 1e-12,
+    max_iter: int = 1000,
+    max_nfev: int | None = None,
+    fd_step: float | np.ndarray | None = None,
+    vectorized: bool = False,
+    geodesic_step: float = 0.1,
+    geodesic_alpha: float = 0.75,
+    args: Sequence[Any] = (),
+    callback: Callable[[LMIteration], Any] | None = None,
+) -> LMResult:
+    """Minimise ``½‖r(x)‖²`` by Levenberg–Marquardt.
+
+    Each iteration evaluates the Jacobian ``J`` once, forms ``A = JᵀJ`` and ``g = Jᵀr``, then
+    solves ``(A + μD)Δ = −g`` (Cholesky, eigen-decomposition fallback) for trial steps until one
+    reduces the cost, adapting μ by the chosen damping rule.
+
+    Parameters
+    ----------
+    fun : callable
+        Residuals ``fun(x, *args) -> array of shape (m,)``. With ``vectorized=True`` it must
+        accept a batch ``X`` of shape ``(k, n)`` and return ``(k, m)``.
+    x0 : array_like, shape (n,)
+        Starting point; must be finite.
+    jac : callable, optional
+        ``jac(x, *args) -> (m, n)`` (not vectorized). Default: the solver's central-difference
+        Jacobian (2n residual evaluations), see :func:`finite_difference_jacobian`.
+    damping : {"matlab", "nielsen", "delayed"}
+        How μ adapts.
+
+        * ``"matlab"`` (default, MATLAB ``trainlm``): μ0 = 1e-3; accept a step only if the cost
+          drops, then μ ← max(μ·mu_dec, μ_min) with mu_dec = 0.1, else μ ← μ·mu_inc (10) and
+          retry; stop when μ > mu_max = 1e10.
+        * ``"nielsen"``: gain ratio ρ = actual / predicted reduction; if ρ > 0 accept,
+          μ ← μ·max(1/3, 1 − (2ρ − 1)³), ν ← 2; else μ ← μν, ν ← 2ν.
+          μ0 = tau · max_j(A_jj / D_j).
+        * ``"delayed"`` (delayed gratification, Transtrum & Sethna): accept if the cost drops and
+          μ ← μ·mu_dec (1/3), else μ ← μ·mu_inc (2). μ0 as for ``"nielsen"``.
+    scaling : {"identity", "marquardt"}
+        Damping matrix D: identity (``trainlm``) or Marquardt's ``diag(JᵀJ)``, kept as the running
+        maximum over iterations (as MINPACK does) so the method is invariant to parameter scaling.
+        Zero columns of J get D_j = 1. The norms of the ``xtol`` test and of the geodesic
+        acceptance test are D^½-weighted.
+    geodesic : bool
+        Transtrum's geodesic acceleration: with the velocity v = Δ, estimate the second
+        directional derivative ``r_vv ≈ (2/h)[(r(x + hv) − r(x))/h − Jv]`` (h = geodesic_step,
+        one extra residual evaluation per trial), the acceleration ``a = −(A + μD)⁻¹ Jᵀ r_vv``,
+        and try ``v + a/2`` only if ``2‖a‖/‖v‖ <= geodesic_alpha``; otherwise the trial counts as
+        rejected and μ grows.
+    mu0 : float, optional
+        Initial damping (> 0), overriding the rule's default.
+    mu_inc, mu_dec : float, optional
+        Increase (> 1) and decrease (in (0, 1)) factors of the ``"matlab"`` and ``"delayed"``
+        rules.
+    mu_min, mu_max : float
+        Floor and ceiling of μ. For ``"matlab"`` they are absolute (1e-20 and 1e10 as in
+        ``trainlm``); for the other rules they are relative to ``max_j(A_jj / D_j)`` at ``x0``,
+        the natural unit of μ. Exceeding the ceiling stops with ``LMStatus.MU_MAX``.
+    tau : float
+        Factor of the ``"nielsen"``/``"delayed"`` initial damping.
+    ftol : float
+        Stop (``FTOL``) after a trial step whose actual relative reduction
+        ``|Δcost| / cost`` and predicted relative reduction are both ``<= ftol`` (and ρ <= 2),
+        as in MINPACK. The default 1e-15 is a few eps: the cost is then minimised to round-off.
+        A trial whose predicted and actual reductions are both within min(ftol, 16 eps) of zero
+        (below the round-off of the cost itself) is accepted before stopping, so the last
+        Gauss–Newton step is not lost to noise in the cost.
+    xtol : float
+        Stop (``XTOL``) after a trial step with ``‖D^½Δ‖ <= xtol (xtol + ‖D^½x‖)``.
+    gtol : float
+        Stop (``GTOL``) when the largest cosine between the residual and a column of J,
+        ``max_j |J_jᵀr| / (‖J_j‖ ‖r‖)``, is ``<= gtol`` (scale invariant, as in MINPACK).
+        An absolute gradient test (``trainlm``'s ``min_grad``) is available through ``callback``
+        and the ``gradient_norm`` it receives.
+    max_iter : int
+        Maximum number of iterations (Jacobian evaluations after the first).
+    max_nfev : int, optional
+        Stop (``MAX_NFEV``) before a trial evaluation once this many residual evaluations have
+        been spent. A Jacobian in progress is completed, so ``nfev`` may exceed it by 2n.
+    fd_step : float or ndarray of shape (n,), optional
+        Relative step of the finite-difference Jacobian; default eps^(1/3).
+    vectorized : bool
+        ``fun`` takes a batch of points; the 2n points of a finite-difference Jacobian are then
+        evaluated in one call.
+    geodesic_step, geodesic_alpha : float
+        h and α of the geodesic acceleration.
+    args : sequence
+        Extra arguments passed to ``fun`` and ``jac``.
+    callback : callable, optional
+        ``callback(LMIteration)`` after every iteration; a truthy return value stops the solver
+        with ``LMStatus.CALLBACK``.
+
+    Returns
+    -------
+    LMResult
+
+    Raises
+    ------
+    ValueError
+        If ``x0`` is not a finite 1-D array, ``fun`` does not return a finite 1-D array at
+        ``x0``, ``jac`` returns the wrong shape or non-finite values at ``x0``, or an option is
+        invalid (:class:`agvtrack.errors.ConfigError`, naming the option).
+    """
+    # ---------------------------------------------------------------- validation
+    if damping not in DAMPING_RULES:
+        raise ConfigError("damping", damping, f"one of {DAMPING_RULES}")
+    if scaling not in SCALINGS:
+        raise ConfigError("scaling", scaling, f"one of {SCALINGS}")
+    ftol = _check_nonneg("ftol", ftol)
+    xtol = _check_nonneg("xtol", xtol)
+    gtol = _check_nonneg("gtol", gtol)
+    mu_min = _check_nonneg("mu_min", mu_min)
+    max_iter = _check_count("max_iter", max_iter, 0)
+    if max_nfev is not None:
+        max_nfev = _check_count("max_nfev", max_nfev, 1)
+    if not (float(mu_max) > mu_min):
+        raise ConfigError("mu_max", mu_max, f"a number > mu_min = {mu_min}")
+    if mu0 is not None and not (np.isfinite(mu0) and mu0 > 0):
+        raise ConfigError("mu0", mu0, "a finite number > 0")
+    if not (np.isfinite(tau) and tau > 0):
+        raise ConfigError("tau", tau, "a finite number > 0")
+    if damping == "nielsen":
+        if mu_inc is not None or mu_dec is not None:
+            raise ConfigError(
+                "mu_inc/mu_dec", (mu_inc, mu_dec), "None with damping='nielsen' (ρ-based rule)"
+            )
+        dec = inc = 0.0
+    else:
+        dec, inc = _FACTORS[damping]
+        dec = dec if mu_dec is None else float(mu_dec)
+        inc = inc if mu_inc is None else float(mu_inc)
+        if not (0.0 < dec < 1.0):
+            raise ConfigError("mu_dec", mu_dec, "a number in (0, 1)")
+        if not (np.isfinite(inc) and inc > 1.0):
+            raise ConfigError("mu_inc", mu_inc, "a finite number > 1")
+    if not (geodesic_step > 0 and np.isfinite(geodesic_step)):
+        raise ConfigError("geodesic_step", geodesic_step, "a finite number > 0")
+    if not (geodesic_alpha > 0):
+        raise ConfigError("geodesic_alpha", geodesic_alpha, "a number > 0")
+
+    x = np.array(x0, dtype=float)
+    if x.ndim == 0:
+        x = x.reshape(1)
+    if x.ndim != 1 or x.size == 0:
+        raise ValueError(f"x0 must be a non-empty 1-D array; got shape {np.shape(x0)}")
+    if not np.all(np.isfinite(x)):
+        bad = np.flatnonzero(~np.isfinite(x))
+        raise ValueError(f"x0 must be finite; got {x[bad].tolist()} at indices {bad.tolist()}")
+    n = x.size
+    if fd_step is not None:
+        fd_arr = np.broadcast_to(np.asarray(fd_step, dtype=float), (n,))
+        if not np.all(np.isfinite(fd_arr) & (fd_arr > 0)):
+            raise ConfigError("fd_step", fd_step, "finite relative step(s) > 0, scalar or (n,)")
+    args = tuple(args)
+
+    # ---------------------------------------------------------------- residual / Jacobian
+    nfev = 0
+    njev = 0
+    m = -1
+
+    def residual(point: np.ndarray) -> np.ndarray:
+        nonlocal nfev
+        nfev += 1
+        if vectorized:
+            out = np.asarray(fun(point[None, :], *args), dtype=float)
+            if out.ndim != 2 or out.shape[0] != 1:
+                raise ValueError(
+                    f"vectorized fun must return shape (1, m) for one point; got {out.shape}"
+                )
+            out = out[0]
+        else:
+            out = np.asarray(fun(point, *args), dtype=float)
+        if out.ndim != 1 or (m >= 0 and out.shape[0] != m):
+            expected = f"({m},)" if m >= 0 else "(m,)"
+            raise ValueError(f"fun must return a 1-D array of shape {expected}; got {out.shape}")
+        return out
+
+    def batch_fun(points: np.ndarray, *fargs: Any) -> np.ndarray:
+        nonlocal nfev
+        nfev += points.shape[0]
+        out = np.asarray(fun(points, *fargs), dtype=float)
+        if out.shape != (points.shape[0], m):
+            raise ValueError(
+                f"vectorized fun must return shape ({points.shape[0]}, {m}); got {out.shape}"
+            )
+        return out
+
+    def point_fun(point: np.ndarray, *fargs: Any) -> np.ndarray:
+        return residual(point)
+
+    typical = np.where(x != 0.0, 1e-3 * np.abs(x), 1.0)
+
+    def jacobian(point: np.ndarray) -> np.ndarray:
+        nonlocal njev
+        njev += 1
+        if jac is None:
+            out = finite_difference_jacobian(
+                batch_fun if vectorized else point_fun,
+                point,
+                step=fd_step,
+                typical=typical,
+                args=args,
+                vectorized=vectorized,
+            )
+        else:
+            out = np.asarray(jac(point, *args), dtype=float)
+        if out.shape != (m, n):
+            raise ValueError(f"jac must return an array of shape ({m}, {n}); got {out.shape}")
+        return out
+
+    r = residual(x)
+    m = r.shape[0]
+    if not np.all(np.isfinite(r)):
+        bad = np.flatnonzero(~np.isfinite(r))
+        raise ValueError(
+            f"fun returned non-finite residuals at x0 (indices {bad[:10].tolist()}"
+            f"{'...' if bad.size > 10 else ''}); the starting point must give finite residuals"
+        )
+    cost = 0.5 * float(r @ r)
+    J = jacobian(x)
+    if not np.all(np.isfinite(J)):
+        raise ValueError(
+            "the Jacobian at x0 contains non-finite values"
+            + (" (finite differences: fun is not finite near x0)" if jac is None else "")
+        )
+
+    # ---------------------------------------------------------------- state
+    A = J.T @ J
+    g = J.T @ r
+    diagA = np.diag(A).copy()
+    marquardt = scaling == "marquardt"
+    D = np.where(diagA > 0, diagA, 1.0) if marquardt else np.ones(n)
+    if damping == "matlab":
+        unit = 1.0
+        mu = 1e-3 if mu0 is None else float(mu0)
+    else:
+        ratio = diagA / D
+        unit = float(ratio.max()) if np.isfinite(ratio).all() and ratio.max() > 0 else 1.0
+        mu = tau * unit if mu0 is None else float(mu0)
+    mu_floor = mu_min * unit
+    mu_ceiling = float(mu_max) * unit
+    nu = 2.0
+
+    h_costs = [cost]
+    h_mu = [mu]
+    h_grad = [float(np.linalg.norm(g))]
+    h_nfev = [nfev]
+
+    def dnorm(v: np.ndarray) -> float:
+        return float(np.sqrt(v * v @ D)) if marquardt else float(np.linalg.norm(v))
+
+    # relative round-off level of a cost evaluation, capped by ftol (see the trial step)
+    noise = min(16.0 * _EPS, ftol)
+    nit = 0
+    status: LMStatus | None = None
+    pending: LMStatus | None = None
+    # Trial points may overflow; non-finite trials are detected and rejected explicitly.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        while True:
+            # ---------------------------- tests at the current point (J, A, g are current)
+            if cost == 0.0:
+                status = LMStatus.ZERO_RESIDUAL
+                break
+            col_norms = np.sqrt(np.maximum(np.diag(A), 0.0))
+            rnorm = np.sqrt(2.0 * cost)
+            nz = col_norms > 0
+            cosine = float(np.max(np.abs(g[nz]) / col_norms[nz]) / rnorm) if nz.any() else 0.0
+            if cosine <= gtol:
+                status = LMStatus.GTOL
+                break
+            if pending is not None:
+                status = pending
+                break
+            if nit >= max_iter:
+                status = LMStatus.MAX_ITER
+                break
+
+            # ---------------------------- trial steps until one is accepted
+            accepted = False
+            while not accepted:
+                if max_nfev is not None and nfev >= max_nfev:
+                    status = LMStatus.MAX_NFEV
+                    break
+                if not (mu <= mu_ceiling):
+                    status = LMStatus.MU_MAX
+                    break
+                step = solve_damped(A, g, mu, D if marquardt else None)
+                usable = True
+                if geodesic:
+                    velocity = step
+                    if max_nfev is not None and nfev + 1 >= max_nfev:
+                        status = LMStatus.MAX_NFEV
+                        break
+                    r_h = residual(x + geodesic_step * velocity)
+                    r_vv = (2.0 / geodesic_step) * ((r_h - r) / geodesic_step - J @ velocity)
+                    accel = solve_damped(A, J.T @ r_vv, mu, D if marquardt else None)
+                    vnorm = dnorm(velocity)
+                    usable = bool(
+                        np.all(np.isfinite(accel))
+                        and vnorm > 0
+                        and 2.0 * dnorm(accel) <= geodesic_alpha * vnorm
+                    )
+                    step = velocity + 0.5 * accel
+                if usable:
+                    x_new = x + step
+                    r_new = residual(x_new)
+                    cost_new = 0.5 * float(r_new @ r_new)
+                    if not np.isfinite(cost_new):
+                        cost_new = np.inf
+                    pred = -float(g @ step + 0.5 * step @ (A @ step))
+                    if np.isfinite(cost_new):
+                        # ½(‖r‖² − ‖r + d‖²) = −(d·r + ½ d·d): exact to round-off in the
+                        # difference, where cost − cost_new would cancel below eps·cost
+                        d = r_new - r
+                        actred = -float(d @ r + 0.5 * (d @ d))
+                    else:
+                        actred = -np.inf
+                    rho = actred / pred if pred > 0 else (np.inf if actred > 0 else -np.inf)
+                    accepted = actred > 0
+                    if not accepted and pred <= noise * cost and actred >= -noise * cost:
+                        # both reductions are below the round-off of the cost itself (and meet
+                        # the ftol test, so the solver stops here): the gain ratio is
+                        # meaningless, so trust the quadratic model, exact at this scale
+                        accepted = True
+                        rho = 1.0
+                    if abs(actred) <= ftol * cost and 0 <= pred <= ftol * cost and rho <= 2.0:
+                        pending = LMStatus.FTOL
+                    elif dnorm(step) <= xtol * (xtol + dnorm(x)):
+                        pending = LMStatus.XTOL
+                else:
+                    rho = -np.inf
+                # ---- damping update
+                if damping == "nielsen":
+                    if accepted:
+                        factor = 1.0 - (2.0 * rho - 1.0) ** 3 if np.isfinite(rho) else 1.0 / 3.0
+                        mu = max(mu * max(1.0 / 3.0, factor), mu_floor)
+                        nu = 2.0
+                    else:
+                        mu *= nu
+                        nu *= 2.0
+                elif accepted:
+                    mu = max(mu * dec, mu_floor)
+                else:
+                    mu *= inc
+                if accepted:
+                    x, r, cost = x_new, r_new, cost_new
+                elif pending is not None:
+                    status = pending
+                    break
+            if status is not None:
+                break
+
+            # ---------------------------- new Jacobian at the accepted point
+            nit += 1
+            J = jacobian(x)
+            if not np.all(np.isfinite(J)):
+                status = LMStatus.NONFINITE_JACOBIAN
+                break
+            A = J.T @ J
+            g = J.T @ r
+            if marquardt:
+                D = np.maximum(D, np.diag(A))
+            gnorm = float(np.linalg.norm(g))
+            h_costs.append(cost)
+            h_mu.append(mu)
+            h_grad.append(gnorm)
+            h_nfev.append(nfev)
+            if callback is not None and callback(
+                LMIteration(nit=nit, x=x.copy(), cost=cost, mu=mu, gradient_norm=gnorm, nfev=nfev)
+            ):
+                status = LMStatus.CALLBACK
+                break
+
+    history = LMHistory(
+        cost=np.array(h_costs),
+        mu=np.array(h_mu),
+        gradient_norm=np.array(h_grad),
+        nfev=np.array(h_nfev),
+    )
+    return LMResult(
+        x=x,
+        cost=cost,
+        fun=r,
+        jac=J,
+        grad=g,
+        nit=nit,
+        nfev=nfev,
+        njev=njev,
+        mu=mu,
+        success=status > 0,
+        status=status,
+        message=_MESSAGES[status],
+        history=history,
+    )

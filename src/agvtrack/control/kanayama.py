@@ -1,0 +1,212 @@
+"""Kanayama's kinematic tracking law driven through the dynamics by computed torque.
+
+A position-aware tracker for comparison with the paper's heading/speed loops.
+
+Kinematic law (Kanayama, Kimura, Miyazaki and Noguchi, 1990) on the robot-frame errors of
+:func:`agvtrack.metrics.robot_frame_errors` (``e1`` along-track, ``e2`` cross-track,
+``e3 = wrap(θ_r − θ)``)::
+
+    v_c = v_r cos e3 + k_x e1
+    ω_c = ω_r + v_r (k_y e2 + k_θ sin e3)
+
+Computed torque (Fierro and Lewis, 1997) makes the measured velocities ``q = [v, ω]`` follow
+``q_c = [v_c, ω_c]`` with rate ``k4``::
+
+    τ = B̄⁻¹ [ M̄ (q̇_c + k4 (q_c − q)) + C̄(q) q + F̄ q ]
+
+with the reduced matrices of :class:`agvtrack.vehicle.Vehicle`: ``M̄`` (``mass_matrix``), ``C̄``
+(``coriolis_matrix``), ``F̄ = diag(d11, d22)`` (``friction_matrix``) and
+``B̄ = (1/r)[[1, 1], [L, −L]]`` (``input_matrix``). The wheel torques become voltages through
+:meth:`~agvtrack.vehicle.Vehicle.voltages_for_torques`.
+
+The feed-forward ``q̇_c`` is computed analytically from the error dynamics (no finite
+differences)::
+
+    ė1 = ω e2 − v + v_r cos e3,   ė2 = −ω e1 + v_r sin e3,   ė3 = ω_r − ω
+    v̇_c = v̇_r cos e3 − v_r sin e3 ė3 + k_x ė1
+    ω̇_c = ω̇_r + v̇_r (k_y e2 + k_θ sin e3) + v_r (k_y ė2 + k_θ cos e3 ė3)
+
+using the measured ``v, ω`` and the reference's ``dv, domega``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from agvtrack.control.base import Controller, Observation
+from agvtrack.errors import ConfigError
+from agvtrack.metrics import robot_frame_errors
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+__all__ = ["KanayamaController"]
+
+
+def _positive(name: str, value: ArrayLike) -> float | np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1 or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ConfigError(name, value, "a finite number >= 0 (or a 1-D array of them)")
+    return float(arr) if arr.ndim == 0 else arr.copy()
+
+
+class KanayamaController(Controller):
+    """Kanayama kinematic tracking + Fierro–Lewis computed-torque velocity loop.
+
+    Parameters
+    ----------
+    vehicle_params : VehicleParams or Vehicle, optional
+        Model used for the computed torque (defaults: Tables 1 and 2). It may differ from the
+        simulated plant to study model mismatch.
+    kx : float
+        Along-track gain ``k_x`` [1/s].
+    ky : float
+        Cross-track gain ``k_y`` [1/m²].
+    ktheta : float
+        Heading gain ``k_θ`` [1/m].
+    k4 : float
+        Velocity-loop rate ``k4`` [1/s].
+    sample_time : float
+        Sampling period [s].
+    voltage_limit : float, optional
+        Symmetric motor voltage limit [V] (``None``: unlimited).
+    name : str
+        Label in results.
+
+    Notes
+    -----
+    Gains may be arrays of shape ``(B,)`` (one per batch member). Kanayama's law is
+    asymptotically stable for ``v_r > 0`` with ``k_x, k_y, k_θ > 0``.
+    """
+
+    def __init__(
+        self,
+        vehicle_params: VehicleParams | Vehicle | None = None,
+        kx: ArrayLike = 1.0,
+        ky: ArrayLike = 16.0,
+        ktheta: ArrayLike = 8.0,
+        k4: ArrayLike = 5.0,
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        name: str = "kanayama",
+    ) -> None:
+        if isinstance(vehicle_params, Vehicle):
+            self.vehicle = vehicle_params
+        elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
+            self.vehicle = Vehicle(vehicle_params)
+        else:
+            raise ConfigError(
+                "controller.vehicle_params", type(vehicle_params).__name__, "VehicleParams"
+            )
+        self.kx = _positive("controller.kx", kx)
+        self.ky = _positive("controller.ky", ky)
+        self.ktheta = _positive("controller.ktheta", ktheta)
+        self.k4 = _positive("controller.k4", k4)
+        if not (np.isfinite(sample_time) and sample_time > 0):
+            raise ConfigError("controller.sample_time", sample_time, "a finite number > 0 [s]")
+        if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
+            raise ConfigError("controller.voltage_limit", voltage_limit, "a number > 0 [V] or none")
+        self.sample_time = float(sample_time)
+        self.voltage_limit = voltage_limit
+        self.name = name
+        self._batch: int | None = None
+        # last commanded velocities, for inspection
+        self.v_command: np.ndarray | None = None
+        self.omega_command: np.ndarray | None = None
+
+    def reset(self, batch_size: int) -> None:
+        """No memory besides the last command; checks the batch size against array gains."""
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ConfigError("batch_size", batch_size, "an integer >= 1")
+        b = int(batch_size)
+        for gname in ("kx", "ky", "ktheta", "k4"):
+            value = getattr(self, gname)
+            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
+                raise ConfigError(
+                    f"controller.{gname}", f"array of shape {value.shape}", f"a number or ({b},)"
+                )
+        self._batch = b
+        self.v_command = np.zeros(b)
+        self.omega_command = np.zeros(b)
+
+    def commands(self, obs: Observation) -> tuple[np.ndarray, ...]:
+        """Kinematic commands and their time derivatives.
+
+        Returns
+        -------
+        v_c, omega_c, dv_c, domega_c : ndarray, shape (B,)
+            Commanded speed [m/s], yaw rate [rad/s] and their derivatives [m/s², rad/s²].
+        """
+        s = obs.state
+        ref = obs.reference
+        x, y, th, v, w = s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4]
+        e1, e2, e3 = robot_frame_errors(ref.x, ref.y, ref.theta, x, y, th)
+        vr, wr, dvr, dwr = ref.v, ref.omega, ref.dv, ref.domega
+        c3 = np.cos(e3)
+        s3 = np.sin(e3)
+        v_c = vr * c3 + self.kx * e1
+        w_c = wr + vr * (self.ky * e2 + self.ktheta * s3)
+        de1 = w * e2 - v + vr * c3
+        de2 = -w * e1 + vr * s3
+        de3 = wr - w
+        dv_c = dvr * c3 - vr * s3 * de3 + self.kx * de1
+        dw_c = (
+            dwr
+            + dvr * (self.ky * e2 + self.ktheta * s3)
+            + vr * (self.ky * de2 + self.ktheta * c3 * de3)
+        )
+        return v_c, w_c, dv_c, dw_c
+
+    def wheel_torques(self, obs: Observation) -> np.ndarray:
+        """Computed-torque wheel torques ``[τ_R, τ_L]`` [N·m], shape ``(B, 2)``."""
+        s = obs.state
+        v_c, w_c, dv_c, dw_c = self.commands(obs)
+        q = s[:, 3:5]
+        q_c = np.stack((v_c, w_c), axis=-1)
+        dq_c = np.stack((dv_c, dw_c), axis=-1)
+        k4 = np.asarray(self.k4, dtype=float)[..., None]
+        accel = dq_c + k4 * (q_c - q)
+        veh = self.vehicle
+        mass = veh.mass_matrix()
+        cor = veh.coriolis_matrix(s)
+        fric = veh.friction_matrix()
+        generalized = (
+            np.einsum("...ij,...j->...i", mass, accel)
+            + np.einsum("...ij,...j->...i", cor, q)
+            + np.einsum("...ij,...j->...i", fric, q)
+        )
+        # τ = B̄⁻¹ (...), B̄ = (1/r)[[1, 1], [L, −L]]
+        bbar = np.broadcast_to(veh.input_matrix(), generalized.shape + (2,))
+        torques = np.linalg.solve(bbar, generalized[..., None])[..., 0]
+        self.v_command, self.omega_command = v_c, w_c
+        return torques
+
+    def step(self, obs: Observation) -> np.ndarray:
+        """Voltages ``[E_R, E_L]`` [V], shape ``(B, 2)``, that realise the computed torques."""
+        if self._batch is None:
+            raise RuntimeError("KanayamaController.step called before reset(batch_size)")
+        if obs.state.shape[0] != self._batch:
+            raise ValueError(
+                f"obs.state: expected {self._batch} batch members, got shape {obs.state.shape}"
+            )
+        torques = self.wheel_torques(obs)
+        voltages = np.asarray(self.vehicle.voltages_for_torques(obs.state, torques), dtype=float)
+        if self.voltage_limit is not None:
+            voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
+        return voltages
+
+    def config(self) -> dict[str, Any]:
+        def plain(value: float | np.ndarray) -> float | list[float]:
+            return value.tolist() if isinstance(value, np.ndarray) else float(value)
+
+        return {
+            "name": self.name,
+            "type": type(self).__name__,
+            "kx": plain(self.kx),
+            "ky": plain(self.ky),
+            "ktheta": plain(self.ktheta),
+            "k4": plain(self.k4),
+            "sample_time": self.sample_time,
+            "voltage_limit": self.voltage_limit,
+        }

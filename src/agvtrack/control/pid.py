@@ -1,0 +1,377 @@
+"""Discrete PID: a batch-first channel with a filtered derivative and anti-windup, and the
+two-loop PID controller of the paper (or with the sum/difference mixer).
+
+Discretisation (sampling period ``h``, sample index ``k``), all terms backward Euler::
+
+    P_k = kp e_k
+    I_k = I_{k-1} + ki h e_k                                  (+ anti-windup correction)
+    D_k = (τ_f D_{k-1} + kd (e_k − e_{k-1})) / (τ_f + h)      (kd s / (1 + τ_f s))
+    u_k = clip(P_k + I_k + D_k, lo, hi)
+
+With ``τ_f = 0`` the derivative is the plain backward difference ``kd (e_k − e_{k-1}) / h``. On
+the first sample after :meth:`PIDChannel.reset` the previous error is taken equal to the current
+one, so a non-zero initial error gives no derivative kick.
+
+Anti-windup
+-----------
+``"clamp"`` (conditional integration)
+    The integrator step ``ki h e_k`` is skipped where the output is saturated (by the channel's
+    own ``output_limits`` or, through :meth:`PIDChannel.feedback`, by the actuator) and the step
+    would push it further into saturation.
+``"back_calculation"``
+    After each sample the integrator is corrected by ``(h / T_t)(u_applied − u_unsaturated)``
+    with the tracking time ``T_t`` (default ``sqrt(T_i T_d)`` with ``T_i = kp/ki`` and
+    ``T_d = kd/kp``, or ``T_i`` without derivative action; never below ``h``).
+``"none"``
+    The integrator always integrates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from agvtrack.control.base import Channel, Topology, TwoLoopController, check_topology
+from agvtrack.errors import ConfigError
+
+AntiWindup = Literal["clamp", "back_calculation", "none"]
+ANTI_WINDUP: tuple[str, ...] = ("clamp", "back_calculation", "none")
+
+__all__ = [
+    "ANTI_WINDUP",
+    "DEFAULT_GAINS",
+    "PIDChannel",
+    "PIDController",
+    "PIDGains",
+]
+
+
+def _gain(name: str, value: ArrayLike) -> float | np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1 or not np.all(np.isfinite(arr)):
+        raise ConfigError(name, value, "a finite number or a 1-D array of finite numbers (B,)")
+    return float(arr) if arr.ndim == 0 else arr.copy()
+
+
+def _as_list(value: float | np.ndarray) -> float | list[float]:
+    return value.tolist() if isinstance(value, np.ndarray) else float(value)
+
+
+class PIDChannel(Channel):
+    """Discrete PID law on one batched error signal.
+
+    Parameters
+    ----------
+    kp : float or array_like (B,)
+        Proportional gain [output units per error unit].
+    ki : float or array_like (B,)
+        Integral gain [output units per error unit per second].
+    kd : float or array_like (B,)
+        Derivative gain [output units · s per error unit].
+    derivative_filter : float or array_like (B,)
+        Time constant ``τ_f`` [s] of the first-order filter on the derivative,
+        ``kd s / (1 + τ_f s)``; 0 for no filter (default).
+    output_limits : (float, float), optional
+        ``(lo, hi)`` clipping of the output (``None``: unlimited).
+    anti_windup : {"clamp", "back_calculation", "none"}
+        Integrator protection when the output saturates (see the module docstring).
+    tracking_time : float, optional
+        Back-calculation tracking time ``T_t`` [s]; default ``sqrt(T_i T_d)`` or ``T_i``.
+
+    Notes
+    -----
+    Gains may be arrays of shape ``(B,)``: each batch member then has its own gains, which lets
+    a tuner evaluate a whole population in one vectorised simulation.
+    """
+
+    def __init__(
+        self,
+        kp: ArrayLike = 0.0,
+        ki: ArrayLike = 0.0,
+        kd: ArrayLike = 0.0,
+        derivative_filter: ArrayLike = 0.0,
+        output_limits: tuple[float, float] | None = None,
+        anti_windup: AntiWindup = "clamp",
+        tracking_time: float | None = None,
+    ) -> None:
+        self.kp = _gain("pid.kp", kp)
+        self.ki = _gain("pid.ki", ki)
+        self.kd = _gain("pid.kd", kd)
+        self.derivative_filter = _gain("pid.derivative_filter", derivative_filter)
+        if np.any(np.asarray(self.derivative_filter) < 0):
+            raise ConfigError(
+                "pid.derivative_filter", derivative_filter, "a time constant >= 0 [s]"
+            )
+        if output_limits is not None:
+            try:
+                lo, hi = (float(v) for v in output_limits)
+            except (TypeError, ValueError) as exc:
+                raise ConfigError("pid.output_limits", output_limits, "(lo, hi) or None") from exc
+            if not (lo < hi) or np.isnan(lo) or np.isnan(hi):
+                raise ConfigError("pid.output_limits", output_limits, "(lo, hi) with lo < hi")
+            output_limits = (lo, hi)
+        self.output_limits = output_limits
+        if anti_windup not in ANTI_WINDUP:
+            raise ConfigError("pid.anti_windup", anti_windup, f"one of {list(ANTI_WINDUP)}")
+        self.anti_windup = anti_windup
+        if tracking_time is not None and not (np.isfinite(tracking_time) and tracking_time > 0):
+            raise ConfigError("pid.tracking_time", tracking_time, "a number > 0 [s] or None")
+        self.tracking_time = tracking_time
+        self._batch: int | None = None
+
+    # ------------------------------------------------------------------ state
+    def reset(self, batch_size: int) -> None:
+        """Clear the integrator, derivative filter and error memory for ``batch_size`` signals."""
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ConfigError("batch_size", batch_size, "an integer >= 1")
+        b = int(batch_size)
+        for name in ("kp", "ki", "kd", "derivative_filter"):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
+                raise ConfigError(
+                    f"pid.{name}", f"array of shape {value.shape}", f"a number or shape ({b},)"
+                )
+        self._batch = b
+        self.integral = np.zeros(b)
+        self.derivative = np.zeros(b)
+        self._prev_error = np.zeros(b)
+        self._first = True
+        self._last_unsat = np.zeros(b)
+        self._last_output = np.zeros(b)
+        self._last_di = np.zeros(b)
+
+    def _tracking_time(self, dt: float) -> np.ndarray:
+        if self.tracking_time is not None:
+            return np.maximum(self.tracking_time, dt)
+        kp = np.asarray(self.kp, dtype=float)
+        ki = np.asarray(self.ki, dtype=float)
+        kd = np.asarray(self.kd, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ti = np.where(ki != 0, np.abs(kp / np.where(ki != 0, ki, 1.0)), dt)
+            td = np.where(kp != 0, np.abs(kd / np.where(kp != 0, kp, 1.0)), 0.0)
+            tt = np.where(td > 0, np.sqrt(ti * td), ti)
+        return np.maximum(tt, dt)
+
+    def step(self, error: np.ndarray, dt: float) -> np.ndarray:
+        """Advance one sample and return the output ``u_k``, shape ``(B,)``.
+
+        Parameters
+        ----------
+        error : ndarray, shape (B,)
+            Error sample ``e_k``.
+        dt : float
+            Sampling period ``h`` [s], > 0.
+        """
+        if self._batch is None:
+            raise RuntimeError("PIDChannel.step called before reset(batch_size)")
+        e = np.asarray(error, dtype=float)
+        if e.shape != (self._batch,):
+            raise ValueError(f"error: expected shape ({self._batch},), got shape {e.shape}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: got {dt!r}; expected a finite sampling period > 0 [s]")
+        if self._first:
+            self._prev_error = e.copy()
+            self._first = False
+
+        p = self.kp * e
+        tau = self.derivative_filter
+        self.derivative = (tau * self.derivative + self.kd * (e - self._prev_error)) / (tau + dt)
+        self._prev_error = e.copy()
+        di = np.broadcast_to(self.ki * dt * e, e.shape).copy()
+        u_unsat = p + self.integral + di + self.derivative
+        u = u_unsat
+        if self.output_limits is not None:
+            lo, hi = self.output_limits
+            u = np.clip(u_unsat, lo, hi)
+            if self.anti_windup == "clamp":
+                winding = ((u_unsat > hi) & (di > 0)) | ((u_unsat < lo) & (di < 0))
+                di = np.where(winding, 0.0, di)
+                u = np.clip(p + self.integral + di + self.derivative, lo, hi)
+        self.integral = self.integral + di
+        if self.anti_windup == "back_calculation":
+            self.integral = self.integral + (dt / self._tracking_time(dt)) * (u - u_unsat)
+        self._dt = dt
+        self._last_unsat = np.broadcast_to(u_unsat, e.shape).copy()
+        self._last_output = np.broadcast_to(u, e.shape).copy()
+        self._last_di = di
+        return self._last_output.copy()
+
+    def feedback(self, applied: np.ndarray) -> None:
+        """Anti-windup against saturation outside the channel (e.g. the motor drive).
+
+        Parameters
+        ----------
+        applied : ndarray, shape (B,)
+            The output that was actually applied after the last :meth:`step`.
+        """
+        if self._batch is None or self._first:
+            return
+        a = np.asarray(applied, dtype=float)
+        if a.shape != (self._batch,):
+            raise ValueError(f"applied: expected shape ({self._batch},), got shape {a.shape}")
+        gap = a - self._last_output
+        tol = 1e-12 * (1.0 + np.abs(self._last_output))
+        if self.anti_windup == "clamp":
+            winding = ((gap < -tol) & (self._last_di > 0)) | ((gap > tol) & (self._last_di < 0))
+            self.integral = self.integral - np.where(winding, self._last_di, 0.0)
+            self._last_di = np.where(winding, 0.0, self._last_di)
+        elif self.anti_windup == "back_calculation":
+            self.integral = self.integral + (self._dt / self._tracking_time(self._dt)) * gap
+        self._last_output = a.copy()
+
+    def config(self) -> dict[str, Any]:
+        """JSON-able description (gains as numbers or lists)."""
+        return {
+            "type": "PIDChannel",
+            "kp": _as_list(self.kp),
+            "ki": _as_list(self.ki),
+            "kd": _as_list(self.kd),
+            "derivative_filter": _as_list(self.derivative_filter),
+            "output_limits": list(self.output_limits) if self.output_limits else None,
+            "anti_windup": self.anti_windup,
+            "tracking_time": self.tracking_time,
+        }
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of one PID loop.
+
+    Attributes
+    ----------
+    kp : float
+        Proportional gain [V per error unit].
+    ki : float
+        Integral gain [V per error unit per second].
+    kd : float
+        Derivative gain [V·s per error unit].
+    derivative_filter : float
+        Derivative filter time constant ``τ_f`` [s] (0: unfiltered).
+    """
+
+    kp: float = 0.0
+    ki: float = 0.0
+    kd: float = 0.0
+    derivative_filter: float = 0.0
+
+    def to_dict(self) -> dict[str, float]:
+        """The gains as a plain dict."""
+        return asdict(self)
+
+
+# Default gains, one set per topology, found by `python examples/tune_pid.py --topology <name>`
+# (seed 0): differential evolution (agvtrack.tuning, 40 members x 60 generations) and a compass
+# polish, each generation one batched simulation of the paper's circle from rest at the origin
+# (40 s, dt = sample time = 0.01 s, default plant, no saturation). Cost = ITAE(heading error)
+# + ITAE(speed error) + 10 * max(0, peak|E| - 24 V); bounds kp, ki in [0, 150], kd in [0, 10],
+# derivative filter fixed at 0.02 s. Cost reached: paper 0.18704, mixer 0.04045 (rad s^2 +
+# m/s s^2). Several gains sit on their upper bound: the bounds cap the loop and noise gain on
+# purpose (see docs/controllers.md).
+DEFAULT_GAINS: dict[str, dict[str, PIDGains]] = {
+    "paper": {
+        "heading": PIDGains(kp=150.0, ki=62.25, kd=10.0, derivative_filter=0.02),
+        "speed": PIDGains(kp=95.39, ki=59.33, kd=10.0, derivative_filter=0.02),
+    },
+    "mixer": {
+        "heading": PIDGains(kp=150.0, ki=130.8, kd=10.0, derivative_filter=0.02),
+        "speed": PIDGains(kp=95.36, ki=61.56, kd=0.0, derivative_filter=0.02),
+    },
+}
+
+
+def _coerce_gains(name: str, gains: PIDGains | dict[str, float]) -> PIDGains:
+    if isinstance(gains, PIDGains):
+        return gains
+    if isinstance(gains, dict):
+        allowed = set(PIDGains.__dataclass_fields__)
+        unknown = set(gains) - allowed
+        if unknown:
+            raise ConfigError(
+                f"controller.{name}", sorted(unknown), f"keys among {sorted(allowed)}"
+            )
+        return PIDGains(**{k: float(v) for k, v in gains.items()})
+    raise ConfigError(f"controller.{name}", gains, "PIDGains or a dict of kp, ki, kd")
+
+
+class PIDController(TwoLoopController):
+    """Two PID loops: heading error and speed error, paired as in the paper or mixed.
+
+    Parameters
+    ----------
+    heading : PIDGains or dict
+        Gains of the heading loop (error ``wrap(θ_d − θ)`` [rad], output [V]).
+    speed : PIDGains or dict
+        Gains of the speed loop (error ``v_d − v`` [m/s], output [V]).
+    topology : {"paper", "mixer"}
+        ``"paper"``: ``E_R = u_heading``, ``E_L = u_speed``; ``"mixer"``:
+        ``E_R = u_speed + u_heading``, ``E_L = u_speed − u_heading``.
+    sample_time : float
+        Sampling period [s].
+    voltage_limit : float, optional
+        Symmetric motor voltage limit [V]; the saturated voltages are fed back to the loops
+        for anti-windup.
+    anti_windup : {"clamp", "back_calculation", "none"}
+        Integrator protection of both loops.
+    name : str
+        Label in results.
+
+    Notes
+    -----
+    The paper's pairing has no position feedback: a position lag built up in the transient is
+    never removed, so the path ends centimetres off the reference even when heading and speed
+    errors vanish (see docs/controllers.md).
+    """
+
+    def __init__(
+        self,
+        heading: PIDGains | dict[str, float],
+        speed: PIDGains | dict[str, float],
+        topology: Topology = "paper",
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        anti_windup: AntiWindup = "clamp",
+        name: str = "pid",
+    ) -> None:
+        topology = check_topology(topology)
+        self.heading_gains = _coerce_gains("heading", heading)
+        self.speed_gains = _coerce_gains("speed", speed)
+        super().__init__(
+            PIDChannel(**self.heading_gains.to_dict(), anti_windup=anti_windup),
+            PIDChannel(**self.speed_gains.to_dict(), anti_windup=anti_windup),
+            topology=topology,
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
+        self.anti_windup = anti_windup
+
+    @classmethod
+    def default(cls, topology: Topology = "paper", **kwargs: Any) -> PIDController:
+        """The tuned default PID of a topology (see :data:`DEFAULT_GAINS`).
+
+        Parameters
+        ----------
+        topology : {"paper", "mixer"}
+        **kwargs
+            Passed to the constructor (``sample_time``, ``voltage_limit``, ``anti_windup``,
+            ``name``). ``heading``/``speed`` replace the default gains (a :class:`PIDGains`) or
+            override some of them (a dict such as ``{"kp": 100.0}``).
+        """
+        topology = check_topology(topology)
+        for loop in ("heading", "speed"):
+            base = DEFAULT_GAINS[topology][loop]
+            given = kwargs.get(loop)
+            if given is None:
+                kwargs[loop] = base
+            elif isinstance(given, dict):
+                # a partial table overrides only the gains it names
+                kwargs[loop] = _coerce_gains(loop, {**base.to_dict(), **given})
+        return cls(topology=topology, **kwargs)
+
+    def config(self) -> dict[str, Any]:
+        out = super().config()
+        out["anti_windup"] = self.anti_windup
+        return out

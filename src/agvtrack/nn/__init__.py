@@ -1,0 +1,45 @@
+"""Small multi-layer perceptrons trained like MATLAB's ``trainlm``.
+
+* :class:`MLP` — network with MATLAB-ordered flat parameters, input/output processing,
+  analytic Jacobian, gradient and Hessian, JSON save/load and :meth:`MLP.from_matlab`.
+* :func:`train` — ``"lm"`` (``trainlm``), ``"br"`` (``trainbr``), ``"gauss-newton"``,
+  ``"newton"``, ``"gd"``/``"gdm"``/``"gda"``/``"gdx"``, ``"adam"``; returns the best network
+  and a :class:`TrainingRecord`.
+* :mod:`~agvtrack.nn.preprocessing`, :mod:`~agvtrack.nn.division`, :mod:`~agvtrack.nn.init`,
+  :mod:`~agvtrack.nn.transfer` — the MATLAB building blocks; :mod:`~agvtrack.nn.paper_weights`
+  — the two networks printed in the paper.
+"""
+
+from agvtrack.nn.division import divideblock, divideind, dividerand, dividetrain
+from agvtrack.nn.init import initialize_layers, nguyen_widrow
+from agvtrack.nn.network import MLP
+from agvtrack.nn.preprocessing import (
+    MapMinMax,
+    ProcessChain,
+    RemoveConstantRows,
+    mapminmax,
+    removeconstantrows,
+)
+from agvtrack.nn.train import ALGORITHMS, STOP_REASONS, TrainingRecord, train
+from agvtrack.nn.transfer import TRANSFER_FUNCTIONS, get_transfer
+
+__all__ = [
+    "ALGORITHMS",
+    "MLP",
+    "MapMinMax",
+    "ProcessChain",
+    "RemoveConstantRows",
+    "STOP_REASONS",
+    "TRANSFER_FUNCTIONS",
+    "TrainingRecord",
+    "divideblock",
+    "divideind",
+    "dividerand",
+    "dividetrain",
+    "get_transfer",
+    "initialize_layers",
+    "mapminmax",
+    "nguyen_widrow",
+    "removeconstantrows",
+    "train",
+]

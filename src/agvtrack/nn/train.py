@@ -1,0 +1,755 @@
+"""Training algorithms for :class:`~agvtrack.nn.network.MLP` with MATLAB ``trainlm`` semantics.
+
+Algorithms (``algorithm=``):
+
+``"lm"``            Levenberg–Marquardt exactly as MATLAB ``trainlm`` (default).
+``"br"``            Bayesian regularisation as ``trainbr`` (MacKay α, β re-estimation, LM inner loop
+                    on ``F = β·SSE + α·‖w‖²``).
+``"gauss-newton"``  Pure Gauss–Newton, ``Δ = −(JᵀJ)⁻¹Jᵀe``, no damping and no step control.
+``"newton"``        Pure Newton, ``Δ = −H⁻¹g`` with the Hessian of the MSE, no step control.
+``"gd"``            Gradient descent ``traingd``; with ``momentum`` → ``traingdm``; with
+                    ``adaptive_lr`` → ``traingda``; both → ``traingdx``. Aliases ``"gdm"``,
+                    ``"gda"``, ``"gdx"`` switch those on.
+``"adam"``          Full-batch Adam.
+
+Every algorithm stops at the first of, in this order: non-finite performance or weights
+(``"Diverged."``), performance ≤ goal, epochs, time, gradient ≤ min_grad, μ ≥ mu_max (LM and
+BR), validation failures ≥ max_fail, or a ``progress`` callback returning ``True``. The returned
+network is the one of the best validation epoch (best training performance when there is no
+validation set), not the last.
+
+Performance is the MSE over the training (sample, processed output) pairs, with errors in
+ORIGINAL target units (``normalization="none"``, MATLAB's default ``mse``: the toolbox
+reverse-maps the outputs before comparing them with the targets) or on the ``[−1, 1]``
+normalised outputs (``normalization="standard"``, MATLAB's ``performParam.normalization``).
+The record keeps both training MSEs every epoch.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agvtrack.errors import ConfigError
+from agvtrack.nn.division import divideblock, divideind, dividerand, dividetrain
+from agvtrack.nn.network import MLP, _fd_hessian
+from agvtrack.optim.linalg import solve_damped
+
+__all__ = ["ALGORITHMS", "STOP_REASONS", "TrainingRecord", "train"]
+
+ALGORITHMS = ("lm", "br", "gauss-newton", "newton", "gd", "gdm", "gda", "gdx", "adam")
+STOP_REASONS = {
+    "goal": "Performance goal met.",
+    "epochs": "Maximum epoch reached.",
+    "time": "Maximum time elapsed.",
+    "min_grad": "Minimum gradient reached.",
+    "mu_max": "Maximum MU reached.",
+    "validation": "Validation stop.",
+    "diverged": "Diverged.",
+    "user": "User stop.",
+}
+_COLUMNS = (
+    "epoch",
+    "time",
+    "perf",
+    "vperf",
+    "tperf",
+    "mu",
+    "gradient",
+    "val_fail",
+    "perf_normalized",
+    "perf_original",
+)
+
+
+def _floats(values: Any) -> np.ndarray:
+    """List from JSON (None → NaN, "inf"/"-inf" strings) → float array."""
+    out = []
+    for v in values:
+        if v is None:
+            out.append(math.nan)
+        else:
+            out.append(float(v))
+    return np.asarray(out, dtype=float)
+
+
+def _scalar(v: Any) -> float:
+    return math.nan if v is None else float(v)
+
+
+@dataclass
+class TrainingRecord:
+    """Per-epoch training history and outcome (MATLAB's ``tr``).
+
+    Per-epoch arrays (length ``num_epochs + 1``, epoch 0 is the initial network):
+    ``epoch``, ``time`` [s since start], ``perf``, ``vperf``, ``tperf`` (training, validation
+    and test MSE in :attr:`performance_units`; NaN for an empty set), ``mu`` (NaN for algorithms
+    without μ), ``gradient`` (Euclidean norm of the gradient of the training objective, MATLAB's
+    ``2·‖Jᵀe‖/N`` for MSE), ``val_fail``, ``perf_normalized`` and ``perf_original`` (training MSE on
+    normalised outputs and in original units). :attr:`extra` holds algorithm-specific columns
+    (``lr``; ``alpha``, ``beta``, ``gamma``, ``ssw``, ``objective`` for BR).
+    """
+
+    algorithm: str
+    performance_units: str
+    goal: float
+    epoch: np.ndarray
+    time: np.ndarray
+    perf: np.ndarray
+    vperf: np.ndarray
+    tperf: np.ndarray
+    mu: np.ndarray
+    gradient: np.ndarray
+    val_fail: np.ndarray
+    perf_normalized: np.ndarray
+    perf_original: np.ndarray
+    best_epoch: int
+    best_perf: float
+    best_vperf: float
+    best_tperf: float
+    stop: str
+    stop_detail: str = ""
+    train_ind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    val_ind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    test_ind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def num_epochs(self) -> int:
+        """Number of completed epochs (the last recorded epoch index)."""
+        return int(self.epoch[-1]) if self.epoch.size else 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary."""
+        d: dict[str, Any] = {
+            "algorithm": self.algorithm,
+            "performance_units": self.performance_units,
+            "goal": self.goal,
+            "best_epoch": self.best_epoch,
+            "best_perf": self.best_perf,
+            "best_vperf": self.best_vperf,
+            "best_tperf": self.best_tperf,
+            "stop": self.stop,
+            "stop_detail": self.stop_detail,
+            "num_epochs": self.num_epochs,
+            "train_ind": self.train_ind.tolist(),
+            "val_ind": self.val_ind.tolist(),
+            "test_ind": self.test_ind.tolist(),
+            "extra": {k: v.tolist() for k, v in self.extra.items()},
+            "parameters": dict(self.parameters),
+        }
+        for col in _COLUMNS:
+            d[col] = getattr(self, col).tolist()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainingRecord:
+        """Inverse of :meth:`to_dict`."""
+        cols = {col: _floats(d[col]) for col in _COLUMNS}
+        cols["epoch"] = cols["epoch"].astype(int)
+        cols["val_fail"] = cols["val_fail"].astype(int)
+        return cls(
+            algorithm=str(d["algorithm"]),
+            performance_units=str(d["performance_units"]),
+            goal=_scalar(d["goal"]),
+            best_epoch=int(d["best_epoch"]),
+            best_perf=_scalar(d["best_perf"]),
+            best_vperf=_scalar(d["best_vperf"]),
+            best_tperf=_scalar(d["best_tperf"]),
+            stop=str(d["stop"]),
+            stop_detail=str(d.get("stop_detail", "")),
+            train_ind=np.asarray(d.get("train_ind", []), dtype=int),
+            val_ind=np.asarray(d.get("val_ind", []), dtype=int),
+            test_ind=np.asarray(d.get("test_ind", []), dtype=int),
+            extra={k: _floats(v) for k, v in d.get("extra", {}).items()},
+            parameters=dict(d.get("parameters", {})),
+            **cols,
+        )
+
+
+# ---------------------------------------------------------------------- objective
+
+
+class _Objective:
+    """Processed data subsets and the SSE, gradient and JᵀJ/Jᵀe of the training set."""
+
+    def __init__(
+        self,
+        net: MLP,
+        xp: np.ndarray,
+        tp: np.ndarray,
+        parts: tuple[np.ndarray, np.ndarray, np.ndarray],
+        scale: np.ndarray,
+        memory: str,
+        block_size: int,
+    ) -> None:
+        self.net = net
+        self.sets = [(xp[idx], tp[idx]) for idx in parts]
+        self.scale = scale
+        self.scale2 = scale * scale
+        self.m = tp.shape[1]
+        self.n_err = self.sets[0][1].size
+        n_train = self.sets[0][0].shape[0]
+        self.block = n_train if memory == "full" else max(1, int(block_size))
+        rows = min(self.block, n_train)
+        self._jac = np.empty((rows * self.m, net.n_params))
+
+    def _slices(self, n: int) -> list[slice]:
+        return [slice(i, min(i + self.block, n)) for i in range(0, n, self.block)]
+
+    def sse_out(self, theta: np.ndarray, which: int) -> np.ndarray:
+        """Per-output SSE of the normalised errors of set ``which`` (0 train, 1 val, 2 test)."""
+        xp, tp = self.sets[which]
+        s = np.zeros(self.m)
+        for sl in self._slices(xp.shape[0]):
+            e = tp[sl] - self.net._forward(xp[sl], theta)[1][-1]
+            s += np.einsum("pm,pm->m", e, e)
+        return s
+
+    def mse(self, theta: np.ndarray, which: int) -> float:
+        """MSE in performance units of a set (NaN when empty)."""
+        n = self.sets[which][1].size
+        if n == 0:
+            return math.nan
+        return float(self.sse_out(theta, which) @ self.scale2) / n
+
+    def jejj(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(per-output normalised SSE, Jᵀe, JᵀJ)`` of the training set, e = scaled errors."""
+        xp, tp = self.sets[0]
+        n = self.net.n_params
+        je = np.zeros(n)
+        jj = np.zeros((n, n))
+        s = np.zeros(self.m)
+        for sl in self._slices(xp.shape[0]):
+            rows = (sl.stop - sl.start) * self.m
+            jac, y = self.net._jacobian_processed(xp[sl], theta, self.scale, self._jac[:rows])
+            e = tp[sl] - y
+            s += np.einsum("pm,pm->m", e, e)
+            r = (e * self.scale).reshape(-1)
+            # J here is d(scale·y)/dθ = −d e/dθ, so Jᵀe (MATLAB's je) = −Jᵀr
+            je -= jac.T @ r
+            jj += jac.T @ jac
+        return s, je, jj
+
+    def grad(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(per-output normalised SSE, ∂SSE/∂θ)`` of the training set."""
+        xp, tp = self.sets[0]
+        g = np.zeros(self.net.n_params)
+        s = np.zeros(self.m)
+        for sl in self._slices(xp.shape[0]):
+            sb, gb = self.net._gradient_processed(xp[sl], tp[sl], self.scale, theta)
+            g += gb
+            s += sb
+        return s, g
+
+
+# ---------------------------------------------------------------------- training
+
+
+@dataclass
+class _State:
+    theta: np.ndarray
+    sse_out: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    perf: float = math.nan
+    vperf: float = math.nan
+    tperf: float = math.nan
+    gradient: float = math.nan
+    mu: float = math.nan
+    je: np.ndarray | None = None
+    jj: np.ndarray | None = None
+    g: np.ndarray | None = None
+    detail: str = ""
+
+
+def _check_positive(
+    name: str, value: Any, allow_zero: bool = False, allow_inf: bool = False
+) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    ok = (v >= 0 if allow_zero else v > 0) and (allow_inf or math.isfinite(v))
+    if not ok or math.isnan(v):
+        allowed = (
+            "a number " + (">= 0" if allow_zero else "> 0") + ("" if allow_inf else ", finite")
+        )
+        raise ConfigError(name, value, allowed)
+    return v
+
+
+def _divide(
+    q: int, division: str, ratios: Sequence[float], indices: Any, seed: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if division == "random":
+        return dividerand(q, *ratios, seed=seed)
+    if division == "block":
+        return divideblock(q, *ratios)
+    if division == "index":
+        if indices is None or len(indices) not in (1, 2, 3):
+            raise ConfigError(
+                "indices", indices, "(train_ind, val_ind, test_ind) for division='index'"
+            )
+        return divideind(q, *indices)
+    if division == "none":
+        return dividetrain(q)
+    raise ConfigError("division", division, "'random', 'block', 'index' or 'none'")
+
+
+def train(
+    net: MLP,
+    X: np.ndarray,
+    Y: np.ndarray,
+    algorithm: str = "lm",
+    *,
+    epochs: int = 1000,
+    goal: float = 0.0,
+    max_fail: float | None = None,
+    min_grad: float = 1e-7,
+    mu: float | None = None,
+    mu_dec: float = 0.1,
+    mu_inc: float = 10.0,
+    mu_max: float = 1e10,
+    time: float = math.inf,
+    division: str = "random",
+    ratios: Sequence[float] = (0.7, 0.15, 0.15),
+    indices: Sequence[Sequence[int]] | None = None,
+    seed: int | np.random.Generator | None = None,
+    lr: float | None = None,
+    momentum: float | None = None,
+    adaptive_lr: bool | None = None,
+    lr_inc: float = 1.05,
+    lr_dec: float = 0.7,
+    max_perf_inc: float = 1.04,
+    adam_betas: tuple[float, float] = (0.9, 0.999),
+    adam_eps: float = 1e-8,
+    normalization: str = "none",
+    memory: str = "full",
+    block_size: int = 8192,
+    configure: bool | None = None,
+    progress: Callable[[dict[str, Any]], bool | None] | None = None,
+    show: int | None = None,
+) -> tuple[MLP, TrainingRecord]:
+    """Train a copy of ``net`` on ``X → Y`` and return ``(trained_net, record)``.
+
+    Parameters
+    ----------
+    net : MLP
+        Network; not modified (a copy is trained). Configured on ``X, Y`` first when it is not
+        yet (``configure=None``), as MATLAB ``train`` does.
+    X : ndarray, shape (P, n_in)
+        Inputs in original units.
+    Y : ndarray, shape (P, n_out) or (P,)
+        Targets in original units.
+    algorithm : str
+        One of :data:`ALGORITHMS`.
+    epochs, goal, max_fail, min_grad, time
+        Stop criteria (MATLAB defaults 1000, 0, 6, 1e-7, inf [s]). ``max_fail`` defaults to 6,
+        and to ``inf`` for ``"br"`` (validation stops disabled, as ``trainbr``).
+    mu, mu_dec, mu_inc, mu_max
+        LM damping: initial μ (1e-3; 5e-3 for BR, as ``trainbr``), factors applied on accepted
+        and rejected steps, maximum μ.
+    division : {"random", "block", "index", "none"}
+        Sample division (``dividerand``, ``divideblock``, ``divideind``, ``dividetrain``) with
+        ``ratios`` (train, val, test) or ``indices`` (train, val, test index arrays); ``seed``
+        seeds ``dividerand``.
+    lr, momentum, adaptive_lr, lr_inc, lr_dec, max_perf_inc
+        Gradient-descent options: learning rate (0.01; 0.001 for Adam), momentum constant
+        (0.9 for ``"gdm"``/``"gdx"``), adaptive learning rate and its factors (MATLAB defaults).
+    adam_betas, adam_eps
+        Adam moment decay rates and denominator offset.
+    normalization : {"none", "standard"}
+        Units of the performance: original target units (MATLAB default) or normalised outputs.
+    memory : {"full", "lean"}
+        ``"full"`` forms the whole Jacobian (P·M × N); ``"lean"`` accumulates JᵀJ and Jᵀe over
+        row blocks of ``block_size`` samples (memory O(N² + block·M·N)), same steps to round-off.
+    configure : bool, optional
+        Force (``True``) or skip (``False``) :meth:`MLP.configure` on ``X, Y``.
+    progress : callable, optional
+        Called each epoch with a dict of the record row; returning ``True`` stops training
+        (``"User stop."``).
+    show : int, optional
+        Print a status line every ``show`` epochs (and at the end).
+
+    Returns
+    -------
+    (MLP, TrainingRecord)
+        The best network (see module docstring) with ``training_record`` attached, and the
+        record.
+    """
+    if algorithm not in ALGORITHMS:
+        raise ConfigError("algorithm", algorithm, f"one of {', '.join(ALGORITHMS)}")
+    if not isinstance(net, MLP):
+        raise TypeError(f"net: got {type(net).__name__}; expected an agvtrack.nn.MLP")
+    if normalization not in ("none", "standard"):
+        raise ConfigError("normalization", normalization, "'none' or 'standard'")
+    if memory not in ("full", "lean"):
+        raise ConfigError("memory", memory, "'full' or 'lean'")
+    if isinstance(epochs, bool) or not isinstance(epochs, int | np.integer) or epochs < 0:
+        raise ConfigError("epochs", epochs, "an integer >= 0")
+    goal = _check_positive("goal", goal, allow_zero=True)
+    min_grad = _check_positive("min_grad", min_grad, allow_zero=True)
+    time_limit = _check_positive("time", time, allow_zero=True, allow_inf=True)
+    if max_fail is None:
+        max_fail = math.inf if algorithm == "br" else 6
+    max_fail = _check_positive("max_fail", max_fail, allow_zero=False, allow_inf=True)
+    if mu is None:
+        mu = 5e-3 if algorithm == "br" else 1e-3
+    mu = _check_positive("mu", mu)
+    mu_max = _check_positive("mu_max", mu_max, allow_inf=True)
+    mu_inc = _check_positive("mu_inc", mu_inc)
+    mu_dec = _check_positive("mu_dec", mu_dec)
+    if not mu_inc > 1:
+        raise ConfigError("mu_inc", mu_inc, "a number > 1")
+    if not mu_dec < 1:
+        raise ConfigError("mu_dec", mu_dec, "a number in (0, 1)")
+    gd_family = algorithm in ("gd", "gdm", "gda", "gdx")
+    if momentum is None:
+        momentum = 0.9 if algorithm in ("gdm", "gdx") else 0.0
+    if adaptive_lr is None:
+        adaptive_lr = algorithm in ("gda", "gdx")
+    if lr is None:
+        lr = 1e-3 if algorithm == "adam" else 0.01
+    lr = _check_positive("lr", lr)
+    if not 0.0 <= float(momentum) < 1.0:
+        raise ConfigError("momentum", momentum, "a number in [0, 1)")
+    block_size = int(_check_positive("block_size", block_size))
+
+    net = net.copy()
+    X = np.asarray(X, dtype=float)
+    Y = np.asarray(Y, dtype=float)
+    X, Y = net._check_xy(X, Y)
+    if configure or (configure is None and not net.configured):
+        net.configure(X, Y)
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
+        raise ValueError("X, Y: contain NaN or inf; expected finite training data")
+    parts = _divide(X.shape[0], division, ratios, indices, seed)
+    if parts[0].size == 0:
+        raise ConfigError("ratios", ratios, "a division leaving at least one training sample")
+    xp = net.process_inputs(X)
+    tp = net.process_targets(Y)
+    scale = net.output_scale(normalization)
+    obj = _Objective(net, xp, tp, parts, scale, memory, block_size)
+    has_val = parts[1].size > 0
+    n_err = obj.n_err
+    gain2 = net.output_scale("none") ** 2
+
+    parameters = {
+        "epochs": int(epochs),
+        "goal": goal,
+        "max_fail": max_fail,
+        "min_grad": min_grad,
+        "mu": mu,
+        "mu_dec": mu_dec,
+        "mu_inc": mu_inc,
+        "mu_max": mu_max,
+        "time": time_limit,
+        "division": division,
+        "normalization": normalization,
+        "memory": memory,
+        "lr": lr,
+        "momentum": float(momentum),
+        "adaptive_lr": bool(adaptive_lr),
+    }
+
+    uses_jacobian = algorithm in ("lm", "br", "gauss-newton")
+    uses_mu = algorithm in ("lm", "br")
+
+    def evaluate(theta: np.ndarray) -> _State:
+        st = _State(theta=theta)
+        if not np.all(np.isfinite(theta)):
+            st.sse_out = np.full(obj.m, math.nan)
+            st.perf = st.vperf = st.tperf = st.gradient = math.nan
+            return st
+        with np.errstate(over="ignore", invalid="ignore"):
+            if uses_jacobian:
+                st.sse_out, st.je, st.jj = obj.jejj(theta)
+                st.gradient = 2.0 * float(np.linalg.norm(st.je)) / n_err
+            else:
+                st.sse_out, g = obj.grad(theta)
+                st.g = g / n_err
+                st.gradient = float(np.linalg.norm(st.g))
+            st.perf = float(st.sse_out @ obj.scale2) / n_err
+            st.vperf = obj.mse(theta, 1)
+            st.tperf = obj.mse(theta, 2)
+        return st
+
+    rows: dict[str, list[float]] = {c: [] for c in _COLUMNS}
+    extra: dict[str, list[float]] = {}
+    start = _time.perf_counter()
+    st = evaluate(net.params.copy())
+    st.mu = mu if uses_mu else math.nan
+    best = {
+        "theta": st.theta.copy(),
+        "perf": st.perf,
+        "vperf": st.vperf,
+        "tperf": st.tperf,
+        "epoch": 0,
+    }
+    val_fail = 0
+    stop = ""
+    detail = ""
+
+    # algorithm state
+    n_par = net.n_params
+    velocity = np.zeros(n_par)
+    adam_m = np.zeros(n_par)
+    adam_v = np.zeros(n_par)
+    br: dict[str, float] = {}
+    if algorithm == "br":
+        ssw = float(st.theta @ st.theta)
+        sse = float(st.sse_out @ obj.scale2)
+        gam = float(n_par)
+        beta = 1.0 if sse == 0 else (n_err - gam) / (2.0 * sse)
+        if beta <= 0:
+            beta = 1.0
+        alpha = 1.0 if ssw == 0 else gam / (2.0 * ssw)
+        br = {"alpha": alpha, "beta": beta, "gamma": gam, "ssw": ssw}
+        br["objective"] = beta * sse + alpha * ssw
+        st.gradient = 2.0 * float(np.linalg.norm(beta * st.je + alpha * st.theta))
+
+    for epoch in range(int(epochs) + 1):
+        elapsed = _time.perf_counter() - start
+        if not (math.isfinite(st.perf) and np.all(np.isfinite(st.theta))):
+            stop = STOP_REASONS["diverged"]
+            detail = st.detail or "the training performance or the weights became non-finite"
+        elif st.detail:
+            stop, detail = STOP_REASONS["diverged"], st.detail
+        elif st.perf <= goal:
+            stop = STOP_REASONS["goal"]
+        elif epoch == epochs:
+            stop = STOP_REASONS["epochs"]
+        elif elapsed >= time_limit:
+            stop = STOP_REASONS["time"]
+        elif st.gradient <= min_grad:
+            stop = STOP_REASONS["min_grad"]
+        elif uses_mu and st.mu >= mu_max:
+            stop = STOP_REASONS["mu_max"]
+        elif val_fail >= max_fail:
+            stop = STOP_REASONS["validation"]
+        perf_norm = float(st.sse_out.sum()) / n_err
+        perf_orig = float(st.sse_out @ gain2) / n_err
+        row = {
+            "epoch": epoch,
+            "time": elapsed,
+            "perf": st.perf,
+            "vperf": st.vperf,
+            "tperf": st.tperf,
+            "mu": st.mu,
+            "gradient": st.gradient,
+            "val_fail": val_fail,
+            "perf_normalized": perf_norm,
+            "perf_original": perf_orig,
+        }
+        for k, v in row.items():
+            rows[k].append(v)
+        if gd_family:
+            extra.setdefault("lr", []).append(lr)
+        for k, v in br.items():
+            extra.setdefault(k, []).append(v)
+        if show and (epoch % int(show) == 0 or stop):
+            print(
+                f"Epoch {epoch}/{epochs}, Time {elapsed:.3f} s, "
+                f"Performance {st.perf:.4e}/{goal:g}, "
+                f"Gradient {st.gradient:.4e}/{min_grad:g}, Mu {st.mu:.2e}/{mu_max:g}, "
+                f"Validation Checks {val_fail}/{max_fail:g}"
+            )
+        if not stop and progress is not None and progress(dict(row)) is True:
+            stop = STOP_REASONS["user"]
+        if stop:
+            break
+
+        # ------------------------------------------------------------ one epoch
+        theta = st.theta
+        cur_mu = st.mu
+        new: _State | None = None
+        if algorithm == "lm":
+            jj_n = st.jj / n_err
+            je_n = st.je / n_err
+            accepted = None
+            while cur_mu <= mu_max:
+                step = solve_damped(jj_n, je_n, cur_mu)
+                trial = theta + step
+                with np.errstate(over="ignore", invalid="ignore"):
+                    perf2 = float(obj.sse_out(trial, 0) @ obj.scale2) / n_err
+                if perf2 < st.perf:
+                    accepted = trial
+                    cur_mu = max(cur_mu * mu_dec, 1e-20)
+                    break
+                cur_mu *= mu_inc
+            new = evaluate(accepted) if accepted is not None else _reuse(st)
+            new.mu = cur_mu
+        elif algorithm == "br":
+            alpha, beta = br["alpha"], br["beta"]
+            lhs = beta * st.jj
+            lhs[np.diag_indices(n_par)] += alpha
+            rhs = beta * st.je + alpha * theta
+            accepted = None
+            while cur_mu <= mu_max:
+                step = solve_damped(lhs, rhs, cur_mu)
+                trial = theta + step
+                with np.errstate(over="ignore", invalid="ignore"):
+                    sse2 = float(obj.sse_out(trial, 0) @ obj.scale2)
+                    ssw2 = float(trial @ trial)
+                    f2 = beta * sse2 + alpha * ssw2
+                if f2 < br["objective"]:
+                    accepted = trial
+                    cur_mu = max(cur_mu * mu_dec, 1e-20)
+                    break
+                cur_mu *= mu_inc
+            new = evaluate(accepted) if accepted is not None else _reuse(st)
+            new.mu = cur_mu
+            if accepted is not None and cur_mu <= mu_max:
+                sse = float(new.sse_out @ obj.scale2)
+                ssw = float(accepted @ accepted)
+                hess = beta * new.jj
+                hess[np.diag_indices(n_par)] += alpha
+                try:
+                    trace_inv = float(np.trace(np.linalg.inv(hess)))
+                    gam = n_par - alpha * trace_inv
+                except np.linalg.LinAlgError:
+                    gam = br["gamma"]
+                alpha = 1.0 if ssw == 0 else gam / (2.0 * ssw)
+                beta_new = 1.0 if sse == 0 else (n_err - gam) / (2.0 * sse)
+                beta = beta_new if beta_new > 0 else beta
+                br.update(alpha=alpha, beta=beta, gamma=gam, ssw=ssw)
+                br["objective"] = beta * sse + alpha * ssw
+            new.gradient = 2.0 * float(
+                np.linalg.norm(br["beta"] * new.je + br["alpha"] * new.theta)
+            )
+        elif algorithm == "gauss-newton":
+            step = solve_damped(st.jj / n_err, st.je / n_err, 0.0)
+            new = evaluate(theta + step)
+        elif algorithm == "newton":
+            with np.errstate(over="ignore", invalid="ignore"):
+                hess = _fd_hessian(net, obj.sets[0][0], obj.sets[0][1], obj.scale, theta) / n_err
+            try:
+                if not np.all(np.isfinite(hess)):
+                    raise np.linalg.LinAlgError("non-finite Hessian")
+                step = np.linalg.solve(hess, -st.g)
+            except np.linalg.LinAlgError as exc:
+                new = _reuse(st)
+                new.detail = f"Newton step failed: {exc}"
+            else:
+                new = evaluate(theta + step)
+        elif gd_family:
+            direction = -st.g
+            if momentum > 0:
+                dx = momentum * velocity + (1.0 - momentum) * lr * direction
+            else:
+                dx = lr * direction
+            trial = theta + dx
+            if adaptive_lr:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    perf2 = float(obj.sse_out(trial, 0) @ obj.scale2) / n_err
+                if not perf2 / st.perf <= max_perf_inc:
+                    lr *= lr_dec
+                    velocity[:] = 0.0
+                    new = _reuse(st)
+                else:
+                    if perf2 < st.perf:
+                        lr *= lr_inc
+                    velocity = dx
+                    new = evaluate(trial)
+            else:
+                velocity = dx
+                new = evaluate(trial)
+        elif algorithm == "adam":
+            b1, b2 = adam_betas
+            t_step = epoch + 1
+            adam_m = b1 * adam_m + (1.0 - b1) * st.g
+            adam_v = b2 * adam_v + (1.0 - b2) * st.g * st.g
+            m_hat = adam_m / (1.0 - b1**t_step)
+            v_hat = adam_v / (1.0 - b2**t_step)
+            new = evaluate(theta - lr * m_hat / (np.sqrt(v_hat) + adam_eps))
+        assert new is not None
+        if not uses_mu:
+            new.mu = math.nan
+        st = new
+
+        # ------------------------------------------------------------ best network
+        if has_val:
+            if st.vperf < best["vperf"] or (math.isnan(best["vperf"]) and math.isfinite(st.vperf)):
+                best = {
+                    "theta": st.theta.copy(),
+                    "perf": st.perf,
+                    "vperf": st.vperf,
+                    "tperf": st.tperf,
+                    "epoch": epoch + 1,
+                }
+                val_fail = 0
+            elif not st.vperf <= best["vperf"]:
+                val_fail += 1
+        elif (
+            algorithm == "br"
+            or (math.isfinite(st.perf) and st.perf <= best["perf"])
+            or (math.isnan(best["perf"]))
+        ):
+            if math.isfinite(st.perf):
+                best = {
+                    "theta": st.theta.copy(),
+                    "perf": st.perf,
+                    "vperf": st.vperf,
+                    "tperf": st.tperf,
+                    "epoch": epoch + 1,
+                }
+
+    if algorithm == "br" and has_val and not math.isfinite(max_fail):
+        # trainbr with validation stops disabled returns the final network
+        best = {
+            "theta": st.theta.copy(),
+            "perf": st.perf,
+            "vperf": st.vperf,
+            "tperf": st.tperf,
+            "epoch": int(rows["epoch"][-1]),
+        }
+    net.set_params(best["theta"])
+    record = TrainingRecord(
+        algorithm=algorithm,
+        performance_units="original" if normalization == "none" else "normalized",
+        goal=goal,
+        epoch=np.asarray(rows["epoch"], dtype=int),
+        time=np.asarray(rows["time"]),
+        perf=np.asarray(rows["perf"]),
+        vperf=np.asarray(rows["vperf"]),
+        tperf=np.asarray(rows["tperf"]),
+        mu=np.asarray(rows["mu"]),
+        gradient=np.asarray(rows["gradient"]),
+        val_fail=np.asarray(rows["val_fail"], dtype=int),
+        perf_normalized=np.asarray(rows["perf_normalized"]),
+        perf_original=np.asarray(rows["perf_original"]),
+        best_epoch=int(best["epoch"]),
+        best_perf=float(best["perf"]),
+        best_vperf=float(best["vperf"]),
+        best_tperf=float(best["tperf"]),
+        stop=stop,
+        stop_detail=detail,
+        train_ind=parts[0],
+        val_ind=parts[1],
+        test_ind=parts[2],
+        extra={k: np.asarray(v) for k, v in extra.items()},
+        parameters=parameters,
+    )
+    net.training_record = record
+    return net, record
+
+
+def _reuse(st: _State) -> _State:
+    """The state after an epoch that changed nothing (no accepted step)."""
+    return _State(
+        theta=st.theta,
+        sse_out=st.sse_out,
+        perf=st.perf,
+        vperf=st.vperf,
+        tperf=st.tperf,
+        gradient=st.gradient,
+        mu=st.mu,
+        je=st.je,
+        jj=st.jj,
+        g=st.g,
+    )

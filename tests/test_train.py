@@ -1,0 +1,208 @@
+"""Tests of agvtrack.nn.train: trainlm semantics, stop reasons, algorithms, lean memory."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agvtrack.errors import ConfigError
+from agvtrack.nn import ALGORITHMS, MLP, TrainingRecord, train
+
+
+def _teacher(sizes=(3, 4, 1), seed=7):
+    net = MLP(list(sizes), seed=seed, input_processing=(), output_processing=())
+    net.configured = True
+    return net
+
+
+@pytest.fixture(scope="module")
+def problem():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (60, 3))
+    teacher = _teacher()
+    y = teacher(x)
+    student = teacher.copy()
+    student.params += 0.05 * rng.standard_normal(student.n_params)
+    noisy = y + 0.05 * rng.standard_normal(y.shape)
+    return x, y, noisy, teacher, student
+
+
+@pytest.fixture(scope="module")
+def overfit():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (40, 3))
+    y = np.sin(3 * x[:, 0]) + 0.3 * rng.standard_normal(40)
+    return x, y
+
+
+def test_lm_reaches_exact_fit_of_a_same_architecture_target(problem):
+    x, y, _, _, student = problem
+    net, rec = train(student, x, y, division="none", goal=1e-20, min_grad=0.0, configure=False)
+    assert rec.stop == "Performance goal met."
+    assert rec.perf[-1] <= 1e-20
+    assert net.performance(x, y) == pytest.approx(rec.best_perf, rel=1e-9)
+    assert rec.num_epochs < 30
+
+
+def test_first_lm_epoch_is_matlabs_update(problem):
+    x, y, _, _, student = problem
+    net, rec = train(student, x, y, epochs=1, division="none", configure=False)
+    jac = student.jacobian(x)  # d y / d theta; processing is the identity here
+    e = (y - student(x)).ravel()
+    n = e.size
+    expected = student.params + np.linalg.solve(
+        jac.T @ jac / n + 1e-3 * np.eye(student.n_params), jac.T @ e / n
+    )
+    np.testing.assert_allclose(net.params, expected, rtol=1e-10, atol=1e-13)
+    assert rec.mu.tolist() == [1e-3, pytest.approx(1e-4)]
+    assert rec.gradient[0] == pytest.approx(np.linalg.norm(student.gradient(x, y)), rel=1e-12)
+    assert rec.gradient[0] == pytest.approx(2 * np.linalg.norm(jac.T @ e / n), rel=1e-12)
+    assert rec.epoch.tolist() == [0, 1] and rec.num_epochs == 1
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_each_algorithm_decreases_the_error(problem, algorithm):
+    x, y, _, _, student = problem
+    net, rec = train(student, x, y, algorithm, epochs=10, division="none", configure=False)
+    first_order = algorithm in ("gd", "gdm", "gda", "gdx", "adam")
+    assert rec.best_perf < (1.0 if first_order else 0.1) * rec.perf[0]
+    assert net.performance(x, y) == pytest.approx(rec.best_perf, rel=1e-9)
+    assert rec.perf[rec.best_epoch] == rec.best_perf
+
+
+def test_stop_epochs_and_check_order(problem):
+    x, y, _, _, student = problem
+    _, rec = train(student, x, y, epochs=3, division="none", configure=False, min_grad=0.0)
+    assert rec.stop == "Maximum epoch reached." and rec.epoch.tolist() == [0, 1, 2, 3]
+    _, rec = train(student, x, y, epochs=0, min_grad=1e9, division="none", configure=False)
+    assert rec.stop == "Maximum epoch reached."  # epochs is checked before min_grad
+    _, rec = train(student, x, y, epochs=0, goal=1e9, division="none", configure=False)
+    assert rec.stop == "Performance goal met."  # goal first of all
+
+
+def test_stop_time_min_grad_and_user(problem):
+    x, y, _, _, student = problem
+    _, rec = train(student, x, y, time=0.0, division="none", configure=False)
+    assert rec.stop == "Maximum time elapsed." and rec.num_epochs == 0
+    _, rec = train(student, x, y, min_grad=1e9, division="none", configure=False)
+    assert rec.stop == "Minimum gradient reached." and rec.num_epochs == 0
+    _, rec = train(
+        student, x, y, division="none", configure=False, progress=lambda r: r["epoch"] == 2
+    )
+    assert rec.stop == "User stop." and rec.num_epochs == 2
+
+
+def test_stop_mu_max_at_the_noisy_least_squares_minimum(problem):
+    x, _, noisy, teacher, _ = problem
+    _, rec = train(teacher, x, noisy, division="none", min_grad=0.0, configure=False, epochs=400)
+    assert rec.stop == "Maximum MU reached."
+    assert rec.mu[-1] >= 1e10
+    # the last epoch found no decrease: the weights and performance did not change
+    assert rec.perf[-1] == rec.perf[-2]
+
+
+def test_validation_stop_returns_best_validation_network(overfit):
+    x, y = overfit
+    net, rec = train(MLP([3, 15, 1], seed=1), x, y, seed=1)
+    assert rec.stop == "Validation stop."
+    assert rec.val_fail[-1] == 6
+    assert rec.best_epoch == rec.num_epochs - 6
+    assert rec.vperf[-1] > rec.best_vperf
+    val = rec.val_ind
+    assert net.performance(x[val], y[val]) == pytest.approx(rec.best_vperf, rel=1e-10)
+    assert net.performance(x[rec.test_ind], y[rec.test_ind]) == pytest.approx(
+        rec.best_tperf, rel=1e-10
+    )
+    assert (rec.train_ind.size, rec.val_ind.size, rec.test_ind.size) == (28, 6, 6)
+
+
+def test_seeded_training_is_reproducible(overfit):
+    x, y = overfit
+    a, ra = train(MLP([3, 5, 1], seed=2), x, y, epochs=15, seed=4)
+    b, rb = train(MLP([3, 5, 1], seed=2), x, y, epochs=15, seed=4)
+    np.testing.assert_array_equal(a.params, b.params)
+    np.testing.assert_array_equal(ra.perf, rb.perf)
+    np.testing.assert_array_equal(ra.val_ind, rb.val_ind)
+    _, rc = train(MLP([3, 5, 1], seed=2), x, y, epochs=15, seed=5)
+    assert not np.array_equal(rc.val_ind, ra.val_ind)
+
+
+@pytest.mark.parametrize("algorithm", ["lm", "br", "gd"])
+def test_lean_memory_takes_the_same_steps_as_full(overfit, algorithm):
+    x, y = overfit
+    full_net, full = train(MLP([3, 5, 1], seed=2), x, y, algorithm, epochs=8, seed=1)
+    lean_net, lean = train(
+        MLP([3, 5, 1], seed=2), x, y, algorithm, epochs=8, seed=1, memory="lean", block_size=7
+    )
+    np.testing.assert_allclose(lean_net.params, full_net.params, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(lean.perf, full.perf, rtol=1e-9)
+    np.testing.assert_array_equal(lean.mu, full.mu)
+
+
+def test_performance_units_and_both_mses_recorded(overfit):
+    x, y = overfit
+    y = 10.0 * y + 3.0
+    net, rec = train(MLP([3, 4, 1], seed=2), x, y, epochs=3, division="none")
+    gain = net.output_chain.steps[-1].gain[0]
+    assert rec.performance_units == "original"
+    np.testing.assert_allclose(rec.perf, rec.perf_original, rtol=1e-14)
+    np.testing.assert_allclose(rec.perf_original * gain**2, rec.perf_normalized, rtol=1e-12)
+    assert rec.perf[-1] == pytest.approx(net.performance(x, y), rel=1e-12)
+    _, rec_std = train(
+        MLP([3, 4, 1], seed=2), x, y, epochs=3, division="none", normalization="standard"
+    )
+    np.testing.assert_allclose(rec_std.perf, rec_std.perf_normalized, rtol=1e-14)
+    # a single output: the two unit systems only rescale mu, so epoch 0 agrees
+    assert rec_std.perf[0] == pytest.approx(rec.perf_normalized[0], rel=1e-14)
+
+
+@pytest.mark.parametrize("algorithm", ["newton", "gauss-newton"])
+def test_divergence_is_reported_not_silent(problem, algorithm):
+    x, y, _, teacher, _ = problem
+    bad = teacher.copy()
+    bad.params[:] = 1e200
+    net, rec = train(bad, x, y, algorithm, division="none", configure=False)
+    assert rec.stop == "Diverged."
+    assert "non-finite" in rec.stop_detail
+    assert np.all(np.isfinite(net.params))
+
+
+def test_bayesian_regularisation_estimates(overfit):
+    x, y = overfit
+    net, rec = train(MLP([3, 15, 1], seed=1), x, y, "br", epochs=60, division="none")
+    gamma = rec.extra["gamma"]
+    assert 0.0 < gamma[-1] < net.n_params
+    assert np.all(rec.extra["alpha"] > 0) and np.all(rec.extra["beta"] > 0)
+    ssw = float(net.params @ net.params)
+    assert rec.extra["ssw"][-1] == pytest.approx(ssw, rel=1e-12)
+    lm_net, _ = train(MLP([3, 15, 1], seed=1), x, y, "lm", epochs=60, division="none")
+    assert ssw < float(lm_net.params @ lm_net.params)
+
+
+def test_record_round_trip_and_saved_with_network(tmp_path, overfit):
+    x, y = overfit
+    net, rec = train(MLP([3, 4, 1], seed=2), x, y, epochs=5, seed=0)
+    back = TrainingRecord.from_dict(rec.to_dict())
+    for name in ("perf", "vperf", "tperf", "mu", "gradient", "time"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(rec, name))
+    assert back.stop == rec.stop and back.best_epoch == rec.best_epoch
+    net.save(tmp_path / "n.json")
+    loaded = MLP.load(tmp_path / "n.json")
+    np.testing.assert_array_equal(loaded.training_record.val_ind, rec.val_ind)
+    assert loaded.training_record.num_epochs == 5
+
+
+def test_bad_options_raise_config_errors(overfit):
+    x, y = overfit
+    net = MLP([3, 4, 1])
+    with pytest.raises(ConfigError, match="algorithm: got 'sgd'"):
+        train(net, x, y, "sgd")
+    with pytest.raises(ConfigError, match="division"):
+        train(net, x, y, division="halves")
+    with pytest.raises(ConfigError, match="epochs"):
+        train(net, x, y, epochs=-1)
+    with pytest.raises(ConfigError, match="mu_dec"):
+        train(net, x, y, mu_dec=2.0)
+    with pytest.raises(ValueError, match="Y: got shape"):
+        train(net, x, y[:-1])
+    assert not net.configured  # train works on a copy

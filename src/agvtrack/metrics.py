@@ -82,7 +82,8 @@ def _broadcast(**arrays: ArrayLike) -> list[FloatArray]:
     except ValueError as exc:
         desc = ", ".join(f"{k} {a.shape}" for k, a in converted.items())
         raise ValueError(f"shapes do not broadcast: {desc}; expected broadcastable arrays") from exc
-    return [np.broadcast_to(a, shapes) for a in converted.values()]
+    del shapes  # validated only: the arithmetic that follows broadcasts by itself
+    return list(converted.values())
 
 
 def _time(t: ArrayLike) -> FloatArray:

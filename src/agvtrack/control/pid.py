@@ -180,7 +180,7 @@ class PIDChannel(Channel):
         tau = self.derivative_filter
         self.derivative = (tau * self.derivative + self.kd * (e - self._prev_error)) / (tau + dt)
         self._prev_error = e.copy()
-        di = np.broadcast_to(self.ki * dt * e, e.shape).copy()
+        di = self.ki * dt * e  # a new (B,) array: e has shape (B,)
         u_unsat = p + self.integral + di + self.derivative
         u = u_unsat
         if self.output_limits is not None:
@@ -194,8 +194,8 @@ class PIDChannel(Channel):
         if self.anti_windup == "back_calculation":
             self.integral = self.integral + (dt / self._tracking_time(dt)) * (u - u_unsat)
         self._dt = dt
-        self._last_unsat = np.broadcast_to(u_unsat, e.shape).copy()
-        self._last_output = np.broadcast_to(u, e.shape).copy()
+        self._last_unsat = u_unsat
+        self._last_output = u
         self._last_di = di
         return self._last_output.copy()
 

@@ -1,0 +1,661 @@
+"""Fractional-order PID (FOPID): ``C(s) = Kp + Ki s^(-λ) + Kd s^μ`` (paper eq. 30).
+
+Realisation (sampling period ``h``, sample ``k``), parallel form::
+
+    g_I = F_{1-λ}(e)                          fractional operator of order 1 − λ
+    g_D = F_{μ-1}(e)                          fractional operator of order μ − 1
+    P_k = kp e_k
+    I_k = I_{k-1} + ki h g_I,k                (+ anti-windup correction)
+    D_k = (τ_f D_{k-1} + kd (g_D,k − g_D,k-1)) / (τ_f + h)
+    u_k = clip(P_k + I_k + D_k, lo, hi)
+
+so the integral term is ``Ki (1/s) s^(1-λ)``: an exact integer integrator (with anti-windup) times a
+fractional derivative of order ``1 − λ``, and the derivative term is
+``Kd s/(1 + τ_f s) · s^(μ-1)``. The integer parts are *exactly* those of
+:class:`agvtrack.control.pid.PIDChannel` (backward Euler, same anti-windup), so with ``λ = μ = 1``
+the operators are the identity and the channel equals the integer PID to round-off (in fact
+bit for bit), and ``λ = 1, Kd = 0`` is the integer PI.
+
+The fractional operators ``F_r`` (``-1 < r < 1``) are realised as
+
+``"oustaloup"``
+    The Oustaloup filter of ``s^|r|`` over ``[wb, wh]`` with ``2n + 1`` zero/pole pairs (its
+    reciprocal for ``r < 0``), discretised (Tustin by default) into second-order sections.
+``"refined"``
+    The refined (Xue–Zhao–Chen) filter with two changes: (1) without the zero at the origin of
+    its correction factor and the pole at ``≈ -d r/(b wh)`` next to it (that zero would cancel
+    the integrator, and the integral of a constant error would level off after ``~ b wh/(d r)``
+    seconds); (2) its gain multiplied by ``(b/d)^r``, which removes the constant in-band
+    magnitude offset of the published filter (−0.46 dB for r = 0.5). Change (1) also gives up
+    the refinement at the *lower* band edge (the factor ``s/(s + p1)`` is what corrects the phase
+    there: in-band phase error 2.74° again instead of 0.18° for r = 0.5); the correction at the
+    upper edge stays. For the complete refined filter use
+    :func:`agvtrack.fractional.oustaloup` with ``refined=True``.
+``"gl"``
+    The Grünwald–Letnikov operator with full memory (``gl_memory=None``), exact in the z-domain:
+    ``((1 − z⁻¹)/h)^r``, or with a short memory of ``gl_memory`` seconds. Because the short memory
+    acts on ``s^(1-λ)`` *before* the exact integrator, integral action survives it.
+
+With a constant error the integral term therefore ramps without bound in every realisation
+(like ``t^λ`` for the GL operator; for the filters like ``t^λ`` inside the band and at the slope
+``Ki wb^(1-λ)`` for ``t ≫ 1/wb``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import signal
+
+from agvtrack.control.base import Channel, Topology, TwoLoopController, check_topology
+from agvtrack.control.pid import ANTI_WINDUP, AntiWindup
+from agvtrack.errors import ConfigError
+from agvtrack.fractional import (
+    LUBICH_GENERATORS,
+    ZPK,
+    GLStream,
+    SOSFilter,
+    discretize,
+    lubich_weights,
+)
+from agvtrack.fractional._checks import band as check_band
+from agvtrack.fractional.oustaloup import _fractional_zpk
+
+Realization = Literal["oustaloup", "refined", "gl"]
+REALIZATIONS: tuple[str, ...] = ("oustaloup", "refined", "gl")
+
+__all__ = [
+    "DEFAULT_FOPID_GAINS",
+    "REALIZATIONS",
+    "FOPIDChannel",
+    "FOPIDController",
+    "FOPIDGains",
+    "operator_zpk",
+]
+
+
+# --------------------------------------------------------------------------- the operators
+def operator_zpk(
+    r: float, wb: float = 1e-3, wh: float = 1e3, n: int = 5, refined: bool = False
+) -> ZPK | None:
+    """Continuous filter used for the operator ``s^r``, ``-1 < r < 1``, inside the FOPID.
+
+    ``r > 0``: the (refined) Oustaloup filter of ``s^r`` (refined: without the origin zero and
+    its neighbouring pole and with the in-band gain corrected, see the module notes);
+    ``r < 0``: the reciprocal of the filter of ``s^|r|`` (for the plain filter identical to
+    Oustaloup's formula with a negative order). For ``r = 0`` returns ``None`` (the identity).
+
+    Returns
+    -------
+    (zeros, poles, gain) or None
+    """
+    if not -1.0 < r < 1.0:
+        raise ConfigError("r", r, "an operator order -1 < r < 1")
+    if r == 0.0:
+        return None
+    lo, hi = check_band(wb, wh)
+    zeros, poles, gain = _fractional_zpk(abs(r), lo, hi, int(n), bool(refined))
+    if refined:
+        # Replace s/(s + p1) by 1, p1 ≈ d r/(b wh) the correction pole next to the origin zero:
+        # the same gain above p1 (< wb), and no zero left to cancel an integrator.
+        zeros = zeros[zeros != 0]
+        tail = np.abs(poles[-2:])
+        keep = np.ones(len(poles), bool)
+        keep[len(poles) - 2 + int(np.argmin(tail))] = False
+        poles = poles[keep]
+        # The published gain (d wh/b)^r leaves an in-band offset of (d/b)^r (-0.46 dB at
+        # r = 0.5); rescale so the in-band gain matches s^r.
+        gain = gain * (10.0 / 9.0) ** abs(r)
+    if r < 0:
+        return poles, zeros, 1.0 / gain
+    return zeros, poles, gain
+
+
+class _Identity:
+    def reset(self, batch_size: int) -> None:
+        pass
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        return x
+
+
+def _per_member(orders: np.ndarray | float, build) -> object:
+    """Build one SOS set per distinct order; stack them per batch member if orders vary."""
+    if np.ndim(orders) == 0:
+        return build(float(orders))
+    values, inverse = np.unique(orders, return_inverse=True)
+    sets = [build(float(v)) for v in values]
+    width = max(s.shape[0] for s in sets)
+    identity = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+    padded = np.stack([np.vstack([s, np.tile(identity, (width - s.shape[0], 1))]) for s in sets])
+    return padded[inverse]
+
+
+def _identity_sos() -> np.ndarray:
+    return np.array([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
+
+
+def _build_operator(
+    orders: np.ndarray | float,
+    dt: float,
+    realization: str,
+    wb: float,
+    wh: float,
+    n: int,
+    gl_memory: float | None,
+    gl_order: int,
+    discretization: str,
+    prewarp: float | None,
+):
+    """A streaming realisation of ``s^r`` (one order, or one order per batch member)."""
+    if np.all(np.asarray(orders) == 0.0):
+        return _Identity()
+    batch = 1 if np.ndim(orders) == 0 else len(orders)
+    if realization == "gl":
+        return GLStream(orders, dt, memory_time=gl_memory, order=gl_order, batch_size=batch)
+
+    def build(r: float) -> np.ndarray:
+        zpk = operator_zpk(r, wb, wh, n, refined=realization == "refined")
+        if zpk is None:
+            return _identity_sos()
+        return discretize(zpk, dt, method=discretization, prewarp=prewarp).sos
+
+    return SOSFilter(_per_member(orders, build), batch_size=batch)
+
+
+# --------------------------------------------------------------------------- validation
+def _param(name: str, value: ArrayLike) -> float | np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1 or not np.all(np.isfinite(arr)):
+        raise ConfigError(name, value, "a finite number or a 1-D array of finite numbers (B,)")
+    return float(arr) if arr.ndim == 0 else arr.copy()
+
+
+def _order(name: str, value: ArrayLike) -> float | np.ndarray:
+    out = _param(name, value)
+    if isinstance(out, np.ndarray) and out.shape == (1,):
+        out = float(out[0])
+    if np.any(np.asarray(out) <= 0.0) or np.any(np.asarray(out) >= 2.0):
+        raise ConfigError(name, value, "an order 0 < order < 2 (or a 1-D array of them)")
+    return out
+
+
+def _positive_or_none(name: str, value: float | None, unit: str) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not (
+        isinstance(value, int | float | np.floating) and math.isfinite(value) and value > 0
+    ):
+        raise ConfigError(name, value, f"a number > 0 [{unit}] or None")
+    return float(value)
+
+
+def _as_list(value: float | np.ndarray) -> float | list[float]:
+    return value.tolist() if isinstance(value, np.ndarray) else float(value)
+
+
+# --------------------------------------------------------------------------- the channel
+class FOPIDChannel(Channel):
+    """Discrete fractional-order PID law on one batched error signal.
+
+    Parameters
+    ----------
+    kp, ki, kd : float or array_like (B,)
+        Proportional [out/err], integral [out/(err s^λ)] and derivative [out s^μ/err] gains.
+    lam : float or array_like (B,)
+        Integral order λ, ``0 < λ < 2`` (1: integer integral).
+    mu : float or array_like (B,)
+        Derivative order μ, ``0 < μ < 2`` (1: integer derivative).
+    realization : {"oustaloup", "refined", "gl"}
+        How the fractional operators are realised (see the module notes).
+    wb, wh : float
+        Band of the Oustaloup filters [rad/s] (ignored for ``"gl"``).
+    n : int
+        The filters have ``2n + 1`` zero/pole pairs.
+    gl_memory : float, optional
+        Short memory of the GL operators [s]; ``None`` for full memory (cost grows with time).
+    gl_order : {1, 2, 3}
+        Accuracy order of the GL weights.
+    derivative_filter : float or array_like (B,)
+        Time constant ``τ_f`` [s] of the first-order derivative filter (0: none).
+    output_limits : (float, float), optional
+        Output clipping ``(lo, hi)``.
+    anti_windup : {"clamp", "back_calculation", "none"}
+        As in :class:`agvtrack.control.pid.PIDChannel`.
+    tracking_time : float, optional
+        Back-calculation tracking time [s].
+    sample_time : float, optional
+        Sampling period [s] the filters are designed for; ``None``: taken from the first
+        :meth:`step`. Every step must use this period.
+    discretization : {"tustin", "matched"}
+        Discretisation of the Oustaloup filters (Tustin follows ``(jω)^r`` far better up to
+        Nyquist, see :func:`agvtrack.fractional.discretize`).
+    prewarp : float, optional
+        Tustin pre-warping frequency [rad/s].
+
+    Notes
+    -----
+    All gains and both orders may be arrays of shape ``(B,)``, one value per batch member (a
+    tuner's population in one vectorised simulation); members with distinct orders get their
+    own filter coefficients.
+    """
+
+    def __init__(
+        self,
+        kp: ArrayLike = 0.0,
+        ki: ArrayLike = 0.0,
+        kd: ArrayLike = 0.0,
+        lam: ArrayLike = 1.0,
+        mu: ArrayLike = 1.0,
+        realization: Realization = "oustaloup",
+        wb: float = 1e-3,
+        wh: float = 1e3,
+        n: int = 5,
+        gl_memory: float | None = None,
+        gl_order: int = 1,
+        derivative_filter: ArrayLike = 0.0,
+        output_limits: tuple[float, float] | None = None,
+        anti_windup: AntiWindup = "clamp",
+        tracking_time: float | None = None,
+        sample_time: float | None = 0.01,
+        discretization: str = "tustin",
+        prewarp: float | None = None,
+    ) -> None:
+        self.kp = _param("fopid.kp", kp)
+        self.ki = _param("fopid.ki", ki)
+        self.kd = _param("fopid.kd", kd)
+        self.lam = _order("fopid.lam", lam)
+        self.mu = _order("fopid.mu", mu)
+        self.derivative_filter = _param("fopid.derivative_filter", derivative_filter)
+        if np.any(np.asarray(self.derivative_filter) < 0):
+            raise ConfigError(
+                "fopid.derivative_filter", derivative_filter, "a time constant >= 0 [s]"
+            )
+        if realization not in REALIZATIONS:
+            raise ConfigError("fopid.realization", realization, f"one of {list(REALIZATIONS)}")
+        self.realization = realization
+        try:
+            self.wb, self.wh = check_band(wb, wh)
+        except ConfigError as exc:
+            raise ConfigError(f"fopid.{exc.field}", exc.value, exc.allowed) from None
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ConfigError("fopid.n", n, "an integer >= 1")
+        self.n = int(n)
+        self.gl_memory = _positive_or_none("fopid.gl_memory", gl_memory, "s")
+        if gl_order not in (1, 2, 3) or isinstance(gl_order, bool):
+            raise ConfigError("fopid.gl_order", gl_order, "1, 2 or 3")
+        self.gl_order = int(gl_order)
+        if output_limits is not None:
+            try:
+                lo, hi = (float(v) for v in output_limits)
+            except (TypeError, ValueError) as exc:
+                raise ConfigError("fopid.output_limits", output_limits, "(lo, hi) or None") from exc
+            if not (lo < hi):
+                raise ConfigError("fopid.output_limits", output_limits, "(lo, hi) with lo < hi")
+            output_limits = (lo, hi)
+        self.output_limits = output_limits
+        if anti_windup not in ANTI_WINDUP:
+            raise ConfigError("fopid.anti_windup", anti_windup, f"one of {list(ANTI_WINDUP)}")
+        self.anti_windup = anti_windup
+        self.tracking_time = _positive_or_none("fopid.tracking_time", tracking_time, "s")
+        self.sample_time = _positive_or_none("fopid.sample_time", sample_time, "s")
+        if discretization not in ("tustin", "matched"):
+            raise ConfigError("fopid.discretization", discretization, "'tustin' or 'matched'")
+        self.discretization = discretization
+        self.prewarp = _positive_or_none("fopid.prewarp", prewarp, "rad/s")
+        if self.prewarp is not None and self.sample_time is not None:
+            if self.prewarp >= math.pi / self.sample_time:
+                raise ConfigError("fopid.prewarp", prewarp, "a frequency below Nyquist π/h")
+        self._batch: int | None = None
+        self._ops: tuple[Any, Any] | None = None
+        if self.sample_time is not None:
+            self._ops = self._make_operators(self.sample_time)
+
+    # ------------------------------------------------------------------ operators
+    @property
+    def integral_order(self) -> float | np.ndarray:
+        """Order ``1 − λ`` of the operator in front of the integrator."""
+        return 1.0 - self.lam if np.ndim(self.lam) == 0 else 1.0 - np.asarray(self.lam)
+
+    @property
+    def derivative_order(self) -> float | np.ndarray:
+        """Order ``μ − 1`` of the operator in front of the differentiator."""
+        return self.mu - 1.0 if np.ndim(self.mu) == 0 else np.asarray(self.mu) - 1.0
+
+    def _make_operators(self, dt: float) -> tuple[Any, Any]:
+        args = (
+            dt,
+            self.realization,
+            self.wb,
+            self.wh,
+            self.n,
+            self.gl_memory,
+            self.gl_order,
+            self.discretization,
+            self.prewarp,
+        )
+        return (
+            _build_operator(self.integral_order, *args),
+            _build_operator(self.derivative_order, *args),
+        )
+
+    # ------------------------------------------------------------------ state
+    def reset(self, batch_size: int) -> None:
+        """Clear integrator, derivative filter, operator memories for ``batch_size`` signals."""
+        if isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1:
+            raise ConfigError("batch_size", batch_size, "an integer >= 1")
+        b = int(batch_size)
+        for name in ("kp", "ki", "kd", "lam", "mu", "derivative_filter"):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
+                raise ConfigError(
+                    f"fopid.{name}", f"array of shape {value.shape}", f"a number or shape ({b},)"
+                )
+        self._batch = b
+        if self._ops is not None:
+            for op in self._ops:
+                op.reset(b)
+        self.integral = np.zeros(b)
+        self.derivative = np.zeros(b)
+        self._prev_gd = np.zeros(b)
+        self._first = True
+        self._last_unsat = np.zeros(b)
+        self._last_output = np.zeros(b)
+        self._last_di = np.zeros(b)
+
+    def _tracking_time(self, dt: float) -> np.ndarray:
+        if self.tracking_time is not None:
+            return np.maximum(self.tracking_time, dt)
+        kp = np.asarray(self.kp, dtype=float)
+        ki = np.asarray(self.ki, dtype=float)
+        kd = np.asarray(self.kd, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ti = np.where(ki != 0, np.abs(kp / np.where(ki != 0, ki, 1.0)), dt)
+            td = np.where(kp != 0, np.abs(kd / np.where(kp != 0, kp, 1.0)), 0.0)
+            tt = np.where(td > 0, np.sqrt(ti * td), ti)
+        return np.maximum(tt, dt)
+
+    def _check_dt(self, dt: float) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: got {dt!r}; expected a finite sampling period > 0 [s]")
+        if self.sample_time is None:
+            self.sample_time = float(dt)
+            self._ops = self._make_operators(self.sample_time)
+            for op in self._ops:
+                op.reset(self._batch)
+        elif abs(dt - self.sample_time) > 1e-9 * self.sample_time:
+            raise ValueError(
+                f"dt: got {dt!r}; this FOPID's filters are designed for sample_time = "
+                f"{self.sample_time!r} s (build the channel with sample_time=None or the new dt)"
+            )
+
+    def step(self, error: np.ndarray, dt: float) -> np.ndarray:
+        """Advance one sample and return the output ``u_k``, shape ``(B,)``.
+
+        Parameters
+        ----------
+        error : ndarray, shape (B,)
+            Error sample ``e_k``.
+        dt : float
+            Sampling period ``h`` [s]; must equal ``sample_time``.
+        """
+        if self._batch is None:
+            raise RuntimeError("FOPIDChannel.step called before reset(batch_size)")
+        e = np.asarray(error, dtype=float)
+        if e.shape != (self._batch,):
+            raise ValueError(f"error: expected shape ({self._batch},), got shape {e.shape}")
+        self._check_dt(dt)
+        op_i, op_d = self._ops
+        g_i = op_i.step(e)
+        g_d = op_d.step(e)
+        if self._first:
+            self._prev_gd = np.array(g_d, dtype=float, copy=True)
+            self._first = False
+
+        # Same arithmetic, in the same order, as PIDChannel.step.
+        p = self.kp * e
+        tau = self.derivative_filter
+        self.derivative = (tau * self.derivative + self.kd * (g_d - self._prev_gd)) / (tau + dt)
+        self._prev_gd = np.array(g_d, dtype=float, copy=True)
+        di = np.broadcast_to(self.ki * dt * g_i, e.shape).copy()
+        u_unsat = p + self.integral + di + self.derivative
+        u = u_unsat
+        if self.output_limits is not None:
+            lo, hi = self.output_limits
+            u = np.clip(u_unsat, lo, hi)
+            if self.anti_windup == "clamp":
+                winding = ((u_unsat > hi) & (di > 0)) | ((u_unsat < lo) & (di < 0))
+                di = np.where(winding, 0.0, di)
+                u = np.clip(p + self.integral + di + self.derivative, lo, hi)
+        self.integral = self.integral + di
+        if self.anti_windup == "back_calculation":
+            self.integral = self.integral + (dt / self._tracking_time(dt)) * (u - u_unsat)
+        self._dt = dt
+        self._last_unsat = np.broadcast_to(u_unsat, e.shape).copy()
+        self._last_output = np.broadcast_to(u, e.shape).copy()
+        self._last_di = di
+        return self._last_output.copy()
+
+    def feedback(self, applied: np.ndarray) -> None:
+        """Anti-windup against saturation outside the channel (as in ``PIDChannel``)."""
+        if self._batch is None or self._first:
+            return
+        a = np.asarray(applied, dtype=float)
+        if a.shape != (self._batch,):
+            raise ValueError(f"applied: expected shape ({self._batch},), got shape {a.shape}")
+        gap = a - self._last_output
+        tol = 1e-12 * (1.0 + np.abs(self._last_output))
+        if self.anti_windup == "clamp":
+            winding = ((gap < -tol) & (self._last_di > 0)) | ((gap > tol) & (self._last_di < 0))
+            self.integral = self.integral - np.where(winding, self._last_di, 0.0)
+            self._last_di = np.where(winding, 0.0, self._last_di)
+        elif self.anti_windup == "back_calculation":
+            self.integral = self.integral + (self._dt / self._tracking_time(self._dt)) * gap
+        self._last_output = a.copy()
+
+    # ------------------------------------------------------------------ analysis
+    def _operator_response(self, r: float, w: np.ndarray, dt: float) -> np.ndarray:
+        if r == 0.0:
+            return np.ones_like(w, dtype=complex)
+        zinv = np.exp(-1j * w * dt)
+        if self.realization == "gl":
+            if self.gl_memory is None:
+                g = np.polyval(LUBICH_GENERATORS[self.gl_order][::-1], zinv)
+                return (g / dt) ** r
+            length = max(1, int(round(self.gl_memory / dt)))
+            weights = lubich_weights(r, length, self.gl_order) * dt ** (-r)
+            return np.polyval(weights[::-1], zinv)
+        zpk = operator_zpk(r, self.wb, self.wh, self.n, refined=self.realization == "refined")
+        sos = discretize(zpk, dt, method=self.discretization, prewarp=self.prewarp).sos
+        _, h = signal.sosfreqz(sos, worN=w * dt)
+        return h
+
+    def frequency_response(self, w: ArrayLike) -> np.ndarray:
+        """Response ``C(exp(jωh))`` of the realised discrete law at ``w`` [rad/s] (< π/h).
+
+        Linear part only (no saturation). Needs scalar gains and orders and a known
+        ``sample_time``.
+        """
+        params = (self.kp, self.ki, self.kd, self.lam, self.mu, self.derivative_filter)
+        if any(np.ndim(v) for v in params) or self.sample_time is None:
+            raise ValueError("frequency_response needs scalar gains/orders and a sample_time")
+        w = np.asarray(w, dtype=float)
+        dt = self.sample_time
+        if not (np.all(w > 0) and np.all(w < math.pi / dt)):
+            raise ValueError(f"w: expected frequencies in (0, {math.pi / dt:.6g}) rad/s")
+        zinv = np.exp(-1j * w * dt)
+        tau = self.derivative_filter
+        g_i = self._operator_response(float(self.integral_order), w, dt)
+        g_d = self._operator_response(float(self.derivative_order), w, dt)
+        return (
+            self.kp
+            + self.ki * dt * g_i / (1.0 - zinv)
+            + self.kd * (1.0 - zinv) * g_d / (tau + dt - tau * zinv)
+        )
+
+    def config(self) -> dict[str, Any]:
+        """JSON-able description."""
+        return {
+            "type": "FOPIDChannel",
+            "kp": _as_list(self.kp),
+            "ki": _as_list(self.ki),
+            "kd": _as_list(self.kd),
+            "lam": _as_list(self.lam),
+            "mu": _as_list(self.mu),
+            "realization": self.realization,
+            "wb": self.wb,
+            "wh": self.wh,
+            "n": self.n,
+            "gl_memory": self.gl_memory,
+            "gl_order": self.gl_order,
+            "derivative_filter": _as_list(self.derivative_filter),
+            "output_limits": list(self.output_limits) if self.output_limits else None,
+            "anti_windup": self.anti_windup,
+            "tracking_time": self.tracking_time,
+            "sample_time": self.sample_time,
+            "discretization": self.discretization,
+            "prewarp": self.prewarp,
+        }
+
+
+# --------------------------------------------------------------------------- the controller
+@dataclass(frozen=True)
+class FOPIDGains:
+    """Gains and orders of one FOPID loop.
+
+    Attributes
+    ----------
+    kp, ki, kd : float
+        Proportional, integral, derivative gains [V per error unit (· s^-λ, · s^μ)].
+    lam, mu : float
+        Integral and derivative orders, each in (0, 2).
+    derivative_filter : float
+        Derivative filter time constant ``τ_f`` [s].
+    """
+
+    kp: float = 0.0
+    ki: float = 0.0
+    kd: float = 0.0
+    lam: float = 1.0
+    mu: float = 1.0
+    derivative_filter: float = 0.0
+
+    def to_dict(self) -> dict[str, float]:
+        """The gains as a plain dict."""
+        return asdict(self)
+
+
+# PLACEHOLDER gains, not tuned: the PID defaults with a fractional integral order. The FOPID is
+# to be tuned on the paper's circle (population search + local refinement) and these values
+# replaced; until then they are only a starting point.
+DEFAULT_FOPID_GAINS: dict[str, dict[str, FOPIDGains]] = {
+    "paper": {
+        "heading": FOPIDGains(kp=60.0, ki=30.0, kd=0.0, lam=0.9, mu=0.5),
+        "speed": FOPIDGains(kp=60.0, ki=30.0, kd=0.0, lam=0.9, mu=0.5),
+    },
+    "mixer": {
+        "heading": FOPIDGains(kp=30.0, ki=15.0, kd=0.0, lam=0.9, mu=0.5),
+        "speed": FOPIDGains(kp=30.0, ki=15.0, kd=0.0, lam=0.9, mu=0.5),
+    },
+}
+
+
+def _coerce_gains(name: str, gains: FOPIDGains | dict[str, float]) -> FOPIDGains:
+    if isinstance(gains, FOPIDGains):
+        return gains
+    if isinstance(gains, dict):
+        allowed = set(FOPIDGains.__dataclass_fields__)
+        unknown = set(gains) - allowed
+        if unknown:
+            raise ConfigError(
+                f"controller.{name}", sorted(unknown), f"keys among {sorted(allowed)}"
+            )
+        return FOPIDGains(**{k: float(v) for k, v in gains.items()})
+    raise ConfigError(f"controller.{name}", gains, "FOPIDGains or a dict of kp, ki, kd, lam, mu")
+
+
+class FOPIDController(TwoLoopController):
+    """Two FOPID loops on the heading and speed errors (paper Section 3, Figure 6).
+
+    Parameters
+    ----------
+    heading, speed : FOPIDGains or dict
+        Gains and orders of the heading loop (error [rad]) and speed loop (error [m/s]).
+    topology : {"paper", "mixer"}
+        Motor pairing (see :func:`agvtrack.control.base.mix`).
+    sample_time : float
+        Sampling period [s]; the filters are designed for it.
+    voltage_limit : float, optional
+        Symmetric motor voltage limit [V] (fed back for anti-windup).
+    realization : {"oustaloup", "refined", "gl"}
+        Realisation of the fractional operators (both loops).
+    wb, wh, n, gl_memory, gl_order, discretization, prewarp
+        Passed to :class:`FOPIDChannel`.
+    anti_windup : {"clamp", "back_calculation", "none"}
+        Integrator protection of both loops.
+    name : str
+        Label in results.
+    """
+
+    def __init__(
+        self,
+        heading: FOPIDGains | dict[str, float],
+        speed: FOPIDGains | dict[str, float],
+        topology: Topology = "paper",
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        realization: Realization = "oustaloup",
+        wb: float = 1e-3,
+        wh: float = 1e3,
+        n: int = 5,
+        gl_memory: float | None = None,
+        gl_order: int = 1,
+        discretization: str = "tustin",
+        prewarp: float | None = None,
+        anti_windup: AntiWindup = "clamp",
+        name: str = "fopid",
+    ) -> None:
+        topology = check_topology(topology)
+        self.heading_gains = _coerce_gains("heading", heading)
+        self.speed_gains = _coerce_gains("speed", speed)
+        common = dict(
+            realization=realization,
+            wb=wb,
+            wh=wh,
+            n=n,
+            gl_memory=gl_memory,
+            gl_order=gl_order,
+            anti_windup=anti_windup,
+            sample_time=sample_time,
+            discretization=discretization,
+            prewarp=prewarp,
+        )
+        super().__init__(
+            FOPIDChannel(**self.heading_gains.to_dict(), **common),
+            FOPIDChannel(**self.speed_gains.to_dict(), **common),
+            topology=topology,
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
+        self.realization = realization
+        self.anti_windup = anti_windup
+
+    @classmethod
+    def default(cls, topology: Topology = "paper", **kwargs: Any) -> FOPIDController:
+        """The default FOPID of a topology (placeholder gains, see :data:`DEFAULT_FOPID_GAINS`)."""
+        topology = check_topology(topology)
+        gains = DEFAULT_FOPID_GAINS[topology]
+        kwargs.setdefault("heading", gains["heading"])
+        kwargs.setdefault("speed", gains["speed"])
+        return cls(topology=topology, **kwargs)
+
+    def config(self) -> dict[str, Any]:
+        out = super().config()
+        out["realization"] = self.realization
+        out["anti_windup"] = self.anti_windup
+        return out

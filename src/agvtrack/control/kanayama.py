@@ -127,6 +127,10 @@ class KanayamaController(Controller):
                     f"controller.{gname}", f"array of shape {value.shape}", f"a number or ({b},)"
                 )
         self._batch = b
+        # The model matrices that do not depend on the state, computed once per run.
+        self._mass = self.vehicle.mass_matrix()
+        self._friction = self.vehicle.friction_matrix()
+        self._input_inverse = np.linalg.inv(self.vehicle.input_matrix())
         self.v_command = np.zeros(b)
         self.omega_command = np.zeros(b)
 
@@ -167,18 +171,13 @@ class KanayamaController(Controller):
         dq_c = np.stack((dv_c, dw_c), axis=-1)
         k4 = np.asarray(self.k4, dtype=float)[..., None]
         accel = dq_c + k4 * (q_c - q)
-        veh = self.vehicle
-        mass = veh.mass_matrix()
-        cor = veh.coriolis_matrix(s)
-        fric = veh.friction_matrix()
         generalized = (
-            np.einsum("...ij,...j->...i", mass, accel)
-            + np.einsum("...ij,...j->...i", cor, q)
-            + np.einsum("...ij,...j->...i", fric, q)
+            np.einsum("...ij,...j->...i", self._mass, accel)
+            + np.einsum("...ij,...j->...i", self.vehicle.coriolis_matrix(s), q)
+            + np.einsum("...ij,...j->...i", self._friction, q)
         )
         # τ = B̄⁻¹ (...), B̄ = (1/r)[[1, 1], [L, −L]]
-        bbar = np.broadcast_to(veh.input_matrix(), generalized.shape + (2,))
-        torques = np.linalg.solve(bbar, generalized[..., None])[..., 0]
+        torques = np.einsum("...ij,...j->...i", self._input_inverse, generalized)
         self.v_command, self.omega_command = v_c, w_c
         return torques
 

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from agvtrack.control.fopid import FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.open_loop import OpenLoopController
 from agvtrack.control.pid import PIDController
@@ -45,6 +46,7 @@ def main() -> None:
     controllers = {
         "open loop": lambda: OpenLoopController(vehicle.steady_voltages(0.25, -2 * np.pi / 40)),
         "pid (paper)": lambda: PIDController.default("paper"),
+        "fopid (paper)": lambda: FOPIDController.default("paper"),
         "kanayama": lambda: KanayamaController(vehicle.params),
     }
     for name, make in controllers.items():

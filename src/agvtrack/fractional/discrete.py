@@ -289,11 +289,57 @@ class DigitalFilter:
         return atomic_write_text(path, self.c_header(name, ctype))
 
 
+def _cascade_state_space(
+    sos: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """State-space form ``(A, B, C, D)`` of a cascade of transposed-direct-form-II sections.
+
+    The state is the two delay registers of every section, in order, so the realisation is the
+    cascade itself (same states, same conditioning), only evaluated as one matrix product per
+    sample instead of a Python loop over sections. Section ``i`` sees the input
+    ``u_i = g_i·x + h_i u`` with ``g_1 = 0``, ``h_1 = 1`` and ``u_{i+1} = b0_i u_i + p_i``.
+
+    Parameters
+    ----------
+    sos : ndarray, shape ([B,] n_sections, 6)
+        Sections normalised to ``a0 = 1``.
+
+    Returns
+    -------
+    A : ndarray, shape ([B,] 2n, 2n)
+    B, C : ndarray, shape ([B,] 2n)
+    D : ndarray, shape ([B,])
+    """
+    batch_shape = sos.shape[:-2]
+    n = sos.shape[-2]
+    a = np.zeros((*batch_shape, 2 * n, 2 * n), dtype=sos.dtype)
+    b = np.zeros((*batch_shape, 2 * n), dtype=sos.dtype)
+    g = np.zeros((*batch_shape, 2 * n), dtype=sos.dtype)
+    h = np.ones(batch_shape, dtype=sos.dtype)
+    for i in range(n):
+        b0, b1, b2, _, a1, a2 = (sos[..., i, k] for k in range(6))
+        p, q = 2 * i, 2 * i + 1
+        c1 = (b1 - a1 * b0)[..., None]
+        c2 = (b2 - a2 * b0)[..., None]
+        a[..., p, :] = c1 * g
+        a[..., p, p] -= a1
+        a[..., p, q] += 1.0
+        a[..., q, :] = c2 * g
+        a[..., q, p] -= a2
+        b[..., p] = c1[..., 0] * h
+        b[..., q] = c2[..., 0] * h
+        g = b0[..., None] * g
+        g[..., p] += 1.0
+        h = b0 * h
+    return a, b, g, h
+
+
 class SOSFilter:
     """Streaming second-order-section filter for a batch of signals.
 
-    Same arithmetic as :func:`scipy.signal.sosfilt` (transposed direct form II), one sample per
-    :meth:`step`, state kept between calls.
+    The realisation of :func:`scipy.signal.sosfilt` (transposed direct form II sections in
+    cascade), one sample per :meth:`step`, state kept between calls; the cascade is evaluated as
+    one state-space matrix product per sample (see :func:`_cascade_state_space`).
 
     Parameters
     ----------
@@ -322,15 +368,14 @@ class SOSFilter:
         self.dtype = np.dtype(dtype)
         self.sos = sos.astype(self.dtype)
         # Per-section coefficients: scalars, or (B,) arrays for per-member filters.
-        cols = np.moveaxis(self.sos, -2, 0)  # (n_sections, [B,] 6)
-        self._b = [tuple(c[..., k] for k in range(3)) for c in cols]
-        self._a = [tuple(c[..., k] for k in (4, 5)) for c in cols]
+        self._n_sections = self.sos.shape[-2]
+        self._a_matrix, self._b_vector, self._c_vector, self._d = _cascade_state_space(self.sos)
         self.reset(batch_size)
 
     @property
     def n_sections(self) -> int:
         """Number of sections."""
-        return len(self._b)
+        return self._n_sections
 
     def reset(self, batch_size: int | None = None) -> None:
         """Set the state to rest (``batch_size`` changes ``B``)."""
@@ -341,7 +386,7 @@ class SOSFilter:
                 f"sos: per-member sections for {self.sos.shape[0]} signals; batch_size is "
                 f"{self.batch_size}"
             )
-        self.state = np.zeros((self.n_sections, 2, self.batch_size), dtype=self.dtype)
+        self.state = np.zeros((self.batch_size, 2 * self.n_sections), dtype=self.dtype)
 
     def step(self, x: np.ndarray) -> np.ndarray:
         """Filter one sample per signal.
@@ -357,11 +402,11 @@ class SOSFilter:
         y = np.asarray(x, dtype=self.dtype)
         if y.shape != (self.batch_size,):
             raise ValueError(f"x: expected shape ({self.batch_size},); got {y.shape}")
-        state = self.state
-        for i, ((b0, b1, b2), (a1, a2)) in enumerate(zip(self._b, self._a, strict=True)):
-            u = y
-            s = state[i]
-            y = b0 * u + s[0]
-            s[0] = b1 * u - a1 * y + s[1]
-            s[1] = b2 * u - a2 * y
-        return y
+        x = self.state
+        if self._a_matrix.ndim == 2:
+            out = x @ self._c_vector + self._d * y
+            self.state = x @ self._a_matrix.T + y[:, None] * self._b_vector
+        else:
+            out = np.einsum("bi,bi->b", x, self._c_vector) + self._d * y
+            self.state = np.einsum("bij,bj->bi", self._a_matrix, x) + y[:, None] * self._b_vector
+        return out

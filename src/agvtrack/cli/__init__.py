@@ -1,6 +1,9 @@
 """The ``agvtrack`` command line. Each command lives in its own module and registers on ``app``."""
 
-from agvtrack.cli import simulate  # noqa: F401  (registers the command)
+from agvtrack.cli import (
+    simulate,  # noqa: F401  (registers the command)
+    train,  # noqa: F401
+)
 from agvtrack.cli.app import app
 
 __all__ = ["app"]

@@ -1,0 +1,288 @@
+"""``agvtrack train``: fit an MLP to columns of a CSV file, as MATLAB ``fitnet`` + ``train``.
+
+The run folder receives ``network.json`` (:meth:`agvtrack.nn.MLP.save`), ``record.json`` (the
+:class:`~agvtrack.nn.TrainingRecord`), ``summary.json`` and the four training figures of
+:func:`agvtrack.report.training_plots.save_training_figures`.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from agvtrack.cli.app import app, console, friendly_errors
+from agvtrack.errors import ConfigError
+from agvtrack.io import RunFolder, write_json
+from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
+from agvtrack.report.training_plots import regression_stats, save_training_figures
+
+__all__ = ["parse_hidden", "parse_names", "read_columns", "train_command"]
+
+stdout = Console(highlight=False, soft_wrap=True)
+
+
+def parse_names(field: str, text: str) -> list[str]:
+    """Comma-separated names → list (blank entries refused)."""
+    names = [part.strip() for part in str(text).split(",")]
+    if not names or any(not name for name in names):
+        raise ConfigError(field, text, "comma-separated column names, e.g. x1,x2,x3")
+    return names
+
+
+def parse_hidden(values: list[str] | None) -> list[int]:
+    """``--hidden`` values (each an integer or a comma list) → hidden layer sizes.
+
+    ``None`` gives ``[10]``, ``fitnet``'s default.
+    """
+    if not values:
+        return [10]
+    allowed = "positive integers, e.g. --hidden 7, --hidden 7 --hidden 5 or --hidden 7,5"
+    sizes: list[int] = []
+    for value in values:
+        for part in str(value).split(","):
+            part = part.strip()
+            try:
+                size = int(part)
+            except ValueError:
+                raise ConfigError("--hidden", value, allowed) from None
+            if size < 1:
+                raise ConfigError("--hidden", value, allowed)
+            sizes.append(size)
+    return sizes
+
+
+def read_columns(
+    path: Path, inputs: list[str], targets: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Read the named numeric columns of a CSV file with a header row.
+
+    Parameters
+    ----------
+    path : Path
+        CSV file; first row = column names, then one sample per row.
+    inputs, targets : list of str
+        Column names of the network's inputs and targets.
+
+    Returns
+    -------
+    (X, Y) : (ndarray of shape (P, len(inputs)), ndarray of shape (P, len(targets)))
+
+    Raises
+    ------
+    ConfigError
+        Missing file, no header or no data rows, an unknown column (the available ones are
+        listed), a row of the wrong length, or a value that is not a finite number (its row
+        and column are named).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("--data", str(path), "an existing CSV file")
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as handle:
+            rows = [row for row in csv.reader(handle) if any(cell.strip() for cell in row)]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError("--data", str(path), f"a readable UTF-8 CSV file ({exc})") from None
+    if not rows:
+        raise ConfigError("--data", str(path), "a CSV file with a header row of column names")
+    header = [name.strip() for name in rows[0]]
+    body = rows[1:]
+    if not body:
+        raise ConfigError("--data", str(path), "a CSV file with at least one data row")
+    available = ", ".join(header)
+    for field, names in (("--inputs", inputs), ("--targets", targets)):
+        for name in names:
+            if name not in header:
+                raise ConfigError(field, name, f"a column of {path.name}: {available}")
+    both = set(inputs) & set(targets)
+    if both:
+        raise ConfigError("--targets", ",".join(sorted(both)), "columns that are not inputs")
+    wanted = [header.index(name) for name in inputs + targets]
+    data = np.empty((len(body), len(wanted)))
+    for i, row in enumerate(body, start=1):
+        if len(row) != len(header):
+            raise ConfigError(
+                f"--data (row {i})", f"{len(row)} fields", f"{len(header)} fields as the header"
+            )
+        for j, col in enumerate(wanted):
+            cell = row[col].strip()
+            try:
+                value = float(cell)
+            except ValueError:
+                value = math.nan
+                ok = False
+            else:
+                ok = math.isfinite(value)
+            if not ok:
+                raise ConfigError(
+                    f"--data (row {i}, column {header[col]!r})", cell, "a finite number"
+                )
+            data[i - 1, j] = value
+    n_in = len(inputs)
+    return data[:, :n_in], data[:, n_in:]
+
+
+def _progress_bar(epochs: int) -> Progress:
+    return Progress(
+        TextColumn("[bold]training"),
+        BarColumn(),
+        TextColumn("epoch {task.completed:.0f}/{task.total:.0f}"),
+        TextColumn("perf {task.fields[perf]}"),
+        TextColumn("vperf {task.fields[vperf]}"),
+        TextColumn("mu {task.fields[mu]}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+    )
+
+
+def _fmt(value: float) -> str:
+    return "-" if not math.isfinite(value) else f"{value:.3e}"
+
+
+def split_summary(net: MLP, record: Any, X: np.ndarray, Y: np.ndarray) -> dict[str, Any]:
+    """Samples, MSE (original target units²) and R of the returned network per split."""
+    outputs = np.asarray(net(X), dtype=float).reshape(Y.shape)
+    out: dict[str, Any] = {}
+    for name, idx in (
+        ("training", record.train_ind),
+        ("validation", record.val_ind),
+        ("test", record.test_ind),
+    ):
+        idx = np.asarray(idx, dtype=int)
+        if idx.size == 0:
+            continue
+        err = Y[idx] - outputs[idx]
+        r, _, _ = regression_stats(Y[idx], outputs[idx])
+        out[name] = {"samples": int(idx.size), "mse": float(np.mean(err * err)), "R": r}
+    return out
+
+
+@app.command("train")
+@friendly_errors
+def train_command(
+    data: Annotated[Path, typer.Option(help="CSV file with a header row.")],
+    inputs: Annotated[str, typer.Option(help="Input columns, comma-separated (x1,x2,x3).")],
+    targets: Annotated[str, typer.Option(help="Target columns, comma-separated.")],
+    hidden: Annotated[
+        list[str] | None,
+        typer.Option(help="Hidden layer size; repeat or comma-separate for several (7,5)."),
+    ] = None,
+    transfer: Annotated[
+        str | None,
+        typer.Option(
+            help="Transfer function per layer, comma-separated "
+            f"({', '.join(TRANSFER_FUNCTIONS)}); default tansig hidden, purelin output."
+        ),
+    ] = None,
+    algorithm: Annotated[
+        str, typer.Option(help=f"Training algorithm: {', '.join(ALGORITHMS)}.")
+    ] = "lm",
+    epochs: Annotated[int, typer.Option(help="Maximum number of epochs.")] = 1000,
+    goal: Annotated[float, typer.Option(help="Performance goal (MSE, target units²).")] = 0.0,
+    max_fail: Annotated[
+        float | None, typer.Option(help="Validation failures before stopping (6; inf for br).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the initial weights and the division.")] = 0,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/train"),
+) -> None:
+    """Train an MLP on CSV columns; write network, record, summary and figures to OUT."""
+    input_names = parse_names("--inputs", inputs)
+    target_names = parse_names("--targets", targets)
+    sizes = parse_hidden(hidden)
+    if algorithm not in ALGORITHMS:
+        raise ConfigError("--algorithm", algorithm, f"one of {', '.join(ALGORITHMS)}")
+    n_layers = len(sizes) + 1
+    if transfer is None:
+        transfer_names = ["tansig"] * (n_layers - 1) + ["purelin"]
+    else:
+        transfer_names = parse_names("--transfer", transfer)
+        if len(transfer_names) != n_layers:
+            raise ConfigError(
+                "--transfer",
+                transfer,
+                f"{n_layers} names (one per hidden layer {sizes} and one for the output)",
+            )
+        for name in transfer_names:
+            if name not in TRANSFER_FUNCTIONS:
+                raise ConfigError("--transfer", name, f"one of {', '.join(TRANSFER_FUNCTIONS)}")
+    if epochs < 0:
+        raise ConfigError("--epochs", epochs, "an integer >= 0")
+    if not (math.isfinite(goal) and goal >= 0):
+        raise ConfigError("--goal", goal, "a finite number >= 0")
+    if max_fail is not None and not max_fail > 0:
+        raise ConfigError("--max-fail", max_fail, "a number > 0 (inf disables validation stops)")
+    X, Y = read_columns(data, input_names, target_names)
+
+    net = MLP([len(input_names), *sizes, len(target_names)], transfer_names, seed=seed)
+    try:
+        net.configure(X, Y)
+    except ValueError as exc:
+        raise ConfigError(
+            "--data", str(data), f"columns the network can learn from ({exc})"
+        ) from None
+
+    with _progress_bar(epochs) as bar:
+        task = bar.add_task("train", total=epochs, perf="-", vperf="-", mu="-")
+
+        def progress(row: dict[str, Any]) -> None:
+            bar.update(
+                task,
+                completed=row["epoch"],
+                perf=_fmt(row["perf"]),
+                vperf=_fmt(row["vperf"]),
+                mu=_fmt(row["mu"]),
+            )
+
+        trained, record = train(
+            net,
+            X,
+            Y,
+            algorithm,
+            epochs=epochs,
+            goal=goal,
+            max_fail=max_fail,
+            seed=seed,
+            progress=progress,
+        )
+        bar.update(task, completed=record.num_epochs)
+
+    splits = split_summary(trained, record, X, Y)
+    summary = {
+        "data": str(data),
+        "inputs": input_names,
+        "targets": target_names,
+        "layer_sizes": list(trained.layer_sizes),
+        "transfer": trained.transfer,
+        "algorithm": algorithm,
+        "seed": seed,
+        "epochs": record.num_epochs,
+        "best_epoch": record.best_epoch,
+        "stop": record.stop,
+        "stop_detail": record.stop_detail,
+        "performance_units": record.performance_units,
+        "splits": splits,
+    }
+    with RunFolder(out) as folder:
+        trained.save(folder / "network.json")
+        write_json(folder / "record.json", {"record": record.to_dict()}, kind="training_record")
+        write_json(folder / "summary.json", summary, kind="training_summary")
+        save_training_figures(trained, record, X, Y, folder)
+
+    arch = "-".join(str(s) for s in trained.layer_sizes)
+    stdout.print(
+        f"[bold]{algorithm}[/] {arch} ({', '.join(trained.transfer)}): {record.stop} "
+        f"after {record.num_epochs} epochs; best epoch {record.best_epoch}"
+    )
+    for name, stats in splits.items():
+        stdout.print(
+            f"  {name:<10} {stats['samples']:>6} samples  MSE {stats['mse']:.4e}  "
+            f"R {stats['R']:.6f}"
+        )
+    stdout.print(f"  → {out}/")

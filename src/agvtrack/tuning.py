@@ -1,24 +1,65 @@
-"""Population search for controller parameters, each generation one batched simulation.
+"""Population search and closed-loop tuning of the two-loop PID and FOPID controllers.
 
+Search
+------
 :func:`particle_swarm` and :func:`differential_evolution` minimise a *batched* cost: a function
 taking a population ``(P, d)`` and returning ``(P,)`` costs, which for controller tuning is one
 vectorised closed-loop simulation of P vehicles with P parameter sets. :func:`refine` polishes
-the best point with a bounded Nelder–Mead search.
+the best point with a bounded, batched compass (pattern) search.
+
+Tuning
+------
+:class:`TuningProblem` turns parameter vectors into batched controllers, simulates them on a
+reference and scores each member; :func:`tune_controller` runs a search on it and returns a
+:class:`TuneResult` (gains per loop, cost, history, comparison with the shipped defaults). The
+command ``agvtrack tune`` is a thin layer over :func:`tune_controller` (see ``docs/tuning.md``).
 """
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from agvtrack import metrics
+from agvtrack.control.base import TwoLoopController, check_topology
+from agvtrack.control.fopid import REALIZATIONS, FOPIDController, FOPIDGains
+from agvtrack.control.pid import DEFAULT_GAINS, PIDController, PIDGains
 from agvtrack.errors import ConfigError
+from agvtrack.sim import SimResult, simulate
+from agvtrack.trajectory import Circle, Reference
+from agvtrack.vehicle import Vehicle, VehicleParams
 
 BatchedCost = Callable[[np.ndarray], np.ndarray]
 Progress = Callable[[int, float], None]
+TuneProgress = Callable[[int, int, float], None]
+
+__all__ = [
+    "COSTS",
+    "DERIVATIVE_FILTER",
+    "GAIN_BOUND",
+    "KINDS",
+    "METHODS",
+    "ORDER_BOUNDS",
+    "PENALTY",
+    "SearchResult",
+    "TuneResult",
+    "TuningProblem",
+    "check_bounds",
+    "default_bounds",
+    "differential_evolution",
+    "parameter_names",
+    "particle_swarm",
+    "refine",
+    "tune_controller",
+]
 
 
+# =============================================================================== search
 @dataclass
 class SearchResult:
     """Outcome of a population search.
@@ -30,10 +71,12 @@ class SearchResult:
     cost : float
         Cost at ``x``.
     history : list of float
-        Best cost after each generation (and after refinement, if any).
+        Best cost after each generation (and after each refinement iteration, if any); the first
+        entry is the best of the initial population.
     nfev : int
         Number of cost evaluations (population members simulated).
     method : str
+        ``"pso"``, ``"de"``, with ``"+pattern"`` appended if :func:`refine` improved the point.
     """
 
     x: np.ndarray
@@ -45,12 +88,36 @@ class SearchResult:
 
 def check_bounds(bounds: np.ndarray | list) -> np.ndarray:
     """Validate bounds as an array of shape (d, 2) with finite lower < upper."""
-    array = np.asarray(bounds, dtype=float)
+    try:
+        array = np.asarray(bounds, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError("tune.bounds", bounds, "a list of [lower, upper] pairs") from None
     if array.ndim != 2 or array.shape[1] != 2 or array.shape[0] < 1:
         raise ConfigError("tune.bounds", bounds, "a list of [lower, upper] pairs")
     if not np.all(np.isfinite(array)) or np.any(array[:, 0] >= array[:, 1]):
         raise ConfigError("tune.bounds", bounds, "finite pairs with lower < upper")
     return array
+
+
+def _count(name: str, value: int, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ConfigError(name, value, f"an integer >= {minimum}")
+    return int(value)
+
+
+def _initial_rows(initial: np.ndarray | None, d: int, popsize: int) -> np.ndarray | None:
+    if initial is None:
+        return None
+    rows = np.atleast_2d(np.asarray(initial, dtype=float))
+    if rows.ndim != 2 or rows.shape[1] != d or rows.shape[0] > popsize:
+        raise ConfigError(
+            "tune.initial",
+            f"array of shape {np.shape(initial)}",
+            f"shape ({d},) or (k <= {popsize}, {d})",
+        )
+    if not np.all(np.isfinite(rows)):
+        raise ConfigError("tune.initial", "non-finite values", "finite numbers")
+    return rows
 
 
 def _evaluate(cost: BatchedCost, population: np.ndarray) -> np.ndarray:
@@ -82,23 +149,31 @@ def particle_swarm(
     bounds : array_like, shape (d, 2)
         Box constraints; particles are clipped to it.
     popsize, generations : int
-        Swarm size and number of generations.
+        Swarm size (>= 2) and number of generations (>= 0).
     inertia, cognitive, social : float
         Velocity-update coefficients.
     seed : int, optional
         Seed of the random generator.
-    initial : ndarray, shape (d,), optional
-        A known good point placed in the initial swarm.
+    initial : ndarray, shape (d,) or (k, d), optional
+        Known good points placed (clipped to the bounds) in the initial swarm.
     progress : callable, optional
-        Called as ``progress(generation, best_cost)``.
+        Called as ``progress(generation, best_cost)`` after each generation.
+
+    Returns
+    -------
+    SearchResult
+        The best point ever visited (personal bests never get worse, so neither does the result).
     """
     box = check_bounds(bounds)
+    popsize = _count("tune.popsize", popsize, 2)
+    generations = _count("tune.generations", generations, 0)
     low, high = box[:, 0], box[:, 1]
     rng = np.random.default_rng(seed)
     d = box.shape[0]
     positions = low + (high - low) * rng.random((popsize, d))
-    if initial is not None:
-        positions[0] = np.clip(initial, low, high)
+    rows = _initial_rows(initial, d, popsize)
+    if rows is not None:
+        positions[: len(rows)] = np.clip(rows, low, high)
     velocities = 0.1 * (high - low) * rng.uniform(-1, 1, (popsize, d))
     values = _evaluate(cost, positions)
     best_positions, best_values = positions.copy(), values.copy()
@@ -122,7 +197,11 @@ def particle_swarm(
         if progress is not None:
             progress(generation + 1, history[-1])
     return SearchResult(
-        best_positions[g], float(best_values[g]), history, popsize * (generations + 1), "pso"
+        best_positions[g].copy(),
+        float(best_values[g]),
+        history,
+        popsize * (generations + 1),
+        "pso",
     )
 
 
@@ -140,23 +219,30 @@ def differential_evolution(
 ) -> SearchResult:
     """Minimise ``cost`` by differential evolution (DE/rand/1/bin), one batch per generation.
 
-    Parameters are as for :func:`particle_swarm`; ``mutation`` is the differential weight F
-    and ``crossover`` the crossover probability CR.
+    Parameters are as for :func:`particle_swarm` (``popsize`` >= 4); ``mutation`` is the
+    differential weight F and ``crossover`` the crossover probability CR. Selection is elitist
+    (a trial replaces its parent only if it is no worse), so the best cost never increases and
+    a point given in ``initial`` is a guaranteed upper bound on the result.
     """
     box = check_bounds(bounds)
+    popsize = _count("tune.popsize", popsize, 4)
+    generations = _count("tune.generations", generations, 0)
     low, high = box[:, 0], box[:, 1]
     rng = np.random.default_rng(seed)
     d = box.shape[0]
-    if popsize < 4:
-        raise ConfigError("tune.popsize", popsize, "an integer >= 4 for differential evolution")
     population = low + (high - low) * rng.random((popsize, d))
-    if initial is not None:
-        population[0] = np.clip(initial, low, high)
+    rows = _initial_rows(initial, d, popsize)
+    if rows is not None:
+        population[: len(rows)] = np.clip(rows, low, high)
     values = _evaluate(cost, population)
     history = [float(values.min())]
     index = np.arange(popsize)
     for generation in range(generations):
-        picks = np.array([rng.choice(np.delete(index, i), 3, replace=False) for i in index])
+        # three distinct partners per member, none the member itself: the three smallest of
+        # random keys with the member's own key set to +inf
+        keys = rng.random((popsize, popsize))
+        keys[index, index] = np.inf
+        picks = np.argpartition(keys, 3, axis=1)[:, :3]
         a, b, c = (population[picks[:, j]] for j in range(3))
         mutant = np.clip(a + mutation * (b - c), low, high)
         cross = rng.random((popsize, d)) < crossover
@@ -171,7 +257,7 @@ def differential_evolution(
             progress(generation + 1, history[-1])
     best = int(np.argmin(values))
     return SearchResult(
-        population[best], float(values[best]), history, popsize * (generations + 1), "de"
+        population[best].copy(), float(values[best]), history, popsize * (generations + 1), "de"
     )
 
 
@@ -183,22 +269,40 @@ def refine(
     iterations: int = 30,
     initial_step: float = 0.05,
     min_step: float = 1e-4,
+    progress: Progress | None = None,
 ) -> SearchResult:
     """Polish ``start.x`` by a batched compass (pattern) search.
 
-    Each iteration evaluates the 2d points ``x ± h_i e_i`` in one batch (``h_i`` a fraction of
-    the bound width), moves to the best if it improves, and halves the step otherwise; it stops
-    when the step is below ``min_step`` of the widths.
+    Each iteration evaluates the 2d points ``x ± h w_i e_i`` in one batch (``w_i`` the bound
+    width, ``h`` starting at ``initial_step``), moves to the best if it improves, and halves
+    ``h`` otherwise; it stops after ``iterations`` batches or when ``h < min_step``. The result
+    is never worse than ``start``.
+
+    Parameters
+    ----------
+    cost : callable
+        Batched cost, ``(P, d) -> (P,)``.
+    start : SearchResult
+        Point to polish (its history and nfev are continued).
+    bounds : array_like, shape (d, 2)
+        Box constraints (candidates are clipped to it).
+    iterations : int
+        Maximum number of batches.
+    initial_step, min_step : float
+        First and smallest step, as fractions of the bound widths.
+    progress : callable, optional
+        Called as ``progress(iteration, best_cost)`` after each batch.
     """
     box = check_bounds(bounds)
+    iterations = _count("tune.refine_iterations", iterations, 0)
     low, high = box[:, 0], box[:, 1]
     width = high - low
     d = box.shape[0]
-    x, value = np.array(start.x, dtype=float), start.cost
+    x, value = np.clip(np.array(start.x, dtype=float), low, high), float(start.cost)
     history, nfev = [*start.history], start.nfev
     step = initial_step
     directions = np.concatenate((np.eye(d), -np.eye(d)))
-    for _ in range(iterations):
+    for iteration in range(iterations):
         if step < min_step:
             break
         candidates = np.clip(x + step * width * directions, low, high)
@@ -210,5 +314,592 @@ def refine(
         else:
             step *= 0.5
         history.append(value)
+        if progress is not None:
+            progress(iteration + 1, value)
     method = f"{start.method}+pattern" if value < start.cost else start.method
     return SearchResult(x, value, history, nfev, method)
+
+
+_compass = refine  # `refine` is also a flag of tune_controller
+
+
+# =============================================================================== tuning
+KINDS: tuple[str, ...] = ("fopid", "pid")
+METHODS: tuple[str, ...] = ("de", "pso")
+COSTS: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
+    "itae": metrics.itae,
+    "ise": metrics.ise,
+    "iae": metrics.iae,
+    "itse": metrics.itse,
+}
+DERIVATIVE_FILTER = 0.02
+"""Derivative filter time constant τ_f [s] of every tuned loop (two samples, as the PID)."""
+GAIN_BOUND = 1000.0
+"""Upper bound of kp, ki, kd (FOMCON's ``fpid_optimize`` magnitude; lower bound 0)."""
+ORDER_BOUNDS = (0.01, 1.99)
+"""Bounds of the orders λ, μ (FOMCON's 0.01..2, kept strictly inside (0, 2))."""
+PENALTY = 10.0
+"""Cost added per volt of peak ``|E|`` above ``voltage_cap``."""
+
+_PID_NAMES = ("kp", "ki", "kd")
+_FOPID_NAMES = ("kp", "ki", "kd", "lam", "mu")
+_LOOPS = ("heading", "speed")
+
+
+def _kind(kind: str) -> str:
+    if kind not in KINDS:
+        raise ConfigError("tune.kind", kind, f"one of {list(KINDS)}")
+    return kind
+
+
+def parameter_names(kind: str) -> list[str]:
+    """Names of the searched parameters, in vector order (``"heading.kp"``, ...)."""
+    names = _FOPID_NAMES if _kind(kind) == "fopid" else _PID_NAMES
+    return [f"{loop}.{name}" for loop in _LOOPS for name in names]
+
+
+def default_bounds(kind: str) -> np.ndarray:
+    """Default search box, shape (d, 2): gains in [0, GAIN_BOUND], orders in ORDER_BOUNDS.
+
+    The magnitude is FOMCON's (``fpid_optimize``: ±1000 on gains, 0.01–2 on orders); the sign
+    is fixed because it is known: a positive heading error asks for more ``E_R`` (paper pairing)
+    or more ``E_R − E_L`` (mixer), a positive speed error for more ``E_L`` or ``E_R + E_L``, so a
+    negative kp, ki or kd only destabilises. Orders stay inside (0, 2), which
+    :class:`~agvtrack.control.fopid.FOPIDChannel` requires.
+    """
+    rows = []
+    for name in parameter_names(kind):
+        rows.append(ORDER_BOUNDS if name.endswith(("lam", "mu")) else (0.0, GAIN_BOUND))
+    return np.array(rows, dtype=float)
+
+
+def _nonnegative(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+        raise ConfigError(name, value, "a finite number >= 0")
+    if not (math.isfinite(value) and value >= 0):
+        raise ConfigError(name, value, "a finite number >= 0")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class TuningProblem:
+    """The closed-loop cost of two-loop PID or FOPID parameter vectors, batched.
+
+    A population ``x`` of shape ``(P, d)`` becomes ONE controller whose gains (and orders) are
+    arrays of shape ``(P,)``, simulated as a batch of P vehicles. Member ``p`` scores::
+
+        J = C(e_θ) + C(e_v) + position_weight · C(‖e_p‖)
+            + effort_weight · ∫(E_R² + E_L²) dt + PENALTY · max(0, peak|E| − voltage_cap)
+
+    with ``C`` the criterion ``cost`` (ITAE ``∫ t|e| dt``, ISE ``∫ e² dt``, IAE ``∫|e| dt`` or
+    ITSE ``∫ t e² dt``, trapezoid rule), ``e_θ`` the heading error [rad], ``e_v`` the speed error
+    [m/s] and ``e_p`` the position error [m]. Diverged members cost +inf.
+
+    Parameters
+    ----------
+    kind : {"fopid", "pid"}
+        Controller family. Vector: ``(kp, ki, kd, λ, μ)`` of the heading loop then the speed
+        loop for ``"fopid"`` (10 values), ``(kp, ki, kd)`` twice for ``"pid"`` (6 values).
+    topology : {"paper", "mixer"}
+        Loop pairing.
+    reference : Reference, optional
+        Trajectory (default: the paper's circle, :class:`~agvtrack.trajectory.Circle`).
+    cost : {"itae", "ise", "iae", "itse"}
+        Integral criterion of the errors.
+    effort_weight : float
+        Weight [1/(V²·s) in cost units] on ``∫(E_R² + E_L²) dt``.
+    position_weight : float
+        Weight on the criterion of the position error (as a third error signal).
+    voltage_cap : float or None
+        Peak voltage [V] above which the penalty applies (``None``: no penalty).
+    duration : float, optional
+        Simulated time [s]; the reference's duration by default.
+    realization : {"oustaloup", "refined", "gl"}
+        Realisation of the fractional operators (``"fopid"`` only).
+    derivative_filter : float
+        Derivative filter time constant τ_f [s] of both loops (fixed, not searched).
+    sample_time, dt : float
+        Controller sampling period and RK4 step [s].
+    vehicle_params : VehicleParams, optional
+        Plant (default parameters if omitted).
+    """
+
+    kind: str = "fopid"
+    topology: str = "paper"
+    reference: Reference | None = None
+    cost: str = "itae"
+    effort_weight: float = 0.0
+    position_weight: float = 0.0
+    voltage_cap: float | None = 24.0
+    duration: float | None = None
+    realization: str = "oustaloup"
+    derivative_filter: float = DERIVATIVE_FILTER
+    sample_time: float = 0.01
+    dt: float = 0.01
+    vehicle_params: VehicleParams | None = None
+
+    def __post_init__(self) -> None:
+        _kind(self.kind)
+        try:
+            check_topology(self.topology)
+        except ConfigError as exc:
+            raise ConfigError("tune.topology", exc.value, exc.allowed) from None
+        if self.reference is None:
+            object.__setattr__(self, "reference", Circle())
+        elif not isinstance(self.reference, Reference):
+            raise ConfigError("tune.reference", self.reference, "a Reference (e.g. Circle())")
+        if self.cost not in COSTS:
+            raise ConfigError("tune.cost", self.cost, f"one of {list(COSTS)}")
+        _nonnegative("tune.effort_weight", self.effort_weight)
+        _nonnegative("tune.position_weight", self.position_weight)
+        if self.voltage_cap is not None and not (
+            _nonnegative("tune.voltage_cap", self.voltage_cap) > 0
+        ):
+            raise ConfigError("tune.voltage_cap", self.voltage_cap, "a number > 0 [V] or None")
+        if self.duration is not None and not (_nonnegative("tune.duration", self.duration) > 0):
+            raise ConfigError("tune.duration", self.duration, "a number > 0 [s] or None")
+        if self.realization not in REALIZATIONS:
+            raise ConfigError("tune.realization", self.realization, f"one of {list(REALIZATIONS)}")
+        _nonnegative("tune.derivative_filter", self.derivative_filter)
+
+    # ------------------------------------------------------------------ vectors and gains
+    @property
+    def names(self) -> list[str]:
+        """Names of the vector's components."""
+        return parameter_names(self.kind)
+
+    def vector(
+        self,
+        heading: PIDGains | FOPIDGains,
+        speed: PIDGains | FOPIDGains,
+    ) -> np.ndarray:
+        """Parameter vector of a pair of loop gains (a PID pair maps to λ = μ = 1 for FOPID)."""
+        out = []
+        for gains in (heading, speed):
+            out += [gains.kp, gains.ki, gains.kd]
+            if self.kind == "fopid":
+                out += [getattr(gains, "lam", 1.0), getattr(gains, "mu", 1.0)]
+        return np.array(out, dtype=float)
+
+    def _split(self, x: np.ndarray) -> tuple[np.ndarray, int]:
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        d = len(self.names)
+        if x.ndim != 2 or x.shape[1] != d:
+            raise ValueError(f"x: expected shape (P, {d}) for {self.kind}, got {x.shape}")
+        return x, d // 2
+
+    def gains(self, x: np.ndarray) -> dict[str, PIDGains | FOPIDGains]:
+        """Loop gains of one parameter vector ``x`` (shape (d,)), as ``{"heading", "speed"}``."""
+        x, half = self._split(x)
+        if x.shape[0] != 1:
+            raise ValueError("gains: expected one parameter vector")
+        cls = FOPIDGains if self.kind == "fopid" else PIDGains
+        fields_ = _FOPID_NAMES if self.kind == "fopid" else _PID_NAMES
+        return {
+            loop: cls(
+                **{
+                    n: float(v)
+                    for n, v in zip(fields_, x[0, i * half : (i + 1) * half], strict=True)
+                },
+                derivative_filter=self.derivative_filter,
+            )
+            for i, loop in enumerate(_LOOPS)
+        }
+
+    def controller(self, x: np.ndarray) -> TwoLoopController:
+        """One batched controller for the population ``x`` (shape (P, d)): gains of shape (P,)."""
+        x, half = self._split(x)
+        columns = x.T  # (d, P)
+        cls = FOPIDGains if self.kind == "fopid" else PIDGains
+        fields_ = _FOPID_NAMES if self.kind == "fopid" else _PID_NAMES
+        loops = {
+            loop: cls(
+                **dict(zip(fields_, columns[i * half : (i + 1) * half], strict=True)),
+                derivative_filter=self.derivative_filter,
+            )
+            for i, loop in enumerate(_LOOPS)
+        }
+        if self.kind == "fopid":
+            return FOPIDController(
+                loops["heading"],
+                loops["speed"],
+                topology=self.topology,
+                sample_time=self.sample_time,
+                realization=self.realization,
+            )
+        return PIDController(
+            loops["heading"], loops["speed"], topology=self.topology, sample_time=self.sample_time
+        )
+
+    # ------------------------------------------------------------------ cost
+    def simulate(self, x: np.ndarray) -> SimResult:
+        """Simulate every member of ``x`` (shape (P, d)) in one batch; diverged members flagged."""
+        x, _ = self._split(x)
+        return simulate(
+            Vehicle(self.vehicle_params),
+            self.controller(x),
+            self.reference,
+            duration=self.duration,
+            dt=self.dt,
+            batch_size=x.shape[0],
+            on_divergence="flag",
+        )
+
+    def score(self, result: SimResult) -> np.ndarray:
+        """Cost ``J`` of every member of a simulated batch, shape (B,); +inf where diverged."""
+        t = result.t
+        criterion = COSTS[self.cost]
+
+        def clean(signal: np.ndarray) -> np.ndarray:
+            return np.nan_to_num(signal, nan=0.0, posinf=0.0, neginf=0.0)
+
+        voltages = clean(result.voltages)
+        total = criterion(clean(result.heading_error), t) + criterion(clean(result.speed_error), t)
+        if self.position_weight:
+            total = total + self.position_weight * criterion(clean(result.position_error), t)
+        if self.effort_weight:
+            total = total + self.effort_weight * metrics.control_energy(voltages, t)
+        if self.voltage_cap is not None:
+            peak = metrics.peak_voltage(voltages, t)
+            total = total + PENALTY * np.maximum(0.0, peak - self.voltage_cap)
+        bad = result.diverged | ~np.all(np.isfinite(result.voltages), axis=(1, 2))
+        return np.where(bad, np.inf, total)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Batched cost: ``(P, d) -> (P,)``."""
+        return self.score(self.simulate(x))
+
+    def settings(self) -> dict[str, Any]:
+        """JSON-able description of the problem."""
+        return {
+            "kind": self.kind,
+            "topology": self.topology,
+            "reference": self.reference.name,
+            "duration": self.duration if self.duration is not None else self.reference.duration,
+            "cost": self.cost,
+            "effort_weight": self.effort_weight,
+            "position_weight": self.position_weight,
+            "voltage_cap": self.voltage_cap,
+            "penalty_per_volt": PENALTY,
+            "realization": self.realization if self.kind == "fopid" else None,
+            "derivative_filter": self.derivative_filter,
+            "sample_time": self.sample_time,
+            "dt": self.dt,
+        }
+
+
+def _default_point(problem: TuningProblem) -> np.ndarray:
+    """The current default gains of the problem's kind and topology, as a vector."""
+    if problem.kind == "fopid":
+        from agvtrack.control.fopid import DEFAULT_FOPID_GAINS
+
+        gains = DEFAULT_FOPID_GAINS[problem.topology]
+    else:
+        gains = DEFAULT_GAINS[problem.topology]
+    return problem.vector(gains["heading"], gains["speed"])
+
+
+def _pid_point(problem: TuningProblem) -> np.ndarray:
+    """The default PID of the topology as a vector of the problem (λ = μ = 1 for FOPID)."""
+    gains = DEFAULT_GAINS[problem.topology]
+    return problem.vector(gains["heading"], gains["speed"])
+
+
+def _member(result: SimResult, i: int) -> SimResult:
+    return SimResult(
+        result.t,
+        result.state[i : i + 1],
+        result.reference,
+        result.voltages[i : i + 1],
+        result.currents[i : i + 1],
+        result.diverged[i : i + 1],
+        dict(result.info),
+    )
+
+
+@dataclass
+class TuneResult:
+    """Outcome of :func:`tune_controller`.
+
+    Attributes
+    ----------
+    kind, topology : str
+        Controller family and loop pairing.
+    gains : dict
+        ``{"heading": ..., "speed": ...}`` as :class:`PIDGains` or :class:`FOPIDGains`.
+    x : ndarray, shape (d,)
+        The tuned parameter vector (order of :attr:`parameter_names`).
+    parameter_names : list of str
+    cost : float
+        Cost of the tuned gains.
+    history : list of float
+        Best cost after the initial population, each generation and each refinement batch.
+    start_cost : float or None
+        Cost of the start point (first row of ``initial``), if one was given.
+    nfev : int
+        Closed-loop simulations of one vehicle (population members) evaluated.
+    wall_time : float
+        Wall-clock time of the search [s] (without the final comparison).
+    method : str
+        Search method (``"de"``, ``"pso"``, ``"+pattern"`` if refinement improved the point).
+    settings : dict
+        Problem and search settings (for the record).
+    comparison : dict of str to float
+        Cost, under the same criterion, of ``"tuned"``, ``"default"`` (the current default of
+        the same kind and topology) and, for FOPID, ``"pid"`` (the default PID of the topology).
+    runs : dict of str to SimResult
+        The comparison runs, one single-member :class:`SimResult` per entry of ``comparison``.
+    """
+
+    kind: str
+    topology: str
+    gains: dict[str, PIDGains | FOPIDGains]
+    x: np.ndarray
+    parameter_names: list[str]
+    cost: float
+    history: list[float]
+    start_cost: float | None
+    nfev: int
+    wall_time: float
+    method: str
+    settings: dict[str, Any]
+    comparison: dict[str, float] = field(default_factory=dict)
+    runs: dict[str, SimResult] = field(default_factory=dict, repr=False)
+
+    def controller_table(self) -> dict[str, Any]:
+        """A ``[controller]`` table that :func:`agvtrack.control.make_controller` accepts."""
+        table: dict[str, Any] = {"name": self.kind, "topology": self.topology}
+        if self.kind == "fopid" and self.settings.get("realization"):
+            table["realization"] = self.settings["realization"]
+        for loop in _LOOPS:
+            table[loop] = self.gains[loop].to_dict()
+        return table
+
+    def controller(self) -> TwoLoopController:
+        """The tuned controller (scalar gains)."""
+        cls = FOPIDController if self.kind == "fopid" else PIDController
+        options = {"realization": self.settings["realization"]} if self.kind == "fopid" else {}
+        return cls(
+            self.gains["heading"],
+            self.gains["speed"],
+            topology=self.topology,
+            sample_time=self.settings["sample_time"],
+            **options,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able record (without the comparison runs); the family is ``controller_kind``."""
+        return {
+            "controller_kind": self.kind,
+            "topology": self.topology,
+            "gains": {loop: g.to_dict() for loop, g in self.gains.items()},
+            "x": self.x.tolist(),
+            "parameter_names": list(self.parameter_names),
+            "cost": self.cost,
+            "start_cost": self.start_cost,
+            "history": list(self.history),
+            "nfev": self.nfev,
+            "wall_time": self.wall_time,
+            "method": self.method,
+            "settings": self.settings,
+            "comparison": self.comparison,
+            "controller": self.controller_table(),
+        }
+
+
+def tune_controller(
+    kind: str = "fopid",
+    topology: str = "paper",
+    reference: Reference | None = None,
+    cost: str = "itae",
+    effort_weight: float = 0.0,
+    position_weight: float = 0.0,
+    voltage_cap: float | None = 24.0,
+    method: str = "de",
+    popsize: int = 40,
+    generations: int = 60,
+    bounds: np.ndarray | list | None = None,
+    seed: int | None = 0,
+    refine: bool = True,
+    realization: str = "oustaloup",
+    progress: TuneProgress | None = None,
+    *,
+    duration: float | None = None,
+    initial: np.ndarray | str | None = "auto",
+    refine_iterations: int = 40,
+    derivative_filter: float = DERIVATIVE_FILTER,
+    vehicle_params: VehicleParams | None = None,
+    compare: bool = True,
+) -> TuneResult:
+    """Tune a two-loop PID or FOPID on a reference by a batched population search.
+
+    Every generation is ONE simulation of the whole population (gains and orders of shape
+    ``(P,)``); then, with ``refine``, a batched compass search polishes the best point. The cost
+    is described in :class:`TuningProblem`.
+
+    Parameters
+    ----------
+    kind : {"fopid", "pid"}
+        Controller family (10 parameters for FOPID, 6 for PID).
+    topology : {"paper", "mixer"}
+        Loop pairing.
+    reference : Reference, optional
+        Trajectory; the paper's circle by default.
+    cost : {"itae", "ise", "iae", "itse"}
+        Criterion applied to the heading and speed errors.
+    effort_weight : float
+        Weight on ``∫(E_R² + E_L²) dt`` [V²·s].
+    position_weight : float
+        Weight on the criterion of the position error [m].
+    voltage_cap : float or None
+        Peak voltage [V] above which ``PENALTY`` (10) per volt is added; ``None``: no cap.
+        With the default 24 V the tuned loops never saturate a 24 V drive on the tuning run.
+    method : {"de", "pso"}
+        Differential evolution (DE/rand/1/bin, F = 0.7, CR = 0.9) or particle swarm.
+    popsize, generations : int
+        Population size and number of generations.
+    bounds : array_like, shape (d, 2), optional
+        Search box; :func:`default_bounds` if omitted (gains in [0, 1000], orders in
+        [0.01, 1.99]). Orders must stay inside (0, 2).
+    seed : int, optional
+        Seed of the search.
+    refine : bool
+        Polish the best point with :func:`refine` (at most ``refine_iterations`` batches of 2d).
+    realization : {"oustaloup", "refined", "gl"}
+        FOPID operator realisation (the shipped defaults are tuned for ``"oustaloup"``).
+    progress : callable, optional
+        Called as ``progress(step, total, best_cost)`` after each generation and refinement
+        batch (``total = generations + refine_iterations``; the last call has step = total).
+    duration : float, optional
+        Simulated time [s] (default: the reference's duration).
+    initial : "auto", "pid", "default", None or array_like (d,) or (k, d)
+        Start points placed in the initial population. ``"pid"``: the default PID gains of the
+        topology (:data:`~agvtrack.control.pid.DEFAULT_GAINS`), with λ = μ = 1 for FOPID, where
+        that point *is* the PID exactly, so the FOPID result is never worse than the default
+        PID. ``"default"``: the current default of ``kind``. ``None``: random population only.
+        ``"auto"`` (default): ``"pid"`` for FOPID and ``None`` for PID, so that re-running the
+        documented commands reproduces the shipped defaults exactly (a PID search seeded with
+        its own previous result would not).
+    refine_iterations : int
+        Maximum number of compass-search batches.
+    derivative_filter : float
+        Fixed derivative filter time constant [s] of both loops.
+    vehicle_params : VehicleParams, optional
+        Plant parameters.
+    compare : bool
+        Simulate the tuned gains against the defaults (fills ``comparison`` and ``runs``).
+
+    Returns
+    -------
+    TuneResult
+
+    Raises
+    ------
+    ConfigError
+        For any invalid option; the message names the field (``tune.cost``, ...).
+    """
+    problem = TuningProblem(
+        kind=kind,
+        topology=topology,
+        reference=reference,
+        cost=cost,
+        effort_weight=effort_weight,
+        position_weight=position_weight,
+        voltage_cap=voltage_cap,
+        duration=duration,
+        realization=realization,
+        derivative_filter=derivative_filter,
+        vehicle_params=vehicle_params,
+    )
+    if method not in METHODS:
+        raise ConfigError("tune.method", method, f"one of {list(METHODS)}")
+    popsize = _count("tune.popsize", popsize, 4 if method == "de" else 2)
+    generations = _count("tune.generations", generations, 1)
+    refine_iterations = _count("tune.refine_iterations", refine_iterations, 0)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)):
+        raise ConfigError("tune.seed", seed, "an integer or None")
+    d = len(problem.names)
+    box = default_bounds(kind) if bounds is None else check_bounds(bounds)
+    if box.shape[0] != d:
+        raise ConfigError("tune.bounds", bounds, f"{d} [lower, upper] pairs for {kind}")
+    for i, name in enumerate(problem.names):
+        if name.endswith(("lam", "mu")) and not (box[i, 0] > 0 and box[i, 1] < 2):
+            raise ConfigError("tune.bounds", box[i].tolist(), f"{name} bounds inside (0, 2)")
+    if isinstance(initial, str):
+        if initial not in ("auto", "pid", "default"):
+            raise ConfigError("tune.initial", initial, "'auto', 'pid', 'default', None or an array")
+        if initial == "auto":
+            start = _pid_point(problem) if problem.kind == "fopid" else None
+        else:
+            start = _pid_point(problem) if initial == "pid" else _default_point(problem)
+    else:
+        start = initial
+    rows = _initial_rows(start, d, popsize)
+    if rows is not None:
+        rows = np.clip(rows, box[:, 0], box[:, 1])
+
+    total = generations + (refine_iterations if refine else 0)
+
+    def report(offset: int) -> Progress | None:
+        if progress is None:
+            return None
+        return lambda step, best: progress(offset + step, total, best)
+
+    search = differential_evolution if method == "de" else particle_swarm
+    wall = time.perf_counter()
+    found = search(
+        problem,
+        box,
+        popsize=popsize,
+        generations=generations,
+        seed=seed,
+        initial=rows,
+        progress=report(0),
+    )
+    start_cost = None
+    if rows is not None:
+        # the initial population's first members are the start points; its cost is recomputed
+        # here only for the record (one cheap simulation)
+        start_cost = float(problem(rows[:1])[0])
+    if refine:
+        found = _compass(
+            problem, found, box, iterations=refine_iterations, progress=report(generations)
+        )
+    if progress is not None:
+        progress(total, total, found.cost)
+    wall = time.perf_counter() - wall
+
+    settings = problem.settings() | {
+        "method": method,
+        "popsize": popsize,
+        "generations": generations,
+        "seed": seed,
+        "refine": refine,
+        "refine_iterations": refine_iterations if refine else 0,
+        "bounds": box.tolist(),
+        "initial": initial if isinstance(initial, str) or initial is None else "given",
+    }
+    result = TuneResult(
+        kind=problem.kind,
+        topology=problem.topology,
+        gains=problem.gains(found.x),
+        x=np.array(found.x, dtype=float),
+        parameter_names=problem.names,
+        cost=float(found.cost),
+        history=list(found.history),
+        start_cost=start_cost,
+        nfev=found.nfev,
+        wall_time=wall,
+        method=found.method,
+        settings=settings,
+    )
+    if compare:
+        labels = ["tuned", "default"] + (["pid"] if problem.kind == "fopid" else [])
+        points = [found.x, _default_point(problem)]
+        if problem.kind == "fopid":
+            points.append(_pid_point(problem))
+        batch = problem.simulate(np.stack(points))
+        costs = problem.score(batch)
+        result.comparison = {label: float(c) for label, c in zip(labels, costs, strict=True)}
+        result.runs = {label: _member(batch, i) for i, label in enumerate(labels)}
+    return result

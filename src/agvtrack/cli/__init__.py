@@ -3,6 +3,7 @@
 from agvtrack.cli import (
     simulate,  # noqa: F401  (registers the command)
     train,  # noqa: F401
+    tune,  # noqa: F401
 )
 from agvtrack.cli.app import app
 

@@ -497,6 +497,38 @@ class FOPIDChannel(Channel):
             + self.kd * (1.0 - zinv) * g_d / (tau + dt - tau * zinv)
         )
 
+    def terms(self, error: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance one sample and return the pre-gain signals ``(e, I^λ e, D^μ e)``, each ``(B,)``.
+
+        ``I^λ e`` is the integrator input accumulated without gain (``Σ h g_I``, no anti-windup)
+        and ``D^μ e`` the filtered derivative with unit gain, so that without saturation
+        ``step`` would return ``kp e + ki I^λ e + kd D^μ e``. Used as the input features of
+        neural channels; do not mix with :meth:`step` on the same instance (they share the
+        integrator and derivative states).
+        """
+        if self._batch is None:
+            raise RuntimeError("FOPIDChannel.terms called before reset(batch_size)")
+        e = np.asarray(error, dtype=float)
+        if e.shape != (self._batch,):
+            raise ValueError(f"error: expected shape ({self._batch},), got shape {e.shape}")
+        self._check_dt(dt)
+        op_i, op_d = self._ops
+        g_i = op_i.step(e)
+        g_d = op_d.step(e)
+        if self._first:
+            self._prev_gd = np.array(g_d, dtype=float, copy=True)
+            self._first = False
+        tau = self.derivative_filter
+        self.derivative = (tau * self.derivative + (g_d - self._prev_gd)) / (tau + dt)
+        self._prev_gd = np.array(g_d, dtype=float, copy=True)
+        self.integral = self.integral + dt * g_i
+        shape = e.shape
+        return (
+            e.copy(),
+            np.broadcast_to(self.integral, shape).copy(),
+            np.broadcast_to(self.derivative, shape).copy(),
+        )
+
     def config(self) -> dict[str, Any]:
         """JSON-able description."""
         return {
@@ -549,17 +581,55 @@ class FOPIDGains:
         return asdict(self)
 
 
-# PLACEHOLDER gains, not tuned: the PID defaults with a fractional integral order. The FOPID is
-# to be tuned on the paper's circle (population search + local refinement) and these values
-# replaced; until then they are only a starting point.
+# Default gains and orders: THIS PROJECT's tuning, not the paper's (the paper does not publish
+# its FOPID gains). Found by
+#     agvtrack tune --controller fopid --topology <paper|mixer>
+# with that command's defaults: the paper's circle from rest at the origin (40 s, dt = sample
+# time = 0.01 s, default plant, no saturation, "oustaloup" realisation: band 1e-3..1e3 rad/s,
+# n = 5, Tustin); cost = ITAE(heading error) + ITAE(speed error) + 10 * max(0, peak|E| - 24 V),
+# diverged runs +inf; differential evolution (40 members x 60 generations, seed 0, each
+# generation one batched simulation) seeded with the default PID of the topology as
+# lambda = mu = 1 (exactly that PID), then a batched compass polish; bounds kp, ki, kd in
+# [0, 1000], lambda, mu in [0.01, 1.99]; derivative filter fixed at 0.02 s. Cost reached:
+# paper 0.0267104 (default PID 0.0275152), mixer 0.0332103 (default PID 0.0332902). Full
+# precision so that the command reproduces them exactly; they are tuned for the "oustaloup"
+# realisation and this sample time.
 DEFAULT_FOPID_GAINS: dict[str, dict[str, FOPIDGains]] = {
     "paper": {
-        "heading": FOPIDGains(kp=60.0, ki=30.0, kd=0.0, lam=0.9, mu=0.5),
-        "speed": FOPIDGains(kp=60.0, ki=30.0, kd=0.0, lam=0.9, mu=0.5),
+        "heading": FOPIDGains(
+            kp=1000.0,
+            ki=1000.0,
+            kd=308.51601166846825,
+            lam=0.9961328125000001,
+            mu=0.7486328125,
+            derivative_filter=0.02,
+        ),
+        "speed": FOPIDGains(
+            kp=91.30294581505053,
+            ki=88.46939203036696,
+            kd=0.0,
+            lam=1.0,
+            mu=1.0,
+            derivative_filter=0.02,
+        ),
     },
     "mixer": {
-        "heading": FOPIDGains(kp=30.0, ki=15.0, kd=0.0, lam=0.9, mu=0.5),
-        "speed": FOPIDGains(kp=30.0, ki=15.0, kd=0.0, lam=0.9, mu=0.5),
+        "heading": FOPIDGains(
+            kp=435.48219096161466,
+            ki=664.8369431575973,
+            kd=49.31740068042195,
+            lam=1.0,
+            mu=0.97525,
+            derivative_filter=0.02,
+        ),
+        "speed": FOPIDGains(
+            kp=89.08982445780461,
+            ki=40.941087612325745,
+            kd=8.67466286574475,
+            lam=1.0,
+            mu=1.0,
+            derivative_filter=0.02,
+        ),
     },
 }
 
@@ -647,7 +717,7 @@ class FOPIDController(TwoLoopController):
 
     @classmethod
     def default(cls, topology: Topology = "paper", **kwargs: Any) -> FOPIDController:
-        """The default FOPID of a topology (placeholder gains, see :data:`DEFAULT_FOPID_GAINS`)."""
+        """The default FOPID of a topology (tuned gains, see :data:`DEFAULT_FOPID_GAINS`)."""
         topology = check_topology(topology)
         gains = DEFAULT_FOPID_GAINS[topology]
         kwargs.setdefault("heading", gains["heading"])

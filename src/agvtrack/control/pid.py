@@ -262,22 +262,37 @@ class PIDGains:
         return asdict(self)
 
 
-# Default gains, one set per topology, found by `python examples/tune_pid.py --topology <name>`
-# (seed 0): differential evolution (agvtrack.tuning, 40 members x 60 generations) and a compass
-# polish, each generation one batched simulation of the paper's circle from rest at the origin
-# (40 s, dt = sample time = 0.01 s, default plant, no saturation). Cost = ITAE(heading error)
-# + ITAE(speed error) + 10 * max(0, peak|E| - 24 V); bounds kp, ki in [0, 150], kd in [0, 10],
-# derivative filter fixed at 0.02 s. Cost reached: paper 0.18704, mixer 0.04045 (rad s^2 +
-# m/s s^2). Several gains sit on their upper bound: the bounds cap the loop and noise gain on
-# purpose (see docs/controllers.md).
+# Default gains, one set per topology: THIS PROJECT's tuning (the paper gives no PID gains), by
+#     agvtrack tune --controller pid --topology <paper|mixer>
+# with that command's defaults: the paper's circle from rest at the origin (40 s, dt = sample
+# time = 0.01 s, default plant, no saturation); cost = ITAE(heading error) + ITAE(speed error)
+# + 10 * max(0, peak|E| - 24 V), diverged runs +inf; differential evolution (40 members x 60
+# generations, seed 0, each generation one batched simulation) and a batched compass polish (at
+# most 40 batches); bounds kp, ki, kd in [0, 1000] (FOMCON's magnitude, sign fixed); derivative
+# filter fixed at 0.02 s. Cost reached: paper 0.0275152, mixer 0.0332902 (rad s^2 + m/s s^2).
+# The values are kept at full precision so the command reproduces them exactly. The paper
+# heading loop sits on the upper bounds (kp = ki = 1000): noise-free, the cost keeps falling with
+# the heading gain; see docs/controllers.md for what that means with measurement noise.
 DEFAULT_GAINS: dict[str, dict[str, PIDGains]] = {
     "paper": {
-        "heading": PIDGains(kp=150.0, ki=62.25, kd=10.0, derivative_filter=0.02),
-        "speed": PIDGains(kp=95.39, ki=59.33, kd=10.0, derivative_filter=0.02),
+        "heading": PIDGains(kp=1000.0, ki=1000.0, kd=199.14101166846825, derivative_filter=0.02),
+        "speed": PIDGains(
+            kp=91.30294581505053, ki=89.25064203036696, kd=0.0, derivative_filter=0.02
+        ),
     },
     "mixer": {
-        "heading": PIDGains(kp=150.0, ki=130.8, kd=10.0, derivative_filter=0.02),
-        "speed": PIDGains(kp=95.36, ki=61.56, kd=0.0, derivative_filter=0.02),
+        "heading": PIDGains(
+            kp=417.51344096161466,
+            ki=635.1494431575973,
+            kd=49.31740068042195,
+            derivative_filter=0.02,
+        ),
+        "speed": PIDGains(
+            kp=89.08982445780461,
+            ki=40.941087612325745,
+            kd=8.67466286574475,
+            derivative_filter=0.02,
+        ),
     },
 }
 

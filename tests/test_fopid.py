@@ -248,7 +248,7 @@ def test_controller_paper_topology_routes_loops():
     assert info.value.field == "controller.heading"
 
 
-def test_default_controller_uses_placeholder_gains():
+def test_default_controller_uses_the_tuned_default_gains():
     ctrl = FOPIDController.default("paper")
     assert ctrl.heading_gains == DEFAULT_FOPID_GAINS["paper"]["heading"]
     assert ctrl.config()["heading"]["lam"] == DEFAULT_FOPID_GAINS["paper"]["heading"].lam

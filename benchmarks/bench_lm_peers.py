@@ -13,9 +13,9 @@ Solvers (one epoch = one Jacobian):
 
 * ``agvtrack trainlm`` — ``agvtrack.nn.train(algorithm="lm")`` with MATLAB ``trainlm``
   defaults (μ = 1e-3, ×0.1 / ×10, min_grad 1e-7).
-* ``agvtrack LM+geodesic`` — ``agvtrack.optim.levenberg_marquardt`` on the network residuals
-  with the analytic Jacobian (``MLP._jacobian_processed``), delayed-gratification damping
-  (μ ÷3 on accept, ×2 on reject) and Transtrum's geodesic acceleration.
+* ``agvtrack LM delayed+geodesic`` — ``agvtrack.nn.train(algorithm="lm",
+  damping="delayed", geodesic=True)``: delayed-gratification damping (μ ÷3 on accept, ×2 on
+  reject) and Transtrum's geodesic acceleration (h = 0.1, α = 0.75), the same stop tests.
 * ``torch-levenberg-marquardt`` — ``LevenbergMarquardtModule`` with its defaults
   (standard damping 1e-3, ×0.1 / ×10, QR solve, vmap/jacrev Jacobian), float64.
 * ``scipy least_squares(lm)`` — MINPACK ``lmder`` with the same analytic Jacobian,
@@ -49,14 +49,13 @@ import scipy  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
 
 from agvtrack.nn import MLP, train  # noqa: E402
-from agvtrack.optim import levenberg_marquardt  # noqa: E402
 
 CONFIGS = (
     ("[-1,1]^3 to 1e-5", 1.0, 1e-5),
     ("[-1,1]^3 to 1e-7", 1.0, 1e-7),
     ("[-2,2]^3 to 1e-5", 2.0, 1e-5),
 )
-OURS = ("agvtrack trainlm", "agvtrack LM+geodesic")
+OURS = ("agvtrack trainlm", "agvtrack LM delayed+geodesic")
 PEERS = ("torch-levenberg-marquardt", "scipy least_squares(lm)")
 SAMPLES = 4000
 
@@ -70,6 +69,7 @@ class Run:
     epochs: int
     seconds: float
     final_mse: float
+    evals: float  # training-set error evaluations besides the Jacobians (trials, probes)
 
 
 def make_data(limit: float) -> tuple[np.ndarray, np.ndarray]:
@@ -111,25 +111,19 @@ class Problem:
 # --------------------------------------------------------------------------- solvers
 
 
-def run_trainlm(pb: Problem, goal: float, cap: int) -> tuple[bool, int, np.ndarray]:
+def _run_train(pb: Problem, goal: float, cap: int, **options: object) -> tuple:
     net = pb.net.copy()
-    trained, rec = train(net, pb.X, pb.Y, "lm", epochs=cap, goal=goal, division="none")
-    return rec.stop == "Performance goal met.", rec.num_epochs, trained.params.copy()
+    trained, rec = train(net, pb.X, pb.Y, "lm", epochs=cap, goal=goal, division="none", **options)
+    evals = float(rec.extra["nfev"][-1])
+    return rec.stop == "Performance goal met.", rec.num_epochs, trained.params.copy(), evals
 
 
-def run_geodesic(pb: Problem, goal: float, cap: int) -> tuple[bool, int, np.ndarray]:
-    threshold = 0.5 * goal * pb.n  # cost = ½‖r‖² = ½·N·MSE
+def run_trainlm(pb: Problem, goal: float, cap: int) -> tuple:
+    return _run_train(pb, goal, cap)
 
-    res = levenberg_marquardt(
-        pb.residual,
-        pb.x0.copy(),
-        pb.jacobian,
-        damping="delayed",
-        geodesic=True,
-        max_iter=cap,
-        callback=lambda it: it.cost <= threshold,
-    )
-    return bool(res.cost <= threshold), int(res.nit), res.x
+
+def run_geodesic(pb: Problem, goal: float, cap: int) -> tuple:
+    return _run_train(pb, goal, cap, damping="delayed", geodesic=True)
 
 
 class _Stop(Exception):
@@ -167,7 +161,7 @@ def run_scipy(pb: Problem, goal: float, cap: int) -> tuple[bool, int, np.ndarray
         state["x"] = res.x
     except _Stop:
         pass
-    return bool(state["reached"]), int(state["njev"]), state["x"]
+    return bool(state["reached"]), int(state["njev"]), state["x"], float("nan")
 
 
 class TorchPeer:
@@ -227,7 +221,7 @@ class TorchPeer:
                 break
             if stop:
                 break
-        return reached, epochs, self.params(pb, net)
+        return reached, epochs, self.params(pb, net), float("nan")
 
 
 # --------------------------------------------------------------------------- measurement
@@ -276,9 +270,9 @@ def main(argv: list[str] | None = None) -> None:
     import torch
     import torch_levenberg_marquardt as tlm
 
-    solvers: dict[str, Callable[[Problem, float, int], tuple[bool, int, np.ndarray]]] = {
+    solvers: dict[str, Callable[[Problem, float, int], tuple]] = {
         "agvtrack trainlm": run_trainlm,
-        "agvtrack LM+geodesic": run_geodesic,
+        "agvtrack LM delayed+geodesic": run_geodesic,
         "torch-levenberg-marquardt": peer.run,
         "scipy least_squares(lm)": run_scipy,
     }
@@ -314,22 +308,24 @@ def main(argv: list[str] | None = None) -> None:
             pb = Problem(X, Y, seed)
             for name, fn in solvers.items():
                 t0 = time.perf_counter()
-                reached, epochs, theta = fn(pb, goal, args.cap)
+                reached, epochs, theta, evals = fn(pb, goal, args.cap)
                 seconds = time.perf_counter() - t0
                 mse = pb.mse(theta)
-                runs.append(Run(name, label, seed, reached and mse <= goal, epochs, seconds, mse))
+                runs.append(
+                    Run(name, label, seed, reached and mse <= goal, epochs, seconds, mse, evals)
+                )
                 print(
-                    f"  {label}  seed {seed}  {name:<27} {'goal' if reached else 'miss'} "
-                    f"{epochs:4d} ep {seconds:7.3f} s  MSE {mse:.3e}",
+                    f"  {label}  seed {seed}  {name:<30} {'goal' if reached else 'miss'} "
+                    f"{epochs:4d} ep {seconds:7.3f} s  MSE {mse:.3e}  evals {evals:.0f}",
                     flush=True,
                 )
 
     print()
     print(
         "| configuration | solver | seeds at goal | max epochs | median epochs | "
-        "median s to goal | ms / epoch | cost / (J + JᵀJ) |"
+        "median s to goal | ms / epoch | cost / (J + JᵀJ) | evals / epoch |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     medians: dict[tuple[str, str], float] = {}
     for label, _, _ in CONFIGS:
         for name in solvers:
@@ -338,11 +334,14 @@ def main(argv: list[str] | None = None) -> None:
             per_epoch = _median([r.seconds / r.epochs for r in sel if r.epochs > 0])
             medians[(label, name)] = _median([r.seconds for r in ok]) if ok else float("nan")
             med_ep = _median([r.epochs for r in ok])
+            total_ep = sum(r.epochs for r in sel)
+            evals = sum(r.evals for r in sel) / total_ep if total_ep else float("nan")
+            evals_txt = "—" if not np.isfinite(evals) else f"{evals:.2f}"
             max_ep = max(r.epochs for r in ok) if len(ok) == len(sel) else f">{args.cap}"
             print(
                 f"| {label} | {name} | {len(ok)}/{len(sel)} | {max_ep} | "
                 f"{med_ep:.0f} | {medians[(label, name)]:.3f} | {per_epoch * 1e3:.2f} | "
-                f"{per_epoch / (tj + tjj):.2f} |"
+                f"{per_epoch / (tj + tjj):.2f} | {evals_txt} |"
             )
     print()
     print("| configuration | ours | ours / torch-lm | ours / scipy | ours / fastest peer |")

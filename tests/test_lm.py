@@ -12,7 +12,10 @@ from agvtrack.optim import (
     LMStatus,
     finite_difference_jacobian,
     levenberg_marquardt,
+    solve_damped,
 )
+from agvtrack.optim.linalg import factor_damped
+from agvtrack.optim.lm import DampingRule, geodesic_acceleration
 
 ALL_OPTIONS = [
     {"damping": d, "scaling": s, "geodesic": geo}
@@ -330,3 +333,75 @@ def test_bad_options_name_the_field(options, field):
     with pytest.raises(ConfigError, match=f"^{field}: got") as info:
         levenberg_marquardt(rosenbrock, [1.0, 2.0], **options)
     assert info.value.field == field
+
+
+# ----------------------------------------------------------------------------- shared pieces
+def test_damped_factor_solves_several_right_hand_sides_and_falls_back():
+    jtj = A_LIN.T @ A_LIN
+    d = np.array([1.0, 2.0, 3.0, 4.0])
+    factor = factor_damped(jtj, 0.5, d)
+    assert factor.cholesky
+    rhs = np.stack([B_LIN[:4], np.arange(4.0)])
+    for b in rhs:
+        np.testing.assert_allclose(factor.solve(b), np.linalg.solve(jtj + 0.5 * np.diag(d), b))
+    np.testing.assert_array_equal(
+        solve_damped(jtj, B_LIN[:4], 0.5, d), factor_damped(jtj, 0.5, d).solve(-B_LIN[:4])
+    )
+    # rank-deficient with μ = 0: Cholesky fails, the minimum-norm solution is returned
+    a = np.column_stack([A_LIN[:, :2], A_LIN[:, :2].sum(axis=1)])
+    singular = factor_damped(a.T @ a, 0.0)
+    g = a.T @ B_LIN
+    np.testing.assert_allclose(
+        singular.solve(-g), -np.linalg.pinv(a.T @ a) @ g, rtol=1e-8, atol=1e-12
+    )
+
+
+def test_damping_rule_updates():
+    matlab = DampingRule("matlab", 1e-3)
+    assert matlab.update(True) == pytest.approx(1e-4) and matlab.update(False) == pytest.approx(
+        1e-3
+    )
+    floor = DampingRule("matlab", 1e-20)
+    assert floor.update(True) == 1e-20
+    delayed = DampingRule("delayed", 1.0)
+    assert delayed.update(True) == pytest.approx(1 / 3) and delayed.update(False) == pytest.approx(
+        2 / 3
+    )
+    nielsen = DampingRule("nielsen", 1.0)
+    assert nielsen.update(True, 0.5) == 1.0  # 1 − (2ρ − 1)³ = 1 at ρ = ½
+    assert nielsen.update(True, 0.25) == pytest.approx(1.125)  # 1 − (−½)³
+    nielsen.update(False)
+    nielsen.update(False)
+    assert nielsen.mu == pytest.approx(1.125 * 2 * 4) and nielsen.nu == 8.0
+    capped = DampingRule("matlab", 1e9, mu_ceiling=1e10)
+    capped.update(False)
+    assert not capped.exhausted
+    capped.update(False)
+    assert capped.exhausted
+
+
+def test_geodesic_acceleration_reuses_the_factor_and_applies_the_bound():
+    jtj = A_LIN.T @ A_LIN
+    factor = factor_damped(jtj, 1.0)
+    v = np.array([1.0, -2.0, 0.5, 0.0])
+    rhs = np.array([0.3, 0.1, -0.2, 0.4])
+    geo = geodesic_acceleration(factor, v, rhs, 0.75)
+    a = -np.linalg.solve(jtj + np.eye(4), rhs)
+    np.testing.assert_allclose(geo.acceleration, a)
+    np.testing.assert_allclose(geo.step, v + 0.5 * a)
+    assert geo.ratio == pytest.approx(2 * np.linalg.norm(a) / np.linalg.norm(v))
+    assert geo.usable == (geo.ratio <= 0.75)
+    assert geodesic_acceleration(factor, v, rhs, 0.999 * geo.ratio).usable is False
+    assert geodesic_acceleration(factor, v, rhs, 1.001 * geo.ratio).usable is True
+    assert geodesic_acceleration(factor, np.zeros(4), rhs, 1e300).usable is False
+
+
+def test_tiny_geodesic_alpha_rejects_every_trial():
+    # no acceleration passes 2‖a‖/‖v‖ <= α: only geodesic probes are evaluated, μ grows ×10
+    # from 1e-3 until it exceeds 1e10 (14 values), and the solver stops where it started
+    result = levenberg_marquardt(
+        rosenbrock, [-1.2, 1.0], rosenbrock_jac, geodesic=True, geodesic_alpha=1e-300
+    )
+    assert result.status == LMStatus.MU_MAX and result.nit == 0
+    assert result.nfev == 1 + 14
+    np.testing.assert_array_equal(result.x, [-1.2, 1.0])

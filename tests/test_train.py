@@ -206,3 +206,141 @@ def test_bad_options_raise_config_errors(overfit):
     with pytest.raises(ValueError, match="Y: got shape"):
         train(net, x, y[:-1])
     assert not net.configured  # train works on a copy
+
+
+# ---------------------------------------------------------------------- damping rules, geodesic
+LM_VARIANTS = [
+    {"damping": "delayed"},
+    {"damping": "nielsen"},
+    {"damping": "matlab", "geodesic": True},
+    {"damping": "delayed", "geodesic": True},
+    {"damping": "nielsen", "geodesic": True},
+]
+
+
+def _variant_id(options):
+    return options["damping"] + ("-geodesic" if options.get("geodesic") else "")
+
+
+@pytest.mark.parametrize("options", LM_VARIANTS, ids=_variant_id)
+def test_lm_variants_reach_an_exact_fit(problem, options):
+    x, y, _, _, student = problem
+    net, rec = train(
+        student, x, y, division="none", goal=1e-20, min_grad=0.0, configure=False, **options
+    )
+    assert rec.stop == "Performance goal met."
+    assert rec.perf[-1] <= 1e-20 and rec.num_epochs < 40
+    assert net.performance(x, y) == pytest.approx(rec.best_perf, rel=1e-9)
+    assert np.all(np.diff(rec.perf) < 0)  # every epoch took a step that lowered the MSE
+    assert rec.parameters["damping"] == options["damping"]
+
+
+def test_delayed_damping_divides_by_three_and_doubles(problem):
+    x, _, noisy, teacher, _ = problem
+    _, rec = train(
+        teacher, x, noisy, division="none", configure=False, damping="delayed", epochs=30
+    )
+    ratios = rec.mu[1:] / rec.mu[:-1]
+    # each epoch: k rejected trials (×2 each), then one accepted (÷3)
+    k = np.log2(ratios * 3.0)
+    np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+    assert np.round(k).min() >= 0 and np.round(k).max() >= 1 and rec.mu[0] == 1e-3
+    # honest count: k + 1 trial evaluations in each epoch
+    np.testing.assert_array_equal(np.diff(rec.extra["nfev"]), np.round(k) + 1)
+    assert rec.parameters["mu_dec"] == pytest.approx(1 / 3) and rec.parameters["mu_inc"] == 2.0
+
+
+def test_first_geodesic_epoch_is_velocity_plus_half_acceleration(problem):
+    x, y, _, _, student = problem
+    h = 0.1
+    net, rec = train(
+        student, x, y, epochs=1, division="none", configure=False, geodesic=True,
+        geodesic_alpha=np.inf,
+    )  # fmt: skip
+    jac = student.jacobian(x)  # d y / d theta (identity processing)
+    e = (y - student(x)).ravel()
+    n = e.size
+    lhs = jac.T @ jac / n + 1e-3 * np.eye(student.n_params)
+    v = np.linalg.solve(lhs, jac.T @ e / n)
+    probe = student.copy()
+    probe.set_params(student.params + h * v)
+    e_h = (y - probe(x)).ravel()
+    r_vv = (2.0 / h) * ((e_h - e) / h + jac @ v)  # d e / d theta = −jac
+    a = np.linalg.solve(lhs, jac.T @ r_vv / n)
+    np.testing.assert_allclose(net.params, student.params + v + 0.5 * a, rtol=1e-8, atol=1e-12)
+    assert 0 < 2 * np.linalg.norm(a) / np.linalg.norm(v) < 0.75  # the default α accepts it
+    assert rec.extra["nfev"].tolist() == [0, 2]  # one probe, one trial
+
+
+def test_tiny_geodesic_alpha_rejects_every_trial(problem):
+    x, y, _, _, student = problem
+    net, rec = train(
+        student, x, y, division="none", configure=False, geodesic=True, geodesic_alpha=1e-300
+    )
+    # every acceleration fails 2‖a‖/‖v‖ <= α: each trial is rejected without evaluating it and
+    # μ grows ×10 from 1e-3 past mu_max = 1e10 (14 values of μ, one probe each)
+    assert rec.stop == "Maximum MU reached." and rec.num_epochs == 1
+    assert rec.mu[-1] > 1e10 and rec.extra["nfev"].tolist() == [0, 14]
+    np.testing.assert_array_equal(net.params, student.params)
+    assert rec.perf[1] == rec.perf[0]
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{"damping": "delayed", "geodesic": True}, {"damping": "nielsen"}],
+    ids=_variant_id,
+)
+def test_lean_memory_agrees_with_full_for_the_variants(overfit, options):
+    x, y = overfit
+    full_net, full = train(MLP([3, 5, 1], seed=2), x, y, epochs=8, seed=1, **options)
+    lean_net, lean = train(
+        MLP([3, 5, 1], seed=2), x, y, epochs=8, seed=1, memory="lean", block_size=7, **options
+    )
+    np.testing.assert_allclose(lean_net.params, full_net.params, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(lean.perf, full.perf, rtol=1e-9)
+    np.testing.assert_allclose(lean.mu, full.mu, rtol=1e-12)
+    np.testing.assert_array_equal(lean.extra["nfev"], full.extra["nfev"])
+
+
+def test_bad_damping_options_raise_config_errors(overfit):
+    x, y = overfit
+    net = MLP([3, 4, 1])
+    with pytest.raises(ConfigError, match="damping: got 'fast'"):
+        train(net, x, y, damping="fast")
+    with pytest.raises(ConfigError, match="mu_inc/mu_dec"):
+        train(net, x, y, damping="nielsen", mu_inc=3.0)
+    with pytest.raises(ConfigError, match="damping"):
+        train(net, x, y, "br", damping="delayed")
+    with pytest.raises(ConfigError, match="geodesic"):
+        train(net, x, y, "gd", geodesic=True)
+    with pytest.raises(ConfigError, match="geodesic_alpha"):
+        train(net, x, y, geodesic=True, geodesic_alpha=0.0)
+
+
+def test_cli_damping_and_geodesic_options(tmp_path, overfit):
+    import json
+
+    from typer.testing import CliRunner
+
+    from agvtrack.cli import app
+
+    x, y = overfit
+    data = tmp_path / "d.csv"
+    rows = ["x1,x2,x3,y"] + [
+        f"{a!r},{b!r},{c!r},{t!r}" for (a, b, c), t in zip(x.tolist(), y.tolist(), strict=True)
+    ]
+    data.write_text("\n".join(rows) + "\n")
+    base = ["train", "--data", str(data), "--inputs", "x1,x2,x3", "--targets", "y"]
+    base += ["--hidden", "4", "--epochs", "5", "--seed", "3"]
+    runner = CliRunner()
+    out = tmp_path / "run"
+    result = runner.invoke(app, [*base, "--damping", "delayed", "--geodesic", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    record = json.loads((out / "record.json").read_text())["record"]
+    assert record["parameters"]["damping"] == "delayed" and record["parameters"]["geodesic"]
+    net, rec = train(
+        MLP([3, 4, 1], seed=3), x, y, epochs=5, seed=3, damping="delayed", geodesic=True
+    )
+    np.testing.assert_allclose(record["perf"], rec.perf, rtol=1e-12)
+    bad = runner.invoke(app, [*base, "--damping", "fast", "--out", str(tmp_path / "bad")])
+    assert bad.exit_code == 2 and "--damping" in bad.output and "nielsen" in bad.output

@@ -21,6 +21,7 @@ from agvtrack.cli.app import app, console, friendly_errors
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder, write_json
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
+from agvtrack.optim.lm import DAMPING_RULES
 from agvtrack.report.training_plots import regression_stats, save_training_figures
 
 __all__ = ["parse_hidden", "parse_names", "read_columns", "train_command"]
@@ -189,6 +190,15 @@ def train_command(
     max_fail: Annotated[
         float | None, typer.Option(help="Validation failures before stopping (6; inf for br).")
     ] = None,
+    damping: Annotated[
+        str,
+        typer.Option(
+            help=f"LM damping rule: {', '.join(DAMPING_RULES)} (matlab = trainlm's ÷10/×10)."
+        ),
+    ] = "matlab",
+    geodesic: Annotated[
+        bool, typer.Option("--geodesic/--no-geodesic", help="LM geodesic acceleration.")
+    ] = False,
     seed: Annotated[int, typer.Option(help="Seed of the initial weights and the division.")] = 0,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/train"),
 ) -> None:
@@ -212,6 +222,11 @@ def train_command(
         for name in transfer_names:
             if name not in TRANSFER_FUNCTIONS:
                 raise ConfigError("--transfer", name, f"one of {', '.join(TRANSFER_FUNCTIONS)}")
+    if damping not in DAMPING_RULES:
+        raise ConfigError("--damping", damping, f"one of {', '.join(DAMPING_RULES)}")
+    if algorithm != "lm" and (damping != "matlab" or geodesic):
+        option = "--damping" if damping != "matlab" else "--geodesic"
+        raise ConfigError(option, damping if damping != "matlab" else geodesic, "--algorithm lm")
     if epochs < 0:
         raise ConfigError("--epochs", epochs, "an integer >= 0")
     if not (math.isfinite(goal) and goal >= 0):
@@ -250,6 +265,8 @@ def train_command(
             max_fail=max_fail,
             seed=seed,
             progress=progress,
+            damping=damping,
+            geodesic=geodesic,
         )
         bar.update(task, completed=record.num_epochs)
 
@@ -261,6 +278,8 @@ def train_command(
         "layer_sizes": list(trained.layer_sizes),
         "transfer": trained.transfer,
         "algorithm": algorithm,
+        "damping": damping,
+        "geodesic": geodesic,
         "seed": seed,
         "epochs": record.num_epochs,
         "best_epoch": record.best_epoch,

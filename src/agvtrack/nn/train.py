@@ -38,7 +38,8 @@ import numpy as np
 from agvtrack.errors import ConfigError
 from agvtrack.nn.division import divideblock, divideind, dividerand, dividetrain
 from agvtrack.nn.network import MLP, _fd_hessian
-from agvtrack.optim.linalg import solve_damped
+from agvtrack.optim.linalg import factor_damped, solve_damped
+from agvtrack.optim.lm import DAMPING_RULES, DampingRule, geodesic_acceleration
 
 __all__ = ["ALGORITHMS", "STOP_REASONS", "TrainingRecord", "train"]
 
@@ -92,7 +93,9 @@ class TrainingRecord:
     without μ), ``gradient`` (Euclidean norm of the gradient of the training objective, MATLAB's
     ``2·‖Jᵀe‖/N`` for MSE), ``val_fail``, ``perf_normalized`` and ``perf_original`` (training MSE on
     normalised outputs and in original units). :attr:`extra` holds algorithm-specific columns
-    (``lr``; ``alpha``, ``beta``, ``gamma``, ``ssw``, ``objective`` for BR).
+    (``lr``; ``alpha``, ``beta``, ``gamma``, ``ssw``, ``objective`` for BR; ``nfev`` for LM: the
+    cumulative number of training-set error evaluations besides the Jacobian passes, i.e. trial
+    steps plus geodesic probes).
     """
 
     algorithm: str
@@ -199,6 +202,10 @@ class _Objective:
         self.block = n_train if memory == "full" else max(1, int(block_size))
         rows = min(self.block, n_train)
         self._jac = np.empty((rows * self.m, net.n_params))
+        # full memory: the Jacobian and residuals of the last ``jejj`` point stay in
+        # ``_jac``/``_res`` (``_at`` is that point), for the geodesic acceleration
+        self._res = np.empty(rows * self.m)
+        self._at: np.ndarray | None = None
 
     def _slices(self, n: int) -> list[slice]:
         return [slice(i, min(i + self.block, n)) for i in range(0, n, self.block)]
@@ -231,11 +238,41 @@ class _Objective:
             jac, y = self.net._jacobian_processed(xp[sl], theta, self.scale, self._jac[:rows])
             e = tp[sl] - y
             s += np.einsum("pm,pm->m", e, e)
-            r = (e * self.scale).reshape(-1)
+            r = np.multiply(e, self.scale, out=self._res[:rows].reshape(e.shape)).reshape(-1)
             # J here is d(scale·y)/dθ = −d e/dθ, so Jᵀe (MATLAB's je) = −Jᵀr
             je -= jac.T @ r
             jj += jac.T @ jac
+        self._at = theta.copy() if self.block >= xp.shape[0] else None
         return s, je, jj
+
+    def geodesic_rhs(
+        self, theta: np.ndarray, velocity: np.ndarray, h: float, jj: np.ndarray
+    ) -> np.ndarray:
+        """``Jₑᵀ r_vv`` of the training set (e = scaled errors, Jₑ = ∂e/∂θ), unnormalised.
+
+        ``r_vv = (2/h)[(e(θ + hv) − e(θ))/h − Jₑv]`` is the second directional derivative of the
+        errors along ``v``, and ``Jₑᵀ r_vv = (2/h)[Jₑᵀ(e(θ + hv) − e(θ))/h − JₑᵀJₑ v]`` needs one
+        error evaluation and one product with ``Jₑᵀ`` (``jj`` = JₑᵀJₑ at θ). Full memory reuses the
+        Jacobian and errors of the last :meth:`jejj` call at ``theta``; lean memory recomputes
+        them block by block (one Jacobian pass per call).
+        """
+        xp, tp = self.sets[0]
+        probe = theta + h * velocity
+        jt_diff = np.zeros(self.net.n_params)
+        stored = self._at is not None and np.array_equal(self._at, theta)
+        if not stored:
+            self._at = None  # the buffers are about to hold another point's Jacobian
+        for sl in self._slices(xp.shape[0]):
+            rows = (sl.stop - sl.start) * self.m
+            if stored:
+                jac, r = self._jac[:rows], self._res[:rows]
+            else:
+                jac, y = self.net._jacobian_processed(xp[sl], theta, self.scale, self._jac[:rows])
+                r = ((tp[sl] - y) * self.scale).reshape(-1)
+            e_h = (tp[sl] - self.net._forward(xp[sl], probe)[1][-1]) * self.scale
+            # Jₑ = −jac
+            jt_diff -= jac.T @ (e_h.reshape(-1) - r)
+        return (2.0 / h) * (jt_diff / h - jj @ velocity)
 
     def grad(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(per-output normalised SSE, ∂SSE/∂θ)`` of the training set."""
@@ -312,9 +349,13 @@ def train(
     max_fail: float | None = None,
     min_grad: float = 1e-7,
     mu: float | None = None,
-    mu_dec: float = 0.1,
-    mu_inc: float = 10.0,
+    mu_dec: float | None = None,
+    mu_inc: float | None = None,
     mu_max: float = 1e10,
+    damping: str = "matlab",
+    geodesic: bool = False,
+    geodesic_step: float = 0.1,
+    geodesic_alpha: float = 0.75,
     time: float = math.inf,
     division: str = "random",
     ratios: Sequence[float] = (0.7, 0.15, 0.15),
@@ -353,7 +394,21 @@ def train(
         and to ``inf`` for ``"br"`` (validation stops disabled, as ``trainbr``).
     mu, mu_dec, mu_inc, mu_max
         LM damping: initial μ (1e-3; 5e-3 for BR, as ``trainbr``), factors applied on accepted
-        and rejected steps, maximum μ.
+        and rejected steps (0.1 and 10; 1/3 and 2 for ``damping="delayed"``; not allowed with
+        ``"nielsen"``), maximum μ. μ multiplies the identity added to ``JᵀJ/N`` for every
+        damping rule, and training stops when it reaches ``mu_max``.
+    damping : {"matlab", "delayed", "nielsen"}
+        μ update of ``"lm"`` (:class:`agvtrack.optim.lm.DampingRule`): MATLAB ``trainlm``
+        (÷10 on accept, ×10 on reject, default), delayed gratification (÷3 / ×2) or Nielsen's
+        gain-ratio rule. A trial is accepted only if the training MSE drops, for every rule.
+    geodesic : bool
+        ``"lm"`` only: Transtrum's geodesic acceleration. Each trial evaluates the training
+        errors at ``θ + h·v`` (``h = geodesic_step``), forms the acceleration ``a`` with the same
+        factorisation as the velocity ``v`` and tries ``v + a/2`` if
+        ``2‖a‖/‖v‖ <= geodesic_alpha``; otherwise the trial counts as rejected. The
+        recommended configuration for hard fits is ``damping="delayed", geodesic=True``.
+    geodesic_step, geodesic_alpha : float
+        ``h`` (0.1) and ``α`` (0.75) of the geodesic acceleration.
     division : {"random", "block", "index", "none"}
         Sample division (``dividerand``, ``divideblock``, ``divideind``, ``dividetrain``) with
         ``ratios`` (train, val, test) or ``indices`` (train, val, test index arrays); ``seed``
@@ -402,12 +457,27 @@ def train(
         mu = 5e-3 if algorithm == "br" else 1e-3
     mu = _check_positive("mu", mu)
     mu_max = _check_positive("mu_max", mu_max, allow_inf=True)
-    mu_inc = _check_positive("mu_inc", mu_inc)
-    mu_dec = _check_positive("mu_dec", mu_dec)
-    if not mu_inc > 1:
-        raise ConfigError("mu_inc", mu_inc, "a number > 1")
-    if not mu_dec < 1:
-        raise ConfigError("mu_dec", mu_dec, "a number in (0, 1)")
+    if damping not in DAMPING_RULES:
+        raise ConfigError("damping", damping, f"one of {', '.join(DAMPING_RULES)}")
+    if not isinstance(geodesic, bool | np.bool_):
+        raise ConfigError("geodesic", geodesic, "True or False")
+    if algorithm != "lm" and (damping != "matlab" or geodesic):
+        field_name = "damping" if damping != "matlab" else "geodesic"
+        raise ConfigError(
+            field_name,
+            damping if damping != "matlab" else geodesic,
+            "the default with "
+            f"algorithm={algorithm!r} (damping rules and geodesic acceleration are for 'lm')",
+        )
+    geodesic_step = _check_positive("geodesic_step", geodesic_step)
+    geodesic_alpha = _check_positive("geodesic_alpha", geodesic_alpha, allow_inf=True)
+    for name, value in (("mu_inc", mu_inc), ("mu_dec", mu_dec)):
+        if value is not None:
+            _check_positive(name, value)
+    # validates mu_dec/mu_inc for the rule and resolves their defaults
+    rule = DampingRule(damping, mu, mu_dec=mu_dec, mu_inc=mu_inc, mu_floor=1e-20, mu_ceiling=mu_max)
+    if damping != "nielsen":
+        mu_dec, mu_inc = rule.dec, rule.inc
     gd_family = algorithm in ("gd", "gdm", "gda", "gdx")
     if momentum is None:
         momentum = 0.9 if algorithm in ("gdm", "gdx") else 0.0
@@ -448,6 +518,10 @@ def train(
         "mu_dec": mu_dec,
         "mu_inc": mu_inc,
         "mu_max": mu_max,
+        "damping": damping,
+        "geodesic": bool(geodesic),
+        "geodesic_step": geodesic_step,
+        "geodesic_alpha": geodesic_alpha,
         "time": time_limit,
         "division": division,
         "normalization": normalization,
@@ -494,6 +568,7 @@ def train(
     val_fail = 0
     stop = ""
     detail = ""
+    n_fev = 0  # LM: training-set error evaluations outside the Jacobian passes
 
     # algorithm state
     n_par = net.n_params
@@ -552,6 +627,8 @@ def train(
             extra.setdefault("lr", []).append(lr)
         for k, v in br.items():
             extra.setdefault(k, []).append(v)
+        if algorithm == "lm":
+            extra.setdefault("nfev", []).append(n_fev)
         if show and (epoch % int(show) == 0 or stop):
             print(
                 f"Epoch {epoch}/{epochs}, Time {elapsed:.3f} s, "
@@ -569,19 +646,39 @@ def train(
         cur_mu = st.mu
         new: _State | None = None
         if algorithm == "lm":
+            # cost c = MSE/2: gradient je/N, Gauss–Newton matrix jj/N (MATLAB's scaling)
             jj_n = st.jj / n_err
             je_n = st.je / n_err
+            rule.mu = cur_mu
             accepted = None
-            while cur_mu <= mu_max:
-                step = solve_damped(jj_n, je_n, cur_mu)
-                trial = theta + step
-                with np.errstate(over="ignore", invalid="ignore"):
-                    perf2 = float(obj.sse_out(trial, 0) @ obj.scale2) / n_err
-                if perf2 < st.perf:
+            while not rule.exhausted:
+                # one factorisation per μ: the velocity and the acceleration share it
+                factor = factor_damped(jj_n, rule.mu)
+                step = factor.solve(-je_n)
+                usable = True
+                if geodesic:
+                    with np.errstate(over="ignore", invalid="ignore"):
+                        jt_rvv = obj.geodesic_rhs(theta, step, geodesic_step, st.jj)
+                    n_fev += 1
+                    geo = geodesic_acceleration(factor, step, jt_rvv / n_err, geodesic_alpha)
+                    usable, step = geo.usable, geo.step
+                rho = -math.inf
+                ok = False
+                if usable:
+                    trial = theta + step
+                    with np.errstate(over="ignore", invalid="ignore"):
+                        perf2 = float(obj.sse_out(trial, 0) @ obj.scale2) / n_err
+                    n_fev += 1
+                    ok = perf2 < st.perf
+                    if rule.needs_ratio:
+                        pred = -float(je_n @ step + 0.5 * step @ (jj_n @ step))
+                        actred = 0.5 * (st.perf - perf2) if math.isfinite(perf2) else -math.inf
+                        rho = actred / pred if pred > 0 else (math.inf if ok else -math.inf)
+                rule.update(ok, rho)
+                if ok:
                     accepted = trial
-                    cur_mu = max(cur_mu * mu_dec, 1e-20)
                     break
-                cur_mu *= mu_inc
+            cur_mu = rule.mu
             new = evaluate(accepted) if accepted is not None else _reuse(st)
             new.mu = cur_mu
         elif algorithm == "br":
@@ -590,18 +687,20 @@ def train(
             lhs[np.diag_indices(n_par)] += alpha
             rhs = beta * st.je + alpha * theta
             accepted = None
-            while cur_mu <= mu_max:
-                step = solve_damped(lhs, rhs, cur_mu)
+            rule.mu = cur_mu
+            while not rule.exhausted:
+                step = solve_damped(lhs, rhs, rule.mu)
                 trial = theta + step
                 with np.errstate(over="ignore", invalid="ignore"):
                     sse2 = float(obj.sse_out(trial, 0) @ obj.scale2)
                     ssw2 = float(trial @ trial)
                     f2 = beta * sse2 + alpha * ssw2
-                if f2 < br["objective"]:
+                ok = f2 < br["objective"]
+                rule.update(ok)
+                if ok:
                     accepted = trial
-                    cur_mu = max(cur_mu * mu_dec, 1e-20)
                     break
-                cur_mu *= mu_inc
+            cur_mu = rule.mu
             new = evaluate(accepted) if accepted is not None else _reuse(st)
             new.mu = cur_mu
             if accepted is not None and cur_mu <= mu_max:

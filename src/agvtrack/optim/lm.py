@@ -10,6 +10,7 @@ See ``docs/optim.md`` for the user guide and the NIST StRD scores.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -18,11 +19,14 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.optim.linalg import solve_damped
+from agvtrack.optim.linalg import DampedFactor, factor_damped
 
 __all__ = [
     "DAMPING_RULES",
     "SCALINGS",
+    "DampingRule",
+    "GeodesicAcceleration",
+    "geodesic_acceleration",
     "LMHistory",
     "LMIteration",
     "LMResult",
@@ -40,6 +44,189 @@ DEFAULT_FD_STEP = _EPS ** (1.0 / 3.0)
 
 # Per-rule default (decrease, increase) factors for the multiplicative rules.
 _FACTORS = {"matlab": (0.1, 10.0), "delayed": (1.0 / 3.0, 2.0)}
+
+
+class DampingRule:
+    """The μ update of Levenberg–Marquardt, shared by :func:`levenberg_marquardt` and
+    :func:`agvtrack.nn.train`.
+
+    A trial step is accepted when it lowers the cost (that decision is the caller's); the rule
+    then only decides the next μ.
+
+    * ``"matlab"`` (MATLAB ``trainlm``): μ ← max(μ·dec, floor) on accept (dec = 0.1), μ ← μ·inc
+      on reject (inc = 10).
+    * ``"delayed"`` (delayed gratification, Transtrum & Sethna): the same with dec = 1/3,
+      inc = 2; the unequal factors stop μ from cycling.
+    * ``"nielsen"``: with the gain ratio ρ = actual / predicted reduction, on accept
+      μ ← max(μ·max(1/3, 1 − (2ρ − 1)³), floor), ν ← 2; on reject μ ← μν, ν ← 2ν.
+
+    Parameters
+    ----------
+    rule : {"matlab", "delayed", "nielsen"}
+        The rule.
+    mu : float
+        Initial μ (> 0).
+    mu_dec, mu_inc : float, optional
+        Decrease (in (0, 1)) and increase (> 1) factors of ``"matlab"`` and ``"delayed"``; the
+        rule's defaults when omitted. Must be omitted for ``"nielsen"``.
+    mu_floor, mu_ceiling : float
+        μ never drops below ``mu_floor``; :attr:`exhausted` is true once μ exceeds
+        ``mu_ceiling``.
+    names : tuple of str
+        Option names used in error messages for ``(mu_dec, mu_inc)``.
+
+    Attributes
+    ----------
+    mu : float
+        Current damping factor.
+    nu : float
+        Nielsen's growth factor ν (2 after every accepted step).
+    dec, inc : float
+        The resolved factors (0 for ``"nielsen"``).
+    """
+
+    def __init__(
+        self,
+        rule: str,
+        mu: float,
+        *,
+        mu_dec: float | None = None,
+        mu_inc: float | None = None,
+        mu_floor: float = 1e-20,
+        mu_ceiling: float = 1e10,
+        names: tuple[str, str] = ("mu_dec", "mu_inc"),
+    ) -> None:
+        if rule not in DAMPING_RULES:
+            raise ConfigError("damping", rule, f"one of {DAMPING_RULES}")
+        if rule == "nielsen":
+            if mu_inc is not None or mu_dec is not None:
+                raise ConfigError(
+                    "/".join(reversed(names)),
+                    (mu_inc, mu_dec),
+                    "None with damping='nielsen' (ρ-based rule)",
+                )
+            dec = inc = 0.0
+        else:
+            dec, inc = _FACTORS[rule]
+            dec = dec if mu_dec is None else float(mu_dec)
+            inc = inc if mu_inc is None else float(mu_inc)
+            if not (0.0 < dec < 1.0):
+                raise ConfigError(names[0], mu_dec, "a number in (0, 1)")
+            if not (np.isfinite(inc) and inc > 1.0):
+                raise ConfigError(names[1], mu_inc, "a finite number > 1")
+        self.rule = rule
+        self.dec = dec
+        self.inc = inc
+        self.mu = float(mu)
+        self.nu = 2.0
+        self.mu_floor = float(mu_floor)
+        self.mu_ceiling = float(mu_ceiling)
+
+    @property
+    def needs_ratio(self) -> bool:
+        """Whether :meth:`update` uses the gain ratio (only ``"nielsen"``)."""
+        return self.rule == "nielsen"
+
+    @property
+    def exhausted(self) -> bool:
+        """True once μ exceeds the ceiling (no further trial should be made)."""
+        return not (self.mu <= self.mu_ceiling)
+
+    def update(self, accepted: bool, rho: float = math.nan) -> float:
+        """Update μ after a trial step and return the new μ.
+
+        Parameters
+        ----------
+        accepted : bool
+            Whether the trial lowered the cost and was taken.
+        rho : float
+            Gain ratio of the trial (used by ``"nielsen"`` only; a non-finite ratio of an
+            accepted step counts as a very good one, μ ÷ 3).
+        """
+        if self.rule == "nielsen":
+            if accepted:
+                factor = 1.0 - (2.0 * rho - 1.0) ** 3 if np.isfinite(rho) else 1.0 / 3.0
+                self.mu = max(self.mu * max(1.0 / 3.0, factor), self.mu_floor)
+                self.nu = 2.0
+            else:
+                self.mu *= self.nu
+                self.nu *= 2.0
+        elif accepted:
+            self.mu = max(self.mu * self.dec, self.mu_floor)
+        else:
+            self.mu *= self.inc
+        return self.mu
+
+
+@dataclass(frozen=True)
+class GeodesicAcceleration:
+    """Outcome of :func:`geodesic_acceleration`.
+
+    Attributes
+    ----------
+    step : ndarray, shape (n,)
+        ``v + a/2``, the trial step.
+    acceleration : ndarray, shape (n,)
+        ``a``.
+    ratio : float
+        ``2‖a‖/‖v‖`` (D^½-weighted norms); ``inf`` when ``v = 0`` or ``a`` is not finite.
+    usable : bool
+        ``ratio <= alpha``: the trial may be evaluated; otherwise it counts as rejected.
+    """
+
+    step: np.ndarray
+    acceleration: np.ndarray
+    ratio: float
+    usable: bool
+
+
+def geodesic_acceleration(
+    factor: DampedFactor,
+    velocity: np.ndarray,
+    jt_rvv: np.ndarray,
+    alpha: float,
+    weights: np.ndarray | None = None,
+) -> GeodesicAcceleration:
+    """Transtrum's geodesic acceleration of one trial, reusing the step's factorisation.
+
+    With the LM velocity ``v = −(A + μD)⁻¹ g`` and the second directional derivative of the
+    residuals along it, ``r_vv ≈ (2/h)[(r(x + hv) − r(x))/h − Jv]``, the acceleration is
+    ``a = −(A + μD)⁻¹ Jᵀ r_vv`` and the trial step ``v + a/2``, usable only if
+    ``2‖a‖/‖v‖ <= alpha``. ``Jᵀ r_vv`` can be formed as ``(2/h)[Jᵀ(r(x + hv) − r(x))/h − Av]``,
+    one product with ``Jᵀ`` instead of two with ``J``.
+
+    Parameters
+    ----------
+    factor : DampedFactor
+        Factorisation of ``A + μD`` used for the velocity (no second factorisation is made).
+    velocity : ndarray, shape (n,)
+        ``v``.
+    jt_rvv : ndarray, shape (n,)
+        ``Jᵀ r_vv`` in the same units as the gradient that gave ``v``.
+    alpha : float
+        Acceptance bound α (> 0; Transtrum: 0.75).
+    weights : ndarray, shape (n,), optional
+        D of the norms (Marquardt scaling); plain Euclidean norms when omitted.
+
+    Returns
+    -------
+    GeodesicAcceleration
+    """
+    accel = factor.solve(-jt_rvv)
+    if weights is None:
+        vnorm = math.sqrt(float(velocity @ velocity))
+        anorm = math.sqrt(float(accel @ accel))
+    else:
+        vnorm = math.sqrt(float(velocity * velocity @ weights))
+        anorm = math.sqrt(float(accel * accel @ weights))
+    if vnorm > 0 and np.isfinite(anorm):
+        ratio = 2.0 * anorm / vnorm
+    else:
+        ratio = math.inf
+    usable = bool(vnorm > 0 and np.isfinite(anorm) and 2.0 * anorm <= alpha * vnorm)
+    return GeodesicAcceleration(
+        step=velocity + 0.5 * accel, acceleration=accel, ratio=ratio, usable=usable
+    )
 
 
 class LMStatus(IntEnum):
@@ -357,20 +544,7 @@ def levenberg_marquardt(
         raise ConfigError("mu0", mu0, "a finite number > 0")
     if not (np.isfinite(tau) and tau > 0):
         raise ConfigError("tau", tau, "a finite number > 0")
-    if damping == "nielsen":
-        if mu_inc is not None or mu_dec is not None:
-            raise ConfigError(
-                "mu_inc/mu_dec", (mu_inc, mu_dec), "None with damping='nielsen' (ρ-based rule)"
-            )
-        dec = inc = 0.0
-    else:
-        dec, inc = _FACTORS[damping]
-        dec = dec if mu_dec is None else float(mu_dec)
-        inc = inc if mu_inc is None else float(mu_inc)
-        if not (0.0 < dec < 1.0):
-            raise ConfigError("mu_dec", mu_dec, "a number in (0, 1)")
-        if not (np.isfinite(inc) and inc > 1.0):
-            raise ConfigError("mu_inc", mu_inc, "a finite number > 1")
+    DampingRule(damping, 1.0, mu_dec=mu_dec, mu_inc=mu_inc)  # validates the factors
     if not (geodesic_step > 0 and np.isfinite(geodesic_step)):
         raise ConfigError("geodesic_step", geodesic_step, "a finite number > 0")
     if not (geodesic_alpha > 0):
@@ -475,9 +649,14 @@ def levenberg_marquardt(
         ratio = diagA / D
         unit = float(ratio.max()) if np.isfinite(ratio).all() and ratio.max() > 0 else 1.0
         mu = tau * unit if mu0 is None else float(mu0)
-    mu_floor = mu_min * unit
-    mu_ceiling = float(mu_max) * unit
-    nu = 2.0
+    rule = DampingRule(
+        damping,
+        mu,
+        mu_dec=mu_dec,
+        mu_inc=mu_inc,
+        mu_floor=mu_min * unit,
+        mu_ceiling=float(mu_max) * unit,
+    )
 
     h_costs = [cost]
     h_mu = [mu]
@@ -519,10 +698,12 @@ def levenberg_marquardt(
                 if max_nfev is not None and nfev >= max_nfev:
                     status = LMStatus.MAX_NFEV
                     break
-                if not (mu <= mu_ceiling):
+                if rule.exhausted:
                     status = LMStatus.MU_MAX
                     break
-                step = solve_damped(A, g, mu, D if marquardt else None)
+                # one factorisation of A + μD serves the velocity and the acceleration
+                factor = factor_damped(A, rule.mu, D if marquardt else None)
+                step = factor.solve(-g)
                 usable = True
                 if geodesic:
                     velocity = step
@@ -530,15 +711,16 @@ def levenberg_marquardt(
                         status = LMStatus.MAX_NFEV
                         break
                     r_h = residual(x + geodesic_step * velocity)
-                    r_vv = (2.0 / geodesic_step) * ((r_h - r) / geodesic_step - J @ velocity)
-                    accel = solve_damped(A, J.T @ r_vv, mu, D if marquardt else None)
-                    vnorm = dnorm(velocity)
-                    usable = bool(
-                        np.all(np.isfinite(accel))
-                        and vnorm > 0
-                        and 2.0 * dnorm(accel) <= geodesic_alpha * vnorm
+                    # Jᵀ r_vv with r_vv = (2/h)[(r(x + hv) − r(x))/h − Jv], by linearity:
+                    # one product with Jᵀ and one with the n × n matrix A instead of two with J
+                    jt_rvv = (2.0 / geodesic_step) * (
+                        (J.T @ (r_h - r)) / geodesic_step - A @ velocity
                     )
-                    step = velocity + 0.5 * accel
+                    geo = geodesic_acceleration(
+                        factor, velocity, jt_rvv, geodesic_alpha, D if marquardt else None
+                    )
+                    usable = geo.usable
+                    step = geo.step
                 if usable:
                     x_new = x + step
                     r_new = residual(x_new)
@@ -567,19 +749,7 @@ def levenberg_marquardt(
                         pending = LMStatus.XTOL
                 else:
                     rho = -np.inf
-                # ---- damping update
-                if damping == "nielsen":
-                    if accepted:
-                        factor = 1.0 - (2.0 * rho - 1.0) ** 3 if np.isfinite(rho) else 1.0 / 3.0
-                        mu = max(mu * max(1.0 / 3.0, factor), mu_floor)
-                        nu = 2.0
-                    else:
-                        mu *= nu
-                        nu *= 2.0
-                elif accepted:
-                    mu = max(mu * dec, mu_floor)
-                else:
-                    mu *= inc
+                rule.update(accepted, rho)
                 if accepted:
                     x, r, cost = x_new, r_new, cost_new
                 elif pending is not None:
@@ -600,11 +770,13 @@ def levenberg_marquardt(
                 D = np.maximum(D, np.diag(A))
             gnorm = float(np.linalg.norm(g))
             h_costs.append(cost)
-            h_mu.append(mu)
+            h_mu.append(rule.mu)
             h_grad.append(gnorm)
             h_nfev.append(nfev)
             if callback is not None and callback(
-                LMIteration(nit=nit, x=x.copy(), cost=cost, mu=mu, gradient_norm=gnorm, nfev=nfev)
+                LMIteration(
+                    nit=nit, x=x.copy(), cost=cost, mu=rule.mu, gradient_norm=gnorm, nfev=nfev
+                )
             ):
                 status = LMStatus.CALLBACK
                 break
@@ -624,7 +796,7 @@ def levenberg_marquardt(
         nit=nit,
         nfev=nfev,
         njev=njev,
-        mu=mu,
+        mu=rule.mu,
         success=status > 0,
         status=status,
         message=_MESSAGES[status],

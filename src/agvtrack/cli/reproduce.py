@@ -1,0 +1,49 @@
+"""``agvtrack reproduce``: the paper's experiment end to end, written to one run folder."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from agvtrack.cli.app import app, console, friendly_errors
+
+__all__ = ["reproduce_command"]
+
+
+@app.command("reproduce")
+@friendly_errors
+def reproduce_command(
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/reproduce"),
+    config: Annotated[
+        Path | None, typer.Option(help="TOML experiment configuration (see docs/experiment.md).")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of data, initial weights, division.")] = (
+        None
+    ),
+    quick: Annotated[
+        bool, typer.Option("--quick", help="Short horizons and fewer LM iterations (< 30 s).")
+    ] = False,
+) -> None:
+    """Teacher data, LM training, the closed loops on the circle, figures and report."""
+    from agvtrack.experiments.paper import CONTROLLERS, ExperimentConfig, reproduce
+
+    resolved = ExperimentConfig.load(config, quick=quick, seed=seed)
+    start = time.perf_counter()
+
+    def log(message: str) -> None:
+        console.print(f"[dim]{time.perf_counter() - start:6.1f} s[/] {message}", highlight=False)
+
+    result = reproduce(out, resolved, progress=True, log=log)
+    controllers = result.metrics["controllers"]
+    for name in CONTROLLERS:
+        m = controllers[name]
+        console.print(
+            f"[bold]{name:>15}[/]: heading RMSE {m['heading_rmse']:.4g} rad, speed RMSE "
+            f"{m['speed_rmse']:.4g} m/s, position RMSE {100 * m['position_rmse']:.3g} cm"
+            + ("  [red](diverged)[/]" if m["diverged"] else ""),
+            highlight=False,
+        )
+    console.print(f"report: {out}/report.html ({result.timings['total']:.1f} s)", highlight=False)

@@ -1,0 +1,767 @@
+"""Neural-network control: the paper's two networks in the loop of its Figure 6.
+
+Each loop of the two-loop structure (:class:`agvtrack.control.base.TwoLoopController`) gets a
+:class:`NeuralChannel`: a feature extractor turns the error signal into the network's three
+inputs, and an :class:`agvtrack.nn.MLP` maps them to the loop's motor voltage. The paper does not
+state the inputs; two feature sets are offered:
+
+``"fopid"`` (default)
+    The FOPID's own pre-gain signals ``[e, I^λ e, D^μ e]`` (computed by
+    :meth:`agvtrack.control.fopid.FOPIDChannel.terms` with the teacher's orders and filter), so
+    the FOPID output is a function of the inputs (``kp e + ki I^λ e + kd D^μ e`` unsaturated)
+    and a network can reproduce it exactly.
+``"delays"``
+    Tapped delays ``[e(k), e(k−1), e(k−2)]`` (zeros before the first sample). These carry no
+    memory of the error history, so they cannot represent integral action: the FOPID output is
+    *not* a function of them, and a network trained on them cannot reproduce the teacher.
+
+Networks run with shared weights (``net(X)``) or with **per-member weights**: a parameter array
+``(B, n_params)`` in MATLAB ``getwb`` order, one network per batch member, evaluated by one
+batched forward pass (:func:`forward_members`). That is what lets ``1 + n_params`` perturbed
+controllers run in one simulation for a finite-difference Jacobian of the closed loop.
+
+:class:`OnlineNeuralController` adds online Levenberg–Marquardt adaptation over a sliding
+window (feedback-error learning against a FOPID running alongside on the same errors).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from agvtrack.control.base import (
+    Channel,
+    Observation,
+    Topology,
+    TwoLoopController,
+    check_topology,
+    mix,
+    unmix,
+)
+from agvtrack.errors import ConfigError
+from agvtrack.nn import MLP, get_transfer
+
+FeatureKind = Literal["fopid", "delays"]
+FEATURES: tuple[str, ...] = ("fopid", "delays")
+
+__all__ = [
+    "FEATURES",
+    "FeatureExtractor",
+    "NeuralChannel",
+    "NeuralController",
+    "OnlineLMSettings",
+    "OnlineNeuralController",
+    "default_feature_options",
+    "forward_members",
+    "jacobian_members",
+    "unpack_members",
+]
+
+
+# --------------------------------------------------------------------------- features
+def default_feature_options(topology: Topology = "paper") -> dict[str, dict[str, float]]:
+    """Orders and derivative filter of the default FOPID of ``topology``, per loop.
+
+    Read at run time from :meth:`agvtrack.control.fopid.FOPIDController.default`, so the
+    features always match the current teacher.
+    """
+    from agvtrack.control.fopid import FOPIDController
+
+    teacher = FOPIDController.default(topology)
+    out = {}
+    for loop in ("heading", "speed"):
+        channel = getattr(teacher, loop)
+        out[loop] = {
+            "lam": float(channel.lam),
+            "mu": float(channel.mu),
+            "derivative_filter": float(channel.derivative_filter),
+            "realization": channel.realization,
+        }
+    return out
+
+
+class FeatureExtractor:
+    """Turns an error signal ``(B,)`` into the three network inputs ``(B, 3)`` sample by sample.
+
+    Parameters
+    ----------
+    kind : {"fopid", "delays"}
+        Feature set (see the module notes).
+    lam, mu : float
+        Integral and derivative orders of the ``"fopid"`` features (the teacher's).
+    derivative_filter : float
+        Derivative filter time constant [s] of the ``"fopid"`` features.
+    realization : str
+        Realisation of the fractional operators (as :class:`FOPIDChannel`).
+    sample_time : float
+        Sampling period [s].
+    """
+
+    def __init__(
+        self,
+        kind: FeatureKind = "fopid",
+        lam: float = 1.0,
+        mu: float = 1.0,
+        derivative_filter: float = 0.0,
+        realization: str = "oustaloup",
+        sample_time: float = 0.01,
+    ) -> None:
+        if kind not in FEATURES:
+            raise ConfigError("controller.features", kind, f"one of {list(FEATURES)}")
+        self.kind = kind
+        self.options = {
+            "lam": float(lam),
+            "mu": float(mu),
+            "derivative_filter": float(derivative_filter),
+            "realization": realization,
+        }
+        self.sample_time = float(sample_time)
+        self._fopid = None
+        if kind == "fopid":
+            from agvtrack.control.fopid import FOPIDChannel
+
+            self._fopid = FOPIDChannel(
+                kp=1.0,
+                lam=lam,
+                mu=mu,
+                derivative_filter=derivative_filter,
+                realization=realization,  # type: ignore[arg-type]
+                sample_time=sample_time,
+            )
+        self._batch: int | None = None
+
+    def reset(self, batch_size: int) -> None:
+        """Clear the memories for ``batch_size`` signals."""
+        self._batch = int(batch_size)
+        if self._fopid is not None:
+            self._fopid.reset(batch_size)
+        self._delays = np.zeros((self._batch, 3))
+
+    def step(self, error: np.ndarray, dt: float) -> np.ndarray:
+        """Advance one sample; return the features ``(B, 3)`` of this sample."""
+        if self._batch is None:
+            raise RuntimeError("FeatureExtractor.step called before reset(batch_size)")
+        e = np.asarray(error, dtype=float)
+        if self._fopid is not None:
+            return np.stack(self._fopid.terms(e, dt), axis=-1)
+        self._delays = np.concatenate([e[:, None], self._delays[:, :2]], axis=1)
+        return self._delays.copy()
+
+    def config(self) -> dict[str, Any]:
+        """JSON-able description."""
+        out: dict[str, Any] = {"kind": self.kind, "sample_time": self.sample_time}
+        if self.kind == "fopid":
+            out.update(self.options)
+        return out
+
+
+# --------------------------------------------------------------------------- batched networks
+def unpack_members(net: MLP, theta: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per-member weights ``W_l (B, out, in)`` and biases ``b_l (B, out)`` of ``theta (B, N)``.
+
+    ``theta`` rows are parameter vectors in MATLAB ``getwb`` order (per layer: bias, then the
+    weight matrix column-major), as :attr:`agvtrack.nn.MLP.params`.
+    """
+    theta = np.asarray(theta, dtype=float)
+    if theta.ndim != 2 or theta.shape[1] != net.n_params:
+        raise ValueError(
+            f"theta: got shape {theta.shape}; expected (B, {net.n_params}) for this "
+            f"{list(net.sizes)} network"
+        )
+    b = theta.shape[0]
+    ws, bs, off = [], [], 0
+    for n_in, n_out in zip(net.sizes[:-1], net.sizes[1:], strict=True):
+        bs.append(theta[:, off : off + n_out])
+        off += n_out
+        ws.append(theta[:, off : off + n_in * n_out].reshape(b, n_in, n_out).transpose(0, 2, 1))
+        off += n_in * n_out
+    return ws, bs
+
+
+def _forward_members(
+    net: MLP, theta: np.ndarray, xp: np.ndarray
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    ws, bs = unpack_members(net, theta)
+    a = xp
+    ns, acts = [], [xp]
+    for w, bias, name in zip(ws, bs, net.transfer, strict=True):
+        n = np.einsum("bpi,boi->bpo", a, w) + bias[:, None, :]
+        a = get_transfer(name).apply(n)
+        ns.append(n)
+        acts.append(a)
+    return ws, ns, acts
+
+
+def forward_members(net: MLP, theta: np.ndarray, xp: np.ndarray) -> np.ndarray:
+    """Outputs of B networks (one per row of ``theta``) in processed units.
+
+    Parameters
+    ----------
+    net : MLP
+        Structure, transfer functions (its own weights are ignored).
+    theta : ndarray, shape (B, n_params)
+    xp : ndarray, shape (B, P, sizes[0])
+        Processed inputs, P samples per member.
+
+    Returns
+    -------
+    ndarray, shape (B, P, sizes[-1])
+    """
+    return _forward_members(net, theta, xp)[2][-1]
+
+
+def jacobian_members(net: MLP, theta: np.ndarray, xp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-member Jacobians of the processed outputs w.r.t. each member's parameters.
+
+    Returns
+    -------
+    jac : ndarray, shape (B, P·M, n_params)
+        Row ``p·M + m`` holds ``∂y_{p,m}/∂θ`` (as :meth:`agvtrack.nn.MLP.jacobian`).
+    y : ndarray, shape (B, P, M)
+        The outputs.
+    """
+    ws, ns, acts = _forward_members(net, theta, xp)
+    b, p = xp.shape[:2]
+    m = net.sizes[-1]
+    tfs = [get_transfer(name) for name in net.transfer]
+    jac = np.empty((b, p, m, net.n_params))
+    d = tfs[-1].derivative(ns[-1], acts[-1])  # (B, P, M)
+    sens = np.zeros((b, p, m, m))
+    sens[:, :, np.arange(m), np.arange(m)] = d
+    offsets, off = [], 0
+    for n_in, n_out in zip(net.sizes[:-1], net.sizes[1:], strict=True):
+        offsets.append((off, off + n_out, n_in, n_out))
+        off += n_out * (n_in + 1)
+    for layer in range(len(ws) - 1, -1, -1):
+        ob, ow, n_in, n_out = offsets[layer]
+        jac[..., ob : ob + n_out] = sens
+        jac[..., ow : ow + n_in * n_out] = (
+            acts[layer][:, :, None, :, None] * sens[:, :, :, None, :]
+        ).reshape(b, p, m, n_in * n_out)
+        if layer > 0:
+            fprime = tfs[layer - 1].derivative(ns[layer - 1], acts[layer])
+            sens = np.einsum("bpmo,boi->bpmi", sens, ws[layer]) * fprime[:, :, None, :]
+    return jac.reshape(b, p * m, net.n_params), acts[-1]
+
+
+# --------------------------------------------------------------------------- the channel
+class NeuralChannel(Channel):
+    """One loop's network: features of the error → MLP → voltage.
+
+    Parameters
+    ----------
+    net : MLP
+        Trained network with 3 raw inputs and 1 output (its processing is applied).
+    features : {"fopid", "delays"} or FeatureExtractor
+        Input features; a string builds a :class:`FeatureExtractor` with ``feature_options``.
+    feature_options : dict, optional
+        ``lam, mu, derivative_filter, realization`` of the ``"fopid"`` features.
+    params : ndarray, shape (B, n_params), optional
+        Per-member weights (see :meth:`set_member_params`); ``None``: the network's own.
+    sample_time : float
+        Sampling period [s].
+    """
+
+    def __init__(
+        self,
+        net: MLP,
+        features: FeatureKind | FeatureExtractor = "fopid",
+        feature_options: Mapping[str, Any] | None = None,
+        params: np.ndarray | None = None,
+        sample_time: float = 0.01,
+    ) -> None:
+        if not isinstance(net, MLP):
+            raise ConfigError("controller.net", type(net).__name__, "an agvtrack.nn.MLP")
+        if net.n_inputs != 3 or net.n_outputs != 1:
+            raise ConfigError(
+                "controller.net", f"{list(net.layer_sizes)} network", "3 inputs and 1 output"
+            )
+        self.net = net
+        if isinstance(features, FeatureExtractor):
+            self.features = features
+        else:
+            self.features = FeatureExtractor(
+                features, sample_time=sample_time, **dict(feature_options or {})
+            )
+        self.params: np.ndarray | None = None
+        if params is not None:
+            self.set_member_params(params)
+        self._batch: int | None = None
+        self.last_features: np.ndarray | None = None
+        self.last_output: np.ndarray | None = None
+
+    def set_member_params(self, params: np.ndarray | None) -> None:
+        """Use one parameter vector per batch member, shape ``(B, n_params)`` (None: shared)."""
+        if params is None:
+            self.params = None
+            return
+        params = np.asarray(params, dtype=float)
+        if params.ndim != 2 or params.shape[1] != self.net.n_params:
+            raise ValueError(f"params: got shape {params.shape}; expected (B, {self.net.n_params})")
+        if not np.all(np.isfinite(params)):
+            raise ValueError("params: contain NaN or inf")
+        self.params = params.copy()
+
+    def reset(self, batch_size: int) -> None:
+        if self.params is not None and self.params.shape[0] != batch_size:
+            raise ConfigError(
+                "batch_size",
+                batch_size,
+                f"{self.params.shape[0]} (the number of per-member parameter vectors)",
+            )
+        self._batch = int(batch_size)
+        self.features.reset(batch_size)
+
+    def evaluate(self, features: np.ndarray, params: np.ndarray | None = None) -> np.ndarray:
+        """Network output [V] for raw features ``(B, 3)`` (per-member when ``params`` is given)."""
+        params = self.params if params is None else params
+        if params is None:
+            return self.net(features)[:, 0]
+        xp = self.net.process_inputs(features)[:, None, :]
+        y = forward_members(self.net, params, xp)[:, 0, :]
+        return self.net.output_chain.reverse(y)[:, 0]
+
+    def step(self, error: np.ndarray, dt: float) -> np.ndarray:
+        if self._batch is None:
+            raise RuntimeError("NeuralChannel.step called before reset(batch_size)")
+        f = self.features.step(error, dt)
+        u = self.evaluate(f)
+        self.last_features = f
+        self.last_output = u
+        return u
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "type": "NeuralChannel",
+            "layer_sizes": list(self.net.layer_sizes),
+            "transfer": self.net.transfer,
+            "features": self.features.config(),
+            "per_member": self.params is not None,
+        }
+
+
+def _load_net(value: MLP | str | Path, field: str) -> MLP:
+    if isinstance(value, MLP):
+        return value
+    if isinstance(value, str | Path):
+        return MLP.load(value)
+    raise ConfigError(field, value, "a path to a network JSON file (MLP.save) or an MLP")
+
+
+# --------------------------------------------------------------------------- the controller
+class NeuralController(TwoLoopController):
+    """The paper's neural controller (Figure 6): an orientation net and a velocity net.
+
+    Parameters
+    ----------
+    orientation : MLP
+        Heading-loop network (paper: 3-7-1, tansig/purelin) → right motor (paper topology).
+    velocity : MLP
+        Speed-loop network (paper: 3-10-1, purelin/tansig) → left motor (paper topology).
+    features : {"fopid", "delays"}
+        Input features of both networks.
+    feature_options : dict, optional
+        ``{"heading": {...}, "speed": {...}}`` with ``lam, mu, derivative_filter, realization``
+        of the ``"fopid"`` features; default: those of ``FOPIDController.default(topology)``.
+    topology : {"paper", "mixer"}
+        Motor pairing.
+    sample_time : float
+        Sampling period [s].
+    voltage_limit : float, optional
+        Symmetric motor voltage limit [V].
+    name : str
+        Label in results.
+    """
+
+    def __init__(
+        self,
+        orientation: MLP,
+        velocity: MLP,
+        features: FeatureKind = "fopid",
+        feature_options: Mapping[str, Mapping[str, Any]] | None = None,
+        topology: Topology = "paper",
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        name: str = "nn",
+    ) -> None:
+        topology = check_topology(topology)
+        if features not in FEATURES:
+            raise ConfigError("controller.features", features, f"one of {list(FEATURES)}")
+        if feature_options is None:
+            feature_options = default_feature_options(topology) if features == "fopid" else {}
+        for key in feature_options:
+            if key not in ("heading", "speed"):
+                raise ConfigError(
+                    f"controller.feature_options.{key}", feature_options[key], "heading or speed"
+                )
+        self.feature_kind = features
+        self.feature_options = {k: dict(v) for k, v in feature_options.items()}
+        super().__init__(
+            NeuralChannel(
+                orientation, features, self.feature_options.get("heading"), None, sample_time
+            ),
+            NeuralChannel(velocity, features, self.feature_options.get("speed"), None, sample_time),
+            topology=topology,
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
+
+    @classmethod
+    def from_config(
+        cls,
+        orientation: str | Path | MLP | None = None,
+        velocity: str | Path | MLP | None = None,
+        features: FeatureKind = "fopid",
+        topology: Topology = "paper",
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        feature_options: Mapping[str, Mapping[str, Any]] | None = None,
+        name: str = "nn",
+    ) -> NeuralController:
+        """Build from saved networks (``MLP.save`` JSON files), for configs and the CLI.
+
+        Raises
+        ------
+        ConfigError
+            If a path is missing; :class:`~agvtrack.errors.ModelFileError` for a bad file.
+        """
+        if orientation is None or velocity is None:
+            missing = "orientation" if orientation is None else "velocity"
+            raise ConfigError(
+                f"controller.{missing}", None, "a path to a network JSON file (MLP.save)"
+            )
+        return cls(
+            _load_net(orientation, "controller.orientation"),
+            _load_net(velocity, "controller.velocity"),
+            features=features,
+            feature_options=feature_options,
+            topology=topology,
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
+
+    @property
+    def orientation(self) -> MLP:
+        """The heading-loop network."""
+        return self.heading.net
+
+    @property
+    def velocity(self) -> MLP:
+        """The speed-loop network."""
+        return self.speed.net
+
+    @property
+    def n_params(self) -> int:
+        """Number of weights of both networks (orientation first)."""
+        return self.orientation.n_params + self.velocity.n_params
+
+    def get_params(self) -> np.ndarray:
+        """The two networks' parameters concatenated, orientation first."""
+        return np.concatenate([self.orientation.get_params(), self.velocity.get_params()])
+
+    def set_member_params(self, theta: np.ndarray | None) -> None:
+        """Per-member weights of both networks: ``theta (B, n_orient + n_vel)`` (None: shared)."""
+        if theta is None:
+            self.heading.set_member_params(None)
+            self.speed.set_member_params(None)
+            return
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        n1 = self.orientation.n_params
+        if theta.shape[-1] != self.n_params:
+            raise ValueError(f"theta: got shape {theta.shape}; expected (B, {self.n_params})")
+        self.heading.set_member_params(theta[:, :n1])
+        self.speed.set_member_params(theta[:, n1:])
+
+    def with_params(self, theta: np.ndarray, name: str | None = None) -> NeuralController:
+        """A copy whose networks carry the concatenated parameter vector ``theta``."""
+        n1 = self.orientation.n_params
+        o, v = self.orientation.copy(), self.velocity.copy()
+        o.set_params(theta[:n1])
+        v.set_params(theta[n1:])
+        return NeuralController(
+            o,
+            v,
+            self.feature_kind,
+            self.feature_options,
+            self.topology,
+            self.sample_time,
+            self.voltage_limit,
+            self.name if name is None else name,
+        )
+
+    def config(self) -> dict[str, Any]:
+        out = super().config()
+        out["features"] = self.feature_kind
+        out["feature_options"] = self.feature_options
+        return out
+
+
+# --------------------------------------------------------------------------- online LM
+@dataclass(frozen=True)
+class OnlineLMSettings:
+    """Settings of online LM adaptation over a sliding window.
+
+    Attributes
+    ----------
+    window : int
+        Samples in the sliding window (per member and loop).
+    update_period : int
+        Samples between updates.
+    min_samples : int
+        No update before the window holds this many samples.
+    mu, mu_dec, mu_inc, mu_max : float
+        Initial damping and its factors on accepted/rejected trials, and its ceiling.
+    max_trials : int
+        Trial steps per update (μ grows after each rejected one).
+    max_step_norm : float
+        Largest Euclidean norm of a weight step (longer steps are scaled down).
+    target : {"fopid", "error"}
+        ``"fopid"``: targets are the outputs of the FOPID running alongside on the same errors
+        (feedback-error learning against the teacher). ``"error"``: targets are the network's
+        own output plus ``error_gain · e``, pushing the output in the direction that reduces the
+        tracking error (both loops have positive sensitivity: more E_R turns left, more E_L
+        speeds up).
+    error_gain : float
+        Gain of the ``"error"`` targets [V per error unit].
+    """
+
+    window: int = 200
+    update_period: int = 10
+    min_samples: int = 50
+    mu: float = 1e-3
+    mu_dec: float = 0.1
+    mu_inc: float = 10.0
+    mu_max: float = 1e10
+    max_trials: int = 4
+    max_step_norm: float = 0.5
+    target: Literal["fopid", "error"] = "fopid"
+    error_gain: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("window", "update_period", "min_samples", "max_trials"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+                raise ConfigError(f"online.{name}", value, "an integer >= 1")
+        if self.min_samples > self.window:
+            raise ConfigError("online.min_samples", self.min_samples, "at most online.window")
+        for name in ("mu", "mu_max", "max_step_norm", "error_gain"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"online.{name}", value, "a finite number > 0")
+        if not 0 < self.mu_dec < 1:
+            raise ConfigError("online.mu_dec", self.mu_dec, "a factor in (0, 1)")
+        if not self.mu_inc > 1:
+            raise ConfigError("online.mu_inc", self.mu_inc, "a factor > 1")
+        if self.target not in ("fopid", "error"):
+            raise ConfigError("online.target", self.target, "'fopid' or 'error'")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as a plain dict."""
+        return asdict(self)
+
+
+class _OnlineLoop:
+    """Sliding window and LM state of one loop, for B members."""
+
+    def __init__(self, channel: NeuralChannel, settings: OnlineLMSettings, batch: int) -> None:
+        self.channel = channel
+        self.net = channel.net
+        self.s = settings
+        self.features = np.zeros((batch, settings.window, 3))
+        self.targets = np.zeros((batch, settings.window))
+        self.count = 0
+        self.mu = np.full(batch, settings.mu)
+        self.scale = self.net.output_scale("none")  # d(raw)/d(processed) per output
+
+    def push(self, features: np.ndarray, targets: np.ndarray) -> None:
+        k = self.count % self.s.window
+        self.features[:, k] = features
+        self.targets[:, k] = targets
+        self.count += 1
+
+    def window_data(self) -> tuple[np.ndarray, np.ndarray]:
+        n = min(self.count, self.s.window)
+        b = self.features.shape[0]
+        f = self.features[:, :n].reshape(b * n, 3)
+        xp = self.net.process_inputs(f).reshape(b, n, -1)
+        tp = self.net.process_targets(self.targets[:, :n].reshape(b * n, 1)).reshape(b, n, -1)
+        return xp, tp
+
+    def mse(self, theta: np.ndarray, xp: np.ndarray, tp: np.ndarray) -> np.ndarray:
+        e = (tp - forward_members(self.net, theta, xp)) * self.scale
+        return np.mean(e * e, axis=(1, 2))
+
+    def update(self, theta: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """One LM update of every member; returns the new weights and a log row."""
+        xp, tp = self.window_data()
+        jac, y = jacobian_members(self.net, theta, xp)
+        b, n_rows = jac.shape[:2]
+        jac = jac * np.tile(self.scale, n_rows // self.scale.size)[None, :, None]
+        r = ((tp - y) * self.scale).reshape(b, n_rows)
+        mse0 = np.mean(r * r, axis=1)
+        jtj = np.einsum("bri,brj->bij", jac, jac) / n_rows
+        jtr = np.einsum("bri,br->bi", jac, r) / n_rows
+        eye = np.eye(theta.shape[1])
+        accepted = np.zeros(b, dtype=bool)
+        mse1 = mse0.copy()
+        step_norm = np.zeros(b)
+        new = theta.copy()
+        for _ in range(self.s.max_trials):
+            todo = ~accepted & (self.mu <= self.s.mu_max)
+            if not todo.any():
+                break
+            a = jtj[todo] + self.mu[todo, None, None] * eye
+            try:
+                delta = np.linalg.solve(a, jtr[todo][..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                delta = np.stack(
+                    [
+                        np.linalg.lstsq(m, g, rcond=None)[0]
+                        for m, g in zip(a, jtr[todo], strict=True)
+                    ]
+                )
+            norm = np.linalg.norm(delta, axis=1)
+            shrink = self.s.max_step_norm / np.maximum(norm, self.s.max_step_norm)
+            delta *= shrink[:, None]
+            trial = theta[todo] + delta
+            mse_trial = self.mse(trial, xp[todo], tp[todo])
+            ok = np.isfinite(mse_trial) & (mse_trial < mse0[todo])
+            idx = np.flatnonzero(todo)
+            good = idx[ok]
+            new[good] = trial[ok]
+            mse1[good] = mse_trial[ok]
+            step_norm[good] = np.minimum(norm[ok], self.s.max_step_norm)
+            accepted[good] = True
+            self.mu[good] = np.maximum(self.mu[good] * self.s.mu_dec, 1e-20)
+            self.mu[idx[~ok]] = self.mu[idx[~ok]] * self.s.mu_inc
+        return new, {
+            "mse_before": mse0,
+            "mse_after": mse1,
+            "accepted": accepted,
+            "step_norm": step_norm,
+            "mu": self.mu.copy(),
+        }
+
+
+class OnlineNeuralController(NeuralController):
+    """A :class:`NeuralController` whose networks keep adapting by LM while tracking.
+
+    Every ``settings.update_period`` samples, each loop's network (per batch member) takes one
+    Levenberg–Marquardt update on the last ``settings.window`` samples of (features, target):
+    the damped system ``(JᵀJ/N + μI)Δ = Jᵀr/N`` on the window residuals (original units), a
+    step longer than ``max_step_norm`` scaled down, and the step kept only if the window MSE
+    drops (otherwise μ grows and up to ``max_trials`` trials are made). The targets come from a
+    FOPID (``teacher``) fed the same errors but not applied (its integrators see the applied
+    voltage limit for anti-windup), or from the tracking error (``target="error"``).
+
+    Parameters
+    ----------
+    orientation, velocity : MLP
+        Initial networks (copied; per-member weights evolve from them).
+    teacher : TwoLoopController
+        The FOPID whose channels provide the targets (typically
+        ``FOPIDController.default("paper")``); it is reset with the controller.
+    settings : OnlineLMSettings, optional
+    **kwargs
+        As :class:`NeuralController`.
+
+    Attributes
+    ----------
+    log : dict of str to list
+        Per update: ``t``, and per loop (``heading_*``, ``speed_*``) ``mse_before``,
+        ``mse_after``, ``accepted``, ``step_norm``, ``mu`` (arrays of shape (B,)), and
+        ``wall_ms`` (milliseconds of the update of both loops, all members).
+    """
+
+    def __init__(
+        self,
+        orientation: MLP,
+        velocity: MLP,
+        teacher: TwoLoopController,
+        settings: OnlineLMSettings | None = None,
+        **kwargs: Any,
+    ) -> None:
+        kwargs.setdefault("name", "nn_online")
+        super().__init__(orientation.copy(), velocity.copy(), **kwargs)
+        self.teacher = teacher
+        self.settings = settings or OnlineLMSettings()
+        self.log: dict[str, list[Any]] = {}
+
+    def reset(self, batch_size: int) -> None:
+        b = int(batch_size)
+        self.heading.set_member_params(np.tile(self.orientation.params, (b, 1)))
+        self.speed.set_member_params(np.tile(self.velocity.params, (b, 1)))
+        super().reset(b)
+        self.teacher.reset(b)
+        self._loops = {
+            "heading": _OnlineLoop(self.heading, self.settings, b),
+            "speed": _OnlineLoop(self.speed, self.settings, b),
+        }
+        self._k = 0
+        self.log = {"t": [], "wall_ms": []}
+        for loop in self._loops:
+            for key in ("mse_before", "mse_after", "accepted", "step_norm", "mu"):
+                self.log[f"{loop}_{key}"] = []
+
+    def step(self, obs: Observation) -> np.ndarray:
+        e_heading, e_speed = self.errors(obs)
+        u_heading = self.heading.step(e_heading, self.sample_time)
+        u_speed = self.speed.step(e_speed, self.sample_time)
+        voltages = mix(u_heading, u_speed, self.topology)
+        if self.voltage_limit is not None:
+            voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
+        applied_heading, applied_speed = unmix(voltages, self.topology)
+        if self.settings.target == "fopid":
+            t_heading = self.teacher.heading.step(e_heading, self.sample_time)
+            t_speed = self.teacher.speed.step(e_speed, self.sample_time)
+            if self.voltage_limit is not None:
+                clipped = np.clip(
+                    mix(t_heading, t_speed, self.topology), -self.voltage_limit, self.voltage_limit
+                )
+                c_heading, c_speed = unmix(clipped, self.topology)
+                self.teacher.heading.feedback(c_heading)
+                self.teacher.speed.feedback(c_speed)
+                t_heading, t_speed = c_heading, c_speed
+        else:
+            gain = self.settings.error_gain
+            t_heading = applied_heading + gain * e_heading
+            t_speed = applied_speed + gain * e_speed
+        self._loops["heading"].push(self.heading.last_features, t_heading)
+        self._loops["speed"].push(self.speed.last_features, t_speed)
+        self._k += 1
+        s = self.settings
+        if self._k % s.update_period == 0 and self._loops["heading"].count >= s.min_samples:
+            start = _time.perf_counter()
+            rows = {}
+            for name, loop in self._loops.items():
+                channel = loop.channel
+                new, row = loop.update(channel.params)
+                channel.params = new
+                rows[name] = row
+            self.log["wall_ms"].append(1e3 * (_time.perf_counter() - start))
+            self.log["t"].append(float(obs.t))
+            for name, row in rows.items():
+                for key, value in row.items():
+                    self.log[f"{name}_{key}"].append(value)
+        return voltages
+
+    def log_arrays(self) -> dict[str, np.ndarray]:
+        """The update log as arrays (per-member entries of shape ``(n_updates, B)``)."""
+        return {k: np.asarray(v) for k, v in self.log.items()}
+
+    def member_params(self) -> np.ndarray:
+        """Current per-member weights of both networks, shape ``(B, n_params)``."""
+        return np.concatenate([self.heading.params, self.speed.params], axis=1)
+
+    def config(self) -> dict[str, Any]:
+        out = super().config()
+        out["online"] = self.settings.to_dict()
+        out["teacher"] = self.teacher.config()
+        return out

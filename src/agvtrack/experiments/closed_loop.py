@@ -1,0 +1,195 @@
+"""Beyond the paper: the two networks optimised by LM directly on closed-loop tracking residuals.
+
+The residual vector of a weight vector θ (both networks' parameters, orientation first) is the
+heading error, the speed error and optionally the position error of one simulated run on the
+reference, sampled every ``subsample`` controller samples and weighted. Its Jacobian with respect
+to all weights is taken by forward finite differences of the WHOLE simulation: one batched
+:func:`agvtrack.sim.simulate` of ``1 + n_params`` members, member 0 with θ and member ``i`` with
+θ + h_i e_i, every member running its own networks (per-member weights, see
+:func:`agvtrack.control.neural.forward_members`). :func:`agvtrack.optim.levenberg_marquardt`
+takes it as a user Jacobian. Diverged members (``on_divergence="flag"``) contribute a zero
+column (no information along that weight); a diverged trial run gets a large constant residual,
+so LM rejects the step and raises its damping.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agvtrack.control.neural import NeuralController
+from agvtrack.optim.lm import levenberg_marquardt
+from agvtrack.sim import SimResult, simulate
+from agvtrack.trajectory import Reference
+from agvtrack.vehicle import Vehicle
+
+# Residual of a diverged run (per entry); the weighted errors of a working run are far smaller.
+DIVERGED_RESIDUAL = 10.0
+
+
+@dataclass
+class ClosedLoopProblem:
+    """Closed-loop residuals of a neural controller as a function of its weights.
+
+    Parameters
+    ----------
+    controller : NeuralController
+        Structure, features and the starting weights.
+    vehicle : Vehicle
+    reference : Reference
+    duration : float
+        Simulated horizon [s].
+    subsample : int
+        Use every ``subsample``-th sample of the error signals.
+    heading_weight, speed_weight, position_weight : float
+        Residual weights [1/rad, s/m, 1/m]; ``position_weight = 0`` leaves position out.
+    voltage_limit : float, optional
+        Actuator limit of the simulation [V].
+    fd_step : float
+        Relative forward-difference step: ``h_i = fd_step · max(1, |θ_i|)``.
+    dt : float
+        Simulation step [s].
+    """
+
+    controller: NeuralController
+    vehicle: Vehicle
+    reference: Reference
+    duration: float = 40.0
+    subsample: int = 10
+    heading_weight: float = 1.0
+    speed_weight: float = 1.0
+    position_weight: float = 0.0
+    voltage_limit: float | None = None
+    fd_step: float = 1e-6
+    dt: float = 0.01
+    n_sims: int = field(default=0, init=False)
+    n_members: int = field(default=0, init=False)
+    n_diverged: int = field(default=0, init=False)
+    sim_seconds: float = field(default=0.0, init=False)
+
+    def run(self, theta: np.ndarray) -> SimResult:
+        """Simulate ``theta`` of shape ``(B, n_params)`` (one member per row)."""
+        theta = np.atleast_2d(theta)
+        self.controller.set_member_params(theta)
+        start = _time.perf_counter()
+        try:
+            result = simulate(
+                self.vehicle,
+                self.controller,
+                self.reference,
+                duration=self.duration,
+                dt=self.dt,
+                batch_size=theta.shape[0],
+                voltage_limit=self.voltage_limit,
+                on_divergence="flag",
+            )
+        finally:
+            self.controller.set_member_params(None)
+        self.sim_seconds += _time.perf_counter() - start
+        self.n_sims += 1
+        self.n_members += theta.shape[0]
+        return result
+
+    def residuals_of(self, result: SimResult) -> np.ndarray:
+        """Weighted residuals ``(B, m)`` of a result; diverged members get a large constant."""
+        k = slice(None, None, self.subsample)
+        parts = [self.heading_weight * result.heading_error[:, k]]
+        parts.append(self.speed_weight * result.speed_error[:, k])
+        if self.position_weight > 0:
+            parts.append(self.position_weight * result.position_error[:, k])
+        r = np.concatenate(parts, axis=1) / np.sqrt(parts[0].shape[1])
+        bad = result.diverged | ~np.all(np.isfinite(r), axis=1)
+        r[bad] = DIVERGED_RESIDUAL
+        return r
+
+    def residuals(self, theta: np.ndarray) -> np.ndarray:
+        """Residual vector ``(m,)`` of one weight vector."""
+        result = self.run(np.asarray(theta, dtype=float)[None, :])
+        r = self.residuals_of(result)[0]
+        if result.diverged[0]:
+            self.n_diverged += 1
+        return r
+
+    def jacobian(self, theta: np.ndarray) -> np.ndarray:
+        """Forward-difference Jacobian ``(m, n_params)`` from ONE batched simulation."""
+        theta = np.asarray(theta, dtype=float)
+        n = theta.size
+        h = self.fd_step * np.maximum(1.0, np.abs(theta))
+        members = np.tile(theta, (n + 1, 1))
+        members[1 + np.arange(n), np.arange(n)] += h
+        h = members[1 + np.arange(n), np.arange(n)] - theta  # the steps actually representable
+        result = self.run(members)
+        r = self.residuals_of(result)
+        jac = (r[1:] - r[0]).T / h
+        bad = result.diverged[1:]
+        self.n_diverged += int(bad.sum())
+        jac[:, bad] = 0.0
+        if result.diverged[0]:
+            jac[:] = 0.0
+        return jac
+
+
+@dataclass
+class ClosedLoopOutcome:
+    """Result of :func:`optimize_closed_loop`."""
+
+    theta: np.ndarray
+    cost: np.ndarray
+    nit: int
+    nfev: int
+    message: str
+    n_sims: int
+    n_members: int
+    n_diverged: int
+    sim_seconds: float
+    info: dict[str, Any]
+
+
+def optimize_closed_loop(
+    problem: ClosedLoopProblem,
+    theta0: np.ndarray,
+    *,
+    iterations: int = 4,
+    max_nfev: int | None = None,
+    damping: str = "nielsen",
+    callback: Any = None,
+) -> ClosedLoopOutcome:
+    """Minimise ``½‖r(θ)‖²`` of ``problem`` by LM from ``theta0`` with the batched FD Jacobian.
+
+    Parameters
+    ----------
+    problem : ClosedLoopProblem
+    theta0 : ndarray, shape (n_params,)
+    iterations : int
+        LM iterations (Jacobians after the first).
+    max_nfev : int, optional
+        Limit on single-run residual evaluations (trial steps).
+    damping : str
+        Damping rule of :func:`agvtrack.optim.levenberg_marquardt`.
+    callback : callable, optional
+        Passed to the solver (called after every iteration).
+    """
+    result = levenberg_marquardt(
+        problem.residuals,
+        np.asarray(theta0, dtype=float),
+        jac=problem.jacobian,
+        damping=damping,
+        max_iter=iterations,
+        max_nfev=max_nfev,
+        callback=callback,
+    )
+    return ClosedLoopOutcome(
+        theta=result.x,
+        cost=result.history.cost,
+        nit=result.nit,
+        nfev=result.nfev,
+        message=result.message,
+        n_sims=problem.n_sims,
+        n_members=problem.n_members,
+        n_diverged=problem.n_diverged,
+        sim_seconds=problem.sim_seconds,
+        info={"status": int(result.status), "mu": float(result.mu)},
+    )

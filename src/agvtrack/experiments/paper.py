@@ -1,0 +1,779 @@
+"""The paper's experiment end to end (``agvtrack reproduce``), and what goes beyond it.
+
+Stages (each timed):
+
+1. **teacher data** (Figure 5): the tuned FOPID (``FOPIDController.default(topology)``) in one
+   batched simulation over several references, offsets and noise realisations
+   (:func:`agvtrack.experiments.dataset.record_teacher`), held-out members as the test set;
+2. **training**: orientation net 3-7-1 (tansig/purelin) and velocity net 3-10-1
+   (purelin/tansig) by LM (``agvtrack.nn.train``, ``trainlm`` defaults, goal 1e-5);
+3. **closed loop** on the paper's circle (Figure 6): FOPID, NN, NN with online LM, NN optimised
+   by LM on closed-loop residuals, Kanayama, and the paper's printed weights;
+4. **figures and report**: the paper's Figures 7–13 for our system, metrics, configuration,
+   versions and wall times.
+
+Everything is seeded by ``config.seed``; the same seed gives bit-identical metrics.
+"""
+
+from __future__ import annotations
+
+import platform
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from agvtrack.control.fopid import FOPIDController
+from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.neural import NeuralController, OnlineLMSettings, OnlineNeuralController
+from agvtrack.errors import ConfigError
+from agvtrack.experiments.closed_loop import ClosedLoopProblem, optimize_closed_loop
+from agvtrack.experiments.dataset import TeacherData, record_teacher
+from agvtrack.nn import MLP, MapMinMax, ProcessChain, TrainingRecord, train
+from agvtrack.nn.paper_weights import orientation_net, velocity_net
+from agvtrack.sim import SimResult, simulate
+from agvtrack.trajectory import Circle
+from agvtrack.vehicle import Vehicle
+
+#: Metrics written per controller to metrics.json.
+METRIC_KEYS = (
+    "heading_rmse",
+    "heading_iae",
+    "speed_rmse",
+    "speed_iae",
+    "position_rmse",
+    "position_final",
+    "control_energy",
+    "peak_voltage",
+)
+#: Controllers of the comparison, in table order.
+CONTROLLERS = ("fopid", "nn", "nn_online", "nn_closed_loop", "kanayama", "paper_weights")
+#: The networks: loop → (name, layer sizes, transfer functions) as in the paper.
+EXTRA_FIELDS = {"extras", "undertrained_epochs"}
+NETWORKS = {
+    "heading": ("orientation", (3, 7, 1), ("tansig", "purelin")),
+    "speed": ("velocity", (3, 10, 1), ("purelin", "tansig")),
+}
+
+
+# --------------------------------------------------------------------------- configuration
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class DataSettings(_Model):
+    """Teacher runs (``[data]``)."""
+
+    duration: float = Field(40.0, gt=0, description="simulated time per member [s]")
+    members_per_reference: int = Field(5, ge=1)
+    test_per_reference: int = Field(1, ge=1)
+    offset_scale: list[float] = Field(default_factory=lambda: [0.1, 0.1, 0.3])
+    measurement_noise: list[float] | None = Field(
+        default_factory=lambda: [0.0, 0.0, 0.002, 0.002, 0.0]
+    )
+    stride: int = Field(4, ge=1, description="keep every stride-th sample")
+    val_ratio: float = Field(0.15, ge=0, lt=1)
+
+
+class TrainingSettings(_Model):
+    """Offline training (``[training]``), ``trainlm`` defaults otherwise."""
+
+    goal: float = Field(1e-5, ge=0)
+    epochs: int = Field(1000, ge=1)
+    max_fail: int = Field(6, ge=1)
+    orientation_output_range: float = Field(1.0, gt=0, le=1)
+    velocity_output_range: float = Field(0.05, gt=0, le=1)
+
+
+class OnlineSettings(_Model):
+    """Online LM (``[online]``), see :class:`agvtrack.control.neural.OnlineLMSettings`."""
+
+    window: int = 200
+    update_period: int = 10
+    min_samples: int = 50
+    mu: float = 1e-3
+    max_trials: int = 4
+    max_step_norm: float = 0.5
+    target: Literal["fopid", "error"] = "fopid"
+    error_gain: float = 5.0
+    extras: bool = Field(True, description="also run the extra online variants")
+    undertrained_epochs: int = Field(2, ge=1, description="epochs of the under-trained start")
+
+
+class ClosedLoopSettings(_Model):
+    """LM on closed-loop residuals (``[closed_loop]``)."""
+
+    enabled: bool = True
+    duration: float | None = Field(None, gt=0, description="horizon [s]; default the run's")
+    subsample: int = Field(10, ge=1)
+    iterations: int = Field(12, ge=1)
+    max_nfev: int | None = Field(25, ge=1)
+    heading_weight: float = Field(1.0, ge=0)
+    speed_weight: float = Field(1.0, ge=0)
+    position_weight: float = Field(0.0, ge=0)
+    normalize: bool = Field(
+        True, description="divide each weight by the FOPID's RMS error of that signal"
+    )
+    fd_step: float = Field(1e-6, gt=0)
+
+
+class ExperimentConfig(_Model):
+    """Configuration of ``agvtrack reproduce`` (TOML: top-level keys plus the tables)."""
+
+    seed: int = 0
+    duration: float = Field(40.0, gt=0, description="circle run [s] (paper: 40)")
+    dt: float = Field(0.01, gt=0)
+    voltage_limit: float | None = Field(24.0, gt=0, description="actuator limit [V]")
+    features: Literal["fopid", "delays"] = "fopid"
+    topology: Literal["paper", "mixer"] = "paper"
+    data: DataSettings = Field(default_factory=DataSettings)
+    training: TrainingSettings = Field(default_factory=TrainingSettings)
+    online: OnlineSettings = Field(default_factory=OnlineSettings)
+    closed_loop: ClosedLoopSettings = Field(default_factory=ClosedLoopSettings)
+
+    @classmethod
+    def load(
+        cls, path: str | Path | None = None, *, quick: bool = False, seed: int | None = None
+    ) -> ExperimentConfig:
+        """Defaults (or the ``--quick`` preset), then the TOML file, then ``seed``.
+
+        Raises
+        ------
+        ConfigError
+            Missing or invalid file, unknown or invalid field (named).
+        """
+        import tomllib
+
+        data: dict[str, Any] = QUICK_PRESET if quick else {}
+        data = _deep_merge({}, data)
+        if path is not None:
+            try:
+                text = Path(path).read_text(encoding="utf-8")
+            except FileNotFoundError:
+                raise ConfigError("--config", str(path), "an existing TOML file") from None
+            try:
+                data = _deep_merge(data, tomllib.loads(text))
+            except tomllib.TOMLDecodeError as exc:
+                raise ConfigError("--config", str(path), f"valid TOML ({exc})") from None
+        if seed is not None:
+            data["seed"] = seed
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            where = ".".join(str(p) for p in first["loc"]) or "config"
+            raise ConfigError(where, first.get("input"), first["msg"].lower()) from None
+
+
+#: ``--quick``: a 10 s circle, shorter teacher runs (every sample kept), two closed-loop LM
+#: iterations.
+QUICK_PRESET: dict[str, Any] = {
+    "duration": 10.0,
+    "data": {"duration": 10.0, "members_per_reference": 3, "stride": 1},
+    "closed_loop": {"iterations": 2, "max_nfev": 5},
+}
+
+
+def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+# --------------------------------------------------------------------------- results
+@dataclass
+class TrainedNetwork:
+    """A trained network with its data and per-split statistics."""
+
+    loop: str
+    name: str
+    net: MLP
+    record: TrainingRecord
+    X: np.ndarray
+    Y: np.ndarray
+    stats: dict[str, Any]
+
+
+@dataclass
+class ExperimentResult:
+    """Everything :func:`run_experiment` produced."""
+
+    config: ExperimentConfig
+    data: TeacherData
+    networks: dict[str, TrainedNetwork]
+    results: dict[str, SimResult]
+    controllers: dict[str, Any]
+    metrics: dict[str, Any]
+    timings: dict[str, float]
+    online_log: dict[str, np.ndarray]
+    closed_loop: dict[str, Any]
+    paper_weights: dict[str, MLP]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _noop(message: str) -> None:
+    pass
+
+
+# --------------------------------------------------------------------------- stages
+def train_network(
+    data: TeacherData, loop: str, config: ExperimentConfig, seed: int, epochs: int | None = None
+) -> TrainedNetwork:
+    """Train one of the paper's networks on the teacher data of ``loop`` by LM.
+
+    ``epochs`` overrides ``config.training.epochs`` (for the under-trained online start).
+    """
+    name, sizes, transfer = NETWORKS[loop]
+    x, y, indices = data.split_indices(loop, config.data.stride, config.data.val_ratio, config.seed)
+    net = MLP(sizes, transfer, seed=seed)
+    net.configure(x, y)
+    span = getattr(config.training, f"{name}_output_range")
+    if span != 1.0:
+        # Output mapminmax onto [-span, span] instead of [-1, 1] (see docs/experiment.md).
+        steps = list(net.output_chain.steps)
+        before = ProcessChain(steps[:-1], 1).apply(y[:, None]) if len(steps) > 1 else y[:, None]
+        steps[-1] = MapMinMax.fit(before, -span, span)
+        net.output_chain = ProcessChain(steps, 1)
+        net.init_weights()
+    trained, record = train(
+        net,
+        x,
+        y,
+        "lm",
+        goal=config.training.goal,
+        epochs=config.training.epochs if epochs is None else epochs,
+        max_fail=config.training.max_fail,
+        division="index",
+        indices=indices,
+        configure=False,
+    )
+    from agvtrack.report.training_plots import regression_stats
+
+    out = trained(x)[:, 0]
+    stats: dict[str, Any] = {}
+    for split, idx in zip(("train", "val", "test"), indices, strict=True):
+        err = y[idx] - out[idx]
+        stats[f"mse_{split}"] = float(np.mean(err * err))
+        stats[f"mse_{split}_normalized"] = float(trained.performance(x[idx], y[idx], "standard"))
+        stats[f"r_{split}"] = regression_stats(y[idx], out[idx])[0]
+    stats["epochs"] = int(record.num_epochs)
+    stats["best_epoch"] = int(record.best_epoch)
+    stats["stop"] = record.stop
+    stats["samples"] = {
+        s: int(len(i)) for s, i in zip(("train", "val", "test"), indices, strict=True)
+    }
+    return TrainedNetwork(loop, name, trained, record, x, y, stats)
+
+
+def _mapminmax_of(x: np.ndarray) -> MapMinMax:
+    return MapMinMax.fit(np.atleast_2d(x.T).T)
+
+
+def paper_networks(networks: dict[str, TrainedNetwork]) -> dict[str, MLP]:
+    """The paper's printed networks with ``mapminmax`` settings fitted to OUR teacher data.
+
+    The paper gives no settings; these are the ones MATLAB's ``fitnet`` would have used had it
+    been trained on our data (inputs and targets mapped onto [-1, 1]).
+    """
+    out = {}
+    for loop, build in (("heading", orientation_net), ("speed", velocity_net)):
+        tn = networks[loop]
+        out[loop] = build(
+            input_settings=_mapminmax_of(tn.X), output_settings=_mapminmax_of(tn.Y[:, None])
+        )
+    return out
+
+
+def _metrics_of(result: SimResult) -> dict[str, Any]:
+    m = result.metrics()
+    out = {k: float(m[k][0]) for k in METRIC_KEYS}
+    out["diverged"] = bool(result.diverged[0])
+    return out
+
+
+def run_experiment(
+    config: ExperimentConfig,
+    *,
+    progress: bool = False,
+    log: Callable[[str], None] = _noop,
+) -> ExperimentResult:
+    """Run every stage of the experiment (no files written; see :func:`write_outputs`)."""
+    timings: dict[str, float] = {}
+    vehicle = Vehicle()
+    limit = config.voltage_limit
+    topology = config.topology
+
+    def teacher() -> FOPIDController:
+        return FOPIDController.default(topology, voltage_limit=limit)
+
+    start = _time.perf_counter()
+    data = record_teacher(
+        FOPIDController.default(topology),
+        vehicle,
+        features=config.features,
+        duration=config.data.duration,
+        members_per_reference=config.data.members_per_reference,
+        test_per_reference=config.data.test_per_reference,
+        offset_scale=config.data.offset_scale,
+        measurement_noise=config.data.measurement_noise,
+        seed=config.seed,
+        dt=config.dt,
+    )
+    timings["teacher_data"] = _time.perf_counter() - start
+    log(f"teacher data: {data.info['members']} members × {config.data.duration:g} s")
+
+    networks = {}
+    for i, loop in enumerate(("heading", "speed")):
+        start = _time.perf_counter()
+        networks[loop] = train_network(data, loop, config, seed=config.seed * 2 + i)
+        timings[f"train_{NETWORKS[loop][0]}"] = _time.perf_counter() - start
+        s = networks[loop].stats
+        log(
+            f"{NETWORKS[loop][0]} net: {s['stop']} after {s['epochs']} epochs, "
+            f"MSE train {s['mse_train']:.3g}, test {s['mse_test']:.3g} V²"
+        )
+
+    reference = Circle(duration=config.duration)
+    common = dict(features=config.features, topology=topology, voltage_limit=limit)
+    nn = NeuralController(networks["heading"].net, networks["speed"].net, **common)
+    controllers: dict[str, Any] = {
+        "fopid": teacher(),
+        "nn": nn,
+        "nn_online": OnlineNeuralController(
+            networks["heading"].net,
+            networks["speed"].net,
+            teacher(),
+            OnlineLMSettings(**config.online.model_dump(exclude=EXTRA_FIELDS)),
+            **common,
+        ),
+        "kanayama": KanayamaController(vehicle.params, voltage_limit=limit),
+    }
+    paper = paper_networks(networks)
+    controllers["paper_weights"] = NeuralController(
+        paper["heading"], paper["speed"], name="paper_weights", **common
+    )
+
+    def run(controller: Any) -> SimResult:
+        return simulate(
+            vehicle,
+            controller,
+            reference,
+            dt=config.dt,
+            voltage_limit=limit,
+            on_divergence="flag",
+            progress=progress,
+        )
+
+    results: dict[str, SimResult] = {}
+    for name in ("fopid", "nn", "nn_online", "kanayama", "paper_weights"):
+        start = _time.perf_counter()
+        results[name] = run(controllers[name])
+        timings[f"run_{name}"] = _time.perf_counter() - start
+    online_log = controllers["nn_online"].log_arrays()
+
+    extras: dict[str, Any] = {}
+    if config.online.extras:
+        start = _time.perf_counter()
+        ep = config.online.undertrained_epochs
+        under = {
+            loop: train_network(data, loop, config, seed=config.seed * 2 + i, epochs=ep).net
+            for i, loop in enumerate(("heading", "speed"))
+        }
+        variants = {
+            "nn_undertrained": NeuralController(under["heading"], under["speed"], **common),
+            "nn_online_undertrained": OnlineNeuralController(
+                under["heading"],
+                under["speed"],
+                teacher(),
+                OnlineLMSettings(**config.online.model_dump(exclude=EXTRA_FIELDS)),
+                **common,
+            ),
+            "nn_online_error": OnlineNeuralController(
+                networks["heading"].net,
+                networks["speed"].net,
+                teacher(),
+                OnlineLMSettings(
+                    **(config.online.model_dump(exclude=EXTRA_FIELDS) | {"target": "error"})
+                ),
+                **common,
+            ),
+        }
+        for name, controller in variants.items():
+            res = run(controller)
+            extras[name] = _metrics_of(res)
+            if isinstance(controller, OnlineNeuralController):
+                extras[name]["online"] = _online_summary(controller.log_arrays())
+        extras["undertrained_epochs"] = ep
+        timings["online_extras"] = _time.perf_counter() - start
+
+    closed: dict[str, Any] = {"enabled": config.closed_loop.enabled}
+    theta = nn.get_params()
+    if config.closed_loop.enabled:
+        cl = config.closed_loop
+        scale = {"heading": 1.0, "speed": 1.0, "position": 1.0}
+        if cl.normalize:
+            teacher_metrics = results["fopid"].metrics()
+            scale = {k: 1.0 / float(teacher_metrics[f"{k}_rmse"][0]) for k in scale}
+        closed["weights"] = {k: getattr(cl, f"{k}_weight") * v for k, v in scale.items()}
+        problem = ClosedLoopProblem(
+            NeuralController(networks["heading"].net, networks["speed"].net, **common),
+            vehicle,
+            reference,
+            duration=cl.duration or config.duration,
+            subsample=cl.subsample,
+            heading_weight=closed["weights"]["heading"],
+            speed_weight=closed["weights"]["speed"],
+            position_weight=closed["weights"]["position"],
+            voltage_limit=limit,
+            fd_step=cl.fd_step,
+            dt=config.dt,
+        )
+        start = _time.perf_counter()
+
+        def report(it: Any) -> None:
+            log(f"closed-loop LM iteration {it.nit}: cost {it.cost:.6g}")
+
+        outcome = optimize_closed_loop(
+            problem, theta, iterations=cl.iterations, max_nfev=cl.max_nfev, callback=report
+        )
+        timings["closed_loop_lm"] = _time.perf_counter() - start
+        theta = outcome.theta
+        closed.update(
+            cost=outcome.cost.tolist(),
+            iterations=outcome.nit,
+            nfev=outcome.nfev,
+            message=outcome.message,
+            simulations=outcome.n_sims,
+            simulated_members=outcome.n_members,
+            diverged_members=outcome.n_diverged,
+            n_params=int(theta.size),
+        )
+    controllers["nn_closed_loop"] = nn.with_params(theta, name="nn_closed_loop")
+    start = _time.perf_counter()
+    results["nn_closed_loop"] = run(controllers["nn_closed_loop"])
+    timings["run_nn_closed_loop"] = _time.perf_counter() - start
+    results = {name: results[name] for name in CONTROLLERS}
+
+    metrics: dict[str, Any] = {
+        "controllers": {name: _metrics_of(results[name]) for name in CONTROLLERS},
+        "training": {NETWORKS[loop][0]: networks[loop].stats for loop in ("heading", "speed")},
+        "training_units": "MSE in original target units (V^2), as MATLAB mse with "
+        "normalization 'none'; *_normalized: on the mapminmax-processed targets",
+        "online": _online_summary(online_log),
+        "extras": extras,
+        "closed_loop": closed,
+        "reference": {"name": "circle", "duration": config.duration},
+        "seed": config.seed,
+    }
+    return ExperimentResult(
+        config=config,
+        data=data,
+        networks=networks,
+        results=results,
+        controllers=controllers,
+        metrics=metrics,
+        timings=timings,
+        online_log=online_log,
+        closed_loop=closed,
+        paper_weights=paper,
+    )
+
+
+def _online_summary(log: dict[str, np.ndarray]) -> dict[str, Any]:
+    out: dict[str, Any] = {"updates": int(len(log.get("t", [])))}
+    for loop in ("heading", "speed"):
+        if out["updates"] == 0:
+            continue
+        acc = log[f"{loop}_accepted"][:, 0]
+        out[loop] = {
+            "accepted_fraction": float(acc.mean()),
+            "window_mse_first": float(log[f"{loop}_mse_before"][0, 0]),
+            "window_mse_last": float(log[f"{loop}_mse_after"][-1, 0]),
+            "window_mse_median": float(np.median(log[f"{loop}_mse_after"][:, 0])),
+        }
+    return out
+
+
+# --------------------------------------------------------------------------- outputs
+OVERLAY = ("fopid", "nn", "nn_online", "nn_closed_loop", "kanayama")
+
+
+def _versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for pkg in ("agvtrack", "numpy", "scipy", "matplotlib", "pydantic", "typer", "rich"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
+    """Write metrics, networks, time series, figures and the report into ``folder``.
+
+    Returns the wall times of the writing stages (seconds).
+    """
+    import json
+
+    from agvtrack.io import write_json, write_npz
+    from agvtrack.report.figures import (
+        plot_coordinates,
+        plot_errors,
+        plot_path,
+        plot_position_error,
+        plot_voltages,
+        save_figure,
+    )
+    from agvtrack.report.html import Section, Table, format_number, write_report
+    from agvtrack.report.training_plots import save_training_figures
+
+    timings: dict[str, float] = {}
+    start = _time.perf_counter()
+    folder = Path(folder)
+    write_json(folder / "metrics.json", result.metrics, kind="metrics")
+    write_json(folder / "config.json", {"config": result.config.model_dump()}, kind="run_config")
+    nets_dir = folder / "networks"
+    nets_dir.mkdir(exist_ok=True)
+    for loop, tn in result.networks.items():
+        tn.net.save(nets_dir / f"{tn.name}.json")
+        result.paper_weights[loop].save(nets_dir / f"{tn.name}_paper.json")
+    online = result.controllers["nn_online"]
+    n1 = online.orientation.n_params
+    final = online.member_params()[0]
+    cl = result.controllers["nn_closed_loop"]
+    for tag, theta in (("online", final), ("closed_loop", cl.get_params())):
+        for name, net, part in (
+            ("orientation", result.networks["heading"].net, theta[:n1]),
+            ("velocity", result.networks["speed"].net, theta[n1:]),
+        ):
+            copy = net.copy()
+            copy.set_params(part)
+            copy.training_record = None
+            copy.save(nets_dir / f"{name}_{tag}.json")
+    series = folder / "timeseries"
+    series.mkdir(exist_ok=True)
+    for name, res in result.results.items():
+        res.to_csv(series / f"{name}.csv")
+        res.save(series / f"{name}.npz")
+    stride = result.config.data.stride
+    arrays = {}
+    for loop in ("heading", "speed"):
+        arrays[f"{loop}_features"] = result.data.features[loop][:, ::stride]
+        arrays[f"{loop}_targets"] = result.data.targets[loop][:, ::stride]
+    arrays["t"] = result.data.t[::stride]
+    arrays["test_members"] = result.data.test_members
+    arrays["offsets"] = result.data.offsets
+    arrays["member_reference"] = result.data.member_reference
+    write_npz(folder / "teacher_data.npz", arrays, kind="teacher_data")
+    if result.online_log.get("t") is not None and len(result.online_log["t"]):
+        write_npz(
+            folder / "online_log.npz",
+            {k: v for k, v in result.online_log.items() if k != "wall_ms"},
+            kind="online_log",
+        )
+    timings["write_data"] = _time.perf_counter() - start
+
+    start = _time.perf_counter()
+    figs: dict[str, list[tuple[str, str]]] = {"training": [], "runs": [], "extra": []}
+    paper_fig = {"orientation": (7, 8), "velocity": (9, 10)}
+    for tn in result.networks.values():
+        paths = save_training_figures(tn.net, tn.record, tn.X, tn.Y, folder, f"{tn.name}_")
+        perf, reg = paper_fig[tn.name]
+        for p in paths:
+            stem = p.stem.removeprefix(f"{tn.name}_")
+            caption = f"{tn.name} network: {stem.replace('_', ' ')}"
+            if stem == "performance":
+                caption += f" (paper Figure {perf})"
+            if stem == "regression":
+                caption += f" (paper Figure {reg})"
+            figs["training"].append((p.name, caption))
+    overlay = {name: result.results[name] for name in OVERLAY}
+    for fname, make, caption in (
+        ("fig11_path.png", plot_path, "Desired and actual paths (paper Figure 11)"),
+        ("fig12_errors.png", plot_errors, "(a) velocity and (b) orientation errors (Figure 12)"),
+        ("fig13_coordinates.png", plot_coordinates, "(a) X and (b) Y against time (Figure 13)"),
+        ("position_error.png", plot_position_error, "Position and cross-track errors"),
+        ("voltages.png", plot_voltages, "Motor voltages"),
+    ):
+        save_figure(make(overlay), folder / fname)
+        figs["runs"].append((fname, caption))
+    pw = {"fopid": result.results["fopid"], "paper_weights": result.results["paper_weights"]}
+    save_figure(plot_path(pw, title="Paper's printed weights"), folder / "paper_weights_path.png")
+    save_figure(plot_errors(pw), folder / "paper_weights_errors.png")
+    figs["extra"].append(("paper_weights_path.png", "The paper's printed weights in our loop"))
+    figs["extra"].append(("paper_weights_errors.png", "Errors with the paper's printed weights"))
+    if len(result.online_log.get("t", [])):
+        save_figure(_plot_online(result.online_log), folder / "online_lm.png")
+        figs["extra"].append(("online_lm.png", "Online LM: window MSE before and after updates"))
+    if result.closed_loop.get("cost"):
+        save_figure(_plot_cost(result.closed_loop["cost"]), folder / "closed_loop_lm.png")
+        figs["extra"].append(("closed_loop_lm.png", "Closed-loop LM: cost per iteration"))
+    timings["figures"] = _time.perf_counter() - start
+
+    start = _time.perf_counter()
+    m = result.metrics
+    c = m["controllers"]
+    rows = [
+        [
+            name,
+            *(c[name][k] for k in METRIC_KEYS),
+            c[name]["diverged"],
+        ]
+        for name in CONTROLLERS
+    ]
+    table = Table(["controller", *METRIC_KEYS, "diverged"], rows, "Paper circle, member 0")
+    extra_rows = [
+        [name, *(v[k] for k in METRIC_KEYS), v["diverged"]]
+        for name, v in m.get("extras", {}).items()
+        if isinstance(v, dict)
+    ]
+    extra_table = Table(
+        ["variant", *METRIC_KEYS, "diverged"],
+        extra_rows,
+        "Online LM variants: from an under-trained start, and with error targets",
+    )
+    train_rows = []
+    for name, s in m["training"].items():
+        train_rows.append(
+            [
+                name,
+                s["mse_train"],
+                s["mse_val"],
+                s["mse_test"],
+                s["mse_test_normalized"],
+                s["r_train"],
+                s["r_test"],
+                s["epochs"],
+                s["stop"],
+            ]
+        )
+    train_table = Table(
+        [
+            "network",
+            "MSE train",
+            "MSE val",
+            "MSE test",
+            "MSE test (norm.)",
+            "R train",
+            "R test",
+            "epochs",
+            "stop",
+        ],
+        train_rows,
+        "MSE in V² (original target units); paper: 7.1133e-05 and 2.3545e-05, R = 1",
+    )
+    all_timings = {**result.timings, **timings}
+    online_ms = result.online_log.get("wall_ms")
+    time_rows = [[k, v] for k, v in all_timings.items()]
+    if online_ms is not None and len(online_ms):
+        time_rows.append(["online update (median, ms)", float(np.median(online_ms))])
+    fopid = m["controllers"]["fopid"]
+    nnm = m["controllers"]["nn"]
+    verdict = ", ".join(
+        f"{k} {100 * (nnm[k] / fopid[k] - 1):+.2f} %"
+        for k in ("heading_rmse", "speed_rmse", "position_rmse")
+        if fopid[k] > 0
+    )
+    sections = [
+        Section(
+            "Summary",
+            [
+                "The tuned FOPID is the teacher; the two networks are trained to reproduce it "
+                "and then run in its place on the paper's circle (no position feedback in the "
+                "FOPID and NN loops). Kanayama is a position-aware baseline.",
+                f"NN against FOPID (relative change, negative is better): {verdict}.",
+                "NOTE: the FOPID gains are this project's (agvtrack tune), not the paper's; the "
+                "network inputs and preprocessing are our choices (see docs/experiment.md).",
+            ],
+            [table],
+        ),
+        Section("Training (Figures 7–10)", [], [train_table], figs["training"]),
+        Section("Closed loop (Figures 11–13)", [], [], figs["runs"]),
+        Section(
+            "Online LM, closed-loop LM, printed weights",
+            [
+                "Online: " + json.dumps(m["online"]),
+                "Closed-loop LM: " + json.dumps(m["closed_loop"]),
+                "Printed weights: mapminmax settings fitted to our teacher data (the paper "
+                "gives none).",
+            ],
+            [extra_table],
+            figs["extra"],
+        ),
+        Section("Wall times [s]", [], [Table(["stage", "seconds"], time_rows)]),
+        Section(
+            "Configuration and versions",
+            preformatted=json.dumps(
+                {"config": result.config.model_dump(), "versions": _versions()}, indent=2
+            ),
+        ),
+    ]
+    meta = {"seed": str(result.config.seed), "duration": format_number(result.config.duration)}
+    write_report(
+        folder / "report.html", "agvtrack reproduce: the paper's experiment", sections, meta
+    )
+    timings["report"] = _time.perf_counter() - start
+    return timings
+
+
+def _plot_online(log: dict[str, np.ndarray]):
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
+    for ax, loop in zip(axes, ("heading", "speed"), strict=True):
+        ax.semilogy(log["t"], log[f"{loop}_mse_before"][:, 0], label="before update")
+        ax.semilogy(log["t"], log[f"{loop}_mse_after"][:, 0], label="after update")
+        ax.set_ylabel(f"{loop} window MSE [V²]")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
+def _plot_cost(cost: list[float]):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    ax.semilogy(np.arange(len(cost)), cost, "o-")
+    ax.set_xlabel("LM iteration")
+    ax.set_ylabel("½‖r‖²")
+    ax.set_title("Closed-loop LM on the tracking residuals")
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
+def reproduce(
+    out: str | Path,
+    config: ExperimentConfig,
+    *,
+    progress: bool = False,
+    log: Callable[[str], None] = _noop,
+) -> ExperimentResult:
+    """Run the experiment and write ``out`` (complete, or marked failed) via RunFolder."""
+    from agvtrack.io import RunFolder, write_json
+
+    start = _time.perf_counter()
+    with RunFolder(out) as folder:
+        result = run_experiment(config, progress=progress, log=log)
+        result.timings.update(write_outputs(result, folder))
+        result.timings["total"] = _time.perf_counter() - start
+        ms = result.online_log.get("wall_ms")
+        payload = {"seconds": result.timings}
+        if ms is not None and len(ms):
+            payload["online_update_ms"] = {
+                "median": float(np.median(ms)),
+                "mean": float(np.mean(ms)),
+                "max": float(np.max(ms)),
+            }
+        write_json(folder / "timings.json", payload, kind="timings")
+    return result

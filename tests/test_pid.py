@@ -245,20 +245,21 @@ def circle_runs():
 def test_paper_topology_holds_heading_and_speed_but_not_position(circle_runs):
     r = circle_runs["paper"]
     m = r.metrics()
-    # measured with the default gains (docs/controllers.md): heading RMSE 8.14e-4 rad, speed
-    # RMSE 0.0185 m/s (dominated by the 0.25 m/s start from rest), peak 23.997 V. The
+    # measured with the default gains (docs/controllers.md): heading RMSE 6.22e-3 rad, speed
+    # RMSE 0.0203 m/s (dominated by the 0.25 m/s start from rest), peak 23.995 V. The
     # thresholds leave about 30 % margin for changes of the plant or simulator numerics.
-    assert m["heading_rmse"][0] < 0.0011
-    assert m["speed_rmse"][0] < 0.024
+    assert m["heading_rmse"][0] < 0.0081
+    assert m["speed_rmse"][0] < 0.026
     assert m["heading_final"][0] < 1e-6
     assert m["speed_final"][0] < 1e-6
     assert m["peak_voltage"][0] <= 24.0
     # the structural property: no position feedback, so the start-up lag stays for good.
-    # Measured: 0.0803 m at 40 s, and the same 0.0803 m over the whole last 10 s.
-    assert 0.06 < m["position_final"][0] < 0.10
+    # Measured: 0.1207 m at 40 s, and the same 0.1207 m over the whole last 10 s (±25 %).
+    assert 0.09 < m["position_final"][0] < 0.15
     assert np.ptp(r.position_error[0, -1000:]) < 2e-3
-    # the lag is the distance lost while accelerating, int (v_d - v) dt = 0.0804 m; the along-
-    # track error ends at 0.0803 m (the heading transient turns a few % of it into cross-track)
+    # the lag is the distance lost while accelerating, int (v_d - v) dt = 0.1248 m; the along-
+    # track error ends at 0.1200 m (the heading transient turns a few % of it into cross-track,
+    # -0.0124 m)
     lost = np.trapezoid(r.speed_error[0], r.t)
     assert abs(r.along_track[0, -1] - lost) < 0.05 * lost
 
@@ -266,14 +267,15 @@ def test_paper_topology_holds_heading_and_speed_but_not_position(circle_runs):
 def test_mixer_topology_has_the_same_structural_offset(circle_runs):
     r = circle_runs["mixer"]
     m = r.metrics()
-    # measured: heading RMSE 1.43e-3 rad, speed RMSE 0.0163 m/s, final offset 0.0864 m
-    assert m["heading_rmse"][0] < 0.0019
-    assert m["speed_rmse"][0] < 0.021
+    # measured: heading RMSE 5.92e-3 rad, speed RMSE 0.0182 m/s, final offset 0.1029 m
+    # (thresholds: about 30 % margin, offset ±25 %)
+    assert m["heading_rmse"][0] < 0.0077
+    assert m["speed_rmse"][0] < 0.024
     assert m["heading_final"][0] < 1e-6
     assert m["speed_final"][0] < 1e-6
     assert m["peak_voltage"][0] <= 24.0
     # the decoupled loops do not remove the offset: without position feedback the distance
-    # lost while accelerating (0.0865 m) stays as an along-track lag
-    assert 0.065 < m["position_final"][0] < 0.11
+    # lost while accelerating (0.1032 m) stays as an along-track lag (0.1018 m at 40 s)
+    assert 0.08 < m["position_final"][0] < 0.13
     lost = np.trapezoid(r.speed_error[0], r.t)
     assert abs(r.along_track[0, -1] - lost) < 0.05 * lost

@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 
 from agvtrack.control.base import Controller, Observation
 from agvtrack.control.open_loop import OpenLoopController
+from agvtrack.control.pid import PIDController
 from agvtrack.errors import ConfigError, SimulationDiverged
 from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import Circle, Line
@@ -176,6 +177,65 @@ def test_measurement_noise_is_seeded_and_does_not_touch_the_plant() -> None:
     np.testing.assert_array_equal(measured[:, 3:], 0.0)
 
 
+class _Recorder(Controller):
+    """Zero voltages; records every measured state it is given."""
+
+    sample_time = 0.01
+
+    def reset(self, batch_size: int) -> None:
+        self.seen: list[np.ndarray] = []
+
+    def step(self, obs: Observation) -> np.ndarray:
+        self.seen.append(obs.state.copy())
+        return np.zeros((obs.state.shape[0], 2))
+
+
+@pytest.mark.parametrize("common", [False, True])
+def test_noise_draws_follow_the_documented_stream(common: bool) -> None:
+    # independent reconstruction from numpy's generator: by default one (B, n) draw per sample
+    # (the behaviour before common_noise existed), with common_noise one (n,) draw broadcast
+    noise = np.array([0.01, 0.02, 0.003, 0.004, 0.005])
+    recorder = _Recorder()
+    simulate(
+        Vehicle(),
+        recorder,
+        Line(duration=0.5),
+        batch_size=3,
+        measurement_noise=noise,
+        common_noise=common,
+        seed=11,
+    )
+    rng = np.random.default_rng(11)
+    shape = (5,) if common else (3, 5)
+    expected = [np.zeros((3, 5)) + noise * rng.standard_normal(shape) for _ in recorder.seen]
+    np.testing.assert_array_equal(np.array(recorder.seen), np.array(expected))
+    first = recorder.seen[0]
+    assert np.all(first[1:] == first[0]) if common else np.all(first[1:] != first[0])
+
+
+def test_common_noise_gives_equal_controllers_identical_runs() -> None:
+    noise = [0.0, 0.0, 0.002, 0.002, 0.0]
+    kwargs = {"batch_size": 3, "measurement_noise": noise, "seed": 4, "duration": 3.0}
+    shared = simulate(
+        Vehicle(), PIDController.default("mixer"), Circle(), common_noise=True, **kwargs
+    )
+    for member in (1, 2):
+        np.testing.assert_array_equal(shared.state[member], shared.state[0])
+        np.testing.assert_array_equal(shared.voltages[member], shared.voltages[0])
+    # ... and a lone member sees the same realisation as the batch
+    alone = simulate(
+        Vehicle(),
+        PIDController.default("mixer"),
+        Circle(),
+        common_noise=True,
+        **(kwargs | {"batch_size": 1}),
+    )
+    np.testing.assert_array_equal(alone.voltages[0], shared.voltages[0])
+    # by default every member has its own noise, so the same controller gives different runs
+    own = simulate(Vehicle(), PIDController.default("mixer"), Circle(), **kwargs)
+    assert not np.array_equal(own.voltages[1], own.voltages[0])
+
+
 class _Exploding(Controller):
     sample_time = 0.01
 
@@ -217,6 +277,7 @@ def test_result_round_trips_through_npz_and_csv(tmp_path) -> None:
         ({"pose_offset": [0.0, 1.0]}, "sim.pose_offset"),
         ({"measurement_noise": [0.1] * 4}, "sim.measurement_noise"),
         ({"voltage_limit": 0.0}, "sim.voltage_limit"),
+        ({"common_noise": "yes"}, "sim.common_noise"),
     ],
 )
 def test_bad_settings_are_rejected_by_name(kwargs: dict, field: str) -> None:

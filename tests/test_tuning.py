@@ -19,6 +19,7 @@ from agvtrack.errors import ConfigError
 from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle
 from agvtrack.tuning import (
+    SENSOR_NOISE,
     SearchResult,
     TuningProblem,
     default_bounds,
@@ -134,16 +135,52 @@ def test_default_bounds_follow_fomcon_with_the_known_sign() -> None:
     np.testing.assert_array_equal(np.delete(fopid, orders, axis=0), [[0.0, 1000.0]] * 6)
 
 
-def test_pid_point_is_exactly_the_pid_inside_the_fopid_problem() -> None:
-    # λ = μ = 1 makes the FOPID channel the integer PID: same cost as PIDController itself
-    problem = TuningProblem(kind="fopid", topology="mixer", duration=3.0)
+@pytest.mark.parametrize("noise", [None, SENSOR_NOISE])
+def test_pid_point_is_exactly_the_pid_inside_the_fopid_problem(noise) -> None:
+    # λ = μ = 1 makes the FOPID channel the integer PID: same cost as PIDController itself, with
+    # and without (the same realisation of) the sensor noise
+    problem = TuningProblem(kind="fopid", topology="mixer", duration=3.0, measurement_noise=noise)
     gains = DEFAULT_GAINS["mixer"]
     x = problem.vector(gains["heading"], gains["speed"])
     np.testing.assert_array_equal(x[[3, 4, 8, 9]], 1.0)
     fopid_cost = problem(x[None])[0]
-    pid = simulate(Vehicle(), PIDController.default("mixer"), Circle(), duration=3.0)
-    pid_cost = TuningProblem(kind="pid", topology="mixer", duration=3.0).score(pid)[0]
+    pid = simulate(
+        Vehicle(),
+        PIDController.default("mixer"),
+        Circle(),
+        duration=3.0,
+        measurement_noise=noise,
+        common_noise=True,
+    )
+    pid_problem = TuningProblem(kind="pid", topology="mixer", duration=3.0)
+    pid_cost = pid_problem.score(pid)[0]
     assert fopid_cost == pytest.approx(pid_cost, rel=1e-12)
+
+
+def test_sensor_noise_changes_the_cost_deterministically() -> None:
+    noise_free = TuningProblem(kind="pid", duration=3.0, measurement_noise=None)
+    noisy = TuningProblem(kind="pid", duration=3.0)  # the default sensor model
+    assert noisy.measurement_noise == SENSOR_NOISE == (0.0, 0.0, 0.002, 0.002, 0.0)
+    x = noisy.vector(DEFAULT_GAINS["paper"]["heading"], DEFAULT_GAINS["paper"]["speed"])
+    weak = x * np.array([0.5, 0.5, 0.5, 1.0, 1.0, 1.0])
+    population = np.stack([x, weak, x])
+    # same seed: the same cost bit for bit, in another batch composition too; equal members of a
+    # batch see the same realisation, so they score exactly alike
+    first, second = noisy(population), noisy(population)
+    np.testing.assert_array_equal(first, second)
+    assert first[0] == first[2]
+    np.testing.assert_array_equal(noisy(x[None])[0], first[0])
+    # another noise seed: another realisation, another cost
+    other = TuningProblem(kind="pid", duration=3.0, noise_seed=1)(population)
+    assert np.all(other != first)
+    # zero noise is the noise-free cost of before the option existed, bit for bit
+    zero = TuningProblem(kind="pid", duration=3.0, measurement_noise=[0.0] * 5)
+    assert zero.measurement_noise is None
+    plain = simulate(Vehicle(), PIDController.default("paper"), Circle(), duration=3.0)
+    np.testing.assert_array_equal(zero(x[None])[0], noise_free.score(plain)[0])
+    np.testing.assert_array_equal(noise_free(population), zero(population))
+    # the noise is what makes the cost: noise-driven voltage peaks and errors
+    assert np.all(first > noise_free(population))
 
 
 def test_cost_terms_match_the_metrics() -> None:
@@ -206,14 +243,17 @@ def test_short_closed_loop_tune_lowers_the_cost_below_the_start_point() -> None:
 
 # ---------------------------------------------------------------- the shipped defaults
 # Costs of the shipped defaults under `agvtrack tune`'s default cost (ITAE heading + ITAE speed
-# + 10 per volt above 24 V) on the full 40 s circle; the same numbers are in docs/tuning.md.
+# + 10 per volt above 24 V, default sensor noise, noise seed 0) on the full 40 s circle; the
+# same numbers are in docs/tuning.md.
 DOCUMENTED = {
-    ("pid", "paper"): 0.0275152,
-    ("fopid", "paper"): 0.0267104,
+    ("pid", "paper"): 0.682303,
+    ("fopid", "paper"): 0.649792,
+    ("pid", "mixer"): 0.419853,
+    ("fopid", "mixer"): 0.415300,
 }
 
 
-@pytest.mark.parametrize("topology", ["paper"])
+@pytest.mark.parametrize("topology", ["paper", "mixer"])
 def test_tuned_fopid_defaults_beat_the_tuned_pid(topology: str) -> None:
     problem = TuningProblem(kind="fopid", topology=topology)
     fopid = DEFAULT_FOPID_GAINS[topology]
@@ -224,10 +264,16 @@ def test_tuned_fopid_defaults_beat_the_tuned_pid(topology: str) -> None:
             problem.vector(pid["heading"], pid["speed"]),  # λ = μ = 1: exactly the PID
         ]
     )
-    fopid_cost, pid_cost = problem(x)
-    assert fopid_cost <= pid_cost
+    run = problem.simulate(x)
+    fopid_cost, pid_cost = problem.score(run)
+    assert fopid_cost < pid_cost
     assert pid_cost == pytest.approx(DOCUMENTED[("pid", topology)], rel=1e-5)
     assert fopid_cost == pytest.approx(DOCUMENTED[("fopid", topology)], rel=1e-5)
+    # both error terms are lower, and neither pays the voltage penalty on the tuning run
+    for error in (run.heading_error, run.speed_error):
+        itae = np.trapezoid(run.t * np.abs(error), run.t)
+        assert itae[0] < itae[1]
+    assert np.all(np.abs(run.voltages).max(axis=(1, 2)) <= 24.0)
 
 
 # ---------------------------------------------------------------- bad options
@@ -252,6 +298,9 @@ def test_tuned_fopid_defaults_beat_the_tuned_pid(topology: str) -> None:
         ({"seed": 1.5}, "tune.seed"),
         ({"initial": "random"}, "tune.initial"),
         ({"initial": np.ones(4)}, "tune.initial"),
+        ({"measurement_noise": [0.0, 0.002]}, "tune.measurement_noise"),
+        ({"measurement_noise": [0.0, 0.0, -0.002, 0.0, 0.0]}, "tune.measurement_noise"),
+        ({"noise_seed": -1}, "tune.noise_seed"),
     ],
 )
 def test_bad_options_are_rejected_naming_the_field(options: dict, field: str) -> None:
@@ -294,6 +343,8 @@ def test_tune_command_writes_loadable_gains_history_and_figures(tmp_path: Path) 
         (["--topology", "x"], "error: tune.topology: got 'x'; expected one of"),
         (["--popsize", "2"], "error: tune.popsize: got 2; expected an integer >= 4"),
         (["--max-gain", "-1"], "error: --max-gain: got -1.0; expected a finite number > 0"),
+        (["--heading-noise", "-0.1"], "error: --heading-noise: got -0.1; expected a finite"),
+        (["--speed-noise", "nan"], "error: --speed-noise: got nan; expected a finite"),
         (  # a random PID population in [0, 1000]^6 that diverges entirely: nothing is written
             ["--controller", "pid", "--method", "pso", "--popsize", "4", "--generations", "1"]
             + ["--seed", "3", "--duration", "1", "--no-refine"],

@@ -214,6 +214,7 @@ def simulate(
     pose_offset: np.ndarray | None = None,
     voltage_limit: float | None = None,
     measurement_noise: np.ndarray | None = None,
+    common_noise: bool = False,
     load_torque: LoadTorque = None,
     seed: int | None = 0,
     state_bound: float = 1e4,
@@ -247,6 +248,12 @@ def simulate(
     measurement_noise : array_like, shape (n,), optional
         Standard deviations of white Gaussian noise added to the state the controller sees
         (units of each state component). Seeded by ``seed``.
+    common_noise : bool
+        Every batch member sees the same noise realisation: one ``(n,)`` draw per controller
+        sample, broadcast to the batch, so members that differ only in their controller are
+        compared under identical noise (a fair comparison of tuning candidates). With the
+        default ``False`` each member gets its own ``(B, n)`` draw per sample. Without
+        ``measurement_noise`` it has no effect.
     load_torque : array_like of shape (2,) or (B, 2), or callable ``t -> array``, optional
         Load torque ``T_L`` on each wheel ``[right, left]`` [N·m], opposing motion (eq. 25).
     seed : int, optional
@@ -315,6 +322,9 @@ def simulate(
         noise_std = np.asarray(measurement_noise, dtype=float)
         if noise_std.shape != (n,) or np.any(noise_std < 0) or not np.all(np.isfinite(noise_std)):
             raise ConfigError("sim.measurement_noise", measurement_noise, f"{n} finite stds >= 0")
+    if not isinstance(common_noise, bool | np.bool_):
+        raise ConfigError("sim.common_noise", common_noise, "True or False")
+    noise_shape = (n,) if common_noise else (batch, n)
     rng = np.random.default_rng(seed)
 
     constant_load = None
@@ -337,7 +347,7 @@ def simulate(
         states[:, k] = state
         if k % hold_steps == 0:
             measured = (
-                state if noise_std is None else state + noise_std * rng.standard_normal(state.shape)
+                state if noise_std is None else state + noise_std * rng.standard_normal(noise_shape)
             )
             voltages = np.asarray(
                 controller.step(Observation(t[k], measured, _reference_at(ref, k))), float
@@ -388,6 +398,8 @@ def simulate(
         "batch_size": batch,
         "sample_time": controller.sample_time,
         "voltage_limit": voltage_limit,
+        "measurement_noise": None if noise_std is None else noise_std.tolist(),
+        "common_noise": bool(common_noise),
         "controller": controller.config(),
         "reference": reference.name,
         "wall_time": wall_time,

@@ -46,6 +46,7 @@ __all__ = [
     "METHODS",
     "ORDER_BOUNDS",
     "PENALTY",
+    "SENSOR_NOISE",
     "SearchResult",
     "TuneResult",
     "TuningProblem",
@@ -340,6 +341,11 @@ ORDER_BOUNDS = (0.01, 1.99)
 """Bounds of the orders λ, μ (FOMCON's 0.01..2, kept strictly inside (0, 2))."""
 PENALTY = 10.0
 """Cost added per volt of peak ``|E|`` above ``voltage_cap``."""
+SENSOR_NOISE: tuple[float, ...] = (0.0, 0.0, 0.002, 0.002, 0.0)
+"""Default sensor model of the tuning runs: σ of ``(x, y, θ, v, ω)`` [m, m, rad, m/s, rad/s].
+
+2 mrad on the heading and 2 mm/s on the speed, the noise of the experiment's teacher runs; a
+choice of this project, not a measured sensor."""
 
 _PID_NAMES = ("kp", "ki", "kd")
 _FOPID_NAMES = ("kp", "ki", "kd", "lam", "mu")
@@ -379,6 +385,26 @@ def _nonnegative(name: str, value: float) -> float:
     if not (math.isfinite(value) and value >= 0):
         raise ConfigError(name, value, "a finite number >= 0")
     return float(value)
+
+
+def _noise(value: Any) -> tuple[float, ...] | None:
+    """Validated noise σ as a tuple of 5 (or 7) floats, or None when noise-free."""
+    if value is None:
+        return None
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        array = None
+    allowed = "5 (x, y, θ, v, ω) or 7 finite standard deviations >= 0, or None"
+    if (
+        array is None
+        or array.ndim != 1
+        or array.shape[0] not in (5, 7)
+        or not np.all(np.isfinite(array))
+        or np.any(array < 0)
+    ):
+        raise ConfigError("tune.measurement_noise", value, allowed)
+    return None if not np.any(array) else tuple(float(v) for v in array)
 
 
 @dataclass(frozen=True)
@@ -422,6 +448,17 @@ class TuningProblem:
         Controller sampling period and RK4 step [s].
     vehicle_params : VehicleParams, optional
         Plant (default parameters if omitted).
+    measurement_noise : sequence of float or None
+        Standard deviations of the white Gaussian noise on the state the controller sees, in the
+        order ``(x, y, θ, v, ω)`` [m, m, rad, m/s, rad/s] (zeros are appended for the currents
+        of a plant with armature inductance). The default :data:`SENSOR_NOISE`,
+        ``(0, 0, 0.002, 0.002, 0)``, is this project's default sensor model (2 mrad on the
+        heading, 2 mm/s on the speed, the noise of the experiment's teacher runs), a choice, not
+        a measured sensor. All members see the same realisation (``simulate(...,
+        common_noise=True)``), so the comparison between candidates is fair and the cost is a
+        deterministic function of the parameters. ``None`` or all zeros: noise-free.
+    noise_seed : int
+        Seed of the noise realisation.
     """
 
     kind: str = "fopid"
@@ -437,6 +474,8 @@ class TuningProblem:
     sample_time: float = 0.01
     dt: float = 0.01
     vehicle_params: VehicleParams | None = None
+    measurement_noise: tuple[float, ...] | None = SENSOR_NOISE
+    noise_seed: int = 0
 
     def __post_init__(self) -> None:
         _kind(self.kind)
@@ -461,6 +500,10 @@ class TuningProblem:
         if self.realization not in REALIZATIONS:
             raise ConfigError("tune.realization", self.realization, f"one of {list(REALIZATIONS)}")
         _nonnegative("tune.derivative_filter", self.derivative_filter)
+        object.__setattr__(self, "measurement_noise", _noise(self.measurement_noise))
+        seed = self.noise_seed
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ConfigError("tune.noise_seed", seed, "an integer >= 0")
 
     # ------------------------------------------------------------------ vectors and gains
     @property
@@ -533,15 +576,26 @@ class TuningProblem:
 
     # ------------------------------------------------------------------ cost
     def simulate(self, x: np.ndarray) -> SimResult:
-        """Simulate every member of ``x`` (shape (P, d)) in one batch; diverged members flagged."""
+        """Simulate every member of ``x`` (shape (P, d)) in one batch; diverged members flagged.
+
+        Every member sees the same measurement-noise realisation (seed ``noise_seed``).
+        """
         x, _ = self._split(x)
+        vehicle = Vehicle(self.vehicle_params)
+        noise = None
+        if self.measurement_noise is not None:
+            noise = np.zeros(vehicle.n_states)
+            noise[: len(self.measurement_noise)] = self.measurement_noise
         return simulate(
-            Vehicle(self.vehicle_params),
+            vehicle,
             self.controller(x),
             self.reference,
             duration=self.duration,
             dt=self.dt,
             batch_size=x.shape[0],
+            measurement_noise=noise,
+            common_noise=True,
+            seed=self.noise_seed,
             on_divergence="flag",
         )
 
@@ -585,6 +639,10 @@ class TuningProblem:
             "derivative_filter": self.derivative_filter,
             "sample_time": self.sample_time,
             "dt": self.dt,
+            "measurement_noise": (
+                None if self.measurement_noise is None else list(self.measurement_noise)
+            ),
+            "noise_seed": self.noise_seed,
         }
 
 
@@ -729,6 +787,8 @@ def tune_controller(
     refine_iterations: int = 40,
     derivative_filter: float = DERIVATIVE_FILTER,
     vehicle_params: VehicleParams | None = None,
+    measurement_noise: tuple[float, ...] | list[float] | None = SENSOR_NOISE,
+    noise_seed: int = 0,
     compare: bool = True,
 ) -> TuneResult:
     """Tune a two-loop PID or FOPID on a reference by a batched population search.
@@ -786,6 +846,12 @@ def tune_controller(
         Fixed derivative filter time constant [s] of both loops.
     vehicle_params : VehicleParams, optional
         Plant parameters.
+    measurement_noise : sequence of float or None
+        σ of the sensor noise on ``(x, y, θ, v, ω)`` in the tuning runs; default
+        :data:`SENSOR_NOISE` (2 mrad heading, 2 mm/s speed, this project's default sensor
+        model). One realisation shared by all members; ``None`` or zeros: noise-free.
+    noise_seed : int
+        Seed of that realisation.
     compare : bool
         Simulate the tuned gains against the defaults (fills ``comparison`` and ``runs``).
 
@@ -810,6 +876,8 @@ def tune_controller(
         realization=realization,
         derivative_filter=derivative_filter,
         vehicle_params=vehicle_params,
+        measurement_noise=measurement_noise,
+        noise_seed=noise_seed,
     )
     if method not in METHODS:
         raise ConfigError("tune.method", method, f"one of {list(METHODS)}")

@@ -13,7 +13,14 @@ import typer
 from agvtrack.cli.app import app, console, friendly_errors
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder, atomic_write_text, write_json
-from agvtrack.tuning import GAIN_BOUND, KINDS, TuneResult, default_bounds, tune_controller
+from agvtrack.tuning import (
+    GAIN_BOUND,
+    KINDS,
+    SENSOR_NOISE,
+    TuneResult,
+    default_bounds,
+    tune_controller,
+)
 
 LABELS = {
     "tuned": "tuned {kind}",
@@ -138,6 +145,14 @@ def tune_command(
     max_gain: Annotated[
         float, typer.Option(help="Upper bound of every kp, ki, kd (lower bound 0).")
     ] = GAIN_BOUND,
+    heading_noise: Annotated[
+        float,
+        typer.Option(help="σ of the heading measurement noise \\[rad] (0: noise-free)."),
+    ] = SENSOR_NOISE[2],
+    speed_noise: Annotated[
+        float,
+        typer.Option(help="σ of the speed measurement noise \\[m/s] (0: noise-free)."),
+    ] = SENSOR_NOISE[3],
     refine: Annotated[bool, typer.Option(help="Polish with a compass search.")] = True,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/tune"),
 ) -> None:
@@ -146,6 +161,10 @@ def tune_command(
         raise ConfigError("--controller", controller, f"one of {list(KINDS)}")
     if not (math.isfinite(max_gain) and max_gain > 0):
         raise ConfigError("--max-gain", max_gain, "a finite number > 0")
+    for name, value in (("--heading-noise", heading_noise), ("--speed-noise", speed_noise)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(name, value, "a finite number >= 0 (0: noise-free)")
+    noise = (0.0, 0.0, float(heading_noise), float(speed_noise), 0.0)
     bounds = default_bounds(controller)
     bounds[bounds[:, 1] == GAIN_BOUND, 1] = max_gain
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -180,6 +199,7 @@ def tune_command(
             refine=refine,
             progress=progress,
             duration=duration,
+            measurement_noise=noise,
         )
     if not math.isfinite(result.cost):
         raise ConfigError(

@@ -584,49 +584,52 @@ class FOPIDGains:
 # Default gains and orders: THIS PROJECT's tuning, not the paper's (the paper does not publish
 # its FOPID gains). Found by
 #     agvtrack tune --controller fopid --topology <paper|mixer>
-# with that command's defaults: the paper's circle from rest at the origin (40 s, dt = sample
-# time = 0.01 s, default plant, no saturation, "oustaloup" realisation: band 1e-3..1e3 rad/s,
-# n = 5, Tustin); cost = ITAE(heading error) + ITAE(speed error) + 10 * max(0, peak|E| - 24 V),
+# with that command's defaults (run 2026-12-12, after the PID defaults): the paper's circle from
+# rest at the origin (40 s, dt = sample time = 0.01 s, default plant, no saturation,
+# "oustaloup" realisation: band 1e-3..1e3 rad/s, n = 5, Tustin) under the default sensor model
+# (white noise sigma 2 mrad on theta and 2 mm/s on v, one realisation, noise seed 0, shared by
+# all candidates); cost = ITAE(heading error) + ITAE(speed error) + 10 * max(0, peak|E| - 24 V),
 # diverged runs +inf; differential evolution (40 members x 60 generations, seed 0, each
 # generation one batched simulation) seeded with the default PID of the topology as
 # lambda = mu = 1 (exactly that PID), then a batched compass polish; bounds kp, ki, kd in
 # [0, 1000], lambda, mu in [0.01, 1.99]; derivative filter fixed at 0.02 s. Cost reached:
-# paper 0.0267104 (default PID 0.0275152), mixer 0.0332103 (default PID 0.0332902). Full
-# precision so that the command reproduces them exactly; they are tuned for the "oustaloup"
-# realisation and this sample time.
+# paper 0.649792 (default PID 0.682303), mixer 0.415300 (default PID 0.419853); noise-free the
+# PID is the better one (paper 0.278005 against 0.254478, mixer 0.113528 against 0.0800487).
+# Full precision so that the command reproduces them exactly; they are tuned for the
+# "oustaloup" realisation and this sample time.
 DEFAULT_FOPID_GAINS: dict[str, dict[str, FOPIDGains]] = {
     "paper": {
         "heading": FOPIDGains(
-            kp=1000.0,
-            ki=1000.0,
-            kd=308.51601166846825,
-            lam=0.9961328125000001,
-            mu=0.7486328125,
+            kp=62.51347665240324,
+            ki=42.08322057432413,
+            kd=21.500204066131026,
+            lam=0.9628749999999999,
+            mu=0.7339374999999998,
             derivative_filter=0.02,
         ),
         "speed": FOPIDGains(
-            kp=91.30294581505053,
-            ki=88.46939203036696,
-            kd=0.0,
-            lam=1.0,
-            mu=1.0,
+            kp=95.40145625530474,
+            ki=57.81639766980045,
+            kd=7.577141744303823,
+            lam=1.0092812500000001,
+            mu=0.99071875,
             derivative_filter=0.02,
         ),
     },
     "mixer": {
         "heading": FOPIDGains(
-            kp=435.48219096161466,
-            ki=664.8369431575973,
-            kd=49.31740068042195,
-            lam=1.0,
-            mu=0.97525,
+            kp=104.31623590174068,
+            ki=78.8825489638381,
+            kd=19.56547162734633,
+            lam=1.010828125,
+            mu=1.1438593750000001,
             derivative_filter=0.02,
         ),
         "speed": FOPIDGains(
-            kp=89.08982445780461,
-            ki=40.941087612325745,
-            kd=8.67466286574475,
-            lam=1.0,
+            kp=53.30135867489582,
+            ki=34.3736533721337,
+            kd=0.0,
+            lam=1.0030937500000001,
             mu=1.0,
             derivative_filter=0.02,
         ),

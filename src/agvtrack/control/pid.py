@@ -264,33 +264,42 @@ class PIDGains:
 
 # Default gains, one set per topology: THIS PROJECT's tuning (the paper gives no PID gains), by
 #     agvtrack tune --controller pid --topology <paper|mixer>
-# with that command's defaults: the paper's circle from rest at the origin (40 s, dt = sample
-# time = 0.01 s, default plant, no saturation); cost = ITAE(heading error) + ITAE(speed error)
-# + 10 * max(0, peak|E| - 24 V), diverged runs +inf; differential evolution (40 members x 60
-# generations, seed 0, each generation one batched simulation) and a batched compass polish (at
-# most 40 batches); bounds kp, ki, kd in [0, 1000] (FOMCON's magnitude, sign fixed); derivative
-# filter fixed at 0.02 s. Cost reached: paper 0.0275152, mixer 0.0332902 (rad s^2 + m/s s^2).
-# The values are kept at full precision so the command reproduces them exactly. The paper
-# heading loop sits on the upper bounds (kp = ki = 1000): noise-free, the cost keeps falling with
-# the heading gain; see docs/controllers.md for what that means with measurement noise.
+# with that command's defaults (run 2026-12-12): the paper's circle from rest at the origin (40 s,
+# dt = sample time = 0.01 s, default plant, no saturation) under the default sensor model
+# (white noise sigma 2 mrad on theta and 2 mm/s on v, one realisation, noise seed 0, shared by
+# all candidates); cost = ITAE(heading error) + ITAE(speed error) + 10 * max(0, peak|E| - 24 V),
+# diverged runs +inf; differential evolution (40 members x 60 generations, seed 0, each
+# generation one batched simulation) and a batched compass polish (at most 40 batches); bounds
+# kp, ki, kd in [0, 1000] (FOMCON's magnitude, sign fixed); derivative filter fixed at 0.02 s.
+# Cost reached (rad s^2 + m/s s^2): paper 0.682303, mixer 0.419853 (noise-free: 0.254478,
+# 0.0800487). The values are kept at full precision so the command reproduces them exactly.
+# Tuned under noise, no gain sits on a bound (the noise-free tuning ran into kp = ki = 1000).
 DEFAULT_GAINS: dict[str, dict[str, PIDGains]] = {
     "paper": {
-        "heading": PIDGains(kp=1000.0, ki=1000.0, kd=199.14101166846825, derivative_filter=0.02),
+        "heading": PIDGains(
+            kp=71.88847665240324,
+            ki=35.83322057432413,
+            kd=12.125204066131024,
+            derivative_filter=0.02,
+        ),
         "speed": PIDGains(
-            kp=91.30294581505053, ki=89.25064203036696, kd=0.0, derivative_filter=0.02
+            kp=95.40145625530474,
+            ki=57.81639766980045,
+            kd=7.577141744303823,
+            derivative_filter=0.02,
         ),
     },
     "mixer": {
         "heading": PIDGains(
-            kp=417.51344096161466,
-            ki=635.1494431575973,
-            kd=49.31740068042195,
+            kp=96.50373590174068,
+            ki=79.6637989638381,
+            kd=20.34672162734633,
             derivative_filter=0.02,
         ),
         "speed": PIDGains(
-            kp=89.08982445780461,
-            ki=40.941087612325745,
-            kd=8.67466286574475,
+            kp=52.52010867489582,
+            ki=34.3736533721337,
+            kd=0.0,
             derivative_filter=0.02,
         ),
     },

@@ -51,8 +51,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import signal
 
-from agvtrack.control.base import Channel, Topology, TwoLoopController, check_topology
-from agvtrack.control.pid import ANTI_WINDUP, AntiWindup
+from agvtrack.control.base import Topology, TwoLoopController, check_topology
+from agvtrack.control.pid import AntiWindup, PIDChannel, _gain
 from agvtrack.errors import ConfigError
 from agvtrack.fractional import (
     LUBICH_GENERATORS,
@@ -168,15 +168,8 @@ def _build_operator(
 
 
 # --------------------------------------------------------------------------- validation
-def _param(name: str, value: ArrayLike) -> float | np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim > 1 or not np.all(np.isfinite(arr)):
-        raise ConfigError(name, value, "a finite number or a 1-D array of finite numbers (B,)")
-    return float(arr) if arr.ndim == 0 else arr.copy()
-
-
 def _order(name: str, value: ArrayLike) -> float | np.ndarray:
-    out = _param(name, value)
+    out = _gain(name, value)
     if isinstance(out, np.ndarray) and out.shape == (1,):
         out = float(out[0])
     if np.any(np.asarray(out) <= 0.0) or np.any(np.asarray(out) >= 2.0):
@@ -199,7 +192,7 @@ def _as_list(value: float | np.ndarray) -> float | list[float]:
 
 
 # --------------------------------------------------------------------------- the channel
-class FOPIDChannel(Channel):
+class FOPIDChannel(PIDChannel):
     """Discrete fractional-order PID law on one batched error signal.
 
     Parameters
@@ -244,6 +237,9 @@ class FOPIDChannel(Channel):
     own filter coefficients.
     """
 
+    field_prefix = "fopid"
+    batch_parameters = ("kp", "ki", "kd", "lam", "mu", "derivative_filter")
+
     def __init__(
         self,
         kp: ArrayLike = 0.0,
@@ -265,16 +261,17 @@ class FOPIDChannel(Channel):
         discretization: str = "tustin",
         prewarp: float | None = None,
     ) -> None:
-        self.kp = _param("fopid.kp", kp)
-        self.ki = _param("fopid.ki", ki)
-        self.kd = _param("fopid.kd", kd)
+        super().__init__(
+            kp=kp,
+            ki=ki,
+            kd=kd,
+            derivative_filter=derivative_filter,
+            output_limits=output_limits,
+            anti_windup=anti_windup,
+            tracking_time=tracking_time,
+        )
         self.lam = _order("fopid.lam", lam)
         self.mu = _order("fopid.mu", mu)
-        self.derivative_filter = _param("fopid.derivative_filter", derivative_filter)
-        if np.any(np.asarray(self.derivative_filter) < 0):
-            raise ConfigError(
-                "fopid.derivative_filter", derivative_filter, "a time constant >= 0 [s]"
-            )
         if realization not in REALIZATIONS:
             raise ConfigError("fopid.realization", realization, f"one of {list(REALIZATIONS)}")
         self.realization = realization
@@ -289,19 +286,6 @@ class FOPIDChannel(Channel):
         if gl_order not in (1, 2, 3) or isinstance(gl_order, bool):
             raise ConfigError("fopid.gl_order", gl_order, "1, 2 or 3")
         self.gl_order = int(gl_order)
-        if output_limits is not None:
-            try:
-                lo, hi = (float(v) for v in output_limits)
-            except (TypeError, ValueError) as exc:
-                raise ConfigError("fopid.output_limits", output_limits, "(lo, hi) or None") from exc
-            if not (lo < hi):
-                raise ConfigError("fopid.output_limits", output_limits, "(lo, hi) with lo < hi")
-            output_limits = (lo, hi)
-        self.output_limits = output_limits
-        if anti_windup not in ANTI_WINDUP:
-            raise ConfigError("fopid.anti_windup", anti_windup, f"one of {list(ANTI_WINDUP)}")
-        self.anti_windup = anti_windup
-        self.tracking_time = _positive_or_none("fopid.tracking_time", tracking_time, "s")
         self.sample_time = _positive_or_none("fopid.sample_time", sample_time, "s")
         if discretization not in ("tustin", "matched"):
             raise ConfigError("fopid.discretization", discretization, "'tustin' or 'matched'")
@@ -346,38 +330,10 @@ class FOPIDChannel(Channel):
     # ------------------------------------------------------------------ state
     def reset(self, batch_size: int) -> None:
         """Clear integrator, derivative filter, operator memories for ``batch_size`` signals."""
-        if isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        for name in ("kp", "ki", "kd", "lam", "mu", "derivative_filter"):
-            value = getattr(self, name)
-            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
-                raise ConfigError(
-                    f"fopid.{name}", f"array of shape {value.shape}", f"a number or shape ({b},)"
-                )
-        self._batch = b
+        super().reset(batch_size)
         if self._ops is not None:
             for op in self._ops:
-                op.reset(b)
-        self.integral = np.zeros(b)
-        self.derivative = np.zeros(b)
-        self._prev_gd = np.zeros(b)
-        self._first = True
-        self._last_unsat = np.zeros(b)
-        self._last_output = np.zeros(b)
-        self._last_di = np.zeros(b)
-
-    def _tracking_time(self, dt: float) -> np.ndarray:
-        if self.tracking_time is not None:
-            return np.maximum(self.tracking_time, dt)
-        kp = np.asarray(self.kp, dtype=float)
-        ki = np.asarray(self.ki, dtype=float)
-        kd = np.asarray(self.kd, dtype=float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ti = np.where(ki != 0, np.abs(kp / np.where(ki != 0, ki, 1.0)), dt)
-            td = np.where(kp != 0, np.abs(kd / np.where(kp != 0, kp, 1.0)), 0.0)
-            tt = np.where(td > 0, np.sqrt(ti * td), ti)
-        return np.maximum(tt, dt)
+                op.reset(self._batch)
 
     def _check_dt(self, dt: float) -> None:
         if not (np.isfinite(dt) and dt > 0):
@@ -396,6 +352,10 @@ class FOPIDChannel(Channel):
     def step(self, error: np.ndarray, dt: float) -> np.ndarray:
         """Advance one sample and return the output ``u_k``, shape ``(B,)``.
 
+        The integer PID law of :class:`~agvtrack.control.pid.PIDChannel` (same anti-windup,
+        same derivative filter) with its integrator fed ``s^(1−λ) e`` and its differentiator
+        fed ``s^(μ−1) e``.
+
         Parameters
         ----------
         error : ndarray, shape (B,)
@@ -403,59 +363,10 @@ class FOPIDChannel(Channel):
         dt : float
             Sampling period ``h`` [s]; must equal ``sample_time``.
         """
-        if self._batch is None:
-            raise RuntimeError("FOPIDChannel.step called before reset(batch_size)")
-        e = np.asarray(error, dtype=float)
-        if e.shape != (self._batch,):
-            raise ValueError(f"error: expected shape ({self._batch},), got shape {e.shape}")
+        e = self._check_error(error, dt)
         self._check_dt(dt)
         op_i, op_d = self._ops
-        g_i = op_i.step(e)
-        g_d = op_d.step(e)
-        if self._first:
-            self._prev_gd = np.array(g_d, dtype=float, copy=True)
-            self._first = False
-
-        # Same arithmetic, in the same order, as PIDChannel.step.
-        p = self.kp * e
-        tau = self.derivative_filter
-        self.derivative = (tau * self.derivative + self.kd * (g_d - self._prev_gd)) / (tau + dt)
-        self._prev_gd = np.array(g_d, dtype=float, copy=True)
-        di = np.broadcast_to(self.ki * dt * g_i, e.shape).copy()
-        u_unsat = p + self.integral + di + self.derivative
-        u = u_unsat
-        if self.output_limits is not None:
-            lo, hi = self.output_limits
-            u = np.clip(u_unsat, lo, hi)
-            if self.anti_windup == "clamp":
-                winding = ((u_unsat > hi) & (di > 0)) | ((u_unsat < lo) & (di < 0))
-                di = np.where(winding, 0.0, di)
-                u = np.clip(p + self.integral + di + self.derivative, lo, hi)
-        self.integral = self.integral + di
-        if self.anti_windup == "back_calculation":
-            self.integral = self.integral + (dt / self._tracking_time(dt)) * (u - u_unsat)
-        self._dt = dt
-        self._last_unsat = np.broadcast_to(u_unsat, e.shape).copy()
-        self._last_output = np.broadcast_to(u, e.shape).copy()
-        self._last_di = di
-        return self._last_output.copy()
-
-    def feedback(self, applied: np.ndarray) -> None:
-        """Anti-windup against saturation outside the channel (as in ``PIDChannel``)."""
-        if self._batch is None or self._first:
-            return
-        a = np.asarray(applied, dtype=float)
-        if a.shape != (self._batch,):
-            raise ValueError(f"applied: expected shape ({self._batch},), got shape {a.shape}")
-        gap = a - self._last_output
-        tol = 1e-12 * (1.0 + np.abs(self._last_output))
-        if self.anti_windup == "clamp":
-            winding = ((gap < -tol) & (self._last_di > 0)) | ((gap > tol) & (self._last_di < 0))
-            self.integral = self.integral - np.where(winding, self._last_di, 0.0)
-            self._last_di = np.where(winding, 0.0, self._last_di)
-        elif self.anti_windup == "back_calculation":
-            self.integral = self.integral + (self._dt / self._tracking_time(self._dt)) * gap
-        self._last_output = a.copy()
+        return self._advance(e, op_i.step(e), op_d.step(e), dt)
 
     # ------------------------------------------------------------------ analysis
     def _operator_response(self, r: float, w: np.ndarray, dt: float) -> np.ndarray:
@@ -506,21 +417,17 @@ class FOPIDChannel(Channel):
         neural channels; do not mix with :meth:`step` on the same instance (they share the
         integrator and derivative states).
         """
-        if self._batch is None:
-            raise RuntimeError("FOPIDChannel.terms called before reset(batch_size)")
-        e = np.asarray(error, dtype=float)
-        if e.shape != (self._batch,):
-            raise ValueError(f"error: expected shape ({self._batch},), got shape {e.shape}")
+        e = self._check_error(error, dt)
         self._check_dt(dt)
         op_i, op_d = self._ops
         g_i = op_i.step(e)
         g_d = op_d.step(e)
         if self._first:
-            self._prev_gd = np.array(g_d, dtype=float, copy=True)
+            self._prev_derivative_input = np.array(g_d, dtype=float)
             self._first = False
         tau = self.derivative_filter
-        self.derivative = (tau * self.derivative + (g_d - self._prev_gd)) / (tau + dt)
-        self._prev_gd = np.array(g_d, dtype=float, copy=True)
+        self.derivative = (tau * self.derivative + (g_d - self._prev_derivative_input)) / (tau + dt)
+        self._prev_derivative_input = np.array(g_d, dtype=float)
         self.integral = self.integral + dt * g_i
         shape = e.shape
         return (

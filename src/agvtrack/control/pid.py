@@ -85,7 +85,15 @@ class PIDChannel(Channel):
     -----
     Gains may be arrays of shape ``(B,)``: each batch member then has its own gains, which lets
     a tuner evaluate a whole population in one vectorised simulation.
+
+    Subclasses whose integral and derivative paths act on filtered versions of the error (the
+    fractional PID) reuse the whole discrete law through :meth:`_advance`.
     """
+
+    #: Prefix of the field names in error messages (``pid.kp``).
+    field_prefix = "pid"
+    #: Parameters that may be arrays of shape (B,), checked against the batch at reset.
+    batch_parameters: tuple[str, ...] = ("kp", "ki", "kd", "derivative_filter")
 
     def __init__(
         self,
@@ -97,47 +105,50 @@ class PIDChannel(Channel):
         anti_windup: AntiWindup = "clamp",
         tracking_time: float | None = None,
     ) -> None:
-        self.kp = _gain("pid.kp", kp)
-        self.ki = _gain("pid.ki", ki)
-        self.kd = _gain("pid.kd", kd)
-        self.derivative_filter = _gain("pid.derivative_filter", derivative_filter)
+        f = self.field_prefix
+        self.kp = _gain(f"{f}.kp", kp)
+        self.ki = _gain(f"{f}.ki", ki)
+        self.kd = _gain(f"{f}.kd", kd)
+        self.derivative_filter = _gain(f"{f}.derivative_filter", derivative_filter)
         if np.any(np.asarray(self.derivative_filter) < 0):
             raise ConfigError(
-                "pid.derivative_filter", derivative_filter, "a time constant >= 0 [s]"
+                f"{f}.derivative_filter", derivative_filter, "a time constant >= 0 [s]"
             )
         if output_limits is not None:
             try:
                 lo, hi = (float(v) for v in output_limits)
             except (TypeError, ValueError) as exc:
-                raise ConfigError("pid.output_limits", output_limits, "(lo, hi) or None") from exc
+                raise ConfigError(f"{f}.output_limits", output_limits, "(lo, hi) or None") from exc
             if not (lo < hi) or np.isnan(lo) or np.isnan(hi):
-                raise ConfigError("pid.output_limits", output_limits, "(lo, hi) with lo < hi")
+                raise ConfigError(f"{f}.output_limits", output_limits, "(lo, hi) with lo < hi")
             output_limits = (lo, hi)
         self.output_limits = output_limits
         if anti_windup not in ANTI_WINDUP:
-            raise ConfigError("pid.anti_windup", anti_windup, f"one of {list(ANTI_WINDUP)}")
+            raise ConfigError(f"{f}.anti_windup", anti_windup, f"one of {list(ANTI_WINDUP)}")
         self.anti_windup = anti_windup
         if tracking_time is not None and not (np.isfinite(tracking_time) and tracking_time > 0):
-            raise ConfigError("pid.tracking_time", tracking_time, "a number > 0 [s] or None")
+            raise ConfigError(f"{f}.tracking_time", tracking_time, "a number > 0 [s] or None")
         self.tracking_time = tracking_time
         self._batch: int | None = None
 
     # ------------------------------------------------------------------ state
     def reset(self, batch_size: int) -> None:
         """Clear the integrator, derivative filter and error memory for ``batch_size`` signals."""
-        if int(batch_size) != batch_size or batch_size < 1:
+        if isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1:
             raise ConfigError("batch_size", batch_size, "an integer >= 1")
         b = int(batch_size)
-        for name in ("kp", "ki", "kd", "derivative_filter"):
+        for name in self.batch_parameters:
             value = getattr(self, name)
             if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
                 raise ConfigError(
-                    f"pid.{name}", f"array of shape {value.shape}", f"a number or shape ({b},)"
+                    f"{self.field_prefix}.{name}",
+                    f"array of shape {value.shape}",
+                    f"a number or shape ({b},)",
                 )
         self._batch = b
         self.integral = np.zeros(b)
         self.derivative = np.zeros(b)
-        self._prev_error = np.zeros(b)
+        self._prev_derivative_input = np.zeros(b)
         self._first = True
         self._last_unsat = np.zeros(b)
         self._last_output = np.zeros(b)
@@ -155,6 +166,16 @@ class PIDChannel(Channel):
             tt = np.where(td > 0, np.sqrt(ti * td), ti)
         return np.maximum(tt, dt)
 
+    def _check_error(self, error: np.ndarray, dt: float) -> np.ndarray:
+        if self._batch is None:
+            raise RuntimeError(f"{type(self).__name__}.step called before reset(batch_size)")
+        e = np.asarray(error, dtype=float)
+        if e.shape != (self._batch,):
+            raise ValueError(f"error: expected shape ({self._batch},), got shape {e.shape}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: got {dt!r}; expected a finite sampling period > 0 [s]")
+        return e
+
     def step(self, error: np.ndarray, dt: float) -> np.ndarray:
         """Advance one sample and return the output ``u_k``, shape ``(B,)``.
 
@@ -165,22 +186,28 @@ class PIDChannel(Channel):
         dt : float
             Sampling period ``h`` [s], > 0.
         """
-        if self._batch is None:
-            raise RuntimeError("PIDChannel.step called before reset(batch_size)")
-        e = np.asarray(error, dtype=float)
-        if e.shape != (self._batch,):
-            raise ValueError(f"error: expected shape ({self._batch},), got shape {e.shape}")
-        if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt: got {dt!r}; expected a finite sampling period > 0 [s]")
-        if self._first:
-            self._prev_error = e.copy()
-            self._first = False
+        e = self._check_error(error, dt)
+        return self._advance(e, e, e, dt)
 
+    def _advance(
+        self, e: np.ndarray, integrand: np.ndarray, derivative_input: np.ndarray, dt: float
+    ) -> np.ndarray:
+        """The discrete law with separate inputs of the three paths.
+
+        ``u = kp e + I + D`` with ``I`` integrating ``ki·integrand`` and ``D`` the filtered
+        difference of ``kd·derivative_input``; the PID passes ``e`` to all three, the fractional
+        PID the outputs of its fractional operators.
+        """
+        if self._first:
+            self._prev_derivative_input = np.array(derivative_input, dtype=float)
+            self._first = False
         p = self.kp * e
         tau = self.derivative_filter
-        self.derivative = (tau * self.derivative + self.kd * (e - self._prev_error)) / (tau + dt)
-        self._prev_error = e.copy()
-        di = self.ki * dt * e  # a new (B,) array: e has shape (B,)
+        self.derivative = (
+            tau * self.derivative + self.kd * (derivative_input - self._prev_derivative_input)
+        ) / (tau + dt)
+        self._prev_derivative_input = np.array(derivative_input, dtype=float)
+        di = self.ki * dt * integrand  # a new (B,) array: the inputs have shape (B,)
         u_unsat = p + self.integral + di + self.derivative
         u = u_unsat
         if self.output_limits is not None:

@@ -24,6 +24,15 @@ Solvers (one epoch = one Jacobian):
 Every solver stops at the first iterate with MSE <= goal or after ``--cap`` epochs. Threads:
 OPENBLAS/OMP/MKL_NUM_THREADS = 1 and ``torch.set_num_threads(1)`` for all.
 
+Per-epoch cost: "ms / epoch" is the wall time of the whole solver call divided by its epochs,
+so it includes one-time work (for agvtrack: copying and checking the network and data, the
+processing, the initial evaluation with its Jacobian, the final record). "in-loop cost" (agvtrack
+only) divides the time between the record's epoch-0 row and its last row by the epochs: the
+epochs alone (trials, probes, one Jacobian and ``JᵀJ`` at each new point, validation/test
+evaluation and record keeping), without the one-time work. Both are divided by one Jacobian
+(``_jacobian_processed`` of the 4000 samples, its own forward pass included) plus one ``JᵀJ``,
+timed back to back in a loop.
+
 Usage::
 
     python benchmarks/bench_lm_peers.py                 # 3 configurations x 5 seeds
@@ -70,6 +79,9 @@ class Run:
     seconds: float
     final_mse: float
     evals: float  # training-set error evaluations besides the Jacobians (trials, probes)
+    # agvtrack only: seconds of the epochs themselves, from the training record (epoch 0 row to
+    # the last row): without the set-up, the initial evaluation and the final record
+    loop_seconds: float = float("nan")
 
 
 def make_data(limit: float) -> tuple[np.ndarray, np.ndarray]:
@@ -115,7 +127,9 @@ def _run_train(pb: Problem, goal: float, cap: int, **options: object) -> tuple:
     net = pb.net.copy()
     trained, rec = train(net, pb.X, pb.Y, "lm", epochs=cap, goal=goal, division="none", **options)
     evals = float(rec.extra["nfev"][-1])
-    return rec.stop == "Performance goal met.", rec.num_epochs, trained.params.copy(), evals
+    loop = float(rec.time[-1] - rec.time[0])
+    reached = rec.stop == "Performance goal met."
+    return reached, rec.num_epochs, trained.params.copy(), evals, loop
 
 
 def run_trainlm(pb: Problem, goal: float, cap: int) -> tuple:
@@ -308,12 +322,11 @@ def main(argv: list[str] | None = None) -> None:
             pb = Problem(X, Y, seed)
             for name, fn in solvers.items():
                 t0 = time.perf_counter()
-                reached, epochs, theta, evals = fn(pb, goal, args.cap)
+                reached, epochs, theta, evals, *loop = fn(pb, goal, args.cap)
                 seconds = time.perf_counter() - t0
                 mse = pb.mse(theta)
-                runs.append(
-                    Run(name, label, seed, reached and mse <= goal, epochs, seconds, mse, evals)
-                )
+                ok = reached and mse <= goal
+                runs.append(Run(name, label, seed, ok, epochs, seconds, mse, evals, *loop))
                 print(
                     f"  {label}  seed {seed}  {name:<30} {'goal' if reached else 'miss'} "
                     f"{epochs:4d} ep {seconds:7.3f} s  MSE {mse:.3e}  evals {evals:.0f}",
@@ -323,15 +336,18 @@ def main(argv: list[str] | None = None) -> None:
     print()
     print(
         "| configuration | solver | seeds at goal | max epochs | median epochs | "
-        "median s to goal | ms / epoch | cost / (J + JᵀJ) | evals / epoch |"
+        "median s to goal | ms / epoch | cost / (J + JᵀJ) | in-loop cost / (J + JᵀJ) | "
+        "evals / epoch |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     medians: dict[tuple[str, str], float] = {}
     for label, _, _ in CONFIGS:
         for name in solvers:
             sel = [r for r in runs if r.config == label and r.solver == name]
             ok = [r for r in sel if r.reached]
             per_epoch = _median([r.seconds / r.epochs for r in sel if r.epochs > 0])
+            in_loop = _median([r.loop_seconds / r.epochs for r in sel if r.epochs > 0])
+            in_loop_txt = "—" if not np.isfinite(in_loop) else f"{in_loop / (tj + tjj):.2f}"
             medians[(label, name)] = _median([r.seconds for r in ok]) if ok else float("nan")
             med_ep = _median([r.epochs for r in ok])
             total_ep = sum(r.epochs for r in sel)
@@ -341,7 +357,7 @@ def main(argv: list[str] | None = None) -> None:
             print(
                 f"| {label} | {name} | {len(ok)}/{len(sel)} | {max_ep} | "
                 f"{med_ep:.0f} | {medians[(label, name)]:.3f} | {per_epoch * 1e3:.2f} | "
-                f"{per_epoch / (tj + tjj):.2f} | {evals_txt} |"
+                f"{per_epoch / (tj + tjj):.2f} | {in_loop_txt} | {evals_txt} |"
             )
     print()
     print("| configuration | ours | ours / torch-lm | ours / scipy | ours / fastest peer |")

@@ -344,3 +344,46 @@ def test_cli_damping_and_geodesic_options(tmp_path, overfit):
     np.testing.assert_allclose(record["perf"], rec.perf, rtol=1e-12)
     bad = runner.invoke(app, [*base, "--damping", "fast", "--out", str(tmp_path / "bad")])
     assert bad.exit_code == 2 and "--damping" in bad.output and "nielsen" in bad.output
+
+
+# ---------------------------------------------------------------------- reused work, same bits
+def _plain_passes(monkeypatch):
+    """Make training evaluate every forward pass afresh (no buffers, no reuse)."""
+    import importlib
+
+    from agvtrack.nn import network
+
+    train_module = importlib.import_module("agvtrack.nn.train")  # ``nn.train`` is the function
+    monkeypatch.setattr(network._ForwardBuffers, "bind", lambda self, net, xp: False)
+    monkeypatch.setattr(
+        network._ForwardBuffers, "forward", lambda self, net, xp, theta: net._forward(xp, theta)
+    )
+    monkeypatch.setattr(
+        train_module._Objective,
+        "_train_forward",
+        lambda self, theta: self.net._forward(self.sets[0][0], theta),
+    )
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"damping": "delayed", "geodesic": True}, {"damping": "nielsen", "memory": "lean"}],
+    ids=["trainlm", "delayed-geodesic", "nielsen-lean"],
+)
+def test_buffered_and_reused_passes_give_the_same_bits(monkeypatch, options):
+    # training keeps forward passes in preallocated buffers, adds the first bias inside the
+    # product and reuses an accepted trial's pass for the Jacobian: none of it may change a bit
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1, 1, (300, 3))
+    y = np.sin(x[:, 0]) + 0.5 * x[:, 1] * x[:, 2]
+    kwargs = {"epochs": 25, "block_size": 64, **options}
+    fast = [train(MLP([3, 7, 1], seed=s), x, y, seed=s, **kwargs) for s in range(5)]
+    with monkeypatch.context() as patch:
+        _plain_passes(patch)
+        plain = [train(MLP([3, 7, 1], seed=s), x, y, seed=s, **kwargs) for s in range(5)]
+    for (net_a, rec_a), (net_b, rec_b) in zip(fast, plain, strict=True):
+        np.testing.assert_array_equal(net_a.params, net_b.params)
+        for column in ("perf", "vperf", "tperf", "mu", "gradient", "val_fail"):
+            np.testing.assert_array_equal(getattr(rec_a, column), getattr(rec_b, column))
+        np.testing.assert_array_equal(rec_a.extra["nfev"], rec_b.extra["nfev"])
+        assert rec_a.stop == rec_b.stop and rec_a.best_epoch == rec_b.best_epoch

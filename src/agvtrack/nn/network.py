@@ -41,7 +41,7 @@ from agvtrack.errors import ModelFileError
 from agvtrack.io import read_json, write_json
 from agvtrack.nn.init import initialize_layers
 from agvtrack.nn.preprocessing import MapMinMax, ProcessChain, RemoveConstantRows
-from agvtrack.nn.transfer import TransferFunction, get_transfer
+from agvtrack.nn.transfer import TransferFunction, get_transfer, purelin, tansig
 
 __all__ = ["MLP", "DEFAULT_PROCESSING", "PARAMETER_ORDER"]
 
@@ -307,9 +307,21 @@ class MLP:
         return self.output_chain.reverse_gain()
 
     def _forward(
-        self, xp: np.ndarray, theta: np.ndarray | None = None
+        self,
+        xp: np.ndarray,
+        theta: np.ndarray | None = None,
+        buffers: _ForwardBuffers | None = None,
     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """Net inputs ``n_l`` and outputs ``a_0 = xp, a_1, ..., a_L``."""
+        """Net inputs ``n_l`` and outputs ``a_0 = xp, a_1, ..., a_L``.
+
+        With ``buffers`` (from :meth:`_forward_buffers`, for at least ``len(xp)`` rows) the
+        layers are written into those preallocated arrays and the returned arrays are views of
+        them, valid until the next pass with the same buffers; the outputs are bit-identical to
+        the allocating pass (see :class:`_ForwardBuffers` for the net inputs of ``tansig``
+        layers).
+        """
+        if buffers is not None:
+            return buffers.forward(self, xp, theta)
         ws, bs = self.unpack(theta)
         a = xp
         ns, acts = [], [xp]
@@ -320,6 +332,10 @@ class MLP:
             ns.append(n)
             acts.append(a)
         return ns, acts
+
+    def _forward_buffers(self, rows: int) -> _ForwardBuffers:
+        """Preallocated layer arrays for forward passes of up to ``rows`` samples."""
+        return _ForwardBuffers(self, rows)
 
     def forward_normalized(self, xp: np.ndarray, theta: np.ndarray | None = None) -> np.ndarray:
         """Network output for processed inputs ``xp (P, sizes[0])`` in processed output units."""
@@ -364,11 +380,16 @@ class MLP:
         theta: np.ndarray | None = None,
         scale: np.ndarray | None = None,
         out: np.ndarray | None = None,
+        forward: tuple[list[np.ndarray], list[np.ndarray]] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Jacobian of ``scale·y`` w.r.t. ``theta`` and the outputs ``y`` (processed units)."""
+        """Jacobian of ``scale·y`` w.r.t. ``theta`` and the outputs ``y`` (processed units).
+
+        ``forward``: the result of :meth:`_forward` for ``xp`` at ``theta`` when the caller
+        already has it (it is then not recomputed).
+        """
         theta = self.params if theta is None else theta
         ws, _ = self.unpack(theta)
-        ns, acts = self._forward(xp, theta)
+        ns, acts = self._forward(xp, theta) if forward is None else forward
         p = xp.shape[0]
         m = self.sizes[-1]
         n = self.n_params
@@ -652,6 +673,132 @@ class MLP:
             f"MLP(layer_sizes={list(self.layer_sizes)}, transfer={self.transfer}, "
             f"n_params={self.n_params}, configured={self.configured})"
         )
+
+
+class _ForwardBuffers:
+    """Preallocated layer arrays for repeated forward passes of one network (training).
+
+    Training evaluates the same samples many times; writing each layer into arrays allocated
+    once avoids the allocation (and first-touch page faults) of every pass and keeps the working
+    set small. The bias of a narrow layer is added through a ``(rows/k, k·n_out)`` view with the
+    bias tiled ``k`` times: the same additions as broadcasting ``n += b`` over ``(rows, n_out)``,
+    with long inner loops instead of one of length ``n_out`` per sample. The values are
+    bit-identical to :meth:`MLP._forward` without buffers.
+
+    A ``tansig`` layer is evaluated in place: its returned net input ``ns[l]`` is the same array
+    as its output ``acts[l + 1]`` (the derivative ``1 − a²`` only needs the output). Use the
+    result for outputs and derivatives, not for the net inputs of such a layer.
+
+    For inputs fixed with :meth:`bind` the first layer's bias is added inside its product,
+    ``[xp, 1] @ [W₁ᵀ; b₁ᵀ]`` (see there).
+
+    Parameters
+    ----------
+    net : MLP
+        The network (its :attr:`MLP.sizes` and transfer functions are fixed here).
+    rows : int
+        Maximum number of samples of a pass.
+    """
+
+    _TILE = 64  # minimum inner-loop length of the bias addition
+
+    def __init__(self, net: MLP, rows: int) -> None:
+        self.rows = int(rows)
+        self.sizes = tuple(net.sizes)
+        self.layout = net._layout()
+        self.n = [np.empty((self.rows, s)) for s in self.sizes[1:]]
+        self.tiles = [np.empty((max(1, self._TILE // s), s)) for s in self.sizes[1:]]
+        self._bound: np.ndarray | None = None
+        self._x1: np.ndarray = np.empty((0, self.sizes[0] + 1))
+        self._w1 = np.empty((self.sizes[0] + 1, self.sizes[1]))
+
+    def bind(self, net: MLP, xp: np.ndarray) -> bool:
+        """Fix the inputs of later passes (this array ``xp``): the first bias joins the product.
+
+        A pass over the bound array (which must not change afterwards) computes the first layer
+        as ``[xp, 1] @ [W₁ᵀ; b₁ᵀ]``: the bias is the last term of each dot product instead of a
+        separate broadcast addition (the slowest step of a narrow layer). Where the BLAS
+        accumulates each element of a matrix product term by term in order (OpenBLAS's ``dgemm``
+        kernels do) and as ``1·b`` is exact, this gives the bits of ``xp @ W₁ᵀ + b₁``. That is
+        checked here on ``xp`` at the network's weights and at two transformed copies of them;
+        where it does not hold (a BLAS that orders the sums otherwise; a single row, which is a
+        matrix-vector product), the inputs are not bound and passes keep the separate addition.
+
+        Returns
+        -------
+        bool
+            Whether the inputs were bound.
+        """
+        self._bound = None
+        if xp.ndim != 2 or not 2 <= xp.shape[0] <= self.rows or xp.shape[1] != self.sizes[0]:
+            return False  # (one row is a matrix-vector product: another kernel)
+        ob, ow, n_out, n_in = self.layout[0]
+        x1 = np.empty((xp.shape[0], n_in + 1))
+        x1[:, :-1] = xp
+        x1[:, -1] = 1.0
+        fused = np.empty((xp.shape[0], n_out))
+        for theta in (net.params, 1.37 * net.params + 0.1, -0.59 * net.params - 0.3):
+            w_t = theta[ow : ow + n_out * n_in].reshape(n_in, n_out)
+            plain = xp @ w_t  # the first layer of :meth:`MLP._forward`
+            plain += theta[ob : ob + n_out]
+            self._w1[:-1] = w_t
+            self._w1[-1] = theta[ob : ob + n_out]
+            np.matmul(x1, self._w1, out=fused)
+            if not np.array_equal(plain, fused):
+                return False
+        self._x1 = x1
+        self._bound = xp
+        return True
+
+    def forward(
+        self, net: MLP, xp: np.ndarray, theta: np.ndarray | None
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """:meth:`MLP._forward` of ``xp`` (C-contiguous rows) into the buffers."""
+        p = xp.shape[0]
+        if p > self.rows or tuple(net.sizes) != self.sizes:
+            raise ValueError(
+                f"xp: got {p} rows for sizes {list(net.sizes)}; these buffers are for at most "
+                f"{self.rows} rows of sizes {list(self.sizes)}"
+            )
+        theta = net.params if theta is None else theta
+        a = xp
+        ns, acts = [], [xp]
+        for (ob, ow, n_out, n_in), tf, n_buf, tile in zip(
+            self.layout, net._tf, self.n, self.tiles, strict=True
+        ):
+            b = theta[ob : ob + n_out]
+            n = n_buf[:p]
+            # ``W_l.T`` of :meth:`MLP.unpack` is this C-ordered (in, out) view
+            w_t = theta[ow : ow + n_out * n_in].reshape(n_in, n_out)
+            if a is self._bound:  # first layer over the bound inputs: bias in the product
+                self._w1[:-1] = w_t
+                self._w1[-1] = b
+                np.matmul(self._x1, self._w1, out=n)
+            else:
+                np.matmul(a, w_t, out=n)
+                _add_bias(n, b, tile)
+            if tf.apply is tansig:
+                a = np.tanh(n, out=n)
+            elif tf.apply is purelin:
+                a = n
+            else:
+                a = tf.apply(n)
+            ns.append(n)
+            acts.append(a)
+        return ns, acts
+
+
+def _add_bias(n: np.ndarray, b: np.ndarray, tile: np.ndarray) -> None:
+    """``n += b`` over the rows of C-contiguous ``n``, through a ``tile``-row tiled bias."""
+    k = tile.shape[0]
+    q = (n.shape[0] // k) * k
+    if k > 1 and q > 0:
+        tile[...] = b
+        body = n[:q].reshape(q // k, k * n.shape[1])
+        body += tile.reshape(-1)
+        n[q:] += b
+    else:
+        n += b
 
 
 def _settings_to_chain(settings: Any, rows: int, field: str) -> ProcessChain:

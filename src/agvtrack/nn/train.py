@@ -180,7 +180,17 @@ class TrainingRecord:
 
 
 class _Objective:
-    """Processed data subsets and the SSE, gradient and JᵀJ/Jᵀe of the training set."""
+    """Processed data subsets and the SSE, gradient and JᵀJ/Jᵀe of the training set.
+
+    The subsets are processed and copied once per :func:`train` call. Forward passes write into
+    buffers allocated here (one set per data subset, and one for geodesic probes in lean
+    memory), the whole training set's inputs are bound to its buffers
+    (:meth:`~agvtrack.nn.network._ForwardBuffers.bind`), and with one block the last
+    training-set pass is kept with the point it was made at (``_fwd_at``), so that the Jacobian
+    at an accepted trial point reuses the trial's forward pass instead of repeating it. All of
+    this only avoids allocation and repeated work: the values are bit-identical to evaluating
+    every pass afresh.
+    """
 
     def __init__(
         self,
@@ -193,7 +203,9 @@ class _Objective:
         block_size: int,
     ) -> None:
         self.net = net
-        self.sets = [(xp[idx], tp[idx]) for idx in parts]
+        self.sets = [
+            (np.ascontiguousarray(xp[idx]), np.ascontiguousarray(tp[idx])) for idx in parts
+        ]
         self.scale = scale
         self.scale2 = scale * scale
         self.m = tp.shape[1]
@@ -206,16 +218,53 @@ class _Objective:
         # ``_jac``/``_res`` (``_at`` is that point), for the geodesic acceleration
         self._res = np.empty(rows * self.m)
         self._at: np.ndarray | None = None
+        # per subset: forward buffers and an error buffer of one block
+        self._fwd = []
+        self._err = []
+        for x_set, _ in self.sets:
+            set_rows = min(self.block, x_set.shape[0])
+            self._fwd.append(net._forward_buffers(set_rows))
+            self._err.append(np.empty((set_rows, self.m)))
+        # passes over the whole training set (one block) add the first bias in the product
+        if rows == n_train:
+            self._fwd[0].bind(net, self.sets[0][0])
+        self._probe_fwd = net._forward_buffers(rows)
+        self._probe_err = np.empty((rows, self.m))
+        # the training-set forward pass held in ``_fwd[0]`` (one block only), the array it was
+        # made for and a copy of it (the pass is reused only for that array, unchanged)
+        self._fwd_at: np.ndarray | None = None
+        self._fwd_ref: np.ndarray | None = None
+        self._fwd_ns: list[np.ndarray] = []
+        self._fwd_acts: list[np.ndarray] = []
 
     def _slices(self, n: int) -> list[slice]:
         return [slice(i, min(i + self.block, n)) for i in range(0, n, self.block)]
 
+    def _train_forward(self, theta: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Forward pass of the whole training set (one block) into ``_fwd[0]``, reused."""
+        # a trial point is a new array: the identity test spares the comparison for the others
+        if theta is self._fwd_ref and np.array_equal(self._fwd_at, theta):
+            return self._fwd_ns, self._fwd_acts
+        self._fwd_ns, self._fwd_acts = self.net._forward(self.sets[0][0], theta, self._fwd[0])
+        self._fwd_ref, self._fwd_at = theta, theta.copy()
+        return self._fwd_ns, self._fwd_acts
+
     def sse_out(self, theta: np.ndarray, which: int) -> np.ndarray:
         """Per-output SSE of the normalised errors of set ``which`` (0 train, 1 val, 2 test)."""
         xp, tp = self.sets[which]
+        if xp.shape[0] <= self.block:
+            if which == 0:
+                y = self._train_forward(theta)[1][-1]
+            else:
+                y = self.net._forward(xp, theta, self._fwd[which])[1][-1]
+            e = np.subtract(tp, y, out=self._err[which][: xp.shape[0]])
+            return np.einsum("pm,pm->m", e, e)
+        if which == 0:
+            self._fwd_ref = self._fwd_at = None  # the buffers are about to hold blocks
         s = np.zeros(self.m)
         for sl in self._slices(xp.shape[0]):
-            e = tp[sl] - self.net._forward(xp[sl], theta)[1][-1]
+            y = self.net._forward(xp[sl], theta, self._fwd[which])[1][-1]
+            e = np.subtract(tp[sl], y, out=self._err[which][: sl.stop - sl.start])
             s += np.einsum("pm,pm->m", e, e)
         return s
 
@@ -233,16 +282,25 @@ class _Objective:
         je = np.zeros(n)
         jj = np.zeros((n, n))
         s = np.zeros(self.m)
+        single = self.block >= xp.shape[0]
+        if not single:
+            self._fwd_ref = self._fwd_at = None
         for sl in self._slices(xp.shape[0]):
             rows = (sl.stop - sl.start) * self.m
-            jac, y = self.net._jacobian_processed(xp[sl], theta, self.scale, self._jac[:rows])
-            e = tp[sl] - y
+            if single:
+                fwd = self._train_forward(theta)
+            else:
+                fwd = self.net._forward(xp[sl], theta, self._fwd[0])
+            jac, y = self.net._jacobian_processed(
+                xp[sl], theta, self.scale, self._jac[:rows], forward=fwd
+            )
+            e = np.subtract(tp[sl], y, out=self._err[0][: sl.stop - sl.start])
             s += np.einsum("pm,pm->m", e, e)
             r = np.multiply(e, self.scale, out=self._res[:rows].reshape(e.shape)).reshape(-1)
             # J here is d(scale·y)/dθ = −d e/dθ, so Jᵀe (MATLAB's je) = −Jᵀr
             je -= jac.T @ r
             jj += jac.T @ jac
-        self._at = theta.copy() if self.block >= xp.shape[0] else None
+        self._at = theta.copy() if single else None
         return s, je, jj
 
     def geodesic_rhs(
@@ -262,16 +320,28 @@ class _Objective:
         stored = self._at is not None and np.array_equal(self._at, theta)
         if not stored:
             self._at = None  # the buffers are about to hold another point's Jacobian
+            self._fwd_ref = self._fwd_at = None
         for sl in self._slices(xp.shape[0]):
-            rows = (sl.stop - sl.start) * self.m
+            p = sl.stop - sl.start
+            rows = p * self.m
             if stored:
                 jac, r = self._jac[:rows], self._res[:rows]
             else:
-                jac, y = self.net._jacobian_processed(xp[sl], theta, self.scale, self._jac[:rows])
+                fwd = self.net._forward(xp[sl], theta, self._fwd[0])
+                jac, y = self.net._jacobian_processed(
+                    xp[sl], theta, self.scale, self._jac[:rows], forward=fwd
+                )
                 r = ((tp[sl] - y) * self.scale).reshape(-1)
-            e_h = (tp[sl] - self.net._forward(xp[sl], probe)[1][-1]) * self.scale
+            if stored and self.block >= xp.shape[0]:
+                y_h = self._train_forward(probe)[1][-1]
+            else:
+                y_h = self.net._forward(xp[sl], probe, self._probe_fwd)[1][-1]
+            e_h = np.subtract(tp[sl], y_h, out=self._probe_err[:p])
+            e_h *= self.scale
+            diff = e_h.reshape(-1)
+            diff -= r
             # Jₑ = −jac
-            jt_diff -= jac.T @ (e_h.reshape(-1) - r)
+            jt_diff -= jac.T @ diff
         return (2.0 / h) * (jt_diff / h - jj @ velocity)
 
     def grad(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -536,7 +606,7 @@ def train(
 
     def evaluate(theta: np.ndarray) -> _State:
         st = _State(theta=theta)
-        if not np.all(np.isfinite(theta)):
+        if not np.isfinite(theta).all():
             st.sse_out = np.full(obj.m, math.nan)
             st.perf = st.vperf = st.tperf = st.gradient = math.nan
             return st
@@ -590,7 +660,7 @@ def train(
 
     for epoch in range(int(epochs) + 1):
         elapsed = _time.perf_counter() - start
-        if not (math.isfinite(st.perf) and np.all(np.isfinite(st.theta))):
+        if not (math.isfinite(st.perf) and np.isfinite(st.theta).all()):
             stop = STOP_REASONS["diverged"]
             detail = st.detail or "the training performance or the weights became non-finite"
         elif st.detail:
@@ -649,12 +719,13 @@ def train(
             # cost c = MSE/2: gradient je/N, Gauss–Newton matrix jj/N (MATLAB's scaling)
             jj_n = st.jj / n_err
             je_n = st.je / n_err
+            neg_je_n = -je_n
             rule.mu = cur_mu
             accepted = None
             while not rule.exhausted:
                 # one factorisation per μ: the velocity and the acceleration share it
                 factor = factor_damped(jj_n, rule.mu)
-                step = factor.solve(-je_n)
+                step = factor.solve(neg_je_n)
                 usable = True
                 if geodesic:
                     with np.errstate(over="ignore", invalid="ignore"):

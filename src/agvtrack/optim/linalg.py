@@ -63,7 +63,7 @@ class DampedFactor:
         """
         if self._cholesky is not None:
             x, info = dpotrs(self._cholesky, rhs, lower=1)
-            if info == 0 and np.all(np.isfinite(x)):
+            if info == 0 and np.isfinite(x).all():
                 return x
         if self._eigen is None:
             eigenvalues, eigenvectors = np.linalg.eigh(self.matrix)

@@ -219,11 +219,9 @@ def geodesic_acceleration(
     else:
         vnorm = math.sqrt(float(velocity * velocity @ weights))
         anorm = math.sqrt(float(accel * accel @ weights))
-    if vnorm > 0 and np.isfinite(anorm):
-        ratio = 2.0 * anorm / vnorm
-    else:
-        ratio = math.inf
-    usable = bool(vnorm > 0 and np.isfinite(anorm) and 2.0 * anorm <= alpha * vnorm)
+    finite = vnorm > 0 and math.isfinite(anorm)
+    ratio = 2.0 * anorm / vnorm if finite else math.inf
+    usable = bool(finite and 2.0 * anorm <= alpha * vnorm)
     return GeodesicAcceleration(
         step=velocity + 0.5 * accel, acceleration=accel, ratio=ratio, usable=usable
     )

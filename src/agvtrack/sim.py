@@ -411,16 +411,9 @@ class _ProgressBar:
     """A rich progress bar that updates about a hundred times per run."""
 
     def __init__(self, total: int, description: str) -> None:
-        from rich.progress import BarColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+        from agvtrack.progress import progress_bar
 
-        self._progress = Progress(
-            "[progress.description]{task.description}",
-            BarColumn(),
-            "{task.percentage:>3.0f}%",
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            transient=True,
-        )
+        self._progress = progress_bar(transient=True)
         self._task = self._progress.add_task(description, total=total)
         self._every = max(1, total // 100)
         self._progress.start()

@@ -15,13 +15,13 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from agvtrack.cli.app import app, console, friendly_errors
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder, write_json
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
 from agvtrack.optim.lm import DAMPING_RULES
+from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
 from agvtrack.report.training_plots import regression_stats, save_training_figures
 
 __all__ = ["parse_hidden", "parse_names", "read_columns", "train_command"]
@@ -129,24 +129,6 @@ def read_columns(
     return data[:, :n_in], data[:, n_in:]
 
 
-def _progress_bar(epochs: int) -> Progress:
-    return Progress(
-        TextColumn("[bold]training"),
-        BarColumn(),
-        TextColumn("epoch {task.completed:.0f}/{task.total:.0f}"),
-        TextColumn("perf {task.fields[perf]}"),
-        TextColumn("vperf {task.fields[vperf]}"),
-        TextColumn("mu {task.fields[mu]}"),
-        TimeElapsedColumn(),
-        console=console,
-        transient=False,
-    )
-
-
-def _fmt(value: float) -> str:
-    return "-" if not math.isfinite(value) else f"{value:.3e}"
-
-
 def split_summary(net: MLP, record: Any, X: np.ndarray, Y: np.ndarray) -> dict[str, Any]:
     """Samples, MSE (original target units²) and R of the returned network per split."""
     outputs = np.asarray(net(X), dtype=float).reshape(Y.shape)
@@ -243,17 +225,9 @@ def train_command(
             "--data", str(data), f"columns the network can learn from ({exc})"
         ) from None
 
-    with _progress_bar(epochs) as bar:
-        task = bar.add_task("train", total=epochs, perf="-", vperf="-", mu="-")
-
-        def progress(row: dict[str, Any]) -> None:
-            bar.update(
-                task,
-                completed=row["epoch"],
-                perf=_fmt(row["perf"]),
-                vperf=_fmt(row["vperf"]),
-                mu=_fmt(row["mu"]),
-            )
+    with progress_bar(*TRAINING_FIELDS, console=console) as bar:
+        task = bar.add_task("training", total=epochs, **dict.fromkeys(TRAINING_FIELDS, "-"))
+        progress = training_callback(bar, task)
 
         trained, record = train(
             net,

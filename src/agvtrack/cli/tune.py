@@ -167,21 +167,13 @@ def tune_command(
     noise = (0.0, 0.0, float(heading_noise), float(speed_noise), 0.0)
     bounds = default_bounds(controller)
     bounds[bounds[:, 1] == GAIN_BOUND, 1] = max_gain
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from agvtrack.progress import progress_bar
 
-    bar = Progress(
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TextColumn("best cost {task.fields[best]}"),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-    )
-    task = bar.add_task(f"tuning {controller} ({topology})", total=1, best="-")
+    bar = progress_bar("best_cost", console=console, transient=True)
+    task = bar.add_task(f"tuning {controller} ({topology})", total=1, best_cost="-")
 
     def progress(step: int, total: int, best: float) -> None:
-        bar.update(task, completed=step, total=total, best=f"{best:.6g}")
+        bar.update(task, completed=step, total=total, best_cost=f"{best:.6g}")
 
     with bar:
         result = tune_controller(

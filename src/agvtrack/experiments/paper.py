@@ -35,6 +35,7 @@ from agvtrack.experiments.closed_loop import ClosedLoopProblem, optimize_closed_
 from agvtrack.experiments.dataset import TeacherData, record_teacher
 from agvtrack.nn import MLP, MapMinMax, ProcessChain, TrainingRecord, train
 from agvtrack.nn.paper_weights import orientation_net, velocity_net
+from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
 from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import Circle
 from agvtrack.vehicle import Vehicle
@@ -225,11 +226,17 @@ def _noop(message: str) -> None:
 
 # --------------------------------------------------------------------------- stages
 def train_network(
-    data: TeacherData, loop: str, config: ExperimentConfig, seed: int, epochs: int | None = None
+    data: TeacherData,
+    loop: str,
+    config: ExperimentConfig,
+    seed: int,
+    epochs: int | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
 ) -> TrainedNetwork:
     """Train one of the paper's networks on the teacher data of ``loop`` by LM.
 
-    ``epochs`` overrides ``config.training.epochs`` (for the under-trained online start).
+    ``epochs`` overrides ``config.training.epochs`` (for the under-trained online start);
+    ``progress`` is called with every epoch's record row (see :func:`agvtrack.nn.train`).
     """
     name, sizes, transfer = NETWORKS[loop]
     x, y, indices = data.split_indices(loop, config.data.stride, config.data.val_ratio, config.seed)
@@ -254,6 +261,7 @@ def train_network(
         division="index",
         indices=indices,
         configure=False,
+        progress=progress,
     )
     from agvtrack.report.training_plots import regression_stats
 
@@ -333,7 +341,20 @@ def run_experiment(
     networks = {}
     for i, loop in enumerate(("heading", "speed")):
         start = _time.perf_counter()
-        networks[loop] = train_network(data, loop, config, seed=config.seed * 2 + i)
+        name = NETWORKS[loop][0]
+        with progress_bar(*TRAINING_FIELDS, transient=True, disable=not progress) as bar:
+            task = bar.add_task(
+                f"training the {name} net",
+                total=config.training.epochs,
+                **dict.fromkeys(TRAINING_FIELDS, "-"),
+            )
+            networks[loop] = train_network(
+                data,
+                loop,
+                config,
+                seed=config.seed * 2 + i,
+                progress=training_callback(bar, task),
+            )
         timings[f"train_{NETWORKS[loop][0]}"] = _time.perf_counter() - start
         s = networks[loop].stats
         log(

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 from scipy import signal
-from scipy.special import erfcx, gamma
+from scipy.special import erfcx, gamma, zeta
 
 from agvtrack.errors import ConfigError
 from agvtrack.fractional import (
@@ -71,8 +71,12 @@ def test_gl_half_derivative_of_t_first_order_errors():
     for h in (1e-2, 1e-3, 1e-4):
         t = grid(h)
         errors.append(gl_derivative(t, 0.5, h)[-1] - D05_T_AT_1)
-    # measured with a correct first-order GL: 1.41e-3, 1.41e-4, 1.41e-5 (in magnitude)
-    np.testing.assert_allclose(np.abs(errors), [1.4096e-3, 1.4104e-4, 1.4105e-5], rtol=2e-3)
+    # leading GL error term -(alpha h / 2) D^(alpha+1) f: for f = t, alpha = 0.5 at t = 1 that is
+    # -(h/4) t^-0.5 / Gamma(0.5) = -h / (4 sqrt(pi)) (1.41e-3, 1.41e-4, 1.41e-5); the next term
+    # is O(h^2), i.e. a relative deviation O(h) (0.063 h here)
+    hs = np.array([1e-2, 1e-3, 1e-4])
+    leading = -hs / (4.0 * math.sqrt(math.pi))
+    assert np.all(np.abs(np.array(errors) / leading - 1.0) < 0.1 * hs)
     orders = np.log10(np.abs(np.array(errors[:-1]) / np.array(errors[1:])))
     np.testing.assert_allclose(orders, 1.0, atol=0.01)
 
@@ -80,13 +84,16 @@ def test_gl_half_derivative_of_t_first_order_errors():
 @pytest.mark.parametrize(
     ("func", "alpha", "exact", "h", "tol"),
     [
-        (lambda t: t**2, 0.5, D05_T2_AT_1, 1e-4, 5e-4),
-        (lambda t: np.ones_like(t), 0.5, D05_ONE_AT_1, 1e-4, 5e-4),  # RL derivative of 1
-        (lambda t: np.ones_like(t), -0.5, I05_ONE_AT_1, 1e-4, 5e-4),  # I^0.5 1
-        (lambda t: t, -0.5, I05_T_AT_1, 1e-4, 5e-4),  # I^0.5 t
+        (lambda t: t**2, 0.5, D05_T2_AT_1, 1e-4, 5e-5),
+        (lambda t: np.ones_like(t), 0.5, D05_ONE_AT_1, 1e-4, 5e-5),  # RL derivative of 1
+        (lambda t: np.ones_like(t), -0.5, I05_ONE_AT_1, 1e-4, 5e-5),  # I^0.5 1
+        (lambda t: t, -0.5, I05_T_AT_1, 1e-4, 5e-5),  # I^0.5 t
     ],
 )
 def test_gl_exact_values(func, alpha, exact, h, tol):
+    # first order: the relative error is c h with c = alpha/2 D^(alpha+1)f / D^alpha f for t and
+    # t^2 (|c| = 0.375), and c = alpha (1 - alpha)/2 for the constant (Gamma-ratio asymptotics of
+    # the summed weights; |c| = 0.125 and 0.375); tol = h/2 bounds all four
     t = grid(h)
     value = gl_derivative(func(t), alpha, h)[-1]
     assert abs(value - exact) < tol * abs(exact)
@@ -104,9 +111,12 @@ def test_gl_integral_and_derivative_of_powers_at_every_sample():
         y = gl_derivative(x, alpha, h)
         for row, k in zip(y, (1, 2), strict=True):
             exact = gamma(k + 1) / gamma(k + 1 - alpha) * t ** (k - alpha)
-            # first-order scheme: |error| <= C h t^(k-alpha-1)-ish; a loose global bound that a
-            # wrong (e.g. circular) convolution breaks by orders of magnitude
-            assert np.max(np.abs(row[1:] - exact[1:])) < 3e-3
+            # first order: the error is the leading term (|alpha| h / 2) D^(alpha+1) t^k at every
+            # sample; t^k vanishes at 0 to order k >= 1, so no start-up term of the same order.
+            # Measured: between 0.86 and 1.03 times it (the low end at the first samples)
+            lead = abs(alpha) * h / 2 * gamma(k + 1) / gamma(k - alpha) * t[1:] ** (k - alpha - 1)
+            ratio = np.abs(row[1:] - exact[1:]) / lead
+            assert np.all(ratio < 1.05) and np.all(ratio > 0.8)
 
 
 @pytest.mark.parametrize("order", [2, 3])
@@ -123,8 +133,14 @@ def test_higher_order_gl_convergence(order):
 
 
 def test_l1_scheme_order_one_and_a_half():
-    errors = [caputo_l1(grid(h) ** 2, 0.5, h)[-1] - D05_T2_AT_1 for h in (1e-2, 1e-3, 1e-4)]
-    np.testing.assert_allclose(np.abs(errors), [4.597e-4, 1.474e-5, 4.682e-7], rtol=3e-3)
+    hs = np.array([1e-2, 1e-3, 1e-4])
+    errors = [caputo_l1(grid(h) ** 2, 0.5, h)[-1] - D05_T2_AT_1 for h in hs]
+    # L1 replaces f = t^2 by its chords; f - chord is the periodic bump (s - t_j)(t_j+1 - s) of
+    # mean h^2/6. Its oscillating part gives f'' zeta(alpha - 1) h^(2-alpha) / Gamma(2 - alpha)
+    # (the known L1 error constant), its mean (h^2/6) t^-alpha / Gamma(1 - alpha) at t = 1
+    a = 0.5
+    expected = 2.0 * (zeta(a - 1.0) * hs ** (2 - a) / gamma(2 - a) + hs**2 / (12 * gamma(1 - a)))
+    np.testing.assert_allclose(errors, expected, rtol=1e-6)
     observed = np.log10(np.abs(np.array(errors[:-1]) / np.array(errors[1:])))
     np.testing.assert_allclose(observed, 1.5, atol=0.02)
 
@@ -160,9 +176,10 @@ def test_fft_gl_exact_against_closed_form_at_every_sample_long():
     t = grid(h, 2.0)  # 20001 samples, FFT path
     y = gl_derivative(t, 0.5, h)
     exact = 2.0 * np.sqrt(t / math.pi)
-    # GL error on f = t is exactly first order: |err(t)| <= 0.5 h * |D^0.5 d/dt t| ~ h t^-0.5
+    # GL error on f = t is first order with leading term (h/4) D^1.5 t = h t^-0.5 / (4 sqrt(pi))
     err = np.abs(y[1:] - exact[1:])
-    assert np.all(err <= 0.3 * h * t[1:] ** -0.5 + 1e-12)
+    lead = h * t[1:] ** -0.5 / (4.0 * math.sqrt(math.pi))
+    assert np.all(err <= 1.05 * lead) and np.all(err >= 0.8 * lead)
 
 
 def test_batch_axes_are_independent():
@@ -267,13 +284,31 @@ def test_oustaloup_in_band_error_bounds():
         zpk_frequency_response(oustaloup(0.5, refined=True), w), ideal
     )
     assert np.max(np.abs(ph_refined)) <= 0.18
-    # band edges: 1.4 dB and 22.5 deg
+    # band edges: 1.4 dB and 22.5 deg (design note, to its printed precision)
+    edges = np.array([1e-3, 1e3])
     edge_mag, edge_ph = approximation_error(
-        zpk_frequency_response(oustaloup(0.5), np.array([1e-3, 1e3])),
-        fractional_power_response(0.5, np.array([1e-3, 1e3])),
+        zpk_frequency_response(oustaloup(0.5), edges), fractional_power_response(0.5, edges)
     )
-    np.testing.assert_allclose(np.abs(edge_mag), 1.3855, atol=1e-3)
-    np.testing.assert_allclose(np.abs(edge_ph), 22.522, atol=1e-2)
+    np.testing.assert_allclose(np.abs(edge_mag), 1.4, atol=0.05)
+    np.testing.assert_allclose(np.abs(edge_ph), 22.5, atol=0.05)
+
+
+def _oustaloup_textbook(r, w, wb=1e-3, wh=1e3, n=5):
+    """Oustaloup's recursive filter for s^r, written out from the formula (0 < r < 1)."""
+    k = np.arange(-n, n + 1)
+    zeros = -wb * (wh / wb) ** ((k + n + 0.5 * (1 - r)) / (2 * n + 1))
+    poles = -wb * (wh / wb) ** ((k + n + 0.5 * (1 + r)) / (2 * n + 1))
+    s = 1j * np.asarray(w)[:, None]
+    return wh**r * np.prod(s - zeros, axis=1) / np.prod(s - poles, axis=1)
+
+
+@pytest.mark.parametrize("r", [0.5, 0.3, 0.85])
+def test_oustaloup_equals_the_textbook_formula(r):
+    # zeros w_b (w_h/w_b)^((k + N + (1 - r)/2)/(2N + 1)), poles the same with (1 + r)/2, gain w_h^r
+    w = np.logspace(-5, 5, 201)
+    np.testing.assert_allclose(
+        zpk_frequency_response(oustaloup(r), w), _oustaloup_textbook(r, w), rtol=1e-12
+    )
 
 
 def test_oustaloup_structure_and_integer_part():
@@ -448,7 +483,9 @@ def _c_numbers(text: str) -> list[str]:
 def test_fopid_frequency_response_values():
     c = fopid_frequency_response(1, 1, 1, 0.5, 0.5, np.array([1.0, 10.0]))
     np.testing.assert_allclose(c[0], 1 + math.sqrt(2), rtol=1e-15)
-    np.testing.assert_allclose(c[1], 3.459674775 + 2.012461180j, rtol=1e-9)
+    # kp + ki (j w)^-0.5 + kd (j w)^0.5 at w = 10, with (10 j)^0.5 = sqrt(10) e^(j pi/4)
+    root = math.sqrt(10.0) * complex(math.cos(math.pi / 4), math.sin(math.pi / 4))
+    np.testing.assert_allclose(c[1], 1 + 1 / root + root, rtol=1e-14)
 
 
 def test_fractional_power_response_magnitude_and_phase():

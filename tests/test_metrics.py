@@ -73,10 +73,11 @@ def test_settling_time_of_decaying_exponentials():
     expected = tau[:, 0] * np.log(1.0 / band)
     # linear interpolation between samples 1 ms apart: error O(h^2 / tau) < 1e-6 s
     np.testing.assert_allclose(m.settling_time(e, t, band), expected, atol=1e-6)
-    # a coarser grid still interpolates (not just picks a sample): error far below the 0.1 s step
+    # a coarser grid still interpolates (not just picks a sample): linear interpolation of
+    # exp(-t/tau) misplaces the crossing by at most h^2/8 |f''/f'| = h^2 / (8 tau) = 6.25e-4 s
     tc = _grid(10.0, 101)
     ec = np.exp(-tc / 2.0)
-    assert abs(m.settling_time(ec, tc, band) - 2.0 * np.log(20.0)) < 5e-3
+    assert abs(m.settling_time(ec, tc, band) - 2.0 * np.log(20.0)) < 0.1**2 / (8 * 2.0)
 
 
 def test_settling_time_edge_cases():

@@ -39,8 +39,18 @@ def test_all_seventeen_problems_parsed():
 
 @pytest.mark.parametrize("problem", PROBLEMS, ids=lambda p: p.name)
 def test_model_matches_file_formula(problem):
-    # the hand-written model implements exactly the formula printed in the .dat file
+    # the hand-written model implements exactly the formula printed in the .dat file: the text
+    # is the file's, and evaluating that text itself gives the model's values
     assert problem.model_text == MODEL_TEXT[problem.name]
+    expression = problem.model_text.removeprefix("y=").removesuffix("+e")
+    expression = expression.replace("[", "(").replace("]", ")")
+    model = MODELS[problem.name][0]
+    for b in (problem.certified, problem.start1, problem.start2):
+        names = {f"b{i + 1}": value for i, value in enumerate(b)}
+        printed = eval(expression, {"exp": np.exp, "x": problem.x, **names})  # noqa: S307
+        # round-off relative to the curve's scale (a start point may put a zero crossing in)
+        scale = float(np.abs(printed).max())
+        np.testing.assert_allclose(model(b, problem.x), printed, rtol=1e-13, atol=1e-14 * scale)
 
 
 @pytest.mark.parametrize("problem", PROBLEMS, ids=lambda p: p.name)

@@ -118,12 +118,13 @@ def test_hessian_matches_second_differences_and_gauss_newton_at_zero_residual():
         net.params[:] = theta
         fd = (vals[1, 1] - vals[1, -1] - vals[-1, 1] + vals[-1, -1]) / (4 * h * h)
         assert hess[i, j] == pytest.approx(fd, rel=1e-5, abs=1e-7)
-    # targets produced by the network itself: residuals vanish, H = (2/N) J'J exactly
+    # targets produced by the network itself: residuals vanish, H = (2/N) J'J exactly (the
+    # residual-curvature term is round-off; measured 5e-12 of the largest entry)
     y_self = net(x)
     scale = net.output_scale()[0]
     jac = net.jacobian(x) * scale
     gn = 2.0 / x.shape[0] * jac.T @ jac
-    np.testing.assert_allclose(net.hessian(x, y_self), gn, rtol=1e-6, atol=1e-8 * abs(gn).max())
+    np.testing.assert_allclose(net.hessian(x, y_self), gn, rtol=0, atol=1e-10 * abs(gn).max())
 
 
 # ---------------------------------------------------------------- structure
@@ -222,9 +223,9 @@ def test_nguyen_widrow_row_norms_and_biases(transfer, half_active):
         w = net.weights[0]
         mag = 0.7 * hidden ** (1.0 / n_in)
         np.testing.assert_allclose(np.linalg.norm(w, axis=1), half_active * mag, rtol=1e-13)
-        centre = 0.0 if transfer == "tansig" else 0.0
+        # both active regions ([-2, 2] and [-4, 4]) are centred on 0
         spread = half_active * mag * np.linspace(-1, 1, hidden) * np.sign(w[:, 0])
-        np.testing.assert_allclose(net.biases[0], spread + centre, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(net.biases[0], spread, rtol=1e-13, atol=1e-15)
         # purelin output layer: infinite active range -> rands in [-1, 1]
         assert np.all(np.abs(net.weights[1]) <= 1.0) and np.all(np.abs(net.biases[1]) <= 1.0)
 

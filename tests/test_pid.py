@@ -46,8 +46,9 @@ def test_filtered_derivative_step_response_exact():
 
 
 def test_filtered_derivative_matches_continuous_filter_on_a_ramp():
-    # kd s/(1 + tau s) on e = t: continuous output kd (1 - exp(-t/tau)); backward Euler is
-    # first-order accurate, so with h = tau/1000 the error is below 1e-3 of kd
+    # kd s/(1 + tau s) on e = t: continuous output kd (1 - exp(-t/tau)). Backward Euler gives
+    # kd (1 - r^k) with r = 1/(1 + h/tau) = exp(-h/tau + h^2/(2 tau^2) - ...), so the error is
+    # kd x e^-x h/(2 tau) + O(h^2) with x = t/tau, at most kd h / (2 e tau) = 1.84e-4 kd here
     kd, tau, h = 2.0, 0.1, 1e-4
     t = np.arange(0, 1.0, h)
     ch = PIDChannel(kd=kd, derivative_filter=tau)
@@ -55,7 +56,8 @@ def test_filtered_derivative_matches_continuous_filter_on_a_ramp():
     ch.step(np.array([-h]), h)  # so that the first difference is already the ramp slope
     u = np.array([ch.step(np.array([tk]), h)[0] for tk in t])
     exact = kd * (1.0 - np.exp(-(t + h) / tau))
-    assert np.max(np.abs(u - exact)) < 1e-3 * kd
+    bound = kd * h / (2.0 * np.e * tau)
+    assert 0.99 * bound < np.max(np.abs(u - exact)) < 1.01 * bound
 
 
 def test_no_derivative_kick_on_first_sample():

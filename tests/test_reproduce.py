@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import matplotlib.figure
 import pytest
 from typer.testing import CliRunner
 
@@ -54,9 +55,20 @@ def run(tmp_path_factory):
     root = tmp_path_factory.mktemp("reproduce")
     config = root / "tiny.toml"
     config.write_text(TINY, encoding="utf-8")
-    result = CliRunner().invoke(
-        app, ["reproduce", "--out", str(root / "out"), "--config", str(config)]
-    )
+    # the 17 figures are still drawn and written, but rasterised small and without the tight
+    # bounding box: rendering at 120 dpi took 2/3 of this run (the figures' contents are tested
+    # in test_training_plots.py and test_cli.py)
+    savefig = matplotlib.figure.Figure.savefig
+
+    def small_savefig(fig, fname, **kwargs):
+        kwargs.pop("bbox_inches", None)
+        return savefig(fig, fname, **{**kwargs, "dpi": 20})
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(matplotlib.figure.Figure, "savefig", small_savefig)
+        result = CliRunner().invoke(
+            app, ["reproduce", "--out", str(root / "out"), "--config", str(config)]
+        )
     assert result.exit_code == 0, result.output
     return root, config
 

@@ -36,8 +36,8 @@ def reference_trajectory(vehicle: Vehicle, t_eval: np.ndarray) -> np.ndarray:
             (start, stop),
             state,
             method="DOP853",
-            rtol=1e-10,
-            atol=1e-12,
+            rtol=1e-12,
+            atol=1e-14,
             dense_output=True,
         )
         pieces.append(sol.sol(t_eval[mask]).T)
@@ -45,16 +45,22 @@ def reference_trajectory(vehicle: Vehicle, t_eval: np.ndarray) -> np.ndarray:
     return np.concatenate(pieces)
 
 
-@pytest.mark.parametrize(("inductance", "dt"), [(0.0, 0.01), (0.05, 0.005)])
-def test_rk4_matches_solve_ivp_within_a_micrometre(inductance: float, dt: float) -> None:
-    """The default step for the paper's plant; a step below L_a/R_a for an inductive motor."""
+@pytest.mark.parametrize(("inductance", "dt", "tol"), [(0.0, 0.01, 5e-10), (0.05, 0.005, 2e-7)])
+def test_rk4_matches_solve_ivp_to_fourth_order(inductance: float, dt: float, tol: float) -> None:
+    """The default step for the paper's plant; a step below L_a/R_a for an inductive motor.
+
+    RK4's global error on a stable linear mode exp(-lam t) is about T lam (h lam)^4 / 120 of the
+    state. Mechanical mode lam = 1/1.53 s^-1 at h = 10 ms over 40 s: ~3e-10 m (measured 9e-11).
+    The inductive motor's electrical mode lam = R_a/L_a = 160 s^-1 at h = 5 ms has h lam = 0.8
+    and dominates (measured 2.5e-8 m in position, 5.7e-8 rad in heading).
+    """
     vehicle = Vehicle(VehicleParams(armature_inductance=inductance))
     controller = OpenLoopController(profile)
     result = simulate(vehicle, controller, Line(duration=40.0), dt=dt)
     expected = reference_trajectory(vehicle, result.t)
     position_error = np.hypot(*(result.state[0, :, :2] - expected[:, :2]).T)
-    assert position_error.max() < 1e-6
-    assert np.abs(result.state[0, :, 2] - expected[:, 2]).max() < 1e-6
+    assert position_error.max() < tol
+    assert np.abs(result.state[0, :, 2] - expected[:, 2]).max() < tol
 
 
 def test_steady_voltages_hold_the_papers_circle() -> None:

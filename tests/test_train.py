@@ -65,9 +65,22 @@ def test_each_algorithm_decreases_the_error(problem, algorithm):
     x, y, _, _, student = problem
     net, rec = train(student, x, y, algorithm, epochs=10, division="none", configure=False)
     first_order = algorithm in ("gd", "gdm", "gda", "gdx", "adam")
-    assert rec.best_perf < (1.0 if first_order else 0.1) * rec.perf[0]
+    # ten first-order steps of size 0.01 (0.001 for Adam) lower the MSE by a quarter or more
+    # (measured: to 0.46-0.73 of the start); the second-order methods by over 90 %
+    assert rec.best_perf < (0.8 if first_order else 0.1) * rec.perf[0]
     assert net.performance(x, y) == pytest.approx(rec.best_perf, rel=1e-9)
     assert rec.perf[rec.best_epoch] == rec.best_perf
+
+
+@pytest.mark.parametrize("algorithm", ["gd", "gdm", "adam"])
+def test_first_first_order_epoch_is_the_textbook_update(problem, algorithm):
+    # traingd: theta - lr g; traingdm from zero velocity: theta - (1 - mc) lr g; Adam's first
+    # bias-corrected step: theta - lr g / (|g| + eps)
+    x, y, _, _, student = problem
+    net, _ = train(student, x, y, algorithm, epochs=1, division="none", configure=False)
+    g = student.gradient(x, y)
+    step = {"gd": 0.01 * g, "gdm": 0.1 * 0.01 * g, "adam": 1e-3 * g / (np.abs(g) + 1e-8)}
+    np.testing.assert_allclose(net.params, student.params - step[algorithm], rtol=1e-12, atol=1e-15)
 
 
 def test_stop_epochs_and_check_order(problem):

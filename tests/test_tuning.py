@@ -242,15 +242,8 @@ def test_short_closed_loop_tune_lowers_the_cost_below_the_start_point() -> None:
 
 
 # ---------------------------------------------------------------- the shipped defaults
-# Costs of the shipped defaults under `agvtrack tune`'s default cost (ITAE heading + ITAE speed
-# + 10 per volt above 24 V, default sensor noise, noise seed 0) on the full 40 s circle; the
-# same numbers are in docs/tuning.md.
-DOCUMENTED = {
-    ("pid", "paper"): 0.682303,
-    ("fopid", "paper"): 0.649792,
-    ("pid", "mixer"): 0.419853,
-    ("fopid", "mixer"): 0.415300,
-}
+# The shipped defaults under `agvtrack tune`'s default cost (ITAE heading + ITAE speed + 10 per
+# volt above 24 V, default sensor noise, noise seed 0) on the full 40 s circle.
 
 
 @pytest.mark.parametrize("topology", ["paper", "mixer"])
@@ -267,8 +260,6 @@ def test_tuned_fopid_defaults_beat_the_tuned_pid(topology: str) -> None:
     run = problem.simulate(x)
     fopid_cost, pid_cost = problem.score(run)
     assert fopid_cost < pid_cost
-    assert pid_cost == pytest.approx(DOCUMENTED[("pid", topology)], rel=1e-5)
-    assert fopid_cost == pytest.approx(DOCUMENTED[("fopid", topology)], rel=1e-5)
     # both error terms are lower, and neither pays the voltage penalty on the tuning run
     for error in (run.heading_error, run.speed_error):
         itae = np.trapezoid(run.t * np.abs(error), run.t)

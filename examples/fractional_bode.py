@@ -26,7 +26,7 @@ def main() -> None:
         {
             "Oustaloup N=5": oustaloup(0.5),
             "refined Oustaloup": oustaloup(0.5, refined=True),
-            "Tustin, 10 ms": discretize(oustaloup(0.5), 0.01),
+            "Tustin, 10 ms": discretize(oustaloup(0.5), 0.01, method="tustin"),
             "matched, 10 ms": discretize(oustaloup(0.5), 0.01, method="matched"),
         },
         band=(1e-3, 1e3),

@@ -50,8 +50,8 @@ def simulate_command(
     topology: Annotated[
         str | None, typer.Option(help="Loop topology of pid/fopid/nn: paper or mixer.")
     ] = None,
-    duration: Annotated[float | None, typer.Option(help="Simulated time [s].")] = None,
-    dt: Annotated[float | None, typer.Option(help="RK4 step [s].")] = None,
+    duration: Annotated[float | None, typer.Option(help="Simulated time \\[s].")] = None,
+    dt: Annotated[float | None, typer.Option(help="RK4 step \\[s].")] = None,
     voltage_limit: Annotated[float | None, typer.Option(help="Actuator limit [V].")] = None,
     seed: Annotated[int | None, typer.Option(help="Seed of the measurement noise.")] = None,
     config: Annotated[Path | None, typer.Option(help="TOML run configuration.")] = None,

@@ -12,7 +12,6 @@ from agvtrack.cli.app import app, console, friendly_errors
 from agvtrack.config import RunConfig, load_config
 from agvtrack.control import CONTROLLER_NAMES, make_controller
 from agvtrack.io import RunFolder, write_json
-from agvtrack.report.figures import save_run_figures
 from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import make_reference
 from agvtrack.vehicle import Vehicle
@@ -72,6 +71,8 @@ def simulate_command(
             "sim": {"duration": duration, "dt": dt, "voltage_limit": voltage_limit, "seed": seed},
         },
     )
+    from agvtrack.report.figures import save_run_figures  # matplotlib: only when needed
+
     result = run_config(resolved, progress=True)
     metrics = result.metrics()
     with RunFolder(out) as folder:

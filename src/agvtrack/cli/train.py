@@ -22,7 +22,6 @@ from agvtrack.io import RunFolder, write_json
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
 from agvtrack.optim.lm import DAMPING_RULES
 from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
-from agvtrack.report.training_plots import regression_stats, save_training_figures
 
 __all__ = ["parse_hidden", "parse_names", "read_columns", "train_command"]
 
@@ -142,6 +141,8 @@ def split_summary(net: MLP, record: Any, X: np.ndarray, Y: np.ndarray) -> dict[s
         if idx.size == 0:
             continue
         err = Y[idx] - outputs[idx]
+        from agvtrack.report.training_plots import regression_stats
+
         r, _, _ = regression_stats(Y[idx], outputs[idx])
         out[name] = {"samples": int(idx.size), "mse": float(np.mean(err * err)), "R": r}
     return out
@@ -266,6 +267,8 @@ def train_command(
         trained.save(folder / "network.json")
         write_json(folder / "record.json", {"record": record.to_dict()}, kind="training_record")
         write_json(folder / "summary.json", summary, kind="training_summary")
+        from agvtrack.report.training_plots import save_training_figures  # matplotlib
+
         save_training_figures(trained, record, X, Y, folder)
 
     arch = "-".join(str(s) for s in trained.layer_sizes)

@@ -100,6 +100,17 @@ def test_bad_option_is_rejected_by_name(tmp_path: Path) -> None:
     assert "controller.topology: got 'cross'; expected one of ['paper', 'mixer']" in result.output
 
 
+def test_error_messages_keep_their_brackets(tmp_path: Path) -> None:
+    """Units in brackets ("[s]") are text, not terminal markup to be swallowed."""
+    path = tmp_path / "period.toml"
+    path.write_text("[controller]\nname = 'pid'\nsample_time = -1.0\n")
+    result = runner.invoke(app, ["simulate", "--config", str(path), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert "error: controller.sample_time: got -1.0; expected a finite number > 0 [s]" in (
+        result.output
+    )
+
+
 @pytest.mark.parametrize("command", [[], ["simulate"]])
 def test_help_is_available(command: list[str]) -> None:
     result = runner.invoke(app, [*command, "--help"])

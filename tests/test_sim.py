@@ -289,3 +289,18 @@ def test_result_round_trips_through_npz_and_csv(tmp_path) -> None:
 def test_bad_settings_are_rejected_by_name(kwargs: dict, field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         simulate(Vehicle(), OpenLoopController([1.0, 1.0]), Line(duration=1.0), **kwargs)
+
+
+def test_array_parameters_apply_per_member_to_the_recorded_currents() -> None:
+    """B == T on purpose: parameters spread over time instead of members would go unnoticed."""
+    resistance = np.array([6.0, 8.0, 10.0, 12.0])
+    params = VehicleParams(armature_resistance=resistance, torque_constant=0.35)
+    controller = OpenLoopController([6.0, 4.0])
+    batch = simulate(Vehicle(params), controller, Line(duration=0.03), batch_size=4)
+    assert batch.t.size == 4
+    for i, r in enumerate(resistance):
+        single = simulate(
+            Vehicle(VehicleParams(armature_resistance=r)), controller, Line(duration=0.03)
+        )
+        np.testing.assert_allclose(batch.state[i], single.state[0], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(batch.currents[i], single.currents[0], rtol=0, atol=1e-14)

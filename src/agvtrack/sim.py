@@ -391,7 +391,9 @@ def simulate(
         bar.close()
     wall_time = _time.perf_counter() - wall_start
 
-    currents = vehicle.currents(states, voltages_log)
+    # Array parameters of shape (B,) broadcast against the trailing batch axis, so the (B, T)
+    # series is evaluated as (T, B): each member's parameters meet its own samples.
+    currents = vehicle.currents(states.swapaxes(0, 1), voltages_log.swapaxes(0, 1)).swapaxes(0, 1)
     info = {
         "dt": dt,
         "duration": duration,

@@ -9,6 +9,7 @@ from typing import Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from agvtrack.errors import AgvtrackError
 
@@ -38,7 +39,11 @@ def friendly_errors(command: F) -> F:
         try:
             return command(*args, **kwargs)
         except AgvtrackError as exc:
-            console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            # The message is plain text: brackets in it ("[s]", "['paper', 'mixer']") are not
+            # markup.
+            console.print(
+                f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True
+            )
             sys.exit(2)
 
     return wrapper  # type: ignore[return-value]

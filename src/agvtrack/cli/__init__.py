@@ -2,6 +2,7 @@
 
 from agvtrack.cli import (
     reproduce,  # noqa: F401
+    robustness,  # noqa: F401
     simulate,  # noqa: F401  (registers the command)
     train,  # noqa: F401
     tune,  # noqa: F401

@@ -1,0 +1,288 @@
+"""``agvtrack robustness``: a Monte-Carlo robustness study, in-process or on a dask cluster."""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from agvtrack.cli.app import app, console, friendly_errors
+from agvtrack.errors import ConfigError
+
+__all__ = ["robustness_command", "parse_controllers", "open_client", "write_study"]
+
+DEFAULT_CONTROLLERS = "fopid,pid,kanayama"
+SUMMARY_COLUMNS = ("position_rmse", "heading_rmse", "speed_rmse")
+
+
+def parse_controllers(
+    text: str | None, tables: dict[str, dict[str, Any]] | None
+) -> dict[str, dict[str, Any]]:
+    """Controller tables from ``--controllers a,b,c`` and the ``[controllers.*]`` of a config.
+
+    A name without a table in the configuration gets ``{"name": name}``; with neither option
+    nor tables the default is ``fopid,pid,kanayama``.
+
+    Raises
+    ------
+    ConfigError
+        For an empty or repeated label, or ``nn`` without its networks in the configuration.
+    """
+    from agvtrack.control import CONTROLLER_NAMES
+
+    tables = tables or {}
+    if text is None:
+        if tables:
+            return {label: {"name": label, **table} for label, table in tables.items()}
+        text = DEFAULT_CONTROLLERS
+    labels = [part.strip() for part in text.split(",")]
+    if any(not label for label in labels) or len(set(labels)) != len(labels):
+        raise ConfigError("--controllers", text, "comma-separated distinct controller names")
+    out: dict[str, dict[str, Any]] = {}
+    for label in labels:
+        table = {"name": label, **tables.get(label, {})}
+        if table["name"] not in CONTROLLER_NAMES:
+            raise ConfigError(
+                "--controllers",
+                label,
+                f"names among {list(CONTROLLER_NAMES)} "
+                f"(or a controllers.{label} table in --config)",
+            )
+        if table["name"] == "nn" and not ("orientation" in table and "velocity" in table):
+            raise ConfigError(
+                "--controllers",
+                label,
+                f"{label} with its networks: orientation and velocity (network JSON files) in "
+                f"the controllers.{label} table of --config",
+            )
+        out[label] = table
+    return out
+
+
+def open_client(scheduler: str, stack: ExitStack) -> tuple[Any, int]:
+    """A dask client for ``--scheduler`` (``local-cluster:N`` or an address) and its threads.
+
+    The client (and a local cluster) is closed when ``stack`` closes.
+
+    Raises
+    ------
+    ConfigError
+        If dask is not installed, ``N`` is not an integer >= 1, or the scheduler cannot be
+        reached.
+    """
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise ConfigError(
+            "--scheduler",
+            scheduler,
+            "dask installed for distributed runs: pip install 'agvtrack[distributed]'",
+        ) from None
+    if scheduler.startswith("local-cluster"):
+        _, _, count = scheduler.partition(":")
+        try:
+            workers = int(count) if count else 2
+        except ValueError:
+            workers = 0
+        if workers < 1:
+            raise ConfigError("--scheduler", scheduler, "local-cluster:N with an integer N >= 1")
+        cluster = stack.enter_context(
+            LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+            )
+        )
+        client = stack.enter_context(Client(cluster))
+    else:
+        try:
+            client = stack.enter_context(Client(scheduler, timeout="10s"))
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(
+                "--scheduler",
+                scheduler,
+                f"a reachable dask scheduler (tcp://host:8786) or local-cluster:N ({exc})",
+            ) from None
+    threads = sum(client.nthreads().values()) or 1
+    return client, threads
+
+
+def write_study(folder: Path, result: Any, wall_time: float, scheduler: str | None) -> None:
+    """Write robustness.json, samples.npz, timings.json, the figures and report.html."""
+    from agvtrack.io import write_json, write_npz
+    from agvtrack.report.figures import save_figure
+    from agvtrack.report.html import Section, Table, format_number, write_report
+    from agvtrack.report.robustness_plots import (
+        plot_rmse_distributions,
+        plot_sensitivity,
+        plot_worst_paths,
+    )
+
+    write_json(folder / "robustness.json", result.to_json(), kind="robustness")
+    write_npz(folder / "samples.npz", result.sample_arrays(), kind="robustness_samples")
+    write_json(
+        folder / "timings.json",
+        {"wall_time": wall_time, "scheduler": scheduler or "in-process"},
+        kind="timings",
+    )
+    figures = [("robustness_rmse.png", "RMSE distributions over the samples")]
+    save_figure(plot_rmse_distributions(result), folder / "robustness_rmse.png")
+    sensitivity = plot_sensitivity(result)
+    if sensitivity is not None:
+        save_figure(sensitivity, folder / "robustness_sensitivity.png")
+        figures.append(("robustness_sensitivity.png", "position RMSE against plant deviations"))
+    worst = {
+        label: result.simulate_sample(label, result.worst_sample[label])
+        for label in result.controllers
+    }
+    save_figure(plot_worst_paths(worst, result), folder / "robustness_worst_paths.png")
+    figures.append(("robustness_worst_paths.png", "x–y path of each controller's worst sample"))
+
+    header = ["controller"]
+    for key in SUMMARY_COLUMNS:
+        header += [f"{key} median", f"{key} p05", f"{key} p95", f"{key} worst"]
+    header.append("diverged")
+    rows = []
+    for label in result.controllers:
+        s = result.summary[label]
+        row: list[object] = [label]
+        for key in SUMMARY_COLUMNS:
+            row += [s[key][stat] for stat in ("median", "p05", "p95", "worst")]
+        row.append(f"{100 * s['share_diverged']:.1f} %")
+        rows.append(row)
+    from agvtrack.metrics import SUMMARY_KEYS
+
+    full_rows = [
+        [
+            label,
+            key,
+            *(result.summary[label][key][stat] for stat in ("median", "p05", "p95", "worst")),
+        ]
+        for label in result.controllers
+        for key in SUMMARY_KEYS
+    ]
+    settings = result.settings
+    varied = ", ".join(f"{k} ±{100 * w:g} %" for k, w in settings["variations"].items()) or "none"
+    sections = [
+        Section(
+            "Study",
+            paragraphs=[
+                f"{settings['samples']} samples (seed {settings['seed']}) on "
+                f"{result.reference.name}, {settings['duration']:g} s, dt {settings['dt']:g} s, "
+                f"voltage limit {format_number(settings['voltage_limit'])} V.",
+                f"Varied uniformly around the nominal plant: {varied}"
+                + (
+                    " (backemf_constant follows torque_constant)."
+                    if "torque_constant" in settings["variations"]
+                    else "."
+                ),
+                f"Initial pose offset std [m, m, rad]: {settings['pose_offset_std']}; "
+                f"sensor noise std per state: {settings['measurement_noise']}.",
+                "Every controller meets the same samples. Model-based controllers (kanayama) "
+                "use the nominal model.",
+                f"Wall time {wall_time:.1f} s ({scheduler or 'in-process'}).",
+            ],
+        ),
+        Section(
+            "Summary",
+            paragraphs=["Statistics over the samples that did not diverge; units m, rad, m/s."],
+            tables=[Table(header, rows)],
+            figures=figures,
+        ),
+        Section(
+            "Every metric",
+            tables=[Table(["controller", "metric", "median", "p05", "p95", "worst"], full_rows)],
+        ),
+    ]
+    meta = {"python": platform.python_version(), "machine": platform.machine()}
+    write_report(folder / "report.html", "Robustness study", sections, meta)
+
+
+def _scaled(value: float | None, scale: float = 1.0) -> str:
+    return "–" if value is None else f"{scale * value:.3g}"
+
+
+@app.command("robustness")
+@friendly_errors
+def robustness_command(
+    controllers: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated controllers (fopid,pid,kanayama,nn); nn needs --config."
+        ),
+    ] = None,
+    samples: Annotated[int | None, typer.Option(help="Number of perturbed plants.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of plants, offsets and noise.")] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(help="dask scheduler address or local-cluster:N (default: in-process)."),
+    ] = None,
+    chunk_size: Annotated[
+        int | None, typer.Option(help="Members per simulation (default: spread over workers).")
+    ] = None,
+    trajectory: Annotated[
+        str | None, typer.Option(help="Reference: circle (default), line, lemniscate, ...")
+    ] = None,
+    duration: Annotated[float | None, typer.Option(help="Simulated time [s].")] = None,
+    voltage_limit: Annotated[float | None, typer.Option(help="Actuator limit [V].")] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="TOML study configuration (see docs/robustness.md).")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/robustness"),
+) -> None:
+    """Run controllers on the same Monte-Carlo population of perturbed plants; write a report."""
+    from agvtrack.experiments.robustness import load_study_config, robustness_study
+    from agvtrack.progress import progress_bar
+    from agvtrack.trajectory import make_reference
+
+    options = load_study_config(config) if config is not None else {}
+    tables = parse_controllers(controllers, options.pop("controllers", None))
+    overrides = {
+        "samples": samples,
+        "seed": seed,
+        "chunk_size": chunk_size,
+        "duration": duration,
+        "voltage_limit": voltage_limit,
+    }
+    options |= {k: v for k, v in overrides.items() if v is not None}
+    if trajectory is not None:
+        options["reference"] = make_reference(trajectory)
+    with ExitStack() as stack:
+        client = None
+        if scheduler is not None:
+            client, threads = open_client(scheduler, stack)
+            if options.get("chunk_size") is None:
+                n = options.get("samples", 200)
+                if isinstance(n, int) and n >= 1:
+                    options["chunk_size"] = max(1, math.ceil(n / threads))
+        bar = stack.enter_context(progress_bar(transient=True))
+        task = bar.add_task("robustness chunks", total=0)
+
+        def advance(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        start = time.perf_counter()
+        result = robustness_study(tables, client=client, progress=advance, **options)
+        wall_time = time.perf_counter() - start
+    from agvtrack.io import RunFolder
+
+    with RunFolder(out) as folder:
+        write_study(folder, result, wall_time, scheduler)
+    for label in result.controllers:
+        s = result.summary[label]
+        position = {k: _scaled(v, 100.0) for k, v in s["position_rmse"].items()}
+        console.print(
+            f"[bold]{label:>10}[/]: position RMSE median {position['median']} cm "
+            f"(p95 {position['p95']}, worst {position['worst']}), "
+            f"heading RMSE median {_scaled(s['heading_rmse']['median'])} rad, "
+            f"speed RMSE median {_scaled(s['speed_rmse']['median'])} m/s, "
+            f"diverged {100 * s['share_diverged']:.1f} %",
+            highlight=False,
+        )
+    console.print(f"report: {out}/report.html ({wall_time:.1f} s)", highlight=False)

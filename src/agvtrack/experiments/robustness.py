@@ -1,0 +1,806 @@
+"""Monte-Carlo robustness study: controllers against a population of perturbed plants.
+
+Each sample is one plant drawn around the nominal :class:`~agvtrack.vehicle.VehicleParams`
+(every varied field uniformly within ``±variation`` of its nominal value), one initial pose
+offset and one realisation of the sensor noise. Every controller meets the **same** samples, so
+the comparison is paired: sample ``i`` is the same vehicle, start and noise for all of them.
+
+The study is batch-first: one controller's sample set is one :func:`agvtrack.sim.simulate` call
+with array-valued vehicle parameters of shape ``(B,)`` (optionally split into chunks of
+``chunk_size`` members). Chunks are independent tasks described by plain data
+(:class:`ChunkTask`: a :func:`~agvtrack.control.make_controller` table, the nominal parameters
+and the chunk's parameter arrays), so they run in-process or on a dask cluster with the same
+function and give the same bits.
+
+Model-based controllers (Kanayama's computed torque) are always built with the **nominal**
+model: the perturbed plant is what they do not know. That model mismatch is what a robustness
+study measures.
+
+Random streams are keyed by purpose (one per varied field, one for the pose offsets, one for
+the noise), so the values of sample ``i`` do not depend on the chunking, on the number of
+samples drawn after it or on which other fields are varied.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agvtrack.control import make_controller
+from agvtrack.control.base import Controller, Observation
+from agvtrack.errors import ConfigError
+from agvtrack.metrics import SUMMARY_KEYS
+from agvtrack.sim import SimResult, simulate
+from agvtrack.trajectory import Circle, Reference, make_reference
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+__all__ = [
+    "DEFAULT_VARIATIONS",
+    "DEFAULT_POSE_OFFSET_STD",
+    "DEFAULT_MEASUREMENT_NOISE",
+    "VARIABLE_FIELDS",
+    "STATISTICS",
+    "ChunkTask",
+    "RobustnessResult",
+    "draw_samples",
+    "load_study_config",
+    "rank_correlation",
+    "run_chunk",
+    "robustness_study",
+    "summarize",
+]
+
+#: Relative half-widths of the default study: each value is drawn uniformly in
+#: ``[1 - w, 1 + w] × nominal``. ``torque_constant`` also sets ``backemf_constant``
+#: (k_m = k_b keeps the motor's energy balance).
+DEFAULT_VARIATIONS: dict[str, float] = {
+    "mass": 0.2,
+    "inertia": 0.2,
+    "friction_linear": 0.2,
+    "friction_angular": 0.2,
+    "armature_resistance": 0.2,
+    "torque_constant": 0.2,
+}
+#: Standard deviations of the initial pose offset ``[dx, dy, dθ]`` [m, m, rad].
+DEFAULT_POSE_OFFSET_STD: tuple[float, float, float] = (0.05, 0.05, 0.05)
+#: Sensor noise per state component (the project's default sensor: σ_θ = 2 mrad, σ_v = 2 mm/s).
+DEFAULT_MEASUREMENT_NOISE: tuple[float, ...] = (0.0, 0.0, 0.002, 0.002, 0.0)
+
+#: Fields that may be varied (``backemf_constant`` follows ``torque_constant``).
+VARIABLE_FIELDS: tuple[str, ...] = tuple(
+    f.name for f in fields(VehicleParams) if f.name not in ("track_reading", "backemf_constant")
+)
+#: Statistics of :func:`summarize`, per metric.
+STATISTICS: tuple[str, ...] = ("median", "p05", "p95", "worst")
+
+# random stream keys (SeedSequence spawn keys): one per varied field, then these two
+_POSE_STREAM = 1000
+_NOISE_STREAM = 1001
+_STAT_QUANTILES = {"median": 0.5, "p05": 0.05, "p95": 0.95}
+
+
+def _stream(seed: int, key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(key,)))
+
+
+# --------------------------------------------------------------------------------------------
+# validation
+# --------------------------------------------------------------------------------------------
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ConfigError(name, value, f"an integer >= {minimum}")
+    return int(value)
+
+
+def _check_variations(variations: Mapping[str, Any] | None) -> dict[str, float]:
+    if variations is None:
+        return {}
+    if not isinstance(variations, Mapping):
+        raise ConfigError("variations", variations, "a mapping of field name -> relative width")
+    out: dict[str, float] = {}
+    for key, value in variations.items():
+        name = f"variations.{key}"
+        if key == "backemf_constant":
+            raise ConfigError(
+                name,
+                value,
+                "no separate entry: backemf_constant follows torque_constant (k_m = k_b)",
+            )
+        if key not in VARIABLE_FIELDS:
+            raise ConfigError(name, value, f"a VehicleParams field among {list(VARIABLE_FIELDS)}")
+        allowed = "a relative half-width in [0, 1) (0.2: uniform in [0.8, 1.2] × nominal)"
+        if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+            raise ConfigError(name, value, allowed)
+        if not (math.isfinite(value) and 0.0 <= value < 1.0):
+            raise ConfigError(name, value, allowed)
+        out[key] = float(value)
+    return out
+
+
+def _check_stds(name: str, value: Any, size: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    allowed = f"{size} finite standard deviations >= 0 (or none)"
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(name, value, allowed) from None
+    if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ConfigError(name, value, allowed)
+    return arr
+
+
+def _check_nominal(nominal: VehicleParams | None) -> VehicleParams:
+    if nominal is None:
+        return VehicleParams()
+    if not isinstance(nominal, VehicleParams):
+        raise ConfigError("nominal", type(nominal).__name__, "a VehicleParams")
+    if nominal.is_batched:
+        raise ConfigError("nominal", "array-valued VehicleParams", "scalar VehicleParams fields")
+    return nominal
+
+
+_LIMITED = ("pid", "fopid", "kanayama", "nn")
+
+
+def _check_controllers(
+    controllers: Mapping[str, Any], nominal: VehicleParams, voltage_limit: float | None
+) -> dict[str, dict[str, Any]]:
+    if not isinstance(controllers, Mapping) or not controllers:
+        raise ConfigError(
+            "controllers", controllers, "a non-empty mapping label -> controller name or table"
+        )
+    out: dict[str, dict[str, Any]] = {}
+    for label, spec in controllers.items():
+        if not isinstance(label, str) or not label:
+            raise ConfigError("controllers", label, "labels that are non-empty strings")
+        if isinstance(spec, str):
+            table: dict[str, Any] = {"name": spec}
+        elif isinstance(spec, Mapping):
+            table = dict(spec)
+            table.setdefault("name", label)
+        else:
+            raise ConfigError(f"controllers.{label}", spec, "a controller name or table")
+        if voltage_limit is not None and table["name"] in _LIMITED:
+            # the controller's own limit drives its anti-windup; match the amplifier's
+            table.setdefault("voltage_limit", voltage_limit)
+        try:
+            make_controller(table, nominal)
+        except ConfigError as exc:
+            sub = exc.field.removeprefix("controller.")
+            raise ConfigError(f"controllers.{label}.{sub}", exc.value, exc.allowed) from None
+        out[label] = table
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# samples
+# --------------------------------------------------------------------------------------------
+def draw_samples(
+    nominal: VehicleParams,
+    variations: Mapping[str, float],
+    samples: int,
+    seed: int,
+    pose_offset_std: np.ndarray | None,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+    """Draw the perturbed plants and initial pose offsets of a study.
+
+    Parameters
+    ----------
+    nominal : VehicleParams
+        Nominal (scalar) parameters.
+    variations : mapping of str to float
+        Field -> relative half-width ``w``: the value is ``nominal × U(1 − w, 1 + w)``.
+    samples : int
+        Number of samples S.
+    seed : int
+        Study seed (>= 0).
+    pose_offset_std : ndarray of shape (3,), optional
+        Standard deviations of ``[dx, dy, dθ]`` [m, m, rad]; zero offsets if ``None``.
+
+    Returns
+    -------
+    factors : dict of str to ndarray, shape (S,)
+        Relative factor ``value / nominal`` of each varied field (``backemf_constant`` shares
+        the factor of ``torque_constant``).
+    params : dict of str to ndarray, shape (S,)
+        The drawn values in the field's unit.
+    pose_offset : ndarray, shape (S, 3)
+        Initial pose offsets [m, m, rad].
+    """
+    factors: dict[str, np.ndarray] = {}
+    params: dict[str, np.ndarray] = {}
+    for name, width in variations.items():
+        rng = _stream(seed, VARIABLE_FIELDS.index(name))
+        factor = 1.0 + width * rng.uniform(-1.0, 1.0, samples)
+        factors[name] = factor
+        params[name] = float(getattr(nominal, name)) * factor
+        if name == "torque_constant":
+            factors["backemf_constant"] = factor
+            params["backemf_constant"] = float(nominal.backemf_constant) * factor
+    if pose_offset_std is None:
+        pose_offset = np.zeros((samples, 3))
+    else:
+        pose_offset = pose_offset_std * _stream(seed, _POSE_STREAM).standard_normal((samples, 3))
+    return factors, params, pose_offset
+
+
+class _SensorNoise(Controller):
+    """Adds sample-indexed measurement noise to what a wrapped controller sees.
+
+    At every controller sample the noise of **all** S samples is drawn from the study's noise
+    stream (``(S, n)`` standard normals) and the rows ``start:stop`` of this chunk are used, so
+    sample ``i`` sees the same noise whatever the chunking (or the controller, for equal
+    sampling times).
+    """
+
+    def __init__(
+        self,
+        inner: Controller,
+        std: np.ndarray,
+        seed: int,
+        start: int,
+        stop: int,
+        samples: int,
+    ) -> None:
+        self.inner = inner
+        self.std = std
+        self.seed = seed
+        self.start, self.stop, self.samples = start, stop, samples
+        self.sample_time = inner.sample_time
+        self.name = inner.name
+        self._rng = _stream(seed, _NOISE_STREAM)
+
+    def reset(self, batch_size: int) -> None:
+        if batch_size != self.stop - self.start:
+            raise ValueError(f"batch_size: got {batch_size}; expected {self.stop - self.start}")
+        self._rng = _stream(self.seed, _NOISE_STREAM)
+        self.inner.reset(batch_size)
+
+    def step(self, obs: Observation) -> np.ndarray:
+        n = obs.state.shape[-1]
+        draw = self._rng.standard_normal((self.samples, n))[self.start : self.stop]
+        measured = obs.state + self.std * draw
+        return self.inner.step(Observation(obs.t, measured, obs.reference))
+
+    def config(self) -> dict[str, Any]:
+        return self.inner.config()
+
+
+# --------------------------------------------------------------------------------------------
+# one chunk: a picklable description and the function that runs it (locally or on a worker)
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ChunkTask:
+    """Everything one chunk needs, as plain data (sent to dask workers as it is).
+
+    Attributes
+    ----------
+    label : str
+        Controller label.
+    controller : dict
+        :func:`~agvtrack.control.make_controller` table.
+    nominal : dict
+        Nominal :class:`VehicleParams` (``to_dict``), the model of model-based controllers.
+    params : dict of str to ndarray, shape (b,)
+        The chunk's drawn parameter values.
+    pose_offset : ndarray, shape (b, 3)
+        Initial pose offsets [m, m, rad].
+    start, stop, samples : int
+        The chunk is samples ``start:stop`` of ``samples``.
+    reference : dict
+        ``Reference.to_dict()``.
+    duration, dt : float
+        Simulated time and RK4 step [s].
+    voltage_limit : float or None
+        Amplifier limit [V].
+    noise_std : tuple of float or None
+        Sensor noise per state component.
+    seed : int
+        Study seed (the noise stream is derived from it).
+    """
+
+    label: str
+    controller: dict[str, Any]
+    nominal: dict[str, Any]
+    params: dict[str, np.ndarray]
+    pose_offset: np.ndarray
+    start: int
+    stop: int
+    samples: int
+    reference: dict[str, Any]
+    duration: float
+    dt: float
+    voltage_limit: float | None
+    noise_std: tuple[float, ...] | None
+    seed: int
+
+
+def _build(task: ChunkTask) -> tuple[Vehicle, Controller, Reference]:
+    nominal = VehicleParams.from_dict(task.nominal)
+    plant = nominal.replace(**task.params) if task.params else nominal
+    controller = make_controller(task.controller, nominal)  # the NOMINAL model
+    if task.noise_std is not None:
+        controller = _SensorNoise(
+            controller,
+            np.asarray(task.noise_std, dtype=float),
+            task.seed,
+            task.start,
+            task.stop,
+            task.samples,
+        )
+    reference_options = dict(task.reference)
+    reference = make_reference(reference_options.pop("name"), **reference_options)
+    return Vehicle(plant), controller, reference
+
+
+def simulate_chunk(task: ChunkTask) -> SimResult:
+    """Simulate one chunk: one batched run of ``stop − start`` members (time series kept)."""
+    vehicle, controller, reference = _build(task)
+    return simulate(
+        vehicle,
+        controller,
+        reference,
+        duration=task.duration,
+        dt=task.dt,
+        batch_size=task.stop - task.start,
+        pose_offset=task.pose_offset,
+        voltage_limit=task.voltage_limit,
+        on_divergence="flag",
+    )
+
+
+def run_chunk(task: ChunkTask) -> dict[str, np.ndarray]:
+    """Run one chunk and return its metrics (the unit of work of a local or dask run).
+
+    Returns
+    -------
+    dict of str to ndarray, shape (b,)
+        Every key of :data:`agvtrack.metrics.SUMMARY_KEYS` and ``"diverged"`` (bool).
+    """
+    result = simulate_chunk(task)
+    out = result.metrics()
+    out["diverged"] = result.diverged.copy()
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# statistics
+# --------------------------------------------------------------------------------------------
+def _quantile(sorted_values: np.ndarray, q: float) -> float:
+    """Linear-interpolation quantile of sorted finite-or-+inf values (inf stays inf, no NaN)."""
+    position = q * (sorted_values.size - 1)
+    lo = math.floor(position)
+    hi = min(lo + 1, sorted_values.size - 1)
+    frac = position - lo
+    a, b = float(sorted_values[lo]), float(sorted_values[hi])
+    if frac == 0.0 or a == b:
+        return a
+    if math.isinf(b):
+        return math.inf
+    return a + (b - a) * frac
+
+
+def summarize(
+    metrics: Mapping[str, np.ndarray], diverged: np.ndarray
+) -> dict[str, dict[str, float | None] | float | int]:
+    """Median, 5th/95th percentiles and worst value of every metric over the samples.
+
+    Parameters
+    ----------
+    metrics : mapping of str to ndarray, shape (S,)
+        Per-sample metrics of one controller.
+    diverged : ndarray of bool, shape (S,)
+        Diverged samples; they are left out of the statistics and counted in
+        ``share_diverged``.
+
+    Returns
+    -------
+    dict
+        ``metric -> {"median", "p05", "p95", "worst"}`` (worst = largest; every metric is
+        "lower is better"; ``None`` when every sample diverged), ``"share_diverged"`` in [0, 1]
+        and ``"n_valid"``.
+    """
+    diverged = np.asarray(diverged, dtype=bool)
+    keep = ~diverged
+    out: dict[str, Any] = {}
+    for key, values in metrics.items():
+        valid = np.sort(np.asarray(values, dtype=float)[keep])
+        if valid.size == 0:
+            out[key] = dict.fromkeys(STATISTICS)
+            continue
+        stats: dict[str, float | None] = {
+            name: _quantile(valid, q) for name, q in _STAT_QUANTILES.items()
+        }
+        stats["worst"] = float(valid[-1])
+        out[key] = {name: stats[name] for name in STATISTICS}
+    out["share_diverged"] = float(diverged.mean()) if diverged.size else 0.0
+    out["n_valid"] = int(keep.sum())
+    return out
+
+
+def rank_correlation(x: np.ndarray, y: np.ndarray) -> float | None:
+    """Spearman rank correlation of two samples (``None`` if either is constant or n < 3).
+
+    Ranks by ``argsort`` (ties get distinct ranks, which is harmless for continuous draws).
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if x.size < 3 or np.ptp(x) == 0 or np.ptp(y) == 0 or not np.all(np.isfinite(y)):
+        return None
+    rx = np.argsort(np.argsort(x)).astype(float)
+    ry = np.argsort(np.argsort(y)).astype(float)
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+# --------------------------------------------------------------------------------------------
+# the study
+# --------------------------------------------------------------------------------------------
+@dataclass
+class RobustnessResult:
+    """Outcome of :func:`robustness_study`.
+
+    Attributes
+    ----------
+    controllers : dict of str to dict
+        Label -> resolved ``make_controller`` table.
+    metrics : dict of str to dict of str to ndarray, shape (S,)
+        Label -> metric (every key of :data:`agvtrack.metrics.SUMMARY_KEYS`) -> per sample.
+    diverged : dict of str to ndarray of bool, shape (S,)
+        Label -> diverged samples.
+    summary : dict
+        Label -> :func:`summarize` of that controller.
+    worst_sample : dict of str to int
+        Label -> index of its worst sample (the first diverged one, else the largest position
+        RMSE).
+    factors, params : dict of str to ndarray, shape (S,)
+        Relative factors and drawn values of the varied fields (see :func:`draw_samples`).
+    pose_offset : ndarray, shape (S, 3)
+        Initial pose offsets [m, m, rad].
+    nominal : VehicleParams
+        The nominal plant (and the model of model-based controllers).
+    reference : Reference
+        The tracked reference.
+    settings : dict
+        Samples, seed, variations, noise, chunking and simulation settings (JSON-ready).
+    """
+
+    controllers: dict[str, dict[str, Any]]
+    metrics: dict[str, dict[str, np.ndarray]]
+    diverged: dict[str, np.ndarray]
+    summary: dict[str, dict[str, Any]]
+    worst_sample: dict[str, int]
+    factors: dict[str, np.ndarray]
+    params: dict[str, np.ndarray]
+    pose_offset: np.ndarray
+    nominal: VehicleParams
+    reference: Reference
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def samples(self) -> int:
+        """Number of samples S."""
+        return int(self.pose_offset.shape[0])
+
+    def task(self, label: str, start: int = 0, stop: int | None = None) -> ChunkTask:
+        """The :class:`ChunkTask` of samples ``start:stop`` of controller ``label``."""
+        if label not in self.controllers:
+            raise ConfigError("label", label, f"one of {list(self.controllers)}")
+        stop = self.samples if stop is None else stop
+        if not 0 <= start < stop <= self.samples:
+            raise ConfigError("samples", (start, stop), f"0 <= start < stop <= {self.samples}")
+        s = self.settings
+        noise = s["measurement_noise"]
+        return ChunkTask(
+            label=label,
+            controller=self.controllers[label],
+            nominal=self.nominal.to_dict(),
+            params={k: v[start:stop] for k, v in self.params.items()},
+            pose_offset=self.pose_offset[start:stop],
+            start=start,
+            stop=stop,
+            samples=self.samples,
+            reference=self.reference.to_dict(),
+            duration=s["duration"],
+            dt=s["dt"],
+            voltage_limit=s["voltage_limit"],
+            noise_std=None if noise is None else tuple(noise),
+            seed=s["seed"],
+        )
+
+    def simulate_sample(self, label: str, index: int) -> SimResult:
+        """Re-run one sample of one controller as a one-member simulation (time series kept).
+
+        Used for the worst-case paths; the sample sees the same plant, offset and noise.
+        """
+        return simulate_chunk(self.task(label, index, index + 1))
+
+    def sensitivity(self, metric: str = "position_rmse") -> dict[str, dict[str, float | None]]:
+        """Spearman rank correlation of a metric with every drawn quantity, per controller.
+
+        Over the samples that did not diverge; keys are the varied fields
+        (``backemf_constant`` left out: it equals ``torque_constant``'s factor) and
+        ``pose_offset_x``, ``pose_offset_y``, ``pose_offset_theta``.
+
+        Returns
+        -------
+        dict
+            Label -> quantity -> correlation in [-1, 1] (``None`` if undefined).
+        """
+        drawn = {k: v for k, v in self.factors.items() if k != "backemf_constant"}
+        drawn |= {f"pose_offset_{a}": self.pose_offset[:, j] for j, a in enumerate("xy")}
+        drawn["pose_offset_theta"] = self.pose_offset[:, 2]
+        out: dict[str, dict[str, float | None]] = {}
+        for label in self.controllers:
+            ok = ~self.diverged[label]
+            values = self.metrics[label][metric][ok]
+            out[label] = {k: rank_correlation(v[ok], values) for k, v in drawn.items()}
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        """The study as JSON-ready data: settings, summary and per-sample metrics."""
+        return {
+            "settings": self.settings,
+            "nominal": self.nominal.to_dict(),
+            "reference": self.reference.to_dict(),
+            "controllers": self.controllers,
+            "summary": self.summary,
+            "worst_sample": self.worst_sample,
+            "rank_correlation": {
+                key: self.sensitivity(key)
+                for key in ("position_rmse", "heading_rmse", "speed_rmse")
+            },
+            "per_sample": {
+                label: {
+                    **{k: v.tolist() for k, v in self.metrics[label].items()},
+                    "diverged": self.diverged[label].tolist(),
+                }
+                for label in self.controllers
+            },
+        }
+
+    def sample_arrays(self) -> dict[str, np.ndarray]:
+        """The drawn samples as arrays for an NPZ file (``factor_*``, ``param_*``, offsets)."""
+        arrays: dict[str, np.ndarray] = {"pose_offset": self.pose_offset}
+        arrays |= {f"factor_{k}": v for k, v in self.factors.items()}
+        arrays |= {f"param_{k}": v for k, v in self.params.items()}
+        return arrays
+
+
+def robustness_study(
+    controllers: Mapping[str, str | Mapping[str, Any]],
+    reference: Reference | None = None,
+    *,
+    samples: int = 200,
+    seed: int = 0,
+    variations: Mapping[str, float] | None = DEFAULT_VARIATIONS,
+    pose_offset_std: Sequence[float] | None = DEFAULT_POSE_OFFSET_STD,
+    measurement_noise: Sequence[float] | None = DEFAULT_MEASUREMENT_NOISE,
+    voltage_limit: float | None = 24.0,
+    nominal: VehicleParams | None = None,
+    duration: float | None = None,
+    dt: float = 0.01,
+    chunk_size: int | None = None,
+    client: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RobustnessResult:
+    """Run every controller on the same Monte-Carlo population of perturbed plants.
+
+    Parameters
+    ----------
+    controllers : mapping of str to str or dict
+        Label -> controller name or :func:`~agvtrack.control.make_controller` table
+        (``{"name": "fopid", "topology": "mixer"}``; ``name`` defaults to the label). Without
+        an own ``voltage_limit`` pid/fopid/kanayama/nn get ``voltage_limit`` (their
+        anti-windup then knows the amplifier's limit).
+    reference : Reference, optional
+        Trajectory to track; the paper's circle by default.
+    samples : int
+        Number of samples S (>= 1).
+    seed : int
+        Seed (>= 0) of the plants, pose offsets and noise.
+    variations : mapping of str to float, optional
+        Field -> relative half-width ``w`` in [0, 1): the field is drawn uniformly in
+        ``[1 − w, 1 + w] × nominal``. Default :data:`DEFAULT_VARIATIONS` (±20 % on mass,
+        inertia, both frictions, armature resistance and the motor constant
+        ``torque_constant``, which ``backemf_constant`` follows). ``{}`` or ``None``: the
+        nominal plant for every sample.
+    pose_offset_std : sequence of 3 floats, optional
+        Standard deviations of the Gaussian initial offset ``[dx, dy, dθ]`` [m, m, rad].
+    measurement_noise : sequence of floats, optional
+        Sensor noise standard deviation per state component (state units); default σ_θ =
+        2 mrad, σ_v = 2 mm/s. ``None``: no noise.
+    voltage_limit : float, optional
+        Amplifier limit [V] (``None``: unlimited).
+    nominal : VehicleParams, optional
+        Nominal plant (scalar fields); Tables 1–2 by default.
+    duration : float, optional
+        Simulated time [s]; the reference's duration by default.
+    dt : float
+        RK4 step [s].
+    chunk_size : int, optional
+        Members per simulation; one simulation per controller if ``None``.
+    client : dask.distributed.Client, optional
+        Run the chunks as tasks on this client (``client.map``); in-process if ``None``.
+        Results are bit-identical either way.
+    progress : callable ``(done, total) -> None``, optional
+        Called after every finished chunk.
+
+    Returns
+    -------
+    RobustnessResult
+
+    Raises
+    ------
+    ConfigError
+        For a bad option, naming it (``variations.mass``, ``controllers.nn.orientation`` ...).
+    """
+    samples = _check_int("samples", samples, 1)
+    seed = _check_int("seed", seed, 0)
+    if chunk_size is not None:
+        chunk_size = _check_int("chunk_size", chunk_size, 1)
+    if voltage_limit is not None and not (
+        isinstance(voltage_limit, int | float)
+        and math.isfinite(voltage_limit)
+        and voltage_limit > 0
+    ):
+        raise ConfigError("voltage_limit", voltage_limit, "a number > 0 [V] or none")
+    nominal = _check_nominal(nominal)
+    reference = Circle() if reference is None else reference
+    if not isinstance(reference, Reference):
+        raise ConfigError("reference", type(reference).__name__, "an agvtrack Reference")
+    duration = float(reference.duration if duration is None else duration)
+    if not (math.isfinite(duration) and duration > 0):
+        raise ConfigError("duration", duration, "a finite number > 0 [s]")
+    if not (isinstance(dt, int | float) and math.isfinite(dt) and 0 < dt <= duration):
+        raise ConfigError("dt", dt, f"a number in (0, duration = {duration}] [s]")
+    widths = _check_variations(variations)
+    offset_std = _check_stds("pose_offset_std", pose_offset_std, 3)
+    noise = _check_stds("measurement_noise", measurement_noise, Vehicle(nominal).n_states)
+    if noise is not None and not np.any(noise > 0):
+        noise = None
+    if client is not None and not (hasattr(client, "map") and hasattr(client, "gather")):
+        raise ConfigError("client", type(client).__name__, "a dask.distributed Client or None")
+    tables = _check_controllers(controllers, nominal, voltage_limit)
+
+    factors, params, pose_offset = draw_samples(nominal, widths, samples, seed, offset_std)
+    settings = {
+        "samples": samples,
+        "seed": seed,
+        "variations": widths,
+        "pose_offset_std": None if offset_std is None else offset_std.tolist(),
+        "measurement_noise": None if noise is None else noise.tolist(),
+        "voltage_limit": None if voltage_limit is None else float(voltage_limit),
+        "duration": duration,
+        "dt": float(dt),
+        "chunk_size": chunk_size,
+    }
+    result = RobustnessResult(
+        controllers=tables,
+        metrics={},
+        diverged={},
+        summary={},
+        worst_sample={},
+        factors=factors,
+        params=params,
+        pose_offset=pose_offset,
+        nominal=nominal,
+        reference=reference,
+        settings=settings,
+    )
+    size = samples if chunk_size is None else chunk_size
+    bounds = [(start, min(start + size, samples)) for start in range(0, samples, size)]
+    tasks = [result.task(label, start, stop) for label in tables for start, stop in bounds]
+    outputs = _run_tasks(tasks, client, progress)
+
+    per_label = len(bounds)
+    for k, label in enumerate(tables):
+        parts = outputs[k * per_label : (k + 1) * per_label]
+        merged = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+        diverged = merged.pop("diverged").astype(bool)
+        result.metrics[label] = {key: merged[key] for key in SUMMARY_KEYS}
+        result.diverged[label] = diverged
+        result.summary[label] = summarize(result.metrics[label], diverged)
+        if diverged.any():
+            result.worst_sample[label] = int(np.flatnonzero(diverged)[0])
+        else:
+            result.worst_sample[label] = int(np.argmax(result.metrics[label]["position_rmse"]))
+    return result
+
+
+def _run_tasks(
+    tasks: list[ChunkTask], client: Any, progress: Callable[[int, int], None] | None
+) -> list[dict[str, np.ndarray]]:
+    total = len(tasks)
+    if client is None:
+        outputs = []
+        for done, task in enumerate(tasks, start=1):
+            outputs.append(run_chunk(task))
+            if progress is not None:
+                progress(done, total)
+        return outputs
+    from dask.distributed import as_completed  # optional dependency: only with a client
+
+    futures = client.map(run_chunk, tasks, pure=False)
+    index = {future.key: k for k, future in enumerate(futures)}
+    results: list[dict[str, np.ndarray] | None] = [None] * total
+    for done, future in enumerate(as_completed(futures), start=1):
+        results[index[future.key]] = future.result()
+        if progress is not None:
+            progress(done, total)
+    return [r for r in results if r is not None]
+
+
+# --------------------------------------------------------------------------------------------
+# configuration files
+# --------------------------------------------------------------------------------------------
+_CONFIG_KEYS = (
+    "samples",
+    "seed",
+    "chunk_size",
+    "duration",
+    "dt",
+    "voltage_limit",
+    "pose_offset_std",
+    "measurement_noise",
+)
+_CONFIG_TABLES = ("variations", "controllers", "reference", "vehicle")
+
+
+def load_study_config(path: str | Path) -> dict[str, Any]:
+    """Read a TOML study configuration into keyword arguments of :func:`robustness_study`.
+
+    The file may hold the top-level keys ``samples``, ``seed``, ``chunk_size``, ``duration``,
+    ``dt``, ``voltage_limit``, ``pose_offset_std``, ``measurement_noise`` and the tables
+    ``[variations]`` (field = relative half-width), ``[controllers.<label>]`` (a
+    ``make_controller`` table; ``name`` defaults to the label), ``[reference]`` (``name`` plus
+    options) and ``[vehicle]`` (the nominal plant). Values are validated by
+    :func:`robustness_study`; here unknown keys are refused.
+
+    Returns
+    -------
+    dict
+        With ``reference`` as a :class:`Reference` and ``nominal`` as :class:`VehicleParams`
+        when the file gives them; ``controllers`` as a dict of tables.
+
+    Raises
+    ------
+    ConfigError
+        For a missing or malformed file or an unknown key.
+    """
+    import tomllib
+
+    path = Path(path)
+    try:
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError("--config", str(path), "an existing TOML file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError("--config", str(path), f"valid TOML ({exc})") from None
+    out: dict[str, Any] = {}
+    for key, value in document.items():
+        if key in _CONFIG_KEYS:
+            out[key] = value
+        elif key in _CONFIG_TABLES:
+            if not isinstance(value, dict):
+                raise ConfigError(key, value, "a table")
+            if key == "controllers":
+                for label, table in value.items():
+                    if not isinstance(table, dict):
+                        raise ConfigError(f"controllers.{label}", table, "a controller table")
+                out["controllers"] = {label: dict(table) for label, table in value.items()}
+            elif key == "reference":
+                options = dict(value)
+                out["reference"] = make_reference(options.pop("name", "circle"), **options)
+            elif key == "vehicle":
+                out["nominal"] = VehicleParams.from_dict(value)
+            else:
+                out["variations"] = dict(value)
+        else:
+            raise ConfigError(key, value, f"a key among {[*_CONFIG_KEYS, *_CONFIG_TABLES]}")
+    return out

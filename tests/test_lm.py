@@ -405,3 +405,22 @@ def test_tiny_geodesic_alpha_rejects_every_trial():
     assert result.status == LMStatus.MU_MAX and result.nit == 0
     assert result.nfev == 1 + 14
     np.testing.assert_array_equal(result.x, [-1.2, 1.0])
+
+
+def test_batched_damped_solve_equals_member_by_member_solves() -> None:
+    from agvtrack.optim.linalg import DampedFactor, solve_damped_batch
+
+    rng = np.random.default_rng(3)
+    jac = rng.standard_normal((4, 20, 6))
+    jtj = np.einsum("bri,brj->bij", jac, jac)
+    jtj[2] = np.outer(jac[2, 0], jac[2, 0])  # rank one: needs the fallback with mu = 0
+    rhs = rng.standard_normal((4, 6))
+    mu = np.array([1e-3, 1.0, 0.0, 1e3])
+    x = solve_damped_batch(jtj, rhs, mu)
+    for b in range(4):
+        expected = DampedFactor(jtj[b], mu[b]).solve(rhs[b])
+        np.testing.assert_allclose(x[b], expected, rtol=1e-9, atol=1e-12)
+    healthy = solve_damped_batch(jtj[[0, 1, 3]], rhs[[0, 1, 3]], mu[[0, 1, 3]])
+    for k, b in enumerate((0, 1, 3)):
+        exact = np.linalg.solve(jtj[b] + mu[b] * np.eye(6), rhs[b])
+        np.testing.assert_allclose(healthy[k], exact, rtol=1e-10)

@@ -45,6 +45,7 @@ from agvtrack.control.base import (
 )
 from agvtrack.errors import ConfigError
 from agvtrack.nn import MLP, get_transfer
+from agvtrack.optim.linalg import solve_damped_batch
 
 FeatureKind = Literal["fopid", "delays"]
 FEATURES: tuple[str, ...] = ("fopid", "delays")
@@ -608,32 +609,22 @@ class _OnlineLoop:
         mse0 = np.mean(r * r, axis=1)
         jtj = np.einsum("bri,brj->bij", jac, jac) / n_rows
         jtr = np.einsum("bri,br->bi", jac, r) / n_rows
-        eye = np.eye(theta.shape[1])
         accepted = np.zeros(b, dtype=bool)
         mse1 = mse0.copy()
         step_norm = np.zeros(b)
         new = theta.copy()
         for _ in range(self.s.max_trials):
-            todo = ~accepted & (self.mu <= self.s.mu_max)
-            if not todo.any():
+            pending = ~accepted & (self.mu <= self.s.mu_max)
+            if not pending.any():
                 break
-            a = jtj[todo] + self.mu[todo, None, None] * eye
-            try:
-                delta = np.linalg.solve(a, jtr[todo][..., None])[..., 0]
-            except np.linalg.LinAlgError:
-                delta = np.stack(
-                    [
-                        np.linalg.lstsq(m, g, rcond=None)[0]
-                        for m, g in zip(a, jtr[todo], strict=True)
-                    ]
-                )
+            delta = solve_damped_batch(jtj[pending], jtr[pending], self.mu[pending])
             norm = np.linalg.norm(delta, axis=1)
             shrink = self.s.max_step_norm / np.maximum(norm, self.s.max_step_norm)
             delta *= shrink[:, None]
-            trial = theta[todo] + delta
-            mse_trial = self.mse(trial, xp[todo], tp[todo])
-            ok = np.isfinite(mse_trial) & (mse_trial < mse0[todo])
-            idx = np.flatnonzero(todo)
+            trial = theta[pending] + delta
+            mse_trial = self.mse(trial, xp[pending], tp[pending])
+            ok = np.isfinite(mse_trial) & (mse_trial < mse0[pending])
+            idx = np.flatnonzero(pending)
             good = idx[ok]
             new[good] = trial[ok]
             mse1[good] = mse_trial[ok]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-__all__ = ["DampedFactor", "factor_damped", "solve_damped"]
+__all__ = ["DampedFactor", "factor_damped", "solve_damped", "solve_damped_batch"]
 
 
 class DampedFactor:
@@ -112,3 +112,36 @@ def solve_damped(
         The step Δ.
     """
     return DampedFactor(jtj, mu, damping).solve(-gradient)
+
+
+def solve_damped_batch(jtj: np.ndarray, rhs: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """Solve ``(JᵀJ_b + μ_b I) x_b = rhs_b`` for a batch of independent problems.
+
+    One batched Cholesky solve for all members (many small networks adapting at once); if any
+    member's matrix is not numerically positive definite, every member is solved through
+    :class:`DampedFactor`, whose eigen-decomposition fallback gives the minimum-norm step.
+
+    Parameters
+    ----------
+    jtj : ndarray, shape (B, n, n)
+        Gauss–Newton matrices.
+    rhs : ndarray, shape (B, n)
+        Right-hand sides.
+    mu : ndarray, shape (B,)
+        Damping factors μ ≥ 0 (identity damping).
+
+    Returns
+    -------
+    ndarray, shape (B, n)
+    """
+    n = jtj.shape[-1]
+    matrices = jtj + mu[:, None, None] * np.eye(n)
+    try:
+        lower = np.linalg.cholesky(matrices)
+        y = np.linalg.solve(lower, rhs[..., None])
+        x = np.linalg.solve(np.swapaxes(lower, -1, -2), y)[..., 0]
+        if np.isfinite(x).all():
+            return x
+    except np.linalg.LinAlgError:
+        pass
+    return np.stack([DampedFactor(m, 0.0).solve(b) for m, b in zip(matrices, rhs, strict=True)])

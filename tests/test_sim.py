@@ -265,6 +265,21 @@ def test_divergence_is_detected_and_reported() -> None:
     assert np.all(np.isfinite(flagged.state))
 
 
+def test_flagged_member_stays_frozen_after_divergence() -> None:
+    # member 1 is driven at 2 kV: its speed passes the bound of 50 while it moves fast, so a
+    # plant that kept integrating it (under zero volts) would coast on and keep changing state
+    drive = OpenLoopController(np.array([[6.0, 6.0], [2000.0, 2000.0]]))
+    result = simulate(
+        Vehicle(), drive, Line(duration=5.0), batch_size=2, state_bound=50.0, on_divergence="flag"
+    )
+    np.testing.assert_array_equal(result.diverged, [False, True])
+    moving = np.any(np.diff(result.state[1], axis=0) != 0.0, axis=1)
+    frozen_from = int(np.flatnonzero(moving)[-1]) + 1
+    assert frozen_from < result.t.size // 2  # it diverged in the first half of the run
+    assert result.state[1, frozen_from, 3] > 40.0  # and was frozen while moving fast
+    assert np.all(np.abs(result.state[1]) <= 50.0)
+
+
 def test_result_round_trips_through_npz_and_csv(tmp_path) -> None:
     result = simulate(Vehicle(), OpenLoopController([5.0, 4.0]), Circle(duration=2.0))
     loaded = SimResult.load(result.save(tmp_path / "run.npz"))
@@ -304,3 +319,17 @@ def test_array_parameters_apply_per_member_to_the_recorded_currents() -> None:
         )
         np.testing.assert_allclose(batch.state[i], single.state[0], rtol=0, atol=1e-14)
         np.testing.assert_allclose(batch.currents[i], single.currents[0], rtol=0, atol=1e-14)
+
+
+def test_batch_size_follows_array_parameters_and_mismatches_are_named() -> None:
+    params = VehicleParams(mass=np.array([18.0, 20.0, 22.0]))
+    result = simulate(Vehicle(params), OpenLoopController([6.0, 6.0]), Line(duration=0.5))
+    assert result.state.shape[0] == 3
+    assert result.state[0, -1, 3] > result.state[2, -1, 3]  # the lighter vehicle is faster
+    with pytest.raises(ConfigError, match=r"vehicle parameters: got 'arrays of shape \(3,\)'"):
+        simulate(Vehicle(params), OpenLoopController([6.0, 6.0]), Line(), batch_size=2)
+
+
+def test_a_duration_that_is_not_a_whole_number_of_steps_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"sim.duration: got 0.015; expected a whole number"):
+        simulate(Vehicle(), OpenLoopController([1.0, 1.0]), Line(), duration=0.015)

@@ -149,6 +149,17 @@ def test_rounded_square_geometry():
         RoundedSquare(side=1.0, corner_radius=0.6)
 
 
+def test_rounded_square_with_half_side_radius_is_a_circle_at_every_sample():
+    # corner_radius = side/2 leaves no straight: the yaw rate is speed/radius everywhere,
+    # including t = 0 and the quarter points where one arc hands over to the next
+    ref = RoundedSquare(side=2.0, corner_radius=1.0, speed=0.37)
+    quarters = np.arange(-8, 40) * ref.duration / 4
+    t = np.concatenate([quarters, np.linspace(0, 9 * ref.duration, 999)])
+    np.testing.assert_array_equal(ref.sample(t).omega, np.full(t.shape, 0.37))
+    circle = Circle(speed=0.37, period=ref.duration, clockwise=False).sample(t)
+    np.testing.assert_allclose(ref.sample(t).theta, circle.theta, rtol=0, atol=1e-12)
+
+
 def test_lemniscates_are_closed_figure_eights():
     for kind in ("gerono", "bernoulli"):
         ref = Lemniscate(kind=kind, size=2.0, period=60.0)

@@ -303,9 +303,26 @@ def simulate(
                 f"L_a/R_a = {tau_e:.3g} s makes larger RK4 steps unstable",
             )
     n_steps = round(duration / dt)
+    if abs(n_steps * dt - duration) > 1e-9 * duration:
+        raise ConfigError("sim.duration", duration, f"a whole number of steps dt = {dt} s")
     t = np.arange(n_steps + 1) * dt
     n = vehicle.n_states
     batch = _infer_batch_size(batch_size, initial_state, pose_offset, load_torque)
+    parameter_shape = np.broadcast_shapes(
+        *(
+            np.shape(getattr(vehicle.params, f.name))
+            for f in fields(vehicle.params)
+            if not isinstance(getattr(vehicle.params, f.name), str)
+        )
+    )
+    if parameter_shape and batch_size is None and batch == 1:
+        batch = parameter_shape[0]
+    if parameter_shape not in ((), (1,), (batch,)):
+        raise ConfigError(
+            "vehicle parameters",
+            f"arrays of shape {parameter_shape}",
+            f"numbers or arrays of shape ({batch},), one value per batch member",
+        )
 
     if initial_state is None:
         x0, y0, theta0 = reference.initial_pose
@@ -380,6 +397,8 @@ def simulate(
                     raise SimulationDiverged(float(t[k + 1]), first, detail)
                 frozen[bad] = state[bad]
                 diverged |= bad
+        if diverged.any():
+            # frozen members stay frozen, also on steps where they are back within the bound
             new_state[diverged] = frozen[diverged]
         state = new_state
         if bar is not None:

@@ -586,7 +586,10 @@ class RoundedSquare(Reference):
         theta = th0 + sg * d_arc / rc
         x = self._starts[q, 0] + d_line * np.cos(th0) + sg * rc * (np.sin(theta) - np.sin(th0))
         y = self._starts[q, 1] + d_line * np.sin(th0) - sg * rc * (np.cos(theta) - np.cos(th0))
-        omega = np.where(d > self._straight, sg * self.speed / rc, 0.0)
+        # arcs are [straight, quarter) like the quarters [q, q + 1); with no straight (a circle)
+        # every sample is on an arc, also where rounding puts d a hair below 0
+        on_arc = (d >= self._straight) | (self._straight == 0.0)
+        omega = np.where(on_arc, sg * self.speed / rc, 0.0)
         z = np.zeros_like(t)
         return ReferenceSample(
             t=t,

@@ -116,3 +116,12 @@ def test_help_is_available(command: list[str]) -> None:
     result = runner.invoke(app, [*command, "--help"])
     assert result.exit_code == 0
     assert "Usage" in result.output
+
+
+@pytest.mark.parametrize("command", ["simulate", "robustness", "tune"])
+def test_help_keeps_the_units_in_brackets(command: str) -> None:
+    # rich reads an unescaped "[s]" as the strike-through tag and drops it from the help
+    result = runner.invoke(app, [command, "--help"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0
+    line = next(s for s in result.output.splitlines() if "--duration" in s)
+    assert "Simulated time [s]" in line, line

@@ -139,3 +139,21 @@ def test_non_numeric_cell_is_reported_by_row_and_column(tmp_path: Path) -> None:
     )
     assert result.exit_code == 2
     assert "--data (row 2, column 'b'): got 'oops'; expected a finite number" in result.output
+
+
+def test_quoted_names_after_a_space_are_read_as_quoted_fields(tmp_path: Path) -> None:
+    # `a, "b c"` is the columns a and `b c` (not `"b c"` with its quotes), values alike
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-1.0, 1.0, (30, 2))
+    y = x[:, 0] - 2.0 * x[:, 1]
+    rows = zip(x.tolist(), y.tolist(), strict=True)
+    lines = ['a, "b c", "y"'] + [f'{p!r}, "{q!r}", {t!r}' for (p, q), t in rows]
+    data = tmp_path / "d.csv"
+    data.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "o"
+    args = ["train", "--data", str(data), "--inputs", "a,b c", "--targets", "y"]
+    result = runner.invoke(app, [*args, "--hidden", "2", "--epochs", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    net = MLP.load(out / "network.json")
+    np.testing.assert_array_equal(net.input_chain.steps[-1].xmin, x.min(axis=0))
+    np.testing.assert_array_equal(net.output_chain.steps[-1].xmax, [y.max()])

@@ -269,6 +269,14 @@ def test_dividerand_counts_disjoint_and_seeded():
         dividerand(10, -0.1, 0.5, 0.5)
 
 
+def test_division_of_tiny_sets_stays_disjoint():
+    # 3 samples at 0/50/50: validation and test both round 1.5 up to 2, more than there are
+    for tr, va, te in (divideblock(3, 0.0, 0.5, 0.5), dividerand(3, 0.0, 0.5, 0.5, seed=0)):
+        assert (tr.size, va.size, te.size) == (0, 2, 1)
+        np.testing.assert_array_equal(np.sort(np.concatenate([tr, va, te])), np.arange(3))
+    np.testing.assert_array_equal(divideblock(3, 0.0, 0.5, 0.5)[2], [2])
+
+
 # ---------------------------------------------------------------- files
 
 

@@ -400,3 +400,35 @@ def test_buffered_and_reused_passes_give_the_same_bits(monkeypatch, options):
             np.testing.assert_array_equal(getattr(rec_a, column), getattr(rec_b, column))
         np.testing.assert_array_equal(rec_a.extra["nfev"], rec_b.extra["nfev"])
         assert rec_a.stop == rec_b.stop and rec_a.best_epoch == rec_b.best_epoch
+
+
+def test_progress_callback_receives_every_record_row(problem):
+    # the row of the stopping epoch too: a progress bar would otherwise show the values of the
+    # epoch before, and a run stopped at epoch 0 would never call back at all
+    x, y, _, _, student = problem
+    for options in ({"epochs": 3, "min_grad": 0.0}, {"epochs": 0}, {"goal": 1e9}):
+        rows = []
+        _, rec = train(
+            student, x, y, division="none", configure=False, progress=rows.append, **options
+        )
+        assert [r["epoch"] for r in rows] == rec.epoch.tolist()
+        assert [r["perf"] for r in rows] == rec.perf.tolist()
+
+
+def test_ratios_must_be_three_numbers(overfit):
+    # (train, val) alone would silently keep test_ratio = 0.15 and give a 70/17/13 split
+    x, y = overfit
+    for division in ("random", "block"):
+        for ratios in ((0.8, 0.2), (0.7, 0.1, 0.1, 0.1)):
+            with pytest.raises(ConfigError, match="ratios: got"):
+                train(MLP([3, 4, 1], seed=0), x, y, division=division, ratios=ratios, epochs=1)
+
+
+def test_infinite_options_survive_the_json_round_trip(tmp_path, overfit):
+    x, y = overfit
+    net, rec = train(MLP([3, 4, 1], seed=2), x, y, "br", epochs=2, seed=0)
+    assert rec.parameters["time"] == np.inf and rec.parameters["max_fail"] == np.inf
+    net.save(tmp_path / "n.json")
+    back = MLP.load(tmp_path / "n.json").training_record.parameters
+    assert back == rec.parameters
+    assert isinstance(back["time"], float) and isinstance(back["max_fail"], float)

@@ -229,7 +229,7 @@ def robustness_command(
     trajectory: Annotated[
         str | None, typer.Option(help="Reference: circle (default), line, lemniscate, ...")
     ] = None,
-    duration: Annotated[float | None, typer.Option(help="Simulated time [s].")] = None,
+    duration: Annotated[float | None, typer.Option(help="Simulated time \\[s].")] = None,
     voltage_limit: Annotated[float | None, typer.Option(help="Actuator limit [V].")] = None,
     config: Annotated[
         Path | None, typer.Option(help="TOML study configuration (see docs/robustness.md).")

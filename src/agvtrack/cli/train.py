@@ -86,7 +86,9 @@ def read_columns(
         raise ConfigError("--data", str(path), "an existing CSV file")
     try:
         with path.open(newline="", encoding="utf-8-sig") as handle:
-            rows = [row for row in csv.reader(handle) if any(cell.strip() for cell in row)]
+            # skipinitialspace: `a, "b c"` is the quoted field `b c`, not ` "b c"`
+            reader = csv.reader(handle, skipinitialspace=True)
+            rows = [row for row in reader if any(cell.strip() for cell in row)]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ConfigError("--data", str(path), f"a readable UTF-8 CSV file ({exc})") from None
     if not rows:

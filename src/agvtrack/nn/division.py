@@ -24,6 +24,9 @@ def _counts(q: int, ratios: Sequence[float]) -> tuple[int, int, int]:
     r = r / r.sum()
     n_val = int(np.floor(r[1] * q + 0.5))  # MATLAB round: halves away from zero
     n_test = int(np.floor(r[2] * q + 0.5))
+    # both rounded up past q (tiny q, no training ratio): the test set gets what is left, so
+    # the sets stay disjoint and the training set is empty rather than of negative size
+    n_test = min(n_test, q - n_val)
     return q - n_val - n_test, n_val, n_test
 
 

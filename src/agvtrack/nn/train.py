@@ -171,7 +171,11 @@ class TrainingRecord:
             val_ind=np.asarray(d.get("val_ind", []), dtype=int),
             test_ind=np.asarray(d.get("test_ind", []), dtype=int),
             extra={k: _floats(v) for k, v in d.get("extra", {}).items()},
-            parameters=dict(d.get("parameters", {})),
+            # JSON stores an infinite option (time, max_fail) as the string "inf"
+            parameters={
+                k: float(v) if v in ("inf", "-inf") else v
+                for k, v in d.get("parameters", {}).items()
+            },
             **cols,
         )
 
@@ -393,6 +397,11 @@ def _check_positive(
 def _divide(
     q: int, division: str, ratios: Sequence[float], indices: Any, seed: Any
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if division in ("random", "block") and np.shape(ratios) != (3,):
+        # two numbers would otherwise leave the test ratio at its 0.15 default, unnoticed
+        raise ConfigError(
+            "ratios", ratios, "three numbers (train, val, test), e.g. (0.7, 0.15, 0.15)"
+        )
     if division == "random":
         return dividerand(q, *ratios, seed=seed)
     if division == "block":
@@ -706,7 +715,8 @@ def train(
                 f"Gradient {st.gradient:.4e}/{min_grad:g}, Mu {st.mu:.2e}/{mu_max:g}, "
                 f"Validation Checks {val_fail}/{max_fail:g}"
             )
-        if not stop and progress is not None and progress(dict(row)) is True:
+        # every record row reaches the callback, the last one too (its answer is then moot)
+        if progress is not None and progress(dict(row)) is True and not stop:
             stop = STOP_REASONS["user"]
         if stop:
             break

@@ -8,16 +8,18 @@ same arithmetic as :func:`scipy.signal.sosfilt`).
 
 Methods
 -------
-``"matched"`` (matched pole–zero, the default): every root ``s_i`` maps to ``z_i = exp(s_i dt)``,
+``"matched"`` (matched pole–zero): every root ``s_i`` maps to ``z_i = exp(s_i dt)``,
 excess poles get zeros at ``z = -1``, and the gain is matched at ``match_frequency``. Roots above
 the Nyquist frequency (``π/dt``, 314 rad/s at dt = 0.01 s) map to small, harmless ``z`` (a pole at
 -1e3 rad/s goes to ``exp(-10) ≈ 4.5e-5``); the response below about a tenth of Nyquist follows the
 continuous one closely.
 
-``"tustin"`` (bilinear, optionally pre-warped at ``prewarp`` rad/s): stable for every stable
-continuous filter, but it compresses the whole axis ``[0, ∞)`` into ``[0, π/dt)``: a root at
+``"tustin"`` (bilinear, the default, optionally pre-warped at ``prewarp`` rad/s): stable for
+every stable continuous filter, but it compresses the whole axis ``[0, ∞)`` into ``[0, π/dt)``: a root at
 1e3 rad/s lands at ``z ≈ -0.67`` and the discrete response near Nyquist bends away from the
-continuous one. Exact at DC and at the pre-warping frequency.
+continuous one. Exact at DC and at the pre-warping frequency. For an Oustaloup filter of
+s^0.5 at dt = 0.01 s it stays within 3° of ``(jω)^0.5`` up to 100 rad/s, where matched
+pole-zero is 14° off, which is why it is the default (and the FOPID channel's).
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def _eval_s(zeros: np.ndarray, poles: np.ndarray, gain: float, s: complex) -> co
 def discretize(
     zpk: ZPK,
     dt: float,
-    method: str = "matched",
+    method: str = "tustin",
     prewarp: float | None = None,
     *,
     match_frequency: float | None = None,
@@ -87,8 +89,8 @@ def discretize(
         Continuous filter (e.g. from :func:`agvtrack.fractional.oustaloup`); must be proper.
     dt : float
         Sampling step [s].
-    method : {"matched", "tustin"}
-        Matched pole–zero or bilinear (Tustin) transform (see the module notes).
+    method : {"tustin", "matched"}
+        Bilinear (Tustin, default) or matched pole–zero transform (see the module notes).
     prewarp : float, optional
         Tustin only: frequency [rad/s] below Nyquist at which the discrete response equals the
         continuous one exactly.

@@ -15,9 +15,9 @@ the Nyquist frequency (``π/dt``, 314 rad/s at dt = 0.01 s) map to small, harmle
 continuous one closely.
 
 ``"tustin"`` (bilinear, the default, optionally pre-warped at ``prewarp`` rad/s): stable for
-every stable continuous filter, but it compresses the whole axis ``[0, ∞)`` into ``[0, π/dt)``: a root at
-1e3 rad/s lands at ``z ≈ -0.67`` and the discrete response near Nyquist bends away from the
-continuous one. Exact at DC and at the pre-warping frequency. For an Oustaloup filter of
+every stable continuous filter, but it compresses the whole axis ``[0, ∞)`` into ``[0, π/dt)``:
+a root at 1e3 rad/s lands at ``z ≈ -0.67`` and the discrete response near Nyquist bends away
+from the continuous one. Exact at DC and at the pre-warping frequency. For an Oustaloup filter of
 s^0.5 at dt = 0.01 s it stays within 3° of ``(jω)^0.5`` up to 100 rad/s, where matched
 pole-zero is 14° off, which is why it is the default (and the FOPID channel's).
 """

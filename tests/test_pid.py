@@ -281,3 +281,20 @@ def test_mixer_topology_has_the_same_structural_offset(circle_runs):
     assert 0.08 < m["position_final"][0] < 0.13
     lost = np.trapezoid(r.speed_error[0], r.t)
     assert abs(r.along_track[0, -1] - lost) < 0.05 * lost
+
+
+@pytest.mark.parametrize("anti_windup", ["clamp", "back_calculation"])
+def test_actuator_saturation_in_the_simulator_protects_the_integrators(anti_windup: str) -> None:
+    """A limit set only on the simulator's actuator must give the same anti-windup as the
+    controller's own limit: the simulator reports the applied voltages back."""
+    kwargs = {"anti_windup": anti_windup}
+    own = simulate(Vehicle(), PIDController.default("paper", voltage_limit=8.0, **kwargs), Circle())
+    actuator = simulate(
+        Vehicle(), PIDController.default("paper", **kwargs), Circle(), voltage_limit=8.0
+    )
+    assert np.abs(own.voltages).max() == pytest.approx(8.0)  # the limit is active
+    np.testing.assert_allclose(actuator.state, own.state, rtol=0, atol=1e-12)
+    unprotected = simulate(
+        Vehicle(), PIDController.default("paper", anti_windup="none"), Circle(), voltage_limit=8.0
+    )
+    assert np.abs(unprotected.state - own.state).max() > 1e-3  # windup would show

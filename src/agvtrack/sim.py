@@ -370,7 +370,10 @@ def simulate(
                 controller.step(Observation(t[k], measured, _reference_at(ref, k))), float
             )
             if voltage_limit is not None:
-                voltages = np.clip(voltages, -voltage_limit, voltage_limit)
+                clipped = np.clip(voltages, -voltage_limit, voltage_limit)
+                if not np.array_equal(clipped, voltages):
+                    controller.applied(clipped)
+                voltages = clipped
             if diverged.any():
                 voltages = np.where(diverged[:, None], 0.0, voltages)
         voltages_log[:, k] = voltages

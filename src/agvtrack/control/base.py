@@ -66,6 +66,19 @@ class Controller(ABC):
     def step(self, obs: Observation) -> np.ndarray:
         """Return the motor voltages ``[E_R, E_L]`` [V], shape ``(B, 2)``, for this sample."""
 
+    def applied(self, voltages: np.ndarray) -> None:  # noqa: B027 - optional hook
+        """Learn which voltages the actuator actually applied after the last :meth:`step`.
+
+        The simulator calls this when its actuator limit clipped the output, so that
+        controllers with integral action can protect their integrators (anti-windup) against
+        saturation they did not cause themselves. The default ignores it.
+
+        Parameters
+        ----------
+        voltages : ndarray, shape (B, 2)
+            Applied ``[E_R, E_L]`` [V].
+        """
+
     def config(self) -> dict:
         """Return a JSON-able description of the controller (for run records)."""
         return {"name": self.name, "sample_time": self.sample_time}
@@ -203,10 +216,14 @@ class TwoLoopController(Controller):
         voltages = mix(u_heading, u_speed, self.topology)
         if self.voltage_limit is not None:
             voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
-            applied_heading, applied_speed = unmix(voltages, self.topology)
-            self.heading.feedback(applied_heading)
-            self.speed.feedback(applied_speed)
+            self.applied(voltages)
         return voltages
+
+    def applied(self, voltages: np.ndarray) -> None:
+        """Feed the applied voltages back to both channels, through the inverse of the mixer."""
+        applied_heading, applied_speed = unmix(voltages, self.topology)
+        self.heading.feedback(applied_heading)
+        self.speed.feedback(applied_speed)
 
     def config(self) -> dict:
         return {

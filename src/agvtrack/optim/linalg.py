@@ -117,9 +117,10 @@ def solve_damped(
 def solve_damped_batch(jtj: np.ndarray, rhs: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """Solve ``(JᵀJ_b + μ_b I) x_b = rhs_b`` for a batch of independent problems.
 
-    One batched Cholesky solve for all members (many small networks adapting at once); if any
-    member's matrix is not numerically positive definite, every member is solved through
-    :class:`DampedFactor`, whose eigen-decomposition fallback gives the minimum-norm step.
+    Each member is solved by :class:`DampedFactor` on its own (Cholesky, with the minimum-norm
+    eigen-decomposition fallback), so a member's step never depends on the others and equals
+    the single-problem solve bit for bit; the matrices are small (one network's weights), so the
+    loop over members costs little next to forming them.
 
     Parameters
     ----------
@@ -134,14 +135,4 @@ def solve_damped_batch(jtj: np.ndarray, rhs: np.ndarray, mu: np.ndarray) -> np.n
     -------
     ndarray, shape (B, n)
     """
-    n = jtj.shape[-1]
-    matrices = jtj + mu[:, None, None] * np.eye(n)
-    try:
-        lower = np.linalg.cholesky(matrices)
-        y = np.linalg.solve(lower, rhs[..., None])
-        x = np.linalg.solve(np.swapaxes(lower, -1, -2), y)[..., 0]
-        if np.isfinite(x).all():
-            return x
-    except np.linalg.LinAlgError:
-        pass
-    return np.stack([DampedFactor(m, 0.0).solve(b) for m, b in zip(matrices, rhs, strict=True)])
+    return np.stack([DampedFactor(m, u).solve(b) for m, b, u in zip(jtj, rhs, mu, strict=True)])

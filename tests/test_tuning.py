@@ -351,3 +351,14 @@ def test_tune_command_bad_option_one_line_error(tmp_path: Path, args, expected) 
     assert len(lines) == 1, result.output
     assert lines[0].startswith(expected), lines[0]
     assert not out.exists()
+
+
+def test_refine_re_evaluates_a_start_point_outside_the_bounds() -> None:
+    def sphere(x: np.ndarray) -> np.ndarray:
+        return np.sum((x - 0.5) ** 2, axis=1)
+
+    start = SearchResult(np.array([2.0, 0.5]), 0.0, [0.0], 1, "given")  # wrong, flattering cost
+    result = refine(sphere, start, [[0.0, 1.0], [0.0, 1.0]], iterations=30)
+    assert result.cost == pytest.approx(float(sphere(result.x[None])[0]), abs=1e-15)
+    assert np.all((result.x >= 0.0) & (result.x <= 1.0))
+    assert result.cost < 0.25  # from the clipped start (1.0, 0.5), cost 0.25, it improved

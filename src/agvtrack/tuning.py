@@ -301,6 +301,9 @@ def refine(
     d = box.shape[0]
     x, value = np.clip(np.array(start.x, dtype=float), low, high), float(start.cost)
     history, nfev = [*start.history], start.nfev
+    if not np.array_equal(x, start.x):  # a start outside the box: its cost is not x's
+        value = float(_evaluate(cost, x[None, :])[0])
+        nfev += 1
     step = initial_step
     directions = np.concatenate((np.eye(d), -np.eye(d)))
     for iteration in range(iterations):

@@ -114,6 +114,20 @@ class Channel(ABC):
         return {"type": type(self).__name__}
 
 
+def check_sample_time(sample_time: float) -> float:
+    """Validate a controller sampling period [s] (finite, > 0) and return it as a float."""
+    if not (np.isfinite(sample_time) and sample_time > 0):
+        raise ConfigError("controller.sample_time", sample_time, "a finite number > 0 [s]")
+    return float(sample_time)
+
+
+def check_voltage_limit(voltage_limit: float | None) -> float | None:
+    """Validate a controller output limit [V] (> 0, or ``None`` for none)."""
+    if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
+        raise ConfigError("controller.voltage_limit", voltage_limit, "a number > 0 [V] or none")
+    return voltage_limit
+
+
 def check_topology(topology: str) -> Topology:
     """Validate a loop topology name.
 
@@ -189,12 +203,8 @@ class TwoLoopController(Controller):
         self.heading = heading
         self.speed = speed
         self.topology = check_topology(topology)
-        if not (np.isfinite(sample_time) and sample_time > 0):
-            raise ConfigError("controller.sample_time", sample_time, "a finite number > 0 [s]")
-        if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
-            raise ConfigError("controller.voltage_limit", voltage_limit, "a number > 0 [V] or none")
-        self.sample_time = float(sample_time)
-        self.voltage_limit = voltage_limit
+        self.sample_time = check_sample_time(sample_time)
+        self.voltage_limit = check_voltage_limit(voltage_limit)
         self.name = name
 
     def reset(self, batch_size: int) -> None:

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack.control.base import Controller, Observation
+from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -103,12 +103,8 @@ class KanayamaController(Controller):
         self.ky = _positive("controller.ky", ky)
         self.ktheta = _positive("controller.ktheta", ktheta)
         self.k4 = _positive("controller.k4", k4)
-        if not (np.isfinite(sample_time) and sample_time > 0):
-            raise ConfigError("controller.sample_time", sample_time, "a finite number > 0 [s]")
-        if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
-            raise ConfigError("controller.voltage_limit", voltage_limit, "a number > 0 [V] or none")
-        self.sample_time = float(sample_time)
-        self.voltage_limit = voltage_limit
+        self.sample_time = check_sample_time(sample_time)
+        self.voltage_limit = check_voltage_limit(voltage_limit)
         self.name = name
         self._batch: int | None = None
         # last commanded velocities, for inspection

@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from agvtrack.control.base import Controller, Observation
+from agvtrack.control.base import Controller, Observation, check_sample_time
 from agvtrack.errors import ConfigError
 
 
@@ -28,14 +28,12 @@ class OpenLoopController(Controller):
         voltages: np.ndarray | Callable[[float], np.ndarray],
         sample_time: float = 0.01,
     ) -> None:
-        if not (np.isfinite(sample_time) and sample_time > 0):
-            raise ConfigError("controller.sample_time", sample_time, "a finite number > 0 [s]")
         if not callable(voltages):
             constant = np.asarray(voltages, dtype=float)
             if constant.shape[-1:] != (2,) or not np.all(np.isfinite(constant)):
                 raise ConfigError("controller.voltages", voltages, "finite [E_R, E_L] values [V]")
         self.voltages = voltages
-        self.sample_time = float(sample_time)
+        self.sample_time = check_sample_time(sample_time)
         self._batch = 1
 
     def reset(self, batch_size: int) -> None:

@@ -40,7 +40,6 @@ from agvtrack.control.base import (
     Topology,
     TwoLoopController,
     check_topology,
-    mix,
     unmix,
 )
 from agvtrack.errors import ConfigError
@@ -702,25 +701,14 @@ class OnlineNeuralController(NeuralController):
                 self.log[f"{loop}_{key}"] = []
 
     def step(self, obs: Observation) -> np.ndarray:
-        e_heading, e_speed = self.errors(obs)
-        u_heading = self.heading.step(e_heading, self.sample_time)
-        u_speed = self.speed.step(e_speed, self.sample_time)
-        voltages = mix(u_heading, u_speed, self.topology)
-        if self.voltage_limit is not None:
-            voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
-        applied_heading, applied_speed = unmix(voltages, self.topology)
+        voltages = super().step(obs)
         if self.settings.target == "fopid":
-            t_heading = self.teacher.heading.step(e_heading, self.sample_time)
-            t_speed = self.teacher.speed.step(e_speed, self.sample_time)
-            if self.voltage_limit is not None:
-                clipped = np.clip(
-                    mix(t_heading, t_speed, self.topology), -self.voltage_limit, self.voltage_limit
-                )
-                c_heading, c_speed = unmix(clipped, self.topology)
-                self.teacher.heading.feedback(c_heading)
-                self.teacher.speed.feedback(c_speed)
-                t_heading, t_speed = c_heading, c_speed
+            # The teacher runs alongside on the same observation (its own limit and anti-windup);
+            # its voltages, seen through this controller's mixer, are the loops' targets.
+            t_heading, t_speed = unmix(self.teacher.step(obs), self.topology)
         else:
+            e_heading, e_speed = self.errors(obs)
+            applied_heading, applied_speed = unmix(voltages, self.topology)
             gain = self.settings.error_gain
             t_heading = applied_heading + gain * e_heading
             t_speed = applied_speed + gain * e_speed

@@ -252,3 +252,13 @@ def test_default_controller_uses_the_tuned_default_gains():
     ctrl = FOPIDController.default("paper")
     assert ctrl.heading_gains == DEFAULT_FOPID_GAINS["paper"]["heading"]
     assert ctrl.config()["heading"]["lam"] == DEFAULT_FOPID_GAINS["paper"]["heading"].lam
+
+
+def test_a_partial_gain_table_overrides_only_the_gains_it_names():
+    ctrl = FOPIDController.default("paper", heading={"lam": 0.9})
+    base = DEFAULT_FOPID_GAINS["paper"]["heading"]
+    assert ctrl.heading_gains.lam == 0.9
+    assert ctrl.heading_gains.kp == base.kp and ctrl.heading_gains.mu == base.mu
+    assert ctrl.speed_gains == DEFAULT_FOPID_GAINS["paper"]["speed"]
+    with pytest.raises(ConfigError, match=r"controller.heading: got \['lambda'\]; expected keys"):
+        FOPIDController.default("paper", heading={"lambda": 0.9})

@@ -52,7 +52,13 @@ from numpy.typing import ArrayLike
 from scipy import signal
 
 from agvtrack.control.base import Topology, TwoLoopController, check_topology
-from agvtrack.control.pid import AntiWindup, PIDChannel, _gain
+from agvtrack.control.pid import (
+    AntiWindup,
+    PIDChannel,
+    _gain,
+    coerce_gains,
+    with_default_gains,
+)
 from agvtrack.errors import ConfigError
 from agvtrack.fractional import (
     LUBICH_GENERATORS,
@@ -544,20 +550,6 @@ DEFAULT_FOPID_GAINS: dict[str, dict[str, FOPIDGains]] = {
 }
 
 
-def _coerce_gains(name: str, gains: FOPIDGains | dict[str, float]) -> FOPIDGains:
-    if isinstance(gains, FOPIDGains):
-        return gains
-    if isinstance(gains, dict):
-        allowed = set(FOPIDGains.__dataclass_fields__)
-        unknown = set(gains) - allowed
-        if unknown:
-            raise ConfigError(
-                f"controller.{name}", sorted(unknown), f"keys among {sorted(allowed)}"
-            )
-        return FOPIDGains(**{k: float(v) for k, v in gains.items()})
-    raise ConfigError(f"controller.{name}", gains, "FOPIDGains or a dict of kp, ki, kd, lam, mu")
-
-
 class FOPIDController(TwoLoopController):
     """Two FOPID loops on the heading and speed errors (paper Section 3, Figure 6).
 
@@ -600,8 +592,8 @@ class FOPIDController(TwoLoopController):
         name: str = "fopid",
     ) -> None:
         topology = check_topology(topology)
-        self.heading_gains = _coerce_gains("heading", heading)
-        self.speed_gains = _coerce_gains("speed", speed)
+        self.heading_gains = coerce_gains("heading", heading, FOPIDGains)
+        self.speed_gains = coerce_gains("speed", speed, FOPIDGains)
         common = dict(
             realization=realization,
             wb=wb,
@@ -627,12 +619,13 @@ class FOPIDController(TwoLoopController):
 
     @classmethod
     def default(cls, topology: Topology = "paper", **kwargs: Any) -> FOPIDController:
-        """The default FOPID of a topology (tuned gains, see :data:`DEFAULT_FOPID_GAINS`)."""
+        """The default FOPID of a topology (tuned gains, see :data:`DEFAULT_FOPID_GAINS`).
+
+        ``heading``/``speed`` replace the default gains (a :class:`FOPIDGains`) or override some
+        of them (a dict such as ``{"lam": 0.9}``); other keyword arguments go to the constructor.
+        """
         topology = check_topology(topology)
-        gains = DEFAULT_FOPID_GAINS[topology]
-        kwargs.setdefault("heading", gains["heading"])
-        kwargs.setdefault("speed", gains["speed"])
-        return cls(topology=topology, **kwargs)
+        return cls(topology=topology, **with_default_gains(kwargs, DEFAULT_FOPID_GAINS[topology]))
 
     def config(self) -> dict[str, Any]:
         out = super().config()

@@ -333,18 +333,42 @@ DEFAULT_GAINS: dict[str, dict[str, PIDGains]] = {
 }
 
 
-def _coerce_gains(name: str, gains: PIDGains | dict[str, float]) -> PIDGains:
-    if isinstance(gains, PIDGains):
+def coerce_gains(name: str, gains: Any, gains_type: type) -> Any:
+    """Accept a gains dataclass (``PIDGains``, ``FOPIDGains``) or a dict of its fields.
+
+    Raises
+    ------
+    ConfigError
+        For unknown keys (named, with the allowed ones) or another type.
+    """
+    if isinstance(gains, gains_type):
         return gains
+    allowed = sorted(gains_type.__dataclass_fields__)
     if isinstance(gains, dict):
-        allowed = set(PIDGains.__dataclass_fields__)
-        unknown = set(gains) - allowed
+        unknown = set(gains) - set(allowed)
         if unknown:
-            raise ConfigError(
-                f"controller.{name}", sorted(unknown), f"keys among {sorted(allowed)}"
-            )
-        return PIDGains(**{k: float(v) for k, v in gains.items()})
-    raise ConfigError(f"controller.{name}", gains, "PIDGains or a dict of kp, ki, kd")
+            raise ConfigError(f"controller.{name}", sorted(unknown), f"keys among {allowed}")
+        return gains_type(**{k: float(v) for k, v in gains.items()})
+    raise ConfigError(
+        f"controller.{name}", gains, f"{gains_type.__name__} or a dict of {', '.join(allowed)}"
+    )
+
+
+def with_default_gains(kwargs: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    """Constructor arguments with each loop's gains defaulted from ``defaults``.
+
+    A loop missing from ``kwargs`` gets its default gains; a dict overrides only the gains it
+    names (``{"kp": 100.0}``); a gains dataclass replaces them.
+    """
+    out = dict(kwargs)
+    for loop in ("heading", "speed"):
+        base = defaults[loop]
+        given = out.get(loop)
+        if given is None:
+            out[loop] = base
+        elif isinstance(given, dict):
+            out[loop] = coerce_gains(loop, {**base.to_dict(), **given}, type(base))
+    return out
 
 
 class PIDController(TwoLoopController):
@@ -387,8 +411,8 @@ class PIDController(TwoLoopController):
         name: str = "pid",
     ) -> None:
         topology = check_topology(topology)
-        self.heading_gains = _coerce_gains("heading", heading)
-        self.speed_gains = _coerce_gains("speed", speed)
+        self.heading_gains = coerce_gains("heading", heading, PIDGains)
+        self.speed_gains = coerce_gains("speed", speed, PIDGains)
         super().__init__(
             PIDChannel(**self.heading_gains.to_dict(), anti_windup=anti_windup),
             PIDChannel(**self.speed_gains.to_dict(), anti_windup=anti_windup),
@@ -412,15 +436,7 @@ class PIDController(TwoLoopController):
             override some of them (a dict such as ``{"kp": 100.0}``).
         """
         topology = check_topology(topology)
-        for loop in ("heading", "speed"):
-            base = DEFAULT_GAINS[topology][loop]
-            given = kwargs.get(loop)
-            if given is None:
-                kwargs[loop] = base
-            elif isinstance(given, dict):
-                # a partial table overrides only the gains it names
-                kwargs[loop] = _coerce_gains(loop, {**base.to_dict(), **given})
-        return cls(topology=topology, **kwargs)
+        return cls(topology=topology, **with_default_gains(kwargs, DEFAULT_GAINS[topology]))
 
     def config(self) -> dict[str, Any]:
         out = super().config()

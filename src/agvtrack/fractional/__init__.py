@@ -10,15 +10,16 @@ Sampled realisation (:mod:`agvtrack.fractional.discrete`)
     :func:`discretize` (matched pole–zero or Tustin) gives a :class:`DigitalFilter` of
     second-order sections, streamed by :class:`SOSFilter` and exported to JSON or a C header.
 Analysis (:mod:`agvtrack.fractional.frequency`)
-    :func:`fopid_frequency_response`, :func:`zpk_frequency_response`, :func:`bode_plot`,
-    :func:`crossover_warning`.
+    :func:`fopid_frequency_response`, :func:`zpk_frequency_response`,
+    :func:`approximation_response`, :func:`crossover_warning` (numbers only; the Bode plot is
+    :func:`agvtrack.report.fractional_plots.bode_plot`).
 """
 
 from agvtrack.fractional.discrete import DigitalFilter, SOSFilter, discretize
 from agvtrack.fractional.frequency import (
     BandEdgeWarning,
     approximation_error,
-    bode_plot,
+    approximation_response,
     crossover_warning,
     fopid_frequency_response,
     fractional_power_response,
@@ -44,7 +45,7 @@ __all__ = [
     "GLStream",
     "SOSFilter",
     "approximation_error",
-    "bode_plot",
+    "approximation_response",
     "caputo_l1",
     "crossover_warning",
     "discretize",
@@ -59,3 +60,19 @@ __all__ = [
     "split_order",
     "zpk_frequency_response",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # Deprecated: the plot moved to agvtrack.report so that this package needs no matplotlib.
+    if name == "bode_plot":
+        import warnings
+
+        from agvtrack.report.fractional_plots import bode_plot
+
+        warnings.warn(
+            "agvtrack.fractional.bode_plot moved to agvtrack.report.fractional_plots.bode_plot",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return bode_plot
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

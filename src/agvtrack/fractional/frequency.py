@@ -1,17 +1,15 @@
 """Frequency responses of fractional operators, FOPID laws and their approximations.
 
-Ideal responses use the principal branch ``(jω)^alpha = ω^alpha exp(j alpha π/2)``.
+Ideal responses use the principal branch ``(jω)^alpha = ω^alpha exp(j alpha π/2)``. Numbers
+only: the Bode plot of these responses is :func:`agvtrack.report.fractional_plots.bode_plot`.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 from scipy import signal
 
 from agvtrack.fractional._checks import band as check_band
@@ -22,7 +20,7 @@ from agvtrack.fractional.oustaloup import ZPK
 __all__ = [
     "BandEdgeWarning",
     "approximation_error",
-    "bode_plot",
+    "approximation_response",
     "crossover_warning",
     "fopid_frequency_response",
     "fractional_power_response",
@@ -162,7 +160,22 @@ def crossover_warning(
     return message
 
 
-def _response_of(item: object, w: np.ndarray) -> np.ndarray:
+def approximation_response(item: object, w: np.ndarray) -> np.ndarray:
+    """Frequency response of an approximation given in any of the forms agvtrack produces.
+
+    Parameters
+    ----------
+    item : ndarray, ZPK or DigitalFilter
+        A complex response of the shape of ``w``, a continuous ``(zeros, poles, gain)``
+        triple, or a :class:`DigitalFilter` (NaN at and above its Nyquist frequency).
+    w : array_like
+        Angular frequencies [rad/s] (> 0).
+
+    Returns
+    -------
+    ndarray of complex, shape of ``w``
+    """
+    w = _frequencies(w)
     if isinstance(item, DigitalFilter):
         out = np.full(w.shape, np.nan, dtype=complex)
         ok = w < math.pi / item.dt
@@ -174,66 +187,3 @@ def _response_of(item: object, w: np.ndarray) -> np.ndarray:
     if arr.shape != w.shape:
         raise ValueError(f"approximation: expected a response of shape {w.shape}; got {arr.shape}")
     return arr
-
-
-def bode_plot(
-    w: np.ndarray,
-    ideal: np.ndarray,
-    approximations: Mapping[str, object],
-    *,
-    band: tuple[float, float] | None = None,
-    title: str | None = None,
-) -> Figure:
-    """Bode plot of approximations against an ideal response, with their errors.
-
-    Parameters
-    ----------
-    w : array_like, shape (K,)
-        Angular frequencies [rad/s].
-    ideal : array_like of complex, shape (K,)
-        The ideal response, e.g. :func:`fractional_power_response` or
-        :func:`fopid_frequency_response`.
-    approximations : mapping of label -> response
-        Each value is a complex array of shape (K,), a continuous ``(zeros, poles, gain)``
-        triple, or a :class:`DigitalFilter` (plotted below its Nyquist frequency only).
-    band : (wb, wh), optional
-        Approximation band [rad/s], drawn as vertical lines.
-    title : str, optional
-        Figure title.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        Four panels: magnitude [dB], phase [deg], magnitude error [dB], phase error [deg]. The
-        figure is not shown or saved; call ``fig.savefig(path)``.
-    """
-    w = _frequencies(w)
-    ideal = np.asarray(ideal, dtype=complex)
-    fig = Figure(figsize=(10, 7), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 2, sharex=True)
-    (ax_mag, ax_err_mag), (ax_ph, ax_err_ph) = axes
-    ax_mag.semilogx(w, 20 * np.log10(np.abs(ideal)), "k", lw=2.5, alpha=0.4, label="ideal")
-    ax_ph.semilogx(w, np.degrees(np.angle(ideal)), "k", lw=2.5, alpha=0.4, label="ideal")
-    for label, item in approximations.items():
-        h = _response_of(item, w)
-        err_mag, err_ph = approximation_error(h, ideal)
-        ax_mag.semilogx(w, 20 * np.log10(np.abs(h)), label=label)
-        ax_ph.semilogx(w, np.degrees(np.angle(h)), label=label)
-        ax_err_mag.semilogx(w, err_mag, label=label)
-        ax_err_ph.semilogx(w, err_ph, label=label)
-    ax_mag.set_ylabel("magnitude [dB]")
-    ax_ph.set_ylabel("phase [deg]")
-    ax_err_mag.set_ylabel("magnitude error [dB]")
-    ax_err_ph.set_ylabel("phase error [deg]")
-    for ax in axes.ravel():
-        ax.grid(True, which="both", alpha=0.3)
-        if band is not None:
-            for edge in band:
-                ax.axvline(edge, color="0.5", ls="--", lw=0.8)
-    for ax in axes[1]:
-        ax.set_xlabel("angular frequency [rad/s]")
-    ax_mag.legend(loc="best", fontsize="small")
-    if title:
-        fig.suptitle(title)
-    return fig

@@ -3,32 +3,89 @@
 Every function takes a mapping ``label -> SimResult`` so that one figure compares controllers
 (the paper's Figures 11–13 overlay FOPID and NN), plots batch member ``member`` of each, and
 returns a :class:`matplotlib.figure.Figure`. :func:`save_figure` writes a PNG atomically.
+
+The figures are built for reading in a report:
+
+* each controller keeps one colour, line style and marker in every figure, so curves that lie on
+  top of each other stay distinguishable; a legend entry says ``"= fopid"`` when the curve
+  coincides with an earlier one to within 0.1 % of the plotted range;
+* legends sit outside the axes (they hide no data);
+* time plots whose curves settle early (say in 5 of 40 s) get a second column zoomed on the
+  transient.
+
+No figure touches pyplot or the global matplotlib backend: :func:`new_figure` builds a
+:class:`~matplotlib.figure.Figure` on its own Agg canvas.
 """
 
 from __future__ import annotations
 
 import io
-from collections.abc import Mapping
+import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from agvtrack.io import atomic_write_bytes  # noqa: E402
-from agvtrack.sim import SimResult  # noqa: E402
+from agvtrack.io import atomic_write_bytes
+from agvtrack.sim import SimResult
 
 Results = Mapping[str, SimResult]
 REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.2, "label": "desired"}
+#: Line styles and markers cycled over the labels of one figure (colours are the default cycle).
+LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (8, 2)))
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+#: Two curves "coincide" when they differ by at most this fraction of the plotted range.
+COINCIDE_FRACTION = 1e-3
+#: A time plot gets a zoom column when its curves settle before this fraction of the horizon.
+ZOOM_FRACTION = 0.5
+
+
+def new_figure(figsize: tuple[float, float] = (7.5, 5.5), **kwargs: Any) -> Figure:
+    """A :class:`~matplotlib.figure.Figure` with its own Agg canvas (no pyplot, no backend switch).
+
+    Parameters
+    ----------
+    figsize : (float, float)
+        Width and height [inch].
+    **kwargs
+        Passed to :class:`~matplotlib.figure.Figure` (e.g. ``layout="constrained"``).
+    """
+    fig = Figure(figsize=figsize, **kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+class _FigureFactory:
+    """The two pyplot calls older callers use (``subplots``, ``figure``), without pyplot."""
+
+    @staticmethod
+    def subplots(
+        nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] = (6.4, 4.8), **kwargs: Any
+    ) -> tuple[Figure, Any]:
+        fig = new_figure(figsize)
+        return fig, fig.subplots(nrows, ncols, **kwargs)
+
+    @staticmethod
+    def figure(figsize: tuple[float, float] = (6.4, 4.8), **kwargs: Any) -> Figure:
+        return new_figure(figsize, **kwargs)
+
+
+#: Deprecated stand-in for ``matplotlib.pyplot`` (``plt.subplots``, ``plt.figure``); use
+#: :func:`new_figure`.
+plt = _FigureFactory()
 
 
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Save ``fig`` as PNG to ``path`` atomically and close it."""
+    """Save ``fig`` as PNG to ``path`` atomically (and release it if pyplot manages it)."""
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
+    pyplot = sys.modules.get("matplotlib.pyplot")
+    if pyplot is not None:
+        pyplot.close(fig)
     return atomic_write_bytes(path, buffer.getvalue())
 
 
@@ -38,85 +95,230 @@ def _first(results: Results) -> SimResult:
     return next(iter(results.values()))
 
 
+def line_style(index: int, count: int, samples: int) -> dict[str, Any]:
+    """Colour, line style and markers of the ``index``-th of ``count`` curves of ``samples`` points.
+
+    Markers are staggered (each curve starts at a different offset) so that markers of curves
+    lying on top of each other do not hide one another.
+    """
+    every = max(1, samples // 12)
+    return {
+        "color": f"C{index % 10}",
+        "linestyle": LINE_STYLES[index % len(LINE_STYLES)],
+        "marker": MARKERS[index % len(MARKERS)],
+        "markevery": (min(samples - 1, (index * every) // max(count, 1)), every),
+        "markersize": 4.5,
+        "markerfacecolor": "none",
+        "linewidth": 1.5,
+    }
+
+
+def coincidence_labels(curves: Mapping[str, np.ndarray]) -> dict[str, str]:
+    """Legend labels that say which curve coincides with an earlier one.
+
+    Two curves coincide when their largest difference is at most :data:`COINCIDE_FRACTION` of
+    the range spanned by all curves; the later one is labelled ``"name (= earlier)"``.
+    """
+    arrays = {k: np.asarray(v, dtype=float) for k, v in curves.items()}
+    finite = [a[np.isfinite(a)] for a in arrays.values()]
+    finite = [a for a in finite if a.size]
+    span = float(np.ptp(np.concatenate(finite))) if finite else 0.0
+    tolerance = COINCIDE_FRACTION * span
+    labels: dict[str, str] = {}
+    seen: list[str] = []
+    for name, values in arrays.items():
+        twin = next(
+            (
+                other
+                for other in seen
+                if arrays[other].shape == values.shape
+                and np.all(np.abs(arrays[other] - values) <= tolerance)
+            ),
+            None,
+        )
+        labels[name] = f"{name} (= {twin})" if twin is not None else name
+        seen.append(name)
+    return labels
+
+
+def settling_end(t: np.ndarray, curves: Sequence[np.ndarray], band: float = 0.05) -> float:
+    """Last time any curve is farther than ``band`` of its range from its final value [s]."""
+    t = np.asarray(t, dtype=float)
+    end = float(t[0])
+    for values in curves:
+        y = np.asarray(values, dtype=float)
+        ok = np.isfinite(y)
+        if not ok.any():
+            continue
+        span = float(np.ptp(y[ok]))
+        if span == 0.0:
+            continue
+        outside = np.nonzero(ok & (np.abs(y - y[ok][-1]) > band * span))[0]
+        if outside.size:
+            end = max(end, float(t[outside[-1]]))
+    return end
+
+
+def zoom_window(t: np.ndarray, curves: Sequence[np.ndarray]) -> float | None:
+    """End of the zoomed transient [s], or ``None`` when the curves do not settle early."""
+    t = np.asarray(t, dtype=float)
+    horizon = float(t[-1] - t[0])
+    if horizon <= 0:
+        return None
+    end = settling_end(t, curves)
+    window = max(1.5 * (end - t[0]), 0.05 * horizon)
+    if window >= ZOOM_FRACTION * horizon:
+        return None
+    return float(t[0] + window)
+
+
+def _legend_below(fig: Figure, axes: Axes) -> None:
+    handles, labels = axes.get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(3, len(labels)))
+
+
+def _time_figure(
+    t: np.ndarray,
+    panels: Sequence[tuple[str, Mapping[str, np.ndarray], np.ndarray | None]],
+    title: str | None = None,
+    titles: Sequence[str] | None = None,
+) -> Figure:
+    """Stacked time panels (one per ``(ylabel, label -> curve, reference)``), zoom column if
+    every curve settles early."""
+    every = [
+        c
+        for _, curves, ref in panels
+        for c in [*curves.values(), *([ref] if ref is not None else [])]
+    ]
+    zoom = zoom_window(t, every)
+    cols = 2 if zoom is not None else 1
+    fig = new_figure((7.5 if cols == 1 else 11.0, 2.6 * len(panels) + 1.2), layout="constrained")
+    axes = np.atleast_2d(
+        fig.subplots(len(panels), cols, sharex="col", squeeze=False, width_ratios=[1.6, 1][:cols])
+    )
+    samples = len(t)
+    for row, (ylabel, curves, ref) in enumerate(panels):
+        labels = coincidence_labels(curves)
+        for col in range(cols):
+            ax = axes[row, col]
+            if ref is not None:
+                ax.plot(t, ref, **REFERENCE_STYLE)
+            for index, (name, values) in enumerate(curves.items()):
+                ax.plot(t, values, label=labels[name], **line_style(index, len(curves), samples))
+            ax.grid(True, alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(ylabel)
+            if titles is not None and row < len(titles):
+                ax.set_title(titles[row] + (" (zoom)" if col == 1 else ""), fontsize="medium")
+        if zoom is not None:
+            axes[row, 1].set_xlim(float(t[0]), zoom)
+            inside = t <= zoom
+            shown = [v[inside] for v in curves.values()] + (
+                [ref[inside]] if ref is not None else []
+            )
+            lo = min(float(np.nanmin(v)) for v in shown)
+            hi = max(float(np.nanmax(v)) for v in shown)
+            pad = 0.05 * (hi - lo) or 1e-12
+            axes[row, 1].set_ylim(lo - pad, hi + pad)
+    for col in range(cols):
+        axes[-1, col].set_xlabel("time [s]" if col == 0 else f"time [s], first {zoom:.3g} s")
+    if title:
+        fig.suptitle(title)
+    _legend_below(fig, axes[0, 0])
+    return fig
+
+
 def plot_path(results: Results, member: int = 0, title: str = "Desired and actual paths") -> Figure:
-    """x–y path of each run against the reference (the paper's Figure 11)."""
-    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    """x–y path of each run against the reference (the paper's Figure 11), positions in m."""
+    fig = new_figure((6.4, 7.0), layout="constrained")
+    ax = fig.subplots()
     ref = _first(results).reference
     ax.plot(ref.x, ref.y, **REFERENCE_STYLE)
-    for label, result in results.items():
-        ax.plot(result.state[member, :, 0], result.state[member, :, 1], label=label)
-    ax.plot(ref.x[0], ref.y[0], "ko", markersize=4)
+    xs = {k: r.state[member, :, 0] for k, r in results.items()}
+    ys = {k: r.state[member, :, 1] for k, r in results.items()}
+    joined = {k: np.concatenate([xs[k], ys[k]]) for k in results}
+    labels = coincidence_labels(joined)
+    for index, name in enumerate(results):
+        ax.plot(
+            xs[name], ys[name], label=labels[name], **line_style(index, len(results), len(xs[name]))
+        )
+    ax.plot(ref.x[0], ref.y[0], "ko", markersize=4, label="start")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend()
+    _legend_below(fig, ax)
     return fig
 
 
 def plot_errors(results: Results, member: int = 0) -> Figure:
-    """Speed and heading errors against time (the paper's Figures 12a and 12b)."""
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
-    for label, result in results.items():
-        axes[0].plot(result.t, result.speed_error[member], label=label)
-        axes[1].plot(result.t, result.heading_error[member], label=label)
-    axes[0].set_ylabel("speed error $e_v$ [m/s]")
-    axes[0].set_title("(a) velocity tracking error")
-    axes[1].set_ylabel(r"heading error $e_\theta$ [rad]")
-    axes[1].set_title("(b) orientation tracking error")
-    axes[1].set_xlabel("time [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend()
-    return fig
+    """Speed [m/s] and heading [rad] errors against time (the paper's Figures 12a and 12b)."""
+    first = _first(results)
+    return _time_figure(
+        first.t,
+        [
+            (
+                "speed error $e_v$ [m/s]",
+                {k: r.speed_error[member] for k, r in results.items()},
+                None,
+            ),
+            (
+                r"heading error $e_\theta$ [rad]",
+                {k: r.heading_error[member] for k, r in results.items()},
+                None,
+            ),
+        ],
+        titles=["(a) velocity tracking error", "(b) orientation tracking error"],
+    )
 
 
 def plot_coordinates(results: Results, member: int = 0) -> Figure:
-    """X and Y against time, desired and actual (the paper's Figures 13a and 13b)."""
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    """X and Y [m] against time, desired and actual (the paper's Figures 13a and 13b)."""
     first = _first(results)
-    for ax, index, name in ((axes[0], 0, "x"), (axes[1], 1, "y")):
-        ax.plot(first.t, getattr(first.reference, name), **REFERENCE_STYLE)
-        for label, result in results.items():
-            ax.plot(result.t, result.state[member, :, index], label=label)
-        ax.set_ylabel(f"{name} [m]")
-        ax.grid(True, alpha=0.3)
-        ax.legend()
-    axes[0].set_title("(a) X-axis tracking")
-    axes[1].set_title("(b) Y-axis tracking")
-    axes[1].set_xlabel("time [s]")
+    panels = [
+        (
+            f"{name} [m]",
+            {k: r.state[member, :, index] for k, r in results.items()},
+            np.asarray(getattr(first.reference, name)),
+        )
+        for index, name in ((0, "x"), (1, "y"))
+    ]
+    fig = _time_figure(first.t, panels, titles=["(a) X-axis tracking", "(b) Y-axis tracking"])
     return fig
 
 
 def plot_position_error(results: Results, member: int = 0) -> Figure:
-    """Distance to the reference point and signed cross-track error against time."""
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
-    for label, result in results.items():
-        axes[0].plot(result.t, 100 * result.position_error[member], label=label)
-        axes[1].plot(result.t, 100 * result.cross_track[member], label=label)
-    axes[0].set_ylabel("position error [cm]")
-    axes[1].set_ylabel("cross-track error [cm]")
-    axes[1].set_xlabel("time [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend()
-    return fig
+    """Distance to the reference point and signed cross-track error [cm] against time."""
+    first = _first(results)
+    return _time_figure(
+        first.t,
+        [
+            (
+                "position error [cm]",
+                {k: 100 * r.position_error[member] for k, r in results.items()},
+                None,
+            ),
+            (
+                "cross-track error [cm]",
+                {k: 100 * r.cross_track[member] for k, r in results.items()},
+                None,
+            ),
+        ],
+    )
 
 
 def plot_voltages(results: Results, member: int = 0) -> Figure:
-    """Right and left motor voltages against time."""
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
-    for label, result in results.items():
-        axes[0].plot(result.t, result.voltages[member, :, 0], label=label)
-        axes[1].plot(result.t, result.voltages[member, :, 1], label=label)
-    axes[0].set_ylabel("$E_R$ [V]")
-    axes[1].set_ylabel("$E_L$ [V]")
-    axes[1].set_xlabel("time [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend()
-    return fig
+    """Right and left motor voltages [V] against time."""
+    first = _first(results)
+    return _time_figure(
+        first.t,
+        [
+            ("$E_R$ [V]", {k: r.voltages[member, :, 0] for k, r in results.items()}, None),
+            ("$E_L$ [V]", {k: r.voltages[member, :, 1] for k, r in results.items()}, None),
+        ],
+    )
 
 
 RUN_FIGURES = {

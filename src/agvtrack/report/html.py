@@ -7,23 +7,29 @@ the folder can be zipped, copied or served as it is.
 from __future__ import annotations
 
 import html
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from agvtrack.io import atomic_write_text
 
 STYLE = """
-body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em;
+body { font-family: system-ui, sans-serif; max-width: 1180px; margin: 2em auto; padding: 0 1em;
        color: #1d1d1f; line-height: 1.45; }
 h1 { border-bottom: 2px solid #ccc; padding-bottom: .3em; }
 h2 { margin-top: 2em; border-bottom: 1px solid #ddd; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.92em; }
-th, td { border: 1px solid #ccc; padding: .3em .6em; text-align: right; }
-th { background: #f3f3f3; } td:first-child, th:first-child { text-align: left; }
-figure { display: inline-block; margin: .5em; vertical-align: top; }
-figure img { max-width: 520px; border: 1px solid #eee; }
-figcaption { font-size: .85em; color: #555; max-width: 520px; }
+.table-wrap { max-width: 100%; overflow-x: auto; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+caption { text-align: left; font-weight: 600; padding-bottom: .3em; }
+th, td { border: 1px solid #ccc; padding: .3em .5em; text-align: right; }
+th { background: #f3f3f3; vertical-align: bottom; max-width: 9em; }
+td { font-variant-numeric: tabular-nums; white-space: nowrap; }
+td.text { text-align: left; white-space: normal; }
+td:first-child, th:first-child { text-align: left; }
+figure { display: inline-block; margin: .5em; vertical-align: top; width: calc(50% - 1.2em); }
+figure.wide { display: block; width: auto; max-width: 100%; }
+figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figcaption { font-size: .85em; color: #555; }
 pre { background: #f7f7f7; padding: .8em; overflow-x: auto; font-size: .85em; }
 .note { background: #fff8e1; border-left: 4px solid #f0c040; padding: .5em 1em; }
 """
@@ -72,20 +78,48 @@ def format_number(value: object, digits: int = 4) -> str:
     return f"{value:.{digits - 1}e}"
 
 
+def _cell_html(cell: object) -> str:
+    if isinstance(cell, str) and len(cell) > 12:
+        return f"<td class='text'>{html.escape(cell)}</td>"
+    return f"<td>{format_number(cell)}</td>"
+
+
 def _table_html(table: Table) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in table.header)
     body = "".join(
-        "<tr>" + "".join(f"<td>{format_number(cell)}</td>" for cell in row) + "</tr>"
-        for row in table.rows
+        "<tr>" + "".join(_cell_html(cell) for cell in row) + "</tr>" for row in table.rows
     )
     caption = f"<caption>{html.escape(table.caption)}</caption>" if table.caption else ""
-    return f"<table>{caption}<tr>{head}</tr>{body}</table>"
+    return f"<div class='table-wrap'><table>{caption}<tr>{head}</tr>{body}</table></div>"
 
 
-def render(title: str, sections: Sequence[Section], meta: Mapping[str, str] | None = None) -> str:
-    """Render the report as an HTML document string."""
+#: A figure at least this much wider than tall is shown across the page.
+WIDE_ASPECT = 1.6
+
+
+def png_size(path: str | Path) -> tuple[int, int] | None:
+    """Width and height [pixel] of a PNG file from its header, or ``None`` if it is not a PNG."""
+    with open(path, "rb") as handle:
+        head = handle.read(24)
+    if head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def render(
+    title: str,
+    sections: Sequence[Section],
+    meta: Mapping[str, str] | None = None,
+    wide: Collection[str] = (),
+) -> str:
+    """Render the report as an HTML document string.
+
+    Figures whose path is in ``wide`` are shown across the page, the others two per row.
+    """
     parts = [
-        "<!DOCTYPE html><html><head><meta charset='utf-8'>",
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>",
+        "<link rel='icon' href='data:,'>",
         f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>",
         f"<h1>{html.escape(title)}</h1>",
     ]
@@ -104,8 +138,9 @@ def render(title: str, sections: Sequence[Section], meta: Mapping[str, str] | No
                 parts.append(f"<p>{html.escape(paragraph)}</p>")
         parts.extend(_table_html(table) for table in section.tables)
         for path, caption in section.figures:
+            css = " class='wide'" if path in wide else ""
             parts.append(
-                f"<figure><a href='{html.escape(path)}'><img src='{html.escape(path)}' "
+                f"<figure{css}><a href='{html.escape(path)}'><img src='{html.escape(path)}' "
                 f"alt='{html.escape(caption)}'></a><figcaption>{html.escape(caption)}"
                 "</figcaption></figure>"
             )
@@ -129,8 +164,12 @@ def write_report(
         If a figure path does not exist beside the report.
     """
     path = Path(path)
+    wide = set()
     for section in sections:
         for figure, _ in section.figures:
             if not (path.parent / figure).is_file():
                 raise FileNotFoundError(f"report figure {figure} is missing in {path.parent}")
-    return atomic_write_text(path, render(title, sections, meta))
+            size = png_size(path.parent / figure)
+            if size is not None and size[0] >= WIDE_ASPECT * size[1]:
+                wide.add(figure)
+    return atomic_write_text(path, render(title, sections, meta, wide))

@@ -18,7 +18,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from agvtrack.experiments.robustness import RobustnessResult
-from agvtrack.report.figures import plot_path, plt
+from agvtrack.report.figures import new_figure, plot_path
 from agvtrack.sim import SimResult
 
 __all__ = ["RMSE_PANELS", "plot_rmse_distributions", "plot_sensitivity", "plot_worst_paths"]
@@ -38,7 +38,8 @@ def plot_rmse_distributions(result: RobustnessResult) -> Figure:
     values span more than a factor 30 is logarithmic.
     """
     labels = list(result.controllers)
-    fig, axes = plt.subplots(1, len(RMSE_PANELS), figsize=(4.2 * len(RMSE_PANELS), 4.6))
+    fig = new_figure((4.2 * len(RMSE_PANELS), 4.6))
+    axes = fig.subplots(1, len(RMSE_PANELS))
     ticks = [
         f"{label}\n{100 * result.summary[label]['share_diverged']:.0f} % diverged"
         if result.diverged[label].any()
@@ -120,7 +121,8 @@ def plot_sensitivity(
     if not chosen:
         return None
     scale, unit = (100.0, "cm") if metric.startswith("position") else (1.0, "")
-    fig, axes = plt.subplots(1, len(chosen), figsize=(5.2 * len(chosen), 4.4), squeeze=False)
+    fig = new_figure((5.2 * len(chosen), 4.4))
+    axes = fig.subplots(1, len(chosen), squeeze=False)
     for ax, name in zip(axes[0], chosen, strict=True):
         deviation = 100.0 * (result.factors[name] - 1.0)
         for label in result.controllers:

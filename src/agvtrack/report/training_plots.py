@@ -8,9 +8,9 @@
 * :func:`plot_error_histogram` — histogram of ``targets − outputs`` per split (``ploterrhist``);
 * :func:`save_training_figures` — all four for a trained network, as PNG files.
 
-Every ``plot_*`` function returns a :class:`matplotlib.figure.Figure` (Agg backend). The MSE is
-in the record's :attr:`~agvtrack.nn.TrainingRecord.performance_units` (original target units by
-default); targets, outputs and errors are in the units they are given in.
+Every ``plot_*`` function returns a :class:`matplotlib.figure.Figure` on its own Agg canvas (no
+pyplot). The MSE is in the record's :attr:`~agvtrack.nn.TrainingRecord.performance_units`
+(original target units by default); targets, outputs and errors are in the units they are given in.
 """
 
 from __future__ import annotations
@@ -20,14 +20,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from agvtrack.report.figures import save_figure  # noqa: E402
+from agvtrack.report.figures import new_figure, save_figure
 
 if TYPE_CHECKING:
     from agvtrack.nn import MLP, TrainingRecord
@@ -89,14 +85,26 @@ def plot_performance(record: TrainingRecord, goal: float | None = None) -> Figur
         (``"Best Training Performance ..."`` without a validation set).
     """
     goal = float(record.goal if goal is None else goal)
-    fig, ax = plt.subplots(figsize=(7.0, 5.0))
+    fig = new_figure((7.0, 5.0))
+    ax = fig.subplots()
     epochs = np.asarray(record.epoch, dtype=float)
-    curves = (("Train", record.perf, "Training"), ("Validation", record.vperf, "Validation"))
-    curves += (("Test", record.tperf, "Test"),)
-    for label, values, key in curves:
+    # the three curves often lie on top of each other: distinct dashes keep each one visible
+    curves = (
+        ("Train", record.perf, "Training", "-"),
+        ("Validation", record.vperf, "Validation", "--"),
+    )
+    curves += (("Test", record.tperf, "Test", "-."),)
+    for label, values, key, dashes in curves:
         values = np.asarray(values, dtype=float)
         if _finite_any(values):
-            ax.plot(epochs, values, color=SPLIT_COLORS[key], linewidth=1.8, label=label)
+            ax.plot(
+                epochs,
+                values,
+                color=SPLIT_COLORS[key],
+                linewidth=1.8,
+                linestyle=dashes,
+                label=label,
+            )
     has_val = _finite_any(np.asarray(record.vperf, dtype=float))
     best_name = "Validation" if has_val else "Training"
     best_value = float(record.best_vperf if has_val else record.best_perf)
@@ -143,7 +151,8 @@ def plot_training_state(record: TrainingRecord) -> Figure:
     Figure
         Three stacked axes, titled like MATLAB (``"Gradient = X, at epoch N"``, ...).
     """
-    fig, axes = plt.subplots(3, 1, figsize=(7.0, 7.5), sharex=True)
+    fig = new_figure((7.0, 7.5))
+    axes = fig.subplots(3, 1, sharex=True)
     epochs = np.asarray(record.epoch, dtype=float)
     last = int(record.num_epochs)
     panels = (
@@ -258,7 +267,8 @@ def plot_regression(splits: Splits) -> Figure:
     n = len(pairs)
     cols = 1 if n == 1 else 2
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 4.6 * rows), squeeze=False)
+    fig = new_figure((5.0 * cols, 4.6 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
     for index, (ax, (name, (t, y))) in enumerate(zip(axes.flat, pairs.items(), strict=False)):
         r, slope, intercept = regression_stats(t, y)
         color = _color(name, index)
@@ -316,7 +326,8 @@ def plot_error_histogram(splits: Splits, bins: int = 20) -> Figure:
     edges = np.linspace(lo, hi, int(bins) + 1)
     centres = 0.5 * (edges[:-1] + edges[1:])
     width = edges[1] - edges[0]
-    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    fig = new_figure((7.5, 5.0))
+    ax = fig.subplots()
     bottom = np.zeros(int(bins))
     for index, (name, e) in enumerate(errors.items()):
         counts, _ = np.histogram(e, bins=edges)

@@ -1,0 +1,372 @@
+"""The run folder of ``agvtrack reproduce``: data files, figures and ``report.html``.
+
+:func:`write_outputs` takes an :class:`agvtrack.experiments.paper.ExperimentResult` and writes
+metrics, networks, time series (CSV and :meth:`SimResult.save` NPZ), teacher data, the paper's
+Figures 7–13 for our system and the HTML report. Units in the report: position errors in cm,
+coordinates in m, heading in rad, speed in m/s, voltages in V, training MSE in V².
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from agvtrack.report.figures import new_figure
+
+if TYPE_CHECKING:
+    from agvtrack.experiments.paper import ExperimentResult
+
+__all__ = [
+    "METRIC_COLUMNS",
+    "OVERLAY",
+    "metric_table",
+    "plot_closed_loop_cost",
+    "plot_online",
+    "write_outputs",
+]
+
+#: Controllers overlaid in the closed-loop figures.
+OVERLAY = ("fopid", "nn", "nn_online", "nn_closed_loop", "kanayama")
+#: metric key -> (column header with unit, factor from the stored SI value to that unit).
+METRIC_COLUMNS: dict[str, tuple[str, float]] = {
+    "heading_rmse": ("heading RMSE [rad]", 1.0),
+    "heading_iae": ("heading IAE [rad·s]", 1.0),
+    "speed_rmse": ("speed RMSE [m/s]", 1.0),
+    "speed_iae": ("speed IAE [m]", 1.0),
+    "position_rmse": ("position RMSE [cm]", 100.0),
+    "position_final": ("final position error [cm]", 100.0),
+    "control_energy": ("control effort ∫E² [V²·s]", 1.0),
+    "peak_voltage": ("peak |E| [V]", 1.0),
+}
+
+
+def plot_online(log: dict[str, np.ndarray]) -> Figure:
+    """Online LM: the window MSE [V²] before and after each update, per loop, against time."""
+    fig = new_figure((7.5, 5.5), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for ax, loop in zip(axes, ("heading", "speed"), strict=True):
+        ax.semilogy(log["t"], log[f"{loop}_mse_before"][:, 0], "-", label="before update")
+        ax.semilogy(log["t"], log[f"{loop}_mse_after"][:, 0], "--", label="after update")
+        ax.set_ylabel(f"{loop} window MSE [V²]")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=2)
+    return fig
+
+
+def plot_closed_loop_cost(cost: list[float]) -> Figure:
+    """Closed-loop LM: the cost ``½‖r‖²`` (dimensionless, weighted residuals) per iteration."""
+    fig = new_figure((6.0, 4.0), layout="constrained")
+    ax = fig.subplots()
+    ax.semilogy(np.arange(len(cost)), cost, "o-")
+    ax.set_xlabel("LM iteration")
+    ax.set_ylabel("½‖r‖² (weighted residuals)")
+    ax.set_xticks(np.arange(len(cost)))
+    ax.set_title("Closed-loop LM on the tracking residuals")
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
+def metric_table(rows: dict[str, dict[str, Any]], first: str, caption: str):  # noqa: ANN201
+    """A :class:`~agvtrack.report.html.Table` of tracking metrics in the units of
+    :data:`METRIC_COLUMNS`, one row per ``name -> metrics`` entry."""
+    from agvtrack.report.html import Table
+
+    body = [
+        [
+            name,
+            *(values[key] * scale for key, (_, scale) in METRIC_COLUMNS.items()),
+            "yes" if values["diverged"] else "no",
+        ]
+        for name, values in rows.items()
+    ]
+    header = [first, *(label for label, _ in METRIC_COLUMNS.values()), "diverged"]
+    return Table(header, body, caption)
+
+
+def _versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for pkg in ("agvtrack", "numpy", "scipy", "matplotlib", "pydantic", "typer", "rich"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def _online_table(online: dict[str, Any], caption: str):  # noqa: ANN202
+    from agvtrack.report.html import Table
+
+    rows = [
+        [
+            loop,
+            100.0 * online[loop]["accepted_fraction"],
+            online[loop]["window_mse_first"],
+            online[loop]["window_mse_median"],
+            online[loop]["window_mse_last"],
+        ]
+        for loop in ("heading", "speed")
+        if loop in online
+    ]
+    header = [
+        "loop",
+        "accepted steps [%]",
+        "window MSE, first [V²]",
+        "window MSE, median [V²]",
+        "window MSE, last [V²]",
+    ]
+    return Table(header, rows, f"{caption}: {online.get('updates', 0)} updates")
+
+
+def _closed_loop_table(closed: dict[str, Any]):  # noqa: ANN202
+    from agvtrack.report.html import Table
+
+    if not closed.get("enabled"):
+        return Table(["setting", "value"], [["enabled", "no"]], "Closed-loop LM")
+    cost = closed.get("cost") or [float("nan")]
+    weights = closed.get("weights", {})
+    rows = [
+        ["LM iterations", closed.get("iterations")],
+        ["residual evaluations", closed.get("nfev")],
+        ["closed-loop simulations", closed.get("simulations")],
+        ["simulated members (finite differences included)", closed.get("simulated_members")],
+        ["diverged members", closed.get("diverged_members")],
+        ["network parameters", closed.get("n_params")],
+        ["cost ½‖r‖², first", cost[0]],
+        ["cost ½‖r‖², last", cost[-1]],
+        *([f"weight of the {k} residual", v] for k, v in weights.items()),
+        ["stop", closed.get("message")],
+    ]
+    return Table(["closed-loop LM", "value"], rows, "Closed-loop LM on the tracking residuals")
+
+
+def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
+    """Write metrics, networks, time series, figures and the report into ``folder``.
+
+    Returns the wall times of the writing stages (seconds).
+    """
+    from agvtrack.experiments.paper import CONTROLLERS
+    from agvtrack.io import write_json, write_npz
+    from agvtrack.report.figures import (
+        plot_coordinates,
+        plot_errors,
+        plot_path,
+        plot_position_error,
+        plot_voltages,
+        save_figure,
+    )
+    from agvtrack.report.html import Section, Table, format_number, write_report
+    from agvtrack.report.training_plots import save_training_figures
+
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    folder = Path(folder)
+    write_json(folder / "metrics.json", result.metrics, kind="metrics")
+    write_json(folder / "config.json", {"config": result.config.model_dump()}, kind="run_config")
+    nets_dir = folder / "networks"
+    nets_dir.mkdir(exist_ok=True)
+    for loop, tn in result.networks.items():
+        tn.net.save(nets_dir / f"{tn.name}.json")
+        result.paper_weights[loop].save(nets_dir / f"{tn.name}_paper.json")
+    online = result.controllers["nn_online"]
+    n1 = online.orientation.n_params
+    final = online.member_params()[0]
+    cl = result.controllers["nn_closed_loop"]
+    for tag, theta in (("online", final), ("closed_loop", cl.get_params())):
+        for name, net, part in (
+            ("orientation", result.networks["heading"].net, theta[:n1]),
+            ("velocity", result.networks["speed"].net, theta[n1:]),
+        ):
+            copy = net.copy()
+            copy.set_params(part)
+            copy.training_record = None
+            copy.save(nets_dir / f"{name}_{tag}.json")
+    series = folder / "timeseries"
+    series.mkdir(exist_ok=True)
+    for name, res in result.results.items():
+        res.to_csv(series / f"{name}.csv")
+        res.save(series / f"{name}.npz")
+    stride = result.config.data.stride
+    arrays = {}
+    for loop in ("heading", "speed"):
+        arrays[f"{loop}_features"] = result.data.features[loop][:, ::stride]
+        arrays[f"{loop}_targets"] = result.data.targets[loop][:, ::stride]
+    arrays["t"] = result.data.t[::stride]
+    arrays["test_members"] = result.data.test_members
+    arrays["offsets"] = result.data.offsets
+    arrays["member_reference"] = result.data.member_reference
+    write_npz(folder / "teacher_data.npz", arrays, kind="teacher_data")
+    if result.online_log.get("t") is not None and len(result.online_log["t"]):
+        write_npz(
+            folder / "online_log.npz",
+            {k: v for k, v in result.online_log.items() if k != "wall_ms"},
+            kind="online_log",
+        )
+    timings["write_data"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    figs: dict[str, list[tuple[str, str]]] = {"training": [], "runs": [], "extra": []}
+    paper_fig = {"orientation": (7, 8), "velocity": (9, 10)}
+    for tn in result.networks.values():
+        paths = save_training_figures(tn.net, tn.record, tn.X, tn.Y, folder, f"{tn.name}_")
+        perf, reg = paper_fig[tn.name]
+        for p in paths:
+            stem = p.stem.removeprefix(f"{tn.name}_")
+            caption = f"{tn.name} network: {stem.replace('_', ' ')}"
+            if stem == "performance":
+                caption += f" (paper Figure {perf})"
+            if stem == "regression":
+                caption += f" (paper Figure {reg})"
+            figs["training"].append((p.name, caption))
+    overlay = {name: result.results[name] for name in OVERLAY}
+    for fname, make, caption in (
+        ("fig11_path.png", plot_path, "Desired and actual paths (paper Figure 11)"),
+        ("fig12_errors.png", plot_errors, "(a) velocity and (b) orientation errors (Figure 12)"),
+        ("fig13_coordinates.png", plot_coordinates, "(a) X and (b) Y against time (Figure 13)"),
+        ("position_error.png", plot_position_error, "Position and cross-track errors"),
+        ("voltages.png", plot_voltages, "Motor voltages"),
+    ):
+        save_figure(make(overlay), folder / fname)
+        figs["runs"].append((fname, caption))
+    pw = {"fopid": result.results["fopid"], "paper_weights": result.results["paper_weights"]}
+    save_figure(plot_path(pw, title="Paper's printed weights"), folder / "paper_weights_path.png")
+    save_figure(plot_errors(pw), folder / "paper_weights_errors.png")
+    figs["extra"].append(("paper_weights_path.png", "The paper's printed weights in our loop"))
+    figs["extra"].append(("paper_weights_errors.png", "Errors with the paper's printed weights"))
+    if len(result.online_log.get("t", [])):
+        save_figure(plot_online(result.online_log), folder / "online_lm.png")
+        figs["extra"].append(("online_lm.png", "Online LM: window MSE before and after updates"))
+    if result.closed_loop.get("cost"):
+        save_figure(
+            plot_closed_loop_cost(result.closed_loop["cost"]), folder / "closed_loop_lm.png"
+        )
+        figs["extra"].append(("closed_loop_lm.png", "Closed-loop LM: cost per iteration"))
+    timings["figures"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    m = result.metrics
+    duration = format_number(result.config.duration)
+    table = metric_table(
+        {name: m["controllers"][name] for name in CONTROLLERS},
+        "controller",
+        f"Paper circle, {duration} s, member 0",
+    )
+    extras = {name: v for name, v in m.get("extras", {}).items() if isinstance(v, dict)}
+    extra_tables = []
+    if extras:
+        extra_tables.append(
+            metric_table(
+                extras,
+                "variant",
+                "Online LM variants: from an under-trained start "
+                f"({m['extras'].get('undertrained_epochs')} epochs), and with error targets",
+            )
+        )
+        for name, v in extras.items():
+            if "online" in v and v["online"].get("updates"):
+                extra_tables.append(_online_table(v["online"], f"Online LM of {name}"))
+    train_rows = [
+        [
+            name,
+            s["mse_train"],
+            s["mse_val"],
+            s["mse_test"],
+            s["mse_test_normalized"],
+            s["r_train"],
+            s["r_test"],
+            s["epochs"],
+            s["stop"],
+        ]
+        for name, s in m["training"].items()
+    ]
+    train_table = Table(
+        [
+            "network",
+            "MSE train [V²]",
+            "MSE val [V²]",
+            "MSE test [V²]",
+            "MSE test, normalised targets",
+            "R train",
+            "R test",
+            "epochs",
+            "stop",
+        ],
+        train_rows,
+        "Training MSE in V² (original target units); paper: 7.1133e-05 and 2.3545e-05, R = 1",
+    )
+    all_timings = {**result.timings, **timings}
+    time_rows = [[k.replace("_", " "), v] for k, v in all_timings.items()]
+    online_ms = result.online_log.get("wall_ms")
+    timing_notes = []
+    if online_ms is not None and len(online_ms):
+        timing_notes.append(
+            f"One online LM update takes {float(np.median(online_ms)):.3g} ms (median over "
+            f"{len(online_ms)} updates)."
+        )
+    fopid = m["controllers"]["fopid"]
+    nnm = m["controllers"]["nn"]
+    verdict = ", ".join(
+        f"{METRIC_COLUMNS[k][0].split(' [')[0]} {100 * (nnm[k] / fopid[k] - 1):+.2f} %"
+        for k in ("heading_rmse", "speed_rmse", "position_rmse")
+        if fopid[k] > 0
+    )
+    online_tables = []
+    if m["online"].get("updates"):
+        online_tables.append(_online_table(m["online"], "Online LM of nn_online"))
+    sections = [
+        Section(
+            "Summary",
+            [
+                "The tuned FOPID is the teacher; the two networks are trained to reproduce it "
+                "and then run in its place on the paper's circle (no position feedback in the "
+                "FOPID and NN loops). Kanayama is a position-aware baseline.",
+                f"NN against FOPID (relative change, negative is better): {verdict}.",
+                "NOTE: the FOPID gains are this project's (agvtrack tune), not the paper's; the "
+                "network inputs and preprocessing are our choices (see docs/experiment.md).",
+            ],
+            [table],
+        ),
+        Section("Training (Figures 7–10)", [], [train_table], figs["training"]),
+        Section(
+            "Closed loop (Figures 11–13)",
+            [
+                "Curves that lie on top of each other are drawn with different dashes and "
+                "markers; a legend entry 'name (= other)' marks a curve within 0.1 % of the "
+                "plotted range of an earlier one. Time plots whose curves settle early have a "
+                "second column zoomed on the transient."
+            ],
+            [],
+            figs["runs"],
+        ),
+        Section(
+            "Online LM, closed-loop LM, printed weights",
+            [
+                "Printed weights: mapminmax settings fitted to our teacher data (the paper "
+                "gives none)."
+            ],
+            [*online_tables, _closed_loop_table(result.closed_loop), *extra_tables],
+            figs["extra"],
+        ),
+        Section("Wall times", timing_notes, [Table(["stage", "wall time [s]"], time_rows)]),
+        Section(
+            "Configuration and versions",
+            preformatted=json.dumps(
+                {"config": result.config.model_dump(), "versions": _versions()}, indent=2
+            ),
+        ),
+    ]
+    meta = {"seed": str(result.config.seed), "circle duration": f"{duration} s"}
+    write_report(
+        folder / "report.html", "agvtrack reproduce: the paper's experiment", sections, meta
+    )
+    timings["report"] = time.perf_counter() - start
+    return timings

@@ -1,9 +1,9 @@
 """The baseline controllers on the paper's circle, from rest: path and position error.
 
-Writes docs/figures/baselines_path.png and docs/figures/baselines_position_error.png and prints
-the metrics the docs quote::
+Writes baselines_path.png and baselines_position_error.png into ``--out`` (default
+``runs/examples``) and prints the metrics the docs quote. The figures in docs/ are made with::
 
-    python examples/baselines.py [--out docs/figures]
+    python examples/baselines.py --out docs/figures
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from agvtrack.vehicle import Vehicle
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--out", type=Path, default=Path("docs/figures"))
+    parser.add_argument("--out", type=Path, default=Path("runs/examples"))
     args = parser.parse_args()
     vehicle = Vehicle()
     controllers = {

@@ -1,8 +1,9 @@
 """Bode plot of s^0.5 and its Oustaloup realisations, with the error against the ideal.
 
-Writes docs/figures/oustaloup_bode.png::
+Writes ``--out`` (default ``runs/examples/oustaloup_bode.png``); the figure in docs/ is made
+with::
 
-    python examples/fractional_bode.py [--out docs/figures/oustaloup_bode.png]
+    python examples/fractional_bode.py --out docs/figures/oustaloup_bode.png
 """
 
 from __future__ import annotations
@@ -11,13 +12,14 @@ import argparse
 
 import numpy as np
 
-from agvtrack.fractional import bode_plot, discretize, fractional_power_response, oustaloup
+from agvtrack.fractional import discretize, fractional_power_response, oustaloup
 from agvtrack.report.figures import save_figure
+from agvtrack.report.fractional_plots import bode_plot
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--out", default="docs/figures/oustaloup_bode.png")
+    parser.add_argument("--out", default="runs/examples/oustaloup_bode.png")
     args = parser.parse_args()
     w = np.logspace(-4, np.log10(300.0), 500)
     fig = bode_plot(

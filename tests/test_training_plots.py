@@ -172,3 +172,10 @@ def test_save_training_figures_writes_four_pngs(trained, tmp_path: Path) -> None
     for path in paths:
         data = path.read_bytes()
         assert data[:8] == PNG_MAGIC and len(data) > 1000, path
+
+
+def test_performance_curves_that_coincide_stay_distinguishable(trained) -> None:
+    _, rec, _, _ = trained
+    ax = plot_performance(rec).axes[0]
+    styles = [_line(ax, label).get_linestyle() for label in ("Train", "Validation", "Test")]
+    assert len(set(styles)) == 3, styles

@@ -24,7 +24,7 @@ from agvtrack.vehicle import Vehicle
 @pytest.fixture(scope="module")
 def runs():
     vehicle = Vehicle()
-    reference = Circle(duration=20.0)
+    reference = Circle()  # the paper's 40 s circle
     fopid = simulate(vehicle, FOPIDController.default("paper"), reference, voltage_limit=24.0)
     kanayama = simulate(vehicle, KanayamaController(vehicle.params), reference, voltage_limit=24.0)
     # "copy" is the same run under another label: its curves coincide with fopid's exactly
@@ -48,7 +48,10 @@ def test_settling_end_and_zoom_window_of_a_first_order_decay() -> None:
     # |y - y_final| > 5 % of the range until t = ln(1 / 0.05) ≈ 3.0 s (y_final ≈ 0)
     end = settling_end(t, [y])
     assert end == pytest.approx(np.log(1 / (0.05 + np.exp(-40.0))), abs=0.011)
-    assert zoom_window(t, [y]) == pytest.approx(t[0] + 1.5 * end, abs=1e-9)
+    # 1.5 x 3.0 s = 4.5 s, rounded up to the next of 1, 2, 2.5, 5 x 10^k: 5 s
+    assert zoom_window(t, [y]) == pytest.approx(5.0)
+    # settling at 0.6 s: 0.9 s, but at least 5 % of the 40 s horizon: 2 s
+    assert zoom_window(t, [np.exp(-t / 0.2)]) == pytest.approx(2.0)
     # a curve that keeps moving to the end gets no zoom
     assert zoom_window(t, [y, np.sin(t)]) is None
 

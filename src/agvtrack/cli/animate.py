@@ -18,7 +18,8 @@ def animate_command(
     run_dirs: Annotated[
         list[Path],
         typer.Argument(
-            help="Run folders of simulate or reproduce (or SimResult NPZ files); one panel per run."
+            metavar="RUN_DIR...",
+            help="Run folders of simulate or reproduce, or SimResult NPZ files; a panel each.",
         ),
     ],
     out: Annotated[Path, typer.Option(help="Output file: .gif, or .mp4 with ffmpeg.")] = Path(

@@ -20,6 +20,7 @@ No figure touches pyplot or the global matplotlib backend: :func:`new_figure` bu
 from __future__ import annotations
 
 import io
+import math
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -159,14 +160,28 @@ def settling_end(t: np.ndarray, curves: Sequence[np.ndarray], band: float = 0.05
     return end
 
 
+def _nice_ceil(value: float) -> float:
+    """Smallest of 1, 2, 2.5, 5 times a power of ten that is >= ``value`` (> 0)."""
+    power = 10.0 ** math.floor(math.log10(value))
+    for step in (1.0, 2.0, 2.5, 5.0, 10.0):
+        if step * power >= value * (1 - 1e-12):
+            return step * power
+    return 10.0 * power
+
+
 def zoom_window(t: np.ndarray, curves: Sequence[np.ndarray]) -> float | None:
-    """End of the zoomed transient [s], or ``None`` when the curves do not settle early."""
+    """End of the zoomed transient [s], or ``None`` when the curves do not settle early.
+
+    The window is 1.5 times the settling time of :func:`settling_end` (at least 5 % of the
+    horizon), rounded up to 1, 2, 2.5 or 5 times a power of ten; no zoom when that is half the
+    horizon or more.
+    """
     t = np.asarray(t, dtype=float)
     horizon = float(t[-1] - t[0])
     if horizon <= 0:
         return None
     end = settling_end(t, curves)
-    window = max(1.5 * (end - t[0]), 0.05 * horizon)
+    window = _nice_ceil(max(1.5 * (end - t[0]), 0.05 * horizon))
     if window >= ZOOM_FRACTION * horizon:
         return None
     return float(t[0] + window)
@@ -204,8 +219,9 @@ def _time_figure(
             ax = axes[row, col]
             if ref is not None:
                 ax.plot(t, ref, **REFERENCE_STYLE)
+            shown = samples if col == 0 else int(np.count_nonzero(t <= zoom))
             for index, (name, values) in enumerate(curves.items()):
-                ax.plot(t, values, label=labels[name], **line_style(index, len(curves), samples))
+                ax.plot(t, values, label=labels[name], **line_style(index, len(curves), shown))
             ax.grid(True, alpha=0.3)
             if col == 0:
                 ax.set_ylabel(ylabel)
@@ -222,7 +238,7 @@ def _time_figure(
             pad = 0.05 * (hi - lo) or 1e-12
             axes[row, 1].set_ylim(lo - pad, hi + pad)
     for col in range(cols):
-        axes[-1, col].set_xlabel("time [s]" if col == 0 else f"time [s], first {zoom:.3g} s")
+        axes[-1, col].set_xlabel("time [s]" if col == 0 else f"time [s], first {zoom - t[0]:g} s")
     if title:
         fig.suptitle(title)
     _legend_below(fig, axes[0, 0])

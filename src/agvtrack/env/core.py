@@ -1,0 +1,653 @@
+"""What the single and the vectorised tracking environments share.
+
+The settings (:class:`TrackingConfig`, validated once), the observation and reward as batch-first
+functions, the per-episode draws (random reference, perturbed plant, initial pose) and the plant
+step over one controller sample. Both environments call exactly these functions, so a vector of
+``N`` members and ``N`` single environments compute the same thing.
+
+The plant step is the simulator's: classical RK4 with step ``dt`` on
+:meth:`agvtrack.vehicle.Vehicle.derivative`, the voltages held constant over the controller
+sample (zero-order hold), written with the same operations in the same order as
+:func:`agvtrack.sim.simulate`, so that an agvtrack controller run as a policy reproduces
+``simulate`` bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agvtrack.errors import ConfigError
+from agvtrack.metrics import robot_frame_errors
+from agvtrack.trajectory import Circle, Reference, ReferenceSample, make_reference
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+__all__ = [
+    "DEFAULT_REFERENCE_RANGES",
+    "DEFAULT_WEIGHTS",
+    "OBSERVATION_LABELS",
+    "OBSERVATION_UNITS",
+    "REFERENCE_FIELDS",
+    "TrackingConfig",
+    "observation",
+    "random_reference",
+    "tracking_reward",
+]
+
+Array = NDArray[np.float64]
+
+#: Observation components, in order.
+OBSERVATION_LABELS: tuple[str, ...] = (
+    "along_track",
+    "cross_track",
+    "sin_heading_error",
+    "cos_heading_error",
+    "v_ref",
+    "omega_ref",
+    "v",
+    "omega",
+)
+#: Unit of each observation component.
+OBSERVATION_UNITS: tuple[str, ...] = ("m", "m", "-", "-", "m/s", "rad/s", "m/s", "rad/s")
+
+#: Reward weights of the default environment (this project's choice, not the paper's):
+#: ``along_track``, ``cross_track`` [1/m²], ``heading`` [1/rad²], ``speed`` [s²/m²] and
+#: ``effort`` [1/V²]. With these, 1 cm of position error costs 1e-4 per sample and the paper
+#: circle's steady voltages (|u|² ≈ 53 V²) about 5e-5.
+DEFAULT_WEIGHTS: dict[str, float] = {
+    "along_track": 1.0,
+    "cross_track": 1.0,
+    "heading": 1.0,
+    "speed": 0.0,
+    "effort": 1e-6,
+}
+
+#: Uniform ranges ``(low, high)`` of the random reference family (this project's choice),
+#: per kind and option. Besides these, a circle's direction (``clockwise``) and a lemniscate's
+#: ``kind`` (Gerono or Bernoulli) are drawn with probability 1/2 each.
+DEFAULT_REFERENCE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
+    "circle": {"speed": (0.15, 0.35), "period": (30.0, 60.0)},
+    "lemniscate": {"size": (1.0, 3.0), "period": (40.0, 80.0)},
+    "sinusoid": {"speed": (0.15, 0.35), "amplitude": (0.1, 0.5), "wavelength": (3.0, 6.0)},
+    "line": {"speed": (0.15, 0.35), "heading": (-math.pi, math.pi)},
+}
+RANDOM_KINDS: tuple[str, ...] = tuple(DEFAULT_REFERENCE_RANGES)
+#: Duration of a random reference when ``duration`` is not given [s] (the paper's lap).
+RANDOM_DURATION = 40.0
+
+#: Fields of :class:`~agvtrack.trajectory.ReferenceSample`, the columns of a reference table.
+REFERENCE_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(ReferenceSample))
+
+#: Plant parameters that may be perturbed per episode (``backemf_constant`` follows
+#: ``torque_constant``, so that k_m = k_b keeps the motor's energy balance).
+VARIABLE_FIELDS: tuple[str, ...] = tuple(
+    f.name for f in fields(VehicleParams) if f.name not in ("track_reading", "backemf_constant")
+)
+
+
+# ------------------------------------------------------------------------------ validation
+def _number(name: str, value: Any, *, minimum: float | None = None, strict: bool = True) -> float:
+    """A finite float (optionally > or >= ``minimum``), else ConfigError naming ``env.name``."""
+    bound = "" if minimum is None else f" {'>' if strict else '>='} {minimum:g}"
+    allowed = f"a finite number{bound}"
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ConfigError(f"env.{name}", value, allowed)
+    x = float(value)
+    if not math.isfinite(x) or (
+        minimum is not None and (x <= minimum if strict else x < minimum)
+    ):
+        raise ConfigError(f"env.{name}", value, allowed)
+    return x
+
+
+def _vector(name: str, value: Any, size: int, what: str) -> Array:
+    """A length-``size`` vector of finite numbers >= 0, else ConfigError."""
+    allowed = f"{size} finite numbers >= 0 ({what})"
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"env.{name}", value, allowed) from None
+    if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ConfigError(f"env.{name}", value, allowed)
+    return arr
+
+
+def _whole_multiple(ratio: float) -> int | None:
+    steps = round(ratio)
+    if steps < 1 or abs(ratio - steps) > 1e-9 * max(1.0, ratio):
+        return None
+    return steps
+
+
+def _check_ranges(
+    ranges: Mapping[str, Mapping[str, Sequence[float]]] | None,
+) -> dict[str, dict[str, tuple[float, float]]]:
+    merged = {kind: dict(options) for kind, options in DEFAULT_REFERENCE_RANGES.items()}
+    if ranges is None:
+        return merged
+    if not isinstance(ranges, Mapping):
+        raise ConfigError("env.reference_ranges", ranges, "a mapping kind -> option -> (low, high)")
+    for kind, options in ranges.items():
+        if kind not in merged:
+            raise ConfigError("env.reference_ranges", kind, f"one of {', '.join(RANDOM_KINDS)}")
+        if not isinstance(options, Mapping):
+            raise ConfigError(f"env.reference_ranges.{kind}", options, "a mapping option -> range")
+        for option, bounds in options.items():
+            where = f"env.reference_ranges.{kind}.{option}"
+            if option not in merged[kind]:
+                raise ConfigError(where, option, f"one of {', '.join(merged[kind])}")
+            try:
+                low, high = (float(b) for b in bounds)
+            except (TypeError, ValueError):
+                raise ConfigError(where, bounds, "a pair (low, high) of finite numbers") from None
+            if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+                raise ConfigError(where, bounds, "a pair (low, high) with low <= high, finite")
+            merged[kind][option] = (low, high)
+    return merged
+
+
+# ------------------------------------------------------------------------------ settings
+@dataclass
+class TrackingConfig:
+    """Settings of a tracking environment, validated at construction.
+
+    Parameters
+    ----------
+    reference : Reference, mapping or "random"
+        The reference tracked in every episode; a mapping is passed to
+        :func:`~agvtrack.trajectory.make_reference` (``{"name": "lemniscate", "size": 2.0}``);
+        ``"random"`` draws a new reference per episode from ``reference_kinds`` with options
+        uniform in ``reference_ranges``. The paper's circle by default.
+    reference_kinds : sequence of str
+        Kinds of the random family, a subset of ``circle``, ``lemniscate``, ``sinusoid``,
+        ``line``, drawn with equal probability.
+    reference_ranges : mapping, optional
+        ``kind -> option -> (low, high)`` overriding :data:`DEFAULT_REFERENCE_RANGES`.
+    duration : float, optional
+        Episode length [s], a whole number of controller samples; the episode is truncated
+        there. The reference's ``duration`` by default (40 s for random references).
+    vehicle : VehicleParams, optional
+        Nominal plant (the paper's Tables 1 and 2 by default), scalar parameters.
+    parameter_variations : mapping of str to float, optional
+        ``field -> w`` with ``0 <= w < 1``: each episode's plant has ``field = nominal ×
+        U(1 − w, 1 + w)`` (``torque_constant`` also scales ``backemf_constant``).
+    measurement_noise : sequence of float, optional
+        Standard deviation of white Gaussian noise on each state component the policy sees,
+        ``[x, y, θ, v, ω(, i_R, i_L)]`` in SI units, drawn at every controller sample.
+    initial_pose_std : sequence of 3 floats, optional
+        Standard deviations of a random initial offset ``[dx, dy, dθ]`` [m, m, rad] from the
+        reference's initial pose (the vehicle starts at rest on it otherwise).
+    voltage_limit : float
+        Motor voltage limit [V]: the action space is ``[-voltage_limit, voltage_limit]²`` and
+        actions outside it are clipped (saturation). 24 V by default.
+    sample_time : float
+        Controller sampling period [s]: one ``step`` holds the action for this long.
+    dt : float
+        RK4 plant step [s]; ``sample_time`` must be a whole multiple of it.
+    corridor_width : float
+        An episode terminates when the distance from the reference point exceeds this [m].
+    weights : mapping of str to float, optional
+        Reward weights overriding :data:`DEFAULT_WEIGHTS` (all >= 0).
+    termination_penalty : float
+        Subtracted from the reward of the step that terminates the episode (>= 0). With
+        rewards that are costs, ending an episode early can look attractive to a learner; a
+        penalty larger than the remaining episode's cost removes that incentive.
+    state_bound : float
+        A state component beyond ``±state_bound`` (or a non-finite one) is divergence, as in
+        :func:`~agvtrack.sim.simulate`.
+    """
+
+    reference: Reference | Mapping[str, Any] | str = field(default_factory=Circle)
+    reference_kinds: Sequence[str] = RANDOM_KINDS
+    reference_ranges: Mapping[str, Mapping[str, Sequence[float]]] | None = None
+    duration: float | None = None
+    vehicle: VehicleParams | None = None
+    parameter_variations: Mapping[str, float] | None = None
+    measurement_noise: Sequence[float] | None = None
+    initial_pose_std: Sequence[float] | None = None
+    voltage_limit: float = 24.0
+    sample_time: float = 0.01
+    dt: float = 0.01
+    corridor_width: float = 0.5
+    weights: Mapping[str, float] | None = None
+    termination_penalty: float = 0.0
+    state_bound: float = 1e4
+
+    def __post_init__(self) -> None:
+        # reference
+        if isinstance(self.reference, str):
+            if self.reference != "random":
+                raise ConfigError(
+                    "env.reference", self.reference, "a Reference, a mapping or 'random'"
+                )
+            self.random_reference = True
+        elif isinstance(self.reference, Mapping):
+            spec = dict(self.reference)
+            if "name" not in spec:
+                raise ConfigError("env.reference", self.reference, "a mapping with a 'name'")
+            self.reference = make_reference(spec.pop("name"), **spec)
+            self.random_reference = False
+        elif isinstance(self.reference, Reference):
+            self.random_reference = False
+        else:
+            raise ConfigError(
+                "env.reference", type(self.reference).__name__, "a Reference, a mapping or 'random'"
+            )
+        kinds = (
+            (self.reference_kinds,)
+            if isinstance(self.reference_kinds, str)
+            else tuple(self.reference_kinds)
+        )
+        if not kinds or any(k not in RANDOM_KINDS for k in kinds):
+            raise ConfigError(
+                "env.reference_kinds", self.reference_kinds, f"a non-empty subset of {RANDOM_KINDS}"
+            )
+        self.reference_kinds = kinds
+        self.reference_ranges = _check_ranges(self.reference_ranges)
+
+        # timing
+        self.sample_time = _number("sample_time", self.sample_time, minimum=0.0)
+        self.dt = _number("dt", self.dt, minimum=0.0)
+        hold = _whole_multiple(self.sample_time / self.dt)
+        if hold is None:
+            raise ConfigError(
+                "env.sample_time",
+                self.sample_time,
+                f"a whole multiple of the plant step dt = {self.dt} s",
+            )
+        self.hold_steps = hold
+        if self.duration is None:
+            duration = RANDOM_DURATION if self.random_reference else self.reference.duration
+        else:
+            duration = _number("duration", self.duration, minimum=0.0)
+        samples = _whole_multiple(duration / self.sample_time)
+        if samples is None:
+            raise ConfigError(
+                "env.duration",
+                duration,
+                f"a whole number (>= 1) of controller samples of {self.sample_time} s",
+            )
+        self.duration = duration
+        self.n_samples = samples
+        self.n_plant_steps = samples * hold
+        # controller sample k is plant step k * hold_steps at time (k * hold_steps) * dt: the
+        # simulator's grid, so every time equals simulate's bit for bit
+        self.sample_times = (np.arange(self.n_samples + 1) * hold) * self.dt
+
+        # plant
+        if self.vehicle is None:
+            self.vehicle = VehicleParams()
+        if not isinstance(self.vehicle, VehicleParams):
+            raise ConfigError("env.vehicle", type(self.vehicle).__name__, "a VehicleParams")
+        if self.vehicle.is_batched:
+            raise ConfigError(
+                "env.vehicle", "array-valued parameters", "scalar parameters (one nominal plant)"
+            )
+        self.n_states = Vehicle(self.vehicle).n_states
+        variations: dict[str, float] = {}
+        if self.parameter_variations is not None:
+            if not isinstance(self.parameter_variations, Mapping):
+                raise ConfigError(
+                    "env.parameter_variations",
+                    self.parameter_variations,
+                    "a mapping field -> relative half-width",
+                )
+            for name, width in self.parameter_variations.items():
+                if name not in VARIABLE_FIELDS:
+                    raise ConfigError(
+                        "env.parameter_variations", name, f"one of {', '.join(VARIABLE_FIELDS)}"
+                    )
+                w = _number(f"parameter_variations.{name}", width, minimum=0.0, strict=False)
+                if w >= 1.0:
+                    raise ConfigError(
+                        f"env.parameter_variations.{name}", width, "a number in [0, 1)"
+                    )
+                variations[name] = w
+        # a fixed drawing order, whatever the mapping's order
+        self.parameter_variations = {k: variations[k] for k in VARIABLE_FIELDS if k in variations}
+        if self.parameter_variations.get("armature_inductance", 0.0) > 0 and self.n_states == 5:
+            raise ConfigError(
+                "env.parameter_variations.armature_inductance",
+                self.parameter_variations["armature_inductance"],
+                "no variation while the nominal inductance is 0 (the state size is fixed)",
+            )
+        if self.measurement_noise is not None:
+            self.measurement_noise = _vector(
+                "measurement_noise",
+                self.measurement_noise,
+                self.n_states,
+                "standard deviation per state component",
+            )
+        if self.initial_pose_std is not None:
+            self.initial_pose_std = _vector(
+                "initial_pose_std", self.initial_pose_std, 3, "[m, m, rad]"
+            )
+
+        # actuator, reward, termination
+        self.voltage_limit = _number("voltage_limit", self.voltage_limit, minimum=0.0)
+        self.corridor_width = _number("corridor_width", self.corridor_width, minimum=0.0)
+        weights = dict(DEFAULT_WEIGHTS)
+        if self.weights is not None:
+            if not isinstance(self.weights, Mapping):
+                raise ConfigError("env.weights", self.weights, "a mapping name -> weight")
+            for name, value in self.weights.items():
+                if name not in DEFAULT_WEIGHTS:
+                    raise ConfigError("env.weights", name, f"one of {', '.join(DEFAULT_WEIGHTS)}")
+                weights[name] = _number(f"weights.{name}", value, minimum=0.0, strict=False)
+        self.weights = weights
+        self.termination_penalty = _number(
+            "termination_penalty", self.termination_penalty, minimum=0.0, strict=False
+        )
+        self.state_bound = _number("state_bound", self.state_bound, minimum=0.0)
+        self._fixed_table: Array | None = None
+
+    # -------------------------------------------------------------------------- episodes
+    def reference_table(self, reference: Reference) -> Array:
+        """The reference at the controller samples, shape ``(n_samples + 1, 8)``.
+
+        Row ``k`` is time ``sample_times[k]``; columns are :data:`REFERENCE_FIELDS`. Sampled in
+        one vectorised call, as the simulator samples its grid.
+        """
+        if reference is self.reference and self._fixed_table is not None:
+            return self._fixed_table
+        sample = reference.sample(self.sample_times)
+        table = np.stack([getattr(sample, name) for name in REFERENCE_FIELDS], axis=-1)
+        table.setflags(write=False)
+        if reference is self.reference:
+            self._fixed_table = table
+        return table
+
+    def draw_episode(
+        self, rng: np.random.Generator, initial_state: ArrayLike | None = None
+    ) -> tuple[Reference, VehicleParams, Array]:
+        """Draw one episode's reference, plant and initial state from ``rng``.
+
+        The draws come in a fixed order: the reference (kind, then its options), the plant
+        factors (in :class:`~agvtrack.vehicle.VehicleParams` field order), then the initial
+        pose offset; a setting that is off draws nothing.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The episode stream (not the measurement-noise stream).
+        initial_state : array_like of shape (n_states,), optional
+            Start here instead of at rest on the reference's initial pose (no pose offset).
+
+        Returns
+        -------
+        reference : Reference
+        params : VehicleParams
+        state : ndarray, shape (n_states,)
+        """
+        if self.random_reference:
+            reference = random_reference(
+                rng, self.reference_kinds, self.duration, self.reference_ranges
+            )
+        else:
+            reference = self.reference
+        params = self.vehicle
+        if self.parameter_variations:
+            changes = {}
+            for name, width in self.parameter_variations.items():
+                factor = 1.0 + width * rng.uniform(-1.0, 1.0)
+                changes[name] = float(getattr(params, name)) * factor
+                if name == "torque_constant":
+                    changes["backemf_constant"] = float(params.backemf_constant) * factor
+            params = params.replace(**changes)
+        if initial_state is not None:
+            state = np.array(initial_state, dtype=np.float64)
+            if state.shape != (self.n_states,) or not np.all(np.isfinite(state)):
+                raise ConfigError(
+                    "reset options initial_state",
+                    initial_state,
+                    f"{self.n_states} finite numbers [x, y, θ, v, ω(, i_R, i_L)]",
+                )
+            return reference, params, state
+        table = self.reference_table(reference)
+        state = np.zeros(self.n_states)
+        state[:3] = table[0, 1:4]  # x, y, theta at t = 0
+        if self.initial_pose_std is not None:
+            state[:3] += self.initial_pose_std * rng.standard_normal(3)
+        return reference, params, state
+
+    def measure(self, state: Array, rng: np.random.Generator) -> Array:
+        """The state the policy sees: ``state`` plus one noise draw (a copy without noise)."""
+        if self.measurement_noise is None:
+            return state.copy()
+        return state + self.measurement_noise * rng.standard_normal(state.shape[-1])
+
+
+def episode_rng(np_random: np.random.Generator) -> np.random.Generator:
+    """The episode stream belonging to a measurement-noise generator seeded by Gymnasium.
+
+    It is the first child of the noise generator's seed sequence (built without drawing from
+    it or changing it), so the noise stream is exactly ``numpy.random.default_rng(seed)``, the
+    simulator's, and the two streams are independent.
+    """
+    sequence = getattr(np_random.bit_generator, "seed_seq", None)
+    if not isinstance(sequence, np.random.SeedSequence):
+        # a generator set by hand without a seed sequence: derive one deterministically
+        return np.random.default_rng(np_random.integers(0, 2**63))
+    child = np.random.SeedSequence(
+        entropy=sequence.entropy,
+        spawn_key=(*sequence.spawn_key, 0),
+        pool_size=sequence.pool_size,
+    )
+    return np.random.Generator(np.random.PCG64(child))
+
+
+def random_reference(
+    rng: np.random.Generator,
+    kinds: Sequence[str] = RANDOM_KINDS,
+    duration: float = RANDOM_DURATION,
+    ranges: Mapping[str, Mapping[str, tuple[float, float]]] | None = None,
+) -> Reference:
+    """Draw a reference from the seeded family.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    kinds : sequence of str
+        Kinds to choose from with equal probability (``circle``, ``lemniscate``, ``sinusoid``,
+        ``line``).
+    duration : float
+        Duration of the reference [s].
+    ranges : mapping, optional
+        ``kind -> option -> (low, high)``; :data:`DEFAULT_REFERENCE_RANGES` by default.
+
+    Returns
+    -------
+    Reference
+        One kind index is drawn, then each option uniformly in its range (in the order of
+        ``ranges[kind]``), then the circle's direction or the lemniscate's kind.
+    """
+    ranges = DEFAULT_REFERENCE_RANGES if ranges is None else ranges
+    kind = kinds[int(rng.integers(len(kinds)))]
+    options: dict[str, Any] = {
+        name: float(rng.uniform(low, high)) for name, (low, high) in ranges[kind].items()
+    }
+    if kind == "circle":
+        options["clockwise"] = bool(rng.integers(2))
+    elif kind == "lemniscate":
+        options["kind"] = ("gerono", "bernoulli")[int(rng.integers(2))]
+    return make_reference(kind, duration=float(duration), **options)
+
+
+# ------------------------------------------------------------------------------ the step
+def plant_step(
+    derivative: Callable[..., Array],
+    state: Array,
+    voltages: Array,
+    dt: float,
+    steps: int,
+    state_bound: float,
+) -> tuple[Array, NDArray[np.bool_]]:
+    """Advance the plant over one controller sample: ``steps`` RK4 steps, voltages held.
+
+    The arithmetic is :func:`agvtrack.sim.simulate`'s, operation for operation. A member whose
+    state leaves ``±state_bound`` or becomes non-finite is frozen at its last good state.
+
+    Parameters
+    ----------
+    derivative : callable
+        ``Vehicle.derivative``.
+    state : ndarray, shape (n,) or (N, n)
+    voltages : ndarray, shape (2,) or (N, 2)
+        ``[E_R, E_L]`` [V], already saturated.
+    dt : float
+        Plant step [s].
+    steps : int
+        Plant steps per controller sample.
+    state_bound : float
+
+    Returns
+    -------
+    state : ndarray, shape of ``state``
+    diverged : ndarray of bool, shape ``state.shape[:-1]``
+    """
+    diverged = np.zeros(state.shape[:-1], dtype=bool)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(steps):
+            k1 = derivative(state, voltages, None)
+            k2 = derivative(state + (0.5 * dt) * k1, voltages, None)
+            k3 = derivative(state + (0.5 * dt) * k2, voltages, None)
+            k4 = derivative(state + dt * k3, voltages, None)
+            new_state = state + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            if not np.abs(new_state).max() <= state_bound or diverged.any():
+                bad = ~np.all(np.abs(new_state) <= state_bound, axis=-1) | diverged
+                new_state = np.where(bad[..., None], state, new_state)
+                diverged = bad
+            state = new_state
+    return state, diverged
+
+
+def observation(reference_row: Array, measured: Array) -> Array:
+    """Observation from the reference sample and the measured state, batch-first.
+
+    Parameters
+    ----------
+    reference_row : ndarray, shape (..., 8)
+        Reference sample, columns :data:`REFERENCE_FIELDS` (``t, x, y, θ, v, ω, v̇, ω̇``).
+    measured : ndarray, shape (..., n)
+        Measured state ``[x, y, θ, v, ω, ...]``.
+
+    Returns
+    -------
+    ndarray, shape (..., 8)
+        ``[e1, e2, sin e3, cos e3, v_d, ω_d, v, ω]`` (:data:`OBSERVATION_LABELS`, units
+        :data:`OBSERVATION_UNITS`) with the robot-frame errors of
+        :func:`agvtrack.metrics.robot_frame_errors`: ``e1`` along-track (positive: reference
+        ahead), ``e2`` cross-track (positive: reference to the left), ``e3 = wrap(θ_d − θ)``.
+    """
+    e1, e2, e3 = robot_frame_errors(
+        reference_row[..., 1],
+        reference_row[..., 2],
+        reference_row[..., 3],
+        measured[..., 0],
+        measured[..., 1],
+        measured[..., 2],
+    )
+    return np.stack(
+        (
+            e1,
+            e2,
+            np.sin(e3),
+            np.cos(e3),
+            reference_row[..., 4],
+            reference_row[..., 5],
+            measured[..., 3],
+            measured[..., 4],
+        ),
+        axis=-1,
+    )
+
+
+def tracking_reward(
+    reference_row: Array, state: Array, voltages: Array, weights: Mapping[str, float]
+) -> Array:
+    """Reward of one controller sample, batch-first.
+
+    ``r = −(w_a e1² + w_c e2² + w_h e3² + w_v (v_d − v)² + w_u (E_R² + E_L²))`` with the
+    robot-frame errors of the *true* state at the end of the sample and the voltages applied
+    over it.
+
+    Parameters
+    ----------
+    reference_row : ndarray, shape (..., 8)
+        Reference sample at the end of the sample (columns :data:`REFERENCE_FIELDS`).
+    state : ndarray, shape (..., n)
+        True plant state at the end of the sample.
+    voltages : ndarray, shape (..., 2)
+        Applied ``[E_R, E_L]`` [V].
+    weights : mapping
+        ``along_track``, ``cross_track`` [1/m²], ``heading`` [1/rad²], ``speed`` [s²/m²],
+        ``effort`` [1/V²].
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Reward [-], <= 0; exactly 0 for a state on the reference with zero voltages.
+    """
+    e1, e2, e3 = robot_frame_errors(
+        reference_row[..., 1],
+        reference_row[..., 2],
+        reference_row[..., 3],
+        state[..., 0],
+        state[..., 1],
+        state[..., 2],
+    )
+    speed = reference_row[..., 4] - state[..., 3]
+    cost = (
+        weights["along_track"] * e1 * e1
+        + weights["cross_track"] * e2 * e2
+        + weights["heading"] * e3 * e3
+        + weights["speed"] * speed * speed
+        + weights["effort"] * np.sum(voltages * voltages, axis=-1)
+    )
+    return -cost
+
+
+def position_error(reference_row: Array, state: Array) -> Array:
+    """Distance of P0 from the reference point [m], shape (...)."""
+    return np.hypot(reference_row[..., 1] - state[..., 0], reference_row[..., 2] - state[..., 1])
+
+
+def member_info(
+    config: TrackingConfig,
+    reference_row: Array,
+    state: Array,
+    measured: Array,
+    voltages: Array,
+    diverged: bool,
+    params: VehicleParams,
+) -> dict[str, Any]:
+    """The ``info`` dictionary of one vehicle (fresh arrays, nothing shared)."""
+    info: dict[str, Any] = {
+        "t": float(reference_row[0]),
+        "state": np.array(state, dtype=np.float64),
+        "measured_state": np.array(measured, dtype=np.float64),
+        "reference": {name: float(reference_row[j]) for j, name in enumerate(REFERENCE_FIELDS)},
+        "voltages": np.array(voltages, dtype=np.float64),
+        "position_error": float(position_error(reference_row, state)),
+        "diverged": bool(diverged),
+    }
+    if config.parameter_variations:
+        info["parameters"] = {name: float(getattr(params, name)) for name in _varied(config)}
+    return info
+
+
+def _varied(config: TrackingConfig) -> list[str]:
+    names = list(config.parameter_variations)
+    if "torque_constant" in names:
+        names.append("backemf_constant")
+    return names
+
+
+def reference_sample(reference: Mapping[str, float]) -> ReferenceSample:
+    """A :class:`~agvtrack.trajectory.ReferenceSample` from ``info["reference"]``."""
+    return ReferenceSample(**{name: np.float64(reference[name]) for name in REFERENCE_FIELDS})

@@ -304,7 +304,10 @@ def test_perturbed_plant_factors_stay_within_their_widths():
         ({"parameter_variations": {"mass": 1.5}}, "env.parameter_variations.mass"),
         ({"reference": "spiral"}, "env.reference"),
         ({"reference_kinds": ["spiral"]}, "env.reference_kinds"),
-        ({"reference_ranges": {"circle": {"speed": (0.3, 0.1)}}}, "env.reference_ranges.circle.speed"),
+        (
+            {"reference_ranges": {"circle": {"speed": (0.3, 0.1)}}},
+            "env.reference_ranges.circle.speed",
+        ),
         ({"initial_pose_std": [1.0]}, "env.initial_pose_std"),
     ],
 )

@@ -98,9 +98,7 @@ def _number(name: str, value: Any, *, minimum: float | None = None, strict: bool
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise ConfigError(f"env.{name}", value, allowed)
     x = float(value)
-    if not math.isfinite(x) or (
-        minimum is not None and (x <= minimum if strict else x < minimum)
-    ):
+    if not math.isfinite(x) or (minimum is not None and (x <= minimum if strict else x < minimum)):
         raise ConfigError(f"env.{name}", value, allowed)
     return x
 
@@ -649,5 +647,10 @@ def _varied(config: TrackingConfig) -> list[str]:
 
 
 def reference_sample(reference: Mapping[str, float]) -> ReferenceSample:
-    """A :class:`~agvtrack.trajectory.ReferenceSample` from ``info["reference"]``."""
-    return ReferenceSample(**{name: np.float64(reference[name]) for name in REFERENCE_FIELDS})
+    """A :class:`~agvtrack.trajectory.ReferenceSample` from ``info["reference"]``.
+
+    Scalars (a single environment) become NumPy scalars, arrays (a vector's ``(N,)`` fields)
+    stay arrays, so a batch-first controller reads either.
+    """
+    values = {name: np.asarray(reference[name], dtype=np.float64) for name in REFERENCE_FIELDS}
+    return ReferenceSample(**{k: v[()] if v.ndim == 0 else v for k, v in values.items()})

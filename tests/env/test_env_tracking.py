@@ -24,7 +24,7 @@ from agvtrack.env import (
     random_reference,
     tracking_reward,
 )
-from agvtrack.env.core import REFERENCE_FIELDS
+from agvtrack.env.core import REFERENCE_FIELDS, plant_step
 from agvtrack.errors import ConfigError
 from agvtrack.trajectory import Circle, Lemniscate, Line, Sinusoid
 from agvtrack.vehicle import Vehicle
@@ -215,6 +215,19 @@ def test_divergence_terminates_and_freezes_the_last_good_state():
     assert np.all(np.abs(info["state"]) <= 2.0) and np.all(np.isfinite(obs))
     assert env.observation_space.contains(obs)
     assert not any(s[4]["diverged"] for s in steps[:-1])
+
+
+def test_plant_step_freezes_members_whose_state_turns_non_finite():
+    def derivative(state, voltages, load):
+        out = np.ones_like(state)
+        out[0] = np.nan  # member 0 blows up, member 1 moves on
+        return out
+
+    state = np.zeros((2, 5))
+    new, diverged = plant_step(derivative, state, np.zeros((2, 2)), 0.1, 3, 1e4)
+    assert diverged.tolist() == [True, False]
+    assert np.array_equal(new[0], state[0])
+    assert new[1] == pytest.approx(np.full(5, 0.3))
 
 
 def test_truncation_at_the_end_of_the_duration():

@@ -635,11 +635,12 @@ def member_info(
         "diverged": bool(diverged),
     }
     if config.parameter_variations:
-        info["parameters"] = {name: float(getattr(params, name)) for name in _varied(config)}
+        info["parameters"] = {name: float(getattr(params, name)) for name in varied_fields(config)}
     return info
 
 
-def _varied(config: TrackingConfig) -> list[str]:
+def varied_fields(config: TrackingConfig) -> list[str]:
+    """Plant fields that change per episode (``backemf_constant`` with ``torque_constant``)."""
     names = list(config.parameter_variations)
     if "torque_constant" in names:
         names.append("backemf_constant")

@@ -25,12 +25,12 @@ from gymnasium.vector.utils import batch_space
 from agvtrack.env.core import (
     REFERENCE_FIELDS,
     TrackingConfig,
-    _varied,
     episode_rng,
     observation,
     plant_step,
     position_error,
     tracking_reward,
+    varied_fields,
 )
 from agvtrack.env.tracking import action_space, observation_space
 from agvtrack.errors import ConfigError
@@ -141,7 +141,7 @@ class TrackingVectorEnv(VectorEnv):
             return
         changes = {
             name: np.array([float(getattr(p, name)) for p in self._params])
-            for name in _varied(self.config)
+            for name in varied_fields(self.config)
         }
         self._vehicle = Vehicle(self.config.vehicle.replace(**changes))
 
@@ -166,7 +166,7 @@ class TrackingVectorEnv(VectorEnv):
         _masked(self._diverged.copy(), infos, "diverged")
         if self.config.parameter_variations:
             parameters: dict[str, Any] = {}
-            for name in _varied(self.config):
+            for name in varied_fields(self.config):
                 _masked(np.array([float(getattr(p, name)) for p in self._params]), parameters, name)
             infos["parameters"] = parameters
             infos["_parameters"] = np.ones(self.num_envs, dtype=np.bool_)

@@ -1,0 +1,442 @@
+"""Gain-scheduled discrete LQR on the tracking-error dynamics, with model-based feed-forward.
+
+The error state (``Δ = reference − actual``, robot-frame pose errors of
+:func:`agvtrack.metrics.robot_frame_errors`)::
+
+    z = [e1, e2, e3, e_v, e_ω (, e_iR, e_iL)]
+    e1, e2 = along-track, cross-track [m],  e3 = wrap(θ_r − θ) [rad]
+    e_v = v_r − v [m/s],  e_ω = ω_r − ω [rad/s],  e_i = i_ff − i [A] (only with L_a > 0)
+
+The voltages are the feed-forward that holds ``(v_r, ω_r)`` on the nominal plant plus a state
+feedback on ``z``::
+
+    E = E_ff(v_r, ω_r, v̇_r, ω̇_r) − K(v_r, ω_r) z
+
+``E_ff`` (:func:`feedforward_voltages`) is the inverse dynamics through the motors:
+``τ_ff = B̄⁻¹ [M̄ q̇_r + C̄(q_r) q_r + F̄ q_r]`` with ``q_r = [v_r, ω_r]``, turned into voltages
+by :meth:`~agvtrack.vehicle.Vehicle.voltages_for_torques` at the reference wheel speeds.
+
+Linearising about ``z = 0``, ``E = E_ff`` gives ``ż = A(v_r, ω_r) z + B δE`` with
+``δE = E − E_ff``::
+
+    ė1 = ω_r e2 + e_v
+    ė2 = −ω_r e1 + v_r e3
+    ė3 = e_ω
+    [ė_v, ė_ω, ė_i] = J_q [e_v, e_ω, e_i] − J_E δE
+
+where ``J_q`` and ``J_E`` are the Jacobians of the vehicle's velocity (and current) equations
+with respect to ``[v, ω, i]`` and to the voltages ``[E_R, E_L]``: the motors (back-EMF damping,
+input gain, armature inductance if any) are part of the model. They are taken from
+:meth:`agvtrack.vehicle.Vehicle.derivative` by central differences, which are exact up to
+round-off because those equations are quadratic in ``(v, ω)`` and linear in ``i`` and ``E``.
+
+``(A, B)`` is discretised by zero-order hold at the controller's sample time ``h`` and the gain
+is ``K = (R + B_dᵀ P B_d)⁻¹ B_dᵀ P A_d`` with ``P`` from
+:func:`scipy.linalg.solve_discrete_are`, ``Q = diag(q_along, q_cross, q_heading, q_speed,
+q_yaw_rate (, q_current, q_current))`` and ``R = r_voltage I``. The gain depends on the
+reference's ``(v_r, ω_r)`` only; it is scheduled by bilinear interpolation in a table computed
+at :meth:`LQRController.reset` on a grid over ``speed_range × [−yaw_rate_limit,
+yaw_rate_limit]``, the scheduling variables clamped to the grid. The lateral error is not
+controllable at ``v_r = 0``, hence the lower end of ``speed_range`` (> 0).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike
+
+from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
+from agvtrack.errors import ConfigError
+from agvtrack.metrics import robot_frame_errors
+from agvtrack.trajectory import ReferenceSample
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+__all__ = ["LQRController", "feedforward_voltages", "as_model", "reference_fields"]
+
+
+def as_model(vehicle_params: VehicleParams | Vehicle | None, where: str) -> Vehicle:
+    """The controller's plant model as a :class:`Vehicle` with scalar parameters.
+
+    Raises
+    ------
+    ConfigError
+        For anything but ``None``, a :class:`VehicleParams` or a :class:`Vehicle`, or for
+        array-valued parameters (a model-based controller holds one model).
+    """
+    if isinstance(vehicle_params, Vehicle):
+        vehicle = vehicle_params
+    elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
+        vehicle = Vehicle(vehicle_params)
+    else:
+        raise ConfigError(where, type(vehicle_params).__name__, "VehicleParams or Vehicle")
+    if vehicle.params.is_batched:
+        raise ConfigError(
+            where, "parameters with array values", "scalar parameters (one model per controller)"
+        )
+    return vehicle
+
+
+def reference_fields(ref: ReferenceSample, batch: int) -> tuple[np.ndarray, ...]:
+    """``x, y, θ, v, ω, v̇, ω̇`` of a reference sample broadcast to shape ``(batch,)``.
+
+    The fields may be scalars (one reference for the batch) or arrays of shape ``(batch,)``
+    (one reference per member).
+    """
+    names = ("x", "y", "theta", "v", "omega", "dv", "domega")
+    return tuple(np.broadcast_to(np.asarray(getattr(ref, f), float), (batch,)) for f in names)
+
+
+def feedforward_voltages(
+    vehicle: Vehicle, v: ArrayLike, omega: ArrayLike, dv: ArrayLike, domega: ArrayLike
+) -> np.ndarray:
+    """Voltages that make the nominal plant move with ``(v, ω)`` and accelerations ``(v̇, ω̇)``.
+
+    Inverse dynamics ``τ = B̄⁻¹ [M̄ q̇ + C̄(q) q + F̄ q]`` (``q = [v, ω]``) and the inverse motor
+    model at the wheel speeds of ``q``. Exact for ``L_a = 0``; for ``L_a > 0`` it neglects
+    ``L_a di/dt`` (the steady motor inverse).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        Model with scalar parameters.
+    v, omega : array_like
+        Forward speed [m/s] and yaw rate [rad/s].
+    dv, domega : array_like
+        Their time derivatives [m/s², rad/s²]. All four broadcast together.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        ``[E_R, E_L]`` [V].
+    """
+    v, omega, dv, domega = np.broadcast_arrays(
+        *(np.asarray(a, float) for a in (v, omega, dv, domega))
+    )
+    state = np.zeros(v.shape + (vehicle.n_states,))
+    state[..., 3] = v
+    state[..., 4] = omega
+    q = state[..., 3:5]
+    dq = np.stack((dv, domega), axis=-1)
+    generalized = (
+        np.einsum("ij,...j->...i", vehicle.mass_matrix(), dq)
+        + np.einsum("...ij,...j->...i", vehicle.coriolis_matrix(state), q)
+        + np.einsum("ij,...j->...i", vehicle.friction_matrix(), q)
+    )
+    torques = np.einsum("ij,...j->...i", np.linalg.inv(vehicle.input_matrix()), generalized)
+    return vehicle.voltages_for_torques(state, torques)
+
+
+def _feedforward_currents(vehicle: Vehicle, voltages: np.ndarray, v, omega) -> np.ndarray:
+    """Steady armature currents ``(E − N k_b φ̇)/R_a`` [A] for voltages at speeds ``(v, ω)``."""
+    p = vehicle.params
+    state = np.zeros(np.shape(v) + (vehicle.n_states,))
+    state[..., 3] = v
+    state[..., 4] = omega
+    phi = vehicle.wheel_speeds(state)
+    return (voltages - p.gear_ratio * p.backemf_constant * phi) / p.armature_resistance
+
+
+def _positive_weight(name: str, value: ArrayLike) -> float | np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1 or arr.size == 0 or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ConfigError(
+            name, value, "a finite number > 0 (or a 1-D array of them, one per member)"
+        )
+    return float(arr) if arr.ndim == 0 else arr.copy()
+
+
+def _plain(value: float | np.ndarray) -> float | list[float]:
+    return value.tolist() if isinstance(value, np.ndarray) else float(value)
+
+
+class LQRController(Controller):
+    """Gain-scheduled discrete LQR on the robot-frame tracking errors, motors included.
+
+    Parameters
+    ----------
+    vehicle_params : VehicleParams or Vehicle, optional
+        The controller's model (scalar parameters; Tables 1 and 2 by default). It may differ
+        from the simulated plant.
+    q_along, q_cross : float
+        Weights on the along-track and cross-track errors [1/m²].
+    q_heading : float
+        Weight on the heading error [1/rad²].
+    q_speed : float
+        Weight on the speed error [s²/m²].
+    q_yaw_rate : float
+        Weight on the yaw-rate error [s²/rad²].
+    r_voltage : float
+        Weight on each voltage deviation from the feed-forward [1/V²].
+    q_current : float
+        Weight on each armature-current error [1/A²] (only used when ``L_a > 0``).
+    sample_time : float
+        Sampling period [s]; also the discretisation step of the LQR design.
+    voltage_limit : float, optional
+        Symmetric motor voltage limit [V] (``None``: unlimited). No integrator, so no
+        anti-windup is needed.
+    speed_range : (float, float)
+        Scheduling grid in ``v_r`` [m/s], ``0 < low < high``.
+    yaw_rate_limit : float
+        Scheduling grid in ``ω_r`` is ``[−yaw_rate_limit, yaw_rate_limit]`` [rad/s].
+    grid : (int, int)
+        Number of grid points in ``v_r`` and ``ω_r`` (each >= 2).
+    name : str
+        Label in results.
+
+    Notes
+    -----
+    Every weight may be an array of shape ``(B,)`` (one design per member); a table is then
+    computed per distinct weight set. The defaults (:data:`DEFAULTS`) follow Bryson's rule
+    (``q = 1/(largest acceptable value)²``) with 5 cm along-track, 2 cm cross-track, 0.05 rad
+    heading, 0.1 m/s speed, 0.2 rad/s yaw-rate errors, 12 V voltage deviation and 2 A current:
+    defaults, not tuned yet. :data:`TUNABLE` gives the search bounds.
+    """
+
+    DEFAULTS: ClassVar[dict[str, float]] = {
+        "q_along": 1.0 / 0.05**2,
+        "q_cross": 1.0 / 0.02**2,
+        "q_heading": 1.0 / 0.05**2,
+        "q_speed": 1.0 / 0.1**2,
+        "q_yaw_rate": 1.0 / 0.2**2,
+        "r_voltage": 1.0 / 12.0**2,
+    }
+    #: Tunable parameters: name -> (lower bound, upper bound, unit); search them on a log scale.
+    TUNABLE: ClassVar[dict[str, tuple[float, float, str]]] = {
+        "q_along": (1.0, 1e6, "1/m^2"),
+        "q_cross": (1.0, 1e6, "1/m^2"),
+        "q_heading": (1.0, 1e6, "1/rad^2"),
+        "q_speed": (1e-2, 1e5, "s^2/m^2"),
+        "q_yaw_rate": (1e-2, 1e5, "s^2/rad^2"),
+        "r_voltage": (1e-5, 1.0, "1/V^2"),
+    }
+    _WEIGHTS = (
+        "q_along",
+        "q_cross",
+        "q_heading",
+        "q_speed",
+        "q_yaw_rate",
+        "r_voltage",
+        "q_current",
+    )
+
+    def __init__(
+        self,
+        vehicle_params: VehicleParams | Vehicle | None = None,
+        q_along: ArrayLike = DEFAULTS["q_along"],
+        q_cross: ArrayLike = DEFAULTS["q_cross"],
+        q_heading: ArrayLike = DEFAULTS["q_heading"],
+        q_speed: ArrayLike = DEFAULTS["q_speed"],
+        q_yaw_rate: ArrayLike = DEFAULTS["q_yaw_rate"],
+        r_voltage: ArrayLike = DEFAULTS["r_voltage"],
+        q_current: ArrayLike = 1.0 / 2.0**2,
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        speed_range: tuple[float, float] = (0.05, 1.5),
+        yaw_rate_limit: float = 2.0,
+        grid: tuple[int, int] = (12, 17),
+        name: str = "lqr",
+    ) -> None:
+        self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
+        for wname in self._WEIGHTS:
+            setattr(self, wname, _positive_weight(f"controller.{wname}", locals()[wname]))
+        self.sample_time = check_sample_time(sample_time)
+        self.voltage_limit = check_voltage_limit(voltage_limit)
+        lo_hi = np.asarray(speed_range, dtype=float)
+        if lo_hi.shape != (2,) or not np.all(np.isfinite(lo_hi)) or not 0 < lo_hi[0] < lo_hi[1]:
+            raise ConfigError(
+                "controller.speed_range", speed_range, "[low, high] with 0 < low < high [m/s]"
+            )
+        self.speed_range = (float(lo_hi[0]), float(lo_hi[1]))
+        if not (np.isfinite(yaw_rate_limit) and yaw_rate_limit > 0):
+            raise ConfigError(
+                "controller.yaw_rate_limit", yaw_rate_limit, "a finite number > 0 [rad/s]"
+            )
+        self.yaw_rate_limit = float(yaw_rate_limit)
+        g = np.asarray(grid)
+        if g.shape != (2,) or not np.all(g == np.round(g)) or np.any(g < 2):
+            raise ConfigError("controller.grid", grid, "[n_speed, n_yaw_rate], integers >= 2")
+        self.grid = (int(g[0]), int(g[1]))
+        self.name = name
+        self.n_errors = self.vehicle.n_states
+        self._speeds = np.linspace(*self.speed_range, self.grid[0])
+        self._yaw_rates = np.linspace(-self.yaw_rate_limit, self.yaw_rate_limit, self.grid[1])
+        self._tables: dict[tuple[float, ...], np.ndarray] = {}
+        self._batch: int | None = None
+
+    # ------------------------------------------------------------------ design
+    def _weights_of(self, member: int) -> tuple[float, ...]:
+        out = []
+        for wname in self._WEIGHTS:
+            value = getattr(self, wname)
+            out.append(
+                float(
+                    value[member]
+                    if isinstance(value, np.ndarray) and value.size > 1
+                    else np.ravel(value)[0]
+                )
+            )
+        return tuple(out)
+
+    def linearisation(self, v_r: float, omega_r: float) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous tracking-error model ``ż = A z + B δE`` about ``(v_r, ω_r)``.
+
+        Returns
+        -------
+        A : ndarray, shape (n, n)
+        B : ndarray, shape (n, 2)
+            ``n = 5`` (``7`` with armature inductance), error order of the module docstring.
+        """
+        vehicle = self.vehicle
+        n = vehicle.n_states
+        nq = n - 3  # v, ω (, i_R, i_L)
+        base = np.zeros(n)
+        base[3], base[4] = v_r, omega_r
+        # central differences of the velocity/current equations: exact for their polynomial form
+        step_q = 1e-3 * np.maximum(1.0, np.abs(base[3:]))
+        states = np.tile(base, (2 * nq + 4, 1))
+        volts = np.zeros((2 * nq + 4, 2))
+        for j in range(nq):
+            states[2 * j, 3 + j] += step_q[j]
+            states[2 * j + 1, 3 + j] -= step_q[j]
+        for j in range(2):
+            volts[2 * nq + 2 * j, j] = 1.0
+            volts[2 * nq + 2 * j + 1, j] = -1.0
+        d = vehicle.derivative(states, volts)[:, 3:]
+        jq = np.stack([(d[2 * j] - d[2 * j + 1]) / (2 * step_q[j]) for j in range(nq)], axis=1)
+        je = np.stack([(d[2 * nq + 2 * j] - d[2 * nq + 2 * j + 1]) / 2.0 for j in range(2)], axis=1)
+        a = np.zeros((n, n))
+        b = np.zeros((n, 2))
+        a[0, 1], a[0, 3] = omega_r, 1.0
+        a[1, 0], a[1, 2] = -omega_r, v_r
+        a[2, 4] = 1.0
+        a[3:, 3:] = jq
+        b[3:] = -je
+        return a, b
+
+    def discrete_model(self, v_r: float, omega_r: float) -> tuple[np.ndarray, np.ndarray]:
+        """Zero-order-hold discretisation ``(A_d, B_d)`` of :meth:`linearisation` at ``h``."""
+        a, b = self.linearisation(v_r, omega_r)
+        n = a.shape[0]
+        block = np.zeros((n + 2, n + 2))
+        block[:n, :n] = a
+        block[:n, n:] = b
+        phi = scipy.linalg.expm(block * self.sample_time)
+        return phi[:n, :n], phi[:n, n:]
+
+    def weight_matrices(self, member: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``Q`` (n × n) and ``R`` (2 × 2) of batch member ``member``."""
+        qa, qc, qh, qv, qw, rv, qi = self._weights_of(member)
+        diag = [qa, qc, qh, qv, qw] + [qi, qi] * (self.n_errors == 7)
+        return np.diag(diag), rv * np.eye(2)
+
+    def gain(self, v_r: float, omega_r: float, member: int = 0) -> np.ndarray:
+        """The exact (not interpolated) LQR gain ``K`` at ``(v_r, ω_r)``, shape ``(2, n)``."""
+        ad, bd = self.discrete_model(v_r, omega_r)
+        q, r = self.weight_matrices(member)
+        p = scipy.linalg.solve_discrete_are(ad, bd, q, r)
+        return np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
+
+    def _table(self, member: int) -> np.ndarray:
+        key = self._weights_of(member)
+        if key not in self._tables:
+            table = np.empty((self.grid[0], self.grid[1], 2, self.n_errors))
+            for i, v_r in enumerate(self._speeds):
+                for j, w_r in enumerate(self._yaw_rates):
+                    table[i, j] = self.gain(v_r, w_r, member)
+            self._tables[key] = table
+        return self._tables[key]
+
+    # ------------------------------------------------------------------ control
+    def reset(self, batch_size: int) -> None:
+        """Check array weights against the batch size and build the gain tables."""
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ConfigError("batch_size", batch_size, "an integer >= 1")
+        b = int(batch_size)
+        per_member = False
+        for wname in self._WEIGHTS:
+            value = getattr(self, wname)
+            if isinstance(value, np.ndarray):
+                if value.shape not in ((b,), (1,)):
+                    raise ConfigError(
+                        f"controller.{wname}",
+                        f"array of shape {value.shape}",
+                        f"a number or ({b},)",
+                    )
+                per_member |= value.shape == (b,) and b > 1
+        members = range(b) if per_member else range(1)
+        self._gain_table = np.stack([self._table(m) for m in members])
+        self._member_index = np.arange(b) if per_member else np.zeros(b, dtype=np.intp)
+        self._batch = b
+
+    def scheduled_gain(self, v_r: np.ndarray, omega_r: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation of the gain table at ``(v_r, ω_r)`` (clamped), ``(B, 2, n)``."""
+        if self._batch is None:
+            raise RuntimeError("LQRController.scheduled_gain called before reset(batch_size)")
+        sv = np.clip(v_r, self._speeds[0], self._speeds[-1])
+        sw = np.clip(omega_r, self._yaw_rates[0], self._yaw_rates[-1])
+        fv = (sv - self._speeds[0]) / (self._speeds[1] - self._speeds[0])
+        fw = (sw - self._yaw_rates[0]) / (self._yaw_rates[1] - self._yaw_rates[0])
+        iv = np.minimum(fv.astype(np.intp), self.grid[0] - 2)
+        iw = np.minimum(fw.astype(np.intp), self.grid[1] - 2)
+        tv = (fv - iv)[:, None, None]
+        tw = (fw - iw)[:, None, None]
+        t = self._gain_table
+        m = self._member_index
+        return (
+            (1 - tv) * (1 - tw) * t[m, iv, iw]
+            + tv * (1 - tw) * t[m, iv + 1, iw]
+            + (1 - tv) * tw * t[m, iv, iw + 1]
+            + tv * tw * t[m, iv + 1, iw + 1]
+        )
+
+    def errors(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """Error state ``z`` (``(B, n)``) and feed-forward voltages ``E_ff`` (``(B, 2)``)."""
+        s = obs.state
+        b = s.shape[0]
+        xr, yr, thr, vr, wr, dvr, dwr = reference_fields(obs.reference, b)
+        e1, e2, e3 = robot_frame_errors(xr, yr, thr, s[:, 0], s[:, 1], s[:, 2])
+        e_ff = feedforward_voltages(self.vehicle, vr, wr, dvr, dwr)
+        columns = [e1, e2, e3, vr - s[:, 3], wr - s[:, 4]]
+        if self.n_errors == 7:
+            i_ff = _feedforward_currents(self.vehicle, e_ff, vr, wr)
+            columns += [i_ff[:, 0] - s[:, 5], i_ff[:, 1] - s[:, 6]]
+        return np.stack(columns, axis=-1), e_ff
+
+    def step(self, obs: Observation) -> np.ndarray:
+        """Voltages ``E_ff − K z`` [V], shape ``(B, 2)``, clipped to the voltage limit."""
+        if self._batch is None:
+            raise RuntimeError("LQRController.step called before reset(batch_size)")
+        if obs.state.shape[0] != self._batch:
+            raise ValueError(
+                f"obs.state: expected {self._batch} batch members, got shape {obs.state.shape}"
+            )
+        z, e_ff = self.errors(obs)
+        b = obs.state.shape[0]
+        _, _, _, vr, wr, _, _ = reference_fields(obs.reference, b)
+        k = self.scheduled_gain(vr, wr)
+        voltages = e_ff - np.einsum("bij,bj->bi", k, z)
+        if self.voltage_limit is not None:
+            voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
+        return voltages
+
+    @classmethod
+    def default(
+        cls, vehicle_params: VehicleParams | Vehicle | None = None, **kwargs: Any
+    ) -> LQRController:
+        """The default design (:data:`DEFAULTS`: Bryson's rule, not tuned yet)."""
+        return cls(vehicle_params, **{**cls.DEFAULTS, **kwargs})
+
+    def config(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": self.name, "type": type(self).__name__}
+        out |= {wname: _plain(getattr(self, wname)) for wname in self._WEIGHTS}
+        out |= {
+            "sample_time": self.sample_time,
+            "voltage_limit": self.voltage_limit,
+            "speed_range": list(self.speed_range),
+            "yaw_rate_limit": self.yaw_rate_limit,
+            "grid": list(self.grid),
+        }
+        return out

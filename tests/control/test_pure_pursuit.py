@@ -226,3 +226,15 @@ def test_bad_configuration_raises():
         PurePursuitController(kp_speed=np.ones(3)).reset(2)
     with pytest.raises(RuntimeError, match="reset"):
         PurePursuitController().step(Observation(0.0, np.zeros((1, 5)), Circle().sample(0.0)))
+
+
+def test_reference_table_builds_the_path():
+    ctl = make_controller(
+        {"name": "pure_pursuit", "reference": {"name": "circle", "clockwise": False}},
+        VehicleParams(),
+    )
+    assert isinstance(ctl.reference, Circle) and not ctl.reference.clockwise
+    with pytest.raises(ConfigError, match="reference.name"):
+        PurePursuitController(reference={"speed": 0.3})
+    with pytest.raises(ConfigError, match="reference.speed"):
+        PurePursuitController(reference={"name": "circle", "speed": -1.0})

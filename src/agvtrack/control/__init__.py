@@ -40,6 +40,24 @@ def _neural(params: VehicleParams, **options: Any) -> Controller:
     return NeuralController.from_config(**options)
 
 
+def _lqr(params: VehicleParams, **options: Any) -> Controller:
+    from agvtrack.control.lqr import LQRController
+
+    return LQRController.default(params, **options)
+
+
+def _pure_pursuit(params: VehicleParams, **options: Any) -> Controller:
+    from agvtrack.control.pure_pursuit import PurePursuitController
+
+    return PurePursuitController.default(params, **options)
+
+
+def _nmpc(params: VehicleParams, **options: Any) -> Controller:
+    from agvtrack.control.mpc import NMPCController
+
+    return NMPCController.default(params, **options)
+
+
 def _open_loop(params: VehicleParams, voltages: list[float] | None = None, **options: Any):
     from agvtrack.control.open_loop import OpenLoopController
 
@@ -54,6 +72,9 @@ _FACTORIES: dict[str, tuple[Callable[..., Controller], str]] = {
     "kanayama": (_kanayama, "agvtrack.control.kanayama:KanayamaController"),
     "nn": (_neural, "agvtrack.control.neural:NeuralController.from_config"),
     "open_loop": (_open_loop, "agvtrack.control.open_loop:OpenLoopController"),
+    "lqr": (_lqr, "agvtrack.control.lqr:LQRController"),
+    "pure_pursuit": (_pure_pursuit, "agvtrack.control.pure_pursuit:PurePursuitController"),
+    "nmpc": (_nmpc, "agvtrack.control.mpc:NMPCController"),
 }
 CONTROLLER_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 

@@ -41,10 +41,16 @@ from agvtrack.control.base import Controller, Observation, check_sample_time, ch
 from agvtrack.control.lqr import as_model, reference_fields
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
-from agvtrack.trajectory import Reference
+from agvtrack.trajectory import Reference, make_reference
 from agvtrack.vehicle import Vehicle, VehicleParams
 
-__all__ = ["PurePursuitController", "arc_window", "reference_window", "lookahead_point"]
+__all__ = [
+    "PurePursuitController",
+    "arc_window",
+    "as_reference",
+    "reference_window",
+    "lookahead_point",
+]
 
 
 def arc_window(
@@ -157,6 +163,25 @@ def lookahead_point(
     return np.where(has_cross, cx, path_x[rows, k]), np.where(has_cross, cy, path_y[rows, k])
 
 
+def as_reference(value: Reference | dict | None, where: str = "controller.reference") -> Any:
+    """A :class:`Reference`, built from a table ``{"name": ..., **options}`` if need be.
+
+    Raises
+    ------
+    ConfigError
+        For anything else, or for a table that :func:`~agvtrack.trajectory.make_reference`
+        rejects.
+    """
+    if value is None or isinstance(value, Reference):
+        return value
+    if isinstance(value, dict):
+        spec = dict(value)
+        if "name" not in spec:
+            raise ConfigError(f"{where}.name", None, "a reference name")
+        return make_reference(spec.pop("name"), **spec)
+    raise ConfigError(where, type(value).__name__, "a Reference or a table {name = ..., ...}")
+
+
 def _gain(name: str, value: ArrayLike, *, positive: bool = False) -> float | np.ndarray:
     arr = np.asarray(value, dtype=float)
     bad = not np.all(np.isfinite(arr)) or np.any(arr <= 0 if positive else arr < 0)
@@ -177,9 +202,10 @@ class PurePursuitController(Controller):
     ----------
     vehicle_params : VehicleParams or Vehicle, optional
         The controller's model (scalar parameters; Tables 1 and 2 by default).
-    reference : Reference, optional
-        The path to pursue; without it the observation's sample is extrapolated as an arc
-        (exact on circles and lines).
+    reference : Reference or dict, optional
+        The path to pursue (a table ``{"name": "circle", ...}`` is built by
+        :func:`~agvtrack.trajectory.make_reference`); without it the observation's sample
+        is extrapolated as an arc (exact on circles and lines).
     lookahead : float
         Look-ahead distance ``L`` [m], > 0.
     k_along : float
@@ -229,7 +255,7 @@ class PurePursuitController(Controller):
     def __init__(
         self,
         vehicle_params: VehicleParams | Vehicle | None = None,
-        reference: Reference | None = None,
+        reference: Reference | dict | None = None,
         lookahead: ArrayLike = DEFAULTS["lookahead"],
         k_along: ArrayLike = DEFAULTS["k_along"],
         kp_speed: ArrayLike = DEFAULTS["kp_speed"],
@@ -242,9 +268,7 @@ class PurePursuitController(Controller):
         name: str = "pure_pursuit",
     ) -> None:
         self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
-        if reference is not None and not isinstance(reference, Reference):
-            raise ConfigError("controller.reference", type(reference).__name__, "a Reference")
-        self.reference = reference
+        self.reference: Reference | None = as_reference(reference)
         self.lookahead = _gain("controller.lookahead", lookahead, positive=True)
         self.k_along = _gain("controller.k_along", k_along)
         self.kp_speed = _gain("controller.kp_speed", kp_speed)

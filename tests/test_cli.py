@@ -72,7 +72,10 @@ def test_example_config_is_applied(tmp_path: Path) -> None:
             "[sim]\nstep = 0.1\n",
             "error: sim.step: got 0.1; expected extra inputs are not permitted",
         ),
-        ("[controller]\nname = 'lqr'\n", "error: controller.name: got 'lqr'; expected one of"),
+        (
+            "[controller]\nname = 'bang_bang'\n",
+            "error: controller.name: got 'bang_bang'; expected one of",
+        ),
         (
             "[controller]\nname = 'pid'\ngain = 3\n",
             "error: controller.gain: got 3; expected an option",

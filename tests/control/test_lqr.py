@@ -288,3 +288,33 @@ def test_robot_frame_error_convention_is_the_metrics_one(lqr):
     np.testing.assert_allclose(z[0, :3], np.ravel(e), rtol=0, atol=0)
     np.testing.assert_allclose(z[0, 3:], [0.25 - 0.2, OMEGA_CIRCLE + 0.1], rtol=0, atol=1e-15)
     assert isinstance(ref, ReferenceSample)
+
+
+def test_same_bits_whatever_the_blas_thread_count():
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import hashlib, numpy as np\n"
+        "from agvtrack.control.lqr import LQRController\n"
+        "from agvtrack.control.pure_pursuit import PurePursuitController\n"
+        "from agvtrack.sim import simulate\n"
+        "from agvtrack.trajectory import Circle\n"
+        "from agvtrack.vehicle import Vehicle\n"
+        "h = hashlib.sha256()\n"
+        "for c in (LQRController(), PurePursuitController()):\n"
+        "    r = simulate(Vehicle(), c, Circle(duration=1.0), pose_offset=[[0, 0.1, 0.2]] * 3)\n"
+        "    h.update(r.state.tobytes())\n"
+        "print(h.hexdigest())\n"
+    )
+    digests = set()
+    for threads in ("1", "2"):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads)
+        out = subprocess.run(
+            [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
+        )
+        digests.add(out.stdout.strip())
+    assert len(digests) == 1
+    assert len(next(iter(digests))) == len(hashlib.sha256().hexdigest())

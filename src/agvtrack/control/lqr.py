@@ -47,6 +47,7 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
+from threadpoolctl import threadpool_limits
 
 from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
 from agvtrack.errors import ConfigError
@@ -367,7 +368,9 @@ class LQRController(Controller):
                     )
                 per_member |= value.shape == (b,) and b > 1
         members = range(b) if per_member else range(1)
-        self._gain_table = np.stack([self._table(m) for m in members])
+        # one BLAS thread: the same gains, bit for bit, whatever the environment's thread count
+        with threadpool_limits(limits=1, user_api="blas"):
+            self._gain_table = np.stack([self._table(m) for m in members])
         self._member_index = np.arange(b) if per_member else np.zeros(b, dtype=np.intp)
         self._batch = b
 

@@ -197,12 +197,12 @@ class LQRController(Controller):
     """
 
     DEFAULTS: ClassVar[dict[str, float]] = {
-        "q_along": 1.0 / 0.05**2,
-        "q_cross": 1.0 / 0.02**2,
-        "q_heading": 1.0 / 0.05**2,
-        "q_speed": 1.0 / 0.1**2,
-        "q_yaw_rate": 1.0 / 0.2**2,
-        "r_voltage": 1.0 / 12.0**2,
+        "q_along": 400.0,  # 1 / (0.05 m)²
+        "q_cross": 2500.0,  # 1 / (0.02 m)²
+        "q_heading": 400.0,  # 1 / (0.05 rad)²
+        "q_speed": 100.0,  # 1 / (0.1 m/s)²
+        "q_yaw_rate": 25.0,  # 1 / (0.2 rad/s)²
+        "r_voltage": 1.0 / 144.0,  # 1 / (12 V)²
     }
     #: Tunable parameters: name -> (lower bound, upper bound, unit); search them on a log scale.
     TUNABLE: ClassVar[dict[str, tuple[float, float, str]]] = {
@@ -232,7 +232,7 @@ class LQRController(Controller):
         q_speed: ArrayLike = DEFAULTS["q_speed"],
         q_yaw_rate: ArrayLike = DEFAULTS["q_yaw_rate"],
         r_voltage: ArrayLike = DEFAULTS["r_voltage"],
-        q_current: ArrayLike = 1.0 / 2.0**2,
+        q_current: ArrayLike = 0.25,
         sample_time: float = 0.01,
         voltage_limit: float | None = None,
         speed_range: tuple[float, float] = (0.05, 1.5),

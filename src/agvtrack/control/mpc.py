@@ -217,10 +217,10 @@ class NMPCController(Controller):
     """
 
     DEFAULTS: ClassVar[dict[str, float]] = {
-        "q_position": 1.0 / 0.01**2,
-        "q_heading": 1.0 / 0.05**2,
-        "q_speed": 1.0 / 0.05**2,
-        "r_increment": 1.0 / 2.0**2,
+        "q_position": 1e4,  # 1 / (0.01 m)²
+        "q_heading": 400.0,  # 1 / (0.05 rad)²
+        "q_speed": 400.0,  # 1 / (0.05 m/s)²
+        "r_increment": 0.25,  # 1 / (2 V)²
         "terminal_weight": 10.0,
     }
     #: Tunable parameters: name -> (lower bound, upper bound, unit); weights on a log scale.

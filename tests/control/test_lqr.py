@@ -123,6 +123,17 @@ def test_inductance_adds_the_currents_to_the_design():
     k = ctl.gain(0.25, OMEGA_CIRCLE)
     ad, bd = ctl.discrete_model(0.25, OMEGA_CIRCLE)
     assert np.max(np.abs(np.linalg.eigvals(ad - bd @ k))) < 1.0
+    # and the closed loop on that plant converges from an offset (dt below 2.5 L_a/R_a)
+    plant = Vehicle(VehicleParams(armature_inductance=0.01))
+    r = simulate(
+        plant,
+        LQRController(params),
+        Circle(duration=10.0),
+        pose_offset=[0, 0.1, 0],
+        dt=0.002,
+        voltage_limit=24.0,
+    )
+    assert r.position_error[0, -1] < 0.01 * r.position_error[0, 0]  # measured 0.2 %
 
 
 def test_closed_loop_linearisation_is_stable_over_the_grid_and_between_nodes(lqr):

@@ -39,7 +39,7 @@ MODELS = {
 @pytest.mark.parametrize("model", list(MODELS), ids=list(MODELS))
 def test_casadi_model_equals_vehicle_derivative_at_random_states(model):
     vehicle = Vehicle(MODELS[model])
-    ctl = NMPCController(vehicle, horizon=2)
+    ctl = NMPCController(vehicle, horizon=2, rk4_steps=40)
     f = ctl.model_function()
     rng = np.random.default_rng(11)
     n = vehicle.n_states
@@ -180,6 +180,9 @@ def test_bad_configuration_raises():
         NMPCController(rk4_steps=1.5)
     with pytest.raises(ConfigError, match="reference"):
         NMPCController(reference="circle")
+    with pytest.raises(ConfigError, match="rk4_steps.*at least 8"):
+        # L_a/R_a = 2.5 ms: steps of 0.05 s / k must stay below 6.25 ms
+        NMPCController(VehicleParams(armature_inductance=0.02))
     with pytest.raises(ConfigError, match="vehicle_params"):
         NMPCController(VehicleParams(mass=np.array([1.0, 2.0])))
     with pytest.raises(ConfigError, match="q_position"):

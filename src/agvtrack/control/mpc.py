@@ -181,7 +181,8 @@ class NMPCController(Controller):
     voltage_limit : float, optional
         Voltage bound ``E_max`` [V] of the NLP (``None``: unbounded). Default 24 V.
     rk4_steps : int
-        RK4 steps per shooting interval (>= 1).
+        RK4 steps per shooting interval (>= 1; with armature inductance the steps must stay
+        below ``2.5 L_a/R_a``, as in the simulator).
     warm_start : bool
         Start each solve from the previous solution shifted by one interval; ``False`` starts
         every solve from the reference and its feed-forward voltages (for comparison).
@@ -271,6 +272,18 @@ class NMPCController(Controller):
         self.warm_start = bool(warm_start)
         self.name = name
         self.n_states = self.vehicle.n_states
+        if self.vehicle.has_inductance:
+            # the simulator's rule: RK4 is unstable for steps beyond 2.785 L_a/R_a
+            p = self.vehicle.params
+            tau_e = float(p.armature_inductance / p.armature_resistance)
+            if self.sample_time / self.rk4_steps > 2.5 * tau_e:
+                needed = int(np.ceil(self.sample_time / (2.5 * tau_e)))
+                raise ConfigError(
+                    "controller.rk4_steps",
+                    self.rk4_steps,
+                    f"at least {needed}: the armature time constant L_a/R_a = {tau_e:.3g} s "
+                    f"needs RK4 steps below {2.5 * tau_e:.3g} s",
+                )
         self._tau = self.sample_time * np.arange(1, self.horizon + 1)
         self._build()
         self._batch: int | None = None

@@ -1,0 +1,759 @@
+"""Dependency-free C99 export of networks and of the two-loop PID, FOPID and neural controllers.
+
+:func:`to_c` writes ``NAME.h`` and ``NAME.c`` (only ``<math.h>`` and ``<string.h>`` are used).
+
+Networks
+    ``void NAME(const double *x, double *y)``: one sample, ``x`` of ``NAME_N_INPUTS`` values in
+    original units, ``y`` of ``NAME_N_OUTPUTS`` values in original units, processing
+    (``removeconstantrows``, ``mapminmax``) included, exactly as ``net(x)``.
+Controllers (:class:`~agvtrack.control.pid.PIDController`,
+:class:`~agvtrack.control.fopid.FOPIDController`,
+:class:`~agvtrack.control.neural.NeuralController`, or any
+:class:`~agvtrack.control.base.TwoLoopController` of PID, FOPID and neural channels)
+    A step function with explicit state, called every ``NAME_SAMPLE_TIME`` seconds::
+
+        NAME_state s;
+        NAME_reset(&s);
+        double in[4] = {theta_ref, theta, v_ref, v}, out[2];   /* rad, rad, m/s, m/s */
+        if (NAME_step(&s, in, out) != 0) { /* GL history full (see below) */ }
+        /* out = {E_R, E_L} [V] */
+        NAME_applied(&s, applied);  /* optional: voltages after an actuator limit */
+
+    ``NAME_step`` computes the wrapped heading error and the speed error, runs both channels,
+    mixes them (``"paper"`` or ``"mixer"`` topology), clips to the controller's
+    ``voltage_limit`` and feeds the clipped voltages back for anti-windup, as
+    :meth:`agvtrack.control.base.TwoLoopController.step` does. ``NAME_applied`` is
+    :meth:`~agvtrack.control.base.TwoLoopController.applied`: call it when an actuator clipped
+    the voltages further.
+
+The arithmetic follows the Python code operation by operation (same formulas, same order of
+the scalar operations, the fractional operators in the same state-space form), so the outputs
+agree with Python to round-off (the only differences are the summation order inside dot
+products and the last bit of ``tanh``/``sin``/``cos``/``atan2``). Constants are written with
+``%.17g``, which round-trips every double exactly.
+
+Fractional operators of a FOPID channel (and of the ``"fopid"`` features of a neural channel)
+are exported as the channel runs them: Oustaloup or refined filters in the state-space form of
+:class:`agvtrack.fractional.SOSFilter` (state of ``2 × sections`` numbers), or the
+Grünwald–Letnikov sum. A GL operator with a short memory of ``L`` samples keeps a ring buffer of
+``2L`` numbers. With full memory the history grows without bound, so the C code keeps a fixed
+``gl_samples`` history; ``NAME_step`` returns ``-1`` (and leaves the outputs unwritten) once it
+is full.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agvtrack.errors import ConfigError
+from agvtrack.export._files import C_BANNER, check_destination
+from agvtrack.export._network import NetworkDescription, describe
+from agvtrack.io import atomic_write_text
+from agvtrack.nn import MLP
+
+__all__ = ["c_literal", "to_c"]
+
+_C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary main".split()
+)
+_LOOPS = ("heading", "speed")
+
+
+def c_literal(value: float) -> str:
+    """A C double literal of ``value`` with ``%.17g`` (round-trips exactly)."""
+    v = float(value)
+    if not np.isfinite(v):
+        raise ConfigError("export.c", v, "finite coefficients")
+    text = format(v, ".17g")
+    if not any(ch in text for ch in ".e"):
+        text += ".0"
+    return text
+
+
+def _array(name: str, values: Any, ctype: str = "double") -> str:
+    arr = np.asarray(values).reshape(-1)
+    if ctype == "int":
+        body = ", ".join(str(int(v)) for v in arr)
+    else:
+        body = ", ".join(c_literal(v) for v in arr)
+    lines, line = [], "    "
+    for item in body.split(", "):
+        if len(line) + len(item) > 96:
+            lines.append(line.rstrip())
+            line = "    "
+        line += item + ", "
+    lines.append(line.rstrip().rstrip(","))
+    return f"static const {ctype} {name}[{arr.size}] = {{\n" + "\n".join(lines) + "\n};\n"
+
+
+def _check_name(name: str) -> str:
+    if (
+        not isinstance(name, str)
+        or not _C_IDENTIFIER.fullmatch(name)
+        or name in _C_KEYWORDS
+    ):
+        raise ConfigError("name", name, "a C identifier ([A-Za-z_][A-Za-z0-9_]*, not a keyword)")
+    return name
+
+
+# --------------------------------------------------------------------------- networks
+def _network_code(desc: NetworkDescription, fname: str, static: bool) -> str:
+    """Constants and the function ``fname(const double *x, double *y)`` of a network."""
+    consts: list[str] = []
+    body: list[str] = []
+    buffers: list[tuple[str, int]] = []
+    cur, width, count = "x", desc.n_inputs, 0
+
+    def new_buffer(size: int) -> str:
+        nonlocal count
+        count += 1
+        buffers.append((f"t{count}", size))
+        return f"t{count}"
+
+    for i, s in enumerate(desc.input_steps, start=1):
+        out = new_buffer(s.yrows)
+        if s.name == "removeconstantrows":
+            consts.append(_array(f"{fname}_in{i}_keep", s.keep, "int"))
+            body.append(f"    for (k = 0; k < {s.yrows}; ++k) {out}[k] = {cur}[{fname}_in{i}_keep[k]];")
+        else:
+            consts.append(_array(f"{fname}_in{i}_xoffset", s.xoffset))
+            consts.append(_array(f"{fname}_in{i}_gain", s.gain))
+            body.append(
+                f"    for (k = 0; k < {s.yrows}; ++k) {out}[k] = ({cur}[k] - {fname}_in{i}_xoffset[k])"
+                f" * {fname}_in{i}_gain[k] + {c_literal(s.ymin)};"
+            )
+        cur, width = out, s.yrows
+    transfer_expr = {
+        "tansig": "tanh(n)",
+        "logsig": "0.5 * (1.0 + tanh(0.5 * n))",
+        "poslin": "(n < 0.0 ? 0.0 : n)",
+        "purelin": "n",
+    }
+    for i, layer in enumerate(desc.layers, start=1):
+        n_out, n_in = layer.weight.shape
+        if n_in != width:
+            raise ConfigError(f"net.layer[{i}]", f"{n_in} inputs", f"{width} (the previous size)")
+        consts.append(_array(f"{fname}_w{i}", layer.weight))  # row-major (out, in)
+        consts.append(_array(f"{fname}_b{i}", layer.bias))
+        out = new_buffer(n_out)
+        body += [
+            f"    for (k = 0; k < {n_out}; ++k) {{  /* layer {i}: {layer.transfer} */",
+            "        double n = 0.0;",
+            f"        for (j = 0; j < {n_in}; ++j) n += {cur}[j] * {fname}_w{i}[k * {n_in} + j];",
+            f"        n = n + {fname}_b{i}[k];",
+            f"        {out}[k] = {transfer_expr[layer.transfer]};",
+            "    }",
+        ]
+        cur, width = out, n_out
+    for i, s in reversed(list(enumerate(desc.output_steps, start=1))):
+        out = new_buffer(s.xrows)
+        if s.name == "removeconstantrows":
+            consts.append(_array(f"{fname}_out{i}_keep", s.keep, "int"))
+            body.append(f"    for (k = 0; k < {s.yrows}; ++k) {out}[{fname}_out{i}_keep[k]] = {cur}[k];")
+            if s.remove.size:
+                consts.append(_array(f"{fname}_out{i}_remove", s.remove, "int"))
+                consts.append(_array(f"{fname}_out{i}_value", s.value))
+                body.append(
+                    f"    for (k = 0; k < {s.remove.size}; ++k) "
+                    f"{out}[{fname}_out{i}_remove[k]] = {fname}_out{i}_value[k];"
+                )
+        else:
+            consts.append(_array(f"{fname}_out{i}_xoffset", s.xoffset))
+            consts.append(_array(f"{fname}_out{i}_gain", s.gain))
+            body.append(
+                f"    for (k = 0; k < {s.xrows}; ++k) {out}[k] = ({cur}[k] - {c_literal(s.ymin)})"
+                f" / {fname}_out{i}_gain[k] + {fname}_out{i}_xoffset[k];"
+            )
+        cur, width = out, s.xrows
+    body.append(f"    for (k = 0; k < {desc.n_outputs}; ++k) y[k] = {cur}[k];")
+    decl = "    " + "\n    ".join(f"double {b}[{n}];" for b, n in buffers)
+    storage = "static " if static else ""
+    return (
+        "".join(consts)
+        + f"\n{storage}void {fname}(const double *x, double *y)\n{{\n"
+        + decl
+        + "\n    int k, j;\n"
+        + "\n".join(body)
+        + "\n}\n"
+    )
+
+
+def _network_files(net: MLP, name: str) -> tuple[str, str]:
+    desc = describe(net)
+    guard = f"{name.upper()}_H"
+    header = (
+        f"{C_BANNER} from an agvtrack.nn.MLP {list(net.layer_sizes)}, transfer "
+        f"{'/'.join(net.transfer)}; do not edit. */\n"
+        f"#ifndef {guard}\n#define {guard}\n\n"
+        f"#define {name.upper()}_N_INPUTS {desc.n_inputs}\n"
+        f"#define {name.upper()}_N_OUTPUTS {desc.n_outputs}\n\n"
+        f"/* y = net(x) for one sample, original units, processing included. */\n"
+        f"void {name}(const double *x, double *y);\n\n#endif\n"
+    )
+    source = (
+        f"{C_BANNER}; the network of {name}.h. */\n"
+        f'#include <math.h>\n\n#include "{name}.h"\n\n' + _network_code(desc, name, static=False)
+    )
+    return header, source
+
+
+# --------------------------------------------------------------------------- reading channels
+# Each function below is the only place that reads the private state of one class, so that a
+# change of that class's internals touches one function here.
+def _scalar(field_name: str, value: Any) -> float:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != 1:
+        raise ConfigError(field_name, f"array of shape {np.shape(value)}", "one scalar value")
+    return float(arr[0])
+
+
+def _pid_law(channel: Any, field_name: str, dt: float) -> dict[str, Any]:
+    """The discrete-law constants of a :class:`PIDChannel` (or subclass) at sample time ``dt``."""
+    law = {
+        "kp": _scalar(f"{field_name}.kp", channel.kp),
+        "ki": _scalar(f"{field_name}.ki", channel.ki),
+        "kd": _scalar(f"{field_name}.kd", channel.kd),
+        "tau": _scalar(f"{field_name}.derivative_filter", channel.derivative_filter),
+        "limits": channel.output_limits,
+        "anti_windup": channel.anti_windup,
+        "aw_gain": 0.0,
+    }
+    if channel.anti_windup == "back_calculation":
+        law["aw_gain"] = _scalar(
+            f"{field_name}.tracking_time", dt / channel._tracking_time(dt)
+        )
+    return law
+
+
+def _fopid_operators(channel: Any, field_name: str) -> tuple[Any, Any]:
+    """The streaming operators ``(s^(1−λ), s^(μ−1))`` a :class:`FOPIDChannel` runs."""
+    if channel.sample_time is None or getattr(channel, "_ops", None) is None:
+        raise ConfigError(
+            f"{field_name}.sample_time", None, "a sample time (the filters are designed for it)"
+        )
+    return channel._ops
+
+
+def _sos_state_space(op: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(A, B, C, D)`` of the state-space form a :class:`SOSFilter` steps with."""
+    a, b, c, d = op._a_matrix, op._b_vector, op._c_vector, op._d
+    if np.ndim(a) != 2:
+        raise ConfigError("export.c", "per-member filters", "one filter shared by the batch")
+    return np.asarray(a, float), np.asarray(b, float), np.asarray(c, float), float(d)
+
+
+def _feature_fopid(extractor: Any) -> Any:
+    """The :class:`FOPIDChannel` whose ``terms`` a ``"fopid"`` feature extractor returns."""
+    return extractor._fopid
+
+
+# --------------------------------------------------------------------------- controller parts
+@dataclass
+class _Part:
+    """C fragments of one piece of controller state (an operator, a channel)."""
+
+    consts: list[str] = field(default_factory=list)
+    state: list[str] = field(default_factory=list)
+    reset: list[str] = field(default_factory=list)
+    step: list[str] = field(default_factory=list)
+
+    def add(self, other: _Part) -> None:
+        self.consts += other.consts
+        self.state += other.state
+        self.reset += other.reset
+        self.step += other.step
+
+
+def _operator_part(op: Any, prefix: str, name: str, x: str, y: str, gl_samples: int | None) -> _Part:
+    """C code computing ``y = op(x)`` for one sample (state member names start ``prefix``)."""
+    from agvtrack.fractional import GLStream, SOSFilter, lubich_weights
+
+    part = _Part()
+    if isinstance(op, SOSFilter):
+        a, b, c, d = _sos_state_space(op)
+        m = a.shape[0]
+        part.consts += [
+            _array(f"{name}_{prefix}_A", a),
+            _array(f"{name}_{prefix}_B", b),
+            _array(f"{name}_{prefix}_C", c),
+        ]
+        part.state.append(f"double {prefix}_x[{m}];  /* filter state */")
+        part.reset.append(f"memset(s->{prefix}_x, 0, sizeof s->{prefix}_x);")
+        part.step.append(
+            f"{y} = {name}_ss_step({m}, {name}_{prefix}_A, {name}_{prefix}_B, "
+            f"{name}_{prefix}_C, {c_literal(d)}, s->{prefix}_x, {x});"
+        )
+        return part
+    if isinstance(op, GLStream):
+        if np.ndim(op.alpha) != 0:
+            raise ConfigError("export.c", "per-member GL orders", "one order shared by the batch")
+        alpha = float(op.alpha)
+        if op.memory is not None:
+            size = int(op.memory)
+            w_rev = (lubich_weights(alpha, size, op.order) * op.dt ** (-alpha))[::-1]
+            part.consts.append(_array(f"{name}_{prefix}_w_rev", w_rev))
+            part.state += [
+                f"double {prefix}_buffer[{2 * size}];  /* last {size} samples, twice */",
+                f"long {prefix}_steps;",
+            ]
+            part.reset += [
+                f"memset(s->{prefix}_buffer, 0, sizeof s->{prefix}_buffer);",
+                f"s->{prefix}_steps = 0;",
+            ]
+            part.step.append(
+                f"{y} = {name}_gl_short({size}, {name}_{prefix}_w_rev, s->{prefix}_buffer, "
+                f"&s->{prefix}_steps, {x});"
+            )
+            return part
+        if gl_samples is None:
+            raise ConfigError(
+                "gl_samples",
+                None,
+                "a history length in samples (>= 1) for a full-memory GL operator "
+                "(or build the FOPID with gl_memory)",
+            )
+        w = lubich_weights(alpha, gl_samples, op.order) * op.dt ** (-alpha)
+        part.consts.append(_array(f"{name}_{prefix}_w", w))
+        part.state += [
+            f"double {prefix}_history[{gl_samples}];  /* full memory, {gl_samples} samples */",
+            f"long {prefix}_steps;",
+        ]
+        part.reset += [
+            f"memset(s->{prefix}_history, 0, sizeof s->{prefix}_history);",
+            f"s->{prefix}_steps = 0;",
+        ]
+        part.step += [
+            f"if (s->{prefix}_steps >= {gl_samples}) return -1;",
+            f"{y} = {name}_gl_full({name}_{prefix}_w, s->{prefix}_history, "
+            f"&s->{prefix}_steps, {x});",
+        ]
+        return part
+    if type(op).__name__ == "_Identity":
+        part.step.append(f"{y} = {x};")
+        return part
+    raise ConfigError("export.c", type(op).__name__, "an Oustaloup/refined filter or a GL operator")
+
+
+def _law_consts(name: str, loop: str, law: dict[str, Any]) -> str:
+    limits = law["limits"]
+    lo, hi = (limits if limits is not None else (0.0, 0.0))
+    mode = {"none": 0, "clamp": 1, "back_calculation": 2}[law["anti_windup"]]
+    return (
+        f"static const {name}_law {name}_{loop}_law = {{\n"
+        f"    {c_literal(law['kp'])}, {c_literal(law['ki'])}, {c_literal(law['kd'])},\n"
+        f"    {c_literal(law['tau'])}, {c_literal(lo)}, {c_literal(hi)},\n"
+        f"    {c_literal(law['aw_gain'])}, {int(limits is not None)}, {mode}\n}};\n"
+    )
+
+
+def _channel_part(channel: Any, loop: str, name: str, dt: float, gl_samples: int | None) -> tuple[_Part, bool]:
+    """C fragments of one loop; returns the part and whether it takes anti-windup feedback."""
+    from agvtrack.control.fopid import FOPIDChannel
+    from agvtrack.control.neural import NeuralChannel
+    from agvtrack.control.pid import PIDChannel
+
+    field_name = f"controller.{loop}"
+    part = _Part()
+    e, u = f"e_{loop}", f"u_{loop}"
+    if isinstance(channel, PIDChannel):
+        law = _pid_law(channel, field_name, dt)
+        part.consts.append(_law_consts(name, loop, law))
+        part.state.append(f"{name}_law_state {loop};")
+        part.reset.append(f"{name}_law_reset(&s->{loop});")
+        if isinstance(channel, FOPIDChannel):
+            op_i, op_d = _fopid_operators(channel, field_name)
+            part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))
+            part.add(_operator_part(op_d, f"{loop}_op_d", name, e, f"g_d_{loop}", gl_samples))
+            part.step.append(
+                f"{u} = {name}_advance(&{name}_{loop}_law, &s->{loop}, {e}, g_i_{loop}, g_d_{loop});"
+            )
+        else:
+            part.step.append(f"{u} = {name}_advance(&{name}_{loop}_law, &s->{loop}, {e}, {e}, {e});")
+        return part, True
+    if isinstance(channel, NeuralChannel):
+        if channel.params is not None:
+            raise ConfigError(
+                f"{field_name}.params", "per-member weights", "the network's own weights"
+            )
+        part.consts.append(_network_code(describe(channel.net), f"{name}_{loop}_net", static=True))
+        features = channel.features
+        if features.kind == "fopid":
+            fop = _feature_fopid(features)
+            tau = _scalar(f"{field_name}.features.derivative_filter", fop.derivative_filter)
+            op_i, op_d = _fopid_operators(fop, f"{field_name}.features")
+            part.state.append(f"{name}_law_state {loop};  /* integral and derivative features */")
+            part.reset.append(f"{name}_law_reset(&s->{loop});")
+            part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))
+            part.add(_operator_part(op_d, f"{loop}_op_d", name, e, f"g_d_{loop}", gl_samples))
+            part.step += [
+                f"{name}_terms({c_literal(tau)}, &s->{loop}, g_i_{loop}, g_d_{loop});",
+                f"f_{loop}[0] = {e};",
+                f"f_{loop}[1] = s->{loop}.integral;",
+                f"f_{loop}[2] = s->{loop}.derivative;",
+            ]
+        else:
+            part.state.append(f"double {loop}_delays[3];  /* e(k), e(k-1), e(k-2) */")
+            part.reset.append(f"memset(s->{loop}_delays, 0, sizeof s->{loop}_delays);")
+            part.step += [
+                f"s->{loop}_delays[2] = s->{loop}_delays[1];",
+                f"s->{loop}_delays[1] = s->{loop}_delays[0];",
+                f"s->{loop}_delays[0] = {e};",
+                f"memcpy(f_{loop}, s->{loop}_delays, sizeof f_{loop});",
+            ]
+        part.step.append(f"{name}_{loop}_net(f_{loop}, &{u});")
+        return part, False
+    raise ConfigError(
+        field_name, type(channel).__name__, "a PIDChannel, FOPIDChannel or NeuralChannel"
+    )
+
+
+_CLIP = """
+/* numpy.clip for one number */
+static double {n}_clip(double x, double lo, double hi)
+{{
+    return x < lo ? lo : (x > hi ? hi : x);
+}}
+"""
+
+_LAW_RESET = """
+static void {n}_law_reset({n}_law_state *s)
+{{
+    memset(s, 0, sizeof *s);
+    s->first = 1;
+}}
+"""
+
+_LAW = """
+/* agvtrack.control.pid.PIDChannel._advance: backward-Euler PID, filtered derivative, anti-windup */
+static double {n}_advance(const {n}_law *p, {n}_law_state *s, double e, double integrand,
+                          double dinput)
+{{
+    double pterm, di, u_unsat, u;
+    if (s->first) {{
+        s->prev_input = dinput;
+        s->first = 0;
+    }}
+    pterm = p->kp * e;
+    s->derivative = (p->tau * s->derivative + p->kd * (dinput - s->prev_input)) /
+                    (p->tau + {N}_SAMPLE_TIME);
+    s->prev_input = dinput;
+    di = p->ki * {N}_SAMPLE_TIME * integrand;
+    u_unsat = pterm + s->integral + di + s->derivative;
+    u = u_unsat;
+    if (p->limited) {{
+        u = {n}_clip(u_unsat, p->lo, p->hi);
+        if (p->anti_windup == 1) {{
+            if ((u_unsat > p->hi && di > 0.0) || (u_unsat < p->lo && di < 0.0)) di = 0.0;
+            u = {n}_clip(pterm + s->integral + di + s->derivative, p->lo, p->hi);
+        }}
+    }}
+    s->integral = s->integral + di;
+    if (p->anti_windup == 2) s->integral = s->integral + p->aw_gain * (u - u_unsat);
+    s->last_unsat = u_unsat;
+    s->last_output = u;
+    s->last_di = di;
+    return u;
+}}
+
+/* PIDChannel.feedback: the output actually applied after the last step */
+static void {n}_feedback(const {n}_law *p, {n}_law_state *s, double applied)
+{{
+    double gap, tol;
+    if (s->first) return;
+    gap = applied - s->last_output;
+    tol = 1e-12 * (1.0 + fabs(s->last_output));
+    if (p->anti_windup == 1) {{
+        if ((gap < -tol && s->last_di > 0.0) || (gap > tol && s->last_di < 0.0)) {{
+            s->integral = s->integral - s->last_di;
+            s->last_di = 0.0;
+        }}
+    }} else if (p->anti_windup == 2) {{
+        s->integral = s->integral + p->aw_gain * gap;
+    }}
+    s->last_output = applied;
+}}
+"""
+
+_TERMS = """
+/* agvtrack.control.fopid.FOPIDChannel.terms: integral and filtered derivative, unit gains */
+static void {n}_terms(double tau, {n}_law_state *s, double g_i, double g_d)
+{{
+    if (s->first) {{
+        s->prev_input = g_d;
+        s->first = 0;
+    }}
+    s->derivative = (tau * s->derivative + (g_d - s->prev_input)) / (tau + {N}_SAMPLE_TIME);
+    s->prev_input = g_d;
+    s->integral = s->integral + {N}_SAMPLE_TIME * g_i;
+}}
+"""
+
+_SS = """
+/* agvtrack.fractional.SOSFilter.step: y = C.x + D u, x <- A x + B u (A row-major m x m) */
+static double {n}_ss_step(int m, const double *a, const double *b, const double *c, double d,
+                          double *x, double u)
+{{
+    double next[{N}_MAX_FILTER_STATES];
+    double y = 0.0;
+    int i, j;
+    for (j = 0; j < m; ++j) y += x[j] * c[j];
+    y = y + d * u;
+    for (i = 0; i < m; ++i) {{
+        double acc = 0.0;
+        for (j = 0; j < m; ++j) acc += x[j] * a[i * m + j];
+        next[i] = acc + u * b[i];
+    }}
+    memcpy(x, next, (size_t)m * sizeof *x);
+    return y;
+}}
+"""
+
+_GL_SHORT = """
+/* agvtrack.fractional.GLStream.step with a memory of size samples (ring buffer, each sample twice) */
+static double {n}_gl_short(int size, const double *w_rev, double *buffer, long *steps, double u)
+{{
+    int p = (int)(*steps % size), j;
+    double y = 0.0;
+    buffer[p] = u;
+    buffer[p + size] = u;
+    for (j = 0; j < size; ++j) y += buffer[p + 1 + j] * w_rev[j];
+    *steps += 1;
+    return y;
+}}
+"""
+
+_GL_FULL = """
+/* agvtrack.fractional.GLStream.step with full memory: y_m = sum_i u_i w_(m-i) */
+static double {n}_gl_full(const double *w, double *history, long *steps, double u)
+{{
+    long m = *steps, i;
+    double y = 0.0;
+    history[m] = u;
+    for (i = 0; i <= m; ++i) y += history[i] * w[m - i];
+    *steps = m + 1;
+    return y;
+}}
+"""
+
+
+def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tuple[str, str]:
+    from agvtrack.control.base import TwoLoopController
+    from agvtrack.control.neural import OnlineNeuralController
+
+    if isinstance(controller, OnlineNeuralController):
+        raise ConfigError(
+            "controller",
+            "OnlineNeuralController",
+            "a controller with fixed weights (export its networks, or a NeuralController "
+            "built from them; online adaptation is not exported)",
+        )
+    if not isinstance(controller, TwoLoopController):
+        raise ConfigError(
+            "controller", type(controller).__name__, "an MLP or a TwoLoopController"
+        )
+    dt = float(controller.sample_time)
+    N = name.upper()
+    parts: dict[str, _Part] = {}
+    takes_feedback: dict[str, bool] = {}
+    for loop in _LOOPS:
+        parts[loop], takes_feedback[loop] = _channel_part(
+            getattr(controller, loop), loop, name, dt, gl_samples
+        )
+    code = "\n".join(sum((p.step for p in parts.values()), []))
+    uses_law = any("_advance(" in line for p in parts.values() for line in p.step)
+    uses_terms = any("_terms(" in line for p in parts.values() for line in p.step)
+    uses_ss = "_ss_step(" in code
+    max_states = max(
+        [int(re.search(r"\[(\d+)\]", s).group(1)) for p in parts.values() for s in p.state if "_x[" in s]
+        or [1]
+    )
+    limit = controller.voltage_limit
+    topology = controller.topology
+
+    # ---------------- header
+    state_lines = "\n".join(f"    {s}" for p in parts.values() for s in p.state)
+    header = f"""{C_BANNER} from agvtrack.control.{type(controller).__name__} "{controller.name}"; do not edit. */
+#ifndef {N}_H
+#define {N}_H
+
+#define {N}_SAMPLE_TIME {c_literal(dt)}  /* [s]: call {name}_step at this period */
+#define {N}_N_INPUTS 4   /* theta_ref [rad], theta [rad], v_ref [m/s], v [m/s] */
+#define {N}_N_OUTPUTS 2  /* E_R [V], E_L [V] */
+#define {N}_MAX_FILTER_STATES {max_states}
+
+/* Integrator, derivative-filter and previous-input memory of one loop. */
+typedef struct {{
+    double integral, derivative, prev_input, last_unsat, last_output, last_di;
+    int first;
+}} {name}_law_state;
+
+typedef struct {{
+{state_lines}
+}} {name}_state;
+
+/* Clear all memories (TwoLoopController.reset). */
+void {name}_reset({name}_state *s);
+
+/* One sample: inputs[4] = theta_ref, theta, v_ref, v; outputs[2] = E_R, E_L.
+   Returns 0, or -1 when a full-memory GL history is exhausted (outputs not written). */
+int {name}_step({name}_state *s, const double *inputs, double *outputs);
+
+/* The voltages an actuator actually applied after the last step (anti-windup). */
+void {name}_applied({name}_state *s, const double *voltages);
+
+#endif
+"""
+    # ---------------- source
+    fmt = {"n": name, "N": N}
+    pieces = [
+        f"{C_BANNER}; the controller of {name}.h. */\n#include <math.h>\n#include <string.h>\n\n"
+        f'#include "{name}.h"\n',
+        f"""
+typedef struct {{
+    double kp, ki, kd, tau, lo, hi, aw_gain;
+    int limited, anti_windup; /* anti_windup: 0 none, 1 clamp, 2 back-calculation */
+}} {name}_law;
+""",
+    ]
+    if limit is not None or uses_law:
+        pieces.append(_CLIP.format(**fmt))
+    if uses_law or uses_terms:
+        pieces.append(_LAW_RESET.format(**fmt))
+    if uses_law:
+        pieces.append(_LAW.format(**fmt))
+    if uses_terms:
+        pieces.append(_TERMS.format(**fmt))
+    if uses_ss:
+        pieces.append(_SS.format(**fmt))
+    if "_gl_short(" in code:
+        pieces.append(_GL_SHORT.format(**fmt))
+    if "_gl_full(" in code:
+        pieces.append(_GL_FULL.format(**fmt))
+    pieces.append("\n" + "".join(c for p in parts.values() for c in p.consts))
+    reset_lines = "\n".join(f"    {r}" for p in parts.values() for r in p.reset)
+    pieces.append(f"\nvoid {name}_reset({name}_state *s)\n{{\n{reset_lines}\n}}\n")
+    # applied: unmix, then feed each loop that has integral action
+    if topology == "paper":
+        unmix = ["a_heading = voltages[0];", "a_speed = voltages[1];"]
+    else:
+        unmix = [
+            "a_heading = 0.5 * (voltages[0] - voltages[1]);",
+            "a_speed = 0.5 * (voltages[0] + voltages[1]);",
+        ]
+    feed = [
+        f"{name}_feedback(&{name}_{loop}_law, &s->{loop}, a_{loop});"
+        for loop in _LOOPS
+        if takes_feedback[loop]
+    ]
+    if feed:
+        applied_body = "    double a_heading, a_speed;\n" + "".join(
+            f"    {line}\n" for line in unmix + feed
+        )
+    else:
+        applied_body = "    (void)s;\n    (void)voltages;  /* neural channels: nothing to protect */\n"
+    pieces.append(
+        f"\nvoid {name}_applied({name}_state *s, const double *voltages)\n{{\n{applied_body}}}\n"
+    )
+    decls = ["double e_heading, e_speed, u_heading, u_speed, d;"]
+    for loop in _LOOPS:
+        if any(f"g_i_{loop}" in line for line in parts[loop].step):
+            decls.append(f"double g_i_{loop}, g_d_{loop};")
+        if any(f"f_{loop}" in line for line in parts[loop].step):
+            decls.append(f"double f_{loop}[3];")
+    step_lines = [
+        "d = inputs[0] - inputs[1];",
+        "e_heading = atan2(sin(d), cos(d));  /* wrapped heading error [rad] */",
+        "e_speed = inputs[2] - inputs[3];    /* speed error [m/s] */",
+        *parts["heading"].step,
+        *parts["speed"].step,
+    ]
+    if topology == "paper":
+        step_lines += ["outputs[0] = u_heading;", "outputs[1] = u_speed;"]
+    else:
+        step_lines += ["outputs[0] = u_speed + u_heading;", "outputs[1] = u_speed - u_heading;"]
+    if limit is not None:
+        lim = c_literal(limit)
+        step_lines += [
+            f"outputs[0] = {name}_clip(outputs[0], -{lim}, {lim});",
+            f"outputs[1] = {name}_clip(outputs[1], -{lim}, {lim});",
+            f"{name}_applied(s, outputs);",
+        ]
+    step_lines.append("return 0;")
+    pieces.append(
+        f"\nint {name}_step({name}_state *s, const double *inputs, double *outputs)\n{{\n"
+        + "".join(f"    {d}\n" for d in decls)
+        + "".join(f"    {line}\n" for line in step_lines)
+        + "}\n"
+    )
+    return header, "".join(p for p in pieces if p)
+
+
+# --------------------------------------------------------------------------- public
+def to_c(
+    net_or_controller: Any,
+    folder: str | os.PathLike[str],
+    name: str | None = None,
+    *,
+    gl_samples: int | None = None,
+    force: bool = False,
+) -> tuple[Path, Path]:
+    """Write ``NAME.h`` and ``NAME.c``: a network function or a controller step function.
+
+    Parameters
+    ----------
+    net_or_controller : MLP or TwoLoopController
+        A network, or a PID, FOPID or neural two-loop controller (scalar gains, one filter for
+        the batch, no per-member weights).
+    folder : path-like
+        Folder for the two files (created if needed).
+    name : str, optional
+        C identifier used for the files, the function and the prefix of every symbol; default
+        ``"net"`` for a network, the controller's ``name`` otherwise.
+    gl_samples : int, optional
+        History length [samples] of full-memory Grünwald–Letnikov operators (required only for
+        them; memory ``8·gl_samples`` bytes per operator).
+    force : bool
+        Replace existing ``NAME.c``/``NAME.h`` that agvtrack did not write.
+
+    Returns
+    -------
+    (Path, Path)
+        The header and the source written.
+
+    Raises
+    ------
+    ConfigError
+        For an unsupported object or name, array-valued gains, a full-memory GL operator
+        without ``gl_samples``, or files that may not be replaced.
+    """
+    if gl_samples is not None and (
+        isinstance(gl_samples, bool) or not isinstance(gl_samples, int | np.integer) or gl_samples < 1
+    ):
+        raise ConfigError("gl_samples", gl_samples, "an integer >= 1 [samples]")
+    if name is None:
+        raw = "net" if isinstance(net_or_controller, MLP) else str(getattr(net_or_controller, "name", "controller"))
+        name = re.sub(r"\W", "_", raw)
+        if not _C_IDENTIFIER.fullmatch(name) or name in _C_KEYWORDS:
+            name = f"agvtrack_{name}"
+    name = _check_name(name)
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError("folder", str(folder), "a folder for NAME.c and NAME.h")
+    header_path = check_destination(folder / f"{name}.h", "c", force, "name")
+    source_path = check_destination(folder / f"{name}.c", "c", force, "name")
+    if isinstance(net_or_controller, MLP):
+        header, source = _network_files(net_or_controller, name)
+    else:
+        header, source = _controller_files(net_or_controller, name, gl_samples)
+    atomic_write_text(header_path, header)
+    atomic_write_text(source_path, source)
+    return header_path, source_path

@@ -1,0 +1,188 @@
+"""ONNX export of an :class:`agvtrack.nn.MLP`, processing included, in float64.
+
+The graph takes ``x`` of shape ``(N, n_inputs)`` in original units and returns ``y`` of shape
+``(N, n_outputs)`` in original units, the same as ``net(x)``:
+
+* ``removeconstantrows``: ``Gather`` of the kept columns; on the output side the removed
+  constants come back through ``y @ S + c`` (``S`` a 0/1 selection matrix, ``c`` the constants),
+  which is exact in floating point;
+* ``mapminmax``: ``Sub``, ``Mul``, ``Add`` (reverse ``Sub``, ``Div``, ``Add``) in the order
+  :class:`agvtrack.nn.MapMinMax` computes them;
+* layers: ``MatMul`` by ``Wᵀ`` then ``Add`` of the bias; ``tansig`` → ``Tanh``, ``logsig`` →
+  ``0.5·(1 + tanh(0.5 n))`` (as agvtrack evaluates it), ``poslin`` → ``Relu``, ``purelin`` → none.
+
+Needs the optional ``onnx`` package (``pip install agvtrack[export]``); running the model needs
+``onnxruntime``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from agvtrack.errors import ConfigError
+from agvtrack.export._files import check_destination
+from agvtrack.export._network import NetworkDescription, describe
+from agvtrack.io import atomic_write_bytes
+from agvtrack.nn import MLP
+
+__all__ = ["OPSET", "onnx_model", "to_onnx"]
+
+#: ONNX operator set the graph is written for (every operator used exists unchanged since).
+OPSET = 17
+
+
+def _onnx():
+    try:
+        import onnx
+    except ImportError:
+        raise ConfigError(
+            "export.format", "onnx", "the onnx package installed (pip install agvtrack[export])"
+        ) from None
+    return onnx
+
+
+class _Graph:
+    """Accumulates nodes and constant initialisers with unique names."""
+
+    def __init__(self, onnx) -> None:
+        self.onnx = onnx
+        self.nodes: list = []
+        self.initializers: list = []
+        self._count = 0
+
+    def name(self, stem: str) -> str:
+        self._count += 1
+        return f"{stem}_{self._count}"
+
+    def const(self, stem: str, value: np.ndarray) -> str:
+        name = self.name(stem)
+        arr = np.asarray(value)
+        arr = arr.astype(np.int64 if arr.dtype.kind in "iu" else np.float64)
+        self.initializers.append(self.onnx.numpy_helper.from_array(arr, name))
+        return name
+
+    def op(self, op_type: str, inputs: list[str], stem: str, **attrs) -> str:
+        out = self.name(stem)
+        self.nodes.append(
+            self.onnx.helper.make_node(op_type, inputs, [out], name=f"{out}_{op_type}", **attrs)
+        )
+        return out
+
+
+def _build(desc: NetworkDescription, graph_name: str):
+    onnx = _onnx()
+    g = _Graph(onnx)
+    a = "x"
+    for s in desc.input_steps:
+        if s.name == "removeconstantrows":
+            a = g.op("Gather", [a, g.const("keep", s.keep)], "in_kept", axis=1)
+        else:
+            a = g.op("Sub", [a, g.const("in_xoffset", s.xoffset)], "in_centred")
+            a = g.op("Mul", [a, g.const("in_gain", s.gain)], "in_scaled")
+            a = g.op("Add", [a, g.const("in_ymin", np.float64(s.ymin))], "in_mapped")
+    for i, layer in enumerate(desc.layers, start=1):
+        n = g.op("MatMul", [a, g.const(f"W{i}T", layer.weight.T)], f"layer{i}_product")
+        n = g.op("Add", [n, g.const(f"b{i}", layer.bias)], f"layer{i}_net")
+        if layer.transfer == "tansig":
+            a = g.op("Tanh", [n], f"layer{i}_out")
+        elif layer.transfer == "logsig":
+            half = g.const("half", np.float64(0.5))
+            t = g.op("Tanh", [g.op("Mul", [n, half], f"layer{i}_half")], f"layer{i}_tanh")
+            t = g.op("Add", [t, g.const("one", np.float64(1.0))], f"layer{i}_shift")
+            a = g.op("Mul", [t, half], f"layer{i}_out")
+        elif layer.transfer == "poslin":
+            a = g.op("Relu", [n], f"layer{i}_out")
+        else:  # purelin
+            a = n
+    for s in reversed(desc.output_steps):
+        if s.name == "removeconstantrows":
+            select = np.zeros((s.yrows, s.xrows))
+            select[np.arange(s.yrows), s.keep] = 1.0
+            constants = np.zeros(s.xrows)
+            constants[s.remove] = s.value
+            a = g.op("MatMul", [a, g.const("out_select", select)], "out_spread")
+            a = g.op("Add", [a, g.const("out_constants", constants)], "out_full")
+        else:
+            a = g.op("Sub", [a, g.const("out_ymin", np.float64(s.ymin))], "out_shifted")
+            a = g.op("Div", [a, g.const("out_gain", s.gain)], "out_scaled")
+            a = g.op("Add", [a, g.const("out_xoffset", s.xoffset)], "out_raw")
+    g.nodes.append(onnx.helper.make_node("Identity", [a], ["y"], name="y_Identity"))
+    double = onnx.TensorProto.DOUBLE
+    graph = onnx.helper.make_graph(
+        g.nodes,
+        graph_name,
+        [onnx.helper.make_tensor_value_info("x", double, ["N", desc.n_inputs])],
+        [onnx.helper.make_tensor_value_info("y", double, ["N", desc.n_outputs])],
+        initializer=g.initializers,
+    )
+    model = onnx.helper.make_model(
+        graph,
+        producer_name="agvtrack",
+        opset_imports=[onnx.helper.make_opsetid("", OPSET)],
+    )
+    model.ir_version = 8  # the IR of opset 17; readable by every onnxruntime since 1.13
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
+def onnx_model(net: MLP, graph_name: str = "agvtrack_mlp"):
+    """The network as an in-memory, checked ``onnx.ModelProto`` (float64, processing included).
+
+    Parameters
+    ----------
+    net : MLP
+        A configured (or explicitly built) network.
+    graph_name : str
+        Name of the ONNX graph.
+
+    Returns
+    -------
+    onnx.ModelProto
+        Input ``x`` ``(N, n_inputs)``, output ``y`` ``(N, n_outputs)``, both double, in the
+        network's original units.
+    """
+    return _build(describe(net), graph_name)
+
+
+def to_onnx(net: MLP, path: str | os.PathLike[str], *, force: bool = False) -> Path:
+    """Write the network as a float64 ONNX model with its processing included.
+
+    Parameters
+    ----------
+    net : MLP
+        The network.
+    path : path-like
+        Destination ``.onnx`` file. An existing file is replaced only if it is an ONNX model
+        (or with ``force=True``).
+    force : bool
+        Replace an existing file of another kind.
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    ConfigError
+        Without the ``onnx`` package, for a transfer function ONNX export does not support,
+        or for a destination that may not be replaced.
+
+    Examples
+    --------
+    >>> import numpy as np, onnxruntime as ort, tempfile, pathlib
+    >>> from agvtrack.nn import MLP
+    >>> net = MLP([2, 4, 1], seed=0)
+    >>> path = to_onnx(net, pathlib.Path(tempfile.mkdtemp()) / "net.onnx")
+    >>> session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    >>> x = np.array([[0.1, -0.2]])
+    >>> bool(np.allclose(session.run(None, {"x": x})[0], net(x), rtol=1e-12, atol=0))
+    True
+    """
+    path = check_destination(path, "onnx", force)
+    model = onnx_model(net)
+    atomic_write_bytes(path, model.SerializeToString())
+    return path

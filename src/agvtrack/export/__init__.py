@@ -10,46 +10,12 @@
 * :func:`to_control` — Oustaloup/refined filters, their discretisations, PID/FOPID channels and
   the linearised plant (:func:`linearize`) as python-control objects (extra ``[control]``).
 
-The optional packages are imported only when their exporter is called.
+The optional packages (``onnx``, ``control``) are imported only when their exporter is called.
 """
 
-from __future__ import annotations
-
-from typing import Any
+from agvtrack.export.c import to_c
+from agvtrack.export.control import linearize, to_control
+from agvtrack.export.mat import to_mat
+from agvtrack.export.onnx import to_onnx
 
 __all__ = ["linearize", "to_c", "to_control", "to_mat", "to_onnx"]
-
-
-def to_onnx(*args: Any, **kwargs: Any):
-    """See :func:`agvtrack.export.onnx.to_onnx`."""
-    from agvtrack.export.onnx import to_onnx as _to_onnx
-
-    return _to_onnx(*args, **kwargs)
-
-
-def to_c(*args: Any, **kwargs: Any):
-    """See :func:`agvtrack.export.c.to_c`."""
-    from agvtrack.export.c import to_c as _to_c
-
-    return _to_c(*args, **kwargs)
-
-
-def to_mat(*args: Any, **kwargs: Any):
-    """See :func:`agvtrack.export.mat.to_mat`."""
-    from agvtrack.export.mat import to_mat as _to_mat
-
-    return _to_mat(*args, **kwargs)
-
-
-def to_control(*args: Any, **kwargs: Any):
-    """See :func:`agvtrack.export.control.to_control`."""
-    from agvtrack.export.control import to_control as _to_control
-
-    return _to_control(*args, **kwargs)
-
-
-def linearize(*args: Any, **kwargs: Any):
-    """See :func:`agvtrack.export.control.linearize`."""
-    from agvtrack.export.control import linearize as _linearize
-
-    return _linearize(*args, **kwargs)

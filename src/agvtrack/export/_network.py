@@ -137,4 +137,3 @@ def describe(net: MLP) -> NetworkDescription:
         layers=tuple(layers),
         output_steps=output_steps,
     )
-

@@ -96,11 +96,7 @@ def _array(name: str, values: Any, ctype: str = "double") -> str:
 
 
 def _check_name(name: str) -> str:
-    if (
-        not isinstance(name, str)
-        or not _C_IDENTIFIER.fullmatch(name)
-        or name in _C_KEYWORDS
-    ):
+    if not isinstance(name, str) or not _C_IDENTIFIER.fullmatch(name) or name in _C_KEYWORDS:
         raise ConfigError("name", name, "a C identifier ([A-Za-z_][A-Za-z0-9_]*, not a keyword)")
     return name
 
@@ -123,12 +119,15 @@ def _network_code(desc: NetworkDescription, fname: str, static: bool) -> str:
         out = new_buffer(s.yrows)
         if s.name == "removeconstantrows":
             consts.append(_array(f"{fname}_in{i}_keep", s.keep, "int"))
-            body.append(f"    for (k = 0; k < {s.yrows}; ++k) {out}[k] = {cur}[{fname}_in{i}_keep[k]];")
+            body.append(
+                f"    for (k = 0; k < {s.yrows}; ++k) {out}[k] = {cur}[{fname}_in{i}_keep[k]];"
+            )
         else:
             consts.append(_array(f"{fname}_in{i}_xoffset", s.xoffset))
             consts.append(_array(f"{fname}_in{i}_gain", s.gain))
             body.append(
-                f"    for (k = 0; k < {s.yrows}; ++k) {out}[k] = ({cur}[k] - {fname}_in{i}_xoffset[k])"
+                f"    for (k = 0; k < {s.yrows}; ++k) "
+                f"{out}[k] = ({cur}[k] - {fname}_in{i}_xoffset[k])"
                 f" * {fname}_in{i}_gain[k] + {c_literal(s.ymin)};"
             )
         cur, width = out, s.yrows
@@ -158,7 +157,9 @@ def _network_code(desc: NetworkDescription, fname: str, static: bool) -> str:
         out = new_buffer(s.xrows)
         if s.name == "removeconstantrows":
             consts.append(_array(f"{fname}_out{i}_keep", s.keep, "int"))
-            body.append(f"    for (k = 0; k < {s.yrows}; ++k) {out}[{fname}_out{i}_keep[k]] = {cur}[k];")
+            body.append(
+                f"    for (k = 0; k < {s.yrows}; ++k) {out}[{fname}_out{i}_keep[k]] = {cur}[k];"
+            )
             if s.remove.size:
                 consts.append(_array(f"{fname}_out{i}_remove", s.remove, "int"))
                 consts.append(_array(f"{fname}_out{i}_value", s.value))
@@ -228,9 +229,7 @@ def _pid_law(channel: Any, field_name: str, dt: float) -> dict[str, Any]:
         "aw_gain": 0.0,
     }
     if channel.anti_windup == "back_calculation":
-        law["aw_gain"] = _scalar(
-            f"{field_name}.tracking_time", dt / channel._tracking_time(dt)
-        )
+        law["aw_gain"] = _scalar(f"{field_name}.tracking_time", dt / channel._tracking_time(dt))
     return law
 
 
@@ -273,7 +272,9 @@ class _Part:
         self.step += other.step
 
 
-def _operator_part(op: Any, prefix: str, name: str, x: str, y: str, gl_samples: int | None) -> _Part:
+def _operator_part(
+    op: Any, prefix: str, name: str, x: str, y: str, gl_samples: int | None
+) -> _Part:
     """C code computing ``y = op(x)`` for one sample (state member names start ``prefix``)."""
     from agvtrack.fractional import GLStream, SOSFilter, lubich_weights
 
@@ -345,7 +346,7 @@ def _operator_part(op: Any, prefix: str, name: str, x: str, y: str, gl_samples: 
 
 def _law_consts(name: str, loop: str, law: dict[str, Any]) -> str:
     limits = law["limits"]
-    lo, hi = (limits if limits is not None else (0.0, 0.0))
+    lo, hi = limits if limits is not None else (0.0, 0.0)
     mode = {"none": 0, "clamp": 1, "back_calculation": 2}[law["anti_windup"]]
     return (
         f"static const {name}_law {name}_{loop}_law = {{\n"
@@ -355,7 +356,9 @@ def _law_consts(name: str, loop: str, law: dict[str, Any]) -> str:
     )
 
 
-def _channel_part(channel: Any, loop: str, name: str, dt: float, gl_samples: int | None) -> tuple[_Part, bool]:
+def _channel_part(
+    channel: Any, loop: str, name: str, dt: float, gl_samples: int | None
+) -> tuple[_Part, bool]:
     """C fragments of one loop; returns the part and whether it takes anti-windup feedback."""
     from agvtrack.control.fopid import FOPIDChannel
     from agvtrack.control.neural import NeuralChannel
@@ -374,10 +377,13 @@ def _channel_part(channel: Any, loop: str, name: str, dt: float, gl_samples: int
             part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))
             part.add(_operator_part(op_d, f"{loop}_op_d", name, e, f"g_d_{loop}", gl_samples))
             part.step.append(
-                f"{u} = {name}_advance(&{name}_{loop}_law, &s->{loop}, {e}, g_i_{loop}, g_d_{loop});"
+                f"{u} = {name}_advance(&{name}_{loop}_law, &s->{loop}, {e}, "
+                f"g_i_{loop}, g_d_{loop});"
             )
         else:
-            part.step.append(f"{u} = {name}_advance(&{name}_{loop}_law, &s->{loop}, {e}, {e}, {e});")
+            part.step.append(
+                f"{u} = {name}_advance(&{name}_{loop}_law, &s->{loop}, {e}, {e}, {e});"
+            )
         return part, True
     if isinstance(channel, NeuralChannel):
         if channel.params is not None:
@@ -518,7 +524,7 @@ static double {n}_ss_step(int m, const double *a, const double *b, const double 
 """
 
 _GL_SHORT = """
-/* agvtrack.fractional.GLStream.step with a memory of size samples (ring buffer, each sample twice) */
+/* agvtrack.fractional.GLStream.step, memory of size samples (ring buffer, each sample twice) */
 static double {n}_gl_short(int size, const double *w_rev, double *buffer, long *steps, double u)
 {{
     int p = (int)(*steps % size), j;
@@ -557,9 +563,7 @@ def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tup
             "built from them; online adaptation is not exported)",
         )
     if not isinstance(controller, TwoLoopController):
-        raise ConfigError(
-            "controller", type(controller).__name__, "an MLP or a TwoLoopController"
-        )
+        raise ConfigError("controller", type(controller).__name__, "an MLP or a TwoLoopController")
     dt = float(controller.sample_time)
     N = name.upper()
     parts: dict[str, _Part] = {}
@@ -573,7 +577,12 @@ def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tup
     uses_terms = any("_terms(" in line for p in parts.values() for line in p.step)
     uses_ss = "_ss_step(" in code
     max_states = max(
-        [int(re.search(r"\[(\d+)\]", s).group(1)) for p in parts.values() for s in p.state if "_x[" in s]
+        [
+            int(re.search(r"\[(\d+)\]", s).group(1))
+            for p in parts.values()
+            for s in p.state
+            if "_x[" in s
+        ]
         or [1]
     )
     limit = controller.voltage_limit
@@ -581,7 +590,8 @@ def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tup
 
     # ---------------- header
     state_lines = "\n".join(f"    {s}" for p in parts.values() for s in p.state)
-    header = f"""{C_BANNER} from agvtrack.control.{type(controller).__name__} "{controller.name}"; do not edit. */
+    kind = type(controller).__name__
+    header = f"""{C_BANNER} from agvtrack.control.{kind} "{controller.name}"; do not edit. */
 #ifndef {N}_H
 #define {N}_H
 
@@ -659,7 +669,9 @@ typedef struct {{
             f"    {line}\n" for line in unmix + feed
         )
     else:
-        applied_body = "    (void)s;\n    (void)voltages;  /* neural channels: nothing to protect */\n"
+        applied_body = (
+            "    (void)s;\n    (void)voltages;  /* neural channels: nothing to protect */\n"
+        )
     pieces.append(
         f"\nvoid {name}_applied({name}_state *s, const double *voltages)\n{{\n{applied_body}}}\n"
     )
@@ -736,11 +748,17 @@ def to_c(
         without ``gl_samples``, or files that may not be replaced.
     """
     if gl_samples is not None and (
-        isinstance(gl_samples, bool) or not isinstance(gl_samples, int | np.integer) or gl_samples < 1
+        isinstance(gl_samples, bool)
+        or not isinstance(gl_samples, int | np.integer)
+        or gl_samples < 1
     ):
         raise ConfigError("gl_samples", gl_samples, "an integer >= 1 [samples]")
     if name is None:
-        raw = "net" if isinstance(net_or_controller, MLP) else str(getattr(net_or_controller, "name", "controller"))
+        raw = (
+            "net"
+            if isinstance(net_or_controller, MLP)
+            else str(getattr(net_or_controller, "name", "controller"))
+        )
         name = re.sub(r"\W", "_", raw)
         if not _C_IDENTIFIER.fullmatch(name) or name in _C_KEYWORDS:
             name = f"agvtrack_{name}"

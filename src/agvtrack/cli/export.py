@@ -43,14 +43,19 @@ def export_command(
 
     net = MLP.load(network)
     shape = f"{'-'.join(map(str, net.layer_sizes))} {'/'.join(net.transfer)}"
-    if format == "onnx":
-        written = [export.to_onnx(net, out, force=force)]
-    elif format == "mat":
-        written = [export.to_mat(net, out, force=force)]
-    else:
-        if name is None:
-            name = re.sub(r"\W", "_", network.stem)
-            if not re.match(r"[A-Za-z_]", name):
-                name = f"net_{name}"
-        written = list(export.to_c(net, out, name, force=force))
+    try:
+        if format == "onnx":
+            written = [export.to_onnx(net, out, force=force)]
+        elif format == "mat":
+            written = [export.to_mat(net, out, force=force)]
+        else:
+            if name is None:
+                name = re.sub(r"\W", "_", network.stem)
+                if not re.match(r"[A-Za-z_]", name):
+                    name = f"net_{name}"
+            written = list(export.to_c(net, out, name, force=force))
+    except ConfigError as exc:
+        if exc.field not in ("path", "folder"):
+            raise
+        raise ConfigError("--out", exc.value, exc.allowed) from None
     typer.echo(f"wrote {', '.join(map(str, written))} ({format}, network {shape})")

@@ -1,0 +1,98 @@
+"""``agvtrack export``: one line on stdout, one-line errors with exit status 2."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from cbuild import network_function
+from conftest import assert_close, make_network, test_inputs
+from typer.testing import CliRunner
+
+from agvtrack.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def saved(tmp_path):
+    net = make_network(("tansig", "purelin"))
+    path = tmp_path / "orientation-net.json"
+    net.save(path)
+    return net, path
+
+
+def invoke(*args):
+    return runner.invoke(app, ["export", *map(str, args)])
+
+
+def test_export_onnx(saved, tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    net, path = saved
+    out = tmp_path / "model.onnx"
+    result = invoke(path, "--format", "onnx", "--out", out)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count("\n") == 1 and str(out) in result.stdout
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    X = test_inputs(40)
+    assert_close(session.run(None, {"x": X})[0], net(X))
+
+
+def test_export_c_default_name(saved, tmp_path):
+    net, path = saved
+    folder = tmp_path / "c"
+    result = invoke(path, "--format", "c", "--out", folder)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count("\n") == 1
+    assert (folder / "orientation_net.h").exists() and "orientation_net.c" in result.stdout
+    fn = network_function(folder, "orientation_net")
+    X = test_inputs(40)
+    assert_close(fn(X, 3), net(X))
+
+
+def test_export_mat(saved, tmp_path):
+    from scipy.io import loadmat
+
+    net, path = saved
+    out = tmp_path / "net.mat"
+    result = invoke(path, "--format", "mat", "--out", out)
+    assert result.exit_code == 0, result.output
+    loaded = loadmat(str(out))["net"][0, 0]
+    np.testing.assert_array_equal(loaded["IW"][0, 0], net.weights[0])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--format", "pdf"], "--format: got 'pdf'"),
+        (["--format", "mat", "--name", "x"], "--name"),
+    ],
+)
+def test_bad_options(saved, tmp_path, args, message):
+    _, path = saved
+    result = invoke(path, *args, "--out", tmp_path / "o")
+    assert result.exit_code == 2
+    assert message in result.stderr and result.stderr.count("\n") == 1
+    assert "Traceback" not in result.output and result.stdout == ""
+
+
+def test_bad_network_files(tmp_path):
+    missing = invoke(tmp_path / "none.json", "--format", "onnx", "--out", tmp_path / "o.onnx")
+    assert missing.exit_code == 2 and "none.json" in missing.stderr
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    result = invoke(broken, "--format", "onnx", "--out", tmp_path / "o.onnx")
+    assert result.exit_code == 2 and result.stderr.count("\n") == 1
+    assert not (tmp_path / "o.onnx").exists()
+
+
+def test_refuses_foreign_file_without_force(saved, tmp_path):
+    _, path = saved
+    out = tmp_path / "keep.mat"
+    out.write_text("precious")
+    result = invoke(path, "--format", "mat", "--out", out)
+    assert result.exit_code == 2 and "--out: got" in result.stderr and "--force" in result.stderr
+    assert out.read_text() == "precious"
+    forced = invoke(path, "--format", "mat", "--out", out, "--force")
+    assert forced.exit_code == 0
+    again = invoke(path, "--format", "mat", "--out", out)  # an earlier export: replaced
+    assert again.exit_code == 0

@@ -55,7 +55,8 @@ def export_command(
                     name = f"net_{name}"
             written = list(export.to_c(net, out, name, force=force))
     except ConfigError as exc:
-        if exc.field not in ("path", "folder"):
+        option = {"path": "--out", "folder": "--out", "name": "--name"}.get(exc.field)
+        if option is None:
             raise
-        raise ConfigError("--out", exc.value, exc.allowed) from None
+        raise ConfigError(option, exc.value, exc.allowed) from None
     typer.echo(f"wrote {', '.join(map(str, written))} ({format}, network {shape})")

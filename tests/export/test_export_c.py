@@ -82,6 +82,7 @@ CONTROLLERS = {
         name="mixed",
     ),
     "nn-fopid-features": lambda: NeuralController(*loop_nets(), voltage_limit=12.0),
+    "nn-delays-unlimited": lambda: NeuralController(*loop_nets(), features="delays"),
     "nn-delays-mixer": lambda: NeuralController(
         *loop_nets(), features="delays", topology="mixer", voltage_limit=12.0
     ),
@@ -136,7 +137,7 @@ def test_refusals(tmp_path):
     online = OnlineNeuralController(orientation, velocity, FOPIDController.default("paper"))
     with pytest.raises(ConfigError, match="online adaptation"):
         to_c(online, tmp_path)
-    for bad in ("int", "9lives", "a-b", ""):
+    for bad in ("int", "9lives", "a-b", "", "tanh"):
         with pytest.raises(ConfigError, match="C identifier"):
             to_c(make_network(("tansig", "purelin")), tmp_path, bad)
     with pytest.raises(ConfigError, match="MLP or a TwoLoopController"):

@@ -56,7 +56,7 @@ def test_fopid_channel_law(realization):
         mu=0.6,
         realization=realization,
         derivative_filter=0.02,
-        gl_memory=0.5 if realization == "gl" else None,
+        gl_memory=0.2 if realization == "gl" else None,
     )
     ss = to_control(channel)
     z = np.exp(1j * W_DISC * DT)

@@ -64,6 +64,9 @@ _C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if "
     "inline int long register restrict return short signed sizeof static struct switch typedef "
     "union unsigned void volatile while _Bool _Complex _Imaginary main".split()
+    # names of the C library that the generated files (or a program using them) see
+    + "abs atan atan2 ceil cos cosh exp fabs floor fmod log log10 memcpy memset pow printf "
+    "scanf sin sinh sqrt tan tanh".split()
 )
 _LOOPS = ("heading", "speed")
 
@@ -97,7 +100,9 @@ def _array(name: str, values: Any, ctype: str = "double") -> str:
 
 def _check_name(name: str) -> str:
     if not isinstance(name, str) or not _C_IDENTIFIER.fullmatch(name) or name in _C_KEYWORDS:
-        raise ConfigError("name", name, "a C identifier ([A-Za-z_][A-Za-z0-9_]*, not a keyword)")
+        raise ConfigError(
+            "name", name, "a C identifier ([A-Za-z_][A-Za-z0-9_]*, not a keyword or C library name)"
+        )
     return name
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from cbuild import controller_runner, network_function
@@ -162,3 +164,20 @@ def test_c_literals_round_trip(value):
     text = c_literal(value)
     assert float(text) == value and ("." in text or "e" in text)
     assert np.copysign(1.0, float(text)) == np.copysign(1.0, value)
+
+
+@given(st.text(max_size=12))
+def test_names_are_checked_at_the_boundary(text):
+    import re
+    import tempfile
+
+    net = make_network(("tansig", "purelin"))
+    with tempfile.TemporaryDirectory() as folder:
+        valid = re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", text) is not None
+        try:
+            header, source = to_c(net, folder, text)
+        except ConfigError as exc:
+            assert exc.field == "name" and "C identifier" in str(exc)
+            assert not list(Path(folder).iterdir())
+        else:
+            assert valid and header.stem == source.stem == text

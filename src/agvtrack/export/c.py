@@ -52,6 +52,14 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
+from agvtrack.export._adapters import (
+    feature_fopid,
+    fopid_operators,
+    is_identity,
+    pid_law,
+    scalar,
+    sos_state_space,
+)
 from agvtrack.export._files import C_BANNER, check_destination
 from agvtrack.export._network import NetworkDescription, describe
 from agvtrack.io import atomic_write_text
@@ -212,54 +220,6 @@ def _network_files(net: MLP, name: str) -> tuple[str, str]:
     return header, source
 
 
-# --------------------------------------------------------------------------- reading channels
-# Each function below is the only place that reads the private state of one class, so that a
-# change of that class's internals touches one function here.
-def _scalar(field_name: str, value: Any) -> float:
-    arr = np.asarray(value, dtype=float).reshape(-1)
-    if arr.size != 1:
-        raise ConfigError(field_name, f"array of shape {np.shape(value)}", "one scalar value")
-    return float(arr[0])
-
-
-def _pid_law(channel: Any, field_name: str, dt: float) -> dict[str, Any]:
-    """The discrete-law constants of a :class:`PIDChannel` (or subclass) at sample time ``dt``."""
-    law = {
-        "kp": _scalar(f"{field_name}.kp", channel.kp),
-        "ki": _scalar(f"{field_name}.ki", channel.ki),
-        "kd": _scalar(f"{field_name}.kd", channel.kd),
-        "tau": _scalar(f"{field_name}.derivative_filter", channel.derivative_filter),
-        "limits": channel.output_limits,
-        "anti_windup": channel.anti_windup,
-        "aw_gain": 0.0,
-    }
-    if channel.anti_windup == "back_calculation":
-        law["aw_gain"] = _scalar(f"{field_name}.tracking_time", dt / channel._tracking_time(dt))
-    return law
-
-
-def _fopid_operators(channel: Any, field_name: str) -> tuple[Any, Any]:
-    """The streaming operators ``(s^(1−λ), s^(μ−1))`` a :class:`FOPIDChannel` runs."""
-    if channel.sample_time is None or getattr(channel, "_ops", None) is None:
-        raise ConfigError(
-            f"{field_name}.sample_time", None, "a sample time (the filters are designed for it)"
-        )
-    return channel._ops
-
-
-def _sos_state_space(op: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """``(A, B, C, D)`` of the state-space form a :class:`SOSFilter` steps with."""
-    a, b, c, d = op._a_matrix, op._b_vector, op._c_vector, op._d
-    if np.ndim(a) != 2:
-        raise ConfigError("export.c", "per-member filters", "one filter shared by the batch")
-    return np.asarray(a, float), np.asarray(b, float), np.asarray(c, float), float(d)
-
-
-def _feature_fopid(extractor: Any) -> Any:
-    """The :class:`FOPIDChannel` whose ``terms`` a ``"fopid"`` feature extractor returns."""
-    return extractor._fopid
-
-
 # --------------------------------------------------------------------------- controller parts
 @dataclass
 class _Part:
@@ -285,7 +245,7 @@ def _operator_part(
 
     part = _Part()
     if isinstance(op, SOSFilter):
-        a, b, c, d = _sos_state_space(op)
+        a, b, c, d = sos_state_space(op)
         m = a.shape[0]
         part.consts += [
             _array(f"{name}_{prefix}_A", a),
@@ -343,7 +303,7 @@ def _operator_part(
             f"&s->{prefix}_steps, {x});",
         ]
         return part
-    if type(op).__name__ == "_Identity":
+    if is_identity(op):
         part.step.append(f"{y} = {x};")
         return part
     raise ConfigError("export.c", type(op).__name__, "an Oustaloup/refined filter or a GL operator")
@@ -373,12 +333,12 @@ def _channel_part(
     part = _Part()
     e, u = f"e_{loop}", f"u_{loop}"
     if isinstance(channel, PIDChannel):
-        law = _pid_law(channel, field_name, dt)
+        law = pid_law(channel, field_name, dt)
         part.consts.append(_law_consts(name, loop, law))
         part.state.append(f"{name}_law_state {loop};")
         part.reset.append(f"{name}_law_reset(&s->{loop});")
         if isinstance(channel, FOPIDChannel):
-            op_i, op_d = _fopid_operators(channel, field_name)
+            op_i, op_d = fopid_operators(channel, field_name)
             part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))
             part.add(_operator_part(op_d, f"{loop}_op_d", name, e, f"g_d_{loop}", gl_samples))
             part.step.append(
@@ -398,9 +358,9 @@ def _channel_part(
         part.consts.append(_network_code(describe(channel.net), f"{name}_{loop}_net", static=True))
         features = channel.features
         if features.kind == "fopid":
-            fop = _feature_fopid(features)
-            tau = _scalar(f"{field_name}.features.derivative_filter", fop.derivative_filter)
-            op_i, op_d = _fopid_operators(fop, f"{field_name}.features")
+            fop = feature_fopid(features)
+            tau = scalar(f"{field_name}.features.derivative_filter", fop.derivative_filter)
+            op_i, op_d = fopid_operators(fop, f"{field_name}.features")
             part.state.append(f"{name}_law_state {loop};  /* integral and derivative features */")
             part.reset.append(f"{name}_law_reset(&s->{loop});")
             part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))

@@ -59,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
+from agvtrack.export._adapters import fopid_operators, is_identity, scalar, sos_state_space
 from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = ["LinearizedPlant", "linearize", "to_control"]
@@ -246,11 +247,10 @@ def _zpk_tf(zpk: tuple) -> Any:
 
 def _sos_ss(sos: np.ndarray, dt: float) -> Any:
     """The cascade of sections as the state-space form agvtrack's SOSFilter steps with."""
-    from agvtrack.export.c import _sos_state_space
     from agvtrack.fractional import SOSFilter
 
     control = _control()
-    a, b, c, d = _sos_state_space(SOSFilter(np.asarray(sos, dtype=float)))
+    a, b, c, d = sos_state_space(SOSFilter(np.asarray(sos, dtype=float)))
     return control.ss(a, b[:, None], c[None, :], np.array([[d]]), dt)
 
 
@@ -281,14 +281,13 @@ def _operator_ss(op: Any, dt: float, field: str) -> Any:
         B[0, 0] = 1.0
         C = w[1:][None, :]
         return control.ss(A, B, C, [[w[0]]], dt)
-    if type(op).__name__ == "_Identity":
+    if is_identity(op):
         return control.ss([], [], [], [[1.0]], dt)
     raise ConfigError(field, type(op).__name__, "an Oustaloup/refined filter or a GL operator")
 
 
 def _channel_ss(channel: Any, dt: float | None) -> Any:
     from agvtrack.control.fopid import FOPIDChannel
-    from agvtrack.export.c import _fopid_operators, _scalar
 
     control = _control()
     if isinstance(channel, FOPIDChannel):
@@ -297,7 +296,7 @@ def _channel_ss(channel: Any, dt: float | None) -> Any:
             raise ConfigError("channel.sample_time", None, "a sample time [s]")
         if dt is not None and abs(dt - h) > 1e-12 * h:
             raise ConfigError("dt", dt, f"the channel's sample time {h} s (or unset)")
-        op_i, op_d = _fopid_operators(channel, "channel")
+        op_i, op_d = fopid_operators(channel, "channel")
         g_i = _operator_ss(op_i, h, "channel.integral_operator")
         g_d = _operator_ss(op_d, h, "channel.derivative_operator")
     else:
@@ -307,10 +306,10 @@ def _channel_ss(channel: Any, dt: float | None) -> Any:
         if h <= 0:
             raise ConfigError("dt", dt, "a sample time > 0 [s]")
         g_i = g_d = control.ss([], [], [], [[1.0]], h)
-    kp = _scalar("channel.kp", channel.kp)
-    ki = _scalar("channel.ki", channel.ki)
-    kd = _scalar("channel.kd", channel.kd)
-    tau = _scalar("channel.derivative_filter", channel.derivative_filter)
+    kp = scalar("channel.kp", channel.kp)
+    ki = scalar("channel.ki", channel.ki)
+    kd = scalar("channel.kd", channel.kd)
+    tau = scalar("channel.derivative_filter", channel.derivative_filter)
     integrator = control.ss(control.tf([ki * h, 0.0], [1.0, -1.0], h))
     differentiator = control.ss(control.tf([kd, -kd], [tau + h, -tau], h))
     proportional = control.ss([], [], [], [[kp]], h)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cbuild import controller_runner, network_function
-from conftest import assert_close, closed_loop, make_network, test_inputs
+from export_cbuild import controller_runner, network_function
+from export_helpers import assert_close, closed_loop, make_network, test_inputs
 from hypothesis import given
 from hypothesis import strategies as st
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from cbuild import network_function
-from conftest import assert_close, make_network, test_inputs
+from export_cbuild import network_function
+from export_helpers import assert_close, make_network, test_inputs
 from typer.testing import CliRunner
 
 from agvtrack.cli import app

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cbuild import compiler
+from export_cbuild import compiler
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "export.md"
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import assert_close, make_network, test_inputs
+from export_helpers import assert_close, make_network, test_inputs
 from scipy.io import loadmat
 
 from agvtrack.errors import ConfigError

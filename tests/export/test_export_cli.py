@@ -65,6 +65,7 @@ def test_export_mat(saved, tmp_path):
     [
         (["--format", "pdf"], "--format: got 'pdf'"),
         (["--format", "mat", "--name", "x"], "--name"),
+        (["--format", "c", "--name", "double"], "--name: got 'double'"),
     ],
 )
 def test_bad_options(saved, tmp_path, args, message):

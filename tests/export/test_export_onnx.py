@@ -83,3 +83,16 @@ def test_onnx_refuses_to_replace_other_files(tmp_path):
 def test_onnx_rejects_non_networks(tmp_path):
     with pytest.raises(ConfigError, match="agvtrack.nn.MLP"):
         to_onnx("net.json", tmp_path / "x.onnx")
+
+
+def test_onnx_of_the_papers_networks_with_a_narrow_output_range(tmp_path):
+    from agvtrack.nn.paper_weights import orientation_net, velocity_net
+
+    settings = {"xmin": [-1.0, -2.0, -3.0], "xmax": [1.0, 2.0, 3.0]}
+    for make in (orientation_net, velocity_net):
+        net = make(
+            input_settings=settings,
+            output_settings={"xmin": [-12.0], "xmax": [12.0], "ymin": -0.05, "ymax": 0.05},
+        )
+        X = test_inputs(100)
+        assert_close(run_onnx(to_onnx(net, tmp_path / f"{make.__name__}.onnx"), X), net(X))

@@ -97,8 +97,8 @@ def _cell(items: list, shape: tuple[int, int]) -> np.ndarray:
 
 def _processing(steps: tuple[ProcessStep, ...]) -> dict:
     return {
-        "processFcns": _cell([s.name for s in steps], (1, max(len(steps), 0))),
-        "processSettings": _cell([_settings(s) for s in steps], (1, max(len(steps), 0))),
+        "processFcns": _cell([s.name for s in steps], (1, len(steps))),
+        "processSettings": _cell([_settings(s) for s in steps], (1, len(steps))),
     }
 
 

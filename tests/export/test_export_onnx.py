@@ -72,6 +72,10 @@ def test_onnx_refuses_to_replace_other_files(tmp_path):
     with pytest.raises(ConfigError, match="not one"):
         to_onnx(net, other)
     assert other.read_text() == "my notes"
+    empty = tmp_path / "empty.onnx"  # parses as an empty protobuf message: still not a model
+    empty.write_bytes(b"")
+    with pytest.raises(ConfigError, match="not one"):
+        to_onnx(net, empty)
     to_onnx(net, other, force=True)
     assert onnx.load(str(other)).graph.input[0].name == "x"
     to_onnx(make_network(("logsig", "purelin")), other)  # an earlier export is replaced

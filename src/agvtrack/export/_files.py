@@ -25,10 +25,11 @@ def _is_onnx(path: Path) -> bool:
     except ImportError:
         return False
     try:
-        onnx.load(str(path), load_external_data=False)
+        model = onnx.load(str(path), load_external_data=False)
     except Exception:  # any parse failure means "not an ONNX model"
         return False
-    return True
+    # protobuf parses an empty file (and some other bytes) as an empty message
+    return model.ir_version > 0 and len(model.opset_import) > 0 and len(model.graph.node) > 0
 
 
 def _is_of_format(path: Path, fmt: str) -> bool:

@@ -2,8 +2,8 @@
 
 Prints a Markdown table of the LRE (matching digits of the worst parameter, capped at 11) for
 every problem from Start 1 and Start 2, with the solver's own finite-difference Jacobian and
-with the analytic one, for the default configuration (MATLAB ``trainlm`` damping) and the
-recommended configuration for curve fitting (Nielsen damping, Marquardt scaling, geodesic
+with the analytic one, for the solver's defaults (Nielsen damping, Marquardt scaling, geodesic
+acceleration) and for MATLAB ``trainlm``'s iteration (``**TRAINLM``: its μ rule, no scaling, no
 acceleration), and the same for ``scipy.optimize.least_squares(method="lm")`` (MINPACK) with its
 default forward-difference Jacobian and with the analytic one.
 
@@ -23,15 +23,15 @@ from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from nist_strd import load_all, lre  # noqa: E402
+from nist_strd import MGH10, load_all, lre  # noqa: E402
 
-from agvtrack.optim import levenberg_marquardt  # noqa: E402
+from agvtrack.optim import TRAINLM, levenberg_marquardt  # noqa: E402
 
 PASS = 4.0
 
 SOLVERS = {
     "default": ("ours", {}),
-    "recommended": ("ours", {"damping": "nielsen", "scaling": "marquardt", "geodesic": True}),
+    "trainlm": ("ours", TRAINLM),
     "MINPACK": ("scipy", {}),
 }
 
@@ -61,7 +61,7 @@ def solve(kind: str, options: dict, problem, start: np.ndarray, analytic: bool):
 
 
 def main() -> None:
-    problems = load_all()
+    problems = [*load_all(), MGH10]  # MGH10 transcribed (see tests/nist_strd.py)
     columns = [
         (label, jac_name, start_index)
         for label in SOLVERS

@@ -41,7 +41,7 @@ class Problem:
         return self.certified.size
 
     def model(self, b: np.ndarray) -> np.ndarray:
-        return MODELS[self.name][0](np.asarray(b, dtype=float), self.x)
+        return _models(self.name)[0](np.asarray(b, dtype=float), self.x)
 
     def residual(self, b: np.ndarray) -> np.ndarray:
         """Residuals ``model(b) − y``, shape (m,)."""
@@ -49,7 +49,7 @@ class Problem:
 
     def jacobian(self, b: np.ndarray) -> np.ndarray:
         """Analytic Jacobian of :meth:`residual`, shape (m, n)."""
-        return MODELS[self.name][1](np.asarray(b, dtype=float), self.x)
+        return _models(self.name)[1](np.asarray(b, dtype=float), self.x)
 
 
 def parse(path: Path) -> Problem:
@@ -283,3 +283,42 @@ MODEL_TEXT: dict[str, str] = {
     "Misra1c": "y=b1*(1-(1+2*b2*x)**(-.5))+e",
     "Thurber": _CUBIC_TEXT,
 }
+
+
+# ----------------------------------------------------------------------------- MGH10 (Meyer)
+# MGH10 is not among the files in tests/data (the project's copy of the StRD holds 17 problems).
+# Its 16 observations, starting points and certified values are transcribed from the StRD page;
+# ``test_mgh10_transcription`` checks them: the certified residual sum of squares is reproduced
+# to 11 digits at the certified parameters, which a wrong digit in the data would break.
+
+
+def _mgh10(b: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return b[0] * np.exp(b[1] / (x + b[2]))
+
+
+def _mgh10_jac(b: np.ndarray, x: np.ndarray) -> np.ndarray:
+    e = np.exp(b[1] / (x + b[2]))
+    return np.column_stack([e, b[0] * e / (x + b[2]), -b[0] * b[1] * e / (x + b[2]) ** 2])
+
+
+TRANSCRIBED_MODELS: dict[str, tuple[Model, Model]] = {"MGH10": (_mgh10, _mgh10_jac)}
+
+
+def _models(name: str) -> tuple[Model, Model]:
+    return MODELS[name] if name in MODELS else TRANSCRIBED_MODELS[name]
+
+
+MGH10 = Problem(
+    name="MGH10",
+    model_text="y=b1*exp[b2/(x+b3)]+e",
+    start1=np.array([2.0, 400000.0, 25000.0]),
+    start2=np.array([0.02, 4000.0, 250.0]),
+    certified=np.array([5.6096364710e-03, 6.1813463463e03, 3.4522363462e02]),
+    certified_sd=np.array([1.5687892471e-04, 2.3309021107e01, 7.8486103508e-01]),
+    certified_rss=8.7945855171e01,
+    x=np.arange(50.0, 126.0, 5.0),
+    y=np.array(
+        [34780.0, 28610.0, 23650.0, 19630.0, 16370.0, 13720.0, 11540.0, 9744.0]
+        + [8261.0, 7030.0, 6005.0, 5147.0, 4427.0, 3820.0, 3307.0, 2872.0]
+    ),
+)

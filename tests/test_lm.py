@@ -25,6 +25,12 @@ ALL_OPTIONS = [
 ]
 
 
+#: MATLAB ``trainlm``'s rule without the general solver's scaling and acceleration: the
+#: configuration these tests were written against before the robust options became the default
+TRAINLM = {"damping": "matlab", "scaling": "identity", "geodesic": False}
+PLAIN = {"scaling": "identity", "geodesic": False}
+
+
 def _ids(options):
     return f"{options['damping']}-{options['scaling']}{'-geodesic' if options['geodesic'] else ''}"
 
@@ -88,7 +94,9 @@ def test_zero_noise_exponential_recovers_parameters(options, analytic):
 
 @pytest.mark.parametrize("damping", DAMPING_RULES)
 def test_linear_least_squares_matches_lstsq_in_few_iterations(damping):
-    result = levenberg_marquardt(lin_residual, np.zeros(4), lin_jac, damping=damping)
+    result = levenberg_marquardt(
+        lin_residual, np.zeros(4), lin_jac, **{**PLAIN, "damping": damping}
+    )
     assert result.success, result.message
     np.testing.assert_allclose(result.x, X_LSTSQ, rtol=1e-12)
     np.testing.assert_allclose(result.cost, 0.5 * np.sum((A_LIN @ X_LSTSQ - B_LIN) ** 2))
@@ -100,16 +108,16 @@ def test_linear_least_squares_matches_lstsq_in_few_iterations(damping):
 def test_damping_rules_first_update():
     # on a linear model the gain ratio is exactly 1, which fixes each rule's first update
     diag_max = np.max(np.sum(A_LIN**2, axis=0))
-    matlab = levenberg_marquardt(lin_residual, np.zeros(4), lin_jac)
+    matlab = levenberg_marquardt(lin_residual, np.zeros(4), lin_jac, **TRAINLM)
     assert matlab.history.mu[0] == 1e-3 and matlab.history.mu[1] == pytest.approx(1e-4)
-    nielsen = levenberg_marquardt(lin_residual, np.zeros(4), lin_jac, damping="nielsen")
+    nielsen = levenberg_marquardt(lin_residual, np.zeros(4), lin_jac, damping="nielsen", **PLAIN)
     assert nielsen.history.mu[0] == pytest.approx(1e-3 * diag_max, rel=1e-14)
     # ρ = 1: μ ← μ·max(1/3, 1 − (2ρ − 1)³) = μ/3
     assert nielsen.history.mu[1] == pytest.approx(nielsen.history.mu[0] / 3.0, rel=1e-9)
-    delayed = levenberg_marquardt(lin_residual, np.zeros(4), lin_jac, damping="delayed")
+    delayed = levenberg_marquardt(lin_residual, np.zeros(4), lin_jac, damping="delayed", **PLAIN)
     assert delayed.history.mu[1] == pytest.approx(delayed.history.mu[0] / 3.0, rel=1e-14)
     scaled = levenberg_marquardt(
-        lin_residual, np.zeros(4), lin_jac, damping="nielsen", scaling="marquardt"
+        lin_residual, np.zeros(4), lin_jac, damping="nielsen", scaling="marquardt", geodesic=False
     )
     assert scaled.history.mu[0] == pytest.approx(1e-3, rel=1e-14)
 
@@ -126,7 +134,7 @@ def test_nielsen_rejection_doubles_nu():
         return np.full(2, np.nan)
 
     result = levenberg_marquardt(
-        fun, x0, lambda x: np.eye(2), damping="nielsen", max_nfev=5, xtol=0
+        fun, x0, lambda x: np.eye(2), damping="nielsen", max_nfev=5, xtol=0, **PLAIN
     )
     assert result.status == LMStatus.MAX_NFEV and len(trials) == 4
     # step = −g/(1 + μ) with g = x0 and μ0 = 1e-3·1: check the μ sequence 1e-3·(1, 2, 8, 64)
@@ -139,7 +147,12 @@ def test_nielsen_rejection_doubles_nu():
 def test_marquardt_scaling_is_invariant_to_parameter_units():
     scale = np.array([1e4, 1e-3, 1e2])
     plain = levenberg_marquardt(
-        exp_residual, [1.0, 0.5, 0.0], exp_jac, damping="nielsen", scaling="marquardt"
+        exp_residual,
+        [1.0, 0.5, 0.0],
+        exp_jac,
+        damping="nielsen",
+        scaling="marquardt",
+        geodesic=False,
     )
     scaled = levenberg_marquardt(
         lambda z: exp_residual(z * scale),
@@ -147,6 +160,7 @@ def test_marquardt_scaling_is_invariant_to_parameter_units():
         lambda z: exp_jac(z * scale) * scale,
         damping="nielsen",
         scaling="marquardt",
+        geodesic=False,
     )
     assert scaled.nit == plain.nit
     np.testing.assert_allclose(scaled.x * scale, plain.x, rtol=1e-10)
@@ -155,7 +169,7 @@ def test_marquardt_scaling_is_invariant_to_parameter_units():
 
 def test_geodesic_acceleration_uses_one_extra_evaluation_and_helps_on_curved_valley():
     base = dict(damping="nielsen", scaling="marquardt", xtol=1e-15, ftol=1e-15)
-    plain = levenberg_marquardt(rosenbrock, [-1.2, 1.0], rosenbrock_jac, **base)
+    plain = levenberg_marquardt(rosenbrock, [-1.2, 1.0], rosenbrock_jac, geodesic=False, **base)
     accel = levenberg_marquardt(rosenbrock, [-1.2, 1.0], rosenbrock_jac, geodesic=True, **base)
     np.testing.assert_allclose(accel.x, [1.0, 1.0], atol=1e-12)
     assert accel.nit < plain.nit
@@ -214,9 +228,12 @@ def test_stop_max_iter():
 
 
 def test_stop_max_nfev():
-    result = levenberg_marquardt(rosenbrock, [-1.2, 1.0], rosenbrock_jac, max_nfev=5)
+    result = levenberg_marquardt(rosenbrock, [-1.2, 1.0], rosenbrock_jac, max_nfev=5, **PLAIN)
     assert result.status == LMStatus.MAX_NFEV and not result.success
     assert result.nfev == 5 and "max_nfev" in result.message
+    # a geodesic trial costs two evaluations (probe and step): it is not started with one left
+    accel = levenberg_marquardt(rosenbrock, [-1.2, 1.0], rosenbrock_jac, max_nfev=5)
+    assert accel.status == LMStatus.MAX_NFEV and accel.nfev == 4
 
 
 def test_stop_mu_max():
@@ -225,7 +242,7 @@ def test_stop_mu_max():
     def fun(x):
         return x.copy() if np.array_equal(x, x0) else np.full(2, np.inf)
 
-    result = levenberg_marquardt(fun, x0, lambda x: np.eye(2), xtol=0)
+    result = levenberg_marquardt(fun, x0, lambda x: np.eye(2), xtol=0, **TRAINLM)
     assert result.status == LMStatus.MU_MAX and not result.success
     # μ0 = 1e-3 multiplied by 10 until it exceeds 1e10: 13 + 1 trials after x0
     assert result.mu > 1e10 and result.nfev == 1 + 14
@@ -282,8 +299,8 @@ def test_vectorized_fun_gives_same_fit_and_counts():
         points.append(b.copy())
         return exp_residual(b)
 
-    loop = levenberg_marquardt(counted, [1.0, 0.5, 0.0], damping="nielsen")
-    vec = levenberg_marquardt(batch, [1.0, 0.5, 0.0], damping="nielsen", vectorized=True)
+    loop = levenberg_marquardt(counted, [1.0, 0.5, 0.0], damping="nielsen", **PLAIN)
+    vec = levenberg_marquardt(batch, [1.0, 0.5, 0.0], damping="nielsen", vectorized=True, **PLAIN)
     np.testing.assert_allclose(vec.x, loop.x, rtol=1e-12)
     assert vec.nfev == loop.nfev == len(points) and vec.njev == loop.njev == loop.nit + 1
     # each central-difference Jacobian costs 2n = 6 evaluations; the rest are x0 and trials
@@ -324,8 +341,8 @@ def test_bad_fun_output():
         ({"max_nfev": 0}, "max_nfev"),
         ({"mu0": 0.0}, "mu0"),
         ({"damping": "nielsen", "mu_inc": 3.0}, "mu_inc/mu_dec"),
-        ({"mu_dec": 2.0}, "mu_dec"),
-        ({"mu_inc": 0.5}, "mu_inc"),
+        ({"damping": "matlab", "mu_dec": 2.0}, "mu_dec"),
+        ({"damping": "matlab", "mu_inc": 0.5}, "mu_inc"),
         ({"fd_step": -1e-6}, "fd_step"),
     ],
 )
@@ -400,7 +417,13 @@ def test_tiny_geodesic_alpha_rejects_every_trial():
     # no acceleration passes 2‖a‖/‖v‖ <= α: only geodesic probes are evaluated, μ grows ×10
     # from 1e-3 until it exceeds 1e10 (14 values), and the solver stops where it started
     result = levenberg_marquardt(
-        rosenbrock, [-1.2, 1.0], rosenbrock_jac, geodesic=True, geodesic_alpha=1e-300
+        rosenbrock,
+        [-1.2, 1.0],
+        rosenbrock_jac,
+        damping="matlab",
+        scaling="identity",
+        geodesic=True,
+        geodesic_alpha=1e-300,
     )
     assert result.status == LMStatus.MU_MAX and result.nit == 0
     assert result.nfev == 1 + 14

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from nist_strd import MODEL_TEXT, MODELS, load_all, lre
+from nist_strd import MGH10, MODEL_TEXT, MODELS, load_all, lre
 
 from agvtrack.optim import levenberg_marquardt
 
@@ -18,9 +18,10 @@ MIN_LRE = 4.0
 
 #: name -> (options, Start-1 failures allowed)
 CONFIGS = {
-    "default (matlab)": ({}, 0),
-    "recommended (nielsen + marquardt + geodesic)": (
-        {"damping": "nielsen", "scaling": "marquardt", "geodesic": True},
+    # the defaults: nielsen damping, marquardt scaling, geodesic acceleration
+    "default": ({}, 0),
+    "trainlm (matlab rule, identity scaling)": (
+        {"damping": "matlab", "scaling": "identity", "geodesic": False},
         0,
     ),
     "nielsen + marquardt": ({"damping": "nielsen", "scaling": "marquardt"}, 1),
@@ -88,3 +89,26 @@ def test_certified_values(config, analytic):
                 assert lre(rss, p.certified_rss) >= 8.0, (p.name, start_index, rss)
     assert failures[2] == [], failures[2]
     assert len(failures[1]) <= allowed_start1_failures, failures[1]
+
+
+def test_mgh10_transcription():
+    # the transcribed data reproduce the certified RSS to its 11 digits at the certified values
+    rss = float(np.sum(MGH10.residual(MGH10.certified) ** 2))
+    assert lre(rss, MGH10.certified_rss) >= 10.0
+    assert MGH10.x.shape == MGH10.y.shape == (16,)
+
+
+@pytest.mark.parametrize("analytic", [False, True], ids=["fd-jacobian", "analytic-jacobian"])
+def test_mgh10(analytic):
+    jac = MGH10.jacobian if analytic else None
+    # defaults from Start 2
+    result = levenberg_marquardt(MGH10.residual, MGH10.start2, jac)
+    assert result.success and lre(result.x, MGH10.certified).min() >= MIN_LRE
+    assert lre(2.0 * result.cost, MGH10.certified_rss) >= 8.0
+    # Start 1 (far away: b1 = 2 gives outputs near 1e7) needs D = diag(JᵀJ) at the current
+    # point: with the running maximum the fit drifts into b1 → 0 and stalls (docs/optim.md)
+    result = levenberg_marquardt(
+        MGH10.residual, MGH10.start1, jac, scaling="marquardt-current", max_iter=2000
+    )
+    assert result.success and lre(result.x, MGH10.certified).min() >= MIN_LRE
+    assert lre(2.0 * result.cost, MGH10.certified_rss) >= 8.0

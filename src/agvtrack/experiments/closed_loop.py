@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.control.neural import NeuralController
+from agvtrack.errors import ConfigError
 from agvtrack.optim.lm import levenberg_marquardt
 from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import Reference
@@ -69,6 +70,26 @@ class ClosedLoopProblem:
     n_members: int = field(default=0, init=False)
     n_diverged: int = field(default=0, init=False)
     sim_seconds: float = field(default=0.0, init=False)
+
+    def __post_init__(self) -> None:
+        # an infinite weight turns every residual non-finite, which the divergence guard below
+        # would replace by a constant: LM would then see a zero Jacobian and report convergence
+        for name in ("heading_weight", "speed_weight", "position_weight"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
+                raise ConfigError(f"closed_loop.{name}", value, "a finite number >= 0")
+        if self.heading_weight == self.speed_weight == self.position_weight == 0:
+            raise ConfigError(
+                "closed_loop.heading_weight", 0.0, "at least one residual weight > 0"
+            )
+        for name in ("duration", "fd_step", "dt"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
+                raise ConfigError(f"closed_loop.{name}", value, "a finite number > 0")
+        if isinstance(self.subsample, bool) or not isinstance(self.subsample, int | np.integer):
+            raise ConfigError("closed_loop.subsample", self.subsample, "an integer >= 1")
+        if self.subsample < 1:
+            raise ConfigError("closed_loop.subsample", self.subsample, "an integer >= 1")
 
     def run(self, theta: np.ndarray) -> SimResult:
         """Simulate ``theta`` of shape ``(B, n_params)`` (one member per row)."""
@@ -171,12 +192,34 @@ def optimize_closed_loop(
         Damping rule of :func:`agvtrack.optim.levenberg_marquardt`.
     callback : callable, optional
         Passed to the solver (called after every iteration).
+
+    Raises
+    ------
+    ConfigError
+        If ``theta0`` is not a finite vector of the controller's size, or its closed loop
+        diverges (its residuals would be the constant of a diverged run, whose Jacobian is zero:
+        LM would report the gradient test met without having fitted anything).
     """
+    theta0 = np.asarray(theta0, dtype=float)
+    n_params = problem.controller.n_params
+    if theta0.shape != (n_params,) or not np.all(np.isfinite(theta0)):
+        raise ConfigError(
+            "theta0", f"array of shape {theta0.shape}", f"{n_params} finite weights"
+        )
+    diverged_before = problem.n_diverged
+    problem.residuals(theta0)  # one single-member run: is the starting loop usable?
+    if problem.n_diverged > diverged_before:
+        raise ConfigError(
+            "theta0", "weights whose closed loop diverges", "a starting controller that tracks"
+        )
     result = levenberg_marquardt(
         problem.residuals,
-        np.asarray(theta0, dtype=float),
+        theta0,
         jac=problem.jacobian,
         damping=damping,
+        # the iteration this experiment was designed with (one simulation per trial)
+        scaling="identity",
+        geodesic=False,
         max_iter=iterations,
         max_nfev=max_nfev,
         callback=callback,

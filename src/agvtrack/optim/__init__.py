@@ -4,6 +4,7 @@ from agvtrack.optim.linalg import solve_damped
 from agvtrack.optim.lm import (
     DAMPING_RULES,
     SCALINGS,
+    TRAINLM,
     LMHistory,
     LMIteration,
     LMResult,
@@ -15,6 +16,7 @@ from agvtrack.optim.lm import (
 __all__ = [
     "DAMPING_RULES",
     "SCALINGS",
+    "TRAINLM",
     "LMHistory",
     "LMIteration",
     "LMResult",

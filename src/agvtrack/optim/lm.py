@@ -24,6 +24,7 @@ from agvtrack.optim.linalg import DampedFactor, factor_damped
 __all__ = [
     "DAMPING_RULES",
     "SCALINGS",
+    "TRAINLM",
     "DampingRule",
     "GeodesicAcceleration",
     "geodesic_acceleration",
@@ -36,7 +37,10 @@ __all__ = [
 ]
 
 DAMPING_RULES = ("matlab", "nielsen", "delayed")
-SCALINGS = ("identity", "marquardt")
+#: Options of :func:`levenberg_marquardt` that select MATLAB ``trainlm``'s iteration (its μ rule,
+#: no scaling, no acceleration) instead of the general solver's robust defaults.
+TRAINLM: dict[str, Any] = {"damping": "matlab", "scaling": "identity", "geodesic": False}
+SCALINGS = ("identity", "marquardt", "marquardt-current")
 
 _EPS = np.finfo(float).eps
 #: Default relative finite-difference step: optimal order for central differences.
@@ -411,9 +415,9 @@ def levenberg_marquardt(
     x0: Any,
     jac: Callable[..., Any] | None = None,
     *,
-    damping: str = "matlab",
-    scaling: str = "identity",
-    geodesic: bool = False,
+    damping: str = "nielsen",
+    scaling: str = "marquardt",
+    geodesic: bool = True,
     mu0: float | None = None,
     mu_inc: float | None = None,
     mu_dec: float | None = None,
@@ -448,24 +452,29 @@ def levenberg_marquardt(
     jac : callable, optional
         ``jac(x, *args) -> (m, n)`` (not vectorized). Default: the solver's central-difference
         Jacobian (2n residual evaluations), see :func:`finite_difference_jacobian`.
-    damping : {"matlab", "nielsen", "delayed"}
-        How μ adapts.
+    damping : {"nielsen", "matlab", "delayed"}
+        How μ adapts. The defaults (``"nielsen"``, ``scaling="marquardt"``, ``geodesic=True``)
+        are the robust configuration for general fitting; ``**TRAINLM`` selects MATLAB
+        ``trainlm``'s rule without scaling or acceleration (what network training uses).
 
-        * ``"matlab"`` (default, MATLAB ``trainlm``): μ0 = 1e-3; accept a step only if the cost
+        * ``"matlab"`` (MATLAB ``trainlm``): μ0 = 1e-3; accept a step only if the cost
           drops, then μ ← max(μ·mu_dec, μ_min) with mu_dec = 0.1, else μ ← μ·mu_inc (10) and
           retry; stop when μ > mu_max = 1e10.
-        * ``"nielsen"``: gain ratio ρ = actual / predicted reduction; if ρ > 0 accept,
+        * ``"nielsen"`` (default): gain ratio ρ = actual / predicted reduction; if ρ > 0 accept,
           μ ← μ·max(1/3, 1 − (2ρ − 1)³), ν ← 2; else μ ← μν, ν ← 2ν.
           μ0 = tau · max_j(A_jj / D_j).
         * ``"delayed"`` (delayed gratification, Transtrum & Sethna): accept if the cost drops and
           μ ← μ·mu_dec (1/3), else μ ← μ·mu_inc (2). μ0 as for ``"nielsen"``.
-    scaling : {"identity", "marquardt"}
-        Damping matrix D: identity (``trainlm``) or Marquardt's ``diag(JᵀJ)``, kept as the running
-        maximum over iterations (as MINPACK does) so the method is invariant to parameter scaling.
-        Zero columns of J get D_j = 1. The norms of the ``xtol`` test and of the geodesic
-        acceptance test are D^½-weighted.
+    scaling : {"marquardt", "marquardt-current", "identity"}
+        Damping matrix D: Marquardt's ``diag(JᵀJ)``, kept as the running maximum over iterations
+        (as MINPACK does) so the method is invariant to parameter scaling (default);
+        ``"marquardt-current"``, ``diag(JᵀJ)`` at the current point only (forgets the scale of a
+        far-away start: it reaches NIST MGH10 from Start 1 in about 1200 iterations, where the
+        running maximum stalls, but misses BoxBOD and MGH17 from Start 1); or the identity
+        (``trainlm``). Zero columns of J get D_j = 1. The norms of the ``xtol`` test and of the
+        geodesic acceptance test are D^½-weighted.
     geodesic : bool
-        Transtrum's geodesic acceleration: with the velocity v = Δ, estimate the second
+        Transtrum's geodesic acceleration (default on): with the velocity v = Δ, estimate the second
         directional derivative ``r_vv ≈ (2/h)[(r(x + hv) − r(x))/h − Jv]`` (h = geodesic_step,
         one extra residual evaluation per trial), the acceleration ``a = −(A + μD)⁻¹ Jᵀ r_vv``,
         and try ``v + a/2`` only if ``2‖a‖/‖v‖ <= geodesic_alpha``; otherwise the trial counts as
@@ -638,7 +647,7 @@ def levenberg_marquardt(
     A = J.T @ J
     g = J.T @ r
     diagA = np.diag(A).copy()
-    marquardt = scaling == "marquardt"
+    marquardt = scaling != "identity"
     D = np.where(diagA > 0, diagA, 1.0) if marquardt else np.ones(n)
     if damping == "matlab":
         unit = 1.0
@@ -764,8 +773,11 @@ def levenberg_marquardt(
                 break
             A = J.T @ J
             g = J.T @ r
-            if marquardt:
+            if scaling == "marquardt":
                 D = np.maximum(D, np.diag(A))
+            elif scaling == "marquardt-current":
+                diag_a = np.diag(A)
+                D = np.where(diag_a > 0, diag_a, 1.0)
             gnorm = float(np.linalg.norm(g))
             h_costs.append(cost)
             h_mu.append(rule.mu)

@@ -79,9 +79,7 @@ class ClosedLoopProblem:
             if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
                 raise ConfigError(f"closed_loop.{name}", value, "a finite number >= 0")
         if self.heading_weight == self.speed_weight == self.position_weight == 0:
-            raise ConfigError(
-                "closed_loop.heading_weight", 0.0, "at least one residual weight > 0"
-            )
+            raise ConfigError("closed_loop.heading_weight", 0.0, "at least one residual weight > 0")
         for name in ("duration", "fd_step", "dt"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
@@ -203,9 +201,7 @@ def optimize_closed_loop(
     theta0 = np.asarray(theta0, dtype=float)
     n_params = problem.controller.n_params
     if theta0.shape != (n_params,) or not np.all(np.isfinite(theta0)):
-        raise ConfigError(
-            "theta0", f"array of shape {theta0.shape}", f"{n_params} finite weights"
-        )
+        raise ConfigError("theta0", f"array of shape {theta0.shape}", f"{n_params} finite weights")
     diverged_before = problem.n_diverged
     problem.residuals(theta0)  # one single-member run: is the starting loop usable?
     if problem.n_diverged > diverged_before:

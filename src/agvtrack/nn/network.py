@@ -31,6 +31,7 @@ relative accuracy ≈ 1e-10), then symmetrised.
 from __future__ import annotations
 
 import copy as _copy
+import math
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -51,22 +52,21 @@ _NORMALIZATIONS = ("none", "standard")
 
 
 def _check_sizes(layer_sizes: Sequence[int]) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(s) for s in layer_sizes)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"layer_sizes: got {layer_sizes!r}; expected a list of positive integers"
-        ) from None
-    if (
-        len(sizes) < 2
-        or any(s < 1 for s in sizes)
-        or any(float(a) != float(b) for a, b in zip(sizes, layer_sizes, strict=True))
-    ):
-        raise ValueError(
-            f"layer_sizes: got {list(layer_sizes)!r}; expected at least two positive integers "
-            "[n_in, ..., n_out]"
-        )
-    return sizes
+    expected = "at least two positive integers [n_in, ..., n_out]"
+    if isinstance(layer_sizes, str) or not isinstance(layer_sizes, Sequence | np.ndarray):
+        raise ValueError(f"layer_sizes: got {layer_sizes!r}; expected {expected}")
+    values = list(layer_sizes)
+    # integers, or floats with an integer value (sizes read back from configuration files)
+    whole = all(
+        not isinstance(s, bool)
+        and isinstance(s, int | float | np.integer | np.floating)
+        and math.isfinite(s)
+        and float(s) == int(s)
+        for s in values
+    )
+    if not whole or len(values) < 2 or any(s < 1 for s in values):
+        raise ValueError(f"layer_sizes: got {values!r}; expected {expected}")
+    return tuple(int(s) for s in values)
 
 
 def _n_params(sizes: Sequence[int]) -> int:
@@ -594,7 +594,7 @@ class MLP:
             raise
         except KeyError as exc:
             raise ModelFileError(f"{source}: missing field {exc.args[0]!r}") from None
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
             raise ModelFileError(f"{source}: {exc}") from None
 
     @classmethod
@@ -612,7 +612,12 @@ class MLP:
             raise ValueError(
                 f"parameter_order: got {d['parameter_order']!r}; expected {PARAMETER_ORDER!r}"
             )
-        weights = np.asarray(d["weights"], dtype=float).reshape(-1)
+        raw_weights = d["weights"]
+        if not isinstance(raw_weights, list) or not all(
+            isinstance(w, int | float) and not isinstance(w, bool) for w in raw_weights
+        ):
+            raise ValueError("weights: expected a list of numbers (null or text found)")
+        weights = np.asarray(raw_weights, dtype=float).reshape(-1)
         expected = _n_params(sizes)
         if weights.size != expected:
             raise ValueError(
@@ -621,6 +626,9 @@ class MLP:
         if not np.all(np.isfinite(weights)):
             raise ValueError("weights: contain NaN or inf")
         ip, op = d["input_processing"], d["output_processing"]
+        seed = d.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise ValueError(f"seed: got {seed!r}; expected an integer or null")
         net = cls(
             layer_sizes,
             transfer,
@@ -629,8 +637,8 @@ class MLP:
             input_processing=ip["functions"],
             output_processing=op["functions"],
         )
-        net.input_chain = ProcessChain.from_dict(ip["settings"])
-        net.output_chain = ProcessChain.from_dict(op["settings"])
+        net.input_chain = ProcessChain.from_dict(ip["settings"], "input_processing.settings")
+        net.output_chain = ProcessChain.from_dict(op["settings"], "output_processing.settings")
         for name, chain, raw, proc in (
             ("input", net.input_chain, layer_sizes[0], sizes[0]),
             ("output", net.output_chain, layer_sizes[-1], sizes[-1]),
@@ -644,8 +652,19 @@ class MLP:
             raise ValueError(f"sizes: hidden sizes {sizes} differ from layer_sizes {layer_sizes}")
         net.sizes = sizes
         net.params = weights.copy()
-        net.configured = bool(d.get("configured", True))
-        net._input_range = np.asarray(d.get("input_range", [[-1.0, 1.0]] * sizes[0]), dtype=float)
+        configured = d.get("configured", True)
+        if not isinstance(configured, bool):
+            raise ValueError(f"configured: got {configured!r}; expected true or false")
+        net.configured = configured
+        input_range = d.get("input_range", [[-1.0, 1.0]] * sizes[0])
+        try:
+            net._input_range = np.asarray(input_range, dtype=float)
+        except (TypeError, ValueError):
+            net._input_range = np.full(0, np.nan)
+        if net._input_range.shape != (sizes[0], 2) or not np.all(np.isfinite(net._input_range)):
+            raise ValueError(
+                f"input_range: got {input_range!r}; expected {sizes[0]} finite [min, max] pairs"
+            )
         if d.get("training_record") is not None:
             from agvtrack.nn.train import TrainingRecord
 

@@ -113,18 +113,28 @@ class RemoveConstantRows:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> RemoveConstantRows:
-        """Inverse of :meth:`to_dict`."""
-        out = cls(
-            xrows=int(d["xrows"]),
-            keep=np.asarray(d["keep"], dtype=int).reshape(-1),
-            remove=np.asarray(d["remove"], dtype=int).reshape(-1),
-            value=np.asarray(d["value"], dtype=float).reshape(-1),
-            max_range=float(d.get("max_range", 0.0)),
+    def from_dict(cls, d: dict[str, Any], where: str = "removeconstantrows") -> RemoveConstantRows:
+        """Inverse of :meth:`to_dict`; every field is checked (``where`` prefixes the messages).
+
+        Raises
+        ------
+        ValueError
+            Naming the field: a missing or non-integer ``xrows``, indices that are not a
+            partition of ``range(xrows)``, a non-finite ``value`` or ``max_range``.
+        """
+        xrows = _count(d, "xrows", where)
+        keep = _indices(d, "keep", xrows, where)
+        remove = _indices(d, "remove", xrows, where)
+        if sorted([*keep.tolist(), *remove.tolist()]) != list(range(xrows)):
+            raise ValueError(
+                f"{where}.keep/remove: got {keep.tolist()} and {remove.tolist()}; expected "
+                f"together each of the {xrows} feature indices once"
+            )
+        value = _finite_vector(d, "value", remove.size, where)
+        max_range = float(
+            _finite_vector({"max_range": [d.get("max_range", 0.0)]}, "max_range", 1, where)[0]
         )
-        if out.remove.size != out.value.size or out.keep.size + out.remove.size != out.xrows:
-            raise ValueError("removeconstantrows settings: keep/remove/value sizes inconsistent")
-        return out
+        return cls(xrows=xrows, keep=keep, remove=remove, value=value, max_range=max_range)
 
 
 @dataclass
@@ -215,19 +225,35 @@ class MapMinMax:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> MapMinMax:
-        """Inverse of :meth:`to_dict` (``gain``/``xoffset`` recomputed when absent)."""
-        out = cls(
-            xmin=d["xmin"],
-            xmax=d["xmax"],
-            ymin=float(d.get("ymin", -1.0)),
-            ymax=float(d.get("ymax", 1.0)),
-            gain=d.get("gain"),
-            xoffset=d.get("xoffset"),
-        )
-        if out.gain.size != out.xmin.size or out.xoffset.size != out.xmin.size:
-            raise ValueError("mapminmax settings: gain/xoffset sizes differ from xmin")
-        return out
+    def from_dict(cls, d: dict[str, Any], where: str = "mapminmax") -> MapMinMax:
+        """Inverse of :meth:`to_dict`; every field is checked (``where`` prefixes the messages).
+
+        ``gain`` and ``xoffset`` are recomputed from ``xmin``/``xmax`` when both keys are
+        absent (MATLAB settings given as ranges only); a key that is present must hold finite
+        numbers, one per feature, and ``gain`` must be non-zero (``null`` is refused, not
+        recomputed).
+
+        Raises
+        ------
+        ValueError
+            Naming the field: missing, ``null``, of the wrong size, non-finite, or a zero gain.
+        """
+        if "xmin" not in d:
+            raise ValueError(f"{where}.xmin: missing; expected one finite number per feature")
+        size = np.size(d["xmin"]) if isinstance(d["xmin"], list) else -1
+        xmin = _finite_vector(d, "xmin", size, where)
+        xmax = _finite_vector(d, "xmax", xmin.size, where)
+        ymin = float(_finite_vector({"ymin": [d.get("ymin", -1.0)]}, "ymin", 1, where)[0])
+        ymax = float(_finite_vector({"ymax": [d.get("ymax", 1.0)]}, "ymax", 1, where)[0])
+        if not ymax > ymin:
+            raise ValueError(f"{where}.ymax: got {ymax}; expected a number > ymin = {ymin}")
+        if "gain" not in d and "xoffset" not in d:
+            return cls(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax)
+        gain = _finite_vector(d, "gain", xmin.size, where)
+        if np.any(gain == 0):
+            raise ValueError(f"{where}.gain: got {gain.tolist()}; expected non-zero numbers")
+        xoffset = _finite_vector(d, "xoffset", xmin.size, where)
+        return cls(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax, gain=gain, xoffset=xoffset)
 
 
 PROCESS_FUNCTIONS: dict[str, type] = {
@@ -330,14 +356,57 @@ class ProcessChain:
         return {"xrows": self.xrows, "steps": [s.to_dict() for s in self.steps]}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> ProcessChain:
-        """Inverse of :meth:`to_dict`."""
+    def from_dict(cls, d: dict[str, Any], where: str = "processing") -> ProcessChain:
+        """Inverse of :meth:`to_dict`; every step is checked (``where`` prefixes the messages)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"{where}: got {d!r}; expected an object with xrows and steps")
+        xrows = _count(d, "xrows", where)
+        if not isinstance(d.get("steps"), list):
+            raise ValueError(f"{where}.steps: got {d.get('steps')!r}; expected a list")
         steps = []
-        for sd in d["steps"]:
-            name = sd.get("name")
+        for i, sd in enumerate(d["steps"]):
+            step_where = f"{where}.steps[{i}]"
+            name = sd.get("name") if isinstance(sd, dict) else None
             if name not in PROCESS_FUNCTIONS:
                 raise ValueError(
-                    f"processing: got {name!r}; expected one of {', '.join(PROCESS_FUNCTIONS)}"
+                    f"{step_where}.name: got {name!r}; expected one of "
+                    f"{', '.join(PROCESS_FUNCTIONS)}"
                 )
-            steps.append(PROCESS_FUNCTIONS[name].from_dict(sd))
-        return cls(steps, int(d["xrows"]))
+            steps.append(PROCESS_FUNCTIONS[name].from_dict(sd, step_where))
+        return cls(steps, xrows)
+
+
+def _count(d: dict[str, Any], key: str, where: str) -> int:
+    """A non-negative integer field of a settings object."""
+    value = d.get(key)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{where}.{key}: got {value!r}; expected an integer >= 0")
+    return value
+
+
+def _indices(d: dict[str, Any], key: str, limit: int, where: str) -> np.ndarray:
+    """A list of integer indices in ``[0, limit)``."""
+    value = d.get(key)
+    ok = isinstance(value, list) and all(
+        isinstance(v, int) and not isinstance(v, bool) and 0 <= v < limit for v in value
+    )
+    if not ok:
+        raise ValueError(
+            f"{where}.{key}: got {value!r}; expected a list of indices in [0, {limit})"
+        )
+    return np.asarray(value, dtype=int).reshape(-1)
+
+
+def _finite_vector(d: dict[str, Any], key: str, size: int, where: str) -> np.ndarray:
+    """A list of ``size`` finite numbers (``size < 0``: any length >= 1)."""
+    value = d.get(key)
+    expected = f"{size} finite numbers" if size >= 0 else "a list of finite numbers"
+    ok = isinstance(value, list) and all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in value
+    )
+    if ok:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+        ok = (arr.size == size if size >= 0 else arr.size >= 1) and bool(np.all(np.isfinite(arr)))
+    if not ok:
+        raise ValueError(f"{where}.{key}: got {value!r}; expected {expected}")
+    return arr

@@ -394,6 +394,59 @@ def _check_positive(
     return v
 
 
+class _Text(str):
+    """A description shown as is in a :class:`ConfigError` message (no quotes)."""
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
+def _check_data(net: MLP, X: Any, Y: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Training data as float arrays ``(P, n_in)``, ``(P, n_out)``: finite, matching ``net``, and
+    varying (a constant input block or constant targets leave nothing to fit).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``X`` or ``Y``, the first bad sample and what is expected.
+    """
+    arrays = {}
+    for name, value in (("X", X), ("Y", Y)):
+        try:
+            arrays[name] = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                name, _Text(f"{type(value).__name__} of non-numbers"), "numbers"
+            ) from None
+    X, Y = arrays["X"], arrays["Y"]
+    if Y.ndim == 1 and net.n_outputs == 1:
+        Y = Y[:, None]
+    if X.ndim != 2 or X.shape[1] != net.n_inputs or X.shape[0] == 0:
+        raise ConfigError(
+            "X", _Text(f"shape {X.shape}"), f"(P, {net.n_inputs}) with P >= 1 (samples as rows)"
+        )
+    if Y.shape != (X.shape[0], net.n_outputs):
+        raise ConfigError(
+            "Y", _Text(f"shape {Y.shape}"), f"({X.shape[0]}, {net.n_outputs}) to match X"
+        )
+    for name, data in (("X", X), ("Y", Y)):
+        bad = np.argwhere(~np.isfinite(data))
+        if bad.size:
+            row, col = (int(i) for i in bad[0])
+            raise ConfigError(
+                name,
+                _Text(f"{data[row, col]} at sample {row}, column {col}"),
+                "finite training data",
+            )
+    if np.all(X == X[0]):
+        raise ConfigError("X", _Text("every input constant"), "inputs that vary across samples")
+    if np.all(Y == Y[0]):
+        raise ConfigError(
+            "Y", _Text(f"every target constant ({Y[0].tolist()})"), "targets that vary"
+        )
+    return X, Y
+
+
 def _divide(
     q: int, division: str, ratios: Sequence[float], indices: Any, seed: Any
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -569,14 +622,10 @@ def train(
         raise ConfigError("momentum", momentum, "a number in [0, 1)")
     block_size = int(_check_positive("block_size", block_size))
 
+    X, Y = _check_data(net, X, Y)
     net = net.copy()
-    X = np.asarray(X, dtype=float)
-    Y = np.asarray(Y, dtype=float)
-    X, Y = net._check_xy(X, Y)
     if configure or (configure is None and not net.configured):
         net.configure(X, Y)
-    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
-        raise ValueError("X, Y: contain NaN or inf; expected finite training data")
     parts = _divide(X.shape[0], division, ratios, indices, seed)
     if parts[0].size == 0:
         raise ConfigError("ratios", ratios, "a division leaving at least one training sample")

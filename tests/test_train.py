@@ -362,17 +362,13 @@ def test_cli_damping_and_geodesic_options(tmp_path, overfit):
 # ---------------------------------------------------------------------- reused work, same bits
 def _plain_passes(monkeypatch):
     """Make training evaluate every forward pass afresh (no buffers, no reuse)."""
-    import importlib
+    from agvtrack.nn import network, objective
 
-    from agvtrack.nn import network
-
-    train_module = importlib.import_module("agvtrack.nn.train")  # ``nn.train`` is the function
-    monkeypatch.setattr(network._ForwardBuffers, "bind", lambda self, net, xp: False)
     monkeypatch.setattr(
         network._ForwardBuffers, "forward", lambda self, net, xp, theta: net._forward(xp, theta)
     )
     monkeypatch.setattr(
-        train_module._Objective,
+        objective.Objective,
         "_train_forward",
         lambda self, theta: self.net._forward(self.sets[0][0], theta),
     )
@@ -384,8 +380,8 @@ def _plain_passes(monkeypatch):
     ids=["trainlm", "delayed-geodesic", "nielsen-lean"],
 )
 def test_buffered_and_reused_passes_give_the_same_bits(monkeypatch, options):
-    # training keeps forward passes in preallocated buffers, adds the first bias inside the
-    # product and reuses an accepted trial's pass for the Jacobian: none of it may change a bit
+    # training keeps forward passes in preallocated buffers and reuses an accepted trial's pass
+    # for the Jacobian: none of it may change a bit
     rng = np.random.default_rng(3)
     x = rng.uniform(-1, 1, (300, 3))
     y = np.sin(x[:, 0]) + 0.5 * x[:, 1] * x[:, 2]

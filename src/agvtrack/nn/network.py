@@ -708,9 +708,6 @@ class _ForwardBuffers:
     as its output ``acts[l + 1]`` (the derivative ``1 − a²`` only needs the output). Use the
     result for outputs and derivatives, not for the net inputs of such a layer.
 
-    For inputs fixed with :meth:`bind` the first layer's bias is added inside its product,
-    ``[xp, 1] @ [W₁ᵀ; b₁ᵀ]`` (see there).
-
     Parameters
     ----------
     net : MLP
@@ -727,47 +724,6 @@ class _ForwardBuffers:
         self.layout = net._layout()
         self.n = [np.empty((self.rows, s)) for s in self.sizes[1:]]
         self.tiles = [np.empty((max(1, self._TILE // s), s)) for s in self.sizes[1:]]
-        self._bound: np.ndarray | None = None
-        self._x1: np.ndarray = np.empty((0, self.sizes[0] + 1))
-        self._w1 = np.empty((self.sizes[0] + 1, self.sizes[1]))
-
-    def bind(self, net: MLP, xp: np.ndarray) -> bool:
-        """Fix the inputs of later passes (this array ``xp``): the first bias joins the product.
-
-        A pass over the bound array (which must not change afterwards) computes the first layer
-        as ``[xp, 1] @ [W₁ᵀ; b₁ᵀ]``: the bias is the last term of each dot product instead of a
-        separate broadcast addition (the slowest step of a narrow layer). Where the BLAS
-        accumulates each element of a matrix product term by term in order (OpenBLAS's ``dgemm``
-        kernels do) and as ``1·b`` is exact, this gives the bits of ``xp @ W₁ᵀ + b₁``. That is
-        checked here on ``xp`` at the network's weights and at two transformed copies of them;
-        where it does not hold (a BLAS that orders the sums otherwise; a single row, which is a
-        matrix-vector product), the inputs are not bound and passes keep the separate addition.
-
-        Returns
-        -------
-        bool
-            Whether the inputs were bound.
-        """
-        self._bound = None
-        if xp.ndim != 2 or not 2 <= xp.shape[0] <= self.rows or xp.shape[1] != self.sizes[0]:
-            return False  # (one row is a matrix-vector product: another kernel)
-        ob, ow, n_out, n_in = self.layout[0]
-        x1 = np.empty((xp.shape[0], n_in + 1))
-        x1[:, :-1] = xp
-        x1[:, -1] = 1.0
-        fused = np.empty((xp.shape[0], n_out))
-        for theta in (net.params, 1.37 * net.params + 0.1, -0.59 * net.params - 0.3):
-            w_t = theta[ow : ow + n_out * n_in].reshape(n_in, n_out)
-            plain = xp @ w_t  # the first layer of :meth:`MLP._forward`
-            plain += theta[ob : ob + n_out]
-            self._w1[:-1] = w_t
-            self._w1[-1] = theta[ob : ob + n_out]
-            np.matmul(x1, self._w1, out=fused)
-            if not np.array_equal(plain, fused):
-                return False
-        self._x1 = x1
-        self._bound = xp
-        return True
 
     def forward(
         self, net: MLP, xp: np.ndarray, theta: np.ndarray | None
@@ -789,13 +745,8 @@ class _ForwardBuffers:
             n = n_buf[:p]
             # ``W_l.T`` of :meth:`MLP.unpack` is this C-ordered (in, out) view
             w_t = theta[ow : ow + n_out * n_in].reshape(n_in, n_out)
-            if a is self._bound:  # first layer over the bound inputs: bias in the product
-                self._w1[:-1] = w_t
-                self._w1[-1] = b
-                np.matmul(self._x1, self._w1, out=n)
-            else:
-                np.matmul(a, w_t, out=n)
-                _add_bias(n, b, tile)
+            np.matmul(a, w_t, out=n)
+            _add_bias(n, b, tile)
             if tf.apply is tansig:
                 a = np.tanh(n, out=n)
             elif tf.apply is purelin:

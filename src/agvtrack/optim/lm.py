@@ -20,12 +20,14 @@ import numpy as np
 
 from agvtrack.errors import ConfigError
 from agvtrack.optim.linalg import DampedFactor, factor_damped
+from agvtrack.optim.threads import blas_threads, check_threads
 
 __all__ = [
     "DAMPING_RULES",
     "SCALINGS",
     "TRAINLM",
     "DampingRule",
+    "damped_trials",
     "GeodesicAcceleration",
     "geodesic_acceleration",
     "LMHistory",
@@ -160,6 +162,29 @@ class DampingRule:
         else:
             self.mu *= self.inc
         return self.mu
+
+
+def damped_trials(rule: DampingRule, trial: Callable[[float], tuple[bool, float]]) -> bool:
+    """The inner loop of one Levenberg–Marquardt epoch: trial steps at μ until one is accepted.
+
+    ``trial(mu)`` solves the damped system at ``mu``, evaluates the step and returns
+    ``(accepted, rho)`` (``rho``, the gain ratio, is read by ``"nielsen"`` only). After each
+    trial ``rule`` updates μ; the loop ends at the first accepted trial or once μ exceeds the
+    rule's ceiling. Used by the training algorithms of :mod:`agvtrack.nn.algorithms`; the
+    general solver's own loop (:func:`levenberg_marquardt`) adds its evaluation budget and
+    convergence tests to the same steps.
+
+    Returns
+    -------
+    bool
+        Whether a trial was accepted (``rule.mu`` is then the μ after the accepting update).
+    """
+    while not rule.exhausted:
+        accepted, rho = trial(rule.mu)
+        rule.update(accepted, rho)
+        if accepted:
+            return True
+    return False
 
 
 @dataclass(frozen=True)
@@ -435,6 +460,7 @@ def levenberg_marquardt(
     geodesic_alpha: float = 0.75,
     args: Sequence[Any] = (),
     callback: Callable[[LMIteration], Any] | None = None,
+    threads: int | None = 1,
 ) -> LMResult:
     """Minimise ``½‖r(x)‖²`` by Levenberg–Marquardt.
 
@@ -521,6 +547,11 @@ def levenberg_marquardt(
     callback : callable, optional
         ``callback(LMIteration)`` after every iteration; a truthy return value stops the solver
         with ``LMStatus.CALLBACK``.
+    threads : int or None
+        BLAS threads while solving (``fun``, ``jac`` and ``callback`` included), see
+        :func:`agvtrack.optim.threads.blas_threads`. The default 1 gives the same bits whatever
+        ``OPENBLAS_NUM_THREADS`` is; more threads may help when ``JᵀJ`` is large (thousands of
+        parameters); ``None`` leaves the environment's setting.
 
     Returns
     -------
@@ -556,6 +587,62 @@ def levenberg_marquardt(
         raise ConfigError("geodesic_step", geodesic_step, "a finite number > 0")
     if not (geodesic_alpha > 0):
         raise ConfigError("geodesic_alpha", geodesic_alpha, "a number > 0")
+    threads = check_threads(threads)
+    with blas_threads(threads):
+        return _solve(
+            fun,
+            x0,
+            jac,
+            damping=damping,
+            scaling=scaling,
+            geodesic=geodesic,
+            mu0=mu0,
+            mu_inc=mu_inc,
+            mu_dec=mu_dec,
+            mu_min=mu_min,
+            mu_max=mu_max,
+            tau=tau,
+            ftol=ftol,
+            xtol=xtol,
+            gtol=gtol,
+            max_iter=max_iter,
+            max_nfev=max_nfev,
+            fd_step=fd_step,
+            vectorized=vectorized,
+            geodesic_step=geodesic_step,
+            geodesic_alpha=geodesic_alpha,
+            args=args,
+            callback=callback,
+        )
+
+
+def _solve(
+    fun: Callable[..., Any],
+    x0: Any,
+    jac: Callable[..., Any] | None,
+    *,
+    damping: str,
+    scaling: str,
+    geodesic: bool,
+    mu0: float | None,
+    mu_inc: float | None,
+    mu_dec: float | None,
+    mu_min: float,
+    mu_max: float,
+    tau: float,
+    ftol: float,
+    xtol: float,
+    gtol: float,
+    max_iter: int,
+    max_nfev: int | None,
+    fd_step: float | np.ndarray | None,
+    vectorized: bool,
+    geodesic_step: float,
+    geodesic_alpha: float,
+    args: Sequence[Any],
+    callback: Callable[[LMIteration], Any] | None,
+) -> LMResult:
+    """The iteration of :func:`levenberg_marquardt` (options already validated)."""
 
     x = np.array(x0, dtype=float)
     if x.ndim == 0:

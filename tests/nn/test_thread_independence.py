@@ -46,6 +46,22 @@ t = np.linspace(0.0, 4.0, 40000)
 data = 2.5 * np.exp(-1.3 * t) + 0.5 + 0.01 * np.sin(37.0 * t)
 fit = levenberg_marquardt(lambda p: p[0] * np.exp(-p[1] * t) + p[2] - data, [1.0, 0.5, 0.0])
 out["lm"] = [v.hex() for v in fit.x.tolist()] + [float(c).hex() for c in fit.history.cost]
+# online LM in the loop: three members adapting their own networks
+from agvtrack.control.fopid import FOPIDController
+from agvtrack.control.neural import OnlineLMSettings, OnlineNeuralController
+from agvtrack.sim import simulate
+from agvtrack.trajectory import Circle
+from agvtrack.vehicle import Vehicle
+
+f = rng.normal(size=(60, 3))
+heading = MLP((3, 7, 1), seed=0).configure(f, f @ np.array([1.0, -2.0, 0.5]))
+speed = MLP((3, 10, 1), ("purelin", "tansig"), seed=1).configure(f, 0.01 * f[:, :1])
+online = OnlineNeuralController(heading, speed, FOPIDController.default("paper"),
+                                OnlineLMSettings(window=100, min_samples=20))
+run = simulate(Vehicle(), online, Circle(duration=3.0), duration=3.0, batch_size=3,
+               on_divergence="flag")
+out["online"] = [v.hex() for v in online.member_params().ravel().tolist()]
+out["online_error"] = [v.hex() for v in np.asarray(run.heading_error).ravel().tolist()]
 print(json.dumps(out))
 """
 

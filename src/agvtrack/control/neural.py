@@ -17,7 +17,8 @@ state the inputs; two feature sets are offered:
 
 Networks run with shared weights (``net(X)``) or with **per-member weights**: a parameter array
 ``(B, n_params)`` in MATLAB ``getwb`` order, one network per batch member, evaluated by one
-batched forward pass (:func:`forward_members`). That is what lets ``1 + n_params`` perturbed
+batched forward pass (:func:`agvtrack.nn.batched.forward_members`; importing it from this module
+is deprecated). That is what lets ``1 + n_params`` perturbed
 controllers run in one simulation for a finite-difference Jacobian of the closed loop.
 
 :class:`OnlineNeuralController` adds online Levenberg–Marquardt adaptation over a sliding
@@ -43,8 +44,14 @@ from agvtrack.control.base import (
     unmix,
 )
 from agvtrack.errors import ConfigError
-from agvtrack.nn import MLP, get_transfer
+from agvtrack.nn import MLP
+
+# Deprecated import path: the per-member networks live in agvtrack.nn.batched; importing them
+# from here keeps working.
+from agvtrack.nn.batched import forward_members, jacobian_members, unpack_members
 from agvtrack.optim.linalg import solve_damped_batch
+from agvtrack.optim.lm import DampingRule
+from agvtrack.optim.threads import blas_threads, check_threads
 
 FeatureKind = Literal["fopid", "delays"]
 FEATURES: tuple[str, ...] = ("fopid", "delays")
@@ -158,95 +165,6 @@ class FeatureExtractor:
         if self.kind == "fopid":
             out.update(self.options)
         return out
-
-
-# --------------------------------------------------------------------------- batched networks
-def unpack_members(net: MLP, theta: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Per-member weights ``W_l (B, out, in)`` and biases ``b_l (B, out)`` of ``theta (B, N)``.
-
-    ``theta`` rows are parameter vectors in MATLAB ``getwb`` order (per layer: bias, then the
-    weight matrix column-major), as :attr:`agvtrack.nn.MLP.params`.
-    """
-    theta = np.asarray(theta, dtype=float)
-    if theta.ndim != 2 or theta.shape[1] != net.n_params:
-        raise ValueError(
-            f"theta: got shape {theta.shape}; expected (B, {net.n_params}) for this "
-            f"{list(net.sizes)} network"
-        )
-    b = theta.shape[0]
-    ws, bs, off = [], [], 0
-    for n_in, n_out in zip(net.sizes[:-1], net.sizes[1:], strict=True):
-        bs.append(theta[:, off : off + n_out])
-        off += n_out
-        ws.append(theta[:, off : off + n_in * n_out].reshape(b, n_in, n_out).transpose(0, 2, 1))
-        off += n_in * n_out
-    return ws, bs
-
-
-def _forward_members(
-    net: MLP, theta: np.ndarray, xp: np.ndarray
-) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
-    ws, bs = unpack_members(net, theta)
-    a = xp
-    ns, acts = [], [xp]
-    for w, bias, name in zip(ws, bs, net.transfer, strict=True):
-        n = np.einsum("bpi,boi->bpo", a, w) + bias[:, None, :]
-        a = get_transfer(name).apply(n)
-        ns.append(n)
-        acts.append(a)
-    return ws, ns, acts
-
-
-def forward_members(net: MLP, theta: np.ndarray, xp: np.ndarray) -> np.ndarray:
-    """Outputs of B networks (one per row of ``theta``) in processed units.
-
-    Parameters
-    ----------
-    net : MLP
-        Structure, transfer functions (its own weights are ignored).
-    theta : ndarray, shape (B, n_params)
-    xp : ndarray, shape (B, P, sizes[0])
-        Processed inputs, P samples per member.
-
-    Returns
-    -------
-    ndarray, shape (B, P, sizes[-1])
-    """
-    return _forward_members(net, theta, xp)[2][-1]
-
-
-def jacobian_members(net: MLP, theta: np.ndarray, xp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-member Jacobians of the processed outputs w.r.t. each member's parameters.
-
-    Returns
-    -------
-    jac : ndarray, shape (B, P·M, n_params)
-        Row ``p·M + m`` holds ``∂y_{p,m}/∂θ`` (as :meth:`agvtrack.nn.MLP.jacobian`).
-    y : ndarray, shape (B, P, M)
-        The outputs.
-    """
-    ws, ns, acts = _forward_members(net, theta, xp)
-    b, p = xp.shape[:2]
-    m = net.sizes[-1]
-    tfs = [get_transfer(name) for name in net.transfer]
-    jac = np.empty((b, p, m, net.n_params))
-    d = tfs[-1].derivative(ns[-1], acts[-1])  # (B, P, M)
-    sens = np.zeros((b, p, m, m))
-    sens[:, :, np.arange(m), np.arange(m)] = d
-    offsets, off = [], 0
-    for n_in, n_out in zip(net.sizes[:-1], net.sizes[1:], strict=True):
-        offsets.append((off, off + n_out, n_in, n_out))
-        off += n_out * (n_in + 1)
-    for layer in range(len(ws) - 1, -1, -1):
-        ob, ow, n_in, n_out = offsets[layer]
-        jac[..., ob : ob + n_out] = sens
-        jac[..., ow : ow + n_in * n_out] = (
-            acts[layer][:, :, None, :, None] * sens[:, :, :, None, :]
-        ).reshape(b, p, m, n_in * n_out)
-        if layer > 0:
-            fprime = tfs[layer - 1].derivative(ns[layer - 1], acts[layer])
-            sens = np.einsum("bpmo,boi->bpmi", sens, ws[layer]) * fprime[:, :, None, :]
-    return jac.reshape(b, p * m, net.n_params), acts[-1]
 
 
 # --------------------------------------------------------------------------- the channel
@@ -530,6 +448,9 @@ class OnlineLMSettings:
         speeds up).
     error_gain : float
         Gain of the ``"error"`` targets [V per error unit].
+    threads : int or None
+        BLAS threads during an update (:func:`agvtrack.optim.threads.blas_threads`; 1: the same
+        bits whatever ``OPENBLAS_NUM_THREADS`` is; ``None``: the environment's setting).
     """
 
     window: int = 200
@@ -543,6 +464,7 @@ class OnlineLMSettings:
     max_step_norm: float = 0.5
     target: Literal["fopid", "error"] = "fopid"
     error_gain: float = 5.0
+    threads: int | None = 1
 
     def __post_init__(self) -> None:
         for name in ("window", "update_period", "min_samples", "max_trials"):
@@ -561,6 +483,7 @@ class OnlineLMSettings:
             raise ConfigError("online.mu_inc", self.mu_inc, "a factor > 1")
         if self.target not in ("fopid", "error"):
             raise ConfigError("online.target", self.target, "'fopid' or 'error'")
+        check_threads(self.threads, "online.threads")
 
     def to_dict(self) -> dict[str, Any]:
         """The settings as a plain dict."""
@@ -577,7 +500,15 @@ class _OnlineLoop:
         self.features = np.zeros((batch, settings.window, 3))
         self.targets = np.zeros((batch, settings.window))
         self.count = 0
-        self.mu = np.full(batch, settings.mu)
+        # MATLAB trainlm's rule, one μ per member (the same rule object as offline training)
+        self.rule = DampingRule.members(
+            "matlab",
+            np.full(batch, settings.mu),
+            mu_dec=settings.mu_dec,
+            mu_inc=settings.mu_inc,
+            mu_ceiling=settings.mu_max,
+            names=("online.mu_dec", "online.mu_inc"),
+        )
         self.scale = self.net.output_scale("none")  # d(raw)/d(processed) per output
 
     def push(self, features: np.ndarray, targets: np.ndarray) -> None:
@@ -598,8 +529,17 @@ class _OnlineLoop:
         e = (tp - forward_members(self.net, theta, xp)) * self.scale
         return np.mean(e * e, axis=(1, 2))
 
+    @property
+    def mu(self) -> np.ndarray:
+        """Current damping factor of each member."""
+        return self.rule.mu
+
     def update(self, theta: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """One LM update of every member; returns the new weights and a log row."""
+        with blas_threads(self.s.threads):
+            return self._update(theta)
+
+    def _update(self, theta: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         xp, tp = self.window_data()
         jac, y = jacobian_members(self.net, theta, xp)
         b, n_rows = jac.shape[:2]
@@ -613,7 +553,7 @@ class _OnlineLoop:
         step_norm = np.zeros(b)
         new = theta.copy()
         for _ in range(self.s.max_trials):
-            pending = ~accepted & (self.mu <= self.s.mu_max)
+            pending = ~accepted & self.rule.active()
             if not pending.any():
                 break
             delta = solve_damped_batch(jtj[pending], jtr[pending], self.mu[pending])
@@ -629,8 +569,7 @@ class _OnlineLoop:
             mse1[good] = mse_trial[ok]
             step_norm[good] = np.minimum(norm[ok], self.s.max_step_norm)
             accepted[good] = True
-            self.mu[good] = np.maximum(self.mu[good] * self.s.mu_dec, 1e-20)
-            self.mu[idx[~ok]] = self.mu[idx[~ok]] * self.s.mu_inc
+            self.rule.update_members(idx, ok)
         return new, {
             "mse_before": mse0,
             "mse_after": mse1,

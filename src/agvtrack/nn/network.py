@@ -44,7 +44,7 @@ from agvtrack.nn.init import initialize_layers
 from agvtrack.nn.preprocessing import MapMinMax, ProcessChain, RemoveConstantRows
 from agvtrack.nn.transfer import TransferFunction, get_transfer, purelin, tansig
 
-__all__ = ["MLP", "DEFAULT_PROCESSING", "PARAMETER_ORDER"]
+__all__ = ["MLP", "DEFAULT_PROCESSING", "PARAMETER_ORDER", "parameter_layout"]
 
 DEFAULT_PROCESSING: tuple[str, ...] = ("removeconstantrows", "mapminmax")
 PARAMETER_ORDER = "matlab-getwb: per layer, bias then weights column-major"
@@ -71,6 +71,27 @@ def _check_sizes(layer_sizes: Sequence[int]) -> tuple[int, ...]:
 
 def _n_params(sizes: Sequence[int]) -> int:
     return int(sum(sizes[i + 1] * (sizes[i] + 1) for i in range(len(sizes) - 1)))
+
+
+def parameter_layout(sizes: Sequence[int]) -> list[tuple[int, int, int, int]]:
+    """Where each layer lives in the flat parameter vector (MATLAB ``getwb`` order).
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Processed layer sizes ``[n_in, hidden..., n_out]`` (:attr:`MLP.sizes`).
+
+    Returns
+    -------
+    list of (bias offset, weight offset, n_out, n_in)
+        Per layer; the weights ``W_l (n_out, n_in)`` are stored column-major from the weight
+        offset, so the ``(n_in, n_out)`` C-ordered view of that slice is ``W_lᵀ``.
+    """
+    out, off = [], 0
+    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        out.append((off, off + n_out, n_out, n_in))
+        off += n_out * (n_in + 1)
+    return out
 
 
 class MLP:
@@ -173,12 +194,7 @@ class MLP:
 
     def _layout(self) -> list[tuple[int, int, int, int]]:
         """Per layer: (bias offset, weight offset, n_out, n_in) in :attr:`params`."""
-        out, off = [], 0
-        for i in range(self.n_layers):
-            n_in, n_out = self.sizes[i], self.sizes[i + 1]
-            out.append((off, off + n_out, n_out, n_in))
-            off += n_out * (n_in + 1)
-        return out
+        return parameter_layout(self.sizes)
 
     def unpack(self, theta: np.ndarray | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Views ``(W_l (out, in), b_l (out,))`` into ``theta`` (default :attr:`params`)."""

@@ -163,6 +163,53 @@ class DampingRule:
             self.mu *= self.inc
         return self.mu
 
+    @classmethod
+    def members(cls, rule: str, mu: np.ndarray, **kwargs: Any) -> DampingRule:
+        """One μ per member of a batch of independent problems (the online trainer's networks).
+
+        ``mu`` (and ``nu``) are arrays of shape ``(B,)``; use :meth:`update_members` and
+        :meth:`active` instead of :meth:`update` and :attr:`exhausted`. Options as the
+        constructor.
+        """
+        out = cls(rule, 1.0, **kwargs)
+        out.mu = np.array(mu, dtype=float).reshape(-1)
+        out.nu = np.full(out.mu.shape, 2.0)
+        return out
+
+    def active(self) -> np.ndarray:
+        """Per member: μ is still within the ceiling (a further trial may be made)."""
+        return np.asarray(self.mu) <= self.mu_ceiling
+
+    def update_members(
+        self, members: np.ndarray, accepted: np.ndarray, rho: np.ndarray | None = None
+    ) -> None:
+        """:meth:`update` of the members ``members`` (indices), each with its own outcome.
+
+        Parameters
+        ----------
+        members : ndarray of int, shape (k,)
+            Which members made a trial.
+        accepted : ndarray of bool, shape (k,)
+            Whether each one's trial was accepted.
+        rho : ndarray, shape (k,), optional
+            Gain ratios (``"nielsen"`` only).
+        """
+        good = members[accepted]
+        bad = members[~accepted]
+        mu = self.mu
+        if self.rule == "nielsen":
+            ratio = np.full(members.shape, np.nan) if rho is None else np.asarray(rho, float)
+            r = ratio[accepted]
+            with np.errstate(invalid="ignore"):
+                factor = np.where(np.isfinite(r), 1.0 - (2.0 * r - 1.0) ** 3, 1.0 / 3.0)
+            mu[good] = np.maximum(mu[good] * np.maximum(1.0 / 3.0, factor), self.mu_floor)
+            self.nu[good] = 2.0
+            mu[bad] = mu[bad] * self.nu[bad]
+            self.nu[bad] *= 2.0
+        else:
+            mu[good] = np.maximum(mu[good] * self.dec, self.mu_floor)
+            mu[bad] = mu[bad] * self.inc
+
 
 def damped_trials(rule: DampingRule, trial: Callable[[float], tuple[bool, float]]) -> bool:
     """The inner loop of one Levenberg–Marquardt epoch: trial steps at μ until one is accepted.

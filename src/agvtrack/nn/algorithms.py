@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,18 +48,7 @@ class State:
 
     def unchanged(self) -> State:
         """The state after an epoch that changed nothing (no accepted step)."""
-        return State(
-            theta=self.theta,
-            sse_out=self.sse_out,
-            perf=self.perf,
-            vperf=self.vperf,
-            tperf=self.tperf,
-            gradient=self.gradient,
-            mu=self.mu,
-            je=self.je,
-            jj=self.jj,
-            g=self.g,
-        )
+        return replace(self, detail="")
 
 
 class Run:

@@ -11,6 +11,7 @@ Usage::
     python benchmarks/bench_lm_memory.py                     # 10^6 samples, both modes
     python benchmarks/bench_lm_memory.py --samples 200000 --epochs 5
     python benchmarks/bench_lm_memory.py --epoch-cost        # 3-7-1 / 4000 samples only
+    python benchmarks/bench_lm_memory.py --epoch-cost --threads env   # BLAS threads not pinned
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def child(samples: int, epochs: int, mode: str, block: int) -> None:
     )
 
 
-def epoch_cost(repeats: int = 5) -> None:
+def epoch_cost(repeats: int = 5, threads: int | None = 1) -> None:
     import numpy as np
 
     from agvtrack.nn import MLP, train
@@ -75,7 +76,9 @@ def epoch_cost(repeats: int = 5) -> None:
     x, y = _data(4000)
     per_epoch = []
     for seed in range(repeats):
-        _, rec = train(MLP([3, 7, 1], seed=seed), x, y, epochs=200, seed=seed, min_grad=0.0)
+        _, rec = train(
+            MLP([3, 7, 1], seed=seed), x, y, epochs=200, seed=seed, min_grad=0.0, threads=threads
+        )
         per_epoch.append(np.diff(rec.time))
     allep = np.concatenate(per_epoch)
     print(
@@ -93,12 +96,17 @@ def main() -> None:
     parser.add_argument("--modes", default="lean,full")
     parser.add_argument("--child", choices=["lean", "full"], help=argparse.SUPPRESS)
     parser.add_argument("--epoch-cost", action="store_true")
+    parser.add_argument(
+        "--threads",
+        default="1",
+        help="BLAS threads inside train (--epoch-cost): a number, or 'env' for the environment's",
+    )
     args = parser.parse_args()
     if args.child:
         child(args.samples, args.epochs, args.child, args.block)
         return
     if args.epoch_cost:
-        epoch_cost()
+        epoch_cost(threads=None if args.threads == "env" else int(args.threads))
         return
     for mode in args.modes.split(","):
         cmd = [

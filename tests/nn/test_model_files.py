@@ -144,3 +144,12 @@ def test_construction_from_valid_sizes(sizes, seed):
 def test_construction_from_invalid_sizes_names_layer_sizes(sizes):
     with pytest.raises(ValueError, match="layer_sizes"):
         MLP(sizes)
+
+
+def test_a_folder_or_unreadable_path_is_a_model_file_error(tmp_path):
+    with pytest.raises(ModelFileError, match="is a folder"):
+        MLP.load(tmp_path)
+    binary = tmp_path / "net.json"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ModelFileError, match="not a valid JSON"):
+        MLP.load(binary)

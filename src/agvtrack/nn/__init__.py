@@ -2,9 +2,13 @@
 
 * :class:`MLP` — network with MATLAB-ordered flat parameters, input/output processing,
   analytic Jacobian, gradient and Hessian, JSON save/load and :meth:`MLP.from_matlab`.
+* :mod:`~agvtrack.nn.batched` — the same network with one weight vector per batch member
+  (forward pass and Jacobian), for the neural controller and its online trainer.
 * :func:`train` — ``"lm"`` (``trainlm``), ``"br"`` (``trainbr``), ``"gauss-newton"``,
   ``"newton"``, ``"gd"``/``"gdm"``/``"gda"``/``"gdx"``, ``"adam"``; returns the best network
-  and a :class:`TrainingRecord`.
+  and a :class:`TrainingRecord`. It validates and runs the shared loop; one epoch of each
+  algorithm is in :mod:`~agvtrack.nn.algorithms`, the shared objective in
+  :mod:`~agvtrack.nn.objective`, the record in :mod:`~agvtrack.nn.record`.
 * :mod:`~agvtrack.nn.preprocessing`, :mod:`~agvtrack.nn.division`, :mod:`~agvtrack.nn.init`,
   :mod:`~agvtrack.nn.transfer` — the MATLAB building blocks; :mod:`~agvtrack.nn.paper_weights`
   — the two networks printed in the paper.

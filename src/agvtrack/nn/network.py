@@ -701,7 +701,13 @@ class MLP:
             Missing/invalid file, wrong kind or schema version, weight count not matching the
             layer sizes, unknown transfer function, inconsistent processing settings.
         """
-        return cls.from_dict(read_json(path, kind="mlp"), source=str(path))
+        try:
+            document = read_json(path, kind="mlp")
+        except IsADirectoryError:
+            raise ModelFileError(f"{path}: is a folder; expected a network JSON file") from None
+        except OSError as exc:
+            raise ModelFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+        return cls.from_dict(document, source=str(path))
 
     def __repr__(self) -> str:
         return (

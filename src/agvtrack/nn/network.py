@@ -682,7 +682,7 @@ class MLP:
                 f"input_range: got {input_range!r}; expected {sizes[0]} finite [min, max] pairs"
             )
         if d.get("training_record") is not None:
-            from agvtrack.nn.train import TrainingRecord
+            from agvtrack.nn.record import TrainingRecord
 
             net.training_record = TrainingRecord.from_dict(d["training_record"])
         return net

@@ -211,15 +211,20 @@ class DampingRule:
             mu[bad] = mu[bad] * self.inc
 
 
-def damped_trials(rule: DampingRule, trial: Callable[[float], tuple[bool, float]]) -> bool:
-    """The inner loop of one Levenberg–Marquardt epoch: trial steps at μ until one is accepted.
+def damped_trials(
+    rule: DampingRule,
+    trial: Callable[[float], tuple[bool, float]],
+    should_stop: Callable[[], bool] | None = None,
+) -> bool:
+    """The inner loop of one Levenberg–Marquardt iteration: trial steps until one is accepted.
 
     ``trial(mu)`` solves the damped system at ``mu``, evaluates the step and returns
     ``(accepted, rho)`` (``rho``, the gain ratio, is read by ``"nielsen"`` only). After each
-    trial ``rule`` updates μ; the loop ends at the first accepted trial or once μ exceeds the
-    rule's ceiling. Used by the training algorithms of :mod:`agvtrack.nn.algorithms`; the
-    general solver's own loop (:func:`levenberg_marquardt`) adds its evaluation budget and
-    convergence tests to the same steps.
+    trial ``rule`` updates μ; the loop ends at the first accepted trial, once μ exceeds the
+    rule's ceiling, or after a rejected trial when ``should_stop()`` is true (the general
+    solver's step and cost tests). Used by :func:`levenberg_marquardt` and by the training
+    algorithms of :mod:`agvtrack.nn.algorithms`; a ``trial`` may raise to leave the loop (the
+    general solver's evaluation budget).
 
     Returns
     -------
@@ -231,6 +236,8 @@ def damped_trials(rule: DampingRule, trial: Callable[[float], tuple[bool, float]
         rule.update(accepted, rho)
         if accepted:
             return True
+        if should_stop is not None and should_stop():
+            return False
     return False
 
 
@@ -301,6 +308,10 @@ def geodesic_acceleration(
     return GeodesicAcceleration(
         step=velocity + 0.5 * accel, acceleration=accel, ratio=ratio, usable=usable
     )
+
+
+class _OutOfBudget(Exception):
+    """Raised inside a trial when ``max_nfev`` leaves no evaluation for it."""
 
 
 class LMStatus(IntEnum):
@@ -812,6 +823,58 @@ def _solve(
     nit = 0
     status: LMStatus | None = None
     pending: LMStatus | None = None
+
+    def trial(mu: float) -> tuple[bool, float]:
+        """One trial step at ``mu``: evaluate, test, take it if accepted (see damped_trials)."""
+        nonlocal x, r, cost, pending
+        if max_nfev is not None and nfev >= max_nfev:
+            raise _OutOfBudget
+        # one factorisation of A + μD serves the velocity and the acceleration
+        factor = factor_damped(A, mu, D if marquardt else None)
+        step = factor.solve(-g)
+        if geodesic:
+            velocity = step
+            if max_nfev is not None and nfev + 1 >= max_nfev:
+                raise _OutOfBudget
+            r_h = residual(x + geodesic_step * velocity)
+            # Jᵀ r_vv with r_vv = (2/h)[(r(x + hv) − r(x))/h − Jv], by linearity:
+            # one product with Jᵀ and one with the n × n matrix A instead of two with J
+            jt_rvv = (2.0 / geodesic_step) * ((J.T @ (r_h - r)) / geodesic_step - A @ velocity)
+            geo = geodesic_acceleration(
+                factor, velocity, jt_rvv, geodesic_alpha, D if marquardt else None
+            )
+            if not geo.usable:
+                return False, -np.inf
+            step = geo.step
+        x_new = x + step
+        r_new = residual(x_new)
+        cost_new = 0.5 * float(r_new @ r_new)
+        if not np.isfinite(cost_new):
+            cost_new = np.inf
+        pred = -float(g @ step + 0.5 * step @ (A @ step))
+        if np.isfinite(cost_new):
+            # ½(‖r‖² − ‖r + d‖²) = −(d·r + ½ d·d): exact to round-off in the
+            # difference, where cost − cost_new would cancel below eps·cost
+            d = r_new - r
+            actred = -float(d @ r + 0.5 * (d @ d))
+        else:
+            actred = -np.inf
+        rho = actred / pred if pred > 0 else (np.inf if actred > 0 else -np.inf)
+        accepted = actred > 0
+        if not accepted and pred <= noise * cost and actred >= -noise * cost:
+            # both reductions are below the round-off of the cost itself (and meet the ftol
+            # test, so the solver stops here): the gain ratio is meaningless, so trust the
+            # quadratic model, exact at this scale
+            accepted = True
+            rho = 1.0
+        if abs(actred) <= ftol * cost and 0 <= pred <= ftol * cost and rho <= 2.0:
+            pending = LMStatus.FTOL
+        elif dnorm(step) <= xtol * (xtol + dnorm(x)):
+            pending = LMStatus.XTOL
+        if accepted:
+            x, r, cost = x_new, r_new, cost_new
+        return accepted, rho
+
     # Trial points may overflow; non-finite trials are detected and rejected explicitly.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         while True:
@@ -834,68 +897,11 @@ def _solve(
                 break
 
             # ---------------------------- trial steps until one is accepted
-            accepted = False
-            while not accepted:
-                if max_nfev is not None and nfev >= max_nfev:
-                    status = LMStatus.MAX_NFEV
-                    break
-                if rule.exhausted:
-                    status = LMStatus.MU_MAX
-                    break
-                # one factorisation of A + μD serves the velocity and the acceleration
-                factor = factor_damped(A, rule.mu, D if marquardt else None)
-                step = factor.solve(-g)
-                usable = True
-                if geodesic:
-                    velocity = step
-                    if max_nfev is not None and nfev + 1 >= max_nfev:
-                        status = LMStatus.MAX_NFEV
-                        break
-                    r_h = residual(x + geodesic_step * velocity)
-                    # Jᵀ r_vv with r_vv = (2/h)[(r(x + hv) − r(x))/h − Jv], by linearity:
-                    # one product with Jᵀ and one with the n × n matrix A instead of two with J
-                    jt_rvv = (2.0 / geodesic_step) * (
-                        (J.T @ (r_h - r)) / geodesic_step - A @ velocity
-                    )
-                    geo = geodesic_acceleration(
-                        factor, velocity, jt_rvv, geodesic_alpha, D if marquardt else None
-                    )
-                    usable = geo.usable
-                    step = geo.step
-                if usable:
-                    x_new = x + step
-                    r_new = residual(x_new)
-                    cost_new = 0.5 * float(r_new @ r_new)
-                    if not np.isfinite(cost_new):
-                        cost_new = np.inf
-                    pred = -float(g @ step + 0.5 * step @ (A @ step))
-                    if np.isfinite(cost_new):
-                        # ½(‖r‖² − ‖r + d‖²) = −(d·r + ½ d·d): exact to round-off in the
-                        # difference, where cost − cost_new would cancel below eps·cost
-                        d = r_new - r
-                        actred = -float(d @ r + 0.5 * (d @ d))
-                    else:
-                        actred = -np.inf
-                    rho = actred / pred if pred > 0 else (np.inf if actred > 0 else -np.inf)
-                    accepted = actred > 0
-                    if not accepted and pred <= noise * cost and actred >= -noise * cost:
-                        # both reductions are below the round-off of the cost itself (and meet
-                        # the ftol test, so the solver stops here): the gain ratio is
-                        # meaningless, so trust the quadratic model, exact at this scale
-                        accepted = True
-                        rho = 1.0
-                    if abs(actred) <= ftol * cost and 0 <= pred <= ftol * cost and rho <= 2.0:
-                        pending = LMStatus.FTOL
-                    elif dnorm(step) <= xtol * (xtol + dnorm(x)):
-                        pending = LMStatus.XTOL
-                else:
-                    rho = -np.inf
-                rule.update(accepted, rho)
-                if accepted:
-                    x, r, cost = x_new, r_new, cost_new
-                elif pending is not None:
-                    status = pending
-                    break
+            try:
+                if not damped_trials(rule, trial, lambda: pending is not None):
+                    status = LMStatus.MU_MAX if pending is None else pending
+            except _OutOfBudget:
+                status = LMStatus.MAX_NFEV
             if status is not None:
                 break
 

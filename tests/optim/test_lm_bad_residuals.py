@@ -100,3 +100,37 @@ def test_exception_in_jacobian_propagates_unchanged():
 
     with pytest.raises(Boom, match="jacobian failed"):
         levenberg_marquardt(exp_residual, [1.0, 0.5], jac)
+
+
+NUMERIC_OPTIONS = [
+    "mu0",
+    "mu_min",
+    "mu_max",
+    "tau",
+    "ftol",
+    "xtol",
+    "gtol",
+    "geodesic_step",
+    "geodesic_alpha",
+    "fd_step",
+]
+COUNT_OPTIONS = ["max_iter", "max_nfev", "threads"]
+FLAG_OPTIONS = ["geodesic", "vectorized"]
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    name=st.sampled_from(NUMERIC_OPTIONS + COUNT_OPTIONS + FLAG_OPTIONS),
+    value=st.sampled_from([np.nan, -np.inf, -1.0, "fast", [1.0, 2.0, 3.0], None, 2.5, 0]),
+)
+def test_bad_option_values_are_config_errors_naming_the_option(name, value):
+    # every value a user could mistype is either accepted (and the fit still works) or refused
+    # with a ConfigError naming the option; never a TypeError or a raw NumPy error
+    from agvtrack.errors import ConfigError
+
+    try:
+        result = levenberg_marquardt(exp_residual, [1.0, 0.5], **{name: value})
+    except ConfigError as exc:
+        assert exc.field.startswith(name), (name, value, exc.field)
+        return
+    assert np.isfinite(result.cost)

@@ -421,11 +421,27 @@ class LMResult:
     history: LMHistory
 
 
-def _check_nonneg(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value >= 0.0):
-        raise ConfigError(name, value, "a finite number >= 0")
-    return value
+def _check_real(name: str, value: Any, *, positive: bool = False, allow_inf: bool = False) -> float:
+    """A real number option (not a bool, string or array), >= 0 or > 0, finite unless allowed."""
+    allowed = f"a{'' if allow_inf else ' finite'} number {'> 0' if positive else '>= 0'}"
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ConfigError(name, value, allowed)
+    number = float(value)
+    if np.isnan(number) or (number <= 0 if positive else number < 0):
+        raise ConfigError(name, value, allowed)
+    if not allow_inf and not np.isfinite(number):
+        raise ConfigError(name, value, allowed)
+    return number
+
+
+def _check_nonneg(name: str, value: Any) -> float:
+    return _check_real(name, value)
+
+
+def _check_flag(name: str, value: Any) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise ConfigError(name, value, "True or False")
+    return bool(value)
 
 
 def _check_count(name: str, value: Any, minimum: int) -> int:
@@ -634,17 +650,21 @@ def levenberg_marquardt(
     max_iter = _check_count("max_iter", max_iter, 0)
     if max_nfev is not None:
         max_nfev = _check_count("max_nfev", max_nfev, 1)
-    if not (float(mu_max) > mu_min):
+    if not (_check_real("mu_max", mu_max, positive=True, allow_inf=True) > mu_min):
         raise ConfigError("mu_max", mu_max, f"a number > mu_min = {mu_min}")
-    if mu0 is not None and not (np.isfinite(mu0) and mu0 > 0):
-        raise ConfigError("mu0", mu0, "a finite number > 0")
-    if not (np.isfinite(tau) and tau > 0):
-        raise ConfigError("tau", tau, "a finite number > 0")
+    if mu0 is not None:
+        _check_real("mu0", mu0, positive=True)
+    _check_real("tau", tau, positive=True)
+    for factor_name, factor in (("mu_dec", mu_dec), ("mu_inc", mu_inc)):
+        if factor is not None:
+            _check_real(factor_name, factor, positive=True)
     DampingRule(damping, 1.0, mu_dec=mu_dec, mu_inc=mu_inc)  # validates the factors
-    if not (geodesic_step > 0 and np.isfinite(geodesic_step)):
-        raise ConfigError("geodesic_step", geodesic_step, "a finite number > 0")
-    if not (geodesic_alpha > 0):
-        raise ConfigError("geodesic_alpha", geodesic_alpha, "a number > 0")
+    _check_real("geodesic_step", geodesic_step, positive=True)
+    _check_real("geodesic_alpha", geodesic_alpha, positive=True, allow_inf=True)
+    geodesic = _check_flag("geodesic", geodesic)
+    vectorized = _check_flag("vectorized", vectorized)
+    if callback is not None and not callable(callback):
+        raise ConfigError("callback", callback, "a callable or None")
     threads = check_threads(threads)
     with blas_threads(threads):
         return _solve(
@@ -712,7 +732,12 @@ def _solve(
         raise ValueError(f"x0 must be finite; got {x[bad].tolist()} at indices {bad.tolist()}")
     n = x.size
     if fd_step is not None:
-        fd_arr = np.broadcast_to(np.asarray(fd_step, dtype=float), (n,))
+        try:
+            if isinstance(fd_step, bool | str):
+                raise TypeError
+            fd_arr = np.broadcast_to(np.asarray(fd_step, dtype=float), (n,))
+        except (TypeError, ValueError):
+            fd_arr = np.full(n, np.nan)
         if not np.all(np.isfinite(fd_arr) & (fd_arr > 0)):
             raise ConfigError("fd_step", fd_step, "finite relative step(s) > 0, scalar or (n,)")
     args = tuple(args)

@@ -31,6 +31,7 @@ relative accuracy ≈ 1e-10), then symmetrised.
 from __future__ import annotations
 
 import copy as _copy
+import math
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -43,7 +44,7 @@ from agvtrack.nn.init import initialize_layers
 from agvtrack.nn.preprocessing import MapMinMax, ProcessChain, RemoveConstantRows
 from agvtrack.nn.transfer import TransferFunction, get_transfer, purelin, tansig
 
-__all__ = ["MLP", "DEFAULT_PROCESSING", "PARAMETER_ORDER"]
+__all__ = ["MLP", "DEFAULT_PROCESSING", "PARAMETER_ORDER", "parameter_layout"]
 
 DEFAULT_PROCESSING: tuple[str, ...] = ("removeconstantrows", "mapminmax")
 PARAMETER_ORDER = "matlab-getwb: per layer, bias then weights column-major"
@@ -51,26 +52,46 @@ _NORMALIZATIONS = ("none", "standard")
 
 
 def _check_sizes(layer_sizes: Sequence[int]) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(s) for s in layer_sizes)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"layer_sizes: got {layer_sizes!r}; expected a list of positive integers"
-        ) from None
-    if (
-        len(sizes) < 2
-        or any(s < 1 for s in sizes)
-        or any(float(a) != float(b) for a, b in zip(sizes, layer_sizes, strict=True))
-    ):
-        raise ValueError(
-            f"layer_sizes: got {list(layer_sizes)!r}; expected at least two positive integers "
-            "[n_in, ..., n_out]"
-        )
-    return sizes
+    expected = "at least two positive integers [n_in, ..., n_out]"
+    if isinstance(layer_sizes, str) or not isinstance(layer_sizes, Sequence | np.ndarray):
+        raise ValueError(f"layer_sizes: got {layer_sizes!r}; expected {expected}")
+    values = list(layer_sizes)
+    # integers, or floats with an integer value (sizes read back from configuration files)
+    whole = all(
+        not isinstance(s, bool)
+        and isinstance(s, int | float | np.integer | np.floating)
+        and math.isfinite(s)
+        and float(s) == int(s)
+        for s in values
+    )
+    if not whole or len(values) < 2 or any(s < 1 for s in values):
+        raise ValueError(f"layer_sizes: got {values!r}; expected {expected}")
+    return tuple(int(s) for s in values)
 
 
 def _n_params(sizes: Sequence[int]) -> int:
     return int(sum(sizes[i + 1] * (sizes[i] + 1) for i in range(len(sizes) - 1)))
+
+
+def parameter_layout(sizes: Sequence[int]) -> list[tuple[int, int, int, int]]:
+    """Where each layer lives in the flat parameter vector (MATLAB ``getwb`` order).
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Processed layer sizes ``[n_in, hidden..., n_out]`` (:attr:`MLP.sizes`).
+
+    Returns
+    -------
+    list of (bias offset, weight offset, n_out, n_in)
+        Per layer; the weights ``W_l (n_out, n_in)`` are stored column-major from the weight
+        offset, so the ``(n_in, n_out)`` C-ordered view of that slice is ``W_lᵀ``.
+    """
+    out, off = [], 0
+    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        out.append((off, off + n_out, n_out, n_in))
+        off += n_out * (n_in + 1)
+    return out
 
 
 class MLP:
@@ -173,12 +194,7 @@ class MLP:
 
     def _layout(self) -> list[tuple[int, int, int, int]]:
         """Per layer: (bias offset, weight offset, n_out, n_in) in :attr:`params`."""
-        out, off = [], 0
-        for i in range(self.n_layers):
-            n_in, n_out = self.sizes[i], self.sizes[i + 1]
-            out.append((off, off + n_out, n_out, n_in))
-            off += n_out * (n_in + 1)
-        return out
+        return parameter_layout(self.sizes)
 
     def unpack(self, theta: np.ndarray | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Views ``(W_l (out, in), b_l (out,))`` into ``theta`` (default :attr:`params`)."""
@@ -594,7 +610,7 @@ class MLP:
             raise
         except KeyError as exc:
             raise ModelFileError(f"{source}: missing field {exc.args[0]!r}") from None
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
             raise ModelFileError(f"{source}: {exc}") from None
 
     @classmethod
@@ -612,7 +628,12 @@ class MLP:
             raise ValueError(
                 f"parameter_order: got {d['parameter_order']!r}; expected {PARAMETER_ORDER!r}"
             )
-        weights = np.asarray(d["weights"], dtype=float).reshape(-1)
+        raw_weights = d["weights"]
+        if not isinstance(raw_weights, list) or not all(
+            isinstance(w, int | float) and not isinstance(w, bool) for w in raw_weights
+        ):
+            raise ValueError("weights: expected a list of numbers (null or text found)")
+        weights = np.asarray(raw_weights, dtype=float).reshape(-1)
         expected = _n_params(sizes)
         if weights.size != expected:
             raise ValueError(
@@ -621,6 +642,9 @@ class MLP:
         if not np.all(np.isfinite(weights)):
             raise ValueError("weights: contain NaN or inf")
         ip, op = d["input_processing"], d["output_processing"]
+        seed = d.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise ValueError(f"seed: got {seed!r}; expected an integer or null")
         net = cls(
             layer_sizes,
             transfer,
@@ -629,8 +653,8 @@ class MLP:
             input_processing=ip["functions"],
             output_processing=op["functions"],
         )
-        net.input_chain = ProcessChain.from_dict(ip["settings"])
-        net.output_chain = ProcessChain.from_dict(op["settings"])
+        net.input_chain = ProcessChain.from_dict(ip["settings"], "input_processing.settings")
+        net.output_chain = ProcessChain.from_dict(op["settings"], "output_processing.settings")
         for name, chain, raw, proc in (
             ("input", net.input_chain, layer_sizes[0], sizes[0]),
             ("output", net.output_chain, layer_sizes[-1], sizes[-1]),
@@ -644,10 +668,21 @@ class MLP:
             raise ValueError(f"sizes: hidden sizes {sizes} differ from layer_sizes {layer_sizes}")
         net.sizes = sizes
         net.params = weights.copy()
-        net.configured = bool(d.get("configured", True))
-        net._input_range = np.asarray(d.get("input_range", [[-1.0, 1.0]] * sizes[0]), dtype=float)
+        configured = d.get("configured", True)
+        if not isinstance(configured, bool):
+            raise ValueError(f"configured: got {configured!r}; expected true or false")
+        net.configured = configured
+        input_range = d.get("input_range", [[-1.0, 1.0]] * sizes[0])
+        try:
+            net._input_range = np.asarray(input_range, dtype=float)
+        except (TypeError, ValueError):
+            net._input_range = np.full(0, np.nan)
+        if net._input_range.shape != (sizes[0], 2) or not np.all(np.isfinite(net._input_range)):
+            raise ValueError(
+                f"input_range: got {input_range!r}; expected {sizes[0]} finite [min, max] pairs"
+            )
         if d.get("training_record") is not None:
-            from agvtrack.nn.train import TrainingRecord
+            from agvtrack.nn.record import TrainingRecord
 
             net.training_record = TrainingRecord.from_dict(d["training_record"])
         return net
@@ -666,7 +701,13 @@ class MLP:
             Missing/invalid file, wrong kind or schema version, weight count not matching the
             layer sizes, unknown transfer function, inconsistent processing settings.
         """
-        return cls.from_dict(read_json(path, kind="mlp"), source=str(path))
+        try:
+            document = read_json(path, kind="mlp")
+        except IsADirectoryError:
+            raise ModelFileError(f"{path}: is a folder; expected a network JSON file") from None
+        except OSError as exc:
+            raise ModelFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+        return cls.from_dict(document, source=str(path))
 
     def __repr__(self) -> str:
         return (
@@ -689,9 +730,6 @@ class _ForwardBuffers:
     as its output ``acts[l + 1]`` (the derivative ``1 − a²`` only needs the output). Use the
     result for outputs and derivatives, not for the net inputs of such a layer.
 
-    For inputs fixed with :meth:`bind` the first layer's bias is added inside its product,
-    ``[xp, 1] @ [W₁ᵀ; b₁ᵀ]`` (see there).
-
     Parameters
     ----------
     net : MLP
@@ -708,47 +746,6 @@ class _ForwardBuffers:
         self.layout = net._layout()
         self.n = [np.empty((self.rows, s)) for s in self.sizes[1:]]
         self.tiles = [np.empty((max(1, self._TILE // s), s)) for s in self.sizes[1:]]
-        self._bound: np.ndarray | None = None
-        self._x1: np.ndarray = np.empty((0, self.sizes[0] + 1))
-        self._w1 = np.empty((self.sizes[0] + 1, self.sizes[1]))
-
-    def bind(self, net: MLP, xp: np.ndarray) -> bool:
-        """Fix the inputs of later passes (this array ``xp``): the first bias joins the product.
-
-        A pass over the bound array (which must not change afterwards) computes the first layer
-        as ``[xp, 1] @ [W₁ᵀ; b₁ᵀ]``: the bias is the last term of each dot product instead of a
-        separate broadcast addition (the slowest step of a narrow layer). Where the BLAS
-        accumulates each element of a matrix product term by term in order (OpenBLAS's ``dgemm``
-        kernels do) and as ``1·b`` is exact, this gives the bits of ``xp @ W₁ᵀ + b₁``. That is
-        checked here on ``xp`` at the network's weights and at two transformed copies of them;
-        where it does not hold (a BLAS that orders the sums otherwise; a single row, which is a
-        matrix-vector product), the inputs are not bound and passes keep the separate addition.
-
-        Returns
-        -------
-        bool
-            Whether the inputs were bound.
-        """
-        self._bound = None
-        if xp.ndim != 2 or not 2 <= xp.shape[0] <= self.rows or xp.shape[1] != self.sizes[0]:
-            return False  # (one row is a matrix-vector product: another kernel)
-        ob, ow, n_out, n_in = self.layout[0]
-        x1 = np.empty((xp.shape[0], n_in + 1))
-        x1[:, :-1] = xp
-        x1[:, -1] = 1.0
-        fused = np.empty((xp.shape[0], n_out))
-        for theta in (net.params, 1.37 * net.params + 0.1, -0.59 * net.params - 0.3):
-            w_t = theta[ow : ow + n_out * n_in].reshape(n_in, n_out)
-            plain = xp @ w_t  # the first layer of :meth:`MLP._forward`
-            plain += theta[ob : ob + n_out]
-            self._w1[:-1] = w_t
-            self._w1[-1] = theta[ob : ob + n_out]
-            np.matmul(x1, self._w1, out=fused)
-            if not np.array_equal(plain, fused):
-                return False
-        self._x1 = x1
-        self._bound = xp
-        return True
 
     def forward(
         self, net: MLP, xp: np.ndarray, theta: np.ndarray | None
@@ -770,13 +767,8 @@ class _ForwardBuffers:
             n = n_buf[:p]
             # ``W_l.T`` of :meth:`MLP.unpack` is this C-ordered (in, out) view
             w_t = theta[ow : ow + n_out * n_in].reshape(n_in, n_out)
-            if a is self._bound:  # first layer over the bound inputs: bias in the product
-                self._w1[:-1] = w_t
-                self._w1[-1] = b
-                np.matmul(self._x1, self._w1, out=n)
-            else:
-                np.matmul(a, w_t, out=n)
-                _add_bias(n, b, tile)
+            np.matmul(a, w_t, out=n)
+            _add_bias(n, b, tile)
             if tf.apply is tansig:
                 a = np.tanh(n, out=n)
             elif tf.apply is purelin:

@@ -20,11 +20,14 @@ import numpy as np
 
 from agvtrack.errors import ConfigError
 from agvtrack.optim.linalg import DampedFactor, factor_damped
+from agvtrack.optim.threads import blas_threads, check_threads
 
 __all__ = [
     "DAMPING_RULES",
     "SCALINGS",
+    "TRAINLM",
     "DampingRule",
+    "damped_trials",
     "GeodesicAcceleration",
     "geodesic_acceleration",
     "LMHistory",
@@ -36,7 +39,10 @@ __all__ = [
 ]
 
 DAMPING_RULES = ("matlab", "nielsen", "delayed")
-SCALINGS = ("identity", "marquardt")
+#: Options of :func:`levenberg_marquardt` that select MATLAB ``trainlm``'s iteration (its μ rule,
+#: no scaling, no acceleration) instead of the general solver's robust defaults.
+TRAINLM: dict[str, Any] = {"damping": "matlab", "scaling": "identity", "geodesic": False}
+SCALINGS = ("identity", "marquardt", "marquardt-current")
 
 _EPS = np.finfo(float).eps
 #: Default relative finite-difference step: optimal order for central differences.
@@ -157,6 +163,83 @@ class DampingRule:
             self.mu *= self.inc
         return self.mu
 
+    @classmethod
+    def members(cls, rule: str, mu: np.ndarray, **kwargs: Any) -> DampingRule:
+        """One μ per member of a batch of independent problems (the online trainer's networks).
+
+        ``mu`` (and ``nu``) are arrays of shape ``(B,)``; use :meth:`update_members` and
+        :meth:`active` instead of :meth:`update` and :attr:`exhausted`. Options as the
+        constructor.
+        """
+        out = cls(rule, 1.0, **kwargs)
+        out.mu = np.array(mu, dtype=float).reshape(-1)
+        out.nu = np.full(out.mu.shape, 2.0)
+        return out
+
+    def active(self) -> np.ndarray:
+        """Per member: μ is still within the ceiling (a further trial may be made)."""
+        return np.asarray(self.mu) <= self.mu_ceiling
+
+    def update_members(
+        self, members: np.ndarray, accepted: np.ndarray, rho: np.ndarray | None = None
+    ) -> None:
+        """:meth:`update` of the members ``members`` (indices), each with its own outcome.
+
+        Parameters
+        ----------
+        members : ndarray of int, shape (k,)
+            Which members made a trial.
+        accepted : ndarray of bool, shape (k,)
+            Whether each one's trial was accepted.
+        rho : ndarray, shape (k,), optional
+            Gain ratios (``"nielsen"`` only).
+        """
+        good = members[accepted]
+        bad = members[~accepted]
+        mu = self.mu
+        if self.rule == "nielsen":
+            ratio = np.full(members.shape, np.nan) if rho is None else np.asarray(rho, float)
+            r = ratio[accepted]
+            with np.errstate(invalid="ignore"):
+                factor = np.where(np.isfinite(r), 1.0 - (2.0 * r - 1.0) ** 3, 1.0 / 3.0)
+            mu[good] = np.maximum(mu[good] * np.maximum(1.0 / 3.0, factor), self.mu_floor)
+            self.nu[good] = 2.0
+            mu[bad] = mu[bad] * self.nu[bad]
+            self.nu[bad] *= 2.0
+        else:
+            mu[good] = np.maximum(mu[good] * self.dec, self.mu_floor)
+            mu[bad] = mu[bad] * self.inc
+
+
+def damped_trials(
+    rule: DampingRule,
+    trial: Callable[[float], tuple[bool, float]],
+    should_stop: Callable[[], bool] | None = None,
+) -> bool:
+    """The inner loop of one Levenberg–Marquardt iteration: trial steps until one is accepted.
+
+    ``trial(mu)`` solves the damped system at ``mu``, evaluates the step and returns
+    ``(accepted, rho)`` (``rho``, the gain ratio, is read by ``"nielsen"`` only). After each
+    trial ``rule`` updates μ; the loop ends at the first accepted trial, once μ exceeds the
+    rule's ceiling, or after a rejected trial when ``should_stop()`` is true (the general
+    solver's step and cost tests). Used by :func:`levenberg_marquardt` and by the training
+    algorithms of :mod:`agvtrack.nn.algorithms`; a ``trial`` may raise to leave the loop (the
+    general solver's evaluation budget).
+
+    Returns
+    -------
+    bool
+        Whether a trial was accepted (``rule.mu`` is then the μ after the accepting update).
+    """
+    while not rule.exhausted:
+        accepted, rho = trial(rule.mu)
+        rule.update(accepted, rho)
+        if accepted:
+            return True
+        if should_stop is not None and should_stop():
+            return False
+    return False
+
 
 @dataclass(frozen=True)
 class GeodesicAcceleration:
@@ -225,6 +308,10 @@ def geodesic_acceleration(
     return GeodesicAcceleration(
         step=velocity + 0.5 * accel, acceleration=accel, ratio=ratio, usable=usable
     )
+
+
+class _OutOfBudget(Exception):
+    """Raised inside a trial when ``max_nfev`` leaves no evaluation for it."""
 
 
 class LMStatus(IntEnum):
@@ -334,11 +421,27 @@ class LMResult:
     history: LMHistory
 
 
-def _check_nonneg(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value >= 0.0):
-        raise ConfigError(name, value, "a finite number >= 0")
-    return value
+def _check_real(name: str, value: Any, *, positive: bool = False, allow_inf: bool = False) -> float:
+    """A real number option (not a bool, string or array), >= 0 or > 0, finite unless allowed."""
+    allowed = f"a{'' if allow_inf else ' finite'} number {'> 0' if positive else '>= 0'}"
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ConfigError(name, value, allowed)
+    number = float(value)
+    if np.isnan(number) or (number <= 0 if positive else number < 0):
+        raise ConfigError(name, value, allowed)
+    if not allow_inf and not np.isfinite(number):
+        raise ConfigError(name, value, allowed)
+    return number
+
+
+def _check_nonneg(name: str, value: Any) -> float:
+    return _check_real(name, value)
+
+
+def _check_flag(name: str, value: Any) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise ConfigError(name, value, "True or False")
+    return bool(value)
 
 
 def _check_count(name: str, value: Any, minimum: int) -> int:
@@ -411,9 +514,9 @@ def levenberg_marquardt(
     x0: Any,
     jac: Callable[..., Any] | None = None,
     *,
-    damping: str = "matlab",
-    scaling: str = "identity",
-    geodesic: bool = False,
+    damping: str = "nielsen",
+    scaling: str = "marquardt",
+    geodesic: bool = True,
     mu0: float | None = None,
     mu_inc: float | None = None,
     mu_dec: float | None = None,
@@ -431,6 +534,7 @@ def levenberg_marquardt(
     geodesic_alpha: float = 0.75,
     args: Sequence[Any] = (),
     callback: Callable[[LMIteration], Any] | None = None,
+    threads: int | None = 1,
 ) -> LMResult:
     """Minimise ``½‖r(x)‖²`` by Levenberg–Marquardt.
 
@@ -448,24 +552,29 @@ def levenberg_marquardt(
     jac : callable, optional
         ``jac(x, *args) -> (m, n)`` (not vectorized). Default: the solver's central-difference
         Jacobian (2n residual evaluations), see :func:`finite_difference_jacobian`.
-    damping : {"matlab", "nielsen", "delayed"}
-        How μ adapts.
+    damping : {"nielsen", "matlab", "delayed"}
+        How μ adapts. The defaults (``"nielsen"``, ``scaling="marquardt"``, ``geodesic=True``)
+        are the robust configuration for general fitting; ``**TRAINLM`` selects MATLAB
+        ``trainlm``'s rule without scaling or acceleration (what network training uses).
 
-        * ``"matlab"`` (default, MATLAB ``trainlm``): μ0 = 1e-3; accept a step only if the cost
+        * ``"matlab"`` (MATLAB ``trainlm``): μ0 = 1e-3; accept a step only if the cost
           drops, then μ ← max(μ·mu_dec, μ_min) with mu_dec = 0.1, else μ ← μ·mu_inc (10) and
           retry; stop when μ > mu_max = 1e10.
-        * ``"nielsen"``: gain ratio ρ = actual / predicted reduction; if ρ > 0 accept,
+        * ``"nielsen"`` (default): gain ratio ρ = actual / predicted reduction; if ρ > 0 accept,
           μ ← μ·max(1/3, 1 − (2ρ − 1)³), ν ← 2; else μ ← μν, ν ← 2ν.
           μ0 = tau · max_j(A_jj / D_j).
         * ``"delayed"`` (delayed gratification, Transtrum & Sethna): accept if the cost drops and
           μ ← μ·mu_dec (1/3), else μ ← μ·mu_inc (2). μ0 as for ``"nielsen"``.
-    scaling : {"identity", "marquardt"}
-        Damping matrix D: identity (``trainlm``) or Marquardt's ``diag(JᵀJ)``, kept as the running
-        maximum over iterations (as MINPACK does) so the method is invariant to parameter scaling.
-        Zero columns of J get D_j = 1. The norms of the ``xtol`` test and of the geodesic
-        acceptance test are D^½-weighted.
+    scaling : {"marquardt", "marquardt-current", "identity"}
+        Damping matrix D: Marquardt's ``diag(JᵀJ)``, kept as the running maximum over iterations
+        (as MINPACK does) so the method is invariant to parameter scaling (default);
+        ``"marquardt-current"``, ``diag(JᵀJ)`` at the current point only (forgets the scale of a
+        far-away start: it reaches NIST MGH10 from Start 1 in about 1200 iterations, where the
+        running maximum stalls, but misses BoxBOD and MGH17 from Start 1); or the identity
+        (``trainlm``). Zero columns of J get D_j = 1. The norms of the ``xtol`` test and of the
+        geodesic acceptance test are D^½-weighted.
     geodesic : bool
-        Transtrum's geodesic acceleration: with the velocity v = Δ, estimate the second
+        Transtrum's geodesic acceleration (default on): with the velocity v = Δ, estimate the second
         directional derivative ``r_vv ≈ (2/h)[(r(x + hv) − r(x))/h − Jv]`` (h = geodesic_step,
         one extra residual evaluation per trial), the acceleration ``a = −(A + μD)⁻¹ Jᵀ r_vv``,
         and try ``v + a/2`` only if ``2‖a‖/‖v‖ <= geodesic_alpha``; otherwise the trial counts as
@@ -512,6 +621,11 @@ def levenberg_marquardt(
     callback : callable, optional
         ``callback(LMIteration)`` after every iteration; a truthy return value stops the solver
         with ``LMStatus.CALLBACK``.
+    threads : int or None
+        BLAS threads while solving (``fun``, ``jac`` and ``callback`` included), see
+        :func:`agvtrack.optim.threads.blas_threads`. The default 1 gives the same bits whatever
+        ``OPENBLAS_NUM_THREADS`` is; more threads may help when ``JᵀJ`` is large (thousands of
+        parameters); ``None`` leaves the environment's setting.
 
     Returns
     -------
@@ -536,17 +650,77 @@ def levenberg_marquardt(
     max_iter = _check_count("max_iter", max_iter, 0)
     if max_nfev is not None:
         max_nfev = _check_count("max_nfev", max_nfev, 1)
-    if not (float(mu_max) > mu_min):
+    if not (_check_real("mu_max", mu_max, positive=True, allow_inf=True) > mu_min):
         raise ConfigError("mu_max", mu_max, f"a number > mu_min = {mu_min}")
-    if mu0 is not None and not (np.isfinite(mu0) and mu0 > 0):
-        raise ConfigError("mu0", mu0, "a finite number > 0")
-    if not (np.isfinite(tau) and tau > 0):
-        raise ConfigError("tau", tau, "a finite number > 0")
+    if mu0 is not None:
+        _check_real("mu0", mu0, positive=True)
+    _check_real("tau", tau, positive=True)
+    for factor_name, factor in (("mu_dec", mu_dec), ("mu_inc", mu_inc)):
+        if factor is not None:
+            _check_real(factor_name, factor, positive=True)
     DampingRule(damping, 1.0, mu_dec=mu_dec, mu_inc=mu_inc)  # validates the factors
-    if not (geodesic_step > 0 and np.isfinite(geodesic_step)):
-        raise ConfigError("geodesic_step", geodesic_step, "a finite number > 0")
-    if not (geodesic_alpha > 0):
-        raise ConfigError("geodesic_alpha", geodesic_alpha, "a number > 0")
+    _check_real("geodesic_step", geodesic_step, positive=True)
+    _check_real("geodesic_alpha", geodesic_alpha, positive=True, allow_inf=True)
+    geodesic = _check_flag("geodesic", geodesic)
+    vectorized = _check_flag("vectorized", vectorized)
+    if callback is not None and not callable(callback):
+        raise ConfigError("callback", callback, "a callable or None")
+    threads = check_threads(threads)
+    with blas_threads(threads):
+        return _solve(
+            fun,
+            x0,
+            jac,
+            damping=damping,
+            scaling=scaling,
+            geodesic=geodesic,
+            mu0=mu0,
+            mu_inc=mu_inc,
+            mu_dec=mu_dec,
+            mu_min=mu_min,
+            mu_max=mu_max,
+            tau=tau,
+            ftol=ftol,
+            xtol=xtol,
+            gtol=gtol,
+            max_iter=max_iter,
+            max_nfev=max_nfev,
+            fd_step=fd_step,
+            vectorized=vectorized,
+            geodesic_step=geodesic_step,
+            geodesic_alpha=geodesic_alpha,
+            args=args,
+            callback=callback,
+        )
+
+
+def _solve(
+    fun: Callable[..., Any],
+    x0: Any,
+    jac: Callable[..., Any] | None,
+    *,
+    damping: str,
+    scaling: str,
+    geodesic: bool,
+    mu0: float | None,
+    mu_inc: float | None,
+    mu_dec: float | None,
+    mu_min: float,
+    mu_max: float,
+    tau: float,
+    ftol: float,
+    xtol: float,
+    gtol: float,
+    max_iter: int,
+    max_nfev: int | None,
+    fd_step: float | np.ndarray | None,
+    vectorized: bool,
+    geodesic_step: float,
+    geodesic_alpha: float,
+    args: Sequence[Any],
+    callback: Callable[[LMIteration], Any] | None,
+) -> LMResult:
+    """The iteration of :func:`levenberg_marquardt` (options already validated)."""
 
     x = np.array(x0, dtype=float)
     if x.ndim == 0:
@@ -558,7 +732,12 @@ def levenberg_marquardt(
         raise ValueError(f"x0 must be finite; got {x[bad].tolist()} at indices {bad.tolist()}")
     n = x.size
     if fd_step is not None:
-        fd_arr = np.broadcast_to(np.asarray(fd_step, dtype=float), (n,))
+        try:
+            if isinstance(fd_step, bool | str):
+                raise TypeError
+            fd_arr = np.broadcast_to(np.asarray(fd_step, dtype=float), (n,))
+        except (TypeError, ValueError):
+            fd_arr = np.full(n, np.nan)
         if not np.all(np.isfinite(fd_arr) & (fd_arr > 0)):
             raise ConfigError("fd_step", fd_step, "finite relative step(s) > 0, scalar or (n,)")
     args = tuple(args)
@@ -638,7 +817,7 @@ def levenberg_marquardt(
     A = J.T @ J
     g = J.T @ r
     diagA = np.diag(A).copy()
-    marquardt = scaling == "marquardt"
+    marquardt = scaling != "identity"
     D = np.where(diagA > 0, diagA, 1.0) if marquardt else np.ones(n)
     if damping == "matlab":
         unit = 1.0
@@ -669,6 +848,58 @@ def levenberg_marquardt(
     nit = 0
     status: LMStatus | None = None
     pending: LMStatus | None = None
+
+    def trial(mu: float) -> tuple[bool, float]:
+        """One trial step at ``mu``: evaluate, test, take it if accepted (see damped_trials)."""
+        nonlocal x, r, cost, pending
+        if max_nfev is not None and nfev >= max_nfev:
+            raise _OutOfBudget
+        # one factorisation of A + μD serves the velocity and the acceleration
+        factor = factor_damped(A, mu, D if marquardt else None)
+        step = factor.solve(-g)
+        if geodesic:
+            velocity = step
+            if max_nfev is not None and nfev + 1 >= max_nfev:
+                raise _OutOfBudget
+            r_h = residual(x + geodesic_step * velocity)
+            # Jᵀ r_vv with r_vv = (2/h)[(r(x + hv) − r(x))/h − Jv], by linearity:
+            # one product with Jᵀ and one with the n × n matrix A instead of two with J
+            jt_rvv = (2.0 / geodesic_step) * ((J.T @ (r_h - r)) / geodesic_step - A @ velocity)
+            geo = geodesic_acceleration(
+                factor, velocity, jt_rvv, geodesic_alpha, D if marquardt else None
+            )
+            if not geo.usable:
+                return False, -np.inf
+            step = geo.step
+        x_new = x + step
+        r_new = residual(x_new)
+        cost_new = 0.5 * float(r_new @ r_new)
+        if not np.isfinite(cost_new):
+            cost_new = np.inf
+        pred = -float(g @ step + 0.5 * step @ (A @ step))
+        if np.isfinite(cost_new):
+            # ½(‖r‖² − ‖r + d‖²) = −(d·r + ½ d·d): exact to round-off in the
+            # difference, where cost − cost_new would cancel below eps·cost
+            d = r_new - r
+            actred = -float(d @ r + 0.5 * (d @ d))
+        else:
+            actred = -np.inf
+        rho = actred / pred if pred > 0 else (np.inf if actred > 0 else -np.inf)
+        accepted = actred > 0
+        if not accepted and pred <= noise * cost and actred >= -noise * cost:
+            # both reductions are below the round-off of the cost itself (and meet the ftol
+            # test, so the solver stops here): the gain ratio is meaningless, so trust the
+            # quadratic model, exact at this scale
+            accepted = True
+            rho = 1.0
+        if abs(actred) <= ftol * cost and 0 <= pred <= ftol * cost and rho <= 2.0:
+            pending = LMStatus.FTOL
+        elif dnorm(step) <= xtol * (xtol + dnorm(x)):
+            pending = LMStatus.XTOL
+        if accepted:
+            x, r, cost = x_new, r_new, cost_new
+        return accepted, rho
+
     # Trial points may overflow; non-finite trials are detected and rejected explicitly.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         while True:
@@ -691,68 +922,11 @@ def levenberg_marquardt(
                 break
 
             # ---------------------------- trial steps until one is accepted
-            accepted = False
-            while not accepted:
-                if max_nfev is not None and nfev >= max_nfev:
-                    status = LMStatus.MAX_NFEV
-                    break
-                if rule.exhausted:
-                    status = LMStatus.MU_MAX
-                    break
-                # one factorisation of A + μD serves the velocity and the acceleration
-                factor = factor_damped(A, rule.mu, D if marquardt else None)
-                step = factor.solve(-g)
-                usable = True
-                if geodesic:
-                    velocity = step
-                    if max_nfev is not None and nfev + 1 >= max_nfev:
-                        status = LMStatus.MAX_NFEV
-                        break
-                    r_h = residual(x + geodesic_step * velocity)
-                    # Jᵀ r_vv with r_vv = (2/h)[(r(x + hv) − r(x))/h − Jv], by linearity:
-                    # one product with Jᵀ and one with the n × n matrix A instead of two with J
-                    jt_rvv = (2.0 / geodesic_step) * (
-                        (J.T @ (r_h - r)) / geodesic_step - A @ velocity
-                    )
-                    geo = geodesic_acceleration(
-                        factor, velocity, jt_rvv, geodesic_alpha, D if marquardt else None
-                    )
-                    usable = geo.usable
-                    step = geo.step
-                if usable:
-                    x_new = x + step
-                    r_new = residual(x_new)
-                    cost_new = 0.5 * float(r_new @ r_new)
-                    if not np.isfinite(cost_new):
-                        cost_new = np.inf
-                    pred = -float(g @ step + 0.5 * step @ (A @ step))
-                    if np.isfinite(cost_new):
-                        # ½(‖r‖² − ‖r + d‖²) = −(d·r + ½ d·d): exact to round-off in the
-                        # difference, where cost − cost_new would cancel below eps·cost
-                        d = r_new - r
-                        actred = -float(d @ r + 0.5 * (d @ d))
-                    else:
-                        actred = -np.inf
-                    rho = actred / pred if pred > 0 else (np.inf if actred > 0 else -np.inf)
-                    accepted = actred > 0
-                    if not accepted and pred <= noise * cost and actred >= -noise * cost:
-                        # both reductions are below the round-off of the cost itself (and meet
-                        # the ftol test, so the solver stops here): the gain ratio is
-                        # meaningless, so trust the quadratic model, exact at this scale
-                        accepted = True
-                        rho = 1.0
-                    if abs(actred) <= ftol * cost and 0 <= pred <= ftol * cost and rho <= 2.0:
-                        pending = LMStatus.FTOL
-                    elif dnorm(step) <= xtol * (xtol + dnorm(x)):
-                        pending = LMStatus.XTOL
-                else:
-                    rho = -np.inf
-                rule.update(accepted, rho)
-                if accepted:
-                    x, r, cost = x_new, r_new, cost_new
-                elif pending is not None:
-                    status = pending
-                    break
+            try:
+                if not damped_trials(rule, trial, lambda: pending is not None):
+                    status = LMStatus.MU_MAX if pending is None else pending
+            except _OutOfBudget:
+                status = LMStatus.MAX_NFEV
             if status is not None:
                 break
 
@@ -764,8 +938,11 @@ def levenberg_marquardt(
                 break
             A = J.T @ J
             g = J.T @ r
-            if marquardt:
+            if scaling == "marquardt":
                 D = np.maximum(D, np.diag(A))
+            elif scaling == "marquardt-current":
+                diag_a = np.diag(A)
+                D = np.where(diag_a > 0, diag_a, 1.0)
             gnorm = float(np.linalg.norm(g))
             h_costs.append(cost)
             h_mu.append(rule.mu)

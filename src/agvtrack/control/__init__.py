@@ -40,6 +40,12 @@ def _neural(params: VehicleParams, **options: Any) -> Controller:
     return NeuralController.from_config(**options)
 
 
+def _nn_tracker(params: VehicleParams, path: str | None = None, **options: Any) -> Controller:
+    from agvtrack.control.nn_tracker import NNTrackerController
+
+    return NNTrackerController.from_file(path, params, **options)
+
+
 def _open_loop(params: VehicleParams, voltages: list[float] | None = None, **options: Any):
     from agvtrack.control.open_loop import OpenLoopController
 
@@ -53,6 +59,7 @@ _FACTORIES: dict[str, tuple[Callable[..., Controller], str]] = {
     "fopid": (_fopid, "agvtrack.control.fopid:FOPIDController"),
     "kanayama": (_kanayama, "agvtrack.control.kanayama:KanayamaController"),
     "nn": (_neural, "agvtrack.control.neural:NeuralController.from_config"),
+    "nn_tracker": (_nn_tracker, "agvtrack.control.nn_tracker:NNTrackerController.from_file"),
     "open_loop": (_open_loop, "agvtrack.control.open_loop:OpenLoopController"),
 }
 CONTROLLER_NAMES: tuple[str, ...] = tuple(_FACTORIES)

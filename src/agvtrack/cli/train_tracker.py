@@ -1,0 +1,39 @@
+"""``agvtrack train-tracker``: retrain the neural tracker (imitation, then LM on the closed loop)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from agvtrack.cli.app import app, console, friendly_errors
+
+__all__ = ["train_tracker_command"]
+
+
+@app.command("train-tracker")
+@friendly_errors
+def train_tracker_command(
+    out: Annotated[Path, typer.Option(help="Output folder (nn_tracker.json, training.json).")] = Path(
+        "runs/tracker"
+    ),
+    quick: Annotated[bool, typer.Option(help="A small budget (about a minute).")] = False,
+    seed: Annotated[int, typer.Option(help="Seed of the network's initial weights.")] = 0,
+) -> None:
+    """Train the nn_tracker's feedback network on the training suite and write its weights."""
+    from agvtrack.experiments.tracker import TrackerTrainingSettings, save_weights, train_tracker
+    from agvtrack.io import RunFolder, write_json
+
+    settings = (
+        TrackerTrainingSettings.quick(seed) if quick else TrackerTrainingSettings(seed=seed)
+    )
+    settings.check()
+    command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    with RunFolder(out) as folder:
+        result = train_tracker(settings, log=lambda line: console.print(line, highlight=False))
+        save_weights(folder / "nn_tracker.json", result, command)
+        write_json(folder / "training.json", result.provenance(command), kind="tracker_training")
+    console.print(f"tracker weights written to {out / 'nn_tracker.json'}", highlight=False)

@@ -1,0 +1,323 @@
+"""A position-aware neural tracker: model-based feed-forward plus a learned feedback correction.
+
+The voltages are the sum of two terms, in the mixer coordinates ``u_s = (E_R + E_L)/2`` and
+``u_d = (E_R − E_L)/2``::
+
+    E = E_ff(v_d, ω_d, v̇_d, ω̇_d) + 10 V · mix(MLP(φ))
+
+**Feed-forward** ``E_ff``: the voltages that hold the reference's velocities on the nominal
+plant, by the inverse dynamics of :mod:`agvtrack.control.kanayama`'s computed torque evaluated at
+the reference velocities ``q_d = [v_d, ω_d]``::
+
+    τ_ff = B̄⁻¹ [ M̄ q̇_d + C̄(q_d) q_d + F̄ q_d ],   E_ff = motor⁻¹(τ_ff at the wheel speeds of q_d)
+
+On the nominal plant started on the reference with ``q = q_d`` this term alone tracks the
+reference exactly (up to the zero-order hold of ``v̇_d, ω̇_d``).
+
+**Feedback** ``MLP(φ)``: a small tansig/purelin network on inputs that mean the same thing on
+every reference (no absolute position, no time)::
+
+    φ = [e1/0.1 m, e2/0.1 m, sin e3/0.2, (1 − cos e3)/0.02, v_d/0.5 m/s, ω_d/1 rad/s,
+         (v − v_d)/0.1 m/s, (ω − ω_d)/0.5 rad/s]
+
+with the robot-frame errors ``e1`` (along-track), ``e2`` (cross-track), ``e3 = wrap(θ_d − θ)``
+of :func:`agvtrack.metrics.robot_frame_errors`. The network has no memory, so there is no
+integrator to wind up at the voltage limit.
+
+The network's weights may differ per batch member (shape ``(B, n_params)``): one batched
+simulation then evaluates many candidate weight vectors at once, which is how the closed-loop
+training of :mod:`agvtrack.experiments.tracker` computes its finite-difference Jacobian.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
+from agvtrack.errors import ConfigError, ModelFileError
+from agvtrack.metrics import robot_frame_errors
+from agvtrack.nn.network import MLP
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+__all__ = [
+    "FEATURE_SCALES",
+    "N_FEATURES",
+    "OUTPUT_SCALE",
+    "NNTrackerController",
+    "feedback_features",
+    "feedforward_voltages",
+    "load_shipped",
+    "make_network",
+]
+
+#: Divisors of the feedback inputs (see the module docstring), in their order.
+FEATURE_SCALES = np.array([0.1, 0.1, 0.2, 0.02, 0.5, 1.0, 0.1, 0.5])
+N_FEATURES = FEATURE_SCALES.size
+#: Volts per unit of network output.
+OUTPUT_SCALE = 10.0
+SHIPPED_WEIGHTS = "nn_tracker.json"
+WEIGHTS_KIND = "nn_tracker_weights"
+
+
+def make_network(hidden: int = 8, seed: int | None = 0) -> MLP:
+    """The feedback network ``N_FEATURES → hidden (tansig) → 2 (purelin)``, no processing.
+
+    Inputs and outputs are scaled by the fixed :data:`FEATURE_SCALES` and :data:`OUTPUT_SCALE`
+    instead of fitted ``mapminmax`` settings, so the same weights mean the same law on any data.
+    """
+    if isinstance(hidden, bool) or not isinstance(hidden, int | np.integer) or hidden < 1:
+        raise ConfigError("tracker.hidden", hidden, "an integer >= 1")
+    return MLP(
+        (N_FEATURES, int(hidden), 2),
+        ("tansig", "purelin"),
+        seed=seed,
+        input_processing=(),
+        output_processing=(),
+    )
+
+
+def feedback_features(state: np.ndarray, reference: Any) -> np.ndarray:
+    """Scaled feedback inputs φ, shape ``(B, N_FEATURES)``.
+
+    Parameters
+    ----------
+    state : ndarray, shape (B, n)
+        Measured ``[x, y, θ, v, ω, ...]`` [m, m, rad, m/s, rad/s].
+    reference : ReferenceSample
+        Reference at this time (fields broadcast against ``(B,)``).
+    """
+    x, y, th, v, w = (state[:, i] for i in range(5))
+    e1, e2, e3 = robot_frame_errors(reference.x, reference.y, reference.theta, x, y, th)
+    vd = np.broadcast_to(reference.v, e1.shape)
+    wd = np.broadcast_to(reference.omega, e1.shape)
+    raw = np.stack((e1, e2, np.sin(e3), 1.0 - np.cos(e3), vd, wd, v - vd, w - wd), axis=-1)
+    return raw / FEATURE_SCALES
+
+
+def feedforward_voltages(
+    vehicle: Vehicle,
+    reference: Any,
+    batch_size: int,
+    matrices: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Voltages ``[E_R, E_L]`` [V], shape ``(B, 2)``, that hold ``v_d, ω_d`` on ``vehicle``.
+
+    Inverse dynamics at the reference velocities (see the module docstring). ``matrices`` are
+    ``(M̄, F̄, B̄⁻¹)`` when the caller has them already (they do not depend on the state).
+    """
+    if matrices is None:
+        matrices = (
+            vehicle.mass_matrix(),
+            vehicle.friction_matrix(),
+            np.linalg.inv(vehicle.input_matrix()),
+        )
+    mass, friction, input_inverse = matrices
+    q = np.zeros((batch_size, vehicle.n_states))
+    q[:, 3] = reference.v
+    q[:, 4] = reference.omega
+    dq = np.empty((batch_size, 2))
+    dq[:, 0] = reference.dv
+    dq[:, 1] = reference.domega
+    qd = q[:, 3:5]
+    generalized = (
+        np.einsum("...ij,...j->...i", mass, dq)
+        + np.einsum("...ij,...j->...i", vehicle.coriolis_matrix(q), qd)
+        + np.einsum("...ij,...j->...i", friction, qd)
+    )
+    torques = np.einsum("...ij,...j->...i", input_inverse, generalized)
+    return np.asarray(vehicle.voltages_for_torques(q, torques), dtype=float)
+
+
+def _per_member_layers(
+    net: MLP, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Stack the two layers of every member's weight vector: (B, H, I), (B, H), (B, 2, H), (B, 2)."""
+    ws, bs = zip(*(net.unpack(row) for row in theta), strict=True)
+    w1 = np.stack([w[0] for w in ws])
+    b1 = np.stack([b[0] for b in bs])
+    w2 = np.stack([w[1] for w in ws])
+    b2 = np.stack([b[1] for b in bs])
+    return w1, b1, w2, b2
+
+
+class NNTrackerController(Controller):
+    """Feed-forward on the nominal model plus an MLP feedback correction (batch-first).
+
+    Parameters
+    ----------
+    net : MLP
+        Feedback network ``N_FEATURES → H → 2`` (see :func:`make_network`).
+    vehicle_params : VehicleParams or Vehicle, optional
+        Model of the feed-forward (defaults: Tables 1 and 2); the simulated plant may differ.
+    theta : array_like, shape (n_params,) or (B, n_params), optional
+        Weight vector(s) overriding ``net``'s; one row per batch member for per-member weights.
+    sample_time : float
+        Sampling period [s].
+    voltage_limit : float, optional
+        Symmetric output limit [V].
+    name : str
+        Label in results.
+    """
+
+    def __init__(
+        self,
+        net: MLP,
+        vehicle_params: VehicleParams | Vehicle | None = None,
+        theta: ArrayLike | None = None,
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        name: str = "nn_tracker",
+    ) -> None:
+        if not isinstance(net, MLP) or net.layer_sizes[0] != N_FEATURES or net.n_layers != 2:
+            raise ConfigError(
+                "controller.net", repr(net), f"an MLP ({N_FEATURES}, H, 2) from make_network()"
+            )
+        if net.layer_sizes[-1] != 2:
+            raise ConfigError("controller.net", repr(net), "a network with 2 outputs")
+        if isinstance(vehicle_params, Vehicle):
+            self.vehicle = vehicle_params
+        elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
+            self.vehicle = Vehicle(vehicle_params)
+        else:
+            raise ConfigError(
+                "controller.vehicle_params", type(vehicle_params).__name__, "VehicleParams"
+            )
+        self.net = net.copy()
+        self.sample_time = check_sample_time(sample_time)
+        self.voltage_limit = check_voltage_limit(voltage_limit)
+        self.name = name
+        self.theta = self._check_theta(net.get_params() if theta is None else theta)
+        self._layers: tuple[np.ndarray, ...] | None = None
+        self._batch: int | None = None
+
+    def _check_theta(self, theta: ArrayLike) -> np.ndarray:
+        arr = np.asarray(theta, dtype=float)
+        if arr.ndim == 1:
+            arr = arr[None, :]
+        if arr.ndim != 2 or arr.shape[1] != self.net.n_params or not np.all(np.isfinite(arr)):
+            raise ConfigError(
+                "controller.theta",
+                f"array of shape {np.shape(theta)}",
+                f"finite weights of shape ({self.net.n_params},) or (B, {self.net.n_params})",
+            )
+        return arr.copy()
+
+    @classmethod
+    def from_file(
+        cls,
+        path: str | Path | None = None,
+        vehicle_params: VehicleParams | Vehicle | None = None,
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        name: str = "nn_tracker",
+    ) -> NNTrackerController:
+        """Load weights written by :func:`agvtrack.experiments.tracker.save_weights`.
+
+        ``path=None`` loads the weights shipped with agvtrack (``agvtrack/data/nn_tracker.json``).
+        """
+        net, _ = load_weights(path)
+        return cls(
+            net,
+            vehicle_params,
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
+
+    def reset(self, batch_size: int) -> None:
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ConfigError("batch_size", batch_size, "an integer >= 1")
+        b = int(batch_size)
+        if self.theta.shape[0] not in (1, b):
+            raise ConfigError(
+                "controller.theta",
+                f"{self.theta.shape[0]} weight vectors",
+                f"1 or one per batch member ({b})",
+            )
+        theta = np.broadcast_to(self.theta, (b, self.net.n_params))
+        self._layers = _per_member_layers(self.net, theta[:1] if self.theta.shape[0] == 1 else theta)
+        self._shared = self.theta.shape[0] == 1
+        self._matrices = (
+            self.vehicle.mass_matrix(),
+            self.vehicle.friction_matrix(),
+            np.linalg.inv(self.vehicle.input_matrix()),
+        )
+        self._batch = b
+
+    def feedback(self, features: np.ndarray) -> np.ndarray:
+        """Network correction ``[Δu_s, Δu_d]`` [V], shape ``(B, 2)``, for scaled inputs."""
+        if self._layers is None:
+            raise RuntimeError("NNTrackerController used before reset(batch_size)")
+        w1, b1, w2, b2 = self._layers
+        # Explicit products and sums rather than a matrix product: BLAS may sum a row in an
+        # order that depends on the batch size, and a member's output must not.
+        if self._shared:
+            w1, b1, w2, b2 = w1[0], b1[0], w2[0], b2[0]
+        hidden = np.tanh(np.sum(w1 * features[:, None, :], axis=-1) + b1)
+        return OUTPUT_SCALE * (np.sum(w2 * hidden[:, None, :], axis=-1) + b2)
+
+    def step(self, obs: Observation) -> np.ndarray:
+        if self._batch is None:
+            raise RuntimeError("NNTrackerController.step called before reset(batch_size)")
+        if obs.state.shape[0] != self._batch:
+            raise ValueError(
+                f"obs.state: expected {self._batch} batch members, got shape {obs.state.shape}"
+            )
+        ff = feedforward_voltages(self.vehicle, obs.reference, self._batch, self._matrices)
+        correction = self.feedback(feedback_features(obs.state, obs.reference))
+        voltages = ff.copy()
+        voltages[:, 0] += correction[:, 0] + correction[:, 1]
+        voltages[:, 1] += correction[:, 0] - correction[:, 1]
+        if self.voltage_limit is not None:
+            voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
+        return voltages
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "type": type(self).__name__,
+            "layer_sizes": list(self.net.layer_sizes),
+            "per_member_weights": int(self.theta.shape[0]),
+            "sample_time": self.sample_time,
+            "voltage_limit": self.voltage_limit,
+        }
+
+
+def load_weights(path: str | Path | None = None) -> tuple[MLP, dict[str, Any]]:
+    """Read a tracker weights file: the network and its provenance.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A JSON file of kind ``nn_tracker_weights``; the shipped file when omitted.
+
+    Raises
+    ------
+    ConfigError
+        If ``path`` does not exist; :class:`~agvtrack.errors.ModelFileError` for a bad file.
+    """
+    from agvtrack.io import read_json
+
+    if path is None:
+        with resources.as_file(resources.files("agvtrack") / "data" / SHIPPED_WEIGHTS) as p:
+            payload = read_json(p, kind=WEIGHTS_KIND)
+    else:
+        if not Path(path).is_file():
+            raise ConfigError("controller.path", str(path), "an existing tracker weights file")
+        payload = read_json(path, kind=WEIGHTS_KIND)
+    try:
+        net = make_network(int(payload["hidden"]), seed=0)
+        net.set_params(np.asarray(payload["theta"], dtype=float))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path or SHIPPED_WEIGHTS}: not a tracker weights file ({exc})")
+    return net, dict(payload.get("provenance", {}))
+
+
+def load_shipped() -> tuple[MLP, dict[str, Any]]:
+    """The shipped network and its provenance (command, seed, date)."""
+    return load_weights(None)

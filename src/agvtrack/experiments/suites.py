@@ -1,0 +1,348 @@
+"""Training and evaluation scenarios for the neural tracker and the benchmark, kept apart.
+
+A :class:`Scenario` is plain data: a reference table for
+:func:`agvtrack.trajectory.make_reference`, a duration, how many seeds, and the spread of what
+each seed draws (plant perturbation, start offset, sensor noise). A *run* is one scenario and one
+seed index; everything random about it comes from its own stream, keyed by the suite, the
+scenario's name and the seed index (:func:`draw_run`), so a run's values never depend on how
+runs are grouped into batches, chunks or dask tasks.
+
+:data:`TRAINING_SUITE` is what the tracker learns from (and what baselines may be tuned on);
+:data:`EVALUATION_SUITE` is what the benchmark scores: other references, speeds and directions,
+splines through random waypoints, larger plant perturbations and other noise streams. No
+evaluation scenario shares a reference, or a random stream, with a training scenario (tested).
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from agvtrack.control.base import Controller, Observation
+from agvtrack.errors import ConfigError
+from agvtrack.trajectory import Reference, make_reference
+from agvtrack.vehicle import VehicleParams
+
+__all__ = [
+    "EVALUATION_SUITE",
+    "PERTURBED_FIELDS",
+    "SENSOR_NOISE",
+    "TRAINING_SUITE",
+    "MemberNoise",
+    "RunDraw",
+    "Scenario",
+    "draw_run",
+    "noise_array",
+    "quick_suite",
+    "run_params",
+    "simulate_runs",
+]
+
+#: The project's default sensor: σ_θ = 2 mrad, σ_v = 2 mm/s (x, y, ω noise-free).
+SENSOR_NOISE: tuple[float, ...] = (0.0, 0.0, 0.002, 0.002, 0.0)
+#: Plant fields each seed scales by its own factor in ``[1 − w, 1 + w]``.
+PERTURBED_FIELDS: tuple[str, ...] = ("mass", "inertia", "friction_linear", "friction_angular")
+#: Suite keys of the random streams (the first entry of every run's spawn key).
+TRAINING_STREAM = 11
+EVALUATION_STREAM = 23
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One reference and the spread of its seeds.
+
+    Attributes
+    ----------
+    name : str
+        Unique label (also part of every run's random stream key).
+    reference : dict
+        ``{"name": ..., options}`` for :func:`~agvtrack.trajectory.make_reference`.
+    duration : float
+        Run length [s].
+    seeds : int
+        Runs per scenario (1 for a deterministic scenario).
+    perturbation : float
+        Relative half-width ``w`` of the plant factors (0: nominal plant).
+    pose_offset_std : tuple of 3 float
+        Standard deviations of the start offset ``[dx, dy, dθ]`` [m, m, rad].
+    noise : bool
+        Sensor noise :data:`SENSOR_NOISE` on (a stream of its own per run).
+    stream : int
+        Suite key of the random streams (training and evaluation differ).
+    """
+
+    name: str
+    reference: dict[str, Any]
+    duration: float
+    seeds: int = 10
+    perturbation: float = 0.0
+    pose_offset_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    noise: bool = False
+    stream: int = EVALUATION_STREAM
+    tags: tuple[str, ...] = field(default=())
+
+    @property
+    def stochastic(self) -> bool:
+        """Whether the seeds differ from one another."""
+        return self.perturbation > 0 or self.noise or any(s > 0 for s in self.pose_offset_std)
+
+    def build_reference(self) -> Reference:
+        """The reference object (its duration set to the scenario's)."""
+        options = dict(self.reference)
+        name = options.pop("name")
+        if name != "line" or "duration" not in options:
+            options["duration"] = self.duration
+        return make_reference(name, **options)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description."""
+        return {
+            "name": self.name,
+            "reference": self.reference,
+            "duration": self.duration,
+            "seeds": self.seeds,
+            "perturbation": self.perturbation,
+            "pose_offset_std": list(self.pose_offset_std),
+            "noise": self.noise,
+            "stream": self.stream,
+        }
+
+
+@dataclass(frozen=True)
+class RunDraw:
+    """What one run drew: plant factors, start offset and the seed of its sensor noise."""
+
+    factors: dict[str, float]
+    pose_offset: np.ndarray
+    noise_seed: np.random.SeedSequence | None
+
+
+def _key(name: str) -> int:
+    return zlib.crc32(name.encode("utf-8"))
+
+
+def draw_run(scenario: Scenario, index: int) -> RunDraw:
+    """Draw run ``index`` of ``scenario`` from its own stream (independent of any batching)."""
+    if not 0 <= index < scenario.seeds:
+        raise ConfigError("run index", index, f"an integer in [0, {scenario.seeds})")
+    root = np.random.SeedSequence(scenario.stream, spawn_key=(_key(scenario.name), int(index)))
+    plant, pose, noise = root.spawn(3)
+    rng = np.random.default_rng(plant)
+    w = scenario.perturbation
+    factors = {f: float(1.0 + w * rng.uniform(-1.0, 1.0)) for f in PERTURBED_FIELDS}
+    offset = np.random.default_rng(pose).standard_normal(3) * np.asarray(scenario.pose_offset_std)
+    return RunDraw(factors, offset, noise if scenario.noise else None)
+
+
+def run_params(nominal: VehicleParams, draws: Sequence[RunDraw]) -> VehicleParams:
+    """Vehicle parameters with one value per run (arrays of shape ``(len(draws),)``)."""
+    changes = {
+        f: np.array([getattr(nominal, f) * d.factors[f] for d in draws]) for f in PERTURBED_FIELDS
+    }
+    return nominal.replace(**changes)
+
+
+def noise_array(draws: Sequence[RunDraw], samples: int, n_states: int) -> np.ndarray | None:
+    """Sensor noise of every run, ``(B, samples, n_states)`` [state units]; None if all quiet."""
+    if all(d.noise_seed is None for d in draws):
+        return None
+    std = np.zeros(n_states)
+    std[: len(SENSOR_NOISE)] = SENSOR_NOISE[:n_states]
+    out = np.zeros((len(draws), samples, n_states))
+    for b, d in enumerate(draws):
+        if d.noise_seed is not None:
+            out[b] = std * np.random.default_rng(d.noise_seed).standard_normal((samples, n_states))
+    return out
+
+
+class MemberNoise(Controller):
+    """Adds a precomputed, per-member noise series to what a wrapped controller measures.
+
+    Parameters
+    ----------
+    inner : Controller
+    noise : ndarray, shape (B, K, n)
+        Noise of sample ``k`` of member ``b`` (the same whatever the batch composition).
+    """
+
+    def __init__(self, inner: Controller, noise: np.ndarray) -> None:
+        self.inner = inner
+        self.noise = noise
+        self.sample_time = inner.sample_time
+        self.name = inner.name
+        self._k = 0
+
+    def reset(self, batch_size: int) -> None:
+        if batch_size != self.noise.shape[0]:
+            raise ValueError(f"batch_size: got {batch_size}; expected {self.noise.shape[0]}")
+        self._k = 0
+        self.inner.reset(batch_size)
+
+    def step(self, obs: Observation) -> np.ndarray:
+        k = min(self._k, self.noise.shape[1] - 1)
+        self._k += 1
+        measured = obs.state + self.noise[:, k, : obs.state.shape[1]]
+        return self.inner.step(Observation(obs.t, measured, obs.reference))
+
+    def applied(self, voltages: np.ndarray) -> None:
+        self.inner.applied(voltages)
+
+    def config(self) -> dict[str, Any]:
+        return self.inner.config()
+
+
+# --------------------------------------------------------------------------------------------
+# the suites
+# --------------------------------------------------------------------------------------------
+_TRAIN_SPREAD = {
+    "perturbation": 0.2,
+    "pose_offset_std": (0.05, 0.05, 0.05),
+    "noise": True,
+    "stream": TRAINING_STREAM,
+}
+
+#: Scenarios the tracker is trained on (tracker.md: paper circle, lemniscate, sinusoid, line,
+#: rounded square; σ_θ = 2 mrad, σ_v = 2 mm/s noise; ±20 % mass/inertia/friction; start offsets).
+TRAINING_SUITE: tuple[Scenario, ...] = (
+    Scenario("train_circle", {"name": "circle"}, 20.0, 6, **_TRAIN_SPREAD),
+    Scenario(
+        "train_lemniscate",
+        {"name": "lemniscate", "kind": "gerono", "size": 2.0, "period": 60.0},
+        20.0,
+        6,
+        **_TRAIN_SPREAD,
+    ),
+    Scenario("train_sinusoid", {"name": "sinusoid"}, 20.0, 6, **_TRAIN_SPREAD),
+    Scenario("train_line", {"name": "line"}, 20.0, 6, **_TRAIN_SPREAD),
+    Scenario("train_rounded_square", {"name": "rounded_square"}, 20.0, 6, **_TRAIN_SPREAD),
+)
+
+#: A validation batch for the closed-loop training's stop: training references, other seeds.
+VALIDATION_SUITE: tuple[Scenario, ...] = tuple(
+    replace(s, name=s.name.replace("train_", "validate_"), seeds=2) for s in TRAINING_SUITE
+)
+
+_EVAL_SPREAD = {
+    "perturbation": 0.3,
+    "pose_offset_std": (0.05, 0.05, 0.05),
+    "noise": True,
+    "stream": EVALUATION_STREAM,
+}
+
+
+def _spline(name: str, count: int, seed: int) -> dict[str, Any]:
+    """Waypoints on a random walk: ``count`` points, steps of 1–2 m, turns of at most 75°."""
+    rng = np.random.default_rng(np.random.SeedSequence(EVALUATION_STREAM, spawn_key=(seed,)))
+    heading, point, points = 0.0, np.zeros(2), [np.zeros(2)]
+    for _ in range(count - 1):
+        heading += rng.uniform(-1.3, 1.3)
+        point = point + rng.uniform(1.0, 2.0) * np.array([np.cos(heading), np.sin(heading)])
+        points.append(point)
+    return {"name": "waypoints", "points": np.round(np.array(points), 3).tolist(), "speed": 0.3}
+
+
+#: Scenarios the benchmark scores; none of them is in :data:`TRAINING_SUITE`.
+EVALUATION_SUITE: tuple[Scenario, ...] = (
+    Scenario(
+        "circle_reversed",
+        {"name": "circle", "clockwise": False},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+    ),
+    Scenario(
+        "circle_fast_large",
+        {"name": "circle", "speed": 0.5, "period": 60.0},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+    ),
+    Scenario(
+        "lemniscate_bernoulli",
+        {"name": "lemniscate", "kind": "bernoulli", "size": 2.5, "period": 40.0},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+    ),
+    Scenario("spline_a", _spline("spline_a", 8, 1), 40.0, 10, **_EVAL_SPREAD),
+    Scenario("spline_b", _spline("spline_b", 8, 2), 40.0, 10, **_EVAL_SPREAD),
+    Scenario(
+        "sinusoid_tight",
+        {"name": "sinusoid", "speed": 0.2, "amplitude": 0.8, "wavelength": 3.0},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+    ),
+    Scenario(
+        "square_clockwise",
+        {"name": "rounded_square", "side": 3.0, "corner_radius": 0.5, "speed": 0.3, "clockwise": True},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+    ),
+    Scenario(
+        "circle_nominal_exact_start",
+        {"name": "circle", "speed": 0.3, "period": 45.0},
+        40.0,
+        1,
+        stream=EVALUATION_STREAM,
+    ),
+)
+
+
+def quick_suite(
+    suite: Sequence[Scenario], *, duration: float = 15.0, seeds: int = 10, count: int = 4
+) -> tuple[Scenario, ...]:
+    """A smaller suite: the first ``count`` scenarios, shorter, at most ``seeds`` seeds each."""
+    return tuple(
+        replace(s, duration=min(s.duration, duration), seeds=min(s.seeds, seeds))
+        for s in list(suite)[:count]
+    )
+
+
+def simulate_runs(
+    controller: Controller,
+    scenario: Scenario,
+    draws: Sequence[RunDraw],
+    *,
+    nominal: VehicleParams | None = None,
+    voltage_limit: float | None = 24.0,
+    dt: float = 0.01,
+    repeat: int = 1,
+) -> Any:
+    """One batched simulation of ``draws`` (runs of ``scenario``), each repeated ``repeat`` times.
+
+    Member ``k·len(draws) + i`` is run ``i`` (its plant, start offset and noise) for the ``k``-th
+    copy: with per-member controller weights this evaluates ``repeat`` weight vectors on the same
+    runs in one call. Divergent members are flagged, not raised.
+
+    Returns
+    -------
+    SimResult
+    """
+    from agvtrack.sim import simulate
+    from agvtrack.vehicle import Vehicle
+
+    nominal = VehicleParams() if nominal is None else nominal
+    tiled = list(draws) * int(repeat)
+    vehicle = Vehicle(run_params(nominal, tiled))
+    reference = scenario.build_reference()
+    samples = round(scenario.duration / controller.sample_time) + 1
+    noise = noise_array(tiled, samples, vehicle.n_states)
+    wrapped = controller if noise is None else MemberNoise(controller, noise)
+    offsets = np.array([d.pose_offset for d in tiled])
+    return simulate(
+        vehicle,
+        wrapped,
+        reference,
+        duration=scenario.duration,
+        dt=dt,
+        batch_size=len(tiled),
+        pose_offset=offsets,
+        voltage_limit=voltage_limit,
+        on_divergence="flag",
+    )

@@ -1,0 +1,435 @@
+"""Training the neural tracker: stage 1 imitation by ``trainlm``, stage 2 LM on the closed loop.
+
+**Stage 1** (the paper's method, generalised): the teacher, Kanayama's law through computed
+torque (:class:`~agvtrack.control.kanayama.KanayamaController`, nominal model, 24 V limit),
+drives every run of the training suite (:data:`~agvtrack.experiments.suites.TRAINING_SUITE`:
+five references × perturbed plants × start offsets × sensor noise). At every ``stride``-th sample
+of those runs the tracker's inputs φ and the teacher's voltages minus the tracker's
+feed-forward (the correction the network must supply) form one training pair; the network is
+trained on them by :func:`agvtrack.nn.train` (``"lm"``, MATLAB ``trainlm`` semantics, random
+70/15/15 division, validation stop).
+
+**Stage 2**: Levenberg–Marquardt (:func:`agvtrack.optim.lm.levenberg_marquardt`) on one residual
+vector over a batch of training runs at the full control rate::
+
+    r = [e1/0.02 m, e2/0.02 m, e3/0.05 rad, (v_d − v)/0.05 m/s, ΔE/1 V, max(0, |E| − 0.85 E_max)/0.5 V]
+
+per run and sample, divided by √(runs · samples), plus ``anchor_weight · (θ − θ₁)``, which
+keeps the weights near the imitator's θ₁ unless the closed loop pays for moving them. Its Jacobian is by forward differences: one
+batched simulation per reference holds the base weights and every perturbed weight vector as
+members (per-member weights of :class:`~agvtrack.control.nn_tracker.NNTrackerController`), each
+on the same runs. A validation batch (other seeds, :data:`~agvtrack.experiments.suites.VALIDATION_SUITE`)
+is scored after every iteration; training stops after ``max_fail`` iterations without a new
+best validation cost, and the weights of the best validation cost are returned (the stage-1
+weights if stage 2 never improves on them).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agvtrack.control.base import Observation
+from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.nn_tracker import (
+    OUTPUT_SCALE,
+    WEIGHTS_KIND,
+    NNTrackerController,
+    feedback_features,
+    feedforward_voltages,
+    make_network,
+)
+from agvtrack.errors import ConfigError
+from agvtrack.experiments.suites import (
+    TRAINING_SUITE,
+    VALIDATION_SUITE,
+    Scenario,
+    draw_run,
+    simulate_runs,
+)
+from agvtrack.metrics import robot_frame_errors, wrap_angle
+from agvtrack.nn.network import MLP
+from agvtrack.trajectory import ReferenceSample
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+__all__ = [
+    "TrackerTrainingSettings",
+    "TrackerTrainingResult",
+    "closed_loop_residuals",
+    "imitation_data",
+    "save_weights",
+    "train_tracker",
+]
+
+#: Residual scales of stage 2: along/cross-track [m], heading [rad], speed [m/s], voltage
+#: increment [V], voltage beyond 85 % of the limit [V].
+RESIDUAL_SCALES = {
+    "along": 0.02,
+    "cross": 0.02,
+    "heading": 0.05,
+    "speed": 0.05,
+    "increment": 1.0,
+    "limit": 0.5,
+}
+LIMIT_SHARE = 0.85
+
+
+@dataclass(frozen=True)
+class TrackerTrainingSettings:
+    """Budget of :func:`train_tracker` (defaults: the shipped weights; see ``quick()``)."""
+
+    seed: int = 0
+    hidden: int = 8
+    voltage_limit: float = 24.0
+    stride: int = 5
+    imitation_epochs: int = 200
+    closed_loop_iterations: int = 12
+    closed_loop_seeds: int = 2
+    closed_loop_duration: float = 15.0
+    validation_seeds: int = 2
+    max_fail: int = 3
+    fd_step: float = 1e-5
+    damping_tau: float = 1.0
+    anchor_weight: float = 0.05
+    training_suite: tuple[Scenario, ...] = TRAINING_SUITE
+    validation_suite: tuple[Scenario, ...] = VALIDATION_SUITE
+
+    @classmethod
+    def quick(cls, seed: int = 0) -> TrackerTrainingSettings:
+        """A small budget (a minute or two on two cores): fewer epochs and LM iterations."""
+        return cls(
+            seed=seed,
+            imitation_epochs=40,
+            closed_loop_iterations=2,
+            closed_loop_seeds=1,
+            closed_loop_duration=8.0,
+            validation_seeds=1,
+            stride=10,
+            training_suite=tuple(replace(s, seeds=3) for s in TRAINING_SUITE),
+        )
+
+    def check(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid field."""
+        for name in (
+            "hidden",
+            "stride",
+            "imitation_epochs",
+            "closed_loop_seeds",
+            "validation_seeds",
+            "max_fail",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"tracker.{name}", value, "an integer >= 1")
+        if not isinstance(self.closed_loop_iterations, int) or self.closed_loop_iterations < 0:
+            raise ConfigError(
+                "tracker.closed_loop_iterations", self.closed_loop_iterations, "an integer >= 0"
+            )
+        for name in ("voltage_limit", "closed_loop_duration", "fd_step", "damping_tau"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"tracker.{name}", value, "a finite number > 0")
+        if not (np.isfinite(self.anchor_weight) and self.anchor_weight >= 0):
+            raise ConfigError("tracker.anchor_weight", self.anchor_weight, "a finite number >= 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {
+            k: getattr(self, k)
+            for k in self.__dataclass_fields__
+            if k not in ("training_suite", "validation_suite")
+        }
+        out["training_suite"] = [s.to_dict() for s in self.training_suite]
+        out["validation_suite"] = [s.to_dict() for s in self.validation_suite]
+        return out
+
+
+@dataclass
+class TrackerTrainingResult:
+    """The trained network and what each stage did."""
+
+    net: MLP
+    settings: TrackerTrainingSettings
+    imitation: dict[str, Any]
+    closed_loop: dict[str, Any]
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def provenance(self, command: str) -> dict[str, Any]:
+        """Command, seed, date and stage statistics, for the weights file."""
+        return {
+            "command": command,
+            "seed": self.settings.seed,
+            "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "settings": self.settings.to_dict(),
+            "imitation": self.imitation,
+            "closed_loop": self.closed_loop,
+            "timings": self.timings,
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# stage 1
+# --------------------------------------------------------------------------------------------
+def _teacher(voltage_limit: float) -> KanayamaController:
+    return KanayamaController(VehicleParams(), voltage_limit=voltage_limit)
+
+
+def imitation_data(
+    suite: Sequence[Scenario], voltage_limit: float = 24.0, stride: int = 5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Tracker inputs φ and the correction targets the teacher implies, over ``suite``'s runs.
+
+    Returns
+    -------
+    X : ndarray, shape (P, N_FEATURES)
+        Scaled inputs at the true (noise-free) states the teacher visited.
+    Y : ndarray, shape (P, 2)
+        ``[Δu_s, Δu_d] / OUTPUT_SCALE``: the teacher's (saturated) voltages minus the nominal
+        feed-forward, in mixer coordinates.
+    """
+    vehicle = Vehicle()
+    xs, ys = [], []
+    for scenario in suite:
+        draws = [draw_run(scenario, i) for i in range(scenario.seeds)]
+        result = simulate_runs(_teacher(voltage_limit), scenario, draws, voltage_limit=voltage_limit)
+        keep = ~result.diverged
+        states = result.state[keep][:, ::stride]
+        b, t, n = states.shape
+        flat = states.reshape(b * t, n)
+        ref = ReferenceSample(
+            **{
+                name: np.tile(getattr(result.reference, name)[::stride], b)
+                for name in ReferenceSample.__dataclass_fields__
+            }
+        )
+        obs = Observation(0.0, flat, ref)
+        teacher = _teacher(voltage_limit)
+        teacher.reset(b * t)
+        target = teacher.step(obs) - feedforward_voltages(vehicle, ref, b * t)
+        mixed = np.stack(
+            (0.5 * (target[:, 0] + target[:, 1]), 0.5 * (target[:, 0] - target[:, 1])), -1
+        )
+        xs.append(feedback_features(flat, ref))
+        ys.append(mixed / OUTPUT_SCALE)
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+# --------------------------------------------------------------------------------------------
+# stage 2
+# --------------------------------------------------------------------------------------------
+def closed_loop_residuals(result: Any, voltage_limit: float, members: int) -> np.ndarray:
+    """Stage-2 residuals of a batched run, one row per member, shape ``(B, m)``.
+
+    ``members`` is the number of runs per weight vector (the rows are normalised by
+    ``√(members · samples)`` so the cost is a mean over runs and samples).
+    """
+    ref = result.reference
+    s = result.state
+    e1, e2, e3 = robot_frame_errors(ref.x, ref.y, ref.theta, s[..., 0], s[..., 1], s[..., 2])
+    speed = ref.v - s[..., 3]
+    u = result.voltages
+    increments = np.diff(u, axis=1)
+    beyond = np.maximum(np.abs(u) - LIMIT_SHARE * voltage_limit, 0.0)
+    b, t = e1.shape
+    parts = [
+        e1 / RESIDUAL_SCALES["along"],
+        e2 / RESIDUAL_SCALES["cross"],
+        wrap_angle(e3) / RESIDUAL_SCALES["heading"],
+        speed / RESIDUAL_SCALES["speed"],
+        increments.reshape(b, -1) / RESIDUAL_SCALES["increment"],
+        beyond.reshape(b, -1) / RESIDUAL_SCALES["limit"],
+    ]
+    return np.concatenate(parts, axis=1) / np.sqrt(members * t)
+
+
+class _ClosedLoopProblem:
+    """Residuals of a weight batch on a fixed batch of runs (one simulation per scenario)."""
+
+    def __init__(
+        self, net: MLP, scenarios: Sequence[Scenario], seeds: int, voltage_limit: float
+    ) -> None:
+        self.net = net
+        self.voltage_limit = voltage_limit
+        self.groups = []
+        for sc in scenarios:
+            count = min(seeds, sc.seeds)
+            self.groups.append((sc, [draw_run(sc, i) for i in range(count)]))
+        self.runs = sum(len(d) for _, d in self.groups)
+        self.evaluations = 0
+
+    def residuals(self, thetas: np.ndarray) -> np.ndarray:
+        """``(K, m)`` residuals of the weight vectors ``thetas (K, n)``."""
+        thetas = np.atleast_2d(thetas)
+        k = thetas.shape[0]
+        rows = []
+        for sc, draws in self.groups:
+            per_member = np.repeat(thetas, len(draws), axis=0)
+            controller = NNTrackerController(
+                self.net, theta=per_member, voltage_limit=self.voltage_limit
+            )
+            result = simulate_runs(
+                controller, sc, draws, voltage_limit=self.voltage_limit, repeat=k
+            )
+            r = closed_loop_residuals(result, self.voltage_limit, self.runs)
+            rows.append(r.reshape(k, -1))
+        self.evaluations += k
+        return np.concatenate(rows, axis=1)
+
+    def cost(self, theta: np.ndarray) -> float:
+        r = self.residuals(theta[None, :])[0]
+        return float(0.5 * r @ r)
+
+
+def train_tracker(
+    settings: TrackerTrainingSettings | None = None,
+    *,
+    log: Callable[[str], None] | None = None,
+) -> TrackerTrainingResult:
+    """Train the tracker's feedback network (stage 1, then stage 2); no files written.
+
+    Parameters
+    ----------
+    settings : TrackerTrainingSettings, optional
+        Budget and suites (defaults: those of the shipped weights).
+    log : callable, optional
+        Receives one line per stage and per closed-loop iteration.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from agvtrack.nn.train import train
+    from agvtrack.optim.lm import levenberg_marquardt
+
+    settings = TrackerTrainingSettings() if settings is None else settings
+    settings.check()
+    say = log or (lambda message: None)
+    timings: dict[str, float] = {}
+    with threadpool_limits(limits=1):
+        start = _time.perf_counter()
+        X, Y = imitation_data(settings.training_suite, settings.voltage_limit, settings.stride)
+        timings["imitation_data"] = _time.perf_counter() - start
+        say(f"imitation data: {X.shape[0]} samples from {len(settings.training_suite)} references")
+        start = _time.perf_counter()
+        net = make_network(settings.hidden, seed=settings.seed)
+        trained, record = train(
+            net,
+            X,
+            Y,
+            "lm",
+            epochs=settings.imitation_epochs,
+            seed=settings.seed,
+            configure=False,
+        )
+        timings["imitation_training"] = _time.perf_counter() - start
+        imitation = {
+            "samples": int(X.shape[0]),
+            "epochs": int(record.num_epochs),
+            "best_epoch": int(record.best_epoch),
+            "stop": record.stop,
+            "mse_normalized": float(trained.performance(X, Y)),
+        }
+        say(
+            f"stage 1: {record.stop} after {record.num_epochs} epochs, "
+            f"MSE {imitation['mse_normalized']:.3g} (output units of {OUTPUT_SCALE:g} V)"
+        )
+
+        training_suite = tuple(
+            replace(s, duration=min(s.duration, settings.closed_loop_duration))
+            for s in settings.training_suite
+        )
+        validation_suite = tuple(
+            replace(s, duration=min(s.duration, settings.closed_loop_duration))
+            for s in settings.validation_suite
+        )
+        problem = _ClosedLoopProblem(
+            trained, training_suite, settings.closed_loop_seeds, settings.voltage_limit
+        )
+        validation = _ClosedLoopProblem(
+            trained, validation_suite, settings.validation_seeds, settings.voltage_limit
+        )
+        theta0 = trained.get_params()
+        best = {"theta": theta0.copy(), "cost": validation.cost(theta0), "iteration": 0}
+        history = [{"iteration": 0, "validation_cost": best["cost"], "cost": None}]
+        fails = {"count": 0}
+        step = settings.fd_step
+
+        anchor = settings.anchor_weight
+
+        def fun(theta: np.ndarray) -> np.ndarray:
+            return np.concatenate(
+                (problem.residuals(theta[None, :])[0], anchor * (theta - theta0))
+            )
+
+        def jac(theta: np.ndarray) -> np.ndarray:
+            h = step * (1.0 + np.abs(theta))
+            members = np.vstack([theta, theta + np.diag(h)])
+            r = problem.residuals(members)
+            return np.vstack(
+                (((r[1:] - r[0]) / h[:, None]).T, anchor * np.eye(theta.size))
+            )
+
+        def callback(it: Any) -> bool:
+            vcost = validation.cost(it.x)
+            history.append({"iteration": it.nit, "cost": it.cost, "validation_cost": vcost})
+            if vcost < best["cost"]:
+                best.update(theta=it.x.copy(), cost=vcost, iteration=it.nit)
+                fails["count"] = 0
+            else:
+                fails["count"] += 1
+            say(
+                f"stage 2 iteration {it.nit}: cost {it.cost:.5g}, validation {vcost:.5g}"
+                f" (best {best['cost']:.5g}, fails {fails['count']})"
+            )
+            return fails["count"] >= settings.max_fail
+
+        start = _time.perf_counter()
+        status = "skipped"
+        if settings.closed_loop_iterations > 0:
+            outcome = levenberg_marquardt(
+                fun,
+                theta0,
+                jac,
+                damping="nielsen",
+                tau=settings.damping_tau,
+                max_iter=settings.closed_loop_iterations,
+                callback=callback,
+            )
+            status = outcome.message
+        timings["closed_loop"] = _time.perf_counter() - start
+        final = trained.copy()
+        final.set_params(best["theta"])
+        closed = {
+            "status": status,
+            "runs": problem.runs,
+            "validation_runs": validation.runs,
+            "best_iteration": best["iteration"],
+            "best_validation_cost": best["cost"],
+            "start_validation_cost": history[0]["validation_cost"],
+            "history": history,
+            "residual_scales": RESIDUAL_SCALES,
+            "limit_share": LIMIT_SHARE,
+        }
+        say(
+            f"stage 2: {status}; validation cost {history[0]['validation_cost']:.5g} → "
+            f"{best['cost']:.5g} (iteration {best['iteration']})"
+        )
+    return TrackerTrainingResult(final, settings, imitation, closed, timings)
+
+
+def save_weights(path: str | Path, result: TrackerTrainingResult, command: str) -> Path:
+    """Write the network's weights and their provenance as versioned JSON (atomically)."""
+    from agvtrack.io import write_json
+
+    return write_json(
+        path,
+        {
+            "hidden": int(result.net.layer_sizes[1]),
+            "theta": result.net.get_params(),
+            "provenance": result.provenance(command),
+        },
+        kind=WEIGHTS_KIND,
+    )

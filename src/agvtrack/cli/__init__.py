@@ -1,6 +1,7 @@
 """The ``agvtrack`` command line. Each command lives in its own module and registers on ``app``."""
 
 from agvtrack.cli import (
+    benchmark,  # noqa: F401
     reproduce,  # noqa: F401
     robustness,  # noqa: F401
     simulate,  # noqa: F401  (registers the command)

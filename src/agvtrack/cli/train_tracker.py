@@ -1,4 +1,4 @@
-"""``agvtrack train-tracker``: retrain the neural tracker (imitation, then LM on the closed loop)."""
+"""``agvtrack train-tracker``: retrain the neural tracker (imitation, then closed-loop LM)."""
 
 from __future__ import annotations
 
@@ -17,9 +17,9 @@ __all__ = ["train_tracker_command"]
 @app.command("train-tracker")
 @friendly_errors
 def train_tracker_command(
-    out: Annotated[Path, typer.Option(help="Output folder (nn_tracker.json, training.json).")] = Path(
-        "runs/tracker"
-    ),
+    out: Annotated[
+        Path, typer.Option(help="Output folder (nn_tracker.json, training.json).")
+    ] = Path("runs/tracker"),
     quick: Annotated[bool, typer.Option(help="A small budget (about a minute).")] = False,
     seed: Annotated[int, typer.Option(help="Seed of the network's initial weights.")] = 0,
 ) -> None:
@@ -27,9 +27,7 @@ def train_tracker_command(
     from agvtrack.experiments.tracker import TrackerTrainingSettings, save_weights, train_tracker
     from agvtrack.io import RunFolder, write_json
 
-    settings = (
-        TrackerTrainingSettings.quick(seed) if quick else TrackerTrainingSettings(seed=seed)
-    )
+    settings = TrackerTrainingSettings.quick(seed) if quick else TrackerTrainingSettings(seed=seed)
     settings.check()
     command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with RunFolder(out) as folder:

@@ -136,7 +136,7 @@ def feedforward_voltages(
 def _per_member_layers(
     net: MLP, theta: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Stack the two layers of every member's weight vector: (B, H, I), (B, H), (B, 2, H), (B, 2)."""
+    """Every member's two layers, stacked: (B, H, I), (B, H), (B, 2, H), (B, 2)."""
     ws, bs = zip(*(net.unpack(row) for row in theta), strict=True)
     w1 = np.stack([w[0] for w in ws])
     b1 = np.stack([b[0] for b in bs])
@@ -239,9 +239,10 @@ class NNTrackerController(Controller):
                 f"{self.theta.shape[0]} weight vectors",
                 f"1 or one per batch member ({b})",
             )
+        # one set of layers per member even for shared weights: the same arithmetic (and bits)
+        # for a member whether its weights are shared or its own
         theta = np.broadcast_to(self.theta, (b, self.net.n_params))
-        self._layers = _per_member_layers(self.net, theta[:1] if self.theta.shape[0] == 1 else theta)
-        self._shared = self.theta.shape[0] == 1
+        self._layers = _per_member_layers(self.net, theta)
         self._matrices = (
             self.vehicle.mass_matrix(),
             self.vehicle.friction_matrix(),
@@ -256,8 +257,6 @@ class NNTrackerController(Controller):
         w1, b1, w2, b2 = self._layers
         # Explicit products and sums rather than a matrix product: BLAS may sum a row in an
         # order that depends on the batch size, and a member's output must not.
-        if self._shared:
-            w1, b1, w2, b2 = w1[0], b1[0], w2[0], b2[0]
         hidden = np.tanh(np.sum(w1 * features[:, None, :], axis=-1) + b1)
         return OUTPUT_SCALE * (np.sum(w2 * hidden[:, None, :], axis=-1) + b2)
 
@@ -314,7 +313,9 @@ def load_weights(path: str | Path | None = None) -> tuple[MLP, dict[str, Any]]:
         net = make_network(int(payload["hidden"]), seed=0)
         net.set_params(np.asarray(payload["theta"], dtype=float))
     except (KeyError, TypeError, ValueError) as exc:
-        raise ModelFileError(f"{path or SHIPPED_WEIGHTS}: not a tracker weights file ({exc})")
+        raise ModelFileError(
+            f"{path or SHIPPED_WEIGHTS}: not a tracker weights file ({exc})"
+        ) from None
     return net, dict(payload.get("provenance", {}))
 
 

@@ -85,6 +85,11 @@ UNITS = {
 }
 #: Metrics compared bit for bit between schedules (compute time is measured, not reproduced).
 REPRODUCIBLE = tuple(m for m in METRICS if m != "compute_us")
+#: Seeds simulated together in one batch. A member's arithmetic may depend on the batch it is
+#: in (a BLAS matrix product, as in the FOPID's fractional filters, sums in a batch-dependent
+#: order), so runs are always simulated in these fixed blocks of seed indices, and tasks are
+#: whole blocks: the bits then do not depend on the chunk size or the scheduler.
+SIMULATION_BLOCK = 5
 #: Every how many samples the stored time series keep a point (for the figures).
 SERIES_STRIDE = 10
 
@@ -152,10 +157,20 @@ def build_controller(table: Mapping[str, Any], voltage_limit: float) -> Controll
 
 
 def run_task(task: BenchmarkTask) -> dict[str, np.ndarray]:
-    """Simulate one task and return its per-run metrics and subsampled time series."""
+    """Simulate one task (block by block) and return per-run metrics and subsampled series."""
+    outputs = []
+    for start in range(task.start, task.stop, SIMULATION_BLOCK):
+        stop = min(start + SIMULATION_BLOCK, task.stop)
+        outputs.append(_run_block(task, start, stop))
+    return {key: np.concatenate([o[key] for o in outputs]) for key in outputs[0]} | {
+        key: outputs[0][key] for key in ("series_t", "reference_xy")
+    }
+
+
+def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarray]:
     from threadpoolctl import threadpool_limits
 
-    draws = [draw_run(task.scenario, i) for i in range(task.start, task.stop)]
+    draws = [draw_run(task.scenario, i) for i in range(start, stop)]
     with threadpool_limits(limits=1):
         controller = _Timed(build_controller(task.table, task.voltage_limit))
         result = simulate_runs(
@@ -252,7 +267,8 @@ def run_benchmark(
         ``{"fopid": {"name": "fopid"}, ...}``; tables as :func:`build_controller` takes them.
     suite : sequence of Scenario
     chunk_size : int, optional
-        Seeds per task (default: a scenario's seeds in one task).
+        Seeds per task, a multiple of :data:`SIMULATION_BLOCK` (default: a scenario's seeds in
+        one task).
     voltage_limit : float
         Actuator limit [V] of the plant and the controllers.
     client : dask.distributed.Client, optional
@@ -262,15 +278,20 @@ def run_benchmark(
     """
     tables = _check_controllers(controllers)
     if chunk_size is not None and (
-        isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1
+        isinstance(chunk_size, bool)
+        or not isinstance(chunk_size, int)
+        or chunk_size < 1
+        or chunk_size % SIMULATION_BLOCK
     ):
-        raise ConfigError("chunk_size", chunk_size, "an integer >= 1")
+        raise ConfigError(
+            "chunk_size", chunk_size, f"a positive multiple of {SIMULATION_BLOCK} seeds"
+        )
     if not (np.isfinite(voltage_limit) and voltage_limit > 0):
         raise ConfigError("voltage_limit", voltage_limit, "a number > 0 [V]")
     names = [s.name for s in suite]
     if len(set(names)) != len(names) or not names:
         raise ConfigError("suite", names, "at least one scenario, distinct names")
-    for label, table in tables.items():  # fail before the expensive work on a bad table
+    for table in tables.values():  # fail before the expensive work on a bad table
         build_controller(table, voltage_limit)
     tasks = make_tasks(tables, suite, chunk_size=chunk_size, voltage_limit=voltage_limit)
     start = _time.perf_counter()
@@ -335,9 +356,7 @@ def leaderboard(result: BenchmarkResult, headline: str = HEADLINE) -> dict[str, 
         per = result.metrics[sc.name]
         scenarios[sc.name] = {
             "scenario": sc.to_dict(),
-            "metrics": {
-                label: {m: mean_ci(per[label][m]) for m in METRICS} for label in labels
-            },
+            "metrics": {label: {m: mean_ci(per[label][m]) for m in METRICS} for label in labels},
         }
     comparisons: dict[str, Any] = {}
     if headline in labels:
@@ -483,9 +502,7 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
             for name in names:
                 row = comp["per_scenario"][name]
                 p = row["wilcoxon"]["p_value"]
-                cells.append(
-                    f"{row['win_rate']:.0%}, ×{row['mean_ratio']:.2f}, p {_fmt(p, 2)}"
-                )
+                cells.append(f"{row['win_rate']:.0%}, ×{row['mean_ratio']:.2f}, p {_fmt(p, 2)}")
             pooled = comp["pooled"]
             cells.append(
                 f"{pooled['win_rate']:.0%} of {pooled['runs']}, "

@@ -206,7 +206,8 @@ _TRAIN_SPREAD = {
 }
 
 #: Scenarios the tracker is trained on (tracker.md: paper circle, lemniscate, sinusoid, line,
-#: rounded square; σ_θ = 2 mrad, σ_v = 2 mm/s noise; ±20 % mass/inertia/friction; start offsets).
+#: rounded square both ways; σ_θ = 2 mrad, σ_v = 2 mm/s noise; ±20 % mass/inertia/friction;
+#: start offsets).
 TRAINING_SUITE: tuple[Scenario, ...] = (
     Scenario("train_circle", {"name": "circle"}, 20.0, 6, **_TRAIN_SPREAD),
     Scenario(
@@ -219,6 +220,13 @@ TRAINING_SUITE: tuple[Scenario, ...] = (
     Scenario("train_sinusoid", {"name": "sinusoid"}, 20.0, 6, **_TRAIN_SPREAD),
     Scenario("train_line", {"name": "line"}, 20.0, 6, **_TRAIN_SPREAD),
     Scenario("train_rounded_square", {"name": "rounded_square"}, 20.0, 6, **_TRAIN_SPREAD),
+    Scenario(
+        "train_rounded_square_cw",
+        {"name": "rounded_square", "clockwise": True, "speed": 0.35},
+        20.0,
+        6,
+        **_TRAIN_SPREAD,
+    ),
 )
 
 #: A validation batch for the closed-loop training's stop: training references, other seeds.
@@ -279,13 +287,19 @@ EVALUATION_SUITE: tuple[Scenario, ...] = (
     ),
     Scenario(
         "square_clockwise",
-        {"name": "rounded_square", "side": 3.0, "corner_radius": 0.5, "speed": 0.3, "clockwise": True},
+        {
+            "name": "rounded_square",
+            "side": 3.0,
+            "corner_radius": 0.5,
+            "speed": 0.3,
+            "clockwise": True,
+        },
         40.0,
         10,
         **_EVAL_SPREAD,
     ),
     Scenario(
-        "circle_nominal_exact_start",
+        "circle_nominal_plant",
         {"name": "circle", "speed": 0.3, "period": 45.0},
         40.0,
         1,

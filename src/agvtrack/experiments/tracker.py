@@ -12,16 +12,18 @@ trained on them by :func:`agvtrack.nn.train` (``"lm"``, MATLAB ``trainlm`` seman
 **Stage 2**: Levenberg–Marquardt (:func:`agvtrack.optim.lm.levenberg_marquardt`) on one residual
 vector over a batch of training runs at the full control rate::
 
-    r = [e1/0.02 m, e2/0.02 m, e3/0.05 rad, (v_d − v)/0.05 m/s, ΔE/1 V, max(0, |E| − 0.85 E_max)/0.5 V]
+    r = [e1/0.02 m, e2/0.02 m, e3/0.05 rad, (v_d − v)/0.05 m/s, ΔE/10 V,
+         max(0, |E| − 0.85 E_max)/2 V]
 
 per run and sample, divided by √(runs · samples), plus ``anchor_weight · (θ − θ₁)``, which
-keeps the weights near the imitator's θ₁ unless the closed loop pays for moving them. Its Jacobian is by forward differences: one
-batched simulation per reference holds the base weights and every perturbed weight vector as
-members (per-member weights of :class:`~agvtrack.control.nn_tracker.NNTrackerController`), each
-on the same runs. A validation batch (other seeds, :data:`~agvtrack.experiments.suites.VALIDATION_SUITE`)
-is scored after every iteration; training stops after ``max_fail`` iterations without a new
-best validation cost, and the weights of the best validation cost are returned (the stage-1
-weights if stage 2 never improves on them).
+keeps the weights near the imitator's θ₁ unless the closed loop pays for moving them. Its
+Jacobian is by forward differences: one batched simulation per reference holds the base weights
+and every perturbed weight vector as members (per-member weights of
+:class:`~agvtrack.control.nn_tracker.NNTrackerController`), each on the same runs. A validation
+batch (other seeds, :data:`~agvtrack.experiments.suites.VALIDATION_SUITE`) is scored after
+every iteration; training stops after ``max_fail`` iterations without a new best validation
+cost, and the weights of the best validation cost are returned (the stage-1 weights if stage 2
+never improves on them).
 """
 
 from __future__ import annotations
@@ -74,8 +76,8 @@ RESIDUAL_SCALES = {
     "cross": 0.02,
     "heading": 0.05,
     "speed": 0.05,
-    "increment": 1.0,
-    "limit": 0.5,
+    "increment": 10.0,
+    "limit": 2.0,
 }
 LIMIT_SHARE = 0.85
 
@@ -89,8 +91,8 @@ class TrackerTrainingSettings:
     voltage_limit: float = 24.0
     stride: int = 5
     imitation_epochs: int = 200
-    closed_loop_iterations: int = 12
-    closed_loop_seeds: int = 2
+    closed_loop_iterations: int = 8
+    closed_loop_seeds: int = 3
     closed_loop_duration: float = 15.0
     validation_seeds: int = 2
     max_fail: int = 3
@@ -196,7 +198,9 @@ def imitation_data(
     xs, ys = [], []
     for scenario in suite:
         draws = [draw_run(scenario, i) for i in range(scenario.seeds)]
-        result = simulate_runs(_teacher(voltage_limit), scenario, draws, voltage_limit=voltage_limit)
+        result = simulate_runs(
+            _teacher(voltage_limit), scenario, draws, voltage_limit=voltage_limit
+        )
         keep = ~result.diverged
         states = result.state[keep][:, ::stride]
         b, t, n = states.shape
@@ -360,17 +364,13 @@ def train_tracker(
         anchor = settings.anchor_weight
 
         def fun(theta: np.ndarray) -> np.ndarray:
-            return np.concatenate(
-                (problem.residuals(theta[None, :])[0], anchor * (theta - theta0))
-            )
+            return np.concatenate((problem.residuals(theta[None, :])[0], anchor * (theta - theta0)))
 
         def jac(theta: np.ndarray) -> np.ndarray:
             h = step * (1.0 + np.abs(theta))
             members = np.vstack([theta, theta + np.diag(h)])
             r = problem.residuals(members)
-            return np.vstack(
-                (((r[1:] - r[0]) / h[:, None]).T, anchor * np.eye(theta.size))
-            )
+            return np.vstack((((r[1:] - r[0]) / h[:, None]).T, anchor * np.eye(theta.size)))
 
         def callback(it: Any) -> bool:
             vcost = validation.cost(it.x)

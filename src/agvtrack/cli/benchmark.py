@@ -1,0 +1,139 @@
+"""``agvtrack benchmark``: race the trackers on the evaluation suite; leaderboard and report."""
+
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from agvtrack.cli.app import app, console, friendly_errors
+from agvtrack.errors import ConfigError
+
+__all__ = ["benchmark_command", "parse_controller_list"]
+
+
+def parse_controller_list(text: str | None) -> list[str]:
+    """Controller names from ``--controllers a,b,c`` (default: the benchmark's list).
+
+    Raises
+    ------
+    ConfigError
+        For an empty, repeated or unknown name.
+    """
+    from agvtrack.control import CONTROLLER_NAMES
+    from agvtrack.experiments.benchmark import DEFAULT_CONTROLLERS
+
+    if text is None:
+        return list(DEFAULT_CONTROLLERS)
+    names = [part.strip() for part in text.split(",")]
+    if any(not n for n in names) or len(set(names)) != len(names):
+        raise ConfigError("--controllers", text, "comma-separated distinct controller names")
+    for name in names:
+        if name not in CONTROLLER_NAMES or name == "open_loop":
+            allowed = [n for n in CONTROLLER_NAMES if n != "open_loop"]
+            raise ConfigError("--controllers", name, f"names among {allowed}")
+    return names
+
+
+@app.command("benchmark")
+@friendly_errors
+def benchmark_command(
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/benchmark"),
+    quick: Annotated[
+        bool, typer.Option(help="Shorter runs (20 s instead of 40 s), quick-trained nn.")
+    ] = False,
+    controllers: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated controllers (default pid,fopid,kanayama,nn,nn_tracker)."
+        ),
+    ] = None,
+    seeds: Annotated[
+        int | None, typer.Option(help="Seeds per stochastic scenario (default 10).")
+    ] = None,
+    duration: Annotated[
+        float | None, typer.Option(help="Cap every run's length [s] (for smoke tests).")
+    ] = None,
+    chunk_size: Annotated[
+        int | None, typer.Option(help="Seeds per task, a multiple of 5 (default 5).")
+    ] = 5,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(help="dask scheduler address or local-cluster:N (default: in-process)."),
+    ] = None,
+    tracker_weights: Annotated[
+        Path | None, typer.Option(help="nn_tracker weights file (default: the shipped ones).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the paper imitator's training.")] = 0,
+) -> None:
+    """Run every controller on every evaluation run; write leaderboard.json/.md and report.html."""
+    from dataclasses import replace
+
+    from agvtrack.cli.robustness import open_client
+    from agvtrack.experiments import benchmark as bench
+    from agvtrack.experiments.suites import EVALUATION_SUITE, quick_suite
+    from agvtrack.io import RunFolder, atomic_write_text, write_json
+    from agvtrack.progress import progress_bar
+
+    names = parse_controller_list(controllers)
+    if seeds is not None and (seeds < 2):
+        raise ConfigError("--seeds", seeds, "an integer >= 2")
+    if chunk_size is not None and (chunk_size < 1 or chunk_size % 5):
+        raise ConfigError("--chunk-size", chunk_size, "a positive multiple of 5 seeds")
+    if tracker_weights is not None and not tracker_weights.is_file():
+        raise ConfigError("--tracker-weights", str(tracker_weights), "an existing weights file")
+    suite = EVALUATION_SUITE
+    if quick:
+        suite = quick_suite(EVALUATION_SUITE, duration=20.0, count=len(EVALUATION_SUITE))
+    if seeds is not None:
+        suite = tuple(replace(s, seeds=seeds) if s.stochastic else s for s in suite)
+    if duration is not None:
+        if not (duration > 0 and duration < 1e4):
+            raise ConfigError("--duration", duration, "a number of seconds in (0, 1e4)")
+        suite = tuple(replace(s, duration=min(s.duration, duration)) for s in suite)
+    command = "agvtrack " + " ".join(sys.argv[1:])
+    tables: dict[str, dict] = {}
+    for name in names:
+        tables[name] = {"name": name}
+    if "nn_tracker" in tables and tracker_weights is not None:
+        tables["nn_tracker"]["path"] = str(tracker_weights.resolve())
+    start = time.perf_counter()
+    with ExitStack() as stack:
+        client = None
+        if scheduler is not None:
+            client, _ = open_client(scheduler, stack)
+        if "nn" in tables:
+            console.print("training the paper's imitator (nn) as reproduce does", highlight=False)
+            tables["nn"] = bench.paper_imitator_table(seed, quick=quick)
+        bar = stack.enter_context(progress_bar(transient=True))
+        total = sum(len(range(0, sc.seeds, chunk_size or sc.seeds)) for sc in suite) * len(tables)
+        task = bar.add_task("benchmark tasks", total=total)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        result = bench.run_benchmark(
+            tables, suite, chunk_size=chunk_size, client=client, progress=progress
+        )
+    wall = time.perf_counter() - start
+    board = bench.leaderboard(result)
+    board["info"] |= {
+        "command": command,
+        "quick": quick,
+        "scheduler": scheduler or "in-process",
+        "total_wall_time": wall,
+        "machine": f"{platform.system()} {platform.machine()}, python {platform.python_version()}",
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    }
+    with RunFolder(out) as folder:
+        write_json(folder / "leaderboard.json", board, kind="benchmark_leaderboard")
+        atomic_write_text(folder / "leaderboard.md", bench.leaderboard_markdown(board) + "\n")
+        from agvtrack.report.benchmark import write_benchmark_report
+
+        write_benchmark_report(folder, result, board)
+    console.print(f"leaderboard: {out}/leaderboard.md, report: {out}/report.html ({wall:.0f} s)")

@@ -99,3 +99,17 @@ def test_shipped_tracker_never_diverges_on_a_quick_evaluation_scenario():
     assert np.max(ours.position_error) < 0.5
     # position-aware: it ends closer to the reference than the FOPID on every run
     assert np.all(ours.position_error[:, -1] < theirs.position_error[:, -1])
+
+
+def test_missing_or_foreign_weight_files_are_named(tmp_path):
+    from agvtrack.errors import ModelFileError
+    from agvtrack.io import write_json
+
+    with pytest.raises(ConfigError, match="controller.path"):
+        make_controller({"name": "nn_tracker", "path": str(tmp_path / "no.json")}, VehicleParams())
+    other = write_json(tmp_path / "other.json", {"theta": [0.0]}, kind="something_else")
+    with pytest.raises(ModelFileError, match="kind"):
+        make_controller({"name": "nn_tracker", "path": str(other)}, VehicleParams())
+    broken = write_json(tmp_path / "broken.json", {"hidden": 4}, kind="nn_tracker_weights")
+    with pytest.raises(ModelFileError, match="not a tracker weights file"):
+        make_controller({"name": "nn_tracker", "path": str(broken)}, VehicleParams())

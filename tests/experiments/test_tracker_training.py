@@ -1,0 +1,75 @@
+"""Training the tracker: stage 2's batched residuals, the validation stop, saved weights."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from agvtrack.control.nn_tracker import NNTrackerController, load_weights, make_network
+from agvtrack.errors import ConfigError
+from agvtrack.experiments.suites import TRAINING_SUITE, VALIDATION_SUITE, draw_run, simulate_runs
+from agvtrack.experiments.tracker import (
+    TrackerTrainingSettings,
+    _ClosedLoopProblem,
+    closed_loop_residuals,
+    imitation_data,
+    save_weights,
+    train_tracker,
+)
+
+SHORT = (replace(TRAINING_SUITE[1], duration=2.0, seeds=2),)
+
+
+def test_batched_residuals_equal_one_simulation_per_weight_vector():
+    net = make_network(3, seed=2)
+    problem = _ClosedLoopProblem(net, SHORT, seeds=2, voltage_limit=24.0)
+    thetas = np.stack([net.get_params(), net.get_params() * 0.7, net.get_params() + 0.01])
+    batched = problem.residuals(thetas)
+    draws = [draw_run(SHORT[0], i) for i in range(2)]
+    for k in (0, 2):
+        # two copies of the same weights keep the plant on its batched path
+        result = simulate_runs(
+            NNTrackerController(net, theta=np.repeat(thetas[[k]], 4, axis=0)),
+            SHORT[0],
+            draws,
+            repeat=2,
+        )
+        alone = closed_loop_residuals(result, 24.0, 2)[:2].reshape(-1)
+        np.testing.assert_array_equal(batched[k], alone)
+
+
+def test_imitation_targets_are_the_teacher_minus_the_feedforward():
+    x, y = imitation_data(SHORT, stride=50)
+    assert x.shape[1] == 8 and y.shape == (x.shape[0], 2)
+    assert x.shape[0] == 2 * len(range(0, 201, 50))
+    # at rest on the start pose the teacher asks for more than the feed-forward: y ≠ 0
+    assert np.all(np.isfinite(y)) and np.max(np.abs(y)) > 0.01
+
+
+def test_training_keeps_the_best_validation_weights_and_saves_them(tmp_path):
+    settings = TrackerTrainingSettings(
+        hidden=3,
+        imitation_epochs=5,
+        closed_loop_iterations=1,
+        closed_loop_seeds=1,
+        closed_loop_duration=2.0,
+        validation_seeds=1,
+        stride=20,
+        training_suite=SHORT,
+        validation_suite=(replace(VALIDATION_SUITE[1], duration=2.0, seeds=1),),
+    )
+    result = train_tracker(settings)
+    closed = result.closed_loop
+    assert closed["best_validation_cost"] <= closed["start_validation_cost"]
+    path = save_weights(tmp_path / "w.json", result, "agvtrack train-tracker --out x")
+    net, provenance = load_weights(path)
+    np.testing.assert_array_equal(net.get_params(), result.net.get_params())
+    assert provenance["seed"] == 0 and provenance["command"].endswith("--out x")
+
+
+@pytest.mark.parametrize(
+    "change", [{"hidden": 0}, {"closed_loop_iterations": -1}, {"fd_step": 0.0}]
+)
+def test_bad_settings_are_named(change):
+    with pytest.raises(ConfigError, match=f"tracker.{next(iter(change))}"):
+        replace(TrackerTrainingSettings(), **change).check()

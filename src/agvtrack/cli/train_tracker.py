@@ -22,12 +22,21 @@ def train_tracker_command(
     ] = Path("runs/tracker"),
     quick: Annotated[bool, typer.Option(help="A small budget (about a minute).")] = False,
     seed: Annotated[int, typer.Option(help="Seed of the network's initial weights.")] = 0,
+    closed_loop_iterations: Annotated[
+        int, typer.Option(help="Stage-2 LM iterations on the closed loop (0: imitation only).")
+    ] = 0,
 ) -> None:
     """Train the nn_tracker's feedback network on the training suite and write its weights."""
+    from dataclasses import replace
+
+    from agvtrack.errors import ConfigError
     from agvtrack.experiments.tracker import TrackerTrainingSettings, save_weights, train_tracker
     from agvtrack.io import RunFolder, write_json
 
+    if closed_loop_iterations < 0:
+        raise ConfigError("--closed-loop-iterations", closed_loop_iterations, "an integer >= 0")
     settings = TrackerTrainingSettings.quick(seed) if quick else TrackerTrainingSettings(seed=seed)
+    settings = replace(settings, closed_loop_iterations=closed_loop_iterations)
     settings.check()
     command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with RunFolder(out) as folder:

@@ -84,14 +84,20 @@ LIMIT_SHARE = 0.85
 
 @dataclass(frozen=True)
 class TrackerTrainingSettings:
-    """Budget of :func:`train_tracker` (defaults: the shipped weights; see ``quick()``)."""
+    """Budget of :func:`train_tracker` (defaults: the shipped weights; see ``quick()``).
+
+    Stage 2 is off by default (``closed_loop_iterations = 0``): with 8 iterations it lowered the
+    validation cost 2.40 → 1.81 on the training references, yet the result ran away on an
+    evaluation lemniscate after 28 s on 10 of 10 seeds (docs/tracker.md), so the shipped weights
+    are stage 1's.
+    """
 
     seed: int = 0
     hidden: int = 8
     voltage_limit: float = 24.0
     stride: int = 5
     imitation_epochs: int = 200
-    closed_loop_iterations: int = 8
+    closed_loop_iterations: int = 0
     closed_loop_seeds: int = 3
     closed_loop_duration: float = 15.0
     validation_seeds: int = 2
@@ -108,7 +114,7 @@ class TrackerTrainingSettings:
         return cls(
             seed=seed,
             imitation_epochs=40,
-            closed_loop_iterations=2,
+            closed_loop_iterations=0,
             closed_loop_seeds=1,
             closed_loop_duration=8.0,
             validation_seeds=1,

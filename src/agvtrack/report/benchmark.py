@@ -39,7 +39,7 @@ def _save(fig: Figure, path: Path) -> Path:
 def _grid(count: int, width: float = 3.6) -> tuple[Figure, list[Any]]:
     cols = min(4, count)
     rows = -(-count // cols)
-    fig = Figure(figsize=(width * cols, 3.0 * rows))
+    fig = Figure(figsize=(width * cols, 3.0 * rows), layout="constrained")
     axes = [fig.add_subplot(rows, cols, k + 1) for k in range(count)]
     return fig, axes
 

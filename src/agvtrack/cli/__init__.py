@@ -2,11 +2,13 @@
 
 from agvtrack.cli import (
     animate,  # noqa: F401
+    benchmark,  # noqa: F401
     export,  # noqa: F401
     reproduce,  # noqa: F401
     robustness,  # noqa: F401
     simulate,  # noqa: F401  (registers the command)
     train,  # noqa: F401
+    train_tracker,  # noqa: F401
     tune,  # noqa: F401
 )
 from agvtrack.cli.app import app

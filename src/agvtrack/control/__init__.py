@@ -58,6 +58,12 @@ def _nmpc(params: VehicleParams, **options: Any) -> Controller:
     return NMPCController.default(params, **options)
 
 
+def _nn_tracker(params: VehicleParams, path: str | None = None, **options: Any) -> Controller:
+    from agvtrack.control.nn_tracker import NNTrackerController
+
+    return NNTrackerController.from_file(path, params, **options)
+
+
 def _open_loop(params: VehicleParams, voltages: list[float] | None = None, **options: Any):
     from agvtrack.control.open_loop import OpenLoopController
 
@@ -71,6 +77,7 @@ _FACTORIES: dict[str, tuple[Callable[..., Controller], str]] = {
     "fopid": (_fopid, "agvtrack.control.fopid:FOPIDController"),
     "kanayama": (_kanayama, "agvtrack.control.kanayama:KanayamaController"),
     "nn": (_neural, "agvtrack.control.neural:NeuralController.from_config"),
+    "nn_tracker": (_nn_tracker, "agvtrack.control.nn_tracker:NNTrackerController.from_file"),
     "open_loop": (_open_loop, "agvtrack.control.open_loop:OpenLoopController"),
     "lqr": (_lqr, "agvtrack.control.lqr:LQRController"),
     "pure_pursuit": (_pure_pursuit, "agvtrack.control.pure_pursuit:PurePursuitController"),

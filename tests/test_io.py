@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 from pathlib import Path
@@ -9,8 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agvtrack.errors import ModelFileError
-from agvtrack.io import RunFolder, atomic_write_text, read_json, read_npz, write_json, write_npz
+from agvtrack.errors import ConfigError, ModelFileError
+from agvtrack.io import (
+    RUN_MANIFEST,
+    RunFolder,
+    atomic_write_text,
+    is_run_folder,
+    read_json,
+    read_npz,
+    write_json,
+    write_npz,
+)
 
 
 def test_atomic_write_leaves_no_temporary_and_uses_the_umask(tmp_path: Path) -> None:
@@ -52,14 +62,145 @@ def test_run_folder_is_complete_or_marked_failed(tmp_path: Path) -> None:
         (folder / "a.txt").write_text("1")
         assert not target.exists()  # nothing visible until complete
     assert (target / "a.txt").read_text() == "1"
-    with pytest.raises(RuntimeError, match="boom"), RunFolder(target) as folder:
+    with pytest.raises(RuntimeError, match="boom"), RunFolder(target, force=True) as folder:
         (folder / "b.txt").write_text("2")
         raise RuntimeError("boom")
     assert (target / "a.txt").exists()  # the previous complete run is untouched
     failed = tmp_path / "run.failed"
     assert "RuntimeError: boom" in (failed / "FAILED.txt").read_text()
     assert (failed / "b.txt").exists()
-    with RunFolder(target) as folder:
+    with RunFolder(target, force=True) as folder:
         (folder / "c.txt").write_text("3")
-    assert sorted(p.name for p in target.iterdir()) == ["c.txt"]
+    assert sorted(p.name for p in target.iterdir()) == [RUN_MANIFEST, "c.txt"]
     assert not failed.exists()
+
+
+def _write_run(target: Path, name: str, **kwargs) -> None:
+    with RunFolder(target, **kwargs) as folder:
+        (folder / name).write_text(name)
+
+
+def test_a_folder_with_user_files_is_refused_and_left_untouched(tmp_path: Path) -> None:
+    user = tmp_path / "mydata"
+    user.mkdir()
+    (user / "thesis.tex").write_text("precious")
+    for force in (False, True):
+        with pytest.raises(ConfigError, match="files agvtrack did not write"):
+            _write_run(user, "a.txt", force=force)
+    assert sorted(p.name for p in user.iterdir()) == ["thesis.tex"]
+    assert (user / "thesis.tex").read_text() == "precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mydata"]
+
+
+def test_a_file_in_the_way_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "out").write_text("mine")
+    with pytest.raises(ConfigError, match="a file is in the way"):
+        _write_run(tmp_path / "out", "a.txt", force=True)
+    assert (tmp_path / "out").read_text() == "mine"
+
+
+@pytest.mark.parametrize("name", [".", "..", "/", "~", "CWD", "PARENT", "sub/.."])
+def test_protected_folders_are_never_accepted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str
+) -> None:
+    work = tmp_path / "parent" / "work"
+    work.mkdir(parents=True)
+    (work / "keep.txt").write_text("k")
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("HOME", str(tmp_path / "parent"))
+    path = {"~": Path.home(), "CWD": work, "PARENT": tmp_path}.get(name, Path(name))
+    with pytest.raises(ConfigError, match="--out"):
+        _write_run(path, "a.txt", force=True)
+    assert (work / "keep.txt").read_text() == "k"
+    assert sorted(p.name for p in work.iterdir()) == ["keep.txt"]
+
+
+def test_an_earlier_run_is_replaced_only_with_force(tmp_path: Path) -> None:
+    target = tmp_path / "run"
+    _write_run(target, "first.txt")
+    assert is_run_folder(target)
+    with pytest.raises(ConfigError, match="pass --force to replace it, or choose another"):
+        _write_run(target, "second.txt")
+    assert (target / "first.txt").exists()
+    _write_run(target, "second.txt", force=True)
+    assert not (target / "first.txt").exists()
+    assert (target / "second.txt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_an_empty_folder_is_accepted(tmp_path: Path) -> None:
+    target = tmp_path / "empty"
+    target.mkdir()
+    _write_run(target, "a.txt")
+    assert (target / "a.txt").exists()
+
+
+def test_the_manifest_names_the_command(tmp_path: Path) -> None:
+    _write_run(tmp_path / "run", "a.txt", command="simulate")
+    manifest = json.loads((tmp_path / "run" / RUN_MANIFEST).read_text())
+    assert manifest["kind"] == "run_folder"
+    assert manifest["command"] == "simulate"
+    assert manifest["schema_version"] == 1
+
+
+def test_a_kill_between_the_two_renames_is_recovered(tmp_path: Path) -> None:
+    target = tmp_path / "run"
+    _write_run(target, "old.txt")
+    # the state a kill after "rename the old folder aside" leaves: NAME gone, .NAME.old there
+    os.replace(target, tmp_path / ".run.old")
+    with pytest.raises(ConfigError, match="pass --force"):
+        _write_run(target, "new.txt")  # the old run is back, and protected again
+    assert (target / "old.txt").exists()
+    assert not (tmp_path / ".run.old").exists()
+
+
+def test_a_kill_after_the_swap_deletes_the_old_folder_next_time(tmp_path: Path) -> None:
+    target = tmp_path / "run"
+    # the state a kill after the swap leaves: the new NAME complete, the old one still aside
+    _write_run(target, "new.txt")
+    _write_run(tmp_path / ".run.old", "old.txt")
+    _write_run(target, "newer.txt", force=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert (target / "newer.txt").exists()
+
+
+def test_the_swap_renames_aside_before_it_deletes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    target = tmp_path / "run"
+    _write_run(target, "old.txt")
+    calls: list[tuple[str, str]] = []
+    real_replace = os.replace
+
+    def recording_replace(src, dst) -> None:  # noqa: ANN001
+        calls.append((Path(src).name, Path(dst).name))
+        if Path(dst).name == "run" and Path(src).name == ".run.partial":
+            # the moment between the two renames: the old run is safe aside
+            assert (tmp_path / ".run.old" / "old.txt").exists()
+        real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", recording_replace)
+    _write_run(target, "new.txt", force=True)
+    assert calls == [("run", ".run.old"), (".run.partial", "run")]
+
+
+def test_interrupt_leaves_a_failed_folder(tmp_path: Path) -> None:
+    target = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt), RunFolder(target) as folder:
+        (folder / "half.txt").write_text("1")
+        raise KeyboardInterrupt
+    assert "KeyboardInterrupt" in (tmp_path / "run.failed" / "FAILED.txt").read_text()
+    assert not target.exists()
+
+
+def test_an_unwritable_parent_is_refused_before_any_work(tmp_path: Path) -> None:
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):
+            pytest.skip("running as a user who can write anywhere")
+        with pytest.raises(ConfigError, match="a writable location"):
+            RunFolder(locked / "run").__enter__()
+    finally:
+        locked.chmod(0o700)

@@ -15,13 +15,19 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from agvtrack._validate import check_memory, simulation_bytes
 from agvtrack.errors import ConfigError
-from agvtrack.vehicle import VehicleParams
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+if TYPE_CHECKING:
+    from agvtrack.control.base import Controller
+    from agvtrack.sim import SimResult
+    from agvtrack.trajectory import Reference
 
 
 class SimSettings(BaseModel):
@@ -36,7 +42,7 @@ class SimSettings(BaseModel):
     pose_offset: list[float] | None = Field(default=None, description="[dx, dy, dθ] [m, m, rad]")
     measurement_noise: list[float] | None = Field(default=None, description="std per state")
     load_torque: list[float] | None = Field(default=None, description="[T_R, T_L] [N·m]")
-    seed: int = 0
+    seed: int = Field(default=0, ge=0, description="seed of the measurement noise")
     on_divergence: Literal["raise", "flag"] = "raise"
 
     @field_validator("pose_offset")
@@ -80,6 +86,44 @@ class RunConfig(BaseModel):
         """The resolved configuration as plain data (for run records)."""
         return self.model_dump()
 
+    def scenario(self) -> tuple[Vehicle, Controller, Reference]:
+        """Build (and so validate) the vehicle, controller and reference of this run.
+
+        Raises
+        ------
+        ConfigError
+            For any invalid field, before anything is simulated; also when the run's time series
+            would not fit in :func:`agvtrack._validate.memory_limit`.
+        """
+        from agvtrack.control import make_controller
+        from agvtrack.trajectory import make_reference
+
+        params = self.vehicle_params()
+        options = dict(self.reference)
+        reference = make_reference(options.pop("name"), **options)
+        controller = make_controller(self.controller, params)
+        vehicle = Vehicle(params)
+        duration = reference.duration if self.sim.duration is None else self.sim.duration
+        field = "sim.duration" if self.sim.duration is not None else "reference.duration"
+        batch = self.sim.batch_size or 1
+        steps = duration / self.sim.dt
+        check_memory(
+            field,
+            duration,
+            simulation_bytes(steps, batch, vehicle.n_states),
+            f"a run of {batch} member(s) x {steps:.3g} steps of dt = {self.sim.dt:g} s",
+        )
+        return vehicle, controller, reference
+
+    def simulate(self, progress: bool = False) -> SimResult:
+        """Simulate this run (:meth:`scenario`, then :func:`agvtrack.sim.simulate`)."""
+        from agvtrack.sim import simulate
+
+        vehicle, controller, reference = self.scenario()
+        return simulate(
+            vehicle, controller, reference, progress=progress, **self.sim.simulate_kwargs()
+        )
+
 
 def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
     """Build :class:`VehicleParams` from a mapping, rejecting unknown names.
@@ -94,6 +138,29 @@ def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
         if key not in known:
             raise ConfigError(f"vehicle.{key}", values[key], f"a field among {known}")
     return VehicleParams(**values)
+
+
+def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
+    """Read a TOML file into a dict: the one loader of every command's configuration.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field`` if the path is missing, is a folder, is not UTF-8 or not valid TOML.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(field, str(path), "an existing TOML file") from None
+    except IsADirectoryError:
+        raise ConfigError(field, str(path), "a TOML file (this is a folder)") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(field, str(path), f"a UTF-8 text file ({exc.reason})") from None
+    except OSError as exc:
+        raise ConfigError(field, str(path), f"a readable file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(field, str(path), f"valid TOML ({exc})") from None
 
 
 def _format_validation_error(error: ValidationError, prefix: str = "") -> ConfigError:
@@ -121,15 +188,10 @@ def load_config(
     ConfigError
         If the file is missing, is not valid TOML, or any field is invalid.
     """
-    data: dict[str, Any] = {}
-    if path is not None:
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError("--config", str(path), "an existing TOML file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError("--config", str(path), f"valid TOML ({exc})") from None
+    data: dict[str, Any] = {} if path is None else read_toml(path)
+    for table in ("vehicle", "reference", "controller", "sim"):
+        if table in data and not isinstance(data[table], dict):
+            raise ConfigError(table, data[table], f"a [{table}] table")
     for table, values in (overrides or {}).items():
         clean = {k: v for k, v in values.items() if v is not None}
         if not clean:

@@ -145,12 +145,77 @@ def read_npz(path: str | os.PathLike[str], *, kind: str) -> dict[str, np.ndarray
     return arrays
 
 
+RUN_MANIFEST = ".agvtrack-run.json"
+"""File that marks a folder as written by agvtrack (the only folders ``--out`` may replace)."""
+
+
+def is_run_folder(path: str | os.PathLike[str]) -> bool:
+    """True if ``path`` is a folder holding agvtrack's run manifest (:data:`RUN_MANIFEST`)."""
+    manifest = Path(path) / RUN_MANIFEST
+    try:
+        document = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(document, dict) and document.get("kind") == "run_folder"
+
+
+def _is_empty_folder(path: Path) -> bool:
+    try:
+        return path.is_dir() and not any(path.iterdir())
+    except OSError:
+        return False
+
+
+def _protected(path: Path) -> str | None:
+    """Why ``path`` may never be an output folder (None if it may)."""
+    resolved = path.resolve()
+    cwd = Path.cwd().resolve()
+    if resolved == Path(resolved.anchor):
+        return "not the file-system root"
+    if resolved == Path.home().resolve():
+        return "not the home folder"
+    if resolved == cwd:
+        return "not the working folder itself"
+    if resolved in cwd.parents:
+        return "not a parent of the working folder"
+    return None
+
+
+def _remove_tree(path: Path) -> None:
+    import shutil
+
+    shutil.rmtree(path, ignore_errors=True)
+
+
 class RunFolder:
     """A run's output folder that is either complete or clearly marked failed.
 
-    Files are written into a hidden sibling folder ``.NAME.partial``; on success it replaces
-    ``NAME`` in one rename (an older ``NAME`` is removed first); on an exception it is renamed
-    ``NAME.failed`` with ``FAILED.txt`` holding the error, and the exception propagates.
+    Files are written into a hidden sibling folder ``.NAME.partial`` that holds the manifest
+    :data:`RUN_MANIFEST` (schema version, command, date). On success it becomes ``NAME``; on
+    an exception (``KeyboardInterrupt`` included) it is renamed ``NAME.failed`` with
+    ``FAILED.txt`` holding the error, and the exception propagates.
+
+    What may be replaced (checked by :meth:`check`, before any work):
+
+    * ``NAME`` missing or an empty folder: always;
+    * ``NAME`` written by agvtrack (it holds the manifest): only with ``force=True``;
+    * anything else (a file, a folder with other files, ``.``, ``..``, ``/``, the home folder,
+      a parent of the working folder): never.
+
+    A replacement is atomic: the old ``NAME`` is renamed ``.NAME.old``, the new folder renamed
+    in, then the old one deleted; a ``.NAME.old`` left by a killed run is put back (or deleted
+    once ``NAME`` is complete) on the next run.
+
+    Parameters
+    ----------
+    path : path-like
+        The output folder ``NAME``.
+    force : bool
+        Replace an earlier agvtrack run folder at ``path``.
+    command : str
+        Recorded in the manifest (``"simulate"``).
+    field : str
+        Name of the option in error messages (``"--out"``).
 
     Examples
     --------
@@ -158,32 +223,114 @@ class RunFolder:
     ...     write_json(folder / "metrics.json", {...}, kind="metrics")
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        force: bool = False,
+        command: str = "run",
+        field: str = "--out",
+    ) -> None:
         self.path = Path(path)
+        self.force = force
+        self.command = command
+        self.field = field
         self.partial = self.path.parent / f".{self.path.name}.partial"
         self.failed = self.path.parent / f"{self.path.name}.failed"
+        self.aside = self.path.parent / f".{self.path.name}.old"
+
+    def _refuse(self, allowed: str) -> None:
+        from agvtrack.errors import ConfigError
+
+        raise ConfigError(self.field, str(self.path), allowed)
+
+    def _recover(self) -> None:
+        """Finish or undo a swap a killed run left half done."""
+        if not is_run_folder(self.aside):
+            return
+        if self.path.exists():
+            _remove_tree(self.aside)  # the new NAME is complete: the old one was to go
+        else:
+            os.replace(self.aside, self.path)  # killed between the two renames: put it back
+
+    def check(self) -> None:
+        """Refuse an output path agvtrack may not write (see the class notes); no side effects
+        other than recovering a leftover ``.NAME.old``.
+
+        Raises
+        ------
+        ConfigError
+            Naming the path and what is allowed.
+        """
+        if self.path.name in ("", ".", ".."):
+            self._refuse("a folder name, not '.' or '..'")
+        reason = _protected(self.path)
+        if reason is not None:
+            self._refuse(f"a folder for the run's files ({reason})")
+        self._recover()
+        if self.path.exists() or self.path.is_symlink():
+            if not self.path.is_dir() or self.path.is_symlink():
+                self._refuse("a folder path (a file is in the way)")
+            if is_run_folder(self.path):
+                if not self.force:
+                    self._refuse(
+                        "a new folder; this is an earlier agvtrack run: pass --force to "
+                        "replace it, or choose another folder"
+                    )
+            elif not _is_empty_folder(self.path):
+                self._refuse(
+                    "an empty or new folder, or an earlier agvtrack run folder: this one holds "
+                    "files agvtrack did not write (nothing was deleted)"
+                )
+        for sibling in (self.failed, self.partial):
+            if sibling.exists() and not (is_run_folder(sibling) or _is_empty_folder(sibling)):
+                self._refuse(f"a folder whose {sibling.name} is agvtrack's or absent")
 
     def __enter__(self) -> Path:
-        import shutil
-
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.path.exists() and not self.path.is_dir():
-            from agvtrack.errors import ConfigError
-
-            raise ConfigError("--out", str(self.path), "a folder path (a file is in the way)")
-        shutil.rmtree(self.partial, ignore_errors=True)
-        self.partial.mkdir()
+        self.check()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            _remove_tree(self.partial)  # ours: checked above
+            self.partial.mkdir()
+            self._write_manifest(self.partial)
+        except OSError as exc:
+            _remove_tree(self.partial)
+            self._refuse(f"a writable location ({exc.strerror or exc})")
         return self.partial
 
-    def __exit__(self, exc_type, exc, tb) -> None:  # noqa: ANN001
-        import shutil
+    def _write_manifest(self, folder: Path) -> None:
+        import datetime
 
+        from agvtrack import __version__
+
+        document = {
+            "schema_version": SCHEMA_VERSION,
+            "kind": "run_folder",
+            "command": self.command,
+            "agvtrack": __version__,
+            "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        }
+        (folder / RUN_MANIFEST).write_text(json.dumps(document, indent=2) + "\n", "utf-8")
+
+    def __exit__(self, exc_type, exc, tb) -> None:  # noqa: ANN001
         if exc_type is None:
-            shutil.rmtree(self.failed, ignore_errors=True)
             if self.path.exists():
-                shutil.rmtree(self.path)
-            os.replace(self.partial, self.path)
+                if not (is_run_folder(self.path) or _is_empty_folder(self.path)):
+                    # something else appeared while the run worked: keep both
+                    os.replace(self.partial, self.failed)
+                    self._refuse("a folder nothing else writes to while the run works")
+                os.replace(self.path, self.aside)
+                os.replace(self.partial, self.path)
+                _remove_tree(self.aside)
+            else:
+                os.replace(self.partial, self.path)
+            if is_run_folder(self.failed):
+                _remove_tree(self.failed)
             return
-        shutil.rmtree(self.failed, ignore_errors=True)
-        (self.partial / "FAILED.txt").write_text(f"{exc_type.__name__}: {exc}\n", encoding="utf-8")
+        message = "interrupted (Ctrl-C)" if exc_type is KeyboardInterrupt else str(exc)
+        (self.partial / "FAILED.txt").write_text(
+            f"{exc_type.__name__}: {message}\n", encoding="utf-8"
+        )
+        if self.failed.exists():
+            _remove_tree(self.failed)  # ours or empty: checked on entry
         os.replace(self.partial, self.failed)

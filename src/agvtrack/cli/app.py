@@ -1,30 +1,101 @@
-"""The ``agvtrack`` Typer application and its error handling."""
+"""The ``agvtrack`` Typer application and its error handling.
+
+Conventions shared by every command: results on standard output (:data:`stdout`), progress,
+warnings and errors on standard error (:data:`console`); a bad option, configuration field or
+input file answers with one line ``error: FIELD: got VALUE; expected ...`` and exit status 2,
+Ctrl-C with one line and exit status 130, never a traceback.
+"""
 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import wraps
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
 from rich.markup import escape
+from typer.core import TyperGroup
 
+from agvtrack import __version__
 from agvtrack.errors import AgvtrackError
+
+__all__ = ["app", "console", "stdout", "friendly_errors", "print_error"]
+
+#: Progress, warnings and errors.
+console = Console(stderr=True)
+#: Results (the one summary line or table of a command).
+stdout = Console(highlight=False, soft_wrap=True)
+
+#: Exit status of a bad option or input, and of an interrupted run.
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+def print_error(message: str) -> None:
+    """One line ``error: message`` on standard error (brackets in the message are text)."""
+    console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+
+
+# Typer may vendor its own click: find the classes through the exception it exports.
+_ClickException = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+
+
+class _OneLineErrors(TyperGroup):
+    """A command group whose usage errors are one line, not a usage text and a panel."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            value = super().main(args, prog_name, complete_var, False, **extra)
+        except _ClickException as exc:
+            context = getattr(exc, "ctx", None)
+            if type(exc).__name__ == "NoArgsIsHelpError" and context is not None:
+                typer.echo(context.get_help(), err=True)
+            else:
+                print_error(exc.format_message())
+            sys.exit(exc.exit_code)
+        except (typer.Abort, KeyboardInterrupt):
+            print_error("interrupted")
+            sys.exit(EXIT_INTERRUPTED)
+        sys.exit(value if isinstance(value, int) else 0)
+
 
 app = typer.Typer(
     name="agvtrack",
+    cls=_OneLineErrors,
     help="Tracking control of differential-drive AGVs: simulate, tune, train, reproduce.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
-console = Console(stderr=True)
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        stdout.print(f"agvtrack {__version__}")
+        raise typer.Exit()
 
 
 @app.callback()
-def main() -> None:
+def main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_show_version, is_eager=True, help="Show the version and exit."
+        ),
+    ] = False,
+) -> None:
     """Trajectory-tracking control of differential-drive AGVs."""
 
 
@@ -32,18 +103,30 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def friendly_errors(command: F) -> F:
-    """Turn agvtrack's own errors into a one-line message and exit status 2."""
+    """Turn agvtrack's own errors into one line and exit status 2, Ctrl-C into exit 130."""
 
     @wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return command(*args, **kwargs)
         except AgvtrackError as exc:
-            # The message is plain text: brackets in it ("[s]", "['paper', 'mixer']") are not
-            # markup.
-            console.print(
-                f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True
+            print_error(str(exc))
+            sys.exit(EXIT_BAD_INPUT)
+        except KeyboardInterrupt:
+            print_error("interrupted (Ctrl-C); an output folder begun is left as NAME.failed")
+            sys.exit(EXIT_INTERRUPTED)
+        except MemoryError:
+            print_error(
+                "out of memory: choose a smaller run (shorter duration, fewer samples or "
+                "members) or lower AGVTRACK_MEMORY_LIMIT so that agvtrack refuses it up front"
             )
-            sys.exit(2)
+            sys.exit(EXIT_BAD_INPUT)
 
     return wrapper  # type: ignore[return-value]
+
+
+def force_option() -> Any:
+    """The ``--force`` option every command with ``--out`` takes."""
+    return typer.Option(
+        "--force", help="Replace OUT if it is an earlier agvtrack run folder (never other files)."
+    )

@@ -8,29 +8,51 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from agvtrack.cli.app import app, console, friendly_errors
-from agvtrack.config import RunConfig, load_config
-from agvtrack.control import CONTROLLER_NAMES, make_controller
+from agvtrack.cli.app import app, force_option, friendly_errors, stdout
+from agvtrack.config import load_config
+from agvtrack.control import CONTROLLER_NAMES
+from agvtrack.defaults import VOLTAGE_LIMIT
+from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder, write_json
-from agvtrack.sim import SimResult, simulate
-from agvtrack.trajectory import make_reference
-from agvtrack.vehicle import Vehicle
 
-
-def run_config(config: RunConfig, progress: bool = False) -> SimResult:
-    """Build the vehicle, reference and controller of ``config`` and simulate them."""
-    params = config.vehicle_params()
-    reference_options = dict(config.reference)
-    reference = make_reference(reference_options.pop("name"), **reference_options)
-    controller = make_controller(config.controller, params)
-    return simulate(
-        Vehicle(params), controller, reference, progress=progress, **config.sim.simulate_kwargs()
-    )
+__all__ = ["metrics_to_json", "simulate_command"]
 
 
 def metrics_to_json(metrics: dict[str, np.ndarray]) -> dict[str, Any]:
     """Per-member metric arrays as JSON values: a number for one member, else a list."""
     return {k: (v.item() if v.size == 1 else v.tolist()) for k, v in metrics.items()}
+
+
+def _parse_voltages(text: str) -> list[float]:
+    allowed = "two voltages E_R,E_L [V], e.g. --voltages 6,5"
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        raise ConfigError("--voltages", text, allowed) from None
+    if len(values) != 2 or not all(np.isfinite(values)):
+        raise ConfigError("--voltages", text, allowed)
+    return values
+
+
+def _require_controller_inputs(table: dict[str, Any]) -> None:
+    """Say which option a controller that cannot run from defaults needs."""
+    name = table.get("name")
+    if name == "nn":
+        for key in ("orientation", "velocity"):
+            if table.get(key) is None:
+                raise ConfigError(
+                    f"--{key}",
+                    None,
+                    f"a network JSON file (agvtrack train writes one) for --controller nn, "
+                    f'or {key} = "FILE" in the [controller] table of --config',
+                )
+    if name == "open_loop" and table.get("voltages") is None:
+        raise ConfigError(
+            "--voltages",
+            None,
+            "E_R,E_L [V] for --controller open_loop, or voltages = [E_R, E_L] in the "
+            "[controller] table of --config",
+        )
 
 
 @app.command("simulate")
@@ -49,12 +71,30 @@ def simulate_command(
     topology: Annotated[
         str | None, typer.Option(help="Loop topology of pid/fopid/nn: paper or mixer.")
     ] = None,
-    duration: Annotated[float | None, typer.Option(help="Simulated time \\[s].")] = None,
-    dt: Annotated[float | None, typer.Option(help="RK4 step \\[s].")] = None,
-    voltage_limit: Annotated[float | None, typer.Option(help="Actuator limit [V].")] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed of the measurement noise.")] = None,
+    orientation: Annotated[
+        Path | None, typer.Option(help="Heading network JSON of --controller nn.")
+    ] = None,
+    velocity: Annotated[
+        Path | None, typer.Option(help="Speed network JSON of --controller nn.")
+    ] = None,
+    voltages: Annotated[
+        str | None, typer.Option(help="Constant E_R,E_L \\[V] of --controller open_loop.")
+    ] = None,
+    duration: Annotated[
+        float | None, typer.Option(help="Simulated time \\[s] (default: the reference's).")
+    ] = None,
+    dt: Annotated[float | None, typer.Option(help="RK4 step \\[s] (default 0.01).")] = None,
+    voltage_limit: Annotated[
+        float | None,
+        typer.Option(
+            help=f"Actuator limit \\[V] (default: none; the paper's experiment uses "
+            f"{VOLTAGE_LIMIT:g})."
+        ),
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed (>= 0) of the measurement noise.")] = None,
     config: Annotated[Path | None, typer.Option(help="TOML run configuration.")] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/simulate"),
+    force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Simulate one controller tracking a reference; write CSV, metrics, config and figures."""
     reference: dict[str, Any] = {"name": trajectory}
@@ -63,6 +103,12 @@ def simulate_command(
     controller_table: dict[str, Any] = {"name": controller}
     if topology is not None:
         controller_table["topology"] = topology
+    if orientation is not None:
+        controller_table["orientation"] = str(orientation)
+    if velocity is not None:
+        controller_table["velocity"] = str(velocity)
+    if voltages is not None:
+        controller_table["voltages"] = _parse_voltages(voltages)
     resolved = load_config(
         config,
         {
@@ -71,21 +117,22 @@ def simulate_command(
             "sim": {"duration": duration, "dt": dt, "voltage_limit": voltage_limit, "seed": seed},
         },
     )
+    _require_controller_inputs(resolved.controller)
+    resolved.scenario()  # every field checked before the output folder or the run begins
     from agvtrack.report.figures import save_run_figures  # matplotlib: only when needed
 
-    result = run_config(resolved, progress=True)
-    metrics = result.metrics()
-    with RunFolder(out) as folder:
+    with RunFolder(out, force=force, command="simulate") as folder:
+        result = resolved.simulate(progress=True)
+        metrics = result.metrics()
         result.to_csv(folder / "timeseries.csv")
         write_json(folder / "metrics.json", {"metrics": metrics_to_json(metrics)}, kind="metrics")
         write_json(folder / "config.json", {"config": resolved.to_dict()}, kind="run_config")
         label = str(resolved.controller["name"])
         save_run_figures({label: result}, folder)
-    console.print(
+    stdout.print(
         f"[bold]{label}[/] on {resolved.reference['name']}: "
         f"heading RMSE {metrics['heading_rmse'][0]:.4g} rad, "
         f"speed RMSE {metrics['speed_rmse'][0]:.4g} m/s, "
         f"position RMSE {100 * metrics['position_rmse'][0]:.3g} cm, "
-        f"peak |E| {metrics['peak_voltage'][0]:.3g} V  →  {out}/",
-        highlight=False,
+        f"peak |E| {metrics['peak_voltage'][0]:.3g} V  →  {out}/"
     )

@@ -56,3 +56,7 @@ class SimulationDiverged(AgvtrackError, RuntimeError):
 
 class ModelFileError(AgvtrackError, ValueError):
     """A saved model or run file is malformed, of another schema version, or of another kind."""
+
+
+class DistributedError(AgvtrackError, RuntimeError):
+    """A distributed run lost its dask scheduler or all its workers (finished work is kept)."""

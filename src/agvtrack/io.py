@@ -159,6 +159,25 @@ def is_run_folder(path: str | os.PathLike[str]) -> bool:
     return isinstance(document, dict) and document.get("kind") == "run_folder"
 
 
+def mark_run_folder(folder: str | os.PathLike[str], command: str) -> Path:
+    """Write the manifest that marks ``folder`` as agvtrack's (schema version, command, date).
+
+    Only folders so marked may later be replaced (:class:`RunFolder`) or deleted by agvtrack.
+    """
+    import datetime
+
+    from agvtrack import __version__
+
+    document = {
+        "schema_version": SCHEMA_VERSION,
+        "kind": "run_folder",
+        "command": command,
+        "agvtrack": __version__,
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
+    return atomic_write_text(Path(folder) / RUN_MANIFEST, json.dumps(document, indent=2) + "\n")
+
+
 def _is_empty_folder(path: Path) -> bool:
     try:
         return path.is_dir() and not any(path.iterdir())
@@ -292,25 +311,11 @@ class RunFolder:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             _remove_tree(self.partial)  # ours: checked above
             self.partial.mkdir()
-            self._write_manifest(self.partial)
+            mark_run_folder(self.partial, self.command)
         except OSError as exc:
             _remove_tree(self.partial)
             self._refuse(f"a writable location ({exc.strerror or exc})")
         return self.partial
-
-    def _write_manifest(self, folder: Path) -> None:
-        import datetime
-
-        from agvtrack import __version__
-
-        document = {
-            "schema_version": SCHEMA_VERSION,
-            "kind": "run_folder",
-            "command": self.command,
-            "agvtrack": __version__,
-            "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        }
-        (folder / RUN_MANIFEST).write_text(json.dumps(document, indent=2) + "\n", "utf-8")
 
     def __exit__(self, exc_type, exc, tb) -> None:  # noqa: ANN001
         if exc_type is None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import platform
 import time
 from contextlib import ExitStack
 from pathlib import Path
@@ -11,13 +10,14 @@ from typing import Annotated, Any
 
 import typer
 
-from agvtrack.cli.app import app, console, friendly_errors
+from agvtrack import _validate as check
+from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
+from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 
-__all__ = ["robustness_command", "parse_controllers", "open_client", "write_study"]
+__all__ = ["robustness_command", "parse_controllers", "open_client"]
 
 DEFAULT_CONTROLLERS = "fopid,pid,kanayama"
-SUMMARY_COLUMNS = ("position_rmse", "heading_rmse", "speed_rmse")
 
 
 def parse_controllers(
@@ -113,97 +113,6 @@ def open_client(scheduler: str, stack: ExitStack) -> tuple[Any, int]:
     return client, threads
 
 
-def write_study(folder: Path, result: Any, wall_time: float, scheduler: str | None) -> None:
-    """Write robustness.json, samples.npz, timings.json, the figures and report.html."""
-    from agvtrack.io import write_json, write_npz
-    from agvtrack.report.figures import save_figure
-    from agvtrack.report.html import Section, Table, format_number, write_report
-    from agvtrack.report.robustness_plots import (
-        plot_rmse_distributions,
-        plot_sensitivity,
-        plot_worst_paths,
-    )
-
-    write_json(folder / "robustness.json", result.to_json(), kind="robustness")
-    write_npz(folder / "samples.npz", result.sample_arrays(), kind="robustness_samples")
-    write_json(
-        folder / "timings.json",
-        {"wall_time": wall_time, "scheduler": scheduler or "in-process"},
-        kind="timings",
-    )
-    figures = [("robustness_rmse.png", "RMSE distributions over the samples")]
-    save_figure(plot_rmse_distributions(result), folder / "robustness_rmse.png")
-    sensitivity = plot_sensitivity(result)
-    if sensitivity is not None:
-        save_figure(sensitivity, folder / "robustness_sensitivity.png")
-        figures.append(("robustness_sensitivity.png", "position RMSE against plant deviations"))
-    worst = {
-        label: result.simulate_sample(label, result.worst_sample[label])
-        for label in result.controllers
-    }
-    save_figure(plot_worst_paths(worst, result), folder / "robustness_worst_paths.png")
-    figures.append(("robustness_worst_paths.png", "x–y path of each controller's worst sample"))
-
-    header = ["controller"]
-    for key in SUMMARY_COLUMNS:
-        header += [f"{key} median", f"{key} p05", f"{key} p95", f"{key} worst"]
-    header.append("diverged")
-    rows = []
-    for label in result.controllers:
-        s = result.summary[label]
-        row: list[object] = [label]
-        for key in SUMMARY_COLUMNS:
-            row += [s[key][stat] for stat in ("median", "p05", "p95", "worst")]
-        row.append(f"{100 * s['share_diverged']:.1f} %")
-        rows.append(row)
-    from agvtrack.metrics import SUMMARY_KEYS
-
-    full_rows = [
-        [
-            label,
-            key,
-            *(result.summary[label][key][stat] for stat in ("median", "p05", "p95", "worst")),
-        ]
-        for label in result.controllers
-        for key in SUMMARY_KEYS
-    ]
-    settings = result.settings
-    varied = ", ".join(f"{k} ±{100 * w:g} %" for k, w in settings["variations"].items()) or "none"
-    sections = [
-        Section(
-            "Study",
-            paragraphs=[
-                f"{settings['samples']} samples (seed {settings['seed']}) on "
-                f"{result.reference.name}, {settings['duration']:g} s, dt {settings['dt']:g} s, "
-                f"voltage limit {format_number(settings['voltage_limit'])} V.",
-                f"Varied uniformly around the nominal plant: {varied}"
-                + (
-                    " (backemf_constant follows torque_constant)."
-                    if "torque_constant" in settings["variations"]
-                    else "."
-                ),
-                f"Initial pose offset std [m, m, rad]: {settings['pose_offset_std']}; "
-                f"sensor noise std per state: {settings['measurement_noise']}.",
-                "Every controller meets the same samples. Model-based controllers (kanayama) "
-                "use the nominal model.",
-                f"Wall time {wall_time:.1f} s ({scheduler or 'in-process'}).",
-            ],
-        ),
-        Section(
-            "Summary",
-            paragraphs=["Statistics over the samples that did not diverge; units m, rad, m/s."],
-            tables=[Table(header, rows)],
-            figures=figures,
-        ),
-        Section(
-            "Every metric",
-            tables=[Table(["controller", "metric", "median", "p05", "p95", "worst"], full_rows)],
-        ),
-    ]
-    meta = {"python": platform.python_version(), "machine": platform.machine()}
-    write_report(folder / "report.html", "Robustness study", sections, meta)
-
-
 def _scaled(value: float | None, scale: float = 1.0) -> str:
     return "–" if value is None else f"{scale * value:.3g}"
 
@@ -217,8 +126,12 @@ def robustness_command(
             help="Comma-separated controllers (fopid,pid,kanayama,nn); nn needs --config."
         ),
     ] = None,
-    samples: Annotated[int | None, typer.Option(help="Number of perturbed plants.")] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed of plants, offsets and noise.")] = None,
+    samples: Annotated[
+        int | None, typer.Option(help="Number of perturbed plants (default 200).")
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option(help="Seed (>= 0) of plants, offsets and noise.")
+    ] = None,
     scheduler: Annotated[
         str | None,
         typer.Option(help="dask scheduler address or local-cluster:N (default: in-process)."),
@@ -229,12 +142,24 @@ def robustness_command(
     trajectory: Annotated[
         str | None, typer.Option(help="Reference: circle (default), line, lemniscate, ...")
     ] = None,
-    duration: Annotated[float | None, typer.Option(help="Simulated time \\[s].")] = None,
-    voltage_limit: Annotated[float | None, typer.Option(help="Actuator limit [V].")] = None,
+    duration: Annotated[
+        float | None, typer.Option(help="Simulated time \\[s] (default: the reference's).")
+    ] = None,
+    voltage_limit: Annotated[
+        float | None, typer.Option(help=f"Actuator limit \\[V] (default {VOLTAGE_LIMIT:g}).")
+    ] = None,
+    worker_timeout: Annotated[
+        float,
+        typer.Option(
+            help="With --scheduler: stop after this long without workers or scheduler \\[s]; "
+            "finished chunks are kept and a rerun resumes."
+        ),
+    ] = 60.0,
     config: Annotated[
         Path | None, typer.Option(help="TOML study configuration (see docs/robustness.md).")
     ] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/robustness"),
+    force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Run controllers on the same Monte-Carlo population of perturbed plants; write a report."""
     from agvtrack.experiments.robustness import load_study_config, robustness_study
@@ -253,7 +178,12 @@ def robustness_command(
     options |= {k: v for k, v in overrides.items() if v is not None}
     if trajectory is not None:
         options["reference"] = make_reference(trajectory)
-    with ExitStack() as stack:
+    check.positive("--worker-timeout", worker_timeout, "s")
+    from agvtrack.io import RunFolder
+    from agvtrack.report.run_folders import write_robustness_run
+
+    cache_dir = out.parent / f".{out.name}.chunks"
+    with RunFolder(out, force=force, command="robustness") as folder, ExitStack() as stack:
         client = None
         if scheduler is not None:
             client, threads = open_client(scheduler, stack)
@@ -261,28 +191,35 @@ def robustness_command(
                 n = options.get("samples", 200)
                 if isinstance(n, int) and n >= 1:
                     options["chunk_size"] = max(1, math.ceil(n / threads))
-        bar = stack.enter_context(progress_bar(transient=True))
+        bar = stack.enter_context(progress_bar(console=console, transient=True))
         task = bar.add_task("robustness chunks", total=0)
 
         def advance(done: int, total: int) -> None:
             bar.update(task, completed=done, total=total)
 
         start = time.perf_counter()
-        result = robustness_study(tables, client=client, progress=advance, **options)
+        result = robustness_study(
+            tables,
+            client=client,
+            progress=advance,
+            cache_dir=cache_dir,
+            worker_timeout=worker_timeout,
+            **options,
+        )
         wall_time = time.perf_counter() - start
-    from agvtrack.io import RunFolder
+        stack.close()
+        write_robustness_run(folder, result, wall_time, scheduler)
+    from agvtrack.experiments.robustness import ChunkCache
 
-    with RunFolder(out) as folder:
-        write_study(folder, result, wall_time, scheduler)
+    ChunkCache(cache_dir).clear()
     for label in result.controllers:
         s = result.summary[label]
         position = {k: _scaled(v, 100.0) for k, v in s["position_rmse"].items()}
-        console.print(
+        stdout.print(
             f"[bold]{label:>10}[/]: position RMSE median {position['median']} cm "
             f"(p95 {position['p95']}, worst {position['worst']}), "
             f"heading RMSE median {_scaled(s['heading_rmse']['median'])} rad, "
             f"speed RMSE median {_scaled(s['speed_rmse']['median'])} m/s, "
-            f"diverged {100 * s['share_diverged']:.1f} %",
-            highlight=False,
+            f"diverged {100 * s['share_diverged']:.1f} %"
         )
-    console.print(f"report: {out}/report.html ({wall_time:.1f} s)", highlight=False)
+    stdout.print(f"report: {out}/report.html ({wall_time:.1f} s)")

@@ -14,18 +14,16 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
-from rich.console import Console
 
-from agvtrack.cli.app import app, console, friendly_errors
+from agvtrack import _validate as check
+from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
 from agvtrack.errors import ConfigError
-from agvtrack.io import RunFolder, write_json
+from agvtrack.io import RunFolder
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
 from agvtrack.optim.lm import DAMPING_RULES
 from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
 
 __all__ = ["parse_hidden", "parse_names", "read_columns", "train_command"]
-
-stdout = Console(highlight=False, soft_wrap=True)
 
 
 def parse_names(field: str, text: str) -> list[str]:
@@ -184,8 +182,11 @@ def train_command(
     geodesic: Annotated[
         bool, typer.Option("--geodesic/--no-geodesic", help="LM geodesic acceleration.")
     ] = False,
-    seed: Annotated[int, typer.Option(help="Seed of the initial weights and the division.")] = 0,
+    seed: Annotated[
+        int, typer.Option(help="Seed (>= 0) of the initial weights and the division.")
+    ] = 0,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/train"),
+    force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Train an MLP on CSV columns; write network, record, summary and figures to OUT."""
     input_names = parse_names("--inputs", inputs)
@@ -212,13 +213,13 @@ def train_command(
     if algorithm != "lm" and (damping != "matlab" or geodesic):
         option = "--damping" if damping != "matlab" else "--geodesic"
         raise ConfigError(option, damping if damping != "matlab" else geodesic, "--algorithm lm")
-    if epochs < 0:
-        raise ConfigError("--epochs", epochs, "an integer >= 0")
-    if not (math.isfinite(goal) and goal >= 0):
-        raise ConfigError("--goal", goal, "a finite number >= 0")
+    check.integer("--epochs", epochs, minimum=0)
+    check.integer("--seed", seed, minimum=0)
+    check.nonnegative("--goal", goal, "target units²")
     if max_fail is not None and not max_fail > 0:
         raise ConfigError("--max-fail", max_fail, "a number > 0 (inf disables validation stops)")
     X, Y = read_columns(data, input_names, target_names)
+    from agvtrack.report.run_folders import training_split_summary, write_training_run
 
     net = MLP([len(input_names), *sizes, len(target_names)], transfer_names, seed=seed)
     try:
@@ -228,50 +229,42 @@ def train_command(
             "--data", str(data), f"columns the network can learn from ({exc})"
         ) from None
 
-    with progress_bar(*TRAINING_FIELDS, console=console) as bar:
-        task = bar.add_task("training", total=epochs, **dict.fromkeys(TRAINING_FIELDS, "-"))
-        progress = training_callback(bar, task)
-
-        trained, record = train(
-            net,
-            X,
-            Y,
-            algorithm,
-            epochs=epochs,
-            goal=goal,
-            max_fail=max_fail,
-            seed=seed,
-            progress=progress,
-            damping=damping,
-            geodesic=geodesic,
-        )
-        bar.update(task, completed=record.num_epochs)
-
-    splits = split_summary(trained, record, X, Y)
-    summary = {
-        "data": str(data),
-        "inputs": input_names,
-        "targets": target_names,
-        "layer_sizes": list(trained.layer_sizes),
-        "transfer": trained.transfer,
-        "algorithm": algorithm,
-        "damping": damping,
-        "geodesic": geodesic,
-        "seed": seed,
-        "epochs": record.num_epochs,
-        "best_epoch": record.best_epoch,
-        "stop": record.stop,
-        "stop_detail": record.stop_detail,
-        "performance_units": record.performance_units,
-        "splits": splits,
-    }
-    with RunFolder(out) as folder:
-        trained.save(folder / "network.json")
-        write_json(folder / "record.json", {"record": record.to_dict()}, kind="training_record")
-        write_json(folder / "summary.json", summary, kind="training_summary")
-        from agvtrack.report.training_plots import save_training_figures  # matplotlib
-
-        save_training_figures(trained, record, X, Y, folder)
+    with RunFolder(out, force=force, command="train") as folder:
+        with progress_bar(*TRAINING_FIELDS, console=console) as bar:
+            task = bar.add_task("training", total=epochs, **dict.fromkeys(TRAINING_FIELDS, "-"))
+            trained, record = train(
+                net,
+                X,
+                Y,
+                algorithm,
+                epochs=epochs,
+                goal=goal,
+                max_fail=max_fail,
+                seed=seed,
+                progress=training_callback(bar, task),
+                damping=damping,
+                geodesic=geodesic,
+            )
+            bar.update(task, completed=record.num_epochs)
+        splits = training_split_summary(trained, record, X, Y)
+        summary = {
+            "data": str(data),
+            "inputs": input_names,
+            "targets": target_names,
+            "layer_sizes": list(trained.layer_sizes),
+            "transfer": trained.transfer,
+            "algorithm": algorithm,
+            "damping": damping,
+            "geodesic": geodesic,
+            "seed": seed,
+            "epochs": record.num_epochs,
+            "best_epoch": record.best_epoch,
+            "stop": record.stop,
+            "stop_detail": record.stop_detail,
+            "performance_units": record.performance_units,
+            "splits": splits,
+        }
+        write_training_run(folder, trained, record, X, Y, summary)
 
     arch = "-".join(str(s) for s in trained.layer_sizes)
     stdout.print(

@@ -31,9 +31,12 @@ from typing import Any
 
 import numpy as np
 
+from agvtrack import _validate as check
+from agvtrack._validate import check_memory, simulation_bytes
 from agvtrack.control import make_controller
 from agvtrack.control.base import Controller, Observation
-from agvtrack.errors import ConfigError
+from agvtrack.defaults import SENSOR_NOISE, VOLTAGE_LIMIT
+from agvtrack.errors import ConfigError, DistributedError
 from agvtrack.metrics import SUMMARY_KEYS
 from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import Circle, Reference, make_reference
@@ -45,6 +48,7 @@ __all__ = [
     "DEFAULT_MEASUREMENT_NOISE",
     "VARIABLE_FIELDS",
     "STATISTICS",
+    "ChunkCache",
     "ChunkTask",
     "RobustnessResult",
     "draw_samples",
@@ -69,7 +73,7 @@ DEFAULT_VARIATIONS: dict[str, float] = {
 #: Standard deviations of the initial pose offset ``[dx, dy, dθ]`` [m, m, rad].
 DEFAULT_POSE_OFFSET_STD: tuple[float, float, float] = (0.05, 0.05, 0.05)
 #: Sensor noise per state component (the project's default sensor: σ_θ = 2 mrad, σ_v = 2 mm/s).
-DEFAULT_MEASUREMENT_NOISE: tuple[float, ...] = (0.0, 0.0, 0.002, 0.002, 0.0)
+DEFAULT_MEASUREMENT_NOISE: tuple[float, ...] = SENSOR_NOISE
 
 #: Fields that may be varied (``backemf_constant`` follows ``torque_constant``).
 VARIABLE_FIELDS: tuple[str, ...] = tuple(
@@ -91,12 +95,6 @@ def _stream(seed: int, key: int) -> np.random.Generator:
 # --------------------------------------------------------------------------------------------
 # validation
 # --------------------------------------------------------------------------------------------
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ConfigError(name, value, f"an integer >= {minimum}")
-    return int(value)
-
-
 def _check_variations(variations: Mapping[str, Any] | None) -> dict[str, float]:
     if variations is None:
         return {}
@@ -581,13 +579,16 @@ def robustness_study(
     variations: Mapping[str, float] | None = DEFAULT_VARIATIONS,
     pose_offset_std: Sequence[float] | None = DEFAULT_POSE_OFFSET_STD,
     measurement_noise: Sequence[float] | None = DEFAULT_MEASUREMENT_NOISE,
-    voltage_limit: float | None = 24.0,
+    voltage_limit: float | None = VOLTAGE_LIMIT,
     nominal: VehicleParams | None = None,
     duration: float | None = None,
     dt: float = 0.01,
     chunk_size: int | None = None,
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
+    cache_dir: str | Path | None = None,
+    worker_timeout: float = 60.0,
+    retries: int = 2,
 ) -> RobustnessResult:
     """Run every controller on the same Monte-Carlo population of perturbed plants.
 
@@ -630,6 +631,14 @@ def robustness_study(
         Results are bit-identical either way.
     progress : callable ``(done, total) -> None``, optional
         Called after every finished chunk.
+    cache_dir : path-like, optional
+        Keep every finished chunk in this folder (:class:`ChunkCache`) and reuse the chunks
+        found there: a study interrupted (a lost cluster, Ctrl-C) resumes where it stopped.
+    worker_timeout : float
+        With ``client``: seconds without any connected worker, or without the scheduler,
+        after which the study stops with :class:`~agvtrack.errors.DistributedError` [s].
+    retries : int
+        With ``client``: times a chunk is resubmitted after its worker failed.
 
     Returns
     -------
@@ -638,18 +647,19 @@ def robustness_study(
     Raises
     ------
     ConfigError
-        For a bad option, naming it (``variations.mass``, ``controllers.nn.orientation`` ...).
+        For a bad option, naming it (``variations.mass``, ``controllers.nn.orientation`` ...),
+        and for a study whose planned memory exceeds :func:`agvtrack._validate.memory_limit`.
+    DistributedError
+        When the cluster is lost (see ``worker_timeout``); finished chunks are in ``cache_dir``.
     """
-    samples = _check_int("samples", samples, 1)
-    seed = _check_int("seed", seed, 0)
+    samples = check.integer("samples", samples, minimum=1)
+    seed = check.integer("seed", seed, minimum=0)
     if chunk_size is not None:
-        chunk_size = _check_int("chunk_size", chunk_size, 1)
-    if voltage_limit is not None and not (
-        isinstance(voltage_limit, int | float)
-        and math.isfinite(voltage_limit)
-        and voltage_limit > 0
-    ):
-        raise ConfigError("voltage_limit", voltage_limit, "a number > 0 [V] or none")
+        chunk_size = check.integer("chunk_size", chunk_size, minimum=1)
+    if voltage_limit is not None:
+        voltage_limit = check.positive("voltage_limit", voltage_limit, "V")
+    worker_timeout = check.positive("worker_timeout", worker_timeout, "s")
+    retries = check.integer("retries", retries, minimum=0)
     nominal = _check_nominal(nominal)
     reference = Circle() if reference is None else reference
     if not isinstance(reference, Reference):
@@ -660,6 +670,19 @@ def robustness_study(
     if not (isinstance(dt, int | float) and math.isfinite(dt) and 0 < dt <= duration):
         raise ConfigError("dt", dt, f"a number in (0, duration = {duration}] [s]")
     widths = _check_variations(variations)
+    members = samples if chunk_size is None else min(chunk_size, samples)
+    steps = duration / dt
+    n_states = Vehicle(nominal).n_states
+    # the drawn samples and per-sample metrics of every controller, plus one chunk's run
+    n_controllers = len(controllers) if isinstance(controllers, Mapping) else 1
+    per_sample = 8.0 * (2 * len(widths) + 5 + n_controllers * (len(SUMMARY_KEYS) + 1))
+    planned = samples * per_sample + simulation_bytes(steps, members, n_states)
+    check_memory(
+        "samples",
+        samples,
+        planned,
+        f"{samples} samples in chunks of {members} member(s) x {steps:.3g} steps",
+    )
     offset_std = _check_stds("pose_offset_std", pose_offset_std, 3)
     noise = _check_stds("measurement_noise", measurement_noise, Vehicle(nominal).n_states)
     if noise is not None and not np.any(noise > 0):
@@ -696,7 +719,8 @@ def robustness_study(
     size = samples if chunk_size is None else chunk_size
     bounds = [(start, min(start + size, samples)) for start in range(0, samples, size)]
     tasks = [result.task(label, start, stop) for label in tables for start, stop in bounds]
-    outputs = _run_tasks(tasks, client, progress)
+    cache = None if cache_dir is None else ChunkCache(cache_dir)
+    outputs = _run_tasks(tasks, client, progress, cache, worker_timeout, retries)
 
     per_label = len(bounds)
     for k, label in enumerate(tables):
@@ -713,27 +737,206 @@ def robustness_study(
     return result
 
 
+def _task_key(task: ChunkTask) -> str:
+    """A digest of everything a chunk's result depends on (the name of its cache file)."""
+    import hashlib
+    import json
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, np.ndarray):
+            return {"dtype": str(value.dtype), "shape": value.shape, "hex": value.tobytes().hex()}
+        if isinstance(value, Mapping):
+            return {str(k): plain(v) for k, v in sorted(value.items())}
+        if isinstance(value, list | tuple):
+            return [plain(v) for v in value]
+        if isinstance(value, float):
+            return value.hex()
+        return value
+
+    document = {f.name: plain(getattr(task, f.name)) for f in fields(task)}
+    text = json.dumps(document, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:32]
+
+
+class ChunkCache:
+    """Finished chunks of a study, one NPZ file per chunk, so that a rerun resumes.
+
+    The folder is marked as agvtrack's (:func:`agvtrack.io.mark_run_folder`); a file is named by
+    the digest of its :class:`ChunkTask`, so a changed study never reuses another's chunks.
+
+    Parameters
+    ----------
+    folder : path-like
+        Where the chunk files live (created on the first :meth:`save`).
+    """
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+
+    def _path(self, task: ChunkTask) -> Path:
+        return self.folder / f"chunk-{_task_key(task)}.npz"
+
+    def load(self, task: ChunkTask) -> dict[str, np.ndarray] | None:
+        """The cached output of ``task`` (None if absent or unreadable)."""
+        from agvtrack.errors import ModelFileError
+        from agvtrack.io import read_npz
+
+        path = self._path(task)
+        if not path.is_file():
+            return None
+        try:
+            return read_npz(path, kind="robustness_chunk")
+        except ModelFileError:
+            return None
+
+    def save(self, task: ChunkTask, output: dict[str, np.ndarray]) -> None:
+        """Keep the output of ``task`` (atomically)."""
+        from agvtrack.io import is_run_folder, mark_run_folder, write_npz
+
+        if not is_run_folder(self.folder):
+            self.folder.mkdir(parents=True, exist_ok=True)
+            mark_run_folder(self.folder, "robustness chunks")
+        write_npz(self._path(task), output, kind="robustness_chunk")
+
+    def count(self) -> int:
+        """Number of chunk files kept."""
+        return len(list(self.folder.glob("chunk-*.npz"))) if self.folder.is_dir() else 0
+
+    def clear(self) -> None:
+        """Delete the folder (only if it is agvtrack's)."""
+        import shutil
+
+        from agvtrack.io import is_run_folder
+
+        if is_run_folder(self.folder):
+            shutil.rmtree(self.folder, ignore_errors=True)
+
+
 def _run_tasks(
-    tasks: list[ChunkTask], client: Any, progress: Callable[[int, int], None] | None
+    tasks: list[ChunkTask],
+    client: Any,
+    progress: Callable[[int, int], None] | None,
+    cache: ChunkCache | None = None,
+    worker_timeout: float = 60.0,
+    retries: int = 2,
 ) -> list[dict[str, np.ndarray]]:
     total = len(tasks)
-    if client is None:
-        outputs = []
-        for done, task in enumerate(tasks, start=1):
-            outputs.append(run_chunk(task))
-            if progress is not None:
-                progress(done, total)
-        return outputs
-    from dask.distributed import as_completed  # optional dependency: only with a client
-
-    futures = client.map(run_chunk, tasks, pure=False)
-    index = {future.key: k for k, future in enumerate(futures)}
     results: list[dict[str, np.ndarray] | None] = [None] * total
-    for done, future in enumerate(as_completed(futures), start=1):
-        results[index[future.key]] = future.result()
+    if cache is not None:
+        for k, task in enumerate(tasks):
+            results[k] = cache.load(task)
+    done = sum(r is not None for r in results)
+    if progress is not None and done:
+        progress(done, total)
+
+    def finish(k: int, output: dict[str, np.ndarray]) -> None:
+        nonlocal done
+        results[k] = output
+        if cache is not None:
+            cache.save(tasks[k], output)
+        done += 1
         if progress is not None:
             progress(done, total)
+
+    pending = [k for k in range(total) if results[k] is None]
+    if client is None:
+        for k in pending:
+            finish(k, run_chunk(tasks[k]))
+    elif pending:
+        _run_distributed(tasks, pending, client, finish, worker_timeout, retries, cache)
     return [r for r in results if r is not None]
+
+
+def _lost(what: str, cache: ChunkCache | None, done: int, total: int) -> DistributedError:
+    kept = (
+        f"; {cache.count()} finished chunk(s) kept in {cache.folder}: run the same command "
+        "again to resume"
+        if cache is not None
+        else ""
+    )
+    return DistributedError(f"{what} ({done} of {total} chunks finished){kept}")
+
+
+def _run_distributed(
+    tasks: list[ChunkTask],
+    pending: list[int],
+    client: Any,
+    finish: Callable[[int, dict[str, np.ndarray]], None],
+    worker_timeout: float,
+    retries: int,
+    cache: ChunkCache | None,
+) -> None:
+    """Run the pending chunks on ``client``; fetch each result as soon as it is finished.
+
+    Raises :class:`DistributedError` when no worker has been connected for ``worker_timeout``
+    seconds, when the scheduler has been unreachable as long, or when a chunk killed workers
+    more often than the scheduler allows; the finished chunks are in ``cache`` by then.
+    """
+    import time
+
+    from dask.distributed import wait
+
+    total = len(tasks)
+    futures = {
+        client.submit(
+            run_chunk, tasks[k], pure=False, retries=retries, key=f"chunk-{k}-{_task_key(tasks[k])}"
+        ): k
+        for k in pending
+    }
+    remaining = set(futures)
+    trouble_since: float | None = None
+    poll = min(1.0, worker_timeout / 4)
+    while remaining:
+        try:
+            finished, _ = wait(list(remaining), timeout=poll, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            finished = set()
+        except OSError:  # the connection to the scheduler broke
+            finished = set()
+        for future in finished:
+            remaining.discard(future)
+            try:
+                output = future.result()
+            except Exception as exc:
+                if type(exc).__name__ == "KilledWorker":
+                    raise _lost(
+                        "a chunk's workers died repeatedly (out of memory?)",
+                        cache,
+                        total - len(remaining) - 1,
+                        total,
+                    ) from None
+                if isinstance(exc, OSError | TimeoutError) or "CommClosed" in type(exc).__name__:
+                    raise _lost(
+                        "lost the dask scheduler", cache, total - len(remaining) - 1, total
+                    ) from None
+                raise
+            finish(futures[future], output)
+        if finished:
+            trouble_since = None
+            continue
+        if client.status != "running":
+            problem = "lost the dask scheduler"
+        else:
+            try:
+                workers = len(client.scheduler_info()["workers"])
+            except (OSError, TimeoutError):
+                workers, problem = 0, "lost the dask scheduler"
+            else:
+                problem = "all dask workers lost" if workers == 0 else ""
+        if not problem:
+            trouble_since = None
+            continue
+        now = time.monotonic()
+        trouble_since = now if trouble_since is None else trouble_since
+        if now - trouble_since >= worker_timeout:
+            for future in remaining:
+                future.release()
+            raise _lost(
+                f"{problem}: no progress for {worker_timeout:g} s",
+                cache,
+                total - len(remaining),
+                total,
+            )
 
 
 # --------------------------------------------------------------------------------------------

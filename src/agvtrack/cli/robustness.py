@@ -83,6 +83,13 @@ def open_client(scheduler: str, stack: ExitStack) -> tuple[Any, int]:
             scheduler,
             "dask installed for distributed runs: pip install 'agvtrack[distributed]'",
         ) from None
+    import logging
+
+    # dask logs a lost connection as tracebacks on standard error; the study reports it in
+    # one line (agvtrack.errors.DistributedError) instead
+    for name in ["distributed", "tornado", *logging.root.manager.loggerDict]:
+        if name.split(".")[0] in ("distributed", "tornado"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
     if scheduler.startswith("local-cluster"):
         _, _, count = scheduler.partition(":")
         try:
@@ -99,7 +106,7 @@ def open_client(scheduler: str, stack: ExitStack) -> tuple[Any, int]:
                 dashboard_address=None,
             )
         )
-        client = stack.enter_context(Client(cluster))
+        client = stack.enter_context(Client(cluster, timeout="10s"))
     else:
         try:
             client = stack.enter_context(Client(scheduler, timeout="10s"))

@@ -857,6 +857,18 @@ def _lost(what: str, cache: ChunkCache | None, done: int, total: int) -> Distrib
     return DistributedError(f"{what} ({done} of {total} chunks finished){kept}")
 
 
+def _connection_lost(exc: BaseException) -> bool:
+    """True for the errors dask raises when the scheduler is gone (cancelled, closed comm)."""
+    import asyncio
+
+    name = type(exc).__name__
+    return (
+        isinstance(exc, OSError | asyncio.CancelledError)
+        or "Cancelled" in name
+        or "CommClosed" in name
+    )
+
+
 def _run_distributed(
     tasks: list[ChunkTask],
     pending: list[int],
@@ -891,25 +903,25 @@ def _run_distributed(
             finished, _ = wait(list(remaining), timeout=poll, return_when="FIRST_COMPLETED")
         except TimeoutError:
             finished = set()
-        except OSError:  # the connection to the scheduler broke
-            finished = set()
+        except Exception as exc:
+            if _connection_lost(exc):
+                raise _lost(
+                    "lost the dask scheduler", cache, total - len(remaining), total
+                ) from None
+            raise
         for future in finished:
-            remaining.discard(future)
             try:
                 output = future.result()
             except Exception as exc:
+                done = total - len(remaining)
                 if type(exc).__name__ == "KilledWorker":
                     raise _lost(
-                        "a chunk's workers died repeatedly (out of memory?)",
-                        cache,
-                        total - len(remaining) - 1,
-                        total,
+                        "a chunk's workers died repeatedly (out of memory?)", cache, done, total
                     ) from None
-                if isinstance(exc, OSError | TimeoutError) or "CommClosed" in type(exc).__name__:
-                    raise _lost(
-                        "lost the dask scheduler", cache, total - len(remaining) - 1, total
-                    ) from None
+                if _connection_lost(exc):
+                    raise _lost("lost the dask scheduler", cache, done, total) from None
                 raise
+            remaining.discard(future)
             finish(futures[future], output)
         if finished:
             trouble_since = None

@@ -49,6 +49,7 @@ RULES: dict[str, str] = {
     "nonneg": "a finite number >= 0",
     "any": "a finite number",
 }
+_PLURAL = {"pos": "finite numbers > 0", "nonneg": "finite numbers >= 0", "any": "finite numbers"}
 
 
 def _unit(unit: str) -> str:
@@ -139,7 +140,7 @@ def array(
         what = f"an array of shape ({dims}{',' if len(shape) == 1 else ''}) of "
     else:
         what = "an array of "
-    allowed = what + RULES[rule].removeprefix("a ") + "s" + _unit(unit)
+    allowed = what + _PLURAL[rule] + _unit(unit)
     if isinstance(value, bool | str | bytes) or value is None:
         raise ConfigError(field, value, allowed)
     try:

@@ -20,7 +20,9 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from agvtrack._validate import array as check_array
 from agvtrack._validate import check_memory, simulation_bytes
+from agvtrack._validate import integer as check_integer
 from agvtrack.errors import ConfigError
 from agvtrack.vehicle import Vehicle, VehicleParams
 
@@ -213,3 +215,50 @@ def load_config(
         raise _format_validation_error(exc) from None
     config.vehicle_params()
     return config
+
+
+def _walk(value: Any, where: str):  # noqa: ANN202 - yields (field, value) pairs
+    if isinstance(value, dict):
+        for key, item in value.items():
+            yield from _walk(item, f"{where}.{key}" if where else str(key))
+    elif isinstance(value, list | tuple):
+        for k, item in enumerate(value):
+            yield from _walk(item, f"{where}[{k}]")
+    else:
+        yield where, value
+
+
+def check_experiment(config: Any) -> None:
+    """Validate the whole ``reproduce`` configuration before any work starts.
+
+    Every number finite, the vector options of the right length, the online settings as
+    :class:`~agvtrack.control.neural.OnlineLMSettings` takes them (``online.window = 0`` fails
+    here, not after the teacher runs and the training), the circle run within the memory limit.
+
+    Parameters
+    ----------
+    config : agvtrack.experiments.paper.ExperimentConfig
+
+    Raises
+    ------
+    ConfigError
+        Naming the first bad field.
+    """
+    from agvtrack.control.neural import OnlineLMSettings
+    from agvtrack.experiments.paper import EXTRA_FIELDS
+
+    check_integer("seed", config.seed, minimum=0)
+    for field, value in _walk(config.model_dump(), ""):
+        if isinstance(value, float) and not np.isfinite(value):
+            raise ConfigError(field, value, "a finite number")
+    check_array("data.offset_scale", config.data.offset_scale, (3,), "nonneg", "m, m, rad")
+    if config.data.measurement_noise is not None:
+        check_array("data.measurement_noise", config.data.measurement_noise, (5,), "nonneg")
+    OnlineLMSettings(**config.online.model_dump(exclude=EXTRA_FIELDS))
+    steps = config.duration / config.dt
+    check_memory(
+        "duration",
+        config.duration,
+        simulation_bytes(steps, 1, 5),
+        f"a circle run of {steps:.3g} steps of dt = {config.dt:g} s",
+    )

@@ -7,6 +7,7 @@ Controller gains and weights live with their controllers; what is here is used a
 from __future__ import annotations
 
 __all__ = [
+    "GAIN_BOUND",
     "HEADING_NOISE",
     "MEMORY_FRACTION",
     "SENSOR_NOISE",
@@ -28,3 +29,6 @@ VOLTAGE_LIMIT: float = 24.0
 #: Share of the physical memory one run may plan to allocate (``AGVTRACK_MEMORY_LIMIT``
 #: overrides it), see :func:`agvtrack._validate.memory_limit`.
 MEMORY_FRACTION: float = 0.5
+
+#: Upper bound of every kp, ki, kd searched by ``agvtrack tune`` (the lower bound is 0).
+GAIN_BOUND: float = 1000.0

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from agvtrack.cli.app import app, console, friendly_errors
+from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
 
 __all__ = ["reproduce_command"]
 
@@ -20,30 +20,35 @@ def reproduce_command(
     config: Annotated[
         Path | None, typer.Option(help="TOML experiment configuration (see docs/experiment.md).")
     ] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed of data, initial weights, division.")] = (
-        None
-    ),
+    seed: Annotated[
+        int | None, typer.Option(help="Seed (>= 0) of data, initial weights, division.")
+    ] = None,
     quick: Annotated[
         bool, typer.Option("--quick", help="Short horizons and fewer LM iterations (< 30 s).")
     ] = False,
+    force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Teacher data, LM training, the closed loops on the circle, figures and report."""
+    from agvtrack._validate import integer
+    from agvtrack.config import check_experiment
     from agvtrack.experiments.paper import CONTROLLERS, ExperimentConfig, reproduce
 
+    if seed is not None:
+        integer("--seed", seed, minimum=0)
     resolved = ExperimentConfig.load(config, quick=quick, seed=seed)
+    check_experiment(resolved)
     start = time.perf_counter()
 
     def log(message: str) -> None:
         console.print(f"[dim]{time.perf_counter() - start:6.1f} s[/] {message}", highlight=False)
 
-    result = reproduce(out, resolved, progress=True, log=log)
+    result = reproduce(out, resolved, progress=True, log=log, force=force)
     controllers = result.metrics["controllers"]
     for name in CONTROLLERS:
         m = controllers[name]
-        console.print(
+        stdout.print(
             f"[bold]{name:>15}[/]: heading RMSE {m['heading_rmse']:.4g} rad, speed RMSE "
             f"{m['speed_rmse']:.4g} m/s, position RMSE {100 * m['position_rmse']:.3g} cm"
-            + ("  [red](diverged)[/]" if m["diverged"] else ""),
-            highlight=False,
+            + ("  [red](diverged)[/]" if m["diverged"] else "")
         )
-    console.print(f"report: {out}/report.html ({result.timings['total']:.1f} s)", highlight=False)
+    stdout.print(f"report: {out}/report.html ({result.timings['total']:.1f} s)")

@@ -10,7 +10,6 @@ import typer
 
 from agvtrack.cli.app import app, force_option, friendly_errors, stdout
 from agvtrack.config import load_config
-from agvtrack.control import CONTROLLER_NAMES
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder, write_json
@@ -59,7 +58,11 @@ def _require_controller_inputs(table: dict[str, Any]) -> None:
 @friendly_errors
 def simulate_command(
     controller: Annotated[
-        str | None, typer.Option(help=f"Controller: one of {', '.join(CONTROLLER_NAMES)}.")
+        str | None,
+        typer.Option(
+            help="Controller: pid (default), fopid, kanayama, nn (needs --orientation and "
+            "--velocity) or open_loop (needs --voltages)."
+        ),
     ] = None,
     trajectory: Annotated[
         str | None,

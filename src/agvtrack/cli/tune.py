@@ -12,10 +12,9 @@ import typer
 
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
-from agvtrack.defaults import HEADING_NOISE, SPEED_NOISE, VOLTAGE_LIMIT
+from agvtrack.defaults import GAIN_BOUND, HEADING_NOISE, SPEED_NOISE, VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
-from agvtrack.tuning import GAIN_BOUND, KINDS, default_bounds, tune_controller
 
 __all__ = ["tune_command"]
 
@@ -58,6 +57,8 @@ def tune_command(
     force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Tune a two-loop PID or FOPID on the paper's circle; write gains, history and figures."""
+    from agvtrack.tuning import KINDS, default_bounds, tune_controller
+
     if controller not in KINDS:
         raise ConfigError("--controller", controller, f"one of {list(KINDS)}")
     check.positive("--max-gain", max_gain)

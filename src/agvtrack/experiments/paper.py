@@ -147,19 +147,12 @@ class ExperimentConfig(_Model):
         ConfigError
             Missing or invalid file, unknown or invalid field (named).
         """
-        import tomllib
-
         data: dict[str, Any] = QUICK_PRESET if quick else {}
         data = _deep_merge({}, data)
         if path is not None:
-            try:
-                text = Path(path).read_text(encoding="utf-8")
-            except FileNotFoundError:
-                raise ConfigError("--config", str(path), "an existing TOML file") from None
-            try:
-                data = _deep_merge(data, tomllib.loads(text))
-            except tomllib.TOMLDecodeError as exc:
-                raise ConfigError("--config", str(path), f"valid TOML ({exc})") from None
+            from agvtrack.config import read_toml
+
+            data = _deep_merge(data, read_toml(path))
         if seed is not None:
             data["seed"] = seed
         try:
@@ -779,12 +772,16 @@ def reproduce(
     *,
     progress: bool = False,
     log: Callable[[str], None] = _noop,
+    force: bool = False,
 ) -> ExperimentResult:
-    """Run the experiment and write ``out`` (complete, or marked failed) via RunFolder."""
+    """Run the experiment and write ``out`` (complete, or marked failed) via RunFolder.
+
+    ``force`` replaces an earlier agvtrack run folder at ``out`` (see :class:`RunFolder`).
+    """
     from agvtrack.io import RunFolder, write_json
 
     start = _time.perf_counter()
-    with RunFolder(out) as folder:
+    with RunFolder(out, force=force, command="reproduce") as folder:
         result = run_experiment(config, progress=progress, log=log)
         result.timings.update(write_outputs(result, folder))
         result.timings["total"] = _time.perf_counter() - start

@@ -988,15 +988,9 @@ def load_study_config(path: str | Path) -> dict[str, Any]:
     ConfigError
         For a missing or malformed file or an unknown key.
     """
-    import tomllib
+    from agvtrack.config import read_toml
 
-    path = Path(path)
-    try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError("--config", str(path), "an existing TOML file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError("--config", str(path), f"valid TOML ({exc})") from None
+    document = read_toml(path)
     out: dict[str, Any] = {}
     for key, value in document.items():
         if key in _CONFIG_KEYS:

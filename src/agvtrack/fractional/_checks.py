@@ -1,4 +1,4 @@
-"""Input validation shared by the fractional-calculus modules."""
+"""Checks of the fractional-calculus modules, on top of :mod:`agvtrack._validate`."""
 
 from __future__ import annotations
 
@@ -7,46 +7,28 @@ import numbers
 
 import numpy as np
 
+from agvtrack import _validate
 from agvtrack.errors import ConfigError
 
+__all__ = [
+    "band",
+    "finite_real",
+    "gl_order",
+    "integer_at_least",
+    "nonnegative",
+    "positive",
+    "representable_scale",
+    "samples_array",
+]
 
-def finite_real(field: str, value: object) -> float:
-    """Return ``value`` as a float, or raise :class:`ConfigError` if it is not a finite real."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ConfigError(field, value, "a finite real number")
-    out = float(value)
-    if not math.isfinite(out):
-        raise ConfigError(field, value, "a finite real number")
-    return out
-
-
-def positive(field: str, value: object, unit: str = "") -> float:
-    """Return ``value`` as a float, or raise :class:`ConfigError` unless finite and > 0."""
-    suffix = f" [{unit}]" if unit else ""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ConfigError(field, value, f"a finite number > 0{suffix}")
-    out = float(value)
-    if not (math.isfinite(out) and out > 0):
-        raise ConfigError(field, value, f"a finite number > 0{suffix}")
-    return out
-
-
-def nonnegative(field: str, value: object, unit: str = "") -> float:
-    """Return ``value`` as a float, or raise :class:`ConfigError` unless finite and >= 0."""
-    suffix = f" [{unit}]" if unit else ""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ConfigError(field, value, f"a finite number >= 0{suffix}")
-    out = float(value)
-    if not (math.isfinite(out) and out >= 0):
-        raise ConfigError(field, value, f"a finite number >= 0{suffix}")
-    return out
+finite_real = _validate.finite
+positive = _validate.positive
+nonnegative = _validate.nonnegative
 
 
 def integer_at_least(field: str, value: object, minimum: int) -> int:
     """Return ``value`` as an int, or raise :class:`ConfigError` unless an integer >= minimum."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ConfigError(field, value, f"an integer >= {minimum}")
-    return int(value)
+    return _validate.integer(field, value, minimum=minimum)
 
 
 def gl_order(value: object) -> int:
@@ -63,6 +45,23 @@ def band(wb: object, wh: object) -> tuple[float, float]:
     if not lo < hi:
         raise ConfigError("wb", wb, f"a frequency below wh = {hi!r} [rad/s]")
     return lo, hi
+
+
+def representable_scale(alpha: float, dt: float) -> float:
+    """``dt ** -alpha``, or a :class:`ConfigError` on ``alpha`` when it overflows a float.
+
+    ``|alpha| ln(1/dt)`` must stay below ``ln(max float) ≈ 709.8``.
+    """
+    exponent = -alpha * math.log(dt)
+    limit = math.log(np.finfo(float).max)
+    if exponent > limit:
+        bound = limit / abs(math.log(dt))
+        raise ConfigError(
+            "alpha",
+            alpha,
+            f"an order with dt^-alpha representable: |alpha| <= {bound:.4g} for dt = {dt:g} s",
+        )
+    return math.exp(exponent)
 
 
 def samples_array(samples: object) -> np.ndarray:

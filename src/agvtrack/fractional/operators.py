@@ -25,7 +25,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.signal import fftconvolve
 
 from agvtrack.errors import ConfigError
 from agvtrack.fractional._checks import (
@@ -33,6 +32,7 @@ from agvtrack.fractional._checks import (
     gl_order,
     integer_at_least,
     positive,
+    representable_scale,
     samples_array,
 )
 
@@ -176,6 +176,8 @@ def _causal_convolve(x: np.ndarray, w: np.ndarray, method: str) -> np.ndarray:
     if method == "auto":
         method = "direct" if n <= _DIRECT_MAX else "fft"
     if method == "fft":
+        from scipy.signal import fftconvolve  # scipy.signal is slow to import: only when used
+
         return fftconvolve(x, np.broadcast_to(w, (1,) * (x.ndim - 1) + (n,)), axes=-1)[..., :n]
     if n <= 4 * _DIRECT_MAX:
         # Lower-triangular Toeplitz matrix T[m, i] = w[m - i] (i <= m).
@@ -232,7 +234,8 @@ def gl_derivative(
     Raises
     ------
     ConfigError
-        For a non-finite ``alpha``, ``dt <= 0``, an order other than 1, 2, 3 or an unknown method.
+        For a non-finite ``alpha``, ``dt <= 0``, an order other than 1, 2, 3 or an unknown method,
+        and for an ``alpha`` so large that ``dt^-alpha`` or the sum overflows a float.
     ValueError
         If ``samples`` is empty or contains NaN/inf.
 
@@ -246,8 +249,18 @@ def gl_derivative(
     x = samples_array(samples)
     a = finite_real("alpha", alpha)
     h = positive("dt", dt, "s")
+    scale = representable_scale(a, h)
     w = lubich_weights(a, x.shape[-1], order)
-    return _causal_convolve(x, w, _check_method(method)) * h ** (-a)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = _causal_convolve(x, w, _check_method(method)) * scale
+    if not np.all(np.isfinite(out)):
+        raise ConfigError(
+            "alpha",
+            alpha,
+            f"an order whose Grünwald–Letnikov sum stays finite on {x.shape[-1]} samples of "
+            f"dt = {h:g} s (the weights or the scale overflow)",
+        )
+    return out
 
 
 def caputo_l1(samples: np.ndarray, alpha: float, dt: float, *, method: str = "auto") -> np.ndarray:

@@ -173,7 +173,8 @@ def test_the_swap_renames_aside_before_it_deletes(
     real_replace = os.replace
 
     def recording_replace(src, dst) -> None:  # noqa: ANN001
-        calls.append((Path(src).name, Path(dst).name))
+        if Path(src).parent == tmp_path:  # the folder renames, not the files written inside
+            calls.append((Path(src).name, Path(dst).name))
         if Path(dst).name == "run" and Path(src).name == ".run.partial":
             # the moment between the two renames: the old run is safe aside
             assert (tmp_path / ".run.old" / "old.txt").exists()

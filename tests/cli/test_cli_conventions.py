@@ -1,0 +1,221 @@
+"""Conventions every command keeps: what --out may replace, one-line errors, stdout/stderr."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from agvtrack import __version__
+from agvtrack.cli import app
+from agvtrack.config import RunConfig
+from agvtrack.errors import SimulationDiverged
+from agvtrack.io import RUN_MANIFEST
+
+runner = CliRunner()
+COMMANDS = ["simulate", "tune", "train", "reproduce", "robustness"]
+QUICK_SIM = ["simulate", "--duration", "1"]
+
+
+def _error_line(result) -> str:  # noqa: ANN001
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    return lines[0]
+
+
+def test_version_and_short_help() -> None:
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert result.stdout.strip() == f"agvtrack {__version__}"
+    for command in [[], *([c] for c in COMMANDS)]:
+        short = runner.invoke(app, [*command, "-h"], env={"COLUMNS": "200"})
+        assert short.exit_code == 0, short.output
+        assert (
+            short.output == runner.invoke(app, [*command, "--help"], env={"COLUMNS": "200"}).output
+        )
+
+
+def test_every_command_with_out_takes_force() -> None:
+    for command in COMMANDS:
+        help_text = runner.invoke(app, [command, "--help"], env={"COLUMNS": "200"}).output
+        assert "--force" in help_text and "--out" in help_text, command
+
+
+def test_the_default_voltage_limit_is_in_the_help() -> None:
+    from agvtrack.defaults import VOLTAGE_LIMIT
+
+    for command in ("simulate", "tune", "robustness"):
+        help_text = runner.invoke(app, [command, "--help"], env={"COLUMNS": "200"}).output
+        line = next(
+            s for s in help_text.splitlines() if "--voltage-limit" in s or "--voltage-cap" in s
+        )
+        assert f"{VOLTAGE_LIMIT:g}" in line, line
+
+
+def test_results_on_stdout_and_errors_on_stderr(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    result = runner.invoke(app, [*QUICK_SIM, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "heading RMSE" in result.stdout and "heading RMSE" not in result.stderr
+    bad = runner.invoke(app, [*QUICK_SIM, "--dt", "-1", "--out", str(tmp_path / "b")])
+    assert bad.exit_code == 2
+    assert bad.stdout == ""
+    assert _error_line(bad).startswith("error: sim.dt")
+
+
+@pytest.mark.parametrize("name", [".", "..", "/", "HOME", "PARENT"])
+def test_out_never_accepts_the_working_folder_its_parents_root_or_home(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str
+) -> None:
+    work = tmp_path / "home" / "work"
+    work.mkdir(parents=True)
+    (work / "notes.txt").write_text("mine")
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    out = {"HOME": str(tmp_path / "home"), "PARENT": str(tmp_path)}.get(name, name)
+    result = runner.invoke(app, [*QUICK_SIM, "--force", "--out", out])
+    assert result.exit_code == 2
+    assert _error_line(result).startswith("error: --out:")
+    assert sorted(p.name for p in work.iterdir()) == ["notes.txt"]
+
+
+def test_out_refuses_a_folder_with_user_files(tmp_path: Path) -> None:
+    mine = tmp_path / "mydata"
+    mine.mkdir()
+    (mine / "results.csv").write_text("1,2\n")
+    for extra in ([], ["--force"]):
+        result = runner.invoke(app, [*QUICK_SIM, *extra, "--out", str(mine)])
+        assert result.exit_code == 2
+        assert "files agvtrack did not write" in _error_line(result)
+    assert [p.name for p in mine.iterdir()] == ["results.csv"]
+
+
+def test_an_earlier_run_is_replaced_only_with_force(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert runner.invoke(app, [*QUICK_SIM, "--out", str(out)]).exit_code == 0
+    manifest = json.loads((out / RUN_MANIFEST).read_text())
+    assert manifest["command"] == "simulate"
+    first = (out / "metrics.json").read_text()
+    again = runner.invoke(app, [*QUICK_SIM, "--seed", "1", "--out", str(out)])
+    assert again.exit_code == 2
+    assert "pass --force to replace it, or choose another folder" in _error_line(again)
+    assert (out / "metrics.json").read_text() == first
+    forced = runner.invoke(app, [*QUICK_SIM, "--duration", "2", "--force", "--out", str(out)])
+    assert forced.exit_code == 0, forced.output
+    assert (out / "metrics.json").read_text() != first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_an_unwritable_out_is_found_before_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "afile").write_text("x")
+    ran: list[bool] = []
+    monkeypatch.setattr(RunConfig, "simulate", lambda self, progress=False: ran.append(True))
+    result = runner.invoke(app, [*QUICK_SIM, "--out", str(tmp_path / "afile" / "run")])
+    assert result.exit_code == 2
+    assert "a writable location" in _error_line(result)
+    assert ran == []
+
+
+@pytest.mark.parametrize(
+    ("error", "status", "expected"),
+    [
+        (SimulationDiverged(0.5, 0, "non-finite state"), 2, "error: simulation diverged"),
+        (KeyboardInterrupt(), 130, "error: interrupted (Ctrl-C)"),
+    ],
+)
+def test_a_failed_or_interrupted_run_leaves_name_failed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, error: BaseException, status: int, expected
+) -> None:
+    def fail(self, progress: bool = False):  # noqa: ANN001, ANN202
+        raise error
+
+    monkeypatch.setattr(RunConfig, "simulate", fail)
+    out = tmp_path / "run"
+    result = runner.invoke(app, [*QUICK_SIM, "--out", str(out)])
+    assert result.exit_code == status
+    assert _error_line(result).startswith(expected)
+    assert not out.exists()
+    failed = (tmp_path / "run.failed" / "FAILED.txt").read_text()
+    assert type(error).__name__ in failed
+
+
+def test_a_run_larger_than_the_memory_limit_is_refused_up_front(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    huge = runner.invoke(app, ["simulate", "--duration", "1e12", "--out", str(tmp_path / "a")])
+    assert huge.exit_code == 2
+    line = _error_line(huge)
+    assert line.startswith("error: sim.duration: got 1000000000000.0")
+    assert "PiB, above the memory limit" in line
+    monkeypatch.setenv("AGVTRACK_MEMORY_LIMIT", "16K")
+    small = runner.invoke(app, [*QUICK_SIM, "--out", str(tmp_path / "b")])
+    assert small.exit_code == 2
+    assert "above the memory limit 16 KiB" in _error_line(small)
+    monkeypatch.setenv("AGVTRACK_MEMORY_LIMIT", "1G")
+    assert runner.invoke(app, [*QUICK_SIM, "--out", str(tmp_path / "c")]).exit_code == 0
+
+
+def test_nn_and_open_loop_say_which_option_they_need(tmp_path: Path) -> None:
+    nn = runner.invoke(app, [*QUICK_SIM, "--controller", "nn", "--out", str(tmp_path / "a")])
+    assert nn.exit_code == 2
+    assert _error_line(nn).startswith("error: --orientation: got None; expected a network JSON")
+    loop = runner.invoke(app, [*QUICK_SIM, "--controller", "open_loop", "--out", str(tmp_path)])
+    assert loop.exit_code == 2
+    assert _error_line(loop).startswith("error: --voltages")
+    out = tmp_path / "open"
+    ok = runner.invoke(
+        app, [*QUICK_SIM, "--controller", "open_loop", "--voltages", "2,2", "--out", str(out)]
+    )
+    assert ok.exit_code == 0, ok.output
+    series = (out / "timeseries.csv").read_text().splitlines()
+    header = series[0].split(",")
+    last = dict(zip(header, series[-1].split(","), strict=True))
+    assert float(last["E_R"]) == 2.0 and float(last["E_L"]) == 2.0
+
+
+def test_reproduce_refuses_a_bad_online_window_before_any_work(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import agvtrack.experiments.paper as paper
+
+    monkeypatch.setattr(paper, "run_experiment", lambda *a, **k: pytest.fail("work started"))
+    config = tmp_path / "c.toml"
+    for text, field in (
+        ("[online]\nwindow = 0\n", "online.window"),
+        ("[closed_loop]\nheading_weight = inf\n", "closed_loop.heading_weight"),
+        ("[data]\noffset_scale = [0.1]\n", "data.offset_scale"),
+        ("seed = -1\n", "seed"),
+    ):
+        config.write_text(text)
+        result = runner.invoke(app, ["reproduce", "--config", str(config), "--out", str(tmp_path)])
+        assert result.exit_code == 2, result.output
+        assert _error_line(result).startswith(f"error: {field}: got")
+
+
+def test_import_loads_neither_matplotlib_nor_scipy_stats_nor_signal() -> None:
+    code = (
+        "import sys, agvtrack.cli\n"
+        "heavy = [m for m in ('matplotlib', 'scipy.stats', 'scipy.signal') if m in sys.modules]\n"
+        "print(heavy)"
+    )
+    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
+
+
+def test_shared_defaults_are_the_ones_the_library_uses() -> None:
+    from agvtrack import defaults, tuning
+    from agvtrack.experiments import robustness
+
+    assert tuning.GAIN_BOUND == defaults.GAIN_BOUND
+    assert tuning.SENSOR_NOISE == defaults.SENSOR_NOISE
+    assert robustness.DEFAULT_MEASUREMENT_NOISE == defaults.SENSOR_NOISE

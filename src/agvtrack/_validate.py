@@ -39,6 +39,7 @@ __all__ = [
     "memory_limit",
     "nonnegative",
     "number",
+    "number_or_array",
     "one_of",
     "positive",
 ]
@@ -163,6 +164,40 @@ def array(
             raise ConfigError(field, float(arr), allowed)
         index = tuple(int(k) for k in np.argwhere(bad)[0])
         raise ConfigError(field, f"element {float(arr[index])!r} at index {index}", allowed)
+    return arr
+
+
+def number_or_array(field: str, value: object, rule: str = "any", unit: str = "") -> Any:
+    """A float, or a read-only float array, whose every element obeys ``rule``.
+
+    For parameters that may be batched (one value per batch member), such as the
+    :class:`~agvtrack.vehicle.VehicleParams` fields.
+    """
+    allowed = f"{RULES[rule]}{_unit(unit)} (or an array of such numbers)"
+    if isinstance(value, bool | str | bytes) or value is None:
+        raise ConfigError(field, value, allowed)
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(field, value, allowed) from None
+    if arr.size == 0:
+        raise ConfigError(field, value, allowed)
+    if rule == "pos":
+        bad = ~(np.isfinite(arr) & (arr > 0))
+    elif rule == "nonneg":
+        bad = ~(np.isfinite(arr) & (arr >= 0))
+    else:
+        bad = ~np.isfinite(arr)
+    if np.any(bad):
+        if arr.ndim == 0:
+            raise ConfigError(field, float(arr), allowed)
+        index = tuple(int(k) for k in np.argwhere(bad)[0])
+        raise ConfigError(
+            field, f"array with element {float(arr[index])!r} at index {index}", allowed
+        )
+    if arr.ndim == 0:
+        return float(arr)
+    arr.setflags(write=False)
     return arr
 
 

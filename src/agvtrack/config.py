@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 class SimSettings(BaseModel):
     """Simulation settings (the ``[sim]`` table)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     duration: float | None = Field(default=None, gt=0, description="simulated time [s]")
     dt: float = Field(default=0.01, gt=0, description="RK4 step [s]")

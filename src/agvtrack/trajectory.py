@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
+from agvtrack._validate import number as check_number
 from agvtrack.errors import ConfigError
 
 __all__ = [
@@ -82,22 +83,6 @@ class ReferenceSample:
     def pose(self) -> Array:
         """``[x, y, theta]`` stacked on a new last axis, shape ``t.shape + (3,)``."""
         return np.stack([self.x, self.y, self.theta], axis=-1)
-
-
-def _finite(where: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    """A finite float, optionally > 0 or >= 0, else ConfigError naming ``where``."""
-    if positive:
-        allowed = "a finite number > 0"
-    elif nonneg:
-        allowed = "a finite number >= 0"
-    else:
-        allowed = "a finite number"
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ConfigError(where, value, allowed)
-    x = float(value)
-    if not math.isfinite(x) or (positive and x <= 0) or (nonneg and x < 0):
-        raise ConfigError(where, value, allowed)
-    return x
 
 
 def _wrap(a: Array) -> Array:
@@ -212,12 +197,12 @@ class Circle(Reference):
         clockwise: bool = True,
         duration: float = 40.0,
     ) -> None:
-        self.speed = _finite("reference.speed", speed, positive=True)
-        self.period = _finite("reference.period", period, positive=True)
+        self.speed = check_number("reference.speed", speed, "pos", "m/s")
+        self.period = check_number("reference.period", period, "pos", "s")
         if not isinstance(clockwise, bool | np.bool_):
             raise ConfigError("reference.clockwise", clockwise, "true or false")
         self.clockwise = bool(clockwise)
-        self.duration = _finite("reference.duration", duration, positive=True)
+        self.duration = check_number("reference.duration", duration, "pos", "s")
         self.radius = self.speed * self.period / _TWO_PI
         self.omega = (-1.0 if self.clockwise else 1.0) * _TWO_PI / self.period
 
@@ -269,9 +254,9 @@ class Line(Reference):
     name = "line"
 
     def __init__(self, speed: float = 0.25, heading: float = 0.0, duration: float = 40.0) -> None:
-        self.speed = _finite("reference.speed", speed, positive=True)
-        self.heading = _finite("reference.heading", heading)
-        self.duration = _finite("reference.duration", duration, positive=True)
+        self.speed = check_number("reference.speed", speed, "pos", "m/s")
+        self.heading = check_number("reference.heading", heading, "any", "rad")
+        self.duration = check_number("reference.duration", duration, "pos", "s")
 
     def _options(self) -> dict[str, Any]:
         return {"speed": self.speed, "heading": self.heading, "duration": self.duration}
@@ -358,12 +343,12 @@ class Lemniscate(_CurveReference):
         if kind not in self.KINDS:
             raise ConfigError("reference.kind", kind, "one of 'gerono', 'bernoulli'")
         self.kind = kind
-        self.size = _finite("reference.size", size, positive=True)
-        self.period = _finite("reference.period", period, positive=True)
+        self.size = check_number("reference.size", size, "pos", "m")
+        self.period = check_number("reference.period", period, "pos", "s")
         self.duration = (
             self.period
             if duration is None
-            else _finite("reference.duration", duration, positive=True)
+            else check_number("reference.duration", duration, "pos", "s")
         )
         self._setup_heading()
 
@@ -458,10 +443,10 @@ class Sinusoid(_CurveReference):
         wavelength: float = 4.0,
         duration: float = 40.0,
     ) -> None:
-        self.speed = _finite("reference.speed", speed, positive=True)
-        self.amplitude = _finite("reference.amplitude", amplitude, nonneg=True)
-        self.wavelength = _finite("reference.wavelength", wavelength, positive=True)
-        self.duration = _finite("reference.duration", duration, positive=True)
+        self.speed = check_number("reference.speed", speed, "pos", "m/s")
+        self.amplitude = check_number("reference.amplitude", amplitude, "nonneg", "m")
+        self.wavelength = check_number("reference.wavelength", wavelength, "pos", "m")
+        self.duration = check_number("reference.duration", duration, "pos", "s")
         self.period = None
 
     def _options(self) -> dict[str, Any]:
@@ -522,13 +507,13 @@ class RoundedSquare(Reference):
         clockwise: bool = False,
         duration: float | None = None,
     ) -> None:
-        self.side = _finite("reference.side", side, positive=True)
-        self.corner_radius = _finite("reference.corner_radius", corner_radius, positive=True)
+        self.side = check_number("reference.side", side, "pos", "m")
+        self.corner_radius = check_number("reference.corner_radius", corner_radius, "pos", "m")
         if self.corner_radius > self.side / 2:
             raise ConfigError(
                 "reference.corner_radius", corner_radius, f"a number in (0, side/2 = {side / 2}]"
             )
-        self.speed = _finite("reference.speed", speed, positive=True)
+        self.speed = check_number("reference.speed", speed, "pos", "m/s")
         if not isinstance(clockwise, bool | np.bool_):
             raise ConfigError("reference.clockwise", clockwise, "true or false")
         self.clockwise = bool(clockwise)
@@ -540,7 +525,7 @@ class RoundedSquare(Reference):
         self.duration = (
             self.lap_length / self.speed
             if duration is None
-            else _finite("reference.duration", duration, positive=True)
+            else check_number("reference.duration", duration, "pos", "s")
         )
         sg = -1.0 if self.clockwise else 1.0
         self._sign = sg
@@ -717,12 +702,14 @@ class Waypoints(Reference):
             self._setup_timed(pw, tw)
         else:
             self.times = None
-            self.speed = 0.25 if speed is None else _finite("reference.speed", speed, positive=True)
+            self.speed = (
+                0.25 if speed is None else check_number("reference.speed", speed, "pos", "m/s")
+            )
             self._setup_arclength(pw)
         self.duration = (
             self._lap_time
             if duration is None
-            else _finite("reference.duration", duration, positive=True)
+            else check_number("reference.duration", duration, "pos", "s")
         )
 
     # --- construction ---------------------------------------------------------------------
@@ -837,6 +824,10 @@ class Waypoints(Reference):
                 rows = [row for row in csv.reader(handle) if any(c.strip() for c in row)]
         except OSError as exc:
             raise ConfigError(where, exc.strerror or str(exc), "a readable CSV file") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(where, f"not UTF-8 ({exc.reason})", "a UTF-8 CSV file") from None
+        except csv.Error as exc:
+            raise ConfigError(where, str(exc), "a well-formed CSV file") from None
         if not rows:
             raise ConfigError(where, "an empty file", "a header with columns x,y[,t] and rows")
         header = [c.strip().lower() for c in rows[0]]

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agvtrack._validate import number_or_array
 from agvtrack.errors import ConfigError
 
 __all__ = ["VehicleParams", "Vehicle", "TRACK_READINGS"]
@@ -59,43 +60,11 @@ _NUMERIC_FIELDS: dict[str, tuple[str, str]] = {
     "gear_ratio": ("pos", "motor speed / wheel speed"),
 }
 
-_ALLOWED_TEXT = {
-    "pos": "a finite number > 0",
-    "nonneg": "a finite number >= 0",
-    "any": "a finite number",
-}
-
 
 def _check_number(name: str, value: Any) -> float | NDArray[np.float64]:
-    """Validate one numeric field; return a float or a read-only float array."""
-    kind, unit = _NUMERIC_FIELDS[name]
-    allowed = f"{_ALLOWED_TEXT[kind]} [{unit}] (or an array of such numbers)"
-    field = f"vehicle.{name}"
-    if isinstance(value, bool | str | bytes) or value is None:
-        raise ConfigError(field, value, allowed)
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(field, value, allowed) from None
-    if arr.size == 0:
-        raise ConfigError(field, value, allowed)
-    if kind == "pos":
-        bad = ~(np.isfinite(arr) & (arr > 0))
-    elif kind == "nonneg":
-        bad = ~(np.isfinite(arr) & (arr >= 0))
-    else:
-        bad = ~np.isfinite(arr)
-    if np.any(bad):
-        if arr.ndim == 0:
-            raise ConfigError(field, float(arr), allowed)
-        index = tuple(int(k) for k in np.argwhere(bad)[0])
-        raise ConfigError(
-            field, f"array with element {float(arr[index])!r} at index {index}", allowed
-        )
-    if arr.ndim == 0:
-        return float(arr)
-    arr.setflags(write=False)
-    return arr
+    """Validate one numeric field by its rule and unit in :data:`_NUMERIC_FIELDS`."""
+    rule, unit = _NUMERIC_FIELDS[name]
+    return number_or_array(f"vehicle.{name}", value, rule, unit)
 
 
 @dataclass(frozen=True)
@@ -285,48 +254,61 @@ class Vehicle:
             *(np.shape(getattr(p, name)) for name in _NUMERIC_FIELDS)
         )
 
-        r = p.wheel_radius
-        L = p.effective_half_track
-        n = p.gear_ratio
-        m, a = p.mass, p.com_offset
-        # reduced mass matrix entries including the reflected rotor inertia
-        self._m11 = m + 2.0 * n * n * p.rotor_inertia / (r * r)
-        self._m22 = p.inertia + m * a * a + 2.0 * n * n * p.rotor_inertia * L * L / (r * r)
-        self._ma = m * a
-        self._r = r
-        self._L = L
-        self._L_over_r = L / r
-        self._inv_r = 1.0 / r
-        self._n = n
-        self._nkm = n * p.torque_constant  # wheel torque per ampere [N m/A]
-        self._nkb = n * p.backemf_constant  # back-EMF per wheel speed [V s/rad]
-        self._n2bm = n * n * p.motor_friction  # reflected motor friction [N m s]
-        self._ra = p.armature_resistance
+        try:
+            with np.errstate(all="ignore"):
+                r = p.wheel_radius
+                L = p.effective_half_track
+                n = p.gear_ratio
+                m, a = p.mass, p.com_offset
+                # reduced mass matrix entries including the reflected rotor inertia
+                self._m11 = m + 2.0 * n * n * p.rotor_inertia / (r * r)
+                self._m22 = p.inertia + m * a * a + 2.0 * n * n * p.rotor_inertia * L * L / (r * r)
+                self._ma = m * a
+                self._r = r
+                self._L = L
+                self._L_over_r = L / r
+                self._inv_r = 1.0 / r
+                self._n = n
+                self._nkm = n * p.torque_constant  # wheel torque per ampere [N m/A]
+                self._nkb = n * p.backemf_constant  # back-EMF per wheel speed [V s/rad]
+                self._n2bm = n * n * p.motor_friction  # reflected motor friction [N m s]
+                self._ra = p.armature_resistance
 
-        # accelerations: v' = cv w^2 - dv v + gv (E_R + E_L) - tv (T_LR + T_LL)
-        #                w' = -cw w v - dw w + gw (E_R - E_L) - tw (T_LR - T_LL)
-        self._cv = self._ma / self._m11
-        self._cw = self._ma / self._m22
-        self._tv = 1.0 / (r * self._m11)
-        self._tw = L / (r * self._m22)
-        if self.has_inductance:
-            # torque from the current state: tau = nkm i - n2bm phi'
-            damp = self._n2bm
-            self._gv = self._nkm / (r * self._m11)  # per ampere (i_R + i_L)
-            self._gw = self._nkm * L / (r * self._m22)  # per ampere (i_R - i_L)
-            la = p.armature_inductance
-            self._inv_la = 1.0 / la
-            self._ra_la = p.armature_resistance / la
-            self._kv_la = self._nkb / (r * la)  # back-EMF per v, over L_a
-            self._kw_la = self._nkb * L / (r * la)  # back-EMF per omega, over L_a
+                # accelerations: v' = cv w^2 - dv v + gv (E_R + E_L) - tv (T_LR + T_LL)
+                #                w' = -cw w v - dw w + gw (E_R - E_L) - tw (T_LR - T_LL)
+                self._cv = self._ma / self._m11
+                self._cw = self._ma / self._m22
+                self._tv = 1.0 / (r * self._m11)
+                self._tw = L / (r * self._m22)
+                if self.has_inductance:
+                    # torque from the current state: tau = nkm i - n2bm phi'
+                    damp = self._n2bm
+                    self._gv = self._nkm / (r * self._m11)  # per ampere (i_R + i_L)
+                    self._gw = self._nkm * L / (r * self._m22)  # per ampere (i_R - i_L)
+                    la = p.armature_inductance
+                    self._inv_la = 1.0 / la
+                    self._ra_la = p.armature_resistance / la
+                    self._kv_la = self._nkb / (r * la)  # back-EMF per v, over L_a
+                    self._kw_la = self._nkb * L / (r * la)  # back-EMF per omega, over L_a
+                else:
+                    # tau = (nkm/R_a) E - (nkm nkb / R_a + n2bm) phi'
+                    damp = self._nkm * self._nkb / p.armature_resistance + self._n2bm
+                    self._gv = self._nkm / (p.armature_resistance * r * self._m11)  # per volt
+                    self._gw = self._nkm * L / (p.armature_resistance * r * self._m22)
+                # wheel-side damping `damp` [N m s] acts on phi' = (v +- L w)/r
+                self._dv = (p.friction_linear + 2.0 * damp / (r * r)) / self._m11
+                self._dw = (p.friction_angular + 2.0 * damp * L * L / (r * r)) / self._m22
+        except (ZeroDivisionError, OverflowError):
+            finite = False
         else:
-            # tau = (nkm/R_a) E - (nkm nkb / R_a + n2bm) phi'
-            damp = self._nkm * self._nkb / p.armature_resistance + self._n2bm
-            self._gv = self._nkm / (p.armature_resistance * r * self._m11)  # per volt
-            self._gw = self._nkm * L / (p.armature_resistance * r * self._m22)
-        # wheel-side damping `damp` [N m s] acts on phi' = (v +- L w)/r
-        self._dv = (p.friction_linear + 2.0 * damp / (r * r)) / self._m11
-        self._dw = (p.friction_angular + 2.0 * damp * L * L / (r * r)) / self._m22
+            names = ("_cv", "_cw", "_tv", "_tw", "_gv", "_gw", "_dv", "_dw")
+            finite = all(np.all(np.isfinite(getattr(self, k))) for k in names)
+        if not finite:
+            raise ConfigError(
+                "vehicle",
+                "parameters whose model coefficients overflow or divide by zero",
+                "physically scaled values (e.g. wheel_radius = 1e-300 m makes 1/r^2 overflow)",
+            )
         if self._scalar:
             names = ("_cv", "_cw", "_tv", "_tw", "_gv", "_gw", "_dv", "_dw")
             if self.has_inductance:

@@ -47,6 +47,15 @@ class SimSettings(BaseModel):
     seed: int = Field(default=0, ge=0, description="seed of the measurement noise")
     on_divergence: Literal["raise", "flag"] = "raise"
 
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_booleans(cls, value: Any) -> Any:
+        # pydantic reads true as 1 in its lax mode; a boolean is never a duration or a seed
+        items = value if isinstance(value, list | tuple) else [value]
+        if any(isinstance(item, bool) for item in items):
+            raise ValueError("expected a number, not true or false")
+        return value
+
     @field_validator("pose_offset")
     @classmethod
     def _three(cls, value: list[float] | None) -> list[float] | None:

@@ -664,10 +664,9 @@ def robustness_study(
     reference = Circle() if reference is None else reference
     if not isinstance(reference, Reference):
         raise ConfigError("reference", type(reference).__name__, "an agvtrack Reference")
-    duration = float(reference.duration if duration is None else duration)
-    if not (math.isfinite(duration) and duration > 0):
-        raise ConfigError("duration", duration, "a finite number > 0 [s]")
-    if not (isinstance(dt, int | float) and math.isfinite(dt) and 0 < dt <= duration):
+    duration = check.positive("duration", reference.duration if duration is None else duration, "s")
+    dt = check.positive("dt", dt, "s")
+    if dt > duration:
         raise ConfigError("dt", dt, f"a number in (0, duration = {duration}] [s]")
     widths = _check_variations(variations)
     members = samples if chunk_size is None else min(chunk_size, samples)

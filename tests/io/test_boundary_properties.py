@@ -236,3 +236,27 @@ def test_caputo_l1_is_exact_for_a_line(slope: float, alpha: float, n: int) -> No
     t = np.arange(n) * dt
     expected = slope * t ** (1 - alpha) / math.gamma(2 - alpha)
     np.testing.assert_allclose(caputo_l1(slope * t, alpha, dt), expected, rtol=1e-9, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- controller gains
+@SETTINGS
+@given(
+    value=st.one_of(
+        st.floats(max_value=-1e-9, allow_nan=False, allow_infinity=False),
+        NON_FINITE,
+        st.text(min_size=1, max_size=4),
+        st.booleans(),
+    ),
+    gain=st.sampled_from(["kp", "ki", "kd"]),
+)
+def test_pid_gains_follow_the_rule_of_kanayama_gains(value: object, gain: str) -> None:
+    from agvtrack.control.kanayama import KanayamaController
+    from agvtrack.control.pid import PIDChannel
+
+    with pytest.raises(ConfigError) as pid:
+        PIDChannel(**{gain: value})
+    assert pid.value.field == f"pid.{gain}"
+    assert "a finite number >= 0" in pid.value.allowed
+    if not isinstance(value, str | bool):  # Kanayama's own check reads numbers only
+        with pytest.raises(ConfigError, match="a finite number >= 0"):
+            KanayamaController(kx=value)

@@ -34,6 +34,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from agvtrack._validate import number_or_array
 from agvtrack.control.base import Channel, Topology, TwoLoopController, check_topology
 from agvtrack.errors import ConfigError
 
@@ -50,10 +51,15 @@ __all__ = [
 
 
 def _gain(name: str, value: ArrayLike) -> float | np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim > 1 or not np.all(np.isfinite(arr)):
-        raise ConfigError(name, value, "a finite number or a 1-D array of finite numbers (B,)")
-    return float(arr) if arr.ndim == 0 else arr.copy()
+    """A gain >= 0, or a 1-D array (B,) of them: one rule for every controller's gains.
+
+    The loops' signs are fixed by the topology (as in Kanayama's law), so a negative gain only
+    reverses the feedback.
+    """
+    out = number_or_array(name, value, "nonneg")
+    if np.ndim(out) > 1:
+        raise ConfigError(name, value, "a finite number >= 0 or a 1-D array (B,) of them")
+    return out if isinstance(out, float) else np.array(out)
 
 
 def _as_list(value: float | np.ndarray) -> float | list[float]:

@@ -12,14 +12,9 @@ from agvtrack.cli.app import app, force_option, friendly_errors, stdout
 from agvtrack.config import load_config
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
-from agvtrack.io import RunFolder, write_json
+from agvtrack.io import RunFolder
 
-__all__ = ["metrics_to_json", "simulate_command"]
-
-
-def metrics_to_json(metrics: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Per-member metric arrays as JSON values: a number for one member, else a list."""
-    return {k: (v.item() if v.size == 1 else v.tolist()) for k, v in metrics.items()}
+__all__ = ["simulate_command"]
 
 
 def _parse_voltages(text: str) -> list[float]:
@@ -122,16 +117,13 @@ def simulate_command(
     )
     _require_controller_inputs(resolved.controller)
     resolved.scenario()  # every field checked before the output folder or the run begins
-    from agvtrack.report.figures import save_run_figures  # matplotlib: only when needed
+    from agvtrack.report.run_folders import write_simulation_run  # matplotlib: only now
 
+    label = str(resolved.controller["name"])
     with RunFolder(out, force=force, command="simulate") as folder:
         result = resolved.simulate(progress=True)
-        metrics = result.metrics()
-        result.to_csv(folder / "timeseries.csv")
-        write_json(folder / "metrics.json", {"metrics": metrics_to_json(metrics)}, kind="metrics")
-        write_json(folder / "config.json", {"config": resolved.to_dict()}, kind="run_config")
-        label = str(resolved.controller["name"])
-        save_run_figures({label: result}, folder)
+        write_simulation_run(folder, result, resolved.to_dict(), label)
+    metrics = result.metrics()
     stdout.print(
         f"[bold]{label}[/] on {resolved.reference['name']}: "
         f"heading RMSE {metrics['heading_rmse'][0]:.4g} rad, "

@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -126,26 +126,6 @@ def read_columns(
             data[i - 1, j] = value
     n_in = len(inputs)
     return data[:, :n_in], data[:, n_in:]
-
-
-def split_summary(net: MLP, record: Any, X: np.ndarray, Y: np.ndarray) -> dict[str, Any]:
-    """Samples, MSE (original target units²) and R of the returned network per split."""
-    outputs = np.asarray(net(X), dtype=float).reshape(Y.shape)
-    out: dict[str, Any] = {}
-    for name, idx in (
-        ("training", record.train_ind),
-        ("validation", record.val_ind),
-        ("test", record.test_ind),
-    ):
-        idx = np.asarray(idx, dtype=int)
-        if idx.size == 0:
-            continue
-        err = Y[idx] - outputs[idx]
-        from agvtrack.report.training_plots import regression_stats
-
-        r, _, _ = regression_stats(Y[idx], outputs[idx])
-        out[name] = {"samples": int(idx.size), "mse": float(np.mean(err * err)), "R": r}
-    return out
 
 
 @app.command("train")

@@ -219,3 +219,25 @@ def test_shared_defaults_are_the_ones_the_library_uses() -> None:
     assert tuning.GAIN_BOUND == defaults.GAIN_BOUND
     assert tuning.SENSOR_NOISE == defaults.SENSOR_NOISE
     assert robustness.DEFAULT_MEASUREMENT_NOISE == defaults.SENSOR_NOISE
+
+
+def test_identical_runs_give_identical_result_files(tmp_path: Path) -> None:
+    data = tmp_path / "d.csv"
+    data.write_text("x,y\n" + "".join(f"{i / 10},{(i / 10) ** 2}\n" for i in range(30)))
+    train = ["train", "--data", str(data), "--inputs", "x", "--targets", "y", "--hidden", "3"]
+    train += ["--epochs", "8", "--seed", "2"]
+    tune = ["tune", "--controller", "pid", "--duration", "1", "--popsize", "4"]
+    tune += ["--generations", "1", "--no-refine"]
+    for args, names in (
+        (train, ["network.json", "record.json", "summary.json"]),
+        (tune, ["gains.json", "history.json"]),
+    ):
+        runs = []
+        for k in range(2):
+            out = tmp_path / f"{args[0]}{k}"
+            result = runner.invoke(app, [*args, "--out", str(out)])
+            assert result.exit_code == 0, result.output
+            runs.append(out)
+        for name in names:
+            assert (runs[0] / name).read_bytes() == (runs[1] / name).read_bytes(), name
+        assert (runs[0] / "timings.json").is_file()

@@ -71,13 +71,14 @@ def write_training_run(
     Y: np.ndarray,
     summary: dict[str, Any],
 ) -> None:
-    """``network.json``, ``record.json`` (no times), ``timings.json``, ``summary.json``, figures.
+    """``network.json`` and ``record.json`` (no times), ``timings.json``, ``summary.json``, figures.
 
     The per-epoch times of the record [s since the start] go to ``timings.json``.
     """
     from agvtrack.report.training_plots import save_training_figures
 
-    net.save(folder / "network.json")
+    # the record (with its per-epoch times) goes to record.json and timings.json, not here
+    net.save(folder / "network.json", include_record=False)
     document = record.to_dict()
     epoch_time = document.pop("time", None)
     write_json(folder / "record.json", {"record": document}, kind="training_record")

@@ -121,16 +121,8 @@ def _check_variations(variations: Mapping[str, Any] | None) -> dict[str, float]:
 
 
 def _check_stds(name: str, value: Any, size: int) -> np.ndarray | None:
-    if value is None:
-        return None
-    allowed = f"{size} finite standard deviations >= 0 (or none)"
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(name, value, allowed) from None
-    if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ConfigError(name, value, allowed)
-    return arr
+    """``size`` standard deviations >= 0, or None."""
+    return None if value is None else check.array(name, value, (size,), "nonneg")
 
 
 def _check_nominal(nominal: VehicleParams | None) -> VehicleParams:

@@ -241,3 +241,29 @@ def test_identical_runs_give_identical_result_files(tmp_path: Path) -> None:
         for name in names:
             assert (runs[0] / name).read_bytes() == (runs[1] / name).read_bytes(), name
         assert (runs[0] / "timings.json").is_file()
+
+
+def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
+    command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--duration", "400"]
+    process = subprocess.Popen(
+        [*command, "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True
+    )
+    partial = tmp_path / ".run.partial"
+    deadline = time.monotonic() + 60
+    while not partial.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert partial.exists()
+    time.sleep(0.5)  # inside the simulation loop
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    lines = [line for line in stderr.splitlines() if line.strip() and "━" not in line]
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert lines[-1].startswith("error: interrupted (Ctrl-C)"), stderr
+    assert "KeyboardInterrupt" in (tmp_path / "run.failed" / "FAILED.txt").read_text()
+    assert not out.exists() and not partial.exists()

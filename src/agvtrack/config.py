@@ -15,19 +15,27 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from agvtrack._validate import array as check_array
+from agvtrack._validate import check_memory, simulation_bytes
+from agvtrack._validate import integer as check_integer
 from agvtrack.errors import ConfigError
-from agvtrack.vehicle import VehicleParams
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+if TYPE_CHECKING:
+    from agvtrack.control.base import Controller
+    from agvtrack.sim import SimResult
+    from agvtrack.trajectory import Reference
 
 
 class SimSettings(BaseModel):
     """Simulation settings (the ``[sim]`` table)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     duration: float | None = Field(default=None, gt=0, description="simulated time [s]")
     dt: float = Field(default=0.01, gt=0, description="RK4 step [s]")
@@ -36,8 +44,17 @@ class SimSettings(BaseModel):
     pose_offset: list[float] | None = Field(default=None, description="[dx, dy, dθ] [m, m, rad]")
     measurement_noise: list[float] | None = Field(default=None, description="std per state")
     load_torque: list[float] | None = Field(default=None, description="[T_R, T_L] [N·m]")
-    seed: int = 0
+    seed: int = Field(default=0, ge=0, description="seed of the measurement noise")
     on_divergence: Literal["raise", "flag"] = "raise"
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_booleans(cls, value: Any) -> Any:
+        # pydantic reads true as 1 in its lax mode; a boolean is never a duration or a seed
+        items = value if isinstance(value, list | tuple) else [value]
+        if any(isinstance(item, bool) for item in items):
+            raise ValueError("expected a number, not true or false")
+        return value
 
     @field_validator("pose_offset")
     @classmethod
@@ -80,6 +97,44 @@ class RunConfig(BaseModel):
         """The resolved configuration as plain data (for run records)."""
         return self.model_dump()
 
+    def scenario(self) -> tuple[Vehicle, Controller, Reference]:
+        """Build (and so validate) the vehicle, controller and reference of this run.
+
+        Raises
+        ------
+        ConfigError
+            For any invalid field, before anything is simulated; also when the run's time series
+            would not fit in :func:`agvtrack._validate.memory_limit`.
+        """
+        from agvtrack.control import make_controller
+        from agvtrack.trajectory import make_reference
+
+        params = self.vehicle_params()
+        options = dict(self.reference)
+        reference = make_reference(options.pop("name"), **options)
+        controller = make_controller(self.controller, params)
+        vehicle = Vehicle(params)
+        duration = reference.duration if self.sim.duration is None else self.sim.duration
+        field = "sim.duration" if self.sim.duration is not None else "reference.duration"
+        batch = self.sim.batch_size or 1
+        steps = duration / self.sim.dt
+        check_memory(
+            field,
+            duration,
+            simulation_bytes(steps, batch, vehicle.n_states),
+            f"a run of {batch} member(s) x {steps:.3g} steps of dt = {self.sim.dt:g} s",
+        )
+        return vehicle, controller, reference
+
+    def simulate(self, progress: bool = False) -> SimResult:
+        """Simulate this run (:meth:`scenario`, then :func:`agvtrack.sim.simulate`)."""
+        from agvtrack.sim import simulate
+
+        vehicle, controller, reference = self.scenario()
+        return simulate(
+            vehicle, controller, reference, progress=progress, **self.sim.simulate_kwargs()
+        )
+
 
 def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
     """Build :class:`VehicleParams` from a mapping, rejecting unknown names.
@@ -94,6 +149,29 @@ def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
         if key not in known:
             raise ConfigError(f"vehicle.{key}", values[key], f"a field among {known}")
     return VehicleParams(**values)
+
+
+def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
+    """Read a TOML file into a dict: the one loader of every command's configuration.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field`` if the path is missing, is a folder, is not UTF-8 or not valid TOML.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(field, str(path), "an existing TOML file") from None
+    except IsADirectoryError:
+        raise ConfigError(field, str(path), "a TOML file (this is a folder)") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(field, str(path), f"a UTF-8 text file ({exc.reason})") from None
+    except OSError as exc:
+        raise ConfigError(field, str(path), f"a readable file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(field, str(path), f"valid TOML ({exc})") from None
 
 
 def _format_validation_error(error: ValidationError, prefix: str = "") -> ConfigError:
@@ -121,15 +199,10 @@ def load_config(
     ConfigError
         If the file is missing, is not valid TOML, or any field is invalid.
     """
-    data: dict[str, Any] = {}
-    if path is not None:
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError("--config", str(path), "an existing TOML file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError("--config", str(path), f"valid TOML ({exc})") from None
+    data: dict[str, Any] = {} if path is None else read_toml(path)
+    for table in ("vehicle", "reference", "controller", "sim"):
+        if table in data and not isinstance(data[table], dict):
+            raise ConfigError(table, data[table], f"a [{table}] table")
     for table, values in (overrides or {}).items():
         clean = {k: v for k, v in values.items() if v is not None}
         if not clean:
@@ -151,3 +224,50 @@ def load_config(
         raise _format_validation_error(exc) from None
     config.vehicle_params()
     return config
+
+
+def _walk(value: Any, where: str):  # noqa: ANN202 - yields (field, value) pairs
+    if isinstance(value, dict):
+        for key, item in value.items():
+            yield from _walk(item, f"{where}.{key}" if where else str(key))
+    elif isinstance(value, list | tuple):
+        for k, item in enumerate(value):
+            yield from _walk(item, f"{where}[{k}]")
+    else:
+        yield where, value
+
+
+def check_experiment(config: Any) -> None:
+    """Validate the whole ``reproduce`` configuration before any work starts.
+
+    Every number finite, the vector options of the right length, the online settings as
+    :class:`~agvtrack.control.neural.OnlineLMSettings` takes them (``online.window = 0`` fails
+    here, not after the teacher runs and the training), the circle run within the memory limit.
+
+    Parameters
+    ----------
+    config : agvtrack.experiments.paper.ExperimentConfig
+
+    Raises
+    ------
+    ConfigError
+        Naming the first bad field.
+    """
+    from agvtrack.control.neural import OnlineLMSettings
+    from agvtrack.experiments.paper import EXTRA_FIELDS
+
+    check_integer("seed", config.seed, minimum=0)
+    for field, value in _walk(config.model_dump(), ""):
+        if isinstance(value, float) and not np.isfinite(value):
+            raise ConfigError(field, value, "a finite number")
+    check_array("data.offset_scale", config.data.offset_scale, (3,), "nonneg", "m, m, rad")
+    if config.data.measurement_noise is not None:
+        check_array("data.measurement_noise", config.data.measurement_noise, (5,), "nonneg")
+    OnlineLMSettings(**config.online.model_dump(exclude=EXTRA_FIELDS))
+    steps = config.duration / config.dt
+    check_memory(
+        "duration",
+        config.duration,
+        simulation_bytes(steps, 1, 5),
+        f"a circle run of {steps:.3g} steps of dt = {config.dt:g} s",
+    )

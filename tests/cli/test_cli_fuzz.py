@@ -80,7 +80,7 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
         "--duration": NOT_POSITIVE,
         "--voltage-limit": NOT_POSITIVE,
         "--worker-timeout": NOT_POSITIVE,
-        "--controllers": st.sampled_from(["", "pid,,fopid", "lqr", "pid,pid", "nn", " , "]),
+        "--controllers": st.sampled_from(["", "pid,,fopid", "bang_bang", "pid,pid", "nn", " , "]),
         "--scheduler": st.sampled_from(["local-cluster:0", "local-cluster:x", "local-cluster:-2"]),
         "--trajectory": _not(("circle", "line", "lemniscate", "sinusoid", "rounded_square")),
     },

@@ -49,45 +49,19 @@ import scipy.linalg
 from numpy.typing import ArrayLike
 from threadpoolctl import threadpool_limits
 
-from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
+from agvtrack.control._model_based import (
+    ModelBasedController,
+    as_model,
+    computed_torques,
+    per_member_parameter,
+    reference_fields,
+)
+from agvtrack.control.base import Observation, check_sample_time, check_voltage_limit
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
-from agvtrack.trajectory import ReferenceSample
 from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = ["LQRController", "feedforward_voltages", "as_model", "reference_fields"]
-
-
-def as_model(vehicle_params: VehicleParams | Vehicle | None, where: str) -> Vehicle:
-    """The controller's plant model as a :class:`Vehicle` with scalar parameters.
-
-    Raises
-    ------
-    ConfigError
-        For anything but ``None``, a :class:`VehicleParams` or a :class:`Vehicle`, or for
-        array-valued parameters (a model-based controller holds one model).
-    """
-    if isinstance(vehicle_params, Vehicle):
-        vehicle = vehicle_params
-    elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
-        vehicle = Vehicle(vehicle_params)
-    else:
-        raise ConfigError(where, type(vehicle_params).__name__, "VehicleParams or Vehicle")
-    if vehicle.params.is_batched:
-        raise ConfigError(
-            where, "parameters with array values", "scalar parameters (one model per controller)"
-        )
-    return vehicle
-
-
-def reference_fields(ref: ReferenceSample, batch: int) -> tuple[np.ndarray, ...]:
-    """``x, y, θ, v, ω, v̇, ω̇`` of a reference sample broadcast to shape ``(batch,)``.
-
-    The fields may be scalars (one reference for the batch) or arrays of shape ``(batch,)``
-    (one reference per member).
-    """
-    names = ("x", "y", "theta", "v", "omega", "dv", "domega")
-    return tuple(np.broadcast_to(np.asarray(getattr(ref, f), float), (batch,)) for f in names)
 
 
 def feedforward_voltages(
@@ -119,14 +93,7 @@ def feedforward_voltages(
     state = np.zeros(v.shape + (vehicle.n_states,))
     state[..., 3] = v
     state[..., 4] = omega
-    q = state[..., 3:5]
-    dq = np.stack((dv, domega), axis=-1)
-    generalized = (
-        np.einsum("ij,...j->...i", vehicle.mass_matrix(), dq)
-        + np.einsum("...ij,...j->...i", vehicle.coriolis_matrix(state), q)
-        + np.einsum("ij,...j->...i", vehicle.friction_matrix(), q)
-    )
-    torques = np.einsum("ij,...j->...i", np.linalg.inv(vehicle.input_matrix()), generalized)
+    torques = computed_torques(vehicle, state, np.stack((dv, domega), axis=-1))
     return vehicle.voltages_for_torques(state, torques)
 
 
@@ -140,20 +107,7 @@ def _feedforward_currents(vehicle: Vehicle, voltages: np.ndarray, v, omega) -> n
     return (voltages - p.gear_ratio * p.backemf_constant * phi) / p.armature_resistance
 
 
-def _positive_weight(name: str, value: ArrayLike) -> float | np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim > 1 or arr.size == 0 or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ConfigError(
-            name, value, "a finite number > 0 (or a 1-D array of them, one per member)"
-        )
-    return float(arr) if arr.ndim == 0 else arr.copy()
-
-
-def _plain(value: float | np.ndarray) -> float | list[float]:
-    return value.tolist() if isinstance(value, np.ndarray) else float(value)
-
-
-class LQRController(Controller):
+class LQRController(ModelBasedController):
     """Gain-scheduled discrete LQR on the robot-frame tracking errors, motors included.
 
     Parameters
@@ -213,7 +167,7 @@ class LQRController(Controller):
         "q_yaw_rate": (1e-2, 1e5, "s^2/rad^2"),
         "r_voltage": (1e-5, 1.0, "1/V^2"),
     }
-    _WEIGHTS = (
+    PER_MEMBER = (
         "q_along",
         "q_cross",
         "q_heading",
@@ -241,8 +195,9 @@ class LQRController(Controller):
         name: str = "lqr",
     ) -> None:
         self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
-        for wname in self._WEIGHTS:
-            setattr(self, wname, _positive_weight(f"controller.{wname}", locals()[wname]))
+        for wname in self.PER_MEMBER:
+            value = locals()[wname]
+            setattr(self, wname, per_member_parameter(f"controller.{wname}", value, positive=True))
         self.sample_time = check_sample_time(sample_time)
         self.voltage_limit = check_voltage_limit(voltage_limit)
         lo_hi = np.asarray(speed_range, dtype=float)
@@ -270,7 +225,7 @@ class LQRController(Controller):
     # ------------------------------------------------------------------ design
     def _weights_of(self, member: int) -> tuple[float, ...]:
         out = []
-        for wname in self._WEIGHTS:
+        for wname in self.PER_MEMBER:
             value = getattr(self, wname)
             out.append(
                 float(
@@ -353,26 +308,16 @@ class LQRController(Controller):
     # ------------------------------------------------------------------ control
     def reset(self, batch_size: int) -> None:
         """Check array weights against the batch size and build the gain tables."""
-        if int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        per_member = False
-        for wname in self._WEIGHTS:
-            value = getattr(self, wname)
-            if isinstance(value, np.ndarray):
-                if value.shape not in ((b,), (1,)):
-                    raise ConfigError(
-                        f"controller.{wname}",
-                        f"array of shape {value.shape}",
-                        f"a number or ({b},)",
-                    )
-                per_member |= value.shape == (b,) and b > 1
+        b = self._start_batch(batch_size)
+        per_member = any(
+            isinstance(value, np.ndarray) and value.shape == (b,) and b > 1
+            for value in (getattr(self, wname) for wname in self.PER_MEMBER)
+        )
         members = range(b) if per_member else range(1)
         # one BLAS thread: the same gains, bit for bit, whatever the environment's thread count
         with threadpool_limits(limits=1, user_api="blas"):
             self._gain_table = np.stack([self._table(m) for m in members])
         self._member_index = np.arange(b) if per_member else np.zeros(b, dtype=np.intp)
-        self._batch = b
 
     def scheduled_gain(self, v_r: np.ndarray, omega_r: np.ndarray) -> np.ndarray:
         """Bilinear interpolation of the gain table at ``(v_r, ω_r)`` (clamped), ``(B, 2, n)``."""
@@ -410,12 +355,7 @@ class LQRController(Controller):
 
     def step(self, obs: Observation) -> np.ndarray:
         """Voltages ``E_ff − K z`` [V], shape ``(B, 2)``, clipped to the voltage limit."""
-        if self._batch is None:
-            raise RuntimeError("LQRController.step called before reset(batch_size)")
-        if obs.state.shape[0] != self._batch:
-            raise ValueError(
-                f"obs.state: expected {self._batch} batch members, got shape {obs.state.shape}"
-            )
+        self._check_observation(obs)
         z, e_ff = self.errors(obs)
         b = obs.state.shape[0]
         _, _, _, vr, wr, _, _ = reference_fields(obs.reference, b)
@@ -425,21 +365,11 @@ class LQRController(Controller):
             voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
         return voltages
 
-    @classmethod
-    def default(
-        cls, vehicle_params: VehicleParams | Vehicle | None = None, **kwargs: Any
-    ) -> LQRController:
-        """The default design (:data:`DEFAULTS`: Bryson's rule, not tuned yet)."""
-        return cls(vehicle_params, **{**cls.DEFAULTS, **kwargs})
-
     def config(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"name": self.name, "type": type(self).__name__}
-        out |= {wname: _plain(getattr(self, wname)) for wname in self._WEIGHTS}
-        out |= {
+        return super().config() | {
             "sample_time": self.sample_time,
             "voltage_limit": self.voltage_limit,
             "speed_range": list(self.speed_range),
             "yaw_rate_limit": self.yaw_rate_limit,
             "grid": list(self.grid),
         }
-        return out

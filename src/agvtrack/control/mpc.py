@@ -36,8 +36,14 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
-from agvtrack.control.lqr import as_model, feedforward_voltages, reference_fields
+from agvtrack.control._model_based import (
+    ModelBasedController,
+    as_model,
+    per_member_parameter,
+    reference_fields,
+)
+from agvtrack.control.base import Observation, check_sample_time, check_voltage_limit
+from agvtrack.control.lqr import feedforward_voltages
 from agvtrack.control.pure_pursuit import arc_window, as_reference
 from agvtrack.errors import ConfigError
 from agvtrack.trajectory import Reference
@@ -140,20 +146,7 @@ def model_derivative(
     return out
 
 
-def _weight(name: str, value: ArrayLike, *, positive: bool = False) -> float | np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    bad = not np.all(np.isfinite(arr)) or np.any(arr <= 0 if positive else arr < 0)
-    if arr.ndim > 1 or arr.size == 0 or bad:
-        rule = "> 0" if positive else ">= 0"
-        raise ConfigError(name, value, f"a finite number {rule} (or a 1-D array of them)")
-    return float(arr) if arr.ndim == 0 else arr.copy()
-
-
-def _plain(value: float | np.ndarray) -> float | list[float]:
-    return value.tolist() if isinstance(value, np.ndarray) else float(value)
-
-
-class NMPCController(Controller):
+class NMPCController(ModelBasedController):
     """Nonlinear model-predictive tracking control with voltage bounds (CasADi + IPOPT).
 
     Parameters
@@ -232,7 +225,7 @@ class NMPCController(Controller):
         "r_increment": (1e-4, 1e2, "1/V^2"),
         "terminal_weight": (1.0, 100.0, "-"),
     }
-    _WEIGHTS = ("q_position", "q_heading", "q_speed", "r_increment", "terminal_weight")
+    PER_MEMBER = ("q_position", "q_heading", "q_speed", "r_increment", "terminal_weight")
 
     def __init__(
         self,
@@ -260,11 +253,11 @@ class NMPCController(Controller):
         self.horizon = int(horizon)
         self.rk4_steps = int(rk4_steps)
         self.max_iter = int(max_iter)
-        self.q_position = _weight("controller.q_position", q_position)
-        self.q_heading = _weight("controller.q_heading", q_heading)
-        self.q_speed = _weight("controller.q_speed", q_speed)
-        self.r_increment = _weight("controller.r_increment", r_increment)
-        self.terminal_weight = _weight("controller.terminal_weight", terminal_weight)
+        self.q_position = per_member_parameter("controller.q_position", q_position)
+        self.q_heading = per_member_parameter("controller.q_heading", q_heading)
+        self.q_speed = per_member_parameter("controller.q_speed", q_speed)
+        self.r_increment = per_member_parameter("controller.r_increment", r_increment)
+        self.terminal_weight = per_member_parameter("controller.terminal_weight", terminal_weight)
         self.sample_time = check_sample_time(sample_time)
         self.voltage_limit = check_voltage_limit(voltage_limit)
         if not isinstance(warm_start, bool | np.bool_):
@@ -377,23 +370,14 @@ class NMPCController(Controller):
     # ------------------------------------------------------------------ control
     def reset(self, batch_size: int) -> None:
         """Forget the warm starts and the applied voltages; clear the solve records."""
-        if int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        for wname in self._WEIGHTS:
-            value = getattr(self, wname)
-            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
-                raise ConfigError(
-                    f"controller.{wname}", f"array of shape {value.shape}", f"a number or ({b},)"
-                )
-        self._batch = b
+        b = self._start_batch(batch_size)
         self._guess = np.zeros((b, self._n_w))
         self._lam_x = np.zeros((b, self._n_w))
         self._lam_g = np.zeros((b, self._n_g))
         self._have_guess = np.zeros(b, dtype=bool)
         self._previous = np.zeros((b, 2))
         self._weights = np.stack(
-            [np.broadcast_to(np.asarray(getattr(self, k), float), (b,)) for k in self._WEIGHTS], 1
+            [np.broadcast_to(np.asarray(getattr(self, k), float), (b,)) for k in self.PER_MEMBER], 1
         )
         self.solve_times = []
         self.iterations = []
@@ -446,13 +430,8 @@ class NMPCController(Controller):
 
     def step(self, obs: Observation) -> np.ndarray:
         """Solve the NLP of every member and return the first voltages, shape ``(B, 2)``."""
-        if self._batch is None:
-            raise RuntimeError("NMPCController.step called before reset(batch_size)")
+        self._check_observation(obs)
         s = obs.state
-        if s.shape[0] != self._batch:
-            raise ValueError(
-                f"obs.state: expected {self._batch} batch members, got shape {s.shape}"
-            )
         ref = self.horizon_reference(obs)
         ref_rows = np.stack(
             (ref["x"], ref["y"], np.cos(ref["theta"]), np.sin(ref["theta"]), ref["v"]), axis=1
@@ -509,18 +488,9 @@ class NMPCController(Controller):
         """Remember the voltages the actuator applied: ``E_{−1}`` of the next increment cost."""
         self._previous = np.array(voltages, dtype=float)
 
-    @classmethod
-    def default(
-        cls, vehicle_params: VehicleParams | Vehicle | None = None, **kwargs: Any
-    ) -> NMPCController:
-        """The default design (:data:`DEFAULTS`, not tuned yet)."""
-        return cls(vehicle_params, **{**cls.DEFAULTS, **kwargs})
-
     def config(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"name": self.name, "type": type(self).__name__}
-        out |= {wname: _plain(getattr(self, wname)) for wname in self._WEIGHTS}
         times = np.asarray(self.solve_times)
-        out |= {
+        return super().config() | {
             "reference": None if self.reference is None else self.reference.to_dict(),
             "horizon": self.horizon,
             "sample_time": self.sample_time,
@@ -534,4 +504,3 @@ class NMPCController(Controller):
             "mean_iterations": float(np.mean(self.iterations)) if self.iterations else None,
             "failures": self.failures,
         }
-        return out

@@ -37,8 +37,14 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
-from agvtrack.control.lqr import as_model, reference_fields
+from agvtrack.control._model_based import (
+    ModelBasedController,
+    as_model,
+    computed_torques,
+    per_member_parameter,
+    reference_fields,
+)
+from agvtrack.control.base import Observation, check_sample_time, check_voltage_limit
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.trajectory import Reference, make_reference
@@ -182,20 +188,7 @@ def as_reference(value: Reference | dict | None, where: str = "controller.refere
     raise ConfigError(where, type(value).__name__, "a Reference or a table {name = ..., ...}")
 
 
-def _gain(name: str, value: ArrayLike, *, positive: bool = False) -> float | np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    bad = not np.all(np.isfinite(arr)) or np.any(arr <= 0 if positive else arr < 0)
-    if arr.ndim > 1 or arr.size == 0 or bad:
-        rule = "> 0" if positive else ">= 0"
-        raise ConfigError(name, value, f"a finite number {rule} (or a 1-D array of them)")
-    return float(arr) if arr.ndim == 0 else arr.copy()
-
-
-def _plain(value: float | np.ndarray) -> float | list[float]:
-    return value.tolist() if isinstance(value, np.ndarray) else float(value)
-
-
-class PurePursuitController(Controller):
+class PurePursuitController(ModelBasedController):
     """Pure pursuit with along-track speed correction, PI speed loop and computed torque.
 
     Parameters
@@ -250,7 +243,7 @@ class PurePursuitController(Controller):
         "ki_speed": (0.0, 200.0, "1/s^2"),
         "k_yaw_rate": (0.0, 50.0, "1/s"),
     }
-    _GAINS = ("lookahead", "k_along", "kp_speed", "ki_speed", "k_yaw_rate")
+    PER_MEMBER = ("lookahead", "k_along", "kp_speed", "ki_speed", "k_yaw_rate")
 
     def __init__(
         self,
@@ -269,11 +262,11 @@ class PurePursuitController(Controller):
     ) -> None:
         self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
         self.reference: Reference | None = as_reference(reference)
-        self.lookahead = _gain("controller.lookahead", lookahead, positive=True)
-        self.k_along = _gain("controller.k_along", k_along)
-        self.kp_speed = _gain("controller.kp_speed", kp_speed)
-        self.ki_speed = _gain("controller.ki_speed", ki_speed)
-        self.k_yaw_rate = _gain("controller.k_yaw_rate", k_yaw_rate)
+        self.lookahead = per_member_parameter("controller.lookahead", lookahead, positive=True)
+        self.k_along = per_member_parameter("controller.k_along", k_along)
+        self.kp_speed = per_member_parameter("controller.kp_speed", kp_speed)
+        self.ki_speed = per_member_parameter("controller.ki_speed", ki_speed)
+        self.k_yaw_rate = per_member_parameter("controller.k_yaw_rate", k_yaw_rate)
         self.sample_time = check_sample_time(sample_time)
         self.voltage_limit = check_voltage_limit(voltage_limit)
         w = np.asarray(window, dtype=float)
@@ -291,19 +284,7 @@ class PurePursuitController(Controller):
 
     def reset(self, batch_size: int) -> None:
         """Clear the speed integrator; checks array gains against the batch size."""
-        if int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        for gname in self._GAINS:
-            value = getattr(self, gname)
-            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
-                raise ConfigError(
-                    f"controller.{gname}", f"array of shape {value.shape}", f"a number or ({b},)"
-                )
-        self._batch = b
-        self._mass = self.vehicle.mass_matrix()
-        self._friction = self.vehicle.friction_matrix()
-        self._input_inverse = np.linalg.inv(self.vehicle.input_matrix())
+        b = self._start_batch(batch_size)
         self.integral = np.zeros(b)
         self.curvature = np.zeros(b)
         self._increment = np.zeros(b)
@@ -322,13 +303,8 @@ class PurePursuitController(Controller):
 
     def step(self, obs: Observation) -> np.ndarray:
         """Voltages ``[E_R, E_L]`` [V], shape ``(B, 2)``."""
-        if self._batch is None:
-            raise RuntimeError("PurePursuitController.step called before reset(batch_size)")
+        self._check_observation(obs)
         s = obs.state
-        if s.shape[0] != self._batch:
-            raise ValueError(
-                f"obs.state: expected {self._batch} batch members, got shape {s.shape}"
-            )
         xr, yr, thr, vr, wr, dvr, dwr = reference_fields(obs.reference, self._batch)
         e1, _, _ = robot_frame_errors(xr, yr, thr, s[:, 0], s[:, 1], s[:, 2])
         kappa = self.steering(obs)
@@ -344,13 +320,7 @@ class PurePursuitController(Controller):
             ),
             axis=-1,
         )
-        q = s[:, 3:5]
-        generalized = (
-            np.einsum("ij,bj->bi", self._mass, accel)
-            + np.einsum("bij,bj->bi", self.vehicle.coriolis_matrix(s), q)
-            + np.einsum("ij,bj->bi", self._friction, q)
-        )
-        torques = np.einsum("ij,bj->bi", self._input_inverse, generalized)
+        torques = computed_torques(self.vehicle, s, accel)
         voltages = np.asarray(self.vehicle.voltages_for_torques(s, torques), dtype=float)
         self.curvature = kappa
         self._command = voltages
@@ -371,21 +341,11 @@ class PurePursuitController(Controller):
         self.integral = np.where(undo, self.integral - self._increment, self.integral)
         self._increment = np.where(undo, 0.0, self._increment)
 
-    @classmethod
-    def default(
-        cls, vehicle_params: VehicleParams | Vehicle | None = None, **kwargs: Any
-    ) -> PurePursuitController:
-        """The default gains (:data:`DEFAULTS`, not tuned yet)."""
-        return cls(vehicle_params, **{**cls.DEFAULTS, **kwargs})
-
     def config(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"name": self.name, "type": type(self).__name__}
-        out |= {gname: _plain(getattr(self, gname)) for gname in self._GAINS}
-        out |= {
+        return super().config() | {
             "reference": None if self.reference is None else self.reference.to_dict(),
             "sample_time": self.sample_time,
             "voltage_limit": self.voltage_limit,
             "window": list(self.window),
             "window_points": self.window_points,
         }
-        return out

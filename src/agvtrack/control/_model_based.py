@@ -1,0 +1,184 @@
+"""What the model-based baselines (LQR, pure pursuit, NMPC) share: model, inputs, checks, torque.
+
+Each of :class:`~agvtrack.control.lqr.LQRController`,
+:class:`~agvtrack.control.pure_pursuit.PurePursuitController` and
+:class:`~agvtrack.control.mpc.NMPCController` holds one scalar plant model, takes parameters
+that may be one number or one value per batch member, checks them against the batch at
+:meth:`reset`, and describes itself by the same ``config`` fields. That construction lives in
+:class:`ModelBasedController`; the inverse dynamics through the motors (computed torque) lives
+in :func:`computed_torques`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Self
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from agvtrack.control.base import Controller, Observation
+from agvtrack.errors import ConfigError
+from agvtrack.trajectory import ReferenceSample
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+__all__ = [
+    "ModelBasedController",
+    "as_model",
+    "computed_torques",
+    "per_member_parameter",
+    "reference_fields",
+]
+
+
+def as_model(vehicle_params: VehicleParams | Vehicle | None, where: str) -> Vehicle:
+    """The controller's plant model as a :class:`Vehicle` with scalar parameters.
+
+    Raises
+    ------
+    ConfigError
+        For anything but ``None``, a :class:`VehicleParams` or a :class:`Vehicle`, or for
+        array-valued parameters (a model-based controller holds one model).
+    """
+    if isinstance(vehicle_params, Vehicle):
+        vehicle = vehicle_params
+    elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
+        vehicle = Vehicle(vehicle_params)
+    else:
+        raise ConfigError(where, type(vehicle_params).__name__, "VehicleParams or Vehicle")
+    if vehicle.params.is_batched:
+        raise ConfigError(
+            where, "parameters with array values", "scalar parameters (one model per controller)"
+        )
+    return vehicle
+
+
+def reference_fields(ref: ReferenceSample, batch: int) -> tuple[np.ndarray, ...]:
+    """``x, y, θ, v, ω, v̇, ω̇`` of a reference sample broadcast to shape ``(batch,)``.
+
+    The fields may be scalars (one reference for the batch) or arrays of shape ``(batch,)``
+    (one reference per member).
+    """
+    names = ("x", "y", "theta", "v", "omega", "dv", "domega")
+    return tuple(np.broadcast_to(np.asarray(getattr(ref, f), float), (batch,)) for f in names)
+
+
+def per_member_parameter(
+    name: str, value: ArrayLike, *, positive: bool = False
+) -> float | np.ndarray:
+    """A gain or weight: one finite number, or a 1-D array of them (one per batch member).
+
+    Parameters
+    ----------
+    name : str
+        Field name for the error message (``"controller.q_along"``).
+    value : array_like
+        The value (its unit is the parameter's).
+    positive : bool
+        Require ``> 0`` (else ``>= 0``).
+
+    Returns
+    -------
+    float or ndarray of shape (B,)
+        A float for a scalar, else a copy of the array.
+
+    Raises
+    ------
+    ConfigError
+        For an empty or more than 1-D array, a non-finite value or one below the bound.
+    """
+    arr = np.asarray(value, dtype=float)
+    bad = not np.all(np.isfinite(arr)) or np.any(arr <= 0 if positive else arr < 0)
+    if arr.ndim > 1 or arr.size == 0 or bad:
+        rule = "> 0" if positive else ">= 0"
+        raise ConfigError(
+            name, value, f"a finite number {rule} (or a 1-D array of them, one per member)"
+        )
+    return float(arr) if arr.ndim == 0 else arr.copy()
+
+
+def computed_torques(vehicle: Vehicle, state: np.ndarray, accel: np.ndarray) -> np.ndarray:
+    """Wheel torques that give the model the accelerations ``accel`` at ``state``.
+
+    Inverse dynamics ``τ = B̄⁻¹ [M̄ a + C̄(q) q + F̄ q]`` with ``q = [v, ω]`` of ``state`` and
+    the reduced matrices of :class:`~agvtrack.vehicle.Vehicle` (``mass_matrix``,
+    ``coriolis_matrix``, ``friction_matrix``, ``input_matrix``).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        Model with scalar parameters.
+    state : ndarray, shape (..., n_states)
+        State ``[x, y, θ, v, ω, ...]``; only ``v`` [m/s] and ``ω`` [rad/s] enter.
+    accel : ndarray, shape (..., 2)
+        Wanted ``[v̇, ω̇]`` [m/s², rad/s²].
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        ``[τ_R, τ_L]`` [N·m] at the wheels.
+    """
+    q = state[..., 3:5]
+    generalized = (
+        np.einsum("ij,...j->...i", vehicle.mass_matrix(), accel)
+        + np.einsum("...ij,...j->...i", vehicle.coriolis_matrix(state), q)
+        + np.einsum("ij,...j->...i", vehicle.friction_matrix(), q)
+    )
+    return np.einsum("ij,...j->...i", np.linalg.inv(vehicle.input_matrix()), generalized)
+
+
+def _plain(value: float | np.ndarray) -> float | list[float]:
+    return value.tolist() if isinstance(value, np.ndarray) else float(value)
+
+
+class ModelBasedController(Controller):
+    """A controller with one plant model and parameters that may be set per batch member.
+
+    Subclasses set :attr:`vehicle` (through :func:`as_model`), ``name``, one attribute per
+    entry of :attr:`PER_MEMBER` (through :func:`per_member_parameter`), and the class tables
+    :attr:`DEFAULTS` and :attr:`TUNABLE`; they call :meth:`_start_batch` in ``reset`` and
+    :meth:`_check_observation` in ``step``.
+    """
+
+    #: Default values of the per-member parameters (:meth:`default`).
+    DEFAULTS: ClassVar[dict[str, float]] = {}
+    #: Tunable parameters: name -> (lower bound, upper bound, unit).
+    TUNABLE: ClassVar[dict[str, tuple[float, float, str]]] = {}
+    #: Names of the parameters that may be arrays of shape ``(B,)``.
+    PER_MEMBER: ClassVar[tuple[str, ...]] = ()
+
+    vehicle: Vehicle
+    name: str
+    _batch: int | None
+
+    def _start_batch(self, batch_size: int) -> int:
+        """Check the batch size and the array parameters against it; remember and return it."""
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ConfigError("batch_size", batch_size, "an integer >= 1")
+        b = int(batch_size)
+        for pname in self.PER_MEMBER:
+            value = getattr(self, pname)
+            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
+                raise ConfigError(
+                    f"controller.{pname}", f"array of shape {value.shape}", f"a number or ({b},)"
+                )
+        self._batch = b
+        return b
+
+    def _check_observation(self, obs: Observation) -> None:
+        """Raise if :meth:`reset` has not run or the observation has another batch size."""
+        if self._batch is None:
+            raise RuntimeError(f"{type(self).__name__}.step called before reset(batch_size)")
+        if obs.state.shape[0] != self._batch:
+            raise ValueError(
+                f"obs.state: expected {self._batch} batch members, got shape {obs.state.shape}"
+            )
+
+    @classmethod
+    def default(cls, vehicle_params: VehicleParams | Vehicle | None = None, **kwargs: Any) -> Self:
+        """The default design (:data:`DEFAULTS`, not tuned yet)."""
+        return cls(vehicle_params, **{**cls.DEFAULTS, **kwargs})
+
+    def config(self) -> dict[str, Any]:
+        """Name, type and the per-member parameters (lists where set per member)."""
+        out: dict[str, Any] = {"name": self.name, "type": type(self).__name__}
+        return out | {pname: _plain(getattr(self, pname)) for pname in self.PER_MEMBER}

@@ -11,12 +11,18 @@ in :func:`computed_torques`.
 
 from __future__ import annotations
 
+from collections.abc import Collection, Mapping
 from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack.control.base import Controller, Observation
+from agvtrack.control.base import (
+    Controller,
+    Observation,
+    check_sample_time,
+    check_voltage_limit,
+)
 from agvtrack.errors import ConfigError
 from agvtrack.trajectory import ReferenceSample
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -133,10 +139,9 @@ def _plain(value: float | np.ndarray) -> float | list[float]:
 class ModelBasedController(Controller):
     """A controller with one plant model and parameters that may be set per batch member.
 
-    Subclasses set :attr:`vehicle` (through :func:`as_model`), ``name``, one attribute per
-    entry of :attr:`PER_MEMBER` (through :func:`per_member_parameter`), and the class tables
-    :attr:`DEFAULTS` and :attr:`TUNABLE`; they call :meth:`_start_batch` in ``reset`` and
-    :meth:`_check_observation` in ``step``.
+    Subclasses define the class tables :attr:`PER_MEMBER`, :attr:`DEFAULTS` and
+    :attr:`TUNABLE`, call :meth:`_configure` in ``__init__``, :meth:`_start_batch` in ``reset``
+    and :meth:`_check_observation` in ``step``.
     """
 
     #: Default values of the per-member parameters (:meth:`default`).
@@ -147,8 +152,46 @@ class ModelBasedController(Controller):
     PER_MEMBER: ClassVar[tuple[str, ...]] = ()
 
     vehicle: Vehicle
-    name: str
+    voltage_limit: float | None
     _batch: int | None
+
+    def _configure(
+        self,
+        vehicle_params: VehicleParams | Vehicle | None,
+        parameters: Mapping[str, Any],
+        *,
+        positive: Collection[str] = (),
+        sample_time: float,
+        voltage_limit: float | None,
+        name: str,
+    ) -> None:
+        """Set and check the model, the :attr:`PER_MEMBER` parameters, sampling and limit.
+
+        Parameters
+        ----------
+        vehicle_params : VehicleParams or Vehicle, optional
+            The model (:func:`as_model`).
+        parameters : mapping
+            At least one value per name of :attr:`PER_MEMBER` (the ``__init__`` locals).
+        positive : collection of str
+            The per-member parameters that must be ``> 0`` (the others ``>= 0``).
+        sample_time : float
+            Sampling period [s], finite and > 0.
+        voltage_limit : float, optional
+            Output limit [V], > 0, or ``None``.
+        name : str
+            Label in results.
+        """
+        self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
+        for pname in self.PER_MEMBER:
+            value = per_member_parameter(
+                f"controller.{pname}", parameters[pname], positive=pname in positive
+            )
+            setattr(self, pname, value)
+        self.sample_time = check_sample_time(sample_time)
+        self.voltage_limit = check_voltage_limit(voltage_limit)
+        self.name = name
+        self._batch = None
 
     def _start_batch(self, batch_size: int) -> int:
         """Check the batch size and the array parameters against it; remember and return it."""

@@ -53,10 +53,9 @@ from agvtrack.control._model_based import (
     ModelBasedController,
     as_model,
     computed_torques,
-    per_member_parameter,
     reference_fields,
 )
-from agvtrack.control.base import Observation, check_sample_time, check_voltage_limit
+from agvtrack.control.base import Observation
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -194,12 +193,14 @@ class LQRController(ModelBasedController):
         grid: tuple[int, int] = (12, 17),
         name: str = "lqr",
     ) -> None:
-        self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
-        for wname in self.PER_MEMBER:
-            value = locals()[wname]
-            setattr(self, wname, per_member_parameter(f"controller.{wname}", value, positive=True))
-        self.sample_time = check_sample_time(sample_time)
-        self.voltage_limit = check_voltage_limit(voltage_limit)
+        self._configure(
+            vehicle_params,
+            locals(),
+            positive=self.PER_MEMBER,
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
         lo_hi = np.asarray(speed_range, dtype=float)
         if lo_hi.shape != (2,) or not np.all(np.isfinite(lo_hi)) or not 0 < lo_hi[0] < lo_hi[1]:
             raise ConfigError(
@@ -215,12 +216,10 @@ class LQRController(ModelBasedController):
         if g.shape != (2,) or not np.all(g == np.round(g)) or np.any(g < 2):
             raise ConfigError("controller.grid", grid, "[n_speed, n_yaw_rate], integers >= 2")
         self.grid = (int(g[0]), int(g[1]))
-        self.name = name
         self.n_errors = self.vehicle.n_states
         self._speeds = np.linspace(*self.speed_range, self.grid[0])
         self._yaw_rates = np.linspace(-self.yaw_rate_limit, self.yaw_rate_limit, self.grid[1])
         self._tables: dict[tuple[float, ...], np.ndarray] = {}
-        self._batch: int | None = None
 
     # ------------------------------------------------------------------ design
     def _weights_of(self, member: int) -> tuple[float, ...]:

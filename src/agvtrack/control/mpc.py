@@ -38,11 +38,9 @@ from numpy.typing import ArrayLike
 
 from agvtrack.control._model_based import (
     ModelBasedController,
-    as_model,
-    per_member_parameter,
     reference_fields,
 )
-from agvtrack.control.base import Observation, check_sample_time, check_voltage_limit
+from agvtrack.control.base import Observation
 from agvtrack.control.lqr import feedforward_voltages
 from agvtrack.control.pure_pursuit import arc_window, as_reference
 from agvtrack.errors import ConfigError
@@ -245,7 +243,13 @@ class NMPCController(ModelBasedController):
         name: str = "nmpc",
     ) -> None:
         self._ca = import_casadi()
-        self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
+        self._configure(
+            vehicle_params,
+            locals(),
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
         self.reference: Reference | None = as_reference(reference)
         for key, value in (("horizon", horizon), ("rk4_steps", rk4_steps), ("max_iter", max_iter)):
             if isinstance(value, bool) or int(value) != value or value < 1:
@@ -253,17 +257,9 @@ class NMPCController(ModelBasedController):
         self.horizon = int(horizon)
         self.rk4_steps = int(rk4_steps)
         self.max_iter = int(max_iter)
-        self.q_position = per_member_parameter("controller.q_position", q_position)
-        self.q_heading = per_member_parameter("controller.q_heading", q_heading)
-        self.q_speed = per_member_parameter("controller.q_speed", q_speed)
-        self.r_increment = per_member_parameter("controller.r_increment", r_increment)
-        self.terminal_weight = per_member_parameter("controller.terminal_weight", terminal_weight)
-        self.sample_time = check_sample_time(sample_time)
-        self.voltage_limit = check_voltage_limit(voltage_limit)
         if not isinstance(warm_start, bool | np.bool_):
             raise ConfigError("controller.warm_start", warm_start, "true or false")
         self.warm_start = bool(warm_start)
-        self.name = name
         self.n_states = self.vehicle.n_states
         if self.vehicle.has_inductance:
             # the simulator's rule: RK4 is unstable for steps beyond 2.785 L_a/R_a
@@ -279,7 +275,6 @@ class NMPCController(ModelBasedController):
                 )
         self._tau = self.sample_time * np.arange(1, self.horizon + 1)
         self._build()
-        self._batch: int | None = None
         self.solve_times: list[float] = []
         self.iterations: list[int] = []
         self.failures = 0

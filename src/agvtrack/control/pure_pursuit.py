@@ -39,12 +39,10 @@ from numpy.typing import ArrayLike
 
 from agvtrack.control._model_based import (
     ModelBasedController,
-    as_model,
     computed_torques,
-    per_member_parameter,
     reference_fields,
 )
-from agvtrack.control.base import Observation, check_sample_time, check_voltage_limit
+from agvtrack.control.base import Observation
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.trajectory import Reference, make_reference
@@ -260,15 +258,15 @@ class PurePursuitController(ModelBasedController):
         window_points: int = 201,
         name: str = "pure_pursuit",
     ) -> None:
-        self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
+        self._configure(
+            vehicle_params,
+            locals(),
+            positive=("lookahead",),
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
         self.reference: Reference | None = as_reference(reference)
-        self.lookahead = per_member_parameter("controller.lookahead", lookahead, positive=True)
-        self.k_along = per_member_parameter("controller.k_along", k_along)
-        self.kp_speed = per_member_parameter("controller.kp_speed", kp_speed)
-        self.ki_speed = per_member_parameter("controller.ki_speed", ki_speed)
-        self.k_yaw_rate = per_member_parameter("controller.k_yaw_rate", k_yaw_rate)
-        self.sample_time = check_sample_time(sample_time)
-        self.voltage_limit = check_voltage_limit(voltage_limit)
         w = np.asarray(window, dtype=float)
         if w.shape != (2,) or not np.all(np.isfinite(w)) or not w[0] <= 0 < w[1]:
             raise ConfigError("controller.window", window, "[start, end] [s], start <= 0 < end")
@@ -277,8 +275,6 @@ class PurePursuitController(ModelBasedController):
             raise ConfigError("controller.window_points", window_points, "an integer >= 3")
         self.window_points = int(window_points)
         self._tau = np.linspace(*self.window, self.window_points)
-        self.name = name
-        self._batch: int | None = None
         self.integral: np.ndarray | None = None
         self.curvature: np.ndarray | None = None
 

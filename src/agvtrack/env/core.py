@@ -420,6 +420,22 @@ class TrackingConfig:
         return state + self.measurement_noise * rng.standard_normal(state.shape[-1])
 
 
+class ConfigTiming:
+    """``voltage_limit`` and ``sample_time`` of an environment's :class:`TrackingConfig`."""
+
+    config: TrackingConfig
+
+    @property
+    def voltage_limit(self) -> float:
+        """Motor voltage limit [V]."""
+        return self.config.voltage_limit
+
+    @property
+    def sample_time(self) -> float:
+        """Controller sampling period [s] (the duration of one step)."""
+        return self.config.sample_time
+
+
 def episode_rng(np_random: np.random.Generator) -> np.random.Generator:
     """The episode stream belonging to a measurement-noise generator seeded by Gymnasium.
 
@@ -524,6 +540,32 @@ def plant_step(
     return state, diverged
 
 
+def row_errors(reference_row: Array, state: Array) -> tuple[Array, Array, Array]:
+    """Robot-frame errors of a state against a reference row, batch-first.
+
+    Parameters
+    ----------
+    reference_row : ndarray, shape (..., 8)
+        Reference sample (columns :data:`REFERENCE_FIELDS`: ``x, y, θ`` in columns 1 to 3).
+    state : ndarray, shape (..., n)
+        Plant state ``[x, y, θ, ...]``.
+
+    Returns
+    -------
+    e1, e2, e3 : ndarray, shape (...)
+        Along-track [m], cross-track [m] and wrapped heading [rad] errors of
+        :func:`agvtrack.metrics.robot_frame_errors`.
+    """
+    return robot_frame_errors(
+        reference_row[..., 1],
+        reference_row[..., 2],
+        reference_row[..., 3],
+        state[..., 0],
+        state[..., 1],
+        state[..., 2],
+    )
+
+
 def observation(reference_row: Array, measured: Array) -> Array:
     """Observation from the reference sample and the measured state, batch-first.
 
@@ -542,14 +584,7 @@ def observation(reference_row: Array, measured: Array) -> Array:
         :func:`agvtrack.metrics.robot_frame_errors`: ``e1`` along-track (positive: reference
         ahead), ``e2`` cross-track (positive: reference to the left), ``e3 = wrap(θ_d − θ)``.
     """
-    e1, e2, e3 = robot_frame_errors(
-        reference_row[..., 1],
-        reference_row[..., 2],
-        reference_row[..., 3],
-        measured[..., 0],
-        measured[..., 1],
-        measured[..., 2],
-    )
+    e1, e2, e3 = row_errors(reference_row, measured)
     return np.stack(
         (
             e1,
@@ -591,14 +626,7 @@ def tracking_reward(
     ndarray, shape (...)
         Reward [-], <= 0; exactly 0 for a state on the reference with zero voltages.
     """
-    e1, e2, e3 = robot_frame_errors(
-        reference_row[..., 1],
-        reference_row[..., 2],
-        reference_row[..., 3],
-        state[..., 0],
-        state[..., 1],
-        state[..., 2],
-    )
+    e1, e2, e3 = row_errors(reference_row, state)
     speed = reference_row[..., 4] - state[..., 3]
     cost = (
         weights["along_track"] * e1 * e1

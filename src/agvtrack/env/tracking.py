@@ -16,6 +16,7 @@ from gymnasium import spaces
 
 from agvtrack.env.core import (
     OBSERVATION_LABELS,
+    ConfigTiming,
     TrackingConfig,
     episode_rng,
     member_info,
@@ -46,7 +47,7 @@ def action_space(voltage_limit: float) -> spaces.Box:
     return spaces.Box(-voltage_limit, voltage_limit, shape=(2,), dtype=np.float64)
 
 
-class TrackingEnv(gymnasium.Env):
+class TrackingEnv(ConfigTiming, gymnasium.Env):
     """The AGV plant tracking a reference, as a Gymnasium environment.
 
     Parameters
@@ -111,16 +112,6 @@ class TrackingEnv(gymnasium.Env):
         self.action_space = action_space(config.voltage_limit)
         self._episode_rng: np.random.Generator | None = None
         self._state: np.ndarray | None = None
-
-    @property
-    def voltage_limit(self) -> float:
-        """Motor voltage limit [V]."""
-        return self.config.voltage_limit
-
-    @property
-    def sample_time(self) -> float:
-        """Controller sampling period [s] (the duration of one step)."""
-        return self.config.sample_time
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -24,6 +24,7 @@ from gymnasium.vector.utils import batch_space
 
 from agvtrack.env.core import (
     REFERENCE_FIELDS,
+    ConfigTiming,
     TrackingConfig,
     episode_rng,
     observation,
@@ -45,7 +46,7 @@ def _masked(value: np.ndarray, into: dict[str, Any], key: str) -> None:
     into[f"_{key}"] = np.ones(value.shape[0], dtype=np.bool_)
 
 
-class TrackingVectorEnv(VectorEnv):
+class TrackingVectorEnv(ConfigTiming, VectorEnv):
     """``num_envs`` AGVs tracking references, stepped in one batched call.
 
     Parameters
@@ -105,16 +106,6 @@ class TrackingVectorEnv(VectorEnv):
         self._autoreset = np.zeros(count, dtype=bool)
         self._vehicle = Vehicle(config.vehicle)
         self._started = False
-
-    @property
-    def voltage_limit(self) -> float:
-        """Motor voltage limit [V]."""
-        return self.config.voltage_limit
-
-    @property
-    def sample_time(self) -> float:
-        """Controller sampling period [s]."""
-        return self.config.sample_time
 
     # ------------------------------------------------------------------------------ members
     def _reset_member(

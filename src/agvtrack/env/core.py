@@ -420,10 +420,33 @@ class TrackingConfig:
         return state + self.measurement_noise * rng.standard_normal(state.shape[-1])
 
 
-class ConfigTiming:
-    """``voltage_limit`` and ``sample_time`` of an environment's :class:`TrackingConfig`."""
+class ConfiguredEnv:
+    """What both environments share: their :class:`TrackingConfig` and its shortcuts."""
 
     config: TrackingConfig
+    render_mode: str | None
+
+    def _configure(
+        self, config: TrackingConfig | None, render_mode: str | None, settings: Mapping[str, Any]
+    ) -> None:
+        """Set :attr:`config` from ``config=`` or from keyword settings (not both), no rendering.
+
+        Raises
+        ------
+        ConfigError
+            For settings next to ``config=``, a ``config`` that is not a :class:`TrackingConfig`,
+            a rejected setting, or a ``render_mode`` other than ``None``.
+        """
+        if config is None:
+            config = TrackingConfig(**settings)
+        elif settings:
+            raise ConfigError("env", sorted(settings), "either config= or settings, not both")
+        if not isinstance(config, TrackingConfig):
+            raise ConfigError("env.config", type(config).__name__, "a TrackingConfig")
+        if render_mode is not None:
+            raise ConfigError("env.render_mode", render_mode, "None (no rendering)")
+        self.config = config
+        self.render_mode = render_mode
 
     @property
     def voltage_limit(self) -> float:

@@ -16,7 +16,7 @@ from gymnasium import spaces
 
 from agvtrack.env.core import (
     OBSERVATION_LABELS,
-    ConfigTiming,
+    ConfiguredEnv,
     TrackingConfig,
     episode_rng,
     member_info,
@@ -47,7 +47,7 @@ def action_space(voltage_limit: float) -> spaces.Box:
     return spaces.Box(-voltage_limit, voltage_limit, shape=(2,), dtype=np.float64)
 
 
-class TrackingEnv(ConfigTiming, gymnasium.Env):
+class TrackingEnv(ConfiguredEnv, gymnasium.Env):
     """The AGV plant tracking a reference, as a Gymnasium environment.
 
     Parameters
@@ -98,18 +98,9 @@ class TrackingEnv(ConfigTiming, gymnasium.Env):
         render_mode: str | None = None,
         **settings: Any,
     ) -> None:
-        if config is None:
-            config = TrackingConfig(**settings)
-        elif settings:
-            raise ConfigError("env", sorted(settings), "either config= or settings, not both")
-        if not isinstance(config, TrackingConfig):
-            raise ConfigError("env.config", type(config).__name__, "a TrackingConfig")
-        if render_mode is not None:
-            raise ConfigError("env.render_mode", render_mode, "None (no rendering)")
-        self.config = config
-        self.render_mode = render_mode
+        self._configure(config, render_mode, settings)
         self.observation_space = observation_space()
-        self.action_space = action_space(config.voltage_limit)
+        self.action_space = action_space(self.config.voltage_limit)
         self._episode_rng: np.random.Generator | None = None
         self._state: np.ndarray | None = None
 

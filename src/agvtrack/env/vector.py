@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 
 from agvtrack.env.core import (
     REFERENCE_FIELDS,
-    ConfigTiming,
+    ConfiguredEnv,
     TrackingConfig,
     episode_rng,
     observation,
@@ -46,7 +46,7 @@ def _masked(value: np.ndarray, into: dict[str, Any], key: str) -> None:
     into[f"_{key}"] = np.ones(value.shape[0], dtype=np.bool_)
 
 
-class TrackingVectorEnv(ConfigTiming, VectorEnv):
+class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
     """``num_envs`` AGVs tracking references, stepped in one batched call.
 
     Parameters
@@ -76,35 +76,26 @@ class TrackingVectorEnv(ConfigTiming, VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ConfigError("env.num_envs", num_envs, "an integer >= 1")
-        if config is None:
-            config = TrackingConfig(**settings)
-        elif settings:
-            raise ConfigError("env", sorted(settings), "either config= or settings, not both")
-        if not isinstance(config, TrackingConfig):
-            raise ConfigError("env.config", type(config).__name__, "a TrackingConfig")
-        if render_mode is not None:
-            raise ConfigError("env.render_mode", render_mode, "None (no rendering)")
-        self.config = config
+        self._configure(config, render_mode, settings)
         self.num_envs = int(num_envs)
-        self.render_mode = render_mode
         self.single_observation_space = observation_space()
-        self.single_action_space = action_space(config.voltage_limit)
+        self.single_action_space = action_space(self.config.voltage_limit)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
-        n, count = config.n_states, self.num_envs
+        n, count = self.config.n_states, self.num_envs
         self._noise_rngs: list[np.random.Generator | None] = [None] * count
         self._episode_rngs: list[np.random.Generator | None] = [None] * count
         self._references: list[Any] = [None] * count
         self._tables: list[np.ndarray | None] = [None] * count
-        self._params: list[VehicleParams] = [config.vehicle] * count
+        self._params: list[VehicleParams] = [self.config.vehicle] * count
         self._state = np.zeros((count, n))
         self._measured = np.zeros((count, n))
         self._voltages = np.zeros((count, 2))
         self._sample = np.zeros(count, dtype=np.int64)
         self._diverged = np.zeros(count, dtype=bool)
         self._autoreset = np.zeros(count, dtype=bool)
-        self._vehicle = Vehicle(config.vehicle)
+        self._vehicle = Vehicle(self.config.vehicle)
         self._started = False
 
     # ------------------------------------------------------------------------------ members

@@ -61,7 +61,7 @@ from agvtrack.export._adapters import (
     sos_state_space,
 )
 from agvtrack.export._files import C_BANNER, check_destination
-from agvtrack.export._network import NetworkDescription, describe
+from agvtrack.export._network import NetworkDescription, ProcessStep, describe
 from agvtrack.io import atomic_write_text
 from agvtrack.nn import MLP
 
@@ -114,6 +114,44 @@ def _check_name(name: str) -> str:
     return name
 
 
+def _processing_code(
+    step: ProcessStep, prefix: str, source: str, target: str, *, reverse: bool
+) -> tuple[list[str], list[str]]:
+    """C constants and statements of one processing step from ``source`` into ``target``.
+
+    Inputs apply a step (``removeconstantrows`` keeps rows, ``mapminmax`` maps to
+    ``[ymin, ymax]``); outputs apply it in ``reverse`` (rows put back with their constant
+    values, the map inverted), as :mod:`agvtrack.nn.preprocessing` does.
+    """
+    if step.name == "removeconstantrows":
+        consts = [_array(f"{prefix}_keep", step.keep, "int")]
+        if not reverse:
+            line = f"{target}[k] = {source}[{prefix}_keep[k]];"
+            return consts, [f"    for (k = 0; k < {step.yrows}; ++k) {line}"]
+        body = [f"    for (k = 0; k < {step.yrows}; ++k) {target}[{prefix}_keep[k]] = {source}[k];"]
+        if step.remove.size:
+            consts.append(_array(f"{prefix}_remove", step.remove, "int"))
+            consts.append(_array(f"{prefix}_value", step.value))
+            body.append(
+                f"    for (k = 0; k < {step.remove.size}; ++k) "
+                f"{target}[{prefix}_remove[k]] = {prefix}_value[k];"
+            )
+        return consts, body
+    consts = [_array(f"{prefix}_xoffset", step.xoffset), _array(f"{prefix}_gain", step.gain)]
+    ymin = c_literal(step.ymin)
+    if not reverse:
+        line = (
+            f"    for (k = 0; k < {step.yrows}; ++k) "
+            f"{target}[k] = ({source}[k] - {prefix}_xoffset[k]) * {prefix}_gain[k] + {ymin};"
+        )
+    else:
+        line = (
+            f"    for (k = 0; k < {step.xrows}; ++k) {target}[k] = ({source}[k] - {ymin})"
+            f" / {prefix}_gain[k] + {prefix}_xoffset[k];"
+        )
+    return consts, [line]
+
+
 # --------------------------------------------------------------------------- networks
 def _network_code(desc: NetworkDescription, fname: str, static: bool) -> str:
     """Constants and the function ``fname(const double *x, double *y)`` of a network."""
@@ -130,19 +168,9 @@ def _network_code(desc: NetworkDescription, fname: str, static: bool) -> str:
 
     for i, s in enumerate(desc.input_steps, start=1):
         out = new_buffer(s.yrows)
-        if s.name == "removeconstantrows":
-            consts.append(_array(f"{fname}_in{i}_keep", s.keep, "int"))
-            body.append(
-                f"    for (k = 0; k < {s.yrows}; ++k) {out}[k] = {cur}[{fname}_in{i}_keep[k]];"
-            )
-        else:
-            consts.append(_array(f"{fname}_in{i}_xoffset", s.xoffset))
-            consts.append(_array(f"{fname}_in{i}_gain", s.gain))
-            body.append(
-                f"    for (k = 0; k < {s.yrows}; ++k) "
-                f"{out}[k] = ({cur}[k] - {fname}_in{i}_xoffset[k])"
-                f" * {fname}_in{i}_gain[k] + {c_literal(s.ymin)};"
-            )
+        step_consts, step_body = _processing_code(s, f"{fname}_in{i}", cur, out, reverse=False)
+        consts += step_consts
+        body += step_body
         cur, width = out, s.yrows
     transfer_expr = {
         "tansig": "tanh(n)",
@@ -168,25 +196,9 @@ def _network_code(desc: NetworkDescription, fname: str, static: bool) -> str:
         cur, width = out, n_out
     for i, s in reversed(list(enumerate(desc.output_steps, start=1))):
         out = new_buffer(s.xrows)
-        if s.name == "removeconstantrows":
-            consts.append(_array(f"{fname}_out{i}_keep", s.keep, "int"))
-            body.append(
-                f"    for (k = 0; k < {s.yrows}; ++k) {out}[{fname}_out{i}_keep[k]] = {cur}[k];"
-            )
-            if s.remove.size:
-                consts.append(_array(f"{fname}_out{i}_remove", s.remove, "int"))
-                consts.append(_array(f"{fname}_out{i}_value", s.value))
-                body.append(
-                    f"    for (k = 0; k < {s.remove.size}; ++k) "
-                    f"{out}[{fname}_out{i}_remove[k]] = {fname}_out{i}_value[k];"
-                )
-        else:
-            consts.append(_array(f"{fname}_out{i}_xoffset", s.xoffset))
-            consts.append(_array(f"{fname}_out{i}_gain", s.gain))
-            body.append(
-                f"    for (k = 0; k < {s.xrows}; ++k) {out}[k] = ({cur}[k] - {c_literal(s.ymin)})"
-                f" / {fname}_out{i}_gain[k] + {fname}_out{i}_xoffset[k];"
-            )
+        step_consts, step_body = _processing_code(s, f"{fname}_out{i}", cur, out, reverse=True)
+        consts += step_consts
+        body += step_body
         cur, width = out, s.xrows
     body.append(f"    for (k = 0; k < {desc.n_outputs}; ++k) y[k] = {cur}[k];")
     decl = "    " + "\n    ".join(f"double {b}[{n}];" for b, n in buffers)
@@ -236,6 +248,12 @@ class _Part:
         self.reset += other.reset
         self.step += other.step
 
+    def add_history(self, buffer: str, size: int, comment: str, counter: str) -> None:
+        """State member ``double buffer[size]`` of past samples and its sample counter, both
+        zeroed by reset."""
+        self.state += [f"double {buffer}[{size}];  /* {comment} */", f"long {counter};"]
+        self.reset += [f"memset(s->{buffer}, 0, sizeof s->{buffer});", f"s->{counter} = 0;"]
+
 
 def _operator_part(
     op: Any, prefix: str, name: str, x: str, y: str, gl_samples: int | None
@@ -267,14 +285,9 @@ def _operator_part(
             size = int(op.memory)
             w_rev = (lubich_weights(alpha, size, op.order) * op.dt ** (-alpha))[::-1]
             part.consts.append(_array(f"{name}_{prefix}_w_rev", w_rev))
-            part.state += [
-                f"double {prefix}_buffer[{2 * size}];  /* last {size} samples, twice */",
-                f"long {prefix}_steps;",
-            ]
-            part.reset += [
-                f"memset(s->{prefix}_buffer, 0, sizeof s->{prefix}_buffer);",
-                f"s->{prefix}_steps = 0;",
-            ]
+            part.add_history(
+                f"{prefix}_buffer", 2 * size, f"last {size} samples, twice", f"{prefix}_steps"
+            )
             part.step.append(
                 f"{y} = {name}_gl_short({size}, {name}_{prefix}_w_rev, s->{prefix}_buffer, "
                 f"&s->{prefix}_steps, {x});"
@@ -289,14 +302,9 @@ def _operator_part(
             )
         w = lubich_weights(alpha, gl_samples, op.order) * op.dt ** (-alpha)
         part.consts.append(_array(f"{name}_{prefix}_w", w))
-        part.state += [
-            f"double {prefix}_history[{gl_samples}];  /* full memory, {gl_samples} samples */",
-            f"long {prefix}_steps;",
-        ]
-        part.reset += [
-            f"memset(s->{prefix}_history, 0, sizeof s->{prefix}_history);",
-            f"s->{prefix}_steps = 0;",
-        ]
+        part.add_history(
+            f"{prefix}_history", gl_samples, f"full memory, {gl_samples} samples", f"{prefix}_steps"
+        )
         part.step += [
             f"if (s->{prefix}_steps >= {gl_samples}) return -1;",
             f"{y} = {name}_gl_full({name}_{prefix}_w, s->{prefix}_history, "

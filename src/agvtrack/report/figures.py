@@ -22,7 +22,7 @@ from __future__ import annotations
 import io
 import math
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -269,22 +269,26 @@ def plot_path(results: Results, member: int = 0, title: str = "Desired and actua
     return fig
 
 
+def _signal_figure(
+    results: Results,
+    signals: Sequence[tuple[str, Callable[[SimResult], np.ndarray]]],
+    titles: Sequence[str] | None = None,
+) -> Figure:
+    """One time panel per ``(ylabel, signal of a result)``, every run in each, no reference."""
+    first = _first(results)
+    panels = [
+        (ylabel, {k: signal(r) for k, r in results.items()}, None) for ylabel, signal in signals
+    ]
+    return _time_figure(first.t, panels, titles=titles)
+
+
 def plot_errors(results: Results, member: int = 0) -> Figure:
     """Speed [m/s] and heading [rad] errors against time (the paper's Figures 12a and 12b)."""
-    first = _first(results)
-    return _time_figure(
-        first.t,
+    return _signal_figure(
+        results,
         [
-            (
-                "speed error $e_v$ [m/s]",
-                {k: r.speed_error[member] for k, r in results.items()},
-                None,
-            ),
-            (
-                r"heading error $e_\theta$ [rad]",
-                {k: r.heading_error[member] for k, r in results.items()},
-                None,
-            ),
+            ("speed error $e_v$ [m/s]", lambda r: r.speed_error[member]),
+            (r"heading error $e_\theta$ [rad]", lambda r: r.heading_error[member]),
         ],
         titles=["(a) velocity tracking error", "(b) orientation tracking error"],
     )
@@ -307,32 +311,22 @@ def plot_coordinates(results: Results, member: int = 0) -> Figure:
 
 def plot_position_error(results: Results, member: int = 0) -> Figure:
     """Distance to the reference point and signed cross-track error [cm] against time."""
-    first = _first(results)
-    return _time_figure(
-        first.t,
+    return _signal_figure(
+        results,
         [
-            (
-                "position error [cm]",
-                {k: 100 * r.position_error[member] for k, r in results.items()},
-                None,
-            ),
-            (
-                "cross-track error [cm]",
-                {k: 100 * r.cross_track[member] for k, r in results.items()},
-                None,
-            ),
+            ("position error [cm]", lambda r: 100 * r.position_error[member]),
+            ("cross-track error [cm]", lambda r: 100 * r.cross_track[member]),
         ],
     )
 
 
 def plot_voltages(results: Results, member: int = 0) -> Figure:
     """Right and left motor voltages [V] against time."""
-    first = _first(results)
-    return _time_figure(
-        first.t,
+    return _signal_figure(
+        results,
         [
-            ("$E_R$ [V]", {k: r.voltages[member, :, 0] for k, r in results.items()}, None),
-            ("$E_L$ [V]", {k: r.voltages[member, :, 1] for k, r in results.items()}, None),
+            ("$E_R$ [V]", lambda r: r.voltages[member, :, 0]),
+            ("$E_L$ [V]", lambda r: r.voltages[member, :, 1]),
         ],
     )
 

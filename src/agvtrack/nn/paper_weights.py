@@ -80,27 +80,26 @@ VELOCITY_B2 = np.array([2.405])
 VELOCITY_TRANSFER = ("purelin", "tansig")
 
 
+#: ``(IW, b1, LW, b2, transfer)`` of each network, the arguments of :meth:`MLP.from_matlab`.
+_ORIENTATION = (
+    ORIENTATION_IW,
+    ORIENTATION_B1,
+    ORIENTATION_LW,
+    ORIENTATION_B2,
+    ORIENTATION_TRANSFER,
+)
+_VELOCITY = (VELOCITY_IW, VELOCITY_B1, VELOCITY_LW, VELOCITY_B2, VELOCITY_TRANSFER)
+
+
 def orientation_net(input_settings: Any = None, output_settings: Any = None) -> MLP:
     """The paper's orientation network #1 (3-7-1, tansig/purelin) as an :class:`MLP`."""
     return MLP.from_matlab(
-        ORIENTATION_IW,
-        ORIENTATION_B1,
-        ORIENTATION_LW,
-        ORIENTATION_B2,
-        ORIENTATION_TRANSFER,
-        input_settings=input_settings,
-        output_settings=output_settings,
+        *_ORIENTATION, input_settings=input_settings, output_settings=output_settings
     )
 
 
 def velocity_net(input_settings: Any = None, output_settings: Any = None) -> MLP:
     """The paper's velocity network #2 (3-10-1, purelin/tansig) as an :class:`MLP`."""
     return MLP.from_matlab(
-        VELOCITY_IW,
-        VELOCITY_B1,
-        VELOCITY_LW,
-        VELOCITY_B2,
-        VELOCITY_TRANSFER,
-        input_settings=input_settings,
-        output_settings=output_settings,
+        *_VELOCITY, input_settings=input_settings, output_settings=output_settings
     )

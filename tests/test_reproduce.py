@@ -13,6 +13,9 @@ from agvtrack.errors import ConfigError
 from agvtrack.experiments.paper import CONTROLLERS, METRIC_KEYS, ExperimentConfig, run_experiment
 from agvtrack.io import read_json
 
+#: The paper's controllers, then the position-aware trackers reproduce adds by default.
+COMPARED = (*CONTROLLERS, *ExperimentConfig().baselines)
+
 TINY = """
 duration = 3.0
 seed = 3
@@ -46,7 +49,7 @@ FILES = [
     "fig12_errors.png",
     "fig13_coordinates.png",
     "position_error.png",
-    *(f"timeseries/{name}.csv" for name in CONTROLLERS),
+    *(f"timeseries/{name}.csv" for name in COMPARED),
 ]
 
 
@@ -79,7 +82,7 @@ def test_every_listed_file_exists_and_metrics_are_complete(run):
     for name in FILES:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     metrics = read_json(out / "metrics.json", kind="metrics")
-    assert set(metrics["controllers"]) == set(CONTROLLERS)
+    assert set(metrics["controllers"]) == set(COMPARED)
     for values in metrics["controllers"].values():
         assert set(METRIC_KEYS) <= set(values)
     for net in ("orientation", "velocity"):

@@ -19,6 +19,9 @@ from agvtrack.experiments.paper import CONTROLLERS, METRIC_KEYS, ExperimentConfi
 from agvtrack.report.html import png_size
 from agvtrack.report.reproduce import METRIC_COLUMNS, write_outputs
 
+#: The paper's controllers, then the position-aware trackers reproduce adds by default.
+COMPARED = (*CONTROLLERS, *ExperimentConfig().baselines)
+
 TINY = {
     "duration": 3.0,
     "seed": 3,
@@ -88,9 +91,9 @@ def test_metric_table_has_units_and_positions_in_cm(report) -> None:
         "final position error [cm]",
     ]
     rows = {row[0]: row for row in table["rows"]}
-    assert list(rows) == list(CONTROLLERS)
+    assert list(rows) == list(COMPARED)
     column = header.index("position RMSE [cm]")
-    for name in CONTROLLERS:
+    for name in COMPARED:
         run = result.results[name]
         rms = np.sqrt(np.trapezoid(run.position_error[0] ** 2, run.t) / (run.t[-1] - run.t[0]))
         assert float(rows[name][column]) == pytest.approx(100 * rms, rel=1e-3), name

@@ -31,7 +31,7 @@ def reproduce_command(
     """Teacher data, LM training, the closed loops on the circle, figures and report."""
     from agvtrack._validate import integer
     from agvtrack.config import check_experiment
-    from agvtrack.experiments.paper import CONTROLLERS, ExperimentConfig, reproduce
+    from agvtrack.experiments.paper import ExperimentConfig, reproduce
 
     if seed is not None:
         integer("--seed", seed, minimum=0)
@@ -44,8 +44,7 @@ def reproduce_command(
 
     result = reproduce(out, resolved, progress=True, log=log, force=force)
     controllers = result.metrics["controllers"]
-    for name in CONTROLLERS:
-        m = controllers[name]
+    for name, m in controllers.items():
         stdout.print(
             f"[bold]{name:>15}[/]: heading RMSE {m['heading_rmse']:.4g} rad, speed RMSE "
             f"{m['speed_rmse']:.4g} m/s, position RMSE {100 * m['position_rmse']:.3g} cm"

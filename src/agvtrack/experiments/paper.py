@@ -26,6 +26,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from agvtrack.control import make_controller
 from agvtrack.control.fopid import FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.neural import NeuralController, OnlineLMSettings, OnlineNeuralController
@@ -50,8 +51,10 @@ METRIC_KEYS = (
     "control_energy",
     "peak_voltage",
 )
-#: Controllers of the comparison, in table order.
+#: The paper's controllers and ours built from it, in table order.
 CONTROLLERS = ("fopid", "nn", "nn_online", "nn_closed_loop", "kanayama", "paper_weights")
+#: Position-aware trackers that can join the comparison (registry names, shipped gains/weights).
+BASELINES = ("nn_tracker", "lqr", "pure_pursuit", "nmpc")
 #: The networks: loop → (name, layer sizes, transfer functions) as in the paper.
 EXTRA_FIELDS = {"extras", "undertrained_epochs"}
 NETWORKS = {
@@ -134,6 +137,11 @@ class ExperimentConfig(_Model):
     training: TrainingSettings = Field(default_factory=TrainingSettings)
     online: OnlineSettings = Field(default_factory=OnlineSettings)
     closed_loop: ClosedLoopSettings = Field(default_factory=ClosedLoopSettings)
+    baselines: list[Literal["nn_tracker", "lqr", "pure_pursuit", "nmpc"]] = Field(
+        default_factory=lambda: ["nn_tracker", "lqr", "pure_pursuit"],
+        description="position-aware trackers run beside the paper's controllers; nmpc "
+        "(CasADi + IPOPT, about 10 ms per control step) is left out by default",
+    )
 
     @classmethod
     def load(
@@ -385,8 +393,11 @@ def run_experiment(
             progress=progress,
         )
 
+    for name in config.baselines:
+        controllers[name] = make_controller({"name": name, "voltage_limit": limit}, vehicle.params)
+
     results: dict[str, SimResult] = {}
-    for name in ("fopid", "nn", "nn_online", "kanayama", "paper_weights"):
+    for name in ("fopid", "nn", "nn_online", "kanayama", "paper_weights", *config.baselines):
         start = _time.perf_counter()
         results[name] = run(controllers[name])
         timings[f"run_{name}"] = _time.perf_counter() - start
@@ -473,10 +484,10 @@ def run_experiment(
     start = _time.perf_counter()
     results["nn_closed_loop"] = run(controllers["nn_closed_loop"])
     timings["run_nn_closed_loop"] = _time.perf_counter() - start
-    results = {name: results[name] for name in CONTROLLERS}
+    results = {name: results[name] for name in (*CONTROLLERS, *config.baselines)}
 
     metrics: dict[str, Any] = {
-        "controllers": {name: _metrics_of(results[name]) for name in CONTROLLERS},
+        "controllers": {name: _metrics_of(result) for name, result in results.items()},
         "training": {NETWORKS[loop][0]: networks[loop].stats for loop in ("heading", "speed")},
         "training_units": "MSE in original target units (V^2), as MATLAB mse with "
         "normalization 'none'; *_normalized: on the mapminmax-processed targets",

@@ -33,6 +33,8 @@ __all__ = [
 
 #: Controllers overlaid in the closed-loop figures.
 OVERLAY = ("fopid", "nn", "nn_online", "nn_closed_loop", "kanayama")
+#: The position-aware trackers reproduce may add (agvtrack.experiments.paper.BASELINES).
+BASELINES = ("nn_tracker", "lqr", "pure_pursuit", "nmpc")
 #: metric key -> (column header with unit, factor from the stored SI value to that unit).
 METRIC_COLUMNS: dict[str, tuple[str, float]] = {
     "heading_rmse": ("heading RMSE [rad]", 1.0),
@@ -154,7 +156,6 @@ def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
 
     Returns the wall times of the writing stages (seconds).
     """
-    from agvtrack.experiments.paper import CONTROLLERS
     from agvtrack.io import write_json, write_npz
     from agvtrack.report.figures import (
         plot_coordinates,
@@ -228,6 +229,7 @@ def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
                 caption += f" (paper Figure {reg})"
             figs["training"].append((p.name, caption))
     overlay = {name: result.results[name] for name in OVERLAY}
+    overlay |= {name: run for name, run in result.results.items() if name in BASELINES}
     for fname, make, caption in (
         ("fig11_path.png", plot_path, "Desired and actual paths (paper Figure 11)"),
         ("fig12_errors.png", plot_errors, "(a) velocity and (b) orientation errors (Figure 12)"),
@@ -256,7 +258,7 @@ def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
     m = result.metrics
     duration = format_number(result.config.duration)
     table = metric_table(
-        {name: m["controllers"][name] for name in CONTROLLERS},
+        m["controllers"],
         "controller",
         f"Paper circle, {duration} s, member 0",
     )

@@ -20,6 +20,7 @@ import numpy as np
 
 from agvtrack.control.base import Controller, Observation, TwoLoopController, unmix
 from agvtrack.control.neural import FeatureExtractor
+from agvtrack.defaults import SENSOR_NOISE
 from agvtrack.sim import simulate
 from agvtrack.trajectory import (
     Circle,
@@ -164,7 +165,7 @@ def record_teacher(
     members_per_reference: int = 5,
     test_per_reference: int = 1,
     offset_scale: Sequence[float] = (0.1, 0.1, 0.3),
-    measurement_noise: Sequence[float] | None = (0.0, 0.0, 0.002, 0.002, 0.0),
+    measurement_noise: Sequence[float] | None = SENSOR_NOISE,
     voltage_limit: float | None = None,
     references: list[Reference] | None = None,
     seed: int = 0,

@@ -30,6 +30,7 @@ from agvtrack.control import make_controller
 from agvtrack.control.fopid import FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.neural import NeuralController, OnlineLMSettings, OnlineNeuralController
+from agvtrack.defaults import SENSOR_NOISE
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.closed_loop import ClosedLoopProblem, optimize_closed_loop
 from agvtrack.experiments.dataset import TeacherData, record_teacher
@@ -75,9 +76,7 @@ class DataSettings(_Model):
     members_per_reference: int = Field(5, ge=1)
     test_per_reference: int = Field(1, ge=1)
     offset_scale: list[float] = Field(default_factory=lambda: [0.1, 0.1, 0.3])
-    measurement_noise: list[float] | None = Field(
-        default_factory=lambda: [0.0, 0.0, 0.002, 0.002, 0.0]
-    )
+    measurement_noise: list[float] | None = Field(default_factory=lambda: list(SENSOR_NOISE))
     stride: int = Field(4, ge=1, description="keep every stride-th sample")
     val_ratio: float = Field(0.15, ge=0, lt=1)
 

@@ -31,6 +31,8 @@ NaN.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -57,6 +59,7 @@ __all__ = [
     "smoothness",
     "tracking_summary",
     "SUMMARY_KEYS",
+    "Metrics",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -502,3 +505,81 @@ def tracking_summary(
         "peak_voltage": peak_voltage(u, tt),
         "smoothness": smoothness(u, tt),
     }
+
+
+@dataclass(frozen=True, eq=False)
+class Metrics(Mapping[str, FloatArray]):
+    """The summary of :func:`tracking_summary`, typed: one attribute per metric.
+
+    Every field is an array of the leading shape of the signals (``(B,)`` for simulator
+    results). Errors are in rad (heading), m/s (speed) and m (position, cross-track); ITAE in
+    unit·s², ISE in unit²·s, IAE in unit·s; settling times in s (``inf``: not settled);
+    ``control_energy`` in V²·s, ``electrical_energy`` in J, ``peak_voltage`` in V and
+    ``smoothness`` in V/s (see the functions of the same names).
+
+    It is also a read-only mapping, so code written for the dict of
+    :meth:`agvtrack.sim.SimResult.metrics` (``m["heading_rmse"]``, ``m.items()``) works on it.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0.0, 1.0, 11)
+    >>> e = np.ones((1, 11))
+    >>> m = Metrics.from_summary(tracking_summary(t, e, e, e, e, np.zeros((1, 11, 2)),
+    ...                                          np.zeros((1, 11, 2))))
+    >>> float(m.heading_iae[0]), float(m["heading_iae"][0])
+    (1.0, 1.0)
+    """
+
+    heading_rmse: FloatArray
+    heading_iae: FloatArray
+    heading_ise: FloatArray
+    heading_itae: FloatArray
+    heading_max: FloatArray
+    heading_final: FloatArray
+    speed_rmse: FloatArray
+    speed_iae: FloatArray
+    speed_ise: FloatArray
+    speed_itae: FloatArray
+    speed_max: FloatArray
+    speed_final: FloatArray
+    position_rmse: FloatArray
+    position_max: FloatArray
+    position_final: FloatArray
+    cross_track_rmse: FloatArray
+    heading_settling: FloatArray
+    speed_settling: FloatArray
+    control_energy: FloatArray
+    electrical_energy: FloatArray
+    peak_voltage: FloatArray
+    smoothness: FloatArray
+
+    @classmethod
+    def from_summary(cls, summary: Mapping[str, ArrayLike]) -> Metrics:
+        """Build from a :func:`tracking_summary` dict (extra keys are refused)."""
+        missing = [k for k in SUMMARY_KEYS if k not in summary]
+        extra = [k for k in summary if k not in SUMMARY_KEYS]
+        if missing or extra:
+            raise ValueError(
+                f"summary: missing keys {missing}, unknown keys {extra}; expected {SUMMARY_KEYS}"
+            )
+        return cls(**{k: np.asarray(summary[k], dtype=float) for k in SUMMARY_KEYS})
+
+    def member(self, index: int) -> dict[str, float]:
+        """The metrics of one batch member as plain floats."""
+        return {k: float(np.asarray(getattr(self, k))[index]) for k in SUMMARY_KEYS}
+
+    def to_dict(self) -> dict[str, FloatArray]:
+        """A mutable dict of the arrays (what :meth:`SimResult.metrics` returns)."""
+        return {k: getattr(self, k) for k in SUMMARY_KEYS}
+
+    def __getitem__(self, key: str) -> FloatArray:
+        if key not in SUMMARY_KEYS:
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(SUMMARY_KEYS)
+
+    def __len__(self) -> int:
+        return len(SUMMARY_KEYS)

@@ -1,0 +1,250 @@
+"""Compiled fast paths of the closed loop: which controllers have one, and how they are packed.
+
+:func:`agvtrack.sim.simulate` with ``kernel="auto"`` (the default) asks :func:`kernel_spec` for
+the controller; when it returns a :class:`KernelSpec` the whole loop (RK4 plant, zero-order
+hold, noise, saturation with the anti-windup notification, loads, divergence) runs in one
+numba-compiled function (:func:`agvtrack.sim._loops.closed_loop`), one batch member per
+iteration of a parallel loop over the members. Otherwise, or with ``kernel="numpy"``, the plain
+NumPy loop runs; it is the reference the kernels are tested against
+(``tests/sim/test_kernels.py``: state trajectories agree to 1e-12 relative).
+
+Controllers with a kernel
+-------------------------
+- :class:`~agvtrack.control.pid.PIDController`, :class:`~agvtrack.control.fopid.FOPIDController`
+  and a :class:`~agvtrack.control.base.TwoLoopController` of :class:`PIDChannel` /
+  :class:`FOPIDChannel` channels (Oustaloup, refined and Grünwald–Letnikov operators, full or
+  short memory), per-member gains and orders included;
+- :class:`~agvtrack.control.kanayama.KanayamaController` (kinematic law + computed torque).
+
+Only these exact classes qualify: a subclass (which may override ``step``) and every other
+controller (neural, wrappers, user-written) run on the NumPy path.
+
+Adding a controller
+-------------------
+Write its per-member law as an ``@njit(cache=True)`` function in
+:mod:`agvtrack.sim._loops` with a new kind number and a branch in ``_controller_step`` (and in
+``_controller_applied`` if it reacts to the actuator's saturation), then a packer here that turns
+the controller object into a :class:`KernelSpec`, registered in ``_PACKERS``.
+
+Semantics that differ from the NumPy path
+-----------------------------------------
+- The actuator-saturation notification (:meth:`Controller.applied`) reaches the members whose
+  voltages were clipped; the NumPy path tells every member whenever any member is clipped,
+  which for the others changes nothing but the round-off of the mixer's inverse under
+  back-calculation anti-windup.
+- The controller object is reset but not advanced: after a kernel run its internal state
+  (integrators, filter memories) is that of :meth:`Controller.reset`.
+- Compilation happens on the first call in a fresh cache (measured in docs/benchmarks.md) and
+  is cached on disk (``cache=True``, in ``__pycache__`` next to this module, or
+  ``NUMBA_CACHE_DIR``). Importing this module compiles nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from agvtrack.control.base import Controller, TwoLoopController
+from agvtrack.control.fopid import FOPIDChannel, FOPIDController, _Identity
+from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.pid import PIDChannel, PIDController
+from agvtrack.vehicle import Vehicle
+
+__all__ = ["KernelSpec", "kernel_spec", "plant_constants"]
+
+KIND_TWO_LOOP = 1  # the numbers of agvtrack.sim._loops (not imported here: that loads numba)
+KIND_KANAYAMA = 2
+_AW = {"clamp": 0, "back_calculation": 1, "none": 2}
+_TOPOLOGY = {"paper": 0, "mixer": 1}
+
+
+@dataclass(frozen=True)
+class KernelSpec:
+    """A controller packed for the compiled loop.
+
+    Attributes
+    ----------
+    kind : int
+        Which law of :mod:`agvtrack.sim._loops` runs.
+    ints : ndarray of int64, shape (ni,)
+        Shared integer settings.
+    params : ndarray, shape (1 or B, nf)
+        Parameters (one row shared by the batch, or one per member).
+    table : ndarray, shape (1 or B, nt)
+        Coefficient tables (filter matrices, Grünwald–Letnikov weights).
+    state : ndarray, shape (B, ns)
+        Initial controller memory of every member.
+    """
+
+    kind: int
+    ints: np.ndarray
+    params: np.ndarray
+    table: np.ndarray
+    state: np.ndarray
+
+
+def _rows(columns: list, batch: int) -> np.ndarray:
+    """Stack scalars and (B,) arrays as columns: shape (1, k) if all scalar, else (B, k)."""
+    per_member = any(np.ndim(c) > 0 and np.size(c) > 1 for c in columns)
+    rows = batch if per_member else 1
+    out = np.empty((rows, max(1, len(columns))))
+    for i, c in enumerate(columns):
+        out[:, i] = np.broadcast_to(np.asarray(c, dtype=float).reshape(-1), (rows,))
+    return out
+
+
+def plant_constants(vehicle: Vehicle, batch: int) -> np.ndarray:
+    """The derivative's constants per member, shape (1 or B, 12) (see ``_loops._derivative``)."""
+    names = ["_cv", "_cw", "_tv", "_tw", "_gv", "_gw", "_dv", "_dw"]
+    columns = [getattr(vehicle, k) for k in names]
+    if vehicle.has_inductance:
+        columns += [getattr(vehicle, k) for k in ("_inv_la", "_ra_la", "_kv_la", "_kw_la")]
+    else:
+        columns += [0.0, 0.0, 0.0, 0.0]
+    return _rows(columns, batch)
+
+
+# ----------------------------------------------------------------------------- two-loop
+def _operator_parts(op, n_samples: int, batch: int) -> tuple[int, int, np.ndarray, int]:
+    """(type, size, table of shape (k,) or (B, k), state width) of one channel operator."""
+    from agvtrack.fractional import GLStream, SOSFilter
+
+    if op is None or isinstance(op, _Identity):
+        return 0, 0, np.zeros(0), 0
+    if isinstance(op, SOSFilter):
+        a, b, c, d = op._a_matrix, op._b_vector, op._c_vector, op._d
+        m = b.shape[-1]
+        if a.ndim == 2:
+            table = np.concatenate([a.ravel(), b, c, [float(d)]])
+        else:
+            table = np.concatenate(
+                [a.reshape(a.shape[0], -1), b, c, np.asarray(d).reshape(-1, 1)], axis=1
+            )
+        return 1, m, table, m
+    if isinstance(op, GLStream):
+        if op.memory is None:
+            weights = op._reversed_weights(n_samples)[..., ::-1]
+            return 2, n_samples, np.ascontiguousarray(weights), n_samples
+        weights = np.ascontiguousarray(op._w_rev[..., ::-1])
+        return 3, op.memory, weights, op.memory
+    raise TypeError(f"no kernel for the operator {type(op).__name__}")
+
+
+def _channel_parts(channel: PIDChannel, sample_time: float, batch: int):
+    if type(channel) is PIDChannel:
+        ops: tuple = (None, None)
+    elif type(channel) is FOPIDChannel:
+        if channel.sample_time is None or channel._ops is None:
+            return None
+        if abs(channel.sample_time - sample_time) > 1e-9 * sample_time:
+            return None  # the NumPy path raises the error that explains it
+        ops = channel._ops
+    else:
+        return None
+    if channel.output_limits is None:
+        lo, hi, has_limits = 0.0, 0.0, 0
+    else:
+        (lo, hi), has_limits = channel.output_limits, 1
+    tracking = channel._tracking_time(sample_time)
+    params = [channel.kp, channel.ki, channel.kd, channel.derivative_filter, lo, hi, tracking]
+    return params, ops, _AW[channel.anti_windup], has_limits
+
+
+def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    if type(controller) not in (TwoLoopController, PIDController, FOPIDController):
+        return None
+    parts = [
+        _channel_parts(ch, controller.sample_time, batch)
+        for ch in (controller.heading, controller.speed)
+    ]
+    if any(p is None for p in parts):
+        return None
+    limit = controller.voltage_limit or 0.0
+    params = _rows([limit, *parts[0][0], *parts[1][0]], batch)
+    ints = [_TOPOLOGY[controller.topology], parts[0][2], parts[1][2], parts[0][3], parts[1][3]]
+    tables: list[np.ndarray] = []
+    t_off = 0
+    s_off = 14  # two channel blocks of 7
+    for channel_params, ops, _, _ in parts:
+        del channel_params
+        for op in ops:
+            kind, size, table, width = _operator_parts(op, n_samples, batch)
+            ints += [kind, size, t_off, s_off]
+            tables.append(table)
+            t_off += table.shape[-1]
+            s_off += width
+    per_member = any(t.ndim == 2 for t in tables)
+    rows = batch if per_member else 1
+    table = np.zeros((rows, max(1, t_off)))
+    column = 0
+    for t in tables:
+        width = t.shape[-1]
+        table[:, column : column + width] = t if t.ndim == 2 else t[None, :]
+        column += width
+    state = np.zeros((batch, s_off))
+    state[:, 3] = 1.0  # "first sample" flags of both channels
+    state[:, 10] = 1.0
+    return KernelSpec(KIND_TWO_LOOP, np.asarray(ints, dtype=np.int64), params, table, state)
+
+
+# ----------------------------------------------------------------------------- Kanayama
+def _kanayama(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    if type(controller) is not KanayamaController:
+        return None
+    model = controller.vehicle
+    mass = model.mass_matrix()
+    friction = model.friction_matrix()
+    inverse = np.linalg.inv(model.input_matrix())
+    columns = [
+        controller.kx,
+        controller.ky,
+        controller.ktheta,
+        controller.k4,
+        controller.voltage_limit or 0.0,
+        mass[..., 0, 0],
+        mass[..., 1, 1],
+        friction[..., 0, 0],
+        friction[..., 1, 1],
+        model._ma,
+        inverse[..., 0, 0],
+        inverse[..., 0, 1],
+        inverse[..., 1, 0],
+        inverse[..., 1, 1],
+        model._L,
+        model._inv_r,
+        model._nkm,
+        model._nkb,
+        model._n2bm,
+        model._ra,
+    ]
+    return KernelSpec(
+        KIND_KANAYAMA,
+        np.zeros(1, dtype=np.int64),
+        _rows(columns, batch),
+        np.zeros((1, 1)),
+        np.zeros((batch, 1)),
+    )
+
+
+_PACKERS: list[Callable[[Controller, int, int], KernelSpec | None]] = [_two_loop, _kanayama]
+
+
+def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    """Pack a freshly reset controller for the compiled loop, or ``None`` if it has no kernel.
+
+    Parameters
+    ----------
+    controller : Controller
+        Already ``reset(batch)`` (which validates per-member parameter shapes).
+    batch : int
+        Number of members B.
+    n_samples : int
+        Controller samples in the run (the length of full-memory operator histories).
+    """
+    for packer in _PACKERS:
+        spec = packer(controller, batch, n_samples)
+        if spec is not None:
+            return spec
+    return None

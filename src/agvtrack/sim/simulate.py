@@ -1,0 +1,573 @@
+"""The closed-loop simulator: a batch of vehicles, a sampled controller, a reference.
+
+The plant is integrated by the classical fixed-step fourth-order Runge–Kutta method with step
+``dt``. The controller is sampled every ``controller.sample_time`` seconds (an integer multiple of
+``dt``) and its voltages are held constant between samples (zero-order hold), as a digital
+controller driving a motor amplifier would. Load torques are held over each plant step.
+
+Everything carries a leading batch axis: ``B`` vehicles, parameter sets, initial conditions or
+references run in one simulation, which is what makes tuning, Monte-Carlo studies and closed-loop
+Jacobians cheap. Controllers with a compiled kernel (:mod:`agvtrack.sim.kernels`) run the whole
+loop in compiled code; every other controller runs the NumPy loop below, the reference the
+kernels are tested against.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import fields
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from agvtrack.control.base import Controller, Observation
+from agvtrack.errors import ConfigError, SimulationDiverged
+from agvtrack.sim.result import SimResult
+from agvtrack.trajectory import Reference, ReferenceSample
+from agvtrack.vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from agvtrack.sim.kernels import KernelSpec
+
+__all__ = ["KERNELS", "LoadTorque", "simulate"]
+
+LoadTorque = np.ndarray | Callable[[float], np.ndarray] | None
+KERNELS: tuple[str, ...] = ("auto", "numpy")
+
+
+def _as_batch(value: np.ndarray, batch_size: int, width: int, name: str) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.shape == (width,):
+        array = np.broadcast_to(array, (batch_size, width))
+    if array.shape != (batch_size, width):
+        raise ConfigError(
+            name, f"array of shape {array.shape}", f"shape ({width},) or ({batch_size}, {width})"
+        )
+    if not np.all(np.isfinite(array)):
+        raise ConfigError(name, "non-finite values", "finite numbers")
+    return np.array(array)
+
+
+def _infer_batch_size(batch_size: int | None, *candidates: object) -> int:
+    if batch_size is not None:
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ConfigError("batch_size", batch_size, "an integer >= 1")
+        return int(batch_size)
+    for candidate in candidates:
+        if candidate is not None and not callable(candidate):
+            array = np.asarray(candidate)
+            if array.ndim == 2:
+                return array.shape[0]
+    return 1
+
+
+def _reference_at(ref: ReferenceSample, k: int) -> ReferenceSample:
+    """The reference at sample ``k``: scalar fields, or (B,) fields for per-member references."""
+    return ReferenceSample(
+        **{f.name: getattr(ref, f.name)[..., k] for f in fields(ReferenceSample)}
+    )
+
+
+def _as_references(reference: Reference | Sequence[Reference]) -> list[Reference] | None:
+    """``None`` for one reference shared by the batch, else the list of per-member references."""
+    if isinstance(reference, Reference):
+        return None
+    if isinstance(reference, Sequence) and not isinstance(reference, str | bytes):
+        references = list(reference)
+        if references and all(isinstance(r, Reference) for r in references):
+            return references
+    raise ConfigError(
+        "reference", type(reference).__name__, "a Reference or a non-empty sequence of them"
+    )
+
+
+def _step_count(duration: float | None, natural: float, dt: float) -> tuple[float, int]:
+    """Duration [s] and number of RK4 steps.
+
+    An explicit ``duration`` must be a whole number of steps (within 1e-9 relative). A
+    reference's natural duration (``duration=None``) is rounded to the nearest step grid point,
+    halves up, and at least one step: 12.3456 s at dt = 0.01 s runs 1235 steps, 12.35 s.
+    """
+    if duration is None:
+        if not (np.isfinite(natural) and natural > 0):
+            raise ConfigError("reference.duration", natural, "a finite number > 0 [s]")
+        if not (np.isfinite(dt) and 0 < dt):
+            raise ConfigError("sim.dt", dt, "a finite number > 0 [s]")
+        n_steps = max(1, int(np.floor(natural / dt + 0.5)))
+        return n_steps * dt, n_steps
+    if not (np.isfinite(duration) and duration > 0):
+        raise ConfigError("sim.duration", duration, "a finite number > 0 [s]")
+    if not (np.isfinite(dt) and 0 < dt <= duration):
+        raise ConfigError("sim.dt", dt, f"a number in (0, duration = {duration}] [s]")
+    n_steps = round(duration / dt)
+    if abs(n_steps * dt - duration) > 1e-9 * duration:
+        raise ConfigError("sim.duration", duration, f"a whole number of steps dt = {dt} s")
+    return duration, n_steps
+
+
+def simulate(
+    vehicle: Vehicle,
+    controller: Controller,
+    reference: Reference | Sequence[Reference],
+    *,
+    duration: float | None = None,
+    dt: float = 0.01,
+    batch_size: int | None = None,
+    initial_state: np.ndarray | None = None,
+    pose_offset: np.ndarray | None = None,
+    voltage_limit: float | None = None,
+    measurement_noise: np.ndarray | None = None,
+    common_noise: bool = False,
+    load_torque: LoadTorque = None,
+    seed: int | None = 0,
+    state_bound: float = 1e4,
+    on_divergence: Literal["raise", "flag"] = "raise",
+    progress: bool = False,
+    kernel: Literal["auto", "numpy"] = "auto",
+) -> SimResult:
+    """Simulate a batch of vehicles under a sampled controller tracking a reference.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The plant (its parameters may be arrays of shape ``(B,)`` for parameter studies).
+    controller : Controller
+        Sampled every ``controller.sample_time`` seconds, which must be a multiple of ``dt``.
+    reference : Reference or sequence of Reference
+        Desired trajectory: one for the whole batch, or one per member (then B is the length
+        of the sequence, and member ``i`` tracks ``reference[i]`` exactly as in a separate run).
+    duration : float, optional
+        Simulated time [s], a whole number of steps ``dt``. By default the reference's natural
+        duration, rounded to the nearest step (halves up). Per-member references must then all
+        have the same rounded duration; with an explicit ``duration`` they may differ (each
+        reference continues past its own end as its ``sample`` defines).
+    dt : float
+        RK4 step [s]. The default 0.01 s keeps the position error against a tight
+        ``solve_ivp`` below 1e-6 m over 40 s.
+    batch_size : int, optional
+        Number of vehicles B; inferred from ``initial_state``, ``pose_offset``, ``load_torque``,
+        array-valued vehicle parameters or the number of references if omitted.
+    initial_state : array_like, shape (n,) or (B, n), optional
+        Initial plant state. By default each vehicle starts at rest on its reference's initial
+        pose (currents zero).
+    pose_offset : array_like, shape (3,) or (B, 3), optional
+        Added to the initial ``[x, y, θ]`` [m, m, rad].
+    voltage_limit : float, optional
+        Actuator saturation: applied voltages are clipped to ±``voltage_limit`` [V].
+    measurement_noise : array_like, shape (n,), optional
+        Standard deviations of white Gaussian noise added to the state the controller sees
+        (units of each state component). Seeded by ``seed``.
+    common_noise : bool
+        Every batch member sees the same noise realisation: one ``(n,)`` draw per controller
+        sample, broadcast to the batch, so members that differ only in their controller are
+        compared under identical noise (a fair comparison of tuning candidates). With the
+        default ``False`` each member gets its own ``(B, n)`` draw per sample. Without
+        ``measurement_noise`` it has no effect.
+    load_torque : array_like of shape (2,) or (B, 2), or callable ``t -> array``, optional
+        Load torque ``T_L`` on each wheel ``[right, left]`` [N·m], opposing motion (eq. 25).
+    seed : int, optional
+        Seed of the measurement-noise generator.
+    state_bound : float
+        A state component whose magnitude exceeds this (or any non-finite value) is divergence.
+    on_divergence : {"raise", "flag"}
+        ``"raise"`` raises :class:`~agvtrack.errors.SimulationDiverged`; ``"flag"`` freezes the
+        diverged members, marks them in ``SimResult.diverged`` and carries on (for tuning).
+    progress : bool
+        Show a progress bar.
+    kernel : {"auto", "numpy"}
+        ``"auto"`` runs the compiled kernel when the controller has one
+        (:mod:`agvtrack.sim.kernels`), the NumPy loop otherwise; ``"numpy"`` always runs the
+        NumPy loop. ``SimResult.info["kernel"]`` says which ran.
+
+    Returns
+    -------
+    SimResult
+    """
+    if kernel not in KERNELS:
+        raise ConfigError("sim.kernel", kernel, f"one of {list(KERNELS)}")
+    references = _as_references(reference)
+    if references is None:
+        natural = reference.duration
+    else:
+        naturals = [r.duration for r in references]
+        natural = naturals[0]
+        if duration is None:
+            counts = {_step_count(None, d, dt)[1] for d in naturals}
+            if len(counts) > 1:
+                raise ConfigError(
+                    "sim.duration",
+                    None,
+                    "a duration [s] for references of different durations "
+                    f"({min(naturals):g} to {max(naturals):g} s)",
+                )
+    duration, n_steps = _step_count(duration, natural, dt)
+    if not (np.isfinite(dt) and 0 < dt <= duration):
+        raise ConfigError("sim.dt", dt, f"a number in (0, duration = {duration}] [s]")
+    ratio = controller.sample_time / dt
+    hold_steps = round(ratio)
+    if hold_steps < 1 or abs(ratio - hold_steps) > 1e-9 * max(1.0, ratio):
+        raise ConfigError(
+            "controller.sample_time",
+            controller.sample_time,
+            f"an integer multiple of the simulation step dt = {dt} s",
+        )
+    if on_divergence not in ("raise", "flag"):
+        raise ConfigError("sim.on_divergence", on_divergence, "'raise' or 'flag'")
+    if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
+        raise ConfigError("sim.voltage_limit", voltage_limit, "a number > 0 [V] or none")
+
+    inductance = np.asarray(vehicle.params.armature_inductance, dtype=float)
+    if np.any(inductance > 0):
+        # RK4's stability interval on the real axis is |λ dt| < 2.785; the armature pole is R/L.
+        inductance, resistance = np.broadcast_arrays(
+            inductance, np.asarray(vehicle.params.armature_resistance, dtype=float)
+        )
+        tau_e = float(np.min(inductance[inductance > 0] / resistance[inductance > 0]))
+        if dt > 2.5 * tau_e:
+            raise ConfigError(
+                "sim.dt",
+                dt,
+                f"a step below 2.5 L_a/R_a = {2.5 * tau_e:.3g} s: the armature time constant "
+                f"L_a/R_a = {tau_e:.3g} s makes larger RK4 steps unstable",
+            )
+    t = np.arange(n_steps + 1) * dt
+    n = vehicle.n_states
+    batch = _infer_batch_size(batch_size, initial_state, pose_offset, load_torque)
+    parameter_shape = np.broadcast_shapes(
+        *(
+            np.shape(getattr(vehicle.params, f.name))
+            for f in fields(vehicle.params)
+            if not isinstance(getattr(vehicle.params, f.name), str)
+        )
+    )
+    if parameter_shape and batch_size is None and batch == 1:
+        batch = parameter_shape[0]
+    if references is not None:
+        if batch_size is None and batch == 1:
+            batch = len(references)
+        if len(references) != batch:
+            raise ConfigError(
+                "reference",
+                f"a sequence of {len(references)} references",
+                f"one reference, or {batch} (one per batch member)",
+            )
+    if parameter_shape not in ((), (1,), (batch,)):
+        raise ConfigError(
+            "vehicle parameters",
+            f"arrays of shape {parameter_shape}",
+            f"numbers or arrays of shape ({batch},), one value per batch member",
+        )
+
+    if initial_state is None:
+        poses = (
+            [reference.initial_pose] if references is None else [r.initial_pose for r in references]
+        )
+        state = np.zeros((batch, n))
+        state[:, :3] = np.asarray(poses, dtype=float)
+    else:
+        state = _as_batch(initial_state, batch, n, "sim.initial_state")
+    if pose_offset is not None:
+        state[:, :3] += _as_batch(pose_offset, batch, 3, "sim.pose_offset")
+
+    noise_std = None
+    if measurement_noise is not None:
+        noise_std = np.asarray(measurement_noise, dtype=float)
+        if noise_std.shape != (n,) or np.any(noise_std < 0) or not np.all(np.isfinite(noise_std)):
+            raise ConfigError("sim.measurement_noise", measurement_noise, f"{n} finite stds >= 0")
+    if not isinstance(common_noise, bool | np.bool_):
+        raise ConfigError("sim.common_noise", common_noise, "True or False")
+    noise_shape = (n,) if common_noise else (batch, n)
+    rng = np.random.default_rng(seed)
+
+    constant_load = None
+    if load_torque is not None and not callable(load_torque):
+        constant_load = _as_batch(load_torque, batch, 2, "sim.load_torque")
+
+    if references is None:
+        ref = reference.sample(t)
+    else:
+        samples = [r.sample(t) for r in references]
+        ref = ReferenceSample(
+            **{
+                f.name: (t if f.name == "t" else np.stack([getattr(s, f.name) for s in samples]))
+                for f in fields(ReferenceSample)
+            }
+        )
+    controller.reset(batch)
+    spec = None
+    if kernel == "auto":
+        from agvtrack.sim.kernels import kernel_spec
+
+        spec = kernel_spec(controller, batch, -(-n_steps // hold_steps))
+    run = _run_kernel if spec is not None else _run_numpy
+    wall_start = _time.perf_counter()
+    bar = _ProgressBar(n_steps, f"simulating {batch} × {duration:g} s") if progress else None
+    states, voltages_log, diverged = run(
+        spec if spec is not None else controller,
+        vehicle=vehicle,
+        state=state,
+        t=t,
+        ref=ref,
+        hold_steps=hold_steps,
+        dt=dt,
+        voltage_limit=voltage_limit,
+        noise_std=noise_std,
+        noise_shape=noise_shape,
+        rng=rng,
+        load_torque=load_torque,
+        constant_load=constant_load,
+        state_bound=state_bound,
+        on_divergence=on_divergence,
+        bar=bar,
+        sample_time=controller.sample_time,
+    )
+    if bar is not None:
+        bar.close()
+    wall_time = _time.perf_counter() - wall_start
+
+    # Array parameters of shape (B,) broadcast against the trailing batch axis, so the (B, T)
+    # series is evaluated as (T, B): each member's parameters meet its own samples.
+    currents = vehicle.currents(states.swapaxes(0, 1), voltages_log.swapaxes(0, 1)).swapaxes(0, 1)
+    info = {
+        "dt": dt,
+        "duration": duration,
+        "batch_size": batch,
+        "sample_time": controller.sample_time,
+        "voltage_limit": voltage_limit,
+        "measurement_noise": None if noise_std is None else noise_std.tolist(),
+        "common_noise": bool(common_noise),
+        "controller": controller.config(),
+        "reference": reference.name if references is None else [r.name for r in references],
+        "kernel": "compiled" if spec is not None else "numpy",
+        "wall_time": wall_time,
+    }
+    return SimResult(t, states, ref, voltages_log, currents, diverged, info)
+
+
+def _run_numpy(
+    controller: Controller,
+    *,
+    vehicle: Vehicle,
+    state: np.ndarray,
+    t: np.ndarray,
+    ref: ReferenceSample,
+    hold_steps: int,
+    dt: float,
+    voltage_limit: float | None,
+    noise_std: np.ndarray | None,
+    noise_shape: tuple[int, ...],
+    rng: np.random.Generator,
+    load_torque: LoadTorque,
+    constant_load: np.ndarray | None,
+    state_bound: float,
+    on_divergence: str,
+    bar: _ProgressBar | None,
+    sample_time: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reference loop: one vectorised RK4 step of the whole batch at a time."""
+    from threadpoolctl import threadpool_limits
+
+    batch, n = state.shape
+    n_steps = len(t) - 1
+    states = np.empty((batch, n_steps + 1, n))
+    voltages_log = np.empty((batch, n_steps + 1, 2))
+    diverged = np.zeros(batch, dtype=bool)
+    frozen = np.empty_like(state)
+    derivative = vehicle.derivative
+    voltages = np.zeros((batch, 2))
+    # Small matrix products inside controllers (filter state spaces) must not depend on the
+    # BLAS thread count: pin it to one thread for the loop.
+    with threadpool_limits(limits=1, user_api="blas"):
+        for k in range(n_steps):
+            states[:, k] = state
+            if k % hold_steps == 0:
+                measured = (
+                    state
+                    if noise_std is None
+                    else state + noise_std * rng.standard_normal(noise_shape)
+                )
+                voltages = np.asarray(
+                    controller.step(Observation(t[k], measured, _reference_at(ref, k))), float
+                )
+                if voltage_limit is not None:
+                    clipped = np.clip(voltages, -voltage_limit, voltage_limit)
+                    if not np.array_equal(clipped, voltages):
+                        controller.applied(clipped)
+                    voltages = clipped
+                if diverged.any():
+                    voltages = np.where(diverged[:, None], 0.0, voltages)
+            voltages_log[:, k] = voltages
+            load = constant_load
+            if load_torque is not None and constant_load is None:
+                load = _as_batch(load_torque(t[k]), batch, 2, "sim.load_torque(t)")
+
+            k1 = derivative(state, voltages, load)
+            k2 = derivative(state + (0.5 * dt) * k1, voltages, load)
+            k3 = derivative(state + (0.5 * dt) * k2, voltages, load)
+            k4 = derivative(state + dt * k3, voltages, load)
+            new_state = state + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+            if not np.abs(new_state).max() <= state_bound:
+                bad = ~np.all(np.abs(new_state) <= state_bound, axis=1) & ~diverged
+                if bad.any():
+                    first = int(np.flatnonzero(bad)[0])
+                    if on_divergence == "raise":
+                        raise SimulationDiverged(
+                            float(t[k + 1]),
+                            first,
+                            _divergence_detail(new_state[first], state_bound),
+                        )
+                    frozen[bad] = state[bad]
+                    diverged |= bad
+            if diverged.any():
+                # frozen members stay frozen, also on steps where they are back within the bound
+                new_state[diverged] = frozen[diverged]
+            state = new_state
+            if bar is not None:
+                bar.advance(k)
+    states[:, -1] = state
+    voltages_log[:, -1] = voltages
+    return states, voltages_log, diverged
+
+
+def _divergence_detail(bad_state: np.ndarray, state_bound: float) -> str:
+    if not np.all(np.isfinite(bad_state)):
+        return "non-finite state"
+    return f"a state component exceeded ±{state_bound:g}"
+
+
+# Noise and time-varying loads are drawn or evaluated in Python, a chunk of samples at a time,
+# so that their memory stays bounded for large batches (about this many numbers per chunk).
+_CHUNK_NUMBERS = 1 << 21
+
+
+def _run_kernel(
+    spec: KernelSpec,
+    *,
+    vehicle: Vehicle,
+    state: np.ndarray,
+    t: np.ndarray,
+    ref: ReferenceSample,
+    hold_steps: int,
+    dt: float,
+    voltage_limit: float | None,
+    noise_std: np.ndarray | None,
+    noise_shape: tuple[int, ...],
+    rng: np.random.Generator,
+    load_torque: LoadTorque,
+    constant_load: np.ndarray | None,
+    state_bound: float,
+    on_divergence: str,
+    bar: _ProgressBar | None,
+    sample_time: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time."""
+    from agvtrack.sim._loops import closed_loop
+    from agvtrack.sim.kernels import plant_constants
+
+    batch, n = state.shape
+    n_steps = len(t) - 1
+    names = ("x", "y", "theta", "v", "omega", "dv", "domega")
+    ref_table = np.ascontiguousarray(
+        np.stack([np.broadcast_to(getattr(ref, k), np.shape(ref.x)) for k in names], axis=-1)
+    )
+    if ref_table.ndim == 2:
+        ref_table = ref_table[None]
+    plant = plant_constants(vehicle, batch)
+    state = np.ascontiguousarray(state, dtype=float)
+    held = np.zeros((batch, 2))
+    states = np.empty((batch, n_steps + 1, n))
+    voltages_log = np.empty((batch, n_steps + 1, 2))
+    diverged = np.zeros(batch, dtype=np.bool_)
+    div_step = np.full(batch, -1, dtype=np.int64)
+    frozen = np.zeros((batch, n))
+    cstate = np.ascontiguousarray(spec.state)
+
+    per_sample = (int(np.prod(noise_shape)) if noise_std is not None else 0) + (
+        2 * batch * hold_steps if load_torque is not None and constant_load is None else 0
+    )
+    samples_per_chunk = -(-n_steps // hold_steps)
+    if per_sample:
+        samples_per_chunk = max(1, min(samples_per_chunk, _CHUNK_NUMBERS // per_sample))
+    if bar is not None:
+        samples_per_chunk = max(1, min(samples_per_chunk, -(-n_steps // hold_steps) // 100))
+    chunk = samples_per_chunk * hold_steps
+    empty_noise = np.zeros((0, 1, n))
+    for k0 in range(0, n_steps, chunk):
+        k1 = min(n_steps, k0 + chunk)
+        n_samples = -(-(k1 - k0) // hold_steps)
+        if noise_std is None:
+            noise = empty_noise
+        else:
+            noise = rng.standard_normal((n_samples, *noise_shape))
+            noise = noise.reshape(n_samples, 1 if len(noise_shape) == 1 else batch, n)
+        if load_torque is None:
+            loads, load_mode = np.zeros((1, 1, 2)), 0
+        elif constant_load is not None:
+            loads, load_mode = constant_load[None], 1
+        else:
+            loads = np.stack(
+                [
+                    _as_batch(load_torque(t[k]), batch, 2, "sim.load_torque(t)")
+                    for k in range(k0, k1)
+                ]
+            )
+            load_mode = 2
+        closed_loop(
+            spec.kind,
+            spec.ints,
+            spec.params,
+            spec.table,
+            cstate,
+            k0,
+            k1,
+            hold_steps,
+            dt,
+            float(sample_time),
+            plant,
+            ref_table,
+            np.zeros(n) if noise_std is None else noise_std,
+            noise,
+            loads,
+            load_mode,
+            0.0 if voltage_limit is None else float(voltage_limit),
+            float(state_bound),
+            on_divergence == "flag",
+            state,
+            held,
+            states,
+            voltages_log,
+            diverged,
+            div_step,
+            frozen,
+        )
+        if on_divergence == "raise" and np.any(div_step >= 0):
+            first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
+            raise SimulationDiverged(
+                float(t[div_step[first]]), first, _divergence_detail(frozen[first], state_bound)
+            )
+        if bar is not None:
+            bar.advance(k1 - 1)
+    states[:, -1] = state
+    voltages_log[:, -1] = held
+    return states, voltages_log, diverged
+
+
+class _ProgressBar:
+    """A rich progress bar that updates about a hundred times per run."""
+
+    def __init__(self, total: int, description: str) -> None:
+        from agvtrack.progress import progress_bar
+
+        self._progress = progress_bar(transient=True)
+        self._task = self._progress.add_task(description, total=total)
+        self._every = max(1, total // 100)
+        self._progress.start()
+
+    def advance(self, k: int) -> None:
+        if (k + 1) % self._every == 0:
+            self._progress.update(self._task, completed=k + 1)
+
+    def close(self) -> None:
+        self._progress.stop()

@@ -1,0 +1,211 @@
+"""The compiled closed loop against the NumPy loop it replaces (the reference implementation).
+
+Every controller with a kernel, batch sizes 1 and 7, with measurement noise (own and common),
+actuator saturation (the simulator's and the controller's), load torques (constant and
+time-varying) and per-member vehicle parameters and gains: state trajectories agree to 1e-12
+relative (to each component's range), voltages likewise, divergence flags exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agvtrack.control.base import TwoLoopController
+from agvtrack.control.fopid import FOPIDChannel, FOPIDController
+from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.pid import PIDChannel, PIDController, PIDGains
+from agvtrack.errors import ConfigError, SimulationDiverged
+from agvtrack.sim import simulate
+from agvtrack.trajectory import Circle, Lemniscate
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+DURATION = 4.0
+
+
+def _assert_agree(fast, slow, tol: float = 1e-12) -> None:
+    assert fast.info["kernel"] == "compiled"
+    assert slow.info["kernel"] == "numpy"
+    for name in ("state", "voltages"):
+        a, b = getattr(fast, name), getattr(slow, name)
+        scale = np.maximum(np.max(np.abs(b), axis=(0, 1)), 1e-300)
+        worst = np.max(np.abs(a - b), axis=(0, 1)) / scale
+        assert np.all(worst <= tol), f"{name}: relative differences {worst}"
+    np.testing.assert_array_equal(fast.diverged, slow.diverged)
+
+
+def _controllers(batch: int) -> dict[str, object]:
+    def spread(value: float) -> np.ndarray | float:
+        """``value`` spread by ±20 % over the members (the same numbers on every call)."""
+        rng = np.random.default_rng(int(value * 1000))
+        return value * (1.0 + 0.2 * rng.uniform(-1, 1, batch)) if batch > 1 else value
+
+    def fopid(realization: str, **options) -> FOPIDController:
+        return FOPIDController.default("paper", realization=realization, **options)
+
+    return {
+        "pid-paper": lambda: PIDController.default("paper"),
+        "pid-mixer-back-calculation": lambda: PIDController.default(
+            "mixer", anti_windup="back_calculation", voltage_limit=20.0
+        ),
+        "pid-per-member-gains": lambda: PIDController(
+            PIDGains(kp=spread(70.0), ki=spread(35.0), kd=spread(12.0), derivative_filter=0.02),
+            PIDGains(kp=spread(95.0), ki=57.0, kd=7.5, derivative_filter=0.02),
+        ),
+        "pid-channels-with-output-limits": lambda: TwoLoopController(
+            PIDChannel(kp=70.0, ki=35.0, kd=12.0, output_limits=(-9.0, 9.0)),
+            PIDChannel(kp=95.0, ki=57.0, output_limits=(-9.0, 9.0), anti_windup="none"),
+            topology="mixer",
+        ),
+        "fopid-oustaloup": lambda: fopid("oustaloup"),
+        "fopid-refined": lambda: fopid("refined"),
+        "fopid-gl-full-memory": lambda: fopid("gl"),
+        "fopid-gl-short-memory": lambda: fopid("gl", gl_memory=0.5, gl_order=2),
+        "fopid-per-member-orders": lambda: TwoLoopController(
+            FOPIDChannel(
+                kp=62.5, ki=42.0, kd=21.5, lam=spread(0.96), mu=spread(0.73), derivative_filter=0.02
+            ),
+            FOPIDChannel(
+                kp=95.4,
+                ki=57.8,
+                kd=7.6,
+                lam=1.0,
+                mu=spread(0.99),
+                derivative_filter=0.02,
+                realization="oustaloup",
+            ),
+        ),
+        "fopid-gl-per-member-orders": lambda: TwoLoopController(
+            FOPIDChannel(
+                kp=62.5,
+                ki=42.0,
+                kd=21.5,
+                lam=spread(0.96),
+                mu=0.8,
+                realization="gl",
+                derivative_filter=0.02,
+            ),
+            FOPIDChannel(
+                kp=95.4,
+                ki=57.8,
+                kd=7.6,
+                lam=1.0,
+                mu=spread(0.99),
+                realization="gl",
+                gl_memory=0.3,
+                derivative_filter=0.02,
+            ),
+        ),
+        "kanayama": lambda: KanayamaController(),
+        "kanayama-mismatched-per-member-model": lambda: KanayamaController(
+            VehicleParams(mass=spread(22.0)), kx=spread(1.0), voltage_limit=18.0
+        ),
+    }
+
+
+CONTROLLER_NAMES = sorted(_controllers(1))
+
+
+@pytest.mark.parametrize("batch", [1, 7])
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_kernel_equals_numpy_loop_with_noise_saturation_loads(name: str, batch: int) -> None:
+    make = _controllers(batch)[name]
+    rng = np.random.default_rng(3)
+    params = VehicleParams(mass=20.0 + rng.uniform(-2, 2, batch)) if batch > 1 else None
+    vehicle = Vehicle(params)
+    options = dict(
+        duration=DURATION,
+        batch_size=batch,
+        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
+        voltage_limit=12.0,
+        measurement_noise=[1e-3, 1e-3, 2e-3, 2e-3, 1e-3],
+        load_torque=np.abs(rng.normal(0.05, 0.02, (batch, 2))),
+        seed=5,
+    )
+    fast = simulate(vehicle, make(), Circle(), kernel="auto", **options)
+    slow = simulate(vehicle, make(), Circle(), kernel="numpy", **options)
+    _assert_agree(fast, slow)
+    assert np.any(np.abs(slow.voltages) == 12.0)  # the saturation was exercised
+
+
+@pytest.mark.parametrize("name", ["pid-paper", "fopid-oustaloup", "kanayama"])
+def test_kernel_equals_numpy_with_common_noise_time_varying_load_and_slower_sampling(
+    name: str,
+) -> None:
+    make = _controllers(7)[name]
+
+    def load(t: float) -> np.ndarray:
+        return np.array([0.1 * np.sin(t), 0.05 + 0.02 * t])
+
+    options = dict(
+        duration=DURATION,
+        dt=0.005,
+        batch_size=7,
+        pose_offset=np.random.default_rng(1).normal(0.0, 0.05, (7, 3)),
+        measurement_noise=[1e-3, 1e-3, 2e-3, 2e-3, 1e-3],
+        common_noise=True,
+        load_torque=load,
+    )
+    fast = simulate(Vehicle(), make(), Lemniscate(), kernel="auto", **options)
+    slow = simulate(Vehicle(), make(), Lemniscate(), kernel="numpy", **options)
+    _assert_agree(fast, slow)
+
+
+def test_kernel_equals_numpy_with_armature_inductance() -> None:
+    vehicle = Vehicle(VehicleParams(armature_inductance=0.02))
+    options = dict(duration=2.0, dt=0.001, voltage_limit=12.0)
+    fast = simulate(vehicle, PIDController.default("paper"), Circle(), **options)
+    slow = simulate(vehicle, PIDController.default("paper"), Circle(), kernel="numpy", **options)
+    _assert_agree(fast, slow)
+
+
+def test_flagged_divergence_freezes_the_same_members_in_both_loops() -> None:
+    speed_gains = np.array([95.0, 95.0, -300.0, 95.0])  # member 2's speed loop is unstable
+
+    def make() -> PIDController:
+        return PIDController(PIDGains(kp=70.0, ki=35.0), PIDGains(kp=speed_gains, ki=57.0))
+
+    options = dict(duration=3.0, batch_size=4, on_divergence="flag", state_bound=50.0)
+    fast = simulate(Vehicle(), make(), Circle(), **options)
+    slow = simulate(Vehicle(), make(), Circle(), kernel="numpy", **options)
+    np.testing.assert_array_equal(slow.diverged, [False, False, True, False])
+    _assert_agree(fast, slow)
+    assert np.all(fast.voltages[2, -10:] == 0.0)
+
+
+def test_raised_divergence_names_the_same_time_and_member() -> None:
+    def make() -> PIDController:
+        return PIDController(PIDGains(kp=70.0), PIDGains(kp=np.array([95.0, -300.0, -200.0])))
+
+    messages = []
+    for kernel in ("auto", "numpy"):
+        with pytest.raises(SimulationDiverged) as info:
+            simulate(
+                Vehicle(),
+                make(),
+                Circle(),
+                duration=3.0,
+                batch_size=3,
+                state_bound=50.0,
+                kernel=kernel,
+            )
+        messages.append(str(info.value))
+    assert messages[0] == messages[1]
+    assert "batch member 1" in messages[0]  # the more unstable of the two
+
+
+def test_controllers_without_a_kernel_and_subclasses_run_the_numpy_loop() -> None:
+    class Louder(PIDController):
+        def step(self, obs):
+            return 1.1 * super().step(obs)
+
+    result = simulate(Vehicle(), Louder.default("paper"), Circle(), duration=1.0)
+    assert result.info["kernel"] == "numpy"
+    plain = simulate(Vehicle(), PIDController.default("paper"), Circle(), duration=1.0)
+    assert plain.info["kernel"] == "compiled"
+    assert not np.allclose(result.voltages, plain.voltages)
+
+
+def test_an_unknown_kernel_name_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"sim.kernel: got 'fast'; expected one of"):
+        simulate(Vehicle(), PIDController.default("paper"), Circle(), kernel="fast")

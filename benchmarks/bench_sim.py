@@ -1,28 +1,52 @@
-"""Simulator speed: one 40 s paper-circle run, and vehicle-steps per second for batches.
+"""Simulator speed against a compiled floor, measured in one run.
 
 Run by hand (results go to docs/benchmarks.md)::
 
-    python benchmarks/bench_sim.py [--repeats 5]
+    python benchmarks/bench_sim.py [--repeats 5] [--numpy-up-to 100] [--skip-compile]
 
-Targets: one 40 s run at the default step in at most 0.4 s (1/100 of the simulated time);
-a batch of 1000 vehicles at >= 2 million vehicle-steps per second.
+For each controller with a kernel (PID, FOPID, Kanayama):
+
+- one 40 s paper-circle run (4000 RK4 steps of 0.01 s, controller sampled every step):
+  ``agvtrack.sim.simulate`` (compiled kernel and NumPy loop) against the floor;
+- batches of B = 1, 10, 100, 1000, 10000 vehicles with pose offsets, 4 s each (400 steps),
+  in vehicle-steps per second, single thread and with every numba thread;
+
+The floor (``benchmarks/sim_floor.py``) is the same plant, controller and bookkeeping written as
+a plain numba loop. Ratios are agvtrack's time over the floor's, both measured here, best of
+``--repeats``. First-call compile times are measured in fresh processes with an empty and with
+a warm numba cache.
+
+Targets (issue 9): one PID run <= 10x the floor, FOPID <= 20x; a batch of 1000 PID runs
+>= 0.5x the floor's vehicle-steps/s on one thread.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
+import numba
 import numpy as np
 
-from agvtrack.control.fopid import FOPIDController
-from agvtrack.control.kanayama import KanayamaController
-from agvtrack.control.open_loop import OpenLoopController
-from agvtrack.control.pid import PIDController
-from agvtrack.sim import simulate
-from agvtrack.trajectory import Circle
-from agvtrack.vehicle import Vehicle
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import sim_floor  # noqa: E402
+
+from agvtrack.control.fopid import FOPIDController  # noqa: E402
+from agvtrack.control.kanayama import KanayamaController  # noqa: E402
+from agvtrack.control.pid import PIDController  # noqa: E402
+from agvtrack.sim import simulate  # noqa: E402
+from agvtrack.sim.kernels import kernel_spec, plant_constants  # noqa: E402
+from agvtrack.trajectory import Circle  # noqa: E402
+from agvtrack.vehicle import Vehicle  # noqa: E402
+
+DT = 0.01
 
 
 def best_of(repeats: int, run) -> float:
@@ -34,38 +58,217 @@ def best_of(repeats: int, run) -> float:
     return min(times)
 
 
+def make_controllers() -> dict:
+    return {
+        "pid": lambda: PIDController.default("paper"),
+        "fopid": lambda: FOPIDController.default("paper"),
+        "kanayama": lambda: KanayamaController(),
+    }
+
+
+def floor_runner(name: str, controller, vehicle: Vehicle, reference, batch: int, offsets):
+    """A closure running the floor for ``batch`` members (arrays allocated inside, as agvtrack
+    allocates its result arrays)."""
+    t = np.arange(reference_steps(reference) + 1) * DT
+    ref = reference.sample(t)
+    table = np.ascontiguousarray(
+        np.stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega], axis=-1)
+    )
+    consts = plant_constants(vehicle, 1)[0]
+    n_steps = len(t) - 1
+    s0 = np.zeros((batch, 5))
+    s0[:, :3] = np.asarray(reference.initial_pose) + offsets
+    controller.reset(batch)
+    spec = kernel_spec(controller, batch, n_steps)
+    if name == "pid":
+        p = spec.params[0]
+        gains = np.array([p[1], p[2], p[3], p[4], p[8], p[9], p[10], p[11]])
+
+        def run() -> None:
+            states = np.empty((batch, n_steps + 1, 5))
+            volts = np.empty((batch, n_steps, 2))
+            sim_floor.pid_batch(s0, gains, consts, table, DT, n_steps, states, volts)
+
+    elif name == "fopid":
+        p = spec.params[0]
+        gains = np.array([p[1], p[2], p[3], p[4], p[8], p[9], p[10], p[11]])
+        ops = [op for ch in (controller.heading, controller.speed) for op in ch._ops]
+        a = np.stack([op._a_matrix for op in ops])
+        b = np.stack([op._b_vector for op in ops])
+        c = np.stack([op._c_vector for op in ops])
+        d = np.array([float(op._d) for op in ops])
+
+        def run() -> None:
+            states = np.empty((batch, n_steps + 1, 5))
+            volts = np.empty((batch, n_steps, 2))
+            sim_floor.fopid_batch(s0, gains, a, b, c, d, consts, table, DT, n_steps, states, volts)
+
+    else:
+        p = spec.params[0]
+
+        def run() -> None:
+            states = np.empty((batch, n_steps + 1, 5))
+            volts = np.empty((batch, n_steps, 2))
+            sim_floor.kanayama_batch(s0, p, consts, table, DT, n_steps, states, volts)
+
+    return run
+
+
+def reference_steps(reference) -> int:
+    return int(round(reference.duration / DT))
+
+
+def check_floor(name: str, make, vehicle: Vehicle) -> float:
+    """Largest state difference between the floor and agvtrack on a 40 s run [state units]."""
+    reference = Circle()
+    t = np.arange(reference_steps(reference) + 1) * DT
+    ref = reference.sample(t)
+    table = np.ascontiguousarray(
+        np.stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega], axis=-1)
+    )
+    result = simulate(vehicle, make(), reference)
+    controller = make()
+    controller.reset(1)
+    spec = kernel_spec(controller, 1, len(t) - 1)
+    consts = plant_constants(vehicle, 1)[0]
+    states = np.empty((1, len(t), 5))
+    volts = np.empty((1, len(t) - 1, 2))
+    s0 = np.zeros((1, 5))
+    p = spec.params[0]
+    gains = np.array([p[1], p[2], p[3], p[4], p[8], p[9], p[10], p[11]])
+    if name == "pid":
+        sim_floor.pid_batch(s0, gains, consts, table, DT, len(t) - 1, states, volts)
+    elif name == "fopid":
+        ops = [op for ch in (controller.heading, controller.speed) for op in ch._ops]
+        sim_floor.fopid_batch(
+            s0,
+            gains,
+            np.stack([o._a_matrix for o in ops]),
+            np.stack([o._b_vector for o in ops]),
+            np.stack([o._c_vector for o in ops]),
+            np.array([float(o._d) for o in ops]),
+            consts,
+            table,
+            DT,
+            len(t) - 1,
+            states,
+            volts,
+        )
+    else:
+        sim_floor.kanayama_batch(s0, p, consts, table, DT, len(t) - 1, states, volts)
+    return float(np.max(np.abs(states - result.state)))
+
+
+_COMPILE_SCRIPT = """
+import time
+t0 = time.perf_counter()
+from agvtrack.control.pid import PIDController
+from agvtrack.sim import simulate
+from agvtrack.trajectory import Circle
+from agvtrack.vehicle import Vehicle
+t1 = time.perf_counter()
+simulate(Vehicle(), PIDController.default("paper"), Circle(duration=0.1))
+t2 = time.perf_counter()
+simulate(Vehicle(), PIDController.default("paper"), Circle(duration=0.1))
+t3 = time.perf_counter()
+print(f"{t1 - t0:.3f} {t2 - t1:.3f} {t3 - t2:.4f}")
+"""
+
+
+def compile_times() -> None:
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": src}
+        for label in ("empty cache (compiles)", "warm cache (loads)"):
+            out = subprocess.run(
+                [sys.executable, "-c", _COMPILE_SCRIPT],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout.split()
+            print(
+                f"  {label:24s} import {float(out[0]):6.3f} s, first simulate {float(out[1]):7.3f}"
+                f" s, second {1e3 * float(out[2]):6.1f} ms"
+            )
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--numpy-up-to", type=int, default=100, help="largest B for the NumPy loop")
+    parser.add_argument("--skip-compile", action="store_true")
     args = parser.parse_args()
     vehicle = Vehicle()
+    threads = numba.config.NUMBA_NUM_THREADS
+    print(
+        f"python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
+        f"{platform.machine()}, {os.cpu_count()} CPUs, numba threads {threads}, "
+        f"threading layer {numba.config.THREADING_LAYER}"
+    )
+    if not args.skip_compile:
+        print("first-call compile time (fresh processes, NUMBA_CACHE_DIR in a temporary folder):")
+        compile_times()
+    print("floor check: max |floor state - agvtrack state| on the 40 s circle:")
+    for name, make in make_controllers().items():
+        print(f"  {name:9s} {check_floor(name, make, vehicle):.2e}")
+
+    print(f"one 40 s paper-circle run (4000 steps), best of {args.repeats}, one thread:")
+    numba.set_num_threads(1)
+    print(f"  {'':9s} {'floor':>9s} {'kernel':>9s} {'ratio':>7s} {'numpy':>9s} {'ratio':>7s}")
     circle = Circle()
-    steps = round(circle.duration / 0.01)
-    print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
-    print(f"one 40 s paper-circle run ({steps} RK4 steps of 0.01 s), best of {args.repeats}:")
-    controllers = {
-        "open loop": lambda: OpenLoopController(vehicle.steady_voltages(0.25, -2 * np.pi / 40)),
-        "pid (paper)": lambda: PIDController.default("paper"),
-        "fopid (paper)": lambda: FOPIDController.default("paper"),
-        "kanayama": lambda: KanayamaController(vehicle.params),
-    }
-    for name, make in controllers.items():
-        seconds = best_of(args.repeats, lambda make=make: simulate(vehicle, make(), circle))
+    for name, make in make_controllers().items():
+        floor = floor_runner(name, make(), vehicle, circle, 1, np.zeros(3))
+        floor()
+        t_floor = best_of(args.repeats, floor)
+        t_kernel = best_of(args.repeats, lambda make=make: simulate(vehicle, make(), circle))
+        t_numpy = best_of(
+            max(1, args.repeats // 2),
+            lambda make=make: simulate(vehicle, make(), circle, kernel="numpy"),
+        )
         print(
-            f"  {name:12s} {seconds:7.3f} s   ({seconds / circle.duration:.4f} of simulated time)"
+            f"  {name:9s} {1e3 * t_floor:7.2f}ms {1e3 * t_kernel:7.2f}ms {t_kernel / t_floor:6.1f}x"
+            f" {1e3 * t_numpy:7.1f}ms {t_numpy / t_floor:6.0f}x"
         )
-    print("vehicle-steps per second, pid (paper), batch of B vehicles with pose offsets:")
+
+    short = Circle(duration=4.0)
+    steps = reference_steps(short)
     rng = np.random.default_rng(0)
-    for batch in (1, 100, 1000):
-        offsets = rng.normal(0.0, 0.1, (batch, 3))
-        seconds = best_of(
-            max(1, args.repeats // (1 if batch < 1000 else 2)),
-            lambda offsets=offsets: simulate(
-                vehicle, PIDController.default("paper"), circle, pose_offset=offsets
-            ),
+    for n_threads in sorted({1, threads}):
+        numba.set_num_threads(n_threads)
+        print(
+            f"batches, 4 s runs ({steps} steps), M vehicle-steps/s, {n_threads} numba thread(s)"
+            " (ratio: agvtrack's rate over the floor's):"
         )
-        rate = batch * steps / seconds
-        print(f"  B = {batch:5d}: {seconds:7.3f} s, {rate / 1e6:7.3f} M vehicle-steps/s")
+        print(f"  {'':9s} {'B':>6s} {'floor':>8s} {'kernel':>8s} {'ratio':>6s} {'numpy':>8s}")
+        for name, make in make_controllers().items():
+            for batch in (1, 10, 100, 1000, 10000):
+                offsets = rng.normal(0.0, 0.05, (batch, 3))
+                repeats = args.repeats if batch <= 1000 else max(1, args.repeats // 3)
+                floor = floor_runner(name, make(), vehicle, short, batch, offsets)
+                floor()
+                t_floor = best_of(repeats, floor)
+                t_kernel = best_of(
+                    repeats,
+                    lambda make=make, offsets=offsets: simulate(
+                        vehicle, make(), short, pose_offset=offsets
+                    ),
+                )
+                numpy_rate = ""
+                if batch <= args.numpy_up_to and n_threads == 1:
+                    t_numpy = best_of(
+                        max(1, repeats // 2),
+                        lambda make=make, offsets=offsets: simulate(
+                            vehicle, make(), short, pose_offset=offsets, kernel="numpy"
+                        ),
+                    )
+                    numpy_rate = f"{batch * steps / t_numpy / 1e6:8.3f}"
+                r_floor = batch * steps / t_floor / 1e6
+                r_kernel = batch * steps / t_kernel / 1e6
+                print(
+                    f"  {name:9s} {batch:6d} {r_floor:8.3f} {r_kernel:8.3f} "
+                    f"{r_kernel / r_floor:5.2f}x {numpy_rate}"
+                )
 
 
 if __name__ == "__main__":

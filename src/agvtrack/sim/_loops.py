@@ -38,7 +38,7 @@ CH_PARAMS = 7
 CH_STATE = 7
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _row(j: int, rows: int) -> int:
     """Row of member ``j`` in a table with one shared row or one row per member."""
     if rows > 1:
@@ -46,12 +46,12 @@ def _row(j: int, rows: int) -> int:
     return j - j  # zero of j's type (a prange index may be unsigned; 0 would unify to float)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _wrap(d: float) -> float:
     return math.atan2(math.sin(d), math.cos(d))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
     """Vehicle.derivative for one member (constants pc: cv cw tv tw gv gw dv dw + inductance)."""
     th = s[2]
@@ -84,7 +84,7 @@ def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
         out[6] = e_l * inv_la - s[6] * ra_la - ev + ew
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
     n = s.shape[0]
     _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, k1)
@@ -102,7 +102,7 @@ def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
 
 
 # ------------------------------------------------------------------------------- two-loop
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
     """One fractional operator's step (identity, SOS state space, GL full or short memory)."""
     if op_type == OP_IDENTITY:
@@ -141,7 +141,7 @@ def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pid_advance(e, integrand, din, dt, p, po, st, so, aw, has_limits):
     """PIDChannel._advance for one member (params p[po:], state st[so:])."""
     kp, ki, kd, tau, lo, hi, tt = (
@@ -177,7 +177,7 @@ def _pid_advance(e, integrand, din, dt, p, po, st, so, aw, has_limits):
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pid_feedback(a, dt, p, po, st, so, aw):
     """PIDChannel.feedback for one member."""
     if st[so + 3] != 0.0:
@@ -195,7 +195,7 @@ def _pid_feedback(a, dt, p, po, st, so, aw):
     st[so + 5] = a
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _two_loop_applied(ints, p, st, dt, e_r, e_l):
     if ints[0] == 0:
         a_h = e_r
@@ -207,7 +207,7 @@ def _two_loop_applied(ints, p, st, dt, e_r, e_l):
     _pid_feedback(a_s, dt, p, 1 + CH_PARAMS, st, CH_STATE, ints[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     """One channel: its two operators, then the discrete PID law."""
     base = 5 + 8 * c
@@ -230,7 +230,7 @@ def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     u_h = _channel_step(0, _wrap(ref[2] - meas[2]), ints, p, table, st, sample, dt, scratch)
     u_s = _channel_step(1, ref[3] - meas[3], ints, p, table, st, sample, dt, scratch)
@@ -248,7 +248,7 @@ def _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
 
 
 # ------------------------------------------------------------------------------- Kanayama
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _kanayama_step(p, meas, ref, out):
     kx, ky, kth, k4, limit = p[0], p[1], p[2], p[3], p[4]
     m11, m22, d11, d22, ma = p[5], p[6], p[7], p[8], p[9]
@@ -290,7 +290,7 @@ def _kanayama_step(p, meas, ref, out):
 
 
 # ------------------------------------------------------------------------------- dispatch
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _controller_step(kind, ints, p, table, st, sample, dt, meas, ref, scratch, out):
     if kind == KIND_TWO_LOOP:
         _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
@@ -298,13 +298,13 @@ def _controller_step(kind, ints, p, table, st, sample, dt, meas, ref, scratch, o
         _kanayama_step(p, meas, ref, out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _controller_applied(kind, ints, p, st, dt, e_r, e_l):
     if kind == KIND_TWO_LOOP:
         _two_loop_applied(ints, p, st, dt, e_r, e_l)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _run_member(
     j,
     kind,

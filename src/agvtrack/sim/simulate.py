@@ -437,6 +437,9 @@ def _divergence_detail(bad_state: np.ndarray, state_bound: float) -> str:
     return f"a state component exceeded ±{state_bound:g}"
 
 
+# Fewer members than this run on one thread.
+_PARALLEL_FROM = 4
+
 # Noise and time-varying loads are drawn or evaluated in Python, a chunk of samples at a time,
 # so that their memory stays bounded for large batches (about this many numbers per chunk).
 _CHUNK_NUMBERS = 1 << 21
@@ -463,6 +466,8 @@ def _run_kernel(
     sample_time: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time."""
+    import numba
+
     from agvtrack.sim._loops import closed_loop
     from agvtrack.sim.kernels import plant_constants
 
@@ -494,61 +499,69 @@ def _run_kernel(
         samples_per_chunk = max(1, min(samples_per_chunk, -(-n_steps // hold_steps) // 100))
     chunk = samples_per_chunk * hold_steps
     empty_noise = np.zeros((0, 1, n))
-    for k0 in range(0, n_steps, chunk):
-        k1 = min(n_steps, k0 + chunk)
-        n_samples = -(-(k1 - k0) // hold_steps)
-        if noise_std is None:
-            noise = empty_noise
-        else:
-            noise = rng.standard_normal((n_samples, *noise_shape))
-            noise = noise.reshape(n_samples, 1 if len(noise_shape) == 1 else batch, n)
-        if load_torque is None:
-            loads, load_mode = np.zeros((1, 1, 2)), 0
-        elif constant_load is not None:
-            loads, load_mode = constant_load[None], 1
-        else:
-            loads = np.stack(
-                [
-                    _as_batch(load_torque(t[k]), batch, 2, "sim.load_torque(t)")
-                    for k in range(k0, k1)
-                ]
+    # Members run in parallel over numba's threads; a handful of members do not pay for waking
+    # the other threads (on a busy machine that costs more than the run).
+    threads = numba.get_num_threads()
+    if batch < _PARALLEL_FROM:
+        numba.set_num_threads(1)
+    try:
+        for k0 in range(0, n_steps, chunk):
+            k1 = min(n_steps, k0 + chunk)
+            n_samples = -(-(k1 - k0) // hold_steps)
+            if noise_std is None:
+                noise = empty_noise
+            else:
+                noise = rng.standard_normal((n_samples, *noise_shape))
+                noise = noise.reshape(n_samples, 1 if len(noise_shape) == 1 else batch, n)
+            if load_torque is None:
+                loads, load_mode = np.zeros((1, 1, 2)), 0
+            elif constant_load is not None:
+                loads, load_mode = constant_load[None], 1
+            else:
+                loads = np.stack(
+                    [
+                        _as_batch(load_torque(t[k]), batch, 2, "sim.load_torque(t)")
+                        for k in range(k0, k1)
+                    ]
+                )
+                load_mode = 2
+            closed_loop(
+                spec.kind,
+                spec.ints,
+                spec.params,
+                spec.table,
+                cstate,
+                k0,
+                k1,
+                hold_steps,
+                dt,
+                float(sample_time),
+                plant,
+                ref_table,
+                np.zeros(n) if noise_std is None else noise_std,
+                noise,
+                loads,
+                load_mode,
+                0.0 if voltage_limit is None else float(voltage_limit),
+                float(state_bound),
+                on_divergence == "flag",
+                state,
+                held,
+                states,
+                voltages_log,
+                diverged,
+                div_step,
+                frozen,
             )
-            load_mode = 2
-        closed_loop(
-            spec.kind,
-            spec.ints,
-            spec.params,
-            spec.table,
-            cstate,
-            k0,
-            k1,
-            hold_steps,
-            dt,
-            float(sample_time),
-            plant,
-            ref_table,
-            np.zeros(n) if noise_std is None else noise_std,
-            noise,
-            loads,
-            load_mode,
-            0.0 if voltage_limit is None else float(voltage_limit),
-            float(state_bound),
-            on_divergence == "flag",
-            state,
-            held,
-            states,
-            voltages_log,
-            diverged,
-            div_step,
-            frozen,
-        )
-        if on_divergence == "raise" and np.any(div_step >= 0):
-            first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
-            raise SimulationDiverged(
-                float(t[div_step[first]]), first, _divergence_detail(frozen[first], state_bound)
-            )
-        if bar is not None:
-            bar.advance(k1 - 1)
+            if on_divergence == "raise" and np.any(div_step >= 0):
+                first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
+                raise SimulationDiverged(
+                    float(t[div_step[first]]), first, _divergence_detail(frozen[first], state_bound)
+                )
+            if bar is not None:
+                bar.advance(k1 - 1)
+    finally:
+        numba.set_num_threads(threads)
     states[:, -1] = state
     voltages_log[:, -1] = held
     return states, voltages_log, diverged

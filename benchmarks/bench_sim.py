@@ -221,10 +221,13 @@ def main() -> None:
         floor = floor_runner(name, make(), vehicle, circle, 1, np.zeros(3))
         floor()
         t_floor = best_of(args.repeats, floor)
-        t_kernel = best_of(args.repeats, lambda make=make: simulate(vehicle, make(), circle))
+        # built once, outside the timing (simulate resets it): the floor is not timed on
+        # building the filters either
+        controller = make()
+        t_kernel = best_of(args.repeats, lambda c=controller: simulate(vehicle, c, circle))
         t_numpy = best_of(
             max(1, args.repeats // 2),
-            lambda make=make: simulate(vehicle, make(), circle, kernel="numpy"),
+            lambda c=controller: simulate(vehicle, c, circle, kernel="numpy"),
         )
         print(
             f"  {name:9s} {1e3 * t_floor:7.2f}ms {1e3 * t_kernel:7.2f}ms {t_kernel / t_floor:6.1f}x"
@@ -248,18 +251,19 @@ def main() -> None:
                 floor = floor_runner(name, make(), vehicle, short, batch, offsets)
                 floor()
                 t_floor = best_of(repeats, floor)
+                controller = make()
                 t_kernel = best_of(
                     repeats,
-                    lambda make=make, offsets=offsets: simulate(
-                        vehicle, make(), short, pose_offset=offsets
+                    lambda c=controller, offsets=offsets: simulate(
+                        vehicle, c, short, pose_offset=offsets
                     ),
                 )
                 numpy_rate = ""
                 if batch <= args.numpy_up_to and n_threads == 1:
                     t_numpy = best_of(
                         max(1, repeats // 2),
-                        lambda make=make, offsets=offsets: simulate(
-                            vehicle, make(), short, pose_offset=offsets, kernel="numpy"
+                        lambda c=controller, offsets=offsets: simulate(
+                            vehicle, c, short, pose_offset=offsets, kernel="numpy"
                         ),
                     )
                     numpy_rate = f"{batch * steps / t_numpy / 1e6:8.3f}"

@@ -52,7 +52,6 @@ def pid_member(s0, gains, c, ref, dt, n_steps, states, volts):
     deriv = np.zeros(2)
     prev = np.zeros(2)
     u = np.empty(2)
-    g = np.empty(2)
     for step in range(n_steps):
         states[step] = s
         th_r, v_r = ref[step, 2], ref[step, 3]

@@ -2,8 +2,8 @@
 
 Every controller with a kernel, batch sizes 1 and 7, with measurement noise (own and common),
 actuator saturation (the simulator's and the controller's), load torques (constant and
-time-varying) and per-member vehicle parameters and gains: state trajectories agree to 1e-12
-relative (to each component's range), voltages likewise, divergence flags exactly.
+time-varying) and per-member vehicle parameters and gains: state, voltage and current
+trajectories agree to 1e-12 relative (to each component's range), divergence flags exactly.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ DURATION = 4.0
 def _assert_agree(fast, slow, tol: float = 1e-12) -> None:
     assert fast.info["kernel"] == "compiled"
     assert slow.info["kernel"] == "numpy"
-    for name in ("state", "voltages"):
+    for name in ("state", "voltages", "currents"):
         a, b = getattr(fast, name), getattr(slow, name)
         scale = np.maximum(np.max(np.abs(b), axis=(0, 1)), 1e-300)
         worst = np.max(np.abs(a - b), axis=(0, 1)) / scale

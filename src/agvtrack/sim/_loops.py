@@ -330,6 +330,7 @@ def _run_member(
     held,
     states_out,
     volts_out,
+    currents_out,
     diverged,
     div_step,
     frozen,
@@ -384,6 +385,14 @@ def _run_member(
                 e_l = 0.0
         volts_out[j, k, 0] = e_r
         volts_out[j, k, 1] = e_l
+        # armature currents as Vehicle.currents computes them (the state's own with inductance)
+        if n == 7:
+            currents_out[j, k, 0] = s[5]
+            currents_out[j, k, 1] = s[6]
+        else:
+            lw = s[4] * pc[13]
+            currents_out[j, k, 0] = (e_r - pc[12] * ((s[3] + lw) * pc[14])) / pc[15]
+            currents_out[j, k, 1] = (e_l - pc[12] * ((s[3] - lw) * pc[14])) / pc[15]
         t_r = 0.0
         t_l = 0.0
         if load_mode > 0:
@@ -443,6 +452,7 @@ def closed_loop(
     held,
     states_out,
     volts_out,
+    currents_out,
     diverged,
     div_step,
     frozen,
@@ -480,6 +490,7 @@ def closed_loop(
             held,
             states_out,
             volts_out,
+            currents_out,
             diverged,
             div_step,
             frozen,

@@ -96,13 +96,15 @@ def _rows(columns: list, batch: int) -> np.ndarray:
 
 
 def plant_constants(vehicle: Vehicle, batch: int) -> np.ndarray:
-    """The derivative's constants per member, shape (1 or B, 12) (see ``_loops._derivative``)."""
+    """The plant's constants per member, shape (1 or B, 16): the derivative's 12 (see
+    ``_loops._derivative``), then ``N k_b``, ``L``, ``1/r``, ``R_a`` for the currents."""
     names = ["_cv", "_cw", "_tv", "_tw", "_gv", "_gw", "_dv", "_dw"]
     columns = [getattr(vehicle, k) for k in names]
     if vehicle.has_inductance:
         columns += [getattr(vehicle, k) for k in ("_inv_la", "_ra_la", "_kv_la", "_kw_la")]
     else:
         columns += [0.0, 0.0, 0.0, 0.0]
+    columns += [getattr(vehicle, k) for k in ("_nkb", "_L", "_inv_r", "_ra")]
     return _rows(columns, batch)
 
 

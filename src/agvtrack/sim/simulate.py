@@ -303,7 +303,7 @@ def simulate(
     run = _run_kernel if spec is not None else _run_numpy
     wall_start = _time.perf_counter()
     bar = _ProgressBar(n_steps, f"simulating {batch} × {duration:g} s") if progress else None
-    states, voltages_log, diverged = run(
+    states, voltages_log, currents, diverged = run(
         spec if spec is not None else controller,
         vehicle=vehicle,
         state=state,
@@ -326,9 +326,12 @@ def simulate(
         bar.close()
     wall_time = _time.perf_counter() - wall_start
 
-    # Array parameters of shape (B,) broadcast against the trailing batch axis, so the (B, T)
-    # series is evaluated as (T, B): each member's parameters meet its own samples.
-    currents = vehicle.currents(states.swapaxes(0, 1), voltages_log.swapaxes(0, 1)).swapaxes(0, 1)
+    if currents is None:
+        # Array parameters of shape (B,) broadcast against the trailing batch axis, so the
+        # (B, T) series is evaluated as (T, B): each member's parameters meet its own samples.
+        currents = vehicle.currents(states.swapaxes(0, 1), voltages_log.swapaxes(0, 1)).swapaxes(
+            0, 1
+        )
     info = {
         "dt": dt,
         "duration": duration,
@@ -364,7 +367,7 @@ def _run_numpy(
     on_divergence: str,
     bar: _ProgressBar | None,
     sample_time: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, None, np.ndarray]:
     """The reference loop: one vectorised RK4 step of the whole batch at a time."""
     from threadpoolctl import threadpool_limits
 
@@ -428,7 +431,7 @@ def _run_numpy(
                 bar.advance(k)
     states[:, -1] = state
     voltages_log[:, -1] = voltages
-    return states, voltages_log, diverged
+    return states, voltages_log, None, diverged
 
 
 def _divergence_detail(bad_state: np.ndarray, state_bound: float) -> str:
@@ -464,7 +467,7 @@ def _run_kernel(
     on_divergence: str,
     bar: _ProgressBar | None,
     sample_time: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time."""
     import numba
 
@@ -484,6 +487,7 @@ def _run_kernel(
     held = np.zeros((batch, 2))
     states = np.empty((batch, n_steps + 1, n))
     voltages_log = np.empty((batch, n_steps + 1, 2))
+    currents = np.empty((batch, n_steps + 1, 2))
     diverged = np.zeros(batch, dtype=np.bool_)
     div_step = np.full(batch, -1, dtype=np.int64)
     frozen = np.zeros((batch, n))
@@ -549,6 +553,7 @@ def _run_kernel(
                 held,
                 states,
                 voltages_log,
+                currents,
                 diverged,
                 div_step,
                 frozen,
@@ -564,7 +569,8 @@ def _run_kernel(
         numba.set_num_threads(threads)
     states[:, -1] = state
     voltages_log[:, -1] = held
-    return states, voltages_log, diverged
+    currents[:, -1] = vehicle.currents(state, held)
+    return states, voltages_log, currents, diverged
 
 
 class _ProgressBar:

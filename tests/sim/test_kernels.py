@@ -209,3 +209,22 @@ def test_controllers_without_a_kernel_and_subclasses_run_the_numpy_loop() -> Non
 def test_an_unknown_kernel_name_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"sim.kernel: got 'fast'; expected one of"):
         simulate(Vehicle(), PIDController.default("paper"), Circle(), kernel="fast")
+
+
+def test_a_run_split_into_chunks_equals_the_numpy_loop(monkeypatch) -> None:
+    import importlib
+
+    # the module (the package's attribute of that name is the function)
+    simulate_module = importlib.import_module("agvtrack.sim.simulate")
+    monkeypatch.setattr(simulate_module, "_CHUNK_NUMBERS", 64)  # a few samples per chunk
+    options = dict(
+        duration=2.0,
+        batch_size=3,
+        pose_offset=np.random.default_rng(4).normal(0.0, 0.05, (3, 3)),
+        measurement_noise=[1e-3, 1e-3, 2e-3, 2e-3, 1e-3],
+        load_torque=lambda t: np.array([0.05, 0.05 * t]),
+    )
+    controller = FOPIDController.default("mixer", sample_time=0.02)
+    fast = simulate(Vehicle(), controller, Circle(), dt=0.005, **options)
+    slow = simulate(Vehicle(), controller, Circle(), dt=0.005, kernel="numpy", **options)
+    _assert_agree(fast, slow)

@@ -58,22 +58,37 @@ def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
     v = s[3]
     w = s[4]
     cv, cw, tv, tw, gv, gw, dv, dw = pc[0], pc[1], pc[2], pc[3], pc[4], pc[5], pc[6], pc[7]
-    out[0] = math.cos(th) * v
-    out[1] = math.sin(th) * v
     out[2] = w
-    if s.shape[0] == 7:
-        vd = (s[5] + s[6]) * gv
-        wd = (s[5] - s[6]) * gw
+    if pc[16] != 0.0:
+        # one vehicle with scalar parameters: the association of Vehicle._derivative_single
+        out[0] = v * math.cos(th)
+        out[1] = v * math.sin(th)
+        if s.shape[0] == 7:
+            vd = cv * w * w - dv * v + gv * (s[5] + s[6])
+            wd = -cw * w * v - dw * w + gw * (s[5] - s[6])
+        else:
+            vd = cv * w * w - dv * v + gv * (e_r + e_l)
+            wd = -cw * w * v - dw * w + gw * (e_r - e_l)
+        if has_load:
+            vd -= tv * (t_r + t_l)
+            wd -= tw * (t_r - t_l)
     else:
-        vd = (e_r + e_l) * gv
-        wd = (e_r - e_l) * gw
-    vd += (w * w) * cv
-    vd -= v * dv
-    wd -= (w * v) * cw
-    wd -= w * dw
-    if has_load:
-        vd -= (t_r + t_l) * tv
-        wd -= (t_r - t_l) * tw
+        # the association of Vehicle._derivative_batch
+        out[0] = math.cos(th) * v
+        out[1] = math.sin(th) * v
+        if s.shape[0] == 7:
+            vd = (s[5] + s[6]) * gv
+            wd = (s[5] - s[6]) * gw
+        else:
+            vd = (e_r + e_l) * gv
+            wd = (e_r - e_l) * gw
+        vd += (w * w) * cv
+        vd -= v * dv
+        wd -= (w * v) * cw
+        wd -= w * dw
+        if has_load:
+            vd -= (t_r + t_l) * tv
+            wd -= (t_r - t_l) * tw
     out[3] = vd
     out[4] = wd
     if s.shape[0] == 7:

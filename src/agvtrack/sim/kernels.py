@@ -96,8 +96,10 @@ def _rows(columns: list, batch: int) -> np.ndarray:
 
 
 def plant_constants(vehicle: Vehicle, batch: int) -> np.ndarray:
-    """The plant's constants per member, shape (1 or B, 16): the derivative's 12 (see
-    ``_loops._derivative``), then ``N k_b``, ``L``, ``1/r``, ``R_a`` for the currents."""
+    """The plant's constants per member, shape (1 or B, 17): the derivative's 12 (see
+    ``_loops._derivative``), then ``N k_b``, ``L``, ``1/r``, ``R_a`` for the currents, then 1.0
+    where :class:`Vehicle` takes its single-vehicle path (B = 1, scalar parameters: the same
+    association of the arithmetic, so the same bits), else 0.0."""
     names = ["_cv", "_cw", "_tv", "_tw", "_gv", "_gw", "_dv", "_dw"]
     columns = [getattr(vehicle, k) for k in names]
     if vehicle.has_inductance:
@@ -105,6 +107,7 @@ def plant_constants(vehicle: Vehicle, batch: int) -> np.ndarray:
     else:
         columns += [0.0, 0.0, 0.0, 0.0]
     columns += [getattr(vehicle, k) for k in ("_nkb", "_L", "_inv_r", "_ra")]
+    columns.append(1.0 if batch == 1 and vehicle._scalar else 0.0)
     return _rows(columns, batch)
 
 

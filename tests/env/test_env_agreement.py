@@ -87,6 +87,7 @@ def test_controller_as_policy_reproduces_simulate_bit_for_bit(case):
         voltage_limit=c["voltage_limit"],
         measurement_noise=c["noise"],
         seed=11,
+        kernel="numpy",  # the environment steps in NumPy: the same operations, the same bits
     )
     hold = round(c["sample_time"] / 0.01)
     assert states.shape == result.state[0, ::hold].shape

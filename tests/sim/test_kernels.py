@@ -160,7 +160,8 @@ def test_kernel_equals_numpy_with_armature_inductance() -> None:
 
 
 def test_flagged_divergence_freezes_the_same_members_in_both_loops() -> None:
-    speed_gains = np.array([95.0, 95.0, -300.0, 95.0])  # member 2's speed loop is unstable
+    # Member 2's speed gain is far beyond what the 10 ms sampling tolerates: its loop is unstable.
+    speed_gains = np.array([95.0, 95.0, 1e4, 95.0])
 
     def make() -> PIDController:
         return PIDController(PIDGains(kp=70.0, ki=35.0), PIDGains(kp=speed_gains, ki=57.0))
@@ -175,7 +176,7 @@ def test_flagged_divergence_freezes_the_same_members_in_both_loops() -> None:
 
 def test_raised_divergence_names_the_same_time_and_member() -> None:
     def make() -> PIDController:
-        return PIDController(PIDGains(kp=70.0), PIDGains(kp=np.array([95.0, -300.0, -200.0])))
+        return PIDController(PIDGains(kp=70.0), PIDGains(kp=np.array([95.0, 2e4, 1e4])))
 
     messages = []
     for kernel in ("auto", "numpy"):

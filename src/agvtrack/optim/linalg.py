@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dpotrs
 
 __all__ = ["DampedFactor", "factor_damped", "solve_damped", "solve_damped_batch"]
+
+
+@cache
+def _cholesky_routines() -> tuple:
+    # scipy.linalg costs a quarter of a second to import: load it on first use, not with the
+    # command line.
+    from scipy.linalg.lapack import dpotrf, dpotrs
+
+    return dpotrf, dpotrs
 
 
 class DampedFactor:
@@ -39,6 +49,7 @@ class DampedFactor:
         else:
             matrix.flat[:: n + 1] += mu * damping
         self.matrix = matrix
+        dpotrf, _ = _cholesky_routines()
         factor, info = dpotrf(matrix, lower=1, clean=0)
         self._cholesky: np.ndarray | None = factor if info == 0 else None
         self._eigen: tuple[np.ndarray, np.ndarray] | None = None
@@ -62,6 +73,7 @@ class DampedFactor:
             Cholesky factorisation failed or gave non-finite values.
         """
         if self._cholesky is not None:
+            _, dpotrs = _cholesky_routines()
             x, info = dpotrs(self._cholesky, rhs, lower=1)
             if info == 0 and np.isfinite(x).all():
                 return x

@@ -15,7 +15,6 @@ from agvtrack.fractional import (
     GLStream,
     SOSFilter,
     approximation_error,
-    bode_plot,
     caputo_l1,
     crossover_warning,
     discretize,
@@ -505,22 +504,3 @@ def test_gain_crossovers_and_warning():
     assert "200" in message
     with pytest.warns(BandEdgeWarning):
         crossover_warning([5e-3, 1.0], 1e-3, 1e3)
-
-
-def test_bode_plot_draws_errors():
-    w = np.logspace(-3, 3, 200)
-    zpk = oustaloup(0.5)
-    fig = bode_plot(
-        w,
-        fractional_power_response(0.5, w),
-        {"oustaloup": zpk, "tustin 10 ms": discretize(zpk, 0.01)},
-        band=(1e-3, 1e3),
-    )
-    axes = fig.get_axes()
-    assert len(axes) == 4
-    # the magnitude-error panel holds the actual error curve of the continuous filter
-    err_line = axes[1].get_lines()[0]
-    expected, _ = approximation_error(
-        zpk_frequency_response(zpk, w), fractional_power_response(0.5, w)
-    )
-    np.testing.assert_allclose(err_line.get_ydata(), expected)

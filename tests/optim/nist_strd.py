@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-DATA_DIR = Path(__file__).parent / "data"
+DATA_DIR = Path(__file__).resolve().parents[1] / "data"
 #: Number of significant digits of the certified values; LRE is capped there.
 CERTIFIED_DIGITS = 11.0
 

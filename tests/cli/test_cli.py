@@ -12,7 +12,7 @@ from agvtrack.cli import app
 from agvtrack.config import load_config
 
 runner = CliRunner()
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def test_simulate_writes_series_metrics_config_and_figures(tmp_path: Path) -> None:

@@ -362,3 +362,12 @@ def test_refine_re_evaluates_a_start_point_outside_the_bounds() -> None:
     assert result.cost == pytest.approx(float(sphere(result.x[None])[0]), abs=1e-15)
     assert np.all((result.x >= 0.0) & (result.x <= 1.0))
     assert result.cost < 0.25  # from the clipped start (1.0, 0.5), cost 0.25, it improved
+
+
+@pytest.mark.parametrize("cap", [0.0, -1.0, float("inf"), "24"])
+def test_a_bad_voltage_cap_message_states_the_rule_it_applies(cap: object) -> None:
+    # Zero is refused, so the message must not say ">= 0" (as it once did for negative caps).
+    with pytest.raises(ConfigError) as info:
+        TuningProblem(kind="pid", duration=2.0, voltage_cap=cap)
+    assert info.value.field == "tune.voltage_cap"
+    assert "> 0 [V]" in info.value.allowed and ">= 0" not in info.value.allowed

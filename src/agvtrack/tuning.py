@@ -17,7 +17,6 @@ command ``agvtrack tune`` is a thin layer over :func:`tune_controller` (see ``do
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from agvtrack import metrics
+from agvtrack import defaults, metrics
+from agvtrack._validate import nonnegative, positive
 from agvtrack.control.base import TwoLoopController, check_topology
 from agvtrack.control.fopid import REALIZATIONS, FOPIDController, FOPIDGains
 from agvtrack.control.pid import DEFAULT_GAINS, PIDController, PIDGains
@@ -338,13 +338,13 @@ COSTS: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
 }
 DERIVATIVE_FILTER = 0.02
 """Derivative filter time constant τ_f [s] of every tuned loop (two samples, as the PID)."""
-GAIN_BOUND = 1000.0
+GAIN_BOUND = defaults.GAIN_BOUND
 """Upper bound of kp, ki, kd (FOMCON's ``fpid_optimize`` magnitude; lower bound 0)."""
 ORDER_BOUNDS = (0.01, 1.99)
 """Bounds of the orders λ, μ (FOMCON's 0.01..2, kept strictly inside (0, 2))."""
 PENALTY = 10.0
 """Cost added per volt of peak ``|E|`` above ``voltage_cap``."""
-SENSOR_NOISE: tuple[float, ...] = (0.0, 0.0, 0.002, 0.002, 0.0)
+SENSOR_NOISE: tuple[float, ...] = defaults.SENSOR_NOISE
 """Default sensor model of the tuning runs: σ of ``(x, y, θ, v, ω)`` [m, m, rad, m/s, rad/s].
 
 2 mrad on the heading and 2 mm/s on the speed, the noise of the experiment's teacher runs; a
@@ -380,14 +380,6 @@ def default_bounds(kind: str) -> np.ndarray:
     for name in parameter_names(kind):
         rows.append(ORDER_BOUNDS if name.endswith(("lam", "mu")) else (0.0, GAIN_BOUND))
     return np.array(rows, dtype=float)
-
-
-def _nonnegative(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
-        raise ConfigError(name, value, "a finite number >= 0")
-    if not (math.isfinite(value) and value >= 0):
-        raise ConfigError(name, value, "a finite number >= 0")
-    return float(value)
 
 
 def _noise(value: Any) -> tuple[float, ...] | None:
@@ -492,17 +484,15 @@ class TuningProblem:
             raise ConfigError("tune.reference", self.reference, "a Reference (e.g. Circle())")
         if self.cost not in COSTS:
             raise ConfigError("tune.cost", self.cost, f"one of {list(COSTS)}")
-        _nonnegative("tune.effort_weight", self.effort_weight)
-        _nonnegative("tune.position_weight", self.position_weight)
-        if self.voltage_cap is not None and not (
-            _nonnegative("tune.voltage_cap", self.voltage_cap) > 0
-        ):
-            raise ConfigError("tune.voltage_cap", self.voltage_cap, "a number > 0 [V] or None")
-        if self.duration is not None and not (_nonnegative("tune.duration", self.duration) > 0):
+        nonnegative("tune.effort_weight", self.effort_weight)
+        nonnegative("tune.position_weight", self.position_weight)
+        if self.voltage_cap is not None:
+            positive("tune.voltage_cap", self.voltage_cap, "V")
+        if self.duration is not None and not (nonnegative("tune.duration", self.duration) > 0):
             raise ConfigError("tune.duration", self.duration, "a number > 0 [s] or None")
         if self.realization not in REALIZATIONS:
             raise ConfigError("tune.realization", self.realization, f"one of {list(REALIZATIONS)}")
-        _nonnegative("tune.derivative_filter", self.derivative_filter)
+        nonnegative("tune.derivative_filter", self.derivative_filter)
         object.__setattr__(self, "measurement_noise", _noise(self.measurement_noise))
         seed = self.noise_seed
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:

@@ -262,3 +262,30 @@ def test_a_partial_gain_table_overrides_only_the_gains_it_names():
     assert ctrl.speed_gains == DEFAULT_FOPID_GAINS["paper"]["speed"]
     with pytest.raises(ConfigError, match=r"controller.heading: got \['lambda'\]; expected keys"):
         FOPIDController.default("paper", heading={"lambda": 0.9})
+
+
+@pytest.mark.parametrize(
+    ("options", "allowed"),
+    [
+        ({"n": 1000}, "[1, 50]"),  # once a raw ValueError from the filter
+        ({"n": 50, "wb": 1e-8, "wh": 1e8}, "a lower order"),  # gain overflow in this band
+    ],
+)
+def test_an_oustaloup_order_the_filter_cannot_hold_is_a_config_error(options, allowed):
+    with pytest.raises(ConfigError) as info:
+        FOPIDChannel(kp=1.0, ki=1.0, kd=1.0, lam=0.9, mu=0.7, **options)
+    assert info.value.field == "fopid.n" and allowed in info.value.allowed
+
+
+def test_the_largest_allowed_order_runs_finite_in_the_default_band():
+    channel = FOPIDChannel(kp=1.0, ki=1.0, kd=1.0, lam=0.9, mu=0.7, n=50)
+    channel.reset(1)
+    outputs = [channel.step(np.array([1.0]), 0.01)[0] for _ in range(50)]
+    assert np.all(np.isfinite(outputs))
+
+
+@pytest.mark.parametrize("order", [-0.5, 0.0, 2.0, float("nan")])
+def test_an_order_outside_zero_two_names_the_order_rule(order):
+    with pytest.raises(ConfigError) as info:
+        FOPIDChannel(kp=1.0, lam=order)
+    assert "0 < order < 2" in info.value.allowed

@@ -73,6 +73,10 @@ from agvtrack.fractional.oustaloup import _fractional_zpk
 
 Realization = Literal["oustaloup", "refined", "gl"]
 REALIZATIONS: tuple[str, ...] = ("oustaloup", "refined", "gl")
+#: Largest Oustaloup order n (2n + 1 poles): far beyond practical use (FOMCON's default is 5),
+#: and below the order at which the filter's gain, a product of 2n + 1 frequency ratios,
+#: overflows in double precision (about 70 for the default band [1e-3, 1e3] rad/s).
+MAX_ORDER = 50
 
 __all__ = [
     "DEFAULT_FOPID_GAINS",
@@ -168,18 +172,32 @@ def _build_operator(
         zpk = operator_zpk(r, wb, wh, n, refined=realization == "refined")
         if zpk is None:
             return _identity_sos()
-        return discretize(zpk, dt, method=discretization, prewarp=prewarp).sos
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            sos = discretize(zpk, dt, method=discretization, prewarp=prewarp).sos
+        if not np.all(np.isfinite(sos)):
+            # 2n + 1 poles spread over a wide band: the bilinear gain overflows in double.
+            raise ConfigError(
+                "fopid.n",
+                n,
+                f"a lower order for the band [{wb:g}, {wh:g}] rad/s (its discrete filter's "
+                "gain overflows), or a narrower band",
+            )
+        return sos
 
     return SOSFilter(_per_member(orders, build), batch_size=batch)
 
 
 # --------------------------------------------------------------------------- validation
 def _order(name: str, value: ArrayLike) -> float | np.ndarray:
-    out = _gain(name, value)
+    allowed = "an order 0 < order < 2 (or a 1-D array of them)"
+    try:
+        out = _gain(name, value)
+    except ConfigError:
+        raise ConfigError(name, value, allowed) from None
     if isinstance(out, np.ndarray) and out.shape == (1,):
         out = float(out[0])
     if np.any(np.asarray(out) <= 0.0) or np.any(np.asarray(out) >= 2.0):
-        raise ConfigError(name, value, "an order 0 < order < 2 (or a 1-D array of them)")
+        raise ConfigError(name, value, allowed)
     return out
 
 
@@ -285,8 +303,8 @@ class FOPIDChannel(PIDChannel):
             self.wb, self.wh = check_band(wb, wh)
         except ConfigError as exc:
             raise ConfigError(f"fopid.{exc.field}", exc.value, exc.allowed) from None
-        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-            raise ConfigError("fopid.n", n, "an integer >= 1")
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 1 <= n <= MAX_ORDER:
+            raise ConfigError("fopid.n", n, f"an integer in [1, {MAX_ORDER}]")
         self.n = int(n)
         self.gl_memory = _positive_or_none("fopid.gl_memory", gl_memory, "s")
         if gl_order not in (1, 2, 3) or isinstance(gl_order, bool):

@@ -305,3 +305,23 @@ def test_make_reference_registry_and_errors():
         make_reference("lemniscate", kind="cassini")
     with pytest.raises(ConfigError, match="reference.points: got None"):
         make_reference("waypoints")
+
+
+@pytest.mark.parametrize(
+    "points",
+    [
+        [[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]],  # out and back along one line
+        [[0.0, 0.0], [1.0, 1.0], [2.0, 0.0], [1.0, 1.0], [0.0, 0.0]],  # a mirrored return
+    ],
+)
+def test_a_hairpin_is_refused_at_construction(points):
+    # Before: built, then NaN headings and an IndexError deep inside sampling.
+    with pytest.raises(ConfigError) as info:
+        Waypoints(points)
+    assert "doubles back" in info.value.allowed
+
+
+def test_a_sharp_but_smooth_turn_is_accepted_and_finite():
+    ref = Waypoints([[0.0, 0.0], [1.0, 0.0], [0.0, 0.3]])
+    s = ref.sample(np.linspace(0.0, ref.duration, 2001))
+    assert all(np.all(np.isfinite(getattr(s, name))) for name in ("x", "y", "theta", "v", "omega"))

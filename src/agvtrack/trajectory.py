@@ -746,8 +746,18 @@ class Waypoints(Reference):
         du = np.diff(grid)
         nodes = grid[:-1, None] + 0.5 * du[:, None] * (_GL_NODES + 1.0)
         speed = np.linalg.norm(self._spline(nodes, 1), axis=-1)
-        if np.min(speed) < 1e-9 * max(1.0, self._u_end):
-            raise ConfigError(where, self.points.tolist(), "waypoints giving a smooth path (cusp)")
+        # A path that doubles back on itself (a hairpin) has a cusp, typically exactly at a
+        # waypoint, which the quadrature nodes never hit: check the grid points too.
+        grid_speed = np.linalg.norm(self._spline(grid, 1), axis=-1)
+        slowest = min(float(np.min(speed)), float(np.min(grid_speed)))
+        if not slowest > 1e-6 * float(np.max(speed)):
+            k = int(np.argmin(grid_speed)) // _SUBDIV
+            raise ConfigError(
+                where,
+                self.points.tolist(),
+                f"waypoints giving a smooth path (it doubles back on itself near waypoint {k}: "
+                "a cusp where the heading is undefined)",
+            )
         seg = 0.5 * du * (speed @ _GL_WEIGHTS)
         self._ugrid = grid
         self._sgrid = np.concatenate([[0.0], np.cumsum(seg)])

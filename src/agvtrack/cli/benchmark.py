@@ -49,9 +49,7 @@ def benchmark_command(
     ] = False,
     controllers: Annotated[
         str | None,
-        typer.Option(
-            help="Comma-separated controllers (default pid,fopid,kanayama,nn,nn_tracker)."
-        ),
+        typer.Option(help="Comma-separated controllers (default: every one but open_loop)."),
     ] = None,
     seeds: Annotated[
         int | None, typer.Option(help="Seeds per stochastic scenario (default 10).")
@@ -70,8 +68,25 @@ def benchmark_command(
         Path | None, typer.Option(help="nn_tracker weights file (default: the shipped ones).")
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the paper imitator's training.")] = 0,
+    untuned: Annotated[
+        bool, typer.Option(help="Race the baselines' shipped defaults, not the tuned gains.")
+    ] = False,
+    baseline_gains: Annotated[
+        Path | None,
+        typer.Option(help="Tuned baseline gains file (default: the shipped one)."),
+    ] = None,
+    tune_baselines: Annotated[
+        bool,
+        typer.Option(
+            help="Only tune the baselines on the training suite and write "
+            "OUT/baseline_gains.json (the shipped file's command)."
+        ),
+    ] = False,
 ) -> None:
     """Run every controller on every evaluation run; write leaderboard.json/.md and report.html."""
+    if tune_baselines:
+        _tune_baselines(out, controllers, seed)
+        return
     from dataclasses import replace
 
     from agvtrack.cli.robustness import open_client
@@ -97,9 +112,16 @@ def benchmark_command(
             raise ConfigError("--duration", duration, "a number of seconds in (0, 1e4)")
         suite = tuple(replace(s, duration=min(s.duration, duration)) for s in suite)
     command = "agvtrack " + " ".join(sys.argv[1:])
-    tables: dict[str, dict] = {}
-    for name in names:
-        tables[name] = {"name": name}
+    if baseline_gains is not None and not baseline_gains.is_file():
+        raise ConfigError("--baseline-gains", str(baseline_gains), "an existing gains file")
+    if untuned and baseline_gains is not None:
+        raise ConfigError("--untuned", True, "not together with --baseline-gains")
+    tables: dict[str, dict] = {name: {"name": name} for name in names}
+    if not untuned:
+        from agvtrack.experiments.tune_baselines import baseline_tables, load_baseline_gains
+
+        tuned = baseline_tables(load_baseline_gains(baseline_gains))
+        tables |= {name: tuned[name] for name in names if name in tuned}
     if "nn_tracker" in tables and tracker_weights is not None:
         tables["nn_tracker"]["path"] = str(tracker_weights.resolve())
     start = time.perf_counter()
@@ -126,6 +148,9 @@ def benchmark_command(
         "command": command,
         "quick": quick,
         "scheduler": scheduler or "in-process",
+        "baseline_gains": "untuned defaults"
+        if untuned
+        else str(baseline_gains or "shipped agvtrack/data/baseline_gains.json"),
         "total_wall_time": wall,
         "machine": f"{platform.system()} {platform.machine()}, python {platform.python_version()}",
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -137,3 +162,39 @@ def benchmark_command(
 
         write_benchmark_report(folder, result, board)
     console.print(f"leaderboard: {out}/leaderboard.md, report: {out}/report.html ({wall:.0f} s)")
+
+
+def _tune_baselines(out: Path, controllers: str | None, seed: int) -> None:
+    """``--tune-baselines``: tune on the training suite, write ``OUT/baseline_gains.json``."""
+    from agvtrack.experiments.tune_baselines import (
+        BASELINE_GAINS_KIND,
+        TUNABLE_BASELINES,
+        BaselineTuningSettings,
+        tune_baselines,
+    )
+    from agvtrack.io import RunFolder, write_json
+
+    if controllers is None:
+        names = list(TUNABLE_BASELINES)
+    else:
+        names = parse_controller_list(controllers)
+        for name in names:
+            if name not in TUNABLE_BASELINES:
+                raise ConfigError("--controllers", name, f"baselines among {TUNABLE_BASELINES}")
+    settings = BaselineTuningSettings(seed=seed)
+    settings.check()
+    command = "agvtrack " + " ".join(sys.argv[1:])
+    start = time.perf_counter()
+    with RunFolder(out) as folder:
+        gains = tune_baselines(
+            names,
+            settings,
+            command=command,
+            log=lambda line: console.print(line, highlight=False),
+        )
+        gains["provenance"]["machine"] = (
+            f"{platform.system()} {platform.machine()}, python {platform.python_version()}"
+        )
+        write_json(folder / "baseline_gains.json", gains, kind=BASELINE_GAINS_KIND)
+    wall = time.perf_counter() - start
+    console.print(f"tuned gains: {out}/baseline_gains.json ({wall:.0f} s)", highlight=False)

@@ -36,6 +36,7 @@ from agvtrack.vehicle import VehicleParams
 __all__ = [
     "BASELINES",
     "DEFAULT_CONTROLLERS",
+    "PATH_AWARE",
     "HEADLINE",
     "METRICS",
     "RUNAWAY_DISTANCE",
@@ -49,9 +50,21 @@ __all__ = [
     "run_task",
 ]
 
-#: The controllers raced by default. A registered controller joins by adding its name here
-#: (``"lqr"``, ``"pure_pursuit"``, ``"nmpc"`` once they are in :mod:`agvtrack.control`).
-DEFAULT_CONTROLLERS: tuple[str, ...] = ("pid", "fopid", "kanayama", "nn", "nn_tracker")
+#: The controllers raced by default. A registered controller joins by adding its name here.
+DEFAULT_CONTROLLERS: tuple[str, ...] = (
+    "pid",
+    "fopid",
+    "kanayama",
+    "lqr",
+    "pure_pursuit",
+    "nmpc",
+    "nn",
+    "nn_tracker",
+)
+#: Controllers given the scenario's reference itself (the true path ahead: pure pursuit's
+#: look-ahead, NMPC's horizon) unless their table names one; the others see only the
+#: observation's reference sample.
+PATH_AWARE: tuple[str, ...] = ("pure_pursuit", "nmpc")
 #: Classical position-aware baselines of the targets ("at or below the best classical").
 BASELINES: tuple[str, ...] = ("kanayama", "lqr", "pure_pursuit")
 #: The controller the headline comparisons are about.
@@ -135,16 +148,21 @@ class BenchmarkTask:
     dt: float = 0.01
 
 
-def build_controller(table: Mapping[str, Any], voltage_limit: float) -> Controller:
+def build_controller(
+    table: Mapping[str, Any], voltage_limit: float, reference: Any = None
+) -> Controller:
     """A controller from its table, with the benchmark's voltage limit (nominal model).
 
     ``nn`` may carry its networks inline (``orientation``/``velocity`` as :meth:`MLP.to_dict`
-    dictionaries), so a task is self-contained on a remote worker.
+    dictionaries), so a task is self-contained on a remote worker. A :data:`PATH_AWARE`
+    controller without a ``reference`` in its table is given ``reference`` (the scenario's).
     """
     from agvtrack.control import make_controller
 
     options = dict(table)
     options.setdefault("voltage_limit", voltage_limit)
+    if options.get("name") in PATH_AWARE and reference is not None:
+        options.setdefault("reference", reference)
     if options.get("name") == "nn" and isinstance(options.get("orientation"), dict):
         from agvtrack.control.neural import NeuralController
         from agvtrack.nn.network import MLP
@@ -172,7 +190,9 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
 
     draws = [draw_run(task.scenario, i) for i in range(start, stop)]
     with threadpool_limits(limits=1):
-        controller = _Timed(build_controller(task.table, task.voltage_limit))
+        controller = _Timed(
+            build_controller(task.table, task.voltage_limit, task.scenario.build_reference())
+        )
         result = simulate_runs(
             controller, task.scenario, draws, voltage_limit=task.voltage_limit, dt=task.dt
         )
@@ -291,8 +311,9 @@ def run_benchmark(
     names = [s.name for s in suite]
     if len(set(names)) != len(names) or not names:
         raise ConfigError("suite", names, "at least one scenario, distinct names")
-    for table in tables.values():  # fail before the expensive work on a bad table
-        build_controller(table, voltage_limit)
+    sample_times = {}
+    for label, table in tables.items():  # fail before the expensive work on a bad table
+        sample_times[label] = build_controller(table, voltage_limit).sample_time
     tasks = make_tasks(tables, suite, chunk_size=chunk_size, voltage_limit=voltage_limit)
     start = _time.perf_counter()
     outputs = _run_tasks(tasks, client, progress)
@@ -316,6 +337,7 @@ def run_benchmark(
         "voltage_limit": voltage_limit,
         "wall_time": wall,
         "runaway_distance": RUNAWAY_DISTANCE,
+        "sample_times": sample_times,
     }
     return BenchmarkResult(tuple(suite), tables, metrics, series, info)
 
@@ -442,11 +464,13 @@ def targets(result: BenchmarkResult, headline: str = HEADLINE) -> dict[str, Any]
             np.mean(_pooled(result, headline, "compute_us"))
             / np.mean(_pooled(result, "nmpc", "compute_us"))
         )
-        out["within_1.5x_of_nmpc_at_1_100_compute"] = {
-            "median_ratio": accuracy,
-            "compute_ratio": compute,
-            "holds": accuracy <= 1.5 and compute <= 0.01,
-        }
+        entry = {"median_ratio": accuracy, "compute_ratio": compute}
+        rates = result.info.get("sample_times", {})
+        if headline in rates and "nmpc" in rates:
+            # per second of control: the two may step at different rates
+            entry["compute_ratio_per_second"] = compute * rates["nmpc"] / rates[headline]
+        entry["holds"] = accuracy <= 1.5 and compute <= 0.01
+        out["within_1.5x_of_nmpc_at_1_100_compute"] = entry
     return out
 
 

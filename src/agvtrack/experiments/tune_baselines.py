@@ -1,0 +1,381 @@
+"""Tuning the benchmark's baselines on the training suite, with the tracker's closed-loop cost.
+
+Fairness (the benchmark races controllers whose gains were chosen by the same rules): every
+baseline is tuned on the same batch of training runs the tracker's closed-loop stage uses
+(:data:`~agvtrack.experiments.suites.TRAINING_SUITE`, the first ``seeds`` seeds of every
+reference, runs cut to ``duration`` seconds), scored by the same cost, ``0.5 ‖r‖²`` with the
+stage-2 residuals of :func:`~agvtrack.experiments.tracker.closed_loop_residuals` (along/cross
+track, heading, speed, voltage increments and the part of ``|E|`` near the limit, all at the
+full control rate, a mean over runs and samples) without the tracker's weight anchor, and with
+the same **budget** for every baseline: ``popsize × (generations + 1)`` candidate gain sets, each
+scored on the whole batch (one *evaluation* = one closed-loop simulation of every batch run).
+
+The search is :func:`agvtrack.tuning.differential_evolution` over ``log10`` of every positive
+gain (within ÷``spread`` … ×``spread`` of the shipped default, inside the controller's own
+``TUNABLE`` bounds where it has them) and over the FOPID's orders linearly; the shipped default
+is one member of the initial population, and selection is elitist, so the tuned cost is never
+above the default's on the training batch. A candidate with a diverged or non-finite run
+costs ``+inf``. The evaluation suite is never simulated here.
+
+:func:`tune_baselines` returns the gains with their provenance; the file
+``agvtrack/data/baseline_gains.json`` is its output (``agvtrack benchmark --tune-baselines``),
+and :func:`baseline_tables` turns it into the controller tables the benchmark races.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import time as _time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agvtrack.errors import ConfigError
+from agvtrack.experiments.benchmark import PATH_AWARE
+from agvtrack.experiments.suites import (
+    TRAINING_STREAM,
+    TRAINING_SUITE,
+    Scenario,
+    draw_run,
+    simulate_runs,
+)
+
+__all__ = [
+    "BASELINE_GAINS_KIND",
+    "TUNABLE_BASELINES",
+    "BaselineTuningSettings",
+    "Parameter",
+    "baseline_parameters",
+    "baseline_tables",
+    "load_baseline_gains",
+    "training_batch_cost",
+    "tune_baseline",
+    "tune_baselines",
+]
+
+BASELINE_GAINS_KIND = "baseline_gains"
+#: Baselines tuned by default, in this order. ``nmpc`` is not: one evaluation of the training
+#: batch costs it about 20 s (IPOPT at every 50 ms step), so the budget would take hours.
+TUNABLE_BASELINES: tuple[str, ...] = ("pid", "fopid", "kanayama", "lqr", "pure_pursuit")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One tuned quantity: where it sits in the controller table and its search interval.
+
+    ``path`` is the key path in the table (``("heading", "kp")`` for a PID loop gain);
+    ``log`` searches ``log10`` of the value in ``[low, high]``.
+    """
+
+    path: tuple[str, ...]
+    default: float
+    low: float
+    high: float
+    log: bool = True
+
+    @property
+    def label(self) -> str:
+        return ".".join(self.path)
+
+    def to_search(self, value: float) -> float:
+        return float(np.log10(value)) if self.log else float(value)
+
+    def from_search(self, x: np.ndarray) -> np.ndarray:
+        return 10.0**x if self.log else np.asarray(x, dtype=float)
+
+    def bounds(self) -> tuple[float, float]:
+        return self.to_search(self.low), self.to_search(self.high)
+
+
+@dataclass(frozen=True)
+class BaselineTuningSettings:
+    """Batch, cost and budget of :func:`tune_baselines` (the defaults ship the gains file).
+
+    The batch is the tracker's stage-2 batch (3 seeds per training reference, 15 s runs).
+    """
+
+    seed: int = 0
+    seeds: int = 3
+    duration: float = 15.0
+    voltage_limit: float = 24.0
+    popsize: int = 10
+    generations: int = 9
+    spread: float = 10.0
+    training_suite: tuple[Scenario, ...] = TRAINING_SUITE
+
+    @property
+    def budget(self) -> int:
+        """Candidate gain sets scored on the whole training batch, per baseline."""
+        return self.popsize * (self.generations + 1)
+
+    def check(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid field."""
+        for name, minimum in (("seeds", 1), ("popsize", 4), ("generations", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise ConfigError(f"tune_baselines.{name}", value, f"an integer >= {minimum}")
+        for name in ("duration", "voltage_limit"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"tune_baselines.{name}", value, "a finite number > 0")
+        if not (np.isfinite(self.spread) and self.spread > 1):
+            raise ConfigError("tune_baselines.spread", self.spread, "a finite number > 1")
+        if not self.training_suite or any(s.stream != TRAINING_STREAM for s in self.training_suite):
+            raise ConfigError(
+                "tune_baselines.training_suite", "a foreign scenario", "training scenarios only"
+            )
+
+    def batch(self) -> tuple[tuple[Scenario, list[Any]], ...]:
+        """The scenarios (cut to ``duration``) and the run draws of the batch."""
+        out = []
+        for sc in self.training_suite:
+            cut = replace(sc, duration=min(sc.duration, self.duration))
+            out.append((cut, [draw_run(cut, i) for i in range(min(self.seeds, sc.seeds))]))
+        return tuple(out)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "training_suite"}
+        out["training_suite"] = [s.name for s in self.training_suite]
+        out["budget"] = self.budget
+        return out
+
+
+def baseline_parameters(name: str, spread: float = 10.0) -> list[Parameter]:
+    """The tuned parameters of baseline ``name`` with their defaults and search intervals."""
+    if name in ("pid", "fopid"):
+        from agvtrack.control.fopid import DEFAULT_FOPID_GAINS
+        from agvtrack.control.pid import DEFAULT_GAINS
+
+        gains = (DEFAULT_GAINS if name == "pid" else DEFAULT_FOPID_GAINS)["paper"]
+        out = []
+        for loop in ("heading", "speed"):
+            g = gains[loop].to_dict()
+            for key in ("kp", "ki", "kd"):
+                out.append(Parameter((loop, key), g[key], g[key] / spread, g[key] * spread))
+            if name == "fopid":
+                for key in ("lam", "mu"):
+                    out.append(Parameter((loop, key), g[key], 0.5, 1.5, log=False))
+        return out
+    if name == "kanayama":
+        defaults = {"kx": 1.0, "ky": 16.0, "ktheta": 8.0, "k4": 5.0}
+        return [Parameter((k,), v, v / spread, v * spread) for k, v in defaults.items()]
+    if name in ("lqr", "pure_pursuit", "nmpc"):
+        from agvtrack.control.lqr import LQRController
+        from agvtrack.control.mpc import NMPCController
+        from agvtrack.control.pure_pursuit import PurePursuitController
+
+        cls = {"lqr": LQRController, "pure_pursuit": PurePursuitController}.get(
+            name, NMPCController
+        )
+        out = []
+        for key, value in cls.DEFAULTS.items():
+            if key in ("r_voltage", "r_increment"):
+                continue  # scaling every weight alike changes nothing: the input weight stays
+            low, high, _ = cls.TUNABLE[key]
+            lo = max(value / spread, low) if low > 0 else value / spread
+            out.append(Parameter((key,), value, lo, min(value * spread, high)))
+        return out
+    raise ConfigError("baseline", name, f"one of {list(TUNABLE_BASELINES) + ['nmpc']}")
+
+
+def _table(name: str, parameters: Sequence[Parameter], values: Sequence[Any]) -> dict[str, Any]:
+    table: dict[str, Any] = {"name": name}
+    for p, v in zip(parameters, values, strict=True):
+        node = table
+        for key in p.path[:-1]:
+            node = node.setdefault(key, {})
+        node[p.path[-1]] = v
+    return table
+
+
+#: Controllers whose gains may be arrays with one value per batch member (the whole population
+#: is then one simulation per scenario); the others are simulated one candidate at a time.
+_PER_MEMBER = ("pid", "fopid", "kanayama", "pure_pursuit")
+
+
+def _member_gains(table: dict[str, Any]) -> dict[str, Any]:
+    """PID/FOPID loop tables with array gains as gains objects (their dict form takes scalars)."""
+    if table["name"] not in ("pid", "fopid"):
+        return table
+    from agvtrack.control.fopid import DEFAULT_FOPID_GAINS
+    from agvtrack.control.pid import DEFAULT_GAINS
+
+    defaults = (DEFAULT_GAINS if table["name"] == "pid" else DEFAULT_FOPID_GAINS)["paper"]
+    out = dict(table)
+    for loop in ("heading", "speed"):
+        base = defaults[loop]
+        out[loop] = type(base)(**{**base.to_dict(), **table.get(loop, {})})
+    return out
+
+
+def _controller(table: Mapping[str, Any], voltage_limit: float, reference: Any = None) -> Any:
+    from agvtrack.control import make_controller
+    from agvtrack.vehicle import VehicleParams
+
+    options = dict(table)
+    options.setdefault("voltage_limit", voltage_limit)
+    if options.get("name") in PATH_AWARE and reference is not None:
+        options.setdefault("reference", reference)
+    return make_controller(options, VehicleParams())
+
+
+def training_batch_cost(
+    name: str,
+    parameters: Sequence[Parameter],
+    values: np.ndarray,
+    settings: BaselineTuningSettings,
+) -> np.ndarray:
+    """Stage-2 cost ``0.5 ‖r‖²`` on the training batch of every candidate row of ``values``.
+
+    ``values`` has shape ``(P, len(parameters))`` (gains, not search coordinates). A candidate
+    with a diverged or non-finite run costs ``+inf``.
+    """
+    from agvtrack.experiments.tracker import closed_loop_residuals
+
+    values = np.atleast_2d(np.asarray(values, dtype=float))
+    count = values.shape[0]
+    batch = settings.batch()
+    runs = sum(len(d) for _, d in batch)
+    total = np.zeros(count)
+    bad = np.zeros(count, dtype=bool)
+    for sc, draws in batch:
+        reference = sc.build_reference()
+        if name in _PER_MEMBER:
+            columns = [np.repeat(values[:, j], len(draws)) for j in range(values.shape[1])]
+            controller = _controller(
+                _member_gains(_table(name, parameters, columns)), settings.voltage_limit, reference
+            )
+            result = simulate_runs(
+                controller, sc, draws, voltage_limit=settings.voltage_limit, repeat=count
+            )
+            r = closed_loop_residuals(result, settings.voltage_limit, runs)
+            diverged = result.diverged.reshape(count, -1).any(axis=1)
+            r = r.reshape(count, -1)
+        else:
+            rows, flags = [], []
+            for row in values:
+                controller = _controller(
+                    _table(name, parameters, [float(v) for v in row]),
+                    settings.voltage_limit,
+                    reference,
+                )
+                result = simulate_runs(controller, sc, draws, voltage_limit=settings.voltage_limit)
+                rows.append(closed_loop_residuals(result, settings.voltage_limit, runs).ravel())
+                flags.append(bool(result.diverged.any()))
+            r, diverged = np.stack(rows), np.array(flags)
+        with np.errstate(over="ignore", invalid="ignore"):
+            total += 0.5 * np.sum(r * r, axis=1)
+        bad |= diverged | ~np.all(np.isfinite(r), axis=1)
+    return np.where(bad | ~np.isfinite(total), np.inf, total)
+
+
+def tune_baseline(
+    name: str,
+    settings: BaselineTuningSettings | None = None,
+    *,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Tune one baseline (see the module docstring); the entry of the gains file."""
+    from threadpoolctl import threadpool_limits
+
+    from agvtrack.tuning import differential_evolution
+
+    settings = BaselineTuningSettings() if settings is None else settings
+    settings.check()
+    parameters = baseline_parameters(name, settings.spread)
+    say = log or (lambda message: None)
+    evaluations = {"count": 0}
+
+    def cost(x: np.ndarray) -> np.ndarray:
+        values = np.column_stack([p.from_search(x[:, j]) for j, p in enumerate(parameters)])
+        evaluations["count"] += values.shape[0]
+        return training_batch_cost(name, parameters, values, settings)
+
+    bounds = np.array([p.bounds() for p in parameters])
+    start = _time.perf_counter()
+    with threadpool_limits(limits=1):
+        default_x = np.array([p.to_search(p.default) for p in parameters])
+        search = differential_evolution(
+            cost,
+            bounds,
+            popsize=settings.popsize,
+            generations=settings.generations,
+            seed=settings.seed,
+            initial=default_x[None, :],
+            progress=lambda g, best: say(f"{name}: generation {g}, best cost {best:.5g}"),
+        )
+        default_cost = float(cost(default_x[None, :])[0])
+    evaluations["count"] -= 1  # the default's re-evaluation is bookkeeping, not search budget
+    gains = [float(p.from_search(np.array(v))) for p, v in zip(parameters, search.x, strict=True)]
+    table = _table(name, parameters, gains)
+    say(f"{name}: cost {default_cost:.5g} (default) → {search.cost:.5g} (tuned)")
+    return {
+        "table": table,
+        "cost": search.cost,
+        "default_cost": default_cost,
+        "evaluations": evaluations["count"],
+        "history": search.history,
+        "parameters": [
+            {
+                "name": p.label,
+                "default": p.default,
+                "low": p.low,
+                "high": p.high,
+                "scale": "log10" if p.log else "linear",
+            }
+            for p in parameters
+        ],
+        "seconds": _time.perf_counter() - start,
+    }
+
+
+def tune_baselines(
+    names: Sequence[str] = TUNABLE_BASELINES,
+    settings: BaselineTuningSettings | None = None,
+    *,
+    command: str = "",
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Tune every baseline in ``names``; the content of ``baseline_gains.json``."""
+    settings = BaselineTuningSettings() if settings is None else settings
+    settings.check()
+    names = list(names)
+    for name in names:
+        baseline_parameters(name)  # unknown names fail before any simulation
+    from agvtrack.experiments.tracker import LIMIT_SHARE, RESIDUAL_SCALES
+
+    return {
+        "provenance": {
+            "command": command,
+            "seed": settings.seed,
+            "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "settings": settings.to_dict(),
+            "cost": "0.5·‖r‖², r = stage-2 residuals of agvtrack.experiments.tracker "
+            "(closed_loop_residuals), no anchor term; +inf for a diverged run",
+            "residual_scales": RESIDUAL_SCALES,
+            "limit_share": LIMIT_SHARE,
+            "search": "agvtrack.tuning.differential_evolution on log10 gains (FOPID orders "
+            "linear), the default gains one member of the initial population",
+        },
+        "baselines": {name: tune_baseline(name, settings, log=log) for name in names},
+    }
+
+
+def load_baseline_gains(path: str | Path | None = None) -> dict[str, Any]:
+    """The tuned gains file (default: the shipped ``agvtrack/data/baseline_gains.json``)."""
+    from agvtrack.io import read_json
+
+    if path is None:
+        with resources.as_file(resources.files("agvtrack.data") / "baseline_gains.json") as p:
+            return read_json(p, kind=BASELINE_GAINS_KIND)
+    return read_json(path, kind=BASELINE_GAINS_KIND)
+
+
+def baseline_tables(gains: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """Controller tables of the tuned baselines, by name (default: the shipped file)."""
+    gains = load_baseline_gains() if gains is None else gains
+    return {name: dict(entry["table"]) for name, entry in gains["baselines"].items()}

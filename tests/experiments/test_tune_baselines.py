@@ -1,0 +1,114 @@
+"""Tuning the baselines on the training batch: budget, no worse than the defaults, the file."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from agvtrack.cli import app
+from agvtrack.control import make_controller
+from agvtrack.errors import ConfigError
+from agvtrack.experiments.benchmark import build_controller
+from agvtrack.experiments.suites import EVALUATION_SUITE, TRAINING_SUITE, simulate_runs
+from agvtrack.experiments.tracker import closed_loop_residuals
+from agvtrack.experiments.tune_baselines import (
+    TUNABLE_BASELINES,
+    BaselineTuningSettings,
+    baseline_parameters,
+    baseline_tables,
+    load_baseline_gains,
+    training_batch_cost,
+    tune_baseline,
+)
+from agvtrack.vehicle import VehicleParams
+
+TINY = BaselineTuningSettings(
+    seeds=2, duration=1.0, popsize=4, generations=2, training_suite=TRAINING_SUITE[:2]
+)
+
+
+def test_tuning_respects_the_budget_and_is_no_worse_than_the_defaults():
+    entry = tune_baseline("kanayama", TINY)
+    assert entry["evaluations"] == TINY.budget == 12
+    assert len(entry["history"]) == TINY.generations + 1
+    assert entry["cost"] <= entry["default_cost"]
+    # the reported cost is the cost of the reported gains, recomputed
+    params = baseline_parameters("kanayama")
+    gains = np.array([[entry["table"][p.path[0]] for p in params]])
+    assert training_batch_cost("kanayama", params, gains, TINY)[0] == pytest.approx(
+        entry["cost"], rel=1e-12
+    )
+
+
+def test_batch_cost_is_the_stage2_cost_of_each_candidate_on_its_own():
+    params = baseline_parameters("kanayama")
+    candidates = np.array([[p.default for p in params], [2.0, 8.0, 4.0, 10.0]])
+    together = training_batch_cost("kanayama", params, candidates, TINY)
+    batch = TINY.batch()
+    runs = sum(len(d) for _, d in batch)
+    for row, cost in zip(candidates, together, strict=True):
+        expected = 0.0
+        for sc, draws in batch:
+            table = {"name": "kanayama", "voltage_limit": 24.0}
+            table |= {p.path[0]: float(v) for p, v in zip(params, row, strict=True)}
+            result = simulate_runs(make_controller(table, VehicleParams()), sc, draws)
+            r = closed_loop_residuals(result, 24.0, runs)
+            expected += 0.5 * float(np.sum(r * r))
+        assert cost == pytest.approx(expected, rel=1e-9)
+    assert together[0] != together[1]
+
+
+def test_settings_refuse_evaluation_scenarios_and_unknown_baselines():
+    with pytest.raises(ConfigError, match="training_suite"):
+        replace(TINY, training_suite=EVALUATION_SUITE[:1]).check()
+    with pytest.raises(ConfigError, match="popsize"):
+        replace(TINY, popsize=2).check()
+    with pytest.raises(ConfigError, match="baseline"):
+        baseline_parameters("warp")
+
+
+def test_lqr_search_leaves_out_the_redundant_input_weight():
+    names = [p.label for p in baseline_parameters("lqr")]
+    assert "r_voltage" not in names and len(names) == 5
+
+
+def test_shipped_gains_cover_every_baseline_with_provenance():
+    gains = load_baseline_gains()
+    prov = gains["provenance"]
+    for key in ("command", "seed", "date", "settings", "cost"):
+        assert prov[key] not in (None, "")
+    assert prov["settings"]["budget"] == BaselineTuningSettings().budget
+    tables = baseline_tables(gains)
+    assert set(tables) == set(TUNABLE_BASELINES)
+    for name, entry in gains["baselines"].items():
+        assert entry["evaluations"] == prov["settings"]["budget"]
+        assert entry["cost"] <= entry["default_cost"]
+        build_controller(tables[name], 24.0, TRAINING_SUITE[0].build_reference())
+
+
+def test_path_aware_controllers_get_the_scenario_reference():
+    ref = EVALUATION_SUITE[0].build_reference()
+    pp = build_controller({"name": "pure_pursuit"}, 24.0, ref)
+    assert pp.reference is ref
+    assert build_controller({"name": "pure_pursuit"}, 24.0).reference is None
+
+
+def test_cli_tune_baselines_rejects_a_non_baseline_in_one_line(tmp_path):
+    result = CliRunner().invoke(
+        app,
+        ["benchmark", "--tune-baselines", "--out", str(tmp_path / "g"), "--controllers", "nn"],
+    )
+    assert result.exit_code == 2
+    assert "--controllers" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "g").exists()
+
+
+def test_cli_untuned_and_a_gains_file_are_exclusive(tmp_path):
+    gains = tmp_path / "g.json"
+    gains.write_text("{}")
+    result = CliRunner().invoke(
+        app,
+        ["benchmark", "--out", str(tmp_path / "b"), "--untuned", "--baseline-gains", str(gains)],
+    )
+    assert result.exit_code == 2 and "--untuned" in result.output

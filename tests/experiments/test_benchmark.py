@@ -78,7 +78,32 @@ def test_metrics_follow_their_definitions(whole):
 
 
 def test_default_controllers_include_the_race():
-    assert {"pid", "fopid", "kanayama", "nn", "nn_tracker"} <= set(DEFAULT_CONTROLLERS)
+    race = {"pid", "fopid", "kanayama", "lqr", "pure_pursuit", "nmpc", "nn", "nn_tracker"}
+    assert race <= set(DEFAULT_CONTROLLERS)
+
+
+def test_nmpc_target_compares_compute_per_step_and_per_second():
+    from agvtrack.experiments.benchmark import BenchmarkResult, targets
+
+    sc = replace(EVALUATION_SUITE[0], seeds=2)
+    runs = {
+        "nn_tracker": {"position_rmse": np.array([0.03, 0.05]), "compute_us": np.array([50.0, 50])},
+        "nmpc": {"position_rmse": np.array([0.02, 0.02]), "compute_us": np.array([4000.0, 4000])},
+    }
+    for m in runs.values():
+        m["diverged"] = np.zeros(2)
+    result = BenchmarkResult(
+        (sc,),
+        {"nn_tracker": {}, "nmpc": {}},
+        {sc.name: runs},
+        {},
+        {"sample_times": {"nn_tracker": 0.01, "nmpc": 0.05}},
+    )
+    entry = targets(result)["within_1.5x_of_nmpc_at_1_100_compute"]
+    assert entry["median_ratio"] == pytest.approx(0.04 / 0.02)
+    assert entry["compute_ratio"] == pytest.approx(50 / 4000)
+    assert entry["compute_ratio_per_second"] == pytest.approx(50 / 4000 * 5)
+    assert entry["holds"] is False
 
 
 def test_bad_inputs_fail_before_the_work():

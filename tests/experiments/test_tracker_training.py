@@ -67,8 +67,45 @@ def test_training_keeps_the_best_validation_weights_and_saves_them(tmp_path):
     assert provenance["seed"] == 0 and provenance["command"].endswith("--out x")
 
 
+def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
+    from agvtrack.control import make_controller
+    from agvtrack.control.base import Observation
+    from agvtrack.control.nn_tracker import OUTPUT_SCALE, feedforward_voltages
+    from agvtrack.trajectory import ReferenceSample
+    from agvtrack.vehicle import Vehicle, VehicleParams
+
+    teacher = {"name": "lqr", "q_cross": 5000.0}
+    x, y = imitation_data(SHORT, stride=50, teacher=teacher)
+    x_k, y_k = imitation_data(SHORT, stride=50)
+    assert not np.allclose(y, y_k)  # another teacher, other targets
+    sc = SHORT[0]
+    draws = [draw_run(sc, i) for i in range(sc.seeds)]
+    lqr = make_controller({**teacher, "voltage_limit": 24.0}, VehicleParams())
+    result = simulate_runs(lqr, sc, draws)
+    states = result.state[:, ::50].reshape(-1, result.state.shape[-1])
+    ref = ReferenceSample(
+        **{
+            k: np.tile(getattr(result.reference, k)[::50], sc.seeds)
+            for k in ReferenceSample.__dataclass_fields__
+        }
+    )
+    fresh = make_controller({**teacher, "voltage_limit": 24.0}, VehicleParams())
+    fresh.reset(states.shape[0])
+    u = fresh.step(Observation(0.0, states, ref)) - feedforward_voltages(
+        Vehicle(), ref, states.shape[0]
+    )
+    mixed = np.stack((0.5 * (u[:, 0] + u[:, 1]), 0.5 * (u[:, 0] - u[:, 1])), -1) / OUTPUT_SCALE
+    np.testing.assert_allclose(y, mixed, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize(
-    "change", [{"hidden": 0}, {"closed_loop_iterations": -1}, {"fd_step": 0.0}]
+    "change",
+    [
+        {"hidden": 0},
+        {"closed_loop_iterations": -1},
+        {"fd_step": 0.0},
+        {"teacher": {"name": "pid"}},
+    ],
 )
 def test_bad_settings_are_named(change):
     with pytest.raises(ConfigError, match=f"tracker.{next(iter(change))}"):

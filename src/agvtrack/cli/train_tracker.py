@@ -25,6 +25,11 @@ def train_tracker_command(
     closed_loop_iterations: Annotated[
         int, typer.Option(help="Stage-2 LM iterations on the closed loop (0: imitation only).")
     ] = 0,
+    teacher: Annotated[str, typer.Option(help="Stage-1 teacher: kanayama or lqr.")] = "kanayama",
+    tuned_teacher: Annotated[
+        bool,
+        typer.Option(help="The teacher with its gains tuned on the training batch (shipped)."),
+    ] = False,
 ) -> None:
     """Train the nn_tracker's feedback network on the training suite and write its weights."""
     from dataclasses import replace
@@ -36,7 +41,16 @@ def train_tracker_command(
     if closed_loop_iterations < 0:
         raise ConfigError("--closed-loop-iterations", closed_loop_iterations, "an integer >= 0")
     settings = TrackerTrainingSettings.quick(seed) if quick else TrackerTrainingSettings(seed=seed)
-    settings = replace(settings, closed_loop_iterations=closed_loop_iterations)
+    from agvtrack.experiments.tracker import MEMORYLESS_TEACHERS
+
+    if teacher not in MEMORYLESS_TEACHERS:
+        raise ConfigError("--teacher", teacher, f"one of {list(MEMORYLESS_TEACHERS)}")
+    table = {"name": teacher}
+    if tuned_teacher:
+        from agvtrack.experiments.tune_baselines import baseline_tables
+
+        table = baseline_tables()[teacher]
+    settings = replace(settings, closed_loop_iterations=closed_loop_iterations, teacher=table)
     settings.check()
     command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with RunFolder(out) as folder:

@@ -1,7 +1,8 @@
 """Training the neural tracker: stage 1 imitation by ``trainlm``, stage 2 LM on the closed loop.
 
-**Stage 1** (the paper's method, generalised): the teacher, Kanayama's law through computed
-torque (:class:`~agvtrack.control.kanayama.KanayamaController`, nominal model, 24 V limit),
+**Stage 1** (the paper's method, generalised): the teacher (``settings.teacher``; by default
+Kanayama's law through computed torque, :class:`~agvtrack.control.kanayama.KanayamaController`,
+or LQR, either with the gains tuned on the training batch; nominal model, 24 V limit),
 drives every run of the training suite (:data:`~agvtrack.experiments.suites.TRAINING_SUITE`:
 five references × perturbed plants × start offsets × sensor noise). At every ``stride``-th sample
 of those runs the tracker's inputs φ and the teacher's voltages minus the tracker's
@@ -105,6 +106,8 @@ class TrackerTrainingSettings:
     fd_step: float = 1e-5
     damping_tau: float = 1.0
     anchor_weight: float = 0.05
+    #: Stage 1's teacher, a memoryless controller table (``kanayama`` or ``lqr``, with gains).
+    teacher: dict[str, Any] = field(default_factory=lambda: {"name": "kanayama"})
     training_suite: tuple[Scenario, ...] = TRAINING_SUITE
     validation_suite: tuple[Scenario, ...] = VALIDATION_SUITE
 
@@ -143,6 +146,12 @@ class TrackerTrainingSettings:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"tracker.{name}", value, "a finite number > 0")
+        if not isinstance(self.teacher, dict) or self.teacher.get("name") not in (
+            MEMORYLESS_TEACHERS
+        ):
+            raise ConfigError(
+                "tracker.teacher", self.teacher, f"a table named one of {MEMORYLESS_TEACHERS}"
+            )
         if not (np.isfinite(self.anchor_weight) and self.anchor_weight >= 0):
             raise ConfigError("tracker.anchor_weight", self.anchor_weight, "a finite number >= 0")
 
@@ -183,12 +192,24 @@ class TrackerTrainingResult:
 # --------------------------------------------------------------------------------------------
 # stage 1
 # --------------------------------------------------------------------------------------------
-def _teacher(voltage_limit: float) -> KanayamaController:
-    return KanayamaController(VehicleParams(), voltage_limit=voltage_limit)
+#: Teachers whose voltages depend on the current state and reference sample only (stage 1
+#: evaluates them on a flat batch of visited states).
+MEMORYLESS_TEACHERS = ("kanayama", "lqr")
+
+
+def _teacher(voltage_limit: float, table: dict[str, Any] | None = None) -> Any:
+    if table is None:
+        return KanayamaController(VehicleParams(), voltage_limit=voltage_limit)
+    from agvtrack.control import make_controller
+
+    return make_controller({**table, "voltage_limit": voltage_limit}, VehicleParams())
 
 
 def imitation_data(
-    suite: Sequence[Scenario], voltage_limit: float = 24.0, stride: int = 5
+    suite: Sequence[Scenario],
+    voltage_limit: float = 24.0,
+    stride: int = 5,
+    teacher: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Tracker inputs φ and the correction targets the teacher implies, over ``suite``'s runs.
 
@@ -205,7 +226,7 @@ def imitation_data(
     for scenario in suite:
         draws = [draw_run(scenario, i) for i in range(scenario.seeds)]
         result = simulate_runs(
-            _teacher(voltage_limit), scenario, draws, voltage_limit=voltage_limit
+            _teacher(voltage_limit, teacher), scenario, draws, voltage_limit=voltage_limit
         )
         keep = ~result.diverged
         states = result.state[keep][:, ::stride]
@@ -218,9 +239,9 @@ def imitation_data(
             }
         )
         obs = Observation(0.0, flat, ref)
-        teacher = _teacher(voltage_limit)
-        teacher.reset(b * t)
-        target = teacher.step(obs) - feedforward_voltages(vehicle, ref, b * t)
+        model = _teacher(voltage_limit, teacher)
+        model.reset(b * t)
+        target = model.step(obs) - feedforward_voltages(vehicle, ref, b * t)
         mixed = np.stack(
             (0.5 * (target[:, 0] + target[:, 1]), 0.5 * (target[:, 0] - target[:, 1])), -1
         )
@@ -320,7 +341,9 @@ def train_tracker(
     timings: dict[str, float] = {}
     with threadpool_limits(limits=1):
         start = _time.perf_counter()
-        X, Y = imitation_data(settings.training_suite, settings.voltage_limit, settings.stride)
+        X, Y = imitation_data(
+            settings.training_suite, settings.voltage_limit, settings.stride, settings.teacher
+        )
         timings["imitation_data"] = _time.perf_counter() - start
         say(f"imitation data: {X.shape[0]} samples from {len(settings.training_suite)} references")
         start = _time.perf_counter()

@@ -85,7 +85,11 @@ LIMIT_SHARE = 0.85
 
 @dataclass(frozen=True)
 class TrackerTrainingSettings:
-    """Budget of :func:`train_tracker` (defaults: the shipped weights; see ``quick()``).
+    """Budget of :func:`train_tracker` (see ``quick()``).
+
+    The shipped weights are these defaults with ``teacher`` the LQR of the tuned baseline gains
+    (``agvtrack train-tracker --teacher lqr --tuned-teacher``): of three stage-1 teachers it
+    gave the lowest validation cost (docs/tracker.md).
 
     Stage 2 is off by default (``closed_loop_iterations = 0``): with 8 iterations it lowered the
     validation cost 2.40 → 1.81 on the training references, yet the result ran away on an

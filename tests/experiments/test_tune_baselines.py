@@ -4,6 +4,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from agvtrack.cli import app
@@ -112,3 +114,25 @@ def test_cli_untuned_and_a_gains_file_are_exclusive(tmp_path):
         ["benchmark", "--out", str(tmp_path / "b"), "--untuned", "--baseline-gains", str(gains)],
     )
     assert result.exit_code == 2 and "--untuned" in result.output
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    field=st.sampled_from(["seeds", "popsize", "generations", "duration", "spread"]),
+    value=st.one_of(
+        st.integers(-5, 3), st.floats(allow_nan=True), st.booleans(), st.none(), st.text()
+    ),
+)
+def test_bad_tuning_settings_are_named(field, value):
+    candidate = replace(TINY, **{field: value})
+    try:
+        candidate.check()
+    except ConfigError as exc:
+        assert f"tune_baselines.{field}" in str(exc)
+    else:  # only values the field allows get through
+        if field in ("seeds", "popsize", "generations"):
+            assert isinstance(value, int) and not isinstance(value, bool)
+            assert value >= {"seeds": 1, "popsize": 4, "generations": 0}[field]
+        else:
+            assert isinstance(value, int | float) and not isinstance(value, bool)
+            assert value > (1 if field == "spread" else 0) and np.isfinite(value)

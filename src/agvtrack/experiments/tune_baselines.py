@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.experiments.benchmark import PATH_AWARE
+from agvtrack.experiments.benchmark import build_controller as _controller
 from agvtrack.experiments.suites import (
     TRAINING_STREAM,
     TRAINING_SUITE,
@@ -118,12 +118,11 @@ class BaselineTuningSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
                 raise ConfigError(f"tune_baselines.{name}", value, f"an integer >= {minimum}")
-        for name in ("duration", "voltage_limit"):
+        for name, low in (("duration", 0.0), ("voltage_limit", 0.0), ("spread", 1.0)):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigError(f"tune_baselines.{name}", value, "a finite number > 0")
-        if not (np.isfinite(self.spread) and self.spread > 1):
-            raise ConfigError("tune_baselines.spread", self.spread, "a finite number > 1")
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (number and np.isfinite(value) and value > low):
+                raise ConfigError(f"tune_baselines.{name}", value, f"a finite number > {low:g}")
         if not self.training_suite or any(s.stream != TRAINING_STREAM for s in self.training_suite):
             raise ConfigError(
                 "tune_baselines.training_suite", "a foreign scenario", "training scenarios only"
@@ -210,17 +209,6 @@ def _member_gains(table: dict[str, Any]) -> dict[str, Any]:
         base = defaults[loop]
         out[loop] = type(base)(**{**base.to_dict(), **table.get(loop, {})})
     return out
-
-
-def _controller(table: Mapping[str, Any], voltage_limit: float, reference: Any = None) -> Any:
-    from agvtrack.control import make_controller
-    from agvtrack.vehicle import VehicleParams
-
-    options = dict(table)
-    options.setdefault("voltage_limit", voltage_limit)
-    if options.get("name") in PATH_AWARE and reference is not None:
-        options.setdefault("reference", reference)
-    return make_controller(options, VehicleParams())
 
 
 def training_batch_cost(

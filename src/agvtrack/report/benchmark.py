@@ -55,11 +55,11 @@ def plot_accuracy_effort(result: Any) -> Figure:
         tv = np.concatenate(
             [result.metrics[s.name][label]["voltage_tv_per_s"] for s in result.suite]
         )
-        ax.scatter([np.mean(tv)], [np.median(rmse)], s=40)
-        ax.annotate(
-            label, (np.mean(tv), np.median(rmse)), textcoords="offset points", xytext=(4, 4)
-        )
+        # a legend, not annotations: controllers of similar accuracy and effort overlap
+        ax.scatter([np.mean(tv)], [np.median(rmse)], s=40, label=label)
+    ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.legend(fontsize=8)
     ax.set_xlabel("voltage total variation [V/s] (mean over runs)")
     ax.set_ylabel("position RMSE [m] (median over runs)")
     ax.set_title("Accuracy against effort")

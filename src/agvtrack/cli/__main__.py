@@ -1,5 +1,6 @@
-"""``python -m agvtrack.cli``: the same as the ``agvtrack`` command."""
+"""``python -m agvtrack.cli``: the same command line as ``agvtrack``."""
 
 from agvtrack.cli import app
 
-app(prog_name="agvtrack")
+if __name__ == "__main__":
+    app(prog_name="agvtrack")

@@ -11,7 +11,8 @@ from typing import Annotated
 
 import typer
 
-from agvtrack.cli.app import app, console, friendly_errors
+from agvtrack._validate import integer
+from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
 from agvtrack.errors import ConfigError
 
 __all__ = ["benchmark_command", "parse_controller_list"]
@@ -82,10 +83,12 @@ def benchmark_command(
             "OUT/baseline_gains.json (the shipped file's command)."
         ),
     ] = False,
+    force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Run every controller on every evaluation run; write leaderboard.json/.md and report.html."""
+    integer("--seed", seed, minimum=0)
     if tune_baselines:
-        _tune_baselines(out, controllers, seed)
+        _tune_baselines(out, controllers, seed, force)
         return
     from dataclasses import replace
 
@@ -125,7 +128,9 @@ def benchmark_command(
     if "nn_tracker" in tables and tracker_weights is not None:
         tables["nn_tracker"]["path"] = str(tracker_weights.resolve())
     start = time.perf_counter()
-    with ExitStack() as stack:
+    # Enter the run folder before the work: an unusable --out is found at once, and a failed
+    # or interrupted run leaves OUT.failed.
+    with RunFolder(out, force=force, command="benchmark") as folder, ExitStack() as stack:
         client = None
         if scheduler is not None:
             client, _ = open_client(scheduler, stack)
@@ -142,29 +147,32 @@ def benchmark_command(
         result = bench.run_benchmark(
             tables, suite, chunk_size=chunk_size, client=client, progress=progress
         )
-    wall = time.perf_counter() - start
-    board = bench.leaderboard(result)
-    board["info"] |= {
-        "command": command,
-        "quick": quick,
-        "scheduler": scheduler or "in-process",
-        "baseline_gains": "untuned defaults"
-        if untuned
-        else str(baseline_gains or "shipped agvtrack/data/baseline_gains.json"),
-        "total_wall_time": wall,
-        "machine": f"{platform.system()} {platform.machine()}, python {platform.python_version()}",
-        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-    }
-    with RunFolder(out) as folder:
+        wall = time.perf_counter() - start
+        board = bench.leaderboard(result)
+        board["info"] |= {
+            "command": command,
+            "quick": quick,
+            "scheduler": scheduler or "in-process",
+            "baseline_gains": "untuned defaults"
+            if untuned
+            else str(baseline_gains or "shipped agvtrack/data/baseline_gains.json"),
+            "total_wall_time": wall,
+            "machine": f"{platform.system()} {platform.machine()}, "
+            f"python {platform.python_version()}",
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        }
         write_json(folder / "leaderboard.json", board, kind="benchmark_leaderboard")
         atomic_write_text(folder / "leaderboard.md", bench.leaderboard_markdown(board) + "\n")
         from agvtrack.report.benchmark import write_benchmark_report
 
         write_benchmark_report(folder, result, board)
-    console.print(f"leaderboard: {out}/leaderboard.md, report: {out}/report.html ({wall:.0f} s)")
+    stdout.print(
+        f"leaderboard: {out}/leaderboard.md, report: {out}/report.html ({wall:.0f} s)",
+        highlight=False,
+    )
 
 
-def _tune_baselines(out: Path, controllers: str | None, seed: int) -> None:
+def _tune_baselines(out: Path, controllers: str | None, seed: int, force: bool) -> None:
     """``--tune-baselines``: tune on the training suite, write ``OUT/baseline_gains.json``."""
     from agvtrack.experiments.tune_baselines import (
         BASELINE_GAINS_KIND,
@@ -185,7 +193,7 @@ def _tune_baselines(out: Path, controllers: str | None, seed: int) -> None:
     settings.check()
     command = "agvtrack " + " ".join(sys.argv[1:])
     start = time.perf_counter()
-    with RunFolder(out) as folder:
+    with RunFolder(out, force=force, command="benchmark --tune-baselines") as folder:
         gains = tune_baselines(
             names,
             settings,
@@ -197,4 +205,4 @@ def _tune_baselines(out: Path, controllers: str | None, seed: int) -> None:
         )
         write_json(folder / "baseline_gains.json", gains, kind=BASELINE_GAINS_KIND)
     wall = time.perf_counter() - start
-    console.print(f"tuned gains: {out}/baseline_gains.json ({wall:.0f} s)", highlight=False)
+    stdout.print(f"tuned gains: {out}/baseline_gains.json ({wall:.0f} s)", highlight=False)

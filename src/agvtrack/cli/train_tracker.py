@@ -9,7 +9,8 @@ from typing import Annotated
 
 import typer
 
-from agvtrack.cli.app import app, console, friendly_errors
+from agvtrack._validate import integer
+from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
 
 __all__ = ["train_tracker_command"]
 
@@ -30,6 +31,7 @@ def train_tracker_command(
         bool,
         typer.Option(help="The teacher with its gains tuned on the training batch (shipped)."),
     ] = False,
+    force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Train the nn_tracker's feedback network on the training suite and write its weights."""
     from dataclasses import replace
@@ -38,6 +40,7 @@ def train_tracker_command(
     from agvtrack.experiments.tracker import TrackerTrainingSettings, save_weights, train_tracker
     from agvtrack.io import RunFolder, write_json
 
+    integer("--seed", seed, minimum=0)
     if closed_loop_iterations < 0:
         raise ConfigError("--closed-loop-iterations", closed_loop_iterations, "an integer >= 0")
     settings = TrackerTrainingSettings.quick(seed) if quick else TrackerTrainingSettings(seed=seed)
@@ -53,8 +56,8 @@ def train_tracker_command(
     settings = replace(settings, closed_loop_iterations=closed_loop_iterations, teacher=table)
     settings.check()
     command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    with RunFolder(out) as folder:
+    with RunFolder(out, force=force, command="train-tracker") as folder:
         result = train_tracker(settings, log=lambda line: console.print(line, highlight=False))
         save_weights(folder / "nn_tracker.json", result, command)
         write_json(folder / "training.json", result.provenance(command), kind="tracker_training")
-    console.print(f"tracker weights written to {out / 'nn_tracker.json'}", highlight=False)
+    stdout.print(f"tracker weights written to {out / 'nn_tracker.json'}", highlight=False)

@@ -330,7 +330,9 @@ def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
             [
                 "The tuned FOPID is the teacher; the two networks are trained to reproduce it "
                 "and then run in its place on the paper's circle (no position feedback in the "
-                "FOPID and NN loops). Kanayama is a position-aware baseline.",
+                "FOPID and NN loops). Kanayama and, after the paper's printed weights, the "
+                "neural tracker, LQR and pure pursuit (with their shipped gains) feed back "
+                "position; their race on scenarios they were not tuned on is agvtrack benchmark.",
                 f"NN against FOPID (relative change, negative is better): {verdict}.",
                 "NOTE: the FOPID gains are this project's (agvtrack tune), not the paper's; the "
                 "network inputs and preprocessing are our choices (see docs/experiment.md).",

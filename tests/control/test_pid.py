@@ -298,3 +298,15 @@ def test_actuator_saturation_in_the_simulator_protects_the_integrators(anti_wind
         Vehicle(), PIDController.default("paper", anti_windup="none"), Circle(), voltage_limit=8.0
     )
     assert np.abs(unprotected.state - own.state).max() > 1e-3  # windup would show
+
+
+@pytest.mark.parametrize("value", ["text", [1.0], None])
+def test_controller_limits_of_the_wrong_type_are_config_errors(value):
+    # A string once reached np.isfinite and raised a TypeError (found by the CLI fuzz test).
+    from agvtrack.control.base import check_sample_time, check_voltage_limit
+
+    if value is not None:
+        with pytest.raises(ConfigError, match="controller.voltage_limit"):
+            check_voltage_limit(value)
+    with pytest.raises(ConfigError, match="controller.sample_time"):
+        check_sample_time(value)

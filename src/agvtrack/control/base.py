@@ -19,6 +19,7 @@ from typing import Literal
 
 import numpy as np
 
+from agvtrack._validate import positive
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import heading_error, speed_error
 from agvtrack.trajectory import ReferenceSample
@@ -116,16 +117,19 @@ class Channel(ABC):
 
 def check_sample_time(sample_time: float) -> float:
     """Validate a controller sampling period [s] (finite, > 0) and return it as a float."""
-    if not (np.isfinite(sample_time) and sample_time > 0):
-        raise ConfigError("controller.sample_time", sample_time, "a finite number > 0 [s]")
-    return float(sample_time)
+    return positive("controller.sample_time", sample_time, "s")
 
 
 def check_voltage_limit(voltage_limit: float | None) -> float | None:
     """Validate a controller output limit [V] (> 0, or ``None`` for none)."""
-    if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
-        raise ConfigError("controller.voltage_limit", voltage_limit, "a number > 0 [V] or none")
-    return voltage_limit
+    if voltage_limit is None:
+        return None
+    try:
+        return positive("controller.voltage_limit", voltage_limit, "V")
+    except ConfigError:
+        raise ConfigError(
+            "controller.voltage_limit", voltage_limit, "a number > 0 [V] or none"
+        ) from None
 
 
 def check_topology(topology: str) -> Topology:

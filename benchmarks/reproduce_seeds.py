@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from agvtrack.experiments.paper import CONTROLLERS, ExperimentConfig, run_experiment
+from agvtrack.stats import mean_ci
 
 KEYS = ("heading_rmse", "speed_rmse", "position_rmse", "control_energy", "peak_voltage")
 
@@ -51,7 +52,10 @@ def main() -> None:
         cells = [f"{np.mean(v):.4g} ± {np.std(v):.2g}" for v in table[c].values()]
         print(f"| {c} | " + " | ".join(cells) + " |")
     print()
-    print("Relative change against the FOPID, per seed (negative: better than the FOPID):")
+    print(
+        "Relative change against the FOPID, per seed (negative: better than the FOPID): mean, "
+        f"95 % t-interval over the {len(args.seeds)} seeds, min and max:"
+    )
     print()
     print("| controller | " + " | ".join(KEYS[:3]) + " |")
     print("|---" * 4 + "|")
@@ -59,7 +63,11 @@ def main() -> None:
         cells = []
         for k in KEYS[:3]:
             rel = 100 * (np.asarray(table[c][k]) / np.asarray(table["fopid"][k]) - 1)
-            cells.append(f"{rel.mean():+.3g} % (min {rel.min():+.3g}, max {rel.max():+.3g})")
+            ci = mean_ci(rel)
+            cells.append(
+                f"{rel.mean():+.3g} % [{ci['low']:+.3g}, {ci['high']:+.3g}] "
+                f"(min {rel.min():+.3g}, max {rel.max():+.3g})"
+            )
         print(f"| {c} | " + " | ".join(cells) + " |")
 
 

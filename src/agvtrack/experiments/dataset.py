@@ -12,14 +12,16 @@ for training or validation.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from agvtrack.control.base import Controller, Observation, TwoLoopController, unmix
+from agvtrack.control.base import Observation, TwoLoopController, unmix
 from agvtrack.control.neural import FeatureExtractor
+from agvtrack.control.wrappers import Recorder
 from agvtrack.defaults import SENSOR_NOISE
 from agvtrack.sim import simulate
 from agvtrack.trajectory import (
@@ -50,53 +52,47 @@ def training_references(duration: float) -> list[Reference]:
     ]
 
 
-class _Recorder(Controller):
-    """Runs the teacher on per-member references and records features and outputs."""
+class _Held(Reference):
+    """A reference that holds its last sample after its own end, for a run of ``duration``."""
 
-    def __init__(
-        self,
-        teacher: TwoLoopController,
-        samples: list[ReferenceSample],
-        member_reference: np.ndarray,
-        extractors: dict[str, FeatureExtractor],
-        n_samples: int,
-    ) -> None:
-        self.teacher = teacher
-        self.sample_time = teacher.sample_time
-        self.name = "recorder"
-        idx = np.asarray(member_reference)
-        self._ref = {
-            f.name: np.stack([getattr(s, f.name) for s in samples])[idx]
-            for f in fields(ReferenceSample)
-        }
-        self.extractors = extractors
-        self.n_samples = n_samples
+    name = "held"
 
-    def reset(self, batch_size: int) -> None:
-        self.teacher.reset(batch_size)
-        for ex in self.extractors.values():
-            ex.reset(batch_size)
-        self.k = 0
-        self.features = {loop: np.zeros((batch_size, self.n_samples, 3)) for loop in LOOPS}
-        self.targets = {loop: np.zeros((batch_size, self.n_samples)) for loop in LOOPS}
-        self.errors = {loop: np.zeros((batch_size, self.n_samples)) for loop in LOOPS}
+    def __init__(self, reference: Reference, duration: float) -> None:
+        self.reference = reference
+        self.duration = duration
 
-    def step(self, obs: Observation) -> np.ndarray:
-        k = self.k
-        ref = ReferenceSample(**{name: arr[:, k] for name, arr in self._ref.items()})
-        member_obs = Observation(obs.t, obs.state, ref)
-        voltages = self.teacher.step(member_obs)
-        errors = dict(zip(LOOPS, self.teacher.errors(member_obs), strict=True))
-        outputs = dict(zip(LOOPS, unmix(voltages, self.teacher.topology), strict=True))
-        if k < self.n_samples:
-            for loop in LOOPS:
-                self.features[loop][:, k] = self.extractors[loop].step(
-                    errors[loop], self.sample_time
-                )
-                self.targets[loop][:, k] = outputs[loop]
-                self.errors[loop][:, k] = errors[loop]
-        self.k += 1
-        return voltages
+    def sample(self, t: ArrayLike) -> ReferenceSample:
+        return self.reference.sample(np.minimum(t, self.reference.duration))
+
+    @property
+    def initial_pose(self) -> tuple[float, float, float]:
+        return self.reference.initial_pose
+
+    def _options(self) -> dict[str, Any]:
+        return {"reference": self.reference.to_dict(), "duration": self.duration}
+
+
+def _loop_recording(
+    teacher: TwoLoopController, extractors: dict[str, FeatureExtractor]
+) -> tuple[Callable[[Observation], np.ndarray], Callable[[Observation, np.ndarray], np.ndarray]]:
+    """What :class:`~agvtrack.control.wrappers.Recorder` keeps of the teacher at every sample.
+
+    Features: per loop the extractor's three signals of the loop error, then the two loop
+    errors, shape ``(B, 8)``. Targets: the teacher's two loop outputs (voltages unmixed).
+    """
+
+    def features(obs: Observation) -> np.ndarray:
+        errors = teacher.errors(obs)
+        signals = [
+            extractors[loop].step(error, teacher.sample_time)
+            for loop, error in zip(LOOPS, errors, strict=True)
+        ]
+        return np.concatenate([*signals, np.stack(errors, axis=-1)], axis=-1)
+
+    def targets(obs: Observation, voltages: np.ndarray) -> np.ndarray:
+        return np.stack(unmix(voltages, teacher.topology), axis=-1)
+
+    return features, targets
 
 
 @dataclass
@@ -193,7 +189,8 @@ def record_teacher(
     measurement_noise : sequence of float, optional
         Noise standard deviations of the measured state.
     voltage_limit : float, optional
-        Actuator limit of the simulation [V].
+        Actuator limit of the simulation [V]; when it clips, the teacher's anti-windup is told
+        (through :meth:`~agvtrack.control.base.Controller.applied`), as in any other run.
     references : list of Reference, optional
         Default :func:`training_references`.
     seed : int
@@ -220,7 +217,6 @@ def record_teacher(
     ts = teacher.sample_time
     n_samples = int(round(duration / ts))
     grid = np.arange(n_samples + 1) * ts
-    samples = [r.sample(np.minimum(grid, r.duration)) for r in refs]
     if feature_options is None:
         feature_options = {
             loop: {
@@ -239,14 +235,16 @@ def record_teacher(
         )
         for loop in LOOPS
     }
-    recorder = _Recorder(teacher, samples, member_reference, extractors, n_samples)
+    for extractor in extractors.values():
+        extractor.reset(b)
+    recorder = Recorder(teacher, *_loop_recording(teacher, extractors))
     noise = None if measurement_noise is None else np.zeros(n)
     if measurement_noise is not None:
         noise[: len(measurement_noise)] = measurement_noise
     simulate(
         vehicle,
         recorder,
-        refs[0],
+        [_Held(refs[i], duration) for i in member_reference],
         duration=n_samples * ts,
         dt=dt,
         initial_state=state0,
@@ -254,10 +252,12 @@ def record_teacher(
         measurement_noise=noise,
         seed=seed,
     )
+    recorded = recorder.features[:, :n_samples]
+    outputs = recorder.targets[:, :n_samples]
     return TeacherData(
-        features=recorder.features,
-        targets=recorder.targets,
-        errors=recorder.errors,
+        features={loop: recorded[:, :, 3 * i : 3 * i + 3] for i, loop in enumerate(LOOPS)},
+        targets={loop: outputs[:, :, i] for i, loop in enumerate(LOOPS)},
+        errors={loop: recorded[:, :, 6 + i] for i, loop in enumerate(LOOPS)},
         t=grid[:n_samples],
         test_members=test,
         member_reference=member_reference,

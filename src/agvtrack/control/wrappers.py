@@ -58,7 +58,7 @@ class SensorNoise(_Wrapper):
     inner : Controller
     std : array_like, shape (n,)
         Standard deviation per state component (units of that component), >= 0.
-    seed : int
+    seed : int or numpy.random.SeedSequence
         Seed of the noise generator (restarted at every :meth:`reset`).
     common : bool
         One ``(n,)`` draw per sample shared by all members (else one ``(B, n)`` draw).

@@ -34,7 +34,8 @@ import numpy as np
 from agvtrack import _validate as check
 from agvtrack._validate import check_memory, simulation_bytes
 from agvtrack.control import make_controller
-from agvtrack.control.base import Controller, Observation
+from agvtrack.control.base import Controller
+from agvtrack.control.wrappers import SensorNoise
 from agvtrack.defaults import SENSOR_NOISE, VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError, DistributedError
 from agvtrack.metrics import SUMMARY_KEYS
@@ -220,48 +221,6 @@ def draw_samples(
     return factors, params, pose_offset
 
 
-class _SensorNoise(Controller):
-    """Adds sample-indexed measurement noise to what a wrapped controller sees.
-
-    At every controller sample the noise of **all** S samples is drawn from the study's noise
-    stream (``(S, n)`` standard normals) and the rows ``start:stop`` of this chunk are used, so
-    sample ``i`` sees the same noise whatever the chunking (or the controller, for equal
-    sampling times).
-    """
-
-    def __init__(
-        self,
-        inner: Controller,
-        std: np.ndarray,
-        seed: int,
-        start: int,
-        stop: int,
-        samples: int,
-    ) -> None:
-        self.inner = inner
-        self.std = std
-        self.seed = seed
-        self.start, self.stop, self.samples = start, stop, samples
-        self.sample_time = inner.sample_time
-        self.name = inner.name
-        self._rng = _stream(seed, _NOISE_STREAM)
-
-    def reset(self, batch_size: int) -> None:
-        if batch_size != self.stop - self.start:
-            raise ValueError(f"batch_size: got {batch_size}; expected {self.stop - self.start}")
-        self._rng = _stream(self.seed, _NOISE_STREAM)
-        self.inner.reset(batch_size)
-
-    def step(self, obs: Observation) -> np.ndarray:
-        n = obs.state.shape[-1]
-        draw = self._rng.standard_normal((self.samples, n))[self.start : self.stop]
-        measured = obs.state + self.std * draw
-        return self.inner.step(Observation(obs.t, measured, obs.reference))
-
-    def config(self) -> dict[str, Any]:
-        return self.inner.config()
-
-
 # --------------------------------------------------------------------------------------------
 # one chunk: a picklable description and the function that runs it (locally or on a worker)
 # --------------------------------------------------------------------------------------------
@@ -316,13 +275,14 @@ def _build(task: ChunkTask) -> tuple[Vehicle, Controller, Reference]:
     plant = nominal.replace(**task.params) if task.params else nominal
     controller = make_controller(task.controller, nominal)  # the NOMINAL model
     if task.noise_std is not None:
-        controller = _SensorNoise(
+        # Sample i sees the same noise whatever the chunking: every controller sample draws
+        # the noise of all S samples from the study's noise stream and keeps this chunk's rows.
+        controller = SensorNoise(
             controller,
             np.asarray(task.noise_std, dtype=float),
-            task.seed,
-            task.start,
-            task.stop,
-            task.samples,
+            np.random.SeedSequence(task.seed, spawn_key=(_NOISE_STREAM,)),
+            population=task.samples,
+            members=slice(task.start, task.stop),
         )
     reference_options = dict(task.reference)
     reference = make_reference(reference_options.pop("name"), **reference_options)

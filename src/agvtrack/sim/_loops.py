@@ -7,8 +7,11 @@ packed arrays are written by :mod:`agvtrack.sim.kernels`, which is the only impo
 module; importing it compiles nothing (numba compiles on the first call and caches the machine
 code on disk).
 
-Controller kinds (``kind``) select the law in :func:`_controller_step`; a new controller adds
-its step function and one branch there, and a packer in :mod:`agvtrack.sim.kernels`.
+Controller families (``kind``) select the law in :func:`_controller_step` at compile time,
+through the dtype of a zero-length tag array (:func:`family_tag`): the closed loop is compiled
+once per family actually used, so a first PID run does not pay for compiling the Kanayama or
+neural laws. A new controller adds its step function, a tag dtype and one branch in the
+overloads, and a packer in :mod:`agvtrack.sim.kernels`.
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
 
 KIND_TWO_LOOP = 1
 KIND_KANAYAMA = 2
@@ -38,7 +42,7 @@ CH_PARAMS = 7
 CH_STATE = 7
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _row(j: int, rows: int) -> int:
     """Row of member ``j`` in a table with one shared row or one row per member."""
     if rows > 1:
@@ -46,12 +50,12 @@ def _row(j: int, rows: int) -> int:
     return j - j  # zero of j's type (a prange index may be unsigned; 0 would unify to float)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _wrap(d: float) -> float:
     return math.atan2(math.sin(d), math.cos(d))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
     """Vehicle.derivative for one member (constants pc: cv cw tv tw gv gw dv dw + inductance)."""
     th = s[2]
@@ -99,7 +103,7 @@ def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
         out[6] = e_l * inv_la - s[6] * ra_la - ev + ew
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
     n = s.shape[0]
     _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, k1)
@@ -117,7 +121,7 @@ def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
 
 
 # ------------------------------------------------------------------------------- two-loop
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
     """One fractional operator's step (identity, SOS state space, GL full or short memory)."""
     if op_type == OP_IDENTITY:
@@ -156,7 +160,7 @@ def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _pid_advance(e, integrand, din, dt, p, po, st, so, aw, has_limits):
     """PIDChannel._advance for one member (params p[po:], state st[so:])."""
     kp, ki, kd, tau, lo, hi, tt = (
@@ -192,7 +196,7 @@ def _pid_advance(e, integrand, din, dt, p, po, st, so, aw, has_limits):
     return u
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _pid_feedback(a, dt, p, po, st, so, aw):
     """PIDChannel.feedback for one member."""
     if st[so + 3] != 0.0:
@@ -210,7 +214,7 @@ def _pid_feedback(a, dt, p, po, st, so, aw):
     st[so + 5] = a
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _two_loop_applied(ints, p, st, dt, e_r, e_l):
     if ints[0] == 0:
         a_h = e_r
@@ -222,7 +226,7 @@ def _two_loop_applied(ints, p, st, dt, e_r, e_l):
     _pid_feedback(a_s, dt, p, 1 + CH_PARAMS, st, CH_STATE, ints[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     """One channel: its two operators, then the discrete PID law."""
     base = 5 + 8 * c
@@ -245,7 +249,7 @@ def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     u_h = _channel_step(0, _wrap(ref[2] - meas[2]), ints, p, table, st, sample, dt, scratch)
     u_s = _channel_step(1, ref[3] - meas[3], ints, p, table, st, sample, dt, scratch)
@@ -263,7 +267,7 @@ def _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
 
 
 # ------------------------------------------------------------------------------- Kanayama
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _kanayama_step(p, meas, ref, out):
     kx, ky, kth, k4, limit = p[0], p[1], p[2], p[3], p[4]
     m11, m22, d11, d22, ma = p[5], p[6], p[7], p[8], p[9]
@@ -305,24 +309,63 @@ def _kanayama_step(p, meas, ref, out):
 
 
 # ------------------------------------------------------------------------------- dispatch
-@njit(cache=True, inline="always")
-def _controller_step(kind, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-    if kind == KIND_TWO_LOOP:
-        _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
-    elif kind == KIND_KANAYAMA:
-        _kanayama_step(p, meas, ref, out)
+# numba specializes on argument types, not values: the family is selected by the dtype of a
+# zero-length ``tag`` array, so a call compiles only the law of the controller in use (one
+# compiled closed loop per family, cached on disk), not every law the package has.
+_FAMILY_DTYPES = {KIND_TWO_LOOP: np.int8, KIND_KANAYAMA: np.int16}
 
 
-@njit(cache=True, inline="always")
-def _controller_applied(kind, ints, p, st, dt, e_r, e_l):
-    if kind == KIND_TWO_LOOP:
-        _two_loop_applied(ints, p, st, dt, e_r, e_l)
+def family_tag(kind: int) -> np.ndarray:
+    """The zero-length array that selects controller family ``kind`` at compile time."""
+    return np.zeros(0, dtype=_FAMILY_DTYPES[kind])
 
 
-@njit(cache=True, inline="always")
+def _controller_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """The law of the family ``tag`` selects (compiled through the overload below)."""
+    raise NotImplementedError  # only called from compiled code
+
+
+def _controller_applied(tag, ints, p, st, dt, e_r, e_l):
+    """The saturation notification of the family ``tag`` selects."""
+    raise NotImplementedError
+
+
+@overload(_controller_step)
+def _controller_step_law(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    if tag.dtype == types.int8:
+
+        def two_loop(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return two_loop
+    if tag.dtype == types.int16:
+
+        def kanayama(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _kanayama_step(p, meas, ref, out)
+
+        return kanayama
+    return None
+
+
+@overload(_controller_applied)
+def _controller_applied_law(tag, ints, p, st, dt, e_r, e_l):
+    if tag.dtype == types.int8:
+
+        def two_loop(tag, ints, p, st, dt, e_r, e_l):
+            _two_loop_applied(ints, p, st, dt, e_r, e_l)
+
+        return two_loop
+
+    def unaffected(tag, ints, p, st, dt, e_r, e_l):
+        pass
+
+    return unaffected
+
+
+@njit(cache=True)
 def _run_member(
     j,
-    kind,
+    tag,
     ints,
     cparams,
     ctable,
@@ -385,14 +428,14 @@ def _run_member(
             else:
                 for i in range(n):
                     meas[i] = s[i]
-            _controller_step(kind, ints, cp, ct, cs, sample, sample_time, meas, rj[k], scratch, out)
+            _controller_step(tag, ints, cp, ct, cs, sample, sample_time, meas, rj[k], scratch, out)
             e_r = out[0]
             e_l = out[1]
             if voltage_limit > 0.0:
                 c_r = min(max(e_r, -voltage_limit), voltage_limit)
                 c_l = min(max(e_l, -voltage_limit), voltage_limit)
                 if c_r != e_r or c_l != e_l:
-                    _controller_applied(kind, ints, cp, cs, sample_time, c_r, c_l)
+                    _controller_applied(tag, ints, cp, cs, sample_time, c_r, c_l)
                 e_r = c_r
                 e_l = c_l
             if is_div:
@@ -444,7 +487,7 @@ def _run_member(
 
 @njit(cache=True, parallel=True)
 def closed_loop(
-    kind,
+    tag,
     ints,
     cparams,
     ctable,
@@ -482,7 +525,7 @@ def closed_loop(
     for j in prange(state.shape[0]):
         _run_member(
             j,
-            kind,
+            tag,
             ints,
             cparams,
             ctable,

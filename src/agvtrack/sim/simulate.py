@@ -471,7 +471,7 @@ def _run_kernel(
     """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time."""
     import numba
 
-    from agvtrack.sim._loops import closed_loop
+    from agvtrack.sim._loops import closed_loop, family_tag
     from agvtrack.sim.kernels import plant_constants
 
     batch, n = state.shape
@@ -492,6 +492,7 @@ def _run_kernel(
     div_step = np.full(batch, -1, dtype=np.int64)
     frozen = np.zeros((batch, n))
     cstate = np.ascontiguousarray(spec.state)
+    tag = family_tag(spec.kind)
 
     per_sample = (int(np.prod(noise_shape)) if noise_std is not None else 0) + (
         2 * batch * hold_steps if load_torque is not None and constant_load is None else 0
@@ -530,7 +531,7 @@ def _run_kernel(
                 )
                 load_mode = 2
             closed_loop(
-                spec.kind,
+                tag,
                 spec.ints,
                 spec.params,
                 spec.table,

@@ -12,6 +12,10 @@ through the dtype of a zero-length tag array (:func:`family_tag`): the closed lo
 once per family actually used, so a first PID run does not pay for compiling the Kanayama or
 neural laws. A new controller adds its step function, a tag dtype and one branch in the
 overloads, and a packer in :mod:`agvtrack.sim.kernels`.
+
+No function here is IR-inlined (numba's ``inline="always"``): inlining the laws into the loop
+made the first compile 50-110 s, against 6-10 s as separate calls, for about half the batch
+throughput (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -230,20 +234,33 @@ def _two_loop_applied(ints, p, st, dt, e_r, e_l):
 def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     """One channel: its two operators, then the discrete PID law."""
     base = 5 + 8 * c
-    g_i = _operator(
-        ints[base], ints[base + 1], table, ints[base + 2], st, ints[base + 3], sample, e, scratch
-    )
-    g_d = _operator(
-        ints[base + 4],
-        ints[base + 5],
-        table,
-        ints[base + 6],
-        st,
-        ints[base + 7],
-        sample,
-        e,
-        scratch,
-    )
+    # a PID channel's operators are identities: skip the (not inlined) operator calls
+    g_i = e
+    if ints[base] != OP_IDENTITY:
+        g_i = _operator(
+            ints[base],
+            ints[base + 1],
+            table,
+            ints[base + 2],
+            st,
+            ints[base + 3],
+            sample,
+            e,
+            scratch,
+        )
+    g_d = e
+    if ints[base + 4] != OP_IDENTITY:
+        g_d = _operator(
+            ints[base + 4],
+            ints[base + 5],
+            table,
+            ints[base + 6],
+            st,
+            ints[base + 7],
+            sample,
+            e,
+            scratch,
+        )
     return _pid_advance(
         e, g_i, g_d, dt, p, 1 + CH_PARAMS * c, st, CH_STATE * c, ints[1 + c], ints[3 + c]
     )

@@ -160,16 +160,20 @@ def check_floor(name: str, make, vehicle: Vehicle) -> float:
 
 
 _COMPILE_SCRIPT = """
+import sys
 import time
 t0 = time.perf_counter()
+from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.pid import PIDController
 from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle
 from agvtrack.vehicle import Vehicle
+make = {"pid": lambda: PIDController.default("paper"), "kanayama": KanayamaController}
+make = make[sys.argv[1]]
 t1 = time.perf_counter()
-simulate(Vehicle(), PIDController.default("paper"), Circle(duration=0.1))
+simulate(Vehicle(), make(), Circle(duration=0.1))
 t2 = time.perf_counter()
-simulate(Vehicle(), PIDController.default("paper"), Circle(duration=0.1))
+simulate(Vehicle(), make(), Circle(duration=0.1))
 t3 = time.perf_counter()
 print(f"{t1 - t0:.3f} {t2 - t1:.3f} {t3 - t2:.4f}")
 """
@@ -177,20 +181,25 @@ print(f"{t1 - t0:.3f} {t2 - t1:.3f} {t3 - t2:.4f}")
 
 def compile_times() -> None:
     src = str(Path(__file__).resolve().parents[1] / "src")
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": src}
-        for label in ("empty cache (compiles)", "warm cache (loads)"):
-            out = subprocess.run(
-                [sys.executable, "-c", _COMPILE_SCRIPT],
-                env=env,
-                capture_output=True,
-                text=True,
-                check=True,
-            ).stdout.split()
-            print(
-                f"  {label:24s} import {float(out[0]):6.3f} s, first simulate {float(out[1]):7.3f}"
-                f" s, second {1e3 * float(out[2]):6.1f} ms"
-            )
+    for name in ("pid", "kanayama"):
+        # a fresh cache per controller: each compiles only its own family's loop
+        with tempfile.TemporaryDirectory() as cache:
+            _compile_times(name, {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": src})
+
+
+def _compile_times(name: str, env: dict) -> None:
+    for label in ("empty cache (compiles)", "warm cache (loads)"):
+        out = subprocess.run(
+            [sys.executable, "-c", _COMPILE_SCRIPT, name],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.split()
+        print(
+            f"  {name:9s} {label:24s} import {float(out[0]):6.3f} s, first simulate"
+            f" {float(out[1]):7.3f} s, second {1e3 * float(out[2]):6.1f} ms"
+        )
 
 
 def main() -> None:

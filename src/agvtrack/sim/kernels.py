@@ -22,9 +22,11 @@ controller (neural, wrappers, user-written) run on the NumPy path.
 Adding a controller
 -------------------
 Write its per-member law as an ``@njit(cache=True)`` function in
-:mod:`agvtrack.sim._loops` with a new kind number and a branch in ``_controller_step`` (and in
-``_controller_applied`` if it reacts to the actuator's saturation), then a packer here that turns
-the controller object into a :class:`KernelSpec`, registered in ``_PACKERS``.
+:mod:`agvtrack.sim._loops` with a new kind number, a tag dtype in ``_FAMILY_DTYPES`` and a branch
+in the overloads of ``_controller_step`` (and of ``_controller_applied`` if it reacts to the
+actuator's saturation), then a packer here that turns the controller object into a
+:class:`KernelSpec`, registered in ``_PACKERS``. The closed loop is compiled per family (the tag's
+dtype), so a new law adds nothing to the first-call compile time of the others.
 
 Semantics that differ from the NumPy path
 -----------------------------------------

@@ -257,3 +257,19 @@ def test_numpy_loop_gives_the_same_bits_with_one_or_two_blas_threads() -> None:
         digests.add(out.stdout.strip())
     assert len(digests) == 1
     assert len(next(iter(digests))) == len(hashlib.sha256().hexdigest())
+
+
+def test_a_run_too_large_for_memory_is_refused_before_allocating(monkeypatch):
+    # Once a MemoryError from np.arange deep inside simulate (or the OOM killer).
+    from agvtrack.control.pid import PIDController
+    from agvtrack.errors import ConfigError
+    from agvtrack.sim import simulate
+    from agvtrack.trajectory import Circle
+    from agvtrack.vehicle import Vehicle
+
+    with pytest.raises(ConfigError, match="memory limit"):
+        simulate(Vehicle(), PIDController.default("paper"), Circle(), duration=1e12)
+    # The limit is configurable: 1 MiB refuses a run that 40 s at 10 ms fits easily otherwise.
+    monkeypatch.setenv("AGVTRACK_MEMORY_LIMIT", "1MiB")
+    with pytest.raises(ConfigError, match="memory limit 1 MiB"):
+        simulate(Vehicle(), PIDController.default("paper"), Circle(), batch_size=100)

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from agvtrack._validate import check_memory, simulation_bytes
 from agvtrack.control.base import Controller, Observation
 from agvtrack.errors import ConfigError, SimulationDiverged
 from agvtrack.sim.result import SimResult
@@ -231,7 +232,6 @@ def simulate(
                 f"a step below 2.5 L_a/R_a = {2.5 * tau_e:.3g} s: the armature time constant "
                 f"L_a/R_a = {tau_e:.3g} s makes larger RK4 steps unstable",
             )
-    t = np.arange(n_steps + 1) * dt
     n = vehicle.n_states
     batch = _infer_batch_size(batch_size, initial_state, pose_offset, load_torque)
     parameter_shape = np.broadcast_shapes(
@@ -258,6 +258,13 @@ def simulate(
             f"arrays of shape {parameter_shape}",
             f"numbers or arrays of shape ({batch},), one value per batch member",
         )
+    check_memory(
+        "sim.duration",
+        duration,
+        simulation_bytes(n_steps, batch, n),
+        f"the time series of {batch} member(s) × {n_steps} steps",
+    )
+    t = np.arange(n_steps + 1) * dt
 
     if initial_state is None:
         poses = (

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from agvtrack import defaults
 from agvtrack.control.base import Controller, Observation
 from agvtrack.errors import ConfigError
 from agvtrack.trajectory import Reference, make_reference
@@ -42,8 +43,9 @@ __all__ = [
     "simulate_runs",
 ]
 
-#: The project's default sensor: σ_θ = 2 mrad, σ_v = 2 mm/s (x, y, ω noise-free).
-SENSOR_NOISE: tuple[float, ...] = (0.0, 0.0, 0.002, 0.002, 0.0)
+#: The project's default sensor (:data:`agvtrack.defaults.SENSOR_NOISE`): σ_θ = 2 mrad,
+#: σ_v = 2 mm/s (x, y, ω noise-free).
+SENSOR_NOISE: tuple[float, ...] = defaults.SENSOR_NOISE
 #: Plant fields each seed scales by its own factor in ``[1 − w, 1 + w]``.
 PERTURBED_FIELDS: tuple[str, ...] = ("mass", "inertia", "friction_linear", "friction_angular")
 #: Suite keys of the random streams (the first entry of every run's spawn key).

@@ -860,9 +860,14 @@ def _run_distributed(
                     "lost the dask scheduler", cache, total - len(remaining), total
                 ) from None
             raise
+        progressed = False
         for future in finished:
             try:
-                output = future.result()
+                # Bounded: a chunk can finish and then lose its result with the worker that
+                # held it; the scheduler recomputes it, and without workers that never ends.
+                output = future.result(timeout=worker_timeout)
+            except TimeoutError:
+                continue  # not fetched: judged below like any lack of progress
             except Exception as exc:
                 done = total - len(remaining)
                 if type(exc).__name__ == "KilledWorker":
@@ -874,7 +879,8 @@ def _run_distributed(
                 raise
             remaining.discard(future)
             finish(futures[future], output)
-        if finished:
+            progressed = True
+        if progressed:
             trouble_since = None
             continue
         if client.status != "running":

@@ -20,8 +20,10 @@ from numpy.typing import ArrayLike
 from agvtrack.control.base import (
     Controller,
     Observation,
+    check_batch,
     check_sample_time,
     check_voltage_limit,
+    plain,
 )
 from agvtrack.errors import ConfigError
 from agvtrack.trajectory import ReferenceSample
@@ -36,14 +38,25 @@ __all__ = [
 ]
 
 
-def as_model(vehicle_params: VehicleParams | Vehicle | None, where: str) -> Vehicle:
-    """The controller's plant model as a :class:`Vehicle` with scalar parameters.
+def as_model(
+    vehicle_params: VehicleParams | Vehicle | None, where: str, *, per_member: bool = False
+) -> Vehicle:
+    """The controller's plant model as a :class:`Vehicle` (with scalar parameters).
+
+    Parameters
+    ----------
+    vehicle_params : VehicleParams or Vehicle, optional
+        The model (``None``: the defaults, Tables 1 and 2).
+    where : str
+        Field name for the error message.
+    per_member : bool
+        Accept array-valued parameters (one model per batch member).
 
     Raises
     ------
     ConfigError
-        For anything but ``None``, a :class:`VehicleParams` or a :class:`Vehicle`, or for
-        array-valued parameters (a model-based controller holds one model).
+        For anything but ``None``, a :class:`VehicleParams` or a :class:`Vehicle`, or, unless
+        ``per_member``, for array-valued parameters.
     """
     if isinstance(vehicle_params, Vehicle):
         vehicle = vehicle_params
@@ -51,7 +64,7 @@ def as_model(vehicle_params: VehicleParams | Vehicle | None, where: str) -> Vehi
         vehicle = Vehicle(vehicle_params)
     else:
         raise ConfigError(where, type(vehicle_params).__name__, "VehicleParams or Vehicle")
-    if vehicle.params.is_batched:
+    if vehicle.params.is_batched and not per_member:
         raise ConfigError(
             where, "parameters with array values", "scalar parameters (one model per controller)"
         )
@@ -112,7 +125,7 @@ def computed_torques(vehicle: Vehicle, state: np.ndarray, accel: np.ndarray) -> 
     Parameters
     ----------
     vehicle : Vehicle
-        Model with scalar parameters.
+        Model with scalar parameters, or with one value per batch member.
     state : ndarray, shape (..., n_states)
         State ``[x, y, θ, v, ω, ...]``; only ``v`` [m/s] and ``ω`` [rad/s] enter.
     accel : ndarray, shape (..., 2)
@@ -125,31 +138,36 @@ def computed_torques(vehicle: Vehicle, state: np.ndarray, accel: np.ndarray) -> 
     """
     q = state[..., 3:5]
     generalized = (
-        np.einsum("ij,...j->...i", vehicle.mass_matrix(), accel)
+        np.einsum("...ij,...j->...i", vehicle.mass_matrix(), accel)
         + np.einsum("...ij,...j->...i", vehicle.coriolis_matrix(state), q)
-        + np.einsum("ij,...j->...i", vehicle.friction_matrix(), q)
+        + np.einsum("...ij,...j->...i", vehicle.friction_matrix(), q)
     )
-    return np.einsum("ij,...j->...i", np.linalg.inv(vehicle.input_matrix()), generalized)
-
-
-def _plain(value: float | np.ndarray) -> float | list[float]:
-    return value.tolist() if isinstance(value, np.ndarray) else float(value)
+    return np.einsum("...ij,...j->...i", np.linalg.inv(vehicle.input_matrix()), generalized)
 
 
 class ModelBasedController(Controller):
     """A controller with one plant model and parameters that may be set per batch member.
 
-    Subclasses define the class tables :attr:`PER_MEMBER`, :attr:`DEFAULTS` and
-    :attr:`TUNABLE`, call :meth:`_configure` in ``__init__``, :meth:`_start_batch` in ``reset``
-    and :meth:`_check_observation` in ``step``.
+    Subclasses define the class tables :attr:`DEFAULTS` and :attr:`TUNABLE` (and
+    :attr:`PER_MEMBER` where it is not the names of :attr:`DEFAULTS`), call :meth:`_configure`
+    in ``__init__``, :meth:`_start_batch` in ``reset`` and :meth:`_check_observation` in
+    ``step``.
     """
 
     #: Default values of the per-member parameters (:meth:`default`).
     DEFAULTS: ClassVar[dict[str, float]] = {}
     #: Tunable parameters: name -> (lower bound, upper bound, unit).
     TUNABLE: ClassVar[dict[str, tuple[float, float, str]]] = {}
-    #: Names of the parameters that may be arrays of shape ``(B,)``.
+    #: Names of the parameters that may be arrays of shape ``(B,)`` (default: the names of
+    #: :attr:`DEFAULTS`).
     PER_MEMBER: ClassVar[tuple[str, ...]] = ()
+    #: Whether the model itself may have one value per member (array-valued parameters).
+    MODEL_PER_MEMBER: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "PER_MEMBER" not in cls.__dict__:
+            cls.PER_MEMBER = tuple(cls.DEFAULTS)
 
     vehicle: Vehicle
     voltage_limit: float | None
@@ -161,9 +179,7 @@ class ModelBasedController(Controller):
         parameters: Mapping[str, Any],
         *,
         positive: Collection[str] = (),
-        sample_time: float,
-        voltage_limit: float | None,
-        name: str,
+        **settings: Any,
     ) -> None:
         """Set and check the model, the :attr:`PER_MEMBER` parameters, sampling and limit.
 
@@ -172,38 +188,32 @@ class ModelBasedController(Controller):
         vehicle_params : VehicleParams or Vehicle, optional
             The model (:func:`as_model`).
         parameters : mapping
-            At least one value per name of :attr:`PER_MEMBER` (the ``__init__`` locals).
+            At least one value per name of :attr:`PER_MEMBER` (the ``__init__`` locals), and
+            ``sample_time``, ``voltage_limit`` and ``name`` where ``settings`` does not give
+            them.
         positive : collection of str
             The per-member parameters that must be ``> 0`` (the others ``>= 0``).
-        sample_time : float
-            Sampling period [s], finite and > 0.
-        voltage_limit : float, optional
-            Output limit [V], > 0, or ``None``.
-        name : str
-            Label in results.
+        **settings
+            ``sample_time`` (sampling period [s], finite and > 0), ``voltage_limit`` (output
+            limit [V], > 0, or ``None``) and ``name`` (label in results).
         """
-        self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
+        settings = {k: parameters[k] for k in ("sample_time", "voltage_limit", "name")} | settings
+        self.vehicle = as_model(
+            vehicle_params, "controller.vehicle_params", per_member=self.MODEL_PER_MEMBER
+        )
         for pname in self.PER_MEMBER:
             value = per_member_parameter(
                 f"controller.{pname}", parameters[pname], positive=pname in positive
             )
             setattr(self, pname, value)
-        self.sample_time = check_sample_time(sample_time)
-        self.voltage_limit = check_voltage_limit(voltage_limit)
-        self.name = name
+        self.sample_time = check_sample_time(settings["sample_time"])
+        self.voltage_limit = check_voltage_limit(settings["voltage_limit"])
+        self.name = settings["name"]
         self._batch = None
 
     def _start_batch(self, batch_size: int) -> int:
         """Check the batch size and the array parameters against it; remember and return it."""
-        if int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        for pname in self.PER_MEMBER:
-            value = getattr(self, pname)
-            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
-                raise ConfigError(
-                    f"controller.{pname}", f"array of shape {value.shape}", f"a number or ({b},)"
-                )
+        b = check_batch(batch_size, {f"controller.{p}": getattr(self, p) for p in self.PER_MEMBER})
         self._batch = b
         return b
 
@@ -222,6 +232,7 @@ class ModelBasedController(Controller):
         return cls(vehicle_params, **{**cls.DEFAULTS, **kwargs})
 
     def config(self) -> dict[str, Any]:
-        """Name, type and the per-member parameters (lists where set per member)."""
+        """Name, type, the per-member parameters (lists where set per member), sampling, limit."""
         out: dict[str, Any] = {"name": self.name, "type": type(self).__name__}
-        return out | {pname: _plain(getattr(self, pname)) for pname in self.PER_MEMBER}
+        out |= {pname: plain(getattr(self, pname)) for pname in self.PER_MEMBER}
+        return out | {"sample_time": self.sample_time, "voltage_limit": self.voltage_limit}

@@ -14,6 +14,7 @@ neural network.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -35,7 +36,7 @@ class Observation:
     Attributes
     ----------
     t : float
-        Time [s].
+        Sampling instant [s].
     state : ndarray, shape (B, n)
         Measured state ``[x, y, θ, v, ω, ...]`` (measurement noise already added) [SI units].
     reference : ReferenceSample
@@ -130,6 +131,41 @@ def check_voltage_limit(voltage_limit: float | None) -> float | None:
         raise ConfigError(
             "controller.voltage_limit", voltage_limit, "a number > 0 [V] or none"
         ) from None
+
+
+def check_batch(batch_size: int, per_member: Mapping[str, object]) -> int:
+    """Validate a batch size against the parameters that may hold one value per member.
+
+    Parameters
+    ----------
+    batch_size : int
+        Number of batch members ``B``, an integer >= 1.
+    per_member : mapping
+        Field name in messages (``"pid.kp"``) -> value; an array value must have shape
+        ``(B,)`` or ``(1,)``.
+
+    Returns
+    -------
+    int
+        ``B``.
+
+    Raises
+    ------
+    ConfigError
+        For a bad batch size, or naming the first parameter whose shape does not fit it.
+    """
+    if isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1:
+        raise ConfigError("batch_size", batch_size, "an integer >= 1")
+    b = int(batch_size)
+    for field, value in per_member.items():
+        if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
+            raise ConfigError(field, f"array of shape {value.shape}", f"a number or shape ({b},)")
+    return b
+
+
+def plain(value: float | np.ndarray) -> float | list[float]:
+    """A parameter that may be set per member as JSON: a float, or a list of floats."""
+    return value.tolist() if isinstance(value, np.ndarray) else float(value)
 
 
 def check_topology(topology: str) -> Topology:

@@ -44,20 +44,21 @@ With a constant error the integral term therefore ramps without bound in every r
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import signal
 
-from agvtrack.control.base import Topology, TwoLoopController, check_topology
+from agvtrack.control.base import Topology
 from agvtrack.control.pid import (
     AntiWindup,
+    LoopGains,
     PIDChannel,
+    TunedTwoLoopController,
     _gain,
-    coerce_gains,
-    with_default_gains,
+    gain_tables,
 )
 from agvtrack.errors import ConfigError
 from agvtrack.fractional import (
@@ -209,10 +210,6 @@ def _positive_or_none(name: str, value: float | None, unit: str) -> float | None
     ):
         raise ConfigError(name, value, f"a number > 0 [{unit}] or None")
     return float(value)
-
-
-def _as_list(value: float | np.ndarray) -> float | list[float]:
-    return value.tolist() if isinstance(value, np.ndarray) else float(value)
 
 
 # --------------------------------------------------------------------------- the channel
@@ -445,13 +442,7 @@ class FOPIDChannel(PIDChannel):
         self._check_dt(dt)
         op_i, op_d = self._ops
         g_i = op_i.step(e)
-        g_d = op_d.step(e)
-        if self._first:
-            self._prev_derivative_input = np.array(g_d, dtype=float)
-            self._first = False
-        tau = self.derivative_filter
-        self.derivative = (tau * self.derivative + (g_d - self._prev_derivative_input)) / (tau + dt)
-        self._prev_derivative_input = np.array(g_d, dtype=float)
+        self._filter_derivative(op_d.step(e), 1.0, dt)
         self.integral = self.integral + dt * g_i
         shape = e.shape
         return (
@@ -461,24 +452,14 @@ class FOPIDChannel(PIDChannel):
         )
 
     def config(self) -> dict[str, Any]:
-        """JSON-able description."""
-        return {
-            "type": "FOPIDChannel",
-            "kp": _as_list(self.kp),
-            "ki": _as_list(self.ki),
-            "kd": _as_list(self.kd),
-            "lam": _as_list(self.lam),
-            "mu": _as_list(self.mu),
+        """JSON-able description: the PID channel's, and the operators' realisation."""
+        return super().config() | {
             "realization": self.realization,
             "wb": self.wb,
             "wh": self.wh,
             "n": self.n,
             "gl_memory": self.gl_memory,
             "gl_order": self.gl_order,
-            "derivative_filter": _as_list(self.derivative_filter),
-            "output_limits": list(self.output_limits) if self.output_limits else None,
-            "anti_windup": self.anti_windup,
-            "tracking_time": self.tracking_time,
             "sample_time": self.sample_time,
             "discretization": self.discretization,
             "prewarp": self.prewarp,
@@ -487,7 +468,7 @@ class FOPIDChannel(PIDChannel):
 
 # --------------------------------------------------------------------------- the controller
 @dataclass(frozen=True)
-class FOPIDGains:
+class FOPIDGains(LoopGains):
     """Gains and orders of one FOPID loop.
 
     Attributes
@@ -507,10 +488,6 @@ class FOPIDGains:
     mu: float = 1.0
     derivative_filter: float = 0.0
 
-    def to_dict(self) -> dict[str, float]:
-        """The gains as a plain dict."""
-        return asdict(self)
-
 
 # Default gains and orders: THIS PROJECT's tuning, not the paper's (the paper does not publish
 # its FOPID gains). Found by
@@ -528,47 +505,21 @@ class FOPIDGains:
 # PID is the better one (paper 0.278005 against 0.254478, mixer 0.113528 against 0.0800487).
 # Full precision so that the command reproduces them exactly; they are tuned for the
 # "oustaloup" realisation and this sample time.
-DEFAULT_FOPID_GAINS: dict[str, dict[str, FOPIDGains]] = {
-    "paper": {
-        "heading": FOPIDGains(
-            kp=62.51347665240324,
-            ki=42.08322057432413,
-            kd=21.500204066131026,
-            lam=0.9628749999999999,
-            mu=0.7339374999999998,
-            derivative_filter=0.02,
-        ),
-        "speed": FOPIDGains(
-            kp=95.40145625530474,
-            ki=57.81639766980045,
-            kd=7.577141744303823,
-            lam=1.0092812500000001,
-            mu=0.99071875,
-            derivative_filter=0.02,
-        ),
+# Columns: paper heading, paper speed, mixer heading, mixer speed.
+DEFAULT_FOPID_GAINS: dict[str, dict[str, FOPIDGains]] = gain_tables(
+    FOPIDGains,
+    {
+        "kp": (62.51347665240324, 95.40145625530474, 104.31623590174068, 53.30135867489582),
+        "ki": (42.08322057432413, 57.81639766980045, 78.8825489638381, 34.3736533721337),
+        "kd": (21.500204066131026, 7.577141744303823, 19.56547162734633, 0.0),
+        "lam": (0.9628749999999999, 1.0092812500000001, 1.010828125, 1.0030937500000001),
+        "mu": (0.7339374999999998, 0.99071875, 1.1438593750000001, 1.0),
     },
-    "mixer": {
-        "heading": FOPIDGains(
-            kp=104.31623590174068,
-            ki=78.8825489638381,
-            kd=19.56547162734633,
-            lam=1.010828125,
-            mu=1.1438593750000001,
-            derivative_filter=0.02,
-        ),
-        "speed": FOPIDGains(
-            kp=53.30135867489582,
-            ki=34.3736533721337,
-            kd=0.0,
-            lam=1.0030937500000001,
-            mu=1.0,
-            derivative_filter=0.02,
-        ),
-    },
-}
+    derivative_filter=0.02,
+)
 
 
-class FOPIDController(TwoLoopController):
+class FOPIDController(TunedTwoLoopController):
     """Two FOPID loops on the heading and speed errors (paper Section 3, Figure 6).
 
     Parameters
@@ -589,7 +540,28 @@ class FOPIDController(TwoLoopController):
         Integrator protection of both loops.
     name : str
         Label in results.
+
+    Notes
+    -----
+    :meth:`default` gives the tuned :data:`DEFAULT_FOPID_GAINS` of a topology.
     """
+
+    gains_type = FOPIDGains
+    channel_type = FOPIDChannel
+    default_gains = DEFAULT_FOPID_GAINS
+    channel_options = (
+        "realization",
+        "wb",
+        "wh",
+        "n",
+        "gl_memory",
+        "gl_order",
+        "anti_windup",
+        "sample_time",
+        "discretization",
+        "prewarp",
+    )
+    recorded_options = ("realization", "anti_windup")
 
     def __init__(
         self,
@@ -609,44 +581,4 @@ class FOPIDController(TwoLoopController):
         anti_windup: AntiWindup = "clamp",
         name: str = "fopid",
     ) -> None:
-        topology = check_topology(topology)
-        self.heading_gains = coerce_gains("heading", heading, FOPIDGains)
-        self.speed_gains = coerce_gains("speed", speed, FOPIDGains)
-        common = dict(
-            realization=realization,
-            wb=wb,
-            wh=wh,
-            n=n,
-            gl_memory=gl_memory,
-            gl_order=gl_order,
-            anti_windup=anti_windup,
-            sample_time=sample_time,
-            discretization=discretization,
-            prewarp=prewarp,
-        )
-        super().__init__(
-            FOPIDChannel(**self.heading_gains.to_dict(), **common),
-            FOPIDChannel(**self.speed_gains.to_dict(), **common),
-            topology=topology,
-            sample_time=sample_time,
-            voltage_limit=voltage_limit,
-            name=name,
-        )
-        self.realization = realization
-        self.anti_windup = anti_windup
-
-    @classmethod
-    def default(cls, topology: Topology = "paper", **kwargs: Any) -> FOPIDController:
-        """The default FOPID of a topology (tuned gains, see :data:`DEFAULT_FOPID_GAINS`).
-
-        ``heading``/``speed`` replace the default gains (a :class:`FOPIDGains`) or override some
-        of them (a dict such as ``{"lam": 0.9}``); other keyword arguments go to the constructor.
-        """
-        topology = check_topology(topology)
-        return cls(topology=topology, **with_default_gains(kwargs, DEFAULT_FOPID_GAINS[topology]))
-
-    def config(self) -> dict[str, Any]:
-        out = super().config()
-        out["realization"] = self.realization
-        out["anti_windup"] = self.anti_windup
-        return out
+        self._build(locals())

@@ -31,34 +31,27 @@ using the measured ``v, ω`` and the reference's ``dv, domega``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
-from agvtrack.errors import ConfigError
+from agvtrack.control._model_based import ModelBasedController, computed_torques
+from agvtrack.control.base import Observation
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = ["KanayamaController"]
 
 
-def _positive(name: str, value: ArrayLike) -> float | np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim > 1 or not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ConfigError(name, value, "a finite number >= 0 (or a 1-D array of them)")
-    return float(arr) if arr.ndim == 0 else arr.copy()
-
-
-class KanayamaController(Controller):
+class KanayamaController(ModelBasedController):
     """Kanayama kinematic tracking + Fierro–Lewis computed-torque velocity loop.
 
     Parameters
     ----------
     vehicle_params : VehicleParams or Vehicle, optional
         Model used for the computed torque (defaults: Tables 1 and 2). It may differ from the
-        simulated plant to study model mismatch.
+        simulated plant to study model mismatch, and may have one value per batch member.
     kx : float
         Along-track gain ``k_x`` [1/s].
     ky : float
@@ -80,53 +73,28 @@ class KanayamaController(Controller):
     asymptotically stable for ``v_r > 0`` with ``k_x, k_y, k_θ > 0``.
     """
 
+    DEFAULTS: ClassVar[dict[str, float]] = {"kx": 1.0, "ky": 16.0, "ktheta": 8.0, "k4": 5.0}
+    MODEL_PER_MEMBER = True
+
     def __init__(
         self,
         vehicle_params: VehicleParams | Vehicle | None = None,
-        kx: ArrayLike = 1.0,
-        ky: ArrayLike = 16.0,
-        ktheta: ArrayLike = 8.0,
-        k4: ArrayLike = 5.0,
+        kx: ArrayLike = DEFAULTS["kx"],
+        ky: ArrayLike = DEFAULTS["ky"],
+        ktheta: ArrayLike = DEFAULTS["ktheta"],
+        k4: ArrayLike = DEFAULTS["k4"],
         sample_time: float = 0.01,
         voltage_limit: float | None = None,
         name: str = "kanayama",
     ) -> None:
-        if isinstance(vehicle_params, Vehicle):
-            self.vehicle = vehicle_params
-        elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
-            self.vehicle = Vehicle(vehicle_params)
-        else:
-            raise ConfigError(
-                "controller.vehicle_params", type(vehicle_params).__name__, "VehicleParams"
-            )
-        self.kx = _positive("controller.kx", kx)
-        self.ky = _positive("controller.ky", ky)
-        self.ktheta = _positive("controller.ktheta", ktheta)
-        self.k4 = _positive("controller.k4", k4)
-        self.sample_time = check_sample_time(sample_time)
-        self.voltage_limit = check_voltage_limit(voltage_limit)
-        self.name = name
-        self._batch: int | None = None
+        self._configure(vehicle_params, locals())
         # last commanded velocities, for inspection
         self.v_command: np.ndarray | None = None
         self.omega_command: np.ndarray | None = None
 
     def reset(self, batch_size: int) -> None:
         """No memory besides the last command; checks the batch size against array gains."""
-        if int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        for gname in ("kx", "ky", "ktheta", "k4"):
-            value = getattr(self, gname)
-            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
-                raise ConfigError(
-                    f"controller.{gname}", f"array of shape {value.shape}", f"a number or ({b},)"
-                )
-        self._batch = b
-        # The model matrices that do not depend on the state, computed once per run.
-        self._mass = self.vehicle.mass_matrix()
-        self._friction = self.vehicle.friction_matrix()
-        self._input_inverse = np.linalg.inv(self.vehicle.input_matrix())
+        b = self._start_batch(batch_size)
         self.v_command = np.zeros(b)
         self.omega_command = np.zeros(b)
 
@@ -162,46 +130,18 @@ class KanayamaController(Controller):
         """Computed-torque wheel torques ``[τ_R, τ_L]`` [N·m], shape ``(B, 2)``."""
         s = obs.state
         v_c, w_c, dv_c, dw_c = self.commands(obs)
-        q = s[:, 3:5]
         q_c = np.stack((v_c, w_c), axis=-1)
         dq_c = np.stack((dv_c, dw_c), axis=-1)
         k4 = np.asarray(self.k4, dtype=float)[..., None]
-        accel = dq_c + k4 * (q_c - q)
-        generalized = (
-            np.einsum("...ij,...j->...i", self._mass, accel)
-            + np.einsum("...ij,...j->...i", self.vehicle.coriolis_matrix(s), q)
-            + np.einsum("...ij,...j->...i", self._friction, q)
-        )
-        # τ = B̄⁻¹ (...), B̄ = (1/r)[[1, 1], [L, −L]]
-        torques = np.einsum("...ij,...j->...i", self._input_inverse, generalized)
+        torques = computed_torques(self.vehicle, s, dq_c + k4 * (q_c - s[:, 3:5]))
         self.v_command, self.omega_command = v_c, w_c
         return torques
 
     def step(self, obs: Observation) -> np.ndarray:
         """Voltages ``[E_R, E_L]`` [V], shape ``(B, 2)``, that realise the computed torques."""
-        if self._batch is None:
-            raise RuntimeError("KanayamaController.step called before reset(batch_size)")
-        if obs.state.shape[0] != self._batch:
-            raise ValueError(
-                f"obs.state: expected {self._batch} batch members, got shape {obs.state.shape}"
-            )
+        self._check_observation(obs)
         torques = self.wheel_torques(obs)
         voltages = np.asarray(self.vehicle.voltages_for_torques(obs.state, torques), dtype=float)
         if self.voltage_limit is not None:
             voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
         return voltages
-
-    def config(self) -> dict[str, Any]:
-        def plain(value: float | np.ndarray) -> float | list[float]:
-            return value.tolist() if isinstance(value, np.ndarray) else float(value)
-
-        return {
-            "name": self.name,
-            "type": type(self).__name__,
-            "kx": plain(self.kx),
-            "ky": plain(self.ky),
-            "ktheta": plain(self.ktheta),
-            "k4": plain(self.k4),
-            "sample_time": self.sample_time,
-            "voltage_limit": self.voltage_limit,
-        }

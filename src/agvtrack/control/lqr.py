@@ -193,14 +193,7 @@ class LQRController(ModelBasedController):
         grid: tuple[int, int] = (12, 17),
         name: str = "lqr",
     ) -> None:
-        self._configure(
-            vehicle_params,
-            locals(),
-            positive=self.PER_MEMBER,
-            sample_time=sample_time,
-            voltage_limit=voltage_limit,
-            name=name,
-        )
+        self._configure(vehicle_params, locals(), positive=self.PER_MEMBER)
         lo_hi = np.asarray(speed_range, dtype=float)
         if lo_hi.shape != (2,) or not np.all(np.isfinite(lo_hi)) or not 0 < lo_hi[0] < lo_hi[1]:
             raise ConfigError(
@@ -366,8 +359,6 @@ class LQRController(ModelBasedController):
 
     def config(self) -> dict[str, Any]:
         return super().config() | {
-            "sample_time": self.sample_time,
-            "voltage_limit": self.voltage_limit,
             "speed_range": list(self.speed_range),
             "yaw_rate_limit": self.yaw_rate_limit,
             "grid": list(self.grid),

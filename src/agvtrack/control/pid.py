@@ -28,14 +28,23 @@ Anti-windup
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal, Self
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from agvtrack._validate import number_or_array
-from agvtrack.control.base import Channel, Topology, TwoLoopController, check_topology
+from agvtrack.control.base import (
+    TOPOLOGIES,
+    Channel,
+    Topology,
+    TwoLoopController,
+    check_batch,
+    check_topology,
+    plain,
+)
 from agvtrack.errors import ConfigError
 
 AntiWindup = Literal["clamp", "back_calculation", "none"]
@@ -44,9 +53,11 @@ ANTI_WINDUP: tuple[str, ...] = ("clamp", "back_calculation", "none")
 __all__ = [
     "ANTI_WINDUP",
     "DEFAULT_GAINS",
+    "LoopGains",
     "PIDChannel",
     "PIDController",
     "PIDGains",
+    "TunedTwoLoopController",
 ]
 
 
@@ -60,10 +71,6 @@ def _gain(name: str, value: ArrayLike) -> float | np.ndarray:
     if np.ndim(out) > 1:
         raise ConfigError(name, value, "a finite number >= 0 or a 1-D array (B,) of them")
     return out if isinstance(out, float) else np.array(out)
-
-
-def _as_list(value: float | np.ndarray) -> float | list[float]:
-    return value.tolist() if isinstance(value, np.ndarray) else float(value)
 
 
 class PIDChannel(Channel):
@@ -140,17 +147,8 @@ class PIDChannel(Channel):
     # ------------------------------------------------------------------ state
     def reset(self, batch_size: int) -> None:
         """Clear the integrator, derivative filter and error memory for ``batch_size`` signals."""
-        if isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        for name in self.batch_parameters:
-            value = getattr(self, name)
-            if isinstance(value, np.ndarray) and value.shape not in ((b,), (1,)):
-                raise ConfigError(
-                    f"{self.field_prefix}.{name}",
-                    f"array of shape {value.shape}",
-                    f"a number or shape ({b},)",
-                )
+        f = self.field_prefix
+        b = check_batch(batch_size, {f"{f}.{n}": getattr(self, n) for n in self.batch_parameters})
         self._batch = b
         self.integral = np.zeros(b)
         self.derivative = np.zeros(b)
@@ -195,6 +193,21 @@ class PIDChannel(Channel):
         e = self._check_error(error, dt)
         return self._advance(e, e, e, dt)
 
+    def _filter_derivative(self, derivative_input: np.ndarray, gain: Any, dt: float) -> None:
+        """Advance the filtered difference ``D`` of ``gain·derivative_input`` by one sample.
+
+        ``D_k = (τ_f D_{k-1} + gain (x_k − x_{k-1})) / (τ_f + h)``, with ``x_{k-1} = x_k`` on the
+        first sample after :meth:`reset` (no derivative kick).
+        """
+        if self._first:
+            self._prev_derivative_input = np.array(derivative_input, dtype=float)
+            self._first = False
+        tau = self.derivative_filter
+        self.derivative = (
+            tau * self.derivative + gain * (derivative_input - self._prev_derivative_input)
+        ) / (tau + dt)
+        self._prev_derivative_input = np.array(derivative_input, dtype=float)
+
     def _advance(
         self, e: np.ndarray, integrand: np.ndarray, derivative_input: np.ndarray, dt: float
     ) -> np.ndarray:
@@ -204,15 +217,8 @@ class PIDChannel(Channel):
         difference of ``kd·derivative_input``; the PID passes ``e`` to all three, the fractional
         PID the outputs of its fractional operators.
         """
-        if self._first:
-            self._prev_derivative_input = np.array(derivative_input, dtype=float)
-            self._first = False
         p = self.kp * e
-        tau = self.derivative_filter
-        self.derivative = (
-            tau * self.derivative + self.kd * (derivative_input - self._prev_derivative_input)
-        ) / (tau + dt)
-        self._prev_derivative_input = np.array(derivative_input, dtype=float)
+        self._filter_derivative(derivative_input, self.kd, dt)
         di = self.ki * dt * integrand  # a new (B,) array: the inputs have shape (B,)
         u_unsat = p + self.integral + di + self.derivative
         u = u_unsat
@@ -258,19 +264,24 @@ class PIDChannel(Channel):
     def config(self) -> dict[str, Any]:
         """JSON-able description (gains as numbers or lists)."""
         return {
-            "type": "PIDChannel",
-            "kp": _as_list(self.kp),
-            "ki": _as_list(self.ki),
-            "kd": _as_list(self.kd),
-            "derivative_filter": _as_list(self.derivative_filter),
+            "type": type(self).__name__,
+            **{name: plain(getattr(self, name)) for name in self.batch_parameters},
             "output_limits": list(self.output_limits) if self.output_limits else None,
             "anti_windup": self.anti_windup,
             "tracking_time": self.tracking_time,
         }
 
 
+class LoopGains:
+    """What the gains of one loop of every two-loop law share: a plain-dict view."""
+
+    def to_dict(self) -> dict[str, float]:
+        """The gains as a plain dict."""
+        return asdict(self)
+
+
 @dataclass(frozen=True)
-class PIDGains:
+class PIDGains(LoopGains):
     """Gains of one PID loop.
 
     Attributes
@@ -290,9 +301,31 @@ class PIDGains:
     kd: float = 0.0
     derivative_filter: float = 0.0
 
-    def to_dict(self) -> dict[str, float]:
-        """The gains as a plain dict."""
-        return asdict(self)
+
+#: The loops of a two-loop controller, in the order of the default-gain tables' columns.
+LOOPS: tuple[str, ...] = ("heading", "speed")
+
+
+def gain_tables(
+    gains_type: type, columns: Mapping[str, tuple[float, ...]], **shared: float
+) -> dict[str, dict[str, Any]]:
+    """``{topology: {loop: gains}}`` from one tuple per gain, one entry per topology and loop.
+
+    Parameters
+    ----------
+    gains_type : type
+        The gains dataclass (:class:`PIDGains`, ``FOPIDGains``).
+    columns : mapping
+        Gain name -> values for (paper heading, paper speed, mixer heading, mixer speed).
+    **shared
+        Gains with one value for all four loops (``derivative_filter=0.02``).
+    """
+    keys = [(topology, loop) for topology in TOPOLOGIES for loop in LOOPS]
+    out: dict[str, dict[str, Any]] = {topology: {} for topology in TOPOLOGIES}
+    for k, (topology, loop) in enumerate(keys):
+        values = {name: column[k] for name, column in columns.items()}
+        out[topology][loop] = gains_type(**values, **shared)
+    return out
 
 
 # Default gains, one set per topology: THIS PROJECT's tuning (the paper gives no PID gains), by
@@ -307,36 +340,16 @@ class PIDGains:
 # Cost reached (rad s^2 + m/s s^2): paper 0.682303, mixer 0.419853 (noise-free: 0.254478,
 # 0.0800487). The values are kept at full precision so the command reproduces them exactly.
 # Tuned under noise, no gain sits on a bound (the noise-free tuning ran into kp = ki = 1000).
-DEFAULT_GAINS: dict[str, dict[str, PIDGains]] = {
-    "paper": {
-        "heading": PIDGains(
-            kp=71.88847665240324,
-            ki=35.83322057432413,
-            kd=12.125204066131024,
-            derivative_filter=0.02,
-        ),
-        "speed": PIDGains(
-            kp=95.40145625530474,
-            ki=57.81639766980045,
-            kd=7.577141744303823,
-            derivative_filter=0.02,
-        ),
+# Columns: paper heading, paper speed, mixer heading, mixer speed.
+DEFAULT_GAINS: dict[str, dict[str, PIDGains]] = gain_tables(
+    PIDGains,
+    {
+        "kp": (71.88847665240324, 95.40145625530474, 96.50373590174068, 52.52010867489582),
+        "ki": (35.83322057432413, 57.81639766980045, 79.6637989638381, 34.3736533721337),
+        "kd": (12.125204066131024, 7.577141744303823, 20.34672162734633, 0.0),
     },
-    "mixer": {
-        "heading": PIDGains(
-            kp=96.50373590174068,
-            ki=79.6637989638381,
-            kd=20.34672162734633,
-            derivative_filter=0.02,
-        ),
-        "speed": PIDGains(
-            kp=52.52010867489582,
-            ki=34.3736533721337,
-            kd=0.0,
-            derivative_filter=0.02,
-        ),
-    },
-}
+    derivative_filter=0.02,
+)
 
 
 def coerce_gains(name: str, gains: Any, gains_type: type) -> Any:
@@ -367,7 +380,7 @@ def with_default_gains(kwargs: dict[str, Any], defaults: dict[str, Any]) -> dict
     names (``{"kp": 100.0}``); a gains dataclass replaces them.
     """
     out = dict(kwargs)
-    for loop in ("heading", "speed"):
+    for loop in LOOPS:
         base = defaults[loop]
         given = out.get(loop)
         if given is None:
@@ -377,7 +390,64 @@ def with_default_gains(kwargs: dict[str, Any], defaults: dict[str, Any]) -> dict
     return out
 
 
-class PIDController(TwoLoopController):
+class TunedTwoLoopController(TwoLoopController):
+    """Two channels of one law, each built from its loop's gains, with tuned defaults.
+
+    The construction, the tuned defaults (:meth:`default`) and the description shared by
+    :class:`PIDController` and :class:`~agvtrack.control.fopid.FOPIDController`; a subclass
+    names its gains type, channel type and default-gain table and calls :meth:`_build` with
+    its constructor's arguments.
+    """
+
+    #: The gains dataclass of one loop.
+    gains_type: ClassVar[type]
+    #: The channel class; built as ``channel_type(**gains.to_dict(), **options)``.
+    channel_type: ClassVar[type[Channel]]
+    #: ``{topology: {loop: gains}}`` used by :meth:`default`.
+    default_gains: ClassVar[dict[str, dict[str, Any]]]
+    #: Constructor arguments passed to both channels.
+    channel_options: ClassVar[tuple[str, ...]]
+    #: Constructor arguments kept as attributes and added to :meth:`config`.
+    recorded_options: ClassVar[tuple[str, ...]]
+
+    def _build(self, arguments: Mapping[str, Any]) -> None:
+        """Check the topology and gains, then build both loops from the constructor's locals."""
+        topology = check_topology(arguments["topology"])
+        self.heading_gains = coerce_gains("heading", arguments["heading"], self.gains_type)
+        self.speed_gains = coerce_gains("speed", arguments["speed"], self.gains_type)
+        options = {name: arguments[name] for name in self.channel_options}
+        TwoLoopController.__init__(
+            self,
+            self.channel_type(**self.heading_gains.to_dict(), **options),
+            self.channel_type(**self.speed_gains.to_dict(), **options),
+            topology=topology,
+            sample_time=arguments["sample_time"],
+            voltage_limit=arguments["voltage_limit"],
+            name=arguments["name"],
+        )
+        for name in self.recorded_options:
+            setattr(self, name, arguments[name])
+
+    @classmethod
+    def default(cls, topology: Topology = "paper", **kwargs: Any) -> Self:
+        """The tuned default controller of a topology (gains from :attr:`default_gains`).
+
+        Parameters
+        ----------
+        topology : {"paper", "mixer"}
+        **kwargs
+            Passed to the constructor (``sample_time``, ``voltage_limit``, ``anti_windup``,
+            ``name``, ...). ``heading``/``speed`` replace the default gains (a gains dataclass)
+            or override some of them (a dict such as ``{"kp": 100.0}``).
+        """
+        topology = check_topology(topology)
+        return cls(topology=topology, **with_default_gains(kwargs, cls.default_gains[topology]))
+
+    def config(self) -> dict[str, Any]:
+        return super().config() | {name: getattr(self, name) for name in self.recorded_options}
+
+
+class PIDController(TunedTwoLoopController):
     """Two PID loops: heading error and speed error, paired as in the paper or mixed.
 
     Parameters
@@ -403,8 +473,15 @@ class PIDController(TwoLoopController):
     -----
     The paper's pairing has no position feedback: a position lag built up in the transient is
     never removed, so the path ends centimetres off the reference even when heading and speed
-    errors vanish (see docs/controllers.md).
+    errors vanish (see docs/controllers.md). :meth:`default` gives the tuned
+    :data:`DEFAULT_GAINS` of a topology.
     """
+
+    gains_type = PIDGains
+    channel_type = PIDChannel
+    default_gains = DEFAULT_GAINS
+    channel_options = ("anti_windup",)
+    recorded_options = ("anti_windup",)
 
     def __init__(
         self,
@@ -416,35 +493,4 @@ class PIDController(TwoLoopController):
         anti_windup: AntiWindup = "clamp",
         name: str = "pid",
     ) -> None:
-        topology = check_topology(topology)
-        self.heading_gains = coerce_gains("heading", heading, PIDGains)
-        self.speed_gains = coerce_gains("speed", speed, PIDGains)
-        super().__init__(
-            PIDChannel(**self.heading_gains.to_dict(), anti_windup=anti_windup),
-            PIDChannel(**self.speed_gains.to_dict(), anti_windup=anti_windup),
-            topology=topology,
-            sample_time=sample_time,
-            voltage_limit=voltage_limit,
-            name=name,
-        )
-        self.anti_windup = anti_windup
-
-    @classmethod
-    def default(cls, topology: Topology = "paper", **kwargs: Any) -> PIDController:
-        """The tuned default PID of a topology (see :data:`DEFAULT_GAINS`).
-
-        Parameters
-        ----------
-        topology : {"paper", "mixer"}
-        **kwargs
-            Passed to the constructor (``sample_time``, ``voltage_limit``, ``anti_windup``,
-            ``name``). ``heading``/``speed`` replace the default gains (a :class:`PIDGains`) or
-            override some of them (a dict such as ``{"kp": 100.0}``).
-        """
-        topology = check_topology(topology)
-        return cls(topology=topology, **with_default_gains(kwargs, DEFAULT_GAINS[topology]))
-
-    def config(self) -> dict[str, Any]:
-        out = super().config()
-        out["anti_windup"] = self.anti_windup
-        return out
+        self._build(locals())

@@ -241,7 +241,6 @@ class PurePursuitController(ModelBasedController):
         "ki_speed": (0.0, 200.0, "1/s^2"),
         "k_yaw_rate": (0.0, 50.0, "1/s"),
     }
-    PER_MEMBER = ("lookahead", "k_along", "kp_speed", "ki_speed", "k_yaw_rate")
 
     def __init__(
         self,
@@ -258,14 +257,7 @@ class PurePursuitController(ModelBasedController):
         window_points: int = 201,
         name: str = "pure_pursuit",
     ) -> None:
-        self._configure(
-            vehicle_params,
-            locals(),
-            positive=("lookahead",),
-            sample_time=sample_time,
-            voltage_limit=voltage_limit,
-            name=name,
-        )
+        self._configure(vehicle_params, locals(), positive=("lookahead",))
         self.reference: Reference | None = as_reference(reference)
         w = np.asarray(window, dtype=float)
         if w.shape != (2,) or not np.all(np.isfinite(w)) or not w[0] <= 0 < w[1]:
@@ -340,8 +332,6 @@ class PurePursuitController(ModelBasedController):
     def config(self) -> dict[str, Any]:
         return super().config() | {
             "reference": None if self.reference is None else self.reference.to_dict(),
-            "sample_time": self.sample_time,
-            "voltage_limit": self.voltage_limit,
             "window": list(self.window),
             "window_points": self.window_points,
         }

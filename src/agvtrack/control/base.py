@@ -16,7 +16,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from agvtrack.metrics import heading_error, speed_error
 from agvtrack.trajectory import ReferenceSample
 
 Topology = Literal["paper", "mixer"]
-TOPOLOGIES: tuple[str, ...] = ("paper", "mixer")
+TOPOLOGIES: tuple[str, ...] = get_args(Topology)
 
 
 @dataclass(frozen=True)

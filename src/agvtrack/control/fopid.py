@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -73,7 +73,7 @@ from agvtrack.fractional._checks import band as check_band
 from agvtrack.fractional.oustaloup import _fractional_zpk
 
 Realization = Literal["oustaloup", "refined", "gl"]
-REALIZATIONS: tuple[str, ...] = ("oustaloup", "refined", "gl")
+REALIZATIONS: tuple[str, ...] = get_args(Realization)
 #: Largest Oustaloup order n (2n + 1 poles): far beyond practical use (FOMCON's default is 5),
 #: and below the order at which the filter's gain, a product of 2n + 1 frequency ratios,
 #: overflows in double precision (about 70 for the default band [1e-3, 1e3] rad/s).
@@ -212,6 +212,29 @@ def _positive_or_none(name: str, value: float | None, unit: str) -> float | None
     return float(value)
 
 
+# --------------------------------------------------------------------------- the gains
+@dataclass(frozen=True)
+class FOPIDGains(LoopGains):
+    """Gains and orders of one FOPID loop.
+
+    Attributes
+    ----------
+    kp, ki, kd : float
+        Proportional, integral, derivative gains [V per error unit (· s^-λ, · s^μ)].
+    lam, mu : float
+        Integral and derivative orders, each in (0, 2).
+    derivative_filter : float
+        Derivative filter time constant ``τ_f`` [s].
+    """
+
+    kp: float = 0.0
+    ki: float = 0.0
+    kd: float = 0.0
+    lam: float = 1.0
+    mu: float = 1.0
+    derivative_filter: float = 0.0
+
+
 # --------------------------------------------------------------------------- the channel
 class FOPIDChannel(PIDChannel):
     """Discrete fractional-order PID law on one batched error signal.
@@ -263,18 +286,18 @@ class FOPIDChannel(PIDChannel):
 
     def __init__(
         self,
-        kp: ArrayLike = 0.0,
-        ki: ArrayLike = 0.0,
-        kd: ArrayLike = 0.0,
-        lam: ArrayLike = 1.0,
-        mu: ArrayLike = 1.0,
+        kp: ArrayLike = FOPIDGains.kp,
+        ki: ArrayLike = FOPIDGains.ki,
+        kd: ArrayLike = FOPIDGains.kd,
+        lam: ArrayLike = FOPIDGains.lam,
+        mu: ArrayLike = FOPIDGains.mu,
         realization: Realization = "oustaloup",
         wb: float = 1e-3,
         wh: float = 1e3,
         n: int = 5,
         gl_memory: float | None = None,
         gl_order: int = 1,
-        derivative_filter: ArrayLike = 0.0,
+        derivative_filter: ArrayLike = FOPIDGains.derivative_filter,
         output_limits: tuple[float, float] | None = None,
         anti_windup: AntiWindup = "clamp",
         tracking_time: float | None = None,
@@ -467,28 +490,6 @@ class FOPIDChannel(PIDChannel):
 
 
 # --------------------------------------------------------------------------- the controller
-@dataclass(frozen=True)
-class FOPIDGains(LoopGains):
-    """Gains and orders of one FOPID loop.
-
-    Attributes
-    ----------
-    kp, ki, kd : float
-        Proportional, integral, derivative gains [V per error unit (· s^-λ, · s^μ)].
-    lam, mu : float
-        Integral and derivative orders, each in (0, 2).
-    derivative_filter : float
-        Derivative filter time constant ``τ_f`` [s].
-    """
-
-    kp: float = 0.0
-    ki: float = 0.0
-    kd: float = 0.0
-    lam: float = 1.0
-    mu: float = 1.0
-    derivative_filter: float = 0.0
-
-
 # Default gains and orders: THIS PROJECT's tuning, not the paper's (the paper does not publish
 # its FOPID gains). Found by
 #     agvtrack tune --controller fopid --topology <paper|mixer>
@@ -522,6 +523,8 @@ DEFAULT_FOPID_GAINS: dict[str, dict[str, FOPIDGains]] = gain_tables(
 class FOPIDController(TunedTwoLoopController):
     """Two FOPID loops on the heading and speed errors (paper Section 3, Figure 6).
 
+    :meth:`default` gives the tuned :data:`DEFAULT_FOPID_GAINS` of a topology.
+
     Parameters
     ----------
     heading, speed : FOPIDGains or dict
@@ -540,10 +543,6 @@ class FOPIDController(TunedTwoLoopController):
         Integrator protection of both loops.
     name : str
         Label in results.
-
-    Notes
-    -----
-    :meth:`default` gives the tuned :data:`DEFAULT_FOPID_GAINS` of a topology.
     """
 
     gains_type = FOPIDGains

@@ -75,6 +75,9 @@ class KanayamaController(ModelBasedController):
 
     DEFAULTS: ClassVar[dict[str, float]] = {"kx": 1.0, "ky": 16.0, "ktheta": 8.0, "k4": 5.0}
     MODEL_PER_MEMBER = True
+    #: The last commanded speed [m/s] and yaw rate [rad/s], shape ``(B,)``, for inspection.
+    v_command: np.ndarray | None = None
+    omega_command: np.ndarray | None = None
 
     def __init__(
         self,
@@ -88,9 +91,6 @@ class KanayamaController(ModelBasedController):
         name: str = "kanayama",
     ) -> None:
         self._configure(vehicle_params, locals())
-        # last commanded velocities, for inspection
-        self.v_command: np.ndarray | None = None
-        self.omega_command: np.ndarray | None = None
 
     def reset(self, batch_size: int) -> None:
         """No memory besides the last command; checks the batch size against array gains."""

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, ClassVar, Literal, Self
+from typing import Any, ClassVar, Literal, Self, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -47,9 +47,6 @@ from agvtrack.control.base import (
 )
 from agvtrack.errors import ConfigError
 
-AntiWindup = Literal["clamp", "back_calculation", "none"]
-ANTI_WINDUP: tuple[str, ...] = ("clamp", "back_calculation", "none")
-
 __all__ = [
     "ANTI_WINDUP",
     "DEFAULT_GAINS",
@@ -59,6 +56,9 @@ __all__ = [
     "PIDGains",
     "TunedTwoLoopController",
 ]
+
+AntiWindup = Literal["clamp", "back_calculation", "none"]
+ANTI_WINDUP: tuple[str, ...] = get_args(AntiWindup)
 
 
 def _gain(name: str, value: ArrayLike) -> float | np.ndarray:
@@ -71,6 +71,36 @@ def _gain(name: str, value: ArrayLike) -> float | np.ndarray:
     if np.ndim(out) > 1:
         raise ConfigError(name, value, "a finite number >= 0 or a 1-D array (B,) of them")
     return out if isinstance(out, float) else np.array(out)
+
+
+class LoopGains:
+    """What the gains of one loop of every two-loop law share: a plain-dict view."""
+
+    def to_dict(self) -> dict[str, float]:
+        """The gains as a plain dict."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class PIDGains(LoopGains):
+    """Gains of one PID loop.
+
+    Attributes
+    ----------
+    kp : float
+        Proportional gain [V per error unit].
+    ki : float
+        Integral gain [V per error unit per second].
+    kd : float
+        Derivative gain [V·s per error unit].
+    derivative_filter : float
+        Derivative filter time constant ``τ_f`` [s] (0: unfiltered).
+    """
+
+    kp: float = 0.0
+    ki: float = 0.0
+    kd: float = 0.0
+    derivative_filter: float = 0.0
 
 
 class PIDChannel(Channel):
@@ -110,10 +140,10 @@ class PIDChannel(Channel):
 
     def __init__(
         self,
-        kp: ArrayLike = 0.0,
-        ki: ArrayLike = 0.0,
-        kd: ArrayLike = 0.0,
-        derivative_filter: ArrayLike = 0.0,
+        kp: ArrayLike = PIDGains.kp,
+        ki: ArrayLike = PIDGains.ki,
+        kd: ArrayLike = PIDGains.kd,
+        derivative_filter: ArrayLike = PIDGains.derivative_filter,
         output_limits: tuple[float, float] | None = None,
         anti_windup: AntiWindup = "clamp",
         tracking_time: float | None = None,
@@ -270,36 +300,6 @@ class PIDChannel(Channel):
             "anti_windup": self.anti_windup,
             "tracking_time": self.tracking_time,
         }
-
-
-class LoopGains:
-    """What the gains of one loop of every two-loop law share: a plain-dict view."""
-
-    def to_dict(self) -> dict[str, float]:
-        """The gains as a plain dict."""
-        return asdict(self)
-
-
-@dataclass(frozen=True)
-class PIDGains(LoopGains):
-    """Gains of one PID loop.
-
-    Attributes
-    ----------
-    kp : float
-        Proportional gain [V per error unit].
-    ki : float
-        Integral gain [V per error unit per second].
-    kd : float
-        Derivative gain [V·s per error unit].
-    derivative_filter : float
-        Derivative filter time constant ``τ_f`` [s] (0: unfiltered).
-    """
-
-    kp: float = 0.0
-    ki: float = 0.0
-    kd: float = 0.0
-    derivative_filter: float = 0.0
 
 
 #: The loops of a two-loop controller, in the order of the default-gain tables' columns.

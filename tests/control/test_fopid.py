@@ -289,3 +289,28 @@ def test_an_order_outside_zero_two_names_the_order_rule(order):
     with pytest.raises(ConfigError) as info:
         FOPIDChannel(kp=1.0, lam=order)
     assert "0 < order < 2" in info.value.allowed
+
+
+@pytest.mark.parametrize("realization", REALIZATIONS)
+def test_terms_recombine_to_the_unsaturated_step(realization):
+    # terms() and step() share the derivative filter and integrator: without saturation,
+    # kp e + ki I + kd D from terms() must be what step() returns on a twin channel
+    gains = dict(kp=1.3, ki=0.7, kd=0.4, lam=0.8, mu=0.6, derivative_filter=0.02)
+    stepped = FOPIDChannel(**gains, realization=realization)
+    split = FOPIDChannel(**gains, realization=realization)
+    errors = np.sin(np.linspace(0.0, 6.0, 300))[:, None] * np.array([[1.0, -0.5]])
+    stepped.reset(2)
+    split.reset(2)
+    for e in errors:
+        u = stepped.step(e, DT)
+        te, ti, td = split.terms(e, DT)
+        np.testing.assert_allclose(u, 1.3 * te + 0.7 * ti + 0.4 * td, rtol=1e-12, atol=1e-12)
+
+
+def test_channel_config_lists_per_member_gains_and_the_realisation():
+    cfg = FOPIDChannel(kp=np.array([1.0, 2.0]), lam=0.5, realization="gl", gl_memory=0.5).config()
+    assert cfg["type"] == "FOPIDChannel"
+    assert cfg["kp"] == [1.0, 2.0] and cfg["lam"] == 0.5 and cfg["mu"] == 1.0
+    assert cfg["realization"] == "gl" and cfg["gl_memory"] == 0.5
+    assert cfg["anti_windup"] == "clamp" and cfg["output_limits"] is None
+    assert PIDChannel(kd=np.array([0.1, 0.2])).config()["type"] == "PIDChannel"

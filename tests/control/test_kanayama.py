@@ -150,3 +150,27 @@ def test_bad_configuration_raises():
     ctl = KanayamaController()
     with pytest.raises(RuntimeError, match="reset"):
         ctl.step(_obs_at(Circle().sample(np.array([0.0])), 0, np.zeros((1, 5))))
+
+
+def test_default_is_the_constructor_defaults_and_config_lists_per_member_gains():
+    assert KanayamaController.default().config() == KanayamaController().config()
+    cfg = KanayamaController(kx=np.array([1.0, 2.5]), voltage_limit=24.0).config()
+    assert cfg["kx"] == [1.0, 2.5] and cfg["ky"] == 16.0 and cfg["voltage_limit"] == 24.0
+    with pytest.raises(ConfigError, match="batch_size"):
+        KanayamaController().reset(True)
+
+
+def test_a_per_member_model_drives_each_member_as_its_own_model_would():
+    # the computed torque with one model per member (array parameters) must equal, member by
+    # member, the controller built with that member's scalar model (same plant for all)
+    masses = np.array([18.0, 30.0])
+    offsets = np.array([[0.1, -0.2, 0.3], [0.1, -0.2, 0.3]])
+    ctl = KanayamaController(VehicleParams(mass=masses), voltage_limit=24.0)
+    run = simulate(Vehicle(), ctl, Circle(duration=5.0), pose_offset=offsets, kernel="numpy")
+    for k, mass in enumerate(masses):
+        alone = KanayamaController(VehicleParams(mass=float(mass)), voltage_limit=24.0)
+        single = simulate(
+            Vehicle(), alone, Circle(duration=5.0), pose_offset=offsets[k], kernel="numpy"
+        )
+        np.testing.assert_allclose(run.voltages[k], single.voltages[0], rtol=0, atol=1e-12)
+    assert not np.allclose(run.voltages[0], run.voltages[1])

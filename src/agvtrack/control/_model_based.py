@@ -197,7 +197,8 @@ class ModelBasedController(Controller):
             ``sample_time`` (sampling period [s], finite and > 0), ``voltage_limit`` (output
             limit [V], > 0, or ``None``) and ``name`` (label in results).
         """
-        settings = {k: parameters[k] for k in ("sample_time", "voltage_limit", "name")} | settings
+        names = ("sample_time", "voltage_limit", "name")
+        settings = {k: parameters[k] for k in names if k not in settings} | settings
         self.vehicle = as_model(
             vehicle_params, "controller.vehicle_params", per_member=self.MODEL_PER_MEMBER
         )

@@ -31,8 +31,6 @@ using the measured ``v, ω`` and the reference's ``dv, domega``.
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -73,7 +71,7 @@ class KanayamaController(ModelBasedController):
     asymptotically stable for ``v_r > 0`` with ``k_x, k_y, k_θ > 0``.
     """
 
-    DEFAULTS: ClassVar[dict[str, float]] = {"kx": 1.0, "ky": 16.0, "ktheta": 8.0, "k4": 5.0}
+    PER_MEMBER = ("kx", "ky", "ktheta", "k4")
     MODEL_PER_MEMBER = True
     #: The last commanded speed [m/s] and yaw rate [rad/s], shape ``(B,)``, for inspection.
     v_command: np.ndarray | None = None
@@ -82,10 +80,10 @@ class KanayamaController(ModelBasedController):
     def __init__(
         self,
         vehicle_params: VehicleParams | Vehicle | None = None,
-        kx: ArrayLike = DEFAULTS["kx"],
-        ky: ArrayLike = DEFAULTS["ky"],
-        ktheta: ArrayLike = DEFAULTS["ktheta"],
-        k4: ArrayLike = DEFAULTS["k4"],
+        kx: ArrayLike = 1.0,
+        ky: ArrayLike = 16.0,
+        ktheta: ArrayLike = 8.0,
+        k4: ArrayLike = 5.0,
         sample_time: float = 0.01,
         voltage_limit: float | None = None,
         name: str = "kanayama",

@@ -3,6 +3,7 @@ dynamics, and the per-member parameter and batch rules at the boundary."""
 
 from __future__ import annotations
 
+import inspect
 from typing import ClassVar
 
 import numpy as np
@@ -16,6 +17,8 @@ from agvtrack.control._model_based import (
     per_member_parameter,
 )
 from agvtrack.control.base import check_batch
+from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.lqr import LQRController
 from agvtrack.control.pure_pursuit import PurePursuitController
 from agvtrack.errors import ConfigError
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -125,3 +128,17 @@ def test_per_member_names_default_to_those_of_the_defaults_table():
     ):
         probe.reset(3)
     assert PurePursuitController.PER_MEMBER == tuple(PurePursuitController.DEFAULTS)
+
+
+def test_tables_are_inherited_and_derived_from_the_constructor_where_not_given():
+    class Lighter(LQRController):
+        pass
+
+    # a subclass keeps its parent's tables (q_current stays per member, not in DEFAULTS)
+    assert Lighter.PER_MEMBER == LQRController.PER_MEMBER
+    assert "q_current" in Lighter.PER_MEMBER and Lighter.DEFAULTS == LQRController.DEFAULTS
+    # Kanayama gives PER_MEMBER only: its DEFAULTS are its constructor's defaults
+    signature = inspect.signature(KanayamaController).parameters
+    assert KanayamaController.DEFAULTS == {
+        name: signature[name].default for name in KanayamaController.PER_MEMBER
+    }

@@ -11,6 +11,7 @@ in :func:`computed_torques`.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Collection, Mapping
 from typing import Any, ClassVar, Self
 
@@ -154,20 +155,28 @@ class ModelBasedController(Controller):
     ``step``.
     """
 
-    #: Default values of the per-member parameters (:meth:`default`).
+    #: Default values of the per-member parameters (:meth:`default`; where a subclass gives
+    #: none, its constructor's defaults of :attr:`PER_MEMBER`).
     DEFAULTS: ClassVar[dict[str, float]] = {}
     #: Tunable parameters: name -> (lower bound, upper bound, unit).
     TUNABLE: ClassVar[dict[str, tuple[float, float, str]]] = {}
-    #: Names of the parameters that may be arrays of shape ``(B,)`` (default: the names of
-    #: :attr:`DEFAULTS`).
+    #: Names of the parameters that may be arrays of shape ``(B,)`` (where a subclass gives
+    #: none, the names of :attr:`DEFAULTS`).
     PER_MEMBER: ClassVar[tuple[str, ...]] = ()
     #: Whether the model itself may have one value per member (array-valued parameters).
     MODEL_PER_MEMBER: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        if "PER_MEMBER" not in cls.__dict__:
+        if not cls.PER_MEMBER:
             cls.PER_MEMBER = tuple(cls.DEFAULTS)
+        if not cls.DEFAULTS:
+            signature = inspect.signature(cls.__init__).parameters
+            cls.DEFAULTS = {
+                name: signature[name].default
+                for name in cls.PER_MEMBER
+                if name in signature and signature[name].default is not inspect.Parameter.empty
+            }
 
     vehicle: Vehicle
     voltage_limit: float | None

@@ -71,6 +71,7 @@ class KanayamaController(ModelBasedController):
     asymptotically stable for ``v_r > 0`` with ``k_x, k_y, k_θ > 0``.
     """
 
+    # DEFAULTS (for default() and tuners) are the constructor's defaults of these
     PER_MEMBER = ("kx", "ky", "ktheta", "k4")
     MODEL_PER_MEMBER = True
     #: The last commanded speed [m/s] and yaw rate [rad/s], shape ``(B,)``, for inspection.

@@ -121,6 +121,31 @@ def one_of(field: str, value: object, choices: Iterable[Any]) -> Any:
     raise ConfigError(field, value, f"one of {options}")
 
 
+def _float_array(field: str, value: object, allowed: str) -> np.ndarray:
+    """``value`` as a new float64 array; bools, strings, None and non-numbers are refused."""
+    if isinstance(value, bool | str | bytes) or value is None:
+        raise ConfigError(field, value, allowed)
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(field, value, allowed) from None
+
+
+def _check_elements(field: str, arr: np.ndarray, rule: str, allowed: str, what: str) -> None:
+    """Raise naming the first entry of ``arr`` outside ``rule`` (its index, for arrays)."""
+    if rule == "pos":
+        bad = ~(np.isfinite(arr) & (arr > 0))
+    elif rule == "nonneg":
+        bad = ~(np.isfinite(arr) & (arr >= 0))
+    else:
+        bad = ~np.isfinite(arr)
+    if np.any(bad):
+        if arr.ndim == 0:
+            raise ConfigError(field, float(arr), allowed)
+        index = tuple(int(k) for k in np.argwhere(bad)[0])
+        raise ConfigError(field, f"{what} {float(arr[index])!r} at index {index}", allowed)
+
+
 def array(
     field: str,
     value: object,
@@ -142,28 +167,13 @@ def array(
     else:
         what = "an array of "
     allowed = what + _PLURAL[rule] + _unit(unit)
-    if isinstance(value, bool | str | bytes) or value is None:
-        raise ConfigError(field, value, allowed)
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise ConfigError(field, value, allowed) from None
+    arr = _float_array(field, value, allowed)
     if shape is not None and (
         arr.ndim != len(shape)
         or any(d is not None and d != n for d, n in zip(shape, arr.shape, strict=True))
     ):
         raise ConfigError(field, f"shape {arr.shape}", allowed)
-    if rule == "pos":
-        bad = ~(np.isfinite(arr) & (arr > 0))
-    elif rule == "nonneg":
-        bad = ~(np.isfinite(arr) & (arr >= 0))
-    else:
-        bad = ~np.isfinite(arr)
-    if np.any(bad):
-        if arr.ndim == 0:
-            raise ConfigError(field, float(arr), allowed)
-        index = tuple(int(k) for k in np.argwhere(bad)[0])
-        raise ConfigError(field, f"element {float(arr[index])!r} at index {index}", allowed)
+    _check_elements(field, arr, rule, allowed, "element")
     return arr
 
 
@@ -174,27 +184,10 @@ def number_or_array(field: str, value: object, rule: str = "any", unit: str = ""
     :class:`~agvtrack.vehicle.VehicleParams` fields.
     """
     allowed = f"{RULES[rule]}{_unit(unit)} (or an array of such numbers)"
-    if isinstance(value, bool | str | bytes) or value is None:
-        raise ConfigError(field, value, allowed)
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise ConfigError(field, value, allowed) from None
+    arr = _float_array(field, value, allowed)
     if arr.size == 0:
         raise ConfigError(field, value, allowed)
-    if rule == "pos":
-        bad = ~(np.isfinite(arr) & (arr > 0))
-    elif rule == "nonneg":
-        bad = ~(np.isfinite(arr) & (arr >= 0))
-    else:
-        bad = ~np.isfinite(arr)
-    if np.any(bad):
-        if arr.ndim == 0:
-            raise ConfigError(field, float(arr), allowed)
-        index = tuple(int(k) for k in np.argwhere(bad)[0])
-        raise ConfigError(
-            field, f"array with element {float(arr[index])!r} at index {index}", allowed
-        )
+    _check_elements(field, arr, rule, allowed, "array with element")
     if arr.ndim == 0:
         return float(arr)
     arr.setflags(write=False)

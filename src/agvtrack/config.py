@@ -1,6 +1,11 @@
 """Run configuration: TOML files and command-line options, validated at the boundary.
 
-A configuration has four tables, each optional::
+One TOML loader (:func:`read_toml`) and one schema per command, all here: the run of
+``agvtrack simulate`` (:class:`RunConfig`, below) and the experiment of ``agvtrack reproduce``
+(:class:`ExperimentConfig`); the study of ``agvtrack robustness`` is read by
+:func:`agvtrack.experiments.robustness.load_study_config` through :func:`read_toml`.
+
+A run configuration has four tables, each optional::
 
     [vehicle]      # any VehicleParams field, e.g. mass = 25.0
     [reference]    # name = "circle" | "line" | ... plus that reference's options
@@ -14,22 +19,35 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+)
 
 from agvtrack._validate import array as check_array
 from agvtrack._validate import check_memory, simulation_bytes
 from agvtrack._validate import integer as check_integer
+from agvtrack.defaults import SENSOR_NOISE
 from agvtrack.errors import ConfigError
 from agvtrack.vehicle import Vehicle, VehicleParams
 
 if TYPE_CHECKING:
     from agvtrack.control.base import Controller
-    from agvtrack.sim import SimResult
+    from agvtrack.sim import Scenario, SimResult
     from agvtrack.trajectory import Reference
+
+
+#: Vector fields of ``[sim]``: name -> (length, what the entries are).
+_VECTOR_FIELDS = {"pose_offset": (3, "[dx, dy, dtheta]"), "load_torque": (2, "[T_R, T_L]")}
 
 
 class SimSettings(BaseModel):
@@ -56,18 +74,12 @@ class SimSettings(BaseModel):
             raise ValueError("expected a number, not true or false")
         return value
 
-    @field_validator("pose_offset")
+    @field_validator("pose_offset", "load_torque")
     @classmethod
-    def _three(cls, value: list[float] | None) -> list[float] | None:
-        if value is not None and len(value) != 3:
-            raise ValueError("expected 3 numbers [dx, dy, dtheta]")
-        return value
-
-    @field_validator("load_torque")
-    @classmethod
-    def _two(cls, value: list[float] | None) -> list[float] | None:
-        if value is not None and len(value) != 2:
-            raise ValueError("expected 2 numbers [T_R, T_L]")
+    def _length(cls, value: list[float] | None, info: ValidationInfo) -> list[float] | None:
+        count, names = _VECTOR_FIELDS[info.field_name]
+        if value is not None and len(value) != count:
+            raise ValueError(f"expected {count} numbers {names}")
         return value
 
     def simulate_kwargs(self) -> dict[str, Any]:
@@ -97,8 +109,38 @@ class RunConfig(BaseModel):
         """The resolved configuration as plain data (for run records)."""
         return self.model_dump()
 
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> RunConfig:
+        """Validate a mapping of tables (the reference and controller named ``circle`` and
+        ``pid`` where a table leaves the name out).
+
+        Raises
+        ------
+        ConfigError
+            Naming the first unknown or invalid field.
+        """
+        data = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+        for table, default_name in (("reference", "circle"), ("controller", "pid")):
+            if isinstance(data.get(table), dict):
+                data[table].setdefault("name", default_name)
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise _format_validation_error(exc) from None
+
+    def build(self) -> tuple[Vehicle, Controller, Reference]:
+        """Build (and so validate) the vehicle, controller and reference of this run."""
+        from agvtrack.control import make_controller
+        from agvtrack.trajectory import make_reference
+
+        params = self.vehicle_params()
+        options = dict(self.reference)
+        reference = make_reference(options.pop("name"), **options)
+        controller = make_controller(dict(self.controller), params)
+        return Vehicle(params), controller, reference
+
     def scenario(self) -> tuple[Vehicle, Controller, Reference]:
-        """Build (and so validate) the vehicle, controller and reference of this run.
+        """:meth:`build`, refused up front if the run's time series would not fit in memory.
 
         Raises
         ------
@@ -106,14 +148,7 @@ class RunConfig(BaseModel):
             For any invalid field, before anything is simulated; also when the run's time series
             would not fit in :func:`agvtrack._validate.memory_limit`.
         """
-        from agvtrack.control import make_controller
-        from agvtrack.trajectory import make_reference
-
-        params = self.vehicle_params()
-        options = dict(self.reference)
-        reference = make_reference(options.pop("name"), **options)
-        controller = make_controller(self.controller, params)
-        vehicle = Vehicle(params)
+        vehicle, controller, reference = self.build()
         duration = reference.duration if self.sim.duration is None else self.sim.duration
         field = "sim.duration" if self.sim.duration is not None else "reference.duration"
         batch = self.sim.batch_size or 1
@@ -126,14 +161,16 @@ class RunConfig(BaseModel):
         )
         return vehicle, controller, reference
 
-    def simulate(self, progress: bool = False) -> SimResult:
-        """Simulate this run (:meth:`scenario`, then :func:`agvtrack.sim.simulate`)."""
-        from agvtrack.sim import simulate
+    def to_scenario(self) -> Scenario:
+        """This run as a :class:`~agvtrack.sim.Scenario`, checked as :meth:`scenario` checks."""
+        from agvtrack.sim.scenario import Scenario
 
         vehicle, controller, reference = self.scenario()
-        return simulate(
-            vehicle, controller, reference, progress=progress, **self.sim.simulate_kwargs()
-        )
+        return Scenario(vehicle, reference, controller, self.sim.simulate_kwargs())
+
+    def simulate(self, progress: bool = False) -> SimResult:
+        """Simulate this run (:meth:`to_scenario`, then :meth:`~agvtrack.sim.Scenario.run`)."""
+        return self.to_scenario().run(progress=progress)
 
 
 def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
@@ -215,13 +252,7 @@ def load_config(
         ):
             current = {}
         data[table] = {**current, **clean}
-    for table, default_name in (("reference", "circle"), ("controller", "pid")):
-        if isinstance(data.get(table), dict):
-            data[table].setdefault("name", default_name)
-    try:
-        config = RunConfig.model_validate(data)
-    except ValidationError as exc:
-        raise _format_validation_error(exc) from None
+    config = RunConfig.from_mapping(data)
     config.vehicle_params()
     return config
 
@@ -237,7 +268,7 @@ def _walk(value: Any, where: str):  # noqa: ANN202 - yields (field, value) pairs
         yield where, value
 
 
-def check_experiment(config: Any) -> None:
+def check_experiment(config: ExperimentConfig) -> None:
     """Validate the whole ``reproduce`` configuration before any work starts.
 
     Every number finite, the vector options of the right length, the online settings as
@@ -246,7 +277,7 @@ def check_experiment(config: Any) -> None:
 
     Parameters
     ----------
-    config : agvtrack.experiments.paper.ExperimentConfig
+    config : ExperimentConfig
 
     Raises
     ------
@@ -271,3 +302,126 @@ def check_experiment(config: Any) -> None:
         simulation_bytes(steps, 1, 5),
         f"a circle run of {steps:.3g} steps of dt = {config.dt:g} s",
     )
+
+
+# ------------------------------------------------------------------- reproduce (the paper)
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class DataSettings(_Model):
+    """Teacher runs (``[data]``)."""
+
+    duration: float = Field(40.0, gt=0, description="simulated time per member [s]")
+    members_per_reference: int = Field(5, ge=1)
+    test_per_reference: int = Field(1, ge=1)
+    offset_scale: list[float] = Field(default_factory=lambda: [0.1, 0.1, 0.3])
+    measurement_noise: list[float] | None = Field(default_factory=lambda: list(SENSOR_NOISE))
+    stride: int = Field(4, ge=1, description="keep every stride-th sample")
+    val_ratio: float = Field(0.15, ge=0, lt=1)
+
+
+class TrainingSettings(_Model):
+    """Offline training (``[training]``), ``trainlm`` defaults otherwise."""
+
+    goal: float = Field(1e-5, ge=0)
+    epochs: int = Field(1000, ge=1)
+    max_fail: int = Field(6, ge=1)
+    orientation_output_range: float = Field(1.0, gt=0, le=1)
+    velocity_output_range: float = Field(0.05, gt=0, le=1)
+
+
+class OnlineSettings(_Model):
+    """Online LM (``[online]``), see :class:`agvtrack.control.neural.OnlineLMSettings`."""
+
+    window: int = 200
+    update_period: int = 10
+    min_samples: int = 50
+    mu: float = 1e-3
+    max_trials: int = 4
+    max_step_norm: float = 0.5
+    target: Literal["fopid", "error"] = "fopid"
+    error_gain: float = 5.0
+    extras: bool = Field(True, description="also run the extra online variants")
+    undertrained_epochs: int = Field(2, ge=1, description="epochs of the under-trained start")
+
+
+class ClosedLoopSettings(_Model):
+    """LM on closed-loop residuals (``[closed_loop]``)."""
+
+    enabled: bool = True
+    duration: float | None = Field(None, gt=0, description="horizon [s]; default the run's")
+    subsample: int = Field(10, ge=1)
+    iterations: int = Field(12, ge=1)
+    max_nfev: int | None = Field(25, ge=1)
+    heading_weight: float = Field(1.0, ge=0)
+    speed_weight: float = Field(1.0, ge=0)
+    position_weight: float = Field(0.0, ge=0)
+    normalize: bool = Field(
+        True, description="divide each weight by the FOPID's RMS error of that signal"
+    )
+    fd_step: float = Field(1e-6, gt=0)
+
+
+class ExperimentConfig(_Model):
+    """Configuration of ``agvtrack reproduce`` (TOML: top-level keys plus the tables)."""
+
+    seed: int = 0
+    duration: float = Field(40.0, gt=0, description="circle run [s] (paper: 40)")
+    dt: float = Field(0.01, gt=0)
+    voltage_limit: float | None = Field(24.0, gt=0, description="actuator limit [V]")
+    features: Literal["fopid", "delays"] = "fopid"
+    topology: Literal["paper", "mixer"] = "paper"
+    data: DataSettings = Field(default_factory=DataSettings)
+    training: TrainingSettings = Field(default_factory=TrainingSettings)
+    online: OnlineSettings = Field(default_factory=OnlineSettings)
+    closed_loop: ClosedLoopSettings = Field(default_factory=ClosedLoopSettings)
+    baselines: list[Literal["nn_tracker", "lqr", "pure_pursuit", "nmpc"]] = Field(
+        default_factory=lambda: ["nn_tracker", "lqr", "pure_pursuit"],
+        description="position-aware trackers run beside the paper's controllers; nmpc "
+        "(CasADi + IPOPT, about 10 ms per control step) is left out by default",
+    )
+
+    @classmethod
+    def load(
+        cls, path: str | Path | None = None, *, quick: bool = False, seed: int | None = None
+    ) -> ExperimentConfig:
+        """Defaults (or the ``--quick`` preset), then the TOML file, then ``seed``.
+
+        Raises
+        ------
+        ConfigError
+            Missing or invalid file, unknown or invalid field (named).
+        """
+        data: dict[str, Any] = QUICK_PRESET if quick else {}
+        data = _deep_merge({}, data)
+        if path is not None:
+            data = _deep_merge(data, read_toml(path))
+        if seed is not None:
+            data["seed"] = seed
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise _format_validation_error(exc) from None
+
+
+#: ``--quick``: a 10 s circle, shorter teacher runs (every sample kept), two closed-loop LM
+#: iterations.
+QUICK_PRESET: dict[str, Any] = {
+    "duration": 10.0,
+    "data": {"duration": 10.0, "members_per_reference": 3, "stride": 1},
+    "closed_loop": {"iterations": 2, "max_nfev": 5},
+}
+
+
+def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+# --------------------------------------------------------------------------- results

@@ -128,6 +128,34 @@ def _evaluate(cost: BatchedCost, population: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(values), values, np.inf)
 
 
+def _first_generation(
+    cost: BatchedCost,
+    bounds: np.ndarray | list,
+    popsize: int,
+    min_popsize: int,
+    generations: int,
+    seed: int | None,
+    initial: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, int, np.random.Generator, np.ndarray, np.ndarray]:
+    """Validate a population search's settings; draw and evaluate its first generation.
+
+    Returns the lower and upper bounds, the validated number of generations, the random
+    generator (after the first draw), the population (uniform in the box, ``initial`` rows
+    clipped into its first places) and its costs.
+    """
+    box = check_bounds(bounds)
+    popsize = _count("tune.popsize", popsize, min_popsize)
+    generations = _count("tune.generations", generations, 0)
+    low, high = box[:, 0], box[:, 1]
+    rng = np.random.default_rng(seed)
+    d = box.shape[0]
+    population = low + (high - low) * rng.random((popsize, d))
+    rows = _initial_rows(initial, d, popsize)
+    if rows is not None:
+        population[: len(rows)] = np.clip(rows, low, high)
+    return low, high, generations, rng, population, _evaluate(cost, population)
+
+
 def particle_swarm(
     cost: BatchedCost,
     bounds: np.ndarray | list,
@@ -165,18 +193,11 @@ def particle_swarm(
     SearchResult
         The best point ever visited (personal bests never get worse, so neither does the result).
     """
-    box = check_bounds(bounds)
-    popsize = _count("tune.popsize", popsize, 2)
-    generations = _count("tune.generations", generations, 0)
-    low, high = box[:, 0], box[:, 1]
-    rng = np.random.default_rng(seed)
-    d = box.shape[0]
-    positions = low + (high - low) * rng.random((popsize, d))
-    rows = _initial_rows(initial, d, popsize)
-    if rows is not None:
-        positions[: len(rows)] = np.clip(rows, low, high)
+    low, high, generations, rng, positions, values = _first_generation(
+        cost, bounds, popsize, 2, generations, seed, initial
+    )
+    popsize, d = positions.shape
     velocities = 0.1 * (high - low) * rng.uniform(-1, 1, (popsize, d))
-    values = _evaluate(cost, positions)
     best_positions, best_values = positions.copy(), values.copy()
     g = int(np.argmin(best_values))
     history = [float(best_values[g])]
@@ -225,17 +246,10 @@ def differential_evolution(
     (a trial replaces its parent only if it is no worse), so the best cost never increases and
     a point given in ``initial`` is a guaranteed upper bound on the result.
     """
-    box = check_bounds(bounds)
-    popsize = _count("tune.popsize", popsize, 4)
-    generations = _count("tune.generations", generations, 0)
-    low, high = box[:, 0], box[:, 1]
-    rng = np.random.default_rng(seed)
-    d = box.shape[0]
-    population = low + (high - low) * rng.random((popsize, d))
-    rows = _initial_rows(initial, d, popsize)
-    if rows is not None:
-        population[: len(rows)] = np.clip(rows, low, high)
-    values = _evaluate(cost, population)
+    low, high, generations, rng, population, values = _first_generation(
+        cost, bounds, popsize, 4, generations, seed, initial
+    )
+    popsize, d = population.shape
     history = [float(values.min())]
     index = np.arange(popsize)
     for generation in range(generations):

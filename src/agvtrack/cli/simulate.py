@@ -116,12 +116,13 @@ def simulate_command(
         },
     )
     _require_controller_inputs(resolved.controller)
-    resolved.scenario()  # every field checked before the output folder or the run begins
+    # built once, so every field is checked before the output folder or the run begins
+    scenario = resolved.to_scenario()
     from agvtrack.report.run_folders import write_simulation_run  # matplotlib: only now
 
     label = str(resolved.controller["name"])
     with RunFolder(out, force=force, command="simulate") as folder:
-        result = resolved.simulate(progress=True)
+        result = scenario.run(progress=True)
         write_simulation_run(folder, result, resolved.to_dict(), label)
     metrics = result.metrics()
     stdout.print(

@@ -21,17 +21,22 @@ import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from agvtrack.config import (  # noqa: F401 - the reproduce schema, importable from here too
+    QUICK_PRESET,
+    ClosedLoopSettings,
+    DataSettings,
+    ExperimentConfig,
+    OnlineSettings,
+    TrainingSettings,
+)
 from agvtrack.control import make_controller
 from agvtrack.control.fopid import FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.neural import NeuralController, OnlineLMSettings, OnlineNeuralController
-from agvtrack.defaults import SENSOR_NOISE
-from agvtrack.errors import ConfigError
 from agvtrack.experiments.closed_loop import ClosedLoopProblem, optimize_closed_loop
 from agvtrack.experiments.dataset import TeacherData, record_teacher
 from agvtrack.nn import MLP, MapMinMax, ProcessChain, TrainingRecord, train
@@ -64,131 +69,6 @@ NETWORKS = {
 }
 
 
-# --------------------------------------------------------------------------- configuration
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class DataSettings(_Model):
-    """Teacher runs (``[data]``)."""
-
-    duration: float = Field(40.0, gt=0, description="simulated time per member [s]")
-    members_per_reference: int = Field(5, ge=1)
-    test_per_reference: int = Field(1, ge=1)
-    offset_scale: list[float] = Field(default_factory=lambda: [0.1, 0.1, 0.3])
-    measurement_noise: list[float] | None = Field(default_factory=lambda: list(SENSOR_NOISE))
-    stride: int = Field(4, ge=1, description="keep every stride-th sample")
-    val_ratio: float = Field(0.15, ge=0, lt=1)
-
-
-class TrainingSettings(_Model):
-    """Offline training (``[training]``), ``trainlm`` defaults otherwise."""
-
-    goal: float = Field(1e-5, ge=0)
-    epochs: int = Field(1000, ge=1)
-    max_fail: int = Field(6, ge=1)
-    orientation_output_range: float = Field(1.0, gt=0, le=1)
-    velocity_output_range: float = Field(0.05, gt=0, le=1)
-
-
-class OnlineSettings(_Model):
-    """Online LM (``[online]``), see :class:`agvtrack.control.neural.OnlineLMSettings`."""
-
-    window: int = 200
-    update_period: int = 10
-    min_samples: int = 50
-    mu: float = 1e-3
-    max_trials: int = 4
-    max_step_norm: float = 0.5
-    target: Literal["fopid", "error"] = "fopid"
-    error_gain: float = 5.0
-    extras: bool = Field(True, description="also run the extra online variants")
-    undertrained_epochs: int = Field(2, ge=1, description="epochs of the under-trained start")
-
-
-class ClosedLoopSettings(_Model):
-    """LM on closed-loop residuals (``[closed_loop]``)."""
-
-    enabled: bool = True
-    duration: float | None = Field(None, gt=0, description="horizon [s]; default the run's")
-    subsample: int = Field(10, ge=1)
-    iterations: int = Field(12, ge=1)
-    max_nfev: int | None = Field(25, ge=1)
-    heading_weight: float = Field(1.0, ge=0)
-    speed_weight: float = Field(1.0, ge=0)
-    position_weight: float = Field(0.0, ge=0)
-    normalize: bool = Field(
-        True, description="divide each weight by the FOPID's RMS error of that signal"
-    )
-    fd_step: float = Field(1e-6, gt=0)
-
-
-class ExperimentConfig(_Model):
-    """Configuration of ``agvtrack reproduce`` (TOML: top-level keys plus the tables)."""
-
-    seed: int = 0
-    duration: float = Field(40.0, gt=0, description="circle run [s] (paper: 40)")
-    dt: float = Field(0.01, gt=0)
-    voltage_limit: float | None = Field(24.0, gt=0, description="actuator limit [V]")
-    features: Literal["fopid", "delays"] = "fopid"
-    topology: Literal["paper", "mixer"] = "paper"
-    data: DataSettings = Field(default_factory=DataSettings)
-    training: TrainingSettings = Field(default_factory=TrainingSettings)
-    online: OnlineSettings = Field(default_factory=OnlineSettings)
-    closed_loop: ClosedLoopSettings = Field(default_factory=ClosedLoopSettings)
-    baselines: list[Literal["nn_tracker", "lqr", "pure_pursuit", "nmpc"]] = Field(
-        default_factory=lambda: ["nn_tracker", "lqr", "pure_pursuit"],
-        description="position-aware trackers run beside the paper's controllers; nmpc "
-        "(CasADi + IPOPT, about 10 ms per control step) is left out by default",
-    )
-
-    @classmethod
-    def load(
-        cls, path: str | Path | None = None, *, quick: bool = False, seed: int | None = None
-    ) -> ExperimentConfig:
-        """Defaults (or the ``--quick`` preset), then the TOML file, then ``seed``.
-
-        Raises
-        ------
-        ConfigError
-            Missing or invalid file, unknown or invalid field (named).
-        """
-        data: dict[str, Any] = QUICK_PRESET if quick else {}
-        data = _deep_merge({}, data)
-        if path is not None:
-            from agvtrack.config import read_toml
-
-            data = _deep_merge(data, read_toml(path))
-        if seed is not None:
-            data["seed"] = seed
-        try:
-            return cls.model_validate(data)
-        except ValidationError as exc:
-            first = exc.errors()[0]
-            where = ".".join(str(p) for p in first["loc"]) or "config"
-            raise ConfigError(where, first.get("input"), first["msg"].lower()) from None
-
-
-#: ``--quick``: a 10 s circle, shorter teacher runs (every sample kept), two closed-loop LM
-#: iterations.
-QUICK_PRESET: dict[str, Any] = {
-    "duration": 10.0,
-    "data": {"duration": 10.0, "members_per_reference": 3, "stride": 1},
-    "closed_loop": {"iterations": 2, "max_nfev": 5},
-}
-
-
-def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in extra.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-# --------------------------------------------------------------------------- results
 @dataclass
 class TrainedNetwork:
     """A trained network with its data and per-split statistics."""

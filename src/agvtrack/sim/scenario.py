@@ -59,27 +59,13 @@ class Scenario:
         ConfigError
             Naming the field, for unknown tables or options and invalid values.
         """
-        from pydantic import ValidationError
-
-        from agvtrack.config import RunConfig, _format_validation_error
-        from agvtrack.control import make_controller
-        from agvtrack.trajectory import make_reference
+        from agvtrack.config import RunConfig
 
         if not isinstance(config, Mapping):
             raise ConfigError("config", type(config).__name__, "a mapping of tables")
-        data = {k: dict(v) if isinstance(v, Mapping) else v for k, v in config.items()}
-        for table, default_name in (("reference", "circle"), ("controller", "pid")):
-            if isinstance(data.get(table), dict):
-                data[table].setdefault("name", default_name)
-        try:
-            run = RunConfig.model_validate(data)
-        except ValidationError as exc:
-            raise _format_validation_error(exc) from None
-        params = run.vehicle_params()
-        reference_options = dict(run.reference)
-        reference = make_reference(reference_options.pop("name"), **reference_options)
-        controller = make_controller(dict(run.controller), params)
-        return cls(Vehicle(params), reference, controller, run.sim.simulate_kwargs())
+        run = RunConfig.from_mapping(config)
+        vehicle, controller, reference = run.build()
+        return cls(vehicle, reference, controller, run.sim.simulate_kwargs())
 
     def run(self, **overrides: Any) -> SimResult:
         """Simulate the scenario; ``overrides`` replace settings for this run only."""

@@ -332,16 +332,20 @@ class TrainingSettings(_Model):
 
 
 class OnlineSettings(_Model):
-    """Online LM (``[online]``), see :class:`agvtrack.control.neural.OnlineLMSettings`."""
+    """Online LM (``[online]``): :class:`agvtrack.control.neural.OnlineLMSettings` as TOML.
 
-    window: int = 200
-    update_period: int = 10
-    min_samples: int = 50
-    mu: float = 1e-3
-    max_trials: int = 4
-    max_step_norm: float = 0.5
-    target: Literal["fopid", "error"] = "fopid"
-    error_gain: float = 5.0
+    The defaults are that class's (a test holds them equal); :func:`check_experiment` validates
+    the values by building one.
+    """
+
+    window: int = Field(200, description="samples in the sliding window")
+    update_period: int = Field(10, description="samples between updates")
+    min_samples: int = Field(50, description="no update before the window holds this many")
+    mu: float = Field(1e-3, description="initial damping")
+    max_trials: int = Field(4, description="trial steps per update")
+    max_step_norm: float = Field(0.5, description="largest norm of a weight step")
+    target: Literal["fopid", "error"] = Field("fopid", description="what the outputs learn")
+    error_gain: float = Field(5.0, description='gain of the "error" targets [V per unit]')
     extras: bool = Field(True, description="also run the extra online variants")
     undertrained_epochs: int = Field(2, ge=1, description="epochs of the under-trained start")
 

@@ -1,4 +1,4 @@
-"""Composable controller wrappers: sensor noise, recording, delay.
+"""Composable controller wrappers: sensor noise, recording, delay, compute timing.
 
 Each wrapper is itself a :class:`~agvtrack.control.base.Controller` around an ``inner`` one, so
 they stack (``Recorder(SensorNoise(Delay(pid, 2), std, seed=1))``) like Gymnasium's wrappers. They
@@ -16,10 +16,14 @@ controllers run on the simulator's NumPy loop (a wrapper has no compiled kernel)
 ``Delay``
     Delays the inner controller's voltages by a whole number of samples (a transport delay in
     the drive); the output before the first delayed sample is ``initial`` (zero by default).
+``StepTimer``
+    Measures the wall time of every ``step`` call of the inner controller (its compute per
+    control step), passing its outputs through untouched.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -29,7 +33,7 @@ from numpy.typing import ArrayLike
 from agvtrack.control.base import Controller, Observation
 from agvtrack.errors import ConfigError
 
-__all__ = ["Delay", "Recorder", "SensorNoise"]
+__all__ = ["Delay", "Recorder", "SensorNoise", "StepTimer"]
 
 
 class _Wrapper(Controller):
@@ -257,3 +261,62 @@ class Delay(_Wrapper):
 
     def config(self) -> dict[str, Any]:
         return {**self.inner.config(), "delay_samples": self.samples}
+
+
+class StepTimer(_Wrapper):
+    """Measure the inner controller's compute per control step.
+
+    The inner controller's voltages are returned as they are (the same array object), so a timed
+    run is bit-identical to an untimed one; the wall time of each of its ``step`` calls is
+    recorded (restarted at every :meth:`reset`).
+
+    Parameters
+    ----------
+    inner : Controller
+    clock : callable ``() -> float``, optional
+        Monotonic clock [s] (default :func:`time.perf_counter`).
+
+    Attributes
+    ----------
+    step_seconds : ndarray, shape (K,)
+        Wall time of each of the K ``step`` calls of the last run [s] (all members together).
+    seconds : float
+        Their sum [s].
+    calls : int
+        K, the number of ``step`` calls.
+
+    Examples
+    --------
+    >>> from agvtrack.sim import Scenario
+    >>> scenario = Scenario.from_config({"controller": {"name": "pid"}, "sim": {"duration": 0.5}})
+    >>> scenario.controller = StepTimer(scenario.controller)
+    >>> _ = scenario.run()
+    >>> scenario.controller.calls, scenario.controller.step_seconds.shape
+    (50, (50,))
+    """
+
+    def __init__(self, inner: Controller, clock: Callable[[], float] = time.perf_counter) -> None:
+        super().__init__(inner)
+        self._clock = clock
+        self._durations: list[float] = []
+        self.seconds = 0.0
+
+    def reset(self, batch_size: int) -> None:
+        self._durations, self.seconds = [], 0.0
+        super().reset(batch_size)
+
+    def step(self, obs: Observation) -> np.ndarray:
+        start = self._clock()
+        out = self.inner.step(obs)
+        elapsed = self._clock() - start
+        self._durations.append(elapsed)
+        self.seconds += elapsed
+        return out
+
+    @property
+    def calls(self) -> int:
+        return len(self._durations)
+
+    @property
+    def step_seconds(self) -> np.ndarray:
+        return np.asarray(self._durations, dtype=float)

@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from agvtrack.control.base import Controller, Observation
+from agvtrack.control.base import Controller
+from agvtrack.control.wrappers import StepTimer
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import EVALUATION_SUITE, Scenario, draw_run, simulate_runs
 from agvtrack.vehicle import VehicleParams
@@ -107,34 +108,6 @@ SIMULATION_BLOCK = 5
 SERIES_STRIDE = 10
 
 
-class _Timed(Controller):
-    """Measures the wall time of a controller's ``step`` calls."""
-
-    def __init__(self, inner: Controller) -> None:
-        self.inner = inner
-        self.sample_time = inner.sample_time
-        self.name = inner.name
-        self.seconds = 0.0
-        self.calls = 0
-
-    def reset(self, batch_size: int) -> None:
-        self.seconds, self.calls = 0.0, 0
-        self.inner.reset(batch_size)
-
-    def step(self, obs: Observation) -> np.ndarray:
-        start = _time.perf_counter()
-        out = self.inner.step(obs)
-        self.seconds += _time.perf_counter() - start
-        self.calls += 1
-        return out
-
-    def applied(self, voltages: np.ndarray) -> None:
-        self.inner.applied(voltages)
-
-    def config(self) -> dict[str, Any]:
-        return self.inner.config()
-
-
 @dataclass(frozen=True)
 class BenchmarkTask:
     """One unit of work: a controller on seeds ``start:stop`` of a scenario (plain data)."""
@@ -190,7 +163,7 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
 
     draws = [draw_run(task.scenario, i) for i in range(start, stop)]
     with threadpool_limits(limits=1):
-        controller = _Timed(
+        controller = StepTimer(
             build_controller(task.table, task.voltage_limit, task.scenario.build_reference())
         )
         result = simulate_runs(

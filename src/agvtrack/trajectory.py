@@ -49,6 +49,10 @@ Array = NDArray[np.float64]
 _TWO_PI = 2.0 * math.pi
 
 
+#: (rule, unit) of the common reference options (see :attr:`Reference.OPTIONS`).
+_SPEED, _TIME, _LENGTH, _FLAG = ("pos", "m/s"), ("pos", "s"), ("pos", "m"), ("bool", "")
+
+
 @dataclass(frozen=True)
 class ReferenceSample:
     """A reference sampled at times ``t``; every field has the shape of ``t``.
@@ -139,6 +143,9 @@ class Reference(ABC):
 
     name: ClassVar[str] = "reference"
     duration: float
+    #: The options in :meth:`to_dict` order: name -> (rule, unit), the rule one of
+    #: :data:`agvtrack._validate.RULES`, ``"bool"``, or ``""`` for an option the class checks.
+    OPTIONS: ClassVar[dict[str, tuple[str, str]]] = {}
 
     @abstractmethod
     def sample(self, t: ArrayLike) -> ReferenceSample:
@@ -154,8 +161,22 @@ class Reference(ABC):
         """``{"name": ..., **options}`` such that ``make_reference(**d)`` rebuilds it."""
         return {"name": self.name, **self._options()}
 
-    @abstractmethod
-    def _options(self) -> dict[str, Any]: ...
+    def _options(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.OPTIONS}
+
+    def _checked(self, name: str, value: Any) -> Any:
+        """``value`` of option ``name`` checked against :attr:`OPTIONS` (float or bool)."""
+        rule, unit = self.OPTIONS[name]
+        if rule == "bool":
+            if not isinstance(value, bool | np.bool_):
+                raise ConfigError(f"reference.{name}", value, "true or false")
+            return bool(value)
+        return check_number(f"reference.{name}", value, rule, unit)
+
+    def _set_options(self, **values: Any) -> None:
+        """Check and store options, in the order given."""
+        for name, value in values.items():
+            setattr(self, name, self._checked(name, value))
 
     def __repr__(self) -> str:
         opts = ", ".join(f"{k}={v!r}" for k, v in self._options().items())
@@ -189,6 +210,7 @@ class Circle(Reference):
     """
 
     name = "circle"
+    OPTIONS = {"speed": _SPEED, "period": _TIME, "clockwise": _FLAG, "duration": _TIME}
 
     def __init__(
         self,
@@ -197,22 +219,9 @@ class Circle(Reference):
         clockwise: bool = True,
         duration: float = 40.0,
     ) -> None:
-        self.speed = check_number("reference.speed", speed, "pos", "m/s")
-        self.period = check_number("reference.period", period, "pos", "s")
-        if not isinstance(clockwise, bool | np.bool_):
-            raise ConfigError("reference.clockwise", clockwise, "true or false")
-        self.clockwise = bool(clockwise)
-        self.duration = check_number("reference.duration", duration, "pos", "s")
+        self._set_options(speed=speed, period=period, clockwise=clockwise, duration=duration)
         self.radius = self.speed * self.period / _TWO_PI
         self.omega = (-1.0 if self.clockwise else 1.0) * _TWO_PI / self.period
-
-    def _options(self) -> dict[str, Any]:
-        return {
-            "speed": self.speed,
-            "period": self.period,
-            "clockwise": self.clockwise,
-            "duration": self.duration,
-        }
 
     @property
     def centre(self) -> tuple[float, float]:
@@ -252,14 +261,10 @@ class Line(Reference):
     """
 
     name = "line"
+    OPTIONS = {"speed": _SPEED, "heading": ("any", "rad"), "duration": _TIME}
 
     def __init__(self, speed: float = 0.25, heading: float = 0.0, duration: float = 40.0) -> None:
-        self.speed = check_number("reference.speed", speed, "pos", "m/s")
-        self.heading = check_number("reference.heading", heading, "any", "rad")
-        self.duration = check_number("reference.duration", duration, "pos", "s")
-
-    def _options(self) -> dict[str, Any]:
-        return {"speed": self.speed, "heading": self.heading, "duration": self.duration}
+        self._set_options(speed=speed, heading=heading, duration=duration)
 
     def sample(self, t: ArrayLike) -> ReferenceSample:
         t = self._times(t)
@@ -332,6 +337,7 @@ class Lemniscate(_CurveReference):
 
     name = "lemniscate"
     KINDS = ("gerono", "bernoulli")
+    OPTIONS = {"kind": ("", ""), "size": _LENGTH, "period": _TIME, "duration": _TIME}
 
     def __init__(
         self,
@@ -343,22 +349,9 @@ class Lemniscate(_CurveReference):
         if kind not in self.KINDS:
             raise ConfigError("reference.kind", kind, "one of 'gerono', 'bernoulli'")
         self.kind = kind
-        self.size = check_number("reference.size", size, "pos", "m")
-        self.period = check_number("reference.period", period, "pos", "s")
-        self.duration = (
-            self.period
-            if duration is None
-            else check_number("reference.duration", duration, "pos", "s")
-        )
+        self._set_options(size=size, period=period)
+        self.duration = self.period if duration is None else self._checked("duration", duration)
         self._setup_heading()
-
-    def _options(self) -> dict[str, Any]:
-        return {
-            "kind": self.kind,
-            "size": self.size,
-            "period": self.period,
-            "duration": self.duration,
-        }
 
     def _derivs(self, t: Array) -> tuple[Array, ...]:
         w = _TWO_PI / self.period
@@ -435,6 +428,12 @@ class Sinusoid(_CurveReference):
     """
 
     name = "sinusoid"
+    OPTIONS = {
+        "speed": _SPEED,
+        "amplitude": ("nonneg", "m"),
+        "wavelength": _LENGTH,
+        "duration": _TIME,
+    }
 
     def __init__(
         self,
@@ -443,19 +442,10 @@ class Sinusoid(_CurveReference):
         wavelength: float = 4.0,
         duration: float = 40.0,
     ) -> None:
-        self.speed = check_number("reference.speed", speed, "pos", "m/s")
-        self.amplitude = check_number("reference.amplitude", amplitude, "nonneg", "m")
-        self.wavelength = check_number("reference.wavelength", wavelength, "pos", "m")
-        self.duration = check_number("reference.duration", duration, "pos", "s")
+        self._set_options(
+            speed=speed, amplitude=amplitude, wavelength=wavelength, duration=duration
+        )
         self.period = None
-
-    def _options(self) -> dict[str, Any]:
-        return {
-            "speed": self.speed,
-            "amplitude": self.amplitude,
-            "wavelength": self.wavelength,
-            "duration": self.duration,
-        }
 
     def _derivs(self, t: Array) -> tuple[Array, ...]:
         k = _TWO_PI * self.speed / self.wavelength  # rad/s
@@ -498,6 +488,13 @@ class RoundedSquare(Reference):
     """
 
     name = "rounded_square"
+    OPTIONS = {
+        "side": _LENGTH,
+        "corner_radius": _LENGTH,
+        "speed": _SPEED,
+        "clockwise": _FLAG,
+        "duration": _TIME,
+    }
 
     def __init__(
         self,
@@ -507,16 +504,12 @@ class RoundedSquare(Reference):
         clockwise: bool = False,
         duration: float | None = None,
     ) -> None:
-        self.side = check_number("reference.side", side, "pos", "m")
-        self.corner_radius = check_number("reference.corner_radius", corner_radius, "pos", "m")
+        self._set_options(side=side, corner_radius=corner_radius)
         if self.corner_radius > self.side / 2:
             raise ConfigError(
                 "reference.corner_radius", corner_radius, f"a number in (0, side/2 = {side / 2}]"
             )
-        self.speed = check_number("reference.speed", speed, "pos", "m/s")
-        if not isinstance(clockwise, bool | np.bool_):
-            raise ConfigError("reference.clockwise", clockwise, "true or false")
-        self.clockwise = bool(clockwise)
+        self._set_options(speed=speed, clockwise=clockwise)
         rc = self.corner_radius
         self._straight = self.side - 2.0 * rc
         self._arc = 0.5 * math.pi * rc
@@ -525,7 +518,7 @@ class RoundedSquare(Reference):
         self.duration = (
             self.lap_length / self.speed
             if duration is None
-            else check_number("reference.duration", duration, "pos", "s")
+            else self._checked("duration", duration)
         )
         sg = -1.0 if self.clockwise else 1.0
         self._sign = sg
@@ -547,15 +540,6 @@ class RoundedSquare(Reference):
             )
         self._starts = starts
         self._theta0 = th[:4]
-
-    def _options(self) -> dict[str, Any]:
-        return {
-            "side": self.side,
-            "corner_radius": self.corner_radius,
-            "speed": self.speed,
-            "clockwise": self.clockwise,
-            "duration": self.duration,
-        }
 
     def sample(self, t: ArrayLike) -> ReferenceSample:
         t = self._times(t)

@@ -12,7 +12,8 @@ from typing import Annotated
 import typer
 
 from agvtrack._validate import integer
-from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import Force, OutFolder, Scheduler, seed_option
 from agvtrack.errors import ConfigError
 
 __all__ = ["benchmark_command", "parse_controller_list"]
@@ -44,7 +45,7 @@ def parse_controller_list(text: str | None) -> list[str]:
 @app.command("benchmark")
 @friendly_errors
 def benchmark_command(
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/benchmark"),
+    out: OutFolder = Path("runs/benchmark"),
     quick: Annotated[
         bool, typer.Option(help="Shorter runs (20 s instead of 40 s), quick-trained nn.")
     ] = False,
@@ -61,14 +62,11 @@ def benchmark_command(
     chunk_size: Annotated[
         int | None, typer.Option(help="Seeds per task, a multiple of 5 (default 5).")
     ] = 5,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(help="dask scheduler address or local-cluster:N (default: in-process)."),
-    ] = None,
+    scheduler: Scheduler = None,
     tracker_weights: Annotated[
         Path | None, typer.Option(help="nn_tracker weights file (default: the shipped ones).")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the paper imitator's training.")] = 0,
+    seed: Annotated[int, seed_option("the paper imitator's training")] = 0,
     untuned: Annotated[
         bool, typer.Option(help="Race the baselines' shipped defaults, not the tuned gains.")
     ] = False,
@@ -83,7 +81,7 @@ def benchmark_command(
             "OUT/baseline_gains.json (the shipped file's command)."
         ),
     ] = False,
-    force: Annotated[bool, force_option()] = False,
+    force: Force = False,
 ) -> None:
     """Run every controller on every evaluation run; write leaderboard.json/.md and report.html."""
     integer("--seed", seed, minimum=0)

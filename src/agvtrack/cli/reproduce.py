@@ -8,7 +8,8 @@ from typing import Annotated
 
 import typer
 
-from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import Force, OutFolder, config_option, seed_option
 
 __all__ = ["reproduce_command"]
 
@@ -16,17 +17,15 @@ __all__ = ["reproduce_command"]
 @app.command("reproduce")
 @friendly_errors
 def reproduce_command(
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/reproduce"),
+    out: OutFolder = Path("runs/reproduce"),
     config: Annotated[
-        Path | None, typer.Option(help="TOML experiment configuration (see docs/experiment.md).")
+        Path | None, config_option("experiment configuration (see docs/experiment.md)")
     ] = None,
-    seed: Annotated[
-        int | None, typer.Option(help="Seed (>= 0) of data, initial weights, division.")
-    ] = None,
+    seed: Annotated[int | None, seed_option("data, initial weights, division")] = None,
     quick: Annotated[
         bool, typer.Option("--quick", help="Short horizons and fewer LM iterations (< 30 s).")
     ] = False,
-    force: Annotated[bool, force_option()] = False,
+    force: Force = False,
 ) -> None:
     """Teacher data, LM training, the closed loops on the circle, figures and report."""
     from agvtrack._validate import integer

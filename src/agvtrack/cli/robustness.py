@@ -11,7 +11,16 @@ from typing import Annotated, Any
 import typer
 
 from agvtrack import _validate as check
-from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import (
+    Duration,
+    Force,
+    OutFolder,
+    Scheduler,
+    Trajectory,
+    config_option,
+    seed_option,
+)
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 
@@ -136,22 +145,13 @@ def robustness_command(
     samples: Annotated[
         int | None, typer.Option(help="Number of perturbed plants (default 200).")
     ] = None,
-    seed: Annotated[
-        int | None, typer.Option(help="Seed (>= 0) of plants, offsets and noise.")
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(help="dask scheduler address or local-cluster:N (default: in-process)."),
-    ] = None,
+    seed: Annotated[int | None, seed_option("plants, offsets and noise")] = None,
+    scheduler: Scheduler = None,
     chunk_size: Annotated[
         int | None, typer.Option(help="Members per simulation (default: spread over workers).")
     ] = None,
-    trajectory: Annotated[
-        str | None, typer.Option(help="Reference: circle (default), line, lemniscate, ...")
-    ] = None,
-    duration: Annotated[
-        float | None, typer.Option(help="Simulated time \\[s] (default: the reference's).")
-    ] = None,
+    trajectory: Trajectory = None,
+    duration: Duration = None,
     voltage_limit: Annotated[
         float | None, typer.Option(help=f"Actuator limit \\[V] (default {VOLTAGE_LIMIT:g}).")
     ] = None,
@@ -163,10 +163,10 @@ def robustness_command(
         ),
     ] = 60.0,
     config: Annotated[
-        Path | None, typer.Option(help="TOML study configuration (see docs/robustness.md).")
+        Path | None, config_option("study configuration (see docs/robustness.md)")
     ] = None,
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/robustness"),
-    force: Annotated[bool, force_option()] = False,
+    out: OutFolder = Path("runs/robustness"),
+    force: Force = False,
 ) -> None:
     """Run controllers on the same Monte-Carlo population of perturbed plants; write a report."""
     from agvtrack.experiments.robustness import load_study_config, robustness_study

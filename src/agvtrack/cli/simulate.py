@@ -8,7 +8,15 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from agvtrack.cli.app import app, force_option, friendly_errors, stdout
+from agvtrack.cli.app import app, friendly_errors, stdout
+from agvtrack.cli.options import (
+    Duration,
+    Force,
+    OutFolder,
+    Trajectory,
+    config_option,
+    seed_option,
+)
 from agvtrack.config import load_config
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
@@ -59,10 +67,7 @@ def simulate_command(
             "--velocity) or open_loop (needs --voltages)."
         ),
     ] = None,
-    trajectory: Annotated[
-        str | None,
-        typer.Option(help="Reference: circle, line, lemniscate, sinusoid, rounded_square."),
-    ] = None,
+    trajectory: Trajectory = None,
     waypoints: Annotated[
         Path | None, typer.Option(help="CSV of waypoints (columns x,y[,t]); implies waypoints.")
     ] = None,
@@ -78,9 +83,7 @@ def simulate_command(
     voltages: Annotated[
         str | None, typer.Option(help="Constant E_R,E_L \\[V] of --controller open_loop.")
     ] = None,
-    duration: Annotated[
-        float | None, typer.Option(help="Simulated time \\[s] (default: the reference's).")
-    ] = None,
+    duration: Duration = None,
     dt: Annotated[float | None, typer.Option(help="RK4 step \\[s] (default 0.01).")] = None,
     voltage_limit: Annotated[
         float | None,
@@ -89,10 +92,10 @@ def simulate_command(
             f"{VOLTAGE_LIMIT:g})."
         ),
     ] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed (>= 0) of the measurement noise.")] = None,
-    config: Annotated[Path | None, typer.Option(help="TOML run configuration.")] = None,
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/simulate"),
-    force: Annotated[bool, force_option()] = False,
+    seed: Annotated[int | None, seed_option("the measurement noise")] = None,
+    config: Annotated[Path | None, config_option("run configuration")] = None,
+    out: OutFolder = Path("runs/simulate"),
+    force: Force = False,
 ) -> None:
     """Simulate one controller tracking a reference; write CSV, metrics, config and figures."""
     reference: dict[str, Any] = {"name": trajectory}

@@ -16,7 +16,8 @@ import numpy as np
 import typer
 
 from agvtrack import _validate as check
-from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import Force, OutFolder, seed_option
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
@@ -162,11 +163,9 @@ def train_command(
     geodesic: Annotated[
         bool, typer.Option("--geodesic/--no-geodesic", help="LM geodesic acceleration.")
     ] = False,
-    seed: Annotated[
-        int, typer.Option(help="Seed (>= 0) of the initial weights and the division.")
-    ] = 0,
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/train"),
-    force: Annotated[bool, force_option()] = False,
+    seed: Annotated[int, seed_option("the initial weights and the division")] = 0,
+    out: OutFolder = Path("runs/train"),
+    force: Force = False,
 ) -> None:
     """Train an MLP on CSV columns; write network, record, summary and figures to OUT."""
     input_names = parse_names("--inputs", inputs)

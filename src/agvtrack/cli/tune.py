@@ -11,7 +11,8 @@ from typing import Annotated
 import typer
 
 from agvtrack import _validate as check
-from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import Force, OutFolder, seed_option
 from agvtrack.defaults import GAIN_BOUND, HEADING_NOISE, SPEED_NOISE, VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
@@ -28,7 +29,7 @@ def tune_command(
     method: Annotated[str, typer.Option(help="Search: de or pso.")] = "de",
     popsize: Annotated[int, typer.Option(help="Population size.")] = 40,
     generations: Annotated[int, typer.Option(help="Generations.")] = 60,
-    seed: Annotated[int, typer.Option(help="Seed (>= 0) of the search.")] = 0,
+    seed: Annotated[int, seed_option("the search")] = 0,
     effort_weight: Annotated[
         float, typer.Option(help="Weight on the integral of E_R² + E_L² \\[V² s].")
     ] = 0.0,
@@ -53,8 +54,8 @@ def tune_command(
         typer.Option(help="σ of the speed measurement noise \\[m/s] (0: noise-free)."),
     ] = SPEED_NOISE,
     refine: Annotated[bool, typer.Option(help="Polish with a compass search.")] = True,
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/tune"),
-    force: Annotated[bool, force_option()] = False,
+    out: OutFolder = Path("runs/tune"),
+    force: Force = False,
 ) -> None:
     """Tune a two-loop PID or FOPID on the paper's circle; write gains, history and figures."""
     from agvtrack.tuning import KINDS, default_bounds, tune_controller

@@ -105,27 +105,24 @@ def _time(t: ArrayLike) -> FloatArray:
 def _signal(name: str, e: ArrayLike, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
     tt = _time(t)
     ee = _float(name, e)
-    if ee.ndim < 1 or ee.shape[-1] != tt.size:
-        raise ValueError(
-            f"{name}: expected time on the last axis, shape (..., {tt.size}) to match t, "
-            f"got shape {ee.shape}"
-        )
-    if not np.all(np.isfinite(ee)):
-        raise ValueError(f"{name}: contains non-finite values; expected a finite signal")
+    shape_ok = ee.ndim >= 1 and ee.shape[-1] == tt.size
+    _check_signal(name, ee, shape_ok, f"time on the last axis, shape (..., {tt.size}) to match t")
     return ee, tt
 
 
 def _motor_signal(name: str, u: ArrayLike, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
     tt = _time(t)
     uu = _float(name, u)
-    if uu.ndim < 2 or uu.shape[-2:] != (tt.size, 2):
-        raise ValueError(
-            f"{name}: expected shape (..., {tt.size}, 2) (time, then [right, left] motor), "
-            f"got shape {uu.shape}"
-        )
-    if not np.all(np.isfinite(uu)):
-        raise ValueError(f"{name}: contains non-finite values; expected a finite signal")
+    shape_ok = uu.ndim >= 2 and uu.shape[-2:] == (tt.size, 2)
+    _check_signal(name, uu, shape_ok, f"shape (..., {tt.size}, 2) (time, then [right, left] motor)")
     return uu, tt
+
+
+def _check_signal(name: str, values: FloatArray, shape_ok: bool, expected_shape: str) -> None:
+    if not shape_ok:
+        raise ValueError(f"{name}: expected {expected_shape}, got shape {values.shape}")
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"{name}: contains non-finite values; expected a finite signal")
 
 
 def _trapz(y: FloatArray, t: FloatArray) -> FloatArray:
@@ -216,15 +213,10 @@ def robot_frame_errors(
     xr, yr, tr, xx, yy, th = _broadcast(
         x_ref=x_ref, y_ref=y_ref, theta_ref=theta_ref, x=x, y=y, theta=theta
     )
-    dx = xr - xx
-    dy = yr - yy
-    c = np.cos(th)
-    s = np.sin(th)
-    e1 = c * dx + s * dy
-    e2 = -s * dx + c * dy
-    d = tr - th
-    e3 = np.arctan2(np.sin(d), np.cos(d))
-    return e1, e2, e3
+    # the pose error rotated into the vehicle frame, e3 wrapped to (-pi, pi]
+    dx, dy, c, s = xr - xx, yr - yy, np.cos(th), np.sin(th)
+    e3 = np.arctan2(np.sin(tr - th), np.cos(tr - th))
+    return c * dx + s * dy, -s * dx + c * dy, e3
 
 
 def circle_path_error(

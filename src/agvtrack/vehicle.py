@@ -40,6 +40,8 @@ from agvtrack.errors import ConfigError
 
 __all__ = ["VehicleParams", "Vehicle", "TRACK_READINGS"]
 
+Array = NDArray[np.float64]
+
 TRACK_READINGS = ("half", "full")
 
 # field name -> (constraint, unit); constraint is "pos" (> 0), "nonneg" (>= 0) or "any" (finite)
@@ -361,12 +363,7 @@ class Vehicle:
             return self._derivative_single(state, voltages, load_torque)
         return self._derivative_batch(state, voltages, load_torque)
 
-    def _derivative_single(
-        self,
-        state: NDArray[np.float64],
-        voltages: NDArray[np.float64],
-        load_torque: NDArray[np.float64] | None,
-    ) -> NDArray[np.float64]:
+    def _derivative_single(self, state: Array, voltages: Array, load_torque: Array | None) -> Array:
         """One vehicle with scalar parameters: plain float arithmetic (no array overhead)."""
         s = state.ravel().tolist()
         e_r, e_l = voltages.ravel().tolist()
@@ -395,12 +392,7 @@ class Vehicle:
             out.append(inv_la * e_l - ra_la * i_l - ev + ew)
         return np.array(out).reshape(state.shape)
 
-    def _derivative_batch(
-        self,
-        state: NDArray[np.float64],
-        voltages: NDArray[np.float64],
-        load_torque: NDArray[np.float64] | None,
-    ) -> NDArray[np.float64]:
+    def _derivative_batch(self, state: Array, voltages: Array, load_torque: Array | None) -> Array:
         """Vectorised derivative over any batch shape (in-place ufuncs, no stacking)."""
         bshape = state.shape[:-1]
         if (
@@ -605,11 +597,7 @@ class Vehicle:
         ``diag(m + 2 N^2 J_m/r^2, I_c + m a^2 + 2 N^2 J_m L^2/r^2)`` [kg, kg m^2]; the batch
         shape is that of the (array-valued) parameters, ``()`` for scalar parameters.
         """
-        m11, m22 = np.broadcast_arrays(np.asarray(self._m11), np.asarray(self._m22))
-        out = np.zeros(m11.shape + (2, 2))
-        out[..., 0, 0] = m11
-        out[..., 1, 1] = m22
-        return out
+        return _diagonal(self._m11, self._m22)
 
     def coriolis_matrix(self, state: ArrayLike) -> NDArray[np.float64]:
         """Skew-symmetric ``Cbar = [[0, -m a omega], [m a omega, 0]]``, shape (..., 2, 2)."""
@@ -632,14 +620,7 @@ class Vehicle:
 
     def friction_matrix(self) -> NDArray[np.float64]:
         """``D = diag(d11, d22)`` [N s/m, N m s], shape (..., 2, 2)."""
-        p = self.params
-        d11, d22 = np.broadcast_arrays(
-            np.asarray(p.friction_linear), np.asarray(p.friction_angular)
-        )
-        out = np.zeros(d11.shape + (2, 2))
-        out[..., 0, 0] = d11
-        out[..., 1, 1] = d22
-        return out
+        return _diagonal(self.params.friction_linear, self.params.friction_angular)
 
     # ------------------------------------------------------------------ helpers
     def com_position(self, state: ArrayLike) -> NDArray[np.float64]:
@@ -692,3 +673,12 @@ class Vehicle:
         if not np.all(np.isfinite(out)):
             raise ValueError("initial_state: all values must be finite")
         return out
+
+
+def _diagonal(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """``diag(a, b)`` for every batch element, shape ``broadcast(a, b).shape + (2, 2)``."""
+    a, b = np.broadcast_arrays(np.asarray(a), np.asarray(b))
+    out = np.zeros(a.shape + (2, 2))
+    out[..., 0, 0] = a
+    out[..., 1, 1] = b
+    return out

@@ -137,22 +137,9 @@ def to_mat(
 ) -> Path:
     """Write ``net`` as a MATLAB ``.mat`` file (format 5) with MATLAB network fields.
 
-    Parameters
-    ----------
-    net : MLP
-        The network.
-    path : path-like
-        Destination file. An existing file is replaced only if it is a MAT-file (or with
-        ``force=True``).
-    variable : str
-        Name of the struct in the file (a MATLAB identifier).
-    force : bool
-        Replace an existing file of another kind.
-
-    Returns
-    -------
-    Path
-        The file written.
+    The struct ``variable`` (a MATLAB identifier, default ``net``) holds :func:`mat_struct`'s
+    fields. ``path`` is replaced if it is a MAT-file already, another file only with
+    ``force=True``. Returns the path written.
     """
     if not isinstance(variable, str) or not _MATLAB_NAME.fullmatch(variable):
         raise ConfigError("variable", variable, "a MATLAB variable name ([A-Za-z][A-Za-z0-9_]*)")

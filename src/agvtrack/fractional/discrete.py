@@ -391,16 +391,7 @@ class SOSFilter:
         self.state = np.zeros((self.batch_size, 2 * self.n_sections), dtype=self.dtype)
 
     def step(self, x: np.ndarray) -> np.ndarray:
-        """Filter one sample per signal.
-
-        Parameters
-        ----------
-        x : array_like, shape (B,)
-
-        Returns
-        -------
-        ndarray, shape (B,)
-        """
+        """Filter one sample per signal: ``x`` of shape (B,) in, the outputs (B,) out."""
         y = np.asarray(x, dtype=self.dtype)
         if y.shape != (self.batch_size,):
             raise ValueError(f"x: expected shape ({self.batch_size},); got {y.shape}")

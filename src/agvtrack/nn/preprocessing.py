@@ -17,7 +17,7 @@ Settings are fitted once (on the data passed to :func:`agvtrack.nn.train`, like 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -213,15 +213,11 @@ class MapMinMax:
         return 1.0 / self.gain
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready settings."""
-        return {
-            "name": self.name,
-            "xmin": self.xmin.tolist(),
-            "xmax": self.xmax.tolist(),
-            "ymin": self.ymin,
-            "ymax": self.ymax,
-            "gain": self.gain.tolist(),
-            "xoffset": self.xoffset.tolist(),
+        """JSON-ready settings: ``name``, then the fields in order (arrays as lists)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "name"}
+        return {"name": self.name} | {
+            key: value.tolist() if isinstance(value, np.ndarray) else value
+            for key, value in values.items()
         }
 
     @classmethod

@@ -81,3 +81,23 @@ def test_a_run_too_large_for_memory_is_refused_by_to_scenario(monkeypatch) -> No
     run = cfg.load_config(None, {"sim": {"duration": 1e4}})
     with pytest.raises(ConfigError, match=r"^sim\.duration: got 10000"):
         run.to_scenario()
+
+
+def test_the_teacher_options_are_record_teachers_keywords_from_the_config() -> None:
+    import inspect
+
+    from agvtrack.experiments.dataset import record_teacher
+
+    config = cfg.ExperimentConfig.load(quick=True, seed=7)
+    options = config.teacher_options()
+    assert set(options) <= set(inspect.signature(record_teacher).parameters)
+    assert options == {
+        "features": "fopid",
+        "duration": 10.0,
+        "members_per_reference": 3,
+        "test_per_reference": 1,
+        "offset_scale": [0.1, 0.1, 0.3],
+        "measurement_noise": list(config.data.measurement_noise),
+        "seed": 7,
+        "dt": 0.01,
+    }

@@ -386,6 +386,21 @@ class ExperimentConfig(_Model):
         "(CasADi + IPOPT, about 10 ms per control step) is left out by default",
     )
 
+    def teacher_options(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`agvtrack.experiments.dataset.record_teacher` for the
+        experiment's teacher data (the ``[data]`` table, features, seed and step)."""
+        data = self.data
+        return {
+            "features": self.features,
+            "duration": data.duration,
+            "members_per_reference": data.members_per_reference,
+            "test_per_reference": data.test_per_reference,
+            "offset_scale": data.offset_scale,
+            "measurement_noise": data.measurement_noise,
+            "seed": self.seed,
+            "dt": self.dt,
+        }
+
     @classmethod
     def load(
         cls, path: str | Path | None = None, *, quick: bool = False, seed: int | None = None

@@ -544,18 +544,8 @@ def paper_imitator_table(seed: int = 0, quick: bool = False) -> dict[str, Any]:
     from agvtrack.vehicle import Vehicle
 
     config = ExperimentConfig.load(quick=quick, seed=seed)
-    data = record_teacher(
-        FOPIDController.default(config.topology),
-        Vehicle(),
-        features=config.features,
-        duration=config.data.duration,
-        members_per_reference=config.data.members_per_reference,
-        test_per_reference=config.data.test_per_reference,
-        offset_scale=config.data.offset_scale,
-        measurement_noise=config.data.measurement_noise,
-        seed=config.seed,
-        dt=config.dt,
-    )
+    teacher = FOPIDController.default(config.topology)
+    data = record_teacher(teacher, Vehicle(), **config.teacher_options())
     nets = {
         loop: train_network(data, loop, config, seed=config.seed * 2 + i).net
         for i, loop in enumerate(("heading", "speed"))

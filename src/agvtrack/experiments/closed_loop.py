@@ -89,6 +89,11 @@ class ClosedLoopProblem:
         if self.subsample < 1:
             raise ConfigError("closed_loop.subsample", self.subsample, "an integer >= 1")
 
+    def counters(self) -> dict[str, Any]:
+        """The work done so far: ``n_sims``, ``n_members``, ``n_diverged``, ``sim_seconds``."""
+        names = ("n_sims", "n_members", "n_diverged", "sim_seconds")
+        return {name: getattr(self, name) for name in names}
+
     def run(self, theta: np.ndarray) -> SimResult:
         """Simulate ``theta`` of shape ``(B, n_params)`` (one member per row)."""
         theta = np.atleast_2d(theta)
@@ -166,6 +171,19 @@ class ClosedLoopOutcome:
     sim_seconds: float
     info: dict[str, Any]
 
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary: cost history, iterations, evaluations and simulation counts."""
+        return {
+            "cost": self.cost.tolist(),
+            "iterations": self.nit,
+            "nfev": self.nfev,
+            "message": self.message,
+            "simulations": self.n_sims,
+            "simulated_members": self.n_members,
+            "diverged_members": self.n_diverged,
+            "n_params": int(self.theta.size),
+        }
+
 
 def optimize_closed_loop(
     problem: ClosedLoopProblem,
@@ -226,9 +244,6 @@ def optimize_closed_loop(
         nit=result.nit,
         nfev=result.nfev,
         message=result.message,
-        n_sims=problem.n_sims,
-        n_members=problem.n_members,
-        n_diverged=problem.n_diverged,
-        sim_seconds=problem.sim_seconds,
         info={"status": int(result.status), "mu": float(result.mu)},
+        **problem.counters(),
     )

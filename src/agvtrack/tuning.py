@@ -476,7 +476,7 @@ class TuningProblem:
     cost: str = "itae"
     effort_weight: float = 0.0
     position_weight: float = 0.0
-    voltage_cap: float | None = 24.0
+    voltage_cap: float | None = defaults.VOLTAGE_LIMIT
     duration: float | None = None
     realization: str = "oustaloup"
     derivative_filter: float = DERIVATIVE_FILTER
@@ -779,7 +779,7 @@ def tune_controller(
     cost: str = "itae",
     effort_weight: float = 0.0,
     position_weight: float = 0.0,
-    voltage_cap: float | None = 24.0,
+    voltage_cap: float | None = defaults.VOLTAGE_LIMIT,
     method: str = "de",
     popsize: int = 40,
     generations: int = 60,

@@ -13,9 +13,9 @@ from typer.testing import CliRunner
 
 from agvtrack import __version__
 from agvtrack.cli import app
-from agvtrack.config import RunConfig
 from agvtrack.errors import SimulationDiverged
 from agvtrack.io import RUN_MANIFEST
+from agvtrack.sim import Scenario
 
 runner = CliRunner()
 COMMANDS = ["simulate", "tune", "train", "reproduce", "robustness"]
@@ -117,7 +117,7 @@ def test_an_unwritable_out_is_found_before_the_run(
 ) -> None:
     (tmp_path / "afile").write_text("x")
     ran: list[bool] = []
-    monkeypatch.setattr(RunConfig, "simulate", lambda self, progress=False: ran.append(True))
+    monkeypatch.setattr(Scenario, "run", lambda self, **overrides: ran.append(True))
     result = runner.invoke(app, [*QUICK_SIM, "--out", str(tmp_path / "afile" / "run")])
     assert result.exit_code == 2
     assert "a writable location" in _error_line(result)
@@ -134,10 +134,10 @@ def test_an_unwritable_out_is_found_before_the_run(
 def test_a_failed_or_interrupted_run_leaves_name_failed(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, error: BaseException, status: int, expected
 ) -> None:
-    def fail(self, progress: bool = False):  # noqa: ANN001, ANN202
+    def fail(self, **overrides):  # noqa: ANN001, ANN003, ANN202
         raise error
 
-    monkeypatch.setattr(RunConfig, "simulate", fail)
+    monkeypatch.setattr(Scenario, "run", fail)
     out = tmp_path / "run"
     result = runner.invoke(app, [*QUICK_SIM, "--out", str(out)])
     assert result.exit_code == status

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from agvtrack.cli.app import app, friendly_errors
+from agvtrack.cli.options import option
 
 __all__ = ["animate_command"]
 
@@ -22,19 +23,16 @@ def animate_command(
             help="Run folders of simulate or reproduce, or SimResult NPZ files; a panel each.",
         ),
     ],
-    out: Annotated[Path, typer.Option(help="Output file: .gif, or .mp4 with ffmpeg.")] = Path(
-        "run.gif"
-    ),
-    fps: Annotated[float, typer.Option(help="Frames per second.")] = 20.0,
+    out: Annotated[Path, option("Output file: .gif, or .mp4 with ffmpeg.")] = Path("run.gif"),
+    fps: Annotated[float, option("Frames per second.")] = 20.0,
     every: Annotated[
-        int | None,
-        typer.Option(help="Show every N-th sample (default: real time at --fps)."),
+        int | None, option("Show every N-th sample (default: real time at --fps).")
     ] = None,
     controllers: Annotated[
-        str | None, typer.Option(help="Comma-separated labels of the runs to show, in order.")
+        str | None, option("Comma-separated labels of the runs to show, in order.")
     ] = None,
-    member: Annotated[int, typer.Option(help="Batch member to animate.")] = 0,
-    dpi: Annotated[int, typer.Option(help="Resolution; a panel is 4 inches square.")] = 80,
+    member: Annotated[int, option("Batch member to animate.")] = 0,
+    dpi: Annotated[int, option("Resolution; a panel is 4 inches square.")] = 80,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
 ) -> None:
     """Animate the vehicle's body and wheels on the path, with the reference point."""

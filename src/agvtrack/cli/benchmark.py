@@ -9,11 +9,9 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated
 
-import typer
-
 from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, Scheduler, seed_option
+from agvtrack.cli.options import Force, OutFolder, Scheduler, option, seed_option
 from agvtrack.errors import ConfigError
 
 __all__ = ["benchmark_command", "parse_controller_list"]
@@ -47,37 +45,31 @@ def parse_controller_list(text: str | None) -> list[str]:
 def benchmark_command(
     out: OutFolder = Path("runs/benchmark"),
     quick: Annotated[
-        bool, typer.Option(help="Shorter runs (20 s instead of 40 s), quick-trained nn.")
+        bool, option("Shorter runs (20 s instead of 40 s), quick-trained nn.")
     ] = False,
     controllers: Annotated[
-        str | None,
-        typer.Option(help="Comma-separated controllers (default: every one but open_loop)."),
+        str | None, option("Comma-separated controllers (default: every one but open_loop).")
     ] = None,
-    seeds: Annotated[
-        int | None, typer.Option(help="Seeds per stochastic scenario (default 10).")
-    ] = None,
+    seeds: Annotated[int | None, option("Seeds per stochastic scenario (default 10).")] = None,
     duration: Annotated[
-        float | None, typer.Option(help="Cap every run's length [s] (for smoke tests).")
+        float | None, option("Cap every run's length [s] (for smoke tests).")
     ] = None,
-    chunk_size: Annotated[
-        int | None, typer.Option(help="Seeds per task, a multiple of 5 (default 5).")
-    ] = 5,
+    chunk_size: Annotated[int | None, option("Seeds per task, a multiple of 5 (default 5).")] = 5,
     scheduler: Scheduler = None,
     tracker_weights: Annotated[
-        Path | None, typer.Option(help="nn_tracker weights file (default: the shipped ones).")
+        Path | None, option("nn_tracker weights file (default: the shipped ones).")
     ] = None,
     seed: Annotated[int, seed_option("the paper imitator's training")] = 0,
     untuned: Annotated[
-        bool, typer.Option(help="Race the baselines' shipped defaults, not the tuned gains.")
+        bool, option("Race the baselines' shipped defaults, not the tuned gains.")
     ] = False,
     baseline_gains: Annotated[
-        Path | None,
-        typer.Option(help="Tuned baseline gains file (default: the shipped one)."),
+        Path | None, option("Tuned baseline gains file (default: the shipped one).")
     ] = None,
     tune_baselines: Annotated[
         bool,
-        typer.Option(
-            help="Only tune the baselines on the training suite and write "
+        option(
+            "Only tune the baselines on the training suite and write "
             "OUT/baseline_gains.json (the shipped file's command)."
         ),
     ] = False,

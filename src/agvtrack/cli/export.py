@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from agvtrack.cli.app import app, friendly_errors
+from agvtrack.cli.options import option
 from agvtrack.errors import ConfigError
 
 __all__ = ["EXPORT_FORMATS", "export_command"]
@@ -21,15 +22,11 @@ EXPORT_FORMATS: tuple[str, ...] = ("onnx", "c", "mat")
 def export_command(
     network: Annotated[Path, typer.Argument(help="Network JSON written by MLP.save / train.")],
     format: Annotated[str, typer.Option("--format", help="onnx, c or mat.")],
-    out: Annotated[
-        Path, typer.Option(help="Output file (onnx, mat) or folder for NAME.c/NAME.h (c).")
-    ],
+    out: Annotated[Path, option("Output file (onnx, mat) or folder for NAME.c/NAME.h (c).")],
     name: Annotated[
-        str | None, typer.Option(help="C name (c only); default: the network file's stem.")
+        str | None, option("C name (c only); default: the network file's stem.")
     ] = None,
-    force: Annotated[
-        bool, typer.Option(help="Replace existing files that are not earlier exports.")
-    ] = False,
+    force: Annotated[bool, option("Replace existing files that are not earlier exports.")] = False,
 ) -> None:
     """Export a trained network (processing included) to ONNX, C99 or MATLAB."""
     if format not in EXPORT_FORMATS:

@@ -21,6 +21,7 @@ __all__ = [
     "Scheduler",
     "Trajectory",
     "config_option",
+    "option",
     "seed_option",
 ]
 
@@ -48,6 +49,11 @@ Trajectory = Annotated[
         help="Reference: circle (default), line, lemniscate, sinusoid, rounded_square.",
     ),
 ]
+
+
+def option(help: str, *names: str) -> Any:
+    """``typer.Option(*names, help=help)``: a command's own option, declared on one line."""
+    return typer.Option(*names, help=help)
 
 
 def seed_option(what: str) -> Any:

@@ -8,8 +8,6 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
-import typer
-
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
 from agvtrack.cli.options import (
@@ -19,6 +17,7 @@ from agvtrack.cli.options import (
     Scheduler,
     Trajectory,
     config_option,
+    option,
     seed_option,
 )
 from agvtrack.defaults import VOLTAGE_LIMIT
@@ -138,27 +137,23 @@ def _scaled(value: float | None, scale: float = 1.0) -> str:
 def robustness_command(
     controllers: Annotated[
         str | None,
-        typer.Option(
-            help="Comma-separated controllers (fopid,pid,kanayama,nn); nn needs --config."
-        ),
+        option("Comma-separated controllers (fopid,pid,kanayama,nn); nn needs --config."),
     ] = None,
-    samples: Annotated[
-        int | None, typer.Option(help="Number of perturbed plants (default 200).")
-    ] = None,
+    samples: Annotated[int | None, option("Number of perturbed plants (default 200).")] = None,
     seed: Annotated[int | None, seed_option("plants, offsets and noise")] = None,
     scheduler: Scheduler = None,
     chunk_size: Annotated[
-        int | None, typer.Option(help="Members per simulation (default: spread over workers).")
+        int | None, option("Members per simulation (default: spread over workers).")
     ] = None,
     trajectory: Trajectory = None,
     duration: Duration = None,
     voltage_limit: Annotated[
-        float | None, typer.Option(help=f"Actuator limit \\[V] (default {VOLTAGE_LIMIT:g}).")
+        float | None, option(f"Actuator limit \\[V] (default {VOLTAGE_LIMIT:g}).")
     ] = None,
     worker_timeout: Annotated[
         float,
-        typer.Option(
-            help="With --scheduler: stop after this long without workers or scheduler \\[s]; "
+        option(
+            "With --scheduler: stop after this long without workers or scheduler \\[s]; "
             "finished chunks are kept and a rerun resumes."
         ),
     ] = 60.0,

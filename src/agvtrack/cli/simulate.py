@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
-import typer
 
 from agvtrack.cli.app import app, friendly_errors, stdout
 from agvtrack.cli.options import (
@@ -15,6 +14,7 @@ from agvtrack.cli.options import (
     OutFolder,
     Trajectory,
     config_option,
+    option,
     seed_option,
 )
 from agvtrack.config import load_config
@@ -62,34 +62,29 @@ def _require_controller_inputs(table: dict[str, Any]) -> None:
 def simulate_command(
     controller: Annotated[
         str | None,
-        typer.Option(
-            help="Controller: pid (default), fopid, kanayama, nn (needs --orientation and "
+        option(
+            "Controller: pid (default), fopid, kanayama, nn (needs --orientation and "
             "--velocity) or open_loop (needs --voltages)."
         ),
     ] = None,
     trajectory: Trajectory = None,
     waypoints: Annotated[
-        Path | None, typer.Option(help="CSV of waypoints (columns x,y[,t]); implies waypoints.")
+        Path | None, option("CSV of waypoints (columns x,y[,t]); implies waypoints.")
     ] = None,
     topology: Annotated[
-        str | None, typer.Option(help="Loop topology of pid/fopid/nn: paper or mixer.")
+        str | None, option("Loop topology of pid/fopid/nn: paper or mixer.")
     ] = None,
-    orientation: Annotated[
-        Path | None, typer.Option(help="Heading network JSON of --controller nn.")
-    ] = None,
-    velocity: Annotated[
-        Path | None, typer.Option(help="Speed network JSON of --controller nn.")
-    ] = None,
+    orientation: Annotated[Path | None, option("Heading network JSON of --controller nn.")] = None,
+    velocity: Annotated[Path | None, option("Speed network JSON of --controller nn.")] = None,
     voltages: Annotated[
-        str | None, typer.Option(help="Constant E_R,E_L \\[V] of --controller open_loop.")
+        str | None, option("Constant E_R,E_L \\[V] of --controller open_loop.")
     ] = None,
     duration: Duration = None,
-    dt: Annotated[float | None, typer.Option(help="RK4 step \\[s] (default 0.01).")] = None,
+    dt: Annotated[float | None, option("RK4 step \\[s] (default 0.01).")] = None,
     voltage_limit: Annotated[
         float | None,
-        typer.Option(
-            help=f"Actuator limit \\[V] (default: none; the paper's experiment uses "
-            f"{VOLTAGE_LIMIT:g})."
+        option(
+            f"Actuator limit \\[V] (default: none; the paper's experiment uses {VOLTAGE_LIMIT:g})."
         ),
     ] = None,
     seed: Annotated[int | None, seed_option("the measurement noise")] = None,

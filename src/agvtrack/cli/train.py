@@ -17,7 +17,7 @@ import typer
 
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, seed_option
+from agvtrack.cli.options import Force, OutFolder, option, seed_option
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
@@ -132,33 +132,28 @@ def read_columns(
 @app.command("train")
 @friendly_errors
 def train_command(
-    data: Annotated[Path, typer.Option(help="CSV file with a header row.")],
-    inputs: Annotated[str, typer.Option(help="Input columns, comma-separated (x1,x2,x3).")],
-    targets: Annotated[str, typer.Option(help="Target columns, comma-separated.")],
+    data: Annotated[Path, option("CSV file with a header row.")],
+    inputs: Annotated[str, option("Input columns, comma-separated (x1,x2,x3).")],
+    targets: Annotated[str, option("Target columns, comma-separated.")],
     hidden: Annotated[
-        list[str] | None,
-        typer.Option(help="Hidden layer size; repeat or comma-separate for several (7,5)."),
+        list[str] | None, option("Hidden layer size; repeat or comma-separate for several (7,5).")
     ] = None,
     transfer: Annotated[
         str | None,
-        typer.Option(
-            help="Transfer function per layer, comma-separated "
+        option(
+            "Transfer function per layer, comma-separated "
             f"({', '.join(TRANSFER_FUNCTIONS)}); default tansig hidden, purelin output."
         ),
     ] = None,
-    algorithm: Annotated[
-        str, typer.Option(help=f"Training algorithm: {', '.join(ALGORITHMS)}.")
-    ] = "lm",
-    epochs: Annotated[int, typer.Option(help="Maximum number of epochs.")] = 1000,
-    goal: Annotated[float, typer.Option(help="Performance goal (MSE, target units²).")] = 0.0,
+    algorithm: Annotated[str, option(f"Training algorithm: {', '.join(ALGORITHMS)}.")] = "lm",
+    epochs: Annotated[int, option("Maximum number of epochs.")] = 1000,
+    goal: Annotated[float, option("Performance goal (MSE, target units²).")] = 0.0,
     max_fail: Annotated[
-        float | None, typer.Option(help="Validation failures before stopping (6; inf for br).")
+        float | None, option("Validation failures before stopping (6; inf for br).")
     ] = None,
     damping: Annotated[
         str,
-        typer.Option(
-            help=f"LM damping rule: {', '.join(DAMPING_RULES)} (matlab = trainlm's ÷10/×10)."
-        ),
+        option(f"LM damping rule: {', '.join(DAMPING_RULES)} (matlab = trainlm's ÷10/×10)."),
     ] = "matlab",
     geodesic: Annotated[
         bool, typer.Option("--geodesic/--no-geodesic", help="LM geodesic acceleration.")

@@ -8,11 +8,9 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
-import typer
-
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, seed_option
+from agvtrack.cli.options import Force, OutFolder, option, seed_option
 from agvtrack.defaults import GAIN_BOUND, HEADING_NOISE, SPEED_NOISE, VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
@@ -23,37 +21,35 @@ __all__ = ["tune_command"]
 @app.command("tune")
 @friendly_errors
 def tune_command(
-    controller: Annotated[str, typer.Option(help="Controller to tune: fopid or pid.")] = "fopid",
-    topology: Annotated[str, typer.Option(help="Loop topology: paper or mixer.")] = "paper",
-    cost: Annotated[str, typer.Option(help="Criterion: itae, ise, iae or itse.")] = "itae",
-    method: Annotated[str, typer.Option(help="Search: de or pso.")] = "de",
-    popsize: Annotated[int, typer.Option(help="Population size.")] = 40,
-    generations: Annotated[int, typer.Option(help="Generations.")] = 60,
+    controller: Annotated[str, option("Controller to tune: fopid or pid.")] = "fopid",
+    topology: Annotated[str, option("Loop topology: paper or mixer.")] = "paper",
+    cost: Annotated[str, option("Criterion: itae, ise, iae or itse.")] = "itae",
+    method: Annotated[str, option("Search: de or pso.")] = "de",
+    popsize: Annotated[int, option("Population size.")] = 40,
+    generations: Annotated[int, option("Generations.")] = 60,
     seed: Annotated[int, seed_option("the search")] = 0,
     effort_weight: Annotated[
-        float, typer.Option(help="Weight on the integral of E_R² + E_L² \\[V² s].")
+        float, option("Weight on the integral of E_R² + E_L² \\[V² s].")
     ] = 0.0,
     position_weight: Annotated[
-        float, typer.Option(help="Weight on the criterion of the position error.")
+        float, option("Weight on the criterion of the position error.")
     ] = 0.0,
     voltage_cap: Annotated[
-        float, typer.Option(help="Peak |E| \\[V] above which 10 per volt is added.")
+        float, option("Peak |E| \\[V] above which 10 per volt is added.")
     ] = VOLTAGE_LIMIT,
     duration: Annotated[
-        float | None, typer.Option(help="Simulated time \\[s] (default: one 40 s lap).")
+        float | None, option("Simulated time \\[s] (default: one 40 s lap).")
     ] = None,
     max_gain: Annotated[
-        float, typer.Option(help="Upper bound of every kp, ki, kd (lower bound 0).")
+        float, option("Upper bound of every kp, ki, kd (lower bound 0).")
     ] = GAIN_BOUND,
     heading_noise: Annotated[
-        float,
-        typer.Option(help="σ of the heading measurement noise \\[rad] (0: noise-free)."),
+        float, option("σ of the heading measurement noise \\[rad] (0: noise-free).")
     ] = HEADING_NOISE,
     speed_noise: Annotated[
-        float,
-        typer.Option(help="σ of the speed measurement noise \\[m/s] (0: noise-free)."),
+        float, option("σ of the speed measurement noise \\[m/s] (0: noise-free).")
     ] = SPEED_NOISE,
-    refine: Annotated[bool, typer.Option(help="Polish with a compass search.")] = True,
+    refine: Annotated[bool, option("Polish with a compass search.")] = True,
     out: OutFolder = Path("runs/tune"),
     force: Force = False,
 ) -> None:

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.trajectory import Circle, Reference, ReferenceSample, make_reference
@@ -208,7 +209,7 @@ class TrackingConfig:
     parameter_variations: Mapping[str, float] | None = None
     measurement_noise: Sequence[float] | None = None
     initial_pose_std: Sequence[float] | None = None
-    voltage_limit: float = 24.0
+    voltage_limit: float = VOLTAGE_LIMIT
     sample_time: float = 0.01
     dt: float = 0.01
     corridor_width: float = 0.5

@@ -30,6 +30,7 @@ import numpy as np
 
 from agvtrack.control.base import Controller
 from agvtrack.control.wrappers import StepTimer
+from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import EVALUATION_SUITE, Scenario, draw_run, simulate_runs
 from agvtrack.vehicle import VehicleParams
@@ -202,7 +203,7 @@ def make_tasks(
     suite: Sequence[Scenario],
     *,
     chunk_size: int | None = None,
-    voltage_limit: float = 24.0,
+    voltage_limit: float = VOLTAGE_LIMIT,
 ) -> list[BenchmarkTask]:
     """All tasks, scenario by scenario and controller by controller, seeds in chunks."""
     tasks = []
@@ -248,7 +249,7 @@ def run_benchmark(
     suite: Sequence[Scenario] = EVALUATION_SUITE,
     *,
     chunk_size: int | None = None,
-    voltage_limit: float = 24.0,
+    voltage_limit: float = VOLTAGE_LIMIT,
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> BenchmarkResult:

@@ -326,7 +326,7 @@ def simulate_runs(
     draws: Sequence[RunDraw],
     *,
     nominal: VehicleParams | None = None,
-    voltage_limit: float | None = 24.0,
+    voltage_limit: float | None = defaults.VOLTAGE_LIMIT,
     dt: float = 0.01,
     repeat: int = 1,
 ) -> Any:

@@ -36,6 +36,19 @@ def test_the_reproduce_schema_is_one_class_under_both_import_paths() -> None:
     assert paper.QUICK_PRESET is cfg.QUICK_PRESET
 
 
+def test_the_study_loader_lives_here_and_under_its_old_path(tmp_path) -> None:
+    from agvtrack.experiments import robustness
+
+    assert robustness.load_study_config is cfg.load_study_config
+    path = tmp_path / "s.toml"
+    path.write_text("samples = 3\n[vehicle]\nmass = 20.0\n", encoding="utf-8")
+    options = cfg.load_study_config(path)
+    assert options["samples"] == 3 and options["nominal"].mass == 20.0
+    path.write_text("sample = 3\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"^sample: got 3; expected a key among"):
+        cfg.load_study_config(path)
+
+
 def test_an_experiment_file_is_merged_over_the_quick_preset(tmp_path) -> None:
     path = tmp_path / "e.toml"
     path.write_text("seed = 4\n[data]\nmembers_per_reference = 2\n", encoding="utf-8")

@@ -1,9 +1,8 @@
 """Run configuration: TOML files and command-line options, validated at the boundary.
 
 One TOML loader (:func:`read_toml`) and one schema per command, all here: the run of
-``agvtrack simulate`` (:class:`RunConfig`, below) and the experiment of ``agvtrack reproduce``
-(:class:`ExperimentConfig`); the study of ``agvtrack robustness`` is read by
-:func:`agvtrack.experiments.robustness.load_study_config` through :func:`read_toml`.
+``agvtrack simulate`` (:class:`RunConfig`, below), the experiment of ``agvtrack reproduce``
+(:class:`ExperimentConfig`) and the study of ``agvtrack robustness`` (:func:`load_study_config`).
 
 A run configuration has four tables, each optional::
 
@@ -444,3 +443,67 @@ def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- results
+
+
+# ------------------------------------------------------------------- robustness (the study)
+_CONFIG_KEYS = (
+    "samples",
+    "seed",
+    "chunk_size",
+    "duration",
+    "dt",
+    "voltage_limit",
+    "pose_offset_std",
+    "measurement_noise",
+)
+_CONFIG_TABLES = ("variations", "controllers", "reference", "vehicle")
+
+
+def load_study_config(path: str | Path) -> dict[str, Any]:
+    """Read a TOML study configuration into keyword arguments of
+    :func:`agvtrack.experiments.robustness.robustness_study`.
+
+    The file may hold the top-level keys ``samples``, ``seed``, ``chunk_size``, ``duration``,
+    ``dt``, ``voltage_limit``, ``pose_offset_std``, ``measurement_noise`` and the tables
+    ``[variations]`` (field = relative half-width), ``[controllers.<label>]`` (a
+    ``make_controller`` table; ``name`` defaults to the label), ``[reference]`` (``name`` plus
+    options) and ``[vehicle]`` (the nominal plant). Values are validated by the study; here
+    unknown keys are refused.
+
+    Returns
+    -------
+    dict
+        With ``reference`` as a :class:`~agvtrack.trajectory.Reference` and ``nominal`` as
+        :class:`VehicleParams`
+        when the file gives them; ``controllers`` as a dict of tables.
+
+    Raises
+    ------
+    ConfigError
+        For a missing or malformed file or an unknown key.
+    """
+    from agvtrack.trajectory import make_reference
+
+    document = read_toml(path)
+    out: dict[str, Any] = {}
+    for key, value in document.items():
+        if key in _CONFIG_KEYS:
+            out[key] = value
+        elif key in _CONFIG_TABLES:
+            if not isinstance(value, dict):
+                raise ConfigError(key, value, "a table")
+            if key == "controllers":
+                for label, table in value.items():
+                    if not isinstance(table, dict):
+                        raise ConfigError(f"controllers.{label}", table, "a controller table")
+                out["controllers"] = {label: dict(table) for label, table in value.items()}
+            elif key == "reference":
+                options = dict(value)
+                out["reference"] = make_reference(options.pop("name", "circle"), **options)
+            elif key == "vehicle":
+                out["nominal"] = VehicleParams.from_dict(value)
+            else:
+                out["variations"] = dict(value)
+        else:
+            raise ConfigError(key, value, f"a key among {[*_CONFIG_KEYS, *_CONFIG_TABLES]}")
+    return out

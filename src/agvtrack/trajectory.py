@@ -59,10 +59,8 @@ class ReferenceSample:
 
     Attributes
     ----------
-    t : ndarray
-        Time [s].
-    x, y : ndarray
-        Position of P0 [m].
+    t, x, y : ndarray
+        Time [s] and position of P0 [m].
     theta : ndarray
         Heading [rad], continuous (not wrapped).
     v : ndarray

@@ -33,6 +33,7 @@ import numpy as np
 
 from agvtrack import _validate as check
 from agvtrack._validate import check_memory, simulation_bytes
+from agvtrack.config import load_study_config
 from agvtrack.control import make_controller
 from agvtrack.control.base import Controller
 from agvtrack.control.wrappers import SensorNoise
@@ -906,67 +907,3 @@ def _run_distributed(
                 total - len(remaining),
                 total,
             )
-
-
-# --------------------------------------------------------------------------------------------
-# configuration files
-# --------------------------------------------------------------------------------------------
-_CONFIG_KEYS = (
-    "samples",
-    "seed",
-    "chunk_size",
-    "duration",
-    "dt",
-    "voltage_limit",
-    "pose_offset_std",
-    "measurement_noise",
-)
-_CONFIG_TABLES = ("variations", "controllers", "reference", "vehicle")
-
-
-def load_study_config(path: str | Path) -> dict[str, Any]:
-    """Read a TOML study configuration into keyword arguments of :func:`robustness_study`.
-
-    The file may hold the top-level keys ``samples``, ``seed``, ``chunk_size``, ``duration``,
-    ``dt``, ``voltage_limit``, ``pose_offset_std``, ``measurement_noise`` and the tables
-    ``[variations]`` (field = relative half-width), ``[controllers.<label>]`` (a
-    ``make_controller`` table; ``name`` defaults to the label), ``[reference]`` (``name`` plus
-    options) and ``[vehicle]`` (the nominal plant). Values are validated by
-    :func:`robustness_study`; here unknown keys are refused.
-
-    Returns
-    -------
-    dict
-        With ``reference`` as a :class:`Reference` and ``nominal`` as :class:`VehicleParams`
-        when the file gives them; ``controllers`` as a dict of tables.
-
-    Raises
-    ------
-    ConfigError
-        For a missing or malformed file or an unknown key.
-    """
-    from agvtrack.config import read_toml
-
-    document = read_toml(path)
-    out: dict[str, Any] = {}
-    for key, value in document.items():
-        if key in _CONFIG_KEYS:
-            out[key] = value
-        elif key in _CONFIG_TABLES:
-            if not isinstance(value, dict):
-                raise ConfigError(key, value, "a table")
-            if key == "controllers":
-                for label, table in value.items():
-                    if not isinstance(table, dict):
-                        raise ConfigError(f"controllers.{label}", table, "a controller table")
-                out["controllers"] = {label: dict(table) for label, table in value.items()}
-            elif key == "reference":
-                options = dict(value)
-                out["reference"] = make_reference(options.pop("name", "circle"), **options)
-            elif key == "vehicle":
-                out["nominal"] = VehicleParams.from_dict(value)
-            else:
-                out["variations"] = dict(value)
-        else:
-            raise ConfigError(key, value, f"a key among {[*_CONFIG_KEYS, *_CONFIG_TABLES]}")
-    return out

@@ -8,10 +8,18 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
-import typer
-
 from agvtrack import _validate as check
-from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import (
+    Duration,
+    Force,
+    OutFolder,
+    Scheduler,
+    Trajectory,
+    config_option,
+    option,
+    seed_option,
+)
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 
@@ -129,44 +137,31 @@ def _scaled(value: float | None, scale: float = 1.0) -> str:
 def robustness_command(
     controllers: Annotated[
         str | None,
-        typer.Option(
-            help="Comma-separated controllers (fopid,pid,kanayama,nn); nn needs --config."
-        ),
+        option("Comma-separated controllers (fopid,pid,kanayama,nn); nn needs --config."),
     ] = None,
-    samples: Annotated[
-        int | None, typer.Option(help="Number of perturbed plants (default 200).")
-    ] = None,
-    seed: Annotated[
-        int | None, typer.Option(help="Seed (>= 0) of plants, offsets and noise.")
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(help="dask scheduler address or local-cluster:N (default: in-process)."),
-    ] = None,
+    samples: Annotated[int | None, option("Number of perturbed plants (default 200).")] = None,
+    seed: Annotated[int | None, seed_option("plants, offsets and noise")] = None,
+    scheduler: Scheduler = None,
     chunk_size: Annotated[
-        int | None, typer.Option(help="Members per simulation (default: spread over workers).")
+        int | None, option("Members per simulation (default: spread over workers).")
     ] = None,
-    trajectory: Annotated[
-        str | None, typer.Option(help="Reference: circle (default), line, lemniscate, ...")
-    ] = None,
-    duration: Annotated[
-        float | None, typer.Option(help="Simulated time \\[s] (default: the reference's).")
-    ] = None,
+    trajectory: Trajectory = None,
+    duration: Duration = None,
     voltage_limit: Annotated[
-        float | None, typer.Option(help=f"Actuator limit \\[V] (default {VOLTAGE_LIMIT:g}).")
+        float | None, option(f"Actuator limit \\[V] (default {VOLTAGE_LIMIT:g}).")
     ] = None,
     worker_timeout: Annotated[
         float,
-        typer.Option(
-            help="With --scheduler: stop after this long without workers or scheduler \\[s]; "
+        option(
+            "With --scheduler: stop after this long without workers or scheduler \\[s]; "
             "finished chunks are kept and a rerun resumes."
         ),
     ] = 60.0,
     config: Annotated[
-        Path | None, typer.Option(help="TOML study configuration (see docs/robustness.md).")
+        Path | None, config_option("study configuration (see docs/robustness.md)")
     ] = None,
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/robustness"),
-    force: Annotated[bool, force_option()] = False,
+    out: OutFolder = Path("runs/robustness"),
+    force: Force = False,
 ) -> None:
     """Run controllers on the same Monte-Carlo population of perturbed plants; write a report."""
     from agvtrack.experiments.robustness import load_study_config, robustness_study

@@ -6,9 +6,17 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
-import typer
 
-from agvtrack.cli.app import app, force_option, friendly_errors, stdout
+from agvtrack.cli.app import app, friendly_errors, stdout
+from agvtrack.cli.options import (
+    Duration,
+    Force,
+    OutFolder,
+    Trajectory,
+    config_option,
+    option,
+    seed_option,
+)
 from agvtrack.config import load_config
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
@@ -54,45 +62,35 @@ def _require_controller_inputs(table: dict[str, Any]) -> None:
 def simulate_command(
     controller: Annotated[
         str | None,
-        typer.Option(
-            help="Controller: pid (default), fopid, kanayama, nn (needs --orientation and "
+        option(
+            "Controller: pid (default), fopid, kanayama, nn (needs --orientation and "
             "--velocity) or open_loop (needs --voltages)."
         ),
     ] = None,
-    trajectory: Annotated[
-        str | None,
-        typer.Option(help="Reference: circle, line, lemniscate, sinusoid, rounded_square."),
-    ] = None,
+    trajectory: Trajectory = None,
     waypoints: Annotated[
-        Path | None, typer.Option(help="CSV of waypoints (columns x,y[,t]); implies waypoints.")
+        Path | None, option("CSV of waypoints (columns x,y[,t]); implies waypoints.")
     ] = None,
     topology: Annotated[
-        str | None, typer.Option(help="Loop topology of pid/fopid/nn: paper or mixer.")
+        str | None, option("Loop topology of pid/fopid/nn: paper or mixer.")
     ] = None,
-    orientation: Annotated[
-        Path | None, typer.Option(help="Heading network JSON of --controller nn.")
-    ] = None,
-    velocity: Annotated[
-        Path | None, typer.Option(help="Speed network JSON of --controller nn.")
-    ] = None,
+    orientation: Annotated[Path | None, option("Heading network JSON of --controller nn.")] = None,
+    velocity: Annotated[Path | None, option("Speed network JSON of --controller nn.")] = None,
     voltages: Annotated[
-        str | None, typer.Option(help="Constant E_R,E_L \\[V] of --controller open_loop.")
+        str | None, option("Constant E_R,E_L \\[V] of --controller open_loop.")
     ] = None,
-    duration: Annotated[
-        float | None, typer.Option(help="Simulated time \\[s] (default: the reference's).")
-    ] = None,
-    dt: Annotated[float | None, typer.Option(help="RK4 step \\[s] (default 0.01).")] = None,
+    duration: Duration = None,
+    dt: Annotated[float | None, option("RK4 step \\[s] (default 0.01).")] = None,
     voltage_limit: Annotated[
         float | None,
-        typer.Option(
-            help=f"Actuator limit \\[V] (default: none; the paper's experiment uses "
-            f"{VOLTAGE_LIMIT:g})."
+        option(
+            f"Actuator limit \\[V] (default: none; the paper's experiment uses {VOLTAGE_LIMIT:g})."
         ),
     ] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed (>= 0) of the measurement noise.")] = None,
-    config: Annotated[Path | None, typer.Option(help="TOML run configuration.")] = None,
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/simulate"),
-    force: Annotated[bool, force_option()] = False,
+    seed: Annotated[int | None, seed_option("the measurement noise")] = None,
+    config: Annotated[Path | None, config_option("run configuration")] = None,
+    out: OutFolder = Path("runs/simulate"),
+    force: Force = False,
 ) -> None:
     """Simulate one controller tracking a reference; write CSV, metrics, config and figures."""
     reference: dict[str, Any] = {"name": trajectory}
@@ -116,12 +114,13 @@ def simulate_command(
         },
     )
     _require_controller_inputs(resolved.controller)
-    resolved.scenario()  # every field checked before the output folder or the run begins
+    # built once, so every field is checked before the output folder or the run begins
+    scenario = resolved.to_scenario()
     from agvtrack.report.run_folders import write_simulation_run  # matplotlib: only now
 
     label = str(resolved.controller["name"])
     with RunFolder(out, force=force, command="simulate") as folder:
-        result = resolved.simulate(progress=True)
+        result = scenario.run(progress=True)
         write_simulation_run(folder, result, resolved.to_dict(), label)
     metrics = result.metrics()
     stdout.print(

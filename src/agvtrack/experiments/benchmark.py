@@ -28,7 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from agvtrack.control.base import Controller, Observation
+from agvtrack.control.base import Controller
+from agvtrack.control.wrappers import StepTimer
+from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import EVALUATION_SUITE, Scenario, draw_run, simulate_runs
 from agvtrack.vehicle import VehicleParams
@@ -107,34 +109,6 @@ SIMULATION_BLOCK = 5
 SERIES_STRIDE = 10
 
 
-class _Timed(Controller):
-    """Measures the wall time of a controller's ``step`` calls."""
-
-    def __init__(self, inner: Controller) -> None:
-        self.inner = inner
-        self.sample_time = inner.sample_time
-        self.name = inner.name
-        self.seconds = 0.0
-        self.calls = 0
-
-    def reset(self, batch_size: int) -> None:
-        self.seconds, self.calls = 0.0, 0
-        self.inner.reset(batch_size)
-
-    def step(self, obs: Observation) -> np.ndarray:
-        start = _time.perf_counter()
-        out = self.inner.step(obs)
-        self.seconds += _time.perf_counter() - start
-        self.calls += 1
-        return out
-
-    def applied(self, voltages: np.ndarray) -> None:
-        self.inner.applied(voltages)
-
-    def config(self) -> dict[str, Any]:
-        return self.inner.config()
-
-
 @dataclass(frozen=True)
 class BenchmarkTask:
     """One unit of work: a controller on seeds ``start:stop`` of a scenario (plain data)."""
@@ -190,7 +164,7 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
 
     draws = [draw_run(task.scenario, i) for i in range(start, stop)]
     with threadpool_limits(limits=1):
-        controller = _Timed(
+        controller = StepTimer(
             build_controller(task.table, task.voltage_limit, task.scenario.build_reference())
         )
         result = simulate_runs(
@@ -229,7 +203,7 @@ def make_tasks(
     suite: Sequence[Scenario],
     *,
     chunk_size: int | None = None,
-    voltage_limit: float = 24.0,
+    voltage_limit: float = VOLTAGE_LIMIT,
 ) -> list[BenchmarkTask]:
     """All tasks, scenario by scenario and controller by controller, seeds in chunks."""
     tasks = []
@@ -275,7 +249,7 @@ def run_benchmark(
     suite: Sequence[Scenario] = EVALUATION_SUITE,
     *,
     chunk_size: int | None = None,
-    voltage_limit: float = 24.0,
+    voltage_limit: float = VOLTAGE_LIMIT,
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> BenchmarkResult:
@@ -571,18 +545,8 @@ def paper_imitator_table(seed: int = 0, quick: bool = False) -> dict[str, Any]:
     from agvtrack.vehicle import Vehicle
 
     config = ExperimentConfig.load(quick=quick, seed=seed)
-    data = record_teacher(
-        FOPIDController.default(config.topology),
-        Vehicle(),
-        features=config.features,
-        duration=config.data.duration,
-        members_per_reference=config.data.members_per_reference,
-        test_per_reference=config.data.test_per_reference,
-        offset_scale=config.data.offset_scale,
-        measurement_noise=config.data.measurement_noise,
-        seed=config.seed,
-        dt=config.dt,
-    )
+    teacher = FOPIDController.default(config.topology)
+    data = record_teacher(teacher, Vehicle(), **config.teacher_options())
     nets = {
         loop: train_network(data, loop, config, seed=config.seed * 2 + i).net
         for i, loop in enumerate(("heading", "speed"))

@@ -14,6 +14,7 @@ import pytest
 from agvtrack.control.base import TwoLoopController
 from agvtrack.control.fopid import FOPIDChannel, FOPIDController
 from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.lqr import LQRController
 from agvtrack.control.pid import PIDChannel, PIDController, PIDGains
 from agvtrack.errors import ConfigError, SimulationDiverged
 from agvtrack.sim import simulate
@@ -100,6 +101,14 @@ def _controllers(batch: int) -> dict[str, object]:
         "kanayama-mismatched-per-member-model": lambda: KanayamaController(
             VehicleParams(mass=spread(22.0)), kx=spread(1.0), voltage_limit=18.0
         ),
+        "lqr": lambda: LQRController(),
+        "lqr-mismatched-model-per-member-weights-own-limit": lambda: LQRController(
+            VehicleParams(mass=24.0),
+            q_cross=spread(2500.0),
+            r_voltage=spread(1.0 / 144.0),
+            voltage_limit=10.0,
+            grid=(5, 6),
+        ),
     }
 
 
@@ -125,10 +134,11 @@ def test_kernel_equals_numpy_loop_with_noise_saturation_loads(name: str, batch: 
     fast = simulate(vehicle, make(), Circle(), kernel="auto", **options)
     slow = simulate(vehicle, make(), Circle(), kernel="numpy", **options)
     _assert_agree(fast, slow)
-    assert np.any(np.abs(slow.voltages) == 12.0)  # the saturation was exercised
+    own_limit = getattr(make(), "voltage_limit", None) or np.inf
+    assert np.any(np.abs(slow.voltages) == min(12.0, own_limit))  # saturation was exercised
 
 
-@pytest.mark.parametrize("name", ["pid-paper", "fopid-oustaloup", "kanayama"])
+@pytest.mark.parametrize("name", ["pid-paper", "fopid-oustaloup", "kanayama", "lqr"])
 def test_kernel_equals_numpy_with_common_noise_time_varying_load_and_slower_sampling(
     name: str,
 ) -> None:
@@ -193,6 +203,14 @@ def test_raised_divergence_names_the_same_time_and_member() -> None:
         messages.append(str(info.value))
     assert messages[0] == messages[1]
     assert "batch member 1" in messages[0]  # the more unstable of the two
+
+
+def test_an_lqr_model_with_armature_inductance_runs_the_numpy_loop() -> None:
+    # seven error states (currents): no kernel, the NumPy loop runs and says so
+    model = VehicleParams(armature_inductance=0.02)
+    vehicle = Vehicle(model)
+    result = simulate(vehicle, LQRController(model), Circle(), duration=0.5, dt=0.001)
+    assert result.info["kernel"] == "numpy"
 
 
 def test_controllers_without_a_kernel_and_subclasses_run_the_numpy_loop() -> None:

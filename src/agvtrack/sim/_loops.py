@@ -28,6 +28,7 @@ from numba.extending import overload
 
 KIND_TWO_LOOP = 1
 KIND_KANAYAMA = 2
+KIND_LQR = 3
 
 # two-loop integer settings (ints): [topology, anti-windup h, anti-windup s, has limits h,
 # has limits s, then per operator (4: h-I, h-D, s-I, s-D): type, size, table offset, state
@@ -45,8 +46,16 @@ CH_PARAMS = 7
 # last output, last di
 CH_STATE = 7
 
+# The per-step helpers allocate nothing, so they are compiled without numba's reference counting
+# (``_nrt=False``): with it, every array argument of a call that LLVM does not inline costs an
+# atomic increment and decrement of the array's reference count, and under perf those two
+# instructions (NRT_incref/NRT_decref) took about a third of a batch run's time
+# (docs/benchmarks.md). Without it the arguments are plain borrowed pointers, as they are anyway.
+_NO_REFCOUNT_OPTIONS = {"_nrt": False}
+_NO_REFCOUNT = {"cache": True, **_NO_REFCOUNT_OPTIONS}
 
-@njit(cache=True)
+
+@njit(**_NO_REFCOUNT)
 def _row(j: int, rows: int) -> int:
     """Row of member ``j`` in a table with one shared row or one row per member."""
     if rows > 1:
@@ -54,12 +63,12 @@ def _row(j: int, rows: int) -> int:
     return j - j  # zero of j's type (a prange index may be unsigned; 0 would unify to float)
 
 
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _wrap(d: float) -> float:
     return math.atan2(math.sin(d), math.cos(d))
 
 
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
     """Vehicle.derivative for one member (constants pc: cv cw tv tw gv gw dv dw + inductance)."""
     th = s[2]
@@ -107,7 +116,7 @@ def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
         out[6] = e_l * inv_la - s[6] * ra_la - ev + ew
 
 
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
     n = s.shape[0]
     _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, k1)
@@ -125,7 +134,7 @@ def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
 
 
 # ------------------------------------------------------------------------------- two-loop
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
     """One fractional operator's step (identity, SOS state space, GL full or short memory)."""
     if op_type == OP_IDENTITY:
@@ -164,7 +173,7 @@ def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
     return out
 
 
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _pid_advance(e, integrand, din, dt, p, po, st, so, aw, has_limits):
     """PIDChannel._advance for one member (params p[po:], state st[so:])."""
     kp, ki, kd, tau, lo, hi, tt = (
@@ -200,7 +209,7 @@ def _pid_advance(e, integrand, din, dt, p, po, st, so, aw, has_limits):
     return u
 
 
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _pid_feedback(a, dt, p, po, st, so, aw):
     """PIDChannel.feedback for one member."""
     if st[so + 3] != 0.0:
@@ -218,7 +227,7 @@ def _pid_feedback(a, dt, p, po, st, so, aw):
     st[so + 5] = a
 
 
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _two_loop_applied(ints, p, st, dt, e_r, e_l):
     if ints[0] == 0:
         a_h = e_r
@@ -230,7 +239,7 @@ def _two_loop_applied(ints, p, st, dt, e_r, e_l):
     _pid_feedback(a_s, dt, p, 1 + CH_PARAMS, st, CH_STATE, ints[2])
 
 
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     """One channel: its two operators, then the discrete PID law."""
     base = 5 + 8 * c
@@ -266,7 +275,7 @@ def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     )
 
 
-@njit(cache=True)
+@njit(**_NO_REFCOUNT)
 def _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     u_h = _channel_step(0, _wrap(ref[2] - meas[2]), ints, p, table, st, sample, dt, scratch)
     u_s = _channel_step(1, ref[3] - meas[3], ints, p, table, st, sample, dt, scratch)
@@ -278,27 +287,68 @@ def _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
         out[1] = u_s - u_h
     limit = p[0]
     if limit > 0.0:
-        out[0] = min(max(out[0], -limit), limit)
-        out[1] = min(max(out[1], -limit), limit)
+        _clip_pair(out, limit)
         _two_loop_applied(ints, p, st, dt, out[0], out[1])
 
 
-# ------------------------------------------------------------------------------- Kanayama
-@njit(cache=True)
+# ------------------------------------------------------------------ model-based laws
+# The model block of Kanayama, LQR and pure pursuit (15 numbers from p[o]): the diagonals of
+# M̄ and F̄, m a (Coriolis), B̄⁻¹ row-major, L, 1/r, N k_m, N k_b, N² b_m, R_a.
+MODEL_BLOCK = 15
+
+
+@njit(**_NO_REFCOUNT)
+def _frame_errors(xr, yr, tr, x, y, th):
+    """agvtrack.metrics.robot_frame_errors for one member: along, cross [m], heading [rad]."""
+    dx, dy = xr - x, yr - y
+    c, s = math.cos(th), math.sin(th)
+    return c * dx + s * dy, -s * dx + c * dy, _wrap(tr - th)
+
+
+@njit(**_NO_REFCOUNT)
+def _torque_voltages(p, o, v, w, a0, a1):
+    """Computed torque for accelerations (a0, a1) at speeds (v, ω), through the motor inverse
+    at the same speeds (control._model_based.computed_torques, Vehicle.voltages_for_torques):
+    the voltages [V] of the right and left motor."""
+    m11, m22, d11, d22, ma = p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4]
+    i00, i01, i10, i11 = p[o + 5], p[o + 6], p[o + 7], p[o + 8]
+    half, inv_r, nkm, nkb, n2bm, ra = (
+        p[o + 9],
+        p[o + 10],
+        p[o + 11],
+        p[o + 12],
+        p[o + 13],
+        p[o + 14],
+    )
+    cor = ma * w
+    g0 = m11 * a0 + (-cor) * w + d11 * v
+    g1 = m22 * a1 + cor * v + d22 * w
+    tau_r = i00 * g0 + i01 * g1
+    tau_l = i10 * g0 + i11 * g1
+    lw = w * half
+    phi_r = (v + lw) * inv_r
+    phi_l = (v - lw) * inv_r
+    return (
+        ra * ((tau_r + n2bm * phi_r) / nkm) + nkb * phi_r,
+        ra * ((tau_l + n2bm * phi_l) / nkm) + nkb * phi_l,
+    )
+
+
+@njit(**_NO_REFCOUNT)
+def _clip_pair(out, limit):
+    """Clip both voltages to ±limit [V] in place (no limit if limit <= 0)."""
+    if limit > 0.0:
+        out[0] = min(max(out[0], -limit), limit)
+        out[1] = min(max(out[1], -limit), limit)
+
+
+@njit(**_NO_REFCOUNT)
 def _kanayama_step(p, meas, ref, out):
-    kx, ky, kth, k4, limit = p[0], p[1], p[2], p[3], p[4]
-    m11, m22, d11, d22, ma = p[5], p[6], p[7], p[8], p[9]
-    i00, i01, i10, i11 = p[10], p[11], p[12], p[13]
-    half, inv_r, nkm, nkb, n2bm, ra = p[14], p[15], p[16], p[17], p[18], p[19]
-    x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]
-    xr, yr, tr, vr, wr, dvr, dwr = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6]
-    dx = xr - x
-    dy = yr - y
-    c = math.cos(th)
-    s = math.sin(th)
-    e1 = c * dx + s * dy
-    e2 = -s * dx + c * dy
-    e3 = _wrap(tr - th)
+    """Kanayama's kinematic law + computed torque; p: kx, ky, kθ, k4, limit, model block."""
+    kx, ky, kth, k4 = p[0], p[1], p[2], p[3]
+    v, w = meas[3], meas[4]
+    vr, wr, dvr, dwr = ref[3], ref[4], ref[5], ref[6]
+    e1, e2, e3 = _frame_errors(ref[0], ref[1], ref[2], meas[0], meas[1], meas[2])
     c3 = math.cos(e3)
     s3 = math.sin(e3)
     v_c = vr * c3 + kx * e1
@@ -308,28 +358,58 @@ def _kanayama_step(p, meas, ref, out):
     de3 = wr - w
     dv_c = dvr * c3 - vr * s3 * de3 + kx * de1
     dw_c = dwr + dvr * (ky * e2 + kth * s3) + vr * (ky * de2 + kth * c3 * de3)
-    a0 = dv_c + k4 * (v_c - v)
-    a1 = dw_c + k4 * (w_c - w)
-    cor = ma * w
-    g0 = m11 * a0 + (-cor) * w + d11 * v
-    g1 = m22 * a1 + cor * v + d22 * w
-    tau_r = i00 * g0 + i01 * g1
-    tau_l = i10 * g0 + i11 * g1
-    lw = w * half
-    phi_r = (v + lw) * inv_r
-    phi_l = (v - lw) * inv_r
-    out[0] = ra * ((tau_r + n2bm * phi_r) / nkm) + nkb * phi_r
-    out[1] = ra * ((tau_l + n2bm * phi_l) / nkm) + nkb * phi_l
-    if limit > 0.0:
-        out[0] = min(max(out[0], -limit), limit)
-        out[1] = min(max(out[1], -limit), limit)
+    out[0], out[1] = _torque_voltages(p, 5, v, w, dv_c + k4 * (v_c - v), dw_c + k4 * (w_c - w))
+    _clip_pair(out, p[4])
+
+
+@njit(**_NO_REFCOUNT)
+def _lqr_step(ints, p, table, meas, ref, out):
+    """LQRController.step for one member (5 error states).
+
+    ints: grid points in v_r and ω_r; p: limit, model block, then v_r's first and last grid
+    value and step, the same for ω_r; table: the gain table (n_v, n_ω, 2, 5), C order.
+    """
+    n_w = ints[1]
+    vr, wr = ref[3], ref[4]
+    e1, e2, e3 = _frame_errors(ref[0], ref[1], ref[2], meas[0], meas[1], meas[2])
+    ff_r, ff_l = _torque_voltages(p, 1, vr, wr, ref[5], ref[6])
+    g = 1 + MODEL_BLOCK
+    fv = (min(max(vr, p[g]), p[g + 1]) - p[g]) / p[g + 2]
+    fw = (min(max(wr, p[g + 3]), p[g + 4]) - p[g + 3]) / p[g + 5]
+    iv = min(int(fv), ints[0] - 2)
+    iw = min(int(fw), n_w - 2)
+    tv = fv - iv
+    tw = fw - iw
+    c00 = (1 - tv) * (1 - tw)
+    c10 = tv * (1 - tw)
+    c01 = (1 - tv) * tw
+    c11 = tv * tw
+    o00 = (iv * n_w + iw) * 10
+    o10 = o00 + n_w * 10
+    o01 = o00 + 10
+    o11 = o10 + 10
+    z = (e1, e2, e3, vr - meas[3], wr - meas[4])
+    ff = (ff_r, ff_l)
+    for i in range(2):
+        acc = 0.0
+        for j in range(5):
+            r = 5 * i + j
+            k = (
+                c00 * table[o00 + r]
+                + c10 * table[o10 + r]
+                + c01 * table[o01 + r]
+                + c11 * table[o11 + r]
+            )
+            acc += k * z[j]
+        out[i] = ff[i] - acc
+    _clip_pair(out, p[0])
 
 
 # ------------------------------------------------------------------------------- dispatch
 # numba specializes on argument types, not values: the family is selected by the dtype of a
 # zero-length ``tag`` array, so a call compiles only the law of the controller in use (one
 # compiled closed loop per family, cached on disk), not every law the package has.
-_FAMILY_DTYPES = {KIND_TWO_LOOP: np.int8, KIND_KANAYAMA: np.int16}
+_FAMILY_DTYPES = {KIND_TWO_LOOP: np.int8, KIND_KANAYAMA: np.int16, KIND_LQR: np.int32}
 
 
 def family_tag(kind: int) -> np.ndarray:
@@ -347,7 +427,7 @@ def _controller_applied(tag, ints, p, st, dt, e_r, e_l):
     raise NotImplementedError
 
 
-@overload(_controller_step)
+@overload(_controller_step, jit_options=_NO_REFCOUNT_OPTIONS)
 def _controller_step_law(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
     if tag.dtype == types.int8:
 
@@ -361,10 +441,16 @@ def _controller_step_law(tag, ints, p, table, st, sample, dt, meas, ref, scratch
             _kanayama_step(p, meas, ref, out)
 
         return kanayama
+    if tag.dtype == types.int32:
+
+        def lqr(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _lqr_step(ints, p, table, meas, ref, out)
+
+        return lqr
     return None
 
 
-@overload(_controller_applied)
+@overload(_controller_applied, jit_options=_NO_REFCOUNT_OPTIONS)
 def _controller_applied_law(tag, ints, p, st, dt, e_r, e_l):
     if tag.dtype == types.int8:
 
@@ -379,50 +465,23 @@ def _controller_applied_law(tag, ints, p, st, dt, e_r, e_l):
     return unaffected
 
 
-@njit(cache=True)
-def _run_member(
-    j,
-    tag,
-    ints,
-    cparams,
-    ctable,
-    cstate,
-    k0,
-    k1,
-    hold,
-    dt,
-    sample_time,
-    plant,
-    ref,
-    noise_std,
-    noise,
-    loads,
-    load_mode,
-    voltage_limit,
-    state_bound,
-    flag,
-    state,
-    held,
-    states_out,
-    volts_out,
-    currents_out,
-    diverged,
-    div_step,
-    frozen,
-):
-    """One member's run from step k0 to k1 (the body of :func:`closed_loop`)."""
+@njit(**_NO_REFCOUNT)
+def _member_steps(j, tag, controller, span, settings, inputs, carry, outputs, work, out, scratch):
+    """Member ``j`` from step k0 to k1 (see :func:`closed_loop`), in the buffers of
+    :func:`_run_member`: ``work`` rows are the state, the next state, the measurement, the four
+    RK4 slopes and the stage state."""
+    ints, cparams, ctable, cstate = controller
+    k0, k1, hold = span
+    dt, sample_time, voltage_limit, state_bound, load_mode, flag = settings
+    plant, ref, noise_std, noise, loads = inputs
+    state, held, diverged, div_step, frozen = carry
+    states_out, volts_out, currents_out = outputs
     n = state.shape[1]
     has_noise = noise.shape[0] > 0
-    s = state[j].copy()
-    new = np.empty(n)
-    meas = np.empty(n)
-    k1v = np.empty(n)
-    k2v = np.empty(n)
-    k3v = np.empty(n)
-    k4v = np.empty(n)
-    tmp = np.empty(n)
-    out = np.empty(2)
-    scratch = np.empty(max(1, cstate.shape[1]))
+    s, new, meas = work[0], work[1], work[2]
+    k1v, k2v, k3v, k4v, tmp = work[3], work[4], work[5], work[6], work[7]
+    for i in range(n):
+        s[i] = state[j, i]
     pc = plant[_row(j, plant.shape[0])]
     cp = cparams[_row(j, cparams.shape[0])]
     ct = ctable[_row(j, ctable.shape[0])]
@@ -502,71 +561,44 @@ def _run_member(
     diverged[j] = is_div
 
 
+@njit(cache=True)
+def _run_member(j, tag, controller, span, settings, inputs, carry, outputs):
+    """One member's run (the body of :func:`closed_loop`): its buffers, then its steps."""
+    n = carry[0].shape[1]
+    work = np.empty((8, n))
+    out = np.empty(2)
+    scratch = np.empty(max(1, controller[3].shape[1]))
+    _member_steps(j, tag, controller, span, settings, inputs, carry, outputs, work, out, scratch)
+
+
 @njit(cache=True, parallel=True)
-def closed_loop(
-    tag,
-    ints,
-    cparams,
-    ctable,
-    cstate,
-    k0,
-    k1,
-    hold,
-    dt,
-    sample_time,
-    plant,
-    ref,
-    noise_std,
-    noise,
-    loads,
-    load_mode,
-    voltage_limit,
-    state_bound,
-    flag,
-    state,
-    held,
-    states_out,
-    volts_out,
-    currents_out,
-    diverged,
-    div_step,
-    frozen,
-):
+def closed_loop(tag, controller, span, settings, inputs, carry, outputs):
     """Advance every member from step ``k0`` to ``k1`` (exclusive); see kernels.py for layouts.
 
-    ``noise`` has shape (samples in the chunk, 1 or B, n) (empty: no noise), ``loads`` (steps in
-    the chunk or 1, 1 or B, 2) with ``load_mode`` 0 none, 1 constant, 2 per step. ``div_step``
-    receives the step index ``k + 1`` of a member's first divergence (-1: none); with
-    ``flag=False`` a member stops at its first divergence (the caller raises).
+    Parameters (tuples, so that the loop's functions share one short argument list)
+    ----------
+    tag : ndarray, shape (0,)
+        Selects the controller family (:func:`family_tag`).
+    controller : tuple
+        ``(ints, params, table, state)`` of a :class:`agvtrack.sim.kernels.KernelSpec`
+        (``state`` is advanced in place).
+    span : tuple of int
+        ``(k0, k1, hold)``: first and end step, plant steps per controller sample.
+    settings : tuple
+        ``(dt [s], sample_time [s], voltage_limit [V] (0: none), state_bound, load_mode, flag)``;
+        ``load_mode`` 0 none, 1 constant, 2 per step; with ``flag=False`` a member stops at its
+        first divergence (the caller raises).
+    inputs : tuple
+        ``(plant, ref, noise_std, noise, loads)``: plant constants (1 or B, 17), reference table
+        (1 or B, T, 7), noise standard deviations (n,), noise of shape (samples in the chunk,
+        1 or B, n) (empty: no noise), loads (steps in the chunk or 1, 1 or B, 2).
+    carry : tuple
+        ``(state, held, diverged, div_step, frozen)``, updated in place: plant state (B, n), held
+        voltages (B, 2), divergence flags, the step index ``k + 1`` of each member's first
+        divergence (-1: none), frozen states (B, n).
+    outputs : tuple
+        ``(states, voltages, currents)`` of shapes (B, T + 1, n), (B, T + 1, 2), (B, T + 1, 2),
+        written for steps k0 to k1 - 1.
     """
-    for j in prange(state.shape[0]):
-        _run_member(
-            j,
-            tag,
-            ints,
-            cparams,
-            ctable,
-            cstate,
-            k0,
-            k1,
-            hold,
-            dt,
-            sample_time,
-            plant,
-            ref,
-            noise_std,
-            noise,
-            loads,
-            load_mode,
-            voltage_limit,
-            state_bound,
-            flag,
-            state,
-            held,
-            states_out,
-            volts_out,
-            currents_out,
-            diverged,
-            div_step,
-            frozen,
-        )
+    for j in prange(carry[0].shape[0]):
+        _run_member(j, tag, controller, span, settings, inputs, carry, outputs)

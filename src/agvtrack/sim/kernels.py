@@ -14,7 +14,9 @@ Controllers with a kernel
   and a :class:`~agvtrack.control.base.TwoLoopController` of :class:`PIDChannel` /
   :class:`FOPIDChannel` channels (Oustaloup, refined and Grünwald–Letnikov operators, full or
   short memory), per-member gains and orders included;
-- :class:`~agvtrack.control.kanayama.KanayamaController` (kinematic law + computed torque).
+- :class:`~agvtrack.control.kanayama.KanayamaController` (kinematic law + computed torque);
+- :class:`~agvtrack.control.lqr.LQRController` (scheduled gain table, feed-forward by computed
+  torque) for a model without armature inductance (5 error states).
 
 Only these exact classes qualify: a subclass (which may override ``step``) and every other
 controller (neural, wrappers, user-written) run on the NumPy path.
@@ -43,6 +45,7 @@ Semantics that differ from the NumPy path
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -58,6 +61,7 @@ __all__ = ["KernelSpec", "kernel_spec", "plant_constants"]
 
 KIND_TWO_LOOP = 1  # the numbers of agvtrack.sim._loops (not imported here: that loads numba)
 KIND_KANAYAMA = 2
+KIND_LQR = 3
 _AW = {"clamp": 0, "back_calculation": 1, "none": 2}
 _TOPOLOGY = {"paper": 0, "mixer": 1}
 
@@ -196,20 +200,13 @@ def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
     return KernelSpec(KIND_TWO_LOOP, np.asarray(ints, dtype=np.int64), params, table, state)
 
 
-# ----------------------------------------------------------------------------- Kanayama
-def _kanayama(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
-    if type(controller) is not KanayamaController:
-        return None
-    model = controller.vehicle
+# ----------------------------------------------------------------------------- model-based
+def _model_block(model: Vehicle) -> list:
+    """The 15 model constants of ``_loops._torque_voltages`` (computed torque and motor inverse)."""
     mass = model.mass_matrix()
     friction = model.friction_matrix()
     inverse = np.linalg.inv(model.input_matrix())
-    columns = [
-        controller.kx,
-        controller.ky,
-        controller.ktheta,
-        controller.k4,
-        controller.voltage_limit or 0.0,
+    return [
         mass[..., 0, 0],
         mass[..., 1, 1],
         friction[..., 0, 0],
@@ -226,6 +223,13 @@ def _kanayama(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
         model._n2bm,
         model._ra,
     ]
+
+
+def _kanayama(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    if type(controller) is not KanayamaController:
+        return None
+    gains = [controller.kx, controller.ky, controller.ktheta, controller.k4]
+    columns = [*gains, controller.voltage_limit or 0.0, *_model_block(controller.vehicle)]
     return KernelSpec(
         KIND_KANAYAMA,
         np.zeros(1, dtype=np.int64),
@@ -235,7 +239,30 @@ def _kanayama(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
     )
 
 
-_PACKERS: list[Callable[[Controller, int, int], KernelSpec | None]] = [_two_loop, _kanayama]
+def _lqr(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    lqr = sys.modules.get("agvtrack.control.lqr")  # not imported here: it loads scipy.linalg
+    if lqr is None or type(controller) is not lqr.LQRController or controller.n_errors != 5:
+        return None  # a model with armature inductance (7 error states) runs on the NumPy path
+    speeds, yaw_rates = controller._speeds, controller._yaw_rates
+    grid = [speeds[0], speeds[-1], speeds[1] - speeds[0]]
+    grid += [yaw_rates[0], yaw_rates[-1], yaw_rates[1] - yaw_rates[0]]
+    columns = [controller.voltage_limit or 0.0, *_model_block(controller.vehicle), *grid]
+    gains = controller._gain_table  # (1 or B, n_v, n_ω, 2, 5): one table per distinct design
+    table = gains.reshape(gains.shape[0], -1)[controller._member_index[: gains.shape[0]]]
+    return KernelSpec(
+        KIND_LQR,
+        np.asarray(controller.grid, dtype=np.int64),
+        _rows(columns, batch),
+        np.ascontiguousarray(table),
+        np.zeros((batch, 1)),
+    )
+
+
+_PACKERS: list[Callable[[Controller, int, int], KernelSpec | None]] = [
+    _two_loop,
+    _kanayama,
+    _lqr,
+]
 
 
 def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time as _time
 from collections.abc import Callable, Sequence
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -307,17 +307,15 @@ def simulate(
         from agvtrack.sim.kernels import kernel_spec
 
         spec = kernel_spec(controller, batch, -(-n_steps // hold_steps))
-    run = _run_kernel if spec is not None else _run_numpy
     wall_start = _time.perf_counter()
     bar = _ProgressBar(n_steps, f"simulating {batch} × {duration:g} s") if progress else None
-    states, voltages_log, currents, diverged = run(
-        spec if spec is not None else controller,
+    settings = _RunSettings(
         vehicle=vehicle,
-        state=state,
         t=t,
         ref=ref,
         hold_steps=hold_steps,
         dt=dt,
+        sample_time=controller.sample_time,
         voltage_limit=voltage_limit,
         noise_std=noise_std,
         noise_shape=noise_shape,
@@ -327,8 +325,11 @@ def simulate(
         state_bound=state_bound,
         on_divergence=on_divergence,
         bar=bar,
-        sample_time=controller.sample_time,
     )
+    if spec is not None:
+        states, voltages_log, currents, diverged = _run_kernel(spec, state, settings)
+    else:
+        states, voltages_log, currents, diverged = _run_numpy(controller, state, settings)
     if bar is not None:
         bar.close()
     wall_time = _time.perf_counter() - wall_start
@@ -355,78 +356,87 @@ def simulate(
     return SimResult(t, states, ref, voltages_log, currents, diverged, info)
 
 
+@dataclass(frozen=True, slots=True)
+class _RunSettings:
+    """What both loops need besides the controller and the initial state (validated by
+    :func:`simulate`): the plant, the time grid [s] and sampled reference, ``hold_steps`` plant
+    steps of ``dt`` [s] per controller sample of ``sample_time`` [s], the actuator limit [V],
+    the noise (standard deviations, draw shape and generator), the loads (callable or constant
+    (B, 2) [N·m]), the divergence settings and an optional progress bar."""
+
+    vehicle: Vehicle
+    t: np.ndarray
+    ref: ReferenceSample
+    hold_steps: int
+    dt: float
+    sample_time: float
+    voltage_limit: float | None
+    noise_std: np.ndarray | None
+    noise_shape: tuple[int, ...]
+    rng: np.random.Generator
+    load_torque: LoadTorque
+    constant_load: np.ndarray | None
+    state_bound: float
+    on_divergence: str
+    bar: _ProgressBar | None
+
+
 def _run_numpy(
-    controller: Controller,
-    *,
-    vehicle: Vehicle,
-    state: np.ndarray,
-    t: np.ndarray,
-    ref: ReferenceSample,
-    hold_steps: int,
-    dt: float,
-    voltage_limit: float | None,
-    noise_std: np.ndarray | None,
-    noise_shape: tuple[int, ...],
-    rng: np.random.Generator,
-    load_torque: LoadTorque,
-    constant_load: np.ndarray | None,
-    state_bound: float,
-    on_divergence: str,
-    bar: _ProgressBar | None,
-    sample_time: float,
+    controller: Controller, state: np.ndarray, run: _RunSettings
 ) -> tuple[np.ndarray, np.ndarray, None, np.ndarray]:
     """The reference loop: one vectorised RK4 step of the whole batch at a time."""
     from threadpoolctl import threadpool_limits
 
     batch, n = state.shape
-    n_steps = len(t) - 1
+    n_steps = len(run.t) - 1
     states = np.empty((batch, n_steps + 1, n))
     voltages_log = np.empty((batch, n_steps + 1, 2))
     diverged = np.zeros(batch, dtype=bool)
     frozen = np.empty_like(state)
-    derivative = vehicle.derivative
+    derivative = run.vehicle.derivative
     voltages = np.zeros((batch, 2))
     # Small matrix products inside controllers (filter state spaces) must not depend on the
     # BLAS thread count: pin it to one thread for the loop.
     with threadpool_limits(limits=1, user_api="blas"):
         for k in range(n_steps):
             states[:, k] = state
-            if k % hold_steps == 0:
+            if k % run.hold_steps == 0:
                 measured = (
                     state
-                    if noise_std is None
-                    else state + noise_std * rng.standard_normal(noise_shape)
+                    if run.noise_std is None
+                    else state + run.noise_std * run.rng.standard_normal(run.noise_shape)
                 )
                 voltages = np.asarray(
-                    controller.step(Observation(t[k], measured, _reference_at(ref, k))), float
+                    controller.step(Observation(run.t[k], measured, _reference_at(run.ref, k))),
+                    float,
                 )
-                if voltage_limit is not None:
-                    clipped = np.clip(voltages, -voltage_limit, voltage_limit)
+                if run.voltage_limit is not None:
+                    clipped = np.clip(voltages, -run.voltage_limit, run.voltage_limit)
                     if not np.array_equal(clipped, voltages):
                         controller.applied(clipped)
                     voltages = clipped
                 if diverged.any():
                     voltages = np.where(diverged[:, None], 0.0, voltages)
             voltages_log[:, k] = voltages
-            load = constant_load
-            if load_torque is not None and constant_load is None:
-                load = _as_batch(load_torque(t[k]), batch, 2, "sim.load_torque(t)")
+            load = run.constant_load
+            if run.load_torque is not None and run.constant_load is None:
+                load = _as_batch(run.load_torque(run.t[k]), batch, 2, "sim.load_torque(t)")
 
             k1 = derivative(state, voltages, load)
-            k2 = derivative(state + (0.5 * dt) * k1, voltages, load)
-            k3 = derivative(state + (0.5 * dt) * k2, voltages, load)
-            k4 = derivative(state + dt * k3, voltages, load)
-            new_state = state + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            k2 = derivative(state + (0.5 * run.dt) * k1, voltages, load)
+            k3 = derivative(state + (0.5 * run.dt) * k2, voltages, load)
+            k4 = derivative(state + run.dt * k3, voltages, load)
+            new_state = state + (run.dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
-            if not np.abs(new_state).max() <= state_bound:
-                bad = ~np.all(np.abs(new_state) <= state_bound, axis=1) & ~diverged
+            if not np.abs(new_state).max() <= run.state_bound:
+                bad = ~np.all(np.abs(new_state) <= run.state_bound, axis=1) & ~diverged
                 if bad.any():
                     first = int(np.flatnonzero(bad)[0])
-                    if on_divergence == "raise":
+                    if run.on_divergence == "raise":
                         raise SimulationDiverged(
-                            float(t[k + 1]),
+                            float(run.t[k + 1]),
                             first,
-                            _divergence_detail(new_state[first], state_bound),
+                            _divergence_detail(new_state[first], run.state_bound),
                         )
                     frozen[bad] = state[bad]
                     diverged |= bad
@@ -434,8 +444,8 @@ def _run_numpy(
                 # frozen members stay frozen, also on steps where they are back within the bound
                 new_state[diverged] = frozen[diverged]
             state = new_state
-            if bar is not None:
-                bar.advance(k)
+            if run.bar is not None:
+                run.bar.advance(k)
     states[:, -1] = state
     voltages_log[:, -1] = voltages
     return states, voltages_log, None, diverged
@@ -456,24 +466,7 @@ _CHUNK_NUMBERS = 1 << 21
 
 
 def _run_kernel(
-    spec: KernelSpec,
-    *,
-    vehicle: Vehicle,
-    state: np.ndarray,
-    t: np.ndarray,
-    ref: ReferenceSample,
-    hold_steps: int,
-    dt: float,
-    voltage_limit: float | None,
-    noise_std: np.ndarray | None,
-    noise_shape: tuple[int, ...],
-    rng: np.random.Generator,
-    load_torque: LoadTorque,
-    constant_load: np.ndarray | None,
-    state_bound: float,
-    on_divergence: str,
-    bar: _ProgressBar | None,
-    sample_time: float,
+    spec: KernelSpec, state: np.ndarray, run: _RunSettings
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time."""
     import numba
@@ -482,14 +475,16 @@ def _run_kernel(
     from agvtrack.sim.kernels import plant_constants
 
     batch, n = state.shape
-    n_steps = len(t) - 1
+    n_steps = len(run.t) - 1
     names = ("x", "y", "theta", "v", "omega", "dv", "domega")
     ref_table = np.ascontiguousarray(
-        np.stack([np.broadcast_to(getattr(ref, k), np.shape(ref.x)) for k in names], axis=-1)
+        np.stack(
+            [np.broadcast_to(getattr(run.ref, k), np.shape(run.ref.x)) for k in names], axis=-1
+        )
     )
     if ref_table.ndim == 2:
         ref_table = ref_table[None]
-    plant = plant_constants(vehicle, batch)
+    plant = plant_constants(run.vehicle, batch)
     state = np.ascontiguousarray(state, dtype=float)
     held = np.zeros((batch, 2))
     states = np.empty((batch, n_steps + 1, n))
@@ -498,18 +493,29 @@ def _run_kernel(
     diverged = np.zeros(batch, dtype=np.bool_)
     div_step = np.full(batch, -1, dtype=np.int64)
     frozen = np.zeros((batch, n))
-    cstate = np.ascontiguousarray(spec.state)
     tag = family_tag(spec.kind)
-
-    per_sample = (int(np.prod(noise_shape)) if noise_std is not None else 0) + (
-        2 * batch * hold_steps if load_torque is not None and constant_load is None else 0
+    controller = (spec.ints, spec.params, spec.table, np.ascontiguousarray(spec.state))
+    carry = (state, held, diverged, div_step, frozen)
+    outputs = (states, voltages_log, currents)
+    settings = (
+        float(run.dt),
+        float(run.sample_time),
+        0.0 if run.voltage_limit is None else float(run.voltage_limit),
+        float(run.state_bound),
     )
-    samples_per_chunk = -(-n_steps // hold_steps)
+    noise_std = np.zeros(n) if run.noise_std is None else run.noise_std
+
+    per_sample = (int(np.prod(run.noise_shape)) if run.noise_std is not None else 0) + (
+        2 * batch * run.hold_steps
+        if run.load_torque is not None and run.constant_load is None
+        else 0
+    )
+    samples_per_chunk = -(-n_steps // run.hold_steps)
     if per_sample:
         samples_per_chunk = max(1, min(samples_per_chunk, _CHUNK_NUMBERS // per_sample))
-    if bar is not None:
-        samples_per_chunk = max(1, min(samples_per_chunk, -(-n_steps // hold_steps) // 100))
-    chunk = samples_per_chunk * hold_steps
+    if run.bar is not None:
+        samples_per_chunk = max(1, min(samples_per_chunk, -(-n_steps // run.hold_steps) // 100))
+    chunk = samples_per_chunk * run.hold_steps
     empty_noise = np.zeros((0, 1, n))
     # Members run in parallel over numba's threads; a handful of members do not pay for waking
     # the other threads (on a busy machine that costs more than the run).
@@ -519,65 +525,44 @@ def _run_kernel(
     try:
         for k0 in range(0, n_steps, chunk):
             k1 = min(n_steps, k0 + chunk)
-            n_samples = -(-(k1 - k0) // hold_steps)
-            if noise_std is None:
+            n_samples = -(-(k1 - k0) // run.hold_steps)
+            if run.noise_std is None:
                 noise = empty_noise
             else:
-                noise = rng.standard_normal((n_samples, *noise_shape))
-                noise = noise.reshape(n_samples, 1 if len(noise_shape) == 1 else batch, n)
-            if load_torque is None:
+                noise = run.rng.standard_normal((n_samples, *run.noise_shape))
+                noise = noise.reshape(n_samples, 1 if len(run.noise_shape) == 1 else batch, n)
+            if run.load_torque is None:
                 loads, load_mode = np.zeros((1, 1, 2)), 0
-            elif constant_load is not None:
-                loads, load_mode = constant_load[None], 1
+            elif run.constant_load is not None:
+                loads, load_mode = run.constant_load[None], 1
             else:
                 loads = np.stack(
                     [
-                        _as_batch(load_torque(t[k]), batch, 2, "sim.load_torque(t)")
+                        _as_batch(run.load_torque(run.t[k]), batch, 2, "sim.load_torque(t)")
                         for k in range(k0, k1)
                     ]
                 )
                 load_mode = 2
             closed_loop(
                 tag,
-                spec.ints,
-                spec.params,
-                spec.table,
-                cstate,
-                k0,
-                k1,
-                hold_steps,
-                dt,
-                float(sample_time),
-                plant,
-                ref_table,
-                np.zeros(n) if noise_std is None else noise_std,
-                noise,
-                loads,
-                load_mode,
-                0.0 if voltage_limit is None else float(voltage_limit),
-                float(state_bound),
-                on_divergence == "flag",
-                state,
-                held,
-                states,
-                voltages_log,
-                currents,
-                diverged,
-                div_step,
-                frozen,
+                controller,
+                (k0, k1, run.hold_steps),
+                (*settings, load_mode, run.on_divergence == "flag"),
+                (plant, ref_table, noise_std, noise, loads),
+                carry,
+                outputs,
             )
-            if on_divergence == "raise" and np.any(div_step >= 0):
+            if run.on_divergence == "raise" and np.any(div_step >= 0):
                 first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
-                raise SimulationDiverged(
-                    float(t[div_step[first]]), first, _divergence_detail(frozen[first], state_bound)
-                )
-            if bar is not None:
-                bar.advance(k1 - 1)
+                detail = _divergence_detail(frozen[first], run.state_bound)
+                raise SimulationDiverged(float(run.t[div_step[first]]), first, detail)
+            if run.bar is not None:
+                run.bar.advance(k1 - 1)
     finally:
         numba.set_num_threads(threads)
     states[:, -1] = state
     voltages_log[:, -1] = held
-    currents[:, -1] = vehicle.currents(state, held)
+    currents[:, -1] = run.vehicle.currents(state, held)
     return states, voltages_log, currents, diverged
 
 

@@ -4,7 +4,8 @@ Run by hand (results go to docs/benchmarks.md)::
 
     python benchmarks/bench_sim.py [--repeats 5] [--numpy-up-to 100] [--skip-compile]
 
-For each controller with a kernel (PID, FOPID, Kanayama):
+For each controller with a kernel and a floor (PID, FOPID, Kanayama; LQR's one run against the
+NumPy loop only):
 
 - one 40 s paper-circle run (4000 RK4 steps of 0.01 s, controller sampled every step):
   ``agvtrack.sim.simulate`` (compiled kernel and NumPy loop) against the floor;
@@ -40,6 +41,7 @@ import sim_floor  # noqa: E402
 
 from agvtrack.control.fopid import FOPIDController  # noqa: E402
 from agvtrack.control.kanayama import KanayamaController  # noqa: E402
+from agvtrack.control.lqr import LQRController  # noqa: E402
 from agvtrack.control.pid import PIDController  # noqa: E402
 from agvtrack.sim import simulate  # noqa: E402
 from agvtrack.sim.kernels import kernel_spec, plant_constants  # noqa: E402
@@ -241,6 +243,18 @@ def main() -> None:
         print(
             f"  {name:9s} {1e3 * t_floor:7.2f}ms {1e3 * t_kernel:7.2f}ms {t_kernel / t_floor:6.1f}x"
             f" {1e3 * t_numpy:7.1f}ms {t_numpy / t_floor:6.0f}x"
+        )
+    # no floor written for these: the kernel against the NumPy loop only
+    for name, make in {"lqr": lambda: LQRController()}.items():
+        controller = make()
+        t_kernel = best_of(args.repeats, lambda c=controller: simulate(vehicle, c, circle))
+        t_numpy = best_of(
+            max(1, args.repeats // 2),
+            lambda c=controller: simulate(vehicle, c, circle, kernel="numpy"),
+        )
+        print(
+            f"  {name:9s} {'':>9s} {1e3 * t_kernel:7.2f}ms {'':>7s} {1e3 * t_numpy:7.1f}ms"
+            f" (numpy / kernel {t_numpy / t_kernel:.0f}x)"
         )
 
     short = Circle(duration=4.0)

@@ -13,9 +13,10 @@ once per family actually used, so a first PID run does not pay for compiling the
 neural laws. A new controller adds its step function, a tag dtype and one branch in the
 overloads, and a packer in :mod:`agvtrack.sim.kernels`.
 
-No function here is IR-inlined (numba's ``inline="always"``): inlining the laws into the loop
-made the first compile 50-110 s, against 6-10 s as separate calls, for about half the batch
-throughput (docs/benchmarks.md).
+Only the plant's derivative is IR-inlined (numba's ``inline="always"``, into :func:`_rk4`: a
+small function called four times a step). Inlining the laws into the loop made the first compile
+50-110 s, against 6-10 s as separate calls (docs/benchmarks.md); the batch throughput they cost
+as calls was mostly reference counting, which the helpers do without (``_NO_REFCOUNT``).
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def _wrap(d: float) -> float:
     return math.atan2(math.sin(d), math.cos(d))
 
 
-@njit(**_NO_REFCOUNT)
+@njit(inline="always", **_NO_REFCOUNT)
 def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
     """Vehicle.derivative for one member (constants pc: cv cw tv tw gv gw dv dw + inductance)."""
     th = s[2]

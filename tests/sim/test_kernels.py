@@ -16,6 +16,7 @@ from agvtrack.control.fopid import FOPIDChannel, FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.lqr import LQRController
 from agvtrack.control.pid import PIDChannel, PIDController, PIDGains
+from agvtrack.control.pure_pursuit import PurePursuitController
 from agvtrack.errors import ConfigError, SimulationDiverged
 from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle, Lemniscate
@@ -109,6 +110,15 @@ def _controllers(batch: int) -> dict[str, object]:
             voltage_limit=10.0,
             grid=(5, 6),
         ),
+        "pure-pursuit": lambda: PurePursuitController(),
+        "pure-pursuit-per-member-gains-own-limit-short-lookahead": lambda: PurePursuitController(
+            VehicleParams(mass=24.0),
+            lookahead=spread(0.05),
+            ki_speed=spread(60.0),
+            kp_speed=spread(8.0),
+            voltage_limit=10.0,
+            window_points=41,
+        ),
     }
 
 
@@ -138,7 +148,9 @@ def test_kernel_equals_numpy_loop_with_noise_saturation_loads(name: str, batch: 
     assert np.any(np.abs(slow.voltages) == min(12.0, own_limit))  # saturation was exercised
 
 
-@pytest.mark.parametrize("name", ["pid-paper", "fopid-oustaloup", "kanayama", "lqr"])
+@pytest.mark.parametrize(
+    "name", ["pid-paper", "fopid-oustaloup", "kanayama", "lqr", "pure-pursuit"]
+)
 def test_kernel_equals_numpy_with_common_noise_time_varying_load_and_slower_sampling(
     name: str,
 ) -> None:

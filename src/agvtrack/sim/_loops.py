@@ -30,6 +30,7 @@ from numba.extending import overload
 KIND_TWO_LOOP = 1
 KIND_KANAYAMA = 2
 KIND_LQR = 3
+KIND_PURE_PURSUIT = 4
 
 # two-loop integer settings (ints): [topology, anti-windup h, anti-windup s, has limits h,
 # has limits s, then per operator (4: h-I, h-D, s-I, s-D): type, size, table offset, state
@@ -406,11 +407,114 @@ def _lqr_step(ints, p, table, meas, ref, out):
     _clip_pair(out, p[0])
 
 
+@njit(**_NO_REFCOUNT)
+def _sinc(u):
+    """numpy.sinc(u / π) as NumPy evaluates it (sin(π x)/(π x), x = 0 taken as 1e-20)."""
+    x = u / math.pi
+    if x == 0.0:
+        x = 1.0e-20
+    y = math.pi * x
+    return math.sin(y) / y
+
+
+@njit(**_NO_REFCOUNT)
+def _arc_point(x, y, th, v, w, tau):
+    """control.pure_pursuit.arc_window at one time offset ``tau`` [s]: (x, y) [m]."""
+    u = w * tau
+    half = 0.5 * u
+    sinc = _sinc(u)
+    cosc = half * _sinc(half) ** 2
+    dist = v * tau
+    c, s = math.cos(th), math.sin(th)
+    return x + dist * (c * sinc - s * cosc), y + dist * (s * sinc + c * cosc)
+
+
+@njit(**_NO_REFCOUNT)
+def _lookahead_point(path, n, x, y, big_l):
+    """control.pure_pursuit.lookahead_point on ``path`` (rows: x, y, distance to (x, y))."""
+    nearest = 0
+    for j in range(n):
+        path[2, j] = math.hypot(path[0, j] - x, path[1, j] - y)
+        if path[2, j] < path[2, nearest]:
+            nearest = j
+    for j in range(nearest + 1, n):
+        if path[2, j] >= big_l and path[2, j - 1] < big_l:
+            # segment p_{j-1} + s (p_j − p_{j-1}) meets the circle |p − P0| = L at the larger root
+            ax = path[0, j] - path[0, j - 1]
+            ay = path[1, j] - path[1, j - 1]
+            bx, by = path[0, j - 1] - x, path[1, j - 1] - y
+            aa = ax * ax + ay * ay
+            ab = ax * bx + ay * by
+            bb_l = bx * bx + by * by - big_l**2
+            s = (-ab + math.sqrt(max(ab * ab - aa * bb_l, 0.0))) / (aa if aa > 0 else 1.0)
+            s = min(max(s, 0.0), 1.0)
+            return path[0, j - 1] + s * ax, path[1, j - 1] + s * ay
+    # no crossing: arc length L beyond the nearest vertex (or the window's end)
+    arc = 0.0
+    for j in range(1, n):
+        arc += math.hypot(path[0, j] - path[0, j - 1], path[1, j] - path[1, j - 1])
+        if j > nearest and arc - path[3, nearest] >= big_l:
+            return path[0, j], path[1, j]
+        path[3, j] = arc
+    return path[0, n - 1], path[1, n - 1]
+
+
+@njit(**_NO_REFCOUNT)
+def _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out):
+    """PurePursuitController.step for one member, the path extrapolated as an arc.
+
+    ints: window points N; p: L, k_along, k_p, k_i, k_ω, limit, sample time, model block;
+    table: the window's time offsets (N,); st: integral, last increment, unclipped command (2);
+    scratch: room for a (4, N) path table.
+    """
+    n = ints[0]
+    x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]
+    vr, wr = ref[3], ref[4]
+    path = scratch[: 4 * n].reshape((4, n))
+    path[3, 0] = 0.0
+    for j in range(n):
+        path[0, j], path[1, j] = _arc_point(ref[0], ref[1], ref[2], vr, wr, table[j])
+    e1, _, _ = _frame_errors(ref[0], ref[1], ref[2], x, y, th)
+    tx, ty = _lookahead_point(path, n, x, y, p[0])
+    dx, dy = tx - x, ty - y
+    lateral = -math.sin(th) * dx + math.cos(th) * dy
+    d2 = dx * dx + dy * dy
+    kappa = 2.0 * lateral / d2 if d2 > 0 else 0.0
+    v_c = vr + p[1] * e1
+    w_c = kappa * v_c
+    e_v = v_c - v
+    st[1] = p[3] * p[6] * e_v
+    st[0] = st[0] + st[1]
+    a0 = ref[5] + p[2] * e_v + st[0]
+    a1 = ref[6] + p[4] * (w_c - w)
+    out[0], out[1] = _torque_voltages(p, 7, v, w, a0, a1)
+    st[2], st[3] = out[0], out[1]
+    _clip_pair(out, p[5])
+    if out[0] != st[2] or out[1] != st[3]:
+        _pure_pursuit_applied(st, out[0], out[1])
+
+
+@njit(**_NO_REFCOUNT)
+def _pure_pursuit_applied(st, e_r, e_l):
+    """PurePursuitController.applied: undo the last integrator step where it pushed a clipped
+    voltage further into the limit."""
+    high = e_r < st[2] or e_l < st[3]
+    low = e_r > st[2] or e_l > st[3]
+    if (high and st[1] > 0) or (low and st[1] < 0):
+        st[0] = st[0] - st[1]
+        st[1] = 0.0
+
+
 # ------------------------------------------------------------------------------- dispatch
 # numba specializes on argument types, not values: the family is selected by the dtype of a
 # zero-length ``tag`` array, so a call compiles only the law of the controller in use (one
 # compiled closed loop per family, cached on disk), not every law the package has.
-_FAMILY_DTYPES = {KIND_TWO_LOOP: np.int8, KIND_KANAYAMA: np.int16, KIND_LQR: np.int32}
+_FAMILY_DTYPES = {
+    KIND_TWO_LOOP: np.int8,
+    KIND_KANAYAMA: np.int16,
+    KIND_LQR: np.int32,
+    KIND_PURE_PURSUIT: np.int64,
+}
 
 
 def family_tag(kind: int) -> np.ndarray:
@@ -448,6 +552,12 @@ def _controller_step_law(tag, ints, p, table, st, sample, dt, meas, ref, scratch
             _lqr_step(ints, p, table, meas, ref, out)
 
         return lqr
+    if tag.dtype == types.int64:
+
+        def pure_pursuit(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out)
+
+        return pure_pursuit
     return None
 
 
@@ -459,6 +569,12 @@ def _controller_applied_law(tag, ints, p, st, dt, e_r, e_l):
             _two_loop_applied(ints, p, st, dt, e_r, e_l)
 
         return two_loop
+    if tag.dtype == types.int64:
+
+        def pure_pursuit(tag, ints, p, st, dt, e_r, e_l):
+            _pure_pursuit_applied(st, e_r, e_l)
+
+        return pure_pursuit
 
     def unaffected(tag, ints, p, st, dt, e_r, e_l):
         pass
@@ -568,7 +684,9 @@ def _run_member(j, tag, controller, span, settings, inputs, carry, outputs):
     n = carry[0].shape[1]
     work = np.empty((8, n))
     out = np.empty(2)
-    scratch = np.empty(max(1, controller[3].shape[1]))
+    # a law's working memory: the two-loop filters need the state's width, pure pursuit a
+    # (4, N) table of its N-point path window (N = the table's width)
+    scratch = np.empty(max(1, controller[3].shape[1], 4 * controller[2].shape[1]))
     _member_steps(j, tag, controller, span, settings, inputs, carry, outputs, work, out, scratch)
 
 

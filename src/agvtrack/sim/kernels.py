@@ -16,7 +16,9 @@ Controllers with a kernel
   short memory), per-member gains and orders included;
 - :class:`~agvtrack.control.kanayama.KanayamaController` (kinematic law + computed torque);
 - :class:`~agvtrack.control.lqr.LQRController` (scheduled gain table, feed-forward by computed
-  torque) for a model without armature inductance (5 error states).
+  torque) for a model without armature inductance (5 error states);
+- :class:`~agvtrack.control.pure_pursuit.PurePursuitController` without a ``reference`` of its
+  own (the path window extrapolated as an arc from the observed reference sample).
 
 Only these exact classes qualify: a subclass (which may override ``step``) and every other
 controller (neural, wrappers, user-written) run on the NumPy path.
@@ -62,6 +64,7 @@ __all__ = ["KernelSpec", "kernel_spec", "plant_constants"]
 KIND_TWO_LOOP = 1  # the numbers of agvtrack.sim._loops (not imported here: that loads numba)
 KIND_KANAYAMA = 2
 KIND_LQR = 3
+KIND_PURE_PURSUIT = 4
 _AW = {"clamp": 0, "back_calculation": 1, "none": 2}
 _TOPOLOGY = {"paper": 0, "mixer": 1}
 
@@ -258,10 +261,30 @@ def _lqr(controller: Controller, batch: int, n_samples: int) -> KernelSpec | Non
     )
 
 
+def _pure_pursuit(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    module = sys.modules.get("agvtrack.control.pure_pursuit")
+    if module is None or type(controller) is not module.PurePursuitController:
+        return None
+    if controller.reference is not None:
+        return None  # a Reference object is sampled in Python: the NumPy path
+    gains = [controller.lookahead, controller.k_along, controller.kp_speed]
+    gains += [controller.ki_speed, controller.k_yaw_rate]
+    limits = [controller.voltage_limit or 0.0, controller.sample_time]
+    columns = [*gains, *limits, *_model_block(controller.vehicle)]
+    return KernelSpec(
+        KIND_PURE_PURSUIT,
+        np.array([controller.window_points], dtype=np.int64),
+        _rows(columns, batch),
+        np.ascontiguousarray(controller._tau)[None, :],
+        np.zeros((batch, 4)),
+    )
+
+
 _PACKERS: list[Callable[[Controller, int, int], KernelSpec | None]] = [
     _two_loop,
     _kanayama,
     _lqr,
+    _pure_pursuit,
 ]
 
 

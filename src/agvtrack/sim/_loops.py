@@ -2,10 +2,10 @@
 
 Everything here is plain scalar arithmetic in the equation form of the NumPy path it mirrors
 (:mod:`agvtrack.vehicle`, :mod:`agvtrack.control.pid`, :mod:`agvtrack.control.fopid`,
-:mod:`agvtrack.control.kanayama`, the loop of :func:`agvtrack.sim.simulate`). The layouts of the
-packed arrays are written by :mod:`agvtrack.sim.kernels`, which is the only importer of this
-module; importing it compiles nothing (numba compiles on the first call and caches the machine
-code on disk).
+:mod:`agvtrack.control.kanayama`, :mod:`agvtrack.control.lqr`,
+:mod:`agvtrack.control.pure_pursuit`, the loop of :func:`agvtrack.sim.simulate`). The layouts of
+the packed arrays are written by :mod:`agvtrack.sim.kernels`; importing this module compiles
+nothing (numba compiles on the first call and caches the machine code on disk).
 
 Controller families (``kind``) select the law in :func:`_controller_step` at compile time,
 through the dtype of a zero-length tag array (:func:`family_tag`): the closed loop is compiled

@@ -309,23 +309,11 @@ def simulate(
         spec = kernel_spec(controller, batch, -(-n_steps // hold_steps))
     wall_start = _time.perf_counter()
     bar = _ProgressBar(n_steps, f"simulating {batch} × {duration:g} s") if progress else None
+    # the fields' order of _RunSettings
     settings = _RunSettings(
-        vehicle=vehicle,
-        t=t,
-        ref=ref,
-        hold_steps=hold_steps,
-        dt=dt,
-        sample_time=controller.sample_time,
-        voltage_limit=voltage_limit,
-        noise_std=noise_std,
-        noise_shape=noise_shape,
-        rng=rng,
-        load_torque=load_torque,
-        constant_load=constant_load,
-        state_bound=state_bound,
-        on_divergence=on_divergence,
-        bar=bar,
-    )
+        vehicle, t, ref, hold_steps, dt, controller.sample_time, voltage_limit, noise_std,
+        noise_shape, rng, load_torque, constant_load, state_bound, on_divergence, bar,
+    )  # fmt: skip
     if spec is not None:
         states, voltages_log, currents, diverged = _run_kernel(spec, state, settings)
     else:

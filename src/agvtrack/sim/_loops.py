@@ -561,6 +561,36 @@ def _controller_step_law(tag, ints, p, table, st, sample, dt, meas, ref, scratch
     return None
 
 
+def _family_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """:func:`_controller_step`, called from the loop (compiled through the overload below)."""
+    raise NotImplementedError
+
+
+@njit(cache=True, _nrt=True)
+def _registered_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """The law of a family registered from another module (``_FAMILY_DTYPES`` and an overload
+    of :func:`_controller_step`), with reference counting: such a law may allocate or return
+    views, which compiled without it numba refuses."""
+    _controller_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+
+@overload(_family_step, jit_options=_NO_REFCOUNT_OPTIONS)
+def _family_step_law(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    # the loop runs without reference counting, and a callee inherits that unless it says
+    # otherwise: this module's laws run so, the others through _registered_step
+    if tag.dtype in (types.int8, types.int16, types.int32, types.int64):
+
+        def own(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _controller_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return own
+
+    def registered(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+        _registered_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+    return registered
+
+
 @overload(_controller_applied, jit_options=_NO_REFCOUNT_OPTIONS)
 def _controller_applied_law(tag, ints, p, st, dt, e_r, e_l):
     if tag.dtype == types.int8:
@@ -621,7 +651,7 @@ def _member_steps(j, tag, controller, span, settings, inputs, carry, outputs, wo
             else:
                 for i in range(n):
                     meas[i] = s[i]
-            _controller_step(tag, ints, cp, ct, cs, sample, sample_time, meas, rj[k], scratch, out)
+            _family_step(tag, ints, cp, ct, cs, sample, sample_time, meas, rj[k], scratch, out)
             e_r = out[0]
             e_l = out[1]
             if voltage_limit > 0.0:

@@ -164,6 +164,8 @@ class NNTrackerController(Controller):
         Label in results.
     """
 
+    KERNEL_LAW = "ff-mlp-v1"  # the law agvtrack.sim.neural_kernels compiles; change with step()
+
     def __init__(
         self,
         net: MLP,

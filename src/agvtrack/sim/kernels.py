@@ -255,3 +255,9 @@ def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpe
         if spec is not None:
             return spec
     return None
+
+
+# The neural controllers' packers (their laws: agvtrack.sim._neural_loops).
+from agvtrack.sim.neural_kernels import PACKERS as _NEURAL_PACKERS  # noqa: E402
+
+_PACKERS += _NEURAL_PACKERS

@@ -1,0 +1,270 @@
+"""The neural controllers' laws for the compiled closed loop (numba), one member at a time.
+
+Two families join the closed loop of :mod:`agvtrack.sim._loops`:
+
+- ``KIND_NEURAL``: :class:`agvtrack.control.neural.NeuralController` (two channels, each a
+  feature extractor — FOPID terms ``[e, I^λ e, D^μ e]`` through the operators of
+  :func:`agvtrack.sim._loops._operator`, or tapped delays — then the input processing, an MLP
+  and the reverse output processing; then the mixer and the controller's own voltage limit);
+- ``KIND_NN_TRACKER``: :class:`agvtrack.control.nn_tracker.NNTrackerController` (model-based
+  feed-forward at the reference velocities plus an MLP on the scaled robot-frame errors).
+
+The packed layouts are written by :mod:`agvtrack.sim.neural_kernels`. Importing this module
+registers the two families with :mod:`agvtrack.sim._loops` (their tags and a branch of the law
+dispatch); it compiles nothing.
+
+Caching: the closed loop of :mod:`agvtrack.sim._loops` is cached on disk with the stamp of that
+file, which does not see edits of this one. The families' tags therefore carry a digest of this
+file's source in their (record) dtype: an edit here changes the tag's type, so the loop is
+compiled afresh instead of a stale cached copy being loaded. The laws here are not cached
+themselves (their machine code lives in the cached loop), so an edit of ``_loops.py`` (which
+invalidates the loop's cache) recompiles them with the current helpers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+from numba import njit, types
+from numba.extending import overload
+
+from agvtrack.sim import _loops
+from agvtrack.sim._loops import OP_IDENTITY, _controller_step, _operator, _wrap
+
+# Far from the numbers of _loops.py's own families, which may grow.
+KIND_NEURAL = 30
+KIND_NN_TRACKER = 31
+
+FEATURES_FOPID = 0
+FEATURES_DELAYS = 1
+TF_TANSIG = 0
+TF_LOGSIG = 1
+TF_PURELIN = 2
+TF_POSLIN = 3
+
+# neural ints: [topology, largest layer width W, block offset of channel 0, of channel 1], then
+# per channel a block of CHANNEL_INTS (offsets below) followed by its selection indices and
+# its layer triples (n_out, n_in, transfer).
+CH_FEATURES = 0
+CH_OP_I = 1  # type, size, table offset, state offset
+CH_OP_D = 5
+CH_STATE_OFFSET = 9
+CH_N_SELECTED = 10
+CH_SELECTED_OFFSET = 11
+CH_N_IN_STAGES = 12
+CH_IN_STAGES_OFFSET = 13  # table: stage-major (xoffset, gain, ymin) per selected input
+CH_LAYERS_OFFSET = 14  # ints: number of layers, then one triple per layer
+CH_WEIGHTS_OFFSET = 15  # table: the parameter vector (MATLAB getwb order)
+CH_N_OUT_STAGES = 16
+CH_OUT_STAGES_OFFSET = 17  # table: (xoffset, gain, ymin) per stage, applied in reverse
+CHANNEL_INTS = 18
+# neural channel state: integral, derivative, previous derivative input, first-sample flag,
+# e(k-1), e(k-2); the operators' memories follow both blocks
+NEURAL_CH_STATE = 6
+
+# tracker ints: [W, layers offset (= 2), number of layers, triples...]; params: voltage limit,
+# the model's 15 constants (see neural_kernels), the 8 feature scales, the output scale [V];
+# table: the weights
+
+
+def _source_digest() -> str:
+    return hashlib.sha1(Path(__file__).read_bytes()).hexdigest()[:16]
+
+
+_DIGEST = _source_digest()
+NEURAL_TAG = np.dtype([(f"neural_{_DIGEST}", np.int8)])
+NN_TRACKER_TAG = np.dtype([(f"nn_tracker_{_DIGEST}", np.int8)])
+
+
+@njit
+def _transfer(code, n):
+    """The MATLAB transfer functions of :mod:`agvtrack.nn.transfer` for one net input."""
+    if code == TF_TANSIG:
+        return math.tanh(n)
+    if code == TF_LOGSIG:
+        return 0.5 * (1.0 + math.tanh(0.5 * n))
+    if code == TF_POSLIN:
+        return max(n, 0.0)
+    return n
+
+
+@njit
+def _network(ints, layers, weights, w_off, buf_a, buf_b):
+    """An MLP's forward pass (inputs in ``buf_a``); returns the buffer holding the outputs.
+
+    ``ints[layers]`` is the number of layers, then per layer ``(n_out, n_in, transfer)``; the
+    parameters start at ``weights[w_off]`` in the layout of
+    :func:`agvtrack.nn.network.parameter_layout` (per layer the bias, then the weights
+    column-major).
+    """
+    src = buf_a
+    dst = buf_b
+    off = w_off
+    for layer in range(ints[layers]):
+        q = layers + 1 + 3 * layer
+        n_out = ints[q]
+        n_in = ints[q + 1]
+        code = ints[q + 2]
+        w = off + n_out
+        for o in range(n_out):
+            acc = 0.0
+            for i in range(n_in):
+                acc += src[i] * weights[w + i * n_out + o]
+            dst[o] = _transfer(code, acc + weights[off + o])
+        off += n_out * (n_in + 1)
+        src, dst = dst, src
+    return src
+
+
+@njit
+def _neural_channel(c, e, ints, p, table, st, sample, dt, scratch):
+    """One neural channel: features of the error, processing, network, reverse processing."""
+    cb = ints[2 + c]
+    width = ints[1]
+    so = ints[cb + CH_STATE_OFFSET]
+    if ints[cb + CH_FEATURES] == FEATURES_FOPID:
+        # FOPIDChannel.terms: the operators, then the unit-gain filtered derivative and sum
+        g_i = e
+        q = cb + CH_OP_I
+        if ints[q] != OP_IDENTITY:
+            g_i = _operator(
+                ints[q], ints[q + 1], table, ints[q + 2], st, ints[q + 3], sample, e, scratch
+            )
+        g_d = e
+        q = cb + CH_OP_D
+        if ints[q] != OP_IDENTITY:
+            g_d = _operator(
+                ints[q], ints[q + 1], table, ints[q + 2], st, ints[q + 3], sample, e, scratch
+            )
+        if st[so + 3] != 0.0:
+            st[so + 2] = g_d
+            st[so + 3] = 0.0
+        tau = p[1 + c]
+        st[so + 1] = (tau * st[so + 1] + (g_d - st[so + 2])) / (tau + dt)
+        st[so + 2] = g_d
+        st[so] = st[so] + dt * g_i
+        f0 = e
+        f1 = st[so]
+        f2 = st[so + 1]
+    else:
+        f0 = e
+        f1 = st[so + 4]
+        f2 = st[so + 5]
+        st[so + 5] = f1
+        st[so + 4] = e
+    buf_a = scratch[:width]
+    buf_b = scratch[width : 2 * width]
+    n_sel = ints[cb + CH_N_SELECTED]
+    stages = ints[cb + CH_N_IN_STAGES]
+    t_in = ints[cb + CH_IN_STAGES_OFFSET]
+    for k in range(n_sel):
+        raw = ints[ints[cb + CH_SELECTED_OFFSET] + k]
+        x = f0 if raw == 0 else (f1 if raw == 1 else f2)
+        for s in range(stages):
+            t = t_in + 3 * (s * n_sel + k)
+            x = (x - table[t]) * table[t + 1] + table[t + 2]
+        buf_a[k] = x
+    out = _network(
+        ints, ints[cb + CH_LAYERS_OFFSET], table, ints[cb + CH_WEIGHTS_OFFSET], buf_a, buf_b
+    )
+    y = out[0]
+    t_out = ints[cb + CH_OUT_STAGES_OFFSET]
+    for s in range(ints[cb + CH_N_OUT_STAGES] - 1, -1, -1):
+        t = t_out + 3 * s
+        y = (y - table[t + 2]) / table[t + 1] + table[t]
+    return y
+
+
+@njit
+def _neural_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    u_h = _neural_channel(0, _wrap(ref[2] - meas[2]), ints, p, table, st, sample, dt, scratch)
+    u_s = _neural_channel(1, ref[3] - meas[3], ints, p, table, st, sample, dt, scratch)
+    if ints[0] == 0:
+        out[0] = u_h
+        out[1] = u_s
+    else:
+        out[0] = u_s + u_h
+        out[1] = u_s - u_h
+    limit = p[0]
+    if limit > 0.0:
+        out[0] = min(max(out[0], -limit), limit)
+        out[1] = min(max(out[1], -limit), limit)
+
+
+@njit
+def _nn_tracker_step(ints, p, table, meas, ref, scratch, out):
+    """NNTrackerController.step: feed-forward at the reference velocities + mix(MLP) [V]."""
+    limit = p[0]
+    m11, m22, d11, d22, ma = p[1], p[2], p[3], p[4], p[5]
+    i00, i01, i10, i11 = p[6], p[7], p[8], p[9]
+    half, inv_r, nkm, nkb, n2bm, ra = p[10], p[11], p[12], p[13], p[14], p[15]
+    x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]
+    xr, yr, tr, vr, wr, dvr, dwr = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6]
+    # feedforward_voltages: M q̇_d + C(q_d) q_d + F q_d, through B⁻¹ and the motors
+    cor = ma * wr
+    g0 = m11 * dvr + (-cor) * wr + d11 * vr
+    g1 = m22 * dwr + cor * vr + d22 * wr
+    tau_r = i00 * g0 + i01 * g1
+    tau_l = i10 * g0 + i11 * g1
+    lw = wr * half
+    phi_r = (vr + lw) * inv_r
+    phi_l = (vr - lw) * inv_r
+    ff_r = ra * ((tau_r + n2bm * phi_r) / nkm) + nkb * phi_r
+    ff_l = ra * ((tau_l + n2bm * phi_l) / nkm) + nkb * phi_l
+    # feedback_features: robot-frame errors, scaled
+    width = ints[0]
+    buf_a = scratch[:width]
+    buf_b = scratch[width : 2 * width]
+    dx = xr - x
+    dy = yr - y
+    c = math.cos(th)
+    s = math.sin(th)
+    e1 = c * dx + s * dy
+    e2 = -s * dx + c * dy
+    e3 = _wrap(tr - th)
+    buf_a[0] = e1 / p[16]
+    buf_a[1] = e2 / p[17]
+    buf_a[2] = math.sin(e3) / p[18]
+    buf_a[3] = (1.0 - math.cos(e3)) / p[19]
+    buf_a[4] = vr / p[20]
+    buf_a[5] = wr / p[21]
+    buf_a[6] = (v - vr) / p[22]
+    buf_a[7] = (w - wr) / p[23]
+    net = _network(ints, ints[1], table, 0, buf_a, buf_b)
+    du_s = p[24] * net[0]
+    du_d = p[24] * net[1]
+    out[0] = ff_r + (du_s + du_d)
+    out[1] = ff_l + (du_s - du_d)
+    if limit > 0.0:
+        out[0] = min(max(out[0], -limit), limit)
+        out[1] = min(max(out[1], -limit), limit)
+
+
+def _is_tag(tag, dtype: np.dtype) -> bool:
+    return isinstance(tag.dtype, types.Record) and tuple(tag.dtype.fields) == dtype.names
+
+
+@overload(_controller_step)
+def _neural_laws(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    if _is_tag(tag, NEURAL_TAG):
+
+        def neural(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _neural_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return neural
+    if _is_tag(tag, NN_TRACKER_TAG):
+
+        def nn_tracker(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _nn_tracker_step(ints, p, table, meas, ref, scratch, out)
+
+        return nn_tracker
+    return None
+
+
+# The families' saturation notification is _loops's default (nothing): neither controller's
+# state reacts to clipped voltages, on the NumPy path either.
+_loops._FAMILY_DTYPES[KIND_NEURAL] = NEURAL_TAG
+_loops._FAMILY_DTYPES[KIND_NN_TRACKER] = NN_TRACKER_TAG

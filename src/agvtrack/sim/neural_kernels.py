@@ -1,0 +1,277 @@
+"""Packers of the neural controllers for the compiled closed loop (layouts of ``_neural_loops``).
+
+Registered in :data:`agvtrack.sim.kernels._PACKERS`; :func:`agvtrack.sim.simulate` with
+``kernel="auto"`` then runs these controllers in compiled code:
+
+- :class:`~agvtrack.control.neural.NeuralController` (exactly that class, with its own
+  :class:`NeuralChannel` channels and :class:`FeatureExtractor` features, ``"fopid"`` features
+  with any realisation of the operators or ``"delays"``), shared weights or per-member weights
+  ``(B, n_params)``, any number of layers with ``tansig``/``logsig``/``purelin``/``poslin``, and
+  ``removeconstantrows``/``mapminmax`` processing;
+- :class:`~agvtrack.control.nn_tracker.NNTrackerController` (exactly that class), shared or
+  per-member weights, a scalar or per-member model — **only while its class attribute
+  ``KERNEL_LAW`` equals** :data:`NN_TRACKER_LAW`, the version of the law compiled here. A
+  changed law with a new ``KERNEL_LAW`` (or none) runs on the NumPy path until the kernel
+  follows.
+
+:class:`~agvtrack.control.neural.OnlineNeuralController` (its weights change in Python while it
+runs) and every subclass run on the NumPy path. Nothing here imports numba until a controller
+is packed.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from agvtrack.control.base import Controller
+
+if TYPE_CHECKING:
+    from agvtrack.sim.kernels import KernelSpec
+
+__all__ = ["NN_TRACKER_LAW", "pack_neural", "pack_nn_tracker"]
+
+#: The :attr:`NNTrackerController.KERNEL_LAW` whose law ``_neural_loops`` implements.
+NN_TRACKER_LAW = "ff-mlp-v1"
+
+_TRANSFER_CODES = {"tansig": 0, "logsig": 1, "purelin": 2, "poslin": 3}
+_TOPOLOGY = {"paper": 0, "mixer": 1}
+
+
+def _loops():
+    """The compiled laws (imported on demand: importing them registers the families)."""
+    from agvtrack.sim import _neural_loops
+
+    return _neural_loops
+
+
+def _kernels():
+    """:mod:`agvtrack.sim.kernels` (imported on use: it imports this module to register)."""
+    from agvtrack.sim import kernels
+
+    return kernels
+
+
+def _input_processing(chain) -> tuple[list[int], np.ndarray] | None:
+    """Raw feature of each processed input, and the ``mapminmax`` stages, shape (S, k, 3).
+
+    Every supported step acts per feature, so a chain is the selection of its
+    ``removeconstantrows`` steps followed by its affine stages, each applied as
+    ``(x − xoffset)·gain + ymin`` in order (the NumPy arithmetic).
+    """
+    from agvtrack.nn.preprocessing import MapMinMax, RemoveConstantRows
+
+    raw = list(range(chain.xrows))
+    stages: list[dict[int, tuple[float, float, float]]] = []
+    for step in chain.steps:
+        if type(step) is RemoveConstantRows:
+            raw = [raw[k] for k in step.keep.tolist()]
+        elif type(step) is MapMinMax:
+            stages.append(
+                {
+                    r: (float(step.xoffset[k]), float(step.gain[k]), float(step.ymin))
+                    for k, r in enumerate(raw)
+                }
+            )
+        else:
+            return None
+    table = np.array([[stage[r] for r in raw] for stage in stages]).reshape(len(stages), -1, 3)
+    return raw, table
+
+
+def _output_processing(chain) -> np.ndarray | None:
+    """``(xoffset, gain, ymin)`` of each ``mapminmax`` step of a one-output chain, (S, 3)."""
+    from agvtrack.nn.preprocessing import MapMinMax, RemoveConstantRows
+
+    stages = []
+    for step in chain.steps:
+        if type(step) is MapMinMax:
+            stages.append((float(step.xoffset[0]), float(step.gain[0]), float(step.ymin)))
+        elif type(step) is not RemoveConstantRows or step.keep.tolist() != [0]:
+            return None
+    return np.array(stages, dtype=float).reshape(-1, 3)
+
+
+def _layer_ints(net) -> list[int] | None:
+    """``[n_layers, (n_out, n_in, transfer code) per layer]`` of an MLP."""
+    codes = [_TRANSFER_CODES.get(name) for name in net.transfer]
+    if any(code is None for code in codes):
+        return None
+    out = [len(codes)]
+    for n_in, n_out, code in zip(net.sizes[:-1], net.sizes[1:], codes, strict=True):
+        out += [int(n_out), int(n_in), int(code)]
+    return out
+
+
+class _Table:
+    """Columns of a coefficient table, shared (1-D) or per member (2-D), and their offsets."""
+
+    def __init__(self) -> None:
+        self.parts: list[np.ndarray] = []
+        self.width = 0
+
+    def add(self, values: np.ndarray) -> int:
+        values = np.asarray(values, dtype=float)
+        values = values.reshape(values.shape[0], -1) if values.ndim == 2 else values.reshape(-1)
+        offset = self.width
+        self.parts.append(values)
+        self.width += values.shape[-1]
+        return offset
+
+    def array(self, batch: int) -> np.ndarray:
+        rows = batch if any(part.ndim == 2 for part in self.parts) else 1
+        table = np.zeros((rows, max(1, self.width)))
+        column = 0
+        for part in self.parts:
+            width = part.shape[-1]
+            table[:, column : column + width] = part if part.ndim == 2 else part[None, :]
+            column += width
+        return table
+
+
+# --------------------------------------------------------------------------- NeuralController
+def pack_neural(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    """Pack a reset :class:`NeuralController` (or return ``None``: not one this kernel runs)."""
+    from agvtrack.control.neural import FeatureExtractor, NeuralChannel, NeuralController
+
+    if type(controller) is not NeuralController:
+        return None
+    channels = (controller.heading, controller.speed)
+    if any(
+        type(ch) is not NeuralChannel or type(ch.features) is not FeatureExtractor
+        for ch in channels
+    ):
+        return None
+    table = _Table()
+    blocks: list[list[int]] = []
+    taus = []
+    state_width = 2 * _loops().NEURAL_CH_STATE
+    widest = 1
+    for channel in channels:
+        parts = _neural_channel_parts(channel, controller.sample_time, table, n_samples, batch)
+        if parts is None:
+            return None
+        block, tau, op_widths, width = parts
+        # operator state offsets follow the two channel blocks
+        for q, op_width in zip((1, 5), op_widths, strict=True):
+            block[q + 3] = state_width
+            state_width += op_width
+        blocks.append(block)
+        taus.append(tau)
+        widest = max(widest, width)
+    loops = _loops()
+    ints = [_TOPOLOGY[controller.topology], widest, 0, 0]
+    for c, block in enumerate(blocks):
+        block[loops.CH_STATE_OFFSET] = c * loops.NEURAL_CH_STATE
+        ints[2 + c] = len(ints)
+        start = len(ints)
+        tail = block[loops.CHANNEL_INTS :]
+        head = block[: loops.CHANNEL_INTS]
+        n_sel = head[loops.CH_N_SELECTED]
+        head[loops.CH_SELECTED_OFFSET] = start + loops.CHANNEL_INTS
+        head[loops.CH_LAYERS_OFFSET] = start + loops.CHANNEL_INTS + n_sel
+        ints += head + tail
+    state = np.zeros((batch, max(state_width, 2 * widest)))
+    for c in range(2):
+        state[:, c * loops.NEURAL_CH_STATE + 3] = 1.0  # first-sample flags
+    kernels = _kernels()
+    params = kernels._rows([controller.voltage_limit or 0.0, *taus], batch)
+    return kernels.KernelSpec(
+        loops.KIND_NEURAL, np.asarray(ints, dtype=np.int64), params, table.array(batch), state
+    )
+
+
+def _neural_channel_parts(channel, sample_time: float, table: _Table, n_samples: int, batch: int):
+    """(ints block with its tails, τ, operator state widths, widest layer) of one channel."""
+    loops = _loops()
+    features = channel.features
+    block = [0] * loops.CHANNEL_INTS
+    op_widths = [0, 0]
+    tau = 0.0
+    if features.kind == "fopid":
+        fopid = features._fopid
+        if fopid.sample_time is None or fopid._ops is None:
+            return None
+        if abs(fopid.sample_time - sample_time) > 1e-9 * sample_time:
+            return None  # the NumPy path raises the error that explains it
+        if np.ndim(fopid.derivative_filter) != 0:
+            return None
+        tau = float(fopid.derivative_filter)
+        block[loops.CH_FEATURES] = loops.FEATURES_FOPID
+        for i, (q, op) in enumerate(zip((loops.CH_OP_I, loops.CH_OP_D), fopid._ops, strict=True)):
+            kind, size, op_table, width = _kernels()._operator_parts(op, n_samples, batch)
+            block[q : q + 3] = [kind, size, table.add(op_table)]
+            op_widths[i] = width
+    else:
+        block[loops.CH_FEATURES] = loops.FEATURES_DELAYS
+    net = channel.net
+    processing = _input_processing(net.input_chain)
+    out_stages = _output_processing(net.output_chain)
+    layers = _layer_ints(net)
+    if processing is None or out_stages is None or layers is None:
+        return None
+    selected, in_stages = processing
+    block[loops.CH_N_SELECTED] = len(selected)
+    block[loops.CH_N_IN_STAGES] = in_stages.shape[0]
+    block[loops.CH_IN_STAGES_OFFSET] = table.add(in_stages.reshape(-1)) if in_stages.size else 0
+    block[loops.CH_N_OUT_STAGES] = out_stages.shape[0]
+    block[loops.CH_OUT_STAGES_OFFSET] = table.add(out_stages.reshape(-1)) if out_stages.size else 0
+    weights = net.params if channel.params is None else channel.params
+    block[loops.CH_WEIGHTS_OFFSET] = table.add(weights)
+    return block + selected + layers, tau, op_widths, max(net.sizes)
+
+
+# --------------------------------------------------------------------------- NNTrackerController
+def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    """Pack a reset :class:`NNTrackerController` whose ``KERNEL_LAW`` is :data:`NN_TRACKER_LAW`."""
+    from agvtrack.control import nn_tracker
+
+    if type(controller) is not nn_tracker.NNTrackerController:
+        return None
+    if getattr(type(controller), "KERNEL_LAW", None) != NN_TRACKER_LAW:
+        return None
+    net = controller.net
+    n_in, hidden, n_out = net.sizes
+    # the law is tanh then linear whatever the network's transfer names, without processing
+    layers = [2, hidden, n_in, _TRANSFER_CODES["tansig"], n_out, hidden, _TRANSFER_CODES["purelin"]]
+    model = controller.vehicle
+    mass = model.mass_matrix()
+    friction = model.friction_matrix()
+    inverse = np.linalg.inv(model.input_matrix())
+    columns = [
+        controller.voltage_limit or 0.0,
+        mass[..., 0, 0],
+        mass[..., 1, 1],
+        friction[..., 0, 0],
+        friction[..., 1, 1],
+        model._ma,
+        inverse[..., 0, 0],
+        inverse[..., 0, 1],
+        inverse[..., 1, 0],
+        inverse[..., 1, 1],
+        model._L,
+        model._inv_r,
+        model._nkm,
+        model._nkb,
+        model._n2bm,
+        model._ra,
+        *nn_tracker.FEATURE_SCALES.tolist(),
+        nn_tracker.OUTPUT_SCALE,
+    ]
+    table = _Table()
+    theta = controller.theta
+    table.add(theta[0] if theta.shape[0] == 1 else theta)
+    widest = max(net.sizes)
+    loops = _loops()
+    kernels = _kernels()
+    return kernels.KernelSpec(
+        loops.KIND_NN_TRACKER,
+        np.asarray([widest, 2, *layers], dtype=np.int64),
+        kernels._rows(columns, batch),
+        table.array(batch),
+        np.zeros((batch, 2 * widest)),
+    )
+
+
+PACKERS = [pack_neural, pack_nn_tracker]

@@ -1,0 +1,270 @@
+"""The neural controllers' compiled laws against the NumPy loop (the reference implementation).
+
+NeuralController (FOPID features of every realisation, tapped delays, removeconstantrows and
+mapminmax processing, every transfer function, shared and per-member weights) and
+NNTrackerController (shared and per-member weights, per-member model), batch sizes 1 and 7,
+with measurement noise, the simulator's and the controller's voltage limits, load torques and
+per-member vehicle parameters: state, voltage and current trajectories agree to 1e-12 relative
+(to each component's range). Controllers the kernels do not implement run the NumPy loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agvtrack.control.fopid import FOPIDController
+from agvtrack.control.neural import NeuralController, OnlineLMSettings, OnlineNeuralController
+from agvtrack.control.nn_tracker import NNTrackerController, load_shipped, make_network
+from agvtrack.experiments.closed_loop import ClosedLoopProblem
+from agvtrack.nn import MLP
+from agvtrack.sim import simulate
+from agvtrack.sim.neural_kernels import NN_TRACKER_LAW
+from agvtrack.trajectory import Circle, Lemniscate
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+DURATION = 4.0
+NOISE = [1e-3, 1e-3, 2e-3, 2e-3, 1e-3]
+
+
+def _assert_agree(fast, slow, tol: float = 1e-12) -> None:
+    assert fast.info["kernel"] == "compiled"
+    assert slow.info["kernel"] == "numpy"
+    for name in ("state", "voltages", "currents"):
+        a, b = getattr(fast, name), getattr(slow, name)
+        scale = np.maximum(np.max(np.abs(b), axis=(0, 1)), 1e-300)
+        worst = np.max(np.abs(a - b), axis=(0, 1)) / scale
+        assert np.all(worst <= tol), f"{name}: relative differences {worst}"
+    np.testing.assert_array_equal(fast.diverged, slow.diverged)
+
+
+def _fopid_like(sizes, transfer, gains, span, seed: int, constant: int | None = None) -> MLP:
+    """A configured network close to ``gains · [e, I, D]`` on a box of features.
+
+    The hidden layers keep their initial weights; the output layer is the least-squares fit
+    (through the inverse of a ``tansig`` output). ``constant``: a feature held at zero in the
+    fitting data, which ``removeconstantrows`` then drops.
+    """
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1.0, 1.0, (400, 3)) * np.asarray(span)
+    if constant is not None:
+        x[:, constant] = 0.0
+    y = (x @ np.asarray(gains, dtype=float))[:, None]
+    net = MLP(sizes, transfer, seed=seed).configure(x, y)
+    xp, yp = net.process_inputs(x), net.process_targets(y)
+    ws, bs = net.unpack()
+    a = xp
+    for w, b, tf in zip(ws[:-1], bs[:-1], net._tf[:-1], strict=True):
+        a = tf.apply(a @ w.T + b)
+    target = yp if net.transfer[-1] == "purelin" else np.arctanh(0.95 * yp)
+    solution, *_ = np.linalg.lstsq(np.c_[a, np.ones(len(a))], target, rcond=None)
+    ws[-1][...] = solution[:-1].T
+    bs[-1][...] = solution[-1]
+    return net
+
+
+def _gains(topology: str) -> tuple[list[float], list[float]]:
+    teacher = FOPIDController.default(topology)
+    return (
+        [teacher.heading.kp, teacher.heading.ki, teacher.heading.kd],
+        [teacher.speed.kp, teacher.speed.ki, teacher.speed.kd],
+    )
+
+
+def _nets(topology: str = "paper", variant: str = "paper"):
+    heading, speed = _gains(topology)
+    if variant == "paper":
+        return (
+            _fopid_like((3, 7, 1), ("tansig", "purelin"), heading, [0.5, 0.5, 5.0], 1),
+            _fopid_like((3, 10, 1), ("tansig", "purelin"), speed, [0.3, 0.3, 3.0], 2),
+        )
+    # every transfer function, two hidden layers, a tansig output, a dropped constant input
+    return (
+        _fopid_like((3, 6, 4, 1), ("logsig", "poslin", "purelin"), heading, [0.5, 0.5, 5], 3),
+        _fopid_like((3, 8, 1), ("tansig", "tansig"), speed, [0.3, 0.3, 3.0], 4, constant=1),
+    )
+
+
+def _neural_controllers(batch: int) -> dict[str, object]:
+    def per_member(ctrl: NeuralController, seed: int) -> NeuralController:
+        rng = np.random.default_rng(seed)
+        theta = ctrl.get_params() * (1.0 + 0.05 * rng.uniform(-1, 1, (batch, ctrl.n_params)))
+        ctrl.set_member_params(theta)
+        return ctrl
+
+    return {
+        "nn-paper-oustaloup": lambda: NeuralController(*_nets()),
+        "nn-paper-per-member-weights": lambda: per_member(NeuralController(*_nets()), 1),
+        "nn-mixer-refined-controller-limit": lambda: NeuralController(
+            *_nets("mixer"),
+            topology="mixer",
+            voltage_limit=10.0,
+            feature_options={
+                loop: {**options, "realization": "refined"}
+                for loop, options in _default_options("mixer").items()
+            },
+        ),
+        "nn-gl-features-per-member": lambda: per_member(
+            NeuralController(
+                *_nets(),
+                feature_options={
+                    loop: {**options, "realization": "gl"}
+                    for loop, options in _default_options("paper").items()
+                },
+            ),
+            2,
+        ),
+        "nn-every-transfer-and-processing": lambda: per_member(
+            NeuralController(*_nets(variant="other")), 3
+        ),
+        "nn-delay-features": lambda: NeuralController(*_nets(), features="delays"),
+    }
+
+
+def _default_options(topology: str) -> dict:
+    from agvtrack.control.neural import default_feature_options
+
+    return default_feature_options(topology)
+
+
+def _tracker_controllers(batch: int) -> dict[str, object]:
+    net, _ = load_shipped()
+
+    def spread(value: float, seed: int) -> np.ndarray | float:
+        rng = np.random.default_rng(seed)
+        return value * (1.0 + 0.2 * rng.uniform(-1, 1, batch)) if batch > 1 else value
+
+    def per_member_theta() -> np.ndarray:
+        rng = np.random.default_rng(5)
+        return net.get_params() + 0.05 * rng.normal(size=(batch, net.n_params))
+
+    return {
+        "tracker-shipped": lambda: NNTrackerController(net),
+        "tracker-per-member-weights-and-model": lambda: NNTrackerController(
+            net,
+            VehicleParams(mass=spread(22.0, 1), friction_linear=spread(5.0, 2)),
+            theta=per_member_theta(),
+            voltage_limit=10.0,
+        ),
+        "tracker-fresh-network": lambda: NNTrackerController(make_network(6, seed=3)),
+    }
+
+
+def _all_controllers(batch: int) -> dict[str, object]:
+    return {**_neural_controllers(batch), **_tracker_controllers(batch)}
+
+
+NAMES = sorted(_all_controllers(1))
+
+
+@pytest.mark.parametrize("batch", [1, 7])
+@pytest.mark.parametrize("name", NAMES)
+def test_kernel_equals_numpy_loop_with_noise_saturation_loads(name: str, batch: int) -> None:
+    make = _all_controllers(batch)[name]
+    rng = np.random.default_rng(3)
+    params = VehicleParams(mass=20.0 + rng.uniform(-2, 2, batch)) if batch > 1 else None
+    vehicle = Vehicle(params)
+    options = dict(
+        duration=DURATION,
+        batch_size=batch,
+        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
+        voltage_limit=12.0,
+        measurement_noise=NOISE,
+        load_torque=np.abs(rng.normal(0.05, 0.02, (batch, 2))),
+        seed=5,
+    )
+    fast = simulate(vehicle, make(), Circle(), kernel="auto", **options)
+    slow = simulate(vehicle, make(), Circle(), kernel="numpy", **options)
+    _assert_agree(fast, slow)
+    assert np.any(np.abs(slow.voltages) >= 10.0)  # a limit was reached
+
+
+@pytest.mark.parametrize("name", ["nn-paper-per-member-weights", "tracker-shipped"])
+def test_kernel_equals_numpy_with_common_noise_time_varying_load_and_slower_sampling(
+    name: str,
+) -> None:
+    make = _all_controllers(7)[name]
+
+    def load(t: float) -> np.ndarray:
+        return np.array([0.1 * np.sin(t), 0.05 + 0.02 * t])
+
+    options = dict(
+        duration=DURATION,
+        dt=0.005,
+        batch_size=7,
+        pose_offset=np.random.default_rng(1).normal(0.0, 0.05, (7, 3)),
+        measurement_noise=NOISE,
+        common_noise=True,
+        load_torque=load,
+    )
+    fast = simulate(Vehicle(), make(), Lemniscate(), kernel="auto", **options)
+    slow = simulate(Vehicle(), make(), Lemniscate(), kernel="numpy", **options)
+    _assert_agree(fast, slow)
+
+
+def test_closed_loop_jacobian_problem_sees_the_same_residuals_on_both_loops(monkeypatch) -> None:
+    """The closed-loop LM's batched run of perturbed weights (per-member weights, flagged
+    divergence): the same residuals from the kernel as from the NumPy loop."""
+    import importlib
+
+    ctrl = NeuralController(*_nets())
+    problem = ClosedLoopProblem(ctrl, Vehicle(), Circle(duration=2.0), duration=2.0, subsample=5)
+    theta = ctrl.get_params() + 1e-6 * np.eye(ctrl.n_params)[:9]
+    fast = problem.run(theta)
+    simulate_module = importlib.import_module("agvtrack.sim.simulate")
+    original = simulate_module.simulate
+    monkeypatch.setattr(
+        "agvtrack.experiments.closed_loop.simulate",
+        lambda *a, **k: original(*a, **{**k, "kernel": "numpy"}),
+    )
+    slow = problem.run(theta)
+    _assert_agree(fast, slow)
+    r_fast, r_slow = problem.residuals_of(fast), problem.residuals_of(slow)
+    np.testing.assert_allclose(r_fast, r_slow, rtol=0, atol=1e-12 * np.abs(r_slow).max())
+
+
+def test_online_neural_controller_runs_the_numpy_loop() -> None:
+    heading, speed = _nets()
+    settings = OnlineLMSettings(window=40, update_period=10, min_samples=20)
+    ctrl = OnlineNeuralController(heading, speed, FOPIDController.default("paper"), settings)
+    result = simulate(Vehicle(), ctrl, Circle(), duration=0.5)
+    assert result.info["kernel"] == "numpy"
+    assert len(ctrl.log["t"]) > 0  # its updates ran, in Python
+
+
+def test_a_subclass_of_the_neural_controller_runs_the_numpy_loop() -> None:
+    class Louder(NeuralController):
+        def step(self, obs):
+            return 1.1 * super().step(obs)
+
+    result = simulate(Vehicle(), Louder(*_nets()), Circle(), duration=0.5)
+    assert result.info["kernel"] == "numpy"
+    plain = simulate(Vehicle(), NeuralController(*_nets()), Circle(), duration=0.5)
+    assert plain.info["kernel"] == "compiled"
+
+
+def test_the_tracker_kernel_runs_only_the_law_version_it_implements(monkeypatch) -> None:
+    net, _ = load_shipped()
+    assert NNTrackerController.KERNEL_LAW == NN_TRACKER_LAW
+    result = simulate(Vehicle(), NNTrackerController(net), Circle(), duration=0.5)
+    assert result.info["kernel"] == "compiled"
+    monkeypatch.setattr(NNTrackerController, "KERNEL_LAW", "ff-mlp-v2")
+    changed = simulate(Vehicle(), NNTrackerController(net), Circle(), duration=0.5)
+    assert changed.info["kernel"] == "numpy"
+    monkeypatch.delattr(NNTrackerController, "KERNEL_LAW")
+    unmarked = simulate(Vehicle(), NNTrackerController(net), Circle(), duration=0.5)
+    assert unmarked.info["kernel"] == "numpy"
+
+
+def test_the_families_tags_change_with_the_laws_source() -> None:
+    """The compiled loop is cached under _loops.py's stamp: the neural families' tag types must
+    carry a digest of their own source, or an edited law would load a stale cached loop."""
+    import hashlib
+    from pathlib import Path
+
+    from agvtrack.sim import _loops, _neural_loops
+
+    digest = hashlib.sha1(Path(_neural_loops.__file__).read_bytes()).hexdigest()[:16]
+    for kind in (_neural_loops.KIND_NEURAL, _neural_loops.KIND_NN_TRACKER):
+        (field,) = _loops.family_tag(kind).dtype.names
+        assert field.endswith(digest)

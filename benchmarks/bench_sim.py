@@ -18,6 +18,12 @@ a warm numba cache.
 
 Targets (issue 9): one PID run <= 10x the floor, FOPID <= 20x; a batch of 1000 PID runs
 >= 0.5x the floor's vehicle-steps/s on one thread.
+
+The neural rows (``--neural-only`` runs only them): the paper's NeuralController (FOPID
+features, 3-7-1 tansig/purelin and 3-10-1 purelin/tansig networks with mapminmax, paper
+topology) against ``sim_floor.neural_batch``, one 40 s run and batches of per-member weights
+(the closed-loop LM's runs); NNTrackerController's kernel against its NumPy loop; the neural
+kernel's first-call compile time. Target: one neural run <= 20x the floor.
 """
 
 from __future__ import annotations
@@ -207,7 +213,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--numpy-up-to", type=int, default=100, help="largest B for the NumPy loop")
     parser.add_argument("--skip-compile", action="store_true")
+    parser.add_argument("--neural-only", action="store_true", help="only the neural rows")
     args = parser.parse_args()
+    if args.neural_only:
+        neural_rows(args)
+        return
     vehicle = Vehicle()
     threads = numba.config.NUMBA_NUM_THREADS
     print(
@@ -282,6 +292,219 @@ def main() -> None:
                     f"  {name:9s} {batch:6d} {r_floor:8.3f} {r_kernel:8.3f} "
                     f"{r_kernel / r_floor:5.2f}x {numpy_rate}"
                 )
+    neural_rows(args)
+
+
+# --------------------------------------------------------------------------- neural controllers
+def _fitted_net(sizes, transfer, gains, span, seed: int):
+    """A configured network close to ``gains · [e, I, D]`` on a box of features (its hidden
+    layer at the initial weights, the output layer fitted by least squares)."""
+    from agvtrack.nn import MLP
+
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1.0, 1.0, (400, 3)) * np.asarray(span)
+    y = (x @ np.asarray(gains, dtype=float))[:, None]
+    net = MLP(sizes, transfer, seed=seed).configure(x, y)
+    xp, yp = net.process_inputs(x), net.process_targets(y)
+    ws, bs = net.unpack()
+    hidden = net._tf[0].apply(xp @ ws[0].T + bs[0])
+    target = yp if transfer[-1] == "purelin" else np.arctanh(0.95 * yp)
+    solution, *_ = np.linalg.lstsq(np.c_[hidden, np.ones(len(hidden))], target, rcond=None)
+    ws[1][...] = solution[:-1].T
+    bs[1][...] = solution[-1]
+    return net
+
+
+def make_neural(batch: int = 1):
+    """The paper's neural controller; ``batch > 1``: per-member weights within 1e-3 of it."""
+    from agvtrack.control.neural import NeuralController
+
+    teacher = FOPIDController.default("paper")
+    h, v = teacher.heading, teacher.speed
+    controller = NeuralController(
+        _fitted_net((3, 7, 1), ("tansig", "purelin"), [h.kp, h.ki, h.kd], [0.5, 0.5, 5.0], 1),
+        _fitted_net((3, 10, 1), ("purelin", "tansig"), [v.kp, v.ki, v.kd], [0.3, 0.3, 3.0], 2),
+    )
+    if batch > 1:
+        rng = np.random.default_rng(batch)
+        theta = controller.get_params() * (1 + 1e-3 * rng.uniform(-1, 1, (batch, 1)))
+        controller.set_member_params(theta)
+    return controller
+
+
+def neural_floor(controller, vehicle: Vehicle, reference, batch: int, offsets):
+    """A closure running ``sim_floor.neural_batch`` on the same networks and features."""
+    t = np.arange(reference_steps(reference) + 1) * DT
+    ref = reference.sample(t)
+    table = np.ascontiguousarray(
+        np.stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega], axis=-1)
+    )
+    consts = plant_constants(vehicle, 1)[0]
+    n_steps = len(t) - 1
+    s0 = np.zeros((batch, 5))
+    s0[:, :3] = np.asarray(reference.initial_pose) + offsets
+    channels = (controller.heading, controller.speed)
+    ops = [op for ch in channels for op in ch.features._fopid._ops]
+    a = np.stack([op._a_matrix for op in ops])
+    b = np.stack([op._b_vector for op in ops])
+    c = np.stack([op._c_vector for op in ops])
+    d = np.array([float(op._d) for op in ops])
+    taus = np.array([ch.features._fopid.derivative_filter for ch in channels], dtype=float)
+    in_map = np.empty((2, 3, 3))
+    out_map = np.empty((2, 3))
+    for i, ch in enumerate(channels):
+        (step,) = [s for s in ch.net.input_chain.steps if s.name == "mapminmax"]
+        in_map[i] = np.stack([step.xoffset, step.gain, np.full(3, step.ymin)], axis=-1)
+        (step,) = [s for s in ch.net.output_chain.steps if s.name == "mapminmax"]
+        out_map[i] = [step.xoffset[0], step.gain[0], step.ymin]
+    thetas = [
+        np.broadcast_to(ch.net.params if ch.params is None else ch.params, (batch, ch.net.n_params))
+        for ch in channels
+    ]
+    th_h, th_s = (np.ascontiguousarray(t) for t in thetas)
+    hidden = np.array([ch.net.sizes[1] for ch in channels], dtype=np.int64)
+    codes = np.array(
+        [[0 if name == "tansig" else 2 for name in ch.net.transfer] for ch in channels],
+        dtype=np.int64,
+    )
+
+    def run() -> np.ndarray:
+        states = np.empty((batch, n_steps + 1, 5))
+        volts = np.empty((batch, n_steps, 2))
+        sim_floor.neural_batch(
+            s0,
+            a,
+            b,
+            c,
+            d,
+            taus,
+            in_map,
+            out_map,
+            th_h,
+            th_s,
+            hidden,
+            codes,
+            consts,
+            table,
+            DT,
+            n_steps,
+            states,
+            volts,
+        )
+        return states
+
+    return run
+
+
+_NEURAL_COMPILE_SCRIPT = """
+import sys
+import time
+sys.path.insert(0, sys.argv[1])
+t0 = time.perf_counter()
+from bench_sim import make_neural
+from agvtrack.sim import simulate
+from agvtrack.trajectory import Circle
+from agvtrack.vehicle import Vehicle
+controller = make_neural()
+t1 = time.perf_counter()
+simulate(Vehicle(), controller, Circle(duration=0.1))
+t2 = time.perf_counter()
+simulate(Vehicle(), controller, Circle(duration=0.1))
+t3 = time.perf_counter()
+print(f"{t1 - t0:.3f} {t2 - t1:.3f} {t3 - t2:.4f}")
+"""
+
+
+def neural_rows(args) -> None:
+    """The neural controllers' rows (see the module docstring)."""
+    from agvtrack.control.nn_tracker import NNTrackerController, load_shipped
+
+    vehicle = Vehicle()
+    circle = Circle()
+    here = str(Path(__file__).resolve().parent)
+    if not args.skip_compile:
+        print("neural kernel, first call (fresh processes, NUMBA_CACHE_DIR in a temporary folder):")
+        src = str(Path(__file__).resolve().parents[1] / "src")
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": src}
+            for label in ("empty cache (compiles)", "warm cache (loads)"):
+                out = subprocess.run(
+                    [sys.executable, "-c", _NEURAL_COMPILE_SCRIPT, here],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                ).stdout.split()
+                print(
+                    f"  neural    {label:24s} import+build {float(out[0]):6.3f} s, first simulate"
+                    f" {float(out[1]):7.3f} s, second {1e3 * float(out[2]):6.1f} ms"
+                )
+    controller = make_neural()
+    result = simulate(vehicle, controller, circle)
+    floor_states = neural_floor(controller, vehicle, circle, 1, np.zeros(3))()
+    print(
+        "floor check: max |floor state - agvtrack state| on the 40 s circle: neural "
+        f"{float(np.max(np.abs(floor_states - result.state))):.2e}"
+    )
+    numba.set_num_threads(1)
+    print(f"one 40 s paper-circle run (4000 steps), best of {args.repeats}, one thread:")
+    print(f"  {'':9s} {'floor':>9s} {'kernel':>9s} {'ratio':>7s} {'numpy':>9s} {'ratio':>7s}")
+    floor = neural_floor(controller, vehicle, circle, 1, np.zeros(3))
+    t_floor = best_of(args.repeats, floor)
+    t_kernel = best_of(args.repeats, lambda: simulate(vehicle, controller, circle))
+    t_numpy = best_of(
+        max(1, args.repeats // 2), lambda: simulate(vehicle, controller, circle, kernel="numpy")
+    )
+    print(
+        f"  {'neural':9s} {1e3 * t_floor:7.2f}ms {1e3 * t_kernel:7.2f}ms {t_kernel / t_floor:6.1f}x"
+        f" {1e3 * t_numpy:7.1f}ms {t_numpy / t_floor:6.0f}x"
+    )
+    tracker = NNTrackerController(load_shipped()[0])
+    simulate(vehicle, tracker, circle)  # loads its compiled loop
+    t_kernel = best_of(args.repeats, lambda: simulate(vehicle, tracker, circle))
+    t_numpy = best_of(
+        max(1, args.repeats // 2), lambda: simulate(vehicle, tracker, circle, kernel="numpy")
+    )
+    print(
+        f"  {'tracker':9s} {'':>9s} {1e3 * t_kernel:7.2f}ms {'':>7s} {1e3 * t_numpy:7.1f}ms"
+        f" (numpy / kernel {t_numpy / t_kernel:.0f}x)"
+    )
+    short = Circle(duration=4.0)
+    steps = reference_steps(short)
+    rng = np.random.default_rng(0)
+    threads = numba.config.NUMBA_NUM_THREADS
+    for n_threads in sorted({1, threads}):
+        numba.set_num_threads(n_threads)
+        print(
+            f"neural, per-member weights, 4 s runs ({steps} steps), M vehicle-steps/s, "
+            f"{n_threads} numba thread(s):"
+        )
+        print(f"  {'':9s} {'B':>6s} {'floor':>8s} {'kernel':>8s} {'ratio':>6s} {'numpy':>8s}")
+        for batch in (1, 10, 100, 1000):
+            offsets = rng.normal(0.0, 0.05, (batch, 3))
+            controller = make_neural(batch)
+            floor = neural_floor(controller, vehicle, short, batch, offsets)
+            floor()
+            t_floor = best_of(args.repeats, floor)
+            t_kernel = best_of(
+                args.repeats,
+                lambda c=controller, o=offsets: simulate(vehicle, c, short, pose_offset=o),
+            )
+            numpy_rate = ""
+            if batch <= args.numpy_up_to and n_threads == 1:
+                t_numpy = best_of(
+                    max(1, args.repeats // 2),
+                    lambda c=controller, o=offsets: simulate(
+                        vehicle, c, short, pose_offset=o, kernel="numpy"
+                    ),
+                )
+                numpy_rate = f"{batch * steps / t_numpy / 1e6:8.3f}"
+            r_floor = batch * steps / t_floor / 1e6
+            r_kernel = batch * steps / t_kernel / 1e6
+            print(
+                f"  {'neural':9s} {batch:6d} {r_floor:8.3f} {r_kernel:8.3f} "
+                f"{r_kernel / r_floor:5.2f}x {numpy_rate}"
+            )
 
 
 if __name__ == "__main__":

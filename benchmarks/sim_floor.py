@@ -178,3 +178,141 @@ def kanayama_member(s0, p, c, ref, dt, n_steps, states, volts):
 def kanayama_batch(s0, p, c, ref, dt, n_steps, states, volts):
     for j in prange(s0.shape[0]):
         kanayama_member(s0[j], p, c, ref, dt, n_steps, states[j], volts[j])
+
+
+@njit(cache=True)
+def _mlp2(x, theta, hidden, codes, buf):
+    """A 3-input, one-output, two-layer MLP in getwb layout; codes: 0 tansig, 2 purelin."""
+    w1 = hidden
+    for h in range(hidden):
+        acc = 0.0
+        for i in range(3):
+            acc += x[i] * theta[w1 + i * hidden + h]
+        n = acc + theta[h]
+        buf[h] = math.tanh(n) if codes[0] == 0 else n
+    off = hidden * 4
+    acc = 0.0
+    for h in range(hidden):
+        acc += buf[h] * theta[off + 1 + h]
+    n = acc + theta[off]
+    return math.tanh(n) if codes[1] == 0 else n
+
+
+@njit(cache=True)
+def neural_member(
+    s0,
+    a,
+    b,
+    cvec,
+    d,
+    taus,
+    in_map,
+    out_map,
+    th_h,
+    th_s,
+    hid,
+    codes,
+    c,
+    ref,
+    dt,
+    n_steps,
+    states,
+    volts,
+):
+    """The paper's neural controller (paper topology): FOPID features through the state-space
+    operators, mapminmax, a two-layer network per loop, reverse mapminmax.
+
+    in_map (2, 3, 3): xoffset, gain, ymin per input; out_map (2, 3): xoffset, gain, ymin;
+    hid (2,): hidden sizes; codes (2, 2): transfer codes per loop and layer.
+    """
+    s = s0.copy()
+    k = np.empty((5, 5))
+    m = a.shape[1]
+    x = np.zeros((4, m))
+    nx = np.empty(m)
+    integ = np.zeros(2)
+    deriv = np.zeros(2)
+    prev = np.zeros(2)
+    u = np.empty(2)
+    g = np.empty(2)
+    feat = np.empty(3)
+    buf = np.empty(max(hid[0], hid[1]))
+    for step in range(n_steps):
+        states[step] = s
+        dd = ref[step, 2] - s[2]
+        e = (math.atan2(math.sin(dd), math.cos(dd)), ref[step, 3] - s[3])
+        for ch in range(2):
+            for o in range(2):
+                op = 2 * ch + o
+                y = d[op] * e[ch]
+                for i in range(m):
+                    y += x[op, i] * cvec[op, i]
+                for p in range(m):
+                    acc = b[op, p] * e[ch]
+                    for q in range(m):
+                        acc += a[op, p, q] * x[op, q]
+                    nx[p] = acc
+                x[op] = nx
+                g[o] = y
+            if step == 0:
+                prev[ch] = g[1]
+            deriv[ch] = (taus[ch] * deriv[ch] + (g[1] - prev[ch])) / (taus[ch] + dt)
+            prev[ch] = g[1]
+            integ[ch] += dt * g[0]
+            feat[0] = e[ch]
+            feat[1] = integ[ch]
+            feat[2] = deriv[ch]
+            for i in range(3):
+                feat[i] = (feat[i] - in_map[ch, i, 0]) * in_map[ch, i, 1] + in_map[ch, i, 2]
+            theta = th_h if ch == 0 else th_s
+            yp = _mlp2(feat, theta, hid[ch], codes[ch], buf)
+            u[ch] = (yp - out_map[ch, 2]) / out_map[ch, 1] + out_map[ch, 0]
+        volts[step, 0] = u[0]
+        volts[step, 1] = u[1]
+        _rk4(s, u[0], u[1], c, dt, k)
+    states[n_steps] = s
+
+
+@njit(cache=True, parallel=True)
+def neural_batch(
+    s0,
+    a,
+    b,
+    cvec,
+    d,
+    taus,
+    in_map,
+    out_map,
+    th_h,
+    th_s,
+    hid,
+    codes,
+    c,
+    ref,
+    dt,
+    n_steps,
+    states,
+    volts,
+):
+    """Per-member weights th_h (B, n_h), th_s (B, n_s), as the closed-loop LM's runs."""
+    for j in prange(s0.shape[0]):
+        neural_member(
+            s0[j],
+            a,
+            b,
+            cvec,
+            d,
+            taus,
+            in_map,
+            out_map,
+            th_h[j],
+            th_s[j],
+            hid,
+            codes,
+            c,
+            ref,
+            dt,
+            n_steps,
+            states[j],
+            volts[j],
+        )

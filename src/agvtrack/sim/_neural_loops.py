@@ -32,7 +32,13 @@ from numba import njit, types
 from numba.extending import overload
 
 from agvtrack.sim import _loops
-from agvtrack.sim._loops import OP_IDENTITY, _controller_step, _operator, _wrap
+from agvtrack.sim._loops import (
+    OP_IDENTITY,
+    _controller_step,
+    _kanayama_step,
+    _operator,
+    _wrap,
+)
 
 # Far from the numbers of _loops.py's own families, which may grow.
 KIND_NEURAL = 30
@@ -66,8 +72,9 @@ CHANNEL_INTS = 18
 NEURAL_CH_STATE = 6
 
 # tracker ints: [W, layers offset (= 2), number of layers, triples...]; params: voltage limit,
-# the model's 15 constants (see neural_kernels), the 8 feature scales, the output scale [V];
-# table: the weights
+# a Kanayama parameter block with zero gains and no limit (the model's computed torque), the 8
+# feature scales, the output scale [V]; table: the weights
+KANAYAMA_PARAMS = 20
 
 
 def _source_digest() -> str:
@@ -179,68 +186,52 @@ def _neural_channel(c, e, ints, p, table, st, sample, dt, scratch):
 
 
 @njit
+def _clip(u, limit):
+    """``u`` clipped to ±``limit`` (``limit`` 0: no limit)."""
+    return min(max(u, -limit), limit) if limit > 0.0 else u
+
+
+@njit
 def _neural_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     u_h = _neural_channel(0, _wrap(ref[2] - meas[2]), ints, p, table, st, sample, dt, scratch)
     u_s = _neural_channel(1, ref[3] - meas[3], ints, p, table, st, sample, dt, scratch)
-    if ints[0] == 0:
-        out[0] = u_h
-        out[1] = u_s
-    else:
-        out[0] = u_s + u_h
-        out[1] = u_s - u_h
-    limit = p[0]
-    if limit > 0.0:
-        out[0] = min(max(out[0], -limit), limit)
-        out[1] = min(max(out[1], -limit), limit)
+    # the mixer of agvtrack.control.base.mix, then the controller's own limit
+    paper = ints[0] == 0
+    out[0] = _clip(u_h if paper else u_s + u_h, p[0])
+    out[1] = _clip(u_s if paper else u_s - u_h, p[0])
 
 
 @njit
 def _nn_tracker_step(ints, p, table, meas, ref, scratch, out):
     """NNTrackerController.step: feed-forward at the reference velocities + mix(MLP) [V]."""
     limit = p[0]
-    m11, m22, d11, d22, ma = p[1], p[2], p[3], p[4], p[5]
-    i00, i01, i10, i11 = p[6], p[7], p[8], p[9]
-    half, inv_r, nkm, nkb, n2bm, ra = p[10], p[11], p[12], p[13], p[14], p[15]
+    # feedforward_voltages: Kanayama's computed torque with zero gains, measured at the
+    # reference itself, is the inverse dynamics at the reference velocities and accelerations
+    _kanayama_step(p[1 : 1 + KANAYAMA_PARAMS], ref, ref, out)
+    ff_r = out[0]
+    ff_l = out[1]
     x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]
-    xr, yr, tr, vr, wr, dvr, dwr = ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6]
-    # feedforward_voltages: M q̇_d + C(q_d) q_d + F q_d, through B⁻¹ and the motors
-    cor = ma * wr
-    g0 = m11 * dvr + (-cor) * wr + d11 * vr
-    g1 = m22 * dwr + cor * vr + d22 * wr
-    tau_r = i00 * g0 + i01 * g1
-    tau_l = i10 * g0 + i11 * g1
-    lw = wr * half
-    phi_r = (vr + lw) * inv_r
-    phi_l = (vr - lw) * inv_r
-    ff_r = ra * ((tau_r + n2bm * phi_r) / nkm) + nkb * phi_r
-    ff_l = ra * ((tau_l + n2bm * phi_l) / nkm) + nkb * phi_l
+    xr, yr, tr, vr, wr = ref[0], ref[1], ref[2], ref[3], ref[4]
     # feedback_features: robot-frame errors, scaled
     width = ints[0]
     buf_a = scratch[:width]
     buf_b = scratch[width : 2 * width]
-    dx = xr - x
-    dy = yr - y
-    c = math.cos(th)
-    s = math.sin(th)
-    e1 = c * dx + s * dy
-    e2 = -s * dx + c * dy
+    # robot_frame_errors (along-track, cross-track, heading), then the inputs' scales
+    c, s = math.cos(th), math.sin(th)
+    buf_a[0] = (c * (xr - x) + s * (yr - y)) / p[21]
+    buf_a[1] = (-s * (xr - x) + c * (yr - y)) / p[22]
     e3 = _wrap(tr - th)
-    buf_a[0] = e1 / p[16]
-    buf_a[1] = e2 / p[17]
-    buf_a[2] = math.sin(e3) / p[18]
-    buf_a[3] = (1.0 - math.cos(e3)) / p[19]
-    buf_a[4] = vr / p[20]
-    buf_a[5] = wr / p[21]
-    buf_a[6] = (v - vr) / p[22]
-    buf_a[7] = (w - wr) / p[23]
+    buf_a[2] = math.sin(e3) / p[23]
+    buf_a[3] = (1.0 - math.cos(e3)) / p[24]
+    buf_a[4] = vr / p[25]
+    buf_a[5] = wr / p[26]
+    buf_a[6] = (v - vr) / p[27]
+    buf_a[7] = (w - wr) / p[28]
     net = _network(ints, ints[1], table, 0, buf_a, buf_b)
-    du_s = p[24] * net[0]
-    du_d = p[24] * net[1]
-    out[0] = ff_r + (du_s + du_d)
-    out[1] = ff_l + (du_s - du_d)
-    if limit > 0.0:
-        out[0] = min(max(out[0], -limit), limit)
-        out[1] = min(max(out[1], -limit), limit)
+    du_s = p[29] * net[0]
+    du_d = p[29] * net[1]
+    out[0] = _clip(ff_r + (du_s + du_d), limit)
+    out[1] = _clip(ff_l + (du_s - du_d), limit)
 
 
 def _is_tag(tag, dtype: np.dtype) -> bool:

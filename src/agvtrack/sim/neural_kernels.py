@@ -226,6 +226,7 @@ def _neural_channel_parts(channel, sample_time: float, table: _Table, n_samples:
 def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
     """Pack a reset :class:`NNTrackerController` whose ``KERNEL_LAW`` is :data:`NN_TRACKER_LAW`."""
     from agvtrack.control import nn_tracker
+    from agvtrack.control.kanayama import KanayamaController
 
     if type(controller) is not nn_tracker.NNTrackerController:
         return None
@@ -235,27 +236,14 @@ def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> Kerne
     n_in, hidden, n_out = net.sizes
     # the law is tanh then linear whatever the network's transfer names, without processing
     layers = [2, hidden, n_in, _TRANSFER_CODES["tansig"], n_out, hidden, _TRANSFER_CODES["purelin"]]
-    model = controller.vehicle
-    mass = model.mass_matrix()
-    friction = model.friction_matrix()
-    inverse = np.linalg.inv(model.input_matrix())
+    kernels = _kernels()
+    # the model's computed torque as the Kanayama kernel packs it, with its gains and limit zeroed
+    model = kernels._kanayama(KanayamaController(controller.vehicle), batch, n_samples).params
+    model = model.copy()
+    model[:, :5] = 0.0
     columns = [
         controller.voltage_limit or 0.0,
-        mass[..., 0, 0],
-        mass[..., 1, 1],
-        friction[..., 0, 0],
-        friction[..., 1, 1],
-        model._ma,
-        inverse[..., 0, 0],
-        inverse[..., 0, 1],
-        inverse[..., 1, 0],
-        inverse[..., 1, 1],
-        model._L,
-        model._inv_r,
-        model._nkm,
-        model._nkb,
-        model._n2bm,
-        model._ra,
+        *model.T,
         *nn_tracker.FEATURE_SCALES.tolist(),
         nn_tracker.OUTPUT_SCALE,
     ]
@@ -264,7 +252,6 @@ def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> Kerne
     table.add(theta[0] if theta.shape[0] == 1 else theta)
     widest = max(net.sizes)
     loops = _loops()
-    kernels = _kernels()
     return kernels.KernelSpec(
         loops.KIND_NN_TRACKER,
         np.asarray([widest, 2, *layers], dtype=np.int64),

@@ -146,7 +146,8 @@ def pack_neural(controller: Controller, batch: int, n_samples: int) -> KernelSpe
     table = _Table()
     blocks: list[list[int]] = []
     taus = []
-    state_width = 2 * _loops().NEURAL_CH_STATE
+    loops = _loops()
+    state_width = 2 * loops.NEURAL_CH_STATE
     widest = 1
     for channel in channels:
         parts = _neural_channel_parts(channel, controller.sample_time, table, n_samples, batch)
@@ -154,13 +155,12 @@ def pack_neural(controller: Controller, batch: int, n_samples: int) -> KernelSpe
             return None
         block, tau, op_widths, width = parts
         # operator state offsets follow the two channel blocks
-        for q, op_width in zip((1, 5), op_widths, strict=True):
+        for q, op_width in zip((loops.CH_OP_I, loops.CH_OP_D), op_widths, strict=True):
             block[q + 3] = state_width
             state_width += op_width
         blocks.append(block)
         taus.append(tau)
         widest = max(widest, width)
-    loops = _loops()
     ints = [_TOPOLOGY[controller.topology], widest, 0, 0]
     for c, block in enumerate(blocks):
         block[loops.CH_STATE_OFFSET] = c * loops.NEURAL_CH_STATE

@@ -8,6 +8,7 @@ import matplotlib.figure
 import pytest
 from typer.testing import CliRunner
 
+import agvtrack.report.figures
 from agvtrack.cli import app
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.paper import CONTROLLERS, METRIC_KEYS, ExperimentConfig, run_experiment
@@ -62,6 +63,7 @@ def run(tmp_path_factory):
     # bounding box: rendering at 120 dpi took 2/3 of this run (the figures' contents are tested
     # in test_training_plots.py and test_cli.py)
     savefig = matplotlib.figure.Figure.savefig
+    render_png = agvtrack.report.figures._render_png
 
     def small_savefig(fig, fname, **kwargs):
         kwargs.pop("bbox_inches", None)
@@ -69,6 +71,7 @@ def run(tmp_path_factory):
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(matplotlib.figure.Figure, "savefig", small_savefig)
+        patch.setattr(agvtrack.report.figures, "_render_png", lambda fig, dpi: render_png(fig, 20))
         result = CliRunner().invoke(
             app, ["reproduce", "--out", str(root / "out"), "--config", str(config)]
         )

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from agvtrack.experiments.paper import CONTROLLERS, METRIC_KEYS, ExperimentConfig, run_experiment
+from agvtrack.report import figures
 from agvtrack.report.html import png_size
 from agvtrack.report.reproduce import METRIC_COLUMNS, write_outputs
 
@@ -124,6 +125,16 @@ def test_wide_figures_are_marked_from_their_png_size(report) -> None:
     for match in re.finditer(r"<figure( class='wide')?><a href='([^']+)'", html):
         width, height = png_size(folder / match.group(2))
         assert bool(match.group(1)) == (width >= 1.6 * height), match.group(2)
+
+
+def test_figures_drawn_in_a_second_process_are_the_serial_ones(report, tmp_path, monkeypatch):
+    result, folder = report
+    monkeypatch.setattr(figures, "_second_core_free", lambda: False)
+    write_outputs(result, tmp_path)
+    pngs = sorted(p.name for p in folder.glob("*.png"))
+    assert pngs == sorted(p.name for p in tmp_path.glob("*.png")) and len(pngs) >= 17
+    for name in pngs:
+        assert (folder / name).read_bytes() == (tmp_path / name).read_bytes(), name
 
 
 def _browser_or_skip():

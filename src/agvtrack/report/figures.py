@@ -21,15 +21,20 @@ from __future__ import annotations
 
 import io
 import math
+import os
+import signal
 import sys
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import matplotlib.image
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 
 from agvtrack.io import atomic_write_bytes
 from agvtrack.sim import SimResult
@@ -80,14 +85,103 @@ class _FigureFactory:
 plt = _FigureFactory()
 
 
+def _render_png(fig: Figure, dpi: float) -> bytes:
+    """PNG of ``fig`` at ``dpi`` from ONE draw of its Agg canvas.
+
+    ``Figure.savefig`` draws a figure with a layout engine twice (a draw without output to run
+    the layout, then the drawing itself), although the draw runs the layout engine anyway;
+    drawing the canvas once and encoding its buffer gives the same pixels in half the time.
+    """
+    original = fig.dpi
+    fig.dpi = dpi
+    try:
+        fig.canvas.draw()
+        buffer = io.BytesIO()
+        matplotlib.image.imsave(
+            buffer, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=dpi
+        )
+    finally:
+        fig.dpi = original
+    return buffer.getvalue()
+
+
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Save ``fig`` as PNG to ``path`` atomically (and release it if pyplot manages it)."""
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
+    """Save ``fig`` as PNG to ``path`` atomically (and release it if pyplot manages it).
+
+    A figure with a constrained layout is written as laid out: that layout already keeps every
+    artist (outside legends and titles included) inside the canvas, and the tight bounding box
+    would draw the whole figure a second time only to crop a few pixels of margin. Other figures
+    are cropped to their tight bounding box.
+    """
+    fitted = isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine)
+    if fitted and isinstance(fig.canvas, FigureCanvasAgg):
+        data = _render_png(fig, dpi)
+    else:
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
+        data = buffer.getvalue()
     pyplot = sys.modules.get("matplotlib.pyplot")
     if pyplot is not None:
         pyplot.close(fig)
-    return atomic_write_bytes(path, buffer.getvalue())
+    return atomic_write_bytes(path, data)
+
+
+def _second_core_free() -> bool:
+    """Whether a forked process can run beside this one on another core."""
+    if not hasattr(os, "fork"):
+        return False
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return (cores or 1) > 1
+
+
+def run_beside(
+    background: Sequence[Callable[[], object]], foreground: Callable[[], object]
+) -> None:
+    """Run ``foreground`` here while a forked child process runs the ``background`` tasks.
+
+    Rendering a figure is pure-Python matplotlib work (layout, text, ticks) that holds the GIL,
+    so two halves of a report's figures take half the wall time only in two processes. The
+    child is forked (it inherits the data, nothing is pickled), writes its files, and exits
+    without running any of this process's exit handlers. Where no second core or no ``fork``
+    is available, or the child fails, the background tasks run here after the foreground
+    (so an error is raised in this process, with its ordinary message).
+
+    Parameters
+    ----------
+    background : sequence of callables
+        Tasks whose only effect is writing files (e.g. saving figures).
+    foreground : callable
+        Run in this process meanwhile.
+    """
+    pid = None
+    if background and _second_core_free():
+        with warnings.catch_warnings():
+            # Python >= 3.12 warns about forking a process with threads (numba's and BLAS's
+            # idle pools); the child only draws with matplotlib and writes files, it takes no
+            # lock those threads could hold.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+        if pid == 0:
+            status = 1
+            try:
+                for task in background:
+                    task()
+                status = 0
+            finally:
+                os._exit(status)
+    try:
+        foreground()
+    except BaseException:
+        if pid is not None:
+            os.kill(pid, signal.SIGTERM)
+            os.waitpid(pid, 0)
+        raise
+    if pid is not None:
+        _, status = os.waitpid(pid, 0)
+        if os.waitstatus_to_exitcode(status) == 0:
+            return
+    for task in background:
+        task()
 
 
 def _first(results: Results) -> SimResult:

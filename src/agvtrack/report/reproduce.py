@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -151,26 +152,10 @@ def _closed_loop_table(closed: dict[str, Any]):  # noqa: ANN202
     return Table(["closed-loop LM", "value"], rows, "Closed-loop LM on the tracking residuals")
 
 
-def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
-    """Write metrics, networks, time series, figures and the report into ``folder``.
-
-    Returns the wall times of the writing stages (seconds).
-    """
+def _write_data(result: ExperimentResult, folder: Path) -> None:
+    """Metrics, configuration, networks, time series, teacher data and the online log."""
     from agvtrack.io import write_json, write_npz
-    from agvtrack.report.figures import (
-        plot_coordinates,
-        plot_errors,
-        plot_path,
-        plot_position_error,
-        plot_voltages,
-        save_figure,
-    )
-    from agvtrack.report.html import Section, Table, format_number, write_report
-    from agvtrack.report.training_plots import save_training_figures
 
-    timings: dict[str, float] = {}
-    start = time.perf_counter()
-    folder = Path(folder)
     write_json(folder / "metrics.json", result.metrics, kind="metrics")
     write_json(folder / "config.json", {"config": result.config.model_dump()}, kind="run_config")
     nets_dir = folder / "networks"
@@ -212,47 +197,91 @@ def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
             {k: v for k, v in result.online_log.items() if k != "wall_ms"},
             kind="online_log",
         )
-    timings["write_data"] = time.perf_counter() - start
 
-    start = time.perf_counter()
+
+def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
+    """Write metrics, networks, time series, figures and the report into ``folder``.
+
+    The training figures are drawn in a second process (see
+    :func:`agvtrack.report.figures.run_beside`) while this one writes the data files and draws
+    the closed-loop figures. Returns the wall times of the writing stages (seconds):
+    ``write_data``, ``figures`` (from the end of the data until every figure is written) and
+    ``report``.
+    """
+    from functools import partial
+
+    from agvtrack.report.figures import (
+        plot_coordinates,
+        plot_errors,
+        plot_path,
+        plot_position_error,
+        plot_voltages,
+        run_beside,
+        save_figure,
+    )
+    from agvtrack.report.html import Section, Table, format_number, write_report
+    from agvtrack.report.training_plots import TRAINING_FIGURES, save_training_figures
+
+    folder = Path(folder)
     figs: dict[str, list[tuple[str, str]]] = {"training": [], "runs": [], "extra": []}
+    background: list[Callable[[], object]] = []
     paper_fig = {"orientation": (7, 8), "velocity": (9, 10)}
     for tn in result.networks.values():
-        paths = save_training_figures(tn.net, tn.record, tn.X, tn.Y, folder, f"{tn.name}_")
+        prefix = f"{tn.name}_"
+        background.append(
+            partial(save_training_figures, tn.net, tn.record, tn.X, tn.Y, folder, prefix)
+        )
         perf, reg = paper_fig[tn.name]
-        for p in paths:
-            stem = p.stem.removeprefix(f"{tn.name}_")
+        for stem in TRAINING_FIGURES:
             caption = f"{tn.name} network: {stem.replace('_', ' ')}"
             if stem == "performance":
                 caption += f" (paper Figure {perf})"
             if stem == "regression":
                 caption += f" (paper Figure {reg})"
-            figs["training"].append((p.name, caption))
+            figs["training"].append((f"{prefix}{stem}.png", caption))
     overlay = {name: result.results[name] for name in OVERLAY}
     overlay |= {name: run for name, run in result.results.items() if name in BASELINES}
-    for fname, make, caption in (
-        ("fig11_path.png", plot_path, "Desired and actual paths (paper Figure 11)"),
-        ("fig12_errors.png", plot_errors, "(a) velocity and (b) orientation errors (Figure 12)"),
-        ("fig13_coordinates.png", plot_coordinates, "(a) X and (b) Y against time (Figure 13)"),
-        ("position_error.png", plot_position_error, "Position and cross-track errors"),
-        ("voltages.png", plot_voltages, "Motor voltages"),
-    ):
-        save_figure(make(overlay), folder / fname)
-        figs["runs"].append((fname, caption))
     pw = {"fopid": result.results["fopid"], "paper_weights": result.results["paper_weights"]}
-    save_figure(plot_path(pw, title="Paper's printed weights"), folder / "paper_weights_path.png")
-    save_figure(plot_errors(pw), folder / "paper_weights_errors.png")
-    figs["extra"].append(("paper_weights_path.png", "The paper's printed weights in our loop"))
-    figs["extra"].append(("paper_weights_errors.png", "Errors with the paper's printed weights"))
+    foreground = [
+        ("fig11_path.png", partial(plot_path, overlay)),
+        ("fig12_errors.png", partial(plot_errors, overlay)),
+        ("fig13_coordinates.png", partial(plot_coordinates, overlay)),
+        ("position_error.png", partial(plot_position_error, overlay)),
+        ("voltages.png", partial(plot_voltages, overlay)),
+        ("paper_weights_path.png", partial(plot_path, pw, title="Paper's printed weights")),
+        ("paper_weights_errors.png", partial(plot_errors, pw)),
+    ]
+    figs["runs"] = [
+        ("fig11_path.png", "Desired and actual paths (paper Figure 11)"),
+        ("fig12_errors.png", "(a) velocity and (b) orientation errors (Figure 12)"),
+        ("fig13_coordinates.png", "(a) X and (b) Y against time (Figure 13)"),
+        ("position_error.png", "Position and cross-track errors"),
+        ("voltages.png", "Motor voltages"),
+    ]
+    figs["extra"] = [
+        ("paper_weights_path.png", "The paper's printed weights in our loop"),
+        ("paper_weights_errors.png", "Errors with the paper's printed weights"),
+    ]
     if len(result.online_log.get("t", [])):
-        save_figure(plot_online(result.online_log), folder / "online_lm.png")
+        foreground.append(("online_lm.png", partial(plot_online, result.online_log)))
         figs["extra"].append(("online_lm.png", "Online LM: window MSE before and after updates"))
     if result.closed_loop.get("cost"):
-        save_figure(
-            plot_closed_loop_cost(result.closed_loop["cost"]), folder / "closed_loop_lm.png"
-        )
+        cost = result.closed_loop["cost"]
+        foreground.append(("closed_loop_lm.png", partial(plot_closed_loop_cost, cost)))
         figs["extra"].append(("closed_loop_lm.png", "Closed-loop LM: cost per iteration"))
-    timings["figures"] = time.perf_counter() - start
+
+    timings: dict[str, float] = {}
+    clock = {"start": time.perf_counter()}
+
+    def data_and_run_figures() -> None:
+        _write_data(result, folder)
+        clock["figures"] = time.perf_counter()
+        timings["write_data"] = clock["figures"] - clock["start"]
+        for fname, make in foreground:
+            save_figure(make(), folder / fname)
+
+    run_beside(background, data_and_run_figures)
+    timings["figures"] = time.perf_counter() - clock["figures"]
 
     start = time.perf_counter()
     m = result.metrics

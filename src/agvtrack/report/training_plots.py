@@ -85,7 +85,7 @@ def plot_performance(record: TrainingRecord, goal: float | None = None) -> Figur
         (``"Best Training Performance ..."`` without a validation set).
     """
     goal = float(record.goal if goal is None else goal)
-    fig = new_figure((7.0, 5.0))
+    fig = new_figure((7.0, 5.0), layout="constrained")
     ax = fig.subplots()
     epochs = np.asarray(record.epoch, dtype=float)
     # the three curves often lie on top of each other: distinct dashes keep each one visible
@@ -151,7 +151,7 @@ def plot_training_state(record: TrainingRecord) -> Figure:
     Figure
         Three stacked axes, titled like MATLAB (``"Gradient = X, at epoch N"``, ...).
     """
-    fig = new_figure((7.0, 7.5))
+    fig = new_figure((7.0, 7.5), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     epochs = np.asarray(record.epoch, dtype=float)
     last = int(record.num_epochs)
@@ -188,7 +188,6 @@ def plot_training_state(record: TrainingRecord) -> Figure:
         text = str(int(shown)) if not log else _num2str(float(shown))
         ax.set_title(f"{title} = {text}, at epoch {last}")
     axes[-1].set_xlabel(f"{last} Epoch{'s' if last != 1 else ''}")
-    fig.tight_layout()
     return fig
 
 
@@ -267,7 +266,7 @@ def plot_regression(splits: Splits) -> Figure:
     n = len(pairs)
     cols = 1 if n == 1 else 2
     rows = math.ceil(n / cols)
-    fig = new_figure((5.0 * cols, 4.6 * rows))
+    fig = new_figure((5.0 * cols, 4.6 * rows), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
     for index, (ax, (name, (t, y))) in enumerate(zip(axes.flat, pairs.items(), strict=False)):
         r, slope, intercept = regression_stats(t, y)
@@ -293,7 +292,6 @@ def plot_regression(splits: Splits) -> Figure:
         ax.legend(loc="upper left", fontsize=8)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
-    fig.tight_layout()
     return fig
 
 
@@ -326,7 +324,7 @@ def plot_error_histogram(splits: Splits, bins: int = 20) -> Figure:
     edges = np.linspace(lo, hi, int(bins) + 1)
     centres = 0.5 * (edges[:-1] + edges[1:])
     width = edges[1] - edges[0]
-    fig = new_figure((7.5, 5.0))
+    fig = new_figure((7.5, 5.0), layout="constrained")
     ax = fig.subplots()
     bottom = np.zeros(int(bins))
     for index, (name, e) in enumerate(errors.items()):

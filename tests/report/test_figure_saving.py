@@ -1,0 +1,102 @@
+"""Writing figures: one draw gives savefig's pixels, and a second process writes the same files."""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from agvtrack.report import figures
+from agvtrack.report.figures import new_figure, run_beside, save_figure
+
+
+def _pixels(data: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
+
+
+def _constrained_figure():
+    fig = new_figure((6.0, 4.0), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    t = np.linspace(0.0, 10.0, 500)
+    axes[0].plot(t, np.sin(t), label="sin")
+    axes[1].semilogy(t, np.exp(-t), label="decay")
+    axes[1].set_xlabel("time [s]")
+    axes[0].set_ylabel("$e_v$ [m/s]")
+    fig.legend(loc="outside lower center", ncols=2)
+    fig.suptitle("a constrained figure")
+    return fig
+
+
+def test_constrained_figure_saved_from_one_draw_has_savefigs_pixels(tmp_path) -> None:
+    path = save_figure(_constrained_figure(), tmp_path / "one_draw.png", dpi=90)
+    buffer = io.BytesIO()
+    _constrained_figure().savefig(buffer, format="png", dpi=90)
+    ours, reference = _pixels(path.read_bytes()), _pixels(buffer.getvalue())
+    assert ours.shape == reference.shape == (360, 540, 4)  # 6 x 4 inch at 90 dpi, not cropped
+    np.testing.assert_array_equal(ours, reference)
+
+
+def test_figure_without_layout_engine_is_still_cropped_to_its_tight_box(tmp_path) -> None:
+    fig = new_figure((6.0, 4.0))
+    fig.subplots().plot([0, 1], [0, 1])
+    width, height = Image.open(save_figure(fig, tmp_path / "tight.png", dpi=100)).size
+    # the default subplot margins are cropped away: smaller than the 600 x 400 canvas
+    assert width < 600 and height < 400
+
+
+def _write_pid(path):
+    def task() -> None:
+        path.write_text(str(os.getpid()), encoding="utf-8")
+
+    return task
+
+
+@pytest.mark.skipif(not figures._second_core_free(), reason="needs fork and a second core")
+def test_background_tasks_run_in_a_child_process_while_the_foreground_runs_here(tmp_path) -> None:
+    marks = [tmp_path / "a", tmp_path / "b"]
+    here = tmp_path / "here"
+    run_beside([_write_pid(m) for m in marks], _write_pid(here))
+    assert int(here.read_text()) == os.getpid()
+    pids = {int(m.read_text()) for m in marks}
+    assert len(pids) == 1 and os.getpid() not in pids
+
+
+def test_without_a_second_core_everything_runs_here(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(figures, "_second_core_free", lambda: False)
+    mark = tmp_path / "a"
+    run_beside([_write_pid(mark)], lambda: None)
+    assert int(mark.read_text()) == os.getpid()
+
+
+def test_a_failing_background_task_raises_its_error_here(tmp_path) -> None:
+    calls = tmp_path / "calls"
+
+    def failing() -> None:
+        with calls.open("a", encoding="utf-8") as handle:
+            handle.write(f"{os.getpid()}\n")
+        raise ValueError("figure could not be drawn")
+
+    with pytest.raises(ValueError, match="could not be drawn"):
+        run_beside([failing], lambda: None)
+    # the error surfaced in this process (where the task was run again after the child failed)
+    assert str(os.getpid()) in calls.read_text().split()
+
+
+def test_a_failing_foreground_stops_and_reaps_the_child(tmp_path) -> None:
+    def slow() -> None:
+        import time
+
+        time.sleep(30)
+        (tmp_path / "late").write_text("written", encoding="utf-8")
+
+    def fail() -> None:
+        raise RuntimeError("foreground failed")
+
+    with pytest.raises(RuntimeError, match="foreground failed"):
+        run_beside([slow], fail)
+    assert not (tmp_path / "late").exists()
+    with pytest.raises(ChildProcessError):
+        os.waitpid(-1, os.WNOHANG)  # no child left behind, not even a zombie

@@ -127,8 +127,12 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
 
 
 def _second_core_free() -> bool:
-    """Whether a forked process can run beside this one on another core."""
-    if not hasattr(os, "fork"):
+    """Whether a forked process can run beside this one on another core.
+
+    Linux only: on macOS, forking a process whose system frameworks started threads can crash
+    the child (why Python's multiprocessing spawns there), and Windows has no ``fork``.
+    """
+    if not sys.platform.startswith("linux"):
         return False
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return (cores or 1) > 1

@@ -146,9 +146,9 @@ def run_beside(
     Rendering a figure is pure-Python matplotlib work (layout, text, ticks) that holds the GIL,
     so two halves of a report's figures take half the wall time only in two processes. The
     child is forked (it inherits the data, nothing is pickled), writes its files, and exits
-    without running any of this process's exit handlers. Where no second core or no ``fork``
-    is available, or the child fails, the background tasks run here after the foreground
-    (so an error is raised in this process, with its ordinary message).
+    without running any of this process's exit handlers. Off Linux or without a second core
+    (:func:`_second_core_free`), or if the child fails, the background tasks run here after the
+    foreground (so an error is raised in this process, with its ordinary message).
 
     Parameters
     ----------
@@ -166,24 +166,25 @@ def run_beside(
             warnings.simplefilter("ignore", DeprecationWarning)
             pid = os.fork()
         if pid == 0:
-            status = 1
+            code = 1
             try:
                 for task in background:
                     task()
-                status = 0
+                code = 0
             finally:
-                os._exit(status)
+                os._exit(code)
+    status: int | None = None
     try:
         foreground()
-    except BaseException:
         if pid is not None:
+            status = os.waitpid(pid, 0)[1]
+    except BaseException:  # an error or Ctrl-C here: stop the child, leave no zombie
+        if pid is not None and status is None:
             os.kill(pid, signal.SIGTERM)
             os.waitpid(pid, 0)
         raise
-    if pid is not None:
-        _, status = os.waitpid(pid, 0)
-        if os.waitstatus_to_exitcode(status) == 0:
-            return
+    if status is not None and os.waitstatus_to_exitcode(status) == 0:
+        return
     for task in background:
         task()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+import time
 
 import numpy as np
 import pytest
@@ -85,18 +86,25 @@ def test_a_failing_background_task_raises_its_error_here(tmp_path) -> None:
     assert str(os.getpid()) in calls.read_text().split()
 
 
+@pytest.mark.skipif(not figures._second_core_free(), reason="needs fork and a second core")
 def test_a_failing_foreground_stops_and_reaps_the_child(tmp_path) -> None:
-    def slow() -> None:
-        import time
+    child_pid = tmp_path / "child_pid"
 
+    def slow() -> None:
+        child_pid.write_text(str(os.getpid()), encoding="utf-8")
         time.sleep(30)
         (tmp_path / "late").write_text("written", encoding="utf-8")
 
-    def fail() -> None:
+    def fail_once_the_child_runs() -> None:
+        deadline = time.monotonic() + 60
+        while not child_pid.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
         raise RuntimeError("foreground failed")
 
     with pytest.raises(RuntimeError, match="foreground failed"):
-        run_beside([slow], fail)
-    assert not (tmp_path / "late").exists()
+        run_beside([slow], fail_once_the_child_runs)
+    pid = int(child_pid.read_text())
+    assert pid != os.getpid()
     with pytest.raises(ChildProcessError):
-        os.waitpid(-1, os.WNOHANG)  # no child left behind, not even a zombie
+        os.waitpid(pid, os.WNOHANG)  # already reaped: stopped, not left running or as a zombie
+    assert not (tmp_path / "late").exists()

@@ -91,7 +91,9 @@ def test_a_failing_foreground_stops_and_reaps_the_child(tmp_path) -> None:
     child_pid = tmp_path / "child_pid"
 
     def slow() -> None:
-        child_pid.write_text(str(os.getpid()), encoding="utf-8")
+        partial = tmp_path / "child_pid.partial"
+        partial.write_text(str(os.getpid()), encoding="utf-8")
+        partial.replace(child_pid)  # the foreground never reads a half-written file
         time.sleep(30)
         (tmp_path / "late").write_text("written", encoding="utf-8")
 

@@ -541,9 +541,8 @@ class _OnlineLoop:
 
     def _update(self, theta: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         xp, tp = self.window_data()
-        jac, y = jacobian_members(self.net, theta, xp)
+        jac, y = jacobian_members(self.net, theta, xp, self.scale)
         b, n_rows = jac.shape[:2]
-        jac = jac * np.tile(self.scale, n_rows // self.scale.size)[None, :, None]
         r = ((tp - y) * self.scale).reshape(b, n_rows)
         mse0 = np.mean(r * r, axis=1)
         jtj = np.einsum("bri,brj->bij", jac, jac) / n_rows

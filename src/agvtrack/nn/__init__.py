@@ -2,8 +2,10 @@
 
 * :class:`MLP` — network with MATLAB-ordered flat parameters, input/output processing,
   analytic Jacobian, gradient and Hessian, JSON save/load and :meth:`MLP.from_matlab`.
-* :mod:`~agvtrack.nn.batched` — the same network with one weight vector per batch member
-  (forward pass and Jacobian), for the neural controller and its online trainer.
+* :mod:`~agvtrack.nn.layers` — the one implementation of the layer equations, parameter layout,
+  forward pass and Jacobian, for a stack of B parameter vectors; :class:`MLP` is the stack of
+  one, and :mod:`~agvtrack.nn.batched` the same network with one weight vector per batch member
+  (for the neural controller and its online trainer).
 * :func:`train` — ``"lm"`` (``trainlm``), ``"br"`` (``trainbr``), ``"gauss-newton"``,
   ``"newton"``, ``"gd"``/``"gdm"``/``"gda"``/``"gdx"``, ``"adam"``; returns the best network
   and a :class:`TrainingRecord`. It validates and runs the shared loop; one epoch of each

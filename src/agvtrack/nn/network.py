@@ -40,9 +40,12 @@ import numpy as np
 
 from agvtrack.errors import ModelFileError
 from agvtrack.io import read_json, write_json
+from agvtrack.nn import layers
 from agvtrack.nn.init import initialize_layers
+from agvtrack.nn.layers import n_params as _n_params
+from agvtrack.nn.layers import parameter_layout
 from agvtrack.nn.preprocessing import MapMinMax, ProcessChain, RemoveConstantRows
-from agvtrack.nn.transfer import TransferFunction, get_transfer, purelin, tansig
+from agvtrack.nn.transfer import TransferFunction, get_transfer
 
 __all__ = ["MLP", "DEFAULT_PROCESSING", "PARAMETER_ORDER", "parameter_layout"]
 
@@ -67,31 +70,6 @@ def _check_sizes(layer_sizes: Sequence[int]) -> tuple[int, ...]:
     if not whole or len(values) < 2 or any(s < 1 for s in values):
         raise ValueError(f"layer_sizes: got {values!r}; expected {expected}")
     return tuple(int(s) for s in values)
-
-
-def _n_params(sizes: Sequence[int]) -> int:
-    return int(sum(sizes[i + 1] * (sizes[i] + 1) for i in range(len(sizes) - 1)))
-
-
-def parameter_layout(sizes: Sequence[int]) -> list[tuple[int, int, int, int]]:
-    """Where each layer lives in the flat parameter vector (MATLAB ``getwb`` order).
-
-    Parameters
-    ----------
-    sizes : sequence of int
-        Processed layer sizes ``[n_in, hidden..., n_out]`` (:attr:`MLP.sizes`).
-
-    Returns
-    -------
-    list of (bias offset, weight offset, n_out, n_in)
-        Per layer; the weights ``W_l (n_out, n_in)`` are stored column-major from the weight
-        offset, so the ``(n_in, n_out)`` C-ordered view of that slice is ``W_lᵀ``.
-    """
-    out, off = [], 0
-    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
-        out.append((off, off + n_out, n_out, n_in))
-        off += n_out * (n_in + 1)
-    return out
 
 
 class MLP:
@@ -199,11 +177,8 @@ class MLP:
     def unpack(self, theta: np.ndarray | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Views ``(W_l (out, in), b_l (out,))`` into ``theta`` (default :attr:`params`)."""
         theta = self.params if theta is None else theta
-        ws, bs = [], []
-        for ob, ow, n_out, n_in in self._layout():
-            bs.append(theta[ob : ob + n_out])
-            ws.append(theta[ow : ow + n_out * n_in].reshape(n_in, n_out).T)
-        return ws, bs
+        wts, bs = layers.split(self.sizes, theta[None])
+        return [w[0].T for w in wts], [b[0] for b in bs]
 
     @property
     def weights(self) -> list[np.ndarray]:
@@ -338,16 +313,9 @@ class MLP:
         """
         if buffers is not None:
             return buffers.forward(self, xp, theta)
-        ws, bs = self.unpack(theta)
-        a = xp
-        ns, acts = [], [xp]
-        for w, b, tf in zip(ws, bs, self._tf, strict=True):
-            n = a @ w.T
-            n += b
-            a = tf.apply(n)
-            ns.append(n)
-            acts.append(a)
-        return ns, acts
+        theta = self.params if theta is None else theta
+        ns, acts = layers.forward(self.sizes, self._tf, theta[None], xp[None])
+        return [n[0] for n in ns], [a[0] for a in acts]
 
     def _forward_buffers(self, rows: int) -> _ForwardBuffers:
         """Preallocated layer arrays for forward passes of up to ``rows`` samples."""
@@ -404,29 +372,15 @@ class MLP:
         already has it (it is then not recomputed).
         """
         theta = self.params if theta is None else theta
-        ws, _ = self.unpack(theta)
-        ns, acts = self._forward(xp, theta) if forward is None else forward
-        p = xp.shape[0]
-        m = self.sizes[-1]
-        n = self.n_params
-        jac = np.empty((p * m, n)) if out is None else out
-        j3 = jac.reshape(p, m, n)
-        d = self._tf[-1].derivative(ns[-1], acts[-1])
-        if scale is not None:
-            d = d * scale
-        sens = np.zeros((p, m, m))
-        sens[:, np.arange(m), np.arange(m)] = d
-        layout = self._layout()
-        for l_idx in range(self.n_layers - 1, -1, -1):
-            ob, ow, n_out, n_in = layout[l_idx]
-            j3[:, :, ob : ob + n_out] = sens
-            block = j3[:, :, ow : ow + n_out * n_in].reshape(p, m, n_in, n_out)
-            np.multiply(acts[l_idx][:, None, :, None], sens[:, :, None, :], out=block)
-            if l_idx > 0:
-                fprime = self._tf[l_idx - 1].derivative(ns[l_idx - 1], acts[l_idx])
-                sens = (sens.reshape(p * m, n_out) @ ws[l_idx]).reshape(p, m, n_in)
-                sens *= fprime[:, None, :]
-        return jac, acts[-1]
+        passes = None
+        if forward is not None:
+            passes = ([n[None] for n in forward[0]], [a[None] for a in forward[1]])
+        rows = xp.shape[0] * self.sizes[-1]
+        jac = np.empty((rows, self.n_params)) if out is None else out
+        _, y = layers.jacobian(
+            self.sizes, self._tf, theta[None], xp[None], scale, jac[None], passes
+        )
+        return jac, y[0]
 
     def jacobian(self, X: np.ndarray, *, processed: bool = False) -> np.ndarray:
         """Analytic Jacobian of the processed (normalised) outputs w.r.t. all parameters.
@@ -743,8 +697,7 @@ class _ForwardBuffers:
     def __init__(self, net: MLP, rows: int) -> None:
         self.rows = int(rows)
         self.sizes = tuple(net.sizes)
-        self.layout = net._layout()
-        self.n = [np.empty((self.rows, s)) for s in self.sizes[1:]]
+        self.n = [np.empty((1, self.rows, s)) for s in self.sizes[1:]]
         self.tiles = [np.empty((max(1, self._TILE // s), s)) for s in self.sizes[1:]]
 
     def forward(
@@ -758,39 +711,9 @@ class _ForwardBuffers:
                 f"{self.rows} rows of sizes {list(self.sizes)}"
             )
         theta = net.params if theta is None else theta
-        a = xp
-        ns, acts = [], [xp]
-        for (ob, ow, n_out, n_in), tf, n_buf, tile in zip(
-            self.layout, net._tf, self.n, self.tiles, strict=True
-        ):
-            b = theta[ob : ob + n_out]
-            n = n_buf[:p]
-            # ``W_l.T`` of :meth:`MLP.unpack` is this C-ordered (in, out) view
-            w_t = theta[ow : ow + n_out * n_in].reshape(n_in, n_out)
-            np.matmul(a, w_t, out=n)
-            _add_bias(n, b, tile)
-            if tf.apply is tansig:
-                a = np.tanh(n, out=n)
-            elif tf.apply is purelin:
-                a = n
-            else:
-                a = tf.apply(n)
-            ns.append(n)
-            acts.append(a)
-        return ns, acts
-
-
-def _add_bias(n: np.ndarray, b: np.ndarray, tile: np.ndarray) -> None:
-    """``n += b`` over the rows of C-contiguous ``n``, through a ``tile``-row tiled bias."""
-    k = tile.shape[0]
-    q = (n.shape[0] // k) * k
-    if k > 1 and q > 0:
-        tile[...] = b
-        body = n[:q].reshape(q // k, k * n.shape[1])
-        body += tile.reshape(-1)
-        n[q:] += b
-    else:
-        n += b
+        out = [n[:, :p] for n in self.n]
+        ns, acts = layers.forward(net.sizes, net._tf, theta[None], xp[None], out, self.tiles)
+        return [n[0] for n in ns], [a[0] for a in acts]
 
 
 def _settings_to_chain(settings: Any, rows: int, field: str) -> ProcessChain:

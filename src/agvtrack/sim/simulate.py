@@ -31,9 +31,11 @@ from agvtrack.vehicle import Vehicle
 if TYPE_CHECKING:
     from agvtrack.sim.kernels import KernelSpec
 
-__all__ = ["KERNELS", "LoadTorque", "simulate"]
+__all__ = ["KERNELS", "LoadTorque", "PlantChanges", "simulate"]
 
 LoadTorque = np.ndarray | Callable[[float], np.ndarray] | None
+#: ``[(t_1, vehicle_1), (t_2, vehicle_2), ...]``: the plant becomes ``vehicle_i`` at ``t_i`` [s].
+PlantChanges = Sequence[tuple[float, Vehicle]] | None
 KERNELS: tuple[str, ...] = ("auto", "numpy")
 
 
@@ -126,6 +128,7 @@ def simulate(
     on_divergence: Literal["raise", "flag"] = "raise",
     progress: bool = False,
     kernel: Literal["auto", "numpy"] = "auto",
+    plant_changes: PlantChanges = None,
 ) -> SimResult:
     """Simulate a batch of vehicles under a sampled controller tracking a reference.
 
@@ -180,6 +183,14 @@ def simulate(
         ``"auto"`` runs the compiled kernel when the controller has one
         (:mod:`agvtrack.sim.kernels`), the NumPy loop otherwise; ``"numpy"`` always runs the
         NumPy loop. ``SimResult.info["kernel"]`` says which ran.
+    plant_changes : sequence of (float, Vehicle), optional
+        A plant that changes during the run (a payload picked up, a motor that wears):
+        ``[(t_1, vehicle_1), ...]`` with increasing times in ``(0, duration)`` [s]; from the
+        first step starting at or after ``t_i`` (``k·dt ≥ t_i``) the plant is ``vehicle_i``
+        (same state layout, parameters numbers or ``(B,)`` arrays), the state carrying over.
+        The controller is not told. Runs the NumPy loop (``kernel="auto"`` falls back to it);
+        the result equals separate runs of the segments, each started from the state where
+        the previous one ended.
 
     Returns
     -------
@@ -218,29 +229,12 @@ def simulate(
     if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
         raise ConfigError("sim.voltage_limit", voltage_limit, "a number > 0 [V] or none")
 
-    inductance = np.asarray(vehicle.params.armature_inductance, dtype=float)
-    if np.any(inductance > 0):
-        # RK4's stability interval on the real axis is |λ dt| < 2.785; the armature pole is R/L.
-        inductance, resistance = np.broadcast_arrays(
-            inductance, np.asarray(vehicle.params.armature_resistance, dtype=float)
-        )
-        tau_e = float(np.min(inductance[inductance > 0] / resistance[inductance > 0]))
-        if dt > 2.5 * tau_e:
-            raise ConfigError(
-                "sim.dt",
-                dt,
-                f"a step below 2.5 L_a/R_a = {2.5 * tau_e:.3g} s: the armature time constant "
-                f"L_a/R_a = {tau_e:.3g} s makes larger RK4 steps unstable",
-            )
+    changes = _check_plant_changes(plant_changes, vehicle, duration, dt)
+    for plant in [vehicle, *(v for _, v in changes)]:
+        _check_armature_step(plant, dt)
     n = vehicle.n_states
     batch = _infer_batch_size(batch_size, initial_state, pose_offset, load_torque)
-    parameter_shape = np.broadcast_shapes(
-        *(
-            np.shape(getattr(vehicle.params, f.name))
-            for f in fields(vehicle.params)
-            if not isinstance(getattr(vehicle.params, f.name), str)
-        )
-    )
+    parameter_shape = _parameter_shape(vehicle)
     if parameter_shape and batch_size is None and batch == 1:
         batch = parameter_shape[0]
     if references is not None:
@@ -252,12 +246,19 @@ def simulate(
                 f"a sequence of {len(references)} references",
                 f"one reference, or {batch} (one per batch member)",
             )
-    if parameter_shape not in ((), (1,), (batch,)):
-        raise ConfigError(
-            "vehicle parameters",
-            f"arrays of shape {parameter_shape}",
-            f"numbers or arrays of shape ({batch},), one value per batch member",
-        )
+    for field, shape in [
+        ("vehicle parameters", parameter_shape),
+        *(
+            (f"sim.plant_changes[{i}] parameters", _parameter_shape(v))
+            for i, (_, v) in enumerate(changes)
+        ),
+    ]:
+        if shape not in ((), (1,), (batch,)):
+            raise ConfigError(
+                field,
+                f"arrays of shape {shape}",
+                f"numbers or arrays of shape ({batch},), one value per batch member",
+            )
     check_memory(
         "sim.duration",
         duration,
@@ -303,11 +304,12 @@ def simulate(
         )
     controller.reset(batch)
     spec = None
-    if kernel == "auto":
+    if kernel == "auto" and not changes:
         from agvtrack.sim.kernels import kernel_spec
 
         spec = kernel_spec(controller, batch, -(-n_steps // hold_steps))
     run = _run_kernel if spec is not None else _run_numpy
+    extra = {} if spec is not None else {"plant_steps": [(k, v) for k, v in changes]}
     wall_start = _time.perf_counter()
     bar = _ProgressBar(n_steps, f"simulating {batch} × {duration:g} s") if progress else None
     states, voltages_log, currents, diverged = run(
@@ -328,6 +330,7 @@ def simulate(
         on_divergence=on_divergence,
         bar=bar,
         sample_time=controller.sample_time,
+        **extra,
     )
     if bar is not None:
         bar.close()
@@ -336,9 +339,13 @@ def simulate(
     if currents is None:
         # Array parameters of shape (B,) broadcast against the trailing batch axis, so the
         # (B, T) series is evaluated as (T, B): each member's parameters meet its own samples.
-        currents = vehicle.currents(states.swapaxes(0, 1), voltages_log.swapaxes(0, 1)).swapaxes(
-            0, 1
-        )
+        currents = np.empty((batch, n_steps + 1, 2))
+        bounds = [0, *(k for k, _ in changes), n_steps + 1]
+        plants = [vehicle, *(v for _, v in changes)]
+        for plant, lo, hi in zip(plants, bounds[:-1], bounds[1:], strict=True):
+            currents[:, lo:hi] = plant.currents(
+                states[:, lo:hi].swapaxes(0, 1), voltages_log[:, lo:hi].swapaxes(0, 1)
+            ).swapaxes(0, 1)
     info = {
         "dt": dt,
         "duration": duration,
@@ -352,6 +359,10 @@ def simulate(
         "kernel": "compiled" if spec is not None else "numpy",
         "wall_time": wall_time,
     }
+    if changes:
+        info["plant_changes"] = [
+            {"t": float(t[k]), "params": v.params.to_dict()} for k, v in changes
+        ]
     return SimResult(t, states, ref, voltages_log, currents, diverged, info)
 
 
@@ -374,8 +385,12 @@ def _run_numpy(
     on_divergence: str,
     bar: _ProgressBar | None,
     sample_time: float,
+    plant_steps: Sequence[tuple[int, Vehicle]] = (),
 ) -> tuple[np.ndarray, np.ndarray, None, np.ndarray]:
-    """The reference loop: one vectorised RK4 step of the whole batch at a time."""
+    """The reference loop: one vectorised RK4 step of the whole batch at a time.
+
+    ``plant_steps``: ``(k, vehicle)`` pairs, the plant from step ``k`` on (increasing ``k``).
+    """
     from threadpoolctl import threadpool_limits
 
     batch, n = state.shape
@@ -385,12 +400,15 @@ def _run_numpy(
     diverged = np.zeros(batch, dtype=bool)
     frozen = np.empty_like(state)
     derivative = vehicle.derivative
+    pending = list(plant_steps)
     voltages = np.zeros((batch, 2))
     # Small matrix products inside controllers (filter state spaces) must not depend on the
     # BLAS thread count: pin it to one thread for the loop.
     with threadpool_limits(limits=1, user_api="blas"):
         for k in range(n_steps):
             states[:, k] = state
+            while pending and pending[0][0] <= k:
+                derivative = pending.pop(0)[1].derivative
             if k % hold_steps == 0:
                 measured = (
                     state
@@ -439,6 +457,70 @@ def _run_numpy(
     states[:, -1] = state
     voltages_log[:, -1] = voltages
     return states, voltages_log, None, diverged
+
+
+def _parameter_shape(vehicle: Vehicle) -> tuple[int, ...]:
+    return np.broadcast_shapes(
+        *(
+            np.shape(getattr(vehicle.params, f.name))
+            for f in fields(vehicle.params)
+            if not isinstance(getattr(vehicle.params, f.name), str)
+        )
+    )
+
+
+def _check_armature_step(vehicle: Vehicle, dt: float) -> None:
+    inductance = np.asarray(vehicle.params.armature_inductance, dtype=float)
+    if np.any(inductance > 0):
+        # RK4's stability interval on the real axis is |λ dt| < 2.785; the armature pole is R/L.
+        inductance, resistance = np.broadcast_arrays(
+            inductance, np.asarray(vehicle.params.armature_resistance, dtype=float)
+        )
+        tau_e = float(np.min(inductance[inductance > 0] / resistance[inductance > 0]))
+        if dt > 2.5 * tau_e:
+            raise ConfigError(
+                "sim.dt",
+                dt,
+                f"a step below 2.5 L_a/R_a = {2.5 * tau_e:.3g} s: the armature time constant "
+                f"L_a/R_a = {tau_e:.3g} s makes larger RK4 steps unstable",
+            )
+
+
+def _check_plant_changes(
+    plant_changes: PlantChanges, vehicle: Vehicle, duration: float, dt: float
+) -> list[tuple[int, Vehicle]]:
+    """``(first step, vehicle)`` of each change, validated."""
+    if plant_changes is None:
+        return []
+    allowed = "a sequence of (time [s], Vehicle) pairs with increasing times in (0, duration)"
+    if isinstance(plant_changes, str | bytes) or not isinstance(plant_changes, Sequence):
+        raise ConfigError("sim.plant_changes", type(plant_changes).__name__, allowed)
+    out: list[tuple[int, Vehicle]] = []
+    previous = 0.0
+    for i, entry in enumerate(plant_changes):
+        field = f"sim.plant_changes[{i}]"
+        if not (isinstance(entry, Sequence) and len(entry) == 2):
+            raise ConfigError(field, repr(entry), "a (time [s], Vehicle) pair")
+        time, plant = entry
+        if not isinstance(plant, Vehicle):
+            raise ConfigError(field, type(plant).__name__, "a Vehicle as the second item")
+        if plant.n_states != vehicle.n_states:
+            raise ConfigError(
+                field,
+                f"a plant of {plant.n_states} states",
+                f"the {vehicle.n_states} states of the simulated vehicle",
+            )
+        if (
+            isinstance(time, bool)
+            or not isinstance(time, int | float | np.integer | np.floating)
+            or not (previous < time < duration)
+        ):
+            raise ConfigError(
+                field, time, f"a time in ({previous:g}, {duration:g}) [s], increasing"
+            )
+        previous = float(time)
+        out.append((int(np.ceil(float(time) / dt - 1e-9)), plant))
+    return out
 
 
 def _divergence_detail(bad_state: np.ndarray, state_bound: float) -> str:

@@ -63,6 +63,7 @@ __all__ = [
     "NeuralController",
     "OnlineLMSettings",
     "OnlineNeuralController",
+    "SlidingWindowLM",
     "default_feature_options",
     "forward_members",
     "jacobian_members",
@@ -490,17 +491,31 @@ class OnlineLMSettings:
         return asdict(self)
 
 
-class _OnlineLoop:
-    """Sliding window and LM state of one loop, for B members."""
+class SlidingWindowLM:
+    """Online Levenberg–Marquardt of B per-member networks on a sliding window of samples.
 
-    def __init__(self, channel: NeuralChannel, settings: OnlineLMSettings, batch: int) -> None:
-        self.channel = channel
-        self.net = channel.net
+    The generic piece of online adaptation: a window of the last ``settings.window`` (input,
+    target) pairs per member, and :meth:`update`, one damped LM step per member on that window
+    (MATLAB ``trainlm``'s damping rule, one μ per member, the same rule object as offline
+    training). :class:`OnlineNeuralController` runs one per loop; the adaptive tracker of
+    :mod:`agvtrack.control.adaptive_tracker` runs one for its correction network.
+
+    Parameters
+    ----------
+    net : MLP
+        Structure and processing of the adapted networks (its own weights are not used).
+    settings : OnlineLMSettings
+        Window, update and damping settings (``target``/``error_gain`` are the caller's).
+    batch : int
+        Number of members B.
+    """
+
+    def __init__(self, net: MLP, settings: OnlineLMSettings, batch: int) -> None:
+        self.net = net
         self.s = settings
-        self.features = np.zeros((batch, settings.window, 3))
-        self.targets = np.zeros((batch, settings.window))
+        self.features = np.zeros((batch, settings.window, net.n_inputs))
+        self.targets = np.zeros((batch, settings.window, net.n_outputs))
         self.count = 0
-        # MATLAB trainlm's rule, one μ per member (the same rule object as offline training)
         self.rule = DampingRule.members(
             "matlab",
             np.full(batch, settings.mu),
@@ -512,20 +527,24 @@ class _OnlineLoop:
         self.scale = self.net.output_scale("none")  # d(raw)/d(processed) per output
 
     def push(self, features: np.ndarray, targets: np.ndarray) -> None:
+        """Add one sample per member: raw inputs ``(B, n_in)``, raw targets ``(B,)``/``(B, M)``."""
         k = self.count % self.s.window
         self.features[:, k] = features
-        self.targets[:, k] = targets
+        self.targets[:, k] = np.reshape(targets, self.targets[:, k].shape)
         self.count += 1
 
     def window_data(self) -> tuple[np.ndarray, np.ndarray]:
+        """Processed inputs ``(B, N, n_in')`` and targets ``(B, N, M')`` of the window."""
         n = min(self.count, self.s.window)
         b = self.features.shape[0]
-        f = self.features[:, :n].reshape(b * n, 3)
+        f = self.features[:, :n].reshape(b * n, -1)
         xp = self.net.process_inputs(f).reshape(b, n, -1)
-        tp = self.net.process_targets(self.targets[:, :n].reshape(b * n, 1)).reshape(b, n, -1)
+        y = self.targets[:, :n].reshape(b * n, -1)
+        tp = self.net.process_targets(y).reshape(b, n, -1)
         return xp, tp
 
     def mse(self, theta: np.ndarray, xp: np.ndarray, tp: np.ndarray) -> np.ndarray:
+        """Window MSE of each member (original units)."""
         e = (tp - forward_members(self.net, theta, xp)) * self.scale
         return np.mean(e * e, axis=(1, 2))
 
@@ -576,6 +595,14 @@ class _OnlineLoop:
             "step_norm": step_norm,
             "mu": self.mu.copy(),
         }
+
+
+class _OnlineLoop(SlidingWindowLM):
+    """Sliding window and LM state of one loop of :class:`OnlineNeuralController`."""
+
+    def __init__(self, channel: NeuralChannel, settings: OnlineLMSettings, batch: int) -> None:
+        super().__init__(channel.net, settings, batch)
+        self.channel = channel
 
 
 class OnlineNeuralController(NeuralController):

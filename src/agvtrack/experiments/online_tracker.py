@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from agvtrack._validate import integer, number, one_of
 from agvtrack.control.adaptive_tracker import DEFAULT_ONLINE, AdaptiveTrackerController
 from agvtrack.control.neural import OnlineLMSettings
 from agvtrack.control.nn_tracker import NNTrackerController
@@ -86,9 +87,8 @@ def payload_params(
         the inertia about the (unchanged) centre of mass.
     """
     base = VehicleParams() if base is None else base
-    for name, value in (("mass", mass), ("length", length), ("width", width)):
-        if not (np.isfinite(value) and value >= 0):
-            raise ConfigError(f"payload.{name}", value, "a finite number >= 0")
+    for name, value, unit in (("mass", mass, "kg"), ("length", length, "m"), ("width", width, "m")):
+        number(f"payload.{name}", value, "nonneg", unit)
     return base.replace(
         mass=base.mass + mass,
         inertia=base.inertia + mass * (length**2 + width**2) / 12.0,
@@ -130,31 +130,24 @@ class OnlineTrackerSettings:
     online: OnlineLMSettings = field(default_factory=lambda: DEFAULT_ONLINE)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.references, tuple | list) or not self.references:
+            raise ConfigError(
+                "online_tracker.references", self.references, f"names from {list(REFERENCES)}"
+            )
         for name in self.references:
-            if name not in REFERENCES:
-                raise ConfigError("online_tracker.references", name, f"one of {list(REFERENCES)}")
-        if not self.references:
-            raise ConfigError("online_tracker.references", (), "at least one reference")
-        if isinstance(self.seeds, bool) or not isinstance(self.seeds, int) or self.seeds < 2:
-            raise ConfigError("online_tracker.seeds", self.seeds, "an integer >= 2")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ConfigError("online_tracker.seed", self.seed, "an integer >= 0")
-        if not (np.isfinite(self.duration) and self.duration >= 30.0):
+            one_of("online_tracker.references", name, REFERENCES)
+        integer("online_tracker.seeds", self.seeds, minimum=2)
+        integer("online_tracker.seed", self.seed, minimum=0)
+        if number("online_tracker.duration", self.duration, "pos", "s") < 30.0:
             raise ConfigError("online_tracker.duration", self.duration, "a number >= 30 [s]")
-        if not (10.0 < self.change_time < self.duration - 10.0):
+        if not (10.0 < number("online_tracker.change_time", self.change_time) < self.duration - 10):
             raise ConfigError(
                 "online_tracker.change_time",
                 self.change_time,
                 f"a time in (10, {self.duration - 10:g}) [s]",
             )
-        if not (np.isfinite(self.payload_mass) and self.payload_mass >= 0):
-            raise ConfigError(
-                "online_tracker.payload_mass", self.payload_mass, "a number >= 0 [kg]"
-            )
-        if not (np.isfinite(self.voltage_limit) and self.voltage_limit > 0):
-            raise ConfigError(
-                "online_tracker.voltage_limit", self.voltage_limit, "a number > 0 [V]"
-            )
+        number("online_tracker.payload_mass", self.payload_mass, "nonneg", "kg")
+        number("online_tracker.voltage_limit", self.voltage_limit, "pos", "V")
         if not isinstance(self.online, OnlineLMSettings):
             raise ConfigError(
                 "online_tracker.online", type(self.online).__name__, "OnlineLMSettings"

@@ -62,16 +62,9 @@ def jacobian_members(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-member Jacobians of the processed outputs w.r.t. each member's parameters.
 
-    :meth:`MLP.jacobian` with a leading member axis (the same routine).
-
-    Parameters
-    ----------
-    net : MLP
-        Structure, transfer functions (its own weights are ignored).
-    theta : ndarray, shape (B, n_params)
-    xp : ndarray, shape (B, P, sizes[0])
-    scale : ndarray, shape (sizes[-1],), optional
-        Factor per output applied to the Jacobian (e.g. :meth:`MLP.output_scale`).
+    :meth:`MLP.jacobian` with a leading member axis (the same routine). ``net``, ``theta`` and
+    ``xp`` as :func:`forward_members`; ``scale (sizes[-1],)`` is a factor per output applied to
+    the Jacobian (e.g. :meth:`MLP.output_scale`), default ones.
 
     Returns
     -------

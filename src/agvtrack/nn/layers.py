@@ -16,6 +16,7 @@ same call as a plain 2-D product, so the plain network keeps its bits).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -50,11 +51,17 @@ def parameter_layout(sizes: Sequence[int]) -> list[tuple[int, int, int, int]]:
     return out
 
 
+@lru_cache(maxsize=256)
+def _layout(sizes: tuple[int, ...]) -> tuple[tuple[int, int, int, int], ...]:
+    # every pass needs it; a network of one member spends a visible share of a pass on it
+    return tuple(parameter_layout(sizes))
+
+
 def split(sizes: Sequence[int], theta: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Views ``W_lᵀ (B, in, out)`` and ``b_l (B, out)`` into the stacked parameters ``theta``."""
     b = theta.shape[0]
     wts, bs = [], []
-    for ob, ow, n_out, n_in in parameter_layout(sizes):
+    for ob, ow, n_out, n_in in _layout(tuple(sizes)):
         bs.append(theta[:, ob : ob + n_out])
         wts.append(theta[:, ow : ow + n_in * n_out].reshape(b, n_in, n_out))
     return wts, bs
@@ -94,10 +101,14 @@ def forward(
     ns, acts : lists of ndarray
         Shapes ``(B, P, sizes[l + 1])`` and ``(B, P, sizes[l])``.
     """
-    wts, bs = split(sizes, theta)
+    b = theta.shape[0]
     a = xp
     ns, acts = [], [xp]
-    for layer, (w_t, bias, tf) in enumerate(zip(wts, bs, transfer, strict=True)):
+    for layer, ((ob, ow, n_out, n_in), tf) in enumerate(
+        zip(_layout(tuple(sizes)), transfer, strict=True)
+    ):
+        w_t = theta[:, ow : ow + n_in * n_out].reshape(b, n_in, n_out)
+        bias = theta[:, ob : ob + n_out]
         if out is None:
             n = np.matmul(a, w_t)
         else:
@@ -171,7 +182,7 @@ def jacobian(
         d = d * scale
     sens = np.zeros((b, p, m, m))
     sens[:, :, np.arange(m), np.arange(m)] = d
-    layout = parameter_layout(sizes)
+    layout = _layout(tuple(sizes))
     for layer in range(len(layout) - 1, -1, -1):
         ob, ow, n_out, n_in = layout[layer]
         j4[..., ob : ob + n_out] = sens

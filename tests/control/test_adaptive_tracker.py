@@ -30,7 +30,11 @@ def test_before_its_first_update_it_is_the_tracker_bit_for_bit():
     # 0.45 s = 45 samples < min_samples 50: no update yet, and the correction starts at zero
     reference = Circle(duration=0.45)
     adaptive = AdaptiveTrackerController(_tracker())
-    fixed = simulate(Vehicle(), _tracker(), reference, pose_offset=[0.05, -0.03, 0.1])
+    # the adaptive controller runs the NumPy loop, so the fixed one must too for equal bits
+    # (the tracker's compiled kernel agrees with it to round-off, not to the bit)
+    fixed = simulate(
+        Vehicle(), _tracker(), reference, pose_offset=[0.05, -0.03, 0.1], kernel="numpy"
+    )
     adapted = simulate(Vehicle(), adaptive, reference, pose_offset=[0.05, -0.03, 0.1])
     np.testing.assert_array_equal(adapted.voltages, fixed.voltages)
     np.testing.assert_array_equal(adapted.state, fixed.state)

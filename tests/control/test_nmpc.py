@@ -189,3 +189,42 @@ def test_bad_configuration_raises():
         NMPCController(horizon=2, q_position=np.ones(3)).reset(2)
     with pytest.raises(RuntimeError, match="reset"):
         NMPCController(horizon=2).step(Observation(0.0, np.zeros((1, 5)), Circle().sample(0.0)))
+
+
+def test_controllers_of_one_structure_share_a_solver_and_agree_with_a_fresh_build(monkeypatch):
+    import agvtrack.control.mpc as mpc
+
+    monkeypatch.setattr(mpc, "_SOLVERS", {})
+    first = NMPCController(horizon=10, q_position=1e3)
+    second = NMPCController(horizon=10, q_position=1e4, voltage_limit=12.0)
+    assert second._solver is first._solver  # weights and bounds are inputs of a solve
+    assert NMPCController(horizon=12)._solver is not first._solver
+    heavier = NMPCController(horizon=10, vehicle_params=VehicleParams(mass=30.0))
+    assert heavier._solver is not first._solver
+    offset = np.array([0.05, -0.05, 0.1])
+    shared = [
+        simulate(Vehicle(), ctl, Circle(), pose_offset=offset, duration=1.5, voltage_limit=24.0)
+        for ctl in (first, second)
+    ]
+    monkeypatch.setattr(mpc, "_SOLVERS", {})
+    fresh = [
+        simulate(Vehicle(), ctl, Circle(), pose_offset=offset, duration=1.5, voltage_limit=24.0)
+        for ctl in (
+            NMPCController(horizon=10, q_position=1e3),
+            NMPCController(horizon=10, q_position=1e4, voltage_limit=12.0),
+        )
+    ]
+    for a, b in zip(shared, fresh, strict=True):
+        np.testing.assert_array_equal(a.state, b.state)
+        np.testing.assert_array_equal(a.voltages, b.voltages)
+    assert np.max(np.abs(shared[1].voltages)) <= 12.0 < np.max(np.abs(shared[0].voltages))
+
+
+def test_solver_cache_is_bounded(monkeypatch):
+    import agvtrack.control.mpc as mpc
+
+    monkeypatch.setattr(mpc, "_SOLVERS", {})
+    for horizon in range(1, mpc._SOLVER_CACHE_SIZE + 3):
+        NMPCController(horizon=horizon)
+    assert len(mpc._SOLVERS) == mpc._SOLVER_CACHE_SIZE
+    assert max(key[2] for key in mpc._SOLVERS) == mpc._SOLVER_CACHE_SIZE + 2  # newest kept

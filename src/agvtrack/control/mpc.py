@@ -144,6 +144,14 @@ def model_derivative(
     return out
 
 
+#: Built IPOPT solvers by NLP structure (:meth:`NMPCController._structure`), most recently
+#: used last. The weights, the bounds, the warm start and the measured state are inputs of
+#: a solve, so controllers of the same structure share one solver (a candidate of a tuning
+#: batch is not rebuilt, about 0.1 s of CPU each); a solve keeps no state between calls.
+_SOLVERS: dict[tuple[Any, ...], tuple[Any, Any, int, int]] = {}
+_SOLVER_CACHE_SIZE = 8
+
+
 class NMPCController(ModelBasedController):
     """Nonlinear model-predictive tracking control with voltage bounds (CasADi + IPOPT).
 
@@ -288,7 +296,42 @@ class NMPCController(ModelBasedController):
         rhs = model_derivative(x, u, model_coefficients(self.vehicle), ca.cos, ca.sin)
         return ca.Function("agv", [x, u], [ca.vertcat(*rhs)])
 
+    def _structure(self) -> tuple[Any, ...]:
+        """Everything the NLP and its solver depend on (the weights and bounds are inputs)."""
+        coefficients = tuple(sorted(model_coefficients(self.vehicle).items()))
+        return (
+            coefficients,
+            self.n_states,
+            self.horizon,
+            self.sample_time,
+            self.rk4_steps,
+            self.warm_start,
+            self.max_iter,
+        )
+
     def _build(self) -> None:
+        key = self._structure()
+        cached = _SOLVERS.pop(key, None)
+        if cached is None:
+            cached = self._build_solver()
+            while len(_SOLVERS) >= _SOLVER_CACHE_SIZE:
+                _SOLVERS.pop(next(iter(_SOLVERS)))
+        _SOLVERS[key] = cached  # most recently used last
+        self._solver, self.discrete_model, self._n_w, self._n_g = cached
+        nx, n = self.n_states, self.horizon
+        block = nx + 2
+        self._u_index = np.array([[k * block + nx, k * block + nx + 1] for k in range(n)])
+        self._x_index = np.array([np.arange(nx) + k * block for k in range(n + 1)])
+        limit = np.inf if self.voltage_limit is None else self.voltage_limit
+        self._lbw = np.full(self._n_w, -np.inf)
+        self._ubw = np.full(self._n_w, np.inf)
+        self._lbw[self._u_index.ravel()] = -limit
+        self._ubw[self._u_index.ravel()] = limit
+        # converted once: numpy -> casadi.DM costs about 25 µs per vector and call
+        self._lbw_dm, self._ubw_dm = self._ca.DM(self._lbw), self._ca.DM(self._ubw)
+
+    def _build_solver(self) -> tuple[Any, Any, int, int]:
+        """The IPOPT solver of the NLP, the discrete model and the NLP's sizes (x and g)."""
         ca = self._ca
         nx, n = self.n_states, self.horizon
         f = self.model_function()
@@ -303,7 +346,6 @@ class NMPCController(ModelBasedController):
             k4 = f(xk + dt * k3, u)
             xk = xk + (dt / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
         step = ca.Function("rk4", [x, u], [xk])
-        self.discrete_model = step
 
         states = [ca.SX.sym(f"X{k}", nx) for k in range(n + 1)]
         inputs = [ca.SX.sym(f"U{k}", 2) for k in range(n)]
@@ -350,17 +392,9 @@ class NMPCController(ModelBasedController):
                 "ipopt.warm_start_mult_bound_push": 1e-6,
                 "ipopt.mu_init": 1e-4,
             }
-        self._solver = ca.nlpsol("nmpc", "ipopt", nlp, options)
-        self._n_w = int(w.shape[0])
-        self._n_g = int(sum(c.shape[0] for c in constraints))
-        block = nx + 2
-        self._u_index = np.array([[k * block + nx, k * block + nx + 1] for k in range(n)])
-        self._x_index = np.array([np.arange(nx) + k * block for k in range(n + 1)])
-        limit = np.inf if self.voltage_limit is None else self.voltage_limit
-        self._lbw = np.full(self._n_w, -np.inf)
-        self._ubw = np.full(self._n_w, np.inf)
-        self._lbw[self._u_index.ravel()] = -limit
-        self._ubw[self._u_index.ravel()] = limit
+        solver = ca.nlpsol("nmpc", "ipopt", nlp, options)
+        n_g = int(sum(c.shape[0] for c in constraints))
+        return solver, step, int(w.shape[0]), n_g
 
     # ------------------------------------------------------------------ control
     def reset(self, batch_size: int) -> None:
@@ -447,8 +481,8 @@ class NMPCController(ModelBasedController):
             sol = self._solver(
                 x0=guess,
                 p=p,
-                lbx=self._lbw,
-                ubx=self._ubw,
+                lbx=self._lbw_dm,
+                ubx=self._ubw_dm,
                 lbg=0.0,
                 ubg=0.0,
                 lam_x0=lam_x,

@@ -28,6 +28,8 @@ from agvtrack.vehicle import VehicleParams
 TINY = BaselineTuningSettings(
     seeds=2, duration=1.0, popsize=4, generations=2, training_suite=TRAINING_SUITE[:2]
 )
+#: NMPC solves an NLP every 50 ms: half-second runs keep its test fast (10 solves per run).
+TINY_NMPC = replace(TINY, seeds=1, duration=0.5, generations=1)
 
 
 def test_tuning_respects_the_budget_and_is_no_worse_than_the_defaults():
@@ -41,6 +43,55 @@ def test_tuning_respects_the_budget_and_is_no_worse_than_the_defaults():
     assert training_batch_cost("kanayama", params, gains, TINY)[0] == pytest.approx(
         entry["cost"], rel=1e-12
     )
+
+
+def test_nmpc_tuning_obeys_the_budget_and_returns_its_best_candidate():
+    pytest.importorskip("casadi")
+    scored = []
+    entry = tune_baseline(
+        "nmpc", TINY_NMPC, record=lambda values, costs: scored.append((values, costs))
+    )
+    values = np.concatenate([v for v, _ in scored])
+    costs = np.concatenate([c for _, c in scored])
+    # the search's populations, then the default's re-evaluation (not counted in the budget)
+    assert entry["evaluations"] == TINY_NMPC.budget == 8 == len(costs) - 1
+    params = baseline_parameters("nmpc")
+    assert [p.label for p in params] == ["q_position", "q_heading", "q_speed", "terminal_weight"]
+    best = int(np.argmin(costs[:-1]))
+    assert entry["cost"] == costs[best] <= entry["default_cost"] == costs[-1] == costs[0]
+    tuned = [entry["table"][p.path[0]] for p in params]
+    np.testing.assert_allclose(tuned, values[best], rtol=1e-12)
+    assert entry["history"] == [min(costs[:4]), min(costs[:8])]
+    assert training_batch_cost("nmpc", params, np.array([tuned]), TINY_NMPC)[0] == entry["cost"]
+
+
+def test_a_search_stopped_after_generation_g_is_the_search_with_g_generations():
+    # what the shipped nmpc entry relies on: its run was stopped early (see its provenance)
+    longer, shorter = [], []
+    tune_baseline("kanayama", TINY, record=lambda v, c: longer.append((v, c)))
+    short = replace(TINY, generations=1)
+    entry = tune_baseline("kanayama", short, record=lambda v, c: shorter.append((v, c)))
+    for (v_long, c_long), (v_short, c_short) in zip(longer, shorter[:-1], strict=False):
+        np.testing.assert_array_equal(v_long, v_short)
+        np.testing.assert_array_equal(c_long, c_short)
+    prefix = np.concatenate([c for _, c in longer[: short.generations + 1]])
+    assert entry["cost"] == prefix.min() and entry["evaluations"] == prefix.size == short.budget
+
+
+def test_distributed_batch_cost_equals_in_process_bit_for_bit():
+    distributed = pytest.importorskip("dask.distributed")
+    params = baseline_parameters("lqr")
+    candidates = np.array([[p.default for p in params], [p.high for p in params]])
+    local = training_batch_cost("lqr", params, candidates, TINY)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        remote = training_batch_cost("lqr", params, candidates, TINY, client=client)
+    np.testing.assert_array_equal(remote, local)
+    assert local[0] != local[1]
 
 
 def test_batch_cost_is_the_stage2_cost_of_each_candidate_on_its_own():
@@ -82,11 +133,33 @@ def test_shipped_gains_cover_every_baseline_with_provenance():
         assert prov[key] not in (None, "")
     assert prov["settings"]["budget"] == BaselineTuningSettings().budget
     tables = baseline_tables(gains)
-    assert set(tables) == set(TUNABLE_BASELINES)
+    assert set(tables) == set(TUNABLE_BASELINES) | {"nmpc"}
     for name, entry in gains["baselines"].items():
-        assert entry["evaluations"] == prov["settings"]["budget"]
+        # NMPC was tuned in a run of its own, with its own provenance
+        own = entry.get("provenance", prov)
+        for key in ("command", "date", "settings", "cost"):
+            assert own[key] not in (None, "")
+        assert own["cost"] == prov["cost"]
+        assert entry["evaluations"] == own["settings"]["budget"]
         assert entry["cost"] <= entry["default_cost"]
+        assert len(entry["history"]) == own["settings"]["generations"] + 1
         build_controller(tables[name], 24.0, TRAINING_SUITE[0].build_reference())
+
+
+def test_shipped_nmpc_weights_build_the_benchmark_controller():
+    pytest.importorskip("casadi")
+    entry = load_baseline_gains()["baselines"]["nmpc"]
+    settings = entry["provenance"]["settings"]
+    same = ("seed", "seeds", "duration", "voltage_limit", "popsize", "spread", "training_suite")
+    expected = BaselineTuningSettings().to_dict()
+    assert {k: settings[k] for k in same} == {k: expected[k] for k in same}  # batch and method
+    controller = build_controller(
+        baseline_tables()["nmpc"], 24.0, TRAINING_SUITE[0].build_reference()
+    )
+    for p in baseline_parameters("nmpc"):
+        assert getattr(controller, p.path[0]) == entry["table"][p.path[0]]
+        assert p.low <= entry["table"][p.path[0]] <= p.high
+    assert controller.r_increment == controller.DEFAULTS["r_increment"]  # held, as LQR's
 
 
 def test_path_aware_controllers_get_the_scenario_reference():

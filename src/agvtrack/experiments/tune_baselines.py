@@ -17,6 +17,13 @@ is one member of the initial population, and selection is elitist, so the tuned 
 above the default's on the training batch. A candidate with a diverged or non-finite run
 costs ``+inf``. The evaluation suite is never simulated here.
 
+LQR and NMPC are simulated one candidate at a time (their gains are not per-member arrays);
+with a dask ``client`` those candidates run on the cluster's workers, one task
+(:class:`CandidateTask`) per candidate and scenario, with the same costs bit for bit. NMPC's
+weights are tuned like LQR's: ``q_position``, ``q_heading``, ``q_speed`` and
+``terminal_weight``, with the increment weight ``r_increment`` held (scaling every weight
+alike leaves the NLP's minimiser unchanged).
+
 :func:`tune_baselines` returns the gains with their provenance; the file
 ``agvtrack/data/baseline_gains.json`` is its output (``agvtrack benchmark --tune-baselines``),
 and :func:`baseline_tables` turns it into the controller tables the benchmark races.
@@ -45,12 +52,15 @@ from agvtrack.experiments.suites import (
 )
 
 __all__ = [
+    "ALL_TUNABLE_BASELINES",
     "BASELINE_GAINS_KIND",
     "TUNABLE_BASELINES",
     "BaselineTuningSettings",
+    "CandidateTask",
     "Parameter",
     "baseline_parameters",
     "baseline_tables",
+    "candidate_residuals",
     "load_baseline_gains",
     "training_batch_cost",
     "tune_baseline",
@@ -58,9 +68,12 @@ __all__ = [
 ]
 
 BASELINE_GAINS_KIND = "baseline_gains"
-#: Baselines tuned by default, in this order. ``nmpc`` is not: one evaluation of the training
-#: batch costs it about 20 s (IPOPT at every 50 ms step), so the budget would take hours.
+#: Baselines tuned by default, in this order. ``nmpc`` is tuned on its own (``names=["nmpc"]``,
+#: best with a dask ``client``): one evaluation of the training batch solves 5400 NLPs (IPOPT
+#: every 50 ms, 18 runs of 15 s), 20 s to minutes of CPU, so its budget takes an hour or more.
 TUNABLE_BASELINES: tuple[str, ...] = ("pid", "fopid", "kanayama", "lqr", "pure_pursuit")
+#: Every baseline :func:`tune_baseline` can tune.
+ALL_TUNABLE_BASELINES: tuple[str, ...] = (*TUNABLE_BASELINES, "nmpc")
 
 
 @dataclass(frozen=True)
@@ -178,7 +191,7 @@ def baseline_parameters(name: str, spread: float = 10.0) -> list[Parameter]:
             lo = max(value / spread, low) if low > 0 else value / spread
             out.append(Parameter((key,), value, lo, min(value * spread, high)))
         return out
-    raise ConfigError("baseline", name, f"one of {list(TUNABLE_BASELINES) + ['nmpc']}")
+    raise ConfigError("baseline", name, f"one of {list(ALL_TUNABLE_BASELINES)}")
 
 
 def _table(name: str, parameters: Sequence[Parameter], values: Sequence[Any]) -> dict[str, Any]:
@@ -211,16 +224,58 @@ def _member_gains(table: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+@dataclass(frozen=True)
+class CandidateTask:
+    """One candidate gain set of a baseline on one scenario's runs (plain data, picklable).
+
+    The unit of work of :func:`training_batch_cost` for the baselines simulated one candidate
+    at a time (LQR, NMPC): in-process or on a dask worker, the same arithmetic.
+    """
+
+    table: dict[str, Any]
+    scenario: Scenario
+    draws: tuple[Any, ...]
+    voltage_limit: float
+    runs: int
+
+
+def candidate_residuals(task: CandidateTask) -> tuple[np.ndarray, bool]:
+    """Stage-2 residuals of one candidate on one scenario's runs, and whether a run diverged."""
+    from threadpoolctl import threadpool_limits
+
+    from agvtrack.experiments.tracker import closed_loop_residuals
+
+    with threadpool_limits(limits=1):
+        controller = _controller(task.table, task.voltage_limit, task.scenario.build_reference())
+        result = simulate_runs(
+            controller, task.scenario, list(task.draws), voltage_limit=task.voltage_limit
+        )
+        r = closed_loop_residuals(result, task.voltage_limit, task.runs).ravel()
+    return r, bool(result.diverged.any())
+
+
+def _map(function: Callable[[Any], Any], tasks: Sequence[Any], client: Any) -> list[Any]:
+    """``[function(t) for t in tasks]``, on ``client``'s workers if one is given (same order)."""
+    if client is None:
+        return [function(t) for t in tasks]
+    futures = client.map(function, list(tasks), pure=False)
+    return client.gather(futures)
+
+
 def training_batch_cost(
     name: str,
     parameters: Sequence[Parameter],
     values: np.ndarray,
     settings: BaselineTuningSettings,
+    client: Any = None,
 ) -> np.ndarray:
     """Stage-2 cost ``0.5 ‖r‖²`` on the training batch of every candidate row of ``values``.
 
     ``values`` has shape ``(P, len(parameters))`` (gains, not search coordinates). A candidate
-    with a diverged or non-finite run costs ``+inf``.
+    with a diverged or non-finite run costs ``+inf``. With a dask ``client`` the candidates of
+    the baselines simulated one at a time (:class:`CandidateTask`: LQR, NMPC) run on its
+    workers, one task per candidate and scenario; the sums are taken in the same order, so the
+    costs are bit-identical to the in-process ones.
     """
     from agvtrack.experiments.tracker import closed_loop_residuals
 
@@ -230,9 +285,17 @@ def training_batch_cost(
     runs = sum(len(d) for _, d in batch)
     total = np.zeros(count)
     bad = np.zeros(count, dtype=bool)
-    for sc, draws in batch:
-        reference = sc.build_reference()
+    if name not in _PER_MEMBER:
+        tables = [_table(name, parameters, [float(v) for v in row]) for row in values]
+        tasks = [
+            CandidateTask(table, sc, tuple(draws), settings.voltage_limit, runs)
+            for sc, draws in batch
+            for table in tables
+        ]
+        outputs = _map(candidate_residuals, tasks, client)
+    for k, (sc, draws) in enumerate(batch):
         if name in _PER_MEMBER:
+            reference = sc.build_reference()
             columns = [np.repeat(values[:, j], len(draws)) for j in range(values.shape[1])]
             controller = _controller(
                 _member_gains(_table(name, parameters, columns)), settings.voltage_limit, reference
@@ -244,17 +307,9 @@ def training_batch_cost(
             diverged = result.diverged.reshape(count, -1).any(axis=1)
             r = r.reshape(count, -1)
         else:
-            rows, flags = [], []
-            for row in values:
-                controller = _controller(
-                    _table(name, parameters, [float(v) for v in row]),
-                    settings.voltage_limit,
-                    reference,
-                )
-                result = simulate_runs(controller, sc, draws, voltage_limit=settings.voltage_limit)
-                rows.append(closed_loop_residuals(result, settings.voltage_limit, runs).ravel())
-                flags.append(bool(result.diverged.any()))
-            r, diverged = np.stack(rows), np.array(flags)
+            chunk = outputs[k * count : (k + 1) * count]
+            r = np.stack([residuals for residuals, _ in chunk])
+            diverged = np.array([flag for _, flag in chunk])
         with np.errstate(over="ignore", invalid="ignore"):
             total += 0.5 * np.sum(r * r, axis=1)
         bad |= diverged | ~np.all(np.isfinite(r), axis=1)
@@ -266,8 +321,26 @@ def tune_baseline(
     settings: BaselineTuningSettings | None = None,
     *,
     log: Callable[[str], None] | None = None,
+    client: Any = None,
+    record: Callable[[np.ndarray, np.ndarray], None] | None = None,
 ) -> dict[str, Any]:
-    """Tune one baseline (see the module docstring); the entry of the gains file."""
+    """Tune one baseline (see the module docstring); the entry of the gains file.
+
+    Parameters
+    ----------
+    name : str
+        A baseline of :data:`TUNABLE_BASELINES` or ``"nmpc"``.
+    settings : BaselineTuningSettings, optional
+        Batch, cost and budget (the shipped file's by default).
+    log : callable, optional
+        Called with one line per generation.
+    client : dask.distributed.Client, optional
+        Score the candidates on its workers (see :func:`training_batch_cost`); the result is
+        the same as in-process.
+    record : callable, optional
+        Called after every scored population with the candidates' gains ``(P, d)`` and their
+        costs ``(P,)`` (a log of the search that survives an interrupted run).
+    """
     from threadpoolctl import threadpool_limits
 
     from agvtrack.tuning import differential_evolution
@@ -281,7 +354,10 @@ def tune_baseline(
     def cost(x: np.ndarray) -> np.ndarray:
         values = np.column_stack([p.from_search(x[:, j]) for j, p in enumerate(parameters)])
         evaluations["count"] += values.shape[0]
-        return training_batch_cost(name, parameters, values, settings)
+        costs = training_batch_cost(name, parameters, values, settings, client)
+        if record is not None:
+            record(values, costs)
+        return costs
 
     bounds = np.array([p.bounds() for p in parameters])
     start = _time.perf_counter()
@@ -327,8 +403,12 @@ def tune_baselines(
     *,
     command: str = "",
     log: Callable[[str], None] | None = None,
+    client: Any = None,
 ) -> dict[str, Any]:
-    """Tune every baseline in ``names``; the content of ``baseline_gains.json``."""
+    """Tune every baseline in ``names``; the content of ``baseline_gains.json``.
+
+    ``client`` (a dask client) scores the candidates on its workers, see :func:`tune_baseline`.
+    """
     settings = BaselineTuningSettings() if settings is None else settings
     settings.check()
     names = list(names)
@@ -349,7 +429,9 @@ def tune_baselines(
             "search": "agvtrack.tuning.differential_evolution on log10 gains (FOPID orders "
             "linear), the default gains one member of the initial population",
         },
-        "baselines": {name: tune_baseline(name, settings, log=log) for name in names},
+        "baselines": {
+            name: tune_baseline(name, settings, log=log, client=client) for name in names
+        },
     }
 
 

@@ -18,10 +18,13 @@ Controllers with a kernel
 - :class:`~agvtrack.control.lqr.LQRController` (scheduled gain table, feed-forward by computed
   torque) for a model without armature inductance (5 error states);
 - :class:`~agvtrack.control.pure_pursuit.PurePursuitController` without a ``reference`` of its
-  own (the path window extrapolated as an arc from the observed reference sample).
+  own (the path window extrapolated as an arc from the observed reference sample);
+- :class:`~agvtrack.control.neural.NeuralController` and
+  :class:`~agvtrack.control.nn_tracker.NNTrackerController` (the law its ``KERNEL_LAW`` names),
+  packed by :mod:`agvtrack.sim.neural_kernels`.
 
 Only these exact classes qualify: a subclass (which may override ``step``) and every other
-controller (neural, wrappers, user-written) run on the NumPy path.
+controller (online-trained, wrappers, user-written) run on the NumPy path.
 
 Adding a controller
 -------------------

@@ -76,7 +76,10 @@ def _input_processing(chain) -> tuple[list[int], np.ndarray] | None:
             )
         else:
             return None
-    table = np.array([[stage[r] for r in raw] for stage in stages]).reshape(len(stages), -1, 3)
+    # (S, rows, 3); a network without input processing has S = 0 stages
+    table = np.array([[stage[r] for r in raw] for stage in stages], dtype=float).reshape(
+        len(stages), len(raw), 3
+    )
     return raw, table
 
 

@@ -66,7 +66,7 @@ def test_nmpc_tuning_obeys_the_budget_and_returns_its_best_candidate():
 
 
 def test_a_search_stopped_after_generation_g_is_the_search_with_g_generations():
-    # what the shipped nmpc entry relies on: its run was stopped early (see its provenance)
+    # so the record of an interrupted run is the whole search of a smaller budget
     longer, shorter = [], []
     tune_baseline("kanayama", TINY, record=lambda v, c: longer.append((v, c)))
     short = replace(TINY, generations=1)
@@ -158,7 +158,8 @@ def test_shipped_nmpc_weights_build_the_benchmark_controller():
     )
     for p in baseline_parameters("nmpc"):
         assert getattr(controller, p.path[0]) == entry["table"][p.path[0]]
-        assert p.low <= entry["table"][p.path[0]] <= p.high
+        # inside the search box, up to the rounding of 10**log10(edge) (q_speed is on the edge)
+        assert p.low * (1 - 1e-14) <= entry["table"][p.path[0]] <= p.high * (1 + 1e-14)
     assert controller.r_increment == controller.DEFAULTS["r_increment"]  # held, as LQR's
 
 

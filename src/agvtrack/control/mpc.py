@@ -22,6 +22,8 @@ one interval (primal variables and multipliers). The batch is solved member by m
 its own warm start, so the cost per step grows linearly with ``B``. Wall time and iterations of
 every solve are recorded in :attr:`NMPCController.solve_times` and
 :attr:`NMPCController.iterations`.
+Controllers of one NLP structure (model, horizon, sample time, RK4 steps, warm-start setting,
+iteration limit) share one solver: the weights and bounds are inputs of a solve.
 
 CasADi is an optional dependency (``pip install 'agvtrack[nmpc]'``), imported when the
 controller is built.
@@ -212,8 +214,9 @@ class NMPCController(ModelBasedController):
     member); ``horizon``, ``sample_time`` and ``rk4_steps`` shape the NLP and are scalars.
     Defaults (:data:`DEFAULTS`): Bryson's rule with 1 cm position, 0.05 rad heading, 0.05 m/s
     speed and 2 V voltage-step scales, a terminal factor of 10, ``N = 20`` intervals of 0.05 s
-    (a one-second horizon, about the speed time constant 1.5 s of the plant): defaults, not
-    tuned yet. :data:`TUNABLE` gives the search bounds.
+    (a one-second horizon, about the speed time constant 1.5 s of the plant). :data:`TUNABLE`
+    gives the search bounds; the benchmark races the weights tuned on the training suite
+    (``agvtrack/data/baseline_gains.json``, :mod:`agvtrack.experiments.tune_baselines`).
     """
 
     DEFAULTS: ClassVar[dict[str, float]] = {

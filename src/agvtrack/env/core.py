@@ -421,6 +421,11 @@ class TrackingConfig:
         return state + self.measurement_noise * rng.standard_normal(state.shape[-1])
 
 
+def _config_field(name: str, doc: str) -> property:
+    """A read-only attribute that reads ``config.<name>`` (a shortcut, never a copy)."""
+    return property(lambda env: getattr(env.config, name), doc=doc)
+
+
 class ConfiguredEnv:
     """What both environments share: their :class:`TrackingConfig` and its shortcuts."""
 
@@ -449,15 +454,10 @@ class ConfiguredEnv:
         self.config = config
         self.render_mode = render_mode
 
-    @property
-    def voltage_limit(self) -> float:
-        """Motor voltage limit [V]."""
-        return self.config.voltage_limit
-
-    @property
-    def sample_time(self) -> float:
-        """Controller sampling period [s] (the duration of one step)."""
-        return self.config.sample_time
+    voltage_limit = _config_field("voltage_limit", "Motor voltage limit [V].")
+    sample_time = _config_field(
+        "sample_time", "Controller sampling period [s] (the duration of one step)."
+    )
 
 
 def episode_rng(np_random: np.random.Generator) -> np.random.Generator:

@@ -314,3 +314,21 @@ def test_channel_config_lists_per_member_gains_and_the_realisation():
     assert cfg["realization"] == "gl" and cfg["gl_memory"] == 0.5
     assert cfg["anti_windup"] == "clamp" and cfg["output_limits"] is None
     assert PIDChannel(kd=np.array([0.1, 0.2])).config()["type"] == "PIDChannel"
+
+
+def test_configuration_table_sets_the_operator_realisation_of_both_loops():
+    from agvtrack.control import make_controller
+    from agvtrack.vehicle import VehicleParams
+
+    options = {"realization": "gl", "gl_memory": 2.0, "gl_order": 2, "wb": 1e-2, "n": 3}
+    ctrl = make_controller({"name": "fopid", "topology": "mixer", **options}, VehicleParams())
+    for channel in (ctrl.heading, ctrl.speed):
+        assert {key: getattr(channel, key) for key in options} == options
+        assert (channel.wh, channel.discretization, channel.prewarp) == (1e3, "tustin", None)
+    assert ctrl.config()["realization"] == "gl"
+    with pytest.raises(ConfigError) as info:
+        make_controller({"name": "fopid", "gl_depth": 2}, VehicleParams())
+    assert info.value.field == "controller.gl_depth"
+    with pytest.raises(ConfigError) as info:
+        make_controller({"name": "fopid", "realization": "tustin"}, VehicleParams())
+    assert info.value.field == "fopid.realization"

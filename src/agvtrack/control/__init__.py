@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Unpack, get_args, get_origin, get_type_hints
 
 from agvtrack.control.base import Channel, Controller, Observation, TwoLoopController
 from agvtrack.errors import ConfigError
@@ -86,14 +86,26 @@ _FACTORIES: dict[str, tuple[Callable[..., Controller], str]] = {
 CONTROLLER_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 
 
-def _target_signature(target: str) -> inspect.Signature:
+def _target_keywords(target: str) -> set[str]:
+    """The keyword arguments ``target`` takes: its named parameters and the keys of a
+    ``**kwargs: Unpack[SomeTypedDict]`` (keyword arguments declared once, in the TypedDict)."""
     import importlib
 
     module_name, attribute = target.split(":")
     obj: Any = importlib.import_module(module_name)
     for part in attribute.split("."):
         obj = getattr(obj, part)
-    return inspect.signature(obj)
+    names = set()
+    for parameter in inspect.signature(obj).parameters.values():
+        if parameter.kind is not inspect.Parameter.VAR_KEYWORD:
+            names.add(parameter.name)
+            continue
+        declared = get_type_hints(obj.__init__ if inspect.isclass(obj) else obj)
+        hint = declared.get(parameter.name)
+        if get_origin(hint) is Unpack:
+            (keywords,) = get_args(hint)
+            names |= keywords.__required_keys__ | keywords.__optional_keys__
+    return names
 
 
 def make_controller(spec: dict[str, Any], vehicle_params: VehicleParams) -> Controller:
@@ -118,8 +130,7 @@ def make_controller(spec: dict[str, Any], vehicle_params: VehicleParams) -> Cont
         raise ConfigError("controller.name", name, f"one of {list(CONTROLLER_NAMES)}")
     factory, target = _FACTORIES[name]
     allowed = set(inspect.signature(factory).parameters) - {"params", "options"}
-    target_parameters = _target_signature(target).parameters
-    allowed |= set(target_parameters) - {"self", "cls", "vehicle_params", "kwargs"}
+    allowed |= _target_keywords(target) - {"self", "cls", "vehicle_params"}
     for key in options:
         if key not in allowed:
             raise ConfigError(

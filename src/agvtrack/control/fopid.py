@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any, Literal, TypedDict, Unpack, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -85,6 +85,7 @@ __all__ = [
     "FOPIDChannel",
     "FOPIDController",
     "FOPIDGains",
+    "OperatorOptions",
     "operator_zpk",
 ]
 
@@ -236,6 +237,23 @@ class FOPIDGains(LoopGains):
 
 
 # --------------------------------------------------------------------------- the channel
+class OperatorOptions(TypedDict, total=False):
+    """The keyword arguments of :class:`FOPIDChannel` that realise its fractional operators.
+
+    A two-loop controller passes them to both channels; their meaning and defaults are the
+    channel's (one declaration of them).
+    """
+
+    realization: Realization
+    wb: float
+    wh: float
+    n: int
+    gl_memory: float | None
+    gl_order: int
+    discretization: str
+    prewarp: float | None
+
+
 class FOPIDChannel(PIDChannel):
     """Discrete fractional-order PID law on one batched error signal.
 
@@ -535,31 +553,20 @@ class FOPIDController(TunedTwoLoopController):
         Sampling period [s]; the filters are designed for it.
     voltage_limit : float, optional
         Symmetric motor voltage limit [V] (fed back for anti-windup).
-    realization : {"oustaloup", "refined", "gl"}
-        Realisation of the fractional operators (both loops).
-    wb, wh, n, gl_memory, gl_order, discretization, prewarp
-        Passed to :class:`FOPIDChannel`.
     anti_windup : {"clamp", "back_calculation", "none"}
         Integrator protection of both loops.
     name : str
         Label in results.
+    **operators
+        The realisation of the fractional operators of both loops (:class:`OperatorOptions`:
+        ``realization``, ``wb``, ``wh``, ``n``, ``gl_memory``, ``gl_order``,
+        ``discretization``, ``prewarp``), passed to :class:`FOPIDChannel` with its defaults.
     """
 
     gains_type = FOPIDGains
     channel_type = FOPIDChannel
     default_gains = DEFAULT_FOPID_GAINS
-    channel_options = (
-        "realization",
-        "wb",
-        "wh",
-        "n",
-        "gl_memory",
-        "gl_order",
-        "anti_windup",
-        "sample_time",
-        "discretization",
-        "prewarp",
-    )
+    channel_options = ("anti_windup", "sample_time")
     recorded_options = ("realization", "anti_windup")
 
     def __init__(
@@ -569,15 +576,8 @@ class FOPIDController(TunedTwoLoopController):
         topology: Topology = "paper",
         sample_time: float = 0.01,
         voltage_limit: float | None = None,
-        realization: Realization = "oustaloup",
-        wb: float = 1e-3,
-        wh: float = 1e3,
-        n: int = 5,
-        gl_memory: float | None = None,
-        gl_order: int = 1,
-        discretization: str = "tustin",
-        prewarp: float | None = None,
         anti_windup: AntiWindup = "clamp",
         name: str = "fopid",
+        **operators: Unpack[OperatorOptions],
     ) -> None:
-        self._build(locals())
+        self._build(locals(), **operators)

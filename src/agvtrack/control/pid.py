@@ -407,15 +407,19 @@ class TunedTwoLoopController(TwoLoopController):
     default_gains: ClassVar[dict[str, dict[str, Any]]]
     #: Constructor arguments passed to both channels.
     channel_options: ClassVar[tuple[str, ...]]
-    #: Constructor arguments kept as attributes and added to :meth:`config`.
+    #: Channel settings kept as attributes of the controller and added to :meth:`config`.
     recorded_options: ClassVar[tuple[str, ...]]
 
-    def _build(self, arguments: Mapping[str, Any]) -> None:
-        """Check the topology and gains, then build both loops from the constructor's locals."""
+    def _build(self, arguments: Mapping[str, Any], **channel_keywords: Any) -> None:
+        """Check the topology and gains, then build both loops from the constructor's locals.
+
+        ``channel_keywords`` go to both channels as they are (the channel's defaults apply to
+        the ones not given).
+        """
         topology = check_topology(arguments["topology"])
         self.heading_gains = coerce_gains("heading", arguments["heading"], self.gains_type)
         self.speed_gains = coerce_gains("speed", arguments["speed"], self.gains_type)
-        options = {name: arguments[name] for name in self.channel_options}
+        options = {name: arguments[name] for name in self.channel_options} | channel_keywords
         TwoLoopController.__init__(
             self,
             self.channel_type(**self.heading_gains.to_dict(), **options),
@@ -426,7 +430,7 @@ class TunedTwoLoopController(TwoLoopController):
             name=arguments["name"],
         )
         for name in self.recorded_options:
-            setattr(self, name, arguments[name])
+            setattr(self, name, getattr(self.heading, name))
 
     @classmethod
     def default(cls, topology: Topology = "paper", **kwargs: Any) -> Self:

@@ -243,6 +243,35 @@ def test_identical_runs_give_identical_result_files(tmp_path: Path) -> None:
         assert (runs[0] / "timings.json").is_file()
 
 
+def test_a_second_ctrl_c_during_the_clean_up_is_ignored(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    # Impatient users press Ctrl-C twice: the second one, arriving while the first unwinds,
+    # must not replace the clean exit (status 130, one line) by death from the signal (-2).
+    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
+    for k, gap in enumerate((0.01, 0.05, 0.2)):
+        out = tmp_path / f"run{k}"
+        command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--duration", "400"]
+        process = subprocess.Popen(
+            [*command, "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True
+        )
+        partial = tmp_path / f".run{k}.partial"
+        deadline = time.monotonic() + 60
+        while not partial.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert partial.exists()
+        time.sleep(0.5)
+        process.send_signal(signal.SIGINT)
+        time.sleep(gap)
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=60)
+        assert process.returncode == 130, (gap, stderr)
+        assert "Traceback" not in stderr
+        assert (tmp_path / f"run{k}.failed" / "FAILED.txt").is_file()
+
+
 def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(tmp_path: Path) -> None:
     import signal
     import time

@@ -8,6 +8,7 @@ Ctrl-C with one line and exit status 130, never a traceback.
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from functools import wraps
@@ -38,6 +39,24 @@ def print_error(message: str) -> None:
     console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 
+def _interrupt_once() -> None:
+    """Let the first Ctrl-C interrupt the command and ignore the ones that follow.
+
+    The first SIGINT raises KeyboardInterrupt as usual; while that unwinds (the run folder is
+    renamed ``NAME.failed``, the one-line message printed) a second Ctrl-C would raise another
+    KeyboardInterrupt from inside the clean-up, escape every handler and end the process by
+    the signal (status -2, with a traceback) instead of exit status 130.
+    """
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return  # somebody else's handler (an embedding program): leave it alone
+
+    def interrupt(signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupt)
+
+
 # Typer may vendor its own click: find the classes through the exception it exports.
 _ClickException = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
 
@@ -55,6 +74,7 @@ class _OneLineErrors(TyperGroup):
     ) -> Any:
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        _interrupt_once()
         try:
             value = super().main(args, prog_name, complete_var, False, **extra)
         except _ClickException as exc:

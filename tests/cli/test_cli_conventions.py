@@ -296,3 +296,24 @@ def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(tmp_path: Path
     assert lines[-1].startswith("error: interrupted (Ctrl-C)"), stderr
     assert "KeyboardInterrupt" in (tmp_path / "run.failed" / "FAILED.txt").read_text()
     assert not out.exists() and not partial.exists()
+
+
+def test_an_error_raised_after_ctrl_c_is_reported_as_the_interruption(monkeypatch, capsys) -> None:
+    # C code interrupted by Ctrl-C (an extension module's import, say) may raise another error
+    # in place of the KeyboardInterrupt; after an interrupt it is the interruption.
+    import importlib
+
+    app_module = importlib.import_module("agvtrack.cli.app")  # the module, not the Typer app
+
+    @app_module.friendly_errors
+    def command() -> None:
+        raise ImportError("numba._devicearray failed to import")
+
+    monkeypatch.setattr(app_module, "_interrupted", True)
+    with pytest.raises(SystemExit) as stopped:
+        command()
+    assert stopped.value.code == 130
+    assert "interrupted (Ctrl-C)" in capsys.readouterr().err
+    monkeypatch.setattr(app_module, "_interrupted", False)
+    with pytest.raises(ImportError):  # without an interrupt, an unexpected error stays one
+        command()

@@ -39,6 +39,11 @@ def print_error(message: str) -> None:
     console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 
+#: Set by the first Ctrl-C: an error raised after it is reported as the interruption (C code
+#: such as an extension module's import may turn the KeyboardInterrupt into another error).
+_interrupted = False
+
+
 def _interrupt_once() -> None:
     """Let the first Ctrl-C interrupt the command and ignore the ones that follow.
 
@@ -51,6 +56,8 @@ def _interrupt_once() -> None:
         return  # somebody else's handler (an embedding program): leave it alone
 
     def interrupt(signum: int, frame: Any) -> None:
+        global _interrupted
+        _interrupted = True
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         raise KeyboardInterrupt
 
@@ -141,6 +148,11 @@ def friendly_errors(command: F) -> F:
                 "members) or lower AGVTRACK_MEMORY_LIMIT so that agvtrack refuses it up front"
             )
             sys.exit(EXIT_BAD_INPUT)
+        except Exception:
+            if not _interrupted:
+                raise
+            print_error("interrupted (Ctrl-C); an output folder begun is left as NAME.failed")
+            sys.exit(EXIT_INTERRUPTED)
 
     return wrapper  # type: ignore[return-value]
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from importlib import import_module
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -119,6 +120,9 @@ def simulate_command(
     from agvtrack.report.run_folders import write_simulation_run  # matplotlib: only now
 
     label = str(resolved.controller["name"])
+    # Load the compiled loops (numba) before the run folder exists: a Ctrl-C during that import
+    # surfaces from inside it as an ImportError, not as the interruption it is.
+    import_module("agvtrack.sim._loops")
     with RunFolder(out, force=force, command="simulate") as folder:
         result = scenario.run(progress=True)
         write_simulation_run(folder, result, resolved.to_dict(), label)

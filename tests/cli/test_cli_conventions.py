@@ -243,59 +243,45 @@ def test_identical_runs_give_identical_result_files(tmp_path: Path) -> None:
         assert (runs[0] / "timings.json").is_file()
 
 
-def test_a_second_ctrl_c_during_the_clean_up_is_ignored(tmp_path: Path) -> None:
+def _interrupt(tmp_path: Path, name: str) -> tuple[int, str]:
+    """Start a long simulate, press Ctrl-C once it runs, and again every 3 s while it still
+    runs, as a user would; return its status and stderr."""
     import signal
     import time
 
-    # Impatient users press Ctrl-C twice: the second one, arriving while the first unwinds,
-    # must not replace the clean exit (status 130, one line) by death from the signal (-2).
     env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
-    for k, gap in enumerate((0.01, 0.05, 0.2)):
-        out = tmp_path / f"run{k}"
-        command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--duration", "400"]
-        process = subprocess.Popen(
-            [*command, "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True
-        )
-        partial = tmp_path / f".run{k}.partial"
-        deadline = time.monotonic() + 60
-        while not partial.exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert partial.exists()
-        time.sleep(0.5)
-        process.send_signal(signal.SIGINT)
-        time.sleep(gap)
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-        _, stderr = process.communicate(timeout=60)
-        assert process.returncode == 130, (gap, stderr)
-        assert "Traceback" not in stderr
-        assert (tmp_path / f"run{k}.failed" / "FAILED.txt").is_file()
-
-
-def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(tmp_path: Path) -> None:
-    import signal
-    import time
-
-    out = tmp_path / "run"
-    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
-    command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--duration", "400"]
+    command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--duration", "4000"]
     process = subprocess.Popen(
-        [*command, "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True
+        [*command, "--out", str(tmp_path / name)], env=env, stderr=subprocess.PIPE, text=True
     )
-    partial = tmp_path / ".run.partial"
+    partial = tmp_path / f".{name}.partial"
     deadline = time.monotonic() + 60
     while not partial.exists() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert partial.exists()
-    time.sleep(0.5)  # inside the simulation loop
+    time.sleep(0.5)  # inside the run
     process.send_signal(signal.SIGINT)
-    _, stderr = process.communicate(timeout=60)
+    # A Ctrl-C that lands in a C callback (numba's compiler) is dropped by Python: press again.
+    for _ in range(10):
+        try:
+            _, stderr = process.communicate(timeout=3)
+            break
+        except subprocess.TimeoutExpired:
+            process.send_signal(signal.SIGINT)
+    else:
+        process.kill()
+        _, stderr = process.communicate()
+    return process.returncode, stderr
+
+
+def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(tmp_path: Path) -> None:
+    status, stderr = _interrupt(tmp_path, "run")
     lines = [line for line in stderr.splitlines() if line.strip() and "━" not in line]
-    assert process.returncode == 130, stderr
+    assert status == 130, stderr
     assert "Traceback" not in stderr
     assert lines[-1].startswith("error: interrupted (Ctrl-C)"), stderr
     assert "KeyboardInterrupt" in (tmp_path / "run.failed" / "FAILED.txt").read_text()
-    assert not out.exists() and not partial.exists()
+    assert not (tmp_path / "run").exists() and not (tmp_path / ".run.partial").exists()
 
 
 def test_an_error_raised_after_ctrl_c_is_reported_as_the_interruption(monkeypatch, capsys) -> None:
@@ -309,11 +295,11 @@ def test_an_error_raised_after_ctrl_c_is_reported_as_the_interruption(monkeypatc
     def command() -> None:
         raise ImportError("numba._devicearray failed to import")
 
-    monkeypatch.setattr(app_module, "_interrupted", True)
+    monkeypatch.setattr(app_module, "_interrupted_at", 0.0)
     with pytest.raises(SystemExit) as stopped:
         command()
     assert stopped.value.code == 130
     assert "interrupted (Ctrl-C)" in capsys.readouterr().err
-    monkeypatch.setattr(app_module, "_interrupted", False)
+    monkeypatch.setattr(app_module, "_interrupted_at", None)
     with pytest.raises(ImportError):  # without an interrupt, an unexpected error stays one
         command()

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from functools import wraps
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, NoReturn, TypeVar
 
 import typer
 from rich.console import Console
@@ -39,29 +40,36 @@ def print_error(message: str) -> None:
     console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 
-#: Set by the first Ctrl-C: an error raised after it is reported as the interruption (C code
-#: such as an extension module's import may turn the KeyboardInterrupt into another error).
-_interrupted = False
+#: Set by a Ctrl-C: an error raised after it is reported as the interruption (C code
+#: interrupted by Ctrl-C, an extension module's import say, may turn the KeyboardInterrupt
+#: into another error).
+_interrupted_at: float | None = None
 
 
-def _interrupt_once() -> None:
-    """Let the first Ctrl-C interrupt the command and ignore the ones that follow.
+def _interrupted() -> bool:
+    return _interrupted_at is not None
 
-    The first SIGINT raises KeyboardInterrupt as usual; while that unwinds (the run folder is
-    renamed ``NAME.failed``, the one-line message printed) a second Ctrl-C would raise another
-    KeyboardInterrupt from inside the clean-up, escape every handler and end the process by
-    the signal (status -2, with a traceback) instead of exit status 130.
-    """
+
+def _record_interrupts() -> None:
+    """Install the command line's Ctrl-C handler: Python's, which also records the interrupt."""
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         return  # somebody else's handler (an embedding program): leave it alone
 
     def interrupt(signum: int, frame: Any) -> None:
-        global _interrupted
-        _interrupted = True
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        global _interrupted_at
+        _interrupted_at = time.monotonic()
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, interrupt)
+
+
+def _exit_interrupted(message: str) -> NoReturn:
+    """One line and exit status 130; a Ctrl-C from now on is ignored: the default action that
+    Python restores while it shuts down would otherwise end the process by the signal (-2)."""
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    print_error(message)
+    sys.exit(EXIT_INTERRUPTED)
 
 
 # Typer may vendor its own click: find the classes through the exception it exports.
@@ -81,7 +89,7 @@ class _OneLineErrors(TyperGroup):
     ) -> Any:
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode, **extra)
-        _interrupt_once()
+        _record_interrupts()
         try:
             value = super().main(args, prog_name, complete_var, False, **extra)
         except _ClickException as exc:
@@ -92,8 +100,7 @@ class _OneLineErrors(TyperGroup):
                 print_error(exc.format_message())
             sys.exit(exc.exit_code)
         except (typer.Abort, KeyboardInterrupt):
-            print_error("interrupted")
-            sys.exit(EXIT_INTERRUPTED)
+            _exit_interrupted("interrupted")
         sys.exit(value if isinstance(value, int) else 0)
 
 
@@ -140,8 +147,7 @@ def friendly_errors(command: F) -> F:
             print_error(str(exc))
             sys.exit(EXIT_BAD_INPUT)
         except KeyboardInterrupt:
-            print_error("interrupted (Ctrl-C); an output folder begun is left as NAME.failed")
-            sys.exit(EXIT_INTERRUPTED)
+            _exit_interrupted("interrupted (Ctrl-C); an output folder begun is left as NAME.failed")
         except MemoryError:
             print_error(
                 "out of memory: choose a smaller run (shorter duration, fewer samples or "
@@ -149,10 +155,9 @@ def friendly_errors(command: F) -> F:
             )
             sys.exit(EXIT_BAD_INPUT)
         except Exception:
-            if not _interrupted:
+            if not _interrupted():
                 raise
-            print_error("interrupted (Ctrl-C); an output folder begun is left as NAME.failed")
-            sys.exit(EXIT_INTERRUPTED)
+            _exit_interrupted("interrupted (Ctrl-C); an output folder begun is left as NAME.failed")
 
     return wrapper  # type: ignore[return-value]
 

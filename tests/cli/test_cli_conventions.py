@@ -250,7 +250,7 @@ def _interrupt(tmp_path: Path, name: str) -> tuple[int, str]:
     import time
 
     env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
-    command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--duration", "4000"]
+    command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--duration", "10000"]
     process = subprocess.Popen(
         [*command, "--out", str(tmp_path / name)], env=env, stderr=subprocess.PIPE, text=True
     )

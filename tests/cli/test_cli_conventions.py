@@ -250,7 +250,9 @@ def _interrupt(tmp_path: Path, name: str) -> tuple[int, str]:
     import time
 
     env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
-    command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--duration", "10000"]
+    # open loop runs the NumPy loop (no compiled kernel): Python sees the key at the next step
+    command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--controller", "open_loop"]
+    command += ["--voltages", "1,1", "--duration", "400"]
     process = subprocess.Popen(
         [*command, "--out", str(tmp_path / name)], env=env, stderr=subprocess.PIPE, text=True
     )

@@ -253,8 +253,14 @@ def _interrupt(tmp_path: Path, name: str) -> tuple[int, str]:
     # open loop runs the NumPy loop (no compiled kernel): Python sees the key at the next step
     command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--controller", "open_loop"]
     command += ["--voltages", "1,1", "--duration", "400"]
+    # A program started from a terminal has Ctrl-C's default action; one started in the
+    # background (as this suite may be) inherits SIGINT ignored, and Python keeps it ignored.
     process = subprocess.Popen(
-        [*command, "--out", str(tmp_path / name)], env=env, stderr=subprocess.PIPE, text=True
+        [*command, "--out", str(tmp_path / name)],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     partial = tmp_path / f".{name}.partial"
     deadline = time.monotonic() + 60

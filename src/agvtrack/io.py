@@ -201,9 +201,12 @@ def _protected(path: Path) -> str | None:
 
 
 def _remove_tree(path: Path) -> None:
+    """Delete a folder agvtrack wrote (it holds the run manifest) or an empty one; anything
+    else is left alone, whatever the caller checked before (files may appear meanwhile)."""
     import shutil
 
-    shutil.rmtree(path, ignore_errors=True)
+    if is_run_folder(path) or _is_empty_folder(path):
+        shutil.rmtree(path, ignore_errors=True)
 
 
 class RunFolder:

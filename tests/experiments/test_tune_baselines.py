@@ -210,3 +210,35 @@ def test_bad_tuning_settings_are_named(field, value):
         else:
             assert isinstance(value, int | float) and not isinstance(value, bool)
             assert value > (1 if field == "spread" else 0) and np.isfinite(value)
+
+
+def test_cli_tunes_nmpc_on_a_scheduler_when_asked(tmp_path, monkeypatch):
+    pytest.importorskip("dask.distributed")
+    from agvtrack.experiments import tune_baselines as module
+
+    calls = []
+
+    def fake_tune(names, settings, *, command, log, client=None):
+        calls.append((list(names), client))
+        # the client reaches a real worker: tasks run there
+        assert client.submit(lambda x: 2 * x, 21).result() == 42
+        return {"baselines": {}, "provenance": {"command": command}}
+
+    monkeypatch.setattr(module, "tune_baselines", fake_tune)
+    out = tmp_path / "g"
+    result = CliRunner().invoke(
+        app,
+        [
+            "benchmark",
+            "--tune-baselines",
+            "--controllers",
+            "nmpc,lqr",
+            "--scheduler",
+            "local-cluster:1",
+            "--out",
+            str(out),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert [names for names, _ in calls] == [["nmpc", "lqr"]]
+    assert (out / "baseline_gains.json").is_file()

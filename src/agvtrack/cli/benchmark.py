@@ -70,7 +70,8 @@ def benchmark_command(
         bool,
         option(
             "Only tune the baselines on the training suite and write "
-            "OUT/baseline_gains.json (the shipped file's command)."
+            "OUT/baseline_gains.json (the shipped file's command); nmpc only when "
+            "named in --controllers, best with --scheduler."
         ),
     ] = False,
     force: Force = False,
@@ -78,7 +79,7 @@ def benchmark_command(
     """Run every controller on every evaluation run; write leaderboard.json/.md and report.html."""
     integer("--seed", seed, minimum=0)
     if tune_baselines:
-        _tune_baselines(out, controllers, seed, force)
+        _tune_baselines(out, controllers, seed, force, scheduler)
         return
     from dataclasses import replace
 
@@ -162,9 +163,17 @@ def benchmark_command(
     )
 
 
-def _tune_baselines(out: Path, controllers: str | None, seed: int, force: bool) -> None:
-    """``--tune-baselines``: tune on the training suite, write ``OUT/baseline_gains.json``."""
+def _tune_baselines(
+    out: Path, controllers: str | None, seed: int, force: bool, scheduler: str | None
+) -> None:
+    """``--tune-baselines``: tune on the training suite, write ``OUT/baseline_gains.json``.
+
+    Without ``--controllers`` the five classical baselines; ``nmpc`` only when named (one
+    evaluation of the training batch is 5400 IPOPT solves: give it ``--scheduler``).
+    """
+    from agvtrack.cli.robustness import open_client
     from agvtrack.experiments.tune_baselines import (
+        ALL_TUNABLE_BASELINES,
         BASELINE_GAINS_KIND,
         TUNABLE_BASELINES,
         BaselineTuningSettings,
@@ -177,18 +186,25 @@ def _tune_baselines(out: Path, controllers: str | None, seed: int, force: bool) 
     else:
         names = parse_controller_list(controllers)
         for name in names:
-            if name not in TUNABLE_BASELINES:
-                raise ConfigError("--controllers", name, f"baselines among {TUNABLE_BASELINES}")
+            if name not in ALL_TUNABLE_BASELINES:
+                raise ConfigError(
+                    "--controllers", name, f"baselines among {list(ALL_TUNABLE_BASELINES)}"
+                )
     settings = BaselineTuningSettings(seed=seed)
     settings.check()
     command = "agvtrack " + " ".join(sys.argv[1:])
     start = time.perf_counter()
-    with RunFolder(out, force=force, command="benchmark --tune-baselines") as folder:
+    with (
+        RunFolder(out, force=force, command="benchmark --tune-baselines") as folder,
+        ExitStack() as stack,
+    ):
+        client = open_client(scheduler, stack)[0] if scheduler is not None else None
         gains = tune_baselines(
             names,
             settings,
             command=command,
             log=lambda line: console.print(line, highlight=False),
+            client=client,
         )
         gains["provenance"]["machine"] = (
             f"{platform.system()} {platform.machine()}, python {platform.python_version()}"

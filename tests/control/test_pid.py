@@ -310,3 +310,16 @@ def test_controller_limits_of_the_wrong_type_are_config_errors(value):
             check_voltage_limit(value)
     with pytest.raises(ConfigError, match="controller.sample_time"):
         check_sample_time(value)
+
+
+def test_pid_refuses_fractional_operator_options_and_fopid_gains():
+    from agvtrack.control.fopid import FOPIDGains
+
+    with pytest.raises(ConfigError) as err:
+        PIDController(PIDGains(kp=1.0), PIDGains(kp=1.0), realization="gl")
+    assert err.value.field == "controller.realization"
+    # FOPID gains are PID gains with orders: a PID must not drop the orders silently
+    with pytest.raises(ConfigError) as err:
+        PIDController(FOPIDGains(kp=1.0, lam=0.5), PIDGains(kp=1.0))
+    assert err.value.field == "controller.heading"
+    assert PIDController(PIDGains(), PIDGains()).name == "pid"

@@ -45,17 +45,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, TypedDict, Unpack, get_args
+from typing import Any, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import signal
 
-from agvtrack.control.base import Topology
 from agvtrack.control.pid import (
     AntiWindup,
-    LoopGains,
+    OperatorOptions,
     PIDChannel,
+    PIDGains,
+    Realization,
     TunedTwoLoopController,
     _gain,
     gain_tables,
@@ -72,7 +73,6 @@ from agvtrack.fractional import (
 from agvtrack.fractional._checks import band as check_band
 from agvtrack.fractional.oustaloup import _fractional_zpk
 
-Realization = Literal["oustaloup", "refined", "gl"]
 REALIZATIONS: tuple[str, ...] = get_args(Realization)
 #: Largest Oustaloup order n (2n + 1 poles): far beyond practical use (FOMCON's default is 5),
 #: and below the order at which the filter's gain, a product of 2n + 1 frequency ratios,
@@ -215,45 +215,23 @@ def _positive_or_none(name: str, value: float | None, unit: str) -> float | None
 
 # --------------------------------------------------------------------------- the gains
 @dataclass(frozen=True)
-class FOPIDGains(LoopGains):
-    """Gains and orders of one FOPID loop.
+class FOPIDGains(PIDGains):
+    """Gains and orders of one FOPID loop: a PID loop's gains with the orders λ, μ added.
+
+    ``lam = mu = 1`` is the PID of the same gains (:class:`PIDGains`); ``kp, ki, kd`` are in
+    V per error unit · s^-λ (integral) and · s^μ (derivative).
 
     Attributes
     ----------
-    kp, ki, kd : float
-        Proportional, integral, derivative gains [V per error unit (· s^-λ, · s^μ)].
     lam, mu : float
         Integral and derivative orders, each in (0, 2).
-    derivative_filter : float
-        Derivative filter time constant ``τ_f`` [s].
     """
 
-    kp: float = 0.0
-    ki: float = 0.0
-    kd: float = 0.0
     lam: float = 1.0
     mu: float = 1.0
-    derivative_filter: float = 0.0
 
 
 # --------------------------------------------------------------------------- the channel
-class OperatorOptions(TypedDict, total=False):
-    """The keyword arguments of :class:`FOPIDChannel` that realise its fractional operators.
-
-    A two-loop controller passes them to both channels; their meaning and defaults are the
-    channel's (one declaration of them).
-    """
-
-    realization: Realization
-    wb: float
-    wh: float
-    n: int
-    gl_memory: float | None
-    gl_order: int
-    discretization: str
-    prewarp: float | None
-
-
 class FOPIDChannel(PIDChannel):
     """Discrete fractional-order PID law on one batched error signal.
 
@@ -555,8 +533,8 @@ class FOPIDController(TunedTwoLoopController):
         Symmetric motor voltage limit [V] (fed back for anti-windup).
     anti_windup : {"clamp", "back_calculation", "none"}
         Integrator protection of both loops.
-    name : str
-        Label in results.
+    name : str, optional
+        Label in results (default ``"fopid"``).
     **operators
         The realisation of the fractional operators of both loops (:class:`OperatorOptions`:
         ``realization``, ``wb``, ``wh``, ``n``, ``gl_memory``, ``gl_order``,
@@ -568,16 +546,5 @@ class FOPIDController(TunedTwoLoopController):
     default_gains = DEFAULT_FOPID_GAINS
     channel_options = ("anti_windup", "sample_time")
     recorded_options = ("realization", "anti_windup")
-
-    def __init__(
-        self,
-        heading: FOPIDGains | dict[str, float],
-        speed: FOPIDGains | dict[str, float],
-        topology: Topology = "paper",
-        sample_time: float = 0.01,
-        voltage_limit: float | None = None,
-        anti_windup: AntiWindup = "clamp",
-        name: str = "fopid",
-        **operators: Unpack[OperatorOptions],
-    ) -> None:
-        self._build(locals(), **operators)
+    takes_operators = True
+    default_name = "fopid"

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, ClassVar, Literal, Self, get_args
+from typing import Any, ClassVar, Literal, Self, TypedDict, Unpack, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -51,6 +51,7 @@ __all__ = [
     "ANTI_WINDUP",
     "DEFAULT_GAINS",
     "LoopGains",
+    "OperatorOptions",
     "PIDChannel",
     "PIDController",
     "PIDGains",
@@ -59,6 +60,25 @@ __all__ = [
 
 AntiWindup = Literal["clamp", "back_calculation", "none"]
 ANTI_WINDUP: tuple[str, ...] = get_args(AntiWindup)
+Realization = Literal["oustaloup", "refined", "gl"]
+
+
+class OperatorOptions(TypedDict, total=False):
+    """The keyword arguments of :class:`~agvtrack.control.fopid.FOPIDChannel` that realise
+    its fractional operators.
+
+    :class:`~agvtrack.control.fopid.FOPIDController` passes them to both channels; their
+    meaning and defaults are the channel's (one declaration of them). A PID has none.
+    """
+
+    realization: Realization
+    wb: float
+    wh: float
+    n: int
+    gl_memory: float | None
+    gl_order: int
+    discretization: str
+    prewarp: float | None
 
 
 def _gain(name: str, value: ArrayLike) -> float | np.ndarray:
@@ -360,7 +380,8 @@ def coerce_gains(name: str, gains: Any, gains_type: type) -> Any:
     ConfigError
         For unknown keys (named, with the allowed ones) or another type.
     """
-    if isinstance(gains, gains_type):
+    # the exact type: FOPIDGains are PIDGains with orders, which a PID must not drop silently
+    if type(gains) is gains_type:
         return gains
     allowed = sorted(gains_type.__dataclass_fields__)
     if isinstance(gains, dict):
@@ -393,10 +414,10 @@ def with_default_gains(kwargs: dict[str, Any], defaults: dict[str, Any]) -> dict
 class TunedTwoLoopController(TwoLoopController):
     """Two channels of one law, each built from its loop's gains, with tuned defaults.
 
-    The construction, the tuned defaults (:meth:`default`) and the description shared by
+    The constructor, the tuned defaults (:meth:`default`) and the description shared by
     :class:`PIDController` and :class:`~agvtrack.control.fopid.FOPIDController`; a subclass
-    names its gains type, channel type and default-gain table and calls :meth:`_build` with
-    its constructor's arguments.
+    names its gains type, channel type, default-gain table and default name (the subclass's
+    docstring lists the constructor's parameters).
     """
 
     #: The gains dataclass of one loop.
@@ -409,28 +430,51 @@ class TunedTwoLoopController(TwoLoopController):
     channel_options: ClassVar[tuple[str, ...]]
     #: Channel settings kept as attributes of the controller and added to :meth:`config`.
     recorded_options: ClassVar[tuple[str, ...]]
+    #: Whether the channels take :class:`OperatorOptions`.
+    takes_operators: ClassVar[bool] = False
+    #: The label in results when ``name`` is not given.
+    default_name: ClassVar[str]
 
-    def _build(self, arguments: Mapping[str, Any], **channel_keywords: Any) -> None:
-        """Check the topology and gains, then build both loops from the constructor's locals.
+    def __init__(
+        self,
+        heading: LoopGains | dict[str, float],
+        speed: LoopGains | dict[str, float],
+        topology: Topology = "paper",
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        anti_windup: AntiWindup = "clamp",
+        name: str | None = None,
+        **operators: Unpack[OperatorOptions],
+    ) -> None:
+        """Check the topology and gains, then build both loops.
 
-        ``channel_keywords`` go to both channels as they are (the channel's defaults apply to
-        the ones not given).
+        The operator options go to both channels as they are (the channel's defaults apply to
+        the ones not given); a controller whose channels have no fractional operators refuses
+        them.
         """
-        topology = check_topology(arguments["topology"])
-        self.heading_gains = coerce_gains("heading", arguments["heading"], self.gains_type)
-        self.speed_gains = coerce_gains("speed", arguments["speed"], self.gains_type)
-        options = {name: arguments[name] for name in self.channel_options} | channel_keywords
+        if operators and not self.takes_operators:
+            key = next(iter(operators))
+            raise ConfigError(
+                f"controller.{key}",
+                operators[key],
+                f"no option of {type(self).__name__}: only fopid realises fractional operators",
+            )
+        topology = check_topology(topology)
+        self.heading_gains = coerce_gains("heading", heading, self.gains_type)
+        self.speed_gains = coerce_gains("speed", speed, self.gains_type)
+        arguments = {"anti_windup": anti_windup, "sample_time": sample_time}
+        options = {k: arguments[k] for k in self.channel_options} | dict(operators)
         TwoLoopController.__init__(
             self,
             self.channel_type(**self.heading_gains.to_dict(), **options),
             self.channel_type(**self.speed_gains.to_dict(), **options),
             topology=topology,
-            sample_time=arguments["sample_time"],
-            voltage_limit=arguments["voltage_limit"],
-            name=arguments["name"],
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=self.default_name if name is None else name,
         )
-        for name in self.recorded_options:
-            setattr(self, name, getattr(self.heading, name))
+        for key in self.recorded_options:
+            setattr(self, key, getattr(self.heading, key))
 
     @classmethod
     def default(cls, topology: Topology = "paper", **kwargs: Any) -> Self:
@@ -470,8 +514,8 @@ class PIDController(TunedTwoLoopController):
         for anti-windup.
     anti_windup : {"clamp", "back_calculation", "none"}
         Integrator protection of both loops.
-    name : str
-        Label in results.
+    name : str, optional
+        Label in results (default ``"pid"``).
 
     Notes
     -----
@@ -486,15 +530,4 @@ class PIDController(TunedTwoLoopController):
     default_gains = DEFAULT_GAINS
     channel_options = ("anti_windup",)
     recorded_options = ("anti_windup",)
-
-    def __init__(
-        self,
-        heading: PIDGains | dict[str, float],
-        speed: PIDGains | dict[str, float],
-        topology: Topology = "paper",
-        sample_time: float = 0.01,
-        voltage_limit: float | None = None,
-        anti_windup: AntiWindup = "clamp",
-        name: str = "pid",
-    ) -> None:
-        self._build(locals())
+    default_name = "pid"

@@ -243,15 +243,23 @@ def test_identical_runs_give_identical_result_files(tmp_path: Path) -> None:
         assert (runs[0] / "timings.json").is_file()
 
 
-def _interrupt(tmp_path: Path, name: str) -> tuple[int, str]:
-    """Start a long simulate, press Ctrl-C once it runs, and again every 3 s while it still
-    runs, as a user would; return its status and stderr."""
+def _interrupt(
+    tmp_path: Path,
+    name: str,
+    *,
+    module: str = "agvtrack.cli",
+    after: float | None = None,
+    double: bool = False,
+) -> tuple[int, str]:
+    """Start a long simulate, press Ctrl-C once it runs (or ``after`` seconds from its start,
+    while it loads), and again every 3 s while it still runs, as a user would; ``double``
+    presses twice 50 ms apart the first time. Return its status and stderr."""
     import signal
     import time
 
     env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
     # open loop runs the NumPy loop (no compiled kernel): Python sees the key at the next step
-    command = [sys.executable, "-m", "agvtrack.cli", "simulate", "--controller", "open_loop"]
+    command = [sys.executable, "-m", module, "simulate", "--controller", "open_loop"]
     command += ["--voltages", "1,1", "--duration", "400"]
     # A program started from a terminal has Ctrl-C's default action; one started in the
     # background (as this suite may be) inherits SIGINT ignored, and Python keeps it ignored.
@@ -262,13 +270,18 @@ def _interrupt(tmp_path: Path, name: str) -> tuple[int, str]:
         text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    partial = tmp_path / f".{name}.partial"
-    deadline = time.monotonic() + 60
-    while not partial.exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert partial.exists()
-    time.sleep(0.5)  # inside the run
+    if after is None:
+        partial = tmp_path / f".{name}.partial"
+        deadline = time.monotonic() + 60
+        while not partial.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert partial.exists()
+        after = 0.5  # inside the run
+    time.sleep(after)
     process.send_signal(signal.SIGINT)
+    if double:
+        time.sleep(0.05)
+        process.send_signal(signal.SIGINT)
     # A Ctrl-C that lands in a C callback (numba's compiler) is dropped by Python: press again.
     for _ in range(10):
         try:
@@ -282,14 +295,35 @@ def _interrupt(tmp_path: Path, name: str) -> tuple[int, str]:
     return process.returncode, stderr
 
 
+def _last_line(stderr: str) -> str:
+    return [line for line in stderr.splitlines() if line.strip() and "━" not in line][-1]
+
+
 def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(tmp_path: Path) -> None:
     status, stderr = _interrupt(tmp_path, "run")
-    lines = [line for line in stderr.splitlines() if line.strip() and "━" not in line]
     assert status == 130, stderr
     assert "Traceback" not in stderr
-    assert lines[-1].startswith("error: interrupted (Ctrl-C)"), stderr
+    assert _last_line(stderr).startswith("error: interrupted (Ctrl-C)"), stderr
     assert "KeyboardInterrupt" in (tmp_path / "run.failed" / "FAILED.txt").read_text()
     assert not (tmp_path / "run").exists() and not (tmp_path / ".run.partial").exists()
+
+
+def test_a_double_ctrl_c_does_not_interrupt_the_clean_up(tmp_path: Path) -> None:
+    # the second press, 50 ms later, lands while the first one's clean-up renames the folder
+    status, stderr = _interrupt(tmp_path, "run", double=True)
+    assert status == 130 and "Traceback" not in stderr, stderr
+    assert (tmp_path / "run.failed" / "FAILED.txt").is_file()
+    assert not (tmp_path / "run").exists() and not (tmp_path / ".run.partial").exists()
+
+
+@pytest.mark.parametrize("after", [0.1, 0.25, 0.4])
+def test_ctrl_c_while_the_command_line_loads_is_one_line(tmp_path: Path, after: float) -> None:
+    status, stderr = _interrupt(tmp_path, "run", module="agvtrack", after=after)
+    # 130, or killed by SIGINT: Python ends that way when the key reached C code that reported
+    # it on (a shell shows 130 for both)
+    assert status in (130, -2), stderr
+    assert "Traceback" not in stderr
+    assert _last_line(stderr).startswith("error: interrupted"), stderr
 
 
 def test_an_error_raised_after_ctrl_c_is_reported_as_the_interruption(monkeypatch, capsys) -> None:
@@ -303,11 +337,13 @@ def test_an_error_raised_after_ctrl_c_is_reported_as_the_interruption(monkeypatc
     def command() -> None:
         raise ImportError("numba._devicearray failed to import")
 
-    monkeypatch.setattr(app_module, "_interrupted_at", 0.0)
+    from agvtrack import _interrupts
+
+    monkeypatch.setattr(_interrupts, "interrupted_at", 0.0)
     with pytest.raises(SystemExit) as stopped:
         command()
     assert stopped.value.code == 130
     assert "interrupted (Ctrl-C)" in capsys.readouterr().err
-    monkeypatch.setattr(app_module, "_interrupted_at", None)
+    monkeypatch.setattr(_interrupts, "interrupted_at", None)
     with pytest.raises(ImportError):  # without an interrupt, an unexpected error stays one
         command()

@@ -8,9 +8,7 @@ Ctrl-C with one line and exit status 130, never a traceback.
 
 from __future__ import annotations
 
-import signal
 import sys
-import time
 from collections.abc import Callable, Sequence
 from functools import wraps
 from typing import Annotated, Any, NoReturn, TypeVar
@@ -20,7 +18,7 @@ from rich.console import Console
 from rich.markup import escape
 from typer.core import TyperGroup
 
-from agvtrack import __version__
+from agvtrack import __version__, _interrupts
 from agvtrack.errors import AgvtrackError
 
 __all__ = ["app", "console", "stdout", "friendly_errors", "print_error"]
@@ -32,7 +30,7 @@ stdout = Console(highlight=False, soft_wrap=True)
 
 #: Exit status of a bad option or input, and of an interrupted run.
 EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = _interrupts.EXIT_INTERRUPTED
 
 
 def print_error(message: str) -> None:
@@ -40,36 +38,12 @@ def print_error(message: str) -> None:
     console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 
-#: Set by a Ctrl-C: an error raised after it is reported as the interruption (C code
-#: interrupted by Ctrl-C, an extension module's import say, may turn the KeyboardInterrupt
-#: into another error).
-_interrupted_at: float | None = None
-
-
 def _interrupted() -> bool:
-    return _interrupted_at is not None
-
-
-def _record_interrupts() -> None:
-    """Install the command line's Ctrl-C handler: Python's, which also records the interrupt."""
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        return  # somebody else's handler (an embedding program): leave it alone
-
-    def interrupt(signum: int, frame: Any) -> None:
-        global _interrupted_at
-        _interrupted_at = time.monotonic()
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, interrupt)
+    return _interrupts.interrupted()
 
 
 def _exit_interrupted(message: str) -> NoReturn:
-    """One line and exit status 130; a Ctrl-C from now on is ignored: the default action that
-    Python restores while it shuts down would otherwise end the process by the signal (-2)."""
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-    print_error(message)
-    sys.exit(EXIT_INTERRUPTED)
+    _interrupts.exit_interrupted(message, write=print_error)
 
 
 # Typer may vendor its own click: find the classes through the exception it exports.
@@ -89,7 +63,7 @@ class _OneLineErrors(TyperGroup):
     ) -> Any:
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode, **extra)
-        _record_interrupts()
+        _interrupts.install()
         try:
             value = super().main(args, prog_name, complete_var, False, **extra)
         except _ClickException as exc:

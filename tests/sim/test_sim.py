@@ -288,6 +288,11 @@ def test_result_round_trips_through_npz_and_csv(tmp_path) -> None:
     lines = result.to_csv(tmp_path / "run.csv").read_text().splitlines()
     assert lines[0].split(",")[:6] == ["t", "x", "y", "theta", "v", "omega"]
     assert len(lines) == 1 + result.t.size
+    # the CSV holds every value to 10 significant digits, read back as written
+    table = np.loadtxt(tmp_path / "run.csv", delimiter=",", skiprows=1)
+    n = result.state.shape[-1]
+    np.testing.assert_allclose(table[:, 1 : 1 + n], result.state[0], rtol=1e-9, atol=1e-300)
+    assert lines[1].split(",")[1] == f"{result.state[0, 0, 0]:.10g}"
 
 
 @pytest.mark.parametrize(

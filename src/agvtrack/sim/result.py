@@ -137,7 +137,8 @@ class SimResult:
         }
         table = np.column_stack(list(columns.values()))
         lines = [",".join(columns)]
-        lines += [",".join(f"{value:.10g}" for value in row) for row in table]
+        row_format = ",".join(["%.10g"] * table.shape[1])  # one format per row, not per value
+        lines += [row_format % tuple(row) for row in table.tolist()]
         return atomic_write_text(path, "\n".join(lines) + "\n")
 
     def save(self, path: str | Path) -> Path:

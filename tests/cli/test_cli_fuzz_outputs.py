@@ -52,6 +52,9 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
     "train-tracker": {
         "--seed": st.one_of(NEGATIVE_INT, NOT_AN_INT),
         "--closed-loop-iterations": st.one_of(NEGATIVE_INT, NOT_AN_INT, NOT_A_NUMBER),
+        "--teacher-gain": st.sampled_from(
+            ["q_along", "q_along=x", "=3", "kx=0", "kx=-2", "bogus=2", "kx=nan", "q_along=30"]
+        ),
     },
 }
 

@@ -88,6 +88,20 @@ def test_shipped_weights_load_with_their_provenance():
     np.testing.assert_array_equal(controller.theta[0], net.get_params())
 
 
+def test_the_shipped_teacher_is_the_tuned_lqr_with_thirty_times_the_position_weights():
+    from agvtrack.experiments.tune_baselines import baseline_tables
+
+    _, provenance = load_shipped()
+    teacher = provenance["settings"]["teacher"]
+    tuned = baseline_tables()["lqr"]
+    assert teacher["name"] == tuned.pop("name") == "lqr"
+    assert set(teacher) == set(tuned) | {"name"}
+    for name, value in tuned.items():
+        factor = 30.0 if name in ("q_along", "q_cross") else 1.0
+        assert teacher[name] == pytest.approx(factor * value, rel=1e-12), name
+    assert "--teacher-gain q_along=30" in provenance["command"]
+
+
 def test_shipped_tracker_never_diverges_on_a_quick_evaluation_scenario():
     scenario = replace(EVALUATION_SUITE[0], duration=10.0)
     draws = [draw_run(scenario, i) for i in range(4)]

@@ -7,6 +7,7 @@ from agvtrack.control.kanayama import KanayamaController
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import (
     EVALUATION_SUITE,
+    HOLDOUT_SUITE,
     TRAINING_SUITE,
     VALIDATION_SUITE,
     draw_run,
@@ -69,3 +70,31 @@ def test_a_run_does_not_depend_on_its_batch():
     alone = simulate_runs(KanayamaController(voltage_limit=24.0), short, draws[2:3])
     np.testing.assert_array_equal(together.state[2], alone.state[0])
     np.testing.assert_array_equal(together.voltages[2], alone.voltages[0])
+
+
+def test_the_holdout_suite_shares_no_reference_stream_or_draw_with_the_others():
+    others = TRAINING_SUITE + VALIDATION_SUITE + EVALUATION_SUITE
+    keys = {_reference_key(s) for s in others}
+    strip = lambda s: repr(sorted((k, v) for k, v in s.reference.items()))  # noqa: E731
+    stripped = {strip(s) for s in others}
+    for scenario in HOLDOUT_SUITE:
+        assert _reference_key(scenario) not in keys, scenario.name
+        assert strip(scenario) not in stripped, scenario.name
+    assert not {s.name for s in HOLDOUT_SUITE} & {s.name for s in others}
+    assert {s.stream for s in HOLDOUT_SUITE}.isdisjoint({s.stream for s in others})
+    offsets = {tuple(draw_run(s, i).pose_offset) for s in others for i in range(s.seeds)}
+    factors = {tuple(draw_run(s, i).factors.values()) for s in others for i in range(s.seeds)}
+    for s in HOLDOUT_SUITE:
+        for i in range(s.seeds):
+            assert tuple(draw_run(s, i).pose_offset) not in offsets
+            assert tuple(draw_run(s, i).factors.values()) not in factors
+
+
+def test_the_holdout_suite_has_the_evaluation_spread_and_length():
+    spread = {(s.perturbation, s.pose_offset_std, s.noise, s.duration) for s in HOLDOUT_SUITE}
+    stochastic = [s for s in EVALUATION_SUITE if s.stochastic]
+    assert spread == {(s.perturbation, s.pose_offset_std, s.noise, s.duration) for s in stochastic}
+    # its splines are other random walks than the evaluation's
+    points = [s.reference["points"] for s in HOLDOUT_SUITE if s.reference["name"] == "waypoints"]
+    evaluation = [s.reference["points"] for s in EVALUATION_SUITE if "points" in s.reference]
+    assert len(points) == 2 and not any(p in evaluation for p in points)

@@ -12,8 +12,10 @@ from agvtrack.experiments.tracker import (
     TrackerTrainingSettings,
     _ClosedLoopProblem,
     closed_loop_residuals,
+    holdout_scores,
     imitation_data,
     save_weights,
+    scale_teacher_gains,
     train_tracker,
 )
 
@@ -110,3 +112,44 @@ def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
 def test_bad_settings_are_named(change):
     with pytest.raises(ConfigError, match=f"tracker.{next(iter(change))}"):
         replace(TrackerTrainingSettings(), **change).check()
+
+
+def test_teacher_gains_are_scaled_from_the_table_or_the_default():
+    from agvtrack.control.lqr import LQRController
+
+    table = {"name": "lqr", "q_along": 10.0, "q_heading": 3.0}
+    scaled = scale_teacher_gains(table, {"q_along": 30, "q_cross": 2.0})
+    assert scaled == {
+        "name": "lqr",
+        "q_along": 300.0,
+        "q_heading": 3.0,
+        "q_cross": 2.0 * LQRController.DEFAULTS["q_cross"],
+    }
+    assert table == {"name": "lqr", "q_along": 10.0, "q_heading": 3.0}  # not changed
+    assert scale_teacher_gains({"name": "kanayama"}, {"ky": 0.5})["ky"] == 8.0  # 0.5 × 16
+    with pytest.raises(ConfigError, match="tracker.teacher_gain"):
+        scale_teacher_gains({"name": "kanayama"}, {"q_along": 2.0})
+    with pytest.raises(ConfigError, match="tracker.teacher_gain.kx"):
+        scale_teacher_gains({"name": "kanayama"}, {"kx": 0.0})
+
+
+def test_holdout_scores_pool_every_run_of_the_suite():
+    from agvtrack.control import make_controller
+    from agvtrack.vehicle import VehicleParams
+
+    suite = (
+        replace(SHORT[0], name="a", seeds=2),
+        replace(SHORT[0], name="b", seeds=3, reference={"name": "circle"}),
+    )
+    table = {"name": "kanayama", "ky": 30.0}
+    scores = holdout_scores({"k": table}, suite)["k"]
+    rmse = []
+    for scenario in suite:
+        draws = [draw_run(scenario, i) for i in range(scenario.seeds)]
+        controller = make_controller({**table, "voltage_limit": 24.0}, VehicleParams())
+        rmse.append(simulate_runs(controller, scenario, draws).metrics()["position_rmse"])
+    rmse = np.concatenate(rmse)
+    assert rmse.size == 5
+    np.testing.assert_allclose(scores["median_position_rmse"], np.median(rmse), rtol=1e-12)
+    np.testing.assert_allclose(scores["max_position_rmse"], np.max(rmse), rtol=1e-12)
+    assert scores["diverged"] == 0 and scores["mean_voltage_tv_per_s"] > 0

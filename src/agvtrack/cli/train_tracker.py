@@ -7,12 +7,30 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 
 from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
 
 __all__ = ["train_tracker_command"]
+
+
+def parse_gain_factors(items: list[str]) -> dict[str, float]:
+    """``["q_along=30", "q_cross=30"]`` → ``{"q_along": 30.0, "q_cross": 30.0}``."""
+    from agvtrack.errors import ConfigError
+
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            factor = float(value)
+        except ValueError:
+            factor = float("nan")
+        if not sep or not name.strip() or not np.isfinite(factor):
+            raise ConfigError("--teacher-gain", item, "NAME=FACTOR with a finite number")
+        out[name.strip()] = factor
+    return out
 
 
 @app.command("train-tracker")
@@ -31,13 +49,24 @@ def train_tracker_command(
         bool,
         typer.Option(help="The teacher with its gains tuned on the training batch (shipped)."),
     ] = False,
+    teacher_gain: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Multiply a teacher gain, NAME=FACTOR (repeat), e.g. q_along=30 for lqr."
+        ),
+    ] = None,
     force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Train the nn_tracker's feedback network on the training suite and write its weights."""
     from dataclasses import replace
 
     from agvtrack.errors import ConfigError
-    from agvtrack.experiments.tracker import TrackerTrainingSettings, save_weights, train_tracker
+    from agvtrack.experiments.tracker import (
+        TrackerTrainingSettings,
+        save_weights,
+        scale_teacher_gains,
+        train_tracker,
+    )
     from agvtrack.io import RunFolder, write_json
 
     integer("--seed", seed, minimum=0)
@@ -53,6 +82,8 @@ def train_tracker_command(
         from agvtrack.experiments.tune_baselines import baseline_tables
 
         table = baseline_tables()[teacher]
+    if teacher_gain:
+        table = scale_teacher_gains(table, parse_gain_factors(teacher_gain))
     settings = replace(settings, closed_loop_iterations=closed_loop_iterations, teacher=table)
     settings.check()
     command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])

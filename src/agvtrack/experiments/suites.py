@@ -30,6 +30,7 @@ from agvtrack.vehicle import VehicleParams
 
 __all__ = [
     "EVALUATION_SUITE",
+    "HOLDOUT_SUITE",
     "PERTURBED_FIELDS",
     "SENSOR_NOISE",
     "TRAINING_SUITE",
@@ -51,6 +52,7 @@ PERTURBED_FIELDS: tuple[str, ...] = ("mass", "inertia", "friction_linear", "fric
 #: Suite keys of the random streams (the first entry of every run's spawn key).
 TRAINING_STREAM = 11
 EVALUATION_STREAM = 23
+HOLDOUT_STREAM = 37
 
 
 @dataclass(frozen=True)
@@ -244,9 +246,9 @@ _EVAL_SPREAD = {
 }
 
 
-def _spline(name: str, count: int, seed: int) -> dict[str, Any]:
+def _spline(name: str, count: int, seed: int, stream: int = EVALUATION_STREAM) -> dict[str, Any]:
     """Waypoints on a random walk: ``count`` points, steps of 1–2 m, turns of at most 75°."""
-    rng = np.random.default_rng(np.random.SeedSequence(EVALUATION_STREAM, spawn_key=(seed,)))
+    rng = np.random.default_rng(np.random.SeedSequence(stream, spawn_key=(seed,)))
     heading, point, points = 0.0, np.zeros(2), [np.zeros(2)]
     for _ in range(count - 1):
         heading += rng.uniform(-1.3, 1.3)
@@ -306,6 +308,66 @@ EVALUATION_SUITE: tuple[Scenario, ...] = (
         40.0,
         1,
         stream=EVALUATION_STREAM,
+    ),
+)
+
+
+_HOLDOUT_SPREAD = {**_EVAL_SPREAD, "stream": HOLDOUT_STREAM}
+
+#: Held-out validation scenarios: references, speeds and random streams that are neither in
+#: :data:`TRAINING_SUITE` (nor its :data:`VALIDATION_SUITE`) nor in :data:`EVALUATION_SUITE`
+#: (tested), with the evaluation suite's spread (±30 % plant, start offsets, noise) and run
+#: length. Training may choose (a teacher, when to stop) on these runs; it cannot see the
+#: evaluation suite through them.
+HOLDOUT_SUITE: tuple[Scenario, ...] = (
+    Scenario(
+        "holdout_circle_slow",
+        {"name": "circle", "speed": 0.2, "period": 50.0},
+        40.0,
+        4,
+        **_HOLDOUT_SPREAD,
+    ),
+    Scenario(
+        "holdout_circle_ccw_fast",
+        {"name": "circle", "speed": 0.4, "period": 50.0, "clockwise": False},
+        40.0,
+        4,
+        **_HOLDOUT_SPREAD,
+    ),
+    Scenario(
+        "holdout_lemniscate",
+        {"name": "lemniscate", "kind": "gerono", "size": 3.0, "period": 50.0},
+        40.0,
+        4,
+        **_HOLDOUT_SPREAD,
+    ),
+    Scenario(
+        "holdout_sinusoid",
+        {"name": "sinusoid", "speed": 0.3, "amplitude": 0.6, "wavelength": 5.0},
+        40.0,
+        4,
+        **_HOLDOUT_SPREAD,
+    ),
+    Scenario(
+        "holdout_spline_c",
+        _spline("holdout_spline_c", 8, 3, HOLDOUT_STREAM),
+        40.0,
+        4,
+        **_HOLDOUT_SPREAD,
+    ),
+    Scenario(
+        "holdout_spline_d",
+        _spline("holdout_spline_d", 8, 4, HOLDOUT_STREAM),
+        40.0,
+        4,
+        **_HOLDOUT_SPREAD,
+    ),
+    Scenario(
+        "holdout_square",
+        {"name": "rounded_square", "side": 2.5, "corner_radius": 0.6, "speed": 0.25},
+        40.0,
+        4,
+        **_HOLDOUT_SPREAD,
     ),
 )
 

@@ -50,6 +50,7 @@ from agvtrack.control.nn_tracker import (
 )
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import (
+    HOLDOUT_SUITE,
     TRAINING_SUITE,
     VALIDATION_SUITE,
     Scenario,
@@ -65,8 +66,10 @@ __all__ = [
     "TrackerTrainingSettings",
     "TrackerTrainingResult",
     "closed_loop_residuals",
+    "holdout_scores",
     "imitation_data",
     "save_weights",
+    "scale_teacher_gains",
     "train_tracker",
 ]
 
@@ -207,6 +210,34 @@ def _teacher(voltage_limit: float, table: dict[str, Any] | None = None) -> Any:
     from agvtrack.control import make_controller
 
     return make_controller({**table, "voltage_limit": voltage_limit}, VehicleParams())
+
+
+def scale_teacher_gains(table: dict[str, Any], factors: dict[str, float]) -> dict[str, Any]:
+    """The teacher table with some gains multiplied: ``{name: factor · gain}``.
+
+    A gain missing from ``table`` is the controller's default. The shipped tracker's teacher is
+    the tuned LQR with ``q_along`` and ``q_cross`` times 30 (docs/tracker.md).
+
+    Parameters
+    ----------
+    table : dict
+        A :data:`MEMORYLESS_TEACHERS` controller table.
+    factors : dict of str to float
+        Factor (> 0) per gain; every name one of the controller's ``PER_MEMBER`` gains.
+    """
+    teacher = _teacher(24.0, table)
+    current = teacher.config()
+    out = dict(table)
+    for name, factor in factors.items():
+        if name not in getattr(teacher, "PER_MEMBER", ()):
+            raise ConfigError(
+                "tracker.teacher_gain", name, f"a gain of {table.get('name')}: {teacher.PER_MEMBER}"
+            )
+        value = float(factor)
+        if not (np.isfinite(value) and value > 0):
+            raise ConfigError(f"tracker.teacher_gain.{name}", factor, "a finite factor > 0")
+        out[name] = float(current[name]) * value
+    return out
 
 
 def imitation_data(
@@ -451,6 +482,45 @@ def train_tracker(
             f"{best['cost']:.5g} (iteration {best['iteration']})"
         )
     return TrackerTrainingResult(final, settings, imitation, closed, timings)
+
+
+def holdout_scores(
+    controllers: dict[str, dict[str, Any]],
+    suite: Sequence[Scenario] = HOLDOUT_SUITE,
+    voltage_limit: float = 24.0,
+) -> dict[str, dict[str, float]]:
+    """Pooled position RMSE and voltage variation of controllers on the held-out suite.
+
+    How a teacher, a teacher's gains or a trained tracker are chosen without the evaluation
+    suite: every controller table drives every run of ``suite`` (default
+    :data:`~agvtrack.experiments.suites.HOLDOUT_SUITE`: references and streams in neither the
+    training nor the evaluation suite) as :func:`~agvtrack.experiments.benchmark.run_benchmark`
+    runs it (path-aware controllers given the reference).
+
+    Returns
+    -------
+    dict
+        Per label: ``median_position_rmse``, ``mean_position_rmse``, ``max_position_rmse`` [m]
+        over all runs, ``mean_voltage_tv_per_s`` [V/s] and ``diverged`` (count of runs).
+    """
+    from agvtrack.experiments.benchmark import run_benchmark
+
+    result = run_benchmark(controllers, suite, voltage_limit=voltage_limit)
+    out = {}
+    for label in controllers:
+        per_run = {
+            m: np.concatenate([result.metrics[s.name][label][m] for s in suite])
+            for m in ("position_rmse", "voltage_tv_per_s", "diverged")
+        }
+        rmse = per_run["position_rmse"]
+        out[label] = {
+            "median_position_rmse": float(np.median(rmse)),
+            "mean_position_rmse": float(np.mean(rmse)),
+            "max_position_rmse": float(np.max(rmse)),
+            "mean_voltage_tv_per_s": float(np.mean(per_run["voltage_tv_per_s"])),
+            "diverged": int(np.sum(per_run["diverged"])),
+        }
+    return out
 
 
 def save_weights(path: str | Path, result: TrackerTrainingResult, command: str) -> Path:

@@ -90,9 +90,10 @@ LIMIT_SHARE = 0.85
 class TrackerTrainingSettings:
     """Budget of :func:`train_tracker` (see ``quick()``).
 
-    The shipped weights are these defaults with ``teacher`` the LQR of the tuned baseline gains
-    (``agvtrack train-tracker --teacher lqr --tuned-teacher``): of three stage-1 teachers it
-    gave the lowest validation cost (docs/tracker.md).
+    The shipped weights are these defaults with ``seed = 1`` and ``teacher`` the LQR of the
+    tuned baseline gains with ``q_along`` and ``q_cross`` times 30 (``agvtrack train-tracker
+    --teacher lqr --tuned-teacher --teacher-gain q_along=30 --teacher-gain q_cross=30 --seed
+    1``), chosen by :func:`holdout_scores` on the held-out suite (docs/tracker.md).
 
     Stage 2 is off by default (``closed_loop_iterations = 0``): with 8 iterations it lowered the
     validation cost 2.40 → 1.81 on the training references, yet the result ran away on an

@@ -69,6 +69,28 @@ def test_training_keeps_the_best_validation_weights_and_saves_them(tmp_path):
     assert provenance["seed"] == 0 and provenance["command"].endswith("--out x")
 
 
+@pytest.mark.parametrize("validation_duration", [None, 3.0])
+def test_validation_runs_have_their_own_length(validation_duration):
+    validation = (replace(VALIDATION_SUITE[0], duration=3.0, seeds=1),)
+    settings = TrackerTrainingSettings(
+        hidden=3,
+        imitation_epochs=2,
+        closed_loop_duration=1.0,
+        validation_seeds=1,
+        validation_duration=validation_duration,
+        stride=20,
+        training_suite=SHORT,
+        validation_suite=validation,
+    )
+    result = train_tracker(settings)
+    length = 1.0 if validation_duration is None else validation_duration
+    problem = _ClosedLoopProblem(
+        result.net, (replace(validation[0], duration=length),), 1, voltage_limit=24.0
+    )
+    cost = problem.cost(result.net.get_params())
+    assert result.closed_loop["start_validation_cost"] == cost
+
+
 def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
     from agvtrack.control import make_controller
     from agvtrack.control.base import Observation
@@ -106,6 +128,7 @@ def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
         {"hidden": 0},
         {"closed_loop_iterations": -1},
         {"fd_step": 0.0},
+        {"validation_duration": 0.0},
         {"teacher": {"name": "pid"}},
     ],
 )

@@ -55,6 +55,13 @@ def train_tracker_command(
             help="Multiply a teacher gain, NAME=FACTOR (repeat), e.g. q_along=30 for lqr."
         ),
     ] = None,
+    holdout_validation: Annotated[
+        bool,
+        typer.Option(
+            help="Stop stage 2 on the held-out suite (other references, 40 s runs, 4 seeds) "
+            "instead of other seeds of the training references."
+        ),
+    ] = False,
     force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Train the nn_tracker's feedback network on the training suite and write its weights."""
@@ -85,6 +92,15 @@ def train_tracker_command(
     if teacher_gain:
         table = scale_teacher_gains(table, parse_gain_factors(teacher_gain))
     settings = replace(settings, closed_loop_iterations=closed_loop_iterations, teacher=table)
+    if holdout_validation:
+        from agvtrack.experiments.suites import HOLDOUT_SUITE
+
+        settings = replace(
+            settings,
+            validation_suite=HOLDOUT_SUITE,
+            validation_seeds=max(s.seeds for s in HOLDOUT_SUITE),
+            validation_duration=max(s.duration for s in HOLDOUT_SUITE),
+        )
     settings.check()
     command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with RunFolder(out, force=force, command="train-tracker") as folder:

@@ -110,6 +110,8 @@ class TrackerTrainingSettings:
     closed_loop_seeds: int = 3
     closed_loop_duration: float = 15.0
     validation_seeds: int = 2
+    #: Length [s] of the validation runs (``None``: ``closed_loop_duration``, as training's).
+    validation_duration: float | None = None
     max_fail: int = 3
     fd_step: float = 1e-5
     damping_tau: float = 1.0
@@ -154,6 +156,14 @@ class TrackerTrainingSettings:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"tracker.{name}", value, "a finite number > 0")
+        if self.validation_duration is not None and not (
+            isinstance(self.validation_duration, int | float)
+            and np.isfinite(self.validation_duration)
+            and self.validation_duration > 0
+        ):
+            raise ConfigError(
+                "tracker.validation_duration", self.validation_duration, "None or a number > 0"
+            )
         if not isinstance(self.teacher, dict) or self.teacher.get("name") not in (
             MEMORYLESS_TEACHERS
         ):
@@ -410,8 +420,13 @@ def train_tracker(
             replace(s, duration=min(s.duration, settings.closed_loop_duration))
             for s in settings.training_suite
         )
+        validation_length = (
+            settings.closed_loop_duration
+            if settings.validation_duration is None
+            else settings.validation_duration
+        )
         validation_suite = tuple(
-            replace(s, duration=min(s.duration, settings.closed_loop_duration))
+            replace(s, duration=min(s.duration, validation_length))
             for s in settings.validation_suite
         )
         problem = _ClosedLoopProblem(

@@ -12,8 +12,10 @@ from agvtrack.experiments.tracker import (
     TrackerTrainingSettings,
     _ClosedLoopProblem,
     closed_loop_residuals,
+    holdout_scores,
     imitation_data,
     save_weights,
+    scale_teacher_gains,
     train_tracker,
 )
 
@@ -67,6 +69,28 @@ def test_training_keeps_the_best_validation_weights_and_saves_them(tmp_path):
     assert provenance["seed"] == 0 and provenance["command"].endswith("--out x")
 
 
+@pytest.mark.parametrize("validation_duration", [None, 3.0])
+def test_validation_runs_have_their_own_length(validation_duration):
+    validation = (replace(VALIDATION_SUITE[0], duration=3.0, seeds=1),)
+    settings = TrackerTrainingSettings(
+        hidden=3,
+        imitation_epochs=2,
+        closed_loop_duration=1.0,
+        validation_seeds=1,
+        validation_duration=validation_duration,
+        stride=20,
+        training_suite=SHORT,
+        validation_suite=validation,
+    )
+    result = train_tracker(settings)
+    length = 1.0 if validation_duration is None else validation_duration
+    problem = _ClosedLoopProblem(
+        result.net, (replace(validation[0], duration=length),), 1, voltage_limit=24.0
+    )
+    cost = problem.cost(result.net.get_params())
+    assert result.closed_loop["start_validation_cost"] == cost
+
+
 def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
     from agvtrack.control import make_controller
     from agvtrack.control.base import Observation
@@ -104,9 +128,51 @@ def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
         {"hidden": 0},
         {"closed_loop_iterations": -1},
         {"fd_step": 0.0},
+        {"validation_duration": 0.0},
         {"teacher": {"name": "pid"}},
     ],
 )
 def test_bad_settings_are_named(change):
     with pytest.raises(ConfigError, match=f"tracker.{next(iter(change))}"):
         replace(TrackerTrainingSettings(), **change).check()
+
+
+def test_teacher_gains_are_scaled_from_the_table_or_the_default():
+    from agvtrack.control.lqr import LQRController
+
+    table = {"name": "lqr", "q_along": 10.0, "q_heading": 3.0}
+    scaled = scale_teacher_gains(table, {"q_along": 30, "q_cross": 2.0})
+    assert scaled == {
+        "name": "lqr",
+        "q_along": 300.0,
+        "q_heading": 3.0,
+        "q_cross": 2.0 * LQRController.DEFAULTS["q_cross"],
+    }
+    assert table == {"name": "lqr", "q_along": 10.0, "q_heading": 3.0}  # not changed
+    assert scale_teacher_gains({"name": "kanayama"}, {"ky": 0.5})["ky"] == 8.0  # 0.5 × 16
+    with pytest.raises(ConfigError, match="tracker.teacher_gain"):
+        scale_teacher_gains({"name": "kanayama"}, {"q_along": 2.0})
+    with pytest.raises(ConfigError, match="tracker.teacher_gain.kx"):
+        scale_teacher_gains({"name": "kanayama"}, {"kx": 0.0})
+
+
+def test_holdout_scores_pool_every_run_of_the_suite():
+    from agvtrack.control import make_controller
+    from agvtrack.vehicle import VehicleParams
+
+    suite = (
+        replace(SHORT[0], name="a", seeds=2),
+        replace(SHORT[0], name="b", seeds=3, reference={"name": "circle"}),
+    )
+    table = {"name": "kanayama", "ky": 30.0}
+    scores = holdout_scores({"k": table}, suite)["k"]
+    rmse = []
+    for scenario in suite:
+        draws = [draw_run(scenario, i) for i in range(scenario.seeds)]
+        controller = make_controller({**table, "voltage_limit": 24.0}, VehicleParams())
+        rmse.append(simulate_runs(controller, scenario, draws).metrics()["position_rmse"])
+    rmse = np.concatenate(rmse)
+    assert rmse.size == 5
+    np.testing.assert_allclose(scores["median_position_rmse"], np.median(rmse), rtol=1e-12)
+    np.testing.assert_allclose(scores["max_position_rmse"], np.max(rmse), rtol=1e-12)
+    assert scores["diverged"] == 0 and scores["mean_voltage_tv_per_s"] > 0

@@ -79,7 +79,37 @@ def test_metrics_follow_their_definitions(whole):
 
 def test_default_controllers_include_the_race():
     race = {"pid", "fopid", "kanayama", "lqr", "pure_pursuit", "nmpc", "nn", "nn_tracker"}
+    race |= {"kanayama_pos", "lqr_pos", "pure_pursuit_pos"}
     assert race <= set(DEFAULT_CONTROLLERS)
+
+
+def test_best_classical_target_counts_the_position_selected_baselines():
+    from agvtrack.experiments.benchmark import (
+        BASELINES,
+        POSITION_SELECTED,
+        BenchmarkResult,
+        targets,
+    )
+
+    assert set(POSITION_SELECTED) <= set(BASELINES)
+    sc = replace(EVALUATION_SUITE[0], seeds=3)
+    medians = {"nn_tracker": 0.0112, "pure_pursuit": 0.0113, "lqr_pos": 0.0109, "kanayama": 0.0117}
+    runs = {
+        label: {
+            "position_rmse": np.array([0.5, 1.0, 1.5]) * m,
+            "diverged": np.zeros(3),
+        }
+        for label, m in medians.items()
+    }
+    result = BenchmarkResult((sc,), {k: {} for k in runs}, {sc.name: runs}, {}, {})
+    entry = targets(result)["median_position_rmse_at_most_best_classical"]
+    assert set(entry["classical_medians"]) == {"pure_pursuit", "lqr_pos", "kanayama"}
+    assert entry["ratio_to_best"] == pytest.approx(0.0112 / 0.0109)
+    assert entry["holds"] is False
+    del runs["lqr_pos"]
+    result = BenchmarkResult((sc,), {k: {} for k in runs}, {sc.name: runs}, {}, {})
+    entry = targets(result)["median_position_rmse_at_most_best_classical"]
+    assert entry["ratio_to_best"] == pytest.approx(0.0112 / 0.0113) and entry["holds"] is True
 
 
 def test_nmpc_target_compares_compute_per_step_and_per_second():
@@ -155,3 +185,29 @@ def test_cli_writes_the_leaderboard_and_report_of_the_library_run(tmp_path):
     )
     expected = mean_ci(again.metrics[suite[0].name]["nn_tracker"]["position_rmse"])
     assert board["scenarios"][suite[0].name]["metrics"]["nn_tracker"]["position_rmse"] == expected
+
+
+def test_cli_races_the_position_selected_rows_with_their_shipped_tables(tmp_path):
+    import json
+
+    from agvtrack.experiments.tune_baselines import position_selected_tables
+
+    out = tmp_path / "bench"
+    args = ["benchmark", "--out", str(out), "--controllers", "pure_pursuit_pos,nn_tracker"]
+    result = CliRunner().invoke(app, [*args, "--seeds", "5", "--duration", "1"])
+    assert result.exit_code == 0, result.output
+    board = json.loads((out / "leaderboard.json").read_text())
+    shipped = position_selected_tables()["pure_pursuit_pos"]
+    assert board["controllers"]["pure_pursuit_pos"] == shipped
+    assert set(board["comparisons"]) == {"pure_pursuit_pos"}
+    targets = board["targets"]["median_position_rmse_at_most_best_classical"]
+    assert set(targets["classical_medians"]) == {"pure_pursuit_pos"}
+    assert "pure_pursuit_pos" in (out / "leaderboard.md").read_text()
+    # raced as the library races that table: path-aware by its name, given the reference
+    suite = tuple(
+        replace(s, duration=1.0, seeds=5 if s.stochastic else s.seeds) for s in EVALUATION_SUITE
+    )
+    again = run_benchmark({"pure_pursuit_pos": shipped}, suite[:1])
+    expected = mean_ci(again.metrics[suite[0].name]["pure_pursuit_pos"]["position_rmse"])
+    scenario = board["scenarios"][suite[0].name]["metrics"]["pure_pursuit_pos"]
+    assert scenario["position_rmse"] == expected

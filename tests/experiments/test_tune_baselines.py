@@ -242,3 +242,206 @@ def test_cli_tunes_nmpc_on_a_scheduler_when_asked(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     assert [names for names, _ in calls] == [["nmpc", "lqr"]]
     assert (out / "baseline_gains.json").is_file()
+
+
+# --------------------------------------------------------------------------------------------
+# the tracker's teacher selection given to the baselines
+# --------------------------------------------------------------------------------------------
+def _scores(median, mean=0.02, tv=100.0, diverged=0):
+    return {
+        "median_position_rmse": median,
+        "mean_position_rmse": mean,
+        "max_position_rmse": 0.05,
+        "mean_voltage_tv_per_s": tv,
+        "diverged": diverged,
+    }
+
+
+def test_position_candidates_scale_position_then_heading_gains_as_the_teacher_search():
+    from agvtrack.experiments.tune_baselines import position_candidates
+
+    tuned = baseline_tables()["lqr"]
+    candidates = position_candidates(tuned)
+    assert list(candidates) == [
+        "tuned",
+        *(f"position x{f}" for f in (3, 10, 30, 100)),
+        *(f"position+heading x{f}" for f in (3, 10, 30, 100)),
+    ]
+    assert candidates["tuned"]["table"] == tuned
+    for label, entry in candidates.items():
+        f = entry["factor"]
+        t = entry["table"]
+        assert t["q_along"] == pytest.approx(f * tuned["q_along"], rel=1e-15)
+        assert t["q_cross"] == pytest.approx(f * tuned["q_cross"], rel=1e-15)
+        heading = f if label.startswith("position+heading") else 1.0
+        assert t["q_heading"] == pytest.approx(heading * tuned["q_heading"], rel=1e-15)
+        assert (t["q_speed"], t["q_yaw_rate"]) == (tuned["q_speed"], tuned["q_yaw_rate"])
+        assert entry["clipped"] == {}
+    # position x 30 is the shipped tracker's teacher, bit for bit
+    from agvtrack.experiments.tracker import scale_teacher_gains
+
+    teacher = scale_teacher_gains(tuned, {"q_along": 30, "q_cross": 30})
+    assert candidates["position x30"]["table"] == teacher
+
+
+def test_pure_pursuit_candidates_shorten_the_lookahead_and_clip_to_tunable():
+    from agvtrack.control.pure_pursuit import PurePursuitController
+    from agvtrack.experiments.tune_baselines import position_candidates
+
+    table = {"name": "pure_pursuit", "lookahead": 1.2, "k_along": 0.25, "k_yaw_rate": 2.0}
+    table |= {"kp_speed": 5.0, "ki_speed": 6.25}
+    candidates = position_candidates(table, factors=(3.0, 30.0))
+    low_l = PurePursuitController.TUNABLE["lookahead"][0]
+    high_k = PurePursuitController.TUNABLE["k_along"][1]
+    high_w = PurePursuitController.TUNABLE["k_yaw_rate"][1]
+    x3 = candidates["position x3"]
+    assert x3["table"]["lookahead"] == pytest.approx(0.4) and x3["table"]["k_along"] == 0.75
+    assert x3["table"]["k_yaw_rate"] == 2.0 and x3["clipped"] == {}
+    x30 = candidates["position+heading x30"]
+    assert x30["table"]["lookahead"] == low_l == 0.1  # 1.2 / 30 = 0.04 is below the bound
+    assert x30["table"]["k_along"] == 7.5 <= high_k and x30["table"]["k_yaw_rate"] == high_w
+    assert x30["clipped"] == {
+        "lookahead": [pytest.approx(0.04), low_l],
+        "k_yaw_rate": [60.0, high_w],
+    }
+    assert (x30["table"]["kp_speed"], x30["table"]["ki_speed"]) == (5.0, 6.25)
+    with pytest.raises(ConfigError, match="select_position_gains.baseline"):
+        position_candidates({"name": "pid"})
+    with pytest.raises(ConfigError, match="factors"):
+        position_candidates(table, factors=(0.0,))
+
+
+def test_choice_is_the_median_argmin_ties_to_the_mean_and_diverged_runs_disqualify():
+    from agvtrack.experiments.tune_baselines import choose_position_candidate
+
+    scores = {
+        "tuned": _scores(0.0120, 0.0130),
+        "a": _scores(0.0100, 0.0118),
+        "b": _scores(0.0101, 0.0116),  # within 1 % of a's median, smaller mean
+        "c": _scores(0.0099, 0.0110, diverged=1),  # best numbers, but a run diverged
+    }
+    assert choose_position_candidate(scores, tie=0.0) == "a"
+    assert choose_position_candidate(scores) == "b"
+    assert choose_position_candidate(scores, tie=0.5) == "b"
+    scores["b"] = _scores(0.0102, 0.0116)  # 2 % above: no longer tied
+    assert choose_position_candidate(scores) == "a"
+    # equal medians and means: the smaller voltage variation
+    tv = {"x": _scores(0.01, 0.02, tv=200.0), "y": _scores(0.01, 0.02, tv=150.0)}
+    assert choose_position_candidate(tv, tie=0.0) == "y"
+    with pytest.raises(ConfigError, match="diverged"):
+        choose_position_candidate({"c": _scores(0.01, diverged=2)})
+
+
+def test_selection_races_candidates_on_the_given_suite_and_takes_the_argmin():
+    from agvtrack.experiments.suites import HOLDOUT_SUITE
+    from agvtrack.experiments.tracker import holdout_scores
+    from agvtrack.experiments.tune_baselines import select_position_gains
+
+    tiny = (replace(HOLDOUT_SUITE[0], seeds=2, duration=2.0),)
+    out = select_position_gains(["pure_pursuit"], suite=tiny, factors=(3.0, 30.0), tie=0.0)
+    entry = out["baselines"]["pure_pursuit"]
+    scores = {k: c["scores"] for k, c in entry["candidates"].items()}
+    best = min(scores, key=lambda k: scores[k]["median_position_rmse"])
+    assert entry["chosen"] == best and entry["table"] == entry["candidates"][best]["table"]
+    # the tuned gains clip at x3 already (lookahead 0.19 m / 3 < 0.1 m), so x30 equals it
+    # except for k_along; the clipped duplicates are simulated once and scored alike
+    assert entry["simulated"] == len({str(c["table"]) for c in entry["candidates"].values()})
+    for c in entry["candidates"].values():
+        if c["same_as"] is not None:
+            assert c["table"] == entry["candidates"][c["same_as"]]["table"]
+            assert c["scores"] == entry["candidates"][c["same_as"]]["scores"]
+    # the scores are holdout_scores' on that suite, recomputed independently
+    again = holdout_scores({"chosen": entry["table"]}, tiny)["chosen"]
+    assert again == scores[best]
+    assert out["provenance"]["suite"] == [tiny[0].name] and out["provenance"]["runs"] == 2
+
+
+def test_shipped_position_gains_reproduce_the_tracker_teacher_for_lqr():
+    from agvtrack.control.pure_pursuit import PurePursuitController
+    from agvtrack.experiments.benchmark import POSITION_SELECTED
+    from agvtrack.experiments.tune_baselines import (
+        load_position_gains,
+        position_candidates,
+        position_selected_tables,
+    )
+    from agvtrack.io import read_json
+
+    gains = load_position_gains()
+    assert gains["provenance"]["command"].startswith("agvtrack benchmark --select-position-gains")
+    assert {"date", "machine", "suite"} <= set(gains["provenance"])
+    tables = position_selected_tables(gains)
+    assert set(tables) == set(POSITION_SELECTED)
+    tuned = baseline_tables()
+    for label, name in POSITION_SELECTED.items():
+        entry = gains["baselines"][name]
+        assert tables[label]["name"] == name
+        assert len(entry["candidates"]) == 9
+        # the chosen table is one of the candidates built on the shipped tuned gains
+        assert tables[label] == position_candidates(tuned[name])[entry["chosen"]]["table"]
+        assert all(c["scores"]["diverged"] == 0 for c in [entry["candidates"][entry["chosen"]]])
+    assert gains["baselines"]["lqr"]["chosen"] == "position x30"
+    from importlib import resources
+
+    with resources.as_file(resources.files("agvtrack.data") / "nn_tracker.json") as p:
+        teacher = read_json(p)["provenance"]["settings"]["teacher"]
+    assert tables["lqr_pos"] == teacher
+    lookahead = tables["pure_pursuit_pos"]["lookahead"]
+    assert PurePursuitController.TUNABLE["lookahead"][0] <= lookahead
+
+
+def test_position_selected_pure_pursuit_is_path_aware_by_its_name():
+    ref = EVALUATION_SUITE[0].build_reference()
+    from agvtrack.experiments.tune_baselines import position_selected_tables
+
+    table = position_selected_tables()["pure_pursuit_pos"]
+    assert build_controller(table, 24.0, ref).reference is ref
+
+
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (["--select-position-gains", "--controllers", "pid"], "--controllers"),
+        (["--select-position-gains", "--controllers", "nmpc"], "--controllers"),
+        (["--select-position-gains", "--tune-baselines"], "--select-position-gains"),
+        (["--select-position-gains", "--baseline-gains", "missing.json"], "--baseline-gains"),
+        (["--controllers", "lqr_pos,pid", "--untuned"], "--untuned"),
+        (["--controllers", "lqr_poss"], "--controllers"),
+        (["--position-gains", "missing.json"], "--position-gains"),
+    ],
+)
+def test_cli_bad_selection_options_fail_in_one_line_before_work(tmp_path, args, named):
+    out = tmp_path / "o"
+    result = CliRunner().invoke(app, ["benchmark", "--out", str(out), *args])
+    assert result.exit_code == 2, result.output
+    assert named in result.output and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) <= 3
+    assert not out.exists()
+
+
+def test_cli_select_position_gains_writes_the_file_with_provenance(tmp_path, monkeypatch):
+    from agvtrack.experiments import tune_baselines as module
+    from agvtrack.io import read_json
+
+    calls = []
+    real = module.select_position_gains
+
+    def tiny(names, gains, **kwargs):
+        calls.append(list(names))
+        suite = (replace(module.TRAINING_SUITE[0], seeds=1, duration=0.5),)
+        return real(names, gains, suite=suite, factors=(3.0,), **kwargs)
+
+    monkeypatch.setattr(module, "select_position_gains", tiny)
+    out = tmp_path / "p"
+    args = ["benchmark", "--select-position-gains", "--controllers", "kanayama", "--out", str(out)]
+    monkeypatch.setattr("sys.argv", ["agvtrack", *args])
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert calls == [["kanayama"]]
+    written = read_json(out / "position_gains.json", kind=module.POSITION_GAINS_KIND)
+    prov = written["provenance"]
+    assert "--select-position-gains" in prov["command"] and prov["machine"] and prov["date"]
+    assert set(written["baselines"]["kanayama"]["candidates"]) == {
+        "tuned",
+        "position x3",
+        "position+heading x3",
+    }

@@ -18,7 +18,9 @@ __all__ = ["benchmark_command", "parse_controller_list"]
 
 
 def parse_controller_list(text: str | None) -> list[str]:
-    """Controller names from ``--controllers a,b,c`` (default: the benchmark's list).
+    """Controller labels from ``--controllers a,b,c`` (default: the benchmark's list).
+
+    A label is a controller name or a position-selected baseline (``lqr_pos``, …).
 
     Raises
     ------
@@ -26,16 +28,16 @@ def parse_controller_list(text: str | None) -> list[str]:
         For an empty, repeated or unknown name.
     """
     from agvtrack.control import CONTROLLER_NAMES
-    from agvtrack.experiments.benchmark import DEFAULT_CONTROLLERS
+    from agvtrack.experiments.benchmark import DEFAULT_CONTROLLERS, POSITION_SELECTED
 
     if text is None:
         return list(DEFAULT_CONTROLLERS)
     names = [part.strip() for part in text.split(",")]
     if any(not n for n in names) or len(set(names)) != len(names):
         raise ConfigError("--controllers", text, "comma-separated distinct controller names")
+    allowed = [n for n in CONTROLLER_NAMES if n != "open_loop"] + list(POSITION_SELECTED)
     for name in names:
-        if name not in CONTROLLER_NAMES or name == "open_loop":
-            allowed = [n for n in CONTROLLER_NAMES if n != "open_loop"]
+        if name not in allowed:
             raise ConfigError("--controllers", name, f"names among {allowed}")
     return names
 
@@ -66,6 +68,10 @@ def benchmark_command(
     baseline_gains: Annotated[
         Path | None, option("Tuned baseline gains file (default: the shipped one).")
     ] = None,
+    position_gains: Annotated[
+        Path | None,
+        option("Position-selected gains file for the *_pos rows (default: the shipped one)."),
+    ] = None,
     tune_baselines: Annotated[
         bool,
         option(
@@ -74,12 +80,25 @@ def benchmark_command(
             "named in --controllers, best with --scheduler."
         ),
     ] = False,
+    select_position_gains: Annotated[
+        bool,
+        option(
+            "Only give kanayama, lqr and pure_pursuit the tracker's teacher selection (tuned "
+            "gains, position or position and heading gains x3/10/30/100, chosen on the "
+            "held-out suite) and write OUT/position_gains.json (the shipped file's command)."
+        ),
+    ] = False,
     force: Force = False,
 ) -> None:
     """Run every controller on every evaluation run; write leaderboard.json/.md and report.html."""
     integer("--seed", seed, minimum=0)
+    if tune_baselines and select_position_gains:
+        raise ConfigError("--select-position-gains", True, "not together with --tune-baselines")
     if tune_baselines:
         _tune_baselines(out, controllers, seed, force, scheduler)
+        return
+    if select_position_gains:
+        _select_position_gains(out, controllers, baseline_gains, force)
         return
     from dataclasses import replace
 
@@ -110,12 +129,32 @@ def benchmark_command(
         raise ConfigError("--baseline-gains", str(baseline_gains), "an existing gains file")
     if untuned and baseline_gains is not None:
         raise ConfigError("--untuned", True, "not together with --baseline-gains")
+    if untuned and position_gains is not None:
+        raise ConfigError("--untuned", True, "not together with --position-gains")
+    if position_gains is not None and not position_gains.is_file():
+        raise ConfigError("--position-gains", str(position_gains), "an existing gains file")
+    selected = [name for name in names if name in bench.POSITION_SELECTED]
+    if untuned and selected:
+        if controllers is not None:
+            raise ConfigError("--untuned", True, f"not together with {selected[0]}")
+        names, selected = [name for name in names if name not in selected], []
     tables: dict[str, dict] = {name: {"name": name} for name in names}
     if not untuned:
-        from agvtrack.experiments.tune_baselines import baseline_tables, load_baseline_gains
+        from agvtrack.experiments.tune_baselines import (
+            baseline_tables,
+            load_baseline_gains,
+            load_position_gains,
+            position_selected_tables,
+        )
 
         tuned = baseline_tables(load_baseline_gains(baseline_gains))
         tables |= {name: tuned[name] for name in names if name in tuned}
+        if selected:
+            positioned = position_selected_tables(load_position_gains(position_gains))
+            for name in selected:
+                if name not in positioned:
+                    raise ConfigError("--position-gains", name, f"a file with {selected}")
+                tables[name] = positioned[name]
     if "nn_tracker" in tables and tracker_weights is not None:
         tables["nn_tracker"]["path"] = str(tracker_weights.resolve())
     start = time.perf_counter()
@@ -147,6 +186,9 @@ def benchmark_command(
             "baseline_gains": "untuned defaults"
             if untuned
             else str(baseline_gains or "shipped agvtrack/data/baseline_gains.json"),
+            "position_gains": str(position_gains or "shipped agvtrack/data/position_gains.json")
+            if selected
+            else None,
             "total_wall_time": wall,
             "machine": f"{platform.system()} {platform.machine()}, "
             f"python {platform.python_version()}",
@@ -212,3 +254,46 @@ def _tune_baselines(
         write_json(folder / "baseline_gains.json", gains, kind=BASELINE_GAINS_KIND)
     wall = time.perf_counter() - start
     stdout.print(f"tuned gains: {out}/baseline_gains.json ({wall:.0f} s)", highlight=False)
+
+
+def _select_position_gains(
+    out: Path, controllers: str | None, baseline_gains: Path | None, force: bool
+) -> None:
+    """``--select-position-gains``: the tracker's teacher selection for the position-aware
+    baselines, on the held-out suite; writes ``OUT/position_gains.json``."""
+    from agvtrack.experiments.tune_baselines import (
+        POSITION_BASELINES,
+        POSITION_GAINS_KIND,
+        load_baseline_gains,
+        select_position_gains,
+    )
+    from agvtrack.io import RunFolder, write_json
+
+    names = list(POSITION_BASELINES) if controllers is None else parse_controller_list(controllers)
+    for name in names:
+        if name not in POSITION_BASELINES:
+            raise ConfigError("--controllers", name, f"baselines among {list(POSITION_BASELINES)}")
+    if baseline_gains is not None and not baseline_gains.is_file():
+        raise ConfigError("--baseline-gains", str(baseline_gains), "an existing gains file")
+    gains = load_baseline_gains(baseline_gains)
+    command = "agvtrack " + " ".join(sys.argv[1:])
+    start = time.perf_counter()
+    with RunFolder(out, force=force, command="benchmark --select-position-gains") as folder:
+        selected = select_position_gains(
+            names,
+            gains,
+            command=command,
+            log=lambda line: console.print(line, highlight=False),
+        )
+        selected["provenance"]["start"] = (
+            str(baseline_gains) if baseline_gains else "shipped agvtrack/data/baseline_gains.json"
+        )
+        selected["provenance"]["machine"] = (
+            f"{platform.system()} {platform.machine()}, python {platform.python_version()}"
+        )
+        selected["provenance"]["wall_time"] = time.perf_counter() - start
+        write_json(folder / "position_gains.json", selected, kind=POSITION_GAINS_KIND)
+    wall = time.perf_counter() - start
+    stdout.print(
+        f"position-selected gains: {out}/position_gains.json ({wall:.0f} s)", highlight=False
+    )

@@ -39,6 +39,7 @@ __all__ = [
     "BASELINES",
     "DEFAULT_CONTROLLERS",
     "PATH_AWARE",
+    "POSITION_SELECTED",
     "HEADLINE",
     "METRICS",
     "RUNAWAY_DISTANCE",
@@ -59,16 +60,29 @@ DEFAULT_CONTROLLERS: tuple[str, ...] = (
     "kanayama",
     "lqr",
     "pure_pursuit",
+    "kanayama_pos",
+    "lqr_pos",
+    "pure_pursuit_pos",
     "nmpc",
     "nn",
     "nn_tracker",
 )
+#: Labels of the position-selected baselines (the tuned gains given the tracker's teacher
+#: selection on the held-out suite, ``agvtrack/data/position_gains.json``) and the controller
+#: each is.
+POSITION_SELECTED: dict[str, str] = {
+    "kanayama_pos": "kanayama",
+    "lqr_pos": "lqr",
+    "pure_pursuit_pos": "pure_pursuit",
+}
 #: Controllers given the scenario's reference itself (the true path ahead: pure pursuit's
 #: look-ahead, NMPC's horizon) unless their table names one; the others see only the
-#: observation's reference sample.
+#: observation's reference sample. Keyed by the table's ``name``, not its label
+#: (``pure_pursuit_pos`` is path-aware too).
 PATH_AWARE: tuple[str, ...] = ("pure_pursuit", "nmpc")
-#: Classical position-aware baselines of the targets ("at or below the best classical").
-BASELINES: tuple[str, ...] = ("kanayama", "lqr", "pure_pursuit")
+#: Classical position-aware baselines of the targets ("at or below the best classical"), the
+#: position-selected ones included.
+BASELINES: tuple[str, ...] = ("kanayama", "lqr", "pure_pursuit", *POSITION_SELECTED)
 #: The controller the headline comparisons are about.
 HEADLINE = "nn_tracker"
 #: A run whose position error exceeds this [m] counts as diverged (ran away).

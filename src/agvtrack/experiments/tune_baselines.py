@@ -27,6 +27,18 @@ alike leaves the NLP's minimiser unchanged).
 :func:`tune_baselines` returns the gains with their provenance; the file
 ``agvtrack/data/baseline_gains.json`` is its output (``agvtrack benchmark --tune-baselines``),
 and :func:`baseline_tables` turns it into the controller tables the benchmark races.
+
+**The tracker's selection, given to the baselines** (:func:`select_position_gains`,
+``agvtrack benchmark --select-position-gains``): the shipped tracker's teacher was chosen on the
+held-out suite by median position RMSE among the tuned LQR with its position weights, or its
+position and heading weights, × 3, 10, 30, 100. Every position-aware classical baseline
+(Kanayama, LQR, pure pursuit; :data:`POSITION_GAINS` says which gains) gets the same nine
+candidates built on its tuned table, clipped to the controller's ``TUNABLE`` bounds, scored by
+the same :func:`~agvtrack.experiments.tracker.holdout_scores` and chosen by the same rule
+(:func:`choose_position_candidate`). NMPC is left out: one held-out evaluation is 22 400 IPOPT
+solves per candidate. ``agvtrack/data/position_gains.json`` is that command's output and
+:func:`position_selected_tables` gives the benchmark's ``kanayama_pos``, ``lqr_pos`` and
+``pure_pursuit_pos`` rows.
 """
 
 from __future__ import annotations
@@ -54,6 +66,11 @@ from agvtrack.experiments.suites import (
 __all__ = [
     "ALL_TUNABLE_BASELINES",
     "BASELINE_GAINS_KIND",
+    "POSITION_BASELINES",
+    "POSITION_FACTORS",
+    "POSITION_GAINS",
+    "POSITION_GAINS_KIND",
+    "POSITION_TIE",
     "TUNABLE_BASELINES",
     "BaselineTuningSettings",
     "CandidateTask",
@@ -61,7 +78,12 @@ __all__ = [
     "baseline_parameters",
     "baseline_tables",
     "candidate_residuals",
+    "choose_position_candidate",
     "load_baseline_gains",
+    "load_position_gains",
+    "position_candidates",
+    "position_selected_tables",
+    "select_position_gains",
     "training_batch_cost",
     "tune_baseline",
     "tune_baselines",
@@ -435,17 +457,228 @@ def tune_baselines(
     }
 
 
-def load_baseline_gains(path: str | Path | None = None) -> dict[str, Any]:
-    """The tuned gains file (default: the shipped ``agvtrack/data/baseline_gains.json``)."""
+def _load_data(path: str | Path | None, shipped: str, kind: str) -> dict[str, Any]:
     from agvtrack.io import read_json
 
     if path is None:
-        with resources.as_file(resources.files("agvtrack.data") / "baseline_gains.json") as p:
-            return read_json(p, kind=BASELINE_GAINS_KIND)
-    return read_json(path, kind=BASELINE_GAINS_KIND)
+        with resources.as_file(resources.files("agvtrack.data") / shipped) as p:
+            return read_json(p, kind=kind)
+    return read_json(path, kind=kind)
+
+
+def load_baseline_gains(path: str | Path | None = None) -> dict[str, Any]:
+    """The tuned gains file (default: the shipped ``agvtrack/data/baseline_gains.json``)."""
+    return _load_data(path, "baseline_gains.json", BASELINE_GAINS_KIND)
 
 
 def baseline_tables(gains: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
     """Controller tables of the tuned baselines, by name (default: the shipped file)."""
     gains = load_baseline_gains() if gains is None else gains
     return {name: dict(entry["table"]) for name, entry in gains["baselines"].items()}
+
+
+# --------------------------------------------------------------------------------------------
+# the tracker's selection, given to the baselines: position gains scaled, chosen on held-out runs
+# --------------------------------------------------------------------------------------------
+POSITION_GAINS_KIND = "position_gains"
+#: Factors of the position (and heading) gains tried, as in the tracker's teacher search.
+POSITION_FACTORS: tuple[float, ...] = (3.0, 10.0, 30.0, 100.0)
+#: Relative tie of held-out medians (the tracker's teacher choice: a median within 1 % of the
+#: smallest, then the smallest mean).
+POSITION_TIE = 0.01
+#: Baselines given :func:`select_position_gains` by default (NMPC is not: one held-out
+#: evaluation of it is 22 400 IPOPT solves per candidate).
+POSITION_BASELINES: tuple[str, ...] = ("kanayama", "lqr", "pure_pursuit")
+#: Per baseline, ``(position gains, heading gains)``, each ``(name, power)``: a factor ``f``
+#: multiplies the gain by ``f ** power``. LQR as the tracker's teacher search; Kanayama's
+#: along/cross-track gains ``kx, ky`` and heading gain ``ktheta``; pure pursuit's along-track
+#: gain ``k_along`` and cross-track stiffness ``1/lookahead`` (a shorter look-ahead turns
+#: harder onto the path), with the yaw-rate loop ``k_yaw_rate`` as its heading gain (the law
+#: has no heading-error gain of its own; the yaw-rate loop tracks the curvature command that
+#: carries the heading correction).
+POSITION_GAINS: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], ...]]] = {
+    "kanayama": ((("kx", 1), ("ky", 1)), (("ktheta", 1),)),
+    "lqr": ((("q_along", 1), ("q_cross", 1)), (("q_heading", 1),)),
+    "pure_pursuit": ((("k_along", 1), ("lookahead", -1)), (("k_yaw_rate", 1),)),
+}
+
+
+def _tunable_bounds(name: str) -> dict[str, tuple[float, float, str]]:
+    from agvtrack.control import make_controller
+    from agvtrack.vehicle import VehicleParams
+
+    return dict(getattr(type(make_controller({"name": name}, VehicleParams())), "TUNABLE", {}))
+
+
+def position_candidates(
+    table: Mapping[str, Any], factors: Sequence[float] = POSITION_FACTORS
+) -> dict[str, dict[str, Any]]:
+    """The tuned table, its position gains × each factor, its position and heading gains × each.
+
+    Every scaled gain is clipped to the controller's ``TUNABLE`` bounds (Kanayama has none: its
+    gains need only be > 0). Returns, per label (``"tuned"``, ``"position x3"``, …,
+    ``"position+heading x100"``), ``{"table", "group", "factor", "clipped"}``; ``clipped`` maps a
+    clipped gain to ``[unclipped, bound]``.
+
+    Raises
+    ------
+    ConfigError
+        For a baseline without position gains (:data:`POSITION_GAINS`) or a factor that is not
+        finite and > 0.
+    """
+    name = table.get("name")
+    if name not in POSITION_GAINS:
+        raise ConfigError("select_position_gains.baseline", name, f"one of {list(POSITION_GAINS)}")
+    for f in factors:
+        if not (
+            isinstance(f, int | float) and not isinstance(f, bool) and np.isfinite(f) and f > 0
+        ):
+            raise ConfigError("select_position_gains.factors", f, "finite factors > 0")
+    bounds = _tunable_bounds(name)
+    position, heading = POSITION_GAINS[name]
+    out: dict[str, dict[str, Any]] = {
+        "tuned": {"table": dict(table), "group": "tuned", "factor": 1.0, "clipped": {}}
+    }
+    for group, gains in (("position", position), ("position+heading", position + heading)):
+        for f in factors:
+            scaled, clipped = dict(table), {}
+            for key, power in gains:
+                value = float(table[key]) * float(f) ** power
+                low, high, _ = bounds.get(key, (0.0, np.inf, ""))
+                kept = float(np.clip(value, low, high))
+                if kept != value:
+                    clipped[key] = [value, kept]
+                scaled[key] = kept
+            out[f"{group} x{f:g}"] = {
+                "table": scaled,
+                "group": group,
+                "factor": float(f),
+                "clipped": clipped,
+            }
+    return out
+
+
+def choose_position_candidate(
+    scores: Mapping[str, Mapping[str, float]], tie: float = POSITION_TIE
+) -> str:
+    """The label chosen from :func:`~agvtrack.experiments.tracker.holdout_scores` output.
+
+    Candidates with a diverged run are out. Among the rest, those whose median position RMSE is
+    within ``tie`` (relative) of the smallest are tied, and the tie goes to the smallest mean
+    position RMSE, then the smallest voltage variation (``tie = 0``: the argmin of the median).
+
+    Raises
+    ------
+    ConfigError
+        If every candidate diverged.
+    """
+    ok = {k: s for k, s in scores.items() if s["diverged"] == 0}
+    if not ok:
+        raise ConfigError("select_position_gains", "every candidate diverged", "one that did not")
+    best = min(s["median_position_rmse"] for s in ok.values())
+    tied = [k for k, s in ok.items() if s["median_position_rmse"] <= best * (1.0 + tie)]
+    return min(
+        tied,
+        key=lambda k: (
+            ok[k]["mean_position_rmse"],
+            ok[k]["mean_voltage_tv_per_s"],
+            ok[k]["median_position_rmse"],
+        ),
+    )
+
+
+def select_position_gains(
+    names: Sequence[str] = POSITION_BASELINES,
+    gains: Mapping[str, Any] | None = None,
+    *,
+    suite: Sequence[Scenario] | None = None,
+    factors: Sequence[float] = POSITION_FACTORS,
+    tie: float = POSITION_TIE,
+    command: str = "",
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Give each baseline the tracker's teacher selection; the content of ``position_gains.json``.
+
+    For every baseline in ``names``, the candidates of :func:`position_candidates` built on its
+    tuned table (``gains``, default the shipped file) are raced on the held-out suite by
+    :func:`~agvtrack.experiments.tracker.holdout_scores` (``suite``, default
+    :data:`~agvtrack.experiments.suites.HOLDOUT_SUITE`) and one is chosen by
+    :func:`choose_position_candidate`. Identical candidates (after clipping) are simulated once.
+    """
+    from agvtrack.experiments.suites import HOLDOUT_SUITE
+    from agvtrack.experiments.tracker import holdout_scores
+
+    names = list(names)
+    for name in names:
+        if name not in POSITION_GAINS:
+            raise ConfigError(
+                "select_position_gains.baseline", name, f"one of {list(POSITION_GAINS)}"
+            )
+    if not (isinstance(tie, int | float) and np.isfinite(tie) and tie >= 0):
+        raise ConfigError("select_position_gains.tie", tie, "a finite number >= 0")
+    suite = HOLDOUT_SUITE if suite is None else tuple(suite)
+    tables = baseline_tables(gains)
+    candidates = {name: position_candidates(tables[name], factors) for name in names}
+    say = log or (lambda message: None)
+    out: dict[str, Any] = {}
+    for name in names:
+        start = _time.perf_counter()
+        unique: dict[str, dict[str, Any]] = {}
+        alias: dict[str, str] = {}
+        for label, entry in candidates[name].items():
+            key = next((k for k, t in unique.items() if t == entry["table"]), label)
+            unique.setdefault(key, entry["table"])
+            alias[label] = key
+        scored = holdout_scores(unique, suite)
+        scores = {label: scored[alias[label]] for label in candidates[name]}
+        chosen = choose_position_candidate(scores, tie)
+        seconds = _time.perf_counter() - start
+        say(
+            f"{name}: {chosen} (held-out median {scores[chosen]['median_position_rmse']:.5g} m, "
+            f"tuned {scores['tuned']['median_position_rmse']:.5g} m; {seconds:.0f} s)"
+        )
+        out[name] = {
+            "table": candidates[name][chosen]["table"],
+            "chosen": chosen,
+            "group": candidates[name][chosen]["group"],
+            "factor": candidates[name][chosen]["factor"],
+            "candidates": {
+                label: {
+                    **entry,
+                    "scores": scores[label],
+                    "same_as": None if alias[label] == label else alias[label],
+                }
+                for label, entry in candidates[name].items()
+            },
+            "simulated": len(unique),
+            "seconds": seconds,
+        }
+    return {
+        "provenance": {
+            "command": command,
+            "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "suite": [s.name for s in suite],
+            "runs": int(sum(s.seeds for s in suite)),
+            "factors": [float(f) for f in factors],
+            "tie": tie,
+            "start": "the tuned tables of agvtrack/data/baseline_gains.json"
+            if gains is None
+            else "the tuned tables given",
+            "gains": {name: [[k for k, _ in g] for g in POSITION_GAINS[name]] for name in names},
+            "selection": "agvtrack.experiments.tracker.holdout_scores; diverged runs "
+            "disqualify; the smallest median position RMSE, medians within `tie` of it tied, "
+            "the tie to the smallest mean position RMSE, then the smallest voltage TV",
+        },
+        "baselines": out,
+    }
+
+
+def load_position_gains(path: str | Path | None = None) -> dict[str, Any]:
+    """The position-selected gains (default: the shipped ``agvtrack/data/position_gains.json``)."""
+    return _load_data(path, "position_gains.json", POSITION_GAINS_KIND)
+
+
+def position_selected_tables(gains: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """Controller tables of the position-selected baselines, by benchmark label (``lqr_pos``)."""
+    gains = load_position_gains() if gains is None else gains
+    return {f"{name}_pos": dict(entry["table"]) for name, entry in gains["baselines"].items()}

@@ -5,6 +5,9 @@
 - per-scenario bars of the mean position RMSE with 95 % t-intervals;
 - path overlays: the reference and seed 0 of every controller, one panel per scenario;
 - error bands: position error against time, mean and min–max over the seeds.
+
+A position-selected baseline (``lqr_pos``, …) has its baseline's colour, drawn dashed, hatched
+or hollow, so eleven controllers stay apart with ten colours.
 """
 
 from __future__ import annotations
@@ -44,10 +47,29 @@ def _grid(count: int, width: float = 3.6) -> tuple[Figure, list[Any]]:
     return fig, axes
 
 
+def _styles(labels: Any) -> dict[str, dict[str, Any]]:
+    """Colour per controller (a position-selected one takes its baseline's) and a variant flag."""
+    from matplotlib import colormaps
+
+    from agvtrack.experiments.benchmark import POSITION_SELECTED
+
+    labels = list(labels)
+    bases = list(dict.fromkeys(POSITION_SELECTED.get(label, label) for label in labels))
+    palette = colormaps["tab10" if len(bases) <= 10 else "tab20"].colors
+    return {
+        label: {
+            "color": palette[bases.index(POSITION_SELECTED.get(label, label)) % len(palette)],
+            "variant": label in POSITION_SELECTED,
+        }
+        for label in labels
+    }
+
+
 def plot_accuracy_effort(result: Any) -> Figure:
     """Median position RMSE (all runs) against mean voltage total variation per second."""
     fig = Figure(figsize=(5.5, 4.0))
     ax = fig.add_subplot(1, 1, 1)
+    styles = _styles(result.controllers)
     for label in result.controllers:
         rmse = np.concatenate(
             [result.metrics[s.name][label]["position_rmse"] for s in result.suite]
@@ -56,7 +78,16 @@ def plot_accuracy_effort(result: Any) -> Figure:
             [result.metrics[s.name][label]["voltage_tv_per_s"] for s in result.suite]
         )
         # a legend, not annotations: controllers of similar accuracy and effort overlap
-        ax.scatter([np.mean(tv)], [np.median(rmse)], s=40, label=label)
+        color, variant = styles[label]["color"], styles[label]["variant"]
+        ax.scatter(
+            [np.mean(tv)],
+            [np.median(rmse)],
+            s=40,
+            label=label,
+            facecolors="none" if variant else color,
+            edgecolors=color,
+            linewidths=1.5,
+        )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.legend(fontsize=8)
@@ -75,17 +106,27 @@ def plot_scenario_bars(board: Mapping[str, Any], metric: str = "position_rmse") 
     ax = fig.add_subplot(1, 1, 1)
     width = 0.8 / len(labels)
     x = np.arange(len(scenarios))
+    styles = _styles(labels)
     for k, label in enumerate(labels):
         stats = [board["scenarios"][s]["metrics"][label][metric] for s in scenarios]
         means = np.array([st["mean"] for st in stats])
         half = np.array([st["half_width"] or 0.0 for st in stats])
-        ax.bar(x + (k - (len(labels) - 1) / 2) * width, means, width, yerr=half, label=label)
+        ax.bar(
+            x + (k - (len(labels) - 1) / 2) * width,
+            means,
+            width,
+            yerr=half,
+            label=label,
+            color=styles[label]["color"],
+            hatch="///" if styles[label]["variant"] else None,
+            edgecolor="white" if styles[label]["variant"] else None,
+        )
     ax.set_xticks(x)
     ax.set_xticklabels(scenarios, rotation=30, ha="right")
     ax.set_yscale("log")
     ax.set_ylabel(f"{metric} [{board['units'][metric]}]")
     ax.set_title(f"{metric}: mean and 95 % interval per scenario")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, ncols=2 if len(labels) > 8 else 1)
     return fig
 
 
@@ -96,9 +137,17 @@ def plot_paths(result: Any) -> Figure:
         series = result.series[scenario.name]
         first = next(iter(series.values()))
         ref = first["reference_xy"]
-        ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1.2, label="reference")
+        ax.plot(ref[:, 0], ref[:, 1], "k:", lw=1.2, label="reference")
+        styles = _styles(series)
         for label, s in series.items():
-            ax.plot(s["xy"][0, :, 0], s["xy"][0, :, 1], lw=0.9, label=label)
+            ax.plot(
+                s["xy"][0, :, 0],
+                s["xy"][0, :, 1],
+                lw=0.9,
+                label=label,
+                color=styles[label]["color"],
+                ls="--" if styles[label]["variant"] else "-",
+            )
         ax.set_title(scenario.name, fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
     axes[0].legend(fontsize=7)
@@ -109,10 +158,13 @@ def plot_error_bands(result: Any) -> Figure:
     """Position error against time: mean (line) and min–max over seeds (band)."""
     fig, axes = _grid(len(result.suite))
     for ax, scenario in zip(axes, result.suite, strict=True):
+        styles = _styles(result.series[scenario.name])
         for label, s in result.series[scenario.name].items():
             e = s["position_error"]
-            (line,) = ax.plot(s["t"], e.mean(axis=0), lw=1.0, label=label)
-            ax.fill_between(s["t"], e.min(axis=0), e.max(axis=0), alpha=0.2, color=line.get_color())
+            color, variant = styles[label]["color"], styles[label]["variant"]
+            ls = "--" if variant else "-"
+            ax.plot(s["t"], e.mean(axis=0), lw=1.0, label=label, color=color, ls=ls)
+            ax.fill_between(s["t"], e.min(axis=0), e.max(axis=0), alpha=0.15, color=color)
         ax.set_yscale("log")
         ax.set_title(scenario.name, fontsize=9)
         ax.set_xlabel("t [s]")

@@ -383,7 +383,7 @@ def test_shipped_position_gains_reproduce_the_tracker_teacher_for_lqr():
     from importlib import resources
 
     with resources.as_file(resources.files("agvtrack.data") / "nn_tracker.json") as p:
-        teacher = read_json(p)["provenance"]["settings"]["teacher"]
+        teacher = read_json(p, kind="nn_tracker_weights")["provenance"]["settings"]["teacher"]
     assert tables["lqr_pos"] == teacher
     lookahead = tables["pure_pursuit_pos"]["lookahead"]
     assert PurePursuitController.TUNABLE["lookahead"][0] <= lookahead

@@ -22,6 +22,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from agvtrack.io import atomic_write_bytes
+from agvtrack.report.figures import _legend_below
 
 __all__ = [
     "plot_accuracy_effort",
@@ -150,7 +151,7 @@ def plot_paths(result: Any) -> Figure:
             )
         ax.set_title(scenario.name, fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
-    axes[0].legend(fontsize=7)
+    _legend_below(fig, axes[0])  # outside the panels: eleven entries would hide a path
     return fig
 
 
@@ -169,7 +170,7 @@ def plot_error_bands(result: Any) -> Figure:
         ax.set_title(scenario.name, fontsize=9)
         ax.set_xlabel("t [s]")
     axes[0].set_ylabel("position error [m]")
-    axes[0].legend(fontsize=7)
+    _legend_below(fig, axes[0])  # outside the panels: eleven entries would hide a path
     return fig
 
 

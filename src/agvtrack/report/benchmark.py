@@ -127,7 +127,7 @@ def plot_scenario_bars(board: Mapping[str, Any], metric: str = "position_rmse") 
     ax.set_yscale("log")
     ax.set_ylabel(f"{metric} [{board['units'][metric]}]")
     ax.set_title(f"{metric}: mean and 95 % interval per scenario")
-    ax.legend(fontsize=8, ncols=2 if len(labels) > 8 else 1)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # beside: hides no bar
     return fig
 
 

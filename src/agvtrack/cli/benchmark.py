@@ -259,8 +259,12 @@ def _tune_baselines(
 def _select_position_gains(
     out: Path, controllers: str | None, baseline_gains: Path | None, force: bool
 ) -> None:
-    """``--select-position-gains``: the tracker's teacher selection for the position-aware
-    baselines, on the held-out suite; writes ``OUT/position_gains.json``."""
+    """``--select-position-gains``: write ``OUT/position_gains.json``.
+
+    The tracker's teacher selection on the held-out suite, given to kanayama, lqr and
+    pure_pursuit (or those named in ``--controllers``), from the shipped tuned gains or
+    ``--baseline-gains``.
+    """
     from agvtrack.experiments.tune_baselines import (
         POSITION_BASELINES,
         POSITION_GAINS_KIND,

@@ -12,6 +12,12 @@ and each member of a batched simulation evolves on its own, so the metrics are b
 whatever the chunk size or scheduler (tested). Compute time per control step is measured, not
 reproduced.
 
+The position-aware classical baselines race twice: with their gains tuned on the training cost
+and, as ``kanayama_pos``, ``lqr_pos`` and ``pure_pursuit_pos`` (:data:`POSITION_SELECTED`),
+after the tracker's own selection of position weights on the held-out suite
+(:func:`agvtrack.experiments.tune_baselines.select_position_gains`); the best classical
+baseline of the targets is taken over both.
+
 Metrics per run (:data:`METRICS`): position, cross-track, heading and speed RMSE (time-weighted,
 :func:`agvtrack.metrics.rmse`), final position error, control energy ``∫(E_R² + E_L²) dt``,
 voltage total variation per second, share of control samples with a motor at the limit,

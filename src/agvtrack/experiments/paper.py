@@ -13,11 +13,22 @@ Stages (each timed):
    versions and wall times.
 
 Everything is seeded by ``config.seed``; the same seed gives bit-identical metrics.
+
+On Linux with a second core free, the online-LM runs (stepped in Python: no compiled kernel)
+go in forked child processes while this one trains the networks and runs the closed-loop LM;
+the results are the same bits as in one process (see :func:`run_experiment`, ``parallel``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import pickle
+import signal
+import sys
 import time as _time
+import traceback
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +48,7 @@ from agvtrack.control import make_controller
 from agvtrack.control.fopid import FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.neural import NeuralController, OnlineLMSettings, OnlineNeuralController
+from agvtrack.errors import ConfigError
 from agvtrack.experiments.closed_loop import ClosedLoopProblem, optimize_closed_loop
 from agvtrack.experiments.dataset import TeacherData, record_teacher
 from agvtrack.nn import MLP, MapMinMax, ProcessChain, TrainingRecord, train
@@ -101,6 +113,129 @@ class ExperimentResult:
 
 def _noop(message: str) -> None:
     pass
+
+
+# --------------------------------------------------------------------------- child processes
+def _second_core() -> bool:
+    """Whether a forked child can run beside this process on another core (Linux only)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return (cores or 1) > 1
+
+
+class _Forked:
+    """``task()`` run in a forked child process while this one goes on; :meth:`result` waits.
+
+    The child inherits this process's memory (nothing is sent to it) and sends back the
+    pickled return value, or the exception it raised, through a pipe (never written to disk).
+    The task must not call an OpenMP-parallel compiled kernel: numba's OpenMP layer ends a
+    child forked from a process that already used it. With ``fork=False`` the task runs here,
+    at once.
+
+    Parameters
+    ----------
+    task : callable
+        Takes no arguments; its return value must pickle.
+    what : str
+        What the task does, for error messages.
+    fork : bool
+    """
+
+    def __init__(self, task: Callable[[], Any], what: str, fork: bool) -> None:
+        self.what = what
+        self._pid: int | None = None
+        self._value: Any = None
+        if not fork:
+            self._value = task()
+            return
+        read, write = os.pipe()
+        with warnings.catch_warnings():
+            # Python >= 3.12 warns about forking a process with threads (numba's and BLAS's
+            # idle pools); the child calls no OpenMP kernel and takes no lock they could hold.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+        if pid == 0:  # the child: never returns into the caller's frames
+            code = 1
+            try:
+                os.close(read)
+                try:
+                    payload = pickle.dumps(("value", task()))
+                except BaseException as exc:  # sent to the parent, which raises it again
+                    text = traceback.format_exc()
+                    # class, args and attributes: an exception whose __init__ takes other
+                    # arguments than its args (ConfigError) does not survive pickle itself
+                    try:
+                        payload = pickle.dumps(("error", type(exc), exc.args, vars(exc), text))
+                    except Exception:
+                        payload = pickle.dumps(("error", None, (), {}, text))
+                with os.fdopen(write, "wb") as pipe:
+                    pipe.write(payload)
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(write)
+        self._pid, self._read = pid, read
+
+    def result(self) -> Any:
+        """The task's return value; its exception, raised here, if it raised one.
+
+        Raises
+        ------
+        RuntimeError
+            If the child ended without sending a result (killed, say).
+        """
+        if self._pid is None:
+            return self._value
+        try:
+            with os.fdopen(self._read, "rb") as pipe:
+                data = pipe.read()
+            status = os.waitpid(self._pid, 0)[1]
+        except BaseException:  # Ctrl-C while waiting: stop the child, leave no zombie
+            self.cancel()
+            raise
+        self._pid = None
+        try:
+            payload = pickle.loads(data) if data else None
+        except Exception:
+            payload = None
+        if payload is None:
+            code = os.waitstatus_to_exitcode(status)
+            how = f"killed by signal {-code}" if code < 0 else f"exit status {code}"
+            raise RuntimeError(f"the process running {self.what} ended without a result ({how})")
+        if payload[0] == "value":
+            return payload[1]
+        _, kind, args, state, text = payload
+        try:
+            exc = kind.__new__(kind, *args)
+            exc.args = args
+            exc.__dict__.update(state)
+        except Exception:
+            raise RuntimeError(f"{self.what} failed in its process:\n{text}") from None
+        exc.add_note(f"(raised by {self.what}, in a child process:)\n{text}")
+        raise exc
+
+    def cancel(self) -> None:
+        """Stop the child if it still runs (no-op otherwise)."""
+        if self._pid is None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self._pid, signal.SIGTERM)
+        os.waitpid(self._pid, 0)
+        os.close(self._read)
+        self._pid = None
+
+
+def _online_runs(
+    runs: dict[str, Callable[[], tuple[Any, SimResult]]],
+) -> dict[str, tuple[Any, SimResult, float]]:
+    """Each ``name -> run()`` (returning the controller and its result), with its wall time [s]."""
+    out = {}
+    for name, run in runs.items():
+        start = _time.perf_counter()
+        controller, result = run()
+        out[name] = (controller, result, _time.perf_counter() - start)
+    return out
 
 
 # --------------------------------------------------------------------------- stages
@@ -191,77 +326,53 @@ def run_experiment(
     *,
     progress: bool = False,
     log: Callable[[str], None] = _noop,
+    parallel: bool | None = None,
 ) -> ExperimentResult:
-    """Run every stage of the experiment (no files written; see :func:`write_outputs`)."""
+    """Run every stage of the experiment (no files written; see :func:`write_outputs`).
+
+    Parameters
+    ----------
+    config : ExperimentConfig
+    progress : bool
+        Show progress bars (training, and the runs made in this process).
+    log : callable
+        Called with a line at the end of each stage.
+    parallel : bool, optional
+        Run the online-LM runs (``nn_online``, and with ``config.online.extras``
+        ``nn_online_undertrained`` and ``nn_online_error``) in forked child processes while
+        this one trains the networks, runs the other controllers and the closed-loop LM.
+        ``None`` (default): when a second core is free, on Linux; ``False``: every stage here,
+        one after the other. Same bits either way. The stage wall times in ``timings`` are
+        those of each stage's own process (they overlap); ``wait_online`` is how long this
+        process waited for the children at the end.
+
+    Raises
+    ------
+    ConfigError
+        If ``parallel`` is not a bool or None, or True where processes cannot be forked.
+    """
+    if parallel is not None and not isinstance(parallel, bool):
+        raise ConfigError("parallel", parallel, "True, False or None (on a free second core)")
+    if parallel and not hasattr(os, "fork"):
+        raise ConfigError("parallel", parallel, "False or None: this system cannot fork")
+    fork = _second_core() if parallel is None else parallel
     timings: dict[str, float] = {}
     vehicle = Vehicle()
     limit = config.voltage_limit
     topology = config.topology
+    reference = Circle(duration=config.duration)
+    common = dict(features=config.features, topology=topology, voltage_limit=limit)
 
     def teacher() -> FOPIDController:
         return FOPIDController.default(topology, voltage_limit=limit)
 
-    start = _time.perf_counter()
-    data = record_teacher(
-        FOPIDController.default(topology),
-        vehicle,
-        features=config.features,
-        duration=config.data.duration,
-        members_per_reference=config.data.members_per_reference,
-        test_per_reference=config.data.test_per_reference,
-        offset_scale=config.data.offset_scale,
-        measurement_noise=config.data.measurement_noise,
-        seed=config.seed,
-        dt=config.dt,
-    )
-    timings["teacher_data"] = _time.perf_counter() - start
-    log(f"teacher data: {data.info['members']} members × {config.data.duration:g} s")
-
-    networks = {}
-    for i, loop in enumerate(("heading", "speed")):
-        start = _time.perf_counter()
-        name = NETWORKS[loop][0]
-        with progress_bar(*TRAINING_FIELDS, transient=True, disable=not progress) as bar:
-            task = bar.add_task(
-                f"training the {name} net",
-                total=config.training.epochs,
-                **dict.fromkeys(TRAINING_FIELDS, "-"),
-            )
-            networks[loop] = train_network(
-                data,
-                loop,
-                config,
-                seed=config.seed * 2 + i,
-                progress=training_callback(bar, task),
-            )
-        timings[f"train_{NETWORKS[loop][0]}"] = _time.perf_counter() - start
-        s = networks[loop].stats
-        log(
-            f"{NETWORKS[loop][0]} net: {s['stop']} after {s['epochs']} epochs, "
-            f"MSE train {s['mse_train']:.3g}, test {s['mse_test']:.3g} V²"
+    def online(heading: MLP, speed: MLP, **changes: Any) -> OnlineNeuralController:
+        settings = config.online.model_dump(exclude=EXTRA_FIELDS) | changes
+        return OnlineNeuralController(
+            heading, speed, teacher(), OnlineLMSettings(**settings), **common
         )
 
-    reference = Circle(duration=config.duration)
-    common = dict(features=config.features, topology=topology, voltage_limit=limit)
-    nn = NeuralController(networks["heading"].net, networks["speed"].net, **common)
-    controllers: dict[str, Any] = {
-        "fopid": teacher(),
-        "nn": nn,
-        "nn_online": OnlineNeuralController(
-            networks["heading"].net,
-            networks["speed"].net,
-            teacher(),
-            OnlineLMSettings(**config.online.model_dump(exclude=EXTRA_FIELDS)),
-            **common,
-        ),
-        "kanayama": KanayamaController(vehicle.params, voltage_limit=limit),
-    }
-    paper = paper_networks(networks)
-    controllers["paper_weights"] = NeuralController(
-        paper["heading"], paper["speed"], name="paper_weights", **common
-    )
-
-    def run(controller: Any) -> SimResult:
+    def run(controller: Any, bar: bool = progress) -> SimResult:
         return simulate(
             vehicle,
             controller,
@@ -269,100 +380,175 @@ def run_experiment(
             dt=config.dt,
             voltage_limit=limit,
             on_divergence="flag",
-            progress=progress,
+            progress=bar,
         )
 
-    for name in config.baselines:
-        controllers[name] = make_controller({"name": name, "voltage_limit": limit}, vehicle.params)
-
-    results: dict[str, SimResult] = {}
-    for name in ("fopid", "nn", "nn_online", "kanayama", "paper_weights", *config.baselines):
-        start = _time.perf_counter()
-        results[name] = run(controllers[name])
-        timings[f"run_{name}"] = _time.perf_counter() - start
-    online_log = controllers["nn_online"].log_arrays()
-
-    extras: dict[str, Any] = {}
-    if config.online.extras:
-        start = _time.perf_counter()
-        ep = config.online.undertrained_epochs
-        under = {
-            loop: train_network(data, loop, config, seed=config.seed * 2 + i, epochs=ep).net
-            for i, loop in enumerate(("heading", "speed"))
+    def online_runs(controllers: dict[str, OnlineNeuralController]) -> _Forked:
+        # In a child, no progress bar: it would draw over this process's bars.
+        tasks = {
+            name: (lambda c=controller: (c, run(c, progress and not fork)))
+            for name, controller in controllers.items()
         }
-        variants = {
-            "nn_undertrained": NeuralController(under["heading"], under["speed"], **common),
-            "nn_online_undertrained": OnlineNeuralController(
-                under["heading"],
-                under["speed"],
-                teacher(),
-                OnlineLMSettings(**config.online.model_dump(exclude=EXTRA_FIELDS)),
-                **common,
-            ),
-            "nn_online_error": OnlineNeuralController(
-                networks["heading"].net,
-                networks["speed"].net,
-                teacher(),
-                OnlineLMSettings(
-                    **(config.online.model_dump(exclude=EXTRA_FIELDS) | {"target": "error"})
-                ),
-                **common,
-            ),
-        }
-        for name, controller in variants.items():
-            res = run(controller)
-            extras[name] = _metrics_of(res)
-            if isinstance(controller, OnlineNeuralController):
-                extras[name]["online"] = _online_summary(controller.log_arrays())
-        extras["undertrained_epochs"] = ep
-        timings["online_extras"] = _time.perf_counter() - start
+        what = "the online run" + ("s " if len(tasks) > 1 else " ") + ", ".join(tasks)
+        child = _Forked(lambda: _online_runs(tasks), what, fork)
+        children.callback(child.cancel)
+        return child
 
-    closed: dict[str, Any] = {"enabled": config.closed_loop.enabled}
-    theta = nn.get_params()
-    if config.closed_loop.enabled:
-        cl = config.closed_loop
-        scale = {"heading": 1.0, "speed": 1.0, "position": 1.0}
-        if cl.normalize:
-            teacher_metrics = results["fopid"].metrics()
-            scale = {k: 1.0 / float(teacher_metrics[f"{k}_rmse"][0]) for k in scale}
-        closed["weights"] = {k: getattr(cl, f"{k}_weight") * v for k, v in scale.items()}
-        problem = ClosedLoopProblem(
-            NeuralController(networks["heading"].net, networks["speed"].net, **common),
+    with contextlib.ExitStack() as children:
+        start = _time.perf_counter()
+        data = record_teacher(
+            FOPIDController.default(topology),
             vehicle,
-            reference,
-            duration=cl.duration or config.duration,
-            subsample=cl.subsample,
-            heading_weight=closed["weights"]["heading"],
-            speed_weight=closed["weights"]["speed"],
-            position_weight=closed["weights"]["position"],
-            voltage_limit=limit,
-            fd_step=cl.fd_step,
+            features=config.features,
+            duration=config.data.duration,
+            members_per_reference=config.data.members_per_reference,
+            test_per_reference=config.data.test_per_reference,
+            offset_scale=config.data.offset_scale,
+            measurement_noise=config.data.measurement_noise,
+            seed=config.seed,
             dt=config.dt,
         )
+        timings["teacher_data"] = _time.perf_counter() - start
+        log(f"teacher data: {data.info['members']} members × {config.data.duration:g} s")
+
+        extras_time = 0.0
+        if config.online.extras:
+            start = _time.perf_counter()
+            ep = config.online.undertrained_epochs
+            under = {
+                loop: train_network(data, loop, config, seed=config.seed * 2 + i, epochs=ep).net
+                for i, loop in enumerate(("heading", "speed"))
+            }
+            extras_time += _time.perf_counter() - start
+            under_child = online_runs(
+                {"nn_online_undertrained": online(under["heading"], under["speed"])}
+            )
+
+        networks = {}
+        for i, loop in enumerate(("heading", "speed")):
+            start = _time.perf_counter()
+            name = NETWORKS[loop][0]
+            with progress_bar(*TRAINING_FIELDS, transient=True, disable=not progress) as bar:
+                task = bar.add_task(
+                    f"training the {name} net",
+                    total=config.training.epochs,
+                    **dict.fromkeys(TRAINING_FIELDS, "-"),
+                )
+                networks[loop] = train_network(
+                    data,
+                    loop,
+                    config,
+                    seed=config.seed * 2 + i,
+                    progress=training_callback(bar, task),
+                )
+            timings[f"train_{NETWORKS[loop][0]}"] = _time.perf_counter() - start
+            s = networks[loop].stats
+            log(
+                f"{NETWORKS[loop][0]} net: {s['stop']} after {s['epochs']} epochs, "
+                f"MSE train {s['mse_train']:.3g}, test {s['mse_test']:.3g} V²"
+            )
+
+        heading, speed = networks["heading"].net, networks["speed"].net
+        adapting = {"nn_online": online(heading, speed)}
+        if config.online.extras:
+            adapting["nn_online_error"] = online(heading, speed, target="error")
+        online_child = online_runs(adapting)
+
+        nn = NeuralController(heading, speed, **common)
+        controllers: dict[str, Any] = {
+            "fopid": teacher(),
+            "nn": nn,
+            "nn_online": adapting["nn_online"],
+            "kanayama": KanayamaController(vehicle.params, voltage_limit=limit),
+        }
+        paper = paper_networks(networks)
+        controllers["paper_weights"] = NeuralController(
+            paper["heading"], paper["speed"], name="paper_weights", **common
+        )
+        for name in config.baselines:
+            controllers[name] = make_controller(
+                {"name": name, "voltage_limit": limit}, vehicle.params
+            )
+
+        results: dict[str, SimResult] = {}
+        for name in ("fopid", "nn", "kanayama", "paper_weights", *config.baselines):
+            start = _time.perf_counter()
+            results[name] = run(controllers[name])
+            timings[f"run_{name}"] = _time.perf_counter() - start
+
+        extras: dict[str, Any] = {}
+        if config.online.extras:
+            start = _time.perf_counter()
+            extras["nn_undertrained"] = _metrics_of(
+                run(NeuralController(under["heading"], under["speed"], **common))
+            )
+            extras_time += _time.perf_counter() - start
+
+        closed: dict[str, Any] = {"enabled": config.closed_loop.enabled}
+        theta = nn.get_params()
+        if config.closed_loop.enabled:
+            cl = config.closed_loop
+            scale = {"heading": 1.0, "speed": 1.0, "position": 1.0}
+            if cl.normalize:
+                teacher_metrics = results["fopid"].metrics()
+                scale = {k: 1.0 / float(teacher_metrics[f"{k}_rmse"][0]) for k in scale}
+            closed["weights"] = {k: getattr(cl, f"{k}_weight") * v for k, v in scale.items()}
+            problem = ClosedLoopProblem(
+                NeuralController(heading, speed, **common),
+                vehicle,
+                reference,
+                duration=cl.duration or config.duration,
+                subsample=cl.subsample,
+                heading_weight=closed["weights"]["heading"],
+                speed_weight=closed["weights"]["speed"],
+                position_weight=closed["weights"]["position"],
+                voltage_limit=limit,
+                fd_step=cl.fd_step,
+                dt=config.dt,
+            )
+            start = _time.perf_counter()
+
+            def report(it: Any) -> None:
+                log(f"closed-loop LM iteration {it.nit}: cost {it.cost:.6g}")
+
+            outcome = optimize_closed_loop(
+                problem, theta, iterations=cl.iterations, max_nfev=cl.max_nfev, callback=report
+            )
+            timings["closed_loop_lm"] = _time.perf_counter() - start
+            theta = outcome.theta
+            closed.update(
+                cost=outcome.cost.tolist(),
+                iterations=outcome.nit,
+                nfev=outcome.nfev,
+                message=outcome.message,
+                simulations=outcome.n_sims,
+                simulated_members=outcome.n_members,
+                diverged_members=outcome.n_diverged,
+                n_params=int(theta.size),
+            )
+        controllers["nn_closed_loop"] = nn.with_params(theta, name="nn_closed_loop")
         start = _time.perf_counter()
+        results["nn_closed_loop"] = run(controllers["nn_closed_loop"])
+        timings["run_nn_closed_loop"] = _time.perf_counter() - start
 
-        def report(it: Any) -> None:
-            log(f"closed-loop LM iteration {it.nit}: cost {it.cost:.6g}")
+        start = _time.perf_counter()
+        adapted = online_child.result()
+        if config.online.extras:
+            adapted |= under_child.result()
+        timings["wait_online"] = _time.perf_counter() - start
 
-        outcome = optimize_closed_loop(
-            problem, theta, iterations=cl.iterations, max_nfev=cl.max_nfev, callback=report
-        )
-        timings["closed_loop_lm"] = _time.perf_counter() - start
-        theta = outcome.theta
-        closed.update(
-            cost=outcome.cost.tolist(),
-            iterations=outcome.nit,
-            nfev=outcome.nfev,
-            message=outcome.message,
-            simulations=outcome.n_sims,
-            simulated_members=outcome.n_members,
-            diverged_members=outcome.n_diverged,
-            n_params=int(theta.size),
-        )
-    controllers["nn_closed_loop"] = nn.with_params(theta, name="nn_closed_loop")
-    start = _time.perf_counter()
-    results["nn_closed_loop"] = run(controllers["nn_closed_loop"])
-    timings["run_nn_closed_loop"] = _time.perf_counter() - start
+    controllers["nn_online"], results["nn_online"], timings["run_nn_online"] = adapted.pop(
+        "nn_online"
+    )
+    online_log = controllers["nn_online"].log_arrays()
+    if config.online.extras:
+        for name in ("nn_online_undertrained", "nn_online_error"):
+            controller, result, seconds = adapted[name]
+            extras[name] = _metrics_of(result)
+            extras[name]["online"] = _online_summary(controller.log_arrays())
+            extras_time += seconds
+        extras["undertrained_epochs"] = config.online.undertrained_epochs
+        timings["online_extras"] = extras_time
     results = {name: results[name] for name in (*CONTROLLERS, *config.baselines)}
 
     metrics: dict[str, Any] = {

@@ -1,0 +1,108 @@
+"""The online runs of ``agvtrack reproduce`` in child processes: same bits as one process."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+
+import numpy as np
+import pytest
+
+from agvtrack.errors import ConfigError
+from agvtrack.experiments.paper import ExperimentConfig, _Forked, run_experiment
+
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forks (Linux only)")
+
+TINY = {
+    "duration": 3.0,
+    "seed": 5,
+    "data": {"duration": 3.0, "members_per_reference": 2, "stride": 1},
+    "closed_loop": {"iterations": 1, "max_nfev": 2},
+    "online": {"undertrained_epochs": 1},
+}
+SERIES = ("t", "state", "voltages", "currents", "diverged")
+
+
+@linux_only
+def test_parallel_run_gives_the_bits_of_the_sequential_run() -> None:
+    config = ExperimentConfig.model_validate(TINY)
+    forked = run_experiment(config, parallel=True)
+    serial = run_experiment(config, parallel=False)
+    assert forked.timings["run_nn_online"] > 0 and serial.timings["wait_online"] < 0.05
+    assert json.dumps(forked.metrics, sort_keys=True) == json.dumps(serial.metrics, sort_keys=True)
+    assert list(forked.results) == list(serial.results)
+    for name, result in forked.results.items():
+        for key in SERIES:
+            assert np.array_equal(getattr(result, key), getattr(serial.results[name], key)), (
+                name,
+                key,
+            )
+    assert set(forked.online_log) == set(serial.online_log)
+    for key, values in forked.online_log.items():
+        if key != "wall_ms":
+            assert np.array_equal(values, serial.online_log[key]), key
+    for name in ("nn_online", "nn_closed_loop"):
+        theta = forked.controllers[name]
+        theta = theta.member_params() if name == "nn_online" else theta.get_params()
+        other = serial.controllers[name]
+        other = other.member_params() if name == "nn_online" else other.get_params()
+        assert np.array_equal(theta, other), name
+    # the online run did adapt (a copy of the trained networks would pass the checks above)
+    start = forked.networks["heading"].net.params
+    assert not np.array_equal(
+        forked.controllers["nn_online"].member_params()[0, : start.size], start
+    )
+    assert forked.metrics["online"]["updates"] > 0
+    assert set(forked.metrics["extras"]) == {
+        "nn_undertrained",
+        "nn_online_undertrained",
+        "nn_online_error",
+        "undertrained_epochs",
+    }
+
+
+def test_parallel_must_be_a_bool_or_none() -> None:
+    with pytest.raises(ConfigError, match="parallel"):
+        run_experiment(ExperimentConfig.model_validate(TINY), parallel="yes")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("fork", [pytest.param(True, marks=linux_only), False])
+def test_child_returns_the_value_and_raises_the_error_of_its_task(fork: bool) -> None:
+    assert _Forked(lambda: {"x": np.arange(3.0)}, "a task", fork).result()["x"].tolist() == [
+        0,
+        1,
+        2,
+    ]
+
+    def bad() -> None:
+        raise ConfigError("online.window", 0, "an integer >= 2")
+
+    with pytest.raises(ConfigError, match="online.window") as info:
+        _Forked(bad, "a failing task", fork).result()
+    if fork:  # the child's traceback comes with it
+        assert "a failing task" in "".join(info.value.__notes__)
+        assert "in bad" in "".join(info.value.__notes__)
+
+
+@linux_only
+def test_a_child_that_dies_is_a_clear_error_not_a_hang() -> None:
+    with pytest.raises(RuntimeError, match=r"the runs of x ended without a result \(killed by"):
+        _Forked(lambda: os.kill(os.getpid(), signal.SIGKILL), "the runs of x", True).result()
+    with pytest.raises(RuntimeError, match="exit status 3"):
+        _Forked(lambda: os._exit(3), "the runs of x", True).result()
+
+
+@linux_only
+def test_cancel_stops_a_running_child_and_reaps_it() -> None:
+    import time
+
+    child = _Forked(lambda: time.sleep(60), "a long task", True)
+    pid = child._pid
+    start = time.perf_counter()
+    child.cancel()
+    assert time.perf_counter() - start < 10
+    with pytest.raises(ChildProcessError):  # reaped: no zombie left
+        os.waitpid(pid, os.WNOHANG)
+    child.cancel()  # a second cancel is a no-op

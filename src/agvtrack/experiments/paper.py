@@ -226,18 +226,6 @@ class _Forked:
         self._pid = None
 
 
-def _online_runs(
-    runs: dict[str, Callable[[], tuple[Any, SimResult]]],
-) -> dict[str, tuple[Any, SimResult, float]]:
-    """Each ``name -> run()`` (returning the controller and its result), with its wall time [s]."""
-    out = {}
-    for name, run in runs.items():
-        start = _time.perf_counter()
-        controller, result = run()
-        out[name] = (controller, result, _time.perf_counter() - start)
-    return out
-
-
 # --------------------------------------------------------------------------- stages
 def train_network(
     data: TeacherData,
@@ -338,13 +326,14 @@ def run_experiment(
     log : callable
         Called with a line at the end of each stage.
     parallel : bool, optional
-        Run the online-LM runs (``nn_online``, and with ``config.online.extras``
-        ``nn_online_undertrained`` and ``nn_online_error``) in forked child processes while
-        this one trains the networks, runs the other controllers and the closed-loop LM.
-        ``None`` (default): when a second core is free, on Linux; ``False``: every stage here,
-        one after the other. Same bits either way. The stage wall times in ``timings`` are
-        those of each stage's own process (they overlap); ``wait_online`` is how long this
-        process waited for the children at the end.
+        Run the online-LM runs in forked child processes: ``nn_online`` and (with
+        ``config.online.extras``) ``nn_online_error`` in one, started after training, and the
+        under-trained networks' training and ``nn_online_undertrained`` in another, started
+        after the teacher data; this process meanwhile trains the networks and runs the other
+        controllers and the closed-loop LM. ``None`` (default): when a second core is free, on
+        Linux; ``False``: every stage here, one after the other. Same bits either way. Each
+        stage's wall time in ``timings`` is measured in the process that ran it (they
+        overlap); ``wait_online`` is how long this process waited for the children.
 
     Raises
     ------
@@ -383,16 +372,34 @@ def run_experiment(
             progress=bar,
         )
 
-    def online_runs(controllers: dict[str, OnlineNeuralController]) -> _Forked:
-        # In a child, no progress bar: it would draw over this process's bars.
-        tasks = {
-            name: (lambda c=controller: (c, run(c, progress and not fork)))
-            for name, controller in controllers.items()
-        }
-        what = "the online run" + ("s " if len(tasks) > 1 else " ") + ", ".join(tasks)
-        child = _Forked(lambda: _online_runs(tasks), what, fork)
+    def adapt(controllers: dict[str, OnlineNeuralController]) -> dict[str, tuple[Any, ...]]:
+        # name -> (controller, result, wall time [s]); no progress bar in a child process (it
+        # would draw over this one's)
+        out = {}
+        for name, controller in controllers.items():
+            start = _time.perf_counter()
+            result = run(controller, progress and not fork)
+            out[name] = (controller, result, _time.perf_counter() - start)
+        return out
+
+    def beside(task: Callable[[], Any], what: str) -> _Forked:
+        child = _Forked(task, what, fork)
         children.callback(child.cancel)
         return child
+
+    def undertrained() -> tuple[dict[str, MLP], float, dict[str, tuple[Any, ...]]]:
+        start = _time.perf_counter()
+        ep = config.online.undertrained_epochs
+        nets = {
+            loop: train_network(data, loop, config, seed=config.seed * 2 + i, epochs=ep).net
+            for i, loop in enumerate(("heading", "speed"))
+        }
+        seconds = _time.perf_counter() - start
+        return (
+            nets,
+            seconds,
+            adapt({"nn_online_undertrained": online(nets["heading"], nets["speed"])}),
+        )
 
     with contextlib.ExitStack() as children:
         start = _time.perf_counter()
@@ -411,18 +418,8 @@ def run_experiment(
         timings["teacher_data"] = _time.perf_counter() - start
         log(f"teacher data: {data.info['members']} members × {config.data.duration:g} s")
 
-        extras_time = 0.0
         if config.online.extras:
-            start = _time.perf_counter()
-            ep = config.online.undertrained_epochs
-            under = {
-                loop: train_network(data, loop, config, seed=config.seed * 2 + i, epochs=ep).net
-                for i, loop in enumerate(("heading", "speed"))
-            }
-            extras_time += _time.perf_counter() - start
-            under_child = online_runs(
-                {"nn_online_undertrained": online(under["heading"], under["speed"])}
-            )
+            under_child = beside(undertrained, "the under-trained networks' training and run")
 
         networks = {}
         for i, loop in enumerate(("heading", "speed")):
@@ -452,7 +449,7 @@ def run_experiment(
         adapting = {"nn_online": online(heading, speed)}
         if config.online.extras:
             adapting["nn_online_error"] = online(heading, speed, target="error")
-        online_child = online_runs(adapting)
+        online_child = beside(lambda: adapt(adapting), "the online runs " + ", ".join(adapting))
 
         nn = NeuralController(heading, speed, **common)
         controllers: dict[str, Any] = {
@@ -477,12 +474,15 @@ def run_experiment(
             timings[f"run_{name}"] = _time.perf_counter() - start
 
         extras: dict[str, Any] = {}
+        waited = 0.0
         if config.online.extras:
             start = _time.perf_counter()
+            under, extras_time, adapted = under_child.result()
+            waited = _time.perf_counter() - start
             extras["nn_undertrained"] = _metrics_of(
                 run(NeuralController(under["heading"], under["speed"], **common))
             )
-            extras_time += _time.perf_counter() - start
+            extras_time += _time.perf_counter() - start - waited
 
         closed: dict[str, Any] = {"enabled": config.closed_loop.enabled}
         theta = nn.get_params()
@@ -532,10 +532,8 @@ def run_experiment(
         timings["run_nn_closed_loop"] = _time.perf_counter() - start
 
         start = _time.perf_counter()
-        adapted = online_child.result()
-        if config.online.extras:
-            adapted |= under_child.result()
-        timings["wait_online"] = _time.perf_counter() - start
+        adapted = online_child.result() | (adapted if config.online.extras else {})
+        timings["wait_online"] = waited + _time.perf_counter() - start
 
     controllers["nn_online"], results["nn_online"], timings["run_nn_online"] = adapted.pop(
         "nn_online"

@@ -106,3 +106,55 @@ def test_cancel_stops_a_running_child_and_reaps_it() -> None:
     with pytest.raises(ChildProcessError):  # reaped: no zombie left
         os.waitpid(pid, os.WNOHANG)
     child.cancel()  # a second cancel is a no-op
+
+
+@linux_only
+def test_ctrl_c_while_the_children_run_ends_them_and_the_run(tmp_path) -> None:
+    import subprocess
+    import time
+
+    config = tmp_path / "long_online.toml"
+    # a short teacher and LM, online runs of a 60 s circle: the children run for seconds
+    config.write_text(
+        "duration = 60.0\n[data]\nduration = 3.0\nmembers_per_reference = 2\nstride = 1\n"
+        "[closed_loop]\niterations = 1\nmax_nfev = 2\nduration = 3.0\n"
+        "[online]\nundertrained_epochs = 1\n",
+        encoding="utf-8",
+    )
+    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
+    command = [sys.executable, "-m", "agvtrack.cli", "reproduce", "--config", str(config)]
+    # Ctrl-C's default action, whatever this suite inherited (see tests/cli)
+    process = subprocess.Popen(
+        [*command, "--out", str(tmp_path / "run")],
+        env=env,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    children: set[str] = set()
+    deadline = time.monotonic() + 120
+    while not children and process.poll() is None and time.monotonic() < deadline:
+        found = subprocess.run(["pgrep", "-P", str(process.pid)], capture_output=True, text=True)
+        children = set(found.stdout.split())
+        time.sleep(0.05)
+    assert children, "no child process was started"
+    time.sleep(0.5)
+    process.send_signal(signal.SIGINT)
+    for _ in range(10):  # a Ctrl-C that lands in compiled code may be dropped: press again
+        try:
+            _, stderr = process.communicate(timeout=3)
+            break
+        except subprocess.TimeoutExpired:
+            process.send_signal(signal.SIGINT)
+    else:
+        process.kill()
+        _, stderr = process.communicate()
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    lines = [line for line in stderr.splitlines() if line.strip() and "━" not in line]
+    assert lines[-1].startswith("error: interrupted (Ctrl-C)"), stderr
+    assert (tmp_path / "run.failed").is_dir() and not (tmp_path / "run").exists()
+    time.sleep(0.2)
+    for pid in children:  # ended and reaped, not left running on their own
+        assert not os.path.exists(f"/proc/{pid}"), pid

@@ -25,42 +25,70 @@ TINY = {
 SERIES = ("t", "state", "voltages", "currents", "diverged")
 
 
+#: Run in a fresh interpreter (numba's OpenMP layer not started yet, as in ``agvtrack
+#: reproduce``, so the kernel runs go in a child too): the parallel run, saved for comparison.
+PARALLEL_RUN = """
+import json, sys
+import numpy as np
+from agvtrack.experiments.paper import ExperimentConfig, _kernels_fork_safe, run_experiment
+assert _kernels_fork_safe()
+r = run_experiment(ExperimentConfig.model_validate(json.loads(sys.argv[1])), parallel=True)
+arrays = {f"{n}.{k}": getattr(x, k) for n, x in r.results.items() for k in SERIES}
+arrays |= {f"log.{k}": v for k, v in r.online_log.items() if k != "wall_ms"}
+arrays["nn_online.params"] = r.controllers["nn_online"].member_params()
+arrays["nn_closed_loop.params"] = r.controllers["nn_closed_loop"].get_params()
+np.savez(sys.argv[2], **arrays)
+with open(sys.argv[3], "w", encoding="utf-8") as f:
+    json.dump({"metrics": r.metrics, "results": list(r.results), "timings": r.timings}, f)
+"""
+
+
 @linux_only
-def test_parallel_run_gives_the_bits_of_the_sequential_run() -> None:
-    config = ExperimentConfig.model_validate(TINY)
-    forked = run_experiment(config, parallel=True)
-    serial = run_experiment(config, parallel=False)
-    assert forked.timings["run_nn_online"] > 0 and serial.timings["wait_online"] < 0.05
-    assert json.dumps(forked.metrics, sort_keys=True) == json.dumps(serial.metrics, sort_keys=True)
-    assert list(forked.results) == list(serial.results)
-    for name, result in forked.results.items():
-        for key in SERIES:
-            assert np.array_equal(getattr(result, key), getattr(serial.results[name], key)), (
-                name,
-                key,
-            )
-    assert set(forked.online_log) == set(serial.online_log)
-    for key, values in forked.online_log.items():
-        if key != "wall_ms":
-            assert np.array_equal(values, serial.online_log[key]), key
-    for name in ("nn_online", "nn_closed_loop"):
-        theta = forked.controllers[name]
-        theta = theta.member_params() if name == "nn_online" else theta.get_params()
-        other = serial.controllers[name]
-        other = other.member_params() if name == "nn_online" else other.get_params()
-        assert np.array_equal(theta, other), name
-    # the online run did adapt (a copy of the trained networks would pass the checks above)
-    start = forked.networks["heading"].net.params
-    assert not np.array_equal(
-        forked.controllers["nn_online"].member_params()[0, : start.size], start
+def test_parallel_run_gives_the_bits_of_the_sequential_run(tmp_path) -> None:
+    import subprocess
+
+    code = f"SERIES = {SERIES!r}\n{PARALLEL_RUN}"
+    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
+    arrays, summary = tmp_path / "parallel.npz", tmp_path / "parallel.json"
+    command = [sys.executable, "-c", code, json.dumps(TINY), str(arrays), str(summary)]
+    subprocess.run(command, env=env, check=True, timeout=300)
+    forked = json.loads(summary.read_text(encoding="utf-8"))
+    serial = run_experiment(ExperimentConfig.model_validate(TINY), parallel=False)
+    assert forked["timings"]["run_nn_online"] > 0 and serial.timings["wait_online"] < 0.05
+    assert json.dumps(forked["metrics"], sort_keys=True) == json.dumps(
+        json.loads(json.dumps(serial.metrics)), sort_keys=True
     )
-    assert forked.metrics["online"]["updates"] > 0
-    assert set(forked.metrics["extras"]) == {
+    assert forked["results"] == list(serial.results)
+    expected = {f"{n}.{k}": getattr(x, k) for n, x in serial.results.items() for k in SERIES}
+    expected |= {f"log.{k}": v for k, v in serial.online_log.items() if k != "wall_ms"}
+    expected["nn_online.params"] = serial.controllers["nn_online"].member_params()
+    expected["nn_closed_loop.params"] = serial.controllers["nn_closed_loop"].get_params()
+    with np.load(arrays) as got:
+        assert sorted(got.files) == sorted(expected)
+        for key, values in expected.items():
+            assert np.array_equal(got[key], values), key
+    # the online run did adapt (a copy of the trained networks would pass the checks above)
+    start = serial.networks["heading"].net.params
+    assert not np.array_equal(expected["nn_online.params"][0, : start.size], start)
+    assert serial.metrics["online"]["updates"] > 0
+    assert set(serial.metrics["extras"]) == {
         "nn_undertrained",
         "nn_online_undertrained",
         "nn_online_error",
         "undertrained_epochs",
     }
+
+
+@linux_only
+def test_parallel_in_a_process_that_ran_kernels_keeps_their_runs_here() -> None:
+    # this process has run parallel kernels by now (the test above, or others): a child forked
+    # from it would be ended by numba's OpenMP layer at its first kernel
+    serial = run_experiment(ExperimentConfig.model_validate(TINY), parallel=False)
+    forked = run_experiment(ExperimentConfig.model_validate(TINY), parallel=True)
+    assert json.dumps(forked.metrics, sort_keys=True) == json.dumps(serial.metrics, sort_keys=True)
+    for name, result in forked.results.items():
+        for key in SERIES:
+            assert np.array_equal(getattr(result, key), getattr(serial.results[name], key))
 
 
 def test_parallel_must_be_a_bool_or_none() -> None:

@@ -14,9 +14,9 @@ Stages (each timed):
 
 Everything is seeded by ``config.seed``; the same seed gives bit-identical metrics.
 
-On Linux with a second core free, the online-LM runs (stepped in Python: no compiled kernel)
-go in forked child processes while this one trains the networks and runs the closed-loop LM;
-the results are the same bits as in one process (see :func:`run_experiment`, ``parallel``).
+On Linux with a second core, independent stages run in forked child processes beside this one
+(the online-LM runs while it trains the networks and runs the closed-loop LM); the results are
+the same bits as in one process (see :func:`run_experiment`, ``parallel``).
 """
 
 from __future__ import annotations
@@ -124,14 +124,26 @@ def _second_core() -> bool:
     return (cores or 1) > 1
 
 
+def _kernels_fork_safe() -> bool:
+    """Whether a child forked now may call numba's parallel kernels.
+
+    numba's OpenMP layer ends a child forked from a process that has already started it, so
+    only a process that has not yet run a parallel kernel (nor asked numba for its thread
+    count) may hand kernel runs to a child.
+    """
+    from numba.np.ufunc import parallel
+
+    return not getattr(parallel, "_is_initialized", True)
+
+
 class _Forked:
     """``task()`` run in a forked child process while this one goes on; :meth:`result` waits.
 
     The child inherits this process's memory (nothing is sent to it) and sends back the
     pickled return value, or the exception it raised, through a pipe (never written to disk).
-    The task must not call an OpenMP-parallel compiled kernel: numba's OpenMP layer ends a
-    child forked from a process that already used it. With ``fork=False`` the task runs here,
-    at once.
+    The task may call numba's parallel kernels only if this process has not started their
+    OpenMP layer (:func:`_kernels_fork_safe`): it ends a child forked from a process that did.
+    With ``fork=False`` the task runs here, at once.
 
     Parameters
     ----------
@@ -326,14 +338,15 @@ def run_experiment(
     log : callable
         Called with a line at the end of each stage.
     parallel : bool, optional
-        Run the online-LM runs in forked child processes: ``nn_online`` and (with
-        ``config.online.extras``) ``nn_online_error`` in one, started after training, and the
-        under-trained networks' training and ``nn_online_undertrained`` in another, started
-        after the teacher data; this process meanwhile trains the networks and runs the other
-        controllers and the closed-loop LM. ``None`` (default): when a second core is free, on
-        Linux; ``False``: every stage here, one after the other. Same bits either way. Each
-        stage's wall time in ``timings`` is measured in the process that ran it (they
-        overlap); ``wait_online`` is how long this process waited for the children.
+        Run stages in forked child processes beside this one: the controllers that need no
+        teacher data (FOPID, Kanayama, the baselines) beside the teacher's run, if this process
+        has not yet started numba's OpenMP layer (:func:`_kernels_fork_safe`); the
+        under-trained networks' training and ``nn_online_undertrained`` beside the training;
+        ``nn_online`` and (with ``config.online.extras``) ``nn_online_error`` beside the other
+        runs and the closed-loop LM. ``None`` (default): when a second core is free, on Linux;
+        ``False``: every stage here, one after the other. Same bits either way. Each stage's
+        wall time in ``timings`` is measured in the process that ran it (they overlap);
+        ``wait_online`` is how long this process waited for the children.
 
     Raises
     ------
@@ -372,18 +385,21 @@ def run_experiment(
             progress=bar,
         )
 
-    def adapt(controllers: dict[str, OnlineNeuralController]) -> dict[str, tuple[Any, ...]]:
-        # name -> (controller, result, wall time [s]); no progress bar in a child process (it
-        # would draw over this one's)
+    def run_all(controllers: dict[str, Any], bar: bool) -> dict[str, tuple[Any, ...]]:
+        # name -> (controller, result, wall time [s])
         out = {}
         for name, controller in controllers.items():
             start = _time.perf_counter()
-            result = run(controller, progress and not fork)
+            result = run(controller, bar)
             out[name] = (controller, result, _time.perf_counter() - start)
         return out
 
-    def beside(task: Callable[[], Any], what: str) -> _Forked:
-        child = _Forked(task, what, fork)
+    def adapt(controllers: dict[str, OnlineNeuralController]) -> dict[str, tuple[Any, ...]]:
+        # no progress bar in a child process: it would draw over this one's
+        return run_all(controllers, progress and not fork)
+
+    def beside(task: Callable[[], Any], what: str, forked: bool = True) -> _Forked:
+        child = _Forked(task, what, fork and forked)
         children.callback(child.cancel)
         return child
 
@@ -401,7 +417,22 @@ def run_experiment(
             adapt({"nn_online_undertrained": online(nets["heading"], nets["speed"])}),
         )
 
+    # The controllers that need no teacher data run first, beside the teacher's run, in a
+    # child if this process has not started numba's OpenMP layer (the teacher's run and the
+    # training use no parallel kernel).
+    controllers: dict[str, Any] = {
+        "fopid": teacher(),
+        "kanayama": KanayamaController(vehicle.params, voltage_limit=limit),
+    }
+    for name in config.baselines:
+        controllers[name] = make_controller({"name": name, "voltage_limit": limit}, vehicle.params)
     with contextlib.ExitStack() as children:
+        kernels = fork and _kernels_fork_safe()
+        first_child = beside(
+            lambda: run_all(controllers, progress and not kernels),
+            "the runs " + ", ".join(controllers),
+            forked=kernels,
+        )
         start = _time.perf_counter()
         data = record_teacher(
             FOPIDController.default(topology),
@@ -452,37 +483,33 @@ def run_experiment(
         online_child = beside(lambda: adapt(adapting), "the online runs " + ", ".join(adapting))
 
         nn = NeuralController(heading, speed, **common)
-        controllers: dict[str, Any] = {
-            "fopid": teacher(),
-            "nn": nn,
-            "nn_online": adapting["nn_online"],
-            "kanayama": KanayamaController(vehicle.params, voltage_limit=limit),
-        }
+        controllers["nn"] = nn
+        controllers["nn_online"] = adapting["nn_online"]
         paper = paper_networks(networks)
         controllers["paper_weights"] = NeuralController(
             paper["heading"], paper["speed"], name="paper_weights", **common
         )
-        for name in config.baselines:
-            controllers[name] = make_controller(
-                {"name": name, "voltage_limit": limit}, vehicle.params
-            )
 
         results: dict[str, SimResult] = {}
-        for name in ("fopid", "nn", "kanayama", "paper_weights", *config.baselines):
+        for name in ("nn", "paper_weights"):
             start = _time.perf_counter()
             results[name] = run(controllers[name])
             timings[f"run_{name}"] = _time.perf_counter() - start
+        start = _time.perf_counter()
+        for name, (controller, result, seconds) in first_child.result().items():
+            controllers[name], results[name], timings[f"run_{name}"] = controller, result, seconds
+        waited = _time.perf_counter() - start
 
         extras: dict[str, Any] = {}
-        waited = 0.0
         if config.online.extras:
             start = _time.perf_counter()
             under, extras_time, adapted = under_child.result()
-            waited = _time.perf_counter() - start
+            waited += _time.perf_counter() - start
+            start = _time.perf_counter()
             extras["nn_undertrained"] = _metrics_of(
                 run(NeuralController(under["heading"], under["speed"], **common))
             )
-            extras_time += _time.perf_counter() - start - waited
+            extras_time += _time.perf_counter() - start
 
         closed: dict[str, Any] = {"enabled": config.closed_loop.enabled}
         theta = nn.get_params()

@@ -18,6 +18,7 @@ from test_cli_fuzz import (
     NEGATIVE_INT,
     NOT_A_NUMBER,
     NOT_AN_INT,
+    NOT_NONNEGATIVE,
     NOT_POSITIVE,
     SETTINGS,
     _assert_one_line_error,
@@ -55,6 +56,14 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
         "--teacher-gain": st.sampled_from(
             ["q_along", "q_along=x", "=3", "kx=0", "kx=-2", "bogus=2", "kx=nan", "q_along=30"]
         ),
+        "--closed-loop-seeds": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
+        "--closed-loop-duration": NOT_POSITIVE,
+        "--anchor-weight": NOT_NONNEGATIVE,
+        "--residual-scale": st.sampled_from(
+            ["along", "along=x", "=3", "along=0", "cross=-1", "bogus=2", "heading=nan"]
+        ),
+        "--validation-metric": st.sampled_from(["rmse", "", "COST"]),
+        "--start-weights": st.sampled_from(["missing.json", "."]),
     },
 }
 

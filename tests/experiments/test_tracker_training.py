@@ -9,6 +9,7 @@ from agvtrack.control.nn_tracker import NNTrackerController, load_weights, make_
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import TRAINING_SUITE, VALIDATION_SUITE, draw_run, simulate_runs
 from agvtrack.experiments.tracker import (
+    RESIDUAL_SCALES,
     TrackerTrainingSettings,
     _ClosedLoopProblem,
     closed_loop_residuals,
@@ -130,6 +131,11 @@ def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
         {"fd_step": 0.0},
         {"validation_duration": 0.0},
         {"teacher": {"name": "pid"}},
+        {"residual_scales": {"bogus": 1.0}},
+        {"residual_scales": {"along": 0.0}},
+        {"residual_scales": {"heading": True}},
+        {"validation_metric": "rmse"},
+        {"start_weights": 3},
     ],
 )
 def test_bad_settings_are_named(change):
@@ -176,3 +182,75 @@ def test_holdout_scores_pool_every_run_of_the_suite():
     np.testing.assert_allclose(scores["median_position_rmse"], np.median(rmse), rtol=1e-12)
     np.testing.assert_allclose(scores["max_position_rmse"], np.max(rmse), rtol=1e-12)
     assert scores["diverged"] == 0 and scores["mean_voltage_tv_per_s"] > 0
+
+
+def test_residual_scales_divide_their_own_terms_only():
+    net = make_network(3, seed=2)
+    sc = SHORT[0]
+    draws = [draw_run(sc, i) for i in range(2)]
+    result = simulate_runs(NNTrackerController(net), sc, draws)
+    base = closed_loop_residuals(result, 24.0, 2)
+    np.testing.assert_array_equal(base, closed_loop_residuals(result, 24.0, 2, RESIDUAL_SCALES))
+    doubled = {name: 2.0 * value for name, value in RESIDUAL_SCALES.items()}
+    np.testing.assert_allclose(
+        closed_loop_residuals(result, 24.0, 2, doubled), base / 2, rtol=1e-15
+    )
+    samples = result.state.shape[1]
+    heading = slice(2 * samples, 3 * samples)  # along, cross, heading, ... per member
+    wide = closed_loop_residuals(result, 24.0, 2, {**RESIDUAL_SCALES, "heading": 0.5})
+    np.testing.assert_allclose(wide[:, heading], base[:, heading] / 10, rtol=1e-14)
+    keep = np.ones(base.shape[1], bool)
+    keep[heading] = False
+    np.testing.assert_array_equal(wide[:, keep], base[:, keep])
+    settings = TrackerTrainingSettings(residual_scales={"heading": 0.5})
+    assert settings.scales() == {**RESIDUAL_SCALES, "heading": 0.5}
+    assert RESIDUAL_SCALES["heading"] == 0.05  # the defaults are not changed
+
+
+def test_stage_two_may_draw_more_runs_than_the_scenario_has_seeds():
+    net = make_network(3, seed=2)
+    capped = _ClosedLoopProblem(net, SHORT, seeds=3, voltage_limit=24.0)
+    extra = _ClosedLoopProblem(net, SHORT, seeds=3, voltage_limit=24.0, extra_draws=True)
+    assert capped.runs == 2 and extra.runs == 3
+    draws = extra.groups[0][1]
+    assert [d.pose_offset.tolist() for d in draws] == [
+        draw_run(replace(SHORT[0], seeds=3), i).pose_offset.tolist() for i in range(3)
+    ]
+    assert draws[2].pose_offset.tolist() != draws[0].pose_offset.tolist()
+
+
+def test_stage_two_from_a_weights_file_with_the_median_position_rmse_stop(tmp_path):
+    start = make_network(8, seed=4)
+    first = TrackerTrainingSettings(
+        hidden=8, imitation_epochs=1, stride=50, training_suite=SHORT, validation_suite=SHORT
+    )
+    seeded = train_tracker(first)
+    seeded.net.set_params(start.get_params())
+    path = save_weights(tmp_path / "start.json", seeded, "agvtrack train-tracker --out s")
+    validation = (replace(VALIDATION_SUITE[0], duration=3.0, seeds=2),)
+    settings = TrackerTrainingSettings(
+        closed_loop_iterations=0,
+        closed_loop_seeds=3,
+        closed_loop_duration=1.5,
+        validation_seeds=2,
+        validation_duration=3.0,
+        validation_metric="median_position_rmse",
+        start_weights=str(path),
+        residual_scales={"increment": 30.0},
+        training_suite=SHORT,
+        validation_suite=validation,
+    )
+    result = train_tracker(settings)
+    np.testing.assert_array_equal(result.net.get_params(), start.get_params())
+    assert result.imitation["start_weights"] == str(path)
+    assert result.imitation["provenance"]["command"].endswith("--out s")
+    closed = result.closed_loop
+    assert closed["runs"] == 3  # beyond SHORT's 2 seeds
+    assert closed["validation_metric"] == "median_position_rmse"
+    assert closed["residual_scales"]["increment"] == 30.0
+    draws = [draw_run(validation[0], i) for i in range(2)]
+    tracker = NNTrackerController(start, voltage_limit=24.0)
+    rmse = simulate_runs(tracker, validation[0], draws).metrics()
+    assert closed["start_validation_cost"] == pytest.approx(
+        np.median(rmse["position_rmse"]), rel=1e-12
+    )

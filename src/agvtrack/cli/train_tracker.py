@@ -12,12 +12,16 @@ import typer
 
 from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
+from agvtrack.cli.options import option
 
 __all__ = ["train_tracker_command"]
 
 
-def parse_gain_factors(items: list[str]) -> dict[str, float]:
-    """``["q_along=30", "q_cross=30"]`` → ``{"q_along": 30.0, "q_cross": 30.0}``."""
+def parse_gain_factors(items: list[str], option: str = "--teacher-gain") -> dict[str, float]:
+    """``["q_along=30", "q_cross=30"]`` → ``{"q_along": 30.0, "q_cross": 30.0}``.
+
+    ``option`` names the command-line option in the error for a malformed item.
+    """
     from agvtrack.errors import ConfigError
 
     out: dict[str, float] = {}
@@ -28,7 +32,7 @@ def parse_gain_factors(items: list[str]) -> dict[str, float]:
         except ValueError:
             factor = float("nan")
         if not sep or not name.strip() or not np.isfinite(factor):
-            raise ConfigError("--teacher-gain", item, "NAME=FACTOR with a finite number")
+            raise ConfigError(option, item, "NAME=VALUE with a finite number")
         out[name.strip()] = factor
     return out
 
@@ -62,6 +66,25 @@ def train_tracker_command(
             "instead of other seeds of the training references."
         ),
     ] = False,
+    closed_loop_seeds: Annotated[
+        int | None, option("Stage-2 runs per training reference (default 3, 1 with --quick).")
+    ] = None,
+    closed_loop_duration: Annotated[
+        float | None, option("Length of the stage-2 runs [s] (default 15, 8 with --quick).")
+    ] = None,
+    anchor_weight: Annotated[
+        float | None, option("Weight of stage 2's pull to the starting weights (default 0.05).")
+    ] = None,
+    residual_scale: Annotated[
+        list[str] | None,
+        option("Stage-2 residual scale NAME=VALUE (repeat): along, cross, heading, ..."),
+    ] = None,
+    validation_metric: Annotated[
+        str, option("What stage 2 stops on: cost or median_position_rmse.")
+    ] = "cost",
+    start_weights: Annotated[
+        Path | None, option("Skip stage 1: stage 2 starts from this weights file.")
+    ] = None,
     force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Train the nn_tracker's feedback network on the training suite and write its weights."""
@@ -92,6 +115,20 @@ def train_tracker_command(
     if teacher_gain:
         table = scale_teacher_gains(table, parse_gain_factors(teacher_gain))
     settings = replace(settings, closed_loop_iterations=closed_loop_iterations, teacher=table)
+    stage2 = {
+        "closed_loop_seeds": closed_loop_seeds,
+        "closed_loop_duration": closed_loop_duration,
+        "anchor_weight": anchor_weight,
+    }
+    settings = replace(
+        settings,
+        **{k: v for k, v in stage2.items() if v is not None},
+        residual_scales=parse_gain_factors(residual_scale or [], "--residual-scale"),
+        validation_metric=validation_metric,
+        start_weights=None if start_weights is None else str(start_weights),
+    )
+    if start_weights is not None and not start_weights.is_file():
+        raise ConfigError("--start-weights", str(start_weights), "an existing weights file")
     if holdout_validation:
         from agvtrack.experiments.suites import HOLDOUT_SUITE
 

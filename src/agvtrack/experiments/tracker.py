@@ -84,6 +84,9 @@ RESIDUAL_SCALES = {
     "limit": 2.0,
 }
 LIMIT_SHARE = 0.85
+#: What stage 2 stops on: the validation batch's stage-2 cost, or the median over its runs of the
+#: position RMSE (with a diverged run counted as infinite).
+VALIDATION_METRICS = ("cost", "median_position_rmse")
 
 
 @dataclass(frozen=True)
@@ -116,6 +119,14 @@ class TrackerTrainingSettings:
     fd_step: float = 1e-5
     damping_tau: float = 1.0
     anchor_weight: float = 0.05
+    #: Stage-2 residual scales by name (missing names: :data:`RESIDUAL_SCALES`); a larger
+    #: scale weighs a term less.
+    residual_scales: dict[str, float] = field(default_factory=dict)
+    #: What stage 2 stops on and keeps the best of, one of :data:`VALIDATION_METRICS`.
+    validation_metric: str = "cost"
+    #: Weights file (``nn_tracker_weights`` JSON) stage 2 starts from instead of stage 1's
+    #: network (``None``: stage 1 runs).
+    start_weights: str | None = None
     #: Stage 1's teacher, a memoryless controller table (``kanayama`` or ``lqr``, with gains).
     teacher: dict[str, Any] = field(default_factory=lambda: {"name": "kanayama"})
     training_suite: tuple[Scenario, ...] = TRAINING_SUITE
@@ -172,6 +183,27 @@ class TrackerTrainingSettings:
             )
         if not (np.isfinite(self.anchor_weight) and self.anchor_weight >= 0):
             raise ConfigError("tracker.anchor_weight", self.anchor_weight, "a finite number >= 0")
+        if not isinstance(self.residual_scales, dict):
+            raise ConfigError("tracker.residual_scales", self.residual_scales, "a dict")
+        for name, value in self.residual_scales.items():
+            if name not in RESIDUAL_SCALES:
+                raise ConfigError(
+                    "tracker.residual_scales", name, f"one of {list(RESIDUAL_SCALES)}"
+                )
+            if isinstance(value, bool) or not (
+                isinstance(value, int | float) and np.isfinite(value) and value > 0
+            ):
+                raise ConfigError(f"tracker.residual_scales.{name}", value, "a number > 0")
+        if self.validation_metric not in VALIDATION_METRICS:
+            raise ConfigError(
+                "tracker.validation_metric", self.validation_metric, f"one of {VALIDATION_METRICS}"
+            )
+        if self.start_weights is not None and not isinstance(self.start_weights, str):
+            raise ConfigError("tracker.start_weights", self.start_weights, "None or a path")
+
+    def scales(self) -> dict[str, float]:
+        """The stage-2 residual scales: :data:`RESIDUAL_SCALES` updated by ``residual_scales``."""
+        return {**RESIDUAL_SCALES, **{k: float(v) for k, v in self.residual_scales.items()}}
 
     def to_dict(self) -> dict[str, Any]:
         out = {
@@ -299,12 +331,19 @@ def imitation_data(
 # --------------------------------------------------------------------------------------------
 # stage 2
 # --------------------------------------------------------------------------------------------
-def closed_loop_residuals(result: Any, voltage_limit: float, members: int) -> np.ndarray:
+def closed_loop_residuals(
+    result: Any,
+    voltage_limit: float,
+    members: int,
+    scales: dict[str, float] | None = None,
+) -> np.ndarray:
     """Stage-2 residuals of a batched run, one row per member, shape ``(B, m)``.
 
     ``members`` is the number of runs per weight vector (the rows are normalised by
-    ``√(members · samples)`` so the cost is a mean over runs and samples).
+    ``√(members · samples)`` so the cost is a mean over runs and samples). ``scales`` are the
+    residual scales (default :data:`RESIDUAL_SCALES`: metres, radians, m/s, volts).
     """
+    scales = RESIDUAL_SCALES if scales is None else scales
     ref = result.reference
     s = result.state
     e1, e2, e3 = robot_frame_errors(ref.x, ref.y, ref.theta, s[..., 0], s[..., 1], s[..., 2])
@@ -314,52 +353,81 @@ def closed_loop_residuals(result: Any, voltage_limit: float, members: int) -> np
     beyond = np.maximum(np.abs(u) - LIMIT_SHARE * voltage_limit, 0.0)
     b, t = e1.shape
     parts = [
-        e1 / RESIDUAL_SCALES["along"],
-        e2 / RESIDUAL_SCALES["cross"],
-        wrap_angle(e3) / RESIDUAL_SCALES["heading"],
-        speed / RESIDUAL_SCALES["speed"],
-        increments.reshape(b, -1) / RESIDUAL_SCALES["increment"],
-        beyond.reshape(b, -1) / RESIDUAL_SCALES["limit"],
+        e1 / scales["along"],
+        e2 / scales["cross"],
+        wrap_angle(e3) / scales["heading"],
+        speed / scales["speed"],
+        increments.reshape(b, -1) / scales["increment"],
+        beyond.reshape(b, -1) / scales["limit"],
     ]
     return np.concatenate(parts, axis=1) / np.sqrt(members * t)
 
 
 class _ClosedLoopProblem:
-    """Residuals of a weight batch on a fixed batch of runs (one simulation per scenario)."""
+    """Residuals of a weight batch on a fixed batch of runs (one simulation per scenario).
+
+    Every scenario contributes runs ``0 … seeds − 1`` of its own stream (at most its ``seeds``
+    with ``extra_draws=False``; with ``True`` indices beyond them are further draws of the same
+    stream: other plants, start offsets and noise).
+    """
 
     def __init__(
-        self, net: MLP, scenarios: Sequence[Scenario], seeds: int, voltage_limit: float
+        self,
+        net: MLP,
+        scenarios: Sequence[Scenario],
+        seeds: int,
+        voltage_limit: float,
+        scales: dict[str, float] | None = None,
+        extra_draws: bool = False,
     ) -> None:
         self.net = net
         self.voltage_limit = voltage_limit
+        self.scales = RESIDUAL_SCALES if scales is None else scales
         self.groups = []
         for sc in scenarios:
-            count = min(seeds, sc.seeds)
+            count = seeds if extra_draws else min(seeds, sc.seeds)
+            sc = replace(sc, seeds=max(sc.seeds, count))
             self.groups.append((sc, [draw_run(sc, i) for i in range(count)]))
         self.runs = sum(len(d) for _, d in self.groups)
         self.evaluations = 0
 
-    def residuals(self, thetas: np.ndarray) -> np.ndarray:
-        """``(K, m)`` residuals of the weight vectors ``thetas (K, n)``."""
-        thetas = np.atleast_2d(thetas)
+    def _simulate(self, thetas: np.ndarray) -> Any:
         k = thetas.shape[0]
-        rows = []
         for sc, draws in self.groups:
             per_member = np.repeat(thetas, len(draws), axis=0)
             controller = NNTrackerController(
                 self.net, theta=per_member, voltage_limit=self.voltage_limit
             )
-            result = simulate_runs(
-                controller, sc, draws, voltage_limit=self.voltage_limit, repeat=k
-            )
-            r = closed_loop_residuals(result, self.voltage_limit, self.runs)
-            rows.append(r.reshape(k, -1))
+            yield simulate_runs(controller, sc, draws, voltage_limit=self.voltage_limit, repeat=k)
         self.evaluations += k
+
+    def residuals(self, thetas: np.ndarray) -> np.ndarray:
+        """``(K, m)`` residuals of the weight vectors ``thetas (K, n)``."""
+        thetas = np.atleast_2d(thetas)
+        k = thetas.shape[0]
+        rows = [
+            closed_loop_residuals(result, self.voltage_limit, self.runs, self.scales).reshape(k, -1)
+            for result in self._simulate(thetas)
+        ]
         return np.concatenate(rows, axis=1)
 
     def cost(self, theta: np.ndarray) -> float:
         r = self.residuals(theta[None, :])[0]
         return float(0.5 * r @ r)
+
+    def position_rmse(self, theta: np.ndarray) -> np.ndarray:
+        """Position RMSE [m] of every run with the weights ``theta`` (``inf`` where diverged)."""
+        out = []
+        for result in self._simulate(theta[None, :]):
+            rmse = np.asarray(result.metrics()["position_rmse"], dtype=float)
+            out.append(np.where(result.diverged, np.inf, rmse))
+        return np.concatenate(out)
+
+    def score(self, theta: np.ndarray, metric: str) -> float:
+        """The validation score ``metric`` (:data:`VALIDATION_METRICS`) of ``theta``."""
+        if metric == "median_position_rmse":
+            return float(np.median(self.position_rmse(theta)))
+        return self.cost(theta)
 
 
 def train_tracker(
@@ -386,39 +454,49 @@ def train_tracker(
     say = log or (lambda message: None)
     timings: dict[str, float] = {}
     with threadpool_limits(limits=1):
-        start = _time.perf_counter()
-        X, Y = imitation_data(
-            settings.training_suite, settings.voltage_limit, settings.stride, settings.teacher
-        )
-        timings["imitation_data"] = _time.perf_counter() - start
-        say(f"imitation data: {X.shape[0]} samples from {len(settings.training_suite)} references")
-        start = _time.perf_counter()
-        net = make_network(settings.hidden, seed=settings.seed)
-        trained, record = train(
-            net,
-            X,
-            Y,
-            "lm",
-            epochs=settings.imitation_epochs,
-            seed=settings.seed,
-            configure=False,
-        )
-        timings["imitation_training"] = _time.perf_counter() - start
-        imitation = {
-            "samples": int(X.shape[0]),
-            "epochs": int(record.num_epochs),
-            "best_epoch": int(record.best_epoch),
-            "stop": record.stop,
-            "mse_normalized": float(trained.performance(X, Y)),
-        }
-        say(
-            f"stage 1: {record.stop} after {record.num_epochs} epochs, "
-            f"MSE {imitation['mse_normalized']:.3g} (output units of {OUTPUT_SCALE:g} V)"
-        )
+        if settings.start_weights is None:
+            start = _time.perf_counter()
+            X, Y = imitation_data(
+                settings.training_suite, settings.voltage_limit, settings.stride, settings.teacher
+            )
+            timings["imitation_data"] = _time.perf_counter() - start
+            say(
+                f"imitation data: {X.shape[0]} samples from "
+                f"{len(settings.training_suite)} references"
+            )
+            start = _time.perf_counter()
+            net = make_network(settings.hidden, seed=settings.seed)
+            trained, record = train(
+                net,
+                X,
+                Y,
+                "lm",
+                epochs=settings.imitation_epochs,
+                seed=settings.seed,
+                configure=False,
+            )
+            timings["imitation_training"] = _time.perf_counter() - start
+            imitation = {
+                "samples": int(X.shape[0]),
+                "epochs": int(record.num_epochs),
+                "best_epoch": int(record.best_epoch),
+                "stop": record.stop,
+                "mse_normalized": float(trained.performance(X, Y)),
+            }
+            say(
+                f"stage 1: {record.stop} after {record.num_epochs} epochs, "
+                f"MSE {imitation['mse_normalized']:.3g} (output units of {OUTPUT_SCALE:g} V)"
+            )
+        else:
+            from agvtrack.control.nn_tracker import load_weights
 
+            trained, origin = load_weights(settings.start_weights)
+            imitation = {"start_weights": settings.start_weights, "provenance": origin}
+            say(f"stage 1: skipped, weights of {settings.start_weights}")
+
+        # stage-2 runs may be longer than stage 1's and hold further draws (extra_draws)
         training_suite = tuple(
-            replace(s, duration=min(s.duration, settings.closed_loop_duration))
-            for s in settings.training_suite
+            replace(s, duration=settings.closed_loop_duration) for s in settings.training_suite
         )
         validation_length = (
             settings.closed_loop_duration
@@ -429,14 +507,21 @@ def train_tracker(
             replace(s, duration=min(s.duration, validation_length))
             for s in settings.validation_suite
         )
+        scales = settings.scales()
         problem = _ClosedLoopProblem(
-            trained, training_suite, settings.closed_loop_seeds, settings.voltage_limit
+            trained,
+            training_suite,
+            settings.closed_loop_seeds,
+            settings.voltage_limit,
+            scales,
+            extra_draws=True,
         )
         validation = _ClosedLoopProblem(
-            trained, validation_suite, settings.validation_seeds, settings.voltage_limit
+            trained, validation_suite, settings.validation_seeds, settings.voltage_limit, scales
         )
+        metric = settings.validation_metric
         theta0 = trained.get_params()
-        best = {"theta": theta0.copy(), "cost": validation.cost(theta0), "iteration": 0}
+        best = {"theta": theta0.copy(), "cost": validation.score(theta0, metric), "iteration": 0}
         history = [{"iteration": 0, "validation_cost": best["cost"], "cost": None}]
         fails = {"count": 0}
         step = settings.fd_step
@@ -453,7 +538,7 @@ def train_tracker(
             return np.vstack((((r[1:] - r[0]) / h[:, None]).T, anchor * np.eye(theta.size)))
 
         def callback(it: Any) -> bool:
-            vcost = validation.cost(it.x)
+            vcost = validation.score(it.x, metric)
             history.append({"iteration": it.nit, "cost": it.cost, "validation_cost": vcost})
             if vcost < best["cost"]:
                 best.update(theta=it.x.copy(), cost=vcost, iteration=it.nit)
@@ -490,7 +575,8 @@ def train_tracker(
             "best_validation_cost": best["cost"],
             "start_validation_cost": history[0]["validation_cost"],
             "history": history,
-            "residual_scales": RESIDUAL_SCALES,
+            "validation_metric": metric,
+            "residual_scales": scales,
             "limit_share": LIMIT_SHARE,
         }
         say(

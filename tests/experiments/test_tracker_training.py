@@ -254,3 +254,23 @@ def test_stage_two_from_a_weights_file_with_the_median_position_rmse_stop(tmp_pa
     assert closed["start_validation_cost"] == pytest.approx(
         np.median(rmse["position_rmse"]), rel=1e-12
     )
+
+
+def test_the_median_position_rmse_stop_scores_as_holdout_scores_does(tmp_path):
+    suite = (
+        replace(SHORT[0], name="a", seeds=3, duration=3.0),
+        replace(SHORT[0], name="b", seeds=2, duration=3.0, reference={"name": "circle"}),
+    )
+    seeded = train_tracker(
+        TrackerTrainingSettings(
+            hidden=8, imitation_epochs=2, stride=50, training_suite=SHORT, validation_suite=SHORT
+        )
+    )
+    path = save_weights(tmp_path / "w.json", seeded, "agvtrack train-tracker --out w")
+    problem = _ClosedLoopProblem(seeded.net, suite, seeds=3, voltage_limit=24.0)
+    assert problem.runs == 5
+    theta = seeded.net.get_params()
+    expected = holdout_scores({"n": {"name": "nn_tracker", "path": str(path)}}, suite)["n"]
+    score = problem.score(theta, "median_position_rmse")
+    np.testing.assert_allclose(score, expected["median_position_rmse"], rtol=1e-12)
+    assert problem.score(theta, "cost") == problem.cost(theta)

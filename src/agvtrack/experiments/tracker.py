@@ -416,11 +416,18 @@ class _ClosedLoopProblem:
         return float(0.5 * r @ r)
 
     def position_rmse(self, theta: np.ndarray) -> np.ndarray:
-        """Position RMSE [m] of every run with the weights ``theta`` (``inf`` where diverged)."""
+        """Position RMSE [m] of every run with the weights ``theta`` (``inf`` where diverged).
+
+        Diverged as in the benchmark: the simulator's state bound, or a position error above
+        :data:`~agvtrack.experiments.benchmark.RUNAWAY_DISTANCE`.
+        """
+        from agvtrack.experiments.benchmark import RUNAWAY_DISTANCE
+
         out = []
         for result in self._simulate(theta[None, :]):
             rmse = np.asarray(result.metrics()["position_rmse"], dtype=float)
-            out.append(np.where(result.diverged, np.inf, rmse))
+            runaway = np.max(result.position_error, axis=1) > RUNAWAY_DISTANCE
+            out.append(np.where(result.diverged | runaway, np.inf, rmse))
         return np.concatenate(out)
 
     def score(self, theta: np.ndarray, metric: str) -> float:

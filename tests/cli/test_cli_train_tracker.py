@@ -23,16 +23,22 @@ def test_stage_two_options_start_from_a_weights_file_and_are_recorded(tmp_path: 
     args += ["--closed-loop-seeds", "2", "--closed-loop-duration", "1.5"]
     args += ["--anchor-weight", "0.2", "--residual-scale", "heading=0.5"]
     args += ["--residual-scale", "increment=30", "--validation-metric", "median_position_rmse"]
+    args += ["--equal-runs", "--closed-loop-iterations", "1"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     net, provenance = load_weights(out / "nn_tracker.json")
-    np.testing.assert_array_equal(net.get_params(), load_shipped()[0].get_params())
+    closed = provenance["closed_loop"]
+    same = np.array_equal(net.get_params(), load_shipped()[0].get_params())
+    assert same == (closed["best_iteration"] == 0)  # the start, unless stage 2 improved on it
+    assert (
+        len(closed["history"]) == 2
+        and closed["best_validation_cost"] <= (closed["start_validation_cost"])
+    )
     settings = provenance["settings"]
     assert settings["start_weights"] == str(shipped)
     assert settings["closed_loop_seeds"] == 2 and settings["closed_loop_duration"] == 1.5
-    assert settings["anchor_weight"] == 0.2
+    assert settings["anchor_weight"] == 0.2 and settings["equal_runs"] is True
     assert settings["residual_scales"] == {"heading": 0.5, "increment": 30.0}
-    closed = provenance["closed_loop"]
     assert closed["validation_metric"] == "median_position_rmse"
     assert (
         closed["residual_scales"]["heading"] == 0.5 and closed["residual_scales"]["along"] == 0.02

@@ -136,6 +136,7 @@ def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
         {"residual_scales": {"heading": True}},
         {"validation_metric": "rmse"},
         {"start_weights": 3},
+        {"equal_runs": 1},
     ],
 )
 def test_bad_settings_are_named(change):
@@ -274,3 +275,18 @@ def test_the_median_position_rmse_stop_scores_as_holdout_scores_does(tmp_path):
     score = problem.score(theta, "median_position_rmse")
     np.testing.assert_allclose(score, expected["median_position_rmse"], rtol=1e-12)
     assert problem.score(theta, "cost") == problem.cost(theta)
+
+
+def test_equalised_runs_scale_each_run_by_the_median_over_its_position_rmse():
+    net = make_network(3, seed=2)
+    suite = (replace(SHORT[0], seeds=3),)
+    problem = _ClosedLoopProblem(net, suite, seeds=3, voltage_limit=24.0)
+    theta = net.get_params()
+    plain = problem.residuals(np.stack([theta, 1.1 * theta])).reshape(2, 3, -1)
+    assert [w.tolist() for w in problem.run_weights()] == [[1.0, 1.0, 1.0]]
+    rmse = problem.equalise(theta)
+    np.testing.assert_array_equal(rmse, problem.position_rmse(theta))
+    factors = np.median(rmse) / rmse
+    assert sorted(factors.tolist())[1] == 1.0 and not np.allclose(factors, 1.0)
+    weighted = problem.residuals(np.stack([theta, 1.1 * theta])).reshape(2, 3, -1)
+    np.testing.assert_allclose(weighted, plain * factors[None, :, None], rtol=1e-15)

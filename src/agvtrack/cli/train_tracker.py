@@ -85,6 +85,9 @@ def train_tracker_command(
     start_weights: Annotated[
         Path | None, option("Skip stage 1: stage 2 starts from this weights file.")
     ] = None,
+    equal_runs: Annotated[
+        bool, option("Weigh every stage-2 run by the inverse of its starting position RMSE.")
+    ] = False,
     force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Train the nn_tracker's feedback network on the training suite and write its weights."""
@@ -125,6 +128,7 @@ def train_tracker_command(
         **{k: v for k, v in stage2.items() if v is not None},
         residual_scales=parse_gain_factors(residual_scale or [], "--residual-scale"),
         validation_metric=validation_metric,
+        equal_runs=equal_runs,
         start_weights=None if start_weights is None else str(start_weights),
     )
     if start_weights is not None and not start_weights.is_file():

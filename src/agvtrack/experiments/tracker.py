@@ -124,6 +124,9 @@ class TrackerTrainingSettings:
     residual_scales: dict[str, float] = field(default_factory=dict)
     #: What stage 2 stops on and keeps the best of, one of :data:`VALIDATION_METRICS`.
     validation_metric: str = "cost"
+    #: Weigh every stage-2 run by the median over runs of the starting weights' position RMSE
+    #: divided by its own (a relative error change counts alike in every run).
+    equal_runs: bool = False
     #: Weights file (``nn_tracker_weights`` JSON) stage 2 starts from instead of stage 1's
     #: network (``None``: stage 1 runs).
     start_weights: str | None = None
@@ -198,6 +201,8 @@ class TrackerTrainingSettings:
             raise ConfigError(
                 "tracker.validation_metric", self.validation_metric, f"one of {VALIDATION_METRICS}"
             )
+        if not isinstance(self.equal_runs, bool):
+            raise ConfigError("tracker.equal_runs", self.equal_runs, "True or False")
         if self.start_weights is not None and not isinstance(self.start_weights, str):
             raise ConfigError("tracker.start_weights", self.start_weights, "None or a path")
 
@@ -390,6 +395,7 @@ class _ClosedLoopProblem:
             self.groups.append((sc, [draw_run(sc, i) for i in range(count)]))
         self.runs = sum(len(d) for _, d in self.groups)
         self.evaluations = 0
+        self._weights: list[np.ndarray] | None = None
 
     def _simulate(self, thetas: np.ndarray) -> Any:
         k = thetas.shape[0]
@@ -405,11 +411,31 @@ class _ClosedLoopProblem:
         """``(K, m)`` residuals of the weight vectors ``thetas (K, n)``."""
         thetas = np.atleast_2d(thetas)
         k = thetas.shape[0]
-        rows = [
-            closed_loop_residuals(result, self.voltage_limit, self.runs, self.scales).reshape(k, -1)
-            for result in self._simulate(thetas)
-        ]
+        rows = []
+        for weights, result in zip(self.run_weights(), self._simulate(thetas), strict=True):
+            r = closed_loop_residuals(result, self.voltage_limit, self.runs, self.scales)
+            rows.append((r.reshape(k, weights.size, -1) * weights[:, None]).reshape(k, -1))
         return np.concatenate(rows, axis=1)
+
+    def run_weights(self) -> list[np.ndarray]:
+        """Per scenario, the factor on every run's residuals (ones unless :meth:`equalise`)."""
+        if self._weights is None:
+            return [np.ones(len(draws)) for _, draws in self.groups]
+        return self._weights
+
+    def equalise(self, theta: np.ndarray) -> np.ndarray:
+        """Weigh every run by ``median / its position RMSE`` at ``theta``; returns those RMSEs.
+
+        The cost then counts a relative change of every run's error alike, as the median over
+        runs does, instead of being led by the runs with the largest errors.
+        """
+        rmse = self.position_rmse(theta)
+        if not np.all(np.isfinite(rmse) & (rmse > 0)):
+            raise ConfigError("tracker.equal_runs", "diverged runs", "finite starting errors")
+        factors = np.median(rmse) / rmse
+        sizes = np.cumsum([len(draws) for _, draws in self.groups])[:-1]
+        self._weights = np.split(factors, sizes)
+        return rmse
 
     def cost(self, theta: np.ndarray) -> float:
         r = self.residuals(theta[None, :])[0]
@@ -528,6 +554,8 @@ def train_tracker(
         )
         metric = settings.validation_metric
         theta0 = trained.get_params()
+        if settings.equal_runs and settings.closed_loop_iterations > 0:
+            problem.equalise(theta0)
         best = {"theta": theta0.copy(), "cost": validation.score(theta0, metric), "iteration": 0}
         history = [{"iteration": 0, "validation_cost": best["cost"], "cost": None}]
         fails = {"count": 0}

@@ -274,6 +274,8 @@ def test_the_median_position_rmse_stop_scores_as_holdout_scores_does(tmp_path):
     expected = holdout_scores({"n": {"name": "nn_tracker", "path": str(path)}}, suite)["n"]
     score = problem.score(theta, "median_position_rmse")
     np.testing.assert_allclose(score, expected["median_position_rmse"], rtol=1e-12)
+    mean = problem.score(theta, "mean_position_rmse")
+    np.testing.assert_allclose(mean, expected["mean_position_rmse"], rtol=1e-12)
     assert problem.score(theta, "cost") == problem.cost(theta)
 
 

@@ -80,7 +80,7 @@ def train_tracker_command(
         option("Stage-2 residual scale NAME=VALUE (repeat): along, cross, heading, ..."),
     ] = None,
     validation_metric: Annotated[
-        str, option("What stage 2 stops on: cost or median_position_rmse.")
+        str, option("Stage 2 stops on: cost, median_position_rmse or mean_position_rmse.")
     ] = "cost",
     start_weights: Annotated[
         Path | None, option("Skip stage 1: stage 2 starts from this weights file.")

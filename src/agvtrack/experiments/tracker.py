@@ -84,9 +84,9 @@ RESIDUAL_SCALES = {
     "limit": 2.0,
 }
 LIMIT_SHARE = 0.85
-#: What stage 2 stops on: the validation batch's stage-2 cost, or the median over its runs of the
-#: position RMSE (with a diverged run counted as infinite).
-VALIDATION_METRICS = ("cost", "median_position_rmse")
+#: What stage 2 stops on: the validation batch's stage-2 cost, or the median or the mean over its
+#: runs of the position RMSE (with a diverged run counted as infinite).
+VALIDATION_METRICS = ("cost", "median_position_rmse", "mean_position_rmse")
 
 
 @dataclass(frozen=True)
@@ -460,6 +460,8 @@ class _ClosedLoopProblem:
         """The validation score ``metric`` (:data:`VALIDATION_METRICS`) of ``theta``."""
         if metric == "median_position_rmse":
             return float(np.median(self.position_rmse(theta)))
+        if metric == "mean_position_rmse":
+            return float(np.mean(self.position_rmse(theta)))
         return self.cost(theta)
 
 

@@ -59,6 +59,8 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
         "--closed-loop-seeds": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
         "--closed-loop-duration": NOT_POSITIVE,
         "--anchor-weight": NOT_NONNEGATIVE,
+        "--damping-tau": NOT_POSITIVE,
+        "--max-fail": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
         "--residual-scale": st.sampled_from(
             ["along", "along=x", "=3", "along=0", "cross=-1", "bogus=2", "heading=nan"]
         ),

@@ -24,6 +24,7 @@ def test_stage_two_options_start_from_a_weights_file_and_are_recorded(tmp_path: 
     args += ["--anchor-weight", "0.2", "--residual-scale", "heading=0.5"]
     args += ["--residual-scale", "increment=30", "--validation-metric", "median_position_rmse"]
     args += ["--equal-runs", "--closed-loop-iterations", "1"]
+    args += ["--damping-tau", "0.01", "--max-fail", "2"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     net, provenance = load_weights(out / "nn_tracker.json")
@@ -38,6 +39,7 @@ def test_stage_two_options_start_from_a_weights_file_and_are_recorded(tmp_path: 
     assert settings["start_weights"] == str(shipped)
     assert settings["closed_loop_seeds"] == 2 and settings["closed_loop_duration"] == 1.5
     assert settings["anchor_weight"] == 0.2 and settings["equal_runs"] is True
+    assert settings["damping_tau"] == 0.01 and settings["max_fail"] == 2
     assert settings["residual_scales"] == {"heading": 0.5, "increment": 30.0}
     assert closed["validation_metric"] == "median_position_rmse"
     assert (

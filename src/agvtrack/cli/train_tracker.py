@@ -75,6 +75,12 @@ def train_tracker_command(
     anchor_weight: Annotated[
         float | None, option("Weight of stage 2's pull to the starting weights (default 0.05).")
     ] = None,
+    damping_tau: Annotated[
+        float | None, option("Stage 2's initial LM damping factor tau (default 1).")
+    ] = None,
+    max_fail: Annotated[
+        int | None, option("Stage-2 iterations without a new best validation (default 3).")
+    ] = None,
     residual_scale: Annotated[
         list[str] | None,
         option("Stage-2 residual scale NAME=VALUE (repeat): along, cross, heading, ..."),
@@ -122,6 +128,8 @@ def train_tracker_command(
         "closed_loop_seeds": closed_loop_seeds,
         "closed_loop_duration": closed_loop_duration,
         "anchor_weight": anchor_weight,
+        "damping_tau": damping_tau,
+        "max_fail": max_fail,
     }
     settings = replace(
         settings,

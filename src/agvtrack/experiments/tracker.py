@@ -25,6 +25,12 @@ batch (other seeds, :data:`~agvtrack.experiments.suites.VALIDATION_SUITE`) is sc
 every iteration; training stops after ``max_fail`` iterations without a new best validation
 cost, and the weights of the best validation cost are returned (the stage-1 weights if stage 2
 never improves on them).
+
+Settings of stage 2 beyond the defaults: other residual scales (``residual_scales``), runs that
+are longer than stage 1's or more per reference than it has seeds (further draws of the same
+stream), every run weighted by the inverse of its starting position RMSE (``equal_runs``), a
+start from a weights file instead of stage 1 (``start_weights``) and a stop on the validation
+batch's median or mean position RMSE instead of its cost (``validation_metric``).
 """
 
 from __future__ import annotations

@@ -66,6 +66,9 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
         ),
         "--validation-metric": st.sampled_from(["rmse", "", "COST"]),
         "--start-weights": st.sampled_from(["missing.json", "."]),
+        "--wide-offset-std": st.one_of(
+            NOT_NONNEGATIVE, st.sampled_from(["1.5", "1e3", "inf"]), NOT_A_NUMBER
+        ),
     },
 }
 

@@ -100,6 +100,28 @@ def test_the_shipped_teacher_is_the_tuned_lqr_with_thirty_times_the_position_wei
         factor = 30.0 if name in ("q_along", "q_cross") else 1.0
         assert teacher[name] == pytest.approx(factor * value, rel=1e-12), name
     assert "--teacher-gain q_along=30" in provenance["command"]
+    assert "--wide-offset-std 0.2" in provenance["command"]
+    assert provenance["settings"]["wide_offset_std"] == 0.2
+
+
+@pytest.mark.parametrize("offset", [(0.0, -0.15, 0.0), (0.0, -0.3, 0.0), (0.0, 0.3, 0.0)])
+def test_shipped_tracker_recovers_from_a_start_well_off_the_path_like_its_teacher(offset):
+    # trained on 5 cm start offsets only, the network ran to a wrong orbit 0.9 m away from a
+    # start 10-15 cm inside the circle (and the previous weights ran away from 30 cm)
+    from agvtrack.experiments.tracker import scale_teacher_gains
+    from agvtrack.experiments.tune_baselines import baseline_tables
+
+    teacher = scale_teacher_gains(baseline_tables()["lqr"], {"q_along": 30, "q_cross": 30})
+    reference = Circle(speed=0.2, period=50.0, duration=30.0)
+    rmse = {}
+    for name, table in (("tracker", {"name": "nn_tracker"}), ("teacher", teacher)):
+        controller = make_controller(table | {"voltage_limit": 24.0}, VehicleParams())
+        result = simulate(
+            Vehicle(), controller, reference, voltage_limit=24.0, pose_offset=list(offset)
+        )
+        rmse[name] = float(result.metrics()["position_rmse"][0])
+        assert result.position_error[0, -1] < 0.01, name
+    assert rmse["tracker"] < 1.1 * rmse["teacher"]
 
 
 def test_shipped_tracker_never_diverges_on_a_quick_evaluation_scenario():

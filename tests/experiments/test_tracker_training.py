@@ -292,3 +292,22 @@ def test_equalised_runs_scale_each_run_by_the_median_over_its_position_rmse():
     assert sorted(factors.tolist())[1] == 1.0 and not np.allclose(factors, 1.0)
     weighted = problem.residuals(np.stack([theta, 1.1 * theta])).reshape(2, 3, -1)
     np.testing.assert_allclose(weighted, plain * factors[None, :, None], rtol=1e-15)
+
+
+def test_wide_offsets_add_a_copy_of_every_training_reference_with_its_own_stream():
+    plain = TrackerTrainingSettings()
+    assert plain.imitation_suite() == plain.training_suite
+    wide = replace(plain, wide_offset_std=0.2)
+    suite = wide.imitation_suite()
+    n = len(plain.training_suite)
+    assert suite[:n] == plain.training_suite and len(suite) == 2 * n
+    for original, copy in zip(suite[:n], suite[n:], strict=True):
+        assert copy.name == original.name + "_wide"
+        assert copy.pose_offset_std == (0.2, 0.2, 0.2)
+        assert copy.reference == original.reference and copy.seeds == original.seeds
+        # another stream: not the original's offsets scaled up
+        a, b = draw_run(original, 0).pose_offset, draw_run(copy, 0).pose_offset
+        assert not np.allclose(b, a * 0.2 / 0.05)
+    for bad in (-0.1, float("nan"), 2.0, True):
+        with pytest.raises(ConfigError, match="wide_offset_std"):
+            replace(plain, wide_offset_std=bad).check()

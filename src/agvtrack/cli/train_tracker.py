@@ -59,6 +59,13 @@ def train_tracker_command(
             help="Multiply a teacher gain, NAME=FACTOR (repeat), e.g. q_along=30 for lqr."
         ),
     ] = None,
+    wide_offset_std: Annotated[
+        float,
+        option(
+            "Also record the teacher on a copy of every training reference with start "
+            "offsets of this σ \\[m, m, rad] (0: none; the shipped weights: 0.2)."
+        ),
+    ] = 0.0,
     holdout_validation: Annotated[
         bool,
         typer.Option(
@@ -123,7 +130,12 @@ def train_tracker_command(
         table = baseline_tables()[teacher]
     if teacher_gain:
         table = scale_teacher_gains(table, parse_gain_factors(teacher_gain))
-    settings = replace(settings, closed_loop_iterations=closed_loop_iterations, teacher=table)
+    settings = replace(
+        settings,
+        closed_loop_iterations=closed_loop_iterations,
+        teacher=table,
+        wide_offset_std=wide_offset_std,
+    )
     stage2 = {
         "closed_loop_seeds": closed_loop_seeds,
         "closed_loop_duration": closed_loop_duration,

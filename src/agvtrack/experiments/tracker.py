@@ -99,10 +99,12 @@ VALIDATION_METRICS = ("cost", "median_position_rmse", "mean_position_rmse")
 class TrackerTrainingSettings:
     """Budget of :func:`train_tracker` (see ``quick()``).
 
-    The shipped weights are these defaults with ``seed = 1`` and ``teacher`` the LQR of the
-    tuned baseline gains with ``q_along`` and ``q_cross`` times 30 (``agvtrack train-tracker
-    --teacher lqr --tuned-teacher --teacher-gain q_along=30 --teacher-gain q_cross=30 --seed
-    1``), chosen by :func:`holdout_scores` on the held-out suite (docs/tracker.md).
+    The shipped weights are these defaults with ``teacher`` the LQR of the tuned baseline gains
+    with ``q_along`` and ``q_cross`` times 30 and ``wide_offset_std = 0.2`` (``agvtrack
+    train-tracker --teacher lqr --tuned-teacher --teacher-gain q_along=30 --teacher-gain
+    q_cross=30 --wide-offset-std 0.2 --seed 0``), the teacher chosen by :func:`holdout_scores`
+    on the held-out suite, the wide offsets after the network without them was found to run
+    to a wrong orbit from starts 10–15 cm off the path (docs/tracker.md).
 
     Stage 2 is off by default (``closed_loop_iterations = 0``): with 8 iterations it lowered the
     validation cost 2.40 → 1.81 on the training references, yet the result ran away on an
@@ -138,6 +140,11 @@ class TrackerTrainingSettings:
     start_weights: str | None = None
     #: Stage 1's teacher, a memoryless controller table (``kanayama`` or ``lqr``, with gains).
     teacher: dict[str, Any] = field(default_factory=lambda: {"name": "kanayama"})
+    #: σ of the start offsets (x [m], y [m], θ [rad] alike) of a second copy of every training
+    #: reference that stage 1 also records the teacher on (its own random stream, the name with
+    #: ``_wide`` appended); 0: none. The suite's 5 cm offsets leave the network untrained where
+    #: a start 10–15 cm off the path takes it (docs/tracker.md).
+    wide_offset_std: float = 0.0
     training_suite: tuple[Scenario, ...] = TRAINING_SUITE
     validation_suite: tuple[Scenario, ...] = VALIDATION_SUITE
 
@@ -154,6 +161,18 @@ class TrackerTrainingSettings:
             stride=10,
             training_suite=tuple(replace(s, seeds=3) for s in TRAINING_SUITE),
         )
+
+    def imitation_suite(self) -> tuple[Scenario, ...]:
+        """The scenarios stage 1 records the teacher on: the training suite, and with
+        ``wide_offset_std > 0`` a copy of each with those start offsets and its own stream."""
+        if self.wide_offset_std == 0:
+            return self.training_suite
+        std = float(self.wide_offset_std)
+        wide = tuple(
+            replace(s, name=f"{s.name}_wide", pose_offset_std=(std, std, std))
+            for s in self.training_suite
+        )
+        return self.training_suite + wide
 
     def check(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
@@ -189,6 +208,15 @@ class TrackerTrainingSettings:
         ):
             raise ConfigError(
                 "tracker.teacher", self.teacher, f"a table named one of {MEMORYLESS_TEACHERS}"
+            )
+        if not (
+            isinstance(self.wide_offset_std, int | float)
+            and not isinstance(self.wide_offset_std, bool)
+            and np.isfinite(self.wide_offset_std)
+            and 0 <= self.wide_offset_std <= 1.0
+        ):
+            raise ConfigError(
+                "tracker.wide_offset_std", self.wide_offset_std, "a number in [0, 1] [m, rad]"
             )
         if not (np.isfinite(self.anchor_weight) and self.anchor_weight >= 0):
             raise ConfigError("tracker.anchor_weight", self.anchor_weight, "a finite number >= 0")
@@ -497,14 +525,10 @@ def train_tracker(
     with threadpool_limits(limits=1):
         if settings.start_weights is None:
             start = _time.perf_counter()
-            X, Y = imitation_data(
-                settings.training_suite, settings.voltage_limit, settings.stride, settings.teacher
-            )
+            suite = settings.imitation_suite()
+            X, Y = imitation_data(suite, settings.voltage_limit, settings.stride, settings.teacher)
             timings["imitation_data"] = _time.perf_counter() - start
-            say(
-                f"imitation data: {X.shape[0]} samples from "
-                f"{len(settings.training_suite)} references"
-            )
+            say(f"imitation data: {X.shape[0]} samples from {len(suite)} scenarios")
             start = _time.perf_counter()
             net = make_network(settings.hidden, seed=settings.seed)
             trained, record = train(

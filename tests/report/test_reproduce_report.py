@@ -195,3 +195,13 @@ def test_report_reads_well_in_chromium_at_1280_px(report) -> None:
     assert scroll <= client, f"horizontal scroll: {scroll} px of content in {client} px"
     # no table needs its own scroll bar either
     assert all(inner <= outer for inner, outer in tables), tables
+
+
+def test_table_cells_of_numbers_and_intervals_align_as_numbers_and_prose_as_text():
+    from agvtrack.report.html import _cell_html
+
+    # a long "mean ± half-width" is still a number; a long label or sentence is text
+    for numeric in ("18.28 ± 0.049", "3902 ± 2.6e+02", "0.008655 ± 0.0023", "1.5e-05"):
+        assert _cell_html(numeric) == f"<td>{numeric}</td>", numeric
+    for text in ("pure_pursuit_pos", "a longer sentence here", "12 ± three"):
+        assert _cell_html(text).startswith("<td class='text'>"), text

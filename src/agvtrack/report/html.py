@@ -7,6 +7,7 @@ the folder can be zipped, copied or served as it is.
 from __future__ import annotations
 
 import html
+import re
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,8 +79,14 @@ def format_number(value: object, digits: int = 4) -> str:
     return f"{value:.{digits - 1}e}"
 
 
+#: A table cell written as a number, or as "mean ± half-width": aligned as a number.
+_NUMERIC_CELL = re.compile(
+    r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?( ± (\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)?"
+)
+
+
 def _cell_html(cell: object) -> str:
-    if isinstance(cell, str) and len(cell) > 12:
+    if isinstance(cell, str) and len(cell) > 12 and not _NUMERIC_CELL.fullmatch(cell):
         return f"<td class='text'>{html.escape(cell)}</td>"
     return f"<td>{format_number(cell)}</td>"
 

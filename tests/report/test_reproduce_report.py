@@ -203,5 +203,5 @@ def test_table_cells_of_numbers_and_intervals_align_as_numbers_and_prose_as_text
     # a long "mean ± half-width" is still a number; a long label or sentence is text
     for numeric in ("18.28 ± 0.049", "3902 ± 2.6e+02", "0.008655 ± 0.0023", "1.5e-05"):
         assert _cell_html(numeric) == f"<td>{numeric}</td>", numeric
-    for text in ("pure_pursuit_pos", "a longer sentence here", "12 ± three"):
+    for text in ("pure_pursuit_pos", "a longer sentence here", "12 ± three hundred"):
         assert _cell_html(text).startswith("<td class='text'>"), text

@@ -6,9 +6,68 @@ random examples (and more of them) to hunt for bugs locally.
 """
 
 import os
+import signal
+import subprocess
+import sys
+import time
 
+import pytest
 from hypothesis import settings
 
 settings.register_profile("repeatable", derandomize=True, database=None)
 settings.register_profile("explore", max_examples=500, database=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
+
+
+class CtrlC:
+    """Run the command line as a user at a terminal would, and press Ctrl-C on it."""
+
+    @staticmethod
+    def start(args: list[str], module: str = "agvtrack.cli") -> "subprocess.Popen[str]":
+        """``python -m MODULE ARGS`` with stderr captured and Ctrl-C's default action.
+
+        A program started from a terminal has Ctrl-C's default action; one started in the
+        background (as this suite may be) inherits SIGINT ignored, and Python keeps it ignored.
+        """
+        env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
+        return subprocess.Popen(
+            [sys.executable, "-m", module, *args],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
+
+    @staticmethod
+    def press(process: "subprocess.Popen[str]", double: bool = False) -> tuple[int, str]:
+        """Press Ctrl-C (twice 50 ms apart with ``double``), and again every 3 s while the
+        process still runs; return its status and stderr.
+
+        A Ctrl-C that lands in a C callback (numba's compiler) is dropped by Python: a user
+        presses again.
+        """
+        process.send_signal(signal.SIGINT)
+        if double:
+            time.sleep(0.05)
+            process.send_signal(signal.SIGINT)
+        for _ in range(10):
+            try:
+                stderr = process.communicate(timeout=3)[1]
+                return process.returncode, stderr
+            except subprocess.TimeoutExpired:
+                process.send_signal(signal.SIGINT)
+        process.kill()
+        stderr = process.communicate()[1]
+        return process.returncode, stderr
+
+    @staticmethod
+    def last_line(stderr: str) -> str:
+        """The last line of stderr that is not a progress bar."""
+        return [line for line in stderr.splitlines() if line.strip() and "━" not in line][-1]
+
+
+@pytest.fixture
+def ctrl_c() -> type[CtrlC]:
+    """Start the command line and press Ctrl-C on it (:class:`CtrlC`)."""
+    return CtrlC

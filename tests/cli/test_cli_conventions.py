@@ -244,6 +244,7 @@ def test_identical_runs_give_identical_result_files(tmp_path: Path) -> None:
 
 
 def _interrupt(
+    ctrl_c,
     tmp_path: Path,
     name: str,
     *,
@@ -254,22 +255,11 @@ def _interrupt(
     """Start a long simulate, press Ctrl-C once it runs (or ``after`` seconds from its start,
     while it loads), and again every 3 s while it still runs, as a user would; ``double``
     presses twice 50 ms apart the first time. Return its status and stderr."""
-    import signal
     import time
 
-    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
     # open loop runs the NumPy loop (no compiled kernel): Python sees the key at the next step
-    command = [sys.executable, "-m", module, "simulate", "--controller", "open_loop"]
-    command += ["--voltages", "1,1", "--duration", "400"]
-    # A program started from a terminal has Ctrl-C's default action; one started in the
-    # background (as this suite may be) inherits SIGINT ignored, and Python keeps it ignored.
-    process = subprocess.Popen(
-        [*command, "--out", str(tmp_path / name)],
-        env=env,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    args = ["simulate", "--controller", "open_loop", "--voltages", "1,1", "--duration", "400"]
+    process = ctrl_c.start([*args, "--out", str(tmp_path / name)], module=module)
     if after is None:
         partial = tmp_path / f".{name}.partial"
         deadline = time.monotonic() + 60
@@ -278,52 +268,36 @@ def _interrupt(
         assert partial.exists()
         after = 0.5  # inside the run
     time.sleep(after)
-    process.send_signal(signal.SIGINT)
-    if double:
-        time.sleep(0.05)
-        process.send_signal(signal.SIGINT)
-    # A Ctrl-C that lands in a C callback (numba's compiler) is dropped by Python: press again.
-    for _ in range(10):
-        try:
-            _, stderr = process.communicate(timeout=3)
-            break
-        except subprocess.TimeoutExpired:
-            process.send_signal(signal.SIGINT)
-    else:
-        process.kill()
-        _, stderr = process.communicate()
-    return process.returncode, stderr
+    return ctrl_c.press(process, double=double)
 
 
-def _last_line(stderr: str) -> str:
-    return [line for line in stderr.splitlines() if line.strip() and "━" not in line][-1]
-
-
-def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(tmp_path: Path) -> None:
-    status, stderr = _interrupt(tmp_path, "run")
+def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(ctrl_c, tmp_path: Path) -> None:
+    status, stderr = _interrupt(ctrl_c, tmp_path, "run")
     assert status == 130, stderr
     assert "Traceback" not in stderr
-    assert _last_line(stderr).startswith("error: interrupted (Ctrl-C)"), stderr
+    assert ctrl_c.last_line(stderr).startswith("error: interrupted (Ctrl-C)"), stderr
     assert "KeyboardInterrupt" in (tmp_path / "run.failed" / "FAILED.txt").read_text()
     assert not (tmp_path / "run").exists() and not (tmp_path / ".run.partial").exists()
 
 
-def test_a_double_ctrl_c_does_not_interrupt_the_clean_up(tmp_path: Path) -> None:
+def test_a_double_ctrl_c_does_not_interrupt_the_clean_up(ctrl_c, tmp_path: Path) -> None:
     # the second press, 50 ms later, lands while the first one's clean-up renames the folder
-    status, stderr = _interrupt(tmp_path, "run", double=True)
+    status, stderr = _interrupt(ctrl_c, tmp_path, "run", double=True)
     assert status == 130 and "Traceback" not in stderr, stderr
     assert (tmp_path / "run.failed" / "FAILED.txt").is_file()
     assert not (tmp_path / "run").exists() and not (tmp_path / ".run.partial").exists()
 
 
 @pytest.mark.parametrize("after", [0.1, 0.25, 0.4])
-def test_ctrl_c_while_the_command_line_loads_is_one_line(tmp_path: Path, after: float) -> None:
-    status, stderr = _interrupt(tmp_path, "run", module="agvtrack", after=after)
+def test_ctrl_c_while_the_command_line_loads_is_one_line(
+    ctrl_c, tmp_path: Path, after: float
+) -> None:
+    status, stderr = _interrupt(ctrl_c, tmp_path, "run", module="agvtrack", after=after)
     # 130, or killed by SIGINT: Python ends that way when the key reached C code that reported
     # it on (a shell shows 130 for both)
     assert status in (130, -2), stderr
     assert "Traceback" not in stderr
-    assert _last_line(stderr).startswith("error: interrupted"), stderr
+    assert ctrl_c.last_line(stderr).startswith("error: interrupted"), stderr
 
 
 def test_an_error_raised_after_ctrl_c_is_reported_as_the_interruption(monkeypatch, capsys) -> None:

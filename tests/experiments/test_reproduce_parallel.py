@@ -137,7 +137,7 @@ def test_cancel_stops_a_running_child_and_reaps_it() -> None:
 
 
 @linux_only
-def test_ctrl_c_while_the_children_run_ends_them_and_the_run(tmp_path) -> None:
+def test_ctrl_c_while_the_children_run_ends_them_and_the_run(ctrl_c, tmp_path) -> None:
     import subprocess
     import time
 
@@ -149,17 +149,7 @@ def test_ctrl_c_while_the_children_run_ends_them_and_the_run(tmp_path) -> None:
         "[online]\nundertrained_epochs = 1\n",
         encoding="utf-8",
     )
-    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
-    command = [sys.executable, "-m", "agvtrack.cli", "reproduce", "--config", str(config)]
-    # Ctrl-C's default action, whatever this suite inherited (see tests/cli)
-    process = subprocess.Popen(
-        [*command, "--out", str(tmp_path / "run")],
-        env=env,
-        stderr=subprocess.PIPE,
-        stdout=subprocess.DEVNULL,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    process = ctrl_c.start(["reproduce", "--config", str(config), "--out", str(tmp_path / "run")])
     children: set[str] = set()
     deadline = time.monotonic() + 120
     while not children and process.poll() is None and time.monotonic() < deadline:
@@ -168,20 +158,10 @@ def test_ctrl_c_while_the_children_run_ends_them_and_the_run(tmp_path) -> None:
         time.sleep(0.05)
     assert children, "no child process was started"
     time.sleep(0.5)
-    process.send_signal(signal.SIGINT)
-    for _ in range(10):  # a Ctrl-C that lands in compiled code may be dropped: press again
-        try:
-            _, stderr = process.communicate(timeout=3)
-            break
-        except subprocess.TimeoutExpired:
-            process.send_signal(signal.SIGINT)
-    else:
-        process.kill()
-        _, stderr = process.communicate()
-    assert process.returncode == 130, stderr
+    status, stderr = ctrl_c.press(process)
+    assert status == 130, stderr
     assert "Traceback" not in stderr
-    lines = [line for line in stderr.splitlines() if line.strip() and "━" not in line]
-    assert lines[-1].startswith("error: interrupted (Ctrl-C)"), stderr
+    assert ctrl_c.last_line(stderr).startswith("error: interrupted (Ctrl-C)"), stderr
     assert (tmp_path / "run.failed").is_dir() and not (tmp_path / "run").exists()
     time.sleep(0.2)
     for pid in children:  # ended and reaped, not left running on their own

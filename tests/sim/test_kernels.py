@@ -259,3 +259,51 @@ def test_a_run_split_into_chunks_equals_the_numpy_loop(monkeypatch) -> None:
     fast = simulate(Vehicle(), controller, Circle(), dt=0.005, **options)
     slow = simulate(Vehicle(), controller, Circle(), dt=0.005, kernel="numpy", **options)
     _assert_agree(fast, slow)
+
+
+def test_a_familys_first_run_waits_for_the_compile_lock_and_later_runs_do_not(
+    monkeypatch, tmp_path
+) -> None:
+    """Another process holding the lock (compiling) delays this process's first run of a
+    family until it lets go; once run, the family takes no lock (it is loaded)."""
+    import subprocess
+    import sys
+    import time
+
+    pytest.importorskip("fcntl")
+    from agvtrack.sim import kernels
+
+    lock = tmp_path / "kernels.lock"
+    monkeypatch.setattr(kernels, "compile_lock_path", lambda: lock)
+    released = tmp_path / "released"
+    holder = (
+        "import fcntl, sys, time\n"
+        f"f = open({str(lock)!r}, 'a'); fcntl.lockf(f, fcntl.LOCK_EX)\n"
+        "print('locked', flush=True); time.sleep(float(sys.argv[1]))\n"
+        f"open({str(released)!r}, 'w').write(repr(time.time()))\n"
+        "fcntl.lockf(f, fcntl.LOCK_UN)\n"
+    )
+
+    def hold(seconds: float) -> subprocess.Popen:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", holder, str(seconds)], stdout=subprocess.PIPE, text=True
+        )
+        assert proc.stdout.readline().strip() == "locked"
+        return proc
+
+    def run() -> None:
+        simulate(Vehicle(), PIDController.default("paper"), Circle(), duration=0.2)
+
+    run()  # compiled or loaded beforehand: what is timed below is the wait alone
+    monkeypatch.setattr(kernels, "_RAN", set())
+    proc = hold(1.0)
+    run()
+    finished = time.time()
+    proc.wait()
+    assert finished >= float(released.read_text())  # it waited for the release
+    released.unlink()
+    proc = hold(3.0)
+    run()
+    finished = time.time()
+    proc.wait()
+    assert finished < float(released.read_text())  # the family was run: no lock taken

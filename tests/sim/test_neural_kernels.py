@@ -223,13 +223,100 @@ def test_closed_loop_jacobian_problem_sees_the_same_residuals_on_both_loops(monk
     np.testing.assert_allclose(r_fast, r_slow, rtol=0, atol=1e-12 * np.abs(r_slow).max())
 
 
-def test_online_neural_controller_runs_the_numpy_loop() -> None:
+def _online(batch: int, settings: OnlineLMSettings, topology: str = "paper", **kwargs):
+    heading, speed = _nets(topology)
+    teacher = FOPIDController.default(topology, voltage_limit=kwargs.get("voltage_limit"))
+    return OnlineNeuralController(heading, speed, teacher, settings, topology=topology, **kwargs)
+
+
+ONLINE_CASES = {
+    "paper-fopid-targets": dict(settings=dict(target="fopid")),
+    "mixer-error-targets-controller-limit": dict(
+        settings=dict(target="error"), topology="mixer", voltage_limit=10.0
+    ),
+}
+
+
+@pytest.mark.parametrize("batch", [1, 7])
+@pytest.mark.parametrize("case", sorted(ONLINE_CASES))
+def test_online_law_and_its_record_equal_the_numpy_loop(case: str, batch: int) -> None:
+    """The online controller's compiled law (network, teacher, the samples it records) with
+    no update in the run: the same trajectories and the same windows as its ``step``."""
+    spec = ONLINE_CASES[case]
+    # min_samples above the run's 400 samples: every sample is pushed, none updates
+    settings = OnlineLMSettings(window=500, min_samples=500, **spec["settings"])
+    extra = {k: v for k, v in spec.items() if k != "settings"}
+    rng = np.random.default_rng(4)
+    options = dict(
+        duration=DURATION,
+        batch_size=batch,
+        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
+        voltage_limit=12.0,
+        measurement_noise=NOISE,
+        seed=2,
+    )
+    fast_ctrl, slow_ctrl = _online(batch, settings, **extra), _online(batch, settings, **extra)
+    fast = simulate(Vehicle(), fast_ctrl, Circle(), kernel="auto", **options)
+    slow = simulate(Vehicle(), slow_ctrl, Circle(), kernel="numpy", **options)
+    _assert_agree(fast, slow)
+    for loop in ("heading", "speed"):
+        a, b = fast_ctrl._loops[loop], slow_ctrl._loops[loop]
+        assert a.count == b.count == 400
+        for name in ("features", "targets"):
+            x, y = getattr(a, name), getattr(b, name)
+            scale = np.max(np.abs(y), axis=(0, 1))
+            assert np.all(np.max(np.abs(x - y), axis=(0, 1)) <= 1e-12 * scale), (loop, name)
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_online_learning_on_the_kernel_follows_the_numpy_loop(batch: int) -> None:
+    """With updates every 10 samples: the updates at the same times, and weights and
+    trajectories that agree to the per-sample round-off as the updates amplify it.
+
+    Not to 1e-12: near a window's minimum an LM trial lowers the MSE by a few units of
+    round-off, so whether it is accepted (and how many trials, hence μ) is decided by the
+    kernel's per-sample round-off (1e-13); each such decision moves the weights by a step of
+    that near-zero size. Measured here: weights 5e-7 to 8e-7 and states 5e-8 to 7e-8 relative
+    (B = 1, 3). A kernel that recorded the wrong sample or target, or updated at another
+    sample, differs by the weights' whole movement (about 1.1 here).
+    """
+    settings = OnlineLMSettings(window=100, update_period=10, min_samples=50)
+    rng = np.random.default_rng(6)
+    options = dict(
+        duration=DURATION,
+        batch_size=batch,
+        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
+        voltage_limit=12.0,
+        measurement_noise=NOISE,
+        seed=3,
+    )
+    fast_ctrl, slow_ctrl = _online(batch, settings), _online(batch, settings)
+    fast = simulate(Vehicle(), fast_ctrl, Circle(), kernel="auto", **options)
+    slow = simulate(Vehicle(), slow_ctrl, Circle(), kernel="numpy", **options)
+    a, b = fast_ctrl.log_arrays(), slow_ctrl.log_arrays()
+    assert len(b["t"]) == 36
+    np.testing.assert_array_equal(a["t"], b["t"])
+    theta = slow_ctrl.member_params()
+    assert np.max(np.abs(theta - slow_ctrl.get_params())) > 0.5  # the weights did move
+    assert np.max(np.abs(fast_ctrl.member_params() - theta)) <= 1e-5 * np.max(np.abs(theta))
+    _assert_agree(fast, slow, tol=1e-6)
+
+
+def test_an_online_controller_whose_teacher_has_no_kernel_runs_the_numpy_loop() -> None:
+    from agvtrack.control.base import TwoLoopController
+
+    class Teacher(TwoLoopController):
+        pass
+
     heading, speed = _nets()
-    settings = OnlineLMSettings(window=40, update_period=10, min_samples=20)
-    ctrl = OnlineNeuralController(heading, speed, FOPIDController.default("paper"), settings)
+    base = FOPIDController.default("paper")
+    teacher = Teacher(base.heading, base.speed, name="teacher")
+    ctrl = OnlineNeuralController(heading, speed, teacher, OnlineLMSettings(min_samples=20))
     result = simulate(Vehicle(), ctrl, Circle(), duration=0.5)
     assert result.info["kernel"] == "numpy"
     assert len(ctrl.log["t"]) > 0  # its updates ran, in Python
+    plain = OnlineNeuralController(heading, speed, base, OnlineLMSettings(min_samples=20))
+    assert simulate(Vehicle(), plain, Circle(), duration=0.5).info["kernel"] == "compiled"
 
 
 def test_a_subclass_of_the_neural_controller_runs_the_numpy_loop() -> None:
@@ -265,6 +352,10 @@ def test_the_families_tags_change_with_the_laws_source() -> None:
     from agvtrack.sim import _loops, _neural_loops
 
     digest = hashlib.sha1(Path(_neural_loops.__file__).read_bytes()).hexdigest()[:16]
-    for kind in (_neural_loops.KIND_NEURAL, _neural_loops.KIND_NN_TRACKER):
+    for kind in (
+        _neural_loops.KIND_NEURAL,
+        _neural_loops.KIND_NN_TRACKER,
+        _neural_loops.KIND_ONLINE_NEURAL,
+    ):
         (field,) = _loops.family_tag(kind).dtype.names
         assert field.endswith(digest)

@@ -667,34 +667,88 @@ class OnlineNeuralController(NeuralController):
 
     def step(self, obs: Observation) -> np.ndarray:
         voltages = super().step(obs)
-        if self.settings.target == "fopid":
-            # The teacher runs alongside on the same observation (its own limit and anti-windup);
-            # its voltages, seen through this controller's mixer, are the loops' targets.
-            t_heading, t_speed = unmix(self.teacher.step(obs), self.topology)
+        # The teacher runs alongside on the same observation (its own limit and anti-windup);
+        # its voltages, seen through this controller's mixer, are the loops' targets.
+        teacher = self.teacher.step(obs) if self.settings.target == "fopid" else None
+        self._learn(
+            float(obs.t), self.heading.last_features, self.speed.last_features, teacher, voltages
+        )
+        return voltages
+
+    def learn_samples(
+        self,
+        times: np.ndarray,
+        heading_features: np.ndarray,
+        speed_features: np.ndarray,
+        teacher_voltages: np.ndarray,
+        voltages: np.ndarray,
+    ) -> bool:
+        """The learning of :meth:`step` for samples its law ran elsewhere (the compiled loop).
+
+        Parameters
+        ----------
+        times : ndarray, shape (n,)
+            Sample times [s].
+        heading_features, speed_features : ndarray, shape (B, n, 3)
+            Each loop's raw network inputs at those samples.
+        teacher_voltages : ndarray, shape (B, n, 2)
+            The teacher's voltages [V] (not read with ``target="error"``).
+        voltages : ndarray, shape (B, n, 2)
+            This controller's voltages [V] (its own limit applied).
+
+        Returns
+        -------
+        bool
+            Whether the networks' weights changed (an update was made).
+        """
+        changed = False
+        use_teacher = self.settings.target == "fopid"
+        for i, t in enumerate(times):
+            changed |= self._learn(
+                float(t),
+                heading_features[:, i],
+                speed_features[:, i],
+                teacher_voltages[:, i] if use_teacher else None,
+                voltages[:, i],
+            )
+        return changed
+
+    def _learn(
+        self,
+        t: float,
+        heading_features: np.ndarray,
+        speed_features: np.ndarray,
+        teacher_voltages: np.ndarray | None,
+        voltages: np.ndarray,
+    ) -> bool:
+        """Push one sample's (features, target) pairs; update every ``update_period`` samples."""
+        if teacher_voltages is not None:
+            t_heading, t_speed = unmix(teacher_voltages, self.topology)
         else:
-            e_heading, e_speed = self.errors(obs)
+            # the errors are the features' first column (e_θ, e_v)
             applied_heading, applied_speed = unmix(voltages, self.topology)
             gain = self.settings.error_gain
-            t_heading = applied_heading + gain * e_heading
-            t_speed = applied_speed + gain * e_speed
-        self._loops["heading"].push(self.heading.last_features, t_heading)
-        self._loops["speed"].push(self.speed.last_features, t_speed)
+            t_heading = applied_heading + gain * heading_features[:, 0]
+            t_speed = applied_speed + gain * speed_features[:, 0]
+        self._loops["heading"].push(heading_features, t_heading)
+        self._loops["speed"].push(speed_features, t_speed)
         self._k += 1
         s = self.settings
-        if self._k % s.update_period == 0 and self._loops["heading"].count >= s.min_samples:
-            start = _time.perf_counter()
-            rows = {}
-            for name, loop in self._loops.items():
-                channel = loop.channel
-                new, row = loop.update(channel.params)
-                channel.params = new
-                rows[name] = row
-            self.log["wall_ms"].append(1e3 * (_time.perf_counter() - start))
-            self.log["t"].append(float(obs.t))
-            for name, row in rows.items():
-                for key, value in row.items():
-                    self.log[f"{name}_{key}"].append(value)
-        return voltages
+        if self._k % s.update_period != 0 or self._loops["heading"].count < s.min_samples:
+            return False
+        start = _time.perf_counter()
+        rows = {}
+        for name, loop in self._loops.items():
+            channel = loop.channel
+            new, row = loop.update(channel.params)
+            channel.params = new
+            rows[name] = row
+        self.log["wall_ms"].append(1e3 * (_time.perf_counter() - start))
+        self.log["t"].append(t)
+        for name, row in rows.items():
+            for key, value in row.items():
+                self.log[f"{name}_{key}"].append(value)
+        return True
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         """The update log as arrays (per-member entries of shape ``(n_updates, B)``)."""

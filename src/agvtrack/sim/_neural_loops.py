@@ -1,16 +1,21 @@
 """The neural controllers' laws for the compiled closed loop (numba), one member at a time.
 
-Two families join the closed loop of :mod:`agvtrack.sim._loops`:
+Three families join the closed loop of :mod:`agvtrack.sim._loops`:
 
 - ``KIND_NEURAL``: :class:`agvtrack.control.neural.NeuralController` (two channels, each a
   feature extractor — FOPID terms ``[e, I^λ e, D^μ e]`` through the operators of
   :func:`agvtrack.sim._loops._operator`, or tapped delays — then the input processing, an MLP
   and the reverse output processing; then the mixer and the controller's own voltage limit);
 - ``KIND_NN_TRACKER``: :class:`agvtrack.control.nn_tracker.NNTrackerController` (model-based
-  feed-forward at the reference velocities plus an MLP on the scaled robot-frame errors).
+  feed-forward at the reference velocities plus an MLP on the scaled robot-frame errors);
+- ``KIND_ONLINE_NEURAL``: the per-sample law of
+  :class:`agvtrack.control.neural.OnlineNeuralController`: the neural law, then its FOPID
+  teacher on the same measurement (its voltages are not applied), each sample's features and
+  voltages recorded in the member's state for the LM updates that run in Python between
+  segments of the run (:class:`agvtrack.sim.kernels.KernelSegment`).
 
 The packed layouts are written by :mod:`agvtrack.sim.neural_kernels`. Importing this module
-registers the two families with :mod:`agvtrack.sim._loops` (their tags and a branch of the law
+registers the three families with :mod:`agvtrack.sim._loops` (their tags and a branch of the law
 dispatch); it compiles nothing.
 
 Caching: the closed loop of :mod:`agvtrack.sim._loops` is cached on disk with the stamp of that
@@ -37,12 +42,14 @@ from agvtrack.sim._loops import (
     _controller_step,
     _kanayama_step,
     _operator,
+    _two_loop_step,
     _wrap,
 )
 
 # Far from the numbers of _loops.py's own families, which may grow.
 KIND_NEURAL = 30
 KIND_NN_TRACKER = 31
+KIND_ONLINE_NEURAL = 32
 
 FEATURES_FOPID = 0
 FEATURES_DELAYS = 1
@@ -68,8 +75,24 @@ CH_N_OUT_STAGES = 16
 CH_OUT_STAGES_OFFSET = 17  # table: (xoffset, gain, ymin) per stage, applied in reverse
 CHANNEL_INTS = 18
 # neural channel state: integral, derivative, previous derivative input, first-sample flag,
-# e(k-1), e(k-2); the operators' memories follow both blocks
-NEURAL_CH_STATE = 6
+# e(k-1), e(k-2), then the sample's three features (NeuralChannel.last_features); the
+# operators' memories follow both blocks
+NEURAL_CH_STATE = 9
+CH_LAST_FEATURES = 6
+
+# online ints: a header of ONLINE_HEADER numbers, then the neural ints (from ONLINE_HEADER) and
+# the teacher's two-loop ints; params, table and state are the neural law's, then the
+# teacher's (state: then the record of the segment's samples, ONLINE_RECORD numbers each:
+# heading features, speed features, teacher E_R, E_L, network E_R, E_L)
+ONLINE_TEACHER_INTS = 0  # offset of the teacher's ints
+ONLINE_TEACHER_PARAMS = 1
+ONLINE_TEACHER_TABLE = 2
+ONLINE_TEACHER_STATE = 3
+ONLINE_RECORD_STATE = 4
+ONLINE_PERIOD = 5  # samples per segment (the record's slots)
+ONLINE_RUN_TEACHER = 6  # 0: the targets need no teacher ("error" targets)
+ONLINE_HEADER = 7
+ONLINE_RECORD = 10
 
 # tracker ints: [W, layers offset (= 2), number of layers, triples...]; params: voltage limit,
 # a Kanayama parameter block with zero gains and no limit (the model's computed torque), the 8
@@ -84,6 +107,7 @@ def _source_digest() -> str:
 _DIGEST = _source_digest()
 NEURAL_TAG = np.dtype([(f"neural_{_DIGEST}", np.int8)])
 NN_TRACKER_TAG = np.dtype([(f"nn_tracker_{_DIGEST}", np.int8)])
+ONLINE_TAG = np.dtype([(f"online_neural_{_DIGEST}", np.int8)])
 
 
 @njit
@@ -162,6 +186,9 @@ def _neural_channel(c, e, ints, p, table, st, sample, dt, scratch):
         f2 = st[so + 5]
         st[so + 5] = f1
         st[so + 4] = e
+    st[so + CH_LAST_FEATURES] = f0
+    st[so + CH_LAST_FEATURES + 1] = f1
+    st[so + CH_LAST_FEATURES + 2] = f2
     buf_a = scratch[:width]
     buf_b = scratch[width : 2 * width]
     n_sel = ints[cb + CH_N_SELECTED]
@@ -234,6 +261,37 @@ def _nn_tracker_step(ints, p, table, meas, ref, scratch, out):
     out[1] = _clip(ff_l + (du_s - du_d), limit)
 
 
+@njit
+def _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """OnlineNeuralController.step without its updates: the neural law, the teacher, the record."""
+    ti = ints[ONLINE_TEACHER_INTS]
+    tp = ints[ONLINE_TEACHER_PARAMS]
+    tt = ints[ONLINE_TEACHER_TABLE]
+    ts = ints[ONLINE_TEACHER_STATE]
+    rs = ints[ONLINE_RECORD_STATE]
+    _neural_step(
+        ints[ONLINE_HEADER:ti], p[:tp], table[:tt], st[:ts], sample, dt, meas, ref, scratch, out
+    )
+    r = rs + (sample % ints[ONLINE_PERIOD]) * ONLINE_RECORD
+    net_r = out[0]
+    net_l = out[1]
+    neural = ints[ONLINE_HEADER:ti]
+    for c in range(2):
+        so = neural[neural[2 + c] + CH_STATE_OFFSET] + CH_LAST_FEATURES
+        for i in range(3):
+            st[r + 3 * c + i] = st[so + i]
+    if ints[ONLINE_RUN_TEACHER] != 0:
+        _two_loop_step(
+            ints[ti:], p[tp:], table[tt:], st[ts:rs], sample, dt, meas, ref, scratch, out
+        )
+        st[r + 6] = out[0]
+        st[r + 7] = out[1]
+    st[r + 8] = net_r
+    st[r + 9] = net_l
+    out[0] = net_r
+    out[1] = net_l
+
+
 def _is_tag(tag, dtype: np.dtype) -> bool:
     return isinstance(tag.dtype, types.Record) and tuple(tag.dtype.fields) == dtype.names
 
@@ -252,10 +310,18 @@ def _neural_laws(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
             _nn_tracker_step(ints, p, table, meas, ref, scratch, out)
 
         return nn_tracker
+    if _is_tag(tag, ONLINE_TAG):
+
+        def online(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return online
     return None
 
 
-# The families' saturation notification is _loops's default (nothing): neither controller's
-# state reacts to clipped voltages, on the NumPy path either.
+# The families' saturation notification is _loops's default (nothing): no controller's state
+# reacts to clipped voltages, on the NumPy path either (the online law's teacher sees its own
+# limit, inside its step, as TwoLoopController.step does).
 _loops._FAMILY_DTYPES[KIND_NEURAL] = NEURAL_TAG
 _loops._FAMILY_DTYPES[KIND_NN_TRACKER] = NN_TRACKER_TAG
+_loops._FAMILY_DTYPES[KIND_ONLINE_NEURAL] = ONLINE_TAG

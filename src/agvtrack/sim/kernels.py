@@ -46,13 +46,22 @@ Semantics that differ from the NumPy path
 - Compilation happens on the first call in a fresh cache (measured in docs/benchmarks.md) and
   is cached on disk (``cache=True``, in ``__pycache__`` next to this module, or
   ``NUMBA_CACHE_DIR``). Importing this module compiles nothing.
+- A process's first run of each family holds a file lock (:func:`first_run_lock`): numba's
+  cache index is read, extended and rewritten by whichever process compiles, so two processes
+  compiling different families at once (``agvtrack reproduce``'s forked stages, dask workers)
+  could each write their entry under the same number, and a later process would load one
+  family's machine code for another's and crash.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
-from collections.abc import Callable
+import tempfile
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -62,7 +71,7 @@ from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.pid import PIDChannel, PIDController
 from agvtrack.vehicle import Vehicle
 
-__all__ = ["KernelSpec", "kernel_spec", "plant_constants"]
+__all__ = ["KernelSegment", "KernelSpec", "first_run_lock", "kernel_spec", "plant_constants"]
 
 KIND_TWO_LOOP = 1  # the numbers of agvtrack.sim._loops (not imported here: that loads numba)
 KIND_KANAYAMA = 2
@@ -70,6 +79,24 @@ KIND_LQR = 3
 KIND_PURE_PURSUIT = 4
 _AW = {"clamp": 0, "back_calculation": 1, "none": 2}
 _TOPOLOGY = {"paper": 0, "mixer": 1}
+
+
+@dataclass(frozen=True)
+class KernelSegment:
+    """Python work between segments of a compiled run (a controller that learns while it runs).
+
+    Attributes
+    ----------
+    samples : int
+        Controller samples per segment; segments start at sample 0 and every ``samples``.
+    between : callable
+        ``between(times, controller)`` after each segment: ``times`` [s] of its samples, and
+        the packed ``(ints, params, table, state)`` the kernel runs on, which it may change in
+        place (for example new weights in ``table``) before the next segment.
+    """
+
+    samples: int
+    between: Callable[[np.ndarray, tuple], None]
 
 
 @dataclass(frozen=True)
@@ -88,6 +115,9 @@ class KernelSpec:
         Coefficient tables (filter matrices, Grünwald–Letnikov weights).
     state : ndarray, shape (B, ns)
         Initial controller memory of every member.
+    segment : KernelSegment, optional
+        Run in segments with Python work between them (``None``: in as few chunks as memory
+        allows).
     """
 
     kind: int
@@ -95,6 +125,7 @@ class KernelSpec:
     params: np.ndarray
     table: np.ndarray
     state: np.ndarray
+    segment: KernelSegment | None = None
 
 
 def _rows(columns: list, batch: int) -> np.ndarray:
@@ -308,6 +339,43 @@ def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpe
         if spec is not None:
             return spec
     return None
+
+
+#: Families this process has run (compiled, or loaded from the cache): no lock needed again.
+_RAN: set[int] = set()
+
+
+def compile_lock_path() -> Path:
+    """The file :func:`first_run_lock` locks (one per user, in the temporary directory)."""
+    user = os.getuid() if hasattr(os, "getuid") else 0
+    return Path(tempfile.gettempdir()) / f"agvtrack-kernels-{user}.lock"
+
+
+@contextlib.contextmanager
+def first_run_lock(kind: int) -> Iterator[None]:
+    """Hold the kernels' compile lock around this process's first run of family ``kind``.
+
+    The first call of a family compiles it or loads it from numba's on-disk cache, and
+    compiling rewrites the cache's index: with the lock, processes that compile at the same
+    time do so one after the other, and the later one finds the earlier one's entries. A POSIX
+    record lock (``fcntl.lockf``), so a forked child does not inherit its parent's hold. Later
+    runs of the family in this process (and in children forked after it) take no lock. Where
+    ``fcntl`` is missing (Windows) nothing is locked.
+    """
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None
+    if kind in _RAN or fcntl is None:
+        yield
+        return
+    with open(compile_lock_path(), "a") as handle:
+        fcntl.lockf(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.lockf(handle, fcntl.LOCK_UN)
+    _RAN.add(kind)
 
 
 # The neural controllers' packers (their laws: agvtrack.sim._neural_loops).

@@ -14,9 +14,15 @@ Registered in :data:`agvtrack.sim.kernels._PACKERS`; :func:`agvtrack.sim.simulat
   changed law with a new ``KERNEL_LAW`` (or none) runs on the NumPy path until the kernel
   follows.
 
-:class:`~agvtrack.control.neural.OnlineNeuralController` (its weights change in Python while it
-runs) and every subclass run on the NumPy path. Nothing here imports numba until a controller
-is packed.
+- :class:`~agvtrack.control.neural.OnlineNeuralController` (exactly that class, with a
+  :class:`~agvtrack.control.fopid.FOPIDController` or two-loop teacher that has a kernel):
+  the per-sample law (network, teacher, record) runs compiled in segments of
+  ``settings.update_period`` samples, and between segments the controller pushes the recorded
+  samples into its windows and makes its LM updates in Python, as its ``step`` does, then the
+  new weights go back into the packed table.
+
+Every subclass runs on the NumPy path. Nothing here imports numba until a controller is
+packed.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from agvtrack.control.base import Controller
 if TYPE_CHECKING:
     from agvtrack.sim.kernels import KernelSpec
 
-__all__ = ["NN_TRACKER_LAW", "pack_neural", "pack_nn_tracker"]
+__all__ = ["NN_TRACKER_LAW", "pack_neural", "pack_nn_tracker", "pack_online_neural"]
 
 #: The :attr:`NNTrackerController.KERNEL_LAW` whose law ``_neural_loops`` implements.
 NN_TRACKER_LAW = "ff-mlp-v1"
@@ -136,10 +142,17 @@ class _Table:
 # --------------------------------------------------------------------------- NeuralController
 def pack_neural(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
     """Pack a reset :class:`NeuralController` (or return ``None``: not one this kernel runs)."""
-    from agvtrack.control.neural import FeatureExtractor, NeuralChannel, NeuralController
+    from agvtrack.control.neural import NeuralController
 
     if type(controller) is not NeuralController:
         return None
+    return _pack_neural_law(controller, batch, n_samples)
+
+
+def _pack_neural_law(controller, batch: int, n_samples: int) -> KernelSpec | None:
+    """The neural law of a :class:`NeuralController` or its subclass (``None``: no kernel)."""
+    from agvtrack.control.neural import FeatureExtractor, NeuralChannel
+
     channels = (controller.heading, controller.speed)
     if any(
         type(ch) is not NeuralChannel or type(ch.features) is not FeatureExtractor
@@ -264,4 +277,77 @@ def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> Kerne
     )
 
 
-PACKERS = [pack_neural, pack_nn_tracker]
+# --------------------------------------------------------------------------- OnlineNeuralController
+def pack_online_neural(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    """Pack a reset :class:`OnlineNeuralController` (its law and, as a
+    :class:`~agvtrack.sim.kernels.KernelSegment`, its updates between segments)."""
+    from agvtrack.control.neural import OnlineNeuralController
+
+    if type(controller) is not OnlineNeuralController:
+        return None
+    neural = _pack_neural_law(controller, batch, n_samples)
+    kernels = _kernels()
+    teacher = kernels.kernel_spec(controller.teacher, batch, n_samples)
+    if neural is None or teacher is None or teacher.kind != kernels.KIND_TWO_LOOP:
+        return None
+    if abs(controller.teacher.sample_time - controller.sample_time) > 1e-9 * controller.sample_time:
+        return None  # the NumPy path runs both at the controller's sample time
+    loops = _loops()
+    period = controller.settings.update_period
+    header = [0] * loops.ONLINE_HEADER
+    header[loops.ONLINE_TEACHER_INTS] = loops.ONLINE_HEADER + neural.ints.size
+    header[loops.ONLINE_TEACHER_PARAMS] = neural.params.shape[1]
+    header[loops.ONLINE_TEACHER_TABLE] = neural.table.shape[1]
+    header[loops.ONLINE_TEACHER_STATE] = neural.state.shape[1]
+    header[loops.ONLINE_RECORD_STATE] = neural.state.shape[1] + teacher.state.shape[1]
+    header[loops.ONLINE_PERIOD] = period
+    header[loops.ONLINE_RUN_TEACHER] = int(controller.settings.target == "fopid")
+    record = np.zeros((batch, period * loops.ONLINE_RECORD))
+    spec = kernels.KernelSpec(
+        loops.KIND_ONLINE_NEURAL,
+        np.concatenate([np.asarray(header, dtype=np.int64), neural.ints, teacher.ints]),
+        _side_by_side(neural.params, teacher.params),
+        _side_by_side(neural.table, teacher.table),
+        np.concatenate([neural.state, teacher.state, record], axis=1),
+    )
+    ints = spec.ints[loops.ONLINE_HEADER :]
+    weights = [int(ints[ints[2 + c] + loops.CH_WEIGHTS_OFFSET]) for c in range(2)]
+    record_at = int(header[loops.ONLINE_RECORD_STATE])
+
+    def between(times: np.ndarray, packed: tuple) -> None:
+        state, table = packed[3], packed[2]
+        n = times.size
+        rows = state[:, record_at : record_at + n * loops.ONLINE_RECORD]
+        rows = rows.reshape(batch, n, loops.ONLINE_RECORD)
+        changed = controller.learn_samples(
+            times, rows[..., 0:3], rows[..., 3:6], rows[..., 6:8], rows[..., 8:10]
+        )
+        if changed:
+            for offset, channel in zip(
+                weights, (controller.heading, controller.speed), strict=True
+            ):
+                table[:, offset : offset + channel.params.shape[1]] = channel.params
+
+    return kernels.KernelSpec(
+        spec.kind,
+        spec.ints,
+        spec.params,
+        spec.table,
+        spec.state,
+        kernels.KernelSegment(period, between),
+    )
+
+
+def _side_by_side(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """Two (1 or B, k) blocks as one (rows, k1 + k2) array (a shared row repeated if needed)."""
+    rows = max(first.shape[0], second.shape[0])
+    return np.concatenate(
+        [
+            np.broadcast_to(first, (rows, first.shape[1])),
+            np.broadcast_to(second, (rows, second.shape[1])),
+        ],
+        axis=1,
+    )
+
+
+PACKERS = [pack_neural, pack_nn_tracker, pack_online_neural]

@@ -14,6 +14,7 @@ kernels are tested against.
 
 from __future__ import annotations
 
+import contextlib
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
@@ -541,7 +542,7 @@ def _run_kernel(
     import numba
 
     from agvtrack.sim._loops import closed_loop, family_tag
-    from agvtrack.sim.kernels import plant_constants
+    from agvtrack.sim.kernels import first_run_lock, plant_constants
 
     batch, n = state.shape
     n_steps = len(run.t) - 1
@@ -584,12 +585,16 @@ def _run_kernel(
         samples_per_chunk = max(1, min(samples_per_chunk, _CHUNK_NUMBERS // per_sample))
     if run.bar is not None:
         samples_per_chunk = max(1, min(samples_per_chunk, -(-n_steps // run.hold_steps) // 100))
+    if spec.segment is not None:
+        samples_per_chunk = spec.segment.samples
     chunk = samples_per_chunk * run.hold_steps
     empty_noise = np.zeros((0, 1, n))
     # Members run in parallel over numba's threads; a handful of members do not pay for waking
-    # the other threads (on a busy machine that costs more than the run).
+    # the other threads (on a busy machine that costs more than the run), nor do the short
+    # segments of a learning controller between its Python updates (measured: B = 7 online
+    # LM runs took 2.6 times as long on two threads as on one).
     threads = numba.get_num_threads()
-    if batch < _PARALLEL_FROM:
+    if batch < _PARALLEL_FROM or spec.segment is not None:
         numba.set_num_threads(1)
     try:
         for k0 in range(0, n_steps, chunk):
@@ -612,19 +617,22 @@ def _run_kernel(
                     ]
                 )
                 load_mode = 2
-            closed_loop(
-                tag,
-                controller,
-                (k0, k1, run.hold_steps),
-                (*settings, load_mode, run.on_divergence == "flag"),
-                (plant, ref_table, noise_std, noise, loads),
-                carry,
-                outputs,
-            )
+            with first_run_lock(spec.kind) if k0 == 0 else contextlib.nullcontext():
+                closed_loop(
+                    tag,
+                    controller,
+                    (k0, k1, run.hold_steps),
+                    (*settings, load_mode, run.on_divergence == "flag"),
+                    (plant, ref_table, noise_std, noise, loads),
+                    carry,
+                    outputs,
+                )
             if run.on_divergence == "raise" and np.any(div_step >= 0):
                 first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
                 detail = _divergence_detail(frozen[first], run.state_bound)
                 raise SimulationDiverged(float(run.t[div_step[first]]), first, detail)
+            if spec.segment is not None:
+                spec.segment.between(run.t[k0 : k1 : run.hold_steps], controller)
             if run.bar is not None:
                 run.bar.advance(k1 - 1)
     finally:

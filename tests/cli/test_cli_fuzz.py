@@ -142,6 +142,38 @@ CONFIG_CASES: dict[str, st.SearchStrategy[str]] = {
         ),
         st.builds(lambda key: f"{key} = 1\n", NAME.map(lambda k: f"unknown_{k}")),
     ),
+    "train-tracker": st.one_of(
+        st.builds(
+            lambda key, value: f"[tracker]\n{key} = {value}\n",
+            st.sampled_from(["closed_loop_seeds", "max_fail", "hidden"]),
+            st.sampled_from(["0", "-1", "1.5", '"x"', "true", "nan", "[1]"]),
+        ),
+        st.builds(
+            lambda value: f"[tracker]\nseed = {value}\n",
+            st.sampled_from(["-1", "1.5", '"x"', "true"]),
+        ),
+        st.builds(
+            lambda key, value: f"[tracker]\n{key} = {value}\n",
+            st.sampled_from(["closed_loop_duration", "damping_tau", "anchor_weight"]),
+            st.sampled_from(["-1.0", "nan", "inf", "-inf", '"x"', "true", "{a = 1}"]),
+        ),
+        st.builds(
+            lambda name, value: f"[tracker.residual_scales]\n{name} = {value}\n",
+            st.sampled_from(["along", "cross", "heading", "bogus"]),
+            st.sampled_from(["0", "-1.0", "nan", '"x"', "true"]),
+        ),
+        st.builds(
+            lambda value: f"[tracker]\nvalidation_metric = {value}\n",
+            st.sampled_from(['"rmse"', '""', '"COST"', "1"]),
+        ),
+        st.builds(
+            lambda value: f"[tracker]\nequal_runs = {value}\n",
+            st.sampled_from(['"true"', "1", "0.0", "[true]"]),
+        ),
+        st.builds(lambda key: f"[tracker]\n{key} = 1\n", NAME.map(lambda k: f"unknown_{k}")),
+        st.builds(lambda key: f"[{key}]\nmax_fail = 2\n", NAME.filter(lambda k: k != "tracker")),
+        st.just("tracker = 3\n"),
+    ),
 }
 BROKEN_FILES = st.one_of(
     st.binary(min_size=1, max_size=40).map(lambda b: b"\xff\xfe" + b),  # not UTF-8

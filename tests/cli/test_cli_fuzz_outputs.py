@@ -2,7 +2,8 @@
 
 The companion of ``test_cli_fuzz.py`` for ``animate``, ``export``, ``benchmark`` and
 ``train-tracker``: every case is bad by construction, so a command that accepted one would
-start real work.
+start real work. ``train-tracker``'s stage-2 settings are in its ``--config`` file: their bad
+values are among ``test_cli_fuzz.py``'s configuration cases.
 """
 
 from __future__ import annotations
@@ -56,15 +57,6 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
         "--teacher-gain": st.sampled_from(
             ["q_along", "q_along=x", "=3", "kx=0", "kx=-2", "bogus=2", "kx=nan", "q_along=30"]
         ),
-        "--closed-loop-seeds": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
-        "--closed-loop-duration": NOT_POSITIVE,
-        "--anchor-weight": NOT_NONNEGATIVE,
-        "--damping-tau": NOT_POSITIVE,
-        "--max-fail": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
-        "--residual-scale": st.sampled_from(
-            ["along", "along=x", "=3", "along=0", "cross=-1", "bogus=2", "heading=nan"]
-        ),
-        "--validation-metric": st.sampled_from(["rmse", "", "COST"]),
         "--start-weights": st.sampled_from(["missing.json", "."]),
         "--wide-offset-std": st.one_of(
             NOT_NONNEGATIVE, st.sampled_from(["1.5", "1e3", "inf"]), NOT_A_NUMBER

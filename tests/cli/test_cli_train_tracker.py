@@ -1,17 +1,37 @@
-"""``agvtrack train-tracker``'s stage-2 options reach the settings and the weights file."""
+"""``agvtrack train-tracker``: the ``--config`` file's ``[tracker]`` table and the options reach
+the settings and the weights file, in that order of precedence."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from agvtrack.cli import app
 from agvtrack.control.nn_tracker import load_shipped, load_weights
+from agvtrack.experiments import tracker
+from agvtrack.experiments.tracker import TrackerTrainingSettings
 
 runner = CliRunner()
+
+STAGE_TWO = """
+[tracker]
+closed_loop_seeds = 2
+closed_loop_duration = 1.5
+anchor_weight = 0.2
+validation_metric = "median_position_rmse"
+equal_runs = true
+damping_tau = 0.01
+max_fail = 2
+
+[tracker.residual_scales]
+heading = 0.5
+increment = 30
+"""
 
 
 def test_stage_two_options_start_from_a_weights_file_and_are_recorded(tmp_path: Path) -> None:
@@ -19,12 +39,10 @@ def test_stage_two_options_start_from_a_weights_file_and_are_recorded(tmp_path: 
 
     shipped = Path(nn_tracker.__file__).parent.parent / "data" / "nn_tracker.json"
     out = tmp_path / "t"
+    config = tmp_path / "stage2.toml"
+    config.write_text(STAGE_TWO)
     args = ["train-tracker", "--quick", "--out", str(out), "--start-weights", str(shipped)]
-    args += ["--closed-loop-seeds", "2", "--closed-loop-duration", "1.5"]
-    args += ["--anchor-weight", "0.2", "--residual-scale", "heading=0.5"]
-    args += ["--residual-scale", "increment=30", "--validation-metric", "median_position_rmse"]
-    args += ["--equal-runs", "--closed-loop-iterations", "1"]
-    args += ["--damping-tau", "0.01", "--max-fail", "2"]
+    args += ["--config", str(config), "--closed-loop-iterations", "1"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     net, provenance = load_weights(out / "nn_tracker.json")
@@ -47,3 +65,137 @@ def test_stage_two_options_start_from_a_weights_file_and_are_recorded(tmp_path: 
     )
     assert closed["runs"] == 12  # 6 references × 2 runs
     assert json.loads((out / "training.json").read_text())["kind"] == "tracker_training"
+
+
+class _Captured(Exception):
+    """Raised by the stand-in for ``train_tracker`` once it holds the settings."""
+
+
+def _settings_of(args: list[str], monkeypatch: pytest.MonkeyPatch) -> TrackerTrainingSettings:
+    """The settings ``train-tracker ARGS`` would train with (nothing is trained)."""
+    seen: list[TrackerTrainingSettings] = []
+
+    def capture(settings: TrackerTrainingSettings, log: object = None) -> None:
+        seen.append(settings)
+        raise _Captured
+
+    monkeypatch.setattr(tracker, "train_tracker", capture)
+    result = runner.invoke(app, ["train-tracker", *args])
+    assert isinstance(result.exception, _Captured), result.output
+    return seen[0]
+
+
+def _toml(table: dict[str, object], name: str = "tracker") -> str:
+    """A ``[name]`` table of scalars and sub-tables as TOML text (JSON spells these alike)."""
+    scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+    text = f"[{name}]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in scalars.items())
+    for key, value in table.items():
+        if isinstance(value, dict):
+            text += _toml(value, f"{name}.{key}")
+    return text
+
+
+def test_every_field_of_the_file_reaches_the_settings(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    start = tmp_path / "start.json"
+    start.write_text("{}")
+    table: dict[str, object] = {
+        "seed": 4,
+        "hidden": 5,
+        "voltage_limit": 20.0,
+        "stride": 3,
+        "imitation_epochs": 7,
+        "closed_loop_iterations": 2,
+        "closed_loop_seeds": 2,
+        "closed_loop_duration": 1.5,
+        "validation_seeds": 3,
+        "validation_duration": 6.0,
+        "max_fail": 2,
+        "fd_step": 1e-4,
+        "damping_tau": 0.01,
+        "anchor_weight": 0.2,
+        "residual_scales": {"heading": 0.5, "increment": 30.0},
+        "validation_metric": "median_position_rmse",
+        "equal_runs": True,
+        "start_weights": str(start),
+        "teacher": {"name": "lqr", "q_along": 3.0},
+        "wide_offset_std": 0.1,
+    }
+    assert sorted(table) == sorted(TrackerTrainingSettings.table_fields())
+    defaults = TrackerTrainingSettings()
+    assert all(getattr(defaults, k) != v for k, v in table.items())  # each one is seen to arrive
+    config = tmp_path / "t.toml"
+    config.write_text(_toml(table))
+    got = _settings_of(["--config", str(config), "--out", str(tmp_path / "o")], monkeypatch)
+    assert got == TrackerTrainingSettings(**table)  # type: ignore[arg-type]
+
+
+def test_the_stage_two_example_reaches_the_settings_as_numbers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = tmp_path / "t.toml"
+    config.write_text(STAGE_TWO)
+    got = _settings_of(["--config", str(config), "--out", str(tmp_path / "o")], monkeypatch)
+    assert got.residual_scales == {"heading": 0.5, "increment": 30.0}
+    assert isinstance(got.residual_scales["increment"], float)  # TOML's 30, recorded as 30.0
+
+
+def test_options_override_the_file_and_the_file_overrides_quick(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = tmp_path / "t.toml"
+    config.write_text(
+        "[tracker]\nseed = 3\nclosed_loop_iterations = 2\nwide_offset_std = 0.1\n"
+        "closed_loop_duration = 4.0\n[tracker.teacher]\nname = 'lqr'\n"
+    )
+    base = ["--quick", "--config", str(config), "--out", str(tmp_path / "o")]
+    from_file = _settings_of(base, monkeypatch)
+    quick = TrackerTrainingSettings.quick()
+    assert from_file == replace(
+        quick,
+        seed=3,
+        closed_loop_iterations=2,
+        wide_offset_std=0.1,
+        closed_loop_duration=4.0,
+        teacher={"name": "lqr"},
+    )
+    assert from_file.closed_loop_seeds == 1  # --quick's: the file does not set it
+    overridden = _settings_of(
+        [*base, "--seed", "5", "--closed-loop-iterations", "1", "--teacher", "kanayama"],
+        monkeypatch,
+    )
+    assert overridden == replace(
+        from_file, seed=5, closed_loop_iterations=1, teacher={"name": "kanayama"}
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "named"),
+    [
+        ("[tracker]\nanchor_wieght = 0.1\n", "tracker.anchor_wieght", "anchor_weight"),
+        ("[tracker]\nanchor_weight = -1.0\n", "tracker.anchor_weight", ">= 0"),
+        ("[tracker]\nmax_fail = 1.5\n", "tracker.max_fail", "an integer"),
+        ("[tracker]\nequal_runs = 1\n", "tracker.equal_runs", "true or false"),
+        ("[tracker]\nvalidation_metric = 'rmse'\n", "tracker.validation_metric", "cost"),
+        ("[tracker]\ntraining_suite = []\n", "tracker.training_suite", "max_fail"),
+        ("[tracker.residual_scales]\nbogus = 2\n", "tracker.residual_scales", "along"),
+        ("[tracker.residual_scales]\nheading = 0\n", "tracker.residual_scales.heading", "> 0"),
+        ("[tracker]\nstart_weights = 'missing.json'\n", "tracker.start_weights", "existing"),
+        ("[tracker.teacher]\nname = 'pid'\n", "tracker.teacher", "lqr"),
+        ("tracker = 3\n", "tracker", "a table"),
+        ("[stage2]\nmax_fail = 2\n", "stage2", "[tracker]"),
+    ],
+)
+def test_a_bad_file_is_one_line_naming_the_field(
+    tmp_path: Path, text: str, field: str, named: str
+) -> None:
+    config = tmp_path / "t.toml"
+    config.write_text(text)
+    out = tmp_path / "o"
+    result = runner.invoke(app, ["train-tracker", "--config", str(config), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {field}: "), result.stderr
+    assert named in lines[0] and "Traceback" not in result.output
+    assert not out.exists() and not (tmp_path / "o.failed").exists()

@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
 
 from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
-from agvtrack.cli.options import option
+from agvtrack.cli.options import config_option, option
 
-__all__ = ["train_tracker_command"]
+if TYPE_CHECKING:
+    from agvtrack.experiments.tracker import TrackerTrainingSettings
+
+__all__ = ["tracker_settings", "train_tracker_command"]
 
 
 def parse_gain_factors(items: list[str], option: str = "--teacher-gain") -> dict[str, float]:
@@ -43,12 +47,21 @@ def train_tracker_command(
     out: Annotated[
         Path, typer.Option(help="Output folder (nn_tracker.json, training.json).")
     ] = Path("runs/tracker"),
+    config: Annotated[
+        Path | None,
+        config_option(
+            "settings: a [tracker] table of any TrackerTrainingSettings field, e.g. the "
+            "stage-2 anchor_weight, max_fail, residual_scales (see docs/tracker.md)"
+        ),
+    ] = None,
     quick: Annotated[bool, typer.Option(help="A small budget (about a minute).")] = False,
-    seed: Annotated[int, typer.Option(help="Seed of the network's initial weights.")] = 0,
+    seed: Annotated[
+        int | None, option("Seed of the network's initial weights (default 0).")
+    ] = None,
     closed_loop_iterations: Annotated[
-        int, typer.Option(help="Stage-2 LM iterations on the closed loop (0: imitation only).")
-    ] = 0,
-    teacher: Annotated[str, typer.Option(help="Stage-1 teacher: kanayama or lqr.")] = "kanayama",
+        int | None, option("Stage-2 LM iterations on the closed loop (default 0: imitation only).")
+    ] = None,
+    teacher: Annotated[str | None, option("Stage-1 teacher: kanayama (default) or lqr.")] = None,
     tuned_teacher: Annotated[
         bool,
         typer.Option(help="The teacher with its gains tuned on the training batch (shipped)."),
@@ -60,12 +73,12 @@ def train_tracker_command(
         ),
     ] = None,
     wide_offset_std: Annotated[
-        float,
+        float | None,
         option(
             "Also record the teacher on a copy of every training reference with start "
-            "offsets of this σ \\[m, m, rad] (0: none; the shipped weights: 0.2)."
+            "offsets of this σ \\[m, m, rad] (default 0: none; the shipped weights: 0.2)."
         ),
-    ] = 0.0,
+    ] = None,
     holdout_validation: Annotated[
         bool,
         typer.Option(
@@ -73,86 +86,100 @@ def train_tracker_command(
             "instead of other seeds of the training references."
         ),
     ] = False,
-    closed_loop_seeds: Annotated[
-        int | None, option("Stage-2 runs per training reference (default 3, 1 with --quick).")
-    ] = None,
-    closed_loop_duration: Annotated[
-        float | None, option("Length of the stage-2 runs [s] (default 15, 8 with --quick).")
-    ] = None,
-    anchor_weight: Annotated[
-        float | None, option("Weight of stage 2's pull to the starting weights (default 0.05).")
-    ] = None,
-    damping_tau: Annotated[
-        float | None, option("Stage 2's initial LM damping factor tau (default 1).")
-    ] = None,
-    max_fail: Annotated[
-        int | None, option("Stage-2 iterations without a new best validation (default 3).")
-    ] = None,
-    residual_scale: Annotated[
-        list[str] | None,
-        option("Stage-2 residual scale NAME=VALUE (repeat): along, cross, heading, ..."),
-    ] = None,
-    validation_metric: Annotated[
-        str, option("Stage 2 stops on: cost, median_position_rmse or mean_position_rmse.")
-    ] = "cost",
     start_weights: Annotated[
         Path | None, option("Skip stage 1: stage 2 starts from this weights file.")
     ] = None,
-    equal_runs: Annotated[
-        bool, option("Weigh every stage-2 run by the inverse of its starting position RMSE.")
-    ] = False,
     force: Annotated[bool, force_option()] = False,
 ) -> None:
-    """Train the nn_tracker's feedback network on the training suite and write its weights."""
-    from dataclasses import replace
+    """Train the nn_tracker's feedback network on the training suite and write its weights.
 
-    from agvtrack.errors import ConfigError
-    from agvtrack.experiments.tracker import (
-        TrackerTrainingSettings,
-        save_weights,
-        scale_teacher_gains,
-        train_tracker,
-    )
+    The settings are the defaults (or --quick's), then the --config file's [tracker] table,
+    then the options given on the command line.
+    """
+    from agvtrack.experiments.tracker import save_weights, train_tracker
     from agvtrack.io import RunFolder, write_json
 
-    integer("--seed", seed, minimum=0)
-    if closed_loop_iterations < 0:
-        raise ConfigError("--closed-loop-iterations", closed_loop_iterations, "an integer >= 0")
-    settings = TrackerTrainingSettings.quick(seed) if quick else TrackerTrainingSettings(seed=seed)
-    from agvtrack.experiments.tracker import MEMORYLESS_TEACHERS
+    settings = tracker_settings(
+        config,
+        quick=quick,
+        seed=seed,
+        closed_loop_iterations=closed_loop_iterations,
+        teacher=teacher,
+        tuned_teacher=tuned_teacher,
+        teacher_gain=teacher_gain or [],
+        wide_offset_std=wide_offset_std,
+        holdout_validation=holdout_validation,
+        start_weights=start_weights,
+    )
+    command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    with RunFolder(out, force=force, command="train-tracker") as folder:
+        result = train_tracker(settings, log=lambda line: console.print(line, highlight=False))
+        save_weights(folder / "nn_tracker.json", result, command)
+        write_json(folder / "training.json", result.provenance(command), kind="tracker_training")
+    stdout.print(f"tracker weights written to {out / 'nn_tracker.json'}", highlight=False)
 
-    if teacher not in MEMORYLESS_TEACHERS:
+
+def tracker_settings(
+    config: Path | None,
+    *,
+    quick: bool = False,
+    seed: int | None = None,
+    closed_loop_iterations: int | None = None,
+    teacher: str | None = None,
+    tuned_teacher: bool = False,
+    teacher_gain: list[str] | None = None,
+    wide_offset_std: float | None = None,
+    holdout_validation: bool = False,
+    start_weights: Path | None = None,
+) -> TrackerTrainingSettings:
+    """The settings of ``train-tracker``: defaults, the file's ``[tracker]`` table, options.
+
+    An option left at ``None`` (or ``False``) keeps what the file or the defaults say.
+
+    Raises
+    ------
+    ConfigError
+        Naming the option, or ``tracker.KEY`` of the file, for anything invalid.
+    """
+    from agvtrack.config import read_toml
+    from agvtrack.errors import ConfigError
+    from agvtrack.experiments.tracker import (
+        MEMORYLESS_TEACHERS,
+        TrackerTrainingSettings,
+        scale_teacher_gains,
+    )
+
+    if seed is not None:
+        integer("--seed", seed, minimum=0)
+    if closed_loop_iterations is not None:
+        integer("--closed-loop-iterations", closed_loop_iterations, minimum=0)
+    if teacher is not None and teacher not in MEMORYLESS_TEACHERS:
         raise ConfigError("--teacher", teacher, f"one of {list(MEMORYLESS_TEACHERS)}")
-    table = {"name": teacher}
+    settings = TrackerTrainingSettings.quick() if quick else TrackerTrainingSettings()
+    if config is not None:
+        document = read_toml(config)
+        for key, value in document.items():
+            if key != "tracker":
+                raise ConfigError(key, value, "only a [tracker] table")
+        table = document.get("tracker", {})
+        if not isinstance(table, dict):
+            raise ConfigError("tracker", table, "a table")
+        settings = settings.updated(table)
+    given = {
+        "seed": seed,
+        "closed_loop_iterations": closed_loop_iterations,
+        "wide_offset_std": wide_offset_std,
+        "start_weights": None if start_weights is None else str(start_weights),
+    }
+    settings = replace(settings, **{k: v for k, v in given.items() if v is not None})
+    table = {"name": teacher} if teacher is not None else settings.teacher
     if tuned_teacher:
         from agvtrack.experiments.tune_baselines import baseline_tables
 
-        table = baseline_tables()[teacher]
+        table = baseline_tables()[table["name"]]
     if teacher_gain:
         table = scale_teacher_gains(table, parse_gain_factors(teacher_gain))
-    settings = replace(
-        settings,
-        closed_loop_iterations=closed_loop_iterations,
-        teacher=table,
-        wide_offset_std=wide_offset_std,
-    )
-    stage2 = {
-        "closed_loop_seeds": closed_loop_seeds,
-        "closed_loop_duration": closed_loop_duration,
-        "anchor_weight": anchor_weight,
-        "damping_tau": damping_tau,
-        "max_fail": max_fail,
-    }
-    settings = replace(
-        settings,
-        **{k: v for k, v in stage2.items() if v is not None},
-        residual_scales=parse_gain_factors(residual_scale or [], "--residual-scale"),
-        validation_metric=validation_metric,
-        equal_runs=equal_runs,
-        start_weights=None if start_weights is None else str(start_weights),
-    )
-    if start_weights is not None and not start_weights.is_file():
-        raise ConfigError("--start-weights", str(start_weights), "an existing weights file")
+    settings = replace(settings, teacher=table)
     if holdout_validation:
         from agvtrack.experiments.suites import HOLDOUT_SUITE
 
@@ -163,9 +190,7 @@ def train_tracker_command(
             validation_duration=max(s.duration for s in HOLDOUT_SUITE),
         )
     settings.check()
-    command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    with RunFolder(out, force=force, command="train-tracker") as folder:
-        result = train_tracker(settings, log=lambda line: console.print(line, highlight=False))
-        save_weights(folder / "nn_tracker.json", result, command)
-        write_json(folder / "training.json", result.provenance(command), kind="tracker_training")
-    stdout.print(f"tracker weights written to {out / 'nn_tracker.json'}", highlight=False)
+    if settings.start_weights is not None and not Path(settings.start_weights).is_file():
+        field = "--start-weights" if start_weights is not None else "tracker.start_weights"
+        raise ConfigError(field, settings.start_weights, "an existing weights file")
+    return settings

@@ -37,8 +37,10 @@ from __future__ import annotations
 
 import datetime as _dt
 import time as _time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+import types as _types
+import typing as _typing
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -162,6 +164,41 @@ class TrackerTrainingSettings:
             training_suite=tuple(replace(s, seeds=3) for s in TRAINING_SUITE),
         )
 
+    @classmethod
+    def table_fields(cls) -> tuple[str, ...]:
+        """The fields a ``[tracker]`` table may set: all but the suites (they are code)."""
+        return tuple(f.name for f in fields(cls) if not f.name.endswith("_suite"))
+
+    def updated(self, table: Mapping[str, Any]) -> TrackerTrainingSettings:
+        """These settings with the fields a ``[tracker]`` table names replaced, then checked.
+
+        ``residual_scales`` and ``teacher`` are sub-tables (``[tracker.residual_scales]``,
+        ``[tracker.teacher]``) and replace the whole field.
+
+        Raises
+        ------
+        ConfigError
+            Naming ``tracker.KEY`` for an unknown key (with the allowed ones) or a value of the
+            wrong type, and as :meth:`check` for a value out of range.
+        """
+        allowed = self.table_fields()
+        hints = _typing.get_type_hints(type(self))
+        values = dict(table)
+        for name, value in table.items():
+            if name not in allowed:
+                raise ConfigError(f"tracker.{name}", value, f"a field among {list(allowed)}")
+            kinds = _declared_types(hints[name])
+            accepted = (*kinds, int) if float in kinds else kinds
+            if not isinstance(value, accepted) or (isinstance(value, bool) and bool not in kinds):
+                what = " or ".join(_TYPE_NAMES[kind] for kind in kinds if kind in _TYPE_NAMES)
+                raise ConfigError(f"tracker.{name}", value, what)
+            if float in kinds and isinstance(value, int):
+                values[name] = float(value)
+        settings = replace(self, **values)
+        settings.check()
+        scales = {name: float(value) for name, value in settings.residual_scales.items()}
+        return replace(settings, residual_scales=scales)
+
     def imitation_suite(self) -> tuple[Scenario, ...]:
         """The scenarios stage 1 records the teacher on: the training suite, and with
         ``wide_offset_std > 0`` a copy of each with those start offsets and its own stream."""
@@ -176,6 +213,8 @@ class TrackerTrainingSettings:
 
     def check(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError("tracker.seed", self.seed, "an integer >= 0")
         for name in (
             "hidden",
             "stride",
@@ -253,6 +292,18 @@ class TrackerTrainingSettings:
         out["training_suite"] = [s.to_dict() for s in self.training_suite]
         out["validation_suite"] = [s.to_dict() for s in self.validation_suite]
         return out
+
+
+#: What a ``[tracker]`` value of each Python type is called in an error.
+_TYPE_NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+_TYPE_NAMES[dict] = "a table"
+
+
+def _declared_types(hint: Any) -> tuple[type, ...]:
+    """The classes of a field annotated ``hint``: ``(float, NoneType)`` for ``float | None``,
+    ``(dict,)`` for ``dict[str, float]``."""
+    members = _typing.get_args(hint) if isinstance(hint, _types.UnionType) else (hint,)
+    return tuple(_typing.get_origin(member) or member for member in members)
 
 
 @dataclass

@@ -12,8 +12,8 @@ import numpy as np
 import typer
 
 from agvtrack._validate import integer
-from agvtrack.cli.app import app, console, force_option, friendly_errors, stdout
-from agvtrack.cli.options import config_option, option
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import Force, config_option, option, seed_option
 
 if TYPE_CHECKING:
     from agvtrack.experiments.tracker import TrackerTrainingSettings
@@ -50,14 +50,12 @@ def train_tracker_command(
     config: Annotated[
         Path | None,
         config_option(
-            "settings: a [tracker] table of any TrackerTrainingSettings field, e.g. the "
-            "stage-2 anchor_weight, max_fail, residual_scales (see docs/tracker.md)"
+            "settings: a \\[tracker] table of any TrackerTrainingSettings field, e.g. the "
+            "stage-2 anchor_weight, max_fail, residual_scales (see docs/cli.md)"
         ),
     ] = None,
     quick: Annotated[bool, typer.Option(help="A small budget (about a minute).")] = False,
-    seed: Annotated[
-        int | None, option("Seed of the network's initial weights (default 0).")
-    ] = None,
+    seed: Annotated[int | None, seed_option("the network's initial weights (default 0)")] = None,
     closed_loop_iterations: Annotated[
         int | None, option("Stage-2 LM iterations on the closed loop (default 0: imitation only).")
     ] = None,
@@ -89,11 +87,11 @@ def train_tracker_command(
     start_weights: Annotated[
         Path | None, option("Skip stage 1: stage 2 starts from this weights file.")
     ] = None,
-    force: Annotated[bool, force_option()] = False,
+    force: Force = False,
 ) -> None:
     """Train the nn_tracker's feedback network on the training suite and write its weights.
 
-    The settings are the defaults (or --quick's), then the --config file's [tracker] table,
+    The settings are the defaults (or --quick's), then the --config file's \\[tracker] table,
     then the options given on the command line.
     """
     from agvtrack.experiments.tracker import save_weights, train_tracker

@@ -54,7 +54,7 @@ def benchmark_command(
     ] = None,
     seeds: Annotated[int | None, option("Seeds per stochastic scenario (default 10).")] = None,
     duration: Annotated[
-        float | None, option("Cap every run's length [s] (for smoke tests).")
+        float | None, option("Cap every run's length \\[s] (for smoke tests).")
     ] = None,
     chunk_size: Annotated[int | None, option("Seeds per task, a multiple of 5 (default 5).")] = 5,
     scheduler: Scheduler = None,

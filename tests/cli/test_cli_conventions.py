@@ -47,6 +47,20 @@ def test_every_command_with_out_takes_force() -> None:
         assert "--force" in help_text and "--out" in help_text, command
 
 
+def test_brackets_in_the_help_are_escaped_for_rich() -> None:
+    # rich reads "[s]" or "[tracker]" as a style and drops it ("length  (for smoke tests)")
+    import re
+
+    import typer.main
+
+    tag = re.compile(r"(\\*)\[[a-z#/@]")
+    for name, command in typer.main.get_command(app).commands.items():
+        texts = [command.help or ""] + [getattr(p, "help", None) or "" for p in command.params]
+        for text in texts:
+            for match in tag.finditer(text):
+                assert len(match.group(1)) % 2 == 1, (name, text)
+
+
 def test_the_default_voltage_limit_is_in_the_help() -> None:
     from agvtrack.defaults import VOLTAGE_LIMIT
 

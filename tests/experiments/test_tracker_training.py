@@ -126,6 +126,8 @@ def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
 @pytest.mark.parametrize(
     "change",
     [
+        {"seed": -1},
+        {"seed": 1.5},
         {"hidden": 0},
         {"closed_loop_iterations": -1},
         {"fd_step": 0.0},

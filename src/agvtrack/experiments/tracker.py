@@ -99,7 +99,7 @@ VALIDATION_METRICS = ("cost", "median_position_rmse", "mean_position_rmse")
 
 @dataclass(frozen=True)
 class TrackerTrainingSettings:
-    """Budget of :func:`train_tracker` (see ``quick()``).
+    """Budget of :func:`train_tracker` (see ``quick()``; a ``[tracker]`` table: :meth:`updated`).
 
     The shipped weights are these defaults with ``teacher`` the LQR of the tuned baseline gains
     with ``q_along`` and ``q_cross`` times 30 and ``wide_offset_std = 0.2`` (``agvtrack

@@ -302,6 +302,56 @@ def test_online_learning_on_the_kernel_follows_the_numpy_loop(batch: int) -> Non
     _assert_agree(fast, slow, tol=1e-6)
 
 
+def _teacher_recorder(topology: str, limit: float | None, realization: str = "oustaloup"):
+    from agvtrack.control.neural import FeatureExtractor, TeacherRecorder
+
+    teacher = FOPIDController.default(topology, voltage_limit=limit)
+    extractors = {
+        loop: FeatureExtractor(
+            "fopid", sample_time=teacher.sample_time, **{**options, "realization": realization}
+        )
+        for loop, options in _default_options(topology).items()
+    }
+    return TeacherRecorder(teacher, extractors)
+
+
+RECORDER_CASES = {
+    # the simulator's limit clips the teacher (its anti-windup is told)
+    "paper-oustaloup-features": ("paper", None, "oustaloup"),
+    "mixer-teacher-limit-gl-features": ("mixer", 10.0, "gl"),
+}
+
+
+@pytest.mark.parametrize("batch", [1, 7])
+@pytest.mark.parametrize("case", sorted(RECORDER_CASES))
+def test_teacher_recording_equals_the_numpy_loop(case: str, batch: int) -> None:
+    """The teacher's run and what is recorded of it (features of the loop errors, the errors,
+    the loop outputs) agree with the NumPy loop's Recorder to 1e-12."""
+    topology, limit, realization = RECORDER_CASES[case]
+    rng = np.random.default_rng(8)
+    options = dict(
+        duration=DURATION,
+        batch_size=batch,
+        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
+        voltage_limit=12.0,
+        measurement_noise=NOISE,
+        seed=1,
+    )
+    fast_rec = _teacher_recorder(topology, limit, realization)
+    slow_rec = _teacher_recorder(topology, limit, realization)
+    fast = simulate(Vehicle(), fast_rec, Circle(), kernel="auto", **options)
+    slow = simulate(Vehicle(), slow_rec, Circle(), kernel="numpy", **options)
+    _assert_agree(fast, slow)
+    if limit is None:
+        assert np.any(np.abs(slow.voltages) >= 12.0)  # the simulator's limit clipped
+    np.testing.assert_array_equal(fast_rec.t, slow_rec.t)
+    for name in ("features", "targets"):
+        x, y = getattr(fast_rec, name), getattr(slow_rec, name)
+        assert x.shape == y.shape == (batch, 400, 8 if name == "features" else 2)
+        scale = np.max(np.abs(y), axis=(0, 1))
+        assert np.all(np.max(np.abs(x - y), axis=(0, 1)) <= 1e-12 * scale), name
+
+
 def test_an_online_controller_whose_teacher_has_no_kernel_runs_the_numpy_loop() -> None:
     from agvtrack.control.base import TwoLoopController
 
@@ -356,6 +406,7 @@ def test_the_families_tags_change_with_the_laws_source() -> None:
         _neural_loops.KIND_NEURAL,
         _neural_loops.KIND_NN_TRACKER,
         _neural_loops.KIND_ONLINE_NEURAL,
+        _neural_loops.KIND_TEACHER_RECORD,
     ):
         (field,) = _loops.family_tag(kind).dtype.names
         assert field.endswith(digest)

@@ -43,6 +43,7 @@ from agvtrack.control.base import (
     check_topology,
     unmix,
 )
+from agvtrack.control.wrappers import Recorder
 from agvtrack.errors import ConfigError
 from agvtrack.nn import MLP
 
@@ -55,15 +56,19 @@ from agvtrack.optim.threads import blas_threads, check_threads
 
 FeatureKind = Literal["fopid", "delays"]
 FEATURES: tuple[str, ...] = ("fopid", "delays")
+#: The two loops of a two-loop controller, in the order of their channels.
+LOOPS = ("heading", "speed")
 
 __all__ = [
     "FEATURES",
+    "LOOPS",
     "FeatureExtractor",
     "NeuralChannel",
     "NeuralController",
     "OnlineLMSettings",
     "OnlineNeuralController",
     "SlidingWindowLM",
+    "TeacherRecorder",
     "default_feature_options",
     "forward_members",
     "jacobian_members",
@@ -166,6 +171,61 @@ class FeatureExtractor:
         if self.kind == "fopid":
             out.update(self.options)
         return out
+
+
+class TeacherRecorder(Recorder):
+    """Run a two-loop teacher and record, at every sample, the features of its loop errors.
+
+    What the neural controllers are trained on: per sample, ``features`` ``(B, K, 8)`` holds
+    each loop's three features of its error (``extractors``, heading then speed), then the two
+    loop errors ``(e_θ [rad], e_v [m/s])``; ``targets`` ``(B, K, 2)`` the teacher's two loop
+    outputs [V] (its voltages, limit applied, through the inverse of its mixer). The compiled
+    loop runs it when the teacher and both extractors have kernels
+    (:func:`agvtrack.sim.neural_kernels.pack_teacher_recorder`); the objects' own states are
+    then those of ``reset`` after the run, as for any compiled controller.
+
+    Parameters
+    ----------
+    teacher : TwoLoopController
+        Applied (it is the controller of the run).
+    extractors : mapping of str to FeatureExtractor
+        ``{"heading": ..., "speed": ...}``, at the teacher's sample time.
+    """
+
+    def __init__(
+        self, teacher: TwoLoopController, extractors: Mapping[str, FeatureExtractor]
+    ) -> None:
+        if not isinstance(teacher, TwoLoopController):
+            raise ConfigError("teacher", type(teacher).__name__, "a TwoLoopController")
+        if set(extractors) != set(LOOPS):
+            raise ConfigError("extractors", sorted(extractors), f"one per loop, {list(LOOPS)}")
+        self.teacher = teacher
+        self.extractors = {loop: extractors[loop] for loop in LOOPS}
+        super().__init__(teacher, self._features_of, self._targets_of)
+
+    def reset(self, batch_size: int) -> None:
+        super().reset(batch_size)
+        for extractor in self.extractors.values():
+            extractor.reset(batch_size)
+
+    def _features_of(self, obs: Observation) -> np.ndarray:
+        errors = self.teacher.errors(obs)
+        signals = [
+            self.extractors[loop].step(error, self.teacher.sample_time)
+            for loop, error in zip(LOOPS, errors, strict=True)
+        ]
+        return np.concatenate([*signals, np.stack(errors, axis=-1)], axis=-1)
+
+    def _targets_of(self, obs: Observation, voltages: np.ndarray) -> np.ndarray:
+        return np.stack(unmix(voltages, self.teacher.topology), axis=-1)
+
+    def record_samples(self, times: np.ndarray, rows: np.ndarray) -> None:
+        """Keep samples the compiled loop ran: ``rows`` ``(B, n, 10)``, per sample the 8
+        features of :attr:`features` and the teacher's voltages ``E_R, E_L`` [V]."""
+        for i, t in enumerate(times):
+            self._times.append(float(t))
+            self._features.append(rows[:, i, :8].copy())
+            self._targets.append(np.stack(unmix(rows[:, i, 8:10], self.teacher.topology), axis=-1))
 
 
 # --------------------------------------------------------------------------- the channel

@@ -12,16 +12,15 @@ for training or validation.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack.control.base import Observation, TwoLoopController, unmix
-from agvtrack.control.neural import FeatureExtractor
-from agvtrack.control.wrappers import Recorder
+from agvtrack.control.base import TwoLoopController
+from agvtrack.control.neural import LOOPS, FeatureExtractor, TeacherRecorder
 from agvtrack.defaults import SENSOR_NOISE
 from agvtrack.sim import simulate
 from agvtrack.trajectory import (
@@ -34,8 +33,6 @@ from agvtrack.trajectory import (
     Sinusoid,
 )
 from agvtrack.vehicle import Vehicle
-
-LOOPS = ("heading", "speed")
 
 
 def training_references(duration: float) -> list[Reference]:
@@ -70,29 +67,6 @@ class _Held(Reference):
 
     def _options(self) -> dict[str, Any]:
         return {"reference": self.reference.to_dict(), "duration": self.duration}
-
-
-def _loop_recording(
-    teacher: TwoLoopController, extractors: dict[str, FeatureExtractor]
-) -> tuple[Callable[[Observation], np.ndarray], Callable[[Observation, np.ndarray], np.ndarray]]:
-    """What :class:`~agvtrack.control.wrappers.Recorder` keeps of the teacher at every sample.
-
-    Features: per loop the extractor's three signals of the loop error, then the two loop
-    errors, shape ``(B, 8)``. Targets: the teacher's two loop outputs (voltages unmixed).
-    """
-
-    def features(obs: Observation) -> np.ndarray:
-        errors = teacher.errors(obs)
-        signals = [
-            extractors[loop].step(error, teacher.sample_time)
-            for loop, error in zip(LOOPS, errors, strict=True)
-        ]
-        return np.concatenate([*signals, np.stack(errors, axis=-1)], axis=-1)
-
-    def targets(obs: Observation, voltages: np.ndarray) -> np.ndarray:
-        return np.stack(unmix(voltages, teacher.topology), axis=-1)
-
-    return features, targets
 
 
 @dataclass
@@ -235,9 +209,7 @@ def record_teacher(
         )
         for loop in LOOPS
     }
-    for extractor in extractors.values():
-        extractor.reset(b)
-    recorder = Recorder(teacher, *_loop_recording(teacher, extractors))
+    recorder = TeacherRecorder(teacher, extractors)
     noise = None if measurement_noise is None else np.zeros(n)
     if measurement_noise is not None:
         noise[: len(measurement_noise)] = measurement_noise

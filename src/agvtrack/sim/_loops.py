@@ -605,11 +605,34 @@ def _controller_applied_law(tag, ints, p, st, dt, e_r, e_l):
             _pure_pursuit_applied(st, e_r, e_l)
 
         return pure_pursuit
+    if isinstance(tag.dtype, types.Record) and tuple(tag.dtype.fields) in _REACTING_FAMILIES:
+
+        def registered(tag, ints, p, st, dt, e_r, e_l):
+            _registered_applied(tag, ints, p, st, dt, e_r, e_l)
+
+        return registered
 
     def unaffected(tag, ints, p, st, dt, e_r, e_l):
         pass
 
     return unaffected
+
+
+#: Field names of the tags of families registered from other modules whose state reacts to the
+#: actuator's saturation: their notification is an overload of :func:`_family_applied`.
+_REACTING_FAMILIES: set[tuple[str, ...]] = set()
+
+
+def _family_applied(tag, ints, p, st, dt, e_r, e_l):
+    """The saturation notification of a registered family (compiled through its overload)."""
+    raise NotImplementedError
+
+
+@njit(cache=True, _nrt=True)
+def _registered_applied(tag, ints, p, st, dt, e_r, e_l):
+    """A registered family's saturation notification, with reference counting (as
+    :func:`_registered_step`)."""
+    _family_applied(tag, ints, p, st, dt, e_r, e_l)
 
 
 @njit(**_NO_REFCOUNT)
@@ -750,4 +773,12 @@ def closed_loop(tag, controller, span, settings, inputs, carry, outputs):
         written for steps k0 to k1 - 1.
     """
     for j in prange(carry[0].shape[0]):
+        _run_member(j, tag, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def closed_loop_serial(tag, controller, span, settings, inputs, carry, outputs):
+    """:func:`closed_loop` member after member on this thread: it starts no threading layer
+    (OpenMP ends a process forked from one that has started it, if that child starts it too)."""
+    for j in range(carry[0].shape[0]):
         _run_member(j, tag, controller, span, settings, inputs, carry, outputs)

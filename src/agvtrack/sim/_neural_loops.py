@@ -40,8 +40,10 @@ from agvtrack.sim import _loops
 from agvtrack.sim._loops import (
     OP_IDENTITY,
     _controller_step,
+    _family_applied,
     _kanayama_step,
     _operator,
+    _two_loop_applied,
     _two_loop_step,
     _wrap,
 )
@@ -50,6 +52,7 @@ from agvtrack.sim._loops import (
 KIND_NEURAL = 30
 KIND_NN_TRACKER = 31
 KIND_ONLINE_NEURAL = 32
+KIND_TEACHER_RECORD = 33
 
 FEATURES_FOPID = 0
 FEATURES_DELAYS = 1
@@ -93,6 +96,9 @@ ONLINE_PERIOD = 5  # samples per segment (the record's slots)
 ONLINE_RUN_TEACHER = 6  # 0: the targets need no teacher ("error" targets)
 ONLINE_HEADER = 7
 ONLINE_RECORD = 10
+# teacher recording (KIND_TEACHER_RECORD): the online layout with the feature extractors'
+# channel blocks in place of the neural law's (no network); the teacher's voltages are applied.
+# Record per sample: heading features, speed features, the two loop errors, teacher E_R, E_L.
 
 # tracker ints: [W, layers offset (= 2), number of layers, triples...]; params: voltage limit,
 # a Kanayama parameter block with zero gains and no limit (the model's computed torque), the 8
@@ -108,6 +114,7 @@ _DIGEST = _source_digest()
 NEURAL_TAG = np.dtype([(f"neural_{_DIGEST}", np.int8)])
 NN_TRACKER_TAG = np.dtype([(f"nn_tracker_{_DIGEST}", np.int8)])
 ONLINE_TAG = np.dtype([(f"online_neural_{_DIGEST}", np.int8)])
+TEACHER_RECORD_TAG = np.dtype([(f"teacher_record_{_DIGEST}", np.int8)])
 
 
 @njit
@@ -151,10 +158,10 @@ def _network(ints, layers, weights, w_off, buf_a, buf_b):
 
 
 @njit
-def _neural_channel(c, e, ints, p, table, st, sample, dt, scratch):
-    """One neural channel: features of the error, processing, network, reverse processing."""
+def _channel_features(c, e, ints, p, table, st, sample, dt, scratch):
+    """FeatureExtractor.step of channel ``c``: its three features of the error ``e``, kept in
+    the channel's state at ``CH_LAST_FEATURES`` (and returned)."""
     cb = ints[2 + c]
-    width = ints[1]
     so = ints[cb + CH_STATE_OFFSET]
     if ints[cb + CH_FEATURES] == FEATURES_FOPID:
         # FOPIDChannel.terms: the operators, then the unit-gain filtered derivative and sum
@@ -189,6 +196,15 @@ def _neural_channel(c, e, ints, p, table, st, sample, dt, scratch):
     st[so + CH_LAST_FEATURES] = f0
     st[so + CH_LAST_FEATURES + 1] = f1
     st[so + CH_LAST_FEATURES + 2] = f2
+    return f0, f1, f2
+
+
+@njit
+def _neural_channel(c, e, ints, p, table, st, sample, dt, scratch):
+    """One neural channel: features of the error, processing, network, reverse processing."""
+    cb = ints[2 + c]
+    width = ints[1]
+    f0, f1, f2 = _channel_features(c, e, ints, p, table, st, sample, dt, scratch)
     buf_a = scratch[:width]
     buf_b = scratch[width : 2 * width]
     n_sel = ints[cb + CH_N_SELECTED]
@@ -292,6 +308,32 @@ def _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     out[1] = net_l
 
 
+@njit
+def _teacher_record_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """TeacherRecorder.step: the teacher's law (applied), the features of its loop errors."""
+    ti = ints[ONLINE_TEACHER_INTS]
+    tp = ints[ONLINE_TEACHER_PARAMS]
+    tt = ints[ONLINE_TEACHER_TABLE]
+    ts = ints[ONLINE_TEACHER_STATE]
+    rs = ints[ONLINE_RECORD_STATE]
+    _two_loop_step(ints[ti:], p[tp:], table[tt:], st[ts:rs], sample, dt, meas, ref, scratch, out)
+    features = ints[ONLINE_HEADER:ti]
+    r = rs + (sample % ints[ONLINE_PERIOD]) * ONLINE_RECORD
+    e_h = _wrap(ref[2] - meas[2])
+    e_s = ref[3] - meas[3]
+    for c in range(2):
+        f = _channel_features(
+            c, e_h if c == 0 else e_s, features, p[:tp], table[:tt], st[:ts], sample, dt, scratch
+        )
+        st[r + 3 * c] = f[0]
+        st[r + 3 * c + 1] = f[1]
+        st[r + 3 * c + 2] = f[2]
+    st[r + 6] = e_h
+    st[r + 7] = e_s
+    st[r + 8] = out[0]
+    st[r + 9] = out[1]
+
+
 def _is_tag(tag, dtype: np.dtype) -> bool:
     return isinstance(tag.dtype, types.Record) and tuple(tag.dtype.fields) == dtype.names
 
@@ -316,12 +358,43 @@ def _neural_laws(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
             _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
 
         return online
+    if _is_tag(tag, TEACHER_RECORD_TAG):
+
+        def teacher_record(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _teacher_record_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return teacher_record
     return None
 
 
-# The families' saturation notification is _loops's default (nothing): no controller's state
-# reacts to clipped voltages, on the NumPy path either (the online law's teacher sees its own
-# limit, inside its step, as TwoLoopController.step does).
+@njit
+def _teacher_record_applied(ints, p, st, dt, e_r, e_l):
+    ti = ints[ONLINE_TEACHER_INTS]
+    tp = ints[ONLINE_TEACHER_PARAMS]
+    ts = ints[ONLINE_TEACHER_STATE]
+    rs = ints[ONLINE_RECORD_STATE]
+    _two_loop_applied(ints[ti:], p[tp:], st[ts:rs], dt, e_r, e_l)
+
+
+@overload(_family_applied)
+def _neural_applied(tag, ints, p, st, dt, e_r, e_l):
+    # the teacher recording's teacher is told of the actuator's saturation (the other neural
+    # families are not registered as reacting: _loops's default, no reaction)
+    if _is_tag(tag, TEACHER_RECORD_TAG):
+
+        def teacher_record(tag, ints, p, st, dt, e_r, e_l):
+            _teacher_record_applied(ints, p, st, dt, e_r, e_l)
+
+        return teacher_record
+    return None
+
+
+# The neural and online families' saturation notification is _loops's default (nothing): their
+# state does not react to clipped voltages, on the NumPy path either (the online law's teacher
+# sees its own limit, inside its step, as TwoLoopController.step does); the teacher recording
+# tells its teacher, as the Recorder wrapper does.
 _loops._FAMILY_DTYPES[KIND_NEURAL] = NEURAL_TAG
 _loops._FAMILY_DTYPES[KIND_NN_TRACKER] = NN_TRACKER_TAG
 _loops._FAMILY_DTYPES[KIND_ONLINE_NEURAL] = ONLINE_TAG
+_loops._FAMILY_DTYPES[KIND_TEACHER_RECORD] = TEACHER_RECORD_TAG
+_loops._REACTING_FAMILIES.add(TEACHER_RECORD_TAG.names)

@@ -59,7 +59,7 @@ import contextlib
 import os
 import sys
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Hashable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -341,8 +341,8 @@ def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpe
     return None
 
 
-#: Families this process has run (compiled, or loaded from the cache): no lock needed again.
-_RAN: set[int] = set()
+#: Compiled loops this process has run (compiled, or loaded from the cache): no lock again.
+_RAN: set[Hashable] = set()
 
 
 def compile_lock_path() -> Path:
@@ -352,8 +352,9 @@ def compile_lock_path() -> Path:
 
 
 @contextlib.contextmanager
-def first_run_lock(kind: int) -> Iterator[None]:
-    """Hold the kernels' compile lock around this process's first run of family ``kind``.
+def first_run_lock(key: Hashable) -> Iterator[None]:
+    """Hold the kernels' compile lock around this process's first run of the loop ``key``
+    (a family, serial or parallel).
 
     The first call of a family compiles it or loads it from numba's on-disk cache, and
     compiling rewrites the cache's index: with the lock, processes that compile at the same
@@ -366,7 +367,7 @@ def first_run_lock(kind: int) -> Iterator[None]:
         import fcntl
     except ImportError:
         fcntl = None
-    if kind in _RAN or fcntl is None:
+    if key in _RAN or fcntl is None:
         yield
         return
     with open(compile_lock_path(), "a") as handle:
@@ -375,7 +376,7 @@ def first_run_lock(kind: int) -> Iterator[None]:
             yield
         finally:
             fcntl.lockf(handle, fcntl.LOCK_UN)
-    _RAN.add(kind)
+    _RAN.add(key)
 
 
 # The neural controllers' packers (their laws: agvtrack.sim._neural_loops).

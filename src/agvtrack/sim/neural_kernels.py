@@ -27,6 +27,7 @@ packed.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,7 +37,13 @@ from agvtrack.control.base import Controller
 if TYPE_CHECKING:
     from agvtrack.sim.kernels import KernelSpec
 
-__all__ = ["NN_TRACKER_LAW", "pack_neural", "pack_nn_tracker", "pack_online_neural"]
+__all__ = [
+    "NN_TRACKER_LAW",
+    "pack_neural",
+    "pack_nn_tracker",
+    "pack_online_neural",
+    "pack_teacher_recorder",
+]
 
 #: The :attr:`NNTrackerController.KERNEL_LAW` whose law ``_neural_loops`` implements.
 NN_TRACKER_LAW = "ff-mlp-v1"
@@ -160,16 +167,26 @@ def _pack_neural_law(controller, batch: int, n_samples: int) -> KernelSpec | Non
     ):
         return None
     table = _Table()
+    parts = [
+        _neural_channel_parts(channel, controller.sample_time, table, n_samples, batch)
+        for channel in channels
+    ]
+    if any(part is None for part in parts):
+        return None
+    return _assemble(
+        _loops().KIND_NEURAL, parts, controller.topology, controller.voltage_limit, table, batch
+    )
+
+
+def _assemble(kind: int, parts: list, topology: str, limit, table: _Table, batch: int):
+    """The packed law of two channels (ints blocks with their tails, τ, operator state widths,
+    widest layer each): the layout ``_neural_channel`` and ``_channel_features`` read."""
+    loops = _loops()
     blocks: list[list[int]] = []
     taus = []
-    loops = _loops()
     state_width = 2 * loops.NEURAL_CH_STATE
     widest = 1
-    for channel in channels:
-        parts = _neural_channel_parts(channel, controller.sample_time, table, n_samples, batch)
-        if parts is None:
-            return None
-        block, tau, op_widths, width = parts
+    for block, tau, op_widths, width in parts:
         # operator state offsets follow the two channel blocks
         for q, op_width in zip((loops.CH_OP_I, loops.CH_OP_D), op_widths, strict=True):
             block[q + 3] = state_width
@@ -177,7 +194,7 @@ def _pack_neural_law(controller, batch: int, n_samples: int) -> KernelSpec | Non
         blocks.append(block)
         taus.append(tau)
         widest = max(widest, width)
-    ints = [_TOPOLOGY[controller.topology], widest, 0, 0]
+    ints = [_TOPOLOGY[topology], widest, 0, 0]
     for c, block in enumerate(blocks):
         block[loops.CH_STATE_OFFSET] = c * loops.NEURAL_CH_STATE
         ints[2 + c] = len(ints)
@@ -192,16 +209,15 @@ def _pack_neural_law(controller, batch: int, n_samples: int) -> KernelSpec | Non
     for c in range(2):
         state[:, c * loops.NEURAL_CH_STATE + 3] = 1.0  # first-sample flags
     kernels = _kernels()
-    params = kernels._rows([controller.voltage_limit or 0.0, *taus], batch)
+    params = kernels._rows([limit or 0.0, *taus], batch)
     return kernels.KernelSpec(
-        loops.KIND_NEURAL, np.asarray(ints, dtype=np.int64), params, table.array(batch), state
+        kind, np.asarray(ints, dtype=np.int64), params, table.array(batch), state
     )
 
 
-def _neural_channel_parts(channel, sample_time: float, table: _Table, n_samples: int, batch: int):
-    """(ints block with its tails, τ, operator state widths, widest layer) of one channel."""
+def _feature_parts(features, sample_time: float, table: _Table, n_samples: int, batch: int):
+    """(ints block, τ, operator state widths) of one :class:`FeatureExtractor`, or ``None``."""
     loops = _loops()
-    features = channel.features
     block = [0] * loops.CHANNEL_INTS
     op_widths = [0, 0]
     tau = 0.0
@@ -221,6 +237,16 @@ def _neural_channel_parts(channel, sample_time: float, table: _Table, n_samples:
             op_widths[i] = width
     else:
         block[loops.CH_FEATURES] = loops.FEATURES_DELAYS
+    return block, tau, op_widths
+
+
+def _neural_channel_parts(channel, sample_time: float, table: _Table, n_samples: int, batch: int):
+    """(ints block with its tails, τ, operator state widths, widest layer) of one channel."""
+    loops = _loops()
+    features = _feature_parts(channel.features, sample_time, table, n_samples, batch)
+    if features is None:
+        return None
+    block, tau, op_widths = features
     net = channel.net
     processing = _input_processing(net.input_chain)
     out_stages = _output_processing(net.output_chain)
@@ -286,56 +312,110 @@ def pack_online_neural(controller: Controller, batch: int, n_samples: int) -> Ke
     if type(controller) is not OnlineNeuralController:
         return None
     neural = _pack_neural_law(controller, batch, n_samples)
-    kernels = _kernels()
-    teacher = kernels.kernel_spec(controller.teacher, batch, n_samples)
-    if neural is None or teacher is None or teacher.kind != kernels.KIND_TWO_LOOP:
+    if neural is None:
         return None
-    if abs(controller.teacher.sample_time - controller.sample_time) > 1e-9 * controller.sample_time:
-        return None  # the NumPy path runs both at the controller's sample time
     loops = _loops()
     period = controller.settings.update_period
-    header = [0] * loops.ONLINE_HEADER
-    header[loops.ONLINE_TEACHER_INTS] = loops.ONLINE_HEADER + neural.ints.size
-    header[loops.ONLINE_TEACHER_PARAMS] = neural.params.shape[1]
-    header[loops.ONLINE_TEACHER_TABLE] = neural.table.shape[1]
-    header[loops.ONLINE_TEACHER_STATE] = neural.state.shape[1]
-    header[loops.ONLINE_RECORD_STATE] = neural.state.shape[1] + teacher.state.shape[1]
-    header[loops.ONLINE_PERIOD] = period
-    header[loops.ONLINE_RUN_TEACHER] = int(controller.settings.target == "fopid")
-    record = np.zeros((batch, period * loops.ONLINE_RECORD))
-    spec = kernels.KernelSpec(
-        loops.KIND_ONLINE_NEURAL,
-        np.concatenate([np.asarray(header, dtype=np.int64), neural.ints, teacher.ints]),
-        _side_by_side(neural.params, teacher.params),
-        _side_by_side(neural.table, teacher.table),
-        np.concatenate([neural.state, teacher.state, record], axis=1),
+    run_teacher = controller.settings.target == "fopid"
+    packed = _with_teacher(
+        loops.KIND_ONLINE_NEURAL, neural, controller, period, run_teacher, n_samples
     )
+    if packed is None:
+        return None
+    spec, record_at = packed
     ints = spec.ints[loops.ONLINE_HEADER :]
     weights = [int(ints[ints[2 + c] + loops.CH_WEIGHTS_OFFSET]) for c in range(2)]
-    record_at = int(header[loops.ONLINE_RECORD_STATE])
 
     def between(times: np.ndarray, packed: tuple) -> None:
-        state, table = packed[3], packed[2]
-        n = times.size
-        rows = state[:, record_at : record_at + n * loops.ONLINE_RECORD]
-        rows = rows.reshape(batch, n, loops.ONLINE_RECORD)
+        rows = _recorded(packed[3], record_at, batch, times.size)
         changed = controller.learn_samples(
             times, rows[..., 0:3], rows[..., 3:6], rows[..., 6:8], rows[..., 8:10]
         )
         if changed:
-            for offset, channel in zip(
-                weights, (controller.heading, controller.speed), strict=True
-            ):
+            table = packed[2]
+            channels = (controller.heading, controller.speed)
+            for offset, channel in zip(weights, channels, strict=True):
                 table[:, offset : offset + channel.params.shape[1]] = channel.params
 
-    return kernels.KernelSpec(
-        spec.kind,
-        spec.ints,
-        spec.params,
-        spec.table,
-        spec.state,
-        kernels.KernelSegment(period, between),
+    return replace(spec, segment=_kernels().KernelSegment(period, between))
+
+
+# --------------------------------------------------------------------------- TeacherRecorder
+#: Samples per segment of a teacher recording (the record held in the members' state).
+RECORD_SEGMENT = 100
+
+
+def pack_teacher_recorder(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    """Pack a reset :class:`TeacherRecorder` (the teacher's law, the features of its loop
+    errors, and the rows handed back to the recorder after every segment)."""
+    from agvtrack.control.neural import LOOPS, FeatureExtractor, TeacherRecorder
+
+    if type(controller) is not TeacherRecorder:
+        return None
+    extractors = [controller.extractors[loop] for loop in LOOPS]
+    if any(type(extractor) is not FeatureExtractor for extractor in extractors):
+        return None
+    table = _Table()
+    parts = [
+        _feature_parts(extractor, controller.sample_time, table, n_samples, batch)
+        for extractor in extractors
+    ]
+    if any(part is None for part in parts):
+        return None
+    loops = _loops()
+    features = _assemble(
+        loops.KIND_TEACHER_RECORD, [(*part, 1) for part in parts], "paper", None, table, batch
     )
+    period = min(RECORD_SEGMENT, max(1, n_samples))
+    packed = _with_teacher(loops.KIND_TEACHER_RECORD, features, controller, period, True, n_samples)
+    if packed is None:
+        return None
+    spec, record_at = packed
+
+    def between(times: np.ndarray, packed: tuple) -> None:
+        controller.record_samples(times, _recorded(packed[3], record_at, batch, times.size))
+
+    return replace(spec, segment=_kernels().KernelSegment(period, between))
+
+
+def _with_teacher(
+    kind: int, first: KernelSpec, controller, period: int, run_teacher: bool, n_samples: int
+):
+    """``first`` (a packed law at offset 0) with ``controller.teacher``'s two-loop law and a
+    record of ``period`` samples after it, under the header of ``_neural_loops``; with the
+    record's column in the state. ``None`` if the teacher has no two-loop kernel."""
+    kernels = _kernels()
+    loops = _loops()
+    teacher = kernels.kernel_spec(controller.teacher, first.state.shape[0], n_samples)
+    if teacher is None or teacher.kind != kernels.KIND_TWO_LOOP:
+        return None
+    if abs(controller.teacher.sample_time - controller.sample_time) > 1e-9 * controller.sample_time:
+        return None  # the NumPy path runs both at the controller's sample time
+    header = [0] * loops.ONLINE_HEADER
+    header[loops.ONLINE_TEACHER_INTS] = loops.ONLINE_HEADER + first.ints.size
+    header[loops.ONLINE_TEACHER_PARAMS] = first.params.shape[1]
+    header[loops.ONLINE_TEACHER_TABLE] = first.table.shape[1]
+    header[loops.ONLINE_TEACHER_STATE] = first.state.shape[1]
+    record_at = first.state.shape[1] + teacher.state.shape[1]
+    header[loops.ONLINE_RECORD_STATE] = record_at
+    header[loops.ONLINE_PERIOD] = period
+    header[loops.ONLINE_RUN_TEACHER] = int(run_teacher)
+    batch = first.state.shape[0]
+    record = np.zeros((batch, period * loops.ONLINE_RECORD))
+    spec = kernels.KernelSpec(
+        kind,
+        np.concatenate([np.asarray(header, dtype=np.int64), first.ints, teacher.ints]),
+        _side_by_side(first.params, teacher.params),
+        _side_by_side(first.table, teacher.table),
+        np.concatenate([first.state, teacher.state, record], axis=1),
+    )
+    return spec, record_at
+
+
+def _recorded(state: np.ndarray, record_at: int, batch: int, n: int) -> np.ndarray:
+    """The first ``n`` samples of the record in the members' state, shape (B, n, record)."""
+    width = _loops().ONLINE_RECORD
+    return state[:, record_at : record_at + n * width].reshape(batch, n, width)
 
 
 def _side_by_side(first: np.ndarray, second: np.ndarray) -> np.ndarray:
@@ -350,4 +430,4 @@ def _side_by_side(first: np.ndarray, second: np.ndarray) -> np.ndarray:
     )
 
 
-PACKERS = [pack_neural, pack_nn_tracker, pack_online_neural]
+PACKERS = [pack_neural, pack_nn_tracker, pack_online_neural, pack_teacher_recorder]

@@ -539,9 +539,8 @@ def _run_kernel(
     spec: KernelSpec, state: np.ndarray, run: _RunSettings
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time."""
-    import numba
 
-    from agvtrack.sim._loops import closed_loop, family_tag
+    from agvtrack.sim._loops import closed_loop, closed_loop_serial, family_tag
     from agvtrack.sim.kernels import first_run_lock, plant_constants
 
     batch, n = state.shape
@@ -592,51 +591,48 @@ def _run_kernel(
     # Members run in parallel over numba's threads; a handful of members do not pay for waking
     # the other threads (on a busy machine that costs more than the run), nor do the short
     # segments of a learning controller between its Python updates (measured: B = 7 online
-    # LM runs took 2.6 times as long on two threads as on one).
-    threads = numba.get_num_threads()
-    if batch < _PARALLEL_FROM or spec.segment is not None:
-        numba.set_num_threads(1)
-    try:
-        for k0 in range(0, n_steps, chunk):
-            k1 = min(n_steps, k0 + chunk)
-            n_samples = -(-(k1 - k0) // run.hold_steps)
-            if run.noise_std is None:
-                noise = empty_noise
-            else:
-                noise = run.rng.standard_normal((n_samples, *run.noise_shape))
-                noise = noise.reshape(n_samples, 1 if len(run.noise_shape) == 1 else batch, n)
-            if run.load_torque is None:
-                loads, load_mode = np.zeros((1, 1, 2)), 0
-            elif run.constant_load is not None:
-                loads, load_mode = run.constant_load[None], 1
-            else:
-                loads = np.stack(
-                    [
-                        _as_batch(run.load_torque(run.t[k]), batch, 2, "sim.load_torque(t)")
-                        for k in range(k0, k1)
-                    ]
-                )
-                load_mode = 2
-            with first_run_lock(spec.kind) if k0 == 0 else contextlib.nullcontext():
-                closed_loop(
-                    tag,
-                    controller,
-                    (k0, k1, run.hold_steps),
-                    (*settings, load_mode, run.on_divergence == "flag"),
-                    (plant, ref_table, noise_std, noise, loads),
-                    carry,
-                    outputs,
-                )
-            if run.on_divergence == "raise" and np.any(div_step >= 0):
-                first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
-                detail = _divergence_detail(frozen[first], run.state_bound)
-                raise SimulationDiverged(float(run.t[div_step[first]]), first, detail)
-            if spec.segment is not None:
-                spec.segment.between(run.t[k0 : k1 : run.hold_steps], controller)
-            if run.bar is not None:
-                run.bar.advance(k1 - 1)
-    finally:
-        numba.set_num_threads(threads)
+    # LM runs took 2.6 times as long on two threads as on one). Those run serially, without
+    # starting the threading layer at all (which lets reproduce fork after such runs).
+    serial = batch < _PARALLEL_FROM or spec.segment is not None
+    loop = closed_loop_serial if serial else closed_loop
+    for k0 in range(0, n_steps, chunk):
+        k1 = min(n_steps, k0 + chunk)
+        n_samples = -(-(k1 - k0) // run.hold_steps)
+        if run.noise_std is None:
+            noise = empty_noise
+        else:
+            noise = run.rng.standard_normal((n_samples, *run.noise_shape))
+            noise = noise.reshape(n_samples, 1 if len(run.noise_shape) == 1 else batch, n)
+        if run.load_torque is None:
+            loads, load_mode = np.zeros((1, 1, 2)), 0
+        elif run.constant_load is not None:
+            loads, load_mode = run.constant_load[None], 1
+        else:
+            loads = np.stack(
+                [
+                    _as_batch(run.load_torque(run.t[k]), batch, 2, "sim.load_torque(t)")
+                    for k in range(k0, k1)
+                ]
+            )
+            load_mode = 2
+        with first_run_lock((spec.kind, serial)) if k0 == 0 else contextlib.nullcontext():
+            loop(
+                tag,
+                controller,
+                (k0, k1, run.hold_steps),
+                (*settings, load_mode, run.on_divergence == "flag"),
+                (plant, ref_table, noise_std, noise, loads),
+                carry,
+                outputs,
+            )
+        if run.on_divergence == "raise" and np.any(div_step >= 0):
+            first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
+            detail = _divergence_detail(frozen[first], run.state_bound)
+            raise SimulationDiverged(float(run.t[div_step[first]]), first, detail)
+        if spec.segment is not None:
+            spec.segment.between(run.t[k0 : k1 : run.hold_steps], controller)
+        if run.bar is not None:
+            run.bar.advance(k1 - 1)
     states[:, -1] = state
     voltages_log[:, -1] = held
     currents[:, -1] = run.vehicle.currents(state, held)

@@ -327,8 +327,9 @@ def run_experiment(
     progress: bool = False,
     log: Callable[[str], None] = _noop,
     parallel: bool | None = None,
+    after_training: Callable[[dict[str, TrainedNetwork]], None] | None = None,
 ) -> ExperimentResult:
-    """Run every stage of the experiment (no files written; see :func:`write_outputs`).
+    """Run every stage of the experiment (no files written here; see :func:`write_outputs`).
 
     Parameters
     ----------
@@ -347,6 +348,11 @@ def run_experiment(
         ``False``: every stage here, one after the other. Same bits either way. Each stage's
         wall time in ``timings`` is measured in the process that ran it (they overlap);
         ``wait_online`` is how long this process waited for the children.
+    after_training : callable, optional
+        ``after_training(networks)`` once both networks are trained, beside the other stages
+        (in a child process when stages are forked, which must not call numba's parallel
+        kernels; here otherwise), e.g. drawing their figures; waited for before this returns,
+        its exception raised here.
 
     Raises
     ------
@@ -476,6 +482,8 @@ def run_experiment(
                 f"MSE train {s['mse_train']:.3g}, test {s['mse_test']:.3g} V²"
             )
 
+        if after_training is not None:
+            trained_child = beside(lambda: after_training(networks), "the work after training")
         heading, speed = networks["heading"].net, networks["speed"].net
         adapting = {"nn_online": online(heading, speed)}
         if config.online.extras:
@@ -561,6 +569,10 @@ def run_experiment(
         start = _time.perf_counter()
         adapted = online_child.result() | (adapted if config.online.extras else {})
         timings["wait_online"] = waited + _time.perf_counter() - start
+        if after_training is not None:
+            start = _time.perf_counter()
+            trained_child.result()
+            timings["wait_after_training"] = _time.perf_counter() - start
 
     controllers["nn_online"], results["nn_online"], timings["run_nn_online"] = adapted.pop(
         "nn_online"
@@ -617,11 +629,13 @@ def _online_summary(log: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- outputs
-def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
+def write_outputs(
+    result: ExperimentResult, folder: Path, *, network_figures: bool = True
+) -> dict[str, float]:
     """Write the run folder (see :func:`agvtrack.report.reproduce.write_outputs`)."""
     from agvtrack.report.reproduce import write_outputs as write_run_folder
 
-    return write_run_folder(result, folder)
+    return write_run_folder(result, folder, network_figures=network_figures)
 
 
 def reproduce(
@@ -639,9 +653,17 @@ def reproduce(
     from agvtrack.io import RunFolder, write_json
 
     start = _time.perf_counter()
+    from agvtrack.report.reproduce import save_network_figures
+
     with RunFolder(out, force=force, command="reproduce") as folder:
-        result = run_experiment(config, progress=progress, log=log)
-        result.timings.update(write_outputs(result, folder))
+        # the training figures are drawn while the closed-loop LM runs
+        result = run_experiment(
+            config,
+            progress=progress,
+            log=log,
+            after_training=lambda networks: save_network_figures(networks, folder),
+        )
+        result.timings.update(write_outputs(result, folder, network_figures=False))
         result.timings["total"] = _time.perf_counter() - start
         ms = result.online_log.get("wall_ms")
         payload = {"seconds": result.timings}

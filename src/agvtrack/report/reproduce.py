@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from agvtrack.report.figures import new_figure
 
 if TYPE_CHECKING:
-    from agvtrack.experiments.paper import ExperimentResult
+    from agvtrack.experiments.paper import ExperimentResult, TrainedNetwork
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -152,6 +152,12 @@ def _closed_loop_table(closed: dict[str, Any]):  # noqa: ANN202
     return Table(["closed-loop LM", "value"], rows, "Closed-loop LM on the tracking residuals")
 
 
+def _save(make: Callable[[], Figure], path: Path) -> None:
+    from agvtrack.report.figures import save_figure
+
+    save_figure(make(), path)
+
+
 def _write_data(result: ExperimentResult, folder: Path) -> None:
     """Metrics, configuration, networks, time series, teacher data and the online log."""
     from agvtrack.io import write_json, write_npz
@@ -199,14 +205,25 @@ def _write_data(result: ExperimentResult, folder: Path) -> None:
         )
 
 
-def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
+def save_network_figures(networks: dict[str, TrainedNetwork], folder: Path) -> None:
+    """The training figures of every network (paper Figures 7–10), into ``folder``."""
+    from agvtrack.report.training_plots import save_training_figures
+
+    for tn in networks.values():
+        save_training_figures(tn.net, tn.record, tn.X, tn.Y, folder, f"{tn.name}_")
+
+
+def write_outputs(
+    result: ExperimentResult, folder: Path, *, network_figures: bool = True
+) -> dict[str, float]:
     """Write metrics, networks, time series, figures and the report into ``folder``.
 
-    The training figures are drawn in a second process (see
+    Half of the figures are drawn in a second process (see
     :func:`agvtrack.report.figures.run_beside`) while this one writes the data files and draws
-    the closed-loop figures. Returns the wall times of the writing stages (seconds):
-    ``write_data``, ``figures`` (from the end of the data until every figure is written) and
-    ``report``.
+    the others: the training figures there, or, with ``network_figures=False`` (they were
+    written already, by :func:`save_network_figures`), half of the closed-loop figures.
+    Returns the wall times of the writing stages (seconds): ``write_data``, ``figures`` (from
+    the end of the data until every figure is written) and ``report``.
     """
     from functools import partial
 
@@ -217,20 +234,18 @@ def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
         plot_position_error,
         plot_voltages,
         run_beside,
-        save_figure,
     )
     from agvtrack.report.html import Section, Table, format_number, write_report
-    from agvtrack.report.training_plots import TRAINING_FIGURES, save_training_figures
+    from agvtrack.report.training_plots import TRAINING_FIGURES
 
     folder = Path(folder)
     figs: dict[str, list[tuple[str, str]]] = {"training": [], "runs": [], "extra": []}
     background: list[Callable[[], object]] = []
     paper_fig = {"orientation": (7, 8), "velocity": (9, 10)}
+    if network_figures:
+        background.append(partial(save_network_figures, result.networks, folder))
     for tn in result.networks.values():
         prefix = f"{tn.name}_"
-        background.append(
-            partial(save_training_figures, tn.net, tn.record, tn.X, tn.Y, folder, prefix)
-        )
         perf, reg = paper_fig[tn.name]
         for stem in TRAINING_FIGURES:
             caption = f"{tn.name} network: {stem.replace('_', ' ')}"
@@ -273,12 +288,20 @@ def write_outputs(result: ExperimentResult, folder: Path) -> dict[str, float]:
     timings: dict[str, float] = {}
     clock = {"start": time.perf_counter()}
 
+    if not network_figures:
+        # the other process takes the costlier half of these (about 2 s each, measured)
+        moved = {"fig12_errors.png", "voltages.png", "paper_weights_errors.png", "online_lm.png"}
+        background += [
+            partial(_save, make, folder / fname) for fname, make in foreground if fname in moved
+        ]
+        foreground = [(fname, make) for fname, make in foreground if fname not in moved]
+
     def data_and_run_figures() -> None:
         _write_data(result, folder)
         clock["figures"] = time.perf_counter()
         timings["write_data"] = clock["figures"] - clock["start"]
         for fname, make in foreground:
-            save_figure(make(), folder / fname)
+            _save(make, folder / fname)
 
     run_beside(background, data_and_run_figures)
     timings["figures"] = time.perf_counter() - clock["figures"]

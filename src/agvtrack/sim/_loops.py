@@ -138,27 +138,21 @@ def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
 # ------------------------------------------------------------------------------- two-loop
 @njit(**_NO_REFCOUNT)
 def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
-    """One fractional operator's step (identity, SOS state space, GL full or short memory)."""
+    """One fractional operator's step (identity, SOS cascade, GL full or short memory)."""
     if op_type == OP_IDENTITY:
         return x
     if op_type == OP_SOS:
-        # table: A (size x size, row-major), B (size), C (size), D (1)
-        a_off = t_off
-        b_off = t_off + size * size
-        c_off = b_off + size
-        d = table[c_off + size]
-        out = 0.0
-        for i in range(size):
-            out += state[s_off + i] * table[c_off + i]
-        out += d * x
-        for p in range(size):
-            acc = 0.0
-            for q in range(size):
-                acc += table[a_off + p * size + q] * state[s_off + q]
-            scratch[p] = acc + x * table[b_off + p]
-        for p in range(size):
-            state[s_off + p] = scratch[p]
-        return out
+        # table: per section (b0, c1, c2, a1, a2) with c1 = b1 - a1 b0, c2 = b2 - a2 b0;
+        # state: the two delay registers of every section (transposed direct form II)
+        u = x
+        for i in range(size // 2):
+            t = t_off + 5 * i
+            z1 = state[s_off + 2 * i]
+            y = table[t] * u + z1
+            state[s_off + 2 * i] = table[t + 1] * u - table[t + 3] * z1 + state[s_off + 2 * i + 1]
+            state[s_off + 2 * i + 1] = table[t + 2] * u - table[t + 4] * z1
+            u = y
+        return u
     if op_type == OP_GL_FULL:
         # table: weights w_0..w_{size-1}; state: the whole history
         state[s_off + sample] = x

@@ -162,15 +162,14 @@ def _operator_parts(op, n_samples: int, batch: int) -> tuple[int, int, np.ndarra
     if op is None or isinstance(op, _Identity):
         return 0, 0, np.zeros(0), 0
     if isinstance(op, SOSFilter):
-        a, b, c, d = op._a_matrix, op._b_vector, op._c_vector, op._d
-        m = b.shape[-1]
-        if a.ndim == 2:
-            table = np.concatenate([a.ravel(), b, c, [float(d)]])
-        else:
-            table = np.concatenate(
-                [a.reshape(a.shape[0], -1), b, c, np.asarray(d).reshape(-1, 1)], axis=1
-            )
-        return 1, m, table, m
+        # per section (b0, b1 - a1 b0, b2 - a2 b0, a1, a2): the cascade of transposed direct
+        # form II sections that SOSFilter's state-space matrix evaluates, section by section
+        sos = op.sos
+        b0, b1, b2, a1, a2 = (sos[..., k] for k in (0, 1, 2, 4, 5))
+        sections = np.stack([b0, b1 - a1 * b0, b2 - a2 * b0, a1, a2], axis=-1)
+        m = 2 * sos.shape[-2]
+        table = sections.reshape(*sos.shape[:-2], -1)
+        return 1, m, np.ascontiguousarray(table), m
     if isinstance(op, GLStream):
         if op.memory is None:
             weights = op._reversed_weights(n_samples)[..., ::-1]

@@ -101,15 +101,12 @@ def floor_runner(name: str, controller, vehicle: Vehicle, reference, batch: int,
         p = spec.params[0]
         gains = np.array([p[1], p[2], p[3], p[4], p[8], p[9], p[10], p[11]])
         ops = [op for ch in (controller.heading, controller.speed) for op in ch._ops]
-        a = np.stack([op._a_matrix for op in ops])
-        b = np.stack([op._b_vector for op in ops])
-        c = np.stack([op._c_vector for op in ops])
-        d = np.array([float(op._d) for op in ops])
+        sec = sections(ops)
 
         def run() -> None:
             states = np.empty((batch, n_steps + 1, 5))
             volts = np.empty((batch, n_steps, 2))
-            sim_floor.fopid_batch(s0, gains, a, b, c, d, consts, table, DT, n_steps, states, volts)
+            sim_floor.fopid_batch(s0, gains, sec, consts, table, DT, n_steps, states, volts)
 
     else:
         p = spec.params[0]
@@ -120,6 +117,16 @@ def floor_runner(name: str, controller, vehicle: Vehicle, reference, batch: int,
             sim_floor.kanayama_batch(s0, p, consts, table, DT, n_steps, states, volts)
 
     return run
+
+
+def sections(ops) -> np.ndarray:
+    """The operators' SOS cascades as the floor steps them: (4, n_sections, 5) of b0,
+    b1 - a1 b0, b2 - a2 b0, a1, a2 (the kernel's table, written out here)."""
+    out = []
+    for op in ops:
+        b0, b1, b2, a1, a2 = (op.sos[:, k] for k in (0, 1, 2, 4, 5))
+        out.append(np.stack([b0, b1 - a1 * b0, b2 - a2 * b0, a1, a2], axis=-1))
+    return np.ascontiguousarray(np.stack(out))
 
 
 def reference_steps(reference) -> int:
@@ -151,10 +158,7 @@ def check_floor(name: str, make, vehicle: Vehicle) -> float:
         sim_floor.fopid_batch(
             s0,
             gains,
-            np.stack([o._a_matrix for o in ops]),
-            np.stack([o._b_vector for o in ops]),
-            np.stack([o._c_vector for o in ops]),
-            np.array([float(o._d) for o in ops]),
+            sections(ops),
             consts,
             table,
             DT,
@@ -359,10 +363,7 @@ def neural_floor(controller, vehicle: Vehicle, reference, batch: int, offsets):
     s0[:, :3] = np.asarray(reference.initial_pose) + offsets
     channels = (controller.heading, controller.speed)
     ops = [op for ch in channels for op in ch.features._fopid._ops]
-    a = np.stack([op._a_matrix for op in ops])
-    b = np.stack([op._b_vector for op in ops])
-    c = np.stack([op._c_vector for op in ops])
-    d = np.array([float(op._d) for op in ops])
+    sec = sections(ops)
     taus = np.array([ch.features._fopid.derivative_filter for ch in channels], dtype=float)
     in_map = np.empty((2, 3, 3))
     out_map = np.empty((2, 3))
@@ -387,10 +388,7 @@ def neural_floor(controller, vehicle: Vehicle, reference, batch: int, offsets):
         volts = np.empty((batch, n_steps, 2))
         sim_floor.neural_batch(
             s0,
-            a,
-            b,
-            c,
-            d,
+            sec,
             taus,
             in_map,
             out_map,

@@ -78,14 +78,14 @@ def pid_batch(s0, gains, c, ref, dt, n_steps, states, volts):
 
 
 @njit(cache=True)
-def fopid_member(s0, gains, a, b, cvec, d, c, ref, dt, n_steps, states, volts):
-    """FOPID: PID law with the integrator and differentiator fed through state-space filters
-    (a: (4, m, m), b, cvec: (4, m), d: (4,): heading-I, heading-D, speed-I, speed-D)."""
+def fopid_member(s0, gains, sec, c, ref, dt, n_steps, states, volts):
+    """FOPID: PID law with the integrator and differentiator fed through cascades of
+    transposed-direct-form-II sections (sec: (4, n_sections, 5) of b0, b1 - a1 b0, b2 - a2 b0,
+    a1, a2: heading-I, heading-D, speed-I, speed-D)."""
     s = s0.copy()
     k = np.empty((5, 5))
-    m = a.shape[1]
-    x = np.zeros((4, m))
-    nx = np.empty(m)
+    n_sec = sec.shape[1]
+    x = np.zeros((4, 2 * n_sec))
     integ = np.zeros(2)
     deriv = np.zeros(2)
     prev = np.zeros(2)
@@ -99,15 +99,13 @@ def fopid_member(s0, gains, a, b, cvec, d, c, ref, dt, n_steps, states, volts):
         for ch in range(2):
             for o in range(2):
                 op = 2 * ch + o
-                y = d[op] * e[ch]
-                for i in range(m):
-                    y += x[op, i] * cvec[op, i]
-                for p in range(m):
-                    acc = b[op, p] * e[ch]
-                    for q in range(m):
-                        acc += a[op, p, q] * x[op, q]
-                    nx[p] = acc
-                x[op] = nx
+                y = e[ch]
+                for i in range(n_sec):
+                    z1 = x[op, 2 * i]
+                    out = sec[op, i, 0] * y + z1
+                    x[op, 2 * i] = sec[op, i, 1] * y - sec[op, i, 3] * z1 + x[op, 2 * i + 1]
+                    x[op, 2 * i + 1] = sec[op, i, 2] * y - sec[op, i, 4] * z1
+                    y = out
                 g[o] = y
             kp, ki, kd, tau = gains[4 * ch], gains[4 * ch + 1], gains[4 * ch + 2], gains[4 * ch + 3]
             if step == 0:
@@ -123,9 +121,9 @@ def fopid_member(s0, gains, a, b, cvec, d, c, ref, dt, n_steps, states, volts):
 
 
 @njit(cache=True, parallel=True)
-def fopid_batch(s0, gains, a, b, cvec, d, c, ref, dt, n_steps, states, volts):
+def fopid_batch(s0, gains, sec, c, ref, dt, n_steps, states, volts):
     for j in prange(s0.shape[0]):
-        fopid_member(s0[j], gains, a, b, cvec, d, c, ref, dt, n_steps, states[j], volts[j])
+        fopid_member(s0[j], gains, sec, c, ref, dt, n_steps, states[j], volts[j])
 
 
 @njit(cache=True)
@@ -201,10 +199,7 @@ def _mlp2(x, theta, hidden, codes, buf):
 @njit(cache=True)
 def neural_member(
     s0,
-    a,
-    b,
-    cvec,
-    d,
+    sec,
     taus,
     in_map,
     out_map,
@@ -219,17 +214,17 @@ def neural_member(
     states,
     volts,
 ):
-    """The paper's neural controller (paper topology): FOPID features through the state-space
-    operators, mapminmax, a two-layer network per loop, reverse mapminmax.
+    """The paper's neural controller (paper topology): FOPID features through the operators'
+    section cascades (as ``fopid_member``), mapminmax, a two-layer network per loop, reverse
+    mapminmax.
 
     in_map (2, 3, 3): xoffset, gain, ymin per input; out_map (2, 3): xoffset, gain, ymin;
     hid (2,): hidden sizes; codes (2, 2): transfer codes per loop and layer.
     """
     s = s0.copy()
     k = np.empty((5, 5))
-    m = a.shape[1]
-    x = np.zeros((4, m))
-    nx = np.empty(m)
+    n_sec = sec.shape[1]
+    x = np.zeros((4, 2 * n_sec))
     integ = np.zeros(2)
     deriv = np.zeros(2)
     prev = np.zeros(2)
@@ -244,15 +239,13 @@ def neural_member(
         for ch in range(2):
             for o in range(2):
                 op = 2 * ch + o
-                y = d[op] * e[ch]
-                for i in range(m):
-                    y += x[op, i] * cvec[op, i]
-                for p in range(m):
-                    acc = b[op, p] * e[ch]
-                    for q in range(m):
-                        acc += a[op, p, q] * x[op, q]
-                    nx[p] = acc
-                x[op] = nx
+                y = e[ch]
+                for i in range(n_sec):
+                    z1 = x[op, 2 * i]
+                    out = sec[op, i, 0] * y + z1
+                    x[op, 2 * i] = sec[op, i, 1] * y - sec[op, i, 3] * z1 + x[op, 2 * i + 1]
+                    x[op, 2 * i + 1] = sec[op, i, 2] * y - sec[op, i, 4] * z1
+                    y = out
                 g[o] = y
             if step == 0:
                 prev[ch] = g[1]
@@ -276,10 +269,7 @@ def neural_member(
 @njit(cache=True, parallel=True)
 def neural_batch(
     s0,
-    a,
-    b,
-    cvec,
-    d,
+    sec,
     taus,
     in_map,
     out_map,
@@ -298,10 +288,7 @@ def neural_batch(
     for j in prange(s0.shape[0]):
         neural_member(
             s0[j],
-            a,
-            b,
-            cvec,
-            d,
+            sec,
             taus,
             in_map,
             out_map,

@@ -245,7 +245,7 @@ def _neural_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
 
 
 @njit
-def _nn_tracker_step(ints, p, table, meas, ref, scratch, out):
+def _nn_tracker_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     """NNTrackerController.step: feed-forward at the reference velocities + mix(MLP) [V]."""
     limit = p[0]
     # feedforward_voltages: Kanayama's computed torque with zero gains, measured at the
@@ -278,28 +278,54 @@ def _nn_tracker_step(ints, p, table, meas, ref, scratch, out):
 
 
 @njit
+def _first_law(ints, p, table, st):
+    """The blocks of the law ahead of the teacher in a with-teacher layout (views)."""
+    return (
+        ints[ONLINE_HEADER : ints[ONLINE_TEACHER_INTS]],
+        p[: ints[ONLINE_TEACHER_PARAMS]],
+        table[: ints[ONLINE_TEACHER_TABLE]],
+        st[: ints[ONLINE_TEACHER_STATE]],
+    )
+
+
+@njit
+def _teacher_views(ints, p, st):
+    """The teacher's ints, parameters and state in a with-teacher layout (views)."""
+    return (
+        ints[ints[ONLINE_TEACHER_INTS] :],
+        p[ints[ONLINE_TEACHER_PARAMS] :],
+        st[ints[ONLINE_TEACHER_STATE] : ints[ONLINE_RECORD_STATE]],
+    )
+
+
+@njit
+def _teacher_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """The teacher's two-loop law of a with-teacher layout, its voltages in ``out``."""
+    t_ints, t_p, t_st = _teacher_views(ints, p, st)
+    t_table = table[ints[ONLINE_TEACHER_TABLE] :]
+    _two_loop_step(t_ints, t_p, t_table, t_st, sample, dt, meas, ref, scratch, out)
+
+
+@njit
+def _record_at(ints, sample):
+    """Where this sample's record starts in the member's state."""
+    return ints[ONLINE_RECORD_STATE] + (sample % ints[ONLINE_PERIOD]) * ONLINE_RECORD
+
+
+@njit
 def _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     """OnlineNeuralController.step without its updates: the neural law, the teacher, the record."""
-    ti = ints[ONLINE_TEACHER_INTS]
-    tp = ints[ONLINE_TEACHER_PARAMS]
-    tt = ints[ONLINE_TEACHER_TABLE]
-    ts = ints[ONLINE_TEACHER_STATE]
-    rs = ints[ONLINE_RECORD_STATE]
-    _neural_step(
-        ints[ONLINE_HEADER:ti], p[:tp], table[:tt], st[:ts], sample, dt, meas, ref, scratch, out
-    )
-    r = rs + (sample % ints[ONLINE_PERIOD]) * ONLINE_RECORD
+    neural, n_p, n_table, n_st = _first_law(ints, p, table, st)
+    _neural_step(neural, n_p, n_table, n_st, sample, dt, meas, ref, scratch, out)
+    r = _record_at(ints, sample)
     net_r = out[0]
     net_l = out[1]
-    neural = ints[ONLINE_HEADER:ti]
     for c in range(2):
         so = neural[neural[2 + c] + CH_STATE_OFFSET] + CH_LAST_FEATURES
         for i in range(3):
             st[r + 3 * c + i] = st[so + i]
     if ints[ONLINE_RUN_TEACHER] != 0:
-        _two_loop_step(
-            ints[ti:], p[tp:], table[tt:], st[ts:rs], sample, dt, meas, ref, scratch, out
-        )
+        _teacher_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
         st[r + 6] = out[0]
         st[r + 7] = out[1]
     st[r + 8] = net_r
@@ -311,25 +337,16 @@ def _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
 @njit
 def _teacher_record_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     """TeacherRecorder.step: the teacher's law (applied), the features of its loop errors."""
-    ti = ints[ONLINE_TEACHER_INTS]
-    tp = ints[ONLINE_TEACHER_PARAMS]
-    tt = ints[ONLINE_TEACHER_TABLE]
-    ts = ints[ONLINE_TEACHER_STATE]
-    rs = ints[ONLINE_RECORD_STATE]
-    _two_loop_step(ints[ti:], p[tp:], table[tt:], st[ts:rs], sample, dt, meas, ref, scratch, out)
-    features = ints[ONLINE_HEADER:ti]
-    r = rs + (sample % ints[ONLINE_PERIOD]) * ONLINE_RECORD
-    e_h = _wrap(ref[2] - meas[2])
-    e_s = ref[3] - meas[3]
+    _teacher_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+    features, f_p, f_table, f_st = _first_law(ints, p, table, st)
+    r = _record_at(ints, sample)
+    errors = (_wrap(ref[2] - meas[2]), ref[3] - meas[3])
     for c in range(2):
-        f = _channel_features(
-            c, e_h if c == 0 else e_s, features, p[:tp], table[:tt], st[:ts], sample, dt, scratch
-        )
-        st[r + 3 * c] = f[0]
-        st[r + 3 * c + 1] = f[1]
-        st[r + 3 * c + 2] = f[2]
-    st[r + 6] = e_h
-    st[r + 7] = e_s
+        f = _channel_features(c, errors[c], features, f_p, f_table, f_st, sample, dt, scratch)
+        for i in range(3):
+            st[r + 3 * c + i] = f[i]
+    st[r + 6] = errors[0]
+    st[r + 7] = errors[1]
     st[r + 8] = out[0]
     st[r + 9] = out[1]
 
@@ -338,42 +355,31 @@ def _is_tag(tag, dtype: np.dtype) -> bool:
     return isinstance(tag.dtype, types.Record) and tuple(tag.dtype.fields) == dtype.names
 
 
+#: Each family's tag and its per-member law (one signature for all).
+_LAWS = (
+    (NEURAL_TAG, _neural_step),
+    (NN_TRACKER_TAG, _nn_tracker_step),
+    (ONLINE_TAG, _online_step),
+    (TEACHER_RECORD_TAG, _teacher_record_step),
+)
+
+
 @overload(_controller_step)
 def _neural_laws(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-    if _is_tag(tag, NEURAL_TAG):
+    law = next((law for family, law in _LAWS if _is_tag(tag, family)), None)
+    if law is None:
+        return None
 
-        def neural(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _neural_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+    def step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+        law(ints, p, table, st, sample, dt, meas, ref, scratch, out)
 
-        return neural
-    if _is_tag(tag, NN_TRACKER_TAG):
-
-        def nn_tracker(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _nn_tracker_step(ints, p, table, meas, ref, scratch, out)
-
-        return nn_tracker
-    if _is_tag(tag, ONLINE_TAG):
-
-        def online(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
-
-        return online
-    if _is_tag(tag, TEACHER_RECORD_TAG):
-
-        def teacher_record(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _teacher_record_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
-
-        return teacher_record
-    return None
+    return step
 
 
 @njit
 def _teacher_record_applied(ints, p, st, dt, e_r, e_l):
-    ti = ints[ONLINE_TEACHER_INTS]
-    tp = ints[ONLINE_TEACHER_PARAMS]
-    ts = ints[ONLINE_TEACHER_STATE]
-    rs = ints[ONLINE_RECORD_STATE]
-    _two_loop_applied(ints[ti:], p[tp:], st[ts:rs], dt, e_r, e_l)
+    t_ints, t_p, t_st = _teacher_views(ints, p, st)
+    _two_loop_applied(t_ints, t_p, t_st, dt, e_r, e_l)
 
 
 @overload(_family_applied)

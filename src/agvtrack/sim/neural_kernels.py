@@ -166,21 +166,27 @@ def _pack_neural_law(controller, batch: int, n_samples: int) -> KernelSpec | Non
         for ch in channels
     ):
         return None
-    table = _Table()
-    parts = [
-        _neural_channel_parts(channel, controller.sample_time, table, n_samples, batch)
-        for channel in channels
-    ]
-    if any(part is None for part in parts):
-        return None
     return _assemble(
-        _loops().KIND_NEURAL, parts, controller.topology, controller.voltage_limit, table, batch
+        _loops().KIND_NEURAL,
+        [_neural_channel_parts, *channels],
+        (controller.sample_time, controller.topology, controller.voltage_limit),
+        batch,
+        n_samples,
     )
 
 
-def _assemble(kind: int, parts: list, topology: str, limit, table: _Table, batch: int):
-    """The packed law of two channels (ints blocks with their tails, τ, operator state widths,
-    widest layer each): the layout ``_neural_channel`` and ``_channel_features`` read."""
+def _assemble(kind: int, channels: list, law: tuple, batch: int, n_samples: int):
+    """The packed law of two channels in the layout ``_neural_channel`` and
+    ``_channel_features`` read: ``channels`` is ``[parts_of, item, item]``, ``parts_of(item,
+    sample_time, table, n_samples, batch)`` giving an item's ints block with tails, τ,
+    operator state widths and widest layer (``None``: no kernel); ``law`` is ``(sample_time
+    [s], topology, voltage limit [V] or None)``."""
+    parts_of, *items = channels
+    sample_time, topology, limit = law
+    table = _Table()
+    parts = [parts_of(item, sample_time, table, n_samples, batch) for item in items]
+    if any(part is None for part in parts):
+        return None
     loops = _loops()
     blocks: list[list[int]] = []
     taus = []
@@ -216,7 +222,7 @@ def _assemble(kind: int, parts: list, topology: str, limit, table: _Table, batch
 
 
 def _feature_parts(features, sample_time: float, table: _Table, n_samples: int, batch: int):
-    """(ints block, τ, operator state widths) of one :class:`FeatureExtractor`, or ``None``."""
+    """(ints block, τ, operator state widths, 1) of one :class:`FeatureExtractor`, or ``None``."""
     loops = _loops()
     block = [0] * loops.CHANNEL_INTS
     op_widths = [0, 0]
@@ -237,7 +243,7 @@ def _feature_parts(features, sample_time: float, table: _Table, n_samples: int, 
             op_widths[i] = width
     else:
         block[loops.CH_FEATURES] = loops.FEATURES_DELAYS
-    return block, tau, op_widths
+    return block, tau, op_widths, 1
 
 
 def _neural_channel_parts(channel, sample_time: float, table: _Table, n_samples: int, batch: int):
@@ -246,7 +252,7 @@ def _neural_channel_parts(channel, sample_time: float, table: _Table, n_samples:
     features = _feature_parts(channel.features, sample_time, table, n_samples, batch)
     if features is None:
         return None
-    block, tau, op_widths = features
+    block, tau, op_widths, _ = features
     net = channel.net
     processing = _input_processing(net.input_chain)
     out_stages = _output_processing(net.output_chain)
@@ -355,17 +361,17 @@ def pack_teacher_recorder(controller: Controller, batch: int, n_samples: int) ->
     extractors = [controller.extractors[loop] for loop in LOOPS]
     if any(type(extractor) is not FeatureExtractor for extractor in extractors):
         return None
-    table = _Table()
-    parts = [
-        _feature_parts(extractor, controller.sample_time, table, n_samples, batch)
-        for extractor in extractors
-    ]
-    if any(part is None for part in parts):
-        return None
     loops = _loops()
+    # the teacher's limit acts inside its own law: the features' block has none
     features = _assemble(
-        loops.KIND_TEACHER_RECORD, [(*part, 1) for part in parts], "paper", None, table, batch
+        loops.KIND_TEACHER_RECORD,
+        [_feature_parts, *extractors],
+        (controller.sample_time, "paper", None),
+        batch,
+        n_samples,
     )
+    if features is None:
+        return None
     period = min(RECORD_SEGMENT, max(1, n_samples))
     packed = _with_teacher(loops.KIND_TEACHER_RECORD, features, controller, period, True, n_samples)
     if packed is None:

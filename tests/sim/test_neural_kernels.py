@@ -223,6 +223,22 @@ def test_closed_loop_jacobian_problem_sees_the_same_residuals_on_both_loops(monk
     np.testing.assert_allclose(r_fast, r_slow, rtol=0, atol=1e-12 * np.abs(r_slow).max())
 
 
+def _spread_run(rng, batch: int, seed: int):
+    """A vehicle with per-member mass (B > 1) and the options of a run with start offsets, the
+    simulator's 12 V limit, measurement noise and per-member load torques."""
+    params = VehicleParams(mass=20.0 + rng.uniform(-2, 2, batch)) if batch > 1 else None
+    options = dict(
+        duration=DURATION,
+        batch_size=batch,
+        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
+        voltage_limit=12.0,
+        measurement_noise=NOISE,
+        load_torque=np.abs(rng.normal(0.05, 0.02, (batch, 2))),
+        seed=seed,
+    )
+    return Vehicle(params), options
+
+
 def _online(batch: int, settings: OnlineLMSettings, topology: str = "paper", **kwargs):
     heading, speed = _nets(topology)
     teacher = FOPIDController.default(topology, voltage_limit=kwargs.get("voltage_limit"))
@@ -241,23 +257,17 @@ ONLINE_CASES = {
 @pytest.mark.parametrize("case", sorted(ONLINE_CASES))
 def test_online_law_and_its_record_equal_the_numpy_loop(case: str, batch: int) -> None:
     """The online controller's compiled law (network, teacher, the samples it records) with
-    no update in the run: the same trajectories and the same windows as its ``step``."""
+    no update in the run: the same trajectories and the same windows as its ``step`` (noise,
+    saturation, loads, per-member mass)."""
     spec = ONLINE_CASES[case]
     # min_samples above the run's 400 samples: every sample is pushed, none updates
     settings = OnlineLMSettings(window=500, min_samples=500, **spec["settings"])
     extra = {k: v for k, v in spec.items() if k != "settings"}
     rng = np.random.default_rng(4)
-    options = dict(
-        duration=DURATION,
-        batch_size=batch,
-        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
-        voltage_limit=12.0,
-        measurement_noise=NOISE,
-        seed=2,
-    )
+    vehicle, options = _spread_run(rng, batch, seed=2)
     fast_ctrl, slow_ctrl = _online(batch, settings, **extra), _online(batch, settings, **extra)
-    fast = simulate(Vehicle(), fast_ctrl, Circle(), kernel="auto", **options)
-    slow = simulate(Vehicle(), slow_ctrl, Circle(), kernel="numpy", **options)
+    fast = simulate(vehicle, fast_ctrl, Circle(), kernel="auto", **options)
+    slow = simulate(vehicle, slow_ctrl, Circle(), kernel="numpy", **options)
     _assert_agree(fast, slow)
     for loop in ("heading", "speed"):
         a, b = fast_ctrl._loops[loop], slow_ctrl._loops[loop]
@@ -326,21 +336,15 @@ RECORDER_CASES = {
 @pytest.mark.parametrize("case", sorted(RECORDER_CASES))
 def test_teacher_recording_equals_the_numpy_loop(case: str, batch: int) -> None:
     """The teacher's run and what is recorded of it (features of the loop errors, the errors,
-    the loop outputs) agree with the NumPy loop's Recorder to 1e-12."""
+    the loop outputs) agree with the NumPy loop's Recorder to 1e-12 (noise, saturation, loads,
+    per-member mass)."""
     topology, limit, realization = RECORDER_CASES[case]
     rng = np.random.default_rng(8)
-    options = dict(
-        duration=DURATION,
-        batch_size=batch,
-        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
-        voltage_limit=12.0,
-        measurement_noise=NOISE,
-        seed=1,
-    )
+    vehicle, options = _spread_run(rng, batch, seed=1)
     fast_rec = _teacher_recorder(topology, limit, realization)
     slow_rec = _teacher_recorder(topology, limit, realization)
-    fast = simulate(Vehicle(), fast_rec, Circle(), kernel="auto", **options)
-    slow = simulate(Vehicle(), slow_rec, Circle(), kernel="numpy", **options)
+    fast = simulate(vehicle, fast_rec, Circle(), kernel="auto", **options)
+    slow = simulate(vehicle, slow_rec, Circle(), kernel="numpy", **options)
     _assert_agree(fast, slow)
     if limit is None:
         assert np.any(np.abs(slow.voltages) >= 12.0)  # the simulator's limit clipped

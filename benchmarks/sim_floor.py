@@ -78,6 +78,18 @@ def pid_batch(s0, gains, c, ref, dt, n_steps, states, volts):
 
 
 @njit(cache=True)
+def _cascade(sec, x, u):
+    """One operator's step: the sections ``sec`` (n, 5) in cascade on their registers ``x``."""
+    for i in range(sec.shape[0]):
+        z1 = x[2 * i]
+        y = sec[i, 0] * u + z1
+        x[2 * i] = sec[i, 1] * u - sec[i, 3] * z1 + x[2 * i + 1]
+        x[2 * i + 1] = sec[i, 2] * u - sec[i, 4] * z1
+        u = y
+    return u
+
+
+@njit(cache=True)
 def fopid_member(s0, gains, sec, c, ref, dt, n_steps, states, volts):
     """FOPID: PID law with the integrator and differentiator fed through cascades of
     transposed-direct-form-II sections (sec: (4, n_sections, 5) of b0, b1 - a1 b0, b2 - a2 b0,
@@ -98,15 +110,7 @@ def fopid_member(s0, gains, sec, c, ref, dt, n_steps, states, volts):
         e = (math.atan2(math.sin(dd), math.cos(dd)), v_r - s[3])
         for ch in range(2):
             for o in range(2):
-                op = 2 * ch + o
-                y = e[ch]
-                for i in range(n_sec):
-                    z1 = x[op, 2 * i]
-                    out = sec[op, i, 0] * y + z1
-                    x[op, 2 * i] = sec[op, i, 1] * y - sec[op, i, 3] * z1 + x[op, 2 * i + 1]
-                    x[op, 2 * i + 1] = sec[op, i, 2] * y - sec[op, i, 4] * z1
-                    y = out
-                g[o] = y
+                g[o] = _cascade(sec[2 * ch + o], x[2 * ch + o], e[ch])
             kp, ki, kd, tau = gains[4 * ch], gains[4 * ch + 1], gains[4 * ch + 2], gains[4 * ch + 3]
             if step == 0:
                 prev[ch] = g[1]
@@ -238,15 +242,7 @@ def neural_member(
         e = (math.atan2(math.sin(dd), math.cos(dd)), ref[step, 3] - s[3])
         for ch in range(2):
             for o in range(2):
-                op = 2 * ch + o
-                y = e[ch]
-                for i in range(n_sec):
-                    z1 = x[op, 2 * i]
-                    out = sec[op, i, 0] * y + z1
-                    x[op, 2 * i] = sec[op, i, 1] * y - sec[op, i, 3] * z1 + x[op, 2 * i + 1]
-                    x[op, 2 * i + 1] = sec[op, i, 2] * y - sec[op, i, 4] * z1
-                    y = out
-                g[o] = y
+                g[o] = _cascade(sec[2 * ch + o], x[2 * ch + o], e[ch])
             if step == 0:
                 prev[ch] = g[1]
             deriv[ch] = (taus[ch] * deriv[ch] + (g[1] - prev[ch])) / (taus[ch] + dt)

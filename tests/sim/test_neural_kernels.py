@@ -157,13 +157,10 @@ def _all_controllers(batch: int) -> dict[str, object]:
 NAMES = sorted(_all_controllers(1))
 
 
-@pytest.mark.parametrize("batch", [1, 7])
-@pytest.mark.parametrize("name", NAMES)
-def test_kernel_equals_numpy_loop_with_noise_saturation_loads(name: str, batch: int) -> None:
-    make = _all_controllers(batch)[name]
-    rng = np.random.default_rng(3)
+def _spread_run(rng, batch: int, seed: int):
+    """A vehicle with per-member mass (B > 1) and the options of a run with start offsets, the
+    simulator's 12 V limit, measurement noise and per-member load torques."""
     params = VehicleParams(mass=20.0 + rng.uniform(-2, 2, batch)) if batch > 1 else None
-    vehicle = Vehicle(params)
     options = dict(
         duration=DURATION,
         batch_size=batch,
@@ -171,8 +168,16 @@ def test_kernel_equals_numpy_loop_with_noise_saturation_loads(name: str, batch: 
         voltage_limit=12.0,
         measurement_noise=NOISE,
         load_torque=np.abs(rng.normal(0.05, 0.02, (batch, 2))),
-        seed=5,
+        seed=seed,
     )
+    return Vehicle(params), options
+
+
+@pytest.mark.parametrize("batch", [1, 7])
+@pytest.mark.parametrize("name", NAMES)
+def test_kernel_equals_numpy_loop_with_noise_saturation_loads(name: str, batch: int) -> None:
+    make = _all_controllers(batch)[name]
+    vehicle, options = _spread_run(np.random.default_rng(3), batch, seed=5)
     fast = simulate(vehicle, make(), Circle(), kernel="auto", **options)
     slow = simulate(vehicle, make(), Circle(), kernel="numpy", **options)
     _assert_agree(fast, slow)
@@ -221,22 +226,6 @@ def test_closed_loop_jacobian_problem_sees_the_same_residuals_on_both_loops(monk
     _assert_agree(fast, slow)
     r_fast, r_slow = problem.residuals_of(fast), problem.residuals_of(slow)
     np.testing.assert_allclose(r_fast, r_slow, rtol=0, atol=1e-12 * np.abs(r_slow).max())
-
-
-def _spread_run(rng, batch: int, seed: int):
-    """A vehicle with per-member mass (B > 1) and the options of a run with start offsets, the
-    simulator's 12 V limit, measurement noise and per-member load torques."""
-    params = VehicleParams(mass=20.0 + rng.uniform(-2, 2, batch)) if batch > 1 else None
-    options = dict(
-        duration=DURATION,
-        batch_size=batch,
-        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
-        voltage_limit=12.0,
-        measurement_noise=NOISE,
-        load_torque=np.abs(rng.normal(0.05, 0.02, (batch, 2))),
-        seed=seed,
-    )
-    return Vehicle(params), options
 
 
 def _online(batch: int, settings: OnlineLMSettings, topology: str = "paper", **kwargs):

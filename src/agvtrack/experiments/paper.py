@@ -349,10 +349,9 @@ def run_experiment(
         wall time in ``timings`` is measured in the process that ran it (they overlap);
         ``wait_online`` is how long this process waited for the children.
     after_training : callable, optional
-        ``after_training(networks)`` once both networks are trained, beside the other stages
-        (in a child process when stages are forked, which must not call numba's parallel
-        kernels; here otherwise), e.g. drawing their figures; waited for before this returns,
-        its exception raised here.
+        Called here as ``after_training(networks)`` once both networks are trained, before the
+        other stages go on (it should return at once: :func:`reproduce` starts drawing their
+        figures in a child process with it).
 
     Raises
     ------
@@ -483,7 +482,7 @@ def run_experiment(
             )
 
         if after_training is not None:
-            trained_child = beside(lambda: after_training(networks), "the work after training")
+            after_training(networks)
         heading, speed = networks["heading"].net, networks["speed"].net
         adapting = {"nn_online": online(heading, speed)}
         if config.online.extras:
@@ -569,10 +568,6 @@ def run_experiment(
         start = _time.perf_counter()
         adapted = online_child.result() | (adapted if config.online.extras else {})
         timings["wait_online"] = waited + _time.perf_counter() - start
-        if after_training is not None:
-            start = _time.perf_counter()
-            trained_child.result()
-            timings["wait_after_training"] = _time.perf_counter() - start
 
     controllers["nn_online"], results["nn_online"], timings["run_nn_online"] = adapted.pop(
         "nn_online"
@@ -630,7 +625,7 @@ def _online_summary(log: dict[str, np.ndarray]) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- outputs
 def write_outputs(
-    result: ExperimentResult, folder: Path, *, network_figures: bool = True
+    result: ExperimentResult, folder: Path, *, network_figures: Any = None
 ) -> dict[str, float]:
     """Write the run folder (see :func:`agvtrack.report.reproduce.write_outputs`)."""
     from agvtrack.report.reproduce import write_outputs as write_run_folder
@@ -653,17 +648,18 @@ def reproduce(
     from agvtrack.io import RunFolder, write_json
 
     start = _time.perf_counter()
-    from agvtrack.report.reproduce import save_network_figures
+    from agvtrack.report.reproduce import start_network_figures
 
-    with RunFolder(out, force=force, command="reproduce") as folder:
-        # the training figures are drawn while the closed-loop LM runs
-        result = run_experiment(
-            config,
-            progress=progress,
-            log=log,
-            after_training=lambda networks: save_network_figures(networks, folder),
-        )
-        result.timings.update(write_outputs(result, folder, network_figures=False))
+    with RunFolder(out, force=force, command="reproduce") as folder, contextlib.ExitStack() as job:
+        # the training figures are drawn in a child process from the end of the training on
+        figures = []
+
+        def draw(networks: dict[str, TrainedNetwork]) -> None:
+            figures.append(start_network_figures(networks, folder))
+            job.callback(figures[0].stop)  # an error or Ctrl-C before the wait: stop it
+
+        result = run_experiment(config, progress=progress, log=log, after_training=draw)
+        result.timings.update(write_outputs(result, folder, network_figures=figures[0]))
         result.timings["total"] = _time.perf_counter() - start
         ms = result.online_log.get("wall_ms")
         payload = {"seconds": result.timings}

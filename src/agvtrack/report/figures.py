@@ -19,6 +19,7 @@ No figure touches pyplot or the global matplotlib backend: :func:`new_figure` bu
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import os
@@ -138,55 +139,84 @@ def _second_core_free() -> bool:
     return (cores or 1) > 1
 
 
-def run_beside(
-    background: Sequence[Callable[[], object]], foreground: Callable[[], object]
-) -> None:
-    """Run ``foreground`` here while a forked child process runs the ``background`` tasks.
+class Beside:
+    """Tasks started in a forked child process by :func:`start_beside`."""
+
+    def __init__(self, background: Sequence[Callable[[], object]]) -> None:
+        self.background = list(background)
+        self.pid: int | None = None
+        if self.background and _second_core_free():
+            with warnings.catch_warnings():
+                # Python >= 3.12 warns about forking a process with threads (numba's and
+                # BLAS's idle pools); the child only draws with matplotlib and writes files,
+                # it takes no lock those threads could hold.
+                warnings.simplefilter("ignore", DeprecationWarning)
+                pid = os.fork()
+            if pid == 0:
+                code = 1
+                try:
+                    for task in self.background:
+                        task()
+                    code = 0
+                finally:
+                    os._exit(code)
+            self.pid = pid
+
+    def wait(self) -> None:
+        """Wait for the child; run the tasks here if there was none or it failed."""
+        status: int | None = None
+        if self.pid is not None:
+            try:
+                status = os.waitpid(self.pid, 0)[1]
+            except BaseException:  # Ctrl-C while waiting: stop the child, leave no zombie
+                self.stop()
+                raise
+            self.pid = None
+        if status is not None and os.waitstatus_to_exitcode(status) == 0:
+            return
+        for task in self.background:
+            task()
+
+    def stop(self) -> None:
+        """Stop the child if it still runs (no-op otherwise)."""
+        if self.pid is None:
+            return
+        with contextlib.suppress(ProcessLookupError, ChildProcessError):
+            os.kill(self.pid, signal.SIGTERM)
+            os.waitpid(self.pid, 0)
+        self.pid = None
+
+
+def start_beside(background: Sequence[Callable[[], object]]) -> Beside:
+    """Start the ``background`` tasks in a forked child process while this one goes on.
 
     Rendering a figure is pure-Python matplotlib work (layout, text, ticks) that holds the GIL,
-    so two halves of a report's figures take half the wall time only in two processes. The
+    so figures drawn beside other work take its wall time away only in another process. The
     child is forked (it inherits the data, nothing is pickled), writes its files, and exits
     without running any of this process's exit handlers. Off Linux or without a second core
-    (:func:`_second_core_free`), or if the child fails, the background tasks run here after the
-    foreground (so an error is raised in this process, with its ordinary message).
+    (:func:`_second_core_free`) the tasks run at :meth:`Beside.wait`; if the child fails, they
+    run again there (so an error is raised in this process, with its ordinary message).
 
     Parameters
     ----------
     background : sequence of callables
         Tasks whose only effect is writing files (e.g. saving figures).
-    foreground : callable
-        Run in this process meanwhile.
     """
-    pid = None
-    if background and _second_core_free():
-        with warnings.catch_warnings():
-            # Python >= 3.12 warns about forking a process with threads (numba's and BLAS's
-            # idle pools); the child only draws with matplotlib and writes files, it takes no
-            # lock those threads could hold.
-            warnings.simplefilter("ignore", DeprecationWarning)
-            pid = os.fork()
-        if pid == 0:
-            code = 1
-            try:
-                for task in background:
-                    task()
-                code = 0
-            finally:
-                os._exit(code)
-    status: int | None = None
+    return Beside(background)
+
+
+def run_beside(
+    background: Sequence[Callable[[], object]], foreground: Callable[[], object]
+) -> None:
+    """Run ``foreground`` here while a forked child process runs the ``background`` tasks
+    (:func:`start_beside`); an error or Ctrl-C in ``foreground`` stops the child."""
+    child = start_beside(background)
     try:
         foreground()
-        if pid is not None:
-            status = os.waitpid(pid, 0)[1]
-    except BaseException:  # an error or Ctrl-C here: stop the child, leave no zombie
-        if pid is not None and status is None:
-            os.kill(pid, signal.SIGTERM)
-            os.waitpid(pid, 0)
+    except BaseException:
+        child.stop()
         raise
-    if status is not None and os.waitstatus_to_exitcode(status) == 0:
-        return
-    for task in background:
-        task()
+    child.wait()
 
 
 def _first(results: Results) -> SimResult:

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from agvtrack.report.figures import new_figure
+from agvtrack.report.figures import Beside, new_figure, start_beside
 
 if TYPE_CHECKING:
     from agvtrack.experiments.paper import ExperimentResult, TrainedNetwork
@@ -213,17 +213,26 @@ def save_network_figures(networks: dict[str, TrainedNetwork], folder: Path) -> N
         save_training_figures(tn.net, tn.record, tn.X, tn.Y, folder, f"{tn.name}_")
 
 
+def start_network_figures(networks: dict[str, TrainedNetwork], folder: Path) -> Beside:
+    """:func:`save_network_figures` started in a forked child process
+    (:func:`agvtrack.report.figures.start_beside`: ``.wait()`` for it, ``.stop()`` it)."""
+    from functools import partial
+
+    return start_beside([partial(save_network_figures, networks, folder)])
+
+
 def write_outputs(
-    result: ExperimentResult, folder: Path, *, network_figures: bool = True
+    result: ExperimentResult, folder: Path, *, network_figures: Beside | None = None
 ) -> dict[str, float]:
     """Write metrics, networks, time series, figures and the report into ``folder``.
 
     Half of the figures are drawn in a second process (see
     :func:`agvtrack.report.figures.run_beside`) while this one writes the data files and draws
-    the others: the training figures there, or, with ``network_figures=False`` (they were
-    written already, by :func:`save_network_figures`), half of the closed-loop figures.
-    Returns the wall times of the writing stages (seconds): ``write_data``, ``figures`` (from
-    the end of the data until every figure is written) and ``report``.
+    the others: the training figures there, or, when ``network_figures`` is the process
+    already drawing them (:func:`start_network_figures`), half of the closed-loop figures, and
+    that process is waited for before the report is written. Returns the wall times of the
+    writing stages (seconds): ``write_data``, ``figures`` (from the end of the data until every
+    figure is written) and ``report``.
     """
     from functools import partial
 
@@ -242,7 +251,7 @@ def write_outputs(
     figs: dict[str, list[tuple[str, str]]] = {"training": [], "runs": [], "extra": []}
     background: list[Callable[[], object]] = []
     paper_fig = {"orientation": (7, 8), "velocity": (9, 10)}
-    if network_figures:
+    if network_figures is None:
         background.append(partial(save_network_figures, result.networks, folder))
     for tn in result.networks.values():
         prefix = f"{tn.name}_"
@@ -288,7 +297,7 @@ def write_outputs(
     timings: dict[str, float] = {}
     clock = {"start": time.perf_counter()}
 
-    if not network_figures:
+    if network_figures is not None:
         # the other process takes the costlier half of these (about 2 s each, measured)
         moved = {"fig12_errors.png", "voltages.png", "paper_weights_errors.png", "online_lm.png"}
         background += [
@@ -304,6 +313,8 @@ def write_outputs(
             _save(make, folder / fname)
 
     run_beside(background, data_and_run_figures)
+    if network_figures is not None:
+        network_figures.wait()
     timings["figures"] = time.perf_counter() - clock["figures"]
 
     start = time.perf_counter()

@@ -275,23 +275,15 @@ def test_online_learning_on_the_kernel_follows_the_numpy_loop(batch: int) -> Non
     Not to 1e-12: near a window's minimum an LM trial lowers the MSE by a few units of
     round-off, so whether it is accepted (and how many trials, hence μ) is decided by the
     kernel's per-sample round-off (1e-13); each such decision moves the weights by a step of
-    that near-zero size. Measured here: weights 5e-7 to 8e-7 and states 5e-8 to 7e-8 relative
-    (B = 1, 3). A kernel that recorded the wrong sample or target, or updated at another
-    sample, differs by the weights' whole movement (about 1.1 here).
-    """
+    that near-zero size. Measured here (noise, the 12 V limit, loads, per-member mass): weights
+    4e-7 to 4e-6, states 3e-8 to 8e-8, voltages and currents up to 3e-7 relative (B = 1, 3). A
+    kernel that recorded the wrong sample or target, or updated at another sample, differs by
+    the weights' whole movement (1.1 to 1.4 here)."""
     settings = OnlineLMSettings(window=100, update_period=10, min_samples=50)
-    rng = np.random.default_rng(6)
-    options = dict(
-        duration=DURATION,
-        batch_size=batch,
-        pose_offset=rng.normal(0.0, 0.05, (batch, 3)),
-        voltage_limit=12.0,
-        measurement_noise=NOISE,
-        seed=3,
-    )
+    vehicle, options = _spread_run(np.random.default_rng(6), batch, seed=3)
     fast_ctrl, slow_ctrl = _online(batch, settings), _online(batch, settings)
-    fast = simulate(Vehicle(), fast_ctrl, Circle(), kernel="auto", **options)
-    slow = simulate(Vehicle(), slow_ctrl, Circle(), kernel="numpy", **options)
+    fast = simulate(vehicle, fast_ctrl, Circle(), kernel="auto", **options)
+    slow = simulate(vehicle, slow_ctrl, Circle(), kernel="numpy", **options)
     a, b = fast_ctrl.log_arrays(), slow_ctrl.log_arrays()
     assert len(b["t"]) == 36
     np.testing.assert_array_equal(a["t"], b["t"])

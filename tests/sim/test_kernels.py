@@ -173,6 +173,37 @@ def test_kernel_equals_numpy_with_common_noise_time_varying_load_and_slower_samp
     _assert_agree(fast, slow)
 
 
+@pytest.mark.parametrize("name", ["pid-paper", "fopid-oustaloup", "kanayama", "lqr"])
+def test_kernel_equals_numpy_with_a_noise_series_and_a_member_runs_alike_in_any_batch(
+    name: str,
+) -> None:
+    # the benchmark's and the tracker's training runs: each member its own precomputed noise
+    series = np.random.default_rng(4).standard_normal((7, 401, 5)) * [1e-3, 1e-3, 2e-3, 2e-3, 0]
+    offsets = np.random.default_rng(1).normal(0.0, 0.05, (7, 3))
+    options = dict(duration=DURATION, batch_size=7, pose_offset=offsets, voltage_limit=12.0)
+    make = _controllers(1)[name]
+    fast = simulate(Vehicle(), make(), Lemniscate(), measurement_noise_series=series, **options)
+    slow = simulate(
+        Vehicle(), make(), Lemniscate(), measurement_noise_series=series, kernel="numpy", **options
+    )
+    _assert_agree(fast, slow)
+    quiet = simulate(Vehicle(), make(), Lemniscate(), **options)
+    assert np.max(np.abs(quiet.state - fast.state)) > 1e-6  # the noise reached the controller
+    # the members in the reverse order: each member's run is the same to the bit
+    order = np.arange(7)[::-1]
+    reordered = simulate(
+        Vehicle(),
+        make(),
+        Lemniscate(),
+        duration=DURATION,
+        batch_size=7,
+        pose_offset=offsets[order],
+        voltage_limit=12.0,
+        measurement_noise_series=series[order],
+    )
+    np.testing.assert_array_equal(reordered.state[order], fast.state)
+
+
 def test_kernel_equals_numpy_with_armature_inductance() -> None:
     vehicle = Vehicle(VehicleParams(armature_inductance=0.02))
     options = dict(duration=2.0, dt=0.001, voltage_limit=12.0)

@@ -219,6 +219,45 @@ def test_noise_draws_follow_the_documented_stream(common: bool) -> None:
     assert np.all(first[1:] == first[0]) if common else np.all(first[1:] != first[0])
 
 
+def test_a_noise_series_is_what_each_member_measures_on_top_of_its_state() -> None:
+    # zero voltages from rest: the state stays the start pose, so what the controller sees is
+    # that pose plus the series' row of its member and sample, exactly
+    series = np.random.default_rng(2).standard_normal((3, 60, 5)) * 0.01
+    recorder = _Recorder()
+    result = simulate(
+        Vehicle(), recorder, Line(duration=0.5), batch_size=3, measurement_noise_series=series
+    )
+    seen = np.array(recorder.seen)  # (samples, B, n)
+    assert seen.shape == (50, 3, 5) and result.info["measurement_noise_series"]
+    np.testing.assert_array_equal(
+        seen, result.state[:, :50].swapaxes(0, 1) + series[:, :50].swapaxes(0, 1)
+    )
+    np.testing.assert_array_equal(result.state[:, -1], result.state[:, 0])  # the plant untouched
+
+
+@pytest.mark.parametrize(
+    ("series", "extra", "match"),
+    [
+        (np.zeros((2, 50, 5)), {}, r"shape \(3, K >= 50, 5\)"),
+        (np.zeros((3, 49, 5)), {}, r"K >= 50"),
+        (np.zeros((3, 50, 4)), {}, r"shape \(3, K >= 50, 5\)"),
+        (np.full((3, 50, 5), np.nan), {}, "finite noise"),
+        (np.zeros((3, 50, 5)), {"measurement_noise": [0.0] * 5}, "not together"),
+    ],
+)
+def test_a_bad_noise_series_is_refused_naming_the_field(series, extra, match) -> None:
+    with pytest.raises(ConfigError, match="sim.measurement_noise_series") as info:
+        simulate(
+            Vehicle(),
+            _Recorder(),
+            Line(duration=0.5),
+            batch_size=3,
+            measurement_noise_series=series,
+            **extra,
+        )
+    assert info.match(match)
+
+
 def test_common_noise_gives_equal_controllers_identical_runs() -> None:
     noise = [0.0, 0.0, 0.002, 0.002, 0.0]
     kwargs = {"batch_size": 3, "measurement_noise": noise, "seed": 4, "duration": 3.0}

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack import defaults
-from agvtrack.control.base import Controller, Observation
+from agvtrack.control.base import Controller
 from agvtrack.errors import ConfigError
 from agvtrack.trajectory import Reference, make_reference
 from agvtrack.vehicle import VehicleParams
@@ -34,7 +34,6 @@ __all__ = [
     "PERTURBED_FIELDS",
     "SENSOR_NOISE",
     "TRAINING_SUITE",
-    "MemberNoise",
     "RunDraw",
     "Scenario",
     "draw_run",
@@ -161,42 +160,6 @@ def noise_array(draws: Sequence[RunDraw], samples: int, n_states: int) -> np.nda
         if d.noise_seed is not None:
             out[b] = std * np.random.default_rng(d.noise_seed).standard_normal((samples, n_states))
     return out
-
-
-class MemberNoise(Controller):
-    """Adds a precomputed, per-member noise series to what a wrapped controller measures.
-
-    Parameters
-    ----------
-    inner : Controller
-    noise : ndarray, shape (B, K, n)
-        Noise of sample ``k`` of member ``b`` (the same whatever the batch composition).
-    """
-
-    def __init__(self, inner: Controller, noise: np.ndarray) -> None:
-        self.inner = inner
-        self.noise = noise
-        self.sample_time = inner.sample_time
-        self.name = inner.name
-        self._k = 0
-
-    def reset(self, batch_size: int) -> None:
-        if batch_size != self.noise.shape[0]:
-            raise ValueError(f"batch_size: got {batch_size}; expected {self.noise.shape[0]}")
-        self._k = 0
-        self.inner.reset(batch_size)
-
-    def step(self, obs: Observation) -> np.ndarray:
-        k = min(self._k, self.noise.shape[1] - 1)
-        self._k += 1
-        measured = obs.state + self.noise[:, k, : obs.state.shape[1]]
-        return self.inner.step(Observation(obs.t, measured, obs.reference))
-
-    def applied(self, voltages: np.ndarray) -> None:
-        self.inner.applied(voltages)
-
-    def config(self) -> dict[str, Any]:
-        return self.inner.config()
 
 
 # --------------------------------------------------------------------------------------------
@@ -411,16 +374,16 @@ def simulate_runs(
     reference = scenario.build_reference()
     samples = round(scenario.duration / controller.sample_time) + 1
     noise = noise_array(tiled, samples, vehicle.n_states)
-    wrapped = controller if noise is None else MemberNoise(controller, noise)
     offsets = np.array([d.pose_offset for d in tiled])
     return simulate(
         vehicle,
-        wrapped,
+        controller,
         reference,
         duration=scenario.duration,
         dt=dt,
         batch_size=len(tiled),
         pose_offset=offsets,
         voltage_limit=voltage_limit,
+        measurement_noise_series=noise,
         on_divergence="flag",
     )

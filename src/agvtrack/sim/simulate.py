@@ -123,6 +123,7 @@ def simulate(
     voltage_limit: float | None = None,
     measurement_noise: np.ndarray | None = None,
     common_noise: bool = False,
+    measurement_noise_series: np.ndarray | None = None,
     load_torque: LoadTorque = None,
     seed: int | None = 0,
     state_bound: float = 1e4,
@@ -169,6 +170,12 @@ def simulate(
         compared under identical noise (a fair comparison of tuning candidates). With the
         default ``False`` each member gets its own ``(B, n)`` draw per sample. Without
         ``measurement_noise`` it has no effect.
+    measurement_noise_series : array_like, shape (B, K, n), optional
+        Precomputed noise added to the state member ``b`` measures at its ``k``-th controller
+        sample (units of each state component; ``K`` at least the run's number of samples,
+        ``ceil(duration / sample_time)``). A member's noise is then the same in whatever batch
+        it runs, which a generator drawing ``(B, n)`` per sample cannot give. Not together with
+        ``measurement_noise``.
     load_torque : array_like of shape (2,) or (B, 2), or callable ``t -> array``, optional
         Load torque ``T_L`` on each wheel ``[right, left]`` [N·m], opposing motion (eq. 25).
     seed : int, optional
@@ -288,6 +295,9 @@ def simulate(
         raise ConfigError("sim.common_noise", common_noise, "True or False")
     noise_shape = (n,) if common_noise else (batch, n)
     rng = np.random.default_rng(seed)
+    noise_series = _check_noise_series(
+        measurement_noise_series, noise_std, (batch, -(-n_steps // hold_steps), n)
+    )
 
     constant_load = None
     if load_torque is not None and not callable(load_torque):
@@ -315,7 +325,7 @@ def simulate(
     settings = _RunSettings(
         vehicle, t, ref, hold_steps, dt, controller.sample_time, voltage_limit, noise_std,
         noise_shape, rng, load_torque, constant_load, state_bound, on_divergence, bar,
-        tuple(changes),
+        tuple(changes), noise_series,
     )  # fmt: skip
     if spec is not None:
         states, voltages_log, currents, diverged = _run_kernel(spec, state, settings)
@@ -343,6 +353,7 @@ def simulate(
         "voltage_limit": voltage_limit,
         "measurement_noise": None if noise_std is None else noise_std.tolist(),
         "common_noise": bool(common_noise),
+        "measurement_noise_series": noise_series is not None,
         "controller": controller.config(),
         "reference": reference.name if references is None else [r.name for r in references],
         "kernel": "compiled" if spec is not None else "numpy",
@@ -360,8 +371,9 @@ class _RunSettings:
     """What both loops need besides the controller and the initial state (validated by
     :func:`simulate`): the plant, the time grid [s] and sampled reference, ``hold_steps`` plant
     steps of ``dt`` [s] per controller sample of ``sample_time`` [s], the actuator limit [V],
-    the noise (standard deviations, draw shape and generator), the loads (callable or constant
-    (B, 2) [N·m]), the divergence settings and an optional progress bar."""
+    the noise (standard deviations, draw shape and generator, or a precomputed series of shape
+    (samples, B, n)), the loads (callable or constant (B, 2) [N·m]), the divergence settings and
+    an optional progress bar."""
 
     vehicle: Vehicle
     t: np.ndarray
@@ -379,6 +391,7 @@ class _RunSettings:
     on_divergence: str
     bar: _ProgressBar | None
     plant_steps: tuple[tuple[int, Vehicle], ...] = ()
+    noise_series: np.ndarray | None = None
 
 
 def _run_numpy(
@@ -407,11 +420,12 @@ def _run_numpy(
             while pending and pending[0][0] <= k:
                 derivative = pending.pop(0)[1].derivative
             if k % run.hold_steps == 0:
-                measured = (
-                    state
-                    if run.noise_std is None
-                    else state + run.noise_std * run.rng.standard_normal(run.noise_shape)
-                )
+                if run.noise_series is not None:
+                    measured = state + run.noise_series[k // run.hold_steps]
+                elif run.noise_std is not None:
+                    measured = state + run.noise_std * run.rng.standard_normal(run.noise_shape)
+                else:
+                    measured = state
                 voltages = np.asarray(
                     controller.step(Observation(run.t[k], measured, _reference_at(run.ref, k))),
                     float,
@@ -455,6 +469,29 @@ def _run_numpy(
     states[:, -1] = state
     voltages_log[:, -1] = voltages
     return states, voltages_log, None, diverged
+
+
+def _check_noise_series(
+    series: np.ndarray | None, noise_std: np.ndarray | None, needed: tuple[int, int, int]
+) -> np.ndarray | None:
+    """The ``measurement_noise_series`` as (samples, B, n), contiguous; ``None`` without one."""
+    if series is None:
+        return None
+    if noise_std is not None:
+        raise ConfigError(
+            "sim.measurement_noise_series", "an array", "not together with sim.measurement_noise"
+        )
+    arr = np.asarray(series, dtype=float)
+    batch, samples, n = needed
+    if arr.ndim != 3 or arr.shape[0] != batch or arr.shape[1] < samples or arr.shape[2] != n:
+        raise ConfigError(
+            "sim.measurement_noise_series",
+            f"an array of shape {arr.shape}",
+            f"shape ({batch}, K >= {samples}, {n}): batch, controller samples, state",
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError("sim.measurement_noise_series", "non-finite values", "finite noise")
+    return np.ascontiguousarray(arr[:, :samples].swapaxes(0, 1))
 
 
 def _parameter_shape(vehicle: Vehicle) -> tuple[int, ...]:
@@ -572,7 +609,10 @@ def _run_kernel(
         0.0 if run.voltage_limit is None else float(run.voltage_limit),
         float(run.state_bound),
     )
-    noise_std = np.zeros(n) if run.noise_std is None else run.noise_std
+    if run.noise_series is not None:
+        noise_std = np.ones(n)  # the kernel measures s + std · row: here s + series exactly
+    else:
+        noise_std = np.zeros(n) if run.noise_std is None else run.noise_std
 
     per_sample = (int(np.prod(run.noise_shape)) if run.noise_std is not None else 0) + (
         2 * batch * run.hold_steps
@@ -598,7 +638,10 @@ def _run_kernel(
     for k0 in range(0, n_steps, chunk):
         k1 = min(n_steps, k0 + chunk)
         n_samples = -(-(k1 - k0) // run.hold_steps)
-        if run.noise_std is None:
+        if run.noise_series is not None:
+            first = k0 // run.hold_steps
+            noise = run.noise_series[first : first + n_samples]
+        elif run.noise_std is None:
             noise = empty_noise
         else:
             noise = run.rng.standard_normal((n_samples, *run.noise_shape))

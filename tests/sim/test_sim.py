@@ -238,10 +238,10 @@ def test_a_noise_series_is_what_each_member_measures_on_top_of_its_state() -> No
 @pytest.mark.parametrize(
     ("series", "extra", "match"),
     [
-        (np.zeros((2, 50, 5)), {}, r"shape \(3, K >= 50, 5\)"),
-        (np.zeros((3, 49, 5)), {}, r"K >= 50"),
-        (np.zeros((3, 50, 4)), {}, r"shape \(3, K >= 50, 5\)"),
-        (np.full((3, 50, 5), np.nan), {}, "finite noise"),
+        (np.zeros((2, 50, 5)), {}, r"shape \(3, n, 5\)"),
+        (np.zeros((3, 49, 5)), {}, "at least 50 samples"),
+        (np.zeros((3, 50, 4)), {}, r"shape \(3, n, 5\)"),
+        (np.full((3, 50, 5), np.nan), {}, "nan at index"),
         (np.zeros((3, 50, 5)), {"measurement_noise": [0.0] * 5}, "not together"),
     ],
 )

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from agvtrack._validate import array as checked_array
 from agvtrack._validate import check_memory, simulation_bytes
 from agvtrack.control.base import Controller, Observation
 from agvtrack.errors import ConfigError, SimulationDiverged
@@ -481,16 +482,14 @@ def _check_noise_series(
         raise ConfigError(
             "sim.measurement_noise_series", "an array", "not together with sim.measurement_noise"
         )
-    arr = np.asarray(series, dtype=float)
     batch, samples, n = needed
-    if arr.ndim != 3 or arr.shape[0] != batch or arr.shape[1] < samples or arr.shape[2] != n:
+    arr = checked_array("sim.measurement_noise_series", series, (batch, None, n))
+    if arr.shape[1] < samples:
         raise ConfigError(
             "sim.measurement_noise_series",
-            f"an array of shape {arr.shape}",
-            f"shape ({batch}, K >= {samples}, {n}): batch, controller samples, state",
+            f"shape {arr.shape}",
+            f"at least {samples} samples (the run's controller samples) on axis 1",
         )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError("sim.measurement_noise_series", "non-finite values", "finite noise")
     return np.ascontiguousarray(arr[:, :samples].swapaxes(0, 1))
 
 

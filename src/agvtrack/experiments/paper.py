@@ -161,6 +161,10 @@ class _Forked:
         if not fork:
             self._value = task()
             return
+        # numba loaded before the fork, so that the child takes compiled names of its own
+        # (agvtrack.sim.simulate.numba_names_of_its_own, run in every forked child)
+        import numba.core.bytecode  # noqa: F401
+
         read, write = os.pipe()
         with warnings.catch_warnings():
             # Python >= 3.12 warns about forking a process with threads (numba's and BLAS's

@@ -51,6 +51,11 @@ Semantics that differ from the NumPy path
   compiling different families at once (``agvtrack reproduce``'s forked stages, dask workers)
   could each write their entry under the same number, and a later process would load one
   family's machine code for another's and crash.
+- A forked child names what it compiles apart from its parent
+  (:func:`agvtrack.sim.simulate.numba_names_of_its_own`, an ``os.register_at_fork`` hook):
+  numba's names come from a per-process counter that a child would otherwise continue from
+  its parent's value, and two cache entries with the same internal names crash the process
+  that loads both.
 """
 
 from __future__ import annotations

@@ -15,6 +15,9 @@ kernels are tested against.
 from __future__ import annotations
 
 import contextlib
+import itertools
+import os
+import sys
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
@@ -39,6 +42,27 @@ LoadTorque = np.ndarray | Callable[[float], np.ndarray] | None
 #: ``[(t_1, vehicle_1), (t_2, vehicle_2), ...]``: the plant becomes ``vehicle_i`` at ``t_i`` [s].
 PlantChanges = Sequence[tuple[float, Vehicle]] | None
 KERNELS: tuple[str, ...] = ("auto", "numpy")
+
+
+def numba_names_of_its_own() -> None:
+    """Start numba's function-name counter in a range of this process's own (a forked child).
+
+    numba names what it compiles ``qualname$N``, ``N`` from a per-process counter, and a child
+    forked from a process continues its parent's count: functions the two compile after the
+    fork get the same names. Once both are in the on-disk kernel cache, a later process that
+    loads the two resolves one's calls into the other's code (seen: a segfault in the online
+    law's serial loop after a forked ``agvtrack reproduce`` had filled a fresh cache). Run in
+    every forked child (``os.register_at_fork``) once numba is imported; a random block of
+    2**24 names per child keeps children of one parent apart too.
+    """
+    bytecode = sys.modules.get("numba.core.bytecode")
+    identity = getattr(bytecode, "FunctionIdentity", None)
+    if identity is not None and hasattr(identity, "_unique_ids"):
+        identity._unique_ids = itertools.count(int.from_bytes(os.urandom(5), "big") << 24)
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=numba_names_of_its_own)
 
 
 def _as_batch(value: np.ndarray, batch_size: int, width: int, name: str) -> np.ndarray:

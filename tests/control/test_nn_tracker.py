@@ -104,6 +104,25 @@ def test_the_shipped_teacher_is_the_tuned_lqr_with_thirty_times_the_position_wei
     assert provenance["settings"]["wide_offset_std"] == 0.2
 
 
+def test_the_shipped_stage_two_is_the_example_settings_file_stopped_on_the_held_out_median():
+    import tomllib
+    from pathlib import Path
+
+    _, provenance = load_shipped()
+    example = Path(__file__).parents[2] / "examples" / "nn_tracker_stage2.toml"
+    table = tomllib.loads(example.read_text(encoding="utf-8"))["tracker"]
+    settings = provenance["settings"]
+    for name, value in table.items():
+        assert settings[name] == value, name
+    assert settings["closed_loop_iterations"] == 22 and settings["start_weights"] is None
+    assert "--config examples/nn_tracker_stage2.toml" in provenance["command"]
+    closed = provenance["closed_loop"]
+    assert closed["validation_metric"] == "median_position_rmse"
+    # stage 2 moved the weights, and only to a better held-out median than stage 1's
+    assert closed["best_iteration"] > 0
+    assert closed["best_validation_cost"] < closed["start_validation_cost"]
+
+
 @pytest.mark.parametrize("offset", [(0.0, -0.15, 0.0), (0.0, -0.3, 0.0), (0.0, 0.3, 0.0)])
 def test_shipped_tracker_recovers_from_a_start_well_off_the_path_like_its_teacher(offset):
     # trained on 5 cm start offsets only, the network ran to a wrong orbit 0.9 m away from a

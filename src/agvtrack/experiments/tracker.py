@@ -102,16 +102,18 @@ class TrackerTrainingSettings:
     """Budget of :func:`train_tracker` (see ``quick()``; a ``[tracker]`` table: :meth:`updated`).
 
     The shipped weights are these defaults with ``teacher`` the LQR of the tuned baseline gains
-    with ``q_along`` and ``q_cross`` times 30 and ``wide_offset_std = 0.2`` (``agvtrack
-    train-tracker --teacher lqr --tuned-teacher --teacher-gain q_along=30 --teacher-gain
-    q_cross=30 --wide-offset-std 0.2 --seed 0``), the teacher chosen by :func:`holdout_scores`
-    on the held-out suite, the wide offsets after the network without them was found to run
-    to a wrong orbit from starts 10–15 cm off the path (docs/tracker.md).
+    with ``q_along`` and ``q_cross`` times 30, ``wide_offset_std = 0.2`` and the stage 2 of
+    ``examples/nn_tracker_stage2.toml`` (144 runs of 10 s, position-dominant residuals, stopped
+    on the held-out suite's median position RMSE), 22 iterations (``agvtrack train-tracker
+    --teacher lqr --tuned-teacher --teacher-gain q_along=30 --teacher-gain q_cross=30
+    --wide-offset-std 0.2 --seed 0 --closed-loop-iterations 22 --holdout-validation --config
+    examples/nn_tracker_stage2.toml``). The teacher, the wide offsets and the stage-2 setting
+    were each chosen on the held-out suite (docs/tracker.md).
 
-    Stage 2 is off by default (``closed_loop_iterations = 0``): with 8 iterations it lowered the
-    validation cost 2.40 → 1.81 on the training references, yet the result ran away on an
-    evaluation lemniscate after 28 s on 10 of 10 seeds (docs/tracker.md), so the shipped weights
-    are stage 1's.
+    Stage 2 is off by default (``closed_loop_iterations = 0``): with these defaults' residuals
+    (heading and speed weighed as in tuning) and 8 iterations it lowered the validation cost
+    2.40 → 1.81 on the training references, yet the result ran away on an evaluation lemniscate
+    after 28 s on 10 of 10 seeds (docs/tracker.md).
     """
 
     seed: int = 0

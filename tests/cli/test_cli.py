@@ -121,7 +121,7 @@ def test_help_is_available(command: list[str]) -> None:
     assert "Usage" in result.output
 
 
-@pytest.mark.parametrize("command", ["simulate", "robustness", "tune"])
+@pytest.mark.parametrize("command", ["simulate", "robustness", "tune", "benchmark"])
 def test_help_keeps_the_units_in_brackets(command: str) -> None:
     # rich reads an unescaped "[s]" as the strike-through tag and drops it from the help
     result = runner.invoke(app, [command, "--help"], env={"COLUMNS": "200"})

@@ -11,7 +11,15 @@ from typing import Annotated
 
 from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, Scheduler, option, seed_option
+from agvtrack.cli.options import (
+    Force,
+    OutFolder,
+    Scheduler,
+    duration_option,
+    option,
+    quick_option,
+    seed_option,
+)
 from agvtrack.errors import ConfigError
 
 __all__ = ["benchmark_command", "parse_controller_list"]
@@ -46,16 +54,12 @@ def parse_controller_list(text: str | None) -> list[str]:
 @friendly_errors
 def benchmark_command(
     out: OutFolder = Path("runs/benchmark"),
-    quick: Annotated[
-        bool, option("Shorter runs (20 s instead of 40 s), quick-trained nn.")
-    ] = False,
+    quick: Annotated[bool, quick_option("20 s runs instead of 40 s, a quick-trained nn")] = False,
     controllers: Annotated[
         str | None, option("Comma-separated controllers (default: every one but open_loop).")
     ] = None,
     seeds: Annotated[int | None, option("Seeds per stochastic scenario (default 10).")] = None,
-    duration: Annotated[
-        float | None, option("Cap every run's length \\[s] (for smoke tests).")
-    ] = None,
+    duration: Annotated[float | None, duration_option("caps every run; for smoke tests")] = None,
     chunk_size: Annotated[int | None, option("Seeds per task, a multiple of 5 (default 5).")] = 5,
     scheduler: Scheduler = None,
     tracker_weights: Annotated[

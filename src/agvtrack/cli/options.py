@@ -21,7 +21,9 @@ __all__ = [
     "Scheduler",
     "Trajectory",
     "config_option",
+    "duration_option",
     "option",
+    "quick_option",
     "seed_option",
 ]
 
@@ -36,11 +38,6 @@ Scheduler = Annotated[
         "--scheduler", help="dask scheduler address or local-cluster:N (default: in-process)."
     ),
 ]
-#: ``--duration`` of a run on one reference.
-Duration = Annotated[
-    float | None,
-    typer.Option("--duration", help="Simulated time \\[s] (default: the reference's)."),
-]
 #: ``--trajectory``: the reference by name.
 Trajectory = Annotated[
     str | None,
@@ -54,6 +51,20 @@ Trajectory = Annotated[
 def option(help: str, *names: str) -> Any:
     """``typer.Option(*names, help=help)``: a command's own option, declared on one line."""
     return typer.Option(*names, help=help)
+
+
+def duration_option(default: str) -> Any:
+    """``--duration``, the simulated time [s] of a run, documented with the command's default."""
+    return typer.Option("--duration", help=f"Simulated time \\[s] ({default}).")
+
+
+def quick_option(budget: str) -> Any:
+    """``--quick``, documented as the smaller budget it gives (``budget``)."""
+    return typer.Option("--quick", help=f"A small budget: {budget}.")
+
+
+#: ``--duration`` of a run on one reference.
+Duration = Annotated[float | None, duration_option("default: the reference's")]
 
 
 def seed_option(what: str) -> Any:

@@ -6,10 +6,8 @@ import time
 from pathlib import Path
 from typing import Annotated
 
-import typer
-
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, config_option, seed_option
+from agvtrack.cli.options import Force, OutFolder, config_option, quick_option, seed_option
 
 __all__ = ["reproduce_command"]
 
@@ -22,9 +20,7 @@ def reproduce_command(
         Path | None, config_option("experiment configuration (see docs/experiment.md)")
     ] = None,
     seed: Annotated[int | None, seed_option("data, initial weights, division")] = None,
-    quick: Annotated[
-        bool, typer.Option("--quick", help="Short horizons and fewer LM iterations (< 30 s).")
-    ] = False,
+    quick: Annotated[bool, quick_option("short horizons and fewer LM iterations (< 30 s)")] = False,
     force: Force = False,
 ) -> None:
     """Teacher data, LM training, the closed loops on the circle, figures and report."""

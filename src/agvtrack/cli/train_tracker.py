@@ -13,7 +13,7 @@ import typer
 
 from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, config_option, option, seed_option
+from agvtrack.cli.options import Force, config_option, option, quick_option, seed_option
 
 if TYPE_CHECKING:
     from agvtrack.experiments.tracker import TrackerTrainingSettings
@@ -54,7 +54,7 @@ def train_tracker_command(
             "stage-2 anchor_weight, max_fail, residual_scales (see docs/cli.md)"
         ),
     ] = None,
-    quick: Annotated[bool, typer.Option(help="A small budget (about a minute).")] = False,
+    quick: Annotated[bool, quick_option("about a minute")] = False,
     seed: Annotated[int | None, seed_option("the network's initial weights (default 0)")] = None,
     closed_loop_iterations: Annotated[
         int | None, option("Stage-2 LM iterations on the closed loop (default 0: imitation only).")

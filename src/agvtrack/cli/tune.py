@@ -10,7 +10,7 @@ from typing import Annotated
 
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, option, seed_option
+from agvtrack.cli.options import Force, OutFolder, duration_option, option, seed_option
 from agvtrack.defaults import GAIN_BOUND, HEADING_NOISE, SPEED_NOISE, VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
@@ -37,9 +37,7 @@ def tune_command(
     voltage_cap: Annotated[
         float, option("Peak |E| \\[V] above which 10 per volt is added.")
     ] = VOLTAGE_LIMIT,
-    duration: Annotated[
-        float | None, option("Simulated time \\[s] (default: one 40 s lap).")
-    ] = None,
+    duration: Annotated[float | None, duration_option("default: one 40 s lap")] = None,
     max_gain: Annotated[
         float, option("Upper bound of every kp, ki, kd (lower bound 0).")
     ] = GAIN_BOUND,

@@ -10,7 +10,6 @@ import pytest
 from agvtrack import config as cfg
 from agvtrack.control.neural import OnlineLMSettings
 from agvtrack.errors import ConfigError
-from agvtrack.sim import Scenario
 
 
 def test_the_online_table_defaults_are_the_online_lm_defaults() -> None:
@@ -82,7 +81,7 @@ def test_a_run_config_builds_the_scenario_that_from_config_builds() -> None:
         "sim": {"duration": 2.0, "measurement_noise": [0, 0, 1e-3, 1e-3, 0], "seed": 3},
     }
     from_file = cfg.load_config(None, tables).to_scenario()
-    direct = Scenario.from_config(tables)
+    direct = cfg.scenario_from_config(tables)
     assert from_file.settings.keys() == direct.settings.keys()
     a, b = from_file.run(), direct.run()
     np.testing.assert_array_equal(a.state, b.state)

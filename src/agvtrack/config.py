@@ -4,6 +4,10 @@ One TOML loader (:func:`read_toml`) and one schema per command, all here: the ru
 ``agvtrack simulate`` (:class:`RunConfig`, below), the experiment of ``agvtrack reproduce``
 (:class:`ExperimentConfig`) and the study of ``agvtrack robustness`` (:func:`load_study_config`).
 
+This module builds controllers and scenarios from settings, so it sits above
+:mod:`agvtrack.sim` and :mod:`agvtrack.control` and below :mod:`agvtrack.experiments`: it imports
+the first two, never the third (``docs/architecture.md``).
+
 A run configuration has four tables, each optional::
 
     [vehicle]      # any VehicleParams field, e.g. mass = 25.0
@@ -20,7 +24,7 @@ import dataclasses
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import (
@@ -172,6 +176,40 @@ class RunConfig(BaseModel):
         return self.to_scenario().run(progress=progress)
 
 
+def scenario_from_config(config: Mapping[str, Any]) -> Scenario:
+    """Build a :class:`~agvtrack.sim.Scenario` from a configuration mapping.
+
+    The mapping holds the tables ``vehicle``, ``reference``, ``controller`` and ``sim`` of
+    :class:`RunConfig`, every one optional, defaults as in ``agvtrack simulate``::
+
+        >>> from agvtrack.config import scenario_from_config
+        >>> tables = {"controller": {"name": "pid"}, "sim": {"duration": 1.0}}
+        >>> scenario_from_config(tables).run().state.shape
+        (1, 101, 5)
+
+    Parameters
+    ----------
+    config : Mapping
+        Table name -> table (a mapping of options).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ConfigError
+        Naming the field, for unknown tables or options and invalid values.
+    """
+    from agvtrack.sim.scenario import Scenario
+
+    if not isinstance(config, Mapping):
+        raise ConfigError("config", type(config).__name__, "a mapping of tables")
+    run = RunConfig.from_mapping(config)
+    vehicle, controller, reference = run.build()
+    return Scenario(vehicle, reference, controller, run.sim.simulate_kwargs())
+
+
 def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
     """Build :class:`VehicleParams` from a mapping, rejecting unknown names.
 
@@ -284,7 +322,6 @@ def check_experiment(config: ExperimentConfig) -> None:
         Naming the first bad field.
     """
     from agvtrack.control.neural import OnlineLMSettings
-    from agvtrack.experiments.paper import EXTRA_FIELDS
 
     check_integer("seed", config.seed, minimum=0)
     for field, value in _walk(config.model_dump(), ""):
@@ -293,7 +330,7 @@ def check_experiment(config: ExperimentConfig) -> None:
     check_array("data.offset_scale", config.data.offset_scale, (3,), "nonneg", "m, m, rad")
     if config.data.measurement_noise is not None:
         check_array("data.measurement_noise", config.data.measurement_noise, (5,), "nonneg")
-    OnlineLMSettings(**config.online.model_dump(exclude=EXTRA_FIELDS))
+    OnlineLMSettings(**config.online.model_dump(exclude=OnlineSettings.EXTRA_FIELDS))
     steps = config.duration / config.dt
     check_memory(
         "duration",
@@ -347,6 +384,9 @@ class OnlineSettings(_Model):
     error_gain: float = Field(5.0, description='gain of the "error" targets [V per unit]')
     extras: bool = Field(True, description="also run the extra online variants")
     undertrained_epochs: int = Field(2, ge=1, description="epochs of the under-trained start")
+
+    #: The fields of this table that OnlineLMSettings does not take (the experiment's own).
+    EXTRA_FIELDS: ClassVar[frozenset[str]] = frozenset({"extras", "undertrained_epochs"})
 
 
 class ClosedLoopSettings(_Model):

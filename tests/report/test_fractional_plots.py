@@ -47,9 +47,9 @@ def test_approximation_response_checks_shapes_and_frequencies() -> None:
         approximation_response(oustaloup(0.5), np.array([0.0, 1.0]))
 
 
-def test_old_import_path_still_works_and_warns() -> None:
+def test_the_plot_lives_in_report_only() -> None:
+    # agvtrack.fractional is core: reaching up into report for the plot would close a cycle
     import agvtrack.fractional as fractional
 
-    with pytest.warns(DeprecationWarning, match="agvtrack.report.fractional_plots"):
-        old = fractional.bode_plot
-    assert old is bode_plot
+    assert not hasattr(fractional, "bode_plot")
+    assert bode_plot.__module__ == "agvtrack.report.fractional_plots"

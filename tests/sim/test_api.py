@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agvtrack.config import scenario_from_config
 from agvtrack.control.fopid import FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.open_loop import OpenLoopController
@@ -21,7 +22,7 @@ from agvtrack.control.pid import PIDController
 from agvtrack.control.wrappers import Delay, Recorder, SensorNoise
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import SUMMARY_KEYS, Metrics
-from agvtrack.sim import Scenario, simulate
+from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle, Lemniscate, Line, RoundedSquare, Sinusoid
 from agvtrack.vehicle import Vehicle
 
@@ -186,7 +187,7 @@ def test_scenario_from_config_runs_what_simulate_runs() -> None:
         "controller": {"name": "fopid", "topology": "mixer"},
         "sim": {"duration": 2.0, "voltage_limit": 20.0},
     }
-    scenario = Scenario.from_config(config)
+    scenario = scenario_from_config(config)
     result = scenario.run()
     from agvtrack.vehicle import VehicleParams
 
@@ -200,9 +201,9 @@ def test_scenario_from_config_runs_what_simulate_runs() -> None:
     np.testing.assert_array_equal(result.state, direct.state)
     assert scenario.run(duration=1.0).t[-1] == pytest.approx(1.0)
     with pytest.raises(ConfigError, match=r"sim.dt"):
-        Scenario.from_config({"sim": {"dt": -1.0}})
+        scenario_from_config({"sim": {"dt": -1.0}})
     with pytest.raises(ConfigError, match=r"controller.gain"):
-        Scenario.from_config({"controller": {"name": "pid", "gain": 3.0}})
+        scenario_from_config({"controller": {"name": "pid", "gain": 3.0}})
 
 
 def test_typed_metrics_hold_the_summary_and_read_like_the_dict() -> None:

@@ -287,8 +287,8 @@ class StepTimer(_Wrapper):
 
     Examples
     --------
-    >>> from agvtrack.sim import Scenario
-    >>> scenario = Scenario.from_config({"controller": {"name": "pid"}, "sim": {"duration": 0.5}})
+    >>> from agvtrack.config import scenario_from_config
+    >>> scenario = scenario_from_config({"controller": {"name": "pid"}, "sim": {"duration": 0.5}})
     >>> scenario.controller = StepTimer(scenario.controller)
     >>> _ = scenario.run()
     >>> scenario.controller.calls, scenario.controller.step_seconds.shape

@@ -74,7 +74,7 @@ CONTROLLERS = ("fopid", "nn", "nn_online", "nn_closed_loop", "kanayama", "paper_
 #: Position-aware trackers that can join the comparison (registry names, shipped gains/weights).
 BASELINES = ("nn_tracker", "lqr", "pure_pursuit", "nmpc")
 #: The networks: loop → (name, layer sizes, transfer functions) as in the paper.
-EXTRA_FIELDS = {"extras", "undertrained_epochs"}
+EXTRA_FIELDS = OnlineSettings.EXTRA_FIELDS
 NETWORKS = {
     "heading": ("orientation", (3, 7, 1), ("tansig", "purelin")),
     "speed": ("velocity", (3, 10, 1), ("purelin", "tansig")),

@@ -12,7 +12,8 @@ Sampled realisation (:mod:`agvtrack.fractional.discrete`)
 Analysis (:mod:`agvtrack.fractional.frequency`)
     :func:`fopid_frequency_response`, :func:`zpk_frequency_response`,
     :func:`approximation_response`, :func:`crossover_warning` (numbers only; the Bode plot is
-    :func:`agvtrack.report.fractional_plots.bode_plot`).
+    :func:`agvtrack.report.fractional_plots.bode_plot`: this core package imports nothing from
+    the layers above it, matplotlib included).
 """
 
 from agvtrack.fractional.discrete import DigitalFilter, SOSFilter, discretize
@@ -60,19 +61,3 @@ __all__ = [
     "split_order",
     "zpk_frequency_response",
 ]
-
-
-def __getattr__(name: str) -> object:
-    # Deprecated: the plot moved to agvtrack.report so that this package needs no matplotlib.
-    if name == "bode_plot":
-        import warnings
-
-        from agvtrack.report.fractional_plots import bode_plot
-
-        warnings.warn(
-            "agvtrack.fractional.bode_plot moved to agvtrack.report.fractional_plots.bode_plot",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return bode_plot
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

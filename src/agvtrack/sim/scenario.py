@@ -1,12 +1,13 @@
 """A scenario: vehicle + reference(s) + controller + simulation settings, runnable as one object.
 
-Built directly or from a configuration mapping with the ``[vehicle]``, ``[reference]``,
-``[controller]`` and ``[sim]`` tables of :mod:`agvtrack.config` (the same schema as
-``agvtrack simulate --config``), so that the library, not each command, assembles a run::
+Built directly, or from a configuration mapping with the ``[vehicle]``, ``[reference]``,
+``[controller]`` and ``[sim]`` tables (the same schema as ``agvtrack simulate --config``) by
+:func:`agvtrack.config.scenario_from_config`, so that the library, not each command, assembles a
+run. The settings layer sits above the simulator, so the builder lives there, not here::
 
-    >>> from agvtrack.sim import Scenario
+    >>> from agvtrack.config import scenario_from_config
     >>> config = {"controller": {"name": "pid"}, "sim": {"duration": 1.0}}
-    >>> scenario = Scenario.from_config(config)
+    >>> scenario = scenario_from_config(config)
     >>> result = scenario.run()
     >>> result.state.shape
     (1, 101, 5)
@@ -14,12 +15,11 @@ Built directly or from a configuration mapping with the ``[vehicle]``, ``[refere
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from agvtrack.control.base import Controller
-from agvtrack.errors import ConfigError
 from agvtrack.sim.result import SimResult
 from agvtrack.sim.simulate import simulate
 from agvtrack.trajectory import Reference
@@ -48,24 +48,6 @@ class Scenario:
     reference: Reference | Sequence[Reference]
     controller: Controller
     settings: dict[str, Any] = field(default_factory=dict)
-
-    @classmethod
-    def from_config(cls, config: Mapping[str, Any]) -> Scenario:
-        """Build from a configuration mapping (tables ``vehicle``, ``reference``, ``controller``,
-        ``sim``; every one optional, defaults as in ``agvtrack simulate``).
-
-        Raises
-        ------
-        ConfigError
-            Naming the field, for unknown tables or options and invalid values.
-        """
-        from agvtrack.config import RunConfig
-
-        if not isinstance(config, Mapping):
-            raise ConfigError("config", type(config).__name__, "a mapping of tables")
-        run = RunConfig.from_mapping(config)
-        vehicle, controller, reference = run.build()
-        return cls(vehicle, reference, controller, run.sim.simulate_kwargs())
 
     def run(self, **overrides: Any) -> SimResult:
         """Simulate the scenario; ``overrides`` replace settings for this run only."""

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import platform
 import sys
-import time
+from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, friendly_errors, stdout
@@ -95,6 +94,8 @@ def benchmark_command(
     force: Force = False,
 ) -> None:
     """Run every controller on every evaluation run; write leaderboard.json/.md and report.html."""
+    from agvtrack.app.benchmark import BenchmarkSettings, run_benchmark_pipeline
+
     integer("--seed", seed, minimum=0)
     if tune_baselines and select_position_gains:
         raise ConfigError("--select-position-gains", True, "not together with --tune-baselines")
@@ -104,109 +105,45 @@ def benchmark_command(
     if select_position_gains:
         _select_position_gains(out, controllers, baseline_gains, force)
         return
-    from dataclasses import replace
-
-    from agvtrack.cli.robustness import open_client
-    from agvtrack.experiments import benchmark as bench
-    from agvtrack.experiments.suites import EVALUATION_SUITE, quick_suite
-    from agvtrack.io import RunFolder, atomic_write_text, write_json
-    from agvtrack.progress import progress_bar
-
-    names = parse_controller_list(controllers)
-    if seeds is not None and (seeds < 2):
-        raise ConfigError("--seeds", seeds, "an integer >= 2")
-    if chunk_size is not None and (chunk_size < 1 or chunk_size % 5):
-        raise ConfigError("--chunk-size", chunk_size, "a positive multiple of 5 seeds")
-    if tracker_weights is not None and not tracker_weights.is_file():
-        raise ConfigError("--tracker-weights", str(tracker_weights), "an existing weights file")
-    suite = EVALUATION_SUITE
-    if quick:
-        suite = quick_suite(EVALUATION_SUITE, duration=20.0, count=len(EVALUATION_SUITE))
-    if seeds is not None:
-        suite = tuple(replace(s, seeds=seeds) if s.stochastic else s for s in suite)
-    if duration is not None:
-        if not (duration > 0 and duration < 1e4):
-            raise ConfigError("--duration", duration, "a number of seconds in (0, 1e4)")
-        suite = tuple(replace(s, duration=min(s.duration, duration)) for s in suite)
-    command = "agvtrack " + " ".join(sys.argv[1:])
-    if baseline_gains is not None and not baseline_gains.is_file():
-        raise ConfigError("--baseline-gains", str(baseline_gains), "an existing gains file")
-    if untuned and baseline_gains is not None:
-        raise ConfigError("--untuned", True, "not together with --baseline-gains")
-    if untuned and position_gains is not None:
-        raise ConfigError("--untuned", True, "not together with --position-gains")
-    if position_gains is not None and not position_gains.is_file():
-        raise ConfigError("--position-gains", str(position_gains), "an existing gains file")
-    selected = [name for name in names if name in bench.POSITION_SELECTED]
-    if untuned and selected:
-        if controllers is not None:
-            raise ConfigError("--untuned", True, f"not together with {selected[0]}")
-        names, selected = [name for name in names if name not in selected], []
-    tables: dict[str, dict] = {name: {"name": name} for name in names}
-    if not untuned:
-        from agvtrack.experiments.tune_baselines import (
-            baseline_tables,
-            load_baseline_gains,
-            load_position_gains,
-            position_selected_tables,
-        )
-
-        tuned = baseline_tables(load_baseline_gains(baseline_gains))
-        tables |= {name: tuned[name] for name in names if name in tuned}
-        if selected:
-            positioned = position_selected_tables(load_position_gains(position_gains))
-            for name in selected:
-                if name not in positioned:
-                    raise ConfigError("--position-gains", name, f"a file with {selected}")
-                tables[name] = positioned[name]
-    if "nn_tracker" in tables and tracker_weights is not None:
-        tables["nn_tracker"]["path"] = str(tracker_weights.resolve())
-    start = time.perf_counter()
-    # Enter the run folder before the work: an unusable --out is found at once, and a failed
-    # or interrupted run leaves OUT.failed.
-    with RunFolder(out, force=force, command="benchmark") as folder, ExitStack() as stack:
-        client = None
-        if scheduler is not None:
-            client, _ = open_client(scheduler, stack)
-        if "nn" in tables:
-            console.print("training the paper's imitator (nn) as reproduce does", highlight=False)
-            tables["nn"] = bench.paper_imitator_table(seed, quick=quick)
-        bar = stack.enter_context(progress_bar(transient=True))
-        total = sum(len(range(0, sc.seeds, chunk_size or sc.seeds)) for sc in suite) * len(tables)
-        task = bar.add_task("benchmark tasks", total=total)
-
-        def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        result = bench.run_benchmark(
-            tables, suite, chunk_size=chunk_size, client=client, progress=progress
-        )
-        wall = time.perf_counter() - start
-        board = bench.leaderboard(result)
-        board["info"] |= {
-            "command": command,
-            "quick": quick,
-            "scheduler": scheduler or "in-process",
-            "baseline_gains": "untuned defaults"
-            if untuned
-            else str(baseline_gains or "shipped agvtrack/data/baseline_gains.json"),
-            "position_gains": str(position_gains or "shipped agvtrack/data/position_gains.json")
-            if selected
-            else None,
-            "total_wall_time": wall,
-            "machine": f"{platform.system()} {platform.machine()}, "
-            f"python {platform.python_version()}",
-            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-        }
-        write_json(folder / "leaderboard.json", board, kind="benchmark_leaderboard")
-        atomic_write_text(folder / "leaderboard.md", bench.leaderboard_markdown(board) + "\n")
-        from agvtrack.report.benchmark import write_benchmark_report
-
-        write_benchmark_report(folder, result, board)
+    settings = BenchmarkSettings(
+        names=parse_controller_list(controllers),
+        names_given=controllers is not None,
+        quick=quick,
+        seeds=seeds,
+        duration=duration,
+        chunk_size=chunk_size,
+        tracker_weights=tracker_weights,
+        seed=seed,
+        untuned=untuned,
+        baseline_gains=baseline_gains,
+        position_gains=position_gains,
+        scheduler=scheduler,
+        command=_command_line(),
+    )
+    wall = run_benchmark_pipeline(
+        settings, out, force=force, open_client=_client_opener(scheduler), log=_log
+    )
     stdout.print(
         f"leaderboard: {out}/leaderboard.md, report: {out}/report.html ({wall:.0f} s)",
         highlight=False,
     )
+
+
+def _command_line() -> str:
+    return "agvtrack " + " ".join(sys.argv[1:])
+
+
+def _log(line: str) -> None:
+    console.print(line, highlight=False)
+
+
+def _client_opener(scheduler: str | None) -> Callable[[ExitStack], Any] | None:
+    """Opens the ``--scheduler`` client within a stack, or ``None`` for in-process runs."""
+    if scheduler is None:
+        return None
+    from agvtrack.cli.robustness import open_client
+
+    return lambda stack: open_client(scheduler, stack)[0]
 
 
 def _tune_baselines(
@@ -217,15 +154,8 @@ def _tune_baselines(
     Without ``--controllers`` the five classical baselines; ``nmpc`` only when named (one
     evaluation of the training batch is 5400 IPOPT solves: give it ``--scheduler``).
     """
-    from agvtrack.cli.robustness import open_client
-    from agvtrack.experiments.tune_baselines import (
-        ALL_TUNABLE_BASELINES,
-        BASELINE_GAINS_KIND,
-        TUNABLE_BASELINES,
-        BaselineTuningSettings,
-        tune_baselines,
-    )
-    from agvtrack.io import RunFolder, write_json
+    from agvtrack.app.benchmark import tune_baseline_gains_file
+    from agvtrack.experiments.tune_baselines import ALL_TUNABLE_BASELINES, TUNABLE_BASELINES
 
     if controllers is None:
         names = list(TUNABLE_BASELINES)
@@ -236,27 +166,15 @@ def _tune_baselines(
                 raise ConfigError(
                     "--controllers", name, f"baselines among {list(ALL_TUNABLE_BASELINES)}"
                 )
-    settings = BaselineTuningSettings(seed=seed)
-    settings.check()
-    command = "agvtrack " + " ".join(sys.argv[1:])
-    start = time.perf_counter()
-    with (
-        RunFolder(out, force=force, command="benchmark --tune-baselines") as folder,
-        ExitStack() as stack,
-    ):
-        client = open_client(scheduler, stack)[0] if scheduler is not None else None
-        gains = tune_baselines(
-            names,
-            settings,
-            command=command,
-            log=lambda line: console.print(line, highlight=False),
-            client=client,
-        )
-        gains["provenance"]["machine"] = (
-            f"{platform.system()} {platform.machine()}, python {platform.python_version()}"
-        )
-        write_json(folder / "baseline_gains.json", gains, kind=BASELINE_GAINS_KIND)
-    wall = time.perf_counter() - start
+    wall = tune_baseline_gains_file(
+        names,
+        out,
+        seed=seed,
+        command=_command_line(),
+        force=force,
+        open_client=_client_opener(scheduler),
+        log=_log,
+    )
     stdout.print(f"tuned gains: {out}/baseline_gains.json ({wall:.0f} s)", highlight=False)
 
 
@@ -269,39 +187,16 @@ def _select_position_gains(
     pure_pursuit (or those named in ``--controllers``), from the shipped tuned gains or
     ``--baseline-gains``.
     """
-    from agvtrack.experiments.tune_baselines import (
-        POSITION_BASELINES,
-        POSITION_GAINS_KIND,
-        load_baseline_gains,
-        select_position_gains,
-    )
-    from agvtrack.io import RunFolder, write_json
+    from agvtrack.app.benchmark import select_position_gains_file
+    from agvtrack.experiments.tune_baselines import POSITION_BASELINES
 
     names = list(POSITION_BASELINES) if controllers is None else parse_controller_list(controllers)
     for name in names:
         if name not in POSITION_BASELINES:
             raise ConfigError("--controllers", name, f"baselines among {list(POSITION_BASELINES)}")
-    if baseline_gains is not None and not baseline_gains.is_file():
-        raise ConfigError("--baseline-gains", str(baseline_gains), "an existing gains file")
-    gains = load_baseline_gains(baseline_gains)
-    command = "agvtrack " + " ".join(sys.argv[1:])
-    start = time.perf_counter()
-    with RunFolder(out, force=force, command="benchmark --select-position-gains") as folder:
-        selected = select_position_gains(
-            names,
-            gains,
-            command=command,
-            log=lambda line: console.print(line, highlight=False),
-        )
-        selected["provenance"]["start"] = (
-            str(baseline_gains) if baseline_gains else "shipped agvtrack/data/baseline_gains.json"
-        )
-        selected["provenance"]["machine"] = (
-            f"{platform.system()} {platform.machine()}, python {platform.python_version()}"
-        )
-        selected["provenance"]["wall_time"] = time.perf_counter() - start
-        write_json(folder / "position_gains.json", selected, kind=POSITION_GAINS_KIND)
-    wall = time.perf_counter() - start
+    wall = select_position_gains_file(
+        names, out, baseline_gains=baseline_gains, command=_command_line(), force=force, log=_log
+    )
     stdout.print(
         f"position-selected gains: {out}/position_gains.json ({wall:.0f} s)", highlight=False
     )

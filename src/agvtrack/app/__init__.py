@@ -1,0 +1,1 @@
+"""Pipelines users run (reproduce, benchmark, ...): experiments plus their reports, no CLI."""

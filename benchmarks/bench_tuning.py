@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from agvtrack.tuning import tune_controller
+from agvtrack.tuning import SearchOptions, TuningProblem, tune_controller
 
 
 def main() -> None:
@@ -38,10 +38,8 @@ def main() -> None:
         marks.append(time.perf_counter() - start)
 
     result = tune_controller(
-        args.controller,
-        args.topology,
-        popsize=args.popsize,
-        generations=args.generations,
+        TuningProblem(kind=args.controller, topology=args.topology),
+        SearchOptions(popsize=args.popsize, generations=args.generations),
         progress=progress,
     )
     total = time.perf_counter() - start

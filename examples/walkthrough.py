@@ -33,7 +33,7 @@ from agvtrack.report.html import Section, Table, write_report
 from agvtrack.report.reproduce import METRIC_COLUMNS, metric_table
 from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import Circle
-from agvtrack.tuning import tune_controller
+from agvtrack.tuning import SearchOptions, TuningProblem, tune_controller
 from agvtrack.vehicle import Vehicle
 
 VOLTAGE_LIMIT = 24.0  # [V], the paper's actuator
@@ -73,14 +73,14 @@ def main(argv: list[str] | None = None) -> Path:
 
     # 2. tune the PID briefly (the search starts from the shipped gains)
     tuned = tune_controller(
-        "pid",
-        "paper",
-        reference=circle,
-        popsize=8 if args.quick else 20,
-        generations=3 if args.quick else 20,
-        refine=not args.quick,
-        seed=args.seed,
-        initial="default",
+        TuningProblem(kind="pid", topology="paper", reference=circle),
+        SearchOptions(
+            popsize=8 if args.quick else 20,
+            generations=3 if args.quick else 20,
+            refine=not args.quick,
+            seed=args.seed,
+            initial="default",
+        ),
         compare=False,
     )
     results["pid_tuned"] = run(tuned.controller())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -20,6 +21,7 @@ from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle
 from agvtrack.tuning import (
     SENSOR_NOISE,
+    SearchOptions,
     SearchResult,
     TuningProblem,
     default_bounds,
@@ -221,7 +223,8 @@ def test_diverged_members_cost_infinity() -> None:
 
 def test_short_closed_loop_tune_lowers_the_cost_below_the_start_point() -> None:
     result = tune_controller(
-        "fopid", "paper", duration=5.0, popsize=8, generations=3, refine_iterations=3, seed=0
+        TuningProblem(kind="fopid", topology="paper", duration=5.0),
+        SearchOptions(popsize=8, generations=3, refine_iterations=3, seed=0),
     )
     assert result.start_cost is not None
     assert result.cost < result.start_cost
@@ -295,8 +298,11 @@ def test_tuned_fopid_defaults_beat_the_tuned_pid(topology: str) -> None:
     ],
 )
 def test_bad_options_are_rejected_naming_the_field(options: dict, field: str) -> None:
+    problem_fields = {f.name for f in dataclasses.fields(TuningProblem)}
+    problem = {k: v for k, v in options.items() if k in problem_fields}
+    search = {k: v for k, v in options.items() if k not in problem_fields}
     with pytest.raises(ConfigError) as info:
-        tune_controller(**options)
+        tune_controller(TuningProblem(**problem), SearchOptions(**search))
     assert info.value.field == field
     assert str(info.value).startswith(f"{field}: got ")
 

@@ -10,9 +10,10 @@ the best point with a bounded, batched compass (pattern) search.
 Tuning
 ------
 :class:`TuningProblem` turns parameter vectors into batched controllers, simulates them on a
-reference and scores each member; :func:`tune_controller` runs a search on it and returns a
-:class:`TuneResult` (gains per loop, cost, history, comparison with the shipped defaults). The
-command ``agvtrack tune`` is a thin layer over :func:`tune_controller` (see ``docs/tuning.md``).
+reference and scores each member; :func:`tune_controller` runs a search on it (how it
+searches: a :class:`SearchOptions`) and returns a :class:`TuneResult` (gains per loop, cost,
+history, comparison with the shipped defaults). The command ``agvtrack tune`` is a thin layer
+over :func:`tune_controller` (see ``docs/tuning.md``).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ __all__ = [
     "ORDER_BOUNDS",
     "PENALTY",
     "SENSOR_NOISE",
+    "SearchOptions",
     "SearchResult",
     "TuneResult",
     "TuningProblem",
@@ -772,59 +774,16 @@ class TuneResult:
         }
 
 
-def tune_controller(
-    kind: str = "fopid",
-    topology: str = "paper",
-    reference: Reference | None = None,
-    cost: str = "itae",
-    effort_weight: float = 0.0,
-    position_weight: float = 0.0,
-    voltage_cap: float | None = defaults.VOLTAGE_LIMIT,
-    method: str = "de",
-    popsize: int = 40,
-    generations: int = 60,
-    bounds: np.ndarray | list | None = None,
-    seed: int | None = 0,
-    refine: bool = True,
-    realization: str = "oustaloup",
-    progress: TuneProgress | None = None,
-    *,
-    duration: float | None = None,
-    initial: np.ndarray | str | None = "auto",
-    refine_iterations: int = 40,
-    derivative_filter: float = DERIVATIVE_FILTER,
-    vehicle_params: VehicleParams | None = None,
-    measurement_noise: tuple[float, ...] | list[float] | None = SENSOR_NOISE,
-    noise_seed: int = 0,
-    compare: bool = True,
-) -> TuneResult:
-    """Tune a two-loop PID or FOPID on a reference by a batched population search.
-
-    Every generation is ONE simulation of the whole population (gains and orders of shape
-    ``(P,)``); then, with ``refine``, a batched compass search polishes the best point. The cost
-    is described in :class:`TuningProblem`.
+@dataclass(frozen=True)
+class SearchOptions:
+    """How :func:`tune_controller` searches (the problem itself is a :class:`TuningProblem`).
 
     Parameters
     ----------
-    kind : {"fopid", "pid"}
-        Controller family (10 parameters for FOPID, 6 for PID).
-    topology : {"paper", "mixer"}
-        Loop pairing.
-    reference : Reference, optional
-        Trajectory; the paper's circle by default.
-    cost : {"itae", "ise", "iae", "itse"}
-        Criterion applied to the heading and speed errors.
-    effort_weight : float
-        Weight on ``∫(E_R² + E_L²) dt`` [V²·s].
-    position_weight : float
-        Weight on the criterion of the position error [m].
-    voltage_cap : float or None
-        Peak voltage [V] above which ``PENALTY`` (10) per volt is added; ``None``: no cap.
-        With the default 24 V the tuned loops never saturate a 24 V drive on the tuning run.
     method : {"de", "pso"}
         Differential evolution (DE/rand/1/bin, F = 0.7, CR = 0.9) or particle swarm.
     popsize, generations : int
-        Population size and number of generations.
+        Population size (>= 4 for DE, >= 2 for PSO) and number of generations (>= 1).
     bounds : array_like, shape (d, 2), optional
         Search box; :func:`default_bounds` if omitted (gains in [0, 1000], orders in
         [0.01, 1.99]). Orders must stay inside (0, 2).
@@ -832,33 +791,180 @@ def tune_controller(
         Seed of the search.
     refine : bool
         Polish the best point with :func:`refine` (at most ``refine_iterations`` batches of 2d).
-    realization : {"oustaloup", "refined", "gl"}
-        FOPID operator realisation (the shipped defaults are tuned for ``"oustaloup"``).
-    progress : callable, optional
-        Called as ``progress(step, total, best_cost)`` after each generation and refinement
-        batch (``total = generations + refine_iterations``; the last call has step = total).
-    duration : float, optional
-        Simulated time [s] (default: the reference's duration).
+    refine_iterations : int
+        Maximum number of compass-search batches.
     initial : "auto", "pid", "default", None or array_like (d,) or (k, d)
         Start points placed in the initial population. ``"pid"``: the default PID gains of the
         topology (:data:`~agvtrack.control.pid.DEFAULT_GAINS`), with λ = μ = 1 for FOPID, where
         that point *is* the PID exactly, so the FOPID result is never worse than the default
-        PID. ``"default"``: the current default of ``kind``. ``None``: random population only.
-        ``"auto"`` (default): ``"pid"`` for FOPID and ``None`` for PID, so that re-running the
-        documented commands reproduces the shipped defaults exactly (a PID search seeded with
-        its own previous result would not).
-    refine_iterations : int
-        Maximum number of compass-search batches.
-    derivative_filter : float
-        Fixed derivative filter time constant [s] of both loops.
-    vehicle_params : VehicleParams, optional
-        Plant parameters.
-    measurement_noise : sequence of float or None
-        σ of the sensor noise on ``(x, y, θ, v, ω)`` in the tuning runs; default
-        :data:`SENSOR_NOISE` (2 mrad heading, 2 mm/s speed, this project's default sensor
-        model). One realisation shared by all members; ``None`` or zeros: noise-free.
-    noise_seed : int
-        Seed of that realisation.
+        PID. ``"default"``: the current default of the problem's kind. ``None``: random
+        population only. ``"auto"`` (default): ``"pid"`` for FOPID and ``None`` for PID, so
+        that re-running the documented commands reproduces the shipped defaults exactly (a PID
+        search seeded with its own previous result would not).
+
+    Raises
+    ------
+    ConfigError
+        Naming the field (``tune.method``, ``tune.popsize``, ...); the bounds and an initial
+        array are checked against the problem by :func:`tune_controller`.
+    """
+
+    method: str = "de"
+    popsize: int = 40
+    generations: int = 60
+    bounds: np.ndarray | list | None = None
+    seed: int | None = 0
+    refine: bool = True
+    refine_iterations: int = 40
+    initial: np.ndarray | str | None = "auto"
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError("tune.method", self.method, f"one of {list(METHODS)}")
+        minimum = 4 if self.method == "de" else 2
+        object.__setattr__(self, "popsize", _count("tune.popsize", self.popsize, minimum))
+        object.__setattr__(self, "generations", _count("tune.generations", self.generations, 1))
+        iterations = _count("tune.refine_iterations", self.refine_iterations, 0)
+        object.__setattr__(self, "refine_iterations", iterations)
+        seed = self.seed
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)):
+            raise ConfigError("tune.seed", seed, "an integer or None")
+        if isinstance(self.initial, str) and self.initial not in ("auto", "pid", "default"):
+            raise ConfigError(
+                "tune.initial", self.initial, "'auto', 'pid', 'default', None or an array"
+            )
+
+    @property
+    def total_steps(self) -> int:
+        """Generations plus refinement batches: the ``total`` of the progress calls."""
+        return self.generations + (self.refine_iterations if self.refine else 0)
+
+    def settings(self, box: np.ndarray) -> dict[str, Any]:
+        """JSON-able description of the search in ``box`` (for the record)."""
+        initial = self.initial
+        return {
+            "method": self.method,
+            "popsize": self.popsize,
+            "generations": self.generations,
+            "seed": self.seed,
+            "refine": self.refine,
+            "refine_iterations": self.refine_iterations if self.refine else 0,
+            "bounds": box.tolist(),
+            "initial": initial if isinstance(initial, str) or initial is None else "given",
+        }
+
+
+def _search_box(problem: TuningProblem, search: SearchOptions) -> np.ndarray:
+    """The search bounds, checked against the problem's parameters."""
+    d = len(problem.names)
+    bounds = search.bounds
+    box = default_bounds(problem.kind) if bounds is None else check_bounds(bounds)
+    if box.shape[0] != d:
+        raise ConfigError("tune.bounds", bounds, f"{d} [lower, upper] pairs for {problem.kind}")
+    for i, name in enumerate(problem.names):
+        if name.endswith(("lam", "mu")) and not (box[i, 0] > 0 and box[i, 1] < 2):
+            raise ConfigError("tune.bounds", box[i].tolist(), f"{name} bounds inside (0, 2)")
+    return box
+
+
+def _start_rows(
+    problem: TuningProblem, search: SearchOptions, box: np.ndarray
+) -> np.ndarray | None:
+    """The start points of the initial population, clipped to the box (``None``: none)."""
+    initial = search.initial
+    if not isinstance(initial, str):
+        start = initial
+    elif initial == "auto":
+        start = _pid_point(problem) if problem.kind == "fopid" else None
+    else:
+        start = _pid_point(problem) if initial == "pid" else _default_point(problem)
+    rows = _initial_rows(start, len(problem.names), search.popsize)
+    return None if rows is None else np.clip(rows, box[:, 0], box[:, 1])
+
+
+def _search(
+    problem: TuningProblem,
+    search: SearchOptions,
+    box: np.ndarray,
+    rows: np.ndarray | None,
+    progress: TuneProgress | None,
+) -> tuple[SearchResult, float | None]:
+    """The population search, then the refinement; the found point and the start's cost."""
+    total = search.total_steps
+
+    def report(offset: int) -> Progress | None:
+        if progress is None:
+            return None
+        return lambda step, best: progress(offset + step, total, best)
+
+    method = differential_evolution if search.method == "de" else particle_swarm
+    found = method(
+        problem,
+        box,
+        popsize=search.popsize,
+        generations=search.generations,
+        seed=search.seed,
+        initial=rows,
+        progress=report(0),
+    )
+    start_cost = None
+    if rows is not None:
+        # the initial population's first members are the start points; its cost is recomputed
+        # here only for the record (one cheap simulation)
+        start_cost = float(problem(rows[:1])[0])
+    if search.refine:
+        found = _compass(
+            problem,
+            found,
+            box,
+            iterations=search.refine_iterations,
+            progress=report(search.generations),
+        )
+    if progress is not None:
+        progress(total, total, found.cost)
+    return found, start_cost
+
+
+def _compare(problem: TuningProblem, x: np.ndarray) -> tuple[dict[str, float], dict]:
+    """Costs and runs of the tuned point, the current default and (FOPID) the default PID."""
+    labels = ["tuned", "default"] + (["pid"] if problem.kind == "fopid" else [])
+    points = [x, _default_point(problem)]
+    if problem.kind == "fopid":
+        points.append(_pid_point(problem))
+    batch = problem.simulate(np.stack(points))
+    costs = problem.score(batch)
+    comparison = {label: float(c) for label, c in zip(labels, costs, strict=True)}
+    return comparison, {label: _member(batch, i) for i, label in enumerate(labels)}
+
+
+def tune_controller(
+    problem: TuningProblem | None = None,
+    search: SearchOptions | None = None,
+    *,
+    progress: TuneProgress | None = None,
+    compare: bool = True,
+) -> TuneResult:
+    """Tune a two-loop PID or FOPID on a reference by a batched population search.
+
+    Every generation is ONE simulation of the whole population (gains and orders of shape
+    ``(P,)``); then, with ``search.refine``, a batched compass search polishes the best point.
+    The cost is described in :class:`TuningProblem`::
+
+        problem = TuningProblem(kind="fopid", topology="paper", duration=5.0)
+        result = tune_controller(problem, SearchOptions(popsize=8, generations=3))
+
+    Parameters
+    ----------
+    problem : TuningProblem, optional
+        Controller family, topology, reference, cost, plant and sensor noise
+        (``TuningProblem()``, the command's defaults, if omitted). With the default 24 V
+        ``voltage_cap`` the tuned loops never saturate a 24 V drive on the tuning run.
+    search : SearchOptions, optional
+        Method, population, generations, bounds, seed, refinement and start points
+        (``SearchOptions()`` if omitted).
+    progress : callable, optional
+        Called as ``progress(step, total, best_cost)`` after each generation and refinement
+        batch (``total = generations + refine_iterations``; the last call has step = total).
     compare : bool
         Simulate the tuned gains against the defaults (fills ``comparison`` and ``runs``).
 
@@ -871,89 +977,13 @@ def tune_controller(
     ConfigError
         For any invalid option; the message names the field (``tune.cost``, ...).
     """
-    problem = TuningProblem(
-        kind=kind,
-        topology=topology,
-        reference=reference,
-        cost=cost,
-        effort_weight=effort_weight,
-        position_weight=position_weight,
-        voltage_cap=voltage_cap,
-        duration=duration,
-        realization=realization,
-        derivative_filter=derivative_filter,
-        vehicle_params=vehicle_params,
-        measurement_noise=measurement_noise,
-        noise_seed=noise_seed,
-    )
-    if method not in METHODS:
-        raise ConfigError("tune.method", method, f"one of {list(METHODS)}")
-    popsize = _count("tune.popsize", popsize, 4 if method == "de" else 2)
-    generations = _count("tune.generations", generations, 1)
-    refine_iterations = _count("tune.refine_iterations", refine_iterations, 0)
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)):
-        raise ConfigError("tune.seed", seed, "an integer or None")
-    d = len(problem.names)
-    box = default_bounds(kind) if bounds is None else check_bounds(bounds)
-    if box.shape[0] != d:
-        raise ConfigError("tune.bounds", bounds, f"{d} [lower, upper] pairs for {kind}")
-    for i, name in enumerate(problem.names):
-        if name.endswith(("lam", "mu")) and not (box[i, 0] > 0 and box[i, 1] < 2):
-            raise ConfigError("tune.bounds", box[i].tolist(), f"{name} bounds inside (0, 2)")
-    if isinstance(initial, str):
-        if initial not in ("auto", "pid", "default"):
-            raise ConfigError("tune.initial", initial, "'auto', 'pid', 'default', None or an array")
-        if initial == "auto":
-            start = _pid_point(problem) if problem.kind == "fopid" else None
-        else:
-            start = _pid_point(problem) if initial == "pid" else _default_point(problem)
-    else:
-        start = initial
-    rows = _initial_rows(start, d, popsize)
-    if rows is not None:
-        rows = np.clip(rows, box[:, 0], box[:, 1])
-
-    total = generations + (refine_iterations if refine else 0)
-
-    def report(offset: int) -> Progress | None:
-        if progress is None:
-            return None
-        return lambda step, best: progress(offset + step, total, best)
-
-    search = differential_evolution if method == "de" else particle_swarm
+    problem = TuningProblem() if problem is None else problem
+    search = SearchOptions() if search is None else search
+    box = _search_box(problem, search)
+    rows = _start_rows(problem, search, box)
     wall = time.perf_counter()
-    found = search(
-        problem,
-        box,
-        popsize=popsize,
-        generations=generations,
-        seed=seed,
-        initial=rows,
-        progress=report(0),
-    )
-    start_cost = None
-    if rows is not None:
-        # the initial population's first members are the start points; its cost is recomputed
-        # here only for the record (one cheap simulation)
-        start_cost = float(problem(rows[:1])[0])
-    if refine:
-        found = _compass(
-            problem, found, box, iterations=refine_iterations, progress=report(generations)
-        )
-    if progress is not None:
-        progress(total, total, found.cost)
+    found, start_cost = _search(problem, search, box, rows, progress)
     wall = time.perf_counter() - wall
-
-    settings = problem.settings() | {
-        "method": method,
-        "popsize": popsize,
-        "generations": generations,
-        "seed": seed,
-        "refine": refine,
-        "refine_iterations": refine_iterations if refine else 0,
-        "bounds": box.tolist(),
-        "initial": initial if isinstance(initial, str) or initial is None else "given",
-    }
     result = TuneResult(
         kind=problem.kind,
         topology=problem.topology,
@@ -966,15 +996,8 @@ def tune_controller(
         nfev=found.nfev,
         wall_time=wall,
         method=found.method,
-        settings=settings,
+        settings=problem.settings() | search.settings(box),
     )
     if compare:
-        labels = ["tuned", "default"] + (["pid"] if problem.kind == "fopid" else [])
-        points = [found.x, _default_point(problem)]
-        if problem.kind == "fopid":
-            points.append(_pid_point(problem))
-        batch = problem.simulate(np.stack(points))
-        costs = problem.score(batch)
-        result.comparison = {label: float(c) for label, c in zip(labels, costs, strict=True)}
-        result.runs = {label: _member(batch, i) for i, label in enumerate(labels)}
+        result.comparison, result.runs = _compare(problem, found.x)
     return result

@@ -52,7 +52,13 @@ def tune_command(
     force: Force = False,
 ) -> None:
     """Tune a two-loop PID or FOPID on the paper's circle; write gains, history and figures."""
-    from agvtrack.tuning import KINDS, default_bounds, tune_controller
+    from agvtrack.tuning import (
+        KINDS,
+        SearchOptions,
+        TuningProblem,
+        default_bounds,
+        tune_controller,
+    )
 
     if controller not in KINDS:
         raise ConfigError("--controller", controller, f"one of {list(KINDS)}")
@@ -86,23 +92,25 @@ def tune_command(
 
     with RunFolder(out, force=force, command="tune") as folder:
         with bar:
-            result = tune_controller(
-                controller,
-                topology,
+            problem = TuningProblem(
+                kind=controller,
+                topology=topology,
                 cost=cost,
                 effort_weight=effort_weight,
                 position_weight=position_weight,
                 voltage_cap=voltage_cap,
+                duration=duration,
+                measurement_noise=noise,
+            )
+            search = SearchOptions(
                 method=method,
                 popsize=popsize,
                 generations=generations,
                 seed=seed,
                 bounds=bounds,
                 refine=refine,
-                progress=progress,
-                duration=duration,
-                measurement_noise=noise,
             )
+            result = tune_controller(problem, search, progress=progress)
         if not math.isfinite(result.cost):
             raise ConfigError(
                 "--generations",

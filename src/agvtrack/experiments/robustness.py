@@ -622,19 +622,8 @@ def robustness_study(
     if dt > duration:
         raise ConfigError("dt", dt, f"a number in (0, duration = {duration}] [s]")
     widths = _check_variations(variations)
-    members = samples if chunk_size is None else min(chunk_size, samples)
-    steps = duration / dt
-    n_states = Vehicle(nominal).n_states
-    # the drawn samples and per-sample metrics of every controller, plus one chunk's run
     n_controllers = len(controllers) if isinstance(controllers, Mapping) else 1
-    per_sample = 8.0 * (2 * len(widths) + 5 + n_controllers * (len(SUMMARY_KEYS) + 1))
-    planned = samples * per_sample + simulation_bytes(steps, members, n_states)
-    check_memory(
-        "samples",
-        samples,
-        planned,
-        f"{samples} samples in chunks of {members} member(s) x {steps:.3g} steps",
-    )
+    _check_planned_memory(samples, chunk_size, duration / dt, nominal, widths, n_controllers)
     offset_std = _check_stds("pose_offset_std", pose_offset_std, 3)
     noise = _check_stds("measurement_noise", measurement_noise, Vehicle(nominal).n_states)
     if noise is not None and not np.any(noise > 0):
@@ -673,10 +662,40 @@ def robustness_study(
     tasks = [result.task(label, start, stop) for label in tables for start, stop in bounds]
     cache = None if cache_dir is None else ChunkCache(cache_dir)
     outputs = _run_tasks(tasks, client, progress, cache, worker_timeout, retries)
+    _merge_chunks(result, outputs, chunks_per_label=len(bounds))
+    return result
 
-    per_label = len(bounds)
-    for k, label in enumerate(tables):
-        parts = outputs[k * per_label : (k + 1) * per_label]
+
+def _check_planned_memory(
+    samples: int,
+    chunk_size: int | None,
+    steps: float,
+    nominal: VehicleParams,
+    widths: Mapping[str, float],
+    n_controllers: int,
+) -> None:
+    """Refuse a study whose drawn samples, metrics and one chunk's run exceed the memory limit."""
+    members = samples if chunk_size is None else min(chunk_size, samples)
+    n_states = Vehicle(nominal).n_states
+    per_sample = 8.0 * (2 * len(widths) + 5 + n_controllers * (len(SUMMARY_KEYS) + 1))
+    planned = samples * per_sample + simulation_bytes(steps, members, n_states)
+    check_memory(
+        "samples",
+        samples,
+        planned,
+        f"{samples} samples in chunks of {members} member(s) x {steps:.3g} steps",
+    )
+
+
+def _merge_chunks(
+    result: RobustnessResult, outputs: Sequence[Mapping[str, np.ndarray]], chunks_per_label: int
+) -> None:
+    """Fill ``result``'s metrics, divergence flags, summaries and worst samples from the chunks.
+
+    ``outputs`` holds the chunks of every controller in turn, in sample order.
+    """
+    for k, label in enumerate(result.controllers):
+        parts = outputs[k * chunks_per_label : (k + 1) * chunks_per_label]
         merged = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
         diverged = merged.pop("diverged").astype(bool)
         result.metrics[label] = {key: merged[key] for key in SUMMARY_KEYS}
@@ -686,7 +705,6 @@ def robustness_study(
             result.worst_sample[label] = int(np.flatnonzero(diverged)[0])
         else:
             result.worst_sample[label] = int(np.argmax(result.metrics[label]["position_rmse"]))
-    return result
 
 
 def _task_key(task: ChunkTask) -> str:

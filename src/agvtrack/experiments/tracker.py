@@ -568,142 +568,168 @@ def train_tracker(
     """
     from threadpoolctl import threadpool_limits
 
-    from agvtrack.nn.train import train
-    from agvtrack.optim.lm import levenberg_marquardt
-
     settings = TrackerTrainingSettings() if settings is None else settings
     settings.check()
     say = log or (lambda message: None)
     timings: dict[str, float] = {}
     with threadpool_limits(limits=1):
-        if settings.start_weights is None:
-            start = _time.perf_counter()
-            suite = settings.imitation_suite()
-            X, Y = imitation_data(suite, settings.voltage_limit, settings.stride, settings.teacher)
-            timings["imitation_data"] = _time.perf_counter() - start
-            say(f"imitation data: {X.shape[0]} samples from {len(suite)} scenarios")
-            start = _time.perf_counter()
-            net = make_network(settings.hidden, seed=settings.seed)
-            trained, record = train(
-                net,
-                X,
-                Y,
-                "lm",
-                epochs=settings.imitation_epochs,
-                seed=settings.seed,
-                configure=False,
-            )
-            timings["imitation_training"] = _time.perf_counter() - start
-            imitation = {
-                "samples": int(X.shape[0]),
-                "epochs": int(record.num_epochs),
-                "best_epoch": int(record.best_epoch),
-                "stop": record.stop,
-                "mse_normalized": float(trained.performance(X, Y)),
-            }
-            say(
-                f"stage 1: {record.stop} after {record.num_epochs} epochs, "
-                f"MSE {imitation['mse_normalized']:.3g} (output units of {OUTPUT_SCALE:g} V)"
-            )
-        else:
-            from agvtrack.control.nn_tracker import load_weights
+        trained, imitation = _imitation_stage(settings, say, timings)
+        final, closed = _closed_loop_stage(trained, settings, say, timings)
+    return TrackerTrainingResult(final, settings, imitation, closed, timings)
 
-            trained, origin = load_weights(settings.start_weights)
-            imitation = {"start_weights": settings.start_weights, "provenance": origin}
-            say(f"stage 1: skipped, weights of {settings.start_weights}")
 
-        # stage-2 runs may be longer than stage 1's and hold further draws (extra_draws)
-        training_suite = tuple(
-            replace(s, duration=settings.closed_loop_duration) for s in settings.training_suite
-        )
-        validation_length = (
-            settings.closed_loop_duration
-            if settings.validation_duration is None
-            else settings.validation_duration
-        )
-        validation_suite = tuple(
-            replace(s, duration=min(s.duration, validation_length))
-            for s in settings.validation_suite
-        )
-        scales = settings.scales()
-        problem = _ClosedLoopProblem(
-            trained,
-            training_suite,
-            settings.closed_loop_seeds,
-            settings.voltage_limit,
-            scales,
-            extra_draws=True,
-        )
-        validation = _ClosedLoopProblem(
-            trained, validation_suite, settings.validation_seeds, settings.voltage_limit, scales
-        )
-        metric = settings.validation_metric
-        theta0 = trained.get_params()
-        if settings.equal_runs and settings.closed_loop_iterations > 0:
-            problem.equalise(theta0)
-        best = {"theta": theta0.copy(), "cost": validation.score(theta0, metric), "iteration": 0}
-        history = [{"iteration": 0, "validation_cost": best["cost"], "cost": None}]
-        fails = {"count": 0}
-        step = settings.fd_step
+def _imitation_stage(
+    settings: TrackerTrainingSettings,
+    say: Callable[[str], None],
+    timings: dict[str, float],
+) -> tuple[MLP, dict[str, Any]]:
+    """Stage 1: the network trained on the teacher's recorded voltages, or the start weights.
 
-        anchor = settings.anchor_weight
+    Returns the network and the stage's record; adds its timings to ``timings``.
+    """
+    from agvtrack.nn.train import train
 
-        def fun(theta: np.ndarray) -> np.ndarray:
-            return np.concatenate((problem.residuals(theta[None, :])[0], anchor * (theta - theta0)))
-
-        def jac(theta: np.ndarray) -> np.ndarray:
-            h = step * (1.0 + np.abs(theta))
-            members = np.vstack([theta, theta + np.diag(h)])
-            r = problem.residuals(members)
-            return np.vstack((((r[1:] - r[0]) / h[:, None]).T, anchor * np.eye(theta.size)))
-
-        def callback(it: Any) -> bool:
-            vcost = validation.score(it.x, metric)
-            history.append({"iteration": it.nit, "cost": it.cost, "validation_cost": vcost})
-            if vcost < best["cost"]:
-                best.update(theta=it.x.copy(), cost=vcost, iteration=it.nit)
-                fails["count"] = 0
-            else:
-                fails["count"] += 1
-            say(
-                f"stage 2 iteration {it.nit}: cost {it.cost:.5g}, validation {vcost:.5g}"
-                f" (best {best['cost']:.5g}, fails {fails['count']})"
-            )
-            return fails["count"] >= settings.max_fail
-
+    if settings.start_weights is None:
         start = _time.perf_counter()
-        status = "skipped"
-        if settings.closed_loop_iterations > 0:
-            outcome = levenberg_marquardt(
-                fun,
-                theta0,
-                jac,
-                damping="nielsen",
-                tau=settings.damping_tau,
-                max_iter=settings.closed_loop_iterations,
-                callback=callback,
-            )
-            status = outcome.message
-        timings["closed_loop"] = _time.perf_counter() - start
-        final = trained.copy()
-        final.set_params(best["theta"])
-        closed = {
-            "status": status,
-            "runs": problem.runs,
-            "validation_runs": validation.runs,
-            "best_iteration": best["iteration"],
-            "best_validation_cost": best["cost"],
-            "start_validation_cost": history[0]["validation_cost"],
-            "history": history,
-            "validation_metric": metric,
-            "residual_scales": scales,
-            "limit_share": LIMIT_SHARE,
+        suite = settings.imitation_suite()
+        X, Y = imitation_data(suite, settings.voltage_limit, settings.stride, settings.teacher)
+        timings["imitation_data"] = _time.perf_counter() - start
+        say(f"imitation data: {X.shape[0]} samples from {len(suite)} scenarios")
+        start = _time.perf_counter()
+        net = make_network(settings.hidden, seed=settings.seed)
+        trained, record = train(
+            net,
+            X,
+            Y,
+            "lm",
+            epochs=settings.imitation_epochs,
+            seed=settings.seed,
+            configure=False,
+        )
+        timings["imitation_training"] = _time.perf_counter() - start
+        imitation = {
+            "samples": int(X.shape[0]),
+            "epochs": int(record.num_epochs),
+            "best_epoch": int(record.best_epoch),
+            "stop": record.stop,
+            "mse_normalized": float(trained.performance(X, Y)),
         }
         say(
-            f"stage 2: {status}; validation cost {history[0]['validation_cost']:.5g} → "
-            f"{best['cost']:.5g} (iteration {best['iteration']})"
+            f"stage 1: {record.stop} after {record.num_epochs} epochs, "
+            f"MSE {imitation['mse_normalized']:.3g} (output units of {OUTPUT_SCALE:g} V)"
         )
-    return TrackerTrainingResult(final, settings, imitation, closed, timings)
+    else:
+        from agvtrack.control.nn_tracker import load_weights
+
+        trained, origin = load_weights(settings.start_weights)
+        imitation = {"start_weights": settings.start_weights, "provenance": origin}
+        say(f"stage 1: skipped, weights of {settings.start_weights}")
+    return trained, imitation
+
+
+def _closed_loop_stage(
+    trained: MLP,
+    settings: TrackerTrainingSettings,
+    say: Callable[[str], None],
+    timings: dict[str, float],
+) -> tuple[MLP, dict[str, Any]]:
+    """Stage 2: LM on the closed-loop residuals, the validation-best weights kept.
+
+    Returns the final network and the stage's record; adds its timing to ``timings``.
+    """
+    from agvtrack.optim.lm import levenberg_marquardt
+
+    # stage-2 runs may be longer than stage 1's and hold further draws (extra_draws)
+    training_suite = tuple(
+        replace(s, duration=settings.closed_loop_duration) for s in settings.training_suite
+    )
+    validation_length = (
+        settings.closed_loop_duration
+        if settings.validation_duration is None
+        else settings.validation_duration
+    )
+    validation_suite = tuple(
+        replace(s, duration=min(s.duration, validation_length)) for s in settings.validation_suite
+    )
+    scales = settings.scales()
+    problem = _ClosedLoopProblem(
+        trained,
+        training_suite,
+        settings.closed_loop_seeds,
+        settings.voltage_limit,
+        scales,
+        extra_draws=True,
+    )
+    validation = _ClosedLoopProblem(
+        trained, validation_suite, settings.validation_seeds, settings.voltage_limit, scales
+    )
+    metric = settings.validation_metric
+    theta0 = trained.get_params()
+    if settings.equal_runs and settings.closed_loop_iterations > 0:
+        problem.equalise(theta0)
+    best = {"theta": theta0.copy(), "cost": validation.score(theta0, metric), "iteration": 0}
+    history = [{"iteration": 0, "validation_cost": best["cost"], "cost": None}]
+    fails = {"count": 0}
+    step = settings.fd_step
+
+    anchor = settings.anchor_weight
+
+    def fun(theta: np.ndarray) -> np.ndarray:
+        return np.concatenate((problem.residuals(theta[None, :])[0], anchor * (theta - theta0)))
+
+    def jac(theta: np.ndarray) -> np.ndarray:
+        h = step * (1.0 + np.abs(theta))
+        members = np.vstack([theta, theta + np.diag(h)])
+        r = problem.residuals(members)
+        return np.vstack((((r[1:] - r[0]) / h[:, None]).T, anchor * np.eye(theta.size)))
+
+    def callback(it: Any) -> bool:
+        vcost = validation.score(it.x, metric)
+        history.append({"iteration": it.nit, "cost": it.cost, "validation_cost": vcost})
+        if vcost < best["cost"]:
+            best.update(theta=it.x.copy(), cost=vcost, iteration=it.nit)
+            fails["count"] = 0
+        else:
+            fails["count"] += 1
+        say(
+            f"stage 2 iteration {it.nit}: cost {it.cost:.5g}, validation {vcost:.5g}"
+            f" (best {best['cost']:.5g}, fails {fails['count']})"
+        )
+        return fails["count"] >= settings.max_fail
+
+    start = _time.perf_counter()
+    status = "skipped"
+    if settings.closed_loop_iterations > 0:
+        outcome = levenberg_marquardt(
+            fun,
+            theta0,
+            jac,
+            damping="nielsen",
+            tau=settings.damping_tau,
+            max_iter=settings.closed_loop_iterations,
+            callback=callback,
+        )
+        status = outcome.message
+    timings["closed_loop"] = _time.perf_counter() - start
+    final = trained.copy()
+    final.set_params(best["theta"])
+    closed = {
+        "status": status,
+        "runs": problem.runs,
+        "validation_runs": validation.runs,
+        "best_iteration": best["iteration"],
+        "best_validation_cost": best["cost"],
+        "start_validation_cost": history[0]["validation_cost"],
+        "history": history,
+        "validation_metric": metric,
+        "residual_scales": scales,
+        "limit_share": LIMIT_SHARE,
+    }
+    say(
+        f"stage 2: {status}; validation cost {history[0]['validation_cost']:.5g} → "
+        f"{best['cost']:.5g} (iteration {best['iteration']})"
+    )
+    return final, closed
 
 
 def holdout_scores(

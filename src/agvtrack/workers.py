@@ -38,6 +38,7 @@ import ctypes
 import ctypes.util
 import multiprocessing
 import os
+import pickle
 import signal
 import sys
 import threading
@@ -49,7 +50,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-__all__ = ["START_METHOD", "Job", "second_core_free", "start"]
+__all__ = ["START_METHOD", "Job", "at_worker_start", "second_core_free", "start"]
 
 T = TypeVar("T")
 
@@ -61,6 +62,23 @@ _PR_SET_PDEATHSIG = 1
 _WATCHDOG_PERIOD = 0.5
 #: How long a stopped worker has to end on SIGTERM before it gets SIGKILL [s].
 _STOP_GRACE = 5.0
+
+
+#: Functions every worker runs when it starts (:func:`at_worker_start`), in order.
+_AT_WORKER_START: list[Callable[[], None]] = []
+
+
+def at_worker_start(function: Callable[[], None]) -> None:
+    """Have every worker started from now on run ``function()`` first (the spawn-time
+    counterpart of ``os.register_at_fork(after_in_child=...)``; registered once).
+
+    Parameters
+    ----------
+    function : callable
+        A module-level function of no arguments (it is pickled to the worker by reference).
+    """
+    if function not in _AT_WORKER_START:
+        _AT_WORKER_START.append(function)
 
 
 def second_core_free() -> bool:
@@ -76,8 +94,9 @@ def _watch_parent(parent: int) -> None:
     os._exit(1)
 
 
-def _die_with_parent(parent: int) -> None:
-    """Worker initializer: end this worker when the process ``parent`` ends; ignore Ctrl-C.
+def _die_with_parent(parent: int, at_start: tuple[Callable[[], None], ...] = ()) -> None:
+    """Worker initializer: end this worker when the process ``parent`` ends; ignore Ctrl-C;
+    run the ``at_start`` functions (:func:`at_worker_start`).
 
     The kernel sends the death signal when the *thread* that started the worker ends: workers
     are started by :func:`start` in the caller's thread (the ``spawn`` context starts them on
@@ -93,6 +112,8 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
     if not armed:
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    for function in at_start:
+        function()
 
 
 @dataclass(frozen=True)
@@ -110,8 +131,9 @@ class _Failure:
     text: str
 
 
-def _call(task: Callable[..., Any], args: tuple[Any, ...]) -> Any:
-    """Run ``task(*args)`` in the worker; its value, or a :class:`_Failure` if it raised."""
+def _call(payload: bytes) -> Any:
+    """Run the pickled ``(task, args)`` in the worker; its value, or a :class:`_Failure`."""
+    task, args = pickle.loads(payload)
     try:
         return task(*args)
     except Exception as exc:
@@ -208,15 +230,14 @@ class Job(Generic[T]):
         self._executor = None
 
 
-def start(
-    task: Callable[..., T], *args: Any, what: str, beside: bool | None = None
-) -> Job[T]:
+def start(task: Callable[..., T], *args: Any, what: str, beside: bool | None = None) -> Job[T]:
     """Start ``task(*args)`` in a worker process while this one goes on.
 
     The task, its arguments and its value travel by pickle through the executor's pipes,
     in memory and between agvtrack's own processes only (nothing is written to disk, nothing
     is read from elsewhere): a task must be a module-level function (or a
-    :func:`functools.partial` of one).
+    :func:`functools.partial` of one). The arguments are pickled by this call: the worker
+    gets them as they are now, whatever the caller does with them afterwards.
 
     Parameters
     ----------
@@ -243,11 +264,13 @@ def start(
         max_workers=1,
         mp_context=multiprocessing.get_context(START_METHOD),
         initializer=_die_with_parent,
-        initargs=(os.getpid(),),
+        initargs=(os.getpid(), tuple(_AT_WORKER_START)),
     )
     job: Job[T] = Job(what, executor)
     try:
-        job._future = executor.submit(_call, task, args)
+        # pickled here and now, in memory: the executor would pickle them later, in its feeder
+        # thread, and a caller that changes an argument after this call would race it
+        job._future = executor.submit(_call, pickle.dumps((task, args)))
         # the executor keeps its worker processes in a private mapping (Python >= 3.14 has
         # terminate_workers(); before, this is the only handle to stop a running task)
         job._processes = list(getattr(executor, "_processes", {}).values())

@@ -1,19 +1,19 @@
-"""The online runs of ``agvtrack reproduce`` in child processes: same bits as one process."""
+"""The stages of ``agvtrack reproduce`` in worker processes: same bits as one process, and no
+worker left behind by a Ctrl-C."""
 
 from __future__ import annotations
 
 import json
 import os
-import signal
 import sys
 
 import numpy as np
 import pytest
 
 from agvtrack.errors import ConfigError
-from agvtrack.experiments.paper import ExperimentConfig, _Forked, run_experiment
+from agvtrack.experiments.paper import ExperimentConfig, run_experiment
 
-linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forks (Linux only)")
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux only")
 
 TINY = {
     "duration": 3.0,
@@ -25,13 +25,12 @@ TINY = {
 SERIES = ("t", "state", "voltages", "currents", "diverged")
 
 
-#: Run in a fresh interpreter (numba's OpenMP layer not started yet, as in ``agvtrack
-#: reproduce``, so the kernel runs go in a child too): the parallel run, saved for comparison.
+#: Run in a fresh interpreter (numba's threading layer not started yet, as in ``agvtrack
+#: reproduce``): the parallel run, saved for comparison.
 PARALLEL_RUN = """
 import json, sys
 import numpy as np
-from agvtrack.experiments.paper import ExperimentConfig, _kernels_fork_safe, run_experiment
-assert _kernels_fork_safe()
+from agvtrack.experiments.paper import ExperimentConfig, run_experiment
 r = run_experiment(ExperimentConfig.model_validate(json.loads(sys.argv[1])), parallel=True)
 arrays = {f"{n}.{k}": getattr(x, k) for n, x in r.results.items() for k in SERIES}
 arrays |= {f"log.{k}": v for k, v in r.online_log.items() if k != "wall_ms"}
@@ -80,9 +79,9 @@ def test_parallel_run_gives_the_bits_of_the_sequential_run(tmp_path) -> None:
 
 
 @linux_only
-def test_parallel_in_a_process_that_ran_kernels_keeps_their_runs_here() -> None:
-    # this process has run parallel kernels by now (the test above, or others): a child forked
-    # from it would be ended by numba's OpenMP layer at its first kernel
+def test_parallel_in_a_process_that_ran_kernels_gives_the_same_bits() -> None:
+    # this process has run parallel kernels by now (the test above, or others): a forked child
+    # would be ended by numba's threading layer at its first kernel, a spawned worker is not
     serial = run_experiment(ExperimentConfig.model_validate(TINY), parallel=False)
     forked = run_experiment(ExperimentConfig.model_validate(TINY), parallel=True)
     assert json.dumps(forked.metrics, sort_keys=True) == json.dumps(serial.metrics, sort_keys=True)
@@ -94,46 +93,6 @@ def test_parallel_in_a_process_that_ran_kernels_keeps_their_runs_here() -> None:
 def test_parallel_must_be_a_bool_or_none() -> None:
     with pytest.raises(ConfigError, match="parallel"):
         run_experiment(ExperimentConfig.model_validate(TINY), parallel="yes")  # type: ignore[arg-type]
-
-
-@pytest.mark.parametrize("fork", [pytest.param(True, marks=linux_only), False])
-def test_child_returns_the_value_and_raises_the_error_of_its_task(fork: bool) -> None:
-    assert _Forked(lambda: {"x": np.arange(3.0)}, "a task", fork).result()["x"].tolist() == [
-        0,
-        1,
-        2,
-    ]
-
-    def bad() -> None:
-        raise ConfigError("online.window", 0, "an integer >= 2")
-
-    with pytest.raises(ConfigError, match="online.window") as info:
-        _Forked(bad, "a failing task", fork).result()
-    if fork:  # the child's traceback comes with it
-        assert "a failing task" in "".join(info.value.__notes__)
-        assert "in bad" in "".join(info.value.__notes__)
-
-
-@linux_only
-def test_a_child_that_dies_is_a_clear_error_not_a_hang() -> None:
-    with pytest.raises(RuntimeError, match=r"the runs of x ended without a result \(killed by"):
-        _Forked(lambda: os.kill(os.getpid(), signal.SIGKILL), "the runs of x", True).result()
-    with pytest.raises(RuntimeError, match="exit status 3"):
-        _Forked(lambda: os._exit(3), "the runs of x", True).result()
-
-
-@linux_only
-def test_cancel_stops_a_running_child_and_reaps_it() -> None:
-    import time
-
-    child = _Forked(lambda: time.sleep(60), "a long task", True)
-    pid = child._pid
-    start = time.perf_counter()
-    child.cancel()
-    assert time.perf_counter() - start < 10
-    with pytest.raises(ChildProcessError):  # reaped: no zombie left
-        os.waitpid(pid, os.WNOHANG)
-    child.cancel()  # a second cancel is a no-op
 
 
 @linux_only
@@ -163,24 +122,70 @@ def test_ctrl_c_while_the_children_run_ends_them_and_the_run(ctrl_c, tmp_path) -
     assert "Traceback" not in stderr
     assert ctrl_c.last_line(stderr).startswith("error: interrupted (Ctrl-C)"), stderr
     assert (tmp_path / "run.failed").is_dir() and not (tmp_path / "run").exists()
-    time.sleep(0.2)
-    for pid in children:  # ended and reaped, not left running on their own
+    for pid in children:  # ended and reaped, not left running on their own (bounded wait)
+        deadline = time.monotonic() + 60
+        while os.path.exists(f"/proc/{pid}") and time.monotonic() < deadline:
+            time.sleep(0.1)
         assert not os.path.exists(f"/proc/{pid}"), pid
+
+
+def _forked(task):  # noqa: ANN001, ANN202 - a test-local fork: agvtrack itself never forks
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        try:
+            os.write(write, json.dumps(task()).encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    with os.fdopen(read, "rb") as pipe:
+        data = pipe.read()
+    os.waitpid(pid, 0)
+    return json.loads(data)
 
 
 @linux_only
 def test_a_forked_child_names_what_it_compiles_apart_from_its_parent() -> None:
     # numba names compiled functions qualname$N from a per-process counter; a child that
     # continued its parent's count gave functions of both the same names, and once both were in
-    # the kernel cache a later process ran one's code for the other's (a segfault)
+    # the kernel cache a later process ran one's code for the other's (a segfault). agvtrack no
+    # longer forks (agvtrack.workers spawns); this holds while the simulator keeps its hook.
+    import warnings
+
     from numba.core.bytecode import FunctionIdentity
+
+    from agvtrack.sim import simulate as simulate_module
+
+    if not hasattr(simulate_module, "numba_names_of_its_own"):
+        pytest.skip("the simulator has no fork hook any more (nothing in agvtrack forks)")
 
     def next_ids() -> list[int]:
         return [next(FunctionIdentity._unique_ids) for _ in range(3)]
 
-    children = [_Forked(next_ids, "a count", True).result() for _ in range(2)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # forking with numba's threads
+        children = [_forked(next_ids) for _ in range(2)]
     here = next_ids()
     assert here == [here[0], here[0] + 1, here[0] + 2] and here[0] < 2**24
     for child in children:
         assert child == [child[0], child[0] + 1, child[0] + 2] and child[0] >= 2**24
     assert abs(children[0][0] - children[1][0]) >= 3  # two children apart from each other
+
+
+def _next_ids() -> list[int]:
+    from numba.core.bytecode import FunctionIdentity
+
+    return [next(FunctionIdentity._unique_ids) for _ in range(3)]
+
+
+def test_a_worker_names_what_it_compiles_apart_from_this_process() -> None:
+    # a spawned worker's counter would start where this process's did: the experiment has its
+    # workers move theirs (agvtrack.workers.at_worker_start), as the fork hook did for children
+    from agvtrack import workers
+
+    children = [workers.start(_next_ids, what="a count", beside=True).result() for _ in range(2)]
+    here = _next_ids()
+    assert here[0] < 2**24
+    for child in children:
+        assert child == [child[0], child[0] + 1, child[0] + 2] and child[0] >= 2**24
+    assert abs(children[0][0] - children[1][0]) >= 3

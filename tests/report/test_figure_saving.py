@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from agvtrack.report import figures
+from agvtrack import workers
 from agvtrack.report.figures import new_figure, run_beside, save_figure
 
 
@@ -48,14 +50,30 @@ def test_figure_without_layout_engine_is_still_cropped_to_its_tight_box(tmp_path
     assert width < 600 and height < 400
 
 
-def _write_pid(path):
-    def task() -> None:
-        path.write_text(str(os.getpid()), encoding="utf-8")
-
-    return task
+def _pid_into(path: Path) -> None:
+    path.write_text(str(os.getpid()), encoding="utf-8")
 
 
-@pytest.mark.skipif(not figures._second_core_free(), reason="needs fork and a second core")
+def _write_pid(path: Path) -> functools.partial[None]:
+    return functools.partial(_pid_into, path)
+
+
+def _failing(calls: Path) -> None:
+    with calls.open("a", encoding="utf-8") as handle:
+        handle.write(f"{os.getpid()}\n")
+    raise ValueError("figure could not be drawn")
+
+
+def _slow(tmp_path: Path) -> None:
+    child_pid = tmp_path / "child_pid"
+    partial = tmp_path / "child_pid.partial"
+    partial.write_text(str(os.getpid()), encoding="utf-8")
+    partial.replace(child_pid)  # the foreground never reads a half-written file
+    time.sleep(30)
+    (tmp_path / "late").write_text("written", encoding="utf-8")
+
+
+@pytest.mark.skipif(not workers.second_core_free(), reason="needs a second core")
 def test_background_tasks_run_in_a_child_process_while_the_foreground_runs_here(tmp_path) -> None:
     marks = [tmp_path / "a", tmp_path / "b"]
     here = tmp_path / "here"
@@ -66,7 +84,7 @@ def test_background_tasks_run_in_a_child_process_while_the_foreground_runs_here(
 
 
 def test_without_a_second_core_everything_runs_here(tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(figures, "_second_core_free", lambda: False)
+    monkeypatch.setattr(workers, "second_core_free", lambda: False)
     mark = tmp_path / "a"
     run_beside([_write_pid(mark)], lambda: None)
     assert int(mark.read_text()) == os.getpid()
@@ -74,28 +92,15 @@ def test_without_a_second_core_everything_runs_here(tmp_path, monkeypatch) -> No
 
 def test_a_failing_background_task_raises_its_error_here(tmp_path) -> None:
     calls = tmp_path / "calls"
-
-    def failing() -> None:
-        with calls.open("a", encoding="utf-8") as handle:
-            handle.write(f"{os.getpid()}\n")
-        raise ValueError("figure could not be drawn")
-
     with pytest.raises(ValueError, match="could not be drawn"):
-        run_beside([failing], lambda: None)
+        run_beside([functools.partial(_failing, calls)], lambda: None)
     # the error surfaced in this process (where the task was run again after the child failed)
     assert str(os.getpid()) in calls.read_text().split()
 
 
-@pytest.mark.skipif(not figures._second_core_free(), reason="needs fork and a second core")
+@pytest.mark.skipif(not workers.second_core_free(), reason="needs a second core")
 def test_a_failing_foreground_stops_and_reaps_the_child(tmp_path) -> None:
     child_pid = tmp_path / "child_pid"
-
-    def slow() -> None:
-        partial = tmp_path / "child_pid.partial"
-        partial.write_text(str(os.getpid()), encoding="utf-8")
-        partial.replace(child_pid)  # the foreground never reads a half-written file
-        time.sleep(30)
-        (tmp_path / "late").write_text("written", encoding="utf-8")
 
     def fail_once_the_child_runs() -> None:
         deadline = time.monotonic() + 60
@@ -104,7 +109,7 @@ def test_a_failing_foreground_stops_and_reaps_the_child(tmp_path) -> None:
         raise RuntimeError("foreground failed")
 
     with pytest.raises(RuntimeError, match="foreground failed"):
-        run_beside([slow], fail_once_the_child_runs)
+        run_beside([functools.partial(_slow, tmp_path)], fail_once_the_child_runs)
     pid = int(child_pid.read_text())
     assert pid != os.getpid()
     with pytest.raises(ChildProcessError):

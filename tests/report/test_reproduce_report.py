@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agvtrack import workers
 from agvtrack.experiments.paper import CONTROLLERS, METRIC_KEYS, ExperimentConfig, run_experiment
-from agvtrack.report import figures
 from agvtrack.report.html import png_size
 from agvtrack.report.reproduce import METRIC_COLUMNS, write_outputs
 
@@ -129,7 +129,7 @@ def test_wide_figures_are_marked_from_their_png_size(report) -> None:
 
 def test_figures_drawn_in_a_second_process_are_the_serial_ones(report, tmp_path, monkeypatch):
     result, folder = report
-    monkeypatch.setattr(figures, "_second_core_free", lambda: False)
+    monkeypatch.setattr(workers, "second_core_free", lambda: False)
     write_outputs(result, tmp_path)
     pngs = sorted(p.name for p in folder.glob("*.png"))
     assert pngs == sorted(p.name for p in tmp_path.glob("*.png")) and len(pngs) >= 17

@@ -19,13 +19,9 @@ No figure touches pyplot or the global matplotlib backend: :func:`new_figure` bu
 
 from __future__ import annotations
 
-import contextlib
 import io
 import math
-import os
-import signal
 import sys
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -37,6 +33,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.layout_engine import ConstrainedLayoutEngine
 
+from agvtrack import workers
 from agvtrack.io import atomic_write_bytes
 from agvtrack.sim import SimResult
 
@@ -127,75 +124,55 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     return atomic_write_bytes(path, data)
 
 
-def _second_core_free() -> bool:
-    """Whether a forked process can run beside this one on another core.
-
-    Linux only: on macOS, forking a process whose system frameworks started threads can crash
-    the child (why Python's multiprocessing spawns there), and Windows has no ``fork``.
-    """
-    if not sys.platform.startswith("linux"):
-        return False
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return (cores or 1) > 1
+def _run_all(tasks: Sequence[Callable[[], object]]) -> None:
+    for task in tasks:
+        task()
 
 
 class Beside:
-    """Tasks started in a forked child process by :func:`start_beside`."""
+    """Tasks started in a worker process by :func:`start_beside`."""
 
     def __init__(self, background: Sequence[Callable[[], object]]) -> None:
         self.background = list(background)
-        self.pid: int | None = None
-        if self.background and _second_core_free():
-            with warnings.catch_warnings():
-                # Python >= 3.12 warns about forking a process with threads (numba's and
-                # BLAS's idle pools); the child only draws with matplotlib and writes files,
-                # it takes no lock those threads could hold.
-                warnings.simplefilter("ignore", DeprecationWarning)
-                pid = os.fork()
-            if pid == 0:
-                code = 1
-                try:
-                    for task in self.background:
-                        task()
-                    code = 0
-                finally:
-                    os._exit(code)
-            self.pid = pid
+        self._job: workers.Job[None] | None = None
+        if self.background and workers.second_core_free():
+            self._job = workers.start(_run_all, self.background, what="drawing figures")
+
+    @property
+    def pid(self) -> int | None:
+        """The worker's process id while it runs, or None."""
+        return None if self._job is None else self._job.pid
 
     def wait(self) -> None:
-        """Wait for the child; run the tasks here if there was none or it failed."""
-        status: int | None = None
-        if self.pid is not None:
-            try:
-                status = os.waitpid(self.pid, 0)[1]
-            except BaseException:  # Ctrl-C while waiting: stop the child, leave no zombie
-                self.stop()
-                raise
-            self.pid = None
-        if status is not None and os.waitstatus_to_exitcode(status) == 0:
-            return
+        """Wait for the worker; run the tasks here if there was none or it failed."""
+        if self._job is not None:
+            job, self._job = self._job, None
+            try:  # Ctrl-C while waiting: the job stops its worker and the interruption goes on
+                job.result()
+                return
+            except Exception:  # drawn again here, so that the error is raised in this process
+                pass
         for task in self.background:
             task()
 
     def stop(self) -> None:
-        """Stop the child if it still runs (no-op otherwise)."""
-        if self.pid is None:
-            return
-        with contextlib.suppress(ProcessLookupError, ChildProcessError):
-            os.kill(self.pid, signal.SIGTERM)
-            os.waitpid(self.pid, 0)
-        self.pid = None
+        """Stop the worker if it still runs (no-op otherwise)."""
+        if self._job is not None:
+            self._job.cancel()
+            self._job = None
 
 
 def start_beside(background: Sequence[Callable[[], object]]) -> Beside:
-    """Start the ``background`` tasks in a forked child process while this one goes on.
+    """Start the ``background`` tasks in a worker process while this one goes on.
 
     Rendering a figure is pure-Python matplotlib work (layout, text, ticks) that holds the GIL,
     so figures drawn beside other work take its wall time away only in another process. The
-    child is forked (it inherits the data, nothing is pickled), writes its files, and exits
-    without running any of this process's exit handlers. Off Linux or without a second core
-    (:func:`_second_core_free`) the tasks run at :meth:`Beside.wait`; if the child fails, they
-    run again there (so an error is raised in this process, with its ordinary message).
+    worker is started by :func:`agvtrack.workers.start` (the tasks and their data are pickled
+    to it in memory: each must be a :func:`functools.partial` of a module-level function), writes
+    its files and dies with this process. Without a second core
+    (:func:`agvtrack.workers.second_core_free`) the tasks run at :meth:`Beside.wait`; if the
+    worker fails, they run again there (so an error is raised in this process, with its
+    ordinary message).
 
     Parameters
     ----------
@@ -208,8 +185,8 @@ def start_beside(background: Sequence[Callable[[], object]]) -> Beside:
 def run_beside(
     background: Sequence[Callable[[], object]], foreground: Callable[[], object]
 ) -> None:
-    """Run ``foreground`` here while a forked child process runs the ``background`` tasks
-    (:func:`start_beside`); an error or Ctrl-C in ``foreground`` stops the child."""
+    """Run ``foreground`` here while a worker process runs the ``background`` tasks
+    (:func:`start_beside`); an error or Ctrl-C in ``foreground`` stops the worker."""
     child = start_beside(background)
     try:
         foreground()

@@ -214,26 +214,23 @@ def save_network_figures(networks: dict[str, TrainedNetwork], folder: Path) -> N
 
 
 def start_network_figures(networks: dict[str, TrainedNetwork], folder: Path) -> Beside:
-    """:func:`save_network_figures` started in a forked child process
+    """:func:`save_network_figures` started in a worker process
     (:func:`agvtrack.report.figures.start_beside`: ``.wait()`` for it, ``.stop()`` it)."""
     from functools import partial
 
     return start_beside([partial(save_network_figures, networks, folder)])
 
 
-def write_outputs(
-    result: ExperimentResult, folder: Path, *, network_figures: Beside | None = None
-) -> dict[str, float]:
-    """Write metrics, networks, time series, figures and the report into ``folder``.
+#: The run figures drawn in the second process when it already draws the training figures
+#: (the costlier half, about 2 s each, measured).
+_MOVED = {"fig12_errors.png", "voltages.png", "paper_weights_errors.png", "online_lm.png"}
 
-    Half of the figures are drawn in a second process (see
-    :func:`agvtrack.report.figures.run_beside`) while this one writes the data files and draws
-    the others: the training figures there, or, when ``network_figures`` is the process
-    already drawing them (:func:`start_network_figures`), half of the closed-loop figures, and
-    that process is waited for before the report is written. Returns the wall times of the
-    writing stages (seconds): ``write_data``, ``figures`` (from the end of the data until every
-    figure is written) and ``report``.
-    """
+
+def _figure_plan(
+    result: ExperimentResult,
+) -> tuple[dict[str, list[tuple[str, str]]], list[tuple[str, Callable[[], Figure]]]]:
+    """The report's figures: file name and caption per section, and how to draw each run
+    figure (file name, a picklable function of no arguments)."""
     from functools import partial
 
     from agvtrack.report.figures import (
@@ -242,17 +239,11 @@ def write_outputs(
         plot_path,
         plot_position_error,
         plot_voltages,
-        run_beside,
     )
-    from agvtrack.report.html import Section, Table, format_number, write_report
     from agvtrack.report.training_plots import TRAINING_FIGURES
 
-    folder = Path(folder)
     figs: dict[str, list[tuple[str, str]]] = {"training": [], "runs": [], "extra": []}
-    background: list[Callable[[], object]] = []
     paper_fig = {"orientation": (7, 8), "velocity": (9, 10)}
-    if network_figures is None:
-        background.append(partial(save_network_figures, result.networks, folder))
     for tn in result.networks.values():
         prefix = f"{tn.name}_"
         perf, reg = paper_fig[tn.name]
@@ -266,7 +257,7 @@ def write_outputs(
     overlay = {name: result.results[name] for name in OVERLAY}
     overlay |= {name: run for name, run in result.results.items() if name in BASELINES}
     pw = {"fopid": result.results["fopid"], "paper_weights": result.results["paper_weights"]}
-    foreground = [
+    makers = [
         ("fig11_path.png", partial(plot_path, overlay)),
         ("fig12_errors.png", partial(plot_errors, overlay)),
         ("fig13_coordinates.png", partial(plot_coordinates, overlay)),
@@ -287,59 +278,79 @@ def write_outputs(
         ("paper_weights_errors.png", "Errors with the paper's printed weights"),
     ]
     if len(result.online_log.get("t", [])):
-        foreground.append(("online_lm.png", partial(plot_online, result.online_log)))
+        makers.append(("online_lm.png", partial(plot_online, result.online_log)))
         figs["extra"].append(("online_lm.png", "Online LM: window MSE before and after updates"))
     if result.closed_loop.get("cost"):
         cost = result.closed_loop["cost"]
-        foreground.append(("closed_loop_lm.png", partial(plot_closed_loop_cost, cost)))
+        makers.append(("closed_loop_lm.png", partial(plot_closed_loop_cost, cost)))
         figs["extra"].append(("closed_loop_lm.png", "Closed-loop LM: cost per iteration"))
+    return figs, makers
 
+
+def _write_data_and_figures(
+    result: ExperimentResult,
+    folder: Path,
+    makers: list[tuple[str, Callable[[], Figure]]],
+    network_figures: Beside | None,
+) -> dict[str, float]:
+    """The data files, then the figures, half of them in a second process; the wall times
+    ``write_data`` and ``figures`` [s]."""
+    from functools import partial
+
+    from agvtrack.report.figures import run_beside
+
+    background: list[Callable[[], object]] = []
+    foreground = list(makers)
+    if network_figures is None:
+        background.append(partial(save_network_figures, result.networks, folder))
+    else:
+        background += [
+            partial(_save, make, folder / name) for name, make in makers if name in _MOVED
+        ]
+        foreground = [(name, make) for name, make in makers if name not in _MOVED]
     timings: dict[str, float] = {}
     clock = {"start": time.perf_counter()}
-
-    if network_figures is not None:
-        # the other process takes the costlier half of these (about 2 s each, measured)
-        moved = {"fig12_errors.png", "voltages.png", "paper_weights_errors.png", "online_lm.png"}
-        background += [
-            partial(_save, make, folder / fname) for fname, make in foreground if fname in moved
-        ]
-        foreground = [(fname, make) for fname, make in foreground if fname not in moved]
 
     def data_and_run_figures() -> None:
         _write_data(result, folder)
         clock["figures"] = time.perf_counter()
         timings["write_data"] = clock["figures"] - clock["start"]
-        for fname, make in foreground:
-            _save(make, folder / fname)
+        for name, make in foreground:
+            _save(make, folder / name)
 
     run_beside(background, data_and_run_figures)
     if network_figures is not None:
         network_figures.wait()
     timings["figures"] = time.perf_counter() - clock["figures"]
+    return timings
 
+
+def write_outputs(
+    result: ExperimentResult, folder: Path, *, network_figures: Beside | None = None
+) -> dict[str, float]:
+    """Write metrics, networks, time series, figures and the report into ``folder``.
+
+    Half of the figures are drawn in a second process (see
+    :func:`agvtrack.report.figures.run_beside`) while this one writes the data files and draws
+    the others: the training figures there, or, when ``network_figures`` is the process
+    already drawing them (:func:`start_network_figures`), half of the closed-loop figures, and
+    that process is waited for before the report is written. Returns the wall times of the
+    writing stages (seconds): ``write_data``, ``figures`` (from the end of the data until every
+    figure is written) and ``report``.
+    """
+    folder = Path(folder)
+    figs, makers = _figure_plan(result)
+    timings = _write_data_and_figures(result, folder, makers, network_figures)
     start = time.perf_counter()
-    m = result.metrics
-    duration = format_number(result.config.duration)
-    table = metric_table(
-        m["controllers"],
-        "controller",
-        f"Paper circle, {duration} s, member 0",
-    )
-    extras = {name: v for name, v in m.get("extras", {}).items() if isinstance(v, dict)}
-    extra_tables = []
-    if extras:
-        extra_tables.append(
-            metric_table(
-                extras,
-                "variant",
-                "Online LM variants: from an under-trained start "
-                f"({m['extras'].get('undertrained_epochs')} epochs), and with error targets",
-            )
-        )
-        for name, v in extras.items():
-            if "online" in v and v["online"].get("updates"):
-                extra_tables.append(_online_table(v["online"], f"Online LM of {name}"))
-    train_rows = [
+    _write_report(result, folder, figs, {**result.timings, **timings})
+    timings["report"] = time.perf_counter() - start
+    return timings
+
+
+def _training_table(training: dict[str, dict[str, Any]]):  # noqa: ANN202
+    from agvtrack.report.html import Table
+
+    rows = [
         [
             name,
             s["mse_train"],
@@ -351,24 +362,57 @@ def write_outputs(
             s["epochs"],
             s["stop"],
         ]
-        for name, s in m["training"].items()
+        for name, s in training.items()
     ]
-    train_table = Table(
-        [
-            "network",
-            "MSE train [V²]",
-            "MSE val [V²]",
-            "MSE test [V²]",
-            "MSE test, normalised targets",
-            "R train",
-            "R test",
-            "epochs",
-            "stop",
-        ],
-        train_rows,
+    header = [
+        "network",
+        "MSE train [V²]",
+        "MSE val [V²]",
+        "MSE test [V²]",
+        "MSE test, normalised targets",
+        "R train",
+        "R test",
+        "epochs",
+        "stop",
+    ]
+    return Table(
+        header,
+        rows,
         "Training MSE in V² (original target units); paper: 7.1133e-05 and 2.3545e-05, R = 1",
     )
-    all_timings = {**result.timings, **timings}
+
+
+def _extra_tables(m: dict[str, Any]) -> list[Any]:
+    """The online LM variants' metric table and their online-LM tables."""
+    extras = {name: v for name, v in m.get("extras", {}).items() if isinstance(v, dict)}
+    if not extras:
+        return []
+    tables = [
+        metric_table(
+            extras,
+            "variant",
+            "Online LM variants: from an under-trained start "
+            f"({m['extras'].get('undertrained_epochs')} epochs), and with error targets",
+        )
+    ]
+    for name, v in extras.items():
+        if "online" in v and v["online"].get("updates"):
+            tables.append(_online_table(v["online"], f"Online LM of {name}"))
+    return tables
+
+
+def _write_report(
+    result: ExperimentResult,
+    folder: Path,
+    figs: dict[str, list[tuple[str, str]]],
+    all_timings: dict[str, float],
+) -> None:
+    """``report.html``: summary, training, closed loop, online LM, wall times, configuration."""
+    from agvtrack.report.html import Section, Table, format_number, write_report
+
+    m = result.metrics
+    duration = format_number(result.config.duration)
+    table = metric_table(m["controllers"], "controller", f"Paper circle, {duration} s, member 0")
     time_rows = [[k.replace("_", " "), v] for k, v in all_timings.items()]
     online_ms = result.online_log.get("wall_ms")
     timing_notes = []
@@ -402,7 +446,7 @@ def write_outputs(
             ],
             [table],
         ),
-        Section("Training (Figures 7–10)", [], [train_table], figs["training"]),
+        Section("Training (Figures 7–10)", [], [_training_table(m["training"])], figs["training"]),
         Section(
             "Closed loop (Figures 11–13)",
             [
@@ -420,7 +464,7 @@ def write_outputs(
                 "Printed weights: mapminmax settings fitted to our teacher data (the paper "
                 "gives none)."
             ],
-            [*online_tables, _closed_loop_table(result.closed_loop), *extra_tables],
+            [*online_tables, _closed_loop_table(result.closed_loop), *_extra_tables(m)],
             figs["extra"],
         ),
         Section("Wall times", timing_notes, [Table(["stage", "wall time [s]"], time_rows)]),
@@ -435,5 +479,3 @@ def write_outputs(
     write_report(
         folder / "report.html", "agvtrack reproduce: the paper's experiment", sections, meta
     )
-    timings["report"] = time.perf_counter() - start
-    return timings

@@ -25,8 +25,9 @@ def reproduce_command(
 ) -> None:
     """Teacher data, LM training, the closed loops on the circle, figures and report."""
     from agvtrack._validate import integer
+    from agvtrack.app.reproduce import reproduce
     from agvtrack.config import check_experiment
-    from agvtrack.experiments.paper import ExperimentConfig, reproduce
+    from agvtrack.experiments.paper import ExperimentConfig
 
     if seed is not None:
         integer("--seed", seed, minimum=0)

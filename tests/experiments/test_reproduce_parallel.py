@@ -150,12 +150,14 @@ def test_a_forked_child_names_what_it_compiles_apart_from_its_parent() -> None:
     # continued its parent's count gave functions of both the same names, and once both were in
     # the kernel cache a later process ran one's code for the other's (a segfault). agvtrack no
     # longer forks (agvtrack.workers spawns); this holds while the simulator keeps its hook.
+    import importlib
     import warnings
 
     from numba.core.bytecode import FunctionIdentity
 
-    from agvtrack.sim import simulate as simulate_module
-
+    simulate_module = importlib.import_module(
+        "agvtrack.sim.simulate"
+    )  # the module, not the function
     if not hasattr(simulate_module, "numba_names_of_its_own"):
         pytest.skip("the simulator has no fork hook any more (nothing in agvtrack forks)")
 

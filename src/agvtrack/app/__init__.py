@@ -1,1 +1,10 @@
-"""Pipelines users run (reproduce, benchmark, ...): experiments plus their reports, no CLI."""
+"""Pipelines users run, built from the experiments and the report (no CLI here).
+
+* :mod:`~agvtrack.app.reproduce`: the paper's experiment end to end, written to one run folder
+  (``agvtrack reproduce``).
+* :mod:`~agvtrack.app.benchmark`: the benchmark of trackers, its selection steps and its report
+  (``agvtrack benchmark``).
+
+This layer may import :mod:`agvtrack.experiments` and :mod:`agvtrack.report`; neither of them
+imports it.
+"""

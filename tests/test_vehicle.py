@@ -315,3 +315,38 @@ def test_initial_state_and_shapes():
     np.testing.assert_array_equal(s[1, 2], [1.0, 0.0, 0.5, 0.2, 0.0, 0.1, 0.2])
     with pytest.raises(ValueError, match="last axis 7"):
         veh.derivative(np.zeros(5), np.zeros(2))
+
+
+@pytest.mark.parametrize("inductance", [0.0, 2e-3])
+def test_the_constants_give_the_derivative_of_the_equations_of_motion(inductance):
+    """``Vehicle.constants()`` (what the compiled loop and the exporters read) are the
+    coefficients the NumPy derivative uses."""
+    import dataclasses
+
+    vehicle = Vehicle(VehicleParams(armature_inductance=inductance, com_offset=0.05))
+    c = vehicle.constants()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.damping_v = 0.0
+    n = vehicle.n_states
+    state = np.array([0.3, -0.2, 0.4, 0.8, -0.6, 1.5, -0.5][:n])
+    u, load = np.array([6.0, 4.0]), np.array([0.2, 0.1])
+    v, w = state[3], state[4]
+    drive = state[5:7] if n == 7 else u
+    expected_v = (
+        c.coriolis_v * w * w - c.damping_v * v + c.input_v * drive.sum() - c.load_v * load.sum()
+    )
+    expected_w = (
+        -c.coriolis_w * w * v
+        - c.damping_w * w
+        + c.input_w * (drive[0] - drive[1])
+        - c.load_w * (load[0] - load[1])
+    )
+    derivative = vehicle.derivative(state, u, load)
+    np.testing.assert_allclose(derivative[3:5], [expected_v, expected_w], rtol=1e-12)
+    if n == 7:
+        back = c.backemf_v * v + np.array([1.0, -1.0]) * c.backemf_w * w
+        currents = c.inv_inductance * u - c.resistance_over_inductance * state[5:7] - back
+        np.testing.assert_allclose(derivative[5:7], currents, rtol=1e-12)
+    else:
+        assert c.inv_inductance == c.resistance_over_inductance == 0.0
+    assert c.single_vehicle and c.half_track == vehicle.params.effective_half_track

@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from agvtrack._validate import number_or_array
 from agvtrack.errors import ConfigError
 
-__all__ = ["VehicleParams", "Vehicle", "TRACK_READINGS"]
+__all__ = ["VehicleParams", "Vehicle", "VehicleConstants", "TRACK_READINGS"]
 
 Array = NDArray[np.float64]
 
@@ -212,6 +212,78 @@ def _as_float_array(a: ArrayLike) -> NDArray[np.float64]:
     return arr
 
 
+Coefficient = float | NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class VehicleConstants:
+    """The coefficients of the plant's equations (:meth:`Vehicle.constants`), numbers or (B,)
+    arrays, as :class:`Vehicle` evaluates them.
+
+    With ``v`` [m/s], ``ω`` [rad/s], voltages or currents ``u_R, u_L`` and load torques
+    ``T_R, T_L`` [N·m]::
+
+        v' = coriolis_v ω² − damping_v v + input_v (u_R + u_L) − load_v (T_R + T_L)
+        ω' = −coriolis_w ω v − damping_w ω + input_w (u_R − u_L) − load_w (T_R − T_L)
+
+    ``u`` are the voltages [V] without armature inductance, the currents [A] with it; then
+    ``i' = inv_inductance E − resistance_over_inductance i − backemf_v v ∓ backemf_w ω``
+    (zero without inductance).
+
+    Attributes
+    ----------
+    coriolis_v, coriolis_w : float or ndarray
+        ``m a / m̄₁₁`` [m] and ``m a / m̄₂₂`` [1/m] (the centre-of-mass offset coupling).
+    load_v, load_w : float or ndarray
+        Acceleration per wheel load torque [1/(kg·m)] and [1/(kg·m²)].
+    input_v, input_w : float or ndarray
+        Acceleration per volt (or per ampere with inductance).
+    damping_v, damping_w : float or ndarray
+        Linear and angular damping [1/s].
+    inv_inductance, resistance_over_inductance, backemf_v, backemf_w : float or ndarray
+        ``1/L_a`` [1/H], ``R_a/L_a`` [1/s], ``N k_b/(r L_a)``, ``N k_b L/(r L_a)``; 0.0 without
+        inductance.
+    half_track : float or ndarray
+        ``L`` [m], the effective half track.
+    inv_wheel_radius : float or ndarray
+        ``1/r`` [1/m].
+    torque_per_ampere : float or ndarray
+        ``N k_m`` [N·m/A] at the wheel.
+    backemf_per_wheel_speed : float or ndarray
+        ``N k_b`` [V·s/rad].
+    reflected_motor_friction : float or ndarray
+        ``N² b_m`` [N·m·s].
+    armature_resistance : float or ndarray
+        ``R_a`` [Ω].
+    coriolis_mass : float or ndarray
+        ``m a`` [kg·m].
+    single_vehicle : bool
+        Scalar parameters: :meth:`Vehicle.derivative` takes its single-vehicle path (another
+        association of the same arithmetic) for one state.
+    """
+
+    coriolis_v: Coefficient
+    coriolis_w: Coefficient
+    load_v: Coefficient
+    load_w: Coefficient
+    input_v: Coefficient
+    input_w: Coefficient
+    damping_v: Coefficient
+    damping_w: Coefficient
+    inv_inductance: Coefficient
+    resistance_over_inductance: Coefficient
+    backemf_v: Coefficient
+    backemf_w: Coefficient
+    half_track: Coefficient
+    inv_wheel_radius: Coefficient
+    torque_per_ampere: Coefficient
+    backemf_per_wheel_speed: Coefficient
+    reflected_motor_friction: Coefficient
+    armature_resistance: Coefficient
+    coriolis_mass: Coefficient
+    single_vehicle: bool
+
+
 class Vehicle:
     """The AGV plant: state derivative, motor currents and torques, steady-state inverses.
 
@@ -316,6 +388,20 @@ class Vehicle:
             if self.has_inductance:
                 names += ("_inv_la", "_ra_la", "_kv_la", "_kw_la")
             self._consts = tuple(float(getattr(self, k)) for k in names)
+
+    def constants(self) -> VehicleConstants:
+        """The coefficients of the equations of motion, as this object evaluates them."""
+        inductance = (
+            (self._inv_la, self._ra_la, self._kv_la, self._kw_la)
+            if self.has_inductance
+            else (0.0, 0.0, 0.0, 0.0)
+        )
+        return VehicleConstants(
+            self._cv, self._cw, self._tv, self._tw, self._gv, self._gw, self._dv, self._dw,
+            *inductance,
+            self._L, self._inv_r, self._nkm, self._nkb, self._n2bm, self._ra, self._ma,
+            self._scalar,
+        )  # fmt: skip
 
     def __repr__(self) -> str:
         return f"Vehicle(n_states={self.n_states}, params={self.params!r})"

@@ -332,3 +332,26 @@ def test_configuration_table_sets_the_operator_realisation_of_both_loops():
     with pytest.raises(ConfigError) as info:
         make_controller({"name": "fopid", "realization": "tustin"}, VehicleParams())
     assert info.value.field == "fopid.realization"
+
+
+def test_the_law_descriptor_covers_every_parameter_of_the_fractional_channel():
+    """Every constructor parameter is a field of ``law(dt)`` or realised in its operators
+    (``operator_parameters``); a new one in neither fails here rather than being ignored by
+    the compiled loop."""
+    import dataclasses
+    import inspect
+
+    from agvtrack.control.base import PIDLaw
+
+    fields = {f.name for f in dataclasses.fields(PIDLaw)}
+    parameters = set(inspect.signature(FOPIDChannel.__init__).parameters) - {"self"}
+    assert parameters <= fields | set(FOPIDChannel.operator_parameters)
+    assert not set(FOPIDChannel.operator_parameters) & (fields - {"sample_time"})
+    channel = FOPIDChannel(kp=2.0, ki=1.0, lam=0.9, mu=1.0, realization="gl", sample_time=0.01)
+    law = channel.law(0.01)
+    assert law.integral_operator is not None  # s^0.1 in front of the integrator
+    assert law.derivative_operator is None  # μ = 1: the identity
+    with pytest.raises(ConfigError, match="fopid.sample_time"):
+        channel.law(0.02)
+    with pytest.raises(ConfigError, match="fopid.sample_time"):
+        FOPIDChannel(sample_time=None).law(0.01)

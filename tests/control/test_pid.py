@@ -323,3 +323,31 @@ def test_pid_refuses_fractional_operator_options_and_fopid_gains():
         PIDController(FOPIDGains(kp=1.0, lam=0.5), PIDGains(kp=1.0))
     assert err.value.field == "controller.heading"
     assert PIDController(PIDGains(), PIDGains()).name == "pid"
+
+
+def test_the_law_descriptor_covers_every_parameter_of_the_channel():
+    """The compiled loop and the exporters read a channel only through ``law(dt)``: a new
+    constructor parameter the descriptor does not carry would be ignored there silently."""
+    import dataclasses
+    import inspect
+
+    from agvtrack.control.base import PIDLaw
+
+    fields = {f.name for f in dataclasses.fields(PIDLaw)}
+    parameters = set(inspect.signature(PIDChannel.__init__).parameters) - {"self"}
+    assert parameters <= fields, parameters - fields
+    channel = PIDChannel(
+        kp=np.array([1.0, 2.0]), ki=3.0, kd=0.5, derivative_filter=0.02,
+        output_limits=(-4.0, 5.0), anti_windup="back_calculation",
+    )  # fmt: skip
+    law = channel.law(0.01)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        law.kp = 0.0
+    np.testing.assert_array_equal(law.kp, [1.0, 2.0])
+    assert (law.ki, law.kd, law.derivative_filter) == (3.0, 0.5, 0.02)
+    assert law.output_limits == (-4.0, 5.0) and law.anti_windup == "back_calculation"
+    assert law.sample_time == 0.01 and law.integral_operator is law.derivative_operator is None
+    # T_t = sqrt(T_i T_d) with T_i = |kp/ki|, T_d = |kd/kp|
+    kp = np.array([1.0, 2.0])
+    np.testing.assert_allclose(law.tracking_time, np.sqrt(kp / 3.0 * 0.5 / kp))
+    assert PIDChannel(tracking_time=0.3).law(0.01).tracking_time == 0.3

@@ -16,7 +16,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -114,6 +114,112 @@ class Channel(ABC):
     def config(self) -> dict:
         """Return a JSON-able description of the channel."""
         return {"type": type(self).__name__}
+
+
+@dataclass(frozen=True)
+class PIDLaw:
+    """The discrete (fractional-order) PID law of one channel at a sampling period, as the
+    compiled loop and the exporters read it (:meth:`PIDChannel.law`).
+
+    Every constructor parameter of :class:`~agvtrack.control.pid.PIDChannel` is here (resolved
+    for the sampling period); a :class:`~agvtrack.control.fopid.FOPIDChannel`'s own
+    parameters are realised in its two operators.
+
+    Attributes
+    ----------
+    kp, ki, kd : float or ndarray (B,)
+        Proportional, integral [1/s] and derivative [s] gains.
+    derivative_filter : float or ndarray (B,)
+        Time constant ``τ_f`` [s] of the derivative filter (0: none).
+    output_limits : (float, float) or None
+        Output clipping ``(lo, hi)``.
+    anti_windup : {"clamp", "back_calculation", "none"}
+    tracking_time : float or ndarray (B,)
+        Back-calculation tracking time [s] used at this period (at least the period).
+    sample_time : float
+        The sampling period [s] the law is for.
+    integral_operator, derivative_operator : object or None
+        The fractional operators in front of the integrator (``s^(1−λ)``) and the
+        differentiator (``s^(μ−1)``): ``None`` where the operator is the identity (an
+        integer PID, an order of 0), else the channel's streaming operator object
+        (:class:`~agvtrack.fractional.SOSFilter` or :class:`~agvtrack.fractional.GLStream`).
+    """
+
+    kp: Any
+    ki: Any
+    kd: Any
+    derivative_filter: Any
+    output_limits: tuple[float, float] | None
+    anti_windup: str
+    tracking_time: Any
+    sample_time: float
+    integral_operator: Any = None
+    derivative_operator: Any = None
+
+
+@dataclass(frozen=True)
+class LQRLaw:
+    """A reset :class:`~agvtrack.control.lqr.LQRController`'s scheduled law
+    (:meth:`~agvtrack.control.lqr.LQRController.law`).
+
+    Attributes
+    ----------
+    speeds, yaw_rates : ndarray
+        The scheduling grid in ``v_r`` [m/s] and ``ω_r`` [rad/s] (evenly spaced).
+    gain_table : ndarray, shape (D, n_v, n_ω, 2, n_errors)
+        The gains at the grid nodes of each of ``D`` distinct designs [V per error unit].
+    member_index : ndarray of int, shape (B,)
+        The design of each batch member.
+    n_errors : int
+        5, or 7 with armature inductance (the current errors).
+    voltage_limit : float or None
+        The controller's own limit [V].
+    model : Vehicle
+        The model of the feed-forward (computed torque through the motor inverse).
+    """
+
+    speeds: np.ndarray
+    yaw_rates: np.ndarray
+    gain_table: np.ndarray
+    member_index: np.ndarray
+    n_errors: int
+    voltage_limit: float | None
+    model: Any
+
+
+@dataclass(frozen=True)
+class PurePursuitLaw:
+    """A :class:`~agvtrack.control.pure_pursuit.PurePursuitController`'s law
+    (:meth:`~agvtrack.control.pure_pursuit.PurePursuitController.law`).
+
+    Attributes
+    ----------
+    lookahead : float or ndarray (B,)
+        Look-ahead distance [m].
+    k_along, kp_speed, ki_speed, k_yaw_rate : float or ndarray (B,)
+        Along-track gain [1/s], speed-loop gains [1/s, 1/s²] and yaw-rate gain [1/s].
+    voltage_limit : float or None
+        The controller's own limit [V].
+    sample_time : float
+        [s].
+    window_offsets : ndarray
+        Time offsets [s] of the path window's points around the reference sample.
+    reference : Reference or None
+        The path the window is sampled from (``None``: extrapolated as an arc).
+    model : Vehicle
+        The model of the computed torque.
+    """
+
+    lookahead: Any
+    k_along: Any
+    kp_speed: Any
+    ki_speed: Any
+    k_yaw_rate: Any
+    voltage_limit: float | None
+    sample_time: float
+    window_offsets: np.ndarray
+    reference: Any
+    model: Any
 
 
 def check_sample_time(sample_time: float) -> float:

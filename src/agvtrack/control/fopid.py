@@ -44,13 +44,14 @@ With a constant error the integral term therefore ramps without bound in every r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import signal
 
+from agvtrack.control.base import PIDLaw
 from agvtrack.control.pid import (
     AntiWindup,
     OperatorOptions,
@@ -366,6 +367,23 @@ class FOPIDChannel(PIDChannel):
             _build_operator(self.integral_order, *args),
             _build_operator(self.derivative_order, *args),
         )
+
+    #: Constructor parameters realised in the two operators of :meth:`law` (the others are
+    #: :class:`~agvtrack.control.base.PIDLaw` fields).
+    operator_parameters: tuple[str, ...] = (
+        "lam", "mu", "realization", "wb", "wh", "n", "gl_memory", "gl_order", "sample_time",
+        "discretization", "prewarp",
+    )  # fmt: skip
+
+    def law(self, dt: float) -> PIDLaw:
+        """The channel's law at the sampling period ``dt`` [s]: the integer PID law with the
+        channel's two operators (designed for ``sample_time``, which must equal ``dt``)."""
+        if self.sample_time is None or self._ops is None:
+            raise ConfigError("fopid.sample_time", None, "a sampling period [s] (or a first step)")
+        if abs(self.sample_time - dt) > 1e-9 * dt:
+            raise ConfigError("fopid.sample_time", self.sample_time, f"the period dt = {dt} s")
+        op_i, op_d = (None if isinstance(op, _Identity) else op for op in self._ops)
+        return replace(super().law(dt), integral_operator=op_i, derivative_operator=op_d)
 
     # ------------------------------------------------------------------ state
     def reset(self, batch_size: int) -> None:

@@ -55,7 +55,7 @@ from agvtrack.control._model_based import (
     computed_torques,
     reference_fields,
 )
-from agvtrack.control.base import Observation
+from agvtrack.control.base import LQRLaw, Observation
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -310,6 +310,20 @@ class LQRController(ModelBasedController):
         with threadpool_limits(limits=1, user_api="blas"):
             self._gain_table = np.stack([self._table(m) for m in members])
         self._member_index = np.arange(b) if per_member else np.zeros(b, dtype=np.intp)
+
+    def law(self) -> LQRLaw:
+        """The scheduled law of the reset controller (for the compiled loop)."""
+        if self._batch is None:
+            raise RuntimeError("LQRController.law called before reset(batch_size)")
+        return LQRLaw(
+            speeds=self._speeds,
+            yaw_rates=self._yaw_rates,
+            gain_table=self._gain_table,
+            member_index=self._member_index,
+            n_errors=self.n_errors,
+            voltage_limit=self.voltage_limit,
+            model=self.vehicle,
+        )
 
     def scheduled_gain(self, v_r: np.ndarray, omega_r: np.ndarray) -> np.ndarray:
         """Bilinear interpolation of the gain table at ``(v_r, ω_r)`` (clamped), ``(B, 2, n)``."""

@@ -38,6 +38,7 @@ import numpy as np
 from agvtrack.control.base import (
     Channel,
     Observation,
+    PIDLaw,
     Topology,
     TwoLoopController,
     check_topology,
@@ -147,6 +148,12 @@ class FeatureExtractor:
                 sample_time=sample_time,
             )
         self._batch: int | None = None
+
+    def law(self, dt: float) -> PIDLaw | None:
+        """The ``"fopid"`` features' unit-gain FOPID law at the sampling period ``dt`` [s]
+        (its operators and derivative filter, for the compiled loop and the exporters; a
+        ``ConfigError`` unless ``dt`` is ``sample_time``); ``None`` for tapped delays."""
+        return None if self._fopid is None else self._fopid.law(dt)
 
     def reset(self, batch_size: int) -> None:
         """Clear the memories for ``batch_size`` signals."""

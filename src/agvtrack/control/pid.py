@@ -39,6 +39,7 @@ from agvtrack._validate import number_or_array
 from agvtrack.control.base import (
     TOPOLOGIES,
     Channel,
+    PIDLaw,
     Topology,
     TwoLoopController,
     check_batch,
@@ -207,6 +208,20 @@ class PIDChannel(Channel):
         self._last_unsat = np.zeros(b)
         self._last_output = np.zeros(b)
         self._last_di = np.zeros(b)
+
+    def law(self, dt: float) -> PIDLaw:
+        """The channel's law at the sampling period ``dt`` [s] (every parameter of the
+        channel, for the compiled loop and the exporters)."""
+        return PIDLaw(
+            kp=self.kp,
+            ki=self.ki,
+            kd=self.kd,
+            derivative_filter=self.derivative_filter,
+            output_limits=self.output_limits,
+            anti_windup=self.anti_windup,
+            tracking_time=self._tracking_time(dt),
+            sample_time=float(dt),
+        )
 
     def _tracking_time(self, dt: float) -> np.ndarray:
         if self.tracking_time is not None:

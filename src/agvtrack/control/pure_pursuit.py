@@ -42,7 +42,7 @@ from agvtrack.control._model_based import (
     computed_torques,
     reference_fields,
 )
-from agvtrack.control.base import Observation
+from agvtrack.control.base import Observation, PurePursuitLaw
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.trajectory import Reference, make_reference
@@ -269,6 +269,21 @@ class PurePursuitController(ModelBasedController):
         self._tau = np.linspace(*self.window, self.window_points)
         self.integral: np.ndarray | None = None
         self.curvature: np.ndarray | None = None
+
+    def law(self) -> PurePursuitLaw:
+        """The controller's law (for the compiled loop)."""
+        return PurePursuitLaw(
+            lookahead=self.lookahead,
+            k_along=self.k_along,
+            kp_speed=self.kp_speed,
+            ki_speed=self.ki_speed,
+            k_yaw_rate=self.k_yaw_rate,
+            voltage_limit=self.voltage_limit,
+            sample_time=self.sample_time,
+            window_offsets=self._tau,
+            reference=self.reference,
+            model=self.vehicle,
+        )
 
     def reset(self, batch_size: int) -> None:
         """Clear the speed integrator; checks array gains against the batch size."""

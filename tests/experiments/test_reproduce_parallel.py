@@ -167,20 +167,3 @@ def test_ctrl_c_while_the_children_run_ends_them_and_the_run(ctrl_c, tmp_path) -
     for pid in children:  # ended and reaped, not left running on their own
         assert not os.path.exists(f"/proc/{pid}"), pid
 
-
-@linux_only
-def test_a_forked_child_names_what_it_compiles_apart_from_its_parent() -> None:
-    # numba names compiled functions qualname$N from a per-process counter; a child that
-    # continued its parent's count gave functions of both the same names, and once both were in
-    # the kernel cache a later process ran one's code for the other's (a segfault)
-    from numba.core.bytecode import FunctionIdentity
-
-    def next_ids() -> list[int]:
-        return [next(FunctionIdentity._unique_ids) for _ in range(3)]
-
-    children = [_Forked(next_ids, "a count", True).result() for _ in range(2)]
-    here = next_ids()
-    assert here == [here[0], here[0] + 1, here[0] + 2] and here[0] < 2**24
-    for child in children:
-        assert child == [child[0], child[0] + 1, child[0] + 2] and child[0] >= 2**24
-    assert abs(children[0][0] - children[1][0]) >= 3  # two children apart from each other

@@ -378,20 +378,73 @@ def test_the_tracker_kernel_runs_only_the_law_version_it_implements(monkeypatch)
     assert unmarked.info["kernel"] == "numpy"
 
 
-def test_the_families_tags_change_with_the_laws_source() -> None:
-    """The compiled loop is cached under _loops.py's stamp: the neural families' tag types must
-    carry a digest of their own source, or an edited law would load a stale cached loop."""
-    import hashlib
-    from pathlib import Path
+def test_every_compiled_function_of_the_loops_is_defined_in_the_loops_file() -> None:
+    """numba invalidates a cached loop when the file defining it changes, not when a file it
+    calls into does: every jitted function of the simulator (and every one the loops reach as
+    a global) must live in _loops.py, or an edited law would load a stale cached loop."""
+    import importlib
+    import pkgutil
 
-    from agvtrack.sim import _loops, _neural_loops
+    from numba.extending import is_jitted
 
-    digest = hashlib.sha1(Path(_neural_loops.__file__).read_bytes()).hexdigest()[:16]
-    for kind in (
-        _neural_loops.KIND_NEURAL,
-        _neural_loops.KIND_NN_TRACKER,
-        _neural_loops.KIND_ONLINE_NEURAL,
-        _neural_loops.KIND_TEACHER_RECORD,
-    ):
-        (field,) = _loops.family_tag(kind).dtype.names
-        assert field.endswith(digest)
+    import agvtrack.sim
+    from agvtrack.sim import _loops
+
+    for info in pkgutil.iter_modules(agvtrack.sim.__path__):
+        module = importlib.import_module(f"agvtrack.sim.{info.name}")
+        for name, value in vars(module).items():
+            if is_jitted(value):
+                assert value.py_func.__module__ == _loops.__name__, (info.name, name)
+    assert sum(is_jitted(value) for value in vars(_loops).values()) > 30
+
+
+def test_every_family_has_its_cached_loops_and_they_take_only_data() -> None:
+    """One entry of LOOPS per family name, each loop cached on disk and called with arrays and
+    numbers only (a function argument would put a dispatcher's address in the machine code)."""
+    import inspect
+
+    from numba.extending import is_jitted
+
+    from agvtrack.sim import _families, _loops
+
+    assert set(_loops.LOOPS) == set(_families.FAMILIES)
+    for family, (parallel, serial) in _loops.LOOPS.items():
+        for loop in (parallel, serial):
+            if loop is None:
+                continue
+            assert is_jitted(loop), family
+            parameters = list(inspect.signature(loop.py_func).parameters)
+            assert parameters == ["controller", "span", "settings", "inputs", "carry", "outputs"]
+
+
+def test_a_familys_loop_is_saved_to_the_kernel_cache_and_loaded_from_it(tmp_path) -> None:
+    """In a fresh cache a first process compiles the tracker's serial loop and writes it to
+    the cache directory the compile lock names; a second process loads it (no compile)."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "from agvtrack.control.nn_tracker import NNTrackerController, load_shipped\n"
+        "from agvtrack.sim import _loops, simulate\n"
+        "from agvtrack.sim.kernels import compile_lock_path\n"
+        "from agvtrack.trajectory import Circle\n"
+        "from agvtrack.vehicle import Vehicle\n"
+        "r = simulate(Vehicle(), NNTrackerController(load_shipped()[0]), Circle(), duration=0.2)\n"
+        "loop = _loops.LOOPS['nn_tracker'][1]\n"
+        "print(r.info['kernel'], sum(loop.stats.cache_hits.values()), compile_lock_path())\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+
+    def run() -> list[str]:
+        done = subprocess.run(
+            [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
+        )
+        assert "NumbaWarning" not in done.stderr, done.stderr
+        return done.stdout.split()
+
+    first, second = run(), run()
+    assert first[:2] == ["compiled", "0"] and second[:2] == ["compiled", "1"]
+    lock = tmp_path / "cache" / "agvtrack-kernels.lock"
+    assert first[2] == second[2] == str(lock) and lock.is_file()
+    assert list((tmp_path / "cache").rglob("*nn_tracker_serial*.nbi"))

@@ -7,30 +7,49 @@ Everything here is plain scalar arithmetic in the equation form of the NumPy pat
 the packed arrays are written by :mod:`agvtrack.sim.kernels`; importing this module compiles
 nothing (numba compiles on the first call and caches the machine code on disk).
 
-Controller families (``kind``) select the law in :func:`_controller_step` at compile time,
-through the dtype of a zero-length tag array (:func:`family_tag`): the closed loop is compiled
-once per family actually used, so a first PID run does not pay for compiling the Kanayama or
-neural laws. A new controller adds its step function, a tag dtype and one branch in the
-overloads, and a packer in :mod:`agvtrack.sim.kernels`.
+Every controller family's law (two-loop PID/FOPID, Kanayama, LQR, pure pursuit, the neural
+controllers) is selected at compile time by a literal integer code (``numba.literally``, the
+``_LAW_*`` codes, resolved by the overloads of :func:`_law_step` and :func:`_law_applied`): the
+generic member loop is compiled once per family with that family's law only, so a first PID
+run does not pay for compiling the Kanayama or neural laws. Each family's closed loops
+(:data:`LOOPS`, members in parallel or one after the other) are module-level ``cache=True``
+functions whose arguments are arrays and numbers, so numba's on-disk cache keys each by its
+name, this file's stamp and its array signature. (Passing the laws as function arguments
+instead embeds the address of their dispatchers in the compiled code, which numba refuses to
+cache; a closure over them is keyed by a per-process identity.)
+
+Everything compiled lives in this one file on purpose: numba invalidates a cached function when
+the file that defines it changes, not when a file it calls into does, so a law or a layout
+constant defined elsewhere would leave a stale loop in the cache after an edit. A new family
+adds its law here with a ``_LAW_*`` code and a branch of the overloads, two loops and a
+:data:`LOOPS` entry, a name in :mod:`agvtrack.sim._families` and a packer.
 
 Only the plant's derivative is IR-inlined (numba's ``inline="always"``, into :func:`_rk4`: a
 small function called four times a step). Inlining the laws into the loop made the first compile
-50-110 s, against 6-10 s as separate calls (docs/benchmarks.md); the batch throughput they cost
-as calls was mostly reference counting, which the helpers do without (``_NO_REFCOUNT``).
+50-110 s, against 6-10 s as separate calls (docs/benchmarks.md). Every function is compiled
+with numba's reference counting (its default): an array argument of a call that LLVM does not
+inline costs an atomic increment and decrement of its reference count.
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange, types
 from numba.extending import overload
 
-KIND_TWO_LOOP = 1
-KIND_KANAYAMA = 2
-KIND_LQR = 3
-KIND_PURE_PURSUIT = 4
+from agvtrack.sim._families import (
+    FAMILY_KANAYAMA,
+    FAMILY_LQR,
+    FAMILY_NEURAL,
+    FAMILY_NN_TRACKER,
+    FAMILY_ONLINE_NEURAL,
+    FAMILY_PURE_PURSUIT,
+    FAMILY_TEACHER_RECORD,
+    FAMILY_TWO_LOOP,
+)
 
 # two-loop integer settings (ints): [topology, anti-windup h, anti-windup s, has limits h,
 # has limits s, then per operator (4: h-I, h-D, s-I, s-D): type, size, table offset, state
@@ -42,22 +61,19 @@ OP_GL_SHORT = 3
 AW_CLAMP = 0
 AW_BACK = 1
 AW_NONE = 2
+#: The packers' codes of the channels' anti-windup schemes and of the loop topologies.
+ANTI_WINDUP_CODES = {"clamp": AW_CLAMP, "back_calculation": AW_BACK, "none": AW_NONE}
+TOPOLOGY_CODES = {"paper": 0, "mixer": 1}
 # per-channel parameter block: kp, ki, kd, tau, lo, hi, tracking time
 CH_PARAMS = 7
 # per-channel state block: integral, derivative, prev derivative input, first, last unsat,
 # last output, last di
 CH_STATE = 7
-
-# The per-step helpers allocate nothing, so they are compiled without numba's reference counting
-# (``_nrt=False``): with it, every array argument of a call that LLVM does not inline costs an
-# atomic increment and decrement of the array's reference count, and under perf those two
-# instructions (NRT_incref/NRT_decref) took about a third of a batch run's time
-# (docs/benchmarks.md). Without it the arguments are plain borrowed pointers, as they are anyway.
-_NO_REFCOUNT_OPTIONS = {"_nrt": False}
-_NO_REFCOUNT = {"cache": True, **_NO_REFCOUNT_OPTIONS}
+# the first-sample flag's place in a channel's state block (two-loop and neural channels)
+CH_FIRST = 3
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _row(j: int, rows: int) -> int:
     """Row of member ``j`` in a table with one shared row or one row per member."""
     if rows > 1:
@@ -65,12 +81,12 @@ def _row(j: int, rows: int) -> int:
     return j - j  # zero of j's type (a prange index may be unsigned; 0 would unify to float)
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _wrap(d: float) -> float:
     return math.atan2(math.sin(d), math.cos(d))
 
 
-@njit(inline="always", **_NO_REFCOUNT)
+@njit(inline="always")
 def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
     """Vehicle.derivative for one member (constants pc: cv cw tv tw gv gw dv dw + inductance)."""
     th = s[2]
@@ -118,7 +134,7 @@ def _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, out):
         out[6] = e_l * inv_la - s[6] * ra_la - ev + ew
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
     n = s.shape[0]
     _derivative(s, e_r, e_l, t_r, t_l, has_load, pc, k1)
@@ -136,7 +152,7 @@ def _rk4(s, e_r, e_l, t_r, t_l, has_load, pc, dt, k1, k2, k3, k4, tmp, new):
 
 
 # ------------------------------------------------------------------------------- two-loop
-@njit(**_NO_REFCOUNT)
+@njit
 def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
     """One fractional operator's step (identity, SOS cascade, GL full or short memory)."""
     if op_type == OP_IDENTITY:
@@ -169,7 +185,7 @@ def _operator(op_type, size, table, t_off, state, s_off, sample, x, scratch):
     return out
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _pid_advance(e, integrand, din, dt, p, po, st, so, aw, has_limits):
     """PIDChannel._advance for one member (params p[po:], state st[so:])."""
     kp, ki, kd, tau, lo, hi, tt = (
@@ -205,7 +221,7 @@ def _pid_advance(e, integrand, din, dt, p, po, st, so, aw, has_limits):
     return u
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _pid_feedback(a, dt, p, po, st, so, aw):
     """PIDChannel.feedback for one member."""
     if st[so + 3] != 0.0:
@@ -223,7 +239,7 @@ def _pid_feedback(a, dt, p, po, st, so, aw):
     st[so + 5] = a
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _two_loop_applied(ints, p, st, dt, e_r, e_l):
     if ints[0] == 0:
         a_h = e_r
@@ -235,7 +251,7 @@ def _two_loop_applied(ints, p, st, dt, e_r, e_l):
     _pid_feedback(a_s, dt, p, 1 + CH_PARAMS, st, CH_STATE, ints[2])
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     """One channel: its two operators, then the discrete PID law."""
     base = 5 + 8 * c
@@ -271,7 +287,7 @@ def _channel_step(c, e, ints, p, table, st, sample, dt, scratch):
     )
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     u_h = _channel_step(0, _wrap(ref[2] - meas[2]), ints, p, table, st, sample, dt, scratch)
     u_s = _channel_step(1, ref[3] - meas[3], ints, p, table, st, sample, dt, scratch)
@@ -293,7 +309,7 @@ def _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
 MODEL_BLOCK = 15
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _frame_errors(xr, yr, tr, x, y, th):
     """agvtrack.metrics.robot_frame_errors for one member: along, cross [m], heading [rad]."""
     dx, dy = xr - x, yr - y
@@ -301,7 +317,7 @@ def _frame_errors(xr, yr, tr, x, y, th):
     return c * dx + s * dy, -s * dx + c * dy, _wrap(tr - th)
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _torque_voltages(p, o, v, w, a0, a1):
     """Computed torque for accelerations (a0, a1) at speeds (v, ω), through the motor inverse
     at the same speeds (control._model_based.computed_torques, Vehicle.voltages_for_torques):
@@ -330,7 +346,7 @@ def _torque_voltages(p, o, v, w, a0, a1):
     )
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _clip_pair(out, limit):
     """Clip both voltages to ±limit [V] in place (no limit if limit <= 0)."""
     if limit > 0.0:
@@ -338,7 +354,7 @@ def _clip_pair(out, limit):
         out[1] = min(max(out[1], -limit), limit)
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _kanayama_step(p, meas, ref, out):
     """Kanayama's kinematic law + computed torque; p: kx, ky, kθ, k4, limit, model block."""
     kx, ky, kth, k4 = p[0], p[1], p[2], p[3]
@@ -358,7 +374,7 @@ def _kanayama_step(p, meas, ref, out):
     _clip_pair(out, p[4])
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _lqr_step(ints, p, table, meas, ref, out):
     """LQRController.step for one member (5 error states).
 
@@ -401,7 +417,7 @@ def _lqr_step(ints, p, table, meas, ref, out):
     _clip_pair(out, p[0])
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _sinc(u):
     """numpy.sinc(u / π) as NumPy evaluates it (sin(π x)/(π x), x = 0 taken as 1e-20)."""
     x = u / math.pi
@@ -411,7 +427,7 @@ def _sinc(u):
     return math.sin(y) / y
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _arc_point(x, y, th, v, w, tau):
     """control.pure_pursuit.arc_window at one time offset ``tau`` [s]: (x, y) [m]."""
     u = w * tau
@@ -423,7 +439,7 @@ def _arc_point(x, y, th, v, w, tau):
     return x + dist * (c * sinc - s * cosc), y + dist * (s * sinc + c * cosc)
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _lookahead_point(path, n, x, y, big_l):
     """control.pure_pursuit.lookahead_point on ``path`` (rows: x, y, distance to (x, y))."""
     nearest = 0
@@ -453,7 +469,7 @@ def _lookahead_point(path, n, x, y, big_l):
     return path[0, n - 1], path[1, n - 1]
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out):
     """PurePursuitController.step for one member, the path extrapolated as an arc.
 
@@ -488,7 +504,7 @@ def _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out):
         _pure_pursuit_applied(st, out[0], out[1])
 
 
-@njit(**_NO_REFCOUNT)
+@njit
 def _pure_pursuit_applied(st, e_r, e_l):
     """PurePursuitController.applied: undo the last integrator step where it pushed a clipped
     voltage further into the limit."""
@@ -499,141 +515,14 @@ def _pure_pursuit_applied(st, e_r, e_l):
         st[1] = 0.0
 
 
-# ------------------------------------------------------------------------------- dispatch
-# numba specializes on argument types, not values: the family is selected by the dtype of a
-# zero-length ``tag`` array, so a call compiles only the law of the controller in use (one
-# compiled closed loop per family, cached on disk), not every law the package has.
-_FAMILY_DTYPES = {
-    KIND_TWO_LOOP: np.int8,
-    KIND_KANAYAMA: np.int16,
-    KIND_LQR: np.int32,
-    KIND_PURE_PURSUIT: np.int64,
-}
-
-
-def family_tag(kind: int) -> np.ndarray:
-    """The zero-length array that selects controller family ``kind`` at compile time."""
-    return np.zeros(0, dtype=_FAMILY_DTYPES[kind])
-
-
-def _controller_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-    """The law of the family ``tag`` selects (compiled through the overload below)."""
-    raise NotImplementedError  # only called from compiled code
-
-
-def _controller_applied(tag, ints, p, st, dt, e_r, e_l):
-    """The saturation notification of the family ``tag`` selects."""
-    raise NotImplementedError
-
-
-@overload(_controller_step, jit_options=_NO_REFCOUNT_OPTIONS)
-def _controller_step_law(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-    if tag.dtype == types.int8:
-
-        def two_loop(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
-
-        return two_loop
-    if tag.dtype == types.int16:
-
-        def kanayama(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _kanayama_step(p, meas, ref, out)
-
-        return kanayama
-    if tag.dtype == types.int32:
-
-        def lqr(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _lqr_step(ints, p, table, meas, ref, out)
-
-        return lqr
-    if tag.dtype == types.int64:
-
-        def pure_pursuit(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out)
-
-        return pure_pursuit
-    return None
-
-
-def _family_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-    """:func:`_controller_step`, called from the loop (compiled through the overload below)."""
-    raise NotImplementedError
-
-
-@njit(cache=True, _nrt=True)
-def _registered_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-    """The law of a family registered from another module (``_FAMILY_DTYPES`` and an overload
-    of :func:`_controller_step`), with reference counting: such a law may allocate or return
-    views, which compiled without it numba refuses."""
-    _controller_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out)
-
-
-@overload(_family_step, jit_options=_NO_REFCOUNT_OPTIONS)
-def _family_step_law(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-    # the loop runs without reference counting, and a callee inherits that unless it says
-    # otherwise: this module's laws run so, the others through _registered_step
-    if tag.dtype in (types.int8, types.int16, types.int32, types.int64):
-
-        def own(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _controller_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out)
-
-        return own
-
-    def registered(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-        _registered_step(tag, ints, p, table, st, sample, dt, meas, ref, scratch, out)
-
-    return registered
-
-
-@overload(_controller_applied, jit_options=_NO_REFCOUNT_OPTIONS)
-def _controller_applied_law(tag, ints, p, st, dt, e_r, e_l):
-    if tag.dtype == types.int8:
-
-        def two_loop(tag, ints, p, st, dt, e_r, e_l):
-            _two_loop_applied(ints, p, st, dt, e_r, e_l)
-
-        return two_loop
-    if tag.dtype == types.int64:
-
-        def pure_pursuit(tag, ints, p, st, dt, e_r, e_l):
-            _pure_pursuit_applied(st, e_r, e_l)
-
-        return pure_pursuit
-    if isinstance(tag.dtype, types.Record) and tuple(tag.dtype.fields) in _REACTING_FAMILIES:
-
-        def registered(tag, ints, p, st, dt, e_r, e_l):
-            _registered_applied(tag, ints, p, st, dt, e_r, e_l)
-
-        return registered
-
-    def unaffected(tag, ints, p, st, dt, e_r, e_l):
-        pass
-
-    return unaffected
-
-
-#: Field names of the tags of families registered from other modules whose state reacts to the
-#: actuator's saturation: their notification is an overload of :func:`_family_applied`.
-_REACTING_FAMILIES: set[tuple[str, ...]] = set()
-
-
-def _family_applied(tag, ints, p, st, dt, e_r, e_l):
-    """The saturation notification of a registered family (compiled through its overload)."""
-    raise NotImplementedError
-
-
-@njit(cache=True, _nrt=True)
-def _registered_applied(tag, ints, p, st, dt, e_r, e_l):
-    """A registered family's saturation notification, with reference counting (as
-    :func:`_registered_step`)."""
-    _family_applied(tag, ints, p, st, dt, e_r, e_l)
-
-
-@njit(**_NO_REFCOUNT)
-def _member_steps(j, tag, controller, span, settings, inputs, carry, outputs, work, out, scratch):
-    """Member ``j`` from step k0 to k1 (see :func:`closed_loop`), in the buffers of
-    :func:`_run_member`: ``work`` rows are the state, the next state, the measurement, the four
-    RK4 slopes and the stage state."""
+@njit
+def _member_steps(
+    family, j, controller, span, settings, inputs, carry, outputs, work, out, scratch
+):
+    """Member ``j`` from step k0 to k1 under the law of ``family`` (see :func:`closed_loop`),
+    in the buffers of :func:`_run_member`: ``work`` rows are the state, the next state, the
+    measurement, the four RK4 slopes and the stage state."""
+    numba.literally(family)
     ints, cparams, ctable, cstate = controller
     k0, k1, hold = span
     dt, sample_time, voltage_limit, state_bound, load_mode, flag = settings
@@ -668,14 +557,14 @@ def _member_steps(j, tag, controller, span, settings, inputs, carry, outputs, wo
             else:
                 for i in range(n):
                     meas[i] = s[i]
-            _family_step(tag, ints, cp, ct, cs, sample, sample_time, meas, rj[k], scratch, out)
+            _law_step(family, ints, cp, ct, cs, sample, sample_time, meas, rj[k], scratch, out)
             e_r = out[0]
             e_l = out[1]
             if voltage_limit > 0.0:
                 c_r = min(max(e_r, -voltage_limit), voltage_limit)
                 c_l = min(max(e_l, -voltage_limit), voltage_limit)
                 if c_r != e_r or c_l != e_l:
-                    _controller_applied(tag, ints, cp, cs, sample_time, c_r, c_l)
+                    _law_applied(family, ints, cp, cs, sample_time, c_r, c_l)
                 e_r = c_r
                 e_l = c_l
             if is_div:
@@ -725,26 +614,554 @@ def _member_steps(j, tag, controller, span, settings, inputs, carry, outputs, wo
     diverged[j] = is_div
 
 
-@njit(cache=True)
-def _run_member(j, tag, controller, span, settings, inputs, carry, outputs):
-    """One member's run (the body of :func:`closed_loop`): its buffers, then its steps."""
+@njit
+def _run_member(family, j, controller, span, settings, inputs, carry, outputs):
+    """One member's run under the law of ``family`` (a compile-time constant, one of the
+    ``_LAW_*`` codes): its buffers, then its steps."""
+    numba.literally(family)
     n = carry[0].shape[1]
     work = np.empty((8, n))
     out = np.empty(2)
     # a law's working memory: the two-loop filters need the state's width, pure pursuit a
     # (4, N) table of its N-point path window (N = the table's width)
     scratch = np.empty(max(1, controller[3].shape[1], 4 * controller[2].shape[1]))
-    _member_steps(j, tag, controller, span, settings, inputs, carry, outputs, work, out, scratch)
+    _member_steps(family, j, controller, span, settings, inputs, carry, outputs, work, out, scratch)
+
+
+# ------------------------------------------------------------------------------- neural laws
+# The laws of NeuralController, NNTrackerController, OnlineNeuralController (per sample, its
+# updates run in Python between segments) and TeacherRecorder; packed by
+# agvtrack.sim.neural_kernels.
+FEATURES_FOPID = 0
+FEATURES_DELAYS = 1
+TF_TANSIG = 0
+TF_LOGSIG = 1
+TF_PURELIN = 2
+TF_POSLIN = 3
+#: The packers' codes of the networks' transfer functions.
+TRANSFER_CODES = {
+    "tansig": TF_TANSIG,
+    "logsig": TF_LOGSIG,
+    "purelin": TF_PURELIN,
+    "poslin": TF_POSLIN,
+}
+
+# neural ints: [topology, largest layer width W, block offset of channel 0, of channel 1], then
+# per channel a block of CHANNEL_INTS (offsets below) followed by its selection indices and
+# its layer triples (n_out, n_in, transfer).
+CH_FEATURES = 0
+CH_OP_I = 1  # type, size, table offset, state offset
+CH_OP_D = 5
+CH_STATE_OFFSET = 9
+CH_N_SELECTED = 10
+CH_SELECTED_OFFSET = 11
+CH_N_IN_STAGES = 12
+CH_IN_STAGES_OFFSET = 13  # table: stage-major (xoffset, gain, ymin) per selected input
+CH_LAYERS_OFFSET = 14  # ints: number of layers, then one triple per layer
+CH_WEIGHTS_OFFSET = 15  # table: the parameter vector (MATLAB getwb order)
+CH_N_OUT_STAGES = 16
+CH_OUT_STAGES_OFFSET = 17  # table: (xoffset, gain, ymin) per stage, applied in reverse
+CHANNEL_INTS = 18
+# neural channel state: integral, derivative, previous derivative input, first-sample flag,
+# e(k-1), e(k-2), then the sample's three features (NeuralChannel.last_features); the
+# operators' memories follow both blocks
+NEURAL_CH_STATE = 9
+CH_LAST_FEATURES = 6
+
+# online ints: a header of ONLINE_HEADER numbers, then the neural ints (from ONLINE_HEADER) and
+# the teacher's two-loop ints; params, table and state are the neural law's, then the
+# teacher's (state: then the record of the segment's samples, ONLINE_RECORD numbers each:
+# heading features, speed features, teacher E_R, E_L, network E_R, E_L)
+ONLINE_TEACHER_INTS = 0  # offset of the teacher's ints
+ONLINE_TEACHER_PARAMS = 1
+ONLINE_TEACHER_TABLE = 2
+ONLINE_TEACHER_STATE = 3
+ONLINE_RECORD_STATE = 4
+ONLINE_PERIOD = 5  # samples per segment (the record's slots)
+ONLINE_RUN_TEACHER = 6  # 0: the targets need no teacher ("error" targets)
+ONLINE_HEADER = 7
+ONLINE_RECORD = 10
+# teacher recording (KIND_TEACHER_RECORD): the online layout with the feature extractors'
+# channel blocks in place of the neural law's (no network); the teacher's voltages are applied.
+# Record per sample: heading features, speed features, the two loop errors, teacher E_R, E_L.
+
+# tracker ints: [W, layers offset (= 2), number of layers, triples...]; params: voltage limit,
+# a Kanayama parameter block with zero gains and no limit (the model's computed torque), the 8
+# feature scales, the output scale [V]; table: the weights
+KANAYAMA_PARAMS = 20
+
+
+@njit
+def _transfer(code, n):
+    """The MATLAB transfer functions of :mod:`agvtrack.nn.transfer` for one net input."""
+    if code == TF_TANSIG:
+        return math.tanh(n)
+    if code == TF_LOGSIG:
+        return 0.5 * (1.0 + math.tanh(0.5 * n))
+    if code == TF_POSLIN:
+        return max(n, 0.0)
+    return n
+
+
+@njit
+def _network(ints, layers, weights, w_off, buf_a, buf_b):
+    """An MLP's forward pass (inputs in ``buf_a``); returns the buffer holding the outputs.
+
+    ``ints[layers]`` is the number of layers, then per layer ``(n_out, n_in, transfer)``; the
+    parameters start at ``weights[w_off]`` in the layout of
+    :func:`agvtrack.nn.network.parameter_layout` (per layer the bias, then the weights
+    column-major).
+    """
+    src = buf_a
+    dst = buf_b
+    off = w_off
+    for layer in range(ints[layers]):
+        q = layers + 1 + 3 * layer
+        n_out = ints[q]
+        n_in = ints[q + 1]
+        code = ints[q + 2]
+        w = off + n_out
+        for o in range(n_out):
+            acc = 0.0
+            for i in range(n_in):
+                acc += src[i] * weights[w + i * n_out + o]
+            dst[o] = _transfer(code, acc + weights[off + o])
+        off += n_out * (n_in + 1)
+        src, dst = dst, src
+    return src
+
+
+@njit
+def _channel_features(c, e, ints, p, table, st, sample, dt, scratch):
+    """FeatureExtractor.step of channel ``c``: its three features of the error ``e``, kept in
+    the channel's state at ``CH_LAST_FEATURES`` (and returned)."""
+    cb = ints[2 + c]
+    so = ints[cb + CH_STATE_OFFSET]
+    if ints[cb + CH_FEATURES] == FEATURES_FOPID:
+        # FOPIDChannel.terms: the operators, then the unit-gain filtered derivative and sum
+        g_i = e
+        q = cb + CH_OP_I
+        if ints[q] != OP_IDENTITY:
+            g_i = _operator(
+                ints[q], ints[q + 1], table, ints[q + 2], st, ints[q + 3], sample, e, scratch
+            )
+        g_d = e
+        q = cb + CH_OP_D
+        if ints[q] != OP_IDENTITY:
+            g_d = _operator(
+                ints[q], ints[q + 1], table, ints[q + 2], st, ints[q + 3], sample, e, scratch
+            )
+        if st[so + 3] != 0.0:
+            st[so + 2] = g_d
+            st[so + 3] = 0.0
+        tau = p[1 + c]
+        st[so + 1] = (tau * st[so + 1] + (g_d - st[so + 2])) / (tau + dt)
+        st[so + 2] = g_d
+        st[so] = st[so] + dt * g_i
+        f0 = e
+        f1 = st[so]
+        f2 = st[so + 1]
+    else:
+        f0 = e
+        f1 = st[so + 4]
+        f2 = st[so + 5]
+        st[so + 5] = f1
+        st[so + 4] = e
+    st[so + CH_LAST_FEATURES] = f0
+    st[so + CH_LAST_FEATURES + 1] = f1
+    st[so + CH_LAST_FEATURES + 2] = f2
+    return f0, f1, f2
+
+
+@njit
+def _neural_channel(c, e, ints, p, table, st, sample, dt, scratch):
+    """One neural channel: features of the error, processing, network, reverse processing."""
+    cb = ints[2 + c]
+    width = ints[1]
+    f0, f1, f2 = _channel_features(c, e, ints, p, table, st, sample, dt, scratch)
+    buf_a = scratch[:width]
+    buf_b = scratch[width : 2 * width]
+    n_sel = ints[cb + CH_N_SELECTED]
+    stages = ints[cb + CH_N_IN_STAGES]
+    t_in = ints[cb + CH_IN_STAGES_OFFSET]
+    for k in range(n_sel):
+        raw = ints[ints[cb + CH_SELECTED_OFFSET] + k]
+        x = f0 if raw == 0 else (f1 if raw == 1 else f2)
+        for s in range(stages):
+            t = t_in + 3 * (s * n_sel + k)
+            x = (x - table[t]) * table[t + 1] + table[t + 2]
+        buf_a[k] = x
+    out = _network(
+        ints, ints[cb + CH_LAYERS_OFFSET], table, ints[cb + CH_WEIGHTS_OFFSET], buf_a, buf_b
+    )
+    y = out[0]
+    t_out = ints[cb + CH_OUT_STAGES_OFFSET]
+    for s in range(ints[cb + CH_N_OUT_STAGES] - 1, -1, -1):
+        t = t_out + 3 * s
+        y = (y - table[t + 2]) / table[t + 1] + table[t]
+    return y
+
+
+@njit
+def _clip(u, limit):
+    """``u`` clipped to ±``limit`` (``limit`` 0: no limit)."""
+    return min(max(u, -limit), limit) if limit > 0.0 else u
+
+
+@njit
+def _neural_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    u_h = _neural_channel(0, _wrap(ref[2] - meas[2]), ints, p, table, st, sample, dt, scratch)
+    u_s = _neural_channel(1, ref[3] - meas[3], ints, p, table, st, sample, dt, scratch)
+    # the mixer of agvtrack.control.base.mix, then the controller's own limit
+    paper = ints[0] == 0
+    out[0] = _clip(u_h if paper else u_s + u_h, p[0])
+    out[1] = _clip(u_s if paper else u_s - u_h, p[0])
+
+
+@njit
+def _nn_tracker_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """NNTrackerController.step: feed-forward at the reference velocities + mix(MLP) [V]."""
+    limit = p[0]
+    # feedforward_voltages: Kanayama's computed torque with zero gains, measured at the
+    # reference itself, is the inverse dynamics at the reference velocities and accelerations
+    _kanayama_step(p[1 : 1 + KANAYAMA_PARAMS], ref, ref, out)
+    ff_r = out[0]
+    ff_l = out[1]
+    x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]
+    xr, yr, tr, vr, wr = ref[0], ref[1], ref[2], ref[3], ref[4]
+    # feedback_features: robot-frame errors, scaled
+    width = ints[0]
+    buf_a = scratch[:width]
+    buf_b = scratch[width : 2 * width]
+    # robot_frame_errors (along-track, cross-track, heading), then the inputs' scales
+    c, s = math.cos(th), math.sin(th)
+    buf_a[0] = (c * (xr - x) + s * (yr - y)) / p[21]
+    buf_a[1] = (-s * (xr - x) + c * (yr - y)) / p[22]
+    e3 = _wrap(tr - th)
+    buf_a[2] = math.sin(e3) / p[23]
+    buf_a[3] = (1.0 - math.cos(e3)) / p[24]
+    buf_a[4] = vr / p[25]
+    buf_a[5] = wr / p[26]
+    buf_a[6] = (v - vr) / p[27]
+    buf_a[7] = (w - wr) / p[28]
+    net = _network(ints, ints[1], table, 0, buf_a, buf_b)
+    du_s = p[29] * net[0]
+    du_d = p[29] * net[1]
+    out[0] = _clip(ff_r + (du_s + du_d), limit)
+    out[1] = _clip(ff_l + (du_s - du_d), limit)
+
+
+@njit
+def _first_law(ints, p, table, st):
+    """The blocks of the law ahead of the teacher in a with-teacher layout (views)."""
+    return (
+        ints[ONLINE_HEADER : ints[ONLINE_TEACHER_INTS]],
+        p[: ints[ONLINE_TEACHER_PARAMS]],
+        table[: ints[ONLINE_TEACHER_TABLE]],
+        st[: ints[ONLINE_TEACHER_STATE]],
+    )
+
+
+@njit
+def _teacher_views(ints, p, st):
+    """The teacher's ints, parameters and state in a with-teacher layout (views)."""
+    return (
+        ints[ints[ONLINE_TEACHER_INTS] :],
+        p[ints[ONLINE_TEACHER_PARAMS] :],
+        st[ints[ONLINE_TEACHER_STATE] : ints[ONLINE_RECORD_STATE]],
+    )
+
+
+@njit
+def _teacher_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """The teacher's two-loop law of a with-teacher layout, its voltages in ``out``."""
+    t_ints, t_p, t_st = _teacher_views(ints, p, st)
+    t_table = table[ints[ONLINE_TEACHER_TABLE] :]
+    _two_loop_step(t_ints, t_p, t_table, t_st, sample, dt, meas, ref, scratch, out)
+
+
+@njit
+def _record_at(ints, sample):
+    """Where this sample's record starts in the member's state."""
+    return ints[ONLINE_RECORD_STATE] + (sample % ints[ONLINE_PERIOD]) * ONLINE_RECORD
+
+
+@njit
+def _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """OnlineNeuralController.step without its updates: the neural law, the teacher, the record."""
+    neural, n_p, n_table, n_st = _first_law(ints, p, table, st)
+    _neural_step(neural, n_p, n_table, n_st, sample, dt, meas, ref, scratch, out)
+    r = _record_at(ints, sample)
+    net_r = out[0]
+    net_l = out[1]
+    for c in range(2):
+        so = neural[neural[2 + c] + CH_STATE_OFFSET] + CH_LAST_FEATURES
+        for i in range(3):
+            st[r + 3 * c + i] = st[so + i]
+    if ints[ONLINE_RUN_TEACHER] != 0:
+        _teacher_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+        st[r + 6] = out[0]
+        st[r + 7] = out[1]
+    st[r + 8] = net_r
+    st[r + 9] = net_l
+    out[0] = net_r
+    out[1] = net_l
+
+
+@njit
+def _teacher_record_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """TeacherRecorder.step: the teacher's law (applied), the features of its loop errors."""
+    _teacher_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+    features, f_p, f_table, f_st = _first_law(ints, p, table, st)
+    r = _record_at(ints, sample)
+    errors = (_wrap(ref[2] - meas[2]), ref[3] - meas[3])
+    for c in range(2):
+        f = _channel_features(c, errors[c], features, f_p, f_table, f_st, sample, dt, scratch)
+        for i in range(3):
+            st[r + 3 * c + i] = f[i]
+    st[r + 6] = errors[0]
+    st[r + 7] = errors[1]
+    st[r + 8] = out[0]
+    st[r + 9] = out[1]
+
+
+@njit
+def _teacher_record_applied(ints, p, st, dt, e_r, e_l):
+    """TeacherRecorder.applied: the teacher is told of the actuator's saturation."""
+    t_ints, t_p, t_st = _teacher_views(ints, p, st)
+    _two_loop_applied(t_ints, t_p, t_st, dt, e_r, e_l)
+
+
+# ------------------------------------------------------------------------------- families
+# Each family's law is selected at compile time by a literal integer code (numba.literally):
+# the member loop is compiled once per family, with that family's law only. Every law is seen
+# through two signatures: ``step(ints, p, table, st, sample, dt, meas, ref, scratch, out)``
+# writes the member's voltages [V] to ``out``; ``applied(ints, p, st, dt, e_r, e_l)`` tells it
+# the voltages the actuator applied when they were clipped.
+_LAW_TWO_LOOP = 1
+_LAW_KANAYAMA = 2
+_LAW_LQR = 3
+_LAW_PURE_PURSUIT = 4
+_LAW_NEURAL = 5
+_LAW_NN_TRACKER = 6
+_LAW_ONLINE_NEURAL = 7
+_LAW_TEACHER_RECORD = 8
+
+
+def _law_step(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """The per-sample law of ``family`` (compiled through the overload below)."""
+    raise NotImplementedError  # only called from compiled code
+
+
+def _law_applied(family, ints, p, st, dt, e_r, e_l):
+    """The saturation notification of ``family`` (compiled through the overload below)."""
+    raise NotImplementedError  # only called from compiled code
+
+
+@overload(_law_step)
+def _law_step_of(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    if not isinstance(family, types.IntegerLiteral):
+        return None
+    code = family.literal_value
+    if code == _LAW_TWO_LOOP:
+
+        def two_loop(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _two_loop_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return two_loop
+    if code == _LAW_KANAYAMA:
+
+        def kanayama(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _kanayama_step(p, meas, ref, out)
+
+        return kanayama
+    if code == _LAW_LQR:
+
+        def lqr(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _lqr_step(ints, p, table, meas, ref, out)
+
+        return lqr
+    if code == _LAW_PURE_PURSUIT:
+
+        def pure_pursuit(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out)
+
+        return pure_pursuit
+    if code == _LAW_NEURAL:
+
+        def neural(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _neural_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return neural
+    if code == _LAW_NN_TRACKER:
+
+        def nn_tracker(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _nn_tracker_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return nn_tracker
+    if code == _LAW_ONLINE_NEURAL:
+
+        def online_neural(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _online_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return online_neural
+    if code == _LAW_TEACHER_RECORD:
+
+        def teacher_record(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _teacher_record_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return teacher_record
+    return None
+
+
+@overload(_law_applied)
+def _law_applied_of(family, ints, p, st, dt, e_r, e_l):
+    # the neural, online and tracker laws' state does not react to clipped voltages, on the
+    # NumPy path either (the online law's teacher sees its own limit, inside its step, as
+    # TwoLoopController.step does); the teacher recording tells its teacher, as the Recorder
+    # wrapper does
+    if not isinstance(family, types.IntegerLiteral):
+        return None
+    code = family.literal_value
+    if code == _LAW_TWO_LOOP:
+
+        def two_loop(family, ints, p, st, dt, e_r, e_l):
+            _two_loop_applied(ints, p, st, dt, e_r, e_l)
+
+        return two_loop
+    if code == _LAW_PURE_PURSUIT:
+
+        def pure_pursuit(family, ints, p, st, dt, e_r, e_l):
+            _pure_pursuit_applied(st, e_r, e_l)
+
+        return pure_pursuit
+    if code == _LAW_TEACHER_RECORD:
+
+        def teacher_record(family, ints, p, st, dt, e_r, e_l):
+            _teacher_record_applied(ints, p, st, dt, e_r, e_l)
+
+        return teacher_record
+
+    def unaffected(family, ints, p, st, dt, e_r, e_l):
+        pass
+
+    return unaffected
+
+
+# One cached closed loop per family and way of running (members in parallel over numba's
+# threads, or one after the other on this thread, which starts no threading layer): plain
+# module-level functions whose arguments are arrays and numbers only, so that numba's on-disk
+# cache keys each by its own name, this file's stamp and its signature. Every function they
+# reach is in this file, so an edit anywhere in it invalidates them all. Arguments: see
+# closed_loop.
+@njit(cache=True, parallel=True)
+def two_loop_parallel(controller, span, settings, inputs, carry, outputs):
+    for j in prange(carry[0].shape[0]):
+        _run_member(_LAW_TWO_LOOP, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def two_loop_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_TWO_LOOP, j, controller, span, settings, inputs, carry, outputs)
 
 
 @njit(cache=True, parallel=True)
-def closed_loop(tag, controller, span, settings, inputs, carry, outputs):
+def kanayama_parallel(controller, span, settings, inputs, carry, outputs):
+    for j in prange(carry[0].shape[0]):
+        _run_member(_LAW_KANAYAMA, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def kanayama_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_KANAYAMA, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True, parallel=True)
+def lqr_parallel(controller, span, settings, inputs, carry, outputs):
+    for j in prange(carry[0].shape[0]):
+        _run_member(_LAW_LQR, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def lqr_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_LQR, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True, parallel=True)
+def pure_pursuit_parallel(controller, span, settings, inputs, carry, outputs):
+    for j in prange(carry[0].shape[0]):
+        _run_member(_LAW_PURE_PURSUIT, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def pure_pursuit_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_PURE_PURSUIT, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True, parallel=True)
+def neural_parallel(controller, span, settings, inputs, carry, outputs):
+    for j in prange(carry[0].shape[0]):
+        _run_member(_LAW_NEURAL, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def neural_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_NEURAL, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True, parallel=True)
+def nn_tracker_parallel(controller, span, settings, inputs, carry, outputs):
+    for j in prange(carry[0].shape[0]):
+        _run_member(_LAW_NN_TRACKER, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def nn_tracker_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_NN_TRACKER, j, controller, span, settings, inputs, carry, outputs)
+
+
+# The online law and the teacher recording run in segments, always on this thread.
+@njit(cache=True)
+def online_neural_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_ONLINE_NEURAL, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def teacher_record_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_TEACHER_RECORD, j, controller, span, settings, inputs, carry, outputs)
+
+
+#: Each family's closed loops: ``(members in parallel, members in series)``; a family that only
+#: runs in segments (a learning or recording controller) has no parallel loop.
+LOOPS = {
+    FAMILY_TWO_LOOP: (two_loop_parallel, two_loop_serial),
+    FAMILY_KANAYAMA: (kanayama_parallel, kanayama_serial),
+    FAMILY_LQR: (lqr_parallel, lqr_serial),
+    FAMILY_PURE_PURSUIT: (pure_pursuit_parallel, pure_pursuit_serial),
+    FAMILY_NEURAL: (neural_parallel, neural_serial),
+    FAMILY_NN_TRACKER: (nn_tracker_parallel, nn_tracker_serial),
+    FAMILY_ONLINE_NEURAL: (None, online_neural_serial),
+    FAMILY_TEACHER_RECORD: (None, teacher_record_serial),
+}
+
+
+def closed_loop(family, serial, controller, span, settings, inputs, carry, outputs):
     """Advance every member from step ``k0`` to ``k1`` (exclusive); see kernels.py for layouts.
 
     Parameters (tuples, so that the loop's functions share one short argument list)
     ----------
-    tag : ndarray, shape (0,)
-        Selects the controller family (:func:`family_tag`).
+    family : str
+        The controller family (a key of :data:`LOOPS`).
+    serial : bool
+        Run the members one after the other on this thread (no threading layer started).
     controller : tuple
         ``(ints, params, table, state)`` of a :class:`agvtrack.sim.kernels.KernelSpec`
         (``state`` is advanced in place).
@@ -766,13 +1183,6 @@ def closed_loop(tag, controller, span, settings, inputs, carry, outputs):
         ``(states, voltages, currents)`` of shapes (B, T + 1, n), (B, T + 1, 2), (B, T + 1, 2),
         written for steps k0 to k1 - 1.
     """
-    for j in prange(carry[0].shape[0]):
-        _run_member(j, tag, controller, span, settings, inputs, carry, outputs)
-
-
-@njit(cache=True)
-def closed_loop_serial(tag, controller, span, settings, inputs, carry, outputs):
-    """:func:`closed_loop` member after member on this thread: it starts no threading layer
-    (OpenMP ends a process forked from one that has started it, if that child starts it too)."""
-    for j in range(carry[0].shape[0]):
-        _run_member(j, tag, controller, span, settings, inputs, carry, outputs)
+    parallel, in_series = LOOPS[family]
+    loop = in_series if serial or parallel is None else parallel
+    loop(controller, span, settings, inputs, carry, outputs)

@@ -3,9 +3,9 @@
 :func:`agvtrack.sim.simulate` with ``kernel="auto"`` (the default) asks :func:`kernel_spec` for
 the controller; when it returns a :class:`KernelSpec` the whole loop (RK4 plant, zero-order
 hold, noise, saturation with the anti-windup notification, loads, divergence) runs in one
-numba-compiled function (:func:`agvtrack.sim._loops.closed_loop`), one batch member per
-iteration of a parallel loop over the members. Otherwise, or with ``kernel="numpy"``, the plain
-NumPy loop runs; it is the reference the kernels are tested against
+numba-compiled function (the family's loop of :data:`agvtrack.sim._loops.LOOPS`), one batch
+member per iteration of a parallel loop over the members. Otherwise, or with
+``kernel="numpy"``, the plain NumPy loop runs; it is the reference the kernels are tested against
 (``tests/sim/test_kernels.py``: state trajectories agree to 1e-12 relative).
 
 Controllers with a kernel
@@ -28,12 +28,12 @@ controller (online-trained, wrappers, user-written) run on the NumPy path.
 
 Adding a controller
 -------------------
-Write its per-member law as an ``@njit(cache=True)`` function in
-:mod:`agvtrack.sim._loops` with a new kind number, a tag dtype in ``_FAMILY_DTYPES`` and a branch
-in the overloads of ``_controller_step`` (and of ``_controller_applied`` if it reacts to the
-actuator's saturation), then a packer here that turns the controller object into a
-:class:`KernelSpec`, registered in ``_PACKERS``. The closed loop is compiled per family (the tag's
-dtype), so a new law adds nothing to the first-call compile time of the others.
+Write its per-member law as ``@njit`` functions in :mod:`agvtrack.sim._loops` (its ``step``
+and, if it reacts to the actuator's saturation, its ``applied``), the family's two cached loops
+and their :data:`~agvtrack.sim._loops.LOOPS` entry under a new name of
+:mod:`agvtrack.sim._families`, then a packer here that turns the controller object into a
+:class:`KernelSpec`, registered in ``_PACKERS``. Each family's loop is compiled on its own, so a
+new law adds nothing to the first-call compile time of the others.
 
 Semantics that differ from the NumPy path
 -----------------------------------------
@@ -46,21 +46,17 @@ Semantics that differ from the NumPy path
 - Compilation happens on the first call in a fresh cache (measured in docs/benchmarks.md) and
   is cached on disk (``cache=True``, in ``__pycache__`` next to this module, or
   ``NUMBA_CACHE_DIR``). Importing this module compiles nothing.
-- A process's first run of each family holds a file lock (:func:`first_run_lock`): numba's
-  cache index is read, extended and rewritten by whichever process compiles, so two processes
-  compiling different families at once (``agvtrack reproduce``'s forked stages, dask workers)
-  could each write their entry under the same number, and a later process would load one
-  family's machine code for another's and crash.
-- A forked child names what it compiles apart from its parent
-  (:func:`agvtrack.sim.simulate.numba_names_of_its_own`, an ``os.register_at_fork`` hook):
-  numba's names come from a per-process counter that a child would otherwise continue from
-  its parent's value, and two cache entries with the same internal names crash the process
-  that loads both.
+- A process's first run of each family's loop holds a file lock (:func:`first_run_lock`) in
+  the cache directory it fills: numba's cache index of a loop is read, extended and rewritten
+  by whichever process compiles it, so two processes compiling at once (parallel workers on a
+  fresh cache) could each write an entry under the same number; with the lock the later one
+  finds the earlier one's entry and loads it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import sys
 import tempfile
@@ -71,19 +67,27 @@ from pathlib import Path
 import numpy as np
 
 from agvtrack.control.base import Controller, TwoLoopController
-from agvtrack.control.fopid import FOPIDChannel, FOPIDController, _Identity
+from agvtrack.control.fopid import FOPIDChannel, FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.pid import PIDChannel, PIDController
+from agvtrack.errors import ConfigError
+from agvtrack.sim._families import (
+    FAMILY_KANAYAMA,
+    FAMILY_LQR,
+    FAMILY_PURE_PURSUIT,
+    FAMILY_TWO_LOOP,
+)
 from agvtrack.vehicle import Vehicle
 
 __all__ = ["KernelSegment", "KernelSpec", "first_run_lock", "kernel_spec", "plant_constants"]
 
-KIND_TWO_LOOP = 1  # the numbers of agvtrack.sim._loops (not imported here: that loads numba)
-KIND_KANAYAMA = 2
-KIND_LQR = 3
-KIND_PURE_PURSUIT = 4
-_AW = {"clamp": 0, "back_calculation": 1, "none": 2}
-_TOPOLOGY = {"paper": 0, "mixer": 1}
+
+def _layouts():
+    """:mod:`agvtrack.sim._loops`, where the packed layouts are defined with the laws that read
+    them (imported on use: it loads numba)."""
+    from agvtrack.sim import _loops
+
+    return _loops
 
 
 @dataclass(frozen=True)
@@ -110,8 +114,8 @@ class KernelSpec:
 
     Attributes
     ----------
-    kind : int
-        Which law of :mod:`agvtrack.sim._loops` runs.
+    family : str
+        Which law of :mod:`agvtrack.sim._loops` runs (a name of :mod:`agvtrack.sim._families`).
     ints : ndarray of int64, shape (ni,)
         Shared integer settings.
     params : ndarray, shape (1 or B, nf)
@@ -125,7 +129,7 @@ class KernelSpec:
         allows).
     """
 
-    kind: int
+    family: str
     ints: np.ndarray
     params: np.ndarray
     table: np.ndarray
@@ -148,14 +152,13 @@ def plant_constants(vehicle: Vehicle, batch: int) -> np.ndarray:
     ``_loops._derivative``), then ``N k_b``, ``L``, ``1/r``, ``R_a`` for the currents, then 1.0
     where :class:`Vehicle` takes its single-vehicle path (B = 1, scalar parameters: the same
     association of the arithmetic, so the same bits), else 0.0."""
-    names = ["_cv", "_cw", "_tv", "_tw", "_gv", "_gw", "_dv", "_dw"]
-    columns = [getattr(vehicle, k) for k in names]
-    if vehicle.has_inductance:
-        columns += [getattr(vehicle, k) for k in ("_inv_la", "_ra_la", "_kv_la", "_kw_la")]
-    else:
-        columns += [0.0, 0.0, 0.0, 0.0]
-    columns += [getattr(vehicle, k) for k in ("_nkb", "_L", "_inv_r", "_ra")]
-    columns.append(1.0 if batch == 1 and vehicle._scalar else 0.0)
+    c = vehicle.constants()
+    columns = [
+        c.coriolis_v, c.coriolis_w, c.load_v, c.load_w, c.input_v, c.input_w, c.damping_v,
+        c.damping_w, c.inv_inductance, c.resistance_over_inductance, c.backemf_v, c.backemf_w,
+        c.backemf_per_wheel_speed, c.half_track, c.inv_wheel_radius, c.armature_resistance,
+        1.0 if batch == 1 and c.single_vehicle else 0.0,
+    ]  # fmt: skip
     return _rows(columns, batch)
 
 
@@ -164,8 +167,9 @@ def _operator_parts(op, n_samples: int, batch: int) -> tuple[int, int, np.ndarra
     """(type, size, table of shape (k,) or (B, k), state width) of one channel operator."""
     from agvtrack.fractional import GLStream, SOSFilter
 
-    if op is None or isinstance(op, _Identity):
-        return 0, 0, np.zeros(0), 0
+    loops = _layouts()
+    if op is None:
+        return loops.OP_IDENTITY, 0, np.zeros(0), 0
     if isinstance(op, SOSFilter):
         # per section (b0, b1 - a1 b0, b2 - a2 b0, a1, a2): the cascade of transposed direct
         # form II sections that SOSFilter's state-space matrix evaluates, section by section
@@ -174,34 +178,32 @@ def _operator_parts(op, n_samples: int, batch: int) -> tuple[int, int, np.ndarra
         sections = np.stack([b0, b1 - a1 * b0, b2 - a2 * b0, a1, a2], axis=-1)
         m = 2 * sos.shape[-2]
         table = sections.reshape(*sos.shape[:-2], -1)
-        return 1, m, np.ascontiguousarray(table), m
+        return loops.OP_SOS, m, np.ascontiguousarray(table), m
     if isinstance(op, GLStream):
         if op.memory is None:
             weights = op._reversed_weights(n_samples)[..., ::-1]
-            return 2, n_samples, np.ascontiguousarray(weights), n_samples
+            return loops.OP_GL_FULL, n_samples, np.ascontiguousarray(weights), n_samples
         weights = np.ascontiguousarray(op._w_rev[..., ::-1])
-        return 3, op.memory, weights, op.memory
+        return loops.OP_GL_SHORT, op.memory, weights, op.memory
     raise TypeError(f"no kernel for the operator {type(op).__name__}")
 
 
 def _channel_parts(channel: PIDChannel, sample_time: float, batch: int):
-    if type(channel) is PIDChannel:
-        ops: tuple = (None, None)
-    elif type(channel) is FOPIDChannel:
-        if channel.sample_time is None or channel._ops is None:
-            return None
-        if abs(channel.sample_time - sample_time) > 1e-9 * sample_time:
-            return None  # the NumPy path raises the error that explains it
-        ops = channel._ops
-    else:
+    """(parameter block, operators, anti-windup code, has limits) of a PID or FOPID channel,
+    from its :meth:`~PIDChannel.law`; ``None`` for any other channel."""
+    if type(channel) not in (PIDChannel, FOPIDChannel):
         return None
-    if channel.output_limits is None:
+    try:
+        law = channel.law(sample_time)
+    except ConfigError:
+        return None  # the NumPy path raises the error that explains it
+    if law.output_limits is None:
         lo, hi, has_limits = 0.0, 0.0, 0
     else:
-        (lo, hi), has_limits = channel.output_limits, 1
-    tracking = channel._tracking_time(sample_time)
-    params = [channel.kp, channel.ki, channel.kd, channel.derivative_filter, lo, hi, tracking]
-    return params, ops, _AW[channel.anti_windup], has_limits
+        (lo, hi), has_limits = law.output_limits, 1
+    params = [law.kp, law.ki, law.kd, law.derivative_filter, lo, hi, law.tracking_time]
+    ops = (law.integral_operator, law.derivative_operator)
+    return params, ops, _layouts().ANTI_WINDUP_CODES[law.anti_windup], has_limits
 
 
 def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
@@ -215,10 +217,12 @@ def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
         return None
     limit = controller.voltage_limit or 0.0
     params = _rows([limit, *parts[0][0], *parts[1][0]], batch)
-    ints = [_TOPOLOGY[controller.topology], parts[0][2], parts[1][2], parts[0][3], parts[1][3]]
+    loops = _layouts()
+    topology = loops.TOPOLOGY_CODES[controller.topology]
+    ints = [topology, parts[0][2], parts[1][2], parts[0][3], parts[1][3]]
     tables: list[np.ndarray] = []
     t_off = 0
-    s_off = 14  # two channel blocks of 7
+    s_off = 2 * loops.CH_STATE  # the operators' memories follow the two channel blocks
     for channel_params, ops, _, _ in parts:
         del channel_params
         for op in ops:
@@ -236,9 +240,9 @@ def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
         table[:, column : column + width] = t if t.ndim == 2 else t[None, :]
         column += width
     state = np.zeros((batch, s_off))
-    state[:, 3] = 1.0  # "first sample" flags of both channels
-    state[:, 10] = 1.0
-    return KernelSpec(KIND_TWO_LOOP, np.asarray(ints, dtype=np.int64), params, table, state)
+    for channel in range(2):
+        state[:, channel * loops.CH_STATE + loops.CH_FIRST] = 1.0
+    return KernelSpec(FAMILY_TWO_LOOP, np.asarray(ints, dtype=np.int64), params, table, state)
 
 
 # ----------------------------------------------------------------------------- model-based
@@ -247,22 +251,23 @@ def _model_block(model: Vehicle) -> list:
     mass = model.mass_matrix()
     friction = model.friction_matrix()
     inverse = np.linalg.inv(model.input_matrix())
+    c = model.constants()
     return [
         mass[..., 0, 0],
         mass[..., 1, 1],
         friction[..., 0, 0],
         friction[..., 1, 1],
-        model._ma,
+        c.coriolis_mass,
         inverse[..., 0, 0],
         inverse[..., 0, 1],
         inverse[..., 1, 0],
         inverse[..., 1, 1],
-        model._L,
-        model._inv_r,
-        model._nkm,
-        model._nkb,
-        model._n2bm,
-        model._ra,
+        c.half_track,
+        c.inv_wheel_radius,
+        c.torque_per_ampere,
+        c.backemf_per_wheel_speed,
+        c.reflected_motor_friction,
+        c.armature_resistance,
     ]
 
 
@@ -272,7 +277,7 @@ def _kanayama(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
     gains = [controller.kx, controller.ky, controller.ktheta, controller.k4]
     columns = [*gains, controller.voltage_limit or 0.0, *_model_block(controller.vehicle)]
     return KernelSpec(
-        KIND_KANAYAMA,
+        FAMILY_KANAYAMA,
         np.zeros(1, dtype=np.int64),
         _rows(columns, batch),
         np.zeros((1, 1)),
@@ -282,17 +287,20 @@ def _kanayama(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
 
 def _lqr(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
     lqr = sys.modules.get("agvtrack.control.lqr")  # not imported here: it loads scipy.linalg
-    if lqr is None or type(controller) is not lqr.LQRController or controller.n_errors != 5:
+    if lqr is None or type(controller) is not lqr.LQRController:
+        return None
+    law = controller.law()
+    if law.n_errors != 5:
         return None  # a model with armature inductance (7 error states) runs on the NumPy path
-    speeds, yaw_rates = controller._speeds, controller._yaw_rates
+    speeds, yaw_rates = law.speeds, law.yaw_rates
     grid = [speeds[0], speeds[-1], speeds[1] - speeds[0]]
     grid += [yaw_rates[0], yaw_rates[-1], yaw_rates[1] - yaw_rates[0]]
-    columns = [controller.voltage_limit or 0.0, *_model_block(controller.vehicle), *grid]
-    gains = controller._gain_table  # (1 or B, n_v, n_ω, 2, 5): one table per distinct design
-    table = gains.reshape(gains.shape[0], -1)[controller._member_index[: gains.shape[0]]]
+    columns = [law.voltage_limit or 0.0, *_model_block(law.model), *grid]
+    gains = law.gain_table  # (1 or B, n_v, n_ω, 2, 5): one table per distinct design
+    table = gains.reshape(gains.shape[0], -1)[law.member_index[: gains.shape[0]]]
     return KernelSpec(
-        KIND_LQR,
-        np.asarray(controller.grid, dtype=np.int64),
+        FAMILY_LQR,
+        np.asarray([speeds.size, yaw_rates.size], dtype=np.int64),
         _rows(columns, batch),
         np.ascontiguousarray(table),
         np.zeros((batch, 1)),
@@ -303,17 +311,17 @@ def _pure_pursuit(controller: Controller, batch: int, n_samples: int) -> KernelS
     module = sys.modules.get("agvtrack.control.pure_pursuit")
     if module is None or type(controller) is not module.PurePursuitController:
         return None
-    if controller.reference is not None:
+    law = controller.law()
+    if law.reference is not None:
         return None  # a Reference object is sampled in Python: the NumPy path
-    gains = [controller.lookahead, controller.k_along, controller.kp_speed]
-    gains += [controller.ki_speed, controller.k_yaw_rate]
-    limits = [controller.voltage_limit or 0.0, controller.sample_time]
-    columns = [*gains, *limits, *_model_block(controller.vehicle)]
+    gains = [law.lookahead, law.k_along, law.kp_speed, law.ki_speed, law.k_yaw_rate]
+    limits = [law.voltage_limit or 0.0, law.sample_time]
+    columns = [*gains, *limits, *_model_block(law.model)]
     return KernelSpec(
-        KIND_PURE_PURSUIT,
-        np.array([controller.window_points], dtype=np.int64),
+        FAMILY_PURE_PURSUIT,
+        np.array([law.window_offsets.size], dtype=np.int64),
         _rows(columns, batch),
-        np.ascontiguousarray(controller._tau)[None, :],
+        np.ascontiguousarray(law.window_offsets)[None, :],
         np.zeros((batch, 4)),
     )
 
@@ -349,23 +357,39 @@ def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpe
 _RAN: set[Hashable] = set()
 
 
+def kernel_cache_dir() -> Path:
+    """The directory numba caches the compiled loops in: ``NUMBA_CACHE_DIR`` if set, else the
+    ``__pycache__`` folder next to :mod:`agvtrack.sim._loops` (numba's default for an
+    installed, writable package)."""
+    configured = os.environ.get("NUMBA_CACHE_DIR")
+    if configured:
+        return Path(configured).expanduser().resolve()
+    return Path(__file__).resolve().parent / "__pycache__"
+
+
 def compile_lock_path() -> Path:
-    """The file :func:`first_run_lock` locks (one per user, in the temporary directory)."""
-    user = os.getuid() if hasattr(os, "getuid") else 0
-    return Path(tempfile.gettempdir()) / f"agvtrack-kernels-{user}.lock"
+    """The file :func:`first_run_lock` locks: one per kernel cache, inside it (where that
+    directory cannot be created, a file in the temporary directory named after it)."""
+    cache = kernel_cache_dir()
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        digest = hashlib.sha256(str(cache).encode()).hexdigest()[:16]
+        return Path(tempfile.gettempdir()) / f"agvtrack-kernels-{digest}.lock"
+    return cache / "agvtrack-kernels.lock"
 
 
 @contextlib.contextmanager
 def first_run_lock(key: Hashable) -> Iterator[None]:
-    """Hold the kernels' compile lock around this process's first run of the loop ``key``
+    """Hold the lock of the kernel cache around this process's first run of the loop ``key``
     (a family, serial or parallel).
 
-    The first call of a family compiles it or loads it from numba's on-disk cache, and
-    compiling rewrites the cache's index: with the lock, processes that compile at the same
-    time do so one after the other, and the later one finds the earlier one's entries. A POSIX
-    record lock (``fcntl.lockf``), so a forked child does not inherit its parent's hold. Later
-    runs of the family in this process (and in children forked after it) take no lock. Where
-    ``fcntl`` is missing (Windows) nothing is locked.
+    The first call of a family's loop compiles it or loads it from numba's on-disk cache, and
+    compiling rewrites the cache's index: with the lock, processes that compile into the same
+    cache at the same time do so one after the other, and the later one finds the earlier one's
+    entries. A POSIX record lock (``fcntl.lockf``), so a forked child does not inherit its
+    parent's hold. Later runs of the loop in this process take no lock. Where ``fcntl`` is
+    missing (Windows) nothing is locked.
     """
     try:
         import fcntl
@@ -383,7 +407,7 @@ def first_run_lock(key: Hashable) -> Iterator[None]:
     _RAN.add(key)
 
 
-# The neural controllers' packers (their laws: agvtrack.sim._neural_loops).
+# The neural controllers' packers (their laws are in agvtrack.sim._loops too).
 from agvtrack.sim.neural_kernels import PACKERS as _NEURAL_PACKERS  # noqa: E402
 
 _PACKERS += _NEURAL_PACKERS

@@ -1,4 +1,4 @@
-"""Packers of the neural controllers for the compiled closed loop (layouts of ``_neural_loops``).
+"""Packers of the neural controllers for the compiled closed loop (layouts of ``_loops``).
 
 Registered in :data:`agvtrack.sim.kernels._PACKERS`; :func:`agvtrack.sim.simulate` with
 ``kernel="auto"`` then runs these controllers in compiled code:
@@ -33,6 +33,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from agvtrack.control.base import Controller
+from agvtrack.errors import ConfigError
+from agvtrack.sim._families import (
+    FAMILY_NEURAL,
+    FAMILY_NN_TRACKER,
+    FAMILY_ONLINE_NEURAL,
+    FAMILY_TEACHER_RECORD,
+    FAMILY_TWO_LOOP,
+)
 
 if TYPE_CHECKING:
     from agvtrack.sim.kernels import KernelSpec
@@ -45,18 +53,15 @@ __all__ = [
     "pack_teacher_recorder",
 ]
 
-#: The :attr:`NNTrackerController.KERNEL_LAW` whose law ``_neural_loops`` implements.
+#: The :attr:`NNTrackerController.KERNEL_LAW` whose law ``_loops`` implements.
 NN_TRACKER_LAW = "ff-mlp-v1"
-
-_TRANSFER_CODES = {"tansig": 0, "logsig": 1, "purelin": 2, "poslin": 3}
-_TOPOLOGY = {"paper": 0, "mixer": 1}
 
 
 def _loops():
-    """The compiled laws (imported on demand: importing them registers the families)."""
-    from agvtrack.sim import _neural_loops
+    """The compiled laws and their layouts (imported on demand: importing them loads numba)."""
+    from agvtrack.sim import _loops
 
-    return _neural_loops
+    return _loops
 
 
 def _kernels():
@@ -111,7 +116,7 @@ def _output_processing(chain) -> np.ndarray | None:
 
 def _layer_ints(net) -> list[int] | None:
     """``[n_layers, (n_out, n_in, transfer code) per layer]`` of an MLP."""
-    codes = [_TRANSFER_CODES.get(name) for name in net.transfer]
+    codes = [_loops().TRANSFER_CODES.get(name) for name in net.transfer]
     if any(code is None for code in codes):
         return None
     out = [len(codes)]
@@ -167,7 +172,7 @@ def _pack_neural_law(controller, batch: int, n_samples: int) -> KernelSpec | Non
     ):
         return None
     return _assemble(
-        _loops().KIND_NEURAL,
+        FAMILY_NEURAL,
         [_neural_channel_parts, *channels],
         (controller.sample_time, controller.topology, controller.voltage_limit),
         batch,
@@ -175,7 +180,7 @@ def _pack_neural_law(controller, batch: int, n_samples: int) -> KernelSpec | Non
     )
 
 
-def _assemble(kind: int, channels: list, law: tuple, batch: int, n_samples: int):
+def _assemble(family: str, channels: list, law: tuple, batch: int, n_samples: int):
     """The packed law of two channels in the layout ``_neural_channel`` and
     ``_channel_features`` read: ``channels`` is ``[parts_of, item, item]``, ``parts_of(item,
     sample_time, table, n_samples, batch)`` giving an item's ints block with tails, τ,
@@ -200,7 +205,7 @@ def _assemble(kind: int, channels: list, law: tuple, batch: int, n_samples: int)
         blocks.append(block)
         taus.append(tau)
         widest = max(widest, width)
-    ints = [_TOPOLOGY[topology], widest, 0, 0]
+    ints = [loops.TOPOLOGY_CODES[topology], widest, 0, 0]
     for c, block in enumerate(blocks):
         block[loops.CH_STATE_OFFSET] = c * loops.NEURAL_CH_STATE
         ints[2 + c] = len(ints)
@@ -213,11 +218,11 @@ def _assemble(kind: int, channels: list, law: tuple, batch: int, n_samples: int)
         ints += head + tail
     state = np.zeros((batch, max(state_width, 2 * widest)))
     for c in range(2):
-        state[:, c * loops.NEURAL_CH_STATE + 3] = 1.0  # first-sample flags
+        state[:, c * loops.NEURAL_CH_STATE + loops.CH_FIRST] = 1.0
     kernels = _kernels()
     params = kernels._rows([limit or 0.0, *taus], batch)
     return kernels.KernelSpec(
-        kind, np.asarray(ints, dtype=np.int64), params, table.array(batch), state
+        family, np.asarray(ints, dtype=np.int64), params, table.array(batch), state
     )
 
 
@@ -228,16 +233,16 @@ def _feature_parts(features, sample_time: float, table: _Table, n_samples: int, 
     op_widths = [0, 0]
     tau = 0.0
     if features.kind == "fopid":
-        fopid = features._fopid
-        if fopid.sample_time is None or fopid._ops is None:
-            return None
-        if abs(fopid.sample_time - sample_time) > 1e-9 * sample_time:
+        try:
+            law = features.law(sample_time)
+        except ConfigError:
             return None  # the NumPy path raises the error that explains it
-        if np.ndim(fopid.derivative_filter) != 0:
+        if np.ndim(law.derivative_filter) != 0:
             return None
-        tau = float(fopid.derivative_filter)
+        tau = float(law.derivative_filter)
         block[loops.CH_FEATURES] = loops.FEATURES_FOPID
-        for i, (q, op) in enumerate(zip((loops.CH_OP_I, loops.CH_OP_D), fopid._ops, strict=True)):
+        ops = (law.integral_operator, law.derivative_operator)
+        for i, (q, op) in enumerate(zip((loops.CH_OP_I, loops.CH_OP_D), ops, strict=True)):
             kind, size, op_table, width = _kernels()._operator_parts(op, n_samples, batch)
             block[q : q + 3] = [kind, size, table.add(op_table)]
             op_widths[i] = width
@@ -283,7 +288,7 @@ def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> Kerne
     net = controller.net
     n_in, hidden, n_out = net.sizes
     # the law is tanh then linear whatever the network's transfer names, without processing
-    layers = [2, hidden, n_in, _TRANSFER_CODES["tansig"], n_out, hidden, _TRANSFER_CODES["purelin"]]
+    layers = [2, hidden, n_in, _loops().TF_TANSIG, n_out, hidden, _loops().TF_PURELIN]
     kernels = _kernels()
     # the model's computed torque as the Kanayama kernel packs it, with its gains and limit zeroed
     model = kernels._kanayama(KanayamaController(controller.vehicle), batch, n_samples).params
@@ -299,9 +304,8 @@ def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> Kerne
     theta = controller.theta
     table.add(theta[0] if theta.shape[0] == 1 else theta)
     widest = max(net.sizes)
-    loops = _loops()
     return kernels.KernelSpec(
-        loops.KIND_NN_TRACKER,
+        FAMILY_NN_TRACKER,
         np.asarray([widest, 2, *layers], dtype=np.int64),
         kernels._rows(columns, batch),
         table.array(batch),
@@ -323,9 +327,7 @@ def pack_online_neural(controller: Controller, batch: int, n_samples: int) -> Ke
     loops = _loops()
     period = controller.settings.update_period
     run_teacher = controller.settings.target == "fopid"
-    packed = _with_teacher(
-        loops.KIND_ONLINE_NEURAL, neural, controller, period, run_teacher, n_samples
-    )
+    packed = _with_teacher(FAMILY_ONLINE_NEURAL, neural, controller, period, run_teacher, n_samples)
     if packed is None:
         return None
     spec, record_at = packed
@@ -361,10 +363,9 @@ def pack_teacher_recorder(controller: Controller, batch: int, n_samples: int) ->
     extractors = [controller.extractors[loop] for loop in LOOPS]
     if any(type(extractor) is not FeatureExtractor for extractor in extractors):
         return None
-    loops = _loops()
     # the teacher's limit acts inside its own law: the features' block has none
     features = _assemble(
-        loops.KIND_TEACHER_RECORD,
+        FAMILY_TEACHER_RECORD,
         [_feature_parts, *extractors],
         (controller.sample_time, "paper", None),
         batch,
@@ -373,7 +374,7 @@ def pack_teacher_recorder(controller: Controller, batch: int, n_samples: int) ->
     if features is None:
         return None
     period = min(RECORD_SEGMENT, max(1, n_samples))
-    packed = _with_teacher(loops.KIND_TEACHER_RECORD, features, controller, period, True, n_samples)
+    packed = _with_teacher(FAMILY_TEACHER_RECORD, features, controller, period, True, n_samples)
     if packed is None:
         return None
     spec, record_at = packed
@@ -385,15 +386,15 @@ def pack_teacher_recorder(controller: Controller, batch: int, n_samples: int) ->
 
 
 def _with_teacher(
-    kind: int, first: KernelSpec, controller, period: int, run_teacher: bool, n_samples: int
+    family: str, first: KernelSpec, controller, period: int, run_teacher: bool, n_samples: int
 ):
     """``first`` (a packed law at offset 0) with ``controller.teacher``'s two-loop law and a
-    record of ``period`` samples after it, under the header of ``_neural_loops``; with the
+    record of ``period`` samples after it, under the header of ``_loops``; with the
     record's column in the state. ``None`` if the teacher has no two-loop kernel."""
     kernels = _kernels()
     loops = _loops()
     teacher = kernels.kernel_spec(controller.teacher, first.state.shape[0], n_samples)
-    if teacher is None or teacher.kind != kernels.KIND_TWO_LOOP:
+    if teacher is None or teacher.family != FAMILY_TWO_LOOP:
         return None
     if abs(controller.teacher.sample_time - controller.sample_time) > 1e-9 * controller.sample_time:
         return None  # the NumPy path runs both at the controller's sample time
@@ -409,7 +410,7 @@ def _with_teacher(
     batch = first.state.shape[0]
     record = np.zeros((batch, period * loops.ONLINE_RECORD))
     spec = kernels.KernelSpec(
-        kind,
+        family,
         np.concatenate([np.asarray(header, dtype=np.int64), first.ints, teacher.ints]),
         _side_by_side(first.params, teacher.params),
         _side_by_side(first.table, teacher.table),

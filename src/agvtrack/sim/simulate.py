@@ -15,9 +15,6 @@ kernels are tested against.
 from __future__ import annotations
 
 import contextlib
-import itertools
-import os
-import sys
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
@@ -42,27 +39,6 @@ LoadTorque = np.ndarray | Callable[[float], np.ndarray] | None
 #: ``[(t_1, vehicle_1), (t_2, vehicle_2), ...]``: the plant becomes ``vehicle_i`` at ``t_i`` [s].
 PlantChanges = Sequence[tuple[float, Vehicle]] | None
 KERNELS: tuple[str, ...] = ("auto", "numpy")
-
-
-def numba_names_of_its_own() -> None:
-    """Start numba's function-name counter in a range of this process's own (a forked child).
-
-    numba names what it compiles ``qualname$N``, ``N`` from a per-process counter, and a child
-    forked from a process continues its parent's count: functions the two compile after the
-    fork get the same names. Once both are in the on-disk kernel cache, a later process that
-    loads the two resolves one's calls into the other's code (seen: a segfault in the online
-    law's serial loop after a forked ``agvtrack reproduce`` had filled a fresh cache). Run in
-    every forked child (``os.register_at_fork``) once numba is imported; a random block of
-    2**24 names per child keeps children of one parent apart too.
-    """
-    bytecode = sys.modules.get("numba.core.bytecode")
-    identity = getattr(bytecode, "FunctionIdentity", None)
-    if identity is not None and hasattr(identity, "_unique_ids"):
-        identity._unique_ids = itertools.count(int.from_bytes(os.urandom(5), "big") << 24)
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=numba_names_of_its_own)
 
 
 def _as_batch(value: np.ndarray, batch_size: int, width: int, name: str) -> np.ndarray:
@@ -232,6 +208,123 @@ def simulate(
     if kernel not in KERNELS:
         raise ConfigError("sim.kernel", kernel, f"one of {list(KERNELS)}")
     references = _as_references(reference)
+    duration, n_steps = _run_length(reference, references, duration, dt)
+    hold_steps = _hold_steps(controller.sample_time, dt)
+    if on_divergence not in ("raise", "flag"):
+        raise ConfigError("sim.on_divergence", on_divergence, "'raise' or 'flag'")
+    if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
+        raise ConfigError("sim.voltage_limit", voltage_limit, "a number > 0 [V] or none")
+
+    changes = _check_plant_changes(plant_changes, vehicle, duration, dt)
+    for plant in [vehicle, *(v for _, v in changes)]:
+        _check_armature_step(plant, dt)
+    n = vehicle.n_states
+    batch = _run_batch_size(
+        batch_size, vehicle, changes, references, (initial_state, pose_offset, load_torque)
+    )
+    check_memory(
+        "sim.duration",
+        duration,
+        simulation_bytes(n_steps, batch, n),
+        f"the time series of {batch} member(s) × {n_steps} steps",
+    )
+    t = np.arange(n_steps + 1) * dt
+    state = _initial_state(reference, references, initial_state, pose_offset, (batch, n))
+
+    n_samples = -(-n_steps // hold_steps)
+    noise_std = _noise_std(measurement_noise, n)
+    if not isinstance(common_noise, bool | np.bool_):
+        raise ConfigError("sim.common_noise", common_noise, "True or False")
+    noise_shape = (n,) if common_noise else (batch, n)
+    rng = np.random.default_rng(seed)
+    noise_series = _check_noise_series(measurement_noise_series, noise_std, (batch, n_samples, n))
+    constant_load = None
+    if load_torque is not None and not callable(load_torque):
+        constant_load = _as_batch(load_torque, batch, 2, "sim.load_torque")
+
+    ref = _sampled_reference(reference, references, t)
+    controller.reset(batch)
+    compiled = kernel == "auto" and not changes
+    spec = _compiled_spec(controller, batch, n_samples) if compiled else None
+    wall_start = _time.perf_counter()
+    bar = _ProgressBar(n_steps, f"simulating {batch} × {duration:g} s") if progress else None
+    # the fields' order of _RunSettings
+    settings = _RunSettings(
+        vehicle, t, ref, hold_steps, dt, controller.sample_time, voltage_limit, noise_std,
+        noise_shape, rng, load_torque, constant_load, state_bound, on_divergence, bar,
+        tuple(changes), noise_series,
+    )  # fmt: skip
+    states, voltages_log, currents, diverged = _run_loop(spec, controller, state, settings)
+    wall_time = _time.perf_counter() - wall_start
+    names = reference.name if references is None else [r.name for r in references]
+    info = _run_info(controller, names, settings, duration, (batch, common_noise), wall_time)
+    info["kernel"] = "compiled" if spec is not None else "numpy"
+    return SimResult(t, states, ref, voltages_log, currents, diverged, info)
+
+
+def _compiled_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    """The controller packed for the compiled loop, or ``None`` (it has no kernel)."""
+    from agvtrack.sim.kernels import kernel_spec
+
+    return kernel_spec(controller, batch, n_samples)
+
+
+def _run_loop(
+    spec: KernelSpec | None, controller: Controller, state: np.ndarray, run: _RunSettings
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Run the compiled loop (with a ``spec``) or the NumPy loop, closing the progress bar:
+    states, voltages [V], currents [A] and divergence flags."""
+    if spec is not None:
+        states, voltages_log, currents, diverged = _run_kernel(spec, state, run)
+    else:
+        states, voltages_log, currents, diverged = _run_numpy(controller, state, run)
+    if run.bar is not None:
+        run.bar.close()
+    if currents is None:
+        currents = _plant_currents(run.vehicle, list(run.plant_steps), states, voltages_log)
+    return states, voltages_log, currents, diverged
+
+
+def _run_info(
+    controller: Controller,
+    reference_names: str | list[str],
+    run: _RunSettings,
+    duration: float,
+    members: tuple[int, bool],
+    wall_time: float,
+) -> dict:
+    """``SimResult.info`` of a run (the ``kernel`` entry aside): ``members`` is the batch size
+    and whether the members share one noise realisation, ``wall_time`` the loop's [s]."""
+    batch, common_noise = members
+    info = {
+        "dt": run.dt,
+        "duration": duration,
+        "batch_size": batch,
+        "sample_time": controller.sample_time,
+        "voltage_limit": run.voltage_limit,
+        "measurement_noise": None if run.noise_std is None else run.noise_std.tolist(),
+        "common_noise": bool(common_noise),
+        "measurement_noise_series": run.noise_series is not None,
+        "controller": controller.config(),
+        "reference": reference_names,
+        "kernel": None,
+        "wall_time": wall_time,
+    }
+    if run.plant_steps:
+        info["plant_changes"] = [
+            {"t": float(run.t[k]), "params": v.params.to_dict()} for k, v in run.plant_steps
+        ]
+    return info
+
+
+def _run_length(
+    reference: Reference | Sequence[Reference],
+    references: list[Reference] | None,
+    duration: float | None,
+    dt: float,
+) -> tuple[float, int]:
+    """The run's duration [s] and number of steps ``dt`` [s] (:func:`_step_count`): per-member
+    references without an explicit ``duration`` must all round to the same number of steps."""
     if references is None:
         natural = reference.duration
     else:
@@ -249,24 +342,33 @@ def simulate(
     duration, n_steps = _step_count(duration, natural, dt)
     if not (np.isfinite(dt) and 0 < dt <= duration):
         raise ConfigError("sim.dt", dt, f"a number in (0, duration = {duration}] [s]")
-    ratio = controller.sample_time / dt
+    return duration, n_steps
+
+
+def _hold_steps(sample_time: float, dt: float) -> int:
+    """Plant steps ``dt`` [s] per controller sample of ``sample_time`` [s] (a whole number)."""
+    ratio = sample_time / dt
     hold_steps = round(ratio)
     if hold_steps < 1 or abs(ratio - hold_steps) > 1e-9 * max(1.0, ratio):
         raise ConfigError(
             "controller.sample_time",
-            controller.sample_time,
+            sample_time,
             f"an integer multiple of the simulation step dt = {dt} s",
         )
-    if on_divergence not in ("raise", "flag"):
-        raise ConfigError("sim.on_divergence", on_divergence, "'raise' or 'flag'")
-    if voltage_limit is not None and not (np.isfinite(voltage_limit) and voltage_limit > 0):
-        raise ConfigError("sim.voltage_limit", voltage_limit, "a number > 0 [V] or none")
+    return hold_steps
 
-    changes = _check_plant_changes(plant_changes, vehicle, duration, dt)
-    for plant in [vehicle, *(v for _, v in changes)]:
-        _check_armature_step(plant, dt)
-    n = vehicle.n_states
-    batch = _infer_batch_size(batch_size, initial_state, pose_offset, load_torque)
+
+def _run_batch_size(
+    batch_size: int | None,
+    vehicle: Vehicle,
+    changes: list[tuple[int, Vehicle]],
+    references: list[Reference] | None,
+    candidates: tuple[object, ...],
+) -> int:
+    """The number of members B: given, or inferred from the arrays of ``candidates`` (initial
+    state, pose offset, load), the vehicle's per-member parameters or the references; every
+    plant's parameters must be numbers or (B,) arrays."""
+    batch = _infer_batch_size(batch_size, *candidates)
     parameter_shape = _parameter_shape(vehicle)
     if parameter_shape and batch_size is None and batch == 1:
         batch = parameter_shape[0]
@@ -292,14 +394,19 @@ def simulate(
                 f"arrays of shape {shape}",
                 f"numbers or arrays of shape ({batch},), one value per batch member",
             )
-    check_memory(
-        "sim.duration",
-        duration,
-        simulation_bytes(n_steps, batch, n),
-        f"the time series of {batch} member(s) × {n_steps} steps",
-    )
-    t = np.arange(n_steps + 1) * dt
+    return batch
 
+
+def _initial_state(
+    reference: Reference | Sequence[Reference],
+    references: list[Reference] | None,
+    initial_state: np.ndarray | None,
+    pose_offset: np.ndarray | None,
+    shape: tuple[int, int],
+) -> np.ndarray:
+    """The (B, n) initial plant state: given, or at rest on each reference's initial pose;
+    plus the pose offset [m, m, rad]."""
+    batch, n = shape
     if initial_state is None:
         poses = (
             [reference.initial_pose] if references is None else [r.initial_pose for r in references]
@@ -310,85 +417,52 @@ def simulate(
         state = _as_batch(initial_state, batch, n, "sim.initial_state")
     if pose_offset is not None:
         state[:, :3] += _as_batch(pose_offset, batch, 3, "sim.pose_offset")
+    return state
 
-    noise_std = None
-    if measurement_noise is not None:
-        noise_std = np.asarray(measurement_noise, dtype=float)
-        if noise_std.shape != (n,) or np.any(noise_std < 0) or not np.all(np.isfinite(noise_std)):
-            raise ConfigError("sim.measurement_noise", measurement_noise, f"{n} finite stds >= 0")
-    if not isinstance(common_noise, bool | np.bool_):
-        raise ConfigError("sim.common_noise", common_noise, "True or False")
-    noise_shape = (n,) if common_noise else (batch, n)
-    rng = np.random.default_rng(seed)
-    noise_series = _check_noise_series(
-        measurement_noise_series, noise_std, (batch, -(-n_steps // hold_steps), n)
+
+def _noise_std(measurement_noise: np.ndarray | None, n: int) -> np.ndarray | None:
+    """The measurement noise's standard deviations (n,), checked; ``None`` without noise."""
+    if measurement_noise is None:
+        return None
+    noise_std = np.asarray(measurement_noise, dtype=float)
+    if noise_std.shape != (n,) or np.any(noise_std < 0) or not np.all(np.isfinite(noise_std)):
+        raise ConfigError("sim.measurement_noise", measurement_noise, f"{n} finite stds >= 0")
+    return noise_std
+
+
+def _sampled_reference(
+    reference: Reference | Sequence[Reference], references: list[Reference] | None, t: np.ndarray
+) -> ReferenceSample:
+    """The reference sampled at the times ``t`` [s]: scalar series, or (B, T) per member."""
+    if references is None:
+        return reference.sample(t)
+    samples = [r.sample(t) for r in references]
+    return ReferenceSample(
+        **{
+            f.name: (t if f.name == "t" else np.stack([getattr(s, f.name) for s in samples]))
+            for f in fields(ReferenceSample)
+        }
     )
 
-    constant_load = None
-    if load_torque is not None and not callable(load_torque):
-        constant_load = _as_batch(load_torque, batch, 2, "sim.load_torque")
 
-    if references is None:
-        ref = reference.sample(t)
-    else:
-        samples = [r.sample(t) for r in references]
-        ref = ReferenceSample(
-            **{
-                f.name: (t if f.name == "t" else np.stack([getattr(s, f.name) for s in samples]))
-                for f in fields(ReferenceSample)
-            }
-        )
-    controller.reset(batch)
-    spec = None
-    if kernel == "auto" and not changes:
-        from agvtrack.sim.kernels import kernel_spec
-
-        spec = kernel_spec(controller, batch, -(-n_steps // hold_steps))
-    wall_start = _time.perf_counter()
-    bar = _ProgressBar(n_steps, f"simulating {batch} × {duration:g} s") if progress else None
-    # the fields' order of _RunSettings
-    settings = _RunSettings(
-        vehicle, t, ref, hold_steps, dt, controller.sample_time, voltage_limit, noise_std,
-        noise_shape, rng, load_torque, constant_load, state_bound, on_divergence, bar,
-        tuple(changes), noise_series,
-    )  # fmt: skip
-    if spec is not None:
-        states, voltages_log, currents, diverged = _run_kernel(spec, state, settings)
-    else:
-        states, voltages_log, currents, diverged = _run_numpy(controller, state, settings)
-    if bar is not None:
-        bar.close()
-    wall_time = _time.perf_counter() - wall_start
-
-    if currents is None:
-        # Array parameters of shape (B,) broadcast against the trailing batch axis, so the
-        # (B, T) series is evaluated as (T, B): each member's parameters meet its own samples.
-        currents = np.empty((batch, n_steps + 1, 2))
-        bounds = [0, *(k for k, _ in changes), n_steps + 1]
-        plants = [vehicle, *(v for _, v in changes)]
-        for plant, lo, hi in zip(plants, bounds[:-1], bounds[1:], strict=True):
-            currents[:, lo:hi] = plant.currents(
-                states[:, lo:hi].swapaxes(0, 1), voltages_log[:, lo:hi].swapaxes(0, 1)
-            ).swapaxes(0, 1)
-    info = {
-        "dt": dt,
-        "duration": duration,
-        "batch_size": batch,
-        "sample_time": controller.sample_time,
-        "voltage_limit": voltage_limit,
-        "measurement_noise": None if noise_std is None else noise_std.tolist(),
-        "common_noise": bool(common_noise),
-        "measurement_noise_series": noise_series is not None,
-        "controller": controller.config(),
-        "reference": reference.name if references is None else [r.name for r in references],
-        "kernel": "compiled" if spec is not None else "numpy",
-        "wall_time": wall_time,
-    }
-    if changes:
-        info["plant_changes"] = [
-            {"t": float(t[k]), "params": v.params.to_dict()} for k, v in changes
-        ]
-    return SimResult(t, states, ref, voltages_log, currents, diverged, info)
+def _plant_currents(
+    vehicle: Vehicle,
+    changes: list[tuple[int, Vehicle]],
+    states: np.ndarray,
+    voltages_log: np.ndarray,
+) -> np.ndarray:
+    """The armature currents (B, T + 1, 2) [A] of a NumPy run, each segment by its plant."""
+    batch, steps = states.shape[:2]
+    # Array parameters of shape (B,) broadcast against the trailing batch axis, so the
+    # (B, T) series is evaluated as (T, B): each member's parameters meet its own samples.
+    currents = np.empty((batch, steps, 2))
+    bounds = [0, *(k for k, _ in changes), steps]
+    plants = [vehicle, *(v for _, v in changes)]
+    for plant, lo, hi in zip(plants, bounds[:-1], bounds[1:], strict=True):
+        currents[:, lo:hi] = plant.currents(
+            states[:, lo:hi].swapaxes(0, 1), voltages_log[:, lo:hi].swapaxes(0, 1)
+        ).swapaxes(0, 1)
+    return currents
 
 
 @dataclass(frozen=True, slots=True)
@@ -600,7 +674,7 @@ def _run_kernel(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time."""
 
-    from agvtrack.sim._loops import closed_loop, closed_loop_serial, family_tag
+    from agvtrack.sim._loops import closed_loop
     from agvtrack.sim.kernels import first_run_lock, plant_constants
 
     batch, n = state.shape
@@ -622,7 +696,6 @@ def _run_kernel(
     diverged = np.zeros(batch, dtype=np.bool_)
     div_step = np.full(batch, -1, dtype=np.int64)
     frozen = np.zeros((batch, n))
-    tag = family_tag(spec.kind)
     controller = (spec.ints, spec.params, spec.table, np.ascontiguousarray(spec.state))
     carry = (state, held, diverged, div_step, frozen)
     outputs = (states, voltages_log, currents)
@@ -657,7 +730,6 @@ def _run_kernel(
     # LM runs took 2.6 times as long on two threads as on one). Those run serially, without
     # starting the threading layer at all (which lets reproduce fork after such runs).
     serial = batch < _PARALLEL_FROM or spec.segment is not None
-    loop = closed_loop_serial if serial else closed_loop
     for k0 in range(0, n_steps, chunk):
         k1 = min(n_steps, k0 + chunk)
         n_samples = -(-(k1 - k0) // run.hold_steps)
@@ -681,9 +753,10 @@ def _run_kernel(
                 ]
             )
             load_mode = 2
-        with first_run_lock((spec.kind, serial)) if k0 == 0 else contextlib.nullcontext():
-            loop(
-                tag,
+        with first_run_lock((spec.family, serial)) if k0 == 0 else contextlib.nullcontext():
+            closed_loop(
+                spec.family,
+                serial,
                 controller,
                 (k0, k1, run.hold_steps),
                 (*settings, load_mode, run.on_divergence == "flag"),

@@ -561,10 +561,48 @@ def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tup
     limit = controller.voltage_limit
     topology = controller.topology
 
-    # ---------------- header
+    header = _controller_header(controller, name, parts, max_states)
+    # ---------------- source
+    fmt = {"n": name, "N": N}
+    pieces = [
+        f"{C_BANNER}; the controller of {name}.h. */\n#include <math.h>\n#include <string.h>\n\n"
+        f'#include "{name}.h"\n',
+        f"""
+typedef struct {{
+    double kp, ki, kd, tau, lo, hi, aw_gain;
+    int limited, anti_windup; /* anti_windup: 0 none, 1 clamp, 2 back-calculation */
+}} {name}_law;
+""",
+    ]
+    if limit is not None or uses_law:
+        pieces.append(_CLIP.format(**fmt))
+    if uses_law or uses_terms:
+        pieces.append(_LAW_RESET.format(**fmt))
+    if uses_law:
+        pieces.append(_LAW.format(**fmt))
+    if uses_terms:
+        pieces.append(_TERMS.format(**fmt))
+    if uses_ss:
+        pieces.append(_SS.format(**fmt))
+    if "_gl_short(" in code:
+        pieces.append(_GL_SHORT.format(**fmt))
+    if "_gl_full(" in code:
+        pieces.append(_GL_FULL.format(**fmt))
+    pieces.append("\n" + "".join(c for p in parts.values() for c in p.consts))
+    reset_lines = "\n".join(f"    {r}" for p in parts.values() for r in p.reset)
+    pieces.append(f"\nvoid {name}_reset({name}_state *s)\n{{\n{reset_lines}\n}}\n")
+    pieces.append(_applied_source(name, topology, takes_feedback))
+    pieces.append(_step_source(name, parts, topology, limit))
+    return header, "".join(p for p in pieces if p)
+
+
+def _controller_header(controller: Any, name: str, parts: dict, max_states: int) -> str:
+    """The header ``<name>.h`` of a two-loop controller: constants, state type, prototypes."""
+    N = name.upper()
+    dt = float(controller.sample_time)
     state_lines = "\n".join(f"    {s}" for p in parts.values() for s in p.state)
     kind = type(controller).__name__
-    header = f"""{C_BANNER} from agvtrack.control.{kind} "{controller.name}"; do not edit. */
+    return f"""{C_BANNER} from agvtrack.control.{kind} "{controller.name}"; do not edit. */
 #ifndef {N}_H
 #define {N}_H
 
@@ -595,36 +633,11 @@ void {name}_applied({name}_state *s, const double *voltages);
 
 #endif
 """
-    # ---------------- source
-    fmt = {"n": name, "N": N}
-    pieces = [
-        f"{C_BANNER}; the controller of {name}.h. */\n#include <math.h>\n#include <string.h>\n\n"
-        f'#include "{name}.h"\n',
-        f"""
-typedef struct {{
-    double kp, ki, kd, tau, lo, hi, aw_gain;
-    int limited, anti_windup; /* anti_windup: 0 none, 1 clamp, 2 back-calculation */
-}} {name}_law;
-""",
-    ]
-    if limit is not None or uses_law:
-        pieces.append(_CLIP.format(**fmt))
-    if uses_law or uses_terms:
-        pieces.append(_LAW_RESET.format(**fmt))
-    if uses_law:
-        pieces.append(_LAW.format(**fmt))
-    if uses_terms:
-        pieces.append(_TERMS.format(**fmt))
-    if uses_ss:
-        pieces.append(_SS.format(**fmt))
-    if "_gl_short(" in code:
-        pieces.append(_GL_SHORT.format(**fmt))
-    if "_gl_full(" in code:
-        pieces.append(_GL_FULL.format(**fmt))
-    pieces.append("\n" + "".join(c for p in parts.values() for c in p.consts))
-    reset_lines = "\n".join(f"    {r}" for p in parts.values() for r in p.reset)
-    pieces.append(f"\nvoid {name}_reset({name}_state *s)\n{{\n{reset_lines}\n}}\n")
-    # applied: unmix, then feed each loop that has integral action
+
+
+def _applied_source(name: str, topology: str, takes_feedback: dict[str, bool]) -> str:
+    """``<name>_applied``: the actuator's voltages back to the loops' anti-windup."""
+    # unmix, then feed each loop that has integral action
     if topology == "paper":
         unmix = ["a_heading = voltages[0];", "a_speed = voltages[1];"]
     else:
@@ -645,9 +658,11 @@ typedef struct {{
         applied_body = (
             "    (void)s;\n    (void)voltages;  /* neural channels: nothing to protect */\n"
         )
-    pieces.append(
-        f"\nvoid {name}_applied({name}_state *s, const double *voltages)\n{{\n{applied_body}}}\n"
-    )
+    return f"\nvoid {name}_applied({name}_state *s, const double *voltages)\n{{\n{applied_body}}}\n"
+
+
+def _step_source(name: str, parts: dict, topology: str, limit: float | None) -> str:
+    """``<name>_step``: both loops' errors and laws, the mixer and the controller's limit."""
     decls = ["double e_heading, e_speed, u_heading, u_speed, d;"]
     for loop in _LOOPS:
         if any(f"g_i_{loop}" in line for line in parts[loop].step):
@@ -673,13 +688,12 @@ typedef struct {{
             f"{name}_applied(s, outputs);",
         ]
     step_lines.append("return 0;")
-    pieces.append(
+    return (
         f"\nint {name}_step({name}_state *s, const double *inputs, double *outputs)\n{{\n"
         + "".join(f"    {d}\n" for d in decls)
         + "".join(f"    {line}\n" for line in step_lines)
         + "}\n"
     )
-    return header, "".join(p for p in pieces if p)
 
 
 # --------------------------------------------------------------------------- public

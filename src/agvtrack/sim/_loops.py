@@ -681,7 +681,7 @@ ONLINE_PERIOD = 5  # samples per segment (the record's slots)
 ONLINE_RUN_TEACHER = 6  # 0: the targets need no teacher ("error" targets)
 ONLINE_HEADER = 7
 ONLINE_RECORD = 10
-# teacher recording (KIND_TEACHER_RECORD): the online layout with the feature extractors'
+# teacher recording (FAMILY_TEACHER_RECORD): the online layout with the feature extractors'
 # channel blocks in place of the neural law's (no network); the teacher's voltages are applied.
 # Record per sample: heading features, speed features, the two loop errors, teacher E_R, E_L.
 

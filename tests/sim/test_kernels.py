@@ -8,6 +8,9 @@ trajectories agree to 1e-12 relative (to each component's range), divergence fla
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -338,3 +341,23 @@ def test_a_familys_first_run_waits_for_the_compile_lock_and_later_runs_do_not(
     finished = time.time()
     proc.wait()
     assert finished < float(released.read_text())  # the family was run: no lock taken
+
+
+def test_the_compile_lock_lives_in_the_cache_it_protects(monkeypatch, tmp_path) -> None:
+    """NUMBA_CACHE_DIR's lock is inside it, one cache's processes share one lock whatever
+    their user; an unwritable cache gets a lock of its own in the temporary directory."""
+    from agvtrack.sim import kernels
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    assert kernels.kernel_cache_dir() == (tmp_path / "cache").resolve()
+    assert kernels.compile_lock_path() == (tmp_path / "cache").resolve() / "agvtrack-kernels.lock"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "other"))
+    other = kernels.compile_lock_path()
+    assert other.parent == (tmp_path / "other").resolve()
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    package = kernels.kernel_cache_dir()
+    assert package == Path(kernels.__file__).resolve().parent / "__pycache__"
+    monkeypatch.setattr(kernels.os, "access", lambda path, mode: False)
+    fallback = kernels.compile_lock_path()
+    assert fallback.parent == Path(tempfile.gettempdir()) and fallback.name.endswith(".lock")
+    assert fallback != other and fallback.parent != package

@@ -369,11 +369,15 @@ def kernel_cache_dir() -> Path:
 
 def compile_lock_path() -> Path:
     """The file :func:`first_run_lock` locks: one per kernel cache, inside it (where that
-    directory cannot be created, a file in the temporary directory named after it)."""
+    directory is not writable, as for a package installed read-only, whose loops numba then
+    caches in the user's cache directory: a file in the temporary directory named after it)."""
     cache = kernel_cache_dir()
     try:
         cache.mkdir(parents=True, exist_ok=True)
+        writable = os.access(cache, os.W_OK)
     except OSError:
+        writable = False
+    if not writable:
         digest = hashlib.sha256(str(cache).encode()).hexdigest()[:16]
         return Path(tempfile.gettempdir()) / f"agvtrack-kernels-{digest}.lock"
     return cache / "agvtrack-kernels.lock"

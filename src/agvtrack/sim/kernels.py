@@ -29,11 +29,13 @@ controller (online-trained, wrappers, user-written) run on the NumPy path.
 Adding a controller
 -------------------
 Write its per-member law as ``@njit`` functions in :mod:`agvtrack.sim._loops` (its ``step``
-and, if it reacts to the actuator's saturation, its ``applied``), the family's two cached loops
-and their :data:`~agvtrack.sim._loops.LOOPS` entry under a new name of
-:mod:`agvtrack.sim._families`, then a packer here that turns the controller object into a
-:class:`KernelSpec`, registered in ``_PACKERS``. Each family's loop is compiled on its own, so a
-new law adds nothing to the first-call compile time of the others.
+and, if it reacts to the actuator's saturation, its ``applied``) with a ``_LAW_*`` code and a
+branch of the overloads that select it, the family's two cached loops and their
+:data:`~agvtrack.sim._loops.LOOPS` entry under a new name of :mod:`agvtrack.sim._families`, then
+a packer here that turns the controller's public law descriptor (``law()``,
+:meth:`Vehicle.constants`) into a :class:`KernelSpec`, registered in ``_PACKERS``. Each family's
+loop is compiled on its own, so a new law adds nothing to the first-call compile time of the
+others.
 
 Semantics that differ from the NumPy path
 -----------------------------------------

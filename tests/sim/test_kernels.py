@@ -8,6 +8,12 @@ trajectories agree to 1e-12 relative (to each component's range), divergence fla
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -338,3 +344,75 @@ def test_a_familys_first_run_waits_for_the_compile_lock_and_later_runs_do_not(
     finished = time.time()
     proc.wait()
     assert finished < float(released.read_text())  # the family was run: no lock taken
+
+
+def test_the_compile_lock_lives_in_the_cache_it_protects(monkeypatch, tmp_path) -> None:
+    """NUMBA_CACHE_DIR's lock is inside it, one cache's processes share one lock whatever
+    their user; an unwritable cache gets a lock of its own in the temporary directory."""
+    from agvtrack.sim import kernels
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    assert kernels.kernel_cache_dir() == (tmp_path / "cache").resolve()
+    assert kernels.compile_lock_path() == (tmp_path / "cache").resolve() / "agvtrack-kernels.lock"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "other"))
+    other = kernels.compile_lock_path()
+    assert other.parent == (tmp_path / "other").resolve()
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    package = kernels.kernel_cache_dir()
+    assert package == Path(kernels.__file__).resolve().parent / "__pycache__"
+    monkeypatch.setattr(kernels.os, "access", lambda path, mode: False)
+    fallback = kernels.compile_lock_path()
+    assert fallback.parent == Path(tempfile.gettempdir()) and fallback.name.endswith(".lock")
+    assert fallback != other and fallback.parent != package
+
+
+_FAMILY_RUNS = """
+import sys
+import numpy as np
+from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.pid import PIDController, PIDGains
+from agvtrack.sim import _loops, simulate
+from agvtrack.trajectory import Lemniscate
+from agvtrack.vehicle import Vehicle
+
+laws = {
+    "two_loop": lambda: PIDController(PIDGains(kp=70.0, ki=35.0), PIDGains(kp=95.0, ki=57.0)),
+    "kanayama": KanayamaController,
+}
+for family in sys.argv[1:]:
+    runs = [
+        simulate(Vehicle(), laws[family](), Lemniscate(), duration=0.5, kernel=kernel)
+        for kernel in ("auto", "numpy")
+    ]
+    hits = sum(_loops.LOOPS[family][1].stats.cache_hits.values())
+    same = np.array_equal(runs[0].state, runs[1].state)
+    gap = float(np.max(np.abs(runs[0].state - runs[1].state)))
+    print(family, runs[0].info["kernel"], hits, gap, same)
+"""
+
+
+def test_families_compiled_by_different_processes_share_one_cache_correctly(tmp_path) -> None:
+    """Two processes compile two families into one fresh cache; a third loads both from it and
+    each still runs its own law. (numba numbers what it compiles from a per-process counter that
+    starts alike in every process; loops and laws that shared names across families once made a
+    process that loaded both run one family's machine code for the other's.)"""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+
+    def run(*families: str) -> list[list[str]]:
+        done = subprocess.run(
+            [sys.executable, "-c", _FAMILY_RUNS, *families],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        return [line.split() for line in done.stdout.splitlines()]
+
+    compiled = run("two_loop") + run("kanayama")
+    loaded = run("two_loop", "kanayama")
+    for line in compiled:
+        assert line[1:3] == ["compiled", "0"], line
+    for line in loaded:
+        assert line[1:3] == ["compiled", "1"], line  # from the cache, not compiled again
+        assert float(line[3]) <= 1e-9, line  # its own law: the NumPy loop's states
+    assert [line[3:] for line in loaded] == [line[3:] for line in compiled]

@@ -54,7 +54,6 @@ from agvtrack.nn import MLP, MapMinMax, ProcessChain, TrainingRecord, train
 from agvtrack.nn.paper_weights import orientation_net, velocity_net
 from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
 from agvtrack.sim import SimResult, simulate
-from agvtrack.sim.simulate import numba_names_of_its_own
 from agvtrack.trajectory import Circle
 from agvtrack.vehicle import Vehicle
 
@@ -81,22 +80,6 @@ NETWORKS = {
 }
 
 T = TypeVar("T")
-
-
-def _kernels_named_apart() -> None:
-    """Run in every worker: name what it compiles apart from this process and other workers.
-
-    numba names compiled functions from a per-process counter that starts at the same value
-    in every fresh process; a worker that compiles other kernels first than this process would
-    write cache entries under the same names, and a later process that loads both runs one's
-    machine code for the other's (seen: the online runs gave the teacher's bits).
-    """
-    import numba  # noqa: F401 - loaded first: the counter to move is numba's
-
-    numba_names_of_its_own()
-
-
-workers.at_worker_start(_kernels_named_apart)
 
 
 @dataclass

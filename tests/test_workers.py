@@ -136,20 +136,3 @@ def test_nothing_in_src_forks() -> None:
         if "os.fork(" in path.read_text(encoding="utf-8")
     ]
     assert offenders == []
-
-
-def _mark_started() -> None:
-    os.environ["AGVTRACK_TEST_WORKER_STARTED"] = "yes"
-
-
-def _started_mark() -> str | None:
-    return os.environ.get("AGVTRACK_TEST_WORKER_STARTED")
-
-
-def test_every_worker_runs_the_registered_start_functions_first(monkeypatch) -> None:
-    monkeypatch.setattr(workers, "_AT_WORKER_START", [])
-    workers.at_worker_start(_mark_started)
-    workers.at_worker_start(_mark_started)  # registered once
-    assert workers._AT_WORKER_START == [_mark_started]
-    assert workers.start(_started_mark, what="a check", beside=True).result() == "yes"
-    assert _started_mark() is None  # run in the worker, not here

@@ -50,7 +50,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-__all__ = ["START_METHOD", "Job", "at_worker_start", "second_core_free", "start"]
+__all__ = ["START_METHOD", "Job", "second_core_free", "start"]
 
 T = TypeVar("T")
 
@@ -62,23 +62,6 @@ _PR_SET_PDEATHSIG = 1
 _WATCHDOG_PERIOD = 0.5
 #: How long a stopped worker has to end on SIGTERM before it gets SIGKILL [s].
 _STOP_GRACE = 5.0
-
-
-#: Functions every worker runs when it starts (:func:`at_worker_start`), in order.
-_AT_WORKER_START: list[Callable[[], None]] = []
-
-
-def at_worker_start(function: Callable[[], None]) -> None:
-    """Have every worker started from now on run ``function()`` first (the spawn-time
-    counterpart of ``os.register_at_fork(after_in_child=...)``; registered once).
-
-    Parameters
-    ----------
-    function : callable
-        A module-level function of no arguments (it is pickled to the worker by reference).
-    """
-    if function not in _AT_WORKER_START:
-        _AT_WORKER_START.append(function)
 
 
 def second_core_free() -> bool:
@@ -94,9 +77,8 @@ def _watch_parent(parent: int) -> None:
     os._exit(1)
 
 
-def _die_with_parent(parent: int, at_start: tuple[Callable[[], None], ...] = ()) -> None:
-    """Worker initializer: end this worker when the process ``parent`` ends; ignore Ctrl-C;
-    run the ``at_start`` functions (:func:`at_worker_start`).
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: end this worker when the process ``parent`` ends; ignore Ctrl-C.
 
     The kernel sends the death signal when the *thread* that started the worker ends: workers
     are started by :func:`start` in the caller's thread (the ``spawn`` context starts them on
@@ -112,8 +94,6 @@ def _die_with_parent(parent: int, at_start: tuple[Callable[[], None], ...] = ())
         os._exit(1)
     if not armed:
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
-    for function in at_start:
-        function()
 
 
 @dataclass(frozen=True)
@@ -264,7 +244,7 @@ def start(task: Callable[..., T], *args: Any, what: str, beside: bool | None = N
         max_workers=1,
         mp_context=multiprocessing.get_context(START_METHOD),
         initializer=_die_with_parent,
-        initargs=(os.getpid(), tuple(_AT_WORKER_START)),
+        initargs=(os.getpid(),),
     )
     job: Job[T] = Job(what, executor)
     try:

@@ -40,20 +40,16 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "stats",
         "progress",
         "_interrupts",
+        "workers",
     ),
 )
 LONGEST_FUNCTION = 150  # lines, decorators excluded, docstring included
 
 #: Files other branches are rewriting; the marks go when those branches are merged.
-_PAPER = "experiments/paper.py imports report (training_plots, reproduce); rewritten elsewhere"
 _KERNELS = "sim/kernels.py and sim/neural_kernels.py pack concrete controllers; rewritten elsewhere"
 _LONG_ELSEWHERE = {
-    "experiments/paper.py": "run_experiment (285 lines); experiments/paper.py rewritten elsewhere",
     "optim/lm.py": "_solve and levenberg_marquardt; optim/lm.py rewritten elsewhere",
-    "sim/simulate.py": "simulate (254 lines); sim/simulate.py rewritten elsewhere",
     "nn/train.py": "train (248 lines); nn/train.py rewritten elsewhere",
-    "report/reproduce.py": "write_outputs (216 lines); report/reproduce.py rewritten elsewhere",
-    "export/c.py": "_controller_files (156 lines); export/c.py rewritten elsewhere",
 }
 
 
@@ -202,12 +198,10 @@ def test_every_package_has_a_layer() -> None:
 
 
 # ------------------------------------------------------------------ the shape
-@pytest.mark.xfail(strict=True, reason=_PAPER)
 def test_the_package_graph_has_no_cycle() -> None:
     assert cycles(package_graph()) == []
 
 
-@pytest.mark.xfail(strict=True, reason=_PAPER)
 def test_imports_point_down_the_layers() -> None:
     level = {name: i for i, layer in enumerate(LAYERS) for name in layer}
     upward = sorted(
@@ -218,23 +212,6 @@ def test_imports_point_down_the_layers() -> None:
         and level[item.target_package] < level[item.source_package]
     )
     assert upward == []
-
-
-def test_the_graph_has_no_cycle_but_the_one_through_the_paper_experiment() -> None:
-    # what holds on this branch: only experiments <-> report is left, and only by paper.py
-    graph = package_graph()
-    assert cycles(graph) in ([], [["experiments", "report"]])
-    back = [
-        i
-        for i in imports()
-        if i.source_package == "experiments"
-        and i.target_package
-        in (
-            "report",
-            "app",
-        )
-    ]
-    assert {i.source for i in back} <= {"experiments/paper.py"}
 
 
 @pytest.mark.xfail(strict=True, reason=_KERNELS)
@@ -256,7 +233,6 @@ def test_the_scenario_imports_only_the_controller_protocol() -> None:
     assert {i.target_package for i in scenario} <= {"control", "sim", "trajectory", "vehicle"}
 
 
-@pytest.mark.xfail(strict=True, reason=_PAPER)
 def test_experiments_import_no_report_and_no_app() -> None:
     assert _offending("experiments", ("report", "app")) == []
 

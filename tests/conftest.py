@@ -19,6 +19,18 @@ settings.register_profile("explore", max_examples=500, database=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 
+@pytest.fixture(scope="session")
+def python_control():
+    """python-control (the extra ``agvtrack[control]``), or skip the test without it.
+
+    Asked for by one of its own modules: where python-control is missing, ``import control``
+    finds this suite's ``tests/control`` folder (a namespace package on the path pytest builds)
+    and succeeds.
+    """
+    pytest.importorskip("control.statesp", reason="python-control is not installed")
+    return sys.modules["control"]
+
+
 class CtrlC:
     """Run the command line as a user at a terminal would, and press Ctrl-C on it."""
 

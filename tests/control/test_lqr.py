@@ -4,7 +4,6 @@ circle, and the closed loop against its own linear prediction."""
 
 from __future__ import annotations
 
-import control
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -100,7 +99,8 @@ def test_linearisation_is_the_jacobian_of_the_nonlinear_error_dynamics(lqr, v_r,
     np.testing.assert_allclose(b, num_b, rtol=0, atol=1e-10)
 
 
-def test_gain_matches_python_control_dlqr(lqr):
+def test_gain_matches_python_control_dlqr(lqr, python_control):
+    control = python_control
     ad, bd = lqr.discrete_model(0.25, OMEGA_CIRCLE)
     q, r = lqr.weight_matrices()
     k_ref, _, _ = control.dlqr(ad, bd, q, r)

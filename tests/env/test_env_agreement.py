@@ -8,10 +8,11 @@ several plant steps. The integration itself is checked against solve_ivp.
 
 from __future__ import annotations
 
-import gymnasium
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+
+gymnasium = pytest.importorskip("gymnasium")
 
 import agvtrack.env  # noqa: F401  (registers the environment)
 from agvtrack.control.kanayama import KanayamaController

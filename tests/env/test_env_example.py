@@ -7,6 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytest.importorskip("gymnasium")
+
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "env_policy.py"
 
 

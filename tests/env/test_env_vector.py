@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-import gymnasium
 import numpy as np
 import pytest
+
+gymnasium = pytest.importorskip("gymnasium")
+
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import agvtrack.env  # noqa: F401  (registers the environment)

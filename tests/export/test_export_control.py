@@ -16,7 +16,10 @@ from agvtrack.export import linearize, to_control
 from agvtrack.fractional import discretize, oustaloup, zpk_frequency_response
 from agvtrack.vehicle import Vehicle, VehicleParams
 
-control = pytest.importorskip("control")
+# python-control, asked for by a module of its own: without it, "control" alone would be found
+# as this suite's tests/control folder (a namespace package on the path pytest builds)
+pytest.importorskip("control.statesp")
+control = sys.modules["control"]
 
 DT = 0.01
 W_CONT = np.logspace(-4, 4, 161)

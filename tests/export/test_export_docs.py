@@ -14,7 +14,7 @@ DOC = Path(__file__).resolve().parents[2] / "docs" / "export.md"
 
 def test_export_guide_snippets_run(tmp_path, monkeypatch, capsys):
     pytest.importorskip("onnxruntime")
-    pytest.importorskip("control")
+    pytest.importorskip("control.statesp")  # not "control": tests/control would be found
     compiler()  # skips without a C compiler
     blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
     assert len(blocks) >= 5

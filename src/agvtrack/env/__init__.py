@@ -1,9 +1,10 @@
 """Gymnasium environments: the AGV plant tracking a reference, one vehicle or a batch.
 
-Importing this package registers ``agvtrack/Tracking-v0``::
+``import agvtrack`` registers ``agvtrack/Tracking-v0`` with Gymnasium (when Gymnasium is
+imported, which ``import agvtrack`` itself does not do), and so does importing this package::
 
     import gymnasium
-    import agvtrack.env  # noqa: F401  (registers the environment)
+    import agvtrack
 
     env = gymnasium.make("agvtrack/Tracking-v0", voltage_limit=24.0)
     vec = gymnasium.make_vec("agvtrack/Tracking-v0", num_envs=8,
@@ -23,6 +24,7 @@ except ImportError:  # pragma: no cover - depends on the installation
         "pip install 'agvtrack[env]'"
     ) from None
 
+from agvtrack._env_registration import ENV_ID, register
 from agvtrack.env.core import (
     DEFAULT_REFERENCE_RANGES,
     DEFAULT_WEIGHTS,
@@ -52,13 +54,4 @@ __all__ = [
     "tracking_reward",
 ]
 
-ENV_ID = "agvtrack/Tracking-v0"
-
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(
-        id=ENV_ID,
-        entry_point="agvtrack.env.tracking:TrackingEnv",
-        vector_entry_point="agvtrack.env.vector:TrackingVectorEnv",
-        # one seed gives one episode bit for bit
-        nondeterministic=False,
-    )
+register(gymnasium)

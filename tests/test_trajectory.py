@@ -184,6 +184,7 @@ def test_sinusoid_closed_form():
     np.testing.assert_allclose(s.v, 0.5 * np.sqrt(1 + slope**2), rtol=1e-14)
 
 
+@pytest.mark.slow
 def test_waypoint_spline_passes_through_the_points_at_constant_speed():
     for closed in (False, True):
         ref = Waypoints(PTS, speed=0.3, closed=closed)

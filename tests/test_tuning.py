@@ -219,6 +219,7 @@ def test_diverged_members_cost_infinity() -> None:
     assert math.isfinite(costs[0]) and costs[1] == np.inf
 
 
+@pytest.mark.slow
 def test_short_closed_loop_tune_lowers_the_cost_below_the_start_point() -> None:
     result = tune_controller(
         "fopid", "paper", duration=5.0, popsize=8, generations=3, refine_iterations=3, seed=0
@@ -305,6 +306,7 @@ def test_bad_options_are_rejected_naming_the_field(options: dict, field: str) ->
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_tune_command_writes_loadable_gains_history_and_figures(tmp_path: Path) -> None:
     out = tmp_path / "tuned"
     args = ["tune", "--controller", "pid", "--duration", "2", "--popsize", "4"]

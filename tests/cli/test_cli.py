@@ -15,6 +15,7 @@ runner = CliRunner()
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
+@pytest.mark.slow
 def test_simulate_writes_series_metrics_config_and_figures(tmp_path: Path) -> None:
     out = tmp_path / "run"
     result = runner.invoke(
@@ -40,6 +41,7 @@ def test_simulate_writes_series_metrics_config_and_figures(tmp_path: Path) -> No
     assert not (tmp_path / ".run.partial").exists()
 
 
+@pytest.mark.slow
 def test_example_config_is_applied(tmp_path: Path) -> None:
     config = load_config(EXAMPLES / "circle_pid.toml", {"sim": {"duration": 2.0}})
     assert config.sim.voltage_limit == 24.0

@@ -72,6 +72,7 @@ def test_the_default_voltage_limit_is_in_the_help() -> None:
         assert f"{VOLTAGE_LIMIT:g}" in line, line
 
 
+@pytest.mark.slow
 def test_results_on_stdout_and_errors_on_stderr(tmp_path: Path) -> None:
     out = tmp_path / "run"
     result = runner.invoke(app, [*QUICK_SIM, "--out", str(out)])
@@ -110,6 +111,7 @@ def test_out_refuses_a_folder_with_user_files(tmp_path: Path) -> None:
     assert [p.name for p in mine.iterdir()] == ["results.csv"]
 
 
+@pytest.mark.slow
 def test_an_earlier_run_is_replaced_only_with_force(tmp_path: Path) -> None:
     out = tmp_path / "run"
     assert runner.invoke(app, [*QUICK_SIM, "--out", str(out)]).exit_code == 0
@@ -161,6 +163,7 @@ def test_a_failed_or_interrupted_run_leaves_name_failed(
     assert type(error).__name__ in failed
 
 
+@pytest.mark.slow
 def test_a_run_larger_than_the_memory_limit_is_refused_up_front(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -177,6 +180,7 @@ def test_a_run_larger_than_the_memory_limit_is_refused_up_front(
     assert runner.invoke(app, [*QUICK_SIM, "--out", str(tmp_path / "c")]).exit_code == 0
 
 
+@pytest.mark.slow
 def test_nn_and_open_loop_say_which_option_they_need(tmp_path: Path) -> None:
     nn = runner.invoke(app, [*QUICK_SIM, "--controller", "nn", "--out", str(tmp_path / "a")])
     assert nn.exit_code == 2
@@ -235,6 +239,7 @@ def test_shared_defaults_are_the_ones_the_library_uses() -> None:
     assert robustness.DEFAULT_MEASUREMENT_NOISE == defaults.SENSOR_NOISE
 
 
+@pytest.mark.slow
 def test_identical_runs_give_identical_result_files(tmp_path: Path) -> None:
     data = tmp_path / "d.csv"
     data.write_text("x,y\n" + "".join(f"{i / 10},{(i / 10) ** 2}\n" for i in range(30)))
@@ -285,6 +290,7 @@ def _interrupt(
     return ctrl_c.press(process, double=double)
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(ctrl_c, tmp_path: Path) -> None:
     status, stderr = _interrupt(ctrl_c, tmp_path, "run")
     assert status == 130, stderr
@@ -294,6 +300,7 @@ def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(ctrl_c, tmp_pa
     assert not (tmp_path / "run").exists() and not (tmp_path / ".run.partial").exists()
 
 
+@pytest.mark.slow
 def test_a_double_ctrl_c_does_not_interrupt_the_clean_up(ctrl_c, tmp_path: Path) -> None:
     # the second press, 50 ms later, lands while the first one's clean-up renames the folder
     status, stderr = _interrupt(ctrl_c, tmp_path, "run", double=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -207,6 +208,7 @@ SETTINGS = settings(
 )
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(data=st.data())
 def test_bad_options_of_every_command(data: st.DataObject) -> None:
@@ -224,6 +226,7 @@ def test_bad_options_of_every_command(data: st.DataObject) -> None:
         _assert_one_line_error([*args, option, value], folder / "out")
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(data=st.data())
 def test_bad_configurations_of_every_command(data: st.DataObject) -> None:

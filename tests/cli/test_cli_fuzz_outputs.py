@@ -87,6 +87,7 @@ def _base(command: str, inputs: dict[str, Path]) -> list[str]:
     return [command, "--quick"]
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(data=st.data())
 def test_bad_options_of_the_output_commands(inputs: dict[str, Path], data: st.DataObject) -> None:

@@ -29,6 +29,7 @@ def _csv(path: Path, p: int = 120, seed: int = 0) -> tuple[np.ndarray, np.ndarra
     return x, y
 
 
+@pytest.mark.slow
 def test_train_writes_network_record_figures_and_a_true_summary(tmp_path: Path) -> None:
     data = tmp_path / "d.csv"
     x, y = _csv(data)
@@ -64,6 +65,7 @@ def test_train_writes_network_record_figures_and_a_true_summary(tmp_path: Path) 
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("hidden", [["--hidden", "4,3"], ["--hidden", "4", "--hidden", "3"]])
 def test_several_hidden_layers(tmp_path: Path, hidden: list[str]) -> None:
     data = tmp_path / "d.csv"
@@ -141,6 +143,7 @@ def test_non_numeric_cell_is_reported_by_row_and_column(tmp_path: Path) -> None:
     assert "--data (row 2, column 'b'): got 'oops'; expected a finite number" in result.output
 
 
+@pytest.mark.slow
 def test_quoted_names_after_a_space_are_read_as_quoted_fields(tmp_path: Path) -> None:
     # `a, "b c"` is the columns a and `b c` (not `"b c"` with its quotes), values alike
     rng = np.random.default_rng(1)

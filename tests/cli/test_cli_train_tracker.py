@@ -34,6 +34,7 @@ increment = 30
 """
 
 
+@pytest.mark.slow
 def test_stage_two_options_start_from_a_weights_file_and_are_recorded(tmp_path: Path) -> None:
     from agvtrack.control import nn_tracker
 

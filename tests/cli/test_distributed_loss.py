@@ -64,6 +64,7 @@ def _resume_counts(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     return calls
 
 
+@pytest.mark.slow
 def test_lost_workers_stop_the_study_with_a_message_and_a_rerun_resumes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -125,6 +126,7 @@ def _wait_for(predicate, seconds: float) -> bool:  # noqa: ANN001
     return False
 
 
+@pytest.mark.slow
 def test_a_killed_scheduler_gives_one_line_and_the_rerun_resumes(tmp_path: Path) -> None:
     """End to end: scheduler and worker are processes on 127.0.0.1; the scheduler is killed."""
     port = _free_port()

@@ -100,6 +100,7 @@ def test_members_adapt_independently_as_separate_runs():
         np.testing.assert_allclose(batch.state[i], alone.state[0], rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_adaptation_cuts_the_steady_error_of_a_heavier_plant_on_the_circle():
     # one noise-free run: 20 kg more from the start; after 25 s the adapted tracker's position
     # error is smaller than the fixed tracker's (the correction took over what the nominal

@@ -95,6 +95,7 @@ def test_analytic_command_derivatives_match_a_smooth_trajectory():
     np.testing.assert_allclose(num_dw, dw_c, rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_circle_from_rest_tracks_within_a_centimetre(circle_run):
     m = circle_run.metrics()
     # issue target: position RMSE < 1 cm (measured 4.99 mm, max 32.8 mm, peak 45.3 V)

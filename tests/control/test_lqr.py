@@ -112,6 +112,7 @@ def test_gain_matches_python_control_dlqr(lqr, python_control):
     np.testing.assert_allclose(bd, sys_d.B, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_inductance_adds_the_currents_to_the_design():
     params = VehicleParams(armature_inductance=0.01)
     ctl = LQRController(params)
@@ -164,6 +165,7 @@ class _FeedForwardOnly(Controller):
         return np.broadcast_to(e, (obs.state.shape[0], 2))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("inductance", [0.0, 0.01])
 def test_feedforward_alone_holds_the_nominal_circle_from_the_exact_start(inductance):
     params = VehicleParams(armature_inductance=inductance)
@@ -211,6 +213,7 @@ def _linear_mismatch(reference, lqr, lateral, duration=6.0):
     return mismatch, np.hypot(z_sim[-1, 0], z_sim[-1, 1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("reference", [Line(), Circle()], ids=["line", "circle"])
 def test_small_offset_decays_as_the_linear_closed_loop_predicts(reference, lqr):
     # on a line and on a circle (v_r, ω_r) is constant, so to first order the error obeys
@@ -301,6 +304,7 @@ def test_robot_frame_error_convention_is_the_metrics_one(lqr):
     assert isinstance(ref, ReferenceSample)
 
 
+@pytest.mark.slow
 def test_same_bits_whatever_the_blas_thread_count():
     import hashlib
     import os

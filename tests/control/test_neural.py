@@ -26,6 +26,9 @@ from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle
 from agvtrack.vehicle import Vehicle
 
+# slow: trains networks (teacher data, Levenberg-Marquardt, online updates)
+pytestmark = pytest.mark.slow
+
 TOPOLOGIES = [((3, 7, 1), ("tansig", "purelin")), ((3, 10, 1), ("purelin", "tansig"))]
 
 

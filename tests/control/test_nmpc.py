@@ -10,6 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+# slow: nonlinear MPC solves (CasADi/IPOPT) over whole runs
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("casadi")
 
 from agvtrack.control import make_controller  # noqa: E402

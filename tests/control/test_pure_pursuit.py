@@ -98,6 +98,7 @@ def test_arc_window_is_the_exact_circle():
     np.testing.assert_allclose(pth[0], exact.theta, atol=1e-13)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lookahead", [0.5, 1.0])
 def test_converges_to_a_line_as_the_linearised_law_predicts(lookahead):
     # linearised kinematics along the path, lateral offset y(s): y'' = κ = −2 (y' + y / L) / L,
@@ -142,6 +143,7 @@ def test_circle_steady_cross_track_error_and_transient_versus_lookahead():
     assert settle[0] < settle[1] < settle[2] < 25.0
 
 
+@pytest.mark.slow
 def test_true_path_cuts_the_lemniscate_inside_the_local_arc_does_not():
     # pure pursuit on the true path aims at a chord of a curving path: on the lemniscate the
     # cross-track error is centimetres (corner cutting); the local arc carries the current

@@ -67,6 +67,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_controller_as_policy_reproduces_simulate_bit_for_bit(case):
     c = CASES[case]

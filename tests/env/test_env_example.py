@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 
+# slow: the example script in a fresh interpreter
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("gymnasium")
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "env_policy.py"

@@ -88,6 +88,7 @@ def test_check_env_passes_with_only_advisory_warnings(settings_):
     assert unexpected == []
 
 
+@pytest.mark.slow
 def test_gymnasium_is_imported_only_by_agvtrack_env():
     code = (
         "import sys, agvtrack, agvtrack.sim, agvtrack.control.kanayama, agvtrack.metrics;"
@@ -342,6 +343,7 @@ def test_bad_settings_name_the_field(settings_, field):
         st.booleans(),
     )
 )
+@pytest.mark.slow
 def test_any_invalid_voltage_limit_is_a_config_error(value):
     with pytest.raises(ConfigError, match="env.voltage_limit"):
         TrackingConfig(voltage_limit=value)

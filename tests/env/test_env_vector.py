@@ -105,6 +105,7 @@ def test_next_step_autoreset_ignores_the_action_and_starts_a_new_episode():
     assert np.array_equal(obs_a[0], first) and np.array_equal(obs_a[1], first)
 
 
+@pytest.mark.slow
 def test_vector_with_a_batched_controller_reproduces_simulate_for_the_batch_bit_for_bit():
     n = 4
     rng = np.random.default_rng(1)

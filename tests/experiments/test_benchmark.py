@@ -35,6 +35,7 @@ def whole():
     return run_benchmark(CONTROLLERS, TINY)
 
 
+@pytest.mark.slow
 def test_chunked_and_whole_runs_give_the_same_bits(whole):
     chunked = run_benchmark(CONTROLLERS, TINY, chunk_size=5)
     for scenario in TINY:
@@ -155,6 +156,7 @@ def test_cli_rejects_an_unknown_controller_in_one_line(tmp_path):
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow
 def test_cli_writes_the_leaderboard_and_report_of_the_library_run(tmp_path):
     import json
 
@@ -187,6 +189,7 @@ def test_cli_writes_the_leaderboard_and_report_of_the_library_run(tmp_path):
     assert board["scenarios"][suite[0].name]["metrics"]["nn_tracker"]["position_rmse"] == expected
 
 
+@pytest.mark.slow
 def test_cli_races_the_position_selected_rows_with_their_shipped_tables(tmp_path):
     import json
 

@@ -16,6 +16,9 @@ from agvtrack.experiments.online_tracker import (
 from agvtrack.stats import mean_ci
 from agvtrack.vehicle import VehicleParams
 
+# slow: online-trained tracker runs
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def small():

@@ -14,6 +14,9 @@ from agvtrack.errors import ConfigError
 from agvtrack.experiments.paper import CONTROLLERS, METRIC_KEYS, ExperimentConfig, run_experiment
 from agvtrack.io import read_json
 
+# slow: one end-to-end reproduce run
+pytestmark = pytest.mark.slow
+
 #: The paper's controllers, then the position-aware trackers reproduce adds by default.
 COMPARED = (*CONTROLLERS, *ExperimentConfig().baselines)
 

@@ -13,6 +13,9 @@ import pytest
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.paper import ExperimentConfig, _Forked, run_experiment
 
+# slow: end-to-end experiment runs, in forked children and a fresh interpreter
+pytestmark = pytest.mark.slow
+
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forks (Linux only)")
 
 TINY = {

@@ -38,6 +38,7 @@ def assert_same_results(a, b) -> None:
         np.testing.assert_array_equal(a.diverged[label], b.diverged[label])
 
 
+@pytest.mark.slow
 def test_same_seed_same_results_and_another_seed_other_plants(study) -> None:
     again = robustness_study(CONTROLLERS, REFERENCE, samples=SAMPLES, seed=3)
     assert_same_results(study, again)
@@ -131,6 +132,7 @@ def test_zero_variation_gives_the_nominal_run_for_every_member() -> None:
             np.testing.assert_allclose(values[0], nominal[key][0], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_chunking_changes_nothing_but_rounding(study) -> None:
     chunked = robustness_study(CONTROLLERS, REFERENCE, samples=SAMPLES, seed=3, chunk_size=3)
     for label in CONTROLLERS:
@@ -140,6 +142,7 @@ def test_chunking_changes_nothing_but_rounding(study) -> None:
             )
 
 
+@pytest.mark.slow
 def test_distributed_equals_local_bit_for_bit() -> None:
     distributed = pytest.importorskip("dask.distributed")
     local = robustness_study(CONTROLLERS, REFERENCE, samples=6, seed=2, chunk_size=4)
@@ -163,6 +166,7 @@ def test_distributed_equals_local_bit_for_bit() -> None:
     assert done[-1] == (6, 6)  # 3 controllers x 2 chunks
 
 
+@pytest.mark.slow
 def test_worst_sample_rerun_reproduces_its_metrics(study) -> None:
     for label in ("pid", "kanayama"):
         index = study.worst_sample[label]
@@ -225,6 +229,7 @@ def test_bad_options_are_rejected_with_the_field(kwargs: dict, message: str) -> 
         robustness_study(controllers, REFERENCE, **options)
 
 
+@pytest.mark.slow
 def test_cli_writes_the_study_and_it_matches_the_api(tmp_path) -> None:
     from typer.testing import CliRunner
 

@@ -92,6 +92,7 @@ def test_validation_runs_have_their_own_length(validation_duration):
     assert result.closed_loop["start_validation_cost"] == cost
 
 
+@pytest.mark.slow
 def test_an_lqr_teacher_gives_its_own_voltages_at_the_states_it_visited():
     from agvtrack.control import make_controller
     from agvtrack.control.base import Observation

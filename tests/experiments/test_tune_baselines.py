@@ -45,6 +45,7 @@ def test_tuning_respects_the_budget_and_is_no_worse_than_the_defaults():
     )
 
 
+@pytest.mark.slow
 def test_nmpc_tuning_obeys_the_budget_and_returns_its_best_candidate():
     pytest.importorskip("casadi")
     scored = []
@@ -78,6 +79,7 @@ def test_a_search_stopped_after_generation_g_is_the_search_with_g_generations():
     assert entry["cost"] == prefix.min() and entry["evaluations"] == prefix.size == short.budget
 
 
+@pytest.mark.slow
 def test_distributed_batch_cost_equals_in_process_bit_for_bit():
     distributed = pytest.importorskip("dask.distributed")
     params = baseline_parameters("lqr")
@@ -212,6 +214,7 @@ def test_bad_tuning_settings_are_named(field, value):
             assert value > (1 if field == "spread" else 0) and np.isfinite(value)
 
 
+@pytest.mark.slow
 def test_cli_tunes_nmpc_on_a_scheduler_when_asked(tmp_path, monkeypatch):
     pytest.importorskip("dask.distributed")
     from agvtrack.experiments import tune_baselines as module
@@ -332,6 +335,7 @@ def test_choice_is_the_median_argmin_ties_to_the_mean_and_diverged_runs_disquali
         choose_position_candidate({"c": _scores(0.01, diverged=2)})
 
 
+@pytest.mark.slow
 def test_selection_races_candidates_on_the_given_suite_and_takes_the_argmin():
     from agvtrack.experiments.suites import HOLDOUT_SUITE
     from agvtrack.experiments.tracker import holdout_scores

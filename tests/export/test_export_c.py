@@ -91,6 +91,7 @@ CONTROLLERS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", list(CONTROLLERS))
 def test_controller_c_matches_python_step(kind, tmp_path):
     controller = CONTROLLERS[kind]()

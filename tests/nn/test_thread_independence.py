@@ -76,6 +76,7 @@ def _run(threads: int) -> dict:
     return json.loads(done.stdout)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.cpu_count() == 1, reason="two BLAS threads need two cores to differ")
 def test_five_seeds_bit_identical_with_one_and_two_blas_threads():
     one, two = _run(1), _run(2)

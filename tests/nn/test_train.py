@@ -330,6 +330,7 @@ def test_bad_damping_options_raise_config_errors(overfit):
         train(net, x, y, geodesic=True, geodesic_alpha=0.0)
 
 
+@pytest.mark.slow
 def test_cli_damping_and_geodesic_options(tmp_path, overfit):
     import json
 

@@ -66,6 +66,7 @@ def test_analytic_jacobian_matches_complex_step(problem):
     np.testing.assert_allclose(problem.jacobian(b), reference, rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("analytic", [False, True], ids=["fd-jacobian", "analytic-jacobian"])
 @pytest.mark.parametrize("config", list(CONFIGS), ids=list(CONFIGS))
 def test_certified_values(config, analytic):

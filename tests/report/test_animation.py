@@ -52,6 +52,7 @@ def run_dirs(tmp_path_factory):
     return root, runs
 
 
+@pytest.mark.slow
 def test_gif_has_the_expected_frames_and_size(run_dirs, tmp_path) -> None:
     root, runs = run_dirs
     out = tmp_path / "run.gif"
@@ -67,6 +68,7 @@ def test_gif_has_the_expected_frames_and_size(run_dirs, tmp_path) -> None:
     assert again.exit_code == 2 and "--force" in again.output
 
 
+@pytest.mark.slow
 def test_two_runs_side_by_side_from_one_reproduce_folder(run_dirs, tmp_path) -> None:
     root, _ = run_dirs
     runs = load_runs([root / "both"])

@@ -31,6 +31,7 @@ def _constrained_figure():
     return fig
 
 
+@pytest.mark.slow
 def test_constrained_figure_saved_from_one_draw_has_savefigs_pixels(tmp_path) -> None:
     path = save_figure(_constrained_figure(), tmp_path / "one_draw.png", dpi=90)
     buffer = io.BytesIO()

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SRC = Path(__file__).resolve().parents[2] / "src"
 
 
@@ -22,6 +24,7 @@ def _loaded_after(code: str) -> list[str]:
     return eval(out.stdout.strip().splitlines()[-1])  # a list of module names printed above
 
 
+@pytest.mark.slow
 def test_core_packages_import_without_matplotlib() -> None:
     modules = _loaded_after(
         "import agvtrack.fractional, agvtrack.control, agvtrack.sim, agvtrack.experiments.paper\n"
@@ -31,6 +34,7 @@ def test_core_packages_import_without_matplotlib() -> None:
     assert [m for m in modules if m.split(".")[0] == "matplotlib"] == []
 
 
+@pytest.mark.slow
 def test_report_modules_do_not_switch_the_backend_at_import() -> None:
     modules = _loaded_after(
         "import matplotlib\n"

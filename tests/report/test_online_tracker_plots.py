@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from agvtrack.experiments.online_tracker import OnlineTrackerResult, OnlineTrackerSettings
 from agvtrack.report.online_tracker_plots import plot_adaptation, save_online_tracker_figures
@@ -22,6 +23,7 @@ def _result():
     return OnlineTrackerResult(settings, t, errors, {}, {}, {}, 0.0)
 
 
+@pytest.mark.slow
 def test_panels_show_the_median_in_mm_with_the_change_marked(tmp_path):
     result = _result()
     fig = plot_adaptation(result)

@@ -20,6 +20,9 @@ from agvtrack.report import figures
 from agvtrack.report.html import png_size
 from agvtrack.report.reproduce import METRIC_COLUMNS, write_outputs
 
+# slow: one end-to-end agvtrack reproduce run and its report
+pytestmark = pytest.mark.slow
+
 #: The paper's controllers, then the position-aware trackers reproduce adds by default.
 COMPARED = (*CONTROLLERS, *ExperimentConfig().baselines)
 

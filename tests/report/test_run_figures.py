@@ -76,6 +76,7 @@ def _rendered_bboxes(fig):
     return renderer, [ax.get_window_extent(renderer) for ax in fig.axes]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("make", [plot_path, plot_errors, plot_position_error])
 def test_legends_hide_no_data(runs, make) -> None:
     fig = make(runs)

@@ -159,6 +159,7 @@ def test_error_histogram_counts_equal_numpy_histogram() -> None:
         plot_error_histogram({"Training": (t1, y1)}, bins=0)
 
 
+@pytest.mark.slow
 def test_save_training_figures_writes_four_pngs(trained, tmp_path: Path) -> None:
     net, rec, x, y = trained
     paths = save_training_figures(net, rec, x, y, tmp_path / "figs", prefix="net1_")

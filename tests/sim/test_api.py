@@ -29,6 +29,7 @@ NOISE = [1e-3, 1e-3, 2e-3, 2e-3, 1e-3]
 
 
 # ------------------------------------------------------------------------ per-member references
+@pytest.mark.slow
 @pytest.mark.parametrize("kernel", ["auto", "numpy"])
 @pytest.mark.parametrize("make", [lambda: PIDController.default("mixer"), KanayamaController])
 def test_one_reference_per_member_equals_separate_runs(kernel, make) -> None:
@@ -241,6 +242,7 @@ print(hashlib.sha256(r.state.tobytes()).hexdigest())
 """
 
 
+@pytest.mark.slow
 def test_numpy_loop_gives_the_same_bits_with_one_or_two_blas_threads() -> None:
     src = str(Path(__file__).resolve().parents[2] / "src")
     digests = set()

@@ -22,6 +22,9 @@ from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle, Lemniscate
 from agvtrack.vehicle import Vehicle, VehicleParams
 
+# slow: compiles (or loads) every kernel family, serial and parallel
+pytestmark = pytest.mark.slow
+
 DURATION = 4.0
 
 

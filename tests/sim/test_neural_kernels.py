@@ -23,6 +23,9 @@ from agvtrack.sim.neural_kernels import NN_TRACKER_LAW
 from agvtrack.trajectory import Circle, Lemniscate
 from agvtrack.vehicle import Vehicle, VehicleParams
 
+# slow: compiles (or loads) the neural kernel families
+pytestmark = pytest.mark.slow
+
 DURATION = 4.0
 NOISE = [1e-3, 1e-3, 2e-3, 2e-3, 1e-3]
 

@@ -45,6 +45,7 @@ def reference_trajectory(vehicle: Vehicle, t_eval: np.ndarray) -> np.ndarray:
     return np.concatenate(pieces)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("inductance", "dt", "tol"), [(0.0, 0.01, 5e-10), (0.05, 0.005, 2e-7)])
 def test_rk4_matches_solve_ivp_to_fourth_order(inductance: float, dt: float, tol: float) -> None:
     """The default step for the paper's plant; a step below L_a/R_a for an inductive motor.
@@ -100,6 +101,7 @@ class _WrappedHeadingObserver(Controller):
         return np.tile(self.voltages, (obs.state.shape[0], 1))
 
 
+@pytest.mark.slow
 def test_heading_error_does_not_jump_at_twenty_seconds_when_theta_is_wrapped() -> None:
     vehicle = Vehicle()
     omega = -2 * np.pi / 40

@@ -19,8 +19,7 @@ from hypothesis import strategies as st
 from agvtrack.control.fopid import DEFAULT_FOPID_GAINS, FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.pid import DEFAULT_GAINS, PIDController
-from agvtrack.sim import simulate
-from agvtrack.sim.result import SimResult
+from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import Circle, Lemniscate
 from agvtrack.vehicle import Vehicle
 

@@ -8,10 +8,11 @@ several plant steps. The integration itself is checked against solve_ivp.
 
 from __future__ import annotations
 
-import gymnasium
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+
+gymnasium = pytest.importorskip("gymnasium")
 
 import agvtrack.env  # noqa: F401  (registers the environment)
 from agvtrack.control.kanayama import KanayamaController
@@ -66,6 +67,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_controller_as_policy_reproduces_simulate_bit_for_bit(case):
     c = CASES[case]

@@ -7,6 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+# slow: the example script in a fresh interpreter
+pytestmark = pytest.mark.slow
+
+pytest.importorskip("gymnasium")
+
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "env_policy.py"
 
 

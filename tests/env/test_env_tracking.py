@@ -7,12 +7,14 @@ import subprocess
 import sys
 import warnings
 
-import gymnasium
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+gymnasium = pytest.importorskip("gymnasium")
+
+from gymnasium.utils.env_checker import check_env
 
 import agvtrack.env
 from agvtrack.env import (
@@ -86,6 +88,7 @@ def test_check_env_passes_with_only_advisory_warnings(settings_):
     assert unexpected == []
 
 
+@pytest.mark.slow
 def test_gymnasium_is_imported_only_by_agvtrack_env():
     code = (
         "import sys, agvtrack, agvtrack.sim, agvtrack.control.kanayama, agvtrack.metrics;"
@@ -340,6 +343,7 @@ def test_bad_settings_name_the_field(settings_, field):
         st.booleans(),
     )
 )
+@pytest.mark.slow
 def test_any_invalid_voltage_limit_is_a_config_error(value):
     with pytest.raises(ConfigError, match="env.voltage_limit"):
         TrackingConfig(voltage_limit=value)

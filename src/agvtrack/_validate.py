@@ -15,6 +15,24 @@ Examples
 Traceback (most recent call last):
 ...
 agvtrack.errors.ConfigError: --seed: got -1; expected an integer >= 0
+
+Constraint tables
+-----------------
+A public function or options class declares what each parameter accepts once, as a table of
+parameter name -> constraint (or tuple of alternatives), in the manner of scikit-learn's
+``_parameter_constraints``; :func:`check_constraints` applies it and returns the canonical
+values. The constraints are :class:`Interval` (numbers and integers, bounds open or closed),
+:class:`Boolean`, :class:`StrOptions`, :class:`Pair`, :class:`InstanceOf`, :class:`Callable_`,
+:class:`ArrayLike` and :data:`NONE`, and each one's text is what the ``ConfigError`` says is
+allowed:
+
+>>> TABLE = {"mu": Interval(numbers.Real, 0, None, closed="neither")}
+>>> check_constraints(TABLE, {"mu": 1e-3})
+{'mu': 0.001}
+>>> check_constraints(TABLE, {"mu": True})
+Traceback (most recent call last):
+...
+agvtrack.errors.ConfigError: mu: got True; expected a finite number > 0
 """
 
 from __future__ import annotations
@@ -22,17 +40,30 @@ from __future__ import annotations
 import math
 import numbers
 import os
-from collections.abc import Iterable, Sequence
-from typing import Any
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 
 from agvtrack.errors import ConfigError
 
 __all__ = [
+    "NONE",
     "RULES",
+    "ArrayLike",
+    "Boolean",
+    "Callable_",
+    "Constraint",
+    "InstanceOf",
+    "Interval",
+    "Pair",
+    "StrOptions",
     "array",
+    "check_constraints",
+    "check_fields",
     "check_memory",
+    "check_value",
     "finite",
     "format_bytes",
     "integer",
@@ -42,6 +73,7 @@ __all__ = [
     "number_or_array",
     "one_of",
     "positive",
+    "refuse_unknown",
 ]
 
 #: Rule name -> text of what is allowed (the tables of field -> (rule, unit) use these names).
@@ -192,6 +224,251 @@ def number_or_array(field: str, value: object, rule: str = "any", unit: str = ""
         return float(arr)
     arr.setflags(write=False)
     return arr
+
+
+# ------------------------------------------------------------------------- constraint tables
+class Constraint:
+    """What one parameter accepts: :meth:`accepts` tests a value, :meth:`convert` canonicalises
+    an accepted one, and :attr:`text` says what is allowed (the ``ConfigError``'s ``allowed``)."""
+
+    text: str = ""
+
+    def accepts(self, value: object) -> bool:  # pragma: no cover - every subclass overrides
+        raise NotImplementedError
+
+    def convert(self, value: Any) -> Any:
+        return value
+
+
+@dataclass(frozen=True)
+class Interval(Constraint):
+    """A real number (``kind=numbers.Real``) or an integer (``numbers.Integral``) in a range.
+
+    Booleans are never accepted; an integer interval refuses floats (``2.0`` too). ``None``
+    bounds are unbounded. Real values must be finite unless ``allow_inf`` (then ``±inf`` are
+    accepted where the bounds allow them); NaN never is.
+
+    Parameters
+    ----------
+    kind : numbers.Real or numbers.Integral
+        Numbers (converted to ``float``) or integers (converted to ``int``).
+    left, right : float, optional
+        Bounds.
+    closed : {"both", "left", "right", "neither"}
+        Which bounds belong to the interval.
+    allow_inf : bool
+        Accept infinite reals (``inf`` for "no limit", e.g. a time budget).
+    unit : str
+        Unit named in the message (``"s"``).
+    """
+
+    kind: type
+    left: float | None
+    right: float | None
+    closed: Literal["both", "left", "right", "neither"] = "both"
+    allow_inf: bool = False
+    unit: str = ""
+
+    def accepts(self, value: object) -> bool:
+        if isinstance(value, bool | np.bool_) or not isinstance(value, self.kind):
+            return False
+        number_ = float(value)  # type: ignore[arg-type]
+        if math.isnan(number_) or (not self.allow_inf and math.isinf(number_)):
+            return False
+        if self.left is not None and (
+            number_ < self.left or (number_ == self.left and self.closed in ("right", "neither"))
+        ):
+            return False
+        return self.right is None or not (
+            number_ > self.right or (number_ == self.right and self.closed in ("left", "neither"))
+        )
+
+    def convert(self, value: Any) -> Any:
+        return int(value) if self.kind is numbers.Integral else float(value)
+
+    @property
+    def text(self) -> str:  # type: ignore[override]
+        what = "an integer" if self.kind is numbers.Integral else (
+            "a number" if self.allow_inf else "a finite number"
+        )
+        left_in = self.closed in ("both", "left")
+        right_in = self.closed in ("both", "right")
+        if self.left is not None and self.right is not None:
+            bounds = f" in {'[' if left_in else '('}{_num(self.left)}, {_num(self.right)}"
+            bounds += "]" if right_in else ")"
+        elif self.left is not None:
+            bounds = f" {'>=' if left_in else '>'} {_num(self.left)}"
+        elif self.right is not None:
+            bounds = f" {'<=' if right_in else '<'} {_num(self.right)}"
+        else:
+            bounds = ""
+        return what + bounds + _unit(self.unit)
+
+
+def _num(bound: float) -> str:
+    return str(int(bound)) if float(bound).is_integer() else repr(float(bound))
+
+
+@dataclass(frozen=True)
+class Boolean(Constraint):
+    """``True`` or ``False`` (a Python or NumPy bool, never the integers 0 and 1)."""
+
+    text: str = "True or False"
+
+    def accepts(self, value: object) -> bool:
+        return isinstance(value, bool | np.bool_)
+
+    def convert(self, value: Any) -> bool:
+        return bool(value)
+
+
+@dataclass(frozen=True)
+class StrOptions(Constraint):
+    """One string of ``options`` (compared exactly)."""
+
+    options: tuple[str, ...]
+
+    def accepts(self, value: object) -> bool:
+        return isinstance(value, str) and value in self.options
+
+    @property
+    def text(self) -> str:  # type: ignore[override]
+        return f"one of {', '.join(self.options)}"
+
+
+@dataclass(frozen=True)
+class Pair(Constraint):
+    """A sequence of exactly two values, each obeying ``item`` (converted to a tuple)."""
+
+    item: Constraint
+
+    def accepts(self, value: object) -> bool:
+        if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+            return False
+        return len(value) == 2 and all(self.item.accepts(v) for v in value)
+
+    def convert(self, value: Any) -> tuple[Any, Any]:
+        return tuple(self.item.convert(v) for v in value)  # type: ignore[return-value]
+
+    @property
+    def text(self) -> str:  # type: ignore[override]
+        return f"two values, each {self.item.text}"
+
+
+@dataclass(frozen=True)
+class InstanceOf(Constraint):
+    """An instance of ``kind`` (described as ``what``)."""
+
+    kind: type | tuple[type, ...]
+    what: str
+
+    def accepts(self, value: object) -> bool:
+        return isinstance(value, self.kind) and not isinstance(value, bool)
+
+    @property
+    def text(self) -> str:  # type: ignore[override]
+        return self.what
+
+
+@dataclass(frozen=True)
+class Callable_(Constraint):
+    """A callable (a function, a bound method, an object with ``__call__``)."""
+
+    text: str = "a callable"
+
+    def accepts(self, value: object) -> bool:
+        return callable(value)
+
+
+@dataclass(frozen=True)
+class ArrayLike(Constraint):
+    """Array data, checked further by the function itself (its shape and values)."""
+
+    text: str = "an array"
+
+    def accepts(self, value: object) -> bool:
+        return value is not None and not isinstance(value, str | bytes | bool)
+
+
+@dataclass(frozen=True)
+class _NoneConstraint(Constraint):
+    text: str = "None"
+
+    def accepts(self, value: object) -> bool:
+        return value is None
+
+
+#: ``None`` (an option left at its default).
+NONE: Constraint = _NoneConstraint()
+
+#: A table entry: one constraint, or alternatives (the first that accepts the value wins).
+Rule = Constraint | tuple[Constraint, ...]
+
+
+def check_value(field: str, value: object, rule: Rule) -> Any:
+    """``value`` canonicalised by the first alternative of ``rule`` that accepts it.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field``, the value and every alternative (``"a finite number > 0 or None"``).
+    """
+    alternatives = rule if isinstance(rule, tuple) else (rule,)
+    for constraint in alternatives:
+        if constraint.accepts(value):
+            return constraint.convert(value)
+    raise ConfigError(field, value, " or ".join(c.text for c in alternatives))
+
+
+def check_constraints(
+    table: Mapping[str, Rule], values: Mapping[str, Any], prefix: str = ""
+) -> dict[str, Any]:
+    """Check ``values`` against ``table`` (parameter name -> constraint or alternatives).
+
+    Parameters
+    ----------
+    table : mapping
+        The declared constraints.
+    values : mapping
+        Parameter name -> value; names missing from ``table`` are refused.
+    prefix : str
+        Prepended to the field names in the errors (``"--"`` for a command's flags).
+
+    Returns
+    -------
+    dict
+        The values in their canonical types (floats, ints, bools, tuples), in ``values``' order.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first bad (or unknown) field.
+    """
+    out = {}
+    for name, value in values.items():
+        if name not in table:
+            raise ConfigError(prefix + name, value, f"one of the options {', '.join(table)}")
+        out[name] = check_value(prefix + name, value, table[name])
+    return out
+
+
+def refuse_unknown(field: str, given: Iterable[str], known: Iterable[str]) -> None:
+    """Raise naming the first of ``given`` not in ``known`` (scipy refuses unknown options)."""
+    allowed = list(known)
+    for name in given:
+        if name not in allowed:
+            raise ConfigError(f"{field}.{name}", name, f"one of {', '.join(allowed)}")
+
+
+def check_fields(instance: Any, table: Mapping[str, Rule], prefix: str = "") -> None:
+    """Check a frozen dataclass's fields against ``table`` and store their canonical values.
+
+    Called from ``__post_init__`` of the options classes, so an options object that exists is
+    a valid one; ``prefix`` as for :func:`check_constraints`.
+    """
+    values = {name: getattr(instance, name) for name in table}
+    for name, value in check_constraints(table, values, prefix).items():
+        object.__setattr__(instance, name, value)
 
 
 # ------------------------------------------------------------------------------------ memory

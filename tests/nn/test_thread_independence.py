@@ -19,7 +19,7 @@ SRC = Path(__file__).resolve().parents[2] / "src"
 SCRIPT = r"""
 import json
 import numpy as np
-from agvtrack.nn import MLP, train
+from agvtrack.nn import MLP, Division, LMOptions, Stop, train
 from agvtrack.optim import levenberg_marquardt
 
 rng = np.random.default_rng(0)
@@ -30,8 +30,8 @@ for seed in range(5):
     for options in ({}, {"damping": "delayed", "geodesic": True}, {"algorithm": "br"}):
         options = dict(options)
         algorithm = options.pop("algorithm", "lm")
-        net, rec = train(MLP([3, 7, 1], seed=seed), x, y, algorithm, epochs=15, seed=seed,
-                         **options)
+        net, rec = train(MLP([3, 7, 1], seed=seed), x, y, algorithm, stop=Stop(epochs=15),
+                         options=LMOptions(**options), division=Division(seed=seed))
         key = f"{algorithm}-{seed}-{sorted(options.items())}"
         out[key] = {
             "params": [v.hex() for v in net.params.tolist()],

@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from agvtrack.errors import ConfigError
-from agvtrack.nn import ALGORITHMS, MLP, TrainingRecord, train
+from agvtrack.nn import (
+    ALGORITHMS,
+    MLP,
+    Division,
+    Evaluation,
+    LMOptions,
+    Stop,
+    TrainingRecord,
+    train,
+)
 
 
 def _teacher(sizes=(3, 4, 1), seed=7):
@@ -37,7 +46,14 @@ def overfit():
 
 def test_lm_reaches_exact_fit_of_a_same_architecture_target(problem):
     x, y, _, _, student = problem
-    net, rec = train(student, x, y, division="none", goal=1e-20, min_grad=0.0, configure=False)
+    net, rec = train(
+        student,
+        x,
+        y,
+        stop=Stop(goal=1e-20, min_grad=0.0),
+        division=Division(method="none"),
+        configure=False,
+    )
     assert rec.stop == "Performance goal met."
     assert rec.perf[-1] <= 1e-20
     assert net.performance(x, y) == pytest.approx(rec.best_perf, rel=1e-9)
@@ -46,7 +62,9 @@ def test_lm_reaches_exact_fit_of_a_same_architecture_target(problem):
 
 def test_first_lm_epoch_is_matlabs_update(problem):
     x, y, _, _, student = problem
-    net, rec = train(student, x, y, epochs=1, division="none", configure=False)
+    net, rec = train(
+        student, x, y, stop=Stop(epochs=1), division=Division(method="none"), configure=False
+    )
     jac = student.jacobian(x)  # d y / d theta; processing is the identity here
     e = (y - student(x)).ravel()
     n = e.size
@@ -63,7 +81,15 @@ def test_first_lm_epoch_is_matlabs_update(problem):
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_each_algorithm_decreases_the_error(problem, algorithm):
     x, y, _, _, student = problem
-    net, rec = train(student, x, y, algorithm, epochs=10, division="none", configure=False)
+    net, rec = train(
+        student,
+        x,
+        y,
+        algorithm,
+        stop=Stop(epochs=10),
+        division=Division(method="none"),
+        configure=False,
+    )
     first_order = algorithm in ("gd", "gdm", "gda", "gdx", "adam")
     # ten first-order steps of size 0.01 (0.001 for Adam) lower the MSE by a quarter or more
     # (measured: to 0.46-0.73 of the start); the second-order methods by over 90 %
@@ -77,7 +103,15 @@ def test_first_first_order_epoch_is_the_textbook_update(problem, algorithm):
     # traingd: theta - lr g; traingdm from zero velocity: theta - (1 - mc) lr g; Adam's first
     # bias-corrected step: theta - lr g / (|g| + eps)
     x, y, _, _, student = problem
-    net, _ = train(student, x, y, algorithm, epochs=1, division="none", configure=False)
+    net, _ = train(
+        student,
+        x,
+        y,
+        algorithm,
+        stop=Stop(epochs=1),
+        division=Division(method="none"),
+        configure=False,
+    )
     g = student.gradient(x, y)
     step = {"gd": 0.01 * g, "gdm": 0.1 * 0.01 * g, "adam": 1e-3 * g / (np.abs(g) + 1e-8)}
     np.testing.assert_allclose(net.params, student.params - step[algorithm], rtol=1e-12, atol=1e-15)
@@ -85,29 +119,66 @@ def test_first_first_order_epoch_is_the_textbook_update(problem, algorithm):
 
 def test_stop_epochs_and_check_order(problem):
     x, y, _, _, student = problem
-    _, rec = train(student, x, y, epochs=3, division="none", configure=False, min_grad=0.0)
+    _, rec = train(
+        student,
+        x,
+        y,
+        stop=Stop(epochs=3, min_grad=0.0),
+        division=Division(method="none"),
+        configure=False,
+    )
     assert rec.stop == "Maximum epoch reached." and rec.epoch.tolist() == [0, 1, 2, 3]
-    _, rec = train(student, x, y, epochs=0, min_grad=1e9, division="none", configure=False)
+    _, rec = train(
+        student,
+        x,
+        y,
+        stop=Stop(epochs=0, min_grad=1e9),
+        division=Division(method="none"),
+        configure=False,
+    )
     assert rec.stop == "Maximum epoch reached."  # epochs is checked before min_grad
-    _, rec = train(student, x, y, epochs=0, goal=1e9, division="none", configure=False)
+    _, rec = train(
+        student,
+        x,
+        y,
+        stop=Stop(epochs=0, goal=1e9),
+        division=Division(method="none"),
+        configure=False,
+    )
     assert rec.stop == "Performance goal met."  # goal first of all
 
 
 def test_stop_time_min_grad_and_user(problem):
     x, y, _, _, student = problem
-    _, rec = train(student, x, y, time=0.0, division="none", configure=False)
+    _, rec = train(
+        student, x, y, stop=Stop(time=0.0), division=Division(method="none"), configure=False
+    )
     assert rec.stop == "Maximum time elapsed." and rec.num_epochs == 0
-    _, rec = train(student, x, y, min_grad=1e9, division="none", configure=False)
+    _, rec = train(
+        student, x, y, stop=Stop(min_grad=1e9), division=Division(method="none"), configure=False
+    )
     assert rec.stop == "Minimum gradient reached." and rec.num_epochs == 0
     _, rec = train(
-        student, x, y, division="none", configure=False, progress=lambda r: r["epoch"] == 2
+        student,
+        x,
+        y,
+        division=Division(method="none"),
+        configure=False,
+        progress=lambda r: r["epoch"] == 2,
     )
     assert rec.stop == "User stop." and rec.num_epochs == 2
 
 
 def test_stop_mu_max_at_the_noisy_least_squares_minimum(problem):
     x, _, noisy, teacher, _ = problem
-    _, rec = train(teacher, x, noisy, division="none", min_grad=0.0, configure=False, epochs=400)
+    _, rec = train(
+        teacher,
+        x,
+        noisy,
+        stop=Stop(min_grad=0.0, epochs=400),
+        division=Division(method="none"),
+        configure=False,
+    )
     assert rec.stop == "Maximum MU reached."
     assert rec.mu[-1] >= 1e10
     # the last epoch found no decrease: the weights and performance did not change
@@ -116,7 +187,7 @@ def test_stop_mu_max_at_the_noisy_least_squares_minimum(problem):
 
 def test_validation_stop_returns_best_validation_network(overfit):
     x, y = overfit
-    net, rec = train(MLP([3, 15, 1], seed=1), x, y, seed=1)
+    net, rec = train(MLP([3, 15, 1], seed=1), x, y, division=Division(seed=1))
     assert rec.stop == "Validation stop."
     assert rec.val_fail[-1] == 6
     assert rec.best_epoch == rec.num_epochs - 6
@@ -131,21 +202,29 @@ def test_validation_stop_returns_best_validation_network(overfit):
 
 def test_seeded_training_is_reproducible(overfit):
     x, y = overfit
-    a, ra = train(MLP([3, 5, 1], seed=2), x, y, epochs=15, seed=4)
-    b, rb = train(MLP([3, 5, 1], seed=2), x, y, epochs=15, seed=4)
+    a, ra = train(MLP([3, 5, 1], seed=2), x, y, stop=Stop(epochs=15), division=Division(seed=4))
+    b, rb = train(MLP([3, 5, 1], seed=2), x, y, stop=Stop(epochs=15), division=Division(seed=4))
     np.testing.assert_array_equal(a.params, b.params)
     np.testing.assert_array_equal(ra.perf, rb.perf)
     np.testing.assert_array_equal(ra.val_ind, rb.val_ind)
-    _, rc = train(MLP([3, 5, 1], seed=2), x, y, epochs=15, seed=5)
+    _, rc = train(MLP([3, 5, 1], seed=2), x, y, stop=Stop(epochs=15), division=Division(seed=5))
     assert not np.array_equal(rc.val_ind, ra.val_ind)
 
 
 @pytest.mark.parametrize("algorithm", ["lm", "br", "gd"])
 def test_lean_memory_takes_the_same_steps_as_full(overfit, algorithm):
     x, y = overfit
-    full_net, full = train(MLP([3, 5, 1], seed=2), x, y, algorithm, epochs=8, seed=1)
+    full_net, full = train(
+        MLP([3, 5, 1], seed=2), x, y, algorithm, stop=Stop(epochs=8), division=Division(seed=1)
+    )
     lean_net, lean = train(
-        MLP([3, 5, 1], seed=2), x, y, algorithm, epochs=8, seed=1, memory="lean", block_size=7
+        MLP([3, 5, 1], seed=2),
+        x,
+        y,
+        algorithm,
+        stop=Stop(epochs=8),
+        division=Division(seed=1),
+        evaluation=Evaluation(memory="lean", block_size=7),
     )
     np.testing.assert_allclose(lean_net.params, full_net.params, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(lean.perf, full.perf, rtol=1e-9)
@@ -155,14 +234,21 @@ def test_lean_memory_takes_the_same_steps_as_full(overfit, algorithm):
 def test_performance_units_and_both_mses_recorded(overfit):
     x, y = overfit
     y = 10.0 * y + 3.0
-    net, rec = train(MLP([3, 4, 1], seed=2), x, y, epochs=3, division="none")
+    net, rec = train(
+        MLP([3, 4, 1], seed=2), x, y, stop=Stop(epochs=3), division=Division(method="none")
+    )
     gain = net.output_chain.steps[-1].gain[0]
     assert rec.performance_units == "original"
     np.testing.assert_allclose(rec.perf, rec.perf_original, rtol=1e-14)
     np.testing.assert_allclose(rec.perf_original * gain**2, rec.perf_normalized, rtol=1e-12)
     assert rec.perf[-1] == pytest.approx(net.performance(x, y), rel=1e-12)
     _, rec_std = train(
-        MLP([3, 4, 1], seed=2), x, y, epochs=3, division="none", normalization="standard"
+        MLP([3, 4, 1], seed=2),
+        x,
+        y,
+        stop=Stop(epochs=3),
+        division=Division(method="none"),
+        evaluation=Evaluation(normalization="standard"),
     )
     np.testing.assert_allclose(rec_std.perf, rec_std.perf_normalized, rtol=1e-14)
     # a single output: the two unit systems only rescale mu, so epoch 0 agrees
@@ -174,7 +260,7 @@ def test_divergence_is_reported_not_silent(problem, algorithm):
     x, y, _, teacher, _ = problem
     bad = teacher.copy()
     bad.params[:] = 1e200
-    net, rec = train(bad, x, y, algorithm, division="none", configure=False)
+    net, rec = train(bad, x, y, algorithm, division=Division(method="none"), configure=False)
     assert rec.stop == "Diverged."
     assert "non-finite" in rec.stop_detail
     assert np.all(np.isfinite(net.params))
@@ -182,19 +268,23 @@ def test_divergence_is_reported_not_silent(problem, algorithm):
 
 def test_bayesian_regularisation_estimates(overfit):
     x, y = overfit
-    net, rec = train(MLP([3, 15, 1], seed=1), x, y, "br", epochs=60, division="none")
+    net, rec = train(
+        MLP([3, 15, 1], seed=1), x, y, "br", stop=Stop(epochs=60), division=Division(method="none")
+    )
     gamma = rec.extra["gamma"]
     assert 0.0 < gamma[-1] < net.n_params
     assert np.all(rec.extra["alpha"] > 0) and np.all(rec.extra["beta"] > 0)
     ssw = float(net.params @ net.params)
     assert rec.extra["ssw"][-1] == pytest.approx(ssw, rel=1e-12)
-    lm_net, _ = train(MLP([3, 15, 1], seed=1), x, y, "lm", epochs=60, division="none")
+    lm_net, _ = train(
+        MLP([3, 15, 1], seed=1), x, y, "lm", stop=Stop(epochs=60), division=Division(method="none")
+    )
     assert ssw < float(lm_net.params @ lm_net.params)
 
 
 def test_record_round_trip_and_saved_with_network(tmp_path, overfit):
     x, y = overfit
-    net, rec = train(MLP([3, 4, 1], seed=2), x, y, epochs=5, seed=0)
+    net, rec = train(MLP([3, 4, 1], seed=2), x, y, stop=Stop(epochs=5), division=Division(seed=0))
     back = TrainingRecord.from_dict(rec.to_dict())
     for name in ("perf", "vperf", "tperf", "mu", "gradient", "time"):
         np.testing.assert_array_equal(getattr(back, name), getattr(rec, name))
@@ -211,11 +301,11 @@ def test_bad_options_raise_config_errors(overfit):
     with pytest.raises(ConfigError, match="algorithm: got 'sgd'"):
         train(net, x, y, "sgd")
     with pytest.raises(ConfigError, match="division"):
-        train(net, x, y, division="halves")
+        train(net, x, y, division=Division(method="halves"))
     with pytest.raises(ConfigError, match="epochs"):
-        train(net, x, y, epochs=-1)
+        train(net, x, y, stop=Stop(epochs=-1))
     with pytest.raises(ConfigError, match="mu_dec"):
-        train(net, x, y, mu_dec=2.0)
+        train(net, x, y, options=LMOptions(mu_dec=2.0))
     with pytest.raises(ValueError, match="Y: got shape"):
         train(net, x, y[:-1])
     assert not net.configured  # train works on a copy
@@ -239,7 +329,13 @@ def _variant_id(options):
 def test_lm_variants_reach_an_exact_fit(problem, options):
     x, y, _, _, student = problem
     net, rec = train(
-        student, x, y, division="none", goal=1e-20, min_grad=0.0, configure=False, **options
+        student,
+        x,
+        y,
+        stop=Stop(goal=1e-20, min_grad=0.0),
+        division=Division(method="none"),
+        configure=False,
+        options=LMOptions(**options),
     )
     assert rec.stop == "Performance goal met."
     assert rec.perf[-1] <= 1e-20 and rec.num_epochs < 40
@@ -251,7 +347,13 @@ def test_lm_variants_reach_an_exact_fit(problem, options):
 def test_delayed_damping_divides_by_three_and_doubles(problem):
     x, _, noisy, teacher, _ = problem
     _, rec = train(
-        teacher, x, noisy, division="none", configure=False, damping="delayed", epochs=30
+        teacher,
+        x,
+        noisy,
+        stop=Stop(epochs=30),
+        options=LMOptions(damping="delayed"),
+        division=Division(method="none"),
+        configure=False,
     )
     ratios = rec.mu[1:] / rec.mu[:-1]
     # each epoch: k rejected trials (×2 each), then one accepted (÷3)
@@ -267,9 +369,14 @@ def test_first_geodesic_epoch_is_velocity_plus_half_acceleration(problem):
     x, y, _, _, student = problem
     h = 0.1
     net, rec = train(
-        student, x, y, epochs=1, division="none", configure=False, geodesic=True,
-        geodesic_alpha=np.inf,
-    )  # fmt: skip
+        student,
+        x,
+        y,
+        stop=Stop(epochs=1),
+        options=LMOptions(geodesic=True, geodesic_alpha=np.inf),
+        division=Division(method="none"),
+        configure=False,
+    )
     jac = student.jacobian(x)  # d y / d theta (identity processing)
     e = (y - student(x)).ravel()
     n = e.size
@@ -288,7 +395,12 @@ def test_first_geodesic_epoch_is_velocity_plus_half_acceleration(problem):
 def test_tiny_geodesic_alpha_rejects_every_trial(problem):
     x, y, _, _, student = problem
     net, rec = train(
-        student, x, y, division="none", configure=False, geodesic=True, geodesic_alpha=1e-300
+        student,
+        x,
+        y,
+        options=LMOptions(geodesic=True, geodesic_alpha=1e-300),
+        division=Division(method="none"),
+        configure=False,
     )
     # every acceleration fails 2‖a‖/‖v‖ <= α: each trial is rejected without evaluating it and
     # μ grows ×10 from 1e-3 past mu_max = 1e10 (14 values of μ, one probe each)
@@ -305,9 +417,22 @@ def test_tiny_geodesic_alpha_rejects_every_trial(problem):
 )
 def test_lean_memory_agrees_with_full_for_the_variants(overfit, options):
     x, y = overfit
-    full_net, full = train(MLP([3, 5, 1], seed=2), x, y, epochs=8, seed=1, **options)
+    full_net, full = train(
+        MLP([3, 5, 1], seed=2),
+        x,
+        y,
+        stop=Stop(epochs=8),
+        options=LMOptions(**options),
+        division=Division(seed=1),
+    )
     lean_net, lean = train(
-        MLP([3, 5, 1], seed=2), x, y, epochs=8, seed=1, memory="lean", block_size=7, **options
+        MLP([3, 5, 1], seed=2),
+        x,
+        y,
+        stop=Stop(epochs=8),
+        options=LMOptions(**options),
+        division=Division(seed=1),
+        evaluation=Evaluation(memory="lean", block_size=7),
     )
     np.testing.assert_allclose(lean_net.params, full_net.params, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(lean.perf, full.perf, rtol=1e-9)
@@ -319,15 +444,17 @@ def test_bad_damping_options_raise_config_errors(overfit):
     x, y = overfit
     net = MLP([3, 4, 1])
     with pytest.raises(ConfigError, match="damping: got 'fast'"):
-        train(net, x, y, damping="fast")
+        train(net, x, y, options=LMOptions(damping="fast"))
     with pytest.raises(ConfigError, match="mu_inc/mu_dec"):
-        train(net, x, y, damping="nielsen", mu_inc=3.0)
+        train(net, x, y, options=LMOptions(damping="nielsen", mu_inc=3.0))
     with pytest.raises(ConfigError, match="damping"):
-        train(net, x, y, "br", damping="delayed")
-    with pytest.raises(ConfigError, match="geodesic"):
-        train(net, x, y, "gd", geodesic=True)
+        train(net, x, y, "br", options=LMOptions(damping="delayed"))
+    with pytest.raises(ConfigError, match="^options: got LMOptions"):
+        train(net, x, y, "gd", options=LMOptions(geodesic=True))  # another family's options
+    with pytest.raises(ConfigError, match="^options.geodesic: got"):
+        train(net, x, y, "gd", options={"geodesic": True})  # unknown to GDOptions
     with pytest.raises(ConfigError, match="geodesic_alpha"):
-        train(net, x, y, geodesic=True, geodesic_alpha=0.0)
+        train(net, x, y, options=LMOptions(geodesic=True, geodesic_alpha=0.0))
 
 
 def test_cli_damping_and_geodesic_options(tmp_path, overfit):
@@ -352,7 +479,12 @@ def test_cli_damping_and_geodesic_options(tmp_path, overfit):
     record = json.loads((out / "record.json").read_text())["record"]
     assert record["parameters"]["damping"] == "delayed" and record["parameters"]["geodesic"]
     net, rec = train(
-        MLP([3, 4, 1], seed=3), x, y, epochs=5, seed=3, damping="delayed", geodesic=True
+        MLP([3, 4, 1], seed=3),
+        x,
+        y,
+        stop=Stop(epochs=5),
+        options=LMOptions(damping="delayed", geodesic=True),
+        division=Division(seed=3),
     )
     np.testing.assert_allclose(record["perf"], rec.perf, rtol=1e-12)
     bad = runner.invoke(app, [*base, "--damping", "fast", "--out", str(tmp_path / "bad")])
@@ -376,20 +508,34 @@ def _plain_passes(monkeypatch):
 
 @pytest.mark.parametrize(
     "options",
-    [{}, {"damping": "delayed", "geodesic": True}, {"damping": "nielsen", "memory": "lean"}],
+    [
+        ({}, "full"),
+        ({"damping": "delayed", "geodesic": True}, "full"),
+        ({"damping": "nielsen"}, "lean"),
+    ],
     ids=["trainlm", "delayed-geodesic", "nielsen-lean"],
 )
 def test_buffered_and_reused_passes_give_the_same_bits(monkeypatch, options):
+    options, memory = options
     # training keeps forward passes in preallocated buffers and reuses an accepted trial's pass
     # for the Jacobian: none of it may change a bit
     rng = np.random.default_rng(3)
     x = rng.uniform(-1, 1, (300, 3))
     y = np.sin(x[:, 0]) + 0.5 * x[:, 1] * x[:, 2]
-    kwargs = {"epochs": 25, "block_size": 64, **options}
-    fast = [train(MLP([3, 7, 1], seed=s), x, y, seed=s, **kwargs) for s in range(5)]
+    kwargs = {
+        "stop": Stop(epochs=25),
+        "options": LMOptions(**options),
+        "evaluation": Evaluation(memory=memory, block_size=64),
+    }
+    fast = [
+        train(MLP([3, 7, 1], seed=s), x, y, division=Division(seed=s), **kwargs) for s in range(5)
+    ]
     with monkeypatch.context() as patch:
         _plain_passes(patch)
-        plain = [train(MLP([3, 7, 1], seed=s), x, y, seed=s, **kwargs) for s in range(5)]
+        plain = [
+            train(MLP([3, 7, 1], seed=s), x, y, division=Division(seed=s), **kwargs)
+            for s in range(5)
+        ]
     for (net_a, rec_a), (net_b, rec_b) in zip(fast, plain, strict=True):
         np.testing.assert_array_equal(net_a.params, net_b.params)
         for column in ("perf", "vperf", "tperf", "mu", "gradient", "val_fail"):
@@ -405,7 +551,13 @@ def test_progress_callback_receives_every_record_row(problem):
     for options in ({"epochs": 3, "min_grad": 0.0}, {"epochs": 0}, {"goal": 1e9}):
         rows = []
         _, rec = train(
-            student, x, y, division="none", configure=False, progress=rows.append, **options
+            student,
+            x,
+            y,
+            division=Division(method="none"),
+            configure=False,
+            progress=rows.append,
+            stop=Stop(**options),
         )
         assert [r["epoch"] for r in rows] == rec.epoch.tolist()
         assert [r["perf"] for r in rows] == rec.perf.tolist()
@@ -417,12 +569,20 @@ def test_ratios_must_be_three_numbers(overfit):
     for division in ("random", "block"):
         for ratios in ((0.8, 0.2), (0.7, 0.1, 0.1, 0.1)):
             with pytest.raises(ConfigError, match="ratios: got"):
-                train(MLP([3, 4, 1], seed=0), x, y, division=division, ratios=ratios, epochs=1)
+                train(
+                    MLP([3, 4, 1], seed=0),
+                    x,
+                    y,
+                    stop=Stop(epochs=1),
+                    division=Division(method=division, ratios=ratios),
+                )
 
 
 def test_infinite_options_survive_the_json_round_trip(tmp_path, overfit):
     x, y = overfit
-    net, rec = train(MLP([3, 4, 1], seed=2), x, y, "br", epochs=2, seed=0)
+    net, rec = train(
+        MLP([3, 4, 1], seed=2), x, y, "br", stop=Stop(epochs=2), division=Division(seed=0)
+    )
     assert rec.parameters["time"] == np.inf and rec.parameters["max_fail"] == np.inf
     net.save(tmp_path / "n.json")
     back = MLP.load(tmp_path / "n.json").training_record.parameters

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agvtrack.errors import ConfigError
-from agvtrack.nn import MLP, train
+from agvtrack.nn import MLP, Stop, train
 
 RNG = np.random.default_rng(0)
 X = RNG.uniform(-1.0, 1.0, (30, 3))
@@ -38,7 +38,9 @@ def test_nonfinite_data_names_the_array_and_the_sample(which, row, bad, algorith
     (x if which == "X" else y)[row, 0] = bad
     progress_calls = []
     with pytest.raises(ConfigError, match=rf"^{which}: got .*sample {row}") as info:
-        train(_net(configured), x, y, algorithm, epochs=3, progress=progress_calls.append)
+        train(
+            _net(configured), x, y, algorithm, stop=Stop(epochs=3), progress=progress_calls.append
+        )
     assert info.value.field == which and progress_calls == []
 
 
@@ -46,12 +48,12 @@ def test_nonfinite_data_names_the_array_and_the_sample(which, row, bad, algorith
 @given(value=st.floats(-1e3, 1e3), algorithm=ALGORITHMS, configured=st.booleans())
 def test_constant_targets_are_refused(value, algorithm, configured):
     with pytest.raises(ConfigError, match="^Y: got .*constant"):
-        train(_net(configured), X, np.full_like(Y, value), algorithm, epochs=3)
+        train(_net(configured), X, np.full_like(Y, value), algorithm, stop=Stop(epochs=3))
 
 
 def test_constant_inputs_are_refused():
     with pytest.raises(ConfigError, match="^X: got .*constant"):
-        train(_net(False), np.ones_like(X), Y, epochs=3)
+        train(_net(False), np.ones_like(X), Y, stop=Stop(epochs=3))
 
 
 @settings(max_examples=30, deadline=None)
@@ -66,9 +68,9 @@ def test_mismatched_shapes_name_the_array(rows, cols, algorithm):
     # a bad X with targets of its length; a good X with one target too many
     y = RNG.uniform(-1.0, 1.0, (rows if bad_x else rows + 1, 1))
     with pytest.raises(ConfigError, match="^X: got shape" if bad_x else "^Y: got shape"):
-        train(_net(False), x, y, algorithm, epochs=1)
+        train(_net(False), x, y, algorithm, stop=Stop(epochs=1))
 
 
 def test_object_or_text_data_is_refused():
     with pytest.raises(ConfigError, match="^X: got"):
-        train(_net(False), [["a", "b", "c"]] * 30, Y, epochs=1)
+        train(_net(False), [["a", "b", "c"]] * 30, Y, stop=Stop(epochs=1))

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agvtrack.nn import MLP, train
+from agvtrack.nn import MLP, Division, Stop, train
 from agvtrack.report.training_plots import (
     plot_error_histogram,
     plot_performance,
@@ -30,7 +30,14 @@ def _data(p: int = 120, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 @pytest.fixture(scope="module")
 def trained():
     x, y = _data()
-    net, rec = train(MLP([3, 4, 1], seed=3), x, y, "lm", epochs=40, goal=1e-6, seed=2)
+    net, rec = train(
+        MLP([3, 4, 1], seed=3),
+        x,
+        y,
+        "lm",
+        stop=Stop(epochs=40, goal=1e-6),
+        division=Division(seed=2),
+    )
     return net, rec, x, y
 
 
@@ -117,7 +124,9 @@ def test_performance_marks_the_best_validation_epoch(trained) -> None:
 
 def test_performance_without_validation_names_training() -> None:
     x, y = _data(60, seed=1)
-    _, rec = train(MLP([3, 3, 1], seed=0), x, y, "lm", epochs=8, division="none")
+    _, rec = train(
+        MLP([3, 3, 1], seed=0), x, y, "lm", stop=Stop(epochs=8), division=Division(method="none")
+    )
     ax = plot_performance(rec, goal=0.0).axes[0]
     assert ax.get_title() == (
         f"Best Training Performance is {rec.best_perf:.5g} at epoch {rec.best_epoch}"

@@ -20,7 +20,7 @@ from agvtrack.cli.app import app, console, friendly_errors, stdout
 from agvtrack.cli.options import Force, OutFolder, option, seed_option
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
-from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
+from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, Division, LMOptions, Stop, train
 from agvtrack.optim.lm import DAMPING_RULES
 from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
 
@@ -211,13 +211,12 @@ def train_command(
                 X,
                 Y,
                 algorithm,
-                epochs=epochs,
-                goal=goal,
-                max_fail=max_fail,
-                seed=seed,
+                stop=Stop(epochs=epochs, goal=goal, max_fail=max_fail),
+                options=LMOptions(damping=damping, geodesic=geodesic)
+                if algorithm in ("lm", "br")
+                else None,
+                division=Division(seed=seed),
                 progress=training_callback(bar, task),
-                damping=damping,
-                geodesic=geodesic,
             )
             bar.update(task, completed=record.num_epochs)
         splits = training_split_summary(trained, record, X, Y)

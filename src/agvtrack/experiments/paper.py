@@ -51,7 +51,7 @@ from agvtrack.control.neural import NeuralController, OnlineLMSettings, OnlineNe
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.closed_loop import ClosedLoopProblem, optimize_closed_loop
 from agvtrack.experiments.dataset import TeacherData, record_teacher
-from agvtrack.nn import MLP, MapMinMax, ProcessChain, TrainingRecord, train
+from agvtrack.nn import MLP, Division, MapMinMax, ProcessChain, Stop, TrainingRecord, train
 from agvtrack.nn.paper_weights import orientation_net, velocity_net
 from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
 from agvtrack.sim import SimResult, simulate
@@ -273,11 +273,12 @@ def train_network(
         x,
         y,
         "lm",
-        goal=config.training.goal,
-        epochs=config.training.epochs if epochs is None else epochs,
-        max_fail=config.training.max_fail,
-        division="index",
-        indices=indices,
+        stop=Stop(
+            epochs=config.training.epochs if epochs is None else epochs,
+            goal=config.training.goal,
+            max_fail=config.training.max_fail,
+        ),
+        division=Division(method="index", indices=indices),
         configure=False,
         progress=progress,
     )

@@ -568,6 +568,7 @@ def train_tracker(
     """
     from threadpoolctl import threadpool_limits
 
+    from agvtrack.nn.options import Division, Stop
     from agvtrack.nn.train import train
     from agvtrack.optim.lm import levenberg_marquardt
 
@@ -589,8 +590,8 @@ def train_tracker(
                 X,
                 Y,
                 "lm",
-                epochs=settings.imitation_epochs,
-                seed=settings.seed,
+                stop=Stop(epochs=settings.imitation_epochs),
+                division=Division(seed=settings.seed),
                 configure=False,
             )
             timings["imitation_training"] = _time.perf_counter() - start

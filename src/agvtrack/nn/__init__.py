@@ -8,7 +8,10 @@
   (for the neural controller and its online trainer).
 * :func:`train` — ``"lm"`` (``trainlm``), ``"br"`` (``trainbr``), ``"gauss-newton"``,
   ``"newton"``, ``"gd"``/``"gdm"``/``"gda"``/``"gdx"``, ``"adam"``; returns the best network
-  and a :class:`TrainingRecord`. It validates and runs the shared loop; one epoch of each
+  and a :class:`TrainingRecord`, with its settings as options objects (:class:`Stop`,
+  :class:`LMOptions`, :class:`GDOptions`, :class:`AdamOptions`, :class:`NewtonOptions`,
+  :class:`Division`, :class:`Evaluation`; :mod:`~agvtrack.nn.options`). It validates and runs
+  the shared loop; one epoch of each
   algorithm is in :mod:`~agvtrack.nn.algorithms`, the shared objective in
   :mod:`~agvtrack.nn.objective`, the record in :mod:`~agvtrack.nn.record`.
 * :mod:`~agvtrack.nn.preprocessing`, :mod:`~agvtrack.nn.division`, :mod:`~agvtrack.nn.init`,
@@ -19,6 +22,15 @@
 from agvtrack.nn.division import divideblock, divideind, dividerand, dividetrain
 from agvtrack.nn.init import initialize_layers, nguyen_widrow
 from agvtrack.nn.network import MLP
+from agvtrack.nn.options import (
+    AdamOptions,
+    Division,
+    Evaluation,
+    GDOptions,
+    LMOptions,
+    NewtonOptions,
+    Stop,
+)
 from agvtrack.nn.preprocessing import (
     MapMinMax,
     ProcessChain,
@@ -32,6 +44,13 @@ from agvtrack.nn.transfer import TRANSFER_FUNCTIONS, get_transfer
 __all__ = [
     "ALGORITHMS",
     "MLP",
+    "AdamOptions",
+    "Division",
+    "Evaluation",
+    "GDOptions",
+    "LMOptions",
+    "NewtonOptions",
+    "Stop",
     "MapMinMax",
     "ProcessChain",
     "RemoveConstantRows",

@@ -16,18 +16,21 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 
 from agvtrack.nn.network import MLP, _fd_hessian
 from agvtrack.nn.objective import Objective
+from agvtrack.nn.options import AdamOptions, GDOptions, LMOptions, NewtonOptions
 from agvtrack.optim.linalg import factor_damped, solve_damped
 from agvtrack.optim.lm import DampingRule, damped_trials, geodesic_acceleration
 
-__all__ = ["EPOCHS", "Run", "State"]
+__all__ = ["EPOCHS", "AlgorithmOptions", "Run", "State"]
 
 GD_FAMILY = ("gd", "gdm", "gda", "gdx")
+
+#: The options object of one algorithm family (:mod:`agvtrack.nn.options`).
+AlgorithmOptions = LMOptions | GDOptions | AdamOptions | NewtonOptions
 
 
 @dataclass
@@ -60,26 +63,33 @@ class Run:
         The network being trained (its structure; the weights travel in :class:`State`).
     objective : Objective
         Data subsets and derivatives.
-    options : dict
-        Validated options of :func:`~agvtrack.nn.train` (algorithm, μ settings, learning
-        rates, geodesic settings).
+    algorithm : str
+        One of :data:`agvtrack.nn.train.ALGORITHMS`.
+    options : LMOptions, GDOptions, AdamOptions or NewtonOptions
+        The algorithm family's options, its algorithm-dependent defaults resolved (μ, momentum,
+        adaptive rate); the epoch function of the algorithm reads them.
     rule : DampingRule
         The μ rule of ``lm`` and ``br``.
     """
 
     def __init__(
-        self, net: MLP, objective: Objective, options: dict[str, Any], rule: DampingRule
+        self,
+        net: MLP,
+        objective: Objective,
+        algorithm: str,
+        options: AlgorithmOptions,
+        rule: DampingRule,
     ) -> None:
         self.net = net
         self.obj = objective
         self.options = options
-        self.algorithm: str = options["algorithm"]
+        self.algorithm = algorithm
         self.rule = rule
         self.n_err = objective.n_err
         self.uses_jacobian = self.algorithm in ("lm", "br", "gauss-newton")
         self.uses_mu = self.algorithm in ("lm", "br")
         n_par = net.n_params
-        self.lr: float = options["lr"]
+        self.lr: float = getattr(options, "lr", math.nan)
         self.velocity = np.zeros(n_par)
         self.adam_m = np.zeros(n_par)
         self.adam_v = np.zeros(n_par)
@@ -110,7 +120,7 @@ class Run:
     def start(self, theta: np.ndarray) -> State:
         """Epoch 0: the initial network, and the algorithm's initial state."""
         st = self.evaluate(theta)
-        st.mu = self.options["mu"] if self.uses_mu else math.nan
+        st.mu = self.options.mu if isinstance(self.options, LMOptions) else math.nan
         if self.algorithm == "br":
             _br_start(self, st)
         return st
@@ -139,6 +149,7 @@ def lm_epoch(run: Run, st: State, epoch: int) -> State:
     rule (``trainlm``'s, delayed gratification or Nielsen's) decides μ after each trial.
     """
     opts = run.options
+    assert isinstance(opts, LMOptions)
     theta = st.theta
     n_err = run.n_err
     # cost c = MSE/2: gradient je/N, Gauss–Newton matrix jj/N (MATLAB's scaling)
@@ -153,11 +164,11 @@ def lm_epoch(run: Run, st: State, epoch: int) -> State:
         # one factorisation per μ: the velocity and the acceleration share it
         factor = factor_damped(jj_n, mu)
         step = factor.solve(neg_je_n)
-        if opts["geodesic"]:
+        if opts.geodesic:
             with np.errstate(over="ignore", invalid="ignore"):
-                jt_rvv = run.obj.geodesic_rhs(theta, step, opts["geodesic_step"], st.jj)
+                jt_rvv = run.obj.geodesic_rhs(theta, step, opts.geodesic_step, st.jj)
             run.n_fev += 1
-            geo = geodesic_acceleration(factor, step, jt_rvv / n_err, opts["geodesic_alpha"])
+            geo = geodesic_acceleration(factor, step, jt_rvv / n_err, opts.geodesic_alpha)
             if not geo.usable:
                 return False, -math.inf
             step = geo.step
@@ -197,6 +208,8 @@ def _br_start(run: Run, st: State) -> None:
 
 def br_epoch(run: Run, st: State, epoch: int) -> State:
     """MATLAB ``trainbr``: LM on ``F = β·SSE + α·‖w‖²``, then MacKay's α, β re-estimation."""
+    opts = run.options
+    assert isinstance(opts, LMOptions)
     br = run.br
     n_par = run.net.n_params
     theta = st.theta
@@ -222,7 +235,7 @@ def br_epoch(run: Run, st: State, epoch: int) -> State:
     damped_trials(rule, trial)
     new = run.evaluate(accepted[0]) if accepted else st.unchanged()
     new.mu = rule.mu
-    if accepted and rule.mu <= run.options["mu_max"]:
+    if accepted and rule.mu <= opts.mu_max:
         sse = float(new.sse_out @ run.obj.scale2)
         ssw = float(accepted[0] @ accepted[0])
         hess = beta * new.jj
@@ -269,36 +282,39 @@ def newton_epoch(run: Run, st: State, epoch: int) -> State:
 def gradient_descent_epoch(run: Run, st: State, epoch: int) -> State:
     """``traingd`` with optional momentum (``traingdm``) and adaptive rate (``traingda``)."""
     opts = run.options
-    momentum = opts["momentum"]
+    assert isinstance(opts, GDOptions) and opts.momentum is not None
+    momentum = opts.momentum
     direction = -st.g
     if momentum > 0:
         dx = momentum * run.velocity + (1.0 - momentum) * run.lr * direction
     else:
         dx = run.lr * direction
     candidate = st.theta + dx
-    if not opts["adaptive_lr"]:
+    if not opts.adaptive_lr:
         run.velocity = dx
         return run.evaluate(candidate)
     perf2 = run.train_sse(candidate) / run.n_err
-    if not perf2 / st.perf <= opts["max_perf_inc"]:
-        run.lr *= opts["lr_dec"]
+    if not perf2 / st.perf <= opts.max_perf_inc:
+        run.lr *= opts.lr_dec
         run.velocity[:] = 0.0
         return st.unchanged()
     if perf2 < st.perf:
-        run.lr *= opts["lr_inc"]
+        run.lr *= opts.lr_inc
     run.velocity = dx
     return run.evaluate(candidate)
 
 
 def adam_epoch(run: Run, st: State, epoch: int) -> State:
     """Full-batch Adam."""
-    b1, b2 = run.options["adam_betas"]
+    opts = run.options
+    assert isinstance(opts, AdamOptions)
+    b1, b2 = opts.adam_betas
     t_step = epoch + 1
     run.adam_m = b1 * run.adam_m + (1.0 - b1) * st.g
     run.adam_v = b2 * run.adam_v + (1.0 - b2) * st.g * st.g
     m_hat = run.adam_m / (1.0 - b1**t_step)
     v_hat = run.adam_v / (1.0 - b2**t_step)
-    return run.evaluate(st.theta - run.lr * m_hat / (np.sqrt(v_hat) + run.options["adam_eps"]))
+    return run.evaluate(st.theta - run.lr * m_hat / (np.sqrt(v_hat) + opts.adam_eps))
 
 
 #: algorithm name → its epoch

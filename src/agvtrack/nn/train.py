@@ -29,43 +29,46 @@ from __future__ import annotations
 
 import math
 import time as _time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping
+from dataclasses import replace
+from numbers import Integral
 from typing import Any
 
 import numpy as np
 
+from agvtrack._validate import (
+    NONE,
+    ArrayLike,
+    Boolean,
+    Callable_,
+    InstanceOf,
+    Interval,
+    Rule,
+    StrOptions,
+    check_constraints,
+)
 from agvtrack.errors import ConfigError
-from agvtrack.nn.algorithms import EPOCHS, Run, State
+from agvtrack.nn.algorithms import EPOCHS, AlgorithmOptions, Run, State
 from agvtrack.nn.division import divideblock, divideind, dividerand, dividetrain
 from agvtrack.nn.network import MLP
 from agvtrack.nn.objective import Objective
+from agvtrack.nn.options import (
+    AdamOptions,
+    Division,
+    Evaluation,
+    GDOptions,
+    LMOptions,
+    NewtonOptions,
+    Stop,
+    options_class,
+)
 from agvtrack.nn.record import COLUMNS, STOP_REASONS, TrainingRecord
-from agvtrack.optim.lm import DAMPING_RULES, DampingRule
-from agvtrack.optim.threads import blas_threads, check_threads
+from agvtrack.optim.lm import DampingRule
+from agvtrack.optim.threads import blas_threads
 
-__all__ = ["ALGORITHMS", "STOP_REASONS", "TrainingRecord", "train"]
+__all__ = ["ALGORITHMS", "STOP_REASONS", "TRAIN_CONSTRAINTS", "TrainingRecord", "train"]
 
 ALGORITHMS = ("lm", "br", "gauss-newton", "newton", "gd", "gdm", "gda", "gdx", "adam")
-# ---------------------------------------------------------------------- objective
-
-
-# ---------------------------------------------------------------------- training
-
-
-def _check_positive(
-    name: str, value: Any, allow_zero: bool = False, allow_inf: bool = False
-) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    ok = (v >= 0 if allow_zero else v > 0) and (allow_inf or math.isfinite(v))
-    if not ok or math.isnan(v):
-        allowed = (
-            "a number " + (">= 0" if allow_zero else "> 0") + ("" if allow_inf else ", finite")
-        )
-        raise ConfigError(name, value, allowed)
-    return v
 
 
 class _Text(str):
@@ -121,27 +124,51 @@ def _check_data(net: MLP, X: Any, Y: Any) -> tuple[np.ndarray, np.ndarray]:
     return X, Y
 
 
-def _divide(
-    q: int, division: str, ratios: Sequence[float], indices: Any, seed: Any
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if division in ("random", "block") and np.shape(ratios) != (3,):
+def _divide(q: int, division: Division) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    method, ratios, indices = division.method, division.ratios, division.indices
+    if method in ("random", "block") and np.shape(ratios) != (3,):
         # two numbers would otherwise leave the test ratio at its 0.15 default, unnoticed
         raise ConfigError(
-            "ratios", ratios, "three numbers (train, val, test), e.g. (0.7, 0.15, 0.15)"
+            "division.ratios", ratios, "three numbers (train, val, test), e.g. (0.7, 0.15, 0.15)"
         )
-    if division == "random":
-        return dividerand(q, *ratios, seed=seed)
-    if division == "block":
+    if method == "random":
+        return dividerand(q, *ratios, seed=division.seed)
+    if method == "block":
         return divideblock(q, *ratios)
-    if division == "index":
+    if method == "index":
         if indices is None or len(indices) not in (1, 2, 3):
             raise ConfigError(
-                "indices", indices, "(train_ind, val_ind, test_ind) for division='index'"
+                "division.indices", indices, "(train_ind, val_ind, test_ind) for method='index'"
             )
         return divideind(q, *indices)
-    if division == "none":
-        return dividetrain(q)
-    raise ConfigError("division", division, "'random', 'block', 'index' or 'none'")
+    return dividetrain(q)
+
+
+#: What :func:`train`'s own parameters accept (the options objects check their fields).
+TRAIN_CONSTRAINTS: dict[str, Rule] = {
+    "net": InstanceOf(MLP, "an agvtrack.nn.MLP"),
+    "X": ArrayLike("a (P, n_in) array of numbers"),
+    "Y": ArrayLike("a (P, n_out) or (P,) array of numbers"),
+    "algorithm": StrOptions(ALGORITHMS),
+    "stop": (InstanceOf((Stop, Mapping), "a Stop or a mapping of its fields"), NONE),
+    "options": (
+        InstanceOf(
+            (LMOptions, GDOptions, AdamOptions, NewtonOptions, Mapping),
+            "the algorithm's options (LMOptions, GDOptions, AdamOptions, NewtonOptions) or a "
+            "mapping of their fields",
+        ),
+        NONE,
+    ),
+    "division": (InstanceOf((Division, Mapping), "a Division or a mapping of its fields"), NONE),
+    "evaluation": (
+        InstanceOf((Evaluation, Mapping), "an Evaluation or a mapping of its fields"),
+        NONE,
+    ),
+    "configure": (Boolean(), NONE),
+    "progress": (Callable_(), NONE),
+    "show": (Interval(Integral, 0, None, closed="left"), NONE),
+    "threads": (Interval(Integral, 1, None, closed="left"), NONE),
+}
 
 
 def train(
@@ -150,34 +177,10 @@ def train(
     Y: np.ndarray,
     algorithm: str = "lm",
     *,
-    epochs: int = 1000,
-    goal: float = 0.0,
-    max_fail: float | None = None,
-    min_grad: float = 1e-7,
-    mu: float | None = None,
-    mu_dec: float | None = None,
-    mu_inc: float | None = None,
-    mu_max: float = 1e10,
-    damping: str = "matlab",
-    geodesic: bool = False,
-    geodesic_step: float = 0.1,
-    geodesic_alpha: float = 0.75,
-    time: float = math.inf,
-    division: str = "random",
-    ratios: Sequence[float] = (0.7, 0.15, 0.15),
-    indices: Sequence[Sequence[int]] | None = None,
-    seed: int | np.random.Generator | None = None,
-    lr: float | None = None,
-    momentum: float | None = None,
-    adaptive_lr: bool | None = None,
-    lr_inc: float = 1.05,
-    lr_dec: float = 0.7,
-    max_perf_inc: float = 1.04,
-    adam_betas: tuple[float, float] = (0.9, 0.999),
-    adam_eps: float = 1e-8,
-    normalization: str = "none",
-    memory: str = "full",
-    block_size: int = 8192,
+    stop: Stop | Mapping[str, Any] | None = None,
+    options: AlgorithmOptions | Mapping[str, Any] | None = None,
+    division: Division | Mapping[str, Any] | None = None,
+    evaluation: Evaluation | Mapping[str, Any] | None = None,
     configure: bool | None = None,
     progress: Callable[[dict[str, Any]], bool | None] | None = None,
     show: int | None = None,
@@ -196,40 +199,25 @@ def train(
         Targets in original units.
     algorithm : str
         One of :data:`ALGORITHMS`.
-    epochs, goal, max_fail, min_grad, time
-        Stop criteria (MATLAB defaults 1000, 0, 6, 1e-7, inf [s]). ``max_fail`` defaults to 6,
-        and to ``inf`` for ``"br"`` (validation stops disabled, as ``trainbr``).
-    mu, mu_dec, mu_inc, mu_max
-        LM damping: initial μ (1e-3; 5e-3 for BR, as ``trainbr``), factors applied on accepted
-        and rejected steps (0.1 and 10; 1/3 and 2 for ``damping="delayed"``; not allowed with
-        ``"nielsen"``), maximum μ. μ multiplies the identity added to ``JᵀJ/N`` for every
-        damping rule, and training stops when it reaches ``mu_max``.
-    damping : {"matlab", "delayed", "nielsen"}
-        μ update of ``"lm"`` (:class:`agvtrack.optim.lm.DampingRule`): MATLAB ``trainlm``
-        (÷10 on accept, ×10 on reject, default), delayed gratification (÷3 / ×2) or Nielsen's
-        gain-ratio rule. A trial is accepted only if the training MSE drops, for every rule.
-    geodesic : bool
-        ``"lm"`` only: Transtrum's geodesic acceleration. Each trial evaluates the training
-        errors at ``θ + h·v`` (``h = geodesic_step``), forms the acceleration ``a`` with the same
-        factorisation as the velocity ``v`` and tries ``v + a/2`` if
+    stop : Stop or mapping, optional
+        Stop criteria (:class:`~agvtrack.nn.options.Stop`: ``epochs``, ``goal``, ``max_fail``,
+        ``min_grad``, ``time``; MATLAB defaults).
+    options : LMOptions, GDOptions, AdamOptions, NewtonOptions or mapping, optional
+        The algorithm family's settings (:mod:`agvtrack.nn.options`), defaults when omitted; a
+        mapping is read as the family's class, unknown keys refused. With ``"lm"`` and
+        :class:`~agvtrack.nn.options.LMOptions` ``geodesic=True``, each trial evaluates the
+        training errors at ``θ + h·v`` (``h = geodesic_step``), forms the acceleration ``a``
+        with the same factorisation as the velocity ``v`` and tries ``v + a/2`` if
         ``2‖a‖/‖v‖ <= geodesic_alpha``; otherwise the trial counts as rejected. The
-        recommended configuration for hard fits is ``damping="delayed", geodesic=True``.
-    geodesic_step, geodesic_alpha : float
-        ``h`` (0.1) and ``α`` (0.75) of the geodesic acceleration.
-    division : {"random", "block", "index", "none"}
-        Sample division (``dividerand``, ``divideblock``, ``divideind``, ``dividetrain``) with
-        ``ratios`` (train, val, test) or ``indices`` (train, val, test index arrays); ``seed``
-        seeds ``dividerand``.
-    lr, momentum, adaptive_lr, lr_inc, lr_dec, max_perf_inc
-        Gradient-descent options: learning rate (0.01; 0.001 for Adam), momentum constant
-        (0.9 for ``"gdm"``/``"gdx"``), adaptive learning rate and its factors (MATLAB defaults).
-    adam_betas, adam_eps
-        Adam moment decay rates and denominator offset.
-    normalization : {"none", "standard"}
-        Units of the performance: original target units (MATLAB default) or normalised outputs.
-    memory : {"full", "lean"}
-        ``"full"`` forms the whole Jacobian (P·M × N); ``"lean"`` accumulates JᵀJ and Jᵀe over
-        row blocks of ``block_size`` samples (memory O(N² + block·M·N)), same steps to round-off.
+        recommended configuration for hard fits is ``damping="delayed", geodesic=True``. A
+        trial is accepted only if the training MSE drops, for every damping rule; μ multiplies
+        the identity added to ``JᵀJ/N``, and training stops when it reaches ``mu_max``.
+    division : Division or mapping, optional
+        Sample division (:class:`~agvtrack.nn.options.Division`: ``method``, ``ratios``,
+        ``indices``, ``seed``; default random 0.7/0.15/0.15).
+    evaluation : Evaluation or mapping, optional
+        Performance units and Jacobian memory (:class:`~agvtrack.nn.options.Evaluation`:
+        ``normalization``, ``memory``, ``block_size``).
     configure : bool, optional
         Force (``True``) or skip (``False``) :meth:`MLP.configure` on ``X, Y``.
     progress : callable, optional
@@ -248,126 +236,64 @@ def train(
     (MLP, TrainingRecord)
         The best network (see module docstring) with ``training_record`` attached, and the
         record.
+
+    Raises
+    ------
+    ConfigError
+        Naming the bad parameter or option field.
     """
-    if algorithm not in ALGORITHMS:
-        raise ConfigError("algorithm", algorithm, f"one of {', '.join(ALGORITHMS)}")
-    if not isinstance(net, MLP):
-        raise TypeError(f"net: got {type(net).__name__}; expected an agvtrack.nn.MLP")
-    if normalization not in ("none", "standard"):
-        raise ConfigError("normalization", normalization, "'none' or 'standard'")
-    if memory not in ("full", "lean"):
-        raise ConfigError("memory", memory, "'full' or 'lean'")
-    if isinstance(epochs, bool) or not isinstance(epochs, int | np.integer) or epochs < 0:
-        raise ConfigError("epochs", epochs, "an integer >= 0")
-    goal = _check_positive("goal", goal, allow_zero=True)
-    min_grad = _check_positive("min_grad", min_grad, allow_zero=True)
-    time_limit = _check_positive("time", time, allow_zero=True, allow_inf=True)
+    check_constraints(
+        TRAIN_CONSTRAINTS,
+        {
+            "net": net,
+            "X": X,
+            "Y": Y,
+            "algorithm": algorithm,
+            "stop": stop,
+            "options": options,
+            "division": division,
+            "evaluation": evaluation,
+            "configure": configure,
+            "progress": progress,
+            "show": show,
+            "threads": threads,
+        },
+    )
+    stop = Stop.coerce("stop", stop)
+    algo_options = _resolve_options(algorithm, options)
+    division = Division.coerce("division", division)
+    evaluation = Evaluation.coerce("evaluation", evaluation)
+    max_fail = stop.max_fail
     if max_fail is None:
-        max_fail = math.inf if algorithm == "br" else 6
-    max_fail = _check_positive("max_fail", max_fail, allow_zero=False, allow_inf=True)
-    if mu is None:
-        mu = 5e-3 if algorithm == "br" else 1e-3
-    mu = _check_positive("mu", mu)
-    mu_max = _check_positive("mu_max", mu_max, allow_inf=True)
-    if damping not in DAMPING_RULES:
-        raise ConfigError("damping", damping, f"one of {', '.join(DAMPING_RULES)}")
-    if not isinstance(geodesic, bool | np.bool_):
-        raise ConfigError("geodesic", geodesic, "True or False")
-    if algorithm != "lm" and (damping != "matlab" or geodesic):
-        field_name = "damping" if damping != "matlab" else "geodesic"
-        raise ConfigError(
-            field_name,
-            damping if damping != "matlab" else geodesic,
-            "the default with "
-            f"algorithm={algorithm!r} (damping rules and geodesic acceleration are for 'lm')",
-        )
-    geodesic_step = _check_positive("geodesic_step", geodesic_step)
-    geodesic_alpha = _check_positive("geodesic_alpha", geodesic_alpha, allow_inf=True)
-    for name, value in (("mu_inc", mu_inc), ("mu_dec", mu_dec)):
-        if value is not None:
-            _check_positive(name, value)
-    # validates mu_dec/mu_inc for the rule and resolves their defaults
-    rule = DampingRule(damping, mu, mu_dec=mu_dec, mu_inc=mu_inc, mu_floor=1e-20, mu_ceiling=mu_max)
-    if damping != "nielsen":
-        mu_dec, mu_inc = rule.dec, rule.inc
-    if momentum is None:
-        momentum = 0.9 if algorithm in ("gdm", "gdx") else 0.0
-    if adaptive_lr is None:
-        adaptive_lr = algorithm in ("gda", "gdx")
-    if lr is None:
-        lr = 1e-3 if algorithm == "adam" else 0.01
-    lr = _check_positive("lr", lr)
-    if not 0.0 <= float(momentum) < 1.0:
-        raise ConfigError("momentum", momentum, "a number in [0, 1)")
-    block_size = int(_check_positive("block_size", block_size))
-    threads = check_threads(threads)
+        max_fail = math.inf if algorithm == "br" else 6.0
+    rule = (
+        _damping_rule(algo_options)
+        if isinstance(algo_options, LMOptions)
+        else _damping_rule(LMOptions(mu=1e-3))
+    )
 
     X, Y = _check_data(net, X, Y)
     net = net.copy()
     if configure or (configure is None and not net.configured):
         net.configure(X, Y)
-    parts = _divide(X.shape[0], division, ratios, indices, seed)
+    parts = _divide(X.shape[0], division)
     if parts[0].size == 0:
-        raise ConfigError("ratios", ratios, "a division leaving at least one training sample")
+        raise ConfigError(
+            "division.ratios", division.ratios, "a division leaving at least one training sample"
+        )
     xp = net.process_inputs(X)
     tp = net.process_targets(Y)
-    scale = net.output_scale(normalization)
-    obj = Objective(net, xp, tp, parts, scale, memory, block_size)
+    scale = net.output_scale(evaluation.normalization)
+    obj = Objective(net, xp, tp, parts, scale, evaluation.memory, evaluation.block_size)
 
-    parameters = {
-        "epochs": int(epochs),
-        "goal": goal,
-        "max_fail": max_fail,
-        "min_grad": min_grad,
-        "mu": mu,
-        "mu_dec": mu_dec,
-        "mu_inc": mu_inc,
-        "mu_max": mu_max,
-        "damping": damping,
-        "geodesic": bool(geodesic),
-        "geodesic_step": geodesic_step,
-        "geodesic_alpha": geodesic_alpha,
-        "time": time_limit,
-        "division": division,
-        "normalization": normalization,
-        "memory": memory,
-        "lr": lr,
-        "momentum": float(momentum),
-        "adaptive_lr": bool(adaptive_lr),
-    }
-
-    options = {
-        "algorithm": algorithm,
-        "mu": mu,
-        "mu_max": mu_max,
-        "geodesic": bool(geodesic),
-        "geodesic_step": geodesic_step,
-        "geodesic_alpha": geodesic_alpha,
-        "lr": lr,
-        "momentum": float(momentum),
-        "adaptive_lr": bool(adaptive_lr),
-        "lr_inc": lr_inc,
-        "lr_dec": lr_dec,
-        "max_perf_inc": max_perf_inc,
-        "adam_betas": adam_betas,
-        "adam_eps": adam_eps,
-    }
-    stops = {
-        "epochs": int(epochs),
-        "goal": goal,
-        "time": time_limit,
-        "min_grad": min_grad,
-        "mu_max": mu_max,
-        "max_fail": max_fail,
-    }
     with blas_threads(threads):
-        run = Run(net, obj, options, rule)
-        best, rows, extra, stop, detail = _fit(run, stops, progress, show)
+        run = Run(net, obj, algorithm, algo_options, rule)
+        best, rows, extra, stop_reason, detail = _fit(run, stop, max_fail, progress, show)
     net.set_params(best["theta"])
     record = TrainingRecord(
         algorithm=algorithm,
-        performance_units="original" if normalization == "none" else "normalized",
-        goal=goal,
+        performance_units="original" if evaluation.normalization == "none" else "normalized",
+        goal=stop.goal,
         epoch=np.asarray(rows["epoch"], dtype=int),
         time=np.asarray(rows["time"]),
         perf=np.asarray(rows["perf"]),
@@ -382,16 +308,107 @@ def train(
         best_perf=float(best["perf"]),
         best_vperf=float(best["vperf"]),
         best_tperf=float(best["tperf"]),
-        stop=stop,
+        stop=stop_reason,
         stop_detail=detail,
         train_ind=parts[0],
         val_ind=parts[1],
         test_ind=parts[2],
         extra={k: np.asarray(v) for k, v in extra.items()},
-        parameters=parameters,
+        parameters=_record_parameters(
+            algorithm, stop, max_fail, algo_options, rule, division, evaluation
+        ),
     )
     net.training_record = record
     return net, record
+
+
+def _resolve_options(algorithm: str, options: Any) -> AlgorithmOptions:
+    """The algorithm's options object with the defaults that depend on the algorithm filled in.
+
+    Raises
+    ------
+    ConfigError
+        For another family's options object, an unknown mapping key, or damping rules and
+        geodesic acceleration asked of ``"br"``.
+    """
+    cls = options_class(algorithm)
+    if options is not None and not isinstance(options, cls | Mapping):
+        raise ConfigError(
+            "options",
+            options,
+            f"a {cls.__name__} (or a mapping of its fields) for algorithm={algorithm!r}",
+        )
+    resolved: Any = cls.coerce("options", options)
+    if isinstance(resolved, LMOptions):
+        if algorithm == "br" and (resolved.damping != "matlab" or resolved.geodesic):
+            field_name = "damping" if resolved.damping != "matlab" else "geodesic"
+            raise ConfigError(
+                field_name,
+                getattr(resolved, field_name),
+                "the default with "
+                f"algorithm={algorithm!r} (damping rules and geodesic acceleration are for 'lm')",
+            )
+        if resolved.mu is None:
+            resolved = replace(resolved, mu=5e-3 if algorithm == "br" else 1e-3)
+    elif isinstance(resolved, GDOptions):
+        if resolved.momentum is None:
+            resolved = replace(resolved, momentum=0.9 if algorithm in ("gdm", "gdx") else 0.0)
+        if resolved.adaptive_lr is None:
+            resolved = replace(resolved, adaptive_lr=algorithm in ("gda", "gdx"))
+    return resolved
+
+
+def _damping_rule(options: LMOptions) -> DampingRule:
+    """The μ rule of ``options`` (the factors resolved to the rule's defaults)."""
+    return DampingRule(
+        options.damping,
+        options.mu,  # type: ignore[arg-type]
+        mu_dec=options.mu_dec,
+        mu_inc=options.mu_inc,
+        mu_floor=1e-20,
+        mu_ceiling=options.mu_max,
+    )
+
+
+def _record_parameters(
+    algorithm: str,
+    stop: Stop,
+    max_fail: float,
+    options: AlgorithmOptions,
+    rule: DampingRule,
+    division: Division,
+    evaluation: Evaluation,
+) -> dict[str, Any]:
+    """The settings kept in :attr:`TrainingRecord.parameters` (every family's, as before the
+    options objects: the LM and gradient-descent ones at their defaults for other algorithms)."""
+    lm = options if isinstance(options, LMOptions) else LMOptions(mu=1e-3)
+    if isinstance(options, GDOptions):
+        lr, momentum, adaptive_lr = options.lr, options.momentum, options.adaptive_lr
+    else:
+        lr = options.lr if isinstance(options, AdamOptions) else GDOptions().lr
+        momentum, adaptive_lr = 0.0, False
+    nielsen = lm.damping == "nielsen"
+    return {
+        "epochs": stop.epochs,
+        "goal": stop.goal,
+        "max_fail": max_fail,
+        "min_grad": stop.min_grad,
+        "mu": lm.mu,
+        "mu_dec": lm.mu_dec if nielsen else rule.dec,
+        "mu_inc": lm.mu_inc if nielsen else rule.inc,
+        "mu_max": lm.mu_max,
+        "damping": lm.damping,
+        "geodesic": lm.geodesic,
+        "geodesic_step": lm.geodesic_step,
+        "geodesic_alpha": lm.geodesic_alpha,
+        "time": stop.time,
+        "division": division.method,
+        "normalization": evaluation.normalization,
+        "memory": evaluation.memory,
+        "lr": lr,
+        "momentum": float(momentum),  # type: ignore[arg-type]
+        "adaptive_lr": bool(adaptive_lr),
+    }
 
 
 def _best(st: State, epoch: int) -> dict[str, Any]:
@@ -406,14 +423,16 @@ def _best(st: State, epoch: int) -> dict[str, Any]:
 
 def _fit(
     run: Run,
-    stops: dict[str, Any],
+    stops: Stop,
+    max_fail: float,
     progress: Callable[[dict[str, Any]], bool | None] | None,
     show: int | None,
 ) -> tuple[dict[str, Any], dict[str, list[float]], dict[str, list[float]], str, str]:
     """The loop shared by every algorithm: stop tests, record rows, best network.
 
-    Returns ``(best, rows, extra, stop, detail)``: the best epoch's weights and measures, the
-    record columns, the algorithm's extra columns and the stop reason.
+    ``max_fail`` is ``stops.max_fail`` with the algorithm's default resolved. Returns
+    ``(best, rows, extra, stop, detail)``: the best epoch's weights and measures, the record
+    columns, the algorithm's extra columns and the stop reason.
     """
     obj = run.obj
     n_err = run.n_err
@@ -421,8 +440,8 @@ def _fit(
     has_val = obj.sets[1][1].size > 0
     algorithm = run.algorithm
     epoch_of = EPOCHS[algorithm]
-    epochs, goal, max_fail = stops["epochs"], stops["goal"], stops["max_fail"]
-    min_grad, mu_max = stops["min_grad"], stops["mu_max"]
+    epochs, goal, min_grad = stops.epochs, stops.goal, stops.min_grad
+    mu_max = run.options.mu_max if isinstance(run.options, LMOptions) else LMOptions().mu_max
 
     rows: dict[str, list[float]] = {c: [] for c in COLUMNS}
     extra: dict[str, list[float]] = {}
@@ -443,7 +462,7 @@ def _fit(
             stop = STOP_REASONS["goal"]
         elif epoch == epochs:
             stop = STOP_REASONS["epochs"]
-        elif elapsed >= stops["time"]:
+        elif elapsed >= stops.time:
             stop = STOP_REASONS["time"]
         elif st.gradient <= min_grad:
             stop = STOP_REASONS["min_grad"]

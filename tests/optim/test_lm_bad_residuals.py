@@ -134,3 +134,34 @@ def test_bad_option_values_are_config_errors_naming_the_option(name, value):
         assert exc.field.startswith(name), (name, value, exc.field)
         return
     assert np.isfinite(result.cost)
+
+
+@pytest.mark.parametrize("options", [{}, TRAINLM, {"damping": "delayed"}], ids=str)
+def test_an_overflowing_cost_is_a_failure_not_a_success(options):
+    # finite residuals whose ½‖r‖² overflows: the tests on the gradient and the step would
+    # otherwise pass vacuously on inf and report convergence
+    result = levenberg_marquardt(lambda x: x, [1e308, 1.0], lambda x: np.eye(2), **options)
+    assert not result.success and result.status == LMStatus.NONFINITE_COST
+    assert "overflow" in result.message and result.nit == 0
+    np.testing.assert_array_equal(result.x, [1e308, 1.0])
+
+
+def test_an_overflowing_normal_matrix_is_a_failure():
+    # residuals 1e200·(b - 1) near b = 1: r and ½‖r‖² are finite, JᵀJ = 1e400 is not
+    start = np.array([1.0 + 1e-150, 1.0 + 1e-150])
+    result = levenberg_marquardt(lambda b: 1e200 * (b - 1.0), start, lambda b: 1e200 * np.eye(2))
+    assert np.isfinite(result.cost)
+    assert not result.success and result.status == LMStatus.NONFINITE_COST
+
+
+def test_a_linear_algebra_failure_is_a_status_not_an_exception(monkeypatch):
+    from agvtrack.optim import lm
+
+    def failing_factor(*args, **kwargs):
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
+
+    monkeypatch.setattr(lm, "factor_damped", failing_factor)
+    result = levenberg_marquardt(exp_residual, [1.0, 0.5])
+    assert not result.success and result.status == LMStatus.LINALG_ERROR
+    assert "Eigenvalues did not converge" in result.message
+    np.testing.assert_array_equal(result.x, [1.0, 0.5])

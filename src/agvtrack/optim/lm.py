@@ -11,16 +11,29 @@ See ``docs/optim.md`` for the user guide and the NIST StRD scores.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any
+from numbers import Integral, Real
+from typing import Any, ClassVar
 
 import numpy as np
 
+from agvtrack._validate import (
+    NONE,
+    ArrayLike,
+    Boolean,
+    Callable_,
+    InstanceOf,
+    Interval,
+    Rule,
+    StrOptions,
+    check_constraints,
+    check_fields,
+)
 from agvtrack.errors import ConfigError
 from agvtrack.optim.linalg import DampedFactor, factor_damped
-from agvtrack.optim.threads import blas_threads, check_threads
+from agvtrack.optim.threads import blas_threads
 
 __all__ = [
     "DAMPING_RULES",
@@ -34,6 +47,8 @@ __all__ = [
     "LMIteration",
     "LMResult",
     "LMStatus",
+    "LM_CONSTRAINTS",
+    "SolverOptions",
     "finite_difference_jacobian",
     "levenberg_marquardt",
 ]
@@ -326,6 +341,8 @@ class LMStatus(IntEnum):
     MU_MAX = -2
     NONFINITE_JACOBIAN = -3
     CALLBACK = -4
+    NONFINITE_COST = -5
+    LINALG_ERROR = -6
 
 
 _MESSAGES = {
@@ -338,6 +355,11 @@ _MESSAGES = {
     LMStatus.MU_MAX: "damping factor mu exceeded mu_max without reducing the cost",
     LMStatus.NONFINITE_JACOBIAN: "the Jacobian contains non-finite values at the current point",
     LMStatus.CALLBACK: "stopped by the callback",
+    LMStatus.NONFINITE_COST: (
+        "the cost ½‖r‖² or the normal equations JᵀJ, Jᵀr overflow (are not finite) at the "
+        "current point; rescale the residuals or the parameters"
+    ),
+    LMStatus.LINALG_ERROR: "the damped normal equations could not be solved",
 }
 
 
@@ -421,35 +443,6 @@ class LMResult:
     history: LMHistory
 
 
-def _check_real(name: str, value: Any, *, positive: bool = False, allow_inf: bool = False) -> float:
-    """A real number option (not a bool, string or array), >= 0 or > 0, finite unless allowed."""
-    allowed = f"a{'' if allow_inf else ' finite'} number {'> 0' if positive else '>= 0'}"
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ConfigError(name, value, allowed)
-    number = float(value)
-    if np.isnan(number) or (number <= 0 if positive else number < 0):
-        raise ConfigError(name, value, allowed)
-    if not allow_inf and not np.isfinite(number):
-        raise ConfigError(name, value, allowed)
-    return number
-
-
-def _check_nonneg(name: str, value: Any) -> float:
-    return _check_real(name, value)
-
-
-def _check_flag(name: str, value: Any) -> bool:
-    if not isinstance(value, bool | np.bool_):
-        raise ConfigError(name, value, "True or False")
-    return bool(value)
-
-
-def _check_count(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ConfigError(name, value, f"an integer >= {minimum}")
-    return int(value)
-
-
 def finite_difference_jacobian(
     fun: Callable[..., Any],
     x: np.ndarray,
@@ -507,6 +500,85 @@ def finite_difference_jacobian(
     else:
         values = np.stack([np.asarray(fun(p, *args), dtype=float) for p in points])
     return (values[:n] - values[n:]).T / width
+
+
+_NONNEGATIVE = Interval(Real, 0, None, closed="left")
+_POSITIVE = Interval(Real, 0, None, closed="neither")
+_POSITIVE_OR_INF = Interval(Real, 0, None, closed="neither", allow_inf=True)
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """The validated options of one :func:`levenberg_marquardt` run (see it for their meaning).
+
+    Every field is checked at construction against :attr:`CONSTRAINTS`
+    (:func:`agvtrack._validate.check_fields`), with the cross-field rules (``mu_max > mu_min``,
+    no factors with ``"nielsen"``), so the solver never sees a bad value.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first bad field.
+    """
+
+    damping: str = "nielsen"
+    scaling: str = "marquardt"
+    geodesic: bool = True
+    mu0: float | None = None
+    mu_inc: float | None = None
+    mu_dec: float | None = None
+    mu_min: float = 1e-20
+    mu_max: float = 1e10
+    tau: float = 1e-3
+    ftol: float = 1e-15
+    xtol: float = 1e-12
+    gtol: float = 1e-12
+    max_iter: int = 1000
+    max_nfev: int | None = None
+    fd_step: Any = None
+    vectorized: bool = False
+    geodesic_step: float = 0.1
+    geodesic_alpha: float = 0.75
+
+    CONSTRAINTS: ClassVar[dict[str, Rule]] = {
+        "damping": StrOptions(DAMPING_RULES),
+        "scaling": StrOptions(SCALINGS),
+        "geodesic": Boolean(),
+        "mu0": (_POSITIVE, NONE),
+        "mu_inc": (Interval(Real, 1, None, closed="neither"), NONE),
+        "mu_dec": (Interval(Real, 0, 1, closed="neither"), NONE),
+        "mu_min": _NONNEGATIVE,
+        "mu_max": _POSITIVE_OR_INF,
+        "tau": _POSITIVE,
+        "ftol": _NONNEGATIVE,
+        "xtol": _NONNEGATIVE,
+        "gtol": _NONNEGATIVE,
+        "max_iter": Interval(Integral, 0, None, closed="left"),
+        "max_nfev": (Interval(Integral, 1, None, closed="left"), NONE),
+        # the shape (scalar or (n,)) and the values are checked against x0 by the solver
+        "fd_step": (_POSITIVE, ArrayLike("finite relative step(s) > 0, scalar or (n,)"), NONE),
+        "vectorized": Boolean(),
+        "geodesic_step": _POSITIVE,
+        "geodesic_alpha": _POSITIVE_OR_INF,
+    }
+
+    def __post_init__(self) -> None:
+        check_fields(self, self.CONSTRAINTS)
+        if not self.mu_max > self.mu_min:
+            raise ConfigError("mu_max", self.mu_max, f"a number > mu_min = {self.mu_min}")
+        DampingRule(self.damping, 1.0, mu_dec=self.mu_dec, mu_inc=self.mu_inc)  # nielsen: none
+
+
+#: What :func:`levenberg_marquardt` accepts, parameter by parameter.
+LM_CONSTRAINTS: dict[str, Rule] = {
+    "fun": Callable_(),
+    "x0": ArrayLike("a finite 1-D array of numbers"),
+    "jac": (Callable_(), NONE),
+    **SolverOptions.CONSTRAINTS,
+    "args": InstanceOf(Iterable, "a sequence of extra arguments"),
+    "callback": (Callable_(), NONE),
+    "threads": (Interval(Integral, 1, None, closed="left"), NONE),
+}
 
 
 def levenberg_marquardt(
@@ -630,6 +702,8 @@ def levenberg_marquardt(
     Returns
     -------
     LMResult
+        ``success`` is False, never an exception, when the cost or JᵀJ overflows
+        (``LMStatus.NONFINITE_COST``) or the damped system cannot be solved (``LINALG_ERROR``).
 
     Raises
     ------
@@ -638,90 +712,21 @@ def levenberg_marquardt(
         ``x0``, ``jac`` returns the wrong shape or non-finite values at ``x0``, or an option is
         invalid (:class:`agvtrack.errors.ConfigError`, naming the option).
     """
-    # ---------------------------------------------------------------- validation
-    if damping not in DAMPING_RULES:
-        raise ConfigError("damping", damping, f"one of {DAMPING_RULES}")
-    if scaling not in SCALINGS:
-        raise ConfigError("scaling", scaling, f"one of {SCALINGS}")
-    ftol = _check_nonneg("ftol", ftol)
-    xtol = _check_nonneg("xtol", xtol)
-    gtol = _check_nonneg("gtol", gtol)
-    mu_min = _check_nonneg("mu_min", mu_min)
-    max_iter = _check_count("max_iter", max_iter, 0)
-    if max_nfev is not None:
-        max_nfev = _check_count("max_nfev", max_nfev, 1)
-    if not (_check_real("mu_max", mu_max, positive=True, allow_inf=True) > mu_min):
-        raise ConfigError("mu_max", mu_max, f"a number > mu_min = {mu_min}")
-    if mu0 is not None:
-        _check_real("mu0", mu0, positive=True)
-    _check_real("tau", tau, positive=True)
-    for factor_name, factor in (("mu_dec", mu_dec), ("mu_inc", mu_inc)):
-        if factor is not None:
-            _check_real(factor_name, factor, positive=True)
-    DampingRule(damping, 1.0, mu_dec=mu_dec, mu_inc=mu_inc)  # validates the factors
-    _check_real("geodesic_step", geodesic_step, positive=True)
-    _check_real("geodesic_alpha", geodesic_alpha, positive=True, allow_inf=True)
-    geodesic = _check_flag("geodesic", geodesic)
-    vectorized = _check_flag("vectorized", vectorized)
-    if callback is not None and not callable(callback):
-        raise ConfigError("callback", callback, "a callable or None")
-    threads = check_threads(threads)
+    check_constraints(
+        LM_CONSTRAINTS,
+        {"fun": fun, "x0": x0, "jac": jac, "args": args, "callback": callback, "threads": threads},
+    )
+    # the fields of SolverOptions are the option parameters, in the same order
+    options = SolverOptions(
+        damping, scaling, geodesic, mu0, mu_inc, mu_dec, mu_min, mu_max, tau, ftol, xtol, gtol,
+        max_iter, max_nfev, fd_step, vectorized, geodesic_step, geodesic_alpha,
+    )  # fmt: skip
     with blas_threads(threads):
-        return _solve(
-            fun,
-            x0,
-            jac,
-            damping=damping,
-            scaling=scaling,
-            geodesic=geodesic,
-            mu0=mu0,
-            mu_inc=mu_inc,
-            mu_dec=mu_dec,
-            mu_min=mu_min,
-            mu_max=mu_max,
-            tau=tau,
-            ftol=ftol,
-            xtol=xtol,
-            gtol=gtol,
-            max_iter=max_iter,
-            max_nfev=max_nfev,
-            fd_step=fd_step,
-            vectorized=vectorized,
-            geodesic_step=geodesic_step,
-            geodesic_alpha=geodesic_alpha,
-            args=args,
-            callback=callback,
-        )
+        return _solve(fun, x0, jac, tuple(args), callback, options)
 
 
-def _solve(
-    fun: Callable[..., Any],
-    x0: Any,
-    jac: Callable[..., Any] | None,
-    *,
-    damping: str,
-    scaling: str,
-    geodesic: bool,
-    mu0: float | None,
-    mu_inc: float | None,
-    mu_dec: float | None,
-    mu_min: float,
-    mu_max: float,
-    tau: float,
-    ftol: float,
-    xtol: float,
-    gtol: float,
-    max_iter: int,
-    max_nfev: int | None,
-    fd_step: float | np.ndarray | None,
-    vectorized: bool,
-    geodesic_step: float,
-    geodesic_alpha: float,
-    args: Sequence[Any],
-    callback: Callable[[LMIteration], Any] | None,
-) -> LMResult:
-    """The iteration of :func:`levenberg_marquardt` (options already validated)."""
-
+def _start_point(x0: Any, fd_step: Any) -> np.ndarray:
+    """``x0`` as a finite, non-empty 1-D float array; ``fd_step`` checked against its size."""
     x = np.array(x0, dtype=float)
     if x.ndim == 0:
         x = x.reshape(1)
@@ -730,250 +735,329 @@ def _solve(
     if not np.all(np.isfinite(x)):
         bad = np.flatnonzero(~np.isfinite(x))
         raise ValueError(f"x0 must be finite; got {x[bad].tolist()} at indices {bad.tolist()}")
-    n = x.size
     if fd_step is not None:
         try:
-            if isinstance(fd_step, bool | str):
-                raise TypeError
-            fd_arr = np.broadcast_to(np.asarray(fd_step, dtype=float), (n,))
+            fd_arr = np.broadcast_to(np.asarray(fd_step, dtype=float), (x.size,))
         except (TypeError, ValueError):
-            fd_arr = np.full(n, np.nan)
+            fd_arr = np.full(x.size, np.nan)
         if not np.all(np.isfinite(fd_arr) & (fd_arr > 0)):
             raise ConfigError("fd_step", fd_step, "finite relative step(s) > 0, scalar or (n,)")
-    args = tuple(args)
+    return x
 
-    # ---------------------------------------------------------------- residual / Jacobian
-    nfev = 0
-    njev = 0
-    m = -1
 
-    def residual(point: np.ndarray) -> np.ndarray:
-        nonlocal nfev
-        nfev += 1
-        if vectorized:
-            out = np.asarray(fun(point[None, :], *args), dtype=float)
+class _Problem:
+    """The residuals and Jacobian of one run, with their evaluation counts and shape checks."""
+
+    def __init__(
+        self,
+        fun: Callable[..., Any],
+        jac: Callable[..., Any] | None,
+        args: tuple[Any, ...],
+        x0: np.ndarray,
+        options: SolverOptions,
+    ) -> None:
+        self.fun = fun
+        self.jac = jac
+        self.args = args
+        self.vectorized = options.vectorized
+        self.fd_step = options.fd_step
+        self.n = x0.size
+        self.m = -1
+        self.nfev = 0
+        self.njev = 0
+        self.typical = np.where(x0 != 0.0, 1e-3 * np.abs(x0), 1.0)
+
+    def residual(self, point: np.ndarray) -> np.ndarray:
+        """``r(point)``, shape ``(m,)`` (counted)."""
+        m = self.m
+        self.nfev += 1
+        if self.vectorized:
+            out = np.asarray(self.fun(point[None, :], *self.args), dtype=float)
             if out.ndim != 2 or out.shape[0] != 1:
                 raise ValueError(
                     f"vectorized fun must return shape (1, m) for one point; got {out.shape}"
                 )
             out = out[0]
         else:
-            out = np.asarray(fun(point, *args), dtype=float)
+            out = np.asarray(self.fun(point, *self.args), dtype=float)
         if out.ndim != 1 or (m >= 0 and out.shape[0] != m):
             expected = f"({m},)" if m >= 0 else "(m,)"
             raise ValueError(f"fun must return a 1-D array of shape {expected}; got {out.shape}")
         return out
 
-    def batch_fun(points: np.ndarray, *fargs: Any) -> np.ndarray:
-        nonlocal nfev
-        nfev += points.shape[0]
-        out = np.asarray(fun(points, *fargs), dtype=float)
-        if out.shape != (points.shape[0], m):
+    def _batch_fun(self, points: np.ndarray, *fargs: Any) -> np.ndarray:
+        self.nfev += points.shape[0]
+        out = np.asarray(self.fun(points, *fargs), dtype=float)
+        if out.shape != (points.shape[0], self.m):
             raise ValueError(
-                f"vectorized fun must return shape ({points.shape[0]}, {m}); got {out.shape}"
+                f"vectorized fun must return shape ({points.shape[0]}, {self.m}); got {out.shape}"
             )
         return out
 
-    def point_fun(point: np.ndarray, *fargs: Any) -> np.ndarray:
-        return residual(point)
+    def _point_fun(self, point: np.ndarray, *fargs: Any) -> np.ndarray:
+        return self.residual(point)
 
-    typical = np.where(x != 0.0, 1e-3 * np.abs(x), 1.0)
-
-    def jacobian(point: np.ndarray) -> np.ndarray:
-        nonlocal njev
-        njev += 1
-        if jac is None:
+    def jacobian(self, point: np.ndarray) -> np.ndarray:
+        """``J(point)``, shape ``(m, n)``: ``jac``'s or central differences (counted)."""
+        self.njev += 1
+        if self.jac is None:
             out = finite_difference_jacobian(
-                batch_fun if vectorized else point_fun,
+                self._batch_fun if self.vectorized else self._point_fun,
                 point,
-                step=fd_step,
-                typical=typical,
-                args=args,
-                vectorized=vectorized,
+                step=self.fd_step,
+                typical=self.typical,
+                args=self.args,
+                vectorized=self.vectorized,
             )
         else:
-            out = np.asarray(jac(point, *args), dtype=float)
-        if out.shape != (m, n):
-            raise ValueError(f"jac must return an array of shape ({m}, {n}); got {out.shape}")
+            out = np.asarray(self.jac(point, *self.args), dtype=float)
+        if out.shape != (self.m, self.n):
+            raise ValueError(
+                f"jac must return an array of shape ({self.m}, {self.n}); got {out.shape}"
+            )
         return out
 
-    r = residual(x)
-    m = r.shape[0]
-    if not np.all(np.isfinite(r)):
-        bad = np.flatnonzero(~np.isfinite(r))
-        raise ValueError(
-            f"fun returned non-finite residuals at x0 (indices {bad[:10].tolist()}"
-            f"{'...' if bad.size > 10 else ''}); the starting point must give finite residuals"
-        )
-    cost = 0.5 * float(r @ r)
-    J = jacobian(x)
-    if not np.all(np.isfinite(J)):
-        raise ValueError(
-            "the Jacobian at x0 contains non-finite values"
-            + (" (finite differences: fun is not finite near x0)" if jac is None else "")
-        )
 
-    # ---------------------------------------------------------------- state
-    A = J.T @ J
-    g = J.T @ r
-    diagA = np.diag(A).copy()
-    marquardt = scaling != "identity"
-    D = np.where(diagA > 0, diagA, 1.0) if marquardt else np.ones(n)
-    if damping == "matlab":
-        unit = 1.0
-        mu = 1e-3 if mu0 is None else float(mu0)
-    else:
-        ratio = diagA / D
-        unit = float(ratio.max()) if np.isfinite(ratio).all() and ratio.max() > 0 else 1.0
-        mu = tau * unit if mu0 is None else float(mu0)
-    rule = DampingRule(
-        damping,
-        mu,
-        mu_dec=mu_dec,
-        mu_inc=mu_inc,
-        mu_floor=mu_min * unit,
-        mu_ceiling=float(mu_max) * unit,
-    )
+class _Iteration:
+    """The state of the iteration (point, residuals, J, JᵀJ, Jᵀr, D, μ rule) and its steps."""
 
-    h_costs = [cost]
-    h_mu = [mu]
-    h_grad = [float(np.linalg.norm(g))]
-    h_nfev = [nfev]
-
-    def dnorm(v: np.ndarray) -> float:
-        return float(np.sqrt(v * v @ D)) if marquardt else float(np.linalg.norm(v))
-
-    # relative round-off level of a cost evaluation, capped by ftol (see the trial step)
-    noise = min(16.0 * _EPS, ftol)
-    nit = 0
-    status: LMStatus | None = None
-    pending: LMStatus | None = None
-
-    def trial(mu: float) -> tuple[bool, float]:
-        """One trial step at ``mu``: evaluate, test, take it if accepted (see damped_trials)."""
-        nonlocal x, r, cost, pending
-        if max_nfev is not None and nfev >= max_nfev:
-            raise _OutOfBudget
-        # one factorisation of A + μD serves the velocity and the acceleration
-        factor = factor_damped(A, mu, D if marquardt else None)
-        step = factor.solve(-g)
-        if geodesic:
-            velocity = step
-            if max_nfev is not None and nfev + 1 >= max_nfev:
-                raise _OutOfBudget
-            r_h = residual(x + geodesic_step * velocity)
-            # Jᵀ r_vv with r_vv = (2/h)[(r(x + hv) − r(x))/h − Jv], by linearity:
-            # one product with Jᵀ and one with the n × n matrix A instead of two with J
-            jt_rvv = (2.0 / geodesic_step) * ((J.T @ (r_h - r)) / geodesic_step - A @ velocity)
-            geo = geodesic_acceleration(
-                factor, velocity, jt_rvv, geodesic_alpha, D if marquardt else None
+    def __init__(self, problem: _Problem, x: np.ndarray, options: SolverOptions) -> None:
+        self.problem = problem
+        self.options = options
+        self.x = x
+        r = problem.residual(x)
+        problem.m = r.shape[0]
+        if not np.all(np.isfinite(r)):
+            bad = np.flatnonzero(~np.isfinite(r))
+            raise ValueError(
+                f"fun returned non-finite residuals at x0 (indices {bad[:10].tolist()}"
+                f"{'...' if bad.size > 10 else ''}); the starting point must give finite "
+                "residuals"
             )
-            if not geo.usable:
-                return False, -np.inf
-            step = geo.step
-        x_new = x + step
-        r_new = residual(x_new)
+        self.r = r
+        self.cost = 0.5 * float(r @ r)
+        self.J = problem.jacobian(x)
+        if not np.all(np.isfinite(self.J)):
+            raise ValueError(
+                "the Jacobian at x0 contains non-finite values"
+                + (
+                    " (finite differences: fun is not finite near x0)"
+                    if problem.jac is None
+                    else ""
+                )
+            )
+        self.A = self.J.T @ self.J
+        self.g = self.J.T @ r
+        diag_a = np.diag(self.A).copy()
+        self.marquardt = options.scaling != "identity"
+        self.D = np.where(diag_a > 0, diag_a, 1.0) if self.marquardt else np.ones(x.size)
+        self.rule = self._damping_rule(diag_a)
+        # relative round-off level of a cost evaluation, capped by ftol (see trial)
+        self.noise = min(16.0 * _EPS, options.ftol)
+        self.pending: LMStatus | None = None
+        self.nit = 0
+        self.history: dict[str, list[float]] = {
+            "cost": [self.cost],
+            "mu": [self.rule.mu],
+            "gradient_norm": [float(np.linalg.norm(self.g))],
+            "nfev": [problem.nfev],
+        }
+
+    def _damping_rule(self, diag_a: np.ndarray) -> DampingRule:
+        """The μ rule with its initial μ; floor and ceiling in the rule's unit of μ."""
+        opts = self.options
+        if opts.damping == "matlab":
+            unit = 1.0
+            mu = 1e-3 if opts.mu0 is None else float(opts.mu0)
+        else:
+            ratio = diag_a / self.D
+            unit = float(ratio.max()) if np.isfinite(ratio).all() and ratio.max() > 0 else 1.0
+            mu = opts.tau * unit if opts.mu0 is None else float(opts.mu0)
+        return DampingRule(
+            opts.damping,
+            mu,
+            mu_dec=opts.mu_dec,
+            mu_inc=opts.mu_inc,
+            mu_floor=opts.mu_min * unit,
+            mu_ceiling=float(opts.mu_max) * unit,
+        )
+
+    def finite(self) -> bool:
+        """Whether the cost and the normal equations at the current point are finite."""
+        return bool(
+            math.isfinite(self.cost) and np.isfinite(self.A).all() and np.isfinite(self.g).all()
+        )
+
+    def dnorm(self, v: np.ndarray) -> float:
+        return float(np.sqrt(v * v @ self.D)) if self.marquardt else float(np.linalg.norm(v))
+
+    def converged(self) -> LMStatus | None:
+        """The tests at the current point (J, A, g current), in order; ``None`` to go on."""
+        if self.cost == 0.0:
+            return LMStatus.ZERO_RESIDUAL
+        col_norms = np.sqrt(np.maximum(np.diag(self.A), 0.0))
+        rnorm = np.sqrt(2.0 * self.cost)
+        nz = col_norms > 0
+        g = self.g
+        cosine = float(np.max(np.abs(g[nz]) / col_norms[nz]) / rnorm) if nz.any() else 0.0
+        if cosine <= self.options.gtol:
+            return LMStatus.GTOL
+        if self.pending is not None:
+            return self.pending
+        if self.nit >= self.options.max_iter:
+            return LMStatus.MAX_ITER
+        return None
+
+    def step(self, mu: float) -> np.ndarray | None:
+        """The trial step at ``mu`` (with the geodesic acceleration); ``None`` if unusable."""
+        opts = self.options
+        problem = self.problem
+        D = self.D if self.marquardt else None
+        # one factorisation of A + μD serves the velocity and the acceleration
+        factor = factor_damped(self.A, mu, D)
+        step = factor.solve(-self.g)
+        if not opts.geodesic:
+            return step
+        velocity = step
+        if opts.max_nfev is not None and problem.nfev + 1 >= opts.max_nfev:
+            raise _OutOfBudget
+        h = opts.geodesic_step
+        r_h = problem.residual(self.x + h * velocity)
+        # Jᵀ r_vv with r_vv = (2/h)[(r(x + hv) − r(x))/h − Jv], by linearity:
+        # one product with Jᵀ and one with the n × n matrix A instead of two with J
+        jt_rvv = (2.0 / h) * ((self.J.T @ (r_h - self.r)) / h - self.A @ velocity)
+        geo = geodesic_acceleration(factor, velocity, jt_rvv, opts.geodesic_alpha, D)
+        return geo.step if geo.usable else None
+
+    def trial(self, mu: float) -> tuple[bool, float]:
+        """One trial step at ``mu``: evaluate, test, take it if accepted (see damped_trials)."""
+        opts = self.options
+        if opts.max_nfev is not None and self.problem.nfev >= opts.max_nfev:
+            raise _OutOfBudget
+        step = self.step(mu)
+        if step is None:
+            return False, -np.inf
+        cost = self.cost
+        x_new = self.x + step
+        r_new = self.problem.residual(x_new)
         cost_new = 0.5 * float(r_new @ r_new)
         if not np.isfinite(cost_new):
             cost_new = np.inf
-        pred = -float(g @ step + 0.5 * step @ (A @ step))
+        pred = -float(self.g @ step + 0.5 * step @ (self.A @ step))
         if np.isfinite(cost_new):
             # ½(‖r‖² − ‖r + d‖²) = −(d·r + ½ d·d): exact to round-off in the
             # difference, where cost − cost_new would cancel below eps·cost
-            d = r_new - r
-            actred = -float(d @ r + 0.5 * (d @ d))
+            d = r_new - self.r
+            actred = -float(d @ self.r + 0.5 * (d @ d))
         else:
             actred = -np.inf
         rho = actred / pred if pred > 0 else (np.inf if actred > 0 else -np.inf)
         accepted = actred > 0
+        noise = self.noise
         if not accepted and pred <= noise * cost and actred >= -noise * cost:
             # both reductions are below the round-off of the cost itself (and meet the ftol
             # test, so the solver stops here): the gain ratio is meaningless, so trust the
             # quadratic model, exact at this scale
             accepted = True
             rho = 1.0
-        if abs(actred) <= ftol * cost and 0 <= pred <= ftol * cost and rho <= 2.0:
-            pending = LMStatus.FTOL
-        elif dnorm(step) <= xtol * (xtol + dnorm(x)):
-            pending = LMStatus.XTOL
+        if abs(actred) <= opts.ftol * cost and 0 <= pred <= opts.ftol * cost and rho <= 2.0:
+            self.pending = LMStatus.FTOL
+        elif self.dnorm(step) <= opts.xtol * (opts.xtol + self.dnorm(self.x)):
+            self.pending = LMStatus.XTOL
         if accepted:
-            x, r, cost = x_new, r_new, cost_new
+            self.x, self.r, self.cost = x_new, r_new, cost_new
         return accepted, rho
 
-    # Trial points may overflow; non-finite trials are detected and rejected explicitly.
+    def refresh(self) -> LMStatus | None:
+        """New J, A, g (and D) at the accepted point; a failure status if they are not finite."""
+        self.nit += 1
+        self.J = self.problem.jacobian(self.x)
+        if not np.all(np.isfinite(self.J)):
+            return LMStatus.NONFINITE_JACOBIAN
+        self.A = self.J.T @ self.J
+        self.g = self.J.T @ self.r
+        if self.options.scaling == "marquardt":
+            self.D = np.maximum(self.D, np.diag(self.A))
+        elif self.options.scaling == "marquardt-current":
+            diag_a = np.diag(self.A)
+            self.D = np.where(diag_a > 0, diag_a, 1.0)
+        gnorm = float(np.linalg.norm(self.g))
+        for key, value in (
+            ("cost", self.cost),
+            ("mu", self.rule.mu),
+            ("gradient_norm", gnorm),
+            ("nfev", self.problem.nfev),
+        ):
+            self.history[key].append(value)
+        if not self.finite():
+            return LMStatus.NONFINITE_COST
+        return None
+
+    def report(self) -> LMIteration:
+        """What the callback receives (copies)."""
+        return LMIteration(
+            nit=self.nit,
+            x=self.x.copy(),
+            cost=self.cost,
+            mu=self.rule.mu,
+            gradient_norm=self.history["gradient_norm"][-1],
+            nfev=self.problem.nfev,
+        )
+
+
+def _iterate(it: _Iteration, callback: Callable[[LMIteration], Any] | None) -> tuple[LMStatus, str]:
+    """Iterations until a test is met: ``(status, detail)``; ``detail`` is set only for
+    :attr:`LMStatus.LINALG_ERROR` (the error's text)."""
+    if not it.finite():
+        return LMStatus.NONFINITE_COST, ""
+    while True:
+        status = it.converged()
+        if status is not None:
+            return status, ""
+        try:
+            if not damped_trials(it.rule, it.trial, lambda: it.pending is not None):
+                return (LMStatus.MU_MAX if it.pending is None else it.pending), ""
+        except _OutOfBudget:
+            return LMStatus.MAX_NFEV, ""
+        except np.linalg.LinAlgError as exc:
+            return LMStatus.LINALG_ERROR, str(exc)
+        status = it.refresh()
+        if status is not None:
+            return status, ""
+        if callback is not None and callback(it.report()):
+            return LMStatus.CALLBACK, ""
+
+
+def _solve(
+    fun: Callable[..., Any],
+    x0: Any,
+    jac: Callable[..., Any] | None,
+    args: tuple[Any, ...],
+    callback: Callable[[LMIteration], Any] | None,
+    options: SolverOptions,
+) -> LMResult:
+    """The iteration of :func:`levenberg_marquardt` (options already validated)."""
+    x = _start_point(x0, options.fd_step)
+    problem = _Problem(fun, jac, args, x, options)
+    # Trial points may overflow; non-finite trials are detected and rejected explicitly, and
+    # an overflowing cost or JᵀJ ends the run with NONFINITE_COST.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        while True:
-            # ---------------------------- tests at the current point (J, A, g are current)
-            if cost == 0.0:
-                status = LMStatus.ZERO_RESIDUAL
-                break
-            col_norms = np.sqrt(np.maximum(np.diag(A), 0.0))
-            rnorm = np.sqrt(2.0 * cost)
-            nz = col_norms > 0
-            cosine = float(np.max(np.abs(g[nz]) / col_norms[nz]) / rnorm) if nz.any() else 0.0
-            if cosine <= gtol:
-                status = LMStatus.GTOL
-                break
-            if pending is not None:
-                status = pending
-                break
-            if nit >= max_iter:
-                status = LMStatus.MAX_ITER
-                break
-
-            # ---------------------------- trial steps until one is accepted
-            try:
-                if not damped_trials(rule, trial, lambda: pending is not None):
-                    status = LMStatus.MU_MAX if pending is None else pending
-            except _OutOfBudget:
-                status = LMStatus.MAX_NFEV
-            if status is not None:
-                break
-
-            # ---------------------------- new Jacobian at the accepted point
-            nit += 1
-            J = jacobian(x)
-            if not np.all(np.isfinite(J)):
-                status = LMStatus.NONFINITE_JACOBIAN
-                break
-            A = J.T @ J
-            g = J.T @ r
-            if scaling == "marquardt":
-                D = np.maximum(D, np.diag(A))
-            elif scaling == "marquardt-current":
-                diag_a = np.diag(A)
-                D = np.where(diag_a > 0, diag_a, 1.0)
-            gnorm = float(np.linalg.norm(g))
-            h_costs.append(cost)
-            h_mu.append(rule.mu)
-            h_grad.append(gnorm)
-            h_nfev.append(nfev)
-            if callback is not None and callback(
-                LMIteration(
-                    nit=nit, x=x.copy(), cost=cost, mu=rule.mu, gradient_norm=gnorm, nfev=nfev
-                )
-            ):
-                status = LMStatus.CALLBACK
-                break
-
-    history = LMHistory(
-        cost=np.array(h_costs),
-        mu=np.array(h_mu),
-        gradient_norm=np.array(h_grad),
-        nfev=np.array(h_nfev),
-    )
+        it = _Iteration(problem, x, options)
+        status, detail = _iterate(it, callback)
+    message = _MESSAGES[status] + (f": {detail}" if detail else "")
+    history = LMHistory(**{key: np.array(values) for key, values in it.history.items()})
     return LMResult(
-        x=x,
-        cost=cost,
-        fun=r,
-        jac=J,
-        grad=g,
-        nit=nit,
-        nfev=nfev,
-        njev=njev,
-        mu=rule.mu,
-        success=status > 0,
+        x=it.x,
+        cost=it.cost,
+        fun=it.r,
+        jac=it.J,
+        grad=it.g,
+        nit=it.nit,
+        nfev=problem.nfev,
+        njev=problem.njev,
+        mu=it.rule.mu,
+        success=status > 0 and math.isfinite(it.cost),
         status=status,
-        message=_MESSAGES[status],
+        message=message,
         history=history,
     )

@@ -288,8 +288,10 @@ class Interval(Constraint):
 
     @property
     def text(self) -> str:  # type: ignore[override]
-        what = "an integer" if self.kind is numbers.Integral else (
-            "a number" if self.allow_inf else "a finite number"
+        what = (
+            "an integer"
+            if self.kind is numbers.Integral
+            else ("a number" if self.allow_inf else "a finite number")
         )
         left_in = self.closed in ("both", "left")
         right_in = self.closed in ("both", "right")

@@ -587,6 +587,7 @@ def _imitation_stage(
 
     Returns the network and the stage's record; adds its timings to ``timings``.
     """
+    from agvtrack.nn.options import Division, Stop
     from agvtrack.nn.train import train
 
     if settings.start_weights is None:
@@ -602,8 +603,8 @@ def _imitation_stage(
             X,
             Y,
             "lm",
-            epochs=settings.imitation_epochs,
-            seed=settings.seed,
+            stop=Stop(epochs=settings.imitation_epochs),
+            division=Division(seed=settings.seed),
             configure=False,
         )
         timings["imitation_training"] = _time.perf_counter() - start

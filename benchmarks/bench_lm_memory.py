@@ -1,7 +1,7 @@
 """Peak memory and time of Levenberg–Marquardt training, full vs memory-lean Jacobian.
 
 Trains a 3-7-1 tansig/purelin network on P samples of y = sin(x1) + 0.5·x2·x3, x ∈ [−1, 1]³,
-with ``agvtrack.nn.train(..., memory="full" | "lean")``, each mode in its own child process so
+with ``agvtrack.nn.train(..., evaluation={"memory": "full" | "lean"})``, each mode in its own child process so
 that the peak resident set size (``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss``) belongs to
 that mode alone. Also reports the per-epoch cost on the 4000-sample problem (2800 training
 samples after the 70/15/15 division).
@@ -43,11 +43,9 @@ def child(samples: int, epochs: int, mode: str, block: int) -> None:
         MLP([3, 7, 1], seed=1),
         x,
         y,
-        epochs=epochs,
-        division="none",
-        memory=mode,
-        block_size=block,
-        min_grad=0.0,
+        stop={"epochs": epochs, "min_grad": 0.0},
+        division={"method": "none"},
+        evaluation={"memory": mode, "block_size": block},
     )
     wall = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -77,7 +75,12 @@ def epoch_cost(repeats: int = 5, threads: int | None = 1) -> None:
     per_epoch = []
     for seed in range(repeats):
         _, rec = train(
-            MLP([3, 7, 1], seed=seed), x, y, epochs=200, seed=seed, min_grad=0.0, threads=threads
+            MLP([3, 7, 1], seed=seed),
+            x,
+            y,
+            stop={"epochs": 200, "min_grad": 0.0},
+            division={"seed": seed},
+            threads=threads,
         )
         per_epoch.append(np.diff(rec.time))
     allep = np.concatenate(per_epoch)

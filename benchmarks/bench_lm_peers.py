@@ -125,7 +125,15 @@ class Problem:
 
 def _run_train(pb: Problem, goal: float, cap: int, **options: object) -> tuple:
     net = pb.net.copy()
-    trained, rec = train(net, pb.X, pb.Y, "lm", epochs=cap, goal=goal, division="none", **options)
+    trained, rec = train(
+        net,
+        pb.X,
+        pb.Y,
+        "lm",
+        stop={"epochs": cap, "goal": goal},
+        division={"method": "none"},
+        options=options,
+    )
     evals = float(rec.extra["nfev"][-1])
     loop = float(rec.time[-1] - rec.time[0])
     reached = rec.stop == "Performance goal met."

@@ -70,7 +70,15 @@ def run(seeds: int, so_cap: int, fo_cap: int) -> tuple[list[dict], dict]:
         for seed in range(seeds):
             net = MLP([3, 7, 1], ["tansig", "purelin"], seed=seed)
             t0 = time.perf_counter()
-            _, rec = train(net, X, Y, name, epochs=cap, goal=GOAL, division="none", **options)
+            _, rec = train(
+                net,
+                X,
+                Y,
+                name,
+                stop={"epochs": cap, "goal": GOAL},
+                division={"method": "none"},
+                options=options,
+            )
             wall = time.perf_counter() - t0
             reached = rec.stop == "Performance goal met."
             rows.append(

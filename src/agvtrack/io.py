@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import fcntl
 import io as _io
 import json
 import os
+import re
+import secrets
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -145,6 +148,44 @@ def read_npz(path: str | os.PathLike[str], *, kind: str) -> dict[str, np.ndarray
     return arrays
 
 
+#: Longest path agvtrack writes or reads [bytes] (Linux's PATH_MAX, less room for the
+#: temporary names written beside a file).
+MAX_PATH_BYTES = 4000
+#: Longest name of one path component [bytes] (NAME_MAX of common file systems, less the
+#: longest prefix and suffix agvtrack adds to a name: ``.NAME.<pid>-<random>.partial``).
+MAX_NAME_BYTES = 200
+
+
+def check_path_length(field: str, path: str | os.PathLike[str]) -> Path:
+    """``path`` as a Path if it and each of its names are short enough for any file system.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field`` if the path is longer than :data:`MAX_PATH_BYTES` bytes or one of its
+        names longer than :data:`MAX_NAME_BYTES` bytes (both as UTF-8), or holds a NUL.
+    """
+    from agvtrack.errors import ConfigError
+
+    text = os.fspath(path)
+    shown = text if len(text) <= 80 else f"{text[:60]}...({len(text)} characters)"
+    allowed = (
+        f"a path of at most {MAX_PATH_BYTES} bytes whose names are at most "
+        f"{MAX_NAME_BYTES} bytes each"
+    )
+    if "\0" in text:
+        raise ConfigError(field, shown.replace("\0", "\\0"), f"{allowed}, without NUL")
+    encoded = os.fsencode(text)
+    if len(encoded) > MAX_PATH_BYTES or any(
+        len(part) > MAX_NAME_BYTES for part in encoded.split(b"/")
+    ):
+        raise ConfigError(field, shown, allowed)
+    return Path(path)
+
+
+#: The middle of a run's staging folder name, ``.NAME.<pid>-<8 hex digits>.partial``.
+_STAGING_MIDDLE = re.compile(r"[0-9]+-[0-9a-f]{8}")
+
 RUN_MANIFEST = ".agvtrack-run.json"
 """File that marks a folder as written by agvtrack (the only folders ``--out`` may replace)."""
 
@@ -212,21 +253,25 @@ def _remove_tree(path: Path) -> None:
 class RunFolder:
     """A run's output folder that is either complete or clearly marked failed.
 
-    Files are written into a hidden sibling folder ``.NAME.partial`` that holds the manifest
-    :data:`RUN_MANIFEST` (schema version, command, date). On success it becomes ``NAME``; on
-    an exception (``KeyboardInterrupt`` included) it is renamed ``NAME.failed`` with
-    ``FAILED.txt`` holding the error, and the exception propagates.
+    While a run writes, it holds an exclusive lock on ``.NAME.lock`` beside ``NAME`` (released by
+    the kernel if the process dies), so a second run on the same folder is refused at once.
+    Files are written into a hidden sibling folder ``.NAME.<pid>-<random>.partial``, unique to
+    the run, that holds the manifest :data:`RUN_MANIFEST` (schema version, command, date). On
+    success it becomes ``NAME``; on an exception (``KeyboardInterrupt`` included) it is renamed
+    ``NAME.failed`` with ``FAILED.txt`` holding the error, and the exception propagates.
 
     What may be replaced (checked by :meth:`check`, before any work):
 
     * ``NAME`` missing or an empty folder: always;
     * ``NAME`` written by agvtrack (it holds the manifest): only with ``force=True``;
     * anything else (a file, a folder with other files, ``.``, ``..``, ``/``, the home folder,
-      a parent of the working folder): never.
+      a parent of the working folder): never;
+    * a folder another run is writing (its lock is held): never, ``force=True`` included.
 
     A replacement is atomic: the old ``NAME`` is renamed ``.NAME.old``, the new folder renamed
     in, then the old one deleted; a ``.NAME.old`` left by a killed run is put back (or deleted
-    once ``NAME`` is complete) on the next run.
+    once ``NAME`` is complete) on the next run, and so are the staging folders of killed runs
+    (agvtrack's, and unlocked: no live run is writing them).
 
     Parameters
     ----------
@@ -257,14 +302,78 @@ class RunFolder:
         self.force = force
         self.command = command
         self.field = field
-        self.partial = self.path.parent / f".{self.path.name}.partial"
+        run_id = f"{os.getpid()}-{secrets.token_hex(4)}"
+        self.partial = self.path.parent / f".{self.path.name}.{run_id}.partial"
         self.failed = self.path.parent / f"{self.path.name}.failed"
         self.aside = self.path.parent / f".{self.path.name}.old"
+        self.lock_path = self.path.parent / f".{self.path.name}.lock"
+        self._lock_fd: int | None = None
 
-    def _refuse(self, allowed: str) -> None:
+    def _refuse(self, allowed: str) -> NoReturn:
         from agvtrack.errors import ConfigError
 
         raise ConfigError(self.field, str(self.path), allowed)
+
+    def _acquire(self) -> None:
+        """Take the folder's lock without waiting; refuse at once if another run holds it."""
+        try:
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        except OSError as exc:
+            self._refuse(f"a writable location ({exc.strerror or exc})")
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            self._refuse_busy()
+        self._lock_fd = fd
+        # the run's pid, for a person who wonders who holds it (the lock is the kernel's)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+
+    def _refuse_busy(self) -> NoReturn:
+        self._refuse(
+            f"a folder no other run is writing (another agvtrack run holds "
+            f"{self.lock_path.name}: wait for it to end, or choose another folder)"
+        )
+
+    def _held_by_another(self) -> bool:
+        """Whether another run holds the lock (probed without creating the lock file)."""
+        try:
+            fd = os.open(self.lock_path, os.O_RDONLY | os.O_CLOEXEC)
+        except OSError:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        finally:
+            os.close(fd)  # closing releases the probe's shared lock
+        return False
+
+    def _release(self) -> None:
+        # the lock file stays: deleting it would let two runs lock two different files
+        if self._lock_fd is not None:
+            fd, self._lock_fd = self._lock_fd, None
+            os.close(fd)
+
+    def _stale_staging(self) -> list[Path]:
+        """Staging folders of earlier runs on ``NAME`` (dead ones, once the lock is ours)."""
+        prefix = f".{self.path.name}."
+        try:
+            entries = list(self.path.parent.iterdir())
+        except OSError:
+            return []
+        return [
+            entry
+            for entry in entries
+            if entry.name.startswith(prefix)
+            and entry.name.endswith(".partial")
+            and entry != self.partial
+            and (
+                entry.name == f"{prefix}partial"  # the shared name of earlier versions
+                or _STAGING_MIDDLE.fullmatch(entry.name[len(prefix) : -len(".partial")])
+            )
+        ]
 
     def _recover(self) -> None:
         """Finish or undo a swap a killed run left half done."""
@@ -277,7 +386,8 @@ class RunFolder:
 
     def check(self) -> None:
         """Refuse an output path agvtrack may not write (see the class notes); no side effects
-        other than recovering a leftover ``.NAME.old``.
+        other than recovering a leftover ``.NAME.old`` (only when no other run holds the
+        folder's lock: call it inside the ``with`` block, or before it for an early answer).
 
         Raises
         ------
@@ -286,10 +396,14 @@ class RunFolder:
         """
         if self.path.name in ("", ".", ".."):
             self._refuse("a folder name, not '.' or '..'")
+        check_path_length(self.field, self.path)
         reason = _protected(self.path)
         if reason is not None:
             self._refuse(f"a folder for the run's files ({reason})")
-        self._recover()
+        if self._lock_fd is not None:
+            self._recover()
+        elif self._held_by_another():
+            self._refuse_busy()
         if self.path.exists() or self.path.is_symlink():
             if not self.path.is_dir() or self.path.is_symlink():
                 self._refuse("a folder path (a file is in the way)")
@@ -304,41 +418,64 @@ class RunFolder:
                     "an empty or new folder, or an earlier agvtrack run folder: this one holds "
                     "files agvtrack did not write (nothing was deleted)"
                 )
-        for sibling in (self.failed, self.partial):
-            if sibling.exists() and not (is_run_folder(sibling) or _is_empty_folder(sibling)):
-                self._refuse(f"a folder whose {sibling.name} is agvtrack's or absent")
+        if self.failed.exists() and not (
+            is_run_folder(self.failed) or _is_empty_folder(self.failed)
+        ):
+            self._refuse(f"a folder whose {self.failed.name} is agvtrack's or absent")
 
     def __enter__(self) -> Path:
-        self.check()
+        self.check()  # before anything is created: a refused path leaves nothing behind
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            _remove_tree(self.partial)  # ours: checked above
-            self.partial.mkdir()
-            mark_run_folder(self.partial, self.command)
         except OSError as exc:
-            _remove_tree(self.partial)
             self._refuse(f"a writable location ({exc.strerror or exc})")
+        self._acquire()
+        try:
+            self.check()  # again, now that no other run can change the folder
+            for stale in self._stale_staging():
+                _remove_tree(stale)  # agvtrack's or empty, and its run is dead: we hold the lock
+            try:
+                self.partial.mkdir()
+                mark_run_folder(self.partial, self.command)
+            except OSError as exc:
+                _remove_tree(self.partial)
+                self._refuse(f"a writable location ({exc.strerror or exc})")
+        except BaseException:
+            self._release()
+            raise
         return self.partial
 
     def __exit__(self, exc_type, exc, tb) -> None:  # noqa: ANN001
-        if exc_type is None:
-            if self.path.exists():
-                if not (is_run_folder(self.path) or _is_empty_folder(self.path)):
-                    # something else appeared while the run worked: keep both
-                    os.replace(self.partial, self.failed)
-                    self._refuse("a folder nothing else writes to while the run works")
-                os.replace(self.path, self.aside)
-                os.replace(self.partial, self.path)
-                _remove_tree(self.aside)
+        try:
+            if exc_type is None:
+                self._finish()
             else:
-                os.replace(self.partial, self.path)
-            if is_run_folder(self.failed):
-                _remove_tree(self.failed)
-            return
+                self._fail(exc_type, exc)
+        finally:
+            self._release()
+
+    def _finish(self) -> None:
+        if self.path.exists():
+            if not (is_run_folder(self.path) or _is_empty_folder(self.path)):
+                # something else appeared while the run worked: keep both
+                os.replace(self.partial, self.failed)
+                self._refuse("a folder nothing else writes to while the run works")
+            os.replace(self.path, self.aside)
+            os.replace(self.partial, self.path)
+            _remove_tree(self.aside)
+        else:
+            os.replace(self.partial, self.path)
+        if is_run_folder(self.failed):
+            _remove_tree(self.failed)
+
+    def _fail(self, exc_type: type[BaseException], exc: BaseException | None) -> None:
         message = "interrupted (Ctrl-C)" if exc_type is KeyboardInterrupt else str(exc)
-        (self.partial / "FAILED.txt").write_text(
-            f"{exc_type.__name__}: {message}\n", encoding="utf-8"
-        )
+        try:
+            (self.partial / "FAILED.txt").write_text(
+                f"{exc_type.__name__}: {message}\n", encoding="utf-8"
+            )
+        except OSError:
+            pass  # a full disk: the folder's name still says it failed
         if self.failed.exists():
             _remove_tree(self.failed)  # ours or empty: checked on entry
         os.replace(self.partial, self.failed)

@@ -37,7 +37,7 @@ def test_simulate_writes_series_metrics_config_and_figures(tmp_path: Path) -> No
     assert metrics["metrics"]["speed_max"] == pytest.approx(0.25)  # starts at rest
     rows = (out / "timeseries.csv").read_text().splitlines()
     assert len(rows) == 1 + 401
-    assert not (tmp_path / ".run.partial").exists()
+    assert not list(tmp_path.glob(".run.*partial"))
 
 
 def test_example_config_is_applied(tmp_path: Path) -> None:

@@ -123,7 +123,7 @@ def test_an_earlier_run_is_replaced_only_with_force(tmp_path: Path) -> None:
     forced = runner.invoke(app, [*QUICK_SIM, "--duration", "2", "--force", "--out", str(out)])
     assert forced.exit_code == 0, forced.output
     assert (out / "metrics.json").read_text() != first
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".run.lock", "run"]
 
 
 def test_an_unwritable_out_is_found_before_the_run(
@@ -275,11 +275,10 @@ def _interrupt(
     args = ["simulate", "--controller", "open_loop", "--voltages", "1,1", "--duration", "400"]
     process = ctrl_c.start([*args, "--out", str(tmp_path / name)], module=module)
     if after is None:
-        partial = tmp_path / f".{name}.partial"
         deadline = time.monotonic() + 60
-        while not partial.exists() and time.monotonic() < deadline:
+        while not list(tmp_path.glob(f".{name}.*.partial")) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert partial.exists()
+        assert list(tmp_path.glob(f".{name}.*.partial"))
         after = 0.5  # inside the run
     time.sleep(after)
     return ctrl_c.press(process, double=double)
@@ -291,7 +290,7 @@ def test_ctrl_c_during_a_run_is_one_line_exit_130_and_name_failed(ctrl_c, tmp_pa
     assert "Traceback" not in stderr
     assert ctrl_c.last_line(stderr).startswith("error: interrupted (Ctrl-C)"), stderr
     assert "KeyboardInterrupt" in (tmp_path / "run.failed" / "FAILED.txt").read_text()
-    assert not (tmp_path / "run").exists() and not (tmp_path / ".run.partial").exists()
+    assert not (tmp_path / "run").exists() and not list(tmp_path.glob(".run.*partial"))
 
 
 def test_a_double_ctrl_c_does_not_interrupt_the_clean_up(ctrl_c, tmp_path: Path) -> None:
@@ -299,7 +298,7 @@ def test_a_double_ctrl_c_does_not_interrupt_the_clean_up(ctrl_c, tmp_path: Path)
     status, stderr = _interrupt(ctrl_c, tmp_path, "run", double=True)
     assert status == 130 and "Traceback" not in stderr, stderr
     assert (tmp_path / "run.failed" / "FAILED.txt").is_file()
-    assert not (tmp_path / "run").exists() and not (tmp_path / ".run.partial").exists()
+    assert not (tmp_path / "run").exists() and not list(tmp_path.glob(".run.*partial"))
 
 
 @pytest.mark.parametrize("after", [0.1, 0.25, 0.4])
@@ -335,3 +334,65 @@ def test_an_error_raised_after_ctrl_c_is_reported_as_the_interruption(monkeypatc
     monkeypatch.setattr(_interrupts, "interrupted_at", None)
     with pytest.raises(ImportError):  # without an interrupt, an unexpected error stays one
         command()
+
+
+_HOLD_THE_FOLDER = """
+import sys
+from agvtrack.io import RunFolder
+with RunFolder(sys.argv[1], force=True, command="simulate") as folder:
+    (folder / "first.txt").write_text("first")
+    print("inside", flush=True)
+    sys.stdin.readline()  # held inside the lock until the test says go on
+"""
+
+
+def _start_holder(out: Path) -> subprocess.Popen[str]:
+    """A first run, in another process, that holds ``out`` until a line on its stdin."""
+    env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
+    holder = subprocess.Popen(
+        [sys.executable, "-c", _HOLD_THE_FOLDER, str(out)],
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert holder.stdout is not None and holder.stdout.readline() == "inside\n"
+    return holder
+
+
+@pytest.mark.parametrize("force", [False, True], ids=["plain", "force"])
+def test_a_second_process_on_the_same_out_is_refused_at_once(tmp_path: Path, force: bool) -> None:
+    out = tmp_path / "run"
+    holder = _start_holder(out)
+    try:
+        second = subprocess.run(
+            [sys.executable, "-m", "agvtrack.cli", *QUICK_SIM, "--out", str(out)]
+            + (["--force"] if force else []),
+            env=os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)},
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+    finally:
+        holder.communicate("go on\n", timeout=60)
+    assert second.returncode == 2, second.stderr
+    lines = [line for line in second.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in second.stderr, second.stderr
+    assert lines[0].startswith(f"error: --out: got '{out}'")
+    assert "another agvtrack run holds .run.lock" in lines[0]
+    assert holder.returncode == 0
+    # the first run's folder is complete: its file and its manifest, nothing of the second's
+    assert sorted(p.name for p in out.iterdir()) == [RUN_MANIFEST, "first.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".run.lock", "run"]
+
+
+def test_a_run_killed_inside_the_lock_does_not_block_the_next(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    holder = _start_holder(out)
+    holder.kill()  # the kernel releases the lock of a dead process
+    holder.communicate(timeout=60)
+    assert list(tmp_path.glob(".run.*.partial"))  # its staging folder is left behind
+    result = runner.invoke(app, [*QUICK_SIM, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert (out / "metrics.json").is_file()
+    assert not list(tmp_path.glob(".run.*.partial"))  # ours, and unlocked: cleaned

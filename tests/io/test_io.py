@@ -16,6 +16,7 @@ from agvtrack.io import (
     RunFolder,
     atomic_write_text,
     is_run_folder,
+    mark_run_folder,
     read_json,
     read_npz,
     write_json,
@@ -125,7 +126,7 @@ def test_an_earlier_run_is_replaced_only_with_force(tmp_path: Path) -> None:
     _write_run(target, "second.txt", force=True)
     assert not (target / "first.txt").exists()
     assert (target / "second.txt").exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".run.lock", "run"]  # the lock stays
 
 
 def test_an_empty_folder_is_accepted(tmp_path: Path) -> None:
@@ -158,9 +159,12 @@ def test_a_kill_after_the_swap_deletes_the_old_folder_next_time(tmp_path: Path) 
     target = tmp_path / "run"
     # the state a kill after the swap leaves: the new NAME complete, the old one still aside
     _write_run(target, "new.txt")
-    _write_run(tmp_path / ".run.old", "old.txt")
+    aside = tmp_path / ".run.old"
+    aside.mkdir()
+    mark_run_folder(aside, "simulate")
+    (aside / "old.txt").write_text("old")
     _write_run(target, "newer.txt", force=True)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".run.lock", "run"]  # the lock stays
     assert (target / "newer.txt").exists()
 
 
@@ -175,14 +179,18 @@ def test_the_swap_renames_aside_before_it_deletes(
     def recording_replace(src, dst) -> None:  # noqa: ANN001
         if Path(src).parent == tmp_path:  # the folder renames, not the files written inside
             calls.append((Path(src).name, Path(dst).name))
-        if Path(dst).name == "run" and Path(src).name == ".run.partial":
+        if Path(dst).name == "run" and Path(src).name.endswith(".partial"):
             # the moment between the two renames: the old run is safe aside
             assert (tmp_path / ".run.old" / "old.txt").exists()
         real_replace(src, dst)
 
     monkeypatch.setattr(os, "replace", recording_replace)
     _write_run(target, "new.txt", force=True)
-    assert calls == [("run", ".run.old"), (".run.partial", "run")]
+    assert [(src if dst != "run" else "staging", dst) for src, dst in calls] == [
+        ("run", ".run.old"),
+        ("staging", "run"),
+    ]
+    assert calls[1][0].startswith(".run.") and calls[1][0].endswith(".partial")
 
 
 def test_interrupt_leaves_a_failed_folder(tmp_path: Path) -> None:
@@ -205,3 +213,68 @@ def test_an_unwritable_parent_is_refused_before_any_work(tmp_path: Path) -> None
             RunFolder(locked / "run").__enter__()
     finally:
         locked.chmod(0o700)
+
+
+def test_a_second_run_on_the_same_folder_is_refused_at_once(tmp_path: Path) -> None:
+    target = tmp_path / "run"
+    _write_run(target, "old.txt")
+    with RunFolder(target, force=True) as first:
+        (first / "a.txt").write_text("1")
+        for force in (False, True):
+            with pytest.raises(ConfigError, match=r"another agvtrack run holds \.run\.lock"):
+                _write_run(target, "b.txt", force=force)
+        assert first.exists()  # the second run touched nothing of the first's
+    assert sorted(p.name for p in target.iterdir()) == [RUN_MANIFEST, "a.txt"]
+    _write_run(target, "c.txt", force=True)  # released: the next run may write
+    assert (target / "c.txt").exists()
+
+
+def test_each_run_stages_in_its_own_folder(tmp_path: Path) -> None:
+    one, two = RunFolder(tmp_path / "run"), RunFolder(tmp_path / "run")
+    assert one.partial != two.partial
+    assert one.partial.name.startswith(f".run.{os.getpid()}-")
+    assert one.partial.name.endswith(".partial")
+
+
+def test_staging_folders_of_dead_runs_are_cleaned_only_when_ours(tmp_path: Path) -> None:
+    target = tmp_path / "run"
+    dead = tmp_path / ".run.123-0badf00d.partial"
+    dead.mkdir()
+    (dead / RUN_MANIFEST).write_text(json.dumps({"kind": "run_folder"}))
+    legacy = tmp_path / ".run.partial"
+    legacy.mkdir()
+    users = tmp_path / ".run.456-deadbeef.partial"
+    users.mkdir()
+    (users / "notes.txt").write_text("mine")
+    _write_run(target, "a.txt")
+    assert not dead.exists() and not legacy.exists()
+    assert (users / "notes.txt").read_text() == "mine"
+
+
+def test_a_failure_on_a_full_disk_still_leaves_name_failed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    target = tmp_path / "run"
+    with pytest.raises(OSError), RunFolder(target):
+        real_write_text = Path.write_text
+
+        def full(self: Path, *args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            if self.name == "FAILED.txt":
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return real_write_text(self, *args, **kwargs)
+
+        monkeypatch.setattr(Path, "write_text", full)
+        raise OSError(errno.ENOSPC, "No space left on device")
+    assert (tmp_path / "run.failed").is_dir()
+    assert not target.exists()
+
+
+@pytest.mark.parametrize(
+    "path", ["a" * 201, "x/" * 2001, "with\0nul"], ids=["name", "path", "nul"]
+)
+def test_over_long_paths_are_refused_naming_the_option(tmp_path: Path, path: str) -> None:
+    with pytest.raises(ConfigError, match=r"^--out: .*a path of at most 4000 bytes"):
+        RunFolder(tmp_path / path).__enter__()
+    assert list(tmp_path.iterdir()) == []

@@ -60,9 +60,8 @@ from agvtrack.export._adapters import (
     scalar,
     sos_state_space,
 )
-from agvtrack.export._files import C_BANNER, check_destination
+from agvtrack.export._files import C_BANNER, check_destination, write_export
 from agvtrack.export._network import NetworkDescription, ProcessStep, describe
-from agvtrack.io import atomic_write_text
 from agvtrack.nn import MLP
 
 __all__ = ["c_literal", "to_c"]
@@ -745,6 +744,6 @@ def to_c(
         header, source = _network_files(net_or_controller, name)
     else:
         header, source = _controller_files(net_or_controller, name, gl_samples)
-    atomic_write_text(header_path, header)
-    atomic_write_text(source_path, source)
+    write_export(header_path, header.encode("utf-8"), "c")
+    write_export(source_path, source.encode("utf-8"), "c")
     return header_path, source_path

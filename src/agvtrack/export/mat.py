@@ -45,9 +45,8 @@ import numpy as np
 from scipy.io import savemat
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._files import check_destination
+from agvtrack.export._files import check_destination, write_export
 from agvtrack.export._network import ProcessStep, describe
-from agvtrack.io import atomic_write_bytes
 from agvtrack.nn import MLP
 
 __all__ = ["mat_struct", "to_mat"]
@@ -138,8 +137,9 @@ def to_mat(
     """Write ``net`` as a MATLAB ``.mat`` file (format 5) with MATLAB network fields.
 
     The struct ``variable`` (a MATLAB identifier, default ``net``) holds :func:`mat_struct`'s
-    fields. ``path`` is replaced if it is a MAT-file already, another file only with
-    ``force=True``. Returns the path written.
+    fields. ``path`` is replaced if it is an earlier, unchanged export of agvtrack (its record
+    ``NAME.mat.agvtrack.json`` is written beside it), another file only with ``force=True``.
+    Returns the path written.
     """
     if not isinstance(variable, str) or not _MATLAB_NAME.fullmatch(variable):
         raise ConfigError("variable", variable, "a MATLAB variable name ([A-Za-z][A-Za-z0-9_]*)")
@@ -147,5 +147,5 @@ def to_mat(
     struct = mat_struct(net)
     buffer = io.BytesIO()
     savemat(buffer, {variable: struct}, format="5", oned_as="column")
-    atomic_write_bytes(path, buffer.getvalue())
+    write_export(path, buffer.getvalue(), "mat")
     return path

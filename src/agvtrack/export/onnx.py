@@ -23,9 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._files import check_destination
+from agvtrack.export._files import check_destination, write_export
 from agvtrack.export._network import NetworkDescription, describe
-from agvtrack.io import atomic_write_bytes
 from agvtrack.nn import MLP
 
 __all__ = ["OPSET", "onnx_model", "to_onnx"]
@@ -155,8 +154,9 @@ def to_onnx(net: MLP, path: str | os.PathLike[str], *, force: bool = False) -> P
     net : MLP
         The network.
     path : path-like
-        Destination ``.onnx`` file. An existing file is replaced only if it is an ONNX model
-        (or with ``force=True``).
+        Destination ``.onnx`` file; its record ``NAME.onnx.agvtrack.json`` is written beside
+        it. An existing file is replaced only if it is an earlier, unchanged export of
+        agvtrack (or with ``force=True``).
     force : bool
         Replace an existing file of another kind.
 
@@ -184,5 +184,5 @@ def to_onnx(net: MLP, path: str | os.PathLike[str], *, force: bool = False) -> P
     """
     path = check_destination(path, "onnx", force)
     model = onnx_model(net)
-    atomic_write_bytes(path, model.SerializeToString())
+    write_export(path, model.SerializeToString(), "onnx")
     return path

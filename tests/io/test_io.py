@@ -271,9 +271,7 @@ def test_a_failure_on_a_full_disk_still_leaves_name_failed(
     assert not target.exists()
 
 
-@pytest.mark.parametrize(
-    "path", ["a" * 201, "x/" * 2001, "with\0nul"], ids=["name", "path", "nul"]
-)
+@pytest.mark.parametrize("path", ["a" * 201, "x/" * 2001, "with\0nul"], ids=["name", "path", "nul"])
 def test_over_long_paths_are_refused_naming_the_option(tmp_path: Path, path: str) -> None:
     with pytest.raises(ConfigError, match=r"^--out: .*a path of at most 4000 bytes"):
         RunFolder(tmp_path / path).__enter__()

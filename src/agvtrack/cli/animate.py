@@ -8,9 +8,15 @@ from typing import Annotated
 import typer
 
 from agvtrack.cli.app import app, friendly_errors
-from agvtrack.cli.options import option
+from agvtrack.cli.options import count_option, option
+from agvtrack.io import check_path_length
 
-__all__ = ["animate_command"]
+__all__ = ["MAX_DPI", "MAX_FPS", "MIN_DPI", "animate_command"]
+
+#: Range of --dpi (a panel is 4 inches square: 40 to 4000 pixels).
+MIN_DPI, MAX_DPI = 10, 1000
+#: Largest --fps [1/s].
+MAX_FPS = 1000.0
 
 
 @app.command("animate")
@@ -26,16 +32,27 @@ def animate_command(
     out: Annotated[Path, option("Output file: .gif, or .mp4 with ffmpeg.")] = Path("run.gif"),
     fps: Annotated[float, option("Frames per second.")] = 20.0,
     every: Annotated[
-        int | None, option("Show every N-th sample (default: real time at --fps).")
+        int | None,
+        count_option("Show every N-th sample (default: real time at --fps).", 1, 10**9),
     ] = None,
     controllers: Annotated[
         str | None, option("Comma-separated labels of the runs to show, in order.")
     ] = None,
-    member: Annotated[int, option("Batch member to animate.")] = 0,
-    dpi: Annotated[int, option("Resolution; a panel is 4 inches square.")] = 80,
+    member: Annotated[int, count_option("Batch member to animate.", 0, 10**9)] = 0,
+    dpi: Annotated[
+        int, count_option("Resolution; a panel is 4 inches square.", MIN_DPI, MAX_DPI)
+    ] = 80,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
 ) -> None:
     """Animate the vehicle's body and wheels on the path, with the reference point."""
+    from agvtrack import _validate as check
+    from agvtrack.errors import ConfigError
+
+    if not check.positive("--fps", fps, "1/s") <= MAX_FPS:
+        raise ConfigError("--fps", fps, f"a number in (0, {MAX_FPS:g}] [1/s]")
+    check_path_length("--out", out)
+    for run_dir in run_dirs:
+        check_path_length("RUN_DIR", run_dir)
     from agvtrack.report.animation import load_runs, write_animation
 
     select = [name.strip() for name in controllers.split(",")] if controllers else None

@@ -73,6 +73,9 @@ class _OneLineErrors(TyperGroup):
             else:
                 print_error(exc.format_message())
             sys.exit(exc.exit_code)
+        except AgvtrackError as exc:  # an option's callback refused its value
+            print_error(str(exc))
+            sys.exit(EXIT_BAD_INPUT)
         except (typer.Abort, KeyboardInterrupt):
             _exit_interrupted("interrupted")
         sys.exit(value if isinstance(value, int) else 0)

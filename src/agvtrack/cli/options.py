@@ -12,7 +12,11 @@ from typing import Annotated, Any
 
 import typer
 
+from agvtrack import _validate as check
 from agvtrack.cli.app import force_option
+
+#: Largest seed any command takes (it fits the int64 that seeds are stored in).
+SEED_MAX = 2**63 - 1
 
 __all__ = [
     "Duration",
@@ -20,7 +24,9 @@ __all__ = [
     "OutFolder",
     "Scheduler",
     "Trajectory",
+    "SEED_MAX",
     "config_option",
+    "count_option",
     "duration_option",
     "option",
     "quick_option",
@@ -53,6 +59,32 @@ def option(help: str, *names: str) -> Any:
     return typer.Option(*names, help=help)
 
 
+def _range_callback(minimum: int, maximum: int) -> Any:
+    """A typer callback refusing an integer outside ``[minimum, maximum]`` as
+    ``--NAME: got VALUE; expected an integer in [minimum, maximum]`` (before any work)."""
+
+    def callback(context: typer.Context, parameter: Any, value: Any) -> Any:
+        if value is None or context.resilient_parsing:
+            return value
+        name = max(parameter.opts, key=len) if parameter.opts else parameter.name
+        values = value if isinstance(value, list | tuple) else [value]
+        for item in values:
+            check.integer(name, item, minimum=minimum, maximum=maximum)
+        return value
+
+    return callback
+
+
+def count_option(help: str, minimum: int, maximum: int, *names: str) -> Any:
+    """An integer option with a range: ``help`` and ``names`` as :func:`option`, and a value
+    outside ``[minimum, maximum]`` refused at parse time with one line naming the option.
+
+    Every integer a command takes has a range: an unbounded one (``--generations 1e9``,
+    ``--popsize 2**64``) would run for years or overflow the arrays it sizes.
+    """
+    return typer.Option(*names, help=help, callback=_range_callback(minimum, maximum))
+
+
 def duration_option(default: str) -> Any:
     """``--duration``, the simulated time [s] of a run, documented with the command's default."""
     return typer.Option("--duration", help=f"Simulated time \\[s] ({default}).")
@@ -68,8 +100,10 @@ Duration = Annotated[float | None, duration_option("default: the reference's")]
 
 
 def seed_option(what: str) -> Any:
-    """``--seed``, documented as the seed (>= 0) of ``what``."""
-    return typer.Option("--seed", help=f"Seed (>= 0) of {what}.")
+    """``--seed``, documented as the seed (>= 0) of ``what``, in ``[0, SEED_MAX]``."""
+    return typer.Option(
+        "--seed", help=f"Seed (>= 0) of {what}.", callback=_range_callback(0, SEED_MAX)
+    )
 
 
 def config_option(what: str) -> Any:

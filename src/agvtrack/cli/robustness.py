@@ -17,6 +17,7 @@ from agvtrack.cli.options import (
     Scheduler,
     Trajectory,
     config_option,
+    count_option,
     option,
     seed_option,
 )
@@ -26,6 +27,8 @@ from agvtrack.errors import ConfigError
 __all__ = ["robustness_command", "parse_controllers", "open_client"]
 
 DEFAULT_CONTROLLERS = "fopid,pid,kanayama"
+#: Largest --samples and --chunk-size (perturbed plants of one study).
+MAX_SAMPLES = 10_000_000
 
 
 def parse_controllers(
@@ -139,11 +142,14 @@ def robustness_command(
         str | None,
         option("Comma-separated controllers (fopid,pid,kanayama,nn); nn needs --config."),
     ] = None,
-    samples: Annotated[int | None, option("Number of perturbed plants (default 200).")] = None,
+    samples: Annotated[
+        int | None, count_option("Number of perturbed plants (default 200).", 1, MAX_SAMPLES)
+    ] = None,
     seed: Annotated[int | None, seed_option("plants, offsets and noise")] = None,
     scheduler: Scheduler = None,
     chunk_size: Annotated[
-        int | None, option("Members per simulation (default: spread over workers).")
+        int | None,
+        count_option("Members per simulation (default: spread over workers).", 1, MAX_SAMPLES),
     ] = None,
     trajectory: Trajectory = None,
     duration: Duration = None,

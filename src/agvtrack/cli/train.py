@@ -17,14 +17,27 @@ import typer
 
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, option, seed_option
+from agvtrack.cli.options import Force, OutFolder, count_option, option, seed_option
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
 from agvtrack.optim.lm import DAMPING_RULES
 from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
 
-__all__ = ["parse_hidden", "parse_names", "read_columns", "train_command"]
+__all__ = [
+    "MAX_EPOCHS",
+    "MAX_HIDDEN",
+    "parse_hidden",
+    "parse_names",
+    "read_columns",
+    "train_command",
+]
+
+#: Largest --epochs.
+MAX_EPOCHS = 10_000_000
+#: Largest size of one hidden layer (--hidden), and most hidden layers.
+MAX_HIDDEN = 10_000
+MAX_HIDDEN_LAYERS = 100
 
 
 def parse_names(field: str, text: str) -> list[str]:
@@ -42,7 +55,10 @@ def parse_hidden(values: list[str] | None) -> list[int]:
     """
     if not values:
         return [10]
-    allowed = "positive integers, e.g. --hidden 7, --hidden 7 --hidden 5 or --hidden 7,5"
+    allowed = (
+        f"positive integers <= {MAX_HIDDEN}, at most {MAX_HIDDEN_LAYERS} layers, e.g. "
+        "--hidden 7, --hidden 7 --hidden 5 or --hidden 7,5"
+    )
     sizes: list[int] = []
     for value in values:
         for part in str(value).split(","):
@@ -51,9 +67,11 @@ def parse_hidden(values: list[str] | None) -> list[int]:
                 size = int(part)
             except ValueError:
                 raise ConfigError("--hidden", value, allowed) from None
-            if size < 1:
+            if not 1 <= size <= MAX_HIDDEN:
                 raise ConfigError("--hidden", value, allowed)
             sizes.append(size)
+    if len(sizes) > MAX_HIDDEN_LAYERS:
+        raise ConfigError("--hidden", ",".join(map(str, sizes[:5])) + ",...", allowed)
     return sizes
 
 
@@ -146,7 +164,7 @@ def train_command(
         ),
     ] = None,
     algorithm: Annotated[str, option(f"Training algorithm: {', '.join(ALGORITHMS)}.")] = "lm",
-    epochs: Annotated[int, option("Maximum number of epochs.")] = 1000,
+    epochs: Annotated[int, count_option("Maximum number of epochs.", 1, MAX_EPOCHS)] = 1000,
     goal: Annotated[float, option("Performance goal (MSE, target units²).")] = 0.0,
     max_fail: Annotated[
         float | None, option("Validation failures before stopping (6; inf for br).")
@@ -187,7 +205,7 @@ def train_command(
     if algorithm != "lm" and (damping != "matlab" or geodesic):
         option = "--damping" if damping != "matlab" else "--geodesic"
         raise ConfigError(option, damping if damping != "matlab" else geodesic, "--algorithm lm")
-    check.integer("--epochs", epochs, minimum=0)
+    check.integer("--epochs", epochs, minimum=1, maximum=MAX_EPOCHS)
     check.integer("--seed", seed, minimum=0)
     check.nonnegative("--goal", goal, "target units²")
     if max_fail is not None and not max_fail > 0:

@@ -13,12 +13,22 @@ import typer
 
 from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, config_option, option, quick_option, seed_option
+from agvtrack.cli.options import (
+    Force,
+    config_option,
+    count_option,
+    option,
+    quick_option,
+    seed_option,
+)
 
 if TYPE_CHECKING:
     from agvtrack.experiments.tracker import TrackerTrainingSettings
 
-__all__ = ["tracker_settings", "train_tracker_command"]
+__all__ = ["MAX_CLOSED_LOOP_ITERATIONS", "tracker_settings", "train_tracker_command"]
+
+#: Largest --closed-loop-iterations (each is a batch of closed-loop runs and an LM step).
+MAX_CLOSED_LOOP_ITERATIONS = 100_000
 
 
 def parse_gain_factors(items: list[str], option: str = "--teacher-gain") -> dict[str, float]:
@@ -57,7 +67,12 @@ def train_tracker_command(
     quick: Annotated[bool, quick_option("about a minute")] = False,
     seed: Annotated[int | None, seed_option("the network's initial weights (default 0)")] = None,
     closed_loop_iterations: Annotated[
-        int | None, option("Stage-2 LM iterations on the closed loop (default 0: imitation only).")
+        int | None,
+        count_option(
+            "Stage-2 LM iterations on the closed loop (default 0: imitation only).",
+            0,
+            MAX_CLOSED_LOOP_ITERATIONS,
+        ),
     ] = None,
     teacher: Annotated[str | None, option("Stage-1 teacher: kanayama (default) or lqr.")] = None,
     tuned_teacher: Annotated[

@@ -10,12 +10,24 @@ from typing import Annotated
 
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, duration_option, option, seed_option
+from agvtrack.cli.options import (
+    Force,
+    OutFolder,
+    count_option,
+    duration_option,
+    option,
+    seed_option,
+)
 from agvtrack.defaults import GAIN_BOUND, HEADING_NOISE, SPEED_NOISE, VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
 
-__all__ = ["tune_command"]
+__all__ = ["MAX_GENERATIONS", "MAX_POPSIZE", "tune_command"]
+
+#: Largest --popsize (each member is one closed-loop simulation per generation).
+MAX_POPSIZE = 10_000
+#: Largest --generations.
+MAX_GENERATIONS = 100_000
 
 
 @app.command("tune")
@@ -25,8 +37,10 @@ def tune_command(
     topology: Annotated[str, option("Loop topology: paper or mixer.")] = "paper",
     cost: Annotated[str, option("Criterion: itae, ise, iae or itse.")] = "itae",
     method: Annotated[str, option("Search: de or pso.")] = "de",
-    popsize: Annotated[int, option("Population size.")] = 40,
-    generations: Annotated[int, option("Generations.")] = 60,
+    popsize: Annotated[
+        int, count_option("Population size (de: >= 4, pso: >= 2).", 2, MAX_POPSIZE)
+    ] = 40,
+    generations: Annotated[int, count_option("Generations.", 1, MAX_GENERATIONS)] = 60,
     seed: Annotated[int, seed_option("the search")] = 0,
     effort_weight: Annotated[
         float, option("Weight on the integral of E_R² + E_L² \\[V² s].")

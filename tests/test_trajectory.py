@@ -325,3 +325,34 @@ def test_a_sharp_but_smooth_turn_is_accepted_and_finite():
     ref = Waypoints([[0.0, 0.0], [1.0, 0.0], [0.0, 0.3]])
     s = ref.sample(np.linspace(0.0, ref.duration, 2001))
     assert all(np.all(np.isfinite(getattr(s, name))) for name in ("x", "y", "theta", "v", "omega"))
+
+
+def test_waypoint_times_must_be_nonnegative_and_bounded():
+    from agvtrack.trajectory import MAX_WAYPOINT_TIME, Waypoints
+
+    points = [[0.0, 0.0], [1.0, 0.0], [2.0, 1.0]]
+    with pytest.raises(ConfigError, match=r"reference.times\[0\]: got -1.0; expected a time in"):
+        Waypoints(points, times=[-1.0, 1.0, 2.0])
+    with pytest.raises(ConfigError, match=r"reference.times\[2\]"):
+        Waypoints(points, times=[0.0, 1.0, 10 * MAX_WAYPOINT_TIME])
+    with pytest.raises(ConfigError, match=r"reference.times\[2\]: got 0.5; expected a time >"):
+        Waypoints(points, times=[0.0, 1.0, 0.5])
+
+
+def test_waypoint_coordinates_and_count_are_bounded():
+    from agvtrack.trajectory import MAX_WAYPOINTS, Waypoints
+
+    with pytest.raises(ConfigError, match=r"reference.points\[1\].*\|x\|, \|y\| <= 1e\+06"):
+        Waypoints([[0.0, 0.0], [1e300, 0.0], [2e300, 1.0]])
+    many = np.column_stack([np.arange(MAX_WAYPOINTS + 1.0), np.zeros(MAX_WAYPOINTS + 1)])
+    with pytest.raises(ConfigError, match=f"at most {MAX_WAYPOINTS} waypoints"):
+        Waypoints(many)
+
+
+def test_from_csv_refuses_devices_and_negative_times(tmp_path):
+    with pytest.raises(ConfigError, match="regular file"):
+        Waypoints.from_csv("/dev/zero")
+    path = tmp_path / "w.csv"
+    path.write_text("x,y,t\n0,0,-2\n1,0,1\n2,1,2\n")
+    with pytest.raises(ConfigError, match="line 2 column t: got '-2'; expected a time >= 0"):
+        Waypoints.from_csv(path)

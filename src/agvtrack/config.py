@@ -190,24 +190,45 @@ def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
 def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
     """Read a TOML file into a dict: the one loader of every command's configuration.
 
+    The file is refused before it is read whole if it is not a regular file or larger than
+    ``agvtrack.io.MAX_FILE_BYTES["toml"]``, and after parsing if its tables and arrays nest
+    deeper than ``agvtrack.io.MAX_NESTING``.
+
     Raises
     ------
     ConfigError
-        Naming ``field`` if the path is missing, is a folder, is not UTF-8 or not valid TOML.
+        Naming ``field`` if the path is missing, is a folder or a device, is too large, is not
+        UTF-8, not valid TOML or nested too deep.
     """
-    path = Path(path)
+    from agvtrack.io import (
+        MAX_FILE_BYTES,
+        MAX_NESTING,
+        check_path_length,
+        nesting_depth,
+        read_limited,
+    )
+
+    path = check_path_length(field, path)
+    reasons = {
+        "an existing file": "an existing TOML file",
+        "a file (this is a folder)": "a TOML file (this is a folder)",
+    }
+    data = read_limited(
+        path,
+        MAX_FILE_BYTES["toml"],
+        lambda reason: ConfigError(field, str(path), reasons.get(reason, reason)),
+    )
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(field, str(path), "an existing TOML file") from None
-    except IsADirectoryError:
-        raise ConfigError(field, str(path), "a TOML file (this is a folder)") from None
+        document = tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise ConfigError(field, str(path), f"a UTF-8 text file ({exc.reason})") from None
-    except OSError as exc:
-        raise ConfigError(field, str(path), f"a readable file ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(field, str(path), f"valid TOML ({exc})") from None
+    except RecursionError:
+        document = None  # nested deeper than Python's stack: refused just below
+    if document is None or nesting_depth(document) > MAX_NESTING:
+        raise ConfigError(field, str(path), f"TOML nested at most {MAX_NESTING} levels deep")
+    return document
 
 
 def _format_validation_error(error: ValidationError, prefix: str = "") -> ConfigError:

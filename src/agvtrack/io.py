@@ -8,7 +8,9 @@ import json
 import os
 import re
 import secrets
+import stat
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -98,12 +100,21 @@ def read_json(path: str | os.PathLike[str], *, kind: str) -> dict[str, Any]:
         If the file is missing, is not JSON, or has another kind or schema version.
     """
     path = Path(path)
+
+    def refuse(reason: str) -> ModelFileError:
+        if reason == "an existing file":
+            return ModelFileError(f"{path}: no such file")
+        return ModelFileError(f"{path}: expected {reason}")
+
+    data = read_limited(path, MAX_FILE_BYTES["json"], refuse)
     try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ModelFileError(f"{path}: no such file") from None
+        document = json.loads(data.decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ModelFileError(f"{path}: not a valid JSON file ({exc})") from None
+    except RecursionError:
+        document = None  # nested deeper than Python's stack: refused just below
+    if document is None or nesting_depth(document) > MAX_NESTING:
+        raise ModelFileError(f"{path}: expected JSON nested at most {MAX_NESTING} levels deep")
     if not isinstance(document, dict):
         raise ModelFileError(f"{path}: expected a JSON object at the top level")
     if document.get("kind") != kind:
@@ -131,6 +142,18 @@ def write_npz(path: str | os.PathLike[str], arrays: dict[str, np.ndarray], *, ki
 def read_npz(path: str | os.PathLike[str], *, kind: str) -> dict[str, np.ndarray]:
     """Read an NPZ file written by :func:`write_npz` (object arrays refused: no pickle)."""
     path = Path(path)
+    try:
+        info = path.stat()
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ModelFileError(f"{path}: expected a readable file ({exc.strerror})") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise ModelFileError(f"{path}: expected a regular NPZ file")
+    if info.st_size > MAX_FILE_BYTES["npz"]:
+        raise ModelFileError(
+            f"{path}: expected an NPZ file of at most {format_size(MAX_FILE_BYTES['npz'])}"
+        )
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
@@ -181,6 +204,98 @@ def check_path_length(field: str, path: str | os.PathLike[str]) -> Path:
     ):
         raise ConfigError(field, shown, allowed)
     return Path(path)
+
+
+#: Largest file of each kind agvtrack reads whole [bytes]; a larger one is refused before it is
+#: read. ``csv`` covers training data and a run folder's ``timeseries.csv`` (about 1.7 million
+#: rows, 4.7 h at 100 Hz), ``npz`` a saved simulation result.
+MAX_FILE_BYTES: dict[str, int] = {
+    "toml": 1 << 20,
+    "json": 256 << 20,
+    "waypoints": 16 << 20,
+    "csv": 256 << 20,
+    "npz": 4 << 30,
+}
+#: Deepest nesting of tables and arrays in a TOML or JSON file agvtrack reads.
+MAX_NESTING = 32
+
+
+def read_limited(
+    path: str | os.PathLike[str], limit: int, error: Callable[[str], Exception]
+) -> bytes:
+    """The content of the regular file ``path``, refused if it holds more than ``limit`` bytes.
+
+    At most ``limit + 1`` bytes are read, so a device (``/dev/zero``), a pipe or a huge file
+    costs no time nor memory: anything but a regular file is refused before reading.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    limit : int
+        Largest size accepted [bytes].
+    error : callable
+        ``error(reason)`` builds the exception raised (the caller names its field); reasons
+        are ``"an existing file"``, ``"a file (this is a folder)"``, ``"a regular file ..."``,
+        ``"a file of at most N ..."`` and ``"a readable file (...)"``.
+
+    Raises
+    ------
+    Exception
+        What ``error`` returns, for a missing, special, unreadable or too large file.
+    """
+    path = Path(path)
+    try:
+        # O_NONBLOCK: opening a FIFO with no writer would otherwise wait for one
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise error("an existing file") from None
+    except IsADirectoryError:
+        raise error("a file (this is a folder)") from None
+    except OSError as exc:
+        raise error(f"a readable file ({exc.strerror or exc})") from None
+    with os.fdopen(fd, "rb") as handle:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise error("a file (this is a folder)")
+        if not stat.S_ISREG(info.st_mode):
+            raise error("a regular file (not a device, pipe or socket)")
+        if info.st_size > limit:
+            size = format_size(info.st_size)
+            raise error(f"a file of at most {format_size(limit)} (this one holds {size})")
+        try:
+            data = handle.read(limit + 1)
+        except OSError as exc:
+            raise error(f"a readable file ({exc.strerror or exc})") from None
+    if len(data) > limit:  # it grew while we read it
+        raise error(f"a file of at most {format_size(limit)}")
+    return data
+
+
+def format_size(size: int) -> str:
+    """``size`` bytes as a short text (``"16 MiB"``)."""
+    for unit, scale in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if size >= scale:
+            return f"{size / scale:.3g} {unit}"
+    return f"{size} bytes"
+
+
+def nesting_depth(document: Any, limit: int = MAX_NESTING) -> int:
+    """Depth of nested dicts and lists in ``document`` (a scalar is 0), counted up to
+    ``limit + 1`` without recursion."""
+    deepest = 0
+    stack: list[tuple[Any, int]] = [(document, 0)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, dict | list):
+            depth += 1
+            deepest = max(deepest, depth)
+            if depth > limit:
+                return depth
+            stack.extend(
+                (child, depth) for child in (node.values() if isinstance(node, dict) else node)
+            )
+    return deepest
 
 
 #: The middle of a run's staging folder name, ``.NAME.<pid>-<8 hex digits>.partial``.
@@ -258,7 +373,9 @@ class RunFolder:
     Files are written into a hidden sibling folder ``.NAME.<pid>-<random>.partial``, unique to
     the run, that holds the manifest :data:`RUN_MANIFEST` (schema version, command, date). On
     success it becomes ``NAME``; on an exception (``KeyboardInterrupt`` included) it is renamed
-    ``NAME.failed`` with ``FAILED.txt`` holding the error, and the exception propagates.
+    ``NAME.failed`` with ``FAILED.txt`` holding the error, and the exception propagates. A
+    :class:`~agvtrack.errors.ConfigError` raised before anything was written in it (a bad
+    option a command checks only once it runs) leaves no folder at all.
 
     What may be replaced (checked by :meth:`check`, before any work):
 
@@ -454,6 +571,12 @@ class RunFolder:
         finally:
             self._release()
 
+    def _nothing_written(self) -> bool:
+        try:
+            return [entry.name for entry in self.partial.iterdir()] == [RUN_MANIFEST]
+        except OSError:
+            return False
+
     def _finish(self) -> None:
         if self.path.exists():
             if not (is_run_folder(self.path) or _is_empty_folder(self.path)):
@@ -469,6 +592,12 @@ class RunFolder:
             _remove_tree(self.failed)
 
     def _fail(self, exc_type: type[BaseException], exc: BaseException | None) -> None:
+        from agvtrack.errors import ConfigError
+
+        if issubclass(exc_type, ConfigError) and self._nothing_written():
+            # a bad option found by a check inside the block: nothing began, nothing to keep
+            _remove_tree(self.partial)
+            return
         message = "interrupted (Ctrl-C)" if exc_type is KeyboardInterrupt else str(exc)
         try:
             (self.partial / "FAILED.txt").write_text(

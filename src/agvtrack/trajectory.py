@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import inspect
+import io
 import math
 import os
 from abc import ABC, abstractmethod
@@ -576,8 +577,17 @@ _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 _SUBDIV = 16  # arc-length table points per spline segment
 
 
+#: Largest |x|, |y| of a waypoint [m] and largest waypoint time [s]: beyond these the spline's
+#: arithmetic overflows or loses the centimetres a tracking error is measured in.
+MAX_WAYPOINT_COORDINATE = 1e6
+MAX_WAYPOINT_TIME = 1e7
+#: Most waypoints of one path (the arc-length tables grow 16 entries per waypoint).
+MAX_WAYPOINTS = 100_000
+
+
 def _validate_points(points: Any, where: str) -> Array:
-    """(n, 2) finite points, n >= 2, no two consecutive equal; ConfigError naming ``where``."""
+    """(n, 2) finite points, 2 <= n <= :data:`MAX_WAYPOINTS`, |x|, |y| <=
+    :data:`MAX_WAYPOINT_COORDINATE`, no two consecutive equal; ConfigError naming ``where``."""
     try:
         pts = np.array(points, dtype=np.float64)
     except (TypeError, ValueError):
@@ -590,6 +600,14 @@ def _validate_points(points: Any, where: str) -> Array:
     if np.any(bad):
         k = int(np.argwhere(bad)[0][0])
         raise ConfigError(f"{where}[{k}]", pts[k].tolist(), "finite x and y")
+    if pts.shape[0] > MAX_WAYPOINTS:
+        raise ConfigError(where, f"{pts.shape[0]} points", f"at most {MAX_WAYPOINTS} waypoints")
+    big = np.abs(pts) > MAX_WAYPOINT_COORDINATE
+    if np.any(big):
+        k = int(np.argwhere(big)[0][0])
+        raise ConfigError(
+            f"{where}[{k}]", pts[k].tolist(), f"|x|, |y| <= {MAX_WAYPOINT_COORDINATE:g} [m]"
+        )
     step = np.hypot(*np.diff(pts, axis=0).T)
     dup = np.flatnonzero(step == 0)
     if dup.size:
@@ -670,9 +688,12 @@ class Waypoints(Reference):
             tt = np.array(times, dtype=np.float64)
             if tt.shape != (pts.shape[0],):
                 raise ConfigError(tw, f"shape {tt.shape}", f"one time per waypoint ({len(pts)})")
-            if not np.all(np.isfinite(tt)):
-                k = int(np.flatnonzero(~np.isfinite(tt))[0])
-                raise ConfigError(f"{tw}[{k}]", float(tt[k]), "a finite time [s]")
+            bad = ~(np.isfinite(tt) & (tt >= 0) & (tt <= MAX_WAYPOINT_TIME))
+            if np.any(bad):
+                k = int(np.flatnonzero(bad)[0])
+                raise ConfigError(
+                    f"{tw}[{k}]", float(tt[k]), f"a time in [0, {MAX_WAYPOINT_TIME:g}] [s]"
+                )
             dt = np.diff(tt)
             if np.any(dt <= 0):
                 k = int(np.flatnonzero(dt <= 0)[0]) + 1
@@ -809,15 +830,35 @@ class Waypoints(Reference):
             points, non-finite or non-numeric entries, duplicate consecutive points, times not
             increasing.
         """
+        from agvtrack.io import MAX_FILE_BYTES, check_path_length, read_limited
+
         name = os.fspath(path)
         where = f"waypoints file {name!r}"
+        check_path_length("waypoints file", name)
+        data_bytes = read_limited(
+            name,
+            MAX_FILE_BYTES["waypoints"],
+            lambda reason: ConfigError(
+                where,
+                "no such file" if reason == "an existing file" else name,
+                "a readable CSV file" + ("" if reason == "an existing file" else f", {reason}"),
+            ),
+        )
         try:
-            with open(name, newline="", encoding="utf-8") as handle:
-                rows = [row for row in csv.reader(handle) if any(c.strip() for c in row)]
-        except OSError as exc:
-            raise ConfigError(where, exc.strerror or str(exc), "a readable CSV file") from None
+            text = data_bytes.decode("utf-8")
         except UnicodeDecodeError as exc:
             raise ConfigError(where, f"not UTF-8 ({exc.reason})", "a UTF-8 CSV file") from None
+        rows = []
+        try:
+            for row in csv.reader(io.StringIO(text, newline="")):
+                if any(c.strip() for c in row):
+                    rows.append(row)
+                    if len(rows) > MAX_WAYPOINTS + 1:
+                        raise ConfigError(
+                            where,
+                            f"more than {MAX_WAYPOINTS} rows",
+                            f"at most {MAX_WAYPOINTS} waypoints",
+                        )
         except csv.Error as exc:
             raise ConfigError(where, str(exc), "a well-formed CSV file") from None
         if not rows:
@@ -843,6 +884,8 @@ class Waypoints(Reference):
                     ) from None
                 if not math.isfinite(val):
                     raise ConfigError(f"{where} line {lineno} column {c}", text, "a finite number")
+                if c == "t" and val < 0:
+                    raise ConfigError(f"{where} line {lineno} column t", text, "a time >= 0 [s]")
                 data[c].append(val)
         n = len(data["x"])
         if n < 2:

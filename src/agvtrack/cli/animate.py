@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import stat
 from pathlib import Path
 from typing import Annotated
 
@@ -9,7 +10,7 @@ import typer
 
 from agvtrack.cli.app import app, friendly_errors
 from agvtrack.cli.options import count_option, option
-from agvtrack.io import check_path_length
+from agvtrack.io import MAX_FILE_BYTES, check_path_length, format_size
 
 __all__ = ["MAX_DPI", "MAX_FPS", "MIN_DPI", "animate_command"]
 
@@ -17,6 +18,39 @@ __all__ = ["MAX_DPI", "MAX_FPS", "MIN_DPI", "animate_command"]
 MIN_DPI, MAX_DPI = 10, 1000
 #: Largest --fps [1/s].
 MAX_FPS = 1000.0
+
+
+def _check_run_files(run_dir: Path) -> None:
+    """Refuse a run whose files are too large to read, or are not regular files, before any
+    is read (the animation reads them whole)."""
+    from agvtrack.errors import ConfigError
+
+    check_path_length("RUN_DIR", run_dir)
+    if run_dir.is_dir():
+        candidates = [
+            *run_dir.glob("*.npz"),
+            *run_dir.glob("timeseries/*.npz"),
+            run_dir / "timeseries.csv",
+        ]
+    else:
+        candidates = [run_dir]
+    for path in candidates:
+        if not (path.exists() or path.is_symlink()):
+            continue
+        try:
+            info = path.stat()
+        except OSError as exc:
+            raise ConfigError("RUN_DIR", str(path), f"a readable file ({exc.strerror})") from None
+        if not stat.S_ISREG(info.st_mode):
+            raise ConfigError("RUN_DIR", str(path), "a regular file (not a device or pipe)")
+        limit = MAX_FILE_BYTES["csv" if path.suffix == ".csv" else "npz"]
+        if info.st_size > limit:
+            raise ConfigError(
+                "RUN_DIR",
+                str(path),
+                f"a file of at most {format_size(limit)} (this one holds "
+                f"{format_size(info.st_size)})",
+            )
 
 
 @app.command("animate")
@@ -52,7 +86,7 @@ def animate_command(
         raise ConfigError("--fps", fps, f"a number in (0, {MAX_FPS:g}] [1/s]")
     check_path_length("--out", out)
     for run_dir in run_dirs:
-        check_path_length("RUN_DIR", run_dir)
+        _check_run_files(run_dir)
     from agvtrack.report.animation import load_runs, write_animation
 
     select = [name.strip() for name in controllers.split(",")] if controllers else None

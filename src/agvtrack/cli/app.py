@@ -113,6 +113,20 @@ def main(
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+def _os_error_line(exc: OSError) -> str:
+    """One line for an error of the system (a full disk, a file removed meanwhile)."""
+    import errno
+
+    where = f"{exc.filename}: " if exc.filename else ""
+    reason = exc.strerror or str(exc)
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return (
+            f"{where}{reason}: free some space or choose another --out; an output folder "
+            "begun is left as NAME.failed"
+        )
+    return f"{where}{reason}; an output folder begun is left as NAME.failed"
+
+
 def friendly_errors(command: F) -> F:
     """Turn agvtrack's own errors into one line and exit status 2, Ctrl-C into exit 130."""
 
@@ -125,6 +139,13 @@ def friendly_errors(command: F) -> F:
             sys.exit(EXIT_BAD_INPUT)
         except KeyboardInterrupt:
             _exit_interrupted("interrupted (Ctrl-C); an output folder begun is left as NAME.failed")
+        except OSError as exc:
+            if _interrupted():
+                _exit_interrupted(
+                    "interrupted (Ctrl-C); an output folder begun is left as NAME.failed"
+                )
+            print_error(_os_error_line(exc))
+            sys.exit(EXIT_BAD_INPUT)
         except MemoryError:
             print_error(
                 "out of memory: choose a smaller run (shorter duration, fewer samples or "

@@ -95,6 +95,10 @@ def simulate_command(
 ) -> None:
     """Simulate one controller tracking a reference; write CSV, metrics, config and figures."""
     reference: dict[str, Any] = {"name": trajectory}
+    if waypoints is not None and trajectory is not None:
+        raise ConfigError(
+            "--trajectory", trajectory, "no --trajectory with --waypoints (they name the path)"
+        )
     if waypoints is not None:
         reference = {"name": "waypoints", "path": str(waypoints)}
     controller_table: dict[str, Any] = {"name": controller}

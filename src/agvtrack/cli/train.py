@@ -8,6 +8,7 @@ The run folder receives ``network.json`` (:meth:`agvtrack.nn.MLP.save`), ``recor
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 from typing import Annotated
@@ -19,7 +20,7 @@ from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
 from agvtrack.cli.options import Force, OutFolder, count_option, option, seed_option
 from agvtrack.errors import ConfigError
-from agvtrack.io import RunFolder
+from agvtrack.io import MAX_FILE_BYTES, RunFolder, check_path_length, read_limited
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, train
 from agvtrack.optim.lm import DAMPING_RULES
 from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
@@ -98,15 +99,18 @@ def read_columns(
         listed), a row of the wrong length, or a value that is not a finite number (its row
         and column are named).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("--data", str(path), "an existing CSV file")
+    path = check_path_length("--data", path)
+
+    def refuse(reason: str) -> ConfigError:
+        return ConfigError("--data", str(path), reason.replace("file", "CSV file", 1))
+
+    content = read_limited(path, MAX_FILE_BYTES["csv"], refuse)
     try:
-        with path.open(newline="", encoding="utf-8-sig") as handle:
-            # skipinitialspace: `a, "b c"` is the quoted field `b c`, not ` "b c"`
-            reader = csv.reader(handle, skipinitialspace=True)
-            rows = [row for row in reader if any(cell.strip() for cell in row)]
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        text = content.decode("utf-8-sig")
+        # skipinitialspace: `a, "b c"` is the quoted field `b c`, not ` "b c"`
+        reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
+        rows = [row for row in reader if any(cell.strip() for cell in row)]
+    except (UnicodeDecodeError, csv.Error) as exc:
         raise ConfigError("--data", str(path), f"a readable UTF-8 CSV file ({exc})") from None
     if not rows:
         raise ConfigError("--data", str(path), "a CSV file with a header row of column names")
@@ -183,6 +187,10 @@ def train_command(
     """Train an MLP on CSV columns; write network, record, summary and figures to OUT."""
     input_names = parse_names("--inputs", inputs)
     target_names = parse_names("--targets", targets)
+    for field, names in (("--inputs", input_names), ("--targets", target_names)):
+        repeated = sorted({name for name in names if names.count(name) > 1})
+        if repeated:
+            raise ConfigError(field, ",".join(repeated), "distinct column names (one was repeated)")
     sizes = parse_hidden(hidden)
     if algorithm not in ALGORITHMS:
         raise ConfigError("--algorithm", algorithm, f"one of {', '.join(ALGORITHMS)}")

@@ -106,10 +106,15 @@ def per_member_parameter(
     ConfigError
         For an empty or more than 1-D array, a non-finite value or one below the bound.
     """
-    arr = np.asarray(value, dtype=float)
+    rule = "> 0" if positive else ">= 0"
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):  # a string where a number belongs
+        raise ConfigError(
+            name, value, f"a finite number {rule} (or a 1-D array of them, one per member)"
+        ) from None
     bad = not np.all(np.isfinite(arr)) or np.any(arr <= 0 if positive else arr < 0)
     if arr.ndim > 1 or arr.size == 0 or bad:
-        rule = "> 0" if positive else ">= 0"
         raise ConfigError(
             name, value, f"a finite number {rule} (or a 1-D array of them, one per member)"
         )

@@ -35,7 +35,7 @@ from typing import Any, ClassVar, Literal, Self, TypedDict, Unpack, get_args
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack._validate import number_or_array
+from agvtrack._validate import finite, number_or_array
 from agvtrack.control.base import (
     TOPOLOGIES,
     Channel,
@@ -388,7 +388,7 @@ def coerce_gains(name: str, gains: Any, gains_type: type) -> Any:
         unknown = set(gains) - set(allowed)
         if unknown:
             raise ConfigError(f"controller.{name}", sorted(unknown), f"keys among {allowed}")
-        return gains_type(**{k: float(v) for k, v in gains.items()})
+        return gains_type(**{k: finite(f"controller.{name}.{k}", v) for k, v in gains.items()})
     raise ConfigError(
         f"controller.{name}", gains, f"{gains_type.__name__} or a dict of {', '.join(allowed)}"
     )

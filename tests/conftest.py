@@ -40,6 +40,36 @@ class CtrlC:
         )
 
     @staticmethod
+    def catches_sigint(process: "subprocess.Popen[str]") -> bool | None:
+        """Whether the process has a SIGINT handler installed (Linux: ``SigCgt`` in
+        ``/proc/PID/status``), None where that cannot be read."""
+        try:
+            with open(f"/proc/{process.pid}/status", encoding="ascii") as handle:
+                for line in handle:
+                    if line.startswith("SigCgt:"):
+                        return bool(int(line.split()[1], 16) & (1 << (signal.SIGINT - 1)))
+        except OSError:
+            return None
+        return None
+
+    @staticmethod
+    def wait_ready(process: "subprocess.Popen[str]", ready=None, timeout: float = 120.0) -> None:  # noqa: ANN001
+        """Wait until the interpreter handles SIGINT (a press before that ends the process by
+        the signal, status -2, whatever agvtrack does) and ``ready()`` (if given) is true.
+
+        A loaded machine may take seconds to start the interpreter: a fixed delay is not
+        enough, and this waits for the state itself.
+        """
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and process.poll() is None:
+            handled = CtrlC.catches_sigint(process)
+            if handled is not False and (ready is None or ready()):
+                return
+            time.sleep(0.02)
+        assert process.poll() is None, "the process ended before it was ready"
+        raise AssertionError(f"not ready after {timeout} s")
+
+    @staticmethod
     def press(process: "subprocess.Popen[str]", double: bool = False) -> tuple[int, str]:
         """Press Ctrl-C (twice 50 ms apart with ``double``), and again every 3 s while the
         process still runs; return its status and stderr.

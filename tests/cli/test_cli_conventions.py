@@ -275,11 +275,12 @@ def _interrupt(
     args = ["simulate", "--controller", "open_loop", "--voltages", "1,1", "--duration", "400"]
     process = ctrl_c.start([*args, "--out", str(tmp_path / name)], module=module)
     if after is None:
-        deadline = time.monotonic() + 60
-        while not list(tmp_path.glob(f".{name}.*.partial")) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert list(tmp_path.glob(f".{name}.*.partial"))
-        after = 0.5  # inside the run
+        # inside the run: its staging folder holds the manifest (the handler was installed
+        # before the folder was begun)
+        ctrl_c.wait_ready(process, lambda: any(tmp_path.glob(f".{name}.*.partial/{RUN_MANIFEST}")))
+        after = 0.5
+    else:
+        ctrl_c.wait_ready(process)  # the interpreter is up; ``after`` is into its loading
     time.sleep(after)
     return ctrl_c.press(process, double=double)
 

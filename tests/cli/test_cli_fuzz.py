@@ -1,13 +1,19 @@
-"""Generated bad options and configurations for every command: one line, exit status 2.
+"""Properties of every command over generated bad options and configurations: one line, exit 2.
 
-Every case is bad by construction (a value outside what the option allows, a malformed or
-non-UTF-8 file, an unknown key), so a command that accepted one would start real work; the
-assertions are that each answer is a single ``error: ...`` line on standard error, exit status
-2, no traceback, and no complete output folder.
+Every case is bad by construction (a value outside what the option allows, an integer of 2**64,
+a malformed or non-UTF-8 file, an unknown key), so a command that accepted one would start real
+work; the properties are that each answer is a single ``error: ...`` line on standard error,
+exit status 2, no traceback, and nothing left behind: no output folder, no ``NAME.failed``, no
+staging folder.
+
+The default (``repeatable``) profile draws a few dozen cases per property, in-process through
+typer's ``CliRunner``; ``HYPOTHESIS_PROFILE=explore`` draws :data:`EXPLORE_EXAMPLES` (2000) new
+ones per property to hunt for bugs.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 from pathlib import Path
 
@@ -26,7 +32,11 @@ NEGATIVE = st.floats(max_value=-1e-9, allow_nan=False, allow_infinity=False).map
 NOT_POSITIVE = st.one_of(NEGATIVE, st.just("0"), NON_FINITE, NOT_A_NUMBER)
 NOT_NONNEGATIVE = st.one_of(NEGATIVE, NON_FINITE, NOT_A_NUMBER)
 NEGATIVE_INT = st.integers(max_value=-1).map(str)
-NOT_AN_INT = st.one_of(NOT_A_NUMBER, st.sampled_from(["1.5", "1e3"]))
+#: Integers no option takes (2**63 and beyond overflow the int64 every count ends up in).
+HUGE_INT = st.one_of(st.integers(min_value=2**63), st.sampled_from([str(2**64), "10" * 20])).map(
+    str
+)
+NOT_AN_INT = st.one_of(NOT_A_NUMBER, st.sampled_from(["1.5", "1e3", "1e9"]), HUGE_INT)
 NAME = st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=8)
 
 
@@ -51,7 +61,9 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
         "--method": _not(("de", "pso")),
         "--topology": _not(("paper", "mixer")),
         "--popsize": st.one_of(st.integers(max_value=3).map(str), NOT_AN_INT),
-        "--generations": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
+        "--generations": st.one_of(
+            st.integers(max_value=0).map(str), st.integers(min_value=100_001).map(str), NOT_AN_INT
+        ),
         "--seed": st.one_of(NEGATIVE_INT, NOT_AN_INT),
         "--max-gain": NOT_POSITIVE,
         "--heading-noise": NOT_NONNEGATIVE,
@@ -62,19 +74,21 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
         "--duration": st.one_of(NEGATIVE, st.just("0"), st.sampled_from(["nan", "inf"])),
     },
     "train": {
-        "--hidden": st.sampled_from(["0", "-3", "a", "3,,2", "2.5", ""]),
+        "--hidden": st.one_of(st.sampled_from(["0", "-3", "a", "3,,2", "2.5", ""]), HUGE_INT),
         "--transfer": st.one_of(_not(("tansig", "logsig", "purelin")), st.just("tansig")),
         "--algorithm": _not(("lm", "br", "gd", "gdm", "gdx", "rprop", "scg", "bfg", "cgf")),
-        "--epochs": st.one_of(NEGATIVE_INT, NOT_AN_INT),
+        "--epochs": st.one_of(NEGATIVE_INT, st.just("0"), NOT_AN_INT),
         "--goal": NOT_NONNEGATIVE,
         "--max-fail": st.one_of(NEGATIVE, st.just("0"), st.just("nan"), NOT_A_NUMBER),
         "--damping": _not(("matlab", "nielsen", "delayed")),
         "--seed": st.one_of(NEGATIVE_INT, NOT_AN_INT),
-        "--inputs": st.sampled_from(["", "x1,,x2", "nope", "y"]),
+        "--inputs": st.sampled_from(["", "x1,,x2", "nope", "y", "x1,x1"]),
     },
     "reproduce": {"--seed": st.one_of(NEGATIVE_INT, NOT_AN_INT)},
     "robustness": {
-        "--samples": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
+        "--samples": st.one_of(
+            st.integers(max_value=0).map(str), st.integers(min_value=10**7 + 1).map(str), NOT_AN_INT
+        ),
         "--seed": st.one_of(NEGATIVE_INT, NOT_AN_INT),
         "--chunk-size": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
         "--duration": NOT_POSITIVE,
@@ -184,12 +198,15 @@ CSV = "x1,x2,y\n" + "".join(f"{i},{i * i % 7},{i % 3}\n" for i in range(12))
 
 
 def _assert_one_line_error(args: list[str], out: Path) -> None:
+    """``args --out out`` answers one ``error:`` line, exit 2, and leaves nothing at ``out``."""
     result = runner.invoke(app, [*args, "--out", str(out)])
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.exit_code == 2, (args, result.exit_code, result.output)
     assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
     assert "Traceback" not in result.output, args
-    assert not out.exists(), args  # nothing complete (a begun run would be NAME.failed)
+    assert not out.exists(), args  # nothing complete
+    assert not out.with_name(f"{out.name}.failed").exists(), args  # nor a begun run
+    assert not list(out.parent.glob(f".{out.name}.*.partial")), args  # nor its staging
 
 
 def _base(command: str, folder: Path, quick: bool = True) -> list[str]:
@@ -202,8 +219,16 @@ def _base(command: str, folder: Path, quick: bool = True) -> list[str]:
     return [command, *(short.get(command, []) if quick else [])]
 
 
+#: Cases per property with ``HYPOTHESIS_PROFILE=explore`` (and with the default profile).
+EXPLORE_EXAMPLES = 2000
+REPEATABLE_EXAMPLES = 40
+EXPLORE = os.environ.get("HYPOTHESIS_PROFILE") == "explore"
+
 SETTINGS = settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
+    max_examples=EXPLORE_EXAMPLES if EXPLORE else REPEATABLE_EXAMPLES,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    database=None,
 )
 
 

@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from test_cli_fuzz import (
+    HUGE_INT,
     NEGATIVE_INT,
     NOT_A_NUMBER,
     NOT_AN_INT,
@@ -32,15 +33,17 @@ from agvtrack.nn import MLP
 
 BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
     "animate": {
-        "--fps": NOT_POSITIVE,
+        "--fps": st.one_of(NOT_POSITIVE, st.sampled_from(["1e300", "1001"])),
         "--every": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
         "--member": st.one_of(NEGATIVE_INT, NOT_AN_INT, st.just("7")),
-        "--dpi": st.one_of(st.integers(max_value=0).map(str), NOT_AN_INT),
+        "--dpi": st.one_of(
+            st.integers(max_value=9).map(str), st.integers(min_value=1001).map(str), NOT_AN_INT
+        ),
         "--controllers": st.sampled_from(["nope", "pid,nope"]),
     },
     "export": {
         "--format": _not(("onnx", "c", "mat")),
-        "--name": st.sampled_from(["1abc", "a-b", "", "int", "a b"]),
+        "--name": st.one_of(st.sampled_from(["1abc", "a-b", "", "int", "a b"]), st.just("n" * 300)),
     },
     "benchmark": {
         "--controllers": st.sampled_from(["", "pid,,fopid", "bang_bang", " , "]),
@@ -53,7 +56,7 @@ BAD_OPTIONS: dict[str, dict[str, st.SearchStrategy[str]]] = {
     },
     "train-tracker": {
         "--seed": st.one_of(NEGATIVE_INT, NOT_AN_INT),
-        "--closed-loop-iterations": st.one_of(NEGATIVE_INT, NOT_AN_INT, NOT_A_NUMBER),
+        "--closed-loop-iterations": st.one_of(NEGATIVE_INT, NOT_AN_INT, NOT_A_NUMBER, HUGE_INT),
         "--teacher-gain": st.sampled_from(
             ["q_along", "q_along=x", "=3", "kx=0", "kx=-2", "bogus=2", "kx=nan", "q_along=30"]
         ),

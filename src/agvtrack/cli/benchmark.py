@@ -15,6 +15,7 @@ from agvtrack.cli.options import (
     Force,
     OutFolder,
     Scheduler,
+    count_option,
     duration_option,
     option,
     quick_option,
@@ -58,9 +59,13 @@ def benchmark_command(
     controllers: Annotated[
         str | None, option("Comma-separated controllers (default: every one but open_loop).")
     ] = None,
-    seeds: Annotated[int | None, option("Seeds per stochastic scenario (default 10).")] = None,
+    seeds: Annotated[
+        int | None, count_option("Seeds per stochastic scenario (default 10).", 1, 100_000)
+    ] = None,
     duration: Annotated[float | None, duration_option("caps every run; for smoke tests")] = None,
-    chunk_size: Annotated[int | None, option("Seeds per task, a multiple of 5 (default 5).")] = 5,
+    chunk_size: Annotated[
+        int | None, count_option("Seeds per task, a multiple of 5 (default 5).", 1, 100_000)
+    ] = 5,
     scheduler: Scheduler = None,
     tracker_weights: Annotated[
         Path | None, option("nn_tracker weights file (default: the shipped ones).")

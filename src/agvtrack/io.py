@@ -374,8 +374,9 @@ class RunFolder:
     the run, that holds the manifest :data:`RUN_MANIFEST` (schema version, command, date). On
     success it becomes ``NAME``; on an exception (``KeyboardInterrupt`` included) it is renamed
     ``NAME.failed`` with ``FAILED.txt`` holding the error, and the exception propagates. A
-    :class:`~agvtrack.errors.ConfigError` raised before anything was written in it (a bad
-    option a command checks only once it runs) leaves no folder at all.
+    :class:`~agvtrack.errors.ConfigError` or :class:`~agvtrack.errors.ModelFileError` raised
+    before anything was written in it (a bad option or input file a command checks only once
+    it runs) leaves no folder at all.
 
     What may be replaced (checked by :meth:`check`, before any work):
 
@@ -594,8 +595,8 @@ class RunFolder:
     def _fail(self, exc_type: type[BaseException], exc: BaseException | None) -> None:
         from agvtrack.errors import ConfigError
 
-        if issubclass(exc_type, ConfigError) and self._nothing_written():
-            # a bad option found by a check inside the block: nothing began, nothing to keep
+        if issubclass(exc_type, ConfigError | ModelFileError) and self._nothing_written():
+            # a bad option or input file found inside the block: nothing began, nothing to keep
             _remove_tree(self.partial)
             return
         message = "interrupted (Ctrl-C)" if exc_type is KeyboardInterrupt else str(exc)

@@ -206,4 +206,15 @@ def tracker_settings(
     if settings.start_weights is not None and not Path(settings.start_weights).is_file():
         field = "--start-weights" if start_weights is not None else "tracker.start_weights"
         raise ConfigError(field, settings.start_weights, "an existing weights file")
+    if settings.start_weights is not None:
+        from agvtrack.control.nn_tracker import load_weights
+        from agvtrack.errors import ModelFileError
+
+        field = "--start-weights" if start_weights is not None else "tracker.start_weights"
+        try:  # read now, so that a bad file is refused before the output folder exists
+            load_weights(settings.start_weights)
+        except ModelFileError as exc:
+            raise ConfigError(
+                field, settings.start_weights, f"a tracker weights file ({exc})"
+            ) from None
     return settings

@@ -98,8 +98,12 @@ def _toml(table: dict[str, object], name: str = "tracker") -> str:
 def test_every_field_of_the_file_reaches_the_settings(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    start = tmp_path / "start.json"
-    start.write_text("{}")
+    from importlib import resources
+
+    from agvtrack.control.nn_tracker import SHIPPED_WEIGHTS
+
+    start = tmp_path / "start.json"  # a real weights file: it is read before the run
+    start.write_bytes((resources.files("agvtrack") / "data" / SHIPPED_WEIGHTS).read_bytes())
     table: dict[str, object] = {
         "seed": 4,
         "hidden": 5,

@@ -356,3 +356,17 @@ def test_from_csv_refuses_devices_and_negative_times(tmp_path):
     path.write_text("x,y,t\n0,0,-2\n1,0,1\n2,1,2\n")
     with pytest.raises(ConfigError, match="line 2 column t: got '-2'; expected a time >= 0"):
         Waypoints.from_csv(path)
+
+
+def test_a_path_that_doubles_back_between_samples_is_refused(tmp_path):
+    from agvtrack.trajectory import Waypoints
+
+    # back and forth on a line: the spline turns back between grid points, never exactly at one
+    with pytest.raises(ConfigError, match="doubles back on itself"):
+        Waypoints([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(ConfigError, match="keeps moving"):
+        Waypoints([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [1.0, 0.0]], times=[0.0, 1.0, 2.0, 3.5])
+    path = tmp_path / "w.csv"
+    path.write_text("x,y\n0,0\n1,0\n0,0\n1,0\n0,0\n1,0\n")
+    with pytest.raises(ConfigError, match="doubles back on itself"):
+        Waypoints.from_csv(path)

@@ -620,6 +620,16 @@ def _validate_points(points: Any, where: str) -> Array:
     return pts
 
 
+def _tangent_reversal(velocity: Array) -> int | None:
+    """Index of the first sample after which the direction of ``velocity`` (shape (n, 2))
+    turns by more than 120 degrees to the next sample, or None."""
+    norm = np.linalg.norm(velocity, axis=-1)
+    unit = velocity / np.where(norm > 0, norm, 1.0)[:, None]
+    cosine = np.sum(unit[:-1] * unit[1:], axis=-1)
+    sharp = np.flatnonzero(cosine < -0.5)
+    return int(sharp[0]) if sharp.size else None
+
+
 class Waypoints(Reference):
     """A smooth path through user waypoints.
 
@@ -751,10 +761,15 @@ class Waypoints(Reference):
         speed = np.linalg.norm(self._spline(nodes, 1), axis=-1)
         # A path that doubles back on itself (a hairpin) has a cusp, typically exactly at a
         # waypoint, which the quadrature nodes never hit: check the grid points too.
-        grid_speed = np.linalg.norm(self._spline(grid, 1), axis=-1)
+        grid_velocity = self._spline(grid, 1)
+        grid_speed = np.linalg.norm(grid_velocity, axis=-1)
         slowest = min(float(np.min(speed)), float(np.min(grid_speed)))
-        if not slowest > 1e-6 * float(np.max(speed)):
-            k = int(np.argmin(grid_speed)) // _SUBDIV
+        # A cusp between two grid points shows as the tangent turning almost back on itself
+        # from one grid point to the next (a smooth path turns a few degrees there).
+        reversal = _tangent_reversal(grid_velocity)
+        if reversal is not None or not slowest > 1e-6 * float(np.max(speed)):
+            at = int(np.argmin(grid_speed)) if reversal is None else reversal
+            k = at // _SUBDIV
             raise ConfigError(
                 where,
                 self.points.tolist(),
@@ -790,7 +805,10 @@ class Waypoints(Reference):
         speed = np.linalg.norm(vel, axis=-1)
         scale = np.max(speed)
         k = int(np.argmin(speed))
-        if speed[k] < 1e-6 * scale:
+        reversal = _tangent_reversal(vel)  # a stop between two samples: the path turns back
+        if reversal is not None:
+            k = reversal
+        if reversal is not None or speed[k] < 1e-6 * scale:
             raise ConfigError(
                 where,
                 self.times.tolist(),

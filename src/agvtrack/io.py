@@ -207,13 +207,14 @@ def check_path_length(field: str, path: str | os.PathLike[str]) -> Path:
 
 
 #: Largest file of each kind agvtrack reads whole [bytes]; a larger one is refused before it is
-#: read. ``csv`` covers training data and a run folder's ``timeseries.csv`` (about 1.7 million
-#: rows, 4.7 h at 100 Hz), ``npz`` a saved simulation result.
+#: read. ``json`` covers networks and tracker weights, ``csv`` training data and a run
+#: folder's ``timeseries.csv`` (about 850,000 rows, 2.4 h at 100 Hz; parsing text takes several
+#: times its size in memory), ``npz`` a saved simulation result.
 MAX_FILE_BYTES: dict[str, int] = {
     "toml": 1 << 20,
-    "json": 256 << 20,
+    "json": 64 << 20,
     "waypoints": 16 << 20,
-    "csv": 256 << 20,
+    "csv": 128 << 20,
     "npz": 4 << 30,
 }
 #: Deepest nesting of tables and arrays in a TOML or JSON file agvtrack reads.
@@ -254,12 +255,13 @@ def read_limited(
         raise error("a file (this is a folder)") from None
     except OSError as exc:
         raise error(f"a readable file ({exc.strerror or exc})") from None
-    with os.fdopen(fd, "rb") as handle:
-        info = os.fstat(fd)
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
         if stat.S_ISDIR(info.st_mode):
             raise error("a file (this is a folder)")
-        if not stat.S_ISREG(info.st_mode):
-            raise error("a regular file (not a device, pipe or socket)")
+        raise error("a regular file (not a device, pipe or socket)")
+    with os.fdopen(fd, "rb") as handle:
         if info.st_size > limit:
             size = format_size(info.st_size)
             raise error(f"a file of at most {format_size(limit)} (this one holds {size})")

@@ -276,3 +276,58 @@ def test_over_long_paths_are_refused_naming_the_option(tmp_path: Path, path: str
     with pytest.raises(ConfigError, match=r"^--out: .*a path of at most 4000 bytes"):
         RunFolder(tmp_path / path).__enter__()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_read_limited_reads_no_more_than_the_limit(tmp_path: Path) -> None:
+    from agvtrack.io import read_limited
+
+    def refuse(reason: str) -> ConfigError:
+        return ConfigError("--x", "f", reason)
+
+    path = tmp_path / "f"
+    path.write_bytes(b"12345")
+    assert read_limited(path, 5, refuse) == b"12345"
+    with pytest.raises(ConfigError, match="a file of at most 4 bytes"):
+        read_limited(path, 4, refuse)
+    with pytest.raises(ConfigError, match="a regular file"):
+        read_limited("/dev/zero", 1 << 20, refuse)
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    with pytest.raises(ConfigError, match="a regular file"):  # at once: no writer is awaited
+        read_limited(fifo, 1 << 20, refuse)
+    with pytest.raises(ConfigError, match="an existing file"):
+        read_limited(tmp_path / "missing", 10, refuse)
+    with pytest.raises(ConfigError, match="this is a folder"):
+        read_limited(tmp_path, 10, refuse)
+
+
+def test_json_and_toml_nested_too_deep_are_refused(tmp_path: Path) -> None:
+    from agvtrack.config import read_toml
+    from agvtrack.io import MAX_NESTING
+
+    fine = tmp_path / "fine.json"
+    fine.write_text(json.dumps({"kind": "k", "schema_version": 1, "x": [[1]] * 3}))
+    assert read_json(fine, kind="k")["x"] == [[1]] * 3
+    for depth in (MAX_NESTING + 1, 100_000):  # the second is beyond Python's recursion limit
+        deep = tmp_path / f"deep{depth}.json"
+        deep.write_text(
+            '{"kind": "k", "schema_version": 1, "x": ' + "[" * depth + "]" * depth + "}"
+        )
+        with pytest.raises(ModelFileError, match=f"nested at most {MAX_NESTING} levels"):
+            read_json(deep, kind="k")
+    toml = tmp_path / "deep.toml"
+    toml.write_text("a = " + "[" * 3000 + "]" * 3000 + "\n")
+    with pytest.raises(ConfigError, match=f"^--config: .*nested at most {MAX_NESTING} levels"):
+        read_toml(toml)
+    with pytest.raises(ConfigError, match="^--config: .*regular file"):
+        read_toml("/dev/zero")
+
+
+def test_an_oversized_json_is_refused_before_it_is_read(tmp_path: Path) -> None:
+    from agvtrack.io import MAX_FILE_BYTES
+
+    big = tmp_path / "big.json"
+    with open(big, "wb") as handle:
+        handle.truncate(MAX_FILE_BYTES["json"] + 1)  # sparse
+    with pytest.raises(ModelFileError, match="a file of at most 64 MiB"):
+        read_json(big, kind="mlp")

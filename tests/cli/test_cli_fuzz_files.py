@@ -94,7 +94,8 @@ def _hostile(folder: Path, kind: str, expects: str, data: st.DataObject) -> Path
             handle.truncate(limit + 1)  # sparse: costs no disk
         return path
     if kind == "binary":
-        content = data.draw(st.binary(min_size=1, max_size=64))
+        # a NUL first: whitespace-only bytes would be a valid, empty configuration
+        content = b"\x00" + data.draw(st.binary(max_size=64))
     elif kind == "not_utf8":
         content = b"\xff\xfe" + data.draw(st.binary(max_size=32))
     elif kind == "deep":

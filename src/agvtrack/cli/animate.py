@@ -43,6 +43,10 @@ def _check_run_files(run_dir: Path) -> None:
             raise ConfigError("RUN_DIR", str(path), f"a readable file ({exc.strerror})") from None
         if not stat.S_ISREG(info.st_mode):
             raise ConfigError("RUN_DIR", str(path), "a regular file (not a device or pipe)")
+        if info.st_size == 0:  # numpy would warn on standard error before refusing it
+            raise ConfigError(
+                "RUN_DIR", str(path), "a file written by agvtrack (this one is empty)"
+            )
         limit = MAX_FILE_BYTES["csv" if path.suffix == ".csv" else "npz"]
         if info.st_size > limit:
             raise ConfigError(

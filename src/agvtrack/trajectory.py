@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import inspect
+import io
 import math
 import os
 from abc import ABC, abstractmethod
@@ -576,8 +577,17 @@ _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 _SUBDIV = 16  # arc-length table points per spline segment
 
 
+#: Largest |x|, |y| of a waypoint [m] and largest waypoint time [s]: beyond these the spline's
+#: arithmetic overflows or loses the centimetres a tracking error is measured in.
+MAX_WAYPOINT_COORDINATE = 1e6
+MAX_WAYPOINT_TIME = 1e7
+#: Most waypoints of one path (the arc-length tables grow 16 entries per waypoint).
+MAX_WAYPOINTS = 100_000
+
+
 def _validate_points(points: Any, where: str) -> Array:
-    """(n, 2) finite points, n >= 2, no two consecutive equal; ConfigError naming ``where``."""
+    """(n, 2) finite points, 2 <= n <= :data:`MAX_WAYPOINTS`, |x|, |y| <=
+    :data:`MAX_WAYPOINT_COORDINATE`, no two consecutive equal; ConfigError naming ``where``."""
     try:
         pts = np.array(points, dtype=np.float64)
     except (TypeError, ValueError):
@@ -590,6 +600,14 @@ def _validate_points(points: Any, where: str) -> Array:
     if np.any(bad):
         k = int(np.argwhere(bad)[0][0])
         raise ConfigError(f"{where}[{k}]", pts[k].tolist(), "finite x and y")
+    if pts.shape[0] > MAX_WAYPOINTS:
+        raise ConfigError(where, f"{pts.shape[0]} points", f"at most {MAX_WAYPOINTS} waypoints")
+    big = np.abs(pts) > MAX_WAYPOINT_COORDINATE
+    if np.any(big):
+        k = int(np.argwhere(big)[0][0])
+        raise ConfigError(
+            f"{where}[{k}]", pts[k].tolist(), f"|x|, |y| <= {MAX_WAYPOINT_COORDINATE:g} [m]"
+        )
     step = np.hypot(*np.diff(pts, axis=0).T)
     dup = np.flatnonzero(step == 0)
     if dup.size:
@@ -600,6 +618,16 @@ def _validate_points(points: Any, where: str) -> Array:
             f"a point different from the previous one (duplicate of waypoint {k - 1})",
         )
     return pts
+
+
+def _tangent_reversal(velocity: Array) -> int | None:
+    """Index of the first sample after which the direction of ``velocity`` (shape (n, 2))
+    turns by more than 120 degrees to the next sample, or None."""
+    norm = np.linalg.norm(velocity, axis=-1)
+    unit = velocity / np.where(norm > 0, norm, 1.0)[:, None]
+    cosine = np.sum(unit[:-1] * unit[1:], axis=-1)
+    sharp = np.flatnonzero(cosine < -0.5)
+    return int(sharp[0]) if sharp.size else None
 
 
 class Waypoints(Reference):
@@ -670,9 +698,12 @@ class Waypoints(Reference):
             tt = np.array(times, dtype=np.float64)
             if tt.shape != (pts.shape[0],):
                 raise ConfigError(tw, f"shape {tt.shape}", f"one time per waypoint ({len(pts)})")
-            if not np.all(np.isfinite(tt)):
-                k = int(np.flatnonzero(~np.isfinite(tt))[0])
-                raise ConfigError(f"{tw}[{k}]", float(tt[k]), "a finite time [s]")
+            bad = ~(np.isfinite(tt) & (tt >= 0) & (tt <= MAX_WAYPOINT_TIME))
+            if np.any(bad):
+                k = int(np.flatnonzero(bad)[0])
+                raise ConfigError(
+                    f"{tw}[{k}]", float(tt[k]), f"a time in [0, {MAX_WAYPOINT_TIME:g}] [s]"
+                )
             dt = np.diff(tt)
             if np.any(dt <= 0):
                 k = int(np.flatnonzero(dt <= 0)[0]) + 1
@@ -730,10 +761,15 @@ class Waypoints(Reference):
         speed = np.linalg.norm(self._spline(nodes, 1), axis=-1)
         # A path that doubles back on itself (a hairpin) has a cusp, typically exactly at a
         # waypoint, which the quadrature nodes never hit: check the grid points too.
-        grid_speed = np.linalg.norm(self._spline(grid, 1), axis=-1)
+        grid_velocity = self._spline(grid, 1)
+        grid_speed = np.linalg.norm(grid_velocity, axis=-1)
         slowest = min(float(np.min(speed)), float(np.min(grid_speed)))
-        if not slowest > 1e-6 * float(np.max(speed)):
-            k = int(np.argmin(grid_speed)) // _SUBDIV
+        # A cusp between two grid points shows as the tangent turning almost back on itself
+        # from one grid point to the next (a smooth path turns a few degrees there).
+        reversal = _tangent_reversal(grid_velocity)
+        if reversal is not None or not slowest > 1e-6 * float(np.max(speed)):
+            at = int(np.argmin(grid_speed)) if reversal is None else reversal
+            k = at // _SUBDIV
             raise ConfigError(
                 where,
                 self.points.tolist(),
@@ -769,7 +805,10 @@ class Waypoints(Reference):
         speed = np.linalg.norm(vel, axis=-1)
         scale = np.max(speed)
         k = int(np.argmin(speed))
-        if speed[k] < 1e-6 * scale:
+        reversal = _tangent_reversal(vel)  # a stop between two samples: the path turns back
+        if reversal is not None:
+            k = reversal
+        if reversal is not None or speed[k] < 1e-6 * scale:
             raise ConfigError(
                 where,
                 self.times.tolist(),
@@ -809,15 +848,35 @@ class Waypoints(Reference):
             points, non-finite or non-numeric entries, duplicate consecutive points, times not
             increasing.
         """
+        from agvtrack.io import MAX_FILE_BYTES, check_path_length, read_limited
+
         name = os.fspath(path)
         where = f"waypoints file {name!r}"
+        check_path_length("waypoints file", name)
+        data_bytes = read_limited(
+            name,
+            MAX_FILE_BYTES["waypoints"],
+            lambda reason: ConfigError(
+                where,
+                "no such file" if reason == "an existing file" else name,
+                "a readable CSV file" + ("" if reason == "an existing file" else f", {reason}"),
+            ),
+        )
         try:
-            with open(name, newline="", encoding="utf-8") as handle:
-                rows = [row for row in csv.reader(handle) if any(c.strip() for c in row)]
-        except OSError as exc:
-            raise ConfigError(where, exc.strerror or str(exc), "a readable CSV file") from None
+            text = data_bytes.decode("utf-8")
         except UnicodeDecodeError as exc:
             raise ConfigError(where, f"not UTF-8 ({exc.reason})", "a UTF-8 CSV file") from None
+        rows = []
+        try:
+            for row in csv.reader(io.StringIO(text, newline="")):
+                if any(c.strip() for c in row):
+                    rows.append(row)
+                    if len(rows) > MAX_WAYPOINTS + 1:
+                        raise ConfigError(
+                            where,
+                            f"more than {MAX_WAYPOINTS} rows",
+                            f"at most {MAX_WAYPOINTS} waypoints",
+                        )
         except csv.Error as exc:
             raise ConfigError(where, str(exc), "a well-formed CSV file") from None
         if not rows:
@@ -843,6 +902,8 @@ class Waypoints(Reference):
                     ) from None
                 if not math.isfinite(val):
                     raise ConfigError(f"{where} line {lineno} column {c}", text, "a finite number")
+                if c == "t" and val < 0:
+                    raise ConfigError(f"{where} line {lineno} column t", text, "a time >= 0 [s]")
                 data[c].append(val)
         n = len(data["x"])
         if n < 2:

@@ -8,6 +8,7 @@ The run folder receives ``network.json`` (:meth:`agvtrack.nn.MLP.save`), ``recor
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 from typing import Annotated
@@ -17,14 +18,27 @@ import typer
 
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, option, seed_option
+from agvtrack.cli.options import Force, OutFolder, count_option, option, seed_option
 from agvtrack.errors import ConfigError
-from agvtrack.io import RunFolder
+from agvtrack.io import MAX_FILE_BYTES, RunFolder, check_path_length, read_limited
 from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, Division, LMOptions, Stop, train
 from agvtrack.optim.lm import DAMPING_RULES
 from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
 
-__all__ = ["parse_hidden", "parse_names", "read_columns", "train_command"]
+__all__ = [
+    "MAX_EPOCHS",
+    "MAX_HIDDEN",
+    "parse_hidden",
+    "parse_names",
+    "read_columns",
+    "train_command",
+]
+
+#: Largest --epochs.
+MAX_EPOCHS = 10_000_000
+#: Largest size of one hidden layer (--hidden), and most hidden layers.
+MAX_HIDDEN = 10_000
+MAX_HIDDEN_LAYERS = 100
 
 
 def parse_names(field: str, text: str) -> list[str]:
@@ -42,7 +56,10 @@ def parse_hidden(values: list[str] | None) -> list[int]:
     """
     if not values:
         return [10]
-    allowed = "positive integers, e.g. --hidden 7, --hidden 7 --hidden 5 or --hidden 7,5"
+    allowed = (
+        f"positive integers <= {MAX_HIDDEN}, at most {MAX_HIDDEN_LAYERS} layers, e.g. "
+        "--hidden 7, --hidden 7 --hidden 5 or --hidden 7,5"
+    )
     sizes: list[int] = []
     for value in values:
         for part in str(value).split(","):
@@ -51,9 +68,11 @@ def parse_hidden(values: list[str] | None) -> list[int]:
                 size = int(part)
             except ValueError:
                 raise ConfigError("--hidden", value, allowed) from None
-            if size < 1:
+            if not 1 <= size <= MAX_HIDDEN:
                 raise ConfigError("--hidden", value, allowed)
             sizes.append(size)
+    if len(sizes) > MAX_HIDDEN_LAYERS:
+        raise ConfigError("--hidden", ",".join(map(str, sizes[:5])) + ",...", allowed)
     return sizes
 
 
@@ -80,15 +99,18 @@ def read_columns(
         listed), a row of the wrong length, or a value that is not a finite number (its row
         and column are named).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("--data", str(path), "an existing CSV file")
+    path = check_path_length("--data", path)
+
+    def refuse(reason: str) -> ConfigError:
+        return ConfigError("--data", str(path), reason.replace("file", "CSV file", 1))
+
+    content = read_limited(path, MAX_FILE_BYTES["csv"], refuse)
     try:
-        with path.open(newline="", encoding="utf-8-sig") as handle:
-            # skipinitialspace: `a, "b c"` is the quoted field `b c`, not ` "b c"`
-            reader = csv.reader(handle, skipinitialspace=True)
-            rows = [row for row in reader if any(cell.strip() for cell in row)]
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        text = content.decode("utf-8-sig")
+        # skipinitialspace: `a, "b c"` is the quoted field `b c`, not ` "b c"`
+        reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
+        rows = [row for row in reader if any(cell.strip() for cell in row)]
+    except (UnicodeDecodeError, csv.Error) as exc:
         raise ConfigError("--data", str(path), f"a readable UTF-8 CSV file ({exc})") from None
     if not rows:
         raise ConfigError("--data", str(path), "a CSV file with a header row of column names")
@@ -146,7 +168,7 @@ def train_command(
         ),
     ] = None,
     algorithm: Annotated[str, option(f"Training algorithm: {', '.join(ALGORITHMS)}.")] = "lm",
-    epochs: Annotated[int, option("Maximum number of epochs.")] = 1000,
+    epochs: Annotated[int, count_option("Maximum number of epochs.", 1, MAX_EPOCHS)] = 1000,
     goal: Annotated[float, option("Performance goal (MSE, target units²).")] = 0.0,
     max_fail: Annotated[
         float | None, option("Validation failures before stopping (6; inf for br).")
@@ -165,6 +187,10 @@ def train_command(
     """Train an MLP on CSV columns; write network, record, summary and figures to OUT."""
     input_names = parse_names("--inputs", inputs)
     target_names = parse_names("--targets", targets)
+    for field, names in (("--inputs", input_names), ("--targets", target_names)):
+        repeated = sorted({name for name in names if names.count(name) > 1})
+        if repeated:
+            raise ConfigError(field, ",".join(repeated), "distinct column names (one was repeated)")
     sizes = parse_hidden(hidden)
     if algorithm not in ALGORITHMS:
         raise ConfigError("--algorithm", algorithm, f"one of {', '.join(ALGORITHMS)}")
@@ -187,7 +213,7 @@ def train_command(
     if algorithm != "lm" and (damping != "matlab" or geodesic):
         option = "--damping" if damping != "matlab" else "--geodesic"
         raise ConfigError(option, damping if damping != "matlab" else geodesic, "--algorithm lm")
-    check.integer("--epochs", epochs, minimum=0)
+    check.integer("--epochs", epochs, minimum=1, maximum=MAX_EPOCHS)
     check.integer("--seed", seed, minimum=0)
     check.nonnegative("--goal", goal, "target units²")
     if max_fail is not None and not max_fail > 0:

@@ -10,12 +10,24 @@ from typing import Annotated
 
 from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
-from agvtrack.cli.options import Force, OutFolder, duration_option, option, seed_option
+from agvtrack.cli.options import (
+    Force,
+    OutFolder,
+    count_option,
+    duration_option,
+    option,
+    seed_option,
+)
 from agvtrack.defaults import GAIN_BOUND, HEADING_NOISE, SPEED_NOISE, VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.io import RunFolder
 
-__all__ = ["tune_command"]
+__all__ = ["MAX_GENERATIONS", "MAX_POPSIZE", "tune_command"]
+
+#: Largest --popsize (each member is one closed-loop simulation per generation).
+MAX_POPSIZE = 10_000
+#: Largest --generations.
+MAX_GENERATIONS = 100_000
 
 
 @app.command("tune")
@@ -25,8 +37,10 @@ def tune_command(
     topology: Annotated[str, option("Loop topology: paper or mixer.")] = "paper",
     cost: Annotated[str, option("Criterion: itae, ise, iae or itse.")] = "itae",
     method: Annotated[str, option("Search: de or pso.")] = "de",
-    popsize: Annotated[int, option("Population size.")] = 40,
-    generations: Annotated[int, option("Generations.")] = 60,
+    popsize: Annotated[
+        int, count_option("Population size (de: >= 4, pso: >= 2).", 2, MAX_POPSIZE)
+    ] = 40,
+    generations: Annotated[int, count_option("Generations.", 1, MAX_GENERATIONS)] = 60,
     seed: Annotated[int, seed_option("the search")] = 0,
     effort_weight: Annotated[
         float, option("Weight on the integral of E_R² + E_L² \\[V² s].")
@@ -52,16 +66,28 @@ def tune_command(
     force: Force = False,
 ) -> None:
     """Tune a two-loop PID or FOPID on the paper's circle; write gains, history and figures."""
+    from agvtrack.control.base import TOPOLOGIES
     from agvtrack.tuning import (
+        COSTS,
         KINDS,
+        METHODS,
         SearchOptions,
         TuningProblem,
         default_bounds,
         tune_controller,
     )
 
+    # every option is checked here, before the output folder exists
     if controller not in KINDS:
         raise ConfigError("--controller", controller, f"one of {list(KINDS)}")
+    if topology not in TOPOLOGIES:
+        raise ConfigError("--topology", topology, f"one of {list(TOPOLOGIES)}")
+    if cost not in COSTS:
+        raise ConfigError("--cost", cost, f"one of {list(COSTS)}")
+    if method not in METHODS:
+        raise ConfigError("--method", method, f"one of {list(METHODS)}")
+    smallest = 4 if method == "de" else 2
+    check.integer(f"--popsize (--method {method})", popsize, smallest, MAX_POPSIZE)
     check.positive("--max-gain", max_gain)
     check.nonnegative("--heading-noise", heading_noise, "rad")
     check.nonnegative("--speed-noise", speed_noise, "m/s")
@@ -74,6 +100,24 @@ def tune_command(
     noise = (0.0, 0.0, float(heading_noise), float(speed_noise), 0.0)
     bounds = default_bounds(controller)
     bounds[bounds[:, 1] == GAIN_BOUND, 1] = max_gain
+    problem = TuningProblem(
+        kind=controller,
+        topology=topology,
+        cost=cost,
+        effort_weight=effort_weight,
+        position_weight=position_weight,
+        voltage_cap=voltage_cap,
+        duration=duration,
+        measurement_noise=noise,
+    )
+    search = SearchOptions(
+        method=method,
+        popsize=popsize,
+        generations=generations,
+        seed=seed,
+        bounds=bounds,
+        refine=refine,
+    )
     from agvtrack.progress import progress_bar
 
     bar = progress_bar("best_cost", console=console, transient=True)
@@ -92,24 +136,6 @@ def tune_command(
 
     with RunFolder(out, force=force, command="tune") as folder:
         with bar:
-            problem = TuningProblem(
-                kind=controller,
-                topology=topology,
-                cost=cost,
-                effort_weight=effort_weight,
-                position_weight=position_weight,
-                voltage_cap=voltage_cap,
-                duration=duration,
-                measurement_noise=noise,
-            )
-            search = SearchOptions(
-                method=method,
-                popsize=popsize,
-                generations=generations,
-                seed=seed,
-                bounds=bounds,
-                refine=refine,
-            )
             result = tune_controller(problem, search, progress=progress)
         if not math.isfinite(result.cost):
             raise ConfigError(

@@ -3,7 +3,8 @@
 Trains a 3-7-1 tansig/purelin network on P samples of y = sin(x1) + 0.5·x2·x3, x ∈ [−1, 1]³,
 with ``agvtrack.nn.train(..., evaluation={"memory": "full" | "lean"})``, each mode in its own
 child process so that the peak resident set size
-(``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss``) belongs to that mode alone. Also reports the per-epoch cost on the 4000-sample problem (2800 training
+(``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss``) belongs to that mode alone. Also reports
+the per-epoch cost on the 4000-sample problem (2800 training
 samples after the 70/15/15 division).
 
 Usage::

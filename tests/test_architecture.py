@@ -41,16 +41,13 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "progress",
         "_interrupts",
         "workers",
+        "_env_registration",
     ),
 )
 LONGEST_FUNCTION = 150  # lines, decorators excluded, docstring included
 
-#: Files other branches are rewriting; the marks go when those branches are merged.
+#: Files another branch is rewriting; the mark goes when that branch is merged.
 _KERNELS = "sim/kernels.py and sim/neural_kernels.py pack concrete controllers; rewritten elsewhere"
-_LONG_ELSEWHERE = {
-    "optim/lm.py": "_solve and levenberg_marquardt; optim/lm.py rewritten elsewhere",
-    "nn/train.py": "train (248 lines); nn/train.py rewritten elsewhere",
-}
 
 
 @dataclass(frozen=True)
@@ -258,16 +255,6 @@ def _long_functions(path: Path) -> list[str]:
     return long
 
 
-def _function_length_cases() -> list:
-    cases = []
-    for path in _sources():
-        relative = path.relative_to(PACKAGE).as_posix()
-        reason = _LONG_ELSEWHERE.get(relative)
-        marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-        cases.append(pytest.param(path, id=relative, marks=marks))
-    return cases
-
-
-@pytest.mark.parametrize("path", _function_length_cases())
+@pytest.mark.parametrize("path", _sources(), ids=lambda path: path.relative_to(PACKAGE).as_posix())
 def test_no_function_is_over_150_lines(path: Path) -> None:
     assert _long_functions(path) == []

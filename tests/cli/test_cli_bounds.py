@@ -85,10 +85,11 @@ def test_over_long_out_paths_are_one_line(tmp_path: Path, path: str) -> None:
 @pytest.mark.parametrize(
     ("args", "option"),
     [
-        (["tune", "--method", "de", "--popsize", "3"], "--popsize (--method de)"),
-        (["tune", "--cost", "mse"], "--cost"),
-        (["tune", "--method", "nelder-mead"], "--method"),
-        (["tune", "--topology", "crossed"], "--topology"),
+        # the tuning problem and search check these when built, with the names of tuning's API
+        (["tune", "--method", "de", "--popsize", "3"], "tune.popsize"),
+        (["tune", "--cost", "mse"], "tune.cost"),
+        (["tune", "--method", "nelder-mead"], "tune.method"),
+        (["tune", "--topology", "crossed"], "tune.topology"),
         (["robustness", "--voltage-limit", "-1", "--samples", "2"], "voltage_limit"),
         (["robustness", "--scheduler", "local-cluster:x"], "--scheduler"),
     ],

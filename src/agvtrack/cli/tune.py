@@ -66,28 +66,18 @@ def tune_command(
     force: Force = False,
 ) -> None:
     """Tune a two-loop PID or FOPID on the paper's circle; write gains, history and figures."""
-    from agvtrack.control.base import TOPOLOGIES
     from agvtrack.tuning import (
-        COSTS,
         KINDS,
-        METHODS,
         SearchOptions,
         TuningProblem,
         default_bounds,
         tune_controller,
     )
 
-    # every option is checked here, before the output folder exists
+    # every option is checked here (the problem and the search check theirs when built),
+    # before the output folder exists
     if controller not in KINDS:
         raise ConfigError("--controller", controller, f"one of {list(KINDS)}")
-    if topology not in TOPOLOGIES:
-        raise ConfigError("--topology", topology, f"one of {list(TOPOLOGIES)}")
-    if cost not in COSTS:
-        raise ConfigError("--cost", cost, f"one of {list(COSTS)}")
-    if method not in METHODS:
-        raise ConfigError("--method", method, f"one of {list(METHODS)}")
-    smallest = 4 if method == "de" else 2
-    check.integer(f"--popsize (--method {method})", popsize, smallest, MAX_POPSIZE)
     check.positive("--max-gain", max_gain)
     check.nonnegative("--heading-noise", heading_noise, "rad")
     check.nonnegative("--speed-noise", speed_noise, "m/s")

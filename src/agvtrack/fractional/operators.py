@@ -357,6 +357,15 @@ class GLStream:
             self._w_rev = self._reversed_weights(self.memory)
         self.reset(batch_size)
 
+    def weights(self, n: int | None = None) -> np.ndarray:
+        """The scaled weights of the ``n`` newest samples (default: the memory), newest-sample
+        weight first, shape (n,) or (B, n) for per-member orders [s^(-alpha)]."""
+        if n is None:
+            if self.memory is None:
+                raise ConfigError("n", n, "a number of samples (the memory is full)")
+            n = self.memory
+        return self._reversed_weights(n)[..., ::-1]
+
     def _reversed_weights(self, n: int) -> np.ndarray:
         """Scaled weights, newest-sample weight last: shape (n,) or (B, n) for per-member orders."""
         if np.ndim(self.alpha) == 0:

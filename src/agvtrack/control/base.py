@@ -9,6 +9,14 @@ The paper's controllers are two single-input loops: the heading error drives one
 error the other. :class:`TwoLoopController` holds that structure once, and a *channel*
 (:class:`Channel`) is the single-input law inside a loop: an integer PID, a fractional PID, or a
 neural network.
+
+The simulator's compiled loop (:mod:`agvtrack.sim.kernels`) knows no concrete controller: a
+class declares the compiled law it implements in its ``compiled_law`` class attribute (a family
+name of :mod:`agvtrack.sim._families` for a controller, a channel law for a channel), and the
+packers read only the public descriptors defined here (``law()`` of the controller or channel,
+:meth:`agvtrack.vehicle.Vehicle.constants`). Only the class that sets the attribute qualifies
+(:func:`compiled_law_of`): a subclass, which may override ``step``, runs the NumPy loop unless
+it declares the law again.
 """
 
 from __future__ import annotations
@@ -16,7 +24,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
 
@@ -27,6 +35,24 @@ from agvtrack.trajectory import ReferenceSample
 
 Topology = Literal["paper", "mixer"]
 TOPOLOGIES: tuple[str, ...] = get_args(Topology)
+
+#: ``Channel.compiled_law`` of a channel whose ``law(dt)`` is a :class:`PIDLaw`.
+CHANNEL_PID = "pid"
+#: ``Channel.compiled_law`` of a channel ``net(features(error))`` (a neural channel).
+CHANNEL_MLP = "mlp"
+#: ``compiled_law`` of a feature extractor whose ``law(dt)`` is a unit-gain :class:`PIDLaw`
+#: (``"fopid"`` features) or ``None`` (tapped delays).
+FEATURE_EXTRACTOR = "features"
+
+
+def compiled_law_of(obj: object) -> str | None:
+    """The compiled law ``obj``'s own class declares (``None``: it runs on the NumPy path).
+
+    Only the ``compiled_law`` set on ``type(obj)`` itself counts, not one it inherits: a
+    subclass may change the law (override ``step``) without the compiled code following.
+    """
+    law = vars(type(obj)).get("compiled_law")
+    return law if isinstance(law, str) else None
 
 
 @dataclass(frozen=True)
@@ -55,10 +81,14 @@ class Controller(ABC):
     ----------
     sample_time : float
         Sampling period [s]; the simulator calls :meth:`step` every ``sample_time`` seconds.
+    compiled_law : str or None
+        Class attribute: the family of the compiled loop this exact class implements (a name
+        of :mod:`agvtrack.sim._families`), ``None`` for none (see :func:`compiled_law_of`).
     """
 
     sample_time: float = 0.01
     name: str = "controller"
+    compiled_law: ClassVar[str | None] = None
 
     @abstractmethod
     def reset(self, batch_size: int) -> None:
@@ -87,7 +117,18 @@ class Controller(ABC):
 
 
 class Channel(ABC):
-    """A single-input, single-output sampled control law acting on a batch of error signals."""
+    """A single-input, single-output sampled control law acting on a batch of error signals.
+
+    Attributes
+    ----------
+    compiled_law : str or None
+        Class attribute: the channel law the compiled loops implement for this exact class
+        (:data:`CHANNEL_PID`: its ``law(dt)`` is a :class:`PIDLaw`; :data:`CHANNEL_MLP`: a
+        network of its ``net`` on the features of its ``features``, whose own class declares
+        :data:`FEATURE_EXTRACTOR`), ``None`` for none.
+    """
+
+    compiled_law: ClassVar[str | None] = None
 
     @abstractmethod
     def reset(self, batch_size: int) -> None:
@@ -222,6 +263,69 @@ class PurePursuitLaw:
     model: Any
 
 
+@dataclass(frozen=True)
+class KanayamaLaw:
+    """A :class:`~agvtrack.control.kanayama.KanayamaController`'s law
+    (:meth:`~agvtrack.control.kanayama.KanayamaController.law`).
+
+    Attributes
+    ----------
+    kx : float or ndarray (B,)
+        Along-track gain [1/s].
+    ky : float or ndarray (B,)
+        Cross-track gain [1/m²].
+    ktheta : float or ndarray (B,)
+        Heading gain [1/m].
+    k4 : float or ndarray (B,)
+        Velocity-loop rate [1/s].
+    voltage_limit : float or None
+        The controller's own limit [V].
+    model : Vehicle
+        The model of the computed torque.
+    """
+
+    kx: Any
+    ky: Any
+    ktheta: Any
+    k4: Any
+    voltage_limit: float | None
+    model: Any
+
+
+@dataclass(frozen=True)
+class NNTrackerLaw:
+    """An :class:`~agvtrack.control.nn_tracker.NNTrackerController`'s law
+    (:meth:`~agvtrack.control.nn_tracker.NNTrackerController.law`): the model's computed torque
+    plus a ``tanh``-then-linear network on scaled features, its output scaled.
+
+    Attributes
+    ----------
+    version : str or None
+        The version of the law (the class's ``KERNEL_LAW``): the compiled loop runs only the
+        version it implements.
+    layer_sizes : tuple of int
+        ``(n_inputs, hidden, n_outputs)`` of the network.
+    weights : ndarray, shape (1 or B, n_params)
+        The network's weight vector, shared or one per member.
+    feature_scales : ndarray, shape (n_inputs,)
+        Each feature's scale (the feature is divided by it) [feature units].
+    output_scale : float
+        The network output's scale [V].
+    voltage_limit : float or None
+        The controller's own limit [V].
+    model : Vehicle
+        The model of the feed-forward.
+    """
+
+    version: str | None
+    layer_sizes: tuple[int, ...]
+    weights: np.ndarray
+    feature_scales: np.ndarray
+    output_scale: float
+    voltage_limit: float | None
+    model: Any
+
+
 def check_sample_time(sample_time: float) -> float:
     """Validate a controller sampling period [s] (finite, > 0) and return it as a float."""
     return positive("controller.sample_time", sample_time, "s")
@@ -320,6 +424,9 @@ def unmix(voltages: np.ndarray, topology: Topology) -> tuple[np.ndarray, np.ndar
 class TwoLoopController(Controller):
     """The paper's control structure: heading error and speed error, one channel each.
 
+    The compiled loop runs it (family ``"two_loop"``) when both channels' classes declare
+    :data:`CHANNEL_PID`.
+
     Parameters
     ----------
     heading : Channel
@@ -336,6 +443,8 @@ class TwoLoopController(Controller):
     name : str
         Label used in results and reports.
     """
+
+    compiled_law: ClassVar[str | None] = "two_loop"
 
     def __init__(
         self,

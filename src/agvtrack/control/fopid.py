@@ -45,13 +45,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any, get_args
+from typing import Any, ClassVar, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import signal
 
-from agvtrack.control.base import PIDLaw
+from agvtrack.control.base import CHANNEL_PID, PIDLaw
 from agvtrack.control.pid import (
     AntiWindup,
     OperatorOptions,
@@ -277,6 +277,8 @@ class FOPIDChannel(PIDChannel):
     tuner's population in one vectorised simulation); members with distinct orders get their
     own filter coefficients.
     """
+
+    compiled_law: ClassVar[str | None] = CHANNEL_PID
 
     field_prefix = "fopid"
     batch_parameters = ("kp", "ki", "kd", "lam", "mu", "derivative_filter")
@@ -558,6 +560,8 @@ class FOPIDController(TunedTwoLoopController):
         ``realization``, ``wb``, ``wh``, ``n``, ``gl_memory``, ``gl_order``,
         ``discretization``, ``prewarp``), passed to :class:`FOPIDChannel` with its defaults.
     """
+
+    compiled_law: ClassVar[str | None] = "two_loop"
 
     gains_type = FOPIDGains
     channel_type = FOPIDChannel

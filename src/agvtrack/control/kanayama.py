@@ -31,11 +31,13 @@ using the measured ``v, ω`` and the reference's ``dv, domega``.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from agvtrack.control._model_based import ModelBasedController, computed_torques
-from agvtrack.control.base import Observation
+from agvtrack.control.base import KanayamaLaw, Observation
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.vehicle import Vehicle, VehicleParams
 
@@ -71,6 +73,8 @@ class KanayamaController(ModelBasedController):
     asymptotically stable for ``v_r > 0`` with ``k_x, k_y, k_θ > 0``.
     """
 
+    compiled_law: ClassVar[str | None] = "kanayama"
+
     # DEFAULTS (for default() and tuners) are the constructor's defaults of these
     PER_MEMBER = ("kx", "ky", "ktheta", "k4")
     MODEL_PER_MEMBER = True
@@ -90,6 +94,17 @@ class KanayamaController(ModelBasedController):
         name: str = "kanayama",
     ) -> None:
         self._configure(vehicle_params, locals())
+
+    def law(self) -> KanayamaLaw:
+        """The controller's law (for the compiled loop and the exporters)."""
+        return KanayamaLaw(
+            kx=self.kx,
+            ky=self.ky,
+            ktheta=self.ktheta,
+            k4=self.k4,
+            voltage_limit=self.voltage_limit,
+            model=self.vehicle,
+        )
 
     def reset(self, batch_size: int) -> None:
         """No memory besides the last command; checks the batch size against array gains."""

@@ -149,6 +149,8 @@ class LQRController(ModelBasedController):
     defaults, not tuned yet. :data:`TUNABLE` gives the search bounds.
     """
 
+    compiled_law: ClassVar[str | None] = "lqr"
+
     DEFAULTS: ClassVar[dict[str, float]] = {
         "q_along": 400.0,  # 1 / (0.05 m)²
         "q_cross": 2500.0,  # 1 / (0.02 m)²

@@ -31,11 +31,13 @@ import time as _time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
 from agvtrack.control.base import (
+    CHANNEL_MLP,
+    FEATURE_EXTRACTOR,
     Channel,
     Observation,
     PIDLaw,
@@ -115,6 +117,8 @@ class FeatureExtractor:
     sample_time : float
         Sampling period [s].
     """
+
+    compiled_law: ClassVar[str | None] = FEATURE_EXTRACTOR
 
     def __init__(
         self,
@@ -199,6 +203,8 @@ class TeacherRecorder(Recorder):
         ``{"heading": ..., "speed": ...}``, at the teacher's sample time.
     """
 
+    compiled_law: ClassVar[str | None] = "teacher_record"
+
     def __init__(
         self, teacher: TwoLoopController, extractors: Mapping[str, FeatureExtractor]
     ) -> None:
@@ -252,6 +258,8 @@ class NeuralChannel(Channel):
     sample_time : float
         Sampling period [s].
     """
+
+    compiled_law: ClassVar[str | None] = CHANNEL_MLP
 
     def __init__(
         self,
@@ -363,6 +371,8 @@ class NeuralController(TwoLoopController):
     name : str
         Label in results.
     """
+
+    compiled_law: ClassVar[str | None] = "neural"
 
     def __init__(
         self,
@@ -701,6 +711,8 @@ class OnlineNeuralController(NeuralController):
         ``mse_after``, ``accepted``, ``step_norm``, ``mu`` (arrays of shape (B,)), and
         ``wall_ms`` (milliseconds of the update of both loops, all members).
     """
+
+    compiled_law: ClassVar[str | None] = "online_neural"
 
     def __init__(
         self,

@@ -33,12 +33,18 @@ from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack.control.base import Controller, Observation, check_sample_time, check_voltage_limit
+from agvtrack.control.base import (
+    Controller,
+    NNTrackerLaw,
+    Observation,
+    check_sample_time,
+    check_voltage_limit,
+)
 from agvtrack.errors import ConfigError, ModelFileError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.nn.network import MLP
@@ -164,6 +170,8 @@ class NNTrackerController(Controller):
         Label in results.
     """
 
+    compiled_law: ClassVar[str | None] = "nn_tracker"
+
     KERNEL_LAW = "ff-mlp-v1"  # the law agvtrack.sim.neural_kernels compiles; change with step()
 
     def __init__(
@@ -229,6 +237,19 @@ class NNTrackerController(Controller):
             sample_time=sample_time,
             voltage_limit=voltage_limit,
             name=name,
+        )
+
+    def law(self) -> NNTrackerLaw:
+        """The controller's law (for the compiled loop): its version (``KERNEL_LAW``), the
+        network's sizes and weights, the fixed scales and the model of the feed-forward."""
+        return NNTrackerLaw(
+            version=getattr(type(self), "KERNEL_LAW", None),
+            layer_sizes=tuple(int(n) for n in self.net.sizes),
+            weights=self.theta,
+            feature_scales=FEATURE_SCALES,
+            output_scale=OUTPUT_SCALE,
+            voltage_limit=self.voltage_limit,
+            model=self.vehicle,
         )
 
     def reset(self, batch_size: int) -> None:

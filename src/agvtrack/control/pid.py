@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike
 
 from agvtrack._validate import number_or_array
 from agvtrack.control.base import (
+    CHANNEL_PID,
     TOPOLOGIES,
     Channel,
     PIDLaw,
@@ -153,6 +154,8 @@ class PIDChannel(Channel):
     Subclasses whose integral and derivative paths act on filtered versions of the error (the
     fractional PID) reuse the whole discrete law through :meth:`_advance`.
     """
+
+    compiled_law: ClassVar[str | None] = CHANNEL_PID
 
     #: Prefix of the field names in error messages (``pid.kp``).
     field_prefix = "pid"
@@ -539,6 +542,8 @@ class PIDController(TunedTwoLoopController):
     errors vanish (see docs/controllers.md). :meth:`default` gives the tuned
     :data:`DEFAULT_GAINS` of a topology.
     """
+
+    compiled_law: ClassVar[str | None] = "two_loop"
 
     gains_type = PIDGains
     channel_type = PIDChannel

@@ -226,6 +226,8 @@ class PurePursuitController(ModelBasedController):
     a yaw-rate loop at 10 /s and ``k_along = 1 /s``. :data:`TUNABLE` gives the search bounds.
     """
 
+    compiled_law: ClassVar[str | None] = "pure_pursuit"
+
     DEFAULTS: ClassVar[dict[str, float]] = {
         "lookahead": 0.5,
         "k_along": 1.0,

@@ -46,7 +46,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 LONGEST_FUNCTION = 150  # lines, decorators excluded, docstring included
 
 #: Files other branches are rewriting; the marks go when those branches are merged.
-_KERNELS = "sim/kernels.py and sim/neural_kernels.py pack concrete controllers; rewritten elsewhere"
 _LONG_ELSEWHERE = {
     "optim/lm.py": "_solve and levenberg_marquardt; optim/lm.py rewritten elsewhere",
     "nn/train.py": "train (248 lines); nn/train.py rewritten elsewhere",
@@ -214,7 +213,6 @@ def test_imports_point_down_the_layers() -> None:
     assert upward == []
 
 
-@pytest.mark.xfail(strict=True, reason=_KERNELS)
 def test_sim_imports_no_concrete_controller() -> None:
     concrete = sorted(
         f"{item.source}:{item.line} imports {item.module}"

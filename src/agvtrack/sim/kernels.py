@@ -60,7 +60,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import sys
 import tempfile
 from collections.abc import Callable, Hashable, Iterator
 from dataclasses import dataclass
@@ -68,10 +67,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agvtrack.control.base import Controller, TwoLoopController
-from agvtrack.control.fopid import FOPIDChannel, FOPIDController
-from agvtrack.control.kanayama import KanayamaController
-from agvtrack.control.pid import PIDChannel, PIDController
+from agvtrack.control.base import CHANNEL_PID, Channel, Controller, compiled_law_of
 from agvtrack.errors import ConfigError
 from agvtrack.sim._families import (
     FAMILY_KANAYAMA,
@@ -81,7 +77,17 @@ from agvtrack.sim._families import (
 )
 from agvtrack.vehicle import Vehicle
 
-__all__ = ["KernelSegment", "KernelSpec", "first_run_lock", "kernel_spec", "plant_constants"]
+__all__ = [
+    "KernelSegment",
+    "KernelSpec",
+    "Packer",
+    "first_run_lock",
+    "kernel_spec",
+    "model_constants",
+    "operator_parts",
+    "packed_rows",
+    "plant_constants",
+]
 
 
 def _layouts():
@@ -139,7 +145,12 @@ class KernelSpec:
     segment: KernelSegment | None = None
 
 
-def _rows(columns: list, batch: int) -> np.ndarray:
+#: A family's packer: ``packer(controller, batch, n_samples)``, a :class:`KernelSpec` or
+#: ``None`` when this controller's settings have no kernel (the NumPy path then runs).
+Packer = Callable[[Controller, int, int], KernelSpec | None]
+
+
+def packed_rows(columns: list, batch: int) -> np.ndarray:
     """Stack scalars and (B,) arrays as columns: shape (1, k) if all scalar, else (B, k)."""
     per_member = any(np.ndim(c) > 0 and np.size(c) > 1 for c in columns)
     rows = batch if per_member else 1
@@ -161,12 +172,14 @@ def plant_constants(vehicle: Vehicle, batch: int) -> np.ndarray:
         c.backemf_per_wheel_speed, c.half_track, c.inv_wheel_radius, c.armature_resistance,
         1.0 if batch == 1 and c.single_vehicle else 0.0,
     ]  # fmt: skip
-    return _rows(columns, batch)
+    return packed_rows(columns, batch)
 
 
 # ----------------------------------------------------------------------------- two-loop
-def _operator_parts(op, n_samples: int, batch: int) -> tuple[int, int, np.ndarray, int]:
-    """(type, size, table of shape (k,) or (B, k), state width) of one channel operator."""
+def operator_parts(op, n_samples: int, batch: int) -> tuple[int, int, np.ndarray, int]:
+    """(type, size, table of shape (k,) or (B, k), state width) of one channel operator of a
+    :class:`~agvtrack.control.base.PIDLaw` (``None``, an SOS filter or a Grünwald–Letnikov
+    stream), for a run of ``n_samples`` controller samples."""
     from agvtrack.fractional import GLStream, SOSFilter
 
     loops = _layouts()
@@ -183,17 +196,18 @@ def _operator_parts(op, n_samples: int, batch: int) -> tuple[int, int, np.ndarra
         return loops.OP_SOS, m, np.ascontiguousarray(table), m
     if isinstance(op, GLStream):
         if op.memory is None:
-            weights = op._reversed_weights(n_samples)[..., ::-1]
+            weights = op.weights(n_samples)
             return loops.OP_GL_FULL, n_samples, np.ascontiguousarray(weights), n_samples
-        weights = np.ascontiguousarray(op._w_rev[..., ::-1])
+        weights = np.ascontiguousarray(op.weights())
         return loops.OP_GL_SHORT, op.memory, weights, op.memory
     raise TypeError(f"no kernel for the operator {type(op).__name__}")
 
 
-def _channel_parts(channel: PIDChannel, sample_time: float, batch: int):
-    """(parameter block, operators, anti-windup code, has limits) of a PID or FOPID channel,
-    from its :meth:`~PIDChannel.law`; ``None`` for any other channel."""
-    if type(channel) not in (PIDChannel, FOPIDChannel):
+def _channel_parts(channel: Channel, sample_time: float, batch: int):
+    """(parameter block, operators, anti-windup code, has limits) of a channel whose class
+    declares :data:`~agvtrack.control.base.CHANNEL_PID`, from its ``law(sample_time)`` (a
+    :class:`~agvtrack.control.base.PIDLaw`); ``None`` for any other channel."""
+    if compiled_law_of(channel) != CHANNEL_PID:
         return None
     try:
         law = channel.law(sample_time)
@@ -209,8 +223,8 @@ def _channel_parts(channel: PIDChannel, sample_time: float, batch: int):
 
 
 def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
-    if type(controller) not in (TwoLoopController, PIDController, FOPIDController):
-        return None
+    """A two-loop controller (``heading`` and ``speed`` channels, ``topology``, ``sample_time``,
+    ``voltage_limit``) whose channels both have a PID law."""
     parts = [
         _channel_parts(ch, controller.sample_time, batch)
         for ch in (controller.heading, controller.speed)
@@ -218,7 +232,7 @@ def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
     if any(p is None for p in parts):
         return None
     limit = controller.voltage_limit or 0.0
-    params = _rows([limit, *parts[0][0], *parts[1][0]], batch)
+    params = packed_rows([limit, *parts[0][0], *parts[1][0]], batch)
     loops = _layouts()
     topology = loops.TOPOLOGY_CODES[controller.topology]
     ints = [topology, parts[0][2], parts[1][2], parts[0][3], parts[1][3]]
@@ -228,7 +242,7 @@ def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
     for channel_params, ops, _, _ in parts:
         del channel_params
         for op in ops:
-            kind, size, table, width = _operator_parts(op, n_samples, batch)
+            kind, size, table, width = operator_parts(op, n_samples, batch)
             ints += [kind, size, t_off, s_off]
             tables.append(table)
             t_off += table.shape[-1]
@@ -248,8 +262,9 @@ def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
 
 
 # ----------------------------------------------------------------------------- model-based
-def _model_block(model: Vehicle) -> list:
-    """The 15 model constants of ``_loops._torque_voltages`` (computed torque and motor inverse)."""
+def model_constants(model: Vehicle) -> list:
+    """The 15 model constants of ``_loops._torque_voltages`` (computed torque and motor
+    inverse), each a float or a (B,) array."""
     mass = model.mass_matrix()
     friction = model.friction_matrix()
     inverse = np.linalg.inv(model.input_matrix())
@@ -274,66 +289,60 @@ def _model_block(model: Vehicle) -> list:
 
 
 def _kanayama(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
-    if type(controller) is not KanayamaController:
-        return None
-    gains = [controller.kx, controller.ky, controller.ktheta, controller.k4]
-    columns = [*gains, controller.voltage_limit or 0.0, *_model_block(controller.vehicle)]
+    law = controller.law()
+    gains = [law.kx, law.ky, law.ktheta, law.k4]
+    columns = [*gains, law.voltage_limit or 0.0, *model_constants(law.model)]
     return KernelSpec(
         FAMILY_KANAYAMA,
         np.zeros(1, dtype=np.int64),
-        _rows(columns, batch),
+        packed_rows(columns, batch),
         np.zeros((1, 1)),
         np.zeros((batch, 1)),
     )
 
 
 def _lqr(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
-    lqr = sys.modules.get("agvtrack.control.lqr")  # not imported here: it loads scipy.linalg
-    if lqr is None or type(controller) is not lqr.LQRController:
-        return None
     law = controller.law()
     if law.n_errors != 5:
         return None  # a model with armature inductance (7 error states) runs on the NumPy path
     speeds, yaw_rates = law.speeds, law.yaw_rates
     grid = [speeds[0], speeds[-1], speeds[1] - speeds[0]]
     grid += [yaw_rates[0], yaw_rates[-1], yaw_rates[1] - yaw_rates[0]]
-    columns = [law.voltage_limit or 0.0, *_model_block(law.model), *grid]
+    columns = [law.voltage_limit or 0.0, *model_constants(law.model), *grid]
     gains = law.gain_table  # (1 or B, n_v, n_ω, 2, 5): one table per distinct design
     table = gains.reshape(gains.shape[0], -1)[law.member_index[: gains.shape[0]]]
     return KernelSpec(
         FAMILY_LQR,
         np.asarray([speeds.size, yaw_rates.size], dtype=np.int64),
-        _rows(columns, batch),
+        packed_rows(columns, batch),
         np.ascontiguousarray(table),
         np.zeros((batch, 1)),
     )
 
 
 def _pure_pursuit(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
-    module = sys.modules.get("agvtrack.control.pure_pursuit")
-    if module is None or type(controller) is not module.PurePursuitController:
-        return None
     law = controller.law()
     if law.reference is not None:
         return None  # a Reference object is sampled in Python: the NumPy path
     gains = [law.lookahead, law.k_along, law.kp_speed, law.ki_speed, law.k_yaw_rate]
     limits = [law.voltage_limit or 0.0, law.sample_time]
-    columns = [*gains, *limits, *_model_block(law.model)]
+    columns = [*gains, *limits, *model_constants(law.model)]
     return KernelSpec(
         FAMILY_PURE_PURSUIT,
         np.array([law.window_offsets.size], dtype=np.int64),
-        _rows(columns, batch),
+        packed_rows(columns, batch),
         np.ascontiguousarray(law.window_offsets)[None, :],
         np.zeros((batch, 4)),
     )
 
 
-_PACKERS: list[Callable[[Controller, int, int], KernelSpec | None]] = [
-    _two_loop,
-    _kanayama,
-    _lqr,
-    _pure_pursuit,
-]
+#: The packer of each family, selected by the controller's ``compiled_law``.
+_PACKERS: dict[str, Packer] = {
+    FAMILY_TWO_LOOP: _two_loop,
+    FAMILY_KANAYAMA: _kanayama,
+    FAMILY_LQR: _lqr,
+    FAMILY_PURE_PURSUIT: _pure_pursuit,
+}
 
 
 def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
@@ -348,11 +357,8 @@ def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpe
     n_samples : int
         Controller samples in the run (the length of full-memory operator histories).
     """
-    for packer in _PACKERS:
-        spec = packer(controller, batch, n_samples)
-        if spec is not None:
-            return spec
-    return None
+    packer = _PACKERS.get(compiled_law_of(controller) or "")
+    return None if packer is None else packer(controller, batch, n_samples)
 
 
 #: Compiled loops this process has run (compiled, or loaded from the cache): no lock again.
@@ -416,4 +422,4 @@ def first_run_lock(key: Hashable) -> Iterator[None]:
 # The neural controllers' packers (their laws are in agvtrack.sim._loops too).
 from agvtrack.sim.neural_kernels import PACKERS as _NEURAL_PACKERS  # noqa: E402
 
-_PACKERS += _NEURAL_PACKERS
+_PACKERS.update(_NEURAL_PACKERS)

@@ -32,7 +32,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agvtrack.control.base import Controller
+from agvtrack.control.base import (
+    CHANNEL_MLP,
+    FEATURE_EXTRACTOR,
+    Controller,
+    compiled_law_of,
+)
 from agvtrack.errors import ConfigError
 from agvtrack.sim._families import (
     FAMILY_NEURAL,
@@ -43,7 +48,7 @@ from agvtrack.sim._families import (
 )
 
 if TYPE_CHECKING:
-    from agvtrack.sim.kernels import KernelSpec
+    from agvtrack.sim.kernels import KernelSpec, Packer
 
 __all__ = [
     "NN_TRACKER_LAW",
@@ -153,21 +158,17 @@ class _Table:
 
 # --------------------------------------------------------------------------- NeuralController
 def pack_neural(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
-    """Pack a reset :class:`NeuralController` (or return ``None``: not one this kernel runs)."""
-    from agvtrack.control.neural import NeuralController
-
-    if type(controller) is not NeuralController:
-        return None
+    """Pack a reset :class:`NeuralController` (or return ``None``: settings without a kernel)."""
     return _pack_neural_law(controller, batch, n_samples)
 
 
 def _pack_neural_law(controller, batch: int, n_samples: int) -> KernelSpec | None:
-    """The neural law of a :class:`NeuralController` or its subclass (``None``: no kernel)."""
-    from agvtrack.control.neural import FeatureExtractor, NeuralChannel
-
+    """The neural law of a two-loop controller whose channels are neural channels
+    (:data:`~agvtrack.control.base.CHANNEL_MLP`) on feature extractors
+    (:data:`~agvtrack.control.base.FEATURE_EXTRACTOR`); ``None``: no kernel."""
     channels = (controller.heading, controller.speed)
     if any(
-        type(ch) is not NeuralChannel or type(ch.features) is not FeatureExtractor
+        compiled_law_of(ch) != CHANNEL_MLP or compiled_law_of(ch.features) != FEATURE_EXTRACTOR
         for ch in channels
     ):
         return None
@@ -220,7 +221,7 @@ def _assemble(family: str, channels: list, law: tuple, batch: int, n_samples: in
     for c in range(2):
         state[:, c * loops.NEURAL_CH_STATE + loops.CH_FIRST] = 1.0
     kernels = _kernels()
-    params = kernels._rows([limit or 0.0, *taus], batch)
+    params = kernels.packed_rows([limit or 0.0, *taus], batch)
     return kernels.KernelSpec(
         family, np.asarray(ints, dtype=np.int64), params, table.array(batch), state
     )
@@ -243,7 +244,7 @@ def _feature_parts(features, sample_time: float, table: _Table, n_samples: int, 
         block[loops.CH_FEATURES] = loops.FEATURES_FOPID
         ops = (law.integral_operator, law.derivative_operator)
         for i, (q, op) in enumerate(zip((loops.CH_OP_I, loops.CH_OP_D), ops, strict=True)):
-            kind, size, op_table, width = _kernels()._operator_parts(op, n_samples, batch)
+            kind, size, op_table, width = _kernels().operator_parts(op, n_samples, batch)
             block[q : q + 3] = [kind, size, table.add(op_table)]
             op_widths[i] = width
     else:
@@ -277,37 +278,30 @@ def _neural_channel_parts(channel, sample_time: float, table: _Table, n_samples:
 
 # --------------------------------------------------------------------------- NNTrackerController
 def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
-    """Pack a reset :class:`NNTrackerController` whose ``KERNEL_LAW`` is :data:`NN_TRACKER_LAW`."""
-    from agvtrack.control import nn_tracker
-    from agvtrack.control.kanayama import KanayamaController
-
-    if type(controller) is not nn_tracker.NNTrackerController:
+    """Pack a reset :class:`NNTrackerController` whose law's version is :data:`NN_TRACKER_LAW`."""
+    law = controller.law()
+    if law.version != NN_TRACKER_LAW:
         return None
-    if getattr(type(controller), "KERNEL_LAW", None) != NN_TRACKER_LAW:
-        return None
-    net = controller.net
-    n_in, hidden, n_out = net.sizes
+    n_in, hidden, n_out = law.layer_sizes
     # the law is tanh then linear whatever the network's transfer names, without processing
     layers = [2, hidden, n_in, _loops().TF_TANSIG, n_out, hidden, _loops().TF_PURELIN]
     kernels = _kernels()
-    # the model's computed torque as the Kanayama kernel packs it, with its gains and limit zeroed
-    model = kernels._kanayama(KanayamaController(controller.vehicle), batch, n_samples).params
-    model = model.copy()
-    model[:, :5] = 0.0
+    # the model's computed torque in the Kanayama kernel's layout, its gains and limit zeroed
     columns = [
-        controller.voltage_limit or 0.0,
-        *model.T,
-        *nn_tracker.FEATURE_SCALES.tolist(),
-        nn_tracker.OUTPUT_SCALE,
+        law.voltage_limit or 0.0,
+        *[0.0] * 5,
+        *kernels.model_constants(law.model),
+        *law.feature_scales.tolist(),
+        law.output_scale,
     ]
     table = _Table()
-    theta = controller.theta
+    theta = law.weights
     table.add(theta[0] if theta.shape[0] == 1 else theta)
-    widest = max(net.sizes)
+    widest = max(law.layer_sizes)
     return kernels.KernelSpec(
         FAMILY_NN_TRACKER,
         np.asarray([widest, 2, *layers], dtype=np.int64),
-        kernels._rows(columns, batch),
+        kernels.packed_rows(columns, batch),
         table.array(batch),
         np.zeros((batch, 2 * widest)),
     )
@@ -317,10 +311,6 @@ def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> Kerne
 def pack_online_neural(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
     """Pack a reset :class:`OnlineNeuralController` (its law and, as a
     :class:`~agvtrack.sim.kernels.KernelSegment`, its updates between segments)."""
-    from agvtrack.control.neural import OnlineNeuralController
-
-    if type(controller) is not OnlineNeuralController:
-        return None
     neural = _pack_neural_law(controller, batch, n_samples)
     if neural is None:
         return None
@@ -356,12 +346,8 @@ RECORD_SEGMENT = 100
 def pack_teacher_recorder(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
     """Pack a reset :class:`TeacherRecorder` (the teacher's law, the features of its loop
     errors, and the rows handed back to the recorder after every segment)."""
-    from agvtrack.control.neural import LOOPS, FeatureExtractor, TeacherRecorder
-
-    if type(controller) is not TeacherRecorder:
-        return None
-    extractors = [controller.extractors[loop] for loop in LOOPS]
-    if any(type(extractor) is not FeatureExtractor for extractor in extractors):
+    extractors = [controller.extractors[loop] for loop in ("heading", "speed")]
+    if any(compiled_law_of(extractor) != FEATURE_EXTRACTOR for extractor in extractors):
         return None
     # the teacher's limit acts inside its own law: the features' block has none
     features = _assemble(
@@ -437,4 +423,10 @@ def _side_by_side(first: np.ndarray, second: np.ndarray) -> np.ndarray:
     )
 
 
-PACKERS = [pack_neural, pack_nn_tracker, pack_online_neural, pack_teacher_recorder]
+#: The packer of each neural family (merged into :data:`agvtrack.sim.kernels._PACKERS`).
+PACKERS: dict[str, Packer] = {
+    FAMILY_NEURAL: pack_neural,
+    FAMILY_NN_TRACKER: pack_nn_tracker,
+    FAMILY_ONLINE_NEURAL: pack_online_neural,
+    FAMILY_TEACHER_RECORD: pack_teacher_recorder,
+}

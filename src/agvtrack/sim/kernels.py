@@ -8,34 +8,49 @@ member per iteration of a parallel loop over the members. Otherwise, or with
 ``kernel="numpy"``, the plain NumPy loop runs; it is the reference the kernels are tested against
 (``tests/sim/test_kernels.py``: state trajectories agree to 1e-12 relative).
 
-Controllers with a kernel
--------------------------
-- :class:`~agvtrack.control.pid.PIDController`, :class:`~agvtrack.control.fopid.FOPIDController`
-  and a :class:`~agvtrack.control.base.TwoLoopController` of :class:`PIDChannel` /
-  :class:`FOPIDChannel` channels (Oustaloup, refined and Grünwald–Letnikov operators, full or
-  short memory), per-member gains and orders included;
-- :class:`~agvtrack.control.kanayama.KanayamaController` (kinematic law + computed torque);
-- :class:`~agvtrack.control.lqr.LQRController` (scheduled gain table, feed-forward by computed
-  torque) for a model without armature inductance (5 error states);
-- :class:`~agvtrack.control.pure_pursuit.PurePursuitController` without a ``reference`` of its
-  own (the path window extrapolated as an arc from the observed reference sample);
-- :class:`~agvtrack.control.neural.NeuralController` and
-  :class:`~agvtrack.control.nn_tracker.NNTrackerController` (the law its ``KERNEL_LAW`` names),
-  packed by :mod:`agvtrack.sim.neural_kernels`.
+Which controllers have a kernel
+-------------------------------
+The simulator imports no concrete controller: a controller class declares the family of the
+compiled loop it implements in its class attribute ``compiled_law`` (a name of
+:mod:`agvtrack.sim._families`), :func:`kernel_spec` picks that family's packer from
+``_PACKERS``, and the packer reads only the controller's public law descriptor (``law()``, the
+:class:`~agvtrack.control.base.PIDLaw` of its channels, :meth:`Vehicle.constants`). A packer
+returns ``None`` for settings its loop does not implement, and the NumPy path runs. Today:
 
-Only these exact classes qualify: a subclass (which may override ``step``) and every other
-controller (online-trained, wrappers, user-written) run on the NumPy path.
+- ``"two_loop"``: :class:`~agvtrack.control.pid.PIDController`,
+  :class:`~agvtrack.control.fopid.FOPIDController` and a
+  :class:`~agvtrack.control.base.TwoLoopController` whose two channels declare
+  :data:`~agvtrack.control.base.CHANNEL_PID` (:class:`PIDChannel`, :class:`FOPIDChannel`:
+  Oustaloup, refined and Grünwald–Letnikov operators, full or short memory), per-member gains
+  and orders included;
+- ``"kanayama"``: :class:`~agvtrack.control.kanayama.KanayamaController` (kinematic law +
+  computed torque);
+- ``"lqr"``: :class:`~agvtrack.control.lqr.LQRController` (scheduled gain table, feed-forward
+  by computed torque) for a model without armature inductance (5 error states);
+- ``"pure_pursuit"``: :class:`~agvtrack.control.pure_pursuit.PurePursuitController` without a
+  ``reference`` of its own (the path window extrapolated as an arc from the observed reference
+  sample);
+- ``"neural"``, ``"nn_tracker"``, ``"online_neural"``, ``"teacher_record"``: the neural
+  controllers and the teacher recorder, packed by :mod:`agvtrack.sim.neural_kernels`.
+
+Only the class that sets ``compiled_law`` qualifies
+(:func:`~agvtrack.control.base.compiled_law_of`): a subclass, which may override ``step``, and
+every other controller (wrappers, user-written) run on the NumPy path.
 
 Adding a controller
 -------------------
-Write its per-member law as ``@njit`` functions in :mod:`agvtrack.sim._loops` (its ``step``
-and, if it reacts to the actuator's saturation, its ``applied``) with a ``_LAW_*`` code and a
-branch of the overloads that select it, the family's two cached loops and their
-:data:`~agvtrack.sim._loops.LOOPS` entry under a new name of :mod:`agvtrack.sim._families`, then
-a packer here that turns the controller's public law descriptor (``law()``,
-:meth:`Vehicle.constants`) into a :class:`KernelSpec`, registered in ``_PACKERS``. Each family's
-loop is compiled on its own, so a new law adds nothing to the first-call compile time of the
-others.
+Its module in :mod:`agvtrack.control` holds the NumPy law, a public ``law()`` returning a
+frozen descriptor (beside the others in :mod:`agvtrack.control.base`) and
+``compiled_law = "<family>"`` on the class. For a family of its own: its per-member law as
+``@njit`` functions in :mod:`agvtrack.sim._loops` (its ``step`` and, if it reacts to the
+actuator's saturation, its ``applied``) with a ``_LAW_*`` code and a branch of the overloads
+that select it, the family's two cached loops and their :data:`~agvtrack.sim._loops.LOOPS`
+entry under a new name of :mod:`agvtrack.sim._families`, and a packer here that turns the
+descriptor into a :class:`KernelSpec` (:func:`packed_rows`, :func:`model_constants`,
+:func:`operator_parts`), registered in ``_PACKERS`` under the family's name. A controller whose
+law an existing family already runs (a new two-loop controller of PID channels, say) needs only
+the class attribute. Each family's loop is compiled on its own, so a new law adds nothing to
+the first-call compile time of the others.
 
 Semantics that differ from the NumPy path
 -----------------------------------------
@@ -419,7 +434,7 @@ def first_run_lock(key: Hashable) -> Iterator[None]:
     _RAN.add(key)
 
 
-# The neural controllers' packers (their laws are in agvtrack.sim._loops too).
+# The neural families' packers (their laws are in agvtrack.sim._loops too).
 from agvtrack.sim.neural_kernels import PACKERS as _NEURAL_PACKERS  # noqa: E402
 
 _PACKERS.update(_NEURAL_PACKERS)

@@ -1,28 +1,32 @@
-"""Packers of the neural controllers for the compiled closed loop (layouts of ``_loops``).
+"""Packers of the neural families for the compiled closed loop (layouts of ``_loops``).
 
-Registered in :data:`agvtrack.sim.kernels._PACKERS`; :func:`agvtrack.sim.simulate` with
-``kernel="auto"`` then runs these controllers in compiled code:
+Registered in :data:`agvtrack.sim.kernels._PACKERS` under their family names; a controller
+whose class declares one of them in ``compiled_law`` then runs in compiled code with
+:func:`agvtrack.sim.simulate`'s ``kernel="auto"``. The packers read public attributes and
+descriptors only, never a concrete controller class:
 
-- :class:`~agvtrack.control.neural.NeuralController` (exactly that class, with its own
-  :class:`NeuralChannel` channels and :class:`FeatureExtractor` features, ``"fopid"`` features
-  with any realisation of the operators or ``"delays"``), shared weights or per-member weights
-  ``(B, n_params)``, any number of layers with ``tansig``/``logsig``/``purelin``/``poslin``, and
-  ``removeconstantrows``/``mapminmax`` processing;
-- :class:`~agvtrack.control.nn_tracker.NNTrackerController` (exactly that class), shared or
-  per-member weights, a scalar or per-member model — **only while its class attribute
-  ``KERNEL_LAW`` equals** :data:`NN_TRACKER_LAW`, the version of the law compiled here. A
-  changed law with a new ``KERNEL_LAW`` (or none) runs on the NumPy path until the kernel
-  follows.
+- ``"neural"`` (:class:`~agvtrack.control.neural.NeuralController`): two channels declaring
+  :data:`~agvtrack.control.base.CHANNEL_MLP` on feature extractors declaring
+  :data:`~agvtrack.control.base.FEATURE_EXTRACTOR` (``"fopid"`` features with any realisation
+  of the operators, through their ``law(dt)``, or ``"delays"``), shared weights or per-member
+  weights ``(B, n_params)``, any number of layers with ``tansig``/``logsig``/``purelin``/
+  ``poslin``, and ``removeconstantrows``/``mapminmax`` processing;
+- ``"nn_tracker"`` (:class:`~agvtrack.control.nn_tracker.NNTrackerController`, through its
+  ``law()``), shared or per-member weights, a scalar or per-member model — **only while the
+  law's ``version`` (the class's ``KERNEL_LAW``) equals** :data:`NN_TRACKER_LAW`, the version
+  of the law compiled here. A changed law with a new ``KERNEL_LAW`` (or none) runs on the
+  NumPy path until the kernel follows;
+- ``"online_neural"`` (:class:`~agvtrack.control.neural.OnlineNeuralController`, with a
+  two-loop teacher that has a kernel): the per-sample law (network, teacher, record) runs
+  compiled in segments of ``settings.update_period`` samples, and between segments the
+  controller pushes the recorded samples into its windows and makes its LM updates in Python
+  (``learn_samples``), as its ``step`` does, then the new weights go back into the packed
+  table;
+- ``"teacher_record"`` (:class:`~agvtrack.control.neural.TeacherRecorder`): the teacher's law,
+  the features of its loop errors, and the rows handed to its ``record_samples``.
 
-- :class:`~agvtrack.control.neural.OnlineNeuralController` (exactly that class, with a
-  :class:`~agvtrack.control.fopid.FOPIDController` or two-loop teacher that has a kernel):
-  the per-sample law (network, teacher, record) runs compiled in segments of
-  ``settings.update_period`` samples, and between segments the controller pushes the recorded
-  samples into its windows and makes its LM updates in Python, as its ``step`` does, then the
-  new weights go back into the packed table.
-
-Every subclass runs on the NumPy path. Nothing here imports numba until a controller is
-packed.
+A subclass that does not declare the family again runs on the NumPy path. Nothing here
+imports numba until a controller is packed.
 """
 
 from __future__ import annotations

@@ -46,9 +46,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 LONGEST_FUNCTION = 150  # lines, decorators excluded, docstring included
 
-#: Files another branch is rewriting; the mark goes when that branch is merged.
-_KERNELS = "sim/kernels.py and sim/neural_kernels.py pack concrete controllers; rewritten elsewhere"
-
 
 @dataclass(frozen=True)
 class Import:
@@ -211,7 +208,6 @@ def test_imports_point_down_the_layers() -> None:
     assert upward == []
 
 
-@pytest.mark.xfail(strict=True, reason=_KERNELS)
 def test_sim_imports_no_concrete_controller() -> None:
     concrete = sorted(
         f"{item.source}:{item.line} imports {item.module}"

@@ -11,8 +11,10 @@ from agvtrack.control import make_controller
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.robustness import (
     DEFAULT_VARIATIONS,
+    check_study,
     rank_correlation,
     robustness_study,
+    run_study,
     summarize,
 )
 from agvtrack.metrics import SUMMARY_KEYS
@@ -290,3 +292,51 @@ def test_cli_bad_options_give_one_line(tmp_path, args: list[str], message: str) 
     assert result.exit_code == 2
     assert message in result.output
     assert "error:" in result.output and "Traceback" not in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "config", "message"),
+    [
+        (["--voltage-limit", "-1"], "", "voltage_limit: got -1.0"),
+        (["--duration", "0"], "", "duration: got 0.0"),
+        ([], "[variations]\nmass = 1.5\n", "variations.mass: got 1.5"),
+        ([], "dt = 100.0\n", "dt: got 100.0"),
+        ([], "measurement_noise = [0, 0, -1, 0, 0]\n", "measurement_noise"),
+        ([], "[controllers.a]\nname = 'kanayama'\nkx = -1.0\n", "controllers.a.kx"),
+        (["--controllers", "pid,foo"], "", "--controllers: got 'foo'"),
+    ],
+)
+def test_a_bad_option_is_refused_before_the_run_folder_is_entered(
+    tmp_path, monkeypatch, args: list[str], config: str, message: str
+) -> None:
+    from typer.testing import CliRunner
+
+    from agvtrack.cli import app
+    from agvtrack.io import RunFolder
+
+    def entered(self) -> None:  # noqa: ANN001
+        raise AssertionError("the run folder was entered before the options were checked")
+
+    monkeypatch.setattr(RunFolder, "__enter__", entered)
+    study = tmp_path / "conf" / "study.toml"
+    study.parent.mkdir()
+    study.write_text(config)
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    command = ["robustness", "--samples", "2", *args, "--out", str(runs / "x")]
+    result = CliRunner().invoke(app, [*command, "--config", str(study)])
+    assert result.exit_code == 2, result.output
+    assert message in result.output and "Traceback" not in result.output, result.output
+    assert list(runs.iterdir()) == []  # no folder, no NAME.failed, no staging folder, no lock
+
+
+def test_check_study_refuses_what_robustness_study_refuses_and_runs_the_same() -> None:
+    with pytest.raises(ConfigError, match=r"^variations\.mass: got 1\.5"):
+        check_study({"pid": "pid"}, REFERENCE, samples=2, variations={"mass": 1.5})
+    settings = check_study({"pid": "pid"}, REFERENCE, samples=2, seed=3)
+    direct = robustness_study({"pid": "pid"}, REFERENCE, samples=2, seed=3)
+    staged = run_study(settings)
+    assert staged.settings == direct.settings
+    np.testing.assert_array_equal(
+        staged.metrics["pid"]["position_rmse"], direct.metrics["pid"]["position_rmse"]
+    )

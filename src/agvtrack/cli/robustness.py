@@ -170,8 +170,10 @@ def robustness_command(
     force: Force = False,
 ) -> None:
     """Run controllers on the same Monte-Carlo population of perturbed plants; write a report."""
-    from agvtrack.experiments.robustness import load_study_config, robustness_study
+    from agvtrack.experiments.robustness import check_study, load_study_config, run_study
+    from agvtrack.io import RunFolder
     from agvtrack.progress import progress_bar
+    from agvtrack.report.run_folders import write_robustness_run
     from agvtrack.trajectory import make_reference
 
     options = load_study_config(config) if config is not None else {}
@@ -187,36 +189,32 @@ def robustness_command(
     if trajectory is not None:
         options["reference"] = make_reference(trajectory)
     check.positive("--worker-timeout", worker_timeout, "s")
-    from agvtrack.io import RunFolder
-    from agvtrack.report.run_folders import write_robustness_run
+    run_folder = RunFolder(out, force=force, command="robustness")
+    run_folder.check()  # an --out that may not be written is refused before a cluster starts
 
     cache_dir = out.parent / f".{out.name}.chunks"
-    with RunFolder(out, force=force, command="robustness") as folder, ExitStack() as stack:
+    with ExitStack() as cluster:
         client = None
         if scheduler is not None:
-            client, threads = open_client(scheduler, stack)
+            client, threads = open_client(scheduler, cluster)
             if options.get("chunk_size") is None:
                 n = options.get("samples", 200)
                 if isinstance(n, int) and n >= 1:
                     options["chunk_size"] = max(1, math.ceil(n / threads))
-        bar = stack.enter_context(progress_bar(console=console, transient=True))
-        task = bar.add_task("robustness chunks", total=0)
+        # every option and configuration value is checked before the folder exists
+        settings = check_study(tables, worker_timeout=worker_timeout, **options)
+        with run_folder as folder:
+            with progress_bar(console=console, transient=True) as bar:
+                task = bar.add_task("robustness chunks", total=0)
 
-        def advance(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
+                def advance(done: int, total: int) -> None:
+                    bar.update(task, completed=done, total=total)
 
-        start = time.perf_counter()
-        result = robustness_study(
-            tables,
-            client=client,
-            progress=advance,
-            cache_dir=cache_dir,
-            worker_timeout=worker_timeout,
-            **options,
-        )
-        wall_time = time.perf_counter() - start
-        stack.close()
-        write_robustness_run(folder, result, wall_time, scheduler)
+                start = time.perf_counter()
+                result = run_study(settings, client=client, progress=advance, cache_dir=cache_dir)
+                wall_time = time.perf_counter() - start
+            cluster.close()
+            write_robustness_run(folder, result, wall_time, scheduler)
     from agvtrack.experiments.robustness import ChunkCache
 
     ChunkCache(cache_dir).clear()

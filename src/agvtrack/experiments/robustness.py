@@ -53,10 +53,13 @@ __all__ = [
     "ChunkCache",
     "ChunkTask",
     "RobustnessResult",
+    "StudySettings",
+    "check_study",
     "draw_samples",
     "load_study_config",
     "rank_correlation",
     "run_chunk",
+    "run_study",
     "robustness_study",
     "summarize",
 ]
@@ -605,6 +608,86 @@ def robustness_study(
     DistributedError
         When the cluster is lost (see ``worker_timeout``); finished chunks are in ``cache_dir``.
     """
+    settings = check_study(
+        controllers,
+        reference,
+        samples=samples,
+        seed=seed,
+        variations=variations,
+        pose_offset_std=pose_offset_std,
+        measurement_noise=measurement_noise,
+        voltage_limit=voltage_limit,
+        nominal=nominal,
+        duration=duration,
+        dt=dt,
+        chunk_size=chunk_size,
+        worker_timeout=worker_timeout,
+        retries=retries,
+    )
+    return run_study(settings, client=client, progress=progress, cache_dir=cache_dir)
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """The checked settings of a robustness study (made by :func:`check_study`).
+
+    Every attribute is in its canonical type: ``controllers`` holds the
+    :func:`~agvtrack.control.make_controller` tables (with the study's ``voltage_limit``
+    where the controller takes one), ``variations`` the relative half-widths, the standard
+    deviations are float arrays (``measurement_noise`` is ``None`` when all are zero),
+    ``duration`` and ``dt`` are in seconds, ``worker_timeout`` in seconds.
+    """
+
+    controllers: dict[str, dict[str, Any]]
+    reference: Reference
+    nominal: VehicleParams
+    samples: int
+    seed: int
+    variations: dict[str, float]
+    pose_offset_std: np.ndarray | None
+    measurement_noise: np.ndarray | None
+    voltage_limit: float | None
+    duration: float
+    dt: float
+    chunk_size: int | None
+    worker_timeout: float
+    retries: int
+
+
+def check_study(
+    controllers: Mapping[str, str | Mapping[str, Any]],
+    reference: Reference | None = None,
+    *,
+    samples: int = 200,
+    seed: int = 0,
+    variations: Mapping[str, float] | None = DEFAULT_VARIATIONS,
+    pose_offset_std: Sequence[float] | None = DEFAULT_POSE_OFFSET_STD,
+    measurement_noise: Sequence[float] | None = DEFAULT_MEASUREMENT_NOISE,
+    voltage_limit: float | None = VOLTAGE_LIMIT,
+    nominal: VehicleParams | None = None,
+    duration: float | None = None,
+    dt: float = 0.01,
+    chunk_size: int | None = None,
+    worker_timeout: float = 60.0,
+    retries: int = 2,
+) -> StudySettings:
+    """Check every setting of a study (as :func:`robustness_study` takes them) without running it.
+
+    ``agvtrack robustness`` calls it before its output folder exists, so a bad option or
+    configuration value never leaves a folder behind. The parameters are
+    :func:`robustness_study`'s (without ``client``, ``progress`` and ``cache_dir``).
+
+    Returns
+    -------
+    StudySettings
+        For :func:`run_study`.
+
+    Raises
+    ------
+    ConfigError
+        For a bad setting, naming it (``variations.mass``, ``controllers.nn.orientation`` ...),
+        and for a study whose planned memory exceeds :func:`agvtrack._validate.memory_limit`.
+    """
     samples = check.integer("samples", samples, minimum=1)
     seed = check.integer("seed", seed, minimum=0)
     if chunk_size is not None:
@@ -628,24 +711,66 @@ def robustness_study(
     noise = _check_stds("measurement_noise", measurement_noise, Vehicle(nominal).n_states)
     if noise is not None and not np.any(noise > 0):
         noise = None
-    if client is not None and not (hasattr(client, "map") and hasattr(client, "gather")):
-        raise ConfigError("client", type(client).__name__, "a dask.distributed Client or None")
     tables = _check_controllers(controllers, nominal, voltage_limit)
 
-    factors, params, pose_offset = draw_samples(nominal, widths, samples, seed, offset_std)
-    settings = {
+    return StudySettings(
+        controllers=tables,
+        reference=reference,
+        nominal=nominal,
+        samples=samples,
+        seed=seed,
+        variations=widths,
+        pose_offset_std=offset_std,
+        measurement_noise=noise,
+        voltage_limit=voltage_limit,
+        duration=duration,
+        dt=dt,
+        chunk_size=chunk_size,
+        worker_timeout=worker_timeout,
+        retries=retries,
+    )
+
+
+def run_study(
+    settings: StudySettings,
+    *,
+    client: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+    cache_dir: str | Path | None = None,
+) -> RobustnessResult:
+    """Run a study whose settings :func:`check_study` checked (see :func:`robustness_study`).
+
+    Raises
+    ------
+    ConfigError
+        For ``settings`` that are not a :class:`StudySettings` or a ``client`` that is not a
+        dask client.
+    DistributedError
+        When the cluster is lost; finished chunks are in ``cache_dir``.
+    """
+    if not isinstance(settings, StudySettings):
+        raise ConfigError("settings", type(settings).__name__, "a StudySettings (check_study)")
+    if client is not None and not (hasattr(client, "map") and hasattr(client, "gather")):
+        raise ConfigError("client", type(client).__name__, "a dask.distributed Client or None")
+    samples, seed, chunk_size = settings.samples, settings.seed, settings.chunk_size
+    offset_std, noise = settings.pose_offset_std, settings.measurement_noise
+    voltage_limit, tables = settings.voltage_limit, settings.controllers
+    factors, params, pose_offset = draw_samples(
+        settings.nominal, settings.variations, samples, seed, offset_std
+    )
+    record = {
         "samples": samples,
         "seed": seed,
-        "variations": widths,
+        "variations": dict(settings.variations),
         "pose_offset_std": None if offset_std is None else offset_std.tolist(),
         "measurement_noise": None if noise is None else noise.tolist(),
         "voltage_limit": None if voltage_limit is None else float(voltage_limit),
-        "duration": duration,
-        "dt": float(dt),
+        "duration": settings.duration,
+        "dt": float(settings.dt),
         "chunk_size": chunk_size,
     }
     result = RobustnessResult(
-        controllers=tables,
+        controllers={label: dict(table) for label, table in tables.items()},
         metrics={},
         diverged={},
         summary={},
@@ -653,15 +778,15 @@ def robustness_study(
         factors=factors,
         params=params,
         pose_offset=pose_offset,
-        nominal=nominal,
-        reference=reference,
-        settings=settings,
+        nominal=settings.nominal,
+        reference=settings.reference,
+        settings=record,
     )
     size = samples if chunk_size is None else chunk_size
     bounds = [(start, min(start + size, samples)) for start in range(0, samples, size)]
     tasks = [result.task(label, start, stop) for label in tables for start, stop in bounds]
     cache = None if cache_dir is None else ChunkCache(cache_dir)
-    outputs = _run_tasks(tasks, client, progress, cache, worker_timeout, retries)
+    outputs = _run_tasks(tasks, client, progress, cache, settings.worker_timeout, settings.retries)
     _merge_chunks(result, outputs, chunks_per_label=len(bounds))
     return result
 

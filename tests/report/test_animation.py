@@ -178,8 +178,8 @@ def test_mp4_with_ffmpeg(run_dirs, tmp_path) -> None:
         (["/no/such/run"], "RUN_DIR"),
         (["{root}/both/teacher_data.npz"], "RUN_DIR"),
         (["{root}/pid", "--out", "{tmp}/x.avi"], "--out"),
-        (["{root}/pid", "--fps", "0"], "fps"),
-        (["{root}/pid", "--every", "0"], "every"),
+        (["{root}/pid", "--fps", "0"], "--fps"),  # the command checks its flags first
+        (["{root}/pid", "--every", "0"], "--every"),
         (["{root}/pid", "--member", "3"], "member"),
         (["{root}/both", "--controllers", "pid,fopid"], "controllers"),
     ],

@@ -20,6 +20,7 @@ Example
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -28,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.patches import Polygon
 
+from agvtrack._validate import NONE, Boolean, InstanceOf, Interval, check_constraints
 from agvtrack.errors import ConfigError, ModelFileError
 from agvtrack.report.figures import REFERENCE_STYLE, new_figure
 from agvtrack.sim import SimResult
@@ -35,6 +37,10 @@ from agvtrack.trajectory import ReferenceSample
 
 __all__ = [
     "FORMATS",
+    "FRAME_INDICES_CONSTRAINTS",
+    "LOAD_RUNS_CONSTRAINTS",
+    "SCENE_CONSTRAINTS",
+    "WRITE_ANIMATION_CONSTRAINTS",
     "AnimationInfo",
     "Scene",
     "VehicleShape",
@@ -95,15 +101,35 @@ def _place(points: np.ndarray, x: float, y: float, theta: float) -> np.ndarray:
     )
 
 
-def _check_positive(name: str, value: object, integer: bool = False) -> float:
-    kind = "an integer >= 1" if integer else "a finite number > 0"
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ConfigError(name, value, kind)
-    if integer and (int(value) != value or value < 1):
-        raise ConfigError(name, value, kind)
-    if not integer and not (math.isfinite(value) and value > 0):
-        raise ConfigError(name, value, kind)
-    return value
+_COUNT = Interval(numbers.Integral, 1, None)
+_RUNS = InstanceOf(Mapping, "a mapping label -> SimResult")
+_SHAPE = (InstanceOf(VehicleShape, "a VehicleShape"), NONE)
+
+#: Constraints of :func:`frame_indices`'s parameters.
+FRAME_INDICES_CONSTRAINTS = {"samples": _COUNT, "every": _COUNT}
+#: Constraints of :func:`load_runs`'s parameters (paths are checked as run folders).
+LOAD_RUNS_CONSTRAINTS = {
+    "paths": InstanceOf(Sequence, "a sequence of run folders or NPZ files"),
+    "member": Interval(numbers.Integral, 0, None),
+    "select": (InstanceOf(Sequence, "a sequence of labels"), NONE),
+}
+#: Constraints of :class:`Scene`'s constructor parameters.
+SCENE_CONSTRAINTS = {
+    "runs": _RUNS,
+    "shape": _SHAPE,
+    "dpi": _COUNT,
+    "panel_size": Interval(numbers.Real, 0, None, closed="neither", unit="inch"),
+}
+#: Constraints of :func:`write_animation`'s parameters (``out``'s suffix is checked after).
+WRITE_ANIMATION_CONSTRAINTS = {
+    "runs": _RUNS,
+    "out": InstanceOf((str, os.PathLike), "a file path"),
+    "fps": Interval(numbers.Real, 0, None, closed="neither"),
+    "every": (_COUNT, NONE),
+    "dpi": _COUNT,
+    "shape": _SHAPE,
+    "overwrite": Boolean(),
+}
 
 
 def frame_indices(samples: int, every: int) -> np.ndarray:
@@ -120,9 +146,9 @@ def frame_indices(samples: int, every: int) -> np.ndarray:
     -------
     ndarray of int, increasing, from 0 to ``samples - 1``
     """
-    _check_positive("samples", samples, integer=True)
-    _check_positive("every", every, integer=True)
-    indices = np.arange(0, int(samples), int(every))
+    checked = check_constraints(FRAME_INDICES_CONSTRAINTS, {"samples": samples, "every": every})
+    samples, every = checked["samples"], checked["every"]
+    indices = np.arange(0, samples, every)
     if indices[-1] != samples - 1:
         indices = np.append(indices, samples - 1)
     return indices
@@ -202,6 +228,9 @@ def load_runs(
     ConfigError
         A path that is not a run folder, a member out of range, an unknown label.
     """
+    member = check_constraints(
+        LOAD_RUNS_CONSTRAINTS, {"paths": paths, "member": member, "select": select}
+    )["member"]
     if not paths:
         raise ConfigError("RUN_DIR", [], f"at least one path: {RUN_DIR_ALLOWED}")
     runs: dict[str, SimResult] = {}
@@ -219,8 +248,6 @@ def load_runs(
             else:
                 label = stem
             runs[label] = result
-    if isinstance(member, bool) or not isinstance(member, int | np.integer):
-        raise ConfigError("member", member, "an integer batch index")
     for label, result in runs.items():
         if not 0 <= member < result.batch_size:
             raise ConfigError("member", member, f"an index in [0, {result.batch_size}) ({label})")
@@ -278,12 +305,15 @@ class Scene:
         dpi: int = 80,
         panel_size: float = 4.0,
     ) -> None:
+        checked = check_constraints(
+            SCENE_CONSTRAINTS, {"runs": runs, "shape": shape, "dpi": dpi, "panel_size": panel_size}
+        )
         if not runs:
             raise ConfigError("runs", {}, "at least one labelled SimResult")
-        _check_positive("dpi", dpi, integer=True)
         self.runs = dict(runs)
         self.shape = shape or VehicleShape()
-        self.dpi = int(dpi)
+        self.dpi = checked["dpi"]
+        panel_size = checked["panel_size"]
         count = len(self.runs)
         cols = min(count, 3)
         rows = math.ceil(count / cols)
@@ -409,6 +439,19 @@ def write_animation(
     """
     from matplotlib import animation
 
+    checked = check_constraints(
+        WRITE_ANIMATION_CONSTRAINTS,
+        {
+            "runs": runs,
+            "out": out,
+            "fps": fps,
+            "every": every,
+            "dpi": dpi,
+            "shape": shape,
+            "overwrite": overwrite,
+        },
+    )
+    fps, every, dpi = checked["fps"], checked["every"], checked["dpi"]
     out = Path(out)
     writer_name = FORMATS.get(out.suffix.lower())
     if writer_name is None:
@@ -419,12 +462,10 @@ def write_animation(
         raise ConfigError("--out", str(out), "a path that does not exist yet (or --force)")
     if out.exists() and not out.is_file():
         raise ConfigError("--out", str(out), "a file path (a folder is in the way)")
-    fps = float(_check_positive("fps", fps))
     scene = Scene(runs, shape, dpi)
     dt = float(np.median(np.diff(scene.times))) if len(scene.times) > 1 else 1.0
     if every is None:
         every = max(1, round(1.0 / (fps * dt)))
-    every = int(_check_positive("every", every, integer=True))
     frames = frame_indices(len(scene.times), every)
     writer = animation.writers[writer_name](fps=fps)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -17,11 +17,24 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
+from numbers import Real
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agvtrack._validate import (
+    NONE,
+    InstanceOf,
+    Interval,
+    Pair,
+    Rule,
+    StrOptions,
+    array,
+    check_constraints,
+    check_value,
+)
+from agvtrack._validate import ArrayLike as ArrayData
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
@@ -34,6 +47,7 @@ __all__ = [
     "OBSERVATION_LABELS",
     "OBSERVATION_UNITS",
     "REFERENCE_FIELDS",
+    "TRACKING_CONSTRAINTS",
     "TrackingConfig",
     "observation",
     "random_reference",
@@ -92,28 +106,41 @@ VARIABLE_FIELDS: tuple[str, ...] = tuple(
 
 
 # ------------------------------------------------------------------------------ validation
-def _number(name: str, value: Any, *, minimum: float | None = None, strict: bool = True) -> float:
-    """A finite float (optionally > or >= ``minimum``), else ConfigError naming ``env.name``."""
-    bound = "" if minimum is None else f" {'>' if strict else '>='} {minimum:g}"
-    allowed = f"a finite number{bound}"
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ConfigError(f"env.{name}", value, allowed)
-    x = float(value)
-    if not math.isfinite(x) or (minimum is not None and (x <= minimum if strict else x < minimum)):
-        raise ConfigError(f"env.{name}", value, allowed)
-    return x
+_POSITIVE_SECONDS = Interval(Real, 0, None, closed="neither", unit="s")
+_NONNEGATIVE = Interval(Real, 0, None, closed="left")
 
-
-def _vector(name: str, value: Any, size: int, what: str) -> Array:
-    """A length-``size`` vector of finite numbers >= 0, else ConfigError."""
-    allowed = f"{size} finite numbers >= 0 ({what})"
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"env.{name}", value, allowed) from None
-    if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ConfigError(f"env.{name}", value, allowed)
-    return arr
+#: Constraints of :class:`TrackingConfig`'s fields, the settings both environments take (their
+#: errors name the field ``env.<name>``). Mappings and arrays are checked entry by entry after.
+TRACKING_CONSTRAINTS: dict[str, Rule] = {
+    "reference": (
+        InstanceOf(Reference, "a Reference"),
+        InstanceOf(Mapping, "a mapping with a 'name'"),
+        StrOptions(("random",)),
+    ),
+    "reference_kinds": (
+        StrOptions(RANDOM_KINDS),
+        InstanceOf(Sequence, f"a non-empty subset of {RANDOM_KINDS}"),
+    ),
+    "reference_ranges": (InstanceOf(Mapping, "a mapping kind -> option -> (low, high)"), NONE),
+    "duration": (_POSITIVE_SECONDS, NONE),
+    "vehicle": (InstanceOf(VehicleParams, "a VehicleParams"), NONE),
+    "parameter_variations": (InstanceOf(Mapping, "a mapping field -> relative half-width"), NONE),
+    "measurement_noise": (ArrayData(), NONE),
+    "initial_pose_std": (ArrayData(), NONE),
+    "voltage_limit": Interval(Real, 0, None, closed="neither", unit="V"),
+    "sample_time": _POSITIVE_SECONDS,
+    "dt": _POSITIVE_SECONDS,
+    "corridor_width": Interval(Real, 0, None, closed="neither", unit="m"),
+    "weights": (InstanceOf(Mapping, "a mapping name -> weight"), NONE),
+    "termination_penalty": _NONNEGATIVE,
+    "state_bound": Interval(Real, 0, None, closed="neither"),
+}
+#: Constraint of one entry of ``parameter_variations`` (a relative half-width).
+VARIATION_CONSTRAINT = Interval(Real, 0, 1, closed="left")
+#: Constraint of one entry of ``weights``.
+WEIGHT_CONSTRAINT = _NONNEGATIVE
+#: Constraint of one entry of ``reference_ranges`` (low <= high is checked after).
+RANGE_CONSTRAINT = Pair(Interval(Real, None, None))
 
 
 def _whole_multiple(ratio: float) -> int | None:
@@ -126,11 +153,10 @@ def _whole_multiple(ratio: float) -> int | None:
 def _check_ranges(
     ranges: Mapping[str, Mapping[str, Sequence[float]]] | None,
 ) -> dict[str, dict[str, tuple[float, float]]]:
+    """:data:`DEFAULT_REFERENCE_RANGES` with the ranges of ``ranges`` put in, each checked."""
     merged = {kind: dict(options) for kind, options in DEFAULT_REFERENCE_RANGES.items()}
     if ranges is None:
         return merged
-    if not isinstance(ranges, Mapping):
-        raise ConfigError("env.reference_ranges", ranges, "a mapping kind -> option -> (low, high)")
     for kind, options in ranges.items():
         if kind not in merged:
             raise ConfigError("env.reference_ranges", kind, f"one of {', '.join(RANDOM_KINDS)}")
@@ -140,11 +166,8 @@ def _check_ranges(
             where = f"env.reference_ranges.{kind}.{option}"
             if option not in merged[kind]:
                 raise ConfigError(where, option, f"one of {', '.join(merged[kind])}")
-            try:
-                low, high = (float(b) for b in bounds)
-            except (TypeError, ValueError):
-                raise ConfigError(where, bounds, "a pair (low, high) of finite numbers") from None
-            if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+            low, high = check_value(where, bounds, RANGE_CONSTRAINT)
+            if not low <= high:
                 raise ConfigError(where, bounds, "a pair (low, high) with low <= high, finite")
             merged[kind][option] = (low, high)
     return merged
@@ -218,25 +241,19 @@ class TrackingConfig:
     state_bound: float = 1e4
 
     def __post_init__(self) -> None:
+        checked = check_constraints(
+            TRACKING_CONSTRAINTS, {f.name: getattr(self, f.name) for f in fields(self)}, "env."
+        )
+        for name, value in checked.items():
+            setattr(self, name, value)
+
         # reference
-        if isinstance(self.reference, str):
-            if self.reference != "random":
-                raise ConfigError(
-                    "env.reference", self.reference, "a Reference, a mapping or 'random'"
-                )
-            self.random_reference = True
-        elif isinstance(self.reference, Mapping):
+        self.random_reference = isinstance(self.reference, str)
+        if isinstance(self.reference, Mapping):
             spec = dict(self.reference)
             if "name" not in spec:
                 raise ConfigError("env.reference", self.reference, "a mapping with a 'name'")
             self.reference = make_reference(spec.pop("name"), **spec)
-            self.random_reference = False
-        elif isinstance(self.reference, Reference):
-            self.random_reference = False
-        else:
-            raise ConfigError(
-                "env.reference", type(self.reference).__name__, "a Reference, a mapping or 'random'"
-            )
         kinds = (
             (self.reference_kinds,)
             if isinstance(self.reference_kinds, str)
@@ -250,8 +267,6 @@ class TrackingConfig:
         self.reference_ranges = _check_ranges(self.reference_ranges)
 
         # timing
-        self.sample_time = _number("sample_time", self.sample_time, minimum=0.0)
-        self.dt = _number("dt", self.dt, minimum=0.0)
         hold = _whole_multiple(self.sample_time / self.dt)
         if hold is None:
             raise ConfigError(
@@ -263,7 +278,7 @@ class TrackingConfig:
         if self.duration is None:
             duration = RANDOM_DURATION if self.random_reference else self.reference.duration
         else:
-            duration = _number("duration", self.duration, minimum=0.0)
+            duration = self.duration
         samples = _whole_multiple(duration / self.sample_time)
         if samples is None:
             raise ConfigError(
@@ -281,32 +296,20 @@ class TrackingConfig:
         # plant
         if self.vehicle is None:
             self.vehicle = VehicleParams()
-        if not isinstance(self.vehicle, VehicleParams):
-            raise ConfigError("env.vehicle", type(self.vehicle).__name__, "a VehicleParams")
         if self.vehicle.is_batched:
             raise ConfigError(
                 "env.vehicle", "array-valued parameters", "scalar parameters (one nominal plant)"
             )
         self.n_states = Vehicle(self.vehicle).n_states
         variations: dict[str, float] = {}
-        if self.parameter_variations is not None:
-            if not isinstance(self.parameter_variations, Mapping):
+        for name, width in (self.parameter_variations or {}).items():
+            if name not in VARIABLE_FIELDS:
                 raise ConfigError(
-                    "env.parameter_variations",
-                    self.parameter_variations,
-                    "a mapping field -> relative half-width",
+                    "env.parameter_variations", name, f"one of {', '.join(VARIABLE_FIELDS)}"
                 )
-            for name, width in self.parameter_variations.items():
-                if name not in VARIABLE_FIELDS:
-                    raise ConfigError(
-                        "env.parameter_variations", name, f"one of {', '.join(VARIABLE_FIELDS)}"
-                    )
-                w = _number(f"parameter_variations.{name}", width, minimum=0.0, strict=False)
-                if w >= 1.0:
-                    raise ConfigError(
-                        f"env.parameter_variations.{name}", width, "a number in [0, 1)"
-                    )
-                variations[name] = w
+            variations[name] = check_value(
+                f"env.parameter_variations.{name}", width, VARIATION_CONSTRAINT
+            )
         # a fixed drawing order, whatever the mapping's order
         self.parameter_variations = {k: variations[k] for k in VARIABLE_FIELDS if k in variations}
         if self.parameter_variations.get("armature_inductance", 0.0) > 0 and self.n_states == 5:
@@ -316,33 +319,21 @@ class TrackingConfig:
                 "no variation while the nominal inductance is 0 (the state size is fixed)",
             )
         if self.measurement_noise is not None:
-            self.measurement_noise = _vector(
-                "measurement_noise",
-                self.measurement_noise,
-                self.n_states,
-                "standard deviation per state component",
+            self.measurement_noise = array(
+                "env.measurement_noise", self.measurement_noise, (self.n_states,), "nonneg"
             )
         if self.initial_pose_std is not None:
-            self.initial_pose_std = _vector(
-                "initial_pose_std", self.initial_pose_std, 3, "[m, m, rad]"
+            self.initial_pose_std = array(
+                "env.initial_pose_std", self.initial_pose_std, (3,), "nonneg", "m, m, rad"
             )
 
-        # actuator, reward, termination
-        self.voltage_limit = _number("voltage_limit", self.voltage_limit, minimum=0.0)
-        self.corridor_width = _number("corridor_width", self.corridor_width, minimum=0.0)
+        # reward
         weights = dict(DEFAULT_WEIGHTS)
-        if self.weights is not None:
-            if not isinstance(self.weights, Mapping):
-                raise ConfigError("env.weights", self.weights, "a mapping name -> weight")
-            for name, value in self.weights.items():
-                if name not in DEFAULT_WEIGHTS:
-                    raise ConfigError("env.weights", name, f"one of {', '.join(DEFAULT_WEIGHTS)}")
-                weights[name] = _number(f"weights.{name}", value, minimum=0.0, strict=False)
+        for name, value in (self.weights or {}).items():
+            if name not in DEFAULT_WEIGHTS:
+                raise ConfigError("env.weights", name, f"one of {', '.join(DEFAULT_WEIGHTS)}")
+            weights[name] = check_value(f"env.weights.{name}", value, WEIGHT_CONSTRAINT)
         self.weights = weights
-        self.termination_penalty = _number(
-            "termination_penalty", self.termination_penalty, minimum=0.0, strict=False
-        )
-        self.state_bound = _number("state_bound", self.state_bound, minimum=0.0)
         self._fixed_table: Array | None = None
 
     # -------------------------------------------------------------------------- episodes

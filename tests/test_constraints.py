@@ -17,6 +17,16 @@ from hypothesis import strategies as st
 
 from agvtrack import _validate
 from agvtrack._validate import NONE, ArrayLike, Boolean, Interval, Pair, StrOptions
+from agvtrack.env import TrackingConfig
+from agvtrack.env.core import (
+    DEFAULT_REFERENCE_RANGES,
+    DEFAULT_WEIGHTS,
+    RANGE_CONSTRAINT,
+    TRACKING_CONSTRAINTS,
+    VARIABLE_FIELDS,
+    VARIATION_CONSTRAINT,
+    WEIGHT_CONSTRAINT,
+)
 from agvtrack.errors import ConfigError
 from agvtrack.nn import (
     MLP,
@@ -31,9 +41,26 @@ from agvtrack.nn import (
 )
 from agvtrack.nn.train import TRAIN_CONSTRAINTS
 from agvtrack.optim import LM_CONSTRAINTS, SolverOptions, levenberg_marquardt
+from agvtrack.report.animation import (
+    FRAME_INDICES_CONSTRAINTS,
+    LOAD_RUNS_CONSTRAINTS,
+    SCENE_CONSTRAINTS,
+    WRITE_ANIMATION_CONSTRAINTS,
+    Scene,
+    frame_indices,
+    load_runs,
+    write_animation,
+)
 
 OPTIONS_CLASSES = [Stop, LMOptions, GDOptions, AdamOptions, NewtonOptions, Division, Evaluation]
-FUNCTIONS = [(train, TRAIN_CONSTRAINTS), (levenberg_marquardt, LM_CONSTRAINTS)]
+FUNCTIONS = [
+    (train, TRAIN_CONSTRAINTS),
+    (levenberg_marquardt, LM_CONSTRAINTS),
+    (frame_indices, FRAME_INDICES_CONSTRAINTS),
+    (load_runs, LOAD_RUNS_CONSTRAINTS),
+    (Scene, SCENE_CONSTRAINTS),
+    (write_animation, WRITE_ANIMATION_CONSTRAINTS),
+]
 
 
 # ----------------------------------------------------------------------------- coverage
@@ -50,6 +77,13 @@ def test_every_field_of_the_options_classes_has_a_constraint(cls):
     constructor = list(inspect.signature(cls).parameters)
     assert constructor == names
     assert cls.__dataclass_params__.frozen
+
+
+def test_every_setting_of_the_environments_has_a_constraint():
+    # TrackingEnv(**settings) and VectorTrackingEnv(n, **settings) build a TrackingConfig
+    names = [f.name for f in dataclasses.fields(TrackingConfig)]
+    assert names == list(TRACKING_CONSTRAINTS), set(names) ^ set(TRACKING_CONSTRAINTS)
+    assert list(inspect.signature(TrackingConfig).parameters) == names
 
 
 def test_solver_options_are_the_option_parameters_of_levenberg_marquardt_in_order():
@@ -226,3 +260,96 @@ def test_the_checker_is_the_one_of_validate():
         with pytest.raises(ConfigError) as scalar_error:
             _validate.positive("dt", value, "s")
         assert str(table_error.value) == str(scalar_error.value)
+
+
+# ----------------------------------------------------------------------------- env, animation
+def _declared_scalars(table):
+    """(name, rule) of the entries of ``table`` whose alternatives all say which values are bad."""
+    for name, rule in table.items():
+        alternatives = rule if isinstance(rule, tuple) else (rule,)
+        if all(
+            isinstance(a, Interval | Boolean | StrOptions | Pair) or a is NONE for a in alternatives
+        ):
+            yield name, rule
+
+
+ENV_CHECKED = list(_declared_scalars(TRACKING_CONSTRAINTS))
+ANIMATION_CHECKED = [
+    (function, name, rule)
+    for function, table in [
+        (frame_indices, FRAME_INDICES_CONSTRAINTS),
+        (load_runs, LOAD_RUNS_CONSTRAINTS),
+        (Scene, SCENE_CONSTRAINTS),
+        (write_animation, WRITE_ANIMATION_CONSTRAINTS),
+    ]
+    for name, rule in _declared_scalars(table)
+]
+# arguments that are valid for everything checked before the parameter under test
+ANIMATION_ARGUMENTS = {
+    frame_indices: {"samples": 10, "every": 2},
+    load_runs: {"paths": ["no/such/run"]},
+    Scene: {"runs": {}},
+    write_animation: {"runs": {}, "out": "never.gif"},
+}
+
+
+def test_the_env_and_animation_property_tests_cover_their_numbers():
+    assert {"voltage_limit", "sample_time", "dt", "duration", "termination_penalty"} <= {
+        name for name, _ in ENV_CHECKED
+    }
+    covered = {(f.__name__, name) for f, name, _ in ANIMATION_CHECKED}
+    assert {("write_animation", "fps"), ("write_animation", "every"), ("Scene", "dpi")} <= covered
+    assert ("load_runs", "member") in covered and ("frame_indices", "samples") in covered
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_a_bad_env_setting_is_a_config_error_naming_it(data):
+    name, rule = data.draw(st.sampled_from(ENV_CHECKED), label="setting")
+    value = data.draw(_bad_values(rule), label="value")
+    with pytest.raises(ConfigError) as info:
+        TrackingConfig(**{name: value})
+    assert info.value.field == f"env.{name}"
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_a_bad_entry_of_an_env_mapping_is_a_config_error_naming_it(data):
+    kind = data.draw(st.sampled_from(["weights", "parameter_variations", "reference_ranges"]))
+    if kind == "weights":
+        key = data.draw(st.sampled_from(list(DEFAULT_WEIGHTS)))
+        value = data.draw(_bad_values(WEIGHT_CONSTRAINT).filter(lambda v: v is not None))
+        settings_, field = {"weights": {key: value}}, f"env.weights.{key}"
+    elif kind == "parameter_variations":
+        key = data.draw(st.sampled_from(list(VARIABLE_FIELDS)))
+        value = data.draw(_bad_values(VARIATION_CONSTRAINT).filter(lambda v: v is not None))
+        settings_, field = {kind: {key: value}}, f"env.parameter_variations.{key}"
+    else:
+        reference = data.draw(st.sampled_from(list(DEFAULT_REFERENCE_RANGES)))
+        option = data.draw(st.sampled_from(list(DEFAULT_REFERENCE_RANGES[reference])))
+        value = data.draw(_bad_values(RANGE_CONSTRAINT).filter(lambda v: v is not None))
+        settings_ = {kind: {reference: {option: value}}}
+        field = f"env.reference_ranges.{reference}.{option}"
+    with pytest.raises(ConfigError) as info:
+        TrackingConfig(**settings_)
+    assert info.value.field == field
+
+
+def test_a_reference_range_with_low_above_high_is_refused_naming_it():
+    with pytest.raises(ConfigError, match=r"^env\.reference_ranges\.line\.speed: got"):
+        TrackingConfig(reference_ranges={"line": {"speed": (0.3, 0.1)}})
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_a_bad_animation_parameter_is_a_config_error_naming_it(data, tmp_path_factory):
+    function, name, rule = data.draw(st.sampled_from(ANIMATION_CHECKED), label="parameter")
+    value = data.draw(_bad_values(rule), label="value")
+    arguments = dict(ANIMATION_ARGUMENTS[function])
+    out = tmp_path_factory.mktemp("animation") / "never.gif"
+    if function is write_animation:
+        arguments["out"] = str(out)
+    with pytest.raises(ConfigError) as info:
+        function(**(arguments | {name: value}))
+    assert info.value.field == name
+    assert not out.exists() and not list(out.parent.iterdir())

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from agvtrack import _validate
 from agvtrack._validate import NONE, ArrayLike, Boolean, Interval, Pair, StrOptions
-from agvtrack.env import TrackingConfig
+from agvtrack.env import TrackingConfig, TrackingVectorEnv
 from agvtrack.env.core import (
     DEFAULT_REFERENCE_RANGES,
     DEFAULT_WEIGHTS,
@@ -27,6 +27,7 @@ from agvtrack.env.core import (
     VARIATION_CONSTRAINT,
     WEIGHT_CONSTRAINT,
 )
+from agvtrack.env.vector import NUM_ENVS_CONSTRAINT
 from agvtrack.errors import ConfigError
 from agvtrack.nn import (
     MLP,
@@ -80,10 +81,12 @@ def test_every_field_of_the_options_classes_has_a_constraint(cls):
 
 
 def test_every_setting_of_the_environments_has_a_constraint():
-    # TrackingEnv(**settings) and VectorTrackingEnv(n, **settings) build a TrackingConfig
+    # TrackingEnv(**settings) and TrackingVectorEnv(n, **settings) build a TrackingConfig
     names = [f.name for f in dataclasses.fields(TrackingConfig)]
     assert names == list(TRACKING_CONSTRAINTS), set(names) ^ set(TRACKING_CONSTRAINTS)
     assert list(inspect.signature(TrackingConfig).parameters) == names
+    vector = list(inspect.signature(TrackingVectorEnv).parameters)
+    assert vector == ["num_envs", "config", "render_mode", "settings"]
 
 
 def test_solver_options_are_the_option_parameters_of_levenberg_marquardt_in_order():
@@ -353,3 +356,11 @@ def test_a_bad_animation_parameter_is_a_config_error_naming_it(data, tmp_path_fa
         function(**(arguments | {name: value}))
     assert info.value.field == name
     assert not out.exists() and not list(out.parent.iterdir())
+
+
+@settings(max_examples=40, deadline=None)
+@given(value=_bad_values(NUM_ENVS_CONSTRAINT))
+def test_a_bad_number_of_vector_members_is_refused_naming_it(value):
+    with pytest.raises(ConfigError) as info:
+        TrackingVectorEnv(value)
+    assert info.value.field == "env.num_envs"

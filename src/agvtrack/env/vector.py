@@ -15,6 +15,7 @@ reward 0 and ``terminated = truncated = False``.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from numbers import Integral
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from agvtrack._validate import Interval, check_value
 from agvtrack.env.core import (
     REFERENCE_FIELDS,
     ConfiguredEnv,
@@ -44,6 +46,10 @@ def _masked(value: np.ndarray, into: dict[str, Any], key: str) -> None:
     """Store ``value`` under ``key`` with an all-true ``_key`` mask, as Gymnasium's infos."""
     into[key] = value
     into[f"_{key}"] = np.ones(value.shape[0], dtype=np.bool_)
+
+
+#: Constraint of ``num_envs`` (the other settings: :data:`~agvtrack.env.core.TRACKING_CONSTRAINTS`).
+NUM_ENVS_CONSTRAINT = Interval(Integral, 1, None)
 
 
 class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
@@ -74,10 +80,9 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
         render_mode: str | None = None,
         **settings: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ConfigError("env.num_envs", num_envs, "an integer >= 1")
+        num_envs = check_value("env.num_envs", num_envs, NUM_ENVS_CONSTRAINT)
         self._configure(config, render_mode, settings)
-        self.num_envs = int(num_envs)
+        self.num_envs = num_envs
         self.single_observation_space = observation_space()
         self.single_action_space = action_space(self.config.voltage_limit)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

@@ -627,7 +627,7 @@ def robustness_study(
     return run_study(settings, client=client, progress=progress, cache_dir=cache_dir)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays inside: compared by identity
 class StudySettings:
     """The checked settings of a robustness study (made by :func:`check_study`).
 

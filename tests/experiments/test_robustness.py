@@ -340,3 +340,21 @@ def test_check_study_refuses_what_robustness_study_refuses_and_runs_the_same() -
     np.testing.assert_array_equal(
         staged.metrics["pid"]["position_rmse"], direct.metrics["pid"]["position_rmse"]
     )
+
+
+def test_a_memory_refusal_comes_before_the_run_folder_is_entered(tmp_path, monkeypatch) -> None:
+    from typer.testing import CliRunner
+
+    from agvtrack.cli import app
+    from agvtrack.io import RunFolder
+
+    def entered(self) -> None:  # noqa: ANN001
+        raise AssertionError("the run folder was entered before the memory check")
+
+    monkeypatch.setattr(RunFolder, "__enter__", entered)
+    monkeypatch.setenv("AGVTRACK_MEMORY_LIMIT", "1K")
+    args = ["robustness", "--samples", "50", "--duration", "5", "--out", str(tmp_path / "x")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert "samples: got 50" in result.output and "AGVTRACK_MEMORY_LIMIT" in result.output
+    assert list(tmp_path.iterdir()) == []

@@ -171,9 +171,7 @@ def robustness_command(
 ) -> None:
     """Run controllers on the same Monte-Carlo population of perturbed plants; write a report."""
     from agvtrack.experiments.robustness import check_study, load_study_config, run_study
-    from agvtrack.io import RunFolder
     from agvtrack.progress import progress_bar
-    from agvtrack.report.run_folders import write_robustness_run
     from agvtrack.trajectory import make_reference
 
     options = load_study_config(config) if config is not None else {}
@@ -189,6 +187,8 @@ def robustness_command(
     if trajectory is not None:
         options["reference"] = make_reference(trajectory)
     check.positive("--worker-timeout", worker_timeout, "s")
+    from agvtrack.io import RunFolder
+
     run_folder = RunFolder(out, force=force, command="robustness")
     run_folder.check()  # an --out that may not be written is refused before a cluster starts
 
@@ -203,6 +203,8 @@ def robustness_command(
                     options["chunk_size"] = max(1, math.ceil(n / threads))
         # every option and configuration value is checked before the folder exists
         settings = check_study(tables, worker_timeout=worker_timeout, **options)
+        from agvtrack.report.run_folders import write_robustness_run
+
         with run_folder as folder:
             with progress_bar(console=console, transient=True) as bar:
                 task = bar.add_task("robustness chunks", total=0)

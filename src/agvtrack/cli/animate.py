@@ -10,7 +10,6 @@ import typer
 
 from agvtrack.cli.app import app, friendly_errors
 from agvtrack.cli.options import count_option, option
-from agvtrack.io import MAX_FILE_BYTES, check_path_length, format_size
 
 __all__ = ["MAX_DPI", "MAX_FPS", "MIN_DPI", "animate_command"]
 
@@ -24,6 +23,7 @@ def _check_run_files(run_dir: Path) -> None:
     """Refuse a run whose files are too large to read, or are not regular files, before any
     is read (the animation reads them whole)."""
     from agvtrack.errors import ConfigError
+    from agvtrack.io import MAX_FILE_BYTES, check_path_length, format_size
 
     check_path_length("RUN_DIR", run_dir)
     if run_dir.is_dir():
@@ -85,6 +85,7 @@ def animate_command(
     """Animate the vehicle's body and wheels on the path, with the reference point."""
     from agvtrack import _validate as check
     from agvtrack.errors import ConfigError
+    from agvtrack.io import check_path_length
 
     if not check.positive("--fps", fps, "1/s") <= MAX_FPS:
         raise ConfigError("--fps", fps, f"a number in (0, {MAX_FPS:g}] [1/s]")

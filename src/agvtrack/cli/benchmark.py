@@ -8,7 +8,6 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
-from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, friendly_errors, stdout
 from agvtrack.cli.options import (
     Force,
@@ -99,6 +98,7 @@ def benchmark_command(
     force: Force = False,
 ) -> None:
     """Run every controller on every evaluation run; write leaderboard.json/.md and report.html."""
+    from agvtrack._validate import integer
     from agvtrack.app.benchmark import BenchmarkSettings, run_benchmark_pipeline
 
     integer("--seed", seed, minimum=0)

@@ -12,7 +12,6 @@ from typing import Annotated, Any
 
 import typer
 
-from agvtrack import _validate as check
 from agvtrack.cli.app import force_option
 
 #: Largest seed any command takes (it fits the int64 that seeds are stored in).
@@ -66,6 +65,8 @@ def _range_callback(minimum: int, maximum: int) -> Any:
     def callback(context: typer.Context, parameter: Any, value: Any) -> Any:
         if value is None or context.resilient_parsing:
             return value
+        from agvtrack import _validate as check  # numpy: only once a value is parsed
+
         name = max(parameter.opts, key=len) if parameter.opts else parameter.name
         values = value if isinstance(value, list | tuple) else [value]
         for item in values:

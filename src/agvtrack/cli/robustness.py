@@ -8,7 +8,6 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
-from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
 from agvtrack.cli.options import (
     Duration,
@@ -170,6 +169,7 @@ def robustness_command(
     force: Force = False,
 ) -> None:
     """Run controllers on the same Monte-Carlo population of perturbed plants; write a report."""
+    from agvtrack import _validate as check
     from agvtrack.experiments.robustness import check_study, load_study_config, run_study
     from agvtrack.progress import progress_bar
     from agvtrack.trajectory import make_reference

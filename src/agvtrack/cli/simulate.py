@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from importlib import import_module
 from pathlib import Path
 from typing import Annotated, Any
-
-import numpy as np
 
 from agvtrack.cli.app import app, friendly_errors, stdout
 from agvtrack.cli.options import (
@@ -18,10 +17,8 @@ from agvtrack.cli.options import (
     option,
     seed_option,
 )
-from agvtrack.config import load_config
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
-from agvtrack.io import RunFolder
 
 __all__ = ["simulate_command"]
 
@@ -32,7 +29,7 @@ def _parse_voltages(text: str) -> list[float]:
         values = [float(part) for part in text.split(",")]
     except ValueError:
         raise ConfigError("--voltages", text, allowed) from None
-    if len(values) != 2 or not all(np.isfinite(values)):
+    if len(values) != 2 or not all(map(math.isfinite, values)):
         raise ConfigError("--voltages", text, allowed)
     return values
 
@@ -94,6 +91,9 @@ def simulate_command(
     force: Force = False,
 ) -> None:
     """Simulate one controller tracking a reference; write CSV, metrics, config and figures."""
+    from agvtrack.config import load_config  # pydantic: only when the command runs
+    from agvtrack.io import RunFolder
+
     reference: dict[str, Any] = {"name": trajectory}
     if waypoints is not None and trajectory is not None:
         raise ConfigError(

@@ -11,19 +11,17 @@ import csv
 import io
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
-from agvtrack import _validate as check
+from agvtrack.cli import _choices
 from agvtrack.cli.app import app, console, friendly_errors, stdout
 from agvtrack.cli.options import Force, OutFolder, count_option, option, seed_option
 from agvtrack.errors import ConfigError
-from agvtrack.io import MAX_FILE_BYTES, RunFolder, check_path_length, read_limited
-from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, Division, LMOptions, Stop, train
-from agvtrack.optim.lm import DAMPING_RULES
-from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "MAX_EPOCHS",
@@ -99,6 +97,10 @@ def read_columns(
         listed), a row of the wrong length, or a value that is not a finite number (its row
         and column are named).
     """
+    import numpy as np
+
+    from agvtrack.io import MAX_FILE_BYTES, check_path_length, read_limited
+
     path = check_path_length("--data", path)
 
     def refuse(reason: str) -> ConfigError:
@@ -164,10 +166,12 @@ def train_command(
         str | None,
         option(
             "Transfer function per layer, comma-separated "
-            f"({', '.join(TRANSFER_FUNCTIONS)}); default tansig hidden, purelin output."
+            f"({', '.join(_choices.TRANSFER_FUNCTIONS)}); default tansig hidden, purelin output."
         ),
     ] = None,
-    algorithm: Annotated[str, option(f"Training algorithm: {', '.join(ALGORITHMS)}.")] = "lm",
+    algorithm: Annotated[
+        str, option(f"Training algorithm: {', '.join(_choices.TRAINING_ALGORITHMS)}.")
+    ] = "lm",
     epochs: Annotated[int, count_option("Maximum number of epochs.", 1, MAX_EPOCHS)] = 1000,
     goal: Annotated[float, option("Performance goal (MSE, target units²).")] = 0.0,
     max_fail: Annotated[
@@ -175,7 +179,9 @@ def train_command(
     ] = None,
     damping: Annotated[
         str,
-        option(f"LM damping rule: {', '.join(DAMPING_RULES)} (matlab = trainlm's ÷10/×10)."),
+        option(
+            f"LM damping rule: {', '.join(_choices.DAMPING_RULES)} (matlab = trainlm's ÷10/×10)."
+        ),
     ] = "matlab",
     geodesic: Annotated[
         bool, typer.Option("--geodesic/--no-geodesic", help="LM geodesic acceleration.")
@@ -185,6 +191,12 @@ def train_command(
     force: Force = False,
 ) -> None:
     """Train an MLP on CSV columns; write network, record, summary and figures to OUT."""
+    from agvtrack import _validate as check
+    from agvtrack.io import RunFolder
+    from agvtrack.nn import ALGORITHMS, MLP, TRANSFER_FUNCTIONS, Division, LMOptions, Stop, train
+    from agvtrack.optim.lm import DAMPING_RULES
+    from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
+
     input_names = parse_names("--inputs", inputs)
     target_names = parse_names("--targets", targets)
     for field, names in (("--inputs", input_names), ("--targets", target_names)):

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
+import math
 import shlex
 import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
-from agvtrack._validate import integer
 from agvtrack.cli.app import app, console, friendly_errors, stdout
 from agvtrack.cli.options import (
     Force,
@@ -45,7 +44,7 @@ def parse_gain_factors(items: list[str], option: str = "--teacher-gain") -> dict
             factor = float(value)
         except ValueError:
             factor = float("nan")
-        if not sep or not name.strip() or not np.isfinite(factor):
+        if not sep or not name.strip() or not math.isfinite(factor):
             raise ConfigError(option, item, "NAME=VALUE with a finite number")
         out[name.strip()] = factor
     return out
@@ -154,6 +153,7 @@ def tracker_settings(
     ConfigError
         Naming the option, or ``tracker.KEY`` of the file, for anything invalid.
     """
+    from agvtrack._validate import integer
     from agvtrack.config import read_toml
     from agvtrack.errors import ConfigError
     from agvtrack.experiments.tracker import (

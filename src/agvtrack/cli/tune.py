@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
-from agvtrack import _validate as check
 from agvtrack.cli.app import app, console, friendly_errors, stdout
 from agvtrack.cli.options import (
     Force,
@@ -20,7 +19,6 @@ from agvtrack.cli.options import (
 )
 from agvtrack.defaults import GAIN_BOUND, HEADING_NOISE, SPEED_NOISE, VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
-from agvtrack.io import RunFolder
 
 __all__ = ["MAX_GENERATIONS", "MAX_POPSIZE", "tune_command"]
 
@@ -66,6 +64,8 @@ def tune_command(
     force: Force = False,
 ) -> None:
     """Tune a two-loop PID or FOPID on the paper's circle; write gains, history and figures."""
+    from agvtrack import _validate as check
+    from agvtrack.io import RunFolder
     from agvtrack.tuning import (
         KINDS,
         SearchOptions,

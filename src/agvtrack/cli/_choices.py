@@ -1,0 +1,28 @@
+"""Names that option help texts list, declared here so that ``agvtrack --help`` imports none of
+the modules that implement them (``agvtrack.nn`` and ``agvtrack.optim`` load numpy and take
+longer to import than the whole help text takes to print).
+
+Each tuple equals the one of its implementing module, in the same order; a test holds them
+equal (``tests/report/test_import_isolation.py``).
+"""
+
+from __future__ import annotations
+
+__all__ = ["DAMPING_RULES", "TRAINING_ALGORITHMS", "TRANSFER_FUNCTIONS"]
+
+#: :data:`agvtrack.nn.ALGORITHMS`: the training algorithms of ``agvtrack train --algorithm``.
+TRAINING_ALGORITHMS: tuple[str, ...] = (
+    "lm",
+    "br",
+    "gauss-newton",
+    "newton",
+    "gd",
+    "gdm",
+    "gda",
+    "gdx",
+    "adam",
+)
+#: The keys of :data:`agvtrack.nn.TRANSFER_FUNCTIONS` (``agvtrack train --transfer``).
+TRANSFER_FUNCTIONS: tuple[str, ...] = ("tansig", "logsig", "purelin", "poslin")
+#: :data:`agvtrack.optim.lm.DAMPING_RULES` (``agvtrack train --damping``).
+DAMPING_RULES: tuple[str, ...] = ("matlab", "nielsen", "delayed")

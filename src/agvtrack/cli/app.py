@@ -53,6 +53,15 @@ _ClickException = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "C
 class _OneLineErrors(TyperGroup):
     """A command group whose usage errors are one line, not a usage text and a panel."""
 
+    def get_help_option(self, ctx: Any) -> Any:
+        option = super().get_help_option(ctx)
+        # Typer coerces every option value but a bool through pydantic: the group's --help,
+        # absent from `agvtrack COMMAND --help`, is None unless it defaults to False, and would
+        # import pydantic (a fifth of that help's time) to coerce nothing.
+        if option is not None and option.default is None:
+            option.default = False
+        return option
+
     def main(
         self,
         args: Sequence[str] | None = None,

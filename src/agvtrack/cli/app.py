@@ -87,6 +87,9 @@ class _OneLineErrors(TyperGroup):
             sys.exit(EXIT_BAD_INPUT)
         except (typer.Abort, KeyboardInterrupt):
             _exit_interrupted("interrupted")
+        if value == EXIT_INTERRUPTED and _interrupted():
+            # typer returns a Ctrl-C while it parses the options as a silent status 130
+            _exit_interrupted("interrupted")
         sys.exit(value if isinstance(value, int) else 0)
 
 

@@ -1,24 +1,56 @@
 """Progress bars for long work: simulations, tuning generations, training epochs.
 
-One constructor, :func:`progress_bar`, builds every bar agvtrack shows (rich), with optional
-named fields (``best cost``, ``perf`` …) shown beside the count, and :func:`training_callback`
-turns a bar into the per-epoch ``progress`` callback of :func:`agvtrack.nn.train`.
+One constructor, :func:`progress_bar`, builds every bar agvtrack shows, with optional named
+fields (``best cost``, ``perf`` …) shown beside the count, and :func:`training_callback` turns a
+bar into the per-epoch ``progress`` callback of :func:`agvtrack.nn.train`.
+
+On a terminal the bar is rich's live display. When standard error is not a terminal (a log file,
+a CI job, a pipe) it is plain lines instead, ``HH:MM:SS command: what, n/N, figures, elapsed``,
+never wrapped: one when a task starts, one when it ends, and one at least every
+:data:`HEARTBEAT_SECONDS` of work in between, whether or not the task was updated meanwhile.
 """
 
 from __future__ import annotations
 
 import math
+import threading
+import time
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Self
 
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
+
+__all__ = [
+    "HEARTBEAT_SECONDS",
+    "LineProgress",
+    "TRAINING_FIELDS",
+    "format_value",
+    "progress_bar",
+    "set_command",
+    "training_callback",
+]
+
+#: Longest time [s] between two progress lines of a running task on a non-terminal standard
+#: error (the promise to users is a line at least every 10 s; this leaves room for a late
+#: heartbeat thread).
+HEARTBEAT_SECONDS = 5.0
+
+_command = "agvtrack"
+
+
+def set_command(name: str) -> None:
+    """Name the command (``tune``, ``simulate`` …) that the progress lines start with."""
+    global _command
+    _command = name
 
 
 def progress_bar(
     *fields: str, console: Console | None = None, transient: bool = False, disable: bool = False
-) -> Progress:
-    """A rich progress bar: description, bar, ``completed/total``, the named fields, elapsed.
+) -> Progress | LineProgress:
+    """A progress bar: description, bar, ``completed/total``, the named fields, elapsed.
 
     Parameters
     ----------
@@ -26,12 +58,20 @@ def progress_bar(
         Names of task fields shown as ``name value`` (set them with ``add_task(..., name=...)``
         and ``update(task, name=...)``).
     console : rich.console.Console, optional
-        Where to draw (standard error of the command line by default).
+        Where to draw (standard error of the command line by default). When it is not a
+        terminal the bar is a :class:`LineProgress` (plain timestamped lines).
     transient : bool
-        Remove the bar when done.
+        Remove the bar when done (terminal only: lines once written stay).
     disable : bool
         Draw nothing (the bar's methods still work), for callers whose progress is optional.
     """
+    from rich.console import Console
+
+    console = console or Console(stderr=True)
+    if not disable and not console.is_terminal:
+        return LineProgress(*fields, console=console)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     columns = [
         TextColumn("[progress.description]{task.description}"),
         BarColumn(),
@@ -39,9 +79,183 @@ def progress_bar(
         *(TextColumn(f"{name.replace('_', ' ')} {{task.fields[{name}]}}") for name in fields),
         TimeElapsedColumn(),
     ]
-    return Progress(
-        *columns, console=console or Console(stderr=True), transient=transient, disable=disable
-    )
+    return Progress(*columns, console=console, transient=transient, disable=disable)
+
+
+@dataclass
+class _LineTask:
+    """The last state of one task of a :class:`LineProgress` (times from ``time.monotonic``)."""
+
+    description: str
+    total: float | None
+    completed: float
+    fields: dict[str, Any]
+    started: float
+    last_line: float = -math.inf
+    shown: bool = False  # the current state has been written
+    finished: bool = False
+
+    @property
+    def done(self) -> bool:
+        return bool(self.total) and self.completed >= self.total  # type: ignore[operator]
+
+
+class LineProgress:
+    """Progress as plain timestamped lines, for a standard error that is not a terminal.
+
+    It takes the calls of :class:`rich.progress.Progress` that agvtrack makes (``add_task``,
+    ``update``, ``advance``, ``start``, ``stop``, use as a context manager). A line is written
+    when a task is added, when it completes, on an update at least :data:`HEARTBEAT_SECONDS`
+    after the task's previous line, and, from a daemon thread while the bar is started, whenever
+    a task has had no line for that long (the last state, with the elapsed time).
+
+    Parameters
+    ----------
+    *fields : str
+        Names of task fields written as ``name value``.
+    console : rich.console.Console
+        Where to write (lines are soft-wrapped: never broken at the console's width).
+    """
+
+    def __init__(self, *fields: str, console: Console) -> None:
+        self.console = console
+        self._fields = fields
+        self._tasks: dict[int, _LineTask] = {}
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # rich.progress.Progress's interface -------------------------------------------------------
+
+    def add_task(
+        self,
+        description: str,
+        start: bool = True,
+        total: float | None = 100.0,
+        completed: float = 0,
+        visible: bool = True,
+        **fields: Any,
+    ) -> int:
+        """Add a task and write its first line; returns its id."""
+        with self._lock:
+            task_id = len(self._tasks)
+            self._tasks[task_id] = _LineTask(
+                description, total, completed, dict(fields), time.monotonic()
+            )
+            self._write(task_id)
+        self.start()
+        return task_id
+
+    def update(
+        self,
+        task_id: int,
+        *,
+        total: float | None = None,
+        completed: float | None = None,
+        advance: float | None = None,
+        description: str | None = None,
+        visible: bool | None = None,
+        refresh: bool = False,
+        **fields: Any,
+    ) -> None:
+        """Change a task; write a line if it completed or its last line is old enough."""
+        with self._lock:
+            task = self._tasks[task_id]
+            if total is not None:
+                task.total = total
+            if completed is not None:
+                task.completed = completed
+            if advance is not None:
+                task.completed += advance
+            if description is not None:
+                task.description = description
+            task.fields.update(fields)
+            task.shown = False
+            if task.done and not task.finished:
+                task.finished = True
+                self._write(task_id)
+            elif time.monotonic() - task.last_line >= HEARTBEAT_SECONDS:
+                self._write(task_id)
+
+    def advance(self, task_id: int, advance: float = 1) -> None:
+        """Advance a task by ``advance`` steps."""
+        self.update(task_id, advance=advance)
+
+    def start(self) -> None:
+        """Start the heartbeat (idempotent)."""
+        with self._lock:
+            if self._thread is not None:
+                return
+            self._stop.clear()
+            self._thread = threading.Thread(
+                target=self._beat, name="agvtrack-progress", daemon=True
+            )
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the heartbeat and write the last state of every task not yet written."""
+        with self._lock:
+            thread, self._thread = self._thread, None
+            self._stop.set()
+        if thread is not None and thread is not threading.current_thread():
+            thread.join()
+        with self._lock:
+            for task_id, task in self._tasks.items():
+                if not task.shown:
+                    self._write(task_id)
+
+    def __enter__(self) -> Self:
+        self.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
+
+    # lines -----------------------------------------------------------------------------------
+
+    def line(self, task_id: int) -> str:
+        """The line of a task's current state (without writing it)."""
+        task = self._tasks[task_id]
+        count = (
+            f"{task.completed:.0f}/{task.total:.0f}" if task.total else f"{task.completed:.0f}/?"
+        )
+        parts = [task.description, count]
+        parts += [
+            f"{name.replace('_', ' ')} {task.fields[name]}"
+            for name in self._fields
+            if name in task.fields
+        ]
+        parts.append(f"elapsed {_elapsed(time.monotonic() - task.started)}")
+        return f"{time.strftime('%H:%M:%S')} {_command}: {', '.join(parts)}"
+
+    def _write(self, task_id: int) -> None:
+        task = self._tasks[task_id]
+        self.console.print(
+            self.line(task_id), markup=False, highlight=False, emoji=False, soft_wrap=True
+        )
+        task.last_line = time.monotonic()
+        task.shown = True
+
+    def _beat(self) -> None:
+        """The heartbeat thread: a line for every unfinished task silent for too long."""
+        while not self._stop.wait(HEARTBEAT_SECONDS / 5):
+            with self._lock:
+                if self._stop.is_set():
+                    return
+                now = time.monotonic()
+                for task_id, task in self._tasks.items():
+                    if not task.finished and now - task.last_line >= HEARTBEAT_SECONDS:
+                        self._write(task_id)
+
+
+def _elapsed(seconds: float) -> str:
+    """``2.5 s`` below 10 s, ``12 s`` below a minute, else ``h:mm:ss``."""
+    if seconds < 10:
+        return f"{seconds:.1f} s"
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    minutes, secs = divmod(int(seconds), 60)
+    return f"{minutes // 60}:{minutes % 60:02d}:{secs:02d}"
 
 
 def format_value(value: float) -> str:
@@ -52,7 +266,7 @@ def format_value(value: float) -> str:
 TRAINING_FIELDS = ("perf", "vperf", "mu")
 
 
-def training_callback(bar: Progress, task: TaskID) -> Callable[[dict[str, Any]], None]:
+def training_callback(bar: Progress | LineProgress, task: Any) -> Callable[[dict[str, Any]], None]:
     """The ``progress`` callback of :func:`agvtrack.nn.train` that advances ``task`` of ``bar``.
 
     The bar must have been built with :data:`TRAINING_FIELDS`.

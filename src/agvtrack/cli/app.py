@@ -25,6 +25,8 @@ __all__ = ["app", "console", "stdout", "friendly_errors", "print_error"]
 
 #: Progress, warnings and errors.
 console = Console(stderr=True)
+if not console.is_terminal:
+    console.soft_wrap = True  # a log file's lines are not broken at rich's default 80 columns
 #: Results (the one summary line or table of a command).
 stdout = Console(highlight=False, soft_wrap=True)
 
@@ -79,6 +81,14 @@ class _OneLineErrors(TyperGroup):
         except (typer.Abort, KeyboardInterrupt):
             _exit_interrupted("interrupted")
         sys.exit(value if isinstance(value, int) else 0)
+
+    def resolve_command(self, ctx: Any, args: list[str]) -> Any:
+        name, command, rest = super().resolve_command(ctx, args)
+        if command is not None:
+            from agvtrack import progress
+
+            progress.set_command(command.name)  # progress lines name their command
+        return name, command, rest
 
 
 app = typer.Typer(

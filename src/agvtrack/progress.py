@@ -12,10 +12,11 @@ never wrapped: one when a task starts, one when it ends, and one at least every
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Self
 
@@ -30,6 +31,7 @@ __all__ = [
     "format_value",
     "progress_bar",
     "set_command",
+    "stage",
     "training_callback",
 ]
 
@@ -80,6 +82,28 @@ def progress_bar(
         TimeElapsedColumn(),
     ]
     return Progress(*columns, console=console, transient=transient, disable=disable)
+
+
+@contextlib.contextmanager
+def stage(
+    description: str, *, console: Console | None = None, disable: bool = False
+) -> Iterator[None]:
+    """A one-step task around a block of work that counts nothing of its own (a wait, a file
+    written): its start, its end and, off a terminal, a heartbeat line while it runs.
+
+    Parameters
+    ----------
+    description : str
+        What the block does (``writing run.gif``).
+    console : rich.console.Console, optional
+        As for :func:`progress_bar`.
+    disable : bool
+        Show nothing.
+    """
+    with progress_bar(console=console, transient=True, disable=disable) as bar:
+        task = bar.add_task(description, total=1)
+        yield
+        bar.update(task, completed=1)
 
 
 @dataclass

@@ -276,7 +276,9 @@ def run_benchmark_pipeline(
         client = open_client(stack) if open_client is not None else None
         if "nn" in tables:
             log("training the paper's imitator (nn) as reproduce does")
-            tables["nn"] = bench.paper_imitator_table(settings.seed, quick=settings.quick)
+            tables["nn"] = bench.paper_imitator_table(
+                settings.seed, quick=settings.quick, progress=True
+            )
         result = _race(tables, suite, settings, client)
         wall = time.perf_counter() - start
         board = bench.leaderboard(result)

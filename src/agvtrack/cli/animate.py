@@ -95,7 +95,10 @@ def animate_command(
 
     select = [name.strip() for name in controllers.split(",")] if controllers else None
     runs = load_runs(run_dirs, member=member, select=select)
-    info = write_animation(runs, out, fps=fps, every=every, dpi=dpi, overwrite=force)
+    from agvtrack.progress import stage
+
+    with stage(f"writing {out}"):
+        info = write_animation(runs, out, fps=fps, every=every, dpi=dpi, overwrite=force)
     typer.echo(
         f"{info.path}: {info.frames} frames of {info.width}×{info.height} px at {info.fps:g} fps "
         f"(every {info.every} samples), {', '.join(runs)}"

@@ -37,20 +37,22 @@ def export_command(
         raise ConfigError("NETWORK", str(network), "an existing network JSON file (MLP.save)")
     from agvtrack import export
     from agvtrack.nn import MLP
+    from agvtrack.progress import stage
 
     net = MLP.load(network)
     shape = f"{'-'.join(map(str, net.layer_sizes))} {'/'.join(net.transfer)}"
     try:
-        if format == "onnx":
-            written = [export.to_onnx(net, out, force=force)]
-        elif format == "mat":
-            written = [export.to_mat(net, out, force=force)]
-        else:
-            if name is None:
-                name = re.sub(r"\W", "_", network.stem)
-                if not re.match(r"[A-Za-z_]", name):
-                    name = f"net_{name}"
-            written = list(export.to_c(net, out, name, force=force))
+        with stage(f"exporting {network} to {format}"):
+            if format == "onnx":
+                written = [export.to_onnx(net, out, force=force)]
+            elif format == "mat":
+                written = [export.to_mat(net, out, force=force)]
+            else:
+                if name is None:
+                    name = re.sub(r"\W", "_", network.stem)
+                    if not re.match(r"[A-Za-z_]", name):
+                        name = f"net_{name}"
+                written = list(export.to_c(net, out, name, force=force))
     except ConfigError as exc:
         option = {"path": "--out", "folder": "--out", "name": "--name"}.get(exc.field)
         if option is None:

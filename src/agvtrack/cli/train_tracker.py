@@ -126,7 +126,9 @@ def train_tracker_command(
     )
     command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with RunFolder(out, force=force, command="train-tracker") as folder:
-        result = train_tracker(settings, log=lambda line: console.print(line, highlight=False))
+        result = train_tracker(
+            settings, log=lambda line: console.print(line, highlight=False), progress=True
+        )
         save_weights(folder / "nn_tracker.json", result, command)
         write_json(folder / "training.json", result.provenance(command), kind="tracker_training")
     stdout.print(f"tracker weights written to {out / 'nn_tracker.json'}", highlight=False)

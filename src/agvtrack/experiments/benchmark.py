@@ -552,25 +552,26 @@ def _describe(details: Mapping[str, Any]) -> str:
     return "; ".join(parts)
 
 
-def paper_imitator_table(seed: int = 0, quick: bool = False) -> dict[str, Any]:
+def paper_imitator_table(
+    seed: int = 0, quick: bool = False, progress: bool = False
+) -> dict[str, Any]:
     """The paper's imitator (``nn``) trained as ``agvtrack reproduce`` trains it, as a table.
 
     Teacher data from the FOPID on the paper's circle and the two networks by ``trainlm``
     (:func:`agvtrack.experiments.paper.train_network`), with the experiment's defaults or its
-    ``--quick`` preset. The networks are carried inline (``MLP.to_dict``).
+    ``--quick`` preset, behind progress bars if ``progress``. The networks are carried inline
+    (``MLP.to_dict``).
     """
     from agvtrack.control.fopid import FOPIDController
     from agvtrack.experiments.dataset import record_teacher
-    from agvtrack.experiments.paper import ExperimentConfig, train_network
+    from agvtrack.experiments.paper import ExperimentConfig, train_networks
     from agvtrack.vehicle import Vehicle
 
     config = ExperimentConfig.load(quick=quick, seed=seed)
     teacher = FOPIDController.default(config.topology)
-    data = record_teacher(teacher, Vehicle(), **config.teacher_options())
-    nets = {
-        loop: train_network(data, loop, config, seed=config.seed * 2 + i).net
-        for i, loop in enumerate(("heading", "speed"))
-    }
+    data = record_teacher(teacher, Vehicle(), **config.teacher_options(), progress=progress)
+    trained = train_networks(data, config, progress=progress).networks
+    nets = {loop: trained[loop].net for loop in ("heading", "speed")}
     return {
         "name": "nn",
         "orientation": nets["heading"].to_dict(include_record=False),

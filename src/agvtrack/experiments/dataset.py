@@ -140,6 +140,7 @@ def record_teacher(
     references: list[Reference] | None = None,
     seed: int = 0,
     dt: float = 0.01,
+    progress: bool = False,
 ) -> TeacherData:
     """Run the teacher on all references and offsets in one batched simulation.
 
@@ -171,6 +172,8 @@ def record_teacher(
         Seeds offsets and noise.
     dt : float
         Simulation step [s].
+    progress : bool
+        Show the simulation's progress bar.
     """
     refs = training_references(duration) if references is None else references
     per = members_per_reference + test_per_reference
@@ -223,6 +226,7 @@ def record_teacher(
         voltage_limit=voltage_limit,
         measurement_noise=noise,
         seed=seed,
+        progress=progress,
     )
     recorded = recorder.features[:, :n_samples]
     outputs = recorder.targets[:, :n_samples]

@@ -52,7 +52,7 @@ from agvtrack.experiments.closed_loop import ClosedLoopProblem, optimize_closed_
 from agvtrack.experiments.dataset import TeacherData, record_teacher
 from agvtrack.nn import MLP, Division, MapMinMax, ProcessChain, Stop, TrainingRecord, train
 from agvtrack.nn.paper_weights import orientation_net, velocity_net
-from agvtrack.progress import TRAINING_FIELDS, progress_bar, training_callback
+from agvtrack.progress import TRAINING_FIELDS, progress_bar, stage, training_callback
 from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import Circle
 from agvtrack.vehicle import Vehicle
@@ -326,8 +326,9 @@ def teacher_controllers(setup: ExperimentSetup) -> dict[str, Any]:
     return controllers
 
 
-def teacher_data(setup: ExperimentSetup) -> TeacherData:
-    """Stage 1: the tuned FOPID's batched run over references, offsets and noise."""
+def teacher_data(setup: ExperimentSetup, progress: bool = False) -> TeacherData:
+    """Stage 1: the tuned FOPID's batched run over references, offsets and noise (with a
+    progress bar if ``progress``)."""
     config = setup.config
     return record_teacher(
         FOPIDController.default(config.topology),
@@ -340,6 +341,7 @@ def teacher_data(setup: ExperimentSetup) -> TeacherData:
         measurement_noise=config.data.measurement_noise,
         seed=config.seed,
         dt=config.dt,
+        progress=progress,
     )
 
 
@@ -498,10 +500,12 @@ def _record(
     return {name: run.result for name, run in runs.items()}
 
 
-def _waited(job: workers.Job[T]) -> tuple[T, float]:
-    """``job.result()`` and how long this process waited for it [s]."""
+def _waited(job: workers.Job[T], progress: bool = False) -> tuple[T, float]:
+    """``job.result()`` and how long this process waited for it [s] (shown as a progress
+    stage if ``progress``)."""
     start = _time.perf_counter()
-    value = job.result()
+    with stage(f"waiting for {job.what}", disable=not progress):
+        value = job.result()
     return value, _time.perf_counter() - start
 
 
@@ -561,7 +565,7 @@ def run_experiment(
             run_controllers, setup, controllers, bars, what="the runs " + ", ".join(controllers)
         )
         begin = _time.perf_counter()
-        data = teacher_data(setup)
+        data = teacher_data(setup, progress)
         timings["teacher_data"] = _time.perf_counter() - begin
         log(f"teacher data: {data.info['members']} members × {config.data.duration:g} s")
         if extras_on:
@@ -586,24 +590,26 @@ def run_experiment(
         }
         controllers |= {"nn": here["nn"], "nn_online": adapting["nn_online"]}
         results = _record(run_controllers(setup, here, progress), controllers, timings)
-        first_runs, waited = _waited(first)
+        first_runs, waited = _waited(first, progress)
         results |= _record(first_runs, controllers, timings)
         if extras_on:
-            under, seconds = _waited(under_job)
+            under, seconds = _waited(under_job, progress)
             waited += seconds
             fixed = setup.neural(under.nets["heading"], under.nets["speed"])
             under.runs |= run_controllers(setup, {"nn_undertrained": fixed}, progress)
-        closed = closed_loop_lm(setup, heading, speed, results["fopid"], log)
+        with stage("closed-loop LM tuning of the nn controller", disable=not progress):
+            closed = closed_loop_lm(setup, heading, speed, results["fopid"], log)
         if closed.seconds is not None:
             timings["closed_loop_lm"] = closed.seconds
         tuned = {"nn_closed_loop": here["nn"].with_params(closed.theta, name="nn_closed_loop")}
         results |= _record(run_controllers(setup, tuned, progress), controllers, timings)
-        adapted, seconds = _waited(online_job)
+        adapted, seconds = _waited(online_job, progress)
         timings["wait_online"] = waited + seconds
     results |= _record({"nn_online": adapted["nn_online"]}, controllers, timings)
     extras: dict[str, Any] = {}
     if extras_on:
-        extras, timings["online_extras"] = online_extras(setup, under, under.runs | adapted)
+        with stage("the online extras", disable=not progress):
+            extras, timings["online_extras"] = online_extras(setup, under, under.runs | adapted)
     online_log = controllers["nn_online"].log_arrays()
     results = {name: results[name] for name in (*CONTROLLERS, *config.baselines)}
     return ExperimentResult(

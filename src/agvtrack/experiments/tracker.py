@@ -556,6 +556,7 @@ def train_tracker(
     settings: TrackerTrainingSettings | None = None,
     *,
     log: Callable[[str], None] | None = None,
+    progress: bool = False,
 ) -> TrackerTrainingResult:
     """Train the tracker's feedback network (stage 1, then stage 2); no files written.
 
@@ -565,16 +566,22 @@ def train_tracker(
         Budget and suites (defaults: those of the shipped weights).
     log : callable, optional
         Receives one line per stage and per closed-loop iteration.
+    progress : bool
+        Show each stage as a progress task (with a heartbeat off a terminal).
     """
     from threadpoolctl import threadpool_limits
+
+    from agvtrack.progress import stage
 
     settings = TrackerTrainingSettings() if settings is None else settings
     settings.check()
     say = log or (lambda message: None)
     timings: dict[str, float] = {}
     with threadpool_limits(limits=1):
-        trained, imitation = _imitation_stage(settings, say, timings)
-        final, closed = _closed_loop_stage(trained, settings, say, timings)
+        with stage("stage 1: imitation", disable=not progress):
+            trained, imitation = _imitation_stage(settings, say, timings)
+        with stage("stage 2: closed-loop tuning", disable=not progress):
+            final, closed = _closed_loop_stage(trained, settings, say, timings)
     return TrackerTrainingResult(final, settings, imitation, closed, timings)
 
 

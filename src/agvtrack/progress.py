@@ -31,6 +31,7 @@ __all__ = [
     "format_value",
     "progress_bar",
     "set_command",
+    "stop_heartbeats",
     "stage",
     "training_callback",
 ]
@@ -41,12 +42,20 @@ __all__ = [
 HEARTBEAT_SECONDS = 5.0
 
 _command = "agvtrack"
+_clock = time.monotonic  # [s]; a test may move it by hand
+_running: set[LineProgress] = set()  # the bars whose heartbeat thread runs
 
 
 def set_command(name: str) -> None:
     """Name the command (``tune``, ``simulate`` …) that the progress lines start with."""
     global _command
     _command = name
+
+
+def stop_heartbeats() -> None:
+    """Stop every heartbeat, so that no progress line follows a command's error line."""
+    for bar in list(_running):
+        bar.stop(flush=False)
 
 
 def progress_bar(
@@ -163,9 +172,7 @@ class LineProgress:
         """Add a task and write its first line; returns its id."""
         with self._lock:
             task_id = len(self._tasks)
-            self._tasks[task_id] = _LineTask(
-                description, total, completed, dict(fields), time.monotonic()
-            )
+            self._tasks[task_id] = _LineTask(description, total, completed, dict(fields), _clock())
             self._write(task_id)
         self.start()
         return task_id
@@ -198,7 +205,7 @@ class LineProgress:
             if task.done and not task.finished:
                 task.finished = True
                 self._write(task_id)
-            elif time.monotonic() - task.last_line >= HEARTBEAT_SECONDS:
+            elif _clock() - task.last_line >= HEARTBEAT_SECONDS:
                 self._write(task_id)
 
     def advance(self, task_id: int, advance: float = 1) -> None:
@@ -215,14 +222,19 @@ class LineProgress:
                 target=self._beat, name="agvtrack-progress", daemon=True
             )
             self._thread.start()
+            _running.add(self)
 
-    def stop(self) -> None:
-        """Stop the heartbeat and write the last state of every task not yet written."""
+    def stop(self, flush: bool = True) -> None:
+        """Stop the heartbeat and, if ``flush``, write the last state of every task not yet
+        written."""
         with self._lock:
             thread, self._thread = self._thread, None
             self._stop.set()
+            _running.discard(self)
         if thread is not None and thread is not threading.current_thread():
             thread.join()
+        if not flush:
+            return
         with self._lock:
             for task_id, task in self._tasks.items():
                 if not task.shown:
@@ -249,7 +261,7 @@ class LineProgress:
             for name in self._fields
             if name in task.fields
         ]
-        parts.append(f"elapsed {_elapsed(time.monotonic() - task.started)}")
+        parts.append(f"elapsed {_elapsed(_clock() - task.started)}")
         return f"{time.strftime('%H:%M:%S')} {_command}: {', '.join(parts)}"
 
     def _write(self, task_id: int) -> None:
@@ -257,7 +269,7 @@ class LineProgress:
         self.console.print(
             self.line(task_id), markup=False, highlight=False, emoji=False, soft_wrap=True
         )
-        task.last_line = time.monotonic()
+        task.last_line = _clock()
         task.shown = True
 
     def _beat(self) -> None:
@@ -266,7 +278,7 @@ class LineProgress:
             with self._lock:
                 if self._stop.is_set():
                     return
-                now = time.monotonic()
+                now = _clock()
                 for task_id, task in self._tasks.items():
                     if not task.finished and now - task.last_line >= HEARTBEAT_SECONDS:
                         self._write(task_id)

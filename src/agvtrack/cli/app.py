@@ -37,6 +37,9 @@ EXIT_INTERRUPTED = _interrupts.EXIT_INTERRUPTED
 
 def print_error(message: str) -> None:
     """One line ``error: message`` on standard error (brackets in the message are text)."""
+    progress = sys.modules.get("agvtrack.progress")
+    if progress is not None:
+        progress.stop_heartbeats()  # a bar left running must not write after the error
     console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,8 @@ from agvtrack.cli import app
 
 runner = CliRunner()
 HUGE = str(2**64)
+#: A progress line on a standard error that is not a terminal (``HH:MM:SS command: ...``).
+PROGRESS_LINE = re.compile(r"^\d\d:\d\d:\d\d [\w-]+: ")
 
 
 def _refused(args: list[str], tmp_path: Path, option: str, *, locked: bool = False) -> str:
@@ -120,7 +123,11 @@ def test_a_full_disk_is_one_line_and_leaves_name_failed(
 
     monkeypatch.setattr(run_folders, "write_simulation_run", full_disk)
     result = runner.invoke(app, ["simulate", "--duration", "1", "--out", str(tmp_path / "run")])
-    lines = [line for line in result.stderr.splitlines() if line.strip() and "━" not in line]
+    lines = [
+        line
+        for line in result.stderr.splitlines()
+        if line.strip() and "━" not in line and not PROGRESS_LINE.match(line)
+    ]
     assert result.exit_code == 2 and "Traceback" not in result.output, result.output
     assert len(lines) == 1 and "No space left on device" in lines[0], result.stderr
     assert "NAME.failed" in lines[0]

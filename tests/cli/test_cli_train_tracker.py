@@ -76,7 +76,9 @@ def _settings_of(args: list[str], monkeypatch: pytest.MonkeyPatch) -> TrackerTra
     """The settings ``train-tracker ARGS`` would train with (nothing is trained)."""
     seen: list[TrackerTrainingSettings] = []
 
-    def capture(settings: TrackerTrainingSettings, log: object = None) -> None:
+    def capture(
+        settings: TrackerTrainingSettings, log: object = None, progress: bool = False
+    ) -> None:
         seen.append(settings)
         raise _Captured
 

@@ -8,6 +8,7 @@ uninterrupted in-process study.
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -177,7 +178,8 @@ def test_a_killed_scheduler_gives_one_line_and_the_rerun_resumes(tmp_path: Path)
         for process in (scheduler, worker):
             process.kill()
             process.wait()
-    lines = [line for line in stderr.splitlines() if line.strip()]
+    progress_line = re.compile(r"^\d\d:\d\d:\d\d robustness: ")  # off a terminal
+    lines = [line for line in stderr.splitlines() if line.strip() and not progress_line.match(line)]
     assert study.returncode == 2, stderr
     assert len(lines) == 1, stderr
     assert lines[0].startswith("error: lost the dask scheduler"), lines[0]

@@ -48,16 +48,20 @@ def test_a_terminal_keeps_the_rich_bar_and_a_log_file_gets_lines() -> None:
 def test_lines_name_the_command_the_count_the_fields_and_the_elapsed_time(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    clock = _Clock()
+    monkeypatch.setattr(progress, "_clock", clock)
     monkeypatch.setattr(progress, "_command", "tune")
     console = _log_console()
     with progress_bar("best_cost", console=console) as bar:
         task = bar.add_task("tuning pid", total=4, best_cost="-")
+        clock.now += 72.0
+        bar.update(task, completed=2, best_cost="0.25")
         bar.update(task, completed=4, best_cost="0.125")
     first, last = (LINE.match(line) for line in _lines(console))
     assert first is not None and last is not None, _lines(console)
     assert first["command"] == last["command"] == "tune"
-    assert first["rest"].startswith("tuning pid, 0/4, best cost -, elapsed ")
-    assert last["rest"].startswith("tuning pid, 4/4, best cost 0.125, elapsed ")
+    assert first["rest"] == "tuning pid, 2/4, best cost 0.25, elapsed 0:01:12"
+    assert last["rest"] == "tuning pid, 4/4, best cost 0.125, elapsed 0:01:12"
 
 
 def test_updates_write_at_most_one_line_per_period(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -71,14 +75,16 @@ def test_updates_write_at_most_one_line_per_period(monkeypatch: pytest.MonkeyPat
     for k in range(1, 50):
         clock.now += 0.1
         bar.update(task, completed=k)
-    assert len(_lines(console)) == 1  # only the start: 4.9 s < the period
+    assert _lines(console) == []  # 4.9 s < the period
     clock.now += 10.0
     bar.update(task, completed=50)
-    assert _lines(console)[-1].split(": ", 1)[1].startswith("simulating, 50/100, elapsed 15 s")
+    assert _lines(console)[-1].split(": ", 1)[1] == "simulating, 50/100, elapsed 15 s"
+    bar.update(task, completed=51)
+    assert len(_lines(console)) == 1  # the period counts from the last line
     bar.update(task, completed=100)  # completion is always written
     assert ", 100/100, " in _lines(console)[-1]
     bar.stop()
-    assert len(_lines(console)) == 3
+    assert len(_lines(console)) == 2
 
 
 def test_a_task_without_updates_still_gets_heartbeat_lines(
@@ -111,9 +117,15 @@ def test_lines_are_not_wrapped_at_the_console_width() -> None:
     description = "simulating " + "a-long-scenario-name " * 8
     with stage(description.strip(), console=console):
         pass
-    lines = _lines(console)
-    assert len(lines) == 2
-    assert all(len(line) > 80 and description.strip() in line for line in lines)
+    (line,) = _lines(console)
+    assert len(line) > 80 and description.strip() in line
+
+
+def test_a_task_that_fails_early_writes_nothing() -> None:
+    console = _log_console()
+    with pytest.raises(ValueError), stage("exporting", console=console):
+        raise ValueError("a bad --name")
+    assert _lines(console) == []
 
 
 def test_no_heartbeat_after_stop_heartbeats(monkeypatch: pytest.MonkeyPatch) -> None:

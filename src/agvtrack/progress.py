@@ -6,8 +6,9 @@ bar into the per-epoch ``progress`` callback of :func:`agvtrack.nn.train`.
 
 On a terminal the bar is rich's live display. When standard error is not a terminal (a log file,
 a CI job, a pipe) it is plain lines instead, ``HH:MM:SS command: what, n/N, figures, elapsed``,
-never wrapped: one when a task starts, one when it ends, and one at least every
-:data:`HEARTBEAT_SECONDS` of work in between, whether or not the task was updated meanwhile.
+never wrapped: one at least every :data:`HEARTBEAT_SECONDS` of work, whether or not the task
+was updated meanwhile, and one when it ends. A task that fails sooner writes nothing: a bad
+input stays one ``error:`` line.
 """
 
 from __future__ import annotations
@@ -138,9 +139,10 @@ class LineProgress:
 
     It takes the calls of :class:`rich.progress.Progress` that agvtrack makes (``add_task``,
     ``update``, ``advance``, ``start``, ``stop``, use as a context manager). A line is written
-    when a task is added, when it completes, on an update at least :data:`HEARTBEAT_SECONDS`
-    after the task's previous line, and, from a daemon thread while the bar is started, whenever
-    a task has had no line for that long (the last state, with the elapsed time).
+    when a task completes, on an update at least :data:`HEARTBEAT_SECONDS` after the task's
+    start or previous line, from a daemon thread while the bar is started whenever a task has had
+    no line for that long (the last state, with the elapsed time), and by :meth:`stop` for a
+    state not yet written. Leaving the ``with`` block by an exception writes nothing more.
 
     Parameters
     ----------
@@ -169,11 +171,14 @@ class LineProgress:
         visible: bool = True,
         **fields: Any,
     ) -> int:
-        """Add a task and write its first line; returns its id."""
+        """Add a task (its first line comes with its end or its first heartbeat); returns its
+        id."""
         with self._lock:
             task_id = len(self._tasks)
-            self._tasks[task_id] = _LineTask(description, total, completed, dict(fields), _clock())
-            self._write(task_id)
+            now = _clock()
+            self._tasks[task_id] = _LineTask(
+                description, total, completed, dict(fields), now, last_line=now
+            )
         self.start()
         return task_id
 
@@ -244,8 +249,8 @@ class LineProgress:
         self.start()
         return self
 
-    def __exit__(self, *exc_info: object) -> None:
-        self.stop()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc_info: object) -> None:
+        self.stop(flush=exc_type is None)  # on an error, its own line tells what happened
 
     # lines -----------------------------------------------------------------------------------
 

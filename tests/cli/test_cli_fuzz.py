@@ -14,7 +14,6 @@ ones per property to hunt for bugs.
 from __future__ import annotations
 
 import os
-import re
 import tempfile
 from pathlib import Path
 
@@ -26,9 +25,6 @@ from typer.testing import CliRunner
 from agvtrack.cli import app
 
 runner = CliRunner()
-
-#: A progress line on a standard error that is not a terminal (``HH:MM:SS command: ...``).
-PROGRESS_LINE = re.compile(r"^\d\d:\d\d:\d\d [\w-]+: ")
 
 # bad values of an option by what it takes
 NOT_A_NUMBER = st.sampled_from(["abc", "", "1,2", "0x", "--"])
@@ -205,11 +201,7 @@ CSV = "x1,x2,y\n" + "".join(f"{i},{i * i % 7},{i % 3}\n" for i in range(12))
 def _assert_one_line_error(args: list[str], out: Path) -> None:
     """``args --out out`` answers one ``error:`` line, exit 2, and leaves nothing at ``out``."""
     result = runner.invoke(app, [*args, "--out", str(out)])
-    lines = [
-        line
-        for line in result.stderr.splitlines()
-        if line.strip() and not PROGRESS_LINE.match(line)
-    ]
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.exit_code == 2, (args, result.exit_code, result.output)
     assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
     assert "Traceback" not in result.output, args

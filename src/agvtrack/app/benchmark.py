@@ -325,6 +325,7 @@ def tune_baseline_gains_file(
         tune_baselines,
     )
     from agvtrack.io import RunFolder, write_json
+    from agvtrack.progress import stage
 
     tuning = BaselineTuningSettings(seed=seed)
     tuning.check()
@@ -334,7 +335,8 @@ def tune_baseline_gains_file(
         ExitStack() as stack,
     ):
         client = open_client(stack) if open_client is not None else None
-        gains = tune_baselines(list(names), tuning, command=command, log=log, client=client)
+        with stage(f"tuning the baselines' gains ({', '.join(names)})"):
+            gains = tune_baselines(list(names), tuning, command=command, log=log, client=client)
         gains["provenance"]["machine"] = _machine()
         write_json(folder / "baseline_gains.json", gains, kind=BASELINE_GAINS_KIND)
     return time.perf_counter() - start
@@ -380,13 +382,15 @@ def select_position_gains_file(
         select_position_gains,
     )
     from agvtrack.io import RunFolder, write_json
+    from agvtrack.progress import stage
 
     if baseline_gains is not None and not baseline_gains.is_file():
         raise ConfigError("--baseline-gains", str(baseline_gains), "an existing gains file")
     gains = load_baseline_gains(baseline_gains)
     start = time.perf_counter()
     with RunFolder(out, force=force, command="benchmark --select-position-gains") as folder:
-        selected = select_position_gains(list(names), gains, command=command, log=log)
+        with stage(f"selecting the position gains ({', '.join(names)})"):
+            selected = select_position_gains(list(names), gains, command=command, log=log)
         provenance = selected["provenance"]
         provenance["start"] = str(baseline_gains) if baseline_gains else _SHIPPED_BASELINE_GAINS
         provenance["machine"] = _machine()

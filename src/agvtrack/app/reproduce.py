@@ -18,6 +18,7 @@ import numpy as np
 from agvtrack.experiments import paper
 from agvtrack.experiments.paper import ExperimentConfig, ExperimentResult, TrainedNetwork
 from agvtrack.io import RunFolder, write_json
+from agvtrack.progress import stage
 from agvtrack.report.reproduce import start_network_figures, write_outputs
 
 __all__ = ["reproduce", "write_outputs"]
@@ -76,7 +77,8 @@ def reproduce(
             job.callback(figures[0].stop)  # an error or Ctrl-C before the wait: stop it
 
         result = paper.run_experiment(config, progress=progress, log=log, after_training=draw)
-        result.timings.update(write_outputs(result, folder, network_figures=figures[0]))
+        with stage("writing the figures and tables", disable=not progress):
+            result.timings.update(write_outputs(result, folder, network_figures=figures[0]))
         result.timings["total"] = time.perf_counter() - start
         write_json(folder / "timings.json", _timings_payload(result), kind="timings")
     return result

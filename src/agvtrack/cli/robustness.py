@@ -171,7 +171,7 @@ def robustness_command(
 ) -> None:
     """Run controllers on the same Monte-Carlo population of perturbed plants; write a report."""
     from agvtrack.experiments.robustness import check_study, load_study_config, run_study
-    from agvtrack.progress import progress_bar
+    from agvtrack.progress import progress_bar, stage
     from agvtrack.trajectory import make_reference
 
     options = load_study_config(config) if config is not None else {}
@@ -216,7 +216,8 @@ def robustness_command(
                 result = run_study(settings, client=client, progress=advance, cache_dir=cache_dir)
                 wall_time = time.perf_counter() - start
             cluster.close()
-            write_robustness_run(folder, result, wall_time, scheduler)
+            with stage("writing the report", console=console):
+                write_robustness_run(folder, result, wall_time, scheduler)
     from agvtrack.experiments.robustness import ChunkCache
 
     ChunkCache(cache_dir).clear()

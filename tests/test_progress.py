@@ -83,6 +83,7 @@ def test_updates_write_at_most_one_line_per_period(monkeypatch: pytest.MonkeyPat
     assert len(_lines(console)) == 1  # the period counts from the last line
     bar.update(task, completed=100)  # completion is always written
     assert ", 100/100, " in _lines(console)[-1]
+    bar.update(task, completed=100)  # the same state again: nothing new to write, even at stop
     bar.stop()
     assert len(_lines(console)) == 2
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -355,7 +356,12 @@ def test_tune_command_bad_option_one_line_error(tmp_path: Path, args, expected) 
     out = tmp_path / "o"
     result = runner.invoke(app, ["tune", *args, "--out", str(out)])
     assert result.exit_code == 2
-    lines = [line for line in result.output.splitlines() if line.strip()]
+    progress_line = re.compile(r"^\d\d:\d\d:\d\d tune: ")  # the search that ran, if any
+    lines = [
+        line
+        for line in result.output.splitlines()
+        if line.strip() and not progress_line.match(line)
+    ]
     assert len(lines) == 1, result.output
     assert lines[0].startswith(expected), lines[0]
     assert not out.exists()

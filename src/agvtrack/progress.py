@@ -126,8 +126,13 @@ class _LineTask:
     fields: dict[str, Any]
     started: float
     last_line: float = -math.inf
-    shown: bool = False  # the current state has been written
+    written: tuple[Any, ...] | None = None  # the state last written (see ``state``)
     finished: bool = False
+
+    @property
+    def state(self) -> tuple[Any, ...]:
+        """What a line shows, the elapsed time aside."""
+        return (self.description, self.completed, self.total, tuple(self.fields.items()))
 
     @property
     def done(self) -> bool:
@@ -206,7 +211,6 @@ class LineProgress:
             if description is not None:
                 task.description = description
             task.fields.update(fields)
-            task.shown = False
             if task.done and not task.finished:
                 task.finished = True
                 self._write(task_id)
@@ -242,7 +246,7 @@ class LineProgress:
             return
         with self._lock:
             for task_id, task in self._tasks.items():
-                if not task.shown:
+                if task.written != task.state:
                     self._write(task_id)
 
     def __enter__(self) -> Self:
@@ -275,7 +279,7 @@ class LineProgress:
             self.line(task_id), markup=False, highlight=False, emoji=False, soft_wrap=True
         )
         task.last_line = _clock()
-        task.shown = True
+        task.written = task.state
 
     def _beat(self) -> None:
         """The heartbeat thread: a line for every unfinished task silent for too long."""

@@ -99,7 +99,7 @@ def stage(
     description: str, *, console: Console | None = None, disable: bool = False
 ) -> Iterator[None]:
     """A one-step task around a block of work that counts nothing of its own (a wait, a file
-    written): its start, its end and, off a terminal, a heartbeat line while it runs.
+    written): a bar on a terminal; off one, a heartbeat line while it runs and one at its end.
 
     Parameters
     ----------

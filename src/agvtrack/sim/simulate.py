@@ -274,10 +274,15 @@ def _run_loop(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Run the compiled loop (with a ``spec``) or the NumPy loop, closing the progress bar:
     states, voltages [V], currents [A] and divergence flags."""
-    if spec is not None:
-        states, voltages_log, currents, diverged = _run_kernel(spec, state, run)
-    else:
-        states, voltages_log, currents, diverged = _run_numpy(controller, state, run)
+    try:
+        if spec is not None:
+            states, voltages_log, currents, diverged = _run_kernel(spec, state, run)
+        else:
+            states, voltages_log, currents, diverged = _run_numpy(controller, state, run)
+    except BaseException:  # a raised divergence or Ctrl-C must not leave the bar running
+        if run.bar is not None:
+            run.bar.close(failed=True)
+        raise
     if run.bar is not None:
         run.bar.close()
     if currents is None:
@@ -793,5 +798,12 @@ class _ProgressBar:
         if (k + 1) % self._every == 0:
             self._progress.update(self._task, completed=k + 1)
 
-    def close(self) -> None:
-        self._progress.stop()
+    def close(self, failed: bool = False) -> None:
+        """Stop the bar; after a failure, off a terminal, without a last line (the error's
+        own line follows)."""
+        from agvtrack.progress import LineProgress
+
+        if failed and isinstance(self._progress, LineProgress):
+            self._progress.stop(flush=False)
+        else:
+            self._progress.stop()

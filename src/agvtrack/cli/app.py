@@ -25,6 +25,8 @@ __all__ = ["app", "console", "stdout", "friendly_errors", "print_error"]
 
 #: Progress, warnings and errors.
 console = Console(stderr=True)
+if not console.is_terminal:
+    console.soft_wrap = True  # a log file's lines are not broken at rich's default 80 columns
 #: Results (the one summary line or table of a command).
 stdout = Console(highlight=False, soft_wrap=True)
 
@@ -35,6 +37,9 @@ EXIT_INTERRUPTED = _interrupts.EXIT_INTERRUPTED
 
 def print_error(message: str) -> None:
     """One line ``error: message`` on standard error (brackets in the message are text)."""
+    progress = sys.modules.get("agvtrack.progress")
+    if progress is not None:
+        progress.stop_heartbeats()  # a bar left running must not write after the error
     console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 
@@ -91,6 +96,14 @@ class _OneLineErrors(TyperGroup):
             # typer returns a Ctrl-C while it parses the options as a silent status 130
             _exit_interrupted("interrupted")
         sys.exit(value if isinstance(value, int) else 0)
+
+    def resolve_command(self, ctx: Any, args: list[str]) -> Any:
+        name, command, rest = super().resolve_command(ctx, args)
+        if command is not None:
+            from agvtrack import progress
+
+            progress.set_command(command.name)  # progress lines name their command
+        return name, command, rest
 
 
 app = typer.Typer(

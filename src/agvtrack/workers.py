@@ -187,9 +187,15 @@ class Job(Generic[T]):
         return outcome
 
     def _how_it_ended(self) -> str:
+        deadline = time.monotonic() + _STOP_GRACE
         for process in self._processes:
             process.join(_STOP_GRACE)
             code = process.exitcode
+            # the executor's own thread may be reaping the same process: its waitpid takes the
+            # status, ours then sees none until that thread has stored the exit code
+            while code is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+                code = process.exitcode
             if code is not None and code != 0:
                 return f"killed by signal {-code}" if code < 0 else f"exit status {code}"
         return "unknown cause"

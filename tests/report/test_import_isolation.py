@@ -84,9 +84,12 @@ def test_help_renders_without_the_heavy_stacks(args: list[str]) -> None:
 
 def test_help_choices_are_the_implementing_modules_names() -> None:
     from agvtrack.cli import _choices
+    from agvtrack.control import CONTROLLER_NAMES
     from agvtrack.nn import ALGORITHMS, TRANSFER_FUNCTIONS
     from agvtrack.optim.lm import DAMPING_RULES
 
     assert _choices.TRAINING_ALGORITHMS == tuple(ALGORITHMS)
     assert _choices.TRANSFER_FUNCTIONS == tuple(TRANSFER_FUNCTIONS)
     assert _choices.DAMPING_RULES == tuple(DAMPING_RULES)
+    assert _choices.CONTROLLERS == CONTROLLER_NAMES
+    assert set(_choices.CONTROLLER_NEEDS) <= set(CONTROLLER_NAMES)

@@ -8,7 +8,32 @@ equal (``tests/report/test_import_isolation.py``).
 
 from __future__ import annotations
 
-__all__ = ["DAMPING_RULES", "TRAINING_ALGORITHMS", "TRANSFER_FUNCTIONS"]
+__all__ = [
+    "CONTROLLERS",
+    "CONTROLLER_NEEDS",
+    "DAMPING_RULES",
+    "TRAINING_ALGORITHMS",
+    "TRANSFER_FUNCTIONS",
+]
+
+#: :data:`agvtrack.control.CONTROLLER_NAMES`: the registry (``agvtrack simulate --controller``).
+CONTROLLERS: tuple[str, ...] = (
+    "pid",
+    "fopid",
+    "kanayama",
+    "nn",
+    "nn_tracker",
+    "open_loop",
+    "lqr",
+    "pure_pursuit",
+    "nmpc",
+)
+#: What a controller needs beyond its defaults, said beside its name in the help text.
+CONTROLLER_NEEDS: dict[str, str] = {
+    "nn": "needs --orientation and --velocity",
+    "open_loop": "needs --voltages",
+    "nmpc": "needs the nmpc extra",
+}
 
 #: :data:`agvtrack.nn.ALGORITHMS`: the training algorithms of ``agvtrack train --algorithm``.
 TRAINING_ALGORITHMS: tuple[str, ...] = (

@@ -7,6 +7,7 @@ from importlib import import_module
 from pathlib import Path
 from typing import Annotated, Any
 
+from agvtrack.cli._choices import CONTROLLER_NEEDS, CONTROLLERS
 from agvtrack.cli.app import app, friendly_errors, stdout
 from agvtrack.cli.options import (
     Duration,
@@ -61,8 +62,14 @@ def simulate_command(
     controller: Annotated[
         str | None,
         option(
-            "Controller: pid (default), fopid, kanayama, nn (needs --orientation and "
-            "--velocity) or open_loop (needs --voltages)."
+            "Controller, one of the registry: "
+            + ", ".join(
+                name
+                + (" (default)" if name == "pid" else "")
+                + (f" ({CONTROLLER_NEEDS[name]})" if name in CONTROLLER_NEEDS else "")
+                for name in CONTROLLERS
+            )
+            + "."
         ),
     ] = None,
     trajectory: Trajectory = None,

@@ -12,6 +12,16 @@ lap for closed paths). Closed paths repeat with a continuous heading; open paths
 sinusoids, open waypoint paths) continue naturally (straight on past the ends of a waypoint
 path).
 
+Two driving options are common to the references and applied once, in
+:meth:`Reference.sample`, to the path a class defines:
+
+* ``reverse=True``: the same positions at the same times, driven backwards (reversing): the
+  heading is the path tangent + pi, ``v = -|p'|``; ``omega`` is unchanged and ``dv`` changes
+  sign.
+* ``speed_changes=[(t_1, v_1), ...]`` (references with a constant ``speed``): a timed speed
+  schedule along the same path. From ``t_i`` the speed moves smoothly (half a cosine, over
+  ``speed_ramp`` seconds) from the previous speed to ``v_i``; it starts at ``speed``.
+
 Use :func:`make_reference` to build one by name, as a configuration file does.
 """
 
@@ -129,6 +139,82 @@ def _planar(xd: Array, yd: Array, xdd: Array, ydd: Array, xddd: Array, yddd: Arr
     return v, omega, dv, domega
 
 
+#: Default time [s] a scheduled speed change takes.
+DEFAULT_SPEED_RAMP = 2.0
+
+
+def _reversed(s: ReferenceSample) -> ReferenceSample:
+    """``s`` driven backwards: same positions, heading + pi, ``v`` and ``dv`` negated."""
+    return ReferenceSample(
+        t=s.t,
+        x=s.x,
+        y=s.y,
+        theta=s.theta + math.pi,
+        v=-s.v,
+        omega=s.omega,
+        dv=-s.dv,
+        domega=s.domega,
+    )
+
+
+def _check_speed_changes(value: Any, ramp: float) -> tuple[tuple[float, float], ...]:
+    """``((t_i, v_i), ...)``: times >= 0 at least ``ramp`` apart, speeds > 0; ConfigError."""
+    where = "reference.speed_changes"
+    allowed = (
+        f"a list of [time [s], speed [m/s]] pairs, times >= 0 increasing at least speed_ramp = "
+        f"{ramp:g} s apart, speeds > 0"
+    )
+    if isinstance(value, str | bytes):
+        raise ConfigError(where, value, allowed)
+    try:
+        table = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(where, value, allowed) from None
+    if table.ndim != 2 or table.shape[1] != 2 or table.shape[0] == 0:
+        raise ConfigError(where, value, allowed)
+    times, speeds = table[:, 0], table[:, 1]
+    if not (
+        np.all(np.isfinite(table))
+        and times[0] >= 0.0
+        and np.all(np.diff(times) >= ramp)
+        and np.all(speeds > 0.0)
+    ):
+        raise ConfigError(where, value, allowed)
+    return tuple((float(a), float(b)) for a, b in table)
+
+
+def _speed_schedule(
+    t: Array, initial: float, changes: tuple[tuple[float, float], ...], ramp: float
+) -> tuple[Array, Array, Array]:
+    """Distance [m], speed [m/s] and acceleration [m/s^2] at ``t`` of a speed schedule.
+
+    The speed is ``initial`` up to the first change; over ``[t_i, t_i + ramp]`` it moves from
+    the previous speed ``u`` to ``v_i`` as ``u + (v_i - u) (1 - cos(pi f)) / 2``, ``f`` the
+    fraction of the ramp done, so the acceleration is continuous (zero at both ends of a ramp).
+    """
+    distance, speed, accel = initial * t, np.full_like(t, initial), np.zeros_like(t)
+    previous, held_from, held_distance = initial, 0.0, 0.0
+    for time, target in changes:
+        start = held_distance + previous * (time - held_from)  # distance as the ramp starts
+        delta = target - previous
+        f = np.clip((t - time) / ramp, 0.0, 1.0)
+        begun = t >= time
+        ramping = begun & (t <= time + ramp)
+        distance = np.where(
+            begun,
+            start
+            + previous * ramp * f
+            + 0.5 * delta * ramp * (f - np.sin(math.pi * f) / math.pi)
+            + target * np.maximum(t - time - ramp, 0.0),
+            distance,
+        )
+        speed = np.where(begun, previous + 0.5 * delta * (1.0 - np.cos(math.pi * f)), speed)
+        accel = np.where(ramping, 0.5 * delta * math.pi / ramp * np.sin(math.pi * f), accel)
+        previous, held_from = target, time + ramp
+        held_distance = start + (previous - 0.5 * delta) * ramp
+    return distance, speed, accel
+
+
 class Reference(ABC):
     """A reference trajectory for P0.
 
@@ -145,10 +231,82 @@ class Reference(ABC):
     #: The options in :meth:`to_dict` order: name -> (rule, unit), the rule one of
     #: :data:`agvtrack._validate.RULES`, ``"bool"``, or ``""`` for an option the class checks.
     OPTIONS: ClassVar[dict[str, tuple[str, str]]] = {}
+    #: Driven backwards (see :meth:`sample`).
+    reverse: bool = False
+    #: Timed speed schedule ``((t_i, v_i), ...)`` [s, m/s] and its ramp time [s].
+    speed_changes: tuple[tuple[float, float], ...] = ()
+    speed_ramp: float = DEFAULT_SPEED_RAMP
+    #: The path's own speed the schedule scales [m/s] (``speed`` of the class).
+    _path_speed: float = 1.0
 
-    @abstractmethod
     def sample(self, t: ArrayLike) -> ReferenceSample:
-        """Sample the reference at times ``t`` [s] (scalar or array of any shape)."""
+        """Sample the reference at times ``t`` [s] (scalar or array of any shape).
+
+        The class's path (:meth:`_sample_path`), retimed by :attr:`speed_changes` and turned
+        round by :attr:`reverse` when they are set (see the module docstring).
+        """
+        t = self._times(t)
+        if not self.speed_changes and not self.reverse:
+            return self._sample_path(t)
+        s = self._retimed(t) if self.speed_changes else self._sample_path(t)
+        if self.reverse:
+            s = _reversed(s)
+        return s
+
+    def _sample_path(self, t: Array) -> ReferenceSample:
+        """The forward path at its own timing, at finite times ``t`` [s]."""
+        raise NotImplementedError(f"{type(self).__name__} defines no path")
+
+    def _retimed(self, t: Array) -> ReferenceSample:
+        """The path at the scheduled speed: sampled at ``tau(t)`` with ``tau' = v(t)/speed``."""
+        nominal = self._path_speed
+        distance, speed, accel = _speed_schedule(t, nominal, self.speed_changes, self.speed_ramp)
+        rate, rate_dot = speed / nominal, accel / nominal
+        s = self._sample_path(distance / nominal)
+        return ReferenceSample(
+            t=t,
+            x=s.x,
+            y=s.y,
+            theta=s.theta,
+            v=s.v * rate,
+            omega=s.omega * rate,
+            dv=s.dv * rate * rate + s.v * rate_dot,
+            domega=s.domega * rate * rate + s.omega * rate_dot,
+        )
+
+    def _set_driving(
+        self,
+        reverse: bool,
+        speed_changes: ArrayLike | None = None,
+        speed_ramp: float = DEFAULT_SPEED_RAMP,
+    ) -> None:
+        """Check and store the driving options (after the class's own, ``speed`` included)."""
+        if not isinstance(reverse, bool | np.bool_):
+            raise ConfigError("reference.reverse", reverse, "true or false")
+        self.reverse = bool(reverse)
+        self.speed_ramp = check_number("reference.speed_ramp", speed_ramp, "pos", "s")
+        if speed_changes is None:
+            return
+        path_speed = getattr(self, "speed", None)
+        if path_speed is None:
+            raise ConfigError(
+                "reference.speed_changes",
+                speed_changes,
+                "no speed changes on a reference without a constant speed (waypoint times "
+                "set the speed)",
+            )
+        self._path_speed = float(path_speed)
+        self.speed_changes = _check_speed_changes(speed_changes, self.speed_ramp)
+
+    def _driving_options(self) -> dict[str, Any]:
+        """The driving options that differ from driving forwards at the path's own timing."""
+        out: dict[str, Any] = {}
+        if self.speed_changes:
+            out["speed_changes"] = [list(change) for change in self.speed_changes]
+            out["speed_ramp"] = self.speed_ramp
+        if self.reverse:
+            out["reverse"] = True
+        return out
 
     @property
     def initial_pose(self) -> tuple[float, float, float]:
@@ -158,7 +316,7 @@ class Reference(ABC):
 
     def to_dict(self) -> dict[str, Any]:
         """``{"name": ..., **options}`` such that ``make_reference(**d)`` rebuilds it."""
-        return {"name": self.name, **self._options()}
+        return {"name": self.name, **self._options(), **self._driving_options()}
 
     def _options(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.OPTIONS}
@@ -178,7 +336,8 @@ class Reference(ABC):
             setattr(self, name, self._checked(name, value))
 
     def __repr__(self) -> str:
-        opts = ", ".join(f"{k}={v!r}" for k, v in self._options().items())
+        options = {**self._options(), **self._driving_options()}
+        opts = ", ".join(f"{k}={v!r}" for k, v in options.items())
         return f"{type(self).__name__}({opts})"
 
     @staticmethod
@@ -206,6 +365,12 @@ class Circle(Reference):
         Turn direction (paper: clockwise, ``omega < 0``).
     duration : float
         Run length [s], > 0.
+    reverse : bool
+        Drive the path backwards (reversing): heading + pi, negative speed.
+    speed_changes : list of [time [s], speed [m/s]], optional
+        Timed speed schedule along the path, starting at ``speed`` (see the module docstring).
+    speed_ramp : float
+        Time a scheduled speed change takes [s], > 0.
     """
 
     name = "circle"
@@ -217,8 +382,13 @@ class Circle(Reference):
         period: float = 40.0,
         clockwise: bool = True,
         duration: float = 40.0,
+        *,
+        reverse: bool = False,
+        speed_changes: ArrayLike | None = None,
+        speed_ramp: float = DEFAULT_SPEED_RAMP,
     ) -> None:
         self._set_options(speed=speed, period=period, clockwise=clockwise, duration=duration)
+        self._set_driving(reverse, speed_changes, speed_ramp)
         self.radius = self.speed * self.period / _TWO_PI
         self.omega = (-1.0 if self.clockwise else 1.0) * _TWO_PI / self.period
 
@@ -227,8 +397,7 @@ class Circle(Reference):
         """Centre of the circle [m]."""
         return 0.0, (-self.radius if self.clockwise else self.radius)
 
-    def sample(self, t: ArrayLike) -> ReferenceSample:
-        t = self._times(t)
+    def _sample_path(self, t: Array) -> ReferenceSample:
         sgn = -1.0 if self.clockwise else 1.0
         phase = (_TWO_PI / self.period) * t
         x = self.radius * np.sin(phase)
@@ -257,16 +426,31 @@ class Line(Reference):
         Direction of travel [rad].
     duration : float
         Run length [s], > 0.
+    reverse : bool
+        Drive the path backwards (reversing): heading + pi, negative speed.
+    speed_changes : list of [time [s], speed [m/s]], optional
+        Timed speed schedule along the path, starting at ``speed`` (see the module docstring).
+    speed_ramp : float
+        Time a scheduled speed change takes [s], > 0.
     """
 
     name = "line"
     OPTIONS = {"speed": _SPEED, "heading": ("any", "rad"), "duration": _TIME}
 
-    def __init__(self, speed: float = 0.25, heading: float = 0.0, duration: float = 40.0) -> None:
+    def __init__(
+        self,
+        speed: float = 0.25,
+        heading: float = 0.0,
+        duration: float = 40.0,
+        *,
+        reverse: bool = False,
+        speed_changes: ArrayLike | None = None,
+        speed_ramp: float = DEFAULT_SPEED_RAMP,
+    ) -> None:
         self._set_options(speed=speed, heading=heading, duration=duration)
+        self._set_driving(reverse, speed_changes, speed_ramp)
 
-    def sample(self, t: ArrayLike) -> ReferenceSample:
-        t = self._times(t)
+    def _sample_path(self, t: Array) -> ReferenceSample:
         z = np.zeros_like(t)
         d = self.speed * t
         return ReferenceSample(
@@ -299,8 +483,7 @@ class _CurveReference(Reference):
     def _derivs(self, t: Array) -> tuple[Array, ...]:
         """``(x, y, x', y', x'', y'', x''', y''')`` at times ``t``."""
 
-    def sample(self, t: ArrayLike) -> ReferenceSample:
-        t = self._times(t)
+    def _sample_path(self, t: Array) -> ReferenceSample:
         x, y, xd, yd, xdd, ydd, xddd, yddd = self._derivs(t)
         v, omega, dv, domega = _planar(xd, yd, xdd, ydd, xddd, yddd)
         wrapped = np.arctan2(yd, xd)
@@ -332,6 +515,8 @@ class Lemniscate(_CurveReference):
         Time per figure eight [s], > 0.
     duration : float, optional
         Run length [s]; one period by default.
+    reverse : bool
+        Drive the path backwards (reversing): heading + pi, negative speed.
     """
 
     name = "lemniscate"
@@ -344,12 +529,15 @@ class Lemniscate(_CurveReference):
         size: float = 2.0,
         period: float = 60.0,
         duration: float | None = None,
+        *,
+        reverse: bool = False,
     ) -> None:
         if kind not in self.KINDS:
             raise ConfigError("reference.kind", kind, "one of 'gerono', 'bernoulli'")
         self.kind = kind
         self._set_options(size=size, period=period)
         self.duration = self.period if duration is None else self._checked("duration", duration)
+        self._set_driving(reverse)
         self._setup_heading()
 
     def _derivs(self, t: Array) -> tuple[Array, ...]:
@@ -424,6 +612,13 @@ class Sinusoid(_CurveReference):
         Wavelength along x [m], > 0.
     duration : float
         Run length [s], > 0.
+    reverse : bool
+        Drive the path backwards (reversing): heading + pi, negative speed.
+    speed_changes : list of [time [s], speed [m/s]], optional
+        Timed schedule of the speed along x, starting at ``speed`` (see the module
+        docstring).
+    speed_ramp : float
+        Time a scheduled speed change takes [s], > 0.
     """
 
     name = "sinusoid"
@@ -440,11 +635,16 @@ class Sinusoid(_CurveReference):
         amplitude: float = 0.5,
         wavelength: float = 4.0,
         duration: float = 40.0,
+        *,
+        reverse: bool = False,
+        speed_changes: ArrayLike | None = None,
+        speed_ramp: float = DEFAULT_SPEED_RAMP,
     ) -> None:
         self._set_options(
             speed=speed, amplitude=amplitude, wavelength=wavelength, duration=duration
         )
         self.period = None
+        self._set_driving(reverse, speed_changes, speed_ramp)
 
     def _derivs(self, t: Array) -> tuple[Array, ...]:
         k = _TWO_PI * self.speed / self.wavelength  # rad/s
@@ -483,7 +683,13 @@ class RoundedSquare(Reference):
     clockwise : bool
         Turn direction (counter-clockwise, left turns, by default).
     duration : float, optional
-        Run length [s]; one lap by default.
+        Run length [s]; one lap by default (at ``speed``).
+    reverse : bool
+        Drive the path backwards (reversing): heading + pi, negative speed.
+    speed_changes : list of [time [s], speed [m/s]], optional
+        Timed speed schedule along the path, starting at ``speed`` (see the module docstring).
+    speed_ramp : float
+        Time a scheduled speed change takes [s], > 0.
     """
 
     name = "rounded_square"
@@ -502,6 +708,10 @@ class RoundedSquare(Reference):
         speed: float = 0.25,
         clockwise: bool = False,
         duration: float | None = None,
+        *,
+        reverse: bool = False,
+        speed_changes: ArrayLike | None = None,
+        speed_ramp: float = DEFAULT_SPEED_RAMP,
     ) -> None:
         self._set_options(side=side, corner_radius=corner_radius)
         if self.corner_radius > self.side / 2:
@@ -539,9 +749,9 @@ class RoundedSquare(Reference):
             )
         self._starts = starts
         self._theta0 = th[:4]
+        self._set_driving(reverse, speed_changes, speed_ramp)
 
-    def sample(self, t: ArrayLike) -> ReferenceSample:
-        t = self._times(t)
+    def _sample_path(self, t: Array) -> ReferenceSample:
         sg, rc = self._sign, self.corner_radius
         s = self.speed * t
         laps = np.floor(s / self.lap_length)
@@ -655,7 +865,14 @@ class Waypoints(Reference):
     closed : bool
         Closed (periodic) path.
     duration : float, optional
-        Run length [s]; by default the time to traverse the path once.
+        Run length [s]; by default the time to traverse the path once (at ``speed``).
+    reverse : bool
+        Drive the path backwards (reversing): heading + pi, negative speed.
+    speed_changes : list of [time [s], speed [m/s]], optional
+        Timed speed schedule along the path, starting at ``speed`` (see the module
+        docstring); not with ``times``.
+    speed_ramp : float
+        Time a scheduled speed change takes [s], > 0.
 
     Attributes
     ----------
@@ -681,6 +898,9 @@ class Waypoints(Reference):
         closed: bool = False,
         duration: float | None = None,
         *,
+        reverse: bool = False,
+        speed_changes: ArrayLike | None = None,
+        speed_ramp: float = DEFAULT_SPEED_RAMP,
         _where: str | None = None,
     ) -> None:
         pw = "reference.points" if _where is None else f"{_where} rows"
@@ -724,6 +944,7 @@ class Waypoints(Reference):
             if duration is None
             else check_number("reference.duration", duration, "pos", "s")
         )
+        self._set_driving(reverse, speed_changes, speed_ramp)
 
     # --- construction ---------------------------------------------------------------------
     def _closed_points(self, where: str, timed: bool) -> Array:
@@ -830,6 +1051,10 @@ class Waypoints(Reference):
         speed: float | None = None,
         closed: bool = False,
         duration: float | None = None,
+        *,
+        reverse: bool = False,
+        speed_changes: ArrayLike | None = None,
+        speed_ramp: float = DEFAULT_SPEED_RAMP,
     ) -> Waypoints:
         """Read waypoints from a CSV file with a header naming columns ``x, y`` and optionally
         ``t`` (any order, other columns ignored).
@@ -838,8 +1063,9 @@ class Waypoints(Reference):
         ----------
         path : path-like
             The CSV file.
-        speed, closed, duration
-            As for :class:`Waypoints` (``speed`` only without a ``t`` column).
+        speed, closed, duration, reverse, speed_changes, speed_ramp
+            As for :class:`Waypoints` (``speed`` and ``speed_changes`` only without a ``t``
+            column).
 
         Raises
         ------
@@ -928,7 +1154,17 @@ class Waypoints(Reference):
                     times[k],
                     f"a time > the previous row's ({times[k - 1]})",
                 )
-        obj = cls(pts, speed=speed, times=times, closed=closed, duration=duration, _where=where)
+        obj = cls(
+            pts,
+            speed=speed,
+            times=times,
+            closed=closed,
+            duration=duration,
+            reverse=reverse,
+            speed_changes=speed_changes,
+            speed_ramp=speed_ramp,
+            _where=where,
+        )
         obj.source = name
         return obj
 
@@ -960,8 +1196,7 @@ class Waypoints(Reference):
             u = np.clip(u - (s_u - s) / speed_u, lo, hi)
         return u
 
-    def sample(self, t: ArrayLike) -> ReferenceSample:
-        t = self._times(t)
+    def _sample_path(self, t: Array) -> ReferenceSample:
         if self.times is not None:
             return self._sample_timed(t)
         return self._sample_arclength(t)

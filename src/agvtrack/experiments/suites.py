@@ -15,8 +15,10 @@ evaluation scenario shares a reference, or a random stream, with a training scen
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import zlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -46,8 +48,12 @@ __all__ = [
 #: The project's default sensor (:data:`agvtrack.defaults.SENSOR_NOISE`): σ_θ = 2 mrad,
 #: σ_v = 2 mm/s (x, y, ω noise-free).
 SENSOR_NOISE: tuple[float, ...] = defaults.SENSOR_NOISE
-#: Plant fields each seed scales by its own factor in ``[1 − w, 1 + w]``.
+#: Plant fields each seed scales by its own factor in ``[1 − w, 1 + w]`` (by default).
 PERTURBED_FIELDS: tuple[str, ...] = ("mass", "inertia", "friction_linear", "friction_angular")
+#: The :class:`~agvtrack.vehicle.VehicleParams` fields a scenario may scale.
+PLANT_FIELDS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(VehicleParams) if isinstance(f.default, float)
+)
 #: Suite keys of the random streams (the first entry of every run's spawn key).
 TRAINING_STREAM = 11
 EVALUATION_STREAM = 23
@@ -76,6 +82,19 @@ class Scenario:
         Sensor noise :data:`SENSOR_NOISE` on (a stream of its own per run).
     stream : int
         Suite key of the random streams (training and evaluation differ).
+    tags : tuple of str
+        Free labels.
+    plant_factors : dict of str to float
+        Fixed factors on :class:`~agvtrack.vehicle.VehicleParams` fields, applied to every seed
+        on top of its random spread (``{"armature_resistance": 1.3}``: a hotter motor).
+    spread_fields : tuple of str
+        The fields each seed scales by its own factor in ``[1 − w, 1 + w]``; the ``k``-th field
+        takes the ``k``-th draw of the run's plant stream, so fields appended after
+        :data:`PERTURBED_FIELDS` leave the draws of those unchanged.
+    plant_change : (float, dict of str to float), optional
+        A plant change during the run: from ``time`` [s] > 0 the run's plant has these fields
+        scaled (``(20.0, {"mass": 1.5, "inertia": 1.5})``: a payload picked up at 20 s); a run
+        cut shorter than ``time`` has no change.
     """
 
     name: str
@@ -87,6 +106,40 @@ class Scenario:
     noise: bool = False
     stream: int = EVALUATION_STREAM
     tags: tuple[str, ...] = field(default=())
+    plant_factors: Mapping[str, float] = field(default_factory=dict)
+    spread_fields: tuple[str, ...] = PERTURBED_FIELDS
+    plant_change: tuple[float, Mapping[str, float]] | None = None
+
+    def __post_init__(self) -> None:
+        where = f"scenario {self.name!r}"
+        object.__setattr__(
+            self, "plant_factors", _check_factors(f"{where} plant_factors", self.plant_factors)
+        )
+        spread = self.spread_fields
+        if (
+            isinstance(spread, str)
+            or not isinstance(spread, Sequence)
+            or len(set(spread)) != len(spread)
+            or not set(spread) <= set(PLANT_FIELDS)
+        ):
+            raise ConfigError(
+                f"{where} spread_fields", spread, f"distinct fields among {', '.join(PLANT_FIELDS)}"
+            )
+        object.__setattr__(self, "spread_fields", tuple(spread))
+        if self.plant_change is not None:
+            change = self.plant_change
+            allowed = "a (time [s] > 0, {field: factor}) pair"
+            if isinstance(change, str) or not isinstance(change, Sequence) or len(change) != 2:
+                raise ConfigError(f"{where} plant_change", change, allowed)
+            time, factors = change
+            if isinstance(time, bool) or not isinstance(time, int | float) or not time > 0:
+                raise ConfigError(f"{where} plant_change", change, allowed)
+            if not math.isfinite(time):
+                raise ConfigError(f"{where} plant_change", change, allowed)
+            checked = _check_factors(f"{where} plant_change factors", factors)
+            if not checked:
+                raise ConfigError(f"{where} plant_change factors", factors, "at least one field")
+            object.__setattr__(self, "plant_change", (float(time), checked))
 
     @property
     def stochastic(self) -> bool:
@@ -102,8 +155,8 @@ class Scenario:
         return make_reference(name, **options)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready description."""
-        return {
+        """JSON-ready description (the plant fields only where they differ from the default)."""
+        out: dict[str, Any] = {
             "name": self.name,
             "reference": self.reference,
             "duration": self.duration,
@@ -113,11 +166,57 @@ class Scenario:
             "noise": self.noise,
             "stream": self.stream,
         }
+        if self.plant_factors:
+            out["plant_factors"] = dict(self.plant_factors)
+        if self.spread_fields != PERTURBED_FIELDS:
+            out["spread_fields"] = list(self.spread_fields)
+        if self.plant_change is not None:
+            out["plant_change"] = [self.plant_change[0], dict(self.plant_change[1])]
+        return out
+
+    def plant(self, nominal: VehicleParams | None = None) -> VehicleParams:
+        """The scenario's plant without the random spread: ``nominal`` scaled by
+        :attr:`plant_factors` (the default plant when ``nominal`` is None)."""
+        nominal = VehicleParams() if nominal is None else nominal
+        return _scaled(nominal, self.plant_factors)
+
+    def changed_plant(self, nominal: VehicleParams | None = None) -> VehicleParams | None:
+        """:meth:`plant` after :attr:`plant_change` (None without a change)."""
+        if self.plant_change is None:
+            return None
+        return _scaled(self.plant(nominal), self.plant_change[1])
+
+
+def _check_factors(where: str, factors: Any) -> dict[str, float]:
+    """``{field: factor}``, fields of :data:`PLANT_FIELDS`, finite factors > 0."""
+    allowed = f"a mapping of fields among {', '.join(PLANT_FIELDS)} to finite factors > 0"
+    if not isinstance(factors, Mapping):
+        raise ConfigError(where, factors, allowed)
+    out: dict[str, float] = {}
+    for name, value in factors.items():
+        if name not in PLANT_FIELDS:
+            raise ConfigError(f"{where}.{name}", value, allowed)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}.{name}", value, "a finite factor > 0")
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{where}.{name}", value, "a finite factor > 0")
+        out[name] = float(value)
+    return out
+
+
+def _scaled(params: VehicleParams, factors: Mapping[str, float]) -> VehicleParams:
+    if not factors:
+        return params
+    return params.replace(**{f: getattr(params, f) * k for f, k in factors.items()})
 
 
 @dataclass(frozen=True)
 class RunDraw:
-    """What one run drew: plant factors, start offset and the seed of its sensor noise."""
+    """What one run drew: plant factors, start offset and the seed of its sensor noise.
+
+    ``factors`` are the run's factors on the plant fields: its drawn spread (one per
+    :attr:`Scenario.spread_fields`) times the scenario's fixed :attr:`Scenario.plant_factors`.
+    """
 
     factors: dict[str, float]
     pose_offset: np.ndarray
@@ -136,15 +235,25 @@ def draw_run(scenario: Scenario, index: int) -> RunDraw:
     plant, pose, noise = root.spawn(3)
     rng = np.random.default_rng(plant)
     w = scenario.perturbation
-    factors = {f: float(1.0 + w * rng.uniform(-1.0, 1.0)) for f in PERTURBED_FIELDS}
+    factors = {f: float(1.0 + w * rng.uniform(-1.0, 1.0)) for f in scenario.spread_fields}
+    for name, fixed in scenario.plant_factors.items():
+        factors[name] = factors[name] * fixed if name in factors else fixed
     offset = np.random.default_rng(pose).standard_normal(3) * np.asarray(scenario.pose_offset_std)
     return RunDraw(factors, offset, noise if scenario.noise else None)
 
 
 def run_params(nominal: VehicleParams, draws: Sequence[RunDraw]) -> VehicleParams:
-    """Vehicle parameters with one value per run (arrays of shape ``(len(draws),)``)."""
+    """Vehicle parameters with one value per run (arrays of shape ``(len(draws),)``) for every
+    field a run scales (a run that does not scale a field another one does keeps it)."""
+    names = list(dict.fromkeys(f for d in draws for f in d.factors))
     changes = {
-        f: np.array([getattr(nominal, f) * d.factors[f] for d in draws]) for f in PERTURBED_FIELDS
+        f: np.array(
+            [
+                getattr(nominal, f) * d.factors[f] if f in d.factors else getattr(nominal, f)
+                for d in draws
+            ]
+        )
+        for f in names
     }
     return nominal.replace(**changes)
 
@@ -359,7 +468,9 @@ def simulate_runs(
 
     Member ``k·len(draws) + i`` is run ``i`` (its plant, start offset and noise) for the ``k``-th
     copy: with per-member controller weights this evaluates ``repeat`` weight vectors on the same
-    runs in one call. Divergent members are flagged, not raised.
+    runs in one call. Divergent members are flagged, not raised. A scenario's
+    :attr:`~Scenario.plant_change` before its end is passed to
+    :func:`~agvtrack.sim.simulate` as ``plant_changes`` (each run's own plant, scaled).
 
     Returns
     -------
@@ -370,7 +481,12 @@ def simulate_runs(
 
     nominal = VehicleParams() if nominal is None else nominal
     tiled = list(draws) * int(repeat)
-    vehicle = Vehicle(run_params(nominal, tiled))
+    params = run_params(nominal, tiled)
+    vehicle = Vehicle(params)
+    changes = None
+    if scenario.plant_change is not None and scenario.plant_change[0] < scenario.duration:
+        time, factors = scenario.plant_change
+        changes = [(time, Vehicle(_scaled(params, factors)))]
     reference = scenario.build_reference()
     samples = round(scenario.duration / controller.sample_time) + 1
     noise = noise_array(tiled, samples, vehicle.n_states)
@@ -386,4 +502,5 @@ def simulate_runs(
         voltage_limit=voltage_limit,
         measurement_noise_series=noise,
         on_divergence="flag",
+        plant_changes=changes,
     )

@@ -33,7 +33,9 @@ from agvtrack.vehicle import VehicleParams
 __all__ = [
     "EVALUATION_SUITE",
     "HOLDOUT_SUITE",
+    "NEAR_LIMIT",
     "PERTURBED_FIELDS",
+    "PLANT_FIELDS",
     "SENSOR_NOISE",
     "TRAINING_SUITE",
     "RunDraw",
@@ -41,6 +43,7 @@ __all__ = [
     "draw_run",
     "noise_array",
     "quick_suite",
+    "required_voltage",
     "run_params",
     "simulate_runs",
 ]
@@ -271,6 +274,50 @@ def noise_array(draws: Sequence[RunDraw], samples: int, n_states: int) -> np.nda
     return out
 
 
+def required_voltage(
+    scenario: Scenario,
+    nominal: VehicleParams | None = None,
+    *,
+    accelerations: bool = False,
+    dt: float = 0.01,
+) -> float:
+    """Largest motor voltage [V] the scenario's reference needs on its plant without spread.
+
+    At every ``dt`` [s] over the run, the voltages that hold the reference's ``(v, omega)``
+    in steady state (:meth:`~agvtrack.vehicle.Vehicle.steady_voltages`), or with
+    ``accelerations`` the inverse dynamics that also give its ``dv, domega``
+    (``Bbar tau = Mbar nu' + Cbar nu + D nu``; the impulses of a yaw rate that jumps, at the
+    corners of a rounded square, are left out). The plant is :meth:`Scenario.plant`, and
+    after a :attr:`~Scenario.plant_change` the changed plant.
+    """
+    from agvtrack.vehicle import Vehicle
+
+    t = np.arange(round(scenario.duration / dt) + 1) * dt
+    s = scenario.build_reference().sample(t)
+    nu = np.stack([s.v, s.omega], axis=-1)
+    peak = 0.0
+    plants = [(scenario.plant(nominal), t >= 0.0)]
+    if scenario.plant_change is not None:
+        plants[0] = (plants[0][0], t < scenario.plant_change[0])
+        plants.append((scenario.changed_plant(nominal), t >= scenario.plant_change[0]))
+    for params, during in plants:
+        vehicle = Vehicle(params)
+        if not accelerations:
+            volts = vehicle.steady_voltages(s.v, s.omega)
+        else:
+            state = np.zeros(t.shape + (vehicle.n_states,))
+            state[:, 2], state[:, 3], state[:, 4] = s.theta, s.v, s.omega
+            force = (
+                np.stack([s.dv, s.domega], axis=-1) @ vehicle.mass_matrix().T
+                + np.einsum("...ij,...j->...i", vehicle.coriolis_matrix(state), nu)
+                + nu @ vehicle.friction_matrix().T
+            )
+            torques = np.linalg.solve(vehicle.input_matrix(), force[..., None])[..., 0]
+            volts = vehicle.voltages_for_torques(state, torques)
+        peak = max(peak, float(np.max(np.abs(volts[during]), initial=0.0)))
+    return peak
+
+
 # --------------------------------------------------------------------------------------------
 # the suites
 # --------------------------------------------------------------------------------------------
@@ -318,6 +365,21 @@ _EVAL_SPREAD = {
 }
 
 
+def _staircase(steps: int, step: float, corner: float, speed: float) -> dict[str, Any]:
+    """Waypoints of a staircase: ``steps`` legs of ``step`` m, alternately along +x and +y,
+    held straight by points at their thirds, the 90° corners rounded by points ``corner`` m
+    before and after each one."""
+    directions = (np.array([1.0, 0.0]), np.array([0.0, 1.0]))
+    point, points = np.zeros(2), [np.zeros(2)]
+    for k in range(steps):
+        into, out = directions[k % 2], directions[(k + 1) % 2]
+        start, point = point, point + step * into
+        points += [start + step / 3 * into, start + 2 * step / 3 * into]
+        points += [point - corner * into, point + corner * out]
+    points.append(point + 0.5 * step * directions[steps % 2])
+    return {"name": "waypoints", "points": np.round(np.array(points), 3).tolist(), "speed": speed}
+
+
 def _spline(name: str, count: int, seed: int, stream: int = EVALUATION_STREAM) -> dict[str, Any]:
     """Waypoints on a random walk: ``count`` points, steps of 1–2 m, turns of at most 75°."""
     rng = np.random.default_rng(np.random.SeedSequence(stream, spawn_key=(seed,)))
@@ -329,7 +391,26 @@ def _spline(name: str, count: int, seed: int, stream: int = EVALUATION_STREAM) -
     return {"name": "waypoints", "points": np.round(np.array(points), 3).tolist(), "speed": 0.3}
 
 
-#: Scenarios the benchmark scores; none of them is in :data:`TRAINING_SUITE`.
+#: Tag of the scenarios that run close to the voltage limit by design.
+NEAR_LIMIT = "near_limit"
+
+#: Scenarios the benchmark scores; none of them is in :data:`TRAINING_SUITE`. The first eight
+#: are the original suite; after them, what an engineer tries before a robot (10 seeds, the
+#: evaluation spread, 40 s; peak steady voltages on the scenario's plant without spread, from
+#: :func:`required_voltage`):
+#:
+#: * ``circle_reverse``: the paper circle driven reversing (6.8 V);
+#: * ``spline_reverse``: a spline through new random waypoints, reversing (14.7 V);
+#: * ``circle_near_limit``: 1.2 m/s on a 7.64 m circle, 22.9 V steady: about 1.1 V of margin
+#:   below 24 V on the nominal plant (the spread of friction and mass takes some runs over);
+#: * ``square_tight_corners``: a 0.8 m square with 0.1 m corner radii at 0.08 m/s (20.0 V);
+#: * ``staircase``: 90° steps of 1.5 m, corners rounded within 0.3 m, 0.2 m/s (15.9 V steady,
+#:   22.5 V with the accelerations);
+#: * ``speed_changes``: a gentle S at 0.05 → 0.5 → 1.2 → 0.3 → 0.9 → 0.05 m/s, 4 s ramps
+#:   (20.5 V steady, 22.7 V with the accelerations);
+#: * ``motor_resistance_up``: a lemniscate with the armature resistance × 1.3 (16.0 V);
+#: * ``wheel_radius_down``: a circle with the wheel radius × 0.9 (8.8 V);
+#: * ``payload_step``: a circle, mass and inertia × 1.5 from 20 s (8.3 V after the change).
 EVALUATION_SUITE: tuple[Scenario, ...] = (
     Scenario(
         "circle_reversed",
@@ -380,6 +461,82 @@ EVALUATION_SUITE: tuple[Scenario, ...] = (
         40.0,
         1,
         stream=EVALUATION_STREAM,
+    ),
+    Scenario(
+        "circle_reverse",
+        {"name": "circle", "reverse": True},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+        tags=("reverse",),
+    ),
+    Scenario(
+        "spline_reverse",
+        {**_spline("spline_reverse", 8, 5), "reverse": True},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+        tags=("reverse",),
+    ),
+    Scenario(
+        "circle_near_limit",
+        {"name": "circle", "speed": 1.2, "period": 40.0, "clockwise": False},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+        tags=(NEAR_LIMIT,),
+    ),
+    Scenario(
+        "square_tight_corners",
+        {"name": "rounded_square", "side": 0.8, "corner_radius": 0.1, "speed": 0.08},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+        tags=("corners",),
+    ),
+    Scenario(
+        "staircase", _staircase(8, 1.5, 0.3, 0.2), 40.0, 10, **_EVAL_SPREAD, tags=("corners",)
+    ),
+    Scenario(
+        "speed_changes",
+        {
+            "name": "waypoints",
+            "points": [[0, 0], [6, 0.8], [12, 0], [18, -0.8], [24, 0], [30, 0.8], [36, 0]],
+            "speed": 0.05,
+            "speed_changes": [[3.0, 0.5], [9.0, 1.2], [19.0, 0.3], [26.0, 0.9], [33.0, 0.05]],
+            "speed_ramp": 4.0,
+        },
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+        tags=("speed_changes",),
+    ),
+    Scenario(
+        "motor_resistance_up",
+        {"name": "lemniscate", "kind": "gerono", "size": 2.5, "period": 45.0},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+        tags=("plant_mismatch",),
+        plant_factors={"armature_resistance": 1.3},
+    ),
+    Scenario(
+        "wheel_radius_down",
+        {"name": "circle", "speed": 0.35, "period": 35.0, "clockwise": False},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+        tags=("plant_mismatch",),
+        plant_factors={"wheel_radius": 0.9},
+    ),
+    Scenario(
+        "payload_step",
+        {"name": "circle", "speed": 0.3, "period": 40.0},
+        40.0,
+        10,
+        **_EVAL_SPREAD,
+        tags=("plant_change",),
+        plant_change=(20.0, {"mass": 1.5, "inertia": 1.5}),
     ),
 )
 

@@ -6,6 +6,8 @@ import pytest
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import (
+    COVERAGE_HOLDOUT_SUITE,
+    COVERAGE_TRAINING_SUITE,
     EVALUATION_SUITE,
     HOLDOUT_SUITE,
     TRAINING_SUITE,
@@ -98,3 +100,57 @@ def test_the_holdout_suite_has_the_evaluation_spread_and_length():
     points = [s.reference["points"] for s in HOLDOUT_SUITE if s.reference["name"] == "waypoints"]
     evaluation = [s.reference["points"] for s in EVALUATION_SUITE if "points" in s.reference]
     assert len(points) == 2 and not any(p in evaluation for p in points)
+
+
+#: The suites as families that must share nothing (the validation batch is the training
+#: suite's references on other seeds, so it belongs to the training family).
+FAMILIES = {
+    "training": TRAINING_SUITE + VALIDATION_SUITE,
+    "evaluation": EVALUATION_SUITE,
+    "holdout": HOLDOUT_SUITE,
+    "coverage_training": COVERAGE_TRAINING_SUITE,
+    "coverage_holdout": COVERAGE_HOLDOUT_SUITE,
+}
+
+
+def _speeds(scenario):
+    """Every speed a scenario's reference is driven at [m/s] (its speed and its schedule's)."""
+    table = scenario.build_reference().to_dict()
+    out = {abs(change[1]) for change in table.get("speed_changes", [])}
+    return out | ({table["speed"]} if table.get("speed") is not None else set())
+
+
+def _family_keys(suite):
+    strip = lambda s: repr(sorted((k, v) for k, v in s.reference.items()))  # noqa: E731
+    runs = [(s, i) for s in suite if s.stochastic for i in range(s.seeds)]
+    return {
+        "names": {s.name for s in suite},
+        "references": {_reference_key(s) for s in suite},
+        "stripped references": {strip(s) for s in suite},
+        "streams": {s.stream for s in suite},
+        "offsets": {tuple(draw_run(s, i).pose_offset) for s, i in runs},
+        "factors": {tuple(draw_run(s, i).factors.values()) for s, i in runs},
+    }
+
+
+def test_no_two_suites_share_a_name_reference_stream_or_draw():
+    keys = {name: _family_keys(suite) for name, suite in FAMILIES.items()}
+    names = list(FAMILIES)
+    assert all(len(keys[name]["offsets"]) >= 10 for name in names)
+    for a_index, a in enumerate(names):
+        for b in names[a_index + 1 :]:
+            for what in keys[a]:
+                shared = keys[a][what] & keys[b][what]
+                assert not shared, f"{a} and {b} share {what}: {sorted(shared)[:3]}"
+    # within a family the names are unique too
+    for name, suite in FAMILIES.items():
+        assert len({s.name for s in suite}) == len(suite), name
+
+
+def test_the_coverage_suites_drive_speeds_no_other_suite_drives():
+    others = set().union(
+        *(_speeds(s) for name, suite in FAMILIES.items() if "coverage" not in name for s in suite)
+    )
+    training = set().union(*(_speeds(s) for s in COVERAGE_TRAINING_SUITE))
+    holdout = set().union(*(_speeds(s) for s in COVERAGE_HOLDOUT_SUITE))
+    assert not training & others and not holdout & others and not training & holdout

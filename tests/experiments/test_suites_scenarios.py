@@ -5,6 +5,9 @@ import pytest
 
 from agvtrack.experiments import suites
 from agvtrack.experiments.suites import (
+    COVERAGE_HOLDOUT_SUITE,
+    COVERAGE_SPREAD_FIELDS,
+    COVERAGE_TRAINING_SUITE,
     EVALUATION_SUITE,
     NEAR_LIMIT,
     Scenario,
@@ -129,3 +132,54 @@ def test_every_scenario_is_feasible_at_24_volts_on_its_plant(scenario):
 @pytest.mark.parametrize("name", ADDED)
 def test_the_new_scenarios_are_feasible_with_their_accelerations(name):
     assert required_voltage(_by_name(name), accelerations=True) < LIMIT
+
+
+def _driven(suite, step: float = 0.05) -> list:
+    return [s.build_reference().sample(np.arange(0.0, s.duration + step / 2, step)) for s in suite]
+
+
+@pytest.mark.parametrize(
+    ("suite", "count", "seeds", "durations"),
+    [
+        (COVERAGE_TRAINING_SUITE, (12, 16), (3, 4), (20.0, 20.0)),
+        (COVERAGE_HOLDOUT_SUITE, (8, 10), (3, 3), (30.0, 40.0)),
+    ],
+    ids=["training", "holdout"],
+)
+def test_the_coverage_suites_are_small_and_cover_what_the_tracker_must_hold(
+    suite, count, seeds, durations
+):
+    assert count[0] <= len(suite) <= count[1]
+    for s in suite:
+        assert seeds[0] <= s.seeds <= seeds[1] and durations[0] <= s.duration <= durations[1]
+        assert s.spread_fields == COVERAGE_SPREAD_FIELDS and s.perturbation == 0.15
+        assert s.noise and min(s.pose_offset_std) > 0
+        assert {"armature_resistance", "wheel_radius"} <= set(s.spread_fields)
+    samples = _driven(suite)
+    speed = np.concatenate([np.abs(x.v) for x in samples])
+    assert speed.min() <= 0.06 and speed.max() >= 1.1  # 0.05-1.2 m/s
+    reversing = [s for s, x in zip(suite, samples, strict=True) if np.all(x.v < 0)]
+    assert len(reversing) >= 3 and all("reverse" in s.tags for s in reversing)
+    assert {s.name for s in reversing} == {s.name for s in suite if "reverse" in s.tags}
+    assert any(np.all(x.v < 0) and np.ptp(x.v) > 0.4 for x in samples)  # reversing, retimed
+    curvature = max(float(np.max(np.abs(x.omega / x.v))) for x in samples)
+    assert curvature >= 1 / 0.15  # corners of 0.15 m radius or tighter
+    changing = [s for s in suite if "speed_changes" in s.tags]
+    assert changing and all(s.build_reference().speed_changes for s in changing)
+    assert any(NEAR_LIMIT in s.tags for s in suite)
+    # the runs' plants spread by up to ±15 % in every field, armature and wheel included
+    factors = np.array(
+        [
+            [draw_run(s, i).factors[f] for f in COVERAGE_SPREAD_FIELDS]
+            for s in suite
+            for i in range(s.seeds)
+        ]
+    )
+    assert np.all(np.abs(factors - 1.0) <= 0.15) and np.all(np.ptp(factors, axis=0) > 0.15)
+
+
+@pytest.mark.parametrize(
+    "scenario", COVERAGE_TRAINING_SUITE + COVERAGE_HOLDOUT_SUITE, ids=lambda s: s.name
+)
+def test_the_coverage_scenarios_are_feasible_with_their_accelerations(scenario):
+    assert required_voltage(scenario, accelerations=True) < LIMIT

@@ -11,6 +11,13 @@ runs are grouped into batches, chunks or dask tasks.
 :data:`EVALUATION_SUITE` is what the benchmark scores: other references, speeds and directions,
 splines through random waypoints, larger plant perturbations and other noise streams. No
 evaluation scenario shares a reference, or a random stream, with a training scenario (tested).
+:data:`HOLDOUT_SUITE` is for choices made while training (when to stop, which teacher).
+
+:data:`COVERAGE_TRAINING_SUITE` and :data:`COVERAGE_HOLDOUT_SUITE` are the same pair for a
+tracker that must hold the whole speed range forwards and reversing, tight corners, timed speed
+changes and motor and wheel mismatch. No two suites share a scenario name, a reference, a
+random stream or a draw (tested); every scenario's reference needs less than 24 V in steady
+state on its plant (:func:`required_voltage`, tested).
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ from agvtrack.trajectory import Reference, make_reference
 from agvtrack.vehicle import VehicleParams
 
 __all__ = [
+    "COVERAGE_HOLDOUT_SUITE",
+    "COVERAGE_TRAINING_SUITE",
     "EVALUATION_SUITE",
     "HOLDOUT_SUITE",
     "NEAR_LIMIT",
@@ -61,6 +70,8 @@ PLANT_FIELDS: tuple[str, ...] = tuple(
 TRAINING_STREAM = 11
 EVALUATION_STREAM = 23
 HOLDOUT_STREAM = 37
+COVERAGE_TRAINING_STREAM = 41
+COVERAGE_HOLDOUT_STREAM = 53
 
 
 @dataclass(frozen=True)
@@ -597,6 +608,191 @@ HOLDOUT_SUITE: tuple[Scenario, ...] = (
         40.0,
         4,
         **_HOLDOUT_SPREAD,
+    ),
+)
+
+
+#: Plant fields the coverage suites spread: the default ones, the motor's armature resistance
+#: and the wheel radius.
+COVERAGE_SPREAD_FIELDS: tuple[str, ...] = (*PERTURBED_FIELDS, "armature_resistance", "wheel_radius")
+
+_COVERAGE_SPREAD = {
+    "perturbation": 0.15,
+    "spread_fields": COVERAGE_SPREAD_FIELDS,
+    "pose_offset_std": (0.05, 0.05, 0.05),
+    "noise": True,
+    "stream": COVERAGE_TRAINING_STREAM,
+}
+
+
+def _cover(name: str, reference: dict[str, Any], *tags: str) -> Scenario:
+    return Scenario(name, reference, 20.0, 4, **_COVERAGE_SPREAD, tags=tags)
+
+
+def _cover_spline(seed: int, speed: float, stream: int, **options: Any) -> dict[str, Any]:
+    return {**_spline("", 8, seed, stream), "speed": speed, **options}
+
+
+#: What a tracker with preview and integral action is trained on (tracker.md, second design):
+#: 0.05–1.2 m/s forward and reversing, curvature up to 0.12 m corners, timed speed changes, a
+#: run near the voltage limit, a ±15 % spread of mass, inertia, friction, armature resistance
+#: and wheel radius, sensor noise and start offsets. 16 scenarios × 4 seeds × 20 s; their
+#: references, speeds and random streams are in no other suite (tested).
+COVERAGE_TRAINING_SUITE: tuple[Scenario, ...] = (
+    _cover("cover_line_crawl", {"name": "line", "speed": 0.055, "heading": 0.3}),
+    _cover(
+        "cover_line_fast_reverse",
+        {"name": "line", "speed": 1.18, "heading": -0.7, "reverse": True},
+        "reverse",
+    ),
+    _cover("cover_circle", {"name": "circle", "speed": 0.45, "period": 30.0, "clockwise": False}),
+    _cover(
+        "cover_circle_small_reverse",
+        {"name": "circle", "speed": 0.15, "period": 25.0, "reverse": True},
+        "reverse",
+    ),
+    _cover("cover_circle_fast_wide", {"name": "circle", "speed": 1.0, "period": 100.0}),
+    _cover(
+        "cover_circle_near_limit",
+        {"name": "circle", "speed": 1.15, "period": 36.0},
+        NEAR_LIMIT,
+    ),
+    _cover(
+        "cover_square_tight",
+        {"name": "rounded_square", "side": 0.6, "corner_radius": 0.12, "speed": 0.09},
+        "corners",
+    ),
+    _cover(
+        "cover_square_reverse",
+        {
+            "name": "rounded_square",
+            "side": 1.6,
+            "corner_radius": 0.25,
+            "speed": 0.15,
+            "clockwise": True,
+            "reverse": True,
+        },
+        "corners",
+        "reverse",
+    ),
+    _cover(
+        "cover_lemniscate_fast",
+        {"name": "lemniscate", "kind": "bernoulli", "size": 3.5, "period": 40.0},
+    ),
+    _cover(
+        "cover_lemniscate_reverse",
+        {"name": "lemniscate", "kind": "gerono", "size": 1.5, "period": 40.0, "reverse": True},
+        "reverse",
+    ),
+    _cover(
+        "cover_sinusoid",
+        {"name": "sinusoid", "speed": 0.55, "amplitude": 0.3, "wavelength": 6.0},
+    ),
+    _cover("cover_spline", _cover_spline(7, 0.45, COVERAGE_TRAINING_STREAM)),
+    _cover(
+        "cover_spline_reverse",
+        _cover_spline(2, 0.18, COVERAGE_TRAINING_STREAM, reverse=True),
+        "reverse",
+    ),
+    _cover(
+        "cover_speed_changes",
+        {
+            "name": "waypoints",
+            "points": [[0, 0], [5, 0.6], [10, 0], [15, -0.6], [20, 0], [25, 0.6]],
+            "speed": 0.1,
+            "speed_changes": [[2.0, 0.8], [7.0, 0.32], [12.0, 1.1], [16.0, 0.6]],
+            "speed_ramp": 3.5,
+        },
+        "speed_changes",
+    ),
+    _cover(
+        "cover_speed_changes_reverse",
+        {
+            "name": "line",
+            "speed": 0.06,
+            "heading": 2.0,
+            "speed_changes": [[2.0, 0.62], [8.0, 0.16], [13.0, 0.85]],
+            "speed_ramp": 3.0,
+            "reverse": True,
+        },
+        "speed_changes",
+        "reverse",
+    ),
+    _cover("cover_staircase", _staircase(6, 1.0, 0.25, 0.12), "corners"),
+)
+
+
+def _cover_holdout(name: str, reference: dict[str, Any], *tags: str) -> Scenario:
+    spread = {**_COVERAGE_SPREAD, "stream": COVERAGE_HOLDOUT_STREAM}
+    return Scenario(name, reference, 30.0, 3, **spread, tags=tags)
+
+
+#: Held out from :data:`COVERAGE_TRAINING_SUITE` for choices made while training on it (when
+#: to stop, which teacher, which weights): the same kinds of runs on other references, speeds
+#: and streams, 10 scenarios × 3 seeds × 30 s.
+COVERAGE_HOLDOUT_SUITE: tuple[Scenario, ...] = (
+    _cover_holdout(
+        "cover_holdout_circle_reverse",
+        {"name": "circle", "speed": 0.7, "period": 40.0, "clockwise": False, "reverse": True},
+        "reverse",
+    ),
+    _cover_holdout(
+        "cover_holdout_line_crawl_reverse",
+        {
+            "name": "line",
+            "speed": 0.058,
+            "heading": 1.2,
+            "speed_changes": [[4.0, 0.52], [14.0, 0.085]],
+            "speed_ramp": 3.0,
+            "reverse": True,
+        },
+        "speed_changes",
+        "reverse",
+    ),
+    _cover_holdout("cover_holdout_circle_wide", {"name": "circle", "speed": 1.12, "period": 70.0}),
+    _cover_holdout(
+        "cover_holdout_circle_near_limit",
+        {"name": "circle", "speed": 1.08, "period": 30.0, "clockwise": False},
+        NEAR_LIMIT,
+    ),
+    _cover_holdout(
+        "cover_holdout_square_tight",
+        {
+            "name": "rounded_square",
+            "side": 0.9,
+            "corner_radius": 0.15,
+            "speed": 0.13,
+            "clockwise": True,
+        },
+        "corners",
+    ),
+    _cover_holdout(
+        "cover_holdout_lemniscate",
+        {"name": "lemniscate", "kind": "gerono", "size": 3.0, "period": 35.0},
+    ),
+    _cover_holdout("cover_holdout_spline", _cover_spline(15, 0.47, COVERAGE_HOLDOUT_STREAM)),
+    _cover_holdout(
+        "cover_holdout_spline_reverse",
+        _cover_spline(4, 0.22, COVERAGE_HOLDOUT_STREAM, reverse=True),
+        "reverse",
+    ),
+    _cover_holdout(
+        "cover_holdout_speed_changes",
+        {
+            "name": "sinusoid",
+            "speed": 0.11,
+            "amplitude": 0.2,
+            "wavelength": 8.0,
+            "speed_changes": [[3.0, 0.75], [10.0, 0.21], [16.0, 1.05], [24.0, 0.42]],
+            "speed_ramp": 3.0,
+        },
+        "speed_changes",
+    ),
+    _cover_holdout(
+        "cover_holdout_staircase_reverse",
+        {**_staircase(6, 1.2, 0.3, 0.135), "reverse": True},
+        "corners",
+        "reverse",
     ),
 )
 

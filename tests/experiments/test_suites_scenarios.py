@@ -1,5 +1,7 @@
 """The evaluation scenarios an engineer tries before a robot, and every scenario's feasibility."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -183,3 +185,31 @@ def test_the_coverage_suites_are_small_and_cover_what_the_tracker_must_hold(
 )
 def test_the_coverage_scenarios_are_feasible_with_their_accelerations(scenario):
     assert required_voltage(scenario, accelerations=True) < LIMIT
+
+
+def _seed_voltages(scenario: Scenario) -> np.ndarray:
+    """:func:`required_voltage` on each seed's own plant (its drawn and fixed factors) [V]."""
+    nominal = VehicleParams()
+    fixed_taken = replace(scenario, plant_factors={})  # the run's factors include the fixed ones
+    out = []
+    for i in range(scenario.seeds):
+        factors = draw_run(scenario, i).factors
+        plant = nominal.replace(**{f: getattr(nominal, f) * k for f, k in factors.items()})
+        out.append(required_voltage(fixed_taken, plant))
+    return np.array(out)
+
+
+@pytest.mark.parametrize(
+    "scenario",
+    [s for s in COVERAGE_TRAINING_SUITE + COVERAGE_HOLDOUT_SUITE if NEAR_LIMIT not in s.tags]
+    + [_by_name(name) for name in ADDED if name != "circle_near_limit"],
+    ids=lambda s: s.name,
+)
+def test_every_seed_of_the_new_scenarios_is_feasible_on_its_own_plant(scenario):
+    # only the near-limit scenarios' spread may take a plant over the limit
+    assert np.all(_seed_voltages(scenario) < LIMIT)
+
+
+def test_the_near_limit_circle_takes_some_seeds_over_the_limit():
+    volts = _seed_voltages(_by_name("circle_near_limit"))
+    assert np.sum(volts > LIMIT) == 4 and 26.0 < volts.max() < 26.5

@@ -413,12 +413,13 @@ NEAR_LIMIT = "near_limit"
 #: * ``circle_reverse``: the paper circle driven reversing (6.8 V);
 #: * ``spline_reverse``: a spline through new random waypoints, reversing (14.7 V);
 #: * ``circle_near_limit``: 1.2 m/s on a 7.64 m circle, 22.9 V steady: about 1.1 V of margin
-#:   below 24 V on the nominal plant (the spread of friction and mass takes some runs over);
+#:   below 24 V on the nominal plant; the spread takes 4 of the 10 seeds' plants over the
+#:   limit (24.5–26.4 V in steady state), where no law can stay on time, only degrade;
 #: * ``square_tight_corners``: a 0.8 m square with 0.1 m corner radii at 0.08 m/s (20.0 V);
 #: * ``staircase``: 90° steps of 1.5 m, corners rounded within 0.3 m, 0.2 m/s (15.9 V steady,
 #:   22.5 V with the accelerations);
 #: * ``speed_changes``: a gentle S at 0.05 → 0.5 → 1.2 → 0.3 → 0.9 → 0.05 m/s, 4 s ramps
-#:   (20.5 V steady, 22.7 V with the accelerations);
+#:   (19.9 V steady, 22.3 V with the accelerations);
 #: * ``motor_resistance_up``: a lemniscate with the armature resistance × 1.3 (16.0 V);
 #: * ``wheel_radius_down``: a circle with the wheel radius × 0.9 (8.8 V);
 #: * ``payload_step``: a circle, mass and inertia × 1.5 from 20 s (8.3 V after the change).
@@ -512,7 +513,7 @@ EVALUATION_SUITE: tuple[Scenario, ...] = (
         "speed_changes",
         {
             "name": "waypoints",
-            "points": [[0, 0], [6, 0.8], [12, 0], [18, -0.8], [24, 0], [30, 0.8], [36, 0]],
+            "points": [[0, 0], [6, 0.6], [12, 0], [18, -0.6], [24, 0], [30, 0.6], [36, 0]],
             "speed": 0.05,
             "speed_changes": [[3.0, 0.5], [9.0, 1.2], [19.0, 0.3], [26.0, 0.9], [33.0, 0.05]],
             "speed_ramp": 4.0,
@@ -761,7 +762,7 @@ COVERAGE_HOLDOUT_SUITE: tuple[Scenario, ...] = (
             "name": "rounded_square",
             "side": 0.9,
             "corner_radius": 0.15,
-            "speed": 0.13,
+            "speed": 0.118,
             "clockwise": True,
         },
         "corners",

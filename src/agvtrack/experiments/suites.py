@@ -307,10 +307,10 @@ def required_voltage(
     s = scenario.build_reference().sample(t)
     nu = np.stack([s.v, s.omega], axis=-1)
     peak = 0.0
-    plants = [(scenario.plant(nominal), t >= 0.0)]
+    switch = math.inf if scenario.plant_change is None else scenario.plant_change[0]
+    plants = [(scenario.plant(nominal), t < switch)]
     if scenario.plant_change is not None:
-        plants[0] = (plants[0][0], t < scenario.plant_change[0])
-        plants.append((scenario.changed_plant(nominal), t >= scenario.plant_change[0]))
+        plants.append((scenario.changed_plant(nominal), t >= switch))
     for params, during in plants:
         vehicle = Vehicle(params)
         if not accelerations:

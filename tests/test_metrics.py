@@ -95,6 +95,95 @@ def test_settling_time_edge_cases():
         m.settling_time(blip, t, 0.0)
 
 
+# ---------------------------------------------------------------- late window, recovery
+def test_late_rmse_of_a_step_a_ramp_and_a_batch():
+    t = _grid(20.0, 2001)  # h = 0.01 s, 10 s is sample 1000
+    h = t[1] - t[0]
+    # a start transient that is over at 10 s counts for rmse but not for the late window
+    step = np.where(t < 10.0, 1.0, 0.0)
+    assert m.rmse(step, t) > 0.5
+    assert m.late_rmse(step, t) == 0.0
+    # e = t on [10, 20]: the trapezoid's ISE is 7000/3 + h^2/12 (f'(20) - f'(10)), f = t^2
+    ramp_ise = 7000.0 / 3.0 + h**2 * 20.0 / 12.0
+    np.testing.assert_allclose(m.late_rmse(t, t), np.sqrt(ramp_ise / 10.0), rtol=1e-13)
+    # the window starts at the first sample at or after start (no interpolation)
+    np.testing.assert_allclose(m.late_rmse(t, t, 10.005), m.rmse(t[1001:], t[1001:]), rtol=1e-15)
+    # batch axes lead, time last; the RMS scales with the signal
+    scale = np.array([[1.0, 2.0, 3.0], [-1.0, 0.5, 0.0]])
+    batch = scale[..., None] * np.where(t >= 10.0, 1.0, 7.0)
+    out = m.late_rmse(batch, t, start=10.0)
+    assert out.shape == (2, 3)
+    np.testing.assert_allclose(out, np.abs(scale), rtol=1e-13)
+
+
+def test_late_rmse_needs_two_samples_in_its_window():
+    t = _grid(5.0, 51)
+    assert m.late_rmse(np.ones(t.size), t, start=4.9) == pytest.approx(1.0)
+    for start in (5.0, 6.0, np.nan):
+        with pytest.raises(ValueError, match="start"):
+            m.late_rmse(np.ones(t.size), t, start=start)
+
+
+def test_recovery_time_of_an_exponential_decay_a_step_and_a_batch():
+    t = _grid(10.0, 10001)
+    tau = np.array([0.5, 1.0, 2.0])[:, None]
+    start_offset = np.array([0.3, -0.1, 0.05])[:, None]  # m
+    e = start_offset * np.exp(-t / tau)
+    # |e| = 0.02 m at t = tau ln(|e0| / 0.02); interpolation error O(h^2 / tau) < 1e-6 s
+    expected = tau[:, 0] * np.log(np.abs(start_offset[:, 0]) / m.RECOVERY_THRESHOLD)
+    np.testing.assert_allclose(m.recovery_time(e, t), expected, atol=1e-6)
+    # another threshold, in the units of e
+    np.testing.assert_allclose(
+        m.recovery_time(e, t, threshold=0.01),
+        tau[:, 0] * np.log(np.abs(start_offset[:, 0]) / 0.01),
+        atol=1e-6,
+    )
+    # a step down from 5 cm to 0 between samples k and k+1: crossing at 0.6 of the step
+    tc = _grid(5.0, 51)
+    step = np.where(tc < 1.95, 0.05, 0.0)  # last sample outside: t = 1.9 s
+    assert m.recovery_time(step, tc) == pytest.approx(1.9 + 0.6 * 0.1, abs=1e-12)
+    # never outside the band: recovered from the start
+    assert m.recovery_time(np.full(tc.size, 0.01), tc) == 0.0
+
+
+def test_a_run_that_never_recovers_gets_the_end_of_the_run():
+    t = _grid(20.0, 201)
+    # crosses into the band at 8 s, out again at 12 s (|0.1 - 0.01 t| > 0.02) and never back
+    ramp = 0.1 - 0.01 * t
+    assert m.recovery_time(ramp, t) == 20.0
+    # finite, so the statistics over seeds take it as it is; t[0] = 2 s shifts the end too
+    assert m.recovery_time(np.ones(t.size), t + 2.0) == 22.0
+    # a run that recovers at the very end ranks just before it
+    late = np.where(t < 19.95, 1.0, 0.0)
+    assert m.recovery_time(late, t) == pytest.approx(19.9 + 0.098, abs=1e-12)
+    with pytest.raises(ValueError, match="band"):
+        m.recovery_time(ramp, t, threshold=-0.02)
+
+
+def test_voltage_tv_per_second_is_the_total_variation_over_the_run_length():
+    t = _grid(4.0, 401)
+    # a ramp a t on both motors varies by a * 4 s on each: 2 a V/s together
+    u = np.stack((0.5 * t, -0.5 * t), axis=-1)[None]
+    np.testing.assert_allclose(m.voltage_tv_per_second(u, t), [1.0], rtol=1e-12)
+    # a ±1 V square wave on one motor switching every sample: 2 V per sample step
+    square = np.zeros((2, t.size, 2))
+    square[1, :, 0] = np.where(np.arange(t.size) % 2, 1.0, -1.0)
+    expected = [0.0, 2.0 * (t.size - 1) / 4.0]
+    np.testing.assert_allclose(m.voltage_tv_per_second(square, t), expected, rtol=1e-12)
+    np.testing.assert_array_equal(m.voltage_tv_per_second(square, t), m.smoothness(square, t) / 4.0)
+
+
+def test_compute_per_second_counts_the_controllers_own_rate():
+    # 4000 us per step at 20 Hz against 50 us per step at 100 Hz: 80 000 against 5000 us/s
+    out = m.compute_per_second(np.array([4000.0, 50.0]), np.array([0.05, 0.01]))
+    np.testing.assert_allclose(out, [80_000.0, 5000.0], rtol=1e-12)
+    # a batch of per-step costs with one sample time
+    np.testing.assert_allclose(m.compute_per_second(np.ones((2, 3)), 0.01), 100.0 * np.ones((2, 3)))
+    for step, period, field in ((1.0, 0.0, "sample_time"), (-1.0, 0.01, "compute_per_step")):
+        with pytest.raises(ValueError, match=field):
+            m.compute_per_second(step, period)
+
+
 # ---------------------------------------------------------------- error signals
 def test_heading_error_no_jump_across_minus_pi():
     # the paper's reference heading theta_d = -2 pi t / 40 passes -pi at t = 20 s; a measured

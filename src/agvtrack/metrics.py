@@ -7,8 +7,11 @@ Two kinds of function live here.
 leading batch axes; the simulator calls them at every sample.
 
 *Scalar metrics* (:func:`iae`, :func:`ise`, :func:`itae`, :func:`itse`, :func:`rmse`,
-:func:`max_abs`, :func:`final_abs`, :func:`settling_time`, :func:`control_energy`,
-:func:`electrical_energy`, :func:`peak_voltage`, :func:`smoothness`) reduce a time series.
+:func:`late_rmse`, :func:`max_abs`, :func:`final_abs`, :func:`settling_time`,
+:func:`recovery_time`, :func:`control_energy`, :func:`electrical_energy`, :func:`peak_voltage`,
+:func:`smoothness`, :func:`voltage_tv_per_second`) reduce a time series;
+:func:`compute_per_second` turns a controller's compute per step into compute per second of
+control.
 Signals carry time on the **last** axis, ``(..., T)``, with the time vector ``t`` of shape
 ``(T,)``; voltages and currents are ``(..., T, 2)`` (right motor first). Integrals use the
 trapezoid rule on the given grid, and results have the leading shape ``(...)``.
@@ -24,6 +27,11 @@ Conventions
 - :func:`settling_time` returns the last time at which ``|e|`` leaves the band, found by linear
   interpolation between samples; ``t[0]`` if the signal is never outside the band; and
   ``unsettled`` (``numpy.inf`` by default) if it is still outside at the final sample.
+- :func:`recovery_time` is the settling time of the position error in a band of
+  :data:`RECOVERY_THRESHOLD` (2 cm), except that a run that never recovers (still outside at
+  the final sample) gets the end of the run ``t[-1]``, never ``inf``: the value stays finite, so
+  means, confidence intervals and paired tests over seeds need no special case, and a run that
+  never recovers ranks as the slowest possible.
 
 Every scalar metric rejects non-finite input with a :class:`ValueError` rather than returning
 NaN.
@@ -38,6 +46,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agvtrack.errors import ConfigError
+
 __all__ = [
     "heading_error",
     "speed_error",
@@ -50,19 +60,31 @@ __all__ = [
     "itae",
     "itse",
     "rmse",
+    "late_rmse",
+    "LATE_WINDOW_START",
     "max_abs",
     "final_abs",
     "settling_time",
+    "recovery_time",
+    "RECOVERY_THRESHOLD",
     "control_energy",
     "electrical_energy",
     "peak_voltage",
     "smoothness",
+    "voltage_tv_per_second",
+    "compute_per_second",
     "tracking_summary",
     "SUMMARY_KEYS",
     "Metrics",
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: Default start of the late window of :func:`late_rmse` [s]: after the start transient.
+LATE_WINDOW_START = 10.0
+#: Default band of :func:`recovery_time` [m]: the position error has recovered once it stays
+#: within 2 cm of the reference.
+RECOVERY_THRESHOLD = 0.02
 
 
 # --------------------------------------------------------------------------------------------
@@ -282,6 +304,44 @@ def rmse(e: ArrayLike, t: ArrayLike) -> FloatArray:
     return np.sqrt(_trapz(ee * ee, tt) / (tt[-1] - tt[0]))
 
 
+def late_rmse(e: ArrayLike, t: ArrayLike, start: float = LATE_WINDOW_START) -> FloatArray:
+    """Time-weighted RMS of the samples at ``t >= start`` (the late window). Units: [e].
+
+    The error after the start transient: :func:`rmse` of the samples from the first one at or
+    after ``start`` to the end (no interpolation to ``start`` itself), so a start offset that a
+    controller has removed by ``start`` no longer counts.
+
+    Parameters
+    ----------
+    e : array_like
+        Signal, shape ``(..., T)``.
+    t : array_like
+        Time [s], shape ``(T,)``.
+    start : float, optional
+        Start of the window [s] (default :data:`LATE_WINDOW_START`, 10 s).
+
+    Returns
+    -------
+    ndarray
+        RMS over the window, shape ``(...)``.
+
+    Raises
+    ------
+    ConfigError
+        If fewer than two samples lie at or after ``start`` (the window has no length).
+    """
+    ee, tt = _signal("e", e, t)
+    start = float(start)
+    window = tt >= start
+    if not np.isfinite(start) or np.count_nonzero(window) < 2:
+        raise ConfigError(
+            "start",
+            start,
+            f"a time [s] with at least two samples at or after it (t[-2] = {tt[-2]:g} s)",
+        )
+    return rmse(ee[..., window], tt[window])
+
+
 def max_abs(e: ArrayLike, t: ArrayLike) -> FloatArray:
     """Largest ``|e|`` over the samples. Units: [e]."""
     ee, _ = _signal("e", e, t)
@@ -340,6 +400,34 @@ def settling_time(
     return np.where(last == n - 1, float(unsettled), result)
 
 
+def recovery_time(e: ArrayLike, t: ArrayLike, threshold: float = RECOVERY_THRESHOLD) -> FloatArray:
+    """First time after which ``|e|`` stays at or below ``threshold`` until the end [s].
+
+    The :func:`settling_time` of the band ``[−threshold, threshold]`` (crossing interpolated
+    linearly between samples; ``t[0]`` if ``|e|`` never exceeds it), except for a run that
+    never recovers, still outside at the final sample: its recovery time is the end of the run
+    ``t[-1]`` (the run's duration when ``t[0] = 0``), not ``inf``. It stays finite, so statistics
+    over seeds need no special case; such a run ties with the slowest possible recovery.
+
+    Parameters
+    ----------
+    e : array_like
+        Error signal, shape ``(..., T)``, typically the position error [m].
+    t : array_like
+        Time [s], shape ``(T,)``.
+    threshold : float, optional
+        Half-width of the band, > 0, in the units of ``e`` (default
+        :data:`RECOVERY_THRESHOLD`, 0.02 m).
+
+    Returns
+    -------
+    ndarray
+        Recovery time [s], shape ``(...)``, in ``[t[0], t[-1]]``.
+    """
+    tt = _time(t)
+    return settling_time(e, tt, threshold, unsettled=float(tt[-1]))
+
+
 # --------------------------------------------------------------------------------------------
 # actuator metrics, voltages/currents (..., T, 2)
 # --------------------------------------------------------------------------------------------
@@ -384,6 +472,51 @@ def smoothness(voltages: ArrayLike, t: ArrayLike) -> FloatArray:
     """Total variation ``Σ_k Σ_motor |E_{k+1} − E_k|`` [V] (smaller is smoother)."""
     u, _ = _motor_signal("voltages", voltages, t)
     return np.sum(np.abs(np.diff(u, axis=-2)), axis=(-2, -1))
+
+
+def voltage_tv_per_second(voltages: ArrayLike, t: ArrayLike) -> FloatArray:
+    """Voltage total variation per second ``smoothness / (t[-1] − t[0])`` [V/s].
+
+    The :func:`smoothness` of both motors divided by the run's length, so runs of different
+    durations compare (a chattering controller scores hundreds of V/s, a smooth one a few).
+
+    Parameters
+    ----------
+    voltages : array_like
+        ``(..., T, 2)`` motor voltages [V], right first.
+    t : array_like
+        ``(T,)`` time [s].
+    """
+    u, tt = _motor_signal("voltages", voltages, t)
+    return smoothness(u, tt) / (tt[-1] - tt[0])
+
+
+def compute_per_second(compute_per_step: ArrayLike, sample_time: ArrayLike) -> FloatArray:
+    """Compute per second of control: compute per step × steps per second [unit/s].
+
+    A controller sampled every ``sample_time`` seconds steps ``1 / sample_time`` times per
+    second, so an NMPC at 20 Hz and a tracker at 100 Hz compare on what they cost a processor
+    for the same second of driving, not per call.
+
+    Parameters
+    ----------
+    compute_per_step : array_like
+        Compute time of one control step (any time unit, e.g. µs), ≥ 0; any shape.
+    sample_time : array_like
+        The controller's sample time [s], > 0, broadcastable with ``compute_per_step``.
+
+    Returns
+    -------
+    ndarray
+        Compute per second of control, in the unit of ``compute_per_step`` per second
+        (µs/s for µs per step).
+    """
+    per_step, period = _broadcast(compute_per_step=compute_per_step, sample_time=sample_time)
+    if not np.all(np.isfinite(per_step)) or np.any(per_step < 0):
+        raise ConfigError("compute_per_step", compute_per_step, "finite values >= 0")
+    if not np.all(np.isfinite(period)) or np.any(period <= 0):
+        raise ConfigError("sample_time", sample_time, "finite values > 0 [s]")
+    return per_step / period
 
 
 # --------------------------------------------------------------------------------------------
@@ -507,7 +640,8 @@ class Metrics(Mapping[str, FloatArray]):
     results). Errors are in rad (heading), m/s (speed) and m (position, cross-track); ITAE in
     unit·s², ISE in unit²·s, IAE in unit·s; settling times in s (``inf``: not settled);
     ``control_energy`` in V²·s, ``electrical_energy`` in J, ``peak_voltage`` in V and
-    ``smoothness`` in V/s (see the functions of the same names).
+    ``smoothness`` in V (a total variation over the run; :func:`voltage_tv_per_second` makes
+    it V/s) (see the functions of the same names).
 
     It is also a read-only mapping, so code written for the dict of
     :meth:`agvtrack.sim.SimResult.metrics` (``m["heading_rmse"]``, ``m.items()``) works on it.

@@ -214,3 +214,206 @@ def test_cli_races_the_position_selected_rows_with_their_shipped_tables(tmp_path
     expected = mean_ci(again.metrics[suite[0].name]["pure_pursuit_pos"]["position_rmse"])
     scenario = board["scenarios"][suite[0].name]["metrics"]["pure_pursuit_pos"]
     assert scenario["position_rmse"] == expected
+
+
+def test_new_metrics_follow_their_definitions(whole):
+    from agvtrack.experiments.benchmark import UNITS, late_window_start
+
+    assert late_window_start(40.0) == 10.0 and late_window_start(1.5) == 0.75
+    for scenario in TINY:
+        for label in CONTROLLERS:
+            m = whole.metrics[scenario.name][label]
+            assert np.all(m["max_position_error"] >= m["position_rmse"])
+            assert np.all(m["max_position_error"] >= m["position_final"])
+            assert np.all(m["late_position_rmse"] <= m["max_position_error"])
+            assert np.all((0 <= m["recovery_time"]) & (m["recovery_time"] <= scenario.duration))
+            # compute per second of control: per step times the controller's own steps per second
+            rate = 1.0 / whole.info["sample_times"][label]
+            np.testing.assert_allclose(m["compute_per_second_us"], m["compute_us"] * rate)
+    for metric in ("late_position_rmse", "max_position_error", "recovery_time"):
+        assert metric in UNITS
+
+
+def test_new_metrics_get_the_statistics_of_the_old_ones(whole):
+    from agvtrack.experiments.benchmark import PAIRED_METRICS
+    from agvtrack.stats import wilcoxon_signed_rank
+
+    board = leaderboard(whole)
+    name = TINY[0].name
+    late = whole.metrics[name]["kanayama"]["late_position_rmse"]
+    row = board["scenarios"][name]["metrics"]["kanayama"]
+    assert row["late_position_rmse"] == mean_ci(late)
+    assert row["recovery_time"] == mean_ci(whole.metrics[name]["kanayama"]["recovery_time"])
+    assert board["scenarios"][name]["late_window_start"] == 0.75
+    for metric in PAIRED_METRICS:
+        comparison = board["metric_comparisons"][metric]["fopid"]
+        ours = np.concatenate([whole.metrics[s.name]["nn_tracker"][metric] for s in TINY])
+        fopid = np.concatenate([whole.metrics[s.name]["fopid"][metric] for s in TINY])
+        assert comparison["pooled"]["win_rate"] == paired_win_rate(ours, fopid)
+        assert comparison["pooled"]["wilcoxon"] == wilcoxon_signed_rank(ours, fopid)
+    # the position-RMSE comparisons keep their shape and numbers
+    assert board["comparisons"]["fopid"] == board["comparisons"]["fopid"] | {
+        "metric": "position_rmse"
+    }
+    text = leaderboard_markdown(board)
+    assert "late_position_rmse [m]" in text and "Pareto front" in text
+    assert "Targets of the learned tracker (nn_tracker)" in text
+
+
+def test_the_leaderboard_marks_the_pareto_front_per_scenario_and_pooled(whole):
+    from agvtrack.experiments.benchmark import PARETO_OBJECTIVES, pareto_front, pooled_objectives
+
+    board = leaderboard(whole)
+    for scenario in TINY:
+        means = {
+            label: [np.mean(whole.metrics[scenario.name][label][m]) for m in PARETO_OBJECTIVES]
+            for label in CONTROLLERS
+        }
+        assert board["scenarios"][scenario.name]["pareto_front"] == pareto_front(means)
+    pooled = {label: list(pooled_objectives(whole, label).values()) for label in CONTROLLERS}
+    assert board["pareto_front"]["pooled"] == pareto_front(pooled)
+    position = np.concatenate([whole.metrics[s.name]["pid"]["position_rmse"] for s in TINY])
+    assert pooled_objectives(whole, "pid")["position_rmse"] == np.median(position)
+
+
+def test_pareto_front_keeps_the_non_dominated_points():
+    from agvtrack.experiments.benchmark import pareto_front
+
+    # c is dominated by b (worse on the second objective, equal on the first)
+    points = {"a": [1.0, 5.0, 1.0], "b": [2.0, 2.0, 1.0], "c": [2.0, 3.0, 1.0]}
+    assert pareto_front(points) == ["a", "b"]
+    # equal points do not dominate one another; a point better everywhere dominates both
+    assert pareto_front({"x": [1.0, 1.0], "y": [1.0, 1.0]}) == ["x", "y"]
+    assert pareto_front({"x": [1.0, 1.0], "y": [1.0, 1.0], "z": [0.5, 0.5]}) == ["z"]
+    assert pareto_front({"only": [3.0, 4.0, 5.0]}) == ["only"]
+    # one objective: the front is the minimum (with its ties)
+    assert pareto_front({"p": [2.0], "q": [1.0], "r": [1.0]}) == ["q", "r"]
+    for bad in ({}, {"a": [1.0], "b": [1.0, 2.0]}, {"a": [np.nan, 1.0]}, {"a": []}):
+        with pytest.raises(ConfigError, match="points"):
+            pareto_front(bad)
+
+
+def _constructed_result(means: dict[str, dict[str, dict[str, float]]], sample_times=None):
+    """A BenchmarkResult of two seeds per scenario, both at the given value of every metric."""
+    from agvtrack.experiments.benchmark import METRICS, BenchmarkResult
+
+    scenarios = []
+    for k, name in enumerate(means):
+        scenarios.append(replace(EVALUATION_SUITE[k % len(EVALUATION_SUITE)], name=name, seeds=2))
+    labels = list(next(iter(means.values())))
+    metrics = {
+        name: {
+            label: {m: np.full(2, float(values.get(m, 1.0))) for m in METRICS}
+            for label, values in per.items()
+        }
+        for name, per in means.items()
+    }
+    for per in metrics.values():
+        for runs in per.values():
+            runs["diverged"] = np.zeros(2)
+    info = {"sample_times": sample_times or {}}
+    return BenchmarkResult(tuple(scenarios), {label: {} for label in labels}, metrics, {}, info)
+
+
+def _by_key(rows):
+    return {row["key"]: row for row in rows}
+
+
+def test_tracker_targets_measure_every_target_of_the_learned_tracker():
+    from agvtrack.experiments.benchmark import TRACKER_TARGETS, tracker_targets
+
+    def row(rmse, late, tv=100.0, compute=5000.0):
+        return {
+            "position_rmse": rmse,
+            "late_position_rmse": late,
+            "voltage_tv_per_s": tv,
+            "compute_per_second_us": compute,
+        }
+
+    means = {
+        # ratio to the best classical (lqr_pos, 0.010): 0.8; late window below it
+        "circle_reversed": {
+            "mine": row(0.008, 0.001, tv=90.0),
+            "lqr": row(0.012, 0.003, tv=80.0),
+            "lqr_pos": row(0.010, 0.002, tv=120.0),
+            "nmpc": row(0.004, 0.001, compute=100_000.0),
+        },
+        # ratio 0.9, late window above the best classical's
+        "spline_a": {
+            "mine": row(0.009, 0.004, tv=90.0),
+            "lqr": row(0.010, 0.003, tv=80.0),
+            "lqr_pos": row(0.011, 0.003, tv=120.0),
+            "nmpc": row(0.006, 0.001, compute=100_000.0),
+        },
+        # reverse: 3x NMPC (the best baseline there), ratio to the classical 0.5
+        "circle_reverse": {
+            "mine": row(0.006, 0.001, tv=90.0),
+            "lqr": row(0.012, 0.003, tv=80.0),
+            "lqr_pos": row(0.014, 0.003, tv=120.0),
+            "nmpc": row(0.002, 0.001, compute=100_000.0),
+        },
+    }
+    result = _constructed_result(means)
+    # a run lost by the tracker where the LQR held, one where every classical lost too
+    result.metrics["spline_a"]["mine"]["diverged"] = np.array([1.0, 1.0])
+    result.metrics["spline_a"]["lqr_pos"]["diverged"] = np.array([0.0, 1.0])
+    result.metrics["spline_a"]["lqr"]["diverged"] = np.array([1.0, 1.0])
+    rows = tracker_targets(result, tracker="mine")
+    assert [r["key"] for r in rows] == [key for key, *_ in TRACKER_TARGETS]
+    got = _by_key(rows)
+    lost = got["never_lost_where_classical_holds"]
+    assert lost["measured"] == 1 and lost["holds"] is False
+    assert lost["details"]["runs_per_scenario"] == {
+        "circle_reversed": 0,
+        "spline_a": 1,
+        "circle_reverse": 0,
+    }
+    ratio = got["median_ratio_to_best_classical"]
+    assert ratio["measured"] == pytest.approx(0.8)  # median of 0.8, 0.9, 0.5
+    assert ratio["holds"] is True
+    late = got["late_window_at_or_below_best_classical"]
+    assert late["measured"] == pytest.approx(2 / 3) and late["holds"] is False
+    # circle_reversed is the circle driven forwards the other way round, not a reverse scenario
+    reverse = got["reverse_within_1.5x_best_baseline"]
+    assert set(reverse["details"]["ratio_per_scenario"]) == {"circle_reverse"}
+    assert reverse["measured"] == pytest.approx(3.0) and reverse["holds"] is False
+    assert reverse["details"]["best_baseline"] == {"circle_reverse": "nmpc"}
+    nmpc = got["median_within_1.1x_nmpc"]
+    assert nmpc["measured"] == pytest.approx(0.008 / 0.004) and nmpc["holds"] is False
+    compute = got["compute_per_second_at_most_1_100_nmpc"]
+    assert compute["measured"] == pytest.approx(0.05) and compute["holds"] is False
+    # the smoothest LQR counts: 90 V/s against lqr's 80 V/s
+    tv = got["median_voltage_tv_at_most_lqr"]
+    assert tv["measured"] == pytest.approx(90.0 / 80.0) and tv["holds"] is False
+    assert tv["details"]["lqr_medians"] == {"lqr": 80.0, "lqr_pos": 120.0}
+
+
+def test_tracker_targets_hold_at_their_thresholds_and_say_what_was_not_measured():
+    from agvtrack.experiments.benchmark import tracker_targets
+
+    means = {
+        "a": {"nn_tracker": {"position_rmse": 0.85}, "kanayama": {"position_rmse": 1.0}},
+        "b": {"nn_tracker": {"position_rmse": 0.85}, "kanayama": {"position_rmse": 1.0}},
+    }
+    got = _by_key(tracker_targets(_constructed_result(means)))
+    assert got["median_ratio_to_best_classical"]["measured"] == pytest.approx(0.85)
+    assert got["median_ratio_to_best_classical"]["holds"] is True
+    assert got["late_window_at_or_below_best_classical"]["measured"] == 1.0
+    assert got["never_lost_where_classical_holds"]["holds"] is True
+    for key in (
+        "reverse_within_1.5x_best_baseline",
+        "median_within_1.1x_nmpc",
+        "compute_per_second_at_most_1_100_nmpc",
+        "median_voltage_tv_at_most_lqr",
+    ):
+        assert got[key]["measured"] is None and got[key]["holds"] is None, key
+    # the tracker's label is a parameter; a baseline is not compared with itself
+    renamed = {
+        name: {"learned": per["nn_tracker"], "kanayama": per["kanayama"]}
+        for name, per in means.items()
+    }
+    got = _by_key(tracker_targets(_constructed_result(renamed), tracker="learned"))
+    assert got["median_ratio_to_best_classical"]["measured"] == pytest.approx(0.85)
+    got = _by_key(tracker_targets(_constructed_result(means), tracker="kanayama"))
+    assert got["median_ratio_to_best_classical"]["holds"] is None
+    assert tracker_targets(_constructed_result(means), tracker="absent") == []

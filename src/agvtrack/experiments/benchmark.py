@@ -19,10 +19,17 @@ after the tracker's own selection of position weights on the held-out suite
 baseline of the targets is taken over both.
 
 Metrics per run (:data:`METRICS`): position, cross-track, heading and speed RMSE (time-weighted,
-:func:`agvtrack.metrics.rmse`), final position error, control energy ``∫(E_R² + E_L²) dt``,
-voltage total variation per second, share of control samples with a motor at the limit,
-controller compute per control step and member [µs], and *diverged*: the simulator's state bound
-was exceeded or the position error exceeded :data:`RUNAWAY_DISTANCE`.
+:func:`agvtrack.metrics.rmse`), the position RMSE of the late window (after
+:func:`late_window_start`, :func:`agvtrack.metrics.late_rmse`), the largest position error, the
+recovery time (the position error within :data:`~agvtrack.metrics.RECOVERY_THRESHOLD` for good;
+the end of the run if never, :func:`agvtrack.metrics.recovery_time`), final position error,
+control energy ``∫(E_R² + E_L²) dt``, voltage total variation per second, share of control
+samples with a motor at the limit, controller compute per control step and member [µs] and per
+second of control at the controller's own rate [µs/s], and *diverged*: the simulator's state
+bound was exceeded or the position error exceeded :data:`RUNAWAY_DISTANCE`.
+
+The leaderboard marks the Pareto front (:func:`pareto_front` on :data:`PARETO_OBJECTIVES`) per
+scenario and pooled, and holds the targets of the learned tracker (:func:`tracker_targets`).
 """
 
 from __future__ import annotations
@@ -39,6 +46,13 @@ from agvtrack.control.wrappers import StepTimer
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import EVALUATION_SUITE, Scenario, draw_run, simulate_runs
+from agvtrack.metrics import (
+    LATE_WINDOW_START,
+    compute_per_second,
+    late_rmse,
+    recovery_time,
+    voltage_tv_per_second,
+)
 from agvtrack.vehicle import VehicleParams
 
 __all__ = [
@@ -48,15 +62,25 @@ __all__ = [
     "POSITION_SELECTED",
     "HEADLINE",
     "METRICS",
+    "PAIRED_METRICS",
+    "PARETO_OBJECTIVES",
+    "POOLED_STATISTICS",
     "RUNAWAY_DISTANCE",
     "BenchmarkResult",
     "BenchmarkTask",
     "leaderboard",
     "leaderboard_markdown",
+    "late_window_start",
     "make_tasks",
     "paper_imitator_table",
+    "pareto_front",
+    "pooled_objectives",
+    "is_reverse_scenario",
     "run_benchmark",
     "run_task",
+    "target_status",
+    "tracker_targets",
+    "TRACKER_TARGETS",
 ]
 
 #: The controllers raced by default. A registered controller joins by adding its name here.
@@ -96,6 +120,9 @@ RUNAWAY_DISTANCE = 2.0
 #: Metrics of every run, smaller is better for all of them.
 METRICS: tuple[str, ...] = (
     "position_rmse",
+    "late_position_rmse",
+    "max_position_error",
+    "recovery_time",
     "cross_track_rmse",
     "heading_rmse",
     "speed_rmse",
@@ -104,10 +131,14 @@ METRICS: tuple[str, ...] = (
     "voltage_tv_per_s",
     "saturated_share",
     "compute_us",
+    "compute_per_second_us",
     "diverged",
 )
 UNITS = {
     "position_rmse": "m",
+    "late_position_rmse": "m",
+    "max_position_error": "m",
+    "recovery_time": "s",
     "cross_track_rmse": "m",
     "heading_rmse": "rad",
     "speed_rmse": "m/s",
@@ -116,10 +147,21 @@ UNITS = {
     "voltage_tv_per_s": "V/s",
     "saturated_share": "1",
     "compute_us": "µs",
+    "compute_per_second_us": "µs/s",
     "diverged": "1",
 }
 #: Metrics compared bit for bit between schedules (compute time is measured, not reproduced).
-REPRODUCIBLE = tuple(m for m in METRICS if m != "compute_us")
+REPRODUCIBLE = tuple(m for m in METRICS if m not in ("compute_us", "compute_per_second_us"))
+#: Metrics besides the position RMSE that the headline controller is compared on, run by run
+#: (``metric_comparisons`` of the leaderboard).
+PAIRED_METRICS: tuple[str, ...] = (
+    "late_position_rmse",
+    "max_position_error",
+    "recovery_time",
+    "voltage_tv_per_s",
+)
+#: The objectives of the Pareto front, all smaller-is-better: accuracy, smoothness, cost.
+PARETO_OBJECTIVES: tuple[str, ...] = ("position_rmse", "voltage_tv_per_s", "compute_per_second_us")
 #: Seeds simulated together in one batch. A member's arithmetic may depend on the batch it is
 #: in (a BLAS matrix product, as in the FOPID's fractional filters, sums in a batch-dependent
 #: order), so runs are always simulated in these fixed blocks of seed indices, and tasks are
@@ -140,6 +182,15 @@ class BenchmarkTask:
     stop: int
     voltage_limit: float
     dt: float = 0.01
+
+
+def late_window_start(duration: float) -> float:
+    """Start of the late window of a run of ``duration`` seconds [s].
+
+    :data:`~agvtrack.metrics.LATE_WINDOW_START` (10 s), or half the run for a run shorter than
+    twice that (a 1 s smoke run's window is its second half), so every run has a late window.
+    """
+    return min(LATE_WINDOW_START, 0.5 * float(duration))
 
 
 def build_controller(
@@ -191,25 +242,27 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
             controller, task.scenario, draws, voltage_limit=task.voltage_limit, dt=task.dt
         )
     t = result.t
-    duration = t[-1] - t[0]
     summary = result.metrics()
     position = result.position_error
     u = result.voltages
     at_limit = np.any(np.abs(u[:, :-1]) >= task.voltage_limit * (1 - 1e-9), axis=-1)
     members = len(draws)
     diverged = result.diverged | (np.max(position, axis=1) > RUNAWAY_DISTANCE)
+    compute_us = np.full(members, 1e6 * controller.seconds / max(controller.calls, 1) / members)
     return {
         "position_rmse": summary["position_rmse"],
+        "late_position_rmse": late_rmse(position, t, late_window_start(t[-1] - t[0])),
+        "max_position_error": summary["position_max"],
+        "recovery_time": recovery_time(position, t),
         "cross_track_rmse": summary["cross_track_rmse"],
         "heading_rmse": summary["heading_rmse"],
         "speed_rmse": summary["speed_rmse"],
         "position_final": summary["position_final"],
         "control_energy": summary["control_energy"],
-        "voltage_tv_per_s": summary["smoothness"] / duration,
+        "voltage_tv_per_s": voltage_tv_per_second(u, t),
         "saturated_share": np.mean(at_limit, axis=1),
-        "compute_us": np.full(
-            members, 1e6 * controller.seconds / max(controller.calls, 1) / members
-        ),
+        "compute_us": compute_us,
+        "compute_per_second_us": compute_per_second(compute_us, controller.sample_time),
         "diverged": diverged.astype(float),
         "series_t": t[::SERIES_STRIDE],
         "series_position_error": position[:, ::SERIES_STRIDE],
@@ -364,7 +417,7 @@ def _run_tasks(
 # --------------------------------------------------------------------------------------------
 def leaderboard(result: BenchmarkResult, headline: str = HEADLINE) -> dict[str, Any]:
     """Means with 95 % intervals, paired win rates, Wilcoxon tests and the targets, as JSON."""
-    from agvtrack.stats import mean_ci, paired_win_rate, wilcoxon_signed_rank
+    from agvtrack.stats import mean_ci
 
     labels = list(result.controllers)
     scenarios: dict[str, Any] = {}
@@ -373,47 +426,136 @@ def leaderboard(result: BenchmarkResult, headline: str = HEADLINE) -> dict[str, 
         scenarios[sc.name] = {
             "scenario": sc.to_dict(),
             "metrics": {label: {m: mean_ci(per[label][m]) for m in METRICS} for label in labels},
-        }
-    comparisons: dict[str, Any] = {}
-    if headline in labels:
-        for other in labels:
-            if other == headline:
-                continue
-            rows = {}
-            pooled_a, pooled_b = [], []
-            for sc in result.suite:
-                a = result.metrics[sc.name][headline]["position_rmse"]
-                b = result.metrics[sc.name][other]["position_rmse"]
-                pooled_a.append(a)
-                pooled_b.append(b)
-                rows[sc.name] = {
-                    "win_rate": paired_win_rate(a, b),
-                    "mean_ratio": float(np.mean(a) / np.mean(b)),
-                    "wilcoxon": wilcoxon_signed_rank(a, b),
+            "late_window_start": late_window_start(sc.duration),
+            "pareto_front": pareto_front(
+                {
+                    label: [float(np.mean(per[label][m])) for m in PARETO_OBJECTIVES]
+                    for label in labels
                 }
-            a, b = np.concatenate(pooled_a), np.concatenate(pooled_b)
-            comparisons[other] = {
-                "metric": "position_rmse",
-                "per_scenario": rows,
-                "pooled": {
-                    "runs": int(a.size),
-                    "win_rate": paired_win_rate(a, b),
-                    "wilcoxon": wilcoxon_signed_rank(a, b),
-                },
-            }
+            ),
+        }
+    others = [label for label in labels if label != headline] if headline in labels else []
+    comparisons = {other: _paired(result, headline, other, "position_rmse") for other in others}
+    metric_comparisons = {
+        m: {other: _paired(result, headline, other, m) for other in others} for m in PAIRED_METRICS
+    }
     return {
         "controllers": result.controllers,
         "headline": headline,
         "units": UNITS,
         "scenarios": scenarios,
         "comparisons": comparisons,
+        "metric_comparisons": metric_comparisons if others else {},
         "targets": targets(result, headline),
+        "pareto_front": {
+            "objectives": list(PARETO_OBJECTIVES),
+            "per_scenario_statistic": "mean over the scenario's runs",
+            "pooled_statistics": dict(POOLED_STATISTICS),
+            "pooled": pareto_front(
+                {label: list(pooled_objectives(result, label).values()) for label in labels}
+            ),
+        },
+        "tracker_targets": tracker_targets(result, headline),
         "info": result.info,
+    }
+
+
+def _paired(result: BenchmarkResult, headline: str, other: str, metric: str) -> dict[str, Any]:
+    """Paired statistics of ``headline`` against ``other`` on ``metric``, per scenario, pooled."""
+    from agvtrack.stats import paired_win_rate, wilcoxon_signed_rank
+
+    rows = {}
+    pooled_a, pooled_b = [], []
+    for sc in result.suite:
+        a = result.metrics[sc.name][headline][metric]
+        b = result.metrics[sc.name][other][metric]
+        pooled_a.append(a)
+        pooled_b.append(b)
+        rows[sc.name] = {
+            "win_rate": paired_win_rate(a, b),
+            "mean_ratio": _ratio(float(np.mean(a)), float(np.mean(b))),
+            "wilcoxon": wilcoxon_signed_rank(a, b),
+        }
+    a, b = np.concatenate(pooled_a), np.concatenate(pooled_b)
+    return {
+        "metric": metric,
+        "per_scenario": rows,
+        "pooled": {
+            "runs": int(a.size),
+            "win_rate": paired_win_rate(a, b),
+            "wilcoxon": wilcoxon_signed_rank(a, b),
+        },
     }
 
 
 def _pooled(result: BenchmarkResult, label: str, metric: str) -> np.ndarray:
     return np.concatenate([result.metrics[s.name][label][metric] for s in result.suite])
+
+
+def pareto_front(points: Mapping[str, Sequence[float]]) -> list[str]:
+    """The labels of the non-dominated points, in the order given (all smaller-is-better).
+
+    A point is dominated when another is at least as good on every objective and better on
+    one. Equal points do not dominate one another (both stay on the front), and a single point
+    is its own front.
+
+    Parameters
+    ----------
+    points : mapping of label to sequence of float
+        One point per label, all with the same number of objectives (finite values).
+
+    Returns
+    -------
+    list of str
+        The labels on the front.
+
+    Raises
+    ------
+    ConfigError
+        For no points, points of different lengths or non-finite values.
+
+    Examples
+    --------
+    >>> pareto_front({"a": [1.0, 5.0], "b": [2.0, 2.0], "c": [2.0, 3.0], "d": [1.0, 5.0]})
+    ['a', 'b', 'd']
+    """
+    labels = list(points)
+    if not labels:
+        raise ConfigError("points", "none", "at least one labelled point")
+    rows = [np.asarray(points[label], dtype=float).ravel() for label in labels]
+    if len({row.size for row in rows}) != 1 or rows[0].size == 0:
+        sizes = {label: row.size for label, row in zip(labels, rows, strict=True)}
+        raise ConfigError("points", sizes, "the same number (>= 1) of objectives for every label")
+    values = np.stack(rows)
+    if not np.all(np.isfinite(values)):
+        raise ConfigError("points", "non-finite values", "finite objective values")
+    # [i, j]: point j is at least as good as point i everywhere, and better somewhere
+    no_worse = np.all(values[None, :, :] <= values[:, None, :], axis=-1)
+    better = np.any(values[None, :, :] < values[:, None, :], axis=-1)
+    dominated = np.any(no_worse & better, axis=1)
+    return [label for label, out in zip(labels, dominated, strict=True) if not out]
+
+
+#: The statistic over every run of the suite that places a controller on the pooled front (and
+#: in the report's accuracy-against-effort plot).
+POOLED_STATISTICS: dict[str, str] = {
+    "position_rmse": "median",
+    "voltage_tv_per_s": "mean",
+    "compute_per_second_us": "mean",
+}
+
+
+def pooled_objectives(result: BenchmarkResult, label: str) -> dict[str, float]:
+    """A controller's :data:`PARETO_OBJECTIVES` over every run of the suite.
+
+    The median position RMSE (robust to the few runs that run away) and the means of the
+    voltage variation and the compute per second (:data:`POOLED_STATISTICS`).
+    """
+    reducers = {"median": np.median, "mean": np.mean}
+    return {
+        m: float(reducers[POOLED_STATISTICS[m]](_pooled(result, label, m)))
+        for m in PARETO_OBJECTIVES
+    }
 
 
 def targets(result: BenchmarkResult, headline: str = HEADLINE) -> dict[str, Any]:
@@ -468,6 +610,243 @@ def targets(result: BenchmarkResult, headline: str = HEADLINE) -> dict[str, Any]
     return out
 
 
+def is_reverse_scenario(scenario: Scenario) -> bool:
+    """Whether a scenario drives in reverse: its reference says ``reverse = true``, or ``reverse``
+    is a word of its name (``circle_reverse``; not ``circle_reversed``, the circle driven
+    forwards the other way round)."""
+    return scenario.reference.get("reverse") is True or "reverse" in scenario.name.split("_")
+
+
+def _ratio(a: float, b: float) -> float:
+    if b > 0:
+        return a / b
+    return 1.0 if a == b else float("inf")
+
+
+#: The targets of the learned tracker: key, what it asks, threshold and whether the measured
+#: value must be at most (``"<="``) or at least (``">="``) the threshold.
+TRACKER_TARGETS: tuple[tuple[str, str, float, str], ...] = (
+    (
+        "never_lost_where_classical_holds",
+        f"runs more than {RUNAWAY_DISTANCE:g} m off where a classical baseline holds the path",
+        0,
+        "<=",
+    ),
+    (
+        "median_ratio_to_best_classical",
+        "median over scenarios of the position-RMSE ratio to the best classical baseline",
+        0.85,
+        "<=",
+    ),
+    (
+        "late_window_at_or_below_best_classical",
+        "share of scenarios with a late-window RMSE at or below the best classical baseline's",
+        0.8,
+        ">=",
+    ),
+    (
+        "reverse_within_1.5x_best_baseline",
+        "largest position-RMSE ratio to the best baseline in a reverse scenario",
+        1.5,
+        "<=",
+    ),
+    ("median_within_1.1x_nmpc", "ratio of the median position RMSE to NMPC's", 1.1, "<="),
+    (
+        "compute_per_second_at_most_1_100_nmpc",
+        "ratio of the compute per second of control to NMPC's",
+        0.01,
+        "<=",
+    ),
+    (
+        "median_voltage_tv_at_most_lqr",
+        "ratio of the median voltage total variation to the LQR's",
+        1.0,
+        "<=",
+    ),
+)
+
+
+class _Measure:
+    """Per-scenario means and pooled values of one result, for the targets."""
+
+    def __init__(self, result: BenchmarkResult) -> None:
+        self.result = result
+        self.names = [s.name for s in result.suite]
+
+    def mean(self, scenario: str, label: str, metric: str) -> float:
+        return float(np.mean(self.result.metrics[scenario][label][metric]))
+
+    def best(self, scenario: str, candidates: Sequence[str], metric: str) -> tuple[str, float]:
+        values = {c: self.mean(scenario, c, metric) for c in candidates}
+        winner = min(values, key=values.__getitem__)
+        return winner, values[winner]
+
+    def pooled(self, label: str, metric: str, statistic: Callable = np.median) -> float:
+        return float(statistic(_pooled(self.result, label, metric)))
+
+
+def _classical_targets(
+    measure: _Measure, tracker: str, classical: Sequence[str]
+) -> dict[str, tuple[Any, dict]]:
+    """Targets 1–3: lost runs, the median ratio and the late window against the classical."""
+    lost, ratios, late, late_best = {}, {}, {}, {}
+    for name in measure.names:
+        runs = measure.result.metrics[name]
+        held = np.any([runs[b]["diverged"] == 0 for b in classical], axis=0)
+        lost[name] = int(np.sum((runs[tracker]["diverged"] > 0) & held))
+        _, value = measure.best(name, classical, "position_rmse")
+        ratios[name] = _ratio(measure.mean(name, tracker, "position_rmse"), value)
+        late_best[name], value = measure.best(name, classical, "late_position_rmse")
+        late[name] = measure.mean(name, tracker, "late_position_rmse") <= value
+    return {
+        "never_lost_where_classical_holds": (
+            sum(lost.values()),
+            {"runs_per_scenario": lost, "baselines": list(classical)},
+        ),
+        "median_ratio_to_best_classical": (
+            float(np.median(list(ratios.values()))),
+            {"ratio_per_scenario": ratios},
+        ),
+        "late_window_at_or_below_best_classical": (
+            float(np.mean(list(late.values()))),
+            {"at_or_below": late, "best_classical": late_best},
+        ),
+    }
+
+
+def _reverse_target(
+    measure: _Measure, tracker: str, others: Sequence[str], reverse: Sequence[str]
+) -> dict[str, tuple[Any, dict]]:
+    """Target 4: the worst ratio to the best other controller over the reverse scenarios."""
+    ratios, winners = {}, {}
+    for name in reverse:
+        winners[name], value = measure.best(name, others, "position_rmse")
+        ratios[name] = _ratio(measure.mean(name, tracker, "position_rmse"), value)
+    details = {"ratio_per_scenario": ratios, "best_baseline": winners}
+    return {"reverse_within_1.5x_best_baseline": (max(ratios.values()), details)}
+
+
+def _nmpc_targets(measure: _Measure, tracker: str, nmpc: str) -> dict[str, tuple[Any, dict]]:
+    """Targets 5–6: accuracy and compute per second against the NMPC."""
+    ours, theirs = measure.pooled(tracker, "position_rmse"), measure.pooled(nmpc, "position_rmse")
+    compute = measure.pooled(tracker, "compute_per_second_us", np.mean)
+    nmpc_compute = measure.pooled(nmpc, "compute_per_second_us", np.mean)
+    return {
+        "median_within_1.1x_nmpc": (
+            _ratio(ours, theirs),
+            {"median": ours, "nmpc": nmpc, "nmpc_median": theirs},
+        ),
+        "compute_per_second_at_most_1_100_nmpc": (
+            _ratio(compute, nmpc_compute),
+            {
+                "compute_per_second_us": compute,
+                "nmpc": nmpc,
+                "nmpc_compute_per_second_us": nmpc_compute,
+            },
+        ),
+    }
+
+
+def _voltage_target(
+    measure: _Measure, tracker: str, lqrs: Sequence[str]
+) -> dict[str, tuple[Any, dict]]:
+    """Target 7: the median voltage variation against the smoothest LQR."""
+    ours = measure.pooled(tracker, "voltage_tv_per_s")
+    theirs = {b: measure.pooled(b, "voltage_tv_per_s") for b in lqrs}
+    ratio = _ratio(ours, min(theirs.values()))
+    return {"median_voltage_tv_at_most_lqr": (ratio, {"median": ours, "lqr_medians": theirs})}
+
+
+def tracker_targets(
+    result: BenchmarkResult,
+    tracker: str = HEADLINE,
+    *,
+    nmpc: str = "nmpc",
+    is_reverse: Callable[[Scenario], bool] = is_reverse_scenario,
+) -> list[dict[str, Any]]:
+    """The targets of the learned tracker, each with its measured value and whether it holds.
+
+    Per scenario a controller's value is its mean over the scenario's runs; "best classical" is
+    the smallest of the :data:`BASELINES` raced (Kanayama, LQR, pure pursuit and their
+    position-selected variants); pooled values are over every run of the suite. In the order of
+    :data:`TRACKER_TARGETS`:
+
+    1. ``never_lost_where_classical_holds``: runs in which ``tracker`` diverged (more than
+       :data:`RUNAWAY_DISTANCE` off at some time, or the state bound: stricter than ending
+       that far off) while a classical baseline held the path on the same run (same plant,
+       offset and noise); holds at 0.
+    2. ``median_ratio_to_best_classical``: the median over scenarios of the position-RMSE ratio
+       to the scenario's best classical baseline; holds at ≤ 0.85.
+    3. ``late_window_at_or_below_best_classical``: the share of scenarios whose late-window RMSE
+       is at or below the best classical baseline's; holds at ≥ 0.8.
+    4. ``reverse_within_1.5x_best_baseline``: in every reverse scenario (``is_reverse``) the
+       position-RMSE ratio to the best of every other controller raced (NMPC included); the
+       measured value is the largest ratio; holds at ≤ 1.5.
+    5. ``median_within_1.1x_nmpc``: the ratio of the pooled median position RMSE to ``nmpc``'s;
+       holds at ≤ 1.1.
+    6. ``compute_per_second_at_most_1_100_nmpc``: the ratio of the mean compute per second of
+       control to ``nmpc``'s; holds at ≤ 0.01.
+    7. ``median_voltage_tv_at_most_lqr``: the ratio of the pooled median voltage variation to the
+       smallest of the LQRs raced (``lqr``, ``lqr_pos``); holds at ≤ 1.
+
+    A target whose reference controllers (or reverse scenarios) were not raced has
+    ``measured = None`` and ``holds = None``.
+
+    Parameters
+    ----------
+    result : BenchmarkResult
+    tracker : str
+        Label of the learned tracker (default :data:`HEADLINE`).
+    nmpc : str
+        Label of the NMPC to compare with.
+    is_reverse : callable
+        Which scenarios drive in reverse (default :func:`is_reverse_scenario`).
+
+    Returns
+    -------
+    list of dict
+        One per target: ``key``, ``target`` (what it asks), ``threshold``, ``sense`` (``"<="``
+        or ``">="``), ``measured``, ``holds`` and ``details``. Empty if ``tracker`` was not
+        raced.
+    """
+    labels = list(result.controllers)
+    if tracker not in labels:
+        return []
+    measure = _Measure(result)
+    others = [label for label in labels if label != tracker]
+    classical = [b for b in BASELINES if b in others]
+    reverse = [s.name for s in result.suite if is_reverse(s)]
+    lqrs = [b for b in ("lqr", "lqr_pos") if b in others]
+    measured: dict[str, tuple[Any, dict]] = {}
+    if classical:
+        measured |= _classical_targets(measure, tracker, classical)
+    if reverse and others:
+        measured |= _reverse_target(measure, tracker, others, reverse)
+    if nmpc in others:
+        measured |= _nmpc_targets(measure, tracker, nmpc)
+    if lqrs:
+        measured |= _voltage_target(measure, tracker, lqrs)
+    rows = []
+    for key, text, threshold, sense in TRACKER_TARGETS:
+        value, details = measured.get(key, (None, {}))
+        if value is None:
+            holds = None
+        else:
+            holds = bool(value <= threshold if sense == "<=" else value >= threshold)
+        rows.append(
+            {
+                "key": key,
+                "target": text,
+                "threshold": threshold,
+                "sense": sense,
+                "measured": value,
+                "holds": holds,
+                "details": details,
+            }
+        )
+    return rows
+
+
 def _fmt(value: float | None, digits: int = 3) -> str:
     if value is None:
         return "–"
@@ -475,7 +854,10 @@ def _fmt(value: float | None, digits: int = 3) -> str:
 
 
 def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METRICS) -> str:
-    """The leaderboard as Markdown: one table per scenario, comparisons, targets."""
+    """The leaderboard as Markdown: one table per scenario, comparisons, targets.
+
+    A ``●`` in a scenario's last column marks a controller on that scenario's Pareto front.
+    """
     lines = ["# Benchmark leaderboard", ""]
     info = board["info"]
     lines.append(
@@ -490,7 +872,9 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
             f"## {name} ({sc['reference']['name']}, {sc['duration']:g} s, {sc['seeds']} seeds)"
         )
         lines.append("")
+        front = entry.get("pareto_front")
         header = ["controller"] + [f"{m} [{board['units'][m]}]" for m in metrics]
+        header += [] if front is None else ["Pareto"]
         lines.append("| " + " | ".join(header) + " |")
         lines.append("|" + "---|" * len(header))
         for label, values in entry["metrics"].items():
@@ -499,8 +883,10 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
                 v = values[m]
                 half = v["half_width"]
                 cells.append(_fmt(v["mean"]) + ("" if half is None else f" ± {_fmt(half, 2)}"))
+            cells += [] if front is None else ["●" if label in front else ""]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
+    lines += _pareto_markdown(board)
     if board["comparisons"]:
         head = board["headline"]
         lines.append(f"## Paired comparisons: {head} against each (position RMSE)")
@@ -528,6 +914,7 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
             )
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
+    lines += _metric_comparisons_markdown(board)
     if board["targets"]:
         lines.append("## Targets")
         lines.append("")
@@ -536,7 +923,73 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
             status = "holds" if value["holds"] else "MISSED"
             lines.append(f"- **{key}**: {status} — {_describe(details)}")
         lines.append("")
+    lines += _tracker_targets_markdown(board)
     return "\n".join(lines)
+
+
+def target_status(holds: bool | None) -> str:
+    """``holds``, ``MISSED`` or ``not measured`` (its reference controllers were not raced)."""
+    return "not measured" if holds is None else ("holds" if holds else "MISSED")
+
+
+def _pareto_markdown(board: Mapping[str, Any]) -> list[str]:
+    front = board.get("pareto_front")
+    if not front:
+        return []
+    statistics = ", ".join(f"{stat} {m}" for m, stat in front["pooled_statistics"].items())
+    return [
+        "## Pareto front",
+        "",
+        f"Non-dominated on ({', '.join(front['objectives'])}), smaller is better on each: per "
+        f"scenario on the means (● above); over every run on the {statistics}: "
+        f"**{', '.join(front['pooled'])}**.",
+        "",
+    ]
+
+
+def _metric_comparisons_markdown(board: Mapping[str, Any]) -> list[str]:
+    comparisons = board.get("metric_comparisons")
+    if not comparisons:
+        return []
+    head = board["headline"]
+    metrics = list(comparisons)
+    lines = [
+        f"## Paired comparisons on the other metrics: {head} against each (every run)",
+        "",
+        f"win rate = share of paired runs where {head} has the smaller value; Wilcoxon "
+        "signed-rank two-sided p-value.",
+        "",
+    ]
+    header = ["against", *metrics]
+    lines.append("| " + " | ".join(header) + " |")
+    lines.append("|" + "---|" * len(header))
+    for other in comparisons[metrics[0]]:
+        cells = [other]
+        for m in metrics:
+            pooled = comparisons[m][other]["pooled"]
+            cells.append(f"{pooled['win_rate']:.0%}, p {_fmt(pooled['wilcoxon']['p_value'], 2)}")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
+
+
+def _tracker_targets_markdown(board: Mapping[str, Any]) -> list[str]:
+    rows = board.get("tracker_targets")
+    if not rows:
+        return []
+    lines = [
+        f"## Targets of the learned tracker ({board['headline']})",
+        "",
+        "| target | measured | threshold | status |",
+        "|---|---|---|---|",
+    ]
+    for row in rows:
+        measured = row["measured"]
+        value = "–" if measured is None else _fmt(float(measured))
+        threshold = f"{row['sense']} {row['threshold']:g}"
+        lines.append(f"| {row['target']} | {value} | {threshold} | {target_status(row['holds'])} |")
+    lines.append("")
+    return lines
 
 
 def _describe(details: Mapping[str, Any]) -> str:

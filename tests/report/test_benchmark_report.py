@@ -1,7 +1,34 @@
-"""The benchmark report's styles: eleven controllers stay apart."""
+"""The benchmark report: styles, legible numbers and fonts, the Pareto front, the targets table."""
 
-from agvtrack.experiments.benchmark import DEFAULT_CONTROLLERS, POSITION_SELECTED
-from agvtrack.report.benchmark import _styles
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import replace
+from html.parser import HTMLParser
+
+import numpy as np
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.text import Text
+
+from agvtrack.experiments.benchmark import (
+    DEFAULT_CONTROLLERS,
+    METRICS,
+    POSITION_SELECTED,
+    BenchmarkResult,
+    leaderboard,
+    pareto_front,
+    pooled_objectives,
+)
+from agvtrack.experiments.suites import EVALUATION_SUITE
+from agvtrack.report.benchmark import (
+    _styles,
+    format_statistic,
+    format_value,
+    plot_accuracy_effort,
+    write_benchmark_report,
+)
 
 
 def test_every_default_controller_has_its_own_colour_or_its_baselines_drawn_apart():
@@ -12,3 +39,195 @@ def test_every_default_controller_has_its_own_colour_or_its_baselines_drawn_apar
     assert not any(styles[label]["variant"] for label in plain)
     for label, base in POSITION_SELECTED.items():
         assert styles[label]["color"] == styles[base]["color"] and styles[label]["variant"]
+
+
+#: "-0", "-0.00", "−0.0" (not "-0.0056")
+NEGATIVE_ZERO = re.compile(r"[-−]0(\.0*)?(?![\d.])")
+
+
+def _synthetic_result(labels=DEFAULT_CONTROLLERS, seeds: int = 3) -> BenchmarkResult:
+    """Every default controller on two scenarios, metrics drawn at realistic scales."""
+    rng = np.random.default_rng(7)
+    suite = (replace(EVALUATION_SUITE[0], seeds=seeds), replace(EVALUATION_SUITE[2], seeds=seeds))
+    scale = {
+        "position_rmse": 0.02,
+        "late_position_rmse": 0.002,
+        "max_position_error": 0.08,
+        "recovery_time": 4.0,
+        "cross_track_rmse": 0.01,
+        "heading_rmse": 0.05,
+        "speed_rmse": 0.03,
+        "position_final": 0.005,
+        "control_energy": 800.0,
+        "voltage_tv_per_s": 100.0,
+        "saturated_share": 0.05,
+        "compute_us": 200.0,
+        "compute_per_second_us": 20_000.0,
+        "diverged": 0.0,
+    }
+    t = np.linspace(0.0, 4.0, 41)
+    metrics, series = {}, {}
+    for sc in suite:
+        metrics[sc.name], series[sc.name] = {}, {}
+        for label in labels:
+            runs = {m: scale[m] * rng.uniform(0.3, 3.0, seeds) for m in METRICS}
+            runs["diverged"] = np.zeros(seeds)
+            runs["saturated_share"][0] = -0.0  # a share of exactly zero, signed
+            metrics[sc.name][label] = runs
+            error = 0.05 * np.exp(-t)[None] * rng.uniform(0.5, 1.5, (seeds, 1))
+            xy = np.stack((np.cos(t / 4), np.sin(t / 4)), -1)
+            series[sc.name][label] = {
+                "t": t,
+                "position_error": error,
+                "xy": np.repeat(xy[None], seeds, 0),
+                "reference_xy": xy,
+            }
+    # a deterministic-looking metric whose seeds differ by rounding only
+    metrics[suite[0].name]["pid"]["compute_us"] = 150.0 + np.array([0.0, 1e-12, -1e-12])
+    info = {
+        "voltage_limit": 24.0,
+        "runaway_distance": 2.0,
+        "sample_times": {label: (0.05 if label == "nmpc" else 0.01) for label in labels},
+    }
+    tables = {label: {"name": label} for label in labels}
+    return BenchmarkResult(suite, tables, metrics, series, info)
+
+
+def test_format_value_shows_three_digits_without_exponents_or_negative_zero():
+    for value in (-0.0, -1e-12, 1.033e-12, 4.9e-4, -4.9e-4):
+        assert format_value(value) == "0"
+    cases = {0.02482: "0.0248", 5e-4: "0.0005", 12.345: "12.3", 999.4: "999", 19530.2: "19530"}
+    for value, text in cases.items():
+        assert format_value(value) == text
+    for value in np.geomspace(5e-4, 1e7, 200) * np.array([1, -1] * 100):
+        text = format_value(value)
+        assert "e" not in text and not NEGATIVE_ZERO.search(text), (value, text)
+        assert float(text) == pytest.approx(value, rel=5e-3, abs=1e-9), (value, text)
+    assert format_value(None) == "–" and format_value(float("inf")) == "∞"
+
+
+def test_statistics_show_in_the_units_an_engineer_reads():
+    assert format_statistic({"mean": 0.0248, "half_width": 0.0031}, "m") == ("24.8 ± 3.1", "mm")
+    assert format_statistic({"mean": 0.1, "half_width": None}, "1") == ("10", "%")
+    assert format_statistic({"mean": -0.0, "half_width": 0.0}, "1") == ("0", "%")
+    # a half-width of rounding noise is left out rather than shown as ± 1.03e-12
+    assert format_statistic({"mean": 150.0, "half_width": 1.033e-12}, "µs") == ("150", "µs")
+    assert format_statistic({"mean": 19530.0, "half_width": 120.0}, "µs/s") == (
+        "19.5 ± 0.12",
+        "ms/s",
+    )
+
+
+def test_accuracy_plot_rings_the_pooled_pareto_front_and_reads_at_9_pt_or_more():
+    result = _synthetic_result()
+    fig = plot_accuracy_effort(result)
+    ax = fig.axes[0]
+    points = {label: pooled_objectives(result, label) for label in result.controllers}
+    front = pareto_front({label: list(p.values()) for label, p in points.items()})
+    assert 0 < len(front) < len(points)
+    rings = [c for c in ax.collections if c.get_label().startswith("Pareto front")]
+    assert len(rings) == 1
+    expected = [[points[k]["voltage_tv_per_s"], 1e3 * points[k]["position_rmse"]] for k in front]
+    np.testing.assert_allclose(rings[0].get_offsets(), expected)
+    FigureCanvasAgg(fig).draw()
+    small = [
+        (t.get_text(), t.get_fontsize())
+        for t in fig.findobj(Text)
+        if t.get_visible() and t.get_text() and t.get_fontsize() < 9
+    ]
+    assert small == []
+    labels = [t.get_text() for t in ax.get_xticklabels() + ax.get_yticklabels()]
+    assert not any("10^" in text or "times" in text for text in labels), labels
+
+
+class _Tables(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.tables: list[dict] = []
+        self._cell: list[str] | None = None
+
+    def handle_starttag(self, tag, attrs):  # noqa: ANN001
+        if tag == "table":
+            self.tables.append({"caption": "", "rows": []})
+        elif tag == "tr":
+            self.tables[-1]["rows"].append([])
+        elif tag in ("td", "th", "caption"):
+            self._cell = []
+
+    def handle_data(self, data):  # noqa: ANN001
+        if self._cell is not None:
+            self._cell.append(data)
+
+    def handle_endtag(self, tag):  # noqa: ANN001
+        if tag in ("td", "th") and self._cell is not None:
+            self.tables[-1]["rows"][-1].append("".join(self._cell))
+        elif tag == "caption" and self._cell is not None:
+            self.tables[-1]["caption"] = "".join(self._cell)
+        if tag in ("td", "th", "caption"):
+            self._cell = None
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    result = _synthetic_result()
+    board = leaderboard(result)
+    folder = tmp_path_factory.mktemp("benchmark_report")
+    write_benchmark_report(folder, result, board)
+    return board, folder
+
+
+def test_report_holds_the_targets_table_and_the_pareto_marks(report):
+    board, folder = report
+    parser = _Tables()
+    parser.feed((folder / "report.html").read_text())
+    by_caption = {t["caption"]: t["rows"] for t in parser.tables}
+    targets = by_caption["Targets of the learned tracker (nn_tracker) on this suite"]
+    assert targets[0] == ["target", "measured", "threshold", "status"]
+    assert len(targets) == 1 + len(board["tracker_targets"])
+    statuses = {"holds", "MISSED", "not measured"}
+    assert all(row[3] in statuses for row in targets[1:])
+    for name, entry in board["scenarios"].items():
+        rows = by_caption[name]
+        assert rows[0][-1] == "Pareto front" and rows[0][1] == "position RMSE [mm]"
+        marked = [row[0] for row in rows[1:] if row[-1] == "●"]
+        assert marked == entry["pareto_front"]
+    cells = [cell for table in parser.tables for row in table["rows"][1:] for cell in row]
+    assert not [c for c in cells if re.search(r"\d[eE][-+]?\d", c) or NEGATIVE_ZERO.search(c)]
+
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMEDRIVER = "/usr/bin/chromedriver"
+
+
+def test_report_tables_fit_1280_px_in_chromium(report):
+    _, folder = report
+    if not (os.path.isfile(CHROMIUM) and os.path.isfile(CHROMEDRIVER)):
+        pytest.skip(f"browser test needs Debian's chromium and chromedriver ({CHROMIUM})")
+    webdriver = pytest.importorskip("selenium.webdriver", reason="needs selenium")
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
+        options.add_argument(flag)
+    profile = tempfile.mkdtemp(prefix="agvtrack-chromium-")
+    options.add_argument(f"--user-data-dir={profile}")
+    options.binary_location = CHROMIUM
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    try:
+        driver.set_window_size(1280, 900)
+        driver.get((folder / "report.html").as_uri())
+        images = driver.execute_script(
+            "return Array.from(document.images).map(i => [i.complete, i.naturalWidth])"
+        )
+        client = driver.execute_script("return document.documentElement.clientWidth")
+        scroll = driver.execute_script("return document.documentElement.scrollWidth")
+        tables = driver.execute_script(
+            "return Array.from(document.querySelectorAll('.table-wrap')).map("
+            "w => [w.scrollWidth, w.clientWidth])"
+        )
+    finally:
+        driver.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+    assert len(images) == 4 and all(complete and width > 0 for complete, width in images)
+    assert scroll <= client
+    assert all(inner <= outer for inner, outer in tables), tables

@@ -1,30 +1,38 @@
 """Figures and HTML report of ``agvtrack benchmark`` (matplotlib's object API, no pyplot).
 
 - accuracy against effort: each controller's median position RMSE over every evaluation run
-  against its mean voltage total variation per second;
+  against its mean voltage total variation per second, the pooled Pareto front (accuracy,
+  voltage variation, compute per second) ringed;
 - per-scenario bars of the mean position RMSE with 95 % t-intervals;
 - path overlays: the reference and seed 0 of every controller, one panel per scenario;
 - error bands: position error against time, mean and min–max over the seeds.
 
 A position-selected baseline (``lqr_pos``, …) has its baseline's colour, drawn dashed, hatched
 or hollow, so eleven controllers stay apart with ten colours.
+
+The report's tables show lengths in mm, angles in mrad and shares in %, numbers to three
+significant digits without exponents; a value below the last digit shown is written 0.
 """
 
 from __future__ import annotations
 
 import io
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import LogFormatterSciNotation
 
 from agvtrack.io import atomic_write_bytes
 from agvtrack.report.figures import _legend_below
 
 __all__ = [
+    "format_statistic",
+    "format_value",
     "plot_accuracy_effort",
     "plot_error_bands",
     "plot_paths",
@@ -66,35 +74,60 @@ def _styles(labels: Any) -> dict[str, dict[str, Any]]:
     }
 
 
+class _PlainLogFormatter(LogFormatterSciNotation):
+    """Log-axis labels as plain numbers (``format_value``) on the ticks matplotlib labels."""
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        return format_value(x) if super().__call__(x, pos) else ""
+
+
 def plot_accuracy_effort(result: Any) -> Figure:
-    """Median position RMSE (all runs) against mean voltage total variation per second."""
-    fig = Figure(figsize=(5.5, 4.0))
+    """Median position RMSE (all runs) against mean voltage total variation per second.
+
+    The controllers on the pooled Pareto front of the leaderboard (position RMSE, voltage
+    variation and compute per second, :func:`agvtrack.experiments.benchmark.pareto_front`) are
+    ringed; a controller off the front is beaten on all three by one on it.
+    """
+    from agvtrack.experiments.benchmark import pareto_front, pooled_objectives
+
+    fig = Figure(figsize=(6.4, 4.6))
     ax = fig.add_subplot(1, 1, 1)
     styles = _styles(result.controllers)
-    for label in result.controllers:
-        rmse = np.concatenate(
-            [result.metrics[s.name][label]["position_rmse"] for s in result.suite]
-        )
-        tv = np.concatenate(
-            [result.metrics[s.name][label]["voltage_tv_per_s"] for s in result.suite]
-        )
+    points = {label: pooled_objectives(result, label) for label in result.controllers}
+    front = pareto_front({label: list(p.values()) for label, p in points.items()})
+    for label, point in points.items():
         # a legend, not annotations: controllers of similar accuracy and effort overlap
         color, variant = styles[label]["color"], styles[label]["variant"]
         ax.scatter(
-            [np.mean(tv)],
-            [np.median(rmse)],
+            [point["voltage_tv_per_s"]],
+            [1e3 * point["position_rmse"]],
             s=40,
             label=label,
             facecolors="none" if variant else color,
             edgecolors=color,
             linewidths=1.5,
+            zorder=3,
         )
+    ax.scatter(
+        [points[label]["voltage_tv_per_s"] for label in front],
+        [1e3 * points[label]["position_rmse"] for label in front],
+        s=190,
+        facecolors="none",
+        edgecolors="black",
+        linewidths=1.2,
+        label="Pareto front (RMSE, V/s, compute/s)",
+        zorder=2,
+    )
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.legend(fontsize=8)
-    ax.set_xlabel("voltage total variation [V/s] (mean over runs)")
-    ax.set_ylabel("position RMSE [m] (median over runs)")
-    ax.set_title("Accuracy against effort")
+    for axis in (ax.xaxis, ax.yaxis):  # 30, 60, 100 rather than 3 × 10¹, 6 × 10¹, 10²
+        axis.set_major_formatter(_PlainLogFormatter())
+        axis.set_minor_formatter(_PlainLogFormatter(labelOnlyBase=False))
+    ax.tick_params(which="both", labelsize=9)
+    ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
+    ax.set_xlabel("voltage total variation [V/s] (mean over runs)", fontsize=10)
+    ax.set_ylabel("position RMSE [mm] (median over runs)", fontsize=10)
+    ax.set_title("Accuracy against voltage variation", fontsize=11)
     ax.grid(True, alpha=0.3)
     return fig
 
@@ -127,7 +160,7 @@ def plot_scenario_bars(board: Mapping[str, Any], metric: str = "position_rmse") 
     ax.set_yscale("log")
     ax.set_ylabel(f"{metric} [{board['units'][metric]}]")
     ax.set_title(f"{metric}: mean and 95 % interval per scenario")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # beside: hides no bar
+    ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # beside: hides no bar
     return fig
 
 
@@ -174,50 +207,177 @@ def plot_error_bands(result: Any) -> Figure:
     return fig
 
 
+#: How the report's tables show a unit: the unit shown and the factor to it.
+_DISPLAY_UNITS: dict[str, tuple[str, float]] = {
+    "m": ("mm", 1e3),
+    "rad": ("mrad", 1e3),
+    "m/s": ("mm/s", 1e3),
+    "1": ("%", 1e2),
+    "µs/s": ("ms/s", 1e-3),
+}
+#: Column headers of the report's scenario tables (the leaderboard's metric names otherwise).
+_HEADERS: dict[str, str] = {
+    "position_rmse": "position RMSE",
+    "late_position_rmse": "late RMSE",
+    "max_position_error": "max error",
+    "recovery_time": "recovery",
+    "heading_rmse": "heading RMSE",
+    "voltage_tv_per_s": "voltage variation",
+    "compute_us": "compute per step",
+    "compute_per_second_us": "compute per second",
+    "diverged": "diverged",
+}
+#: The metrics of the report's scenario tables (leaderboard.md has every metric).
+REPORT_METRICS: tuple[str, ...] = tuple(_HEADERS)
+
+
+def format_value(value: float | None) -> str:
+    """A number for a table: three significant digits, no exponent, no negative zero.
+
+    Values of magnitude 1000 and above are shown whole; values below 0.0005 (below the last
+    digit a table shows) as ``0``; ``None`` as an en dash.
+
+    Examples
+    --------
+    >>> [format_value(v) for v in (0.02482, 12.345, 19530.2, -0.0, -1e-12, 1.033e-12, None)]
+    ['0.0248', '12.3', '19530', '0', '0', '0', '–']
+    """
+    if value is None:
+        return "–"
+    value = float(value)
+    if not math.isfinite(value):
+        return "∞" if value > 0 else ("−∞" if value < 0 else "–")
+    if abs(value) < 5e-4:
+        return "0"
+    if abs(value) >= 1e3:
+        return f"{value:.0f}"
+    return f"{value:.3g}"
+
+
+def format_statistic(statistic: Mapping[str, Any], unit: str) -> tuple[str, str]:
+    """A leaderboard statistic as ``mean ± half-width`` in the unit the report shows.
+
+    Parameters
+    ----------
+    statistic : mapping
+        :func:`agvtrack.stats.mean_ci` output (``mean``, ``half_width``).
+    unit : str
+        The metric's unit in the leaderboard (``"m"``, ``"rad"``, ``"1"``, …).
+
+    Returns
+    -------
+    text, unit : str
+        The cell (the half-width left out when it shows as 0 or there is none) and the unit
+        shown (``"mm"`` for ``"m"``, ``"%"`` for ``"1"``, …).
+    """
+    shown, factor = _DISPLAY_UNITS.get(unit, (unit, 1.0))
+    text = format_value(statistic["mean"] * factor)
+    half = statistic.get("half_width")
+    if half is not None and format_value(half * factor) != "0":
+        text += f" ± {format_value(half * factor)}"
+    return text, shown
+
+
+def _scenario_table(name: str, entry: Mapping[str, Any], board: Mapping[str, Any]) -> Any:
+    from agvtrack.report.html import Table
+
+    front = entry.get("pareto_front")
+    metrics = [m for m in REPORT_METRICS if m in board["units"]]
+    units = {m: format_statistic({"mean": 0.0}, board["units"][m])[1] for m in metrics}
+    headers = []
+    for m in metrics:
+        header = _HEADERS[m]
+        if m == "late_position_rmse" and "late_window_start" in entry:
+            header += f" from {entry['late_window_start']:g} s"
+        headers.append(f"{header} [{units[m]}]")
+    rows = []
+    for label, values in entry["metrics"].items():
+        cells: list[object] = [label]
+        cells += [format_statistic(values[m], board["units"][m])[0] for m in metrics]
+        if front is not None:
+            cells.append("●" if label in front else "")
+        rows.append(cells)
+    header = ["controller", *headers, *([] if front is None else ["Pareto front"])]
+    return Table(header, rows, name)
+
+
+def _targets_table(rows: Sequence[Mapping[str, Any]], tracker: str) -> Any:
+    from agvtrack.experiments.benchmark import target_status
+    from agvtrack.report.html import Table
+
+    sense = {"<=": "≤", ">=": "≥"}
+    cells = [
+        [
+            row["target"],
+            format_value(row["measured"]),
+            f"{sense[row['sense']]} {format_value(row['threshold'])}",
+            target_status(row["holds"]),
+        ]
+        for row in rows
+    ]
+    return Table(
+        ["target", "measured", "threshold", "status"],
+        cells,
+        f"Targets of the learned tracker ({tracker}) on this suite",
+    )
+
+
 def write_benchmark_report(folder: Path, result: Any, board: Mapping[str, Any]) -> Path:
     """Write the four figures and ``report.html`` into ``folder``."""
-    from agvtrack.report.html import Section, Table, format_number, write_report
+    from agvtrack.report.html import Section, write_report
 
     folder = Path(folder)
     figures = {
-        "accuracy_effort.png": (plot_accuracy_effort(result), "Accuracy against effort."),
+        "accuracy_effort.png": (
+            plot_accuracy_effort(result),
+            "Accuracy against voltage variation; ringed: the Pareto front.",
+        ),
         "scenario_bars.png": (plot_scenario_bars(board), "Position RMSE per scenario."),
         "paths.png": (plot_paths(result), "Paths (seed 0) against the reference."),
         "error_bands.png": (plot_error_bands(result), "Position error: mean and min–max."),
     }
     for name, (fig, _) in figures.items():
         _save(fig, folder / name)
-    labels = list(board["controllers"])
-    headline = ["position_rmse", "heading_rmse", "voltage_tv_per_s", "compute_us", "diverged"]
-    tables = []
-    for scenario, entry in board["scenarios"].items():
-        rows = []
-        for label in labels:
-            cells: list[object] = [label]
-            for m in headline:
-                st = entry["metrics"][label][m]
-                half = st["half_width"]
-                text = format_number(st["mean"])
-                cells.append(text if half is None else f"{text} ± {format_number(half, 2)}")
-            rows.append(cells)
-        tables.append(
-            Table(["controller", *(f"{m} [{board['units'][m]}]" for m in headline)], rows, scenario)
-        )
+    tables = [_scenario_table(name, entry, board) for name, entry in board["scenarios"].items()]
     target_lines = [
         f"{key}: {'holds' if value['holds'] else 'MISSED'}"
         for key, value in board.get("targets", {}).items()
     ]
+    front = board.get("pareto_front")
+    front_lines = []
+    if front:
+        front_lines.append(
+            "Pareto front: the controllers no other beats on position RMSE, voltage variation "
+            "and compute per second together (● per scenario on the means; over every run: "
+            f"{', '.join(front['pooled'])})."
+        )
     sections = [
         Section(
             "Leaderboard",
             paragraphs=[
                 "Mean ± 95 % t-interval half-width over the seeds of each evaluation scenario; "
-                "leaderboard.md has every metric and the paired comparisons.",
+                "late RMSE: over the late window; recovery: the time after which the position "
+                "error stays within 2 cm (the run's end if it never does); compute per second: "
+                "per step at the controller's own rate. leaderboard.md has every metric and "
+                "the paired comparisons.",
+                *front_lines,
                 *target_lines,
             ],
             tables=tables,
         ),
         Section("Figures", figures=[(name, caption) for name, (_, caption) in figures.items()]),
     ]
+    if board.get("tracker_targets"):
+        sections.insert(
+            1,
+            Section(
+                "Targets of the learned tracker",
+                paragraphs=[
+                    "Each target measured on this run's suite and controllers; not measured: "
+                    "the controllers or scenarios it compares with were not raced."
+                ],
+                tables=[_targets_table(board["tracker_targets"], board["headline"])],
+            ),
+        )
     meta = {k: str(v) for k, v in board["info"].items() if k in ("command", "date", "machine")}
     return write_report(folder / "report.html", "Benchmark of trackers", sections, meta)

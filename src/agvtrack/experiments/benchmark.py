@@ -48,6 +48,7 @@ from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import EVALUATION_SUITE, Scenario, draw_run, simulate_runs
 from agvtrack.metrics import (
     LATE_WINDOW_START,
+    RECOVERY_THRESHOLD,
     compute_per_second,
     late_rmse,
     recovery_time,
@@ -385,6 +386,8 @@ def run_benchmark(
         "wall_time": wall,
         "runaway_distance": RUNAWAY_DISTANCE,
         "sample_times": sample_times,
+        "late_window_start": LATE_WINDOW_START,
+        "recovery_threshold": RECOVERY_THRESHOLD,
     }
     return BenchmarkResult(tuple(suite), tables, metrics, series, info)
 

@@ -388,6 +388,18 @@ def test_tracker_targets_measure_every_target_of_the_learned_tracker():
     assert tv["details"]["lqr_medians"] == {"lqr": 80.0, "lqr_pos": 120.0}
 
 
+def test_a_reverse_scenario_is_told_by_its_reference_or_a_word_of_its_name():
+    from agvtrack.experiments.benchmark import is_reverse_scenario
+
+    circle = EVALUATION_SUITE[0]
+    assert circle.name == "circle_reversed" and not is_reverse_scenario(circle)
+    assert is_reverse_scenario(replace(circle, name="circle_reverse"))
+    assert is_reverse_scenario(replace(circle, name="reverse_spline"))
+    backwards = replace(circle, name="backwards", reference={**circle.reference, "reverse": True})
+    assert is_reverse_scenario(backwards)
+    assert not is_reverse_scenario(replace(circle, reference={**circle.reference, "reverse": 0}))
+
+
 def test_tracker_targets_hold_at_their_thresholds_and_say_what_was_not_measured():
     from agvtrack.experiments.benchmark import tracker_targets
 

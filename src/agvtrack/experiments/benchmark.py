@@ -252,7 +252,7 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
     compute_us = np.full(members, 1e6 * controller.seconds / max(controller.calls, 1) / members)
     return {
         "position_rmse": summary["position_rmse"],
-        "late_position_rmse": late_rmse(position, t, late_window_start(t[-1] - t[0])),
+        "late_position_rmse": late_rmse(position, t, late_window_start(task.scenario.duration)),
         "max_position_error": summary["position_max"],
         "recovery_time": recovery_time(position, t),
         "cross_track_rmse": summary["cross_track_rmse"],

@@ -95,6 +95,9 @@ RANDOM_KINDS: tuple[str, ...] = tuple(DEFAULT_REFERENCE_RANGES)
 #: Duration of a random reference when ``duration`` is not given [s] (the paper's lap).
 RANDOM_DURATION = 40.0
 
+#: Order of the reward weights in the compiled step's weight vector.
+WEIGHT_ORDER: tuple[str, ...] = tuple(DEFAULT_WEIGHTS)
+
 #: Fields of :class:`~agvtrack.trajectory.ReferenceSample`, the columns of a reference table.
 REFERENCE_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(ReferenceSample))
 
@@ -334,6 +337,13 @@ class TrackingConfig:
                 raise ConfigError("env.weights", name, f"one of {', '.join(DEFAULT_WEIGHTS)}")
             weights[name] = check_value(f"env.weights.{name}", value, WEIGHT_CONSTRAINT)
         self.weights = weights
+
+        # the compiled step's arguments, built once (numbers as floats: one compiled signature)
+        self.weight_vector = np.array([weights[name] for name in WEIGHT_ORDER])
+        self.noise_std = (
+            np.zeros(self.n_states) if self.measurement_noise is None else self.measurement_noise
+        )
+        self.no_noise = np.zeros((0, self.n_states))
         self._fixed_table: Array | None = None
 
     # -------------------------------------------------------------------------- episodes
@@ -698,3 +708,163 @@ def reference_sample(reference: Mapping[str, float]) -> ReferenceSample:
     """
     values = {name: np.asarray(reference[name], dtype=np.float64) for name in REFERENCE_FIELDS}
     return ReferenceSample(**{k: v[()] if v.ndim == 0 else v for k, v in values.items()})
+
+
+# ------------------------------------------------------------------------------ compiled step
+class SampleBuffers:
+    """The arrays of ``count`` members that the compiled step reads and writes, and its calls.
+
+    One controller sample is one compiled call over every member
+    (:func:`agvtrack.sim._loops.tracking_sample`): the simulator's plant step
+    :func:`agvtrack.sim.plant.plant_sample` (RK4 on the simulator's compiled derivative, voltages
+    held and clipped, divergence frozen), then :func:`agvtrack.sim._loops.tracking_outputs` (the
+    measured state, :func:`observation`, :func:`tracking_reward` and :func:`position_error`, the
+    same arithmetic compiled). Both environments hold one of these; the single environment is a
+    batch of one.
+
+    Parameters
+    ----------
+    config : TrackingConfig
+    count : int
+        Number of members ``B``.
+    single : bool
+        Take the single-vehicle association of the plant's derivative (one vehicle with scalar
+        parameters, as :meth:`~agvtrack.vehicle.Vehicle.derivative` does for one state); the
+        batch association otherwise.
+
+    Attributes
+    ----------
+    state, measured : ndarray, shape (B, n)
+        True and measured states.
+    voltages : ndarray, shape (B, 2)
+        Before :meth:`advance` the actions, after it the applied voltages [V].
+    obs, rows : ndarray, shape (B, 8)
+        Observations and each member's reference row at its sample.
+    outcome : ndarray, shape (B, 2)
+        Reward (before any termination penalty) and distance from the reference point [m].
+    sample : ndarray of int64, shape (B,)
+        Controller sample index of each member in its episode.
+    diverged : ndarray of bool, shape (B,)
+    """
+
+    def __init__(self, config: TrackingConfig, count: int, single: bool) -> None:
+        # numba loads here, on the first environment, not on import
+        from agvtrack.sim import _loops, plant
+
+        self._sample_step = _loops.tracking_sample
+        self._outputs = _loops.tracking_outputs
+        self._member_row = plant.member_row
+        self.config = config
+        self.count = count
+        self.single = single
+        n = config.n_states
+        self.state = np.zeros((count, n))
+        self.measured = np.zeros((count, n))
+        self.voltages = np.zeros((count, 2))
+        self.obs = np.zeros((count, len(OBSERVATION_LABELS)))
+        self.rows = np.zeros((count, len(REFERENCE_FIELDS)))
+        self.outcome = np.zeros((count, 2))
+        self.sample = np.zeros(count, dtype=np.int64)
+        self.diverged = np.zeros(count, dtype=bool)
+        self.everyone = np.ones(count, dtype=bool)
+        self.params: list[VehicleParams] = [config.vehicle] * count
+        self.varied = varied_fields(config)
+        #: The varied plant values of each member's episode, columns :attr:`varied`.
+        self.parameter_values = np.zeros((count, len(self.varied)))
+        nominal = self._member_row(Vehicle(config.vehicle), single)
+        self.plant = np.array(
+            nominal[None, :]
+            if not config.parameter_variations
+            else np.broadcast_to(nominal, (count, nominal.size))
+        )
+        # the fixed reference's table is shared (a writable copy: one compiled signature)
+        self.tables = (
+            np.empty((count, config.n_samples + 1, len(REFERENCE_FIELDS)))
+            if config.random_reference
+            else np.array(config.reference_table(config.reference))[None]
+        )
+        # plain floats: the compiled functions see one signature whatever the settings' types
+        self._limit = float(config.voltage_limit)
+        self._dt = float(config.dt)
+        self._steps = int(config.hold_steps)
+        self._bound = float(config.state_bound)
+
+    def start_member(
+        self, i: int, reference: Reference, params: VehicleParams, state: Array
+    ) -> None:
+        """Put member ``i`` at the start of an episode (its outputs: :meth:`compute_outputs`)."""
+        config = self.config
+        if config.random_reference:
+            self.tables[i] = config.reference_table(reference)
+        if config.parameter_variations:
+            self.plant[i] = self._member_row(Vehicle(params), self.single)
+            self.parameter_values[i] = [float(getattr(params, name)) for name in self.varied]
+        self.params[i] = params
+        self.state[i] = state
+        self.voltages[i] = 0.0
+        self.sample[i] = 0
+        self.diverged[i] = False
+
+    def step(self, active: NDArray[np.bool_], noise: Array) -> None:
+        """One controller sample: the plant of the ``active`` members advanced with the actions
+        in :attr:`voltages` (replaced by the applied voltages) and their :attr:`sample` by one,
+        then every member's outputs (:meth:`compute_outputs`), in one compiled call."""
+        config = self.config
+        self._sample_step(
+            self.plant,
+            self.state,
+            self.voltages,
+            self._limit,
+            active,
+            self._dt,
+            self._steps,
+            self._bound,
+            self.diverged,
+            self.sample,
+            self.tables,
+            config.noise_std,
+            noise,
+            config.weight_vector,
+            self.measured,
+            self.obs,
+            self.rows,
+            self.outcome,
+        )
+
+    def compute_outputs(self, noise: Array) -> None:
+        """Measured states, observations, rows, rewards and distances of every member.
+
+        ``noise``: standard normal draws of shape (B, n), or :attr:`TrackingConfig.no_noise`.
+        """
+        config = self.config
+        self._outputs(
+            self.tables,
+            self.sample,
+            self.state,
+            self.voltages,
+            config.noise_std,
+            noise,
+            config.weight_vector,
+            self.measured,
+            self.obs,
+            self.rows,
+            self.outcome,
+        )
+
+    def member_info(self, i: int) -> dict[str, Any]:
+        """The ``info`` dictionary of member ``i`` (fresh objects, nothing shared)."""
+        values = self.rows[i].tolist()
+        info: dict[str, Any] = {
+            "t": values[0],
+            "state": self.state[i].copy(),
+            "measured_state": self.measured[i].copy(),
+            "reference": dict(zip(REFERENCE_FIELDS, values, strict=True)),
+            "voltages": self.voltages[i].copy(),
+            "position_error": float(self.outcome[i, 1]),
+            "diverged": bool(self.diverged[i]),
+        }
+        if self.varied:
+            info["parameters"] = dict(
+                zip(self.varied, self.parameter_values[i].tolist(), strict=True)
+            )
+        return info

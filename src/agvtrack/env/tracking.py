@@ -8,6 +8,7 @@ settings and ``docs/env.md`` for the conventions.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium
@@ -17,16 +18,11 @@ from gymnasium import spaces
 from agvtrack.env.core import (
     OBSERVATION_LABELS,
     ConfiguredEnv,
+    SampleBuffers,
     TrackingConfig,
     episode_rng,
-    member_info,
-    observation,
-    plant_step,
-    position_error,
-    tracking_reward,
 )
 from agvtrack.errors import ConfigError
-from agvtrack.vehicle import Vehicle
 
 __all__ = ["TrackingEnv", "observation_space", "action_space"]
 
@@ -102,7 +98,7 @@ class TrackingEnv(ConfiguredEnv, gymnasium.Env):
         self.observation_space = observation_space()
         self.action_space = action_space(self.config.voltage_limit)
         self._episode_rng: np.random.Generator | None = None
-        self._state: np.ndarray | None = None
+        self._buffers: SampleBuffers | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -127,50 +123,44 @@ class TrackingEnv(ConfiguredEnv, gymnasium.Env):
                 raise ConfigError("reset options", sorted(unknown), "only 'initial_state'")
             initial_state = options.get("initial_state")
         cfg = self.config
-        self.reference, self.params, self._state = cfg.draw_episode(
-            self._episode_rng, initial_state
-        )
-        self._vehicle = Vehicle(self.params)
-        self._table = cfg.reference_table(self.reference)
-        self._sample = 0
-        self._diverged = False
-        measured = cfg.measure(self._state, self.np_random)
-        row = self._table[0]
-        return observation(row, measured), member_info(
-            cfg, row, self._state, measured, np.zeros(2), False, self.params
-        )
+        self.reference, self.params, state = cfg.draw_episode(self._episode_rng, initial_state)
+        if self._buffers is None:
+            self._buffers = SampleBuffers(cfg, 1, single=True)
+        buffers = self._buffers
+        buffers.start_member(0, self.reference, self.params, state)
+        buffers.compute_outputs(self._noise())
+        return buffers.obs[0].copy(), buffers.member_info(0)
+
+    def _noise(self) -> np.ndarray:
+        """This sample's measurement-noise draw from ``np_random``, shape (1, n) (or (0, n))."""
+        cfg = self.config
+        if cfg.measurement_noise is None:
+            return cfg.no_noise
+        return self.np_random.standard_normal((1, cfg.n_states))
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply ``[E_R, E_L]`` [V] (clipped to the limit) for one controller sample."""
-        if self._state is None:
+        buffers = self._buffers
+        if buffers is None:
             raise RuntimeError("TrackingEnv.step called before reset()")
         cfg = self.config
-        if self._sample >= cfg.n_samples:
+        sample = buffers.sample
+        if sample[0] >= cfg.n_samples:
             raise RuntimeError("TrackingEnv.step called after the episode's end; call reset()")
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (2,):
             raise ValueError(f"action must have shape (2,) [E_R, E_L], got {action.shape}")
-        if not np.all(np.isfinite(action)):
+        e_r, e_l = action.tolist()
+        if not (math.isfinite(e_r) and math.isfinite(e_l)):
             raise ValueError(f"action must be finite, got {action}")
-        voltages = np.clip(action, -cfg.voltage_limit, cfg.voltage_limit)
-        if self._diverged:
-            voltages = np.zeros(2)
-        self._state, diverged = plant_step(
-            self._vehicle.derivative,
-            self._state,
-            voltages,
-            cfg.dt,
-            cfg.hold_steps,
-            cfg.state_bound,
-        )
-        self._diverged = bool(diverged) or self._diverged
-        self._sample += 1
-        row = self._table[self._sample]
-        measured = cfg.measure(self._state, self.np_random)
-        reward = float(tracking_reward(row, self._state, voltages, cfg.weights))
-        terminated = self._diverged or bool(position_error(row, self._state) > cfg.corridor_width)
+        voltages = buffers.voltages
+        voltages[0, 0] = e_r
+        voltages[0, 1] = e_l
+        buffers.step(buffers.everyone, self._noise())
+        reward, distance = buffers.outcome[0].tolist()
+        diverged = bool(buffers.diverged[0])
+        terminated = diverged or distance > cfg.corridor_width
         if terminated:
             reward -= cfg.termination_penalty
-        truncated = self._sample >= cfg.n_samples
-        info = member_info(cfg, row, self._state, measured, voltages, self._diverged, self.params)
-        return observation(row, measured), reward, terminated, truncated, info
+        truncated = bool(sample[0] >= cfg.n_samples)
+        return buffers.obs[0].copy(), reward, terminated, truncated, buffers.member_info(0)

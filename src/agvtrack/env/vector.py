@@ -27,17 +27,12 @@ from agvtrack._validate import Interval, check_value
 from agvtrack.env.core import (
     REFERENCE_FIELDS,
     ConfiguredEnv,
+    SampleBuffers,
     TrackingConfig,
     episode_rng,
-    observation,
-    plant_step,
-    position_error,
-    tracking_reward,
-    varied_fields,
 )
 from agvtrack.env.tracking import action_space, observation_space
 from agvtrack.errors import ConfigError
-from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = ["TrackingVectorEnv"]
 
@@ -46,6 +41,43 @@ def _masked(value: np.ndarray, into: dict[str, Any], key: str) -> None:
     """Store ``value`` under ``key`` with an all-true ``_key`` mask, as Gymnasium's infos."""
     into[key] = value
     into[f"_{key}"] = np.ones(value.shape[0], dtype=np.bool_)
+
+
+class NoiseBlocks:
+    """Each member's measurement noise, drawn ``size`` samples ahead from its own generator.
+
+    Every member takes exactly one draw of ``n`` standard normals per call of the vector's
+    ``reset`` or ``step`` (a running member for its measurement, a restarted one for its new
+    episode's first), so one cursor serves all. A generator's draws of ``(size, n)`` at once
+    are its ``size`` successive draws of ``n``, so each member sees the numbers its single
+    environment would, in the same order; a member given a new generator has the rest of its
+    block redrawn from it.
+    """
+
+    def __init__(self, count: int, n: int, size: int = 64) -> None:
+        self.rngs: list[np.random.Generator | None] = [None] * count
+        self.block = np.empty((size, count, n))
+        self.cursor = size
+
+    def set_generator(self, i: int, rng: np.random.Generator) -> None:
+        """Member ``i`` draws from ``rng`` from now on."""
+        self.rngs[i] = rng
+        size = self.block.shape[0]
+        if self.cursor < size:
+            self.block[self.cursor :, i] = rng.standard_normal(
+                (size - self.cursor, self.block.shape[2])
+            )
+
+    def next(self) -> np.ndarray:
+        """Every member's next draw, shape (count, n)."""
+        size, _, n = self.block.shape
+        if self.cursor == size:
+            for i, rng in enumerate(self.rngs):
+                self.block[:, i] = rng.standard_normal((size, n))
+            self.cursor = 0
+        draw = self.block[self.cursor]
+        self.cursor += 1
+        return draw
 
 
 #: Constraint of ``num_envs`` (the other settings: :data:`~agvtrack.env.core.TRACKING_CONSTRAINTS`).
@@ -88,73 +120,59 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
-        n, count = self.config.n_states, self.num_envs
+        cfg, count = self.config, self.num_envs
         self._noise_rngs: list[np.random.Generator | None] = [None] * count
         self._episode_rngs: list[np.random.Generator | None] = [None] * count
         self._references: list[Any] = [None] * count
-        self._tables: list[np.ndarray | None] = [None] * count
-        self._params: list[VehicleParams] = [self.config.vehicle] * count
-        self._state = np.zeros((count, n))
-        self._measured = np.zeros((count, n))
-        self._voltages = np.zeros((count, 2))
-        self._sample = np.zeros(count, dtype=np.int64)
-        self._diverged = np.zeros(count, dtype=bool)
+        self._noise = (
+            NoiseBlocks(count, cfg.n_states) if cfg.measurement_noise is not None else None
+        )
+        # the batch association of the derivative, as Vehicle.derivative takes it for a batch
+        # (the single-vehicle one for one member with the nominal, scalar, parameters)
+        single = count == 1 and not cfg.parameter_variations
+        self._buffers = SampleBuffers(cfg, count, single)
         self._autoreset = np.zeros(count, dtype=bool)
-        self._vehicle = Vehicle(self.config.vehicle)
         self._started = False
 
     # ------------------------------------------------------------------------------ members
     def _reset_member(
         self, i: int, seed: int | None, reseed: bool, initial_state: np.ndarray | None
     ) -> None:
-        """Start member ``i``'s next episode, exactly as ``TrackingEnv.reset`` does."""
+        """Start member ``i``'s next episode, exactly as ``TrackingEnv.reset`` does (its
+        measurement comes with the outputs of the call that restarts it)."""
         cfg = self.config
         if reseed or self._noise_rngs[i] is None:
             self._noise_rngs[i], _ = seeding.np_random(seed)
             self._episode_rngs[i] = episode_rng(self._noise_rngs[i])
+            if self._noise is not None:
+                self._noise.set_generator(i, self._noise_rngs[i])
         reference, params, state = cfg.draw_episode(self._episode_rngs[i], initial_state)
         self._references[i] = reference
-        self._tables[i] = cfg.reference_table(reference)
-        self._params[i] = params
-        self._state[i] = state
-        self._measured[i] = cfg.measure(state, self._noise_rngs[i])
-        self._voltages[i] = 0.0
-        self._sample[i] = 0
-        self._diverged[i] = False
+        self._buffers.start_member(i, reference, params, state)
 
-    def _rebuild_vehicle(self) -> None:
-        """One Vehicle whose varied parameters are arrays of shape (N,)."""
-        if not self.config.parameter_variations:
-            return
-        changes = {
-            name: np.array([float(getattr(p, name)) for p in self._params])
-            for name in varied_fields(self.config)
-        }
-        self._vehicle = Vehicle(self.config.vehicle.replace(**changes))
+    def _noise_draw(self) -> np.ndarray:
+        """Every member's measurement-noise draw of this call, shape (N, n) (or (0, n))."""
+        return self.config.no_noise if self._noise is None else self._noise.next()
 
-    def _rows(self) -> np.ndarray:
-        """Each member's reference sample at its current sample index, shape (N, 8)."""
-        if not self.config.random_reference:
-            return self._tables[0][self._sample]
-        return np.stack([table[k] for table, k in zip(self._tables, self._sample, strict=True)])
-
-    def _infos(self, rows: np.ndarray) -> dict[str, Any]:
+    def _infos(self) -> dict[str, Any]:
+        b = self._buffers
+        rows = b.rows
         infos: dict[str, Any] = {}
         _masked(rows[:, 0].copy(), infos, "t")
-        _masked(self._state.copy(), infos, "state")
-        _masked(self._measured.copy(), infos, "measured_state")
+        _masked(b.state.copy(), infos, "state")
+        _masked(b.measured.copy(), infos, "measured_state")
         reference: dict[str, Any] = {}
         for j, name in enumerate(REFERENCE_FIELDS):
             _masked(rows[:, j].copy(), reference, name)
         infos["reference"] = reference
         infos["_reference"] = np.ones(self.num_envs, dtype=np.bool_)
-        _masked(self._voltages.copy(), infos, "voltages")
-        _masked(position_error(rows, self._state), infos, "position_error")
-        _masked(self._diverged.copy(), infos, "diverged")
-        if self.config.parameter_variations:
+        _masked(b.voltages.copy(), infos, "voltages")
+        _masked(b.outcome[:, 1].copy(), infos, "position_error")
+        _masked(b.diverged.copy(), infos, "diverged")
+        if b.varied:
             parameters: dict[str, Any] = {}
-            for name in varied_fields(self.config):
-                _masked(np.array([float(getattr(p, name)) for p in self._params]), parameters, name)
+            for j, name in enumerate(b.varied):
+                _masked(b.parameter_values[:, j].copy(), parameters, name)
             infos["parameters"] = parameters
             infos["_parameters"] = np.ones(self.num_envs, dtype=np.bool_)
         return infos
@@ -202,11 +220,10 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
             self._reset_member(
                 i, seeds[i], seeds[i] is not None, None if initial is None else initial[i]
             )
-        self._rebuild_vehicle()
         self._autoreset[:] = False
         self._started = True
-        rows = self._rows()
-        return observation(rows, self._measured), self._infos(rows)
+        self._buffers.compute_outputs(self._noise_draw())
+        return self._buffers.obs.copy(), self._infos()
 
     def step(
         self, actions: np.ndarray
@@ -218,36 +235,24 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {actions.shape}")
-        if not np.all(np.isfinite(actions)):
+        if not np.isfinite(actions).all():
             raise ValueError("actions must be finite")
-        restart = self._autoreset.copy()
+        b = self._buffers
+        restart = self._autoreset
         running = ~restart
-        voltages = np.clip(actions, -cfg.voltage_limit, cfg.voltage_limit)
-        voltages[self._diverged | restart] = 0.0
-        new_state, diverged = plant_step(
-            self._vehicle.derivative, self._state, voltages, cfg.dt, cfg.hold_steps, cfg.state_bound
-        )
-        self._state[running] = new_state[running]
-        self._voltages[running] = voltages[running]
-        self._diverged[running] |= diverged[running]
-        self._sample[running] += 1
-        if cfg.measurement_noise is not None:
-            for i in np.flatnonzero(running):
-                self._measured[i] = cfg.measure(self._state[i], self._noise_rngs[i])
-        else:
-            self._measured[running] = self._state[running]
-
-        for i in np.flatnonzero(restart):
-            self._reset_member(int(i), None, False, None)
+        b.voltages[...] = actions
+        # the members that ended last step start their next episode (and are not advanced)
         if restart.any():
-            self._rebuild_vehicle()
+            for i in np.flatnonzero(restart):
+                self._reset_member(int(i), None, False, None)
+        b.step(running, self._noise_draw())
 
-        rows = self._rows()
-        rewards = tracking_reward(rows, self._state, self._voltages, cfg.weights)
-        terminated = self._diverged | (position_error(rows, self._state) > cfg.corridor_width)
+        rewards = b.outcome[:, 0].copy()
+        terminated = b.diverged | (b.outcome[:, 1] > cfg.corridor_width)
         terminated &= running
-        rewards = np.where(terminated, rewards - cfg.termination_penalty, rewards)
+        if cfg.termination_penalty:
+            np.subtract(rewards, cfg.termination_penalty, out=rewards, where=terminated)
         rewards[restart] = 0.0
-        truncated = (self._sample >= cfg.n_samples) & running
+        truncated = (b.sample >= cfg.n_samples) & running
         self._autoreset = terminated | truncated
-        return observation(rows, self._measured), rewards, terminated, truncated, self._infos(rows)
+        return b.obs.copy(), rewards, terminated, truncated, self._infos()

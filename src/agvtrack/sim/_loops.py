@@ -1186,3 +1186,163 @@ def closed_loop(family, serial, controller, span, settings, inputs, carry, outpu
     parallel, in_series = LOOPS[family]
     loop = in_series if serial or parallel is None else parallel
     loop(controller, span, settings, inputs, carry, outputs)
+
+
+# --------------------------------------------------------------- one controller sample at a time
+# The plant over one controller sample for callers that step the loop themselves (the
+# Gymnasium environments, agvtrack.sim.plant): the same RK4 (_rk4 on _derivative) as the
+# closed loops above, without the law, members one after the other on the calling thread (no
+# threading layer, so a process forked afterwards can still run compiled code).
+@njit
+def _hold_sample(s, e_r, e_l, pc, dt, steps, state_bound, work):
+    """``steps`` RK4 steps of ``dt`` of one member's state ``s`` (in place), voltages held, no
+    load. A step whose result leaves ``±state_bound`` (or is not finite) is not taken: the
+    member stays at its last good state and the function returns True (else False)."""
+    n = s.shape[0]
+    new, k1v, k2v, k3v, k4v, tmp = work[0], work[1], work[2], work[3], work[4], work[5]
+    for _ in range(steps):
+        _rk4(s, e_r, e_l, 0.0, 0.0, False, pc, dt, k1v, k2v, k3v, k4v, tmp, new)
+        for i in range(n):
+            if not abs(new[i]) <= state_bound:
+                return True
+        for i in range(n):
+            s[i] = new[i]
+    return False
+
+
+@njit(cache=True)
+def plant_sample(plant, state, voltages, voltage_limit, active, dt, steps, state_bound, diverged):
+    """Advance the active members of a batch over one controller sample.
+
+    Parameters
+    ----------
+    plant : ndarray, shape (1 or B, 17)
+        The plant's constants, one row shared by every member or one per member
+        (:func:`plant_rows`).
+    state : ndarray, shape (B, n)
+        Plant states ``[x, y, θ, v, ω(, i_R, i_L)]``, C-contiguous float64, advanced in place.
+    voltages : ndarray, shape (B, 2)
+        ``[E_R, E_L]`` [V] held over the sample, C-contiguous float64; overwritten with the voltages
+        applied: clipped to ``±voltage_limit`` (when it is > 0), zero for a member that had
+        diverged.
+    voltage_limit : float
+        Actuator limit [V]; 0 for none.
+    active : ndarray of bool, shape (B,)
+        Members to advance; the others (state and voltages) are left as they are.
+    dt : float
+        RK4 step [s].
+    steps : int
+        RK4 steps per controller sample (>= 1).
+    state_bound : float
+        A step whose result has a component beyond ``±state_bound`` or non-finite is not taken:
+        the member stays at its last good state, its ``diverged`` flag is set, and it is not
+        advanced again while the flag is set.
+    diverged : ndarray of bool, shape (B,)
+        Divergence flags, updated in place.
+
+    Notes
+    -----
+    Nothing is validated (it is the hot path of a loop): shapes, dtypes and contiguity are the
+    caller's to get right, once, at its boundary. Members run one after the other on the calling
+    thread (no threading layer is started).
+    """
+    n = state.shape[1]
+    work = np.empty((6, n))
+    for j in range(state.shape[0]):
+        if not active[j]:
+            continue
+        if diverged[j]:
+            voltages[j, 0] = 0.0
+            voltages[j, 1] = 0.0
+            continue
+        e_r = voltages[j, 0]
+        e_l = voltages[j, 1]
+        if voltage_limit > 0.0:
+            e_r = min(max(e_r, -voltage_limit), voltage_limit)
+            e_l = min(max(e_l, -voltage_limit), voltage_limit)
+            voltages[j, 0] = e_r
+            voltages[j, 1] = e_l
+        pc = plant[_row(j, plant.shape[0])]
+        diverged[j] = _hold_sample(state[j], e_r, e_l, pc, dt, steps, state_bound, work)
+
+
+@njit(cache=True)
+def tracking_outputs(
+    tables, sample, state, voltages, noise_std, noise, weights, measured, obs, rows, outcome
+):
+    """The tracking environment's observation and reward of every member (agvtrack.env.core).
+
+    tables (1 or B, K + 1, 8): the reference at the controller samples (columns t, x, y, θ, v, ω,
+    v̇, ω̇); sample (B,): each member's sample index; state (B, n) true state; voltages (B, 2)
+    applied [V]; noise_std (n,) and noise (B, n) standard normal draws (noise of shape (0, n):
+    none); weights (5,): along-track, cross-track, heading, speed, effort. Written: measured
+    (B, n) = state + noise_std * noise, obs (B, 8) [e1, e2, sin e3, cos e3, v_d, ω_d, v, ω] of the
+    measured state, rows (B, 8) the reference rows, outcome (B, 2): the reward (of the true
+    state) and the distance from the reference point [m]. The arithmetic is that of
+    agvtrack.env.core's observation, tracking_reward and position_error, operation for operation.
+    """
+    n = state.shape[1]
+    has_noise = noise.shape[0] > 0
+    w_a, w_c, w_h, w_v, w_u = weights[0], weights[1], weights[2], weights[3], weights[4]
+    for j in range(state.shape[0]):
+        table = tables[_row(j, tables.shape[0])]
+        k = sample[j]
+        for c in range(8):
+            rows[j, c] = table[k, c]
+        xr, yr, tr = table[k, 1], table[k, 2], table[k, 3]
+        x, y, th = state[j, 0], state[j, 1], state[j, 2]
+        # the errors of the true state (the reward's), then of the measured one (the
+        # observation's: the same numbers without noise)
+        e1, e2, e3 = _frame_errors(xr, yr, tr, x, y, th)
+        speed = table[k, 4] - state[j, 3]
+        effort = voltages[j, 0] * voltages[j, 0] + voltages[j, 1] * voltages[j, 1]
+        cost = w_a * e1 * e1 + w_c * e2 * e2 + w_h * e3 * e3 + w_v * speed * speed + w_u * effort
+        outcome[j, 0] = -cost
+        outcome[j, 1] = math.hypot(xr - x, yr - y)
+        if has_noise:
+            for i in range(n):
+                measured[j, i] = state[j, i] + noise_std[i] * noise[j, i]
+            e1, e2, e3 = _frame_errors(xr, yr, tr, measured[j, 0], measured[j, 1], measured[j, 2])
+        else:
+            for i in range(n):
+                measured[j, i] = state[j, i]
+        obs[j, 0] = e1
+        obs[j, 1] = e2
+        obs[j, 2] = math.sin(e3)
+        obs[j, 3] = math.cos(e3)
+        obs[j, 4] = table[k, 4]
+        obs[j, 5] = table[k, 5]
+        obs[j, 6] = measured[j, 3]
+        obs[j, 7] = measured[j, 4]
+
+
+@njit(cache=True)
+def tracking_sample(
+    plant,
+    state,
+    voltages,
+    voltage_limit,
+    active,
+    dt,
+    steps,
+    state_bound,
+    diverged,
+    sample,
+    tables,
+    noise_std,
+    noise,
+    weights,
+    measured,
+    obs,
+    rows,
+    outcome,
+):
+    """One sample of the tracking environment in one call: plant_sample for the active
+    members (their sample index advanced by one), then tracking_outputs for every member."""
+    plant_sample(plant, state, voltages, voltage_limit, active, dt, steps, state_bound, diverged)
+    for j in range(state.shape[0]):
+        if active[j]:
+            sample[j] += 1
+    tracking_outputs(
+        tables, sample, state, voltages, noise_std, noise, weights, measured, obs, rows, outcome
+    )

@@ -345,6 +345,7 @@ class TrackingConfig:
         )
         self.no_noise = np.zeros((0, self.n_states))
         self._fixed_table: Array | None = None
+        self._last_table: tuple[Reference | None, Array | None] = (None, None)
 
     # -------------------------------------------------------------------------- episodes
     def reference_table(self, reference: Reference) -> Array:
@@ -355,11 +356,16 @@ class TrackingConfig:
         """
         if reference is self.reference and self._fixed_table is not None:
             return self._fixed_table
+        last_reference, last_table = self._last_table
+        if reference is last_reference:
+            return last_table  # the episode's start and its environment ask for the same table
         sample = reference.sample(self.sample_times)
         table = np.stack([getattr(sample, name) for name in REFERENCE_FIELDS], axis=-1)
         table.setflags(write=False)
         if reference is self.reference:
             self._fixed_table = table
+        else:
+            self._last_table = (reference, table)
         return table
 
     def draw_episode(

@@ -5,11 +5,15 @@ functions, the per-episode draws (random reference, perturbed plant, initial pos
 step over one controller sample. Both environments call exactly these functions, so a vector of
 ``N`` members and ``N`` single environments compute the same thing.
 
-The plant step is the simulator's: classical RK4 with step ``dt`` on
-:meth:`agvtrack.vehicle.Vehicle.derivative`, the voltages held constant over the controller
-sample (zero-order hold), written with the same operations in the same order as
-:func:`agvtrack.sim.simulate`, so that an agvtrack controller run as a policy reproduces
-``simulate`` bit for bit.
+The environments step on the simulator's own compiled plant step
+(:func:`agvtrack.sim.plant.plant_sample`: classical RK4 with step ``dt`` on the compiled
+derivative the simulator's loops call, the voltages held over the controller sample), and
+compute observation and reward compiled as well, all members in one call per sample
+(:class:`SampleBuffers`). An agvtrack controller run as a policy therefore reproduces
+``simulate`` bit for bit. The NumPy functions here (:func:`plant_step` on
+:meth:`agvtrack.vehicle.Vehicle.derivative`, :func:`observation`, :func:`tracking_reward`,
+:func:`position_error`) are the readable reference the compiled step is tested against
+(``tests/env/test_env_plant.py``), and what a batch-first caller uses on its own arrays.
 """
 
 from __future__ import annotations
@@ -534,8 +538,10 @@ def plant_step(
 ) -> tuple[Array, NDArray[np.bool_]]:
     """Advance the plant over one controller sample: ``steps`` RK4 steps, voltages held.
 
-    The arithmetic is :func:`agvtrack.sim.simulate`'s, operation for operation. A member whose
-    state leaves ``±state_bound`` or becomes non-finite is frozen at its last good state.
+    The NumPy reference of the compiled :func:`agvtrack.sim.plant.plant_sample` that the
+    environments step on (the same bits for ``Vehicle.derivative``): the arithmetic is
+    :func:`agvtrack.sim.simulate`'s, operation for operation. A member whose state leaves
+    ``±state_bound`` or becomes non-finite within the sample is frozen at its last good state.
 
     Parameters
     ----------
@@ -773,6 +779,8 @@ class SampleBuffers:
         self.sample = np.zeros(count, dtype=np.int64)
         self.diverged = np.zeros(count, dtype=bool)
         self.everyone = np.ones(count, dtype=bool)
+        # member 0's rows, kept: a single environment reads them at every step
+        self._first = (self.state[0], self.measured[0], self.voltages[0], self.rows[0])
         self.params: list[VehicleParams] = [config.vehicle] * count
         self.varied = varied_fields(config)
         #: The varied plant values of each member's episode, columns :attr:`varied`.
@@ -859,13 +867,18 @@ class SampleBuffers:
 
     def member_info(self, i: int) -> dict[str, Any]:
         """The ``info`` dictionary of member ``i`` (fresh objects, nothing shared)."""
-        values = self.rows[i].tolist()
+        state, measured, voltages, rows = (
+            self._first
+            if i == 0
+            else (self.state[i], self.measured[i], self.voltages[i], self.rows[i])
+        )
+        values = rows.tolist()
         info: dict[str, Any] = {
             "t": values[0],
-            "state": self.state[i].copy(),
-            "measured_state": self.measured[i].copy(),
+            "state": state.copy(),
+            "measured_state": measured.copy(),
             "reference": dict(zip(REFERENCE_FIELDS, values, strict=True)),
-            "voltages": self.voltages[i].copy(),
+            "voltages": voltages.copy(),
             "position_error": float(self.outcome[i, 1]),
             "diverged": bool(self.diverged[i]),
         }

@@ -1,8 +1,10 @@
 """``agvtrack/Tracking-v0``: one AGV, two motor voltages, a reference to follow.
 
 One :meth:`TrackingEnv.step` is one controller sample: the action (clipped to the voltage
-limit) is held over ``sample_time`` while the plant advances by RK4 steps of ``dt``, exactly as
-:func:`agvtrack.sim.simulate` does. See :class:`agvtrack.env.core.TrackingConfig` for the
+limit) is held over ``sample_time`` while the plant advances by RK4 steps of ``dt``, on the
+simulator's own compiled step (:func:`agvtrack.sim.plant.plant_sample`), so exactly as
+:func:`agvtrack.sim.simulate` does; observation and reward are computed in the same compiled
+call. See :class:`agvtrack.env.core.TrackingConfig` for the
 settings and ``docs/env.md`` for the conventions.
 """
 

@@ -1,7 +1,8 @@
 """The tracking environment for ``N`` vehicles at once, a :class:`gymnasium.vector.VectorEnv`.
 
-All members advance in one batched RK4 call on :meth:`agvtrack.vehicle.Vehicle.derivative`
-(batch-first, per-member plant parameters as arrays of shape ``(N,)``). Each member has its
+All members advance in one compiled call per sample (the simulator's plant step
+:func:`agvtrack.sim.plant.plant_sample`, per-member plant constants, then observation and
+reward), members one after the other on the calling thread. Each member has its
 own random streams, seeded like the members of :class:`gymnasium.vector.SyncVectorEnv`
 (``seed + i``), so member ``i`` is the single :class:`~agvtrack.env.TrackingEnv` reset with
 that seed.
@@ -37,12 +38,6 @@ from agvtrack.errors import ConfigError
 __all__ = ["TrackingVectorEnv"]
 
 
-def _masked(value: np.ndarray, into: dict[str, Any], key: str) -> None:
-    """Store ``value`` under ``key`` with an all-true ``_key`` mask, as Gymnasium's infos."""
-    into[key] = value
-    into[f"_{key}"] = np.ones(value.shape[0], dtype=np.bool_)
-
-
 class NoiseBlocks:
     """Each member's measurement noise, drawn ``size`` samples ahead from its own generator.
 
@@ -54,7 +49,7 @@ class NoiseBlocks:
     block redrawn from it.
     """
 
-    def __init__(self, count: int, n: int, size: int = 64) -> None:
+    def __init__(self, count: int, n: int, size: int = 256) -> None:
         self.rngs: list[np.random.Generator | None] = [None] * count
         self.block = np.empty((size, count, n))
         self.cursor = size
@@ -156,25 +151,36 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
 
     def _infos(self) -> dict[str, Any]:
         b = self._buffers
-        rows = b.rows
+        count = self.num_envs
+        # one allocation for the masks and one for the reference columns (rows of a fresh
+        # transposed copy): fewer, larger copies than one per key
+        keys = 7 + len(REFERENCE_FIELDS) + (len(b.varied) + 1 if b.varied else 0)
+        masks = iter(np.ones((keys, count), dtype=np.bool_))
+        columns = b.rows.T.copy()
+
+        def masked(value: np.ndarray, into: dict[str, Any], key: str) -> None:
+            into[key] = value
+            into[f"_{key}"] = next(masks)
+
         infos: dict[str, Any] = {}
-        _masked(rows[:, 0].copy(), infos, "t")
-        _masked(b.state.copy(), infos, "state")
-        _masked(b.measured.copy(), infos, "measured_state")
+        masked(columns[0].copy(), infos, "t")
+        masked(b.state.copy(), infos, "state")
+        masked(b.measured.copy(), infos, "measured_state")
         reference: dict[str, Any] = {}
         for j, name in enumerate(REFERENCE_FIELDS):
-            _masked(rows[:, j].copy(), reference, name)
+            masked(columns[j], reference, name)
         infos["reference"] = reference
-        infos["_reference"] = np.ones(self.num_envs, dtype=np.bool_)
-        _masked(b.voltages.copy(), infos, "voltages")
-        _masked(b.outcome[:, 1].copy(), infos, "position_error")
-        _masked(b.diverged.copy(), infos, "diverged")
+        infos["_reference"] = next(masks)
+        masked(b.voltages.copy(), infos, "voltages")
+        masked(b.outcome[:, 1].copy(), infos, "position_error")
+        masked(b.diverged.copy(), infos, "diverged")
         if b.varied:
             parameters: dict[str, Any] = {}
+            values = b.parameter_values.T.copy()
             for j, name in enumerate(b.varied):
-                _masked(b.parameter_values[:, j].copy(), parameters, name)
+                masked(values[j], parameters, name)
             infos["parameters"] = parameters
-            infos["_parameters"] = np.ones(self.num_envs, dtype=np.bool_)
+            infos["_parameters"] = next(masks)
         return infos
 
     # ------------------------------------------------------------------------------ API

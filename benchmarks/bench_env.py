@@ -2,9 +2,10 @@
 
 Run by hand (results go to docs/benchmarks.md)::
 
-    python benchmarks/bench_env.py [--repeats 5] [--members 1000] [--samples 200]
+    python benchmarks/bench_env.py [--rounds 5] [--repeats 3] [--members 1000] [--samples 100]
 
-Rows, best of ``--repeats`` each, every figure from this one process:
+Rows, every figure from this one process, timed in ``--rounds`` interleaved rounds (best of
+``--repeats`` calls per row and round; the ratios are taken within a round, then their median):
 
 - **floor**: the simulator's compiled plant step over a whole run in one compiled call, with a
   trivial law (open loop: each member's voltages held over the run): per member and controller
@@ -25,6 +26,9 @@ Rows, best of ``--repeats`` each, every figure from this one process:
   timed steps. An episode's start (drawing and sampling a random reference, the perturbed
   plant) is Python work per member, timed apart as ``reset`` per member: amortised over an
   episode of ``K`` samples it adds ``reset / K`` per vehicle-step.
+- **its compiled call alone**: the default vector's one compiled call per sample
+  (``SampleBuffers.step``: plant, observation, reward) without the Python around it (action
+  checks, flags, autoreset, infos).
 - **single env**: ``TrackingEnv.step`` in microseconds per call (target: <= 20 us), unwrapped
   and through ``gymnasium.make``'s wrappers, with the NumPy step of the previous version
   (``agvtrack.env.core``'s ``plant_step``, ``observation``, ``tracking_reward``, the reference
@@ -47,7 +51,13 @@ from numba import njit
 import agvtrack.env  # noqa: F401  (registers agvtrack/Tracking-v0)
 from agvtrack.control.pid import PIDController
 from agvtrack.env import TrackingEnv, TrackingVectorEnv
-from agvtrack.env.core import observation, plant_step, position_error, tracking_reward
+from agvtrack.env.core import (
+    REFERENCE_FIELDS,
+    observation,
+    plant_step,
+    position_error,
+    tracking_reward,
+)
 from agvtrack.sim import simulate
 from agvtrack.sim._loops import _hold_sample
 from agvtrack.sim.plant import plant_rows
@@ -111,9 +121,11 @@ def held_voltages(members: int) -> np.ndarray:
     return np.ascontiguousarray(rng.uniform(-6.0, 6.0, (members, 2)))
 
 
-def floor_seconds(members: int, samples: int, repeats: int) -> float:
-    vehicle = Vehicle()
-    plant = plant_rows(vehicle, members)
+# Each runner does a fixed amount of work per call (``members × samples`` vehicle-steps, or
+# ``steps`` single steps); main() times them in interleaved rounds, so that every ratio is of
+# figures measured within seconds of each other on this shared machine.
+def floor_runner(members: int, samples: int):
+    plant = plant_rows(Vehicle(), members)
     voltages = held_voltages(members)
 
     def run() -> None:
@@ -121,11 +133,10 @@ def floor_seconds(members: int, samples: int, repeats: int) -> float:
         out = np.empty((members, samples + 1, 5))
         open_loop_floor(plant, state, voltages, 0.01, 1, 1e4, samples, out)
 
-    run()
-    return best_of(repeats, run)
+    return run
 
 
-def hand_written_seconds(members: int, samples: int, repeats: int) -> float:
+def hand_written_runner(members: int, samples: int):
     consts = plant_rows(Vehicle(), members)[0]
     voltages = held_voltages(members)
 
@@ -134,11 +145,10 @@ def hand_written_seconds(members: int, samples: int, repeats: int) -> float:
         out = np.empty((members, samples + 1, 5))
         hand_written_floor(consts, state, voltages, 0.01, samples, out)
 
-    run()
-    return best_of(repeats, run)
+    return run
 
 
-def simulate_seconds(members: int, samples: int, repeats: int) -> float:
+def simulate_runner(members: int, samples: int):
     zero = {"kp": 0.0, "ki": 0.0, "kd": 0.0}
     controller = PIDController.default("paper", heading=zero, speed=zero)
     reference = Circle(duration=samples * 0.01)
@@ -147,38 +157,79 @@ def simulate_seconds(members: int, samples: int, repeats: int) -> float:
     def run() -> None:
         simulate(Vehicle(), controller, reference, pose_offset=offsets)
 
-    run()
-    return best_of(repeats, run)
+    return run
 
 
-def vector_seconds(members: int, samples: int, repeats: int, **settings) -> tuple[float, float]:
-    """Seconds of ``samples`` vector steps (no episode ends inside them), and of one reset."""
+def vector_runner(members: int, samples: int, **settings):
+    """``samples`` vector steps; the episode is reset (untimed) before it could end inside."""
     vec = TrackingVectorEnv(members, corridor_width=1e3, **settings)
     voltages = held_voltages(members)
-    reset = best_of(repeats, lambda: vec.reset(seed=0))
-    vec.step(voltages)
+    vec.reset(seed=0)
+    left = [vec.config.n_samples]
+
+    def run() -> None:
+        if left[0] < samples + 1:
+            raise RuntimeError("reset needed")  # main() resets between timings instead
+        for _ in range(samples):
+            vec.step(voltages)
+        left[0] -= samples
+
+    def reset() -> None:
+        vec.reset(seed=0)
+        left[0] = vec.config.n_samples
+
+    run.reset = reset  # type: ignore[attr-defined]
+    run.left = left  # type: ignore[attr-defined]
+    run.samples = samples  # type: ignore[attr-defined]
+    return run
+
+
+def compiled_call_runner(members: int, samples: int):
+    """The vector environment's compiled call alone (plant, observation, reward), no Python
+    bookkeeping around it: what the Gymnasium layer costs is the vector row's difference."""
+    vec = TrackingVectorEnv(members, corridor_width=1e3)
+    voltages = held_voltages(members)
+    buffers = vec._buffers
+    vec.reset(seed=0)
+    left = [vec.config.n_samples]
 
     def run() -> None:
         for _ in range(samples):
-            vec.step(voltages)
+            buffers.voltages[...] = voltages
+            buffers.step(buffers.everyone, vec.config.no_noise)
+        left[0] -= samples
 
-    return best_of(repeats, run), reset
+    def reset() -> None:
+        vec.reset(seed=0)
+        left[0] = vec.config.n_samples
+
+    run.reset = reset  # type: ignore[attr-defined]
+    run.left = left  # type: ignore[attr-defined]
+    run.samples = samples  # type: ignore[attr-defined]
+    return run
 
 
-def single_microseconds(env, steps: int, repeats: int) -> float:
+def single_runner(env, steps: int):
     action = np.array([3.0, 2.5])
+    env.reset(seed=0)
+    left = [env.unwrapped.config.n_samples]
 
     def run() -> None:
-        env.reset(seed=0)
         for _ in range(steps):
             env.step(action)
+        left[0] -= steps
 
-    run()
-    reset = best_of(repeats, lambda: env.reset(seed=0))
-    return (best_of(repeats, run) - reset) / steps * 1e6
+    def reset() -> None:
+        env.reset(seed=0)
+        left[0] = env.unwrapped.config.n_samples
+
+    run.reset = reset  # type: ignore[attr-defined]
+    run.left = left  # type: ignore[attr-defined]
+    run.samples = steps  # type: ignore[attr-defined]
+    return run
 
 
-def numpy_step_microseconds(steps: int, repeats: int) -> float:
+def numpy_step_runner(steps: int):
     """The previous version's step: NumPy plant step, observation, reward, info (no Gymnasium)."""
     env = TrackingEnv()
     env.reset(seed=0)
@@ -197,62 +248,100 @@ def numpy_step_microseconds(steps: int, repeats: int) -> float:
             obs = observation(row, measured)
             reward = float(tracking_reward(row, state, voltages, cfg.weights))
             terminated = bool(position_error(row, state) > cfg.corridor_width)
-            info = {"t": float(row[0]), "state": state.copy(), "measured_state": measured}
+            info = {
+                "t": float(row[0]),
+                "state": state.copy(),
+                "measured_state": measured,
+                "reference": {name: float(row[j]) for j, name in enumerate(REFERENCE_FIELDS)},
+                "voltages": voltages.copy(),
+            }
             del obs, reward, terminated, info
 
-    return best_of(repeats, run) / steps * 1e6
+    return run
+
+
+def timed(run, repeats: int) -> float:
+    """Best of ``repeats`` calls of ``run`` [s], resetting an environment (untimed) first when
+    its episode would end inside the calls."""
+    if hasattr(run, "reset") and run.left[0] < repeats * run.samples + 1:
+        run.reset()
+    return best_of(repeats, run)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--members", type=int, default=1000)
-    parser.add_argument("--samples", type=int, default=200)
-    parser.add_argument("--single-steps", type=int, default=2000)
+    parser.add_argument("--samples", type=int, default=100)
+    parser.add_argument("--single-steps", type=int, default=200)
     args = parser.parse_args()
     numba.set_num_threads(1)
     m, k, r = args.members, args.samples, args.repeats
+    import gymnasium
 
     print(
         f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"NumPy {np.__version__}, numba {numba.__version__}, load average "
         + " ".join(f"{x:.1f}" for x in os.getloadavg())
     )
-    floor = floor_seconds(m, k, r)
-    rate = m * k / floor
-    print(f"\nM = {m} members, {k} samples (dt = sample time = 0.01 s), best of {r}")
-    print(f"{'row':<34} {'M vehicle-steps/s':>18} {'/ floor':>8}")
-    print(f"{'floor (compiled, open loop)':<34} {rate / 1e6:>18.2f} {1.0:>8.2f}")
-    hand = hand_written_seconds(m, k, r)
-    print(f"{'hand-written plant loop':<34} {m * k / hand / 1e6:>18.2f} {floor / hand:>8.2f}")
-    sim = simulate_seconds(m, k, r)
-    print(
-        f"{'simulate, zero-gain PID, 1 thread':<34} {m * k / sim / 1e6:>18.2f} {floor / sim:>8.2f}"
-    )
-    resets: dict[str, float] = {}
-    for name, settings in (
-        ("vector env, default", {}),
-        ("vector env, learning settings", LEARNING),
-    ):
-        seconds, resets[name] = vector_seconds(m, k, r, **settings)
-        print(f"{name:<34} {m * k / seconds / 1e6:>18.2f} {floor / seconds:>8.2f}")
-    for name, seconds in resets.items():
-        print(f"{name}: reset {seconds * 1e6 / m:.1f} us per member")
-
+    batch = {
+        "floor (compiled, open loop)": floor_runner(m, k),
+        "hand-written plant loop": hand_written_runner(m, k),
+        "simulate, zero-gain PID, 1 thread": simulate_runner(m, k),
+        "vector env, default": vector_runner(m, k),
+        "  its compiled call alone": compiled_call_runner(m, k),
+        "vector env, learning settings": vector_runner(m, k, **LEARNING),
+    }
     steps = args.single_steps
-    print(f"\nsingle environment, {steps} steps, best of {r}: us per step")
-    unwrapped = single_microseconds(TrackingEnv(), steps, r)
-    import gymnasium
+    single = {
+        "TrackingEnv.step": single_runner(TrackingEnv(), steps),
+        "gymnasium.make(...).step": single_runner(gymnasium.make("agvtrack/Tracking-v0"), steps),
+        "TrackingEnv.step, learning settings": single_runner(TrackingEnv(**LEARNING), steps),
+        "NumPy step (previous version)": numpy_step_runner(steps),
+    }
+    floor_1 = floor_runner(1, steps)
+    for run in (*batch.values(), *single.values(), floor_1):
+        if hasattr(run, "reset"):
+            run.reset()
+        run()  # compile, warm up
 
-    made = single_microseconds(gymnasium.make("agvtrack/Tracking-v0"), steps, r)
-    noisy = single_microseconds(TrackingEnv(**LEARNING), steps, r)
-    numpy_step = numpy_step_microseconds(steps, r)
-    floor_1 = floor_seconds(1, steps, r) / steps * 1e6
-    print(f"{'TrackingEnv.step':<34} {unwrapped:>8.2f}")
-    print(f"{'gymnasium.make(...).step':<34} {made:>8.2f}")
-    print(f"{'TrackingEnv.step, learning settings':<34} {noisy:>8.2f}")
-    print(f"{'NumPy step (previous version)':<34} {numpy_step:>8.2f}")
-    print(f"{'floor, one member, per sample':<34} {floor_1:>8.2f}")
+    rates: dict[str, list[float]] = {name: [] for name in batch}
+    ratios: dict[str, list[float]] = {name: [] for name in batch}
+    micros: dict[str, list[float]] = {name: [] for name in (*single, "floor, one member")}
+    for _ in range(args.rounds):
+        seconds = {name: timed(run, r) for name, run in batch.items()}
+        floor = seconds["floor (compiled, open loop)"]
+        for name, value in seconds.items():
+            rates[name].append(m * k / value / 1e6)
+            ratios[name].append(floor / value)
+        for name, run in single.items():
+            micros[name].append(timed(run, 5 * r) / steps * 1e6)
+        micros["floor, one member"].append(timed(floor_1, 5 * r) / steps * 1e6)
+
+    print(
+        f"\nM = {m} members, {k} samples per call (dt = sample time = 0.01 s), one thread; "
+        f"medians of {args.rounds} rounds of best-of-{r} [min-max of the rounds]"
+    )
+    print(f"{'row':<36} {'M vehicle-steps/s':>18} {'/ floor':>8} {'range':>12}")
+    for name in batch:
+        lo, hi = min(ratios[name]), max(ratios[name])
+        print(
+            f"{name:<36} {np.median(rates[name]):>18.2f} {np.median(ratios[name]):>8.2f}"
+            f" {f'{lo:.2f}-{hi:.2f}':>12}"
+        )
+    print(f"\nsingle environment: us per step, medians of {args.rounds} rounds [min-max]")
+    for name, values in micros.items():
+        label = "floor, one member, per sample" if name == "floor, one member" else name
+        lo, hi = min(values), max(values)
+        print(f"{label:<36} {np.median(values):>8.2f} {f'{lo:.2f}-{hi:.2f}':>14}")
+
+    # an episode's start is Python work per member (reference, perturbed plant)
+    for name, settings in (("default", {}), ("learning settings", LEARNING)):
+        vec = TrackingVectorEnv(100, **settings)
+        vec.reset(seed=0)
+        seconds = best_of(r, lambda vec=vec: vec.reset())
+        print(f"reset without a seed, {name}: {seconds * 1e6 / 100:.0f} us per member")
     print("load average at the end " + " ".join(f"{x:.1f}" for x in os.getloadavg()))
 
 

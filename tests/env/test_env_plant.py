@@ -196,3 +196,33 @@ def test_vector_noise_streams_through_seeded_resets_and_block_boundaries():
     same(vec.reset(seed=seeds), sync.reset(seed=seeds))
     for _ in range(60):
         same(vec.step(actions), sync.step(actions))
+
+
+def test_every_setting_steps_on_the_signature_compiled_at_the_first_environment():
+    # one more signature would be one more compile (seconds) in every fresh process
+    from agvtrack.env.core import compiled_step
+    from agvtrack.sim import _loops
+
+    compiled_step()
+    before = (set(_loops.tracking_sample.signatures), set(_loops.tracking_outputs.signatures))
+    learning = {
+        "reference": "random",
+        "measurement_noise": [0.001] * 5,
+        "parameter_variations": {"mass": 0.2},
+        "initial_pose_std": [0.02, 0.02, 0.05],
+    }
+    for settings in (
+        {},
+        learning,
+        {"vehicle": VehicleParams(armature_inductance=0.05)},
+        {"state_bound": 10000, "voltage_limit": 24, "sample_time": 0.02},
+    ):
+        env = TrackingEnv(**settings)
+        env.reset(seed=0)
+        env.step(np.ones(2))
+        for count in (1, 3):
+            vec = TrackingVectorEnv(count, **settings)
+            vec.reset(seed=0)
+            vec.step(np.ones((count, 2)))
+    after = (set(_loops.tracking_sample.signatures), set(_loops.tracking_outputs.signatures))
+    assert after == before

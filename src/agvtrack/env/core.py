@@ -723,6 +723,38 @@ def reference_sample(reference: Mapping[str, float]) -> ReferenceSample:
 
 
 # ------------------------------------------------------------------------------ compiled step
+def compiled_step() -> tuple[Callable[..., None], Callable[..., None]]:
+    """``(tracking_sample, tracking_outputs)`` of :mod:`agvtrack.sim._loops`, ready to call.
+
+    Their first call in a process compiles them or loads them from numba's on-disk cache, and
+    compiling rewrites the cache's index: that first call is made here, on small arrays of the
+    environments' argument types, under the kernel cache's lock
+    (:func:`agvtrack.sim.kernels.first_run_lock`), as the simulator makes its loops' first call,
+    so that environments started at once in several processes (subprocess vector
+    environments on a fresh cache) compile one after the other.
+    """
+    from agvtrack.sim import _loops
+    from agvtrack.sim.kernels import first_run_lock
+
+    with first_run_lock("env.tracking_sample"):
+        n = 5
+        plant, state, voltages = np.zeros((1, 17)), np.zeros((1, n)), np.zeros((1, 2))
+        active, diverged = np.zeros(1, dtype=bool), np.zeros(1, dtype=bool)
+        sample, tables = np.zeros(1, dtype=np.int64), np.zeros((1, 1, len(REFERENCE_FIELDS)))
+        noise_std, noise, weights = np.zeros(n), np.zeros((0, n)), np.zeros(len(WEIGHT_ORDER))
+        measured, obs, rows = np.zeros((1, n)), np.zeros((1, 8)), np.zeros((1, 8))
+        outcome = np.zeros((1, 2))
+        outputs = (measured, obs, rows, outcome)
+        _loops.tracking_outputs(
+            tables, sample, state, voltages, noise_std, noise, weights, *outputs
+        )
+        _loops.tracking_sample(
+            plant, state, voltages, 0.0, active, 0.01, 1, 1.0, diverged, sample, tables,
+            noise_std, noise, weights, *outputs,
+        )  # fmt: skip
+    return _loops.tracking_sample, _loops.tracking_outputs
+
+
 class SampleBuffers:
     """The arrays of ``count`` members that the compiled step reads and writes, and its calls.
 
@@ -761,10 +793,9 @@ class SampleBuffers:
 
     def __init__(self, config: TrackingConfig, count: int, single: bool) -> None:
         # numba loads here, on the first environment, not on import
-        from agvtrack.sim import _loops, plant
+        from agvtrack.sim import plant
 
-        self._sample_step = _loops.tracking_sample
-        self._outputs = _loops.tracking_outputs
+        self._sample_step, self._outputs = compiled_step()
         self._member_row = plant.member_row
         self.config = config
         self.count = count
@@ -786,11 +817,8 @@ class SampleBuffers:
         #: The varied plant values of each member's episode, columns :attr:`varied`.
         self.parameter_values = np.zeros((count, len(self.varied)))
         nominal = self._member_row(Vehicle(config.vehicle), single)
-        self.plant = np.array(
-            nominal[None, :]
-            if not config.parameter_variations
-            else np.broadcast_to(nominal, (count, nominal.size))
-        )
+        # C order, as every array handed to the compiled step (one compiled signature)
+        self.plant = np.tile(nominal, (count if config.parameter_variations else 1, 1))
         # the fixed reference's table is shared (a writable copy: one compiled signature)
         self.tables = (
             np.empty((count, config.n_samples + 1, len(REFERENCE_FIELDS)))

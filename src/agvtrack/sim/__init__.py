@@ -2,6 +2,8 @@
 
 - :mod:`agvtrack.sim.simulate`: the loop (:func:`simulate`), one reference or one per member;
 - :mod:`agvtrack.sim.kernels`: the compiled fast paths and which controllers have one;
+- :mod:`agvtrack.sim.plant`: the compiled plant over one controller sample, for code that steps
+  the loop itself (the Gymnasium environments);
 - :mod:`agvtrack.sim.result`: :class:`SimResult` and the typed :class:`Metrics`;
 - :mod:`agvtrack.sim.scenario`: :class:`Scenario`, vehicle + reference(s) + controller + settings,
   built from a configuration.

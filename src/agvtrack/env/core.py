@@ -680,30 +680,6 @@ def position_error(reference_row: Array, state: Array) -> Array:
     return np.hypot(reference_row[..., 1] - state[..., 0], reference_row[..., 2] - state[..., 1])
 
 
-def member_info(
-    config: TrackingConfig,
-    reference_row: Array,
-    state: Array,
-    measured: Array,
-    voltages: Array,
-    diverged: bool,
-    params: VehicleParams,
-) -> dict[str, Any]:
-    """The ``info`` dictionary of one vehicle (fresh arrays, nothing shared)."""
-    info: dict[str, Any] = {
-        "t": float(reference_row[0]),
-        "state": np.array(state, dtype=np.float64),
-        "measured_state": np.array(measured, dtype=np.float64),
-        "reference": {name: float(reference_row[j]) for j, name in enumerate(REFERENCE_FIELDS)},
-        "voltages": np.array(voltages, dtype=np.float64),
-        "position_error": float(position_error(reference_row, state)),
-        "diverged": bool(diverged),
-    }
-    if config.parameter_variations:
-        info["parameters"] = {name: float(getattr(params, name)) for name in varied_fields(config)}
-    return info
-
-
 def varied_fields(config: TrackingConfig) -> list[str]:
     """Plant fields that change per episode (``backemf_constant`` with ``torque_constant``)."""
     names = list(config.parameter_variations)
@@ -812,7 +788,6 @@ class SampleBuffers:
         self.everyone = np.ones(count, dtype=bool)
         # member 0's rows, kept: a single environment reads them at every step
         self._first = (self.state[0], self.measured[0], self.voltages[0], self.rows[0])
-        self.params: list[VehicleParams] = [config.vehicle] * count
         self.varied = varied_fields(config)
         #: The varied plant values of each member's episode, columns :attr:`varied`.
         self.parameter_values = np.zeros((count, len(self.varied)))
@@ -841,7 +816,6 @@ class SampleBuffers:
         if config.parameter_variations:
             self.plant[i] = self._member_row(Vehicle(params), self.single)
             self.parameter_values[i] = [float(getattr(params, name)) for name in self.varied]
-        self.params[i] = params
         self.state[i] = state
         self.voltages[i] = 0.0
         self.sample[i] = 0

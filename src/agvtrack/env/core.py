@@ -757,7 +757,7 @@ class SampleBuffers:
     state, measured : ndarray, shape (B, n)
         True and measured states.
     voltages : ndarray, shape (B, 2)
-        Before :meth:`advance` the actions, after it the applied voltages [V].
+        Before :meth:`step` the actions, after it the applied voltages [V].
     obs, rows : ndarray, shape (B, 8)
         Observations and each member's reference row at its sample.
     outcome : ndarray, shape (B, 2)

@@ -1212,19 +1212,19 @@ def _hold_sample(s, e_r, e_l, pc, dt, steps, state_bound, work):
 
 @njit(cache=True)
 def plant_sample(plant, state, voltages, voltage_limit, active, dt, steps, state_bound, diverged):
-    """Advance the active members of a batch over one controller sample.
+    """Advance the active members of a batch over one controller sample (agvtrack.sim.plant).
 
     Parameters
     ----------
     plant : ndarray, shape (1 or B, 17)
         The plant's constants, one row shared by every member or one per member
-        (:func:`plant_rows`).
+        (:func:`agvtrack.sim.plant.plant_rows`).
     state : ndarray, shape (B, n)
         Plant states ``[x, y, θ, v, ω(, i_R, i_L)]``, C-contiguous float64, advanced in place.
     voltages : ndarray, shape (B, 2)
-        ``[E_R, E_L]`` [V] held over the sample, C-contiguous float64; overwritten with the voltages
-        applied: clipped to ``±voltage_limit`` (when it is > 0), zero for a member that had
-        diverged.
+        ``[E_R, E_L]`` [V] held over the sample, C-contiguous float64; overwritten with the
+        voltages applied: clipped to ``±voltage_limit`` (when it is > 0), zero for a member that
+        had diverged.
     voltage_limit : float
         Actuator limit [V]; 0 for none.
     active : ndarray of bool, shape (B,)

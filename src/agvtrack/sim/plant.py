@@ -6,12 +6,14 @@ Python) needs the plant alone: :func:`plant_sample` advances a batch of vehicles
 controller sample with the simulator's own compiled RK4 step (``_rk4`` on ``_derivative`` in
 :mod:`agvtrack.sim._loops`, the functions the closed loops call), the voltages held (zero-order
 hold), clipped to the voltage limit, and a member whose state leaves the state bound frozen at
-its last good state, as ``simulate(..., divergence="flag")`` freezes it.
+its last good state, as ``simulate(..., on_divergence="flag")`` freezes it.
 
-The arithmetic is the closed loops', so it is :class:`~agvtrack.vehicle.Vehicle.derivative`'s
+The arithmetic is the closed loops', so it is :meth:`~agvtrack.vehicle.Vehicle.derivative`'s
 association of the operations: one vehicle with scalar parameters takes the single-vehicle
-association (plant row flag 1.0), a batch the batch one (see :func:`plant_rows`), and the
-states equal ``simulate``'s bit for bit (``tests/env/test_env_plant.py``).
+association (plant row flag 1.0), a batch the batch one (see :func:`plant_rows`). The states
+equal those of the NumPy step on ``Vehicle.derivative`` bit for bit
+(``tests/env/test_env_plant.py``), and the environments built on it reproduce ``simulate``'s
+trajectories bit for bit (``tests/env/test_env_agreement.py``, ``tests/env/test_env_vector.py``).
 
 Importing this module loads numba (and compiles nothing: the first call compiles, and the
 machine code is cached on disk with the closed loops').
@@ -27,7 +29,7 @@ from agvtrack.sim._loops import plant_sample
 from agvtrack.sim.kernels import plant_constants
 from agvtrack.vehicle import Vehicle
 
-__all__ = ["plant_rows", "plant_sample"]
+__all__ = ["member_row", "plant_rows", "plant_sample"]
 
 #: Columns of a row of :func:`plant_rows` (the layout of ``plant_constants``).
 PLANT_COLUMNS = 17

@@ -5,11 +5,15 @@ functions, the per-episode draws (random reference, perturbed plant, initial pos
 step over one controller sample. Both environments call exactly these functions, so a vector of
 ``N`` members and ``N`` single environments compute the same thing.
 
-The plant step is the simulator's: classical RK4 with step ``dt`` on
-:meth:`agvtrack.vehicle.Vehicle.derivative`, the voltages held constant over the controller
-sample (zero-order hold), written with the same operations in the same order as
-:func:`agvtrack.sim.simulate`, so that an agvtrack controller run as a policy reproduces
-``simulate`` bit for bit.
+The environments step on the simulator's own compiled plant step
+(:func:`agvtrack.sim.plant.plant_sample`: classical RK4 with step ``dt`` on the compiled
+derivative the simulator's loops call, the voltages held over the controller sample), and
+compute observation and reward compiled as well, all members in one call per sample
+(:class:`SampleBuffers`). An agvtrack controller run as a policy therefore reproduces
+``simulate`` bit for bit. The NumPy functions here (:func:`plant_step` on
+:meth:`agvtrack.vehicle.Vehicle.derivative`, :func:`observation`, :func:`tracking_reward`,
+:func:`position_error`) are the readable reference the compiled step is tested against
+(``tests/env/test_env_plant.py``), and what a batch-first caller uses on its own arrays.
 """
 
 from __future__ import annotations
@@ -94,6 +98,9 @@ DEFAULT_REFERENCE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
 RANDOM_KINDS: tuple[str, ...] = tuple(DEFAULT_REFERENCE_RANGES)
 #: Duration of a random reference when ``duration`` is not given [s] (the paper's lap).
 RANDOM_DURATION = 40.0
+
+#: Order of the reward weights in the compiled step's weight vector.
+WEIGHT_ORDER: tuple[str, ...] = tuple(DEFAULT_WEIGHTS)
 
 #: Fields of :class:`~agvtrack.trajectory.ReferenceSample`, the columns of a reference table.
 REFERENCE_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(ReferenceSample))
@@ -334,7 +341,15 @@ class TrackingConfig:
                 raise ConfigError("env.weights", name, f"one of {', '.join(DEFAULT_WEIGHTS)}")
             weights[name] = check_value(f"env.weights.{name}", value, WEIGHT_CONSTRAINT)
         self.weights = weights
+
+        # the compiled step's arguments, built once (numbers as floats: one compiled signature)
+        self.weight_vector = np.array([weights[name] for name in WEIGHT_ORDER])
+        self.noise_std = (
+            np.zeros(self.n_states) if self.measurement_noise is None else self.measurement_noise
+        )
+        self.no_noise = np.zeros((0, self.n_states))
         self._fixed_table: Array | None = None
+        self._last_table: tuple[Reference | None, Array | None] = (None, None)
 
     # -------------------------------------------------------------------------- episodes
     def reference_table(self, reference: Reference) -> Array:
@@ -345,11 +360,16 @@ class TrackingConfig:
         """
         if reference is self.reference and self._fixed_table is not None:
             return self._fixed_table
+        last_reference, last_table = self._last_table
+        if reference is last_reference:
+            return last_table  # the episode's start and its environment ask for the same table
         sample = reference.sample(self.sample_times)
         table = np.stack([getattr(sample, name) for name in REFERENCE_FIELDS], axis=-1)
         table.setflags(write=False)
         if reference is self.reference:
             self._fixed_table = table
+        else:
+            self._last_table = (reference, table)
         return table
 
     def draw_episode(
@@ -518,8 +538,10 @@ def plant_step(
 ) -> tuple[Array, NDArray[np.bool_]]:
     """Advance the plant over one controller sample: ``steps`` RK4 steps, voltages held.
 
-    The arithmetic is :func:`agvtrack.sim.simulate`'s, operation for operation. A member whose
-    state leaves ``±state_bound`` or becomes non-finite is frozen at its last good state.
+    The NumPy reference of the compiled :func:`agvtrack.sim.plant.plant_sample` that the
+    environments step on (the same bits for ``Vehicle.derivative``): the arithmetic is
+    :func:`agvtrack.sim.simulate`'s, operation for operation. A member whose state leaves
+    ``±state_bound`` or becomes non-finite within the sample is frozen at its last good state.
 
     Parameters
     ----------
@@ -658,30 +680,6 @@ def position_error(reference_row: Array, state: Array) -> Array:
     return np.hypot(reference_row[..., 1] - state[..., 0], reference_row[..., 2] - state[..., 1])
 
 
-def member_info(
-    config: TrackingConfig,
-    reference_row: Array,
-    state: Array,
-    measured: Array,
-    voltages: Array,
-    diverged: bool,
-    params: VehicleParams,
-) -> dict[str, Any]:
-    """The ``info`` dictionary of one vehicle (fresh arrays, nothing shared)."""
-    info: dict[str, Any] = {
-        "t": float(reference_row[0]),
-        "state": np.array(state, dtype=np.float64),
-        "measured_state": np.array(measured, dtype=np.float64),
-        "reference": {name: float(reference_row[j]) for j, name in enumerate(REFERENCE_FIELDS)},
-        "voltages": np.array(voltages, dtype=np.float64),
-        "position_error": float(position_error(reference_row, state)),
-        "diverged": bool(diverged),
-    }
-    if config.parameter_variations:
-        info["parameters"] = {name: float(getattr(params, name)) for name in varied_fields(config)}
-    return info
-
-
 def varied_fields(config: TrackingConfig) -> list[str]:
     """Plant fields that change per episode (``backemf_constant`` with ``torque_constant``)."""
     names = list(config.parameter_variations)
@@ -698,3 +696,196 @@ def reference_sample(reference: Mapping[str, float]) -> ReferenceSample:
     """
     values = {name: np.asarray(reference[name], dtype=np.float64) for name in REFERENCE_FIELDS}
     return ReferenceSample(**{k: v[()] if v.ndim == 0 else v for k, v in values.items()})
+
+
+# ------------------------------------------------------------------------------ compiled step
+def compiled_step() -> tuple[Callable[..., None], Callable[..., None]]:
+    """``(tracking_sample, tracking_outputs)`` of :mod:`agvtrack.sim._loops`, ready to call.
+
+    Their first call in a process compiles them or loads them from numba's on-disk cache, and
+    compiling rewrites the cache's index: that first call is made here, on small arrays of the
+    environments' argument types, under the kernel cache's lock
+    (:func:`agvtrack.sim.kernels.first_run_lock`), as the simulator makes its loops' first call,
+    so that environments started at once in several processes (subprocess vector
+    environments on a fresh cache) compile one after the other.
+    """
+    from agvtrack.sim import _loops
+    from agvtrack.sim.kernels import first_run_lock
+
+    with first_run_lock("env.tracking_sample"):
+        n = 5
+        plant, state, voltages = np.zeros((1, 17)), np.zeros((1, n)), np.zeros((1, 2))
+        active, diverged = np.zeros(1, dtype=bool), np.zeros(1, dtype=bool)
+        sample, tables = np.zeros(1, dtype=np.int64), np.zeros((1, 1, len(REFERENCE_FIELDS)))
+        noise_std, noise, weights = np.zeros(n), np.zeros((0, n)), np.zeros(len(WEIGHT_ORDER))
+        measured, obs, rows = np.zeros((1, n)), np.zeros((1, 8)), np.zeros((1, 8))
+        outcome = np.zeros((1, 2))
+        outputs = (measured, obs, rows, outcome)
+        _loops.tracking_outputs(
+            tables, sample, state, voltages, noise_std, noise, weights, *outputs
+        )
+        _loops.tracking_sample(
+            plant, state, voltages, 0.0, active, 0.01, 1, 1.0, diverged, sample, tables,
+            noise_std, noise, weights, *outputs,
+        )  # fmt: skip
+    return _loops.tracking_sample, _loops.tracking_outputs
+
+
+class SampleBuffers:
+    """The arrays of ``count`` members that the compiled step reads and writes, and its calls.
+
+    One controller sample is one compiled call over every member
+    (:func:`agvtrack.sim._loops.tracking_sample`): the simulator's plant step
+    :func:`agvtrack.sim.plant.plant_sample` (RK4 on the simulator's compiled derivative, voltages
+    held and clipped, divergence frozen), then :func:`agvtrack.sim._loops.tracking_outputs` (the
+    measured state, :func:`observation`, :func:`tracking_reward` and :func:`position_error`, the
+    same arithmetic compiled). Both environments hold one of these; the single environment is a
+    batch of one.
+
+    Parameters
+    ----------
+    config : TrackingConfig
+    count : int
+        Number of members ``B``.
+    single : bool
+        Take the single-vehicle association of the plant's derivative (one vehicle with scalar
+        parameters, as :meth:`~agvtrack.vehicle.Vehicle.derivative` does for one state); the
+        batch association otherwise.
+
+    Attributes
+    ----------
+    state, measured : ndarray, shape (B, n)
+        True and measured states.
+    voltages : ndarray, shape (B, 2)
+        Before :meth:`step` the actions, after it the applied voltages [V].
+    obs, rows : ndarray, shape (B, 8)
+        Observations and each member's reference row at its sample.
+    outcome : ndarray, shape (B, 2)
+        Reward (before any termination penalty) and distance from the reference point [m].
+    sample : ndarray of int64, shape (B,)
+        Controller sample index of each member in its episode.
+    diverged : ndarray of bool, shape (B,)
+    """
+
+    def __init__(self, config: TrackingConfig, count: int, single: bool) -> None:
+        # numba loads here, on the first environment, not on import
+        from agvtrack.sim import plant
+
+        self._sample_step, self._outputs = compiled_step()
+        self._member_row = plant.member_row
+        self.config = config
+        self.count = count
+        self.single = single
+        n = config.n_states
+        self.state = np.zeros((count, n))
+        self.measured = np.zeros((count, n))
+        self.voltages = np.zeros((count, 2))
+        self.obs = np.zeros((count, len(OBSERVATION_LABELS)))
+        self.rows = np.zeros((count, len(REFERENCE_FIELDS)))
+        self.outcome = np.zeros((count, 2))
+        self.sample = np.zeros(count, dtype=np.int64)
+        self.diverged = np.zeros(count, dtype=bool)
+        self.everyone = np.ones(count, dtype=bool)
+        # member 0's rows, kept: a single environment reads them at every step
+        self._first = (self.state[0], self.measured[0], self.voltages[0], self.rows[0])
+        self.varied = varied_fields(config)
+        #: The varied plant values of each member's episode, columns :attr:`varied`.
+        self.parameter_values = np.zeros((count, len(self.varied)))
+        nominal = self._member_row(Vehicle(config.vehicle), single)
+        # C order, as every array handed to the compiled step (one compiled signature)
+        self.plant = np.tile(nominal, (count if config.parameter_variations else 1, 1))
+        # the fixed reference's table is shared (a writable copy: one compiled signature)
+        self.tables = (
+            np.empty((count, config.n_samples + 1, len(REFERENCE_FIELDS)))
+            if config.random_reference
+            else np.array(config.reference_table(config.reference))[None]
+        )
+        # plain floats: the compiled functions see one signature whatever the settings' types
+        self._limit = float(config.voltage_limit)
+        self._dt = float(config.dt)
+        self._steps = int(config.hold_steps)
+        self._bound = float(config.state_bound)
+
+    def start_member(
+        self, i: int, reference: Reference, params: VehicleParams, state: Array
+    ) -> None:
+        """Put member ``i`` at the start of an episode (its outputs: :meth:`compute_outputs`)."""
+        config = self.config
+        if config.random_reference:
+            self.tables[i] = config.reference_table(reference)
+        if config.parameter_variations:
+            self.plant[i] = self._member_row(Vehicle(params), self.single)
+            self.parameter_values[i] = [float(getattr(params, name)) for name in self.varied]
+        self.state[i] = state
+        self.voltages[i] = 0.0
+        self.sample[i] = 0
+        self.diverged[i] = False
+
+    def step(self, active: NDArray[np.bool_], noise: Array) -> None:
+        """One controller sample: the plant of the ``active`` members advanced with the actions
+        in :attr:`voltages` (replaced by the applied voltages) and their :attr:`sample` by one,
+        then every member's outputs (:meth:`compute_outputs`), in one compiled call."""
+        config = self.config
+        self._sample_step(
+            self.plant,
+            self.state,
+            self.voltages,
+            self._limit,
+            active,
+            self._dt,
+            self._steps,
+            self._bound,
+            self.diverged,
+            self.sample,
+            self.tables,
+            config.noise_std,
+            noise,
+            config.weight_vector,
+            self.measured,
+            self.obs,
+            self.rows,
+            self.outcome,
+        )
+
+    def compute_outputs(self, noise: Array) -> None:
+        """Measured states, observations, rows, rewards and distances of every member.
+
+        ``noise``: standard normal draws of shape (B, n), or :attr:`TrackingConfig.no_noise`.
+        """
+        config = self.config
+        self._outputs(
+            self.tables,
+            self.sample,
+            self.state,
+            self.voltages,
+            config.noise_std,
+            noise,
+            config.weight_vector,
+            self.measured,
+            self.obs,
+            self.rows,
+            self.outcome,
+        )
+
+    def member_info(self, i: int) -> dict[str, Any]:
+        """The ``info`` dictionary of member ``i`` (fresh objects, nothing shared)."""
+        state, measured, voltages, rows = (
+            self._first
+            if i == 0
+            else (self.state[i], self.measured[i], self.voltages[i], self.rows[i])
+        )
+        values = rows.tolist()
+        info: dict[str, Any] = {
+            "t": values[0],
+            "state": state.copy(),
+            "measured_state": measured.copy(),
+            "reference": dict(zip(REFERENCE_FIELDS, values, strict=True)),
+            "voltages": voltages.copy(),
+            "position_error": float(self.outcome[i, 1]),
+            "diverged": bool(self.diverged[i]),
+        }
+        if self.varied:
+            info["parameters"] = dict(
+                zip(self.varied, self.parameter_values[i].tolist(), strict=True)
+            )
+        return info

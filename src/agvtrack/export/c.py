@@ -52,14 +52,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import (
-    feature_fopid,
-    fopid_operators,
-    is_identity,
-    pid_law,
-    scalar,
-    sos_state_space,
-)
+from agvtrack.export._adapters import channel_law, scalar, sos_state_space
 from agvtrack.export._files import C_BANNER, check_destination, write_export
 from agvtrack.export._network import NetworkDescription, ProcessStep, describe
 from agvtrack.nn import MLP
@@ -258,9 +251,12 @@ def _operator_part(
     op: Any, prefix: str, name: str, x: str, y: str, gl_samples: int | None
 ) -> _Part:
     """C code computing ``y = op(x)`` for one sample (state member names start ``prefix``)."""
-    from agvtrack.fractional import GLStream, SOSFilter, lubich_weights
+    from agvtrack.fractional import GLStream, SOSFilter
 
     part = _Part()
+    if op is None:  # the identity of an order-0 path
+        part.step.append(f"{y} = {x};")
+        return part
     if isinstance(op, SOSFilter):
         a, b, c, d = sos_state_space(op)
         m = a.shape[0]
@@ -279,10 +275,9 @@ def _operator_part(
     if isinstance(op, GLStream):
         if np.ndim(op.alpha) != 0:
             raise ConfigError("export.c", "per-member GL orders", "one order shared by the batch")
-        alpha = float(op.alpha)
         if op.memory is not None:
             size = int(op.memory)
-            w_rev = (lubich_weights(alpha, size, op.order) * op.dt ** (-alpha))[::-1]
+            w_rev = op.weights(size)[::-1]
             part.consts.append(_array(f"{name}_{prefix}_w_rev", w_rev))
             part.add_history(
                 f"{prefix}_buffer", 2 * size, f"last {size} samples, twice", f"{prefix}_steps"
@@ -299,7 +294,7 @@ def _operator_part(
                 "a history length in samples (>= 1) for a full-memory GL operator "
                 "(or build the FOPID with gl_memory)",
             )
-        w = lubich_weights(alpha, gl_samples, op.order) * op.dt ** (-alpha)
+        w = op.weights(gl_samples)
         part.consts.append(_array(f"{name}_{prefix}_w", w))
         part.add_history(
             f"{prefix}_history", gl_samples, f"full memory, {gl_samples} samples", f"{prefix}_steps"
@@ -310,21 +305,29 @@ def _operator_part(
             f"&s->{prefix}_steps, {x});",
         ]
         return part
-    if is_identity(op):
-        part.step.append(f"{y} = {x};")
-        return part
     raise ConfigError("export.c", type(op).__name__, "an Oustaloup/refined filter or a GL operator")
 
 
-def _law_consts(name: str, loop: str, law: dict[str, Any]) -> str:
-    limits = law["limits"]
+def _law_consts(name: str, loop: str, law: Any, field_name: str) -> str:
+    """The constant ``NAME_law`` struct of one loop's :class:`PIDLaw` (scalar parameters)."""
+    dt = float(law.sample_time)
+    limits = law.output_limits
     lo, hi = limits if limits is not None else (0.0, 0.0)
-    mode = {"none": 0, "clamp": 1, "back_calculation": 2}[law["anti_windup"]]
+    mode = {"none": 0, "clamp": 1, "back_calculation": 2}[law.anti_windup]
+    # back-calculation factor dt / T_t (0 for the other modes)
+    aw_gain = 0.0
+    if law.anti_windup == "back_calculation":
+        aw_gain = scalar(f"{field_name}.tracking_time", dt / np.asarray(law.tracking_time))
+    values = [
+        scalar(f"{field_name}.{key}", getattr(law, key))
+        for key in ("kp", "ki", "kd", "derivative_filter")
+    ]
+    kp, ki, kd, tau = (c_literal(v) for v in values)
     return (
         f"static const {name}_law {name}_{loop}_law = {{\n"
-        f"    {c_literal(law['kp'])}, {c_literal(law['ki'])}, {c_literal(law['kd'])},\n"
-        f"    {c_literal(law['tau'])}, {c_literal(lo)}, {c_literal(hi)},\n"
-        f"    {c_literal(law['aw_gain'])}, {int(limits is not None)}, {mode}\n}};\n"
+        f"    {kp}, {ki}, {kd},\n"
+        f"    {tau}, {c_literal(lo)}, {c_literal(hi)},\n"
+        f"    {c_literal(aw_gain)}, {int(limits is not None)}, {mode}\n}};\n"
     )
 
 
@@ -332,20 +335,19 @@ def _channel_part(
     channel: Any, loop: str, name: str, dt: float, gl_samples: int | None
 ) -> tuple[_Part, bool]:
     """C fragments of one loop; returns the part and whether it takes anti-windup feedback."""
-    from agvtrack.control.fopid import FOPIDChannel
-    from agvtrack.control.neural import NeuralChannel
-    from agvtrack.control.pid import PIDChannel
+    from agvtrack.control.base import CHANNEL_MLP, CHANNEL_PID, compiled_law_of
 
     field_name = f"controller.{loop}"
     part = _Part()
     e, u = f"e_{loop}", f"u_{loop}"
-    if isinstance(channel, PIDChannel):
-        law = pid_law(channel, field_name, dt)
-        part.consts.append(_law_consts(name, loop, law))
+    kind = compiled_law_of(channel)
+    if kind == CHANNEL_PID:
+        law = channel_law(channel, field_name, dt)
+        part.consts.append(_law_consts(name, loop, law, field_name))
         part.state.append(f"{name}_law_state {loop};")
         part.reset.append(f"{name}_law_reset(&s->{loop});")
-        if isinstance(channel, FOPIDChannel):
-            op_i, op_d = fopid_operators(channel, field_name)
+        op_i, op_d = law.integral_operator, law.derivative_operator
+        if op_i is not None or op_d is not None:
             part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))
             part.add(_operator_part(op_d, f"{loop}_op_d", name, e, f"g_d_{loop}", gl_samples))
             part.step.append(
@@ -357,17 +359,18 @@ def _channel_part(
                 f"{u} = {name}_advance(&{name}_{loop}_law, &s->{loop}, {e}, {e}, {e});"
             )
         return part, True
-    if isinstance(channel, NeuralChannel):
+    if kind == CHANNEL_MLP:
         if channel.params is not None:
             raise ConfigError(
                 f"{field_name}.params", "per-member weights", "the network's own weights"
             )
         part.consts.append(_network_code(describe(channel.net), f"{name}_{loop}_net", static=True))
-        features = channel.features
-        if features.kind == "fopid":
-            fop = feature_fopid(features)
-            tau = scalar(f"{field_name}.features.derivative_filter", fop.derivative_filter)
-            op_i, op_d = fopid_operators(fop, f"{field_name}.features")
+        features_law = channel_law(channel.features, f"{field_name}.features", dt)
+        if features_law is not None:
+            tau = scalar(
+                f"{field_name}.features.derivative_filter", features_law.derivative_filter
+            )
+            op_i, op_d = features_law.integral_operator, features_law.derivative_operator
             part.state.append(f"{name}_law_state {loop};  /* integral and derivative features */")
             part.reset.append(f"{name}_law_reset(&s->{loop});")
             part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))

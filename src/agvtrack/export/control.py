@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import fopid_operators, is_identity, scalar, sos_state_space
+from agvtrack.export._adapters import channel_law, scalar, sos_state_space
 from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = ["LinearizedPlant", "linearize", "to_control"]
@@ -255,9 +255,11 @@ def _sos_ss(sos: np.ndarray, dt: float) -> Any:
 
 
 def _operator_ss(op: Any, dt: float, field: str) -> Any:
-    from agvtrack.fractional import GLStream, SOSFilter, lubich_weights
+    from agvtrack.fractional import GLStream, SOSFilter
 
     control = _control()
+    if op is None:  # the identity of an order-0 path
+        return control.ss([], [], [], [[1.0]], dt)
     if isinstance(op, SOSFilter):
         if op.sos.ndim != 2:
             raise ConfigError(field, "per-member filters", "one filter shared by the batch")
@@ -271,7 +273,7 @@ def _operator_ss(op: Any, dt: float, field: str) -> Any:
             )
         if np.ndim(op.alpha) != 0:
             raise ConfigError(field, "per-member GL orders", "one order shared by the batch")
-        w = lubich_weights(float(op.alpha), int(op.memory), op.order) * op.dt ** (-float(op.alpha))
+        w = op.weights()  # newest-sample weight first
         size = w.size
         # FIR: y_k = Σ_j w_j u_{k−j}; the state holds u_{k−1}, ..., u_{k−L+1}
         if size == 1:
@@ -281,8 +283,6 @@ def _operator_ss(op: Any, dt: float, field: str) -> Any:
         B[0, 0] = 1.0
         C = w[1:][None, :]
         return control.ss(A, B, C, [[w[0]]], dt)
-    if is_identity(op):
-        return control.ss([], [], [], [[1.0]], dt)
     raise ConfigError(field, type(op).__name__, "an Oustaloup/refined filter or a GL operator")
 
 
@@ -296,7 +296,8 @@ def _channel_ss(channel: Any, dt: float | None) -> Any:
             raise ConfigError("channel.sample_time", None, "a sample time [s]")
         if dt is not None and abs(dt - h) > 1e-12 * h:
             raise ConfigError("dt", dt, f"the channel's sample time {h} s (or unset)")
-        op_i, op_d = fopid_operators(channel, "channel")
+        law = channel_law(channel, "channel", h)
+        op_i, op_d = law.integral_operator, law.derivative_operator
         g_i = _operator_ss(op_i, h, "channel.integral_operator")
         g_d = _operator_ss(op_d, h, "channel.derivative_operator")
     else:
@@ -305,11 +306,12 @@ def _channel_ss(channel: Any, dt: float | None) -> Any:
         h = _finite("dt", dt, "s")
         if h <= 0:
             raise ConfigError("dt", dt, "a sample time > 0 [s]")
+        law = channel_law(channel, "channel", h)
         g_i = g_d = control.ss([], [], [], [[1.0]], h)
-    kp = scalar("channel.kp", channel.kp)
-    ki = scalar("channel.ki", channel.ki)
-    kd = scalar("channel.kd", channel.kd)
-    tau = scalar("channel.derivative_filter", channel.derivative_filter)
+    kp = scalar("channel.kp", law.kp)
+    ki = scalar("channel.ki", law.ki)
+    kd = scalar("channel.kd", law.kd)
+    tau = scalar("channel.derivative_filter", law.derivative_filter)
     integrator = control.ss(control.tf([ki * h, 0.0], [1.0, -1.0], h))
     differentiator = control.ss(control.tf([kd, -kd], [tau + h, -tau], h))
     proportional = control.ss([], [], [], [[kp]], h)

@@ -77,3 +77,14 @@ def closed_loop(controller, steps: int, actuator_limit: float = 10.0):
         for _ in range(4):  # explicit Euler substeps: the plant only has to be plausible here
             state = state + (dt / 4) * vehicle.derivative(state, applied)
     return np.array(inputs), np.array(outputs)
+
+
+def loop_nets() -> tuple[MLP, MLP]:
+    """The orientation and velocity networks of a neural two-loop controller."""
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(120, 3)) * [0.5, 0.5, 2.0]
+    orientation = MLP([3, 7, 1], seed=2).configure(X, X @ [40.0, 30.0, 10.0])
+    velocity = MLP([3, 10, 1], ["purelin", "tansig"], seed=3).configure(
+        X, np.tanh(X @ [0.3, 0.2, 0.1])
+    )
+    return orientation, velocity

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from export_cbuild import controller_runner, network_function
-from export_helpers import assert_close, closed_loop, make_network, test_inputs
+from export_helpers import assert_close, closed_loop, loop_nets, make_network, test_inputs
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -18,7 +18,6 @@ from agvtrack.control.pid import PIDChannel, PIDController
 from agvtrack.errors import ConfigError
 from agvtrack.export import to_c
 from agvtrack.export.c import c_literal
-from agvtrack.nn import MLP
 
 ACTUATOR = 10.0  # the actuator clips harder than the controllers' own 12 V limit
 
@@ -37,16 +36,6 @@ def test_network_c_restores_constant_output(tmp_path):
     to_c(net, tmp_path, "k")
     got = network_function(tmp_path, "k")(test_inputs(20), 3)
     np.testing.assert_array_equal(got[:, 1], -7.0)
-
-
-def loop_nets():
-    rng = np.random.default_rng(5)
-    X = rng.normal(size=(120, 3)) * [0.5, 0.5, 2.0]
-    orientation = MLP([3, 7, 1], seed=2).configure(X, X @ [40.0, 30.0, 10.0])
-    velocity = MLP([3, 10, 1], ["purelin", "tansig"], seed=3).configure(
-        X, np.tanh(X @ [0.3, 0.2, 0.1])
-    )
-    return orientation, velocity
 
 
 CONTROLLERS = {

@@ -1,21 +1,27 @@
-"""Export networks and controllers to where people use them: ONNX, C, MATLAB, python-control.
+"""Export networks and controllers to where people use them: ONNX, C, MATLAB, python-control,
+and back into the simulated loop.
 
-* :func:`to_onnx` — a float64 ONNX graph of an :class:`agvtrack.nn.MLP`, processing included
+* :func:`to_onnx` — an ONNX graph of an :class:`agvtrack.nn.MLP`, processing included
   (needs ``onnx``; run it with ``onnxruntime``; extra ``[export]``).
 * :func:`to_c` — dependency-free C99 ``NAME.c``/``NAME.h``: ``void NAME(const double *x,
-  double *y)`` for a network, a step function with explicit state for the PID, FOPID and neural
-  controllers.
+  double *y)`` for a network; for a controller (PID, FOPID, neural, Kanayama, LQR, the neural
+  tracker) a step function ``NAME_update(measurement, reference, state_in, voltages,
+  state_out)`` in float64 or float32.
+* :func:`load_c` / :func:`load_onnx` — an exported controller compiled (ctypes) or run
+  (onnxruntime) as a :class:`~agvtrack.control.base.Controller` for
+  :func:`agvtrack.sim.simulate`: software in the loop.
 * :func:`to_mat` — MATLAB-style fields (``IW``, ``LW``, ``b``, transfer functions, processing
   settings) in a ``.mat`` file for :func:`scipy.io.loadmat` and MATLAB.
 * :func:`to_control` — Oustaloup/refined filters, their discretisations, PID/FOPID channels and
   the linearised plant (:func:`linearize`) as python-control objects (extra ``[control]``).
 
-The optional packages (``onnx``, ``control``) are imported only when their exporter is called.
+The optional packages (``onnx``, ``onnxruntime``, ``control``) are imported only when needed.
 """
 
 from agvtrack.export.c import to_c
 from agvtrack.export.control import linearize, to_control
 from agvtrack.export.mat import to_mat
 from agvtrack.export.onnx import to_onnx
+from agvtrack.export.sil import load_c, load_onnx
 
-__all__ = ["linearize", "to_c", "to_control", "to_mat", "to_onnx"]
+__all__ = ["linearize", "load_c", "load_onnx", "to_c", "to_control", "to_mat", "to_onnx"]

@@ -43,6 +43,7 @@ is full.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from dataclasses import dataclass, field
@@ -57,7 +58,21 @@ from agvtrack.export._files import C_BANNER, check_destination, write_export
 from agvtrack.export._network import NetworkDescription, ProcessStep, describe
 from agvtrack.nn import MLP
 
-__all__ = ["c_literal", "to_c"]
+__all__ = [
+    "MANIFEST_KIND",
+    "MANIFEST_SUFFIX",
+    "PRECISIONS",
+    "c_literal",
+    "single_precision",
+    "to_c",
+]
+
+#: Arithmetic of the generated code.
+PRECISIONS = ("float64", "float32")
+#: ``NAME.agvtrack-c.json`` beside a controller's C files describes its interface (read by
+#: :func:`agvtrack.export.load_c`).
+MANIFEST_SUFFIX = ".agvtrack-c.json"
+MANIFEST_KIND = "c_controller_export"
 
 _C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _C_KEYWORDS = frozenset(
@@ -367,9 +382,7 @@ def _channel_part(
         part.consts.append(_network_code(describe(channel.net), f"{name}_{loop}_net", static=True))
         features_law = channel_law(channel.features, f"{field_name}.features", dt)
         if features_law is not None:
-            tau = scalar(
-                f"{field_name}.features.derivative_filter", features_law.derivative_filter
-            )
+            tau = scalar(f"{field_name}.features.derivative_filter", features_law.derivative_filter)
             op_i, op_d = features_law.integral_operator, features_law.derivative_operator
             part.state.append(f"{name}_law_state {loop};  /* integral and derivative features */")
             part.reset.append(f"{name}_law_reset(&s->{loop});")
@@ -538,7 +551,11 @@ def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tup
             "built from them; online adaptation is not exported)",
         )
     if not isinstance(controller, TwoLoopController):
-        raise ConfigError("controller", type(controller).__name__, "an MLP or a TwoLoopController")
+        raise ConfigError(
+            "controller",
+            type(controller).__name__,
+            "an MLP or a TwoLoopController, Kanayama, LQR or neural tracker controller",
+        )
     dt = float(controller.sample_time)
     N = name.upper()
     parts: dict[str, _Part] = {}
@@ -595,7 +612,123 @@ typedef struct {{
     pieces.append(f"\nvoid {name}_reset({name}_state *s)\n{{\n{reset_lines}\n}}\n")
     pieces.append(_applied_source(name, topology, takes_feedback))
     pieces.append(_step_source(name, parts, topology, limit))
+    pieces.append(_TWO_LOOP_UPDATE.format(n=name, pad=" " * (len(name) + 12)))
     return header, "".join(p for p in pieces if p)
+
+
+_UNIFORM = """
+/* The interface every exported controller shares:
+   measurement[{N}_N_MEASUREMENT] = x [m], y [m], theta [rad], v [m/s], omega [rad/s];
+   reference[{N}_N_REFERENCE] = x_r [m], y_r [m], theta_r [rad], v_r [m/s], omega_r [rad/s],
+   dv_r [m/s^2], domega_r [rad/s^2] at the same instant; voltages[2] = E_R, E_L [V].
+   One sample from state_in to state_out (the two may be the same object); returns 0, or -1
+   when the law cannot continue (outputs not written). */
+#define {N}_N_MEASUREMENT 5
+#define {N}_N_REFERENCE 7
+int {n}_update(const double *measurement, const double *reference, const {n}_state *state_in,
+{pad}double *voltages, {n}_state *state_out);
+
+/* sizeof({n}_state) [bytes], for callers that hold the state as raw memory. */
+unsigned long {n}_state_size(void);
+"""
+
+_TWO_LOOP_UPDATE = """
+int {n}_update(const double *measurement, const double *reference, const {n}_state *state_in,
+{pad}double *voltages, {n}_state *state_out)
+{{
+    double inputs[4];
+    if (state_out != state_in) *state_out = *state_in;
+    inputs[0] = reference[2];
+    inputs[1] = measurement[2];
+    inputs[2] = reference[3];
+    inputs[3] = measurement[3];
+    return {n}_step(state_out, inputs, voltages);
+}}
+
+unsigned long {n}_state_size(void)
+{{
+    return (unsigned long)sizeof({n}_state);
+}}
+"""
+
+
+def _uniform_prototypes(name: str) -> str:
+    return _UNIFORM.format(n=name, N=name.upper(), pad=" " * (len(name) + 12))
+
+
+def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
+    """Header and source of a position-aware law (Kanayama, LQR, the neural tracker)."""
+    from agvtrack.export._tracker_c import tracker_parts
+
+    N = name.upper()
+    helpers, body = tracker_parts(controller, kind, name, c_literal, _array)
+    dt = float(controller.sample_time)
+    header = f"""{C_BANNER} from agvtrack.control.{type(controller).__name__} "{controller.name}"; \
+do not edit. */
+#ifndef {N}_H
+#define {N}_H
+
+#define {N}_SAMPLE_TIME {c_literal(dt)}  /* [s]: call {name}_update at this period */
+#define {N}_N_OUTPUTS 2  /* E_R [V], E_L [V] */
+
+/* This law keeps no memory (C99 has no empty structs). */
+typedef struct {{
+    int unused;
+}} {name}_state;
+
+/* Set the state to its start value. */
+void {name}_reset({name}_state *s);
+
+/* The voltages an actuator actually applied after the last update (nothing to protect here:
+   the law has no integrator). */
+void {name}_applied({name}_state *s, const double *voltages);
+{_uniform_prototypes(name)}
+#endif
+"""
+    pad = " " * (len(name) + 12)
+    source = (
+        f"{C_BANNER}; the controller of {name}.h. */\n#include <math.h>\n\n"
+        f'#include "{name}.h"\n\n'
+        + helpers
+        + f"""
+void {name}_reset({name}_state *s)
+{{
+    s->unused = 0;
+}}
+
+void {name}_applied({name}_state *s, const double *voltages)
+{{
+    (void)s;
+    (void)voltages;
+}}
+
+int {name}_update(const double *measurement, const double *reference, const {name}_state *state_in,
+{pad}double *voltages, {name}_state *state_out)
+{{
+{body}
+    if (state_out != state_in) *state_out = *state_in;
+    return 0;
+}}
+
+unsigned long {name}_state_size(void)
+{{
+    return (unsigned long)sizeof({name}_state);
+}}
+"""
+    )
+    return header, source
+
+
+_MATH_FUNCTIONS = ("atan2", "cos", "fabs", "sin", "sqrt", "tanh", "exp")
+_DOUBLE_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:e[+-]?\d+)?|\d+e[+-]?\d+)(?![\w.])")
+
+
+def single_precision(text: str) -> str:
+    """The float32 variant of generated C: ``float`` for ``double``, ``f`` literals and the
+    ``float`` functions of ``<math.h>`` (``sinf``, ``tanhf``, ...)."""
+    text = re.sub(r"\bdouble\b", "float", text)
+    text = re.sub(r"\b(" + "|".join(_MATH_FUNCTIONS) + r")\(", r"\1f(", text)
+    return _DOUBLE_LITERAL.sub(r"\1f", text)
 
 
 def _controller_header(controller: Any, name: str, parts: dict, max_states: int) -> str:
@@ -632,7 +765,7 @@ int {name}_step({name}_state *s, const double *inputs, double *outputs);
 
 /* The voltages an actuator actually applied after the last step (anti-windup). */
 void {name}_applied({name}_state *s, const double *voltages);
-
+{_uniform_prototypes(name)}
 #endif
 """
 
@@ -705,15 +838,16 @@ def to_c(
     name: str | None = None,
     *,
     gl_samples: int | None = None,
+    precision: str = "float64",
     force: bool = False,
 ) -> tuple[Path, Path]:
     """Write ``NAME.h`` and ``NAME.c``: a network function or a controller step function.
 
     Parameters
     ----------
-    net_or_controller : MLP or TwoLoopController
-        A network, or a PID, FOPID or neural two-loop controller (scalar gains, one filter for
-        the batch, no per-member weights).
+    net_or_controller : MLP or Controller
+        A network, a PID, FOPID or neural two-loop controller, a Kanayama or LQR controller or
+        the neural tracker (scalar gains, one filter for the batch, no per-member weights).
     folder : path-like
         Folder for the two files (created if needed).
     name : str, optional
@@ -722,6 +856,9 @@ def to_c(
     gl_samples : int, optional
         History length [samples] of full-memory Grünwald–Letnikov operators (required only for
         them; memory ``8·gl_samples`` bytes per operator).
+    precision : {"float64", "float32"}
+        Arithmetic of the generated code: ``double`` (default) or ``float`` throughout (types,
+        constants rounded to float, the ``float`` functions of ``<math.h>``).
     force : bool
         Replace existing ``NAME.c``/``NAME.h`` that agvtrack did not write.
 
@@ -757,10 +894,41 @@ def to_c(
         raise ConfigError("folder", str(folder), "a folder for NAME.c and NAME.h")
     header_path = check_destination(folder / f"{name}.h", "c", force, "name")
     source_path = check_destination(folder / f"{name}.c", "c", force, "name")
+    if precision not in PRECISIONS:
+        raise ConfigError("precision", precision, f"one of {list(PRECISIONS)}")
+    from agvtrack.control.base import compiled_law_of
+    from agvtrack.export._tracker_c import TRACKER_LAWS
+
+    manifest = None
     if isinstance(net_or_controller, MLP):
         header, source = _network_files(net_or_controller, name)
     else:
-        header, source = _controller_files(net_or_controller, name, gl_samples)
+        kind = compiled_law_of(net_or_controller)
+        if kind in TRACKER_LAWS:
+            header, source = _tracker_files(net_or_controller, kind, name)
+        else:
+            header, source = _controller_files(net_or_controller, name, gl_samples)
+            kind = "two_loop"
+        manifest_path = check_destination(folder / f"{name}{MANIFEST_SUFFIX}", "c", force, "name")
+        manifest = {
+            "schema_version": 1,
+            "kind": MANIFEST_KIND,
+            "name": name,
+            "law": kind,
+            "controller": type(net_or_controller).__name__,
+            "precision": precision,
+            "sample_time": float(net_or_controller.sample_time),
+            "n_measurement": 5,
+            "n_reference": 7,
+            "n_preview": 0,
+            "source": source_path.name,
+            "header": header_path.name,
+        }
+    if precision == "float32":
+        header, source = single_precision(header), single_precision(source)
     write_export(header_path, header.encode("utf-8"), "c")
     write_export(source_path, source.encode("utf-8"), "c")
+    if manifest is not None:
+        text = json.dumps(manifest, indent=2) + "\n"
+        write_export(manifest_path, text.encode("utf-8"), "c")
     return header_path, source_path

@@ -1,0 +1,290 @@
+"""C99 of the position-aware laws: Kanayama, LQR and the neural tracker, read from their
+public ``law()`` descriptors and the model's public matrices.
+
+Each law is written as one function ``NAME_update(measurement, reference, state_in, voltages,
+state_out)`` (see :mod:`agvtrack.export.c` for the interface shared by every exported
+controller). The three laws here have no memory: their ``NAME_state`` holds one unused member
+(C99 has no empty structs) so the calling code is the same as for a stateful law.
+
+The arithmetic follows the Python laws step by step (the computed torque of
+:func:`agvtrack.control._model_based.computed_torques` and
+:meth:`agvtrack.vehicle.Vehicle.voltages_for_torques`), so the voltages agree with Python to
+round-off.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agvtrack.errors import ConfigError
+from agvtrack.export._adapters import scalar
+
+__all__ = ["TRACKER_LAWS", "model_constants", "tracker_parts"]
+
+#: ``compiled_law`` of the controllers this module writes.
+TRACKER_LAWS = ("kanayama", "lqr", "nn_tracker")
+
+
+def model_constants(model: Any, field_name: str) -> dict[str, float]:
+    """The computed-torque constants of a scalar :class:`~agvtrack.vehicle.Vehicle`, from its
+    public matrices and :meth:`~agvtrack.vehicle.Vehicle.constants`."""
+    if model.params.is_batched:
+        raise ConfigError(
+            f"{field_name}.vehicle_params", "per-member parameters", "one scalar model"
+        )
+    mass = np.asarray(model.mass_matrix(), float)
+    friction = np.asarray(model.friction_matrix(), float)
+    input_inverse = np.linalg.inv(np.asarray(model.input_matrix(), float))
+    c = model.constants()
+    return {
+        "M11": mass[0, 0],
+        "M22": mass[1, 1],
+        "MA": scalar(f"{field_name}.coriolis_mass", c.coriolis_mass),
+        "D11": friction[0, 0],
+        "D22": friction[1, 1],
+        "BI00": input_inverse[0, 0],
+        "BI01": input_inverse[0, 1],
+        "BI10": input_inverse[1, 0],
+        "BI11": input_inverse[1, 1],
+        "HALF_TRACK": scalar(f"{field_name}.half_track", c.half_track),
+        "INV_R": scalar(f"{field_name}.inv_wheel_radius", c.inv_wheel_radius),
+        "NKM": scalar(f"{field_name}.torque_per_ampere", c.torque_per_ampere),
+        "NKB": scalar(f"{field_name}.backemf_per_wheel_speed", c.backemf_per_wheel_speed),
+        "N2BM": scalar(f"{field_name}.reflected_motor_friction", c.reflected_motor_friction),
+        "RA": scalar(f"{field_name}.armature_resistance", c.armature_resistance),
+    }
+
+
+_TORQUE = """
+/* Computed torque through the motors at the velocities q = (v, w) for the accelerations a:
+   tau = Binv [M a + C(q) q + F q], then the motor inverse at the wheel speeds of q
+   (agvtrack.control._model_based.computed_torques, Vehicle.voltages_for_torques). */
+static void {n}_torque_voltages(const double *q, const double *a, double *voltages)
+{{
+    double g0, g1, tau_r, tau_l, lw, phi_r, phi_l;
+    g0 = {N}_M11 * a[0] + (-({N}_MA * q[1])) * q[1] + {N}_D11 * q[0];
+    g1 = {N}_M22 * a[1] + ({N}_MA * q[1]) * q[0] + {N}_D22 * q[1];
+    tau_r = {N}_BI00 * g0 + {N}_BI01 * g1;
+    tau_l = {N}_BI10 * g0 + {N}_BI11 * g1;
+    lw = q[1] * {N}_HALF_TRACK;
+    phi_r = (q[0] + lw) * {N}_INV_R;
+    phi_l = (q[0] - lw) * {N}_INV_R;
+    voltages[0] = {N}_RA * ((tau_r + {N}_N2BM * phi_r) / {N}_NKM) + {N}_NKB * phi_r;
+    voltages[1] = {N}_RA * ((tau_l + {N}_N2BM * phi_l) / {N}_NKM) + {N}_NKB * phi_l;
+}}
+
+/* Robot-frame errors (agvtrack.metrics.robot_frame_errors): along-track, cross-track [m],
+   wrapped heading [rad]. */
+static void {n}_frame_errors(const double *measurement, const double *reference, double *e)
+{{
+    double dx = reference[0] - measurement[0], dy = reference[1] - measurement[1];
+    double c = cos(measurement[2]), s = sin(measurement[2]);
+    double d = reference[2] - measurement[2];
+    e[0] = c * dx + s * dy;
+    e[1] = -s * dx + c * dy;
+    e[2] = atan2(sin(d), cos(d));
+}}
+"""
+
+_CLIP = """
+static double {n}_clip(double x, double lo, double hi)
+{{
+    return x < lo ? lo : (x > hi ? hi : x);
+}}
+"""
+
+
+def _define_block(prefix: str, values: dict[str, float], literal: Any) -> str:
+    return "".join(f"#define {prefix}_{key} {literal(v)}\n" for key, v in values.items())
+
+
+def _kanayama(controller: Any, n: str, N: str, literal: Any) -> tuple[str, list[str]]:
+    law = controller.law()
+    gains = {
+        key.upper(): scalar(f"controller.{key}", getattr(law, key))
+        for key in ("kx", "ky", "ktheta", "k4")
+    }
+    consts = _define_block(N, gains, literal)
+    body = [
+        "double e[3], c3, s3, vr, wr, dvr, dwr, v, w, v_c, w_c, de1, de2, de3, dv_c, dw_c;",
+        "double q[2], a[2];",
+        f"{n}_frame_errors(measurement, reference, e);",
+        "vr = reference[3]; wr = reference[4]; dvr = reference[5]; dwr = reference[6];",
+        "v = measurement[3]; w = measurement[4];",
+        "c3 = cos(e[2]);",
+        "s3 = sin(e[2]);",
+        f"v_c = vr * c3 + {N}_KX * e[0];",
+        f"w_c = wr + vr * ({N}_KY * e[1] + {N}_KTHETA * s3);",
+        "de1 = w * e[1] - v + vr * c3;",
+        "de2 = -w * e[0] + vr * s3;",
+        "de3 = wr - w;",
+        f"dv_c = dvr * c3 - vr * s3 * de3 + {N}_KX * de1;",
+        f"dw_c = dwr + dvr * ({N}_KY * e[1] + {N}_KTHETA * s3)"
+        f" + vr * ({N}_KY * de2 + {N}_KTHETA * c3 * de3);",
+        "q[0] = v; q[1] = w;",
+        f"a[0] = dv_c + {N}_K4 * (v_c - v);",
+        f"a[1] = dw_c + {N}_K4 * (w_c - w);",
+        f"{n}_torque_voltages(q, a, voltages);",
+    ]
+    return consts, body
+
+
+def _feedforward(n: str) -> list[str]:
+    """Statements of the feed-forward at the reference velocities into ``voltages``."""
+    return [
+        "q_r[0] = reference[3]; q_r[1] = reference[4];",
+        "a_r[0] = reference[5]; a_r[1] = reference[6];",
+        f"{n}_torque_voltages(q_r, a_r, voltages);",
+    ]
+
+
+def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str, list[str]]:
+    law = controller.law()
+    if law.n_errors != 5:
+        raise ConfigError(
+            "controller.vehicle_params",
+            "armature inductance (7 error states)",
+            "a model without inductance (5 error states) for the C export",
+        )
+    if np.unique(law.member_index).size != 1:
+        raise ConfigError("controller", "per-member weights", "one design for the batch")
+    table = np.asarray(law.gain_table, float)[int(law.member_index[0])]  # (n_v, n_w, 2, 5)
+    speeds = np.asarray(law.speeds, float)
+    yaw_rates = np.asarray(law.yaw_rates, float)
+    n_v, n_w = table.shape[:2]
+    consts = (
+        f"#define {N}_N_SPEEDS {n_v}\n#define {N}_N_YAW_RATES {n_w}\n"
+        + _define_block(
+            N,
+            {
+                "SPEED_FIRST": speeds[0],
+                "SPEED_LAST": speeds[-1],
+                "SPEED_STEP": speeds[1] - speeds[0],
+                "YAW_RATE_FIRST": yaw_rates[0],
+                "YAW_RATE_LAST": yaw_rates[-1],
+                "YAW_RATE_STEP": yaw_rates[1] - yaw_rates[0],
+            },
+            literal,
+        )
+        + "/* gains [speed][yaw rate][voltage][error], V per error unit */\n"
+        + array(f"{n}_gains", table)
+    )
+    body = [
+        "double e[3], z[5], q_r[2], a_r[2], sv, sw, fv, fw, tv, tw, k;",
+        "long iv, iw;",
+        "int i, j;",
+        f"{n}_frame_errors(measurement, reference, e);",
+        "z[0] = e[0]; z[1] = e[1]; z[2] = e[2];",
+        "z[3] = reference[3] - measurement[3];",
+        "z[4] = reference[4] - measurement[4];",
+        *_feedforward(n),
+        "/* bilinear interpolation of the gain table, scheduling variables clamped */",
+        f"sv = {n}_clip(reference[3], {N}_SPEED_FIRST, {N}_SPEED_LAST);",
+        f"sw = {n}_clip(reference[4], {N}_YAW_RATE_FIRST, {N}_YAW_RATE_LAST);",
+        f"fv = (sv - {N}_SPEED_FIRST) / {N}_SPEED_STEP;",
+        f"fw = (sw - {N}_YAW_RATE_FIRST) / {N}_YAW_RATE_STEP;",
+        "iv = (long)fv;",
+        "iw = (long)fw;",
+        f"if (iv > {N}_N_SPEEDS - 2) iv = {N}_N_SPEEDS - 2;",
+        f"if (iw > {N}_N_YAW_RATES - 2) iw = {N}_N_YAW_RATES - 2;",
+        "tv = fv - (double)iv;",
+        "tw = fw - (double)iw;",
+        "for (i = 0; i < 2; ++i) {",
+        "    double u = 0.0;",
+        "    for (j = 0; j < 5; ++j) {",
+        f"        k = (1 - tv) * (1 - tw) * {n}_gain(iv, iw, i, j)"
+        f" + tv * (1 - tw) * {n}_gain(iv + 1, iw, i, j)",
+        f"            + (1 - tv) * tw * {n}_gain(iv, iw + 1, i, j)"
+        f" + tv * tw * {n}_gain(iv + 1, iw + 1, i, j);",
+        "        u += k * z[j];",
+        "    }",
+        "    voltages[i] = voltages[i] - u;",
+        "}",
+    ]
+    gain_fn = (
+        f"\nstatic double {n}_gain(long iv, long iw, int i, int j)\n{{\n"
+        f"    return {n}_gains[((iv * {N}_N_YAW_RATES + iw) * 2 + i) * 5 + j];\n}}\n"
+    )
+    return consts + gain_fn, body
+
+
+def _nn_tracker(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str, list[str]]:
+    law = controller.law()
+    weights = np.asarray(law.weights, float)
+    if weights.shape[0] != 1:
+        raise ConfigError("controller.theta", "per-member weights", "one weight vector")
+    if len(law.layer_sizes) != 3:
+        raise ConfigError("controller.net", law.layer_sizes, "(n_inputs, hidden, 2)")
+    n_in, hidden, n_out = law.layer_sizes
+    (w1, w2), (b1, b2) = controller.net.unpack(weights[0])
+    scales = np.asarray(law.feature_scales, float)
+    consts = (
+        f"#define {N}_N_FEATURES {n_in}\n#define {N}_N_HIDDEN {hidden}\n"
+        f"#define {N}_OUTPUT_SCALE {literal(law.output_scale)}  /* V per network output */\n"
+        + array(f"{n}_feature_scales", scales)
+        + array(f"{n}_w1", w1)  # (hidden, n_in) row-major
+        + array(f"{n}_b1", b1)
+        + array(f"{n}_w2", w2)  # (2, hidden)
+        + array(f"{n}_b2", b2)
+    )
+    body = [
+        "double e[3], raw[" + str(n_in) + "], f[" + str(n_in) + "], h[" + str(hidden) + "];",
+        "double q_r[2], a_r[2], c[2];",
+        "int k, j;",
+        f"{n}_frame_errors(measurement, reference, e);",
+        *_feedforward(n),
+        "/* features: e1, e2, sin e3, 1 - cos e3, v_d, w_d, v - v_d, w - w_d, each scaled */",
+        "raw[0] = e[0]; raw[1] = e[1]; raw[2] = sin(e[2]); raw[3] = 1.0 - cos(e[2]);",
+        "raw[4] = reference[3]; raw[5] = reference[4];",
+        "raw[6] = measurement[3] - reference[3]; raw[7] = measurement[4] - reference[4];",
+        f"for (k = 0; k < {N}_N_FEATURES; ++k) f[k] = raw[k] / {n}_feature_scales[k];",
+        f"for (k = 0; k < {N}_N_HIDDEN; ++k) {{",
+        "    double s = 0.0;",
+        f"    for (j = 0; j < {N}_N_FEATURES; ++j) s += {n}_w1[k * {N}_N_FEATURES + j] * f[j];",
+        f"    h[k] = tanh(s + {n}_b1[k]);",
+        "}",
+        f"for (k = 0; k < {n_out}; ++k) {{",
+        "    double s = 0.0;",
+        f"    for (j = 0; j < {N}_N_HIDDEN; ++j) s += {n}_w2[k * {N}_N_HIDDEN + j] * h[j];",
+        f"    c[k] = {N}_OUTPUT_SCALE * (s + {n}_b2[k]);",
+        "}",
+        "/* mix: (speed, difference) corrections onto (E_R, E_L) */",
+        "voltages[0] = voltages[0] + (c[0] + c[1]);",
+        "voltages[1] = voltages[1] + (c[0] - c[1]);",
+    ]
+    if n_in != 8 or n_out != 2:
+        raise ConfigError("controller.net", law.layer_sizes, "(8, hidden, 2)")
+    return consts, body
+
+
+def tracker_parts(
+    controller: Any, kind: str, name: str, literal: Any, array: Any
+) -> tuple[str, str]:
+    """``(constants and helpers, body of NAME_update)`` of a position-aware law.
+
+    ``literal`` and ``array`` write a C number and a constant array (of
+    :mod:`agvtrack.export.c`).
+    """
+    N = name.upper()
+    if kind == "kanayama":
+        consts, body = _kanayama(controller, name, N, literal)
+    elif kind == "lqr":
+        consts, body = _lqr(controller, name, N, literal, array)
+    else:
+        consts, body = _nn_tracker(controller, name, N, literal, array)
+    law = controller.law()
+    model = model_constants(law.model, "controller")
+    limit = law.voltage_limit
+    helpers = _define_block(N, model, literal) + consts
+    helpers += _TORQUE.format(n=name, N=N)
+    if limit is not None or kind == "lqr":
+        helpers += _CLIP.format(n=name)
+    if limit is not None:
+        lim = literal(limit)
+        body += [
+            f"voltages[0] = {name}_clip(voltages[0], -{lim}, {lim});",
+            f"voltages[1] = {name}_clip(voltages[1], -{lim}, {lim});",
+        ]
+    return helpers, "\n".join(f"    {line}" for line in body)

@@ -1,0 +1,139 @@
+"""Software in the loop: the exported C (and ONNX) artefact drives the simulated plant.
+
+On a 10 s lemniscate from a start offset, with the actuator clipping at 24 V, the closed loop of
+the loaded artefact must match the Python controller's: to 1e-9 m in float64, and within the
+float32 bound of each controller (measured, documented in docs/export.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from export_cbuild import compiler
+from export_helpers import loop_nets
+
+from agvtrack.control.base import TwoLoopController
+from agvtrack.control.fopid import FOPIDController
+from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.lqr import LQRController
+from agvtrack.control.neural import NeuralController
+from agvtrack.control.nn_tracker import NNTrackerController
+from agvtrack.control.pid import PIDChannel, PIDController
+from agvtrack.errors import ConfigError
+from agvtrack.export import load_c, to_c
+from agvtrack.sim import simulate
+from agvtrack.trajectory import Lemniscate
+from agvtrack.vehicle import Vehicle
+
+SUPPLY = 24.0  # [V], the actuator limit of the closed loop
+FLOAT64_BOUND = 1e-9  # [m]
+
+#: name -> (builder, float32 bound on the position difference [m], slow)
+#: The float32 bounds are about five times the largest difference measured (docs/export.md).
+CONTROLLERS = {
+    "pid": (lambda: PIDController.default("paper", voltage_limit=12.0), 3e-7, False),
+    "pid-mixer-back": (
+        lambda: PIDController.default("mixer", voltage_limit=12.0, anti_windup="back_calculation"),
+        2e-7,
+        True,
+    ),
+    "fopid": (lambda: FOPIDController.default("paper", voltage_limit=12.0), 3e-5, True),
+    "fopid-gl-short": (
+        lambda: FOPIDController.default(
+            "paper", voltage_limit=12.0, realization="gl", gl_memory=0.5, gl_order=2
+        ),
+        3e-7,
+        True,
+    ),
+    "nn-fopid-features": (lambda: NeuralController(*loop_nets(), voltage_limit=12.0), 3e-7, True),
+    "nn-delays": (lambda: NeuralController(*loop_nets(), features="delays"), 5e-8, True),
+    "kanayama": (lambda: KanayamaController(voltage_limit=20.0), 3e-8, False),
+    "lqr": (lambda: LQRController.default(None), 5e-8, True),
+    "nn_tracker": (lambda: NNTrackerController.from_file(None), 1.5e-7, False),
+}
+
+
+def closed_loop_positions(controller) -> np.ndarray:
+    """Positions ``(T, 2)`` [m] of the 10 s lemniscate run from a start offset at 24 V."""
+    result = simulate(
+        Vehicle(),
+        controller,
+        Lemniscate(),
+        duration=10.0,
+        pose_offset=np.array([0.15, -0.1, 0.2]),
+        voltage_limit=SUPPLY,
+        kernel="numpy",
+    )
+    assert not np.any(result.diverged)
+    return np.asarray(result.state)[..., :2]
+
+
+def _params():
+    for key, (_, _, slow) in CONTROLLERS.items():
+        for precision in ("float64", "float32"):
+            marks = [pytest.mark.slow] if slow or precision == "float32" else []
+            if key == "kanayama" and precision == "float32":
+                marks = []  # one float32 case stays in the fast tier
+            yield pytest.param(key, precision, marks=marks, id=f"{key}-{precision}")
+
+
+@pytest.mark.parametrize(("key", "precision"), list(_params()))
+def test_loaded_c_closes_the_loop_like_python(key, precision, tmp_path):
+    compiler()
+    build, float32_bound, _ = CONTROLLERS[key]
+    controller = build()
+    if isinstance(controller, LQRController):
+        controller.reset(1)  # the gain tables are built at reset
+    to_c(controller, tmp_path, "ctl", precision=precision)
+    loaded = load_c(tmp_path)
+    assert loaded.sample_time == controller.sample_time and loaded.precision == precision
+    want = closed_loop_positions(controller)
+    got = closed_loop_positions(loaded)
+    error = float(np.max(np.abs(got - want)))
+    bound = FLOAT64_BOUND if precision == "float64" else float32_bound
+    print(f"{key} {precision}: max position difference {error:.3g} m")
+    assert np.isfinite(error) and error <= bound
+    if precision == "float32":
+        assert error > 0.0  # the float32 code really runs in single precision
+
+
+def test_the_saturating_loop_feeds_the_applied_voltages_back(tmp_path):
+    """With the actuator clipping harder than the controller, the C anti-windup gets the applied
+    voltages through CompiledController.applied, as the Python channels do."""
+    compiler()
+    controller = TwoLoopController(
+        PIDChannel(kp=300.0, ki=400.0, kd=1.0, derivative_filter=0.02),
+        PIDChannel(kp=300.0, ki=400.0, anti_windup="back_calculation"),
+        topology="mixer",
+        voltage_limit=40.0,
+        name="hard",
+    )
+    to_c(controller, tmp_path)
+    want = closed_loop_positions(controller)
+    got = closed_loop_positions(load_c(tmp_path))
+    assert np.max(np.abs(got - want)) <= FLOAT64_BOUND
+
+
+def test_uniform_interface_in_every_header(tmp_path):
+    for key in ("pid", "kanayama", "nn_tracker"):
+        controller = CONTROLLERS[key][0]()
+        header, _ = to_c(controller, tmp_path / key, "law", precision="float32")
+        text = header.read_text()
+        assert (
+            "int law_update(const float *measurement, const float *reference, "
+            "const law_state *state_in,"
+        ) in text
+        assert "double" not in text
+
+
+def test_bad_requests(tmp_path):
+    with pytest.raises(ConfigError, match="precision"):
+        to_c(KanayamaController(), tmp_path, precision="float16")
+    with pytest.raises(ConfigError, match="folder"):
+        load_c(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match="name"):
+        load_c(tmp_path / "empty")
+    with pytest.raises(ConfigError, match="one weight vector"):
+        tracker = NNTrackerController.from_file(None)
+        to_c(NNTrackerController(tracker.net, theta=np.stack([tracker.theta[0]] * 2)), tmp_path)

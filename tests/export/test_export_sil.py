@@ -19,6 +19,7 @@ from agvtrack.control.lqr import LQRController
 from agvtrack.control.neural import NeuralController
 from agvtrack.control.nn_tracker import NNTrackerController
 from agvtrack.control.pid import PIDChannel, PIDController
+from agvtrack.control.pure_pursuit import PurePursuitController
 from agvtrack.errors import ConfigError
 from agvtrack.export import load_c, to_c
 from agvtrack.sim import simulate
@@ -50,6 +51,12 @@ CONTROLLERS = {
     "kanayama": (lambda: KanayamaController(voltage_limit=20.0), 3e-8, False),
     "lqr": (lambda: LQRController.default(None), 5e-8, True),
     "nn_tracker": (lambda: NNTrackerController.from_file(None), 1.5e-7, False),
+    "pure_pursuit-arc": (lambda: PurePursuitController.default(None), 5e-8, True),
+    "pure_pursuit-path": (
+        lambda: PurePursuitController.default(None, reference=Lemniscate(), voltage_limit=12.0),
+        3e-8,
+        False,
+    ),
 }
 
 

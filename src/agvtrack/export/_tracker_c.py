@@ -3,8 +3,10 @@ public ``law()`` descriptors and the model's public matrices.
 
 Each law is written as one function ``NAME_update(measurement, reference, state_in, voltages,
 state_out)`` (see :mod:`agvtrack.export.c` for the interface shared by every exported
-controller). The three laws here have no memory: their ``NAME_state`` holds one unused member
-(C99 has no empty structs) so the calling code is the same as for a stateful law.
+controller). Kanayama, LQR and the tracker have no memory: their ``NAME_state`` holds one
+unused member (C99 has no empty structs) so the calling code is the same as for a stateful law.
+Pure pursuit keeps its speed integrator, the last integrator step and command (anti-windup) and
+the sample count (the time, which indexes the table of the path it follows).
 
 The arithmetic follows the Python laws step by step (the computed torque of
 :func:`agvtrack.control._model_based.computed_torques` and
@@ -24,7 +26,7 @@ from agvtrack.export._adapters import scalar
 __all__ = ["TRACKER_LAWS", "model_constants", "tracker_parts"]
 
 #: ``compiled_law`` of the controllers this module writes.
-TRACKER_LAWS = ("kanayama", "lqr", "nn_tracker")
+TRACKER_LAWS = ("kanayama", "lqr", "nn_tracker", "pure_pursuit")
 
 
 def model_constants(model: Any, field_name: str) -> dict[str, float]:
@@ -259,16 +261,197 @@ def _nn_tracker(controller: Any, n: str, N: str, literal: Any, array: Any) -> tu
     return consts, body
 
 
+_LOOKAHEAD = """
+/* agvtrack.control.pure_pursuit.lookahead_point on the window (px, py) of {N}_N_WINDOW points */
+static void {n}_lookahead(const double *px, const double *py, double x, double y, double big_l,
+                          double *tx, double *ty)
+{{
+    double dist[{N}_N_WINDOW], arc, arc_nearest = 0.0, ax, ay, bx, by, aa, ab, bb_l, disc, sv;
+    int i, nearest = 0, j = -1, k = -1;
+    for (i = 0; i < {N}_N_WINDOW; ++i) {{
+        dist[i] = hypot(px[i] - x, py[i] - y);
+        if (dist[i] < dist[nearest]) nearest = i;
+    }}
+    for (i = nearest + 1; i < {N}_N_WINDOW; ++i) {{
+        if (dist[i] >= big_l && dist[i - 1] < big_l) {{
+            j = i;
+            break;
+        }}
+    }}
+    if (j > 0) {{
+        /* the segment p_(j-1) + s (p_j - p_(j-1)) meets the circle at its larger root */
+        ax = px[j] - px[j - 1];
+        ay = py[j] - py[j - 1];
+        bx = px[j - 1] - x;
+        by = py[j - 1] - y;
+        aa = ax * ax + ay * ay;
+        ab = ax * bx + ay * by;
+        bb_l = bx * bx + by * by - big_l * big_l;
+        disc = ab * ab - aa * bb_l;
+        sv = (-ab + sqrt(disc > 0.0 ? disc : 0.0)) / (aa > 0.0 ? aa : 1.0);
+        sv = sv < 0.0 ? 0.0 : (sv > 1.0 ? 1.0 : sv);
+        *tx = px[j - 1] + sv * ax;
+        *ty = py[j - 1] + sv * ay;
+        return;
+    }}
+    /* no crossing: the vertex an arc length L beyond the nearest one, or the window's end */
+    arc = 0.0;
+    for (i = 1; i < {N}_N_WINDOW; ++i) {{
+        arc += hypot(px[i] - px[i - 1], py[i] - py[i - 1]);
+        if (i == nearest) arc_nearest = arc;
+        if (i > nearest && arc - arc_nearest >= big_l) {{
+            k = i;
+            break;
+        }}
+    }}
+    if (k < 0) k = {N}_N_WINDOW - 1;
+    *tx = px[k];
+    *ty = py[k];
+}}
+"""
+
+
+def _pure_pursuit(
+    controller: Any, n: str, N: str, literal: Any, array: Any
+) -> tuple[str, list[str], dict[str, list[str]]]:
+    law = controller.law()
+    h = float(law.sample_time)
+    gains = {
+        key.upper(): scalar(f"controller.{key}", getattr(law, key))
+        for key in ("lookahead", "k_along", "kp_speed", "ki_speed", "k_yaw_rate")
+    }
+    tau = np.asarray(law.window_offsets, float)
+    consts = (
+        _define_block(N, gains, literal)
+        + f"#define {N}_SAMPLE_PERIOD {literal(h)}\n#define {N}_N_WINDOW {tau.size}\n"
+    )
+    window: list[str]
+    if law.reference is None:
+        consts += array(f"{n}_tau", tau)
+        window = [
+            "/* the reference sample extrapolated as an arc (pure_pursuit.arc_window) */",
+            "c = cos(reference[2]); sn = sin(reference[2]);",
+            f"for (i = 0; i < {N}_N_WINDOW; ++i) {{",
+            f"    double u = reference[4] * {n}_tau[i], half = 0.5 * u, dist = reference[3]"
+            f" * {n}_tau[i];",
+            "    double sinc = u != 0.0 ? sin(u) / u : 1.0;",
+            "    double sinc_half = half != 0.0 ? sin(half) / half : 1.0;",
+            "    double cosc = half * (sinc_half * sinc_half);",
+            "    px[i] = reference[0] + dist * (c * sinc - sn * cosc);",
+            "    py[i] = reference[1] + dist * (sn * sinc + c * cosc);",
+            "}",
+        ]
+    else:
+        steps = tau / h
+        stride = (tau[1] - tau[0]) / h
+        if not (
+            np.allclose(steps, np.round(steps), atol=1e-9) and abs(stride - round(stride)) < 1e-9
+        ):
+            raise ConfigError(
+                "controller.window",
+                list(controller.window),
+                "a window whose points fall on the controller's samples (for the path table)",
+            )
+        first, stride = int(round(steps[0])), int(round(stride))
+        duration = float(law.reference.duration)
+        n_table = int(round(duration / h)) + int(round(steps[-1])) - first + 1
+        times = (first + np.arange(n_table)) * h
+        sample = law.reference.sample(times)
+        table = np.stack(
+            (np.broadcast_to(sample.x, times.shape), np.broadcast_to(sample.y, times.shape)),
+            axis=-1,
+        )
+        consts += (
+            f"#define {N}_PATH_SAMPLES {n_table}  /* x, y [m] at t = ({first} + j) * "
+            f"{N}_SAMPLE_PERIOD, j = 0 .. {n_table - 1} */\n"
+            f"#define {N}_WINDOW_STRIDE {stride}\n"
+            f"/* the path it follows: {type(law.reference).__name__}, sampled every "
+            f"{h} s from {first * h} s to {(first + n_table - 1) * h} s */\n"
+            + array(f"{n}_path", table)
+        )
+        window = [
+            "/* the window of the path table around t = steps * SAMPLE_PERIOD */",
+            f"if (s->steps + ({N}_N_WINDOW - 1) * {N}_WINDOW_STRIDE >= {N}_PATH_SAMPLES)"
+            " return -1;",
+            f"for (i = 0; i < {N}_N_WINDOW; ++i) {{",
+            f"    long j = s->steps + i * {N}_WINDOW_STRIDE;",
+            f"    px[i] = {n}_path[2 * j];",
+            f"    py[i] = {n}_path[2 * j + 1];",
+            "}",
+        ]
+    body = [
+        f"double e[3], q[2], a[2], px[{N}_N_WINDOW], py[{N}_N_WINDOW], tx, ty, dx, dy, c, sn;",
+        "double lateral, d2, kappa, v_c, w_c, e_v;",
+        "int i;",
+        f"{n}_state *s = state_out;",
+        "if (state_out != state_in) *state_out = *state_in;",
+        f"{n}_frame_errors(measurement, reference, e);",
+        *window,
+        f"{n}_lookahead(px, py, measurement[0], measurement[1], {N}_LOOKAHEAD, &tx, &ty);",
+        "dx = tx - measurement[0];",
+        "dy = ty - measurement[1];",
+        "c = cos(measurement[2]); sn = sin(measurement[2]);",
+        "lateral = -sn * dx + c * dy;",
+        "d2 = dx * dx + dy * dy;",
+        "kappa = d2 > 0.0 ? 2.0 * lateral / d2 : 0.0;",
+        f"v_c = reference[3] + {N}_K_ALONG * e[0];",
+        "w_c = kappa * v_c;",
+        "e_v = v_c - measurement[3];",
+        f"s->increment = {N}_KI_SPEED * {N}_SAMPLE_PERIOD * e_v;",
+        "s->integral = s->integral + s->increment;",
+        f"a[0] = reference[5] + {N}_KP_SPEED * e_v + s->integral;",
+        f"a[1] = reference[6] + {N}_K_YAW_RATE * (w_c - measurement[4]);",
+        "q[0] = measurement[3]; q[1] = measurement[4];",
+        f"{n}_torque_voltages(q, a, voltages);",
+        "s->command[0] = voltages[0];",
+        "s->command[1] = voltages[1];",
+        "s->steps += 1;",
+    ]
+    state = {
+        "members": [
+            "double integral;  /* speed integrator [m/s^2] */",
+            "double increment;  /* its last step (undone by anti-windup) */",
+            "double command[2];  /* the last voltages before any limit [V] */",
+            "long steps;  /* samples since reset (the time, in periods) */",
+        ],
+        "reset": [
+            "s->integral = 0.0;",
+            "s->increment = 0.0;",
+            "s->command[0] = 0.0;",
+            "s->command[1] = 0.0;",
+            "s->steps = 0;",
+        ],
+        "applied": [
+            "/* undo the last integrator step where it pushed a clipped voltage further */",
+            "int high = voltages[0] < s->command[0] || voltages[1] < s->command[1];",
+            "int low = voltages[0] > s->command[0] || voltages[1] > s->command[1];",
+            "if ((high && s->increment > 0.0) || (low && s->increment < 0.0)) {",
+            "    s->integral = s->integral - s->increment;",
+            "    s->increment = 0.0;",
+            "}",
+        ],
+    }
+    return consts + _LOOKAHEAD.format(n=n, N=N), body, state
+
+
 def tracker_parts(
     controller: Any, kind: str, name: str, literal: Any, array: Any
-) -> tuple[str, str]:
-    """``(constants and helpers, body of NAME_update)`` of a position-aware law.
+) -> tuple[str, str, dict[str, list[str]]]:
+    """``(constants and helpers, body of NAME_update, state)`` of a position-aware law.
 
-    ``literal`` and ``array`` write a C number and a constant array (of
+    ``state`` holds the lines of the state struct's ``members``, of ``reset`` and of
+    ``applied``. ``literal`` and ``array`` write a C number and a constant array (of
     :mod:`agvtrack.export.c`).
     """
     N = name.upper()
-    if kind == "kanayama":
+    state: dict[str, list[str]] = {
+        "members": ["int unused;  /* this law keeps no memory (C99 has no empty structs) */"],
+        "reset": ["s->unused = 0;"],
+        "applied": ["(void)s;", "(void)voltages;  /* no integrator to protect */"],
+    }
+    if kind == "pure_pursuit":
+        consts, body, state = _pure_pursuit(controller, name, N, literal, array)
+    elif kind == "kanayama":
         consts, body = _kanayama(controller, name, N, literal)
     elif kind == "lqr":
         consts, body = _lqr(controller, name, N, literal, array)
@@ -287,4 +470,12 @@ def tracker_parts(
             f"voltages[0] = {name}_clip(voltages[0], -{lim}, {lim});",
             f"voltages[1] = {name}_clip(voltages[1], -{lim}, {lim});",
         ]
-    return helpers, "\n".join(f"    {line}" for line in body)
+        if kind == "pure_pursuit":
+            body += [
+                "if (voltages[0] != s->command[0] || voltages[1] != s->command[1])",
+                f"    {name}_applied(s, voltages);",
+            ]
+    if kind != "pure_pursuit":
+        body.append("if (state_out != state_in) *state_out = *state_in;")
+    body.append("return 0;")
+    return helpers, "\n".join(f"    {line}" for line in body), state

@@ -657,35 +657,40 @@ def _uniform_prototypes(name: str) -> str:
 
 
 def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
-    """Header and source of a position-aware law (Kanayama, LQR, the neural tracker)."""
+    """Header and source of a position-aware law (Kanayama, LQR, pure pursuit, the tracker)."""
     from agvtrack.export._tracker_c import tracker_parts
 
     N = name.upper()
-    helpers, body = tracker_parts(controller, kind, name, c_literal, _array)
+    helpers, body, state = tracker_parts(controller, kind, name, c_literal, _array)
     dt = float(controller.sample_time)
-    header = f"""{C_BANNER} from agvtrack.control.{type(controller).__name__} "{controller.name}"; \
-do not edit. */
+    members = "\n".join(f"    {line}" for line in state["members"])
+    reset = "\n".join(f"    {line}" for line in state["reset"])
+    applied = "\n".join(f"    {line}" for line in state["applied"])
+    kind_name = type(controller).__name__
+    header = f"""{C_BANNER} from agvtrack.control.{kind_name} "{controller.name}"; do not edit. */
 #ifndef {N}_H
 #define {N}_H
 
 #define {N}_SAMPLE_TIME {c_literal(dt)}  /* [s]: call {name}_update at this period */
 #define {N}_N_OUTPUTS 2  /* E_R [V], E_L [V] */
 
-/* This law keeps no memory (C99 has no empty structs). */
 typedef struct {{
-    int unused;
+{members}
 }} {name}_state;
 
 /* Set the state to its start value. */
 void {name}_reset({name}_state *s);
 
-/* The voltages an actuator actually applied after the last update (nothing to protect here:
-   the law has no integrator). */
+/* The voltages an actuator actually applied after the last update (anti-windup). */
 void {name}_applied({name}_state *s, const double *voltages);
 {_uniform_prototypes(name)}
 #endif
 """
     pad = " " * (len(name) + 12)
+    prototype = (
+        f"int {name}_update(const double *measurement, const double *reference, "
+        f"const {name}_state *state_in,\n{pad}double *voltages, {name}_state *state_out)"
+    )
     source = (
         f"{C_BANNER}; the controller of {name}.h. */\n#include <math.h>\n\n"
         f'#include "{name}.h"\n\n'
@@ -693,21 +698,17 @@ void {name}_applied({name}_state *s, const double *voltages);
         + f"""
 void {name}_reset({name}_state *s)
 {{
-    s->unused = 0;
+{reset}
 }}
 
 void {name}_applied({name}_state *s, const double *voltages)
 {{
-    (void)s;
-    (void)voltages;
+{applied}
 }}
 
-int {name}_update(const double *measurement, const double *reference, const {name}_state *state_in,
-{pad}double *voltages, {name}_state *state_out)
+{prototype}
 {{
 {body}
-    if (state_out != state_in) *state_out = *state_in;
-    return 0;
 }}
 
 unsigned long {name}_state_size(void)
@@ -719,7 +720,7 @@ unsigned long {name}_state_size(void)
     return header, source
 
 
-_MATH_FUNCTIONS = ("atan2", "cos", "fabs", "sin", "sqrt", "tanh", "exp")
+_MATH_FUNCTIONS = ("atan2", "cos", "exp", "fabs", "hypot", "sin", "sqrt", "tanh")
 _DOUBLE_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:e[+-]?\d+)?|\d+e[+-]?\d+)(?![\w.])")
 
 

@@ -100,3 +100,14 @@ def test_onnx_of_the_papers_networks_with_a_narrow_output_range(tmp_path):
         )
         X = test_inputs(100)
         assert_close(run_onnx(to_onnx(net, tmp_path / f"{make.__name__}.onnx"), X), net(X))
+
+
+def test_float32_onnx_network(network, tmp_path):
+    path = to_onnx(network, tmp_path / "net32.onnx", precision="float32")
+    model = onnx.load(str(path))
+    assert model.graph.input[0].type.tensor_type.elem_type == onnx.TensorProto.FLOAT
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    X = test_inputs()
+    got = session.run(None, {"x": X.astype(np.float32)})[0]
+    assert got.dtype == np.float32
+    assert_close(got.astype(float), network(X), rtol=1e-5)

@@ -21,7 +21,7 @@ from agvtrack.control.nn_tracker import NNTrackerController
 from agvtrack.control.pid import PIDChannel, PIDController
 from agvtrack.control.pure_pursuit import PurePursuitController
 from agvtrack.errors import ConfigError
-from agvtrack.export import load_c, to_c
+from agvtrack.export import load_c, load_onnx, to_c, to_onnx
 from agvtrack.sim import simulate
 from agvtrack.trajectory import Lemniscate
 from agvtrack.vehicle import Vehicle
@@ -144,3 +144,49 @@ def test_bad_requests(tmp_path):
     with pytest.raises(ConfigError, match="one weight vector"):
         tracker = NNTrackerController.from_file(None)
         to_c(NNTrackerController(tracker.net, theta=np.stack([tracker.theta[0]] * 2)), tmp_path)
+
+
+#: ONNX: name -> (builder, float32 bound [m]); measured differences in docs/export.md.
+ONNX_CONTROLLERS = {
+    key: (CONTROLLERS[key][0], CONTROLLERS[key][1]) for key in ("kanayama", "lqr", "nn_tracker")
+}
+
+
+def _onnx_params():
+    for key in ONNX_CONTROLLERS:
+        for precision in ("float64", "float32"):
+            fast = key == "kanayama" or (key == "nn_tracker" and precision == "float64")
+            marks = [] if fast else [pytest.mark.slow]
+            yield pytest.param(key, precision, marks=marks, id=f"{key}-{precision}")
+
+
+@pytest.mark.parametrize(("key", "precision"), list(_onnx_params()))
+def test_loaded_onnx_closes_the_loop_like_python(key, precision, tmp_path):
+    pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime")
+    build, float32_bound = ONNX_CONTROLLERS[key]
+    controller = build()
+    if isinstance(controller, LQRController):
+        controller.reset(1)
+    path = to_onnx(controller, tmp_path / "ctl.onnx", precision=precision)
+    loaded = load_onnx(path)
+    assert loaded.sample_time == controller.sample_time and loaded.precision == precision
+    want = closed_loop_positions(controller)
+    got = closed_loop_positions(loaded)
+    error = float(np.max(np.abs(got - want)))
+    bound = FLOAT64_BOUND if precision == "float64" else float32_bound
+    print(f"onnx {key} {precision}: max position difference {error:.3g} m")
+    assert np.isfinite(error) and error <= bound
+    if precision == "float32":
+        assert error > 0.0
+
+
+def test_onnx_refuses_what_it_cannot_write(tmp_path):
+    pytest.importorskip("onnx")
+    with pytest.raises(ConfigError, match="precision"):
+        to_onnx(KanayamaController(), tmp_path / "k.onnx", precision="float16")
+    with pytest.raises(ConfigError, match="controller"):
+        to_onnx(object(), tmp_path / "k.onnx")
+    (tmp_path / "net.onnx").write_bytes(b"not a model")
+    with pytest.raises(ConfigError, match="path"):
+        load_onnx(tmp_path / "net.onnx")

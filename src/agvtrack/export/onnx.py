@@ -1,4 +1,5 @@
-"""ONNX export of an :class:`agvtrack.nn.MLP`, processing included, in float64.
+"""ONNX export of an :class:`agvtrack.nn.MLP`, processing included, and of the position-aware
+controllers (:func:`controller_model`), in float64 or float32.
 
 The graph takes ``x`` of shape ``(N, n_inputs)`` in original units and returns ``y`` of shape
 ``(N, n_outputs)`` in original units, the same as ``net(x)``:
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,10 +29,12 @@ from agvtrack.export._files import check_destination, write_export
 from agvtrack.export._network import NetworkDescription, describe
 from agvtrack.nn import MLP
 
-__all__ = ["OPSET", "onnx_model", "to_onnx"]
+__all__ = ["OPSET", "PRECISIONS", "controller_model", "onnx_model", "to_onnx"]
 
 #: ONNX operator set the graph is written for (every operator used exists unchanged since).
 OPSET = 17
+#: Element types of the graphs.
+PRECISIONS = ("float64", "float32")
 
 
 def _onnx():
@@ -46,8 +50,9 @@ def _onnx():
 class _Graph:
     """Accumulates nodes and constant initialisers with unique names."""
 
-    def __init__(self, onnx) -> None:
+    def __init__(self, onnx, dtype: type = np.float64) -> None:
         self.onnx = onnx
+        self.dtype = np.dtype(dtype)
         self.nodes: list = []
         self.initializers: list = []
         self._count = 0
@@ -59,7 +64,7 @@ class _Graph:
     def const(self, stem: str, value: np.ndarray) -> str:
         name = self.name(stem)
         arr = np.asarray(value)
-        arr = arr.astype(np.int64 if arr.dtype.kind in "iu" else np.float64)
+        arr = arr.astype(np.int64 if arr.dtype.kind in "iu" else self.dtype)
         self.initializers.append(self.onnx.numpy_helper.from_array(arr, name))
         return name
 
@@ -71,9 +76,9 @@ class _Graph:
         return out
 
 
-def _build(desc: NetworkDescription, graph_name: str):
+def _build(desc: NetworkDescription, graph_name: str, dtype: type = np.float64):
     onnx = _onnx()
-    g = _Graph(onnx)
+    g = _Graph(onnx, dtype)
     a = "x"
     for s in desc.input_steps:
         if s.name == "removeconstantrows":
@@ -109,25 +114,32 @@ def _build(desc: NetworkDescription, graph_name: str):
             a = g.op("Div", [a, g.const("out_gain", s.gain)], "out_scaled")
             a = g.op("Add", [a, g.const("out_xoffset", s.xoffset)], "out_raw")
     g.nodes.append(onnx.helper.make_node("Identity", [a], ["y"], name="y_Identity"))
-    double = onnx.TensorProto.DOUBLE
+    elem = onnx.TensorProto.DOUBLE if g.dtype == np.float64 else onnx.TensorProto.FLOAT
     graph = onnx.helper.make_graph(
         g.nodes,
         graph_name,
-        [onnx.helper.make_tensor_value_info("x", double, ["N", desc.n_inputs])],
-        [onnx.helper.make_tensor_value_info("y", double, ["N", desc.n_outputs])],
+        [onnx.helper.make_tensor_value_info("x", elem, ["N", desc.n_inputs])],
+        [onnx.helper.make_tensor_value_info("y", elem, ["N", desc.n_outputs])],
         initializer=g.initializers,
     )
+    return _checked_model(onnx, graph)
+
+
+def _checked_model(onnx, graph, metadata: dict[str, str] | None = None):
+    """A checked model of ``graph`` for :data:`OPSET`, with ``metadata`` properties."""
     model = onnx.helper.make_model(
         graph,
         producer_name="agvtrack",
         opset_imports=[onnx.helper.make_opsetid("", OPSET)],
     )
     model.ir_version = 8  # the IR of opset 17; readable by every onnxruntime since 1.13
+    if metadata:
+        onnx.helper.set_model_props(model, metadata)
     onnx.checker.check_model(model, full_check=True)
     return model
 
 
-def onnx_model(net: MLP, graph_name: str = "agvtrack_mlp"):
+def onnx_model(net: MLP, graph_name: str = "agvtrack_mlp", precision: str = "float64"):
     """The network as an in-memory, checked ``onnx.ModelProto`` (float64, processing included).
 
     Parameters
@@ -136,27 +148,78 @@ def onnx_model(net: MLP, graph_name: str = "agvtrack_mlp"):
         A configured (or explicitly built) network.
     graph_name : str
         Name of the ONNX graph.
+    precision : {"float64", "float32"}
+        Element type of the graph's tensors and constants.
 
     Returns
     -------
     onnx.ModelProto
-        Input ``x`` ``(N, n_inputs)``, output ``y`` ``(N, n_outputs)``, both double, in the
-        network's original units.
+        Input ``x`` ``(N, n_inputs)``, output ``y`` ``(N, n_outputs)``, double (or float), in
+        the network's original units.
     """
-    return _build(describe(net), graph_name)
+    return _build(describe(net), graph_name, _dtype(precision))
 
 
-def to_onnx(net: MLP, path: str | os.PathLike[str], *, force: bool = False) -> Path:
-    """Write the network as a float64 ONNX model with its processing included.
+def _dtype(precision: str) -> type:
+    if precision not in PRECISIONS:
+        raise ConfigError("precision", precision, f"one of {list(PRECISIONS)}")
+    return np.float64 if precision == "float64" else np.float32
+
+
+def controller_model(controller, graph_name: str | None = None, precision: str = "float64"):
+    """A position-aware controller (Kanayama, LQR, the neural tracker) as a checked ONNX model.
+
+    Inputs ``measurement`` ``(B, 5)`` = ``[x, y, θ, v, ω]`` [m, m, rad, m/s, rad/s] and
+    ``reference`` ``(B, 7)`` = ``[x_r, y_r, θ_r, v_r, ω_r, v̇_r, ω̇_r]``; output ``voltages``
+    ``(B, 2)`` = ``[E_R, E_L]`` [V]. The metadata properties say what :func:`load_onnx`
+    needs (``kind``, ``name``, ``law``, ``sample_time``, ``precision``, ``n_state``).
+    """
+    from agvtrack.control.base import compiled_law_of
+    from agvtrack.export._onnx_laws import ONNX_LAWS, law_graph
+
+    onnx = _onnx()
+    dtype = _dtype(precision)
+    kind = compiled_law_of(controller)
+    if kind not in ONNX_LAWS:
+        raise ConfigError(
+            "controller",
+            type(controller).__name__,
+            "an agvtrack.nn.MLP or a Kanayama, LQR or neural tracker controller for ONNX",
+        )
+    name = str(controller.name)
+    graph = law_graph(onnx, controller, kind, dtype, graph_name or f"agvtrack_{kind}")
+    metadata = {
+        "kind": "agvtrack_controller",
+        "name": name,
+        "law": kind,
+        "controller": type(controller).__name__,
+        "sample_time": repr(float(controller.sample_time)),
+        "precision": precision,
+        "n_state": "0",
+    }
+    return _checked_model(onnx, graph, metadata)
+
+
+def to_onnx(
+    net: Any,
+    path: str | os.PathLike[str],
+    *,
+    precision: str = "float64",
+    force: bool = False,
+) -> Path:
+    """Write a network (processing included) or a controller's law as an ONNX model.
 
     Parameters
     ----------
-    net : MLP
-        The network.
+    net : MLP or Controller
+        The network, or a Kanayama, LQR or neural tracker controller (see
+        :func:`controller_model`; run it in the loop with :func:`agvtrack.export.load_onnx`).
     path : path-like
         Destination ``.onnx`` file; its record ``NAME.onnx.agvtrack.json`` is written beside
         it. An existing file is replaced only if it is an earlier, unchanged export of
         agvtrack (or with ``force=True``).
+    precision : {"float64", "float32"}
+        Element type of the graph.
     force : bool
         Replace an existing file of another kind.
 
@@ -183,6 +246,9 @@ def to_onnx(net: MLP, path: str | os.PathLike[str], *, force: bool = False) -> P
     True
     """
     path = check_destination(path, "onnx", force)
-    model = onnx_model(net)
+    if isinstance(net, MLP):
+        model = onnx_model(net, precision=precision)
+    else:
+        model = controller_model(net, precision=precision)
     write_export(path, model.SerializeToString(), "onnx")
     return path

@@ -97,3 +97,64 @@ def test_refuses_foreign_file_without_force(saved, tmp_path):
     assert forced.exit_code == 0
     again = invoke(path, "--format", "mat", "--out", out)  # an earlier export: replaced
     assert again.exit_code == 0
+
+
+def test_export_tracker_weights_to_c_runs_in_the_loop(tmp_path):
+    """The tracker's nn_tracker_weights JSON exports whole (features, feed-forward, network)."""
+    from importlib import resources
+
+    from agvtrack.control.nn_tracker import NNTrackerController
+    from agvtrack.export import load_c
+
+    weights = tmp_path / "tracker.json"
+    shipped = resources.files("agvtrack") / "data" / "nn_tracker.json"
+    weights.write_bytes(shipped.read_bytes())
+    folder = tmp_path / "c"
+    result = invoke(weights, "--format", "c", "--out", folder, "--precision", "float32")
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count("\n") == 1 and "float32" in result.stdout
+    assert "nn_tracker" in result.stdout
+    loaded = load_c(folder)
+    assert loaded.precision == "float32" and loaded.manifest["law"] == "nn_tracker"
+    assert loaded.sample_time == NNTrackerController.from_file(weights).sample_time
+
+
+@pytest.mark.parametrize("fmt", ["c", "onnx"])
+def test_export_controller_table(tmp_path, fmt):
+    if fmt == "onnx":
+        pytest.importorskip("onnx")
+    config = tmp_path / "kanayama.toml"
+    config.write_text('[controller]\nname = "kanayama"\nkx = 2.0\nvoltage_limit = 20.0\n')
+    out = tmp_path / ("k" if fmt == "c" else "k.onnx")
+    result = invoke(config, "--format", fmt, "--out", out)
+    assert result.exit_code == 0, result.output
+    assert "controller kanayama" in result.stdout and result.stdout.count("\n") == 1
+    if fmt == "c":
+        text = (out / "kanayama.c").read_text()
+        assert "#define KANAYAMA_KX 2.0" in text and "kanayama_update" in text
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ('[controller]\nname = "warp"\n', "controller.name: got 'warp'"),
+        ('[controller]\nname = "nmpc"\n', "controller: got 'NMPCController'"),
+        ('[controller]\nname = "kanayama"\nkx = "fast"\n', "controller.kx"),
+    ],
+)
+def test_bad_controller_tables(tmp_path, table, message):
+    config = tmp_path / "bad.toml"
+    config.write_text(table)
+    result = invoke(config, "--format", "c", "--out", tmp_path / "o")
+    assert result.exit_code == 2, result.output
+    assert message in result.stderr and result.stderr.count("\n") == 1
+    assert "Traceback" not in result.output
+
+
+def test_controllers_do_not_go_to_mat_or_bad_precisions(tmp_path):
+    config = tmp_path / "k.toml"
+    config.write_text('[controller]\nname = "kanayama"\n')
+    mat = invoke(config, "--format", "mat", "--out", tmp_path / "k.mat")
+    assert mat.exit_code == 2 and "--format: got 'mat'" in mat.stderr
+    bad = invoke(config, "--format", "c", "--out", tmp_path / "c", "--precision", "half")
+    assert bad.exit_code == 2 and "--precision: got 'half'" in bad.stderr

@@ -13,7 +13,7 @@ import numpy as np
 
 from agvtrack.errors import ConfigError
 
-__all__ = ["channel_law", "scalar", "sos_state_space"]
+__all__ = ["channel_law", "controller_law", "scalar", "sos_state_space"]
 
 
 def scalar(field_name: str, value: Any) -> float:
@@ -44,3 +44,16 @@ def sos_state_space(op: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]
         raise ConfigError("export", "per-member filters", "one filter shared by the batch")
     a, b, c, d = _cascade_state_space(sos)
     return np.asarray(a, float), np.asarray(b, float), np.asarray(c, float), float(d)
+
+
+def controller_law(controller: Any) -> Any:
+    """``controller.law()``; a ConfigError for a controller whose law needs a reset first (the
+    LQR builds its gain tables at ``reset``)."""
+    try:
+        return controller.law()
+    except RuntimeError:
+        raise ConfigError(
+            "controller",
+            f"{type(controller).__name__} before reset",
+            "a controller after reset(batch_size) (its law is built there)",
+        ) from None

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import scalar
+from agvtrack.export._adapters import controller_law, scalar
 from agvtrack.export._tracker_c import model_constants
 
 __all__ = ["ONNX_LAWS", "law_graph"]
@@ -142,7 +142,7 @@ def _torque_voltages(
 
 
 def _kanayama(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict):
-    law = controller.law()
+    law = controller_law(controller)
     kx, ky, kt, k4 = (
         scalar(f"controller.{key}", getattr(law, key)) for key in ("kx", "ky", "ktheta", "k4")
     )
@@ -161,7 +161,7 @@ def _kanayama(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: 
 
 
 def _nn_tracker(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict):
-    law = controller.law()
+    law = controller_law(controller)
     weights = np.asarray(law.weights, float)
     if weights.shape[0] != 1:
         raise ConfigError("controller.theta", "per-member weights", "one weight vector")
@@ -178,7 +178,7 @@ def _nn_tracker(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k
 
 
 def _lqr(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict):
-    law = controller.law()
+    law = controller_law(controller)
     if law.n_errors != 5:
         raise ConfigError(
             "controller.vehicle_params",
@@ -227,7 +227,7 @@ def law_graph(onnx: Any, controller: Any, kind: str, dtype: type, graph_name: st
     measurement, reference = Tensor(g, "measurement"), Tensor(g, "reference")
     m = [g.column(measurement, i) for i in range(5)]
     r = [g.column(reference, i) for i in range(7)]
-    law = controller.law()
+    law = controller_law(controller)
     constants = model_constants(law.model, "controller")
     build = {"kanayama": _kanayama, "lqr": _lqr, "nn_tracker": _nn_tracker}[kind]
     e_r, e_l = build(g, controller, m, r, constants)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import scalar
+from agvtrack.export._adapters import controller_law, scalar
 
 __all__ = ["TRACKER_LAWS", "model_constants", "tracker_parts"]
 
@@ -103,7 +103,7 @@ def _define_block(prefix: str, values: dict[str, float], literal: Any) -> str:
 
 
 def _kanayama(controller: Any, n: str, N: str, literal: Any) -> tuple[str, list[str]]:
-    law = controller.law()
+    law = controller_law(controller)
     gains = {
         key.upper(): scalar(f"controller.{key}", getattr(law, key))
         for key in ("kx", "ky", "ktheta", "k4")
@@ -143,7 +143,7 @@ def _feedforward(n: str) -> list[str]:
 
 
 def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str, list[str]]:
-    law = controller.law()
+    law = controller_law(controller)
     if law.n_errors != 5:
         raise ConfigError(
             "controller.vehicle_params",
@@ -213,7 +213,7 @@ def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str
 
 
 def _nn_tracker(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str, list[str]]:
-    law = controller.law()
+    law = controller_law(controller)
     weights = np.asarray(law.weights, float)
     if weights.shape[0] != 1:
         raise ConfigError("controller.theta", "per-member weights", "one weight vector")
@@ -314,7 +314,7 @@ static void {n}_lookahead(const double *px, const double *py, double x, double y
 def _pure_pursuit(
     controller: Any, n: str, N: str, literal: Any, array: Any
 ) -> tuple[str, list[str], dict[str, list[str]]]:
-    law = controller.law()
+    law = controller_law(controller)
     h = float(law.sample_time)
     gains = {
         key.upper(): scalar(f"controller.{key}", getattr(law, key))
@@ -457,7 +457,7 @@ def tracker_parts(
         consts, body = _lqr(controller, name, N, literal, array)
     else:
         consts, body = _nn_tracker(controller, name, N, literal, array)
-    law = controller.law()
+    law = controller_law(controller)
     model = model_constants(law.model, "controller")
     limit = law.voltage_limit
     helpers = _define_block(N, model, literal) + consts

@@ -554,7 +554,8 @@ def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tup
         raise ConfigError(
             "controller",
             type(controller).__name__,
-            "an MLP or a TwoLoopController, Kanayama, LQR or neural tracker controller",
+            "an MLP or a TwoLoopController (PID, FOPID, neural), a Kanayama, LQR, pure pursuit "
+            "or neural tracker controller",
         )
     dt = float(controller.sample_time)
     N = name.upper()

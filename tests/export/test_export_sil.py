@@ -104,10 +104,11 @@ def test_loaded_c_closes_the_loop_like_python(key, precision, tmp_path):
         assert error > 0.0  # the float32 code really runs in single precision
 
 
-def test_the_saturating_loop_feeds_the_applied_voltages_back(tmp_path):
-    """With the actuator clipping harder than the controller, the C anti-windup gets the applied
-    voltages through CompiledController.applied, as the Python channels do."""
-    compiler()
+@pytest.mark.parametrize("artefact", ["c", "onnx"])
+def test_the_saturating_loop_feeds_the_applied_voltages_back(tmp_path, artefact):
+    """With the actuator clipping harder than the controller, the artefact's anti-windup gets
+    the applied voltages (CompiledController.applied, OnnxController.applied), as the Python
+    channels do."""
     controller = TwoLoopController(
         PIDChannel(kp=300.0, ki=400.0, kd=1.0, derivative_filter=0.02),
         PIDChannel(kp=300.0, ki=400.0, anti_windup="back_calculation"),
@@ -115,10 +116,27 @@ def test_the_saturating_loop_feeds_the_applied_voltages_back(tmp_path):
         voltage_limit=40.0,
         name="hard",
     )
-    to_c(controller, tmp_path)
+    if artefact == "c":
+        compiler()
+        to_c(controller, tmp_path)
+        loaded = load_c(tmp_path)
+    else:
+        pytest.importorskip("onnxruntime")
+        loaded = load_onnx(to_onnx(controller, tmp_path / "hard.onnx"))
     want = closed_loop_positions(controller)
-    got = closed_loop_positions(load_c(tmp_path))
+    got = closed_loop_positions(loaded)
     assert np.max(np.abs(got - want)) <= FLOAT64_BOUND
+    # the actuator clipped: the run exercised the feedback of the applied voltages
+    run = simulate(
+        Vehicle(),
+        controller,
+        Lemniscate(),
+        duration=10.0,
+        pose_offset=np.array([0.15, -0.1, 0.2]),
+        voltage_limit=SUPPLY,
+        kernel="numpy",
+    )
+    assert np.mean(np.abs(np.asarray(run.voltages)) >= SUPPLY - 1e-12) > 0.01
 
 
 def test_uniform_interface_in_every_header(tmp_path):
@@ -148,14 +166,25 @@ def test_bad_requests(tmp_path):
 
 #: ONNX: name -> (builder, float32 bound [m]); measured differences in docs/export.md.
 ONNX_CONTROLLERS = {
-    key: (CONTROLLERS[key][0], CONTROLLERS[key][1]) for key in ("kanayama", "lqr", "nn_tracker")
+    key: (CONTROLLERS[key][0], CONTROLLERS[key][1])
+    for key in (
+        "pid",
+        "pid-mixer-back",
+        "fopid",
+        "fopid-gl-short",
+        "nn-fopid-features",
+        "nn-delays",
+        "kanayama",
+        "lqr",
+        "nn_tracker",
+    )
 }
 
 
 def _onnx_params():
     for key in ONNX_CONTROLLERS:
         for precision in ("float64", "float32"):
-            fast = key == "kanayama" or (key == "nn_tracker" and precision == "float64")
+            fast = key == "kanayama" or (key in ("nn_tracker", "pid") and precision == "float64")
             marks = [] if fast else [pytest.mark.slow]
             yield pytest.param(key, precision, marks=marks, id=f"{key}-{precision}")
 
@@ -187,6 +216,9 @@ def test_onnx_refuses_what_it_cannot_write(tmp_path):
         to_onnx(KanayamaController(), tmp_path / "k.onnx", precision="float16")
     with pytest.raises(ConfigError, match="controller"):
         to_onnx(object(), tmp_path / "k.onnx")
+    full_memory = FOPIDController.default("paper", realization="gl")
+    with pytest.raises(ConfigError, match="short memory"):
+        to_onnx(full_memory, tmp_path / "gl.onnx")
     (tmp_path / "net.onnx").write_bytes(b"not a model")
     with pytest.raises(ConfigError, match="path"):
         load_onnx(tmp_path / "net.onnx")

@@ -21,7 +21,7 @@ from agvtrack.export._tracker_c import model_constants
 __all__ = ["ONNX_LAWS", "law_graph"]
 
 #: ``compiled_law`` of the controllers written as ONNX graphs.
-ONNX_LAWS = ("kanayama", "lqr", "nn_tracker")
+ONNX_LAWS = ("kanayama", "lqr", "nn_tracker", "two_loop")
 
 
 class Builder:
@@ -221,29 +221,358 @@ def _lqr(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict)
     return ff_r - g.column(feedback, 0), ff_l - g.column(feedback, 1)
 
 
-def law_graph(onnx: Any, controller: Any, kind: str, dtype: type, graph_name: str) -> Any:
-    """The checked ``onnx.ModelProto`` of a position-aware law in the float type ``dtype``."""
+# ----------------------------------------------------------------------------- two-loop
+class _State:
+    """Slots of the graph's ``state`` input, read in order, and the values that replace them
+    in ``state_out`` (a slot not replaced is passed through)."""
+
+    def __init__(self, g: Builder, state: Tensor) -> None:
+        self.g = g
+        self.state = state
+        self.width = 0
+        self.slots: list[tuple[int, int]] = []  # (start, width)
+        self.values: dict[int, Tensor] = {}
+        self.initial: list[float] = []  # the state after reset
+
+    def take(self, width: int = 1, initial: float = 0.0) -> tuple[int, Tensor]:
+        """A new slot of ``width`` columns and its value: ``(B,)`` for one, else ``(B, width)``."""
+        g, start = self.g, self.width
+        self.width += width
+        self.initial += [initial] * width
+        self.slots.append((start, width))
+        if width == 1:
+            return len(self.slots) - 1, g.column(self.state, start)
+        value = g.op(
+            "Slice",
+            self.state,
+            g.const([start], "starts", integer=True),
+            g.const([start + width], "ends", integer=True),
+            g.const([1], "axes", integer=True),
+        )
+        return len(self.slots) - 1, value
+
+    def set(self, slot: int, value: Tensor) -> None:
+        self.values[slot] = value
+
+    def out(self) -> Tensor:
+        axes = None
+        parts = []
+        for slot, (start, width) in enumerate(self.slots):
+            value = self.values.get(slot)
+            if value is None:
+                value = self.g.op(
+                    "Slice",
+                    self.state,
+                    self.g.const([start], "starts", integer=True),
+                    self.g.const([start + width], "ends", integer=True),
+                    self.g.const([1], "axes", integer=True),
+                )
+            elif width == 1:
+                axes = axes or self.g.const([1], "axes", integer=True)
+                value = self.g.op("Unsqueeze", value, axes)
+            parts.append(value)
+        return self.g.op("Concat", *parts, axis=1)
+
+
+class _PIDMemory:
+    """The memory of one PID law (``PIDChannel``): integrator, filtered derivative, previous
+    derivative input, the first-sample flag, and the last output and integrator step."""
+
+    NAMES = ("integral", "derivative", "prev_input", "first", "last_output", "last_di")
+
+    def __init__(self, state: _State) -> None:
+        self._slots = {}
+        for name in self.NAMES:
+            self._slots[name], value = state.take(initial=1.0 if name == "first" else 0.0)
+            setattr(self, name, value)
+
+    def store(self, state: _State) -> None:
+        for name in self.NAMES:
+            state.set(self._slots[name], getattr(self, name))
+
+
+def _pid_constants(law: Any, field: str) -> dict[str, Any]:
+    dt = float(law.sample_time)
+    aw_gain = 0.0
+    if law.anti_windup == "back_calculation":
+        aw_gain = scalar(f"{field}.tracking_time", dt / np.asarray(law.tracking_time))
+    values = {
+        key: scalar(f"{field}.{key}", getattr(law, key))
+        for key in ("kp", "ki", "kd", "derivative_filter")
+    }
+    return values | {
+        "dt": dt,
+        "limits": law.output_limits,
+        "anti_windup": law.anti_windup,
+        "aw_gain": aw_gain,
+    }
+
+
+def _pid_feedback(g: Builder, p: dict, mem: _PIDMemory, applied: Tensor) -> None:
+    """``PIDChannel.feedback``: the output actually applied after the last sample."""
+    started = g.op("Equal", mem.first, g.const(0.0))
+    gap = applied - mem.last_output
+    if p["anti_windup"] == "clamp":
+        tol = 1e-12 * (1.0 + g.op("Abs", mem.last_output))
+        winding = g.op(
+            "Or",
+            g.op("And", g.op("Less", gap, -tol), g.op("Greater", mem.last_di, g.const(0.0))),
+            g.op("And", g.op("Greater", gap, tol), g.op("Less", mem.last_di, g.const(0.0))),
+        )
+        winding = g.op("And", winding, started)
+        mem.integral = mem.integral - g.where(winding, mem.last_di, 0.0)
+        mem.last_di = g.where(winding, 0.0, mem.last_di)
+    elif p["anti_windup"] == "back_calculation":
+        mem.integral = g.where(started, mem.integral + p["aw_gain"] * gap, mem.integral)
+    mem.last_output = g.where(started, applied, mem.last_output)
+
+
+def _filter_derivative(g: Builder, mem: _PIDMemory, tau: float, gain: float, x: Tensor,
+                       dt: float) -> None:  # fmt: skip
+    first = g.op("Equal", mem.first, g.const(1.0))
+    prev = g.where(first, x, mem.prev_input)
+    mem.first = g.where(first, 0.0, mem.first)
+    mem.derivative = (tau * mem.derivative + gain * (x - prev)) / (tau + dt)
+    mem.prev_input = x
+
+
+def _pid_advance(g: Builder, p: dict, mem: _PIDMemory, e: Tensor, integrand: Tensor,
+                 dinput: Tensor) -> Tensor:  # fmt: skip
+    """``PIDChannel._advance``: backward-Euler PID, filtered derivative, anti-windup."""
+    dt = p["dt"]
+    pterm = p["kp"] * e
+    _filter_derivative(g, mem, p["derivative_filter"], p["kd"], dinput, dt)
+    di = (p["ki"] * dt) * integrand
+    u_unsat = pterm + mem.integral + di + mem.derivative
+    u = u_unsat
+    if p["limits"] is not None:
+        lo, hi = p["limits"]
+        u = _clip(g, u_unsat, lo, hi)
+        if p["anti_windup"] == "clamp":
+            winding = g.op(
+                "Or",
+                g.op("And", g.op("Greater", u_unsat, g.const(hi)),
+                     g.op("Greater", di, g.const(0.0))),
+                g.op("And", g.op("Less", u_unsat, g.const(lo)), g.op("Less", di, g.const(0.0))),
+            )  # fmt: skip
+            di = g.where(winding, 0.0, di)
+            u = _clip(g, pterm + mem.integral + di + mem.derivative, lo, hi)
+    mem.integral = mem.integral + di
+    if p["anti_windup"] == "back_calculation":
+        mem.integral = mem.integral + p["aw_gain"] * (u - u_unsat)
+    mem.last_output = u
+    mem.last_di = di
+    return u
+
+
+def _operator(g: Builder, op: Any, state: _State, x: Tensor, field: str) -> Tensor:
+    """``y = op(x)`` for one sample: identity, an SOS filter or a short-memory GL sum."""
+    from agvtrack.export._adapters import sos_state_space
+    from agvtrack.fractional import GLStream, SOSFilter
+
+    if op is None:
+        return x
+    axes = g.const([1], "axes", integer=True)
+    if isinstance(op, SOSFilter):
+        a, b, c, d = sos_state_space(op)
+        m = a.shape[0]
+        slot, xs = state.take(m)
+        y = g.op("Reshape", g.op("MatMul", xs, g.const(c[:, None])), g.const([-1], "shape",
+                 integer=True)) + d * x  # fmt: skip
+        state.set(slot, g.op("MatMul", xs, g.const(a.T)) + g.op("Unsqueeze", x, axes) * g.const(b))
+        return y
+    if isinstance(op, GLStream) and op.memory is not None and np.ndim(op.alpha) == 0:
+        size = int(op.memory)
+        w_rev = op.weights(size)[::-1]  # oldest-sample weight first
+        slot, buffer = state.take(size)
+        newest = g.op("Unsqueeze", x, axes)
+        if size > 1:
+            older = g.op(
+                "Slice",
+                buffer,
+                g.const([1], "starts", integer=True),
+                g.const([size], "ends", integer=True),
+                g.const([1], "axes", integer=True),
+            )
+            buffer = g.op("Concat", older, newest, axis=1)
+        else:
+            buffer = newest
+        y = g.op("Reshape", g.op("MatMul", buffer, g.const(w_rev[:, None])),
+                 g.const([-1], "shape", integer=True))  # fmt: skip
+        state.set(slot, buffer if size > 1 else x)
+        return y
+    raise ConfigError(
+        field,
+        type(op).__name__ if not isinstance(op, GLStream) else "a full-memory GL operator",
+        "an Oustaloup/refined filter or a GL operator with a short memory (gl_memory) for ONNX",
+    )
+
+
+def _network(g: Builder, net: Any, x: Tensor) -> Tensor:
+    """An MLP with its processing on ``x`` ``(B, n_inputs)``, as :mod:`agvtrack.export.onnx`."""
+    from agvtrack.export._network import describe
+
+    desc = describe(net)
+    a = x
+    for s in desc.input_steps:
+        if s.name == "removeconstantrows":
+            a = g.op("Gather", a, g.const(s.keep, "keep", integer=True), axis=1)
+        else:
+            a = (a - g.const(s.xoffset)) * g.const(s.gain) + float(s.ymin)
+    for layer in desc.layers:
+        n = g.op("MatMul", a, g.const(layer.weight.T)) + g.const(layer.bias)
+        if layer.transfer == "tansig":
+            a = g.op("Tanh", n)
+        elif layer.transfer == "logsig":
+            a = (g.op("Tanh", n * 0.5) + 1.0) * 0.5
+        elif layer.transfer == "poslin":
+            a = g.op("Relu", n)
+        else:
+            a = n
+    for s in reversed(desc.output_steps):
+        if s.name == "removeconstantrows":
+            select = np.zeros((s.yrows, s.xrows))
+            select[np.arange(s.yrows), s.keep] = 1.0
+            constants = np.zeros(s.xrows)
+            constants[s.remove] = s.value
+            a = g.op("MatMul", a, g.const(select)) + g.const(constants)
+        else:
+            a = (a - float(s.ymin)) / g.const(s.gain) + g.const(s.xoffset)
+    return a
+
+
+def _channel(
+    g: Builder, channel: Any, loop: str, dt: float, state: _State, e: Tensor
+) -> tuple[Tensor, Any]:
+    """One loop's output and, for a PID law, ``(constants, memory)`` for the feedback."""
+    from agvtrack.control.base import CHANNEL_MLP, CHANNEL_PID, compiled_law_of
+    from agvtrack.export._adapters import channel_law
+
+    field = f"controller.{loop}"
+    kind = compiled_law_of(channel)
+    if kind == CHANNEL_PID:
+        law = channel_law(channel, field, dt)
+        p = _pid_constants(law, field)
+        mem = _PIDMemory(state)
+        g_i = _operator(g, law.integral_operator, state, e, f"{field}.integral_operator")
+        g_d = _operator(g, law.derivative_operator, state, e, f"{field}.derivative_operator")
+        return (mem, p, g_i, g_d), (p, mem)
+    if kind == CHANNEL_MLP:
+        if channel.params is not None:
+            raise ConfigError(f"{field}.params", "per-member weights", "the network's own weights")
+        features_law = channel_law(channel.features, f"{field}.features", dt)
+        if features_law is not None:
+            tau = scalar(f"{field}.features.derivative_filter", features_law.derivative_filter)
+            mem = _PIDMemory(state)
+            g_i = _operator(g, features_law.integral_operator, state, e, f"{field}.features")
+            g_d = _operator(g, features_law.derivative_operator, state, e, f"{field}.features")
+            return ("features", mem, tau, g_i, g_d, channel.net), None
+        slot, delays = state.take(2)  # e(k-1), e(k-2)
+        return ("delays", slot, delays, channel.net), None
+    raise ConfigError(field, type(channel).__name__, "a PIDChannel, FOPIDChannel or NeuralChannel")
+
+
+def two_loop_graph(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
+                   state_in: Tensor, applied: Tensor) -> tuple[Tensor, Tensor, list]:  # fmt: skip
+    """``(voltages, state_out, the state after reset)`` of a :class:`TwoLoopController`.
+
+    ``applied`` are the voltages actually applied after the previous sample; their anti-windup
+    feedback (``TwoLoopController.applied``) runs first, which is where the Python controller
+    runs it too (after its last step, before this one).
+    """
+    from agvtrack.control.base import TwoLoopController
+
+    if not isinstance(controller, TwoLoopController):
+        raise ConfigError("controller", type(controller).__name__, "a TwoLoopController")
+    dt = float(controller.sample_time)
+    state = _State(g, state_in)
+    e_heading, e_speed = g.wrap(r[2] - m[2]), r[3] - m[3]
+    pieces = {}
+    feedback = {}
+    for loop, e in (("heading", e_heading), ("speed", e_speed)):
+        pieces[loop], feedback[loop] = _channel(g, getattr(controller, loop), loop, dt, state, e)
+
+    def unmix(volts: Tensor) -> tuple[Tensor, Tensor]:
+        v0, v1 = g.column(volts, 0), g.column(volts, 1)
+        if controller.topology == "paper":
+            return v0, v1
+        return 0.5 * (v0 - v1), 0.5 * (v0 + v1)
+
+    def feed_back(volts: Tensor) -> None:
+        a_heading, a_speed = unmix(volts)
+        for loop, a in (("heading", a_heading), ("speed", a_speed)):
+            if feedback[loop] is not None:
+                p, mem = feedback[loop]
+                _pid_feedback(g, p, mem, a)
+
+    feed_back(applied)
+    outputs = {}
+    for loop, e in (("heading", e_heading), ("speed", e_speed)):
+        piece = pieces[loop]
+        if piece[0] == "features":
+            _, mem, tau, g_i, g_d, net = piece
+            _filter_derivative(g, mem, tau, 1.0, g_d, dt)
+            mem.integral = mem.integral + dt * g_i
+            outputs[loop] = g.column(_network(g, net, g.stack(e, mem.integral, mem.derivative)), 0)
+        elif piece[0] == "delays":
+            _, slot, delays, net = piece
+            d1, d2 = g.column(delays, 0), g.column(delays, 1)
+            outputs[loop] = g.column(_network(g, net, g.stack(e, d1, d2)), 0)
+            state.set(slot, g.stack(e, d1))
+        else:
+            mem, p, g_i, g_d = piece
+            outputs[loop] = _pid_advance(g, p, mem, e, g_i, g_d)
+    u_heading, u_speed = outputs["heading"], outputs["speed"]
+    if controller.topology == "paper":
+        voltages = g.stack(u_heading, u_speed)
+    else:
+        voltages = g.stack(u_speed + u_heading, u_speed - u_heading)
+    if controller.voltage_limit is not None:
+        voltages = _clip(g, voltages, -controller.voltage_limit, controller.voltage_limit)
+        feed_back(voltages)
+    for piece in pieces.values():
+        if piece[0] == "features":
+            piece[1].store(state)
+        elif piece[0] != "delays":
+            piece[0].store(state)
+    return voltages, state.out(), state.initial
+
+
+def law_graph(
+    onnx: Any, controller: Any, kind: str, dtype: type, graph_name: str
+) -> tuple[Any, list[float]]:
+    """The graph of a controller's law in the float type ``dtype`` and its state after reset
+    (empty for a stateless law)."""
     g = Builder(onnx, dtype)
     measurement, reference = Tensor(g, "measurement"), Tensor(g, "reference")
     m = [g.column(measurement, i) for i in range(5)]
     r = [g.column(reference, i) for i in range(7)]
-    law = controller_law(controller)
-    constants = model_constants(law.model, "controller")
-    build = {"kanayama": _kanayama, "lqr": _lqr, "nn_tracker": _nn_tracker}[kind]
-    e_r, e_l = build(g, controller, m, r, constants)
-    voltages = g.stack(e_r, e_l)
-    if law.voltage_limit is not None:
-        voltages = _clip(g, voltages, -law.voltage_limit, law.voltage_limit)
-    g.nodes.append(onnx.helper.make_node("Identity", [voltages.name], ["voltages"]))
     elem = onnx.TensorProto.DOUBLE if g.dtype == np.float64 else onnx.TensorProto.FLOAT
-    graph = onnx.helper.make_graph(
-        g.nodes,
-        graph_name,
-        [
-            onnx.helper.make_tensor_value_info("measurement", elem, ["B", 5]),
-            onnx.helper.make_tensor_value_info("reference", elem, ["B", 7]),
-        ],
-        [onnx.helper.make_tensor_value_info("voltages", elem, ["B", 2])],
-        initializer=g.initializers,
-    )
-    return graph
+    inputs = [
+        onnx.helper.make_tensor_value_info("measurement", elem, ["B", 5]),
+        onnx.helper.make_tensor_value_info("reference", elem, ["B", 7]),
+    ]
+    outputs = [onnx.helper.make_tensor_value_info("voltages", elem, ["B", 2])]
+    initial: list[float] = []
+    if kind == "two_loop":
+        voltages, state_out, initial = two_loop_graph(
+            g, controller, m, r, Tensor(g, "state"), Tensor(g, "applied")
+        )
+        g.nodes.append(onnx.helper.make_node("Identity", [state_out.name], ["state_out"]))
+        n = len(initial)
+        inputs += [
+            onnx.helper.make_tensor_value_info("state", elem, ["B", n]),
+            onnx.helper.make_tensor_value_info("applied", elem, ["B", 2]),
+        ]
+        outputs.append(onnx.helper.make_tensor_value_info("state_out", elem, ["B", n]))
+    else:
+        law = controller_law(controller)
+        constants = model_constants(law.model, "controller")
+        build = {"kanayama": _kanayama, "lqr": _lqr, "nn_tracker": _nn_tracker}[kind]
+        e_r, e_l = build(g, controller, m, r, constants)
+        voltages = g.stack(e_r, e_l)
+        if law.voltage_limit is not None:
+            voltages = _clip(g, voltages, -law.voltage_limit, law.voltage_limit)
+    g.nodes.append(onnx.helper.make_node("Identity", [voltages.name], ["voltages"]))
+    graph = onnx.helper.make_graph(g.nodes, graph_name, inputs, outputs, initializer=g.initializers)
+    return graph, initial

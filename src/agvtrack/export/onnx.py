@@ -18,6 +18,7 @@ Needs the optional ``onnx`` package (``pip install agvtrack[export]``); running 
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -167,27 +168,37 @@ def _dtype(precision: str) -> type:
 
 
 def controller_model(controller, graph_name: str | None = None, precision: str = "float64"):
-    """A position-aware controller (Kanayama, LQR, the neural tracker) as a checked ONNX model.
+    """A controller's law as a checked ONNX model: the PID, FOPID and neural two-loop
+    controllers, Kanayama, LQR and the neural tracker.
 
     Inputs ``measurement`` ``(B, 5)`` = ``[x, y, θ, v, ω]`` [m, m, rad, m/s, rad/s] and
     ``reference`` ``(B, 7)`` = ``[x_r, y_r, θ_r, v_r, ω_r, v̇_r, ω̇_r]``; output ``voltages``
-    ``(B, 2)`` = ``[E_R, E_L]`` [V]. The metadata properties say what :func:`load_onnx`
-    needs (``kind``, ``name``, ``law``, ``sample_time``, ``precision``, ``n_state``).
+    ``(B, 2)`` = ``[E_R, E_L]`` [V]. A two-loop controller also takes ``state`` ``(B, n)`` and
+    ``applied`` ``(B, 2)`` (the voltages actually applied after the previous sample, for its
+    anti-windup) and returns ``state_out``. The metadata properties say what
+    :func:`load_onnx` needs (``kind``, ``name``, ``law``, ``sample_time``, ``precision``,
+    ``n_state``, ``initial_state``: the state after reset, a JSON list).
     """
-    from agvtrack.control.base import compiled_law_of
+    from agvtrack.control.base import TwoLoopController, compiled_law_of
+    from agvtrack.control.neural import OnlineNeuralController
     from agvtrack.export._onnx_laws import ONNX_LAWS, law_graph
 
     onnx = _onnx()
     dtype = _dtype(precision)
     kind = compiled_law_of(controller)
+    if isinstance(controller, TwoLoopController) and not isinstance(
+        controller, OnlineNeuralController
+    ):
+        kind = "two_loop"
     if kind not in ONNX_LAWS:
         raise ConfigError(
             "controller",
             type(controller).__name__,
-            "an agvtrack.nn.MLP or a Kanayama, LQR or neural tracker controller for ONNX",
+            "an agvtrack.nn.MLP, a PID, FOPID or neural two-loop controller, or a Kanayama, "
+            "LQR or neural tracker controller for ONNX",
         )
     name = str(controller.name)
-    graph = law_graph(onnx, controller, kind, dtype, graph_name or f"agvtrack_{kind}")
+    graph, initial = law_graph(onnx, controller, kind, dtype, graph_name or f"agvtrack_{kind}")
     metadata = {
         "kind": "agvtrack_controller",
         "name": name,
@@ -195,7 +206,8 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
         "controller": type(controller).__name__,
         "sample_time": repr(float(controller.sample_time)),
         "precision": precision,
-        "n_state": "0",
+        "n_state": str(len(initial)),
+        "initial_state": json.dumps(initial),
     }
     return _checked_model(onnx, graph, metadata)
 

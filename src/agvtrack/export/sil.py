@@ -218,9 +218,10 @@ def load_c(
 class OnnxController(Controller):
     """A controller exported to ONNX, run with ``onnxruntime``. Built by :func:`load_onnx`.
 
-    The graph takes ``measurement (B, 5)``, ``reference (B, 7)`` (and ``state (B, n)`` for a
-    stateful law) and returns ``voltages (B, 2)`` (and ``state_out``); the whole batch runs in
-    one call per sample.
+    The graph takes ``measurement (B, 5)`` and ``reference (B, 7)`` and returns ``voltages
+    (B, 2)``; a stateful law also takes ``state (B, n)`` and ``applied (B, 2)`` (the voltages
+    applied after the previous sample: the graph's own, or what :meth:`applied` reported) and
+    returns ``state_out``. The whole batch runs in one call per sample.
     """
 
     def __init__(self, session: Any, metadata: dict[str, str]) -> None:
@@ -228,17 +229,24 @@ class OnnxController(Controller):
         self.name = metadata.get("name", "onnx_controller")
         self.sample_time = float(metadata["sample_time"])
         self.precision = metadata.get("precision", "float64")
+        if self.precision not in _DTYPES:
+            raise ConfigError("precision", self.precision, list(_DTYPES))
+        self.metadata = metadata
         self._dtype = _DTYPES[self.precision]
-        self._inputs = [i.name for i in session.get_inputs()]
-        self._state_width = int(metadata.get("n_state", "0"))
+        self._inputs = {i.name for i in session.get_inputs()}
+        self._initial = np.asarray(json.loads(metadata.get("initial_state", "[]")), float)
         self._state: np.ndarray | None = None
+        self._applied: np.ndarray | None = None
         self._batch: int | None = None
 
     def reset(self, batch_size: int) -> None:
         if isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1:
             raise ConfigError("batch_size", batch_size, "an integer >= 1")
         self._batch = int(batch_size)
-        self._state = np.zeros((self._batch, self._state_width), dtype=self._dtype)
+        self._state = np.ascontiguousarray(
+            np.broadcast_to(self._initial, (self._batch, self._initial.size)), dtype=self._dtype
+        )
+        self._applied = np.zeros((self._batch, 2), dtype=self._dtype)
 
     def step(self, obs: Observation) -> np.ndarray:
         if self._batch is None:
@@ -247,15 +255,23 @@ class OnnxController(Controller):
         feeds = {"measurement": measurement, "reference": reference}
         if "state" in self._inputs:
             feeds["state"] = self._state
+            feeds["applied"] = self._applied
         outputs = self._session.run(None, feeds)
+        voltages = outputs[0]
         if len(outputs) > 1:
             self._state = outputs[1]
-        return np.asarray(outputs[0], dtype=np.float64)
+            self._applied = np.array(voltages, dtype=self._dtype)
+        return np.asarray(voltages, dtype=np.float64)
+
+    def applied(self, voltages: np.ndarray) -> None:
+        if self._applied is not None:
+            self._applied = np.ascontiguousarray(voltages, dtype=self._dtype)
 
     def config(self) -> dict[str, Any]:
         return {
             "name": self.name,
             "type": type(self).__name__,
+            "law": self.metadata.get("law"),
             "precision": self.precision,
             "sample_time": self.sample_time,
         }

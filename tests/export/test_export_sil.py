@@ -177,6 +177,8 @@ ONNX_CONTROLLERS = {
         "kanayama",
         "lqr",
         "nn_tracker",
+        "pure_pursuit-arc",
+        "pure_pursuit-path",
     )
 }
 

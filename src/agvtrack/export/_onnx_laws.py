@@ -1,4 +1,5 @@
-"""ONNX graphs of the position-aware laws (Kanayama, LQR, the neural tracker), batch-first.
+"""ONNX graphs of the controllers' laws (two-loop PID/FOPID/neural, Kanayama, LQR, pure pursuit,
+the neural tracker), batch-first, with explicit state for the stateful laws.
 
 The graph takes ``measurement`` ``(B, 5)`` = ``[x, y, θ, v, ω]`` and ``reference`` ``(B, 7)``
 = ``[x_r, y_r, θ_r, v_r, ω_r, v̇_r, ω̇_r]`` and returns ``voltages`` ``(B, 2)`` = ``[E_R, E_L]``
@@ -21,7 +22,7 @@ from agvtrack.export._tracker_c import model_constants
 __all__ = ["ONNX_LAWS", "law_graph"]
 
 #: ``compiled_law`` of the controllers written as ONNX graphs.
-ONNX_LAWS = ("kanayama", "lqr", "nn_tracker", "two_loop")
+ONNX_LAWS = ("kanayama", "lqr", "nn_tracker", "pure_pursuit", "two_loop")
 
 
 class Builder:
@@ -538,6 +539,182 @@ def two_loop_graph(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor]
     return voltages, state.out(), state.initial
 
 
+# ----------------------------------------------------------------------------- pure pursuit
+def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
+                  state_in: Tensor, applied: Tensor) -> tuple[Tensor, Tensor, list]:  # fmt: skip
+    """``(voltages, state_out, the state after reset)`` of pure pursuit (see
+    :mod:`agvtrack.control.pure_pursuit`); state ``[integral, increment, E_R, E_L command,
+    samples since reset]``."""
+    law = controller_law(controller)
+    k = model_constants(law.model, "controller")
+    h = float(law.sample_time)
+    lookahead, k_along, kp, ki, k_yaw = (
+        scalar(f"controller.{key}", getattr(law, key))
+        for key in ("lookahead", "k_along", "kp_speed", "ki_speed", "k_yaw_rate")
+    )
+    tau = np.asarray(law.window_offsets, float)
+    n = tau.size
+    state = _State(g, state_in)
+    s_integral, integral = state.take()
+    s_increment, increment = state.take()
+    s_command, command = state.take(2)
+    s_steps, steps = state.take()
+    int64 = g.onnx.TensorProto.INT64
+    axes = g.const([1], "axes", integer=True)
+    zero = g.const(0.0)
+
+    # anti-windup for the voltages applied after the previous sample (PurePursuit.applied)
+    def undo(volts: Tensor, integral: Tensor, increment: Tensor) -> tuple[Tensor, Tensor]:
+        lower = g.op("Less", volts, command)
+        higher = g.op("Greater", volts, command)
+        high = g.op("Greater", g.op("ReduceMax", g.op("Cast", lower, to=int64), axes=[1],
+                                    keepdims=0), g.const(0, integer=True))  # fmt: skip
+        low = g.op("Greater", g.op("ReduceMax", g.op("Cast", higher, to=int64), axes=[1],
+                                   keepdims=0), g.const(0, integer=True))  # fmt: skip
+        undone = g.op(
+            "Or",
+            g.op("And", high, g.op("Greater", increment, zero)),
+            g.op("And", low, g.op("Less", increment, zero)),
+        )
+        return g.where(undone, integral - increment, integral), g.where(undone, 0.0, increment)
+
+    integral, increment = undo(applied, integral, increment)
+    # the path window
+    if law.reference is None:
+        taus = g.const(tau[None, :])
+        x, y, th, v, w = (g.op("Unsqueeze", r[i], axes) for i in range(5))
+        u = w * taus
+        half = 0.5 * u
+        nonzero = g.op("Not", g.op("Equal", u, zero))
+        sinc = g.where(nonzero, g.op("Sin", u) / g.where(nonzero, u, 1.0), 1.0)
+        sinc_half = g.where(nonzero, g.op("Sin", half) / g.where(nonzero, half, 1.0), 1.0)
+        cosc = half * (sinc_half * sinc_half)
+        dist = v * taus
+        c, sn = g.op("Cos", th), g.op("Sin", th)
+        px = x + dist * (c * sinc - sn * cosc)
+        py = y + dist * (sn * sinc + c * cosc)
+    else:
+        steps_of = tau / h
+        stride = (tau[1] - tau[0]) / h
+        if not (
+            np.allclose(steps_of, np.round(steps_of), atol=1e-9)
+            and abs(stride - round(stride)) < 1e-9
+        ):
+            raise ConfigError(
+                "controller.window",
+                list(controller.window),
+                "a window whose points fall on the controller's samples (for the path table)",
+            )
+        first, stride = int(round(steps_of[0])), int(round(stride))
+        last = int(round(steps_of[-1]))
+        n_table = int(round(float(law.reference.duration) / h)) + last - first + 1
+        times = (first + np.arange(n_table)) * h
+        sample = law.reference.sample(times)
+        table_x = g.const(np.broadcast_to(sample.x, times.shape))
+        table_y = g.const(np.broadcast_to(sample.y, times.shape))
+        offsets = g.const((np.arange(n) * stride)[None, :], "offsets", integer=True)
+        index = g.op("Cast", g.op("Unsqueeze", steps, axes), to=int64) + offsets
+        # past the table's end the window holds its last sample (the C code returns -1)
+        index = g.op("Min", index, g.const(n_table - 1, integer=True))
+        px, py = g.op("Gather", table_x, index, axis=0), g.op("Gather", table_y, index, axis=0)
+    # the look-ahead point (lookahead_point)
+    x0, y0 = g.op("Unsqueeze", m[0], axes), g.op("Unsqueeze", m[1], axes)
+    dx, dy = px - x0, py - y0
+    dist = g.op("Sqrt", dx * dx + dy * dy)
+    nearest = g.op("ArgMin", dist, axis=1, keepdims=1)  # (B, 1), first minimum
+    positions = g.const(np.arange(n)[None, :], "positions", integer=True)
+    ahead = g.op("Greater", positions, nearest)
+    previous = g.op("Concat", _columns(g, dist, 0, 1), _columns(g, dist, 0, n - 1), axis=1)
+    big_l = g.const(lookahead)
+    cross = g.op("And", ahead, g.op("And", g.op("GreaterOrEqual", dist, big_l),
+                                     g.op("Less", previous, big_l)))  # fmt: skip
+    cross_int = g.op("Cast", cross, to=onnx_int32(g))
+    has_cross = g.op("Greater", g.op("ReduceMax", cross_int, axes=[1], keepdims=1),
+                     _int32_zero(g))  # fmt: skip
+    j = g.where(has_cross, g.op("ArgMax", cross_int, axis=1, keepdims=1),
+                g.const([[1]], integer=True))  # fmt: skip
+    j_prev = j - g.const([[1]], integer=True)
+
+    def at(data: Tensor, index: Tensor) -> Tensor:
+        return g.op("GatherElements", data, index, axis=1)
+
+    ax, ay = at(px, j) - at(px, j_prev), at(py, j) - at(py, j_prev)
+    bx, by = at(dx, j_prev), at(dy, j_prev)
+    aa = ax * ax + ay * ay
+    ab = ax * bx + ay * by
+    bb_l = bx * bx + by * by - lookahead**2
+    disc = g.op("Max", ab * ab - aa * bb_l, zero)
+    sv = (-ab + g.op("Sqrt", disc)) / g.where(g.op("Greater", aa, zero), aa, 1.0)
+    sv = _clip(g, sv, 0.0, 1.0)
+    cx, cy = at(px, j_prev) + sv * ax, at(py, j_prev) + sv * ay
+    seg_x = _columns(g, px, 1, n) - _columns(g, px, 0, n - 1)
+    seg_y = _columns(g, py, 1, n) - _columns(g, py, 0, n - 1)
+    seg = g.op("Sqrt", seg_x * seg_x + seg_y * seg_y)
+    arc = g.op("Concat", _columns(g, zero * dist, 0, 1),
+               g.op("CumSum", seg, g.const(1, integer=True)), axis=1)  # fmt: skip
+    beyond = g.op("And", ahead, g.op("GreaterOrEqual", arc - at(arc, nearest), big_l))
+    beyond_int = g.op("Cast", beyond, to=onnx_int32(g))
+    any_beyond = g.op(
+        "Greater", g.op("ReduceMax", beyond_int, axes=[1], keepdims=1), _int32_zero(g)
+    )
+    kk = g.where(any_beyond, g.op("ArgMax", beyond_int, axis=1, keepdims=1),
+                 g.const([[n - 1]], integer=True))  # fmt: skip
+    tx = g.where(has_cross, cx, at(px, kk))
+    ty = g.where(has_cross, cy, at(py, kk))
+    tx, ty = _flat(g, tx), _flat(g, ty)
+    # steering and the velocity loops
+    dx0, dy0 = tx - m[0], ty - m[1]
+    c, sn = g.op("Cos", m[2]), g.op("Sin", m[2])
+    lateral = -sn * dx0 + c * dy0
+    d2 = dx0 * dx0 + dy0 * dy0
+    positive = g.op("Greater", d2, zero)
+    kappa = g.where(positive, 2.0 * lateral / g.where(positive, d2, 1.0), 0.0)
+    e1, _, _ = _frame_errors(g, m, r)
+    v_c = r[3] + k_along * e1
+    w_c = kappa * v_c
+    e_v = v_c - m[3]
+    increment = (ki * h) * e_v
+    integral = integral + increment
+    a_v = r[5] + kp * e_v + integral
+    a_w = r[6] + k_yaw * (w_c - m[4])
+    e_r, e_l = _torque_voltages(g, k, m[3], m[4], a_v, a_w)
+    raw = g.stack(e_r, e_l)
+    command = raw
+    voltages = raw
+    if law.voltage_limit is not None:
+        voltages = _clip(g, raw, -law.voltage_limit, law.voltage_limit)
+        integral, increment = undo(voltages, integral, increment)
+    state.set(s_integral, integral)
+    state.set(s_increment, increment)
+    state.set(s_command, command)
+    state.set(s_steps, steps + 1.0)
+    return voltages, state.out(), state.initial
+
+
+def onnx_int32(g: Builder) -> int:
+    return g.onnx.TensorProto.INT32
+
+
+def _int32_zero(g: Builder) -> Tensor:
+    name = g._name("zero_int32")
+    g.initializers.append(g.onnx.numpy_helper.from_array(np.asarray(0, np.int32), name))
+    return Tensor(g, name)
+
+
+def _columns(g: Builder, matrix: Tensor, start: int, stop: int) -> Tensor:
+    return g.op(
+        "Slice",
+        matrix,
+        g.const([start], "starts", integer=True),
+        g.const([stop], "ends", integer=True),
+        g.const([1], "axes", integer=True),
+    )
+
+
+def _flat(g: Builder, column: Tensor) -> Tensor:
+    return g.op("Reshape", column, g.const([-1], "shape", integer=True))
+
+
 def law_graph(
     onnx: Any, controller: Any, kind: str, dtype: type, graph_name: str
 ) -> tuple[Any, list[float]]:
@@ -554,8 +731,9 @@ def law_graph(
     ]
     outputs = [onnx.helper.make_tensor_value_info("voltages", elem, ["B", 2])]
     initial: list[float] = []
-    if kind == "two_loop":
-        voltages, state_out, initial = two_loop_graph(
+    if kind in ("two_loop", "pure_pursuit"):
+        build_stateful = two_loop_graph if kind == "two_loop" else _pure_pursuit
+        voltages, state_out, initial = build_stateful(
             g, controller, m, r, Tensor(g, "state"), Tensor(g, "applied")
         )
         g.nodes.append(onnx.helper.make_node("Identity", [state_out.name], ["state_out"]))

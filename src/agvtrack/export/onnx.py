@@ -1,5 +1,5 @@
-"""ONNX export of an :class:`agvtrack.nn.MLP`, processing included, and of the position-aware
-controllers (:func:`controller_model`), in float64 or float32.
+"""ONNX export of an :class:`agvtrack.nn.MLP`, processing included, and of the controllers'
+laws (:func:`controller_model`), in float64 or float32.
 
 The graph takes ``x`` of shape ``(N, n_inputs)`` in original units and returns ``y`` of shape
 ``(N, n_outputs)`` in original units, the same as ``net(x)``:
@@ -169,11 +169,12 @@ def _dtype(precision: str) -> type:
 
 def controller_model(controller, graph_name: str | None = None, precision: str = "float64"):
     """A controller's law as a checked ONNX model: the PID, FOPID and neural two-loop
-    controllers, Kanayama, LQR and the neural tracker.
+    controllers, Kanayama, LQR, pure pursuit and the neural tracker.
 
     Inputs ``measurement`` ``(B, 5)`` = ``[x, y, θ, v, ω]`` [m, m, rad, m/s, rad/s] and
     ``reference`` ``(B, 7)`` = ``[x_r, y_r, θ_r, v_r, ω_r, v̇_r, ω̇_r]``; output ``voltages``
-    ``(B, 2)`` = ``[E_R, E_L]`` [V]. A two-loop controller also takes ``state`` ``(B, n)`` and
+    ``(B, 2)`` = ``[E_R, E_L]`` [V]. A stateful law (two-loop, pure pursuit) also takes
+    ``state`` ``(B, n)`` and
     ``applied`` ``(B, 2)`` (the voltages actually applied after the previous sample, for its
     anti-windup) and returns ``state_out``. The metadata properties say what
     :func:`load_onnx` needs (``kind``, ``name``, ``law``, ``sample_time``, ``precision``,
@@ -195,7 +196,7 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
             "controller",
             type(controller).__name__,
             "an agvtrack.nn.MLP, a PID, FOPID or neural two-loop controller, or a Kanayama, "
-            "LQR or neural tracker controller for ONNX",
+            "LQR, pure pursuit or neural tracker controller for ONNX",
         )
     name = str(controller.name)
     graph, initial = law_graph(onnx, controller, kind, dtype, graph_name or f"agvtrack_{kind}")
@@ -224,7 +225,7 @@ def to_onnx(
     Parameters
     ----------
     net : MLP or Controller
-        The network, or a Kanayama, LQR or neural tracker controller (see
+        The network, or a controller (see
         :func:`controller_model`; run it in the loop with :func:`agvtrack.export.load_onnx`).
     path : path-like
         Destination ``.onnx`` file; its record ``NAME.onnx.agvtrack.json`` is written beside

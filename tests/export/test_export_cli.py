@@ -158,3 +158,28 @@ def test_controllers_do_not_go_to_mat_or_bad_precisions(tmp_path):
     assert mat.exit_code == 2 and "--format: got 'mat'" in mat.stderr
     bad = invoke(config, "--format", "c", "--out", tmp_path / "c", "--precision", "half")
     assert bad.exit_code == 2 and "--precision: got 'half'" in bad.stderr
+
+
+def test_export_tuned_gains(tmp_path):
+    """The gains.json of agvtrack tune exports as the controller it describes."""
+    from agvtrack.control.pid import PIDController
+    from agvtrack.io import write_json
+
+    gains = {
+        "heading": {"kp": 120.0, "ki": 30.0, "kd": 4.0},
+        "speed": {"kp": 90.0, "ki": 45.0, "kd": 0.0},
+    }
+    record = {
+        "controller_kind": "pid",
+        "topology": "mixer",
+        "gains": gains,
+        "settings": {"sample_time": 0.01},
+    }
+    path = write_json(tmp_path / "gains.json", record, kind="tuned_gains")
+    result = invoke(path, "--format", "c", "--out", tmp_path / "c")
+    assert result.exit_code == 0, result.output
+    assert "controller pid (mixer, tuned)" in result.stdout
+    text = (tmp_path / "c" / "gains.c").read_text()
+    want = PIDController.default("mixer", heading=gains["heading"], speed=gains["speed"])
+    assert f"static const gains_law gains_heading_law = {{\n    {want.heading.kp!r}," in text
+    assert "u_speed + u_heading" in text  # the mixer topology

@@ -1,8 +1,9 @@
 """``agvtrack export``: write a saved network or controller as ONNX, C99 or a MATLAB file.
 
 The input is a network JSON (``MLP.save``, ``agvtrack train``), the tracker's weights JSON
-(``nn_tracker_weights``, ``agvtrack train-tracker``) or a TOML file whose ``[controller]`` table
-(with ``[vehicle]`` for the model) names any registered controller.
+(``nn_tracker_weights``, ``agvtrack train-tracker``), tuned gains (``gains.json`` of
+``agvtrack tune``) or a TOML file whose ``[controller]`` table (with ``[vehicle]`` for the
+model) names any registered controller.
 """
 
 from __future__ import annotations
@@ -46,7 +47,32 @@ def _load(source: Path) -> tuple[Any, str]:
         controller = make_controller(dict(config.controller), config.vehicle_params())
         controller.reset(1)  # builds what the law needs (the LQR's gain tables)
         return controller, f"controller {config.controller['name']}"
-    if _json_kind(source) == "nn_tracker_weights":
+    kind = _json_kind(source)
+    if kind == "tuned_gains":
+        from agvtrack.control import make_controller
+        from agvtrack.io import read_json
+        from agvtrack.vehicle import VehicleParams
+
+        record = read_json(source, kind="tuned_gains")
+        try:
+            table: dict[str, Any] = {
+                "name": record["controller_kind"],
+                "topology": record["topology"],
+                **{loop: dict(record["gains"][loop]) for loop in ("heading", "speed")},
+            }
+            settings = dict(record.get("settings") or {})
+        except (KeyError, TypeError, ValueError):
+            raise ConfigError(
+                "NETWORK", str(source), "a tuned gains file written by agvtrack tune"
+            ) from None
+        if table["name"] == "fopid" and settings.get("realization"):
+            table["realization"] = settings["realization"]
+        if "sample_time" in settings:
+            table["sample_time"] = settings["sample_time"]
+        controller = make_controller(table, VehicleParams())
+        controller.reset(1)
+        return controller, f"controller {table['name']} ({table['topology']}, tuned)"
+    if kind == "nn_tracker_weights":
         from agvtrack.control.nn_tracker import NNTrackerController
 
         controller = NNTrackerController.from_file(source)
@@ -64,8 +90,8 @@ def export_command(
     network: Annotated[
         Path,
         typer.Argument(
-            help="Network JSON (MLP.save / train), tracker weights JSON (train-tracker) or a "
-            "TOML file with a [controller] table."
+            help="Network JSON (MLP.save / train), tracker weights JSON (train-tracker), "
+            "tuned gains JSON (tune) or a TOML file with a [controller] table."
         ),
     ],
     format: Annotated[str, typer.Option("--format", help="onnx, c or mat (networks only).")],
@@ -95,7 +121,8 @@ def export_command(
         raise ConfigError(
             "NETWORK",
             str(network),
-            "an existing network JSON, tracker weights JSON or TOML file with [controller]",
+            "an existing network, tracker weights or tuned gains JSON, or a TOML file with "
+            "[controller]",
         )
     from agvtrack import export
     from agvtrack.nn import MLP

@@ -1,11 +1,12 @@
 """Export networks and controllers to where people use them: ONNX, C, MATLAB, python-control,
 and back into the simulated loop.
 
-* :func:`to_onnx` — an ONNX graph of an :class:`agvtrack.nn.MLP`, processing included
-  (needs ``onnx``; run it with ``onnxruntime``; extra ``[export]``).
+* :func:`to_onnx` — an ONNX graph of an :class:`agvtrack.nn.MLP`, processing included, or of
+  a controller's law, in float64 or float32 (needs ``onnx``; run it with ``onnxruntime``;
+  extra ``[export]``).
 * :func:`to_c` — dependency-free C99 ``NAME.c``/``NAME.h``: ``void NAME(const double *x,
-  double *y)`` for a network; for a controller (PID, FOPID, neural, Kanayama, LQR, the neural
-  tracker) a step function ``NAME_update(measurement, reference, state_in, voltages,
+  double *y)`` for a network; for a controller (PID, FOPID, neural, Kanayama, LQR, pure
+  pursuit, the neural tracker) a step function ``NAME_update(measurement, reference, state_in, voltages,
   state_out)`` in float64 or float32.
 * :func:`load_c` / :func:`load_onnx` — an exported controller compiled (ctypes) or run
   (onnxruntime) as a :class:`~agvtrack.control.base.Controller` for

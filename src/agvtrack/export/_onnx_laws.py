@@ -54,6 +54,13 @@ class Builder:
         )
         return Tensor(self, out)
 
+    def int32(self, value: Any) -> Tensor:
+        """An int32 constant (the type ``Cast`` of a mask gives ``ArgMax``)."""
+        name = self._name("i32")
+        arr = np.asarray(value, dtype=np.int32)
+        self.initializers.append(self.onnx.numpy_helper.from_array(arr, name))
+        return Tensor(self, name)
+
     def lift(self, value: Any) -> Tensor:
         return value if isinstance(value, Tensor) else self.const(value)
 
@@ -628,9 +635,9 @@ def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
     big_l = g.const(lookahead)
     cross = g.op("And", ahead, g.op("And", g.op("GreaterOrEqual", dist, big_l),
                                      g.op("Less", previous, big_l)))  # fmt: skip
-    cross_int = g.op("Cast", cross, to=onnx_int32(g))
+    cross_int = g.op("Cast", cross, to=g.onnx.TensorProto.INT32)
     has_cross = g.op("Greater", g.op("ReduceMax", cross_int, axes=[1], keepdims=1),
-                     _int32_zero(g))  # fmt: skip
+                     g.int32(0))  # fmt: skip
     j = g.where(has_cross, g.op("ArgMax", cross_int, axis=1, keepdims=1),
                 g.const([[1]], integer=True))  # fmt: skip
     j_prev = j - g.const([[1]], integer=True)
@@ -653,10 +660,8 @@ def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
     arc = g.op("Concat", _columns(g, zero * dist, 0, 1),
                g.op("CumSum", seg, g.const(1, integer=True)), axis=1)  # fmt: skip
     beyond = g.op("And", ahead, g.op("GreaterOrEqual", arc - at(arc, nearest), big_l))
-    beyond_int = g.op("Cast", beyond, to=onnx_int32(g))
-    any_beyond = g.op(
-        "Greater", g.op("ReduceMax", beyond_int, axes=[1], keepdims=1), _int32_zero(g)
-    )
+    beyond_int = g.op("Cast", beyond, to=g.onnx.TensorProto.INT32)
+    any_beyond = g.op("Greater", g.op("ReduceMax", beyond_int, axes=[1], keepdims=1), g.int32(0))
     kk = g.where(any_beyond, g.op("ArgMax", beyond_int, axis=1, keepdims=1),
                  g.const([[n - 1]], integer=True))  # fmt: skip
     tx = g.where(has_cross, cx, at(px, kk))
@@ -689,16 +694,6 @@ def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
     state.set(s_command, command)
     state.set(s_steps, steps + 1.0)
     return voltages, state.out(), state.initial
-
-
-def onnx_int32(g: Builder) -> int:
-    return g.onnx.TensorProto.INT32
-
-
-def _int32_zero(g: Builder) -> Tensor:
-    name = g._name("zero_int32")
-    g.initializers.append(g.onnx.numpy_helper.from_array(np.asarray(0, np.int32), name))
-    return Tensor(g, name)
 
 
 def _columns(g: Builder, matrix: Tensor, start: int, stop: int) -> Tensor:

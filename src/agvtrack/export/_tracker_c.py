@@ -220,6 +220,8 @@ def _nn_tracker(controller: Any, n: str, N: str, literal: Any, array: Any) -> tu
     if len(law.layer_sizes) != 3:
         raise ConfigError("controller.net", law.layer_sizes, "(n_inputs, hidden, 2)")
     n_in, hidden, n_out = law.layer_sizes
+    if n_in != 8 or n_out != 2:
+        raise ConfigError("controller.net", law.layer_sizes, "(8, hidden, 2)")
     (w1, w2), (b1, b2) = controller.net.unpack(weights[0])
     scales = np.asarray(law.feature_scales, float)
     consts = (
@@ -256,8 +258,6 @@ def _nn_tracker(controller: Any, n: str, N: str, literal: Any, array: Any) -> tu
         "voltages[0] = voltages[0] + (c[0] + c[1]);",
         "voltages[1] = voltages[1] + (c[0] - c[1]);",
     ]
-    if n_in != 8 or n_out != 2:
-        raise ConfigError("controller.net", law.layer_sizes, "(8, hidden, 2)")
     return consts, body
 
 

@@ -159,6 +159,15 @@ def test_bad_requests(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ConfigError, match="name"):
         load_c(tmp_path / "empty")
+    compiler()
+    to_c(KanayamaController(), tmp_path / "broken", "k")
+    source = tmp_path / "broken" / "k.c"
+    source.write_text(source.read_text() + "\nint unused_and_wrong(void) { return x; }\n")
+    with pytest.raises(ConfigError, match="C that compiles"):
+        load_c(tmp_path / "broken")
+    to_c(KanayamaController(), tmp_path / "kept", "k")
+    load_c(tmp_path / "kept", "k", build_folder=tmp_path / "build")
+    assert len(list((tmp_path / "build").glob("libk_*.so"))) == 1
     with pytest.raises(ConfigError, match="one weight vector"):
         tracker = NNTrackerController.from_file(None)
         to_c(NNTrackerController(tracker.net, theta=np.stack([tracker.theta[0]] * 2)), tmp_path)

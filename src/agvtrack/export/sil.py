@@ -187,7 +187,8 @@ def load_c(
     name : str, optional
         The controller's C name; needed only when the folder holds several.
     build_folder : path-like, optional
-        Where the shared library goes (default: a private temporary folder).
+        Where the shared library goes and stays (default: a private temporary folder, removed
+        once the library is loaded).
 
     Returns
     -------
@@ -205,14 +206,20 @@ def load_c(
     source = folder / str(manifest["source"])
     code = source.read_bytes()
     digest = hashlib.sha256(code).hexdigest()[:16]
-    out_folder = Path(build_folder) if build_folder is not None else Path(tempfile.mkdtemp())
-    out_folder.mkdir(parents=True, exist_ok=True)
-    library = out_folder / f"lib{manifest['name']}_{digest}.so"
-    command = [_compiler(), *CFLAGS, f"-I{folder}", str(source), "-o", str(library), "-lm"]
-    done = subprocess.run(command, capture_output=True, text=True)
-    if done.returncode != 0:
-        raise ConfigError("folder", str(folder), f"C that compiles ({done.stderr.strip()})")
-    return CompiledController(ctypes.CDLL(str(library)), manifest)
+    private = build_folder is None
+    out_folder = Path(tempfile.mkdtemp(prefix="agvtrack-c-")) if private else Path(build_folder)
+    try:
+        out_folder.mkdir(parents=True, exist_ok=True)
+        library = out_folder / f"lib{manifest['name']}_{digest}.so"
+        command = [_compiler(), *CFLAGS, f"-I{folder}", str(source), "-o", str(library), "-lm"]
+        done = subprocess.run(command, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise ConfigError("folder", str(folder), f"C that compiles ({done.stderr.strip()})")
+        handle = ctypes.CDLL(str(library))
+    finally:
+        if private:  # the loaded library stays mapped once its file is gone
+            shutil.rmtree(out_folder, ignore_errors=True)
+    return CompiledController(handle, manifest)
 
 
 class OnnxController(Controller):

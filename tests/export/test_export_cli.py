@@ -183,3 +183,16 @@ def test_export_tuned_gains(tmp_path):
     want = PIDController.default("mixer", heading=gains["heading"], speed=gains["speed"])
     assert f"static const gains_law gains_heading_law = {{\n    {want.heading.kp!r}," in text
     assert "u_speed + u_heading" in text  # the mixer topology
+
+
+def test_export_controller_to_fmu(tmp_path, saved):
+    config = tmp_path / "pid.toml"
+    config.write_text('[controller]\nname = "pid"\ntopology = "mixer"\n')
+    out = tmp_path / "pid_law.fmu"
+    result = invoke(config, "--format", "fmu", "--out", out, "--precision", "float32")
+    assert result.exit_code == 0, result.output
+    assert out.is_file() and str(out) in result.stdout and result.stdout.count("\n") == 1
+    network = invoke(saved[1], "--format", "fmu", "--out", tmp_path / "net.fmu")
+    assert network.exit_code == 2 and "--format: got 'fmu'" in network.stderr
+    bad = invoke(config, "--format", "fmu", "--out", tmp_path / "not-an-id.fmu")
+    assert bad.exit_code == 2 and "--out" in bad.stderr and bad.stderr.count("\n") == 1

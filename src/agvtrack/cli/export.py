@@ -21,7 +21,7 @@ from agvtrack.errors import ConfigError
 
 __all__ = ["EXPORT_FORMATS", "PRECISIONS", "export_command"]
 
-EXPORT_FORMATS: tuple[str, ...] = ("onnx", "c", "mat")
+EXPORT_FORMATS: tuple[str, ...] = ("onnx", "c", "mat", "fmu")
 PRECISIONS: tuple[str, ...] = ("float64", "float32")
 
 
@@ -94,8 +94,13 @@ def export_command(
             "tuned gains JSON (tune) or a TOML file with a [controller] table."
         ),
     ],
-    format: Annotated[str, typer.Option("--format", help="onnx, c or mat (networks only).")],
-    out: Annotated[Path, option("Output file (onnx, mat) or folder for NAME.c/NAME.h (c).")],
+    format: Annotated[
+        str,
+        typer.Option("--format", help="onnx, c, mat (networks only) or fmu (controllers only)."),
+    ],
+    out: Annotated[
+        Path, option("Output file (onnx, mat, fmu: NAME.fmu) or folder for NAME.c/NAME.h (c).")
+    ],
     name: Annotated[str | None, option("C name (c only); default: the input file's stem.")] = None,
     precision: Annotated[
         str, option("Arithmetic of the artefact (c, onnx): float64 or float32.")
@@ -106,7 +111,8 @@ def export_command(
     ] = None,
     force: Annotated[bool, option("Replace existing files that are not earlier exports.")] = False,
 ) -> None:
-    """Export a trained network or a controller (its whole law) to ONNX, C99 or MATLAB."""
+    """Export a trained network or a controller (its whole law) to ONNX, C99, MATLAB or an
+    FMI 2.0 co-simulation FMU."""
     if format not in EXPORT_FORMATS:
         raise ConfigError("--format", format, f"one of {', '.join(EXPORT_FORMATS)}")
     if name is not None and format != "c":
@@ -115,8 +121,8 @@ def export_command(
         raise ConfigError("--precision", precision, f"one of {', '.join(PRECISIONS)}")
     if precision != "float64" and format == "mat":
         raise ConfigError("--precision", precision, "float64 with --format mat")
-    if gl_samples is not None and format != "c":
-        raise ConfigError("--gl-samples", gl_samples, "only with --format c")
+    if gl_samples is not None and format not in ("c", "fmu"):
+        raise ConfigError("--gl-samples", gl_samples, "only with --format c or fmu")
     if not network.is_file():
         raise ConfigError(
             "NETWORK",
@@ -130,13 +136,23 @@ def export_command(
 
     obj, shape = _load(network)
     if format == "mat" and not isinstance(obj, MLP):
-        raise ConfigError("--format", format, "onnx or c for a controller (mat: networks only)")
+        raise ConfigError(
+            "--format", format, "onnx, c or fmu for a controller (mat: networks only)"
+        )
+    if format == "fmu" and isinstance(obj, MLP):
+        raise ConfigError(
+            "--format", format, "onnx, c or mat for a network (fmu: controllers only)"
+        )
     try:
         with stage(f"exporting {network} to {format}"):
             if format == "onnx":
                 written = [export.to_onnx(obj, out, precision=precision, force=force)]
             elif format == "mat":
                 written = [export.to_mat(obj, out, force=force)]
+            elif format == "fmu":
+                written = [
+                    export.to_fmu(obj, out, precision=precision, gl_samples=gl_samples, force=force)
+                ]
             else:
                 if name is None:
                     name = re.sub(r"\W", "_", network.stem)
@@ -154,7 +170,10 @@ def export_command(
             "name": "--name",
             "gl_samples": "--gl-samples",
             "precision": "--precision",
+            "platform": "--format",
         }.get(exc.field)
+        if format == "fmu" and exc.field == "name":
+            option_name = "--out"  # the FMU's model identifier is the file's stem
         if option_name is None:
             raise
         raise ConfigError(option_name, exc.value, exc.allowed) from None

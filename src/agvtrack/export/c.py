@@ -1,6 +1,18 @@
-"""Dependency-free C99 export of networks and of the two-loop PID, FOPID and neural controllers.
+"""Dependency-free C99 export of networks and of every controller with a fixed law.
 
-:func:`to_c` writes ``NAME.h`` and ``NAME.c`` (only ``<math.h>`` and ``<string.h>`` are used).
+:func:`to_c` writes ``NAME.h`` and ``NAME.c`` (only ``<math.h>`` and ``<string.h>`` are used),
+in ``double`` or, with ``precision="float32"``, in ``float`` throughout.
+
+Every controller (two-loop PID, FOPID and neural; Kanayama, LQR, pure pursuit and the neural
+tracker, written by :mod:`agvtrack.export._tracker_c`) shares one entry point, with its state
+explicit, and a manifest ``NAME.agvtrack-c.json`` that :func:`agvtrack.export.load_c` reads::
+
+    int NAME_update(const double *measurement,   /* x, y, theta, v, omega */
+                    const double *reference,     /* x_r, y_r, theta_r, v_r, omega_r, dv_r, dw_r */
+                    const NAME_state *state_in, double *voltages, NAME_state *state_out);
+
+with ``NAME_reset``, ``NAME_applied`` (anti-windup after an actuator's clip) and
+``NAME_state_size``. The two-loop controllers also keep the step function below.
 
 Networks
     ``void NAME(const double *x, double *y)``: one sample, ``x`` of ``NAME_N_INPUTS`` values in

@@ -11,6 +11,7 @@ wrapped by whole turns instead, which agrees with ``atan2(sin d, cos d)`` to rou
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -449,10 +450,39 @@ def _network(g: Builder, net: Any, x: Tensor) -> Tensor:
     return a
 
 
-def _channel(
-    g: Builder, channel: Any, loop: str, dt: float, state: _State, e: Tensor
-) -> tuple[Tensor, Any]:
-    """One loop's output and, for a PID law, ``(constants, memory)`` for the feedback."""
+@dataclass
+class _Loop:
+    """One loop of a two-loop law, as read from the state: its kind (``"pid"``, ``"features"``
+    or ``"delays"``), its law memory, its operators' outputs for this sample, its network."""
+
+    kind: str
+    memory: _PIDMemory | None = None
+    constants: dict[str, Any] | None = None
+    g_i: Tensor | None = None
+    g_d: Tensor | None = None
+    tau: float = 0.0
+    net: Any = None
+    delays_slot: int = -1
+    delays: Tensor | None = None
+
+    def output(self, g: Builder, state: _State, e: Tensor, dt: float) -> Tensor:
+        """The loop's output for the error ``e`` (advancing its memory)."""
+        if self.kind == "pid":
+            return _pid_advance(g, self.constants, self.memory, e, self.g_i, self.g_d)
+        if self.kind == "features":  # FeatureExtractor.step: [e, I^λ e, D^μ e]
+            mem = self.memory
+            _filter_derivative(g, mem, self.tau, 1.0, self.g_d, dt)
+            mem.integral = mem.integral + dt * self.g_i
+            features = g.stack(e, mem.integral, mem.derivative)
+        else:  # tapped delays [e(k), e(k-1), e(k-2)]
+            d1, d2 = g.column(self.delays, 0), g.column(self.delays, 1)
+            features = g.stack(e, d1, d2)
+            state.set(self.delays_slot, g.stack(e, d1))
+        return g.column(_network(g, self.net, features), 0)
+
+
+def _loop(g: Builder, channel: Any, loop: str, dt: float, state: _State, e: Tensor) -> _Loop:
+    """Read one loop's state and run its operators on the error ``e``."""
     from agvtrack.control.base import CHANNEL_MLP, CHANNEL_PID, compiled_law_of
     from agvtrack.export._adapters import channel_law
 
@@ -460,23 +490,22 @@ def _channel(
     kind = compiled_law_of(channel)
     if kind == CHANNEL_PID:
         law = channel_law(channel, field, dt)
-        p = _pid_constants(law, field)
-        mem = _PIDMemory(state)
+        memory = _PIDMemory(state)
         g_i = _operator(g, law.integral_operator, state, e, f"{field}.integral_operator")
         g_d = _operator(g, law.derivative_operator, state, e, f"{field}.derivative_operator")
-        return (mem, p, g_i, g_d), (p, mem)
+        return _Loop("pid", memory, _pid_constants(law, field), g_i, g_d)
     if kind == CHANNEL_MLP:
         if channel.params is not None:
             raise ConfigError(f"{field}.params", "per-member weights", "the network's own weights")
         features_law = channel_law(channel.features, f"{field}.features", dt)
-        if features_law is not None:
-            tau = scalar(f"{field}.features.derivative_filter", features_law.derivative_filter)
-            mem = _PIDMemory(state)
-            g_i = _operator(g, features_law.integral_operator, state, e, f"{field}.features")
-            g_d = _operator(g, features_law.derivative_operator, state, e, f"{field}.features")
-            return ("features", mem, tau, g_i, g_d, channel.net), None
-        slot, delays = state.take(2)  # e(k-1), e(k-2)
-        return ("delays", slot, delays, channel.net), None
+        if features_law is None:
+            slot, delays = state.take(2)  # e(k-1), e(k-2)
+            return _Loop("delays", net=channel.net, delays_slot=slot, delays=delays)
+        tau = scalar(f"{field}.features.derivative_filter", features_law.derivative_filter)
+        memory = _PIDMemory(state)
+        g_i = _operator(g, features_law.integral_operator, state, e, f"{field}.features")
+        g_d = _operator(g, features_law.derivative_operator, state, e, f"{field}.features")
+        return _Loop("features", memory, g_i=g_i, g_d=g_d, tau=tau, net=channel.net)
     raise ConfigError(field, type(channel).__name__, "a PIDChannel, FOPIDChannel or NeuralChannel")
 
 
@@ -494,55 +523,34 @@ def two_loop_graph(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor]
         raise ConfigError("controller", type(controller).__name__, "a TwoLoopController")
     dt = float(controller.sample_time)
     state = _State(g, state_in)
-    e_heading, e_speed = g.wrap(r[2] - m[2]), r[3] - m[3]
-    pieces = {}
-    feedback = {}
-    for loop, e in (("heading", e_heading), ("speed", e_speed)):
-        pieces[loop], feedback[loop] = _channel(g, getattr(controller, loop), loop, dt, state, e)
-
-    def unmix(volts: Tensor) -> tuple[Tensor, Tensor]:
-        v0, v1 = g.column(volts, 0), g.column(volts, 1)
-        if controller.topology == "paper":
-            return v0, v1
-        return 0.5 * (v0 - v1), 0.5 * (v0 + v1)
+    errors = {"heading": g.wrap(r[2] - m[2]), "speed": r[3] - m[3]}
+    loops = {
+        name: _loop(g, getattr(controller, name), name, dt, state, e) for name, e in errors.items()
+    }
 
     def feed_back(volts: Tensor) -> None:
-        a_heading, a_speed = unmix(volts)
-        for loop, a in (("heading", a_heading), ("speed", a_speed)):
-            if feedback[loop] is not None:
-                p, mem = feedback[loop]
-                _pid_feedback(g, p, mem, a)
+        """``TwoLoopController.applied``: unmix, then each PID law's feedback."""
+        v0, v1 = g.column(volts, 0), g.column(volts, 1)
+        if controller.topology == "paper":
+            per_loop = {"heading": v0, "speed": v1}
+        else:
+            per_loop = {"heading": 0.5 * (v0 - v1), "speed": 0.5 * (v0 + v1)}
+        for name, loop in loops.items():
+            if loop.kind == "pid":
+                _pid_feedback(g, loop.constants, loop.memory, per_loop[name])
 
     feed_back(applied)
-    outputs = {}
-    for loop, e in (("heading", e_heading), ("speed", e_speed)):
-        piece = pieces[loop]
-        if piece[0] == "features":
-            _, mem, tau, g_i, g_d, net = piece
-            _filter_derivative(g, mem, tau, 1.0, g_d, dt)
-            mem.integral = mem.integral + dt * g_i
-            outputs[loop] = g.column(_network(g, net, g.stack(e, mem.integral, mem.derivative)), 0)
-        elif piece[0] == "delays":
-            _, slot, delays, net = piece
-            d1, d2 = g.column(delays, 0), g.column(delays, 1)
-            outputs[loop] = g.column(_network(g, net, g.stack(e, d1, d2)), 0)
-            state.set(slot, g.stack(e, d1))
-        else:
-            mem, p, g_i, g_d = piece
-            outputs[loop] = _pid_advance(g, p, mem, e, g_i, g_d)
-    u_heading, u_speed = outputs["heading"], outputs["speed"]
+    u = {name: loop.output(g, state, errors[name], dt) for name, loop in loops.items()}
     if controller.topology == "paper":
-        voltages = g.stack(u_heading, u_speed)
+        voltages = g.stack(u["heading"], u["speed"])
     else:
-        voltages = g.stack(u_speed + u_heading, u_speed - u_heading)
+        voltages = g.stack(u["speed"] + u["heading"], u["speed"] - u["heading"])
     if controller.voltage_limit is not None:
         voltages = _clip(g, voltages, -controller.voltage_limit, controller.voltage_limit)
         feed_back(voltages)
-    for piece in pieces.values():
-        if piece[0] == "features":
-            piece[1].store(state)
-        elif piece[0] != "delays":
-            piece[0].store(state)
+    for loop in loops.values():
+        if loop.memory is not None:
+            loop.memory.store(state)
     return voltages, state.out(), state.initial
 
 

@@ -233,3 +233,38 @@ def test_onnx_refuses_what_it_cannot_write(tmp_path):
     (tmp_path / "net.onnx").write_bytes(b"not a model")
     with pytest.raises(ConfigError, match="path"):
         load_onnx(tmp_path / "net.onnx")
+
+
+#: Registered controllers no exporter writes, and why.
+NOT_EXPORTED = {
+    "nmpc": "an optimiser per sample",
+    "open_loop": "no law of the measurement",
+}
+
+
+def test_every_registered_controller_exports_or_is_refused_by_name(tmp_path):
+    """A controller added to the registry either exports (C and ONNX) or is refused here."""
+    pytest.importorskip("onnx")
+    from agvtrack.control import CONTROLLER_NAMES, make_controller
+    from agvtrack.vehicle import VehicleParams
+
+    orientation, velocity = loop_nets()
+    orientation.save(tmp_path / "orientation.json")
+    velocity.save(tmp_path / "velocity.json")
+    options = {
+        "nn": {"orientation": str(tmp_path / "orientation.json"),
+               "velocity": str(tmp_path / "velocity.json")},
+        "open_loop": {"voltages": [1.0, 1.0]},
+    }  # fmt: skip
+    for name in CONTROLLER_NAMES:
+        controller = make_controller({"name": name, **options.get(name, {})}, VehicleParams())
+        controller.reset(1)
+        if name in NOT_EXPORTED:
+            with pytest.raises(ConfigError, match="controller"):
+                to_c(controller, tmp_path / name)
+            with pytest.raises(ConfigError, match="controller"):
+                to_onnx(controller, tmp_path / f"{name}.onnx")
+            continue
+        header, _ = to_c(controller, tmp_path / name, "law")
+        assert "law_update(" in header.read_text(), name
+        assert to_onnx(controller, tmp_path / f"{name}.onnx").is_file(), name

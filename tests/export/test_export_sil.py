@@ -165,6 +165,11 @@ def test_bad_requests(tmp_path):
     source.write_text(source.read_text() + "\nint unused_and_wrong(void) { return x; }\n")
     with pytest.raises(ConfigError, match="C that compiles"):
         load_c(tmp_path / "broken")
+    to_c(KanayamaController(), tmp_path / "preview", "p")
+    manifest = tmp_path / "preview" / "p.agvtrack-c.json"
+    manifest.write_text(manifest.read_text().replace('"n_preview": 0', '"n_preview": 10'))
+    with pytest.raises(ConfigError, match="n_preview"):
+        load_c(tmp_path / "preview")
     to_c(KanayamaController(), tmp_path / "kept", "k")
     load_c(tmp_path / "kept", "k", build_folder=tmp_path / "build")
     assert len(list((tmp_path / "build").glob("libk_*.so"))) == 1

@@ -85,6 +85,12 @@ def _manifest(folder: Path, name: str | None) -> dict[str, Any]:
         raise ConfigError("name", name, f"a controller exported to {folder} by to_c")
     if document.get("precision") not in _DTYPES:
         raise ConfigError("precision", document.get("precision"), list(_DTYPES))
+    if document.get("n_preview", 0) != 0:
+        raise ConfigError(
+            "n_preview",
+            document.get("n_preview"),
+            "0 (load_c supplies no preview of the reference)",
+        )
     return document
 
 

@@ -1,6 +1,18 @@
-"""Dependency-free C99 export of networks and of the two-loop PID, FOPID and neural controllers.
+"""Dependency-free C99 export of networks and of every controller with a fixed law.
 
-:func:`to_c` writes ``NAME.h`` and ``NAME.c`` (only ``<math.h>`` and ``<string.h>`` are used).
+:func:`to_c` writes ``NAME.h`` and ``NAME.c`` (only ``<math.h>`` and ``<string.h>`` are used),
+in ``double`` or, with ``precision="float32"``, in ``float`` throughout.
+
+Every controller (two-loop PID, FOPID and neural; Kanayama, LQR, pure pursuit and the neural
+tracker, written by :mod:`agvtrack.export._tracker_c`) shares one entry point, with its state
+explicit, and a manifest ``NAME.agvtrack-c.json`` that :func:`agvtrack.export.load_c` reads::
+
+    int NAME_update(const double *measurement,   /* x, y, theta, v, omega */
+                    const double *reference,     /* x_r, y_r, theta_r, v_r, omega_r, dv_r, dw_r */
+                    const NAME_state *state_in, double *voltages, NAME_state *state_out);
+
+with ``NAME_reset``, ``NAME_applied`` (anti-windup after an actuator's clip) and
+``NAME_state_size``. The two-loop controllers also keep the step function below.
 
 Networks
     ``void NAME(const double *x, double *y)``: one sample, ``x`` of ``NAME_N_INPUTS`` values in
@@ -43,6 +55,7 @@ is full.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from dataclasses import dataclass, field
@@ -52,19 +65,26 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import (
-    feature_fopid,
-    fopid_operators,
-    is_identity,
-    pid_law,
-    scalar,
-    sos_state_space,
-)
+from agvtrack.export._adapters import channel_law, scalar, sos_state_space
 from agvtrack.export._files import C_BANNER, check_destination, write_export
 from agvtrack.export._network import NetworkDescription, ProcessStep, describe
 from agvtrack.nn import MLP
 
-__all__ = ["c_literal", "to_c"]
+__all__ = [
+    "MANIFEST_KIND",
+    "MANIFEST_SUFFIX",
+    "PRECISIONS",
+    "c_literal",
+    "single_precision",
+    "to_c",
+]
+
+#: Arithmetic of the generated code.
+PRECISIONS = ("float64", "float32")
+#: ``NAME.agvtrack-c.json`` beside a controller's C files describes its interface (read by
+#: :func:`agvtrack.export.load_c`).
+MANIFEST_SUFFIX = ".agvtrack-c.json"
+MANIFEST_KIND = "c_controller_export"
 
 _C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _C_KEYWORDS = frozenset(
@@ -258,9 +278,12 @@ def _operator_part(
     op: Any, prefix: str, name: str, x: str, y: str, gl_samples: int | None
 ) -> _Part:
     """C code computing ``y = op(x)`` for one sample (state member names start ``prefix``)."""
-    from agvtrack.fractional import GLStream, SOSFilter, lubich_weights
+    from agvtrack.fractional import GLStream, SOSFilter
 
     part = _Part()
+    if op is None:  # the identity of an order-0 path
+        part.step.append(f"{y} = {x};")
+        return part
     if isinstance(op, SOSFilter):
         a, b, c, d = sos_state_space(op)
         m = a.shape[0]
@@ -279,10 +302,9 @@ def _operator_part(
     if isinstance(op, GLStream):
         if np.ndim(op.alpha) != 0:
             raise ConfigError("export.c", "per-member GL orders", "one order shared by the batch")
-        alpha = float(op.alpha)
         if op.memory is not None:
             size = int(op.memory)
-            w_rev = (lubich_weights(alpha, size, op.order) * op.dt ** (-alpha))[::-1]
+            w_rev = op.weights(size)[::-1]
             part.consts.append(_array(f"{name}_{prefix}_w_rev", w_rev))
             part.add_history(
                 f"{prefix}_buffer", 2 * size, f"last {size} samples, twice", f"{prefix}_steps"
@@ -299,7 +321,7 @@ def _operator_part(
                 "a history length in samples (>= 1) for a full-memory GL operator "
                 "(or build the FOPID with gl_memory)",
             )
-        w = lubich_weights(alpha, gl_samples, op.order) * op.dt ** (-alpha)
+        w = op.weights(gl_samples)
         part.consts.append(_array(f"{name}_{prefix}_w", w))
         part.add_history(
             f"{prefix}_history", gl_samples, f"full memory, {gl_samples} samples", f"{prefix}_steps"
@@ -310,21 +332,29 @@ def _operator_part(
             f"&s->{prefix}_steps, {x});",
         ]
         return part
-    if is_identity(op):
-        part.step.append(f"{y} = {x};")
-        return part
     raise ConfigError("export.c", type(op).__name__, "an Oustaloup/refined filter or a GL operator")
 
 
-def _law_consts(name: str, loop: str, law: dict[str, Any]) -> str:
-    limits = law["limits"]
+def _law_consts(name: str, loop: str, law: Any, field_name: str) -> str:
+    """The constant ``NAME_law`` struct of one loop's :class:`PIDLaw` (scalar parameters)."""
+    dt = float(law.sample_time)
+    limits = law.output_limits
     lo, hi = limits if limits is not None else (0.0, 0.0)
-    mode = {"none": 0, "clamp": 1, "back_calculation": 2}[law["anti_windup"]]
+    mode = {"none": 0, "clamp": 1, "back_calculation": 2}[law.anti_windup]
+    # back-calculation factor dt / T_t (0 for the other modes)
+    aw_gain = 0.0
+    if law.anti_windup == "back_calculation":
+        aw_gain = scalar(f"{field_name}.tracking_time", dt / np.asarray(law.tracking_time))
+    values = [
+        scalar(f"{field_name}.{key}", getattr(law, key))
+        for key in ("kp", "ki", "kd", "derivative_filter")
+    ]
+    kp, ki, kd, tau = (c_literal(v) for v in values)
     return (
         f"static const {name}_law {name}_{loop}_law = {{\n"
-        f"    {c_literal(law['kp'])}, {c_literal(law['ki'])}, {c_literal(law['kd'])},\n"
-        f"    {c_literal(law['tau'])}, {c_literal(lo)}, {c_literal(hi)},\n"
-        f"    {c_literal(law['aw_gain'])}, {int(limits is not None)}, {mode}\n}};\n"
+        f"    {kp}, {ki}, {kd},\n"
+        f"    {tau}, {c_literal(lo)}, {c_literal(hi)},\n"
+        f"    {c_literal(aw_gain)}, {int(limits is not None)}, {mode}\n}};\n"
     )
 
 
@@ -332,20 +362,19 @@ def _channel_part(
     channel: Any, loop: str, name: str, dt: float, gl_samples: int | None
 ) -> tuple[_Part, bool]:
     """C fragments of one loop; returns the part and whether it takes anti-windup feedback."""
-    from agvtrack.control.fopid import FOPIDChannel
-    from agvtrack.control.neural import NeuralChannel
-    from agvtrack.control.pid import PIDChannel
+    from agvtrack.control.base import CHANNEL_MLP, CHANNEL_PID, compiled_law_of
 
     field_name = f"controller.{loop}"
     part = _Part()
     e, u = f"e_{loop}", f"u_{loop}"
-    if isinstance(channel, PIDChannel):
-        law = pid_law(channel, field_name, dt)
-        part.consts.append(_law_consts(name, loop, law))
+    kind = compiled_law_of(channel)
+    if kind == CHANNEL_PID:
+        law = channel_law(channel, field_name, dt)
+        part.consts.append(_law_consts(name, loop, law, field_name))
         part.state.append(f"{name}_law_state {loop};")
         part.reset.append(f"{name}_law_reset(&s->{loop});")
-        if isinstance(channel, FOPIDChannel):
-            op_i, op_d = fopid_operators(channel, field_name)
+        op_i, op_d = law.integral_operator, law.derivative_operator
+        if op_i is not None or op_d is not None:
             part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))
             part.add(_operator_part(op_d, f"{loop}_op_d", name, e, f"g_d_{loop}", gl_samples))
             part.step.append(
@@ -357,17 +386,16 @@ def _channel_part(
                 f"{u} = {name}_advance(&{name}_{loop}_law, &s->{loop}, {e}, {e}, {e});"
             )
         return part, True
-    if isinstance(channel, NeuralChannel):
+    if kind == CHANNEL_MLP:
         if channel.params is not None:
             raise ConfigError(
                 f"{field_name}.params", "per-member weights", "the network's own weights"
             )
         part.consts.append(_network_code(describe(channel.net), f"{name}_{loop}_net", static=True))
-        features = channel.features
-        if features.kind == "fopid":
-            fop = feature_fopid(features)
-            tau = scalar(f"{field_name}.features.derivative_filter", fop.derivative_filter)
-            op_i, op_d = fopid_operators(fop, f"{field_name}.features")
+        features_law = channel_law(channel.features, f"{field_name}.features", dt)
+        if features_law is not None:
+            tau = scalar(f"{field_name}.features.derivative_filter", features_law.derivative_filter)
+            op_i, op_d = features_law.integral_operator, features_law.derivative_operator
             part.state.append(f"{name}_law_state {loop};  /* integral and derivative features */")
             part.reset.append(f"{name}_law_reset(&s->{loop});")
             part.add(_operator_part(op_i, f"{loop}_op_i", name, e, f"g_i_{loop}", gl_samples))
@@ -535,7 +563,12 @@ def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tup
             "built from them; online adaptation is not exported)",
         )
     if not isinstance(controller, TwoLoopController):
-        raise ConfigError("controller", type(controller).__name__, "an MLP or a TwoLoopController")
+        raise ConfigError(
+            "controller",
+            type(controller).__name__,
+            "an MLP or a TwoLoopController (PID, FOPID, neural), a Kanayama, LQR, pure pursuit "
+            "or neural tracker controller",
+        )
     dt = float(controller.sample_time)
     N = name.upper()
     parts: dict[str, _Part] = {}
@@ -592,7 +625,124 @@ typedef struct {{
     pieces.append(f"\nvoid {name}_reset({name}_state *s)\n{{\n{reset_lines}\n}}\n")
     pieces.append(_applied_source(name, topology, takes_feedback))
     pieces.append(_step_source(name, parts, topology, limit))
+    pieces.append(_TWO_LOOP_UPDATE.format(n=name, pad=" " * (len(name) + 12)))
     return header, "".join(p for p in pieces if p)
+
+
+_UNIFORM = """
+/* The interface every exported controller shares:
+   measurement[{N}_N_MEASUREMENT] = x [m], y [m], theta [rad], v [m/s], omega [rad/s];
+   reference[{N}_N_REFERENCE] = x_r [m], y_r [m], theta_r [rad], v_r [m/s], omega_r [rad/s],
+   dv_r [m/s^2], domega_r [rad/s^2] at the same instant; voltages[2] = E_R, E_L [V].
+   One sample from state_in to state_out (the two may be the same object); returns 0, or -1
+   when the law cannot continue (outputs not written). */
+#define {N}_N_MEASUREMENT 5
+#define {N}_N_REFERENCE 7
+int {n}_update(const double *measurement, const double *reference, const {n}_state *state_in,
+{pad}double *voltages, {n}_state *state_out);
+
+/* sizeof({n}_state) [bytes], for callers that hold the state as raw memory. */
+unsigned long {n}_state_size(void);
+"""
+
+_TWO_LOOP_UPDATE = """
+int {n}_update(const double *measurement, const double *reference, const {n}_state *state_in,
+{pad}double *voltages, {n}_state *state_out)
+{{
+    double inputs[4];
+    if (state_out != state_in) *state_out = *state_in;
+    inputs[0] = reference[2];
+    inputs[1] = measurement[2];
+    inputs[2] = reference[3];
+    inputs[3] = measurement[3];
+    return {n}_step(state_out, inputs, voltages);
+}}
+
+unsigned long {n}_state_size(void)
+{{
+    return (unsigned long)sizeof({n}_state);
+}}
+"""
+
+
+def _uniform_prototypes(name: str) -> str:
+    return _UNIFORM.format(n=name, N=name.upper(), pad=" " * (len(name) + 12))
+
+
+def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
+    """Header and source of a position-aware law (Kanayama, LQR, pure pursuit, the tracker)."""
+    from agvtrack.export._tracker_c import tracker_parts
+
+    N = name.upper()
+    helpers, body, state = tracker_parts(controller, kind, name, c_literal, _array)
+    dt = float(controller.sample_time)
+    members = "\n".join(f"    {line}" for line in state["members"])
+    reset = "\n".join(f"    {line}" for line in state["reset"])
+    applied = "\n".join(f"    {line}" for line in state["applied"])
+    kind_name = type(controller).__name__
+    header = f"""{C_BANNER} from agvtrack.control.{kind_name} "{controller.name}"; do not edit. */
+#ifndef {N}_H
+#define {N}_H
+
+#define {N}_SAMPLE_TIME {c_literal(dt)}  /* [s]: call {name}_update at this period */
+#define {N}_N_OUTPUTS 2  /* E_R [V], E_L [V] */
+
+typedef struct {{
+{members}
+}} {name}_state;
+
+/* Set the state to its start value. */
+void {name}_reset({name}_state *s);
+
+/* The voltages an actuator actually applied after the last update (anti-windup). */
+void {name}_applied({name}_state *s, const double *voltages);
+{_uniform_prototypes(name)}
+#endif
+"""
+    pad = " " * (len(name) + 12)
+    prototype = (
+        f"int {name}_update(const double *measurement, const double *reference, "
+        f"const {name}_state *state_in,\n{pad}double *voltages, {name}_state *state_out)"
+    )
+    source = (
+        f"{C_BANNER}; the controller of {name}.h. */\n#include <math.h>\n\n"
+        f'#include "{name}.h"\n\n'
+        + helpers
+        + f"""
+void {name}_reset({name}_state *s)
+{{
+{reset}
+}}
+
+void {name}_applied({name}_state *s, const double *voltages)
+{{
+{applied}
+}}
+
+{prototype}
+{{
+{body}
+}}
+
+unsigned long {name}_state_size(void)
+{{
+    return (unsigned long)sizeof({name}_state);
+}}
+"""
+    )
+    return header, source
+
+
+_MATH_FUNCTIONS = ("atan2", "cos", "exp", "fabs", "hypot", "sin", "sqrt", "tanh")
+_DOUBLE_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:e[+-]?\d+)?|\d+e[+-]?\d+)(?![\w.])")
+
+
+def single_precision(text: str) -> str:
+    """The float32 variant of generated C: ``float`` for ``double``, ``f`` literals and the
+    ``float`` functions of ``<math.h>`` (``sinf``, ``tanhf``, ...)."""
+    text = re.sub(r"\bdouble\b", "float", text)
+    text = re.sub(r"\b(" + "|".join(_MATH_FUNCTIONS) + r")\(", r"\1f(", text)
+    return _DOUBLE_LITERAL.sub(r"\1f", text)
 
 
 def _controller_header(controller: Any, name: str, parts: dict, max_states: int) -> str:
@@ -629,7 +779,7 @@ int {name}_step({name}_state *s, const double *inputs, double *outputs);
 
 /* The voltages an actuator actually applied after the last step (anti-windup). */
 void {name}_applied({name}_state *s, const double *voltages);
-
+{_uniform_prototypes(name)}
 #endif
 """
 
@@ -702,15 +852,16 @@ def to_c(
     name: str | None = None,
     *,
     gl_samples: int | None = None,
+    precision: str = "float64",
     force: bool = False,
 ) -> tuple[Path, Path]:
     """Write ``NAME.h`` and ``NAME.c``: a network function or a controller step function.
 
     Parameters
     ----------
-    net_or_controller : MLP or TwoLoopController
-        A network, or a PID, FOPID or neural two-loop controller (scalar gains, one filter for
-        the batch, no per-member weights).
+    net_or_controller : MLP or Controller
+        A network, a PID, FOPID or neural two-loop controller, a Kanayama or LQR controller or
+        the neural tracker (scalar gains, one filter for the batch, no per-member weights).
     folder : path-like
         Folder for the two files (created if needed).
     name : str, optional
@@ -719,6 +870,9 @@ def to_c(
     gl_samples : int, optional
         History length [samples] of full-memory Grünwald–Letnikov operators (required only for
         them; memory ``8·gl_samples`` bytes per operator).
+    precision : {"float64", "float32"}
+        Arithmetic of the generated code: ``double`` (default) or ``float`` throughout (types,
+        constants rounded to float, the ``float`` functions of ``<math.h>``).
     force : bool
         Replace existing ``NAME.c``/``NAME.h`` that agvtrack did not write.
 
@@ -754,10 +908,41 @@ def to_c(
         raise ConfigError("folder", str(folder), "a folder for NAME.c and NAME.h")
     header_path = check_destination(folder / f"{name}.h", "c", force, "name")
     source_path = check_destination(folder / f"{name}.c", "c", force, "name")
+    if precision not in PRECISIONS:
+        raise ConfigError("precision", precision, f"one of {list(PRECISIONS)}")
+    from agvtrack.control.base import compiled_law_of
+    from agvtrack.export._tracker_c import TRACKER_LAWS
+
+    manifest = None
     if isinstance(net_or_controller, MLP):
         header, source = _network_files(net_or_controller, name)
     else:
-        header, source = _controller_files(net_or_controller, name, gl_samples)
+        kind = compiled_law_of(net_or_controller)
+        if kind in TRACKER_LAWS:
+            header, source = _tracker_files(net_or_controller, kind, name)
+        else:
+            header, source = _controller_files(net_or_controller, name, gl_samples)
+            kind = "two_loop"
+        manifest_path = check_destination(folder / f"{name}{MANIFEST_SUFFIX}", "c", force, "name")
+        manifest = {
+            "schema_version": 1,
+            "kind": MANIFEST_KIND,
+            "name": name,
+            "law": kind,
+            "controller": type(net_or_controller).__name__,
+            "precision": precision,
+            "sample_time": float(net_or_controller.sample_time),
+            "n_measurement": 5,
+            "n_reference": 7,
+            "n_preview": 0,
+            "source": source_path.name,
+            "header": header_path.name,
+        }
+    if precision == "float32":
+        header, source = single_precision(header), single_precision(source)
     write_export(header_path, header.encode("utf-8"), "c")
     write_export(source_path, source.encode("utf-8"), "c")
+    if manifest is not None:
+        text = json.dumps(manifest, indent=2) + "\n"
+        write_export(manifest_path, text.encode("utf-8"), "c")
     return header_path, source_path

@@ -208,7 +208,11 @@ class LQRLaw:
     speeds, yaw_rates : ndarray
         The scheduling grid in ``v_r`` [m/s] and ``ω_r`` [rad/s] (evenly spaced).
     gain_table : ndarray, shape (D, n_v, n_ω, 2, n_errors)
-        The gains at the grid nodes of each of ``D`` distinct designs [V per error unit].
+        The gains at the grid nodes of each of ``D`` distinct designs [V per error unit], for a
+        reference driven forwards (``v_r >= 0``).
+    reverse_gain_table : ndarray, shape (D, n_v, n_ω, 2, n_errors)
+        The same for a reference driven in reverse (``v_r < 0``): the designs at the nodes
+        ``(−speeds, yaw_rates)``, read at ``|v_r|``.
     member_index : ndarray of int, shape (B,)
         The design of each batch member.
     n_errors : int
@@ -222,6 +226,7 @@ class LQRLaw:
     speeds: np.ndarray
     yaw_rates: np.ndarray
     gain_table: np.ndarray
+    reverse_gain_table: np.ndarray
     member_index: np.ndarray
     n_errors: int
     voltage_limit: float | None

@@ -127,16 +127,18 @@ class KanayamaController(ModelBasedController):
         vr, wr, dvr, dwr = ref.v, ref.omega, ref.dv, ref.domega
         c3 = np.cos(e3)
         s3 = np.sin(e3)
+        # σ k_θ: the heading term stays damping when reversing (σ = 1 exactly for v_r >= 0)
+        heading_gain = np.where(vr < 0.0, -self.ktheta, self.ktheta)
         v_c = vr * c3 + self.kx * e1
-        w_c = wr + vr * (self.ky * e2 + self.ktheta * s3)
+        w_c = wr + vr * (self.ky * e2 + heading_gain * s3)
         de1 = w * e2 - v + vr * c3
         de2 = -w * e1 + vr * s3
         de3 = wr - w
         dv_c = dvr * c3 - vr * s3 * de3 + self.kx * de1
         dw_c = (
             dwr
-            + dvr * (self.ky * e2 + self.ktheta * s3)
-            + vr * (self.ky * de2 + self.ktheta * c3 * de3)
+            + dvr * (self.ky * e2 + heading_gain * s3)
+            + vr * (self.ky * de2 + heading_gain * c3 * de3)
         )
         return v_c, w_c, dv_c, dw_c
 

@@ -289,13 +289,14 @@ class LQRController(ModelBasedController):
         p = scipy.linalg.solve_discrete_are(ad, bd, q, r)
         return np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
 
-    def _table(self, member: int) -> np.ndarray:
-        key = self._weights_of(member)
+    def _table(self, member: int, direction: float = 1.0) -> np.ndarray:
+        """Gains at the grid nodes ``(direction · speeds, yaw_rates)``: 1 forward, −1 reversing."""
+        key = (*self._weights_of(member), direction)
         if key not in self._tables:
             table = np.empty((self.grid[0], self.grid[1], 2, self.n_errors))
-            for i, v_r in enumerate(self._speeds):
+            for i, speed in enumerate(self._speeds):
                 for j, w_r in enumerate(self._yaw_rates):
-                    table[i, j] = self.gain(v_r, w_r, member)
+                    table[i, j] = self.gain(direction * speed, w_r, member)
             self._tables[key] = table
         return self._tables[key]
 
@@ -311,6 +312,9 @@ class LQRController(ModelBasedController):
         # one BLAS thread: the same gains, bit for bit, whatever the environment's thread count
         with threadpool_limits(limits=1, user_api="blas"):
             self._gain_table = np.stack([self._table(m) for m in members])
+            self._reverse_gain_table = np.stack([self._table(m, -1.0) for m in members])
+        # (D, direction, n_v, n_ω, 2, n): direction 0 for v_r >= 0, 1 for v_r < 0
+        self._direction_tables = np.stack((self._gain_table, self._reverse_gain_table), axis=1)
         self._member_index = np.arange(b) if per_member else np.zeros(b, dtype=np.intp)
 
     def law(self) -> LQRLaw:
@@ -321,6 +325,7 @@ class LQRController(ModelBasedController):
             speeds=self._speeds,
             yaw_rates=self._yaw_rates,
             gain_table=self._gain_table,
+            reverse_gain_table=self._reverse_gain_table,
             member_index=self._member_index,
             n_errors=self.n_errors,
             voltage_limit=self.voltage_limit,
@@ -328,10 +333,16 @@ class LQRController(ModelBasedController):
         )
 
     def scheduled_gain(self, v_r: np.ndarray, omega_r: np.ndarray) -> np.ndarray:
-        """Bilinear interpolation of the gain table at ``(v_r, ω_r)`` (clamped), ``(B, 2, n)``."""
+        """Bilinear interpolation of the gain table at ``(v_r, ω_r)`` (clamped), ``(B, 2, n)``.
+
+        The table of the reference's direction: the forward one at ``v_r`` for ``v_r >= 0``,
+        the reversing one at ``|v_r|`` for ``v_r < 0``.
+        """
         if self._batch is None:
             raise RuntimeError("LQRController.scheduled_gain called before reset(batch_size)")
-        sv = np.clip(v_r, self._speeds[0], self._speeds[-1])
+        v_r = np.asarray(v_r)
+        direction = (v_r < 0.0).astype(np.intp)
+        sv = np.clip(np.abs(v_r), self._speeds[0], self._speeds[-1])
         sw = np.clip(omega_r, self._yaw_rates[0], self._yaw_rates[-1])
         fv = (sv - self._speeds[0]) / (self._speeds[1] - self._speeds[0])
         fw = (sw - self._yaw_rates[0]) / (self._yaw_rates[1] - self._yaw_rates[0])
@@ -339,13 +350,14 @@ class LQRController(ModelBasedController):
         iw = np.minimum(fw.astype(np.intp), self.grid[1] - 2)
         tv = (fv - iv)[:, None, None]
         tw = (fw - iw)[:, None, None]
-        t = self._gain_table
+        t = self._direction_tables
         m = self._member_index
+        d = direction
         return (
-            (1 - tv) * (1 - tw) * t[m, iv, iw]
-            + tv * (1 - tw) * t[m, iv + 1, iw]
-            + (1 - tv) * tw * t[m, iv, iw + 1]
-            + tv * tw * t[m, iv + 1, iw + 1]
+            (1 - tv) * (1 - tw) * t[m, d, iv, iw]
+            + tv * (1 - tw) * t[m, d, iv + 1, iw]
+            + (1 - tv) * tw * t[m, d, iv, iw + 1]
+            + tv * tw * t[m, d, iv + 1, iw + 1]
         )
 
     def errors(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:

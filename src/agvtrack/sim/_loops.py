@@ -361,6 +361,8 @@ def _kanayama_step(p, meas, ref, out):
     v, w = meas[3], meas[4]
     vr, wr, dvr, dwr = ref[3], ref[4], ref[5], ref[6]
     e1, e2, e3 = _frame_errors(ref[0], ref[1], ref[2], meas[0], meas[1], meas[2])
+    if vr < 0.0:
+        kth = -kth  # σ k_θ of KanayamaController.commands: heading damping when reversing
     c3 = math.cos(e3)
     s3 = math.sin(e3)
     v_c = vr * c3 + kx * e1
@@ -379,14 +381,21 @@ def _lqr_step(ints, p, table, meas, ref, out):
     """LQRController.step for one member (5 error states).
 
     ints: grid points in v_r and ω_r; p: limit, model block, then v_r's first and last grid
-    value and step, the same for ω_r; table: the gain table (n_v, n_ω, 2, 5), C order.
+    value and step, the same for ω_r; table: the forward gain table (n_v, n_ω, 2, 5), then
+    the reversing one (gains at −v_r nodes), C order. A reference with v_r < 0 reads the
+    reversing table at |v_r|.
     """
     n_w = ints[1]
     vr, wr = ref[3], ref[4]
     e1, e2, e3 = _frame_errors(ref[0], ref[1], ref[2], meas[0], meas[1], meas[2])
     ff_r, ff_l = _torque_voltages(p, 1, vr, wr, ref[5], ref[6])
     g = 1 + MODEL_BLOCK
-    fv = (min(max(vr, p[g]), p[g + 1]) - p[g]) / p[g + 2]
+    speed = vr
+    table_start = 0
+    if vr < 0.0:
+        speed = -vr
+        table_start = ints[0] * n_w * 10
+    fv = (min(max(speed, p[g]), p[g + 1]) - p[g]) / p[g + 2]
     fw = (min(max(wr, p[g + 3]), p[g + 4]) - p[g + 3]) / p[g + 5]
     iv = min(int(fv), ints[0] - 2)
     iw = min(int(fw), n_w - 2)
@@ -396,7 +405,7 @@ def _lqr_step(ints, p, table, meas, ref, out):
     c10 = tv * (1 - tw)
     c01 = (1 - tv) * tw
     c11 = tv * tw
-    o00 = (iv * n_w + iw) * 10
+    o00 = table_start + (iv * n_w + iw) * 10
     o10 = o00 + n_w * 10
     o01 = o00 + 10
     o11 = o10 + 10

@@ -325,7 +325,11 @@ def _lqr(controller: Controller, batch: int, n_samples: int) -> KernelSpec | Non
     grid += [yaw_rates[0], yaw_rates[-1], yaw_rates[1] - yaw_rates[0]]
     columns = [law.voltage_limit or 0.0, *model_constants(law.model), *grid]
     gains = law.gain_table  # (1 or B, n_v, n_ω, 2, 5): one table per distinct design
-    table = gains.reshape(gains.shape[0], -1)[law.member_index[: gains.shape[0]]]
+    designs = gains.shape[0]
+    both = np.concatenate(  # forward, then reversing (_lqr_step reads that half for v_r < 0)
+        (gains.reshape(designs, -1), law.reverse_gain_table.reshape(designs, -1)), axis=1
+    )
+    table = both[law.member_index[:designs]]
     return KernelSpec(
         FAMILY_LQR,
         np.asarray([speeds.size, yaw_rates.size], dtype=np.int64),

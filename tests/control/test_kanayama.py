@@ -3,13 +3,21 @@ the closed loop on the paper's circle."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+from functools import partial
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+import agvtrack.sim
+from agvtrack.control import make_controller
 from agvtrack.control.base import Observation
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.errors import ConfigError
+from agvtrack.experiments.suites import EVALUATION_SUITE, draw_run, simulate_runs
+from agvtrack.experiments.tune_baselines import baseline_tables
+from agvtrack.metrics import robot_frame_errors
 from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle, ReferenceSample
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -60,12 +68,78 @@ def test_sign_conventions_of_the_kinematic_law():
     )
 
 
-def test_analytic_command_derivatives_match_a_smooth_trajectory():
+def test_sign_conventions_while_reversing():
+    # the circle driven in reverse: same point, heading θ_r = π, v_r = −0.25 m/s, same ω_r.
+    # Cross-track: the term v_r k_y e2 keeps the sign of v_r (reversing, a robot to the right of
+    # the path swings its tail towards it); heading: |v_r| k_θ sin e3 turns towards θ_r
+    # (ė3 = ω_r − ω), as when driving forwards
+    ref = Circle(reverse=True).sample(np.array([0.0]))
+    assert ref.v[0] == pytest.approx(-0.25) and ref.theta[0] == pytest.approx(np.pi)
+    ctl = KanayamaController(kx=1.0, ky=16.0, ktheta=8.0)
+    ctl.reset(3)
+    state = np.tile([0.0, 0.0, np.pi, -0.25, 0.0], (3, 1))
+    state[0, 0] = 0.1  # ahead of the reference on its way (+x): e1 = +0.1, reverse slower
+    state[1, 1] = 0.1  # the reference on the robot's left (its left is −y): e2 = +0.1
+    state[2, 2] = np.pi - 0.2  # heading error e3 = +0.2
+    e1, e2, e3 = robot_frame_errors(ref.x, ref.y, ref.theta, state[:, 0], state[:, 1], state[:, 2])
+    np.testing.assert_allclose([e1[0], e2[1], e3[2]], [0.1, 0.1, 0.2], atol=1e-12)
+    v_c, w_c, _, _ = ctl.commands(_obs_at(ref, 0, state))
+    wr = -2 * np.pi / 40
+    # e2 = +0.1: ω < ω_r points the nose up (+y) and so the tail, which leads, down to the path
+    np.testing.assert_allclose(v_c, [-0.25 + 0.1, -0.25, -0.25 * np.cos(0.2)], atol=1e-12)
+    np.testing.assert_allclose(
+        w_c, [wr, wr - 0.25 * 16 * 0.1, wr + 0.25 * 8 * np.sin(0.2)], atol=1e-12
+    )
+
+
+@pytest.mark.parametrize("v_r", [0.3, -0.3, 0.0, -1.2])
+def test_kinematic_loop_decreases_kanayamas_lyapunov_function_for_either_sign_of_v_r(v_r):
+    # V = (e1² + e2²)/2 + (1 − cos e3)/k_y; with v = v_c, ω = ω_c the error dynamics give
+    # V̇ = −k_x e1² − |v_r| k_θ sin² e3 / k_y <= 0 for either sign of v_r (with k_θ instead of
+    # sign(v_r) k_θ the last term would be + |v_r| k_θ sin² e3 / k_y when reversing)
+    kx, ky, kth, wr = 1.5, 16.0, 8.0, 0.4
+    rng = np.random.default_rng(7)
+    n = 200
+    ref = ReferenceSample(
+        t=np.zeros(n),
+        x=rng.uniform(-1, 1, n),
+        y=rng.uniform(-1, 1, n),
+        theta=rng.uniform(-np.pi, np.pi, n),
+        v=np.full(n, v_r),
+        omega=np.full(n, wr),
+        dv=np.zeros(n),
+        domega=np.zeros(n),
+    )
+    state = np.column_stack(
+        (
+            ref.x + rng.uniform(-0.3, 0.3, n),
+            ref.y + rng.uniform(-0.3, 0.3, n),
+            ref.theta + rng.uniform(-2.5, 2.5, n),
+            np.zeros(n),
+            np.zeros(n),
+        )
+    )
+    ctl = KanayamaController(kx=kx, ky=ky, ktheta=kth)
+    ctl.reset(n)
+    v, w, _, _ = ctl.commands(Observation(0.0, state, ref))
+    e1, e2, e3 = robot_frame_errors(ref.x, ref.y, ref.theta, state[:, 0], state[:, 1], state[:, 2])
+    de1 = w * e2 - v + v_r * np.cos(e3)
+    de2 = -w * e1 + v_r * np.sin(e3)
+    de3 = wr - w
+    v_dot = e1 * de1 + e2 * de2 + np.sin(e3) * de3 / ky
+    expected = -kx * e1**2 - abs(v_r) * kth * np.sin(e3) ** 2 / ky
+    np.testing.assert_allclose(v_dot, expected, rtol=0, atol=1e-12)
+    assert np.all(v_dot <= 1e-15)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0], ids=["forwards", "reversing"])
+def test_analytic_command_derivatives_match_a_smooth_trajectory(direction):
     # v_c and omega_c depend on the pose only. Drive a unicycle with smooth v(t), omega(t) far
     # from the reference (an independent solve_ivp solution at rtol 1e-12); central differences
-    # of v_c(t), omega_c(t) along it must equal the analytic derivatives to O(h^2).
+    # of v_c(t), omega_c(t) along it must equal the analytic derivatives to O(h^2). Reversing,
+    # the reference and the unicycle drive backwards (v_r < 0 and v < 0 throughout).
     def speeds(t):
-        return 0.3 + 0.1 * np.sin(1.3 * t), 0.5 * np.cos(0.7 * t)
+        return direction * (0.3 + 0.1 * np.sin(1.3 * t)), 0.5 * np.cos(0.7 * t)
 
     def rhs(t, q):
         v, w = speeds(t)
@@ -74,7 +148,7 @@ def test_analytic_command_derivatives_match_a_smooth_trajectory():
     sol = solve_ivp(rhs, (0.0, 12.0), [0.3, -0.4, 0.5], rtol=1e-12, atol=1e-12, dense_output=True)
     h = 1e-3
     t = np.linspace(0.5, 11.5, 57)
-    ref = Circle(duration=12.0)
+    ref = Circle(duration=12.0, reverse=direction < 0)
     ctl = KanayamaController()
 
     def commands(tk):
@@ -175,3 +249,34 @@ def test_a_per_member_model_drives_each_member_as_its_own_model_would():
         )
         np.testing.assert_allclose(run.voltages[k], single.voltages[0], rtol=0, atol=1e-12)
     assert not np.allclose(run.voltages[0], run.voltages[1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circle_reverse", "spline_reverse"])
+def test_shipped_gains_hold_the_reversing_scenarios_as_they_hold_them_forwards(name, monkeypatch):
+    # seed 0 of the evaluation scenario (its plant spread, start offset and sensor noise, 24 V)
+    # against the same run with the reference driven forwards. Measured (both loops): 6.54 mm
+    # reversing and forwards on circle_reverse, 12.39 and 12.52 mm on spline_reverse; before
+    # the sign(v_r) k_θ term it lost the path (164 mm and 174 mm, still growing).
+    reversing = next(s for s in EVALUATION_SUITE if s.name == name)
+    forwards = replace(reversing, reference={**reversing.reference, "reverse": False})
+    table = baseline_tables()["kanayama"]
+
+    def run(scenario, kernel):
+        monkeypatch.setattr(agvtrack.sim, "simulate", partial(simulate, kernel=kernel))
+        ctl = make_controller(table, VehicleParams())
+        return simulate_runs(ctl, scenario, [draw_run(scenario, 0)])
+
+    compiled, numpy_loop = run(reversing, "auto"), run(reversing, "numpy")
+    assert compiled.info["kernel"] == "compiled" and numpy_loop.info["kernel"] == "numpy"
+    for field in ("state", "voltages"):
+        a, b = getattr(compiled, field), getattr(numpy_loop, field)
+        scale = np.max(np.abs(b), axis=(0, 1))
+        assert np.all(np.max(np.abs(a - b), axis=(0, 1)) <= 1e-12 * scale), field
+    assert not compiled.diverged.any()
+    assert np.all(compiled.reference.v < 0)
+    reverse_metrics = compiled.metrics()
+    forward_metrics = run(forwards, "auto").metrics()
+    assert reverse_metrics["position_rmse"][0] < 1.2 * forward_metrics["position_rmse"][0]
+    assert reverse_metrics["position_rmse"][0] < 0.02
+    assert reverse_metrics["position_final"][0] < 0.005

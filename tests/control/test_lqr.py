@@ -4,15 +4,21 @@ circle, and the closed loop against its own linear prediction."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+from functools import partial
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import agvtrack.sim
 from agvtrack.control import make_controller
 from agvtrack.control.base import Controller, Observation
 from agvtrack.control.lqr import LQRController, feedforward_voltages
 from agvtrack.errors import ConfigError
+from agvtrack.experiments.suites import EVALUATION_SUITE, draw_run, simulate_runs
+from agvtrack.experiments.tune_baselines import baseline_tables
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.sim import simulate
 from agvtrack.trajectory import Circle, Line, ReferenceSample
@@ -137,8 +143,9 @@ def test_inductance_adds_the_currents_to_the_design():
     assert r.position_error[0, -1] < 0.01 * r.position_error[0, 0]  # measured 0.2 %
 
 
-def test_closed_loop_linearisation_is_stable_over_the_grid_and_between_nodes(lqr):
-    speeds = np.linspace(0.05, 1.5, 23)
+@pytest.mark.parametrize("direction", [1.0, -1.0], ids=["forwards", "reversing"])
+def test_closed_loop_linearisation_is_stable_over_the_grid_and_between_nodes(lqr, direction):
+    speeds = direction * np.linspace(0.05, 1.5, 23)
     yaw_rates = np.linspace(-2.0, 2.0, 33)  # includes points between the table nodes
     worst = 0.0
     for v_r in speeds:
@@ -148,8 +155,26 @@ def test_closed_loop_linearisation_is_stable_over_the_grid_and_between_nodes(lqr
             worst = max(worst, np.max(np.abs(np.linalg.eigvals(ad - bd @ k))))
     assert worst < 1.0
     # at the nodes the interpolated gain is the exact gain
-    node = lqr.scheduled_gain(np.array([lqr._speeds[3]]), np.array([lqr._yaw_rates[5]]))[0]
-    np.testing.assert_allclose(node, lqr.gain(lqr._speeds[3], lqr._yaw_rates[5]), rtol=1e-12)
+    v_node = direction * lqr._speeds[3]
+    node = lqr.scheduled_gain(np.array([v_node]), np.array([lqr._yaw_rates[5]]))[0]
+    np.testing.assert_allclose(node, lqr.gain(v_node, lqr._yaw_rates[5]), rtol=1e-12)
+
+
+def test_a_forward_design_destabilises_a_reversing_reference(lqr):
+    # why the reversing table: v_r enters ė2 = ... + v_r e3 (and the motor Jacobians), so the
+    # gain designed at +|v_r| feeds the heading error back with the wrong sign at −|v_r|; the
+    # gain designed at −|v_r| stabilises it. The scheduled gain of a v_r < 0 is that one
+    # (at a grid node, where interpolation is exact).
+    v_r, w_r = -lqr._speeds[2], lqr._yaw_rates[8]  # −0.31 m/s on a straight line
+    ad, bd = lqr.discrete_model(v_r, w_r)
+    forward_design = lqr.gain(-v_r, w_r)
+    reverse_design = lqr.gain(v_r, w_r)
+    assert np.max(np.abs(np.linalg.eigvals(ad - bd @ forward_design))) > 1.0
+    assert np.max(np.abs(np.linalg.eigvals(ad - bd @ reverse_design))) < 1.0
+    assert not np.allclose(forward_design, reverse_design)
+    scheduled = lqr.scheduled_gain(np.array([v_r, -v_r]), np.array([w_r, w_r]))
+    np.testing.assert_allclose(scheduled[0], reverse_design, rtol=1e-12)
+    np.testing.assert_allclose(scheduled[1], forward_design, rtol=1e-12)
 
 
 class _FeedForwardOnly(Controller):
@@ -228,7 +253,11 @@ def test_small_offset_decays_as_the_linear_closed_loop_predicts(reference, lqr):
     assert final < 0.05 * 0.01  # measured: 3.0 % (line), see the linear prediction
 
 
-@pytest.mark.parametrize("reference", [Line(), Circle()], ids=["line", "circle"])
+@pytest.mark.parametrize(
+    "reference",
+    [Line(), Circle(), Line(reverse=True), Circle(reverse=True)],
+    ids=["line", "circle", "line-reversing", "circle-reversing"],
+)
 def test_large_offset_converges_under_the_24_volt_limit(reference):
     offsets = np.array([[0.0, 0.3, 0.0], [-0.2, -0.2, 0.5]])
     ctl = LQRController(voltage_limit=24.0)
@@ -333,3 +362,34 @@ def test_same_bits_whatever_the_blas_thread_count():
         digests.add(out.stdout.strip())
     assert len(digests) == 1
     assert len(next(iter(digests))) == len(hashlib.sha256().hexdigest())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circle_reverse", "spline_reverse"])
+def test_shipped_gains_hold_the_reversing_scenarios_as_they_hold_them_forwards(name, monkeypatch):
+    # seed 0 of the evaluation scenario (its plant spread, start offset and sensor noise, 24 V)
+    # against the same run with the reference driven forwards. Measured (both loops): 7.61 mm
+    # reversing against 7.47 mm forwards on circle_reverse, 13.08 against 13.22 mm on
+    # spline_reverse; with the forward gains read at v_r < 0 it lost the path (997 mm, 914 mm).
+    reversing = next(s for s in EVALUATION_SUITE if s.name == name)
+    forwards = replace(reversing, reference={**reversing.reference, "reverse": False})
+    table = baseline_tables()["lqr"]
+
+    def run(scenario, kernel):
+        monkeypatch.setattr(agvtrack.sim, "simulate", partial(simulate, kernel=kernel))
+        ctl = make_controller(table, VehicleParams())
+        return simulate_runs(ctl, scenario, [draw_run(scenario, 0)])
+
+    compiled, numpy_loop = run(reversing, "auto"), run(reversing, "numpy")
+    assert compiled.info["kernel"] == "compiled" and numpy_loop.info["kernel"] == "numpy"
+    for field in ("state", "voltages"):
+        a, b = getattr(compiled, field), getattr(numpy_loop, field)
+        scale = np.max(np.abs(b), axis=(0, 1))
+        assert np.all(np.max(np.abs(a - b), axis=(0, 1)) <= 1e-12 * scale), field
+    assert not compiled.diverged.any()
+    assert np.all(compiled.reference.v < 0)
+    reverse_metrics = compiled.metrics()
+    forward_metrics = run(forwards, "auto").metrics()
+    assert reverse_metrics["position_rmse"][0] < 1.2 * forward_metrics["position_rmse"][0]
+    assert reverse_metrics["position_rmse"][0] < 0.02
+    assert reverse_metrics["position_final"][0] < 0.005

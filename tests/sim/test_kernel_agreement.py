@@ -3,7 +3,8 @@
 Hypothesis draws the gains (shared or one per member), the fractional orders and realisation,
 the topology and anti-windup, the actuator limit (the simulator's, and whether the controller
 knows it), the measurement noise (level, own or common), the batch size, the initial pose
-offsets and the seed; ``simulate`` runs each draw with ``kernel="auto"`` (the compiled loop) and
+offsets, the seed and, for the position trackers, whether the reference is driven in reverse;
+``simulate`` runs each draw with ``kernel="auto"`` (the compiled loop) and
 ``kernel="numpy"``. State, voltage and current trajectories agree to 1e-12 relative to each
 component's range, as in ``test_kernels.py``, and divergence flags exactly.
 """
@@ -18,6 +19,7 @@ from hypothesis import strategies as st
 
 from agvtrack.control.fopid import DEFAULT_FOPID_GAINS, FOPIDController
 from agvtrack.control.kanayama import KanayamaController
+from agvtrack.control.lqr import LQRController
 from agvtrack.control.pid import DEFAULT_GAINS, PIDController
 from agvtrack.sim import SimResult, simulate
 from agvtrack.trajectory import Circle, Lemniscate
@@ -80,8 +82,10 @@ def scaled_gains(draw: st.DrawFn, gains, batch: int, fractional: bool = False):
     return replace(gains, **changes)
 
 
-def run_both(controller_factory, options: dict) -> tuple[SimResult, SimResult]:
-    reference = Lemniscate() if options["seed"] % 2 else Circle()
+def run_both(
+    controller_factory, options: dict, reverse: bool = False
+) -> tuple[SimResult, SimResult]:
+    reference = Lemniscate(reverse=reverse) if options["seed"] % 2 else Circle(reverse=reverse)
     compiled = simulate(Vehicle(), controller_factory(), reference, kernel="auto", **options)
     numpy_loop = simulate(Vehicle(), controller_factory(), reference, kernel="numpy", **options)
     return compiled, numpy_loop
@@ -147,7 +151,27 @@ def test_kanayama_kernel_agrees_with_the_numpy_loop(options: dict, data: st.Data
     }
     known_limit = options["voltage_limit"] if data.draw(st.booleans()) else None
 
+    reverse = data.draw(st.booleans())
+
     def controller() -> KanayamaController:
         return KanayamaController(voltage_limit=known_limit, **gains)
 
-    assert_loops_agree(*run_both(controller, options))
+    assert_loops_agree(*run_both(controller, options, reverse))
+
+
+@settings(max_examples=10, deadline=None)
+@given(options=run_settings(), data=st.data())
+def test_lqr_kernel_agrees_with_the_numpy_loop(options: dict, data: st.DataObject) -> None:
+    # a coarse grid keeps the two gain tables (forwards, reversing) of each design cheap
+    batch = options["batch_size"]
+    weights = {
+        name: LQRController.DEFAULTS[name] * scales(data.draw, batch, 0.2, 5.0)
+        for name in ("q_along", "q_cross", "q_heading", "r_voltage")
+    }
+    known_limit = options["voltage_limit"] if data.draw(st.booleans()) else None
+    reverse = data.draw(st.booleans())
+
+    def controller() -> LQRController:
+        return LQRController(voltage_limit=known_limit, grid=(5, 6), **weights)
+
+    assert_loops_agree(*run_both(controller, options, reverse))

@@ -213,6 +213,38 @@ def test_kernel_equals_numpy_with_a_noise_series_and_a_member_runs_alike_in_any_
     np.testing.assert_array_equal(reordered.state[order], fast.state)
 
 
+@pytest.mark.parametrize(
+    "name",
+    [
+        "kanayama",
+        "kanayama-mismatched-per-member-model",
+        "lqr",
+        "lqr-mismatched-model-per-member-weights-own-limit",
+    ],
+)
+@pytest.mark.parametrize(
+    "reference",
+    [Circle(reverse=True), Lemniscate(reverse=True)],
+    ids=["circle-reversing", "lemniscate-reversing"],
+)
+def test_kernel_equals_numpy_on_a_reference_driven_in_reverse(name: str, reference) -> None:
+    # v_r < 0 throughout: Kanayama's sign(v_r) k_θ and the LQR's reversing gain table
+    make = _controllers(7)[name]
+    options = dict(
+        duration=DURATION,
+        batch_size=7,
+        pose_offset=np.random.default_rng(2).normal(0.0, 0.05, (7, 3)),
+        voltage_limit=12.0,
+        measurement_noise=[1e-3, 1e-3, 2e-3, 2e-3, 1e-3],
+        seed=6,
+    )
+    fast = simulate(Vehicle(), make(), reference, kernel="auto", **options)
+    slow = simulate(Vehicle(), make(), reference, kernel="numpy", **options)
+    assert np.all(slow.reference.v < 0)
+    _assert_agree(fast, slow)
+    assert np.max(slow.position_error[:, -1]) < np.max(slow.position_error[:, 0]) + 0.05
+
+
 def test_kernel_equals_numpy_with_armature_inductance() -> None:
     vehicle = Vehicle(VehicleParams(armature_inductance=0.02))
     options = dict(duration=2.0, dt=0.001, voltage_limit=12.0)

@@ -7,7 +7,23 @@ Kinematic law (Kanayama, Kimura, Miyazaki and Noguchi, 1990) on the robot-frame 
 ``e3 = wrap(θ_r − θ)``)::
 
     v_c = v_r cos e3 + k_x e1
-    ω_c = ω_r + v_r (k_y e2 + k_θ sin e3)
+    ω_c = ω_r + v_r (k_y e2 + σ k_θ sin e3),   σ = sign(v_r) (σ = 1 for v_r ≥ 0)
+
+that is ``ω_c = ω_r + v_r k_y e2 + |v_r| k_θ sin e3``. For ``v_r ≥ 0`` this is Kanayama's law;
+``σ`` keeps it stable for a reference driven in reverse (``v_r < 0``). With Kanayama's
+``V = (e1² + e2²)/2 + (1 − cos e3)/k_y`` and ``v = v_c, ω = ω_c`` the error dynamics below give::
+
+    V̇ = −k_x e1² + v_r e2 sin e3 − sin e3 (v_r k_y e2 + σ v_r k_θ sin e3)/k_y
+      = −k_x e1² − |v_r| k_θ sin² e3 / k_y  ≤ 0
+
+The cross-track term must keep the sign of ``v_r`` (it cancels ``v_r e2 sin e3``, which comes
+from ``ė2``), the heading term must not: with ``σ = 1`` a reversing reference gives
+``+|v_r| k_θ sin² e3 / k_y``. Linearised on a straight line, ``(e2, e3)`` has the characteristic
+polynomial ``s² + σ v_r k_θ s + v_r² k_y``: the heading term is the damping, negative (an
+oscillation that grows) with ``σ = 1`` and ``v_r < 0``, ``|v_r| k_θ > 0`` with ``σ = sign(v_r)``.
+The along-track part is sign-free (``ė1 = ω e2 − k_x e1`` on the law), and so is the computed
+torque. ``ω_c`` is continuous where ``v_r`` changes sign; at ``v_r = 0`` the lateral error is
+not controllable, whatever the law.
 
 Computed torque (Fierro and Lewis, 1997) makes the measured velocities ``q = [v, ω]`` follow
 ``q_c = [v_c, ω_c]`` with rate ``k4``::
@@ -24,9 +40,9 @@ differences)::
 
     ė1 = ω e2 − v + v_r cos e3,   ė2 = −ω e1 + v_r sin e3,   ė3 = ω_r − ω
     v̇_c = v̇_r cos e3 − v_r sin e3 ė3 + k_x ė1
-    ω̇_c = ω̇_r + v̇_r (k_y e2 + k_θ sin e3) + v_r (k_y ė2 + k_θ cos e3 ė3)
+    ω̇_c = ω̇_r + v̇_r (k_y e2 + σ k_θ sin e3) + v_r (k_y ė2 + σ k_θ cos e3 ė3)
 
-using the measured ``v, ω`` and the reference's ``dv, domega``.
+using the measured ``v, ω`` and the reference's ``dv, domega`` (``σ`` is piecewise constant).
 """
 
 from __future__ import annotations
@@ -69,8 +85,10 @@ class KanayamaController(ModelBasedController):
 
     Notes
     -----
-    Gains may be arrays of shape ``(B,)`` (one per batch member). Kanayama's law is
-    asymptotically stable for ``v_r > 0`` with ``k_x, k_y, k_θ > 0``.
+    Gains may be arrays of shape ``(B,)`` (one per batch member). With ``k_x, k_y, k_θ > 0``
+    the law is asymptotically stable for a reference speed bounded away from zero, forwards
+    (``v_r > 0``, Kanayama's law) or reversing (``v_r < 0``, through ``σ = sign(v_r)``; see
+    the module docstring).
     """
 
     compiled_law: ClassVar[str | None] = "kanayama"

@@ -38,6 +38,14 @@ reference's ``(v_r, ω_r)`` only; it is scheduled by bilinear interpolation in a
 at :meth:`LQRController.reset` on a grid over ``speed_range × [−yaw_rate_limit,
 yaw_rate_limit]``, the scheduling variables clamped to the grid. The lateral error is not
 controllable at ``v_r = 0``, hence the lower end of ``speed_range`` (> 0).
+
+A reference driven in reverse (``v_r < 0``) has a table of its own, designed at the grid's
+speeds negated and read at ``|v_r|``; ``v_r ≥ 0`` reads the forward one. The sign of ``v_r``
+is that of the lateral coupling ``ė2 = … + v_r e3``: a gain designed at ``+|v_r|`` turns the
+heading error the wrong way at ``−|v_r|`` (``A_d − B_d K`` has a spectral radius above 1, on a
+straight line at −0.31 m/s 1.005 with the defaults). Nor is the reversing design the forward
+one mirrored: ``J_q`` holds the Coriolis terms of the centre-of-mass offset ``a``
+(``m a ω²`` on ``v̇`` keeps its sign when ``v`` changes its own), so each is solved for.
 """
 
 from __future__ import annotations
@@ -132,7 +140,8 @@ class LQRController(ModelBasedController):
         Symmetric motor voltage limit [V] (``None``: unlimited). No integrator, so no
         anti-windup is needed.
     speed_range : (float, float)
-        Scheduling grid in ``v_r`` [m/s], ``0 < low < high``.
+        Scheduling grid in ``|v_r|`` [m/s], ``0 < low < high``: the forward table's speeds,
+        and negated, the reversing table's.
     yaw_rate_limit : float
         Scheduling grid in ``ω_r`` is ``[−yaw_rate_limit, yaw_rate_limit]`` [rad/s].
     grid : (int, int)

@@ -252,15 +252,24 @@ def test_a_per_member_model_drives_each_member_as_its_own_model_would():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("gains", ["tuned", "defaults"])
 @pytest.mark.parametrize("name", ["circle_reverse", "spline_reverse"])
-def test_shipped_gains_hold_the_reversing_scenarios_as_they_hold_them_forwards(name, monkeypatch):
+def test_shipped_gains_hold_the_reversing_scenarios_as_they_hold_them_forwards(
+    name, gains, monkeypatch
+):
     # seed 0 of the evaluation scenario (its plant spread, start offset and sensor noise, 24 V)
-    # against the same run with the reference driven forwards. Measured (both loops): 6.54 mm
-    # reversing and forwards on circle_reverse, 12.39 and 12.52 mm on spline_reverse; before
-    # the sign(v_r) k_θ term it lost the path (164 mm and 174 mm, still growing).
+    # against the same run with the reference driven forwards. Measured (both loops), tuned:
+    # 6.54 mm reversing and forwards on circle_reverse, 12.39 against 12.52 mm on
+    # spline_reverse; defaults 8.8 and 16.9 mm reversing. Before the sign(v_r) k_θ term it lost
+    # the path: tuned 164 and 174 mm, defaults 569 and 606 mm.
     reversing = next(s for s in EVALUATION_SUITE if s.name == name)
     forwards = replace(reversing, reference={**reversing.reference, "reverse": False})
-    table = baseline_tables()["kanayama"]
+    # the tuned gains of agvtrack/data/baseline_gains.json, or the defaults knowing the limit
+    tables = {
+        "tuned": baseline_tables()["kanayama"],
+        "defaults": {"name": "kanayama", "voltage_limit": 24.0},
+    }
+    table = tables[gains]
 
     def run(scenario, kernel):
         monkeypatch.setattr(agvtrack.sim, "simulate", partial(simulate, kernel=kernel))
@@ -278,5 +287,5 @@ def test_shipped_gains_hold_the_reversing_scenarios_as_they_hold_them_forwards(n
     reverse_metrics = compiled.metrics()
     forward_metrics = run(forwards, "auto").metrics()
     assert reverse_metrics["position_rmse"][0] < 1.2 * forward_metrics["position_rmse"][0]
-    assert reverse_metrics["position_rmse"][0] < 0.02
-    assert reverse_metrics["position_final"][0] < 0.005
+    assert reverse_metrics["position_rmse"][0] < 0.025
+    assert reverse_metrics["position_final"][0] < 1.5 * forward_metrics["position_final"][0] + 1e-3

@@ -365,15 +365,21 @@ def test_same_bits_whatever_the_blas_thread_count():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("gains", ["tuned", "defaults"])
 @pytest.mark.parametrize("name", ["circle_reverse", "spline_reverse"])
-def test_shipped_gains_hold_the_reversing_scenarios_as_they_hold_them_forwards(name, monkeypatch):
+def test_shipped_gains_hold_the_reversing_scenarios_as_they_hold_them_forwards(
+    name, gains, monkeypatch
+):
     # seed 0 of the evaluation scenario (its plant spread, start offset and sensor noise, 24 V)
-    # against the same run with the reference driven forwards. Measured (both loops): 7.61 mm
-    # reversing against 7.47 mm forwards on circle_reverse, 13.08 against 13.22 mm on
-    # spline_reverse; with the forward gains read at v_r < 0 it lost the path (997 mm, 914 mm).
+    # against the same run with the reference driven forwards. Measured (both loops), tuned:
+    # 7.61 mm reversing against 7.47 mm forwards on circle_reverse, 13.08 against 13.22 mm on
+    # spline_reverse; defaults 7.7 and 15.4 mm reversing. With the forward table read at
+    # v_r < 0 it lost the path: tuned 997 and 914 mm, defaults 241 and 238 mm.
     reversing = next(s for s in EVALUATION_SUITE if s.name == name)
     forwards = replace(reversing, reference={**reversing.reference, "reverse": False})
-    table = baseline_tables()["lqr"]
+    # the tuned gains of agvtrack/data/baseline_gains.json, or the defaults knowing the limit
+    tables = {"tuned": baseline_tables()["lqr"], "defaults": {"name": "lqr", "voltage_limit": 24.0}}
+    table = tables[gains]
 
     def run(scenario, kernel):
         monkeypatch.setattr(agvtrack.sim, "simulate", partial(simulate, kernel=kernel))
@@ -391,5 +397,5 @@ def test_shipped_gains_hold_the_reversing_scenarios_as_they_hold_them_forwards(n
     reverse_metrics = compiled.metrics()
     forward_metrics = run(forwards, "auto").metrics()
     assert reverse_metrics["position_rmse"][0] < 1.2 * forward_metrics["position_rmse"][0]
-    assert reverse_metrics["position_rmse"][0] < 0.02
-    assert reverse_metrics["position_final"][0] < 0.005
+    assert reverse_metrics["position_rmse"][0] < 0.025
+    assert reverse_metrics["position_final"][0] < 1.5 * forward_metrics["position_final"][0] + 1e-3

@@ -23,7 +23,7 @@ from agvtrack.control.pure_pursuit import PurePursuitController
 from agvtrack.errors import ConfigError
 from agvtrack.export import load_c, load_onnx, to_c, to_onnx
 from agvtrack.sim import simulate
-from agvtrack.trajectory import Lemniscate
+from agvtrack.trajectory import Lemniscate, Reference
 from agvtrack.vehicle import Vehicle
 
 SUPPLY = 24.0  # [V], the actuator limit of the closed loop
@@ -60,12 +60,13 @@ CONTROLLERS = {
 }
 
 
-def closed_loop_positions(controller) -> np.ndarray:
-    """Positions ``(T, 2)`` [m] of the 10 s lemniscate run from a start offset at 24 V."""
+def closed_loop_positions(controller, reference: Reference | None = None) -> np.ndarray:
+    """Positions ``(T, 2)`` [m] of the 10 s run from a start offset at 24 V on ``reference``
+    (the lemniscate by default)."""
     result = simulate(
         Vehicle(),
         controller,
-        Lemniscate(),
+        Lemniscate() if reference is None else reference,
         duration=10.0,
         pose_offset=np.array([0.15, -0.1, 0.2]),
         voltage_limit=SUPPLY,
@@ -102,6 +103,42 @@ def test_loaded_c_closes_the_loop_like_python(key, precision, tmp_path):
     assert np.isfinite(error) and error <= bound
     if precision == "float32":
         assert error > 0.0  # the float32 code really runs in single precision
+
+
+@pytest.mark.parametrize(
+    ("artefact", "precision"),
+    [
+        ("c", "float64"),
+        ("onnx", "float64"),
+        pytest.param("c", "float32", marks=pytest.mark.slow),
+        pytest.param("onnx", "float32", marks=pytest.mark.slow),
+    ],
+)
+def test_loaded_lqr_reverses_like_python(tmp_path, artefact, precision):
+    """On the lemniscate driven in reverse (v_r < 0 throughout) the artefact reads the
+    reversing gain table at |v_r|, as LQRController.scheduled_gain does: the forward table
+    there turns the heading error the wrong way (1.8 m off within the 10 s)."""
+    controller = LQRController.default(None)
+    controller.reset(1)  # the gain tables are built at reset
+    if artefact == "c":
+        compiler()
+        to_c(controller, tmp_path, "ctl", precision=precision)
+        loaded = load_c(tmp_path)
+    else:
+        pytest.importorskip("onnx")
+        pytest.importorskip("onnxruntime")
+        loaded = load_onnx(to_onnx(controller, tmp_path / "ctl.onnx", precision=precision))
+    assert loaded.precision == precision
+    reference = Lemniscate(reverse=True)
+    assert np.all(np.asarray(reference.sample(np.linspace(0.0, 10.0, 101)).v) < 0.0)
+    want = closed_loop_positions(controller, reference)
+    got = closed_loop_positions(loaded, reference)
+    error = float(np.max(np.abs(got - want)))
+    print(f"{artefact} lqr reversing {precision}: max position difference {error:.3g} m")
+    bound = FLOAT64_BOUND if precision == "float64" else CONTROLLERS["lqr"][1]
+    assert np.isfinite(error) and error <= bound
+    if precision == "float32":
+        assert error > 0.0  # the float32 artefact really runs in single precision
 
 
 @pytest.mark.parametrize("artefact", ["c", "onnx"])

@@ -196,24 +196,33 @@ def _lqr(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict)
         )
     if np.unique(law.member_index).size != 1:
         raise ConfigError("controller", "per-member weights", "one design for the batch")
-    table = np.asarray(law.gain_table, float)[int(law.member_index[0])]  # (n_v, n_w, 2, 5)
-    n_v, n_w = table.shape[:2]
+    member = int(law.member_index[0])
+    # (direction, n_v, n_w, 2, 5): direction 0 for v_r >= 0, 1 (read at |v_r|) for v_r < 0
+    table = np.stack(
+        (
+            np.asarray(law.gain_table, float)[member],
+            np.asarray(law.reverse_gain_table, float)[member],
+        )
+    )
+    n_v, n_w = table.shape[1:3]
     speeds, yaw_rates = np.asarray(law.speeds, float), np.asarray(law.yaw_rates, float)
     e1, e2, e3 = _frame_errors(g, m, r)
     z = g.stack(e1, e2, e3, r[3] - m[3], r[4] - m[4])  # (B, 5)
     ff_r, ff_l = _torque_voltages(g, k, r[3], r[4], r[5], r[6])
-    sv = _clip(g, r[3], speeds[0], speeds[-1])
+    # the first row of the reversing table in the flattened tables, for v_r < 0
+    first_row = g.where(g.op("Less", r[3], g.const(0.0)), float(n_v * n_w), 0.0)
+    sv = _clip(g, g.op("Abs", r[3]), speeds[0], speeds[-1])
     sw = _clip(g, r[4], yaw_rates[0], yaw_rates[-1])
     fv = (sv - speeds[0]) / (speeds[1] - speeds[0])
     fw = (sw - yaw_rates[0]) / (yaw_rates[1] - yaw_rates[0])
     iv = g.op("Min", g.op("Floor", fv), g.const(n_v - 2))
     iw = g.op("Min", g.op("Floor", fw), g.const(n_w - 2))
     tv, tw = fv - iv, fw - iw
-    flat = g.const(table.reshape(n_v * n_w, 10))
+    flat = g.const(table.reshape(2 * n_v * n_w, 10))
     int64 = g.onnx.TensorProto.INT64
 
     def corner(di: int, dj: int) -> Tensor:
-        index = g.op("Cast", (iv + di) * n_w + (iw + dj), to=int64)
+        index = g.op("Cast", first_row + ((iv + di) * n_w + (iw + dj)), to=int64)
         return g.op("Gather", flat, index, axis=0)  # (B, 10): gains of E_R then E_L
 
     axes = g.const([1], "axes", integer=True)

@@ -152,10 +152,17 @@ def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str
         )
     if np.unique(law.member_index).size != 1:
         raise ConfigError("controller", "per-member weights", "one design for the batch")
-    table = np.asarray(law.gain_table, float)[int(law.member_index[0])]  # (n_v, n_w, 2, 5)
+    member = int(law.member_index[0])
+    # (direction, n_v, n_w, 2, 5): direction 0 for v_r >= 0, 1 (read at |v_r|) for v_r < 0
+    table = np.stack(
+        (
+            np.asarray(law.gain_table, float)[member],
+            np.asarray(law.reverse_gain_table, float)[member],
+        )
+    )
     speeds = np.asarray(law.speeds, float)
     yaw_rates = np.asarray(law.yaw_rates, float)
-    n_v, n_w = table.shape[:2]
+    n_v, n_w = table.shape[1:3]
     consts = (
         f"#define {N}_N_SPEEDS {n_v}\n#define {N}_N_YAW_RATES {n_w}\n"
         + _define_block(
@@ -170,20 +177,23 @@ def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str
             },
             literal,
         )
-        + "/* gains [speed][yaw rate][voltage][error], V per error unit */\n"
+        + "/* gains [direction][speed][yaw rate][voltage][error], V per error unit;\n"
+        "   direction 0 for v_r >= 0, 1 for v_r < 0 (read at |v_r|) */\n"
         + array(f"{n}_gains", table)
     )
     body = [
         "double e[3], z[5], q_r[2], a_r[2], sv, sw, fv, fw, tv, tw, k;",
-        "long iv, iw;",
+        "long iv, iw, d;",
         "int i, j;",
         f"{n}_frame_errors(measurement, reference, e);",
         "z[0] = e[0]; z[1] = e[1]; z[2] = e[2];",
         "z[3] = reference[3] - measurement[3];",
         "z[4] = reference[4] - measurement[4];",
         *_feedforward(n),
-        "/* bilinear interpolation of the gain table, scheduling variables clamped */",
-        f"sv = {n}_clip(reference[3], {N}_SPEED_FIRST, {N}_SPEED_LAST);",
+        "/* bilinear interpolation in the table of the reference's direction at |v_r|,",
+        "   scheduling variables clamped */",
+        "d = reference[3] < 0.0 ? 1 : 0;",
+        f"sv = {n}_clip(fabs(reference[3]), {N}_SPEED_FIRST, {N}_SPEED_LAST);",
         f"sw = {n}_clip(reference[4], {N}_YAW_RATE_FIRST, {N}_YAW_RATE_LAST);",
         f"fv = (sv - {N}_SPEED_FIRST) / {N}_SPEED_STEP;",
         f"fw = (sw - {N}_YAW_RATE_FIRST) / {N}_YAW_RATE_STEP;",
@@ -196,18 +206,19 @@ def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str
         "for (i = 0; i < 2; ++i) {",
         "    double u = 0.0;",
         "    for (j = 0; j < 5; ++j) {",
-        f"        k = (1 - tv) * (1 - tw) * {n}_gain(iv, iw, i, j)"
-        f" + tv * (1 - tw) * {n}_gain(iv + 1, iw, i, j)",
-        f"            + (1 - tv) * tw * {n}_gain(iv, iw + 1, i, j)"
-        f" + tv * tw * {n}_gain(iv + 1, iw + 1, i, j);",
+        f"        k = (1 - tv) * (1 - tw) * {n}_gain(d, iv, iw, i, j)"
+        f" + tv * (1 - tw) * {n}_gain(d, iv + 1, iw, i, j)",
+        f"            + (1 - tv) * tw * {n}_gain(d, iv, iw + 1, i, j)"
+        f" + tv * tw * {n}_gain(d, iv + 1, iw + 1, i, j);",
         "        u += k * z[j];",
         "    }",
         "    voltages[i] = voltages[i] - u;",
         "}",
     ]
     gain_fn = (
-        f"\nstatic double {n}_gain(long iv, long iw, int i, int j)\n{{\n"
-        f"    return {n}_gains[((iv * {N}_N_YAW_RATES + iw) * 2 + i) * 5 + j];\n}}\n"
+        f"\nstatic double {n}_gain(long d, long iv, long iw, int i, int j)\n{{\n"
+        f"    return {n}_gains[(((d * {N}_N_SPEEDS + iv) * {N}_N_YAW_RATES + iw) * 2 + i) * 5 + j];"
+        "\n}\n"
     )
     return consts + gain_fn, body
 

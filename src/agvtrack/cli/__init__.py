@@ -8,6 +8,7 @@ from agvtrack.cli import (
     robustness,  # noqa: F401
     simulate,  # noqa: F401  (registers the command)
     train,  # noqa: F401
+    train_preview,  # noqa: F401
     train_tracker,  # noqa: F401
     tune,  # noqa: F401
 )

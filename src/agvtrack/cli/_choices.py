@@ -27,6 +27,7 @@ CONTROLLERS: tuple[str, ...] = (
     "lqr",
     "pure_pursuit",
     "nmpc",
+    "nn_preview",
 )
 #: What a controller needs beyond its defaults, said beside its name in the help text.
 CONTROLLER_NEEDS: dict[str, str] = {

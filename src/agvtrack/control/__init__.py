@@ -64,6 +64,12 @@ def _nn_tracker(params: VehicleParams, path: str | None = None, **options: Any) 
     return NNTrackerController.from_file(path, params, **options)
 
 
+def _nn_preview(params: VehicleParams, path: str | None = None, **options: Any) -> Controller:
+    from agvtrack.control.preview_tracker import PreviewTrackerController
+
+    return PreviewTrackerController.from_file(path, params, **options)
+
+
 def _open_loop(params: VehicleParams, voltages: list[float] | None = None, **options: Any):
     from agvtrack.control.open_loop import OpenLoopController
 
@@ -82,6 +88,10 @@ _FACTORIES: dict[str, tuple[Callable[..., Controller], str]] = {
     "lqr": (_lqr, "agvtrack.control.lqr:LQRController"),
     "pure_pursuit": (_pure_pursuit, "agvtrack.control.pure_pursuit:PurePursuitController"),
     "nmpc": (_nmpc, "agvtrack.control.mpc:NMPCController"),
+    "nn_preview": (
+        _nn_preview,
+        "agvtrack.control.preview_tracker:PreviewTrackerController.from_file",
+    ),
 }
 CONTROLLER_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 

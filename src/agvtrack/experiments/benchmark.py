@@ -85,7 +85,7 @@ POSITION_SELECTED: dict[str, str] = {
 #: look-ahead, NMPC's horizon) unless their table names one; the others see only the
 #: observation's reference sample. Keyed by the table's ``name``, not its label
 #: (``pure_pursuit_pos`` is path-aware too).
-PATH_AWARE: tuple[str, ...] = ("pure_pursuit", "nmpc")
+PATH_AWARE: tuple[str, ...] = ("pure_pursuit", "nmpc", "nn_preview")
 #: Classical position-aware baselines of the targets ("at or below the best classical"), the
 #: position-selected ones included.
 BASELINES: tuple[str, ...] = ("kanayama", "lqr", "pure_pursuit", *POSITION_SELECTED)

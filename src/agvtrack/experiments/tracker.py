@@ -73,6 +73,8 @@ from agvtrack.vehicle import Vehicle, VehicleParams
 __all__ = [
     "TrackerTrainingSettings",
     "TrackerTrainingResult",
+    "closed_loop_lm",
+    "ClosedLoopProblem",
     "closed_loop_residuals",
     "holdout_scores",
     "imitation_data",
@@ -428,12 +430,16 @@ def closed_loop_residuals(
     voltage_limit: float,
     members: int,
     scales: dict[str, float] | None = None,
+    late: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """Stage-2 residuals of a batched run, one row per member, shape ``(B, m)``.
 
     ``members`` is the number of runs per weight vector (the rows are normalised by
     ``√(members · samples)`` so the cost is a mean over runs and samples). ``scales`` are the
     residual scales (default :data:`RESIDUAL_SCALES`: metres, radians, m/s, volts).
+    ``late = (t_late, w)`` weighs the tracking terms (position, heading, speed) of the samples
+    at ``t >= t_late`` [s] ``w`` times more in the cost (their residuals times ``√w``), so that
+    the steady state pays and not only the recovery from the start.
     """
     scales = RESIDUAL_SCALES if scales is None else scales
     ref = result.reference
@@ -444,18 +450,21 @@ def closed_loop_residuals(
     increments = np.diff(u, axis=1)
     beyond = np.maximum(np.abs(u) - LIMIT_SHARE * voltage_limit, 0.0)
     b, t = e1.shape
+    factor = 1.0
+    if late is not None:
+        factor = np.where(np.asarray(result.t) >= late[0], np.sqrt(late[1]), 1.0)
     parts = [
-        e1 / scales["along"],
-        e2 / scales["cross"],
-        wrap_angle(e3) / scales["heading"],
-        speed / scales["speed"],
+        factor * e1 / scales["along"],
+        factor * e2 / scales["cross"],
+        factor * wrap_angle(e3) / scales["heading"],
+        factor * speed / scales["speed"],
         increments.reshape(b, -1) / scales["increment"],
         beyond.reshape(b, -1) / scales["limit"],
     ]
     return np.concatenate(parts, axis=1) / np.sqrt(members * t)
 
 
-class _ClosedLoopProblem:
+class ClosedLoopProblem:
     """Residuals of a weight batch on a fixed batch of runs (one simulation per scenario).
 
     Every scenario contributes runs ``0 … seeds − 1`` of its own stream (at most its ``seeds``
@@ -471,10 +480,14 @@ class _ClosedLoopProblem:
         voltage_limit: float,
         scales: dict[str, float] | None = None,
         extra_draws: bool = False,
+        factory: Callable[[np.ndarray, Scenario], Any] | None = None,
+        late: tuple[float, float] | None = None,
     ) -> None:
         self.net = net
         self.voltage_limit = voltage_limit
         self.scales = RESIDUAL_SCALES if scales is None else scales
+        self.factory = factory or self._tracker
+        self.late = late
         self.groups = []
         for sc in scenarios:
             count = seeds if extra_draws else min(seeds, sc.seeds)
@@ -484,13 +497,13 @@ class _ClosedLoopProblem:
         self.evaluations = 0
         self._weights: list[np.ndarray] | None = None
 
+    def _tracker(self, thetas: np.ndarray, scenario: Scenario) -> Any:
+        return NNTrackerController(self.net, theta=thetas, voltage_limit=self.voltage_limit)
+
     def _simulate(self, thetas: np.ndarray) -> Any:
         k = thetas.shape[0]
         for sc, draws in self.groups:
-            per_member = np.repeat(thetas, len(draws), axis=0)
-            controller = NNTrackerController(
-                self.net, theta=per_member, voltage_limit=self.voltage_limit
-            )
+            controller = self.factory(np.repeat(thetas, len(draws), axis=0), sc)
             yield simulate_runs(controller, sc, draws, voltage_limit=self.voltage_limit, repeat=k)
         self.evaluations += k
 
@@ -500,7 +513,7 @@ class _ClosedLoopProblem:
         k = thetas.shape[0]
         rows = []
         for weights, result in zip(self.run_weights(), self._simulate(thetas), strict=True):
-            r = closed_loop_residuals(result, self.voltage_limit, self.runs, self.scales)
+            r = closed_loop_residuals(result, self.voltage_limit, self.runs, self.scales, self.late)
             rows.append((r.reshape(k, weights.size, -1) * weights[:, None]).reshape(k, -1))
         return np.concatenate(rows, axis=1)
 
@@ -645,8 +658,6 @@ def _closed_loop_stage(
 
     Returns the final network and the stage's record; adds its timing to ``timings``.
     """
-    from agvtrack.optim.lm import levenberg_marquardt
-
     # stage-2 runs may be longer than stage 1's and hold further draws (extra_draws)
     training_suite = tuple(
         replace(s, duration=settings.closed_loop_duration) for s in settings.training_suite
@@ -660,7 +671,7 @@ def _closed_loop_stage(
         replace(s, duration=min(s.duration, validation_length)) for s in settings.validation_suite
     )
     scales = settings.scales()
-    problem = _ClosedLoopProblem(
+    problem = ClosedLoopProblem(
         trained,
         training_suite,
         settings.closed_loop_seeds,
@@ -668,19 +679,59 @@ def _closed_loop_stage(
         scales,
         extra_draws=True,
     )
-    validation = _ClosedLoopProblem(
+    validation = ClosedLoopProblem(
         trained, validation_suite, settings.validation_seeds, settings.voltage_limit, scales
     )
     metric = settings.validation_metric
     theta0 = trained.get_params()
     if settings.equal_runs and settings.closed_loop_iterations > 0:
         problem.equalise(theta0)
+    start = _time.perf_counter()
+    theta, closed = closed_loop_lm(
+        problem,
+        validation,
+        theta0,
+        iterations=settings.closed_loop_iterations,
+        max_fail=settings.max_fail,
+        metric=metric,
+        anchor_weight=settings.anchor_weight,
+        fd_step=settings.fd_step,
+        damping_tau=settings.damping_tau,
+        say=say,
+    )
+    timings["closed_loop"] = _time.perf_counter() - start
+    final = trained.copy()
+    final.set_params(theta)
+    closed |= {"residual_scales": scales, "limit_share": LIMIT_SHARE}
+    return final, closed
+
+
+def closed_loop_lm(
+    problem: ClosedLoopProblem,
+    validation: ClosedLoopProblem,
+    theta0: np.ndarray,
+    *,
+    iterations: int,
+    max_fail: int,
+    metric: str,
+    anchor_weight: float,
+    fd_step: float,
+    damping_tau: float,
+    say: Callable[[str], None],
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Stage 2's LM: ``problem``'s residuals plus an anchor to ``theta0``, stopped on
+    ``validation`` (``max_fail`` iterations without a new best ``metric``).
+
+    Returns the parameters of the best validation score (``theta0`` if no iteration improves
+    on it) and the stage's record.
+    """
+    from agvtrack.optim.lm import levenberg_marquardt
+
     best = {"theta": theta0.copy(), "cost": validation.score(theta0, metric), "iteration": 0}
     history = [{"iteration": 0, "validation_cost": best["cost"], "cost": None}]
     fails = {"count": 0}
-    step = settings.fd_step
-
-    anchor = settings.anchor_weight
+    step = fd_step
+    anchor = anchor_weight
 
     def fun(theta: np.ndarray) -> np.ndarray:
         return np.concatenate((problem.residuals(theta[None, :])[0], anchor * (theta - theta0)))
@@ -703,24 +754,20 @@ def _closed_loop_stage(
             f"stage 2 iteration {it.nit}: cost {it.cost:.5g}, validation {vcost:.5g}"
             f" (best {best['cost']:.5g}, fails {fails['count']})"
         )
-        return fails["count"] >= settings.max_fail
+        return fails["count"] >= max_fail
 
-    start = _time.perf_counter()
     status = "skipped"
-    if settings.closed_loop_iterations > 0:
+    if iterations > 0:
         outcome = levenberg_marquardt(
             fun,
             theta0,
             jac,
             damping="nielsen",
-            tau=settings.damping_tau,
-            max_iter=settings.closed_loop_iterations,
+            tau=damping_tau,
+            max_iter=iterations,
             callback=callback,
         )
         status = outcome.message
-    timings["closed_loop"] = _time.perf_counter() - start
-    final = trained.copy()
-    final.set_params(best["theta"])
     closed = {
         "status": status,
         "runs": problem.runs,
@@ -730,14 +777,12 @@ def _closed_loop_stage(
         "start_validation_cost": history[0]["validation_cost"],
         "history": history,
         "validation_metric": metric,
-        "residual_scales": scales,
-        "limit_share": LIMIT_SHARE,
     }
     say(
         f"stage 2: {status}; validation cost {history[0]['validation_cost']:.5g} → "
         f"{best['cost']:.5g} (iteration {best['iteration']})"
     )
-    return final, closed
+    return best["theta"], closed
 
 
 def holdout_scores(

@@ -1,0 +1,70 @@
+"""``agvtrack train-preview``: train the preview tracker (NMPC teacher by aggregation, then LM)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import Force, count_option, option, quick_option, seed_option
+
+__all__ = ["train_preview_command"]
+
+
+@app.command("train-preview")
+@friendly_errors
+def train_preview_command(
+    out: Annotated[
+        Path, typer.Option(help="Output folder (nn_preview.json, training.json).")
+    ] = Path("runs/preview"),
+    quick: Annotated[bool, quick_option("a few seconds, for a smoke test")] = False,
+    seed: Annotated[int | None, seed_option("the network's initial weights (default 0)")] = None,
+    dagger_iterations: Annotated[
+        int | None,
+        count_option("Aggregation rounds after the first (default 3).", 0, 1000),
+    ] = None,
+    closed_loop_iterations: Annotated[
+        int | None,
+        count_option("Stage-2 LM iterations on the closed loop (default 0).", 0, 1000),
+    ] = None,
+    position_factor: Annotated[
+        float | None, option("Factor on the NMPC teacher's position weight (default 10).")
+    ] = None,
+    force: Force = False,
+) -> None:
+    """Train the nn_preview tracker on the coverage training suite and write its parameters.
+
+    Stage 1: the NMPC teacher at 100 Hz labels the states the learner visits (dataset
+    aggregation) and the network is trained on them by trainlm; stage 2: LM on the closed loop.
+    """
+    from agvtrack.experiments.preview_tracker import (
+        PreviewTrainingSettings,
+        save_weights,
+        train_preview_tracker,
+    )
+    from agvtrack.io import RunFolder, write_json
+
+    settings = PreviewTrainingSettings.quick() if quick else PreviewTrainingSettings()
+    given = {
+        "seed": seed,
+        "dagger_iterations": dagger_iterations,
+        "closed_loop_iterations": closed_loop_iterations,
+        "position_factor": position_factor,
+    }
+    settings = replace(settings, **{k: v for k, v in given.items() if v is not None})
+    settings.check()
+    command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    with RunFolder(out, force=force, command="train-preview") as folder:
+        result = train_preview_tracker(
+            settings, log=lambda line: console.print(line, highlight=False), progress=True
+        )
+        save_weights(folder / "nn_preview.json", result, command)
+        write_json(folder / "training.json", result.provenance(command), kind="preview_training")
+    stdout.print(
+        f"preview-tracker parameters written to {out / 'nn_preview.json'}", highlight=False
+    )

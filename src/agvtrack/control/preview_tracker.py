@@ -1,0 +1,383 @@
+"""A neural tracker that sees the reference ahead and holds no steady error: ``nn_preview``.
+
+The voltages are the sum of three terms, in the mixer coordinates ``u_s = (E_R + E_L)/2`` and
+``u_d = (E_R − E_L)/2``::
+
+    E = E_ff(v_d, ω_d, v̇_d, ω̇_d) + mix( 10 V · MLP(φ) + I )
+
+**Feed-forward** ``E_ff``: the voltages that hold the reference's velocities on the nominal
+plant (inverse dynamics and motors, :func:`agvtrack.control.nn_tracker.feedforward_voltages`);
+it holds for negative speeds too, so the same law drives forwards and in reverse.
+
+**Network** ``MLP(φ)``: a tansig/purelin network on inputs that mean the same thing on every
+reference, at every speed and in either direction (no absolute position, no time)::
+
+    φ = [e1/0.1 m, e2/0.1 m, sin e3/0.2, (1 − cos e3)/0.02, d,
+         v_d/0.5 m/s, ω_d/1 rad/s, (v − v_d)/0.1 m/s, (ω − ω_d)/0.5 rad/s,
+         for each preview time τ_k:
+             x_k/0.5 m, y_k/0.5 m, v_d(t + τ_k)/0.5 m/s, ω_d(t + τ_k)/1 rad/s]
+
+with the robot-frame errors ``e1`` (along-track), ``e2`` (cross-track), ``e3 = wrap(θ_d − θ)``
+of :func:`agvtrack.metrics.robot_frame_errors`, the direction of travel ``d = sign v_d``
+(``+1`` at rest) and the reference ahead: its position at ``t + τ_k`` in the robot's frame
+``(x_k, y_k)`` and its speeds there, for :data:`PREVIEW_TIMES` (0.2 … 1.0 s). The preview is what
+lets the law act before a corner or a change of speed; it comes from the reference itself when
+the controller is given one (as pure pursuit and NMPC are), else from the arc the current sample
+extrapolates (exact on circles and lines).
+
+**Integral action** ``I = clip(k ⊙ z, ±I_max)``: the integrals ``z = ∫[e1, d·e2] dt`` of the
+along- and cross-track errors (the cross-track one signed by the direction of travel, so that
+the same gain steers the right way in reverse), with gains ``k = [k_along, k_cross]``
+[V/(m·s)]. Anti-windup by conditional integration: the integrals do not move on a sample whose
+voltages reached the limit (the controller's own clip or the actuator's, reported through
+:meth:`Controller.applied`), and each is held where its term is ``±I_max``. Under a plant that
+differs from the model (motor resistance, wheel radius, payload) this removes the steady error
+that a memoryless feedback keeps.
+
+The parameter vector ``θ = [network weights (MATLAB getwb order), k_along, k_cross]`` may differ
+per batch member (shape ``(B, n_params)``): one batched simulation evaluates many candidates,
+which is how the closed-loop training computes its finite-difference Jacobian.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from agvtrack.control._model_based import reference_fields
+from agvtrack.control.base import (
+    Controller,
+    Observation,
+    check_sample_time,
+    check_voltage_limit,
+)
+from agvtrack.control.nn_tracker import OUTPUT_SCALE, feedforward_voltages
+from agvtrack.control.pure_pursuit import arc_window, as_reference
+from agvtrack.errors import ConfigError, ModelFileError
+from agvtrack.metrics import robot_frame_errors
+from agvtrack.nn.batched import unpack_members
+from agvtrack.nn.network import MLP
+from agvtrack.trajectory import Reference, ReferenceSample
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+__all__ = [
+    "FEATURE_SCALES",
+    "INTEGRAL_LIMIT",
+    "N_FEATURES",
+    "PREVIEW_TIMES",
+    "WEIGHTS_KIND",
+    "PreviewTrackerController",
+    "load_weights",
+    "make_network",
+    "preview_features",
+]
+
+#: Times ahead of the current sample at which the network sees the reference [s].
+PREVIEW_TIMES = np.array([0.2, 0.4, 0.6, 0.8, 1.0])
+#: Divisors of the current-sample inputs (see the module docstring), in their order.
+CURRENT_SCALES = np.array([0.1, 0.1, 0.2, 0.02, 1.0, 0.5, 1.0, 0.1, 0.5])
+#: Divisors of one preview point's inputs ``x_k, y_k, v_k, ω_k``.
+PREVIEW_SCALES = np.array([0.5, 0.5, 0.5, 1.0])
+#: Every input's divisor, in the order of :func:`preview_features`.
+FEATURE_SCALES = np.concatenate((CURRENT_SCALES, np.tile(PREVIEW_SCALES, PREVIEW_TIMES.size)))
+N_FEATURES = FEATURE_SCALES.size
+#: Bound of each integral term [V] (common and differential voltage).
+INTEGRAL_LIMIT = 3.0
+#: Number of integral gains after the network's weights in the parameter vector.
+N_GAINS = 2
+SHIPPED_WEIGHTS = "nn_preview.json"
+WEIGHTS_KIND = "preview_tracker_weights"
+
+
+def make_network(hidden: int = 12, seed: int | None = 0) -> MLP:
+    """The network ``N_FEATURES → hidden (tansig) → 2 (purelin)``, no processing.
+
+    Inputs and outputs are scaled by the fixed :data:`FEATURE_SCALES` and ``OUTPUT_SCALE`` (10 V)
+    instead of fitted ``mapminmax`` settings, so the same weights mean the same law on any data.
+    """
+    if isinstance(hidden, bool) or not isinstance(hidden, int | np.integer) or hidden < 1:
+        raise ConfigError("tracker.hidden", hidden, "an integer >= 1")
+    return MLP(
+        (N_FEATURES, int(hidden), 2),
+        ("tansig", "purelin"),
+        seed=seed,
+        input_processing=(),
+        output_processing=(),
+    )
+
+
+def preview_window(
+    reference: Reference | None, t: float, sample: ReferenceSample, batch: int
+) -> tuple[np.ndarray, ...]:
+    """``x, y, v, ω`` of the reference at ``t + PREVIEW_TIMES``, each of shape ``(B, P)``.
+
+    From ``reference`` when given, else the arc extrapolated from ``sample`` with its constant
+    ``v, ω`` (:func:`agvtrack.control.pure_pursuit.arc_window`).
+    """
+    shape = (batch, PREVIEW_TIMES.size)
+    if reference is not None:
+        ahead = reference.sample(t + PREVIEW_TIMES)
+        return tuple(np.broadcast_to(getattr(ahead, k), shape) for k in ("x", "y", "v", "omega"))
+    x, y, th, v, w, _, _ = reference_fields(sample, batch)
+    px, py, _ = arc_window(x, y, th, v, w, PREVIEW_TIMES)
+    return px, py, np.broadcast_to(v[:, None], shape), np.broadcast_to(w[:, None], shape)
+
+
+def preview_features(
+    state: np.ndarray, sample: ReferenceSample, window: tuple[np.ndarray, ...]
+) -> np.ndarray:
+    """Scaled network inputs φ, shape ``(B, N_FEATURES)``.
+
+    Parameters
+    ----------
+    state : ndarray, shape (B, n)
+        Measured ``[x, y, θ, v, ω, ...]`` [m, m, rad, m/s, rad/s].
+    sample : ReferenceSample
+        Reference at this time (fields broadcast against ``(B,)``).
+    window : tuple of ndarray
+        ``x, y, v, ω`` ahead, each ``(B, P)`` (:func:`preview_window`).
+    """
+    b = state.shape[0]
+    x, y, th, v, w = (state[:, i] for i in range(5))
+    xr, yr, thr, vd, wd, _, _ = reference_fields(sample, b)
+    e1, e2, e3 = robot_frame_errors(xr, yr, thr, x, y, th)
+    direction = np.where(vd < 0.0, -1.0, 1.0)
+    current = np.stack(
+        (e1, e2, np.sin(e3), 1.0 - np.cos(e3), direction, vd, wd, v - vd, w - wd), axis=-1
+    )
+    px, py, pv, pw = window
+    dx, dy = px - x[:, None], py - y[:, None]
+    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    ahead = np.stack((c * dx + s * dy, -s * dx + c * dy, pv, pw), axis=-1).reshape(b, -1)
+    return np.concatenate((current, ahead), axis=1) / FEATURE_SCALES
+
+
+class PreviewTrackerController(Controller):
+    """Feed-forward, a network on errors and the reference ahead, and integral action.
+
+    Parameters
+    ----------
+    net : MLP
+        Network ``N_FEATURES → H → 2`` (see :func:`make_network`).
+    gains : array_like of 2 float
+        Integral gains ``[k_along, k_cross]`` [V/(m·s)] (used when ``theta`` is not given).
+    vehicle_params : VehicleParams or Vehicle, optional
+        Model of the feed-forward (defaults: Tables 1 and 2); the simulated plant may differ.
+    reference : Reference or dict, optional
+        The reference whose samples ahead the network sees; without it they are extrapolated
+        from the current sample as an arc.
+    theta : array_like, shape (n_params,) or (B, n_params), optional
+        Parameter vector(s) ``[network weights, k_along, k_cross]`` overriding ``net`` and
+        ``gains``; one row per batch member for per-member parameters.
+    sample_time : float
+        Sampling period [s] (the integrators' step).
+    voltage_limit : float, optional
+        Symmetric output limit [V].
+    name : str
+        Label in results.
+    """
+
+    def __init__(
+        self,
+        net: MLP,
+        gains: ArrayLike = (0.0, 0.0),
+        vehicle_params: VehicleParams | Vehicle | None = None,
+        reference: Reference | dict | None = None,
+        theta: ArrayLike | None = None,
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        name: str = "nn_preview",
+    ) -> None:
+        if not isinstance(net, MLP) or net.layer_sizes[0] != N_FEATURES or net.n_layers != 2:
+            raise ConfigError(
+                "controller.net", repr(net), f"an MLP ({N_FEATURES}, H, 2) from make_network()"
+            )
+        if net.layer_sizes[-1] != 2:
+            raise ConfigError("controller.net", repr(net), "a network with 2 outputs")
+        if isinstance(vehicle_params, Vehicle):
+            self.vehicle = vehicle_params
+        elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
+            self.vehicle = Vehicle(vehicle_params)
+        else:
+            raise ConfigError(
+                "controller.vehicle_params", type(vehicle_params).__name__, "VehicleParams"
+            )
+        self.net = net.copy()
+        self.reference = as_reference(reference)
+        self.sample_time = check_sample_time(sample_time)
+        self.voltage_limit = check_voltage_limit(voltage_limit)
+        self.name = name
+        if theta is None:
+            k = np.asarray(gains, dtype=float)
+            if k.shape != (N_GAINS,) or not np.all(np.isfinite(k)):
+                raise ConfigError("controller.gains", gains, "two finite gains [V/(m s)]")
+            theta = np.concatenate((net.get_params(), k))
+        self.theta = self._check_theta(theta)
+        self._batch: int | None = None
+
+    @property
+    def n_params(self) -> int:
+        """Length of the parameter vector: the network's weights and the two integral gains."""
+        return self.net.n_params + N_GAINS
+
+    def _check_theta(self, theta: ArrayLike) -> np.ndarray:
+        arr = np.asarray(theta, dtype=float)
+        if arr.ndim == 1:
+            arr = arr[None, :]
+        if arr.ndim != 2 or arr.shape[1] != self.n_params or not np.all(np.isfinite(arr)):
+            raise ConfigError(
+                "controller.theta",
+                f"array of shape {np.shape(theta)}",
+                f"finite parameters of shape ({self.n_params},) or (B, {self.n_params})",
+            )
+        return arr.copy()
+
+    @classmethod
+    def from_file(
+        cls,
+        path: str | Path | None = None,
+        vehicle_params: VehicleParams | Vehicle | None = None,
+        reference: Reference | dict | None = None,
+        sample_time: float = 0.01,
+        voltage_limit: float | None = None,
+        name: str = "nn_preview",
+    ) -> PreviewTrackerController:
+        """Load parameters written by :func:`agvtrack.experiments.preview_tracker.save_weights`.
+
+        ``path=None`` loads the parameters shipped with agvtrack
+        (``agvtrack/data/nn_preview.json``).
+        """
+        net, gains, _ = load_weights(path)
+        return cls(
+            net,
+            gains,
+            vehicle_params,
+            reference,
+            sample_time=sample_time,
+            voltage_limit=voltage_limit,
+            name=name,
+        )
+
+    def reset(self, batch_size: int) -> None:
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ConfigError("batch_size", batch_size, "an integer >= 1")
+        b = int(batch_size)
+        if self.theta.shape[0] not in (1, b):
+            raise ConfigError(
+                "controller.theta",
+                f"{self.theta.shape[0]} parameter vectors",
+                f"1 or one per batch member ({b})",
+            )
+        # one copy per member even for shared parameters: the same arithmetic (and bits) for a
+        # member whether its parameters are shared or its own
+        theta = np.ascontiguousarray(np.broadcast_to(self.theta, (b, self.n_params)))
+        (w1, w2), (b1, b2) = unpack_members(self.net, theta[:, : self.net.n_params])
+        self._layers = (w1.copy(), b1.copy(), w2.copy(), b2.copy())
+        self._gains = theta[:, self.net.n_params :].copy()
+        self._matrices = (
+            self.vehicle.mass_matrix(),
+            self.vehicle.friction_matrix(),
+            np.linalg.inv(self.vehicle.input_matrix()),
+        )
+        self.integrals = np.zeros((b, N_GAINS))
+        self._saturated = np.zeros(b, dtype=bool)
+        self._output = np.zeros((b, 2))
+        self._batch = b
+
+    def feedback(self, features: np.ndarray) -> np.ndarray:
+        """Network correction ``[Δu_s, Δu_d]`` [V], shape ``(B, 2)``, for scaled inputs."""
+        w1, b1, w2, b2 = self._layers
+        # Explicit products and sums rather than a matrix product: BLAS may sum a row in an
+        # order that depends on the batch size, and a member's output must not.
+        hidden = np.tanh(np.sum(w1 * features[:, None, :], axis=-1) + b1)
+        return OUTPUT_SCALE * (np.sum(w2 * hidden[:, None, :], axis=-1) + b2)
+
+    def _integral_terms(self, errors: np.ndarray) -> np.ndarray:
+        """Advance the integrators by one sample (unless saturated) and return ``I`` [V]."""
+        moving = ~self._saturated
+        self.integrals[moving] += self.sample_time * errors[moving]
+        k = self._gains
+        terms = k * self.integrals
+        held = np.abs(terms) > INTEGRAL_LIMIT
+        # hold each integral where its term reaches the bound (no store beyond it to unwind)
+        self.integrals = np.where(
+            held, np.sign(terms) * INTEGRAL_LIMIT / np.where(k == 0.0, 1.0, k), self.integrals
+        )
+        return np.clip(terms, -INTEGRAL_LIMIT, INTEGRAL_LIMIT)
+
+    def step(self, obs: Observation) -> np.ndarray:
+        if self._batch is None:
+            raise RuntimeError("PreviewTrackerController.step called before reset(batch_size)")
+        b = self._batch
+        if obs.state.shape[0] != b:
+            raise ValueError(f"obs.state: expected {b} batch members, got shape {obs.state.shape}")
+        window = preview_window(self.reference, obs.t, obs.reference, b)
+        features = preview_features(obs.state, obs.reference, window)
+        scale = FEATURE_SCALES[:5]
+        along, cross, direction = (features[:, i] * scale[i] for i in (0, 1, 4))
+        integral = self._integral_terms(np.stack((along, direction * cross), axis=-1))
+        correction = self.feedback(features) + integral
+        voltages = feedforward_voltages(self.vehicle, obs.reference, b, self._matrices)
+        voltages[:, 0] += correction[:, 0] + correction[:, 1]
+        voltages[:, 1] += correction[:, 0] - correction[:, 1]
+        if self.voltage_limit is not None:
+            self._saturated = np.any(np.abs(voltages) >= self.voltage_limit, axis=1)
+            voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
+        self._output = voltages
+        return voltages
+
+    def applied(self, voltages: np.ndarray) -> None:
+        """Freeze the integrators on samples where the actuator clipped the output."""
+        self._saturated |= np.any(np.asarray(voltages) != self._output, axis=1)
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "type": type(self).__name__,
+            "layer_sizes": list(self.net.layer_sizes),
+            "integral_gains": self.theta[0, self.net.n_params :].tolist(),
+            "per_member_parameters": int(self.theta.shape[0]),
+            "preview_times": PREVIEW_TIMES.tolist(),
+            "reference": None if self.reference is None else self.reference.to_dict(),
+            "sample_time": self.sample_time,
+            "voltage_limit": self.voltage_limit,
+        }
+
+
+def load_weights(path: str | Path | None = None) -> tuple[MLP, np.ndarray, dict[str, Any]]:
+    """Read a preview-tracker parameter file: the network, the integral gains and provenance.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A JSON file of kind :data:`WEIGHTS_KIND`; the shipped file when omitted.
+
+    Raises
+    ------
+    ConfigError
+        If ``path`` does not exist; :class:`~agvtrack.errors.ModelFileError` for a bad file.
+    """
+    from agvtrack.io import read_json
+
+    if path is None:
+        with resources.as_file(resources.files("agvtrack") / "data" / SHIPPED_WEIGHTS) as p:
+            payload = read_json(p, kind=WEIGHTS_KIND)
+    else:
+        if not Path(path).is_file():
+            raise ConfigError("controller.path", str(path), "an existing preview-tracker file")
+        payload = read_json(path, kind=WEIGHTS_KIND)
+    try:
+        net = make_network(int(payload["hidden"]), seed=0)
+        net.set_params(np.asarray(payload["theta"], dtype=float))
+        gains = np.asarray(payload["integral_gains"], dtype=float)
+        if gains.shape != (N_GAINS,) or not np.all(np.isfinite(gains)):
+            raise ValueError("integral_gains: two finite numbers expected")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(
+            f"{path or SHIPPED_WEIGHTS}: not a preview-tracker file ({exc})"
+        ) from None
+    return net, gains, dict(payload.get("provenance", {}))

@@ -1,0 +1,184 @@
+"""The preview tracker: its inputs in closed form, integral action, anti-windup, per-member laws."""
+
+import numpy as np
+import pytest
+
+from agvtrack.control.base import Observation
+from agvtrack.control.preview_tracker import (
+    FEATURE_SCALES,
+    INTEGRAL_LIMIT,
+    N_FEATURES,
+    PREVIEW_TIMES,
+    PreviewTrackerController,
+    load_weights,
+    make_network,
+    preview_features,
+    preview_window,
+)
+from agvtrack.errors import ConfigError, ModelFileError
+from agvtrack.nn.network import MLP
+from agvtrack.sim import simulate
+from agvtrack.trajectory import Circle, Lemniscate, Line, ReferenceSample
+from agvtrack.vehicle import Vehicle, VehicleParams
+
+
+def _silent(hidden: int = 4, gains=(0.0, 0.0), **options) -> PreviewTrackerController:
+    """The law with the network's output held at zero (feed-forward and integral terms only)."""
+    net = make_network(hidden, seed=2)
+    net.set_params(np.zeros(net.n_params))
+    return PreviewTrackerController(net, gains, **options)
+
+
+def _sample(reference, t: float) -> ReferenceSample:
+    return reference.sample(np.array([t]))
+
+
+def test_preview_of_a_straight_line_from_on_the_path_is_the_distance_ahead():
+    line = Line(speed=0.4, duration=10.0)
+    sample = _sample(line, 2.0)
+    state = np.array([[sample.x[0], sample.y[0], sample.theta[0], 0.4, 0.0]])
+    phi = preview_features(state, sample, preview_window(line, 2.0, sample, 1)) * FEATURE_SCALES
+    ahead = phi[0, 9:].reshape(-1, 4)
+    np.testing.assert_allclose(ahead[:, 0], 0.4 * PREVIEW_TIMES, atol=1e-12)
+    np.testing.assert_allclose(ahead[:, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(ahead[:, 2], 0.4)
+    np.testing.assert_allclose(phi[0, :4], 0.0, atol=1e-12)  # no error
+    assert phi[0, 4] == 1.0  # forwards
+
+
+def test_preview_of_a_circle_is_the_chord_in_the_robot_frame():
+    circle = Circle(speed=0.3, period=30.0, clockwise=False, duration=40.0)
+    radius, omega = 0.3 * 30.0 / (2 * np.pi), 2 * np.pi / 30.0
+    sample = _sample(circle, 7.0)
+    state = np.array([[sample.x[0], sample.y[0], sample.theta[0], 0.3, omega]])
+    phi = preview_features(state, sample, preview_window(circle, 7.0, sample, 1)) * FEATURE_SCALES
+    ahead = phi[0, 9:].reshape(-1, 4)
+    np.testing.assert_allclose(ahead[:, 0], radius * np.sin(omega * PREVIEW_TIMES), atol=1e-12)
+    np.testing.assert_allclose(
+        ahead[:, 1], radius * (1 - np.cos(omega * PREVIEW_TIMES)), atol=1e-12
+    )
+    np.testing.assert_allclose(ahead[:, 3], omega)
+
+
+def test_without_a_reference_the_arc_extrapolation_is_exact_on_a_circle():
+    circle = Circle(speed=0.35, period=25.0, clockwise=True, duration=40.0)
+    sample = _sample(circle, 4.0)
+    state = np.array([[0.1, -0.05, 0.3, 0.2, 0.1], [0.0, 0.02, -0.1, 0.4, -0.2]])
+    given = preview_features(state, sample, preview_window(circle, 4.0, sample, 2))
+    extrapolated = preview_features(state, sample, preview_window(None, 4.0, sample, 2))
+    np.testing.assert_allclose(extrapolated, given, atol=1e-12)
+
+
+def test_feedforward_alone_holds_the_nominal_circle_from_the_exact_start():
+    circle = Circle(speed=0.3, period=45.0, duration=30.0)
+    start = np.array([0.0, 0.0, 0.0, 0.3, circle.omega])
+    result = simulate(Vehicle(), _silent(reference=circle), circle, initial_state=start)
+    assert np.max(result.position_error) < 1e-6
+
+
+def test_the_law_drives_a_lemniscate_in_reverse_on_its_feedforward():
+    # a reference driven backwards: negative v_d. The feed-forward holds it from the exact start
+    # as it holds it forwards (the same inverse dynamics with the speed's sign).
+    forward = Lemniscate(size=2.0, period=60.0, duration=15.0)
+    s0 = forward.sample(np.array([0.0]))
+
+    class Reversed(Lemniscate):
+        def sample(self, t):
+            s = super().sample(t)
+            return ReferenceSample(
+                t=s.t, x=s.x, y=s.y, theta=s.theta + np.pi, v=-s.v, omega=s.omega,
+                dv=-s.dv, domega=s.domega,
+            )
+
+    backward = Reversed(size=2.0, period=60.0, duration=15.0)
+    start = np.array([0.0, 0.0, s0.theta[0] + np.pi, -s0.v[0], s0.omega[0]])
+    result = simulate(Vehicle(), _silent(reference=backward), backward, initial_state=start)
+    assert np.max(result.position_error) < 5e-3
+    assert np.all(result.state[:, 1:, 3] < 0)  # it reverses, it does not turn round
+
+
+def _along_track_pd(kp: float, kv: float, gains=(0.0, 0.0), **options):
+    """A network that is (to first order) ``u_s = kp·e1 − kv·(v − v_d)`` [V], ``u_d = 0``."""
+    eps = 1e-3
+    w1 = np.zeros((2, N_FEATURES))
+    w1[0, 0], w1[1, 7] = eps, eps  # e1 / 0.1 m and (v − v_d) / 0.1 m/s
+    weights = [w1, np.array([[kp * 0.1 / (10.0 * eps), -kv * 0.1 / (10.0 * eps)], [0.0, 0.0]])]
+    net = MLP.from_weights(weights, [np.zeros(2), np.zeros(2)], ("tansig", "purelin"))
+    return PreviewTrackerController(net, gains, **options)
+
+
+def test_integral_action_removes_the_steady_error_under_a_weaker_motor():
+    # Motor resistance +30 %: the nominal feed-forward is too weak and a proportional law keeps
+    # the robot behind the reference by a constant distance; the integral term removes it.
+    line = Line(speed=0.3, duration=40.0)
+    nominal = VehicleParams()
+    plant = Vehicle(nominal.replace(armature_resistance=1.3 * nominal.armature_resistance))
+    start = np.array([0.0, 0.0, 0.0, 0.3, 0.0])
+    runs = [
+        simulate(plant, _along_track_pd(200.0, 50.0, gains, reference=line), line,
+                 initial_state=start)
+        for gains in ((0.0, 0.0), (100.0, 0.0))
+    ]
+    late = runs[0].t >= 30.0
+    proportional, integral = (r.position_error[0, late] for r in runs)
+    assert np.ptp(proportional) < 0.01 * np.mean(proportional)  # a steady offset
+    assert np.mean(proportional) > 1e-3
+    assert np.max(integral) < 0.02 * np.mean(proportional)
+
+
+def test_integrators_stop_at_the_voltage_limit_and_at_their_bound():
+    controller = _silent(gains=(100.0, 50.0), voltage_limit=24.0)
+    controller.reset(2)
+    sample = ReferenceSample(
+        t=0.0, x=1.0, y=0.2, theta=0.0, v=0.3, omega=0.0, dv=0.0, domega=0.0
+    )
+    state = np.zeros((2, 5))
+    controller.step(Observation(0.0, state, sample))
+    np.testing.assert_allclose(controller.integrals, 0.01 * np.array([[1.0, 0.2]] * 2))
+    # the actuator clipped member 0's output: its integrators hold on the next sample
+    applied = controller._output.copy()
+    applied[0] = 0.0
+    controller.applied(applied)
+    before = controller.integrals.copy()
+    controller.step(Observation(0.01, state, sample))
+    np.testing.assert_array_equal(controller.integrals[0], before[0])
+    assert np.all(controller.integrals[1] > before[1])
+    # far from the path for long: each term stops at its bound, the store does not grow
+    for k in range(2000):
+        controller.step(Observation(0.02 + 0.01 * k, state, sample))
+    terms = controller._gains * controller.integrals
+    np.testing.assert_allclose(np.abs(terms), INTEGRAL_LIMIT)
+
+
+def test_per_member_parameters_equal_separate_runs():
+    net = make_network(4, seed=3)
+    theta = np.concatenate((net.get_params(), [20.0, 5.0]))
+    thetas = np.stack([theta, 0.5 * theta])
+    ref = Circle(duration=3.0)
+    batched = simulate(
+        Vehicle(), PreviewTrackerController(net, theta=thetas, reference=ref), ref, batch_size=2
+    )
+    for k in range(2):
+        same = simulate(
+            Vehicle(), PreviewTrackerController(net, theta=thetas[[k, k]], reference=ref), ref,
+            batch_size=2,
+        )
+        np.testing.assert_array_equal(batched.state[k], same.state[0])
+    assert not np.array_equal(batched.state[0], batched.state[1])
+
+
+def test_bad_networks_parameters_and_files_are_named(tmp_path):
+    with pytest.raises(ConfigError, match="controller.net"):
+        PreviewTrackerController(make_network(4).copy() if False else object())
+    net = make_network(4)
+    with pytest.raises(ConfigError, match="controller.theta"):
+        PreviewTrackerController(net, theta=np.zeros(net.n_params))
+    with pytest.raises(ConfigError, match="controller.gains"):
+        PreviewTrackerController(net, gains=(1.0, np.nan))
+    assert net.layer_sizes[0] == N_FEATURES
+    with pytest.raises(ConfigError, match="controller.path"):
+        load_weights(tmp_path / "missing.json")
+    foreign = tmp_path / "foreign.json"
+    foreign.write_text('{"schema_version": 1, "kind": "preview_tracker_weights", "hidden": 3}')
+    with pytest.raises(ModelFileError, match="not a preview-tracker file"):
+        load_weights(foreign)

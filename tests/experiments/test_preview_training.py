@@ -1,0 +1,98 @@
+"""Training the preview tracker: the teacher's conversion, its labels, aggregation, the gains."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+from agvtrack.control import make_controller  # noqa: E402
+from agvtrack.control.mpc import NMPCController  # noqa: E402
+from agvtrack.control.nn_tracker import OUTPUT_SCALE, feedforward_voltages  # noqa: E402
+from agvtrack.control.preview_tracker import N_FEATURES, PreviewTrackerController  # noqa: E402
+from agvtrack.experiments.preview_tracker import (  # noqa: E402
+    INTEGRAL_TIME,
+    PreviewTrainingSettings,
+    _pairs,
+    initial_integral_gains,
+    label_states,
+    teacher_table,
+)
+from agvtrack.experiments.suites import Scenario  # noqa: E402
+from agvtrack.experiments.tune_baselines import baseline_tables  # noqa: E402
+from agvtrack.nn.network import MLP  # noqa: E402
+from agvtrack.sim import simulate  # noqa: E402
+from agvtrack.vehicle import Vehicle, VehicleParams  # noqa: E402
+
+
+def test_the_teacher_is_the_tuned_nmpc_on_a_five_times_finer_grid():
+    tuned = {**NMPCController.DEFAULTS, **baseline_tables()["nmpc"]}
+    table = teacher_table(position_factor=10.0, horizon=100)
+    assert table["sample_time"] == 0.01 and table["horizon"] == 100  # one second ahead
+    assert table["q_position"] == pytest.approx(tuned["q_position"] * 0.2 * 10.0)
+    assert table["q_heading"] == pytest.approx(tuned["q_heading"] * 0.2)
+    assert table["q_speed"] == pytest.approx(tuned["q_speed"] * 0.2)
+    assert table["r_increment"] == pytest.approx(tuned["r_increment"] * 5.0)
+    assert table["terminal_weight"] == pytest.approx(tuned["terminal_weight"] * 5.0)
+
+
+def test_labels_at_the_teachers_own_states_are_its_own_voltages():
+    # Labelling the states of the teacher's own closed loop, every sample, with the voltages
+    # it applied before each, repeats the same sequence of warm-started solves.
+    scenario = Scenario("label_check", {"name": "circle"}, 0.3, 1)
+    table = teacher_table(horizon=10)
+    reference = scenario.build_reference()
+    teacher = make_controller({**table, "reference": reference}, VehicleParams())
+    offset = np.array([0.03, -0.02, 0.05])
+    run = simulate(Vehicle(), teacher, reference, duration=0.3, pose_offset=offset,
+                   voltage_limit=24.0)
+    k = np.arange(1, run.t.size - 1)
+    labels = label_states(table, scenario, run.t[k], run.state[0, k], run.voltages[0, k - 1])
+    # the first label is a cold start where the closed loop had a warm one: equal within
+    # IPOPT's tolerance; from then on the solves start from the same guesses
+    np.testing.assert_allclose(labels[0], run.voltages[0, 1], atol=1e-4)
+    np.testing.assert_allclose(labels[1:], run.voltages[0, k[1:]], atol=1e-9)
+
+
+def test_pairs_hold_the_teachers_correction_in_mixer_coordinates():
+    scenario = Scenario("pairs_check", {"name": "circle"}, 2.0, 1)
+    reference = scenario.build_reference()
+    times = np.array([0.5, 1.0])
+    states = np.array([[0.1, 0.0, 0.1, 0.3, -0.1], [0.2, -0.05, 0.2, 0.3, -0.2]])
+    voltages = np.array([[5.0, 7.0], [-3.0, 4.0]])
+    X, Y = _pairs([(scenario, times, states, voltages[::-1])], [voltages])
+    assert X.shape == (2, N_FEATURES)
+    ff = feedforward_voltages(Vehicle(), reference.sample(times), 2)
+    correction = voltages - ff
+    np.testing.assert_allclose(Y[:, 0] * OUTPUT_SCALE, 0.5 * (correction[:, 0] + correction[:, 1]))
+    np.testing.assert_allclose(Y[:, 1] * OUTPUT_SCALE, 0.5 * (correction[:, 0] - correction[:, 1]))
+
+
+def test_starting_integral_gains_are_the_proportional_gains_over_the_integral_time():
+    eps, kp = 1e-3, 150.0
+    w1 = np.zeros((2, N_FEATURES))
+    w1[0, 0], w1[1, 1] = eps, eps  # e1 / 0.1 m, e2 / 0.1 m
+    w2 = np.array([[kp * 0.1 / (10.0 * eps), 0.0], [0.0, 0.5 * kp * 0.1 / (10.0 * eps)]])
+    net = MLP.from_weights([w1, w2], [np.zeros(2), np.zeros(2)], ("tansig", "purelin"))
+    gains = initial_integral_gains(net)
+    np.testing.assert_allclose(gains, [kp / INTEGRAL_TIME, 0.5 * kp / INTEGRAL_TIME], rtol=1e-6)
+    flipped = MLP.from_weights([w1, -w2], [np.zeros(2), np.zeros(2)], ("tansig", "purelin"))
+    np.testing.assert_array_equal(initial_integral_gains(flipped), [0.0, 0.0])
+
+
+@pytest.mark.slow
+def test_quick_training_lowers_the_imitation_error_and_writes_a_loadable_file(tmp_path):
+    from agvtrack.control.preview_tracker import load_weights
+    from agvtrack.experiments.preview_tracker import save_weights, train_preview_tracker
+
+    lines: list[str] = []
+    result = train_preview_tracker(PreviewTrainingSettings.quick(), log=lines.append)
+    rounds = result.imitation["rounds"]
+    assert len(rounds) == 2 and rounds[1]["total_pairs"] > rounds[0]["pairs"]
+    assert rounds[1]["policy"] == "learner"
+    path = save_weights(tmp_path / "p.json", result, "test")
+    net, gains, provenance = load_weights(path)
+    np.testing.assert_array_equal(net.get_params(), result.net.get_params())
+    np.testing.assert_array_equal(gains, result.gains)
+    assert provenance["teacher"]["name"] == "nmpc"
+    assert isinstance(result.controller(), PreviewTrackerController)
+    assert any("aggregation round 1" in line for line in lines)

@@ -57,6 +57,8 @@ from agvtrack.control.preview_tracker import (
 )
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import (
+    COVERAGE_HOLDOUT_SUITE,
+    COVERAGE_TRAINING_SUITE,
     HOLDOUT_SUITE,
     TRAINING_SUITE,
     Scenario,
@@ -69,6 +71,7 @@ from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = [
     "INTEGRAL_TIME",
+    "PREVIEW_TRAINING_SUITE",
     "PreviewTrainingSettings",
     "PreviewTrainingResult",
     "aggregate",
@@ -86,6 +89,13 @@ TUNED_INTERVAL = 0.05
 #: A visited state farther than this from the reference [m] is not labelled: the learner has
 #: lost the path there and the teacher's plan from it teaches nothing about tracking.
 LABEL_DISTANCE = 1.0
+#: What the preview tracker trains on: the coverage suite (the whole speed range, reversing,
+#: tight corners, speed changes, motor and wheel spread) and the tracker's own training suite
+#: with 3 of its seeds.
+PREVIEW_TRAINING_SUITE: tuple[Scenario, ...] = (
+    *(replace(s, seeds=3) for s in TRAINING_SUITE),
+    *COVERAGE_TRAINING_SUITE,
+)
 
 
 @dataclass(frozen=True)
@@ -95,9 +105,9 @@ class PreviewTrainingSettings:
     seed: int = 0
     hidden: int = 12
     voltage_limit: float = 24.0
-    stride: int = 5
-    dagger_iterations: int = 3
-    imitation_epochs: int = 100
+    stride: int = 10
+    dagger_iterations: int = 2
+    imitation_epochs: int = 60
     #: Factor on the teacher's position weight (the position selection).
     position_factor: float = 10.0
     teacher_horizon: int = 100
@@ -109,8 +119,8 @@ class PreviewTrainingSettings:
     anchor_weight: float = 0.05
     fd_step: float = 1e-5
     max_fail: int = 3
-    training_suite: tuple[Scenario, ...] = TRAINING_SUITE
-    validation_suite: tuple[Scenario, ...] = field(default=HOLDOUT_SUITE)
+    training_suite: tuple[Scenario, ...] = PREVIEW_TRAINING_SUITE
+    validation_suite: tuple[Scenario, ...] = COVERAGE_HOLDOUT_SUITE
 
     @classmethod
     def quick(cls, seed: int = 0) -> PreviewTrainingSettings:

@@ -86,8 +86,14 @@ def test_the_law_drives_a_lemniscate_in_reverse_on_its_feedforward():
         def sample(self, t):
             s = super().sample(t)
             return ReferenceSample(
-                t=s.t, x=s.x, y=s.y, theta=s.theta + np.pi, v=-s.v, omega=s.omega,
-                dv=-s.dv, domega=s.domega,
+                t=s.t,
+                x=s.x,
+                y=s.y,
+                theta=s.theta + np.pi,
+                v=-s.v,
+                omega=s.omega,
+                dv=-s.dv,
+                domega=s.domega,
             )
 
     backward = Reversed(size=2.0, period=60.0, duration=15.0)
@@ -115,8 +121,9 @@ def test_integral_action_removes_the_steady_error_under_a_weaker_motor():
     plant = Vehicle(nominal.replace(armature_resistance=1.3 * nominal.armature_resistance))
     start = np.array([0.0, 0.0, 0.0, 0.3, 0.0])
     runs = [
-        simulate(plant, _along_track_pd(200.0, 50.0, gains, reference=line), line,
-                 initial_state=start)
+        simulate(
+            plant, _along_track_pd(200.0, 50.0, gains, reference=line), line, initial_state=start
+        )
         for gains in ((0.0, 0.0), (100.0, 0.0))
     ]
     late = runs[0].t >= 30.0
@@ -129,9 +136,7 @@ def test_integral_action_removes_the_steady_error_under_a_weaker_motor():
 def test_integrators_stop_at_the_voltage_limit_and_at_their_bound():
     controller = _silent(gains=(100.0, 50.0), voltage_limit=24.0)
     controller.reset(2)
-    sample = ReferenceSample(
-        t=0.0, x=1.0, y=0.2, theta=0.0, v=0.3, omega=0.0, dv=0.0, domega=0.0
-    )
+    sample = ReferenceSample(t=0.0, x=1.0, y=0.2, theta=0.0, v=0.3, omega=0.0, dv=0.0, domega=0.0)
     state = np.zeros((2, 5))
     controller.step(Observation(0.0, state, sample))
     np.testing.assert_allclose(controller.integrals, 0.01 * np.array([[1.0, 0.2]] * 2))
@@ -160,7 +165,9 @@ def test_per_member_parameters_equal_separate_runs():
     )
     for k in range(2):
         same = simulate(
-            Vehicle(), PreviewTrackerController(net, theta=thetas[[k, k]], reference=ref), ref,
+            Vehicle(),
+            PreviewTrackerController(net, theta=thetas[[k, k]], reference=ref),
+            ref,
             batch_size=2,
         )
         np.testing.assert_array_equal(batched.state[k], same.state[0])
@@ -182,3 +189,30 @@ def test_bad_networks_parameters_and_files_are_named(tmp_path):
     foreign.write_text('{"schema_version": 1, "kind": "preview_tracker_weights", "hidden": 3}')
     with pytest.raises(ModelFileError, match="not a preview-tracker file"):
         load_weights(foreign)
+
+
+def test_reversing_is_driving_forwards_with_the_body_turned_round():
+    # A forward situation and its mirror (reference and robot turned by π, speeds negated):
+    # the inputs are the same but for d, so a network blind to d gives the same differential
+    # correction and the opposite common-mode one.
+    net = make_network(5, seed=4)
+    theta = net.get_params()
+    weights, biases = net.unpack(theta)
+    weights[0][:, 4] = 0.0  # blind to d
+    blind = MLP.from_weights(weights, biases, ("tansig", "purelin"))
+    forward = ReferenceSample(t=0.0, x=1.0, y=0.5, theta=0.3, v=0.4, omega=0.2, dv=0.0, domega=0.0)
+    mirrored = ReferenceSample(
+        t=0.0, x=1.0, y=0.5, theta=0.3 + np.pi, v=-0.4, omega=0.2, dv=0.0, domega=0.0
+    )
+    state = np.array([[0.95, 0.52, 0.25, 0.38, 0.15]])
+    turned = state * [1, 1, 1, -1, 1] + [0, 0, np.pi, 0, 0]
+    outputs = []
+    for sample, s in ((forward, state), (mirrored, turned)):
+        phi = preview_features(s, sample, preview_window(None, 0.0, sample, 1))
+        controller = PreviewTrackerController(blind)
+        controller.reset(1)
+        outputs.append((phi, controller.feedback(phi)))
+    (phi_f, out_f), (phi_r, out_r) = outputs
+    np.testing.assert_allclose(np.delete(phi_r, 4, axis=1), np.delete(phi_f, 4, axis=1), atol=1e-12)
+    np.testing.assert_allclose(out_r, out_f, atol=1e-12)  # the network's own output
+    assert phi_f[0, 4] == 1.0 and phi_r[0, 4] == -1.0

@@ -43,8 +43,9 @@ def test_labels_at_the_teachers_own_states_are_its_own_voltages():
     reference = scenario.build_reference()
     teacher = make_controller({**table, "reference": reference}, VehicleParams())
     offset = np.array([0.03, -0.02, 0.05])
-    run = simulate(Vehicle(), teacher, reference, duration=0.3, pose_offset=offset,
-                   voltage_limit=24.0)
+    run = simulate(
+        Vehicle(), teacher, reference, duration=0.3, pose_offset=offset, voltage_limit=24.0
+    )
     k = np.arange(1, run.t.size - 1)
     labels = label_states(table, scenario, run.t[k], run.state[0, k], run.voltages[0, k - 1])
     # the first label is a cold start where the closed loop had a warm one: equal within
@@ -65,6 +66,12 @@ def test_pairs_hold_the_teachers_correction_in_mixer_coordinates():
     correction = voltages - ff
     np.testing.assert_allclose(Y[:, 0] * OUTPUT_SCALE, 0.5 * (correction[:, 0] + correction[:, 1]))
     np.testing.assert_allclose(Y[:, 1] * OUTPUT_SCALE, 0.5 * (correction[:, 0] - correction[:, 1]))
+    # driven in reverse, the common-mode target is the virtual forward robot's: turned by d
+    backward = Scenario("pairs_check_reverse", {"name": "circle", "reverse": True}, 2.0, 1)
+    _, Y_back = _pairs([(backward, times, states, voltages[::-1])], [voltages])
+    ff_back = feedforward_voltages(Vehicle(), backward.build_reference().sample(times), 2)
+    back = voltages - ff_back
+    np.testing.assert_allclose(Y_back[:, 0] * OUTPUT_SCALE, -0.5 * (back[:, 0] + back[:, 1]))
 
 
 def test_starting_integral_gains_are_the_proportional_gains_over_the_integral_time():

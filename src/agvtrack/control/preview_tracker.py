@@ -10,24 +10,33 @@ plant (inverse dynamics and motors, :func:`agvtrack.control.nn_tracker.feedforwa
 it holds for negative speeds too, so the same law drives forwards and in reverse.
 
 **Network** ``MLP(φ)``: a tansig/purelin network on inputs that mean the same thing on every
-reference, at every speed and in either direction (no absolute position, no time)::
+reference, at every speed and in either direction (no absolute position, no time). They are
+expressed for a *virtual robot that faces the direction of travel* ``d = sign v_d`` (``+1`` at
+rest): driving in reverse is driving forwards with the body turned by π, so the errors and
+positions in the robot frame, the speeds and the common-mode output change sign with ``d``
+while the heading error, the yaw rates and the differential output keep theirs::
 
-    φ = [e1/0.1 m, e2/0.1 m, sin e3/0.2, (1 − cos e3)/0.02, d,
-         v_d/0.5 m/s, ω_d/1 rad/s, (v − v_d)/0.1 m/s, (ω − ω_d)/0.5 rad/s,
+    φ = [d e1/0.1 m, d e2/0.1 m, sin e3/0.2, (1 − cos e3)/0.02, d,
+         d v_d/0.5 m/s, ω_d/1 rad/s, d (v − v_d)/0.1 m/s, (ω − ω_d)/0.5 rad/s,
          for each preview time τ_k:
-             x_k/0.5 m, y_k/0.5 m, v_d(t + τ_k)/0.5 m/s, ω_d(t + τ_k)/1 rad/s]
+             d x_k/0.5 m, d y_k/0.5 m, d v_d(t + τ_k)/0.5 m/s, ω_d(t + τ_k)/1 rad/s]
+
+    E = E_ff + mix(10 V · [d N_s(φ), N_d(φ)] + I)
 
 with the robot-frame errors ``e1`` (along-track), ``e2`` (cross-track), ``e3 = wrap(θ_d − θ)``
-of :func:`agvtrack.metrics.robot_frame_errors`, the direction of travel ``d = sign v_d``
-(``+1`` at rest) and the reference ahead: its position at ``t + τ_k`` in the robot's frame
-``(x_k, y_k)`` and its speeds there, for :data:`PREVIEW_TIMES` (0.2 … 1.0 s). The preview is what
+of :func:`agvtrack.metrics.robot_frame_errors` and the reference ahead: its position at
+``t + τ_k`` in the robot's frame ``(x_k, y_k)`` and its speeds there, for
+:data:`PREVIEW_TIMES` (0.2 … 1.0 s). The law is therefore the same function forwards and in
+reverse up to the vehicle's own asymmetry (the centre of mass ahead of the axle), which the
+feed-forward models and the input ``d`` lets the network learn. The preview is what
 lets the law act before a corner or a change of speed; it comes from the reference itself when
 the controller is given one (as pure pursuit and NMPC are), else from the arc the current sample
 extrapolates (exact on circles and lines).
 
-**Integral action** ``I = clip(k ⊙ z, ±I_max)``: the integrals ``z = ∫[e1, d·e2] dt`` of the
-along- and cross-track errors (the cross-track one signed by the direction of travel, so that
-the same gain steers the right way in reverse), with gains ``k = [k_along, k_cross]``
+**Integral action** ``I = clip(k ⊙ z, ±I_max)``: the integrals ``z = ∫[d·e1, d·e2] dt`` of the
+virtual robot's along- and cross-track errors (so that the same gains act the right way in
+reverse; its common-mode term is turned by ``d`` with the network's), with gains
+``k = [k_along, k_cross]``
 [V/(m·s)]. Anti-windup by conditional integration: the integrals do not move on a sample whose
 voltages reached the limit (the controller's own clip or the actuator's, reported through
 :meth:`Controller.applied`), and each is held where its term is ``±I_max``. Under a plant that
@@ -74,6 +83,8 @@ __all__ = [
     "load_weights",
     "make_network",
     "preview_features",
+    "preview_window",
+    "travel_direction",
 ]
 
 #: Times ahead of the current sample at which the network sees the reference [s].
@@ -127,6 +138,11 @@ def preview_window(
     return px, py, np.broadcast_to(v[:, None], shape), np.broadcast_to(w[:, None], shape)
 
 
+def travel_direction(v_ref: np.ndarray) -> np.ndarray:
+    """``d = sign v_d`` with ``+1`` at rest: the direction of travel, shape of ``v_ref``."""
+    return np.where(np.asarray(v_ref) < 0.0, -1.0, 1.0)
+
+
 def preview_features(
     state: np.ndarray, sample: ReferenceSample, window: tuple[np.ndarray, ...]
 ) -> np.ndarray:
@@ -145,14 +161,16 @@ def preview_features(
     x, y, th, v, w = (state[:, i] for i in range(5))
     xr, yr, thr, vd, wd, _, _ = reference_fields(sample, b)
     e1, e2, e3 = robot_frame_errors(xr, yr, thr, x, y, th)
-    direction = np.where(vd < 0.0, -1.0, 1.0)
+    d = travel_direction(vd)
     current = np.stack(
-        (e1, e2, np.sin(e3), 1.0 - np.cos(e3), direction, vd, wd, v - vd, w - wd), axis=-1
+        (d * e1, d * e2, np.sin(e3), 1.0 - np.cos(e3), d, d * vd, wd, d * (v - vd), w - wd),
+        axis=-1,
     )
     px, py, pv, pw = window
     dx, dy = px - x[:, None], py - y[:, None]
-    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-    ahead = np.stack((c * dx + s * dy, -s * dx + c * dy, pv, pw), axis=-1).reshape(b, -1)
+    c, s = (d * np.cos(th))[:, None], (d * np.sin(th))[:, None]
+    ahead = np.stack((c * dx + s * dy, -s * dx + c * dy, d[:, None] * pv, pw), axis=-1)
+    ahead = ahead.reshape(b, -1)
     return np.concatenate((current, ahead), axis=1) / FEATURE_SCALES
 
 
@@ -317,10 +335,12 @@ class PreviewTrackerController(Controller):
             raise ValueError(f"obs.state: expected {b} batch members, got shape {obs.state.shape}")
         window = preview_window(self.reference, obs.t, obs.reference, b)
         features = preview_features(obs.state, obs.reference, window)
-        scale = FEATURE_SCALES[:5]
-        along, cross, direction = (features[:, i] * scale[i] for i in (0, 1, 4))
-        integral = self._integral_terms(np.stack((along, direction * cross), axis=-1))
+        # the integrals of the virtual robot's errors d·e1, d·e2 (the features, unscaled)
+        errors = features[:, :2] * FEATURE_SCALES[:2]
+        integral = self._integral_terms(errors)
+        direction = features[:, 4]
         correction = self.feedback(features) + integral
+        correction[:, 0] *= direction
         voltages = feedforward_voltages(self.vehicle, obs.reference, b, self._matrices)
         voltages[:, 0] += correction[:, 0] + correction[:, 1]
         voltages[:, 1] += correction[:, 0] - correction[:, 1]

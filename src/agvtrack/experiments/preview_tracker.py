@@ -11,6 +11,10 @@ increments are five times smaller and five times as many) and the terminal facto
 keeps its share of the stage sum), then the position weight times ``position_factor`` (the
 selection the position-aware baselines were given; see docs/tracker.md for what was tried).
 
+The targets are in the network's own coordinates: the common-mode correction of a sample
+driven in reverse is turned by its direction of travel, as the law turns the output back
+(:mod:`agvtrack.control.preview_tracker`).
+
 **Stage 1, dataset aggregation** (DAgger, Ross, Gordon & Bagnell 2011): a policy drives every
 run of the training suite; at every ``stride``-th sample the teacher solves from the state the
 policy reached (warm-started along the run, its voltage-increment term given the voltage the
@@ -54,6 +58,7 @@ from agvtrack.control.preview_tracker import (
     make_network,
     preview_features,
     preview_window,
+    travel_direction,
 )
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import (
@@ -289,8 +294,14 @@ def _pairs(
         sample = reference.sample(times)
         ff = feedforward_voltages(vehicle, sample, times.size)
         target = voltages - ff
+        # the network's common-mode output is the virtual robot's (turned by the direction)
+        direction = travel_direction(sample.v)
         mixed = np.stack(
-            (0.5 * (target[:, 0] + target[:, 1]), 0.5 * (target[:, 0] - target[:, 1])), -1
+            (
+                direction * 0.5 * (target[:, 0] + target[:, 1]),
+                0.5 * (target[:, 0] - target[:, 1]),
+            ),
+            -1,
         )
         ys.append(mixed / OUTPUT_SCALE)
     return np.concatenate(xs), np.concatenate(ys)

@@ -35,6 +35,9 @@ def train_preview_command(
     position_factor: Annotated[
         float | None, option("Factor on the NMPC teacher's position weight (default 10).")
     ] = None,
+    start_weights: Annotated[
+        Path | None, option("Skip stage 1: stage 2 starts from this parameter file.")
+    ] = None,
     force: Force = False,
 ) -> None:
     """Train the nn_preview tracker on the coverage training suite and write its parameters.
@@ -55,9 +58,18 @@ def train_preview_command(
         "dagger_iterations": dagger_iterations,
         "closed_loop_iterations": closed_loop_iterations,
         "position_factor": position_factor,
+        "start_weights": None if start_weights is None else str(start_weights),
     }
     settings = replace(settings, **{k: v for k, v in given.items() if v is not None})
     settings.check()
+    if settings.start_weights is not None:
+        from agvtrack.control.preview_tracker import load_weights
+        from agvtrack.errors import ConfigError, ModelFileError
+
+        try:  # read now, so that a bad file is refused before the output folder exists
+            load_weights(settings.start_weights)
+        except (ConfigError, ModelFileError) as exc:
+            raise ConfigError("--start-weights", settings.start_weights, str(exc)) from None
     command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with RunFolder(out, force=force, command="train-preview") as folder:
         result = train_preview_tracker(

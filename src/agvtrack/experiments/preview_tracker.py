@@ -124,6 +124,9 @@ class PreviewTrainingSettings:
     anchor_weight: float = 0.05
     fd_step: float = 1e-5
     max_fail: int = 3
+    #: A parameter file (``preview_tracker_weights``) stage 2 starts from instead of stage 1's
+    #: network and starting gains (``None``: stage 1 runs).
+    start_weights: str | None = None
     training_suite: tuple[Scenario, ...] = PREVIEW_TRAINING_SUITE
     validation_suite: tuple[Scenario, ...] = COVERAGE_HOLDOUT_SUITE
 
@@ -137,6 +140,7 @@ class PreviewTrainingSettings:
             dagger_iterations=1,
             imitation_epochs=15,
             teacher_horizon=30,
+            closed_loop_duration=3.0,
             training_suite=tuple(replace(s, seeds=1, duration=4.0) for s in TRAINING_SUITE[:2]),
             validation_suite=tuple(replace(s, seeds=1, duration=6.0) for s in HOLDOUT_SUITE[:2]),
         )
@@ -466,11 +470,18 @@ def train_preview_tracker(
     say = log or (lambda message: None)
     timings: dict[str, float] = {}
     with threadpool_limits(limits=1):
-        with stage("stage 1: aggregation and imitation", disable=not progress):
-            net, imitation = _imitation_stage(settings, say, timings)
-        gains = initial_integral_gains(net)
-        imitation["initial_integral_gains"] = gains.tolist()
-        say(f"integral gains from the network: {gains.round(3).tolist()} V/(m s)")
+        if settings.start_weights is None:
+            with stage("stage 1: aggregation and imitation", disable=not progress):
+                net, imitation = _imitation_stage(settings, say, timings)
+            gains = initial_integral_gains(net)
+            imitation["initial_integral_gains"] = gains.tolist()
+            say(f"integral gains from the network: {gains.round(3).tolist()} V/(m s)")
+        else:
+            from agvtrack.control.preview_tracker import load_weights
+
+            net, gains, origin = load_weights(settings.start_weights)
+            imitation = {"start_weights": settings.start_weights, "provenance": origin}
+            say(f"stage 1: skipped, parameters of {settings.start_weights}")
         with stage("stage 2: closed-loop LM", disable=not progress):
             start = _time.perf_counter()
             theta, closed = _closed_loop_stage(net, gains, settings, say)

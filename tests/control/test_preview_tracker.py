@@ -216,3 +216,56 @@ def test_reversing_is_driving_forwards_with_the_body_turned_round():
     np.testing.assert_allclose(np.delete(phi_r, 4, axis=1), np.delete(phi_f, 4, axis=1), atol=1e-12)
     np.testing.assert_allclose(out_r, out_f, atol=1e-12)  # the network's own output
     assert phi_f[0, 4] == 1.0 and phi_r[0, 4] == -1.0
+
+
+def test_shipped_parameters_load_with_their_teacher():
+    from agvtrack.control import make_controller
+
+    net, gains, provenance = load_weights()
+    assert net.layer_sizes[0] == N_FEATURES and gains.shape == (2,)
+    teacher = provenance["teacher"]
+    assert teacher["name"] == "nmpc" and teacher["sample_time"] == 0.01
+    assert teacher["horizon"] * teacher["sample_time"] >= 1.0  # sees a second ahead
+    controller = make_controller({"name": "nn_preview"}, VehicleParams())
+    np.testing.assert_array_equal(controller.theta[0, -2:], gains)
+
+
+def test_shipped_law_reverses_along_a_circle_from_a_start_offset():
+    from agvtrack.control import make_controller
+
+    circle = Circle(speed=0.3, period=40.0, reverse=True, duration=20.0)
+    controller = make_controller(
+        {"name": "nn_preview", "reference": circle, "voltage_limit": 24.0}, VehicleParams()
+    )
+    result = simulate(
+        Vehicle(),
+        controller,
+        circle,
+        pose_offset=np.array([0.05, -0.05, 0.05]),
+        voltage_limit=24.0,
+    )
+    late = result.t >= 10.0
+    assert np.max(result.position_error[0, late]) < 2e-3
+    assert np.all(result.state[0, 100:, 3] < 0)  # it drives backwards, it does not turn round
+
+
+def test_shipped_integral_action_holds_the_line_under_a_weaker_motor():
+    from agvtrack.control import make_controller
+
+    line = Line(speed=0.4, duration=30.0)
+    nominal = VehicleParams()
+    plant = Vehicle(nominal.replace(armature_resistance=1.3 * nominal.armature_resistance))
+    late = {}
+    for label in ("with", "without"):
+        controller = make_controller(
+            {"name": "nn_preview", "reference": line, "voltage_limit": 24.0}, nominal
+        )
+        if label == "without":
+            theta = controller.theta.copy()
+            theta[:, -2:] = 0.0
+            controller = PreviewTrackerController(
+                controller.net, theta=theta, reference=line, voltage_limit=24.0
+            )
+        result = simulate(plant, controller, line, voltage_limit=24.0)
+        late[label] = np.mean(result.position_error[0, result.t >= 20.0])
+    assert late["with"] < 0.2 * late["without"]

@@ -193,12 +193,12 @@ def _select_position_gains(
     ``--baseline-gains``.
     """
     from agvtrack.app.benchmark import select_position_gains_file
-    from agvtrack.experiments.tune_baselines import POSITION_BASELINES
+    from agvtrack.experiments.tune_baselines import POSITION_BASELINES, POSITION_GAINS
 
     names = list(POSITION_BASELINES) if controllers is None else parse_controller_list(controllers)
     for name in names:
-        if name not in POSITION_BASELINES:
-            raise ConfigError("--controllers", name, f"baselines among {list(POSITION_BASELINES)}")
+        if name not in POSITION_GAINS:
+            raise ConfigError("--controllers", name, f"baselines among {list(POSITION_GAINS)}")
     wall = select_position_gains_file(
         names, out, baseline_gains=baseline_gains, command=_command_line(), force=force, log=_log
     )

@@ -95,8 +95,10 @@ DEFAULT_CONTROLLERS: tuple[str, ...] = (
     "lqr_pos",
     "pure_pursuit_pos",
     "nmpc",
+    "nmpc_pos",
     "nn",
     "nn_tracker",
+    "nn_preview",
 )
 #: Labels of the position-selected baselines (the tuned gains given the tracker's teacher
 #: selection on the held-out suite, ``agvtrack/data/position_gains.json``) and the controller
@@ -105,6 +107,7 @@ POSITION_SELECTED: dict[str, str] = {
     "kanayama_pos": "kanayama",
     "lqr_pos": "lqr",
     "pure_pursuit_pos": "pure_pursuit",
+    "nmpc_pos": "nmpc",
 }
 #: Controllers given the scenario's reference itself (the true path ahead: pure pursuit's
 #: look-ahead, NMPC's horizon) unless their table names one; the others see only the
@@ -113,7 +116,12 @@ POSITION_SELECTED: dict[str, str] = {
 PATH_AWARE: tuple[str, ...] = ("pure_pursuit", "nmpc", "nn_preview")
 #: Classical position-aware baselines of the targets ("at or below the best classical"), the
 #: position-selected ones included.
-BASELINES: tuple[str, ...] = ("kanayama", "lqr", "pure_pursuit", *POSITION_SELECTED)
+BASELINES: tuple[str, ...] = (
+    "kanayama",
+    "lqr",
+    "pure_pursuit",
+    *(label for label, name in POSITION_SELECTED.items() if name != "nmpc"),
+)
 #: The controller the headline comparisons are about.
 HEADLINE = "nn_tracker"
 #: A run whose position error exceeds this [m] counts as diverged (ran away).

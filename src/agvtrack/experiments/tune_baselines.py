@@ -500,6 +500,7 @@ POSITION_GAINS: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, in
     "kanayama": ((("kx", 1), ("ky", 1)), (("ktheta", 1),)),
     "lqr": ((("q_along", 1), ("q_cross", 1)), (("q_heading", 1),)),
     "pure_pursuit": ((("k_along", 1), ("lookahead", -1)), (("k_yaw_rate", 1),)),
+    "nmpc": ((("q_position", 1),), (("q_heading", 1),)),
 }
 
 

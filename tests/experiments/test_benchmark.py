@@ -92,7 +92,8 @@ def test_best_classical_target_counts_the_position_selected_baselines():
         targets,
     )
 
-    assert set(POSITION_SELECTED) <= set(BASELINES)
+    classical = {label for label, name in POSITION_SELECTED.items() if name != "nmpc"}
+    assert classical <= set(BASELINES) and "nmpc_pos" not in BASELINES  # NMPC is not classical
     sc = replace(EVALUATION_SUITE[0], seeds=3)
     medians = {"nn_tracker": 0.0112, "pure_pursuit": 0.0113, "lqr_pos": 0.0109, "kanayama": 0.0117}
     runs = {

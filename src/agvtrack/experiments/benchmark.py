@@ -426,11 +426,20 @@ def _run_tasks(
 # --------------------------------------------------------------------------------------------
 # statistics and the leaderboard
 # --------------------------------------------------------------------------------------------
-def leaderboard(result: BenchmarkResult, headline: str = HEADLINE) -> dict[str, Any]:
-    """Means with 95 % intervals, paired win rates, Wilcoxon tests and the targets, as JSON."""
+def leaderboard(result: BenchmarkResult, headline: str | None = None) -> dict[str, Any]:
+    """Means with 95 % intervals, paired win rates, Wilcoxon tests and the targets, as JSON.
+
+    ``headline`` is the controller the comparisons and targets are about (default: the second
+    learned tracker ``nn_preview`` when it raced, else :data:`HEADLINE`); the learned tracker's
+    targets compare it with the position-selected NMPC ``nmpc_pos`` when that raced, else with
+    ``nmpc``.
+    """
     from agvtrack.stats import mean_ci
 
     labels = list(result.controllers)
+    if headline is None:
+        headline = "nn_preview" if "nn_preview" in labels else HEADLINE
+    nmpc = "nmpc_pos" if "nmpc_pos" in labels else "nmpc"
     scenarios: dict[str, Any] = {}
     for sc in result.suite:
         per = result.metrics[sc.name]
@@ -466,7 +475,7 @@ def leaderboard(result: BenchmarkResult, headline: str = HEADLINE) -> dict[str, 
                 {label: list(pooled_objectives(result, label).values()) for label in labels}
             ),
         },
-        "tracker_targets": tracker_targets(result, headline),
+        "tracker_targets": tracker_targets(result, headline, nmpc=nmpc),
         "info": result.info,
     }
 

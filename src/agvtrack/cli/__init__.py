@@ -4,6 +4,7 @@ from agvtrack.cli import (
     animate,  # noqa: F401
     benchmark,  # noqa: F401
     export,  # noqa: F401
+    race,  # noqa: F401
     reproduce,  # noqa: F401
     robustness,  # noqa: F401
     simulate,  # noqa: F401  (registers the command)

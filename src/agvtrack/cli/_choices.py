@@ -12,6 +12,8 @@ __all__ = [
     "CONTROLLERS",
     "CONTROLLER_NEEDS",
     "DAMPING_RULES",
+    "RACE_INITIALISATIONS",
+    "RACE_OPTIMIZERS",
     "TRAINING_ALGORITHMS",
     "TRANSFER_FUNCTIONS",
 ]
@@ -51,3 +53,7 @@ TRAINING_ALGORITHMS: tuple[str, ...] = (
 TRANSFER_FUNCTIONS: tuple[str, ...] = ("tansig", "logsig", "purelin", "poslin")
 #: :data:`agvtrack.optim.lm.DAMPING_RULES` (``agvtrack train --damping``).
 DAMPING_RULES: tuple[str, ...] = ("matlab", "nielsen", "delayed")
+#: :data:`agvtrack.experiments.race.OPTIMIZERS` (``agvtrack race --optimizers``).
+RACE_OPTIMIZERS: tuple[str, ...] = ("lm", "adam", "cma", "ppo", "sac")
+#: :data:`agvtrack.experiments.race.INITIALISATIONS` (``agvtrack race --init``).
+RACE_INITIALISATIONS: tuple[str, ...] = ("imitation", "scratch")

@@ -1,0 +1,81 @@
+"""``agvtrack race``: LM, Adam, CMA-ES, PPO and SAC training the same tracker on equal budgets."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated
+
+from agvtrack.cli._choices import RACE_INITIALISATIONS, RACE_OPTIMIZERS
+from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.options import Force, OutFolder, count_option, option, quick_option
+
+__all__ = ["race_command"]
+
+OPTIMIZER_NAMES = RACE_OPTIMIZERS
+INITIALISATION_NAMES = RACE_INITIALISATIONS
+
+
+def _names(option_name: str, text: str, allowed: tuple[str, ...]) -> tuple[str, ...]:
+    from agvtrack.errors import ConfigError
+
+    names = tuple(part.strip() for part in text.split(","))
+    if any(not n for n in names) or len(set(names)) != len(names):
+        raise ConfigError(option_name, text, f"comma-separated distinct names among {allowed}")
+    for name in names:
+        if name not in allowed:
+            raise ConfigError(option_name, name, f"names among {list(allowed)}")
+    return names
+
+
+@app.command("race")
+@friendly_errors
+def race_command(
+    out: OutFolder = Path("runs/race"),
+    quick: Annotated[
+        bool, quick_option("lm, cma and ppo, 3 seeds, 250k vehicle-steps each (minutes)")
+    ] = False,
+    optimizers: Annotated[
+        str | None,
+        option(
+            f"Comma-separated optimisers among {', '.join(OPTIMIZER_NAMES)} "
+            "(default: lm,adam,cma,ppo; quick: lm,cma,ppo)."
+        ),
+    ] = None,
+    seeds: Annotated[
+        int | None, count_option("Seeds per optimiser (default 5, quick 3).", 1, 1000)
+    ] = None,
+    budget: Annotated[
+        int | None,
+        count_option("Simulated vehicle-steps per training run (default 4e6).", 10, 10**12),
+    ] = None,
+    init: Annotated[
+        str | None,
+        option(
+            "Starts: imitation, scratch or both comma-separated (default both; quick imitation)."
+        ),
+    ] = None,
+    force: Force = False,
+) -> None:
+    """Train the tracker's network by each optimiser on equal budgets; race.json and report.html."""
+    from agvtrack.app.race import run_race_pipeline
+    from agvtrack.experiments.race import RaceSettings
+
+    settings = RaceSettings.quick() if quick else RaceSettings()
+    if optimizers is not None:
+        settings = replace(settings, optimizers=_names("--optimizers", optimizers, OPTIMIZER_NAMES))
+    if init is not None:
+        settings = replace(settings, initialisations=_names("--init", init, INITIALISATION_NAMES))
+    if seeds is not None:
+        settings = replace(settings, seeds=seeds)
+    if budget is not None:
+        settings = replace(settings, budget=budget)
+    wall = run_race_pipeline(
+        settings,
+        out,
+        command="agvtrack " + " ".join(sys.argv[1:]),
+        force=force,
+        log=lambda line: console.print(line, highlight=False),
+    )
+    stdout.print(f"race: {out}/race.json, report: {out}/report.html ({wall:.0f} s)")

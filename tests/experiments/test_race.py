@@ -1,0 +1,161 @@
+"""The optimiser race: budgets counted by hand, learning, the RL wrapper against simulate."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cma")
+
+from agvtrack.control.nn_tracker import OUTPUT_SCALE, load_shipped
+from agvtrack.errors import ConfigError
+from agvtrack.experiments import race
+from agvtrack.experiments.suites import TRAINING_SUITE
+
+
+def tiny(**changes: object) -> race.RaceSettings:
+    """Seconds, not minutes: two training references, 2 s runs, a short held-out subset."""
+    base = replace(
+        race.RaceSettings.quick(),
+        training_scenarios=("train_circle", "train_rounded_square_cw"),
+        training_duration=2.0,
+        holdout_duration=8.0,
+        evaluation_duration=4.0,
+        evaluation_runs=1,
+        rl_members=2,
+        seeds=1,
+    )
+    return replace(base, **changes)
+
+
+def weak_start(policy: race.NNTrackerPolicy) -> np.ndarray:
+    """The shipped network with its output layer times 0.3: tracks, and leaves room to learn
+    (a scratch network runs away on most held-out runs, where no score improves)."""
+    w1, b1, w2, b2 = policy.layers(load_shipped()[0].get_params())
+    return policy.from_layers(w1, b1, 0.3 * w2, 0.3 * b2)
+
+
+@pytest.fixture(scope="module")
+def policy() -> race.NNTrackerPolicy:
+    return race.NNTrackerPolicy()
+
+
+def test_counting_by_hand(policy: race.NNTrackerPolicy) -> None:
+    circle = replace(TRAINING_SUITE[0], duration=1.0)
+    objective = race.ClosedLoopObjective(policy, [circle], runs=2, budget=700)
+    # 2 runs × 100 controller samples per weight vector
+    assert objective.steps_per_vector() == 200
+    thetas = np.stack([policy.initial_weights(s) for s in range(3)])
+    r = objective.residuals(thetas)
+    assert r.shape[0] == 3 and objective.steps == 600
+    with pytest.raises(race.BudgetExhausted):
+        objective.residuals(thetas[:1])  # 600 + 200 > 700: refused before simulating
+    assert objective.steps == 600
+
+
+def test_policy_layers_round_trip(policy: race.NNTrackerPolicy) -> None:
+    theta = policy.initial_weights(3)
+    w1, b1, w2, b2 = policy.layers(theta)
+    assert w1.shape == (8, 8) and w2.shape == (2, 8)
+    assert np.array_equal(policy.from_layers(w1, b1, w2, b2), theta)
+
+
+@pytest.mark.parametrize("name", ["lm", "cma", "adam"])
+def test_budget_is_kept(name: str, policy: race.NNTrackerPolicy) -> None:
+    settings = tiny(budget=120_000)
+    log, used = race.train_one(name, policy, policy.initial_weights(0), 0, settings)
+    assert 0 < used <= settings.budget
+    assert all(steps <= settings.budget for steps, _, _ in log.entries)
+    assert len(log.entries) >= 2
+
+
+@pytest.mark.parametrize("name", ["lm", "cma"])
+def test_learning_improves_the_held_out_score(name: str, policy: race.NNTrackerPolicy) -> None:
+    settings = tiny(budget=250_000)
+    theta0 = weak_start(policy)
+    log, _ = race.train_one(name, policy, theta0, 0, settings)
+    holdout = race.ClosedLoopObjective(
+        policy, settings.holdout_suite(), settings.holdout_runs, extra_draws=False
+    )
+    start, end = np.median(holdout.position_rmse(np.stack([theta0, log.entries[-1][2]])), axis=1)
+    assert end < 0.9 * start
+
+
+def test_settings_refuse_bad_values() -> None:
+    with pytest.raises(ConfigError, match="race.optimizers"):
+        replace(race.RaceSettings(), optimizers=("lm", "bfgs")).check()
+    with pytest.raises(ConfigError, match="race.seeds"):
+        replace(race.RaceSettings(), seeds=0).check()
+    with pytest.raises(ConfigError, match="race.training_scenarios"):
+        replace(race.RaceSettings(), training_scenarios=("nowhere",)).check()
+    race.RaceSettings().check()
+    race.RaceSettings.quick().check()
+    assert race.RaceSettings().budget_checkpoints()[-1] == race.RaceSettings().budget
+
+
+def test_ppo_keeps_its_budget(policy: race.NNTrackerPolicy) -> None:
+    pytest.importorskip("stable_baselines3")
+    settings = tiny(budget=1_500)
+    log, used = race.train_one("ppo", policy, policy.initial_weights(0), 0, settings)
+    # 2 scenarios × 2 members = 4 vehicle-steps per env step: stops at the last whole step
+    assert used == 1_500 - 1_500 % 4
+    assert log.entries[-1][0] == used
+
+
+def test_wrapper_env_agrees_with_simulate(policy: race.NNTrackerPolicy) -> None:
+    """The policy form's env, driven by the network on its observations, is simulate's run."""
+    pytest.importorskip("stable_baselines3")
+    from agvtrack.env.core import TrackingConfig
+    from agvtrack.env.tracker_policy import PolicyFormVecEnv
+    from agvtrack.sim import simulate
+    from agvtrack.trajectory import Lemniscate
+    from agvtrack.vehicle import Vehicle
+
+    net, _ = load_shipped()
+    controller = policy.controller(net.get_params()[None, :])
+    reference = Lemniscate(duration=3.0)
+    expected = simulate(Vehicle(), controller, reference, voltage_limit=24.0)
+    config = TrackingConfig(reference=reference, voltage_limit=24.0, corridor_width=1e6)
+    env = PolicyFormVecEnv(policy, [config], members=1)
+    env.reset()
+    controller.reset(1)
+    states = []
+    for _ in range(config.n_samples - 1):
+        outputs = controller.feedback(env.last_features) / OUTPUT_SCALE
+        env.step_async(outputs)
+        obs, rewards, dones, _ = env.step_wait()
+        states.append(env._infos[0]["state"][0].copy())
+        assert np.all(rewards <= 0) and not dones.any()
+    np.testing.assert_allclose(
+        np.array(states), expected.state[0, 1 : config.n_samples], rtol=0, atol=1e-9
+    )
+
+
+def test_reward_is_minus_the_objective_per_step(policy: race.NNTrackerPolicy) -> None:
+    """One vehicle, one episode: minus the summed rewards is the run's cost ½‖r‖²·samples."""
+    pytest.importorskip("stable_baselines3")
+    from agvtrack.env.core import TrackingConfig
+    from agvtrack.env.tracker_policy import PolicyFormVecEnv
+    from agvtrack.sim import simulate
+    from agvtrack.trajectory import Circle
+    from agvtrack.vehicle import Vehicle
+
+    net, _ = load_shipped()
+    controller = policy.controller(net.get_params()[None, :])
+    reference = Circle(duration=1.0)
+    config = TrackingConfig(reference=reference, voltage_limit=24.0, corridor_width=1e6)
+    env = PolicyFormVecEnv(policy, [config], members=1)
+    env.reset()
+    controller.reset(1)
+    total = 0.0
+    for _ in range(config.n_samples):
+        env.step_async(controller.feedback(env.last_features) / OUTPUT_SCALE)
+        _, rewards, dones, _ = env.step_wait()
+        total -= float(rewards[0])
+    assert dones.all()
+    result = simulate(Vehicle(), controller, reference, voltage_limit=24.0)
+    r = policy.residuals(result, 1)[0] * np.sqrt(result.state.shape[1])
+    # the residuals also count the initial sample's errors (zero here: started on the path)
+    assert total == pytest.approx(0.5 * float(r @ r), rel=1e-3)

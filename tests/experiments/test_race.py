@@ -159,3 +159,49 @@ def test_reward_is_minus_the_objective_per_step(policy: race.NNTrackerPolicy) ->
     r = policy.residuals(result, 1)[0] * np.sqrt(result.state.shape[1])
     # the residuals also count the initial sample's errors (zero here: started on the path)
     assert total == pytest.approx(0.5 * float(r @ r), rel=1e-3)
+
+
+@pytest.mark.parametrize("name", ["cma", pytest.param("ppo", marks=pytest.mark.slow)])
+def test_same_seed_same_bits(name: str, policy: race.NNTrackerPolicy) -> None:
+    if name == "ppo":
+        pytest.importorskip("stable_baselines3")
+    # one reference, one member: PPO's rollout is 2048 steps, so 2100 steps hold one update
+    settings = tiny(
+        budget=2_100 if name == "ppo" else 30_000,
+        training_scenarios=("train_circle",),
+        rl_members=1,
+    )
+    theta0 = weak_start(policy)
+    first, used = race.train_one(name, policy, theta0, 1, settings)
+    second, again = race.train_one(name, policy, theta0, 1, settings)
+    assert used == again and len(first.entries) == len(second.entries) >= 2
+    for (s1, _, t1), (s2, _, t2) in zip(first.entries, second.entries, strict=True):
+        assert s1 == s2 and np.array_equal(t1, t2)
+    assert not np.array_equal(first.entries[-1][2], theta0)  # it did learn something
+
+
+@pytest.mark.slow
+def test_two_processes_give_the_same_bits(policy: race.NNTrackerPolicy) -> None:
+    """RL runs in a worker beside the main process: the same race.json numbers."""
+    pytest.importorskip("stable_baselines3")
+    settings = tiny(
+        optimizers=("lm", "ppo"),
+        seeds=2,
+        initialisations=("scratch",),
+        budget=5_000,
+        checkpoints=2,
+        training_scenarios=("train_circle",),
+        holdout_duration=2.0,
+        evaluation_duration=2.0,
+    )
+    one = race.run_race(settings, jobs=1)
+    two = race.run_race(settings, jobs=2)
+    for name in ("lm", "ppo"):
+        for a, b in zip(
+            one["optimizers"][name]["runs"], two["optimizers"][name]["runs"], strict=True
+        ):
+            assert a["holdout_rmse"] == b["holdout_rmse"] and a["total_steps"] == b["total_steps"]
+    assert (
+        one["final_evaluation"]["scratch"]["optimizers"]["ppo"]["position_rmse"].tolist()
+        == two["final_evaluation"]["scratch"]["optimizers"]["ppo"]["position_rmse"].tolist()
+    )

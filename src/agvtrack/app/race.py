@@ -27,6 +27,7 @@ def run_race_pipeline(
     force: bool = False,
     log: Log = print,
     progress: bool = True,
+    jobs: int = 1,
 ) -> float:
     """Run the race; write ``race.json``, ``race.md``, the figures and ``report.html``.
 
@@ -43,6 +44,8 @@ def run_race_pipeline(
         Receives one line per training run.
     progress : bool
         Show the training runs as a progress task (lines off a terminal).
+    jobs : int
+        Processes for the training runs (1 or 2, :func:`agvtrack.experiments.race.run_race`).
 
     Returns
     -------
@@ -69,13 +72,14 @@ def run_race_pipeline(
             def on_run(name: str, init: str, seed: int) -> None:
                 bar.advance(task)
 
-            payload = run_race(settings, log=log, on_run=on_run)
+            payload = run_race(settings, log=log, on_run=on_run, jobs=jobs)
         payload["info"] = {
             "command": command,
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "machine": f"{platform.system()} {platform.machine()}, "
             f"python {platform.python_version()}",
             "total_wall_time": time.perf_counter() - start,
+            "jobs": jobs,
         }
         write_json(folder / "race.json", payload, kind=RACE_KIND)
         atomic_write_text(folder / "race.md", race_markdown(payload) + "\n")

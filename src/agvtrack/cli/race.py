@@ -56,6 +56,14 @@ def race_command(
             "Starts: imitation, scratch or both comma-separated (default both; quick imitation)."
         ),
     ] = None,
+    jobs: Annotated[
+        int | None,
+        count_option(
+            "Processes for the training runs, 1 or 2 (default: 2 when a second core is free).",
+            1,
+            2,
+        ),
+    ] = None,
     force: Force = False,
 ) -> None:
     """Train the tracker's network by each optimiser on equal budgets; race.json and report.html."""
@@ -71,9 +79,14 @@ def race_command(
         settings = replace(settings, seeds=seeds)
     if budget is not None:
         settings = replace(settings, budget=budget)
+    if jobs is None:
+        from agvtrack.workers import second_core_free
+
+        jobs = 2 if second_core_free() else 1
     wall = run_race_pipeline(
         settings,
         out,
+        jobs=jobs,
         command="agvtrack " + " ".join(sys.argv[1:]),
         force=force,
         log=lambda line: console.print(line, highlight=False),

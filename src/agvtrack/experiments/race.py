@@ -15,8 +15,10 @@ by
 - ``ppo``, ``sac``: stable-baselines3 on the tracking vector env seen through the policy form
   (:class:`agvtrack.env.tracker_policy.PolicyFormVecEnv`: observation the features, action the
   network's output, reward minus the per-step cost), the actor the same network, evaluated
-  deterministically (``sac``'s actor squashes its output by ``tanh``; its deterministic law is
-  ``output_bound · tanh(network)``, evaluated as such).
+  deterministically. ``sac``'s actor squashes its output: its deterministic law is
+  ``output_bound · tanh(W2 h + b2)``; it starts from the start weights with ``W2, b2`` divided
+  by ``output_bound`` (the same law near zero output) and is scored as the linearised law
+  ``output_bound · (W2 h + b2)``, a member of the same policy class.
 
 **Budgets are simulated vehicle-steps**: every member of every simulation counts its controller
 samples (the Jacobian's members, rejected LM trials, every CMA candidate, every RL env step). An
@@ -710,11 +712,13 @@ def _run_sb3(algorithm: str):  # noqa: ANN202 - returns an Optimizer
                     param.copy_(torch.as_tensor(value, dtype=param.dtype))
 
         def current() -> np.ndarray:
-            arrays = [
+            w1, b1, w2, b2 = (
                 p.detach().cpu().numpy().astype(float)
                 for p in (first.weight, first.bias, action.weight, action.bias)
-            ]
-            return policy.from_layers(*arrays)
+            )
+            if squash:  # back through the same scale: the linearised law, in the policy class
+                w2, b2 = w2 * policy.output_bound, b2 * policy.output_bound
+            return policy.from_layers(w1, b1, w2, b2)
 
         load(theta0)
 
@@ -811,6 +815,72 @@ def imitation_weights(
 # --------------------------------------------------------------------------------------------
 # the race
 # --------------------------------------------------------------------------------------------
+#: The optimisers whose runs cost the most CPU per vehicle-step (gradient steps of networks).
+RL_OPTIMIZERS = ("ppo", "sac")
+
+RunKey = tuple[str, str, int]
+
+
+def _train_lane(
+    tasks: list[tuple[str, np.ndarray, int]], policy: PolicyClass, settings: RaceSettings
+) -> list[tuple[list[tuple[int, float, np.ndarray]], int]]:
+    """:func:`train_one` of every ``(optimizer, start weights, seed)``: a worker's task."""
+    out = []
+    for name, theta0, seed in tasks:
+        weights, used = train_one(name, policy, theta0, seed, settings)
+        out.append((weights.entries, used))
+    return out
+
+
+def _train_all(
+    keys: list[RunKey],
+    starts: dict[str, dict[int, np.ndarray]],
+    policy: PolicyClass,
+    settings: RaceSettings,
+    jobs: int,
+    say: Callable[[str], None],
+    on_run: Callable[[str, str, int], None] | None,
+) -> dict[RunKey, tuple[list[tuple[int, float, np.ndarray]], int]]:
+    """Every training run's weight log and vehicle-steps, by ``(init, optimizer, seed)``."""
+    from agvtrack import workers
+
+    if jobs not in (1, 2):
+        raise ConfigError("race.jobs", jobs, "1 or 2")
+    costly = [k for k in keys if k[1] in RL_OPTIMIZERS]
+    beside = costly[0::2] if jobs == 2 else []
+    here = [k for k in keys if k not in beside]
+    job = None
+    if beside:
+        tasks = [(name, starts[init][seed], seed) for init, name, seed in beside]
+        job = workers.start(
+            _train_lane, tasks, policy, settings, what="the race's RL runs", beside=True
+        )
+    out = {}
+    try:
+        for key in here:
+            init, name, seed = key
+            t0 = time.perf_counter()
+            (result,) = _train_lane([(name, starts[init][seed], seed)], policy, settings)
+            out[key] = result
+            say(
+                f"{init} {name} seed {seed}: {result[1]} vehicle-steps, "
+                f"{len(result[0]) - 1} updates ({time.perf_counter() - t0:.0f} s)"
+            )
+            if on_run is not None:
+                on_run(name, init, seed)
+        if job is not None:
+            for key, result in zip(beside, job.result(), strict=True):
+                out[key] = result
+                init, name, seed = key
+                say(f"{init} {name} seed {seed}: {result[1]} vehicle-steps (beside)")
+                if on_run is not None:
+                    on_run(name, init, seed)
+    finally:
+        if job is not None:
+            job.cancel()
+    return out
+
+
 def _median_interval(values: np.ndarray, seed: int = 0, resamples: int = 2000) -> list[float]:
     """Bootstrap 95 % percentile interval of the median."""
     rng = np.random.default_rng(seed)
@@ -874,6 +944,7 @@ def run_race(
     *,
     log: Callable[[str], None] | None = None,
     on_run: Callable[[str, str, int], None] | None = None,
+    jobs: int = 1,
 ) -> dict[str, Any]:
     """Run the race; the payload of ``race.json`` (no files written).
 
@@ -887,6 +958,10 @@ def run_race(
         Receives one line per stage and training run.
     on_run : callable, optional
         Called ``(optimizer, initialisation, seed)`` after every training run.
+    jobs : int
+        1: every training run here; 2: the reinforcement-learning runs (the costly ones),
+        alternately, in one worker process beside this one (:func:`agvtrack.workers.start`).
+        The bits do not depend on it: every run seeds itself.
 
     Returns
     -------
@@ -920,18 +995,21 @@ def run_race(
         policy, settings.holdout_suite(), settings.holdout_runs, extra_draws=False
     )
 
+    keys = [(i, n, s) for i in settings.initialisations for n in settings.optimizers for s in seeds]
+    t0 = time.perf_counter()
+    trained = _train_all(keys, starts, policy, settings, jobs, say, on_run)
+    timings["training"] = time.perf_counter() - t0
+
     conditions: dict[str, Any] = {}
     finals_by_init: dict[str, Any] = {}
-    training_time = 0.0
     for init in settings.initialisations:
         optimizers: dict[str, Any] = {}
         finals: dict[str, list[tuple[int, np.ndarray]]] = {}
         for name in settings.optimizers:
             runs = []
             for seed in seeds:
-                t0 = time.perf_counter()
-                weights, used = train_one(name, policy, starts[init][seed], seed, settings)
-                training_time += time.perf_counter() - t0
+                entries, used = trained[(init, name, seed)]
+                weights = WeightLog(entries=entries)
                 picked = [weights.at(c) for c in checkpoints]
                 scores = np.median(holdout.position_rmse(np.stack([p[2] for p in picked])), axis=1)
                 runs.append(
@@ -942,23 +1020,19 @@ def run_race(
                         "cpu_s": [p[1] for p in picked],
                         "holdout_rmse": [float(s) for s in scores],
                         "total_steps": int(used),
-                        "updates": len(weights.entries) - 1,
+                        "updates": len(entries) - 1,
                     }
                 )
-                finals.setdefault(name, []).append((seed, weights.entries[-1][2]))
+                finals.setdefault(name, []).append((seed, entries[-1][2]))
                 say(
-                    f"{init} {name} seed {seed}: {used} vehicle-steps, "
-                    f"{len(weights.entries) - 1} updates, held-out median "
-                    f"{scores[0]:.5f} → {scores[-1]:.5f} m ({time.perf_counter() - t0:.0f} s)"
+                    f"{init} {name} seed {seed}: held-out median "
+                    f"{scores[0]:.5f} → {scores[-1]:.5f} m"
                 )
-                if on_run is not None:
-                    on_run(name, init, seed)
             optimizers[name] = {"runs": runs}
         conditions[init] = {"optimizers": optimizers}
         t0 = time.perf_counter()
         finals_by_init[init] = final_evaluation(finals, policy, settings)
         timings[f"final_evaluation_{init}"] = time.perf_counter() - t0
-    timings["training"] = training_time
     primary = "imitation" if "imitation" in conditions else settings.initialisations[0]
     return {
         "schema": RACE_SCHEMA,

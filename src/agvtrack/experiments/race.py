@@ -905,8 +905,9 @@ def final_evaluation(
     Returns
     -------
     dict
-        Per optimiser: the pooled per-run position RMSE (seed-major), median, 95 % interval,
-        mean, diverged count and the paired Wilcoxon test and win rate against ``lm``.
+        Per optimiser: the pooled per-run position RMSE (seed-major, ``inf`` for a run that
+        diverged or ran away), median, 95 % interval, mean over the finite runs, their count
+        and the paired Wilcoxon test and win rate against ``lm``.
     """
     from agvtrack.stats import paired_win_rate, wilcoxon_signed_rank
 
@@ -926,7 +927,9 @@ def final_evaluation(
             "position_rmse": values,
             "median_position_rmse": float(np.median(values)),
             "interval_95": _median_interval(values),
-            "mean_position_rmse": float(np.mean(values)),
+            "mean_position_rmse": float(np.mean(values[np.isfinite(values)]))
+            if np.isfinite(values).any()
+            else math.inf,
             "diverged": int(np.sum(~np.isfinite(values))),
         }
         if name != "lm" and "lm" in pooled and pooled["lm"].shape == values.shape:
@@ -1068,7 +1071,7 @@ def reach_levels(payload: dict[str, Any], condition: str | None = None) -> dict[
     condition = condition or payload["primary_initialisation"]
     optimizers = payload["conditions"][condition]["optimizers"]
     levels = {
-        name: float(np.median([run["holdout_rmse"][-1] for run in entry["runs"]]))
+        name: float(np.median([float(run["holdout_rmse"][-1]) for run in entry["runs"]]))
         for name, entry in optimizers.items()
     }
     out: dict[str, Any] = {"levels": levels, "steps": {}, "cpu_s": {}}
@@ -1077,7 +1080,7 @@ def reach_levels(payload: dict[str, Any], condition: str | None = None) -> dict[
         for level_name, level in levels.items():
             steps, cpu = [], []
             for run in entry["runs"]:
-                hit = [k for k, score in enumerate(run["holdout_rmse"]) if score <= level]
+                hit = [k for k, score in enumerate(run["holdout_rmse"]) if float(score) <= level]
                 steps.append(run["sim_steps"][hit[0]] if hit else math.inf)
                 cpu.append(run["cpu_s"][hit[0]] if hit else math.inf)
             median_steps, median_cpu = float(np.median(steps)), float(np.median(cpu))
@@ -1093,11 +1096,14 @@ def leaderboard_rows(payload: dict[str, Any], condition: str | None = None) -> l
     final = payload["final_evaluation"][condition]["optimizers"]
     rows = []
     for name, entry in optimizers.items():
-        start = float(np.median([run["holdout_rmse"][0] for run in entry["runs"]]))
-        end = float(np.median([run["holdout_rmse"][-1] for run in entry["runs"]]))
+        start = float(np.median([float(run["holdout_rmse"][0]) for run in entry["runs"]]))
+        end = float(np.median([float(run["holdout_rmse"][-1]) for run in entry["runs"]]))
         cpu = float(np.median([run["cpu_s"][-1] for run in entry["runs"]]))
         ev = final[name]
+        values = np.array([float(v) for v in ev["position_rmse"]])
+        finite = values[np.isfinite(values)]
         test = ev.get("wilcoxon_against_lm")
+        low, high = (float(v) for v in ev["interval_95"])
         rows.append(
             [
                 name,
@@ -1105,9 +1111,10 @@ def leaderboard_rows(payload: dict[str, Any], condition: str | None = None) -> l
                 f"{start:.5f}",
                 f"{end:.5f}",
                 f"{cpu:.1f}",
-                f"{ev['median_position_rmse']:.5f}",
-                f"[{ev['interval_95'][0]:.5f}, {ev['interval_95'][1]:.5f}]",
-                f"{ev['mean_position_rmse']:.5f}",
+                f"{float(ev['median_position_rmse']):.5f}",
+                f"[{low:.5f}, {high:.5f}]",
+                f"{np.mean(finite):.5f}" if finite.size else "—",
+                f"{values.size - finite.size} / {values.size}",
                 "—" if test is None or test["p_value"] is None else f"{test['p_value']:.2g}",
                 "—" if test is None else f"{ev['win_rate_against_lm']:.2f}",
             ]
@@ -1123,7 +1130,8 @@ LEADERBOARD_HEADER = (
     "CPU [s]",
     "evaluation median [m]",
     "95 % interval [m]",
-    "evaluation mean [m]",
+    "evaluation mean, finite runs [m]",
+    "diverged or ran away",
     "Wilcoxon p vs lm",
     "win rate vs lm",
 )

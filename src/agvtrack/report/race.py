@@ -2,7 +2,7 @@
 
 - learning curves: held-out median position RMSE against simulated vehicle-steps, the median
   over seeds and the band between the lowest and highest seed, one panel per start;
-- the same against CPU seconds (every seed's curve, and the median's);
+- the same against CPU seconds on a symmetric-log axis (every seed's curve, and the median's);
 - the leaderboard of the final policies on the evaluation suite and the vehicle-steps each
   optimiser takes to reach every optimiser's final held-out level.
 """
@@ -42,7 +42,9 @@ def plot_curves(payload: dict[str, Any], axis: str) -> Figure:
         for k, (name, entry) in enumerate(optimizers.items()):
             colour = palette[k % len(palette)]
             x = np.array([run[axis] for run in entry["runs"]], dtype=float)
-            y = np.array([run["holdout_rmse"] for run in entry["runs"]], dtype=float)
+            y = np.array(
+                [[float(v) for v in run["holdout_rmse"]] for run in entry["runs"]], dtype=float
+            )
             y = np.where(np.isfinite(y), y, np.nan)
             if axis == "cpu_s":
                 for xs, ys in zip(x, y, strict=True):
@@ -53,6 +55,8 @@ def plot_curves(payload: dict[str, Any], axis: str) -> Figure:
                 ax.fill_between(
                     x[0], np.nanmin(y, axis=0), np.nanmax(y, axis=0), color=colour, alpha=0.2
                 )
+        if axis == "cpu_s":  # gradient-free and LM runs take seconds, RL runs minutes
+            ax.set_xscale("symlog", linthresh=0.1)
         ax.set_title(f"start: {condition}")
         ax.set_xlabel("simulated vehicle-steps" if axis == "sim_steps" else "CPU seconds")
         ax.set_ylabel("held-out median position RMSE [m]")

@@ -95,10 +95,11 @@ def test_settings_refuse_bad_values() -> None:
     assert race.RaceSettings().budget_checkpoints()[-1] == race.RaceSettings().budget
 
 
-def test_ppo_keeps_its_budget(policy: race.NNTrackerPolicy) -> None:
+@pytest.mark.parametrize("name", ["ppo", pytest.param("sac", marks=pytest.mark.slow)])
+def test_rl_keeps_its_budget(name: str, policy: race.NNTrackerPolicy) -> None:
     pytest.importorskip("stable_baselines3")
     settings = tiny(budget=1_500)
-    log, used = race.train_one("ppo", policy, policy.initial_weights(0), 0, settings)
+    log, used = race.train_one(name, policy, policy.initial_weights(0), 0, settings)
     # 2 scenarios × 2 members = 4 vehicle-steps per env step: stops at the last whole step
     assert used == 1_500 - 1_500 % 4
     assert log.entries[-1][0] == used

@@ -37,6 +37,7 @@ def test_help_and_bad_options_exit_2_with_one_line() -> None:
         (["--init", "warm"], "--init"),
         (["--seeds", "0"], "--seeds"),
         (["--budget", "5"], "--budget"),
+        (["--jobs", "3"], "--jobs"),
     ):
         done = _agvtrack("race", "--out", "/nonexistent/never", *args)
         assert done.returncode == 2, (args, done.stderr)

@@ -77,6 +77,10 @@ __all__ = [
     "RaceSettings",
     "WeightLog",
     "final_evaluation",
+    "imitation_weights",
+    "leaderboard_rows",
+    "race_markdown",
+    "reach_levels",
     "run_race",
     "train_one",
 ]

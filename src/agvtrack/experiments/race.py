@@ -731,7 +731,8 @@ def _run_sb3(algorithm: str):  # noqa: ANN202 - returns an Optimizer
                 objective.steps = start + env.vehicle_steps
                 return objective.steps + env.num_envs <= budget
 
-            def _on_rollout_end(self) -> None:
+            def _on_rollout_start(self) -> None:
+                # after the previous rollout's update: the policy those steps bought
                 log.record(objective.steps, current())
 
         model.learn(total_timesteps=max(budget - start, 1), callback=Budget())

@@ -206,3 +206,21 @@ def test_two_processes_give_the_same_bits(policy: race.NNTrackerPolicy) -> None:
         one["final_evaluation"]["scratch"]["optimizers"]["ppo"]["position_rmse"].tolist()
         == two["final_evaluation"]["scratch"]["optimizers"]["ppo"]["position_rmse"].tolist()
     )
+
+
+def test_wrapper_refuses_a_member_that_ends_early(policy: race.NNTrackerPolicy) -> None:
+    """A member leaving a narrow corridor would restart alone, out of step: refused."""
+    pytest.importorskip("stable_baselines3")
+    from agvtrack.env.core import TrackingConfig
+    from agvtrack.env.tracker_policy import PolicyFormVecEnv
+    from agvtrack.trajectory import Circle
+
+    config = TrackingConfig(
+        reference=Circle(duration=2.0), corridor_width=1e-3, initial_pose_std=(0.05, 0.05, 0.0)
+    )
+    env = PolicyFormVecEnv(policy, [config], members=2)
+    env.reset()
+    with pytest.raises(RuntimeError, match="terminated before the episode's end"):
+        for _ in range(config.n_samples):
+            env.step_async(np.zeros((2, 2)))
+            env.step_wait()

@@ -14,10 +14,11 @@ voltages by a fixed part of the law (the tracker's model-based feed-forward and 
 It is a ``stable_baselines3`` ``VecEnv`` (SB3's autoreset convention: the step that ends an
 episode returns the next episode's first observation and keeps the last one in
 ``info["terminal_observation"]``). Several vector envs, one per training scenario, are stepped
-as one batch. Runs never leave the corridor (it is set wide), so every member of a scenario
-ends its episode at the same step, by truncation; the wrapper then restarts them all with one
-extra call of the inner env that simulates nothing it counts. A member that diverges is frozen
-by the inner env until that common end.
+as one batch. Every member must end its episode at the same step, by truncation (give the
+configs a corridor wider than any run goes; the race uses 1e6 m, and at a 24 V limit no state
+reaches the divergence bound in seconds): the wrapper then restarts them all with one extra
+call of the inner env that simulates nothing it counts. A member that terminates sooner raises
+``RuntimeError``.
 
 Needs the ``rl`` extra (``stable-baselines3``).
 """
@@ -136,7 +137,14 @@ class PolicyFormVecEnv(VecEnv):
             volts = np.clip(
                 self.form.voltages(outputs, reference), -self.voltage_limit, self.voltage_limit
             )
-            _, _, _, truncated, info = env.step(volts)
+            _, _, terminated, _, info = env.step(volts)
+            if np.any(terminated):
+                # the inner env would restart that member alone on its next step, out of step
+                # with the others: refused rather than learned from
+                raise RuntimeError(
+                    "PolicyFormVecEnv: a member terminated before the episode's end (diverged "
+                    "or left the corridor); give the configs a wider corridor_width"
+                )
             applied = np.asarray(info["voltages"])
             after = reference_sample(info["reference"])
             # the first sample has no increment (as the residuals' np.diff over the run)

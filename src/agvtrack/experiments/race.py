@@ -892,7 +892,8 @@ def _median_interval(values: np.ndarray, seed: int = 0, resamples: int = 2000) -
     finite = np.where(np.isfinite(values), values, 1e3)
     picks = rng.integers(0, finite.size, size=(resamples, finite.size))
     medians = np.median(finite[picks], axis=1)
-    return [float(np.quantile(medians, 0.025)), float(np.quantile(medians, 0.975))]
+    bounds = [float(np.quantile(medians, 0.025)), float(np.quantile(medians, 0.975))]
+    return [math.inf if b >= 1e3 else b for b in bounds]  # a median of runs that ran away
 
 
 def final_evaluation(
@@ -1083,6 +1084,9 @@ def reach_levels(payload: dict[str, Any], condition: str | None = None) -> dict[
     for name, entry in optimizers.items():
         out["steps"][name], out["cpu_s"][name] = {}, {}
         for level_name, level in levels.items():
+            if not math.isfinite(level):  # most runs of that optimiser ran away: no level
+                out["steps"][name][level_name] = out["cpu_s"][name][level_name] = None
+                continue
             steps, cpu = [], []
             for run in entry["runs"]:
                 hit = [k for k, score in enumerate(run["holdout_rmse"]) if float(score) <= level]
@@ -1092,6 +1096,12 @@ def reach_levels(payload: dict[str, Any], condition: str | None = None) -> dict[
             out["steps"][name][level_name] = median_steps if math.isfinite(median_steps) else None
             out["cpu_s"][name][level_name] = median_cpu if math.isfinite(median_cpu) else None
     return out
+
+
+def _metres(value: float) -> str:
+    """A position RMSE [m] for a table: 5 decimals, ``inf`` for runs that ran away (the
+    bootstrap counts them as 1000 m)."""
+    return "inf" if not math.isfinite(value) or value >= 1e3 else f"{value:.5f}"
 
 
 def leaderboard_rows(payload: dict[str, Any], condition: str | None = None) -> list[list[Any]]:
@@ -1113,11 +1123,11 @@ def leaderboard_rows(payload: dict[str, Any], condition: str | None = None) -> l
             [
                 name,
                 len(entry["runs"]),
-                f"{start:.5f}",
-                f"{end:.5f}",
+                _metres(start),
+                _metres(end),
                 f"{cpu:.1f}",
-                f"{float(ev['median_position_rmse']):.5f}",
-                f"[{low:.5f}, {high:.5f}]",
+                _metres(float(ev["median_position_rmse"])),
+                f"[{_metres(low)}, {_metres(high)}]",
                 f"{np.mean(finite):.5f}" if finite.size else "—",
                 f"{values.size - finite.size} / {values.size}",
                 "—" if test is None or test["p_value"] is None else f"{test['p_value']:.2g}",

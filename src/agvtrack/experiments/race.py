@@ -665,7 +665,7 @@ def _rl_env(
     return PolicyFormVecEnv(policy, configs, settings.rl_members, seed=seed)
 
 
-def _run_sb3(algorithm: str):  # noqa: ANN202 - returns an Optimizer
+def _run_sb3(algorithm: str) -> Optimizer:
     def run(
         policy: PolicyClass,
         objective: ClosedLoopObjective,

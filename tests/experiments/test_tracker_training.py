@@ -10,8 +10,8 @@ from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import TRAINING_SUITE, VALIDATION_SUITE, draw_run, simulate_runs
 from agvtrack.experiments.tracker import (
     RESIDUAL_SCALES,
+    TrackerRunsProblem,
     TrackerTrainingSettings,
-    _ClosedLoopProblem,
     closed_loop_residuals,
     holdout_scores,
     imitation_data,
@@ -25,7 +25,7 @@ SHORT = (replace(TRAINING_SUITE[1], duration=2.0, seeds=2),)
 
 def test_batched_residuals_equal_one_simulation_per_weight_vector():
     net = make_network(3, seed=2)
-    problem = _ClosedLoopProblem(net, SHORT, seeds=2, voltage_limit=24.0)
+    problem = TrackerRunsProblem(net, SHORT, seeds=2, voltage_limit=24.0)
     thetas = np.stack([net.get_params(), net.get_params() * 0.7, net.get_params() + 0.01])
     batched = problem.residuals(thetas)
     draws = [draw_run(SHORT[0], i) for i in range(2)]
@@ -85,7 +85,7 @@ def test_validation_runs_have_their_own_length(validation_duration):
     )
     result = train_tracker(settings)
     length = 1.0 if validation_duration is None else validation_duration
-    problem = _ClosedLoopProblem(
+    problem = TrackerRunsProblem(
         result.net, (replace(validation[0], duration=length),), 1, voltage_limit=24.0
     )
     cost = problem.cost(result.net.get_params())
@@ -213,8 +213,8 @@ def test_residual_scales_divide_their_own_terms_only():
 
 def test_stage_two_may_draw_more_runs_than_the_scenario_has_seeds():
     net = make_network(3, seed=2)
-    capped = _ClosedLoopProblem(net, SHORT, seeds=3, voltage_limit=24.0)
-    extra = _ClosedLoopProblem(net, SHORT, seeds=3, voltage_limit=24.0, extra_draws=True)
+    capped = TrackerRunsProblem(net, SHORT, seeds=3, voltage_limit=24.0)
+    extra = TrackerRunsProblem(net, SHORT, seeds=3, voltage_limit=24.0, extra_draws=True)
     assert capped.runs == 2 and extra.runs == 3
     draws = extra.groups[0][1]
     assert [d.pose_offset.tolist() for d in draws] == [
@@ -271,7 +271,7 @@ def test_the_median_position_rmse_stop_scores_as_holdout_scores_does(tmp_path):
         )
     )
     path = save_weights(tmp_path / "w.json", seeded, "agvtrack train-tracker --out w")
-    problem = _ClosedLoopProblem(seeded.net, suite, seeds=3, voltage_limit=24.0)
+    problem = TrackerRunsProblem(seeded.net, suite, seeds=3, voltage_limit=24.0)
     assert problem.runs == 5
     theta = seeded.net.get_params()
     expected = holdout_scores({"n": {"name": "nn_tracker", "path": str(path)}}, suite)["n"]
@@ -285,7 +285,7 @@ def test_the_median_position_rmse_stop_scores_as_holdout_scores_does(tmp_path):
 def test_equalised_runs_scale_each_run_by_the_median_over_its_position_rmse():
     net = make_network(3, seed=2)
     suite = (replace(SHORT[0], seeds=3),)
-    problem = _ClosedLoopProblem(net, suite, seeds=3, voltage_limit=24.0)
+    problem = TrackerRunsProblem(net, suite, seeds=3, voltage_limit=24.0)
     theta = net.get_params()
     plain = problem.residuals(np.stack([theta, 1.1 * theta])).reshape(2, 3, -1)
     assert [w.tolist() for w in problem.run_weights()] == [[1.0, 1.0, 1.0]]

@@ -501,14 +501,14 @@ def _closed_loop_stage(
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Stage 2: LM on the closed loop of the whole parameter vector, stopped on the
     validation suite's median position RMSE (the best validation parameters kept)."""
-    from agvtrack.experiments.tracker import ClosedLoopProblem, closed_loop_lm
+    from agvtrack.experiments.tracker import TrackerRunsProblem, closed_loop_lm
 
     factory = _member_factory(net, settings.voltage_limit)
     late = (settings.late_time, settings.late_weight)
     training = tuple(
         replace(s, duration=settings.closed_loop_duration) for s in settings.training_suite
     )
-    problem = ClosedLoopProblem(
+    problem = TrackerRunsProblem(
         net,
         training,
         settings.closed_loop_seeds,
@@ -517,7 +517,7 @@ def _closed_loop_stage(
         factory=factory,
         late=late,
     )
-    validation = ClosedLoopProblem(
+    validation = TrackerRunsProblem(
         net,
         settings.validation_suite,
         max(s.seeds for s in settings.validation_suite),

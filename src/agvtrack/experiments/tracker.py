@@ -74,7 +74,7 @@ __all__ = [
     "TrackerTrainingSettings",
     "TrackerTrainingResult",
     "closed_loop_lm",
-    "ClosedLoopProblem",
+    "TrackerRunsProblem",
     "closed_loop_residuals",
     "holdout_scores",
     "imitation_data",
@@ -464,7 +464,7 @@ def closed_loop_residuals(
     return np.concatenate(parts, axis=1) / np.sqrt(members * t)
 
 
-class ClosedLoopProblem:
+class TrackerRunsProblem:
     """Residuals of a weight batch on a fixed batch of runs (one simulation per scenario).
 
     Every scenario contributes runs ``0 … seeds − 1`` of its own stream (at most its ``seeds``
@@ -671,7 +671,7 @@ def _closed_loop_stage(
         replace(s, duration=min(s.duration, validation_length)) for s in settings.validation_suite
     )
     scales = settings.scales()
-    problem = ClosedLoopProblem(
+    problem = TrackerRunsProblem(
         trained,
         training_suite,
         settings.closed_loop_seeds,
@@ -679,7 +679,7 @@ def _closed_loop_stage(
         scales,
         extra_draws=True,
     )
-    validation = ClosedLoopProblem(
+    validation = TrackerRunsProblem(
         trained, validation_suite, settings.validation_seeds, settings.voltage_limit, scales
     )
     metric = settings.validation_metric
@@ -707,8 +707,8 @@ def _closed_loop_stage(
 
 
 def closed_loop_lm(
-    problem: ClosedLoopProblem,
-    validation: ClosedLoopProblem,
+    problem: TrackerRunsProblem,
+    validation: TrackerRunsProblem,
     theta0: np.ndarray,
     *,
     iterations: int,

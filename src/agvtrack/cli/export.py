@@ -91,7 +91,7 @@ def export_command(
         Path,
         typer.Argument(
             help="Network JSON (MLP.save / train), tracker weights JSON (train-tracker), "
-            "tuned gains JSON (tune) or a TOML file with a [controller] table."
+            "tuned gains JSON (tune) or a TOML file with a \\[controller] table."
         ),
     ],
     format: Annotated[
@@ -107,7 +107,7 @@ def export_command(
     ] = "float64",
     gl_samples: Annotated[
         int | None,
-        option("History [samples] of full-memory Grünwald–Letnikov operators (c only)."),
+        option("History \\[samples] of full-memory Grünwald–Letnikov operators (c only)."),
     ] = None,
     force: Annotated[bool, option("Replace existing files that are not earlier exports.")] = False,
 ) -> None:

@@ -405,7 +405,7 @@ def test_position_selected_pure_pursuit_is_path_aware_by_its_name():
     "args, named",
     [
         (["--select-position-gains", "--controllers", "pid"], "--controllers"),
-        (["--select-position-gains", "--controllers", "nmpc"], "--controllers"),
+        (["--select-position-gains", "--controllers", "nn_tracker"], "--controllers"),
         (["--select-position-gains", "--tune-baselines"], "--select-position-gains"),
         (["--select-position-gains", "--baseline-gains", "missing.json"], "--baseline-gains"),
         (["--controllers", "lqr_pos,pid", "--untuned"], "--untuned"),

@@ -181,7 +181,8 @@ def test_report_holds_the_targets_table_and_the_pareto_marks(report):
     parser = _Tables()
     parser.feed((folder / "report.html").read_text())
     by_caption = {t["caption"]: t["rows"] for t in parser.tables}
-    targets = by_caption["Targets of the learned tracker (nn_tracker) on this suite"]
+    assert board["headline"] == "nn_preview"  # the second tracker, raced by default
+    targets = by_caption["Targets of the learned tracker (nn_preview) on this suite"]
     assert targets[0] == ["target", "measured", "threshold", "status"]
     assert len(targets) == 1 + len(board["tracker_targets"])
     statuses = {"holds", "MISSED", "not measured"}

@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agvtrack.control._model_based import reference_fields
+from agvtrack.control._model_based import as_model, reference_fields
 from agvtrack.control.base import (
     Controller,
     Observation,
@@ -216,14 +216,7 @@ class PreviewTrackerController(Controller):
             )
         if net.layer_sizes[-1] != 2:
             raise ConfigError("controller.net", repr(net), "a network with 2 outputs")
-        if isinstance(vehicle_params, Vehicle):
-            self.vehicle = vehicle_params
-        elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
-            self.vehicle = Vehicle(vehicle_params)
-        else:
-            raise ConfigError(
-                "controller.vehicle_params", type(vehicle_params).__name__, "VehicleParams"
-            )
+        self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
         self.net = net.copy()
         self.reference = as_reference(reference)
         self.sample_time = check_sample_time(sample_time)

@@ -251,7 +251,7 @@ def label_states(
     controller.reset(1)
     out = np.empty((times.size, 2))
     for k, t in enumerate(times):
-        controller._previous = previous[k : k + 1].copy()
+        controller.applied(previous[k : k + 1])  # the increment term's E_{-1}
         sample = reference.sample(np.array([t]))
         out[k] = controller.step(Observation(float(t), states[k : k + 1], sample))[0]
     return out

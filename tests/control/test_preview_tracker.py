@@ -269,3 +269,81 @@ def test_shipped_integral_action_holds_the_line_under_a_weaker_motor():
         result = simulate(plant, controller, line, voltage_limit=24.0)
         late[label] = np.mean(result.position_error[0, result.t >= 20.0])
     assert late["with"] < 0.2 * late["without"]
+
+
+def test_near_the_limit_a_saturated_demand_keeps_its_steering_and_gives_up_speed():
+    controller = _silent(voltage_limit=24.0)
+    demand = np.array([[25.0, 21.0], [25.0, 21.0], [23.5, 22.0], [30.0, -30.0]])
+    feedforward = np.array([[22.0, 22.0], [10.0, 10.0], [22.0, 22.0], [22.0, 22.0]])
+    voltages, held = controller.limit_voltages(demand, controller.near_limit(feedforward))
+    # 1 V of margin: u_d = 2 V kept, u_s = 23 V cut to 22 V
+    np.testing.assert_array_equal(voltages[0], [24.0, 20.0])
+    np.testing.assert_array_equal(held[0], [True, False])
+    # 14 V of margin: each wheel clipped, both integrators hold
+    np.testing.assert_array_equal(voltages[1], [24.0, 21.0])
+    np.testing.assert_array_equal(held[1], [True, True])
+    # within the limit: the demand itself, bit for bit, nothing held
+    assert voltages[2].tobytes() == demand[2].tobytes()
+    np.testing.assert_array_equal(held[2], [False, False])
+    # the steering alone beyond the limit: u_d cut to V, u_s to zero, both hold
+    np.testing.assert_array_equal(voltages[3], [24.0, -24.0])
+    np.testing.assert_array_equal(held[3], [True, True])
+    clip = _silent(voltage_limit=24.0, saturation="clip")
+    voltages, held = clip.limit_voltages(demand, clip.near_limit(feedforward))
+    np.testing.assert_array_equal(voltages, np.clip(demand, -24.0, 24.0))
+    np.testing.assert_array_equal(held, np.array([[True] * 2, [True] * 2, [False] * 2, [True] * 2]))
+    with pytest.raises(ConfigError, match="controller.saturation"):
+        _silent(voltage_limit=24.0, saturation="priority")
+
+
+def test_away_from_the_limit_keeping_the_steering_changes_no_bit():
+    from agvtrack.control import make_controller
+
+    lemniscate = Lemniscate(duration=20.0)
+    runs = {}
+    for mode in ("steer", "clip"):
+        controller = make_controller(
+            {
+                "name": "nn_preview",
+                "reference": lemniscate,
+                "voltage_limit": 24.0,
+                "saturation": mode,
+            },
+            VehicleParams(),
+        )
+        runs[mode] = simulate(
+            Vehicle(),
+            controller,
+            lemniscate,
+            pose_offset=np.array([0.1, -0.1, 0.2]),
+            voltage_limit=24.0,
+        )
+    assert np.max(np.abs(runs["clip"].voltages)) == 24.0  # the start transient saturates
+    np.testing.assert_array_equal(runs["steer"].state, runs["clip"].state)
+
+
+def test_behind_a_reference_that_needs_nearly_all_the_voltage_it_slows_instead_of_leaving():
+    from agvtrack.control import make_controller
+
+    # 1.2 m/s on a 7.64 m circle: 22.9 V in steady state, 1.1 V below the limit
+    circle = Circle(speed=1.2, period=40.0, clockwise=False, duration=40.0)
+    path = {}
+    for mode in ("steer", "clip"):
+        controller = make_controller(
+            {"name": "nn_preview", "reference": circle, "voltage_limit": 24.0, "saturation": mode},
+            VehicleParams(),
+        )
+        result = simulate(
+            Vehicle(),
+            controller,
+            circle,
+            pose_offset=np.array([-0.3, 0.0, 0.0]),
+            voltage_limit=24.0,
+        )
+        curve = np.stack((result.reference.x, result.reference.y), axis=-1)
+        xy = result.state[0, ::10, :2]
+        path[mode] = np.min(np.linalg.norm(xy[:, None, :] - curve[None, :, :], axis=-1), axis=1)
+        if mode == "steer":
+            assert result.position_error[0, -1] < 0.01  # it has caught up by the end
+    assert np.max(path["steer"]) < 0.3
+    assert path["clip"][-1] > 5.0  # clipping each wheel loses the steering and the curve

@@ -43,6 +43,12 @@ voltages reached the limit (the controller's own clip or the actuator's, reporte
 differs from the model (motor resistance, wheel radius, payload) this removes the steady error
 that a memoryless feedback keeps.
 
+**At the voltage limit** (``saturation="steer"``, the default): where the reference itself
+needs nearly all the voltage (its feed-forward within :data:`STEERING_MARGIN` of the limit), a
+demand beyond the limit keeps its steering voltage and gives up speed, so the robot slows along
+the path instead of leaving it, and only the along-track integrator, whose channel was cut,
+holds. ``saturation="clip"`` clips each wheel everywhere (the law as first shipped).
+
 The parameter vector ``θ = [network weights (MATLAB getwb order), k_along, k_cross]`` may differ
 per batch member (shape ``(B, n_params)``): one batched simulation evaluates many candidates,
 which is how the closed-loop training computes its finite-difference Jacobian.
@@ -100,6 +106,13 @@ N_FEATURES = FEATURE_SCALES.size
 INTEGRAL_LIMIT = 3.0
 #: Number of integral gains after the network's weights in the parameter vector.
 N_GAINS = 2
+#: Ways of meeting the voltage limit (``saturation``): ``"steer"`` keeps the steering near the
+#: limit (see :meth:`PreviewTrackerController.limit_voltages`), ``"clip"`` clips each wheel.
+SATURATION_MODES = ("steer", "clip")
+#: Margin [V] of the feed-forward below the voltage limit under which the integrators hold and
+#: a saturated output keeps its steering (differential) voltage and gives up speed (common
+#: mode). The integral bound; 3 V did better than 6 V on the coverage held-out suite.
+STEERING_MARGIN = 3.0
 SHIPPED_WEIGHTS = "nn_preview.json"
 WEIGHTS_KIND = "preview_tracker_weights"
 
@@ -195,6 +208,10 @@ class PreviewTrackerController(Controller):
         Sampling period [s] (the integrators' step).
     voltage_limit : float, optional
         Symmetric output limit [V].
+    saturation : {"steer", "clip"}
+        How a demand beyond ``voltage_limit`` is met (:meth:`limit_voltages`): ``"steer"``
+        (default) keeps the steering where the reference itself needs nearly all the voltage,
+        ``"clip"`` clips each wheel (the law as first shipped).
     name : str
         Label in results.
     """
@@ -208,8 +225,12 @@ class PreviewTrackerController(Controller):
         theta: ArrayLike | None = None,
         sample_time: float = 0.01,
         voltage_limit: float | None = None,
+        saturation: str = "steer",
         name: str = "nn_preview",
     ) -> None:
+        if saturation not in SATURATION_MODES:
+            raise ConfigError("controller.saturation", saturation, f"one of {SATURATION_MODES}")
+        self.saturation = saturation
         if not isinstance(net, MLP) or net.layer_sizes[0] != N_FEATURES or net.n_layers != 2:
             raise ConfigError(
                 "controller.net", repr(net), f"an MLP ({N_FEATURES}, H, 2) from make_network()"
@@ -255,6 +276,7 @@ class PreviewTrackerController(Controller):
         reference: Reference | dict | None = None,
         sample_time: float = 0.01,
         voltage_limit: float | None = None,
+        saturation: str = "steer",
         name: str = "nn_preview",
     ) -> PreviewTrackerController:
         """Load parameters written by :func:`agvtrack.experiments.preview_tracker.save_weights`.
@@ -270,6 +292,7 @@ class PreviewTrackerController(Controller):
             reference,
             sample_time=sample_time,
             voltage_limit=voltage_limit,
+            saturation=saturation,
             name=name,
         )
 
@@ -295,7 +318,7 @@ class PreviewTrackerController(Controller):
             np.linalg.inv(self.vehicle.input_matrix()),
         )
         self.integrals = np.zeros((b, N_GAINS))
-        self._saturated = np.zeros(b, dtype=bool)
+        self._held = np.zeros((b, N_GAINS), dtype=bool)
         self._output = np.zeros((b, 2))
         self._batch = b
 
@@ -308,9 +331,9 @@ class PreviewTrackerController(Controller):
         return OUTPUT_SCALE * (np.sum(w2 * hidden[:, None, :], axis=-1) + b2)
 
     def _integral_terms(self, errors: np.ndarray) -> np.ndarray:
-        """Advance the integrators by one sample (unless saturated) and return ``I`` [V]."""
-        moving = ~self._saturated
-        self.integrals[moving] += self.sample_time * errors[moving]
+        """Advance the integrators by one sample (each unless its channel is held) and return
+        ``I`` [V]."""
+        self.integrals += np.where(self._held, 0.0, self.sample_time * errors)
         k = self._gains
         terms = k * self.integrals
         held = np.abs(terms) > INTEGRAL_LIMIT
@@ -330,22 +353,98 @@ class PreviewTrackerController(Controller):
         features = preview_features(obs.state, obs.reference, window)
         # the integrals of the virtual robot's errors d·e1, d·e2 (the features, unscaled)
         errors = features[:, :2] * FEATURE_SCALES[:2]
+        feedforward = feedforward_voltages(self.vehicle, obs.reference, b, self._matrices)
         integral = self._integral_terms(errors)
         direction = features[:, 4]
         correction = self.feedback(features) + integral
         correction[:, 0] *= direction
-        voltages = feedforward_voltages(self.vehicle, obs.reference, b, self._matrices)
+        voltages = feedforward.copy()
         voltages[:, 0] += correction[:, 0] + correction[:, 1]
         voltages[:, 1] += correction[:, 0] - correction[:, 1]
-        if self.voltage_limit is not None:
-            self._saturated = np.any(np.abs(voltages) >= self.voltage_limit, axis=1)
-            voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
+        if self.voltage_limit is None:
+            self._held = np.zeros((b, N_GAINS), dtype=bool)
+        else:
+            voltages, self._held = self.limit_voltages(voltages, self.near_limit(feedforward))
         self._output = voltages
         return voltages
 
+    def near_limit(self, feedforward: np.ndarray) -> np.ndarray:
+        """Members whose feed-forward leaves less than :data:`STEERING_MARGIN` below the limit.
+
+        Always ``False`` with ``saturation="clip"`` or without a voltage limit. There the
+        reference itself needs nearly all the voltage, and a saturated demand keeps its
+        steering (:meth:`limit_voltages`).
+
+        Parameters
+        ----------
+        feedforward : ndarray, shape (B, 2)
+            Feed-forward voltages [V].
+
+        Returns
+        -------
+        ndarray of bool, shape (B,)
+        """
+        if self.saturation == "clip" or self.voltage_limit is None:
+            return np.zeros(feedforward.shape[0], dtype=bool)
+        return self.voltage_limit - np.max(np.abs(feedforward), axis=1) < STEERING_MARGIN
+
+    def limit_voltages(
+        self, voltages: np.ndarray, near_limit: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Meet the voltage limit ``V``: clip each wheel, or keep the steering near the limit.
+
+        A member :meth:`near_limit` whose demand exceeds ``V`` keeps its differential voltage
+        ``u_d`` (clipped to ``±V``) and gets the common mode ``u_s`` clipped to
+        ``±(V − |u_d|)``: it slows along the path instead of losing the steering that holds
+        it there. Clipping each wheel at such a sample gives both wheels ``V`` and no
+        steering; a robot behind a reference that needs nearly all the voltage then leaves
+        the curve. Elsewhere (a start transient with voltage to spare) each wheel is clipped,
+        which trades steering for speed, as the teacher's own constrained solutions do.
+        Unsaturated members keep their voltages bit for bit.
+
+        Anti-windup follows the channel that was limited: after a clipped wheel both
+        integrators hold on the next sample (conditional integration); after a kept steering
+        only the along-track one, whose common mode was cut, and the cross-track one keeps
+        integrating the error the steering still acts on (unless ``|u_d|`` itself reached
+        ``V``).
+
+        Parameters
+        ----------
+        voltages : ndarray, shape (B, 2)
+            The law's demand ``[E_R, E_L]`` [V].
+        near_limit : ndarray of bool, shape (B,)
+            :meth:`near_limit` of the sample's feed-forward.
+
+        Returns
+        -------
+        voltages : ndarray, shape (B, 2)
+            Voltages within ``±V`` [V].
+        held : ndarray of bool, shape (B, 2)
+            Whether the along- and cross-track integrators hold on the next sample.
+        """
+        limit = self.voltage_limit
+        clipped = np.clip(voltages, -limit, limit)
+        at_limit = np.any(np.abs(voltages) >= limit, axis=1)
+        held = np.repeat(at_limit[:, None], N_GAINS, axis=1)
+        if not np.any(near_limit):
+            return clipped, held
+        common = 0.5 * (voltages[:, 0] + voltages[:, 1])
+        differential = 0.5 * (voltages[:, 0] - voltages[:, 1])
+        kept = np.clip(differential, -limit, limit)
+        room = limit - np.abs(kept)
+        steered_common = np.clip(common, -room, room)
+        steered = np.stack((steered_common + kept, steered_common - kept), axis=1)
+        keep_steering = near_limit & np.any(np.abs(voltages) > limit, axis=1)
+        steered_held = np.stack((np.abs(common) >= room, np.abs(differential) >= limit), axis=1)
+        return (
+            np.where(keep_steering[:, None], steered, clipped),
+            np.where(keep_steering[:, None], steered_held, held),
+        )
+
     def applied(self, voltages: np.ndarray) -> None:
         """Freeze the integrators on samples where the actuator clipped the output."""
-        self._saturated |= np.any(np.asarray(voltages) != self._output, axis=1)
+        clipped = np.any(np.asarray(voltages) != self._output, axis=1)
+        self._held |= clipped[:, None]
 
     def config(self) -> dict[str, Any]:
         return {
@@ -358,6 +457,7 @@ class PreviewTrackerController(Controller):
             "reference": None if self.reference is None else self.reference.to_dict(),
             "sample_time": self.sample_time,
             "voltage_limit": self.voltage_limit,
+            "saturation": self.saturation,
         }
 
 

@@ -28,10 +28,17 @@ def _fopid(params: VehicleParams, topology: str = "paper", **options: Any) -> Co
     return FOPIDController.default(topology, **options)
 
 
-def _kanayama(params: VehicleParams, **options: Any) -> Controller:
+def _kanayama(
+    params: VehicleParams,
+    wheel_bandwidth: float | None = None,
+    wheel_feedforward: bool | None = None,
+    **options: Any,
+) -> Controller:
     from agvtrack.control.kanayama import KanayamaController
+    from agvtrack.control.twist import with_wheel_loop
 
-    return KanayamaController(params, **options)
+    controller = KanayamaController(params, **options)
+    return with_wheel_loop(controller, wheel_bandwidth, wheel_feedforward)
 
 
 def _neural(params: VehicleParams, **options: Any) -> Controller:
@@ -40,16 +47,30 @@ def _neural(params: VehicleParams, **options: Any) -> Controller:
     return NeuralController.from_config(**options)
 
 
-def _lqr(params: VehicleParams, **options: Any) -> Controller:
+def _lqr(
+    params: VehicleParams,
+    wheel_bandwidth: float | None = None,
+    wheel_feedforward: bool | None = None,
+    **options: Any,
+) -> Controller:
     from agvtrack.control.lqr import LQRController
+    from agvtrack.control.twist import with_wheel_loop
 
-    return LQRController.default(params, **options)
+    controller = LQRController.default(params, **options)
+    return with_wheel_loop(controller, wheel_bandwidth, wheel_feedforward)
 
 
-def _pure_pursuit(params: VehicleParams, **options: Any) -> Controller:
+def _pure_pursuit(
+    params: VehicleParams,
+    wheel_bandwidth: float | None = None,
+    wheel_feedforward: bool | None = None,
+    **options: Any,
+) -> Controller:
     from agvtrack.control.pure_pursuit import PurePursuitController
+    from agvtrack.control.twist import with_wheel_loop
 
-    return PurePursuitController.default(params, **options)
+    controller = PurePursuitController.default(params, **options)
+    return with_wheel_loop(controller, wheel_bandwidth, wheel_feedforward)
 
 
 def _nmpc(params: VehicleParams, **options: Any) -> Controller:
@@ -96,6 +117,22 @@ _FACTORIES: dict[str, tuple[Callable[..., Controller], str]] = {
 CONTROLLER_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 
 
+def _voltage_only(name: str) -> str:
+    """What ``output`` a controller without a twist mode takes, and why."""
+    from agvtrack.control.twist import TWIST_CONTROLLERS
+
+    why = {
+        "nn_tracker": "its network was trained on voltages",
+        "nn_preview": "its network was trained on voltages",
+        "nn": "its networks were trained on voltages",
+        "nmpc": "its optimisation is over voltages",
+    }.get(name, "its loops output voltages")
+    return (
+        f"'voltage' for {name} ({why}; output = 'twist' is for "
+        f"{', '.join(TWIST_CONTROLLERS)})"
+    )
+
+
 def _target_keywords(target: str) -> set[str]:
     """The keyword arguments ``target`` takes: its named parameters and the keys of a
     ``**kwargs: Unpack[SomeTypedDict]`` (keyword arguments declared once, in the TypedDict)."""
@@ -126,19 +163,29 @@ def make_controller(spec: dict[str, Any], vehicle_params: VehicleParams) -> Cont
     spec : dict
         ``{"name": <one of CONTROLLER_NAMES>, ...options}``; the options are keyword arguments of
         the controller (``topology``, ``sample_time``, ``voltage_limit``, gains ...).
+        ``output = "twist"`` (kanayama, lqr, pure_pursuit) returns the controller inside a
+        :class:`~agvtrack.control.twist.TwistDrive` (options ``wheel_bandwidth`` [rad/s] and
+        ``wheel_feedforward``); every controller takes ``output = "voltage"``, the default.
     vehicle_params : VehicleParams
         The vehicle model, for model-based controllers.
 
     Raises
     ------
     ConfigError
-        For an unknown name or an option the controller does not take.
+        For an unknown name or an option the controller does not take, naming
+        ``controller.output`` for ``"twist"`` given to a controller without a twist mode.
     """
     options = dict(spec)
     name = options.pop("name", None)
     if name not in _FACTORIES:
         raise ConfigError("controller.name", name, f"one of {list(CONTROLLER_NAMES)}")
     factory, target = _FACTORIES[name]
+    from agvtrack.control.twist import TWIST_CONTROLLERS
+
+    if "output" in options and name not in TWIST_CONTROLLERS:
+        if options["output"] != "voltage":
+            raise ConfigError("controller.output", options["output"], _voltage_only(name))
+        del options["output"]  # every controller outputs voltages
     allowed = set(inspect.signature(factory).parameters) - {"params", "options"}
     allowed |= _target_keywords(target) - {"self", "cls", "vehicle_params"}
     for key in options:

@@ -43,17 +43,22 @@ differences)::
     ω̇_c = ω̇_r + v̇_r (k_y e2 + σ k_θ sin e3) + v_r (k_y ė2 + σ k_θ cos e3 ė3)
 
 using the measured ``v, ω`` and the reference's ``dv, domega`` (``σ`` is piecewise constant).
+
+With ``output="twist"`` the controller stops before the computed torque: ``step`` returns the
+kinematic command ``[v_c, ω_c]`` [m/s, rad/s] for a base that closes its own wheel-speed loops
+(:class:`agvtrack.control.twist.TwistDrive` is that loop in simulation; ``docs/twist.md``).
 """
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from agvtrack.control._model_based import ModelBasedController, computed_torques
 from agvtrack.control.base import KanayamaLaw, Observation
+from agvtrack.control.twist import Output, check_output, refuse_law_export
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.vehicle import Vehicle, VehicleParams
 
@@ -82,6 +87,10 @@ class KanayamaController(ModelBasedController):
         Symmetric motor voltage limit [V] (``None``: unlimited).
     name : str
         Label in results.
+    output : {"voltage", "twist"}
+        What :meth:`step` returns: the computed-torque voltages ``[E_R, E_L]`` [V], or the
+        kinematic command ``[v_c, ω_c]`` [m/s, rad/s] (``k4`` and ``voltage_limit`` then unused
+        here; :class:`~agvtrack.control.twist.TwistDrive` drives the motors).
 
     Notes
     -----
@@ -110,11 +119,20 @@ class KanayamaController(ModelBasedController):
         sample_time: float = 0.01,
         voltage_limit: float | None = None,
         name: str = "kanayama",
+        output: Output = "voltage",
     ) -> None:
+        self.output = check_output(output)
         self._configure(vehicle_params, locals())
 
     def law(self) -> KanayamaLaw:
-        """The controller's law (for the compiled loop and the exporters)."""
+        """The controller's voltage law (for the compiled loop and the exporters).
+
+        Raises
+        ------
+        ConfigError
+            Naming ``controller.output`` for a twist-output controller.
+        """
+        refuse_law_export(self)
         return KanayamaLaw(
             kx=self.kx,
             ky=self.ky,
@@ -171,11 +189,25 @@ class KanayamaController(ModelBasedController):
         self.v_command, self.omega_command = v_c, w_c
         return torques
 
+    def twist(self, obs: Observation) -> np.ndarray:
+        """The kinematic command ``[v_c, ω_c]`` [m/s, rad/s], shape ``(B, 2)``."""
+        v_c, w_c, _, _ = self.commands(obs)
+        self.v_command, self.omega_command = v_c, w_c
+        return np.stack((v_c, w_c), axis=-1)
+
     def step(self, obs: Observation) -> np.ndarray:
-        """Voltages ``[E_R, E_L]`` [V], shape ``(B, 2)``, that realise the computed torques."""
+        """Voltages ``[E_R, E_L]`` [V] that realise the computed torques, or with
+        ``output="twist"`` the kinematic command ``[v_c, ω_c]`` [m/s, rad/s]; shape ``(B, 2)``."""
         self._check_observation(obs)
+        if self.output == "twist":
+            return self.twist(obs)
         torques = self.wheel_torques(obs)
         voltages = np.asarray(self.vehicle.voltages_for_torques(obs.state, torques), dtype=float)
         if self.voltage_limit is not None:
             voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
         return voltages
+
+    def config(self) -> dict[str, Any]:
+        """As :meth:`ModelBasedController.config`, with ``output`` when it is ``"twist"``."""
+        out = super().config()
+        return out | {"output": self.output} if self.output == "twist" else out

@@ -46,6 +46,22 @@ heading error the wrong way at ``−|v_r|`` (``A_d − B_d K`` has a spectral ra
 straight line at −0.31 m/s 1.005 with the defaults). Nor is the reversing design the forward
 one mirrored: ``J_q`` holds the Coriolis terms of the centre-of-mass offset ``a``
 (``m a ω²`` on ``v̇`` keeps its sign when ``v`` changes its own), so each is solved for.
+
+Twist output (``output="twist"``): a kinematic LQR on the unicycle error model, for a base
+that takes a body twist and closes its own wheel-speed loops
+(:class:`agvtrack.control.twist.TwistDrive` in simulation). The pose errors are the state and
+the commanded velocities' deviation from the reference's, ``δq = q_c − q_r``, the input::
+
+    z = [e1, e2, e3],   ż = A_k(v_r, ω_r) z + B_k δq
+    A_k = [[0, ω_r, 0], [−ω_r, 0, v_r], [0, 0, 0]],   B_k = [[−1, 0], [0, 0], [0, −1]]
+
+(the first three rows of the model above, with ``e_v = −δv`` and ``e_ω = −δω`` as inputs), and
+``q_c = [v_r, ω_r] − K_k(v_r, ω_r) z``. The weights keep their meaning: ``Q = diag(q_along,
+q_cross, q_heading)`` on the pose errors, and ``R = diag(q_speed, q_yaw_rate)`` on the speed and
+yaw-rate errors, which are now what the law commands rather than states it observes (Bryson's
+0.1 m/s and 0.2 rad/s). ``r_voltage`` and ``q_current`` have no voltages or currents to weigh
+and are unused. Discretisation, scheduling grid, interpolation and reversing table are those of
+the voltage design.
 """
 
 from __future__ import annotations
@@ -64,6 +80,7 @@ from agvtrack.control._model_based import (
     reference_fields,
 )
 from agvtrack.control.base import LQRLaw, Observation
+from agvtrack.control.twist import Output, check_output, refuse_law_export
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -148,6 +165,9 @@ class LQRController(ModelBasedController):
         Number of grid points in ``v_r`` and ``ω_r`` (each >= 2).
     name : str
         Label in results.
+    output : {"voltage", "twist"}
+        What :meth:`step` returns: voltages ``E_ff − K z`` [V], or the kinematic LQR's twist
+        ``[v_c, ω_c]`` [m/s, rad/s] (module docstring, "Twist output").
 
     Notes
     -----
@@ -203,7 +223,9 @@ class LQRController(ModelBasedController):
         yaw_rate_limit: float = 2.0,
         grid: tuple[int, int] = (12, 17),
         name: str = "lqr",
+        output: Output = "voltage",
     ) -> None:
+        self.output = check_output(output)
         self._configure(vehicle_params, locals(), positive=self.PER_MEMBER)
         lo_hi = np.asarray(speed_range, dtype=float)
         if lo_hi.shape != (2,) or not np.all(np.isfinite(lo_hi)) or not 0 < lo_hi[0] < lo_hi[1]:
@@ -220,7 +242,8 @@ class LQRController(ModelBasedController):
         if g.shape != (2,) or not np.all(g == np.round(g)) or np.any(g < 2):
             raise ConfigError("controller.grid", grid, "[n_speed, n_yaw_rate], integers >= 2")
         self.grid = (int(g[0]), int(g[1]))
-        self.n_errors = self.vehicle.n_states
+        # the error state: pose, velocities (and currents) for voltages; the pose for a twist
+        self.n_errors = 3 if self.output == "twist" else self.vehicle.n_states
         self._speeds = np.linspace(*self.speed_range, self.grid[0])
         self._yaw_rates = np.linspace(-self.yaw_rate_limit, self.yaw_rate_limit, self.grid[1])
         self._tables: dict[tuple[float, ...], np.ndarray] = {}
@@ -242,12 +265,18 @@ class LQRController(ModelBasedController):
     def linearisation(self, v_r: float, omega_r: float) -> tuple[np.ndarray, np.ndarray]:
         """Continuous tracking-error model ``ż = A z + B δE`` about ``(v_r, ω_r)``.
 
+        With ``output="twist"``, the kinematic model ``ż = A_k z + B_k δq`` of the pose errors.
+
         Returns
         -------
         A : ndarray, shape (n, n)
         B : ndarray, shape (n, 2)
-            ``n = 5`` (``7`` with armature inductance), error order of the module docstring.
+            ``n = 5`` (``7`` with armature inductance, ``3`` for a twist), error order of the
+            module docstring.
         """
+        if self.output == "twist":
+            a = np.array([[0.0, omega_r, 0.0], [-omega_r, 0.0, v_r], [0.0, 0.0, 0.0]])
+            return a, np.array([[-1.0, 0.0], [0.0, 0.0], [0.0, -1.0]])
         vehicle = self.vehicle
         n = vehicle.n_states
         nq = n - 3  # v, ω (, i_R, i_L)
@@ -288,6 +317,8 @@ class LQRController(ModelBasedController):
     def weight_matrices(self, member: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """``Q`` (n × n) and ``R`` (2 × 2) of batch member ``member``."""
         qa, qc, qh, qv, qw, rv, qi = self._weights_of(member)
+        if self.output == "twist":
+            return np.diag([qa, qc, qh]), np.diag([qv, qw])
         diag = [qa, qc, qh, qv, qw] + [qi, qi] * (self.n_errors == 7)
         return np.diag(diag), rv * np.eye(2)
 
@@ -327,7 +358,14 @@ class LQRController(ModelBasedController):
         self._member_index = np.arange(b) if per_member else np.zeros(b, dtype=np.intp)
 
     def law(self) -> LQRLaw:
-        """The scheduled law of the reset controller (for the compiled loop)."""
+        """The scheduled voltage law of the reset controller (for the compiled loop).
+
+        Raises
+        ------
+        ConfigError
+            Naming ``controller.output`` for a twist-output controller.
+        """
+        refuse_law_export(self)
         if self._batch is None:
             raise RuntimeError("LQRController.law called before reset(batch_size)")
         return LQRLaw(
@@ -382,9 +420,25 @@ class LQRController(ModelBasedController):
             columns += [i_ff[:, 0] - s[:, 5], i_ff[:, 1] - s[:, 6]]
         return np.stack(columns, axis=-1), e_ff
 
+    def twist(self, obs: Observation) -> np.ndarray:
+        """The kinematic LQR's command ``[v_r, ω_r] − K_k z`` [m/s, rad/s], shape ``(B, 2)``.
+
+        Only for ``output="twist"`` (the gain tables are those of the kinematic design).
+        """
+        if self.output != "twist":
+            raise ConfigError("controller.output", self.output, "'twist' for a twist command")
+        s = obs.state
+        xr, yr, thr, vr, wr, _, _ = reference_fields(obs.reference, s.shape[0])
+        z = np.stack(robot_frame_errors(xr, yr, thr, s[:, 0], s[:, 1], s[:, 2]), axis=-1)
+        k = self.scheduled_gain(vr, wr)
+        return np.stack((vr, wr), axis=-1) - np.einsum("bij,bj->bi", k, z)
+
     def step(self, obs: Observation) -> np.ndarray:
-        """Voltages ``E_ff − K z`` [V], shape ``(B, 2)``, clipped to the voltage limit."""
+        """Voltages ``E_ff − K z`` [V] clipped to the voltage limit, or with ``output="twist"``
+        the command ``[v_c, ω_c]`` [m/s, rad/s] of :meth:`twist`; shape ``(B, 2)``."""
         self._check_observation(obs)
+        if self.output == "twist":
+            return self.twist(obs)
         z, e_ff = self.errors(obs)
         b = obs.state.shape[0]
         _, _, _, vr, wr, _, _ = reference_fields(obs.reference, b)
@@ -395,8 +449,9 @@ class LQRController(ModelBasedController):
         return voltages
 
     def config(self) -> dict[str, Any]:
-        return super().config() | {
+        out = super().config() | {
             "speed_range": list(self.speed_range),
             "yaw_rate_limit": self.yaw_rate_limit,
             "grid": list(self.grid),
         }
+        return out | {"output": self.output} if self.output == "twist" else out

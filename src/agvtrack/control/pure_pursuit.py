@@ -28,6 +28,10 @@ The path comes from ``reference`` (a :class:`~agvtrack.trajectory.Reference`, sa
 window around the current time) or, without one, from the observation's reference sample
 extrapolated as an arc of constant ``v_r, ω_r`` (:func:`arc_window`), which is exact on
 circles and lines.
+
+With ``output="twist"`` the controller stops before the velocity loops: ``step`` returns
+``[v_c, ω_c]`` [m/s, rad/s] (the speed PI, the yaw-rate gain and the computed torque are then
+unused; :class:`agvtrack.control.twist.TwistDrive` closes the wheel-speed loops below it).
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from agvtrack.control._model_based import (
     reference_fields,
 )
 from agvtrack.control.base import Observation, PurePursuitLaw
+from agvtrack.control.twist import Output, check_output, refuse_law_export
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.trajectory import Reference, make_reference
@@ -217,6 +222,9 @@ class PurePursuitController(ModelBasedController):
         Samples in the window (>= 3).
     name : str
         Label in results.
+    output : {"voltage", "twist"}
+        What :meth:`step` returns: voltages ``[E_R, E_L]`` [V], or the pursuit command
+        ``[v_c, ω_c]`` [m/s, rad/s] (see the module docstring).
 
     Notes
     -----
@@ -258,7 +266,9 @@ class PurePursuitController(ModelBasedController):
         window: tuple[float, float] = (-2.0, 8.0),
         window_points: int = 201,
         name: str = "pure_pursuit",
+        output: Output = "voltage",
     ) -> None:
+        self.output = check_output(output)
         self._configure(vehicle_params, locals(), positive=("lookahead",))
         self.reference: Reference | None = as_reference(reference)
         w = np.asarray(window, dtype=float)
@@ -273,7 +283,14 @@ class PurePursuitController(ModelBasedController):
         self.curvature: np.ndarray | None = None
 
     def law(self) -> PurePursuitLaw:
-        """The controller's law (for the compiled loop)."""
+        """The controller's voltage law (for the compiled loop).
+
+        Raises
+        ------
+        ConfigError
+            Naming ``controller.output`` for a twist-output controller.
+        """
+        refuse_law_export(self)
         return PurePursuitLaw(
             lookahead=self.lookahead,
             k_along=self.k_along,
@@ -306,9 +323,22 @@ class PurePursuitController(ModelBasedController):
         d2 = dx * dx + dy * dy
         return np.where(d2 > 0, 2.0 * lateral / np.where(d2 > 0, d2, 1.0), 0.0)
 
+    def twist(self, obs: Observation) -> np.ndarray:
+        """The pursuit command ``[v_r + k_along e1, κ v_c]`` [m/s, rad/s], shape ``(B, 2)``."""
+        s = obs.state
+        xr, yr, thr, vr, _, _, _ = reference_fields(obs.reference, s.shape[0])
+        e1, _, _ = robot_frame_errors(xr, yr, thr, s[:, 0], s[:, 1], s[:, 2])
+        kappa = self.steering(obs)
+        self.curvature = kappa
+        v_c = vr + self.k_along * e1
+        return np.stack((v_c, kappa * v_c), axis=-1)
+
     def step(self, obs: Observation) -> np.ndarray:
-        """Voltages ``[E_R, E_L]`` [V], shape ``(B, 2)``."""
+        """Voltages ``[E_R, E_L]`` [V], or with ``output="twist"`` the command ``[v_c, ω_c]``
+        [m/s, rad/s] of :meth:`twist`; shape ``(B, 2)``."""
         self._check_observation(obs)
+        if self.output == "twist":
+            return self.twist(obs)
         s = obs.state
         xr, yr, thr, vr, wr, dvr, dwr = reference_fields(obs.reference, self._batch)
         e1, _, _ = robot_frame_errors(xr, yr, thr, s[:, 0], s[:, 1], s[:, 2])
@@ -347,8 +377,9 @@ class PurePursuitController(ModelBasedController):
         self._increment = np.where(undo, 0.0, self._increment)
 
     def config(self) -> dict[str, Any]:
-        return super().config() | {
+        out = super().config() | {
             "reference": None if self.reference is None else self.reference.to_dict(),
             "window": list(self.window),
             "window_points": self.window_points,
         }
+        return out | {"output": self.output} if self.output == "twist" else out

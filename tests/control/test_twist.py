@@ -306,3 +306,20 @@ def test_the_benchmark_races_both_modes():
     assert set(metrics) == set(tables)
     voltage, twist = (metrics[label]["position_rmse"] for label in tables)
     assert np.all(np.isfinite(twist)) and not np.array_equal(voltage, twist)
+
+
+def test_the_benchmark_command_takes_twist_labels_with_the_tuned_gains():
+    from agvtrack.app.benchmark import BenchmarkSettings, controller_tables
+    from agvtrack.cli.benchmark import parse_controller_list
+
+    names = parse_controller_list("kanayama,kanayama_twist,lqr_twist,pure_pursuit_twist")
+    tables, _ = controller_tables(BenchmarkSettings(names=names, names_given=True))
+    assert tables["kanayama_twist"] == tables["kanayama"] | {"output": "twist"}
+    assert "output" not in tables["kanayama"]
+    for label, name in (("lqr_twist", "lqr"), ("pure_pursuit_twist", "pure_pursuit")):
+        assert tables[label]["name"] == name and tables[label]["output"] == "twist"
+        assert isinstance(make_controller(tables[label], VehicleParams()), TwistDrive)
+    untuned, _ = controller_tables(BenchmarkSettings(names=["lqr_twist"], untuned=True))
+    assert untuned == {"lqr_twist": {"name": "lqr", "output": "twist"}}
+    with pytest.raises(ConfigError, match="--controllers"):
+        parse_controller_list("pid_twist")

@@ -154,7 +154,8 @@ def controller_tables(settings: BenchmarkSettings) -> tuple[dict[str, dict], lis
 
     Tuned gains from the baseline gains file unless ``untuned`` (which drops the
     position-selected labels of the default list), position-selected gains for the ``*_pos``
-    labels, the tracker weights file for ``nn_tracker``.
+    labels, the tracker weights file for ``nn_tracker``; a ``*_twist`` label is its controller's
+    table with ``output = "twist"``.
 
     Raises
     ------
@@ -162,7 +163,7 @@ def controller_tables(settings: BenchmarkSettings) -> tuple[dict[str, dict], lis
         For ``untuned`` with asked-for position-selected labels, or a position gains file
         without a label.
     """
-    from agvtrack.experiments.benchmark import POSITION_SELECTED
+    from agvtrack.experiments.benchmark import POSITION_SELECTED, TWIST_OUTPUT
 
     names = list(settings.names)
     selected = [name for name in names if name in POSITION_SELECTED]
@@ -170,7 +171,8 @@ def controller_tables(settings: BenchmarkSettings) -> tuple[dict[str, dict], lis
         if settings.names_given:
             raise ConfigError("--untuned", True, f"not together with {selected[0]}")
         names, selected = [name for name in names if name not in selected], []
-    tables: dict[str, dict] = {name: {"name": name} for name in names}
+    twisted = {name: TWIST_OUTPUT[name] for name in names if name in TWIST_OUTPUT}
+    tables: dict[str, dict] = {name: {"name": TWIST_OUTPUT.get(name, name)} for name in names}
     if not settings.untuned:
         from agvtrack.experiments.tune_baselines import (
             baseline_tables,
@@ -181,12 +183,15 @@ def controller_tables(settings: BenchmarkSettings) -> tuple[dict[str, dict], lis
 
         tuned = baseline_tables(load_baseline_gains(settings.baseline_gains))
         tables |= {name: tuned[name] for name in names if name in tuned}
+        tables |= {name: dict(tuned[base]) for name, base in twisted.items() if base in tuned}
         if selected:
             positioned = position_selected_tables(load_position_gains(settings.position_gains))
             for name in selected:
                 if name not in positioned:
                     raise ConfigError("--position-gains", name, f"a file with {selected}")
                 tables[name] = positioned[name]
+    for name in twisted:
+        tables[name]["output"] = "twist"
     if "nn_tracker" in tables and settings.tracker_weights is not None:
         tables["nn_tracker"]["path"] = str(settings.tracker_weights.resolve())
     return tables, selected

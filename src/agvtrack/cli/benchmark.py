@@ -27,7 +27,8 @@ __all__ = ["benchmark_command", "parse_controller_list"]
 def parse_controller_list(text: str | None) -> list[str]:
     """Controller labels from ``--controllers a,b,c`` (default: the benchmark's list).
 
-    A label is a controller name or a position-selected baseline (``lqr_pos``, …).
+    A label is a controller name, a position-selected baseline (``lqr_pos``, …) or a
+    twist-output variant (``kanayama_twist``, …).
 
     Raises
     ------
@@ -35,7 +36,11 @@ def parse_controller_list(text: str | None) -> list[str]:
         For an empty, repeated or unknown name.
     """
     from agvtrack.control import CONTROLLER_NAMES
-    from agvtrack.experiments.benchmark import DEFAULT_CONTROLLERS, POSITION_SELECTED
+    from agvtrack.experiments.benchmark import (
+        DEFAULT_CONTROLLERS,
+        POSITION_SELECTED,
+        TWIST_OUTPUT,
+    )
 
     if text is None:
         return list(DEFAULT_CONTROLLERS)
@@ -43,6 +48,7 @@ def parse_controller_list(text: str | None) -> list[str]:
     if any(not n for n in names) or len(set(names)) != len(names):
         raise ConfigError("--controllers", text, "comma-separated distinct controller names")
     allowed = [n for n in CONTROLLER_NAMES if n != "open_loop"] + list(POSITION_SELECTED)
+    allowed += list(TWIST_OUTPUT)
     for name in names:
         if name not in allowed:
             raise ConfigError("--controllers", name, f"names among {allowed}")

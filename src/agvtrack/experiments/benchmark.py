@@ -61,6 +61,7 @@ __all__ = [
     "DEFAULT_CONTROLLERS",
     "PATH_AWARE",
     "POSITION_SELECTED",
+    "TWIST_OUTPUT",
     "HEADLINE",
     "METRICS",
     "PAIRED_METRICS",
@@ -108,6 +109,14 @@ POSITION_SELECTED: dict[str, str] = {
     "lqr_pos": "lqr",
     "pure_pursuit_pos": "pure_pursuit",
     "nmpc_pos": "nmpc",
+}
+#: Labels of the twist-output variants (``output = "twist"`` inside a wheel-speed loop,
+#: :mod:`agvtrack.control.twist`, with the controller's tuned gains) and the controller each
+#: is; raced when named in ``--controllers``.
+TWIST_OUTPUT: dict[str, str] = {
+    "kanayama_twist": "kanayama",
+    "lqr_twist": "lqr",
+    "pure_pursuit_twist": "pure_pursuit",
 }
 #: Controllers given the scenario's reference itself (the true path ahead: pure pursuit's
 #: look-ahead, NMPC's horizon) unless their table names one; the others see only the

@@ -60,7 +60,7 @@ from typing import Any, ClassVar, Literal, get_args
 import numpy as np
 import scipy.linalg
 
-from agvtrack._validate import positive
+from agvtrack._validate import one_of, positive
 from agvtrack.control._model_based import as_model
 from agvtrack.control.base import Controller, Observation, check_voltage_limit
 from agvtrack.errors import ConfigError
@@ -77,6 +77,7 @@ __all__ = [
     "with_wheel_loop",
     "refuse_law_export",
     "wheel_loop_gains",
+    "wheel_speed_model",
     "wheel_speed_setpoints",
 ]
 
@@ -97,9 +98,7 @@ def check_output(output: object) -> Output:
     ConfigError
         Naming ``controller.output``, for anything else.
     """
-    if not isinstance(output, str) or output not in OUTPUTS:
-        raise ConfigError("controller.output", output, f"one of {list(OUTPUTS)}")
-    return output  # type: ignore[return-value]
+    return one_of("controller.output", output, OUTPUTS)
 
 
 def refuse_law_export(controller: object) -> None:

@@ -58,7 +58,6 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
-import scipy.linalg
 
 from agvtrack._validate import one_of, positive
 from agvtrack.control._model_based import as_model
@@ -224,6 +223,8 @@ def wheel_loop_gains(
     ConfigError
         For a bad bandwidth, sample time or model.
     """
+    import scipy.linalg  # only where a loop is designed: the laws import this module
+
     model = as_model(vehicle, "controller.vehicle_params")
     omega_b = positive("controller.wheel_bandwidth", bandwidth, "rad/s")
     h = positive("controller.sample_time", sample_time, "s")

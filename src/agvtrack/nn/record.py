@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["COLUMNS", "STOP_REASONS", "TrainingRecord"]
+__all__ = ["COLUMNS", "STOP_REASONS", "STOP_SENTENCES", "TrainingRecord", "stop_sentence"]
 
+#: MATLAB's stop strings (``tr.stop``), kept as they are in records and JSON files.
 STOP_REASONS = {
     "goal": "Performance goal met.",
     "epochs": "Maximum epoch reached.",
@@ -20,6 +22,53 @@ STOP_REASONS = {
     "diverged": "Diverged.",
     "user": "User stop.",
 }
+#: What each stop means, as a sentence; ``{epochs}``, ``{goal}``, ``{max_fail}``, ``{min_grad}``,
+#: ``{mu_max}`` and ``{time}`` are the record's :attr:`TrainingRecord.parameters`.
+STOP_SENTENCES = {
+    "goal": "Stopped: the training error reached the performance goal ({goal:g}).",
+    "epochs": "Stopped: the maximum number of epochs ({epochs}) was reached.",
+    "time": "Stopped: the time limit ({time:g} s) was reached.",
+    "min_grad": "Stopped: the gradient fell below its minimum ({min_grad:g}).",
+    "mu_max": "Stopped: the damping factor mu reached its maximum ({mu_max:g}).",
+    "validation": (
+        "Stopped: validation performance did not improve for {max_fail:g} epochs in a row."
+    ),
+    "diverged": "Stopped: the training diverged.",
+    "user": "Stopped on request.",
+}
+
+
+def stop_sentence(stop: str, parameters: dict[str, Any] | None = None) -> str:
+    """MATLAB's stop string (:data:`STOP_REASONS`) as a sentence (:data:`STOP_SENTENCES`).
+
+    Parameters
+    ----------
+    stop : str
+        ``tr.stop``, e.g. ``"Validation stop."``.
+    parameters : dict, optional
+        The record's :attr:`TrainingRecord.parameters`; a sentence whose number is missing
+        from it is given without the number.
+
+    Returns
+    -------
+    str
+        E.g. ``"Stopped: validation performance did not improve for 6 epochs in a row."``;
+        a string that is not one of MATLAB's is returned as it is.
+    """
+    key = next((k for k, text in STOP_REASONS.items() if text == stop), None)
+    if key is None:
+        return stop
+    template = STOP_SENTENCES[key]
+    try:
+        return template.format(**(parameters or {}))
+    except (KeyError, ValueError, TypeError):  # a record without its settings
+        return _NUMBER_IN_SENTENCE.sub("", template)
+
+
+#: The number of a :data:`STOP_SENTENCES` template with the words that introduce it.
+_NUMBER_IN_SENTENCE = re.compile(r" (\(\{\w+:?g?\}( s)?\)|for \{max_fail:g\} epochs in a row)")
+
+
 COLUMNS = (
     "epoch",
     "time",
@@ -88,6 +137,11 @@ class TrainingRecord:
     test_ind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     parameters: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def stop_message(self) -> str:
+        """:attr:`stop` as a sentence with its number (:func:`stop_sentence`)."""
+        return stop_sentence(self.stop, self.parameters)
 
     @property
     def num_epochs(self) -> int:

@@ -16,19 +16,22 @@ significant digits without exponents; a value below the last digit shown is writ
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatterSciNotation
 
-from agvtrack.io import atomic_write_bytes
-from agvtrack.report.figures import _legend_below
+from agvtrack.report.figures import (
+    _legend_below,
+    coincidence_labels,
+    readable_log_ticks,
+    readable_number,
+    save_figure,
+)
 
 __all__ = [
     "format_statistic",
@@ -42,10 +45,7 @@ __all__ = [
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    FigureCanvasAgg(fig)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
-    return atomic_write_bytes(path, buffer.getvalue())
+    return save_figure(fig, path, dpi=110)
 
 
 def _grid(count: int, width: float = 3.6) -> tuple[Figure, list[Any]]:
@@ -79,6 +79,17 @@ class _PlainLogFormatter(LogFormatterSciNotation):
 
     def __call__(self, x: float, pos: int | None = None) -> str:
         return format_value(x) if super().__call__(x, pos) else ""
+
+
+class _ScaledLogFormatter(LogFormatterSciNotation):
+    """Log-axis labels of values in one unit written in another (``factor`` times them)."""
+
+    def __init__(self, factor: float, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.factor = factor
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        return readable_number(x * self.factor) if super().__call__(x, pos) else ""
 
 
 def plot_accuracy_effort(result: Any) -> Figure:
@@ -158,8 +169,13 @@ def plot_scenario_bars(board: Mapping[str, Any], metric: str = "position_rmse") 
     ax.set_xticks(x)
     ax.set_xticklabels(scenarios, rotation=30, ha="right")
     ax.set_yscale("log")
-    ax.set_ylabel(f"{metric} [{board['units'][metric]}]")
-    ax.set_title(f"{metric}: mean and 95 % interval per scenario")
+    shown, factor = _DISPLAY_UNITS.get(board["units"][metric], (board["units"][metric], 1.0))
+    # the axis in the tables' unit (mm rather than m): scale the tick labels, not the bars
+    ax.yaxis.set_major_formatter(_ScaledLogFormatter(factor))
+    ax.yaxis.set_minor_formatter(_ScaledLogFormatter(factor, labelOnlyBase=False))
+    name = _HEADERS.get(metric, metric.replace("_", " "))
+    ax.set_ylabel(f"{name} [{shown}]")
+    ax.set_title(f"{name}: mean and 95 % interval per scenario")
     ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # beside: hides no bar
     return fig
 
@@ -173,17 +189,22 @@ def plot_paths(result: Any) -> Figure:
         ref = first["reference_xy"]
         ax.plot(ref[:, 0], ref[:, 1], "k:", lw=1.2, label="reference")
         styles = _styles(series)
+        # a path on top of an earlier one says so in the legend ("lqr_pos (= lqr)")
+        labels = coincidence_labels({k: s["xy"][0].ravel() for k, s in series.items()})
         for label, s in series.items():
             ax.plot(
                 s["xy"][0, :, 0],
                 s["xy"][0, :, 1],
-                lw=0.9,
-                label=label,
+                lw=1.2,
+                label=labels[label],
                 color=styles[label]["color"],
                 ls="--" if styles[label]["variant"] else "-",
             )
         ax.set_title(scenario.name, fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x [m]", fontsize=9)
+        ax.set_ylabel("y [m]", fontsize=9)
+        ax.grid(True, alpha=0.3)
     _legend_below(fig, axes[0])  # outside the panels: eleven entries would hide a path
     return fig
 
@@ -201,8 +222,10 @@ def plot_error_bands(result: Any) -> Figure:
             ax.fill_between(s["t"], e.min(axis=0), e.max(axis=0), alpha=0.15, color=color)
         ax.set_yscale("log")
         ax.set_title(scenario.name, fontsize=9)
-        ax.set_xlabel("t [s]")
-    axes[0].set_ylabel("position error [m]")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("position error [m]")
+        readable_log_ticks(ax)
+        ax.grid(True, which="major", alpha=0.3)
     _legend_below(fig, axes[0])  # outside the panels: eleven entries would hide a path
     return fig
 
@@ -298,7 +321,31 @@ def _scenario_table(name: str, entry: Mapping[str, Any], board: Mapping[str, Any
             cells.append("●" if label in front else "")
         rows.append(cells)
     header = ["controller", *headers, *([] if front is None else ["Pareto front"])]
-    return Table(header, rows, name)
+    best = {
+        (row, 1 + column)
+        for column, m in enumerate(metrics)
+        for row in _best_rows(
+            [values[m]["mean"] for values in entry["metrics"].values()], rows, 1 + column
+        )
+    }
+    return Table(header, rows, name, emphasis=best)
+
+
+def _best_rows(
+    means: Sequence[float | None], rows: Sequence[Sequence[object]], column: int
+) -> list[int]:
+    """The rows holding a column's best (lowest) mean, as shown: every row whose cell shows
+    the same mean as the lowest; none when every row shows the same (nothing to pick)."""
+    finite = [(m, k) for k, m in enumerate(means) if m is not None and math.isfinite(m)]
+    if not finite:
+        return []
+    lowest = min(finite)[1]
+
+    def shown(k: int) -> str:
+        return str(rows[k][column]).split(" ± ")[0]
+
+    marked = [k for _, k in finite if shown(k) == shown(lowest)]
+    return [] if len(marked) == len(rows) else marked
 
 
 def _targets_table(rows: Sequence[Mapping[str, Any]], tracker: str) -> Any:
@@ -322,6 +369,48 @@ def _targets_table(rows: Sequence[Mapping[str, Any]], tracker: str) -> Any:
     )
 
 
+def _headline_target(key: str, value: Mapping[str, Any], headline: str) -> tuple[str, str]:
+    """One of :func:`agvtrack.experiments.benchmark.targets` as a sentence and what it measured."""
+    if key == "never_diverges":
+        return f"{headline} never diverges", f"{value['diverged_runs']} diverged runs"
+    if key == "beats_fopid_every_scenario":
+        worst = max(value["mean_position_rmse_ratio"].values())
+        return (
+            f"{headline} has a lower mean position RMSE than fopid in every scenario",
+            f"largest ratio to fopid {format_value(worst)}",
+        )
+    if key == "voltage_tv_at_most_2x_fopid":
+        return (
+            f"{headline}'s mean voltage variation is at most twice fopid's",
+            f"ratio {format_value(value['ratio'])}",
+        )
+    if key == "median_position_rmse_at_most_best_classical":
+        best = min(value["classical_medians"], key=value["classical_medians"].__getitem__)
+        return (
+            f"{headline}'s median position RMSE is at most the best classical baseline's",
+            f"ratio to {best}'s {format_value(value['ratio_to_best'])}",
+        )
+    if key == "within_1.5x_of_nmpc_at_1_100_compute":
+        return (
+            f"{headline}'s median position RMSE is within 1.5 times NMPC's, at 1/100 of its "
+            "compute per step",
+            f"RMSE ratio {format_value(value['median_ratio'])}, compute ratio "
+            f"{format_value(value['compute_ratio'])}",
+        )
+    return key.replace("_", " "), ""
+
+
+def _headline_targets_table(targets: Mapping[str, Mapping[str, Any]], headline: str) -> Any:
+    from agvtrack.experiments.benchmark import target_status
+    from agvtrack.report.html import Table
+
+    rows = [
+        [*_headline_target(key, value, headline), target_status(value["holds"])]
+        for key, value in targets.items()
+    ]
+    return Table(["target", "measured", "status"], rows, f"Headline targets of {headline}")
+
+
 def write_benchmark_report(folder: Path, result: Any, board: Mapping[str, Any]) -> Path:
     """Write the four figures and ``report.html`` into ``folder``."""
     from agvtrack.report.html import Section, write_report
@@ -339,10 +428,15 @@ def write_benchmark_report(folder: Path, result: Any, board: Mapping[str, Any]) 
     for name, (fig, _) in figures.items():
         _save(fig, folder / name)
     tables = [_scenario_table(name, entry, board) for name, entry in board["scenarios"].items()]
-    target_lines = [
-        f"{key}: {'holds' if value['holds'] else 'MISSED'}"
-        for key, value in board.get("targets", {}).items()
-    ]
+    quick = bool(board["info"].get("quick"))
+    quick_note = (
+        [
+            "NOTE: a --quick run (shorter runs, a quick-trained nn): a check that the benchmark "
+            "runs, not held to the targets; only the full benchmark measures them."
+        ]
+        if quick
+        else []
+    )
     front = board.get("pareto_front")
     front_lines = []
     if front:
@@ -359,24 +453,31 @@ def write_benchmark_report(folder: Path, result: Any, board: Mapping[str, Any]) 
                 "late RMSE: over the late window; recovery: the time after which the position "
                 "error stays within 2 cm (the run's end if it never does); compute per second: "
                 "per step at the controller's own rate. leaderboard.md has every metric and "
-                "the paired comparisons.",
+                "the paired comparisons. Bold: the best (lowest) mean of each column, every "
+                "controller that shows it.",
+                *quick_note,
                 *front_lines,
-                *target_lines,
             ],
             tables=tables,
         ),
         Section("Figures", figures=[(name, caption) for name, (_, caption) in figures.items()]),
     ]
+    target_tables = []
+    if board.get("targets"):
+        target_tables.append(_headline_targets_table(board["targets"], board["headline"]))
     if board.get("tracker_targets"):
+        target_tables.append(_targets_table(board["tracker_targets"], board["headline"]))
+    if target_tables:
         sections.insert(
             1,
             Section(
                 "Targets of the learned tracker",
                 paragraphs=[
+                    *quick_note,
                     "Each target measured on this run's suite and controllers; not measured: "
-                    "the controllers or scenarios it compares with were not raced."
+                    "the controllers or scenarios it compares with were not raced.",
                 ],
-                tables=[_targets_table(board["tracker_targets"], board["headline"])],
+                tables=target_tables,
             ),
         )
     meta = {k: str(v) for k, v in board["info"].items() if k in ("command", "date", "machine")}

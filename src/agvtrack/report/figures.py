@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import io
 import math
+import re
 import sys
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,8 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.layout_engine import ConstrainedLayoutEngine
+from matplotlib.text import Text
+from matplotlib.ticker import LogFormatterSciNotation
 
 from agvtrack import workers
 from agvtrack.io import atomic_write_bytes
@@ -39,6 +43,8 @@ from agvtrack.sim import SimResult
 
 Results = Mapping[str, SimResult]
 REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.2, "label": "desired"}
+#: The voltage limit's lines on voltage plots.
+LIMIT_STYLE = {"color": "#b22222", "linestyle": (0, (6, 3)), "linewidth": 1.0, "alpha": 0.8}
 #: Line styles and markers cycled over the labels of one figure (colours are the default cycle).
 LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (8, 2)))
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
@@ -83,6 +89,52 @@ class _FigureFactory:
 plt = _FigureFactory()
 
 
+#: Key of the PNG text chunk :func:`save_figure` writes: the size of the smallest text [pt].
+SMALLEST_TEXT_KEY = "Smallest text [pt]"
+#: Mathtext draws sub- and superscripts at this fraction of the text's size (matplotlib's
+#: ``SHRINK_FACTOR``): ``$10^{-6}$`` has a 7 pt exponent in 10 pt text.
+_SCRIPT_SHRINK = 0.7
+_SCRIPTED_MATH = re.compile(r"\$[^$]*[\^_][^$]*\$")
+
+
+def smallest_text_points(fig: Figure) -> float | None:
+    """Size [pt] of the smallest text ``fig`` draws, or ``None`` when it draws none.
+
+    Every visible, non-blank :class:`~matplotlib.text.Text` of a visible axes counts (tick
+    labels, legend entries, titles, annotations); text with mathtext sub- or superscripts counts
+    at the size those are drawn (:data:`_SCRIPT_SHRINK` of its own). Draw the figure first so
+    that tick labels are those shown.
+    """
+    sizes = []
+    for text in fig.findobj(Text):
+        axes = text.axes
+        if not text.get_visible() or not text.get_text().strip():
+            continue
+        if axes is not None and not axes.get_visible():
+            continue
+        size = float(text.get_fontsize())
+        if _SCRIPTED_MATH.search(text.get_text()):
+            size *= _SCRIPT_SHRINK
+        sizes.append(size)
+    return min(sizes) if sizes else None
+
+
+def _png_metadata(fig: Figure) -> dict[str, str]:
+    smallest = smallest_text_points(fig)
+    return {} if smallest is None else {SMALLEST_TEXT_KEY: f"{smallest:.2f}"}
+
+
+def _with_png_text(png: bytes, text: Mapping[str, str]) -> bytes:
+    """``png`` with a ``tEXt`` chunk per ``key: value`` of ``text`` after its header chunk."""
+    header_end = 8 + 4 + 4 + 13 + 4  # signature, then IHDR: length, type, 13 bytes, CRC
+    chunks = []
+    for key, value in text.items():
+        body = b"tEXt" + key.encode("latin-1") + b"\0" + value.encode("latin-1")
+        crc = zlib.crc32(body).to_bytes(4, "big")
+        chunks.append((len(body) - 4).to_bytes(4, "big") + body + crc)
+    return png[:header_end] + b"".join(chunks) + png[header_end:]
+
+
 def _render_png(fig: Figure, dpi: float) -> bytes:
     """PNG of ``fig`` at ``dpi`` from ONE draw of its Agg canvas.
 
@@ -96,7 +148,12 @@ def _render_png(fig: Figure, dpi: float) -> bytes:
         fig.canvas.draw()
         buffer = io.BytesIO()
         matplotlib.image.imsave(
-            buffer, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=dpi
+            buffer,
+            fig.canvas.buffer_rgba(),
+            format="png",
+            origin="upper",
+            dpi=dpi,
+            metadata=_png_metadata(fig),
         )
     finally:
         fig.dpi = original
@@ -117,7 +174,8 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     else:
         buffer = io.BytesIO()
         fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
-        data = buffer.getvalue()
+        # known once drawn (the tick labels are set while drawing): added to the file after
+        data = _with_png_text(buffer.getvalue(), _png_metadata(fig))
     pyplot = sys.modules.get("matplotlib.pyplot")
     if pyplot is not None:
         pyplot.close(fig)
@@ -194,6 +252,38 @@ def run_beside(
         child.stop()
         raise
     child.wait()
+
+
+def readable_number(value: float) -> str:
+    """A tick value as an engineer writes it: ``0.05``, ``20``, ``3e-6``, ``2e+5`` (no mathtext).
+
+    Values from 0.001 to 99 999 are written plainly, others as mantissa and exponent without
+    zero padding.
+    """
+    if value == 0 or 1e-3 <= abs(value) < 1e5:
+        return f"{value:.6g}"
+    text = f"{value:.3g}"
+    if "e" not in text:
+        return text
+    mantissa, exponent = text.split("e")
+    return f"{mantissa}e{int(exponent):+d}" if int(exponent) > 0 else f"{mantissa}e{int(exponent)}"
+
+
+class ReadableLogFormatter(LogFormatterSciNotation):
+    """Log-axis tick labels as :func:`readable_number` (full-size text, not ``10^{-6}``
+    mathtext with its 70 % exponent) on the ticks matplotlib chooses to label."""
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        return readable_number(x) if super().__call__(x, pos) else ""
+
+
+def readable_log_ticks(axes: Axes, which: str = "y") -> None:
+    """Label the log ``which`` axis (``"x"``, ``"y"`` or ``"both"``) of ``axes`` with
+    :class:`ReadableLogFormatter`."""
+    axis_list = {"x": [axes.xaxis], "y": [axes.yaxis], "both": [axes.xaxis, axes.yaxis]}[which]
+    for axis in axis_list:
+        axis.set_major_formatter(ReadableLogFormatter())
+        axis.set_minor_formatter(ReadableLogFormatter(labelOnlyBase=False))
 
 
 def _first(results: Results) -> SimResult:
@@ -304,9 +394,10 @@ def _time_figure(
     panels: Sequence[tuple[str, Mapping[str, np.ndarray], np.ndarray | None]],
     title: str | None = None,
     titles: Sequence[str] | None = None,
+    limit: float | None = None,
 ) -> Figure:
     """Stacked time panels (one per ``(ylabel, label -> curve, reference)``), zoom column if
-    every curve settles early."""
+    every curve settles early; ``limit`` draws ``±limit`` in every panel (the voltage limit)."""
     every = [
         c
         for _, curves, ref in panels
@@ -325,6 +416,13 @@ def _time_figure(
             ax = axes[row, col]
             if ref is not None:
                 ax.plot(t, ref, **REFERENCE_STYLE)
+            if limit is not None:
+                for sign in (1.0, -1.0):
+                    ax.axhline(
+                        sign * limit,
+                        label=f"±{limit:g} V limit" if sign > 0 else None,
+                        **LIMIT_STYLE,
+                    )
             shown = samples if col == 0 else int(np.count_nonzero(t <= zoom))
             for index, (name, values) in enumerate(curves.items()):
                 ax.plot(t, values, label=labels[name], **line_style(index, len(curves), shown))
@@ -379,13 +477,14 @@ def _signal_figure(
     results: Results,
     signals: Sequence[tuple[str, Callable[[SimResult], np.ndarray]]],
     titles: Sequence[str] | None = None,
+    limit: float | None = None,
 ) -> Figure:
     """One time panel per ``(ylabel, signal of a result)``, every run in each, no reference."""
     first = _first(results)
     panels = [
         (ylabel, {k: signal(r) for k, r in results.items()}, None) for ylabel, signal in signals
     ]
-    return _time_figure(first.t, panels, titles=titles)
+    return _time_figure(first.t, panels, titles=titles, limit=limit)
 
 
 def plot_errors(results: Results, member: int = 0) -> Figure:
@@ -393,8 +492,8 @@ def plot_errors(results: Results, member: int = 0) -> Figure:
     return _signal_figure(
         results,
         [
-            ("speed error $e_v$ [m/s]", lambda r: r.speed_error[member]),
-            (r"heading error $e_\theta$ [rad]", lambda r: r.heading_error[member]),
+            ("speed error [m/s]", lambda r: r.speed_error[member]),
+            ("heading error [rad]", lambda r: r.heading_error[member]),
         ],
         titles=["(a) velocity tracking error", "(b) orientation tracking error"],
     )
@@ -426,14 +525,23 @@ def plot_position_error(results: Results, member: int = 0) -> Figure:
     )
 
 
-def plot_voltages(results: Results, member: int = 0) -> Figure:
-    """Right and left motor voltages [V] against time."""
+def plot_voltages(results: Results, member: int = 0, voltage_limit: float | None = None) -> Figure:
+    """Right and left motor voltages [V] against time, the voltage limit drawn at ±limit.
+
+    ``voltage_limit`` [V] defaults to the runs' own (``SimResult.info["voltage_limit"]``, the
+    largest when they differ); no limit lines without one.
+    """
+    if voltage_limit is None:
+        limits = [r.info.get("voltage_limit") for r in results.values()]
+        limits = [float(v) for v in limits if v is not None and 0 < float(v) < math.inf]
+        voltage_limit = max(limits) if limits else None
     return _signal_figure(
         results,
         [
-            ("$E_R$ [V]", lambda r: r.voltages[member, :, 0]),
-            ("$E_L$ [V]", lambda r: r.voltages[member, :, 1]),
+            ("right motor voltage E_R [V]", lambda r: r.voltages[member, :, 0]),
+            ("left motor voltage E_L [V]", lambda r: r.voltages[member, :, 1]),
         ],
+        limit=voltage_limit,
     )
 
 

@@ -7,6 +7,7 @@ the folder can be zipped, copied or served as it is.
 from __future__ import annotations
 
 import html
+import math
 import re
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -38,11 +39,16 @@ pre { background: #f7f7f7; padding: .8em; overflow-x: auto; font-size: .85em; }
 
 @dataclass
 class Table:
-    """A table: header row and body rows (cells already formatted as strings or numbers)."""
+    """A table: header row and body rows (cells already formatted as strings or numbers).
+
+    ``emphasis`` holds the ``(row, column)`` indices of body cells shown in bold (the best
+    value of a column, say), rows counted from 0 after the header.
+    """
 
     header: Sequence[str]
     rows: Sequence[Sequence[object]]
     caption: str = ""
+    emphasis: Collection[tuple[int, int]] = ()
 
 
 @dataclass
@@ -68,33 +74,54 @@ class Section:
     preformatted: str = ""
 
 
+_SUPERSCRIPT = str.maketrans("0123456789-+", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻⁺")
+
+
 def format_number(value: object, digits: int = 4) -> str:
-    """Format numbers compactly for tables (``None`` as an en dash)."""
+    """A number for a table or a sentence, to ``digits`` significant digits.
+
+    From 0.001 to 99 999 as a decimal (``11.94``, ``0.02012``), otherwise as a power of ten
+    written as people write it (``1.903 × 10⁻¹³``, not ``1.903e-13``); zero, signed or not, as
+    ``0``; ``None`` as an en dash; anything else as its escaped text.
+    """
     if value is None:
         return "–"
     if isinstance(value, bool) or not isinstance(value, int | float):
         return html.escape(str(value))
-    if value == 0 or 1e-3 <= abs(value) < 1e5:
-        return f"{value:.{digits}g}"
-    return f"{value:.{digits - 1}e}"
+    if value == 0:
+        return "0"
+    if not math.isfinite(value):
+        return "∞" if value > 0 else ("−∞" if value < 0 else "NaN")
+    if 1e-3 <= abs(value) < 1e5:
+        whole = abs(value) >= 10**digits - 0.5  # 47331, not 4.733e+04
+        return f"{value:.0f}" if whole else f"{value:.{digits}g}"
+    mantissa, exponent = f"{value:.{digits - 1}e}".split("e")
+    return f"{mantissa} × 10{str(int(exponent)).translate(_SUPERSCRIPT)}"
 
 
 #: A table cell written as a number, or as "mean ± half-width": aligned as a number.
 _NUMERIC_CELL = re.compile(
-    r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?( ± (\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)?"
+    r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+| × 10[⁻⁺]?[⁰¹²³⁴⁵⁶⁷⁸⁹]+)?"
+    r"( ± (\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)?"
 )
 
 
-def _cell_html(cell: object) -> str:
+def _cell_html(cell: object, strong: bool = False) -> str:
     if isinstance(cell, str) and len(cell) > 12 and not _NUMERIC_CELL.fullmatch(cell):
-        return f"<td class='text'>{html.escape(cell)}</td>"
-    return f"<td>{format_number(cell)}</td>"
+        css, text = " class='text'", html.escape(cell)
+    else:
+        css, text = "", format_number(cell)
+    return f"<td{css}><strong>{text}</strong></td>" if strong else f"<td{css}>{text}</td>"
 
 
 def _table_html(table: Table) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in table.header)
+    emphasis = set(table.emphasis)
     body = "".join(
-        "<tr>" + "".join(_cell_html(cell) for cell in row) + "</tr>" for row in table.rows
+        "<tr>"
+        + "".join(_cell_html(cell, (i, j) in emphasis) for j, cell in enumerate(row))
+        + "</tr>"
+        for i, row in enumerate(table.rows)
     )
     caption = f"<caption>{html.escape(table.caption)}</caption>" if table.caption else ""
     return f"<div class='table-wrap'><table>{caption}<tr>{head}</tr>{body}</table></div>"

@@ -8,8 +8,8 @@ coordinates in m, heading in rad, speed in m/s, voltages in V, training MSE in V
 
 from __future__ import annotations
 
-import json
 import platform
+import re
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from agvtrack.report.figures import Beside, new_figure, start_beside
+from agvtrack.report.figures import Beside, new_figure, readable_log_ticks, start_beside
 
 if TYPE_CHECKING:
     from agvtrack.experiments.paper import ExperimentResult, TrainedNetwork
@@ -56,6 +56,7 @@ def plot_online(log: dict[str, np.ndarray]) -> Figure:
     for ax, loop in zip(axes, ("heading", "speed"), strict=True):
         ax.semilogy(log["t"], log[f"{loop}_mse_before"][:, 0], "-", label="before update")
         ax.semilogy(log["t"], log[f"{loop}_mse_after"][:, 0], "--", label="after update")
+        readable_log_ticks(ax)
         ax.set_ylabel(f"{loop} window MSE [V²]")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
@@ -69,6 +70,7 @@ def plot_closed_loop_cost(cost: list[float]) -> Figure:
     fig = new_figure((6.0, 4.0), layout="constrained")
     ax = fig.subplots()
     ax.semilogy(np.arange(len(cost)), cost, "o-")
+    readable_log_ticks(ax)
     ax.set_xlabel("LM iteration")
     ax.set_ylabel("½‖r‖² (weighted residuals)")
     ax.set_xticks(np.arange(len(cost)))
@@ -152,6 +154,53 @@ def _closed_loop_table(closed: dict[str, Any]):  # noqa: ANN202
     return Table(["closed-loop LM", "value"], rows, "Closed-loop LM on the tracking residuals")
 
 
+#: Units of the configuration fields whose description gives none.
+_CONFIG_UNITS = {"dt": "s", "data.offset_scale": "m, m, rad", "training.goal": "V²"}
+
+
+def _setting_text(value: Any) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, list | tuple):
+        return ", ".join(_setting_text(v) for v in value) or "none"
+    if isinstance(value, float):
+        from agvtrack.report.html import format_number
+
+        return format_number(value, digits=6)
+    return str(value)
+
+
+def config_rows(model: Any, prefix: str = "") -> list[list[str]]:
+    """The fields of a pydantic settings model as ``[setting, value, unit, meaning]`` rows.
+
+    Nested models give dotted names (``data.duration``); the unit and meaning come from each
+    field's description (``"simulated time per member [s]"``) or :data:`_CONFIG_UNITS`.
+    """
+    from pydantic import BaseModel
+
+    rows: list[list[str]] = []
+    for name, info in type(model).model_fields.items():
+        value = getattr(model, name)
+        key = f"{prefix}{name}"
+        if isinstance(value, BaseModel):
+            rows += config_rows(value, f"{key}.")
+            continue
+        description = info.description or ""
+        unit = re.search(r"\[([^\]]+)\]", description)
+        meaning = re.sub(r"\s*\[[^\]]+\]", "", description).strip()
+        rows.append(
+            [
+                key,
+                _setting_text(value),
+                unit.group(1) if unit else _CONFIG_UNITS.get(key, ""),
+                meaning,
+            ]
+        )
+    return rows
+
+
 def _save(make: Callable[[], Figure], path: Path) -> None:
     from agvtrack.report.figures import save_figure
 
@@ -210,7 +259,7 @@ def save_network_figures(networks: dict[str, TrainedNetwork], folder: Path) -> N
     from agvtrack.report.training_plots import save_training_figures
 
     for tn in networks.values():
-        save_training_figures(tn.net, tn.record, tn.X, tn.Y, folder, f"{tn.name}_")
+        save_training_figures(tn.net, tn.record, tn.X, tn.Y, folder, f"{tn.name}_", unit="V")
 
 
 def start_network_figures(networks: dict[str, TrainedNetwork], folder: Path) -> Beside:
@@ -347,7 +396,19 @@ def write_outputs(
     return timings
 
 
-def _training_table(training: dict[str, dict[str, Any]]):  # noqa: ANN202
+def relative_change(value: float, reference: float) -> str:
+    """``value`` against ``reference`` in % with two decimals and a sign, ``0.00 %`` (no sign)
+    when it rounds to zero: ``+1.25 %``, ``-0.31 %``."""
+    text = f"{100 * (value / reference - 1):+.2f}"
+    return f"{'0.00' if float(text) == 0 else text} %"
+
+
+def _training_table(
+    training: dict[str, dict[str, Any]], stop_settings: dict[str, Any] | None = None
+):  # noqa: ANN202
+    """The training summary; ``stop_settings`` (epochs, goal, max_fail) give the stop
+    sentences their numbers."""
+    from agvtrack.nn.record import stop_sentence
     from agvtrack.report.html import Table
 
     rows = [
@@ -360,7 +421,7 @@ def _training_table(training: dict[str, dict[str, Any]]):  # noqa: ANN202
             s["r_train"],
             s["r_test"],
             s["epochs"],
-            s["stop"],
+            stop_sentence(s["stop"], stop_settings),
         ]
         for name, s in training.items()
     ]
@@ -424,7 +485,7 @@ def _write_report(
     fopid = m["controllers"]["fopid"]
     nnm = m["controllers"]["nn"]
     verdict = ", ".join(
-        f"{METRIC_COLUMNS[k][0].split(' [')[0]} {100 * (nnm[k] / fopid[k] - 1):+.2f} %"
+        f"{METRIC_COLUMNS[k][0].split(' [')[0]} {relative_change(nnm[k], fopid[k])}"
         for k in ("heading_rmse", "speed_rmse", "position_rmse")
         if fopid[k] > 0
     )
@@ -446,7 +507,12 @@ def _write_report(
             ],
             [table],
         ),
-        Section("Training (Figures 7–10)", [], [_training_table(m["training"])], figs["training"]),
+        Section(
+            "Training (Figures 7–10)",
+            [],
+            [_training_table(m["training"], result.config.training.model_dump())],
+            figs["training"],
+        ),
         Section(
             "Closed loop (Figures 11–13)",
             [
@@ -470,9 +536,13 @@ def _write_report(
         Section("Wall times", timing_notes, [Table(["stage", "wall time [s]"], time_rows)]),
         Section(
             "Configuration and versions",
-            preformatted=json.dumps(
-                {"config": result.config.model_dump(), "versions": _versions()}, indent=2
-            ),
+            ["The same settings are in config.json beside this report."],
+            [
+                Table(
+                    ["setting", "value", "unit", "meaning"], config_rows(result.config), "Settings"
+                ),
+                Table(["package", "version"], [list(kv) for kv in _versions().items()], "Versions"),
+            ],
         ),
     ]
     meta = {"seed": str(result.config.seed), "circle duration": f"{duration} s"}

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from agvtrack.report.figures import new_figure, save_figure
+from agvtrack.report.figures import new_figure, readable_log_ticks, readable_number, save_figure
 
 if TYPE_CHECKING:
     from agvtrack.nn import MLP, TrainingRecord
@@ -46,6 +46,9 @@ SPLIT_COLORS = {
     "Test": "#d62020",
     "All": "#000000",
 }
+#: The error histogram's bins span the central 99 % of the errors when that is less than this
+#: fraction of their whole span (a few outliers would otherwise put every error in one bar).
+OUTLIER_SPAN = 1 / 3
 #: File stems written by :func:`save_training_figures`.
 TRAINING_FIGURES = ("performance", "training_state", "regression", "error_histogram")
 
@@ -67,7 +70,7 @@ def _finite_any(values: np.ndarray) -> bool:
     return bool(np.any(np.isfinite(values)))
 
 
-def plot_performance(record: TrainingRecord, goal: float | None = None) -> Figure:
+def plot_performance(record: TrainingRecord, goal: float | None = None, unit: str = "") -> Figure:
     """Training, validation and test MSE per epoch on a log axis (MATLAB ``plotperform``).
 
     Parameters
@@ -76,6 +79,9 @@ def plot_performance(record: TrainingRecord, goal: float | None = None) -> Figur
         Training history (MSE in ``record.performance_units``).
     goal : float, optional
         Performance goal drawn as a dashed line; default ``record.goal`` (no line when it is 0).
+    unit : str
+        Unit of the targets (``"V"``): the MSE axis reads ``[V²]``; none when empty or when
+        the record's MSE is on normalised targets.
 
     Returns
     -------
@@ -125,15 +131,23 @@ def plot_performance(record: TrainingRecord, goal: float | None = None) -> Figur
             label="Best",
         )
     ax.set_yscale("log")
+    readable_log_ticks(ax)
     ax.set_xlim(0, max(1.0, float(epochs[-1]) if epochs.size else 1.0))
-    units = "original units" if record.performance_units == "original" else "normalized"
-    ax.set_ylabel(f"Mean Squared Error (mse, {units})")
+    ax.set_ylabel(f"Mean Squared Error {_mse_unit(record, unit)}")
     n = int(record.num_epochs)
     ax.set_xlabel(f"{n} Epoch{'s' if n != 1 else ''}")
     ax.set_title(f"Best {best_name} Performance is {_num2str(best_value)} at epoch {best_epoch}")
     ax.grid(True, which="both", alpha=0.25)
-    ax.legend()
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))  # off the curves
     return fig
+
+
+def _mse_unit(record: TrainingRecord, unit: str) -> str:
+    """The MSE axis' unit: ``[V²]`` for targets in V, else what the record's MSE is on."""
+    if record.performance_units != "original":
+        return "[on normalised targets]"
+    return f"[{unit}²]" if unit else "[target units²]"
 
 
 def plot_training_state(record: TrainingRecord) -> Figure:
@@ -156,9 +170,15 @@ def plot_training_state(record: TrainingRecord) -> Figure:
     epochs = np.asarray(record.epoch, dtype=float)
     last = int(record.num_epochs)
     panels = (
-        (axes[0], np.asarray(record.gradient, dtype=float), "gradient", "Gradient", True),
-        (axes[1], np.asarray(record.mu, dtype=float), "mu", "Mu", True),
-        (axes[2], np.asarray(record.val_fail, dtype=float), "val fail", "Validation Checks", False),
+        (axes[0], np.asarray(record.gradient, dtype=float), "gradient norm", "Gradient", True),
+        (axes[1], np.asarray(record.mu, dtype=float), "mu (damping)", "Mu", True),
+        (
+            axes[2],
+            np.asarray(record.val_fail, dtype=float),
+            "validation failures",
+            "Validation Checks",
+            False,
+        ),
     )
     for ax, values, ylabel, title, log in panels:
         ax.set_ylabel(ylabel)
@@ -184,6 +204,10 @@ def plot_training_state(record: TrainingRecord) -> Figure:
         )
         if log and np.any(values > 0):
             ax.set_yscale("log")
+            readable_log_ticks(ax)
+        elif not log:  # a count: whole numbers only
+            ax.yaxis.get_major_locator().set_params(integer=True)
+            ax.set_ylim(bottom=-0.5, top=max(1.0, float(np.nanmax(values))) + 0.5)
         shown = values[-1]
         text = str(int(shown)) if not log else _num2str(float(shown))
         ax.set_title(f"{title} = {text}, at epoch {last}")
@@ -240,7 +264,7 @@ def regression_stats(targets: Any, outputs: Any) -> tuple[float, float, float]:
     return r, float(slope), float(intercept)
 
 
-def plot_regression(splits: Splits) -> Figure:
+def plot_regression(splits: Splits, unit: str = "") -> Figure:
     """Outputs against targets per split (MATLAB ``plotregression``).
 
     Parameters
@@ -249,6 +273,8 @@ def plot_regression(splits: Splits) -> Figure:
         E.g. ``{"Training": (T, Y), "Validation": (...), "Test": (...)}``; arrays of any shape,
         flattened. Empty splits are skipped. With more than one split an ``"All"`` panel of
         every sample is added.
+    unit : str
+        Unit of targets and outputs (``"V"``), shown on the axes.
 
     Returns
     -------
@@ -266,7 +292,8 @@ def plot_regression(splits: Splits) -> Figure:
     n = len(pairs)
     cols = 1 if n == 1 else 2
     rows = math.ceil(n / cols)
-    fig = new_figure((5.0 * cols, 4.6 * rows), layout="constrained")
+    # small enough that its 10 pt text reads at 9 px or more in half a 1280 px page
+    fig = new_figure((3.9 * cols, 3.6 * rows + 0.6), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
     for index, (ax, (name, (t, y))) in enumerate(zip(axes.flat, pairs.items(), strict=False)):
         r, slope, intercept = regression_stats(t, y)
@@ -284,18 +311,27 @@ def plot_regression(splits: Splits) -> Figure:
         ax.set_xlim(lo, hi)
         ax.set_ylim(lo, hi)
         ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("Target")
-        sign = "+" if intercept >= 0 else "-"
-        ax.set_ylabel(f"Output ~= {slope:.2g}*Target {sign} {abs(intercept):.2g}")
+        suffix = f" [{unit}]" if unit else ""
+        ax.set_xlabel(f"Target{suffix}")
+        sign = "+" if intercept >= 0 else "−"
+        offset = readable_number(float(f"{abs(intercept):.2g}"))
+        ax.set_ylabel(f"Output{suffix} ≈ {slope:.2g}·Target {sign} {offset}")
         ax.set_title(f"{name}: R={_num2str(r)}")
         ax.grid(True, alpha=0.25)
-        ax.legend(loc="upper left", fontsize=8)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
+    # one legend for every panel, below them: a legend inside a panel hides its samples
+    handles = [axes.flat[0].get_lines()[k] for k in range(3)]
+    fig.legend(
+        handles,
+        ["Data", "Fit (colour of the split)", "Y = T"],
+        loc="outside lower center",
+        ncols=3,
+    )
     return fig
 
 
-def plot_error_histogram(splits: Splits, bins: int = 20) -> Figure:
+def plot_error_histogram(splits: Splits, bins: int = 20, unit: str = "") -> Figure:
     """Stacked histogram of the errors ``targets − outputs`` per split (MATLAB ``ploterrhist``).
 
     Parameters
@@ -303,7 +339,11 @@ def plot_error_histogram(splits: Splits, bins: int = 20) -> Figure:
     splits : mapping of str to (targets, outputs)
         As for :func:`plot_regression`; empty splits are skipped.
     bins : int
-        Number of equal-width bins spanning all errors (shared by the splits).
+        Number of equal-width bins (shared by the splits), spanning all errors; when a few
+        outliers stretch that span (the central 99 % of the errors lie within a third of it)
+        the bins span the central 99 % and the two end bins also count the errors beyond.
+    unit : str
+        Unit of targets and outputs (``"V"``), shown on the error axis.
 
     Returns
     -------
@@ -319,6 +359,12 @@ def plot_error_histogram(splits: Splits, bins: int = 20) -> Figure:
     if not np.all(np.isfinite(everything)):
         raise ValueError("splits: targets or outputs contain NaN or inf; expected finite values")
     lo, hi = float(everything.min()), float(everything.max())
+    central_lo, central_hi = (float(q) for q in np.percentile(everything, [0.5, 99.5]))
+    beyond = 0
+    if central_hi > central_lo and central_hi - central_lo < OUTLIER_SPAN * (hi - lo):
+        lo, hi = central_lo, central_hi
+        beyond = int(np.count_nonzero((everything < lo) | (everything > hi)))
+        errors = {name: np.clip(e, lo, hi) for name, e in errors.items()}
     if hi == lo:
         lo, hi = lo - 0.5, hi + 0.5
     edges = np.linspace(lo, hi, int(bins) + 1)
@@ -340,12 +386,18 @@ def plot_error_histogram(splits: Splits, bins: int = 20) -> Figure:
             label=name,
         )
         bottom = bottom + counts
-    ax.axvline(0.0, color="#e07b00", linewidth=1.5, label="Zero Error")
-    ax.set_xlabel("Errors = Targets - Outputs")
-    ax.set_ylabel("Instances")
+    if lo <= 0.0 <= hi:
+        ax.axvline(0.0, color="#e07b00", linewidth=1.5, label="Zero Error")
+    suffix = f" [{unit}]" if unit else ""
+    xlabel = f"Errors = Targets − Outputs{suffix}"
+    if beyond:
+        xlabel += f"\n(the end bins also count the {beyond} errors beyond them)"
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("Instances (samples)")
     ax.set_title(f"Error Histogram with {int(bins)} Bins")
     ax.grid(True, axis="y", alpha=0.25)
-    ax.legend()
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))  # off the bars
     return fig
 
 
@@ -376,6 +428,7 @@ def save_training_figures(
     Y: Any,
     out_dir: str | Path,
     prefix: str = "",
+    unit: str = "",
 ) -> list[Path]:
     """Write the four training figures of a trained network as PNG files.
 
@@ -395,6 +448,8 @@ def save_training_figures(
     prefix : str
         Prepended to each file name: ``<prefix>performance.png``, ``<prefix>training_state.png``,
         ``<prefix>regression.png``, ``<prefix>error_histogram.png``.
+    unit : str
+        Unit of the targets (``"V"``), shown on the axes.
 
     Returns
     -------
@@ -406,10 +461,10 @@ def save_training_figures(
     if not splits:
         raise ValueError("record: has no train/val/test indices; expected a training record")
     figures = (
-        plot_performance(record),
+        plot_performance(record, unit=unit),
         plot_training_state(record),
-        plot_regression(splits),
-        plot_error_histogram(splits),
+        plot_regression(splits, unit=unit),
+        plot_error_histogram(splits, unit=unit),
     )
     return [
         save_figure(fig, out_dir / f"{prefix}{stem}.png")

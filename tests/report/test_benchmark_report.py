@@ -1,9 +1,6 @@
 """The benchmark report: styles, legible numbers and fonts, the Pareto front, the targets table."""
 
-import os
 import re
-import shutil
-import tempfile
 from dataclasses import replace
 from html.parser import HTMLParser
 
@@ -196,39 +193,14 @@ def test_report_holds_the_targets_table_and_the_pareto_marks(report):
     assert not [c for c in cells if re.search(r"\d[eE][-+]?\d", c) or NEGATIVE_ZERO.search(c)]
 
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMEDRIVER = "/usr/bin/chromedriver"
-
-
-def test_report_tables_fit_1280_px_in_chromium(report):
+@pytest.mark.slow
+@pytest.mark.parametrize("width", [1280, 1920])
+def test_report_reads_well_in_chromium(report, page_reader, width):
     _, folder = report
-    if not (os.path.isfile(CHROMIUM) and os.path.isfile(CHROMEDRIVER)):
-        pytest.skip(f"browser test needs Debian's chromium and chromedriver ({CHROMIUM})")
-    webdriver = pytest.importorskip("selenium.webdriver", reason="needs selenium")
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
-        options.add_argument(flag)
-    profile = tempfile.mkdtemp(prefix="agvtrack-chromium-")
-    options.add_argument(f"--user-data-dir={profile}")
-    options.binary_location = CHROMIUM
-    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
-    try:
-        driver.set_window_size(1280, 900)
-        driver.get((folder / "report.html").as_uri())
-        images = driver.execute_script(
-            "return Array.from(document.images).map(i => [i.complete, i.naturalWidth])"
-        )
-        client = driver.execute_script("return document.documentElement.clientWidth")
-        scroll = driver.execute_script("return document.documentElement.scrollWidth")
-        tables = driver.execute_script(
-            "return Array.from(document.querySelectorAll('.table-wrap')).map("
-            "w => [w.scrollWidth, w.clientWidth])"
-        )
-    finally:
-        driver.quit()
-        shutil.rmtree(profile, ignore_errors=True)
-    assert len(images) == 4 and all(complete and width > 0 for complete, width in images)
-    assert scroll <= client
-    assert all(inner <= outer for inner, outer in tables), tables
+    page = page_reader(folder / "report.html", width, screenshot="benchmark")
+    assert len(page.images) == 4
+    assert all(loaded and natural > 0 for _, loaded, natural, *_ in page.images)
+    assert page.scroll_width <= page.client_width
+    assert page.small_html_text() == []
+    assert page.small_figure_text() == []
+    assert page.cut_tables() == []

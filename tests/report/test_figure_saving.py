@@ -13,7 +13,15 @@ import pytest
 from PIL import Image
 
 from agvtrack import workers
-from agvtrack.report.figures import new_figure, run_beside, save_figure
+from agvtrack.report.figures import (
+    SMALLEST_TEXT_KEY,
+    new_figure,
+    readable_log_ticks,
+    readable_number,
+    run_beside,
+    save_figure,
+    smallest_text_points,
+)
 
 
 def _pixels(data: bytes) -> np.ndarray:
@@ -116,3 +124,53 @@ def test_a_failing_foreground_stops_and_reaps_the_child(tmp_path) -> None:
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)  # already reaped: stopped, not left running or as a zombie
     assert not (tmp_path / "late").exists()
+
+
+def _smallest_recorded(path: Path) -> float:
+    with Image.open(path) as image:
+        image.load()
+        return float(image.text[SMALLEST_TEXT_KEY])
+
+
+@pytest.mark.parametrize("layout", ["constrained", None])
+def test_the_png_records_the_smallest_text_drawn_mathtext_scripts_included(tmp_path, layout):
+    from matplotlib.figure import Figure
+
+    fig = new_figure((5.0, 4.0), layout="constrained") if layout else Figure((5.0, 4.0))
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, 1], label="line")
+    ax.set_ylabel("speed [m/s]", fontsize=11)
+    ax.tick_params(labelsize=10)
+    path = save_figure(fig, tmp_path / "plain.png")
+    assert _smallest_recorded(path) == pytest.approx(10.0)
+    ax.legend(fontsize=6.5)
+    assert _smallest_recorded(save_figure(fig, tmp_path / "legend.png")) == pytest.approx(6.5)
+    # an invisible or blank text is not drawn and does not count
+    fig.legends.clear()
+    ax.get_legend().set_visible(False)
+    ax.set_title(" ", fontsize=4)
+    assert _smallest_recorded(save_figure(fig, tmp_path / "hidden.png")) == pytest.approx(10.0)
+    # a 10 pt "$E_R$" draws its R at 7 pt
+    ax.set_xlabel("$E_R$ [V]", fontsize=10)
+    assert smallest_text_points(fig) == pytest.approx(7.0)
+
+
+def test_log_ticks_are_plain_numbers_or_short_powers_of_ten():
+    assert [readable_number(v) for v in (1e-6, 3e-7, 0.05, 20.0, 1e5, 2.5e6, 0.0, -1e-6)] == [
+        "1e-6",
+        "3e-7",
+        "0.05",
+        "20",
+        "1e+5",
+        "2.5e+6",
+        "0",
+        "-1e-6",
+    ]
+    fig = new_figure((5.0, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    ax.semilogy([0, 1, 2], [1e-9, 1e-4, 10.0])
+    readable_log_ticks(ax)
+    fig.canvas.draw()
+    labels = [t.get_text() for t in ax.get_yticklabels() if t.get_text()]
+    assert labels and not [text for text in labels if "$" in text or "10^" in text], labels
+    assert smallest_text_points(fig) >= 10.0  # no 7 pt mathtext exponent

@@ -1,14 +1,13 @@
 """The HTML report of ``agvtrack reproduce``: its contents, and how it reads in a real browser.
 
-The browser half drives Debian's headless Chromium with selenium; it is skipped with a message
-where Chromium, chromedriver or selenium is missing.
+The browser half drives Debian's headless Chromium with selenium at 1280 and 1920 px (the
+``browser`` fixture of conftest.py); it is skipped with a message where Chromium, chromedriver or
+selenium is missing.
 """
 
 from __future__ import annotations
 
 import re
-import shutil
-import tempfile
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -17,7 +16,7 @@ import pytest
 
 from agvtrack import workers
 from agvtrack.experiments.paper import CONTROLLERS, METRIC_KEYS, ExperimentConfig, run_experiment
-from agvtrack.report.html import png_size
+from agvtrack.report.html import parse_number, png_size
 from agvtrack.report.reproduce import METRIC_COLUMNS, write_outputs
 
 # slow: one end-to-end agvtrack reproduce run and its report
@@ -33,8 +32,6 @@ TINY = {
     "closed_loop": {"iterations": 1, "max_nfev": 2},
     "online": {"undertrained_epochs": 1},
 }
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMEDRIVER = Path("/usr/bin/chromedriver")
 
 
 class _Tables(HTMLParser):
@@ -100,7 +97,7 @@ def test_metric_table_has_units_and_positions_in_cm(report) -> None:
     for name in COMPARED:
         run = result.results[name]
         rms = np.sqrt(np.trapezoid(run.position_error[0] ** 2, run.t) / (run.t[-1] - run.t[0]))
-        assert float(rows[name][column]) == pytest.approx(100 * rms, rel=1e-3), name
+        assert parse_number(rows[name][column]) == pytest.approx(100 * rms, rel=1e-3), name
 
 
 def test_online_and_closed_loop_summaries_are_tables_not_json(report) -> None:
@@ -112,12 +109,14 @@ def test_online_and_closed_loop_summaries_are_tables_not_json(report) -> None:
     summary = result.metrics["online"]
     assert online["caption"].endswith(f"{summary['updates']} updates")
     heading = next(r for r in online["rows"] if r[0] == "heading")
-    assert float(heading[1]) == pytest.approx(100 * summary["heading"]["accepted_fraction"])
-    assert float(heading[4]) == pytest.approx(summary["heading"]["window_mse_last"], rel=1e-3)
+    assert parse_number(heading[1]) == pytest.approx(100 * summary["heading"]["accepted_fraction"])
+    assert parse_number(heading[4]) == pytest.approx(
+        summary["heading"]["window_mse_last"], rel=1e-3
+    )
     closed = next(t for t in tables if t["header"][0] == "closed-loop LM")
     values = {row[0]: row[1] for row in closed["rows"]}
     assert int(values["LM iterations"]) == result.closed_loop["iterations"]
-    assert float(values["cost ½‖r‖², last"]) == pytest.approx(
+    assert parse_number(values["cost ½‖r‖², last"]) == pytest.approx(
         result.closed_loop["cost"][-1], rel=1e-3
     )
 
@@ -140,64 +139,22 @@ def test_figures_drawn_in_a_second_process_are_the_serial_ones(report, tmp_path,
         assert (folder / name).read_bytes() == (tmp_path / name).read_bytes(), name
 
 
-def _browser_or_skip():
-    if not (CHROMIUM.is_file() and CHROMEDRIVER.is_file()):
-        pytest.skip(f"browser test needs Debian's chromium and chromedriver ({CHROMIUM})")
-    webdriver = pytest.importorskip(
-        "selenium.webdriver", reason="browser test needs selenium (pip install selenium)"
-    )
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    for flag in (
-        "--headless=new",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-dev-shm-usage",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--no-first-run",
-        "--window-size=1280,900",
-    ):
-        options.add_argument(flag)
-    profile = tempfile.mkdtemp(prefix="agvtrack-chromium-")
-    options.add_argument(f"--user-data-dir={profile}")
-    options.binary_location = str(CHROMIUM)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
-    return driver, profile
-
-
-def test_report_reads_well_in_chromium_at_1280_px(report) -> None:
+@pytest.mark.parametrize("width", [1280, 1920])
+def test_report_reads_well_in_chromium(report, page_reader, width) -> None:
     _, folder = report
-    driver, profile = _browser_or_skip()
-    try:
-        driver.set_window_size(1280, 900)
-        driver.get((folder / "report.html").as_uri())
-        driver.execute_script("window.scrollTo(0, document.body.scrollHeight)")
-        images = driver.execute_script(
-            "return Array.from(document.images).map(i => [i.getAttribute('src'), i.complete, "
-            "i.naturalWidth])"
-        )
-        severe = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
-        client = driver.execute_script("return document.documentElement.clientWidth")
-        scroll = driver.execute_script("return document.documentElement.scrollWidth")
-        tables = driver.execute_script(
-            "return Array.from(document.querySelectorAll('.table-wrap')).map("
-            "w => [w.scrollWidth, w.clientWidth])"
-        )
-    finally:
-        driver.quit()
-        shutil.rmtree(profile, ignore_errors=True)
-    assert severe == [], severe
-    assert len(images) >= 17
-    broken = [src for src, complete, width in images if not (complete and width > 0)]
+    page = page_reader(folder / "report.html", width, screenshot="reproduce")
+    assert page.severe_console == [], page.severe_console
+    assert len(page.images) >= 17
+    broken = [src for src, loaded, natural, *_ in page.images if not (loaded and natural > 0)]
     assert broken == []
-    assert 1200 <= client <= 1280
-    assert scroll <= client, f"horizontal scroll: {scroll} px of content in {client} px"
-    # no table needs its own scroll bar either
-    assert all(inner <= outer for inner, outer in tables), tables
+    assert width - 80 <= page.client_width <= width
+    assert page.scroll_width <= page.client_width, "horizontal scroll of the whole page"
+    # no text below 9 px, in the HTML and inside the figures as the page shows them
+    assert page.small_html_text() == []
+    assert page.small_figure_text() == []
+    # no table cut, and none needs its own scroll bar either
+    assert page.cut_tables() == []
+    assert all(width <= client + 0.5 for width, client, *_ in page.tables), page.tables
 
 
 def test_table_cells_of_numbers_and_intervals_align_as_numbers_and_prose_as_text():
@@ -208,3 +165,47 @@ def test_table_cells_of_numbers_and_intervals_align_as_numbers_and_prose_as_text
         assert _cell_html(numeric) == f"<td>{numeric}</td>", numeric
     for text in ("pure_pursuit_pos", "a longer sentence here", "12 ± three hundred"):
         assert _cell_html(text).startswith("<td class='text'>"), text
+
+
+def test_numbers_read_as_written_by_hand_and_parse_back():
+    from agvtrack.report.html import _cell_html, format_number
+
+    cases = {
+        11.94: "11.94",
+        0.02012: "0.02012",
+        1.903e-13: "1.903 × 10⁻¹³",
+        47331.2: "47331",
+        2.5e7: "2.500 × 10⁷",
+        -0.0: "0",
+        -3.2e-9: "-3.200 × 10⁻⁹",
+    }
+    for value, text in cases.items():
+        assert format_number(value) == text, value
+        assert parse_number(text) == pytest.approx(value, rel=1e-3, abs=0), text
+    assert "e" not in "".join(format_number(v) for v in np.geomspace(1e-15, 1e15, 61))
+    assert _cell_html(format_number(1.903e-13)) == "<td>1.903 × 10⁻¹³</td>"  # aligned as a number
+    assert _cell_html("0.5", strong=True) == "<td><strong>0.5</strong></td>"
+    with pytest.raises(ValueError):
+        parse_number("about 3")
+
+
+def test_relative_changes_never_read_minus_zero():
+    from agvtrack.report.reproduce import relative_change
+
+    assert relative_change(1.0000001, 1.0) == "0.00 %"
+    assert relative_change(0.9999999, 1.0) == "0.00 %"
+    assert relative_change(0.99, 1.0) == "-1.00 %"
+    assert relative_change(1.0125, 1.0) == "+1.25 %"
+
+
+def test_the_configuration_is_a_table_with_units_from_the_field_descriptions():
+    from agvtrack.report.reproduce import config_rows
+
+    rows = {row[0]: row[1:] for row in config_rows(ExperimentConfig.model_validate(TINY))}
+    assert rows["duration"] == ["3", "s", "circle run (paper: 40)"]
+    assert rows["data.duration"][:2] == ["3", "s"]
+    assert rows["voltage_limit"][:2] == ["24", "V"]
+    assert rows["data.offset_scale"][0] == "0.1, 0.1, 0.3"
+    assert rows["closed_loop.duration"][0] == "none"
+    assert rows["closed_loop.enabled"][0] == "yes"
+    assert set(rows) >= {"seed", "training.max_fail", "online.window", "closed_loop.max_nfev"}

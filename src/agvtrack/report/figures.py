@@ -24,7 +24,7 @@ import math
 import re
 import sys
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -100,23 +100,28 @@ _SCRIPTED_MATH = re.compile(r"\$[^$]*[\^_][^$]*\$")
 def smallest_text_points(fig: Figure) -> float | None:
     """Size [pt] of the smallest text ``fig`` draws, or ``None`` when it draws none.
 
-    Every visible, non-blank :class:`~matplotlib.text.Text` of a visible axes counts (tick
+    Every non-blank :class:`~matplotlib.text.Text` under no invisible artist counts (tick
     labels, legend entries, titles, annotations); text with mathtext sub- or superscripts counts
     at the size those are drawn (:data:`_SCRIPT_SHRINK` of its own). Draw the figure first so
     that tick labels are those shown.
     """
     sizes = []
-    for text in fig.findobj(Text):
-        axes = text.axes
-        if not text.get_visible() or not text.get_text().strip():
-            continue
-        if axes is not None and not axes.get_visible():
-            continue
+    for text in _drawn_texts(fig):
         size = float(text.get_fontsize())
         if _SCRIPTED_MATH.search(text.get_text()):
             size *= _SCRIPT_SHRINK
         sizes.append(size)
     return min(sizes) if sizes else None
+
+
+def _drawn_texts(artist: Any) -> Iterator[Text]:
+    """The non-blank texts of ``artist`` and its children, none under an invisible artist."""
+    if not artist.get_visible():
+        return
+    if isinstance(artist, Text) and artist.get_text().strip():
+        yield artist
+    for child in artist.get_children():
+        yield from _drawn_texts(child)
 
 
 def _png_metadata(fig: Figure) -> dict[str, str]:

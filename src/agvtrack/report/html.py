@@ -99,6 +99,23 @@ def format_number(value: object, digits: int = 4) -> str:
     return f"{mantissa} × 10{str(int(exponent)).translate(_SUPERSCRIPT)}"
 
 
+def parse_number(text: str) -> float:
+    """The number :func:`format_number` wrote (``"1.903 × 10⁻¹³"``, ``"11.94"``, ``"0"``).
+
+    Raises
+    ------
+    ValueError
+        If ``text`` is not such a number.
+    """
+    mantissa, times, power = str(text).partition(" × 10")
+    if not times:
+        return float(mantissa)
+    digits = power.translate(
+        {ord(c): d for c, d in zip("⁰¹²³⁴⁵⁶⁷⁸⁹⁻⁺", "0123456789-+", strict=True)}
+    )
+    return float(f"{mantissa}e{int(digits)}")
+
+
 #: A table cell written as a number, or as "mean ± half-width": aligned as a number.
 _NUMERIC_CELL = re.compile(
     r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+| × 10[⁻⁺]?[⁰¹²³⁴⁵⁶⁷⁸⁹]+)?"

@@ -11,7 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from agvtrack.cli import app
-from agvtrack.nn import MLP
+from agvtrack.nn import MLP, STOP_REASONS
+from agvtrack.nn.record import stop_sentence
 
 runner = CliRunner()
 
@@ -49,7 +50,12 @@ def test_train_writes_network_record_figures_and_a_true_summary(tmp_path: Path) 
     np.testing.assert_array_equal(net.input_chain.steps[-1].xmin, x.min(axis=0))
     # the summary line and the per-split numbers are those of the saved network
     assert f"best epoch {rec['best_epoch']}" in result.output
-    assert rec["stop"] in result.output
+    # MATLAB's stop string stays in the record and the summary; the output says it in words
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop"] == rec["stop"] in STOP_REASONS.values()
+    sentence = stop_sentence(rec["stop"], rec["parameters"])
+    assert sentence.startswith("Stopped") and summary["stop_message"] == sentence
+    assert sentence in " ".join(result.output.split())
     for split, key in (("training", "train_ind"), ("validation", "val_ind"), ("test", "test_ind")):
         idx = np.asarray(rec[key])
         err = y[idx] - net(x[idx])[:, 0]
@@ -160,3 +166,32 @@ def test_quoted_names_after_a_space_are_read_as_quoted_fields(tmp_path: Path) ->
     net = MLP.load(out / "network.json")
     np.testing.assert_array_equal(net.input_chain.steps[-1].xmin, x.min(axis=0))
     np.testing.assert_array_equal(net.output_chain.steps[-1].xmax, [y.max()])
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _readme_command(program: str) -> list[str]:
+    """The README's ``agvtrack PROGRAM ...`` line, split as a shell would."""
+    import shlex
+
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    line = next(line for line in lines if line.startswith(f"agvtrack {program} "))
+    return shlex.split(line)[1:]
+
+
+@pytest.mark.slow
+def test_the_readme_train_example_runs_as_written(tmp_path: Path, monkeypatch) -> None:
+    args = _readme_command("train")
+    data = Path(args[args.index("--data") + 1])
+    assert not data.is_absolute() and (ROOT / data).is_file()  # the project ships it
+    out = args.index("--out") + 1
+    args[out] = str(tmp_path / "net")  # only where the run goes changes
+    monkeypatch.chdir(ROOT)
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "net" / "summary.json").read_text())
+    assert summary["inputs"] == ["x1", "x2", "x3"] and summary["layer_sizes"] == [3, 7, 1]
+    assert summary["splits"]["test"]["R"] > 0.99  # y is a smooth function of x1, x2, x3
+    for name in ("performance", "training_state", "regression", "error_histogram"):
+        assert (tmp_path / "net" / f"{name}.png").is_file()

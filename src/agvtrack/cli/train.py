@@ -3,6 +3,9 @@
 The run folder receives ``network.json`` (:meth:`agvtrack.nn.MLP.save`), ``record.json`` (the
 :class:`~agvtrack.nn.TrainingRecord`), ``summary.json`` and the four training figures of
 :func:`agvtrack.report.training_plots.save_training_figures`.
+
+``examples/data.csv`` is a small data set to try it on (the README's example): 200 samples of
+``y = sin(x1) + 0.5·x2·x3`` for ``x1, x2, x3`` uniform in [-1, 1].
 """
 
 from __future__ import annotations
@@ -271,6 +274,7 @@ def train_command(
             "epochs": record.num_epochs,
             "best_epoch": record.best_epoch,
             "stop": record.stop,
+            "stop_message": record.stop_message,
             "stop_detail": record.stop_detail,
             "performance_units": record.performance_units,
             "splits": splits,
@@ -279,8 +283,8 @@ def train_command(
 
     arch = "-".join(str(s) for s in trained.layer_sizes)
     stdout.print(
-        f"[bold]{algorithm}[/] {arch} ({', '.join(trained.transfer)}): {record.stop} "
-        f"after {record.num_epochs} epochs; best epoch {record.best_epoch}"
+        f"[bold]{algorithm}[/] {arch} ({', '.join(trained.transfer)}): "
+        f"{record.num_epochs} epochs, best epoch {record.best_epoch}. {record.stop_message}"
     )
     for name, stats in splits.items():
         stdout.print(

@@ -66,6 +66,9 @@ def test_stage_two_options_start_from_a_weights_file_and_are_recorded(tmp_path: 
     )
     assert closed["runs"] == 12  # 6 references × 2 runs
     assert json.loads((out / "training.json").read_text())["kind"] == "tracker_training"
+    # the training figures, as train writes them: stage 2's here (stage 1 did not train)
+    assert (out / "closed_loop_lm.png").read_bytes()[:4] == b"\x89PNG"
+    assert not list(out.glob("imitation_*.png"))
 
 
 class _Captured(Exception):

@@ -189,3 +189,77 @@ def test_performance_curves_that_coincide_stay_distinguishable(trained) -> None:
     ax = plot_performance(rec).axes[0]
     styles = [_line(ax, label).get_linestyle() for label in ("Train", "Validation", "Test")]
     assert len(set(styles)) == 3, styles
+
+
+def test_a_few_outliers_do_not_put_every_error_in_one_bar() -> None:
+    rng = np.random.default_rng(4)
+    t = rng.normal(size=2000)
+    y = t + 0.01 * rng.normal(size=2000)
+    y[:3] += np.array([2.0, -1.5, 3.0])  # three errors 100-300 times the others
+    fig = plot_error_histogram({"Training": (t, y)}, bins=20, unit="V")
+    ax = fig.axes[0]
+    heights = np.array([p.get_height() for p in ax.patches])
+    assert heights.sum() == 2000  # every error counted, the outliers in the end bins
+    assert np.count_nonzero(heights) >= 8 and heights.max() < 0.5 * 2000
+    # the bins span the central 99 %: the 1 % beyond (20 errors, the 3 outliers among them)
+    # are counted in the end bins, and the axis says so
+    assert "the 20 errors beyond" in ax.get_xlabel() and "[V]" in ax.get_xlabel()
+    assert ax.get_title() == "Error Histogram with 20 Bins"
+    # the legend is the figure's, below the axes, not over the bars
+    assert ax.get_legend() is None and len(fig.legends) == 1
+
+
+def test_units_reach_every_axis_and_legends_sit_off_the_data(trained) -> None:
+    net, rec, x, y = trained
+    splits = {"Training": (y[rec.train_ind], net(x[rec.train_ind])[:, 0])}
+    perf = plot_performance(rec, unit="V")
+    assert perf.axes[0].get_ylabel().endswith("[V²]")
+    assert perf.axes[0].get_legend() is None and len(perf.legends) == 1
+    regression = plot_regression(splits, unit="V")
+    ax = regression.axes[0]
+    assert ax.get_xlabel() == "Target [V]" and ax.get_ylabel().startswith("Output [V] ≈")
+    assert ax.get_legend() is None and len(regression.legends) == 1
+    assert "e-0" not in ax.get_ylabel()  # 6.6e-5, not 6.6e-05
+    state = plot_training_state(rec)
+    assert all(a.get_ylabel() for a in state.axes)
+
+
+def test_closed_loop_history_rings_the_best_validation_iteration() -> None:
+    from agvtrack.report.training_plots import plot_closed_loop_history
+
+    history = [
+        {"iteration": 0, "cost": None, "validation_cost": 3.0},
+        {"iteration": 1, "cost": 2.0, "validation_cost": 1.5},
+        {"iteration": 2, "cost": 1.0, "validation_cost": 2.5},
+    ]
+    fig = plot_closed_loop_history(history)
+    ax = fig.axes[0]
+    best = _line(ax, "best validation (iteration 1)")
+    assert list(best.get_xdata()) == [1.0] and list(best.get_ydata()) == [1.5]
+    np.testing.assert_array_equal(_line(ax, "validation cost").get_ydata(), [3.0, 1.5, 2.5])
+
+
+def test_tracker_training_figures_are_those_train_writes(trained, tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from agvtrack.report.run_folders import save_tracker_training_figures
+
+    net, rec, x, y = trained
+    history = [
+        {"iteration": 0, "cost": None, "validation_cost": 3.0},
+        {"iteration": 1, "cost": 2.0, "validation_cost": 1.5},
+    ]
+    result = SimpleNamespace(imitation_fit=(net, rec, x, y), closed_loop={"history": history})
+    written = save_tracker_training_figures(result, tmp_path)
+    names = [p.name for p in written]
+    assert names == [
+        "imitation_performance.png",
+        "imitation_training_state.png",
+        "imitation_regression.png",
+        "imitation_error_histogram.png",
+        "closed_loop_lm.png",
+    ]
+    assert all(p.read_bytes()[:8] == PNG_MAGIC for p in written)
+    # stage 1 from a weights file, stage 2 skipped: nothing to draw
+    skipped = SimpleNamespace(imitation_fit=None, closed_loop={"history": history[:1]})
+    assert save_tracker_training_figures(skipped, tmp_path / "none") == []

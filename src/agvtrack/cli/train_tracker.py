@@ -1,4 +1,10 @@
-"""``agvtrack train-tracker``: retrain the neural tracker (imitation, then closed-loop LM)."""
+"""``agvtrack train-tracker``: retrain the neural tracker (imitation, then closed-loop LM).
+
+The run folder receives ``nn_tracker.json`` (the weights), ``training.json`` (settings and what
+each stage did) and the training figures of
+:func:`agvtrack.report.run_folders.save_tracker_training_figures`: stage 1's four, as
+``agvtrack train`` writes them, and stage 2's costs per iteration.
+"""
 
 from __future__ import annotations
 
@@ -54,7 +60,8 @@ def parse_gain_factors(items: list[str], option: str = "--teacher-gain") -> dict
 @friendly_errors
 def train_tracker_command(
     out: Annotated[
-        Path, typer.Option(help="Output folder (nn_tracker.json, training.json).")
+        Path,
+        typer.Option(help="Output folder (nn_tracker.json, training.json, training figures)."),
     ] = Path("runs/tracker"),
     config: Annotated[
         Path | None,
@@ -103,7 +110,7 @@ def train_tracker_command(
     ] = None,
     force: Force = False,
 ) -> None:
-    """Train the nn_tracker's feedback network on the training suite and write its weights.
+    """Train the nn_tracker's feedback network on the training suite; write its weights and figures.
 
     The settings are the defaults (or --quick's), then the --config file's \\[tracker] table,
     then the options given on the command line.
@@ -130,6 +137,9 @@ def train_tracker_command(
         )
         save_weights(folder / "nn_tracker.json", result, command)
         write_json(folder / "training.json", result.provenance(command), kind="tracker_training")
+        from agvtrack.report.run_folders import save_tracker_training_figures  # matplotlib
+
+        save_tracker_training_figures(result, folder)
     stdout.print(f"tracker weights written to {out / 'nn_tracker.json'}", highlight=False)
 
 

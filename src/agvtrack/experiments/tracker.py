@@ -319,6 +319,9 @@ class TrackerTrainingResult:
     imitation: dict[str, Any]
     closed_loop: dict[str, Any]
     timings: dict[str, float] = field(default_factory=dict)
+    #: stage 1's network, training record, inputs and targets (for its training figures);
+    #: ``None`` when stage 1 started from a weights file
+    imitation_fit: tuple[MLP, Any, np.ndarray, np.ndarray] | None = None
 
     def provenance(self, command: str) -> dict[str, Any]:
         """Command, seed, date and stage statistics, for the weights file."""
@@ -592,20 +595,21 @@ def train_tracker(
     timings: dict[str, float] = {}
     with threadpool_limits(limits=1):
         with stage("stage 1: imitation", disable=not progress):
-            trained, imitation = _imitation_stage(settings, say, timings)
+            trained, imitation, fit = _imitation_stage(settings, say, timings)
         with stage("stage 2: closed-loop tuning", disable=not progress):
             final, closed = _closed_loop_stage(trained, settings, say, timings)
-    return TrackerTrainingResult(final, settings, imitation, closed, timings)
+    return TrackerTrainingResult(final, settings, imitation, closed, timings, fit)
 
 
 def _imitation_stage(
     settings: TrackerTrainingSettings,
     say: Callable[[str], None],
     timings: dict[str, float],
-) -> tuple[MLP, dict[str, Any]]:
+) -> tuple[MLP, dict[str, Any], tuple[MLP, Any, np.ndarray, np.ndarray] | None]:
     """Stage 1: the network trained on the teacher's recorded voltages, or the start weights.
 
-    Returns the network and the stage's record; adds its timings to ``timings``.
+    Returns the network, the stage's record and (network, training record, X, Y) when it
+    trained one; adds its timings to ``timings``.
     """
     from agvtrack.nn.options import Division, Stop
     from agvtrack.nn.train import train
@@ -636,8 +640,8 @@ def _imitation_stage(
             "mse_normalized": float(trained.performance(X, Y)),
         }
         say(
-            f"stage 1: {record.stop} after {record.num_epochs} epochs, "
-            f"MSE {imitation['mse_normalized']:.3g} (output units of {OUTPUT_SCALE:g} V)"
+            f"stage 1: {record.num_epochs} epochs, MSE {imitation['mse_normalized']:.3g} "
+            f"(output units of {OUTPUT_SCALE:g} V). {record.stop_message}"
         )
     else:
         from agvtrack.control.nn_tracker import load_weights
@@ -645,7 +649,8 @@ def _imitation_stage(
         trained, origin = load_weights(settings.start_weights)
         imitation = {"start_weights": settings.start_weights, "provenance": origin}
         say(f"stage 1: skipped, weights of {settings.start_weights}")
-    return trained, imitation
+        return trained, imitation, None
+    return trained, imitation, (trained, record, X, Y)
 
 
 def _closed_loop_stage(

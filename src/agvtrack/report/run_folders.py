@@ -18,6 +18,7 @@ from agvtrack.io import write_json
 __all__ = [
     "SUMMARY_COLUMNS",
     "metrics_to_json",
+    "save_tracker_training_figures",
     "training_split_summary",
     "write_robustness_run",
     "write_simulation_run",
@@ -85,6 +86,37 @@ def write_training_run(
     write_json(folder / "timings.json", {"epoch_time": epoch_time}, kind="timings")
     write_json(folder / "summary.json", summary, kind="training_summary")
     save_training_figures(net, record, X, Y, folder)
+
+
+def save_tracker_training_figures(result: Any, folder: Path) -> list[Path]:
+    """The training figures of ``train-tracker``, into ``folder``.
+
+    Stage 1's four figures as ``train`` writes them (``imitation_performance.png``,
+    ``imitation_training_state.png``, ``imitation_regression.png``,
+    ``imitation_error_histogram.png``: targets in units of the network's output scale) when
+    stage 1 trained the network, and ``closed_loop_lm.png`` (stage 2's costs per iteration)
+    when stage 2 ran.
+
+    Parameters
+    ----------
+    result : agvtrack.experiments.tracker.TrackerTrainingResult
+    folder : Path
+    """
+    from agvtrack.control.nn_tracker import OUTPUT_SCALE
+    from agvtrack.report.figures import save_figure
+    from agvtrack.report.training_plots import plot_closed_loop_history, save_training_figures
+
+    written: list[Path] = []
+    if result.imitation_fit is not None:
+        net, record, X, Y = result.imitation_fit
+        unit = f"{OUTPUT_SCALE:g} V"
+        written += save_training_figures(net, record, X, Y, folder, "imitation_", unit=unit)
+    history = result.closed_loop.get("history", [])
+    if len(history) > 1:
+        written.append(
+            save_figure(plot_closed_loop_history(history), folder / "closed_loop_lm.png")
+        )
+    return written
 
 
 def write_robustness_run(

@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 __all__ = [
     "SPLIT_COLORS",
     "TRAINING_FIGURES",
+    "plot_closed_loop_history",
     "plot_error_histogram",
     "plot_performance",
     "plot_regression",
@@ -147,7 +148,9 @@ def _mse_unit(record: TrainingRecord, unit: str) -> str:
     """The MSE axis' unit: ``[V²]`` for targets in V, else what the record's MSE is on."""
     if record.performance_units != "original":
         return "[on normalised targets]"
-    return f"[{unit}²]" if unit else "[target units²]"
+    if not unit:
+        return "[target units²]"
+    return f"[({unit})²]" if " " in unit else f"[{unit}²]"
 
 
 def plot_training_state(record: TrainingRecord) -> Figure:
@@ -398,6 +401,55 @@ def plot_error_histogram(splits: Splits, bins: int = 20, unit: str = "") -> Figu
     ax.grid(True, axis="y", alpha=0.25)
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))  # off the bars
+    return fig
+
+
+def plot_closed_loop_history(history: list[Mapping[str, Any]]) -> Figure:
+    """Stage 2 of ``train-tracker``: the LM cost and the validation cost per iteration.
+
+    Parameters
+    ----------
+    history : list of dict
+        One entry per iteration (``iteration``; ``cost``, the training objective ``½‖r‖²`` of
+        the weighted residuals, ``None`` before the first step; ``validation_cost``, the
+        validation metric), as in the stage's record.
+
+    Returns
+    -------
+    Figure
+        One log axes, the two costs (dimensionless) against the iteration, the best validation
+        iteration ringed.
+    """
+    iterations = np.array([h["iteration"] for h in history], dtype=float)
+    cost = np.array([np.nan if h["cost"] is None else h["cost"] for h in history], dtype=float)
+    validation = np.array([h["validation_cost"] for h in history], dtype=float)
+    fig = new_figure((7.0, 4.6), layout="constrained")
+    ax = fig.subplots()
+    if _finite_any(cost):
+        ax.plot(iterations, cost, "o-", color=SPLIT_COLORS["Training"], label="training cost ½‖r‖²")
+    ax.plot(
+        iterations, validation, "s--", color=SPLIT_COLORS["Validation"], label="validation cost"
+    )
+    best = int(np.nanargmin(validation))
+    ax.plot(
+        [iterations[best]],
+        [validation[best]],
+        "o",
+        markersize=12,
+        markerfacecolor="none",
+        markeredgecolor="black",
+        label=f"best validation (iteration {int(iterations[best])})",
+    )
+    if np.nanmin(np.concatenate([cost[np.isfinite(cost)], validation])) > 0:
+        ax.set_yscale("log")
+        readable_log_ticks(ax)
+    ax.set_xlabel("LM iteration")
+    ax.set_ylabel("cost (weighted residuals, dimensionless)")
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.set_title("Stage 2: LM on the closed-loop residuals")
+    ax.grid(True, which="major", alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))
     return fig
 
 

@@ -204,3 +204,50 @@ def test_report_reads_well_in_chromium(report, page_reader, width):
     assert page.small_html_text() == []
     assert page.small_figure_text() == []
     assert page.cut_tables() == []
+
+
+def test_report_says_its_targets_in_words_and_marks_each_columns_best(report):
+    board, folder = report
+    html = (folder / "report.html").read_text()
+    for key in board["targets"]:
+        assert key not in html, key  # no raw identifier such as never_diverges: holds
+    assert "MISSED" not in re.sub(r"<td[^>]*>MISSED</td>", "", html)  # a status cell only
+    parser = _Tables()
+    parser.feed(html)
+    headline = next(t for t in parser.tables if t["caption"].startswith("Headline targets"))
+    assert headline["rows"][0] == ["target", "measured", "status"]
+    assert len(headline["rows"]) == 1 + len(board["targets"])
+    assert all(row[0].startswith(board["headline"]) for row in headline["rows"][1:])
+    assert "--quick" not in html  # a full run has no --quick note
+    # the best (lowest) mean of each column is bold: check position RMSE of every scenario
+    for name, entry in board["scenarios"].items():
+        means = {label: v["position_rmse"]["mean"] for label, v in entry["metrics"].items()}
+        best = min(means, key=means.__getitem__)
+        table = html.split(f"<caption>{name}</caption>")[1].split("</table>")[0]
+        row = next(r for r in table.split("<tr>") if r.startswith(f"<td>{best}</td>"))
+        assert row.split("</td>")[1].startswith("<td><strong>"), row
+        bold_rows = [r for r in table.split("<tr>")[2:] if "<td><strong>" in r.split("</td>")[1]]
+        assert len(bold_rows) == 1
+
+
+def test_a_quick_run_says_it_is_not_held_to_the_targets(tmp_path):
+    result = _synthetic_result()
+    result.info["quick"] = True
+    write_benchmark_report(tmp_path, result, leaderboard(result))
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("a --quick run") == 2 and "not held to the targets" in html
+
+
+def test_path_panels_have_axes_with_units():
+    from agvtrack.report.benchmark import plot_error_bands, plot_paths
+
+    result = _synthetic_result()
+    for fig in (plot_paths(result), plot_error_bands(result)):
+        for ax in fig.axes:
+            assert re.search(r"\[\w+\]$", ax.get_xlabel()) and re.search(
+                r"\[\w+\]$", ax.get_ylabel()
+            )
+    paths = plot_paths(result)
+    labels = [t.get_text() for legend in paths.legends for t in legend.get_texts()]
+    # the synthetic paths all coincide: every controller after the first says so
+    assert labels[1] == "pid" and all(label.endswith("(= pid)") for label in labels[2:])

@@ -9,10 +9,12 @@ from matplotlib.figure import Figure
 from agvtrack.control.fopid import FOPIDController
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.report.figures import (
+    LIMIT_STYLE,
     coincidence_labels,
     plot_errors,
     plot_path,
     plot_position_error,
+    plot_voltages,
     settling_end,
     zoom_window,
 )
@@ -116,3 +118,25 @@ def test_position_error_is_in_cm(runs) -> None:
     assert ax.get_ylabel() == "position error [cm]"
     line = next(ln for ln in _data_lines(ax) if ln.get_label() == "kanayama")
     np.testing.assert_allclose(line.get_ydata(), 100 * runs["kanayama"].position_error[0])
+
+
+def test_voltage_plots_draw_the_runs_voltage_limit(runs) -> None:
+    fig = plot_voltages(runs)
+    for ax in fig.axes:
+        limits = sorted(
+            float(line.get_ydata()[0])
+            for line in ax.get_lines()
+            if line.get_color() == LIMIT_STYLE["color"]
+        )
+        assert limits == [-24.0, 24.0], ax.get_ylabel()
+        assert "[V]" in ax.get_ylabel() and "$" not in ax.get_ylabel()
+    labels = [text.get_text() for legend in fig.legends for text in legend.get_texts()]
+    assert "±24 V limit" in labels
+    # an explicit limit wins over the runs' own
+    explicit = plot_voltages(runs, voltage_limit=12.0).axes[0]
+    drawn = {
+        abs(float(ln.get_ydata()[0]))
+        for ln in explicit.get_lines()
+        if ln.get_color() == LIMIT_STYLE["color"]
+    }
+    assert drawn == {12.0}

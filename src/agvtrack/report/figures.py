@@ -432,8 +432,7 @@ def _time_figure(
             for index, (name, values) in enumerate(curves.items()):
                 ax.plot(t, values, label=labels[name], **line_style(index, len(curves), shown))
             ax.grid(True, alpha=0.3)
-            if col == 0:
-                ax.set_ylabel(ylabel)
+            ax.set_ylabel(ylabel)  # the zoom column too: every axis says its unit
             if titles is not None and row < len(titles):
                 ax.set_title(titles[row] + (" (zoom)" if col == 1 else ""), fontsize="medium")
         if zoom is not None:

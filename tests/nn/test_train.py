@@ -189,6 +189,9 @@ def test_validation_stop_returns_best_validation_network(overfit):
     x, y = overfit
     net, rec = train(MLP([3, 15, 1], seed=1), x, y, division=Division(seed=1))
     assert rec.stop == "Validation stop."
+    assert rec.stop_message == (
+        "Stopped: validation performance did not improve for 6 epochs in a row."
+    )
     assert rec.val_fail[-1] == 6
     assert rec.best_epoch == rec.num_epochs - 6
     assert rec.vperf[-1] > rec.best_vperf
@@ -589,3 +592,18 @@ def test_infinite_options_survive_the_json_round_trip(tmp_path, overfit):
     back = MLP.load(tmp_path / "n.json").training_record.parameters
     assert back == rec.parameters
     assert isinstance(back["time"], float) and isinstance(back["max_fail"], float)
+
+
+def test_every_matlab_stop_string_has_a_sentence_and_survives_a_record_without_settings():
+    from agvtrack.nn.record import STOP_REASONS, STOP_SENTENCES, stop_sentence
+
+    assert set(STOP_SENTENCES) == set(STOP_REASONS)
+    settings = {"epochs": 1000, "goal": 1e-5, "max_fail": 6.0, "min_grad": 1e-7, "mu_max": 1e10}
+    settings["time"] = 30.0
+    for key, matlab in STOP_REASONS.items():
+        with_numbers, without = stop_sentence(matlab, settings), stop_sentence(matlab)
+        assert with_numbers.startswith("Stopped") and with_numbers.endswith("."), key
+        assert without.startswith("Stopped") and "{" not in without and "(" not in without, key
+    assert stop_sentence("Performance goal met.", settings).endswith("goal (1e-5).")
+    assert stop_sentence("Maximum epoch reached.", settings).endswith("epochs (1000) was reached.")
+    assert stop_sentence("something else") == "something else"

@@ -23,15 +23,16 @@ STOP_REASONS = {
     "user": "User stop.",
 }
 #: What each stop means, as a sentence; ``{epochs}``, ``{goal}``, ``{max_fail}``, ``{min_grad}``,
-#: ``{mu_max}`` and ``{time}`` are the record's :attr:`TrainingRecord.parameters`.
+#: ``{mu_max}`` and ``{time}`` are the record's :attr:`TrainingRecord.parameters` (``1e-5``,
+#: not ``1e-05``).
 STOP_SENTENCES = {
-    "goal": "Stopped: the training error reached the performance goal ({goal:g}).",
+    "goal": "Stopped: the training error reached the performance goal ({goal}).",
     "epochs": "Stopped: the maximum number of epochs ({epochs}) was reached.",
-    "time": "Stopped: the time limit ({time:g} s) was reached.",
-    "min_grad": "Stopped: the gradient fell below its minimum ({min_grad:g}).",
-    "mu_max": "Stopped: the damping factor mu reached its maximum ({mu_max:g}).",
+    "time": "Stopped: the time limit ({time} s) was reached.",
+    "min_grad": "Stopped: the gradient fell below its minimum ({min_grad}).",
+    "mu_max": "Stopped: the damping factor mu reached its maximum ({mu_max}).",
     "validation": (
-        "Stopped: validation performance did not improve for {max_fail:g} epochs in a row."
+        "Stopped: validation performance did not improve for {max_fail} epochs in a row."
     ),
     "diverged": "Stopped: the training diverged.",
     "user": "Stopped on request.",
@@ -60,13 +61,22 @@ def stop_sentence(stop: str, parameters: dict[str, Any] | None = None) -> str:
         return stop
     template = STOP_SENTENCES[key]
     try:
-        return template.format(**(parameters or {}))
-    except (KeyError, ValueError, TypeError):  # a record without its settings
+        return template.format(**{k: _number(v) for k, v in (parameters or {}).items()})
+    except KeyError:  # a record without its settings
         return _NUMBER_IN_SENTENCE.sub("", template)
 
 
+def _number(value: Any) -> Any:
+    """A setting as a sentence writes it: ``6``, ``1000``, ``1e-5``, ``1e+10``, ``inf``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return value
+    if isinstance(value, float) and value.is_integer() and abs(value) < 1e6:
+        return str(int(value))
+    return re.sub(r"e([-+])0*(\d)", r"e\1\2", f"{value:g}")
+
+
 #: The number of a :data:`STOP_SENTENCES` template with the words that introduce it.
-_NUMBER_IN_SENTENCE = re.compile(r" (\(\{\w+:?g?\}( s)?\)|for \{max_fail:g\} epochs in a row)")
+_NUMBER_IN_SENTENCE = re.compile(r" (\(\{\w+\}( s)?\)|for \{max_fail\} epochs in a row)")
 
 
 COLUMNS = (

@@ -409,7 +409,7 @@ def _training_table(
     """The training summary; ``stop_settings`` (epochs, goal, max_fail) give the stop
     sentences their numbers."""
     from agvtrack.nn.record import stop_sentence
-    from agvtrack.report.html import Table
+    from agvtrack.report.html import Table, format_number
 
     rows = [
         [
@@ -430,16 +430,17 @@ def _training_table(
         "MSE train [V²]",
         "MSE val [V²]",
         "MSE test [V²]",
-        "MSE test, normalised targets",
-        "R train",
-        "R test",
+        "MSE test, normalised targets [–]",
+        "R train [–]",
+        "R test [–]",
         "epochs",
-        "stop",
+        "why training stopped",
     ]
     return Table(
         header,
         rows,
-        "Training MSE in V² (original target units); paper: 7.1133e-05 and 2.3545e-05, R = 1",
+        "Training MSE in V² (original target units); paper: "
+        f"{format_number(7.1133e-05, 5)} and {format_number(2.3545e-05, 5)}, R = 1",
     )
 
 

@@ -42,10 +42,13 @@ def test_every_default_controller_has_its_own_colour_or_its_baselines_drawn_apar
 NEGATIVE_ZERO = re.compile(r"[-−]0(\.0*)?(?![\d.])")
 
 
-def _synthetic_result(labels=DEFAULT_CONTROLLERS, seeds: int = 3) -> BenchmarkResult:
-    """Every default controller on two scenarios, metrics drawn at realistic scales."""
+def _synthetic_result(
+    labels=DEFAULT_CONTROLLERS, seeds: int = 3, scenarios: tuple[int, ...] = (0, 2)
+) -> BenchmarkResult:
+    """Every default controller on some evaluation scenarios (by index; default two), metrics
+    drawn at realistic scales."""
     rng = np.random.default_rng(7)
-    suite = (replace(EVALUATION_SUITE[0], seeds=seeds), replace(EVALUATION_SUITE[2], seeds=seeds))
+    suite = tuple(replace(EVALUATION_SUITE[k], seeds=seeds) for k in scenarios)
     scale = {
         "position_rmse": 0.02,
         "late_position_rmse": 0.002,
@@ -193,10 +196,20 @@ def test_report_holds_the_targets_table_and_the_pareto_marks(report):
     assert not [c for c in cells if re.search(r"\d[eE][-+]?\d", c) or NEGATIVE_ZERO.search(c)]
 
 
+@pytest.fixture(scope="module")
+def full_report(tmp_path_factory):
+    """The report of every default controller on the whole evaluation suite (17 scenarios:
+    the widest figures and the longest tables a benchmark run writes)."""
+    result = _synthetic_result(seeds=2, scenarios=tuple(range(len(EVALUATION_SUITE))))
+    folder = tmp_path_factory.mktemp("full_benchmark_report")
+    write_benchmark_report(folder, result, leaderboard(result))
+    return folder
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("width", [1280, 1920])
-def test_report_reads_well_in_chromium(report, page_reader, width):
-    _, folder = report
+def test_report_reads_well_in_chromium(full_report, page_reader, width):
+    folder = full_report
     page = page_reader(folder / "report.html", width, screenshot="benchmark")
     assert len(page.images) == 4
     assert all(loaded and natural > 0 for _, loaded, natural, *_ in page.images)

@@ -174,3 +174,30 @@ def test_log_ticks_are_plain_numbers_or_short_powers_of_ten():
     labels = [t.get_text() for t in ax.get_yticklabels() if t.get_text()]
     assert labels and not [text for text in labels if "$" in text or "10^" in text], labels
     assert smallest_text_points(fig) >= 10.0  # no 7 pt mathtext exponent
+
+
+def test_a_figure_too_fine_for_half_the_page_is_shown_across(tmp_path) -> None:
+    from agvtrack.report.html import Section, figure_text_px, shown_across, write_report
+
+    def saved(name: str, size: tuple[float, float], fontsize: float) -> Path:
+        fig = new_figure(size, layout="constrained")
+        ax = fig.add_subplot()
+        ax.plot([0, 1], [0, 1])
+        ax.tick_params(labelsize=fontsize)
+        ax.set_xlabel("x [m]", fontsize=fontsize)
+        ax.set_ylabel("y [m]", fontsize=fontsize)
+        return save_figure(fig, tmp_path / name, dpi=100)
+
+    small = saved("small.png", (5.0, 4.0), 10.0)  # 500 px: shown whole two per row
+    tall = saved("tall.png", (14.0, 12.0), 10.0)  # 1400 px in 571: 10 pt reads 5.7 px
+    assert figure_text_px(small, 570.8) == pytest.approx(10 * 100 / 72, rel=1e-3)
+    assert figure_text_px(tall, 570.8) == pytest.approx(10 * 100 / 72 * 570.8 / 1400, rel=1e-2)
+    assert not shown_across(small) and shown_across(tall)
+    report = write_report(
+        tmp_path / "report.html", "t", [Section("s", figures=[("small.png", ""), ("tall.png", "")])]
+    )
+    html = report.read_text()
+    assert (
+        "<figure><a href='small.png'>" in html
+        and "<figure class='wide'><a href='tall.png'>" in html
+    )

@@ -16,7 +16,7 @@ import pytest
 
 from agvtrack import workers
 from agvtrack.experiments.paper import CONTROLLERS, METRIC_KEYS, ExperimentConfig, run_experiment
-from agvtrack.report.html import parse_number, png_size
+from agvtrack.report.html import parse_number
 from agvtrack.report.reproduce import METRIC_COLUMNS, write_outputs
 
 # slow: one end-to-end agvtrack reproduce run and its report
@@ -121,12 +121,21 @@ def test_online_and_closed_loop_summaries_are_tables_not_json(report) -> None:
     )
 
 
-def test_wide_figures_are_marked_from_their_png_size(report) -> None:
+def test_wide_figures_and_figures_too_fine_for_half_the_page_are_shown_across(report) -> None:
+    from PIL import Image
+
+    from agvtrack.report.html import HALF_FIGURE_PX, SMALLEST_TEXT_KEY
+
     _, folder = report
     html = (folder / "report.html").read_text(encoding="utf-8")
     for match in re.finditer(r"<figure( class='wide')?><a href='([^']+)'", html):
-        width, height = png_size(folder / match.group(2))
-        assert bool(match.group(1)) == (width >= 1.6 * height), match.group(2)
+        with Image.open(folder / match.group(2)) as image:
+            image.load()
+            width, height = image.size
+            points, dpi = float(image.text[SMALLEST_TEXT_KEY]), image.info["dpi"][0]
+        at_half_width = points * dpi / 72 * min(1.0, HALF_FIGURE_PX / width)
+        expected = width >= 1.6 * height or at_half_width < 9.0
+        assert bool(match.group(1)) == expected, match.group(2)
 
 
 def test_figures_drawn_in_a_second_process_are_the_serial_ones(report, tmp_path, monkeypatch):

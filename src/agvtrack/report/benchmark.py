@@ -147,7 +147,7 @@ def plot_scenario_bars(board: Mapping[str, Any], metric: str = "position_rmse") 
     """Mean ``metric`` per scenario and controller with 95 % t-interval error bars."""
     scenarios = list(board["scenarios"])
     labels = list(board["controllers"])
-    fig = Figure(figsize=(max(6.0, 1.3 * len(scenarios)), 4.0))
+    fig = Figure(figsize=(min(11.0, max(6.0, 0.65 * len(scenarios))), 4.0))
     ax = fig.add_subplot(1, 1, 1)
     width = 0.8 / len(labels)
     x = np.arange(len(scenarios))
@@ -161,6 +161,7 @@ def plot_scenario_bars(board: Mapping[str, Any], metric: str = "position_rmse") 
             means,
             width,
             yerr=half,
+            error_kw={"elinewidth": 0.6, "ecolor": "0.35"},  # thin: many bars side by side
             label=label,
             color=styles[label]["color"],
             hatch="///" if styles[label]["variant"] else None,

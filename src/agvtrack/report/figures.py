@@ -39,6 +39,7 @@ from matplotlib.ticker import LogFormatterSciNotation
 
 from agvtrack import workers
 from agvtrack.io import atomic_write_bytes
+from agvtrack.report.html import SMALLEST_TEXT_KEY
 from agvtrack.sim import SimResult
 
 Results = Mapping[str, SimResult]
@@ -89,8 +90,6 @@ class _FigureFactory:
 plt = _FigureFactory()
 
 
-#: Key of the PNG text chunk :func:`save_figure` writes: the size of the smallest text [pt].
-SMALLEST_TEXT_KEY = "Smallest text [pt]"
 #: Mathtext draws sub- and superscripts at this fraction of the text's size (matplotlib's
 #: ``SHRINK_FACTOR``): ``$10^{-6}$`` has a 7 pt exponent in 10 pt text.
 _SCRIPT_SHRINK = 0.7

@@ -146,6 +146,16 @@ def _table_html(table: Table) -> str:
 
 #: A figure at least this much wider than tall is shown across the page.
 WIDE_ASPECT = 1.6
+#: The page's content width [CSS px] (``body``'s ``max-width`` in :data:`STYLE`; the same from
+#: a 1280 px window up).
+CONTENT_WIDTH_PX = 1180
+#: The width a figure shown two per row gets [CSS px]: ``calc(50% - 1.2em)`` of 16 px text.
+HALF_FIGURE_PX = CONTENT_WIDTH_PX / 2 - 1.2 * 16
+#: The smallest text a reader should meet [CSS px].
+MIN_TEXT_PX = 9.0
+#: Key of the PNG text chunk :func:`agvtrack.report.figures.save_figure` writes: the size of
+#: the figure's smallest text [pt].
+SMALLEST_TEXT_KEY = "Smallest text [pt]"
 
 
 def png_size(path: str | Path) -> tuple[int, int] | None:
@@ -155,6 +165,52 @@ def png_size(path: str | Path) -> tuple[int, int] | None:
     if head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
         return None
     return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def png_chunks(path: str | Path) -> dict[str, list[bytes]]:
+    """The ancillary chunks before the image data of a PNG file, by type (``tEXt``, ``pHYs``)."""
+    chunks: dict[str, list[bytes]] = {}
+    with open(path, "rb") as handle:
+        if handle.read(8) != b"\x89PNG\r\n\x1a\n":
+            return chunks
+        while True:
+            head = handle.read(8)
+            if len(head) < 8:
+                return chunks
+            length, kind = int.from_bytes(head[:4], "big"), head[4:].decode("latin-1")
+            if kind in ("IDAT", "IEND"):
+                return chunks
+            chunks.setdefault(kind, []).append(handle.read(length))
+            handle.read(4)  # CRC
+
+
+def figure_text_px(path: str | Path, shown_width: float) -> float | None:
+    """The smallest text of a figure saved by :func:`agvtrack.report.figures.save_figure` when
+    the PNG is shown ``shown_width`` CSS px wide [CSS px]; ``None`` if the file does not say.
+    """
+    chunks = png_chunks(path)
+    text = dict(
+        chunk.decode("latin-1").split("\0", 1) for chunk in chunks.get("tEXt", []) if b"\0" in chunk
+    )
+    size = png_size(path)
+    if SMALLEST_TEXT_KEY not in text or size is None or not chunks.get("pHYs"):
+        return None
+    phys = chunks["pHYs"][0]
+    dots_per_metre = int.from_bytes(phys[:4], "big")
+    dpi = dots_per_metre * 0.0254 if phys[8:9] == b"\x01" else 72.0
+    return float(text[SMALLEST_TEXT_KEY]) * dpi / 72.0 * min(1.0, shown_width / size[0])
+
+
+def shown_across(path: str | Path) -> bool:
+    """Whether the report shows a figure across the page: it is wide (:data:`WIDE_ASPECT`), or
+    its smallest text would read below :data:`MIN_TEXT_PX` two per row."""
+    size = png_size(path)
+    if size is None:
+        return False
+    if size[0] >= WIDE_ASPECT * size[1]:
+        return True
+    smallest = figure_text_px(path, HALF_FIGURE_PX)
+    return smallest is not None and smallest < MIN_TEXT_PX
 
 
 def render(
@@ -220,7 +276,6 @@ def write_report(
         for figure, _ in section.figures:
             if not (path.parent / figure).is_file():
                 raise FileNotFoundError(f"report figure {figure} is missing in {path.parent}")
-            size = png_size(path.parent / figure)
-            if size is not None and size[0] >= WIDE_ASPECT * size[1]:
+            if shown_across(path.parent / figure):
                 wide.add(figure)
     return atomic_write_text(path, render(title, sections, meta, wide))

@@ -215,6 +215,7 @@ def test_the_configuration_is_a_table_with_units_from_the_field_descriptions():
     assert rows["data.duration"][:2] == ["3", "s"]
     assert rows["voltage_limit"][:2] == ["24", "V"]
     assert rows["data.offset_scale"][0] == "0.1, 0.1, 0.3"
+    assert rows["training.goal"][:2] == ["1 × 10⁻⁵", "V²"]  # every digit given, no 1.00000
     assert rows["closed_loop.duration"][0] == "none"
     assert rows["closed_loop.enabled"][0] == "yes"
     assert set(rows) >= {"seed", "training.max_fail", "online.window", "closed_loop.max_nfev"}

@@ -165,10 +165,11 @@ def _setting_text(value: Any) -> str:
         return "yes" if value else "no"
     if isinstance(value, list | tuple):
         return ", ".join(_setting_text(v) for v in value) or "none"
-    if isinstance(value, float):
+    if isinstance(value, float):  # every digit of the setting, a power of ten written out
         from agvtrack.report.html import format_number
 
-        return format_number(value, digits=6)
+        digits = repr(value).split("e")[0].replace("-", "").replace(".", "").strip("0")
+        return format_number(value, digits=max(1, len(digits)))
     return str(value)
 
 

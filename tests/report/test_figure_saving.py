@@ -177,7 +177,16 @@ def test_log_ticks_are_plain_numbers_or_short_powers_of_ten():
 
 
 def test_a_figure_too_fine_for_half_the_page_is_shown_across(tmp_path) -> None:
-    from agvtrack.report.html import Section, figure_text_px, shown_across, write_report
+    from agvtrack.report.html import (
+        CONTENT_WIDTH_PX,
+        STYLE,
+        Section,
+        figure_text_px,
+        shown_across,
+        write_report,
+    )
+
+    assert f"max-width: {CONTENT_WIDTH_PX}px" in STYLE  # the width the rule assumes
 
     def saved(name: str, size: tuple[float, float], fontsize: float) -> Path:
         fig = new_figure(size, layout="constrained")

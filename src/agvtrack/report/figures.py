@@ -11,7 +11,13 @@ The figures are built for reading in a report:
   coincides with an earlier one to within 0.1 % of the plotted range;
 * legends sit outside the axes (they hide no data);
 * time plots whose curves settle early (say in 5 of 40 s) get a second column zoomed on the
-  transient.
+  transient;
+* voltage plots draw the voltage limit at ±limit, log axes read ``0.01``, ``1e-6`` (not mathtext
+  powers with their 70 % exponents), every axis names its unit;
+* :func:`save_figure` records the size of the figure's smallest text in the PNG (a ``tEXt``
+  chunk, :data:`~agvtrack.report.html.SMALLEST_TEXT_KEY`): the HTML report shows a figure
+  across the page when two per row would make that text smaller than 9 px, and the browser
+  test checks the size every figure is shown at.
 
 No figure touches pyplot or the global matplotlib backend: :func:`new_figure` builds a
 :class:`~matplotlib.figure.Figure` on its own Agg canvas.

@@ -103,7 +103,10 @@ def test_metric_table_has_units_and_positions_in_cm(report) -> None:
 def test_online_and_closed_loop_summaries_are_tables_not_json(report) -> None:
     result, folder = report
     html = (folder / "report.html").read_text(encoding="utf-8")
-    assert '{"' not in html.split("<pre>")[0], "no raw JSON outside the configuration block"
+    # no raw JSON anywhere: the configuration and the versions are tables too
+    assert '{"' not in html and "<pre>" not in html
+    captions = [t["caption"] for t in _tables(folder)]
+    assert "Settings" in captions and "Versions" in captions
     tables = _tables(folder)
     online = next(t for t in tables if t["caption"].startswith("Online LM of nn_online"))
     summary = result.metrics["online"]

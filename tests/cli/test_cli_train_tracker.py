@@ -209,3 +209,33 @@ def test_a_bad_file_is_one_line_naming_the_field(
     assert len(lines) == 1 and lines[0].startswith(f"error: {field}: "), result.stderr
     assert named in lines[0] and "Traceback" not in result.output
     assert not out.exists() and not (tmp_path / "o.failed").exists()
+
+
+TINY = """
+[tracker]
+imitation_epochs = 2
+stride = 50
+closed_loop_iterations = 1
+closed_loop_seeds = 1
+closed_loop_duration = 1.0
+validation_seeds = 1
+validation_duration = 1.0
+"""
+
+
+@pytest.mark.slow
+def test_training_figures_are_written_as_train_writes_them(tmp_path: Path) -> None:
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY)
+    out = tmp_path / "t"
+    result = runner.invoke(
+        app, ["train-tracker", "--quick", "--config", str(config), "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    stems = ("performance", "training_state", "regression", "error_histogram")
+    for name in [f"imitation_{stem}.png" for stem in stems] + ["closed_loop_lm.png"]:
+        assert (out / name).read_bytes()[:4] == b"\x89PNG", name
+    # stage 1's stop is said in words; its MATLAB string stays in training.json
+    imitation = json.loads((out / "training.json").read_text())["imitation"]
+    assert imitation["stop"] == "Maximum epoch reached."
+    assert "Stopped: the maximum number of epochs (2) was reached." in result.output

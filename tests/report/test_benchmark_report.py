@@ -1,9 +1,6 @@
 """The benchmark report: styles, legible numbers and fonts, the Pareto front, the targets table."""
 
-import os
 import re
-import shutil
-import tempfile
 from dataclasses import replace
 from html.parser import HTMLParser
 
@@ -45,10 +42,13 @@ def test_every_default_controller_has_its_own_colour_or_its_baselines_drawn_apar
 NEGATIVE_ZERO = re.compile(r"[-−]0(\.0*)?(?![\d.])")
 
 
-def _synthetic_result(labels=DEFAULT_CONTROLLERS, seeds: int = 3) -> BenchmarkResult:
-    """Every default controller on two scenarios, metrics drawn at realistic scales."""
+def _synthetic_result(
+    labels=DEFAULT_CONTROLLERS, seeds: int = 3, scenarios: tuple[int, ...] = (0, 2)
+) -> BenchmarkResult:
+    """Every default controller on some evaluation scenarios (by index; default two), metrics
+    drawn at realistic scales."""
     rng = np.random.default_rng(7)
-    suite = (replace(EVALUATION_SUITE[0], seeds=seeds), replace(EVALUATION_SUITE[2], seeds=seeds))
+    suite = tuple(replace(EVALUATION_SUITE[k], seeds=seeds) for k in scenarios)
     scale = {
         "position_rmse": 0.02,
         "late_position_rmse": 0.002,
@@ -196,39 +196,71 @@ def test_report_holds_the_targets_table_and_the_pareto_marks(report):
     assert not [c for c in cells if re.search(r"\d[eE][-+]?\d", c) or NEGATIVE_ZERO.search(c)]
 
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMEDRIVER = "/usr/bin/chromedriver"
+@pytest.fixture(scope="module")
+def full_report(tmp_path_factory):
+    """The report of every default controller on the whole evaluation suite (17 scenarios:
+    the widest figures and the longest tables a benchmark run writes)."""
+    result = _synthetic_result(seeds=2, scenarios=tuple(range(len(EVALUATION_SUITE))))
+    folder = tmp_path_factory.mktemp("full_benchmark_report")
+    write_benchmark_report(folder, result, leaderboard(result))
+    return folder
 
 
-def test_report_tables_fit_1280_px_in_chromium(report):
-    _, folder = report
-    if not (os.path.isfile(CHROMIUM) and os.path.isfile(CHROMEDRIVER)):
-        pytest.skip(f"browser test needs Debian's chromium and chromedriver ({CHROMIUM})")
-    webdriver = pytest.importorskip("selenium.webdriver", reason="needs selenium")
-    from selenium.webdriver.chrome.service import Service
+@pytest.mark.slow
+@pytest.mark.parametrize("width", [1280, 1920])
+def test_report_reads_well_in_chromium(full_report, page_reader, width):
+    folder = full_report
+    page = page_reader(folder / "report.html", width, screenshot="benchmark")
+    assert len(page.images) == 4
+    assert all(loaded and natural > 0 for _, loaded, natural, *_ in page.images)
+    assert page.scroll_width <= page.client_width
+    assert page.small_html_text() == []
+    assert page.small_figure_text() == []
+    assert page.cut_tables() == []
 
-    options = webdriver.ChromeOptions()
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
-        options.add_argument(flag)
-    profile = tempfile.mkdtemp(prefix="agvtrack-chromium-")
-    options.add_argument(f"--user-data-dir={profile}")
-    options.binary_location = CHROMIUM
-    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
-    try:
-        driver.set_window_size(1280, 900)
-        driver.get((folder / "report.html").as_uri())
-        images = driver.execute_script(
-            "return Array.from(document.images).map(i => [i.complete, i.naturalWidth])"
-        )
-        client = driver.execute_script("return document.documentElement.clientWidth")
-        scroll = driver.execute_script("return document.documentElement.scrollWidth")
-        tables = driver.execute_script(
-            "return Array.from(document.querySelectorAll('.table-wrap')).map("
-            "w => [w.scrollWidth, w.clientWidth])"
-        )
-    finally:
-        driver.quit()
-        shutil.rmtree(profile, ignore_errors=True)
-    assert len(images) == 4 and all(complete and width > 0 for complete, width in images)
-    assert scroll <= client
-    assert all(inner <= outer for inner, outer in tables), tables
+
+def test_report_says_its_targets_in_words_and_marks_each_columns_best(report):
+    board, folder = report
+    html = (folder / "report.html").read_text()
+    for key in board["targets"]:
+        assert key not in html, key  # no raw identifier such as never_diverges: holds
+    assert "MISSED" not in re.sub(r"<td[^>]*>MISSED</td>", "", html)  # a status cell only
+    parser = _Tables()
+    parser.feed(html)
+    headline = next(t for t in parser.tables if t["caption"].startswith("Headline targets"))
+    assert headline["rows"][0] == ["target", "measured", "status"]
+    assert len(headline["rows"]) == 1 + len(board["targets"])
+    assert all(row[0].startswith(board["headline"]) for row in headline["rows"][1:])
+    assert "--quick" not in html  # a full run has no --quick note
+    # the best (lowest) mean of each column is bold: check position RMSE of every scenario
+    for name, entry in board["scenarios"].items():
+        means = {label: v["position_rmse"]["mean"] for label, v in entry["metrics"].items()}
+        best = min(means, key=means.__getitem__)
+        table = html.split(f"<caption>{name}</caption>")[1].split("</table>")[0]
+        row = next(r for r in table.split("<tr>") if r.startswith(f"<td>{best}</td>"))
+        assert row.split("</td>")[1].startswith("<td><strong>"), row
+        bold_rows = [r for r in table.split("<tr>")[2:] if "<td><strong>" in r.split("</td>")[1]]
+        assert len(bold_rows) == 1
+
+
+def test_a_quick_run_says_it_is_not_held_to_the_targets(tmp_path):
+    result = _synthetic_result()
+    result.info["quick"] = True
+    write_benchmark_report(tmp_path, result, leaderboard(result))
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("a --quick run") == 2 and "not held to the targets" in html
+
+
+def test_path_panels_have_axes_with_units():
+    from agvtrack.report.benchmark import plot_error_bands, plot_paths
+
+    result = _synthetic_result()
+    for fig in (plot_paths(result), plot_error_bands(result)):
+        for ax in fig.axes:
+            assert re.search(r"\[\w+\]$", ax.get_xlabel()) and re.search(
+                r"\[\w+\]$", ax.get_ylabel()
+            )
+    paths = plot_paths(result)
+    labels = [t.get_text() for legend in paths.legends for t in legend.get_texts()]
+    # the synthetic paths all coincide: every controller after the first says so
+    assert labels[1] == "pid" and all(label.endswith("(= pid)") for label in labels[2:])

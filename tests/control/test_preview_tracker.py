@@ -269,3 +269,47 @@ def test_shipped_integral_action_holds_the_line_under_a_weaker_motor():
         result = simulate(plant, controller, line, voltage_limit=24.0)
         late[label] = np.mean(result.position_error[0, result.t >= 20.0])
     assert late["with"] < 0.2 * late["without"]
+
+
+def test_the_law_descriptor_holds_every_parameter_per_member_and_is_frozen():
+    import dataclasses
+
+    net = make_network(4, seed=3)
+    theta = np.concatenate((net.get_params(), [20.0, 5.0]))
+    ref = Circle(duration=3.0)
+    controller = PreviewTrackerController(
+        net, theta=np.stack([theta, 0.5 * theta]), reference=ref, voltage_limit=24.0
+    )
+    law = controller.law()
+    assert law.version == PreviewTrackerController.KERNEL_LAW
+    assert law.layer_sizes == (N_FEATURES, 4, 2)
+    np.testing.assert_array_equal(law.weights, [theta[:-2], 0.5 * theta[:-2]])
+    np.testing.assert_array_equal(law.integral_gains, [[20.0, 5.0], [10.0, 2.5]])
+    assert law.integral_limit == INTEGRAL_LIMIT
+    np.testing.assert_array_equal(law.feature_scales, FEATURE_SCALES)
+    np.testing.assert_array_equal(law.preview_times, PREVIEW_TIMES)
+    assert law.reference is controller.reference
+    assert (law.voltage_limit, law.sample_time, law.output_scale) == (24.0, 0.01, 10.0)
+    assert law.model is controller.vehicle
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        law.voltage_limit = 12.0  # type: ignore[misc]
+    # the descriptor is a copy: changing it does not change the controller
+    law.weights[:] = 0.0
+    assert np.array_equal(controller.theta[0], theta)
+
+
+def test_both_neural_trackers_run_the_one_feedback_network():
+    from agvtrack.control.nn_tracker import member_layers, network_feedback
+
+    net = make_network(4, seed=5)
+    thetas = net.get_params() * np.array([[1.0], [0.5]])
+    controller = PreviewTrackerController(net, theta=np.c_[thetas, np.zeros((2, 2))])
+    controller.reset(2)
+    phi = np.random.default_rng(0).normal(size=(2, N_FEATURES))
+    expected = np.stack(
+        [10.0 * net.forward_normalized(phi[k : k + 1], thetas[k])[0] for k in range(2)]
+    )
+    np.testing.assert_allclose(controller.feedback(phi), expected, rtol=1e-13)
+    np.testing.assert_array_equal(
+        controller.feedback(phi), network_feedback(member_layers(net, thetas), phi)
+    )

@@ -331,6 +331,58 @@ class NNTrackerLaw:
     model: Any
 
 
+@dataclass(frozen=True)
+class PreviewTrackerLaw:
+    """A :class:`~agvtrack.control.preview_tracker.PreviewTrackerController`'s law
+    (:meth:`~agvtrack.control.preview_tracker.PreviewTrackerController.law`): the model's
+    computed torque at the reference velocities, a ``tanh``-then-linear network on scaled
+    features of the errors and of the reference ahead, and integral action on the along- and
+    cross-track errors of the virtual forward robot, bounded and integrated conditionally.
+
+    Attributes
+    ----------
+    version : str or None
+        The version of the law (the class's ``KERNEL_LAW``): the compiled loop and the
+        exporters run only the version they implement.
+    layer_sizes : tuple of int
+        ``(n_inputs, hidden, n_outputs)`` of the network.
+    weights : ndarray, shape (1 or B, n_weights)
+        The network's weight vector (MATLAB ``getwb`` order), shared or one per member.
+    integral_gains : ndarray, shape (1 or B, 2)
+        ``[k_along, k_cross]`` [V/(m·s)], shared or one per member (the rows of ``weights``).
+    integral_limit : float
+        Bound of each integral term [V].
+    feature_scales : ndarray, shape (n_inputs,)
+        Each feature's scale (the feature is divided by it) [feature units].
+    output_scale : float
+        The network output's scale [V].
+    preview_times : ndarray, shape (P,)
+        Times ahead of the current sample at which the network sees the reference [s].
+    reference : Reference or None
+        The reference the preview is sampled from (``None``: the arc the current sample
+        extrapolates).
+    voltage_limit : float or None
+        The controller's own limit [V].
+    sample_time : float
+        The integrators' step [s].
+    model : Vehicle
+        The model of the feed-forward (its constants through :meth:`Vehicle.constants`).
+    """
+
+    version: str | None
+    layer_sizes: tuple[int, ...]
+    weights: np.ndarray
+    integral_gains: np.ndarray
+    integral_limit: float
+    feature_scales: np.ndarray
+    output_scale: float
+    preview_times: np.ndarray
+    reference: Any
+    voltage_limit: float | None
+    sample_time: float
+    model: Any
+
+
 def check_sample_time(sample_time: float) -> float:
     """Validate a controller sampling period [s] (finite, > 0) and return it as a float."""
     return positive("controller.sample_time", sample_time, "s")

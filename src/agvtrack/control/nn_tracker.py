@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -47,6 +47,7 @@ from agvtrack.control.base import (
 )
 from agvtrack.errors import ConfigError, ModelFileError
 from agvtrack.metrics import robot_frame_errors
+from agvtrack.nn.batched import unpack_members
 from agvtrack.nn.network import MLP
 from agvtrack.vehicle import Vehicle, VehicleParams
 
@@ -59,6 +60,8 @@ __all__ = [
     "feedforward_voltages",
     "load_shipped",
     "make_network",
+    "member_layers",
+    "network_feedback",
 ]
 
 #: Divisors of the feedback inputs (see the module docstring), in their order.
@@ -139,16 +142,43 @@ def feedforward_voltages(
     return np.asarray(vehicle.voltages_for_torques(q, torques), dtype=float)
 
 
-def _per_member_layers(
-    net: MLP, theta: np.ndarray
+def member_layers(
+    net: MLP, theta: np.ndarray, order: Literal["C", "K"] = "C"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Every member's two layers, stacked: (B, H, I), (B, H), (B, 2, H), (B, 2)."""
-    ws, bs = zip(*(net.unpack(row) for row in theta), strict=True)
-    w1 = np.stack([w[0] for w in ws])
-    b1 = np.stack([b[0] for b in bs])
-    w2 = np.stack([w[1] for w in ws])
-    b2 = np.stack([b[1] for b in bs])
-    return w1, b1, w2, b2
+    """Every member's two layers of an ``I → H (tanh) → 2`` network, stacked (copies).
+
+    Parameters
+    ----------
+    net : MLP
+        The structure (its own weights are ignored).
+    theta : ndarray, shape (B, net.n_params)
+        One weight vector per member (MATLAB ``getwb`` order).
+    order : {"C", "K"}
+        Memory layout of the copies, which fixes the order in which :func:`network_feedback`
+        sums each row (and so the last bits of a tracker's trajectories): ``"C"`` contiguous
+        rows, ``"K"`` the column-major layout of each member's matrices in ``theta``. Either
+        is the same for every member and every batch size.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``W1 (B, H, I)``, ``b1 (B, H)``, ``W2 (B, 2, H)``, ``b2 (B, 2)``.
+    """
+    (w1, w2), (b1, b2) = unpack_members(net, theta)
+    return tuple(a.copy(order=order) for a in (w1, b1, w2, b2))  # type: ignore[return-value]
+
+
+def network_feedback(layers: tuple[np.ndarray, ...], features: np.ndarray) -> np.ndarray:
+    """The network correction ``[Δu_s, Δu_d]`` [V], shape ``(B, 2)``, of both neural trackers.
+
+    ``OUTPUT_SCALE · (W2 tanh(W1 φ + b1) + b2)`` per member, for the layers of
+    :func:`member_layers` and scaled inputs ``features`` of shape ``(B, I)``.
+    """
+    w1, b1, w2, b2 = layers
+    # Explicit products and sums rather than a matrix product: BLAS may sum a row in an
+    # order that depends on the batch size, and a member's output must not.
+    hidden = np.tanh(np.sum(w1 * features[:, None, :], axis=-1) + b1)
+    return OUTPUT_SCALE * (np.sum(w2 * hidden[:, None, :], axis=-1) + b2)
 
 
 class NNTrackerController(Controller):
@@ -265,7 +295,7 @@ class NNTrackerController(Controller):
         # one set of layers per member even for shared weights: the same arithmetic (and bits)
         # for a member whether its weights are shared or its own
         theta = np.broadcast_to(self.theta, (b, self.net.n_params))
-        self._layers = _per_member_layers(self.net, theta)
+        self._layers = member_layers(self.net, theta, order="K")
         self._matrices = (
             self.vehicle.mass_matrix(),
             self.vehicle.friction_matrix(),
@@ -277,11 +307,7 @@ class NNTrackerController(Controller):
         """Network correction ``[Δu_s, Δu_d]`` [V], shape ``(B, 2)``, for scaled inputs."""
         if self._layers is None:
             raise RuntimeError("NNTrackerController used before reset(batch_size)")
-        w1, b1, w2, b2 = self._layers
-        # Explicit products and sums rather than a matrix product: BLAS may sum a row in an
-        # order that depends on the batch size, and a member's output must not.
-        hidden = np.tanh(np.sum(w1 * features[:, None, :], axis=-1) + b1)
-        return OUTPUT_SCALE * (np.sum(w2 * hidden[:, None, :], axis=-1) + b2)
+        return network_feedback(self._layers, features)
 
     def step(self, obs: Observation) -> np.ndarray:
         if self._batch is None:

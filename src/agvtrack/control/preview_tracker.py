@@ -52,7 +52,7 @@ from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -61,14 +61,19 @@ from agvtrack.control._model_based import as_model, reference_fields
 from agvtrack.control.base import (
     Controller,
     Observation,
+    PreviewTrackerLaw,
     check_sample_time,
     check_voltage_limit,
 )
-from agvtrack.control.nn_tracker import OUTPUT_SCALE, feedforward_voltages
+from agvtrack.control.nn_tracker import (
+    OUTPUT_SCALE,
+    feedforward_voltages,
+    member_layers,
+    network_feedback,
+)
 from agvtrack.control.pure_pursuit import arc_window, as_reference
 from agvtrack.errors import ConfigError, ModelFileError
 from agvtrack.metrics import robot_frame_errors
-from agvtrack.nn.batched import unpack_members
 from agvtrack.nn.network import MLP
 from agvtrack.trajectory import Reference, ReferenceSample
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -199,6 +204,10 @@ class PreviewTrackerController(Controller):
         Label in results.
     """
 
+    #: The law :mod:`agvtrack.sim.neural_kernels` compiles and the exporters write; change it
+    #: with :meth:`step`.
+    KERNEL_LAW: ClassVar[str | None] = "ff-preview-mlp-integral-v1"
+
     def __init__(
         self,
         net: MLP,
@@ -229,6 +238,27 @@ class PreviewTrackerController(Controller):
             theta = np.concatenate((net.get_params(), k))
         self.theta = self._check_theta(theta)
         self._batch: int | None = None
+
+    def law(self) -> PreviewTrackerLaw:
+        """The controller's law (for the compiled loop and the exporters): its version
+        (``KERNEL_LAW``), the network's sizes and weights, the integral gains and bound, the
+        fixed scales, the preview times and reference, the limit, the step and the model of
+        the feed-forward. Per-member parameters give ``B`` rows of weights and gains."""
+        n_weights = self.net.n_params
+        return PreviewTrackerLaw(
+            version=getattr(type(self), "KERNEL_LAW", None),
+            layer_sizes=tuple(int(n) for n in self.net.sizes),
+            weights=self.theta[:, :n_weights].copy(),
+            integral_gains=self.theta[:, n_weights:].copy(),
+            integral_limit=INTEGRAL_LIMIT,
+            feature_scales=FEATURE_SCALES.copy(),
+            output_scale=OUTPUT_SCALE,
+            preview_times=PREVIEW_TIMES.copy(),
+            reference=self.reference,
+            voltage_limit=self.voltage_limit,
+            sample_time=self.sample_time,
+            model=self.vehicle,
+        )
 
     @property
     def n_params(self) -> int:
@@ -286,8 +316,7 @@ class PreviewTrackerController(Controller):
         # one copy per member even for shared parameters: the same arithmetic (and bits) for a
         # member whether its parameters are shared or its own
         theta = np.ascontiguousarray(np.broadcast_to(self.theta, (b, self.n_params)))
-        (w1, w2), (b1, b2) = unpack_members(self.net, theta[:, : self.net.n_params])
-        self._layers = (w1.copy(), b1.copy(), w2.copy(), b2.copy())
+        self._layers = member_layers(self.net, theta[:, : self.net.n_params])
         self._gains = theta[:, self.net.n_params :].copy()
         self._matrices = (
             self.vehicle.mass_matrix(),
@@ -301,11 +330,7 @@ class PreviewTrackerController(Controller):
 
     def feedback(self, features: np.ndarray) -> np.ndarray:
         """Network correction ``[Δu_s, Δu_d]`` [V], shape ``(B, 2)``, for scaled inputs."""
-        w1, b1, w2, b2 = self._layers
-        # Explicit products and sums rather than a matrix product: BLAS may sum a row in an
-        # order that depends on the batch size, and a member's output must not.
-        hidden = np.tanh(np.sum(w1 * features[:, None, :], axis=-1) + b1)
-        return OUTPUT_SCALE * (np.sum(w2 * hidden[:, None, :], axis=-1) + b2)
+        return network_feedback(self._layers, features)
 
     def _integral_terms(self, errors: np.ndarray) -> np.ndarray:
         """Advance the integrators by one sample (unless saturated) and return ``I`` [V]."""

@@ -65,6 +65,7 @@ def test_every_declared_controller_family_has_a_packer_and_every_family_a_contro
         "OnlineNeuralController": "online_neural",
         "NNTrackerController": "nn_tracker",
         "TeacherRecorder": "teacher_record",
+        "PreviewTrackerController": "nn_preview",
     }
     assert set(controllers.values()) == set(FAMILIES) == set(_PACKERS)
     channels = {

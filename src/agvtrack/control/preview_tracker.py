@@ -204,6 +204,8 @@ class PreviewTrackerController(Controller):
         Label in results.
     """
 
+    compiled_law: ClassVar[str | None] = "nn_preview"
+
     #: The law :mod:`agvtrack.sim.neural_kernels` compiles and the exporters write; change it
     #: with :meth:`step`.
     KERNEL_LAW: ClassVar[str | None] = "ff-preview-mlp-integral-v1"

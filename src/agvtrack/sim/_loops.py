@@ -44,6 +44,7 @@ from agvtrack.sim._families import (
     FAMILY_KANAYAMA,
     FAMILY_LQR,
     FAMILY_NEURAL,
+    FAMILY_NN_PREVIEW,
     FAMILY_NN_TRACKER,
     FAMILY_ONLINE_NEURAL,
     FAMILY_PURE_PURSUIT,
@@ -639,8 +640,8 @@ def _run_member(family, j, controller, span, settings, inputs, carry, outputs):
 
 # ------------------------------------------------------------------------------- neural laws
 # The laws of NeuralController, NNTrackerController, OnlineNeuralController (per sample, its
-# updates run in Python between segments) and TeacherRecorder; packed by
-# agvtrack.sim.neural_kernels.
+# updates run in Python between segments), TeacherRecorder and PreviewTrackerController;
+# packed by agvtrack.sim.neural_kernels.
 FEATURES_FOPID = 0
 FEATURES_DELAYS = 1
 TF_TANSIG = 0
@@ -941,6 +942,167 @@ def _teacher_record_applied(ints, p, st, dt, e_r, e_l):
     _two_loop_applied(t_ints, t_p, t_st, dt, e_r, e_l)
 
 
+# preview tracker (FAMILY_NN_PREVIEW, PreviewTrackerController): ints: [W, P, preview from the
+# table (1) or the arc of the current sample (0), then the offsets in params of the output
+# scale, the preview times, the integral gains and the network's weights, then from
+# PV_LAYERS the number of layers and one triple per layer]; params: voltage limit, a Kanayama
+# parameter block with zero gains and no limit (the model's computed torque), the feature
+# scales (from PV_SCALES), the output scale [V], the integral bound [V], the P preview times
+# [s], k_along, k_cross [V/(m s)], the weights; table: per controller sample the P points
+# ahead (x, y, v, ω), sample-major (one unused number without a reference); state: the two
+# integrals, the saturation flag of the last sample, then room for the network's buffers
+PV_WIDTH = 0
+PV_POINTS = 1
+PV_FROM_TABLE = 2
+PV_OUTPUT_SCALE = 3
+PV_TIMES = 4
+PV_GAINS = 5
+PV_WEIGHTS = 6
+PV_LAYERS = 7
+PV_SCALES = 1 + KANAYAMA_PARAMS
+PV_STATE = 3
+#: Current-sample inputs of the preview tracker ahead of its P groups of four.
+PV_CURRENT = 9
+
+
+@njit
+def _pairwise_net_input(src, weights, w, n_in, n_out, o):
+    """``Σ_i src[i] · W[o, i]`` summed in the order of NumPy's pairwise ``sum`` along a
+    contiguous row (from 0.0: for fewer than 8 terms one after the other, else eight running
+    sums over the multiples of eight, joined as a tree, then the rest one by one)."""
+    if n_in < 8:
+        acc = 0.0
+        part = -0.0
+        for i in range(n_in):
+            part += src[i] * weights[w + i * n_out + o]
+        return acc + part
+    r0 = src[0] * weights[w + o]
+    r1 = src[1] * weights[w + n_out + o]
+    r2 = src[2] * weights[w + 2 * n_out + o]
+    r3 = src[3] * weights[w + 3 * n_out + o]
+    r4 = src[4] * weights[w + 4 * n_out + o]
+    r5 = src[5] * weights[w + 5 * n_out + o]
+    r6 = src[6] * weights[w + 6 * n_out + o]
+    r7 = src[7] * weights[w + 7 * n_out + o]
+    blocks = n_in - n_in % 8
+    for i in range(8, blocks, 8):
+        r0 += src[i] * weights[w + i * n_out + o]
+        r1 += src[i + 1] * weights[w + (i + 1) * n_out + o]
+        r2 += src[i + 2] * weights[w + (i + 2) * n_out + o]
+        r3 += src[i + 3] * weights[w + (i + 3) * n_out + o]
+        r4 += src[i + 4] * weights[w + (i + 4) * n_out + o]
+        r5 += src[i + 5] * weights[w + (i + 5) * n_out + o]
+        r6 += src[i + 6] * weights[w + (i + 6) * n_out + o]
+        r7 += src[i + 7] * weights[w + (i + 7) * n_out + o]
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(blocks, n_in):
+        total += src[i] * weights[w + i * n_out + o]
+    return 0.0 + total
+
+
+@njit
+def _pairwise_network(ints, layers, weights, w_off, buf_a, buf_b):
+    """:func:`_network` with each net input summed as :func:`network_feedback
+    <agvtrack.control.nn_tracker.network_feedback>` sums it (NumPy's pairwise order)."""
+    src = buf_a
+    dst = buf_b
+    off = w_off
+    for layer in range(ints[layers]):
+        q = layers + 1 + 3 * layer
+        n_out = ints[q]
+        n_in = ints[q + 1]
+        code = ints[q + 2]
+        for o in range(n_out):
+            acc = _pairwise_net_input(src, weights, off + n_out, n_in, n_out, o)
+            dst[o] = _transfer(code, acc + weights[off + o])
+        off += n_out * (n_in + 1)
+        src, dst = dst, src
+    return src
+
+
+@njit
+def _integral_term(st, i, error, gain, bound, dt, moving):
+    """One integrator of PreviewTrackerController._integral_terms: advanced unless the last
+    sample saturated, held where its term passes ±bound [V]; returns the clipped term [V]."""
+    if moving:
+        st[i] = st[i] + dt * error
+    term = gain * st[i]
+    if abs(term) > bound:
+        sign = 1.0 if term > 0.0 else -1.0
+        st[i] = (sign * bound) / (gain if gain != 0.0 else 1.0)
+    return min(max(term, -bound), bound)
+
+
+@njit
+def _nn_preview_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
+    """PreviewTrackerController.step for one member: feed-forward + mix(d·N_s + I_s, N_d + I_d)
+    on the features of the virtual forward robot and the reference ahead, conditional
+    integration, the ±I_max bound, the controller's own clip."""
+    limit = p[0]
+    _kanayama_step(p[1 : 1 + KANAYAMA_PARAMS], ref, ref, out)
+    ff_r = out[0]
+    ff_l = out[1]
+    x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]
+    xr, yr, tr, vr, wr = ref[0], ref[1], ref[2], ref[3], ref[4]
+    width = ints[PV_WIDTH]
+    n_points = ints[PV_POINTS]
+    buf_a = scratch[:width]
+    buf_b = scratch[width : 2 * width]
+    sc = PV_SCALES
+    # preview_features: the virtual robot facing the direction of travel d
+    d = -1.0 if vr < 0.0 else 1.0
+    e1, e2, e3 = _frame_errors(xr, yr, tr, x, y, th)
+    buf_a[0] = (d * e1) / p[sc]
+    buf_a[1] = (d * e2) / p[sc + 1]
+    buf_a[2] = math.sin(e3) / p[sc + 2]
+    buf_a[3] = (1.0 - math.cos(e3)) / p[sc + 3]
+    buf_a[4] = d / p[sc + 4]
+    buf_a[5] = (d * vr) / p[sc + 5]
+    buf_a[6] = wr / p[sc + 6]
+    buf_a[7] = (d * (v - vr)) / p[sc + 7]
+    buf_a[8] = (w - wr) / p[sc + 8]
+    cd = d * math.cos(th)
+    sd = d * math.sin(th)
+    times = ints[PV_TIMES]
+    for k in range(n_points):
+        if ints[PV_FROM_TABLE] != 0:
+            row = 4 * (sample * n_points + k)
+            px, py, pv, pw = table[row], table[row + 1], table[row + 2], table[row + 3]
+        else:
+            px, py = _arc_point(xr, yr, tr, vr, wr, p[times + k])
+            pv = vr
+            pw = wr
+        dx = px - x
+        dy = py - y
+        f = PV_CURRENT + 4 * k
+        buf_a[f] = (cd * dx + sd * dy) / p[sc + f]
+        buf_a[f + 1] = (-sd * dx + cd * dy) / p[sc + f + 1]
+        buf_a[f + 2] = (d * pv) / p[sc + f + 2]
+        buf_a[f + 3] = pw / p[sc + f + 3]
+    # _integral_terms on the unscaled errors d·e1, d·e2, recovered as the NumPy law does
+    bound = p[ints[PV_OUTPUT_SCALE] + 1]
+    gains = ints[PV_GAINS]
+    moving = st[2] == 0.0
+    i_s = _integral_term(st, 0, buf_a[0] * p[sc], p[gains], bound, dt, moving)
+    i_d = _integral_term(st, 1, buf_a[1] * p[sc + 1], p[gains + 1], bound, dt, moving)
+    net = _pairwise_network(ints, PV_LAYERS, p, ints[PV_WEIGHTS], buf_a, buf_b)
+    scale = p[ints[PV_OUTPUT_SCALE]]
+    c_s = (scale * net[0] + i_s) * d
+    c_d = scale * net[1] + i_d
+    out[0] = ff_r + (c_s + c_d)
+    out[1] = ff_l + (c_s - c_d)
+    if limit > 0.0:
+        st[2] = 1.0 if abs(out[0]) >= limit or abs(out[1]) >= limit else 0.0
+        _clip_pair(out, limit)
+
+
+@njit
+def _nn_preview_applied(st):
+    """PreviewTrackerController.applied: the actuator clipped this sample's output, so the
+    integrators hold on the next one."""
+    st[2] = 1.0
+
+
 # ------------------------------------------------------------------------------- families
 # Each family's law is selected at compile time by a literal integer code (numba.literally):
 # the member loop is compiled once per family, with that family's law only. Every law is seen
@@ -955,6 +1117,7 @@ _LAW_NEURAL = 5
 _LAW_NN_TRACKER = 6
 _LAW_ONLINE_NEURAL = 7
 _LAW_TEACHER_RECORD = 8
+_LAW_NN_PREVIEW = 9
 
 
 def _law_step(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
@@ -1020,6 +1183,12 @@ def _law_step_of(family, ints, p, table, st, sample, dt, meas, ref, scratch, out
             _teacher_record_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
 
         return teacher_record
+    if code == _LAW_NN_PREVIEW:
+
+        def nn_preview(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _nn_preview_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
+
+        return nn_preview
     return None
 
 
@@ -1050,6 +1219,12 @@ def _law_applied_of(family, ints, p, st, dt, e_r, e_l):
             _teacher_record_applied(ints, p, st, dt, e_r, e_l)
 
         return teacher_record
+    if code == _LAW_NN_PREVIEW:
+
+        def nn_preview(family, ints, p, st, dt, e_r, e_l):
+            _nn_preview_applied(st)
+
+        return nn_preview
 
     def unaffected(family, ints, p, st, dt, e_r, e_l):
         pass
@@ -1135,6 +1310,18 @@ def nn_tracker_serial(controller, span, settings, inputs, carry, outputs):
         _run_member(_LAW_NN_TRACKER, j, controller, span, settings, inputs, carry, outputs)
 
 
+@njit(cache=True, parallel=True)
+def nn_preview_parallel(controller, span, settings, inputs, carry, outputs):
+    for j in prange(carry[0].shape[0]):
+        _run_member(_LAW_NN_PREVIEW, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def nn_preview_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_NN_PREVIEW, j, controller, span, settings, inputs, carry, outputs)
+
+
 # The online law and the teacher recording run in segments, always on this thread.
 @njit(cache=True)
 def online_neural_serial(controller, span, settings, inputs, carry, outputs):
@@ -1159,6 +1346,7 @@ LOOPS = {
     FAMILY_NN_TRACKER: (nn_tracker_parallel, nn_tracker_serial),
     FAMILY_ONLINE_NEURAL: (None, online_neural_serial),
     FAMILY_TEACHER_RECORD: (None, teacher_record_serial),
+    FAMILY_NN_PREVIEW: (nn_preview_parallel, nn_preview_serial),
 }
 
 

@@ -23,7 +23,13 @@ descriptors only, never a concrete controller class:
   (``learn_samples``), as its ``step`` does, then the new weights go back into the packed
   table;
 - ``"teacher_record"`` (:class:`~agvtrack.control.neural.TeacherRecorder`): the teacher's law,
-  the features of its loop errors, and the rows handed to its ``record_samples``.
+  the features of its loop errors, and the rows handed to its ``record_samples``;
+- ``"nn_preview"`` (:class:`~agvtrack.control.preview_tracker.PreviewTrackerController`,
+  through its ``law()``): features, feed-forward, network, integral action with conditional
+  integration and the actuator's notification, the preview from the controller's own
+  reference (a table sampled once here) or the arc of the current sample, shared or
+  per-member parameters and model — only while the law's ``version`` equals
+  :data:`NN_PREVIEW_LAW`.
 
 A subclass that does not declare the family again runs on the NumPy path. Nothing here
 imports numba until a controller is packed.
@@ -45,6 +51,7 @@ from agvtrack.control.base import (
 from agvtrack.errors import ConfigError
 from agvtrack.sim._families import (
     FAMILY_NEURAL,
+    FAMILY_NN_PREVIEW,
     FAMILY_NN_TRACKER,
     FAMILY_ONLINE_NEURAL,
     FAMILY_TEACHER_RECORD,
@@ -55,8 +62,10 @@ if TYPE_CHECKING:
     from agvtrack.sim.kernels import KernelSpec, Packer
 
 __all__ = [
+    "NN_PREVIEW_LAW",
     "NN_TRACKER_LAW",
     "pack_neural",
+    "pack_nn_preview",
     "pack_nn_tracker",
     "pack_online_neural",
     "pack_teacher_recorder",
@@ -64,6 +73,8 @@ __all__ = [
 
 #: The :attr:`NNTrackerController.KERNEL_LAW` whose law ``_loops`` implements.
 NN_TRACKER_LAW = "ff-mlp-v1"
+#: The :attr:`PreviewTrackerController.KERNEL_LAW` whose law ``_loops`` implements.
+NN_PREVIEW_LAW = "ff-preview-mlp-integral-v1"
 
 
 def _loops():
@@ -311,6 +322,66 @@ def pack_nn_tracker(controller: Controller, batch: int, n_samples: int) -> Kerne
     )
 
 
+# --------------------------------------------------------------------------- PreviewTracker
+def pack_nn_preview(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    """Pack a reset :class:`PreviewTrackerController` whose law's version is
+    :data:`NN_PREVIEW_LAW`.
+
+    With a reference of its own the points ahead are sampled here, once, at every controller
+    sample's time ``s · sample_time`` plus each preview time (the instants the NumPy loop
+    observes when ``dt`` is the sample time, to round-off of the time otherwise), into a table
+    the loop indexes by sample; without one the loop extrapolates the current sample's arc.
+    """
+    law = controller.law()
+    if law.version != NN_PREVIEW_LAW:
+        return None
+    loops = _loops()
+    kernels = _kernels()
+    n_in, hidden, n_out = law.layer_sizes
+    taus = np.asarray(law.preview_times, dtype=float)
+    n_points = taus.size
+    if n_in != loops.PV_CURRENT + 4 * n_points or n_out != 2:
+        return None
+    columns = [
+        law.voltage_limit or 0.0,
+        *[0.0] * 5,
+        *kernels.model_constants(law.model),
+        *np.asarray(law.feature_scales, dtype=float).tolist(),
+        law.output_scale,
+        law.integral_limit,
+        *taus.tolist(),
+    ]
+    shared = kernels.packed_rows(columns, batch)
+    width = shared.shape[1]
+    # the parameter vectors [gains, weights] after the shared columns: one row, or one per
+    # member (then the rows of the shared columns repeat)
+    theta = np.concatenate((law.integral_gains, law.weights), axis=1)
+    params = np.ascontiguousarray(_side_by_side(shared, theta))
+    offsets = [loops.PV_SCALES + n_in, loops.PV_SCALES + n_in + 2, width, width + 2]
+    layers = [2, hidden, n_in, loops.TF_TANSIG, n_out, hidden, loops.TF_PURELIN]
+    widest = max(law.layer_sizes)
+    from_table = law.reference is not None
+    if from_table:
+        times = law.sample_time * np.arange(n_samples)
+        ahead = law.reference.sample(times[:, None] + taus[None, :])
+        points = np.stack(
+            [np.broadcast_to(getattr(ahead, k), times.shape + taus.shape)
+             for k in ("x", "y", "v", "omega")],
+            axis=-1,
+        )  # fmt: skip
+        table = np.ascontiguousarray(points.reshape(1, -1), dtype=float)
+    else:
+        table = np.zeros((1, 1))
+    ints = [widest, n_points, int(from_table), *offsets, *layers]
+    return kernels.KernelSpec(
+        FAMILY_NN_PREVIEW,
+        np.asarray(ints, dtype=np.int64),
+        params,
+        table,
+        np.zeros((batch, loops.PV_STATE + 2 * widest)),
+    )
+
+
 # --------------------------------------------------------------------------- OnlineNeuralController
 def pack_online_neural(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
     """Pack a reset :class:`OnlineNeuralController` (its law and, as a
@@ -433,4 +504,5 @@ PACKERS: dict[str, Packer] = {
     FAMILY_NN_TRACKER: pack_nn_tracker,
     FAMILY_ONLINE_NEURAL: pack_online_neural,
     FAMILY_TEACHER_RECORD: pack_teacher_recorder,
+    FAMILY_NN_PREVIEW: pack_nn_preview,
 }

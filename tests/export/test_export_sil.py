@@ -281,7 +281,6 @@ def test_onnx_refuses_what_it_cannot_write(tmp_path):
 NOT_EXPORTED = {
     "nmpc": "an optimiser per sample",
     "open_loop": "no law of the measurement",
-    "nn_preview": "its preview input is not in the exporters yet (docs/export.md)",
 }
 
 

@@ -127,19 +127,24 @@ def make_network(hidden: int = 12, seed: int | None = 0) -> MLP:
 
 
 def preview_window(
-    reference: Reference | None, t: float, sample: ReferenceSample, batch: int
+    reference: Reference | None,
+    t: float,
+    sample: ReferenceSample,
+    batch: int,
+    times: np.ndarray = PREVIEW_TIMES,
 ) -> tuple[np.ndarray, ...]:
-    """``x, y, v, ω`` of the reference at ``t + PREVIEW_TIMES``, each of shape ``(B, P)``.
+    """``x, y, v, ω`` of the reference at ``t + times``, each of shape ``(B, P)``.
 
     From ``reference`` when given, else the arc extrapolated from ``sample`` with its constant
-    ``v, ω`` (:func:`agvtrack.control.pure_pursuit.arc_window`).
+    ``v, ω`` (:func:`agvtrack.control.pure_pursuit.arc_window`). ``times`` [s] are the
+    :data:`PREVIEW_TIMES` unless given (an exported law's, read from its files).
     """
-    shape = (batch, PREVIEW_TIMES.size)
+    shape = (batch, times.size)
     if reference is not None:
-        ahead = reference.sample(t + PREVIEW_TIMES)
+        ahead = reference.sample(t + times)
         return tuple(np.broadcast_to(getattr(ahead, k), shape) for k in ("x", "y", "v", "omega"))
     x, y, th, v, w, _, _ = reference_fields(sample, batch)
-    px, py, _ = arc_window(x, y, th, v, w, PREVIEW_TIMES)
+    px, py, _ = arc_window(x, y, th, v, w, times)
     return px, py, np.broadcast_to(v[:, None], shape), np.broadcast_to(w[:, None], shape)
 
 

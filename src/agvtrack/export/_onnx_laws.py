@@ -1,9 +1,11 @@
 """ONNX graphs of the controllers' laws (two-loop PID/FOPID/neural, Kanayama, LQR, pure pursuit,
-the neural tracker), batch-first, with explicit state for the stateful laws.
+the neural trackers), batch-first, with explicit state for the stateful laws.
 
 The graph takes ``measurement`` ``(B, 5)`` = ``[x, y, θ, v, ω]`` and ``reference`` ``(B, 7)``
 = ``[x_r, y_r, θ_r, v_r, ω_r, v̇_r, ω̇_r]`` and returns ``voltages`` ``(B, 2)`` = ``[E_R, E_L]``
-[V], in float64 or float32. The laws are written once below over :class:`Tensor`, a thin
+[V], in float64 or float32; the preview tracker also takes ``preview`` ``(B, P, 4)``, the
+reference's ``x, y, v, ω`` at each of its preview times after the sample. The laws are written
+once below over :class:`Tensor`, a thin
 symbolic array whose arithmetic adds ONNX nodes, in the order of operations of the Python
 laws. ONNX has no ``atan2`` (and onnxruntime no float64 ``Atan``): the heading error is
 wrapped by whole turns instead, which agrees with ``atan2(sin d, cos d)`` to round-off.
@@ -23,7 +25,7 @@ from agvtrack.export._tracker_c import model_constants
 __all__ = ["ONNX_LAWS", "law_graph"]
 
 #: ``compiled_law`` of the controllers written as ONNX graphs.
-ONNX_LAWS = ("kanayama", "lqr", "nn_tracker", "pure_pursuit", "two_loop")
+ONNX_LAWS = ("kanayama", "lqr", "nn_tracker", "pure_pursuit", "two_loop", "nn_preview")
 
 
 class Builder:
@@ -713,6 +715,88 @@ def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
     return voltages, state.out(), state.initial
 
 
+# ----------------------------------------------------------------------------- preview tracker
+def _any_column(g: Builder, mask: Tensor) -> Tensor:
+    """``(B,)`` booleans: whether any entry of a row of the ``(B, n)`` boolean ``mask`` holds."""
+    as_int = g.op("Cast", mask, to=g.onnx.TensorProto.INT64)
+    return g.op(
+        "Greater", g.op("ReduceMax", as_int, axes=[1], keepdims=0), g.const(0, integer=True)
+    )
+
+
+def _nn_preview(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], preview: Tensor,
+                state_in: Tensor, applied: Tensor) -> tuple[Tensor, Tensor, list]:  # fmt: skip
+    """``(voltages, state_out, the state after reset)`` of the preview tracker
+    (:mod:`agvtrack.control.preview_tracker`) on ``preview`` ``(B, P, 4)`` (x, y, v, ω of the
+    reference at each preview time); state ``[z_along, z_cross, saturated, E_R, E_L]``: the
+    integrals, whether the last sample reached a limit, and the last output."""
+    law = controller_law(controller)
+    weights = np.asarray(law.weights, float)
+    gains = np.asarray(law.integral_gains, float)
+    if weights.shape[0] != 1 or gains.shape[0] != 1:
+        raise ConfigError("controller.theta", "per-member parameters", "one parameter vector")
+    k = model_constants(law.model, "controller")
+    (w1, w2), (b1, b2) = controller.net.unpack(weights[0])
+    scales = np.asarray(law.feature_scales, float)
+    bound = float(law.integral_limit)
+    n_points = np.asarray(law.preview_times).size
+    state = _State(g, state_in)
+    s_integral, integral = state.take(2)
+    s_saturated, saturated = state.take()
+    s_output, output = state.take(2)
+    # the actuator's notification (PreviewTrackerController.applied)
+    clipped = _any_column(g, g.op("Not", g.op("Equal", applied, output)))
+    held = g.op("Or", g.op("Greater", saturated, g.const(0.0)), clipped)
+    e1, e2, e3 = _frame_errors(g, m, r)
+    d = g.where(g.op("Less", r[3], g.const(0.0)), -1.0, 1.0)
+    current = g.stack(d * e1, d * e2, g.op("Sin", e3), 1.0 - g.op("Cos", e3), d, d * r[3], r[4],
+                      d * (m[3] - r[3]), m[4] - r[4])  # fmt: skip
+    axes = g.const([1], "axes", integer=True)
+
+    def field(i: int) -> Tensor:  # (B, P): one of x, y, v, ω of every point ahead
+        return g.op("Gather", preview, g.const(i, "index", integer=True), axis=2)
+
+    px, py, pv, pw = (field(i) for i in range(4))
+    dx, dy = px - g.op("Unsqueeze", m[0], axes), py - g.op("Unsqueeze", m[1], axes)
+    cd = g.op("Unsqueeze", d * g.op("Cos", m[2]), axes)
+    sd = g.op("Unsqueeze", d * g.op("Sin", m[2]), axes)
+    d_column = g.op("Unsqueeze", d, axes)
+    last = g.const([2], "axes", integer=True)
+    ahead = g.op(
+        "Concat",
+        *(g.op("Unsqueeze", t, last)
+          for t in (cd * dx + sd * dy, -sd * dx + cd * dy, d_column * pv, pw)),
+        axis=2,
+    )  # fmt: skip
+    ahead = g.op("Reshape", ahead, g.const([-1, 4 * n_points], "shape", integer=True))
+    features = g.op("Concat", current, ahead, axis=1) / g.const(scales)
+    # integral action: conditional integration, each integral held where its term is ±bound
+    errors = _columns(g, features, 0, 2) * g.const(scales[:2])
+    moving = g.op("Unsqueeze", g.op("Not", held), axes)
+    integral = g.where(moving, integral + float(law.sample_time) * errors, integral)
+    terms = g.const(gains) * integral
+    at_bound = g.op("Greater", g.op("Abs", terms), g.const(bound))
+    safe_gains = np.where(gains == 0.0, 1.0, gains)
+    integral = g.where(at_bound, (g.op("Sign", terms) * bound) / g.const(safe_gains), integral)
+    integral_terms = _clip(g, terms, -bound, bound)
+    hidden = g.op("Tanh", g.op("MatMul", features, g.const(w1.T)) + g.const(b1))
+    net = float(law.output_scale) * (g.op("MatMul", hidden, g.const(w2.T)) + g.const(b2))
+    correction = net + integral_terms
+    c0, c1 = g.column(correction, 0) * d, g.column(correction, 1)
+    ff_r, ff_l = _torque_voltages(g, k, r[3], r[4], r[5], r[6])
+    voltages = g.stack(ff_r + (c0 + c1), ff_l + (c0 - c1))
+    if law.voltage_limit is not None:
+        limit = float(law.voltage_limit)
+        held = _any_column(g, g.op("GreaterOrEqual", g.op("Abs", voltages), g.const(limit)))
+        voltages = _clip(g, voltages, -limit, limit)
+    state.set(s_integral, integral)
+    proto = g.onnx.TensorProto
+    as_float = proto.DOUBLE if g.dtype == np.float64 else proto.FLOAT
+    state.set(s_saturated, g.op("Cast", held, to=as_float))
+    state.set(s_output, voltages)
+    return voltages, state.out(), state.initial
+
+
 def _columns(g: Builder, matrix: Tensor, start: int, stop: int) -> Tensor:
     return g.op(
         "Slice",
@@ -743,7 +827,20 @@ def law_graph(
     ]
     outputs = [onnx.helper.make_tensor_value_info("voltages", elem, ["B", 2])]
     initial: list[float] = []
-    if kind in ("two_loop", "pure_pursuit"):
+    if kind == "nn_preview":
+        n_points = np.asarray(controller_law(controller).preview_times).size
+        voltages, state_out, initial = _nn_preview(
+            g, controller, m, r, Tensor(g, "preview"), Tensor(g, "state"), Tensor(g, "applied")
+        )
+        g.nodes.append(onnx.helper.make_node("Identity", [state_out.name], ["state_out"]))
+        n = len(initial)
+        inputs += [
+            onnx.helper.make_tensor_value_info("preview", elem, ["B", n_points, 4]),
+            onnx.helper.make_tensor_value_info("state", elem, ["B", n]),
+            onnx.helper.make_tensor_value_info("applied", elem, ["B", 2]),
+        ]
+        outputs.append(onnx.helper.make_tensor_value_info("state_out", elem, ["B", n]))
+    elif kind in ("two_loop", "pure_pursuit"):
         build_stateful = two_loop_graph if kind == "two_loop" else _pure_pursuit
         voltages, state_out, initial = build_stateful(
             g, controller, m, r, Tensor(g, "state"), Tensor(g, "applied")

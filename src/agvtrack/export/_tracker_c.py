@@ -1,12 +1,19 @@
-"""C99 of the position-aware laws: Kanayama, LQR and the neural tracker, read from their
-public ``law()`` descriptors and the model's public matrices.
+"""C99 of the position-aware laws: Kanayama, LQR, pure pursuit and the neural trackers, read
+from their public ``law()`` descriptors and the model's public matrices.
 
 Each law is written as one function ``NAME_update(measurement, reference, state_in, voltages,
 state_out)`` (see :mod:`agvtrack.export.c` for the interface shared by every exported
 controller). Kanayama, LQR and the tracker have no memory: their ``NAME_state`` holds one
 unused member (C99 has no empty structs) so the calling code is the same as for a stateful law.
 Pure pursuit keeps its speed integrator, the last integrator step and command (anti-windup) and
-the sample count (the time, which indexes the table of the path it follows).
+the sample count (the time, which indexes the table of the path it follows). The preview
+tracker keeps its two integrals, the saturation flag of the last sample and its last output,
+and takes the reference ahead as one more input, ``preview`` (``NAME_N_PREVIEW`` points of
+``x, y, v, ω`` at the times ``NAME_preview_times`` after the sample; ``NULL``: the arc the
+reference sample extrapolates)::
+
+    int NAME_update(const double *measurement, const double *reference, const double *preview,
+                    const NAME_state *state_in, double *voltages, NAME_state *state_out);
 
 The arithmetic follows the Python laws step by step (the computed torque of
 :func:`agvtrack.control._model_based.computed_torques` and
@@ -23,10 +30,14 @@ import numpy as np
 from agvtrack.errors import ConfigError
 from agvtrack.export._adapters import controller_law, scalar
 
-__all__ = ["TRACKER_LAWS", "model_constants", "tracker_parts"]
+__all__ = ["PREVIEW_LAWS", "TRACKER_LAWS", "model_constants", "tracker_parts"]
 
 #: ``compiled_law`` of the controllers this module writes.
-TRACKER_LAWS = ("kanayama", "lqr", "nn_tracker", "pure_pursuit")
+TRACKER_LAWS = ("kanayama", "lqr", "nn_tracker", "pure_pursuit", "nn_preview")
+#: ``compiled_law`` of the laws that take the reference ahead as an input (``preview``).
+PREVIEW_LAWS = ("nn_preview",)
+#: Features of the preview tracker ahead of its groups of four per point.
+PREVIEW_CURRENT = 9
 
 
 def model_constants(model: Any, field_name: str) -> dict[str, float]:
@@ -272,6 +283,131 @@ def _nn_tracker(controller: Any, n: str, N: str, literal: Any, array: Any) -> tu
     return consts, body
 
 
+def _nn_preview(
+    controller: Any, n: str, N: str, literal: Any, array: Any
+) -> tuple[str, list[str], dict[str, list[str]]]:
+    """The preview tracker (PreviewTrackerController.step): features of the virtual forward
+    robot and of the P points ahead the caller passes (``preview``: x, y [m], v [m/s],
+    ω [rad/s] at t + τ_k; NULL: the arc the reference sample extrapolates), feed-forward,
+    network, bounded integral action with conditional integration, the controller's clip."""
+    law = controller_law(controller)
+    weights = np.asarray(law.weights, float)
+    gains = np.asarray(law.integral_gains, float)
+    if weights.shape[0] != 1 or gains.shape[0] != 1:
+        raise ConfigError("controller.theta", "per-member parameters", "one parameter vector")
+    n_in, hidden, n_out = law.layer_sizes
+    taus = np.asarray(law.preview_times, float)
+    n_points = taus.size
+    (w1, w2), (b1, b2) = controller.net.unpack(weights[0])
+    consts = (
+        f"#define {N}_N_FEATURES {n_in}\n#define {N}_N_HIDDEN {hidden}\n"
+        f"#define {N}_OUTPUT_SCALE {literal(law.output_scale)}  /* V per network output */\n"
+        f"#define {N}_INTEGRAL_LIMIT {literal(law.integral_limit)}  /* bound of each term [V] */\n"
+        f"#define {N}_SAMPLE_PERIOD {literal(law.sample_time)}  /* the integrators' step [s] */\n"
+        + array(f"{n}_preview_times", taus)
+        + array(f"{n}_integral_gains", gains[0])
+        + array(f"{n}_feature_scales", np.asarray(law.feature_scales, float))
+        + array(f"{n}_w1", w1)  # (hidden, n_in) row-major
+        + array(f"{n}_b1", b1)
+        + array(f"{n}_w2", w2)  # (2, hidden)
+        + array(f"{n}_b2", b2)
+    )
+    body = [
+        f"double e[3], f[{N}_N_FEATURES], h[{N}_N_HIDDEN], q_r[2], a_r[2], c[2], ahead[4];",
+        "double d, cd, sd, dx, dy, term;",
+        "int k, j;",
+        f"{n}_state *s = state_out;",
+        "if (state_out != state_in) *state_out = *state_in;",
+        f"{n}_frame_errors(measurement, reference, e);",
+        *_feedforward(n),
+        "/* the virtual robot facing the direction of travel d = sign v_d (+1 at rest) */",
+        "d = reference[3] < 0.0 ? -1.0 : 1.0;",
+        "f[0] = d * e[0]; f[1] = d * e[1]; f[2] = sin(e[2]); f[3] = 1.0 - cos(e[2]);",
+        "f[4] = d; f[5] = d * reference[3]; f[6] = reference[4];",
+        "f[7] = d * (measurement[3] - reference[3]); f[8] = measurement[4] - reference[4];",
+        "cd = d * cos(measurement[2]); sd = d * sin(measurement[2]);",
+        f"for (k = 0; k < {N}_N_PREVIEW; ++k) {{",
+        "    if (preview != 0) {",
+        "        for (j = 0; j < 4; ++j) ahead[j] = preview[4 * k + j];",
+        "    } else {",
+        "        /* the reference sample extrapolated as an arc (pure_pursuit.arc_window) */",
+        f"        double u = reference[4] * {n}_preview_times[k], half = 0.5 * u;",
+        f"        double dist = reference[3] * {n}_preview_times[k];",
+        "        double sinc = u != 0.0 ? sin(u) / u : 1.0;",
+        "        double sinc_half = half != 0.0 ? sin(half) / half : 1.0;",
+        "        double cosc = half * (sinc_half * sinc_half);",
+        "        double cr = cos(reference[2]), sr = sin(reference[2]);",
+        "        ahead[0] = reference[0] + dist * (cr * sinc - sr * cosc);",
+        "        ahead[1] = reference[1] + dist * (sr * sinc + cr * cosc);",
+        "        ahead[2] = reference[3];",
+        "        ahead[3] = reference[4];",
+        "    }",
+        "    dx = ahead[0] - measurement[0];",
+        "    dy = ahead[1] - measurement[1];",
+        f"    f[{PREVIEW_CURRENT} + 4 * k] = cd * dx + sd * dy;",
+        f"    f[{PREVIEW_CURRENT + 1} + 4 * k] = -sd * dx + cd * dy;",
+        f"    f[{PREVIEW_CURRENT + 2} + 4 * k] = d * ahead[2];",
+        f"    f[{PREVIEW_CURRENT + 3} + 4 * k] = ahead[3];",
+        "}",
+        f"for (k = 0; k < {N}_N_FEATURES; ++k) f[k] = f[k] / {n}_feature_scales[k];",
+        "/* integral action: advanced unless the last sample saturated, each held at its bound */",
+        "for (k = 0; k < 2; ++k) {",
+        "    if (!s->saturated)",
+        f"        s->integral[k] = s->integral[k] + {N}_SAMPLE_PERIOD"
+        f" * (f[k] * {n}_feature_scales[k]);",
+        f"    term = {n}_integral_gains[k] * s->integral[k];",
+        f"    if (fabs(term) > {N}_INTEGRAL_LIMIT)",
+        f"        s->integral[k] = (term > 0.0 ? {N}_INTEGRAL_LIMIT : -{N}_INTEGRAL_LIMIT)"
+        f" / ({n}_integral_gains[k] != 0.0 ? {n}_integral_gains[k] : 1.0);",
+        f"    c[k] = term < -{N}_INTEGRAL_LIMIT ? -{N}_INTEGRAL_LIMIT"
+        f" : (term > {N}_INTEGRAL_LIMIT ? {N}_INTEGRAL_LIMIT : term);",
+        "}",
+        f"for (k = 0; k < {N}_N_HIDDEN; ++k) {{",
+        "    double sum = 0.0;",
+        f"    for (j = 0; j < {N}_N_FEATURES; ++j) sum += {n}_w1[k * {N}_N_FEATURES + j] * f[j];",
+        f"    h[k] = tanh(sum + {n}_b1[k]);",
+        "}",
+        f"for (k = 0; k < {n_out}; ++k) {{",
+        "    double sum = 0.0;",
+        f"    for (j = 0; j < {N}_N_HIDDEN; ++j) sum += {n}_w2[k * {N}_N_HIDDEN + j] * h[j];",
+        f"    c[k] = {N}_OUTPUT_SCALE * (sum + {n}_b2[k]) + c[k];",
+        "}",
+        "c[0] = c[0] * d;",
+        "/* mix: (common, differential) corrections onto (E_R, E_L) */",
+        "voltages[0] = voltages[0] + (c[0] + c[1]);",
+        "voltages[1] = voltages[1] + (c[0] - c[1]);",
+    ]
+    if law.voltage_limit is not None:
+        lim = literal(law.voltage_limit)
+        body += [
+            f"s->saturated = fabs(voltages[0]) >= {lim} || fabs(voltages[1]) >= {lim};",
+            f"voltages[0] = {n}_clip(voltages[0], -{lim}, {lim});",
+            f"voltages[1] = {n}_clip(voltages[1], -{lim}, {lim});",
+        ]
+    body += ["s->output[0] = voltages[0];", "s->output[1] = voltages[1];"]
+    state = {
+        "members": [
+            "double integral[2];  /* integrals of d e1, d e2 [m s] */",
+            "int saturated;  /* the last sample's voltages reached a limit */",
+            "double output[2];  /* the last voltages [V] */",
+        ],
+        "reset": [
+            "s->integral[0] = 0.0;",
+            "s->integral[1] = 0.0;",
+            "s->saturated = 0;",
+            "s->output[0] = 0.0;",
+            "s->output[1] = 0.0;",
+        ],
+        "applied": [
+            "/* the actuator clipped the output: the integrators hold on the next sample */",
+            "if (voltages[0] != s->output[0] || voltages[1] != s->output[1]) s->saturated = 1;",
+        ],
+    }
+    if n_points < 1:
+        raise ConfigError("controller.preview_times", [], "at least one time ahead [s]")
+    return consts, body, state
+
+
 _LOOKAHEAD = """
 /* agvtrack.control.pure_pursuit.lookahead_point on the window (px, py) of {N}_N_WINDOW points */
 static void {n}_lookahead(const double *px, const double *py, double x, double y, double big_l,
@@ -462,6 +598,8 @@ def tracker_parts(
     }
     if kind == "pure_pursuit":
         consts, body, state = _pure_pursuit(controller, name, N, literal, array)
+    elif kind == "nn_preview":
+        consts, body, state = _nn_preview(controller, name, N, literal, array)
     elif kind == "kanayama":
         consts, body = _kanayama(controller, name, N, literal)
     elif kind == "lqr":
@@ -475,7 +613,7 @@ def tracker_parts(
     helpers += _TORQUE.format(n=name, N=N)
     if limit is not None or kind == "lqr":
         helpers += _CLIP.format(n=name)
-    if limit is not None:
+    if limit is not None and kind != "nn_preview":  # the preview law clips in its own body
         lim = literal(limit)
         body += [
             f"voltages[0] = {name}_clip(voltages[0], -{lim}, {lim});",
@@ -486,7 +624,7 @@ def tracker_parts(
                 "if (voltages[0] != s->command[0] || voltages[1] != s->command[1])",
                 f"    {name}_applied(s, voltages);",
             ]
-    if kind != "pure_pursuit":
+    if kind not in ("pure_pursuit", "nn_preview"):
         body.append("if (state_out != state_in) *state_out = *state_in;")
     body.append("return 0;")
     return helpers, "\n".join(f"    {line}" for line in body), state

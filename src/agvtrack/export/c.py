@@ -665,16 +665,41 @@ unsigned long {n}_state_size(void)
 """
 
 
-def _uniform_prototypes(name: str) -> str:
-    return _UNIFORM.format(n=name, N=name.upper(), pad=" " * (len(name) + 12))
+_PREVIEW_UPDATE = """
+/* The interface of a law that sees the reference ahead: measurement[{N}_N_MEASUREMENT] and
+   reference[{N}_N_REFERENCE] as every exported controller's (x, y, theta, v, omega; x_r, y_r,
+   theta_r, v_r, omega_r, dv_r, domega_r), preview[4 * {N}_N_PREVIEW] = x [m], y [m], v [m/s],
+   omega [rad/s] of the reference at {n}_preview_times[k] [s] after this sample, point after
+   point (NULL: the arc the reference sample extrapolates); voltages[2] = E_R, E_L [V].
+   One sample from state_in to state_out (the two may be the same object); returns 0. */
+#define {N}_N_MEASUREMENT 5
+#define {N}_N_REFERENCE 7
+int {n}_update(const double *measurement, const double *reference, const double *preview,
+{pad}const {n}_state *state_in, double *voltages, {n}_state *state_out);
+
+/* sizeof({n}_state) [bytes], for callers that hold the state as raw memory. */
+unsigned long {n}_state_size(void);
+"""
+
+
+def _uniform_prototypes(name: str, preview: bool = False) -> str:
+    template = _PREVIEW_UPDATE if preview else _UNIFORM
+    return template.format(n=name, N=name.upper(), pad=" " * (len(name) + 12))
 
 
 def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
     """Header and source of a position-aware law (Kanayama, LQR, pure pursuit, the tracker)."""
-    from agvtrack.export._tracker_c import tracker_parts
+    from agvtrack.export._tracker_c import PREVIEW_LAWS, tracker_parts
 
     N = name.upper()
     helpers, body, state = tracker_parts(controller, kind, name, c_literal, _array)
+    preview = kind in PREVIEW_LAWS
+    points = (
+        f"#define {N}_N_PREVIEW {len(_preview_times(controller, kind))}"
+        "  /* points of the reference ahead, 4 numbers each */\n"
+        if preview
+        else ""
+    )
     dt = float(controller.sample_time)
     members = "\n".join(f"    {line}" for line in state["members"])
     reset = "\n".join(f"    {line}" for line in state["reset"])
@@ -686,7 +711,7 @@ def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
 
 #define {N}_SAMPLE_TIME {c_literal(dt)}  /* [s]: call {name}_update at this period */
 #define {N}_N_OUTPUTS 2  /* E_R [V], E_L [V] */
-
+{points}
 typedef struct {{
 {members}
 }} {name}_state;
@@ -696,7 +721,7 @@ void {name}_reset({name}_state *s);
 
 /* The voltages an actuator actually applied after the last update (anti-windup). */
 void {name}_applied({name}_state *s, const double *voltages);
-{_uniform_prototypes(name)}
+{_uniform_prototypes(name, preview)}
 #endif
 """
     pad = " " * (len(name) + 12)
@@ -704,6 +729,12 @@ void {name}_applied({name}_state *s, const double *voltages);
         f"int {name}_update(const double *measurement, const double *reference, "
         f"const {name}_state *state_in,\n{pad}double *voltages, {name}_state *state_out)"
     )
+    if preview:
+        prototype = (
+            f"int {name}_update(const double *measurement, const double *reference, "
+            f"const double *preview,\n{pad}const {name}_state *state_in, double *voltages, "
+            f"{name}_state *state_out)"
+        )
     source = (
         f"{C_BANNER}; the controller of {name}.h. */\n#include <math.h>\n\n"
         f'#include "{name}.h"\n\n'
@@ -845,6 +876,15 @@ def _step_source(name: str, parts: dict, topology: str, limit: float | None) -> 
     )
 
 
+def _preview_times(controller: Any, kind: str) -> list[float]:
+    """The times ahead [s] at which a preview law takes the reference (none for the others)."""
+    from agvtrack.export._tracker_c import PREVIEW_LAWS
+
+    if kind not in PREVIEW_LAWS:
+        return []
+    return [float(t) for t in controller.law().preview_times]
+
+
 # --------------------------------------------------------------------------- public
 def to_c(
     net_or_controller: Any,
@@ -924,6 +964,7 @@ def to_c(
             header, source = _controller_files(net_or_controller, name, gl_samples)
             kind = "two_loop"
         manifest_path = check_destination(folder / f"{name}{MANIFEST_SUFFIX}", "c", force, "name")
+        preview_times = _preview_times(net_or_controller, kind)
         manifest = {
             "schema_version": 1,
             "kind": MANIFEST_KIND,
@@ -934,7 +975,8 @@ def to_c(
             "sample_time": float(net_or_controller.sample_time),
             "n_measurement": 5,
             "n_reference": 7,
-            "n_preview": 0,
+            "n_preview": len(preview_times),
+            "preview_times": preview_times,
             "source": source_path.name,
             "header": header_path.name,
         }

@@ -178,7 +178,9 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
     ``applied`` ``(B, 2)`` (the voltages actually applied after the previous sample, for its
     anti-windup) and returns ``state_out``. The metadata properties say what
     :func:`load_onnx` needs (``kind``, ``name``, ``law``, ``sample_time``, ``precision``,
-    ``n_state``, ``initial_state``: the state after reset, a JSON list).
+    ``n_state``, ``initial_state``: the state after reset, a JSON list). The preview tracker
+    also takes ``preview`` ``(B, P, 4)`` (the reference's ``x, y, v, ω`` at each time of the
+    ``preview_times`` property, a JSON list [s], after the sample) and keeps a state.
     """
     from agvtrack.control.base import TwoLoopController, compiled_law_of
     from agvtrack.control.neural import OnlineNeuralController
@@ -196,7 +198,7 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
             "controller",
             type(controller).__name__,
             "an agvtrack.nn.MLP, a PID, FOPID or neural two-loop controller, or a Kanayama, "
-            "LQR, pure pursuit or neural tracker controller for ONNX",
+            "LQR, pure pursuit, neural tracker or preview tracker controller for ONNX",
         )
     name = str(controller.name)
     graph, initial = law_graph(onnx, controller, kind, dtype, graph_name or f"agvtrack_{kind}")
@@ -210,6 +212,8 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
         "n_state": str(len(initial)),
         "initial_state": json.dumps(initial),
     }
+    if kind == "nn_preview":
+        metadata["preview_times"] = json.dumps([float(t) for t in controller.law().preview_times])
     return _checked_model(onnx, graph, metadata)
 
 

@@ -8,7 +8,10 @@ deployed artefact is what a closed-loop test exercises.
 
 Both feed the artefact the same two arrays every sample: the measurement ``[x, y, θ, v, ω]``
 [m, m, rad, m/s, rad/s] and the reference sample ``[x_r, y_r, θ_r, v_r, ω_r, v̇_r, ω̇_r]``, in
-the artefact's precision (float64 or float32); the voltages come back as float64.
+the artefact's precision (float64 or float32); the voltages come back as float64. A law that
+sees the reference ahead (the preview tracker) is also fed its ``preview``: the ``x, y, v, ω``
+of the ``reference`` given to the loader at each of the artefact's preview times after the
+sample, as the Python controller samples its own reference.
 """
 
 from __future__ import annotations
@@ -54,6 +57,13 @@ def _observation_arrays(obs: Observation, dtype: type) -> tuple[np.ndarray, np.n
     )
 
 
+def _as_reference(reference: Any) -> Any:
+    """A :class:`~agvtrack.trajectory.Reference` (or its dict) or ``None``, validated."""
+    from agvtrack.control.pure_pursuit import as_reference
+
+    return as_reference(reference)
+
+
 def _compiler() -> str:
     for candidate in (os.environ.get("CC"), "cc", "gcc", "clang"):
         if candidate and shutil.which(candidate):
@@ -85,13 +95,24 @@ def _manifest(folder: Path, name: str | None) -> dict[str, Any]:
         raise ConfigError("name", name, f"a controller exported to {folder} by to_c")
     if document.get("precision") not in _DTYPES:
         raise ConfigError("precision", document.get("precision"), list(_DTYPES))
-    if document.get("n_preview", 0) != 0:
+    times = document.get("preview_times", [])
+    if document.get("n_preview", 0) != len(times):
         raise ConfigError(
             "n_preview",
             document.get("n_preview"),
-            "0 (load_c supplies no preview of the reference)",
+            f"the number of preview_times ({len(times)})",
         )
     return document
+
+
+def _preview(obs: Observation, times: np.ndarray, reference: Any, dtype: type) -> np.ndarray:
+    """The reference ahead ``(B, P, 4)`` (``x, y, v, ω`` at ``obs.t + times``) as the preview
+    tracker sees it: from ``reference``, or the arc the observed sample extrapolates."""
+    from agvtrack.control.preview_tracker import preview_window
+
+    batch = np.asarray(obs.state).shape[0]
+    window = preview_window(reference, obs.t, obs.reference, batch, times)
+    return np.ascontiguousarray(np.stack(window, axis=-1), dtype=dtype)
 
 
 class CompiledController(Controller):
@@ -102,8 +123,12 @@ class CompiledController(Controller):
     :meth:`applied` ``NAME_applied``.
     """
 
-    def __init__(self, library: ctypes.CDLL, manifest: dict[str, Any]) -> None:
+    def __init__(
+        self, library: ctypes.CDLL, manifest: dict[str, Any], reference: Any = None
+    ) -> None:
         self.manifest = manifest
+        self.reference = reference
+        self._preview_times = np.asarray(manifest.get("preview_times", []), dtype=float)
         self.name = str(manifest["name"])
         self.sample_time = float(manifest["sample_time"])
         self.precision = str(manifest["precision"])
@@ -112,7 +137,7 @@ class CompiledController(Controller):
         prefix = self.name
         self._update = getattr(library, f"{prefix}_update")
         self._update.restype = ctypes.c_int
-        self._update.argtypes = [ctypes.c_void_p] * 5
+        self._update.argtypes = [ctypes.c_void_p] * (6 if self._preview_times.size else 5)
         self._reset = getattr(library, f"{prefix}_reset")
         self._reset.restype = None
         self._reset.argtypes = [ctypes.c_void_p]
@@ -144,11 +169,21 @@ class CompiledController(Controller):
             )
         voltages = np.empty((measurement.shape[0], 2), dtype=self._dtype)
         row = self._dtype(0).nbytes
+        ahead: tuple = ()
+        if self._preview_times.size:
+            # without a reference the C law extrapolates the sample's arc itself (NULL)
+            preview = None
+            if self.reference is not None:
+                preview = _preview(obs, self._preview_times, self.reference, self._dtype)
+            width = 4 * self._preview_times.size * row
         for b, state in enumerate(self._states):
             address = ctypes.addressof(state)
+            if self._preview_times.size:
+                ahead = (None if preview is None else preview.ctypes.data + b * width,)
             status = self._update(
                 measurement.ctypes.data + b * 5 * row,
                 reference.ctypes.data + b * 7 * row,
+                *ahead,
                 address,
                 voltages.ctypes.data + b * 2 * row,
                 address,
@@ -183,6 +218,7 @@ def load_c(
     name: str | None = None,
     *,
     build_folder: str | os.PathLike[str] | None = None,
+    reference: Any = None,
 ) -> CompiledController:
     """Compile a controller exported by :func:`~agvtrack.export.to_c` and load it.
 
@@ -195,6 +231,10 @@ def load_c(
     build_folder : path-like, optional
         Where the shared library goes and stays (default: a private temporary folder, removed
         once the library is loaded).
+    reference : Reference, optional
+        For a law that sees the reference ahead (the preview tracker): the reference its
+        ``preview`` input is sampled from, as the Python controller's own ``reference``;
+        without one the C code extrapolates the arc of the reference sample (``NULL``).
 
     Returns
     -------
@@ -225,7 +265,7 @@ def load_c(
     finally:
         if private:  # the loaded library stays mapped once its file is gone
             shutil.rmtree(out_folder, ignore_errors=True)
-    return CompiledController(handle, manifest)
+    return CompiledController(handle, manifest, _as_reference(reference))
 
 
 class OnnxController(Controller):
@@ -237,8 +277,10 @@ class OnnxController(Controller):
     returns ``state_out``. The whole batch runs in one call per sample.
     """
 
-    def __init__(self, session: Any, metadata: dict[str, str]) -> None:
+    def __init__(self, session: Any, metadata: dict[str, str], reference: Any = None) -> None:
         self._session = session
+        self.reference = reference
+        self._preview_times = np.asarray(json.loads(metadata.get("preview_times", "[]")), float)
         self.name = metadata.get("name", "onnx_controller")
         self.sample_time = float(metadata["sample_time"])
         self.precision = metadata.get("precision", "float64")
@@ -266,6 +308,8 @@ class OnnxController(Controller):
             raise RuntimeError(f"{self.name}.step called before reset(batch_size)")
         measurement, reference = _observation_arrays(obs, self._dtype)
         feeds = {"measurement": measurement, "reference": reference}
+        if "preview" in self._inputs:
+            feeds["preview"] = _preview(obs, self._preview_times, self.reference, self._dtype)
         if "state" in self._inputs:
             feeds["state"] = self._state
             feeds["applied"] = self._applied
@@ -290,8 +334,12 @@ class OnnxController(Controller):
         }
 
 
-def load_onnx(path: str | os.PathLike[str]) -> OnnxController:
+def load_onnx(path: str | os.PathLike[str], reference: Any = None) -> OnnxController:
     """Load a controller graph written by :func:`~agvtrack.export.to_onnx` (``onnxruntime``).
+
+    ``reference``: for the preview tracker's graph, the reference its ``preview`` input is
+    sampled from (as the Python controller's own); without one it is fed the arc the
+    reference sample extrapolates, computed as the Python law does.
 
     Raises
     ------
@@ -319,4 +367,4 @@ def load_onnx(path: str | os.PathLike[str]) -> OnnxController:
     metadata = dict(session.get_modelmeta().custom_metadata_map)
     if "sample_time" not in metadata or metadata.get("kind") != "agvtrack_controller":
         raise ConfigError("path", str(path), "a controller graph written by to_onnx")
-    return OnnxController(session, metadata)
+    return OnnxController(session, metadata, _as_reference(reference))

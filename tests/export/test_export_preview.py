@@ -1,0 +1,145 @@
+"""The preview tracker exported whole (C99 and ONNX) and back in the loop.
+
+The artefact's step takes the reference ahead as an input (``preview``); the SIL controllers of
+:func:`load_c` and :func:`load_onnx` feed it from the reference they are given, as the Python
+controller samples its own (or, without one, the arc of the reference sample: the C code
+extrapolates it itself). On the 10 s lemniscate from a start offset at 24 V the loaded
+artefact's closed loop equals the Python controller's to 1e-9 m in float64 and within the
+float32 bound documented in docs/export.md.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from export_cbuild import compiler
+
+from agvtrack.control.preview_tracker import PREVIEW_TIMES, PreviewTrackerController
+from agvtrack.errors import ConfigError
+from agvtrack.export import load_c, load_onnx, to_c, to_onnx
+from agvtrack.sim import simulate
+from agvtrack.trajectory import Lemniscate
+from agvtrack.vehicle import Vehicle
+
+SUPPLY = 24.0  # [V]
+FLOAT64_BOUND = 1e-9  # [m]
+#: About five times the largest float32 difference measured (2.3e-8 m, docs/export.md).
+FLOAT32_BOUND = 1.2e-7  # [m]
+
+
+def closed_loop(controller, supply: float = SUPPLY, offset=(0.15, -0.1, 0.2)):
+    """The 10 s lemniscate run from a start offset with the actuator clipping at ``supply``."""
+    result = simulate(
+        Vehicle(),
+        controller,
+        Lemniscate(),
+        duration=10.0,
+        pose_offset=np.asarray(offset),
+        voltage_limit=supply,
+        kernel="numpy",
+    )
+    assert not np.any(result.diverged)
+    return result
+
+
+def _loaded(artefact: str, controller, folder, precision: str, reference):
+    if artefact == "c":
+        compiler()
+        to_c(controller, folder, "preview", precision=precision)
+        return load_c(folder, reference=reference)
+    pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime")
+    path = to_onnx(controller, folder / "preview.onnx", precision=precision)
+    return load_onnx(path, reference=reference)
+
+
+def _cases():
+    for artefact in ("c", "onnx"):
+        for preview in ("arc", "reference"):
+            for precision in ("float64", "float32"):
+                fast = precision == "float64" and (artefact, preview) in (
+                    ("c", "arc"),
+                    ("onnx", "reference"),
+                )
+                marks = [] if fast else [pytest.mark.slow]
+                yield pytest.param(
+                    artefact,
+                    preview,
+                    precision,
+                    marks=marks,
+                    id=f"{artefact}-{preview}-{precision}",
+                )
+
+
+@pytest.mark.parametrize(("artefact", "preview", "precision"), list(_cases()))
+def test_the_loaded_artefact_closes_the_loop_like_python(artefact, preview, precision, tmp_path):
+    reference = Lemniscate() if preview == "reference" else None
+    controller = PreviewTrackerController.from_file(reference=reference, voltage_limit=SUPPLY)
+    loaded = _loaded(artefact, controller, tmp_path, precision, reference)
+    assert loaded.sample_time == controller.sample_time and loaded.precision == precision
+    want = closed_loop(controller).state[..., :2]
+    got = closed_loop(loaded).state[..., :2]
+    error = float(np.max(np.abs(got - want)))
+    print(f"{artefact} nn_preview {preview} {precision}: max position difference {error:.3g} m")
+    bound = FLOAT64_BOUND if precision == "float64" else FLOAT32_BOUND
+    assert np.isfinite(error) and error <= bound
+    if precision == "float32":
+        assert error > 0.0  # the float32 artefact really runs in single precision
+
+
+@pytest.mark.parametrize(
+    ("artefact", "own_limit"),
+    [("c", None), ("onnx", None), pytest.param("c", 8.0, marks=pytest.mark.slow),
+     pytest.param("onnx", 8.0, marks=pytest.mark.slow)],
+)  # fmt: skip
+def test_at_the_voltage_limit_the_artefact_holds_its_integrators_like_python(
+    artefact, own_limit, tmp_path
+):
+    """An actuator at 8 V, a wide start offset and strong integral gains: the integrators'
+    conditional integration (the controller's own clip, or the actuator's notification through
+    ``applied`` when the controller does not know the limit) decides the run."""
+    reference = Lemniscate()
+    net = PreviewTrackerController.from_file().net
+    controller = PreviewTrackerController(
+        net, (40.0, 60.0), reference=reference, voltage_limit=own_limit
+    )
+    loaded = _loaded(artefact, controller, tmp_path, "float64", reference)
+    offset = (0.4, -0.3, 0.6)
+    want = closed_loop(controller, 8.0, offset)
+    got = closed_loop(loaded, 8.0, offset)
+    assert np.max(np.abs(got.state[..., :2] - want.state[..., :2])) <= FLOAT64_BOUND
+    assert np.mean(np.abs(want.voltages) >= 8.0 - 1e-12) > 0.05
+    # without the anti-windup the same run ends elsewhere: the test sees the integrators
+    free = PreviewTrackerController(net, (40.0, 60.0), reference=reference, voltage_limit=None)
+    free.applied = lambda voltages: None  # type: ignore[method-assign]
+    unprotected = closed_loop(free, 8.0, offset)
+    assert np.max(np.abs(unprotected.state[..., :2] - want.state[..., :2])) > 1e-6
+
+
+def test_the_interface_takes_the_preview_and_the_manifest_says_its_times(tmp_path):
+    compiler()
+    controller = PreviewTrackerController.from_file(voltage_limit=SUPPLY)
+    header, _ = to_c(controller, tmp_path, "law", precision="float32")
+    text = header.read_text()
+    assert (
+        "int law_update(const float *measurement, const float *reference, const float *preview,"
+    ) in text
+    assert f"#define LAW_N_PREVIEW {PREVIEW_TIMES.size}" in text
+    assert "double" not in text
+    manifest = json.loads((tmp_path / "law.agvtrack-c.json").read_text())
+    assert manifest["law"] == "nn_preview"
+    assert manifest["n_preview"] == PREVIEW_TIMES.size
+    assert manifest["preview_times"] == PREVIEW_TIMES.tolist()
+
+
+def test_per_member_parameters_are_refused_by_name(tmp_path):
+    controller = PreviewTrackerController.from_file()
+    thetas = np.stack([controller.theta[0]] * 2)
+    per_member = PreviewTrackerController(controller.net, theta=thetas)
+    with pytest.raises(ConfigError, match="one parameter vector"):
+        to_c(per_member, tmp_path)
+    pytest.importorskip("onnx")
+    with pytest.raises(ConfigError, match="one parameter vector"):
+        to_onnx(per_member, tmp_path / "law.onnx")

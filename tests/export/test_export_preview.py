@@ -143,3 +143,46 @@ def test_per_member_parameters_are_refused_by_name(tmp_path):
     pytest.importorskip("onnx")
     with pytest.raises(ConfigError, match="one parameter vector"):
         to_onnx(per_member, tmp_path / "law.onnx")
+
+
+def test_agvtrack_export_takes_the_preview_trackers_parameter_file(tmp_path):
+    """``agvtrack export nn_preview.json`` writes the whole law; loaded, it runs the loop."""
+    from importlib import resources
+
+    from typer.testing import CliRunner
+
+    from agvtrack.cli import app
+
+    compiler()
+    weights = tmp_path / "nn_preview.json"
+    weights.write_bytes((resources.files("agvtrack") / "data" / "nn_preview.json").read_bytes())
+    folder = tmp_path / "c"
+    result = CliRunner().invoke(
+        app, ["export", str(weights), "--format", "c", "--out", str(folder)]
+    )
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count("\n") == 1 and "nn_preview" in result.stdout
+    loaded = load_c(folder)
+    assert loaded.manifest["law"] == "nn_preview"
+    want = closed_loop(PreviewTrackerController.from_file(weights)).state[..., :2]
+    assert np.max(np.abs(closed_loop(loaded).state[..., :2] - want)) <= FLOAT64_BOUND
+
+
+@pytest.mark.slow
+def test_the_fmu_steps_like_the_python_law_and_refuses_a_reference_of_its_own(tmp_path):
+    """The FMU passes no preview: its law extrapolates the reference sample's arc, which is
+    the Python law of a controller without a reference of its own (FMPy steps it)."""
+    pytest.importorskip("fmpy")
+    from test_export_fmu import fmu_outputs, recorded_loop
+
+    from agvtrack.export import to_fmu
+
+    compiler()
+    controller = PreviewTrackerController.from_file(voltage_limit=SUPPLY)
+    path = to_fmu(controller, tmp_path / "preview.fmu")
+    inputs, want = recorded_loop(controller)
+    got = fmu_outputs(path, inputs, controller.sample_time)
+    assert np.max(np.abs(got - want)) <= 1e-9 * max(1.0, float(np.max(np.abs(want))))
+    own = PreviewTrackerController.from_file(reference=Lemniscate())
+    with pytest.raises(ConfigError, match="controller.reference"):
+        to_fmu(own, tmp_path / "own.fmu")

@@ -1,9 +1,10 @@
 """``agvtrack export``: write a saved network or controller as ONNX, C99 or a MATLAB file.
 
 The input is a network JSON (``MLP.save``, ``agvtrack train``), the tracker's weights JSON
-(``nn_tracker_weights``, ``agvtrack train-tracker``), tuned gains (``gains.json`` of
-``agvtrack tune``) or a TOML file whose ``[controller]`` table (with ``[vehicle]`` for the
-model) names any registered controller.
+(``nn_tracker_weights``, ``agvtrack train-tracker``), the preview tracker's parameters
+(``preview_tracker_weights``, ``nn_preview.json`` of ``agvtrack train-preview``), tuned
+gains (``gains.json`` of ``agvtrack tune``) or a TOML file whose ``[controller]`` table (with
+``[vehicle]`` for the model) names any registered controller.
 """
 
 from __future__ import annotations
@@ -78,6 +79,12 @@ def _load(source: Path) -> tuple[Any, str]:
         controller = NNTrackerController.from_file(source)
         controller.reset(1)
         return controller, f"controller nn_tracker {'-'.join(map(str, controller.net.sizes))}"
+    if kind == "preview_tracker_weights":
+        from agvtrack.control.preview_tracker import PreviewTrackerController
+
+        controller = PreviewTrackerController.from_file(source)
+        controller.reset(1)
+        return controller, f"controller nn_preview {'-'.join(map(str, controller.net.sizes))}"
     from agvtrack.nn import MLP
 
     net = MLP.load(source)

@@ -15,7 +15,9 @@ FMI functions, for Simulink, Dymola, OpenModelica and FMPy.
 simulator holds them). The communication step must be the controller's sample time. The
 parameter ``actuator_limit`` [V] (0: none) tells the FMU where the importing model's actuator
 clips, so the law's anti-windup learns the applied voltages as in :func:`agvtrack.sim.simulate`
-(the outputs stay the commanded voltages).
+(the outputs stay the commanded voltages). The preview tracker's FMU passes its law no
+preview (the law extrapolates the arc of the reference sample), so it takes a controller
+without a reference of its own.
 """
 
 from __future__ import annotations
@@ -200,7 +202,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_se
     (void)no_set_prior;
     for (i = 0; i < 5; ++i) measurement[i] = ({real})m->inputs[i];
     for (i = 0; i < 7; ++i) reference[i] = ({real})m->inputs[5 + i];
-    if ({n}_update(measurement, reference, &m->state, voltages, &m->state) != 0) {{
+    if ({n}_update(measurement, reference, {preview}&m->state, voltages, &m->state) != 0) {{
         return fmi2Error;
     }}
     if (m->actuator_limit > 0.0) {{
@@ -273,6 +275,25 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v)
 {{ (void)c; (void)s; (void)v; return fmi2Discard; }}
 """
+
+
+def _sees_ahead(controller: Any) -> bool:
+    """Whether ``controller``'s law takes the reference ahead (the preview tracker): its FMU
+    passes no preview, so the C law extrapolates the reference sample's arc, which is the
+    Python law only for a controller without a reference of its own."""
+    from agvtrack.control.base import compiled_law_of
+    from agvtrack.export._tracker_c import PREVIEW_LAWS
+
+    if compiled_law_of(controller) not in PREVIEW_LAWS:
+        return False
+    if getattr(controller, "reference", None) is not None:
+        raise ConfigError(
+            "controller.reference",
+            type(controller.reference).__name__,
+            "none for an FMU (its inputs hold the reference sample only; the law extrapolates "
+            "its arc): export to C or ONNX to feed the reference ahead",
+        )
+    return True
 
 
 def _model_description(name: str, guid: str, controller: Any, precision: str) -> str:
@@ -379,6 +400,7 @@ def to_fmu(
         raise ConfigError(
             "platform", f"{sys.platform} {platform.machine()}", "Linux x86-64 (linux64 binary)"
         )
+    sees_ahead = _sees_ahead(controller)
     path = check_destination(path, "fmu", force)
     name = path.stem
     work = Path(tempfile.mkdtemp(prefix="agvtrack-fmu-"))
@@ -389,7 +411,10 @@ def to_fmu(
             "{" + str(uuid.UUID(hashlib.sha256((header + source).encode()).hexdigest()[:32])) + "}"
         )
         wrapper = _WRAPPER.format(
-            n=name, guid=guid, real="float" if precision == "float32" else "double"
+            n=name,
+            guid=guid,
+            real="float" if precision == "float32" else "double",
+            preview="0 /* the arc of the reference sample */, " if sees_ahead else "",
         )
         (work / f"fmi2_{name}.c").write_text(wrapper)
         binary = work / f"{name}.so"

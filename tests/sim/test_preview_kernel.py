@@ -153,3 +153,13 @@ def test_preview_kernel_agrees_with_the_numpy_loop(options: dict, data: st.DataO
     compiled = simulate(Vehicle(), controller(), reference, kernel="auto", **options)
     numpy_loop = simulate(Vehicle(), controller(), reference, kernel="numpy", **options)
     assert_loops_agree(compiled, numpy_loop)
+
+
+def test_a_timed_reference_of_its_own_agrees() -> None:
+    # speed changes ahead: the preview table sees them coming, as the NumPy law does
+    reference = Circle(duration=DURATION, speed_changes=[(1.0, 0.5), (3.0, 0.2)], speed_ramp=0.5)
+
+    def controller() -> PreviewTrackerController:
+        return PreviewTrackerController.from_file(reference=reference, voltage_limit=24.0)
+
+    assert_loops_agree(*_run_both(controller, reference, voltage_limit=24.0))

@@ -362,13 +362,13 @@ def pack_nn_preview(controller: Controller, batch: int, n_samples: int) -> Kerne
     widest = max(law.layer_sizes)
     from_table = law.reference is not None
     if from_table:
-        times = law.sample_time * np.arange(n_samples)
-        ahead = law.reference.sample(times[:, None] + taus[None, :])
+        times = (law.sample_time * np.arange(n_samples))[:, None] + taus[None, :]
+        # one flat array of instants, as the NumPy law samples its P instants each step
+        ahead = law.reference.sample(times.reshape(-1))
         points = np.stack(
-            [np.broadcast_to(getattr(ahead, k), times.shape + taus.shape)
-             for k in ("x", "y", "v", "omega")],
+            [np.broadcast_to(getattr(ahead, k), (times.size,)) for k in ("x", "y", "v", "omega")],
             axis=-1,
-        )  # fmt: skip
+        )
         table = np.ascontiguousarray(points.reshape(1, -1), dtype=float)
     else:
         table = np.zeros((1, 1))

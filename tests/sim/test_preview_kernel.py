@@ -163,3 +163,42 @@ def test_a_timed_reference_of_its_own_agrees() -> None:
         return PreviewTrackerController.from_file(reference=reference, voltage_limit=24.0)
 
     assert_loops_agree(*_run_both(controller, reference, voltage_limit=24.0))
+
+
+def test_the_closed_loop_jacobian_problem_sees_the_same_residuals_on_both_loops(
+    monkeypatch,
+) -> None:
+    """Stage 2 of the training: perturbed parameter vectors, one per batch member, each with
+    the scenario's reference of its own; the same residuals from the kernel as from NumPy."""
+    from dataclasses import replace
+
+    import agvtrack.sim
+    from agvtrack.experiments.preview_tracker import PREVIEW_TRAINING_SUITE
+    from agvtrack.experiments.tracker import TrackerRunsProblem
+
+    net, gains, _ = load_weights()
+
+    def members(thetas: np.ndarray, scenario) -> PreviewTrackerController:
+        reference = scenario.build_reference()
+        return PreviewTrackerController(net, theta=thetas, reference=reference, voltage_limit=24.0)
+
+    suite = tuple(replace(s, duration=2.0) for s in PREVIEW_TRAINING_SUITE[:3])
+    problem = TrackerRunsProblem(net, suite, 2, 24.0, extra_draws=True, factory=members)
+    theta = np.concatenate((net.get_params(), gains))
+    thetas = theta + 1e-6 * np.eye(theta.size)[[0, 7, theta.size - 2, theta.size - 1]]
+    original = agvtrack.sim.simulate
+    kernels: list[str] = []
+
+    def recorded(*args, **kwargs):
+        result = original(*args, **kwargs)
+        kernels.append(result.info["kernel"])
+        return result
+
+    monkeypatch.setattr(agvtrack.sim, "simulate", recorded)
+    fast = problem.residuals(thetas)
+    assert "compiled" in kernels
+    monkeypatch.setattr(
+        agvtrack.sim, "simulate", lambda *a, **k: original(*a, **{**k, "kernel": "numpy"})
+    )
+    slow = problem.residuals(thetas)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12 * np.abs(slow).max())

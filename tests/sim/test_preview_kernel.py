@@ -6,7 +6,8 @@ reference: state, voltage and current trajectories of the compiled loop agree wi
 parameters with and without a reference of the controller's own, forwards and in reverse,
 per-member parameter vectors on per-member plants, at the voltage limit (the integrators held by the
 controller's own clip and by the actuator's notification), with measurement noise and a plant
-that differs from the model; and for drawn settings (a Hypothesis property, as
+that differs from the model, a timed reference, the residuals of the training's closed-loop
+Jacobian problem; and for drawn settings (a Hypothesis property, as
 ``test_kernel_agreement.py`` draws them for the other families).
 """
 

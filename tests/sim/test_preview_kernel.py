@@ -203,3 +203,16 @@ def test_the_closed_loop_jacobian_problem_sees_the_same_residuals_on_both_loops(
     )
     slow = problem.residuals(thetas)
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12 * np.abs(slow).max())
+
+
+def test_a_fresh_narrow_network_agrees() -> None:
+    # 4 hidden units: the output layer's sums take the short path of NumPy's pairwise order
+    from agvtrack.control.preview_tracker import make_network
+
+    net = make_network(4, seed=7)
+    reference = Lemniscate(reverse=True)
+
+    def controller() -> PreviewTrackerController:
+        return PreviewTrackerController(net, (30.0, 20.0), reference=reference)
+
+    assert_loops_agree(*_run_both(controller, reference, voltage_limit=24.0))

@@ -971,11 +971,10 @@ def _pairwise_net_input(src, weights, w, n_in, n_out, o):
     contiguous row (from 0.0: for fewer than 8 terms one after the other, else eight running
     sums over the multiples of eight, joined as a tree, then the rest one by one)."""
     if n_in < 8:
-        acc = 0.0
-        part = -0.0
+        total = -0.0
         for i in range(n_in):
-            part += src[i] * weights[w + i * n_out + o]
-        return acc + part
+            total += src[i] * weights[w + i * n_out + o]
+        return 0.0 + total
     r0 = src[0] * weights[w + o]
     r1 = src[1] * weights[w + n_out + o]
     r2 = src[2] * weights[w + 2 * n_out + o]

@@ -313,3 +313,19 @@ def test_both_neural_trackers_run_the_one_feedback_network():
     np.testing.assert_array_equal(
         controller.feedback(phi), network_feedback(member_layers(net, thetas), phi)
     )
+
+
+def test_without_a_limit_of_its_own_an_actuator_clip_holds_the_integrators_one_sample():
+    # the actuator's notification holds the integrators on the next sample only: later
+    # samples that were not clipped integrate again
+    controller = _silent(gains=(100.0, 50.0))
+    controller.reset(1)
+    sample = ReferenceSample(t=0.0, x=1.0, y=0.2, theta=0.0, v=0.3, omega=0.0, dv=0.0, domega=0.0)
+    state = np.zeros((1, 5))
+    controller.step(Observation(0.0, state, sample))
+    controller.applied(np.zeros((1, 2)))  # clipped by the actuator
+    held = controller.integrals.copy()
+    controller.step(Observation(0.01, state, sample))
+    np.testing.assert_array_equal(controller.integrals, held)
+    controller.step(Observation(0.02, state, sample))
+    np.testing.assert_allclose(controller.integrals, held + 0.01 * np.array([[1.0, 0.2]]))

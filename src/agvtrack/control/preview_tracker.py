@@ -372,6 +372,10 @@ class PreviewTrackerController(Controller):
         if self.voltage_limit is not None:
             self._saturated = np.any(np.abs(voltages) >= self.voltage_limit, axis=1)
             voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
+        else:
+            # no limit of its own: only the actuator's notification of this sample (applied)
+            # holds the integrators on the next one
+            self._saturated = np.zeros(b, dtype=bool)
         self._output = voltages
         return voltages
 

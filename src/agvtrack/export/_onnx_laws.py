@@ -785,14 +785,17 @@ def _nn_preview(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], p
     c0, c1 = g.column(correction, 0) * d, g.column(correction, 1)
     ff_r, ff_l = _torque_voltages(g, k, r[3], r[4], r[5], r[6])
     voltages = g.stack(ff_r + (c0 + c1), ff_l + (c0 - c1))
+    proto = g.onnx.TensorProto
+    as_float = proto.DOUBLE if g.dtype == np.float64 else proto.FLOAT
     if law.voltage_limit is not None:
         limit = float(law.voltage_limit)
         held = _any_column(g, g.op("GreaterOrEqual", g.op("Abs", voltages), g.const(limit)))
         voltages = _clip(g, voltages, -limit, limit)
+        saturated = g.op("Cast", held, to=as_float)
+    else:
+        saturated = g.where(held, 0.0, 0.0)  # only the next ``applied`` holds the integrators
     state.set(s_integral, integral)
-    proto = g.onnx.TensorProto
-    as_float = proto.DOUBLE if g.dtype == np.float64 else proto.FLOAT
-    state.set(s_saturated, g.op("Cast", held, to=as_float))
+    state.set(s_saturated, saturated)
     state.set(s_output, voltages)
     return voltages, state.out(), state.initial
 

@@ -384,6 +384,8 @@ def _nn_preview(
             f"voltages[0] = {n}_clip(voltages[0], -{lim}, {lim});",
             f"voltages[1] = {n}_clip(voltages[1], -{lim}, {lim});",
         ]
+    else:
+        body.append(f"s->saturated = 0;  /* only {n}_applied holds the integrators */")
     body += ["s->output[0] = voltages[0];", "s->output[1] = voltages[1];"]
     state = {
         "members": [

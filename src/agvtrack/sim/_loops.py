@@ -1093,6 +1093,8 @@ def _nn_preview_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     if limit > 0.0:
         st[2] = 1.0 if abs(out[0]) >= limit or abs(out[1]) >= limit else 0.0
         _clip_pair(out, limit)
+    else:
+        st[2] = 0.0  # only the actuator's notification (_nn_preview_applied) holds them
 
 
 @njit

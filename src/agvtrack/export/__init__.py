@@ -6,8 +6,9 @@ and back into the simulated loop.
   extra ``[export]``).
 * :func:`to_c` — dependency-free C99 ``NAME.c``/``NAME.h``: ``void NAME(const double *x,
   double *y)`` for a network; for a controller (PID, FOPID, neural, Kanayama, LQR, pure
-  pursuit, the neural tracker) a step function ``NAME_update(measurement, reference,
-  state_in, voltages, state_out)``, in float64 or float32.
+  pursuit, the neural trackers) a step function ``NAME_update(measurement, reference,
+  state_in, voltages, state_out)`` (the preview tracker's also takes ``preview``, the
+  reference ahead, after ``reference``), in float64 or float32.
 * :func:`load_c` / :func:`load_onnx` — an exported controller compiled (ctypes) or run
   (onnxruntime) as a :class:`~agvtrack.control.base.Controller` for
   :func:`agvtrack.sim.simulate`: software in the loop.

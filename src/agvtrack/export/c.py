@@ -4,8 +4,9 @@
 in ``double`` or, with ``precision="float32"``, in ``float`` throughout.
 
 Every controller (two-loop PID, FOPID and neural; Kanayama, LQR, pure pursuit and the neural
-tracker, written by :mod:`agvtrack.export._tracker_c`) shares one entry point, with its state
-explicit, and a manifest ``NAME.agvtrack-c.json`` that :func:`agvtrack.export.load_c` reads::
+trackers, written by :mod:`agvtrack.export._tracker_c`) shares one entry point, with its state
+explicit (the preview tracker's takes ``const double *preview``, the reference ahead, after
+``reference``), and a manifest ``NAME.agvtrack-c.json`` that :func:`agvtrack.export.load_c` reads::
 
     int NAME_update(const double *measurement,   /* x, y, theta, v, omega */
                     const double *reference,     /* x_r, y_r, theta_r, v_r, omega_r, dv_r, dw_r */
@@ -566,8 +567,8 @@ def _controller_files(controller: Any, name: str, gl_samples: int | None) -> tup
         raise ConfigError(
             "controller",
             type(controller).__name__,
-            "an MLP or a TwoLoopController (PID, FOPID, neural), a Kanayama, LQR, pure pursuit "
-            "or neural tracker controller",
+            "an MLP or a TwoLoopController (PID, FOPID, neural), a Kanayama, LQR, pure pursuit, "
+            "neural tracker or preview tracker controller",
         )
     dt = float(controller.sample_time)
     N = name.upper()
@@ -900,8 +901,9 @@ def to_c(
     Parameters
     ----------
     net_or_controller : MLP or Controller
-        A network, a PID, FOPID or neural two-loop controller, a Kanayama or LQR controller or
-        the neural tracker (scalar gains, one filter for the batch, no per-member weights).
+        A network, a PID, FOPID or neural two-loop controller, a Kanayama, LQR or pure pursuit
+        controller, the neural tracker or the preview tracker (scalar gains, one filter for the
+        batch, no per-member weights).
     folder : path-like
         Folder for the two files (created if needed).
     name : str, optional

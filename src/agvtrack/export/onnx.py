@@ -169,7 +169,7 @@ def _dtype(precision: str) -> type:
 
 def controller_model(controller, graph_name: str | None = None, precision: str = "float64"):
     """A controller's law as a checked ONNX model: the PID, FOPID and neural two-loop
-    controllers, Kanayama, LQR, pure pursuit and the neural tracker.
+    controllers, Kanayama, LQR, pure pursuit, the neural tracker and the preview tracker.
 
     Inputs ``measurement`` ``(B, 5)`` = ``[x, y, θ, v, ω]`` [m, m, rad, m/s, rad/s] and
     ``reference`` ``(B, 7)`` = ``[x_r, y_r, θ_r, v_r, ω_r, v̇_r, ω̇_r]``; output ``voltages``

@@ -347,3 +347,63 @@ def test_behind_a_reference_that_needs_nearly_all_the_voltage_it_slows_instead_o
             assert result.position_error[0, -1] < 0.01  # it has caught up by the end
     assert np.max(path["steer"]) < 0.3
     assert path["clip"][-1] > 5.0  # clipping each wheel loses the steering and the curve
+
+
+def test_the_law_descriptor_holds_every_parameter_per_member_and_is_frozen():
+    import dataclasses
+
+    net = make_network(4, seed=3)
+    theta = np.concatenate((net.get_params(), [20.0, 5.0]))
+    ref = Circle(duration=3.0)
+    controller = PreviewTrackerController(
+        net, theta=np.stack([theta, 0.5 * theta]), reference=ref, voltage_limit=24.0
+    )
+    law = controller.law()
+    assert law.version == PreviewTrackerController.KERNEL_LAW
+    assert law.layer_sizes == (N_FEATURES, 4, 2)
+    np.testing.assert_array_equal(law.weights, [theta[:-2], 0.5 * theta[:-2]])
+    np.testing.assert_array_equal(law.integral_gains, [[20.0, 5.0], [10.0, 2.5]])
+    assert law.integral_limit == INTEGRAL_LIMIT
+    np.testing.assert_array_equal(law.feature_scales, FEATURE_SCALES)
+    np.testing.assert_array_equal(law.preview_times, PREVIEW_TIMES)
+    assert law.reference is controller.reference
+    assert (law.voltage_limit, law.sample_time, law.output_scale) == (24.0, 0.01, 10.0)
+    assert law.model is controller.vehicle
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        law.voltage_limit = 12.0  # type: ignore[misc]
+    # the descriptor is a copy: changing it does not change the controller
+    law.weights[:] = 0.0
+    assert np.array_equal(controller.theta[0], theta)
+
+
+def test_both_neural_trackers_run_the_one_feedback_network():
+    from agvtrack.control.nn_tracker import member_layers, network_feedback
+
+    net = make_network(4, seed=5)
+    thetas = net.get_params() * np.array([[1.0], [0.5]])
+    controller = PreviewTrackerController(net, theta=np.c_[thetas, np.zeros((2, 2))])
+    controller.reset(2)
+    phi = np.random.default_rng(0).normal(size=(2, N_FEATURES))
+    expected = np.stack(
+        [10.0 * net.forward_normalized(phi[k : k + 1], thetas[k])[0] for k in range(2)]
+    )
+    np.testing.assert_allclose(controller.feedback(phi), expected, rtol=1e-13)
+    np.testing.assert_array_equal(
+        controller.feedback(phi), network_feedback(member_layers(net, thetas), phi)
+    )
+
+
+def test_without_a_limit_of_its_own_an_actuator_clip_holds_the_integrators_one_sample():
+    # the actuator's notification holds the integrators on the next sample only: later
+    # samples that were not clipped integrate again
+    controller = _silent(gains=(100.0, 50.0))
+    controller.reset(1)
+    sample = ReferenceSample(t=0.0, x=1.0, y=0.2, theta=0.0, v=0.3, omega=0.0, dv=0.0, domega=0.0)
+    state = np.zeros((1, 5))
+    controller.step(Observation(0.0, state, sample))
+    controller.applied(np.zeros((1, 2)))  # clipped by the actuator
+    held = controller.integrals.copy()
+    controller.step(Observation(0.01, state, sample))
+    np.testing.assert_array_equal(controller.integrals, held)
+    controller.step(Observation(0.02, state, sample))
+    np.testing.assert_allclose(controller.integrals, held + 0.01 * np.array([[1.0, 0.2]]))

@@ -4,8 +4,10 @@ The NumPy law of :class:`~agvtrack.control.preview_tracker.PreviewTrackerControl
 reference: state, voltage and current trajectories of the compiled loop agree with it to
 1e-12 relative to each component's range (as for every other family), for the shipped
 parameters with and without a reference of the controller's own, forwards and in reverse,
-per-member parameter vectors on per-member plants, at the voltage limit (the integrators held by the
-controller's own clip and by the actuator's notification), with measurement noise and a plant
+per-member parameter vectors on per-member plants, at the voltage limit in both saturation
+stages (``"steer"``, with runs that keep the steering behind a reference that needs nearly all
+the voltage, and ``"clip"``; the integrators held per channel by the controller's own
+limit and by the actuator's notification), with measurement noise and a plant
 that differs from the model, a timed reference, the residuals of the training's closed-loop
 Jacobian problem; and for drawn settings (a Hypothesis property, as
 ``test_kernel_agreement.py`` draws them for the other families).
@@ -71,8 +73,11 @@ def test_per_member_parameters_on_per_member_plants_agree() -> None:
     assert not np.array_equal(compiled.state[0], compiled.state[1])
 
 
+@pytest.mark.parametrize("saturation", ["steer", "clip"])
 @pytest.mark.parametrize("own_limit", [True, False])
-def test_at_the_voltage_limit_the_integrators_hold_as_on_the_numpy_path(own_limit: bool) -> None:
+def test_at_the_voltage_limit_the_integrators_hold_as_on_the_numpy_path(
+    own_limit: bool, saturation: str
+) -> None:
     # a wide start offset at 6 V: the voltages sit at the limit for a while, so the
     # conditional integration (the controller's own clip, or the actuator's notification when
     # the controller does not know the limit) decides the integrals
@@ -81,13 +86,88 @@ def test_at_the_voltage_limit_the_integrators_hold_as_on_the_numpy_path(own_limi
 
     def controller() -> PreviewTrackerController:
         limit = 6.0 if own_limit else None
-        return PreviewTrackerController(net, (40.0, 60.0), reference=reference, voltage_limit=limit)
+        return PreviewTrackerController(
+            net, (40.0, 60.0), reference=reference, voltage_limit=limit, saturation=saturation
+        )
 
     offsets = np.array([[0.3, -0.3, 0.5], [-0.4, 0.2, -0.6], [0.2, 0.4, 1.0]])
     compiled, numpy_loop = _run_both(controller, reference, pose_offset=offsets, voltage_limit=6.0)
     assert_loops_agree(compiled, numpy_loop)
     at_limit = np.mean(np.abs(numpy_loop.voltages) >= 6.0 - 1e-12)
     assert at_limit > 0.05, at_limit
+
+
+#: 1.2 m/s on a 7.64 m circle: 22.9 V of feed-forward in steady state, 1.1 V below 24 V.
+FAST_CIRCLE = {"speed": 1.2, "period": 40.0, "clockwise": False, "duration": DURATION}
+#: Starts behind that reference: the demand passes the limit while the reference needs
+#: nearly all of it (the steering branch of ``saturation="steer"``).
+BEHIND = np.array([[-0.3, 0.0, 0.0], [-0.2, 0.05, 0.05], [-0.4, -0.05, -0.1]])
+
+
+def _counting_steered(controller: PreviewTrackerController) -> list[int]:
+    """Count, on ``controller``, the members and samples whose demand kept its steering."""
+    counts: list[int] = []
+    limit_voltages = controller.limit_voltages
+
+    def counted(voltages: np.ndarray, near_limit: np.ndarray):
+        beyond = np.any(np.abs(voltages) > controller.voltage_limit, axis=1)
+        counts.append(int(np.sum(near_limit & beyond)))
+        return limit_voltages(voltages, near_limit)
+
+    controller.limit_voltages = counted  # type: ignore[method-assign]
+    return counts
+
+
+@pytest.mark.parametrize("own_reference", [True, False])
+@pytest.mark.parametrize("saturation", ["steer", "clip"])
+def test_behind_a_reference_that_needs_nearly_all_the_voltage_both_stages_agree(
+    saturation: str, own_reference: bool
+) -> None:
+    reference = Circle(**FAST_CIRCLE)
+
+    def controller() -> PreviewTrackerController:
+        own = reference if own_reference else None
+        return PreviewTrackerController.from_file(
+            reference=own, voltage_limit=24.0, saturation=saturation
+        )
+
+    options = {"duration": DURATION, "pose_offset": BEHIND, "batch_size": 3}
+    numpy_controller = controller()
+    steered = _counting_steered(numpy_controller)
+    numpy_loop = simulate(
+        Vehicle(), numpy_controller, reference, kernel="numpy", voltage_limit=24.0, **options
+    )
+    compiled = simulate(
+        Vehicle(), controller(), reference, kernel="auto", voltage_limit=24.0, **options
+    )
+    assert compiled.info["kernel"] == "compiled"
+    assert_loops_agree(compiled, numpy_loop)
+    if saturation == "steer":
+        assert sum(steered) > 50, sum(steered)  # the run spends time in the steering branch
+    else:
+        assert sum(steered) == 0
+
+
+def test_per_member_parameters_in_the_steering_branch_agree() -> None:
+    net, gains, _ = load_weights()
+    theta = np.concatenate((net.get_params(), gains))
+    rng = np.random.default_rng(5)
+    thetas = theta * (1.0 + 0.05 * rng.uniform(-1.0, 1.0, (3, theta.size)))
+    thetas[:, -2:] = [[40.0, 60.0], [20.0, 10.0], [0.0, 30.0]]  # a zero gain among them
+    plants = Vehicle(VehicleParams(mass=np.array([20.0, 22.0, 24.0])))
+    reference = Circle(**FAST_CIRCLE)
+
+    def controller() -> PreviewTrackerController:
+        return PreviewTrackerController(net, theta=thetas, reference=reference, voltage_limit=24.0)
+
+    numpy_controller = controller()
+    steered = _counting_steered(numpy_controller)
+    options = {"duration": DURATION, "pose_offset": BEHIND, "batch_size": 3, "voltage_limit": 24.0}
+    numpy_loop = simulate(plants, numpy_controller, reference, kernel="numpy", **options)
+    compiled = simulate(plants, controller(), reference, kernel="auto", **options)
+    assert compiled.info["kernel"] == "compiled"
+    assert_loops_agree(compiled, numpy_loop)
+    assert sum(steered) > 50, sum(steered)
 
 
 def test_noise_loads_and_a_plant_unlike_the_model_agree() -> None:
@@ -144,12 +224,15 @@ def test_preview_kernel_agrees_with_the_numpy_loop(options: dict, data: st.DataO
     factor = scales(data.draw, batch, 0.9, 1.1)
     thetas = theta * np.reshape(factor, (-1, 1))  # one vector, or one per member
     known_limit = options["voltage_limit"] if data.draw(st.booleans()) else None
+    saturation = data.draw(st.sampled_from(["steer", "clip"]))
     reverse = data.draw(st.booleans())
     reference = Lemniscate(reverse=reverse) if options["seed"] % 2 else Circle(reverse=reverse)
     own = reference if data.draw(st.booleans()) else None
 
     def controller() -> PreviewTrackerController:
-        return PreviewTrackerController(net, theta=thetas, reference=own, voltage_limit=known_limit)
+        return PreviewTrackerController(
+            net, theta=thetas, reference=own, voltage_limit=known_limit, saturation=saturation
+        )
 
     compiled = simulate(Vehicle(), controller(), reference, kernel="auto", **options)
     numpy_loop = simulate(Vehicle(), controller(), reference, kernel="numpy", **options)

@@ -367,6 +367,14 @@ class PreviewTrackerLaw:
         The integrators' step [s].
     model : Vehicle
         The model of the feed-forward (its constants through :meth:`Vehicle.constants`).
+    saturation : {"steer", "clip"}
+        How a demand beyond ``voltage_limit`` is met: ``"steer"`` keeps the differential
+        (steering) voltage of a member whose feed-forward is within ``steering_margin`` of the
+        limit and cuts its common mode, ``"clip"`` clips each wheel; the anti-windup holds the
+        along- and cross-track integrators per channel accordingly.
+    steering_margin : float
+        Margin of the feed-forward below the limit under which ``"steer"`` keeps the
+        steering [V].
     """
 
     version: str | None
@@ -381,6 +389,8 @@ class PreviewTrackerLaw:
     voltage_limit: float | None
     sample_time: float
     model: Any
+    saturation: str
+    steering_margin: float
 
 
 def check_sample_time(sample_time: float) -> float:

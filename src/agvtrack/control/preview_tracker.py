@@ -230,7 +230,7 @@ class PreviewTrackerController(Controller):
 
     #: The law :mod:`agvtrack.sim.neural_kernels` compiles and the exporters write; change it
     #: with :meth:`step`.
-    KERNEL_LAW: ClassVar[str | None] = "ff-preview-mlp-integral-v1"
+    KERNEL_LAW: ClassVar[str | None] = "ff-preview-mlp-integral-v2"
 
     def __init__(
         self,
@@ -286,6 +286,8 @@ class PreviewTrackerController(Controller):
             voltage_limit=self.voltage_limit,
             sample_time=self.sample_time,
             model=self.vehicle,
+            saturation=self.saturation,
+            steering_margin=STEERING_MARGIN,
         )
 
     @property

@@ -944,13 +944,15 @@ def _teacher_record_applied(ints, p, st, dt, e_r, e_l):
 
 # preview tracker (FAMILY_NN_PREVIEW, PreviewTrackerController): ints: [W, P, preview from the
 # table (1) or the arc of the current sample (0), then the offsets in params of the output
-# scale, the preview times, the integral gains and the network's weights, then from
+# scale, the preview times, the integral gains and the network's weights, the saturation stage
+# (PV_STEER_MODE: 1 keeps the steering near the limit, 0 clips each wheel), then from
 # PV_LAYERS the number of layers and one triple per layer]; params: voltage limit, a Kanayama
 # parameter block with zero gains and no limit (the model's computed torque), the feature
-# scales (from PV_SCALES), the output scale [V], the integral bound [V], the P preview times
-# [s], k_along, k_cross [V/(m s)], the weights; table: per controller sample the P points
-# ahead (x, y, v, ω), sample-major (one unused number without a reference); state: the two
-# integrals, the saturation flag of the last sample, then room for the network's buffers
+# scales (from PV_SCALES), the output scale [V], the integral bound [V], the steering margin
+# [V], the P preview times [s], k_along, k_cross [V/(m s)], the weights; table: per controller
+# sample the P points ahead (x, y, v, ω), sample-major (one unused number without a
+# reference); state: the two integrals, whether each (along-track, cross-track) holds on the
+# next sample, then room for the network's buffers
 PV_WIDTH = 0
 PV_POINTS = 1
 PV_FROM_TABLE = 2
@@ -958,9 +960,12 @@ PV_OUTPUT_SCALE = 3
 PV_TIMES = 4
 PV_GAINS = 5
 PV_WEIGHTS = 6
-PV_LAYERS = 7
+PV_STEER_MODE = 7
+PV_LAYERS = 8
 PV_SCALES = 1 + KANAYAMA_PARAMS
-PV_STATE = 3
+PV_STATE = 4
+#: Saturation stages of the preview tracker (its ``saturation``), as PV_STEER_MODE codes.
+PV_SATURATION_CODES = {"clip": 0, "steer": 1}
 #: Current-sample inputs of the preview tracker ahead of its P groups of four.
 PV_CURRENT = 9
 
@@ -1021,8 +1026,9 @@ def _pairwise_network(ints, layers, weights, w_off, buf_a, buf_b):
 
 @njit
 def _integral_term(st, i, error, gain, bound, dt, moving):
-    """One integrator of PreviewTrackerController._integral_terms: advanced unless the last
-    sample saturated, held where its term passes ±bound [V]; returns the clipped term [V]."""
+    """One integrator of PreviewTrackerController._integral_terms: advanced unless its channel
+    holds (the last sample limited it), held where its term passes ±bound [V]; returns the
+    clipped term [V]."""
     if moving:
         st[i] = st[i] + dt * error
     term = gain * st[i]
@@ -1033,10 +1039,37 @@ def _integral_term(st, i, error, gain, bound, dt, moving):
 
 
 @njit
+def _nn_preview_limit(st, out, limit, near_limit):
+    """PreviewTrackerController.limit_voltages for one member, in place: ``out`` within ±limit
+    [V] and ``st[2], st[3]`` whether the along- and cross-track integrators hold next sample.
+
+    A member near the limit whose demand exceeds it keeps ``u_d = clip((E_R − E_L)/2, ±V)``
+    and gets ``u_s = clip((E_R + E_L)/2, ±(V − |u_d|))``; any other is clipped per wheel."""
+    e_r = out[0]
+    e_l = out[1]
+    if near_limit and (abs(e_r) > limit or abs(e_l) > limit):
+        common = 0.5 * (e_r + e_l)
+        differential = 0.5 * (e_r - e_l)
+        kept = min(max(differential, -limit), limit)
+        room = limit - abs(kept)
+        steered = min(max(common, -room), room)
+        st[2] = 1.0 if abs(common) >= room else 0.0
+        st[3] = 1.0 if abs(differential) >= limit else 0.0
+        out[0] = steered + kept
+        out[1] = steered - kept
+    else:
+        at_limit = 1.0 if abs(e_r) >= limit or abs(e_l) >= limit else 0.0
+        st[2] = at_limit
+        st[3] = at_limit
+        _clip_pair(out, limit)
+
+
+@njit
 def _nn_preview_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     """PreviewTrackerController.step for one member: feed-forward + mix(d·N_s + I_s, N_d + I_d)
     on the features of the virtual forward robot and the reference ahead, conditional
-    integration, the ±I_max bound, the controller's own clip."""
+    integration per channel, the ±I_max bound, the controller's own saturation stage (the
+    steering kept near the limit, or each wheel clipped)."""
     limit = p[0]
     _kanayama_step(p[1 : 1 + KANAYAMA_PARAMS], ref, ref, out)
     ff_r = out[0]
@@ -1081,9 +1114,8 @@ def _nn_preview_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     # _integral_terms on the unscaled errors d·e1, d·e2, recovered as the NumPy law does
     bound = p[ints[PV_OUTPUT_SCALE] + 1]
     gains = ints[PV_GAINS]
-    moving = st[2] == 0.0
-    i_s = _integral_term(st, 0, buf_a[0] * p[sc], p[gains], bound, dt, moving)
-    i_d = _integral_term(st, 1, buf_a[1] * p[sc + 1], p[gains + 1], bound, dt, moving)
+    i_s = _integral_term(st, 0, buf_a[0] * p[sc], p[gains], bound, dt, st[2] == 0.0)
+    i_d = _integral_term(st, 1, buf_a[1] * p[sc + 1], p[gains + 1], bound, dt, st[3] == 0.0)
     net = _pairwise_network(ints, PV_LAYERS, p, ints[PV_WEIGHTS], buf_a, buf_b)
     scale = p[ints[PV_OUTPUT_SCALE]]
     c_s = (scale * net[0] + i_s) * d
@@ -1091,17 +1123,22 @@ def _nn_preview_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     out[0] = ff_r + (c_s + c_d)
     out[1] = ff_l + (c_s - c_d)
     if limit > 0.0:
-        st[2] = 1.0 if abs(out[0]) >= limit or abs(out[1]) >= limit else 0.0
-        _clip_pair(out, limit)
+        # near_limit: the feed-forward leaves less than the steering margin below the limit
+        margin = p[ints[PV_OUTPUT_SCALE] + 2]
+        near_limit = ints[PV_STEER_MODE] != 0 and limit - max(abs(ff_r), abs(ff_l)) < margin
+        _nn_preview_limit(st, out, limit, near_limit)
     else:
-        st[2] = 0.0  # only the actuator's notification (_nn_preview_applied) holds them
+        # only the actuator's notification (_nn_preview_applied) holds them
+        st[2] = 0.0
+        st[3] = 0.0
 
 
 @njit
 def _nn_preview_applied(st):
-    """PreviewTrackerController.applied: the actuator clipped this sample's output, so the
+    """PreviewTrackerController.applied: the actuator clipped this sample's output, so both
     integrators hold on the next one."""
     st[2] = 1.0
+    st[3] = 1.0
 
 
 # ------------------------------------------------------------------------------- families

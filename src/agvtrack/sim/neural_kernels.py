@@ -26,7 +26,8 @@ descriptors only, never a concrete controller class:
   the features of its loop errors, and the rows handed to its ``record_samples``;
 - ``"nn_preview"`` (:class:`~agvtrack.control.preview_tracker.PreviewTrackerController`,
   through its ``law()``): features, feed-forward, network, integral action with conditional
-  integration and the actuator's notification, the preview from the controller's own
+  integration per channel and the actuator's notification, the saturation stage (the
+  steering kept near the limit, or each wheel clipped), the preview from the controller's own
   reference (a table sampled once here) or the arc of the current sample, shared or
   per-member parameters and model — only while the law's ``version`` equals
   :data:`NN_PREVIEW_LAW`.
@@ -74,7 +75,7 @@ __all__ = [
 #: The :attr:`NNTrackerController.KERNEL_LAW` whose law ``_loops`` implements.
 NN_TRACKER_LAW = "ff-mlp-v1"
 #: The :attr:`PreviewTrackerController.KERNEL_LAW` whose law ``_loops`` implements.
-NN_PREVIEW_LAW = "ff-preview-mlp-integral-v1"
+NN_PREVIEW_LAW = "ff-preview-mlp-integral-v2"
 
 
 def _loops():
@@ -342,6 +343,9 @@ def pack_nn_preview(controller: Controller, batch: int, n_samples: int) -> Kerne
     n_points = taus.size
     if n_in != loops.PV_CURRENT + 4 * n_points or n_out != 2:
         return None
+    steer_mode = loops.PV_SATURATION_CODES.get(law.saturation)
+    if steer_mode is None:
+        return None
     columns = [
         law.voltage_limit or 0.0,
         *[0.0] * 5,
@@ -349,6 +353,7 @@ def pack_nn_preview(controller: Controller, batch: int, n_samples: int) -> Kerne
         *np.asarray(law.feature_scales, dtype=float).tolist(),
         law.output_scale,
         law.integral_limit,
+        law.steering_margin,
         *taus.tolist(),
     ]
     shared = kernels.packed_rows(columns, batch)
@@ -357,7 +362,7 @@ def pack_nn_preview(controller: Controller, batch: int, n_samples: int) -> Kerne
     # member (then the rows of the shared columns repeat)
     theta = np.concatenate((law.integral_gains, law.weights), axis=1)
     params = np.ascontiguousarray(_side_by_side(shared, theta))
-    offsets = [loops.PV_SCALES + n_in, loops.PV_SCALES + n_in + 2, width, width + 2]
+    offsets = [loops.PV_SCALES + n_in, loops.PV_SCALES + n_in + 3, width, width + 2]
     layers = [2, hidden, n_in, loops.TF_TANSIG, n_out, hidden, loops.TF_PURELIN]
     widest = max(law.layer_sizes)
     from_table = law.reference is not None
@@ -372,7 +377,7 @@ def pack_nn_preview(controller: Controller, batch: int, n_samples: int) -> Kerne
         table = np.ascontiguousarray(points.reshape(1, -1), dtype=float)
     else:
         table = np.zeros((1, 1))
-    ints = [widest, n_points, int(from_table), *offsets, *layers]
+    ints = [widest, n_points, int(from_table), *offsets, steer_mode, *layers]
     return kernels.KernelSpec(
         FAMILY_NN_PREVIEW,
         np.asarray(ints, dtype=np.int64),

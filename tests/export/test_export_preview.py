@@ -5,7 +5,10 @@ The artefact's step takes the reference ahead as an input (``preview``); the SIL
 controller samples its own (or, without one, the arc of the reference sample: the C code
 extrapolates it itself). On the 10 s lemniscate from a start offset at 24 V the loaded
 artefact's closed loop equals the Python controller's to 1e-9 m in float64 and within the
-float32 bound documented in docs/export.md.
+float32 bound documented in docs/export.md. Both saturation stages are exported: behind a fast
+circle whose reference needs nearly all the voltage, the artefact keeps its steering
+(``saturation="steer"``) or clips each wheel (``"clip"``) as the Python law does, its two
+integrators held per channel.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from agvtrack.control.preview_tracker import PREVIEW_TIMES, PreviewTrackerContro
 from agvtrack.errors import ConfigError
 from agvtrack.export import load_c, load_onnx, to_c, to_onnx
 from agvtrack.sim import simulate
-from agvtrack.trajectory import Lemniscate
+from agvtrack.trajectory import Circle, Lemniscate
 from agvtrack.vehicle import Vehicle
 
 SUPPLY = 24.0  # [V]
@@ -29,12 +32,13 @@ FLOAT64_BOUND = 1e-9  # [m]
 FLOAT32_BOUND = 1.2e-7  # [m]
 
 
-def closed_loop(controller, supply: float = SUPPLY, offset=(0.15, -0.1, 0.2)):
-    """The 10 s lemniscate run from a start offset with the actuator clipping at ``supply``."""
+def closed_loop(controller, supply: float = SUPPLY, offset=(0.15, -0.1, 0.2), reference=None):
+    """The 10 s run on ``reference`` (default: the lemniscate) from a start offset with the
+    actuator clipping at ``supply``."""
     result = simulate(
         Vehicle(),
         controller,
-        Lemniscate(),
+        Lemniscate() if reference is None else reference,
         duration=10.0,
         pose_offset=np.asarray(offset),
         voltage_limit=supply,
@@ -90,12 +94,15 @@ def test_the_loaded_artefact_closes_the_loop_like_python(artefact, preview, prec
 
 
 @pytest.mark.parametrize(
-    ("artefact", "own_limit"),
-    [("c", None), ("onnx", None), pytest.param("c", 8.0, marks=pytest.mark.slow),
-     pytest.param("onnx", 8.0, marks=pytest.mark.slow)],
+    ("artefact", "own_limit", "saturation"),
+    [("c", None, "steer"), ("onnx", None, "steer"),
+     pytest.param("c", 8.0, "steer", marks=pytest.mark.slow),
+     pytest.param("onnx", 8.0, "steer", marks=pytest.mark.slow),
+     pytest.param("c", 8.0, "clip", marks=pytest.mark.slow),
+     pytest.param("onnx", 8.0, "clip", marks=pytest.mark.slow)],
 )  # fmt: skip
 def test_at_the_voltage_limit_the_artefact_holds_its_integrators_like_python(
-    artefact, own_limit, tmp_path
+    artefact, own_limit, saturation, tmp_path
 ):
     """An actuator at 8 V, a wide start offset and strong integral gains: the integrators'
     conditional integration (the controller's own clip, or the actuator's notification through
@@ -103,7 +110,7 @@ def test_at_the_voltage_limit_the_artefact_holds_its_integrators_like_python(
     reference = Lemniscate()
     net = PreviewTrackerController.from_file().net
     controller = PreviewTrackerController(
-        net, (40.0, 60.0), reference=reference, voltage_limit=own_limit
+        net, (40.0, 60.0), reference=reference, voltage_limit=own_limit, saturation=saturation
     )
     loaded = _loaded(artefact, controller, tmp_path, "float64", reference)
     offset = (0.4, -0.3, 0.6)
@@ -116,6 +123,67 @@ def test_at_the_voltage_limit_the_artefact_holds_its_integrators_like_python(
     free.applied = lambda voltages: None  # type: ignore[method-assign]
     unprotected = closed_loop(free, 8.0, offset)
     assert np.max(np.abs(unprotected.state[..., :2] - want.state[..., :2])) > 1e-6
+
+
+#: 1.2 m/s on a 7.64 m circle: 22.9 V of feed-forward in steady state, 1.1 V below 24 V.
+FAST_CIRCLE = {"speed": 1.2, "period": 40.0, "clockwise": False, "duration": 10.0}
+#: Behind that reference the demand passes the limit while it needs nearly all of it.
+BEHIND = (-0.3, 0.0, 0.0)
+#: About five times the largest float32 difference measured behind the fast circle, per
+#: saturation stage (2.0e-6 m steering, 1.4e-6 m clipping, C and ONNX; docs/export.md).
+FLOAT32_NEAR_LIMIT_BOUND = {"steer": 1.0e-5, "clip": 7.0e-6}  # [m]
+
+
+def _steering_kept(controller: PreviewTrackerController) -> list[int]:
+    """Count, on ``controller``, the samples whose demand kept its steering."""
+    counts: list[int] = []
+    limit_voltages = controller.limit_voltages
+
+    def counted(voltages: np.ndarray, near_limit: np.ndarray):
+        beyond = np.any(np.abs(voltages) > controller.voltage_limit, axis=1)
+        counts.append(int(np.sum(near_limit & beyond)))
+        return limit_voltages(voltages, near_limit)
+
+    controller.limit_voltages = counted  # type: ignore[method-assign]
+    return counts
+
+
+def _near_limit_cases():
+    for artefact in ("c", "onnx"):
+        for saturation in ("steer", "clip"):
+            for precision in ("float64", "float32"):
+                fast = precision == "float64" and saturation == "steer"
+                yield pytest.param(
+                    artefact,
+                    saturation,
+                    precision,
+                    marks=[] if fast else [pytest.mark.slow],
+                    id=f"{artefact}-{saturation}-{precision}",
+                )
+
+
+@pytest.mark.parametrize(("artefact", "saturation", "precision"), list(_near_limit_cases()))
+def test_behind_a_reference_that_needs_nearly_all_the_voltage_the_artefact_acts_like_python(
+    artefact, saturation, precision, tmp_path
+):
+    reference = Circle(**FAST_CIRCLE)
+    controller = PreviewTrackerController.from_file(
+        reference=reference, voltage_limit=SUPPLY, saturation=saturation
+    )
+    loaded = _loaded(artefact, controller, tmp_path, precision, reference)
+    steered = _steering_kept(controller)
+    want = closed_loop(controller, offset=BEHIND, reference=reference).state[..., :2]
+    got = closed_loop(loaded, offset=BEHIND, reference=reference).state[..., :2]
+    error = float(np.max(np.abs(got - want)))
+    print(f"{artefact} nn_preview {saturation} near the limit {precision}: {error:.3g} m")
+    if saturation == "steer":
+        assert sum(steered) > 50, sum(steered)  # the run spends time in the steering branch
+    else:
+        assert sum(steered) == 0
+    bound = FLOAT64_BOUND if precision == "float64" else FLOAT32_NEAR_LIMIT_BOUND[saturation]
+    assert np.isfinite(error) and error <= bound
+    if precision == "float32":
+        assert error > 0.0
 
 
 def test_the_interface_takes_the_preview_and_the_manifest_says_its_times(tmp_path):

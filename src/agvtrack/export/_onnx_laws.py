@@ -728,8 +728,9 @@ def _nn_preview(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], p
                 state_in: Tensor, applied: Tensor) -> tuple[Tensor, Tensor, list]:  # fmt: skip
     """``(voltages, state_out, the state after reset)`` of the preview tracker
     (:mod:`agvtrack.control.preview_tracker`) on ``preview`` ``(B, P, 4)`` (x, y, v, ω of the
-    reference at each preview time); state ``[z_along, z_cross, saturated, E_R, E_L]``: the
-    integrals, whether the last sample reached a limit, and the last output."""
+    reference at each preview time); state ``[z_along, z_cross, held_along, held_cross, E_R,
+    E_L]``: the integrals, whether each holds on the next sample (1) or moves (0), and the
+    last output."""
     law = controller_law(controller)
     weights = np.asarray(law.weights, float)
     gains = np.asarray(law.integral_gains, float)
@@ -742,16 +743,16 @@ def _nn_preview(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], p
     n_points = np.asarray(law.preview_times).size
     state = _State(g, state_in)
     s_integral, integral = state.take(2)
-    s_saturated, saturated = state.take()
+    s_held, last_held = state.take(2)
     s_output, output = state.take(2)
-    # the actuator's notification (PreviewTrackerController.applied)
-    clipped = _any_column(g, g.op("Not", g.op("Equal", applied, output)))
-    held = g.op("Or", g.op("Greater", saturated, g.const(0.0)), clipped)
+    axes = g.const([1], "axes", integer=True)
+    # the actuator's notification (PreviewTrackerController.applied) holds both channels
+    clipped = g.op("Unsqueeze", _any_column(g, g.op("Not", g.op("Equal", applied, output))), axes)
+    held = g.op("Or", g.op("Greater", last_held, g.const(0.0)), clipped)
     e1, e2, e3 = _frame_errors(g, m, r)
     d = g.where(g.op("Less", r[3], g.const(0.0)), -1.0, 1.0)
     current = g.stack(d * e1, d * e2, g.op("Sin", e3), 1.0 - g.op("Cos", e3), d, d * r[3], r[4],
                       d * (m[3] - r[3]), m[4] - r[4])  # fmt: skip
-    axes = g.const([1], "axes", integer=True)
 
     def field(i: int) -> Tensor:  # (B, P): one of x, y, v, ω of every point ahead
         return g.op("Gather", preview, g.const(i, "index", integer=True), axis=2)
@@ -772,7 +773,7 @@ def _nn_preview(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], p
     features = g.op("Concat", current, ahead, axis=1) / g.const(scales)
     # integral action: conditional integration, each integral held where its term is ±bound
     errors = _columns(g, features, 0, 2) * g.const(scales[:2])
-    moving = g.op("Unsqueeze", g.op("Not", held), axes)
+    moving = g.op("Not", held)
     integral = g.where(moving, integral + float(law.sample_time) * errors, integral)
     terms = g.const(gains) * integral
     at_bound = g.op("Greater", g.op("Abs", terms), g.const(bound))
@@ -785,19 +786,57 @@ def _nn_preview(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], p
     c0, c1 = g.column(correction, 0) * d, g.column(correction, 1)
     ff_r, ff_l = _torque_voltages(g, k, r[3], r[4], r[5], r[6])
     voltages = g.stack(ff_r + (c0 + c1), ff_l + (c0 - c1))
-    proto = g.onnx.TensorProto
-    as_float = proto.DOUBLE if g.dtype == np.float64 else proto.FLOAT
     if law.voltage_limit is not None:
-        limit = float(law.voltage_limit)
-        held = _any_column(g, g.op("GreaterOrEqual", g.op("Abs", voltages), g.const(limit)))
-        voltages = _clip(g, voltages, -limit, limit)
-        saturated = g.op("Cast", held, to=as_float)
+        voltages, held = _preview_limit(g, law, voltages, ff_r, ff_l)
     else:
-        saturated = g.where(held, 0.0, 0.0)  # only the next ``applied`` holds the integrators
+        held = g.where(held, 0.0, 0.0)  # only the next ``applied`` holds the integrators
     state.set(s_integral, integral)
-    state.set(s_saturated, saturated)
+    state.set(s_held, held)
     state.set(s_output, voltages)
     return voltages, state.out(), state.initial
+
+
+def _preview_limit(g: Builder, law: Any, voltages: Tensor, ff_r: Tensor,
+                   ff_l: Tensor) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """PreviewTrackerController.limit_voltages: the voltages ``(B, 2)`` within the limit and
+    whether the along- and cross-track integrators hold on the next sample ``(B, 2)`` (1 or
+    0), for the demand ``voltages`` and the feed-forward ``ff_r, ff_l`` ``(B,)`` [V]."""
+    proto = g.onnx.TensorProto
+    as_float = proto.DOUBLE if g.dtype == np.float64 else proto.FLOAT
+
+    def flag(mask: Tensor) -> Tensor:
+        return g.op("Cast", mask, to=as_float)
+
+    limit = float(law.voltage_limit)
+    magnitude = g.op("Abs", voltages)
+    at_limit = flag(_any_column(g, g.op("GreaterOrEqual", magnitude, g.const(limit))))
+    clipped = _clip(g, voltages, -limit, limit)
+    if law.saturation == "clip":
+        return clipped, g.stack(at_limit, at_limit)
+    if law.saturation != "steer":
+        raise ConfigError("controller.saturation", law.saturation, "one of ('steer', 'clip')")
+    # near the limit a demand beyond it keeps its steering u_d and gives up common mode u_s
+    ff_max = g.op("Max", g.op("Abs", ff_r), g.op("Abs", ff_l))
+    near_limit = g.op("Less", limit - ff_max, g.const(float(law.steering_margin)))
+    beyond = _any_column(g, g.op("Greater", magnitude, g.const(limit)))
+    keep_steering = g.op("And", near_limit, beyond)
+    e_r, e_l = g.column(voltages, 0), g.column(voltages, 1)
+    common = 0.5 * (e_r + e_l)
+    differential = 0.5 * (e_r - e_l)
+    kept = _clip(g, differential, -limit, limit)
+    room = limit - g.op("Abs", kept)
+    steered = g.op("Min", g.op("Max", common, -room), room)
+    hold_along = g.where(
+        keep_steering, flag(g.op("GreaterOrEqual", g.op("Abs", common), room)), at_limit
+    )
+    hold_cross = g.where(
+        keep_steering,
+        flag(g.op("GreaterOrEqual", g.op("Abs", differential), g.const(limit))),
+        at_limit,
+    )
+    keep_rows = g.op("Unsqueeze", keep_steering, g.const([1], "axes", integer=True))
+    voltages = g.where(keep_rows, g.stack(steered + kept, steered - kept), clipped)
+    return voltages, g.stack(hold_along, hold_cross)
 
 
 def _columns(g: Builder, matrix: Tensor, start: int, stop: int) -> Tensor:

@@ -7,7 +7,8 @@ controller). Kanayama, LQR and the tracker have no memory: their ``NAME_state`` 
 unused member (C99 has no empty structs) so the calling code is the same as for a stateful law.
 Pure pursuit keeps its speed integrator, the last integrator step and command (anti-windup) and
 the sample count (the time, which indexes the table of the path it follows). The preview
-tracker keeps its two integrals, the saturation flag of the last sample and its last output,
+tracker keeps its two integrals, whether each (along-track, cross-track) holds on the next
+sample (its saturation stage decides, per channel, as the Python law's), and its last output,
 and takes the reference ahead as one more input, ``preview`` (``NAME_N_PREVIEW`` points of
 ``x, y, v, ω`` at the times ``NAME_preview_times`` after the sample; ``NULL``: the arc the
 reference sample extrapolates)::
@@ -289,7 +290,9 @@ def _nn_preview(
     """The preview tracker (PreviewTrackerController.step): features of the virtual forward
     robot and of the P points ahead the caller passes (``preview``: x, y [m], v [m/s],
     ω [rad/s] at t + τ_k; NULL: the arc the reference sample extrapolates), feed-forward,
-    network, bounded integral action with conditional integration, the controller's clip."""
+    network, bounded integral action with conditional integration per channel, the
+    controller's saturation stage (``law.saturation``: the steering kept near the limit, or
+    each wheel clipped)."""
     law = controller_law(controller)
     weights = np.asarray(law.weights, float)
     gains = np.asarray(law.integral_gains, float)
@@ -299,6 +302,8 @@ def _nn_preview(
     taus = np.asarray(law.preview_times, float)
     n_points = taus.size
     (w1, w2), (b1, b2) = controller.net.unpack(weights[0])
+    # the feed-forward is kept for the near-limit test of the steering stage
+    steers = law.voltage_limit is not None and law.saturation == "steer"
     consts = (
         f"#define {N}_N_FEATURES {n_in}\n#define {N}_N_HIDDEN {hidden}\n"
         f"#define {N}_OUTPUT_SCALE {literal(law.output_scale)}  /* V per network output */\n"
@@ -320,6 +325,7 @@ def _nn_preview(
         "if (state_out != state_in) *state_out = *state_in;",
         f"{n}_frame_errors(measurement, reference, e);",
         *_feedforward(n),
+        *(["double ff[2];", "ff[0] = voltages[0]; ff[1] = voltages[1];"] if steers else []),
         "/* the virtual robot facing the direction of travel d = sign v_d (+1 at rest) */",
         "d = reference[3] < 0.0 ? -1.0 : 1.0;",
         "f[0] = d * e[0]; f[1] = d * e[1]; f[2] = sin(e[2]); f[3] = 1.0 - cos(e[2]);",
@@ -350,9 +356,9 @@ def _nn_preview(
         f"    f[{PREVIEW_CURRENT + 3} + 4 * k] = ahead[3];",
         "}",
         f"for (k = 0; k < {N}_N_FEATURES; ++k) f[k] = f[k] / {n}_feature_scales[k];",
-        "/* integral action: advanced unless the last sample saturated, each held at its bound */",
+        "/* integral action: each advanced unless its channel holds, each held at its bound */",
         "for (k = 0; k < 2; ++k) {",
-        "    if (!s->saturated)",
+        "    if (!s->held[k])",
         f"        s->integral[k] = s->integral[k] + {N}_SAMPLE_PERIOD"
         f" * (f[k] * {n}_feature_scales[k]);",
         f"    term = {n}_integral_gains[k] * s->integral[k];",
@@ -378,36 +384,72 @@ def _nn_preview(
         "voltages[1] = voltages[1] + (c[0] - c[1]);",
     ]
     if law.voltage_limit is not None:
-        lim = literal(law.voltage_limit)
-        body += [
-            f"s->saturated = fabs(voltages[0]) >= {lim} || fabs(voltages[1]) >= {lim};",
-            f"voltages[0] = {n}_clip(voltages[0], -{lim}, {lim});",
-            f"voltages[1] = {n}_clip(voltages[1], -{lim}, {lim});",
-        ]
+        body += _preview_limit(law, n, literal)
     else:
-        body.append(f"s->saturated = 0;  /* only {n}_applied holds the integrators */")
+        body.append(f"s->held[0] = 0; s->held[1] = 0;  /* only {n}_applied holds them */")
     body += ["s->output[0] = voltages[0];", "s->output[1] = voltages[1];"]
     state = {
         "members": [
             "double integral[2];  /* integrals of d e1, d e2 [m s] */",
-            "int saturated;  /* the last sample's voltages reached a limit */",
+            "int held[2];  /* the along-, cross-track integrator holds on the next sample */",
             "double output[2];  /* the last voltages [V] */",
         ],
         "reset": [
             "s->integral[0] = 0.0;",
             "s->integral[1] = 0.0;",
-            "s->saturated = 0;",
+            "s->held[0] = 0;",
+            "s->held[1] = 0;",
             "s->output[0] = 0.0;",
             "s->output[1] = 0.0;",
         ],
         "applied": [
-            "/* the actuator clipped the output: the integrators hold on the next sample */",
-            "if (voltages[0] != s->output[0] || voltages[1] != s->output[1]) s->saturated = 1;",
+            "/* the actuator clipped the output: both integrators hold on the next sample */",
+            "if (voltages[0] != s->output[0] || voltages[1] != s->output[1]) {",
+            "    s->held[0] = 1;",
+            "    s->held[1] = 1;",
+            "}",
         ],
     }
     if n_points < 1:
         raise ConfigError("controller.preview_times", [], "at least one time ahead [s]")
     return consts, body, state
+
+
+def _preview_limit(law: Any, n: str, literal: Any) -> list[str]:
+    """Statements of PreviewTrackerController.limit_voltages on ``voltages`` (the demand) and
+    ``ff`` (the feed-forward): the held flags of the next sample and the voltages within the
+    limit. ``saturation="clip"`` clips each wheel; ``"steer"`` keeps the differential voltage
+    of a demand beyond the limit where the feed-forward is within the steering margin of it."""
+    lim = literal(law.voltage_limit)
+    clip = [
+        f"s->held[0] = fabs(voltages[0]) >= {lim} || fabs(voltages[1]) >= {lim};",
+        "s->held[1] = s->held[0];",
+        f"voltages[0] = {n}_clip(voltages[0], -{lim}, {lim});",
+        f"voltages[1] = {n}_clip(voltages[1], -{lim}, {lim});",
+    ]
+    if law.saturation == "clip":
+        return clip
+    if law.saturation != "steer":
+        raise ConfigError("controller.saturation", law.saturation, "one of ('steer', 'clip')")
+    margin = literal(law.steering_margin)
+    return [
+        "/* near the limit (the feed-forward within the steering margin of it) a demand beyond",
+        "   it keeps its steering u_d and gives up common mode u_s */",
+        f"if ({lim} - (fabs(ff[0]) > fabs(ff[1]) ? fabs(ff[0]) : fabs(ff[1])) < {margin}",
+        f"    && (fabs(voltages[0]) > {lim} || fabs(voltages[1]) > {lim})) {{",
+        "    double common = 0.5 * (voltages[0] + voltages[1]);",
+        "    double differential = 0.5 * (voltages[0] - voltages[1]);",
+        f"    double kept = {n}_clip(differential, -{lim}, {lim});",
+        f"    double room = {lim} - fabs(kept);",
+        f"    double steered = {n}_clip(common, -room, room);",
+        "    s->held[0] = fabs(common) >= room;",
+        f"    s->held[1] = fabs(differential) >= {lim};",
+        "    voltages[0] = steered + kept;",
+        "    voltages[1] = steered - kept;",
+        "} else {",
+        *(f"    {line}" for line in clip),
+        "}",
+    ]
 
 
 _LOOKAHEAD = """

@@ -177,7 +177,7 @@ def test_behind_a_reference_that_needs_nearly_all_the_voltage_the_artefact_acts_
     error = float(np.max(np.abs(got - want)))
     print(f"{artefact} nn_preview {saturation} near the limit {precision}: {error:.3g} m")
     if saturation == "steer":
-        assert sum(steered) > 50, sum(steered)  # the run spends time in the steering branch
+        assert sum(steered) > 900, sum(steered)  # of 1000 samples: in the steering branch
     else:
         assert sum(steered) == 0
     bound = FLOAT64_BOUND if precision == "float64" else FLOAT32_NEAR_LIMIT_BOUND[saturation]

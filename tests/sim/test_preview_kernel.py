@@ -143,7 +143,7 @@ def test_behind_a_reference_that_needs_nearly_all_the_voltage_both_stages_agree(
     assert compiled.info["kernel"] == "compiled"
     assert_loops_agree(compiled, numpy_loop)
     if saturation == "steer":
-        assert sum(steered) > 50, sum(steered)  # the run spends time in the steering branch
+        assert sum(steered) > 1000, sum(steered)  # of 1200: mostly in the steering branch
     else:
         assert sum(steered) == 0
 
@@ -167,7 +167,7 @@ def test_per_member_parameters_in_the_steering_branch_agree() -> None:
     compiled = simulate(plants, controller(), reference, kernel="auto", **options)
     assert compiled.info["kernel"] == "compiled"
     assert_loops_agree(compiled, numpy_loop)
-    assert sum(steered) > 50, sum(steered)
+    assert sum(steered) > 600, sum(steered)  # of 1200 member-samples
 
 
 def test_noise_loads_and_a_plant_unlike_the_model_agree() -> None:

@@ -200,6 +200,15 @@ def test_slower_sampling_than_the_plant_step_agrees() -> None:
     assert_loops_agree(*_run_both(controller, reference, dt=0.005, measurement_noise=NOISE))
 
 
+def test_the_descriptor_carries_the_saturation_stage_the_kernel_compiles() -> None:
+    from agvtrack.control.preview_tracker import STEERING_MARGIN
+
+    for mode in ("steer", "clip"):
+        law = PreviewTrackerController.from_file(voltage_limit=24.0, saturation=mode).law()
+        assert (law.saturation, law.steering_margin) == (mode, STEERING_MARGIN)
+    assert PreviewTrackerController.from_file().law().saturation == "steer"  # the default
+
+
 def test_only_the_law_version_the_kernel_implements_runs_compiled(monkeypatch) -> None:
     assert PreviewTrackerController.KERNEL_LAW == NN_PREVIEW_LAW
     controller = PreviewTrackerController.from_file()

@@ -795,6 +795,13 @@ MAX_WAYPOINT_TIME = 1e7
 MAX_WAYPOINTS = 100_000
 
 
+def _first_repeated_point(pts: Array) -> int | None:
+    """Index of the first point of ``pts`` (shape (n, 2)) equal to the one before it, or None."""
+    step = np.hypot(*np.diff(pts, axis=0).T)
+    repeated = np.flatnonzero(step == 0)
+    return int(repeated[0]) + 1 if repeated.size else None
+
+
 def _validate_points(points: Any, where: str) -> Array:
     """(n, 2) finite points, 2 <= n <= :data:`MAX_WAYPOINTS`, |x|, |y| <=
     :data:`MAX_WAYPOINT_COORDINATE`, no two consecutive equal; ConfigError naming ``where``."""
@@ -818,10 +825,8 @@ def _validate_points(points: Any, where: str) -> Array:
         raise ConfigError(
             f"{where}[{k}]", pts[k].tolist(), f"|x|, |y| <= {MAX_WAYPOINT_COORDINATE:g} [m]"
         )
-    step = np.hypot(*np.diff(pts, axis=0).T)
-    dup = np.flatnonzero(step == 0)
-    if dup.size:
-        k = int(dup[0]) + 1
+    k = _first_repeated_point(pts)
+    if k is not None:
         raise ConfigError(
             f"{where}[{k}]",
             pts[k].tolist(),
@@ -1135,10 +1140,8 @@ class Waypoints(Reference):
         if n < 2:
             raise ConfigError(f"{where}", f"{n} data row(s)", "at least 2 waypoints")
         pts = np.column_stack([data["x"], data["y"]])
-        step = np.hypot(*np.diff(pts, axis=0).T)
-        dup = np.flatnonzero(step == 0)
-        if dup.size:
-            k = int(dup[0]) + 1
+        k = _first_repeated_point(pts)
+        if k is not None:
             raise ConfigError(
                 f"{where} line {k + 2}",
                 pts[k].tolist(),

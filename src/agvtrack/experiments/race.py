@@ -61,7 +61,11 @@ from agvtrack.experiments.suites import (
     draw_run,
     simulate_runs,
 )
-from agvtrack.experiments.tracker import RESIDUAL_SCALES, closed_loop_residuals
+from agvtrack.experiments.tracker import (
+    RESIDUAL_SCALES,
+    closed_loop_residuals,
+    forward_difference_jacobian,
+)
 from agvtrack.metrics import robot_frame_errors, wrap_angle
 from agvtrack.vehicle import Vehicle
 
@@ -554,9 +558,7 @@ def _run_lm(
         return objective.residuals(theta[None, :])[0]
 
     def jac(theta: np.ndarray) -> np.ndarray:
-        h = step * (1.0 + np.abs(theta))
-        r = objective.residuals(np.vstack([theta, theta + np.diag(h)]))
-        return ((r[1:] - r[0]) / h[:, None]).T
+        return forward_difference_jacobian(objective.residuals, theta, step)[1]
 
     def callback(it: Any) -> bool:
         log.record(objective.steps, it.x)
@@ -595,9 +597,8 @@ def _run_adam(
     t = 0
     try:
         while True:
-            h = step * (1.0 + np.abs(theta))
-            r = objective.residuals(np.vstack([theta, theta + np.diag(h)]))
-            grad = ((r[1:] - r[0]) / h[:, None]) @ r[0]
+            r, jacobian = forward_difference_jacobian(objective.residuals, theta, step)
+            grad = jacobian.T @ r
             t += 1
             m = beta1 * m + (1 - beta1) * grad
             v = beta2 * v + (1 - beta2) * grad * grad

@@ -76,6 +76,7 @@ __all__ = [
     "closed_loop_lm",
     "TrackerRunsProblem",
     "closed_loop_residuals",
+    "forward_difference_jacobian",
     "holdout_scores",
     "imitation_data",
     "save_weights",
@@ -706,6 +707,36 @@ def _closed_loop_stage(
     return final, closed
 
 
+def forward_difference_jacobian(
+    residuals: Callable[[np.ndarray], np.ndarray], theta: np.ndarray, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals and their forward-difference Jacobian at ``theta``, in one batched call.
+
+    Parameter j moves by ``h_j = step · (1 + |θ_j|)``; ``residuals`` receives the base vector
+    and the n perturbed ones as the rows of one ``(n + 1, n)`` array (one batched simulation of
+    the closed loop) and returns their ``(n + 1, m)`` residuals.
+
+    Parameters
+    ----------
+    residuals : callable
+        ``(K, n) -> (K, m)`` residuals of K weight vectors.
+    theta : ndarray, shape (n,)
+        Point of evaluation.
+    step : float
+        Relative step (> 0).
+
+    Returns
+    -------
+    r : ndarray, shape (m,)
+        The residuals at ``theta``.
+    jacobian : ndarray, shape (m, n)
+        ``∂r/∂θ`` by forward differences.
+    """
+    h = step * (1.0 + np.abs(theta))
+    r = residuals(np.vstack([theta, theta + np.diag(h)]))
+    return r[0], ((r[1:] - r[0]) / h[:, None]).T
+
+
 def closed_loop_lm(
     problem: TrackerRunsProblem,
     validation: TrackerRunsProblem,
@@ -737,10 +768,8 @@ def closed_loop_lm(
         return np.concatenate((problem.residuals(theta[None, :])[0], anchor * (theta - theta0)))
 
     def jac(theta: np.ndarray) -> np.ndarray:
-        h = step * (1.0 + np.abs(theta))
-        members = np.vstack([theta, theta + np.diag(h)])
-        r = problem.residuals(members)
-        return np.vstack((((r[1:] - r[0]) / h[:, None]).T, anchor * np.eye(theta.size)))
+        _, jacobian = forward_difference_jacobian(problem.residuals, theta, step)
+        return np.vstack((jacobian, anchor * np.eye(theta.size)))
 
     def callback(it: Any) -> bool:
         vcost = validation.score(it.x, metric)

@@ -9,7 +9,6 @@ gains-file pipelines) and prints where the files went.
 
 from __future__ import annotations
 
-import platform
 import time
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
@@ -17,6 +16,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from agvtrack.app._provenance import machine, utc_minute
 from agvtrack.errors import ConfigError
 
 __all__ = [
@@ -35,10 +35,6 @@ Log = Callable[[str], None]
 
 _SHIPPED_BASELINE_GAINS = "shipped agvtrack/data/baseline_gains.json"
 _SHIPPED_POSITION_GAINS = "shipped agvtrack/data/position_gains.json"
-
-
-def _machine() -> str:
-    return f"{platform.system()} {platform.machine()}, python {platform.python_version()}"
 
 
 @dataclass(frozen=True)
@@ -206,8 +202,8 @@ def _race_info(settings: BenchmarkSettings, selected: Sequence[str], wall: float
         "baseline_gains": baseline_gains,
         "position_gains": position_gains,
         "total_wall_time": wall,
-        "machine": _machine(),
-        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "machine": machine(),
+        "date": utc_minute(),
     }
 
 
@@ -337,7 +333,7 @@ def tune_baseline_gains_file(
         client = open_client(stack) if open_client is not None else None
         with stage(f"tuning the baselines' gains ({', '.join(names)})"):
             gains = tune_baselines(list(names), tuning, command=command, log=log, client=client)
-        gains["provenance"]["machine"] = _machine()
+        gains["provenance"]["machine"] = machine()
         write_json(folder / "baseline_gains.json", gains, kind=BASELINE_GAINS_KIND)
     return time.perf_counter() - start
 
@@ -393,7 +389,7 @@ def select_position_gains_file(
             selected = select_position_gains(list(names), gains, command=command, log=log)
         provenance = selected["provenance"]
         provenance["start"] = str(baseline_gains) if baseline_gains else _SHIPPED_BASELINE_GAINS
-        provenance["machine"] = _machine()
+        provenance["machine"] = machine()
         provenance["wall_time"] = time.perf_counter() - start
         write_json(folder / "position_gains.json", selected, kind=POSITION_GAINS_KIND)
     return time.perf_counter() - start

@@ -7,11 +7,12 @@ evaluation) and :mod:`agvtrack.report.race` (figures and ``report.html``) inside
 
 from __future__ import annotations
 
-import platform
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from agvtrack.app._provenance import machine, utc_minute
 
 __all__ = ["run_race_pipeline"]
 
@@ -75,9 +76,8 @@ def run_race_pipeline(
             payload = run_race(settings, log=log, on_run=on_run, jobs=jobs)
         payload["info"] = {
             "command": command,
-            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "machine": f"{platform.system()} {platform.machine()}, "
-            f"python {platform.python_version()}",
+            "date": utc_minute(),
+            "machine": machine(),
             "total_wall_time": time.perf_counter() - start,
             "jobs": jobs,
         }

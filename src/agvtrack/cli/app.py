@@ -8,6 +8,7 @@ Ctrl-C with one line and exit status 130, never a traceback.
 
 from __future__ import annotations
 
+import shlex
 import sys
 from collections.abc import Callable, Sequence
 from functools import wraps
@@ -21,7 +22,15 @@ from typer.core import TyperGroup
 from agvtrack import __version__, _interrupts
 from agvtrack.errors import AgvtrackError
 
-__all__ = ["app", "console", "stdout", "friendly_errors", "print_error"]
+__all__ = [
+    "app",
+    "console",
+    "stdout",
+    "command_line",
+    "friendly_errors",
+    "log_line",
+    "print_error",
+]
 
 #: Progress, warnings and errors.
 console = Console(stderr=True)
@@ -33,6 +42,16 @@ stdout = Console(highlight=False, soft_wrap=True)
 #: Exit status of a bad option or input, and of an interrupted run.
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = _interrupts.EXIT_INTERRUPTED
+
+
+def command_line() -> str:
+    """The command as typed, its arguments shell-quoted: ``agvtrack train-tracker --seed 3``."""
+    return "agvtrack " + shlex.join(sys.argv[1:])
+
+
+def log_line(line: str) -> None:
+    """One line of progress text on standard error, as it is (no highlighting)."""
+    console.print(line, highlight=False)
 
 
 def print_error(message: str) -> None:

@@ -8,7 +8,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
-from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.app import app, friendly_errors, log_line, stdout
 from agvtrack.cli.options import (
     Force,
     OutFolder,
@@ -126,7 +126,7 @@ def benchmark_command(
         command=_command_line(),
     )
     wall = run_benchmark_pipeline(
-        settings, out, force=force, open_client=_client_opener(scheduler), log=_log
+        settings, out, force=force, open_client=_client_opener(scheduler), log=log_line
     )
     stdout.print(
         f"leaderboard: {out}/leaderboard.md, report: {out}/report.html ({wall:.0f} s)",
@@ -136,10 +136,6 @@ def benchmark_command(
 
 def _command_line() -> str:
     return "agvtrack " + " ".join(sys.argv[1:])
-
-
-def _log(line: str) -> None:
-    console.print(line, highlight=False)
 
 
 def _client_opener(scheduler: str | None) -> Callable[[ExitStack], Any] | None:
@@ -178,7 +174,7 @@ def _tune_baselines(
         command=_command_line(),
         force=force,
         open_client=_client_opener(scheduler),
-        log=_log,
+        log=log_line,
     )
     stdout.print(f"tuned gains: {out}/baseline_gains.json ({wall:.0f} s)", highlight=False)
 
@@ -200,7 +196,12 @@ def _select_position_gains(
         if name not in POSITION_GAINS:
             raise ConfigError("--controllers", name, f"baselines among {list(POSITION_GAINS)}")
     wall = select_position_gains_file(
-        names, out, baseline_gains=baseline_gains, command=_command_line(), force=force, log=_log
+        names,
+        out,
+        baseline_gains=baseline_gains,
+        command=_command_line(),
+        force=force,
+        log=log_line,
     )
     stdout.print(
         f"position-selected gains: {out}/position_gains.json ({wall:.0f} s)", highlight=False

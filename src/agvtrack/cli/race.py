@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Annotated
 
 from agvtrack.cli._choices import RACE_INITIALISATIONS, RACE_OPTIMIZERS
-from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.app import app, friendly_errors, log_line, stdout
 from agvtrack.cli.options import Force, OutFolder, count_option, option, quick_option
 
 __all__ = ["race_command"]
@@ -89,6 +89,6 @@ def race_command(
         jobs=jobs,
         command="agvtrack " + " ".join(sys.argv[1:]),
         force=force,
-        log=lambda line: console.print(line, highlight=False),
+        log=log_line,
     )
     stdout.print(f"race: {out}/race.json, report: {out}/report.html ({wall:.0f} s)")

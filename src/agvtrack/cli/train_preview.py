@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import shlex
-import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.app import app, command_line, friendly_errors, log_line, stdout
 from agvtrack.cli.options import Force, count_option, option, quick_option, seed_option
 
 __all__ = ["train_preview_command"]
@@ -45,12 +43,8 @@ def train_preview_command(
     Stage 1: the NMPC teacher at 100 Hz labels the states the learner visits (dataset
     aggregation) and the network is trained on them by trainlm; stage 2: LM on the closed loop.
     """
-    from agvtrack.experiments.preview_tracker import (
-        PreviewTrainingSettings,
-        save_weights,
-        train_preview_tracker,
-    )
-    from agvtrack.io import RunFolder, write_json
+    from agvtrack.app.training import run_training_pipeline
+    from agvtrack.experiments.preview_tracker import PreviewTrainingSettings
 
     settings = PreviewTrainingSettings.quick() if quick else PreviewTrainingSettings()
     given = {
@@ -70,13 +64,7 @@ def train_preview_command(
             load_weights(settings.start_weights)
         except (ConfigError, ModelFileError) as exc:
             raise ConfigError("--start-weights", settings.start_weights, str(exc)) from None
-    command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    with RunFolder(out, force=force, command="train-preview") as folder:
-        result = train_preview_tracker(
-            settings, log=lambda line: console.print(line, highlight=False), progress=True
-        )
-        save_weights(folder / "nn_preview.json", result, command)
-        write_json(folder / "training.json", result.provenance(command), kind="preview_training")
-    stdout.print(
-        f"preview-tracker parameters written to {out / 'nn_preview.json'}", highlight=False
+    weights = run_training_pipeline(
+        settings, out, command=command_line(), force=force, log=log_line
     )
+    stdout.print(f"preview-tracker parameters written to {weights}", highlight=False)

@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import math
-import shlex
-import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.app import app, command_line, friendly_errors, log_line, stdout
 from agvtrack.cli.options import (
     Force,
     config_option,
@@ -108,8 +106,7 @@ def train_tracker_command(
     The settings are the defaults (or --quick's), then the --config file's \\[tracker] table,
     then the options given on the command line.
     """
-    from agvtrack.experiments.tracker import save_weights, train_tracker
-    from agvtrack.io import RunFolder, write_json
+    from agvtrack.app.training import run_training_pipeline
 
     settings = tracker_settings(
         config,
@@ -123,14 +120,10 @@ def train_tracker_command(
         holdout_validation=holdout_validation,
         start_weights=start_weights,
     )
-    command = "agvtrack " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    with RunFolder(out, force=force, command="train-tracker") as folder:
-        result = train_tracker(
-            settings, log=lambda line: console.print(line, highlight=False), progress=True
-        )
-        save_weights(folder / "nn_tracker.json", result, command)
-        write_json(folder / "training.json", result.provenance(command), kind="tracker_training")
-    stdout.print(f"tracker weights written to {out / 'nn_tracker.json'}", highlight=False)
+    weights = run_training_pipeline(
+        settings, out, command=command_line(), force=force, log=log_line
+    )
+    stdout.print(f"tracker weights written to {weights}", highlight=False)
 
 
 def tracker_settings(

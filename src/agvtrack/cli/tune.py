@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import math
-import shlex
 import sys
 from pathlib import Path
 from typing import Annotated
 
-from agvtrack.cli.app import app, console, friendly_errors, stdout
+from agvtrack.cli.app import app, command_line, console, friendly_errors, stdout
 from agvtrack.cli.options import (
     Force,
     OutFolder,
@@ -116,7 +115,7 @@ def tune_command(
     def progress(step: int, total: int, best: float) -> None:
         bar.update(task, completed=step, total=total, best_cost=f"{best:.6g}")
 
-    command = "agvtrack " + shlex.join(sys.argv[1:]) if sys.argv[1:2] == ["tune"] else None
+    command = command_line() if sys.argv[1:2] == ["tune"] else None
     if command is None:
         command = (
             f"agvtrack tune --controller {controller} --topology {topology} --cost {cost} "

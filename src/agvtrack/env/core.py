@@ -825,7 +825,6 @@ class SampleBuffers:
         """One controller sample: the plant of the ``active`` members advanced with the actions
         in :attr:`voltages` (replaced by the applied voltages) and their :attr:`sample` by one,
         then every member's outputs (:meth:`compute_outputs`), in one compiled call."""
-        config = self.config
         self._sample_step(
             self.plant,
             self.state,
@@ -838,13 +837,7 @@ class SampleBuffers:
             self.diverged,
             self.sample,
             self.tables,
-            config.noise_std,
-            noise,
-            config.weight_vector,
-            self.measured,
-            self.obs,
-            self.rows,
-            self.outcome,
+            *self._output_arguments(noise),
         )
 
     def compute_outputs(self, noise: Array) -> None:
@@ -852,12 +845,15 @@ class SampleBuffers:
 
         ``noise``: standard normal draws of shape (B, n), or :attr:`TrackingConfig.no_noise`.
         """
-        config = self.config
         self._outputs(
-            self.tables,
-            self.sample,
-            self.state,
-            self.voltages,
+            self.tables, self.sample, self.state, self.voltages, *self._output_arguments(noise)
+        )
+
+    def _output_arguments(self, noise: Array) -> tuple[Array, ...]:
+        """The last arguments of both compiled calls: the noise, the reward's weights and the
+        arrays the outputs are written to."""
+        config = self.config
+        return (
             config.noise_std,
             noise,
             config.weight_vector,

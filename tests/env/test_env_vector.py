@@ -105,6 +105,14 @@ def test_next_step_autoreset_ignores_the_action_and_starts_a_new_episode():
     assert np.array_equal(obs_a[0], first) and np.array_equal(obs_a[1], first)
 
 
+def test_reset_options_other_than_the_initial_state_are_refused_by_name():
+    vec = TrackingVectorEnv(2)
+    with pytest.raises(ConfigError, match=r"reset options: got \['speed'\]"):
+        vec.reset(seed=0, options={"speed": 1.0, "initial_state": np.zeros((2, 5))})
+    with pytest.raises(ConfigError, match="reset options initial_state"):
+        vec.reset(seed=0, options={"initial_state": np.zeros((3, 5))})
+
+
 @pytest.mark.slow
 def test_vector_with_a_batched_controller_reproduces_simulate_for_the_batch_bit_for_bit():
     n = 4

@@ -465,6 +465,13 @@ class ConfiguredEnv:
         self.config = config
         self.render_mode = render_mode
 
+    @staticmethod
+    def _check_reset_options(options: Mapping[str, Any] | None) -> None:
+        """Refuse every key of a reset's ``options`` but ``initial_state``."""
+        unknown = set(options or ()) - {"initial_state"}
+        if unknown:
+            raise ConfigError("reset options", sorted(unknown), "only 'initial_state'")
+
     voltage_limit = _config_field("voltage_limit", "Motor voltage limit [V].")
     sample_time = _config_field(
         "sample_time", "Controller sampling period [s] (the duration of one step)."

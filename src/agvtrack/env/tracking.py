@@ -24,7 +24,6 @@ from agvtrack.env.core import (
     TrackingConfig,
     episode_rng,
 )
-from agvtrack.errors import ConfigError
 
 __all__ = ["TrackingEnv", "observation_space", "action_space"]
 
@@ -118,12 +117,8 @@ class TrackingEnv(ConfiguredEnv, gymnasium.Env):
         super().reset(seed=seed)
         if seed is not None or self._episode_rng is None:
             self._episode_rng = episode_rng(self.np_random)
-        initial_state = None
-        if options:
-            unknown = set(options) - {"initial_state"}
-            if unknown:
-                raise ConfigError("reset options", sorted(unknown), "only 'initial_state'")
-            initial_state = options.get("initial_state")
+        self._check_reset_options(options)
+        initial_state = options.get("initial_state") if options else None
         cfg = self.config
         self.reference, self.params, state = cfg.draw_episode(self._episode_rng, initial_state)
         if self._buffers is None:

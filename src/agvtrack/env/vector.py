@@ -210,11 +210,9 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
                 raise ConfigError("reset seed", seed, f"an int or {self.num_envs} seeds")
         if isinstance(seed, int | np.integer):
             self._np_random, self._np_random_seed = seeding.np_random(int(seed))
+        self._check_reset_options(options)
         initial = None
         if options:
-            unknown = set(options) - {"initial_state"}
-            if unknown:
-                raise ConfigError("reset options", sorted(unknown), "only 'initial_state'")
             initial = np.asarray(options["initial_state"], dtype=np.float64)
             if initial.shape != (self.num_envs, self.config.n_states):
                 raise ConfigError(

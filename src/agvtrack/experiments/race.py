@@ -530,19 +530,39 @@ class WeightLog:
         return within[-1] if within else self.entries[0]
 
 
-Optimizer = Callable[
-    [PolicyClass, ClosedLoopObjective, np.ndarray, int, RaceSettings, WeightLog], None
-]
+@dataclass(frozen=True)
+class OptimizerRun:
+    """What one optimiser's training run works with.
+
+    Attributes
+    ----------
+    policy : PolicyClass
+        The policy class the weights belong to.
+    objective : ClosedLoopObjective
+        The budgeted closed-loop objective (it raises :class:`BudgetExhausted` at the budget).
+    theta0 : ndarray
+        The starting weights (the run's own copy).
+    seed : int
+        The run's seed.
+    settings : RaceSettings
+        The race's settings (the optimisers' own options among them).
+    log : WeightLog
+        Where the run records its weights after each update.
+    """
+
+    policy: PolicyClass
+    objective: ClosedLoopObjective
+    theta0: np.ndarray
+    seed: int
+    settings: RaceSettings
+    log: WeightLog
 
 
-def _run_lm(
-    policy: PolicyClass,
-    objective: ClosedLoopObjective,
-    theta0: np.ndarray,
-    seed: int,
-    settings: RaceSettings,
-    log: WeightLog,
-) -> None:
+#: Trains within the objective's budget, recording its weights in the run's log.
+Optimizer = Callable[[OptimizerRun], None]
+
+
+def _run_lm(run: OptimizerRun) -> None:
     """The tracker's stage-2 LM: Nielsen damping, τ = 1, forward differences as in stage 2.
 
     Without stage 2's anchor the Gauss–Newton matrix is ill-conditioned, and the solver's
@@ -552,6 +572,7 @@ def _run_lm(
     """
     from agvtrack.optim.lm import levenberg_marquardt
 
+    objective, log = run.objective, run.log
     step = 1e-5  # the tracker's fd_step
 
     def fun(theta: np.ndarray) -> np.ndarray:
@@ -567,7 +588,7 @@ def _run_lm(
     try:
         levenberg_marquardt(
             fun,
-            theta0,
+            run.theta0,
             jac,
             damping="nielsen",
             scaling="identity",
@@ -580,18 +601,12 @@ def _run_lm(
         pass
 
 
-def _run_adam(
-    policy: PolicyClass,
-    objective: ClosedLoopObjective,
-    theta0: np.ndarray,
-    seed: int,
-    settings: RaceSettings,
-    log: WeightLog,
-) -> None:
+def _run_adam(run: OptimizerRun) -> None:
     """Adam (β = 0.9, 0.999, ε = 1e-8) on ``g = Jᵀr`` from the stage-2 Jacobian."""
-    step, lr = 1e-5, settings.adam_learning_rate
+    objective, log = run.objective, run.log
+    step, lr = 1e-5, run.settings.adam_learning_rate
     beta1, beta2, eps = 0.9, 0.999, 1e-8
-    theta = theta0.copy()
+    theta = run.theta0.copy()
     m = np.zeros_like(theta)
     v = np.zeros_like(theta)
     t = 0
@@ -608,19 +623,13 @@ def _run_adam(
         pass
 
 
-def _run_cma(
-    policy: PolicyClass,
-    objective: ClosedLoopObjective,
-    theta0: np.ndarray,
-    seed: int,
-    settings: RaceSettings,
-    log: WeightLog,
-) -> None:
+def _run_cma(run: OptimizerRun) -> None:
     """CMA-ES of the ``cma`` package (its default population), the best candidate logged."""
     import cma
 
+    objective, log, theta0 = run.objective, run.log, run.theta0
     es = cma.CMAEvolutionStrategy(
-        theta0, settings.cma_sigma, {"seed": seed + 1, "verbose": -9, "maxiter": 10**9}
+        theta0, run.settings.cma_sigma, {"seed": run.seed + 1, "verbose": -9, "maxiter": 10**9}
     )
     best, best_cost = theta0.copy(), math.inf
     try:
@@ -667,20 +676,14 @@ def _rl_env(
 
 
 def _run_sb3(algorithm: str) -> Optimizer:
-    def run(
-        policy: PolicyClass,
-        objective: ClosedLoopObjective,
-        theta0: np.ndarray,
-        seed: int,
-        settings: RaceSettings,
-        log: WeightLog,
-    ) -> None:
+    def train(run: OptimizerRun) -> None:
         import torch
         from stable_baselines3 import PPO, SAC
         from stable_baselines3.common.callbacks import BaseCallback
 
+        policy, objective, log, seed = run.policy, run.objective, run.log, run.seed
         torch.set_num_threads(1)
-        env = _rl_env(policy, objective, settings, seed)
+        env = _rl_env(policy, objective, run.settings, seed)
         budget = objective.budget if objective.budget is not None else 10**12
         start = objective.steps
         kwargs = {"activation_fn": torch.nn.Tanh}
@@ -725,7 +728,7 @@ def _run_sb3(algorithm: str) -> Optimizer:
                 w2, b2 = w2 * policy.output_bound, b2 * policy.output_bound
             return policy.from_layers(w1, b1, w2, b2)
 
-        load(theta0)
+        load(run.theta0)
 
         class Budget(BaseCallback):
             def _on_step(self) -> bool:
@@ -741,7 +744,7 @@ def _run_sb3(algorithm: str) -> Optimizer:
         log.record(objective.steps, current())
         env.close()
 
-    return run
+    return train
 
 
 _OPTIMIZER_RUNS: dict[str, Optimizer] = {
@@ -778,7 +781,7 @@ def train_one(
     log = WeightLog()
     log.record(0, theta0)
     with threadpool_limits(limits=1):
-        _OPTIMIZER_RUNS[name](policy, objective, theta0.copy(), seed, settings, log)
+        _OPTIMIZER_RUNS[name](OptimizerRun(policy, objective, theta0.copy(), seed, settings, log))
     return log, objective.steps
 
 

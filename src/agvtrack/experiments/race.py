@@ -797,25 +797,20 @@ def imitation_weights(
     data are recorded once on ``imitation_runs`` runs of every training reference (20 s) and
     the network trained per seed (initialisation and data division from that seed).
     """
-    from agvtrack.experiments.tracker import imitation_data, scale_teacher_gains
+    from agvtrack.experiments.tracker import (
+        imitation_data,
+        imitation_network,
+        scale_teacher_gains,
+    )
     from agvtrack.experiments.tune_baselines import baseline_tables
-    from agvtrack.nn.options import Division, Stop
-    from agvtrack.nn.train import train
 
     teacher = scale_teacher_gains(baseline_tables()["lqr"], {"q_along": 30.0, "q_cross": 30.0})
     suite = tuple(replace(s, seeds=settings.imitation_runs) for s in TRAINING_SUITE)
     X, Y = imitation_data(suite, policy.voltage_limit, settings.imitation_stride, teacher)
     out = {}
     for seed in seeds:
-        net = make_network(policy.hidden, seed=seed)
-        trained, _ = train(
-            net,
-            X,
-            Y,
-            "lm",
-            stop=Stop(epochs=settings.imitation_epochs),
-            division=Division(seed=seed),
-            configure=False,
+        trained, _ = imitation_network(
+            X, Y, hidden=policy.hidden, seed=seed, epochs=settings.imitation_epochs
         )
         out[seed] = trained.get_params()
     return out

@@ -42,7 +42,7 @@ import typing as _typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -70,6 +70,9 @@ from agvtrack.nn.network import MLP
 from agvtrack.trajectory import ReferenceSample
 from agvtrack.vehicle import Vehicle, VehicleParams
 
+if TYPE_CHECKING:
+    from agvtrack.nn.record import TrainingRecord
+
 __all__ = [
     "TrackerTrainingSettings",
     "TrackerTrainingResult",
@@ -79,6 +82,7 @@ __all__ = [
     "forward_difference_jacobian",
     "holdout_scores",
     "imitation_data",
+    "imitation_network",
     "save_weights",
     "scale_teacher_gains",
     "train_tracker",
@@ -599,6 +603,38 @@ def train_tracker(
     return TrackerTrainingResult(final, settings, imitation, closed, timings)
 
 
+def imitation_network(
+    X: np.ndarray, Y: np.ndarray, *, hidden: int, seed: int, epochs: int
+) -> tuple[MLP, TrainingRecord]:
+    """Stage 1's training: a new network fitted to the teacher's pairs by ``trainlm``.
+
+    Parameters
+    ----------
+    X, Y : ndarray
+        The tracker's inputs and the teacher's corrections (:func:`imitation_data`).
+    hidden : int
+        Hidden neurons of the new network (:func:`~agvtrack.control.nn_tracker.make_network`).
+    seed : int
+        Seed of the network's initial weights and of the random data division.
+    epochs : int
+        Most epochs of ``trainlm`` (it stops earlier on the validation set).
+
+    Returns
+    -------
+    MLP
+        The network of the best validation epoch.
+    TrainingRecord
+        The training's record.
+    """
+    from agvtrack.nn.options import Division, Stop
+    from agvtrack.nn.train import train
+
+    net = make_network(hidden, seed=seed)
+    return train(
+        net, X, Y, "lm", stop=Stop(epochs=epochs), division=Division(seed=seed), configure=False
+    )
+
+
 def _imitation_stage(
     settings: TrackerTrainingSettings,
     say: Callable[[str], None],
@@ -608,9 +644,6 @@ def _imitation_stage(
 
     Returns the network and the stage's record; adds its timings to ``timings``.
     """
-    from agvtrack.nn.options import Division, Stop
-    from agvtrack.nn.train import train
-
     if settings.start_weights is None:
         start = _time.perf_counter()
         suite = settings.imitation_suite()
@@ -618,15 +651,8 @@ def _imitation_stage(
         timings["imitation_data"] = _time.perf_counter() - start
         say(f"imitation data: {X.shape[0]} samples from {len(suite)} scenarios")
         start = _time.perf_counter()
-        net = make_network(settings.hidden, seed=settings.seed)
-        trained, record = train(
-            net,
-            X,
-            Y,
-            "lm",
-            stop=Stop(epochs=settings.imitation_epochs),
-            division=Division(seed=settings.seed),
-            configure=False,
+        trained, record = imitation_network(
+            X, Y, hidden=settings.hidden, seed=settings.seed, epochs=settings.imitation_epochs
         )
         timings["imitation_training"] = _time.perf_counter() - start
         imitation = {

@@ -1,5 +1,7 @@
 """The training and evaluation suites are apart, and every run's draws are its own."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -13,6 +15,7 @@ from agvtrack.experiments.suites import (
     TRAINING_SUITE,
     VALIDATION_SUITE,
     draw_run,
+    draw_runs,
     simulate_runs,
 )
 
@@ -154,3 +157,16 @@ def test_the_coverage_suites_drive_speeds_no_other_suite_drives():
     training = set().union(*(_speeds(s) for s in COVERAGE_TRAINING_SUITE))
     holdout = set().union(*(_speeds(s) for s in COVERAGE_HOLDOUT_SUITE))
     assert not training & others and not holdout & others and not training & holdout
+
+
+def test_draw_runs_gives_each_scenario_its_first_runs_and_more_only_when_asked():
+    few = replace(TRAINING_SUITE[0], seeds=2)
+    capped = draw_runs([few, TRAINING_SUITE[1]], 3, extra_draws=False)
+    assert [len(draws) for _, draws in capped] == [2, min(3, TRAINING_SUITE[1].seeds)]
+    assert capped[0][0] == few
+    (grown, draws), _ = draw_runs([few, TRAINING_SUITE[1]], 3, extra_draws=True)
+    assert grown.seeds == 3 and len(draws) == 3
+    for i, run in enumerate(draws):
+        expected = draw_run(grown, i)
+        assert run.factors == expected.factors
+        assert np.array_equal(run.pose_offset, expected.pose_offset)

@@ -58,7 +58,7 @@ from agvtrack.experiments.suites import (
     HOLDOUT_SUITE,
     TRAINING_SUITE,
     Scenario,
-    draw_run,
+    draw_runs,
     simulate_runs,
 )
 from agvtrack.experiments.tracker import (
@@ -294,11 +294,7 @@ class ClosedLoopObjective:
         extra_draws: bool = True,
     ) -> None:
         self.policy = policy
-        self.groups = []
-        for sc in scenarios:
-            count = runs if extra_draws else min(runs, sc.seeds)
-            sc = replace(sc, seeds=max(sc.seeds, count))
-            self.groups.append((sc, [draw_run(sc, i) for i in range(count)]))
+        self.groups = draw_runs(scenarios, runs, extra_draws)
         self.runs = sum(len(d) for _, d in self.groups)
         self.budget = budget
         self.steps = 0

@@ -50,6 +50,7 @@ __all__ = [
     "RunDraw",
     "Scenario",
     "draw_run",
+    "draw_runs",
     "noise_array",
     "quick_suite",
     "required_voltage",
@@ -254,6 +255,23 @@ def draw_run(scenario: Scenario, index: int) -> RunDraw:
         factors[name] = factors[name] * fixed if name in factors else fixed
     offset = np.random.default_rng(pose).standard_normal(3) * np.asarray(scenario.pose_offset_std)
     return RunDraw(factors, offset, noise if scenario.noise else None)
+
+
+def draw_runs(
+    scenarios: Sequence[Scenario], runs: int, extra_draws: bool
+) -> list[tuple[Scenario, list[RunDraw]]]:
+    """The first ``runs`` runs of every scenario (:func:`draw_run`), beside their scenario.
+
+    With ``extra_draws`` a scenario of fewer ``seeds`` than ``runs`` gives ``runs`` runs all the
+    same, drawn further along its own stream (the scenario returned has ``seeds`` raised to
+    ``runs``); without, it gives its ``seeds`` runs.
+    """
+    groups = []
+    for sc in scenarios:
+        count = runs if extra_draws else min(runs, sc.seeds)
+        sc = replace(sc, seeds=max(sc.seeds, count))
+        groups.append((sc, [draw_run(sc, i) for i in range(count)]))
+    return groups
 
 
 def run_params(nominal: VehicleParams, draws: Sequence[RunDraw]) -> VehicleParams:

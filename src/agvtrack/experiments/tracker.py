@@ -63,6 +63,7 @@ from agvtrack.experiments.suites import (
     VALIDATION_SUITE,
     Scenario,
     draw_run,
+    draw_runs,
     simulate_runs,
 )
 from agvtrack.metrics import robot_frame_errors, wrap_angle
@@ -493,11 +494,7 @@ class TrackerRunsProblem:
         self.scales = RESIDUAL_SCALES if scales is None else scales
         self.factory = factory or self._tracker
         self.late = late
-        self.groups = []
-        for sc in scenarios:
-            count = seeds if extra_draws else min(seeds, sc.seeds)
-            sc = replace(sc, seeds=max(sc.seeds, count))
-            self.groups.append((sc, [draw_run(sc, i) for i in range(count)]))
+        self.groups = draw_runs(scenarios, seeds, extra_draws)
         self.runs = sum(len(d) for _, d in self.groups)
         self.evaluations = 0
         self._weights: list[np.ndarray] | None = None

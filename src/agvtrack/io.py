@@ -317,6 +317,14 @@ def is_run_folder(path: str | os.PathLike[str]) -> bool:
     return isinstance(document, dict) and document.get("kind") == "run_folder"
 
 
+def utc_timestamp() -> str:
+    """The current time to the second in UTC, as weights and gains files record their date
+    (``"2026-01-31T14:05:09Z"``)."""
+    import datetime
+
+    return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
 def mark_run_folder(folder: str | os.PathLike[str], command: str) -> Path:
     """Write the manifest that marks ``folder`` as agvtrack's (schema version, command, date).
 

@@ -19,6 +19,7 @@ from agvtrack.io import (
     mark_run_folder,
     read_json,
     read_npz,
+    utc_timestamp,
     write_json,
     write_npz,
 )
@@ -331,3 +332,13 @@ def test_an_oversized_json_is_refused_before_it_is_read(tmp_path: Path) -> None:
         handle.truncate(MAX_FILE_BYTES["json"] + 1)  # sparse
     with pytest.raises(ModelFileError, match="a file of at most 64 MiB"):
         read_json(big, kind="mlp")
+
+
+def test_the_recorded_date_is_utc_to_the_second():
+    import datetime
+    import re
+
+    stamp = utc_timestamp()
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", stamp)
+    then = datetime.datetime.strptime(stamp, "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=datetime.UTC)
+    assert abs(datetime.datetime.now(datetime.UTC) - then) < datetime.timedelta(minutes=1)

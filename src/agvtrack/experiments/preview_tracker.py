@@ -39,7 +39,6 @@ parameter vector (network and integral gains), with the samples after ``late_tim
 
 from __future__ import annotations
 
-import datetime as _dt
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -70,6 +69,7 @@ from agvtrack.experiments.suites import (
     draw_run,
     simulate_runs,
 )
+from agvtrack.io import utc_timestamp
 from agvtrack.nn.network import MLP
 from agvtrack.trajectory import ReferenceSample
 from agvtrack.vehicle import Vehicle, VehicleParams
@@ -182,7 +182,7 @@ class PreviewTrainingResult:
         return {
             "command": command,
             "seed": s.seed,
-            "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "date": utc_timestamp(),
             "teacher": teacher_table(s.position_factor, s.teacher_horizon, s.voltage_limit),
             "settings": {
                 k: getattr(s, k)

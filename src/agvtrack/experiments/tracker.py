@@ -35,7 +35,6 @@ batch's median or mean position RMSE instead of its cost (``validation_metric``)
 
 from __future__ import annotations
 
-import datetime as _dt
 import time as _time
 import types as _types
 import typing as _typing
@@ -66,6 +65,7 @@ from agvtrack.experiments.suites import (
     draw_runs,
     simulate_runs,
 )
+from agvtrack.io import utc_timestamp
 from agvtrack.metrics import robot_frame_errors, wrap_angle
 from agvtrack.nn.network import MLP
 from agvtrack.trajectory import ReferenceSample
@@ -331,7 +331,7 @@ class TrackerTrainingResult:
         return {
             "command": command,
             "seed": self.settings.seed,
-            "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "date": utc_timestamp(),
             "settings": self.settings.to_dict(),
             "imitation": self.imitation,
             "closed_loop": self.closed_loop,

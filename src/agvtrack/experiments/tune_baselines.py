@@ -43,7 +43,6 @@ solves per candidate. ``agvtrack/data/position_gains.json`` is that command's ou
 
 from __future__ import annotations
 
-import datetime as _dt
 import time as _time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -62,6 +61,7 @@ from agvtrack.experiments.suites import (
     draw_run,
     simulate_runs,
 )
+from agvtrack.io import utc_timestamp
 
 __all__ = [
     "ALL_TUNABLE_BASELINES",
@@ -442,7 +442,7 @@ def tune_baselines(
         "provenance": {
             "command": command,
             "seed": settings.seed,
-            "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "date": utc_timestamp(),
             "settings": settings.to_dict(),
             "cost": "0.5·‖r‖², r = stage-2 residuals of agvtrack.experiments.tracker "
             "(closed_loop_residuals), no anchor term; +inf for a diverged run",
@@ -657,7 +657,7 @@ def select_position_gains(
     return {
         "provenance": {
             "command": command,
-            "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "date": utc_timestamp(),
             "suite": [s.name for s in suite],
             "runs": int(sum(s.seeds for s in suite)),
             "factors": [float(f) for f in factors],

@@ -58,10 +58,14 @@ from agvtrack.experiments.suites import (
     HOLDOUT_SUITE,
     TRAINING_SUITE,
     Scenario,
-    draw_run,
+    draw_runs,
     simulate_runs,
 )
-from agvtrack.experiments.tracker import RESIDUAL_SCALES, closed_loop_residuals
+from agvtrack.experiments.tracker import (
+    RESIDUAL_SCALES,
+    closed_loop_residuals,
+    forward_difference_jacobian,
+)
 from agvtrack.metrics import robot_frame_errors, wrap_angle
 from agvtrack.vehicle import Vehicle
 
@@ -290,11 +294,7 @@ class ClosedLoopObjective:
         extra_draws: bool = True,
     ) -> None:
         self.policy = policy
-        self.groups = []
-        for sc in scenarios:
-            count = runs if extra_draws else min(runs, sc.seeds)
-            sc = replace(sc, seeds=max(sc.seeds, count))
-            self.groups.append((sc, [draw_run(sc, i) for i in range(count)]))
+        self.groups = draw_runs(scenarios, runs, extra_draws)
         self.runs = sum(len(d) for _, d in self.groups)
         self.budget = budget
         self.steps = 0
@@ -526,19 +526,39 @@ class WeightLog:
         return within[-1] if within else self.entries[0]
 
 
-Optimizer = Callable[
-    [PolicyClass, ClosedLoopObjective, np.ndarray, int, RaceSettings, WeightLog], None
-]
+@dataclass(frozen=True)
+class OptimizerRun:
+    """What one optimiser's training run works with.
+
+    Attributes
+    ----------
+    policy : PolicyClass
+        The policy class the weights belong to.
+    objective : ClosedLoopObjective
+        The budgeted closed-loop objective (it raises :class:`BudgetExhausted` at the budget).
+    theta0 : ndarray
+        The starting weights (the run's own copy).
+    seed : int
+        The run's seed.
+    settings : RaceSettings
+        The race's settings (the optimisers' own options among them).
+    log : WeightLog
+        Where the run records its weights after each update.
+    """
+
+    policy: PolicyClass
+    objective: ClosedLoopObjective
+    theta0: np.ndarray
+    seed: int
+    settings: RaceSettings
+    log: WeightLog
 
 
-def _run_lm(
-    policy: PolicyClass,
-    objective: ClosedLoopObjective,
-    theta0: np.ndarray,
-    seed: int,
-    settings: RaceSettings,
-    log: WeightLog,
-) -> None:
+#: Trains within the objective's budget, recording its weights in the run's log.
+Optimizer = Callable[[OptimizerRun], None]
+
+
+def _run_lm(run: OptimizerRun) -> None:
     """The tracker's stage-2 LM: Nielsen damping, τ = 1, forward differences as in stage 2.
 
     Without stage 2's anchor the Gauss–Newton matrix is ill-conditioned, and the solver's
@@ -548,15 +568,14 @@ def _run_lm(
     """
     from agvtrack.optim.lm import levenberg_marquardt
 
+    objective, log = run.objective, run.log
     step = 1e-5  # the tracker's fd_step
 
     def fun(theta: np.ndarray) -> np.ndarray:
         return objective.residuals(theta[None, :])[0]
 
     def jac(theta: np.ndarray) -> np.ndarray:
-        h = step * (1.0 + np.abs(theta))
-        r = objective.residuals(np.vstack([theta, theta + np.diag(h)]))
-        return ((r[1:] - r[0]) / h[:, None]).T
+        return forward_difference_jacobian(objective.residuals, theta, step)[1]
 
     def callback(it: Any) -> bool:
         log.record(objective.steps, it.x)
@@ -565,7 +584,7 @@ def _run_lm(
     try:
         levenberg_marquardt(
             fun,
-            theta0,
+            run.theta0,
             jac,
             damping="nielsen",
             scaling="identity",
@@ -578,26 +597,19 @@ def _run_lm(
         pass
 
 
-def _run_adam(
-    policy: PolicyClass,
-    objective: ClosedLoopObjective,
-    theta0: np.ndarray,
-    seed: int,
-    settings: RaceSettings,
-    log: WeightLog,
-) -> None:
+def _run_adam(run: OptimizerRun) -> None:
     """Adam (β = 0.9, 0.999, ε = 1e-8) on ``g = Jᵀr`` from the stage-2 Jacobian."""
-    step, lr = 1e-5, settings.adam_learning_rate
+    objective, log = run.objective, run.log
+    step, lr = 1e-5, run.settings.adam_learning_rate
     beta1, beta2, eps = 0.9, 0.999, 1e-8
-    theta = theta0.copy()
+    theta = run.theta0.copy()
     m = np.zeros_like(theta)
     v = np.zeros_like(theta)
     t = 0
     try:
         while True:
-            h = step * (1.0 + np.abs(theta))
-            r = objective.residuals(np.vstack([theta, theta + np.diag(h)]))
-            grad = ((r[1:] - r[0]) / h[:, None]) @ r[0]
+            r, jacobian = forward_difference_jacobian(objective.residuals, theta, step)
+            grad = jacobian.T @ r
             t += 1
             m = beta1 * m + (1 - beta1) * grad
             v = beta2 * v + (1 - beta2) * grad * grad
@@ -607,19 +619,13 @@ def _run_adam(
         pass
 
 
-def _run_cma(
-    policy: PolicyClass,
-    objective: ClosedLoopObjective,
-    theta0: np.ndarray,
-    seed: int,
-    settings: RaceSettings,
-    log: WeightLog,
-) -> None:
+def _run_cma(run: OptimizerRun) -> None:
     """CMA-ES of the ``cma`` package (its default population), the best candidate logged."""
     import cma
 
+    objective, log, theta0 = run.objective, run.log, run.theta0
     es = cma.CMAEvolutionStrategy(
-        theta0, settings.cma_sigma, {"seed": seed + 1, "verbose": -9, "maxiter": 10**9}
+        theta0, run.settings.cma_sigma, {"seed": run.seed + 1, "verbose": -9, "maxiter": 10**9}
     )
     best, best_cost = theta0.copy(), math.inf
     try:
@@ -666,20 +672,14 @@ def _rl_env(
 
 
 def _run_sb3(algorithm: str) -> Optimizer:
-    def run(
-        policy: PolicyClass,
-        objective: ClosedLoopObjective,
-        theta0: np.ndarray,
-        seed: int,
-        settings: RaceSettings,
-        log: WeightLog,
-    ) -> None:
+    def train(run: OptimizerRun) -> None:
         import torch
         from stable_baselines3 import PPO, SAC
         from stable_baselines3.common.callbacks import BaseCallback
 
+        policy, objective, log, seed = run.policy, run.objective, run.log, run.seed
         torch.set_num_threads(1)
-        env = _rl_env(policy, objective, settings, seed)
+        env = _rl_env(policy, objective, run.settings, seed)
         budget = objective.budget if objective.budget is not None else 10**12
         start = objective.steps
         kwargs = {"activation_fn": torch.nn.Tanh}
@@ -724,7 +724,7 @@ def _run_sb3(algorithm: str) -> Optimizer:
                 w2, b2 = w2 * policy.output_bound, b2 * policy.output_bound
             return policy.from_layers(w1, b1, w2, b2)
 
-        load(theta0)
+        load(run.theta0)
 
         class Budget(BaseCallback):
             def _on_step(self) -> bool:
@@ -740,7 +740,7 @@ def _run_sb3(algorithm: str) -> Optimizer:
         log.record(objective.steps, current())
         env.close()
 
-    return run
+    return train
 
 
 _OPTIMIZER_RUNS: dict[str, Optimizer] = {
@@ -777,7 +777,7 @@ def train_one(
     log = WeightLog()
     log.record(0, theta0)
     with threadpool_limits(limits=1):
-        _OPTIMIZER_RUNS[name](policy, objective, theta0.copy(), seed, settings, log)
+        _OPTIMIZER_RUNS[name](OptimizerRun(policy, objective, theta0.copy(), seed, settings, log))
     return log, objective.steps
 
 
@@ -793,25 +793,20 @@ def imitation_weights(
     data are recorded once on ``imitation_runs`` runs of every training reference (20 s) and
     the network trained per seed (initialisation and data division from that seed).
     """
-    from agvtrack.experiments.tracker import imitation_data, scale_teacher_gains
+    from agvtrack.experiments.tracker import (
+        imitation_data,
+        imitation_network,
+        scale_teacher_gains,
+    )
     from agvtrack.experiments.tune_baselines import baseline_tables
-    from agvtrack.nn.options import Division, Stop
-    from agvtrack.nn.train import train
 
     teacher = scale_teacher_gains(baseline_tables()["lqr"], {"q_along": 30.0, "q_cross": 30.0})
     suite = tuple(replace(s, seeds=settings.imitation_runs) for s in TRAINING_SUITE)
     X, Y = imitation_data(suite, policy.voltage_limit, settings.imitation_stride, teacher)
     out = {}
     for seed in seeds:
-        net = make_network(policy.hidden, seed=seed)
-        trained, _ = train(
-            net,
-            X,
-            Y,
-            "lm",
-            stop=Stop(epochs=settings.imitation_epochs),
-            division=Division(seed=seed),
-            configure=False,
+        trained, _ = imitation_network(
+            X, Y, hidden=policy.hidden, seed=seed, epochs=settings.imitation_epochs
         )
         out[seed] = trained.get_params()
     return out

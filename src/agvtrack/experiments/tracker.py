@@ -35,14 +35,13 @@ batch's median or mean position RMSE instead of its cost (``validation_metric``)
 
 from __future__ import annotations
 
-import datetime as _dt
 import time as _time
 import types as _types
 import typing as _typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -63,12 +62,17 @@ from agvtrack.experiments.suites import (
     VALIDATION_SUITE,
     Scenario,
     draw_run,
+    draw_runs,
     simulate_runs,
 )
+from agvtrack.io import utc_timestamp
 from agvtrack.metrics import robot_frame_errors, wrap_angle
 from agvtrack.nn.network import MLP
 from agvtrack.trajectory import ReferenceSample
 from agvtrack.vehicle import Vehicle, VehicleParams
+
+if TYPE_CHECKING:
+    from agvtrack.nn.record import TrainingRecord
 
 __all__ = [
     "TrackerTrainingSettings",
@@ -76,8 +80,10 @@ __all__ = [
     "closed_loop_lm",
     "TrackerRunsProblem",
     "closed_loop_residuals",
+    "forward_difference_jacobian",
     "holdout_scores",
     "imitation_data",
+    "imitation_network",
     "save_weights",
     "scale_teacher_gains",
     "train_tracker",
@@ -328,7 +334,7 @@ class TrackerTrainingResult:
         return {
             "command": command,
             "seed": self.settings.seed,
-            "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "date": utc_timestamp(),
             "settings": self.settings.to_dict(),
             "imitation": self.imitation,
             "closed_loop": self.closed_loop,
@@ -491,11 +497,7 @@ class TrackerRunsProblem:
         self.scales = RESIDUAL_SCALES if scales is None else scales
         self.factory = factory or self._tracker
         self.late = late
-        self.groups = []
-        for sc in scenarios:
-            count = seeds if extra_draws else min(seeds, sc.seeds)
-            sc = replace(sc, seeds=max(sc.seeds, count))
-            self.groups.append((sc, [draw_run(sc, i) for i in range(count)]))
+        self.groups = draw_runs(scenarios, seeds, extra_draws)
         self.runs = sum(len(d) for _, d in self.groups)
         self.evaluations = 0
         self._weights: list[np.ndarray] | None = None
@@ -601,6 +603,38 @@ def train_tracker(
     return TrackerTrainingResult(final, settings, imitation, closed, timings, fit)
 
 
+def imitation_network(
+    X: np.ndarray, Y: np.ndarray, *, hidden: int, seed: int, epochs: int
+) -> tuple[MLP, TrainingRecord]:
+    """Stage 1's training: a new network fitted to the teacher's pairs by ``trainlm``.
+
+    Parameters
+    ----------
+    X, Y : ndarray
+        The tracker's inputs and the teacher's corrections (:func:`imitation_data`).
+    hidden : int
+        Hidden neurons of the new network (:func:`~agvtrack.control.nn_tracker.make_network`).
+    seed : int
+        Seed of the network's initial weights and of the random data division.
+    epochs : int
+        Most epochs of ``trainlm`` (it stops earlier on the validation set).
+
+    Returns
+    -------
+    MLP
+        The network of the best validation epoch.
+    TrainingRecord
+        The training's record.
+    """
+    from agvtrack.nn.options import Division, Stop
+    from agvtrack.nn.train import train
+
+    net = make_network(hidden, seed=seed)
+    return train(
+        net, X, Y, "lm", stop=Stop(epochs=epochs), division=Division(seed=seed), configure=False
+    )
+
+
 def _imitation_stage(
     settings: TrackerTrainingSettings,
     say: Callable[[str], None],
@@ -611,9 +645,6 @@ def _imitation_stage(
     Returns the network, the stage's record and (network, training record, X, Y) when it
     trained one; adds its timings to ``timings``.
     """
-    from agvtrack.nn.options import Division, Stop
-    from agvtrack.nn.train import train
-
     if settings.start_weights is None:
         start = _time.perf_counter()
         suite = settings.imitation_suite()
@@ -621,15 +652,8 @@ def _imitation_stage(
         timings["imitation_data"] = _time.perf_counter() - start
         say(f"imitation data: {X.shape[0]} samples from {len(suite)} scenarios")
         start = _time.perf_counter()
-        net = make_network(settings.hidden, seed=settings.seed)
-        trained, record = train(
-            net,
-            X,
-            Y,
-            "lm",
-            stop=Stop(epochs=settings.imitation_epochs),
-            division=Division(seed=settings.seed),
-            configure=False,
+        trained, record = imitation_network(
+            X, Y, hidden=settings.hidden, seed=settings.seed, epochs=settings.imitation_epochs
         )
         timings["imitation_training"] = _time.perf_counter() - start
         imitation = {
@@ -711,6 +735,36 @@ def _closed_loop_stage(
     return final, closed
 
 
+def forward_difference_jacobian(
+    residuals: Callable[[np.ndarray], np.ndarray], theta: np.ndarray, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals and their forward-difference Jacobian at ``theta``, in one batched call.
+
+    Parameter j moves by ``h_j = step · (1 + |θ_j|)``; ``residuals`` receives the base vector
+    and the n perturbed ones as the rows of one ``(n + 1, n)`` array (one batched simulation of
+    the closed loop) and returns their ``(n + 1, m)`` residuals.
+
+    Parameters
+    ----------
+    residuals : callable
+        ``(K, n) -> (K, m)`` residuals of K weight vectors.
+    theta : ndarray, shape (n,)
+        Point of evaluation.
+    step : float
+        Relative step (> 0).
+
+    Returns
+    -------
+    r : ndarray, shape (m,)
+        The residuals at ``theta``.
+    jacobian : ndarray, shape (m, n)
+        ``∂r/∂θ`` by forward differences.
+    """
+    h = step * (1.0 + np.abs(theta))
+    r = residuals(np.vstack([theta, theta + np.diag(h)]))
+    return r[0], ((r[1:] - r[0]) / h[:, None]).T
+
+
 def closed_loop_lm(
     problem: TrackerRunsProblem,
     validation: TrackerRunsProblem,
@@ -742,10 +796,8 @@ def closed_loop_lm(
         return np.concatenate((problem.residuals(theta[None, :])[0], anchor * (theta - theta0)))
 
     def jac(theta: np.ndarray) -> np.ndarray:
-        h = step * (1.0 + np.abs(theta))
-        members = np.vstack([theta, theta + np.diag(h)])
-        r = problem.residuals(members)
-        return np.vstack((((r[1:] - r[0]) / h[:, None]).T, anchor * np.eye(theta.size)))
+        _, jacobian = forward_difference_jacobian(problem.residuals, theta, step)
+        return np.vstack((jacobian, anchor * np.eye(theta.size)))
 
     def callback(it: Any) -> bool:
         vcost = validation.score(it.x, metric)

@@ -33,7 +33,12 @@ def test_the_weights_and_the_record_are_written_with_the_command(
     def fake_train(given, log=None, progress=False):
         log("trained")
         calls.append((given, progress))
-        return SimpleNamespace(provenance=lambda command: {"command": command})
+        # no stage 1 fit to draw, one stage 2 iteration: no training figure either
+        return SimpleNamespace(
+            provenance=lambda command: {"command": command},
+            imitation_fit=None,
+            closed_loop={"history": []},
+        )
 
     def fake_save(path, result, command):
         Path(path).write_text(command)

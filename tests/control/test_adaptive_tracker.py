@@ -1,4 +1,4 @@
-"""The neural tracker with an online-LM correction (agvtrack.control.adaptive_tracker)."""
+"""A learned tracker with an online-LM correction (agvtrack.control.adaptive_tracker)."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from agvtrack.control.adaptive_tracker import (
 from agvtrack.control.base import Observation
 from agvtrack.control.neural import OnlineLMSettings
 from agvtrack.control.nn_tracker import NNTrackerController, feedback_features
+from agvtrack.control.preview_tracker import PreviewTrackerController
 from agvtrack.errors import ConfigError
 from agvtrack.nn import MLP
 from agvtrack.sim import simulate
@@ -24,6 +25,12 @@ from agvtrack.vehicle import Vehicle, VehicleParams
 
 def _tracker(limit=24.0):
     return NNTrackerController.from_file(voltage_limit=limit)
+
+
+def _preview(limit=24.0, reference=None, saturation="steer"):
+    return PreviewTrackerController.from_file(
+        reference=reference, voltage_limit=limit, saturation=saturation
+    )
 
 
 def test_before_its_first_update_it_is_the_tracker_bit_for_bit():
@@ -39,6 +46,75 @@ def test_before_its_first_update_it_is_the_tracker_bit_for_bit():
     np.testing.assert_array_equal(adapted.voltages, fixed.voltages)
     np.testing.assert_array_equal(adapted.state, fixed.state)
     assert adaptive.log["t"] == []
+
+
+@pytest.mark.parametrize(
+    ("limit", "offset", "saturation"),
+    [
+        # within the limit throughout
+        (24.0, [0.05, -0.03, 0.1], "steer"),
+        # a wide start offset against a 12 V limit: most samples clipped, so the tracker's
+        # integrators hold, and they must hold on the same samples under the correction
+        (12.0, [0.5, -0.3, 0.6], "clip"),
+    ],
+)
+def test_on_nn_preview_before_its_first_update_it_is_the_tracker_bit_for_bit(
+    limit, offset, saturation
+):
+    reference = Circle(duration=0.45)
+    adaptive = AdaptiveTrackerController(_preview(limit, reference, saturation))
+    fixed = simulate(
+        Vehicle(),
+        _preview(limit, reference, saturation),
+        reference,
+        pose_offset=offset,
+        kernel="numpy",
+    )
+    adapted = simulate(Vehicle(), adaptive, reference, pose_offset=offset)
+    assert (np.max(np.abs(fixed.voltages)) >= limit) == (limit == 12.0)
+    np.testing.assert_array_equal(adapted.voltages, fixed.voltages)
+    np.testing.assert_array_equal(adapted.state, fixed.state)
+    assert adaptive.log["t"] == []
+    assert adaptive.name == "nn_preview_adaptive"
+
+
+def _with_common_correction(volts):
+    """A correction network whose output is ``[volts, 0]`` everywhere (its output bias)."""
+    net = make_correction_network()
+    net.biases[1][...] = [volts, 0.0]
+    return net
+
+
+@pytest.mark.parametrize(("volts", "holds"), [(0.5, False), (40.0, True)])
+def test_the_correction_goes_before_the_limit_and_a_cut_holds_the_tracker_integrators(volts, holds):
+    # the robot 5 mm behind the reference (about 10 V per wheel from the tracker): the
+    # along-track integrator runs unless held
+    ref = _reference_sample(omega=0.0)
+    state = np.array(
+        [
+            [
+                ref.x - 0.005 * np.cos(ref.theta),
+                ref.y - 0.005 * np.sin(ref.theta),
+                ref.theta,
+                ref.v,
+                ref.omega,
+            ]
+        ]
+    )
+    controller = AdaptiveTrackerController(
+        _preview(24.0), correction=_with_common_correction(volts)
+    )
+    controller.reset(1)
+    alone = _preview(None)
+    alone.reset(1)
+    first = controller.step(Observation(0.0, state, ref))
+    expected = alone.step(Observation(0.0, state, ref)) + volts
+    np.testing.assert_array_equal(first, np.clip(expected, -24.0, 24.0))
+    assert np.array_equal(first, expected) is not holds
+    integrals = controller.tracker.integrals.copy()
+    controller.step(Observation(0.01, state, ref))
+    moved = not np.array_equal(controller.tracker.integrals, integrals)
+    assert moved is not holds
 
 
 def test_initial_correction_network_outputs_exactly_zero():
@@ -67,13 +143,15 @@ def test_tracking_error_signs_and_scales():
     np.testing.assert_allclose(e, [[0.02 / 0.1 + 0.005 / 0.1, 0.01 / 0.1]], atol=1e-12)
 
 
-def test_one_update_moves_the_correction_to_the_closed_loop_error_target():
+@pytest.mark.parametrize("tracker", [_tracker, _preview])
+def test_one_update_moves_the_correction_to_the_closed_loop_error_target(tracker):
     # a constant error and a constant reference: the window targets are all g·e, and one LM
-    # update (small μ, step within the limit) must bring the correction to them
+    # update (small μ, step within the limit) must bring the correction to them, whichever
+    # tracker runs underneath
     settings = OnlineLMSettings(
         window=60, update_period=60, min_samples=60, target="error", error_gain=0.1, mu=1e-6
     )
-    controller = AdaptiveTrackerController(_tracker(None), settings)
+    controller = AdaptiveTrackerController(tracker(None), settings)
     controller.reset(1)
     ref = _reference_sample()
     state = np.array([[ref.x - 0.01, ref.y + 0.02, ref.theta + 0.05, ref.v, ref.omega]])
@@ -85,6 +163,41 @@ def test_one_update_moves_the_correction_to_the_closed_loop_error_target():
     correction = controller.correction.copy()
     correction.set_params(controller.theta[0])
     np.testing.assert_allclose(correction(psi), 0.1 * e, rtol=1e-3)
+
+
+def test_updates_on_a_constant_error_move_the_error_down():
+    # the robot behind and to the right of a straight reference, held there: the correction
+    # grows along e (more common voltage, turn left), so the next step's demand moves the
+    # robot toward the reference compared with the tracker alone
+    settings = OnlineLMSettings(
+        window=60, update_period=10, min_samples=20, target="error", error_gain=0.1
+    )
+    ref = _reference_sample(omega=0.0)
+    th = ref.theta
+    state = np.array(
+        [
+            [
+                ref.x - 0.02 * np.cos(th) + 0.01 * np.sin(th),
+                ref.y - 0.02 * np.sin(th) - 0.01 * np.cos(th),
+                th,
+                ref.v,
+                ref.omega,
+            ]
+        ]
+    )
+    e = tracking_error(feedback_features(state, ref))
+    assert np.all(e > 0)
+    controller = AdaptiveTrackerController(_preview(None), settings)
+    controller.reset(1)
+    alone = _preview(None)
+    alone.reset(1)
+    for k in range(61):
+        adapted = controller.step(Observation(0.01 * k, state, ref))
+        fixed = alone.step(Observation(0.01 * k, state, ref))
+    assert len(controller.log["t"]) >= 4
+    extra = adapted - fixed
+    common, differential = 0.5 * (extra[0, 0] + extra[0, 1]), 0.5 * (extra[0, 0] - extra[0, 1])
+    assert common > 0 and differential > 0
 
 
 def test_members_adapt_independently_as_separate_runs():
@@ -116,7 +229,7 @@ def test_adaptation_cuts_the_steady_error_of_a_heavier_plant_on_the_circle():
 
 
 def test_bad_arguments_raise_config_error():
-    with pytest.raises(ConfigError, match="NNTrackerController"):
+    with pytest.raises(ConfigError, match="PreviewTrackerController"):
         AdaptiveTrackerController("nn_tracker")
     with pytest.raises(ConfigError, match="OnlineLMSettings"):
         AdaptiveTrackerController(_tracker(), settings={"window": 10})

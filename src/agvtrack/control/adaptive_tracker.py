@@ -1,11 +1,23 @@
-"""The neural tracker with an online-LM correction: adaptation to a plant that changes.
+"""A neural tracker with an online-LM correction: adaptation to a plant that changes.
 
-:class:`AdaptiveTrackerController` runs an :class:`~agvtrack.control.nn_tracker.NNTrackerController`
-unchanged and adds a small correction network on top of its voltages, adapted while tracking
+:class:`AdaptiveTrackerController` runs a learned tracker unchanged, either
+:class:`~agvtrack.control.nn_tracker.NNTrackerController` (``nn_tracker``) or
+:class:`~agvtrack.control.preview_tracker.PreviewTrackerController` (``nn_preview``), and adds
+a small correction network to its voltages *before* the voltage limit, adapted while tracking
 by online Levenberg–Marquardt (:class:`~agvtrack.control.neural.SlidingWindowLM`, the machinery
 of the paper's online LM, one network per batch member)::
 
-    E = E_tracker + mix(C(ψ)),    ψ = [v_d/0.5 m/s, ω_d/0.5 rad/s, v̇_d/0.05 m/s², ω̇_d/0.05 rad/s²]
+    E = limit(E_tracker + mix(C(ψ))),
+    ψ = [v_d/0.5 m/s, ω_d/0.5 rad/s, v̇_d/0.05 m/s², ω̇_d/0.05 rad/s²]
+
+``E_tracker`` is the tracker's demand without its limit and ``limit`` is the tracker's own
+(a clip of each wheel for ``nn_tracker``; :meth:`PreviewTrackerController.limit_voltages
+<agvtrack.control.preview_tracker.PreviewTrackerController.limit_voltages>` for
+``nn_preview``). Where the limit cut the corrected demand, ``nn_preview``'s anti-windup is told
+through its :meth:`~agvtrack.control.base.Controller.applied` hook, with the tracker's share of
+the final voltages ``E_tracker + (E − E_demand)``, so its integrators hold on that sample (both
+of them, the hook's rule; at the steering margin the tracker alone would hold only the
+along-track one, which the hook cannot express).
 
 ``C`` (``4 → hidden (tansig) → 2 (purelin)``, volts ``[Δu_s, Δu_d]`` in the mixer coordinates
 ``u_s = (E_R + E_L)/2``, ``u_d = (E_R − E_L)/2``) sees only the reference's velocities and
@@ -25,6 +37,8 @@ and ``g = settings.error_gain`` [V]. Fitting the window moves ``C`` by about ``g
 error persists, an integral action learned as a function of the reference's motion: the
 error-target rule (``target="error"``) of
 :class:`~agvtrack.control.neural.OnlineNeuralController`, here in the tracker's coordinates.
+The error is formed the same way whichever tracker runs (it is a function of the state and
+the reference only), and for forward travel (``v_d ≥ 0``; the experiment's references).
 """
 
 from __future__ import annotations
@@ -36,7 +50,12 @@ import numpy as np
 
 from agvtrack.control.base import Controller, Observation
 from agvtrack.control.neural import OnlineLMSettings, SlidingWindowLM
-from agvtrack.control.nn_tracker import NNTrackerController, feedback_features
+from agvtrack.control.nn_tracker import (
+    NNTrackerController,
+    feedback_features,
+    feedforward_voltages,
+)
+from agvtrack.control.preview_tracker import PreviewTrackerController
 from agvtrack.errors import ConfigError
 from agvtrack.nn.batched import forward_members
 from agvtrack.nn.network import MLP
@@ -102,22 +121,50 @@ def tracking_error(phi: np.ndarray) -> np.ndarray:
     return np.stack([e_s, e_d], axis=-1)
 
 
+#: The trackers the correction can run on.
+Tracker = NNTrackerController | PreviewTrackerController
+
+
+def _unlimited(tracker: Tracker) -> Tracker:
+    """A copy of ``tracker`` without its voltage limit (the limit applies to the corrected
+    demand, once)."""
+    if isinstance(tracker, PreviewTrackerController):
+        return PreviewTrackerController(
+            tracker.net,
+            vehicle_params=tracker.vehicle,
+            reference=tracker.reference,
+            theta=tracker.theta,
+            sample_time=tracker.sample_time,
+            voltage_limit=None,
+            saturation=tracker.saturation,
+            name=tracker.name,
+        )
+    return NNTrackerController(
+        tracker.net,
+        tracker.vehicle,
+        theta=tracker.theta,
+        sample_time=tracker.sample_time,
+        voltage_limit=None,
+        name=tracker.name,
+    )
+
+
 class AdaptiveTrackerController(Controller):
-    """:class:`NNTrackerController` plus a correction network adapted by online LM.
+    """A learned tracker plus a correction network adapted by online LM.
 
     Parameters
     ----------
-    tracker : NNTrackerController
-        The tracker (its network, feed-forward model, sample time and voltage limit are used;
-        it is not modified).
+    tracker : NNTrackerController or PreviewTrackerController
+        The tracker (``nn_tracker`` or ``nn_preview``; its parameters, feed-forward model,
+        sample time, voltage limit and way of meeting it are used; it is not modified).
     settings : OnlineLMSettings, optional
         Window, update period and damping of the online LM; ``error_gain`` is ``g`` [V] of
         the targets (``target`` is ignored: the targets are always the closed-loop error).
         Default :data:`DEFAULT_ONLINE`.
     correction : MLP, optional
         Initial correction network (``4 → H → 2``); default :func:`make_correction_network`.
-    name : str
-        Label in results.
+    name : str, optional
+        Label in results (default: the tracker's name with ``_adaptive``).
 
     Attributes
     ----------
@@ -128,14 +175,16 @@ class AdaptiveTrackerController(Controller):
 
     def __init__(
         self,
-        tracker: NNTrackerController,
+        tracker: Tracker,
         settings: OnlineLMSettings | None = None,
         correction: MLP | None = None,
-        name: str = "nn_tracker_adaptive",
+        name: str | None = None,
     ) -> None:
-        if not isinstance(tracker, NNTrackerController):
+        if not isinstance(tracker, NNTrackerController | PreviewTrackerController):
             raise ConfigError(
-                "controller.tracker", type(tracker).__name__, "an NNTrackerController"
+                "controller.tracker",
+                type(tracker).__name__,
+                "an NNTrackerController or a PreviewTrackerController",
             )
         self.settings = DEFAULT_ONLINE if settings is None else settings
         if not isinstance(self.settings, OnlineLMSettings):
@@ -152,18 +201,13 @@ class AdaptiveTrackerController(Controller):
                 f"an MLP ({CORRECTION_SCALES.size}, H, 2) from make_correction_network()",
             )
         self.correction = correction.copy()
-        # the tracker without its limit: the limit applies once, to the corrected voltages
-        self.tracker = NNTrackerController(
-            tracker.net,
-            tracker.vehicle,
-            theta=tracker.theta,
-            sample_time=tracker.sample_time,
-            voltage_limit=None,
-            name=tracker.name,
-        )
+        self.tracker = _unlimited(tracker)
+        # the given tracker only meets the limit (limit_voltages and near_limit read nothing
+        # but its limit and saturation mode); it is never stepped
+        self._limiter = tracker if isinstance(tracker, PreviewTrackerController) else None
         self.sample_time = tracker.sample_time
         self.voltage_limit = tracker.voltage_limit
-        self.name = name
+        self.name = f"{tracker.name}_adaptive" if name is None else name
         self.log: dict[str, list[Any]] = {}
         self._batch: int | None = None
 
@@ -174,22 +218,44 @@ class AdaptiveTrackerController(Controller):
         self.theta = np.tile(self.correction.params, (b, 1))
         self._lm = SlidingWindowLM(self.correction, self.settings, b)
         self._k = 0
+        self._raw = np.zeros((b, 2))
+        self._demand = np.zeros((b, 2))
         self.log = {
             key: [] for key in ("t", "mse_before", "mse_after", "accepted", "step_norm", "mu")
         }
         self.log["wall_ms"] = []
 
+    def _limit(self, demand: np.ndarray, obs: Observation) -> np.ndarray:
+        """The corrected demand within the tracker's voltage limit, its own way."""
+        if self.voltage_limit is None:
+            return demand
+        if self._limiter is None:
+            return np.clip(demand, -self.voltage_limit, self.voltage_limit)
+        feedforward = feedforward_voltages(self._limiter.vehicle, obs.reference, self._batch)
+        limited, _ = self._limiter.limit_voltages(demand, self._limiter.near_limit(feedforward))
+        return limited
+
+    def _tell_tracker(self, applied: np.ndarray) -> None:
+        """Tell the tracker's anti-windup its share of the voltages that were applied.
+
+        Where nothing was cut the share is the tracker's own output, bit for bit, so its
+        integrators run on; where the limit cut the corrected demand it differs, and they hold.
+        """
+        self.tracker.applied(self._raw + (applied - self._demand))
+
     def step(self, obs: Observation) -> np.ndarray:
         if self._batch is None:
             raise RuntimeError("AdaptiveTrackerController.step called before reset(batch_size)")
-        voltages = self.tracker.step(obs)
+        raw = self.tracker.step(obs)
         psi = correction_features(obs.reference, self._batch)
         c = forward_members(self.correction, self.theta, psi[:, None, :])[:, 0, :]
-        out = voltages.copy()
-        out[:, 0] += c[:, 0] + c[:, 1]
-        out[:, 1] += c[:, 0] - c[:, 1]
-        if self.voltage_limit is not None:
-            out = np.clip(out, -self.voltage_limit, self.voltage_limit)
+        demand = raw.copy()
+        demand[:, 0] += c[:, 0] + c[:, 1]
+        demand[:, 1] += c[:, 0] - c[:, 1]
+        self._raw, self._demand = raw, demand
+        out = self._limit(demand, obs)
+        if not np.array_equal(out, demand):
+            self._tell_tracker(out)
         error = tracking_error(feedback_features(obs.state, obs.reference))
         self._lm.push(psi, c + self.settings.error_gain * error)
         self._k += 1
@@ -202,6 +268,10 @@ class AdaptiveTrackerController(Controller):
             for key, value in row.items():
                 self.log[key].append(value)
         return out
+
+    def applied(self, voltages: np.ndarray) -> None:
+        """Pass an actuator's clip of the output on to the tracker's anti-windup."""
+        self._tell_tracker(np.asarray(voltages, dtype=float))
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         """The update log as arrays (per-member entries of shape ``(n_updates, B)``)."""

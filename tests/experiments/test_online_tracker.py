@@ -1,4 +1,4 @@
-"""The payload-step experiment of online adaptation (agvtrack.experiments.online_tracker)."""
+"""The plant-change experiment of online adaptation (agvtrack.experiments.online_tracker)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,13 @@ from hypothesis import strategies as st
 
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.online_tracker import (
+    DEFAULT_ERROR_GAINS,
     OnlineTrackerSettings,
     payload_params,
+    resistance_params,
     run_online_tracker,
 )
-from agvtrack.stats import mean_ci
+from agvtrack.stats import mean_ci, paired_win_rate, wilcoxon_signed_rank
 from agvtrack.vehicle import VehicleParams
 
 # slow: online-trained tracker runs
@@ -46,17 +48,26 @@ def test_payload_params_accept_what_is_physical_and_name_the_rest(mass, length, 
         assert p.inertia >= VehicleParams().inertia
 
 
+def test_resistance_change_scales_only_the_armature_resistance():
+    p = resistance_params(factor=1.3)
+    base = VehicleParams()
+    assert p.armature_resistance == base.armature_resistance * 1.3
+    assert p.replace(armature_resistance=base.armature_resistance) == base
+    with pytest.raises(ConfigError, match="resistance.factor"):
+        resistance_params(factor=0.0)
+
+
 def test_runs_are_paired_and_the_windows_measure_the_series(small):
+    assert small.settings.tracker == "nn_preview"
+    assert small.settings.online_lm.error_gain == DEFAULT_ERROR_GAINS["nn_preview"]
     e = small.position_error["circle"]
+    assert list(e) == ["payload", "resistance", "nominal"]
     before = small.t < 15.0 - 1e-9
-    # the payload arrives at 15 s: until then the payload and nominal runs are the same runs
-    np.testing.assert_array_equal(
-        e["payload"]["fixed"][:, before], e["nominal"]["fixed"][:, before]
-    )
-    np.testing.assert_array_equal(
-        e["payload"]["adaptive"][:, before], e["nominal"]["adaptive"][:, before]
-    )
-    assert not np.array_equal(e["payload"]["fixed"], e["nominal"]["fixed"])
+    # the plant changes at 15 s: until then the changed and nominal runs are the same runs
+    for plant in ("payload", "resistance"):
+        for kind in ("fixed", "adaptive"):
+            np.testing.assert_array_equal(e[plant][kind][:, before], e["nominal"][kind][:, before])
+        assert not np.array_equal(e[plant]["fixed"], e["nominal"]["fixed"])
     after = ~before
     for kind in ("fixed", "adaptive"):
         rmse = small.rmse["circle"]["payload"][kind]
@@ -75,15 +86,46 @@ def test_runs_are_paired_and_the_windows_measure_the_series(small):
     assert summary["difference"] == mean_ci(difference)
     assert summary["adaptive_better"] == np.mean(difference < 0) + 0.5 * np.mean(difference == 0)
     assert small.summary["circle"]["payload"]["after"]["wilcoxon"]["n"] <= 3
+    assert summary["wilcoxon"] == wilcoxon_signed_rank(
+        small.rmse["circle"]["payload"]["adaptive"]["after"],
+        small.rmse["circle"]["payload"]["fixed"]["after"],
+    )
     assert small.update_ms["circle"] > 0
     document = small.to_dict()
     assert document["settings"]["references"] == ["circle"]
     assert len(document["rmse"]["circle"]["payload"]["adaptive"]["after"]) == 3
 
 
+def test_difference_in_differences_is_the_changes_benefit_beyond_the_nominal_one(small):
+    rmse = small.rmse["circle"]
+    for plant in ("payload", "resistance"):
+        for window in ("before", "after", "last_10s"):
+            under_change = rmse[plant]["adaptive"][window] - rmse[plant]["fixed"][window]
+            without = rmse["nominal"]["adaptive"][window] - rmse["nominal"]["fixed"][window]
+            entry = small.summary["circle"][plant][window]
+            assert entry["difference_in_differences"] == mean_ci(under_change - without)
+            assert entry["did_negative"] == paired_win_rate(under_change, without)
+            assert entry["did_wilcoxon"] == wilcoxon_signed_rank(under_change, without)
+        # the windows before the change are the same runs: no difference at all
+        assert small.summary["circle"][plant]["before"]["difference_in_differences"]["mean"] == 0
+    assert "difference_in_differences" not in small.summary["circle"]["nominal"]["after"]
+
+
+def test_the_tracker_given_must_be_the_kind_the_settings_name():
+    from agvtrack.control.nn_tracker import NNTrackerController
+
+    with pytest.raises(ConfigError, match="PreviewTrackerController"):
+        run_online_tracker(OnlineTrackerSettings(), tracker=NNTrackerController.from_file())
+
+
 @pytest.mark.parametrize(
     ("changes", "field"),
     [
+        ({"tracker": "nn"}, "tracker"),
+        ({"plant_changes": ("wind",)}, "plant_changes"),
+        ({"plant_changes": ()}, "plant_changes"),
+        ({"plant_changes": ("payload", "payload")}, "plant_changes"),
+        ({"resistance_factor": -1.3}, "resistance_factor"),
         ({"references": ("figure9",)}, "references"),
         ({"seeds": 1}, "seeds"),
         ({"duration": 20.0}, "duration"),

@@ -37,9 +37,12 @@ def plot_adaptation(result: OnlineTrackerResult) -> Figure:
                 low, mid, high = np.percentile(e, [10, 50, 90], axis=0)
                 ax.fill_between(t, low, high, color=color, alpha=0.2, linewidth=0)
                 ax.plot(t, mid, color=color, label=label, linewidth=1.2)
-            if plant == "payload":
+            if plant != "nominal":
                 ax.axvline(result.settings.change_time, color="0.3", linestyle="--", linewidth=1)
-            ax.set_title(f"{name}, {plant} plant ({result.settings.seeds} noise realisations)")
+            ax.set_title(
+                f"{result.settings.tracker}, {name}, {plant} plant "
+                f"({result.settings.seeds} noise realisations)"
+            )
             ax.set_xlabel("time [s]")
             ax.set_ylabel("position error [mm]")
             ax.set_xlim(t[0], t[-1])

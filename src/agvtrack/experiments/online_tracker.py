@@ -83,7 +83,7 @@ TRACKERS = ("nn_preview", "nn_tracker")
 #: Error gain ``g`` [V] of the correction's targets per tracker: ``nn_tracker``'s chosen for it
 #: in docs/online_tracker.md; ``nn_preview``'s chosen on a separate noise stream (seed 100,
 #: 4 realisations), never on the reported runs (docs/online_tracker.md, "How g was chosen").
-DEFAULT_ERROR_GAINS = {"nn_tracker": 0.05, "nn_preview": 0.05}
+DEFAULT_ERROR_GAINS = {"nn_tracker": 0.05, "nn_preview": 0.02}
 
 
 def online_settings(tracker: str) -> OnlineLMSettings:

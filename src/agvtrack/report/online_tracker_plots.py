@@ -39,16 +39,14 @@ def plot_adaptation(result: OnlineTrackerResult) -> Figure:
                 ax.plot(t, mid, color=color, label=label, linewidth=1.2)
             if plant != "nominal":
                 ax.axvline(result.settings.change_time, color="0.3", linestyle="--", linewidth=1)
-            ax.set_title(
-                f"{result.settings.tracker}, {name}, {plant} plant "
-                f"({result.settings.seeds} noise realisations)"
-            )
+            ax.set_title(f"{name}, {plant} plant")
             ax.set_xlabel("time [s]")
             ax.set_ylabel("position error [mm]")
             ax.set_xlim(t[0], t[-1])
             ax.set_yscale("log")  # millimetres after the change beside centimetres at the start
             ax.grid(True, alpha=0.3)
     axes[0, 0].legend(loc="upper right")
+    fig.suptitle(f"{result.settings.tracker}, {result.settings.seeds} noise realisations")
     return fig
 
 

@@ -64,6 +64,7 @@ __all__ = [
     "CORRECTION_SCALES",
     "DEFAULT_ONLINE",
     "AdaptiveTrackerController",
+    "Tracker",
     "correction_features",
     "make_correction_network",
     "tracking_error",

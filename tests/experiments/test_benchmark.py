@@ -78,6 +78,49 @@ def test_metrics_follow_their_definitions(whole):
     assert np.all(m["compute_us"] > 0)
 
 
+def test_controllers_with_a_kernel_race_compiled_and_the_others_stepped(whole):
+    from agvtrack.experiments.benchmark import build_controller
+    from agvtrack.experiments.suites import draw_run, simulate_runs
+    from agvtrack.sim import simulate
+
+    scenario = TINY[1]
+    draws = [draw_run(scenario, i) for i in range(5)]
+    for label, table in CONTROLLERS.items():
+        controller = build_controller(table, 24.0, scenario.build_reference())
+        compiled = simulate_runs(controller, scenario, draws, voltage_limit=24.0)
+        assert compiled.info["kernel"] == "compiled", label
+        raced = whole.metrics[scenario.name][label]["position_rmse"][:5]
+        np.testing.assert_array_equal(raced, compiled.metrics()["position_rmse"], label)
+        # the NumPy loop, which the benchmark ran before, agrees to round-off
+        stepped = simulate(**_numpy_arguments(controller, scenario, draws))
+        np.testing.assert_allclose(raced, stepped.metrics()["position_rmse"], rtol=1e-9)
+    # a controller without a kernel here (pure pursuit on the scenario's own path) is timed
+    # step by step, as every controller was before
+    alone = run_benchmark({"pure_pursuit": {"name": "pure_pursuit"}}, TINY[:1])
+    assert np.all(alone.metrics[TINY[0].name]["pure_pursuit"]["compute_us"] > 0)
+
+
+def _numpy_arguments(controller, scenario, draws) -> dict:
+    """simulate_runs's arguments for ``draws``, on the NumPy loop."""
+    from agvtrack.experiments.suites import noise_array, run_params
+    from agvtrack.vehicle import Vehicle, VehicleParams
+
+    vehicle = Vehicle(run_params(VehicleParams(), draws))
+    samples = round(scenario.duration / controller.sample_time) + 1
+    return {
+        "vehicle": vehicle,
+        "controller": controller,
+        "reference": scenario.build_reference(),
+        "duration": scenario.duration,
+        "batch_size": len(draws),
+        "pose_offset": np.array([d.pose_offset for d in draws]),
+        "voltage_limit": 24.0,
+        "measurement_noise_series": noise_array(draws, samples, vehicle.n_states),
+        "on_divergence": "flag",
+        "kernel": "numpy",
+    }
+
+
 def test_default_controllers_include_the_race():
     race = {"pid", "fopid", "kanayama", "lqr", "pure_pursuit", "nmpc", "nn", "nn_tracker"}
     race |= {"kanayama_pos", "lqr_pos", "pure_pursuit_pos"}

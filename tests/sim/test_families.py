@@ -32,7 +32,7 @@ from agvtrack.control.nn_tracker import (
 )
 from agvtrack.control.pid import PIDChannel, PIDController
 from agvtrack.sim._families import FAMILIES
-from agvtrack.sim.kernels import _PACKERS, kernel_spec
+from agvtrack.sim.kernels import _PACKERS, VoltageReplay, kernel_spec
 from agvtrack.vehicle import Vehicle, VehicleParams
 
 
@@ -66,7 +66,9 @@ def test_every_declared_controller_family_has_a_packer_and_every_family_a_contro
         "NNTrackerController": "nn_tracker",
         "TeacherRecorder": "teacher_record",
     }
-    assert set(controllers.values()) == set(FAMILIES) == set(_PACKERS)
+    # every family but the voltage replay (the simulator's own measuring device, no controller)
+    assert VoltageReplay.compiled_law == "replay"
+    assert set(controllers.values()) | {"replay"} == set(FAMILIES) == set(_PACKERS)
     channels = {
         name: vars(cls)["compiled_law"]
         for name, cls in classes.items()

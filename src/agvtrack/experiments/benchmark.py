@@ -244,12 +244,17 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
 
     draws = [draw_run(task.scenario, i) for i in range(start, stop)]
     with threadpool_limits(limits=1):
-        controller = StepTimer(
-            build_controller(task.table, task.voltage_limit, task.scenario.build_reference())
+        controller = build_controller(
+            task.table, task.voltage_limit, task.scenario.build_reference()
         )
-        result = simulate_runs(
-            controller, task.scenario, draws, voltage_limit=task.voltage_limit, dt=task.dt
-        )
+        if _runs_compiled(controller, task, len(draws)):
+            result, compute_seconds = _compiled_run(controller, task, draws)
+        else:
+            timer = StepTimer(controller)
+            result = simulate_runs(
+                timer, task.scenario, draws, voltage_limit=task.voltage_limit, dt=task.dt
+            )
+            compute_seconds = timer.seconds / max(timer.calls, 1)
     t = result.t
     summary = result.metrics()
     position = result.position_error
@@ -257,7 +262,7 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
     at_limit = np.any(np.abs(u[:, :-1]) >= task.voltage_limit * (1 - 1e-9), axis=-1)
     members = len(draws)
     diverged = result.diverged | (np.max(position, axis=1) > RUNAWAY_DISTANCE)
-    compute_us = np.full(members, 1e6 * controller.seconds / max(controller.calls, 1) / members)
+    compute_us = np.full(members, 1e6 * compute_seconds / members)
     return {
         "position_rmse": summary["position_rmse"],
         "late_position_rmse": late_rmse(position, t, late_window_start(task.scenario.duration)),
@@ -278,6 +283,76 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
         "series_xy": result.state[:, ::SERIES_STRIDE, :2],
         "reference_xy": np.stack((result.reference.x, result.reference.y), -1)[::SERIES_STRIDE],
     }
+
+
+#: Compiled closed loops and their replays are timed this many times each (the least time of
+#: each counts: the first run in a process also loads or compiles the loop), and up to
+#: :data:`TIMING_MAX_REPEATS` times while the difference is not yet above zero.
+TIMING_REPEATS = 3
+TIMING_MAX_REPEATS = 10
+
+
+def _runs_compiled(controller: Controller, task: BenchmarkTask, members: int) -> bool:
+    """Whether the simulation of ``members`` runs of the task runs ``controller`` compiled:
+    it has a kernel for these settings, and the scenario's plant does not change during the
+    run (a plant change runs the NumPy loop, see :func:`agvtrack.sim.simulate`)."""
+    from agvtrack.sim.kernels import has_kernel
+
+    change = task.scenario.plant_change
+    if change is not None and change[0] < task.scenario.duration:
+        return False
+    samples = -(-round(task.scenario.duration / task.dt) // _hold_steps(controller, task.dt))
+    return has_kernel(controller, members, samples)
+
+
+def _hold_steps(controller: Controller, dt: float) -> int:
+    return max(1, round(controller.sample_time / dt))
+
+
+def _compiled_run(
+    controller: Controller, task: BenchmarkTask, draws: Sequence[Any]
+) -> tuple[Any, float]:
+    """The runs on the compiled loop, and the law's compute time per control step [s].
+
+    The compute time is the wall time of the compiled closed loop (its compiled calls,
+    ``SimResult.info["compiled_time"]``) less that of the same
+    simulation (plant, noise, limit, members, bookkeeping) replaying the voltages the closed
+    loop applied (:class:`~agvtrack.sim.kernels.VoltageReplay`), which retraces the same
+    states: what remains is the law's own cost. Each is the least of :data:`TIMING_REPEATS`
+    runs on one numba thread, as the Python-stepped laws are timed on one BLAS thread.
+    """
+    import numba
+
+    from agvtrack.sim.kernels import VoltageReplay
+
+    def run(law: Controller) -> Any:
+        return simulate_runs(
+            law, task.scenario, draws, voltage_limit=task.voltage_limit, dt=task.dt
+        )
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        result = run(controller)
+        hold = _hold_steps(controller, task.dt)
+        steps = len(result.t) - 1
+        samples = -(-steps // hold)
+        replay = VoltageReplay(result.voltages[:, :steps:hold], controller.sample_time)
+        closed_loop, plant_only = [result.info["compiled_time"]], []
+        while len(plant_only) < TIMING_REPEATS or (
+            min(closed_loop) <= min(plant_only) and len(plant_only) < TIMING_MAX_REPEATS
+        ):
+            timed = run(replay)
+            if timed.info["kernel"] != "compiled":
+                raise RuntimeError("the voltage replay ran the NumPy loop")
+            plant_only.append(timed.info["compiled_time"])
+            if len(closed_loop) < len(plant_only):
+                closed_loop.append(run(controller).info["compiled_time"])
+    finally:
+        numba.set_num_threads(threads)
+    if result.info["kernel"] != "compiled":
+        raise RuntimeError(f"{task.label} was expected to run compiled, and ran the NumPy loop")
+    return result, max(0.0, min(closed_loop) - min(plant_only)) / samples
 
 
 def make_tasks(

@@ -15,6 +15,8 @@ FAMILY_NEURAL = "neural"
 FAMILY_NN_TRACKER = "nn_tracker"
 FAMILY_ONLINE_NEURAL = "online_neural"
 FAMILY_TEACHER_RECORD = "teacher_record"
+#: Not a controller: recorded voltages played back (:class:`agvtrack.sim.kernels.VoltageReplay`).
+FAMILY_REPLAY = "replay"
 
 FAMILIES = (
     FAMILY_TWO_LOOP,
@@ -25,4 +27,5 @@ FAMILIES = (
     FAMILY_NN_TRACKER,
     FAMILY_ONLINE_NEURAL,
     FAMILY_TEACHER_RECORD,
+    FAMILY_REPLAY,
 )

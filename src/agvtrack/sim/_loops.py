@@ -47,6 +47,7 @@ from agvtrack.sim._families import (
     FAMILY_NN_TRACKER,
     FAMILY_ONLINE_NEURAL,
     FAMILY_PURE_PURSUIT,
+    FAMILY_REPLAY,
     FAMILY_TEACHER_RECORD,
     FAMILY_TWO_LOOP,
 )
@@ -955,6 +956,16 @@ _LAW_NEURAL = 5
 _LAW_NN_TRACKER = 6
 _LAW_ONLINE_NEURAL = 7
 _LAW_TEACHER_RECORD = 8
+# the voltage replay is no controller: a code apart from the controllers' sequence
+_LAW_REPLAY = 100
+
+
+@njit
+def _replay_step(table, sample, out):
+    """VoltageReplay.step for one member: the voltages recorded for ``sample`` (table: E_R, E_L
+    of every sample in turn) [V]."""
+    out[0] = table[2 * sample]
+    out[1] = table[2 * sample + 1]
 
 
 def _law_step(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
@@ -1020,6 +1031,12 @@ def _law_step_of(family, ints, p, table, st, sample, dt, meas, ref, scratch, out
             _teacher_record_step(ints, p, table, st, sample, dt, meas, ref, scratch, out)
 
         return teacher_record
+    if code == _LAW_REPLAY:
+
+        def replay(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
+            _replay_step(table, sample, out)
+
+        return replay
     return None
 
 
@@ -1148,6 +1165,19 @@ def teacher_record_serial(controller, span, settings, inputs, carry, outputs):
         _run_member(_LAW_TEACHER_RECORD, j, controller, span, settings, inputs, carry, outputs)
 
 
+# The replay of recorded voltages (the benchmark's plant-only reference for the compute time).
+@njit(cache=True, parallel=True)
+def replay_parallel(controller, span, settings, inputs, carry, outputs):
+    for j in prange(carry[0].shape[0]):
+        _run_member(_LAW_REPLAY, j, controller, span, settings, inputs, carry, outputs)
+
+
+@njit(cache=True)
+def replay_serial(controller, span, settings, inputs, carry, outputs):
+    for j in range(carry[0].shape[0]):
+        _run_member(_LAW_REPLAY, j, controller, span, settings, inputs, carry, outputs)
+
+
 #: Each family's closed loops: ``(members in parallel, members in series)``; a family that only
 #: runs in segments (a learning or recording controller) has no parallel loop.
 LOOPS = {
@@ -1159,6 +1189,7 @@ LOOPS = {
     FAMILY_NN_TRACKER: (nn_tracker_parallel, nn_tracker_serial),
     FAMILY_ONLINE_NEURAL: (None, online_neural_serial),
     FAMILY_TEACHER_RECORD: (None, teacher_record_serial),
+    FAMILY_REPLAY: (replay_parallel, replay_serial),
 }
 
 

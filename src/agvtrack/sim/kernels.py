@@ -31,7 +31,9 @@ returns ``None`` for settings its loop does not implement, and the NumPy path ru
   ``reference`` of its own (the path window extrapolated as an arc from the observed reference
   sample);
 - ``"neural"``, ``"nn_tracker"``, ``"online_neural"``, ``"teacher_record"``: the neural
-  controllers and the teacher recorder, packed by :mod:`agvtrack.sim.neural_kernels`.
+  controllers and the teacher recorder, packed by :mod:`agvtrack.sim.neural_kernels`;
+- ``"replay"``: :class:`VoltageReplay`, no controller but recorded voltages played back (the
+  benchmark's plant-only run against which it measures the compiled laws' compute time).
 
 Only the class that sets ``compiled_law`` qualifies
 (:func:`~agvtrack.control.base.compiled_law_of`): a subclass, which may override ``step``, and
@@ -82,12 +84,20 @@ from pathlib import Path
 
 import numpy as np
 
-from agvtrack.control.base import CHANNEL_PID, Channel, Controller, compiled_law_of
+from agvtrack.control.base import (
+    CHANNEL_PID,
+    Channel,
+    Controller,
+    Observation,
+    check_sample_time,
+    compiled_law_of,
+)
 from agvtrack.errors import ConfigError
 from agvtrack.sim._families import (
     FAMILY_KANAYAMA,
     FAMILY_LQR,
     FAMILY_PURE_PURSUIT,
+    FAMILY_REPLAY,
     FAMILY_TWO_LOOP,
 )
 from agvtrack.vehicle import Vehicle
@@ -96,7 +106,9 @@ __all__ = [
     "KernelSegment",
     "KernelSpec",
     "Packer",
+    "VoltageReplay",
     "first_run_lock",
+    "has_kernel",
     "kernel_spec",
     "model_constants",
     "operator_parts",
@@ -355,12 +367,71 @@ def _pure_pursuit(controller: Controller, batch: int, n_samples: int) -> KernelS
     )
 
 
+# ----------------------------------------------------------------------------- replay
+class VoltageReplay(Controller):
+    """Play back recorded voltages, one pair per member and controller sample.
+
+    Not a controller but a measuring device: run in the same simulation as a closed loop
+    (same plant, noise, limit, batch), it costs what the closed loop costs without the law,
+    which is how the benchmark measures the compiled laws' compute time
+    (:mod:`agvtrack.experiments.benchmark`). Replaying the voltages a closed-loop run applied
+    reproduces its states bit for bit.
+
+    Parameters
+    ----------
+    voltages : ndarray, shape (B, K, 2)
+        ``[E_R, E_L]`` [V] of member ``b`` at its ``k``-th controller sample.
+    sample_time : float
+        Sampling period [s] of the recording.
+    """
+
+    compiled_law = FAMILY_REPLAY
+    name = "voltage_replay"
+
+    def __init__(self, voltages: np.ndarray, sample_time: float) -> None:
+        table = np.asarray(voltages, dtype=float)
+        if table.ndim != 3 or table.shape[-1] != 2 or not np.all(np.isfinite(table)):
+            raise ConfigError("replay.voltages", f"shape {table.shape}", "finite (B, K, 2) [V]")
+        self.voltages = np.ascontiguousarray(table)
+        self.sample_time = check_sample_time(sample_time)
+        self._sample = 0
+
+    def reset(self, batch_size: int) -> None:
+        if batch_size != self.voltages.shape[0]:
+            raise ConfigError(
+                "batch_size", batch_size, f"the replay's {self.voltages.shape[0]} members"
+            )
+        self._sample = 0
+
+    def step(self, obs: Observation) -> np.ndarray:
+        if self._sample >= self.voltages.shape[1]:
+            raise ConfigError(
+                "replay.voltages",
+                f"{self.voltages.shape[1]} samples",
+                "a voltage pair for every controller sample of the run",
+            )
+        out = self.voltages[:, self._sample].copy()
+        self._sample += 1
+        return out
+
+
+def _replay(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    voltages = controller.voltages
+    if voltages.shape[1] < n_samples:
+        return None  # the NumPy path raises the error that says so
+    table = np.ascontiguousarray(voltages[:, :n_samples].reshape(batch, 2 * n_samples))
+    return KernelSpec(
+        FAMILY_REPLAY, np.zeros(1, dtype=np.int64), np.zeros((1, 1)), table, np.zeros((batch, 1))
+    )
+
+
 #: The packer of each family, selected by the controller's ``compiled_law``.
 _PACKERS: dict[str, Packer] = {
     FAMILY_TWO_LOOP: _two_loop,
     FAMILY_KANAYAMA: _kanayama,
     FAMILY_LQR: _lqr,
     FAMILY_PURE_PURSUIT: _pure_pursuit,
+    FAMILY_REPLAY: _replay,
 }
 
 
@@ -378,6 +449,14 @@ def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpe
     """
     packer = _PACKERS.get(compiled_law_of(controller) or "")
     return None if packer is None else packer(controller, batch, n_samples)
+
+
+def has_kernel(controller: Controller, batch: int, n_samples: int) -> bool:
+    """Whether :func:`agvtrack.sim.simulate` would run ``controller`` compiled for a run of
+    ``batch`` members and ``n_samples`` controller samples (its settings included). Resets the
+    controller (``reset(batch)``)."""
+    controller.reset(batch)
+    return kernel_spec(controller, batch, n_samples) is not None
 
 
 #: Compiled loops this process has run (compiled, or loaded from the cache): no lock again.

@@ -40,7 +40,9 @@ class SimResult:
         Members whose simulation diverged (only with ``on_divergence="flag"``; their state is
         frozen from the first bad step on).
     info : dict
-        Settings and wall time of the run.
+        Settings and wall time of the run: ``kernel`` (``"compiled"`` or ``"numpy"``),
+        ``wall_time`` of the loop [s] and ``compiled_time``, the part of it spent in compiled
+        code [s] (``None`` on the NumPy loop), among others.
     """
 
     t: np.ndarray

@@ -254,12 +254,12 @@ def simulate(
         noise_shape, rng, load_torque, constant_load, state_bound, on_divergence, bar,
         tuple(changes), noise_series,
     )  # fmt: skip
-    states, voltages_log, currents, diverged = _run_loop(spec, controller, state, settings)
+    states, volts, currents, diverged, compiled = _run_loop(spec, controller, state, settings)
     wall_time = _time.perf_counter() - wall_start
     names = reference.name if references is None else [r.name for r in references]
     info = _run_info(controller, names, settings, duration, (batch, common_noise), wall_time)
-    info["kernel"] = "compiled" if spec is not None else "numpy"
-    return SimResult(t, states, ref, voltages_log, currents, diverged, info)
+    info |= {"kernel": "compiled" if spec is not None else "numpy", "compiled_time": compiled}
+    return SimResult(t, states, ref, volts, currents, diverged, info)
 
 
 def _compiled_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
@@ -271,12 +271,14 @@ def _compiled_spec(controller: Controller, batch: int, n_samples: int) -> Kernel
 
 def _run_loop(
     spec: KernelSpec | None, controller: Controller, state: np.ndarray, run: _RunSettings
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float | None]:
     """Run the compiled loop (with a ``spec``) or the NumPy loop, closing the progress bar:
-    states, voltages [V], currents [A] and divergence flags."""
+    states, voltages [V], currents [A], divergence flags and the wall time spent in compiled
+    code [s] (``None`` for the NumPy loop)."""
+    compiled_time = None
     try:
         if spec is not None:
-            states, voltages_log, currents, diverged = _run_kernel(spec, state, run)
+            states, voltages_log, currents, diverged, compiled_time = _run_kernel(spec, state, run)
         else:
             states, voltages_log, currents, diverged = _run_numpy(controller, state, run)
     except BaseException:  # a raised divergence or Ctrl-C must not leave the bar running
@@ -287,7 +289,7 @@ def _run_loop(
         run.bar.close()
     if currents is None:
         currents = _plant_currents(run.vehicle, list(run.plant_steps), states, voltages_log)
-    return states, voltages_log, currents, diverged
+    return states, voltages_log, currents, diverged, compiled_time
 
 
 def _run_info(
@@ -676,8 +678,9 @@ _CHUNK_NUMBERS = 1 << 21
 
 def _run_kernel(
     spec: KernelSpec, state: np.ndarray, run: _RunSettings
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """The compiled loop (:mod:`agvtrack.sim.kernels`), chunk by chunk over time; the last
+    item is the wall time of the compiled calls [s]."""
 
     from agvtrack.sim._loops import closed_loop
     from agvtrack.sim.kernels import first_run_lock, plant_constants
@@ -735,6 +738,7 @@ def _run_kernel(
     # LM runs took 2.6 times as long on two threads as on one). Those run serially, without
     # starting the threading layer at all (which lets reproduce fork after such runs).
     serial = batch < _PARALLEL_FROM or spec.segment is not None
+    compiled_time = 0.0
     for k0 in range(0, n_steps, chunk):
         k1 = min(n_steps, k0 + chunk)
         n_samples = -(-(k1 - k0) // run.hold_steps)
@@ -759,6 +763,7 @@ def _run_kernel(
             )
             load_mode = 2
         with first_run_lock((spec.family, serial)) if k0 == 0 else contextlib.nullcontext():
+            loop_start = _time.perf_counter()
             closed_loop(
                 spec.family,
                 serial,
@@ -769,6 +774,7 @@ def _run_kernel(
                 carry,
                 outputs,
             )
+            compiled_time += _time.perf_counter() - loop_start
         if run.on_divergence == "raise" and np.any(div_step >= 0):
             first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
             detail = _divergence_detail(frozen[first], run.state_bound)
@@ -780,7 +786,7 @@ def _run_kernel(
     states[:, -1] = state
     voltages_log[:, -1] = held
     currents[:, -1] = run.vehicle.currents(state, held)
-    return states, voltages_log, currents, diverged
+    return states, voltages_log, currents, diverged, compiled_time
 
 
 class _ProgressBar:

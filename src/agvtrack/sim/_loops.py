@@ -438,15 +438,128 @@ def _sinc(u):
 
 
 @njit
-def _arc_point(x, y, th, v, w, tau):
-    """control.pure_pursuit.arc_window at one time offset ``tau`` [s]: (x, y) [m]."""
-    u = w * tau
-    half = 0.5 * u
-    sinc = _sinc(u)
-    cosc = half * _sinc(half) ** 2
-    dist = v * tau
-    c, s = math.cos(th), math.sin(th)
-    return x + dist * (c * sinc - s * cosc), y + dist * (s * sinc + c * cosc)
+def _arc_vertex(path, j, arc, tau, px, py):
+    """Vertex ``j`` of the arc window (control.pure_pursuit.arc_window at the time offset
+    ``tau`` [s]) and its distance to the vehicle at ``(px, py)`` [m], computed once: ``path``
+    rows x, y, distance (-1: not yet computed); ``arc``: x, y, cos θ, sin θ, v, ω of the
+    reference sample. Returns the distance."""
+    if path[2, j] < 0.0:
+        u = arc[5] * tau
+        half = 0.5 * u
+        sinc = _sinc(u)
+        cosc = half * _sinc(half) ** 2
+        dist = arc[4] * tau
+        c, s = arc[2], arc[3]
+        path[0, j] = arc[0] + dist * (c * sinc - s * cosc)
+        path[1, j] = arc[1] + dist * (s * sinc + c * cosc)
+        path[2, j] = math.hypot(path[0, j] - px, path[1, j] - py)
+    return path[2, j]
+
+
+@njit
+def _chord_bounds(arc, tau, d0, margin):
+    """Bounds on the distance from the vehicle to the arc's vertex at ``tau`` [s] without
+    computing it [m]: the vertex is a chord ``|v τ| |sinc(ω τ / 2)|`` away from the reference
+    point, which is ``d0`` from the vehicle (triangle inequality), and
+    ``1 − x²/6 <= sinc x <= 1 − x²/6 + x⁴/120`` (the latter used for ``|x| <= 1``, else 1).
+    ``margin`` covers the round-off of the computed vertices."""
+    a = abs(arc[4] * tau)
+    x2 = (arc[5] * tau) ** 2 / 4.0
+    low = a * (1.0 - x2 / 6.0) - d0 - margin
+    high = (a * (1.0 - x2 / 6.0 + x2 * x2 / 120.0) if x2 <= 1.0 else a) + d0 + margin
+    return low, high
+
+
+@njit
+def _index_reaching(taus, n, j, level, direction):
+    """From index ``j`` on, in ``direction`` (1: up, -1: down), the first index whose time
+    offset reaches ``level`` (``taus[k] >= level`` up, ``taus[k] <= -level`` down), or ``n``
+    (up) or -1 (down) if none; ``taus`` increasing and evenly spaced (a first guess from the
+    spacing, then corrected against ``taus``)."""
+    if not level < math.inf:
+        return n if direction > 0 else -1
+    span = taus[n - 1] - taus[0]
+    guess = (direction * level - taus[0]) / span * (n - 1) if span > 0.0 else float(j)
+    guess = min(max(guess, -1.0), float(n))
+    if direction > 0:
+        k = max(j, min(int(math.floor(guess)), n))
+        while k > j and taus[k - 1] >= level:
+            k -= 1
+        while k < n and taus[k] < level:
+            k += 1
+        return k
+    k = min(j, max(int(math.ceil(guess)), -1))
+    while k < j and taus[k + 1] <= -level:
+        k += 1
+    while k >= 0 and taus[k] > -level:
+        k -= 1
+    return k
+
+
+@njit
+def _arc_lookahead(path, n, taus, arc, px, py, big_l):
+    """_lookahead_point on the arc window, computing only the vertices the answer depends on.
+
+    The same answer, bit for bit, as building all ``n`` vertices (``taus``: their time offsets,
+    increasing) and searching them: a vertex is skipped only where the chord bounds of
+    :func:`_chord_bounds` prove it cannot be the nearest one (farther than a vertex already
+    computed) nor either end of the first crossing of the circle of radius ``big_l``; the
+    fallback without a crossing computes every vertex.
+    """
+    for j in range(n):
+        path[2, j] = -1.0
+    d0 = math.hypot(arc[0] - px, arc[1] - py)
+    margin = 1e-9 * (
+        1.0 + abs(arc[0]) + abs(arc[1]) + abs(px) + abs(py)
+        + abs(arc[4]) * max(abs(taus[0]), abs(taus[n - 1]))
+    )  # fmt: skip
+    # the nearest vertex: from the one closest in time outwards; the chord's lower bound
+    # |v| τ (1 − ω²τ²/24) grows with |τ| while ω²τ² < 8, so past the first vertex it rules out
+    # every vertex up to there is ruled out too
+    seed = 0
+    for j in range(1, n):
+        if abs(taus[j]) < abs(taus[seed]):
+            seed = j
+    best = _arc_vertex(path, seed, arc, taus[seed], px, py)
+    nearest = seed
+    w2 = arc[5] * arc[5]
+    monotone_until = math.sqrt(8.0 / w2) if w2 > 0.0 else math.inf
+    for direction in (1, -1):
+        j = seed + direction
+        while 0 <= j < n:
+            low, _ = _chord_bounds(arc, taus[j], d0, margin)
+            if low > best + margin:
+                if w2 * taus[j] * taus[j] < 8.0:
+                    reached = _index_reaching(taus, n, j, monotone_until, direction)
+                    j = max(j + 1, reached) if direction > 0 else min(j - 1, reached)
+                    continue
+            else:
+                d = _arc_vertex(path, j, arc, taus[j], px, py)
+                if d < best or (d == best and j < nearest):
+                    best, nearest = d, j
+            j += direction
+    # the first crossing after the nearest vertex: vertex j at or beyond L, j - 1 within it;
+    # the chord's upper bound grows with τ > 0, so the vertices up to |v| τ + d0 < L are within
+    within_until = (big_l - d0 - margin) / abs(arc[4]) if arc[4] != 0.0 else math.inf
+    j = nearest + 1
+    while j < n:
+        if taus[j] >= 0.0 and taus[j] < within_until:
+            j = max(j + 1, _index_reaching(taus, n, j, within_until, 1))
+            continue
+        _, high = _chord_bounds(arc, taus[j], d0, margin)
+        low, _ = _chord_bounds(arc, taus[j - 1], d0, margin)
+        # skipped: vertex j within L, or vertex j - 1 beyond it
+        if (
+            high >= big_l
+            and low < big_l
+            and _arc_vertex(path, j, arc, taus[j], px, py) >= big_l
+            and _arc_vertex(path, j - 1, arc, taus[j - 1], px, py) < big_l
+        ):
+            return _crossing_point(path, j, px, py, big_l)
+        j += 1
+    for j in range(n):
+        _arc_vertex(path, j, arc, taus[j], px, py)
+    return _beyond_nearest(path, n, nearest, big_l)
 
 
 @njit
@@ -459,17 +572,30 @@ def _lookahead_point(path, n, x, y, big_l):
             nearest = j
     for j in range(nearest + 1, n):
         if path[2, j] >= big_l and path[2, j - 1] < big_l:
-            # segment p_{j-1} + s (p_j − p_{j-1}) meets the circle |p − P0| = L at the larger root
-            ax = path[0, j] - path[0, j - 1]
-            ay = path[1, j] - path[1, j - 1]
-            bx, by = path[0, j - 1] - x, path[1, j - 1] - y
-            aa = ax * ax + ay * ay
-            ab = ax * bx + ay * by
-            bb_l = bx * bx + by * by - big_l**2
-            s = (-ab + math.sqrt(max(ab * ab - aa * bb_l, 0.0))) / (aa if aa > 0 else 1.0)
-            s = min(max(s, 0.0), 1.0)
-            return path[0, j - 1] + s * ax, path[1, j - 1] + s * ay
-    # no crossing: arc length L beyond the nearest vertex (or the window's end)
+            return _crossing_point(path, j, x, y, big_l)
+    return _beyond_nearest(path, n, nearest, big_l)
+
+
+@njit
+def _crossing_point(path, j, x, y, big_l):
+    """Where segment p_{j-1} + s (p_j − p_{j-1}) meets the circle |p − (x, y)| = L, at the
+    larger root."""
+    ax = path[0, j] - path[0, j - 1]
+    ay = path[1, j] - path[1, j - 1]
+    bx, by = path[0, j - 1] - x, path[1, j - 1] - y
+    aa = ax * ax + ay * ay
+    ab = ax * bx + ay * by
+    bb_l = bx * bx + by * by - big_l**2
+    s = (-ab + math.sqrt(max(ab * ab - aa * bb_l, 0.0))) / (aa if aa > 0 else 1.0)
+    s = min(max(s, 0.0), 1.0)
+    return path[0, j - 1] + s * ax, path[1, j - 1] + s * ay
+
+
+@njit
+def _beyond_nearest(path, n, nearest, big_l):
+    """No crossing: the vertex an arc length L beyond the nearest vertex (or the window's
+    end); ``path`` row 3 receives the arc lengths."""
+    path[3, 0] = 0.0
     arc = 0.0
     for j in range(1, n):
         arc += math.hypot(path[0, j] - path[0, j - 1], path[1, j] - path[1, j - 1])
@@ -491,11 +617,12 @@ def _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out):
     x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]
     vr, wr = ref[3], ref[4]
     path = scratch[: 4 * n].reshape((4, n))
-    path[3, 0] = 0.0
-    for j in range(n):
-        path[0, j], path[1, j] = _arc_point(ref[0], ref[1], ref[2], vr, wr, table[j])
+    arc = scratch[4 * n : 4 * n + 6]
+    arc[0], arc[1], arc[2], arc[3], arc[4], arc[5] = (
+        ref[0], ref[1], math.cos(ref[2]), math.sin(ref[2]), vr, wr
+    )  # fmt: skip
     e1, _, _ = _frame_errors(ref[0], ref[1], ref[2], x, y, th)
-    tx, ty = _lookahead_point(path, n, x, y, p[0])
+    tx, ty = _arc_lookahead(path, n, table, arc, x, y, p[0])
     dx, dy = tx - x, ty - y
     lateral = -math.sin(th) * dx + math.cos(th) * dy
     d2 = dx * dx + dy * dy
@@ -634,7 +761,7 @@ def _run_member(family, j, controller, span, settings, inputs, carry, outputs):
     out = np.empty(2)
     # a law's working memory: the two-loop filters need the state's width, pure pursuit a
     # (4, N) table of its N-point path window (N = the table's width)
-    scratch = np.empty(max(1, controller[3].shape[1], 4 * controller[2].shape[1]))
+    scratch = np.empty(max(1, controller[3].shape[1], 4 * controller[2].shape[1] + 6))
     _member_steps(family, j, controller, span, settings, inputs, carry, outputs, work, out, scratch)
 
 

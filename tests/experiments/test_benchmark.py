@@ -94,10 +94,18 @@ def test_controllers_with_a_kernel_race_compiled_and_the_others_stepped(whole):
         # the NumPy loop, which the benchmark ran before, agrees to round-off
         stepped = simulate(**_numpy_arguments(controller, scenario, draws))
         np.testing.assert_allclose(raced, stepped.metrics()["position_rmse"], rtol=1e-9)
-    # a controller without a kernel here (pure pursuit on the scenario's own path) is timed
-    # step by step, as every controller was before
-    alone = run_benchmark({"pure_pursuit": {"name": "pure_pursuit"}}, TINY[:1])
-    assert np.all(alone.metrics[TINY[0].name]["pure_pursuit"]["compute_us"] > 0)
+
+
+def test_a_controller_without_a_kernel_is_timed_step_by_step(monkeypatch):
+    from agvtrack.experiments import benchmark
+
+    table = {"pure_pursuit": {"name": "pure_pursuit"}}  # on the scenario's own path
+    compiled = run_benchmark(table, TINY[:1]).metrics[TINY[0].name]["pure_pursuit"]
+    monkeypatch.setattr(benchmark, "_runs_compiled", lambda *args: False)
+    stepped = run_benchmark(table, TINY[:1]).metrics[TINY[0].name]["pure_pursuit"]
+    for metric in ("position_rmse", "voltage_tv_per_s", "control_energy"):
+        np.testing.assert_allclose(compiled[metric], stepped[metric], rtol=1e-9, err_msg=metric)
+    assert np.all(compiled["compute_us"] > 0) and np.all(stepped["compute_us"] > 0)
 
 
 def _numpy_arguments(controller, scenario, draws) -> dict:

@@ -245,6 +245,31 @@ def test_kernel_equals_numpy_on_a_reference_driven_in_reverse(name: str, referen
     assert np.max(slow.position_error[:, -1]) < np.max(slow.position_error[:, 0]) + 0.05
 
 
+@pytest.mark.parametrize("batch", [1, 7])
+@pytest.mark.parametrize("reference", [Circle(), Lemniscate()])
+def test_pure_pursuit_on_its_own_reference_runs_compiled_and_equals_numpy(
+    reference, batch: int
+) -> None:
+    # the windows tabled before the run at k h against the NumPy loop's t_k + τ, also where
+    # the sample time is not a power-of-two multiple of dt (0.03 s: 3 steps of 0.01 s)
+    def make() -> PurePursuitController:
+        return PurePursuitController(
+            reference=reference, sample_time=0.03, lookahead=0.3, window_points=81
+        )
+
+    options = dict(
+        duration=DURATION,
+        batch_size=batch,
+        pose_offset=np.random.default_rng(2).normal(0.0, 0.05, (batch, 3)),
+        voltage_limit=8.0,
+        measurement_noise=[1e-3, 1e-3, 2e-3, 2e-3, 1e-3],
+        seed=4,
+    )
+    fast = simulate(Vehicle(), make(), reference, kernel="auto", **options)
+    slow = simulate(Vehicle(), make(), reference, kernel="numpy", **options)
+    _assert_agree(fast, slow)
+
+
 def test_kernel_equals_numpy_with_armature_inductance() -> None:
     vehicle = Vehicle(VehicleParams(armature_inductance=0.02))
     options = dict(duration=2.0, dt=0.001, voltage_limit=12.0)

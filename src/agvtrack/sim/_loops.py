@@ -606,23 +606,32 @@ def _beyond_nearest(path, n, nearest, big_l):
 
 
 @njit
-def _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out):
-    """PurePursuitController.step for one member, the path extrapolated as an arc.
+def _pure_pursuit_step(ints, p, table, st, sample, meas, ref, scratch, out):
+    """PurePursuitController.step for one member.
 
-    ints: window points N; p: L, k_along, k_p, k_i, k_ω, limit, sample time, model block;
-    table: the window's time offsets (N,); st: integral, last increment, unclipped command (2);
-    scratch: room for a (4, N) path table.
+    ints: window points N, 1 if the path windows are tabled (else the path is extrapolated as
+    an arc); p: L, k_along, k_p, k_i, k_ω, limit, sample time, model block; table: the window's
+    time offsets (N,), then with tabled windows the window of each sample (x (N,), y (N,));
+    st: integral, last increment, unclipped command (2); scratch: room for a (4, N) path table
+    and 6 numbers.
     """
     n = ints[0]
     x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]
     vr, wr = ref[3], ref[4]
     path = scratch[: 4 * n].reshape((4, n))
-    arc = scratch[4 * n : 4 * n + 6]
-    arc[0], arc[1], arc[2], arc[3], arc[4], arc[5] = (
-        ref[0], ref[1], math.cos(ref[2]), math.sin(ref[2]), vr, wr
-    )  # fmt: skip
+    if ints[1]:
+        window = n + 2 * n * sample
+        for j in range(n):
+            path[0, j] = table[window + j]
+            path[1, j] = table[window + n + j]
+        tx, ty = _lookahead_point(path, n, x, y, p[0])
+    else:
+        arc = scratch[4 * n : 4 * n + 6]
+        arc[0], arc[1], arc[2], arc[3], arc[4], arc[5] = (
+            ref[0], ref[1], math.cos(ref[2]), math.sin(ref[2]), vr, wr
+        )  # fmt: skip
+        tx, ty = _arc_lookahead(path, n, table, arc, x, y, p[0])
     e1, _, _ = _frame_errors(ref[0], ref[1], ref[2], x, y, th)
-    tx, ty = _arc_lookahead(path, n, table, arc, x, y, p[0])
     dx, dy = tx - x, ty - y
     lateral = -math.sin(th) * dx + math.cos(th) * dy
     d2 = dx * dx + dy * dy
@@ -759,9 +768,14 @@ def _run_member(family, j, controller, span, settings, inputs, carry, outputs):
     n = carry[0].shape[1]
     work = np.empty((8, n))
     out = np.empty(2)
-    # a law's working memory: the two-loop filters need the state's width, pure pursuit a
-    # (4, N) table of its N-point path window (N = the table's width)
-    scratch = np.empty(max(1, controller[3].shape[1], 4 * controller[2].shape[1] + 6))
+    # a law's working memory: the two-loop filters need the state's width, the neural laws
+    # room by their table's width, pure pursuit a (4, N) table of its N-point path window and
+    # 6 numbers (N = ints[0]; its table also holds the tabled windows of every sample)
+    if family == _LAW_PURE_PURSUIT:
+        width = 4 * controller[0][0] + 6
+    else:
+        width = max(controller[3].shape[1], 4 * controller[2].shape[1])
+    scratch = np.empty(max(1, width))
     _member_steps(family, j, controller, span, settings, inputs, carry, outputs, work, out, scratch)
 
 
@@ -1131,7 +1145,7 @@ def _law_step_of(family, ints, p, table, st, sample, dt, meas, ref, scratch, out
     if code == _LAW_PURE_PURSUIT:
 
         def pure_pursuit(family, ints, p, table, st, sample, dt, meas, ref, scratch, out):
-            _pure_pursuit_step(ints, p, table, st, meas, ref, scratch, out)
+            _pure_pursuit_step(ints, p, table, st, sample, meas, ref, scratch, out)
 
         return pure_pursuit
     if code == _LAW_NEURAL:

@@ -27,9 +27,10 @@ returns ``None`` for settings its loop does not implement, and the NumPy path ru
   computed torque);
 - ``"lqr"``: :class:`~agvtrack.control.lqr.LQRController` (scheduled gain table, feed-forward
   by computed torque) for a model without armature inductance (5 error states);
-- ``"pure_pursuit"``: :class:`~agvtrack.control.pure_pursuit.PurePursuitController` without a
-  ``reference`` of its own (the path window extrapolated as an arc from the observed reference
-  sample);
+- ``"pure_pursuit"``: :class:`~agvtrack.control.pure_pursuit.PurePursuitController`: without a
+  ``reference`` of its own the path window is extrapolated as an arc from the observed
+  reference sample; with one, its windows at every controller sample are sampled before the
+  run (up to :data:`PATH_WINDOW_POINTS` points);
 - ``"neural"``, ``"nn_tracker"``, ``"online_neural"``, ``"teacher_record"``: the neural
   controllers and the teacher recorder, packed by :mod:`agvtrack.sim.neural_kernels`;
 - ``"replay"``: :class:`VoltageReplay`, no controller but recorded voltages played back (the
@@ -75,6 +76,7 @@ Semantics that differ from the NumPy path
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import os
 import tempfile
@@ -117,9 +119,10 @@ __all__ = [
 ]
 
 
+@functools.cache
 def _layouts():
     """:mod:`agvtrack.sim._loops`, where the packed layouts are defined with the laws that read
-    them (imported on use: it loads numba)."""
+    them (imported on first use: it loads numba)."""
     from agvtrack.sim import _loops
 
     return _loops
@@ -179,6 +182,8 @@ Packer = Callable[[Controller, int, int], KernelSpec | None]
 
 def packed_rows(columns: list, batch: int) -> np.ndarray:
     """Stack scalars and (B,) arrays as columns: shape (1, k) if all scalar, else (B, k)."""
+    if columns and all(isinstance(c, float | int) for c in columns):
+        return np.array(columns, dtype=float)[None, :]  # the common case, without broadcasting
     per_member = any(np.ndim(c) > 0 and np.size(c) > 1 for c in columns)
     rows = batch if per_member else 1
     out = np.empty((rows, max(1, len(columns))))
@@ -351,20 +356,45 @@ def _lqr(controller: Controller, batch: int, n_samples: int) -> KernelSpec | Non
     )
 
 
+#: The most path points a pure pursuit given a reference samples ahead of a compiled run
+#: (its windows at every controller sample; more runs the NumPy loop, which samples the
+#: reference window by window).
+PATH_WINDOW_POINTS = 1 << 22
+
+
 def _pure_pursuit(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
     law = controller.law()
-    if law.reference is not None:
-        return None  # a Reference object is sampled in Python: the NumPy path
     gains = [law.lookahead, law.k_along, law.kp_speed, law.ki_speed, law.k_yaw_rate]
     limits = [law.voltage_limit or 0.0, law.sample_time]
     columns = [*gains, *limits, *model_constants(law.model)]
+    offsets = np.ascontiguousarray(law.window_offsets)
+    table = offsets[None, :]
+    if law.reference is not None:
+        if n_samples * offsets.size > PATH_WINDOW_POINTS:
+            return None
+        table = np.concatenate((offsets, _path_windows(law, n_samples).ravel()))[None, :]
     return KernelSpec(
         FAMILY_PURE_PURSUIT,
-        np.array([law.window_offsets.size], dtype=np.int64),
+        np.array([offsets.size, law.reference is not None], dtype=np.int64),
         packed_rows(columns, batch),
-        np.ascontiguousarray(law.window_offsets)[None, :],
+        table,
         np.zeros((batch, 4)),
     )
+
+
+def _path_windows(law, n_samples: int) -> np.ndarray:
+    """The reference's path window at every controller sample ``k`` (time ``k h``), as the
+    controller samples it (:func:`~agvtrack.control.pure_pursuit.reference_window`): shape
+    (K, 2, N), x then y [m]."""
+    offsets = law.window_offsets
+    out = np.empty((n_samples, 2, offsets.size))
+    rows = max(1, (1 << 16) // offsets.size)  # samples per call of the reference: bounded memory
+    for first in range(0, n_samples, rows):
+        times = np.arange(first, min(n_samples, first + rows)) * law.sample_time
+        window = law.reference.sample(times[:, None] + offsets[None, :])
+        out[first : first + len(times), 0] = window.x
+        out[first : first + len(times), 1] = window.y
+    return out
 
 
 # ----------------------------------------------------------------------------- replay

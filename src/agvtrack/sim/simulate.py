@@ -599,16 +599,16 @@ def _check_noise_series(
 
 
 def _parameter_shape(vehicle: Vehicle) -> tuple[int, ...]:
-    return np.broadcast_shapes(
-        *(
-            np.shape(getattr(vehicle.params, f.name))
-            for f in fields(vehicle.params)
-            if not isinstance(getattr(vehicle.params, f.name), str)
-        )
-    )
+    values = (getattr(vehicle.params, f.name) for f in fields(vehicle.params))
+    # numbers (the usual case) have no shape to broadcast
+    shapes = [np.shape(v) for v in values if not isinstance(v, str | float | int)]
+    return np.broadcast_shapes(*shapes) if shapes else ()
 
 
 def _check_armature_step(vehicle: Vehicle, dt: float) -> None:
+    if isinstance(vehicle.params.armature_inductance, float | int):
+        if vehicle.params.armature_inductance <= 0:
+            return  # no armature inductance (the usual model): no electrical time constant
     inductance = np.asarray(vehicle.params.armature_inductance, dtype=float)
     if np.any(inductance > 0):
         # RK4's stability interval on the real axis is |λ dt| < 2.785; the armature pole is R/L.
@@ -688,11 +688,9 @@ def _run_kernel(
     batch, n = state.shape
     n_steps = len(run.t) - 1
     names = ("x", "y", "theta", "v", "omega", "dv", "domega")
-    ref_table = np.ascontiguousarray(
-        np.stack(
-            [np.broadcast_to(getattr(run.ref, k), np.shape(run.ref.x)) for k in names], axis=-1
-        )
-    )
+    ref_table = np.empty((*np.shape(run.ref.x), len(names)))
+    for i, name in enumerate(names):
+        ref_table[..., i] = getattr(run.ref, name)
     if ref_table.ndim == 2:
         ref_table = ref_table[None]
     plant = plant_constants(run.vehicle, batch)

@@ -20,6 +20,10 @@ a warm numba cache.
 Targets (issue 9): one PID run <= 10x the floor, FOPID <= 20x; a batch of 1000 PID runs
 >= 0.5x the floor's vehicle-steps/s on one thread.
 
+``--calls-only`` times single calls in rounds against their floors (:func:`call_rows`; issue
+23: a 4 s PID call <= 3x the PID floor, pure pursuit <= 10x and nn_tracker <= 5x the Kanayama
+floor).
+
 The neural rows (``--neural-only`` runs only them): the paper's NeuralController (FOPID
 features, 3-7-1 tansig/purelin and 3-10-1 purelin/tansig networks with mapminmax, paper
 topology) against ``sim_floor.neural_batch``, one 40 s run and batches of per-member weights
@@ -220,9 +224,16 @@ def main() -> None:
     parser.add_argument("--numpy-up-to", type=int, default=100, help="largest B for the NumPy loop")
     parser.add_argument("--skip-compile", action="store_true")
     parser.add_argument("--neural-only", action="store_true", help="only the neural rows")
+    parser.add_argument(
+        "--calls-only", action="store_true", help="only the single-call rows (call_rows)"
+    )
+    parser.add_argument("--rounds", type=int, default=5, help="rounds of the single-call rows")
     args = parser.parse_args()
     if args.neural_only:
         neural_rows(args)
+        return
+    if args.calls_only:
+        call_rows(args)
         return
     vehicle = Vehicle()
     threads = numba.config.NUMBA_NUM_THREADS
@@ -311,6 +322,66 @@ def main() -> None:
                     f"{r_kernel / r_floor:5.2f}x {numpy_rate}"
                 )
     neural_rows(args)
+
+
+# --------------------------------------------------------------------------- single calls
+def call_rows(args) -> None:
+    """Single ``simulate`` calls against a floor, side by side in rounds (issue 23).
+
+    Each round times every row and its floor best of ``--repeats`` (one numba thread) and
+    takes the ratio; the table gives the median ratio over ``--rounds`` rounds and its range.
+    Rows: a short PID call (4 s, B = 1) and a 40 s PID run against the PID floor; pure pursuit
+    (its arc window, and on its own reference) and the shipped nn_tracker, 40 s, against the
+    Kanayama floor (a model-based law with computed torque on the same plant; neither has a
+    floor of its own).
+    """
+    from agvtrack.control.nn_tracker import NNTrackerController, load_shipped
+    from agvtrack.control.pure_pursuit import PurePursuitController
+
+    numba.set_num_threads(1)
+    vehicle = Vehicle()
+    circle, short = Circle(), Circle(duration=4.0)
+    make = make_controllers()
+    tracker = NNTrackerController(load_shipped()[0])
+    rows = {
+        "PID, 4 s, B = 1": ("pid", short, PIDController.default("paper")),
+        "PID, 40 s": ("pid", circle, PIDController.default("paper")),
+        "pure pursuit (arc window), 40 s": ("kanayama", circle, PurePursuitController()),
+        "pure pursuit on its reference, 40 s": (
+            "kanayama",
+            circle,
+            PurePursuitController(reference=circle),
+        ),
+        "nn_tracker (shipped), 40 s": ("kanayama", circle, tracker),
+    }
+    floors = {
+        (name, reference): floor_runner(name, make[name](), vehicle, reference, 1, np.zeros(3))
+        for name, reference, _ in rows.values()
+    }
+    for run in floors.values():
+        run()
+    for _, reference, controller in rows.values():
+        simulate(vehicle, controller, reference)  # loads the compiled loops
+    ratios: dict[str, list[float]] = {label: [] for label in rows}
+    times: dict[str, list[tuple[float, float]]] = {label: [] for label in rows}
+    for _ in range(args.rounds):
+        for label, (name, reference, controller) in rows.items():
+            t_floor = best_of(args.repeats, floors[(name, reference)])
+            t_call = best_of(
+                args.repeats, lambda c=controller, r=reference: simulate(vehicle, c, r)
+            )
+            ratios[label].append(t_call / t_floor)
+            times[label].append((t_floor, t_call))
+    print(f"single calls, best of {args.repeats}, {args.rounds} rounds, one numba thread:")
+    print(f"  {'':38s} {'floor':>9s} {'call':>9s} {'ratio':>7s} {'range':>13s}")
+    for label in rows:
+        t_floor = min(t for t, _ in times[label])
+        t_call = min(t for _, t in times[label])
+        low, high = min(ratios[label]), max(ratios[label])
+        print(
+            f"  {label:38s} {1e3 * t_floor:7.3f}ms {1e3 * t_call:7.3f}ms "
+            f"{np.median(ratios[label]):6.1f}x {low:5.1f}-{high:5.1f}x"
+        )
 
 
 # --------------------------------------------------------------------------- neural controllers

@@ -437,7 +437,7 @@ def _sinc(u):
     return math.sin(y) / y
 
 
-@njit
+@njit(inline="always")
 def _arc_vertex(path, j, arc, tau, px, py):
     """Vertex ``j`` of the arc window (control.pure_pursuit.arc_window at the time offset
     ``tau`` [s]) and its distance to the vehicle at ``(px, py)`` [m], computed once: ``path``
@@ -457,14 +457,14 @@ def _arc_vertex(path, j, arc, tau, px, py):
 
 
 @njit
-def _chord_bounds(arc, tau, d0, margin):
+def _chord_bounds(v, w, tau, d0, margin):
     """Bounds on the distance from the vehicle to the arc's vertex at ``tau`` [s] without
     computing it [m]: the vertex is a chord ``|v τ| |sinc(ω τ / 2)|`` away from the reference
-    point, which is ``d0`` from the vehicle (triangle inequality), and
-    ``1 − x²/6 <= sinc x <= 1 − x²/6 + x⁴/120`` (the latter used for ``|x| <= 1``, else 1).
-    ``margin`` covers the round-off of the computed vertices."""
-    a = abs(arc[4] * tau)
-    x2 = (arc[5] * tau) ** 2 / 4.0
+    point (speed ``v``, yaw rate ``w``), which is ``d0`` from the vehicle (triangle
+    inequality), and ``1 − x²/6 <= sinc x <= 1 − x²/6 + x⁴/120`` (the latter used for
+    ``|x| <= 1``, else 1). ``margin`` covers the round-off of the computed vertices."""
+    a = abs(v * tau)
+    x2 = (w * tau) ** 2 / 4.0
     low = a * (1.0 - x2 / 6.0) - d0 - margin
     high = (a * (1.0 - x2 / 6.0 + x2 * x2 / 120.0) if x2 <= 1.0 else a) + d0 + margin
     return low, high
@@ -508,6 +508,7 @@ def _arc_lookahead(path, n, taus, arc, px, py, big_l):
     """
     for j in range(n):
         path[2, j] = -1.0
+    v, w = arc[4], arc[5]
     d0 = math.hypot(arc[0] - px, arc[1] - py)
     margin = 1e-9 * (
         1.0 + abs(arc[0]) + abs(arc[1]) + abs(px) + abs(py)
@@ -516,18 +517,17 @@ def _arc_lookahead(path, n, taus, arc, px, py, big_l):
     # the nearest vertex: from the one closest in time outwards; the chord's lower bound
     # |v| τ (1 − ω²τ²/24) grows with |τ| while ω²τ² < 8, so past the first vertex it rules out
     # every vertex up to there is ruled out too
-    seed = 0
-    for j in range(1, n):
-        if abs(taus[j]) < abs(taus[seed]):
-            seed = j
+    seed = min(max(_index_reaching(taus, n, 0, 0.0, 1), 0), n - 1)  # the first τ >= 0
+    while seed > 0 and abs(taus[seed - 1]) < abs(taus[seed]):
+        seed -= 1
     best = _arc_vertex(path, seed, arc, taus[seed], px, py)
     nearest = seed
-    w2 = arc[5] * arc[5]
+    w2 = w * w
     monotone_until = math.sqrt(8.0 / w2) if w2 > 0.0 else math.inf
     for direction in (1, -1):
         j = seed + direction
         while 0 <= j < n:
-            low, _ = _chord_bounds(arc, taus[j], d0, margin)
+            low, _ = _chord_bounds(v, w, taus[j], d0, margin)
             if low > best + margin:
                 if w2 * taus[j] * taus[j] < 8.0:
                     reached = _index_reaching(taus, n, j, monotone_until, direction)
@@ -540,14 +540,14 @@ def _arc_lookahead(path, n, taus, arc, px, py, big_l):
             j += direction
     # the first crossing after the nearest vertex: vertex j at or beyond L, j - 1 within it;
     # the chord's upper bound grows with τ > 0, so the vertices up to |v| τ + d0 < L are within
-    within_until = (big_l - d0 - margin) / abs(arc[4]) if arc[4] != 0.0 else math.inf
+    within_until = (big_l - d0 - margin) / abs(v) if v != 0.0 else math.inf
     j = nearest + 1
     while j < n:
         if taus[j] >= 0.0 and taus[j] < within_until:
             j = max(j + 1, _index_reaching(taus, n, j, within_until, 1))
             continue
-        _, high = _chord_bounds(arc, taus[j], d0, margin)
-        low, _ = _chord_bounds(arc, taus[j - 1], d0, margin)
+        _, high = _chord_bounds(v, w, taus[j], d0, margin)
+        low, _ = _chord_bounds(v, w, taus[j - 1], d0, margin)
         # skipped: vertex j within L, or vertex j - 1 beyond it
         if (
             high >= big_l

@@ -10,7 +10,10 @@ one scenario, a range of seed indices, as plain data) that run in-process or on 
 Each run draws its randomness from its own stream (:func:`~agvtrack.experiments.suites.draw_run`)
 and each member of a batched simulation evolves on its own, so the metrics are bit-identical
 whatever the chunk size or scheduler (tested). Compute time per control step is measured, not
-reproduced.
+reproduced: a controller with a compiled kernel races on the compiled loop and its compute is
+the compiled closed loop's time less that of a replay of its voltages through the same loop
+(:func:`_compiled_run`, docs/benchmarks.md gives its resolution); any other controller runs
+the NumPy loop, each ``step`` timed (:class:`~agvtrack.control.wrappers.StepTimer`).
 
 The position-aware classical baselines race twice: with their gains tuned on the training cost
 and, as ``kanayama_pos``, ``lqr_pos`` and ``pure_pursuit_pos`` (:data:`POSITION_SELECTED`),
@@ -288,7 +291,7 @@ def _run_block(task: BenchmarkTask, start: int, stop: int) -> dict[str, np.ndarr
 #: Compiled closed loops and their replays are timed this many times each (the least time of
 #: each counts: the first run in a process also loads or compiles the loop), and up to
 #: :data:`TIMING_MAX_REPEATS` times while the difference is not yet above zero.
-TIMING_REPEATS = 3
+TIMING_REPEATS = 5
 TIMING_MAX_REPEATS = 10
 
 

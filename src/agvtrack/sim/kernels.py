@@ -483,8 +483,10 @@ def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpe
 
 def has_kernel(controller: Controller, batch: int, n_samples: int) -> bool:
     """Whether :func:`agvtrack.sim.simulate` would run ``controller`` compiled for a run of
-    ``batch`` members and ``n_samples`` controller samples (its settings included). Resets the
-    controller (``reset(batch)``)."""
+    ``batch`` members and ``n_samples`` controller samples (its settings included). Resets a
+    controller whose class declares a compiled family (``reset(batch)``)."""
+    if compiled_law_of(controller) not in _PACKERS:
+        return False
     controller.reset(batch)
     return kernel_spec(controller, batch, n_samples) is not None
 

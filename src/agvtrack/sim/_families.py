@@ -16,6 +16,8 @@ FAMILY_NN_TRACKER = "nn_tracker"
 FAMILY_ONLINE_NEURAL = "online_neural"
 FAMILY_TEACHER_RECORD = "teacher_record"
 FAMILY_NN_PREVIEW = "nn_preview"
+#: Not a controller: recorded voltages played back (:class:`agvtrack.sim.kernels.VoltageReplay`).
+FAMILY_REPLAY = "replay"
 
 FAMILIES = (
     FAMILY_TWO_LOOP,
@@ -27,4 +29,5 @@ FAMILIES = (
     FAMILY_ONLINE_NEURAL,
     FAMILY_TEACHER_RECORD,
     FAMILY_NN_PREVIEW,
+    FAMILY_REPLAY,
 )

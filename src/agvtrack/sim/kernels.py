@@ -27,11 +27,14 @@ returns ``None`` for settings its loop does not implement, and the NumPy path ru
   computed torque);
 - ``"lqr"``: :class:`~agvtrack.control.lqr.LQRController` (scheduled gain table, feed-forward
   by computed torque) for a model without armature inductance (5 error states);
-- ``"pure_pursuit"``: :class:`~agvtrack.control.pure_pursuit.PurePursuitController` without a
-  ``reference`` of its own (the path window extrapolated as an arc from the observed reference
-  sample);
+- ``"pure_pursuit"``: :class:`~agvtrack.control.pure_pursuit.PurePursuitController`: without a
+  ``reference`` of its own the path window is extrapolated as an arc from the observed
+  reference sample; with one, its windows at every controller sample are sampled before the
+  run (up to :data:`PATH_WINDOW_POINTS` points);
 - ``"neural"``, ``"nn_tracker"``, ``"online_neural"``, ``"teacher_record"``: the neural
-  controllers and the teacher recorder, packed by :mod:`agvtrack.sim.neural_kernels`.
+  controllers and the teacher recorder, packed by :mod:`agvtrack.sim.neural_kernels`;
+- ``"replay"``: :class:`VoltageReplay`, no controller but recorded voltages played back (the
+  benchmark's plant-only run against which it measures the compiled laws' compute time).
 
 Only the class that sets ``compiled_law`` qualifies
 (:func:`~agvtrack.control.base.compiled_law_of`): a subclass, which may override ``step``, and
@@ -73,6 +76,7 @@ Semantics that differ from the NumPy path
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import os
 import tempfile
@@ -82,12 +86,20 @@ from pathlib import Path
 
 import numpy as np
 
-from agvtrack.control.base import CHANNEL_PID, Channel, Controller, compiled_law_of
+from agvtrack.control.base import (
+    CHANNEL_PID,
+    Channel,
+    Controller,
+    Observation,
+    check_sample_time,
+    compiled_law_of,
+)
 from agvtrack.errors import ConfigError
 from agvtrack.sim._families import (
     FAMILY_KANAYAMA,
     FAMILY_LQR,
     FAMILY_PURE_PURSUIT,
+    FAMILY_REPLAY,
     FAMILY_TWO_LOOP,
 )
 from agvtrack.vehicle import Vehicle
@@ -96,7 +108,9 @@ __all__ = [
     "KernelSegment",
     "KernelSpec",
     "Packer",
+    "VoltageReplay",
     "first_run_lock",
+    "has_kernel",
     "kernel_spec",
     "model_constants",
     "operator_parts",
@@ -105,9 +119,10 @@ __all__ = [
 ]
 
 
+@functools.cache
 def _layouts():
     """:mod:`agvtrack.sim._loops`, where the packed layouts are defined with the laws that read
-    them (imported on use: it loads numba)."""
+    them (imported on first use: it loads numba)."""
     from agvtrack.sim import _loops
 
     return _loops
@@ -167,6 +182,8 @@ Packer = Callable[[Controller, int, int], KernelSpec | None]
 
 def packed_rows(columns: list, batch: int) -> np.ndarray:
     """Stack scalars and (B,) arrays as columns: shape (1, k) if all scalar, else (B, k)."""
+    if columns and all(isinstance(c, float | int) for c in columns):
+        return np.array(columns, dtype=float)[None, :]  # the common case, without broadcasting
     per_member = any(np.ndim(c) > 0 and np.size(c) > 1 for c in columns)
     rows = batch if per_member else 1
     out = np.empty((rows, max(1, len(columns))))
@@ -339,19 +356,102 @@ def _lqr(controller: Controller, batch: int, n_samples: int) -> KernelSpec | Non
     )
 
 
+#: The most path points a pure pursuit given a reference samples ahead of a compiled run
+#: (its windows at every controller sample; more runs the NumPy loop, which samples the
+#: reference window by window).
+PATH_WINDOW_POINTS = 1 << 22
+
+
 def _pure_pursuit(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
     law = controller.law()
-    if law.reference is not None:
-        return None  # a Reference object is sampled in Python: the NumPy path
     gains = [law.lookahead, law.k_along, law.kp_speed, law.ki_speed, law.k_yaw_rate]
     limits = [law.voltage_limit or 0.0, law.sample_time]
     columns = [*gains, *limits, *model_constants(law.model)]
+    offsets = np.ascontiguousarray(law.window_offsets)
+    table = offsets[None, :]
+    if law.reference is not None:
+        if n_samples * offsets.size > PATH_WINDOW_POINTS:
+            return None
+        table = np.concatenate((offsets, _path_windows(law, n_samples).ravel()))[None, :]
     return KernelSpec(
         FAMILY_PURE_PURSUIT,
-        np.array([law.window_offsets.size], dtype=np.int64),
+        np.array([offsets.size, law.reference is not None], dtype=np.int64),
         packed_rows(columns, batch),
-        np.ascontiguousarray(law.window_offsets)[None, :],
+        table,
         np.zeros((batch, 4)),
+    )
+
+
+def _path_windows(law, n_samples: int) -> np.ndarray:
+    """The reference's path window at every controller sample ``k`` (time ``k h``), as the
+    controller samples it (:func:`~agvtrack.control.pure_pursuit.reference_window`): shape
+    (K, 2, N), x then y [m]."""
+    offsets = law.window_offsets
+    out = np.empty((n_samples, 2, offsets.size))
+    rows = max(1, (1 << 16) // offsets.size)  # samples per call of the reference: bounded memory
+    for first in range(0, n_samples, rows):
+        times = np.arange(first, min(n_samples, first + rows)) * law.sample_time
+        window = law.reference.sample(times[:, None] + offsets[None, :])
+        out[first : first + len(times), 0] = window.x
+        out[first : first + len(times), 1] = window.y
+    return out
+
+
+# ----------------------------------------------------------------------------- replay
+class VoltageReplay(Controller):
+    """Play back recorded voltages, one pair per member and controller sample.
+
+    Not a controller but a measuring device: run in the same simulation as a closed loop
+    (same plant, noise, limit, batch), it costs what the closed loop costs without the law,
+    which is how the benchmark measures the compiled laws' compute time
+    (:mod:`agvtrack.experiments.benchmark`). Replaying the voltages a closed-loop run applied
+    reproduces its states bit for bit.
+
+    Parameters
+    ----------
+    voltages : ndarray, shape (B, K, 2)
+        ``[E_R, E_L]`` [V] of member ``b`` at its ``k``-th controller sample.
+    sample_time : float
+        Sampling period [s] of the recording.
+    """
+
+    compiled_law = FAMILY_REPLAY
+    name = "voltage_replay"
+
+    def __init__(self, voltages: np.ndarray, sample_time: float) -> None:
+        table = np.asarray(voltages, dtype=float)
+        if table.ndim != 3 or table.shape[-1] != 2 or not np.all(np.isfinite(table)):
+            raise ConfigError("replay.voltages", f"shape {table.shape}", "finite (B, K, 2) [V]")
+        self.voltages = np.ascontiguousarray(table)
+        self.sample_time = check_sample_time(sample_time)
+        self._sample = 0
+
+    def reset(self, batch_size: int) -> None:
+        if batch_size != self.voltages.shape[0]:
+            raise ConfigError(
+                "batch_size", batch_size, f"the replay's {self.voltages.shape[0]} members"
+            )
+        self._sample = 0
+
+    def step(self, obs: Observation) -> np.ndarray:
+        if self._sample >= self.voltages.shape[1]:
+            raise ConfigError(
+                "replay.voltages",
+                f"{self.voltages.shape[1]} samples",
+                "a voltage pair for every controller sample of the run",
+            )
+        out = self.voltages[:, self._sample].copy()
+        self._sample += 1
+        return out
+
+
+def _replay(controller: Controller, batch: int, n_samples: int) -> KernelSpec | None:
+    voltages = controller.voltages
+    if voltages.shape[1] < n_samples:
+        return None  # the NumPy path raises the error that says so
+    table = np.ascontiguousarray(voltages[:, :n_samples].reshape(batch, 2 * n_samples))
+    return KernelSpec(
+        FAMILY_REPLAY, np.zeros(1, dtype=np.int64), np.zeros((1, 1)), table, np.zeros((batch, 1))
     )
 
 
@@ -361,6 +461,7 @@ _PACKERS: dict[str, Packer] = {
     FAMILY_KANAYAMA: _kanayama,
     FAMILY_LQR: _lqr,
     FAMILY_PURE_PURSUIT: _pure_pursuit,
+    FAMILY_REPLAY: _replay,
 }
 
 
@@ -378,6 +479,16 @@ def kernel_spec(controller: Controller, batch: int, n_samples: int) -> KernelSpe
     """
     packer = _PACKERS.get(compiled_law_of(controller) or "")
     return None if packer is None else packer(controller, batch, n_samples)
+
+
+def has_kernel(controller: Controller, batch: int, n_samples: int) -> bool:
+    """Whether :func:`agvtrack.sim.simulate` would run ``controller`` compiled for a run of
+    ``batch`` members and ``n_samples`` controller samples (its settings included). Resets a
+    controller whose class declares a compiled family (``reset(batch)``)."""
+    if compiled_law_of(controller) not in _PACKERS:
+        return False
+    controller.reset(batch)
+    return kernel_spec(controller, batch, n_samples) is not None
 
 
 #: Compiled loops this process has run (compiled, or loaded from the cache): no lock again.

@@ -323,3 +323,10 @@ def test_the_benchmark_command_takes_twist_labels_with_the_tuned_gains():
     assert untuned == {"lqr_twist": {"name": "lqr", "output": "twist"}}
     with pytest.raises(ConfigError, match="--controllers"):
         parse_controller_list("pid_twist")
+
+
+def test_a_bare_twist_law_is_refused_by_the_simulator_not_run_as_volts():
+    reference = make_reference("lemniscate", duration=1.0)
+    for kernel in ("auto", "numpy"):
+        with pytest.raises(ConfigError, match="controller.output"):
+            simulate(Vehicle(), KanayamaController(output="twist"), reference, kernel=kernel)

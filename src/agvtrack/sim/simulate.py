@@ -207,6 +207,14 @@ def simulate(
     """
     if kernel not in KERNELS:
         raise ConfigError("sim.kernel", kernel, f"one of {list(KERNELS)}")
+    if getattr(controller, "output", "voltage") == "twist":
+        # its step returns [v, ω], not volts: the plant needs a wheel-speed loop below it
+        raise ConfigError(
+            "controller.output",
+            "twist",
+            "a controller of motor voltages: wrap a twist law in "
+            "agvtrack.control.twist.TwistDrive (make_controller does for output = 'twist')",
+        )
     references = _as_references(reference)
     duration, n_steps = _run_length(reference, references, duration, dt)
     hold_steps = _hold_steps(controller.sample_time, dt)

@@ -46,6 +46,37 @@ def sos_state_space(op: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]
     return np.asarray(a, float), np.asarray(b, float), np.asarray(c, float), float(d)
 
 
+def single_lqr_tables(controller: Any, artefact: str) -> tuple[Any, np.ndarray]:
+    """The LQR's law and its one design's gain tables, forward and reversing, for an export.
+
+    Returns ``(law, table)`` with ``table`` of shape ``(2, n_v, n_w, 2, 5)``: direction 0 for
+    ``v_r >= 0``, 1 (read at ``|v_r|``) for ``v_r < 0``.
+
+    Raises
+    ------
+    ConfigError
+        For a model with armature inductance (7 error states) or per-member designs, naming
+        ``artefact`` (``"C"``, ``"ONNX"``).
+    """
+    law = controller_law(controller)
+    if law.n_errors != 5:
+        raise ConfigError(
+            "controller.vehicle_params",
+            "armature inductance (7 error states)",
+            f"a model without inductance (5 error states) for the {artefact} export",
+        )
+    if np.unique(law.member_index).size != 1:
+        raise ConfigError("controller", "per-member weights", "one design for the batch")
+    member = int(law.member_index[0])
+    table = np.stack(
+        (
+            np.asarray(law.gain_table, float)[member],
+            np.asarray(law.reverse_gain_table, float)[member],
+        )
+    )
+    return law, table
+
+
 def controller_law(controller: Any) -> Any:
     """``controller.law()``; a ConfigError for a controller whose law needs a reset first (the
     LQR builds its gain tables at ``reset``)."""

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import controller_law, scalar
+from agvtrack.export._adapters import controller_law, scalar, single_lqr_tables
 from agvtrack.export._tracker_c import model_constants
 
 __all__ = ["ONNX_LAWS", "law_graph"]
@@ -189,23 +189,8 @@ def _nn_tracker(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k
 
 
 def _lqr(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict):
-    law = controller_law(controller)
-    if law.n_errors != 5:
-        raise ConfigError(
-            "controller.vehicle_params",
-            "armature inductance (7 error states)",
-            "a model without inductance (5 error states) for the ONNX export",
-        )
-    if np.unique(law.member_index).size != 1:
-        raise ConfigError("controller", "per-member weights", "one design for the batch")
-    member = int(law.member_index[0])
     # (direction, n_v, n_w, 2, 5): direction 0 for v_r >= 0, 1 (read at |v_r|) for v_r < 0
-    table = np.stack(
-        (
-            np.asarray(law.gain_table, float)[member],
-            np.asarray(law.reverse_gain_table, float)[member],
-        )
-    )
+    law, table = single_lqr_tables(controller, "ONNX")
     n_v, n_w = table.shape[1:3]
     speeds, yaw_rates = np.asarray(law.speeds, float), np.asarray(law.yaw_rates, float)
     e1, e2, e3 = _frame_errors(g, m, r)

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import controller_law, scalar
+from agvtrack.export._adapters import controller_law, scalar, single_lqr_tables
 
 __all__ = ["PREVIEW_LAWS", "TRACKER_LAWS", "model_constants", "tracker_parts"]
 
@@ -155,23 +155,8 @@ def _feedforward(n: str) -> list[str]:
 
 
 def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str, list[str]]:
-    law = controller_law(controller)
-    if law.n_errors != 5:
-        raise ConfigError(
-            "controller.vehicle_params",
-            "armature inductance (7 error states)",
-            "a model without inductance (5 error states) for the C export",
-        )
-    if np.unique(law.member_index).size != 1:
-        raise ConfigError("controller", "per-member weights", "one design for the batch")
-    member = int(law.member_index[0])
     # (direction, n_v, n_w, 2, 5): direction 0 for v_r >= 0, 1 (read at |v_r|) for v_r < 0
-    table = np.stack(
-        (
-            np.asarray(law.gain_table, float)[member],
-            np.asarray(law.reverse_gain_table, float)[member],
-        )
-    )
+    law, table = single_lqr_tables(controller, "C")
     speeds = np.asarray(law.speeds, float)
     yaw_rates = np.asarray(law.yaw_rates, float)
     n_v, n_w = table.shape[1:3]

@@ -67,6 +67,18 @@ def _infer_batch_size(batch_size: int | None, *candidates: object) -> int:
     return 1
 
 
+def _check_voltage_output(controller: Controller) -> None:
+    """Refuse a twist law: its step returns ``[v, ω]``, not volts; the plant needs a wheel-speed
+    loop below it."""
+    if getattr(controller, "output", "voltage") == "twist":
+        raise ConfigError(
+            "controller.output",
+            "twist",
+            "a controller of motor voltages: wrap a twist law in "
+            "agvtrack.control.twist.TwistDrive (make_controller does for output = 'twist')",
+        )
+
+
 def _reference_at(ref: ReferenceSample, k: int) -> ReferenceSample:
     """The reference at sample ``k``: scalar fields, or (B,) fields for per-member references."""
     return ReferenceSample(
@@ -207,14 +219,7 @@ def simulate(
     """
     if kernel not in KERNELS:
         raise ConfigError("sim.kernel", kernel, f"one of {list(KERNELS)}")
-    if getattr(controller, "output", "voltage") == "twist":
-        # its step returns [v, ω], not volts: the plant needs a wheel-speed loop below it
-        raise ConfigError(
-            "controller.output",
-            "twist",
-            "a controller of motor voltages: wrap a twist law in "
-            "agvtrack.control.twist.TwistDrive (make_controller does for output = 'twist')",
-        )
+    _check_voltage_output(controller)
     references = _as_references(reference)
     duration, n_steps = _run_length(reference, references, duration, dt)
     hold_steps = _hold_steps(controller.sample_time, dt)

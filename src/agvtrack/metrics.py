@@ -313,10 +313,8 @@ def late_rmse(e: ArrayLike, t: ArrayLike, start: float = LATE_WINDOW_START) -> F
 
     Parameters
     ----------
-    e : array_like
-        Signal, shape ``(..., T)``.
-    t : array_like
-        Time [s], shape ``(T,)``.
+    e, t : array_like
+        Signal, shape ``(..., T)``, and its time [s], shape ``(T,)``.
     start : float, optional
         Start of the window [s] (default :data:`LATE_WINDOW_START`, 10 s).
 
@@ -479,13 +477,7 @@ def voltage_tv_per_second(voltages: ArrayLike, t: ArrayLike) -> FloatArray:
 
     The :func:`smoothness` of both motors divided by the run's length, so runs of different
     durations compare (a chattering controller scores hundreds of V/s, a smooth one a few).
-
-    Parameters
-    ----------
-    voltages : array_like
-        ``(..., T, 2)`` motor voltages [V], right first.
-    t : array_like
-        ``(T,)`` time [s].
+    ``voltages`` ``(..., T, 2)`` [V] and ``t`` ``(T,)`` [s] as for :func:`control_energy`.
     """
     u, tt = _motor_signal("voltages", voltages, t)
     return smoothness(u, tt) / (tt[-1] - tt[0])

@@ -19,8 +19,9 @@ Two driving options are common to the references and applied once, in
   heading is the path tangent + pi, ``v = -|p'|``; ``omega`` is unchanged and ``dv`` changes
   sign.
 * ``speed_changes=[(t_1, v_1), ...]`` (references with a constant ``speed``): a timed speed
-  schedule along the same path. From ``t_i`` the speed moves smoothly (half a cosine, over
-  ``speed_ramp`` seconds) from the previous speed to ``v_i``; it starts at ``speed``.
+  schedule along the same path, a list of ``[time [s], speed [m/s]]``. From ``t_i`` the speed
+  moves smoothly (half a cosine, over ``speed_ramp`` seconds, > 0, :data:`DEFAULT_SPEED_RAMP`
+  by default) from the previous speed to ``v_i``; it starts at ``speed``.
 
 Use :func:`make_reference` to build one by name, as a configuration file does.
 """
@@ -365,12 +366,8 @@ class Circle(Reference):
         Turn direction (paper: clockwise, ``omega < 0``).
     duration : float
         Run length [s], > 0.
-    reverse : bool
-        Drive the path backwards (reversing): heading + pi, negative speed.
-    speed_changes : list of [time [s], speed [m/s]], optional
-        Timed speed schedule along the path, starting at ``speed`` (see the module docstring).
-    speed_ramp : float
-        Time a scheduled speed change takes [s], > 0.
+    reverse, speed_changes, speed_ramp
+        The driving options of every reference (see the module docstring).
     """
 
     name = "circle"
@@ -426,12 +423,8 @@ class Line(Reference):
         Direction of travel [rad].
     duration : float
         Run length [s], > 0.
-    reverse : bool
-        Drive the path backwards (reversing): heading + pi, negative speed.
-    speed_changes : list of [time [s], speed [m/s]], optional
-        Timed speed schedule along the path, starting at ``speed`` (see the module docstring).
-    speed_ramp : float
-        Time a scheduled speed change takes [s], > 0.
+    reverse, speed_changes, speed_ramp
+        The driving options of every reference (see the module docstring).
     """
 
     name = "line"
@@ -612,13 +605,9 @@ class Sinusoid(_CurveReference):
         Wavelength along x [m], > 0.
     duration : float
         Run length [s], > 0.
-    reverse : bool
-        Drive the path backwards (reversing): heading + pi, negative speed.
-    speed_changes : list of [time [s], speed [m/s]], optional
-        Timed schedule of the speed along x, starting at ``speed`` (see the module
-        docstring).
-    speed_ramp : float
-        Time a scheduled speed change takes [s], > 0.
+    reverse, speed_changes, speed_ramp
+        The driving options of every reference (see the module docstring); here
+        ``speed_changes`` schedules the speed along x.
     """
 
     name = "sinusoid"
@@ -684,12 +673,8 @@ class RoundedSquare(Reference):
         Turn direction (counter-clockwise, left turns, by default).
     duration : float, optional
         Run length [s]; one lap by default (at ``speed``).
-    reverse : bool
-        Drive the path backwards (reversing): heading + pi, negative speed.
-    speed_changes : list of [time [s], speed [m/s]], optional
-        Timed speed schedule along the path, starting at ``speed`` (see the module docstring).
-    speed_ramp : float
-        Time a scheduled speed change takes [s], > 0.
+    reverse, speed_changes, speed_ramp
+        The driving options of every reference (see the module docstring).
     """
 
     name = "rounded_square"
@@ -871,13 +856,9 @@ class Waypoints(Reference):
         Closed (periodic) path.
     duration : float, optional
         Run length [s]; by default the time to traverse the path once (at ``speed``).
-    reverse : bool
-        Drive the path backwards (reversing): heading + pi, negative speed.
-    speed_changes : list of [time [s], speed [m/s]], optional
-        Timed speed schedule along the path, starting at ``speed`` (see the module
-        docstring); not with ``times``.
-    speed_ramp : float
-        Time a scheduled speed change takes [s], > 0.
+    reverse, speed_changes, speed_ramp
+        The driving options of every reference (see the module docstring); no
+        ``speed_changes`` with ``times``.
 
     Attributes
     ----------

@@ -28,17 +28,31 @@ def _fopid(params: VehicleParams, topology: str = "paper", **options: Any) -> Co
     return FOPIDController.default(topology, **options)
 
 
-def _kanayama(
-    params: VehicleParams,
-    wheel_bandwidth: float | None = None,
-    wheel_feedforward: bool | None = None,
-    **options: Any,
-) -> Controller:
-    from agvtrack.control.kanayama import KanayamaController
-    from agvtrack.control.twist import with_wheel_loop
+def _with_twist_option(
+    build: Callable[..., Controller],
+) -> Callable[..., Controller]:
+    """A factory for a controller with a twist mode: ``build(params, **options)``, inside the
+    wheel loop that ``output``, ``wheel_bandwidth`` and ``wheel_feedforward`` ask for (the
+    factory's own parameters, so :func:`make_controller` accepts them)."""
 
-    controller = KanayamaController(params, **options)
-    return with_wheel_loop(controller, wheel_bandwidth, wheel_feedforward)
+    def factory(
+        params: VehicleParams,
+        wheel_bandwidth: float | None = None,
+        wheel_feedforward: bool | None = None,
+        **options: Any,
+    ) -> Controller:
+        from agvtrack.control.twist import with_wheel_loop
+
+        return with_wheel_loop(build(params, **options), wheel_bandwidth, wheel_feedforward)
+
+    return factory
+
+
+@_with_twist_option
+def _kanayama(params: VehicleParams, **options: Any) -> Controller:
+    from agvtrack.control.kanayama import KanayamaController
+
+    return KanayamaController(params, **options)
 
 
 def _neural(params: VehicleParams, **options: Any) -> Controller:
@@ -47,30 +61,18 @@ def _neural(params: VehicleParams, **options: Any) -> Controller:
     return NeuralController.from_config(**options)
 
 
-def _lqr(
-    params: VehicleParams,
-    wheel_bandwidth: float | None = None,
-    wheel_feedforward: bool | None = None,
-    **options: Any,
-) -> Controller:
+@_with_twist_option
+def _lqr(params: VehicleParams, **options: Any) -> Controller:
     from agvtrack.control.lqr import LQRController
-    from agvtrack.control.twist import with_wheel_loop
 
-    controller = LQRController.default(params, **options)
-    return with_wheel_loop(controller, wheel_bandwidth, wheel_feedforward)
+    return LQRController.default(params, **options)
 
 
-def _pure_pursuit(
-    params: VehicleParams,
-    wheel_bandwidth: float | None = None,
-    wheel_feedforward: bool | None = None,
-    **options: Any,
-) -> Controller:
+@_with_twist_option
+def _pure_pursuit(params: VehicleParams, **options: Any) -> Controller:
     from agvtrack.control.pure_pursuit import PurePursuitController
-    from agvtrack.control.twist import with_wheel_loop
 
-    controller = PurePursuitController.default(params, **options)
-    return with_wheel_loop(controller, wheel_bandwidth, wheel_feedforward)
+    return PurePursuitController.default(params, **options)
 
 
 def _nmpc(params: VehicleParams, **options: Any) -> Controller:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 
 import numpy as np
@@ -340,6 +341,17 @@ def test_check_study_refuses_what_robustness_study_refuses_and_runs_the_same() -
     np.testing.assert_array_equal(
         staged.metrics["pid"]["position_rmse"], direct.metrics["pid"]["position_rmse"]
     )
+
+
+def test_check_study_takes_robustness_studys_parameters_with_the_same_defaults() -> None:
+    # the two signatures are written out twice (one public entry point, one checked half for
+    # the CLI): a default changed in one and not the other would make them disagree silently
+    study = inspect.signature(robustness_study).parameters
+    checked = inspect.signature(check_study).parameters
+    run_only = {"client", "progress", "cache_dir"}
+    assert list(checked) == [name for name in study if name not in run_only]
+    for name, parameter in checked.items():
+        assert (parameter.kind, parameter.default) == (study[name].kind, study[name].default), name
 
 
 def test_a_memory_refusal_comes_before_the_run_folder_is_entered(tmp_path, monkeypatch) -> None:

@@ -31,10 +31,14 @@ def _fopid(params: VehicleParams, topology: str = "paper", **options: Any) -> Co
 def _with_twist_option(
     build: Callable[..., Controller],
 ) -> Callable[..., Controller]:
-    """A factory for a controller with a twist mode: ``build(params, **options)``, inside the
-    wheel loop that ``output``, ``wheel_bandwidth`` and ``wheel_feedforward`` ask for (the
-    factory's own parameters, so :func:`make_controller` accepts them)."""
+    """A factory for a controller with a twist mode: ``build(params, **options)``, inside a
+    :class:`~agvtrack.control.twist.TwistDrive` when its ``output`` is ``"twist"``
+    (:func:`~agvtrack.control.twist.with_wheel_loop`). ``wheel_bandwidth`` and
+    ``wheel_feedforward`` are the factory's own parameters, so :func:`make_controller` accepts
+    them."""
 
+    # no functools.wraps: inspect.signature would then follow it to build's parameters, and
+    # make_controller reads this factory's signature for the options it accepts
     def factory(
         params: VehicleParams,
         wheel_bandwidth: float | None = None,

@@ -64,6 +64,7 @@ __all__ = [
     "check_fields",
     "check_memory",
     "check_value",
+    "csv_table_bytes",
     "finite",
     "format_bytes",
     "integer",
@@ -72,6 +73,7 @@ __all__ = [
     "number",
     "number_or_array",
     "one_of",
+    "parsed_text_bytes",
     "positive",
     "refuse_unknown",
 ]
@@ -523,7 +525,9 @@ def memory_limit() -> int:
     return int(MEMORY_FRACTION * physical)
 
 
-def check_memory(field: str, value: object, estimate: float, what: str) -> None:
+def check_memory(
+    field: str, value: object, estimate: float, what: str, *, smaller: str = "run"
+) -> None:
     """Refuse a run whose planned memory ``estimate`` [bytes] exceeds :func:`memory_limit`.
 
     Parameters
@@ -534,13 +538,16 @@ def check_memory(field: str, value: object, estimate: float, what: str) -> None:
         Bytes the run would allocate.
     what : str
         What would be allocated (``"the time series of 1 member × 1e14 steps"``).
+    smaller : str
+        What the user should make smaller (``"run"``, ``"file"``): the message says
+        ``expected a smaller run: ...``.
     """
     limit = memory_limit()
     if not estimate <= limit:
         raise ConfigError(
             field,
             value,
-            f"a smaller run: {what} needs about {format_bytes(estimate)}, above the memory "
+            f"a smaller {smaller}: {what} needs about {format_bytes(estimate)}, above the memory "
             f"limit {format_bytes(limit)} (set AGVTRACK_MEMORY_LIMIT to change it)",
         )
 
@@ -553,3 +560,37 @@ def simulation_bytes(steps: float, batch: float, n_states: int) -> float:
     """
     per_step = 8.0 * (batch * (n_states + 2) + 16)
     return 2.0 * per_step * (steps + 1.0)
+
+
+#: Most memory parsing a JSON or TOML text takes, per byte of the file [bytes/byte]: the file's
+#: bytes, the decoded text and the objects built (measured with ``tracemalloc`` on the worst
+#: cases found: JSON lists of empty objects ``[{},{},...]`` take 26 bytes per byte, TOML files
+#: of empty tables ``[a1]\n[a2]\n...`` 95 bytes per byte while ``tomllib`` parses them).
+PARSED_BYTES_PER_BYTE: dict[str, float] = {"json": 32.0, "toml": 128.0}
+#: Planned memory of one row and of one cell of a CSV table read whole [bytes]: a row is a list
+#: (and its slot in the list of rows), a cell a string object and its slot; the text of the
+#: cells is counted in the file's size.
+CSV_ROW_BYTES = 64.0
+CSV_CELL_BYTES = 80.0
+
+
+def parsed_text_bytes(size: float, kind: str) -> float:
+    """Planned memory of parsing a ``kind`` (``"json"``, ``"toml"``) file of ``size`` bytes
+    [bytes] (see :data:`PARSED_BYTES_PER_BYTE`)."""
+    return PARSED_BYTES_PER_BYTE[kind] * float(size)
+
+
+def csv_table_bytes(size: float, rows: float, cells: float, kept: float = 0.0) -> float:
+    """Planned memory of reading a CSV table whole [bytes].
+
+    Parameters
+    ----------
+    size : float
+        The file's size [bytes]; it is held three times (the bytes, the decoded text, the cells'
+        characters).
+    rows, cells : float
+        Lines and cells of the file (a bound: quoted separators count as cells).
+    kept : float
+        Numbers kept per row besides the text (as Python floats, 40 bytes each with their slot).
+    """
+    return 3.0 * size + CSV_ROW_BYTES * rows + CSV_CELL_BYTES * cells + 40.0 * rows * kept

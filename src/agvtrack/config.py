@@ -228,8 +228,9 @@ def vehicle_params_from_dict(values: dict[str, Any]) -> VehicleParams:
 def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
     """Read a TOML file into a dict: the one loader of every command's configuration.
 
-    The file is refused before it is read whole if it is not a regular file or larger than
-    ``agvtrack.io.MAX_FILE_BYTES["toml"]``, and after parsing if its tables and arrays nest
+    The file is refused before it is read whole if it is not a regular file, larger than
+    ``agvtrack.io.MAX_FILE_BYTES["toml"]`` or if parsing it would not fit in
+    :func:`agvtrack._validate.memory_limit`, and after parsing if its tables and arrays nest
     deeper than ``agvtrack.io.MAX_NESTING``.
 
     Raises
@@ -243,6 +244,7 @@ def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
         MAX_NESTING,
         check_path_length,
         nesting_depth,
+        plan_text_memory,
         read_limited,
     )
 
@@ -255,6 +257,7 @@ def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
         path,
         MAX_FILE_BYTES["toml"],
         lambda reason: ConfigError(field, str(path), reasons.get(reason, reason)),
+        planned=plan_text_memory(field, str(path), "toml"),
     )
     try:
         document = tomllib.loads(data.decode("utf-8"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import fcntl
 import io as _io
 import json
+import math
 import os
 import re
 import secrets
@@ -12,7 +13,7 @@ import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, BinaryIO, NoReturn
 
 import numpy as np
 
@@ -91,13 +92,25 @@ def write_json(path: str | os.PathLike[str], payload: dict[str, Any], *, kind: s
     return atomic_write_text(path, text + "\n")
 
 
-def read_json(path: str | os.PathLike[str], *, kind: str) -> dict[str, Any]:
+def read_json(path: str | os.PathLike[str], *, kind: str, field: str = "file") -> dict[str, Any]:
     """Read a file written by :func:`write_json` and check its kind and schema version.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    kind : str
+        The kind it must hold.
+    field : str
+        Named (with the path) by the error if parsing the file would not fit in memory.
 
     Raises
     ------
     ModelFileError
         If the file is missing, is not JSON, or has another kind or schema version.
+    ConfigError
+        If parsing it would take more than :func:`agvtrack._validate.memory_limit` (checked
+        before it is read, see :func:`plan_text_memory`).
     """
     path = Path(path)
 
@@ -106,7 +119,8 @@ def read_json(path: str | os.PathLike[str], *, kind: str) -> dict[str, Any]:
             return ModelFileError(f"{path}: no such file")
         return ModelFileError(f"{path}: expected {reason}")
 
-    data = read_limited(path, MAX_FILE_BYTES["json"], refuse)
+    planned = plan_text_memory(field, str(path), "json")
+    data = read_limited(path, MAX_FILE_BYTES["json"], refuse, planned=planned)
     try:
         document = json.loads(data.decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -139,8 +153,29 @@ def write_npz(path: str | os.PathLike[str], arrays: dict[str, np.ndarray], *, ki
     return atomic_write_bytes(path, buffer.getvalue())
 
 
-def read_npz(path: str | os.PathLike[str], *, kind: str) -> dict[str, np.ndarray]:
-    """Read an NPZ file written by :func:`write_npz` (object arrays refused: no pickle)."""
+def read_npz(
+    path: str | os.PathLike[str], *, kind: str, field: str = "file"
+) -> dict[str, np.ndarray]:
+    """Read an NPZ file written by :func:`write_npz` (object arrays refused: no pickle).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    kind : str
+        The kind it must hold.
+    field : str
+        Named (with the path) by the error if its arrays would not fit in memory.
+
+    Raises
+    ------
+    ModelFileError
+        If the file is missing, not a regular file, larger than ``MAX_FILE_BYTES["npz"]``, not
+        a valid NPZ file, or has another kind or schema version.
+    ConfigError
+        If its arrays would take more than :func:`agvtrack._validate.memory_limit` once loaded
+        (:func:`check_npz_memory`, before any is decompressed).
+    """
     path = Path(path)
     try:
         info = path.stat()
@@ -154,6 +189,7 @@ def read_npz(path: str | os.PathLike[str], *, kind: str) -> dict[str, np.ndarray
         raise ModelFileError(
             f"{path}: expected an NPZ file of at most {format_size(MAX_FILE_BYTES['npz'])}"
         )
+    check_npz_memory(field, path)
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
@@ -222,7 +258,11 @@ MAX_NESTING = 32
 
 
 def read_limited(
-    path: str | os.PathLike[str], limit: int, error: Callable[[str], Exception]
+    path: str | os.PathLike[str],
+    limit: int,
+    error: Callable[[str], Exception],
+    *,
+    planned: Callable[[int, BinaryIO], None] | None = None,
 ) -> bytes:
     """The content of the regular file ``path``, refused if it holds more than ``limit`` bytes.
 
@@ -239,11 +279,17 @@ def read_limited(
         ``error(reason)`` builds the exception raised (the caller names its field); reasons
         are ``"an existing file"``, ``"a file (this is a folder)"``, ``"a regular file ..."``,
         ``"a file of at most N ..."`` and ``"a readable file (...)"``.
+    planned : callable, optional
+        ``planned(size, handle)`` checks the memory that reading and parsing the file would take
+        before it is read whole (and raises if it is too much): :func:`plan_text_memory`,
+        :func:`plan_table_memory`. ``handle`` is the open file at its start; it may read it
+        in blocks (it is put back at the start after).
 
     Raises
     ------
     Exception
-        What ``error`` returns, for a missing, special, unreadable or too large file.
+        What ``error`` returns, for a missing, special, unreadable or too large file, and
+        what ``planned`` raises.
     """
     path = Path(path)
     try:
@@ -266,12 +312,133 @@ def read_limited(
             size = format_size(info.st_size)
             raise error(f"a file of at most {format_size(limit)} (this one holds {size})")
         try:
+            if planned is not None:
+                planned(info.st_size, handle)
+                handle.seek(0)
             data = handle.read(limit + 1)
         except OSError as exc:
             raise error(f"a readable file ({exc.strerror or exc})") from None
     if len(data) > limit:  # it grew while we read it
         raise error(f"a file of at most {format_size(limit)}")
     return data
+
+
+def count_csv_cells(handle: BinaryIO, block: int = 1 << 20) -> tuple[int, int]:
+    """Lines and cells of a CSV file, counted in blocks of ``block`` bytes from where ``handle``
+    stands, without holding the file.
+
+    Both are bounds of what a CSV reader makes of the file: a line ends at ``\\n`` or ``\\r``
+    (so a ``\\r\\n`` ending counts twice), and every comma separates cells (quoted ones too).
+
+    Returns
+    -------
+    rows, cells : int
+        Lines (a last one without an ending included) and cells (commas plus lines).
+    """
+    rows = separators = 0
+    last = b""
+    while chunk := handle.read(block):
+        rows += chunk.count(b"\n") + chunk.count(b"\r")
+        separators += chunk.count(b",")
+        last = chunk[-1:]
+    if last not in (b"", b"\n", b"\r"):
+        rows += 1
+    return rows, separators + rows
+
+
+def plan_text_memory(field: str, value: object, kind: str) -> Callable[[int, BinaryIO], None]:
+    """A ``planned`` check for :func:`read_limited`: refuse a ``kind`` (``"json"``, ``"toml"``)
+    file whose parsing would take more than :func:`agvtrack._validate.memory_limit`.
+
+    The estimate is :func:`agvtrack._validate.parsed_text_bytes` of the file's size; the
+    :class:`~agvtrack.errors.ConfigError` names ``field`` and ``value``.
+    """
+    from agvtrack._validate import check_memory, parsed_text_bytes
+
+    def check(size: int, handle: BinaryIO) -> None:
+        check_memory(
+            field,
+            value,
+            parsed_text_bytes(size, kind),
+            f"parsing its {format_size(size)} of {kind.upper()}",
+            smaller="file",
+        )
+
+    return check
+
+
+def plan_table_memory(field: str, value: object, kept: int = 0) -> Callable[[int, BinaryIO], None]:
+    """A ``planned`` check for :func:`read_limited`: refuse a CSV file whose rows and cells
+    would take more than :func:`agvtrack._validate.memory_limit` once read whole.
+
+    The lines and cells are counted first (:func:`count_csv_cells`), then the estimate is
+    :func:`agvtrack._validate.csv_table_bytes` (``kept`` numbers per row kept as floats).
+    """
+    from agvtrack._validate import check_memory, csv_table_bytes
+
+    def check(size: int, handle: BinaryIO) -> None:
+        rows, cells = count_csv_cells(handle)
+        check_memory(
+            field,
+            value,
+            csv_table_bytes(size, rows, cells, kept),
+            f"reading its {rows} lines and {cells} cells ({format_size(size)})",
+            smaller="file",
+        )
+
+    return check
+
+
+def npz_array_bytes(path: str | os.PathLike[str]) -> int:
+    """Memory the arrays of the NPZ file ``path`` take once loaded [bytes], read from its zip
+    directory and each array's header without decompressing the data.
+
+    Each member counts for the larger of its uncompressed size and what its ``.npy`` header
+    declares (NumPy allocates the declared shape before reading). A file that is not a valid
+    NPZ counts 0: :func:`numpy.load` then says what is wrong with it.
+    """
+    import zipfile
+
+    total = 0
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                declared = 0
+                if info.filename.endswith(".npy"):
+                    with archive.open(info) as member:
+                        version = np.lib.format.read_magic(member)
+                        read_header = (
+                            np.lib.format.read_array_header_1_0
+                            if version == (1, 0)
+                            else np.lib.format.read_array_header_2_0
+                        )
+                        shape, _, dtype = read_header(member)
+                    declared = math.prod(shape) * dtype.itemsize
+                total += max(info.file_size, declared)
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, TypeError):
+        return 0
+    return total
+
+
+def check_npz_memory(field: str, path: str | os.PathLike[str]) -> int:
+    """Refuse the NPZ file ``path`` if its arrays would take more than
+    :func:`agvtrack._validate.memory_limit` once loaded (:func:`npz_array_bytes`).
+
+    Returns
+    -------
+    int
+        The planned memory [bytes].
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field`` and the path.
+    """
+    from agvtrack._validate import check_memory
+
+    planned = npz_array_bytes(path)
+    check_memory(field, os.fspath(path), planned, "loading its arrays", smaller="file")
+    return planned
 
 
 def format_size(size: int) -> str:

@@ -1079,7 +1079,12 @@ class Waypoints(Reference):
             points, non-finite or non-numeric entries, duplicate consecutive points, times not
             increasing.
         """
-        from agvtrack.io import MAX_FILE_BYTES, check_path_length, read_limited
+        from agvtrack.io import (
+            MAX_FILE_BYTES,
+            check_path_length,
+            plan_table_memory,
+            read_limited,
+        )
 
         name = os.fspath(path)
         where = f"waypoints file {name!r}"
@@ -1092,6 +1097,7 @@ class Waypoints(Reference):
                 "no such file" if reason == "an existing file" else name,
                 "a readable CSV file" + ("" if reason == "an existing file" else f", {reason}"),
             ),
+            planned=plan_table_memory(where, name, kept=3),
         )
         try:
             text = data_bytes.decode("utf-8")

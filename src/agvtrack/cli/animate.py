@@ -19,11 +19,18 @@ MIN_DPI, MAX_DPI = 10, 1000
 MAX_FPS = 1000.0
 
 
-def _check_run_files(run_dir: Path) -> None:
+def _check_run_files(run_dir: Path) -> float:
     """Refuse a run whose files are too large to read, or are not regular files, before any
-    is read (the animation reads them whole)."""
+    is read (the animation reads them whole); return the memory reading them takes [bytes]."""
+    from agvtrack._validate import csv_table_bytes
     from agvtrack.errors import ConfigError
-    from agvtrack.io import MAX_FILE_BYTES, check_path_length, format_size
+    from agvtrack.io import (
+        MAX_FILE_BYTES,
+        check_path_length,
+        count_csv_cells,
+        format_size,
+        npz_array_bytes,
+    )
 
     check_path_length("RUN_DIR", run_dir)
     if run_dir.is_dir():
@@ -34,6 +41,7 @@ def _check_run_files(run_dir: Path) -> None:
         ]
     else:
         candidates = [run_dir]
+    planned = 0.0
     for path in candidates:
         if not (path.exists() or path.is_symlink()):
             continue
@@ -55,6 +63,12 @@ def _check_run_files(run_dir: Path) -> None:
                 f"a file of at most {format_size(limit)} (this one holds "
                 f"{format_size(info.st_size)})",
             )
+        if path.suffix == ".csv":
+            with open(path, "rb") as handle:
+                planned += csv_table_bytes(info.st_size, *count_csv_cells(handle))
+        else:
+            planned += npz_array_bytes(path)
+    return planned
 
 
 @app.command("animate")
@@ -90,8 +104,14 @@ def animate_command(
     if not check.positive("--fps", fps, "1/s") <= MAX_FPS:
         raise ConfigError("--fps", fps, f"a number in (0, {MAX_FPS:g}] [1/s]")
     check_path_length("--out", out)
-    for run_dir in run_dirs:
-        _check_run_files(run_dir)
+    planned = sum(_check_run_files(run_dir) for run_dir in run_dirs)
+    check.check_memory(
+        "RUN_DIR",
+        ", ".join(map(str, run_dirs)),
+        planned,
+        "loading the runs' time series",
+        smaller="file",
+    )
     from agvtrack.report.animation import load_runs, write_animation
 
     select = [name.strip() for name in controllers.split(",")] if controllers else None

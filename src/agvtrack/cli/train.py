@@ -102,14 +102,16 @@ def read_columns(
     """
     import numpy as np
 
-    from agvtrack.io import MAX_FILE_BYTES, check_path_length, read_limited
+    from agvtrack.io import MAX_FILE_BYTES, check_path_length, plan_table_memory, read_limited
 
     path = check_path_length("--data", path)
 
     def refuse(reason: str) -> ConfigError:
         return ConfigError("--data", str(path), reason.replace("file", "CSV file", 1))
 
-    content = read_limited(path, MAX_FILE_BYTES["csv"], refuse)
+    content = read_limited(
+        path, MAX_FILE_BYTES["csv"], refuse, planned=plan_table_memory("--data", str(path))
+    )
     try:
         text = content.decode("utf-8-sig")
         # skipinitialspace: `a, "b c"` is the quoted field `b c`, not ` "b c"`

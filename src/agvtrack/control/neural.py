@@ -343,7 +343,7 @@ def _load_net(value: MLP | str | Path, field: str) -> MLP:
     if isinstance(value, MLP):
         return value
     if isinstance(value, str | Path):
-        return MLP.load(value)
+        return MLP.load(value, field=field)
     raise ConfigError(field, value, "a path to a network JSON file (MLP.save) or an MLP")
 
 

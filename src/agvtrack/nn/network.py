@@ -646,17 +646,21 @@ class MLP:
         write_json(path, self.to_dict(include_record), kind="mlp")
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> MLP:
+    def load(cls, path: str | os.PathLike[str], *, field: str = "file") -> MLP:
         """Read a network written by :meth:`save`.
+
+        ``field`` names the input in the error if parsing the file would not fit in memory.
 
         Raises
         ------
         ModelFileError
             Missing/invalid file, wrong kind or schema version, weight count not matching the
             layer sizes, unknown transfer function, inconsistent processing settings.
+        ConfigError
+            A file whose parsing would exceed :func:`agvtrack._validate.memory_limit`.
         """
         try:
-            document = read_json(path, kind="mlp")
+            document = read_json(path, kind="mlp", field=field)
         except IsADirectoryError:
             raise ModelFileError(f"{path}: is a folder; expected a network JSON file") from None
         except OSError as exc:

@@ -76,6 +76,7 @@ __all__ = [
     "parsed_text_bytes",
     "positive",
     "refuse_unknown",
+    "release_free_memory",
 ]
 
 #: Rule name -> text of what is allowed (the tables of field -> (rule, unit) use these names).
@@ -550,6 +551,32 @@ def check_memory(
             f"a smaller {smaller}: {what} needs about {format_bytes(estimate)}, above the memory "
             f"limit {format_bytes(limit)} (set AGVTRACK_MEMORY_LIMIT to change it)",
         )
+
+
+def release_free_memory() -> None:
+    """Give the memory this process has freed back to the system (glibc's ``malloc_trim``).
+
+    Arrays of many small blocks (a stage's per-step records, a training's temporaries) leave
+    free pages inside the heap that ``free`` keeps for later allocations, so the resident
+    size stays at the stage's peak; ``malloc_trim(0)`` returns every whole free page of every
+    arena. Called between the stages of long runs (``agvtrack reproduce``); it frees nothing
+    in use and changes no result. A no-op where the C library has no ``malloc_trim``.
+    """
+    import ctypes
+    import ctypes.util
+
+    global _MALLOC_TRIM
+    if _MALLOC_TRIM is None:
+        name = ctypes.util.find_library("c")
+        try:
+            _MALLOC_TRIM = getattr(ctypes.CDLL(name), "malloc_trim", False) if name else False
+        except OSError:
+            _MALLOC_TRIM = False
+    if _MALLOC_TRIM:
+        _MALLOC_TRIM(0)
+
+
+_MALLOC_TRIM: Any = None
 
 
 def simulation_bytes(steps: float, batch: float, n_states: int) -> float:

@@ -231,3 +231,34 @@ def test_the_table_estimate_bounds_what_reading_rows_takes(text: str) -> None:
     data = text.encode()
     rows, cells = count_csv_cells(io.BytesIO(data))
     assert len(data) + _traced_peak(parse, data) <= csv_table_bytes(len(data), rows, cells)
+
+
+# ------------------------------------------------------------------- freed memory given back
+def _resident_mib() -> float:
+    with open("/proc/self/statm") as handle:
+        return int(handle.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc (Linux)")
+def test_freed_small_blocks_are_given_back_to_the_system() -> None:
+    import agvtrack._validate as validate
+
+    validate.release_free_memory()
+    before = _resident_mib()
+    blocks = [np.ones(100) for _ in range(200_000)]  # 200k small arrays: about 200 MiB
+    keep = blocks[-1].copy()  # one block allocated after them keeps the heap's top in use
+    del blocks
+    validate.release_free_memory()
+    assert _resident_mib() - before < 50.0
+    assert keep.sum() == 100.0
+
+
+def test_without_malloc_trim_freeing_memory_is_a_no_op(monkeypatch: pytest.MonkeyPatch) -> None:
+    import ctypes.util
+
+    import agvtrack._validate as validate
+
+    monkeypatch.setattr(validate, "_MALLOC_TRIM", None)
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    assert validate.release_free_memory() is None
+    assert validate._MALLOC_TRIM is False

@@ -26,6 +26,7 @@ closed-loop LM); the results are the same bits as in one process (see :func:`run
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import time as _time
 from collections.abc import Callable
@@ -35,6 +36,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from agvtrack import workers
+from agvtrack._validate import release_free_memory
 from agvtrack.config import (  # noqa: F401 - the reproduce schema, importable from here too
     QUICK_PRESET,
     ClosedLoopSettings,
@@ -123,14 +125,18 @@ def train_network(
     seed: int,
     epochs: int | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
+    stride: int | None = None,
 ) -> TrainedNetwork:
     """Train one of the paper's networks on the teacher data of ``loop`` by LM.
 
     ``epochs`` overrides ``config.training.epochs`` (for the under-trained online start);
-    ``progress`` is called with every epoch's record row (see :func:`agvtrack.nn.train`).
+    ``progress`` is called with every epoch's record row (see :func:`agvtrack.nn.train`);
+    ``stride`` overrides ``config.data.stride`` (1 for data already subsampled by
+    :func:`training_samples`).
     """
     name, sizes, transfer = NETWORKS[loop]
-    x, y, indices = data.split_indices(loop, config.data.stride, config.data.val_ratio, config.seed)
+    every = config.data.stride if stride is None else stride
+    x, y, indices = data.split_indices(loop, every, config.data.val_ratio, config.seed)
     net = MLP(sizes, transfer, seed=seed)
     net.configure(x, y)
     span = getattr(config.training, f"{name}_output_range")
@@ -169,6 +175,23 @@ def train_network(
         s: int(len(i)) for s, i in zip(("train", "val", "test"), indices, strict=True)
     }
     return TrainedNetwork(loop, name, trained, record, x, y, stats)
+
+
+def training_samples(data: TeacherData, stride: int) -> TeacherData:
+    """The part of ``data`` the networks are trained on: every ``stride``-th sample of the
+    features, targets and times, as compact copies, and no loop errors.
+
+    :func:`train_network` with ``stride=1`` on it trains on the same numbers as with ``stride``
+    on ``data`` (the same bits), from ``1/stride`` of the memory: this is what is sent to the
+    worker process that trains the under-trained networks (see :func:`run_experiment`).
+    """
+    return dataclasses.replace(
+        data,
+        features={k: np.ascontiguousarray(v[:, ::stride]) for k, v in data.features.items()},
+        targets={k: np.ascontiguousarray(v[:, ::stride]) for k, v in data.targets.items()},
+        errors={},
+        t=np.ascontiguousarray(data.t[::stride]),
+    )
 
 
 def _correlation(targets: np.ndarray, outputs: np.ndarray) -> float:
@@ -377,14 +400,20 @@ def train_networks(
 
 
 def undertrained_online(
-    setup: ExperimentSetup, data: TeacherData, progress: bool = False
+    setup: ExperimentSetup, data: TeacherData, progress: bool = False, stride: int | None = None
 ) -> UndertrainedOutcome:
-    """The online LM from networks trained for ``config.online.undertrained_epochs`` only."""
+    """The online LM from networks trained for ``config.online.undertrained_epochs`` only
+    (``stride`` as for :func:`train_network`)."""
     config = setup.config
     start = _time.perf_counter()
     nets = {
         loop: train_network(
-            data, loop, config, seed=config.seed * 2 + i, epochs=config.online.undertrained_epochs
+            data,
+            loop,
+            config,
+            seed=config.seed * 2 + i,
+            epochs=config.online.undertrained_epochs,
+            stride=stride,
         ).net
         for i, loop in enumerate(("heading", "speed"))
     }
@@ -432,6 +461,7 @@ def closed_loop_lm(
     start = _time.perf_counter()
 
     def report(it: Any) -> None:
+        release_free_memory()  # the iteration's simulations' temporaries
         log(f"closed-loop LM iteration {it.nit}: cost {it.cost:.6g}")
 
     outcome = optimize_closed_loop(
@@ -566,12 +596,17 @@ def run_experiment(
         )
         begin = _time.perf_counter()
         data = teacher_data(setup, progress)
+        release_free_memory()  # the run's per-step records, stacked into data
         timings["teacher_data"] = _time.perf_counter() - begin
         log(f"teacher data: {data.info['members']} members × {config.data.duration:g} s")
         if extras_on:
             what = "the under-trained networks' training and run"
-            under_job = start(undertrained_online, setup, data, bars, what=what)
+            # only the samples it trains on: the whole data would be pickled and held twice
+            # in this process while the worker starts (1/stride of it is, same bits)
+            samples = training_samples(data, config.data.stride)
+            under_job = start(undertrained_online, setup, samples, bars, 1, what=what)
         trained = train_networks(data, config, progress=progress, log=log)
+        release_free_memory()  # the LM's Jacobians and temporaries
         networks = trained.networks
         timings |= trained.timings
         if after_training is not None:

@@ -59,6 +59,13 @@ def _network(folder: Path) -> tuple[list[str], Path, float, str]:
     return args, path, estimate, "controller.orientation"
 
 
+def _exported_network(folder: Path) -> tuple[list[str], Path, float, str]:
+    path = folder / "n.json"
+    MLP((3, 7, 1), ("tansig", "purelin"), seed=0).save(path)
+    estimate = parsed_text_bytes(path.stat().st_size, "json")
+    return ["export", str(path), "--format", "onnx"], path, estimate, "NETWORK"
+
+
 def _training_data(folder: Path) -> tuple[list[str], Path, float, str]:
     path = folder / "d.csv"
     path.write_text("a,b\n" + "".join(f"{i},{i % 3}\n" for i in range(400)))
@@ -88,6 +95,7 @@ TARGETS: dict[str, Callable[[Path], tuple[list[str], Path, float, str]]] = {
     "simulate --config": _config,
     "simulate --orientation": _network,
     "train --data": _training_data,
+    "export NETWORK": _exported_network,
     "animate RUN_DIR (timeseries.csv)": _run_folder,
     "animate RUN_DIR (NPZ)": _result_file,
 }
@@ -116,7 +124,7 @@ def test_a_file_above_the_memory_limit_is_one_line_and_leaves_no_folder(
 ) -> None:
     folder = tmp_path_factory.mktemp("f")
     args, path, estimate, field = TARGETS[target](folder)
-    out = folder / ("out.gif" if args[0] == "animate" else "out")
+    out = folder / {"animate": "out.gif", "export": "out.onnx"}.get(args[0], "out")
     line = _refused_in_one_line(args, out, max(estimate - below, 1))
     assert line.startswith(f"error: {field}"), line
     assert str(path) in line

@@ -54,7 +54,7 @@ def _load(source: Path) -> tuple[Any, str]:
         from agvtrack.io import read_json
         from agvtrack.vehicle import VehicleParams
 
-        record = read_json(source, kind="tuned_gains")
+        record = read_json(source, kind="tuned_gains", field="NETWORK")
         try:
             table: dict[str, Any] = {
                 "name": record["controller_kind"],
@@ -87,7 +87,7 @@ def _load(source: Path) -> tuple[Any, str]:
         return controller, f"controller nn_preview {'-'.join(map(str, controller.net.sizes))}"
     from agvtrack.nn import MLP
 
-    net = MLP.load(source)
+    net = MLP.load(source, field="NETWORK")
     return net, f"network {'-'.join(map(str, net.layer_sizes))} {'/'.join(net.transfer)}"
 
 

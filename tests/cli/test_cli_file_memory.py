@@ -7,8 +7,8 @@ and before the output folder exists; 10⁷-row files are refused at once.
 
 from __future__ import annotations
 
+import csv
 import io
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -140,7 +140,9 @@ def _write_rows(path: Path, header: str, rows: int) -> None:
 
 
 @pytest.mark.parametrize("kind", ["waypoints", "animate", "orientation"])
-def test_ten_million_rows_are_refused_at_once(tmp_path: Path, kind: str) -> None:
+def test_ten_million_rows_are_refused_at_once(
+    tmp_path: Path, kind: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     rows = 10**7
     if kind == "waypoints":
         path = tmp_path / "w.csv"
@@ -156,7 +158,11 @@ def test_ten_million_rows_are_refused_at_once(tmp_path: Path, kind: str) -> None
         args = ["simulate", "--controller", "nn", "--orientation", str(path)]
         args += ["--velocity", str(path)]
         out = tmp_path / "out"
-    start = time.perf_counter()
+
+    def parsed(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the file was parsed before it was refused")
+
+    # a parse of the table now ends in exit 1, which _refused_in_one_line does not accept
+    monkeypatch.setattr(csv, "reader", parsed)
     line = _refused_in_one_line(args, out, 256 * 2**20)
-    assert time.perf_counter() - start < 10.0, "refused before the file was parsed"
     assert "MiB" in line, line

@@ -15,6 +15,7 @@ from agvtrack.experiments.benchmark import (
     POSITION_SELECTED,
     BenchmarkResult,
     leaderboard,
+    leaderboard_markdown,
     pareto_front,
     pooled_objectives,
 )
@@ -243,12 +244,36 @@ def test_report_says_its_targets_in_words_and_marks_each_columns_best(report):
         assert len(bold_rows) == 1
 
 
+def test_the_markdown_leaderboard_says_its_targets_in_the_words_of_the_report(report):
+    board, folder = report
+    text = leaderboard_markdown(board)
+    for key in board["targets"]:
+        assert key not in text, key  # no raw identifier such as never_diverges: MISSED
+    assert "MISSED" not in re.sub(r"\| MISSED \|$", "", text, flags=re.MULTILINE)
+    parser = _Tables()
+    parser.feed((folder / "report.html").read_text())
+    html_rows = {
+        t["caption"]: t["rows"][1:]
+        for t in parser.tables
+        if t["caption"].startswith(("Headline targets", "Targets of"))
+    }
+    assert len(html_rows) == 2
+    lines = text.splitlines()
+    for rows in html_rows.values():
+        for row in rows:  # the same sentence, measured value, threshold and status
+            assert "| " + " | ".join(row) + " |" in lines, row
+    assert not [c for c in text.split("## Headline")[1].split("|") if re.search(r"\d[eE]-", c)]
+    assert "--quick" not in text
+
+
 def test_a_quick_run_says_it_is_not_held_to_the_targets(tmp_path):
     result = _synthetic_result()
     result.info["quick"] = True
     write_benchmark_report(tmp_path, result, leaderboard(result))
     html = (tmp_path / "report.html").read_text()
     assert html.count("a --quick run") == 2 and "not held to the targets" in html
+    text = leaderboard_markdown(leaderboard(result))
+    assert text.count("a --quick run") == 2 and "not held to the targets" in text
 
 
 def test_path_panels_have_axes_with_units():

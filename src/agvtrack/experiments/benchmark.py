@@ -37,6 +37,7 @@ scenario and pooled, and holds the targets of the learned tracker (:func:`tracke
 
 from __future__ import annotations
 
+import math
 import time as _time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -70,6 +71,7 @@ __all__ = [
     "PAIRED_METRICS",
     "PARETO_OBJECTIVES",
     "POOLED_STATISTICS",
+    "QUICK_NOTE",
     "RUNAWAY_DISTANCE",
     "BenchmarkResult",
     "BenchmarkTask",
@@ -83,6 +85,8 @@ __all__ = [
     "is_reverse_scenario",
     "run_benchmark",
     "run_task",
+    "format_value",
+    "target_sentence",
     "target_status",
     "tracker_targets",
     "TRACKER_TARGETS",
@@ -973,6 +977,7 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
         f"that exceeded the state bound or {info['runaway_distance']:g} m position error."
     )
     lines.append("")
+    lines += _quick_note(board)
     for name, entry in board["scenarios"].items():
         sc = entry["scenario"]
         lines.append(
@@ -1023,15 +1028,95 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
         lines.append("")
     lines += _metric_comparisons_markdown(board)
     if board["targets"]:
-        lines.append("## Targets")
-        lines.append("")
+        head = board["headline"]
+        lines += [f"## Headline targets of {head}", "", *_quick_note(board)]
+        lines += ["| target | measured | status |", "|---|---|---|"]
         for key, value in board["targets"].items():
-            details = {k: v for k, v in value.items() if k != "holds"}
-            status = "holds" if value["holds"] else "MISSED"
-            lines.append(f"- **{key}**: {status} — {_describe(details)}")
+            sentence, measured = target_sentence(key, value, head)
+            lines.append(f"| {sentence} | {measured} | {target_status(value['holds'])} |")
         lines.append("")
     lines += _tracker_targets_markdown(board)
     return "\n".join(lines)
+
+
+#: What a ``--quick`` run's leaderboard and report say of its targets.
+QUICK_NOTE = (
+    "NOTE: a --quick run (shorter runs, a quick-trained nn): a check that the benchmark "
+    "runs, not held to the targets; only the full benchmark measures them."
+)
+
+
+def _quick_note(board: Mapping[str, Any]) -> list[str]:
+    return [QUICK_NOTE, ""] if board["info"].get("quick") else []
+
+
+def format_value(value: float | None) -> str:
+    """A number for a table: three significant digits, no exponent, no negative zero.
+
+    Values of magnitude 1000 and above are shown whole; values below 0.0005 (below the last
+    digit a table shows) as ``0``; ``None`` as an en dash.
+
+    Examples
+    --------
+    >>> [format_value(v) for v in (0.02482, 12.345, 19530.2, -0.0, -1e-12, 1.033e-12, None)]
+    ['0.0248', '12.3', '19530', '0', '0', '0', '–']
+    """
+    if value is None:
+        return "–"
+    value = float(value)
+    if not math.isfinite(value):
+        return "∞" if value > 0 else ("−∞" if value < 0 else "–")
+    if abs(value) < 5e-4:
+        return "0"
+    if abs(value) >= 1e3:
+        return f"{value:.0f}"
+    return f"{value:.3g}"
+
+
+def target_sentence(key: str, value: Mapping[str, Any], headline: str) -> tuple[str, str]:
+    """One of :func:`targets` in words: the target as a sentence and what it measured.
+
+    Parameters
+    ----------
+    key : str
+        The target's key in :func:`targets` (``"never_diverges"``, ...).
+    value : mapping
+        Its entry: the measured values and ``holds``.
+    headline : str
+        The controller the targets are about.
+
+    Returns
+    -------
+    sentence, measured : str
+        E.g. ``("nn_preview never diverges", "0 diverged runs")``; ratios are dimensionless.
+    """
+    if key == "never_diverges":
+        return f"{headline} never diverges", f"{value['diverged_runs']} diverged runs"
+    if key == "beats_fopid_every_scenario":
+        worst = max(value["mean_position_rmse_ratio"].values())
+        return (
+            f"{headline} has a lower mean position RMSE than fopid in every scenario",
+            f"largest ratio to fopid {format_value(worst)}",
+        )
+    if key == "voltage_tv_at_most_2x_fopid":
+        return (
+            f"{headline}'s mean voltage variation is at most twice fopid's",
+            f"ratio {format_value(value['ratio'])}",
+        )
+    if key == "median_position_rmse_at_most_best_classical":
+        best = min(value["classical_medians"], key=value["classical_medians"].__getitem__)
+        return (
+            f"{headline}'s median position RMSE is at most the best classical baseline's",
+            f"ratio to {best}'s {format_value(value['ratio_to_best'])}",
+        )
+    if key == "within_1.5x_of_nmpc_at_1_100_compute":
+        return (
+            f"{headline}'s median position RMSE is within 1.5 times NMPC's, at 1/100 of its "
+            "compute per step",
+            f"RMSE ratio {format_value(value['median_ratio'])}, compute ratio "
+            f"{format_value(value['compute_ratio'])}",
+        )
+    return key.replace("_", " "), ""
 
 
 def target_status(holds: bool | None) -> str:
@@ -1090,26 +1175,13 @@ def _tracker_targets_markdown(board: Mapping[str, Any]) -> list[str]:
         "| target | measured | threshold | status |",
         "|---|---|---|---|",
     ]
+    sense = {"<=": "≤", ">=": "≥"}
     for row in rows:
-        measured = row["measured"]
-        value = "–" if measured is None else _fmt(float(measured))
-        threshold = f"{row['sense']} {row['threshold']:g}"
-        lines.append(f"| {row['target']} | {value} | {threshold} | {target_status(row['holds'])} |")
+        threshold = f"{sense[row['sense']]} {format_value(row['threshold'])}"
+        cells = [row["target"], format_value(row["measured"]), threshold]
+        lines.append("| " + " | ".join([*cells, target_status(row["holds"])]) + " |")
     lines.append("")
     return lines
-
-
-def _describe(details: Mapping[str, Any]) -> str:
-    parts = []
-    for key, value in details.items():
-        if isinstance(value, dict):
-            inner = ", ".join(f"{k} {_fmt(v)}" for k, v in value.items())
-            parts.append(f"{key}: {inner}")
-        elif isinstance(value, float):
-            parts.append(f"{key} {_fmt(value)}")
-        else:
-            parts.append(f"{key} {value}")
-    return "; ".join(parts)
 
 
 def paper_imitator_table(

@@ -25,6 +25,12 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatterSciNotation
 
+from agvtrack.experiments.benchmark import (
+    QUICK_NOTE,
+    format_value,
+    target_sentence,
+    target_status,
+)
 from agvtrack.report.figures import (
     _legend_below,
     coincidence_labels,
@@ -255,29 +261,6 @@ _HEADERS: dict[str, str] = {
 REPORT_METRICS: tuple[str, ...] = tuple(_HEADERS)
 
 
-def format_value(value: float | None) -> str:
-    """A number for a table: three significant digits, no exponent, no negative zero.
-
-    Values of magnitude 1000 and above are shown whole; values below 0.0005 (below the last
-    digit a table shows) as ``0``; ``None`` as an en dash.
-
-    Examples
-    --------
-    >>> [format_value(v) for v in (0.02482, 12.345, 19530.2, -0.0, -1e-12, 1.033e-12, None)]
-    ['0.0248', '12.3', '19530', '0', '0', '0', '–']
-    """
-    if value is None:
-        return "–"
-    value = float(value)
-    if not math.isfinite(value):
-        return "∞" if value > 0 else ("−∞" if value < 0 else "–")
-    if abs(value) < 5e-4:
-        return "0"
-    if abs(value) >= 1e3:
-        return f"{value:.0f}"
-    return f"{value:.3g}"
-
-
 def format_statistic(statistic: Mapping[str, Any], unit: str) -> tuple[str, str]:
     """A leaderboard statistic as ``mean ± half-width`` in the unit the report shows.
 
@@ -350,7 +333,6 @@ def _best_rows(
 
 
 def _targets_table(rows: Sequence[Mapping[str, Any]], tracker: str) -> Any:
-    from agvtrack.experiments.benchmark import target_status
     from agvtrack.report.html import Table
 
     sense = {"<=": "≤", ">=": "≥"}
@@ -370,43 +352,11 @@ def _targets_table(rows: Sequence[Mapping[str, Any]], tracker: str) -> Any:
     )
 
 
-def _headline_target(key: str, value: Mapping[str, Any], headline: str) -> tuple[str, str]:
-    """One of :func:`agvtrack.experiments.benchmark.targets` as a sentence and what it measured."""
-    if key == "never_diverges":
-        return f"{headline} never diverges", f"{value['diverged_runs']} diverged runs"
-    if key == "beats_fopid_every_scenario":
-        worst = max(value["mean_position_rmse_ratio"].values())
-        return (
-            f"{headline} has a lower mean position RMSE than fopid in every scenario",
-            f"largest ratio to fopid {format_value(worst)}",
-        )
-    if key == "voltage_tv_at_most_2x_fopid":
-        return (
-            f"{headline}'s mean voltage variation is at most twice fopid's",
-            f"ratio {format_value(value['ratio'])}",
-        )
-    if key == "median_position_rmse_at_most_best_classical":
-        best = min(value["classical_medians"], key=value["classical_medians"].__getitem__)
-        return (
-            f"{headline}'s median position RMSE is at most the best classical baseline's",
-            f"ratio to {best}'s {format_value(value['ratio_to_best'])}",
-        )
-    if key == "within_1.5x_of_nmpc_at_1_100_compute":
-        return (
-            f"{headline}'s median position RMSE is within 1.5 times NMPC's, at 1/100 of its "
-            "compute per step",
-            f"RMSE ratio {format_value(value['median_ratio'])}, compute ratio "
-            f"{format_value(value['compute_ratio'])}",
-        )
-    return key.replace("_", " "), ""
-
-
 def _headline_targets_table(targets: Mapping[str, Mapping[str, Any]], headline: str) -> Any:
-    from agvtrack.experiments.benchmark import target_status
     from agvtrack.report.html import Table
 
     rows = [
-        [*_headline_target(key, value, headline), target_status(value["holds"])]
+        [*target_sentence(key, value, headline), target_status(value["holds"])]
         for key, value in targets.items()
     ]
     return Table(["target", "measured", "status"], rows, f"Headline targets of {headline}")
@@ -430,14 +380,7 @@ def write_benchmark_report(folder: Path, result: Any, board: Mapping[str, Any]) 
         _save(fig, folder / name)
     tables = [_scenario_table(name, entry, board) for name, entry in board["scenarios"].items()]
     quick = bool(board["info"].get("quick"))
-    quick_note = (
-        [
-            "NOTE: a --quick run (shorter runs, a quick-trained nn): a check that the benchmark "
-            "runs, not held to the targets; only the full benchmark measures them."
-        ]
-        if quick
-        else []
-    )
+    quick_note = [QUICK_NOTE] if quick else []
     front = board.get("pareto_front")
     front_lines = []
     if front:

@@ -9,24 +9,20 @@
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from agvtrack.io import atomic_write_bytes
+from agvtrack.report.figures import _legend_below, new_figure, readable_log_ticks, save_figure
 
 __all__ = ["plot_curves", "write_race_report"]
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    FigureCanvasAgg(fig)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
-    return atomic_write_bytes(path, buffer.getvalue())
+    """``fig`` as PNG with its smallest text recorded (the browser test reads it)."""
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_curves(payload: dict[str, Any], axis: str) -> Figure:
@@ -34,7 +30,7 @@ def plot_curves(payload: dict[str, Any], axis: str) -> Figure:
     from matplotlib import colormaps
 
     conditions = list(payload["conditions"])
-    fig = Figure(figsize=(5.2 * len(conditions), 3.8), layout="constrained")
+    fig = new_figure((5.2 * len(conditions), 3.8), layout="constrained")
     palette = colormaps["tab10"].colors
     for c, condition in enumerate(conditions):
         ax = fig.add_subplot(1, len(conditions), c + 1)
@@ -57,11 +53,12 @@ def plot_curves(payload: dict[str, Any], axis: str) -> Figure:
                 )
         if axis == "cpu_s":  # gradient-free and LM runs take seconds, RL runs minutes
             ax.set_xscale("symlog", linthresh=0.1)
+            readable_log_ticks(ax, "x")
         ax.set_title(f"start: {condition}")
-        ax.set_xlabel("simulated vehicle-steps" if axis == "sim_steps" else "CPU seconds")
+        ax.set_xlabel("simulated vehicle-steps" if axis == "sim_steps" else "CPU time [s]")
         ax.set_ylabel("held-out median position RMSE [m]")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    _legend_below(fig, ax)  # the same optimisers in every panel: one legend, off the data
     return fig
 
 

@@ -237,20 +237,44 @@ def test_agvtrack_export_takes_the_preview_trackers_parameter_file(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_fmu_steps_like_the_python_law_and_refuses_a_reference_of_its_own(tmp_path):
-    """The FMU passes no preview: its law extrapolates the reference sample's arc, which is
-    the Python law of a controller without a reference of its own (FMPy steps it)."""
+@pytest.mark.parametrize("preview", ["arc", "reference"])
+def test_the_fmu_steps_like_the_python_law(preview, tmp_path):
+    """Without a reference of its own the FMU passes no preview (its law extrapolates the
+    reference sample's arc); with one, it reads the reference ahead from the table compiled
+    into it, where the Python controller samples its own (FMPy steps it)."""
     pytest.importorskip("fmpy")
     from test_export_fmu import fmu_outputs, recorded_loop
 
     from agvtrack.export import to_fmu
 
     compiler()
-    controller = PreviewTrackerController.from_file(voltage_limit=SUPPLY)
+    reference = Lemniscate() if preview == "reference" else None
+    controller = PreviewTrackerController.from_file(reference=reference, voltage_limit=SUPPLY)
     path = to_fmu(controller, tmp_path / "preview.fmu")
     inputs, want = recorded_loop(controller)
     got = fmu_outputs(path, inputs, controller.sample_time)
     assert np.max(np.abs(got - want)) <= 1e-9 * max(1.0, float(np.max(np.abs(want))))
-    own = PreviewTrackerController.from_file(reference=Lemniscate())
-    with pytest.raises(ConfigError, match="controller.reference"):
-        to_fmu(own, tmp_path / "own.fmu")
+    if reference is not None:  # the table matters: the arc law's voltages are others
+        _, arc = recorded_loop(PreviewTrackerController.from_file(voltage_limit=SUPPLY))
+        assert np.max(np.abs(arc - want)) > 0.1
+
+
+@pytest.mark.slow
+def test_the_fmu_of_a_reference_of_its_own_fails_past_the_end_of_its_table(tmp_path):
+    """The table covers the reference's duration and the preview horizon (1.5 s + 1 s here):
+    a step past it is an error, as pure pursuit's C returns -1 past its path table."""
+    fmpy = pytest.importorskip("fmpy")
+    from test_export_fmu import fmu_outputs, recorded_loop
+
+    from agvtrack.export import to_fmu
+
+    compiler()
+    reference = Lemniscate(duration=1.5)
+    controller = PreviewTrackerController.from_file(reference=reference, voltage_limit=SUPPLY)
+    path = to_fmu(controller, tmp_path / "preview.fmu")
+    inputs, want = recorded_loop(controller)  # 3 s
+    samples = round(1.5 / controller.sample_time) + 1  # t = 0 .. 1.5 s are in the table
+    got = fmu_outputs(path, inputs[:samples], controller.sample_time)
+    assert np.max(np.abs(got - want[:samples])) <= 1e-9 * float(np.max(np.abs(want)))
+    with pytest.raises(fmpy.fmi1.FMICallException, match="fmi2DoStep"):
+        fmu_outputs(path, inputs[: samples + 1], controller.sample_time)

@@ -15,9 +15,10 @@ FMI functions, for Simulink, Dymola, OpenModelica and FMPy.
 simulator holds them). The communication step must be the controller's sample time. The
 parameter ``actuator_limit`` [V] (0: none) tells the FMU where the importing model's actuator
 clips, so the law's anti-windup learns the applied voltages as in :func:`agvtrack.sim.simulate`
-(the outputs stay the commanded voltages). The preview tracker's FMU passes its law no
-preview (the law extrapolates the arc of the reference sample), so it takes a controller
-without a reference of its own.
+(the outputs stay the commanded voltages). The preview tracker's FMU feeds its law the
+reference ahead as the Python controller sees it: from a table of the controller's own
+reference compiled into ``fmi2_NAME.c`` (read at ``t + τ_k``), or, for a controller without
+one, no preview (the law extrapolates the arc of the reference sample).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ import zipfile
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import escape
+
+import numpy as np
 
 from agvtrack.errors import ConfigError
 from agvtrack.export._files import check_destination, write_export
@@ -58,6 +61,8 @@ FMU_INPUTS = (
 )
 #: Output variables, value references 12 and 13.
 FMU_OUTPUTS = (("E_R", "V", "right motor voltage"), ("E_L", "V", "left motor voltage"))
+#: Fields of the reference table of a preview tracker with a reference of its own, per row.
+FMU_PREVIEW = ("x", "y", "v", "omega")
 #: Value reference of the parameter ``actuator_limit`` [V] (0: none).
 ACTUATOR_LIMIT = len(FMU_INPUTS) + len(FMU_OUTPUTS)
 
@@ -99,7 +104,7 @@ typedef struct {{
 #define N_INPUTS 12
 #define N_OUTPUTS 2
 #define ACTUATOR_LIMIT (N_INPUTS + N_OUTPUTS) /* value reference of the parameter */
-
+{preview_table}
 typedef struct {{
     {n}_state state;
     fmi2Real inputs[N_INPUTS];
@@ -197,11 +202,11 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior)
 {{
     instance *m = (instance *)c;
-    {real} measurement[5], reference[7], voltages[2], applied[2], limit;
+    {real} measurement[5], reference[7], voltages[2], applied[2], limit;{preview_declaration}
     int i, clipped = 0;
     (void)no_set_prior;
     for (i = 0; i < 5; ++i) measurement[i] = ({real})m->inputs[i];
-    for (i = 0; i < 7; ++i) reference[i] = ({real})m->inputs[5 + i];
+    for (i = 0; i < 7; ++i) reference[i] = ({real})m->inputs[5 + i];{preview_fill}
     if ({n}_update(measurement, reference, {preview}&m->state, voltages, &m->state) != 0) {{
         return fmi2Error;
     }}
@@ -277,23 +282,71 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 """
 
 
-def _sees_ahead(controller: Any) -> bool:
-    """Whether ``controller``'s law takes the reference ahead (the preview tracker): its FMU
-    passes no preview, so the C law extrapolates the reference sample's arc, which is the
-    Python law only for a controller without a reference of its own."""
-    from agvtrack.control.base import compiled_law_of
-    from agvtrack.export._tracker_c import PREVIEW_LAWS
+def _preview_code(controller: Any, name: str, real: str) -> dict[str, str]:
+    """The wrapper's text for a law that takes the reference ahead (the preview tracker).
 
+    Without a reference of its own the law gets no preview (``NULL``: it extrapolates the arc
+    of the reference sample, as the Python law does). With one, the reference's ``x, y, v, ω``
+    every sample period over its duration and the preview horizon is compiled into the wrapper
+    (as pure pursuit's path table is into its C), and each ``fmi2DoStep(t, h)`` reads the rows
+    at ``t + τ_k``, where the Python controller samples its reference; past the table's end
+    the step fails (``fmi2Error``).
+    """
+    from agvtrack.control.base import compiled_law_of
+    from agvtrack.export._adapters import controller_law
+    from agvtrack.export._tracker_c import PREVIEW_LAWS
+    from agvtrack.export.c import _array
+
+    text = {"preview": "", "preview_table": "", "preview_declaration": "", "preview_fill": ""}
     if compiled_law_of(controller) not in PREVIEW_LAWS:
-        return False
-    if getattr(controller, "reference", None) is not None:
+        return text
+    law = controller_law(controller)
+    if law.reference is None:
+        return text | {"preview": "0 /* the arc of the reference sample */, "}
+    h = float(law.sample_time)
+    taus = np.asarray(law.preview_times, float)
+    offsets = np.round(taus / h)
+    if taus.size == 0 or not np.allclose(offsets * h, taus, rtol=0.0, atol=1e-9 * h):
         raise ConfigError(
-            "controller.reference",
-            type(controller.reference).__name__,
-            "none for an FMU (its inputs hold the reference sample only; the law extrapolates "
-            "its arc): export to C or ONNX to feed the reference ahead",
+            "controller.preview_times",
+            taus.tolist(),
+            f"times ahead on the controller's samples (multiples of {h} s, for the FMU's "
+            "reference table)",
         )
-    return True
+    rows = int(round(float(law.reference.duration) / h)) + int(offsets[-1]) + 1
+    ahead = law.reference.sample(np.arange(rows) * h)
+    table = np.stack(
+        [np.broadcast_to(np.asarray(getattr(ahead, f), float), (rows,)) for f in FMU_PREVIEW],
+        axis=-1,
+    )
+    N = name.upper()
+    text["preview_table"] = (
+        f"\n/* the reference the law follows ({type(law.reference).__name__}): x [m], y [m], "
+        f"v [m/s], omega [rad/s]\n   at t = j * {h!r} s, j = 0 .. {rows - 1} */\n"
+        f"#define PREVIEW_ROWS {rows}L\n#define PREVIEW_PERIOD {h!r}\n"
+        + _array("preview_table", table)
+        + _array("preview_offsets", offsets, "int")
+        + f"""
+/* the reference ahead at t + {name}_preview_times[k] from the table; -1 past its ends */
+static int preview_at(fmi2Real t, {real} *preview)
+{{
+    long j, row;
+    int k, i;
+    if (t < -0.5 * PREVIEW_PERIOD) return -1;
+    j = (long)(t / PREVIEW_PERIOD + 0.5);
+    if (j + preview_offsets[{N}_N_PREVIEW - 1] >= PREVIEW_ROWS) return -1;
+    for (k = 0; k < {N}_N_PREVIEW; ++k) {{
+        row = j + preview_offsets[k];
+        for (i = 0; i < 4; ++i) preview[4 * k + i] = ({real})preview_table[4 * row + i];
+    }}
+    return 0;
+}}
+"""
+    )
+    text["preview_declaration"] = f"\n    {real} preview[4 * {N}_N_PREVIEW];"
+    text["preview_fill"] = "\n    if (preview_at(t, preview) != 0) return fmi2Error;"
+    text["preview"] = "preview, "
+    return text
 
 
 def _model_description(name: str, guid: str, controller: Any, precision: str) -> str:
@@ -400,7 +453,8 @@ def to_fmu(
         raise ConfigError(
             "platform", f"{sys.platform} {platform.machine()}", "Linux x86-64 (linux64 binary)"
         )
-    sees_ahead = _sees_ahead(controller)
+    real = "float" if precision == "float32" else "double"
+    preview = _preview_code(controller, path.stem, real)
     path = check_destination(path, "fmu", force)
     name = path.stem
     work = Path(tempfile.mkdtemp(prefix="agvtrack-fmu-"))
@@ -410,12 +464,7 @@ def to_fmu(
         guid = (
             "{" + str(uuid.UUID(hashlib.sha256((header + source).encode()).hexdigest()[:32])) + "}"
         )
-        wrapper = _WRAPPER.format(
-            n=name,
-            guid=guid,
-            real="float" if precision == "float32" else "double",
-            preview="0 /* the arc of the reference sample */, " if sees_ahead else "",
-        )
+        wrapper = _WRAPPER.format(n=name, guid=guid, real=real, **preview)
         (work / f"fmi2_{name}.c").write_text(wrapper)
         binary = work / f"{name}.so"
         command = [

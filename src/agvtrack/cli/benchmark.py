@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
-from agvtrack.cli.app import app, friendly_errors, log_line, stdout
+from agvtrack.cli.app import app, command_line, friendly_errors, log_line, stdout
 from agvtrack.cli.options import (
     Force,
     OutFolder,
@@ -129,7 +128,7 @@ def benchmark_command(
         baseline_gains=baseline_gains,
         position_gains=position_gains,
         scheduler=scheduler,
-        command=_command_line(),
+        command=command_line(),
     )
     wall = run_benchmark_pipeline(
         settings, out, force=force, open_client=_client_opener(scheduler), log=log_line
@@ -138,10 +137,6 @@ def benchmark_command(
         f"leaderboard: {out}/leaderboard.md, report: {out}/report.html ({wall:.0f} s)",
         highlight=False,
     )
-
-
-def _command_line() -> str:
-    return "agvtrack " + " ".join(sys.argv[1:])
 
 
 def _client_opener(scheduler: str | None) -> Callable[[ExitStack], Any] | None:
@@ -177,7 +172,7 @@ def _tune_baselines(
         names,
         out,
         seed=seed,
-        command=_command_line(),
+        command=command_line(),
         force=force,
         open_client=_client_opener(scheduler),
         log=log_line,
@@ -205,7 +200,7 @@ def _select_position_gains(
         names,
         out,
         baseline_gains=baseline_gains,
-        command=_command_line(),
+        command=command_line(),
         force=force,
         log=log_line,
     )

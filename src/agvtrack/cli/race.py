@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 from agvtrack.cli._choices import RACE_INITIALISATIONS, RACE_OPTIMIZERS
-from agvtrack.cli.app import app, friendly_errors, log_line, stdout
+from agvtrack.cli.app import app, command_line, friendly_errors, log_line, stdout
 from agvtrack.cli.options import Force, OutFolder, count_option, option, quick_option
 
 __all__ = ["race_command"]
@@ -87,7 +86,7 @@ def race_command(
         settings,
         out,
         jobs=jobs,
-        command="agvtrack " + " ".join(sys.argv[1:]),
+        command=command_line(),
         force=force,
         log=log_line,
     )

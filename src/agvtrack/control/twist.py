@@ -54,6 +54,7 @@ integrator step of that member is undone if it pushed a clipped voltage further 
 
 from __future__ import annotations
 
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, get_args
 
@@ -75,6 +76,7 @@ __all__ = [
     "check_output",
     "with_wheel_loop",
     "refuse_law_export",
+    "twist_law",
     "wheel_loop_gains",
     "wheel_speed_model",
     "wheel_speed_setpoints",
@@ -100,24 +102,51 @@ def check_output(output: object) -> Output:
     return one_of("controller.output", output, OUTPUTS)
 
 
+#: Set while :func:`twist_law` reads a twist-output controller's descriptor.
+_READING_TWIST_LAW: ContextVar[bool] = ContextVar("reading_twist_law", default=False)
+
+
 def refuse_law_export(controller: object) -> None:
     """Refuse the voltage-law descriptor of a twist-output controller.
 
-    The compiled loop and the exporters read ``law()`` as a voltage law; a controller built with
-    ``output="twist"`` drives the motors only through :class:`TwistDrive`.
+    The compiled loop and the voltage exporters read ``law()`` as a voltage law; a controller
+    built with ``output="twist"`` drives the motors only through :class:`TwistDrive`. Only
+    :func:`twist_law` (the exporters of the twist itself) reads its descriptor.
 
     Raises
     ------
     ConfigError
         Naming ``controller.output``, when the controller's output is ``"twist"``.
     """
-    if getattr(controller, "output", "voltage") == "twist":
+    if getattr(controller, "output", "voltage") == "twist" and not _READING_TWIST_LAW.get():
         raise ConfigError(
             "controller.output",
             "twist",
             "'voltage' for a voltage law (a twist-output controller drives the motors through "
             "agvtrack.control.twist.TwistDrive)",
         )
+
+
+def twist_law(controller: Any) -> Any:
+    """The law descriptor of a twist-output controller, read as a twist law (for the exporters).
+
+    ``controller.law()`` holds the parameters of both outputs (Kanayama's gains, the LQR's
+    tables of the design of its ``output``, pure pursuit's window and reference); it refuses
+    itself to every reader of a voltage law, and this is the one way past that refusal: the
+    caller writes the twist ``[v, ω]`` of :meth:`step`, not voltages.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``controller.output``, for a voltage-output controller.
+    """
+    if getattr(controller, "output", "voltage") != "twist":
+        raise ConfigError("controller.output", getattr(controller, "output", "voltage"), "'twist'")
+    token = _READING_TWIST_LAW.set(True)
+    try:
+        return controller.law()
+    finally:
+        _READING_TWIST_LAW.reset(token)
 
 
 def wheel_speed_setpoints(vehicle: Vehicle, twist: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ import numpy as np
 
 from agvtrack.errors import ConfigError
 
-__all__ = ["channel_law", "controller_law", "scalar", "sos_state_space"]
+__all__ = ["channel_law", "controller_law", "is_twist", "scalar", "sos_state_space"]
 
 
 def scalar(field_name: str, value: Any) -> float:
@@ -49,8 +49,9 @@ def sos_state_space(op: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]
 def single_lqr_tables(controller: Any, artefact: str) -> tuple[Any, np.ndarray]:
     """The LQR's law and its one design's gain tables, forward and reversing, for an export.
 
-    Returns ``(law, table)`` with ``table`` of shape ``(2, n_v, n_w, 2, 5)``: direction 0 for
-    ``v_r >= 0``, 1 (read at ``|v_r|``) for ``v_r < 0``.
+    Returns ``(law, table)`` with ``table`` of shape ``(2, n_v, n_w, 2, n)``: direction 0 for
+    ``v_r >= 0``, 1 (read at ``|v_r|``) for ``v_r < 0``; ``n = 5`` errors for the voltage
+    design, 3 (the pose errors) for the kinematic design of a twist-output LQR.
 
     Raises
     ------
@@ -59,7 +60,7 @@ def single_lqr_tables(controller: Any, artefact: str) -> tuple[Any, np.ndarray]:
         ``artefact`` (``"C"``, ``"ONNX"``).
     """
     law = controller_law(controller)
-    if law.n_errors != 5:
+    if not is_twist(controller) and law.n_errors != 5:  # a twist's design: 3 pose errors
         raise ConfigError(
             "controller.vehicle_params",
             "armature inductance (7 error states)",
@@ -77,11 +78,19 @@ def single_lqr_tables(controller: Any, artefact: str) -> tuple[Any, np.ndarray]:
     return law, table
 
 
+def is_twist(controller: Any) -> bool:
+    """Whether ``controller`` commands a body twist ``[v, ω]`` (``output="twist"``)."""
+    return getattr(controller, "output", "voltage") == "twist"
+
+
 def controller_law(controller: Any) -> Any:
-    """``controller.law()``; a ConfigError for a controller whose law needs a reset first (the
-    LQR builds its gain tables at ``reset``)."""
+    """``controller.law()`` (a twist-output controller's through
+    :func:`agvtrack.control.twist.twist_law`); a ConfigError for a controller whose law needs a
+    reset first (the LQR builds its gain tables at ``reset``)."""
+    from agvtrack.control.twist import twist_law
+
     try:
-        return controller.law()
+        return twist_law(controller) if is_twist(controller) else controller.law()
     except RuntimeError:
         raise ConfigError(
             "controller",

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import controller_law, scalar, single_lqr_tables
-from agvtrack.export._tracker_c import model_constants
+from agvtrack.export._adapters import controller_law, is_twist, scalar, single_lqr_tables
+from agvtrack.export._tracker_c import TWIST_LAWS, model_constants
 
 __all__ = ["ONNX_LAWS", "law_graph"]
 
@@ -161,6 +161,8 @@ def _kanayama(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: 
     vr, wr, dvr, dwr = r[3], r[4], r[5], r[6]
     v, w = m[3], m[4]
     c3, s3 = g.op("Cos", e3), g.op("Sin", e3)
+    # σ k_θ of KanayamaController.commands: the heading term stays damping when reversing
+    kt = g.where(g.op("Less", vr, g.const(0.0)), -kt, kt)
     v_c = vr * c3 + kx * e1
     w_c = wr + vr * (ky * e2 + kt * s3)
     de1 = w * e2 - v + vr * c3
@@ -169,6 +171,17 @@ def _kanayama(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: 
     dv_c = dvr * c3 - vr * s3 * de3 + kx * de1
     dw_c = dwr + dvr * (ky * e2 + kt * s3) + vr * (ky * de2 + kt * c3 * de3)
     return _torque_voltages(g, k, v, w, dv_c + k4 * (v_c - v), dw_c + k4 * (w_c - w))
+
+
+def _kanayama_twist(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor]):
+    """Kanayama's kinematic command ``v_c, ω_c`` (KanayamaController.twist)."""
+    law = controller_law(controller)
+    kx, ky, kt = (scalar(f"controller.{key}", getattr(law, key)) for key in ("kx", "ky", "ktheta"))
+    e1, e2, e3 = _frame_errors(g, m, r)
+    vr, wr = r[3], r[4]
+    c3, s3 = g.op("Cos", e3), g.op("Sin", e3)
+    kt = g.where(g.op("Less", vr, g.const(0.0)), -kt, kt)
+    return vr * c3 + kx * e1, wr + vr * (ky * e2 + kt * s3)
 
 
 def _nn_tracker(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict):
@@ -188,14 +201,20 @@ def _nn_tracker(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k
     return ff_r + (c0 + c1), ff_l + (c0 - c1)
 
 
-def _lqr(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict):
-    # (direction, n_v, n_w, 2, 5): direction 0 for v_r >= 0, 1 (read at |v_r|) for v_r < 0
+def _lqr(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict | None):
+    """``E_ff − K z`` of the scheduled LQR, or for a twist-output one (``k`` None: no model)
+    the kinematic design's ``[v_r, ω_r] − K_k z`` of the three pose errors."""
+    # (direction, n_v, n_w, 2, n_z): direction 0 for v_r >= 0, 1 (read at |v_r|) for v_r < 0
     law, table = single_lqr_tables(controller, "ONNX")
-    n_v, n_w = table.shape[1:3]
+    n_v, n_w, _, n_z = table.shape[1:]
     speeds, yaw_rates = np.asarray(law.speeds, float), np.asarray(law.yaw_rates, float)
     e1, e2, e3 = _frame_errors(g, m, r)
-    z = g.stack(e1, e2, e3, r[3] - m[3], r[4] - m[4])  # (B, 5)
-    ff_r, ff_l = _torque_voltages(g, k, r[3], r[4], r[5], r[6])
+    if k is None:
+        z = g.stack(e1, e2, e3)  # (B, 3)
+        ff_r, ff_l = r[3], r[4]
+    else:
+        z = g.stack(e1, e2, e3, r[3] - m[3], r[4] - m[4])  # (B, 5)
+        ff_r, ff_l = _torque_voltages(g, k, r[3], r[4], r[5], r[6])
     # the first row of the reversing table in the flattened tables, for v_r < 0
     first_row = g.where(g.op("Less", r[3], g.const(0.0)), float(n_v * n_w), 0.0)
     sv = _clip(g, g.op("Abs", r[3]), speeds[0], speeds[-1])
@@ -205,12 +224,12 @@ def _lqr(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict)
     iv = g.op("Min", g.op("Floor", fv), g.const(n_v - 2))
     iw = g.op("Min", g.op("Floor", fw), g.const(n_w - 2))
     tv, tw = fv - iv, fw - iw
-    flat = g.const(table.reshape(2 * n_v * n_w, 10))
+    flat = g.const(table.reshape(2 * n_v * n_w, 2 * n_z))
     int64 = g.onnx.TensorProto.INT64
 
     def corner(di: int, dj: int) -> Tensor:
         index = g.op("Cast", first_row + ((iv + di) * n_w + (iw + dj)), to=int64)
-        return g.op("Gather", flat, index, axis=0)  # (B, 10): gains of E_R then E_L
+        return g.op("Gather", flat, index, axis=0)  # (B, 2 n_z): gains of E_R then E_L
 
     axes = g.const([1], "axes", integer=True)
     tv2, tw2 = g.op("Unsqueeze", tv, axes), g.op("Unsqueeze", tw, axes)
@@ -220,7 +239,7 @@ def _lqr(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], k: dict)
         + (1.0 - tv2) * tw2 * corner(0, 1)
         + tv2 * tw2 * corner(1, 1)
     )
-    gains = g.op("Reshape", gains, g.const([-1, 2, 5], "shape", integer=True))
+    gains = g.op("Reshape", gains, g.const([-1, 2, n_z], "shape", integer=True))
     feedback = g.op("MatMul", gains, g.op("Unsqueeze", z, g.const([2], "axes", integer=True)))
     feedback = g.op("Reshape", feedback, g.const([-1, 2], "shape", integer=True))
     return ff_r - g.column(feedback, 0), ff_l - g.column(feedback, 1)
@@ -552,23 +571,31 @@ def two_loop_graph(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor]
 
 # ----------------------------------------------------------------------------- pure pursuit
 def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
-                  state_in: Tensor, applied: Tensor) -> tuple[Tensor, Tensor, list]:  # fmt: skip
+                  state_in: Tensor, applied: Tensor | None
+                  ) -> tuple[Tensor, Tensor, list]:  # fmt: skip
     """``(voltages, state_out, the state after reset)`` of pure pursuit (see
     :mod:`agvtrack.control.pure_pursuit`); state ``[integral, increment, E_R, E_L command,
-    samples since reset]``."""
+    samples since reset]``. For a twist-output one (``applied`` None: no anti-windup)
+    ``(twist, state_out, initial)``, the pursuit command ``[v_r + k_along e1, κ v_c]`` and the
+    state ``[samples since reset]``."""
+    twist = applied is None
     law = controller_law(controller)
-    k = model_constants(law.model, "controller")
     h = float(law.sample_time)
-    lookahead, k_along, kp, ki, k_yaw = (
-        scalar(f"controller.{key}", getattr(law, key))
-        for key in ("lookahead", "k_along", "kp_speed", "ki_speed", "k_yaw_rate")
+    lookahead, k_along = (
+        scalar(f"controller.{key}", getattr(law, key)) for key in ("lookahead", "k_along")
     )
     tau = np.asarray(law.window_offsets, float)
     n = tau.size
     state = _State(g, state_in)
-    s_integral, integral = state.take()
-    s_increment, increment = state.take()
-    s_command, command = state.take(2)
+    if not twist:
+        k = model_constants(law.model, "controller")
+        kp, ki, k_yaw = (
+            scalar(f"controller.{key}", getattr(law, key))
+            for key in ("kp_speed", "ki_speed", "k_yaw_rate")
+        )
+        s_integral, integral = state.take()
+        s_increment, increment = state.take()
+        s_command, command = state.take(2)
     s_steps, steps = state.take()
     int64 = g.onnx.TensorProto.INT64
     axes = g.const([1], "axes", integer=True)
@@ -589,7 +616,8 @@ def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
         )
         return g.where(undone, integral - increment, integral), g.where(undone, 0.0, increment)
 
-    integral, increment = undo(applied, integral, increment)
+    if not twist:
+        integral, increment = undo(applied, integral, increment)
     # the path window
     if law.reference is None:
         taus = g.const(tau[None, :])
@@ -681,6 +709,9 @@ def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
     e1, _, _ = _frame_errors(g, m, r)
     v_c = r[3] + k_along * e1
     w_c = kappa * v_c
+    if twist:
+        state.set(s_steps, steps + 1.0)
+        return g.stack(v_c, w_c), state.out(), state.initial
     e_v = v_c - m[3]
     increment = (ki * h) * e_v
     integral = integral + increment
@@ -852,9 +883,26 @@ def law_graph(
         onnx.helper.make_tensor_value_info("measurement", elem, ["B", 5]),
         onnx.helper.make_tensor_value_info("reference", elem, ["B", 7]),
     ]
-    outputs = [onnx.helper.make_tensor_value_info("voltages", elem, ["B", 2])]
+    output = "twist" if is_twist(controller) else "voltages"
+    outputs = [onnx.helper.make_tensor_value_info(output, elem, ["B", 2])]
     initial: list[float] = []
-    if kind == "nn_preview":
+    if output == "twist":
+        if kind not in TWIST_LAWS:
+            raise ConfigError("controller.output", "twist", f"a law of {list(TWIST_LAWS)}")
+        if kind == "pure_pursuit":
+            voltages, state_out, initial = _pure_pursuit(
+                g, controller, m, r, Tensor(g, "state"), None
+            )
+            g.nodes.append(onnx.helper.make_node("Identity", [state_out.name], ["state_out"]))
+            inputs.append(onnx.helper.make_tensor_value_info("state", elem, ["B", len(initial)]))
+            outputs.append(
+                onnx.helper.make_tensor_value_info("state_out", elem, ["B", len(initial)])
+            )
+        elif kind == "lqr":
+            voltages = g.stack(*_lqr(g, controller, m, r, None))
+        else:
+            voltages = g.stack(*_kanayama_twist(g, controller, m, r))
+    elif kind == "nn_preview":
         n_points = np.asarray(controller_law(controller).preview_times).size
         voltages, state_out, initial = _nn_preview(
             g, controller, m, r, Tensor(g, "preview"), Tensor(g, "state"), Tensor(g, "applied")
@@ -887,6 +935,6 @@ def law_graph(
         voltages = g.stack(e_r, e_l)
         if law.voltage_limit is not None:
             voltages = _clip(g, voltages, -law.voltage_limit, law.voltage_limit)
-    g.nodes.append(onnx.helper.make_node("Identity", [voltages.name], ["voltages"]))
+    g.nodes.append(onnx.helper.make_node("Identity", [voltages.name], [output]))
     graph = onnx.helper.make_graph(g.nodes, graph_name, inputs, outputs, initializer=g.initializers)
     return graph, initial

@@ -29,12 +29,14 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import controller_law, scalar, single_lqr_tables
+from agvtrack.export._adapters import controller_law, is_twist, scalar, single_lqr_tables
 
-__all__ = ["PREVIEW_LAWS", "TRACKER_LAWS", "model_constants", "tracker_parts"]
+__all__ = ["PREVIEW_LAWS", "TRACKER_LAWS", "TWIST_LAWS", "model_constants", "tracker_parts"]
 
 #: ``compiled_law`` of the controllers this module writes.
 TRACKER_LAWS = ("kanayama", "lqr", "nn_tracker", "pure_pursuit", "nn_preview")
+#: ``compiled_law`` of the laws that export with ``output="twist"`` (their twist, not voltages).
+TWIST_LAWS = ("kanayama", "lqr", "pure_pursuit")
 #: ``compiled_law`` of the laws that take the reference ahead as an input (``preview``).
 PREVIEW_LAWS = ("nn_preview",)
 #: Features of the preview tracker ahead of its groups of four per point.
@@ -71,7 +73,7 @@ def model_constants(model: Any, field_name: str) -> dict[str, float]:
     }
 
 
-_TORQUE = """
+_TORQUE_VOLTAGES = """
 /* Computed torque through the motors at the velocities q = (v, w) for the accelerations a:
    tau = Binv [M a + C(q) q + F q], then the motor inverse at the wheel speeds of q
    (agvtrack.control._model_based.computed_torques, Vehicle.voltages_for_torques). */
@@ -88,7 +90,9 @@ static void {n}_torque_voltages(const double *q, const double *a, double *voltag
     voltages[0] = {N}_RA * ((tau_r + {N}_N2BM * phi_r) / {N}_NKM) + {N}_NKB * phi_r;
     voltages[1] = {N}_RA * ((tau_l + {N}_N2BM * phi_l) / {N}_NKM) + {N}_NKB * phi_l;
 }}
+"""
 
+_FRAME_ERRORS = """
 /* Robot-frame errors (agvtrack.metrics.robot_frame_errors): along-track, cross-track [m],
    wrapped heading [rad]. */
 static void {n}_frame_errors(const double *measurement, const double *reference, double *e)
@@ -101,6 +105,8 @@ static void {n}_frame_errors(const double *measurement, const double *reference,
     e[2] = atan2(sin(d), cos(d));
 }}
 """
+#: The helpers of a voltage law: the computed torque, then the frame errors.
+_TORQUE = _TORQUE_VOLTAGES + _FRAME_ERRORS
 
 _CLIP = """
 static double {n}_clip(double x, double lo, double hi)
@@ -122,27 +128,52 @@ def _kanayama(controller: Any, n: str, N: str, literal: Any) -> tuple[str, list[
     }
     consts = _define_block(N, gains, literal)
     body = [
-        "double e[3], c3, s3, vr, wr, dvr, dwr, v, w, v_c, w_c, de1, de2, de3, dv_c, dw_c;",
+        "double e[3], c3, s3, kth, vr, wr, dvr, dwr, v, w, v_c, w_c, de1, de2, de3, dv_c, dw_c;",
         "double q[2], a[2];",
         f"{n}_frame_errors(measurement, reference, e);",
         "vr = reference[3]; wr = reference[4]; dvr = reference[5]; dwr = reference[6];",
         "v = measurement[3]; w = measurement[4];",
-        "c3 = cos(e[2]);",
-        "s3 = sin(e[2]);",
-        f"v_c = vr * c3 + {N}_KX * e[0];",
-        f"w_c = wr + vr * ({N}_KY * e[1] + {N}_KTHETA * s3);",
+        *_kanayama_commands(N),
         "de1 = w * e[1] - v + vr * c3;",
         "de2 = -w * e[0] + vr * s3;",
         "de3 = wr - w;",
         f"dv_c = dvr * c3 - vr * s3 * de3 + {N}_KX * de1;",
-        f"dw_c = dwr + dvr * ({N}_KY * e[1] + {N}_KTHETA * s3)"
-        f" + vr * ({N}_KY * de2 + {N}_KTHETA * c3 * de3);",
+        "dw_c = dwr + dvr * (" + N + "_KY * e[1] + kth * s3)"
+        " + vr * (" + N + "_KY * de2 + kth * c3 * de3);",
         "q[0] = v; q[1] = w;",
         f"a[0] = dv_c + {N}_K4 * (v_c - v);",
         f"a[1] = dw_c + {N}_K4 * (w_c - w);",
         f"{n}_torque_voltages(q, a, voltages);",
     ]
     return consts, body
+
+
+def _kanayama_commands(N: str) -> list[str]:
+    """Statements of KanayamaController.commands' ``v_c``, ``w_c`` (from ``e``, ``vr``, ``wr``):
+    ``σ k_θ`` keeps the heading term damping when the reference reverses."""
+    return [
+        "c3 = cos(e[2]);",
+        "s3 = sin(e[2]);",
+        f"kth = vr < 0.0 ? -{N}_KTHETA : {N}_KTHETA;",
+        f"v_c = vr * c3 + {N}_KX * e[0];",
+        f"w_c = wr + vr * ({N}_KY * e[1] + kth * s3);",
+    ]
+
+
+def _kanayama_twist(controller: Any, n: str, N: str, literal: Any) -> tuple[str, list[str]]:
+    """Kanayama's kinematic command ``[v_c, ω_c]`` (KanayamaController.twist)."""
+    law = controller_law(controller)
+    keys = ("kx", "ky", "ktheta")
+    gains = {key.upper(): scalar(f"controller.{key}", getattr(law, key)) for key in keys}
+    body = [
+        "double e[3], c3, s3, kth, vr, wr, v_c, w_c;",
+        f"{n}_frame_errors(measurement, reference, e);",
+        "vr = reference[3]; wr = reference[4];",
+        *_kanayama_commands(N),
+        "twist[0] = v_c;",
+        "twist[1] = w_c;",
+    ]
+    return _define_block(N, gains, literal), body
 
 
 def _feedforward(n: str) -> list[str]:
@@ -154,9 +185,14 @@ def _feedforward(n: str) -> list[str]:
     ]
 
 
-def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str, list[str]]:
-    # (direction, n_v, n_w, 2, 5): direction 0 for v_r >= 0, 1 (read at |v_r|) for v_r < 0
+def _lqr(
+    controller: Any, n: str, N: str, literal: Any, array: Any, twist: bool = False
+) -> tuple[str, list[str]]:
+    """The scheduled LQR: ``E_ff − K z`` (5 errors), or with ``twist`` the kinematic design's
+    ``[v_r, ω_r] − K_k z`` (the 3 pose errors; LQRController.twist)."""
+    # (direction, n_v, n_w, 2, n_z): direction 0 for v_r >= 0, 1 (read at |v_r|) for v_r < 0
     law, table = single_lqr_tables(controller, "C")
+    n_z = table.shape[-1]
     speeds = np.asarray(law.speeds, float)
     yaw_rates = np.asarray(law.yaw_rates, float)
     n_v, n_w = table.shape[1:3]
@@ -174,19 +210,33 @@ def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str
             },
             literal,
         )
-        + "/* gains [direction][speed][yaw rate][voltage][error], V per error unit;\n"
-        "   direction 0 for v_r >= 0, 1 for v_r < 0 (read at |v_r|) */\n"
+        + (
+            "/* gains [direction][speed][yaw rate][twist][error], (m/s, rad/s) per error unit;\n"
+            if twist
+            else "/* gains [direction][speed][yaw rate][voltage][error], V per error unit;\n"
+        )
+        + "   direction 0 for v_r >= 0, 1 for v_r < 0 (read at |v_r|) */\n"
         + array(f"{n}_gains", table)
     )
-    body = [
-        "double e[3], z[5], q_r[2], a_r[2], sv, sw, fv, fw, tv, tw, k;",
+    out = "twist" if twist else "voltages"
+    errors = [
+        f"double e[3], z[{n_z}], q_r[2], a_r[2], sv, sw, fv, fw, tv, tw, k;",
         "long iv, iw, d;",
         "int i, j;",
         f"{n}_frame_errors(measurement, reference, e);",
         "z[0] = e[0]; z[1] = e[1]; z[2] = e[2];",
-        "z[3] = reference[3] - measurement[3];",
-        "z[4] = reference[4] - measurement[4];",
-        *_feedforward(n),
+    ]
+    if twist:
+        errors[0] = f"double e[3], z[{n_z}], sv, sw, fv, fw, tv, tw, k;"
+        body = [*errors, "twist[0] = reference[3]; twist[1] = reference[4];"]
+    else:
+        body = [
+            *errors,
+            "z[3] = reference[3] - measurement[3];",
+            "z[4] = reference[4] - measurement[4];",
+            *_feedforward(n),
+        ]
+    body += [
         "/* bilinear interpolation in the table of the reference's direction at |v_r|,",
         "   scheduling variables clamped */",
         "d = reference[3] < 0.0 ? 1 : 0;",
@@ -202,19 +252,20 @@ def _lqr(controller: Any, n: str, N: str, literal: Any, array: Any) -> tuple[str
         "tw = fw - (double)iw;",
         "for (i = 0; i < 2; ++i) {",
         "    double u = 0.0;",
-        "    for (j = 0; j < 5; ++j) {",
+        f"    for (j = 0; j < {n_z}; ++j) {{",
         f"        k = (1 - tv) * (1 - tw) * {n}_gain(d, iv, iw, i, j)"
         f" + tv * (1 - tw) * {n}_gain(d, iv + 1, iw, i, j)",
         f"            + (1 - tv) * tw * {n}_gain(d, iv, iw + 1, i, j)"
         f" + tv * tw * {n}_gain(d, iv + 1, iw + 1, i, j);",
         "        u += k * z[j];",
         "    }",
-        "    voltages[i] = voltages[i] - u;",
+        f"    {out}[i] = {out}[i] - u;",
         "}",
     ]
+    index = f"(((d * {N}_N_SPEEDS + iv) * {N}_N_YAW_RATES + iw) * 2 + i) * {n_z} + j"
     gain_fn = (
         f"\nstatic double {n}_gain(long d, long iv, long iw, int i, int j)\n{{\n"
-        f"    return {n}_gains[(((d * {N}_N_SPEEDS + iv) * {N}_N_YAW_RATES + iw) * 2 + i) * 5 + j];"
+        f"    return {n}_gains[{index}];"
         "\n}\n"
     )
     return consts + gain_fn, body
@@ -488,14 +539,17 @@ static void {n}_lookahead(const double *px, const double *py, double x, double y
 
 
 def _pure_pursuit(
-    controller: Any, n: str, N: str, literal: Any, array: Any
+    controller: Any, n: str, N: str, literal: Any, array: Any, twist: bool = False
 ) -> tuple[str, list[str], dict[str, list[str]]]:
+    """Pure pursuit: the look-ahead on the window of the path, its curvature, then the velocity
+    loops and the computed torque (PurePursuitController.step), or with ``twist`` the pursuit
+    command ``[v_r + k_along e1, κ v_c]`` (PurePursuitController.twist)."""
     law = controller_law(controller)
     h = float(law.sample_time)
-    gains = {
-        key.upper(): scalar(f"controller.{key}", getattr(law, key))
-        for key in ("lookahead", "k_along", "kp_speed", "ki_speed", "k_yaw_rate")
-    }
+    keys = ("lookahead", "k_along") if twist else (
+        "lookahead", "k_along", "kp_speed", "ki_speed", "k_yaw_rate"
+    )  # fmt: skip
+    gains = {key.upper(): scalar(f"controller.{key}", getattr(law, key)) for key in keys}
     tau = np.asarray(law.window_offsets, float)
     consts = (
         _define_block(N, gains, literal)
@@ -555,10 +609,7 @@ def _pure_pursuit(
             f"    py[i] = {n}_path[2 * j + 1];",
             "}",
         ]
-    body = [
-        f"double e[3], q[2], a[2], px[{N}_N_WINDOW], py[{N}_N_WINDOW], tx, ty, dx, dy, c, sn;",
-        "double lateral, d2, kappa, v_c, w_c, e_v;",
-        "int i;",
+    pursuit = [
         f"{n}_state *s = state_out;",
         "if (state_out != state_in) *state_out = *state_in;",
         f"{n}_frame_errors(measurement, reference, e);",
@@ -572,6 +623,28 @@ def _pure_pursuit(
         "kappa = d2 > 0.0 ? 2.0 * lateral / d2 : 0.0;",
         f"v_c = reference[3] + {N}_K_ALONG * e[0];",
         "w_c = kappa * v_c;",
+    ]
+    if twist:
+        body = [
+            f"double e[3], px[{N}_N_WINDOW], py[{N}_N_WINDOW], tx, ty, dx, dy, c, sn;",
+            "double lateral, d2, kappa, v_c, w_c;",
+            "int i;",
+            *pursuit,
+            "twist[0] = v_c;",
+            "twist[1] = w_c;",
+            "s->steps += 1;",
+        ]
+        state = {
+            "members": ["long steps;  /* samples since reset (the time, in periods) */"],
+            "reset": ["s->steps = 0;"],
+            "applied": ["(void)s;", "(void)voltages;  /* a twist law has no integrator */"],
+        }
+        return consts + _LOOKAHEAD.format(n=n, N=N), body, state
+    body = [
+        f"double e[3], q[2], a[2], px[{N}_N_WINDOW], py[{N}_N_WINDOW], tx, ty, dx, dy, c, sn;",
+        "double lateral, d2, kappa, v_c, w_c, e_v;",
+        "int i;",
+        *pursuit,
         "e_v = v_c - measurement[3];",
         f"s->increment = {N}_KI_SPEED * {N}_SAMPLE_PERIOD * e_v;",
         "s->integral = s->integral + s->increment;",
@@ -625,6 +698,8 @@ def tracker_parts(
         "reset": ["s->unused = 0;"],
         "applied": ["(void)s;", "(void)voltages;  /* no integrator to protect */"],
     }
+    if is_twist(controller):
+        return _twist_parts(controller, kind, name, literal, array, state)
     if kind == "pure_pursuit":
         consts, body, state = _pure_pursuit(controller, name, N, literal, array)
     elif kind == "nn_preview":
@@ -656,4 +731,27 @@ def tracker_parts(
     if kind not in ("pure_pursuit", "nn_preview"):
         body.append("if (state_out != state_in) *state_out = *state_in;")
     body.append("return 0;")
+    return helpers, "\n".join(f"    {line}" for line in body), state
+
+
+def _twist_parts(
+    controller: Any, kind: str, name: str, literal: Any, array: Any, state: dict[str, list[str]]
+) -> tuple[str, str, dict[str, list[str]]]:
+    """:func:`tracker_parts` of a twist-output law: ``twist[2] = v [m/s], ω [rad/s]`` as its
+    ``step`` returns them, unclipped (the base's wheel loop acts below it); no model constants,
+    no computed torque."""
+    N = name.upper()
+    if kind not in TWIST_LAWS:
+        raise ConfigError("controller.output", "twist", f"a law of {list(TWIST_LAWS)}")
+    if kind == "pure_pursuit":
+        consts, body, state = _pure_pursuit(controller, name, N, literal, array, twist=True)
+    elif kind == "lqr":
+        consts, body = _lqr(controller, name, N, literal, array, twist=True)
+        consts = _CLIP.format(n=name) + consts
+    else:
+        consts, body = _kanayama_twist(controller, name, N, literal)
+    if kind != "pure_pursuit":
+        body.append("if (state_out != state_in) *state_out = *state_in;")
+    body.append("return 0;")
+    helpers = consts + _FRAME_ERRORS.format(n=name)
     return helpers, "\n".join(f"    {line}" for line in body), state

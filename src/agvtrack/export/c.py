@@ -66,7 +66,7 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import channel_law, scalar, sos_state_space
+from agvtrack.export._adapters import channel_law, is_twist, scalar, sos_state_space
 from agvtrack.export._files import C_BANNER, check_destination, write_export
 from agvtrack.export._network import NetworkDescription, ProcessStep, describe
 from agvtrack.nn import MLP
@@ -683,9 +683,13 @@ unsigned long {n}_state_size(void);
 """
 
 
-def _uniform_prototypes(name: str, preview: bool = False) -> str:
+def _uniform_prototypes(name: str, preview: bool = False, twist: bool = False) -> str:
     template = _PREVIEW_UPDATE if preview else _UNIFORM
-    return template.format(n=name, N=name.upper(), pad=" " * (len(name) + 12))
+    text = template.format(n=name, N=name.upper(), pad=" " * (len(name) + 12))
+    if twist:
+        text = text.replace("voltages[2] = E_R, E_L [V]", "twist[2] = v [m/s], omega [rad/s]")
+        text = text.replace("double *voltages,", "double *twist,")
+    return text
 
 
 def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
@@ -695,6 +699,9 @@ def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
     N = name.upper()
     helpers, body, state = tracker_parts(controller, kind, name, c_literal, _array)
     preview = kind in PREVIEW_LAWS
+    twist = is_twist(controller)
+    output = "twist" if twist else "voltages"
+    outputs_text = "v [m/s], omega [rad/s]: a body twist" if twist else "E_R [V], E_L [V]"
     points = (
         f"#define {N}_N_PREVIEW {len(_preview_times(controller, kind))}"
         "  /* points of the reference ahead, 4 numbers each */\n"
@@ -711,7 +718,7 @@ def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
 #define {N}_H
 
 #define {N}_SAMPLE_TIME {c_literal(dt)}  /* [s]: call {name}_update at this period */
-#define {N}_N_OUTPUTS 2  /* E_R [V], E_L [V] */
+#define {N}_N_OUTPUTS 2  /* {outputs_text} */
 {points}
 typedef struct {{
 {members}
@@ -722,13 +729,13 @@ void {name}_reset({name}_state *s);
 
 /* The voltages an actuator actually applied after the last update (anti-windup). */
 void {name}_applied({name}_state *s, const double *voltages);
-{_uniform_prototypes(name, preview)}
+{_uniform_prototypes(name, preview, twist)}
 #endif
 """
     pad = " " * (len(name) + 12)
     prototype = (
         f"int {name}_update(const double *measurement, const double *reference, "
-        f"const {name}_state *state_in,\n{pad}double *voltages, {name}_state *state_out)"
+        f"const {name}_state *state_in,\n{pad}double *{output}, {name}_state *state_out)"
     )
     if preview:
         prototype = (
@@ -982,6 +989,8 @@ def to_c(
             "source": source_path.name,
             "header": header_path.name,
         }
+        if is_twist(net_or_controller):  # a voltage law's manifest stays as it was
+            manifest["output"] = "twist"
     if precision == "float32":
         header, source = single_precision(header), single_precision(source)
     write_export(header_path, header.encode("utf-8"), "c")

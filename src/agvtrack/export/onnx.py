@@ -180,7 +180,10 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
     :func:`load_onnx` needs (``kind``, ``name``, ``law``, ``sample_time``, ``precision``,
     ``n_state``, ``initial_state``: the state after reset, a JSON list). The preview tracker
     also takes ``preview`` ``(B, P, 4)`` (the reference's ``x, y, v, ω`` at each time of the
-    ``preview_times`` property, a JSON list [s], after the sample) and keeps a state.
+    ``preview_times`` property, a JSON list [s], after the sample) and keeps a state. A
+    twist-output Kanayama, LQR or pure pursuit returns ``twist`` ``(B, 2)`` = ``[v, ω]``
+    [m/s, rad/s] instead (property ``output = "twist"``); its pure pursuit takes ``state``
+    (the sample count) but no ``applied`` (no anti-windup).
     """
     from agvtrack.control.base import TwoLoopController, compiled_law_of
     from agvtrack.control.neural import OnlineNeuralController
@@ -214,6 +217,8 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
     }
     if kind == "nn_preview":
         metadata["preview_times"] = json.dumps([float(t) for t in controller.law().preview_times])
+    if getattr(controller, "output", "voltage") == "twist":  # a voltage law's stays as it was
+        metadata["output"] = "twist"
     return _checked_model(onnx, graph, metadata)
 
 

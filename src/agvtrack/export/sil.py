@@ -128,6 +128,8 @@ class CompiledController(Controller):
     ) -> None:
         self.manifest = manifest
         self.reference = reference
+        #: ``"twist"`` for a twist law (its step returns ``[v, ω]``: wrap it in a TwistDrive)
+        self.output = str(manifest.get("output", "voltage"))
         self._preview_times = np.asarray(manifest.get("preview_times", []), dtype=float)
         self.name = str(manifest["name"])
         self.sample_time = float(manifest["sample_time"])
@@ -280,6 +282,8 @@ class OnnxController(Controller):
     def __init__(self, session: Any, metadata: dict[str, str], reference: Any = None) -> None:
         self._session = session
         self.reference = reference
+        #: ``"twist"`` for a twist law (its step returns ``[v, ω]``: wrap it in a TwistDrive)
+        self.output = metadata.get("output", "voltage")
         self._preview_times = np.asarray(json.loads(metadata.get("preview_times", "[]")), float)
         self.name = metadata.get("name", "onnx_controller")
         self.sample_time = float(metadata["sample_time"])
@@ -312,6 +316,7 @@ class OnnxController(Controller):
             feeds["preview"] = _preview(obs, self._preview_times, self.reference, self._dtype)
         if "state" in self._inputs:
             feeds["state"] = self._state
+        if "applied" in self._inputs:
             feeds["applied"] = self._applied
         outputs = self._session.run(None, feeds)
         voltages = outputs[0]

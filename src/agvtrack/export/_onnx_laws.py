@@ -569,6 +569,56 @@ def two_loop_graph(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor]
     return voltages, state.out(), state.initial
 
 
+def _lookahead_point(g: Builder, px: Tensor, py: Tensor, m: list[Tensor], lookahead: float,
+                     n: int, axes: Tensor, zero: Tensor) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """``(tx, ty)`` ``(B,)``: :func:`agvtrack.control.pure_pursuit.lookahead_point` on the
+    window ``px, py`` ``(B, n)`` from the measured position (``axes``: [1], ``zero``: 0, the
+    caller's constants)."""
+    x0, y0 = g.op("Unsqueeze", m[0], axes), g.op("Unsqueeze", m[1], axes)
+    dx, dy = px - x0, py - y0
+    dist = g.op("Sqrt", dx * dx + dy * dy)
+    nearest = g.op("ArgMin", dist, axis=1, keepdims=1)  # (B, 1), first minimum
+    positions = g.const(np.arange(n)[None, :], "positions", integer=True)
+    ahead = g.op("Greater", positions, nearest)
+    previous = g.op("Concat", _columns(g, dist, 0, 1), _columns(g, dist, 0, n - 1), axis=1)
+    big_l = g.const(lookahead)
+    cross = g.op("And", ahead, g.op("And", g.op("GreaterOrEqual", dist, big_l),
+                                     g.op("Less", previous, big_l)))  # fmt: skip
+    cross_int = g.op("Cast", cross, to=g.onnx.TensorProto.INT32)
+    has_cross = g.op("Greater", g.op("ReduceMax", cross_int, axes=[1], keepdims=1),
+                     g.int32(0))  # fmt: skip
+    j = g.where(has_cross, g.op("ArgMax", cross_int, axis=1, keepdims=1),
+                g.const([[1]], integer=True))  # fmt: skip
+    j_prev = j - g.const([[1]], integer=True)
+
+    def at(data: Tensor, index: Tensor) -> Tensor:
+        return g.op("GatherElements", data, index, axis=1)
+
+    ax, ay = at(px, j) - at(px, j_prev), at(py, j) - at(py, j_prev)
+    bx, by = at(dx, j_prev), at(dy, j_prev)
+    aa = ax * ax + ay * ay
+    ab = ax * bx + ay * by
+    bb_l = bx * bx + by * by - lookahead**2
+    disc = g.op("Max", ab * ab - aa * bb_l, zero)
+    sv = (-ab + g.op("Sqrt", disc)) / g.where(g.op("Greater", aa, zero), aa, 1.0)
+    sv = _clip(g, sv, 0.0, 1.0)
+    cx, cy = at(px, j_prev) + sv * ax, at(py, j_prev) + sv * ay
+    seg_x = _columns(g, px, 1, n) - _columns(g, px, 0, n - 1)
+    seg_y = _columns(g, py, 1, n) - _columns(g, py, 0, n - 1)
+    seg = g.op("Sqrt", seg_x * seg_x + seg_y * seg_y)
+    arc = g.op("Concat", _columns(g, zero * dist, 0, 1),
+               g.op("CumSum", seg, g.const(1, integer=True)), axis=1)  # fmt: skip
+    beyond = g.op("And", ahead, g.op("GreaterOrEqual", arc - at(arc, nearest), big_l))
+    beyond_int = g.op("Cast", beyond, to=g.onnx.TensorProto.INT32)
+    any_beyond = g.op("Greater", g.op("ReduceMax", beyond_int, axes=[1], keepdims=1), g.int32(0))
+    kk = g.where(any_beyond, g.op("ArgMax", beyond_int, axis=1, keepdims=1),
+                 g.const([[n - 1]], integer=True))  # fmt: skip
+    tx = g.where(has_cross, cx, at(px, kk))
+    ty = g.where(has_cross, cy, at(py, kk))
+    tx, ty = _flat(g, tx), _flat(g, ty)
+    return tx, ty
+
+
 # ----------------------------------------------------------------------------- pure pursuit
 def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
                   state_in: Tensor, applied: Tensor | None
@@ -656,49 +706,7 @@ def _pure_pursuit(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor],
         # past the table's end the window holds its last sample (the C code returns -1)
         index = g.op("Min", index, g.const(n_table - 1, integer=True))
         px, py = g.op("Gather", table_x, index, axis=0), g.op("Gather", table_y, index, axis=0)
-    # the look-ahead point (lookahead_point)
-    x0, y0 = g.op("Unsqueeze", m[0], axes), g.op("Unsqueeze", m[1], axes)
-    dx, dy = px - x0, py - y0
-    dist = g.op("Sqrt", dx * dx + dy * dy)
-    nearest = g.op("ArgMin", dist, axis=1, keepdims=1)  # (B, 1), first minimum
-    positions = g.const(np.arange(n)[None, :], "positions", integer=True)
-    ahead = g.op("Greater", positions, nearest)
-    previous = g.op("Concat", _columns(g, dist, 0, 1), _columns(g, dist, 0, n - 1), axis=1)
-    big_l = g.const(lookahead)
-    cross = g.op("And", ahead, g.op("And", g.op("GreaterOrEqual", dist, big_l),
-                                     g.op("Less", previous, big_l)))  # fmt: skip
-    cross_int = g.op("Cast", cross, to=g.onnx.TensorProto.INT32)
-    has_cross = g.op("Greater", g.op("ReduceMax", cross_int, axes=[1], keepdims=1),
-                     g.int32(0))  # fmt: skip
-    j = g.where(has_cross, g.op("ArgMax", cross_int, axis=1, keepdims=1),
-                g.const([[1]], integer=True))  # fmt: skip
-    j_prev = j - g.const([[1]], integer=True)
-
-    def at(data: Tensor, index: Tensor) -> Tensor:
-        return g.op("GatherElements", data, index, axis=1)
-
-    ax, ay = at(px, j) - at(px, j_prev), at(py, j) - at(py, j_prev)
-    bx, by = at(dx, j_prev), at(dy, j_prev)
-    aa = ax * ax + ay * ay
-    ab = ax * bx + ay * by
-    bb_l = bx * bx + by * by - lookahead**2
-    disc = g.op("Max", ab * ab - aa * bb_l, zero)
-    sv = (-ab + g.op("Sqrt", disc)) / g.where(g.op("Greater", aa, zero), aa, 1.0)
-    sv = _clip(g, sv, 0.0, 1.0)
-    cx, cy = at(px, j_prev) + sv * ax, at(py, j_prev) + sv * ay
-    seg_x = _columns(g, px, 1, n) - _columns(g, px, 0, n - 1)
-    seg_y = _columns(g, py, 1, n) - _columns(g, py, 0, n - 1)
-    seg = g.op("Sqrt", seg_x * seg_x + seg_y * seg_y)
-    arc = g.op("Concat", _columns(g, zero * dist, 0, 1),
-               g.op("CumSum", seg, g.const(1, integer=True)), axis=1)  # fmt: skip
-    beyond = g.op("And", ahead, g.op("GreaterOrEqual", arc - at(arc, nearest), big_l))
-    beyond_int = g.op("Cast", beyond, to=g.onnx.TensorProto.INT32)
-    any_beyond = g.op("Greater", g.op("ReduceMax", beyond_int, axes=[1], keepdims=1), g.int32(0))
-    kk = g.where(any_beyond, g.op("ArgMax", beyond_int, axis=1, keepdims=1),
-                 g.const([[n - 1]], integer=True))  # fmt: skip
-    tx = g.where(has_cross, cx, at(px, kk))
-    ty = g.where(has_cross, cy, at(py, kk))
-    tx, ty = _flat(g, tx), _flat(g, ty)
+    tx, ty = _lookahead_point(g, px, py, m, lookahead, n, axes, zero)
     # steering and the velocity loops
     dx0, dy0 = tx - m[0], ty - m[1]
     c, sn = g.op("Cos", m[2]), g.op("Sin", m[2])

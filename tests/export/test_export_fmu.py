@@ -150,6 +150,8 @@ def test_fmpy_simulates_the_fmu(tmp_path):
 def test_fmu_refusals(tmp_path):
     with pytest.raises(ConfigError, match=".fmu"):
         to_fmu(KanayamaController(), tmp_path / "k.zip")
+    with pytest.raises(ConfigError, match="controller.output"):  # its outputs are voltages
+        to_fmu(KanayamaController(output="twist"), tmp_path / "twist.fmu")
     with pytest.raises(ConfigError, match="name"):
         to_fmu(KanayamaController(), tmp_path / "not-an-identifier.fmu")
 

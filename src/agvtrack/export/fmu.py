@@ -440,8 +440,9 @@ def to_fmu(
     Raises
     ------
     ConfigError
-        For what ``to_c`` refuses, a path whose stem is not a C identifier, a machine other than
-        Linux x86-64, no C compiler, or a destination that may not be replaced.
+        For what ``to_c`` refuses, a twist-output controller, a path whose stem is not a C
+        identifier, a machine other than Linux x86-64, no C compiler, or a destination that may
+        not be replaced.
     """
     from agvtrack.export.c import to_c
     from agvtrack.export.sil import CFLAGS, _compiler
@@ -452,6 +453,13 @@ def to_fmu(
     if not (sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64")):
         raise ConfigError(
             "platform", f"{sys.platform} {platform.machine()}", "Linux x86-64 (linux64 binary)"
+        )
+    if getattr(controller, "output", "voltage") == "twist":
+        raise ConfigError(
+            "controller.output",
+            "twist",
+            "'voltage' for an FMU (its outputs are the voltages E_R, E_L): export a twist law "
+            "to C or ONNX",
         )
     real = "float" if precision == "float32" else "double"
     preview = _preview_code(controller, path.stem, real)

@@ -68,6 +68,7 @@ from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = [
     "OUTPUTS",
+    "SteadyStateTwist",
     "TWIST_CONTROLLERS",
     "WHEEL_BANDWIDTH",
     "Output",
@@ -76,6 +77,7 @@ __all__ = [
     "check_output",
     "with_wheel_loop",
     "refuse_law_export",
+    "steady_twist",
     "twist_law",
     "wheel_loop_gains",
     "wheel_speed_model",
@@ -403,6 +405,100 @@ class TwistDrive(Controller):
             "sample_time": self.sample_time,
             "voltage_limit": self.voltage_limit,
         }
+
+
+def steady_twist(vehicle: Vehicle, voltages: np.ndarray, tolerance: float = 1e-12) -> np.ndarray:
+    """The twist ``[v, ω]`` whose steady-state voltages are ``voltages``: the inverse of
+    :meth:`~agvtrack.vehicle.Vehicle.steady_voltages`.
+
+    ``steady_voltages`` is linear in ``(v, ω)`` but for the centre-of-mass terms ``m a ω²`` and
+    ``m a ω v``; Newton's method from rest (its first step is the linear solution) on the
+    Jacobian by central differences (exact for a quadratic, to round-off) converges in a few
+    steps.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The model (scalar parameters).
+    voltages : ndarray, shape (B, 2)
+        ``[E_R, E_L]`` [V].
+    tolerance : float
+        Largest residual ``|steady_voltages(v, ω) − E|`` accepted [V].
+
+    Returns
+    -------
+    ndarray, shape (B, 2)
+        ``[v, ω]`` [m/s, rad/s].
+
+    Raises
+    ------
+    ArithmeticError
+        If Newton's method has not reached ``tolerance`` in 30 steps (no steady state: the
+        Coriolis terms can leave none for voltages far beyond the motors' range).
+    """
+    volts = np.asarray(voltages, dtype=float)
+    twist = np.zeros(volts.shape)
+    step = 1e-3  # [m/s], [rad/s]: central differences are exact for the quadratic terms
+    for _ in range(30):
+        residual = vehicle.steady_voltages(twist[:, 0], twist[:, 1]) - volts
+        if np.all(np.abs(residual) <= tolerance * np.maximum(1.0, np.abs(volts))):
+            return twist
+        v, w = twist[:, 0], twist[:, 1]
+        d_v = vehicle.steady_voltages(v + step, w) - vehicle.steady_voltages(v - step, w)
+        d_w = vehicle.steady_voltages(v, w + step) - vehicle.steady_voltages(v, w - step)
+        jacobian = np.stack((d_v, d_w), axis=-1) / (2.0 * step)  # (B, volts, twist)
+        twist = twist - np.linalg.solve(jacobian, residual[..., None])[..., 0]
+    raise ArithmeticError(f"steady_twist: no steady state within {tolerance} V in 30 steps")
+
+
+class SteadyStateTwist(Controller):
+    """A voltage law's command as a body twist: the twist its voltages hold at steady state.
+
+    For a law without a twist mode of its own (the neural trackers, trained on voltages): each
+    sample, the law's voltages ``E`` become the ``[v, ω]`` with ``steady_voltages(v, ω) = E`` on
+    the nominal model (:func:`steady_twist`), the speeds at which the motors would settle under
+    that command. Inside a :class:`TwistDrive` with feed-forward the wheel loop then applies
+    ``E`` itself plus a PI correction towards those speeds; a base applies its own loop.
+    ``docs/twist.md`` measures it (the trackers' lemniscate RMS changes by about 1 %).
+
+    Parameters
+    ----------
+    law : Controller
+        A voltage-output controller.
+    vehicle_params : VehicleParams or Vehicle, optional
+        The model of the inverse (scalar parameters); by default the law's ``vehicle``.
+    """
+
+    compiled_law: ClassVar[str | None] = None
+
+    def __init__(self, law: Controller, vehicle_params: VehicleParams | Vehicle | None = None):
+        if not isinstance(law, Controller):
+            raise ConfigError("controller.law", type(law).__name__, "a Controller")
+        if getattr(law, "output", "voltage") != "voltage":
+            raise ConfigError(
+                "controller.output", law.output, "'voltage' (the law whose voltages become a twist)"
+            )
+        self.law = law
+        self.vehicle = as_model(
+            getattr(law, "vehicle", None) if vehicle_params is None else vehicle_params,
+            "controller.vehicle_params",
+        )
+        self.sample_time = law.sample_time
+        self.name = f"{law.name}_twist"
+        self.output: Output = "twist"
+        self.voltage_limit = getattr(law, "voltage_limit", None)
+
+    def reset(self, batch_size: int) -> None:
+        """Reset the law."""
+        self.law.reset(batch_size)
+
+    def step(self, obs: Observation) -> np.ndarray:
+        """``[v, ω]`` [m/s, rad/s], shape ``(B, 2)``: the steady twist of the law's voltages."""
+        return steady_twist(self.vehicle, np.asarray(self.law.step(obs), dtype=float))
+
+    def config(self) -> dict[str, Any]:
+        """Name, type and the law's description."""
+        return {"name": self.name, "type": type(self).__name__, "law": self.law.config()}
 
 
 def with_wheel_loop(

@@ -159,3 +159,28 @@ def test_twist_export_leaves_the_compiled_loop_refusing_the_twist_law():
     controller = KanayamaController(output="twist")
     with pytest.raises(ConfigError, match="controller.output"):
         controller.law()
+
+
+def test_a_twist_drive_exports_its_twist_law_and_the_command_line_takes_its_table(tmp_path):
+    """``[controller] output = "twist"`` builds a TwistDrive; what is exported is the law inside
+    (the wheel-speed loop is the base's), and the FMU, whose outputs are voltages, refuses it."""
+    from typer.testing import CliRunner
+
+    from agvtrack.cli import app
+    from agvtrack.export import to_fmu
+
+    compiler()
+    planner = KanayamaController(output="twist")
+    header, source = to_c(TwistDrive(planner), tmp_path / "drive", "law")
+    again = to_c(planner, tmp_path / "law", "law")
+    assert [p.read_bytes() for p in (header, source)] == [p.read_bytes() for p in again]
+    with pytest.raises(ConfigError, match="controller.output"):
+        to_fmu(TwistDrive(planner), tmp_path / "law.fmu")
+    table = tmp_path / "run.toml"
+    table.write_text('[controller]\nname = "kanayama"\noutput = "twist"\n')
+    out = tmp_path / "cli"
+    result = CliRunner().invoke(app, ["export", str(table), "--format", "c", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    loaded = load_c(out)
+    assert loaded.output == "twist"
+    np.testing.assert_array_equal(twist_loop(loaded), twist_loop(planner))

@@ -13,7 +13,14 @@ import numpy as np
 
 from agvtrack.errors import ConfigError
 
-__all__ = ["channel_law", "controller_law", "is_twist", "scalar", "sos_state_space"]
+__all__ = [
+    "channel_law",
+    "controller_law",
+    "deployed_law",
+    "is_twist",
+    "scalar",
+    "sos_state_space",
+]
 
 
 def scalar(field_name: str, value: Any) -> float:
@@ -76,6 +83,15 @@ def single_lqr_tables(controller: Any, artefact: str) -> tuple[Any, np.ndarray]:
         )
     )
     return law, table
+
+
+def deployed_law(controller: Any) -> Any:
+    """What an export of ``controller`` writes: a :class:`~agvtrack.control.twist.TwistDrive`'s
+    twist law (its ``planner``: the wheel-speed loop below it is the base's, not exported), any
+    other controller itself."""
+    from agvtrack.control.twist import TwistDrive
+
+    return controller.planner if isinstance(controller, TwistDrive) else controller
 
 
 def is_twist(controller: Any) -> bool:

@@ -66,7 +66,13 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import channel_law, is_twist, scalar, sos_state_space
+from agvtrack.export._adapters import (
+    channel_law,
+    deployed_law,
+    is_twist,
+    scalar,
+    sos_state_space,
+)
 from agvtrack.export._files import C_BANNER, check_destination, write_export
 from agvtrack.export._network import NetworkDescription, ProcessStep, describe
 from agvtrack.nn import MLP
@@ -942,6 +948,7 @@ def to_c(
         or gl_samples < 1
     ):
         raise ConfigError("gl_samples", gl_samples, "an integer >= 1 [samples]")
+    net_or_controller = deployed_law(net_or_controller)
     if name is None:
         raw = (
             "net"

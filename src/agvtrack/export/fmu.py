@@ -454,7 +454,9 @@ def to_fmu(
         raise ConfigError(
             "platform", f"{sys.platform} {platform.machine()}", "Linux x86-64 (linux64 binary)"
         )
-    if getattr(controller, "output", "voltage") == "twist":
+    from agvtrack.export._adapters import deployed_law, is_twist
+
+    if is_twist(deployed_law(controller)):
         raise ConfigError(
             "controller.output",
             "twist",

@@ -187,8 +187,10 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
     """
     from agvtrack.control.base import TwoLoopController, compiled_law_of
     from agvtrack.control.neural import OnlineNeuralController
+    from agvtrack.export._adapters import deployed_law
     from agvtrack.export._onnx_laws import ONNX_LAWS, law_graph
 
+    controller = deployed_law(controller)
     onnx = _onnx()
     dtype = _dtype(precision)
     kind = compiled_law_of(controller)

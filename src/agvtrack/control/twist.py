@@ -50,6 +50,11 @@ and the Coriolis terms), so the integrator only carries the model's error.
 Anti-windup (conditional integration): when a voltage is clipped, by this stage's
 ``voltage_limit`` or by the actuator (reported through :meth:`TwistDrive.applied`), the last
 integrator step of that member is undone if it pushed a clipped voltage further into its limit.
+
+A law without a twist mode (the neural trackers, trained on voltages) drives a twist base
+through :class:`SteadyStateTwist`: the twist at which its voltages hold the vehicle at steady
+state on the nominal model (:func:`steady_twist`). The exporters read a twist law's descriptor
+through :func:`twist_law`.
 """
 
 from __future__ import annotations

@@ -66,6 +66,10 @@ the voltage design.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+from collections import OrderedDict
+from collections.abc import Hashable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -86,6 +90,22 @@ from agvtrack.metrics import robot_frame_errors
 from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = ["LQRController", "feedforward_voltages", "as_model", "reference_fields"]
+
+#: Gain tables designed in this process, by design key (:meth:`LQRController._design_key`):
+#: a table depends on its design only, so a controller built again for the same design (every
+#: run of a benchmark or a study builds its own) reuses it, bit for bit, instead of solving its
+#: 204 Riccati equations again. Read-only arrays; the least recently used is dropped past
+#: :data:`_DESIGN_CACHE_SIZE` tables (16 kB each with the default grid).
+_DESIGNED_TABLES: OrderedDict[Hashable, np.ndarray] = OrderedDict()
+_DESIGN_CACHE_SIZE = 256
+
+
+def _exact(value: Any) -> Any:
+    """A hashable that tells two parameter values apart whenever their bits differ (floats by
+    their hexadecimal form, which keeps ``-0.0`` apart from ``0.0``)."""
+    if isinstance(value, float | int | np.floating | np.integer) and not isinstance(value, bool):
+        return float(value).hex()
+    return value
 
 
 def feedforward_voltages(
@@ -329,14 +349,51 @@ class LQRController(ModelBasedController):
         p = scipy.linalg.solve_discrete_are(ad, bd, q, r)
         return np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
 
+    def _design_key(self, member: int, direction: float) -> Hashable | None:
+        """Everything the gain table of ``member`` in ``direction`` depends on, or ``None``
+        where that is not known (a model of a :class:`Vehicle` subclass, whose dynamics may
+        hold more than its parameters): then the table is not shared between controllers."""
+        if type(self.vehicle) is not Vehicle:
+            return None
+        params = self.vehicle.params
+        model = tuple(_exact(getattr(params, f.name)) for f in dataclasses.fields(params))
+        return (
+            type(self),  # a subclass may design differently
+            self.output,
+            self.n_errors,
+            _exact(self.sample_time),
+            tuple(_exact(s) for s in self._speeds),
+            tuple(_exact(w) for w in self._yaw_rates),
+            tuple(_exact(w) for w in self._weights_of(member)),
+            _exact(direction),
+            model,
+        )
+
+    def _designed(self, member: int, direction: float) -> bool:
+        """Whether the table of ``member`` in ``direction`` is known (no Riccati to solve)."""
+        if (*self._weights_of(member), direction) in self._tables:
+            return True
+        design = self._design_key(member, direction)
+        return design is not None and design in _DESIGNED_TABLES
+
     def _table(self, member: int, direction: float = 1.0) -> np.ndarray:
         """Gains at the grid nodes ``(direction · speeds, yaw_rates)``: 1 forward, −1 reversing."""
         key = (*self._weights_of(member), direction)
         if key not in self._tables:
-            table = np.empty((self.grid[0], self.grid[1], 2, self.n_errors))
-            for i, speed in enumerate(self._speeds):
-                for j, w_r in enumerate(self._yaw_rates):
-                    table[i, j] = self.gain(direction * speed, w_r, member)
+            design = self._design_key(member, direction)
+            table = _DESIGNED_TABLES.get(design) if design is not None else None
+            if table is None:
+                table = np.empty((self.grid[0], self.grid[1], 2, self.n_errors))
+                for i, speed in enumerate(self._speeds):
+                    for j, w_r in enumerate(self._yaw_rates):
+                        table[i, j] = self.gain(direction * speed, w_r, member)
+                table.flags.writeable = False
+                if design is not None:
+                    _DESIGNED_TABLES[design] = table
+                    if len(_DESIGNED_TABLES) > _DESIGN_CACHE_SIZE:
+                        _DESIGNED_TABLES.popitem(last=False)
+            else:
+                _DESIGNED_TABLES.move_to_end(design)
             self._tables[key] = table
         return self._tables[key]
 
@@ -349,8 +406,11 @@ class LQRController(ModelBasedController):
             for value in (getattr(self, wname) for wname in self.PER_MEMBER)
         )
         members = range(b) if per_member else range(1)
+        designed = all(self._designed(m, d) for m in members for d in (1.0, -1.0))
         # one BLAS thread: the same gains, bit for bit, whatever the environment's thread count
-        with threadpool_limits(limits=1, user_api="blas"):
+        # (not entered when every table is known: it costs tens of milliseconds a call)
+        blas = contextlib.nullcontext() if designed else threadpool_limits(1, user_api="blas")
+        with blas:
             self._gain_table = np.stack([self._table(m) for m in members])
             self._reverse_gain_table = np.stack([self._table(m, -1.0) for m in members])
         # (D, direction, n_v, n_ω, 2, n): direction 0 for v_r >= 0, 1 for v_r < 0

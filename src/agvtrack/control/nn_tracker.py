@@ -292,21 +292,30 @@ class NNTrackerController(Controller):
                 f"{self.theta.shape[0]} weight vectors",
                 f"1 or one per batch member ({b})",
             )
-        # one set of layers per member even for shared weights: the same arithmetic (and bits)
-        # for a member whether its weights are shared or its own
-        theta = np.broadcast_to(self.theta, (b, self.net.n_params))
-        self._layers = member_layers(self.net, theta, order="K")
-        self._matrices = (
-            self.vehicle.mass_matrix(),
-            self.vehicle.friction_matrix(),
-            np.linalg.inv(self.vehicle.input_matrix()),
-        )
+        # the NumPy law's layers and model matrices are made on its first step (a compiled run,
+        # which reads law(), needs neither)
+        self._layers = None
+        self._matrices = None
         self._batch = b
+
+    def _prepare(self) -> None:
+        """The NumPy law's per-member layers and model matrices, once per reset."""
+        if self._batch is None:
+            raise RuntimeError("NNTrackerController used before reset(batch_size)")
+        if self._layers is None:
+            # one set of layers per member even for shared weights: the same arithmetic (and
+            # bits) for a member whether its weights are shared or its own
+            theta = np.broadcast_to(self.theta, (self._batch, self.net.n_params))
+            self._layers = member_layers(self.net, theta, order="K")
+            self._matrices = (
+                self.vehicle.mass_matrix(),
+                self.vehicle.friction_matrix(),
+                np.linalg.inv(self.vehicle.input_matrix()),
+            )
 
     def feedback(self, features: np.ndarray) -> np.ndarray:
         """Network correction ``[Δu_s, Δu_d]`` [V], shape ``(B, 2)``, for scaled inputs."""
-        if self._layers is None:
-            raise RuntimeError("NNTrackerController used before reset(batch_size)")
+        self._prepare()
         return network_feedback(self._layers, features)
 
     def step(self, obs: Observation) -> np.ndarray:
@@ -316,6 +325,7 @@ class NNTrackerController(Controller):
             raise ValueError(
                 f"obs.state: expected {self._batch} batch members, got shape {obs.state.shape}"
             )
+        self._prepare()
         ff = feedforward_voltages(self.vehicle, obs.reference, self._batch, self._matrices)
         correction = self.feedback(feedback_features(obs.state, obs.reference))
         voltages = ff.copy()

@@ -983,12 +983,32 @@ def _neural_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
 
 
 @njit
+def _reference_feedforward(p, o, ref, out):
+    """Kanayama's law with zero gains and no limit measured at the reference itself
+    (``_kanayama_step(p[o : o + KANAYAMA_PARAMS], ref, ref, out)``), bit for bit, without its
+    trigonometry: the inverse dynamics at the reference velocities and accelerations [V].
+
+    With every gain +0.0 and a finite reference the errors are zeros (``e3 = +0``, so
+    ``cos e3 = 1``, ``sin e3 = +0``) and every gain term a signed zero: the law's accelerations
+    reduce to ``v̇_r + 0.0`` and ``ω̇_r + 0.0`` exactly (the ``+ 0.0`` makes a ``-0.0`` what the
+    law's last sum makes it, ``+0.0``). A non-finite reference field takes the law's own path
+    (its zeros are then NaNs). ``tests/sim/test_reference_feedforward.py`` holds the two equal.
+    """
+    for i in range(7):
+        if not math.isfinite(ref[i]):
+            _kanayama_step(p[o : o + KANAYAMA_PARAMS], ref, ref, out)
+            return
+    out[0], out[1] = _torque_voltages(p, o + 5, ref[3], ref[4], ref[5] + 0.0, ref[6] + 0.0)
+    _clip_pair(out, p[o + 4])
+
+
+@njit
 def _nn_tracker_step(ints, p, table, st, sample, dt, meas, ref, scratch, out):
     """NNTrackerController.step: feed-forward at the reference velocities + mix(MLP) [V]."""
     limit = p[0]
     # feedforward_voltages: Kanayama's computed torque with zero gains, measured at the
     # reference itself, is the inverse dynamics at the reference velocities and accelerations
-    _kanayama_step(p[1 : 1 + KANAYAMA_PARAMS], ref, ref, out)
+    _reference_feedforward(p, 1, ref, out)
     ff_r = out[0]
     ff_l = out[1]
     x, y, th, v, w = meas[0], meas[1], meas[2], meas[3], meas[4]

@@ -182,8 +182,12 @@ Packer = Callable[[Controller, int, int], KernelSpec | None]
 
 def packed_rows(columns: list, batch: int) -> np.ndarray:
     """Stack scalars and (B,) arrays as columns: shape (1, k) if all scalar, else (B, k)."""
-    if columns and all(isinstance(c, float | int) for c in columns):
-        return np.array(columns, dtype=float)[None, :]  # the common case, without broadcasting
+    if columns and all(
+        isinstance(c, float | int) or (isinstance(c, np.ndarray) and c.ndim == 0) for c in columns
+    ):
+        # the common case (numbers, and the 0-d arrays of a scalar model's matrices), without
+        # broadcasting
+        return np.array(columns, dtype=float)[None, :]
     per_member = any(np.ndim(c) > 0 and np.size(c) > 1 for c in columns)
     rows = batch if per_member else 1
     out = np.empty((rows, max(1, len(columns))))

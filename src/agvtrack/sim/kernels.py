@@ -80,6 +80,7 @@ import functools
 import hashlib
 import os
 import tempfile
+import weakref
 from collections.abc import Callable, Hashable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -298,9 +299,25 @@ def _two_loop(controller: Controller, batch: int, n_samples: int) -> KernelSpec 
 
 
 # ----------------------------------------------------------------------------- model-based
+#: model_constants of each live model, with the parameters they were made from (a model's
+#: matrices are the same for every run: a controller packed again reuses them).
+_MODEL_CONSTANTS: weakref.WeakKeyDictionary[Vehicle, tuple[object, tuple]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
 def model_constants(model: Vehicle) -> list:
     """The 15 model constants of ``_loops._torque_voltages`` (computed torque and motor
-    inverse), each a float or a (B,) array."""
+    inverse), each a float, a 0-d or a (B,) array (shared between calls: not to be written)."""
+    known = _MODEL_CONSTANTS.get(model)
+    if known is not None and known[0] is model.params:
+        return list(known[1])
+    columns = _model_columns(model)
+    _MODEL_CONSTANTS[model] = (model.params, tuple(columns))
+    return columns
+
+
+def _model_columns(model: Vehicle) -> list:
     mass = model.mass_matrix()
     friction = model.friction_matrix()
     inverse = np.linalg.inv(model.input_matrix())

@@ -20,7 +20,8 @@ a warm numba cache.
 Targets (issue 9): one PID run <= 10x the floor, FOPID <= 20x; a batch of 1000 PID runs
 >= 0.5x the floor's vehicle-steps/s on one thread.
 
-``--calls-only`` times single calls in rounds against their floors (:func:`call_rows`; issue
+``--calls-only`` times single calls in rounds against their floors (:func:`call_rows`, ``--rows``
+a comma-separated selection of their labels' words; issue
 23: a 4 s PID call <= 3x the PID floor, pure pursuit <= 10x and nn_tracker <= 5x the Kanayama
 floor).
 
@@ -228,6 +229,11 @@ def main() -> None:
         "--calls-only", action="store_true", help="only the single-call rows (call_rows)"
     )
     parser.add_argument("--rounds", type=int, default=5, help="rounds of the single-call rows")
+    parser.add_argument(
+        "--rows",
+        default="",
+        help="only the single-call rows whose label contains one of these comma-separated words",
+    )
     args = parser.parse_args()
     if args.neural_only:
         neural_rows(args)
@@ -354,6 +360,9 @@ def call_rows(args) -> None:
         ),
         "nn_tracker (shipped), 40 s": ("kanayama", circle, tracker),
     }
+    wanted = [word.strip() for word in args.rows.split(",") if word.strip()]
+    if wanted:
+        rows = {label: row for label, row in rows.items() if any(w in label for w in wanted)}
     floors = {
         (name, reference): floor_runner(name, make[name](), vehicle, reference, 1, np.zeros(3))
         for name, reference, _ in rows.values()

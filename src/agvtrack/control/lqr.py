@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import threading
 from collections import OrderedDict
 from collections.abc import Hashable
 from typing import Any, ClassVar
@@ -98,6 +99,28 @@ __all__ = ["LQRController", "feedforward_voltages", "as_model", "reference_field
 #: :data:`_DESIGN_CACHE_SIZE` tables (16 kB each with the default grid).
 _DESIGNED_TABLES: OrderedDict[Hashable, np.ndarray] = OrderedDict()
 _DESIGN_CACHE_SIZE = 256
+_DESIGN_LOCK = threading.Lock()  # controllers may be reset in several threads (dask workers)
+
+
+def _designed_table(design: Hashable | None) -> np.ndarray | None:
+    """The table of ``design`` if this process has designed it (``None``: not known)."""
+    if design is None:
+        return None
+    with _DESIGN_LOCK:
+        table = _DESIGNED_TABLES.get(design)
+        if table is not None:
+            _DESIGNED_TABLES.move_to_end(design)
+        return table
+
+
+def _keep_table(design: Hashable | None, table: np.ndarray) -> None:
+    """Keep a designed (read-only) table for the controllers built for ``design`` later."""
+    if design is None:
+        return
+    with _DESIGN_LOCK:
+        _DESIGNED_TABLES[design] = table
+        while len(_DESIGNED_TABLES) > _DESIGN_CACHE_SIZE:
+            _DESIGNED_TABLES.popitem(last=False)
 
 
 def _exact(value: Any) -> Any:
@@ -373,27 +396,21 @@ class LQRController(ModelBasedController):
         """Whether the table of ``member`` in ``direction`` is known (no Riccati to solve)."""
         if (*self._weights_of(member), direction) in self._tables:
             return True
-        design = self._design_key(member, direction)
-        return design is not None and design in _DESIGNED_TABLES
+        return _designed_table(self._design_key(member, direction)) is not None
 
     def _table(self, member: int, direction: float = 1.0) -> np.ndarray:
         """Gains at the grid nodes ``(direction · speeds, yaw_rates)``: 1 forward, −1 reversing."""
         key = (*self._weights_of(member), direction)
         if key not in self._tables:
             design = self._design_key(member, direction)
-            table = _DESIGNED_TABLES.get(design) if design is not None else None
+            table = _designed_table(design)
             if table is None:
                 table = np.empty((self.grid[0], self.grid[1], 2, self.n_errors))
                 for i, speed in enumerate(self._speeds):
                     for j, w_r in enumerate(self._yaw_rates):
                         table[i, j] = self.gain(direction * speed, w_r, member)
                 table.flags.writeable = False
-                if design is not None:
-                    _DESIGNED_TABLES[design] = table
-                    if len(_DESIGNED_TABLES) > _DESIGN_CACHE_SIZE:
-                        _DESIGNED_TABLES.popitem(last=False)
-            else:
-                _DESIGNED_TABLES.move_to_end(design)
+                _keep_table(design, table)
             self._tables[key] = table
         return self._tables[key]
 

@@ -885,11 +885,19 @@ def _network(ints, layers, weights, w_off, buf_a, buf_b):
         n_in = ints[q + 1]
         code = ints[q + 2]
         w = off + n_out
+        # every output's net input summed over the inputs in their order, as one running sum
+        # per output from 0.0; the outputs' sums advance together (input by input, along a
+        # column of the weights) rather than one after the other, which lets the processor
+        # overlap them: the same additions, in the same order, so the same bits
         for o in range(n_out):
-            acc = 0.0
-            for i in range(n_in):
-                acc += src[i] * weights[w + i * n_out + o]
-            dst[o] = _transfer(code, acc + weights[off + o])
+            dst[o] = 0.0
+        for i in range(n_in):
+            x = src[i]
+            column = w + i * n_out
+            for o in range(n_out):
+                dst[o] += x * weights[column + o]
+        for o in range(n_out):
+            dst[o] = _transfer(code, dst[o] + weights[off + o])
         off += n_out * (n_in + 1)
         src, dst = dst, src
     return src

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -224,3 +225,37 @@ def test_wrapper_refuses_a_member_that_ends_early(policy: race.NNTrackerPolicy) 
         for _ in range(config.n_samples):
             env.step_async(np.zeros((2, 2)))
             env.step_wait()
+
+
+def test_a_race_writes_nothing_in_the_temporary_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """stable-baselines3's default logger makes an SB3-<date> folder in the temporary
+    directory on every learn(): the race gives it a logger without a folder."""
+    pytest.importorskip("stable_baselines3")
+    import tempfile
+
+    # torch makes its own cache folder (torchinductor_<user>) in the temporary directory once
+    # per process, when torch._dynamo is first imported (torch.optim imports it): imported
+    # before the temporary directory moves, so that what is left to see is the race's own
+    import torch._dynamo  # noqa: F401
+
+    from agvtrack.app.race import run_race_pipeline
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    assert tempfile.gettempdir() == str(scratch)
+    settings = tiny(
+        optimizers=("lm", "ppo"),
+        initialisations=("scratch",),
+        budget=600,
+        checkpoints=1,
+        training_scenarios=("train_circle",),
+        holdout_duration=1.0,
+        evaluation_duration=1.0,
+    )
+    run_race_pipeline(settings, tmp_path / "race", progress=False, log=lambda line: None)
+    assert (tmp_path / "race" / "race.json").is_file()
+    assert sorted(p.name for p in scratch.iterdir()) == []

@@ -676,6 +676,7 @@ def _run_sb3(algorithm: str) -> Optimizer:
         import torch
         from stable_baselines3 import PPO, SAC
         from stable_baselines3.common.callbacks import BaseCallback
+        from stable_baselines3.common.logger import Logger
 
         policy, objective, log, seed = run.policy, run.objective, run.log, run.seed
         torch.set_num_threads(1)
@@ -701,6 +702,9 @@ def _run_sb3(algorithm: str) -> Optimizer:
                 policy_kwargs={**kwargs, "net_arch": {"pi": [policy.hidden], "qf": [256, 256]}},
             )
             first, action = model.actor.latent_pi[0], model.actor.mu
+        # a logger with no folder and no outputs: stable-baselines3's default creates an
+        # SB3-<date> folder in the temporary directory on every learn(), outside the run folder
+        model.set_logger(Logger(folder=None, output_formats=[]))
         squash = algorithm == "sac"
 
         def load(theta: np.ndarray) -> None:

@@ -14,6 +14,7 @@ __all__ = [
     "DAMPING_RULES",
     "RACE_INITIALISATIONS",
     "RACE_OPTIMIZERS",
+    "RACE_POLICIES",
     "TRAINING_ALGORITHMS",
     "TRANSFER_FUNCTIONS",
 ]
@@ -58,3 +59,5 @@ DAMPING_RULES: tuple[str, ...] = ("matlab", "nielsen", "delayed")
 RACE_OPTIMIZERS: tuple[str, ...] = ("lm", "adam", "cma", "ppo", "sac")
 #: :data:`agvtrack.experiments.race.INITIALISATIONS` (``agvtrack race --init``).
 RACE_INITIALISATIONS: tuple[str, ...] = ("imitation", "scratch")
+#: :data:`agvtrack.experiments.race.POLICIES` (``agvtrack race --policy``).
+RACE_POLICIES: tuple[str, ...] = ("nn_tracker", "nn_preview")

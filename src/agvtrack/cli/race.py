@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
-from agvtrack.cli._choices import RACE_INITIALISATIONS, RACE_OPTIMIZERS
+from agvtrack.cli._choices import RACE_INITIALISATIONS, RACE_OPTIMIZERS, RACE_POLICIES
 from agvtrack.cli.app import app, friendly_errors, log_line, stdout
 from agvtrack.cli.options import Force, OutFolder, count_option, option, quick_option
 
@@ -15,6 +15,7 @@ __all__ = ["race_command"]
 
 OPTIMIZER_NAMES = RACE_OPTIMIZERS
 INITIALISATION_NAMES = RACE_INITIALISATIONS
+POLICY_NAMES = RACE_POLICIES
 
 
 def _names(option_name: str, text: str, allowed: tuple[str, ...]) -> tuple[str, ...]:
@@ -56,6 +57,14 @@ def race_command(
             "Starts: imitation, scratch or both comma-separated (default both; quick imitation)."
         ),
     ] = None,
+    policy: Annotated[
+        str | None,
+        option(
+            f"The policy class trained, one of {', '.join(POLICY_NAMES)} (default nn_tracker: "
+            "the tracker's 8-8-2 network; nn_preview: the preview tracker's 29-12-2 network "
+            "and integral gains, from its shipped stage-1 parameters)."
+        ),
+    ] = None,
     jobs: Annotated[
         int | None,
         count_option(
@@ -75,6 +84,12 @@ def race_command(
         settings = replace(settings, optimizers=_names("--optimizers", optimizers, OPTIMIZER_NAMES))
     if init is not None:
         settings = replace(settings, initialisations=_names("--init", init, INITIALISATION_NAMES))
+    if policy is not None:
+        if policy not in POLICY_NAMES:
+            from agvtrack.errors import ConfigError
+
+            raise ConfigError("--policy", policy, f"one of {list(POLICY_NAMES)}")
+        settings = replace(settings, policy=policy)
     if seeds is not None:
         settings = replace(settings, seeds=seeds)
     if budget is not None:

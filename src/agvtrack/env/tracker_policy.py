@@ -11,6 +11,14 @@ voltages by a fixed part of the law (the tracker's model-based feed-forward and 
   ``form.voltages(action, reference)`` [V], and the vector env clips to the voltage limit;
 - **reward**: minus ``form.step_cost(...)``, the per-step cost of the training objective.
 
+A law whose fixed part holds state (the preview tracker's integrators and anti-windup, its
+reference ahead) gives each config's members a :class:`FormLaw` of their own
+(``form.form_law(reference, members)``): it computes the observation from the sample's time,
+measured state and reference, the voltages from the network's output at that sample, and is
+told the voltages the env applied. A form without ``form_law`` is stateless:
+``features(state, reference)`` and ``voltages(outputs, reference)`` suffice
+(:class:`StatelessLaw`).
+
 It is a ``stable_baselines3`` ``VecEnv`` (SB3's autoreset convention: the step that ends an
 episode returns the next episode's first observation and keeps the last one in
 ``info["terminal_observation"]``). Several vector envs, one per training scenario, are stepped
@@ -36,7 +44,7 @@ from agvtrack.env.core import TrackingConfig, reference_sample
 from agvtrack.env.vector import TrackingVectorEnv
 from agvtrack.errors import ConfigError
 
-__all__ = ["PolicyForm", "PolicyFormVecEnv"]
+__all__ = ["FormLaw", "PolicyForm", "PolicyFormVecEnv", "StatelessLaw"]
 
 
 class PolicyForm(Protocol):
@@ -47,7 +55,8 @@ class PolicyForm(Protocol):
     output_bound: float
 
     def features(self, state: np.ndarray, reference: Any) -> np.ndarray:
-        """Network inputs ``(B, n_features)`` from measured states ``(B, n)``."""
+        """Network inputs ``(B, n_features)`` from measured states ``(B, n)`` (a stateless
+        form; one with state gives ``form_law(reference, members) -> FormLaw`` instead)."""
 
     def voltages(self, outputs: np.ndarray, reference: Any) -> np.ndarray:
         """Voltages ``[E_R, E_L]`` ``(B, 2)`` [V] (unclipped) from network outputs."""
@@ -56,6 +65,50 @@ class PolicyForm(Protocol):
         self, state: np.ndarray, reference: Any, voltages: np.ndarray, previous: np.ndarray
     ) -> np.ndarray:
         """The objective's cost of one step ``(B,)``: true state after it, applied voltages."""
+
+
+class FormLaw(Protocol):
+    """The fixed part of a law for one config's members over an episode (it may hold state).
+
+    Called in this order at every sample: :meth:`observe`, :meth:`act`, then :meth:`applied`
+    once the env has applied (clipped) the voltages; :meth:`reset` before each episode.
+    """
+
+    def reset(self) -> None:
+        """Start an episode (clear integrators and any memory)."""
+
+    def observe(self, t: float, state: np.ndarray, reference: Any) -> np.ndarray:
+        """Network inputs ``(B, n_features)`` at time ``t`` [s] from measured states ``(B, n)``
+        and the reference sample; the sample :meth:`act` answers."""
+
+    def act(self, outputs: np.ndarray) -> np.ndarray:
+        """Voltages ``[E_R, E_L]`` ``(B, 2)`` [V] from the network's outputs at the observed
+        sample."""
+
+    def applied(self, voltages: np.ndarray) -> None:
+        """The voltages ``(B, 2)`` [V] the env applied after :meth:`act` (anti-windup)."""
+
+
+class StatelessLaw:
+    """A :class:`FormLaw` of a form whose fixed part holds no state: ``features(state,
+    reference)`` and ``voltages(outputs, reference)`` of the observed sample."""
+
+    def __init__(self, form: Any) -> None:
+        self.form = form
+        self._reference: Any = None
+
+    def reset(self) -> None:
+        self._reference = None
+
+    def observe(self, t: float, state: np.ndarray, reference: Any) -> np.ndarray:
+        self._reference = reference
+        return self.form.features(state, reference)
+
+    def act(self, outputs: np.ndarray) -> np.ndarray:
+        return self.form.voltages(outputs, self._reference)
+
+    def applied(self, voltages: np.ndarray) -> None:
+        pass
 
 
 class PolicyFormVecEnv(VecEnv):
@@ -86,6 +139,12 @@ class PolicyFormVecEnv(VecEnv):
         self.form = form
         self.envs = [TrackingVectorEnv(members, config=c) for c in configs]
         self.members = int(members)
+        make_law = getattr(form, "form_law", None)
+        #: one law per config, for its members (its reference: what a preview looks ahead on)
+        self.laws: list[Any] = [
+            StatelessLaw(form) if make_law is None else make_law(c.reference, self.members)
+            for c in configs
+        ]
         self.n_samples = lengths.pop()
         self.voltage_limit = float(configs[0].voltage_limit)
         self._seed = int(seed)
@@ -102,9 +161,10 @@ class PolicyFormVecEnv(VecEnv):
     # ------------------------------------------------------------------ helpers
     def _observe(self, infos: Sequence[dict[str, Any]]) -> np.ndarray:
         rows = []
-        for info in infos:
+        for law, info in zip(self.laws, infos, strict=True):
             reference = reference_sample(info["reference"])
-            rows.append(self.form.features(np.asarray(info["measured_state"]), reference))
+            t = float(np.asarray(info["t"]).flat[0])  # every member is at the same sample
+            rows.append(law.observe(t, np.asarray(info["measured_state"]), reference))
         #: the observations in float64, before SB3's float32 (what a NumPy policy reads)
         self.last_features = np.concatenate(rows)
         return self.last_features.astype(np.float32)
@@ -113,6 +173,8 @@ class PolicyFormVecEnv(VecEnv):
         self._infos = [] if infos is None else infos
         self._previous[:] = 0.0
         self._steps = 0
+        for law in self.laws:
+            law.reset()
         return self._observe(self._infos)
 
     # ------------------------------------------------------------------ VecEnv API
@@ -131,12 +193,9 @@ class PolicyFormVecEnv(VecEnv):
             raise RuntimeError("PolicyFormVecEnv.step_wait before reset() and step_async()")
         m = self.members
         costs, infos = [], []
-        for c, env in enumerate(self.envs):
-            reference = reference_sample(self._infos[c]["reference"])
+        for c, (env, law) in enumerate(zip(self.envs, self.laws, strict=True)):
             outputs = self._actions[c * m : (c + 1) * m]
-            volts = np.clip(
-                self.form.voltages(outputs, reference), -self.voltage_limit, self.voltage_limit
-            )
+            volts = np.clip(law.act(outputs), -self.voltage_limit, self.voltage_limit)
             _, _, terminated, _, info = env.step(volts)
             if np.any(terminated):
                 # the inner env would restart that member alone on its next step, out of step
@@ -146,6 +205,7 @@ class PolicyFormVecEnv(VecEnv):
                     "or left the corridor); give the configs a wider corridor_width"
                 )
             applied = np.asarray(info["voltages"])
+            law.applied(applied)
             after = reference_sample(info["reference"])
             # the first sample has no increment (as the residuals' np.diff over the run)
             previous = applied if self._steps == 0 else self._previous[c * m : (c + 1) * m]

@@ -2,7 +2,9 @@
 
 The paper's Table 3 races back-propagation, Newton, Gauss–Newton and LM on an open-loop fit.
 This race asks the closed-loop question: the same policy class (:class:`NNTrackerPolicy`, the
-tracker's law: feed-forward outside an 8-8-2 tansig/purelin network on the tracker's features),
+tracker's law: feed-forward outside an 8-8-2 tansig/purelin network on the tracker's features;
+or :class:`PreviewTrackerPolicy`, the preview tracker's law: a 29-12-2 network on the errors and
+the reference ahead, plus integral action, its gains in the parameter vector),
 trained to the same objective (the residuals of the tracker's stage 2,
 :func:`agvtrack.experiments.tracker.closed_loop_residuals`, no anchor) on the same training runs
 by
@@ -52,6 +54,7 @@ from agvtrack.control.nn_tracker import (
     feedforward_voltages,
     make_network,
 )
+from agvtrack.control.preview_tracker import PreviewTrackerController
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import (
     EVALUATION_SUITE,
@@ -67,22 +70,26 @@ from agvtrack.experiments.tracker import (
     forward_difference_jacobian,
 )
 from agvtrack.metrics import robot_frame_errors, wrap_angle
+from agvtrack.trajectory import Reference, ReferenceSample
 from agvtrack.vehicle import Vehicle
 
 __all__ = [
     "INITIALISATIONS",
     "OPTIMIZERS",
+    "POLICIES",
     "RACE_KIND",
     "RACE_SCHEMA",
     "BudgetExhausted",
     "ClosedLoopObjective",
     "NNTrackerPolicy",
     "PolicyClass",
+    "PreviewTrackerPolicy",
     "RaceSettings",
     "WeightLog",
     "final_evaluation",
     "imitation_weights",
     "leaderboard_rows",
+    "make_policy",
     "race_markdown",
     "reach_levels",
     "run_race",
@@ -93,6 +100,8 @@ __all__ = [
 OPTIMIZERS = ("lm", "adam", "cma", "ppo", "sac")
 #: The starting weights: stage 1's imitation network, or the network's initialisation.
 INITIALISATIONS = ("imitation", "scratch")
+#: The policy classes ``agvtrack race --policy`` races (:func:`make_policy`).
+POLICIES = ("nn_tracker", "nn_preview")
 RACE_KIND = "optimizer_race"
 #: Version of race.json's layout (bumped when a key changes meaning).
 RACE_SCHEMA = 1
@@ -112,9 +121,10 @@ class PolicyClass:
     """A family of controllers indexed by a weight vector, and the objective's residuals.
 
     What the race needs of a policy: its size, its controller for one or many weight vectors,
-    the closed-loop residuals of a simulation, and its form for reinforcement learning (network
-    inputs, voltages from network outputs, per-step cost). A second tracker design plugs in by
-    subclassing this and passing an instance to :func:`run_race`.
+    its starts (imitation and scratch), the closed-loop residuals of a simulation, and its form
+    for reinforcement learning (network inputs, voltages from network outputs, per-step cost;
+    :mod:`agvtrack.env.tracker_policy`). A second tracker design plugs in by subclassing this
+    and passing an instance to :func:`run_race` (or naming it in :data:`POLICIES`).
     """
 
     name: str = "policy"
@@ -122,6 +132,7 @@ class PolicyClass:
     n_outputs: int
     hidden: int
     output_bound: float
+    voltage_limit: float
 
     @property
     def n_params(self) -> int:
@@ -131,8 +142,15 @@ class PolicyClass:
         """The network's initialisation from ``seed`` (the race's *scratch* start)."""
         raise NotImplementedError
 
-    def controller(self, thetas: np.ndarray) -> Any:
-        """A batch controller: member ``b`` uses ``thetas[b]`` (or all ``thetas[0]``)."""
+    def imitation_start(
+        self, settings: RaceSettings, seeds: Sequence[int]
+    ) -> dict[int, np.ndarray]:
+        """The race's *imitation* start of every seed."""
+        raise NotImplementedError
+
+    def controller(self, thetas: np.ndarray, scenario: Scenario) -> Any:
+        """A batch controller for runs of ``scenario``: member ``b`` uses ``thetas[b]`` (or all
+        ``thetas[0]``)."""
         raise NotImplementedError
 
     def residuals(self, result: Any, members: int) -> np.ndarray:
@@ -150,6 +168,12 @@ class PolicyClass:
     ) -> np.ndarray:
         raise NotImplementedError
 
+    def rl_form(self, theta: np.ndarray) -> Any:
+        """The policy's form for :class:`~agvtrack.env.tracker_policy.PolicyFormVecEnv` when the
+        network starts from ``theta`` (a law with parameters outside the network keeps them
+        from ``theta``); the class itself by default."""
+        return self
+
     def layers(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(W1 (H, I), b1 (H,), W2 (O, H), b2 (O,))`` of a weight vector."""
         raise NotImplementedError
@@ -158,8 +182,43 @@ class PolicyClass:
         """The weight vector of the four arrays of :meth:`layers`."""
         raise NotImplementedError
 
+    def with_layers(self, theta: np.ndarray, w1: Any, b1: Any, w2: Any, b2: Any) -> np.ndarray:
+        """``theta`` with its network replaced by the four arrays of :meth:`layers` (any
+        parameters outside the network kept); :meth:`from_layers` by default."""
+        return self.from_layers(w1, b1, w2, b2)
 
-class NNTrackerPolicy(PolicyClass):
+
+class _TrackerObjective(PolicyClass):
+    """The race's objective for a law ``E = E_ff + …`` with a voltage limit: stage 2's
+    residuals and their per-step cost (shared by both tracker classes)."""
+
+    scales: dict[str, float]
+
+    def residuals(self, result: Any, members: int) -> np.ndarray:
+        return closed_loop_residuals(result, self.voltage_limit, members, self.scales)
+
+    def step_cost(
+        self, state: np.ndarray, reference: Any, voltages: np.ndarray, previous: np.ndarray
+    ) -> np.ndarray:
+        """``½ Σ r²`` of one sample: the residual terms of :func:`closed_loop_residuals` for one
+        step (before the ``√(runs · samples)`` normalisation), per member."""
+        s, sc = np.atleast_2d(state), self.scales
+        e1, e2, e3 = robot_frame_errors(
+            reference.x, reference.y, reference.theta, s[:, 0], s[:, 1], s[:, 2]
+        )
+        beyond = np.maximum(np.abs(voltages) - 0.85 * self.voltage_limit, 0.0)
+        terms = (
+            (e1 / sc["along"]) ** 2
+            + (e2 / sc["cross"]) ** 2
+            + (wrap_angle(e3) / sc["heading"]) ** 2
+            + ((reference.v - s[:, 3]) / sc["speed"]) ** 2
+            + np.sum(((voltages - previous) / sc["increment"]) ** 2, axis=1)
+            + np.sum((beyond / sc["limit"]) ** 2, axis=1)
+        )
+        return 0.5 * terms
+
+
+class NNTrackerPolicy(_TrackerObjective):
     """The neural tracker's law (:mod:`agvtrack.control.nn_tracker`) as a policy class.
 
     ``E = E_ff + 10 V · mix(MLP(φ))``: the feed-forward on the nominal model outside the
@@ -205,11 +264,17 @@ class NNTrackerPolicy(PolicyClass):
     def initial_weights(self, seed: int) -> np.ndarray:
         return make_network(self.hidden, seed=int(seed)).get_params()
 
-    def controller(self, thetas: np.ndarray) -> NNTrackerController:
-        return NNTrackerController(self.net, theta=thetas, voltage_limit=self.voltage_limit)
+    def imitation_start(
+        self, settings: RaceSettings, seeds: Sequence[int]
+    ) -> dict[int, np.ndarray]:
+        """Stage 1 of the tracker per seed (:func:`imitation_weights`)."""
+        return imitation_weights(self, settings, seeds)
 
-    def residuals(self, result: Any, members: int) -> np.ndarray:
-        return closed_loop_residuals(result, self.voltage_limit, members, self.scales)
+    def controller(
+        self, thetas: np.ndarray, scenario: Scenario | None = None
+    ) -> NNTrackerController:
+        """The tracker with per-member weights (it needs no reference beyond each sample)."""
+        return NNTrackerController(self.net, theta=thetas, voltage_limit=self.voltage_limit)
 
     def features(self, state: np.ndarray, reference: Any) -> np.ndarray:
         return feedback_features(np.atleast_2d(state), reference)
@@ -223,26 +288,6 @@ class NNTrackerPolicy(PolicyClass):
         volts[:, 1] += correction[:, 0] - correction[:, 1]
         return volts
 
-    def step_cost(
-        self, state: np.ndarray, reference: Any, voltages: np.ndarray, previous: np.ndarray
-    ) -> np.ndarray:
-        """``½ Σ r²`` of one sample: the residual terms of :func:`closed_loop_residuals` for one
-        step (before the ``√(runs · samples)`` normalisation), per member."""
-        s, sc = np.atleast_2d(state), self.scales
-        e1, e2, e3 = robot_frame_errors(
-            reference.x, reference.y, reference.theta, s[:, 0], s[:, 1], s[:, 2]
-        )
-        beyond = np.maximum(np.abs(voltages) - 0.85 * self.voltage_limit, 0.0)
-        terms = (
-            (e1 / sc["along"]) ** 2
-            + (e2 / sc["cross"]) ** 2
-            + (wrap_angle(e3) / sc["heading"]) ** 2
-            + ((reference.v - s[:, 3]) / sc["speed"]) ** 2
-            + np.sum(((voltages - previous) / sc["increment"]) ** 2, axis=1)
-            + np.sum((beyond / sc["limit"]) ** 2, axis=1)
-        )
-        return 0.5 * terms
-
     def layers(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         ws, bs = self.net.unpack(np.asarray(theta, dtype=float))
         return ws[0].copy(), bs[0].copy(), ws[1].copy(), bs[1].copy()
@@ -253,6 +298,201 @@ class NNTrackerPolicy(PolicyClass):
         ws[0][...], bs[0][...] = np.asarray(w1), np.asarray(b1)
         ws[1][...], bs[1][...] = np.asarray(w2), np.asarray(b2)
         return theta
+
+
+class _ActionFedPreviewController(PreviewTrackerController):
+    """The preview tracker's law with the network's output given from outside.
+
+    :meth:`step` is the law's own (features, feed-forward, integrators, direction, mixer,
+    voltage limit and anti-windup); only :meth:`feedback`, the network, returns
+    ``10 V · outputs`` set before the step, so that a learner's action takes the network's
+    place and nothing else of the law is written twice. Never compiled (a subclass does not
+    take its parent's compiled law).
+    """
+
+    outputs: np.ndarray
+
+    def feedback(self, features: np.ndarray) -> np.ndarray:
+        return OUTPUT_SCALE * self.outputs
+
+
+class PreviewFormLaw:
+    """The preview tracker's law around a learner's network, for one config's members.
+
+    A :class:`~agvtrack.env.tracker_policy.FormLaw`: the observation is the law's own features
+    (:func:`~agvtrack.control.preview_tracker.preview_features` on
+    :func:`~agvtrack.control.preview_tracker.preview_window` of the reference ahead); the
+    voltages are the law's step with the action as the network's output
+    (:class:`_ActionFedPreviewController`), its integrators advanced with the fixed gains of
+    the start, and told the applied voltages as the simulator tells it.
+
+    Parameters
+    ----------
+    policy : PreviewTrackerPolicy
+    theta : ndarray
+        The start's parameter vector (its integral gains are used; its network is the
+        learner's, replaced by the actions).
+    reference : Reference
+        The config's reference (what the law looks ahead on).
+    members : int
+    """
+
+    def __init__(
+        self, policy: PreviewTrackerPolicy, theta: np.ndarray, reference: Reference, members: int
+    ) -> None:
+        from agvtrack.control.preview_tracker import preview_features, preview_window
+
+        self._features, self._window = preview_features, preview_window
+        self.controller = _ActionFedPreviewController(
+            policy.net,
+            theta=np.asarray(theta, dtype=float),
+            reference=reference,
+            voltage_limit=policy.voltage_limit,
+        )
+        self.members = int(members)
+        self._observed: Any = None
+
+    def reset(self) -> None:
+        self.controller.reset(self.members)
+        self._observed = None
+
+    def observe(self, t: float, state: np.ndarray, reference: ReferenceSample) -> np.ndarray:
+        from agvtrack.control.base import Observation
+
+        state = np.atleast_2d(state)
+        self._observed = Observation(t, state, reference)
+        window = self._window(self.controller.reference, t, reference, state.shape[0])
+        return self._features(state, reference, window)
+
+    def act(self, outputs: np.ndarray) -> np.ndarray:
+        if self._observed is None:
+            raise RuntimeError("PreviewFormLaw.act before observe()")
+        self.controller.outputs = np.atleast_2d(np.asarray(outputs, dtype=float))
+        return self.controller.step(self._observed)
+
+    def applied(self, voltages: np.ndarray) -> None:
+        self.controller.applied(voltages)
+
+
+class _PreviewForm:
+    """:class:`PreviewTrackerPolicy` seen by the RL env, its integral gains those of a start."""
+
+    def __init__(self, policy: PreviewTrackerPolicy, theta: np.ndarray) -> None:
+        self.policy = policy
+        self.theta = np.array(theta, dtype=float)
+        self.n_features = policy.n_features
+        self.n_outputs = policy.n_outputs
+        self.output_bound = policy.output_bound
+
+    def form_law(self, reference: Reference, members: int) -> PreviewFormLaw:
+        return PreviewFormLaw(self.policy, self.theta, reference, members)
+
+    def step_cost(
+        self, state: np.ndarray, reference: Any, voltages: np.ndarray, previous: np.ndarray
+    ) -> np.ndarray:
+        return self.policy.step_cost(state, reference, voltages, previous)
+
+
+class PreviewTrackerPolicy(_TrackerObjective):
+    """The preview tracker's law (:mod:`agvtrack.control.preview_tracker`) as a policy class.
+
+    ``E = E_ff + mix(10 V · [d N_s(φ), N_d(φ)] + I)``: the feed-forward outside a
+    ``29 → 12 (tansig) → 2 (purelin)`` network on the errors and the reference ahead, and the
+    integral action ``I`` with gains ``[k_along, k_cross]`` [V/(m·s)]. The parameter vector is
+    the law's own, ``[network weights, k_along, k_cross]`` (388 numbers); the *imitation*
+    start is the shipped stage-1 parameters (``agvtrack/data/nn_preview.json``, trained by
+    dataset aggregation on the NMPC teacher, the same for every seed), the *scratch* start the
+    network's initialisation from the seed with zero integral gains.
+
+    For reinforcement learning the network is the actor and the integral gains stay those of
+    the start (:meth:`rl_form`): the learner's weights replace the network's, the gains are
+    carried over (:meth:`with_layers`).
+
+    Parameters
+    ----------
+    voltage_limit : float
+        Symmetric voltage limit [V].
+    scales : dict, optional
+        Residual scales of the objective (default :data:`RACE_RESIDUAL_SCALES`).
+    """
+
+    name = "nn_preview"
+
+    def __init__(self, voltage_limit: float = 24.0, scales: dict[str, float] | None = None) -> None:
+        from agvtrack.control.preview_tracker import N_FEATURES as PREVIEW_FEATURES
+        from agvtrack.control.preview_tracker import load_weights
+
+        shipped, gains, _ = load_weights(None)
+        self.net = shipped
+        self.hidden = int(shipped.layer_sizes[1])
+        self._shipped = np.concatenate((shipped.get_params(), gains))
+        self.voltage_limit = float(voltage_limit)
+        self.scales = dict(RACE_RESIDUAL_SCALES if scales is None else scales)
+        self.n_features = PREVIEW_FEATURES
+        self.n_outputs = 2
+        # as the tracker's: an output of ±2·limit/10 V asks one wheel for twice the limit
+        self.output_bound = 2.0 * self.voltage_limit / OUTPUT_SCALE
+
+    @property
+    def n_params(self) -> int:
+        return int(self.net.n_params) + 2
+
+    def initial_weights(self, seed: int) -> np.ndarray:
+        from agvtrack.control.preview_tracker import make_network as make_preview_network
+
+        net = make_preview_network(self.hidden, seed=int(seed))
+        return np.concatenate((net.get_params(), np.zeros(2)))
+
+    def imitation_start(
+        self, settings: RaceSettings, seeds: Sequence[int]
+    ) -> dict[int, np.ndarray]:
+        """The shipped stage-1 parameters, for every seed (they were trained once)."""
+        return {int(seed): self._shipped.copy() for seed in seeds}
+
+    def controller(self, thetas: np.ndarray, scenario: Scenario | None) -> PreviewTrackerController:
+        """The preview tracker with per-member parameters, looking ahead on the scenario's
+        reference (on the arc of each sample without one)."""
+        return PreviewTrackerController(
+            self.net,
+            theta=thetas,
+            reference=None if scenario is None else scenario.build_reference(),
+            voltage_limit=self.voltage_limit,
+        )
+
+    def rl_form(self, theta: np.ndarray) -> _PreviewForm:
+        return _PreviewForm(self, theta)
+
+    def layers(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        theta = np.asarray(theta, dtype=float)
+        ws, bs = self.net.unpack(theta[: self.net.n_params])
+        return ws[0].copy(), bs[0].copy(), ws[1].copy(), bs[1].copy()
+
+    def from_layers(
+        self, w1: Any, b1: Any, w2: Any, b2: Any, gains: Any = (0.0, 0.0)
+    ) -> np.ndarray:
+        """The parameter vector of the network's four arrays and the integral ``gains``."""
+        theta = np.zeros(self.n_params)
+        ws, bs = self.net.unpack(theta[: self.net.n_params])
+        ws[0][...], bs[0][...] = np.asarray(w1), np.asarray(b1)
+        ws[1][...], bs[1][...] = np.asarray(w2), np.asarray(b2)
+        theta[self.net.n_params :] = np.asarray(gains, dtype=float)
+        return theta
+
+    def with_layers(self, theta: np.ndarray, w1: Any, b1: Any, w2: Any, b2: Any) -> np.ndarray:
+        return self.from_layers(w1, b1, w2, b2, np.asarray(theta)[self.net.n_params :])
+
+
+def make_policy(settings: RaceSettings) -> PolicyClass:
+    """The policy class ``settings.policy`` names (:data:`POLICIES`).
+
+    ``nn_tracker`` takes the settings' hidden size; ``nn_preview`` is the shipped network's
+    size (12: its imitation start is the shipped parameters).
+    """
+    if settings.policy == "nn_tracker":
+        return NNTrackerPolicy(settings.hidden, settings.voltage_limit)
+    if settings.policy == "nn_preview":
+        return PreviewTrackerPolicy(settings.voltage_limit)
+    raise ConfigError("race.policy", settings.policy, f"one of {POLICIES}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -310,7 +550,7 @@ class ClosedLoopObjective:
             raise BudgetExhausted(f"{self.steps} + {cost} > {self.budget}")
         self.steps += cost
         for sc, draws in self.groups:
-            controller = self.policy.controller(np.repeat(thetas, len(draws), axis=0))
+            controller = self.policy.controller(np.repeat(thetas, len(draws), axis=0), sc)
             yield simulate_runs(
                 controller, sc, draws, voltage_limit=self.policy.voltage_limit, repeat=k
             )
@@ -380,6 +620,12 @@ class RaceSettings:
         every how many samples, epochs of ``trainlm`` at most.
     adam_learning_rate, cma_sigma : float
         Adam's step size (its usual default) and CMA-ES's initial σ.
+    hidden : int
+        Hidden neurons of ``nn_tracker`` (``nn_preview`` has the shipped network's 12).
+    voltage_limit : float
+        Symmetric voltage limit [V].
+    policy : str
+        The policy class, among :data:`POLICIES` (:func:`make_policy`).
     """
 
     optimizers: tuple[str, ...] = ("lm", "adam", "cma", "ppo")
@@ -402,6 +648,7 @@ class RaceSettings:
     cma_sigma: float = 0.1
     hidden: int = 8
     voltage_limit: float = 24.0
+    policy: str = "nn_tracker"
 
     @classmethod
     def quick(cls) -> RaceSettings:
@@ -427,6 +674,8 @@ class RaceSettings:
 
     def check(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
+        if self.policy not in POLICIES:
+            raise ConfigError("race.policy", self.policy, f"one of {POLICIES}")
         if not self.optimizers or len(set(self.optimizers)) != len(self.optimizers):
             raise ConfigError("race.optimizers", self.optimizers, f"distinct among {OPTIMIZERS}")
         for name in self.optimizers:
@@ -642,9 +891,14 @@ def _run_cma(run: OptimizerRun) -> None:
 
 
 def _rl_env(
-    policy: PolicyClass, objective: ClosedLoopObjective, settings: RaceSettings, seed: int
+    policy: PolicyClass,
+    objective: ClosedLoopObjective,
+    settings: RaceSettings,
+    seed: int,
+    theta0: np.ndarray,
 ) -> Any:
-    """The RL vector env on the objective's training scenarios (their references and spread)."""
+    """The RL vector env on the objective's training scenarios (their references and spread),
+    the policy's form for the start ``theta0``."""
     from agvtrack.env.core import TrackingConfig
     from agvtrack.env.tracker_policy import PolicyFormVecEnv
     from agvtrack.experiments.suites import PERTURBED_FIELDS, SENSOR_NOISE
@@ -668,7 +922,7 @@ def _rl_env(
                 corridor_width=1e6,
             )
         )
-    return PolicyFormVecEnv(policy, configs, settings.rl_members, seed=seed)
+    return PolicyFormVecEnv(policy.rl_form(theta0), configs, settings.rl_members, seed=seed)
 
 
 def _run_sb3(algorithm: str) -> Optimizer:
@@ -680,7 +934,7 @@ def _run_sb3(algorithm: str) -> Optimizer:
 
         policy, objective, log, seed = run.policy, run.objective, run.log, run.seed
         torch.set_num_threads(1)
-        env = _rl_env(policy, objective, run.settings, seed)
+        env = _rl_env(policy, objective, run.settings, seed, run.theta0)
         budget = objective.budget if objective.budget is not None else 10**12
         start = objective.steps
         kwargs = {"activation_fn": torch.nn.Tanh}
@@ -726,7 +980,7 @@ def _run_sb3(algorithm: str) -> Optimizer:
             )
             if squash:  # back through the same scale: the linearised law, in the policy class
                 w2, b2 = w2 * policy.output_bound, b2 * policy.output_bound
-            return policy.from_layers(w1, b1, w2, b2)
+            return policy.with_layers(run.theta0, w1, b1, w2, b2)
 
         load(run.theta0)
 
@@ -961,7 +1215,7 @@ def run_race(
     settings : RaceSettings, optional
         Default: :class:`RaceSettings` ``()``.
     policy : PolicyClass, optional
-        Default: :class:`NNTrackerPolicy` with the settings' hidden size and voltage limit.
+        Default: the settings' policy class (:func:`make_policy`).
     log : callable, optional
         Receives one line per stage and training run.
     on_run : callable, optional
@@ -982,7 +1236,7 @@ def run_race(
 
     settings = RaceSettings() if settings is None else settings
     settings.check()
-    policy = NNTrackerPolicy(settings.hidden, settings.voltage_limit) if policy is None else policy
+    policy = make_policy(settings) if policy is None else policy
     say = log or (lambda line: None)
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -994,7 +1248,7 @@ def run_race(
     if "imitation" in settings.initialisations:
         t0 = time.perf_counter()
         say(f"stage 1 (imitation) for seeds {seeds}")
-        starts["imitation"] = imitation_weights(policy, settings, seeds)
+        starts["imitation"] = policy.imitation_start(settings, seeds)
         timings["imitation"] = time.perf_counter() - t0
     if "scratch" in settings.initialisations:
         starts["scratch"] = {s: policy.initial_weights(s) for s in seeds}

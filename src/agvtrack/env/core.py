@@ -42,7 +42,7 @@ from agvtrack._validate import ArrayLike as ArrayData
 from agvtrack.defaults import VOLTAGE_LIMIT
 from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
-from agvtrack.trajectory import Circle, Reference, ReferenceSample, make_reference
+from agvtrack.trajectory import REFERENCES, Circle, Reference, ReferenceSample, make_reference
 from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = [
@@ -379,7 +379,8 @@ class TrackingConfig:
 
         The draws come in a fixed order: the reference (kind, then its options), the plant
         factors (in :class:`~agvtrack.vehicle.VehicleParams` field order), then the initial
-        pose offset; a setting that is off draws nothing.
+        pose offset; a setting that is off draws nothing (:meth:`draw_start`, then
+        :meth:`perturbed_plant` of its factors).
 
         Parameters
         ----------
@@ -394,21 +395,58 @@ class TrackingConfig:
         params : VehicleParams
         state : ndarray, shape (n_states,)
         """
+        reference, factors, state = self.draw_start(rng, initial_state)
+        params = self.perturbed_plant(factors) if self.parameter_variations else self.vehicle
+        return reference, params, state
+
+    def perturbed_plant(self, factors: Array) -> VehicleParams:
+        """The nominal plant with each varied field times its factor.
+
+        Parameters
+        ----------
+        factors : ndarray, shape (V,) or (B, V)
+            Factors of the fields of :attr:`parameter_variations`, in its order (from
+            :meth:`draw_start`); ``torque_constant``'s also scales ``backemf_constant``.
+
+        Returns
+        -------
+        VehicleParams
+            Scalar parameters for ``(V,)``; for ``(B, V)`` one plant whose varied fields are
+            ``(B,)`` arrays, member ``b`` row ``b`` (validated once for the batch; the same
+            numbers, bit for bit, as ``B`` scalar plants).
+        """
+        factors = np.asarray(factors, dtype=np.float64)
+        nominal = self.vehicle
+        changes: dict[str, Any] = {}
+        for j, name in enumerate(self.parameter_variations):
+            factor = float(factors[j]) if factors.ndim == 1 else factors[:, j]
+            changes[name] = float(getattr(nominal, name)) * factor
+            if name == "torque_constant":
+                changes["backemf_constant"] = float(nominal.backemf_constant) * factor
+        return nominal.replace(**changes)
+
+    def draw_start(
+        self, rng: np.random.Generator, initial_state: ArrayLike | None = None
+    ) -> tuple[Reference, Array, Array]:
+        """The draws of :meth:`draw_episode`, the plant as its factors.
+
+        Returns
+        -------
+        reference : Reference
+        factors : ndarray, shape (V,)
+            ``1 + w · U(−1, 1)`` of every field of :attr:`parameter_variations` (in its order;
+            empty without variations): :meth:`perturbed_plant` makes the plant of them.
+        state : ndarray, shape (n_states,)
+        """
         if self.random_reference:
             reference = random_reference(
                 rng, self.reference_kinds, self.duration, self.reference_ranges
             )
         else:
             reference = self.reference
-        params = self.vehicle
-        if self.parameter_variations:
-            changes = {}
-            for name, width in self.parameter_variations.items():
-                factor = 1.0 + width * rng.uniform(-1.0, 1.0)
-                changes[name] = float(getattr(params, name)) * factor
-                if name == "torque_constant":
-                    changes["backemf_constant"] = float(params.backemf_constant) * factor
-            params = params.replace(**changes)
+        factors = np.empty(len(self.parameter_variations))
+        for j, width in enumerate(self.parameter_variations.values()):
+            factors[j] = 1.0 + width * rng.uniform(-1.0, 1.0)
         if initial_state is not None:
             state = np.array(initial_state, dtype=np.float64)
             if state.shape != (self.n_states,) or not np.all(np.isfinite(state)):
@@ -417,13 +455,13 @@ class TrackingConfig:
                     initial_state,
                     f"{self.n_states} finite numbers [x, y, θ, v, ω(, i_R, i_L)]",
                 )
-            return reference, params, state
+            return reference, factors, state
         table = self.reference_table(reference)
         state = np.zeros(self.n_states)
         state[:3] = table[0, 1:4]  # x, y, theta at t = 0
         if self.initial_pose_std is not None:
             state[:3] += self.initial_pose_std * rng.standard_normal(3)
-        return reference, params, state
+        return reference, factors, state
 
     def measure(self, state: Array, rng: np.random.Generator) -> Array:
         """The state the policy sees: ``state`` plus one noise draw (a copy without noise)."""
@@ -531,7 +569,18 @@ def random_reference(
         options["clockwise"] = bool(rng.integers(2))
     elif kind == "lemniscate":
         options["kind"] = ("gerono", "bernoulli")[int(rng.integers(2))]
+    if kind in DEFAULT_REFERENCE_RANGES and options.keys() <= _KNOWN_OPTIONS[kind]:
+        # options of the family's own (checked once, here): the class without make_reference's
+        # per-call look-up of its signature, which cost about as much as building it
+        return REFERENCES[kind](duration=float(duration), **options)
     return make_reference(kind, duration=float(duration), **options)
+
+
+#: Options :func:`random_reference` may give each kind's class (its ranges and drawn flags).
+_KNOWN_OPTIONS: dict[str, set[str]] = {
+    kind: {*ranges, *{"circle": ("clockwise",), "lemniscate": ("kind",)}.get(kind, ())}
+    for kind, ranges in DEFAULT_REFERENCE_RANGES.items()
+}
 
 
 # ------------------------------------------------------------------------------ the step
@@ -780,6 +829,8 @@ class SampleBuffers:
 
         self._sample_step, self._outputs = compiled_step()
         self._member_row = plant.member_row
+        self._plant_rows = plant.plant_rows
+        self._single_column = plant.SINGLE_VEHICLE_COLUMN
         self.config = config
         self.count = count
         self.single = single
@@ -827,6 +878,51 @@ class SampleBuffers:
         self.voltages[i] = 0.0
         self.sample[i] = 0
         self.diverged[i] = False
+
+    def start_members(
+        self,
+        members: Sequence[int],
+        references: Sequence[Reference],
+        factors: Array,
+        states: Array,
+    ) -> None:
+        """Put several members at the start of an episode at once (:meth:`start_member` of
+        each, the same bits): their perturbed plants are one batch of parameters, validated
+        and turned into plant rows in one go instead of one plant per member.
+
+        Parameters
+        ----------
+        members : sequence of int
+            Member indices.
+        references : sequence of Reference
+            Each member's reference.
+        factors : ndarray, shape (len(members), V)
+            Each member's plant factors (:meth:`TrackingConfig.draw_start`).
+        states : ndarray, shape (len(members), n_states)
+        """
+        config = self.config
+        index = np.asarray(members, dtype=np.intp)
+        if config.random_reference:
+            for i, reference in zip(index.tolist(), references, strict=True):
+                self.tables[i] = config.reference_table(reference)
+        if config.parameter_variations:
+            if self.single:  # one member with the single-vehicle association: its own row
+                self.start_member(
+                    int(index[0]), references[0], config.perturbed_plant(factors[0]), states[0]
+                )
+                return
+            params = config.perturbed_plant(np.asarray(factors).reshape(index.size, -1))
+            rows = self._plant_rows(Vehicle(params), index.size)
+            rows[:, self._single_column] = 0.0  # members of a batch: the batch association
+            self.plant[index] = rows
+            self.parameter_values[index] = np.stack(
+                [np.broadcast_to(getattr(params, name), index.shape) for name in self.varied],
+                axis=1,
+            )
+        self.state[index] = states
+        self.voltages[index] = 0.0
+        self.sample[index] = 0
+        self.diverged[index] = False
 
     def step(self, active: NDArray[np.bool_], noise: Array) -> None:
         """One controller sample: the plant of the ``active`` members advanced with the actions

@@ -130,20 +130,37 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
         self._started = False
 
     # ------------------------------------------------------------------------------ members
-    def _reset_member(
-        self, i: int, seed: int | None, reseed: bool, initial_state: np.ndarray | None
+    def _reset_members(
+        self,
+        members: Sequence[int],
+        seeds: Sequence[int | None] | None,
+        initial: np.ndarray | None,
     ) -> None:
-        """Start member ``i``'s next episode, exactly as ``TrackingEnv.reset`` does (its
-        measurement comes with the outputs of the call that restarts it)."""
+        """Start the next episode of every member in ``members``, each exactly as
+        ``TrackingEnv.reset`` does (its measurement comes with the outputs of the call that
+        restarts it): each draws from its own streams in turn, then all start at once
+        (:meth:`SampleBuffers.start_members`: one batch of perturbed plants).
+
+        ``seeds``: one per member (``None`` entries: no reseed), or ``None`` for no reseed;
+        ``initial``: start states ``(len(members), n_states)``, or ``None``.
+        """
         cfg = self.config
-        if reseed or self._noise_rngs[i] is None:
-            self._noise_rngs[i], _ = seeding.np_random(seed)
-            self._episode_rngs[i] = episode_rng(self._noise_rngs[i])
-            if self._noise is not None:
-                self._noise.set_generator(i, self._noise_rngs[i])
-        reference, params, state = cfg.draw_episode(self._episode_rngs[i], initial_state)
-        self._references[i] = reference
-        self._buffers.start_member(i, reference, params, state)
+        references = []
+        factors = np.empty((len(members), len(cfg.parameter_variations)))
+        states = np.empty((len(members), cfg.n_states))
+        for k, i in enumerate(members):
+            seed = None if seeds is None else seeds[k]
+            if seed is not None or self._noise_rngs[i] is None:
+                self._noise_rngs[i], _ = seeding.np_random(seed)
+                self._episode_rngs[i] = episode_rng(self._noise_rngs[i])
+                if self._noise is not None:
+                    self._noise.set_generator(i, self._noise_rngs[i])
+            reference, factors[k], states[k] = cfg.draw_start(
+                self._episode_rngs[i], None if initial is None else initial[k]
+            )
+            self._references[i] = reference
+            references.append(reference)
+        self._buffers.start_members(members, references, factors, states)
 
     def _noise_draw(self) -> np.ndarray:
         """Every member's measurement-noise draw of this call, shape (N, n) (or (0, n))."""
@@ -220,10 +237,7 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
                     f"array of shape {initial.shape}",
                     f"shape ({self.num_envs}, {self.config.n_states})",
                 )
-        for i in range(self.num_envs):
-            self._reset_member(
-                i, seeds[i], seeds[i] is not None, None if initial is None else initial[i]
-            )
+        self._reset_members(range(self.num_envs), seeds, initial)
         self._autoreset[:] = False
         self._started = True
         self._buffers.compute_outputs(self._noise_draw())
@@ -247,8 +261,7 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
         b.voltages[...] = actions
         # the members that ended last step start their next episode (and are not advanced)
         if restart.any():
-            for i in np.flatnonzero(restart):
-                self._reset_member(int(i), None, False, None)
+            self._reset_members(np.flatnonzero(restart).tolist(), None, None)
         b.step(running, self._noise_draw())
 
         rewards = b.outcome[:, 0].copy()

@@ -83,6 +83,7 @@ __all__ = [
     "ClosedLoopObjective",
     "NNTrackerPolicy",
     "PolicyClass",
+    "PreviewFormLaw",
     "PreviewTrackerPolicy",
     "RaceSettings",
     "WeightLog",

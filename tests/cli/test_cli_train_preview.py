@@ -20,6 +20,11 @@ runner = CliRunner()
         (["--closed-loop-iterations", "100000"], "--closed-loop-iterations"),
         (["--position-factor", "0"], "tracker.position_factor"),
         (["--start-weights", "missing.json"], "--start-weights"),
+        (["--training-suite", "holdout"], "--training-suite"),
+        (["--residual-terms", "along,effort"], "tracker.residual_terms"),
+        (["--increment-scale", "0"], "tracker.increment_scale"),
+        (["--late-weight", "-1"], "tracker.late_weight"),
+        (["--validation-metric", "rmse"], "tracker.validation_metric"),
     ],
 )
 def test_bad_options_are_one_line_and_exit_2_before_the_folder_exists(tmp_path, args, field):

@@ -9,6 +9,7 @@ from agvtrack.control import make_controller  # noqa: E402
 from agvtrack.control.mpc import NMPCController  # noqa: E402
 from agvtrack.control.nn_tracker import OUTPUT_SCALE, feedforward_voltages  # noqa: E402
 from agvtrack.control.preview_tracker import N_FEATURES, PreviewTrackerController  # noqa: E402
+from agvtrack.errors import ConfigError  # noqa: E402
 from agvtrack.experiments.preview_tracker import (  # noqa: E402
     INTEGRAL_TIME,
     PreviewTrainingSettings,
@@ -103,3 +104,115 @@ def test_quick_training_lowers_the_imitation_error_and_writes_a_loadable_file(tm
     assert provenance["teacher"]["name"] == "nmpc"
     assert isinstance(result.controller(), PreviewTrackerController)
     assert any("aggregation round 1" in line for line in lines)
+
+
+def _stage_one_parameters() -> tuple[MLP, np.ndarray]:
+    """The stage-1 parameters (the first shipped file, kept loadable by path)."""
+    from importlib import resources
+
+    from agvtrack.control.preview_tracker import load_weights
+
+    with resources.as_file(resources.files("agvtrack") / "data" / "nn_preview_stage1.json") as path:
+        net, gains, provenance = load_weights(path)
+    assert provenance["settings"]["closed_loop_iterations"] == 0  # stage 1 only
+    return net, gains
+
+
+def test_stage_two_terms_are_the_residuals_term_by_term_and_their_costs_sum_to_the_cost():
+    from dataclasses import replace
+
+    from agvtrack.experiments.preview_tracker import (
+        POSITION_AND_VARIATION_TERMS,
+        _member_factory,
+    )
+    from agvtrack.experiments.suites import COVERAGE_TRAINING_SUITE, draw_run, simulate_runs
+    from agvtrack.experiments.tracker import (
+        RESIDUAL_SCALES,
+        TrackerRunsProblem,
+        closed_loop_residuals,
+        closed_loop_terms,
+    )
+
+    net, gains = _stage_one_parameters()
+    theta = np.concatenate((net.get_params(), gains))
+    factory = _member_factory(net, 24.0)
+    scenario = replace(COVERAGE_TRAINING_SUITE[2], duration=2.0)
+    result = simulate_runs(
+        factory(np.tile(theta, (2, 1)), scenario),
+        scenario,
+        [draw_run(scenario, 0), draw_run(scenario, 1)],
+        voltage_limit=24.0,
+    )
+    late = (1.0, 3.0)
+    terms = closed_loop_terms(result, 24.0, 2, late=late)
+    assert list(terms) == list(RESIDUAL_SCALES)
+    whole = closed_loop_residuals(result, 24.0, 2, late=late)
+    assert whole.tobytes() == np.concatenate(list(terms.values()), axis=1).tobytes()
+    kept = closed_loop_residuals(result, 24.0, 2, late=late, terms=POSITION_AND_VARIATION_TERMS)
+    expected = np.concatenate([terms[name] for name in POSITION_AND_VARIATION_TERMS], axis=1)
+    assert kept.tobytes() == expected.tobytes()
+    # the increment scale weighs the voltage variation alone: a quarter of it, 16 times the term
+    finer = closed_loop_terms(result, 24.0, 2, {**RESIDUAL_SCALES, "increment": 2.5}, late)
+    np.testing.assert_allclose(finer["increment"], 4.0 * terms["increment"], rtol=1e-15)
+    assert finer["along"].tobytes() == terms["along"].tobytes()
+    # samples from t = 1 s on weigh 3 times as much in the tracking terms
+    early = closed_loop_terms(result, 24.0, 2)
+    after = np.asarray(result.t) >= 1.0
+    np.testing.assert_allclose(terms["cross"][:, after], np.sqrt(3.0) * early["cross"][:, after])
+    assert terms["cross"][:, ~after].tobytes() == early["cross"][:, ~after].tobytes()
+
+    suite = tuple(replace(s, duration=2.0) for s in COVERAGE_TRAINING_SUITE[:3])
+    problem = TrackerRunsProblem(
+        net, suite, 1, 24.0, factory=factory, late=late, terms=POSITION_AND_VARIATION_TERMS
+    )
+    shares = problem.cost_terms(theta)
+    assert list(shares) == list(POSITION_AND_VARIATION_TERMS)
+    np.testing.assert_allclose(sum(shares.values()), problem.cost(theta), rtol=1e-12)
+    with pytest.raises(ConfigError, match="tracker.residual_terms"):
+        TrackerRunsProblem(net, suite, 1, 24.0, factory=factory, terms=("along", "effort"))
+
+
+def test_equal_runs_can_count_a_run_lost_at_the_start_by_its_own_error():
+    from dataclasses import replace
+
+    from agvtrack.experiments.preview_tracker import _member_factory
+    from agvtrack.experiments.suites import COVERAGE_TRAINING_SUITE
+    from agvtrack.experiments.tracker import TrackerRunsProblem
+
+    net, gains = _stage_one_parameters()
+    theta = np.concatenate((net.get_params(), gains))
+    by_name = {s.name: s for s in COVERAGE_TRAINING_SUITE}
+    # the stage-1 law loses the first draw of the near-limit circle within 15 s
+    suite = (
+        replace(by_name["cover_circle_near_limit"], duration=15.0),
+        replace(by_name["cover_staircase"], duration=15.0),
+    )
+    problem = TrackerRunsProblem(net, suite, 1, 24.0, factory=_member_factory(net, 24.0))
+    assert np.isinf(problem.position_rmse(theta)[0])
+    with pytest.raises(ConfigError, match="tracker.equal_runs"):
+        problem.equalise(theta)
+    rmse = problem.equalise(theta, count_lost=True)
+    assert np.all(np.isfinite(rmse)) and rmse[0] > 1.0 > rmse[1]
+    weights = np.concatenate(problem.run_weights())
+    np.testing.assert_allclose(weights * rmse, np.median(rmse), rtol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("residual_terms", ()),
+        ("residual_terms", ("along", "along")),
+        ("residual_terms", ("along", "effort")),
+        ("residual_terms", "along"),
+        ("increment_scale", 0.0),
+        ("closed_loop_duration", float("nan")),
+        ("equal_runs", 1),
+        ("validation_metric", "rmse"),
+        ("max_fail", 0),
+    ],
+)
+def test_bad_stage_two_settings_are_refused_by_name(field, value):
+    from dataclasses import replace
+
+    with pytest.raises(ConfigError, match=f"tracker.{field}"):
+        replace(PreviewTrainingSettings(), **{field: value}).check()

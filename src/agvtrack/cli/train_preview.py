@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from agvtrack.cli.app import app, command_line, friendly_errors, log_line, stdout
 from agvtrack.cli.options import Force, count_option, option, quick_option, seed_option
+
+if TYPE_CHECKING:
+    from agvtrack.experiments.suites import Scenario
 
 __all__ = ["train_preview_command"]
 
@@ -36,6 +39,43 @@ def train_preview_command(
     start_weights: Annotated[
         Path | None, option("Skip stage 1: stage 2 starts from this parameter file.")
     ] = None,
+    training_suite: Annotated[
+        str | None,
+        option(
+            "The suite both stages train on: preview (default: the coverage suite and the "
+            "tracker's training suite) or coverage (the coverage training suite alone)."
+        ),
+    ] = None,
+    residual_terms: Annotated[
+        str | None,
+        option(
+            "Stage 2's residual terms, comma-separated among along, cross, heading, speed, "
+            "increment, limit (default all)."
+        ),
+    ] = None,
+    increment_scale: Annotated[
+        float | None,
+        option("Scale \\[V] of the voltage increments in stage 2's cost (default 10)."),
+    ] = None,
+    late_weight: Annotated[
+        float | None,
+        option("Factor on stage 2's tracking terms after the first 5 s (default 3)."),
+    ] = None,
+    equal_runs: Annotated[
+        bool | None,
+        typer.Option(
+            "--equal-runs/--no-equal-runs",
+            help="Weigh every stage-2 run by the median starting position RMSE over its own "
+            "(default: no).",
+        ),
+    ] = None,
+    validation_metric: Annotated[
+        str | None,
+        option(
+            "What stage 2 stops on and keeps the best of: median_position_rmse (default), "
+            "mean_position_rmse or cost (the stage-2 cost on the held-out runs)."
+        ),
+    ] = None,
     force: Force = False,
 ) -> None:
     """Train the nn_preview tracker on the coverage training suite and write its parameters.
@@ -53,6 +93,12 @@ def train_preview_command(
         "closed_loop_iterations": closed_loop_iterations,
         "position_factor": position_factor,
         "start_weights": None if start_weights is None else str(start_weights),
+        "training_suite": None if training_suite is None else _suite(training_suite),
+        "residual_terms": None if residual_terms is None else _terms(residual_terms),
+        "increment_scale": increment_scale,
+        "late_weight": late_weight,
+        "equal_runs": equal_runs,
+        "validation_metric": validation_metric,
     }
     settings = replace(settings, **{k: v for k, v in given.items() if v is not None})
     settings.check()
@@ -68,3 +114,19 @@ def train_preview_command(
         settings, out, command=command_line(), force=force, log=log_line
     )
     stdout.print(f"preview-tracker parameters written to {weights}", highlight=False)
+
+
+def _suite(name: str) -> tuple[Scenario, ...]:
+    """The training suite ``--training-suite`` names (refused by name otherwise)."""
+    from agvtrack.errors import ConfigError
+    from agvtrack.experiments.preview_tracker import TRAINING_SUITES
+
+    if name not in TRAINING_SUITES:
+        raise ConfigError("--training-suite", name, f"one of {list(TRAINING_SUITES)}")
+    return TRAINING_SUITES[name]
+
+
+def _terms(text: str) -> tuple[str, ...]:
+    """``"along,cross,increment"`` → ``("along", "cross", "increment")`` (checked by the
+    settings, which name the field)."""
+    return tuple(item.strip() for item in text.split(",") if item.strip())

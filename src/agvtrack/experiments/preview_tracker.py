@@ -94,6 +94,13 @@ TUNED_INTERVAL = 0.05
 #: A visited state farther than this from the reference [m] is not labelled: the learner has
 #: lost the path there and the teacher's plan from it teaches nothing about tracking.
 LABEL_DISTANCE = 1.0
+#: Every term of the closed-loop residuals (the first tracker's stage-2 cost).
+STAGE2_TERMS: tuple[str, ...] = ("along", "cross", "heading", "speed", "increment", "limit")
+#: The terms of the shipped parameters' stage 2: the position error (with the late window
+#: weighed ``late_weight`` times) and the voltage increments.
+POSITION_AND_VARIATION_TERMS: tuple[str, ...] = ("along", "cross", "increment")
+#: The suites ``train-preview --training-suite`` names.
+TRAINING_SUITES: dict[str, tuple[Scenario, ...]] = {}
 #: What the preview tracker trains on: the coverage suite (the whole speed range, reversing,
 #: tight corners, speed changes, motor and wheel spread) and the tracker's own training suite
 #: with 3 of its seeds.
@@ -101,6 +108,7 @@ PREVIEW_TRAINING_SUITE: tuple[Scenario, ...] = (
     *(replace(s, seeds=3) for s in TRAINING_SUITE),
     *COVERAGE_TRAINING_SUITE,
 )
+TRAINING_SUITES.update(preview=PREVIEW_TRAINING_SUITE, coverage=COVERAGE_TRAINING_SUITE)
 
 
 @dataclass(frozen=True)
@@ -124,6 +132,18 @@ class PreviewTrainingSettings:
     anchor_weight: float = 0.05
     fd_step: float = 1e-5
     max_fail: int = 3
+    #: Stage 2's residual terms (names of :data:`~agvtrack.experiments.tracker.RESIDUAL_SCALES`;
+    #: default all of them, the first tracker's cost).
+    residual_terms: tuple[str, ...] = STAGE2_TERMS
+    #: Scale [V] of the voltage increments in stage 2's cost (their term is ``Σ (ΔE / scale)²``
+    #: over both wheels and every sample): a smaller scale weighs the voltage variation more.
+    increment_scale: float = 10.0
+    #: Weigh every stage-2 run by the median of the starting position RMSEs over its own (a
+    #: run lost at the start counts by its own RMSE), in training and validation alike.
+    equal_runs: bool = False
+    #: What stage 2 stops on and keeps the best of (``VALIDATION_METRICS`` of the tracker's
+    #: stage 2: the validation suite's cost, or its median or mean position RMSE).
+    validation_metric: str = "median_position_rmse"
     #: A parameter file (``preview_tracker_weights``) stage 2 starts from instead of stage 1's
     #: network and starting gains (``None``: stage 1 runs).
     start_weights: str | None = None
@@ -155,10 +175,40 @@ class PreviewTrainingSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1000:
                 raise ConfigError(f"tracker.{name}", value, "an integer in [0, 1000]")
-        for name in ("position_factor", "voltage_limit", "late_weight", "fd_step"):
+        for name in (
+            "position_factor",
+            "voltage_limit",
+            "late_weight",
+            "fd_step",
+            "increment_scale",
+            "closed_loop_duration",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"tracker.{name}", value, "a finite number > 0")
+        if (
+            isinstance(self.max_fail, bool)
+            or not isinstance(self.max_fail, int)
+            or self.max_fail < 1
+        ):
+            raise ConfigError("tracker.max_fail", self.max_fail, "an integer >= 1")
+        terms = self.residual_terms
+        if not (
+            isinstance(terms, tuple)
+            and len(terms) > 0
+            and set(terms) <= set(STAGE2_TERMS)
+            and len(set(terms)) == len(terms)
+        ):
+            allowed = f"distinct names among {STAGE2_TERMS}"
+            raise ConfigError("tracker.residual_terms", terms, allowed)
+        if not isinstance(self.equal_runs, bool):
+            raise ConfigError("tracker.equal_runs", self.equal_runs, "True or False")
+        from agvtrack.experiments.tracker import VALIDATION_METRICS
+
+        if self.validation_metric not in VALIDATION_METRICS:
+            raise ConfigError(
+                "tracker.validation_metric", self.validation_metric, f"one of {VALIDATION_METRICS}"
+            )
 
 
 @dataclass
@@ -501,43 +551,62 @@ def _closed_loop_stage(
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Stage 2: LM on the closed loop of the whole parameter vector, stopped on the
     validation suite's median position RMSE (the best validation parameters kept)."""
-    from agvtrack.experiments.tracker import TrackerRunsProblem, closed_loop_lm
+    from agvtrack.experiments.tracker import RESIDUAL_SCALES, TrackerRunsProblem, closed_loop_lm
 
     factory = _member_factory(net, settings.voltage_limit)
     late = (settings.late_time, settings.late_weight)
+    scales = {**RESIDUAL_SCALES, "increment": float(settings.increment_scale)}
     training = tuple(
         replace(s, duration=settings.closed_loop_duration) for s in settings.training_suite
     )
+    common = {"factory": factory, "late": late, "scales": scales, "terms": settings.residual_terms}
     problem = TrackerRunsProblem(
         net,
         training,
         settings.closed_loop_seeds,
         settings.voltage_limit,
         extra_draws=True,
-        factory=factory,
-        late=late,
+        **common,
     )
     validation = TrackerRunsProblem(
         net,
         settings.validation_suite,
         max(s.seeds for s in settings.validation_suite),
         settings.voltage_limit,
-        factory=factory,
-        late=late,
+        **common,
     )
+    theta0 = np.concatenate((net.get_params(), gains))
+    if settings.equal_runs and settings.closed_loop_iterations > 0:
+        problem.equalise(theta0, count_lost=True)
+        validation.equalise(theta0, count_lost=True)
+    shares = {}
+    if settings.closed_loop_iterations > 0:
+        terms = problem.cost_terms(theta0)
+        total = sum(terms.values())
+        shares = {name: value / total for name, value in terms.items()}
+        say(
+            "stage 2 cost at the start: "
+            + ", ".join(f"{name} {100 * share:.1f} %" for name, share in shares.items())
+        )
     theta, record = closed_loop_lm(
         problem,
         validation,
-        np.concatenate((net.get_params(), gains)),
+        theta0,
         iterations=settings.closed_loop_iterations,
         max_fail=settings.max_fail,
-        metric="median_position_rmse",
+        metric=settings.validation_metric,
         anchor_weight=settings.anchor_weight,
         fd_step=settings.fd_step,
         damping_tau=1.0,
         say=say,
     )
-    return theta, record | {"late": list(late)}
+    return theta, record | {
+        "late": list(late),
+        "residual_terms": list(settings.residual_terms),
+        "residual_scales": scales,
+        "equal_runs": settings.equal_runs,
+        "start_cost_shares": shares,
+    }
 
 
 def _member_factory(net: MLP, voltage_limit: float) -> Callable[[np.ndarray, Scenario], Controller]:

@@ -80,6 +80,7 @@ __all__ = [
     "closed_loop_lm",
     "TrackerRunsProblem",
     "closed_loop_residuals",
+    "closed_loop_terms",
     "forward_difference_jacobian",
     "holdout_scores",
     "imitation_data",
@@ -440,6 +441,7 @@ def closed_loop_residuals(
     members: int,
     scales: dict[str, float] | None = None,
     late: tuple[float, float] | None = None,
+    terms: Sequence[str] | None = None,
 ) -> np.ndarray:
     """Stage-2 residuals of a batched run, one row per member, shape ``(B, m)``.
 
@@ -448,7 +450,27 @@ def closed_loop_residuals(
     residual scales (default :data:`RESIDUAL_SCALES`: metres, radians, m/s, volts).
     ``late = (t_late, w)`` weighs the tracking terms (position, heading, speed) of the samples
     at ``t >= t_late`` [s] ``w`` times more in the cost (their residuals times ``√w``), so that
-    the steady state pays and not only the recovery from the start.
+    the steady state pays and not only the recovery from the start. The terms, in this order,
+    are those of :func:`closed_loop_terms`; ``terms`` keeps only the named ones (default all).
+    """
+    parts = closed_loop_terms(result, voltage_limit, members, scales, late)
+    kept = parts if terms is None else {name: parts[name] for name in terms}
+    return np.concatenate(list(kept.values()), axis=1)
+
+
+def closed_loop_terms(
+    result: Any,
+    voltage_limit: float,
+    members: int,
+    scales: dict[str, float] | None = None,
+    late: tuple[float, float] | None = None,
+) -> dict[str, np.ndarray]:
+    """The stage-2 residuals of :func:`closed_loop_residuals` term by term, each ``(B, ·)``.
+
+    Keys (:data:`RESIDUAL_SCALES`' order): ``along``, ``cross`` (the robot-frame position
+    error), ``heading``, ``speed``, ``increment`` (the voltage increments ``ΔE`` of both
+    wheels, whose sum of squares is the cost's voltage-variation term) and ``limit`` (the
+    voltage beyond 85 % of the limit).
     """
     scales = RESIDUAL_SCALES if scales is None else scales
     ref = result.reference
@@ -462,15 +484,15 @@ def closed_loop_residuals(
     factor = 1.0
     if late is not None:
         factor = np.where(np.asarray(result.t) >= late[0], np.sqrt(late[1]), 1.0)
-    parts = [
-        factor * e1 / scales["along"],
-        factor * e2 / scales["cross"],
-        factor * wrap_angle(e3) / scales["heading"],
-        factor * speed / scales["speed"],
-        increments.reshape(b, -1) / scales["increment"],
-        beyond.reshape(b, -1) / scales["limit"],
-    ]
-    return np.concatenate(parts, axis=1) / np.sqrt(members * t)
+    norm = np.sqrt(members * t)
+    return {
+        "along": factor * e1 / scales["along"] / norm,
+        "cross": factor * e2 / scales["cross"] / norm,
+        "heading": factor * wrap_angle(e3) / scales["heading"] / norm,
+        "speed": factor * speed / scales["speed"] / norm,
+        "increment": increments.reshape(b, -1) / scales["increment"] / norm,
+        "limit": beyond.reshape(b, -1) / scales["limit"] / norm,
+    }
 
 
 class TrackerRunsProblem:
@@ -478,7 +500,8 @@ class TrackerRunsProblem:
 
     Every scenario contributes runs ``0 … seeds − 1`` of its own stream (at most its ``seeds``
     with ``extra_draws=False``; with ``True`` indices beyond them are further draws of the same
-    stream: other plants, start offsets and noise).
+    stream: other plants, start offsets and noise). ``terms`` keeps only the named residual
+    terms (:func:`closed_loop_terms`; default all).
     """
 
     def __init__(
@@ -491,7 +514,13 @@ class TrackerRunsProblem:
         extra_draws: bool = False,
         factory: Callable[[np.ndarray, Scenario], Any] | None = None,
         late: tuple[float, float] | None = None,
+        terms: Sequence[str] | None = None,
     ) -> None:
+        if terms is not None and (not terms or not set(terms) <= set(RESIDUAL_SCALES)):
+            raise ConfigError(
+                "tracker.residual_terms", terms, f"names among {list(RESIDUAL_SCALES)}"
+            )
+        self.terms = None if terms is None else tuple(terms)
         self.net = net
         self.voltage_limit = voltage_limit
         self.scales = RESIDUAL_SCALES if scales is None else scales
@@ -518,9 +547,21 @@ class TrackerRunsProblem:
         k = thetas.shape[0]
         rows = []
         for weights, result in zip(self.run_weights(), self._simulate(thetas), strict=True):
-            r = closed_loop_residuals(result, self.voltage_limit, self.runs, self.scales, self.late)
+            r = closed_loop_residuals(
+                result, self.voltage_limit, self.runs, self.scales, self.late, self.terms
+            )
             rows.append((r.reshape(k, weights.size, -1) * weights[:, None]).reshape(k, -1))
         return np.concatenate(rows, axis=1)
+
+    def cost_terms(self, theta: np.ndarray) -> dict[str, float]:
+        """The cost ``½‖r‖²`` at ``theta`` split by term (:func:`closed_loop_terms`' keys, those
+        the problem keeps); the values sum to :meth:`cost`."""
+        totals = dict.fromkeys(self.terms or RESIDUAL_SCALES, 0.0)
+        for weights, result in zip(self.run_weights(), self._simulate(theta[None, :]), strict=True):
+            terms = closed_loop_terms(result, self.voltage_limit, self.runs, self.scales, self.late)
+            for name in totals:
+                totals[name] += float(0.5 * np.sum((terms[name] * weights[:, None]) ** 2))
+        return totals
 
     def run_weights(self) -> list[np.ndarray]:
         """Per scenario, the factor on every run's residuals (ones unless :meth:`equalise`)."""
@@ -528,13 +569,24 @@ class TrackerRunsProblem:
             return [np.ones(len(draws)) for _, draws in self.groups]
         return self._weights
 
-    def equalise(self, theta: np.ndarray) -> np.ndarray:
+    def equalise(self, theta: np.ndarray, *, count_lost: bool = False) -> np.ndarray:
         """Weigh every run by ``median / its position RMSE`` at ``theta``; returns those RMSEs.
 
         The cost then counts a relative change of every run's error alike, as the median over
-        runs does, instead of being led by the runs with the largest errors.
+        runs does, instead of being led by the runs with the largest errors. A run that diverges
+        or is lost at ``theta`` is refused, unless ``count_lost``: then a lost run (finite
+        states, farther than the runaway distance) is weighed by its own finite RMSE like any
+        other, so that its metres of error do not make the whole cost.
         """
-        rmse = self.position_rmse(theta)
+        if count_lost:
+            rmse = np.concatenate(
+                [
+                    np.asarray(result.metrics()["position_rmse"], dtype=float)
+                    for result in self._simulate(theta[None, :])
+                ]
+            )
+        else:
+            rmse = self.position_rmse(theta)
         if not np.all(np.isfinite(rmse) & (rmse > 0)):
             raise ConfigError("tracker.equal_runs", "diverged runs", "finite starting errors")
         factors = np.median(rmse) / rmse

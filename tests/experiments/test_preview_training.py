@@ -209,6 +209,8 @@ def test_equal_runs_can_count_a_run_lost_at_the_start_by_its_own_error():
         ("equal_runs", 1),
         ("validation_metric", "rmse"),
         ("max_fail", 0),
+        ("damping_tau", 0.0),
+        ("geodesic", "yes"),
     ],
 )
 def test_bad_stage_two_settings_are_refused_by_name(field, value):

@@ -76,6 +76,17 @@ def train_preview_command(
             "mean_position_rmse or cost (the stage-2 cost on the held-out runs)."
         ),
     ] = None,
+    damping_tau: Annotated[
+        float | None,
+        option("Stage 2's initial LM damping relative to max diag(JᵀJ) (default 1)."),
+    ] = None,
+    geodesic: Annotated[
+        bool | None,
+        typer.Option(
+            "--geodesic/--no-geodesic",
+            help="Stage 2's LM trials with the geodesic acceleration (default: yes).",
+        ),
+    ] = None,
     force: Force = False,
 ) -> None:
     """Train the nn_preview tracker on the coverage training suite and write its parameters.
@@ -99,6 +110,8 @@ def train_preview_command(
         "late_weight": late_weight,
         "equal_runs": equal_runs,
         "validation_metric": validation_metric,
+        "damping_tau": damping_tau,
+        "geodesic": geodesic,
     }
     settings = replace(settings, **{k: v for k, v in given.items() if v is not None})
     settings.check()

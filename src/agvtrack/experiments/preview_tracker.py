@@ -144,6 +144,10 @@ class PreviewTrainingSettings:
     #: What stage 2 stops on and keeps the best of (``VALIDATION_METRICS`` of the tracker's
     #: stage 2: the validation suite's cost, or its median or mean position RMSE).
     validation_metric: str = "median_position_rmse"
+    #: Stage 2's LM: the initial damping relative to the largest diagonal entry of ``JᵀJ``
+    #: (Nielsen's ``τ``) and whether trials take the geodesic acceleration.
+    damping_tau: float = 1.0
+    geodesic: bool = True
     #: A parameter file (``preview_tracker_weights``) stage 2 starts from instead of stage 1's
     #: network and starting gains (``None``: stage 1 runs).
     start_weights: str | None = None
@@ -182,6 +186,7 @@ class PreviewTrainingSettings:
             "fd_step",
             "increment_scale",
             "closed_loop_duration",
+            "damping_tau",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -201,8 +206,9 @@ class PreviewTrainingSettings:
         ):
             allowed = f"distinct names among {STAGE2_TERMS}"
             raise ConfigError("tracker.residual_terms", terms, allowed)
-        if not isinstance(self.equal_runs, bool):
-            raise ConfigError("tracker.equal_runs", self.equal_runs, "True or False")
+        for name in ("equal_runs", "geodesic"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"tracker.{name}", getattr(self, name), "True or False")
         from agvtrack.experiments.tracker import VALIDATION_METRICS
 
         if self.validation_metric not in VALIDATION_METRICS:
@@ -597,14 +603,17 @@ def _closed_loop_stage(
         metric=settings.validation_metric,
         anchor_weight=settings.anchor_weight,
         fd_step=settings.fd_step,
-        damping_tau=1.0,
+        damping_tau=settings.damping_tau,
         say=say,
+        geodesic=settings.geodesic,
     )
     return theta, record | {
         "late": list(late),
         "residual_terms": list(settings.residual_terms),
         "residual_scales": scales,
         "equal_runs": settings.equal_runs,
+        "damping_tau": settings.damping_tau,
+        "geodesic": settings.geodesic,
         "start_cost_shares": shares,
     }
 

@@ -829,9 +829,12 @@ def closed_loop_lm(
     fd_step: float,
     damping_tau: float,
     say: Callable[[str], None],
+    geodesic: bool = True,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Stage 2's LM: ``problem``'s residuals plus an anchor to ``theta0``, stopped on
-    ``validation`` (``max_fail`` iterations without a new best ``metric``).
+    ``validation`` (``max_fail`` iterations without a new best ``metric``). ``geodesic``:
+    the solver's geodesic acceleration (its default; off, every trial is the plain damped
+    Gauss–Newton step).
 
     Returns the parameters of the best validation score (``theta0`` if no iteration improves
     on it) and the stage's record.
@@ -873,6 +876,7 @@ def closed_loop_lm(
             jac,
             damping="nielsen",
             tau=damping_tau,
+            geodesic=geodesic,
             max_iter=iterations,
             callback=callback,
         )

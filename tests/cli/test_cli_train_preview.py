@@ -25,6 +25,8 @@ runner = CliRunner()
         (["--increment-scale", "0"], "tracker.increment_scale"),
         (["--late-weight", "-1"], "tracker.late_weight"),
         (["--validation-metric", "rmse"], "tracker.validation_metric"),
+        (["--fd-step", "0"], "tracker.fd_step"),
+        (["--damping-tau", "-1"], "tracker.damping_tau"),
     ],
 )
 def test_bad_options_are_one_line_and_exit_2_before_the_folder_exists(tmp_path, args, field):

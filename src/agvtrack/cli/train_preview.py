@@ -87,6 +87,13 @@ def train_preview_command(
             help="Stage 2's LM trials with the geodesic acceleration (default: yes).",
         ),
     ] = None,
+    fd_step: Annotated[
+        float | None,
+        option(
+            "Relative step of stage 2's forward-difference Jacobian (default 1e-5): parameter "
+            "j moves by step · (1 + |θ_j|)."
+        ),
+    ] = None,
     force: Force = False,
 ) -> None:
     """Train the nn_preview tracker on the coverage training suite and write its parameters.
@@ -112,6 +119,7 @@ def train_preview_command(
         "validation_metric": validation_metric,
         "damping_tau": damping_tau,
         "geodesic": geodesic,
+        "fd_step": fd_step,
     }
     settings = replace(settings, **{k: v for k, v in given.items() if v is not None})
     settings.check()

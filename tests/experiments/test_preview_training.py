@@ -218,3 +218,70 @@ def test_bad_stage_two_settings_are_refused_by_name(field, value):
 
     with pytest.raises(ConfigError, match=f"tracker.{field}"):
         replace(PreviewTrainingSettings(), **{field: value}).check()
+
+
+class _LinearProblem:
+    """Residuals ``A θ − b`` of a batch of parameter vectors (a stand-in for the closed loop)."""
+
+    runs = 1
+
+    def __init__(self, A: np.ndarray, b: np.ndarray, penalty=lambda theta: 0.0) -> None:
+        self.A, self.b, self.penalty = A, b, penalty
+
+    def residuals(self, thetas: np.ndarray) -> np.ndarray:
+        return np.atleast_2d(thetas) @ self.A.T - self.b
+
+    def score(self, theta: np.ndarray, metric: str) -> float:
+        r = self.residuals(theta)[0]
+        return float(0.5 * r @ r) + self.penalty(theta)
+
+
+def test_the_anchor_scale_weighs_each_parameters_pull_back_to_the_start():
+    from agvtrack.experiments.preview_tracker import _anchor_scale
+    from agvtrack.experiments.tracker import closed_loop_lm
+
+    theta0 = np.array([0.5, -2.0, 600.0, -400.0])
+    np.testing.assert_array_equal(_anchor_scale(theta0, 2, False), np.ones(4))
+    np.testing.assert_array_equal(_anchor_scale(theta0, 2, True), [1.0, 1.0, 600.0, 400.0])
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(8, 4))
+    b = rng.normal(size=8)
+    problem = _LinearProblem(A, b)
+    weight = 0.5
+    scale = _anchor_scale(theta0, 2, True)
+    # validated on the whole objective, so that the best iterate is its minimiser
+    anchored = _LinearProblem(
+        A, b, lambda theta: 0.5 * float(np.sum((weight * (theta - theta0) / scale) ** 2))
+    )
+    theta, record = closed_loop_lm(
+        problem,
+        anchored,
+        theta0,
+        iterations=50,
+        max_fail=50,
+        metric="cost",
+        anchor_weight=weight,
+        fd_step=1e-7,
+        damping_tau=1e-3,
+        say=lambda line: None,
+        anchor_scale=scale,
+    )
+    # the minimiser of ½‖Aθ − b‖² + ½‖w (θ − θ₀) / s‖², in closed form
+    W = np.diag((weight / scale) ** 2)
+    expected = np.linalg.solve(A.T @ A + W, A.T @ b + W @ theta0)
+    assert record["best_iteration"] > 0
+    np.testing.assert_allclose(theta, expected, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ConfigError, match="tracker.anchor_scale"):
+        closed_loop_lm(
+            problem,
+            problem,
+            theta0,
+            iterations=1,
+            max_fail=1,
+            metric="cost",
+            anchor_weight=weight,
+            fd_step=1e-7,
+            damping_tau=1e-3,
+            say=lambda line: None,
+            anchor_scale=np.array([1.0, 0.0, 1.0, 1.0]),
+        )

@@ -94,6 +94,14 @@ def train_preview_command(
             "j moves by step · (1 + |θ_j|)."
         ),
     ] = None,
+    relative_gain_anchor: Annotated[
+        bool | None,
+        typer.Option(
+            "--relative-gain-anchor/--absolute-gain-anchor",
+            help="Anchor stage 2's integral gains by their relative change (default: "
+            "absolute, in V/(m s)).",
+        ),
+    ] = None,
     force: Force = False,
 ) -> None:
     """Train the nn_preview tracker on the coverage training suite and write its parameters.
@@ -120,6 +128,7 @@ def train_preview_command(
         "damping_tau": damping_tau,
         "geodesic": geodesic,
         "fd_step": fd_step,
+        "relative_gain_anchor": relative_gain_anchor,
     }
     settings = replace(settings, **{k: v for k, v in given.items() if v is not None})
     settings.check()

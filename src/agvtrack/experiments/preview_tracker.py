@@ -148,6 +148,10 @@ class PreviewTrainingSettings:
     #: (Nielsen's ``τ``) and whether trials take the geodesic acceleration.
     damping_tau: float = 1.0
     geodesic: bool = True
+    #: Anchor the integral gains by their relative change, ``(k − k₀)/k₀`` (``anchor_weight``
+    #: times that), instead of their change in V/(m·s): at hundreds of V/(m·s) the absolute
+    #: anchor holds them where stage 1 left them.
+    relative_gain_anchor: bool = False
     #: A parameter file (``preview_tracker_weights``) stage 2 starts from instead of stage 1's
     #: network and starting gains (``None``: stage 1 runs).
     start_weights: str | None = None
@@ -206,7 +210,7 @@ class PreviewTrainingSettings:
         ):
             allowed = f"distinct names among {STAGE2_TERMS}"
             raise ConfigError("tracker.residual_terms", terms, allowed)
-        for name in ("equal_runs", "geodesic"):
+        for name in ("equal_runs", "geodesic", "relative_gain_anchor"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"tracker.{name}", getattr(self, name), "True or False")
         from agvtrack.experiments.tracker import VALIDATION_METRICS
@@ -606,6 +610,7 @@ def _closed_loop_stage(
         damping_tau=settings.damping_tau,
         say=say,
         geodesic=settings.geodesic,
+        anchor_scale=_anchor_scale(theta0, net.n_params, settings.relative_gain_anchor),
     )
     return theta, record | {
         "late": list(late),
@@ -614,8 +619,18 @@ def _closed_loop_stage(
         "equal_runs": settings.equal_runs,
         "damping_tau": settings.damping_tau,
         "geodesic": settings.geodesic,
+        "relative_gain_anchor": settings.relative_gain_anchor,
         "start_cost_shares": shares,
     }
+
+
+def _anchor_scale(theta0: np.ndarray, n_weights: int, relative_gains: bool) -> np.ndarray:
+    """Per parameter, the divisor of its stage-2 anchor residual: 1 for the network's weights;
+    for the integral gains 1, or their starting value (at least 1 V/(m·s)) when relative."""
+    scale = np.ones(theta0.size)
+    if relative_gains:
+        scale[n_weights:] = np.maximum(np.abs(theta0[n_weights:]), 1.0)
+    return scale
 
 
 def _member_factory(net: MLP, voltage_limit: float) -> Callable[[np.ndarray, Scenario], Controller]:

@@ -830,11 +830,13 @@ def closed_loop_lm(
     damping_tau: float,
     say: Callable[[str], None],
     geodesic: bool = True,
+    anchor_scale: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Stage 2's LM: ``problem``'s residuals plus an anchor to ``theta0``, stopped on
     ``validation`` (``max_fail`` iterations without a new best ``metric``). ``geodesic``:
     the solver's geodesic acceleration (its default; off, every trial is the plain damped
-    Gauss–Newton step).
+    Gauss–Newton step). ``anchor_scale`` (shape ``(n,)``, > 0) divides each parameter's
+    anchor residual, ``anchor_weight · (θ − θ₀) / anchor_scale`` (default ones: absolute units).
 
     Returns the parameters of the best validation score (``theta0`` if no iteration improves
     on it) and the stage's record.
@@ -845,14 +847,19 @@ def closed_loop_lm(
     history = [{"iteration": 0, "validation_cost": best["cost"], "cost": None}]
     fails = {"count": 0}
     step = fd_step
-    anchor = anchor_weight
+    scale = np.ones(theta0.size) if anchor_scale is None else np.asarray(anchor_scale, float)
+    if scale.shape != theta0.shape or not np.all(np.isfinite(scale) & (scale > 0)):
+        raise ConfigError(
+            "tracker.anchor_scale", anchor_scale, "positive numbers, one per parameter"
+        )
+    anchor = anchor_weight / scale
 
     def fun(theta: np.ndarray) -> np.ndarray:
         return np.concatenate((problem.residuals(theta[None, :])[0], anchor * (theta - theta0)))
 
     def jac(theta: np.ndarray) -> np.ndarray:
         _, jacobian = forward_difference_jacobian(problem.residuals, theta, step)
-        return np.vstack((jacobian, anchor * np.eye(theta.size)))
+        return np.vstack((jacobian, np.diag(anchor)))
 
     def callback(it: Any) -> bool:
         vcost = validation.score(it.x, metric)

@@ -34,7 +34,12 @@ along-track (cross-track) error at zero error on a straight reference at 0.35 m/
 
 **Stage 2** is the closed-loop LM of :mod:`agvtrack.experiments.tracker` on the whole
 parameter vector (network and integral gains), with the samples after ``late_time`` weighed
-``late_weight`` times more in the tracking terms so that the steady state pays.
+``late_weight`` times more in the tracking terms so that the steady state pays. Its residual
+terms are chosen (``residual_terms``: the shipped parameters' are the position error and the
+voltage increments, :data:`POSITION_AND_VARIATION_TERMS`, the increments at
+``increment_scale`` = 4 V), every run may be weighed alike (``equal_runs``), and each term's
+share of the starting cost is recorded (docs/preview_tracker.md has the selection of the cost
+on the coverage held-out suite).
 """
 
 from __future__ import annotations

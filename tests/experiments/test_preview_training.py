@@ -123,6 +123,7 @@ def test_stage_two_terms_are_the_residuals_term_by_term_and_their_costs_sum_to_t
 
     from agvtrack.experiments.preview_tracker import (
         POSITION_AND_VARIATION_TERMS,
+        STAGE2_TERMS,
         _member_factory,
     )
     from agvtrack.experiments.suites import COVERAGE_TRAINING_SUITE, draw_run, simulate_runs
@@ -145,7 +146,7 @@ def test_stage_two_terms_are_the_residuals_term_by_term_and_their_costs_sum_to_t
     )
     late = (1.0, 3.0)
     terms = closed_loop_terms(result, 24.0, 2, late=late)
-    assert list(terms) == list(RESIDUAL_SCALES)
+    assert list(terms) == list(RESIDUAL_SCALES) == list(STAGE2_TERMS)
     whole = closed_loop_residuals(result, 24.0, 2, late=late)
     assert whole.tobytes() == np.concatenate(list(terms.values()), axis=1).tobytes()
     kept = closed_loop_residuals(result, 24.0, 2, late=late, terms=POSITION_AND_VARIATION_TERMS)

@@ -81,7 +81,10 @@ from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = [
     "INTEGRAL_TIME",
+    "POSITION_AND_VARIATION_TERMS",
     "PREVIEW_TRAINING_SUITE",
+    "STAGE2_TERMS",
+    "TRAINING_SUITES",
     "PreviewTrainingSettings",
     "PreviewTrainingResult",
     "aggregate",
@@ -104,8 +107,6 @@ STAGE2_TERMS: tuple[str, ...] = ("along", "cross", "heading", "speed", "incremen
 #: The terms of the shipped parameters' stage 2: the position error (with the late window
 #: weighed ``late_weight`` times) and the voltage increments.
 POSITION_AND_VARIATION_TERMS: tuple[str, ...] = ("along", "cross", "increment")
-#: The suites ``train-preview --training-suite`` names.
-TRAINING_SUITES: dict[str, tuple[Scenario, ...]] = {}
 #: What the preview tracker trains on: the coverage suite (the whole speed range, reversing,
 #: tight corners, speed changes, motor and wheel spread) and the tracker's own training suite
 #: with 3 of its seeds.
@@ -113,7 +114,11 @@ PREVIEW_TRAINING_SUITE: tuple[Scenario, ...] = (
     *(replace(s, seeds=3) for s in TRAINING_SUITE),
     *COVERAGE_TRAINING_SUITE,
 )
-TRAINING_SUITES.update(preview=PREVIEW_TRAINING_SUITE, coverage=COVERAGE_TRAINING_SUITE)
+#: The suites ``train-preview --training-suite`` names (the shipped stage 2: ``coverage``).
+TRAINING_SUITES: dict[str, tuple[Scenario, ...]] = {
+    "preview": PREVIEW_TRAINING_SUITE,
+    "coverage": COVERAGE_TRAINING_SUITE,
+}
 
 
 @dataclass(frozen=True)

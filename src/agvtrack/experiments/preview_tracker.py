@@ -34,7 +34,12 @@ along-track (cross-track) error at zero error on a straight reference at 0.35 m/
 
 **Stage 2** is the closed-loop LM of :mod:`agvtrack.experiments.tracker` on the whole
 parameter vector (network and integral gains), with the samples after ``late_time`` weighed
-``late_weight`` times more in the tracking terms so that the steady state pays.
+``late_weight`` times more in the tracking terms so that the steady state pays. Its residual
+terms are chosen (``residual_terms``: the shipped parameters' are the position error and the
+voltage increments, :data:`POSITION_AND_VARIATION_TERMS`, the increments at
+``increment_scale`` = 4 V), every run may be weighed alike (``equal_runs``), and each term's
+share of the starting cost is recorded (docs/preview_tracker.md has the selection of the cost
+on the coverage held-out suite).
 """
 
 from __future__ import annotations
@@ -76,7 +81,10 @@ from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = [
     "INTEGRAL_TIME",
+    "POSITION_AND_VARIATION_TERMS",
     "PREVIEW_TRAINING_SUITE",
+    "STAGE2_TERMS",
+    "TRAINING_SUITES",
     "PreviewTrainingSettings",
     "PreviewTrainingResult",
     "aggregate",
@@ -94,6 +102,11 @@ TUNED_INTERVAL = 0.05
 #: A visited state farther than this from the reference [m] is not labelled: the learner has
 #: lost the path there and the teacher's plan from it teaches nothing about tracking.
 LABEL_DISTANCE = 1.0
+#: Every term of the closed-loop residuals (the first tracker's stage-2 cost).
+STAGE2_TERMS: tuple[str, ...] = ("along", "cross", "heading", "speed", "increment", "limit")
+#: The terms of the shipped parameters' stage 2: the position error (with the late window
+#: weighed ``late_weight`` times) and the voltage increments.
+POSITION_AND_VARIATION_TERMS: tuple[str, ...] = ("along", "cross", "increment")
 #: What the preview tracker trains on: the coverage suite (the whole speed range, reversing,
 #: tight corners, speed changes, motor and wheel spread) and the tracker's own training suite
 #: with 3 of its seeds.
@@ -101,6 +114,11 @@ PREVIEW_TRAINING_SUITE: tuple[Scenario, ...] = (
     *(replace(s, seeds=3) for s in TRAINING_SUITE),
     *COVERAGE_TRAINING_SUITE,
 )
+#: The suites ``train-preview --training-suite`` names (the shipped stage 2: ``coverage``).
+TRAINING_SUITES: dict[str, tuple[Scenario, ...]] = {
+    "preview": PREVIEW_TRAINING_SUITE,
+    "coverage": COVERAGE_TRAINING_SUITE,
+}
 
 
 @dataclass(frozen=True)
@@ -124,6 +142,26 @@ class PreviewTrainingSettings:
     anchor_weight: float = 0.05
     fd_step: float = 1e-5
     max_fail: int = 3
+    #: Stage 2's residual terms (names of :data:`~agvtrack.experiments.tracker.RESIDUAL_SCALES`;
+    #: default all of them, the first tracker's cost).
+    residual_terms: tuple[str, ...] = STAGE2_TERMS
+    #: Scale [V] of the voltage increments in stage 2's cost (their term is ``Σ (ΔE / scale)²``
+    #: over both wheels and every sample): a smaller scale weighs the voltage variation more.
+    increment_scale: float = 10.0
+    #: Weigh every stage-2 run by the median of the starting position RMSEs over its own (a
+    #: run lost at the start counts by its own RMSE), in training and validation alike.
+    equal_runs: bool = False
+    #: What stage 2 stops on and keeps the best of (``VALIDATION_METRICS`` of the tracker's
+    #: stage 2: the validation suite's cost, or its median or mean position RMSE).
+    validation_metric: str = "median_position_rmse"
+    #: Stage 2's LM: the initial damping relative to the largest diagonal entry of ``JᵀJ``
+    #: (Nielsen's ``τ``) and whether trials take the geodesic acceleration.
+    damping_tau: float = 1.0
+    geodesic: bool = True
+    #: Anchor the integral gains by their relative change, ``(k − k₀)/k₀`` (``anchor_weight``
+    #: times that), instead of their change in V/(m·s): at hundreds of V/(m·s) the absolute
+    #: anchor holds them where stage 1 left them.
+    relative_gain_anchor: bool = False
     #: A parameter file (``preview_tracker_weights``) stage 2 starts from instead of stage 1's
     #: network and starting gains (``None``: stage 1 runs).
     start_weights: str | None = None
@@ -155,10 +193,42 @@ class PreviewTrainingSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1000:
                 raise ConfigError(f"tracker.{name}", value, "an integer in [0, 1000]")
-        for name in ("position_factor", "voltage_limit", "late_weight", "fd_step"):
+        for name in (
+            "position_factor",
+            "voltage_limit",
+            "late_weight",
+            "fd_step",
+            "increment_scale",
+            "closed_loop_duration",
+            "damping_tau",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"tracker.{name}", value, "a finite number > 0")
+        if (
+            isinstance(self.max_fail, bool)
+            or not isinstance(self.max_fail, int)
+            or self.max_fail < 1
+        ):
+            raise ConfigError("tracker.max_fail", self.max_fail, "an integer >= 1")
+        terms = self.residual_terms
+        if not (
+            isinstance(terms, tuple)
+            and len(terms) > 0
+            and set(terms) <= set(STAGE2_TERMS)
+            and len(set(terms)) == len(terms)
+        ):
+            allowed = f"distinct names among {STAGE2_TERMS}"
+            raise ConfigError("tracker.residual_terms", terms, allowed)
+        for name in ("equal_runs", "geodesic", "relative_gain_anchor"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"tracker.{name}", getattr(self, name), "True or False")
+        from agvtrack.experiments.tracker import VALIDATION_METRICS
+
+        if self.validation_metric not in VALIDATION_METRICS:
+            raise ConfigError(
+                "tracker.validation_metric", self.validation_metric, f"one of {VALIDATION_METRICS}"
+            )
 
 
 @dataclass
@@ -501,43 +571,76 @@ def _closed_loop_stage(
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Stage 2: LM on the closed loop of the whole parameter vector, stopped on the
     validation suite's median position RMSE (the best validation parameters kept)."""
-    from agvtrack.experiments.tracker import TrackerRunsProblem, closed_loop_lm
+    from agvtrack.experiments.tracker import RESIDUAL_SCALES, TrackerRunsProblem, closed_loop_lm
 
     factory = _member_factory(net, settings.voltage_limit)
     late = (settings.late_time, settings.late_weight)
+    scales = {**RESIDUAL_SCALES, "increment": float(settings.increment_scale)}
     training = tuple(
         replace(s, duration=settings.closed_loop_duration) for s in settings.training_suite
     )
+    common = {"factory": factory, "late": late, "scales": scales, "terms": settings.residual_terms}
     problem = TrackerRunsProblem(
         net,
         training,
         settings.closed_loop_seeds,
         settings.voltage_limit,
         extra_draws=True,
-        factory=factory,
-        late=late,
+        **common,
     )
     validation = TrackerRunsProblem(
         net,
         settings.validation_suite,
         max(s.seeds for s in settings.validation_suite),
         settings.voltage_limit,
-        factory=factory,
-        late=late,
+        **common,
     )
+    theta0 = np.concatenate((net.get_params(), gains))
+    if settings.equal_runs and settings.closed_loop_iterations > 0:
+        problem.equalise(theta0, count_lost=True)
+        validation.equalise(theta0, count_lost=True)
+    shares = {}
+    if settings.closed_loop_iterations > 0:
+        terms = problem.cost_terms(theta0)
+        total = sum(terms.values())
+        shares = {name: value / total for name, value in terms.items()}
+        say(
+            "stage 2 cost at the start: "
+            + ", ".join(f"{name} {100 * share:.1f} %" for name, share in shares.items())
+        )
     theta, record = closed_loop_lm(
         problem,
         validation,
-        np.concatenate((net.get_params(), gains)),
+        theta0,
         iterations=settings.closed_loop_iterations,
         max_fail=settings.max_fail,
-        metric="median_position_rmse",
+        metric=settings.validation_metric,
         anchor_weight=settings.anchor_weight,
         fd_step=settings.fd_step,
-        damping_tau=1.0,
+        damping_tau=settings.damping_tau,
         say=say,
+        geodesic=settings.geodesic,
+        anchor_scale=_anchor_scale(theta0, net.n_params, settings.relative_gain_anchor),
     )
-    return theta, record | {"late": list(late)}
+    return theta, record | {
+        "late": list(late),
+        "residual_terms": list(settings.residual_terms),
+        "residual_scales": scales,
+        "equal_runs": settings.equal_runs,
+        "damping_tau": settings.damping_tau,
+        "geodesic": settings.geodesic,
+        "relative_gain_anchor": settings.relative_gain_anchor,
+        "start_cost_shares": shares,
+    }
+
+
+def _anchor_scale(theta0: np.ndarray, n_weights: int, relative_gains: bool) -> np.ndarray:
+    """Per parameter, the divisor of its stage-2 anchor residual: 1 for the network's weights;
+    for the integral gains 1, or their starting value (at least 1 V/(m·s)) when relative."""
+    scale = np.ones(theta0.size)
+    if relative_gains:
+        scale[n_weights:] = np.maximum(np.abs(theta0[n_weights:]), 1.0)
+    return scale
 
 
 def _member_factory(net: MLP, voltage_limit: float) -> Callable[[np.ndarray, Scenario], Controller]:

@@ -119,6 +119,9 @@ SATURATION_MODES = ("steer", "clip")
 #: mode). The integral bound; 3 V did better than 6 V on the coverage held-out suite.
 STEERING_MARGIN = 3.0
 SHIPPED_WEIGHTS = "nn_preview.json"
+#: The stage-1 parameters (imitation of the NMPC teacher only), shipped beside the default
+#: (stage 2 run from them) and loadable by path.
+STAGE1_WEIGHTS = "nn_preview_stage1.json"
 WEIGHTS_KIND = "preview_tracker_weights"
 
 

@@ -401,7 +401,7 @@ class PreviewTrackerPolicy(_TrackerObjective):
     ``29 → 12 (tansig) → 2 (purelin)`` network on the errors and the reference ahead, and the
     integral action ``I`` with gains ``[k_along, k_cross]`` [V/(m·s)]. The parameter vector is
     the law's own, ``[network weights, k_along, k_cross]`` (388 numbers); the *imitation*
-    start is the shipped stage-1 parameters (``agvtrack/data/nn_preview.json``, trained by
+    start is the shipped stage-1 parameters (``agvtrack/data/nn_preview_stage1.json``, trained by
     dataset aggregation on the NMPC teacher, the same for every seed), the *scratch* start the
     network's initialisation from the seed with zero integral gains.
 
@@ -420,10 +420,13 @@ class PreviewTrackerPolicy(_TrackerObjective):
     name = "nn_preview"
 
     def __init__(self, voltage_limit: float = 24.0, scales: dict[str, float] | None = None) -> None:
-        from agvtrack.control.preview_tracker import N_FEATURES as PREVIEW_FEATURES
-        from agvtrack.control.preview_tracker import load_weights
+        from importlib import resources
 
-        shipped, gains, _ = load_weights(None)
+        from agvtrack.control.preview_tracker import N_FEATURES as PREVIEW_FEATURES
+        from agvtrack.control.preview_tracker import STAGE1_WEIGHTS, load_weights
+
+        with resources.as_file(resources.files("agvtrack") / "data" / STAGE1_WEIGHTS) as path:
+            shipped, gains, _ = load_weights(path)
         self.net = shipped
         self.hidden = int(shipped.layer_sizes[1])
         self._shipped = np.concatenate((shipped.get_params(), gains))

@@ -133,10 +133,7 @@ def _voltage_only(name: str) -> str:
         "nn": "its networks were trained on voltages",
         "nmpc": "its optimisation is over voltages",
     }.get(name, "its loops output voltages")
-    return (
-        f"'voltage' for {name} ({why}; output = 'twist' is for "
-        f"{', '.join(TWIST_CONTROLLERS)})"
-    )
+    return f"'voltage' for {name} ({why}; output = 'twist' is for {', '.join(TWIST_CONTROLLERS)})"
 
 
 def _target_keywords(target: str) -> set[str]:

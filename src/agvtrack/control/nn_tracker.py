@@ -79,10 +79,16 @@ def make_network(hidden: int = 8, seed: int | None = 0) -> MLP:
     Inputs and outputs are scaled by the fixed :data:`FEATURE_SCALES` and :data:`OUTPUT_SCALE`
     instead of fitted ``mapminmax`` settings, so the same weights mean the same law on any data.
     """
+    return feedback_network(N_FEATURES, hidden, seed)
+
+
+def feedback_network(n_inputs: int, hidden: int, seed: int | None) -> MLP:
+    """``n_inputs → hidden (tansig) → 2 (purelin)`` without input or output processing: the
+    shape of both learned trackers' networks (``hidden`` checked as ``tracker.hidden``)."""
     if isinstance(hidden, bool) or not isinstance(hidden, int | np.integer) or hidden < 1:
         raise ConfigError("tracker.hidden", hidden, "an integer >= 1")
     return MLP(
-        (N_FEATURES, int(hidden), 2),
+        (n_inputs, int(hidden), 2),
         ("tansig", "purelin"),
         seed=seed,
         input_processing=(),
@@ -346,6 +352,37 @@ class NNTrackerController(Controller):
         }
 
 
+def read_weights_file(
+    path: str | Path | None, shipped: str, kind: str, what: str
+) -> dict[str, Any]:
+    """The JSON payload of a weights file: ``path``, or the shipped ``agvtrack/data/shipped``.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        The file; ``None`` for the shipped one.
+    shipped : str
+        The shipped file's name in ``agvtrack/data``.
+    kind : str
+        The ``kind`` the file must declare.
+    what : str
+        What the file is, for the error (``"tracker weights file"``).
+
+    Raises
+    ------
+    ConfigError
+        If ``path`` does not exist; :class:`~agvtrack.errors.ModelFileError` for a bad file.
+    """
+    from agvtrack.io import read_json
+
+    if path is None:
+        with resources.as_file(resources.files("agvtrack") / "data" / shipped) as p:
+            return read_json(p, kind=kind)
+    if not Path(path).is_file():
+        raise ConfigError("controller.path", str(path), f"an existing {what}")
+    return read_json(path, kind=kind)
+
+
 def load_weights(path: str | Path | None = None) -> tuple[MLP, dict[str, Any]]:
     """Read a tracker weights file: the network and its provenance.
 
@@ -359,15 +396,7 @@ def load_weights(path: str | Path | None = None) -> tuple[MLP, dict[str, Any]]:
     ConfigError
         If ``path`` does not exist; :class:`~agvtrack.errors.ModelFileError` for a bad file.
     """
-    from agvtrack.io import read_json
-
-    if path is None:
-        with resources.as_file(resources.files("agvtrack") / "data" / SHIPPED_WEIGHTS) as p:
-            payload = read_json(p, kind=WEIGHTS_KIND)
-    else:
-        if not Path(path).is_file():
-            raise ConfigError("controller.path", str(path), "an existing tracker weights file")
-        payload = read_json(path, kind=WEIGHTS_KIND)
+    payload = read_weights_file(path, SHIPPED_WEIGHTS, WEIGHTS_KIND, "tracker weights file")
     try:
         net = make_network(int(payload["hidden"]), seed=0)
         net.set_params(np.asarray(payload["theta"], dtype=float))

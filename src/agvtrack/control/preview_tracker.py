@@ -56,7 +56,6 @@ which is how the closed-loop training computes its finite-difference Jacobian.
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -73,9 +72,11 @@ from agvtrack.control.base import (
 )
 from agvtrack.control.nn_tracker import (
     OUTPUT_SCALE,
+    feedback_network,
     feedforward_voltages,
     member_layers,
     network_feedback,
+    read_weights_file,
 )
 from agvtrack.control.pure_pursuit import arc_window, as_reference
 from agvtrack.errors import ConfigError, ModelFileError
@@ -131,15 +132,7 @@ def make_network(hidden: int = 12, seed: int | None = 0) -> MLP:
     Inputs and outputs are scaled by the fixed :data:`FEATURE_SCALES` and ``OUTPUT_SCALE`` (10 V)
     instead of fitted ``mapminmax`` settings, so the same weights mean the same law on any data.
     """
-    if isinstance(hidden, bool) or not isinstance(hidden, int | np.integer) or hidden < 1:
-        raise ConfigError("tracker.hidden", hidden, "an integer >= 1")
-    return MLP(
-        (N_FEATURES, int(hidden), 2),
-        ("tansig", "purelin"),
-        seed=seed,
-        input_processing=(),
-        output_processing=(),
-    )
+    return feedback_network(N_FEATURES, hidden, seed)
 
 
 def preview_window(
@@ -511,15 +504,7 @@ def load_weights(path: str | Path | None = None) -> tuple[MLP, np.ndarray, dict[
     ConfigError
         If ``path`` does not exist; :class:`~agvtrack.errors.ModelFileError` for a bad file.
     """
-    from agvtrack.io import read_json
-
-    if path is None:
-        with resources.as_file(resources.files("agvtrack") / "data" / SHIPPED_WEIGHTS) as p:
-            payload = read_json(p, kind=WEIGHTS_KIND)
-    else:
-        if not Path(path).is_file():
-            raise ConfigError("controller.path", str(path), "an existing preview-tracker file")
-        payload = read_json(path, kind=WEIGHTS_KIND)
+    payload = read_weights_file(path, SHIPPED_WEIGHTS, WEIGHTS_KIND, "preview-tracker file")
     try:
         net = make_network(int(payload["hidden"]), seed=0)
         net.set_params(np.asarray(payload["theta"], dtype=float))

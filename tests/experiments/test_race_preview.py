@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from importlib import resources
 
 import numpy as np
 import pytest
@@ -10,7 +11,11 @@ import pytest
 pytest.importorskip("cma")
 
 from agvtrack.control.nn_tracker import OUTPUT_SCALE
-from agvtrack.control.preview_tracker import PreviewTrackerController, load_weights
+from agvtrack.control.preview_tracker import (
+    STAGE1_WEIGHTS,
+    PreviewTrackerController,
+    load_weights,
+)
 from agvtrack.errors import ConfigError
 from agvtrack.experiments import race
 
@@ -46,7 +51,9 @@ def weak_start(policy: race.PreviewTrackerPolicy) -> np.ndarray:
 
 
 def test_the_class_is_the_shipped_law(policy: race.PreviewTrackerPolicy) -> None:
-    net, gains, _ = load_weights(None)
+    # the imitation start is stage 1 (the teacher's imitation), not the shipped stage 2
+    with resources.as_file(resources.files("agvtrack") / "data" / STAGE1_WEIGHTS) as path:
+        net, gains, _ = load_weights(path)
     assert policy.n_params == net.n_params + 2 == 388 and policy.n_features == 29
     starts = policy.imitation_start(tiny(), [0, 1])
     for theta in starts.values():

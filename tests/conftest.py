@@ -65,6 +65,16 @@ class CtrlC:
         return None
 
     @staticmethod
+    def has_mapped(process: "subprocess.Popen[str]", library: str) -> bool:
+        """Whether the process has loaded a shared library whose path contains ``library``
+        (Linux: ``/proc/PID/maps``); True where that cannot be read."""
+        try:
+            with open(f"/proc/{process.pid}/maps", encoding="utf-8", errors="replace") as handle:
+                return any(library in line for line in handle)
+        except OSError:
+            return True
+
+    @staticmethod
     def wait_ready(process: "subprocess.Popen[str]", ready=None, timeout: float = 120.0) -> None:  # noqa: ANN001
         """Wait until the interpreter handles SIGINT (a press before that ends the process by
         the signal, status -2, whatever agvtrack does) and ``ready()`` (if given) is true.

@@ -271,8 +271,8 @@ def _interrupt(
     after: float | None = None,
     double: bool = False,
 ) -> tuple[int, str]:
-    """Start a long simulate, press Ctrl-C once it runs (or ``after`` seconds from its start,
-    while it loads), and again every 3 s while it still runs, as a user would; ``double``
+    """Start a long simulate, press Ctrl-C once it runs (or ``after`` seconds into loading the
+    command line), and again every 3 s while it still runs, as a user would; ``double``
     presses twice 50 ms apart the first time. Return its status and stderr."""
     import time
 
@@ -285,7 +285,10 @@ def _interrupt(
         ctrl_c.wait_ready(process, lambda: any(tmp_path.glob(f".{name}.*.partial/{RUN_MANIFEST}")))
         after = 0.5
     else:
-        ctrl_c.wait_ready(process)  # the interpreter is up; ``after`` is into its loading
+        # agvtrack's handler is in place once the command line's first import (NumPy) loads:
+        # before that, a loaded machine may still be starting the interpreter itself, whose
+        # Ctrl-C is Python's traceback whatever agvtrack does
+        ctrl_c.wait_ready(process, lambda: ctrl_c.has_mapped(process, "_multiarray_umath"))
     time.sleep(after)
     return ctrl_c.press(process, double=double)
 

@@ -18,6 +18,24 @@ settings.register_profile("repeatable", derandomize=True, database=None)
 settings.register_profile("explore", max_examples=500, database=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
+#: Worker processes for ``-n auto`` (``pyproject.toml``'s default): the suite is sized for two
+#: cores, and each worker holds the optional extras' imports (torch, CasADi, ...) in memory.
+MAX_AUTO_WORKERS = 2
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
+    """``-n auto``: ``PYTEST_XDIST_AUTO_NUM_WORKERS`` if set, else the usable cores up to
+    :data:`MAX_AUTO_WORKERS`; no worker (one process) where the terminal is wanted, with ``-s``
+    (a worker's output never reaches it). ``-n N`` is taken as given, ``-n 0`` runs serially."""
+    configured = os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS")
+    if configured is not None:
+        return None  # pytest-xdist's own reading of the variable
+    if config.getoption("capture") == "no":
+        return 0
+    usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    cores = len(usable) if usable else os.cpu_count() or 1
+    return min(MAX_AUTO_WORKERS, cores)
+
 
 @pytest.fixture(scope="session")
 def python_control():

@@ -23,6 +23,7 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 MAX_AUTO_WORKERS = 2
 
 
+@pytest.hookimpl(optionalhook=True)  # a pytest-xdist hook: no error without it
 def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
     """``-n auto``: ``PYTEST_XDIST_AUTO_NUM_WORKERS`` if set, else the usable cores up to
     :data:`MAX_AUTO_WORKERS`; no worker (one process) where the terminal is wanted, with ``-s``

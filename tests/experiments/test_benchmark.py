@@ -10,6 +10,8 @@ from agvtrack.cli import app
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.benchmark import (
     DEFAULT_CONTROLLERS,
+    METRIC_LABELS,
+    METRICS,
     REPRODUCIBLE,
     leaderboard,
     leaderboard_markdown,
@@ -308,7 +310,12 @@ def test_new_metrics_get_the_statistics_of_the_old_ones(whole):
         "metric": "position_rmse"
     }
     text = leaderboard_markdown(board)
-    assert "late_position_rmse [m]" in text and "Pareto front" in text
+    assert "late-window position RMSE [m]" in text and "Pareto front" in text
+    # column headers in words: no metric's identifier stands in a table's header row
+    headers = [line for line in text.splitlines() if line.startswith("| controller |")]
+    headers += [line for line in text.splitlines() if line.startswith("| against |")]
+    raw = [m for m in METRICS if METRIC_LABELS[m] != m]  # 'diverged' is its own word
+    assert headers and not any(m in line for m in raw for line in headers)
     assert "Targets of the learned tracker (nn_tracker)" in text
 
 

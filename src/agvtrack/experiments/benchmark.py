@@ -175,6 +175,23 @@ UNITS = {
     "compute_per_second_us": "µs/s",
     "diverged": "1",
 }
+#: Each metric in words, for the leaderboard's and the report's column headers.
+METRIC_LABELS = {
+    "position_rmse": "position RMSE",
+    "late_position_rmse": "late-window position RMSE",
+    "max_position_error": "max position error",
+    "recovery_time": "recovery time",
+    "cross_track_rmse": "cross-track RMSE",
+    "heading_rmse": "heading RMSE",
+    "speed_rmse": "speed RMSE",
+    "position_final": "final position error",
+    "control_energy": "control energy",
+    "voltage_tv_per_s": "voltage variation",
+    "saturated_share": "share of time at the voltage limit",
+    "compute_us": "compute per step",
+    "compute_per_second_us": "compute per second of control",
+    "diverged": "diverged",
+}
 #: Metrics compared bit for bit between schedules (compute time is measured, not reproduced).
 REPRODUCIBLE = tuple(m for m in METRICS if m not in ("compute_us", "compute_per_second_us"))
 #: Metrics besides the position RMSE that the headline controller is compared on, run by run
@@ -985,7 +1002,8 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
         )
         lines.append("")
         front = entry.get("pareto_front")
-        header = ["controller"] + [f"{m} [{board['units'][m]}]" for m in metrics]
+        header = ["controller"]
+        header += [f"{METRIC_LABELS.get(m, m)} [{board['units'][m]}]" for m in metrics]
         header += [] if front is None else ["Pareto"]
         lines.append("| " + " | ".join(header) + " |")
         lines.append("|" + "---|" * len(header))
@@ -1132,7 +1150,8 @@ def _pareto_markdown(board: Mapping[str, Any]) -> list[str]:
     return [
         "## Pareto front",
         "",
-        f"Non-dominated on ({', '.join(front['objectives'])}), smaller is better on each: per "
+        f"Non-dominated on ({', '.join(METRIC_LABELS.get(m, m) for m in front['objectives'])}), "
+        "smaller is better on each: per "
         f"scenario on the means (● above); over every run on the {statistics}: "
         f"**{', '.join(front['pooled'])}**.",
         "",
@@ -1152,7 +1171,7 @@ def _metric_comparisons_markdown(board: Mapping[str, Any]) -> list[str]:
         "signed-rank two-sided p-value.",
         "",
     ]
-    header = ["against", *metrics]
+    header = ["against", *(METRIC_LABELS.get(m, m) for m in metrics)]
     lines.append("| " + " | ".join(header) + " |")
     lines.append("|" + "---|" * len(header))
     for other in comparisons[metrics[0]]:

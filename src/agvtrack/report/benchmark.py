@@ -26,6 +26,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatterSciNotation
 
 from agvtrack.experiments.benchmark import (
+    METRIC_LABELS,
     QUICK_NOTE,
     format_value,
     target_sentence,
@@ -180,7 +181,7 @@ def plot_scenario_bars(board: Mapping[str, Any], metric: str = "position_rmse") 
     # the axis in the tables' unit (mm rather than m): scale the tick labels, not the bars
     ax.yaxis.set_major_formatter(_ScaledLogFormatter(factor))
     ax.yaxis.set_minor_formatter(_ScaledLogFormatter(factor, labelOnlyBase=False))
-    name = _HEADERS.get(metric, metric.replace("_", " "))
+    name = _HEADERS.get(metric, METRIC_LABELS.get(metric, metric))
     ax.set_ylabel(f"{name} [{shown}]")
     ax.set_title(f"{name}: mean and 95 % interval per scenario")
     ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.0, 1.0))  # beside: hides no bar

@@ -157,13 +157,13 @@ def test_best_classical_target_counts_the_position_selected_baselines():
         for label, m in medians.items()
     }
     result = BenchmarkResult((sc,), {k: {} for k in runs}, {sc.name: runs}, {}, {})
-    entry = targets(result)["median_position_rmse_at_most_best_classical"]
+    entry = targets(result, "nn_tracker")["median_position_rmse_at_most_best_classical"]
     assert set(entry["classical_medians"]) == {"pure_pursuit", "lqr_pos", "kanayama"}
     assert entry["ratio_to_best"] == pytest.approx(0.0112 / 0.0109)
     assert entry["holds"] is False
     del runs["lqr_pos"]
     result = BenchmarkResult((sc,), {k: {} for k in runs}, {sc.name: runs}, {}, {})
-    entry = targets(result)["median_position_rmse_at_most_best_classical"]
+    entry = targets(result, "nn_tracker")["median_position_rmse_at_most_best_classical"]
     assert entry["ratio_to_best"] == pytest.approx(0.0112 / 0.0113) and entry["holds"] is True
 
 
@@ -184,7 +184,7 @@ def test_nmpc_target_compares_compute_per_step_and_per_second():
         {},
         {"sample_times": {"nn_tracker": 0.01, "nmpc": 0.05}},
     )
-    entry = targets(result)["within_1.5x_of_nmpc_at_1_100_compute"]
+    entry = targets(result, "nn_tracker")["within_1.5x_of_nmpc_at_1_100_compute"]
     assert entry["median_ratio"] == pytest.approx(0.04 / 0.02)
     assert entry["compute_ratio"] == pytest.approx(50 / 4000)
     assert entry["compute_ratio_per_second"] == pytest.approx(50 / 4000 * 5)
@@ -463,10 +463,10 @@ def test_tracker_targets_hold_at_their_thresholds_and_say_what_was_not_measured(
     from agvtrack.experiments.benchmark import tracker_targets
 
     means = {
-        "a": {"nn_tracker": {"position_rmse": 0.85}, "kanayama": {"position_rmse": 1.0}},
-        "b": {"nn_tracker": {"position_rmse": 0.85}, "kanayama": {"position_rmse": 1.0}},
+        "a": {"nn_preview": {"position_rmse": 0.85}, "kanayama": {"position_rmse": 1.0}},
+        "b": {"nn_preview": {"position_rmse": 0.85}, "kanayama": {"position_rmse": 1.0}},
     }
-    got = _by_key(tracker_targets(_constructed_result(means)))
+    got = _by_key(tracker_targets(_constructed_result(means)))  # HEADLINE: nn_preview
     assert got["median_ratio_to_best_classical"]["measured"] == pytest.approx(0.85)
     assert got["median_ratio_to_best_classical"]["holds"] is True
     assert got["late_window_at_or_below_best_classical"]["measured"] == 1.0
@@ -480,7 +480,7 @@ def test_tracker_targets_hold_at_their_thresholds_and_say_what_was_not_measured(
         assert got[key]["measured"] is None and got[key]["holds"] is None, key
     # the tracker's label is a parameter; a baseline is not compared with itself
     renamed = {
-        name: {"learned": per["nn_tracker"], "kanayama": per["kanayama"]}
+        name: {"learned": per["nn_preview"], "kanayama": per["kanayama"]}
         for name, per in means.items()
     }
     got = _by_key(tracker_targets(_constructed_result(renamed), tracker="learned"))

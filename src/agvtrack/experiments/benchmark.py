@@ -66,6 +66,7 @@ __all__ = [
     "PATH_AWARE",
     "POSITION_SELECTED",
     "TWIST_OUTPUT",
+    "FIRST_TRACKER",
     "HEADLINE",
     "METRICS",
     "PAIRED_METRICS",
@@ -138,8 +139,10 @@ BASELINES: tuple[str, ...] = (
     "pure_pursuit",
     *(label for label, name in POSITION_SELECTED.items() if name != "nmpc"),
 )
-#: The controller the headline comparisons are about.
-HEADLINE = "nn_tracker"
+#: The learned tracker the headline comparisons and targets are about (the second design).
+HEADLINE = "nn_preview"
+#: The first learned tracker: the headline of a benchmark that did not race :data:`HEADLINE`.
+FIRST_TRACKER = "nn_tracker"
 #: A run whose position error exceeds this [m] counts as diverged (ran away).
 RUNAWAY_DISTANCE = 2.0
 #: Metrics of every run, smaller is better for all of them.
@@ -537,16 +540,16 @@ def _run_tasks(
 def leaderboard(result: BenchmarkResult, headline: str | None = None) -> dict[str, Any]:
     """Means with 95 % intervals, paired win rates, Wilcoxon tests and the targets, as JSON.
 
-    ``headline`` is the controller the comparisons and targets are about (default: the second
-    learned tracker ``nn_preview`` when it raced, else :data:`HEADLINE`); the learned tracker's
-    targets compare it with the position-selected NMPC ``nmpc_pos`` when that raced, else with
-    ``nmpc``.
+    ``headline`` is the controller the comparisons and targets are about (default:
+    :data:`HEADLINE`, ``nn_preview``, when it raced, else :data:`FIRST_TRACKER`); the learned
+    tracker's targets compare it with the position-selected NMPC ``nmpc_pos`` when that raced,
+    else with ``nmpc``.
     """
     from agvtrack.stats import mean_ci
 
     labels = list(result.controllers)
     if headline is None:
-        headline = "nn_preview" if "nn_preview" in labels else HEADLINE
+        headline = HEADLINE if HEADLINE in labels else FIRST_TRACKER
     nmpc = "nmpc_pos" if "nmpc_pos" in labels else "nmpc"
     scenarios: dict[str, Any] = {}
     for sc in result.suite:

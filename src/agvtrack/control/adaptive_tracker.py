@@ -48,11 +48,12 @@ from typing import Any
 
 import numpy as np
 
-from agvtrack.control.base import Controller, Observation
+from agvtrack.control.base import Controller, Observation, mix
 from agvtrack.control.neural import OnlineLMSettings, SlidingWindowLM
 from agvtrack.control.nn_tracker import (
     NNTrackerController,
     feedback_features,
+    feedback_network,
     feedforward_voltages,
 )
 from agvtrack.control.preview_tracker import PreviewTrackerController
@@ -85,15 +86,7 @@ def make_correction_network(hidden: int = 4, seed: int | None = 0) -> MLP:
     The hidden layer has MATLAB's Nguyen–Widrow initialisation for inputs in ``[−1, 1]``; the
     output weights and biases are zero, so the initial correction is exactly zero.
     """
-    if isinstance(hidden, bool) or not isinstance(hidden, int | np.integer) or hidden < 1:
-        raise ConfigError("adaptive.hidden", hidden, "an integer >= 1")
-    net = MLP(
-        (CORRECTION_SCALES.size, int(hidden), 2),
-        ("tansig", "purelin"),
-        seed=seed,
-        input_processing=(),
-        output_processing=(),
-    )
+    net = feedback_network(CORRECTION_SCALES.size, hidden, seed, field="adaptive.hidden")
     net.weights[1][...] = 0.0
     net.biases[1][...] = 0.0
     return net
@@ -250,9 +243,7 @@ class AdaptiveTrackerController(Controller):
         raw = self.tracker.step(obs)
         psi = correction_features(obs.reference, self._batch)
         c = forward_members(self.correction, self.theta, psi[:, None, :])[:, 0, :]
-        demand = raw.copy()
-        demand[:, 0] += c[:, 0] + c[:, 1]
-        demand[:, 1] += c[:, 0] - c[:, 1]
+        demand = raw + mix(c[:, 1], c[:, 0], "mixer")
         self._raw, self._demand = raw, demand
         out = self._limit(demand, obs)
         if not np.array_equal(out, demand):

@@ -31,6 +31,8 @@ training of :mod:`agvtrack.experiments.tracker` computes its finite-difference J
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar, Literal
@@ -44,6 +46,7 @@ from agvtrack.control.base import (
     Observation,
     check_sample_time,
     check_voltage_limit,
+    mix,
 )
 from agvtrack.errors import ConfigError, ModelFileError
 from agvtrack.metrics import robot_frame_errors
@@ -82,17 +85,102 @@ def make_network(hidden: int = 8, seed: int | None = 0) -> MLP:
     return feedback_network(N_FEATURES, hidden, seed)
 
 
-def feedback_network(n_inputs: int, hidden: int, seed: int | None) -> MLP:
+def feedback_network(
+    n_inputs: int, hidden: int, seed: int | None, field: str = "tracker.hidden"
+) -> MLP:
     """``n_inputs → hidden (tansig) → 2 (purelin)`` without input or output processing: the
-    shape of both learned trackers' networks (``hidden`` checked as ``tracker.hidden``)."""
+    shape of both learned trackers' networks and of the adaptive tracker's correction
+    (``hidden`` checked as ``field``)."""
     if isinstance(hidden, bool) or not isinstance(hidden, int | np.integer) or hidden < 1:
-        raise ConfigError("tracker.hidden", hidden, "an integer >= 1")
+        raise ConfigError(field, hidden, "an integer >= 1")
     return MLP(
         (n_inputs, int(hidden), 2),
         ("tansig", "purelin"),
         seed=seed,
         input_processing=(),
         output_processing=(),
+    )
+
+
+def check_tracker_network(net: MLP, n_features: int) -> None:
+    """Refuse a learned tracker's network unless it is ``n_features → H → 2``.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``controller.net``.
+    """
+    if not isinstance(net, MLP) or net.layer_sizes[0] != n_features or net.n_layers != 2:
+        raise ConfigError(
+            "controller.net", repr(net), f"an MLP ({n_features}, H, 2) from make_network()"
+        )
+    if net.layer_sizes[-1] != 2:
+        raise ConfigError("controller.net", repr(net), "a network with 2 outputs")
+
+
+def member_parameters(theta: ArrayLike, n_params: int, what: str) -> np.ndarray:
+    """A learned tracker's parameter vector(s) as a ``(B, n_params)`` copy (``B = 1`` for one).
+
+    Parameters
+    ----------
+    theta : array_like, shape (n_params,) or (B, n_params)
+        One vector, or one per batch member.
+    n_params : int
+        Length of a vector.
+    what : str
+        What the entries are, for the error (``"weights"``, ``"parameters"``).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``controller.theta`` for another shape or a non-finite entry.
+    """
+    arr = np.asarray(theta, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != n_params or not np.all(np.isfinite(arr)):
+        raise ConfigError(
+            "controller.theta",
+            f"array of shape {np.shape(theta)}",
+            f"finite {what} of shape ({n_params},) or (B, {n_params})",
+        )
+    return arr.copy()
+
+
+def check_member_count(batch_size: int, vectors: int, what: str) -> int:
+    """The batch size ``B`` of a learned tracker's reset, checked against its ``vectors``.
+
+    Parameters
+    ----------
+    batch_size : int
+        Members of the batch (>= 1).
+    vectors : int
+        Rows of the tracker's ``theta``: 1 (shared) or ``B``.
+    what : str
+        What a row is, for the error (``"weight vectors"``).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``batch_size``, or ``controller.theta`` for another number of rows.
+    """
+    if int(batch_size) != batch_size or batch_size < 1:
+        raise ConfigError("batch_size", batch_size, "an integer >= 1")
+    b = int(batch_size)
+    if vectors not in (1, b):
+        raise ConfigError(
+            "controller.theta", f"{vectors} {what}", f"1 or one per batch member ({b})"
+        )
+    return b
+
+
+def feedforward_matrices(vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(M̄, F̄, B̄⁻¹)`` of ``vehicle``: what :func:`feedforward_voltages` needs besides the
+    reference (they do not depend on the state, so a controller makes them once)."""
+    return (
+        vehicle.mass_matrix(),
+        vehicle.friction_matrix(),
+        np.linalg.inv(vehicle.input_matrix()),
     )
 
 
@@ -125,13 +213,7 @@ def feedforward_voltages(
     Inverse dynamics at the reference velocities (see the module docstring). ``matrices`` are
     ``(M̄, F̄, B̄⁻¹)`` when the caller has them already (they do not depend on the state).
     """
-    if matrices is None:
-        matrices = (
-            vehicle.mass_matrix(),
-            vehicle.friction_matrix(),
-            np.linalg.inv(vehicle.input_matrix()),
-        )
-    mass, friction, input_inverse = matrices
+    mass, friction, input_inverse = feedforward_matrices(vehicle) if matrices is None else matrices
     q = np.zeros((batch_size, vehicle.n_states))
     q[:, 3] = reference.v
     q[:, 4] = reference.omega
@@ -219,12 +301,7 @@ class NNTrackerController(Controller):
         voltage_limit: float | None = None,
         name: str = "nn_tracker",
     ) -> None:
-        if not isinstance(net, MLP) or net.layer_sizes[0] != N_FEATURES or net.n_layers != 2:
-            raise ConfigError(
-                "controller.net", repr(net), f"an MLP ({N_FEATURES}, H, 2) from make_network()"
-            )
-        if net.layer_sizes[-1] != 2:
-            raise ConfigError("controller.net", repr(net), "a network with 2 outputs")
+        check_tracker_network(net, N_FEATURES)
         if isinstance(vehicle_params, Vehicle):
             self.vehicle = vehicle_params
         elif vehicle_params is None or isinstance(vehicle_params, VehicleParams):
@@ -237,21 +314,11 @@ class NNTrackerController(Controller):
         self.sample_time = check_sample_time(sample_time)
         self.voltage_limit = check_voltage_limit(voltage_limit)
         self.name = name
-        self.theta = self._check_theta(net.get_params() if theta is None else theta)
+        self.theta = member_parameters(
+            net.get_params() if theta is None else theta, self.net.n_params, "weights"
+        )
         self._layers: tuple[np.ndarray, ...] | None = None
         self._batch: int | None = None
-
-    def _check_theta(self, theta: ArrayLike) -> np.ndarray:
-        arr = np.asarray(theta, dtype=float)
-        if arr.ndim == 1:
-            arr = arr[None, :]
-        if arr.ndim != 2 or arr.shape[1] != self.net.n_params or not np.all(np.isfinite(arr)):
-            raise ConfigError(
-                "controller.theta",
-                f"array of shape {np.shape(theta)}",
-                f"finite weights of shape ({self.net.n_params},) or (B, {self.net.n_params})",
-            )
-        return arr.copy()
 
     @classmethod
     def from_file(
@@ -289,15 +356,7 @@ class NNTrackerController(Controller):
         )
 
     def reset(self, batch_size: int) -> None:
-        if int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        if self.theta.shape[0] not in (1, b):
-            raise ConfigError(
-                "controller.theta",
-                f"{self.theta.shape[0]} weight vectors",
-                f"1 or one per batch member ({b})",
-            )
+        b = check_member_count(batch_size, self.theta.shape[0], "weight vectors")
         # the NumPy law's layers and model matrices are made on its first step (a compiled run,
         # which reads law(), needs neither)
         self._layers = None
@@ -313,11 +372,7 @@ class NNTrackerController(Controller):
             # bits) for a member whether its weights are shared or its own
             theta = np.broadcast_to(self.theta, (self._batch, self.net.n_params))
             self._layers = member_layers(self.net, theta, order="K")
-            self._matrices = (
-                self.vehicle.mass_matrix(),
-                self.vehicle.friction_matrix(),
-                np.linalg.inv(self.vehicle.input_matrix()),
-            )
+            self._matrices = feedforward_matrices(self.vehicle)
 
     def feedback(self, features: np.ndarray) -> np.ndarray:
         """Network correction ``[Δu_s, Δu_d]`` [V], shape ``(B, 2)``, for scaled inputs."""
@@ -334,9 +389,7 @@ class NNTrackerController(Controller):
         self._prepare()
         ff = feedforward_voltages(self.vehicle, obs.reference, self._batch, self._matrices)
         correction = self.feedback(feedback_features(obs.state, obs.reference))
-        voltages = ff.copy()
-        voltages[:, 0] += correction[:, 0] + correction[:, 1]
-        voltages[:, 1] += correction[:, 0] - correction[:, 1]
+        voltages = ff + mix(correction[:, 1], correction[:, 0], "mixer")
         if self.voltage_limit is not None:
             voltages = np.clip(voltages, -self.voltage_limit, self.voltage_limit)
         return voltages
@@ -383,6 +436,74 @@ def read_weights_file(
     return read_json(path, kind=kind)
 
 
+@contextmanager
+def weights_file_errors(path: str | Path | None, shipped: str, what: str) -> Iterator[None]:
+    """Report a missing or malformed entry of a weights file as that file's error.
+
+    Raises
+    ------
+    ModelFileError
+        ``"PATH: not a WHAT (reason)"`` (``PATH`` the shipped name for ``path=None``) for a
+        ``KeyError``, ``TypeError`` or ``ValueError`` inside the block.
+    """
+    try:
+        yield
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path or shipped}: not a {what} ({exc})") from None
+
+
+def read_network_file(
+    path: str | Path | None,
+    shipped: str,
+    kind: str,
+    what: str,
+    make: Callable[..., MLP],
+) -> tuple[MLP, dict[str, Any]]:
+    """A learned tracker's network from its parameter file, and the file's payload.
+
+    Parameters
+    ----------
+    path, shipped, kind, what
+        As for :func:`read_weights_file`.
+    make : callable
+        ``make(hidden, seed=0)``: the tracker's network of that many hidden neurons.
+
+    Raises
+    ------
+    ConfigError
+        If ``path`` does not exist; :class:`~agvtrack.errors.ModelFileError` for a bad file
+        (:func:`weights_file_errors`).
+    """
+    payload = read_weights_file(path, shipped, kind, what)
+    with weights_file_errors(path, shipped, what):
+        net = make(int(payload["hidden"]), seed=0)
+        net.set_params(np.asarray(payload["theta"], dtype=float))
+    return net, payload
+
+
+def write_network_file(
+    path: str | Path, net: MLP, kind: str, provenance: dict[str, Any], **entries: Any
+) -> Path:
+    """Write a learned tracker's parameter file (atomically), as :func:`read_network_file`
+    reads it: the network's ``hidden`` size and weights ``theta``, the tracker's own
+    ``entries`` (in their order) and the ``provenance``.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from agvtrack.io import write_json
+
+    payload = {
+        "hidden": int(net.layer_sizes[1]),
+        "theta": net.get_params(),
+        **entries,
+        "provenance": provenance,
+    }
+    return write_json(path, payload, kind=kind)
+
+
 def load_weights(path: str | Path | None = None) -> tuple[MLP, dict[str, Any]]:
     """Read a tracker weights file: the network and its provenance.
 
@@ -396,14 +517,9 @@ def load_weights(path: str | Path | None = None) -> tuple[MLP, dict[str, Any]]:
     ConfigError
         If ``path`` does not exist; :class:`~agvtrack.errors.ModelFileError` for a bad file.
     """
-    payload = read_weights_file(path, SHIPPED_WEIGHTS, WEIGHTS_KIND, "tracker weights file")
-    try:
-        net = make_network(int(payload["hidden"]), seed=0)
-        net.set_params(np.asarray(payload["theta"], dtype=float))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ModelFileError(
-            f"{path or SHIPPED_WEIGHTS}: not a tracker weights file ({exc})"
-        ) from None
+    net, payload = read_network_file(
+        path, SHIPPED_WEIGHTS, WEIGHTS_KIND, "tracker weights file", make_network
+    )
     return net, dict(payload.get("provenance", {}))
 
 

@@ -69,17 +69,24 @@ from agvtrack.control.base import (
     PreviewTrackerLaw,
     check_sample_time,
     check_voltage_limit,
+    mix,
+    unmix,
 )
 from agvtrack.control.nn_tracker import (
     OUTPUT_SCALE,
+    check_member_count,
+    check_tracker_network,
     feedback_network,
+    feedforward_matrices,
     feedforward_voltages,
     member_layers,
+    member_parameters,
     network_feedback,
-    read_weights_file,
+    read_network_file,
+    weights_file_errors,
 )
 from agvtrack.control.pure_pursuit import arc_window, as_reference
-from agvtrack.errors import ConfigError, ModelFileError
+from agvtrack.errors import ConfigError
 from agvtrack.metrics import robot_frame_errors
 from agvtrack.nn.network import MLP
 from agvtrack.trajectory import Reference, ReferenceSample
@@ -243,12 +250,7 @@ class PreviewTrackerController(Controller):
         if saturation not in SATURATION_MODES:
             raise ConfigError("controller.saturation", saturation, f"one of {SATURATION_MODES}")
         self.saturation = saturation
-        if not isinstance(net, MLP) or net.layer_sizes[0] != N_FEATURES or net.n_layers != 2:
-            raise ConfigError(
-                "controller.net", repr(net), f"an MLP ({N_FEATURES}, H, 2) from make_network()"
-            )
-        if net.layer_sizes[-1] != 2:
-            raise ConfigError("controller.net", repr(net), "a network with 2 outputs")
+        check_tracker_network(net, N_FEATURES)
         self.vehicle = as_model(vehicle_params, "controller.vehicle_params")
         self.net = net.copy()
         self.reference = as_reference(reference)
@@ -260,7 +262,7 @@ class PreviewTrackerController(Controller):
             if k.shape != (N_GAINS,) or not np.all(np.isfinite(k)):
                 raise ConfigError("controller.gains", gains, "two finite gains [V/(m s)]")
             theta = np.concatenate((net.get_params(), k))
-        self.theta = self._check_theta(theta)
+        self.theta = member_parameters(theta, self.n_params, "parameters")
         self._batch: int | None = None
 
     def law(self) -> PreviewTrackerLaw:
@@ -291,18 +293,6 @@ class PreviewTrackerController(Controller):
         """Length of the parameter vector: the network's weights and the two integral gains."""
         return self.net.n_params + N_GAINS
 
-    def _check_theta(self, theta: ArrayLike) -> np.ndarray:
-        arr = np.asarray(theta, dtype=float)
-        if arr.ndim == 1:
-            arr = arr[None, :]
-        if arr.ndim != 2 or arr.shape[1] != self.n_params or not np.all(np.isfinite(arr)):
-            raise ConfigError(
-                "controller.theta",
-                f"array of shape {np.shape(theta)}",
-                f"finite parameters of shape ({self.n_params},) or (B, {self.n_params})",
-            )
-        return arr.copy()
-
     @classmethod
     def from_file(
         cls,
@@ -332,25 +322,13 @@ class PreviewTrackerController(Controller):
         )
 
     def reset(self, batch_size: int) -> None:
-        if int(batch_size) != batch_size or batch_size < 1:
-            raise ConfigError("batch_size", batch_size, "an integer >= 1")
-        b = int(batch_size)
-        if self.theta.shape[0] not in (1, b):
-            raise ConfigError(
-                "controller.theta",
-                f"{self.theta.shape[0]} parameter vectors",
-                f"1 or one per batch member ({b})",
-            )
+        b = check_member_count(batch_size, self.theta.shape[0], "parameter vectors")
         # one copy per member even for shared parameters: the same arithmetic (and bits) for a
         # member whether its parameters are shared or its own
         theta = np.ascontiguousarray(np.broadcast_to(self.theta, (b, self.n_params)))
         self._layers = member_layers(self.net, theta[:, : self.net.n_params])
         self._gains = theta[:, self.net.n_params :].copy()
-        self._matrices = (
-            self.vehicle.mass_matrix(),
-            self.vehicle.friction_matrix(),
-            np.linalg.inv(self.vehicle.input_matrix()),
-        )
+        self._matrices = feedforward_matrices(self.vehicle)
         self.integrals = np.zeros((b, N_GAINS))
         self._held = np.zeros((b, N_GAINS), dtype=bool)
         self._output = np.zeros((b, 2))
@@ -388,9 +366,7 @@ class PreviewTrackerController(Controller):
         direction = features[:, 4]
         correction = self.feedback(features) + integral
         correction[:, 0] *= direction
-        voltages = feedforward.copy()
-        voltages[:, 0] += correction[:, 0] + correction[:, 1]
-        voltages[:, 1] += correction[:, 0] - correction[:, 1]
+        voltages = feedforward + mix(correction[:, 1], correction[:, 0], "mixer")
         if self.voltage_limit is None:
             self._held = np.zeros((b, N_GAINS), dtype=bool)
         else:
@@ -458,12 +434,10 @@ class PreviewTrackerController(Controller):
         held = np.repeat(at_limit[:, None], N_GAINS, axis=1)
         if not np.any(near_limit):
             return clipped, held
-        common = 0.5 * (voltages[:, 0] + voltages[:, 1])
-        differential = 0.5 * (voltages[:, 0] - voltages[:, 1])
+        differential, common = unmix(voltages, "mixer")
         kept = np.clip(differential, -limit, limit)
         room = limit - np.abs(kept)
-        steered_common = np.clip(common, -room, room)
-        steered = np.stack((steered_common + kept, steered_common - kept), axis=1)
+        steered = mix(kept, np.clip(common, -room, room), "mixer")
         keep_steering = near_limit & np.any(np.abs(voltages) > limit, axis=1)
         steered_held = np.stack((np.abs(common) >= room, np.abs(differential) >= limit), axis=1)
         return (
@@ -504,15 +478,10 @@ def load_weights(path: str | Path | None = None) -> tuple[MLP, np.ndarray, dict[
     ConfigError
         If ``path`` does not exist; :class:`~agvtrack.errors.ModelFileError` for a bad file.
     """
-    payload = read_weights_file(path, SHIPPED_WEIGHTS, WEIGHTS_KIND, "preview-tracker file")
-    try:
-        net = make_network(int(payload["hidden"]), seed=0)
-        net.set_params(np.asarray(payload["theta"], dtype=float))
+    what = "preview-tracker file"
+    net, payload = read_network_file(path, SHIPPED_WEIGHTS, WEIGHTS_KIND, what, make_network)
+    with weights_file_errors(path, SHIPPED_WEIGHTS, what):
         gains = np.asarray(payload["integral_gains"], dtype=float)
         if gains.shape != (N_GAINS,) or not np.all(np.isfinite(gains)):
             raise ValueError("integral_gains: two finite numbers expected")
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ModelFileError(
-            f"{path or SHIPPED_WEIGHTS}: not a preview-tracker file ({exc})"
-        ) from None
     return net, gains, dict(payload.get("provenance", {}))

@@ -52,8 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from agvtrack.control.base import Controller, Observation
-from agvtrack.control.nn_tracker import OUTPUT_SCALE, feedforward_voltages
+from agvtrack.control.base import Controller, Observation, unmix
+from agvtrack.control.nn_tracker import OUTPUT_SCALE, feedforward_voltages, write_network_file
 from agvtrack.control.preview_tracker import (
     FEATURE_SCALES,
     N_GAINS,
@@ -367,17 +367,10 @@ def _pairs(
             xs.append(preview_features(states[k : k + 1], sample, window))
         sample = reference.sample(times)
         ff = feedforward_voltages(vehicle, sample, times.size)
-        target = voltages - ff
+        differential, common = unmix(voltages - ff, "mixer")
         # the network's common-mode output is the virtual robot's (turned by the direction)
         direction = travel_direction(sample.v)
-        mixed = np.stack(
-            (
-                direction * 0.5 * (target[:, 0] + target[:, 1]),
-                0.5 * (target[:, 0] - target[:, 1]),
-            ),
-            -1,
-        )
-        ys.append(mixed / OUTPUT_SCALE)
+        ys.append(np.stack((direction * common, differential), -1) / OUTPUT_SCALE)
     return np.concatenate(xs), np.concatenate(ys)
 
 
@@ -659,16 +652,11 @@ def _member_factory(net: MLP, voltage_limit: float) -> Callable[[np.ndarray, Sce
 
 def save_weights(path: str | Path, result: PreviewTrainingResult, command: str) -> Path:
     """Write the law's parameters and their provenance as versioned JSON (atomically)."""
-    from agvtrack.io import write_json
-
-    return write_json(
+    return write_network_file(
         path,
-        {
-            "hidden": int(result.net.layer_sizes[1]),
-            "theta": result.net.get_params(),
-            "integral_gains": result.gains,
-            "feature_scales": FEATURE_SCALES,
-            "provenance": result.provenance(command),
-        },
-        kind=WEIGHTS_KIND,
+        result.net,
+        WEIGHTS_KIND,
+        result.provenance(command),
+        integral_gains=result.gains,
+        feature_scales=FEATURE_SCALES,
     )

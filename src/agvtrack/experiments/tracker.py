@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agvtrack.control.base import Observation
+from agvtrack.control.base import Observation, unmix
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.nn_tracker import (
     OUTPUT_SCALE,
@@ -54,6 +54,7 @@ from agvtrack.control.nn_tracker import (
     feedback_features,
     feedforward_voltages,
     make_network,
+    write_network_file,
 )
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import (
@@ -424,11 +425,9 @@ def imitation_data(
         model = _teacher(voltage_limit, teacher)
         model.reset(b * t)
         target = model.step(obs) - feedforward_voltages(vehicle, ref, b * t)
-        mixed = np.stack(
-            (0.5 * (target[:, 0] + target[:, 1]), 0.5 * (target[:, 0] - target[:, 1])), -1
-        )
+        differential, common = unmix(target, "mixer")
         xs.append(feedback_features(flat, ref))
-        ys.append(mixed / OUTPUT_SCALE)
+        ys.append(np.stack((common, differential), -1) / OUTPUT_SCALE)
     return np.concatenate(xs), np.concatenate(ys)
 
 
@@ -946,14 +945,4 @@ def holdout_scores(
 
 def save_weights(path: str | Path, result: TrackerTrainingResult, command: str) -> Path:
     """Write the network's weights and their provenance as versioned JSON (atomically)."""
-    from agvtrack.io import write_json
-
-    return write_json(
-        path,
-        {
-            "hidden": int(result.net.layer_sizes[1]),
-            "theta": result.net.get_params(),
-            "provenance": result.provenance(command),
-        },
-        kind=WEIGHTS_KIND,
-    )
+    return write_network_file(path, result.net, WEIGHTS_KIND, result.provenance(command))

@@ -48,7 +48,7 @@ from agvtrack._validate import (
     refuse_unknown,
 )
 from agvtrack.errors import ConfigError
-from agvtrack.optim.lm import DAMPING_RULES
+from agvtrack.optim.lm import SolverOptions
 
 __all__ = [
     "AdamOptions",
@@ -167,15 +167,22 @@ class LMOptions(_Checked):
     geodesic_step: float = 0.1
     geodesic_alpha: float = 0.75
 
+    # the training runs the solver's damping rule and geodesic acceleration, so these fields
+    # obey the solver's rules (``mu`` is its ``mu0``)
     CONSTRAINTS: ClassVar[dict[str, Rule]] = {
-        "mu": (_POSITIVE, NONE),
-        "mu_dec": (Interval(Real, 0, 1, closed="neither"), NONE),
-        "mu_inc": (Interval(Real, 1, None, closed="neither"), NONE),
-        "mu_max": _POSITIVE_OR_INF,
-        "damping": StrOptions(DAMPING_RULES),
-        "geodesic": Boolean(),
-        "geodesic_step": _POSITIVE,
-        "geodesic_alpha": _POSITIVE_OR_INF,
+        "mu": SolverOptions.CONSTRAINTS["mu0"],
+        **{
+            name: SolverOptions.CONSTRAINTS[name]
+            for name in (
+                "mu_dec",
+                "mu_inc",
+                "mu_max",
+                "damping",
+                "geodesic",
+                "geodesic_step",
+                "geodesic_alpha",
+            )
+        },
     }
 
     def __post_init__(self) -> None:

@@ -142,6 +142,31 @@ class Run:
 
 
 # ---------------------------------------------------------------------- Levenberg–Marquardt
+#: One damped trial of the LM family at μ: ``(accepted, rho, candidate)`` (``candidate`` the
+#: trial point, ``None`` where there is none; ``rho`` read by ``"nielsen"`` only).
+Trial = Callable[[float], tuple[bool, float, np.ndarray | None]]
+
+
+def _damped_epoch(run: Run, st: State, trial: Trial) -> tuple[State, np.ndarray | None]:
+    """The trials of one LM-family epoch from ``st.mu`` (:func:`~agvtrack.optim.lm.damped_trials`
+    with ``run.rule``): the state at the accepted point, or ``st`` unchanged, with the rule's
+    final μ; and the accepted point (``None`` if no trial was accepted)."""
+    rule = run.rule
+    rule.mu = st.mu
+    accepted: list[np.ndarray] = []
+
+    def judged(mu: float) -> tuple[bool, float]:
+        ok, rho, candidate = trial(mu)
+        if ok:
+            accepted.append(candidate)
+        return ok, rho
+
+    damped_trials(rule, judged)
+    new = run.evaluate(accepted[0]) if accepted else st.unchanged()
+    new.mu = rule.mu
+    return new, accepted[0] if accepted else None
+
+
 def lm_epoch(run: Run, st: State, epoch: int) -> State:
     """MATLAB ``trainlm``: trial steps ``(JᵀJ/N + μI)Δ = −Jᵀe/N`` until the MSE drops.
 
@@ -157,10 +182,8 @@ def lm_epoch(run: Run, st: State, epoch: int) -> State:
     je_n = st.je / n_err
     neg_je_n = -je_n
     rule = run.rule
-    rule.mu = st.mu
-    accepted: list[np.ndarray] = []
 
-    def trial(mu: float) -> tuple[bool, float]:
+    def trial(mu: float) -> tuple[bool, float, np.ndarray | None]:
         # one factorisation per μ: the velocity and the acceleration share it
         factor = factor_damped(jj_n, mu)
         step = factor.solve(neg_je_n)
@@ -170,7 +193,7 @@ def lm_epoch(run: Run, st: State, epoch: int) -> State:
             run.n_fev += 1
             geo = geodesic_acceleration(factor, step, jt_rvv / n_err, opts.geodesic_alpha)
             if not geo.usable:
-                return False, -math.inf
+                return False, -math.inf, None
             step = geo.step
         candidate = theta + step
         perf2 = run.train_sse(candidate) / n_err
@@ -181,13 +204,9 @@ def lm_epoch(run: Run, st: State, epoch: int) -> State:
             pred = -float(je_n @ step + 0.5 * step @ (jj_n @ step))
             actred = 0.5 * (st.perf - perf2) if math.isfinite(perf2) else -math.inf
             rho = actred / pred if pred > 0 else (math.inf if ok else -math.inf)
-        if ok:
-            accepted.append(candidate)
-        return ok, rho
+        return ok, rho, candidate
 
-    damped_trials(rule, trial)
-    new = run.evaluate(accepted[0]) if accepted else st.unchanged()
-    new.mu = rule.mu
+    new, _ = _damped_epoch(run, st, trial)
     return new
 
 
@@ -217,27 +236,19 @@ def br_epoch(run: Run, st: State, epoch: int) -> State:
     lhs = beta * st.jj
     lhs[np.diag_indices(n_par)] += alpha
     rhs = beta * st.je + alpha * theta
-    rule = run.rule
-    rule.mu = st.mu
-    accepted: list[np.ndarray] = []
 
-    def trial(mu: float) -> tuple[bool, float]:
+    def trial(mu: float) -> tuple[bool, float, np.ndarray | None]:
         candidate = theta + solve_damped(lhs, rhs, mu)
         with np.errstate(over="ignore", invalid="ignore"):
             sse2 = run.train_sse(candidate)
             ssw2 = float(candidate @ candidate)
             f2 = beta * sse2 + alpha * ssw2
-        ok = f2 < br["objective"]
-        if ok:
-            accepted.append(candidate)
-        return ok, math.nan
+        return f2 < br["objective"], math.nan, candidate
 
-    damped_trials(rule, trial)
-    new = run.evaluate(accepted[0]) if accepted else st.unchanged()
-    new.mu = rule.mu
-    if accepted and rule.mu <= opts.mu_max:
+    new, point = _damped_epoch(run, st, trial)
+    if point is not None and run.rule.mu <= opts.mu_max:
         sse = float(new.sse_out @ run.obj.scale2)
-        ssw = float(accepted[0] @ accepted[0])
+        ssw = float(point @ point)
         hess = beta * new.jj
         hess[np.diag_indices(n_par)] += alpha
         try:

@@ -24,7 +24,7 @@ import dataclasses
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
 
 import numpy as np
 from pydantic import (
@@ -48,6 +48,7 @@ if TYPE_CHECKING:
     from agvtrack.sim import Scenario, SimResult
     from agvtrack.trajectory import Reference
 
+_ModelT = TypeVar("_ModelT", bound=BaseModel)
 
 #: Vector fields of ``[sim]``: name -> (length, what the entries are).
 _VECTOR_FIELDS = {"pose_offset": (3, "[dx, dy, dtheta]"), "load_torque": (2, "[T_R, T_L]")}
@@ -126,10 +127,7 @@ class RunConfig(BaseModel):
         for table, default_name in (("reference", "circle"), ("controller", "pid")):
             if isinstance(data.get(table), dict):
                 data[table].setdefault("name", default_name)
-        try:
-            return cls.model_validate(data)
-        except ValidationError as exc:
-            raise _format_validation_error(exc) from None
+        return _validated(cls, data)
 
     def build(self) -> tuple[Vehicle, Controller, Reference]:
         """Build (and so validate) the vehicle, controller and reference of this run."""
@@ -270,6 +268,20 @@ def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
     if document is None or nesting_depth(document) > MAX_NESTING:
         raise ConfigError(field, str(path), f"TOML nested at most {MAX_NESTING} levels deep")
     return document
+
+
+def _validated(model: type[_ModelT], data: Mapping[str, Any]) -> _ModelT:
+    """``model`` validated from ``data``; a failure raised as :func:`_format_validation_error`.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first unknown or invalid field.
+    """
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise _format_validation_error(exc) from None
 
 
 def _format_validation_error(error: ValidationError, prefix: str = "") -> ConfigError:
@@ -481,10 +493,7 @@ class ExperimentConfig(_Model):
             data = _deep_merge(data, read_toml(path))
         if seed is not None:
             data["seed"] = seed
-        try:
-            return cls.model_validate(data)
-        except ValidationError as exc:
-            raise _format_validation_error(exc) from None
+        return _validated(cls, data)
 
 
 #: ``--quick``: a 10 s circle, shorter teacher runs (every sample kept), two closed-loop LM

@@ -26,6 +26,8 @@ from matplotlib.figure import Figure
 from agvtrack.report.figures import new_figure, readable_log_ticks, readable_number, save_figure
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
     from agvtrack.nn import MLP, TrainingRecord
 
 __all__ = [
@@ -69,6 +71,12 @@ def _color(name: str, index: int) -> str:
 
 def _finite_any(values: np.ndarray) -> bool:
     return bool(np.any(np.isfinite(values)))
+
+
+def _legend_in_one_row(fig: Figure, ax: Axes) -> None:
+    """The panel's legend in one row below it, off the curves and bars it labels."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))
 
 
 def plot_performance(record: TrainingRecord, goal: float | None = None, unit: str = "") -> Figure:
@@ -139,8 +147,7 @@ def plot_performance(record: TrainingRecord, goal: float | None = None, unit: st
     ax.set_xlabel(f"{n} Epoch{'s' if n != 1 else ''}")
     ax.set_title(f"Best {best_name} Performance is {_num2str(best_value)} at epoch {best_epoch}")
     ax.grid(True, which="both", alpha=0.25)
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))  # off the curves
+    _legend_in_one_row(fig, ax)
     return fig
 
 
@@ -399,8 +406,7 @@ def plot_error_histogram(splits: Splits, bins: int = 20, unit: str = "") -> Figu
     ax.set_ylabel("Instances (samples)")
     ax.set_title(f"Error Histogram with {int(bins)} Bins")
     ax.grid(True, axis="y", alpha=0.25)
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))  # off the bars
+    _legend_in_one_row(fig, ax)
     return fig
 
 
@@ -448,8 +454,7 @@ def plot_closed_loop_history(history: list[Mapping[str, Any]]) -> Figure:
     ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set_title("Stage 2: LM on the closed-loop residuals")
     ax.grid(True, which="major", alpha=0.3)
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels))
+    _legend_in_one_row(fig, ax)
     return fig
 
 

@@ -975,6 +975,16 @@ def tracker_targets(
     return rows
 
 
+def _markdown_row(cells: Sequence[str]) -> str:
+    """One row of a Markdown table: ``| a | b |``."""
+    return "| " + " | ".join(cells) + " |"
+
+
+def _markdown_head(header: Sequence[str]) -> list[str]:
+    """A Markdown table's header row and the rule under it."""
+    return [_markdown_row(header), "|" + "---|" * len(header)]
+
+
 def _fmt(value: float | None, digits: int = 3) -> str:
     if value is None:
         return "–"
@@ -1005,8 +1015,7 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
         header = ["controller"]
         header += [f"{METRIC_LABELS.get(m, m)} [{board['units'][m]}]" for m in metrics]
         header += [] if front is None else ["Pareto"]
-        lines.append("| " + " | ".join(header) + " |")
-        lines.append("|" + "---|" * len(header))
+        lines += _markdown_head(header)
         for label, values in entry["metrics"].items():
             cells = [label]
             for m in metrics:
@@ -1014,7 +1023,7 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
                 half = v["half_width"]
                 cells.append(_fmt(v["mean"]) + ("" if half is None else f" ± {_fmt(half, 2)}"))
             cells += [] if front is None else ["●" if label in front else ""]
-            lines.append("| " + " | ".join(cells) + " |")
+            lines.append(_markdown_row(cells))
         lines.append("")
     lines += _pareto_markdown(board)
     if board["comparisons"]:
@@ -1029,8 +1038,7 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
         lines.append("")
         names = list(board["scenarios"])
         header = ["against"] + names + ["pooled"]
-        lines.append("| " + " | ".join(header) + " |")
-        lines.append("|" + "---|" * len(header))
+        lines += _markdown_head(header)
         for other, comp in board["comparisons"].items():
             cells = [other]
             for name in names:
@@ -1042,13 +1050,13 @@ def leaderboard_markdown(board: Mapping[str, Any], metrics: Sequence[str] = METR
                 f"{pooled['win_rate']:.0%} of {pooled['runs']}, "
                 f"p {_fmt(pooled['wilcoxon']['p_value'], 2)}"
             )
-            lines.append("| " + " | ".join(cells) + " |")
+            lines.append(_markdown_row(cells))
         lines.append("")
     lines += _metric_comparisons_markdown(board)
     if board["targets"]:
         head = board["headline"]
         lines += [f"## Headline targets of {head}", "", *_quick_note(board)]
-        lines += ["| target | measured | status |", "|---|---|---|"]
+        lines += _markdown_head(["target", "measured", "status"])
         for key, value in board["targets"].items():
             sentence, measured = target_sentence(key, value, head)
             lines.append(f"| {sentence} | {measured} | {target_status(value['holds'])} |")
@@ -1172,14 +1180,13 @@ def _metric_comparisons_markdown(board: Mapping[str, Any]) -> list[str]:
         "",
     ]
     header = ["against", *(METRIC_LABELS.get(m, m) for m in metrics)]
-    lines.append("| " + " | ".join(header) + " |")
-    lines.append("|" + "---|" * len(header))
+    lines += _markdown_head(header)
     for other in comparisons[metrics[0]]:
         cells = [other]
         for m in metrics:
             pooled = comparisons[m][other]["pooled"]
             cells.append(f"{pooled['win_rate']:.0%}, p {_fmt(pooled['wilcoxon']['p_value'], 2)}")
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(_markdown_row(cells))
     lines.append("")
     return lines
 
@@ -1191,14 +1198,13 @@ def _tracker_targets_markdown(board: Mapping[str, Any]) -> list[str]:
     lines = [
         f"## Targets of the learned tracker ({board['headline']})",
         "",
-        "| target | measured | threshold | status |",
-        "|---|---|---|---|",
+        *_markdown_head(["target", "measured", "threshold", "status"]),
     ]
     sense = {"<=": "≤", ">=": "≥"}
     for row in rows:
         threshold = f"{sense[row['sense']]} {format_value(row['threshold'])}"
         cells = [row["target"], format_value(row["measured"]), threshold]
-        lines.append("| " + " | ".join([*cells, target_status(row["holds"])]) + " |")
+        lines.append(_markdown_row([*cells, target_status(row["holds"])]))
     lines.append("")
     return lines
 

@@ -462,8 +462,7 @@ def _learner_policy(
 def _imitation_stage(
     settings: PreviewTrainingSettings, say: Callable[[str], None], timings: dict[str, float]
 ) -> tuple[MLP, dict[str, Any]]:
-    from agvtrack.nn.options import Division, Stop
-    from agvtrack.nn.train import train
+    from agvtrack.experiments.tracker import imitation_fit
 
     teacher = teacher_table(
         settings.position_factor, settings.teacher_horizon, settings.voltage_limit
@@ -487,14 +486,12 @@ def _imitation_stage(
         labelled = _time.perf_counter() - start
         X_all, Y_all = np.concatenate(xs), np.concatenate(ys)
         start = _time.perf_counter()
-        net, record = train(
+        net, record = imitation_fit(
             net,
             X_all,
             Y_all,
-            "lm",
-            stop=Stop(epochs=settings.imitation_epochs),
-            division=Division(seed=settings.seed + round_index),
-            configure=False,
+            seed=settings.seed + round_index,
+            epochs=settings.imitation_epochs,
         )
         stats |= {
             "round": round_index,

@@ -85,6 +85,7 @@ __all__ = [
     "forward_difference_jacobian",
     "holdout_scores",
     "imitation_data",
+    "imitation_fit",
     "imitation_network",
     "save_weights",
     "scale_teacher_gains",
@@ -677,10 +678,35 @@ def imitation_network(
     TrainingRecord
         The training's record.
     """
+    return imitation_fit(make_network(hidden, seed=seed), X, Y, seed=seed, epochs=epochs)
+
+
+def imitation_fit(
+    net: MLP, X: np.ndarray, Y: np.ndarray, *, seed: int, epochs: int
+) -> tuple[MLP, TrainingRecord]:
+    """Stage 1's training of both learned trackers: ``trainlm`` from ``net``'s weights.
+
+    Parameters
+    ----------
+    net : MLP
+        The network to start from (not modified).
+    X, Y : ndarray
+        The tracker's inputs and the teacher's corrections.
+    seed : int
+        Seed of the random 70/15/15 data division.
+    epochs : int
+        Most epochs of ``trainlm`` (it stops earlier on the validation set).
+
+    Returns
+    -------
+    MLP
+        The network of the best validation epoch.
+    TrainingRecord
+        The training's record.
+    """
     from agvtrack.nn.options import Division, Stop
     from agvtrack.nn.train import train
 
-    net = make_network(hidden, seed=seed)
     return train(
         net, X, Y, "lm", stop=Stop(epochs=epochs), division=Division(seed=seed), configure=False
     )

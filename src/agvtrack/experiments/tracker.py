@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agvtrack.control.base import Observation
+from agvtrack.control.base import Observation, unmix
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.nn_tracker import (
     OUTPUT_SCALE,
@@ -54,6 +54,7 @@ from agvtrack.control.nn_tracker import (
     feedback_features,
     feedforward_voltages,
     make_network,
+    write_network_file,
 )
 from agvtrack.errors import ConfigError
 from agvtrack.experiments.suites import (
@@ -84,6 +85,7 @@ __all__ = [
     "forward_difference_jacobian",
     "holdout_scores",
     "imitation_data",
+    "imitation_fit",
     "imitation_network",
     "save_weights",
     "scale_teacher_gains",
@@ -424,11 +426,9 @@ def imitation_data(
         model = _teacher(voltage_limit, teacher)
         model.reset(b * t)
         target = model.step(obs) - feedforward_voltages(vehicle, ref, b * t)
-        mixed = np.stack(
-            (0.5 * (target[:, 0] + target[:, 1]), 0.5 * (target[:, 0] - target[:, 1])), -1
-        )
+        differential, common = unmix(target, "mixer")
         xs.append(feedback_features(flat, ref))
-        ys.append(mixed / OUTPUT_SCALE)
+        ys.append(np.stack((common, differential), -1) / OUTPUT_SCALE)
     return np.concatenate(xs), np.concatenate(ys)
 
 
@@ -678,10 +678,35 @@ def imitation_network(
     TrainingRecord
         The training's record.
     """
+    return imitation_fit(make_network(hidden, seed=seed), X, Y, seed=seed, epochs=epochs)
+
+
+def imitation_fit(
+    net: MLP, X: np.ndarray, Y: np.ndarray, *, seed: int, epochs: int
+) -> tuple[MLP, TrainingRecord]:
+    """Stage 1's training of both learned trackers: ``trainlm`` from ``net``'s weights.
+
+    Parameters
+    ----------
+    net : MLP
+        The network to start from (not modified).
+    X, Y : ndarray
+        The tracker's inputs and the teacher's corrections.
+    seed : int
+        Seed of the random 70/15/15 data division.
+    epochs : int
+        Most epochs of ``trainlm`` (it stops earlier on the validation set).
+
+    Returns
+    -------
+    MLP
+        The network of the best validation epoch.
+    TrainingRecord
+        The training's record.
+    """
     from agvtrack.nn.options import Division, Stop
     from agvtrack.nn.train import train
 
-    net = make_network(hidden, seed=seed)
     return train(
         net, X, Y, "lm", stop=Stop(epochs=epochs), division=Division(seed=seed), configure=False
     )
@@ -946,14 +971,4 @@ def holdout_scores(
 
 def save_weights(path: str | Path, result: TrackerTrainingResult, command: str) -> Path:
     """Write the network's weights and their provenance as versioned JSON (atomically)."""
-    from agvtrack.io import write_json
-
-    return write_json(
-        path,
-        {
-            "hidden": int(result.net.layer_sizes[1]),
-            "theta": result.net.get_params(),
-            "provenance": result.provenance(command),
-        },
-        kind=WEIGHTS_KIND,
-    )
+    return write_network_file(path, result.net, WEIGHTS_KIND, result.provenance(command))

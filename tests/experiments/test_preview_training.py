@@ -286,3 +286,22 @@ def test_the_anchor_scale_weighs_each_parameters_pull_back_to_the_start():
             say=lambda line: None,
             anchor_scale=np.array([1.0, 0.0, 1.0, 1.0]),
         )
+
+
+def test_a_stage_two_from_a_file_records_the_teacher_of_that_file_not_its_own_factor():
+    from agvtrack.experiments.preview_tracker import PreviewTrainingResult, teacher_table
+
+    net, gains = _stage_one_parameters()
+    stiff = teacher_table(position_factor=100.0)
+    settings = PreviewTrainingSettings(start_weights="start.json")  # position_factor 10
+    result = PreviewTrainingResult(
+        net, gains, settings, {"start_weights": "start.json", "provenance": {"teacher": stiff}}, {}
+    )
+    assert result.provenance("test")["teacher"] == stiff
+    assert stiff["q_position"] == 10.0 * teacher_table(position_factor=10.0)["q_position"]
+    unknown = PreviewTrainingResult(
+        net, gains, settings, {"start_weights": "start.json", "provenance": {}}, {}
+    )
+    assert unknown.provenance("test")["teacher"] is None
+    trained = PreviewTrainingResult(net, gains, PreviewTrainingSettings(), {"rounds": []}, {})
+    assert trained.provenance("test")["teacher"] == teacher_table(position_factor=10.0)

@@ -27,7 +27,7 @@ def train_preview_command(
     seed: Annotated[int | None, seed_option("the network's initial weights (default 0)")] = None,
     dagger_iterations: Annotated[
         int | None,
-        count_option("Aggregation rounds after the first (default 3).", 0, 1000),
+        count_option("Aggregation rounds after the first (default 2).", 0, 1000),
     ] = None,
     closed_loop_iterations: Annotated[
         int | None,

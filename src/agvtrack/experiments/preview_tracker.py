@@ -246,6 +246,19 @@ class PreviewTrainingResult:
         """The trained controller (``options``: reference, voltage limit, ...)."""
         return PreviewTrackerController(self.net, self.gains, **options)
 
+    def teacher(self) -> dict[str, Any] | None:
+        """The NMPC table that labelled the imitation data of these parameters.
+
+        Stage 1 of this run when it ran; otherwise the teacher recorded in the start file's
+        provenance (``None`` when that file records none), never the table this run's own
+        ``position_factor`` would give: a stage 2 from a file imitates nothing itself.
+        """
+        if "start_weights" in self.imitation:
+            origin = self.imitation.get("provenance") or {}
+            return origin.get("teacher") if isinstance(origin, dict) else None
+        s = self.settings
+        return teacher_table(s.position_factor, s.teacher_horizon, s.voltage_limit)
+
     def provenance(self, command: str) -> dict[str, Any]:
         """Command, seed, date, settings and stage statistics, for the weights file."""
         s = self.settings
@@ -253,7 +266,7 @@ class PreviewTrainingResult:
             "command": command,
             "seed": s.seed,
             "date": utc_timestamp(),
-            "teacher": teacher_table(s.position_factor, s.teacher_horizon, s.voltage_limit),
+            "teacher": self.teacher(),
             "settings": {
                 k: getattr(s, k)
                 for k in s.__dataclass_fields__

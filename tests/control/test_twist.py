@@ -256,12 +256,18 @@ def test_bad_output_values_and_options_are_refused_naming_the_field():
         for bad in ("speed", "Twist", None, 1):
             with pytest.raises(ConfigError, match="controller.output"):
                 cls(output=bad)
-    for name in ("pid", "fopid", "nn", "nn_tracker", "nn_preview", "nmpc", "open_loop"):
+    for name in ("pid", "fopid", "nn", "nmpc", "open_loop"):
         with pytest.raises(ConfigError, match="controller.output") as info:
             make_controller({"name": name, "output": "twist"}, VehicleParams())
-        assert "kanayama, lqr, pure_pursuit" in info.value.allowed
+        assert "kanayama, lqr, pure_pursuit, nn_tracker, nn_preview" in info.value.allowed
     with pytest.raises(ConfigError, match="trained on voltages"):
-        make_controller({"name": "nn_tracker", "output": "twist"}, VehicleParams())
+        make_controller({"name": "nn", "output": "twist"}, VehicleParams())
+    for name in ("nn_tracker", "nn_preview"):  # through SteadyStateTwist (test_twist_neural)
+        for bad in ("speed", None, 1):
+            with pytest.raises(ConfigError, match="controller.output"):
+                make_controller({"name": name, "output": bad}, VehicleParams())
+        with pytest.raises(ConfigError, match="controller.wheel_bandwidth"):
+            make_controller({"name": name, "wheel_bandwidth": 5.0}, VehicleParams())
     with pytest.raises(ConfigError, match="controller.wheel_bandwidth"):
         make_controller({"name": "kanayama", "wheel_bandwidth": 5.0}, VehicleParams())
     for bad in (0.0, -1.0, float("nan"), "fast"):

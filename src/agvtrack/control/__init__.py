@@ -52,6 +52,31 @@ def _with_twist_option(
     return factory
 
 
+def _with_steady_twist_option(
+    build: Callable[..., Controller],
+) -> Callable[..., Controller]:
+    """A factory for a voltage law that can command the twist its voltages hold at steady
+    state: ``build(params, **options)``, for ``output = "twist"`` inside
+    ``TwistDrive(SteadyStateTwist(...))`` (:func:`~agvtrack.control.twist.with_steady_twist`).
+    ``output``, ``wheel_bandwidth`` and ``wheel_feedforward`` are the factory's own
+    parameters, so :func:`make_controller` accepts them."""
+
+    def factory(
+        params: VehicleParams,
+        output: str = "voltage",
+        wheel_bandwidth: float | None = None,
+        wheel_feedforward: bool | None = None,
+        **options: Any,
+    ) -> Controller:
+        from agvtrack.control.twist import check_output, with_steady_twist
+
+        output = check_output(output)
+        law = build(params, **options)
+        return with_steady_twist(law, output, wheel_bandwidth, wheel_feedforward)
+
+    return factory
+
+
 @_with_twist_option
 def _kanayama(params: VehicleParams, **options: Any) -> Controller:
     from agvtrack.control.kanayama import KanayamaController
@@ -85,12 +110,14 @@ def _nmpc(params: VehicleParams, **options: Any) -> Controller:
     return NMPCController.default(params, **options)
 
 
+@_with_steady_twist_option
 def _nn_tracker(params: VehicleParams, path: str | None = None, **options: Any) -> Controller:
     from agvtrack.control.nn_tracker import NNTrackerController
 
     return NNTrackerController.from_file(path, params, **options)
 
 
+@_with_steady_twist_option
 def _nn_preview(params: VehicleParams, path: str | None = None, **options: Any) -> Controller:
     from agvtrack.control.preview_tracker import PreviewTrackerController
 
@@ -128,8 +155,6 @@ def _voltage_only(name: str) -> str:
     from agvtrack.control.twist import TWIST_CONTROLLERS
 
     why = {
-        "nn_tracker": "its network was trained on voltages",
-        "nn_preview": "its network was trained on voltages",
         "nn": "its networks were trained on voltages",
         "nmpc": "its optimisation is over voltages",
     }.get(name, "its loops output voltages")
@@ -168,7 +193,9 @@ def make_controller(spec: dict[str, Any], vehicle_params: VehicleParams) -> Cont
         the controller (``topology``, ``sample_time``, ``voltage_limit``, gains ...).
         ``output = "twist"`` (kanayama, lqr, pure_pursuit) returns the controller inside a
         :class:`~agvtrack.control.twist.TwistDrive` (options ``wheel_bandwidth`` [rad/s] and
-        ``wheel_feedforward``); every controller takes ``output = "voltage"``, the default.
+        ``wheel_feedforward``), for nn_tracker and nn_preview the law's
+        :class:`~agvtrack.control.twist.SteadyStateTwist` inside one; every controller takes
+        ``output = "voltage"``, the default.
     vehicle_params : VehicleParams
         The vehicle model, for model-based controllers.
 

@@ -73,13 +73,16 @@ from agvtrack.vehicle import Vehicle, VehicleParams
 
 __all__ = [
     "OUTPUTS",
+    "STEADY_TWIST_CONTROLLERS",
     "SteadyStateTwist",
+    "SteadyTwistMap",
     "TWIST_CONTROLLERS",
     "WHEEL_BANDWIDTH",
     "Output",
     "TwistDrive",
     "WheelLoopGains",
     "check_output",
+    "with_steady_twist",
     "with_wheel_loop",
     "refuse_law_export",
     "steady_twist",
@@ -92,8 +95,12 @@ __all__ = [
 Output = Literal["voltage", "twist"]
 #: What a position-aware controller's ``step`` returns: motor voltages or a body twist.
 OUTPUTS: tuple[str, ...] = get_args(Output)
-#: Registry names of the controllers that take ``output = "twist"``.
-TWIST_CONTROLLERS: tuple[str, ...] = ("kanayama", "lqr", "pure_pursuit")
+#: Registry names of the voltage laws that take ``output = "twist"`` through
+#: :class:`SteadyStateTwist` (their networks were trained on voltages).
+STEADY_TWIST_CONTROLLERS: tuple[str, ...] = ("nn_tracker", "nn_preview")
+#: Registry names of the controllers that take ``output = "twist"``: the laws with a twist
+#: mode of their own, then :data:`STEADY_TWIST_CONTROLLERS`.
+TWIST_CONTROLLERS: tuple[str, ...] = ("kanayama", "lqr", "pure_pursuit", *STEADY_TWIST_CONTROLLERS)
 #: Closed-loop bandwidth of the wheel-speed loop [rad/s]: the voltage-mode Kanayama's ``k4``.
 WHEEL_BANDWIDTH = 5.0
 
@@ -412,14 +419,120 @@ class TwistDrive(Controller):
         }
 
 
-def steady_twist(vehicle: Vehicle, voltages: np.ndarray, tolerance: float = 1e-12) -> np.ndarray:
-    """The twist ``[v, ω]`` whose steady-state voltages are ``voltages``: the inverse of
-    :meth:`~agvtrack.vehicle.Vehicle.steady_voltages`.
+@dataclass(frozen=True)
+class SteadyTwistMap:
+    """The coefficients of :meth:`~agvtrack.vehicle.Vehicle.steady_voltages` in the sum and
+    difference of the wheels' voltages, and the constants of its closed-form inverse.
 
-    ``steady_voltages`` is linear in ``(v, ω)`` but for the centre-of-mass terms ``m a ω²`` and
-    ``m a ω v``; Newton's method from rest (its first step is the linear solution) on the
-    Jacobian by central differences (exact for a quadratic, to round-off) converges in a few
-    steps.
+    At steady state ``S = E_R + E_L`` and ``D = E_R − E_L`` [V] are::
+
+        S = α v − κ ω²,    D = β ω + μ ω v
+
+    (friction and back-EMF linear in ``(v, ω)``; ``κ``, ``μ`` the centre-of-mass terms
+    ``m a ω²``, ``m a ω v`` through the motors). Eliminating ``v = (S + κ ω²)/α`` leaves a
+    cubic in ``ω`` (:func:`steady_twist`).
+
+    Attributes
+    ----------
+    alpha : float
+        ``α`` [V per m/s].
+    kappa : float
+        ``κ`` [V per (rad/s)²].
+    beta : float
+        ``β`` [V per rad/s].
+    mu_over_alpha : float
+        ``μ/α`` [s/m]: how ``S`` stiffens the cubic.
+    cubic : float
+        ``μ κ/α`` [V per (rad/s)³], the cubic's leading coefficient (0 without a
+        centre-of-mass offset: the map is then linear).
+    """
+
+    alpha: float
+    kappa: float
+    beta: float
+    mu_over_alpha: float
+    cubic: float
+
+    @classmethod
+    def of(cls, vehicle: Vehicle) -> SteadyTwistMap:
+        """The map of a model with scalar parameters (its :meth:`~agvtrack.vehicle.Vehicle.
+        constants`, the friction coefficients of its parameters)."""
+        c = vehicle.constants()
+        p = vehicle.params
+        values = {
+            "L": c.half_track, "inv_r": c.inv_wheel_radius, "nkm": c.torque_per_ampere,
+            "nkb": c.backemf_per_wheel_speed, "n2bm": c.reflected_motor_friction,
+            "ra": c.armature_resistance, "ma": c.coriolis_mass,
+            "d_v": p.friction_linear, "d_w": p.friction_angular,
+        }  # fmt: skip
+        k = {}
+        for key, value in values.items():
+            array = np.asarray(value, dtype=float)
+            if array.size != 1:
+                raise ConfigError(
+                    "controller.vehicle_params", "per-member parameters", "one scalar model"
+                )
+            k[key] = float(array.reshape(-1)[0])
+        r = 1.0 / k["inv_r"]
+        torque_volts = k["ra"] / k["nkm"]  # V per N m of wheel torque
+        speed_volts = k["ra"] * k["n2bm"] / k["nkm"] + k["nkb"]  # V per rad/s of wheel speed
+        alpha = torque_volts * r * k["d_v"] + 2.0 * speed_volts * k["inv_r"]
+        kappa = torque_volts * r * k["ma"]
+        beta = torque_volts * r * k["d_w"] / k["L"] + 2.0 * speed_volts * k["L"] * k["inv_r"]
+        mu = torque_volts * r * k["ma"] / k["L"]
+        return cls(alpha, kappa, beta, mu / alpha, mu * kappa / alpha)
+
+    def twist(self, voltages: np.ndarray) -> np.ndarray:
+        """``[v, ω]`` [m/s, rad/s], shape ``(B, 2)``, of the voltages ``[E_R, E_L]`` [V]
+        ``(B, 2)`` (:func:`steady_twist`, whose formula it evaluates)."""
+        volts = np.asarray(voltages, dtype=float)
+        total = volts[..., 0] + volts[..., 1]
+        difference = volts[..., 0] - volts[..., 1]
+        if self.cubic == 0.0:
+            omega = difference / self.beta
+        else:
+            omega = self._yaw_rate(self.beta + self.mu_over_alpha * total, difference)
+        speed = (total + self.kappa * (omega * omega)) / self.alpha
+        return np.stack((speed, omega), axis=-1)
+
+    def _yaw_rate(self, stiffness: np.ndarray, difference: np.ndarray) -> np.ndarray:
+        """The root ``ω`` of ``c ω³ + q ω = D`` (``c > 0``; ``q`` the ``stiffness``) of
+        :func:`steady_twist`, per member, from the sign of ``q`` and ``x = D/(2 c s³)``."""
+        root = np.sqrt(np.abs(stiffness) / (3.0 * self.cubic))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = difference / ((2.0 * self.cubic) * (root * root * root))
+            monotone = (2.0 * root) * np.sinh(np.arcsinh(ratio) / 3.0)
+            middle = (-2.0 * root) * np.sin(np.arcsin(ratio) / 3.0)
+            single = np.copysign((2.0 * root) * np.cosh(np.arccosh(np.abs(ratio)) / 3.0), ratio)
+            flat = np.cbrt(difference / self.cubic)
+        return np.where(
+            stiffness > 0.0,
+            monotone,
+            np.where(stiffness < 0.0, np.where(np.abs(ratio) <= 1.0, middle, single), flat),
+        )
+
+
+def steady_twist(vehicle: Vehicle, voltages: np.ndarray) -> np.ndarray:
+    """The twist ``[v, ω]`` whose steady-state voltages are ``voltages``: the inverse of
+    :meth:`~agvtrack.vehicle.Vehicle.steady_voltages`, in closed form.
+
+    With ``S = E_R + E_L``, ``D = E_R − E_L`` and the coefficients of :class:`SteadyTwistMap`,
+    ``v = (S + κ ω²)/α`` and ``ω`` solves the depressed cubic ``c ω³ + q ω − D = 0``,
+    ``c = μκ/α``, ``q = β + (μ/α) S``. For ``q > 0`` the cubic is monotone and its one real
+    root is, in the hyperbolic form of Cardano's formula (accurate for small ``D`` as well)::
+
+        s = √(q / 3c),    ω = 2 s sinh(asinh(D / (2 c s³)) / 3)
+
+    For ``q < 0`` (``S < −αβ/μ``: −66.3 V for the default vehicle, beyond twice a 24 V
+    limit; −41.4 V with the centre of mass 0.4 m ahead), with ``s = √(−q / 3c)`` and
+    ``x = D / (2 c s³)``: for ``|x| > 1`` the one real root
+    ``ω = sign(x) 2 s cosh(acosh(|x|) / 3)``; for ``|x| <= 1`` three yaw rates hold the
+    voltages, and the one returned is the middle one, nearest zero,
+    ``ω = −2 s sin(asin(x) / 3)`` (``ω = 0`` for equal voltages: driving straight, as Newton's
+    method from rest found it). For ``q = 0``, ``ω = ∛(D/c)``. Without a centre-of-mass
+    offset (``c = 0``) the map is linear: ``ω = D/β``, ``v = S/α``. A fixed sequence of
+    arithmetic, so a member's twist does not depend on the batch it is in, and the exporters
+    write the same formula.
 
     Parameters
     ----------
@@ -427,33 +540,13 @@ def steady_twist(vehicle: Vehicle, voltages: np.ndarray, tolerance: float = 1e-1
         The model (scalar parameters).
     voltages : ndarray, shape (B, 2)
         ``[E_R, E_L]`` [V].
-    tolerance : float
-        Largest residual ``|steady_voltages(v, ω) − E|`` accepted [V].
 
     Returns
     -------
     ndarray, shape (B, 2)
         ``[v, ω]`` [m/s, rad/s].
-
-    Raises
-    ------
-    ArithmeticError
-        If Newton's method has not reached ``tolerance`` in 30 steps (no steady state: the
-        Coriolis terms can leave none for voltages far beyond the motors' range).
     """
-    volts = np.asarray(voltages, dtype=float)
-    twist = np.zeros(volts.shape)
-    step = 1e-3  # [m/s], [rad/s]: central differences are exact for the quadratic terms
-    for _ in range(30):
-        residual = vehicle.steady_voltages(twist[:, 0], twist[:, 1]) - volts
-        if np.all(np.abs(residual) <= tolerance * np.maximum(1.0, np.abs(volts))):
-            return twist
-        v, w = twist[:, 0], twist[:, 1]
-        d_v = vehicle.steady_voltages(v + step, w) - vehicle.steady_voltages(v - step, w)
-        d_w = vehicle.steady_voltages(v, w + step) - vehicle.steady_voltages(v, w - step)
-        jacobian = np.stack((d_v, d_w), axis=-1) / (2.0 * step)  # (B, volts, twist)
-        twist = twist - np.linalg.solve(jacobian, residual[..., None])[..., 0]
-    raise ArithmeticError(f"steady_twist: no steady state within {tolerance} V in 30 steps")
+    return SteadyTwistMap.of(vehicle).twist(voltages)
 
 
 class SteadyStateTwist(Controller):
@@ -488,6 +581,8 @@ class SteadyStateTwist(Controller):
             getattr(law, "vehicle", None) if vehicle_params is None else vehicle_params,
             "controller.vehicle_params",
         )
+        #: The closed-form inverse of the model's steady voltages (:func:`steady_twist`).
+        self.steady_map = SteadyTwistMap.of(self.vehicle)
         self.sample_time = law.sample_time
         self.name = f"{law.name}_twist"
         self.output: Output = "twist"
@@ -499,7 +594,7 @@ class SteadyStateTwist(Controller):
 
     def step(self, obs: Observation) -> np.ndarray:
         """``[v, ω]`` [m/s, rad/s], shape ``(B, 2)``: the steady twist of the law's voltages."""
-        return steady_twist(self.vehicle, np.asarray(self.law.step(obs), dtype=float))
+        return self.steady_map.twist(np.asarray(self.law.step(obs), dtype=float))
 
     def config(self) -> dict[str, Any]:
         """Name, type and the law's description."""
@@ -541,3 +636,33 @@ def with_wheel_loop(
         bandwidth=WHEEL_BANDWIDTH if wheel_bandwidth is None else wheel_bandwidth,
         feedforward=True if wheel_feedforward is None else wheel_feedforward,
     )
+
+
+def with_steady_twist(
+    law: Controller,
+    output: str = "voltage",
+    wheel_bandwidth: float | None = None,
+    wheel_feedforward: bool | None = None,
+) -> Controller:
+    """A voltage law as the simulator runs it for ``output``: itself, or for ``"twist"``
+    ``TwistDrive(SteadyStateTwist(law))`` (what :func:`~agvtrack.control.make_controller`
+    builds for ``nn_tracker`` and ``nn_preview`` with ``output = "twist"``).
+
+    Parameters
+    ----------
+    law : Controller
+        A voltage-output controller.
+    output : {"voltage", "twist"}
+        What the law commands: its voltages, or the twist they hold at steady state.
+    wheel_bandwidth, wheel_feedforward : optional
+        Of the :class:`TwistDrive` (:func:`with_wheel_loop`); only with ``output = "twist"``.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``controller.output``, ``controller.wheel_bandwidth`` or
+        ``controller.wheel_feedforward``, for a bad value or a wheel option without a twist.
+    """
+    if check_output(output) == "twist":
+        law = SteadyStateTwist(law)
+    return with_wheel_loop(law, wheel_bandwidth, wheel_feedforward)

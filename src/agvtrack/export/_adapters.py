@@ -20,6 +20,7 @@ __all__ = [
     "is_twist",
     "scalar",
     "sos_state_space",
+    "steady_twist_parts",
 ]
 
 
@@ -113,3 +114,14 @@ def controller_law(controller: Any) -> Any:
             f"{type(controller).__name__} before reset",
             "a controller after reset(batch_size) (its law is built there)",
         ) from None
+
+
+def steady_twist_parts(controller: Any) -> tuple[Any, Any] | None:
+    """``(law, map)`` of a :class:`~agvtrack.control.twist.SteadyStateTwist`: the voltage law
+    inside it and the :class:`~agvtrack.control.twist.SteadyTwistMap` its voltages go through
+    (the artefact writes both); ``None`` for any other controller."""
+    from agvtrack.control.twist import SteadyStateTwist
+
+    if not isinstance(controller, SteadyStateTwist):
+        return None
+    return controller.law, controller.steady_map

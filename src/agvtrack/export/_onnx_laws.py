@@ -19,8 +19,14 @@ from typing import Any
 import numpy as np
 
 from agvtrack.errors import ConfigError
-from agvtrack.export._adapters import controller_law, is_twist, scalar, single_lqr_tables
-from agvtrack.export._tracker_c import TWIST_LAWS, model_constants
+from agvtrack.export._adapters import (
+    controller_law,
+    is_twist,
+    scalar,
+    single_lqr_tables,
+    steady_twist_parts,
+)
+from agvtrack.export._tracker_c import STEADY_TWIST_LAWS, TWIST_LAWS, model_constants
 
 __all__ = ["ONNX_LAWS", "law_graph"]
 
@@ -118,6 +124,9 @@ class Tensor:
 
     def __truediv__(self, other: Any) -> Tensor:
         return self._binary("Div", other)
+
+    def __rtruediv__(self, other: Any) -> Tensor:
+        return self._binary("Div", other, reverse=True)
 
     def __neg__(self) -> Tensor:
         return self.builder.op("Neg", self)
@@ -749,12 +758,13 @@ def _any_column(g: Builder, mask: Tensor) -> Tensor:
 
 
 def _nn_preview(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], preview: Tensor,
-                state_in: Tensor, applied: Tensor) -> tuple[Tensor, Tensor, list]:  # fmt: skip
+                state_in: Tensor, applied: Tensor | None
+                ) -> tuple[Tensor, Tensor, list]:  # fmt: skip
     """``(voltages, state_out, the state after reset)`` of the preview tracker
     (:mod:`agvtrack.control.preview_tracker`) on ``preview`` ``(B, P, 4)`` (x, y, v, ω of the
     reference at each preview time); state ``[z_along, z_cross, held_along, held_cross, E_R,
     E_L]``: the integrals, whether each holds on the next sample (1) or moves (0), and the
-    last output."""
+    last output. ``applied`` None: no actuator feedback (inside a ``SteadyStateTwist``)."""
     law = controller_law(controller)
     weights = np.asarray(law.weights, float)
     gains = np.asarray(law.integral_gains, float)
@@ -770,9 +780,11 @@ def _nn_preview(g: Builder, controller: Any, m: list[Tensor], r: list[Tensor], p
     s_held, last_held = state.take(2)
     s_output, output = state.take(2)
     axes = g.const([1], "axes", integer=True)
-    # the actuator's notification (PreviewTrackerController.applied) holds both channels
-    clipped = g.op("Unsqueeze", _any_column(g, g.op("Not", g.op("Equal", applied, output))), axes)
-    held = g.op("Or", g.op("Greater", last_held, g.const(0.0)), clipped)
+    held = g.op("Greater", last_held, g.const(0.0))
+    if applied is not None:
+        # the actuator's notification (PreviewTrackerController.applied) holds both channels
+        clipped = _any_column(g, g.op("Not", g.op("Equal", applied, output)))
+        held = g.op("Or", held, g.op("Unsqueeze", clipped, axes))
     e1, e2, e3 = _frame_errors(g, m, r)
     d = g.where(g.op("Less", r[3], g.const(0.0)), -1.0, 1.0)
     current = g.stack(d * e1, d * e2, g.op("Sin", e3), 1.0 - g.op("Cos", e3), d, d * r[3], r[4],
@@ -877,11 +889,58 @@ def _flat(g: Builder, column: Tensor) -> Tensor:
     return g.op("Reshape", column, g.const([-1], "shape", integer=True))
 
 
+def _steady_twist(g: Builder, steady_map: Any, voltages: Tensor) -> Tensor:
+    """``[v, ω]`` ``(B, 2)`` whose steady-state voltages are ``voltages`` (SteadyTwistMap.twist).
+
+    onnxruntime has no float64 ``Sinh``/``Asinh``/``Acosh``: with ``a = |x|``,
+    ``2 sinh(asinh(a)/3) = u − 1/u`` for ``u = ∛(a + √(a² + 1))`` and
+    ``2 cosh(acosh(a)/3) = u + 1/u`` for ``u = ∛(a + √(a² − 1))``, equal to round-off in the
+    size of ``s`` (the hyperbolic forms are exact in ``ω``'s relative precision). The middle
+    root of three (``q < 0``, ``|x| <= 1``: ``asin`` has no float64 kernel either) is NaN.
+    """
+    e_r, e_l = g.column(voltages, 0), g.column(voltages, 1)
+    total, difference = e_r + e_l, e_r - e_l
+    if steady_map.cubic == 0.0:
+        omega = difference / float(steady_map.beta)
+    else:
+        cubic = float(steady_map.cubic)
+        stiffness = float(steady_map.beta) + float(steady_map.mu_over_alpha) * total
+        root = g.op("Sqrt", g.op("Abs", stiffness) / (3.0 * cubic))
+        ratio = difference / ((2.0 * cubic) * (root * root * root))
+        size, sign = g.op("Abs", ratio), g.op("Sign", ratio)
+        third = g.const(1.0 / 3.0)
+        grow = g.op("Pow", size + g.op("Sqrt", size * size + 1.0), third)
+        monotone = sign * (root * (grow - 1.0 / grow))
+        lone = g.op("Pow", size + g.op("Sqrt", size * size - 1.0), third)
+        single = sign * (root * (lone + 1.0 / lone))
+        flat_ratio = difference / cubic
+        flat = g.op("Sign", flat_ratio) * g.op("Pow", g.op("Abs", flat_ratio), third)
+        negative = g.where(
+            g.op("Greater", size, g.const(1.0)), single, g.const(float("nan")) * size
+        )
+        omega = g.where(
+            g.op("Greater", stiffness, g.const(0.0)),
+            monotone,
+            g.where(g.op("Less", stiffness, g.const(0.0)), negative, flat),
+        )
+    speed = (total + float(steady_map.kappa) * (omega * omega)) / float(steady_map.alpha)
+    return g.stack(speed, omega)
+
+
 def law_graph(
     onnx: Any, controller: Any, kind: str, dtype: type, graph_name: str
 ) -> tuple[Any, list[float]]:
     """The graph of a controller's law in the float type ``dtype`` and its state after reset
-    (empty for a stateless law)."""
+    (empty for a stateless law). A ``SteadyStateTwist``'s is its law's graph without
+    ``applied``, then the steady twist of the voltages, as output ``twist``."""
+    steady = steady_twist_parts(controller)
+    steady_map = None
+    if steady is not None:
+        controller, steady_map = steady
+        if kind not in STEADY_TWIST_LAWS:
+            raise ConfigError(
+                "controller.law", kind, f"a law of {list(STEADY_TWIST_LAWS)} (SteadyStateTwist)"
+            )
     g = Builder(onnx, dtype)
     measurement, reference = Tensor(g, "measurement"), Tensor(g, "reference")
     m = [g.column(measurement, i) for i in range(5)]
@@ -891,10 +950,10 @@ def law_graph(
         onnx.helper.make_tensor_value_info("measurement", elem, ["B", 5]),
         onnx.helper.make_tensor_value_info("reference", elem, ["B", 7]),
     ]
-    output = "twist" if is_twist(controller) else "voltages"
+    output = "twist" if is_twist(controller) or steady_map is not None else "voltages"
     outputs = [onnx.helper.make_tensor_value_info(output, elem, ["B", 2])]
     initial: list[float] = []
-    if output == "twist":
+    if is_twist(controller):
         if kind not in TWIST_LAWS:
             raise ConfigError("controller.output", "twist", f"a law of {list(TWIST_LAWS)}")
         if kind == "pure_pursuit":
@@ -912,16 +971,18 @@ def law_graph(
             voltages = g.stack(*_kanayama_twist(g, controller, m, r))
     elif kind == "nn_preview":
         n_points = np.asarray(controller_law(controller).preview_times).size
+        applied = None if steady_map is not None else Tensor(g, "applied")
         voltages, state_out, initial = _nn_preview(
-            g, controller, m, r, Tensor(g, "preview"), Tensor(g, "state"), Tensor(g, "applied")
+            g, controller, m, r, Tensor(g, "preview"), Tensor(g, "state"), applied
         )
         g.nodes.append(onnx.helper.make_node("Identity", [state_out.name], ["state_out"]))
         n = len(initial)
         inputs += [
             onnx.helper.make_tensor_value_info("preview", elem, ["B", n_points, 4]),
             onnx.helper.make_tensor_value_info("state", elem, ["B", n]),
-            onnx.helper.make_tensor_value_info("applied", elem, ["B", 2]),
         ]
+        if applied is not None:
+            inputs.append(onnx.helper.make_tensor_value_info("applied", elem, ["B", 2]))
         outputs.append(onnx.helper.make_tensor_value_info("state_out", elem, ["B", n]))
     elif kind in ("two_loop", "pure_pursuit"):
         build_stateful = two_loop_graph if kind == "two_loop" else _pure_pursuit
@@ -943,6 +1004,8 @@ def law_graph(
         voltages = g.stack(e_r, e_l)
         if law.voltage_limit is not None:
             voltages = _clip(g, voltages, -law.voltage_limit, law.voltage_limit)
+    if steady_map is not None:
+        voltages = _steady_twist(g, steady_map, voltages)
     g.nodes.append(onnx.helper.make_node("Identity", [voltages.name], [output]))
     graph = onnx.helper.make_graph(g.nodes, graph_name, inputs, outputs, initializer=g.initializers)
     return graph, initial

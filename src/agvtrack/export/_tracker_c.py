@@ -31,12 +31,23 @@ import numpy as np
 from agvtrack.errors import ConfigError
 from agvtrack.export._adapters import controller_law, is_twist, scalar, single_lqr_tables
 
-__all__ = ["PREVIEW_LAWS", "TRACKER_LAWS", "TWIST_LAWS", "model_constants", "tracker_parts"]
+__all__ = [
+    "PREVIEW_LAWS",
+    "STEADY_TWIST_LAWS",
+    "TRACKER_LAWS",
+    "TWIST_LAWS",
+    "model_constants",
+    "steady_twist_code",
+    "tracker_parts",
+]
 
 #: ``compiled_law`` of the controllers this module writes.
 TRACKER_LAWS = ("kanayama", "lqr", "nn_tracker", "pure_pursuit", "nn_preview")
 #: ``compiled_law`` of the laws that export with ``output="twist"`` (their twist, not voltages).
 TWIST_LAWS = ("kanayama", "lqr", "pure_pursuit")
+#: ``compiled_law`` of the voltage laws that export inside a ``SteadyStateTwist``: their voltages,
+#: then the twist those hold at steady state (``agvtrack.control.twist.steady_twist``).
+STEADY_TWIST_LAWS = ("nn_tracker", "nn_preview")
 #: ``compiled_law`` of the laws that take the reference ahead as an input (``preview``).
 PREVIEW_LAWS = ("nn_preview",)
 #: Features of the preview tracker ahead of its groups of four per point.
@@ -114,6 +125,56 @@ static double {n}_clip(double x, double lo, double hi)
     return x < lo ? lo : (x > hi ? hi : x);
 }}
 """
+
+
+_STEADY_TWIST = """
+/* The twist [v, omega] whose steady-state voltages are the law's (agvtrack.control.twist.
+   steady_twist): S = E_R + E_L, D = E_R - E_L, omega the root of C w^3 + q w = D with
+   q = BETA + MU_A S (the middle one, nearest zero, where three exist),
+   v = (S + KAPPA w^2) / ALPHA. */
+static void {n}_steady_twist(const double *voltages, double *twist)
+{{
+    double total = voltages[0] + voltages[1], difference = voltages[0] - voltages[1];
+    double w;
+{yaw_rate}
+    twist[0] = (total + {N}_ST_KAPPA * (w * w)) / {N}_ST_ALPHA;
+    twist[1] = w;
+}}
+"""
+_STEADY_YAW_RATE = """    double stiffness = {N}_ST_BETA + {N}_ST_MU_A * total;
+    double root = sqrt(fabs(stiffness) / (3.0 * {N}_ST_CUBIC));
+    double ratio = difference / ((2.0 * {N}_ST_CUBIC) * (root * root * root));
+    if (stiffness > 0.0) {{
+        w = (2.0 * root) * sinh(asinh(ratio) / 3.0);
+    }} else if (stiffness < 0.0 && fabs(ratio) <= 1.0) {{
+        w = (-2.0 * root) * sin(asin(ratio) / 3.0);
+    }} else if (stiffness < 0.0) {{
+        w = copysign((2.0 * root) * cosh(acosh(fabs(ratio)) / 3.0), ratio);
+    }} else {{
+        w = cbrt(difference / {N}_ST_CUBIC);
+    }}"""
+
+
+def steady_twist_code(steady_map: Any, n: str, literal: Any) -> str:
+    """The constants and ``static void NAME_steady_twist(voltages, twist)`` of a
+    :class:`~agvtrack.control.twist.SteadyTwistMap`, the arithmetic of
+    :meth:`~agvtrack.control.twist.SteadyTwistMap.twist` in the same order."""
+    N = n.upper()
+    values = {
+        "ALPHA": steady_map.alpha,
+        "KAPPA": steady_map.kappa,
+        "BETA": steady_map.beta,
+        "MU_A": steady_map.mu_over_alpha,
+        "CUBIC": steady_map.cubic,
+    }
+    yaw_rate = (
+        f"    w = difference / {N}_ST_BETA;  /* no centre-of-mass offset: linear */"
+        if steady_map.cubic == 0.0
+        else _STEADY_YAW_RATE.format(N=N)
+    )
+    return _define_block(f"{N}_ST", values, literal) + _STEADY_TWIST.format(
+        n=n, N=N, yaw_rate=yaw_rate
+    )
 
 
 def _define_block(prefix: str, values: dict[str, float], literal: Any) -> str:
@@ -684,14 +745,38 @@ def _pure_pursuit(
 
 
 def tracker_parts(
-    controller: Any, kind: str, name: str, literal: Any, array: Any
+    controller: Any, kind: str, name: str, literal: Any, array: Any, steady_map: Any = None
 ) -> tuple[str, str, dict[str, list[str]]]:
     """``(constants and helpers, body of NAME_update, state)`` of a position-aware law.
 
     ``state`` holds the lines of the state struct's ``members``, of ``reset`` and of
     ``applied``. ``literal`` and ``array`` write a C number and a constant array (of
-    :mod:`agvtrack.export.c`).
+    :mod:`agvtrack.export.c`). With ``steady_map`` (a ``SteadyTwistMap``), the voltage law's
+    command goes through it into ``twist`` (``SteadyStateTwist.step``); ``NAME_applied`` then
+    does nothing, as the law inside a ``SteadyStateTwist`` does not learn the actuator's clip.
     """
+    if steady_map is not None:
+        if kind not in STEADY_TWIST_LAWS:
+            raise ConfigError(
+                "controller.law", kind, f"a law of {list(STEADY_TWIST_LAWS)} (SteadyStateTwist)"
+            )
+        helpers, body, state = tracker_parts(controller, kind, name, literal, array)
+        lines = body.split("\n")  # the last one is "return 0;"
+        body = "\n".join(
+            [
+                "    double voltages[2];  /* the law's command [V], before its steady twist */",
+                *lines[:-1],
+                f"    {name}_steady_twist(voltages, twist);",
+                lines[-1],
+            ]
+        )
+        state = state | {
+            "applied": [
+                "(void)s;",
+                "(void)voltages;  /* the law inside its steady twist is not told the clip */",
+            ]
+        }
+        return helpers + steady_twist_code(steady_map, name, literal), body, state
     N = name.upper()
     state: dict[str, list[str]] = {
         "members": ["int unused;  /* this law keeps no memory (C99 has no empty structs) */"],

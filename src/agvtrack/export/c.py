@@ -72,6 +72,7 @@ from agvtrack.export._adapters import (
     is_twist,
     scalar,
     sos_state_space,
+    steady_twist_parts,
 )
 from agvtrack.export._files import C_BANNER, check_destination, write_export
 from agvtrack.export._network import NetworkDescription, ProcessStep, describe
@@ -703,13 +704,15 @@ def _tracker_files(controller: Any, kind: str, name: str) -> tuple[str, str]:
     from agvtrack.export._tracker_c import PREVIEW_LAWS, tracker_parts
 
     N = name.upper()
-    helpers, body, state = tracker_parts(controller, kind, name, c_literal, _array)
+    steady = steady_twist_parts(controller)
+    law, steady_map = (controller, None) if steady is None else steady
+    helpers, body, state = tracker_parts(law, kind, name, c_literal, _array, steady_map)
     preview = kind in PREVIEW_LAWS
     twist = is_twist(controller)
     output = "twist" if twist else "voltages"
     outputs_text = "v [m/s], omega [rad/s]: a body twist" if twist else "E_R [V], E_L [V]"
     points = (
-        f"#define {N}_N_PREVIEW {len(_preview_times(controller, kind))}"
+        f"#define {N}_N_PREVIEW {len(_preview_times(law, kind))}"
         "  /* points of the reference ahead, 4 numbers each */\n"
         if preview
         else ""
@@ -746,7 +749,7 @@ void {name}_applied({name}_state *s, const double *voltages);
     if preview:
         prototype = (
             f"int {name}_update(const double *measurement, const double *reference, "
-            f"const double *preview,\n{pad}const {name}_state *state_in, double *voltages, "
+            f"const double *preview,\n{pad}const {name}_state *state_in, double *{output}, "
             f"{name}_state *state_out)"
         )
     source = (
@@ -778,7 +781,10 @@ unsigned long {name}_state_size(void)
     return header, source
 
 
-_MATH_FUNCTIONS = ("atan2", "cos", "exp", "fabs", "hypot", "sin", "sqrt", "tanh")
+_MATH_FUNCTIONS = (
+    "acosh", "asin", "asinh", "atan2", "cbrt", "copysign", "cos", "cosh", "exp", "fabs",
+    "hypot", "sin", "sinh", "sqrt", "tanh",
+)  # fmt: skip
 _DOUBLE_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:e[+-]?\d+)?|\d+e[+-]?\d+)(?![\w.])")
 
 
@@ -967,20 +973,28 @@ def to_c(
     if precision not in PRECISIONS:
         raise ConfigError("precision", precision, f"one of {list(PRECISIONS)}")
     from agvtrack.control.base import compiled_law_of
-    from agvtrack.export._tracker_c import TRACKER_LAWS
+    from agvtrack.export._tracker_c import STEADY_TWIST_LAWS, TRACKER_LAWS
 
     manifest = None
     if isinstance(net_or_controller, MLP):
         header, source = _network_files(net_or_controller, name)
     else:
-        kind = compiled_law_of(net_or_controller)
+        steady = steady_twist_parts(net_or_controller)
+        law = net_or_controller if steady is None else steady[0]
+        kind = compiled_law_of(law)
+        if steady is not None and kind not in STEADY_TWIST_LAWS:
+            raise ConfigError(
+                "controller.law",
+                type(law).__name__,
+                f"a law of {list(STEADY_TWIST_LAWS)} inside a SteadyStateTwist",
+            )
         if kind in TRACKER_LAWS:
             header, source = _tracker_files(net_or_controller, kind, name)
         else:
             header, source = _controller_files(net_or_controller, name, gl_samples)
             kind = "two_loop"
         manifest_path = check_destination(folder / f"{name}{MANIFEST_SUFFIX}", "c", force, "name")
-        preview_times = _preview_times(net_or_controller, kind)
+        preview_times = _preview_times(law, kind)
         manifest = {
             "schema_version": 1,
             "kind": MANIFEST_KIND,

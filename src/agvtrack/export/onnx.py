@@ -183,17 +183,22 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
     ``preview_times`` property, a JSON list [s], after the sample) and keeps a state. A
     twist-output Kanayama, LQR or pure pursuit returns ``twist`` ``(B, 2)`` = ``[v, ω]``
     [m/s, rad/s] instead (property ``output = "twist"``); its pure pursuit takes ``state``
-    (the sample count) but no ``applied`` (no anti-windup).
+    (the sample count) but no ``applied`` (no anti-windup). So does a
+    :class:`~agvtrack.control.twist.SteadyStateTwist` of the neural tracker or the preview
+    tracker: its law's graph, then the twist those voltages hold at steady state (the preview
+    tracker's without ``applied``: the law inside is not told the actuator's clip).
     """
     from agvtrack.control.base import TwoLoopController, compiled_law_of
     from agvtrack.control.neural import OnlineNeuralController
-    from agvtrack.export._adapters import deployed_law
+    from agvtrack.export._adapters import deployed_law, steady_twist_parts
     from agvtrack.export._onnx_laws import ONNX_LAWS, law_graph
 
     controller = deployed_law(controller)
     onnx = _onnx()
     dtype = _dtype(precision)
-    kind = compiled_law_of(controller)
+    steady = steady_twist_parts(controller)
+    law = controller if steady is None else steady[0]  # a SteadyStateTwist's voltage law
+    kind = compiled_law_of(law)
     if isinstance(controller, TwoLoopController) and not isinstance(
         controller, OnlineNeuralController
     ):
@@ -218,7 +223,7 @@ def controller_model(controller, graph_name: str | None = None, precision: str =
         "initial_state": json.dumps(initial),
     }
     if kind == "nn_preview":
-        metadata["preview_times"] = json.dumps([float(t) for t in controller.law().preview_times])
+        metadata["preview_times"] = json.dumps([float(t) for t in law.law().preview_times])
     if getattr(controller, "output", "voltage") == "twist":  # a voltage law's stays as it was
         metadata["output"] = "twist"
     return _checked_model(onnx, graph, metadata)

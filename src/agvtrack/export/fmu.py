@@ -42,7 +42,7 @@ import numpy as np
 from agvtrack.errors import ConfigError
 from agvtrack.export._files import check_destination, write_export
 
-__all__ = ["ACTUATOR_LIMIT", "FMU_INPUTS", "FMU_OUTPUTS", "to_fmu"]
+__all__ = ["ACTUATOR_LIMIT", "FMU_INPUTS", "FMU_OUTPUTS", "FMU_TWIST_OUTPUTS", "to_fmu"]
 
 #: Input variables (name, unit, description), value references 0..11.
 FMU_INPUTS = (
@@ -61,6 +61,13 @@ FMU_INPUTS = (
 )
 #: Output variables, value references 12 and 13.
 FMU_OUTPUTS = (("E_R", "V", "right motor voltage"), ("E_L", "V", "left motor voltage"))
+#: Output variables of a twist law's FMU, value references 12 and 13: the body twist of P0
+#: (``geometry_msgs/Twist`` ``linear.x`` and ``angular.z``; ``v`` and ``omega`` name the
+#: measured ones among the inputs).
+FMU_TWIST_OUTPUTS = (
+    ("v_c", "m/s", "commanded forward speed of P0 (Twist linear.x)"),
+    ("omega_c", "rad/s", "commanded yaw rate, counter-clockwise positive (Twist angular.z)"),
+)
 #: Fields of the reference table of a preview tracker with a reference of its own, per row.
 FMU_PREVIEW = ("x", "y", "v", "omega")
 #: Value reference of the parameter ``actuator_limit`` [V] (0: none).
@@ -103,14 +110,12 @@ typedef struct {{
 
 #define N_INPUTS 12
 #define N_OUTPUTS 2
-#define ACTUATOR_LIMIT (N_INPUTS + N_OUTPUTS) /* value reference of the parameter */
-{preview_table}
+{limit_define}{preview_table}
 typedef struct {{
     {n}_state state;
     fmi2Real inputs[N_INPUTS];
     fmi2Real outputs[N_OUTPUTS];
-    fmi2Real actuator_limit; /* [V], 0: none */
-    fmi2Real time;
+{limit_member}    fmi2Real time;
     fmi2CallbackFreeMemory free_memory;
 }} instance;
 
@@ -180,8 +185,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     for (i = 0; i < nvr; ++i) {{
         if (vr[i] < N_INPUTS) value[i] = m->inputs[vr[i]];
         else if (vr[i] < N_INPUTS + N_OUTPUTS) value[i] = m->outputs[vr[i] - N_INPUTS];
-        else if (vr[i] == ACTUATOR_LIMIT) value[i] = m->actuator_limit;
-        else return fmi2Error;
+{limit_get}        else return fmi2Error;
     }}
     return fmi2OK;
 }}
@@ -193,8 +197,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     size_t i;
     for (i = 0; i < nvr; ++i) {{
         if (vr[i] < N_INPUTS) m->inputs[vr[i]] = value[i];
-        else if (vr[i] == ACTUATOR_LIMIT && value[i] >= 0.0) m->actuator_limit = value[i];
-        else return fmi2Error;
+{limit_set}        else return fmi2Error;
     }}
     return fmi2OK;
 }}
@@ -202,26 +205,16 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior)
 {{
     instance *m = (instance *)c;
-    {real} measurement[5], reference[7], voltages[2], applied[2], limit;{preview_declaration}
-    int i, clipped = 0;
+    {real} measurement[5], reference[7], {out}[2]{limit_declaration};{preview_declaration}
+    int i{clipped_declaration};
     (void)no_set_prior;
     for (i = 0; i < 5; ++i) measurement[i] = ({real})m->inputs[i];
     for (i = 0; i < 7; ++i) reference[i] = ({real})m->inputs[5 + i];{preview_fill}
-    if ({n}_update(measurement, reference, {preview}&m->state, voltages, &m->state) != 0) {{
+    if ({n}_update(measurement, reference, {preview}&m->state, {out}, &m->state) != 0) {{
         return fmi2Error;
     }}
-    if (m->actuator_limit > 0.0) {{
-        /* the actuator clips the voltages: its anti-windup learns what was applied */
-        limit = ({real})m->actuator_limit;
-        for (i = 0; i < 2; ++i) {{
-            applied[i] = voltages[i] < -limit ? -limit
-                                              : (voltages[i] > limit ? limit : voltages[i]);
-            if (applied[i] != voltages[i]) clipped = 1;
-        }}
-        if (clipped) {n}_applied(&m->state, applied);
-    }}
-    m->outputs[0] = voltages[0];
-    m->outputs[1] = voltages[1];
+{limit_feedback}    m->outputs[0] = {out}[0];
+    m->outputs[1] = {out}[1];
     m->time = t + h;
     return fmi2OK;
 }}
@@ -349,11 +342,54 @@ static int preview_at(fmi2Real t, {real} *preview)
     return text
 
 
-def _model_description(name: str, guid: str, controller: Any, precision: str) -> str:
+#: The wrapper's text for a voltage law: the parameter ``actuator_limit`` and the anti-windup
+#: feedback of the clipped voltages.
+_VOLTAGE_WRAPPER = {
+    "out": "voltages",
+    "limit_define": (
+        "#define ACTUATOR_LIMIT (N_INPUTS + N_OUTPUTS) /* value reference of the parameter */\n"
+    ),
+    "limit_member": "    fmi2Real actuator_limit; /* [V], 0: none */\n",
+    "limit_get": "        else if (vr[i] == ACTUATOR_LIMIT) value[i] = m->actuator_limit;\n",
+    "limit_set": (
+        "        else if (vr[i] == ACTUATOR_LIMIT && value[i] >= 0.0) "
+        "m->actuator_limit = value[i];\n"
+    ),
+    "limit_declaration": ", applied[2], limit",
+    "clipped_declaration": ", clipped = 0",
+    "limit_feedback": """    if (m->actuator_limit > 0.0) {{
+        /* the actuator clips the voltages: its anti-windup learns what was applied */
+        limit = ({real})m->actuator_limit;
+        for (i = 0; i < 2; ++i) {{
+            applied[i] = voltages[i] < -limit ? -limit
+                                              : (voltages[i] > limit ? limit : voltages[i]);
+            if (applied[i] != voltages[i]) clipped = 1;
+        }}
+        if (clipped) {n}_applied(&m->state, applied);
+    }}
+""",
+}
+#: A twist law's: its outputs are the twist, there is no actuator below it to feed back.
+_TWIST_WRAPPER = {
+    "out": "twist",
+    "limit_define": "",
+    "limit_member": "",
+    "limit_get": "",
+    "limit_set": "",
+    "limit_declaration": "",
+    "clipped_declaration": "",
+    "limit_feedback": "",
+}
+
+
+def _model_description(
+    name: str, guid: str, controller: Any, precision: str, twist: bool = False
+) -> str:
     from agvtrack import __version__
 
+    outputs = FMU_TWIST_OUTPUTS if twist else FMU_OUTPUTS
     dt = float(controller.sample_time)
-    units = sorted({unit for _, unit, _ in FMU_INPUTS + FMU_OUTPUTS})
+    units = sorted({unit for _, unit, _ in FMU_INPUTS + outputs})
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         "<fmiModelDescription",
@@ -380,7 +416,7 @@ def _model_description(name: str, guid: str, controller: Any, precision: str) ->
             f'      <Real start="0.0" unit="{escape(unit)}"/>',
             "    </ScalarVariable>",
         ]
-    for k, (var, unit, text) in enumerate(FMU_OUTPUTS):
+    for k, (var, unit, text) in enumerate(outputs):
         lines += [
             f'    <ScalarVariable name="{var}" valueReference="{len(FMU_INPUTS) + k}" '
             f'causality="output" variability="discrete" initial="exact" '
@@ -388,19 +424,20 @@ def _model_description(name: str, guid: str, controller: Any, precision: str) ->
             f'      <Real start="0.0" unit="{escape(unit)}"/>',
             "    </ScalarVariable>",
         ]
-    lines += [
-        f'    <ScalarVariable name="actuator_limit" valueReference="{ACTUATOR_LIMIT}" '
-        'causality="parameter" variability="fixed" initial="exact" description="the '
-        "actuator's voltage limit, fed back to the anti-windup (0: none)\">",
-        '      <Real start="0.0" unit="V" min="0.0"/>',
-        "    </ScalarVariable>",
-    ]
+    if not twist:
+        lines += [
+            f'    <ScalarVariable name="actuator_limit" valueReference="{ACTUATOR_LIMIT}" '
+            'causality="parameter" variability="fixed" initial="exact" description="the '
+            "actuator's voltage limit, fed back to the anti-windup (0: none)\">",
+            '      <Real start="0.0" unit="V" min="0.0"/>',
+            "    </ScalarVariable>",
+        ]
     first_output = len(FMU_INPUTS) + 1  # 1-based index in ModelVariables
     lines += [
         "  </ModelVariables>",
         "  <ModelStructure>",
         "    <Outputs>",
-        *(f'      <Unknown index="{first_output + k}"/>' for k in range(len(FMU_OUTPUTS))),
+        *(f'      <Unknown index="{first_output + k}"/>' for k in range(len(outputs))),
         "    </Outputs>",
         "  </ModelStructure>",
         "</fmiModelDescription>",
@@ -454,17 +491,13 @@ def to_fmu(
         raise ConfigError(
             "platform", f"{sys.platform} {platform.machine()}", "Linux x86-64 (linux64 binary)"
         )
-    from agvtrack.export._adapters import deployed_law, is_twist
+    from agvtrack.export._adapters import deployed_law, is_twist, steady_twist_parts
 
-    if is_twist(deployed_law(controller)):
-        raise ConfigError(
-            "controller.output",
-            "twist",
-            "'voltage' for an FMU (its outputs are the voltages E_R, E_L): export a twist law "
-            "to C or ONNX",
-        )
+    deployed = deployed_law(controller)  # a TwistDrive's twist law
+    twist = is_twist(deployed)
+    steady = steady_twist_parts(deployed)
     real = "float" if precision == "float32" else "double"
-    preview = _preview_code(controller, path.stem, real)
+    preview = _preview_code(deployed if steady is None else steady[0], path.stem, real)
     path = check_destination(path, "fmu", force)
     name = path.stem
     work = Path(tempfile.mkdtemp(prefix="agvtrack-fmu-"))
@@ -474,7 +507,11 @@ def to_fmu(
         guid = (
             "{" + str(uuid.UUID(hashlib.sha256((header + source).encode()).hexdigest()[:32])) + "}"
         )
-        wrapper = _WRAPPER.format(n=name, guid=guid, real=real, **preview)
+        interface = {
+            key: text.format(n=name, real=real)
+            for key, text in (_TWIST_WRAPPER if twist else _VOLTAGE_WRAPPER).items()
+        }
+        wrapper = _WRAPPER.format(n=name, guid=guid, real=real, **preview, **interface)
         (work / f"fmi2_{name}.c").write_text(wrapper)
         binary = work / f"{name}.so"
         command = [
@@ -487,7 +524,8 @@ def to_fmu(
         buffer = io.BytesIO()
         with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as fmu:
             fmu.writestr(
-                "modelDescription.xml", _model_description(name, guid, controller, precision)
+                "modelDescription.xml",
+                _model_description(name, guid, deployed, precision, twist),
             )
             fmu.writestr(f"sources/{name}.h", header)
             fmu.writestr(f"sources/{name}.c", source)

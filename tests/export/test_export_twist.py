@@ -163,7 +163,7 @@ def test_twist_export_leaves_the_compiled_loop_refusing_the_twist_law():
 
 def test_a_twist_drive_exports_its_twist_law_and_the_command_line_takes_its_table(tmp_path):
     """``[controller] output = "twist"`` builds a TwistDrive; what is exported is the law inside
-    (the wheel-speed loop is the base's), and the FMU, whose outputs are voltages, refuses it."""
+    (the wheel-speed loop is the base's), to C as to an FMU whose outputs are the twist."""
     from typer.testing import CliRunner
 
     from agvtrack.cli import app
@@ -174,8 +174,11 @@ def test_a_twist_drive_exports_its_twist_law_and_the_command_line_takes_its_tabl
     header, source = to_c(TwistDrive(planner), tmp_path / "drive", "law")
     again = to_c(planner, tmp_path / "law", "law")
     assert [p.read_bytes() for p in (header, source)] == [p.read_bytes() for p in again]
-    with pytest.raises(ConfigError, match="controller.output"):
-        to_fmu(TwistDrive(planner), tmp_path / "law.fmu")
+    import zipfile
+
+    with zipfile.ZipFile(to_fmu(TwistDrive(planner), tmp_path / "law.fmu")) as fmu:
+        assert fmu.read("sources/law.c") == source.read_bytes()
+        assert 'name="omega_c"' in fmu.read("modelDescription.xml").decode()
     table = tmp_path / "run.toml"
     table.write_text('[controller]\nname = "kanayama"\noutput = "twist"\n')
     out = tmp_path / "cli"

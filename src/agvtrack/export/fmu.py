@@ -19,6 +19,13 @@ clips, so the law's anti-windup learns the applied voltages as in :func:`agvtrac
 reference ahead as the Python controller sees it: from a table of the controller's own
 reference compiled into ``fmi2_NAME.c`` (read at ``t + τ_k``), or, for a controller without
 one, no preview (the law extrapolates the arc of the reference sample).
+
+A twist-output law's FMU (Kanayama, LQR, pure pursuit with ``output="twist"``, a
+:class:`~agvtrack.control.twist.SteadyStateTwist` of a neural tracker, or a
+:class:`~agvtrack.control.twist.TwistDrive`, whose twist law it writes) has the same inputs and
+outputs the body twist instead, :data:`FMU_TWIST_OUTPUTS` ``v_c`` [m/s] and ``omega_c``
+[rad/s] (``v`` and ``omega`` name the measured speeds), and no ``actuator_limit``: there is no
+anti-windup below a twist law to feed.
 """
 
 from __future__ import annotations
@@ -459,7 +466,8 @@ def to_fmu(
     Parameters
     ----------
     controller : Controller
-        Any controller :func:`~agvtrack.export.to_c` exports.
+        Any controller :func:`~agvtrack.export.to_c` exports; for a twist law (or a
+        ``TwistDrive``) the FMU's outputs are its twist ``v_c``, ``omega_c``.
     path : path-like
         Destination ``.fmu``; the stem is the model identifier (a C identifier).
     precision : {"float64", "float32"}
@@ -477,9 +485,8 @@ def to_fmu(
     Raises
     ------
     ConfigError
-        For what ``to_c`` refuses, a twist-output controller, a path whose stem is not a C
-        identifier, a machine other than Linux x86-64, no C compiler, or a destination that may
-        not be replaced.
+        For what ``to_c`` refuses, a path whose stem is not a C identifier, a machine other
+        than Linux x86-64, no C compiler, or a destination that may not be replaced.
     """
     from agvtrack.export.c import to_c
     from agvtrack.export.sil import CFLAGS, _compiler

@@ -922,7 +922,8 @@ def to_c(
     net_or_controller : MLP or Controller
         A network, a PID, FOPID or neural two-loop controller, a Kanayama, LQR or pure pursuit
         controller, the neural tracker or the preview tracker (scalar gains, one filter for the
-        batch, no per-member weights).
+        batch, no per-member weights); a twist-output law, a ``SteadyStateTwist`` of either
+        tracker, or a ``TwistDrive`` of those (its twist law is written: ``twist`` out).
     folder : path-like
         Folder for the two files (created if needed).
     name : str, optional

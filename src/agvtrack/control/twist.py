@@ -441,7 +441,7 @@ class SteadyTwistMap:
     beta : float
         ``β`` [V per rad/s].
     mu_over_alpha : float
-        ``μ/α`` [s/m]: how ``S`` stiffens the cubic.
+        ``μ/α`` [s/rad]: how ``S`` stiffens the cubic (``q = β + (μ/α) S``).
     cubic : float
         ``μ κ/α`` [V per (rad/s)³], the cubic's leading coefficient (0 without a
         centre-of-mass offset: the map is then linear).

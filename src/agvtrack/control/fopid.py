@@ -49,7 +49,6 @@ from typing import Any, ClassVar, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import signal
 
 from agvtrack.control.base import CHANNEL_PID, PIDLaw
 from agvtrack.control.pid import (
@@ -442,6 +441,8 @@ class FOPIDChannel(PIDChannel):
             return np.polyval(weights[::-1], zinv)
         zpk = operator_zpk(r, self.wb, self.wh, self.n, refined=self.realization == "refined")
         sos = discretize(zpk, dt, method=self.discretization, prewarp=self.prewarp).sos
+        from scipy import signal  # imports all of scipy.signal: only for the analysis
+
         _, h = signal.sosfreqz(sos, worN=w * dt)
         return h
 

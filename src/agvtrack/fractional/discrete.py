@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy import signal
 
 from agvtrack.errors import ConfigError
 from agvtrack.fractional._checks import integer_at_least, positive
+from agvtrack.fractional._sections import bilinear_zpk, zpk2sos
 from agvtrack.fractional.oustaloup import ZPK
 from agvtrack.io import atomic_write_text, write_json
 
@@ -124,7 +124,7 @@ def discretize(
             if wp >= nyquist:
                 raise ConfigError("prewarp", prewarp, f"a frequency below Nyquist {nyquist:.6g}")
             fs = wp / (2.0 * math.tan(wp * dt / 2.0))
-        zd, pd, kd = signal.bilinear_zpk(zeros, poles, gain, fs)
+        zd, pd, kd = bilinear_zpk(zeros, poles, gain, fs)
     else:
         if prewarp is not None:
             raise ConfigError("prewarp", prewarp, "unset for method='matched'")
@@ -145,7 +145,7 @@ def discretize(
         if h_d == 0 or h_c == 0 or not np.isfinite(h_c) or not np.isfinite(h_d):
             raise ConfigError("match_frequency", w0, "a frequency that is not a root of the filter")
         kd = float(abs(h_c) / abs(h_d)) * float(np.sign(gain))
-    sos = signal.zpk2sos(zd, pd, kd, pairing="nearest")
+    sos = zpk2sos(zd, pd, kd)  # scipy.signal.zpk2sos(..., pairing="nearest"), bit for bit
     return DigitalFilter(
         sos=sos,
         dt=dt,
@@ -197,6 +197,8 @@ class DigitalFilter:
 
     def frequency_response(self, w: np.ndarray) -> np.ndarray:
         """Complex response ``H(exp(jω dt))`` at angular frequencies ``w`` [rad/s] (< Nyquist)."""
+        from scipy import signal  # imports all of scipy.signal: only for the analysis
+
         w = np.asarray(w, dtype=float)
         _, h = signal.sosfreqz(self.sos, worN=w.ravel() * self.dt)
         return h.reshape(w.shape)
@@ -208,6 +210,8 @@ class DigitalFilter:
 
     def filter(self, x: np.ndarray) -> np.ndarray:
         """Filter whole signals (time on the last axis) from rest (:func:`scipy.signal.sosfilt`)."""
+        from scipy import signal
+
         return signal.sosfilt(self.sos, np.asarray(x, dtype=float), axis=-1)
 
     def stream(self, batch_size: int = 1, dtype: type = np.float64) -> SOSFilter:

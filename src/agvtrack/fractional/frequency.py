@@ -10,7 +10,6 @@ import math
 import warnings
 
 import numpy as np
-from scipy import signal
 
 from agvtrack.fractional._checks import band as check_band
 from agvtrack.fractional._checks import finite_real
@@ -80,6 +79,8 @@ def fopid_frequency_response(
 
 def zpk_frequency_response(zpk: ZPK, w: np.ndarray) -> np.ndarray:
     """Response of a continuous ``(zeros, poles, gain)`` filter at ``w`` [rad/s]."""
+    from scipy import signal  # imports all of scipy.signal: only for the analysis
+
     zeros, poles, gain = zpk
     w = _frequencies(w)
     _, h = signal.freqs_zpk(np.asarray(zeros), np.asarray(poles), float(gain), worN=w.ravel())

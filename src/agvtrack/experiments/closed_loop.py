@@ -53,6 +53,15 @@ class ClosedLoopProblem:
         Relative forward-difference step: ``h_i = fd_step · max(1, |θ_i|)``.
     dt : float
         Simulation step [s].
+    members_per_run : int, optional
+        Simulate about this many members at once (>= 2): the Jacobian's ``1 + n_params``
+        members then run in several simulations of equal size, each reduced to its residuals
+        before the next, so that only one part's time series is held (their memory grows with
+        the members; the residuals are a tenth of a series' samples at ``subsample = 10``).
+        Each member runs its own law and plant, so the residuals are the same bits as in one
+        run; a part never holds a member alone (a run of one member can differ from the same
+        member in a batch in the last bit). ``None`` (the default): all in one. The counters
+        count each batch of members as one simulation.
     """
 
     controller: NeuralController
@@ -66,6 +75,7 @@ class ClosedLoopProblem:
     voltage_limit: float | None = None
     fd_step: float = 1e-6
     dt: float = 0.01
+    members_per_run: int | None = None
     n_sims: int = field(default=0, init=False)
     n_members: int = field(default=0, init=False)
     n_diverged: int = field(default=0, init=False)
@@ -88,6 +98,11 @@ class ClosedLoopProblem:
             raise ConfigError("closed_loop.subsample", self.subsample, "an integer >= 1")
         if self.subsample < 1:
             raise ConfigError("closed_loop.subsample", self.subsample, "an integer >= 1")
+        per_run = self.members_per_run
+        if per_run is not None and (
+            isinstance(per_run, bool) or not isinstance(per_run, int | np.integer) or per_run < 2
+        ):
+            raise ConfigError("closed_loop.members_per_run", per_run, "an integer >= 2 or None")
 
     def counters(self) -> dict[str, Any]:
         """The work done so far: ``n_sims``, ``n_members``, ``n_diverged``, ``sim_seconds``."""
@@ -95,8 +110,14 @@ class ClosedLoopProblem:
         return {name: getattr(self, name) for name in names}
 
     def run(self, theta: np.ndarray) -> SimResult:
-        """Simulate ``theta`` of shape ``(B, n_params)`` (one member per row)."""
+        """Simulate ``theta`` of shape ``(B, n_params)`` (one member per row) in one run."""
         theta = np.atleast_2d(theta)
+        result = self._simulate(theta)
+        self.n_sims += 1
+        self.n_members += theta.shape[0]
+        return result
+
+    def _simulate(self, theta: np.ndarray) -> SimResult:
         self.controller.set_member_params(theta)
         start = _time.perf_counter()
         try:
@@ -113,9 +134,26 @@ class ClosedLoopProblem:
         finally:
             self.controller.set_member_params(None)
         self.sim_seconds += _time.perf_counter() - start
+        return result
+
+    def member_residuals(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted residuals ``(B, m)`` of ``theta`` ``(B, n_params)`` and which members
+        diverged ``(B,)``, simulated in parts of about ``members_per_run`` members (counted as
+        one simulation)."""
+        theta = np.atleast_2d(theta)
+        batch = theta.shape[0]
+        n_parts = 1
+        if self.members_per_run is not None:
+            n_parts = max(1, min(-(-batch // self.members_per_run), batch // 2))
+        residuals, diverged = [], []
+        for part in np.array_split(theta, n_parts):
+            result = self._simulate(part)
+            residuals.append(self.residuals_of(result))
+            diverged.append(result.diverged)
+            del result  # its time series, before the next part's
         self.n_sims += 1
         self.n_members += theta.shape[0]
-        return result
+        return np.concatenate(residuals), np.concatenate(diverged)
 
     def residuals_of(self, result: SimResult) -> np.ndarray:
         """Weighted residuals ``(B, m)`` of a result; diverged members get a large constant."""
@@ -138,20 +176,20 @@ class ClosedLoopProblem:
         return r
 
     def jacobian(self, theta: np.ndarray) -> np.ndarray:
-        """Forward-difference Jacobian ``(m, n_params)`` from ONE batched simulation."""
+        """Forward-difference Jacobian ``(m, n_params)`` from ONE batched simulation (in parts
+        of about ``members_per_run`` members)."""
         theta = np.asarray(theta, dtype=float)
         n = theta.size
         h = self.fd_step * np.maximum(1.0, np.abs(theta))
         members = np.tile(theta, (n + 1, 1))
         members[1 + np.arange(n), np.arange(n)] += h
         h = members[1 + np.arange(n), np.arange(n)] - theta  # the steps actually representable
-        result = self.run(members)
-        r = self.residuals_of(result)
+        r, diverged = self.member_residuals(members)
         jac = (r[1:] - r[0]).T / h
-        bad = result.diverged[1:]
+        bad = diverged[1:]
         self.n_diverged += int(bad.sum())
         jac[:, bad] = 0.0
-        if result.diverged[0]:
+        if diverged[0]:
             jac[:] = 0.0
         return jac
 

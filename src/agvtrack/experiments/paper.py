@@ -81,6 +81,10 @@ NETWORKS = {
     "speed": ("velocity", (3, 10, 1), ("purelin", "tansig")),
 }
 
+#: Members of the closed-loop LM's Jacobian (1 + n_params = 88) simulated at once: six runs of
+#: 14-15 members instead of one hold a sixth of the time series (the same residuals, bit for bit).
+CLOSED_LOOP_MEMBERS_PER_RUN = 16
+
 T = TypeVar("T")
 
 
@@ -457,6 +461,7 @@ def closed_loop_lm(
         voltage_limit=setup.config.voltage_limit,
         fd_step=cl.fd_step,
         dt=setup.config.dt,
+        members_per_run=CLOSED_LOOP_MEMBERS_PER_RUN,
     )
     start = _time.perf_counter()
 

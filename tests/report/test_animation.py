@@ -214,3 +214,39 @@ def test_frame_rate_must_be_a_finite_positive_number(run_dirs, fps) -> None:
     with pytest.raises(ConfigError, match="^fps: got"):
         write_animation({"pid": runs["pid"]}, out, fps=fps)
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("suffix", "held"), [(".gif", 11 + 2), (".mp4", 2)])
+def test_frames_above_the_memory_limit_are_refused_before_drawing(
+    run_dirs, tmp_path, suffix, held
+) -> None:
+    # 11 frames of 320×352 px (--every 20 at 80 dpi): the GIF writer holds all of them, 4
+    # bytes per pixel, beside the canvas and its copy; ffmpeg one at a time
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        pytest.skip("ffmpeg is not installed")
+    root, _ = run_dirs
+    out = tmp_path / f"big{suffix}"
+    needed = held * 320 * 352 * 4
+    argv = ["animate", str(root / "pid"), "--every", "20", "--out", str(out)]
+    result = runner.invoke(app, argv, env={"AGVTRACK_MEMORY_LIMIT": str(needed - 1)})
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --dpi: got 80"), result.output
+    assert "11 frames of 320×352 px" in lines[0] and "above the memory limit" in lines[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    if suffix == ".gif":  # exactly the estimate fits
+        result = runner.invoke(app, argv, env={"AGVTRACK_MEMORY_LIMIT": str(needed)})
+        assert result.exit_code == 0, result.output
+        with Image.open(out) as gif:
+            assert (gif.n_frames, gif.size) == (11, (320, 352))
+
+
+def test_a_huge_gif_is_refused_at_once_under_the_default_limit(run_dirs, tmp_path) -> None:
+    # 201 frames of 4000×4400 px at --dpi 1000: 14 GB held by the GIF writer
+    root, _ = run_dirs
+    out = tmp_path / "huge.gif"
+    argv = ["animate", str(root / "pid"), "--every", "1", "--dpi", "1000", "--out", str(out)]
+    result = runner.invoke(app, argv, env={"AGVTRACK_MEMORY_LIMIT": "4G"})
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("error: --dpi: got 1000") and "201 frames" in result.output
+    assert not out.exists()

@@ -29,7 +29,14 @@ from pathlib import Path
 import numpy as np
 from matplotlib.patches import Polygon
 
-from agvtrack._validate import NONE, Boolean, InstanceOf, Interval, check_constraints
+from agvtrack._validate import (
+    NONE,
+    Boolean,
+    InstanceOf,
+    Interval,
+    check_constraints,
+    check_memory,
+)
 from agvtrack.errors import ConfigError, ModelFileError
 from agvtrack.report.figures import REFERENCE_STYLE, new_figure
 from agvtrack.sim import SimResult
@@ -55,6 +62,36 @@ RUN_DIR_ALLOWED = (
     "a run folder written by agvtrack simulate or reproduce (a SimResult NPZ, "
     "timeseries/*.npz or timeseries.csv), or a SimResult NPZ file"
 )
+
+
+def _grid(count: int) -> tuple[int, int]:
+    """Rows and columns of the panels of ``count`` runs (at most three a row)."""
+    cols = min(count, 3)
+    return math.ceil(count / cols), cols
+
+
+def _figure_inches(count: int, panel_size: float) -> tuple[float, float]:
+    """Width and height [inch] of the figure of ``count`` panels with a title band."""
+    rows, cols = _grid(count)
+    return panel_size * cols, panel_size * rows + 0.4
+
+
+def _time_base(runs: Mapping[str, SimResult]) -> np.ndarray:
+    """The longest run's time grid [s]: the frames' clock."""
+    return max((r.t for r in runs.values()), key=lambda t: t[-1] - t[0])
+
+
+def _animation_bytes(frames: int, width: int, height: int, writer: str) -> float:
+    """Memory [bytes] a writer holds for an animation of ``frames`` frames of ``width`` ×
+    ``height`` pixels.
+
+    Pillow (the GIF writer) keeps every frame, 4 bytes per pixel, until it writes the file;
+    ffmpeg (MP4) is handed one frame at a time. Both hold the figure's RGBA canvas and the
+    frame copied out of it.
+    """
+    pixels = float(width) * float(height)
+    held = frames if writer == "pillow" else 0
+    return (held + 2) * pixels * 4.0
 
 
 @dataclass(frozen=True)
@@ -314,13 +351,11 @@ class Scene:
         self.shape = shape or VehicleShape()
         self.dpi = checked["dpi"]
         panel_size = checked["panel_size"]
-        count = len(self.runs)
-        cols = min(count, 3)
-        rows = math.ceil(count / cols)
-        self.fig = new_figure((panel_size * cols, panel_size * rows + 0.4), dpi=self.dpi)
+        rows, cols = _grid(len(self.runs))
+        self.fig = new_figure(_figure_inches(len(self.runs), panel_size), dpi=self.dpi)
         self.fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12, top=0.88, wspace=0.25)
         axes = np.atleast_1d(self.fig.subplots(rows, cols, squeeze=False).ravel())
-        self.times = max((r.t for r in self.runs.values()), key=lambda t: t[-1] - t[0])
+        self.times = _time_base(self.runs)
         self.bodies: dict[str, Polygon] = {}
         self.wheels: dict[str, tuple[Polygon, Polygon]] = {}
         self.targets = {}
@@ -360,7 +395,7 @@ class Scene:
             (self.targets[label],) = ax.plot(
                 [], [], "x", color="red", markersize=8, mew=2, zorder=5, label="reference point"
             )
-        for ax in axes[count:]:
+        for ax in axes[len(self.runs) :]:
             ax.set_visible(False)
         self.clock = self.fig.suptitle("")
 
@@ -435,7 +470,9 @@ def write_animation(
     ------
     ConfigError
         Unknown suffix, ``.mp4`` without ffmpeg, bad ``fps``/``every``/``dpi``, or an existing
-        ``out`` with ``overwrite=False``; checked before any frame is drawn.
+        ``out`` with ``overwrite=False``, or frames that would not fit in memory
+        (:func:`_animation_bytes` above :func:`agvtrack._validate.memory_limit`); checked before
+        any frame is drawn.
     """
     from matplotlib import animation
 
@@ -462,11 +499,22 @@ def write_animation(
         raise ConfigError("--out", str(out), "a path that does not exist yet (or --force)")
     if out.exists() and not out.is_file():
         raise ConfigError("--out", str(out), "a file path (a folder is in the way)")
-    scene = Scene(runs, shape, dpi)
-    dt = float(np.median(np.diff(scene.times))) if len(scene.times) > 1 else 1.0
+    times = _time_base(runs)
+    dt = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
     if every is None:
         every = max(1, round(1.0 / (fps * dt)))
-    frames = frame_indices(len(scene.times), every)
+    frames = frame_indices(len(times), every)
+    width, height = (round(side * dpi) for side in _figure_inches(len(runs), 4.0))
+    kind = "GIF" if writer_name == "pillow" else "MP4"
+    check_memory(  # before the figure exists: its canvas alone is width × height × 4 bytes
+        "--dpi",
+        dpi,
+        _animation_bytes(int(frames.size), width, height, writer_name),
+        f"the {kind}'s {frames.size} frames of {width}×{height} px (fewer with a larger "
+        "--every, smaller with a lower --dpi)",
+        smaller="animation",
+    )
+    scene = Scene(runs, shape, dpi)
     writer = animation.writers[writer_name](fps=fps)
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = out.parent / f".{out.stem}.partial{out.suffix}"

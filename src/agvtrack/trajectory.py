@@ -39,7 +39,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import CubicSpline
 
 from agvtrack._validate import number as check_number
 from agvtrack.errors import ConfigError
@@ -956,6 +955,8 @@ class Waypoints(Reference):
         pts = self._closed_points(where, timed=False)
         chord = np.hypot(*np.diff(pts, axis=0).T)
         u = np.concatenate([[0.0], np.cumsum(chord)])
+        from scipy.interpolate import CubicSpline  # 35 MiB of SciPy: only for waypoint paths
+
         self._spline = CubicSpline(u, pts, axis=0, bc_type="periodic" if self.closed else "natural")
         self._u_end = float(u[-1])
         # arc-length table on a refined grid of the spline parameter
@@ -1002,6 +1003,8 @@ class Waypoints(Reference):
     def _setup_timed(self, where_points: str, where: str) -> None:
         pts = self._closed_points(where_points, timed=True)
         tt = self.times
+        from scipy.interpolate import CubicSpline  # 35 MiB of SciPy: only for waypoint paths
+
         self._spline = CubicSpline(
             tt, pts, axis=0, bc_type="periodic" if self.closed else "natural"
         )

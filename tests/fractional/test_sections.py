@@ -3,7 +3,8 @@
 :mod:`agvtrack.fractional._sections` writes out SciPy's ``bilinear_zpk`` and ``zpk2sos``
 (``pairing="nearest"``) so that a process running a FOPID need not import :mod:`scipy.signal`;
 these tests hold it to SciPy's results over drawn filters (every byte, dtype included) and
-check that a FOPID run leaves :mod:`scipy.signal` unimported.
+check that a FOPID run on the circle leaves :mod:`scipy.signal` (and
+:mod:`scipy.interpolate`, which only waypoint paths use) unimported.
 """
 
 from __future__ import annotations
@@ -138,7 +139,9 @@ def test_sections_edge_cases_equal_scipy():
     _compare_sections(np.array([0.3 + 0.4j]), np.array([0.5, 0.6]), 1.0)  # no conjugate
 
 
-def test_fopid_runs_without_importing_scipy_signal():
+def test_fopid_runs_without_importing_scipy_signal_or_interpolate():
+    # every process of agvtrack reproduce runs one: SciPy's signal, stats, interpolate,
+    # optimize... would be 60 MiB of each one's resident size
     script = (
         "import sys\n"
         "import numpy as np\n"
@@ -152,11 +155,11 @@ def test_fopid_runs_without_importing_scipy_signal():
         "channel.reset(2)\n"
         "out = [channel.step(np.array([1.0, -0.5]), 0.01) for _ in range(5)]\n"
         "assert np.all(np.isfinite(run.heading_error)) and np.all(np.isfinite(out))\n"
-        "print('scipy.signal' in sys.modules)\n"
+        "print('scipy.signal' in sys.modules, 'scipy.interpolate' in sys.modules)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     done = subprocess.run(
         [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600
     )
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "False"
+    assert done.stdout.strip() == "False False"

@@ -28,6 +28,7 @@ Anti-windup
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar, Literal, Self, TypedDict, Unpack, get_args
@@ -93,6 +94,25 @@ def _gain(name: str, value: ArrayLike) -> float | np.ndarray:
     if np.ndim(out) > 1:
         raise ConfigError(name, value, "a finite number >= 0 or a 1-D array (B,) of them")
     return out if isinstance(out, float) else np.array(out)
+
+
+def _scalar_tracking_time(kp: object, ki: object, kd: object, dt: float) -> float | None:
+    """The default back-calculation tracking time ``sqrt(T_i T_d)`` (or ``T_i``) [s] before
+    the floor at ``dt``, in Python floats: the array expression of
+    :meth:`PIDChannel._tracking_time` for scalar gains without NumPy's per-call overhead.
+
+    The same IEEE operations (division, ``abs``, product, correctly rounded square root), so
+    the same bits; ``None`` (the array expression decides) unless every gain and ``dt`` is a
+    plain float and every intermediate finite, where NumPy would warn of an overflow.
+    """
+    if not (type(kp) is float and type(ki) is float and type(kd) is float and type(dt) is float):
+        return None
+    ti = abs(kp / ki) if ki != 0 else dt
+    td = abs(kd / kp) if kp != 0 else 0.0
+    product = ti * td
+    if not (math.isfinite(ti) and math.isfinite(td) and math.isfinite(product)):
+        return None
+    return math.sqrt(product) if td > 0 else ti
 
 
 class LoopGains:
@@ -229,6 +249,9 @@ class PIDChannel(Channel):
     def _tracking_time(self, dt: float) -> np.ndarray:
         if self.tracking_time is not None:
             return np.maximum(self.tracking_time, dt)
+        scalar = _scalar_tracking_time(self.kp, self.ki, self.kd, dt)
+        if scalar is not None:
+            return np.maximum(scalar, dt)
         kp = np.asarray(self.kp, dtype=float)
         ki = np.asarray(self.ki, dtype=float)
         kd = np.asarray(self.kd, dtype=float)

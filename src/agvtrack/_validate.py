@@ -37,6 +37,7 @@ agvtrack.errors.ConfigError: mu: got True; expected a finite number > 0
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import os
@@ -519,11 +520,20 @@ def memory_limit() -> int:
                 "AGVTRACK_MEMORY_LIMIT", text, "a size > 0 in bytes or with K, M, G, T (8G)"
             )
         return limit
-    try:
-        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
+    physical = _physical_memory()
+    if physical is None:
         return 4 * 1024**3
     return int(MEMORY_FRACTION * physical)
+
+
+@functools.cache
+def _physical_memory() -> int | None:
+    """The size of the physical memory [bytes], ``None`` where it is unknown (read once per
+    process: every simulated run checks its memory against it)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 def check_memory(

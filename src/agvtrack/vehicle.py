@@ -590,6 +590,24 @@ class Vehicle:
         ra = np.asarray(self._ra)[..., None]
         return (voltages - nkb * phi) / ra
 
+    def batch_currents(
+        self, state: NDArray[np.float64], voltages: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """:meth:`currents` of one state per batch member, without its checks: ``state``
+        (B, n_states) and ``voltages`` (B, 2) float arrays (the simulator's, already
+        validated), parameters numbers or (B,) arrays. The same arithmetic, so the same bits;
+        shape (B, 2) [A]."""
+        if self.has_inductance:
+            return state[:, 5:7].copy()
+        v = state[:, 3]
+        lw = state[:, 4] * self._L
+        phi = np.empty((state.shape[0], 2))
+        phi[:, 0] = (v + lw) * self._inv_r
+        phi[:, 1] = (v - lw) * self._inv_r
+        if self._scalar:
+            return (voltages - self._nkb * phi) / self._ra
+        return (voltages - np.asarray(self._nkb)[..., None] * phi) / np.asarray(self._ra)[..., None]
+
     def wheel_torques(self, state: ArrayLike, voltages: ArrayLike) -> NDArray[np.float64]:
         """Drive torques delivered to the wheels ``[tau_R, tau_L]`` [N m], shape (..., 2).
 

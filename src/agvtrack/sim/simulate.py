@@ -27,7 +27,16 @@ from agvtrack._validate import check_memory, simulation_bytes
 from agvtrack.control.base import Controller, Observation
 from agvtrack.errors import ConfigError, SimulationDiverged
 from agvtrack.sim.result import SimResult
-from agvtrack.trajectory import Reference, ReferenceSample
+from agvtrack.trajectory import (
+    Circle,
+    Lemniscate,
+    Line,
+    Reference,
+    ReferenceSample,
+    RoundedSquare,
+    Sinusoid,
+    Waypoints,
+)
 from agvtrack.vehicle import Vehicle
 
 if TYPE_CHECKING:
@@ -242,20 +251,20 @@ def simulate(
         f"the time series of {batch} member(s) × {n_steps} steps",
     )
     t = np.arange(n_steps + 1) * dt
-    state = _initial_state(reference, references, initial_state, pose_offset, (batch, n))
+    ref = _sampled_reference(reference, references, t)
+    state = _initial_state(reference, references, ref, initial_state, pose_offset, (batch, n))
 
     n_samples = -(-n_steps // hold_steps)
     noise_std = _noise_std(measurement_noise, n)
     if not isinstance(common_noise, bool | np.bool_):
         raise ConfigError("sim.common_noise", common_noise, "True or False")
     noise_shape = (n,) if common_noise else (batch, n)
-    rng = np.random.default_rng(seed)
+    rng = _noise_generator(seed, noise_std is not None)
     noise_series = _check_noise_series(measurement_noise_series, noise_std, (batch, n_samples, n))
     constant_load = None
     if load_torque is not None and not callable(load_torque):
         constant_load = _as_batch(load_torque, batch, 2, "sim.load_torque")
 
-    ref = _sampled_reference(reference, references, t)
     controller.reset(batch)
     compiled = kernel == "auto" and not changes
     spec = _compiled_spec(controller, batch, n_samples) if compiled else None
@@ -417,27 +426,59 @@ def _run_batch_size(
     return batch
 
 
+#: The references whose ``sample`` at ``t = 0`` is, bit for bit, the first row of their
+#: sample over a run's time grid (each sample is computed point by point, at ``t = 0`` from
+#: exact zeros): their initial pose is taken from the run's sample instead of sampled again
+#: (``tests/sim/test_call_overhead.py``). Any other class, a subclass included, is asked for
+#: its ``initial_pose``.
+_POINTWISE_REFERENCES: frozenset[type] = frozenset(
+    {Circle, Line, Lemniscate, Sinusoid, RoundedSquare, Waypoints}
+)
+
+
+def _initial_poses(
+    reference: Reference | Sequence[Reference],
+    references: list[Reference] | None,
+    ref: ReferenceSample,
+) -> list[tuple[float, float, float]] | np.ndarray:
+    """Each member's reference's initial pose ``[x, y, θ]`` [m, m, rad]: one pose, or one per
+    member reference; from the run's sample ``ref`` (its first time is 0) where that is the
+    same pose (:data:`_POINTWISE_REFERENCES`)."""
+    members = [reference] if references is None else references
+    if all(type(r) in _POINTWISE_REFERENCES for r in members):
+        return np.stack([ref.x[..., 0], ref.y[..., 0], ref.theta[..., 0]], axis=-1)
+    return [r.initial_pose for r in members]
+
+
 def _initial_state(
     reference: Reference | Sequence[Reference],
     references: list[Reference] | None,
+    ref: ReferenceSample,
     initial_state: np.ndarray | None,
     pose_offset: np.ndarray | None,
     shape: tuple[int, int],
 ) -> np.ndarray:
-    """The (B, n) initial plant state: given, or at rest on each reference's initial pose;
-    plus the pose offset [m, m, rad]."""
+    """The (B, n) initial plant state: given, or at rest on each reference's initial pose
+    (``ref``: the references sampled on the run's time grid); plus the pose offset
+    [m, m, rad]."""
     batch, n = shape
     if initial_state is None:
-        poses = (
-            [reference.initial_pose] if references is None else [r.initial_pose for r in references]
-        )
         state = np.zeros((batch, n))
-        state[:, :3] = np.asarray(poses, dtype=float)
+        state[:, :3] = np.asarray(_initial_poses(reference, references, ref), dtype=float)
     else:
         state = _as_batch(initial_state, batch, n, "sim.initial_state")
     if pose_offset is not None:
         state[:, :3] += _as_batch(pose_offset, batch, 3, "sim.pose_offset")
     return state
+
+
+def _noise_generator(seed: object, draws: bool) -> np.random.Generator | None:
+    """The measurement noise's generator (``np.random.default_rng(seed)``) for a run that
+    ``draws`` noise, else ``None``; a seed NumPy would refuse is refused either way, with
+    NumPy's error (a run without noise skips building the generator it would not use)."""
+    if draws or not (seed is None or (type(seed) is int and seed >= 0)):
+        return np.random.default_rng(seed)
+    return None
 
 
 def _noise_std(measurement_noise: np.ndarray | None, n: int) -> np.ndarray | None:
@@ -503,7 +544,7 @@ class _RunSettings:
     voltage_limit: float | None
     noise_std: np.ndarray | None
     noise_shape: tuple[int, ...]
-    rng: np.random.Generator
+    rng: np.random.Generator | None
     load_torque: LoadTorque
     constant_load: np.ndarray | None
     state_bound: float
@@ -796,7 +837,7 @@ def _run_kernel(
             run.bar.advance(k1 - 1)
     states[:, -1] = state
     voltages_log[:, -1] = held
-    currents[:, -1] = run.vehicle.currents(state, held)
+    currents[:, -1] = run.vehicle.batch_currents(state, held)
     return states, voltages_log, currents, diverged, compiled_time
 
 

@@ -197,11 +197,31 @@ def packed_rows(columns: list, batch: int) -> np.ndarray:
     return out
 
 
+#: plant_constants of each live plant (a :class:`Vehicle` itself, whose coefficients are made
+#: at construction) by batch size, with the parameters they were made from.
+_PLANT_CONSTANTS: weakref.WeakKeyDictionary[Vehicle, tuple[object, dict[int, np.ndarray]]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
 def plant_constants(vehicle: Vehicle, batch: int) -> np.ndarray:
     """The plant's constants per member, shape (1 or B, 17): the derivative's 12 (see
     ``_loops._derivative``), then ``N k_b``, ``L``, ``1/r``, ``R_a`` for the currents, then 1.0
     where :class:`Vehicle` takes its single-vehicle path (B = 1, scalar parameters: the same
-    association of the arithmetic, so the same bits), else 0.0."""
+    association of the arithmetic, so the same bits), else 0.0. A new array on every call."""
+    if type(vehicle) is not Vehicle:
+        return _plant_columns(vehicle, batch)
+    known = _PLANT_CONSTANTS.get(vehicle)
+    if known is None or known[0] is not vehicle.params:
+        known = (vehicle.params, {})
+        _PLANT_CONSTANTS[vehicle] = known
+    table = known[1].get(batch)
+    if table is None:
+        table = known[1][batch] = _plant_columns(vehicle, batch)
+    return table.copy()
+
+
+def _plant_columns(vehicle: Vehicle, batch: int) -> np.ndarray:
     c = vehicle.constants()
     columns = [
         c.coriolis_v, c.coriolis_w, c.load_v, c.load_w, c.input_v, c.input_w, c.damping_v,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import time as _time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Literal
@@ -436,20 +437,6 @@ _POINTWISE_REFERENCES: frozenset[type] = frozenset(
 )
 
 
-def _initial_poses(
-    reference: Reference | Sequence[Reference],
-    references: list[Reference] | None,
-    ref: ReferenceSample,
-) -> list[tuple[float, float, float]] | np.ndarray:
-    """Each member's reference's initial pose ``[x, y, θ]`` [m, m, rad]: one pose, or one per
-    member reference; from the run's sample ``ref`` (its first time is 0) where that is the
-    same pose (:data:`_POINTWISE_REFERENCES`)."""
-    members = [reference] if references is None else references
-    if all(type(r) in _POINTWISE_REFERENCES for r in members):
-        return np.stack([ref.x[..., 0], ref.y[..., 0], ref.theta[..., 0]], axis=-1)
-    return [r.initial_pose for r in members]
-
-
 def _initial_state(
     reference: Reference | Sequence[Reference],
     references: list[Reference] | None,
@@ -464,7 +451,14 @@ def _initial_state(
     batch, n = shape
     if initial_state is None:
         state = np.zeros((batch, n))
-        state[:, :3] = np.asarray(_initial_poses(reference, references, ref), dtype=float)
+        members = [reference] if references is None else references
+        if all(type(r) in _POINTWISE_REFERENCES for r in members):
+            # the sample's first time is 0: its first row is each reference's initial pose
+            state[:, 0] = ref.x[..., 0]
+            state[:, 1] = ref.y[..., 0]
+            state[:, 2] = ref.theta[..., 0]
+        else:
+            state[:, :3] = np.asarray([r.initial_pose for r in members], dtype=float)
     else:
         state = _as_batch(initial_state, batch, n, "sim.initial_state")
     if pose_offset is not None:
@@ -652,11 +646,29 @@ def _check_noise_series(
     return np.ascontiguousarray(arr[:, :samples].swapaxes(0, 1))
 
 
+#: The parameter shape of each live plant with the parameters it was found from (a
+#: ``VehicleParams`` is frozen: the same object has the same shape).
+_PARAMETER_SHAPES: weakref.WeakKeyDictionary[Vehicle, tuple[object, tuple[int, ...]]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
 def _parameter_shape(vehicle: Vehicle) -> tuple[int, ...]:
-    values = (getattr(vehicle.params, f.name) for f in fields(vehicle.params))
+    """The broadcast shape of the plant's parameters (``()`` for numbers), found once per
+    plant and parameter object."""
+    params = vehicle.params
+    cacheable = type(vehicle) is Vehicle
+    if cacheable:
+        known = _PARAMETER_SHAPES.get(vehicle)
+        if known is not None and known[0] is params:
+            return known[1]
+    values = (getattr(params, f.name) for f in fields(params))
     # numbers (the usual case) have no shape to broadcast
     shapes = [np.shape(v) for v in values if not isinstance(v, str | float | int)]
-    return np.broadcast_shapes(*shapes) if shapes else ()
+    shape = np.broadcast_shapes(*shapes) if shapes else ()
+    if cacheable:
+        _PARAMETER_SHAPES[vehicle] = (params, shape)
+    return shape
 
 
 def _check_armature_step(vehicle: Vehicle, dt: float) -> None:
@@ -728,6 +740,10 @@ _PARALLEL_FROM = 4
 # Noise and time-varying loads are drawn or evaluated in Python, a chunk of samples at a time,
 # so that their memory stays bounded for large batches (about this many numbers per chunk).
 _CHUNK_NUMBERS = 1 << 21
+
+
+#: The context of the chunks after a run's first (a nullcontext can be entered again).
+_NO_LOCK = contextlib.nullcontext()
 
 
 def _run_kernel(
@@ -814,7 +830,7 @@ def _run_kernel(
                 ]
             )
             load_mode = 2
-        with first_run_lock((spec.family, serial)) if k0 == 0 else contextlib.nullcontext():
+        with first_run_lock((spec.family, serial)) if k0 == 0 else _NO_LOCK:
             loop_start = _time.perf_counter()
             closed_loop(
                 spec.family,
@@ -827,7 +843,7 @@ def _run_kernel(
                 outputs,
             )
             compiled_time += _time.perf_counter() - loop_start
-        if run.on_divergence == "raise" and np.any(div_step >= 0):
+        if run.on_divergence == "raise" and div_step.max() >= 0:
             first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
             detail = _divergence_detail(frozen[first], run.state_bound)
             raise SimulationDiverged(float(run.t[div_step[first]]), first, detail)

@@ -68,7 +68,7 @@ def test_scalar_tracking_time_is_the_array_expression_bit_for_bit() -> None:
                     # an overflow still warns as the array expression does
                     assert len(fast_warnings) == len(slow_warnings), (kp, ki, kd, dt)
                     checked += 1
-    assert checked > 3000
+    assert checked > 20000
 
 
 def test_per_member_and_given_tracking_times_are_unchanged() -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import time as _time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Literal
@@ -27,7 +28,16 @@ from agvtrack._validate import check_memory, simulation_bytes
 from agvtrack.control.base import Controller, Observation
 from agvtrack.errors import ConfigError, SimulationDiverged
 from agvtrack.sim.result import SimResult
-from agvtrack.trajectory import Reference, ReferenceSample
+from agvtrack.trajectory import (
+    Circle,
+    Lemniscate,
+    Line,
+    Reference,
+    ReferenceSample,
+    RoundedSquare,
+    Sinusoid,
+    Waypoints,
+)
 from agvtrack.vehicle import Vehicle
 
 if TYPE_CHECKING:
@@ -242,20 +252,20 @@ def simulate(
         f"the time series of {batch} member(s) × {n_steps} steps",
     )
     t = np.arange(n_steps + 1) * dt
-    state = _initial_state(reference, references, initial_state, pose_offset, (batch, n))
+    ref = _sampled_reference(reference, references, t)
+    state = _initial_state(reference, references, ref, initial_state, pose_offset, (batch, n))
 
     n_samples = -(-n_steps // hold_steps)
     noise_std = _noise_std(measurement_noise, n)
     if not isinstance(common_noise, bool | np.bool_):
         raise ConfigError("sim.common_noise", common_noise, "True or False")
     noise_shape = (n,) if common_noise else (batch, n)
-    rng = np.random.default_rng(seed)
+    rng = _noise_generator(seed, noise_std is not None)
     noise_series = _check_noise_series(measurement_noise_series, noise_std, (batch, n_samples, n))
     constant_load = None
     if load_torque is not None and not callable(load_torque):
         constant_load = _as_batch(load_torque, batch, 2, "sim.load_torque")
 
-    ref = _sampled_reference(reference, references, t)
     controller.reset(batch)
     compiled = kernel == "auto" and not changes
     spec = _compiled_spec(controller, batch, n_samples) if compiled else None
@@ -417,27 +427,52 @@ def _run_batch_size(
     return batch
 
 
+#: The references whose ``sample`` at ``t = 0`` is, bit for bit, the first row of their
+#: sample over a run's time grid (each sample is computed point by point, at ``t = 0`` from
+#: exact zeros): their initial pose is taken from the run's sample instead of sampled again
+#: (``tests/sim/test_call_overhead.py``). Any other class, a subclass included, is asked for
+#: its ``initial_pose``.
+_POINTWISE_REFERENCES: frozenset[type] = frozenset(
+    {Circle, Line, Lemniscate, Sinusoid, RoundedSquare, Waypoints}
+)
+
+
 def _initial_state(
     reference: Reference | Sequence[Reference],
     references: list[Reference] | None,
+    ref: ReferenceSample,
     initial_state: np.ndarray | None,
     pose_offset: np.ndarray | None,
     shape: tuple[int, int],
 ) -> np.ndarray:
-    """The (B, n) initial plant state: given, or at rest on each reference's initial pose;
-    plus the pose offset [m, m, rad]."""
+    """The (B, n) initial plant state: given, or at rest on each reference's initial pose
+    (``ref``: the references sampled on the run's time grid); plus the pose offset
+    [m, m, rad]."""
     batch, n = shape
     if initial_state is None:
-        poses = (
-            [reference.initial_pose] if references is None else [r.initial_pose for r in references]
-        )
         state = np.zeros((batch, n))
-        state[:, :3] = np.asarray(poses, dtype=float)
+        members = [reference] if references is None else references
+        if all(type(r) in _POINTWISE_REFERENCES for r in members):
+            # the sample's first time is 0: its first row is each reference's initial pose
+            state[:, 0] = ref.x[..., 0]
+            state[:, 1] = ref.y[..., 0]
+            state[:, 2] = ref.theta[..., 0]
+        else:
+            state[:, :3] = np.asarray([r.initial_pose for r in members], dtype=float)
     else:
         state = _as_batch(initial_state, batch, n, "sim.initial_state")
     if pose_offset is not None:
         state[:, :3] += _as_batch(pose_offset, batch, 3, "sim.pose_offset")
     return state
+
+
+def _noise_generator(seed: object, draws: bool) -> np.random.Generator | None:
+    """The measurement noise's generator (``np.random.default_rng(seed)``) for a run that
+    ``draws`` noise, else ``None``; a seed NumPy would refuse is refused either way, with
+    NumPy's error (a run without noise skips building the generator it would not use)."""
+    if draws or not (seed is None or (type(seed) is int and seed >= 0)):
+        return np.random.default_rng(seed)
+    return None
 
 
 def _noise_std(measurement_noise: np.ndarray | None, n: int) -> np.ndarray | None:
@@ -503,7 +538,7 @@ class _RunSettings:
     voltage_limit: float | None
     noise_std: np.ndarray | None
     noise_shape: tuple[int, ...]
-    rng: np.random.Generator
+    rng: np.random.Generator | None
     load_torque: LoadTorque
     constant_load: np.ndarray | None
     state_bound: float
@@ -611,11 +646,29 @@ def _check_noise_series(
     return np.ascontiguousarray(arr[:, :samples].swapaxes(0, 1))
 
 
+#: The parameter shape of each live plant with the parameters it was found from (a
+#: ``VehicleParams`` is frozen: the same object has the same shape).
+_PARAMETER_SHAPES: weakref.WeakKeyDictionary[Vehicle, tuple[object, tuple[int, ...]]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
 def _parameter_shape(vehicle: Vehicle) -> tuple[int, ...]:
-    values = (getattr(vehicle.params, f.name) for f in fields(vehicle.params))
+    """The broadcast shape of the plant's parameters (``()`` for numbers), found once per
+    plant and parameter object."""
+    params = vehicle.params
+    cacheable = type(vehicle) is Vehicle
+    if cacheable:
+        known = _PARAMETER_SHAPES.get(vehicle)
+        if known is not None and known[0] is params:
+            return known[1]
+    values = (getattr(params, f.name) for f in fields(params))
     # numbers (the usual case) have no shape to broadcast
     shapes = [np.shape(v) for v in values if not isinstance(v, str | float | int)]
-    return np.broadcast_shapes(*shapes) if shapes else ()
+    shape = np.broadcast_shapes(*shapes) if shapes else ()
+    if cacheable:
+        _PARAMETER_SHAPES[vehicle] = (params, shape)
+    return shape
 
 
 def _check_armature_step(vehicle: Vehicle, dt: float) -> None:
@@ -687,6 +740,10 @@ _PARALLEL_FROM = 4
 # Noise and time-varying loads are drawn or evaluated in Python, a chunk of samples at a time,
 # so that their memory stays bounded for large batches (about this many numbers per chunk).
 _CHUNK_NUMBERS = 1 << 21
+
+
+#: The context of the chunks after a run's first (a nullcontext can be entered again).
+_NO_LOCK = contextlib.nullcontext()
 
 
 def _run_kernel(
@@ -773,7 +830,7 @@ def _run_kernel(
                 ]
             )
             load_mode = 2
-        with first_run_lock((spec.family, serial)) if k0 == 0 else contextlib.nullcontext():
+        with first_run_lock((spec.family, serial)) if k0 == 0 else _NO_LOCK:
             loop_start = _time.perf_counter()
             closed_loop(
                 spec.family,
@@ -786,7 +843,7 @@ def _run_kernel(
                 outputs,
             )
             compiled_time += _time.perf_counter() - loop_start
-        if run.on_divergence == "raise" and np.any(div_step >= 0):
+        if run.on_divergence == "raise" and div_step.max() >= 0:
             first = int(np.argmin(np.where(div_step >= 0, div_step, np.iinfo(np.int64).max)))
             detail = _divergence_detail(frozen[first], run.state_bound)
             raise SimulationDiverged(float(run.t[div_step[first]]), first, detail)
@@ -796,7 +853,7 @@ def _run_kernel(
             run.bar.advance(k1 - 1)
     states[:, -1] = state
     voltages_log[:, -1] = held
-    currents[:, -1] = run.vehicle.currents(state, held)
+    currents[:, -1] = run.vehicle.batch_currents(state, held)
     return states, voltages_log, currents, diverged, compiled_time
 
 

@@ -34,7 +34,11 @@ def _names(option_name: str, text: str, allowed: tuple[str, ...]) -> tuple[str, 
 def race_command(
     out: OutFolder = Path("runs/race"),
     quick: Annotated[
-        bool, quick_option("lm, cma and ppo, 3 seeds, 250k vehicle-steps each (minutes)")
+        bool,
+        quick_option(
+            "lm, cma and ppo, 3 seeds, the same vehicle-steps for each: 250k, or two of the "
+            "policy's Jacobians if more (nn_preview: 600k), minutes"
+        ),
     ] = False,
     optimizers: Annotated[
         str | None,
@@ -48,7 +52,12 @@ def race_command(
     ] = None,
     budget: Annotated[
         int | None,
-        count_option("Simulated vehicle-steps per training run (default 4e6).", 10, 10**12),
+        count_option(
+            "Simulated vehicle-steps per training run, every optimiser's (default 4e6; "
+            "quick: see --quick).",
+            10,
+            10**12,
+        ),
     ] = None,
     init: Annotated[
         str | None,
@@ -78,17 +87,18 @@ def race_command(
     from agvtrack.app.race import run_race_pipeline
     from agvtrack.experiments.race import RaceSettings
 
-    settings = RaceSettings.quick() if quick else RaceSettings()
+    if policy is not None and policy not in POLICY_NAMES:
+        from agvtrack.errors import ConfigError
+
+        raise ConfigError("--policy", policy, f"one of {list(POLICY_NAMES)}")
+    if quick:  # the quick budget is the policy's (RaceSettings.quick)
+        settings = RaceSettings.quick(policy or RaceSettings.policy)
+    else:
+        settings = RaceSettings() if policy is None else RaceSettings(policy=policy)
     if optimizers is not None:
         settings = replace(settings, optimizers=_names("--optimizers", optimizers, OPTIMIZER_NAMES))
     if init is not None:
         settings = replace(settings, initialisations=_names("--init", init, INITIALISATION_NAMES))
-    if policy is not None:
-        if policy not in POLICY_NAMES:
-            from agvtrack.errors import ConfigError
-
-            raise ConfigError("--policy", policy, f"one of {list(POLICY_NAMES)}")
-        settings = replace(settings, policy=policy)
     if seeds is not None:
         settings = replace(settings, seeds=seeds)
     if budget is not None:

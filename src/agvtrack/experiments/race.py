@@ -77,6 +77,8 @@ __all__ = [
     "INITIALISATIONS",
     "OPTIMIZERS",
     "POLICIES",
+    "QUICK_BUDGET",
+    "QUICK_JACOBIANS",
     "RACE_KIND",
     "RACE_SCHEMA",
     "BudgetExhausted",
@@ -89,8 +91,10 @@ __all__ = [
     "WeightLog",
     "final_evaluation",
     "imitation_weights",
+    "jacobian_steps",
     "leaderboard_rows",
     "make_policy",
+    "quick_budget",
     "race_markdown",
     "reach_levels",
     "run_race",
@@ -113,6 +117,14 @@ RACE_RESIDUAL_SCALES["limit"] = 100.0
 SAMPLE_TIME = 0.01
 #: The quick race's training references: a circle, the lemniscate and the clockwise square.
 QUICK_TRAINING_SCENARIOS = ("train_circle", "train_lemniscate", "train_rounded_square_cw")
+#: The quick race's budget floor [vehicle-steps per training run] (``nn_tracker``'s budget).
+QUICK_BUDGET = 250_000
+#: Forward-difference Jacobians of the policy the quick budget holds at least: with the base
+#: point and one trial, LM's first step and the Jacobian at its new point (LM logs a step after
+#: that Jacobian), and two steps of Adam.
+QUICK_JACOBIANS = 2
+#: A quick budget beyond the floor is rounded up to a multiple of this [vehicle-steps].
+QUICK_BUDGET_ROUNDING = 50_000
 
 
 # --------------------------------------------------------------------------------------------
@@ -655,13 +667,23 @@ class RaceSettings:
     policy: str = "nn_tracker"
 
     @classmethod
-    def quick(cls) -> RaceSettings:
-        """A few minutes on two cores: lm, cma and ppo, 3 seeds, imitation starts, tiny budget."""
-        return cls(
+    def quick(cls, policy: str = "nn_tracker") -> RaceSettings:
+        """Minutes on two cores: lm, cma and ppo, 3 seeds, imitation starts, a small budget.
+
+        The budget is :func:`quick_budget` of the policy class ``policy``: 250 000
+        vehicle-steps for ``nn_tracker`` (3.7 of its Jacobians), 600 000 for ``nn_preview``
+        (two of its 291 750-step Jacobians and change), the same for every optimiser.
+
+        Raises
+        ------
+        ConfigError
+            ``race.policy`` for a name not in :data:`POLICIES`.
+        """
+        settings = cls(
             optimizers=("lm", "cma", "ppo"),
             seeds=3,
             initialisations=("imitation",),
-            budget=250_000,
+            budget=QUICK_BUDGET,
             checkpoints=5,
             training_scenarios=QUICK_TRAINING_SCENARIOS,
             training_runs=1,
@@ -674,7 +696,9 @@ class RaceSettings:
             imitation_runs=2,
             imitation_stride=10,
             imitation_epochs=40,
+            policy=policy,
         )
+        return replace(settings, budget=quick_budget(make_policy(settings), settings))
 
     def check(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
@@ -757,6 +781,28 @@ class RaceSettings:
         if self.training_scenarios is not None:
             out["training_scenarios"] = list(self.training_scenarios)
         return out
+
+
+def jacobian_steps(policy: PolicyClass, settings: RaceSettings) -> int:
+    """Vehicle-steps of one forward-difference Jacobian on the settings' training batch: the
+    base and one perturbed vector per parameter, ``(n_params + 1) × steps per vector``."""
+    objective = ClosedLoopObjective(policy, settings.training_suite(), settings.training_runs)
+    return (policy.n_params + 1) * objective.steps_per_vector()
+
+
+def quick_budget(policy: PolicyClass, settings: RaceSettings) -> int:
+    """The quick race's budget for ``policy`` on the settings' training batch [vehicle-steps].
+
+    :data:`QUICK_BUDGET`, or, where that is less, :data:`QUICK_JACOBIANS` Jacobians of the
+    policy plus two single evaluations (LM's base point and one trial) rounded up to a
+    multiple of :data:`QUICK_BUDGET_ROUNDING`: on the quick batch (3 runs of 2.5 s, 750
+    vehicle-steps per vector) 250 000 for ``nn_tracker`` (a Jacobian: 68 250) and 600 000
+    for ``nn_preview`` (a Jacobian: 291 750). One number for every optimiser of the race.
+    """
+    objective = ClosedLoopObjective(policy, settings.training_suite(), settings.training_runs)
+    needed = QUICK_JACOBIANS * jacobian_steps(policy, settings) + 2 * objective.steps_per_vector()
+    rounded = -(-needed // QUICK_BUDGET_ROUNDING) * QUICK_BUDGET_ROUNDING
+    return max(QUICK_BUDGET, rounded)
 
 
 # --------------------------------------------------------------------------------------------

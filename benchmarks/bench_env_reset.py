@@ -4,11 +4,12 @@ Run by hand (results go to docs/benchmarks.md, "Episode starts")::
 
     python benchmarks/bench_env_reset.py [--members 100] [--rounds 5] [--repeats 3]
 
-For three settings (the default env; the learning settings of ``bench_env.py``: random
-references, noise, two perturbed plant fields, start offsets; the race's: a fixed reference,
-six perturbed plant fields, noise, start offsets, 2.5 s episodes as ``agvtrack race --quick``
-trains on), each row of one process, timed in ``--rounds`` interleaved rounds, best of
-``--repeats`` calls per row and round, medians of the rounds:
+For four settings (the default env; random references and nothing else drawn; the learning
+settings of ``bench_env.py``: random references, noise, two perturbed plant fields, start
+offsets; the race's: a fixed reference, six perturbed plant fields, noise, start offsets, 2.5 s
+episodes as ``agvtrack race --quick`` trains on), each row of one process, timed in
+``--rounds`` interleaved rounds, best of ``--repeats`` calls per row and round, medians of the
+rounds:
 
 - **start, batched**: ``TrackingVectorEnv.reset()`` without a seed (what autoreset does),
   per member: every member draws from its own streams, then all start at once (one batch of
@@ -19,6 +20,11 @@ trains on), each row of one process, timed in ``--rounds`` interleaved rounds, b
 - **step**: ``TrackingVectorEnv.step`` per vehicle-step (the same members, held voltages);
 - **start / episode**: the batched start spread over the episode's samples, per vehicle-step,
   and its ratio to the step.
+
+Then the random reference alone, per kind of the family (``--members`` references of that
+kind per call, the same rounds): **build**, ``random_reference`` (the draws and the class's
+construction), and **table**, ``TrackingConfig.reference_table`` of the new reference (its
+samples at the episode's 4001 sample times), per reference.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ import numba
 import numpy as np
 
 from agvtrack.env import TrackingVectorEnv
+from agvtrack.env.core import RANDOM_KINDS, TrackingConfig, random_reference
 
 LEARNING = {
     "reference": "random",
@@ -56,7 +63,12 @@ RACE = {
     ),
     "initial_pose_std": [0.05, 0.05, 0.05],
 }
-SETTINGS = {"default": {}, "learning settings": LEARNING, "race settings": RACE}
+SETTINGS = {
+    "default": {},
+    "random references": {"reference": "random"},
+    "learning settings": LEARNING,
+    "race settings": RACE,
+}
 
 
 def best_of(repeats: int, run) -> float:
@@ -75,6 +87,35 @@ def one_at_a_time(vec: TrackingVectorEnv) -> None:
         reference, params, state = cfg.draw_episode(vec._episode_rngs[i])
         buffers.start_member(i, reference, params, state)
     buffers.compute_outputs(vec._noise_draw())
+
+
+def reference_rows(members: int, rounds: int, repeats: int) -> dict[str, tuple[float, float]]:
+    """Per kind: medians over the rounds of best-of-``repeats`` build and table times per
+    reference [s] (``members`` new references of the kind per call)."""
+    configs = {
+        kind: TrackingConfig(reference="random", reference_kinds=(kind,)) for kind in RANDOM_KINDS
+    }
+    times: dict[str, dict[str, list[float]]] = {k: {"build": [], "table": []} for k in configs}
+    for round_ in range(rounds):
+        for kind, cfg in configs.items():
+            built: list = []
+
+            def build(cfg=cfg, round_=round_, built=built) -> None:
+                rng = np.random.default_rng(round_)
+                built[:] = [
+                    random_reference(rng, cfg.reference_kinds, cfg.duration) for _ in range(members)
+                ]
+
+            def table(cfg=cfg, built=built) -> None:
+                for reference in built:
+                    cfg._last_table = (None, None)  # every table sampled, none cached
+                    cfg.reference_table(reference)
+
+            times[kind]["build"].append(best_of(repeats, build) / members)
+            times[kind]["table"].append(best_of(repeats, table) / members)
+    return {
+        k: (float(np.median(v["build"])), float(np.median(v["table"]))) for k, v in times.items()
+    }
 
 
 def main() -> None:
@@ -127,6 +168,10 @@ def main() -> None:
             f"{name:<20}{batched:>16.1f}{one:>16.1f}{step:>16.2f}{spread:>16.3f}"
             f"{spread / step:>16.2f}"
         )
+    print(f"\nrandom references, {m} per call, medians of {args.rounds} rounds of best-of-{r} [us]")
+    print(f"{'kind':<20}{'build':>16}{'table':>16}{'both':>16}")
+    for kind, (build, table) in reference_rows(m, args.rounds, r).items():
+        print(f"{kind:<20}{build * 1e6:>16.1f}{table * 1e6:>16.1f}{(build + table) * 1e6:>16.1f}")
     print("load average at the end " + " ".join(f"{x:.1f}" for x in os.getloadavg()))
 
 

@@ -467,10 +467,16 @@ class _CurveReference(Reference):
         if self.period is not None:
 
             def heading(t: Array) -> Array:
-                d = self._derivs(t)
-                return np.arctan2(d[3], d[2])
+                xd, yd = self._velocity(t)
+                return np.arctan2(yd, xd)
 
             self._unwrap = _Unwrapper(0.0, self.period, heading)
+
+    def _velocity(self, t: Array) -> tuple[Array, Array]:
+        """``(x', y')`` at times ``t``, the same numbers as :meth:`_derivs` gives (a class may
+        compute them alone: the heading table needs nothing else)."""
+        d = self._derivs(t)
+        return d[2], d[3]
 
     @abstractmethod
     def _derivs(self, t: Array) -> tuple[Array, ...]:
@@ -587,6 +593,23 @@ class Lemniscate(_CurveReference):
             a * w**3 * xs[3],
             a * w**3 * ys[3],
         )
+
+    def _velocity(self, t: Array) -> tuple[Array, Array]:
+        """``(x', y')`` of :meth:`_derivs`, operation for operation (the same bits), without
+        the higher derivatives: the heading table built at construction needs only these."""
+        w = _TWO_PI / self.period
+        a = self.size
+        p = w * t
+        if self.kind == "gerono":
+            return a * w * np.cos(p), a * w * np.cos(2 * p)
+        s, c = np.sin(p), np.cos(p)
+        q = 1.0 + c * c
+        q1 = -2.0 * s * c
+        g = 1.0 / q
+        g1 = -q1 * g * g
+        s2, c2 = np.sin(2 * p), np.cos(2 * p)
+        # the first-order Leibniz terms of (sin p) g and (sin p cos p) g, as in _derivs
+        return a * w * (c * g + s * g1), a * w * (c2 * g + 0.5 * s2 * g1)
 
 
 class Sinusoid(_CurveReference):

@@ -885,6 +885,7 @@ class SampleBuffers:
         references: Sequence[Reference],
         factors: Array,
         states: Array,
+        tables: Sequence[Array] | None = None,
     ) -> None:
         """Put several members at the start of an episode at once (:meth:`start_member` of
         each, the same bits): their perturbed plants are one batch of parameters, validated
@@ -899,12 +900,17 @@ class SampleBuffers:
         factors : ndarray, shape (len(members), V)
             Each member's plant factors (:meth:`TrackingConfig.draw_start`).
         states : ndarray, shape (len(members), n_states)
+        tables : sequence of ndarray, optional
+            Each member's :meth:`TrackingConfig.reference_table` of its reference, when the
+            caller has them already (a random reference's table is sampled here otherwise).
         """
         config = self.config
         index = np.asarray(members, dtype=np.intp)
         if config.random_reference:
-            for i, reference in zip(index.tolist(), references, strict=True):
-                self.tables[i] = config.reference_table(reference)
+            if tables is None:
+                tables = [config.reference_table(reference) for reference in references]
+            for i, table in zip(index.tolist(), tables, strict=True):
+                self.tables[i] = table
         if config.parameter_variations:
             if self.single:  # one member with the single-vehicle association: its own row
                 self.start_member(

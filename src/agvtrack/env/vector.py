@@ -145,7 +145,7 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
         ``initial``: start states ``(len(members), n_states)``, or ``None``.
         """
         cfg = self.config
-        references = []
+        references, tables = [], []
         factors = np.empty((len(members), len(cfg.parameter_variations)))
         states = np.empty((len(members), cfg.n_states))
         for k, i in enumerate(members):
@@ -160,7 +160,13 @@ class TrackingVectorEnv(ConfiguredEnv, VectorEnv):
             )
             self._references[i] = reference
             references.append(reference)
-        self._buffers.start_members(members, references, factors, states)
+            if cfg.random_reference:
+                # the table draw_start has just sampled (the configuration keeps the last one):
+                # each member's reference sampled once, not again when the members start
+                tables.append(cfg.reference_table(reference))
+        self._buffers.start_members(
+            members, references, factors, states, tables if cfg.random_reference else None
+        )
 
     def _noise_draw(self) -> np.ndarray:
         """Every member's measurement-noise draw of this call, shape (N, n) (or (0, n))."""

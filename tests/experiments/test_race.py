@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,20 +16,8 @@ from agvtrack.errors import ConfigError
 from agvtrack.experiments import race
 from agvtrack.experiments.suites import TRAINING_SUITE
 
-
-def tiny(**changes: object) -> race.RaceSettings:
-    """Seconds, not minutes: two training references, 2 s runs, a short held-out subset."""
-    base = replace(
-        race.RaceSettings.quick(),
-        training_scenarios=("train_circle", "train_rounded_square_cw"),
-        training_duration=2.0,
-        holdout_duration=8.0,
-        evaluation_duration=4.0,
-        evaluation_runs=1,
-        rl_members=2,
-        seeds=1,
-    )
-    return replace(base, **changes)
+#: tiny_race (tests/experiments/conftest.py): the race's settings of seconds, not minutes
+TinyRace = Callable[..., race.RaceSettings]
 
 
 def weak_start(policy: race.NNTrackerPolicy) -> np.ndarray:
@@ -64,8 +53,8 @@ def test_policy_layers_round_trip(policy: race.NNTrackerPolicy) -> None:
 
 
 @pytest.mark.parametrize("name", ["lm", "cma", "adam"])
-def test_budget_is_kept(name: str, policy: race.NNTrackerPolicy) -> None:
-    settings = tiny(budget=120_000)
+def test_budget_is_kept(name: str, policy: race.NNTrackerPolicy, tiny_race: TinyRace) -> None:
+    settings = tiny_race(budget=120_000)
     log, used = race.train_one(name, policy, policy.initial_weights(0), 0, settings)
     assert 0 < used <= settings.budget
     assert all(steps <= settings.budget for steps, _, _ in log.entries)
@@ -73,8 +62,10 @@ def test_budget_is_kept(name: str, policy: race.NNTrackerPolicy) -> None:
 
 
 @pytest.mark.parametrize("name", ["lm", "cma"])
-def test_learning_improves_the_held_out_score(name: str, policy: race.NNTrackerPolicy) -> None:
-    settings = tiny(budget=250_000)
+def test_learning_improves_the_held_out_score(
+    name: str, policy: race.NNTrackerPolicy, tiny_race: TinyRace
+) -> None:
+    settings = tiny_race(budget=250_000)
     theta0 = weak_start(policy)
     log, _ = race.train_one(name, policy, theta0, 0, settings)
     holdout = race.ClosedLoopObjective(
@@ -97,9 +88,9 @@ def test_settings_refuse_bad_values() -> None:
 
 
 @pytest.mark.parametrize("name", ["ppo", pytest.param("sac", marks=pytest.mark.slow)])
-def test_rl_keeps_its_budget(name: str, policy: race.NNTrackerPolicy) -> None:
+def test_rl_keeps_its_budget(name: str, policy: race.NNTrackerPolicy, tiny_race: TinyRace) -> None:
     pytest.importorskip("stable_baselines3")
-    settings = tiny(budget=1_500)
+    settings = tiny_race(budget=1_500)
     log, used = race.train_one(name, policy, policy.initial_weights(0), 0, settings)
     # 2 scenarios × 2 members = 4 vehicle-steps per env step: stops at the last whole step
     assert used == 1_500 - 1_500 % 4
@@ -164,11 +155,11 @@ def test_reward_is_minus_the_objective_per_step(policy: race.NNTrackerPolicy) ->
 
 
 @pytest.mark.parametrize("name", ["cma", pytest.param("ppo", marks=pytest.mark.slow)])
-def test_same_seed_same_bits(name: str, policy: race.NNTrackerPolicy) -> None:
+def test_same_seed_same_bits(name: str, policy: race.NNTrackerPolicy, tiny_race: TinyRace) -> None:
     if name == "ppo":
         pytest.importorskip("stable_baselines3")
     # one reference, one member: PPO's rollout is 2048 steps, so 2100 steps hold one update
-    settings = tiny(
+    settings = tiny_race(
         budget=2_100 if name == "ppo" else 30_000,
         training_scenarios=("train_circle",),
         rl_members=1,
@@ -183,10 +174,12 @@ def test_same_seed_same_bits(name: str, policy: race.NNTrackerPolicy) -> None:
 
 
 @pytest.mark.slow
-def test_two_processes_give_the_same_bits(policy: race.NNTrackerPolicy) -> None:
+def test_two_processes_give_the_same_bits(
+    policy: race.NNTrackerPolicy, tiny_race: TinyRace
+) -> None:
     """RL runs in a worker beside the main process: the same race.json numbers."""
     pytest.importorskip("stable_baselines3")
-    settings = tiny(
+    settings = tiny_race(
         optimizers=("lm", "ppo"),
         seeds=2,
         initialisations=("scratch",),
@@ -228,7 +221,7 @@ def test_wrapper_refuses_a_member_that_ends_early(policy: race.NNTrackerPolicy) 
 
 
 def test_a_race_writes_nothing_in_the_temporary_directory(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, tiny_race: TinyRace
 ) -> None:
     """stable-baselines3's default logger makes an SB3-<date> folder in the temporary
     directory on every learn(): the race gives it a logger without a folder."""
@@ -247,7 +240,7 @@ def test_a_race_writes_nothing_in_the_temporary_directory(
     monkeypatch.setenv("TMPDIR", str(scratch))
     monkeypatch.setattr(tempfile, "tempdir", None)
     assert tempfile.gettempdir() == str(scratch)
-    settings = tiny(
+    settings = tiny_race(
         optimizers=("lm", "ppo"),
         initialisations=("scratch",),
         budget=600,

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from importlib import resources
 
 import numpy as np
@@ -19,22 +21,16 @@ from agvtrack.control.preview_tracker import (
 from agvtrack.errors import ConfigError
 from agvtrack.experiments import race
 
+#: tiny_race (tests/experiments/conftest.py): the race's settings of seconds, not minutes; here
+#: with nn_preview, 400 vehicle-steps per parameter vector, so one LM Jacobian of the 388
+#: parameters and the base costs 155 600
+TinyRace = Callable[..., race.RaceSettings]
 
-def tiny(**changes: object) -> race.RaceSettings:
-    """Two training references of 2 s (400 vehicle-steps per parameter vector, so one LM
-    Jacobian of the 388 parameters and the base costs 155 600), a short held-out subset."""
-    base = replace(
-        race.RaceSettings.quick(),
-        policy="nn_preview",
-        training_scenarios=("train_circle", "train_rounded_square_cw"),
-        training_duration=2.0,
-        holdout_duration=8.0,
-        evaluation_duration=4.0,
-        evaluation_runs=1,
-        rl_members=2,
-        seeds=1,
-    )
-    return replace(base, **changes)
+
+@pytest.fixture(scope="module")
+def tiny(tiny_race: TinyRace) -> TinyRace:
+    """``tiny(**changes)``: the tiny settings with ``policy = "nn_preview"``."""
+    return partial(tiny_race, "nn_preview")
 
 
 @pytest.fixture(scope="module")
@@ -42,15 +38,15 @@ def policy() -> race.PreviewTrackerPolicy:
     return race.PreviewTrackerPolicy()
 
 
-def weak_start(policy: race.PreviewTrackerPolicy) -> np.ndarray:
+def weak_start(policy: race.PreviewTrackerPolicy, settings: race.RaceSettings) -> np.ndarray:
     """The shipped stage-1 law with its network's output layer times 0.3 (integral gains
     kept): it tracks, worse, and leaves room to learn on a tiny budget."""
-    theta = policy.imitation_start(tiny(), [0])[0]
+    theta = policy.imitation_start(settings, [0])[0]
     w1, b1, w2, b2 = policy.layers(theta)
     return policy.with_layers(theta, w1, b1, 0.3 * w2, 0.3 * b2)
 
 
-def test_the_class_is_the_shipped_law(policy: race.PreviewTrackerPolicy) -> None:
+def test_the_class_is_the_shipped_law(policy: race.PreviewTrackerPolicy, tiny: TinyRace) -> None:
     # the imitation start is stage 1 (the teacher's imitation), not the shipped stage 2
     with resources.as_file(resources.files("agvtrack") / "data" / STAGE1_WEIGHTS) as path:
         net, gains, _ = load_weights(path)
@@ -77,10 +73,12 @@ def test_an_unknown_policy_is_refused() -> None:
 
 
 @pytest.mark.parametrize("name", ["lm", "cma"])
-def test_learning_improves_the_held_out_score(name: str, policy: race.PreviewTrackerPolicy) -> None:
+def test_learning_improves_the_held_out_score(
+    name: str, policy: race.PreviewTrackerPolicy, tiny: TinyRace
+) -> None:
     # LM: two Jacobians (311 200 steps) and its trials; CMA-ES: about 49 generations of 20
     settings = tiny(budget=400_000)
-    theta0 = weak_start(policy)
+    theta0 = weak_start(policy, tiny())
     log, used = race.train_one(name, policy, theta0, 0, settings)
     assert 0 < used <= settings.budget
     assert all(steps <= settings.budget for steps, _, _ in log.entries)
@@ -91,17 +89,21 @@ def test_learning_improves_the_held_out_score(name: str, policy: race.PreviewTra
     assert end < 0.9 * start
 
 
-def test_lm_stops_before_a_jacobian_beyond_the_budget(policy: race.PreviewTrackerPolicy) -> None:
+def test_lm_stops_before_a_jacobian_beyond_the_budget(
+    policy: race.PreviewTrackerPolicy, tiny: TinyRace
+) -> None:
     """389 vectors × 400 steps = 155 600 per Jacobian: 150 000 steps buy the base only."""
     settings = tiny(budget=150_000)
-    log, used = race.train_one("lm", policy, weak_start(policy), 0, settings)
+    log, used = race.train_one("lm", policy, weak_start(policy, tiny()), 0, settings)
     assert used == 400 and len(log.entries) == 1
 
 
-def test_rl_keeps_its_budget_and_the_integral_gains(policy: race.PreviewTrackerPolicy) -> None:
+def test_rl_keeps_its_budget_and_the_integral_gains(
+    policy: race.PreviewTrackerPolicy, tiny: TinyRace
+) -> None:
     pytest.importorskip("stable_baselines3")
     settings = tiny(budget=1_500)
-    theta0 = weak_start(policy)
+    theta0 = weak_start(policy, tiny())
     log, used = race.train_one("ppo", policy, theta0, 0, settings)
     # 2 scenarios × 2 members = 4 vehicle-steps per env step: stops at the last whole step
     assert used == 1_500 - 1_500 % 4
@@ -128,7 +130,9 @@ def _drive(policy: race.PreviewTrackerPolicy, controller, config, members: int =
     return np.array(states), total, dones
 
 
-def test_wrapper_env_agrees_with_simulate(policy: race.PreviewTrackerPolicy) -> None:
+def test_wrapper_env_agrees_with_simulate(
+    policy: race.PreviewTrackerPolicy, tiny: TinyRace
+) -> None:
     """The policy form's env, the shipped network acting on its observations, is simulate's
     run of the shipped preview tracker (integrators, preview and steering limit included) on
     a reference that reaches the voltage limit."""
@@ -159,7 +163,9 @@ def test_wrapper_env_agrees_with_simulate(policy: race.PreviewTrackerPolicy) -> 
     assert np.max(np.abs(other.state[0, 1 : config.n_samples] - states)) > 1e-6
 
 
-def test_reward_is_minus_the_objective_per_step(policy: race.PreviewTrackerPolicy) -> None:
+def test_reward_is_minus_the_objective_per_step(
+    policy: race.PreviewTrackerPolicy, tiny: TinyRace
+) -> None:
     """One vehicle, one episode: minus the summed rewards is the run's cost ½‖r‖²·samples."""
     pytest.importorskip("stable_baselines3")
     from agvtrack.env.core import TrackingConfig

@@ -559,12 +559,17 @@ class ClosedLoopObjective:
         """Vehicle-steps of one weight vector on every run (controller samples × runs)."""
         return sum(len(d) * round(sc.duration / SAMPLE_TIME) for sc, d in self.groups)
 
-    def _simulate(self, thetas: np.ndarray) -> Any:
-        k = thetas.shape[0]
-        cost = k * self.steps_per_vector()
+    def charge(self, vectors: int) -> None:
+        """Count the simulation of ``vectors`` weight vectors on every run, or raise
+        :class:`BudgetExhausted` (counting nothing) if it would exceed the budget."""
+        cost = vectors * self.steps_per_vector()
         if self.budget is not None and self.steps + cost > self.budget:
             raise BudgetExhausted(f"{self.steps} + {cost} > {self.budget}")
         self.steps += cost
+
+    def _simulate(self, thetas: np.ndarray) -> Any:
+        k = thetas.shape[0]
+        self.charge(k)
         for sc, draws in self.groups:
             controller = self.policy.controller(np.repeat(thetas, len(draws), axis=0), sc)
             yield simulate_runs(

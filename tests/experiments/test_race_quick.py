@@ -35,9 +35,9 @@ def test_the_quick_budgets() -> None:
     assert race.RaceSettings.quick().budget == race.QUICK_BUDGET == 250_000
     preview = race.RaceSettings.quick("nn_preview")
     assert preview.policy == "nn_preview"
-    # 389 vectors × 750 vehicle-steps per Jacobian, two and LM's base and trial, rounded up
+    # 389 vectors × 750 vehicle-steps per Jacobian: two, and LM's base point and five trials
     assert race.jacobian_steps(race.make_policy(preview), preview) == 389 * 750
-    assert preview.budget == 600_000
+    assert preview.budget == (2 * 389 + 6) * 750 == 588_000
     for name in race.POLICIES:
         settings = race.RaceSettings.quick(name)
         settings.check()

@@ -37,7 +37,7 @@ def race_command(
         bool,
         quick_option(
             "lm, cma and ppo, 3 seeds, the same vehicle-steps for each: 250k, or two of the "
-            "policy's Jacobians if more (nn_preview: 600k), minutes"
+            "policy's Jacobians if more (nn_preview: 588k), minutes"
         ),
     ] = False,
     optimizers: Annotated[

@@ -78,6 +78,7 @@ __all__ = [
     "OPTIMIZERS",
     "POLICIES",
     "QUICK_BUDGET",
+    "QUICK_EVALUATIONS",
     "QUICK_JACOBIANS",
     "RACE_KIND",
     "RACE_SCHEMA",
@@ -120,11 +121,12 @@ QUICK_TRAINING_SCENARIOS = ("train_circle", "train_lemniscate", "train_rounded_s
 #: The quick race's budget floor [vehicle-steps per training run] (``nn_tracker``'s budget).
 QUICK_BUDGET = 250_000
 #: Forward-difference Jacobians of the policy the quick budget holds at least: with the base
-#: point and one trial, LM's first step and the Jacobian at its new point (LM logs a step after
+#: point and a trial, LM's first step and the Jacobian at its new point (LM logs a step after
 #: that Jacobian), and two steps of Adam.
 QUICK_JACOBIANS = 2
-#: A quick budget beyond the floor is rounded up to a multiple of this [vehicle-steps].
-QUICK_BUDGET_ROUNDING = 50_000
+#: Single evaluations the quick budget holds beside its Jacobians: LM's base point and trials
+#: (room for four rejected ones before its first step).
+QUICK_EVALUATIONS = 6
 
 
 # --------------------------------------------------------------------------------------------
@@ -676,8 +678,9 @@ class RaceSettings:
         """Minutes on two cores: lm, cma and ppo, 3 seeds, imitation starts, a small budget.
 
         The budget is :func:`quick_budget` of the policy class ``policy``: 250 000
-        vehicle-steps for ``nn_tracker`` (3.7 of its Jacobians), 600 000 for ``nn_preview``
-        (two of its 291 750-step Jacobians and change), the same for every optimiser.
+        vehicle-steps for ``nn_tracker`` (3.7 of its Jacobians), 588 000 for ``nn_preview``
+        (two of its 291 750-step Jacobians and six single evaluations), the same for every
+        optimiser.
 
         Raises
         ------
@@ -799,15 +802,14 @@ def quick_budget(policy: PolicyClass, settings: RaceSettings) -> int:
     """The quick race's budget for ``policy`` on the settings' training batch [vehicle-steps].
 
     :data:`QUICK_BUDGET`, or, where that is less, :data:`QUICK_JACOBIANS` Jacobians of the
-    policy plus two single evaluations (LM's base point and one trial) rounded up to a
-    multiple of :data:`QUICK_BUDGET_ROUNDING`: on the quick batch (3 runs of 2.5 s, 750
-    vehicle-steps per vector) 250 000 for ``nn_tracker`` (a Jacobian: 68 250) and 600 000
-    for ``nn_preview`` (a Jacobian: 291 750). One number for every optimiser of the race.
+    policy and :data:`QUICK_EVALUATIONS` single evaluations: on the quick batch (3 runs of
+    2.5 s, 750 vehicle-steps per vector) 250 000 for ``nn_tracker`` (a Jacobian: 68 250) and
+    (2 · 389 + 6) · 750 = 588 000 for ``nn_preview`` (a Jacobian: 291 750). One number for
+    every optimiser of the race.
     """
     objective = ClosedLoopObjective(policy, settings.training_suite(), settings.training_runs)
-    needed = QUICK_JACOBIANS * jacobian_steps(policy, settings) + 2 * objective.steps_per_vector()
-    rounded = -(-needed // QUICK_BUDGET_ROUNDING) * QUICK_BUDGET_ROUNDING
-    return max(QUICK_BUDGET, rounded)
+    vectors = QUICK_JACOBIANS * (policy.n_params + 1) + QUICK_EVALUATIONS
+    return max(QUICK_BUDGET, vectors * objective.steps_per_vector())
 
 
 # --------------------------------------------------------------------------------------------

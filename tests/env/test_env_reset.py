@@ -10,7 +10,7 @@ pytest.importorskip("gymnasium")
 from gymnasium.utils import seeding
 
 from agvtrack.env import TrackingVectorEnv
-from agvtrack.env.core import episode_rng, random_reference
+from agvtrack.env.core import REFERENCE_FIELDS, episode_rng, random_reference
 from agvtrack.sim.plant import member_row
 from agvtrack.trajectory import make_reference
 from agvtrack.vehicle import Vehicle
@@ -84,3 +84,30 @@ def test_random_references_are_make_references() -> None:
         a, b = reference.sample(t), make_reference(**spec).sample(t)
         assert all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("x", "y", "theta", "v"))
         assert random_reference(again, duration=20.0).to_dict() == spec
+
+
+def test_a_random_start_samples_each_members_reference_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Sampling a random reference at an episode's 4001 samples is most of a start's cost:
+    the batched start samples each member's once (its initial pose and its table)."""
+    from agvtrack.trajectory import Reference
+
+    n = 5
+    vec = TrackingVectorEnv(n, reference="random", duration=40.0, corridor_width=1e6)
+    vec.reset(seed=3)
+    calls: list[Reference] = []
+    sample = Reference.sample
+
+    def counted(self: Reference, t):  # noqa: ANN001
+        calls.append(self)
+        return sample(self, t)
+
+    monkeypatch.setattr(Reference, "sample", counted)
+    vec.reset()
+    assert len(calls) == n and len({id(r) for r in calls}) == n
+    times = vec.config.sample_times
+    for i, reference in enumerate(vec._references):
+        s = sample(reference, times)
+        expected = np.stack([getattr(s, name) for name in REFERENCE_FIELDS], axis=-1)
+        assert np.array_equal(vec._buffers.tables[i], expected)

@@ -77,6 +77,9 @@ __all__ = [
     "INITIALISATIONS",
     "OPTIMIZERS",
     "POLICIES",
+    "QUICK_BUDGET",
+    "QUICK_EVALUATIONS",
+    "QUICK_JACOBIANS",
     "RACE_KIND",
     "RACE_SCHEMA",
     "BudgetExhausted",
@@ -89,8 +92,10 @@ __all__ = [
     "WeightLog",
     "final_evaluation",
     "imitation_weights",
+    "jacobian_steps",
     "leaderboard_rows",
     "make_policy",
+    "quick_budget",
     "race_markdown",
     "reach_levels",
     "run_race",
@@ -113,6 +118,15 @@ RACE_RESIDUAL_SCALES["limit"] = 100.0
 SAMPLE_TIME = 0.01
 #: The quick race's training references: a circle, the lemniscate and the clockwise square.
 QUICK_TRAINING_SCENARIOS = ("train_circle", "train_lemniscate", "train_rounded_square_cw")
+#: The quick race's budget floor [vehicle-steps per training run] (``nn_tracker``'s budget).
+QUICK_BUDGET = 250_000
+#: Forward-difference Jacobians of the policy the quick budget holds at least: with the base
+#: point and a trial, LM's first step and the Jacobian at its new point (LM logs a step after
+#: that Jacobian), and two steps of Adam.
+QUICK_JACOBIANS = 2
+#: Single evaluations the quick budget holds beside its Jacobians: LM's base point and trials
+#: (room for four rejected ones before its first step).
+QUICK_EVALUATIONS = 6
 
 
 # --------------------------------------------------------------------------------------------
@@ -547,12 +561,17 @@ class ClosedLoopObjective:
         """Vehicle-steps of one weight vector on every run (controller samples × runs)."""
         return sum(len(d) * round(sc.duration / SAMPLE_TIME) for sc, d in self.groups)
 
-    def _simulate(self, thetas: np.ndarray) -> Any:
-        k = thetas.shape[0]
-        cost = k * self.steps_per_vector()
+    def charge(self, vectors: int) -> None:
+        """Count the simulation of ``vectors`` weight vectors on every run, or raise
+        :class:`BudgetExhausted` (counting nothing) if it would exceed the budget."""
+        cost = vectors * self.steps_per_vector()
         if self.budget is not None and self.steps + cost > self.budget:
             raise BudgetExhausted(f"{self.steps} + {cost} > {self.budget}")
         self.steps += cost
+
+    def _simulate(self, thetas: np.ndarray) -> Any:
+        k = thetas.shape[0]
+        self.charge(k)
         for sc, draws in self.groups:
             controller = self.policy.controller(np.repeat(thetas, len(draws), axis=0), sc)
             yield simulate_runs(
@@ -655,13 +674,24 @@ class RaceSettings:
     policy: str = "nn_tracker"
 
     @classmethod
-    def quick(cls) -> RaceSettings:
-        """A few minutes on two cores: lm, cma and ppo, 3 seeds, imitation starts, tiny budget."""
-        return cls(
+    def quick(cls, policy: str = "nn_tracker") -> RaceSettings:
+        """Minutes on two cores: lm, cma and ppo, 3 seeds, imitation starts, a small budget.
+
+        The budget is :func:`quick_budget` of the policy class ``policy``: 250 000
+        vehicle-steps for ``nn_tracker`` (3.7 of its Jacobians), 588 000 for ``nn_preview``
+        (two of its 291 750-step Jacobians and six single evaluations), the same for every
+        optimiser.
+
+        Raises
+        ------
+        ConfigError
+            ``race.policy`` for a name not in :data:`POLICIES`.
+        """
+        settings = cls(
             optimizers=("lm", "cma", "ppo"),
             seeds=3,
             initialisations=("imitation",),
-            budget=250_000,
+            budget=QUICK_BUDGET,
             checkpoints=5,
             training_scenarios=QUICK_TRAINING_SCENARIOS,
             training_runs=1,
@@ -674,7 +704,9 @@ class RaceSettings:
             imitation_runs=2,
             imitation_stride=10,
             imitation_epochs=40,
+            policy=policy,
         )
+        return replace(settings, budget=quick_budget(make_policy(settings), settings))
 
     def check(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
@@ -757,6 +789,27 @@ class RaceSettings:
         if self.training_scenarios is not None:
             out["training_scenarios"] = list(self.training_scenarios)
         return out
+
+
+def jacobian_steps(policy: PolicyClass, settings: RaceSettings) -> int:
+    """Vehicle-steps of one forward-difference Jacobian on the settings' training batch: the
+    base and one perturbed vector per parameter, ``(n_params + 1) × steps per vector``."""
+    objective = ClosedLoopObjective(policy, settings.training_suite(), settings.training_runs)
+    return (policy.n_params + 1) * objective.steps_per_vector()
+
+
+def quick_budget(policy: PolicyClass, settings: RaceSettings) -> int:
+    """The quick race's budget for ``policy`` on the settings' training batch [vehicle-steps].
+
+    :data:`QUICK_BUDGET`, or, where that is less, :data:`QUICK_JACOBIANS` Jacobians of the
+    policy and :data:`QUICK_EVALUATIONS` single evaluations: on the quick batch (3 runs of
+    2.5 s, 750 vehicle-steps per vector) 250 000 for ``nn_tracker`` (a Jacobian: 68 250) and
+    (2 · 389 + 6) · 750 = 588 000 for ``nn_preview`` (a Jacobian: 291 750). One number for
+    every optimiser of the race.
+    """
+    objective = ClosedLoopObjective(policy, settings.training_suite(), settings.training_runs)
+    vectors = QUICK_JACOBIANS * (policy.n_params + 1) + QUICK_EVALUATIONS
+    return max(QUICK_BUDGET, vectors * objective.steps_per_vector())
 
 
 # --------------------------------------------------------------------------------------------

@@ -358,76 +358,103 @@ def test_a_run_split_into_chunks_equals_the_numpy_loop(monkeypatch) -> None:
     _assert_agree(fast, slow)
 
 
-def test_a_familys_first_run_waits_for_the_compile_lock_and_later_runs_do_not(
+def test_a_familys_first_run_waits_for_its_compile_lock_and_later_runs_do_not(
     monkeypatch, tmp_path
 ) -> None:
-    """Another process holding the lock (compiling) delays this process's first run of a
-    family until it lets go; once run, the family takes no lock (it is loaded)."""
+    """Another process holding the lock of a loop (compiling it) delays this process's first
+    run of that loop until it lets go; once run, the loop takes no lock (it is loaded). The lock
+    of another loop (another family, or the same family's parallel loop) delays nothing."""
     import subprocess
     import sys
     import time
 
     pytest.importorskip("fcntl")
     from agvtrack.sim import kernels
+    from agvtrack.sim._families import FAMILY_KANAYAMA, FAMILY_TWO_LOOP
 
-    lock = tmp_path / "kernels.lock"
-    monkeypatch.setattr(kernels, "compile_lock_path", lambda: lock)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))  # the locks' folder only
     released = tmp_path / "released"
     holder = (
         "import fcntl, sys, time\n"
-        f"f = open({str(lock)!r}, 'a'); fcntl.lockf(f, fcntl.LOCK_EX)\n"
-        "print('locked', flush=True); time.sleep(float(sys.argv[1]))\n"
+        "f = open(sys.argv[1], 'a'); fcntl.lockf(f, fcntl.LOCK_EX)\n"
+        "print('locked', flush=True); time.sleep(float(sys.argv[2]))\n"
         f"open({str(released)!r}, 'w').write(repr(time.time()))\n"
         "fcntl.lockf(f, fcntl.LOCK_UN)\n"
     )
 
-    def hold(seconds: float) -> subprocess.Popen:
+    def hold(loop: tuple[str, bool], seconds: float) -> subprocess.Popen:
+        lock = kernels.compile_lock_path(loop)
         proc = subprocess.Popen(
-            [sys.executable, "-c", holder, str(seconds)], stdout=subprocess.PIPE, text=True
+            [sys.executable, "-c", holder, str(lock), str(seconds)],
+            stdout=subprocess.PIPE,
+            text=True,
         )
         assert proc.stdout.readline().strip() == "locked"
         return proc
 
     def run() -> None:
+        # one member: the two-loop family's serial loop
         simulate(Vehicle(), PIDController.default("paper"), Circle(), duration=0.2)
 
+    def finished_before_release(loop: tuple[str, bool], seconds: float, first: bool) -> bool:
+        """Whether this process's run (its first of the loop, or not) ended before another
+        process holding the lock of ``loop`` for ``seconds`` let go of it."""
+        if first:
+            monkeypatch.setattr(kernels, "_RAN", set())
+        proc = hold(loop, seconds)
+        run()
+        finished = time.time()
+        proc.wait()
+        release = float(released.read_text())
+        released.unlink()
+        return finished < release
+
     run()  # compiled or loaded beforehand: what is timed below is the wait alone
-    monkeypatch.setattr(kernels, "_RAN", set())
-    proc = hold(1.0)
-    run()
-    finished = time.time()
-    proc.wait()
-    assert finished >= float(released.read_text())  # it waited for the release
-    released.unlink()
-    proc = hold(3.0)
-    run()
-    finished = time.time()
-    proc.wait()
-    assert finished < float(released.read_text())  # the family was run: no lock taken
+    assert not finished_before_release((FAMILY_TWO_LOOP, True), 1.0, first=True)  # it waited
+    assert finished_before_release((FAMILY_TWO_LOOP, True), 3.0, first=False)  # no lock taken
+    assert finished_before_release((FAMILY_KANAYAMA, True), 3.0, first=True)  # another family's
+    assert finished_before_release((FAMILY_TWO_LOOP, False), 3.0, first=True)  # its parallel loop's
 
 
-def test_the_compile_lock_lives_in_the_cache_it_protects(monkeypatch, tmp_path) -> None:
-    """NUMBA_CACHE_DIR's lock is inside it, one cache's processes share one lock whatever
-    their user; an unwritable cache gets a lock of its own in the temporary directory."""
+def test_each_loop_has_its_compile_lock_in_the_cache_it_protects(monkeypatch, tmp_path) -> None:
+    """NUMBA_CACHE_DIR's locks are inside it, one per compiled loop, and one cache's processes
+    share them whatever their user; an unwritable cache gets locks of its own in the temporary
+    directory."""
     from agvtrack.sim import kernels
+    from agvtrack.sim._families import FAMILIES, FAMILY_TWO_LOOP
 
+    loops = [(family, serial) for family in FAMILIES for serial in (True, False)]
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
-    assert kernels.kernel_cache_dir() == (tmp_path / "cache").resolve()
-    assert kernels.compile_lock_path() == (tmp_path / "cache").resolve() / "agvtrack-kernels.lock"
+    cache = (tmp_path / "cache").resolve()
+    assert kernels.kernel_cache_dir() == cache
+    assert kernels.compile_lock_path((FAMILY_TWO_LOOP, True)) == (
+        cache / "agvtrack-kernels-two_loop-serial.lock"
+    )
+    assert kernels.compile_lock_path((FAMILY_TWO_LOOP, False)) == (
+        cache / "agvtrack-kernels-two_loop-parallel.lock"
+    )
+    assert kernels.compile_lock_path("env.tracking_sample") == (
+        cache / "agvtrack-kernels-env.tracking_sample.lock"
+    )
+    paths = {kernels.compile_lock_path(loop) for loop in [*loops, "env.tracking_sample"]}
+    assert len(paths) == len(loops) + 1 and {path.parent for path in paths} == {cache}
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "other"))
-    other = kernels.compile_lock_path()
+    other = kernels.compile_lock_path((FAMILY_TWO_LOOP, True))
     assert other.parent == (tmp_path / "other").resolve()
     monkeypatch.delenv("NUMBA_CACHE_DIR")
     package = kernels.kernel_cache_dir()
     assert package == Path(kernels.__file__).resolve().parent / "__pycache__"
     monkeypatch.setattr(kernels.os, "access", lambda path, mode: False)
-    fallback = kernels.compile_lock_path()
+    fallback = kernels.compile_lock_path((FAMILY_TWO_LOOP, True))
     assert fallback.parent == Path(tempfile.gettempdir()) and fallback.name.endswith(".lock")
     assert fallback != other and fallback.parent != package
+    assert fallback != kernels.compile_lock_path((FAMILY_TWO_LOOP, False))
 
 
 _FAMILY_RUNS = """
+import os
 import sys
+import time
 import numpy as np
 from agvtrack.control.kanayama import KanayamaController
 from agvtrack.control.pid import PIDController, PIDGains
@@ -439,7 +466,13 @@ laws = {
     "two_loop": lambda: PIDController(PIDGains(kp=70.0, ki=35.0), PIDGains(kp=95.0, ki=57.0)),
     "kanayama": KanayamaController,
 }
-for family in sys.argv[1:]:
+# start compiling once the given number of processes have imported (they compile at once)
+barrier, together = sys.argv[1], int(sys.argv[2])
+open(os.path.join(barrier, str(os.getpid())), "w").close()
+deadline = time.monotonic() + 300
+while len(os.listdir(barrier)) < together and time.monotonic() < deadline:
+    time.sleep(0.01)
+for family in sys.argv[3:]:
     runs = [
         simulate(Vehicle(), laws[family](), Lemniscate(), duration=0.5, kernel=kernel)
         for kernel in ("auto", "numpy")
@@ -452,24 +485,35 @@ for family in sys.argv[1:]:
 
 
 def test_families_compiled_by_different_processes_share_one_cache_correctly(tmp_path) -> None:
-    """Two processes compile two families into one fresh cache; a third loads both from it and
-    each still runs its own law. (numba numbers what it compiles from a per-process counter that
-    starts alike in every process; loops and laws that shared names across families once made a
-    process that loaded both run one family's machine code for the other's.)"""
+    """Two processes compile two families into one fresh cache, at the same time (each loop
+    has a compile lock of its own); a third loads both from it and each still runs its own law.
+    (numba numbers what it compiles from a per-process counter that starts alike in every
+    process; loops and laws that shared names across families once made a process that loaded
+    both run one family's machine code for the other's.)"""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    barrier = tmp_path / "started"
+    barrier.mkdir()
 
-    def run(*families: str) -> list[list[str]]:
-        done = subprocess.run(
-            [sys.executable, "-c", _FAMILY_RUNS, *families],
+    def start(*families: str, together: int = 1) -> subprocess.Popen:
+        return subprocess.Popen(
+            [sys.executable, "-c", _FAMILY_RUNS, str(barrier), str(together), *families],
             env=env,
-            capture_output=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
             text=True,
-            check=True,
         )
-        return [line.split() for line in done.stdout.splitlines()]
 
-    compiled = run("two_loop") + run("kanayama")
-    loaded = run("two_loop", "kanayama")
+    def lines(process: subprocess.Popen) -> list[list[str]]:
+        out, err = process.communicate(timeout=900)
+        assert process.returncode == 0, err
+        return [line.split() for line in out.splitlines()]
+
+    compiling = [start("two_loop", together=2), start("kanayama", together=2)]
+    compiled = [line for process in compiling for line in lines(process)]
+    loaded = lines(start("two_loop", "kanayama"))
+    assert (
+        [line[0] for line in compiled] == [line[0] for line in loaded] == ["two_loop", "kanayama"]
+    )
     for line in compiled:
         assert line[1:3] == ["compiled", "0"], line
     for line in loaded:

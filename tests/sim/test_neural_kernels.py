@@ -435,7 +435,8 @@ def test_a_familys_loop_is_saved_to_the_kernel_cache_and_loaded_from_it(tmp_path
         "from agvtrack.vehicle import Vehicle\n"
         "r = simulate(Vehicle(), NNTrackerController(load_shipped()[0]), Circle(), duration=0.2)\n"
         "loop = _loops.LOOPS['nn_tracker'][1]\n"
-        "print(r.info['kernel'], sum(loop.stats.cache_hits.values()), compile_lock_path())\n"
+        "lock = compile_lock_path(('nn_tracker', True))\n"
+        "print(r.info['kernel'], sum(loop.stats.cache_hits.values()), lock)\n"
     )
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
 
@@ -448,6 +449,6 @@ def test_a_familys_loop_is_saved_to_the_kernel_cache_and_loaded_from_it(tmp_path
 
     first, second = run(), run()
     assert first[:2] == ["compiled", "0"] and second[:2] == ["compiled", "1"]
-    lock = tmp_path / "cache" / "agvtrack-kernels.lock"
+    lock = tmp_path / "cache" / "agvtrack-kernels-nn_tracker-serial.lock"
     assert first[2] == second[2] == str(lock) and lock.is_file()
     assert list((tmp_path / "cache").rglob("*nn_tracker_serial*.nbi"))

@@ -66,11 +66,13 @@ Semantics that differ from the NumPy path
 - Compilation happens on the first call in a fresh cache (measured in docs/benchmarks.md) and
   is cached on disk (``cache=True``, in ``__pycache__`` next to this module, or
   ``NUMBA_CACHE_DIR``). Importing this module compiles nothing.
-- A process's first run of each family's loop holds a file lock (:func:`first_run_lock`) in
-  the cache directory it fills: numba's cache index of a loop is read, extended and rewritten
-  by whichever process compiles it, so two processes compiling at once (parallel workers on a
-  fresh cache) could each write an entry under the same number; with the lock the later one
-  finds the earlier one's entry and loads it.
+- A process's first run of each compiled loop holds that loop's file lock
+  (:func:`first_run_lock`) in the cache directory it fills: numba's cache index of a loop is
+  read, extended and rewritten by whichever process compiles it, so two processes compiling
+  the same loop at once (parallel workers on a fresh cache) could each write an entry under the
+  same number; with the lock the later one finds the earlier one's entry and loads it. Each
+  cached loop has an index of its own, and what it calls is compiled into it (not cached on
+  its own), so different loops compile at the same time in different processes.
 """
 
 from __future__ import annotations
@@ -526,11 +528,28 @@ def kernel_cache_dir() -> Path:
     return Path(__file__).resolve().parent / "__pycache__"
 
 
-def compile_lock_path() -> Path:
-    """The file :func:`first_run_lock` locks: one per kernel cache, inside it (where that
+def _lock_stem(key: Hashable) -> str:
+    """The part of a lock file's name that names the loop ``key``: ``"<family>-serial"`` or
+    ``"<family>-parallel"`` for the simulator's ``(family, serial)``, else ``str(key)``."""
+    if isinstance(key, tuple) and len(key) == 2 and isinstance(key[1], bool):
+        family, serial = key
+        return f"{family}-{'serial' if serial else 'parallel'}"
+    return str(key)
+
+
+def compile_lock_path(key: Hashable) -> Path:
+    """The file :func:`first_run_lock` locks around the first run of the loop ``key``: one per
+    loop and kernel cache, inside that cache (``agvtrack-kernels-<loop>.lock``; where the
     directory is not writable, as for a package installed read-only, whose loops numba then
-    caches in the user's cache directory: a file in the temporary directory named after it)."""
+    caches in the user's cache directory: a file in the temporary directory named after it).
+
+    Per loop, not per cache: numba keeps one cache index per cached function, and the laws
+    and helpers a family's loop calls are compiled into that loop's entry, not cached on their
+    own, so processes compiling different loops never write the same file. (The environments'
+    step, ``"env.tracking_sample"``, is one key for the three cached functions it compiles.)
+    """
     cache = kernel_cache_dir()
+    name = f"agvtrack-kernels-{_lock_stem(key)}.lock"
     try:
         cache.mkdir(parents=True, exist_ok=True)
         writable = os.access(cache, os.W_OK)
@@ -538,21 +557,22 @@ def compile_lock_path() -> Path:
         writable = False
     if not writable:
         digest = hashlib.sha256(str(cache).encode()).hexdigest()[:16]
-        return Path(tempfile.gettempdir()) / f"agvtrack-kernels-{digest}.lock"
-    return cache / "agvtrack-kernels.lock"
+        return Path(tempfile.gettempdir()) / f"{digest}-{name}"
+    return cache / name
 
 
 @contextlib.contextmanager
 def first_run_lock(key: Hashable) -> Iterator[None]:
-    """Hold the lock of the kernel cache around this process's first run of the loop ``key``
-    (a family, serial or parallel).
+    """Hold the lock of the loop ``key`` (a family, serial or parallel) in the kernel cache
+    around this process's first run of it.
 
-    The first call of a family's loop compiles it or loads it from numba's on-disk cache, and
-    compiling rewrites the cache's index: with the lock, processes that compile into the same
-    cache at the same time do so one after the other, and the later one finds the earlier one's
-    entries. A POSIX record lock (``fcntl.lockf``), so a forked child does not inherit its
-    parent's hold. Later runs of the loop in this process take no lock. Where ``fcntl`` is
-    missing (Windows) nothing is locked.
+    The first call of a loop compiles it or loads it from numba's on-disk cache, and compiling
+    rewrites that loop's cache index: with the lock, processes that compile the same loop into
+    the same cache at the same time do so one after the other, and the later one finds the
+    earlier one's entry. Different loops have different locks (:func:`compile_lock_path`), so
+    two processes compile two families at once. A POSIX record lock (``fcntl.lockf``), so a
+    forked child does not inherit its parent's hold. Later runs of the loop in this process
+    take no lock. Where ``fcntl`` is missing (Windows) nothing is locked.
     """
     try:
         import fcntl
@@ -561,7 +581,7 @@ def first_run_lock(key: Hashable) -> Iterator[None]:
     if key in _RAN or fcntl is None:
         yield
         return
-    with open(compile_lock_path(), "a") as handle:
+    with open(compile_lock_path(key), "a") as handle:
         fcntl.lockf(handle, fcntl.LOCK_EX)
         try:
             yield

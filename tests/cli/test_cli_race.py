@@ -9,12 +9,17 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("cma")
-pytest.importorskip("torch")
-
 from agvtrack.cli import _choices
 from agvtrack.experiments import race
 from agvtrack.io import read_json
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _race_extras() -> None:
+    """Every test here needs cma and torch (the race's extras): skipped without them, imported
+    when the first test runs rather than when the suite is collected."""
+    pytest.importorskip("cma")
+    pytest.importorskip("torch")
 
 
 def _agvtrack(*args: str) -> subprocess.CompletedProcess[str]:

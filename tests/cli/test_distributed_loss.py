@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -24,7 +25,16 @@ from agvtrack.experiments.robustness import ChunkCache, robustness_study
 from agvtrack.metrics import SUMMARY_KEYS
 from agvtrack.trajectory import Circle
 
-distributed = pytest.importorskip("dask.distributed")
+if TYPE_CHECKING:
+    from dask import distributed
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _dask_extra() -> None:
+    """Every test here needs dask.distributed (the extra ``agvtrack[dask]``): skipped without
+    it, imported when the first test runs rather than when the suite is collected."""
+    pytest.importorskip("dask.distributed")
+
 
 STUDY = {
     "controllers": {"pid": "pid", "kanayama": "kanayama"},
@@ -37,6 +47,8 @@ CHUNKS = 2 * 3
 
 
 def _cluster() -> distributed.LocalCluster:
+    from dask import distributed
+
     return distributed.LocalCluster(
         n_workers=1,
         threads_per_worker=1,
@@ -69,6 +81,8 @@ def _resume_counts(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 def test_lost_workers_stop_the_study_with_a_message_and_a_rerun_resumes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    from dask import distributed
+
     cache = tmp_path / "chunks"
     with _cluster() as cluster, distributed.Client(cluster, timeout=5) as client:
 

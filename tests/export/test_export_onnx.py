@@ -12,16 +12,25 @@ from agvtrack.errors import ConfigError
 from agvtrack.export import to_onnx
 from agvtrack.nn import MLP
 
-onnx = pytest.importorskip("onnx")
-ort = pytest.importorskip("onnxruntime")
+
+@pytest.fixture(autouse=True, scope="module")
+def _onnx_extra() -> None:
+    """Every test here needs onnx and onnxruntime (the extra ``agvtrack[onnx]``): skipped
+    without them, imported when the first test runs rather than when the suite is collected."""
+    pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime")
 
 
 def run_onnx(path, X):
+    import onnxruntime as ort
+
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     return session.run(None, {"x": np.ascontiguousarray(X, dtype=np.float64)})[0]
 
 
 def test_onnx_matches_forward_pass(network, tmp_path):
+    import onnx
+
     path = to_onnx(network, tmp_path / "net.onnx")
     model = onnx.load(str(path))
     onnx.checker.check_model(model, full_check=True)
@@ -66,6 +75,8 @@ def test_onnx_property(tmp_path, transfer, hidden, seed):
 
 
 def test_onnx_refuses_to_replace_other_files(tmp_path):
+    import onnx
+
     net = make_network(("tansig", "purelin"))
     other = tmp_path / "notes.onnx"
     other.write_text("my notes")
@@ -103,6 +114,9 @@ def test_onnx_of_the_papers_networks_with_a_narrow_output_range(tmp_path):
 
 
 def test_float32_onnx_network(network, tmp_path):
+    import onnx
+    import onnxruntime as ort
+
     path = to_onnx(network, tmp_path / "net32.onnx", precision="float32")
     model = onnx.load(str(path))
     assert model.graph.input[0].type.tensor_type.elem_type == onnx.TensorProto.FLOAT

@@ -760,10 +760,11 @@ def compiled_step() -> tuple[Callable[..., None], Callable[..., None]]:
 
     Their first call in a process compiles them or loads them from numba's on-disk cache, and
     compiling rewrites the cache's index: that first call is made here, on small arrays of the
-    environments' argument types, under the kernel cache's lock
-    (:func:`agvtrack.sim.kernels.first_run_lock`), as the simulator makes its loops' first call,
-    so that environments started at once in several processes (subprocess vector
-    environments on a fresh cache) compile one after the other.
+    environments' argument types, under the compile lock of these functions in the kernel cache
+    (:func:`agvtrack.sim.kernels.first_run_lock`, keyed ``"env.tracking_sample"``: it covers
+    the cached ``plant_sample`` and ``tracking_outputs`` that ``tracking_sample`` calls), as the
+    simulator makes its loops' first call, so that environments started at once in several
+    processes (subprocess vector environments on a fresh cache) compile one after the other.
     """
     from agvtrack.sim import _loops
     from agvtrack.sim.kernels import first_run_lock

@@ -86,11 +86,13 @@ def test_lost_workers_stop_the_study_with_a_message_and_a_rerun_resumes(
     cache = tmp_path / "chunks"
     with _cluster() as cluster, distributed.Client(cluster, timeout=5) as client:
 
+        lost_at: list[float] = []
+
         def lose_cluster_after_two(done: int, total: int) -> None:
             if done == 2:
+                lost_at.append(time.monotonic())
                 cluster.scale(0)  # every worker leaves; the tasks wait for one that never comes
 
-        start = time.monotonic()
         with pytest.raises(DistributedError) as info:
             robustness_study(
                 **STUDY,
@@ -99,7 +101,7 @@ def test_lost_workers_stop_the_study_with_a_message_and_a_rerun_resumes(
                 cache_dir=cache,
                 worker_timeout=1.0,
             )
-        waited = time.monotonic() - start
+        waited = time.monotonic() - lost_at[0]  # from the loss: not the cluster's start-up
     message = str(info.value)
     assert message.startswith("all dask workers lost: no progress for 1 s"), message
     assert "\n" not in message
@@ -187,7 +189,7 @@ def test_a_killed_scheduler_gives_one_line_and_the_rerun_resumes(tmp_path: Path)
         scheduler.kill()
         start = time.monotonic()
         stdout, stderr = study.communicate(timeout=60)
-        waited = time.monotonic() - start
+        waited = time.monotonic() - lost_at[0]  # from the loss: not the cluster's start-up
     finally:
         for process in (scheduler, worker):
             process.kill()

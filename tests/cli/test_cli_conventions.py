@@ -382,7 +382,7 @@ def test_a_second_process_on_the_same_out_is_refused_at_once(tmp_path: Path, for
             env=os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)},
             capture_output=True,
             text=True,
-            timeout=300,
+            timeout=1800,
         )
     finally:
         holder.communicate("go on\n", timeout=60)

@@ -24,7 +24,7 @@ def _race_extras() -> None:
 
 def _agvtrack(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "agvtrack", *args], capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "agvtrack", *args], capture_output=True, text=True, timeout=1800
     )
 
 

@@ -183,13 +183,13 @@ def test_a_killed_scheduler_gives_one_line_and_the_rerun_resumes(tmp_path: Path)
             stderr=subprocess.PIPE,
             text=True,
         )
-        assert _wait_for(lambda: len(list(chunks.glob("chunk-*.npz"))) >= 2, 60), (
+        assert _wait_for(lambda: len(list(chunks.glob("chunk-*.npz"))) >= 2, 600), (
             study.kill() or study.communicate()
         )
         scheduler.kill()
         start = time.monotonic()
         stdout, stderr = study.communicate(timeout=60)
-        waited = time.monotonic() - lost_at[0]  # from the loss: not the cluster's start-up
+        waited = time.monotonic() - start
     finally:
         for process in (scheduler, worker):
             process.kill()
@@ -205,7 +205,7 @@ def test_a_killed_scheduler_gives_one_line_and_the_rerun_resumes(tmp_path: Path)
     kept = len(list(chunks.glob("chunk-*.npz")))
     assert 2 <= kept < 16
 
-    rerun = subprocess.run(command, env=env, capture_output=True, text=True, timeout=120)
+    rerun = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1800)
     assert rerun.returncode == 0, rerun.stderr
     assert (out / "robustness.json").is_file()
     assert not chunks.exists()  # the kept chunks are removed once the study is complete

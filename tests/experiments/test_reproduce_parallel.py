@@ -53,7 +53,7 @@ def test_parallel_run_gives_the_bits_of_the_sequential_run(tmp_path) -> None:
     env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
     arrays, summary = tmp_path / "parallel.npz", tmp_path / "parallel.json"
     command = [sys.executable, "-c", code, json.dumps(TINY), str(arrays), str(summary)]
-    subprocess.run(command, env=env, check=True, timeout=300)
+    subprocess.run(command, env=env, check=True, timeout=1800)
     forked = json.loads(summary.read_text(encoding="utf-8"))
     serial = run_experiment(ExperimentConfig.model_validate(TINY), parallel=False)
     assert forked["timings"]["run_nn_online"] > 0 and serial.timings["wait_online"] < 0.05

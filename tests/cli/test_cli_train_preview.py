@@ -45,6 +45,7 @@ def test_quick_training_writes_the_parameters_and_stage_two_starts_from_them(tmp
     first = tmp_path / "a"
     result = runner.invoke(app, ["train-preview", "--quick", "--out", str(first)])
     assert result.exit_code == 0, result.output
+    assert "stage 1: aggregation rounds (label, imitate), 2/2" in result.output  # quick: 2 rounds
     net, gains, provenance = load_weights(first / "nn_preview.json")
     assert provenance["teacher"]["sample_time"] == 0.01
     assert (first / "training.json").is_file()
@@ -53,6 +54,7 @@ def test_quick_training_writes_the_parameters_and_stage_two_starts_from_them(tmp
     result = runner.invoke(app, [*args, "--start-weights", str(first / "nn_preview.json")])
     assert result.exit_code == 0, result.output
     net2, gains2, provenance2 = load_weights(second / "nn_preview.json")
+    assert provenance2["teacher"] == provenance["teacher"]  # the start file's teacher
     closed = provenance2["closed_loop"]
     unchanged = np.array_equal(net2.get_params(), net.get_params()) and np.array_equal(
         gains2, gains

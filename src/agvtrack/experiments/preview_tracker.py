@@ -473,7 +473,10 @@ def _learner_policy(
 
 
 def _imitation_stage(
-    settings: PreviewTrainingSettings, say: Callable[[str], None], timings: dict[str, float]
+    settings: PreviewTrainingSettings,
+    say: Callable[[str], None],
+    timings: dict[str, float],
+    on_round: Callable[[], None] = lambda: None,
 ) -> tuple[MLP, dict[str, Any]]:
     from agvtrack.experiments.tracker import imitation_fit
 
@@ -524,6 +527,7 @@ def _imitation_stage(
         )
         policy = _learner_policy(net, np.zeros(N_GAINS), settings.voltage_limit)
         timings[f"round_{round_index}"] = labelled + stats["training_seconds"]
+        on_round()
     return net, {"teacher": teacher, "rounds": rounds}
 
 
@@ -536,7 +540,7 @@ def train_preview_tracker(
     """Train the preview tracker (stage 1 by aggregation, then stage 2); no files written."""
     from threadpoolctl import threadpool_limits
 
-    from agvtrack.progress import stage
+    from agvtrack.progress import progress_bar, stage
 
     settings = PreviewTrainingSettings() if settings is None else settings
     settings.check()
@@ -544,8 +548,14 @@ def train_preview_tracker(
     timings: dict[str, float] = {}
     with threadpool_limits(limits=1):
         if settings.start_weights is None:
-            with stage("stage 1: aggregation and imitation", disable=not progress):
-                net, imitation = _imitation_stage(settings, say, timings)
+            with progress_bar(transient=True, disable=not progress) as bar:
+                rounds = bar.add_task(
+                    "stage 1: aggregation rounds (label, imitate)",
+                    total=settings.dagger_iterations + 1,
+                )
+                net, imitation = _imitation_stage(
+                    settings, say, timings, on_round=lambda: bar.advance(rounds)
+                )
             gains = initial_integral_gains(net)
             imitation["initial_integral_gains"] = gains.tolist()
             say(f"integral gains from the network: {gains.round(3).tolist()} V/(m s)")

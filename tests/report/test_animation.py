@@ -250,3 +250,26 @@ def test_a_huge_gif_is_refused_at_once_under_the_default_limit(run_dirs, tmp_pat
     assert result.exit_code == 2, result.output
     assert result.output.startswith("error: --dpi: got 1000") and "201 frames" in result.output
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_each_run_stages_its_frames_under_a_name_of_its_own(run_dirs, tmp_path, monkeypatch):
+    import os
+
+    from agvtrack.report import animation
+
+    root, runs = run_dirs
+    staged: list[str] = []
+    real = os.replace
+
+    def recording(src, dst):  # noqa: ANN001, ANN202
+        staged.append(os.path.basename(src))
+        return real(src, dst)
+
+    monkeypatch.setattr(animation.os, "replace", recording)
+    for _ in range(2):
+        write_animation({"pid": runs["pid"]}, tmp_path / "run.gif", every=100)
+    assert len(staged) == 2 and staged[0] != staged[1]
+    assert all(name.startswith(".run.") and name.endswith(".partial.gif") for name in staged)
+    assert str(os.getpid()) in staged[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.gif"]  # nothing staged is left

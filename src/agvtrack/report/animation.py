@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -517,7 +518,8 @@ def write_animation(
     scene = Scene(runs, shape, dpi)
     writer = animation.writers[writer_name](fps=fps)
     out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.parent / f".{out.stem}.partial{out.suffix}"
+    # a staging name of this run's own: two runs on one --out never write the same file
+    partial = out.parent / f".{out.stem}.{os.getpid()}-{secrets.token_hex(4)}.partial{out.suffix}"
     try:
         with writer.saving(scene.fig, str(partial), dpi=scene.dpi):
             for frame in frames:

@@ -40,11 +40,29 @@ def _interrupt(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
 
+def _unraisable(unraisable: Any) -> None:
+    """``sys.unraisablehook`` while the handler is installed: a KeyboardInterrupt raised inside
+    a C callback (llvmlite's object-cache notification while numba compiles, say) cannot reach
+    Python and would print "Exception ignored in ..." with a traceback; the press is already
+    recorded and handled, so it is dropped. Every other unraisable goes to the previous hook."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and interrupted():
+        return
+    _previous_unraisablehook(unraisable)
+
+
+_previous_unraisablehook = sys.unraisablehook
+
+
 def install() -> None:
     """Install the recording Ctrl-C handler in place of Python's (another program's handler,
-    when agvtrack is embedded, is left alone)."""
+    when agvtrack is embedded, is left alone), and the hook that keeps a Ctrl-C dropped by C
+    code from printing a traceback."""
+    global _previous_unraisablehook
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, _interrupt)
+        if sys.unraisablehook is not _unraisable:
+            _previous_unraisablehook = sys.unraisablehook
+            sys.unraisablehook = _unraisable
 
 
 def exit_interrupted(message: str, write: Any = None) -> NoReturn:
